@@ -1,0 +1,241 @@
+#include "apps/acquisition.hpp"
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <deque>
+
+#include "apps/terminal.hpp"
+#include "config.hpp"
+#include "daq/ohaus_protocol.hpp"
+#include "db/catalog.hpp"
+
+namespace siloflux::app {
+
+using namespace std::chrono_literals;
+
+namespace {
+
+// Running flux over the last few seconds, for the live line (least squares on a short window).
+class RunningFlux {
+public:
+    void add(double t_s, double m_g) {
+        pts_.push_back({t_s, m_g});
+        while (!pts_.empty() && pts_.front().first < t_s - 5.0) pts_.pop_front();
+    }
+    std::optional<double> kg_s() const {
+        if (pts_.size() < 5) return std::nullopt;
+        double n = static_cast<double>(pts_.size()), mt = 0, mm = 0;
+        for (auto& p : pts_) mt += p.first, mm += p.second;
+        mt /= n;
+        mm /= n;
+        double sxx = 0, sxy = 0;
+        for (auto& p : pts_) sxx += (p.first - mt) * (p.first - mt), sxy += (p.first - mt) * (p.second - mm);
+        if (sxx <= 0) return std::nullopt;
+        return sxy / sxx / 1000.0;
+    }
+
+private:
+    std::deque<std::pair<double, double>> pts_;
+};
+
+// The flow has ended: the mass rose by 20 g or more, then stayed within 0.5 g for 3 s.
+class DrainDetector {
+public:
+    bool add(double t_s, double m_g) {
+        if (!first_) first_ = m_g;
+        if (m_g - *first_ >= 20.0) rose_ = true;
+        if (!rose_) return false;
+        if (std::abs(m_g - level_) > 0.5) {
+            level_ = m_g;
+            since_ = t_s;
+        }
+        return t_s - since_ >= 3.0;
+    }
+
+private:
+    std::optional<double> first_;
+    bool rose_ = false;
+    double level_ = -1e300, since_ = 0;
+};
+
+std::string model_from_version(const std::string& pv) {
+    auto end = pv.find(' ');
+    std::string first = pv.substr(0, end);
+    return first.empty() ? "OHAUS" : first;
+}
+
+}  // namespace
+
+AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>& interrupt) {
+    // 1. Set-up first, with its own timeout. Nothing is written before it succeeds.
+    daq::SerialPort port(opt.serial);
+    daq::OhausBalance balance(port, opt.balance);
+    AcquireResult res;
+    res.balance = balance.set_up();
+    res.source = res.balance.simulated ? "simulation" : opt.start.source;
+
+    // 2. The trial.
+    db::Database database(opt.db_path, db::OpenMode::create, db::Durability::full);
+    db::TrialStart start = opt.start;
+    start.source = res.source;
+    nlohmann::json settings = {
+        {"port", opt.serial.port},
+        {"baud", opt.serial.baud},
+        {"format", opt.serial.line_format()},
+        {"mode", daq::to_string(opt.balance.mode)},
+        {"poll_period_ms", opt.balance.poll_period.count()},
+        {"tare", opt.balance.tare},
+        {"balance_model", model_from_version(res.balance.version)},
+        {"balance_serial", res.balance.serial},
+        {"balance_version", res.balance.version},
+        {"unit", res.balance.unit},
+        {"filter_level", nullptr},  // not readable over the interface; set in the balance menu
+    };
+    start.settings_json = settings.dump();
+    if (!res.balance.serial.empty())
+        start.balance_id = db::ensure_balance(database, model_from_version(res.balance.version),
+                                              res.balance.serial, std::nullopt, opt.readability_g);
+    db::TrialWriter writer(database, start);
+    res.trial_id = writer.id();
+    res.uid = writer.uid();
+
+    // 3. Record.
+    KeyReader keys_holder;
+    KeyReader* keys = opt.interactive ? &keys_holder : nullptr;
+    LiveLine live(opt.live_line);
+    RunningFlux flux;
+    DrainDetector drain;
+    std::string last_unit = res.balance.unit;
+    std::string note;
+    bool typing_note = false;
+    double last_mass_g = 0;
+
+    const auto t0 = daq::Clock::now();
+    const double wall0 = db::unix_now_s();
+    const auto end = opt.duration_s ? t0 + std::chrono::duration_cast<daq::Clock::duration>(
+                                               std::chrono::duration<double>(*opt.duration_s))
+                                    : daq::Clock::time_point::max();
+    auto since_t0 = [&](daq::Clock::time_point t) {
+        return std::chrono::duration<double>(t - t0).count();
+    };
+    std::uint64_t invalid_seen = 0;
+    res.status.clear();
+    try {
+        balance.start();
+        writer.add_event(0.0, "recording_started", daq::to_string(opt.balance.mode));
+        while (res.status.empty()) {
+            if (interrupt.load()) {
+                res.status = "aborted";
+                res.reason = "the operator pressed Ctrl-C";
+                break;
+            }
+            if (keys) {
+                while (auto k = keys->poll_key()) {
+                    double now_s = since_t0(daq::Clock::now());
+                    if (typing_note) {
+                        if (*k == '\n' || *k == '\r') {
+                            writer.add_event(now_s, "mark", note);
+                            ++res.events;
+                            typing_note = false;
+                        } else if (*k == 27) {
+                            typing_note = false;
+                        } else if (*k == 127 || *k == 8) {
+                            if (!note.empty()) note.pop_back();
+                        } else if (note.size() < 200) {
+                            note += *k;
+                        }
+                    } else if (*k == 'o') {
+                        writer.add_event(now_s, "aperture_opened", "operator's mark");
+                        ++res.events;
+                    } else if (*k == 'm') {
+                        typing_note = true;
+                        note.clear();
+                    } else if (*k == 'q') {
+                        res.status = "complete";
+                        res.reason = "ended by the operator";
+                    }
+                }
+                if (!res.status.empty()) break;
+            }
+            auto until = std::min(end, daq::Clock::now() + 100ms);
+            for (auto& line : balance.receive(until)) {
+                double t_s = since_t0(line.t);
+                std::string raw = daq::ohaus::escape_raw(line.bytes);
+                switch (line.parsed.kind) {
+                    case daq::ohaus::LineKind::weight: {
+                        const auto& w = *line.parsed.weight;
+                        writer.add_sample({res.samples, t_s, wall0 + t_s, w.value, w.unit,
+                                           w.stable, raw});
+                        ++res.samples;
+                        if (w.unit != last_unit) {
+                            writer.add_event(t_s, "unit_change",
+                                             fmt::format("{} -> {}", last_unit, w.unit));
+                            ++res.events;
+                            last_unit = w.unit;
+                        }
+                        double g = w.value * daq::ohaus::grams_per_unit(w.unit).value_or(NAN);
+                        if (std::isfinite(g)) {
+                            last_mass_g = g;
+                            flux.add(t_s, g);
+                            if (opt.until_drained && drain.add(t_s, g)) {
+                                res.status = "complete";
+                                res.reason = "the flow has ended";
+                            }
+                        }
+                        break;
+                    }
+                    case daq::ohaus::LineKind::header:
+                        writer.add_raw_line(t_s, "header", raw);
+                        ++res.header_lines;
+                        break;
+                    case daq::ohaus::LineKind::ok:
+                    case daq::ohaus::LineKind::error:
+                        writer.add_raw_line(t_s, daq::ohaus::to_string(line.parsed.kind), raw);
+                        break;
+                    default:
+                        writer.add_raw_line(t_s, "unknown", raw);
+                        ++res.bad_lines;
+                        break;
+                }
+            }
+            if (balance.invalid_frames() > invalid_seen) {
+                res.bad_lines += static_cast<std::int64_t>(balance.invalid_frames() - invalid_seen);
+                invalid_seen = balance.invalid_frames();
+            }
+            writer.maybe_commit();
+            auto now = daq::Clock::now();
+            double el = since_t0(now);
+            if (res.status.empty() && now >= end) {
+                res.status = "complete";
+                res.reason = fmt::format("the duration of {:g} s was reached", *opt.duration_s);
+            }
+            auto q = flux.kg_s();
+            std::string text = fmt::format(
+                "{:7.1f} s  {:10.2f} g  {:6} samples  {:5.1f} Hz  Q {}  bad {}", el, last_mass_g,
+                res.samples, el >= 1.0 ? static_cast<double>(res.samples) / el : 0.0,
+                q ? fmt::format("{:.4f} kg/s", *q) : std::string("   -      "), res.bad_lines);
+            if (typing_note)
+                text += fmt::format("  note: {}_", note);
+            else if (keys && keys->active())
+                text += "  [o] opened  [m] mark  [q] end";
+            live.show(el, text);
+        }
+    } catch (const daq::Disconnected& e) {
+        res.status = "failed";
+        res.reason = fmt::format("the balance went away: {}", e.what());
+    } catch (const std::exception& e) {
+        res.status = "failed";
+        res.reason = e.what();
+    }
+    live.finish();
+    balance.stop();
+    res.recording_s = since_t0(daq::Clock::now());
+    res.rate_hz = res.recording_s > 0 ? static_cast<double>(res.samples) / res.recording_s : 0.0;
+    writer.add_event(res.recording_s, "recording_ended", res.reason);
+    writer.finish({res.status, res.reason, res.samples, res.bad_lines});
+    return res;
+}
+
+}  // namespace siloflux::app

@@ -1,0 +1,42 @@
+// The bench acquisition pipeline: serial port -> OHAUS driver -> trial in SQLite, with the live
+// line and the operator's keys. `acquire` and `demo` both run it.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <optional>
+#include <string>
+
+#include "daq/ohaus_balance.hpp"
+#include "daq/serial_port.hpp"
+#include "db/trials.hpp"
+
+namespace siloflux::app {
+
+struct AcquireOptions {
+    daq::SerialSettings serial;
+    daq::BalanceSettings balance;
+    std::optional<double> duration_s;  // recording time after set-up
+    bool until_drained = false;        // end when the flow has ended
+    std::string db_path;
+    db::TrialStart start;              // metadata (catalog ids resolved); source is set here
+    std::optional<double> readability_g;
+    bool interactive = true;  // keys and the live line, when on a terminal
+    bool live_line = true;
+};
+
+struct AcquireResult {
+    std::int64_t trial_id = 0;
+    std::string uid, status, reason;
+    std::int64_t samples = 0, bad_lines = 0, header_lines = 0, events = 0;
+    double recording_s = 0, rate_hz = 0;
+    daq::BalanceInfo balance;
+    std::string source;
+};
+
+// Throws daq::SetupError / std::runtime_error when set-up fails (no trial is created then), and
+// db::BadInput for an unusable database. Once the trial exists, failures end it 'failed' and are
+// reported in the result, not thrown. `interrupt` (set by SIGINT) ends the trial 'aborted'.
+AcquireResult run_acquisition(const AcquireOptions& options, const std::atomic<bool>& interrupt);
+
+}  // namespace siloflux::app

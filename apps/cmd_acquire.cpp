@@ -1,0 +1,336 @@
+// ports, sim-scale, acquire.
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include <unistd.h>
+
+#include <filesystem>
+#include <memory>
+#include <thread>
+
+#include "apps/acquisition.hpp"
+#include "apps/cli.hpp"
+#include "daq/ports.hpp"
+#include "daq/pty.hpp"
+#include "daq/simulated_balance.hpp"
+#include "db/catalog.hpp"
+#include "sim/analytic_discharge.hpp"
+
+namespace siloflux::app {
+
+namespace {
+
+struct SerialArgs {
+    std::string port, parity = "none", flow = "none";
+    unsigned baud = 9600, data_bits = 8, stop_bits = 1;
+    double setup_timeout_s = 2.0;
+
+    void add(CLI::App* c, bool with_port) {
+        if (with_port)
+            c->add_option("--port,-p", port, "serial device, e.g. /dev/ttyUSB0 or /dev/serial/by-id/...")
+                ->required();
+        c->add_option("--baud", baud, "baud rate (the balance's RS-232 menu)")->capture_default_str();
+        c->add_option("--data-bits", data_bits, "data bits, 7 or 8")->capture_default_str();
+        c->add_option("--parity", parity, "none, odd or even")->capture_default_str();
+        c->add_option("--stop-bits", stop_bits, "1 or 2")->capture_default_str();
+        c->add_option("--flow", flow, "flow control: none, software (XON/XOFF), hardware (RTS/CTS)")
+            ->capture_default_str();
+        c->add_option("--setup-timeout", setup_timeout_s, "seconds to wait for each set-up answer")
+            ->capture_default_str();
+    }
+    daq::SerialSettings settings(const std::string& p) const {
+        daq::SerialSettings s;
+        s.port = p;
+        s.baud = baud;
+        s.data_bits = data_bits;
+        s.parity = daq::parse_parity(parity);
+        s.stop_bits = stop_bits;
+        s.flow = daq::parse_flow(flow);
+        s.validate();
+        return s;
+    }
+    std::chrono::milliseconds timeout() const {
+        if (!(setup_timeout_s > 0.0 && setup_timeout_s <= 60.0))
+            throw UsageError(fmt::format("--setup-timeout must be 0 to 60 s, not {}", setup_timeout_s));
+        return std::chrono::milliseconds(static_cast<long>(setup_timeout_s * 1000.0));
+    }
+};
+
+void require_device(const std::string& port) {
+    std::error_code ec;
+    if (!std::filesystem::exists(port, ec))
+        throw UsageError(fmt::format("no serial device at {} (see `siloflux ports`)", port));
+}
+
+// ---- ports ----------------------------------------------------------------------------------
+
+struct PortsArgs {
+    bool probe = false, json = false;
+    std::vector<std::string> extra;
+    SerialArgs serial;
+};
+
+int run_ports(const PortsArgs& a) {
+    auto ports = daq::list_ports();
+    for (const auto& e : a.extra) {
+        require_device(e);
+        ports.push_back({e, {}, "given"});
+    }
+    nlohmann::json out = nlohmann::json::array();
+    if (ports.empty() && !a.json)
+        fmt::print("no serial ports found (a USB adapter shows up as /dev/ttyUSB0; see "
+                   "docs/acquisition.md)\n");
+    for (const auto& p : ports) {
+        nlohmann::json j = {{"device", p.device}, {"by_id", p.by_id}, {"driver", p.driver}};
+        std::string answer;
+        if (a.probe) {
+            try {
+                daq::SerialPort port(a.serial.settings(p.device));
+                daq::BalanceSettings bs;
+                bs.setup_timeout = a.serial.timeout();
+                bs.select_grams = false;
+                bs.select_weighing = false;
+                daq::OhausBalance bal(port, bs);
+                auto info = bal.set_up();
+                answer = fmt::format("OHAUS balance: {} (serial {})", info.version,
+                                     info.serial.empty() ? "?" : info.serial);
+                j["balance"] = {{"version", info.version}, {"serial", info.serial},
+                                {"simulated", info.simulated}};
+            } catch (const std::exception& e) {
+                answer = e.what();
+                j["balance"] = nullptr;
+                j["error"] = e.what();
+            }
+        }
+        out.push_back(j);
+        if (!a.json) {
+            fmt::print("{:<16} {:<12}", p.device, p.driver);
+            for (const auto& id : p.by_id) fmt::print(" {}", id);
+            fmt::print("\n");
+            if (a.probe) fmt::print("    {}\n", answer);
+        }
+    }
+    if (a.json) fmt::print("{}\n", out.dump(2));
+    return exit_ok;
+}
+
+// ---- sim-scale -------------------------------------------------------------------------------
+
+struct SimScaleArgs {
+    std::string symlink, style = "manual";
+    double flux_g_s = 200.0, open_at_s = 2.0, onset_s = 0.3, fill_g = 3000.0, container_g = 0.0;
+    double rate_hz = 10.0, noise_g = 0.01, capacity_g = 6200.0;
+    std::uint64_t seed = 1;
+    bool no_ok = false;
+    double duration_s = 0.0;
+};
+
+int run_sim_scale(const SimScaleArgs& a) {
+    sim::AnalyticDischarge model{a.flux_g_s, a.open_at_s, a.onset_s, a.fill_g, a.container_g};
+    model.validate();
+    daq::SimulatedBalanceConfig cfg;
+    cfg.rate_hz = a.rate_hz;
+    cfg.noise_g = a.noise_g;
+    cfg.capacity_g = a.capacity_g;
+    cfg.seed = a.seed;
+    cfg.ok_responses = !a.no_ok;
+    if (a.style == "manual")
+        cfg.style = daq::ohaus::LineStyle::manual;
+    else if (a.style == "spec")
+        cfg.style = daq::ohaus::LineStyle::spec;
+    else
+        throw UsageError(fmt::format("--style must be manual or spec, not '{}'", a.style));
+    cfg.validate();
+    if (a.duration_s < 0) throw UsageError("--duration must be >= 0 s");
+    daq::SimulatedBalance balance([model](double t) { return model.mass_g(t); }, cfg);
+    daq::PseudoTerminal pty;
+    if (!a.symlink.empty()) {
+        std::error_code ec;
+        if (std::filesystem::exists(std::filesystem::symlink_status(a.symlink, ec))) {
+            if (!std::filesystem::is_symlink(a.symlink, ec))
+                throw UsageError(fmt::format("--symlink {} exists and is not a symlink", a.symlink));
+            std::filesystem::remove(a.symlink, ec);
+        }
+        std::filesystem::create_symlink(pty.slave_path(), a.symlink, ec);
+        if (ec)
+            throw std::runtime_error(
+                fmt::format("cannot create the symlink {}: {}", a.symlink, ec.message()));
+    }
+    fmt::print("{}\n", pty.slave_path());
+    std::fflush(stdout);
+    fmt::print(stderr,
+               "simulated {} balance on {}{}: Q = {:g} g/s, opening {:g} s after the first print "
+               "command, fill {:g} g. Ctrl-C ends it.\n",
+               cfg.model, pty.slave_path(), a.symlink.empty() ? "" : " (" + a.symlink + ")",
+               a.flux_g_s, a.open_at_s, a.fill_g);
+    install_signal_handlers();
+    std::atomic<bool> stop{false};
+    std::thread server([&] { daq::serve_pty(pty.master_fd(), balance, stop); });
+    const auto t0 = std::chrono::steady_clock::now();
+    while (!interrupted.load()) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        if (a.duration_s > 0 &&
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() >= a.duration_s)
+            break;
+    }
+    stop.store(true);
+    server.join();
+    if (!a.symlink.empty()) {
+        std::error_code ec;
+        std::filesystem::remove(a.symlink, ec);
+    }
+    return exit_ok;
+}
+
+// ---- acquire ----------------------------------------------------------------------------------
+
+struct AcquireArgs {
+    SerialArgs serial;
+    std::string db, mode = "continuous";
+    double period_ms = 100, duration_s = 0;
+    bool until_drained = false, tare = false, json = false, quiet = false;
+    std::string grain, aperture, silo, operator_name, notes;
+    std::optional<double> fill_kg, tare_g, drop_height_mm, temperature_c, humidity_pct;
+};
+
+int run_acquire(const AcquireArgs& a) {
+    AcquireOptions o;
+    o.serial = a.serial.settings(a.serial.port);
+    require_device(o.serial.port);
+    o.balance.mode = daq::parse_mode(a.mode);
+    if (!(a.period_ms >= 20 && a.period_ms <= 60000))
+        throw UsageError(fmt::format("--period-ms must be 20 to 60000, not {}", a.period_ms));
+    o.balance.poll_period = std::chrono::milliseconds(static_cast<long>(a.period_ms));
+    o.balance.setup_timeout = a.serial.timeout();
+    o.balance.tare = a.tare;
+    if (a.duration_s < 0) throw UsageError(fmt::format("--duration must be > 0 s, not {}", a.duration_s));
+    if (a.duration_s > 0) o.duration_s = a.duration_s;
+    o.until_drained = a.until_drained;
+    o.db_path = a.db;
+    o.interactive = !a.quiet;
+    o.live_line = !a.quiet;
+    o.readability_g = 0.01;
+
+    auto& s = o.start;
+    s.fill_kg = a.fill_kg;
+    s.tare_g = a.tare_g;
+    s.drop_height_mm = a.drop_height_mm;
+    s.temperature_c = a.temperature_c;
+    s.humidity_pct = a.humidity_pct;
+    s.operator_name = a.operator_name;
+    s.notes = a.notes;
+    if (a.fill_kg && !(*a.fill_kg > 0)) throw UsageError(fmt::format("--fill-kg must be > 0, not {}", *a.fill_kg));
+    if (a.drop_height_mm && !(*a.drop_height_mm >= 0))
+        throw UsageError(fmt::format("--drop-height-mm must be >= 0, not {}", *a.drop_height_mm));
+    if (a.humidity_pct && !(*a.humidity_pct >= 0 && *a.humidity_pct <= 100))
+        throw UsageError(fmt::format("--humidity must be 0 to 100 %, not {}", *a.humidity_pct));
+    // Catalog references are checked before the balance is touched.
+    if (!a.grain.empty() || !a.aperture.empty() || !a.silo.empty()) {
+        std::error_code ec;
+        if (!std::filesystem::exists(a.db, ec))
+            throw UsageError(fmt::format("{} does not exist, so its catalog has no grain, aperture "
+                                         "or silo yet (see `siloflux catalog load-paper`)",
+                                         a.db));
+        db::Database d(a.db, db::OpenMode::existing);
+        std::optional<db::Aperture> ap;
+        std::optional<db::Silo> si;
+        if (!a.grain.empty()) s.grain_id = db::find_grain(d, a.grain).id;
+        if (!a.aperture.empty()) ap = db::find_aperture(d, a.aperture), s.aperture_id = ap->id;
+        if (!a.silo.empty()) si = db::find_silo(d, a.silo), s.silo_id = si->id;
+        if (ap && si && ap->D_mm >= si->diameter_mm)
+            throw UsageError(fmt::format("aperture {} (D = {} mm) is not smaller than silo {} ({} mm)",
+                                         ap->name, ap->D_mm, si->name, si->diameter_mm));
+    }
+    s.command = command_line;
+
+    install_signal_handlers();
+    auto r = run_acquisition(o, interrupted);
+    if (a.json) {
+        nlohmann::json j = {{"trial_id", r.trial_id},   {"uid", r.uid},
+                            {"status", r.status},       {"reason", r.reason},
+                            {"source", r.source},       {"samples", r.samples},
+                            {"bad_lines", r.bad_lines}, {"header_lines", r.header_lines},
+                            {"recording_s", r.recording_s}, {"rate_hz", r.rate_hz},
+                            {"balance", {{"version", r.balance.version},
+                                         {"serial", r.balance.serial},
+                                         {"simulated", r.balance.simulated}}},
+                            {"db", a.db}};
+        fmt::print("{}\n", j.dump(2));
+    } else {
+        fmt::print("trial {} ({}) {}: {}; {} samples in {:.1f} s ({:.2f} Hz), {} bad lines; "
+                   "source {}\n",
+                   r.trial_id, r.uid, r.status, r.reason, r.samples, r.recording_s, r.rate_hz,
+                   r.bad_lines, r.source);
+    }
+    return r.status == "complete" ? exit_ok : exit_failure;
+}
+
+}  // namespace
+
+void register_acquisition_commands(CLI::App& app, Action& action) {
+    // ports
+    auto pa = std::make_shared<PortsArgs>();
+    auto* ports = app.add_subcommand("ports", "list serial ports; --probe asks each for an OHAUS balance");
+    ports->add_flag("--probe", pa->probe, "send PV/PSN to each port and report what answers");
+    ports->add_flag("--json", pa->json, "print JSON");
+    ports->add_option("devices", pa->extra, "further devices to list/probe (e.g. a pseudo-terminal)");
+    pa->serial.add(ports, false);
+    ports->callback([pa, &action] { action = [pa] { return run_ports(*pa); }; });
+
+    // sim-scale
+    auto sa = std::make_shared<SimScaleArgs>();
+    auto* ss = app.add_subcommand(
+        "sim-scale",
+        "a simulated OHAUS Explorer balance on a pseudo-terminal: prints its device path, then "
+        "answers like the real balance until Ctrl-C");
+    ss->add_option("--symlink", sa->symlink, "also make this symlink to the device");
+    ss->add_option("--flux-g-s", sa->flux_g_s, "steady mass flux Q in g/s")->capture_default_str();
+    ss->add_option("--open-at", sa->open_at_s, "seconds from the first print command to the opening")
+        ->capture_default_str();
+    ss->add_option("--onset", sa->onset_s, "seconds for the flux to ramp up to Q")->capture_default_str();
+    ss->add_option("--fill-g", sa->fill_g, "grams in the silo; the flow ends when drained")
+        ->capture_default_str();
+    ss->add_option("--container-g", sa->container_g, "container on the pan, before any tare")
+        ->capture_default_str();
+    ss->add_option("--rate-hz", sa->rate_hz, "display updates (and CP lines) per second")
+        ->capture_default_str();
+    ss->add_option("--noise-g", sa->noise_g, "reading noise, standard deviation in g")
+        ->capture_default_str();
+    ss->add_option("--capacity-g", sa->capacity_g, "above it the balance prints an overload line")
+        ->capture_default_str();
+    ss->add_option("--seed", sa->seed, "noise seed")->capture_default_str();
+    ss->add_option("--style", sa->style, "line format: manual (the manual's examples) or spec")
+        ->capture_default_str();
+    ss->add_flag("--no-ok", sa->no_ok, "do not acknowledge commands with OK!");
+    ss->add_option("--duration", sa->duration_s, "exit after this many seconds (0: run until Ctrl-C)");
+    ss->callback([sa, &action] { action = [sa] { return run_sim_scale(*sa); }; });
+
+    // acquire
+    auto aa = std::make_shared<AcquireArgs>();
+    auto* ac = app.add_subcommand(
+        "acquire",
+        "record a trial from the balance into the database (keys: o = aperture opened, m = mark "
+        "with a note, q = end; Ctrl-C aborts)");
+    aa->serial.add(ac, true);
+    add_db_option(ac, aa->db);
+    ac->add_option("--mode", aa->mode, "continuous (CP: the balance streams) or poll (IP on a schedule)")
+        ->capture_default_str();
+    ac->add_option("--period-ms", aa->period_ms, "poll mode: schedule period")->capture_default_str();
+    ac->add_option("--duration", aa->duration_s, "seconds of recording after set-up (default: until q or Ctrl-C)");
+    ac->add_flag("--until-drained", aa->until_drained, "end the trial when the flow has ended");
+    ac->add_flag("--tare", aa->tare, "tare before recording and wait for a stable zero");
+    ac->add_option("--grain", aa->grain, "grain batch (catalog name)");
+    ac->add_option("--aperture", aa->aperture, "aperture (catalog name, or D in mm)");
+    ac->add_option("--silo", aa->silo, "silo (catalog name)");
+    ac->add_option("--fill-kg", aa->fill_kg, "mass filled into the silo, kg");
+    ac->add_option("--tare-g", aa->tare_g, "container tare, g");
+    ac->add_option("--drop-height-mm", aa->drop_height_mm, "drop from the aperture to the container, mm");
+    ac->add_option("--temperature-c", aa->temperature_c, "room temperature, °C");
+    ac->add_option("--humidity", aa->humidity_pct, "relative humidity, %");
+    ac->add_option("--operator", aa->operator_name, "who ran the trial");
+    ac->add_option("--notes", aa->notes, "free notes");
+    ac->add_flag("--json", aa->json, "print a JSON summary at the end");
+    ac->add_flag("--quiet", aa->quiet, "no live line and no keys");
+    ac->callback([aa, &action] { action = [aa] { return run_acquire(*aa); }; });
+}
+
+}  // namespace siloflux::app

@@ -1,0 +1,284 @@
+// trials, catalog, analyze.
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <memory>
+
+#include "apps/cli.hpp"
+#include "apps/trial_analysis.hpp"
+#include "db/catalog.hpp"
+#include "db/trials.hpp"
+
+namespace siloflux::app {
+
+namespace {
+
+nlohmann::json opt_json(const std::optional<double>& v) {
+    return v ? nlohmann::json(*v) : nlohmann::json(nullptr);
+}
+
+std::string opt_text(const std::optional<double>& v, const char* f = "{:g}") {
+    return v ? fmt::format(fmt::runtime(f), *v) : std::string("-");
+}
+
+nlohmann::json trial_json(const db::TrialSummary& t) {
+    return {{"id", t.id},
+            {"uid", t.uid},
+            {"status", t.status},
+            {"reason", t.reason},
+            {"source", t.source},
+            {"created_utc", t.created_utc},
+            {"grain", t.grain.empty() ? nlohmann::json(nullptr) : nlohmann::json(t.grain)},
+            {"d_mm", opt_json(t.d_mm)},
+            {"aperture", t.aperture.empty() ? nlohmann::json(nullptr) : nlohmann::json(t.aperture)},
+            {"D_mm", opt_json(t.D_mm)},
+            {"ratio", opt_json(t.ratio)},
+            {"fill_kg", opt_json(t.fill_kg)},
+            {"samples", t.samples},
+            {"bad_lines", t.bad_lines},
+            {"excluded", t.excluded},
+            {"exclusion_reason", t.excluded ? nlohmann::json(t.exclusion_reason) : nlohmann::json(nullptr)}};
+}
+
+// ---- trials ---------------------------------------------------------------------------------
+
+struct TrialsListArgs {
+    std::string db;
+    std::optional<std::string> grain, since, until, status, source;
+    std::optional<double> d, D, D_min, D_max, ratio_min, ratio_max;
+    bool excluded = false, json = false;
+};
+
+int run_trials_list(const TrialsListArgs& a) {
+    db::Database d(a.db, db::OpenMode::existing);
+    db::TrialFilter f;
+    f.grain = a.grain;
+    f.d_mm = a.d;
+    f.D_mm = a.D;
+    f.D_min_mm = a.D_min;
+    f.D_max_mm = a.D_max;
+    f.ratio_min = a.ratio_min;
+    f.ratio_max = a.ratio_max;
+    f.since_utc = a.since;
+    f.until_utc = a.until;
+    f.status = a.status;
+    f.source = a.source;
+    f.excluded_only = a.excluded;
+    static const char* statuses[] = {"recording", "complete", "aborted", "failed", "interrupted"};
+    if (a.status && std::none_of(std::begin(statuses), std::end(statuses),
+                                 [&](const char* s) { return *a.status == s; }))
+        throw UsageError(fmt::format(
+            "--status must be recording, complete, aborted, failed or interrupted, not '{}'", *a.status));
+    static const char* sources[] = {"bench", "simulation", "replay", "liggghts", "import"};
+    if (a.source && std::none_of(std::begin(sources), std::end(sources),
+                                 [&](const char* s) { return *a.source == s; }))
+        throw UsageError(fmt::format(
+            "--source must be bench, simulation, replay, liggghts or import, not '{}'", *a.source));
+    auto trials = db::list_trials(d, f);
+    if (a.json) {
+        nlohmann::json out = nlohmann::json::array();
+        for (const auto& t : trials) out.push_back(trial_json(t));
+        fmt::print("{}\n", out.dump(2));
+        return exit_ok;
+    }
+    fmt::print("{:>5}  {:<11}  {:<10}  {:<24}  {:<12}  {:>6}  {:>6}  {:>6}  {:>7}  {:>8}\n", "id",
+               "status", "source", "created (UTC)", "grain", "d mm", "D mm", "D/d", "fill kg",
+               "samples");
+    for (const auto& t : trials)
+        fmt::print("{:>5}  {:<11}  {:<10}  {:<24}  {:<12}  {:>6}  {:>6}  {:>6}  {:>7}  {:>8}{}\n",
+                   t.id, t.status, t.source, t.created_utc, t.grain.empty() ? "-" : t.grain,
+                   opt_text(t.d_mm), opt_text(t.D_mm), opt_text(t.ratio, "{:.1f}"),
+                   opt_text(t.fill_kg), t.samples, t.excluded ? "  (excluded)" : "");
+    fmt::print("{} trial{}\n", trials.size(), trials.size() == 1 ? "" : "s");
+    return exit_ok;
+}
+
+struct TrialsShowArgs {
+    std::string db, id;
+    bool json = false;
+};
+
+int run_trials_show(const TrialsShowArgs& a) {
+    db::Database d(a.db, db::OpenMode::existing);
+    auto t = db::find_trial(d, a.id);
+    auto events = db::load_events(d, t.id);
+    nlohmann::json j = trial_json(t);
+    nlohmann::json ev = nlohmann::json::array();
+    for (const auto& e : events) ev.push_back({{"t_s", opt_json(e.t_s)}, {"kind", e.kind}, {"note", e.note}});
+    j["events"] = ev;
+    SQLite::Statement q(d.sql(), "SELECT settings_json, coalesce(command,''), siloflux_version, "
+                                 "coalesce(operator,''), coalesce(notes,'') FROM trials WHERE id = ?");
+    q.bind(1, t.id);
+    if (q.executeStep()) {
+        j["settings"] = nlohmann::json::parse(q.getColumn(0).getString(), nullptr, false);
+        j["command"] = q.getColumn(1).getString();
+        j["siloflux_version"] = q.getColumn(2).getString();
+        j["operator"] = q.getColumn(3).getString();
+        j["notes"] = q.getColumn(4).getString();
+    }
+    if (a.json) {
+        fmt::print("{}\n", j.dump(2));
+        return exit_ok;
+    }
+    fmt::print("trial {}  uid {}\n  status   {}{}\n  source   {}\n  created  {}\n", t.id, t.uid,
+               t.status, t.reason.empty() ? "" : " (" + t.reason + ")", t.source, t.created_utc);
+    fmt::print("  grain    {}  d = {} mm\n  aperture {}  D = {} mm  D/d = {}\n  fill     {} kg\n",
+               t.grain.empty() ? "-" : t.grain, opt_text(t.d_mm),
+               t.aperture.empty() ? "-" : t.aperture, opt_text(t.D_mm), opt_text(t.ratio, "{:.2f}"),
+               opt_text(t.fill_kg));
+    fmt::print("  samples  {}   bad lines {}\n  command  {}\n", t.samples, t.bad_lines,
+               j.value("command", ""));
+    if (j.contains("settings") && j["settings"].is_object())
+        fmt::print("  settings {}\n", j["settings"].dump());
+    for (const auto& e : events)
+        fmt::print("  event    {:>8}  {}  {}\n", e.t_s ? fmt::format("{:.2f} s", *e.t_s) : "-", e.kind, e.note);
+    return exit_ok;
+}
+
+// ---- catalog --------------------------------------------------------------------------------
+
+int run_catalog_load_paper(const std::string& path) {
+    db::Database d(path, db::OpenMode::create);
+    int n = db::load_paper_catalog(d);
+    fmt::print("added {} catalog entries from the paper's Tables S1 and S2 and its silos to {}\n", n, path);
+    return exit_ok;
+}
+
+int run_catalog_list(const std::string& path, const std::string& what, bool json) {
+    if (what != "grains" && what != "apertures" && what != "silos" && what != "all")
+        throw UsageError(fmt::format("catalog list takes grains, apertures, silos or all, not '{}'", what));
+    db::Database d(path, db::OpenMode::existing);
+    nlohmann::json out;
+    if (what == "grains" || what == "all") {
+        out["grains"] = nlohmann::json::array();
+        for (const auto& g : db::list_grains(d))
+            out["grains"].push_back({{"name", g.name}, {"material", g.material}, {"d_mm", g.d_mm},
+                                     {"d_std_mm", opt_json(g.d_std_mm)}, {"rho_kg_m3", opt_json(g.rho_kg_m3)},
+                                     {"phi_cyl", opt_json(g.phi_cyl)}});
+    }
+    if (what == "apertures" || what == "all") {
+        out["apertures"] = nlohmann::json::array();
+        for (const auto& a : db::list_apertures(d))
+            out["apertures"].push_back({{"name", a.name}, {"material", a.material}, {"D_mm", a.D_mm},
+                                        {"thickness_mm", opt_json(a.thickness_mm)}});
+    }
+    if (what == "silos" || what == "all") {
+        out["silos"] = nlohmann::json::array();
+        for (const auto& s : db::list_silos(d))
+            out["silos"].push_back({{"name", s.name}, {"material", s.material}, {"diameter_mm", s.diameter_mm}});
+    }
+    if (json) {
+        fmt::print("{}\n", out.dump(2));
+        return exit_ok;
+    }
+    for (auto& [kind, items] : out.items()) {
+        fmt::print("{}:\n", kind);
+        for (auto& i : items) {
+            std::string line = "  ";
+            for (auto& [k, v] : i.items()) line += fmt::format("{}={}  ", k, v.is_string() ? v.get<std::string>() : v.dump());
+            fmt::print("{}\n", line);
+        }
+    }
+    return exit_ok;
+}
+
+// ---- analyze --------------------------------------------------------------------------------
+
+struct AnalyzeArgs {
+    std::string db, trial, window_kg = "0.5,2", time_window = "1,30";
+    bool json = false, no_store = false;
+};
+
+int run_analyze(const AnalyzeArgs& a) {
+    analysis::WindowConfig cfg;
+    std::tie(cfg.m_lo_kg, cfg.m_hi_kg) = parse_pair(a.window_kg, "--window-kg");
+    std::tie(cfg.t_delay_s, cfg.t_len_s) = parse_pair(a.time_window, "--time-window");
+    try {
+        cfg.validate();
+    } catch (const std::invalid_argument& e) {
+        throw UsageError(e.what());
+    }
+    db::Database d(a.db, db::OpenMode::existing);
+    auto r = analyse_trial(d, a.trial, cfg);
+    auto j = r.json();
+    if (!a.no_store) j["analysis_id"] = store_analysis(d, r);
+    if (a.json) {
+        fmt::print("{}\n", j.dump(2));
+    } else if (!r.flux.ok) {
+        fmt::print("trial {}: no flux: {}\n", r.trial.id, r.flux.message);
+    } else {
+        const auto& f = r.flux;
+        fmt::print("trial {}  {}  Q = {:.5f} ± {:.5f} kg/s  ({}; R² = {:.6f}; n = {})\n", r.trial.id,
+                   f.classification, f.Q_kg_s, f.Q_se_kg_s, f.se_method, f.r2, f.n);
+        fmt::print("  window: {} rule, t = {:.2f}..{:.2f} s, M - M_open = {:.3f}..{:.3f} kg; opening at "
+                   "{:.2f} s ({})\n",
+                   analysis::to_string(f.rule), f.t0_s, f.t1_s, f.m0_kg, f.m1_kg, f.t_open_s,
+                   f.opening_marked ? "operator's mark" : "detected");
+        for (const auto& c : f.clogs) fmt::print("  clog at {:.2f} s for {:.2f} s\n", c.t_s, c.duration_s);
+        if (!f.message.empty()) fmt::print("  note: {}\n", f.message);
+    }
+    return r.flux.ok ? exit_ok : exit_failure;
+}
+
+}  // namespace
+
+void register_database_commands(CLI::App& app, Action& action) {
+    auto* trials = app.add_subcommand("trials", "list, show and manage recorded trials");
+    trials->require_subcommand(1);
+
+    auto la = std::make_shared<TrialsListArgs>();
+    auto* list = trials->add_subcommand("list", "list trials, with filters");
+    add_db_option(list, la->db);
+    list->add_option("--grain", la->grain, "grain batch name");
+    list->add_option("--d", la->d, "grain diameter in mm (within the batch's std. deviation)");
+    list->add_option("--D", la->D, "aperture diameter in mm");
+    list->add_option("--D-min", la->D_min, "smallest aperture diameter, mm");
+    list->add_option("--D-max", la->D_max, "largest aperture diameter, mm");
+    list->add_option("--ratio-min", la->ratio_min, "smallest D/d");
+    list->add_option("--ratio-max", la->ratio_max, "largest D/d");
+    list->add_option("--since", la->since, "created at or after (UTC, ISO 8601, e.g. 2026-12-01)");
+    list->add_option("--until", la->until, "created before (UTC, ISO 8601)");
+    list->add_option("--status", la->status, "recording, complete, aborted, failed or interrupted");
+    list->add_option("--source", la->source, "bench, simulation, replay, liggghts or import");
+    list->add_flag("--excluded", la->excluded, "only trials excluded from campaigns");
+    list->add_flag("--json", la->json, "print a JSON array");
+    list->callback([la, &action] { action = [la] { return run_trials_list(*la); }; });
+
+    auto sa = std::make_shared<TrialsShowArgs>();
+    auto* show = trials->add_subcommand("show", "one trial's metadata, settings and events");
+    add_db_option(show, sa->db);
+    show->add_option("id", sa->id, "trial id or uid")->required();
+    show->add_flag("--json", sa->json, "print JSON");
+    show->callback([sa, &action] { action = [sa] { return run_trials_show(*sa); }; });
+
+    auto* catalog = app.add_subcommand("catalog", "grain batches, apertures and silos");
+    catalog->require_subcommand(1);
+    auto cdb = std::make_shared<std::string>();
+    auto* lp = catalog->add_subcommand("load-paper", "load the paper's grains (Table S1), apertures (Table S2) and silos");
+    add_db_option(lp, *cdb);
+    lp->callback([cdb, &action] { action = [cdb] { return run_catalog_load_paper(*cdb); }; });
+    auto ldb = std::make_shared<std::string>();
+    auto what = std::make_shared<std::string>("all");
+    auto ljson = std::make_shared<bool>(false);
+    auto* cl = catalog->add_subcommand("list", "list the catalog");
+    add_db_option(cl, *ldb);
+    cl->add_option("what", *what, "grains, apertures, silos or all")->capture_default_str();
+    cl->add_flag("--json", *ljson, "print JSON");
+    cl->callback([=, &action] { action = [=] { return run_catalog_list(*ldb, *what, *ljson); }; });
+
+    auto aa = std::make_shared<AnalyzeArgs>();
+    auto* an = app.add_subcommand("analyze", "fit the steady flux Q of a trial and store the result");
+    add_db_option(an, aa->db);
+    an->add_option("--trial", aa->trial, "trial id or uid")->required();
+    an->add_option("--window-kg", aa->window_kg, "mass window: discharged mass from,to in kg")
+        ->capture_default_str();
+    an->add_option("--time-window", aa->time_window,
+                   "time window for small fluxes: delay after the opening,length in s")
+        ->capture_default_str();
+    an->add_flag("--no-store", aa->no_store, "do not store an analysis record");
+    an->add_flag("--json", aa->json, "print JSON");
+    an->callback([aa, &action] { action = [aa] { return run_analyze(*aa); }; });
+}
+
+}  // namespace siloflux::app

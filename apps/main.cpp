@@ -1,0 +1,118 @@
+// siloflux: data acquisition and analysis for silo discharge experiments.
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <SQLiteCpp/Exception.h>
+
+#include "apps/cli.hpp"
+#include "config.hpp"
+#include "daq/ohaus_balance.hpp"
+#include "db/database.hpp"
+
+#include <csignal>
+
+namespace siloflux::app {
+
+std::atomic<bool> interrupted{false};
+std::string command_line;
+
+namespace {
+extern "C" void on_signal(int) { interrupted.store(true); }
+}  // namespace
+
+void install_signal_handlers() {
+    struct sigaction sa {};
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, nullptr);
+    sigaction(SIGTERM, &sa, nullptr);
+}
+
+void add_db_option(CLI::App* cmd, std::string& path) {
+    path = db::default_database_path();
+    cmd->add_option("--db", path, "the trial database (SQLite file)")
+        ->capture_default_str()
+        ->envname("SILOFLUX_DB");
+}
+
+std::pair<double, double> parse_pair(const std::string& text, const std::string& what) {
+    auto comma = text.find(',');
+    try {
+        if (comma == std::string::npos) throw std::invalid_argument("no comma");
+        std::size_t a = 0, b = 0;
+        double x = std::stod(text.substr(0, comma), &a);
+        double y = std::stod(text.substr(comma + 1), &b);
+        if (a != comma || b != text.size() - comma - 1) throw std::invalid_argument("trailing");
+        return {x, y};
+    } catch (const std::exception&) {
+        throw UsageError(fmt::format("{} takes two numbers separated by a comma, like 0.5,2; "
+                                     "not '{}'",
+                                     what, text));
+    }
+}
+
+}  // namespace siloflux::app
+
+int main(int argc, char** argv) {
+    using namespace siloflux::app;
+    spdlog::set_pattern("%^%l%$: %v");
+    CLI::App app{fmt::format("siloflux {}: record, simulate and analyse silo discharges weighed "
+                             "on an OHAUS Explorer balance",
+                             siloflux::version_string),
+                 "siloflux"};
+    app.set_version_flag("--version", siloflux::version_string);
+    app.require_subcommand(1);
+    app.fallthrough(false);
+    for (int i = 0; i < argc; ++i) {
+        std::string a = i == 0 ? "siloflux" : argv[i];
+        bool plain = !a.empty() && a.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+                                                       "0123456789-_./=,:+@%") == std::string::npos;
+        if (!plain) {
+            std::string q = "'";
+            for (char c : a) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+            a = q + "'";
+        }
+        command_line += (i ? " " : "") + a;
+    }
+    Action action;
+    register_acquisition_commands(app, action);
+    register_database_commands(app, action);
+    register_demo_command(app, action);
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::CallForHelp& e) {
+        return app.exit(e);
+    } catch (const CLI::CallForAllHelp& e) {
+        return app.exit(e);
+    } catch (const CLI::CallForVersion& e) {
+        return app.exit(e);
+    } catch (const CLI::ParseError& e) {
+        app.exit(e);
+        return exit_usage;
+    }
+    if (!action) {
+        fmt::print(stderr, "{}", app.help());
+        return exit_usage;
+    }
+    try {
+        return action();
+    } catch (const UsageError& e) {
+        fmt::print(stderr, "siloflux: {}\n", e.what());
+        return exit_usage;
+    } catch (const siloflux::db::BadInput& e) {
+        fmt::print(stderr, "siloflux: {}\n", e.what());
+        return exit_usage;
+    } catch (const std::invalid_argument& e) {
+        fmt::print(stderr, "siloflux: {}\n", e.what());
+        return exit_usage;
+    } catch (const siloflux::daq::SetupError& e) {
+        fmt::print(stderr, "siloflux: {}\n", e.what());
+        return exit_failure;
+    } catch (const SQLite::Exception& e) {
+        fmt::print(stderr, "siloflux: database error: {}\n", e.what());
+        return exit_failure;
+    } catch (const std::exception& e) {
+        fmt::print(stderr, "siloflux: {}\n", e.what());
+        return exit_failure;
+    }
+}

@@ -1,0 +1,29 @@
+// One trial's flux analysis: read the samples from the database, convert them to kg, run the
+// analysis and (optionally) store the result as an analysis record.
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include "analysis/flux_fit.hpp"
+#include "db/trials.hpp"
+
+namespace siloflux::app {
+
+inline constexpr const char* flux_method = "flux-window";
+inline constexpr const char* flux_method_version = "1";
+
+struct TrialAnalysis {
+    db::TrialSummary trial;
+    analysis::FluxResult flux;
+    analysis::WindowConfig config;
+    nlohmann::json json() const;  // the result as `analyze --json` prints it
+};
+
+// Throws db::BadInput for an unknown trial or a sample whose unit is not a mass.
+TrialAnalysis analyse_trial(db::Database& db, const std::string& id_or_uid,
+                            const analysis::WindowConfig& config);
+
+// Appends an analysis record (never overwrites). Returns its id.
+std::int64_t store_analysis(db::Database& db, const TrialAnalysis& a);
+
+}  // namespace siloflux::app

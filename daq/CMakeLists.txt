@@ -1,0 +1,4 @@
+siloflux_library(daq
+  SOURCES ohaus_protocol.cpp serial_port.cpp ohaus_balance.cpp pty.cpp simulated_balance.cpp
+          ports.cpp
+  DEPS fmt::fmt Boost::headers Threads::Threads)

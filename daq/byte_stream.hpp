@@ -1,0 +1,34 @@
+// The transport under the OHAUS driver: a serial port, a pseudo-terminal (also a serial port to
+// us) or an in-memory stream. The driver never knows which.
+#pragma once
+
+#include <chrono>
+#include <cstddef>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+
+namespace siloflux::daq {
+
+// The device went away: EOF (a closed pseudo-terminal), EIO/ENODEV (a pulled USB adapter), or a
+// failed write. All of them mean the same to the driver.
+class Disconnected : public std::runtime_error {
+public:
+    using std::runtime_error::runtime_error;
+};
+
+class ByteStream {
+public:
+    virtual ~ByteStream() = default;
+    // Waits at most `timeout` for bytes and reads what is there, up to `n`. Returns the count
+    // (0 = nothing arrived in time). Throws Disconnected when the device is gone.
+    virtual std::size_t read_some(char* buf, std::size_t n, std::chrono::milliseconds timeout) = 0;
+    // Writes all of `bytes`. Throws Disconnected when the device is gone.
+    virtual void write(std::string_view bytes) = 0;
+    // Drops bytes received but not yet read (stale lines from before we asked).
+    virtual void discard_input() = 0;
+    // For messages: "/dev/ttyUSB0 at 9600 8N1".
+    virtual std::string describe() const = 0;
+};
+
+}  // namespace siloflux::daq

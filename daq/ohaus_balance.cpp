@@ -1,0 +1,246 @@
+#include "daq/ohaus_balance.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <thread>
+
+namespace siloflux::daq {
+
+using namespace std::chrono_literals;
+using std::chrono::duration_cast;
+using std::chrono::milliseconds;
+
+const char* to_string(AcquisitionMode mode) {
+    return mode == AcquisitionMode::continuous ? "continuous" : "poll";
+}
+
+AcquisitionMode parse_mode(const std::string& s) {
+    if (s == "continuous") return AcquisitionMode::continuous;
+    if (s == "poll") return AcquisitionMode::poll;
+    throw std::invalid_argument(fmt::format("mode must be continuous or poll, not '{}'", s));
+}
+
+OhausBalance::OhausBalance(ByteStream& stream, BalanceSettings settings)
+    : stream_(stream), settings_(settings) {
+    if (settings_.poll_period < 20ms || settings_.poll_period > 60s)
+        throw std::invalid_argument(fmt::format(
+            "poll period must be 20 ms to 60 s, not {} ms", settings_.poll_period.count()));
+}
+
+void OhausBalance::read_into(std::vector<ReceivedLine>& out, milliseconds timeout) {
+    char chunk[512];
+    std::size_t n = stream_.read_some(chunk, sizeof chunk, std::max(timeout, 0ms));
+    if (n == 0) return;
+    const auto now = Clock::now();
+    bytes_received_ += n;
+    buffer_.append(chunk, n);
+    // Take every complete line in the buffer, not just one: a line must never wait for the
+    // next chunk, or its timestamp would be a sample late.
+    std::size_t pos = 0;
+    for (;;) {
+        auto frame = ohaus::next_frame(std::string_view(buffer_).substr(pos));
+        if (frame.status == ohaus::FrameStatus::need_more) break;
+        if (frame.status == ohaus::FrameStatus::invalid) {
+            ++invalid_frames_;
+        } else {
+            auto parsed = ohaus::parse_line(frame.line);
+            if (parsed.kind != ohaus::LineKind::empty)
+                out.push_back({std::string(frame.line), std::move(parsed), now});
+        }
+        pos += frame.consumed;
+    }
+    buffer_.erase(0, pos);
+}
+
+std::vector<ReceivedLine> OhausBalance::exchange(const std::string& command, milliseconds timeout,
+                                                 milliseconds quiet) {
+    stream_.write(command);
+    std::vector<ReceivedLine> lines;
+    const auto give_up = Clock::now() + timeout;
+    auto quiet_until = give_up;
+    for (;;) {
+        auto now = Clock::now();
+        auto until = lines.empty() ? give_up : std::min(give_up, quiet_until);
+        if (now >= until) break;
+        std::size_t before = lines.size();
+        read_into(lines, duration_cast<milliseconds>(until - now) + 1ms);
+        if (lines.size() > before) quiet_until = Clock::now() + quiet;
+    }
+    return lines;
+}
+
+void OhausBalance::command_expect_ok(const std::string& command, const std::string& what) {
+    auto lines = exchange(command, 500ms, 100ms);
+    for (const auto& l : lines) {
+        if (l.parsed.kind == ohaus::LineKind::error)
+            throw SetupError(fmt::format("the balance on {} refused {} ({}): it answered ES",
+                                         stream_.describe(), command.substr(0, command.size() - 2),
+                                         what));
+    }
+    // OK! or silence (the balance's OK! response can be switched off with 0RL) both pass.
+}
+
+namespace {
+std::string join_text(const std::vector<ReceivedLine>& lines) {
+    std::string s;
+    for (const auto& l : lines) {
+        if (l.parsed.kind == ohaus::LineKind::ok || l.parsed.kind == ohaus::LineKind::weight)
+            continue;
+        if (!s.empty()) s += " | ";
+        s += l.parsed.text;
+    }
+    return s;
+}
+
+bool contains_nocase(std::string hay, std::string needle) {
+    auto lower = [](std::string& x) {
+        std::transform(x.begin(), x.end(), x.begin(),
+                       [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+    };
+    lower(hay);
+    lower(needle);
+    return hay.find(needle) != std::string::npos;
+}
+}  // namespace
+
+BalanceInfo OhausBalance::set_up() {
+    const double timeout_s = static_cast<double>(settings_.setup_timeout.count()) / 1000.0;
+    stream_.discard_input();
+    buffer_.clear();
+    // A balance left streaming by an earlier session keeps printing: stop it and drain.
+    stream_.write(ohaus::cmd_stop_print());
+    std::vector<ReceivedLine> drained;
+    const auto drain_until = Clock::now() + 300ms;
+    while (Clock::now() < drain_until)
+        read_into(drained, duration_cast<milliseconds>(drain_until - Clock::now()) + 1ms);
+    buffer_.clear();
+    const auto bytes_before = bytes_received_;
+
+    BalanceInfo info;
+    auto pv = exchange(ohaus::cmd_print_version(), settings_.setup_timeout, 200ms);
+    std::erase_if(pv, [](const ReceivedLine& l) {
+        return l.parsed.kind == ohaus::LineKind::weight || l.parsed.kind == ohaus::LineKind::ok;
+    });
+    if (pv.empty()) {
+        if (bytes_received_ > bytes_before || invalid_frames_ > 0)
+            throw SetupError(fmt::format(
+                "bytes arrive on {} but no valid answer to PV within {:g} s: check the baud "
+                "rate, data bits and parity against the balance's RS-232 menu",
+                stream_.describe(), timeout_s));
+        throw SetupError(fmt::format(
+            "no OHAUS balance answered on {} within {:g} s (is it on, RS-232 enabled in its "
+            "menu, and the cable a straight one?)",
+            stream_.describe(), timeout_s));
+    }
+    // A real answer is text (a header-like line) or ES (a balance that does not know PV).
+    // Lines that are all noise mean the line format does not match.
+    bool answered = std::any_of(pv.begin(), pv.end(), [](const ReceivedLine& l) {
+        return l.parsed.kind == ohaus::LineKind::header || l.parsed.kind == ohaus::LineKind::error;
+    });
+    if (!answered)
+        throw SetupError(fmt::format(
+            "bytes arrive on {} but no valid line: check baud and parity (first line: '{}')",
+            stream_.describe(), ohaus::escape_raw(pv.front().bytes)));
+    info.version = join_text(pv);
+    info.simulated = contains_nocase(info.version, "simulated");
+    info.lft = contains_nocase(info.version, "LFT ON");
+
+    auto psn = exchange(ohaus::cmd_print_serial(), settings_.setup_timeout, 200ms);
+    info.serial = join_text(psn);
+    if (info.serial == "ES") info.serial.clear();
+
+    if (info.lft && settings_.mode == AcquisitionMode::continuous)
+        throw SetupError(fmt::format(
+            "the balance on {} has LFT ON: it does not print continuously (CP); use --mode poll",
+            stream_.describe()));
+
+    if (settings_.select_weighing) command_expect_ok(ohaus::cmd_set_mode(ohaus::Mode::weighing),
+                                                     "weighing mode");
+    if (settings_.select_grams) {
+        command_expect_ok(ohaus::cmd_set_unit(ohaus::Unit::g), "grams");
+        auto pu = exchange(ohaus::cmd_print_unit(), settings_.setup_timeout, 150ms);
+        for (const auto& l : pu) {
+            if (l.parsed.kind == ohaus::LineKind::header || l.parsed.kind == ohaus::LineKind::unknown) {
+                info.unit = l.parsed.text;
+                break;
+            }
+        }
+        if (info.unit != "g")
+            throw SetupError(fmt::format(
+                "the balance on {} reports unit '{}' after 1U (grams); is it an Explorer? (other "
+                "OHAUS families number units differently)",
+                stream_.describe(), info.unit));
+    }
+    if (settings_.tare) tare_and_wait();
+    buffer_.clear();
+    return info;
+}
+
+void OhausBalance::tare_and_wait() {
+    command_expect_ok(ohaus::cmd_tare(), "tare");
+    const auto give_up = Clock::now() + settings_.tare_timeout;
+    std::string last = "no reading";
+    while (Clock::now() < give_up) {
+        auto lines = exchange(ohaus::cmd_immediate_print(), 1000ms, 50ms);
+        for (const auto& l : lines) {
+            if (!l.parsed.weight) continue;
+            const auto& w = *l.parsed.weight;
+            auto gpu = ohaus::grams_per_unit(w.unit).value_or(1.0);
+            last = l.parsed.text;
+            if (w.stable && std::abs(w.value * gpu) <= settings_.zero_tolerance_g) return;
+        }
+        std::this_thread::sleep_for(100ms);
+    }
+    throw SetupError(fmt::format(
+        "the balance on {} did not settle at a stable zero within {} s after the tare (last "
+        "reading: {})",
+        stream_.describe(), settings_.tare_timeout.count() / 1000, last));
+}
+
+void OhausBalance::start() {
+    buffer_.clear();
+    started_ = true;
+    if (settings_.mode == AcquisitionMode::continuous) {
+        stream_.write(ohaus::cmd_continuous_print());
+    } else {
+        next_poll_ = Clock::now();
+    }
+}
+
+std::vector<ReceivedLine> OhausBalance::receive(Clock::time_point deadline) {
+    std::vector<ReceivedLine> out;
+    for (;;) {
+        auto now = Clock::now();
+        if (started_ && settings_.mode == AcquisitionMode::poll && now >= next_poll_) {
+            stream_.write(ohaus::cmd_immediate_print());
+            ++polls_sent_;
+            next_poll_ += settings_.poll_period;
+            // Fixed-rate schedule: a slot that has already passed is skipped, not sent late.
+            while (next_poll_ <= now) {
+                next_poll_ += settings_.poll_period;
+                ++polls_missed_;
+            }
+        }
+        auto until = deadline;
+        if (started_ && settings_.mode == AcquisitionMode::poll) until = std::min(until, next_poll_);
+        if (until <= now) {
+            if (now >= deadline) return out;
+            continue;
+        }
+        read_into(out, duration_cast<milliseconds>(until - now) + 1ms);
+        if (!out.empty() || Clock::now() >= deadline) return out;
+    }
+}
+
+void OhausBalance::stop() noexcept {
+    try {
+        stream_.write(ohaus::cmd_stop_print());
+    } catch (...) {
+    }
+    started_ = false;
+}
+
+}  // namespace siloflux::daq

@@ -1,0 +1,113 @@
+// OHAUS interface protocol, as the Explorer EX series speaks it (see docs/acquisition.md and
+// the OHAUS Explorer instruction manual, "Interface Commands" table and "Output format").
+//
+// This is a pure layer: bytes in, classified lines and command strings out. No I/O, no clock.
+#pragma once
+
+#include <cstddef>
+#include <optional>
+#include <string>
+#include <string_view>
+
+namespace siloflux::daq::ohaus {
+
+// ---- framing ---------------------------------------------------------------------------------
+
+// What the front of a receive buffer holds.
+enum class FrameStatus {
+    need_more,  // no line terminator yet: wait for more bytes
+    line,       // a complete line (terminator removed) of `consumed` bytes
+    invalid,    // `consumed` bytes of junk (an over-long run with no terminator) to discard
+};
+
+struct Frame {
+    FrameStatus status = FrameStatus::need_more;
+    std::size_t consumed = 0;  // bytes to drop from the buffer's front
+    std::string_view line;     // the line without its terminator (status == line)
+};
+
+// Longest line the balance can send: 10+1+5+1+1+1+10 characters plus CR LF per the manual;
+// anything far longer without a terminator is junk (a wrong baud rate, line noise).
+inline constexpr std::size_t max_line_bytes = 128;
+
+// Finds the first line in `buf`. A line ends at CR or LF, so CR LF, CR-only and LF-only
+// endings all work; the LF of a CR LF pair shows up as an empty line, which callers skip.
+Frame next_frame(std::string_view buf, std::size_t max_line = max_line_bytes);
+
+// ---- lines -----------------------------------------------------------------------------------
+
+enum class LineKind {
+    empty,    // nothing printable (e.g. the LF after a CR, or NUL padding)
+    weight,   // a weight reading
+    ok,       // "OK!": command acknowledged
+    error,    // "ES": invalid command, or a stable-print request that timed out (40 s)
+    header,   // a line of multi-line print content (labels, date, balance id): kept, not a weight
+    unknown,  // anything else (overload text, garbage): kept raw, counted as a bad line
+};
+
+const char* to_string(LineKind kind);
+
+struct WeightReading {
+    double value = 0.0;  // in `unit`, sign applied
+    std::string unit;    // as the balance printed it: "g", "mg", "kg", "lb", ...
+    bool stable = true;  // false when the balance printed '?'
+    std::string legend;  // optional trailing legend: "TOTAL", "NET", "N", "G", "T", "00:00:15"
+};
+
+struct ParsedLine {
+    LineKind kind = LineKind::unknown;
+    std::string text;  // the printable text, trimmed (NUL and non-ASCII bytes removed)
+    std::optional<WeightReading> weight;
+};
+
+// Classifies one line (without terminator). Never throws; hostile input gives `unknown`.
+ParsedLine parse_line(std::string_view line);
+
+// A printable, lossless rendering of raw bytes for storage: printable ASCII as is, backslash as
+// "\\", every other byte as "\xNN".
+std::string escape_raw(std::string_view bytes);
+// The inverse of escape_raw. Returns nullopt on a malformed escape.
+std::optional<std::string> unescape_raw(std::string_view text);
+
+// Grams per unit for the mass units the Explorer can print; nullopt for non-mass units
+// (ct is a mass unit: 0.2 g; "N" is force, not mass).
+std::optional<double> grams_per_unit(std::string_view unit);
+
+// ---- commands (host -> balance), each terminated with CR LF ---------------------------------
+
+// The Explorer numbering (instruction manual, notes 2 and 3 of the command table).
+// Scout balances number these differently: 1M/1U there mean other things.
+enum class Unit : int { mg = 0, g = 1, kg = 2, ct = 3, oz = 4, ozt = 5, lb = 6 };
+enum class Mode : int { weighing = 0, parts_counting = 1, percent = 2 };
+
+std::string cmd(std::string_view token);  // token + CR LF, e.g. cmd("IP") == "IP\r\n"
+std::string cmd_immediate_print();        // IP: print the displayed weight, stable or not
+std::string cmd_print();                  // P: print, following the menu's stable-only setting
+std::string cmd_stable_print();           // SP: print when stable (ES after 40 s)
+std::string cmd_continuous_print();       // CP: stream continuously
+std::string cmd_interval_print(int seconds);  // xP, 1..3600 s; throws std::invalid_argument
+std::string cmd_stop_print();             // 0P: end interval/continuous print
+std::string cmd_zero();                   // Z
+std::string cmd_tare();                   // T
+std::string cmd_print_unit();             // PU
+std::string cmd_set_unit(Unit unit);      // xU
+std::string cmd_set_unit(int index);      // xU, 0..20; throws std::invalid_argument
+std::string cmd_set_mode(Mode mode);      // xM
+std::string cmd_set_mode(int index);      // xM, 0..14; throws std::invalid_argument
+std::string cmd_print_version();          // PV
+std::string cmd_print_serial();           // PSN
+std::string cmd_on();                     // ON: leave standby
+
+// ---- balance side (used by the simulated balance) --------------------------------------------
+
+enum class LineStyle {
+    manual,  // as the manual's examples print: 11 characters before the unit
+    spec,    // as the manual's field table specifies: a 10-character weight field
+};
+
+// Formats a weight line as the balance prints it, without terminator, e.g.
+// "     192.21 g" (stable) or "     176.30 g ? 00:00:15". `decimals` digits after the point.
+std::string format_weight_line(double value, std::string_view unit, bool stable, int decimals,
+                               std::string_view legend = {}, LineStyle style = LineStyle::manual);
+
+}  // namespace siloflux::daq::ohaus

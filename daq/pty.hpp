@@ -1,0 +1,26 @@
+// A pseudo-terminal pair for the simulated balance: the balance holds the master side, and a
+// client (siloflux acquire, or any serial tool) opens the slave path like a serial port.
+#pragma once
+
+#include <string>
+
+namespace siloflux::daq {
+
+class PseudoTerminal {
+public:
+    // Opens a master/slave pair in raw mode. Throws std::runtime_error.
+    PseudoTerminal();
+    ~PseudoTerminal();
+    PseudoTerminal(const PseudoTerminal&) = delete;
+    PseudoTerminal& operator=(const PseudoTerminal&) = delete;
+
+    int master_fd() const { return master_; }     // non-blocking
+    const std::string& slave_path() const { return path_; }  // e.g. /dev/pts/3
+
+private:
+    int master_ = -1;
+    int held_slave_ = -1;  // kept open so that the master never sees a hang-up between clients
+    std::string path_;
+};
+
+}  // namespace siloflux::daq

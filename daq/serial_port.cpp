@@ -1,0 +1,139 @@
+#include "daq/serial_port.hpp"
+
+#include <fmt/format.h>
+#include <termios.h>
+
+#include <cerrno>
+#include <cstring>
+
+#include "daq/asio.hpp"
+#include <boost/asio/write.hpp>
+
+namespace siloflux::daq {
+
+namespace asio = boost::asio;
+
+std::string SerialSettings::line_format() const {
+    char p = parity == Parity::none ? 'N' : parity == Parity::odd ? 'O' : 'E';
+    std::string s = fmt::format("{} {}{}{}", baud, data_bits, p, stop_bits);
+    if (flow == FlowControl::hardware) s += " RTS/CTS";
+    if (flow == FlowControl::software) s += " XON/XOFF";
+    return s;
+}
+
+void SerialSettings::validate() const {
+    if (port.empty()) throw std::invalid_argument("serial port: no port given (--port)");
+    static const unsigned rates[] = {300,   600,   1200,  2400,   4800,   9600,
+                                     19200, 38400, 57600, 115200, 230400};
+    bool ok = false;
+    for (unsigned r : rates) ok = ok || r == baud;
+    if (!ok)
+        throw std::invalid_argument(fmt::format(
+            "baud rate {} is not one of 300 600 1200 2400 4800 9600 19200 38400 57600 115200 "
+            "230400",
+            baud));
+    if (data_bits < 5 || data_bits > 8)
+        throw std::invalid_argument(fmt::format("data bits must be 5 to 8, not {}", data_bits));
+    if (stop_bits != 1 && stop_bits != 2)
+        throw std::invalid_argument(fmt::format("stop bits must be 1 or 2, not {}", stop_bits));
+}
+
+Parity parse_parity(const std::string& s) {
+    if (s == "none" || s == "N" || s == "n") return Parity::none;
+    if (s == "odd" || s == "O" || s == "o") return Parity::odd;
+    if (s == "even" || s == "E" || s == "e") return Parity::even;
+    throw std::invalid_argument(fmt::format("parity must be none, odd or even, not '{}'", s));
+}
+
+FlowControl parse_flow(const std::string& s) {
+    if (s == "none") return FlowControl::none;
+    if (s == "software" || s == "xonxoff") return FlowControl::software;
+    if (s == "hardware" || s == "rtscts") return FlowControl::hardware;
+    throw std::invalid_argument(
+        fmt::format("flow control must be none, software or hardware, not '{}'", s));
+}
+
+struct SerialPort::Impl {
+    asio::io_context io;
+    asio::serial_port port{io};
+};
+
+SerialPort::SerialPort(SerialSettings settings)
+    : settings_(std::move(settings)), impl_(std::make_unique<Impl>()) {
+    settings_.validate();
+    boost::system::error_code ec;
+    impl_->port.open(settings_.port, ec);
+    if (ec) {
+        std::string hint;
+        if (ec == boost::system::errc::permission_denied)
+            hint = " (add yourself to the dialout group: sudo usermod -aG dialout $USER, then log "
+                   "in again)";
+        else if (ec == boost::system::errc::no_such_file_or_directory)
+            hint = " (no such device: see `siloflux ports`)";
+        throw std::runtime_error(
+            fmt::format("cannot open {}: {}{}", settings_.port, ec.message(), hint));
+    }
+    using sp = asio::serial_port_base;
+    auto parity = settings_.parity == Parity::none  ? sp::parity::none
+                  : settings_.parity == Parity::odd ? sp::parity::odd
+                                                    : sp::parity::even;
+    auto flow = settings_.flow == FlowControl::none       ? sp::flow_control::none
+                : settings_.flow == FlowControl::software ? sp::flow_control::software
+                                                          : sp::flow_control::hardware;
+    auto stop = settings_.stop_bits == 2 ? sp::stop_bits::two : sp::stop_bits::one;
+    try {
+        impl_->port.set_option(sp::baud_rate(settings_.baud));
+        impl_->port.set_option(sp::character_size(settings_.data_bits));
+        impl_->port.set_option(sp::parity(parity));
+        impl_->port.set_option(sp::stop_bits(stop));
+        impl_->port.set_option(sp::flow_control(flow));
+    } catch (const boost::system::system_error& e) {
+        throw std::runtime_error(
+            fmt::format("cannot configure {} as {}: {}", settings_.port, settings_.line_format(),
+                        e.code().message()));
+    }
+}
+
+SerialPort::~SerialPort() {
+    boost::system::error_code ignored;
+    impl_->port.close(ignored);
+}
+
+std::size_t SerialPort::read_some(char* buf, std::size_t n, std::chrono::milliseconds timeout) {
+    boost::system::error_code ec;
+    std::size_t got = 0;
+    bool done = false;
+    impl_->port.async_read_some(asio::buffer(buf, n),
+                                [&](const boost::system::error_code& e, std::size_t k) {
+                                    ec = e;
+                                    got = k;
+                                    done = true;
+                                });
+    impl_->io.restart();
+    impl_->io.run_for(timeout);
+    if (!done) {
+        boost::system::error_code ignored;
+        impl_->port.cancel(ignored);
+        impl_->io.restart();
+        impl_->io.run();  // let the handler finish (operation_aborted, or data that just came)
+    }
+    if (ec == asio::error::operation_aborted) return got;
+    if (ec == asio::error::eof)
+        throw Disconnected(fmt::format("{} closed (end of file)", settings_.port));
+    if (ec) throw Disconnected(fmt::format("reading {} failed: {}", settings_.port, ec.message()));
+    return got;
+}
+
+void SerialPort::write(std::string_view bytes) {
+    boost::system::error_code ec;
+    asio::write(impl_->port, asio::buffer(bytes.data(), bytes.size()), ec);
+    if (ec) throw Disconnected(fmt::format("writing to {} failed: {}", settings_.port, ec.message()));
+}
+
+void SerialPort::discard_input() { ::tcflush(impl_->port.native_handle(), TCIFLUSH); }
+
+std::string SerialPort::describe() const {
+    return fmt::format("{} at {}", settings_.port, settings_.line_format());
+}
+
+}  // namespace siloflux::daq

@@ -1,0 +1,52 @@
+// A serial port (RS-232, an FTDI virtual COM port, or a pseudo-terminal) as a ByteStream.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "daq/byte_stream.hpp"
+
+namespace siloflux::daq {
+
+enum class Parity { none, odd, even };
+enum class FlowControl { none, software, hardware };
+
+struct SerialSettings {
+    std::string port;  // /dev/ttyUSB0, /dev/serial/by-id/..., /dev/pts/N
+    unsigned baud = 9600;
+    unsigned data_bits = 8;  // 5..8
+    Parity parity = Parity::none;
+    unsigned stop_bits = 1;  // 1 or 2
+    FlowControl flow = FlowControl::none;
+
+    // "9600 8N1" (plus " RTS/CTS" or " XON/XOFF" when flow control is on).
+    std::string line_format() const;
+    // Throws std::invalid_argument naming the bad field.
+    void validate() const;
+};
+
+Parity parse_parity(const std::string& s);       // none|odd|even (or N|O|E); throws
+FlowControl parse_flow(const std::string& s);    // none|software|hardware (xonxoff|rtscts)
+
+class SerialPort final : public ByteStream {
+public:
+    // Opens and configures the port. Throws std::runtime_error with the port, the reason and,
+    // for "permission denied", how to fix it.
+    explicit SerialPort(SerialSettings settings);
+    ~SerialPort() override;
+    SerialPort(const SerialPort&) = delete;
+    SerialPort& operator=(const SerialPort&) = delete;
+
+    std::size_t read_some(char* buf, std::size_t n, std::chrono::milliseconds timeout) override;
+    void write(std::string_view bytes) override;
+    void discard_input() override;
+    std::string describe() const override;
+    const SerialSettings& settings() const { return settings_; }
+
+private:
+    struct Impl;
+    SerialSettings settings_;
+    std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace siloflux::daq

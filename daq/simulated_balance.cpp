@@ -1,0 +1,174 @@
+#include "daq/simulated_balance.hpp"
+
+#include <fmt/format.h>
+#include <poll.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cctype>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+
+#include "config.hpp"
+
+namespace siloflux::daq {
+
+void SimulatedBalanceConfig::validate() const {
+    if (!(rate_hz >= 0.5 && rate_hz <= 50.0))
+        throw std::invalid_argument(fmt::format("rate must be 0.5 to 50 Hz, not {}", rate_hz));
+    if (decimals < 0 || decimals > 4)
+        throw std::invalid_argument(fmt::format("decimals must be 0 to 4, not {}", decimals));
+    if (!(noise_g >= 0.0 && noise_g < 100.0))
+        throw std::invalid_argument(fmt::format("noise must be 0 to 100 g, not {}", noise_g));
+    if (!(stable_band_g >= 0.0))
+        throw std::invalid_argument(fmt::format("stable band must be >= 0 g, not {}", stable_band_g));
+    if (!(capacity_g > 0.0))
+        throw std::invalid_argument(fmt::format("capacity must be > 0 g, not {}", capacity_g));
+}
+
+SimulatedBalance::SimulatedBalance(MassFunction mass_g, SimulatedBalanceConfig config)
+    : mass_g_(std::move(mass_g)), config_(std::move(config)), rng_(config_.seed) {
+    config_.validate();
+    display_g_ = mass_g_(0.0);
+}
+
+void SimulatedBalance::start_clock(double now_s) {
+    if (origin_set_) return;
+    origin_s_ = now_s;
+    origin_set_ = true;
+}
+
+void SimulatedBalance::update_display(double now_s) {
+    double gross = mass_g_(model_time(now_s));
+    display_g_ = gross - tare_g_ + config_.noise_g * noise_(rng_);
+    recent_.push_back(display_g_);
+    auto keep = static_cast<std::size_t>(std::max(1.0, std::round(config_.rate_hz)));
+    while (recent_.size() > keep) recent_.pop_front();
+}
+
+std::string SimulatedBalance::reading_line() {
+    ++lines_printed_;
+    double gross_g = display_g_ + tare_g_;
+    if (gross_g > config_.capacity_g) return "-OL-\r\n";  // the overload form is not documented
+    auto [lo, hi] = std::minmax_element(recent_.begin(), recent_.end());
+    bool stable = recent_.empty() || (*hi - *lo) <= config_.stable_band_g;
+    static const char* units[] = {"mg", "g", "kg", "ct", "oz", "ozt", "lb"};
+    const char* unit = units[std::clamp(unit_index_, 0, 6)];
+    double value = display_g_ / ohaus::grams_per_unit(unit).value_or(1.0);
+    int decimals = unit_index_ == 0 ? std::max(0, config_.decimals - 3)
+                   : unit_index_ == 2 ? config_.decimals + 3
+                                      : config_.decimals;
+    return ohaus::format_weight_line(value, unit, stable, decimals, {}, config_.style) + "\r\n";
+}
+
+std::string SimulatedBalance::handle(std::string_view command, double now_s) {
+    ++commands_;
+    auto b = command.find_first_not_of(' ');
+    if (b == std::string_view::npos) return {};
+    auto e = command.find_last_not_of(' ');
+    std::string c(command.substr(b, e - b + 1));
+    const std::string ok = config_.ok_responses ? "OK!\r\n" : "";
+    const std::string es = "ES\r\n";
+
+    if (c == "IP" || c == "P" || c == "SP") {
+        bool first = !origin_set_;
+        start_clock(now_s);
+        if (first || !ticking_) update_display(now_s);
+        return reading_line();
+    }
+    if (c == "CP") {
+        start_clock(now_s);
+        streaming_ = true;
+        return {};
+    }
+    if (c == "0P") {
+        streaming_ = false;
+        return ok;
+    }
+    if (c == "PV") return fmt::format("{} SIMULATED siloflux {}\r\n", config_.model, version_string);
+    if (c == "PSN") return config_.serial + "\r\n";
+    if (c == "PU") {
+        static const char* units[] = {"mg", "g", "kg", "ct", "oz", "ozt", "lb"};
+        return std::string(units[std::clamp(unit_index_, 0, 6)]) + "\r\n";
+    }
+    if (c == "PM") return mode_index_ == 0 ? "Weighing\r\n" : fmt::format("Mode {}\r\n", mode_index_);
+    if (c == "T" || c == "Z") {
+        update_display(now_s);
+        tare_g_ += display_g_;
+        recent_.clear();
+        update_display(now_s);
+        return ok;
+    }
+    if (c == "ON" || c == "OFF") return ok;
+    // xU, xM, xP: a number followed by the command letter.
+    std::size_t digits = 0;
+    while (digits < c.size() && std::isdigit(static_cast<unsigned char>(c[digits]))) ++digits;
+    if (digits > 0 && digits <= 4 && digits + 1 == c.size()) {
+        int x = std::stoi(c.substr(0, digits));
+        char letter = c.back();
+        if (letter == 'U') {
+            if (x < 0 || x > 6) return es;  // units beyond lb are not simulated
+            unit_index_ = x;
+            return ok;
+        }
+        if (letter == 'M') {
+            if (x < 0 || x > 14) return es;
+            mode_index_ = x;
+            return ok;
+        }
+        if (letter == 'P') {
+            if (x == 0) {
+                streaming_ = false;
+                return ok;
+            }
+            return x <= 3600 ? ok : es;  // interval print: acknowledged, not simulated
+        }
+    }
+    return es;
+}
+
+std::string SimulatedBalance::tick(double now_s) {
+    if (!origin_set_) return {};
+    if (!ticking_) {
+        ticking_ = true;
+        next_tick_s_ = now_s;
+    }
+    if (now_s < next_tick_s_) return {};
+    // Fixed-rate display: catch up without printing a burst of stale lines.
+    while (next_tick_s_ <= now_s) next_tick_s_ += period_s();
+    update_display(now_s);
+    return streaming_ ? reading_line() : std::string{};
+}
+
+void serve_pty(int master_fd, SimulatedBalance& balance, const std::atomic<bool>& stop) {
+    using clock = std::chrono::steady_clock;
+    const auto t0 = clock::now();
+    auto now_s = [&] { return std::chrono::duration<double>(clock::now() - t0).count(); };
+    std::string inbox;
+    auto send = [&](const std::string& bytes) {
+        if (bytes.empty()) return;
+        ssize_t n = ::write(master_fd, bytes.data(), bytes.size());
+        (void)n;  // EAGAIN: nobody reads; the line is lost, as on a real unread port
+    };
+    while (!stop.load()) {
+        double wait_s = balance.clock_started() ? balance.period_s() / 4.0 : 0.05;
+        pollfd p{master_fd, POLLIN, 0};
+        int r = ::poll(&p, 1, static_cast<int>(wait_s * 1000.0) + 1);
+        if (r > 0 && (p.revents & POLLIN)) {
+            char buf[256];
+            ssize_t n = ::read(master_fd, buf, sizeof buf);
+            if (n > 0) inbox.append(buf, static_cast<std::size_t>(n));
+        }
+        for (;;) {
+            auto f = ohaus::next_frame(inbox);
+            if (f.status == ohaus::FrameStatus::need_more) break;
+            if (f.status == ohaus::FrameStatus::line) send(balance.handle(f.line, now_s()));
+            inbox.erase(0, f.consumed);
+        }
+        send(balance.tick(now_s()));
+    }
+}
+
+}  // namespace siloflux::daq

@@ -1,0 +1,87 @@
+// A simulated OHAUS Explorer balance: the device side of the protocol, for CI and for trying the
+// set-up without hardware. It answers the driver's commands as an EX-series balance does and
+// prints its readings in the manual's line format. The mass on the pan comes from a function of
+// time supplied by the caller (an analytic discharge, the DEM, a replay).
+//
+// The state machine is pure (commands and clock ticks in, bytes out); serve_pty() runs it on a
+// pseudo-terminal in real time.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <random>
+#include <string>
+#include <string_view>
+
+#include "daq/ohaus_protocol.hpp"
+
+namespace siloflux::daq {
+
+struct SimulatedBalanceConfig {
+    double rate_hz = 10.0;        // display updates per second = CP lines per second
+    int decimals = 2;             // 0.01 g readability
+    double noise_g = 0.01;        // standard deviation of the reading noise
+    double stable_band_g = 0.05;  // '?' while the reading moved more than this in the last second
+    double capacity_g = 6200.0;   // above it the balance prints the overload line
+    ohaus::LineStyle style = ohaus::LineStyle::manual;
+    std::string model = "EX602";
+    std::string serial = "SIM-0000001";
+    bool ok_responses = true;  // answer set/action commands with OK! (the balance's xRL setting)
+    std::uint64_t seed = 1;
+
+    void validate() const;  // throws std::invalid_argument naming the field
+};
+
+class SimulatedBalance {
+public:
+    // `mass_g(t)`: gross mass on the pan in grams, t in seconds since the clock started. The
+    // clock starts at the first print command (CP or IP) after power-up, i.e. when a client
+    // starts acquiring; before that the pan holds mass_g(0).
+    using MassFunction = std::function<double(double t_s)>;
+
+    SimulatedBalance(MassFunction mass_g, SimulatedBalanceConfig config);
+
+    // One command line from the host (terminator removed), at host time `now_s` (any monotonic
+    // origin). Returns the bytes to send back (possibly empty).
+    std::string handle(std::string_view command, double now_s);
+    // Advances the display to `now_s`. Returns the CP line to send (with CR LF), or empty.
+    std::string tick(double now_s);
+    // Seconds between display updates.
+    double period_s() const { return 1.0 / config_.rate_hz; }
+
+    bool streaming() const { return streaming_; }
+    bool clock_started() const { return origin_set_; }
+    std::uint64_t lines_printed() const { return lines_printed_; }
+    std::uint64_t commands_received() const { return commands_; }
+
+private:
+    double model_time(double now_s) const { return origin_set_ ? now_s - origin_s_ : 0.0; }
+    void update_display(double now_s);
+    std::string reading_line();
+    void start_clock(double now_s);
+
+    MassFunction mass_g_;
+    SimulatedBalanceConfig config_;
+    std::mt19937_64 rng_;
+    std::normal_distribution<double> noise_{0.0, 1.0};
+    double origin_s_ = 0.0;
+    bool origin_set_ = false;
+    bool streaming_ = false;
+    double next_tick_s_ = 0.0;
+    bool ticking_ = false;
+    double tare_g_ = 0.0;
+    int unit_index_ = 1;  // Explorer numbering: 1 = g
+    int mode_index_ = 0;  // 0 = weighing
+    double display_g_ = 0.0;          // the displayed gross-minus-tare reading, in g
+    std::deque<double> recent_;       // displayed readings over the last second
+    std::uint64_t lines_printed_ = 0, commands_ = 0;
+};
+
+// Runs the balance on the master side of a pseudo-terminal until `stop` becomes true.
+// Lines the client does not read are dropped once the terminal's buffer is full, as a real
+// balance goes on printing to an unread port.
+void serve_pty(int master_fd, SimulatedBalance& balance, const std::atomic<bool>& stop);
+
+}  // namespace siloflux::daq

@@ -1,0 +1,2 @@
+siloflux_library(db SOURCES database.cpp schema.cpp trials.cpp catalog.cpp
+  DEPS SQLiteCpp SQLite::SQLite3 fmt::fmt nlohmann_json::nlohmann_json)

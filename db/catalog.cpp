@@ -1,0 +1,244 @@
+#include "db/catalog.hpp"
+
+#include <SQLiteCpp/Statement.h>
+#include <SQLiteCpp/Transaction.h>
+#include <fmt/format.h>
+
+#include <charconv>
+#include <cmath>
+
+namespace siloflux::db {
+
+namespace {
+
+template <class T>
+void bind_opt(SQLite::Statement& st, int i, const std::optional<T>& v) {
+    if (v)
+        st.bind(i, *v);
+    else
+        st.bind(i);
+}
+
+std::optional<double> col_opt(SQLite::Statement& q, int c) {
+    if (q.getColumn(c).isNull()) return std::nullopt;
+    return q.getColumn(c).getDouble();
+}
+
+void require_name(const std::string& what, const std::string& name) {
+    if (name.empty()) throw BadInput(fmt::format("{}: the name is empty", what));
+    if (name.size() > 64) throw BadInput(fmt::format("{}: the name '{}' is longer than 64 characters", what, name));
+}
+
+void require_positive(const std::string& field, double v) {
+    if (!(v > 0.0) || !std::isfinite(v))
+        throw BadInput(fmt::format("{} must be a positive number, not {}", field, v));
+}
+
+bool name_exists(Database& db, const char* table, const std::string& name) {
+    SQLite::Statement q(db.sql(), fmt::format("SELECT 1 FROM {} WHERE name = ?", table));
+    q.bind(1, name);
+    return q.executeStep();
+}
+
+}  // namespace
+
+std::int64_t add_grain(Database& db, const Grain& g) {
+    require_name("grain", g.name);
+    require_positive("grain d (mm)", g.d_mm);
+    if (g.d_std_mm && !(*g.d_std_mm >= 0.0))
+        throw BadInput(fmt::format("grain d std (mm) must be >= 0, not {}", *g.d_std_mm));
+    if (g.rho_kg_m3) require_positive("grain density (kg/m3)", *g.rho_kg_m3);
+    if (g.phi_cyl && !(*g.phi_cyl > 0.0 && *g.phi_cyl < 1.0))
+        throw BadInput(fmt::format("phi_cyl must lie between 0 and 1, not {}", *g.phi_cyl));
+    if (name_exists(db, "grains", g.name))
+        throw BadInput(fmt::format("a grain batch named '{}' exists already", g.name));
+    SQLite::Statement st(db.sql(),
+                         "INSERT INTO grains (name, material, d_mm, d_std_mm, rho_kg_m3, phi_cyl) "
+                         "VALUES (?,?,?,?,?,?)");
+    st.bind(1, g.name);
+    st.bind(2, g.material);
+    st.bind(3, g.d_mm);
+    bind_opt(st, 4, g.d_std_mm);
+    bind_opt(st, 5, g.rho_kg_m3);
+    bind_opt(st, 6, g.phi_cyl);
+    st.exec();
+    return db.sql().getLastInsertRowid();
+}
+
+std::int64_t add_aperture(Database& db, const Aperture& a) {
+    require_name("aperture", a.name);
+    require_positive("aperture D (mm)", a.D_mm);
+    if (a.thickness_mm) require_positive("aperture thickness (mm)", *a.thickness_mm);
+    if (name_exists(db, "apertures", a.name))
+        throw BadInput(fmt::format("an aperture named '{}' exists already", a.name));
+    SQLite::Statement st(db.sql(),
+                         "INSERT INTO apertures (name, D_mm, material, thickness_mm) VALUES (?,?,?,?)");
+    st.bind(1, a.name);
+    st.bind(2, a.D_mm);
+    st.bind(3, a.material);
+    bind_opt(st, 4, a.thickness_mm);
+    st.exec();
+    return db.sql().getLastInsertRowid();
+}
+
+std::int64_t add_silo(Database& db, const Silo& s) {
+    require_name("silo", s.name);
+    require_positive("silo diameter (mm)", s.diameter_mm);
+    if (name_exists(db, "silos", s.name))
+        throw BadInput(fmt::format("a silo named '{}' exists already", s.name));
+    SQLite::Statement st(db.sql(), "INSERT INTO silos (name, diameter_mm, material) VALUES (?,?,?)");
+    st.bind(1, s.name);
+    st.bind(2, s.diameter_mm);
+    st.bind(3, s.material);
+    st.exec();
+    return db.sql().getLastInsertRowid();
+}
+
+std::int64_t ensure_balance(Database& db, const std::string& model, const std::string& serial,
+                            std::optional<double> capacity_g, std::optional<double> readability_g) {
+    SQLite::Statement q(db.sql(), "SELECT id FROM balances WHERE model = ? AND serial = ?");
+    q.bind(1, model);
+    q.bind(2, serial);
+    if (q.executeStep()) return q.getColumn(0).getInt64();
+    SQLite::Statement st(db.sql(),
+                         "INSERT INTO balances (model, serial, capacity_g, readability_g) VALUES "
+                         "(?,?,?,?)");
+    st.bind(1, model);
+    st.bind(2, serial);
+    bind_opt(st, 3, capacity_g);
+    bind_opt(st, 4, readability_g);
+    st.exec();
+    return db.sql().getLastInsertRowid();
+}
+
+std::vector<Grain> list_grains(Database& db) {
+    std::vector<Grain> out;
+    SQLite::Statement q(db.sql(),
+                        "SELECT id, name, coalesce(material,''), d_mm, d_std_mm, rho_kg_m3, phi_cyl "
+                        "FROM grains ORDER BY d_mm, name");
+    while (q.executeStep())
+        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getString(),
+                       q.getColumn(2).getString(), q.getColumn(3).getDouble(), col_opt(q, 4),
+                       col_opt(q, 5), col_opt(q, 6)});
+    return out;
+}
+
+std::vector<Aperture> list_apertures(Database& db) {
+    std::vector<Aperture> out;
+    SQLite::Statement q(db.sql(),
+                        "SELECT id, name, coalesce(material,''), D_mm, thickness_mm FROM apertures "
+                        "ORDER BY D_mm, name");
+    while (q.executeStep())
+        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getString(),
+                       q.getColumn(2).getString(), q.getColumn(3).getDouble(), col_opt(q, 4)});
+    return out;
+}
+
+std::vector<Silo> list_silos(Database& db) {
+    std::vector<Silo> out;
+    SQLite::Statement q(db.sql(),
+                        "SELECT id, name, coalesce(material,''), diameter_mm FROM silos ORDER BY name");
+    while (q.executeStep())
+        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getString(),
+                       q.getColumn(2).getString(), q.getColumn(3).getDouble()});
+    return out;
+}
+
+namespace {
+std::string names_of(const auto& items) {
+    std::string s;
+    for (const auto& i : items) {
+        if (!s.empty()) s += ", ";
+        s += i.name;
+        if (s.size() > 200) {
+            s += ", ...";
+            break;
+        }
+    }
+    return s.empty() ? "none: load some with `siloflux catalog load-paper` or `catalog add`" : s;
+}
+}  // namespace
+
+Grain find_grain(Database& db, const std::string& name) {
+    auto all = list_grains(db);
+    for (auto& g : all)
+        if (g.name == name) return g;
+    throw BadInput(fmt::format("unknown grain '{}' (known: {})", name, names_of(all)));
+}
+
+Aperture find_aperture(Database& db, const std::string& key) {
+    auto all = list_apertures(db);
+    for (auto& a : all)
+        if (a.name == key) return a;
+    double D = 0;
+    auto [p, ec] = std::from_chars(key.data(), key.data() + key.size(), D);
+    if (ec == std::errc{} && p == key.data() + key.size()) {
+        std::vector<Aperture> hits;
+        for (auto& a : all)
+            if (std::abs(a.D_mm - D) < 1e-9) hits.push_back(a);
+        if (hits.size() == 1) return hits.front();
+        if (hits.size() > 1)
+            throw BadInput(fmt::format("aperture D = {} mm is ambiguous: name one of {}", key,
+                                       names_of(hits)));
+    }
+    throw BadInput(fmt::format("unknown aperture '{}' (known: {})", key, names_of(all)));
+}
+
+Silo find_silo(Database& db, const std::string& name) {
+    auto all = list_silos(db);
+    for (auto& s : all)
+        if (s.name == name) return s;
+    throw BadInput(fmt::format("unknown silo '{}' (known: {})", name, names_of(all)));
+}
+
+int load_paper_catalog(Database& db) {
+    // Supplement, Table S1: glass spheres (Sigmund Lindner), d, its std. deviation, rho_g, phi_cyl.
+    const Grain grains[] = {
+        {0, "glass-0.26", "glass", 0.26, 0.03, 2520, 0.61},
+        {0, "glass-0.55", "glass", 0.55, 0.06, 2500, 0.60},
+        {0, "glass-1.15", "glass", 1.15, 0.12, 2540, 0.60},
+        {0, "glass-2.10", "glass", 2.10, 0.21, 2560, 0.61},
+        {0, "glass-4.25", "glass", 4.25, 0.40, 2510, 0.60},
+    };
+    // Supplement, Table S2: apertures, material, thickness (mm).
+    struct A {
+        double D;
+        const char* material;
+        double thickness;
+    };
+    const A apertures[] = {
+        {2.0, "PMMA", 2.8},   {2.5, "steel", 1.6},  {3.3, "steel", 1.5},  {4.0, "steel", 1.4},
+        {4.7, "steel", 1.5},  {5.0, "PMMA", 6.0},   {5.6, "steel", 1.5},  {6.7, "resin", 5.5},
+        {7.2, "steel", 1.6},  {8.0, "steel", 6.2},  {8.7, "steel", 1.5},  {9.5, "steel", 2.7},
+        {10.0, "PMMA", 6.0},  {11.0, "PMMA", 3.1},  {11.0, "steel", 6.3}, {11.9, "steel", 3.0},
+        {12.7, "steel", 6.3}, {14.3, "steel", 6.2}, {16.0, "PMMA", 3.1},  {17.5, "steel", 6.4},
+        {18.5, "PMMA", 3.1},  {20.0, "PMMA", 6.0},  {21.0, "steel", 6.2}, {22.0, "PMMA", 3.1},
+        {24.0, "steel", 6.3}, {25.5, "PMMA", 3.1},  {27.0, "steel", 6.2}, {30.0, "PMMA", 6.0},
+        {33.4, "steel", 6.3}, {35.0, "resin", 5.5}, {42.0, "PMMA", 6.0},  {50.0, "PMMA", 6.0},
+        {60.0, "PMMA", 6.0},  {70.0, "PMMA", 6.0},
+    };
+    // Supplement, S.I: a stainless-steel silo of 10.2 cm and PMMA silos of 10 and 20 cm.
+    const Silo silos[] = {
+        {0, "steel-102", "stainless steel", 102.0},
+        {0, "pmma-100", "PMMA", 100.0},
+        {0, "pmma-200", "PMMA", 200.0},
+    };
+    SQLite::Transaction tx(db.sql(), SQLite::TransactionBehavior::IMMEDIATE);
+    int added = 0;
+    for (const auto& g : grains)
+        if (!name_exists(db, "grains", g.name)) add_grain(db, g), ++added;
+    for (const auto& a : apertures) {
+        int same_D = 0;
+        for (const auto& b : apertures) same_D += std::abs(b.D - a.D) < 1e-9 ? 1 : 0;
+        std::string name = same_D > 1 ? fmt::format("D{:.1f}-{}", a.D, a.material)
+                                       : fmt::format("D{:.1f}", a.D);
+        if (!name_exists(db, "apertures", name))
+            add_aperture(db, {0, name, a.material, a.D, a.thickness}), ++added;
+    }
+    for (const auto& s : silos)
+        if (!name_exists(db, "silos", s.name)) add_silo(db, s), ++added;
+    tx.commit();
+    return added;
+}
+
+}  // namespace siloflux::db

@@ -1,0 +1,400 @@
+#include "db/trials.hpp"
+
+#include <fmt/format.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+#include "config.hpp"
+
+namespace siloflux::db {
+
+namespace {
+
+std::string host_name() {
+    char buf[256] = {};
+    if (::gethostname(buf, sizeof buf - 1) != 0) return "unknown";
+    return buf;
+}
+
+// The kernel's start time of a process (field 22 of /proc/PID/stat): with the pid it names one
+// process even after the pid is reused.
+std::string process_start(long pid) {
+    std::ifstream f(fmt::format("/proc/{}/stat", pid));
+    std::string s;
+    if (!std::getline(f, s)) return {};
+    auto close = s.rfind(')');
+    if (close == std::string::npos) return {};
+    std::istringstream rest(s.substr(close + 2));
+    std::string field;
+    for (int i = 3; i <= 22 && (rest >> field); ++i)
+        if (i == 22) return field;
+    return {};
+}
+
+bool recorder_alive(long pid, const std::string& pid_start) {
+    if (pid <= 0) return false;
+    if (::kill(static_cast<pid_t>(pid), 0) != 0 && errno != EPERM) return false;
+    return process_start(pid) == pid_start;
+}
+
+template <class T>
+void bind_opt(SQLite::Statement& st, int i, const std::optional<T>& v) {
+    if (v)
+        st.bind(i, *v);
+    else
+        st.bind(i);
+}
+
+void bind_text_or_null(SQLite::Statement& st, int i, const std::string& s) {
+    if (s.empty())
+        st.bind(i);
+    else
+        st.bind(i, s);
+}
+
+std::string derive_status(bool has_stop, const std::string& stop_status, bool has_recorder,
+                          long pid, const std::string& pid_start, const std::string& host,
+                          double heartbeat) {
+    if (has_stop) return stop_status;
+    if (!has_recorder) return "interrupted";
+    double age = unix_now_s() - heartbeat;
+    if (host == host_name()) {
+        if (!recorder_alive(pid, pid_start)) return "interrupted";
+        return age < 6.0 * heartbeat_stale_s ? "recording" : "interrupted";
+    }
+    return age < heartbeat_stale_s ? "recording" : "interrupted";
+}
+
+const char* status_sql =
+    "SELECT t.id, s.status, r.pid, r.pid_start, r.host, r.heartbeat_unix_s, "
+    "s.trial_id IS NOT NULL, r.trial_id IS NOT NULL FROM trials t "
+    "LEFT JOIN trial_stops s ON s.trial_id = t.id LEFT JOIN recorders r ON r.trial_id = t.id";
+
+std::string row_status(SQLite::Statement& q, int first) {
+    bool has_stop = q.getColumn(first + 5).getInt() != 0;
+    bool has_rec = q.getColumn(first + 6).getInt() != 0;
+    return derive_status(has_stop, q.getColumn(first).getString(), has_rec,
+                         static_cast<long>(q.getColumn(first + 1).getInt64()),
+                         q.getColumn(first + 2).getString(), q.getColumn(first + 3).getString(),
+                         q.getColumn(first + 4).getDouble());
+}
+
+}  // namespace
+
+TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::milliseconds interval)
+    : db_(db), uid_(new_uid()), interval_(interval) {
+    recover_interrupted(db_);
+    auto& sql = db_.sql();
+    SQLite::Transaction tx(sql, SQLite::TransactionBehavior::IMMEDIATE);
+    SQLite::Statement ins(sql,
+                          "INSERT INTO trials (uid, created_utc, source, grain_id, aperture_id, "
+                          "silo_id, balance_id, fill_kg, tare_g, drop_height_mm, operator, notes, "
+                          "temperature_c, humidity_pct, siloflux_version, command, settings_json, "
+                          "scenario_json, seed, parent_trial_id) VALUES "
+                          "(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
+    ins.bind(1, uid_);
+    ins.bind(2, utc_now_iso());
+    ins.bind(3, s.source);
+    bind_opt(ins, 4, s.grain_id);
+    bind_opt(ins, 5, s.aperture_id);
+    bind_opt(ins, 6, s.silo_id);
+    bind_opt(ins, 7, s.balance_id);
+    bind_opt(ins, 8, s.fill_kg);
+    bind_opt(ins, 9, s.tare_g);
+    bind_opt(ins, 10, s.drop_height_mm);
+    bind_text_or_null(ins, 11, s.operator_name);
+    bind_text_or_null(ins, 12, s.notes);
+    bind_opt(ins, 13, s.temperature_c);
+    bind_opt(ins, 14, s.humidity_pct);
+    ins.bind(15, version_string);
+    bind_text_or_null(ins, 16, s.command);
+    ins.bind(17, s.settings_json);
+    bind_text_or_null(ins, 18, s.scenario_json);
+    bind_opt(ins, 19, s.seed);
+    bind_opt(ins, 20, s.parent_trial_id);
+    ins.exec();
+    id_ = sql.getLastInsertRowid();
+    SQLite::Statement rec(sql,
+                          "INSERT INTO recorders (trial_id, pid, pid_start, host, "
+                          "heartbeat_unix_s) VALUES (?,?,?,?,?)");
+    rec.bind(1, id_);
+    rec.bind(2, static_cast<std::int64_t>(::getpid()));
+    rec.bind(3, process_start(::getpid()));
+    rec.bind(4, host_name());
+    rec.bind(5, unix_now_s());
+    rec.exec();
+    tx.commit();
+    last_commit_ = std::chrono::steady_clock::now();
+
+    ins_sample_ = std::make_unique<SQLite::Statement>(
+        sql,
+        "INSERT INTO samples (trial_id, seq, t_s, wall_unix_s, value, unit, stable, raw) "
+        "VALUES (?,?,?,?,?,?,?,?)");
+    ins_raw_ = std::make_unique<SQLite::Statement>(
+        sql, "INSERT INTO raw_lines (trial_id, t_s, kind, raw) VALUES (?,?,?,?)");
+    ins_event_ = std::make_unique<SQLite::Statement>(
+        sql, "INSERT INTO events (trial_id, t_s, kind, note, created_utc) VALUES (?,?,?,?,?)");
+    beat_ = std::make_unique<SQLite::Statement>(
+        sql, "UPDATE recorders SET heartbeat_unix_s = ? WHERE trial_id = ?");
+}
+
+TrialWriter::~TrialWriter() {
+    if (finished_) return;
+    try {
+        finish({"failed", "the recorder ended without closing the trial", samples_, 0});
+    } catch (...) {
+        // Nothing more can be done here; the next writer marks the trial interrupted.
+    }
+}
+
+void TrialWriter::begin_if_needed() {
+    if (!tx_) tx_ = std::make_unique<SQLite::Transaction>(db_.sql());
+}
+
+void TrialWriter::add_sample(const SampleRow& s) {
+    begin_if_needed();
+    auto& st = *ins_sample_;
+    st.bind(1, id_);
+    st.bind(2, s.seq);
+    st.bind(3, s.t_s);
+    st.bind(4, s.wall_unix_s);
+    st.bind(5, s.value);
+    st.bind(6, s.unit);
+    st.bind(7, s.stable ? 1 : 0);
+    st.bind(8, s.raw);
+    st.exec();
+    st.reset();
+    ++samples_;
+    maybe_commit();
+}
+
+void TrialWriter::add_raw_line(double t_s, std::string_view kind, std::string_view raw) {
+    begin_if_needed();
+    auto& st = *ins_raw_;
+    st.bind(1, id_);
+    st.bind(2, t_s);
+    st.bind(3, std::string(kind));
+    st.bind(4, std::string(raw));
+    st.exec();
+    st.reset();
+    maybe_commit();
+}
+
+void TrialWriter::add_event(std::optional<double> t_s, std::string_view kind, std::string_view note) {
+    begin_if_needed();
+    auto& st = *ins_event_;
+    st.bind(1, id_);
+    bind_opt(st, 2, t_s);
+    st.bind(3, std::string(kind));
+    bind_text_or_null(st, 4, std::string(note));
+    st.bind(5, utc_now_iso());
+    st.exec();
+    st.reset();
+    maybe_commit();
+}
+
+void TrialWriter::maybe_commit() {
+    if (std::chrono::steady_clock::now() - last_commit_ >= interval_) commit();
+}
+
+void TrialWriter::commit() {
+    begin_if_needed();
+    beat_->bind(1, unix_now_s());
+    beat_->bind(2, id_);
+    beat_->exec();
+    beat_->reset();
+    tx_->commit();
+    tx_.reset();
+    last_commit_ = std::chrono::steady_clock::now();
+}
+
+void TrialWriter::finish(const TrialStop& stop) {
+    if (finished_) return;
+    begin_if_needed();
+    SQLite::Statement st(db_.sql(),
+                         "INSERT INTO trial_stops (trial_id, stopped_utc, status, reason, "
+                         "sample_count, bad_line_count) VALUES (?,?,?,?,?,?)");
+    st.bind(1, id_);
+    st.bind(2, utc_now_iso());
+    st.bind(3, stop.status);
+    bind_text_or_null(st, 4, stop.reason);
+    st.bind(5, stop.sample_count);
+    st.bind(6, stop.bad_line_count);
+    st.exec();
+    finished_ = true;
+    commit();
+}
+
+int recover_interrupted(Database& db) {
+    auto& sql = db.sql();
+    std::vector<std::int64_t> dead;
+    {
+        SQLite::Statement q(sql, std::string(status_sql) + " WHERE s.trial_id IS NULL");
+        while (q.executeStep())
+            if (row_status(q, 1) == "interrupted") dead.push_back(q.getColumn(0).getInt64());
+    }
+    if (dead.empty()) return 0;
+    SQLite::Transaction tx(sql, SQLite::TransactionBehavior::IMMEDIATE);
+    for (auto id : dead) {
+        SQLite::Statement n(sql, "SELECT count(*), max(t_s) FROM samples WHERE trial_id = ?");
+        n.bind(1, id);
+        n.executeStep();
+        auto count = n.getColumn(0).getInt64();
+        SQLite::Statement b(sql, "SELECT count(*) FROM raw_lines WHERE trial_id = ? AND kind = 'unknown'");
+        b.bind(1, id);
+        b.executeStep();
+        SQLite::Statement st(sql,
+                             "INSERT OR IGNORE INTO trial_stops (trial_id, stopped_utc, status, "
+                             "reason, sample_count, bad_line_count) VALUES (?,?,'interrupted',?,?,?)");
+        st.bind(1, id);
+        st.bind(2, utc_now_iso());
+        st.bind(3, "the recorder died without closing the trial (found by a later command)");
+        st.bind(4, count);
+        st.bind(5, b.getColumn(0).getInt64());
+        st.exec();
+        SQLite::Statement ev(sql,
+                             "INSERT INTO events (trial_id, t_s, kind, note, created_utc) VALUES "
+                             "(?, NULL, 'recovered', ?, ?)");
+        ev.bind(1, id);
+        ev.bind(2, fmt::format("marked interrupted; {} samples kept", count));
+        ev.bind(3, utc_now_iso());
+        ev.exec();
+    }
+    tx.commit();
+    return static_cast<int>(dead.size());
+}
+
+std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& f) {
+    std::string sql =
+        "SELECT t.id, s.status, r.pid, r.pid_start, r.host, r.heartbeat_unix_s, "
+        "s.trial_id IS NOT NULL, r.trial_id IS NOT NULL, "
+        "t.uid, t.source, t.created_utc, g.name, g.d_mm, a.name, a.D_mm, t.fill_kg, "
+        "(SELECT count(*) FROM samples x WHERE x.trial_id = t.id), "
+        "coalesce(s.bad_line_count, (SELECT count(*) FROM raw_lines y WHERE y.trial_id = t.id "
+        "AND y.kind = 'unknown')), e.trial_id IS NOT NULL, e.reason, s.reason, g.rho_kg_m3, "
+        "g.phi_cyl "
+        "FROM trials t LEFT JOIN trial_stops s ON s.trial_id = t.id "
+        "LEFT JOIN recorders r ON r.trial_id = t.id "
+        "LEFT JOIN grains g ON g.id = t.grain_id LEFT JOIN apertures a ON a.id = t.aperture_id "
+        "LEFT JOIN exclusions e ON e.trial_id = t.id WHERE 1=1";
+    // Each clause comes with its value; they are bound in the order they were added.
+    struct Bind {
+        bool is_text;
+        std::string text;
+        double num;
+    };
+    std::vector<Bind> binds;
+    auto add_text = [&](const char* clause, const std::string& v) {
+        sql += clause;
+        binds.push_back({true, v, 0});
+    };
+    auto add_num = [&](const char* clause, double v) {
+        sql += clause;
+        binds.push_back({false, {}, v});
+    };
+    if (f.grain) add_text(" AND g.name = ?", *f.grain);
+    if (f.d_mm) {
+        sql += " AND abs(g.d_mm - ?) <= max(coalesce(g.d_std_mm, 0), 0.005)";
+        binds.push_back({false, {}, *f.d_mm});
+    }
+    if (f.D_mm) add_num(" AND abs(a.D_mm - ?) < 1e-6", *f.D_mm);
+    if (f.D_min_mm) add_num(" AND a.D_mm >= ?", *f.D_min_mm);
+    if (f.D_max_mm) add_num(" AND a.D_mm <= ?", *f.D_max_mm);
+    if (f.ratio_min) add_num(" AND a.D_mm / g.d_mm >= ?", *f.ratio_min);
+    if (f.ratio_max) add_num(" AND a.D_mm / g.d_mm <= ?", *f.ratio_max);
+    if (f.since_utc) add_text(" AND t.created_utc >= ?", *f.since_utc);
+    if (f.until_utc) add_text(" AND t.created_utc < ?", *f.until_utc);
+    if (f.source) add_text(" AND t.source = ?", *f.source);
+    if (f.excluded_only) sql += " AND e.trial_id IS NOT NULL";
+    if (!f.include_excluded) sql += " AND e.trial_id IS NULL";
+    sql += " ORDER BY t.id";
+    SQLite::Statement q(db.sql(), sql);
+    for (std::size_t i = 0; i < binds.size(); ++i) {
+        int k = static_cast<int>(i) + 1;
+        if (binds[i].is_text)
+            q.bind(k, binds[i].text);
+        else
+            q.bind(k, binds[i].num);
+    }
+    auto opt = [&](int c) -> std::optional<double> {
+        if (q.getColumn(c).isNull()) return std::nullopt;
+        return q.getColumn(c).getDouble();
+    };
+    std::vector<TrialSummary> out;
+    while (q.executeStep()) {
+        TrialSummary t;
+        t.id = q.getColumn(0).getInt64();
+        t.status = row_status(q, 1);
+        if (f.status && t.status != *f.status) continue;
+        t.uid = q.getColumn(8).getString();
+        t.source = q.getColumn(9).getString();
+        t.created_utc = q.getColumn(10).getString();
+        t.grain = q.getColumn(11).getString();
+        t.d_mm = opt(12);
+        t.aperture = q.getColumn(13).getString();
+        t.D_mm = opt(14);
+        if (t.d_mm && t.D_mm) t.ratio = *t.D_mm / *t.d_mm;
+        t.fill_kg = opt(15);
+        t.samples = q.getColumn(16).getInt64();
+        t.bad_lines = q.getColumn(17).getInt64();
+        t.excluded = q.getColumn(18).getInt() != 0;
+        t.exclusion_reason = q.getColumn(19).getString();
+        t.reason = q.getColumn(20).getString();
+        t.rho_kg_m3 = opt(21);
+        t.phi_cyl = opt(22);
+        out.push_back(std::move(t));
+    }
+    return out;
+}
+
+TrialSummary find_trial(Database& db, const std::string& key) {
+    std::int64_t id = -1;
+    bool numeric = !key.empty() && key.find_first_not_of("0123456789") == std::string::npos &&
+                   key.size() < 19;
+    if (numeric) {
+        id = std::stoll(key);
+    } else {
+        SQLite::Statement q(db.sql(), "SELECT id FROM trials WHERE uid = ?");
+        q.bind(1, key);
+        if (q.executeStep()) id = q.getColumn(0).getInt64();
+    }
+    for (auto& t : list_trials(db))  // small tables; keeps one definition of the summary
+        if (t.id == id) return t;
+    throw BadInput(fmt::format("no trial '{}' in {}", key, db.path()));
+}
+
+SampleSeries load_samples(Database& db, std::int64_t trial_id) {
+    SampleSeries s;
+    SQLite::Statement q(db.sql(),
+                        "SELECT t_s, value, unit, stable FROM samples WHERE trial_id = ? ORDER BY seq");
+    q.bind(1, trial_id);
+    while (q.executeStep()) {
+        s.t_s.push_back(q.getColumn(0).getDouble());
+        s.value.push_back(q.getColumn(1).getDouble());
+        s.unit.push_back(q.getColumn(2).getString());
+        s.stable.push_back(q.getColumn(3).getInt() != 0);
+    }
+    return s;
+}
+
+std::vector<EventRecord> load_events(Database& db, std::int64_t trial_id) {
+    std::vector<EventRecord> out;
+    SQLite::Statement q(db.sql(),
+                        "SELECT t_s, kind, coalesce(note, '') FROM events WHERE trial_id = ? ORDER BY id");
+    q.bind(1, trial_id);
+    while (q.executeStep()) {
+        EventRecord e;
+        if (!q.getColumn(0).isNull()) e.t_s = q.getColumn(0).getDouble();
+        e.kind = q.getColumn(1).getString();
+        e.note = q.getColumn(2).getString();
+        out.push_back(std::move(e));
+    }
+    return out;
+}
+
+}  // namespace siloflux::db

@@ -1,0 +1,128 @@
+// The trial documents: start (immutable), samples, raw lines, events, stop (always written).
+// TrialWriter is the only writer of a trial; the readers below never write.
+#pragma once
+
+#include <SQLiteCpp/Statement.h>
+#include <SQLiteCpp/Transaction.h>
+
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "db/database.hpp"
+
+namespace siloflux::db {
+
+struct TrialStart {
+    std::string source = "bench";  // bench | simulation | replay | liggghts | import
+    std::optional<std::int64_t> grain_id, aperture_id, silo_id, balance_id, parent_trial_id, seed;
+    std::optional<double> fill_kg, tare_g, drop_height_mm, temperature_c, humidity_pct;
+    std::string operator_name, notes, command;
+    std::string settings_json = "{}";  // acquisition settings: port, baud, mode, balance...
+    std::string scenario_json;         // simulations: the scenario
+};
+
+struct SampleRow {
+    std::int64_t seq = 0;
+    double t_s = 0;          // monotonic, from the trial's start
+    double wall_unix_s = 0;  // wall clock
+    double value = 0;        // as the balance sent it, in `unit`
+    std::string unit;
+    bool stable = true;
+    std::string raw;  // the line as received, escaped (ohaus::escape_raw)
+};
+
+struct TrialStop {
+    std::string status;  // complete | aborted | failed | interrupted
+    std::string reason;
+    std::int64_t sample_count = 0;
+    std::int64_t bad_line_count = 0;
+};
+
+// Seconds after which a recorder's heartbeat counts as stale (it beats at every commit, at
+// least once per second).
+inline constexpr double heartbeat_stale_s = 10.0;
+
+class TrialWriter {
+public:
+    // Records any interrupted trials first (see recover_interrupted), then writes the start
+    // document. Rows are committed in batches, at least every `commit_interval`.
+    TrialWriter(Database& db, const TrialStart& start,
+                std::chrono::milliseconds commit_interval = std::chrono::milliseconds(1000));
+    // A trial left without finish() (an exception unwinding) gets a 'failed' stop. Never throws.
+    ~TrialWriter();
+    TrialWriter(const TrialWriter&) = delete;
+    TrialWriter& operator=(const TrialWriter&) = delete;
+
+    std::int64_t id() const { return id_; }
+    const std::string& uid() const { return uid_; }
+
+    void add_sample(const SampleRow& s);
+    void add_raw_line(double t_s, std::string_view kind, std::string_view raw);
+    void add_event(std::optional<double> t_s, std::string_view kind, std::string_view note = {});
+    // Commits if the interval has passed since the last commit (call it when idle, too).
+    void maybe_commit();
+    // Commits now and beats the heartbeat.
+    void commit();
+    // Commits and writes the stop document.
+    void finish(const TrialStop& stop);
+    bool finished() const { return finished_; }
+
+private:
+    void begin_if_needed();
+    Database& db_;
+    std::int64_t id_ = 0;
+    std::string uid_;
+    std::chrono::milliseconds interval_;
+    std::chrono::steady_clock::time_point last_commit_;
+    std::unique_ptr<SQLite::Transaction> tx_;
+    std::unique_ptr<SQLite::Statement> ins_sample_, ins_raw_, ins_event_, beat_;
+    std::int64_t samples_ = 0;
+    bool finished_ = false;
+};
+
+// Gives every trial that has no stop document, no live recorder and a stale heartbeat an
+// 'interrupted' stop and a 'recovered' event. Called by writers only. Returns how many.
+int recover_interrupted(Database& db);
+
+struct TrialFilter {
+    std::optional<std::string> grain;           // grain batch name
+    std::optional<double> d_mm;                 // matched within the batch's std. deviation
+    std::optional<double> D_mm, D_min_mm, D_max_mm, ratio_min, ratio_max;
+    std::optional<std::string> since_utc, until_utc;  // ISO 8601 prefixes, compared as text
+    std::optional<std::string> status, source;
+    bool excluded_only = false;   // only excluded trials
+    bool include_excluded = true;
+};
+
+struct TrialSummary {
+    std::int64_t id = 0;
+    std::string uid, status, source, created_utc, grain, aperture, reason;
+    std::optional<double> d_mm, D_mm, ratio, fill_kg, rho_kg_m3, phi_cyl;
+    std::int64_t samples = 0, bad_lines = 0;
+    bool excluded = false;
+    std::string exclusion_reason;
+};
+
+std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& filter = {});
+// By integer id or uid. Throws BadInput naming the id when there is no such trial.
+TrialSummary find_trial(Database& db, const std::string& id_or_uid);
+
+struct SampleSeries {
+    std::vector<double> t_s, value;
+    std::vector<std::string> unit;
+    std::vector<bool> stable;
+};
+SampleSeries load_samples(Database& db, std::int64_t trial_id);
+
+struct EventRecord {
+    std::optional<double> t_s;
+    std::string kind, note;
+};
+std::vector<EventRecord> load_events(Database& db, std::int64_t trial_id);
+
+}  // namespace siloflux::db

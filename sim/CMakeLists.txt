@@ -1,0 +1,1 @@
+siloflux_library(sim SOURCES analytic_discharge.cpp DEPS fmt::fmt)
