@@ -111,6 +111,117 @@ double curvature(const std::vector<double>& t, const std::vector<double>& m, std
     return 2.0 * c * (t[i1 - 1] - t[i0]) / b;
 }
 
+
+// sum_j rho^|i-j| v_j for all i (the AR(1) correlation matrix times v), by the forward and
+// backward recursions f_i = v_i + rho f_(i-1), g_i = v_i + rho g_(i+1): O(N).
+std::vector<double> ar1_times(const std::vector<double>& v, double rho) {
+    const std::size_t N = v.size();
+    std::vector<double> f(N), g(N), out(N);
+    for (std::size_t i = 0; i < N; ++i) f[i] = v[i] + (i ? rho * f[i - 1] : 0.0);
+    for (std::size_t i = N; i-- > 0;) g[i] = v[i] + (i + 1 < N ? rho * g[i + 1] : 0.0);
+    for (std::size_t i = 0; i < N; ++i) out[i] = f[i] + g[i] - v[i];
+    return out;
+}
+
+// (A v)_i = (v_(i-1) + v_(i+1)) / 2: e'Ae is the lag-1 autocovariance sum.
+std::vector<double> lag1_times(const std::vector<double>& v) {
+    const std::size_t N = v.size();
+    std::vector<double> out(N, 0.0);
+    for (std::size_t i = 0; i < N; ++i) {
+        if (i) out[i] += 0.5 * v[i - 1];
+        if (i + 1 < N) out[i] += 0.5 * v[i + 1];
+    }
+    return out;
+}
+
+double dot(const std::vector<double>& a, const std::vector<double>& b) {
+    return std::inner_product(a.begin(), a.end(), b.begin(), 0.0);
+}
+
+// Two-sided 97.5 % quantile of Student's t with nu degrees of freedom (Cornish-Fisher series
+// in 1/nu; better than 1e-3 for nu >= 3, and nu is clamped there).
+double t975(double nu) {
+    nu = std::max(nu, 3.0);
+    const double z = 1.959963985;
+    const double z3 = z * z * z, z5 = z3 * z * z, z7 = z5 * z * z;
+    return z + (z3 + z) / (4 * nu) + (5 * z5 + 16 * z3 + 3 * z) / (96 * nu * nu) +
+           (3 * z7 + 19 * z5 + 17 * z3 - 15 * z) / (384 * nu * nu * nu);
+}
+
+// The slope's standard error when the residuals are serially correlated, as the balance's
+// filter makes them. The residuals are modelled as AR(1), e_i = rho e_(i-1) + w_i (exact for a
+// first-order filter sampled at a fixed rate, white noise for rho = 0). Then
+//   var(slope) = s^2 x' R x / (x'x)^2,  R_ij = rho^|i-j|,  x = times about their mean.
+// rho is not the raw lag-1 autocorrelation of the residuals, which fitting the line biases
+// low (badly so for short windows): it is the rho whose expected residual autocorrelation,
+// E[e'Ae] / E[e'e] with e = M eps, M = I - H the residual maker, equals the observed one.
+// With H = QQ' (Q: orthonormal basis of [1, t]):
+//   E[e'e]  = N - tr(Q'RQ)
+//   E[e'Ae] = (N - 1) rho - 2 tr(Q'ARQ) + tr((Q'AQ)(Q'RQ)).
+// s^2 = e'e / (N - tr(Q'RQ)) is then unbiased. The 95 % half-width uses Student's t with the
+// effective number of samples N (1 - rho) / (1 + rho), less 2, as degrees of freedom.
+void slope_uncertainty(const std::vector<double>& t, const std::vector<double>& m,
+                       const LinearFit& fit, FluxResult& r) {
+    const std::size_t N = t.size();
+    const double Nd = static_cast<double>(N);
+    const double mt = std::accumulate(t.begin(), t.end(), 0.0) / Nd;
+    std::vector<double> x(N), e(N);
+    for (std::size_t i = 0; i < N; ++i) {
+        x[i] = t[i] - mt;
+        e[i] = m[i] - (fit.intercept + fit.slope * t[i]);
+    }
+    const double sxx = dot(x, x);
+    const double ee = dot(e, e);
+    double eAe = 0;
+    for (std::size_t i = 1; i < N; ++i) eAe += e[i] * e[i - 1];
+    const double rho_obs = ee > 0 ? eAe / ee : 0.0;
+
+    std::vector<double> q1(N, 1.0 / std::sqrt(Nd)), q2(N);
+    for (std::size_t i = 0; i < N; ++i) q2[i] = x[i] / std::sqrt(sxx);
+    const std::vector<double>* q[2] = {&q1, &q2};
+    std::vector<double> Aq[2] = {lag1_times(q1), lag1_times(q2)};
+    double QAQ[2][2];
+    for (int k = 0; k < 2; ++k)
+        for (int l = 0; l < 2; ++l) QAQ[k][l] = dot(*q[k], Aq[l]);
+
+    auto moments = [&](double rho, double& e_ee, double& e_eAe) {
+        std::vector<double> Rq[2] = {ar1_times(q1, rho), ar1_times(q2, rho)};
+        double QRQ[2][2], trQRQ = 0, trQARQ = 0, trProd = 0;
+        for (int k = 0; k < 2; ++k)
+            for (int l = 0; l < 2; ++l) QRQ[k][l] = dot(*q[k], Rq[l]);
+        for (int k = 0; k < 2; ++k) {
+            trQRQ += QRQ[k][k];
+            trQARQ += dot(Aq[k], Rq[k]);
+            for (int l = 0; l < 2; ++l) trProd += QAQ[k][l] * QRQ[l][k];
+        }
+        e_ee = Nd - trQRQ;
+        e_eAe = (Nd - 1.0) * rho - 2.0 * trQARQ + trProd;
+    };
+    auto expected_rho = [&](double rho) {
+        double a, b;
+        moments(rho, a, b);
+        return b / a;
+    };
+    double lo = 0.0, hi = 0.995, rho = 0.0;
+    if (rho_obs >= expected_rho(hi)) {
+        rho = hi;
+    } else if (rho_obs > expected_rho(lo)) {
+        for (int it = 0; it < 50; ++it) {
+            double mid = 0.5 * (lo + hi);
+            (expected_rho(mid) < rho_obs ? lo : hi) = mid;
+        }
+        rho = 0.5 * (lo + hi);
+    }
+    double e_ee, e_eAe;
+    moments(rho, e_ee, e_eAe);
+    const double s2 = ee / e_ee;
+    const double xRx = dot(x, ar1_times(x, rho));
+    r.Q_se_kg_s = std::sqrt(std::max(s2 * xRx, 0.0)) / sxx;
+    r.dof = std::max(Nd * (1.0 - rho) / (1.0 + rho) - 2.0, 1.0);
+    r.Q_ci95_kg_s = t975(r.dof) * r.Q_se_kg_s;
+    r.se_method = fmt::format("ols-ar1(rho={:.3f}, bias-corrected)", rho);
+}
+
 }  // namespace
 
 FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>& m,
@@ -178,31 +289,26 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
         return r;
     }
 
-    // End of flow: where the final plateau was reached, if it lasted at least clog_min_s.
+    // Progress points: samples where the (spike-free) reading has risen by `thr` over the last
+    // progress point. A gap between two of them of at least clog_min_s (and at least the time
+    // the mean flux needs to rise by thr, so that a slow steady flow is not a clog) is a stop;
+    // a record that ends in such a gap has seen the end of the flow, at the last progress point.
+    // (The reading drops when the flow stops, as the stream's impact force goes; the running
+    // level ignores that drop.)
     std::vector<double> tail(mf.end() - 5, mf.end());
-    const double m_final = median(tail);
-    r.discharged_kg = m_final - r.m_open_kg;
-    std::size_t i_end = n - 1;
-    for (std::size_t i = i_open; i < n; ++i)
-        if (mf[i] >= m_final - thr) {
-            i_end = i;
-            break;
-        }
-    if (t[n - 1] - t[i_end] >= cfg.clog_min_s) r.t_end_s = t[i_end];
-
-    // Stops during the flow: no rise of `thr` for at least clog_min_s (and for at least the
-    // time the mean flux needs to rise by thr, so that a slow steady flow is not a clog).
-    double span = t[i_end] - t[i_open];
-    double q_mean = span > 0 ? (mf[i_end] - r.m_open_kg) / span : 0;
+    r.discharged_kg = median(tail) - r.m_open_kg;
+    std::vector<std::size_t> progress{i_open};
+    for (std::size_t i = i_open + 1; i < n; ++i)
+        if (mf[i] > mf[progress.back()] + thr) progress.push_back(i);
+    const std::size_t i_last = progress.back();
+    double span = t[i_last] - t[i_open];
+    double q_mean = span > 0 ? (mf[i_last] - r.m_open_kg) / span : 0;
     double min_gap = std::max(cfg.clog_min_s, q_mean > 0 ? 5.0 * thr / q_mean : cfg.clog_min_s);
-    double level = mf[i_open], last_t = t[i_open];
-    for (std::size_t i = i_open + 1; i <= i_end; ++i) {
-        if (mf[i] > level + thr) {
-            if (t[i] - last_t >= min_gap) r.clogs.push_back({last_t, t[i] - last_t});
-            level = mf[i];
-            last_t = t[i];
-        }
+    for (std::size_t k = 1; k < progress.size(); ++k) {
+        double gap = t[progress[k]] - t[progress[k - 1]];
+        if (gap >= min_gap) r.clogs.push_back({t[progress[k - 1]], gap});
     }
+    if (t[n - 1] - t[i_last] >= min_gap) r.t_end_s = t[i_last];
     bool stopped_for_good = r.t_end_s && fill_kg && r.discharged_kg < 0.9 * *fill_kg;
     r.classification = stopped_for_good ? "clogged" : r.clogs.empty() ? "steady" : "intermittent";
 
@@ -211,13 +317,22 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
     const double flow_end_t = r.t_end_s.value_or(t[n - 1]);
     if (r.discharged_kg >= cfg.m_hi_kg) {
         r.rule = WindowRule::mass;
+        // Bounds by time, where a line through the rough window crosses the mass bounds: taking
+        // the first noisy sample past each bound would select on the noise and bias the slope.
         for (std::size_t i = i_open; i < n; ++i) {
-            double dm = m[i] - r.m_open_kg;
+            double dm = mf[i] - r.m_open_kg;
             if (i0 == n && dm >= cfg.m_lo_kg) i0 = i;
             if (dm > cfg.m_hi_kg) {
                 i1 = i;
                 break;
             }
+        }
+        auto rough = fit_line(t, m, i0, std::min(i1 + 1, n));
+        if (rough.n >= 3 && rough.slope > 0) {
+            double ta = (r.m_open_kg + cfg.m_lo_kg - rough.intercept) / rough.slope;
+            double tb = (r.m_open_kg + cfg.m_hi_kg - rough.intercept) / rough.slope;
+            i0 = first_at_or_after(t, ta);
+            i1 = first_at_or_after(t, tb);
         }
     } else if (flow_end_t >= r.t_open_s + cfg.t_delay_s + cfg.t_len_s) {
         r.rule = WindowRule::time;
@@ -270,48 +385,7 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
     r.m1_kg = mk.back() - r.m_open_kg;
     r.curvature = curvature(tk, mk, 0, tk.size());
 
-    // Standard error. The balance's filter correlates neighbouring residuals, so the plain OLS
-    // error is too small. Newey-West: the OLS slope's variance with the residual
-    // autocovariances up to lag L added (Bartlett weights). L covers the residuals' correlation
-    // length, read off their autocorrelation (at least 2, at most n/4).
-    {
-        const std::size_t N = tk.size();
-        double mt = std::accumulate(tk.begin(), tk.end(), 0.0) / static_cast<double>(N);
-        std::vector<double> xe(N), e(N);
-        double sxx = 0;
-        for (std::size_t i = 0; i < N; ++i) {
-            e[i] = mk[i] - (fit.intercept + fit.slope * tk[i]);
-            double x = tk[i] - mt;
-            xe[i] = x * e[i];
-            sxx += x * x;
-        }
-        double c0 = 0;
-        for (double v : e) c0 += v * v;
-        std::size_t L = 2;
-        const std::size_t Lmax = std::max<std::size_t>(2, N / 4);
-        if (c0 > 0) {
-            for (std::size_t l = 1; l < Lmax; ++l) {
-                double c = 0;
-                for (std::size_t i = l; i < N; ++i) c += e[i] * e[i - l];
-                if (c / c0 < 0.1) {
-                    L = std::clamp<std::size_t>(2 * l, 2, Lmax);
-                    break;
-                }
-                L = Lmax;
-            }
-        }
-        double S = 0;
-        for (std::size_t i = 0; i < N; ++i) S += xe[i] * xe[i];
-        for (std::size_t l = 1; l <= L && l < N; ++l) {
-            double w = 1.0 - static_cast<double>(l) / static_cast<double>(L + 1);
-            double c = 0;
-            for (std::size_t i = l; i < N; ++i) c += xe[i] * xe[i - l];
-            S += 2.0 * w * c;
-        }
-        double dof = static_cast<double>(N) / static_cast<double>(N - 2);
-        r.Q_se_kg_s = std::sqrt(std::max(S, 0.0) * dof) / sxx;
-        r.se_method = fmt::format("newey-west(L={})", L);
-    }
+    slope_uncertainty(tk, mk, fit, r);
     r.ok = true;
     return r;
 }

@@ -45,6 +45,8 @@ struct FluxResult {
     std::string message;         // why not ok, or a remark on the window used
     std::string classification;  // steady | intermittent | clogged | no_flow
     double Q_kg_s = 0, Q_se_kg_s = 0, r2 = 0;
+    double Q_ci95_kg_s = 0;  // half-width of the 95 % interval (Student's t, `dof`)
+    double dof = 0;          // effective degrees of freedom of the residuals
     std::string se_method;
     WindowRule rule = WindowRule::mass;
     double t0_s = 0, t1_s = 0, m0_kg = 0, m1_kg = 0;  // the window: times and M - M_open

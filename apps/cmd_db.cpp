@@ -183,6 +183,25 @@ int run_catalog_list(const std::string& path, const std::string& what, bool json
     return exit_ok;
 }
 
+struct CatalogAddArgs {
+    std::string db, name, material;
+    double d_mm = 0, D_mm = 0, diameter_mm = 0;
+    std::optional<double> d_std_mm, rho_kg_m3, phi_cyl, thickness_mm;
+};
+
+int run_catalog_add(const std::string& kind, const CatalogAddArgs& a) {
+    db::Database d(a.db, db::OpenMode::create);
+    std::int64_t id = 0;
+    if (kind == "grain")
+        id = db::add_grain(d, {0, a.name, a.material, a.d_mm, a.d_std_mm, a.rho_kg_m3, a.phi_cyl});
+    else if (kind == "aperture")
+        id = db::add_aperture(d, {0, a.name, a.material, a.D_mm, a.thickness_mm});
+    else
+        id = db::add_silo(d, {0, a.name, a.material, a.diameter_mm});
+    fmt::print("added {} '{}' (id {}) to {}\n", kind, a.name, id, a.db);
+    return exit_ok;
+}
+
 // ---- analyze --------------------------------------------------------------------------------
 
 struct AnalyzeArgs {
@@ -266,6 +285,26 @@ void register_database_commands(CLI::App& app, Action& action) {
     cl->add_option("what", *what, "grains, apertures, silos or all")->capture_default_str();
     cl->add_flag("--json", *ljson, "print JSON");
     cl->callback([=, &action] { action = [=] { return run_catalog_list(*ldb, *what, *ljson); }; });
+
+    for (std::string kind : {"grain", "aperture", "silo"}) {
+        auto ca = std::make_shared<CatalogAddArgs>();
+        auto* add = catalog->add_subcommand(kind, "add a " + kind + " to the catalog");
+        add_db_option(add, ca->db);
+        add->add_option("name", ca->name, "a unique name")->required();
+        add->add_option("--material", ca->material, "material");
+        if (kind == "grain") {
+            add->add_option("--d", ca->d_mm, "mean grain diameter, mm")->required();
+            add->add_option("--d-std", ca->d_std_mm, "standard deviation of the diameter, mm");
+            add->add_option("--rho", ca->rho_kg_m3, "grain density rho_g, kg/m3");
+            add->add_option("--phi-cyl", ca->phi_cyl, "packing fraction in the silo at rest");
+        } else if (kind == "aperture") {
+            add->add_option("--D", ca->D_mm, "aperture diameter, mm")->required();
+            add->add_option("--thickness", ca->thickness_mm, "plate thickness, mm");
+        } else {
+            add->add_option("--diameter", ca->diameter_mm, "inner diameter, mm")->required();
+        }
+        add->callback([ca, kind, &action] { action = [ca, kind] { return run_catalog_add(kind, *ca); }; });
+    }
 
     auto aa = std::make_shared<AnalyzeArgs>();
     auto* an = app.add_subcommand("analyze", "fit the steady flux Q of a trial and store the result");

@@ -87,6 +87,13 @@ int main(int argc, char** argv) {
     } catch (const CLI::CallForVersion& e) {
         return app.exit(e);
     } catch (const CLI::ParseError& e) {
+        // An unknown command word shows up as "a subcommand is required": name the word.
+        bool known = false;
+        for (const auto* sub : app.get_subcommands({})) known = known || (argc > 1 && sub->get_name() == argv[1]);
+        if (argc > 1 && argv[1][0] != '-' && !known) {
+            fmt::print(stderr, "siloflux: unknown command '{}' (see siloflux --help)\n", argv[1]);
+            return exit_usage;
+        }
         app.exit(e);
         return exit_usage;
     }

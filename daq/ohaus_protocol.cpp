@@ -66,7 +66,7 @@ std::optional<double> parse_magnitude(std::string_view tok) {
         } else if (c == '.' && !point && !bracket) {
             point = true;
             digits += c;
-        } else if (c == '[' && !bracket && !bracket_done) {
+        } else if (c == '[' && point && !bracket && !bracket_done) {
             bracket = true;
         } else if (c == ']' && bracket && !bracket_done) {
             bracket_done = true;

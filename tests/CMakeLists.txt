@@ -1,1 +1,26 @@
+find_package(Catch2 2 REQUIRED)
+include(Catch)
 
+add_library(siloflux_test_main OBJECT test_main.cpp)
+target_link_libraries(siloflux_test_main PUBLIC Catch2::Catch2)
+target_compile_features(siloflux_test_main PUBLIC cxx_std_20)
+
+# siloflux_test(NAME SOURCES... DEPS...): one Catch2 executable, each TEST_CASE a CTest test.
+function(siloflux_test name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;DEPS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE siloflux_test_main Catch2::Catch2 ${ARG_DEPS})
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR}/generated)
+  target_compile_definitions(${name} PRIVATE SILOFLUX_BIN="$<TARGET_FILE:siloflux>")
+  siloflux_set_warnings(${name})
+  catch_discover_tests(${name} TEST_PREFIX "${name}: " PROPERTIES TIMEOUT 300)
+endfunction()
+
+siloflux_test(test_protocol SOURCES test_protocol.cpp DEPS siloflux::daq)
+siloflux_test(test_simulated_balance SOURCES test_simulated_balance.cpp DEPS siloflux::daq siloflux::sim)
+siloflux_test(test_driver SOURCES test_driver.cpp DEPS siloflux::daq siloflux::sim)
+siloflux_test(test_analysis SOURCES test_analysis.cpp DEPS siloflux::analysis)
+siloflux_test(test_db SOURCES test_db.cpp DEPS siloflux::db)
+siloflux_test(test_cli SOURCES test_cli.cpp process.cpp DEPS siloflux::db siloflux::analysis
+  siloflux::daq nlohmann_json::nlohmann_json)
+add_dependencies(test_cli siloflux)

@@ -1,0 +1,222 @@
+// The siloflux binary end to end: sim-scale on a pseudo-terminal, acquire through the real
+// driver into SQLite, analyze; --help everywhere; bad input everywhere.
+#include <catch2/catch.hpp>
+#include <SQLiteCpp/Statement.h>
+#include <nlohmann/json.hpp>
+#include <signal.h>
+
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "daq/pty.hpp"
+#include "db/database.hpp"
+#include "process.hpp"
+
+using namespace siloflux;
+using siloflux::test::bin;
+using siloflux::test::run;
+namespace fs = std::filesystem;
+
+namespace {
+
+// One trial recorded from a simulated balance process by an acquire process.
+void acquire_from_sim_scale(const std::string& mode) {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/trials.db";
+    const double Q_g_s = 300.0;
+    test::Background scale({bin(), "sim-scale", "--flux-g-s", "300", "--open-at", "1",
+                            "--fill-g", "6000", "--seed", "7"});
+    auto port = scale.first_line();
+    REQUIRE(port.rfind("/dev/pts/", 0) == 0);
+
+    const double duration_s = 10.0;
+    auto r = run({bin(), "acquire", "--port", port, "--db", db_path, "--mode", mode, "--duration",
+                  "10", "--json", "--quiet", "--fill-kg", "6"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    auto j = nlohmann::json::parse(r.out);
+    CHECK(j["status"] == "complete");
+    CHECK(j["source"] == "simulation");
+    CHECK(j["bad_lines"] == 0);
+    // At least 95 % of the 10 Hz samples expected over the recording time.
+    CHECK(j["samples"].get<double>() >= 0.95 * 10.0 * duration_s);
+    std::int64_t id = j["trial_id"];
+
+    {
+        db::Database d(db_path, db::OpenMode::existing);
+        SQLite::Statement q(d.sql(), "SELECT t_s, wall_unix_s FROM samples WHERE trial_id = ? ORDER BY seq");
+        q.bind(1, id);
+        double last_t = -1, last_w = 0;
+        int n = 0;
+        while (q.executeStep()) {
+            double t = q.getColumn(0).getDouble(), w = q.getColumn(1).getDouble();
+            CHECK(t > last_t);  // strictly increasing
+            CHECK(w > last_w);
+            last_t = t;
+            last_w = w;
+            ++n;
+        }
+        CHECK(n == j["samples"].get<int>());
+        SQLite::Statement stop(d.sql(), "SELECT status, sample_count FROM trial_stops WHERE trial_id = ?");
+        stop.bind(1, id);
+        REQUIRE(stop.executeStep());
+        CHECK(stop.getColumn(0).getString() == "complete");
+        CHECK(stop.getColumn(1).getInt() == n);
+        SQLite::Statement src(d.sql(), "SELECT source, settings_json, command FROM trials WHERE id = ?");
+        src.bind(1, id);
+        REQUIRE(src.executeStep());
+        CHECK(src.getColumn(0).getString() == "simulation");
+        auto settings = nlohmann::json::parse(src.getColumn(1).getString());
+        CHECK(settings["mode"] == mode);
+        CHECK(settings["balance_serial"] == "SIM-0000001");
+        CHECK(src.getColumn(2).getString().find("acquire") != std::string::npos);
+    }
+
+    auto a = run({bin(), "analyze", "--db", db_path, "--trial", std::to_string(id), "--json"});
+    INFO(a.err);
+    REQUIRE(a.exit_code == 0);
+    auto aj = nlohmann::json::parse(a.out);
+    // Within 1 % of the model's Q (the bound; the model's slope is exact after onset).
+    CHECK(aj["Q_kg_s"].get<double>() == Approx(Q_g_s / 1000.0).epsilon(0.01));
+    CHECK(aj["window"]["rule"] == "mass");
+    CHECK(aj["classification"] == "steady");
+    CHECK(scale.terminate() == 0);
+    fs::remove_all(dir);
+}
+
+}  // namespace
+
+TEST_CASE("acquire from sim-scale on a pty in continuous mode") { acquire_from_sim_scale("continuous"); }
+
+TEST_CASE("acquire from sim-scale on a pty in poll mode") { acquire_from_sim_scale("poll"); }
+
+TEST_CASE("SIGTERM during acquisition ends the trial aborted, with its stop record") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/t.db";
+    test::Background scale({bin(), "sim-scale"});
+    auto port = scale.first_line();
+    {
+        test::Background acq({bin(), "acquire", "--port", port, "--db", db_path, "--quiet"});
+        std::this_thread::sleep_for(std::chrono::seconds(3));
+        CHECK(acq.terminate() == 1);
+    }
+    auto r = run({bin(), "trials", "list", "--db", db_path, "--json"});
+    REQUIRE(r.exit_code == 0);
+    auto j = nlohmann::json::parse(r.out);
+    REQUIRE(j.size() == 1);
+    CHECK(j[0]["status"] == "aborted");
+    CHECK(j[0]["samples"].get<int>() > 5);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("every command answers --help with exit code 0") {
+    const std::vector<std::vector<std::string>> cmds = {
+        {}, {"ports"}, {"sim-scale"}, {"acquire"}, {"trials"}, {"trials", "list"},
+        {"trials", "show"}, {"catalog"}, {"catalog", "load-paper"}, {"catalog", "list"},
+        {"catalog", "grain"}, {"catalog", "aperture"}, {"catalog", "silo"}, {"analyze"}, {"demo"}};
+    for (auto c : cmds) {
+        std::vector<std::string> argv{bin()};
+        argv.insert(argv.end(), c.begin(), c.end());
+        argv.push_back("--help");
+        auto r = run(argv);
+        INFO(argv.size());
+        CHECK(r.exit_code == 0);
+        CHECK(r.out.find("Usage") != std::string::npos);
+    }
+}
+
+TEST_CASE("bad arguments: one clear message naming the value, exit code 2, nothing written") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/never.db";
+    daq::PseudoTerminal pty;  // a real device path for the argument checks
+    struct Case {
+        std::vector<std::string> args;
+        std::string needle;
+    };
+    const std::vector<Case> cases = {
+        {{"acquire", "--port", "/dev/nonexistent-siloflux", "--db", db_path}, "/dev/nonexistent-siloflux"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--baud", "1234"}, "1234"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--mode", "stream"}, "stream"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--parity", "mark"}, "mark"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--grain", "sand"}, "never.db"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--fill-kg", "-1"}, "-1"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--fill-kg", "lots"}, "lots"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--period-ms", "5"}, "5"},
+        {{"acquire", "--db", db_path}, "--port"},
+        {{"analyze", "--db", db_path, "--trial", "1"}, "never.db"},
+        {{"trials", "list", "--db", db_path}, "never.db"},
+        {{"sim-scale", "--rate-hz", "0"}, "rate"},
+        {{"sim-scale", "--style", "fancy"}, "fancy"},
+        {{"frobnicate"}, "frobnicate"},
+    };
+    for (const auto& c : cases) {
+        std::vector<std::string> argv{bin()};
+        argv.insert(argv.end(), c.args.begin(), c.args.end());
+        auto r = run(argv);
+        INFO(c.args[0] << " ... " << c.needle << "\nstderr: " << r.err);
+        CHECK(r.exit_code == 2);
+        CHECK(r.err.find(c.needle) != std::string::npos);
+        CHECK_FALSE(fs::exists(db_path));
+    }
+    fs::remove_all(dir);
+}
+
+TEST_CASE("bad input against an existing database: named, exit code 2, nothing written") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/lab.db";
+    REQUIRE(run({bin(), "catalog", "load-paper", "--db", db_path}).exit_code == 0);
+    REQUIRE(run({bin(), "catalog", "silo", "--db", db_path, "narrow", "--diameter", "50"}).exit_code == 0);
+    auto size_before = fs::file_size(db_path);
+    daq::PseudoTerminal pty;
+    struct Case {
+        std::vector<std::string> args;
+        std::string needle;
+    };
+    const std::vector<Case> cases = {
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--grain", "sand"}, "unknown grain 'sand'"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--aperture", "11"}, "ambiguous"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--silo", "tank"}, "tank"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--aperture", "D70.0", "--silo",
+          "narrow"}, "not smaller"},
+        {{"catalog", "aperture", "--db", db_path, "neg", "--D", "-2"}, "-2"},
+        {{"catalog", "grain", "--db", db_path, "glass-0.26", "--d", "0.26"}, "exists already"},
+        {{"catalog", "grain", "--db", db_path, "g", "--d", "1", "--phi-cyl", "1.3"}, "phi_cyl"},
+        {{"analyze", "--db", db_path, "--trial", "42"}, "no trial '42'"},
+        {{"analyze", "--db", db_path, "--trial", "1", "--window-kg", "abc"}, "abc"},
+        {{"trials", "show", "--db", db_path, "nope"}, "nope"},
+        {{"trials", "list", "--db", db_path, "--status", "sleeping"}, "sleeping"},
+        {{"trials", "list", "--db", db_path, "--source", "moon"}, "moon"},
+        {{"catalog", "list", "--db", db_path, "planets"}, "planets"},
+    };
+    for (const auto& c : cases) {
+        std::vector<std::string> argv{bin()};
+        argv.insert(argv.end(), c.args.begin(), c.args.end());
+        auto r = run(argv);
+        INFO(c.args[0] << " ... " << c.needle << "\nstderr: " << r.err);
+        CHECK(r.exit_code == 2);
+        CHECK(r.err.find(c.needle) != std::string::npos);
+    }
+    db::Database d(db_path, db::OpenMode::existing);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM trials").getInt() == 0);
+    CHECK(fs::file_size(db_path) == size_before);
+    // A text file given as the database.
+    std::ofstream(dir + "/notes.txt") << "grain batch 7 looked damp today, and so on and so forth\n";
+    auto r = run({bin(), "trials", "list", "--db", dir + "/notes.txt"});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("notes.txt") != std::string::npos);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("a port where no balance answers: exit 1, the clear message, no database created") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/never.db";
+    daq::PseudoTerminal silent;
+    auto r = run({bin(), "acquire", "--port", silent.slave_path(), "--db", db_path,
+                  "--setup-timeout", "0.5", "--quiet"});
+    CHECK(r.exit_code == 1);
+    CHECK(r.err.find("no OHAUS balance answered on " + silent.slave_path() + " at 9600 8N1 within 0.5 s") !=
+          std::string::npos);
+    CHECK_FALSE(fs::exists(db_path));
+    fs::remove_all(dir);
+}

@@ -1,0 +1,211 @@
+// The trial database: schema and migrations, foreign files, the trial documents, liveness,
+// recovery of interrupted trials, filters and the catalog.
+#include <catch2/catch.hpp>
+#include <SQLiteCpp/Statement.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "db/catalog.hpp"
+#include "db/database.hpp"
+#include "db/trials.hpp"
+
+using namespace siloflux;
+namespace fs = std::filesystem;
+
+namespace {
+struct TempDir {
+    fs::path path;
+    TempDir() {
+        char tmpl[] = "/tmp/siloflux-test-XXXXXX";
+        path = ::mkdtemp(tmpl);
+    }
+    ~TempDir() {
+        std::error_code ec;
+        fs::remove_all(path, ec);
+    }
+    std::string file(const std::string& name) const { return (path / name).string(); }
+};
+
+std::int64_t count(db::Database& d, const std::string& sql) {
+    return d.sql().execAndGet(sql).getInt64();
+}
+}  // namespace
+
+TEST_CASE("a new database gets the current schema and the siloflux application id") {
+    db::Database d(":memory:", db::OpenMode::create);
+    CHECK(d.schema_version() == db::Database::current_schema_version());
+    CHECK(d.sql().execAndGet("PRAGMA application_id").getInt() == db::Database::application_id);
+    for (const char* t : {"grains", "apertures", "silos", "balances", "trials", "samples", "events",
+                          "trial_stops", "recorders", "exclusions", "analyses", "raw_lines"})
+        CHECK(d.sql().tableExists(t));
+}
+
+TEST_CASE("foreign, newer, missing and non-SQLite files are refused with the file named") {
+    TempDir tmp;
+    CHECK_THROWS_WITH(db::Database(tmp.file("none.db"), db::OpenMode::existing),
+                      Catch::Contains("none.db"));
+    CHECK_FALSE(fs::exists(tmp.file("none.db")));
+    {
+        std::ofstream f(tmp.file("text.db"));
+        f << "this is not a database, just some text that is long enough to look like a header\n";
+    }
+    CHECK_THROWS_AS(db::Database(tmp.file("text.db"), db::OpenMode::existing), db::BadInput);
+    {
+        SQLite::Database other(tmp.file("other.db"), SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE);
+        other.exec("CREATE TABLE x (a)");
+    }
+    CHECK_THROWS_WITH(db::Database(tmp.file("other.db"), db::OpenMode::existing),
+                      Catch::Contains("not a siloflux database"));
+    {
+        db::Database d(tmp.file("newer.db"), db::OpenMode::create);
+        d.sql().exec("PRAGMA user_version=999");
+    }
+    CHECK_THROWS_WITH(db::Database(tmp.file("newer.db"), db::OpenMode::existing),
+                      Catch::Contains("newer siloflux"));
+}
+
+TEST_CASE("an older file is upgraded on open") {
+    TempDir tmp;
+    {
+        // An empty file stamped with the siloflux id at version 0: every migration applies.
+        SQLite::Database raw(tmp.file("old.db"), SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE);
+        raw.exec("PRAGMA application_id=" + std::to_string(db::Database::application_id));
+    }
+    db::Database d(tmp.file("old.db"), db::OpenMode::existing);
+    CHECK(d.schema_version() == db::Database::current_schema_version());
+    CHECK(d.sql().tableExists("trials"));
+}
+
+TEST_CASE("a trial: start, samples, events and the stop, committed in batches") {
+    db::Database d(":memory:", db::OpenMode::create);
+    db::TrialStart s;
+    s.source = "simulation";
+    s.fill_kg = 3.0;
+    s.operator_name = "test";
+    std::int64_t id = 0;
+    {
+        db::TrialWriter w(d, s, std::chrono::milliseconds(0));
+        id = w.id();
+        for (int i = 0; i < 50; ++i)
+            w.add_sample({i, 0.1 * i, 1.7e9 + 0.1 * i, 1.5 * i, "g", i % 2 == 0, "raw"});
+        w.add_event(1.0, "aperture_opened", "operator's mark");
+        w.add_raw_line(2.0, "unknown", "\\xFF");
+        w.finish({"complete", "duration reached", 50, 1});
+    }
+    auto t = db::find_trial(d, std::to_string(id));
+    CHECK(t.status == "complete");
+    CHECK(t.source == "simulation");
+    CHECK(t.samples == 50);
+    CHECK(t.bad_lines == 1);
+    CHECK(db::find_trial(d, t.uid).id == id);
+    auto series = db::load_samples(d, id);
+    REQUIRE(series.t_s.size() == 50);
+    CHECK(series.value[49] == Approx(73.5));
+    CHECK_FALSE(series.stable[49]);
+    auto ev = db::load_events(d, id);
+    REQUIRE(ev.size() == 1);
+    CHECK(ev[0].kind == "aperture_opened");
+    CHECK_THROWS_WITH(db::find_trial(d, "12345"), Catch::Contains("12345"));
+}
+
+TEST_CASE("a writer that is destroyed without finishing leaves a failed stop, with its samples") {
+    db::Database d(":memory:", db::OpenMode::create);
+    std::int64_t id = 0;
+    try {
+        db::TrialWriter w(d, {});
+        id = w.id();
+        w.add_sample({0, 0.0, 0.0, 1.0, "g", true, "x"});
+        throw std::runtime_error("boom");
+    } catch (const std::runtime_error&) {
+    }
+    auto t = db::find_trial(d, std::to_string(id));
+    CHECK(t.status == "failed");
+    CHECK(t.samples == 1);
+}
+
+TEST_CASE("liveness: a live recorder shows recording, a dead one interrupted, then recovered") {
+    TempDir tmp;
+    auto path = tmp.file("live.db");
+    db::Database d(path, db::OpenMode::create);
+    db::TrialWriter w(d, {});
+    w.add_sample({0, 0.0, 0.0, 1.0, "g", true, "x"});
+    w.commit();
+    {
+        db::Database reader(path, db::OpenMode::existing);
+        CHECK(db::find_trial(reader, std::to_string(w.id())).status == "recording");
+    }
+    // Pretend the recorder was another process that has died: a pid that cannot exist.
+    d.sql().exec("UPDATE recorders SET pid = 999999999, heartbeat_unix_s = heartbeat_unix_s - 60");
+    {
+        db::Database reader(path, db::OpenMode::existing);
+        auto t = db::find_trial(reader, std::to_string(w.id()));
+        CHECK(t.status == "interrupted");
+        CHECK(count(reader, "SELECT count(*) FROM trial_stops") == 0);  // readers never write
+        CHECK(db::recover_interrupted(reader) == 1);
+        CHECK(count(reader, "SELECT count(*) FROM events WHERE kind = 'recovered'") == 1);
+        CHECK(db::find_trial(reader, std::to_string(w.id())).status == "interrupted");
+        CHECK(db::recover_interrupted(reader) == 0);
+    }
+}
+
+TEST_CASE("trial filters select by grain, diameter, ratio, source and exclusion") {
+    db::Database d(":memory:", db::OpenMode::create);
+    CHECK(db::load_paper_catalog(d) == 5 + 34 + 3);
+    CHECK(db::load_paper_catalog(d) == 0);  // idempotent
+    auto g1 = db::find_grain(d, "glass-2.10"), g2 = db::find_grain(d, "glass-0.55");
+    auto a20 = db::find_aperture(d, "20"), a42 = db::find_aperture(d, "D42.0");
+    auto add = [&](const db::Grain& g, const db::Aperture& a, const char* src) {
+        db::TrialStart s;
+        s.grain_id = g.id;
+        s.aperture_id = a.id;
+        s.source = src;
+        db::TrialWriter w(d, s);
+        w.finish({"complete", "", 0, 0});
+        return w.id();
+    };
+    auto t1 = add(g1, a20, "bench");
+    add(g1, a42, "simulation");
+    add(g2, a20, "bench");
+    d.sql().exec("INSERT INTO exclusions VALUES (" + std::to_string(t1) + ", 'spilled', 'now')");
+    auto n = [&](db::TrialFilter f) { return db::list_trials(d, f).size(); };
+    db::TrialFilter f;
+    CHECK(n(f) == 3);
+    f.grain = "glass-2.10";
+    CHECK(n(f) == 2);
+    f = {};
+    f.d_mm = 2.0;  // within the batch's std. deviation of 0.21 mm
+    CHECK(n(f) == 2);
+    f = {};
+    f.D_min_mm = 30;
+    CHECK(n(f) == 1);
+    f = {};
+    f.ratio_min = 15;  // 42/2.1 = 20 and 20/0.55 = 36
+    CHECK(n(f) == 2);
+    f = {};
+    f.source = "simulation";
+    CHECK(n(f) == 1);
+    f = {};
+    f.excluded_only = true;
+    CHECK(n(f) == 1);
+    f = {};
+    f.include_excluded = false;
+    CHECK(n(f) == 2);
+}
+
+TEST_CASE("catalog: bad values and unknown names are refused with the field named") {
+    db::Database d(":memory:", db::OpenMode::create);
+    db::load_paper_catalog(d);
+    CHECK_THROWS_WITH(db::find_grain(d, "sand"), Catch::Contains("unknown grain 'sand'"));
+    CHECK_THROWS_WITH(db::find_aperture(d, "11"), Catch::Contains("ambiguous"));
+    CHECK(db::find_aperture(d, "D11.0-PMMA").D_mm == 11.0);
+    CHECK_THROWS_WITH(db::find_aperture(d, "abc"), Catch::Contains("unknown aperture"));
+    CHECK_THROWS_WITH(db::add_aperture(d, {0, "neg", "PMMA", -3.0, std::nullopt}),
+                      Catch::Contains("D (mm)"));
+    CHECK_THROWS_WITH(db::add_grain(d, {0, "glass-0.26", "glass", 0.26, 0.03, 2520, 0.61}),
+                      Catch::Contains("exists already"));
+    CHECK_THROWS_WITH(db::add_grain(d, {0, "x", "glass", 1.0, 0.1, 2500, 1.5}),
+                      Catch::Contains("phi_cyl"));
+    CHECK_THROWS_WITH(db::find_silo(d, "tank"), Catch::Contains("unknown silo"));
+}
