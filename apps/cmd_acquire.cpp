@@ -190,6 +190,7 @@ struct AcquireArgs {
     bool until_drained = false, tare = false, json = false, quiet = false;
     std::string grain, aperture, silo, operator_name, notes;
     std::optional<double> fill_kg, tare_g, drop_height_mm, temperature_c, humidity_pct;
+    std::string repeat_of;
 };
 
 int run_acquire(const AcquireArgs& a) {
@@ -239,6 +240,12 @@ int run_acquire(const AcquireArgs& a) {
         if (ap && si && ap->D_mm >= si->diameter_mm)
             throw UsageError(fmt::format("aperture {} (D = {} mm) is not smaller than silo {} ({} mm)",
                                          ap->name, ap->D_mm, si->name, si->diameter_mm));
+    }
+    if (!a.repeat_of.empty()) {
+        std::error_code ec;
+        if (!std::filesystem::exists(a.db, ec)) throw UsageError(fmt::format("{} does not exist", a.db));
+        db::Database d(a.db, db::OpenMode::existing);
+        s.parent_trial_id = db::find_trial(d, a.repeat_of).id;
     }
     s.command = command_line;
 
@@ -328,6 +335,7 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
     ac->add_option("--humidity", aa->humidity_pct, "relative humidity, %");
     ac->add_option("--operator", aa->operator_name, "who ran the trial");
     ac->add_option("--notes", aa->notes, "free notes");
+    ac->add_option("--repeat-of", aa->repeat_of, "the trial this one repeats (id or uid)");
     ac->add_flag("--json", aa->json, "print a JSON summary at the end");
     ac->add_flag("--quiet", aa->quiet, "no live line and no keys");
     ac->callback([aa, &action] { action = [aa] { return run_acquire(*aa); }; });

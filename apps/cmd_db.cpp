@@ -2,11 +2,19 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include <SQLiteCpp/Transaction.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <iostream>
 #include <memory>
 
 #include "apps/cli.hpp"
 #include "apps/trial_analysis.hpp"
+#include "daq/ohaus_protocol.hpp"
 #include "db/catalog.hpp"
 #include "db/trials.hpp"
 
@@ -134,6 +142,210 @@ int run_trials_show(const TrialsShowArgs& a) {
     for (const auto& e : events)
         fmt::print("  event    {:>8}  {}  {}\n", e.t_s ? fmt::format("{:.2f} s", *e.t_s) : "-", e.kind, e.note);
     return exit_ok;
+}
+
+// ---- export, delete, exclude, coverage, repeat ---------------------------------------------
+
+struct ExportArgs {
+    std::string db, id, format = "csv", out;
+    bool all = false;
+};
+
+// CSV quoting for a field that may hold a comma, quote or line break.
+std::string csv_field(const std::string& s) {
+    if (s.find_first_of(",\"\r\n") == std::string::npos) return s;
+    std::string q = "\"";
+    for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
+    return q + "\"";
+}
+
+int run_export(const ExportArgs& a) {
+    if (a.format != "csv" && a.format != "json")
+        throw UsageError(fmt::format("--format must be csv or json, not '{}'", a.format));
+    if (a.all == !a.id.empty()) throw UsageError("give a trial id, or --all");
+    db::Database d(a.db, db::OpenMode::existing);
+    std::vector<db::TrialSummary> trials;
+    if (a.all)
+        trials = db::list_trials(d);
+    else
+        trials.push_back(db::find_trial(d, a.id));
+    std::string text;
+    nlohmann::json docs = nlohmann::json::array();
+    if (a.format == "csv")
+        text = "trial_id,trial_uid,seq,t_s,wall_time_utc,value,unit,mass_g,stable,raw\n";
+    for (const auto& t : trials) {
+        SQLite::Statement q(d.sql(), "SELECT seq, t_s, wall_unix_s, value, unit, stable, raw FROM "
+                                     "samples WHERE trial_id = ? ORDER BY seq");
+        q.bind(1, t.id);
+        nlohmann::json samples = nlohmann::json::array();
+        while (q.executeStep()) {
+            auto unit = q.getColumn(4).getString();
+            auto gpu = daq::ohaus::grams_per_unit(unit);
+            double value = q.getColumn(3).getDouble();
+            if (a.format == "csv") {
+                text += fmt::format("{},{},{},{:.4f},{},{},{},{},{},{}\n", t.id, t.uid,
+                                    q.getColumn(0).getInt64(), q.getColumn(1).getDouble(),
+                                    db::utc_iso(q.getColumn(2).getDouble()), value, csv_field(unit),
+                                    gpu ? fmt::format("{:.6g}", value * *gpu) : std::string(),
+                                    q.getColumn(5).getInt(), csv_field(q.getColumn(6).getString()));
+            } else {
+                samples.push_back({{"seq", q.getColumn(0).getInt64()}, {"t_s", q.getColumn(1).getDouble()},
+                                   {"wall_unix_s", q.getColumn(2).getDouble()}, {"value", value},
+                                   {"unit", unit}, {"stable", q.getColumn(5).getInt() != 0},
+                                   {"raw", q.getColumn(6).getString()}});
+            }
+        }
+        if (a.format == "json") {
+            auto j = trial_json(t);
+            j["samples"] = samples;
+            docs.push_back(j);
+        }
+    }
+    if (a.format == "json") text = (a.all ? docs : docs[0]).dump(1) + "\n";
+    if (a.out.empty() || a.out == "-") {
+        fmt::print("{}", text);
+        return exit_ok;
+    }
+    // Written to a temporary file and renamed: never a half-written export.
+    auto tmp = a.out + ".partial";
+    {
+        std::ofstream f(tmp, std::ios::binary);
+        if (!f) throw UsageError(fmt::format("cannot write {}", a.out));
+        f << text;
+        if (!f.flush()) throw std::runtime_error(fmt::format("writing {} failed", a.out));
+    }
+    std::filesystem::rename(tmp, a.out);
+    fmt::print(stderr, "wrote {} trial{} to {}\n", trials.size(), trials.size() == 1 ? "" : "s", a.out);
+    return exit_ok;
+}
+
+int run_delete(const std::string& path, const std::string& id, bool yes) {
+    db::Database d(path, db::OpenMode::existing);
+    auto t = db::find_trial(d, id);
+    if (!yes) {
+        if (!::isatty(STDIN_FILENO))
+            throw UsageError("not deleting without --yes when not asked on a terminal");
+        fmt::print(stderr, "delete trial {} ({}, {} samples, {})? [y/N] ", t.id, t.uid, t.samples, t.status);
+        std::string answer;
+        std::getline(std::cin, answer);
+        if (answer != "y" && answer != "Y" && answer != "yes") {
+            fmt::print(stderr, "kept trial {}\n", t.id);
+            return exit_failure;
+        }
+    }
+    db::recover_interrupted(d);
+    db::delete_trial(d, t.id);
+    fmt::print("deleted trial {} ({})\n", t.id, t.uid);
+    return exit_ok;
+}
+
+int run_exclude(const std::string& path, const std::string& id, const std::string& reason, bool include) {
+    db::Database d(path, db::OpenMode::existing);
+    db::recover_interrupted(d);
+    auto t = db::find_trial(d, id);
+    if (include) {
+        db::include_trial(d, t.id);
+        fmt::print("trial {} is included in campaigns again\n", t.id);
+    } else {
+        db::exclude_trial(d, t.id, reason);
+        fmt::print("trial {} is excluded from campaigns: {}\n", t.id, reason);
+    }
+    return exit_ok;
+}
+
+struct CoverageArgs {
+    std::string db;
+    int repeats = 3;
+    bool json = false, missing_only = false;
+};
+
+int run_coverage(const CoverageArgs& a) {
+    db::Database d(a.db, db::OpenMode::existing);
+    auto rows = db::coverage(d, a.repeats);
+    if (a.json) {
+        nlohmann::json out = nlohmann::json::array();
+        for (const auto& r : rows)
+            if (!a.missing_only || r.missing > 0)
+                out.push_back({{"grain", r.pair.grain}, {"d_mm", r.pair.d_mm}, {"aperture", r.pair.aperture},
+                               {"D_mm", r.pair.D_mm}, {"ratio", r.pair.D_mm / r.pair.d_mm},
+                               {"repeats", r.pair.repeats}, {"good", r.good}, {"missing", r.missing},
+                               {"planned", r.planned}});
+        fmt::print("{}\n", out.dump(2));
+        return exit_ok;
+    }
+    fmt::print("{:<12}  {:<12}  {:>6}  {:>6}  {:>6}  {:>7}  {}\n", "grain", "aperture", "D/d", "good",
+               "needed", "missing", "");
+    int missing = 0;
+    for (const auto& r : rows) {
+        missing += r.missing;
+        if (a.missing_only && r.missing == 0) continue;
+        fmt::print("{:<12}  {:<12}  {:>6.1f}  {:>6}  {:>6}  {:>7}  {}\n", r.pair.grain, r.pair.aperture,
+                   r.pair.D_mm / r.pair.d_mm, r.good, r.pair.repeats, r.missing,
+                   r.planned ? "" : "(not in the plan)");
+    }
+    fmt::print("{} pairs, {} trials still needed\n", rows.size(), missing);
+    return exit_ok;
+}
+
+struct PlanArgs {
+    std::string db, grain;
+    std::vector<std::string> apertures;
+    int repeats = 3;
+};
+
+int run_plan_add(const PlanArgs& a) {
+    db::Database d(a.db, db::OpenMode::existing);
+    auto g = db::find_grain(d, a.grain);
+    std::vector<db::Aperture> aps;
+    for (const auto& key : a.apertures) aps.push_back(db::find_aperture(d, key));  // all checked first
+    SQLite::Transaction tx(d.sql());
+    for (const auto& ap : aps) db::set_plan(d, g.id, ap.id, a.repeats);
+    tx.commit();
+    fmt::print("plan: {} x {} aperture{}, {} good trials each\n", g.name, aps.size(),
+               aps.size() == 1 ? "" : "s", a.repeats);
+    return exit_ok;
+}
+
+int run_repeat(const std::string& path, const std::string& id, bool run_it) {
+    db::Database d(path, db::OpenMode::existing);
+    auto t = db::find_trial(d, id);
+    SQLite::Statement q(d.sql(), "SELECT settings_json, s.name, coalesce(operator,''), fill_kg, "
+                                 "drop_height_mm, tare_g FROM trials t LEFT JOIN silos s ON s.id = t.silo_id "
+                                 "WHERE t.id = ?");
+    q.bind(1, t.id);
+    q.executeStep();
+    auto settings = nlohmann::json::parse(q.getColumn(0).getString(), nullptr, false);
+    std::vector<std::string> argv{"siloflux", "acquire", "--db", path};
+    auto add = [&](const std::string& flag, const std::string& v) {
+        if (!v.empty()) argv.insert(argv.end(), {flag, v});
+    };
+    if (settings.is_object()) {
+        add("--port", settings.value("port", ""));
+        if (settings.contains("baud")) add("--baud", std::to_string(settings["baud"].get<int>()));
+        add("--mode", settings.value("mode", ""));
+    }
+    add("--grain", t.grain);
+    add("--aperture", t.aperture);
+    add("--silo", q.getColumn(1).getString());
+    if (t.fill_kg) add("--fill-kg", fmt::format("{:g}", *t.fill_kg));
+    if (!q.getColumn(4).isNull()) add("--drop-height-mm", fmt::format("{:g}", q.getColumn(4).getDouble()));
+    if (!q.getColumn(5).isNull()) add("--tare-g", fmt::format("{:g}", q.getColumn(5).getDouble()));
+    add("--operator", q.getColumn(2).getString());
+    add("--repeat-of", std::to_string(t.id));
+    std::string line;
+    for (const auto& a : argv) {
+        bool plain = a.find_first_of(" '\"$\\") == std::string::npos && !a.empty();
+        line += (line.empty() ? "" : " ") + (plain ? a : "'" + a + "'");
+    }
+    if (!run_it) {
+        fmt::print("{}\n", line);
+        return exit_ok;
+    }
+    std::vector<char*> args;
+    for (auto& a : argv) args.push_back(a.data());
+    args.push_back(nullptr);
+    ::execv("/proc/self/exe", args.data());
+    throw std::runtime_error(fmt::format("cannot run {}: {}", line, std::strerror(errno)));
 }
 
 // ---- catalog --------------------------------------------------------------------------------
@@ -270,6 +482,62 @@ void register_database_commands(CLI::App& app, Action& action) {
     show->add_option("id", sa->id, "trial id or uid")->required();
     show->add_flag("--json", sa->json, "print JSON");
     show->callback([sa, &action] { action = [sa] { return run_trials_show(*sa); }; });
+
+    auto ea = std::make_shared<ExportArgs>();
+    auto* ex = trials->add_subcommand("export", "write trials' samples as CSV (one header row, units in the column names) or JSON");
+    add_db_option(ex, ea->db);
+    ex->add_option("id", ea->id, "trial id or uid");
+    ex->add_flag("--all", ea->all, "every trial");
+    ex->add_option("--format", ea->format, "csv or json")->capture_default_str();
+    ex->add_option("--out,-o", ea->out, "file to write (default: standard output)");
+    ex->callback([ea, &action] { action = [ea] { return run_export(*ea); }; });
+
+    struct IdArgs {
+        std::string db, id, reason;
+        bool yes = false, run = false;
+    };
+    auto da = std::make_shared<IdArgs>();
+    auto* del = trials->add_subcommand("delete", "delete a trial and all its data (asks first)");
+    add_db_option(del, da->db);
+    del->add_option("id", da->id, "trial id or uid")->required();
+    del->add_flag("--yes,-y", da->yes, "do not ask");
+    del->callback([da, &action] { action = [da] { return run_delete(da->db, da->id, da->yes); }; });
+
+    auto xa = std::make_shared<IdArgs>();
+    auto* exc = trials->add_subcommand("exclude", "leave a trial out of campaigns (it is kept)");
+    add_db_option(exc, xa->db);
+    exc->add_option("id", xa->id, "trial id or uid")->required();
+    exc->add_option("--reason", xa->reason, "why")->required();
+    exc->callback([xa, &action] { action = [xa] { return run_exclude(xa->db, xa->id, xa->reason, false); }; });
+
+    auto ia = std::make_shared<IdArgs>();
+    auto* inc = trials->add_subcommand("include", "take an excluded trial back into campaigns");
+    add_db_option(inc, ia->db);
+    inc->add_option("id", ia->id, "trial id or uid")->required();
+    inc->callback([ia, &action] { action = [ia] { return run_exclude(ia->db, ia->id, "", true); }; });
+
+    auto cva = std::make_shared<CoverageArgs>();
+    auto* cov = trials->add_subcommand("coverage", "good trials per grain x aperture pair of the plan, and what is missing");
+    add_db_option(cov, cva->db);
+    cov->add_option("--repeats", cva->repeats, "good trials needed for pairs not in the plan")->capture_default_str();
+    cov->add_flag("--missing", cva->missing_only, "only the pairs that still need trials");
+    cov->add_flag("--json", cva->json, "print JSON");
+    cov->callback([cva, &action] { action = [cva] { return run_coverage(*cva); }; });
+
+    auto pla = std::make_shared<PlanArgs>();
+    auto* plan = trials->add_subcommand("plan", "add grain x aperture pairs to the lab's plan");
+    add_db_option(plan, pla->db);
+    plan->add_option("--grain", pla->grain, "grain batch")->required();
+    plan->add_option("--aperture", pla->apertures, "apertures (names or D in mm)")->required();
+    plan->add_option("--repeats", pla->repeats, "good trials needed per pair")->capture_default_str();
+    plan->callback([pla, &action] { action = [pla] { return run_plan_add(*pla); }; });
+
+    auto ra = std::make_shared<IdArgs>();
+    auto* rep = trials->add_subcommand("repeat", "print the acquire command that repeats a trial's metadata (--run runs it)");
+    add_db_option(rep, ra->db);
+    rep->add_option("id", ra->id, "trial id or uid")->required();
+    rep->add_flag("--run", ra->run, "run the command");
+    rep->callback([ra, &action] { action = [ra] { return run_repeat(ra->db, ra->id, ra->run); }; });
 
     auto* catalog = app.add_subcommand("catalog", "grain batches, apertures and silos");
     catalog->require_subcommand(1);

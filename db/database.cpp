@@ -15,7 +15,7 @@
 namespace siloflux::db {
 
 namespace schema {
-extern const std::array<std::string_view, 1> migrations;
+extern const std::array<std::string_view, 2> migrations;
 }
 
 namespace fs = std::filesystem;

@@ -5,9 +5,9 @@
 
 namespace siloflux::db::schema {
 
-extern const std::array<std::string_view, 1> migrations;
+extern const std::array<std::string_view, 2> migrations;
 
-const std::array<std::string_view, 1> migrations{
+const std::array<std::string_view, 2> migrations{
     // 0 -> 1: catalog, trial documents (start, samples, raw lines, events, stop), recorder
     // heartbeats, exclusions and analysis records.
     R"sql(
@@ -124,6 +124,15 @@ CREATE TABLE analyses (
     created_utc  TEXT NOT NULL
 );
 CREATE INDEX analyses_trial ON analyses(trial_id);
+)sql",
+    // 1 -> 2: the lab's plan of grain x aperture pairs and how many good trials each needs.
+    R"sql(
+CREATE TABLE plan (
+    grain_id    INTEGER NOT NULL REFERENCES grains(id),
+    aperture_id INTEGER NOT NULL REFERENCES apertures(id),
+    repeats     INTEGER NOT NULL CHECK (repeats >= 1),
+    PRIMARY KEY (grain_id, aperture_id)
+);
 )sql",
 };
 

@@ -4,7 +4,9 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <tuple>
 #include <cmath>
 #include <fstream>
 #include <sstream>
@@ -366,6 +368,105 @@ TrialSummary find_trial(Database& db, const std::string& key) {
     for (auto& t : list_trials(db))  // small tables; keeps one definition of the summary
         if (t.id == id) return t;
     throw BadInput(fmt::format("no trial '{}' in {}", key, db.path()));
+}
+
+void exclude_trial(Database& db, std::int64_t id, const std::string& reason) {
+    if (reason.empty()) throw BadInput("an exclusion needs a reason (--reason)");
+    auto t = find_trial(db, std::to_string(id));
+    SQLite::Statement st(db.sql(),
+                         "INSERT INTO exclusions (trial_id, reason, created_utc) VALUES (?,?,?) "
+                         "ON CONFLICT(trial_id) DO UPDATE SET reason = excluded.reason, "
+                         "created_utc = excluded.created_utc");
+    st.bind(1, t.id);
+    st.bind(2, reason);
+    st.bind(3, utc_now_iso());
+    st.exec();
+}
+
+void include_trial(Database& db, std::int64_t id) {
+    auto t = find_trial(db, std::to_string(id));
+    if (!t.excluded) throw BadInput(fmt::format("trial {} is not excluded", t.id));
+    SQLite::Statement st(db.sql(), "DELETE FROM exclusions WHERE trial_id = ?");
+    st.bind(1, t.id);
+    st.exec();
+}
+
+void delete_trial(Database& db, std::int64_t id) {
+    auto t = find_trial(db, std::to_string(id));
+    if (t.status == "recording")
+        throw BadInput(fmt::format("trial {} is being recorded; end it first", t.id));
+    SQLite::Transaction tx(db.sql(), SQLite::TransactionBehavior::IMMEDIATE);
+    for (const char* table : {"samples", "raw_lines", "events", "trial_stops", "recorders",
+                              "exclusions", "analyses"}) {
+        SQLite::Statement st(db.sql(), fmt::format("DELETE FROM {} WHERE trial_id = ?", table));
+        st.bind(1, t.id);
+        st.exec();
+    }
+    SQLite::Statement children(db.sql(), "UPDATE trials SET parent_trial_id = NULL WHERE parent_trial_id = ?");
+    children.bind(1, t.id);
+    children.exec();
+    SQLite::Statement st(db.sql(), "DELETE FROM trials WHERE id = ?");
+    st.bind(1, t.id);
+    st.exec();
+    tx.commit();
+}
+
+void set_plan(Database& db, std::int64_t grain_id, std::int64_t aperture_id, int repeats) {
+    if (repeats < 1 || repeats > 1000)
+        throw BadInput(fmt::format("repeats must be 1 to 1000, not {}", repeats));
+    SQLite::Statement st(db.sql(),
+                         "INSERT INTO plan (grain_id, aperture_id, repeats) VALUES (?,?,?) "
+                         "ON CONFLICT(grain_id, aperture_id) DO UPDATE SET repeats = excluded.repeats");
+    st.bind(1, grain_id);
+    st.bind(2, aperture_id);
+    st.bind(3, repeats);
+    st.exec();
+}
+
+std::vector<PlanEntry> list_plan(Database& db) {
+    std::vector<PlanEntry> out;
+    SQLite::Statement q(db.sql(),
+                        "SELECT p.grain_id, p.aperture_id, g.name, a.name, g.d_mm, a.D_mm, p.repeats "
+                        "FROM plan p JOIN grains g ON g.id = p.grain_id "
+                        "JOIN apertures a ON a.id = p.aperture_id ORDER BY g.d_mm, a.D_mm");
+    while (q.executeStep())
+        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getInt64(), q.getColumn(2).getString(),
+                       q.getColumn(3).getString(), q.getColumn(4).getDouble(), q.getColumn(5).getDouble(),
+                       q.getColumn(6).getInt()});
+    return out;
+}
+
+std::vector<CoverageRow> coverage(Database& db, int default_repeats) {
+    if (default_repeats < 1 || default_repeats > 1000)
+        throw BadInput(fmt::format("repeats must be 1 to 1000, not {}", default_repeats));
+    std::vector<CoverageRow> rows;
+    for (auto& p : list_plan(db)) rows.push_back({p, 0, 0, true});
+    // Good trials per pair: complete and not excluded (status is derived, so count in C++).
+    SQLite::Statement q(db.sql(),
+                        "SELECT t.id, t.grain_id, t.aperture_id, g.name, a.name, g.d_mm, a.D_mm "
+                        "FROM trials t JOIN grains g ON g.id = t.grain_id "
+                        "JOIN apertures a ON a.id = t.aperture_id "
+                        "JOIN trial_stops s ON s.trial_id = t.id "
+                        "LEFT JOIN exclusions e ON e.trial_id = t.id "
+                        "WHERE s.status = 'complete' AND e.trial_id IS NULL");
+    while (q.executeStep()) {
+        auto gid = q.getColumn(1).getInt64(), aid = q.getColumn(2).getInt64();
+        auto it = std::find_if(rows.begin(), rows.end(), [&](const CoverageRow& r) {
+            return r.pair.grain_id == gid && r.pair.aperture_id == aid;
+        });
+        if (it == rows.end()) {
+            rows.push_back({{gid, aid, q.getColumn(3).getString(), q.getColumn(4).getString(),
+                             q.getColumn(5).getDouble(), q.getColumn(6).getDouble(), default_repeats},
+                            0, 0, false});
+            it = rows.end() - 1;
+        }
+        ++it->good;
+    }
+    for (auto& r : rows) r.missing = std::max(0, r.pair.repeats - r.good);
+    std::sort(rows.begin(), rows.end(), [](const CoverageRow& a, const CoverageRow& b) {
+        return std::tie(a.pair.d_mm, a.pair.D_mm, a.pair.grain) < std::tie(b.pair.d_mm, b.pair.D_mm, b.pair.grain);
+    });
+    return rows;
 }
 
 SampleSeries load_samples(Database& db, std::int64_t trial_id) {

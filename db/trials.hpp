@@ -112,6 +112,32 @@ std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& filter = 
 // By integer id or uid. Throws BadInput naming the id when there is no such trial.
 TrialSummary find_trial(Database& db, const std::string& id_or_uid);
 
+// Exclusions keep the trial and its data; they only leave it out of campaigns.
+void exclude_trial(Database& db, std::int64_t id, const std::string& reason);
+void include_trial(Database& db, std::int64_t id);
+// Deletes a trial and everything recorded with it. Refuses one that is being recorded.
+void delete_trial(Database& db, std::int64_t id);
+
+struct PlanEntry {
+    std::int64_t grain_id = 0, aperture_id = 0;
+    std::string grain, aperture;
+    double d_mm = 0, D_mm = 0;
+    int repeats = 3;
+};
+// Adds or updates a grain x aperture pair of the plan.
+void set_plan(Database& db, std::int64_t grain_id, std::int64_t aperture_id, int repeats);
+std::vector<PlanEntry> list_plan(Database& db);
+
+struct CoverageRow {
+    PlanEntry pair;
+    int good = 0;     // complete and not excluded
+    int missing = 0;  // repeats still needed
+    bool planned = true;  // false: a pair with trials but not in the plan
+};
+// The plan's pairs (and any other pair that has trials), with their good trials. Pairs not in
+// the plan need `default_repeats`.
+std::vector<CoverageRow> coverage(Database& db, int default_repeats = 3);
+
 struct SampleSeries {
     std::vector<double> t_s, value;
     std::vector<std::string> unit;

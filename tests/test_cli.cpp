@@ -6,6 +6,8 @@
 #include <signal.h>
 
 #include <filesystem>
+#include <random>
+#include <sstream>
 #include <fstream>
 #include <thread>
 
@@ -110,11 +112,107 @@ TEST_CASE("SIGTERM during acquisition ends the trial aborted, with its stop reco
     fs::remove_all(dir);
 }
 
+TEST_CASE("SIGKILL during acquisition: integrity kept, old samples kept, then interrupted") {
+    // Killed at three random moments. Every sample older than the commit interval (1 s) must
+    // be on disk; readers see 'recording' before the kill and 'interrupted' after; the next
+    // writing command records the recovery.
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/kill.db";
+    test::Background scale({bin(), "sim-scale", "--flux-g-s", "100"});
+    auto port = scale.first_line();
+    std::mt19937 rng(std::random_device{}());
+    std::uniform_real_distribution<double> when(2.0, 6.0);
+    for (int round = 0; round < 3; ++round) {
+        test::Background acq({bin(), "acquire", "--port", port, "--db", db_path, "--quiet"});
+        double wait_s = when(rng);
+        std::this_thread::sleep_for(std::chrono::duration<double>(wait_s));
+        auto listing = run({bin(), "trials", "list", "--db", db_path, "--json", "--status", "recording"});
+        REQUIRE(listing.exit_code == 0);
+        CHECK(nlohmann::json::parse(listing.out).size() == 1);
+        double kill_wall = db::unix_now_s();
+        ::kill(acq.pid(), SIGKILL);
+        acq.terminate();  // reaps it
+        {
+            db::Database d(db_path, db::OpenMode::existing);
+            CHECK(d.sql().execAndGet("PRAGMA integrity_check").getString() == "ok");
+            auto last = d.sql().execAndGet(
+                "SELECT max(wall_unix_s) FROM samples WHERE trial_id = (SELECT max(id) FROM trials)");
+            INFO("round " << round << " killed after " << wait_s << " s");
+            // The last sample on disk is at most the commit interval (1 s) plus one sample
+            // period (0.1 s) and scheduling slack (0.2 s) older than the kill.
+            CHECK(last.getDouble() >= kill_wall - 1.3);
+        }
+        auto after = run({bin(), "trials", "list", "--db", db_path, "--json"});
+        auto j = nlohmann::json::parse(after.out);
+        CHECK(j.back()["status"] == "interrupted");
+    }
+    // The next writer (here: the catalog) records the recovery of all three.
+    REQUIRE(run({bin(), "catalog", "silo", "--db", db_path, "s1", "--diameter", "100"}).exit_code == 0);
+    auto acq = run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "1"});
+    CHECK(acq.exit_code == 0);
+    db::Database d(db_path, db::OpenMode::existing);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM events WHERE kind = 'recovered'").getInt() == 3);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM trial_stops WHERE status = 'interrupted'").getInt() == 3);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("CSV export round trip: every value, unit, flag and time comes back") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/x.db";
+    test::Background scale({bin(), "sim-scale", "--flux-g-s", "50", "--open-at", "0.5"});
+    auto port = scale.first_line();
+    REQUIRE(run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "3"}).exit_code == 0);
+    auto out = dir + "/t.csv";
+    auto r = run({bin(), "trials", "export", "--db", db_path, "1", "--format", "csv", "--out", out});
+    REQUIRE(r.exit_code == 0);
+    std::ifstream f(out);
+    std::string header;
+    std::getline(f, header);
+    CHECK(header == "trial_id,trial_uid,seq,t_s,wall_time_utc,value,unit,mass_g,stable,raw");
+    db::Database d(db_path, db::OpenMode::existing);
+    SQLite::Statement q(d.sql(), "SELECT seq, t_s, value, unit, stable, raw FROM samples WHERE trial_id = 1 ORDER BY seq");
+    std::string line;
+    int rows = 0;
+    while (std::getline(f, line)) {
+        REQUIRE(q.executeStep());
+        std::vector<std::string> cols;
+        std::stringstream ss(line);
+        std::string c;
+        while (std::getline(ss, c, ',')) cols.push_back(c);
+        REQUIRE(cols.size() == 10);
+        CHECK(std::stoll(cols[2]) == q.getColumn(0).getInt64());
+        CHECK(std::stod(cols[3]) == Approx(q.getColumn(1).getDouble()).margin(5e-5));  // 4 decimals
+        CHECK(std::stod(cols[5]) == q.getColumn(2).getDouble());
+        CHECK(cols[6] == q.getColumn(3).getString());
+        CHECK(std::stoi(cols[8]) == q.getColumn(4).getInt());
+        CHECK(cols[9] == q.getColumn(5).getString());
+        ++rows;
+    }
+    CHECK_FALSE(q.executeStep());
+    CHECK(rows > 25);
+    auto j = run({bin(), "trials", "export", "--db", db_path, "--all", "--format", "json"});
+    REQUIRE(j.exit_code == 0);
+    CHECK(nlohmann::json::parse(j.out)[0]["samples"].size() == static_cast<std::size_t>(rows));
+    // Bad export arguments.
+    CHECK(run({bin(), "trials", "export", "--db", db_path, "1", "--format", "xls"}).exit_code == 2);
+    CHECK(run({bin(), "trials", "export", "--db", db_path}).exit_code == 2);
+    CHECK(run({bin(), "trials", "export", "--db", db_path, "1", "--out", dir + "/nope/t.csv"}).exit_code == 2);
+    CHECK_FALSE(fs::exists(dir + "/nope"));
+    // Delete asks: without a terminal and without --yes it refuses.
+    auto del = run({bin(), "trials", "delete", "--db", db_path, "1"});
+    CHECK(del.exit_code == 2);
+    CHECK(run({bin(), "trials", "delete", "--db", db_path, "1", "--yes"}).exit_code == 0);
+    CHECK(run({bin(), "trials", "show", "--db", db_path, "1"}).exit_code == 2);
+    fs::remove_all(dir);
+}
+
 TEST_CASE("every command answers --help with exit code 0") {
     const std::vector<std::vector<std::string>> cmds = {
         {}, {"ports"}, {"sim-scale"}, {"acquire"}, {"trials"}, {"trials", "list"},
         {"trials", "show"}, {"catalog"}, {"catalog", "load-paper"}, {"catalog", "list"},
-        {"catalog", "grain"}, {"catalog", "aperture"}, {"catalog", "silo"}, {"analyze"}, {"demo"}};
+        {"catalog", "grain"}, {"catalog", "aperture"}, {"catalog", "silo"}, {"analyze"},
+        {"trials", "export"}, {"trials", "delete"}, {"trials", "exclude"}, {"trials", "include"},
+        {"trials", "coverage"}, {"trials", "plan"}, {"trials", "repeat"}, {"demo"}};
     for (auto c : cmds) {
         std::vector<std::string> argv{bin()};
         argv.insert(argv.end(), c.begin(), c.end());

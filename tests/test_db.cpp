@@ -209,3 +209,63 @@ TEST_CASE("catalog: bad values and unknown names are refused with the field name
                       Catch::Contains("phi_cyl"));
     CHECK_THROWS_WITH(db::find_silo(d, "tank"), Catch::Contains("unknown silo"));
 }
+
+TEST_CASE("a file of the first schema (v1) with data is upgraded to the current one, data kept") {
+    TempDir tmp;
+    auto path = tmp.file("v1.db");
+    {
+        db::Database d(path, db::OpenMode::create);
+        db::load_paper_catalog(d);
+        db::TrialWriter w(d, {});
+        w.add_sample({0, 0.0, 0.0, 1.0, "g", true, "x"});
+        w.finish({"complete", "", 1, 0});
+        // Back to what the first release wrote: no plan table, user_version 1.
+        d.sql().exec("DROP TABLE plan; PRAGMA user_version=1;");
+    }
+    db::Database d(path, db::OpenMode::existing);
+    CHECK(d.schema_version() == db::Database::current_schema_version());
+    CHECK(d.sql().tableExists("plan"));
+    CHECK(count(d, "SELECT count(*) FROM samples") == 1);
+    CHECK(count(d, "SELECT count(*) FROM grains") == 5);
+}
+
+TEST_CASE("exclusions, deletion, the plan and coverage") {
+    db::Database d(":memory:", db::OpenMode::create);
+    db::load_paper_catalog(d);
+    auto g = db::find_grain(d, "glass-1.15");
+    auto a20 = db::find_aperture(d, "D20.0"), a30 = db::find_aperture(d, "D30.0");
+    auto add = [&](const db::Aperture& a, const char* status) {
+        db::TrialStart s;
+        s.grain_id = g.id;
+        s.aperture_id = a.id;
+        db::TrialWriter w(d, s);
+        w.add_sample({0, 0.0, 0.0, 1.0, "g", true, "x"});
+        w.finish({status, "", 1, 0});
+        return w.id();
+    };
+    auto t1 = add(a20, "complete");
+    add(a20, "complete");
+    add(a20, "aborted");  // not a good trial
+    auto t4 = add(a30, "complete");
+    db::set_plan(d, g.id, a20.id, 3);
+    db::set_plan(d, g.id, db::find_aperture(d, "D42.0").id, 2);
+    db::exclude_trial(d, t1, "spilled");
+    CHECK_THROWS_WITH(db::exclude_trial(d, t1, ""), Catch::Contains("reason"));
+    auto rows = db::coverage(d, 3);
+    REQUIRE(rows.size() == 3);  // two planned pairs and D30 with a trial but not planned
+    auto find = [&](const std::string& ap) {
+        return *std::find_if(rows.begin(), rows.end(), [&](auto& r) { return r.pair.aperture == ap; });
+    };
+    CHECK(find("D20.0").good == 1);  // one excluded, one aborted
+    CHECK(find("D20.0").missing == 2);
+    CHECK(find("D42.0").missing == 2);
+    CHECK(find("D30.0").good == 1);
+    CHECK_FALSE(find("D30.0").planned);
+    db::include_trial(d, t1);
+    CHECK(db::coverage(d)[0].good == 2);
+    CHECK_THROWS_WITH(db::include_trial(d, t1), Catch::Contains("not excluded"));
+    db::delete_trial(d, t4);
+    CHECK_THROWS_AS(db::find_trial(d, std::to_string(t4)), db::BadInput);
+    CHECK(count(d, "SELECT count(*) FROM samples WHERE trial_id = " + std::to_string(t4)) == 0);
+    CHECK_THROWS_WITH(db::set_plan(d, g.id, a20.id, 0), Catch::Contains("repeats"));
+}
