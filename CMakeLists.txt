@@ -32,6 +32,7 @@ add_subdirectory(db)
 add_subdirectory(analysis)
 add_subdirectory(sim)
 add_subdirectory(apps)
+add_subdirectory(bench)
 
 if(SILOFLUX_BUILD_TESTS)
   enable_testing()

@@ -395,6 +395,32 @@ int run_catalog_list(const std::string& path, const std::string& what, bool json
     return exit_ok;
 }
 
+int run_catalog_show(const std::string& path, const std::string& name) {
+    db::Database d(path, db::OpenMode::existing);
+    nlohmann::json j;
+    for (const auto& g : db::list_grains(d))
+        if (g.name == name)
+            j = {{"kind", "grain"}, {"name", g.name}, {"material", g.material}, {"d_mm", g.d_mm},
+                 {"d_std_mm", opt_json(g.d_std_mm)}, {"rho_kg_m3", opt_json(g.rho_kg_m3)},
+                 {"phi_cyl", opt_json(g.phi_cyl)}};
+    for (const auto& a : db::list_apertures(d))
+        if (a.name == name)
+            j = {{"kind", "aperture"}, {"name", a.name}, {"material", a.material}, {"D_mm", a.D_mm},
+                 {"thickness_mm", opt_json(a.thickness_mm)}};
+    for (const auto& s : db::list_silos(d))
+        if (s.name == name)
+            j = {{"kind", "silo"}, {"name", s.name}, {"material", s.material}, {"diameter_mm", s.diameter_mm}};
+    if (j.is_null()) throw UsageError(fmt::format("no grain, aperture or silo named '{}' in {}", name, path));
+    db::TrialFilter f;
+    if (j["kind"] == "grain") f.grain = name;
+    std::size_t trials = 0;
+    for (const auto& t : db::list_trials(d, f))
+        trials += (j["kind"] == "grain") || (j["kind"] == "aperture" && t.aperture == name) ? 1 : 0;
+    if (j["kind"] != "silo") j["trials"] = trials;
+    fmt::print("{}\n", j.dump(2));
+    return exit_ok;
+}
+
 struct CatalogAddArgs {
     std::string db, name, material;
     double d_mm = 0, D_mm = 0, diameter_mm = 0;
@@ -553,6 +579,13 @@ void register_database_commands(CLI::App& app, Action& action) {
     cl->add_option("what", *what, "grains, apertures, silos or all")->capture_default_str();
     cl->add_flag("--json", *ljson, "print JSON");
     cl->callback([=, &action] { action = [=] { return run_catalog_list(*ldb, *what, *ljson); }; });
+
+    auto sdb = std::make_shared<std::string>();
+    auto sname = std::make_shared<std::string>();
+    auto* cs = catalog->add_subcommand("show", "one catalog entry (and how many trials use it)");
+    add_db_option(cs, *sdb);
+    cs->add_option("name", *sname, "grain, aperture or silo name")->required();
+    cs->callback([=, &action] { action = [=] { return run_catalog_show(*sdb, *sname); }; });
 
     for (std::string kind : {"grain", "aperture", "silo"}) {
         auto ca = std::make_shared<CatalogAddArgs>();

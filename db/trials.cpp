@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 #include <signal.h>
+#include <sqlite3.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -88,6 +89,22 @@ std::string row_status(SQLite::Statement& q, int first) {
 
 }  // namespace
 
+struct TrialWriter::SampleInsert {
+    sqlite3* db = nullptr;
+    sqlite3_stmt* st = nullptr;
+    explicit SampleInsert(sqlite3* handle) : db(handle) {
+        int rc = sqlite3_prepare_v2(
+            db,
+            "INSERT INTO samples (trial_id, seq, t_s, wall_unix_s, value, unit, stable, raw) "
+            "VALUES (?,?,?,?,?,?,?,?)",
+            -1, &st, nullptr);
+        if (rc != SQLITE_OK) throw SQLite::Exception(db, rc);
+    }
+    ~SampleInsert() { sqlite3_finalize(st); }
+    SampleInsert(const SampleInsert&) = delete;
+    SampleInsert& operator=(const SampleInsert&) = delete;
+};
+
 TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::milliseconds interval)
     : db_(db), uid_(new_uid()), interval_(interval) {
     recover_interrupted(db_);
@@ -133,10 +150,7 @@ TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::millise
     tx.commit();
     last_commit_ = std::chrono::steady_clock::now();
 
-    ins_sample_ = std::make_unique<SQLite::Statement>(
-        sql,
-        "INSERT INTO samples (trial_id, seq, t_s, wall_unix_s, value, unit, stable, raw) "
-        "VALUES (?,?,?,?,?,?,?,?)");
+    ins_sample_ = std::make_unique<SampleInsert>(sql.getHandle());
     ins_raw_ = std::make_unique<SQLite::Statement>(
         sql, "INSERT INTO raw_lines (trial_id, t_s, kind, raw) VALUES (?,?,?,?)");
     ins_event_ = std::make_unique<SQLite::Statement>(
@@ -160,17 +174,20 @@ void TrialWriter::begin_if_needed() {
 
 void TrialWriter::add_sample(const SampleRow& s) {
     begin_if_needed();
-    auto& st = *ins_sample_;
-    st.bind(1, id_);
-    st.bind(2, s.seq);
-    st.bind(3, s.t_s);
-    st.bind(4, s.wall_unix_s);
-    st.bind(5, s.value);
-    st.bind(6, s.unit);
-    st.bind(7, s.stable ? 1 : 0);
-    st.bind(8, s.raw);
-    st.exec();
-    st.reset();
+    // The hot path of imports and replays: the C API on the prepared statement, with no copies
+    // of the strings (the row outlives the step).
+    sqlite3_stmt* st = ins_sample_->st;
+    sqlite3_bind_int64(st, 1, id_);
+    sqlite3_bind_int64(st, 2, s.seq);
+    sqlite3_bind_double(st, 3, s.t_s);
+    sqlite3_bind_double(st, 4, s.wall_unix_s);
+    sqlite3_bind_double(st, 5, s.value);
+    sqlite3_bind_text(st, 6, s.unit.data(), static_cast<int>(s.unit.size()), SQLITE_STATIC);
+    sqlite3_bind_int(st, 7, s.stable ? 1 : 0);
+    sqlite3_bind_text(st, 8, s.raw.data(), static_cast<int>(s.raw.size()), SQLITE_STATIC);
+    int rc = sqlite3_step(st);
+    sqlite3_reset(st);
+    if (rc != SQLITE_DONE) throw SQLite::Exception(db_.sql().getHandle(), rc);
     ++samples_;
     maybe_commit();
 }

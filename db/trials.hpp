@@ -80,7 +80,9 @@ private:
     std::chrono::milliseconds interval_;
     std::chrono::steady_clock::time_point last_commit_;
     std::unique_ptr<SQLite::Transaction> tx_;
-    std::unique_ptr<SQLite::Statement> ins_sample_, ins_raw_, ins_event_, beat_;
+    struct SampleInsert;  // the sample insert on the C API (the hot path)
+    std::unique_ptr<SampleInsert> ins_sample_;
+    std::unique_ptr<SQLite::Statement> ins_raw_, ins_event_, beat_;
     std::int64_t samples_ = 0;
     bool finished_ = false;
 };

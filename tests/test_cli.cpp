@@ -209,7 +209,7 @@ TEST_CASE("CSV export round trip: every value, unit, flag and time comes back") 
 TEST_CASE("every command answers --help with exit code 0") {
     const std::vector<std::vector<std::string>> cmds = {
         {}, {"ports"}, {"sim-scale"}, {"acquire"}, {"trials"}, {"trials", "list"},
-        {"trials", "show"}, {"catalog"}, {"catalog", "load-paper"}, {"catalog", "list"},
+        {"trials", "show"}, {"catalog"}, {"catalog", "load-paper"}, {"catalog", "list"}, {"catalog", "show"},
         {"catalog", "grain"}, {"catalog", "aperture"}, {"catalog", "silo"}, {"analyze"},
         {"trials", "export"}, {"trials", "delete"}, {"trials", "exclude"}, {"trials", "include"},
         {"trials", "coverage"}, {"trials", "plan"}, {"trials", "repeat"}, {"demo"}};
@@ -286,6 +286,7 @@ TEST_CASE("bad input against an existing database: named, exit code 2, nothing w
         {{"trials", "list", "--db", db_path, "--status", "sleeping"}, "sleeping"},
         {{"trials", "list", "--db", db_path, "--source", "moon"}, "moon"},
         {{"catalog", "list", "--db", db_path, "planets"}, "planets"},
+        {{"catalog", "show", "--db", db_path, "unobtainium"}, "unobtainium"},
     };
     for (const auto& c : cases) {
         std::vector<std::string> argv{bin()};
