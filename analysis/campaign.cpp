@@ -1,0 +1,178 @@
+#include "analysis/campaign.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <numeric>
+#include <stdexcept>
+#include <tuple>
+
+#include "analysis/least_squares.hpp"
+
+namespace siloflux::analysis {
+
+void CampaignConfig::validate() const {
+    if (!(ratio_threshold > 0))
+        throw std::invalid_argument(fmt::format("the D/d threshold must be > 0, not {}", ratio_threshold));
+    if (phi_ff_given && !(*phi_ff_given > 0 && *phi_ff_given < 1))
+        throw std::invalid_argument(fmt::format("phi_ff must lie between 0 and 1, not {}", *phi_ff_given));
+    if (!(g > 0)) throw std::invalid_argument("g must be > 0");
+}
+
+namespace {
+
+double mean(const std::vector<double>& v) {
+    return v.empty() ? 0.0 : std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size());
+}
+
+double sd(const std::vector<double>& v) {
+    if (v.size() < 2) return 0.0;
+    double m = mean(v), s = 0;
+    for (double x : v) s += (x - m) * (x - m);
+    return std::sqrt(s / static_cast<double>(v.size() - 1));
+}
+
+}  // namespace
+
+CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const CampaignConfig& cfg) {
+    cfg.validate();
+    CampaignResult out;
+    if (trials.empty()) {
+        out.message = "no analysed trials in the campaign";
+        return out;
+    }
+    // Groups: grain batch x aperture diameter.
+    std::map<std::tuple<std::string, double>, std::vector<const TrialQ*>> by;
+    for (const auto& t : trials) {
+        if (!(t.d_m > 0 && t.D_m > 0 && t.rho_kg_m3 > 0))
+            throw std::invalid_argument(fmt::format(
+                "trial {} lacks its grain diameter, aperture or grain density", t.trial_id));
+        by[{t.grain, t.D_m}].push_back(&t);
+    }
+    std::vector<double> phi_bs;
+    for (const auto& [key, ts] : by) {
+        Group g;
+        g.grain = std::get<0>(key);
+        g.D_m = std::get<1>(key);
+        g.d_m = ts.front()->d_m;
+        g.rho_kg_m3 = ts.front()->rho_kg_m3;
+        g.phi_cyl = ts.front()->phi_cyl;
+        std::vector<double> qs;
+        for (const auto* t : ts) {
+            qs.push_back(t->Q_kg_s);
+            g.trial_ids.push_back(t->trial_id);
+        }
+        g.n = static_cast<int>(qs.size());
+        g.Q_mean = mean(qs);
+        g.Q_sd = sd(qs);
+        g.Q_se = g.n >= 2 ? g.Q_sd / std::sqrt(static_cast<double>(g.n)) : ts.front()->Q_se_kg_s;
+        double base = M_PI * g.D_m * g.D_m / 4.0 * g.rho_kg_m3 * std::sqrt(cfg.g * g.D_m);
+        g.phi_A = g.Q_mean / base;
+        g.phi_A_se = g.Q_se / base;
+        double vel = 1.0 - 1.0 / g.ratio();
+        g.phi_A_vel = vel > 0 ? g.phi_A / vel : 0.0;
+        g.phi_A_vel_se = vel > 0 ? g.phi_A_se / vel : 0.0;
+        phi_bs.push_back(g.phi_cyl);
+        out.groups.push_back(std::move(g));
+    }
+    std::sort(out.groups.begin(), out.groups.end(), [](const Group& a, const Group& b) {
+        return std::make_tuple(a.ratio(), a.grain) < std::make_tuple(b.ratio(), b.grain);
+    });
+    out.phi_b = mean(phi_bs);
+
+    // phi_ff. The joint fit first (also used for the bias of the large-D estimate).
+    PhiFF& pf = out.phi_ff;
+    if (out.groups.size() >= 3) {
+        Residuals res = [&](const Eigen::VectorXd& p, Eigen::VectorXd& r) {
+            for (std::size_t i = 0; i < out.groups.size(); ++i) {
+                const auto& g = out.groups[i];
+                r[static_cast<Eigen::Index>(i)] = p[0] * (1.0 - std::exp(-g.ratio() / p[1])) - g.phi_A;
+            }
+        };
+        Eigen::VectorXd p0(2);
+        p0 << std::max_element(out.groups.begin(), out.groups.end(),
+                               [](auto& a, auto& b) { return a.phi_A < b.phi_A; })->phi_A,
+            10.0;
+        auto fit = least_squares(res, static_cast<int>(out.groups.size()), p0);
+        PhiFF::Joint j;
+        j.ok = fit.ok && fit.params[0] > 0 && fit.params[0] < 1 && fit.params[1] > 0;
+        if (fit.params.size() == 2) {
+            j.phi_ff = fit.params[0];
+            j.n = fit.params[1];
+            j.phi_ff_se = fit.se[0];
+            j.n_se = fit.se[1];
+            j.rmse = fit.rmse;
+        }
+        pf.joint = j;
+    }
+    std::vector<double> big, big_vel;
+    std::vector<double> big_ratios;
+    for (const auto& g : out.groups)
+        if (g.ratio() > cfg.ratio_threshold) {
+            big.push_back(g.phi_A);
+            big_vel.push_back(g.phi_A_vel);
+            big_ratios.push_back(g.ratio());
+        }
+    if (!big.empty()) {
+        PhiFF::LargeD L;
+        L.groups = static_cast<int>(big.size());
+        L.value = mean(big);
+        double ss = 0;
+        for (double v : big) ss += (v - L.value) * (v - L.value);
+        L.rmse = std::sqrt(ss / static_cast<double>(big.size()));
+        L.se = big.size() >= 2 ? sd(big) / std::sqrt(static_cast<double>(big.size()))
+                               : out.groups.back().phi_A_se;
+        L.velocity_corrected = mean(big_vel);
+        L.bias_n = pf.joint && pf.joint->ok ? pf.joint->n : 13.0;
+        double e = 0;
+        for (double x : big_ratios) e += std::exp(-x / L.bias_n);
+        double phi_true = L.value / (1.0 - e / static_cast<double>(big_ratios.size()));
+        L.bias = phi_true * e / static_cast<double>(big_ratios.size());
+        pf.large_D = L;
+    }
+    if (cfg.phi_ff_given) {
+        pf.value = *cfg.phi_ff_given;
+        pf.se = 0;
+        pf.method = "given";
+    } else if (pf.large_D) {
+        pf.value = pf.large_D->value;
+        pf.se = pf.large_D->se;
+        pf.method = fmt::format("D/d > {:g}", cfg.ratio_threshold);
+    } else if (pf.joint && pf.joint->ok) {
+        pf.value = pf.joint->phi_ff;
+        pf.se = pf.joint->phi_ff_se;
+        pf.method = "joint fit";
+    } else {
+        out.message = fmt::format(
+            "no group has D/d > {:g} and the joint fit of phi_ff and n needs at least 3 groups "
+            "that determine it: give phi_ff (e.g. --phi-ff 0.56)",
+            cfg.ratio_threshold);
+        return out;
+    }
+
+    // F and the laws.
+    std::vector<FluxPoint> pts;
+    for (auto& g : out.groups) {
+        g.Q_ff = free_fall_flux_kg_s(g.D_m, g.rho_kg_m3, pf.value, cfg.g);
+        g.F = g.Q_mean / g.Q_ff;
+        g.F_se = g.Q_se / g.Q_ff;
+        pts.push_back({g.D_m, g.d_m, g.rho_kg_m3, g.phi_cyl, g.F, g.F_se});
+    }
+    for (const auto& info : all_laws()) {
+        auto f = fit_law(info.law, pts, pf.value);
+        if (static_cast<int>(pts.size()) <= static_cast<int>(info.params.size()))
+            f.message = fmt::format("{} points are too few for {} parameters", pts.size(), info.params.size());
+        out.fits.push_back(f);
+        if (info.published)
+            out.published.push_back({info.law, info.name, *info.published,
+                                     law_rmse(info.law, *info.published, pts, pf.value)});
+    }
+    out.beverloo_saturation = beverloo_saturation(0.58, out.phi_b, pf.value);
+    out.benyamine_saturation = benyamine_saturation(0.75, out.phi_b, pf.value);
+    out.ok = true;
+    return out;
+}
+
+}  // namespace siloflux::analysis

@@ -1,0 +1,83 @@
+// A campaign: trials grouped by grain batch and aperture; per group the mean Q, F = Q/Q_ff and
+// the aperture packing <phi>_A; the free-fall packing phi_ff; and the flux laws fitted to F(D/d).
+// Pure numerics; SI units (m, kg/m3, kg/s).
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "analysis/flux_laws.hpp"
+
+namespace siloflux::analysis {
+
+// One analysed trial of the campaign (steady flow only: no_flow, clogged and intermittent
+// trials are left out by the caller and counted there).
+struct TrialQ {
+    std::int64_t trial_id = 0;
+    std::string grain;
+    double d_m = 0, D_m = 0, rho_kg_m3 = 0, phi_cyl = 0.6;
+    double Q_kg_s = 0, Q_se_kg_s = 0;
+};
+
+struct CampaignConfig {
+    double ratio_threshold = 50.0;        // phi_ff from the groups with D/d above this
+    std::optional<double> phi_ff_given;   // or given (e.g. the paper's DEM value 0.56)
+    double g = g_m_s2;
+    void validate() const;  // throws std::invalid_argument naming the field
+};
+
+struct Group {
+    std::string grain;
+    double d_m = 0, D_m = 0, rho_kg_m3 = 0, phi_cyl = 0;
+    std::vector<std::int64_t> trial_ids;
+    int n = 0;
+    double Q_mean = 0, Q_sd = 0, Q_se = 0;  // Q_se: sd/sqrt(n), or the trial's own se for n = 1
+    double Q_ff = 0, F = 0, F_se = 0;
+    double phi_A = 0, phi_A_se = 0;          // Q / (A rho_g sqrt(gD))
+    double phi_A_vel = 0, phi_A_vel_se = 0;  // with the velocity correction (1 - (D/d)^-1) (S.V)
+    double ratio() const { return D_m / d_m; }
+};
+
+struct PhiFF {
+    double value = 0, se = 0;
+    std::string method;  // "D/d > 50" | "joint fit" | "given"
+    // The estimate from the groups above the threshold, when there are any.
+    struct LargeD {
+        int groups = 0;
+        double value = 0, rmse = 0, se = 0;
+        double velocity_corrected = 0;  // the same with <phi>_A velocity-corrected
+        // Under F = 1 - exp(-D/nd) the estimate sits low by phi_ff * mean(exp(-D/nd)).
+        double bias = 0;
+        double bias_n = 13;  // the n used for the bias
+    };
+    std::optional<LargeD> large_D;
+    // The joint fit of phi_ff and n to <phi>_A = phi_ff (1 - exp(-D/nd)), when >= 3 groups.
+    struct Joint {
+        bool ok = false;
+        double phi_ff = 0, phi_ff_se = 0, n = 0, n_se = 0, rmse = 0;
+    };
+    std::optional<Joint> joint;
+};
+
+struct CampaignResult {
+    bool ok = false;
+    std::string message;
+    std::vector<Group> groups;
+    PhiFF phi_ff;
+    std::vector<LawFit> fits;  // every law, fitted
+    struct Published {
+        Law law;
+        std::string name;
+        std::vector<double> params;
+        double rmse = 0;
+    };
+    std::vector<Published> published;  // the laws with the paper's parameters, and their RMSE
+    double beverloo_saturation = 0, benyamine_saturation = 0;  // at the published C, C'
+    double phi_b = 0.6;                                        // the mean phi_cyl used
+};
+
+CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const CampaignConfig& config = {});
+
+}  // namespace siloflux::analysis

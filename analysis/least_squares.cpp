@@ -1,0 +1,73 @@
+#include "analysis/least_squares.hpp"
+
+#include <Eigen/Dense>
+#include <unsupported/Eigen/NonLinearOptimization>
+#include <unsupported/Eigen/NumericalDiff>
+
+#include <cmath>
+
+namespace siloflux::analysis {
+
+namespace {
+
+struct Functor {
+    using Scalar = double;
+    enum { InputsAtCompileTime = Eigen::Dynamic, ValuesAtCompileTime = Eigen::Dynamic };
+    using InputType = Eigen::VectorXd;
+    using ValueType = Eigen::VectorXd;
+    using JacobianType = Eigen::MatrixXd;
+
+    const Residuals* f;
+    int p, n;
+    int inputs() const { return p; }
+    int values() const { return n; }
+    int operator()(const Eigen::VectorXd& x, Eigen::VectorXd& r) const {
+        r.resize(n);
+        (*f)(x, r);
+        for (int i = 0; i < n; ++i)
+            if (!std::isfinite(r[i])) r[i] = 1e6;  // outside the model's domain: push back
+        return 0;
+    }
+};
+
+}  // namespace
+
+LeastSquaresResult least_squares(const Residuals& residuals, int n, const Eigen::VectorXd& p0) {
+    LeastSquaresResult out;
+    const int p = static_cast<int>(p0.size());
+    out.n = n;
+    if (n <= p) {
+        out.message = "fewer points than parameters + 1";
+        return out;
+    }
+    Functor fun{&residuals, p, n};
+    Eigen::NumericalDiff<Functor, Eigen::Central> diff(fun);
+    Eigen::LevenbergMarquardt<Eigen::NumericalDiff<Functor, Eigen::Central>> lm(diff);
+    lm.parameters.maxfev = 4000;
+    lm.parameters.xtol = 1e-12;
+    lm.parameters.ftol = 1e-12;
+    Eigen::VectorXd x = p0;
+    auto status = lm.minimize(x);
+    Eigen::VectorXd r(n);
+    fun(x, r);
+    double ssr = r.squaredNorm();
+    out.params = x;
+    out.rmse = std::sqrt(ssr / n);
+    Eigen::MatrixXd J(n, p);
+    diff.df(x, J);
+    Eigen::MatrixXd JtJ = J.transpose() * J;
+    Eigen::FullPivLU<Eigen::MatrixXd> lu(JtJ);
+    if (!lu.isInvertible()) {
+        out.message = "the parameters are not determined by the data (singular Jacobian)";
+        out.se = Eigen::VectorXd::Constant(p, std::nan(""));
+        return out;
+    }
+    Eigen::MatrixXd cov = lu.inverse() * (ssr / (n - p));
+    out.se = cov.diagonal().cwiseMax(0.0).cwiseSqrt();
+    bool finite = x.allFinite() && out.se.allFinite() && std::isfinite(out.rmse);
+    out.ok = finite && status != Eigen::LevenbergMarquardtSpace::ImproperInputParameters;
+    if (!out.ok) out.message = "the fit did not converge";
+    return out;
+}
+
+}  // namespace siloflux::analysis

@@ -1,0 +1,190 @@
+// Campaign analysis, the flux laws and the aperture profiles, against the paper's numbers and
+// against campaigns generated from known laws.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <random>
+
+#include "analysis/campaign.hpp"
+#include "analysis/flux_laws.hpp"
+#include "analysis/profiles.hpp"
+
+using namespace siloflux::analysis;
+
+namespace {
+
+// The paper's grains (Table S1) and apertures (Table S2), D/d within [lo, hi].
+struct GrainDef {
+    const char* name;
+    double d_mm, rho, phi_cyl;
+};
+const GrainDef grains[] = {{"glass-0.26", 0.26, 2520, 0.61}, {"glass-0.55", 0.55, 2500, 0.60},
+                           {"glass-1.15", 1.15, 2540, 0.60}, {"glass-2.10", 2.10, 2560, 0.61},
+                           {"glass-4.25", 4.25, 2510, 0.60}};
+const double apertures_mm[] = {2.0,  2.5,  3.3,  4.0,  4.7,  5.0,  5.6,  6.7,  7.2,  8.0,  8.7,  9.5,
+                               10.0, 11.0, 11.9, 12.7, 14.3, 16.0, 17.5, 18.5, 20.0, 21.0, 22.0, 24.0,
+                               25.5, 27.0, 30.0, 33.4, 35.0, 42.0, 50.0, 60.0, 70.0};
+
+// Trials whose Q follows `F(D, d)` times Q_ff(phi_ff), each with relative noise `noise`.
+template <class Fn>
+std::vector<TrialQ> campaign(Fn F, double phi_ff, double noise, double lo, double hi, int repeats,
+                             std::uint64_t seed) {
+    std::mt19937_64 rng(seed);
+    std::normal_distribution<double> n01(0, 1);
+    std::vector<TrialQ> out;
+    std::int64_t id = 1;
+    for (const auto& g : grains)
+        for (double D_mm : apertures_mm) {
+            double x = D_mm / g.d_mm;
+            if (x < lo || x > hi) continue;
+            for (int k = 0; k < repeats; ++k) {
+                TrialQ t;
+                t.trial_id = id++;
+                t.grain = g.name;
+                t.d_m = g.d_mm / 1000;
+                t.D_m = D_mm / 1000;
+                t.rho_kg_m3 = g.rho;
+                t.phi_cyl = g.phi_cyl;
+                double q = F(t.D_m, t.d_m, t) * free_fall_flux_kg_s(t.D_m, t.rho_kg_m3, phi_ff);
+                t.Q_kg_s = q * (1 + noise * n01(rng));
+                t.Q_se_kg_s = q * noise;
+                out.push_back(t);
+            }
+        }
+    return out;
+}
+
+}  // namespace
+
+TEST_CASE("the paper's saturation values of Beverloo and Benyamine against Q_ff") {
+    // S.VI: 4 C phi_b / (pi phi_ff) = 0.806 and C' phi_b / phi_ff = 0.818 for phi_b = 0.60,
+    // phi_ff = 0.55 (3 decimals, as printed).
+    CHECK(beverloo_saturation(0.58, 0.60, 0.55) == Approx(0.806).margin(0.0005));
+    CHECK(benyamine_saturation(0.75, 0.60, 0.55) == Approx(0.818).margin(0.0005));
+    // And the laws reach them at large D/d.
+    FluxPoint far{10.0, 1e-4, 2500, 0.60, 0, 0};
+    CHECK(law_F(Law::beverloo, {0.58, 1.5}, far, 0.55) == Approx(0.806).margin(0.001));
+    CHECK(law_F(Law::benyamine, {0.75, 0.96, 0.09}, far, 0.55) == Approx(0.818).margin(0.001));
+    CHECK(law_F(Law::exponential, {13}, far, 0.55) == Approx(1.0));
+    CHECK(law_F(Law::two_parameter, {-0.63, 1.2}, far, 0.55) == Approx(1.0).margin(1e-3));
+}
+
+TEST_CASE("free-fall profile: centreline 5/4 sqrt(gD), aperture mean sqrt(gD)") {
+    const double D = 0.02, g = 9.81;
+    CHECK(free_fall_velocity(0, D) == Approx(1.25 * std::sqrt(g * D)));
+    CHECK(free_fall_velocity(D / 2, D) == 0.0);
+    // (2/R^2) int_0^R u r dr by the midpoint rule on 20000 rings: the singular slope at the rim
+    // limits the accuracy to about 1e-5.
+    const int N = 20000;
+    double R = D / 2, s = 0;
+    for (int i = 0; i < N; ++i) {
+        double r = (i + 0.5) * R / N;
+        s += free_fall_velocity(r, D) * r * (R / N);
+    }
+    CHECK(2 * s / (R * R) == Approx(std::sqrt(g * D)).epsilon(1e-4));
+}
+
+TEST_CASE("packing profile: the closed-form aperture average equals the integral") {
+    const double D = 0.01, phi = 0.56;
+    for (double l : {0.001, 0.0012, 0.002, 0.004}) {
+        const int N = 20000;
+        double R = D / 2, s = 0;
+        for (int i = 0; i < N; ++i) {
+            double r = (i + 0.5) * R / N;
+            s += packing_profile(r, D, phi, l) * r * (R / N);
+        }
+        INFO("l = " << l);
+        CHECK(2 * s / (R * R) == Approx(packing_profile_average(D, phi, l)).epsilon(1e-6));
+    }
+    // S.V: the kinetic mean free path is about 0.2 d at phi = 0.56.
+    CHECK(kinetic_mean_free_path(0.001, 0.56) / 0.001 == Approx(0.21).margin(0.01));
+}
+
+TEST_CASE("campaign from F = 1 - exp(-D/13d), 3 % noise, D/d 4-160: n and phi_ff recovered") {
+    auto trials = campaign([](double D, double d, const TrialQ&) { return 1 - std::exp(-D / (13 * d)); },
+                           0.55, 0.03, 4, 160, 3, 42);
+    REQUIRE(trials.size() > 150);
+    auto r = analyse_campaign(trials);
+    REQUIRE(r.ok);
+    REQUIRE(r.phi_ff.joint);
+    const auto& j = *r.phi_ff.joint;
+    REQUIRE(j.ok);
+    // The bounds: n = 13 +- 0.5, phi_ff within 0.005.
+    CHECK(j.n == Approx(13).margin(0.5));
+    CHECK(j.phi_ff == Approx(0.55).margin(0.005));
+    // The paper's estimate from D/d > 50 sits low by its stated bias (within 0.005 noise).
+    REQUIRE(r.phi_ff.large_D);
+    const auto& L = *r.phi_ff.large_D;
+    CHECK(r.phi_ff.method == "D/d > 50");
+    CHECK(L.value < 0.55);
+    CHECK(L.bias > 0.002);
+    CHECK(L.value + L.bias == Approx(0.55).margin(0.005));
+    // The exponential fitted with the chosen phi_ff: its RMSE is about the 3 % noise over sqrt(3).
+    const auto& e = r.fits[0];
+    CHECK(e.name == "exponential");
+    REQUIRE(e.ok);
+    CHECK(e.rmse < 0.04);
+    for (const auto& g : r.groups) {
+        CHECK(std::isfinite(g.F));
+        CHECK(std::isfinite(g.phi_A_vel));
+    }
+}
+
+TEST_CASE("each law's fit recovers the parameters that generated the data") {
+    struct Case {
+        Law law;
+        std::vector<double> p;
+        double tol;  // relative, per parameter: the data have 0.2 % noise
+    };
+    const std::vector<Case> cases = {
+        {Law::exponential, {13.0}, 0.01},
+        {Law::beverloo, {0.58, 1.5}, 0.03},
+        {Law::mankoc, {0.62, 0.4, 0.12}, 0.05},
+        {Law::benyamine, {0.75, 0.96, 0.09}, 0.03},
+        {Law::two_parameter, {-0.63, 1.2}, 0.03},
+    };
+    for (const auto& c : cases) {
+        auto trials = campaign(
+            [&](double D, double d, const TrialQ& t) {
+                FluxPoint pt{D, d, t.rho_kg_m3, t.phi_cyl, 0, 0};
+                return law_F(c.law, c.p, pt, 0.55);
+            },
+            0.55, 0.002, 4, 160, 1, 7);
+        CampaignConfig cfg;
+        cfg.phi_ff_given = 0.55;
+        auto r = analyse_campaign(trials, cfg);
+        REQUIRE(r.ok);
+        const auto& f = *std::find_if(r.fits.begin(), r.fits.end(), [&](auto& x) { return x.law == c.law; });
+        INFO(f.name << " " << f.message);
+        REQUIRE(f.ok);
+        for (std::size_t i = 0; i < c.p.size(); ++i) CHECK(f.params[i] == Approx(c.p[i]).epsilon(c.tol));
+        CHECK(f.rmse < 0.01);
+    }
+}
+
+TEST_CASE("campaign edge cases: a single trial, all D < 50 d; never a NaN") {
+    TrialQ t{1, "glass-2.10", 0.0021, 0.02, 2560, 0.61, 0.1, 0.001};
+    auto r = analyse_campaign({t});
+    CHECK_FALSE(r.ok);
+    CHECK_THAT(r.message, Catch::Contains("--phi-ff"));
+    CampaignConfig given;
+    given.phi_ff_given = 0.56;
+    auto r2 = analyse_campaign({t}, given);
+    REQUIRE(r2.ok);
+    CHECK(r2.phi_ff.method == "given");
+    REQUIRE(r2.groups.size() == 1);
+    CHECK(std::isfinite(r2.groups[0].F));
+    for (const auto& f : r2.fits) CHECK_FALSE(f.ok);  // one point fits nothing
+    // All D/d below 50: phi_ff from the joint fit, and the output says so.
+    auto small = campaign([](double D, double d, const TrialQ&) { return 1 - std::exp(-D / (13 * d)); },
+                          0.55, 0.01, 4, 45, 3, 9);
+    auto r3 = analyse_campaign(small);
+    REQUIRE(r3.ok);
+    CHECK(r3.phi_ff.method == "joint fit");
+    CHECK_FALSE(r3.phi_ff.large_D);
+    CHECK(r3.phi_ff.value == Approx(0.55).margin(0.01));
+    CHECK(analyse_campaign({}).message.find("no analysed trials") != std::string::npos);
+    CampaignConfig bad;
+    bad.phi_ff_given = 1.5;
+    CHECK_THROWS_AS(analyse_campaign({t}, bad), std::invalid_argument);
+}
