@@ -24,6 +24,10 @@ find_package(fmt REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+# PLplot through pkg-config: Debian's plplotConfig.cmake also imports the Tcl, Ada, Qt ...
+# bindings, whose libraries libplplot-dev does not pull in.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(PLPLOT REQUIRED IMPORTED_TARGET plplot)
 
 include(cmake/SilofluxHelpers.cmake)
 

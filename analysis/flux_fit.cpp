@@ -206,7 +206,7 @@ void slope_uncertainty(const std::vector<double>& t, const std::vector<double>& 
     if (rho_obs >= expected_rho(hi)) {
         rho = hi;
     } else if (rho_obs > expected_rho(lo)) {
-        for (int it = 0; it < 50; ++it) {
+        for (int it = 0; it < 26; ++it) {  // rho to 1.5e-8
             double mid = 0.5 * (lo + hi);
             (expected_rho(mid) < rho_obs ? lo : hi) = mid;
         }
@@ -358,10 +358,15 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
         r.message = "neither the mass nor the time window fits this record: used the longest "
                     "steady stretch after the opening";
     }
-    if (i0 >= n || i1 <= i0 || i1 - i0 < 10) {
-        r.message = fmt::format("no window with at least 10 samples (rule {})", to_string(r.rule));
+    // At least 5 samples: a flux of 3 kg/s crosses the 1.5 kg of the mass window in half a
+    // second at 10 Hz. Fewer than 10 are fitted but said.
+    if (i0 >= n || i1 <= i0 || i1 - i0 < 5) {
+        r.message = fmt::format("no window with at least 5 samples (rule {})", to_string(r.rule));
         return r;
     }
+    if (i1 - i0 < 10)
+        r.message = fmt::format("only {} samples in the {} window: the balance's rate is low for this flux",
+                                i1 - i0, to_string(r.rule));
 
     // Fit, drop gross outliers (spikes) once, fit again.
     std::vector<double> tw(t.begin() + static_cast<std::ptrdiff_t>(i0), t.begin() + static_cast<std::ptrdiff_t>(i1));

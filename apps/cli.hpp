@@ -39,5 +39,6 @@ std::pair<double, double> parse_pair(const std::string& text, const std::string&
 void register_acquisition_commands(CLI::App& app, Action& action);
 void register_database_commands(CLI::App& app, Action& action);
 void register_demo_command(CLI::App& app, Action& action);
+void register_report_command(CLI::App& app, Action& action);
 
 }  // namespace siloflux::app

@@ -13,6 +13,8 @@
 #include <memory>
 
 #include "apps/cli.hpp"
+#include "apps/campaign_analysis.hpp"
+#include "apps/filter_args.hpp"
 #include "apps/trial_analysis.hpp"
 #include "daq/ohaus_protocol.hpp"
 #include "db/catalog.hpp"
@@ -53,36 +55,13 @@ nlohmann::json trial_json(const db::TrialSummary& t) {
 
 struct TrialsListArgs {
     std::string db;
-    std::optional<std::string> grain, since, until, status, source;
-    std::optional<double> d, D, D_min, D_max, ratio_min, ratio_max;
-    bool excluded = false, json = false;
+    FilterArgs filter;
+    bool json = false;
 };
 
 int run_trials_list(const TrialsListArgs& a) {
+    auto f = a.filter.filter();
     db::Database d(a.db, db::OpenMode::existing);
-    db::TrialFilter f;
-    f.grain = a.grain;
-    f.d_mm = a.d;
-    f.D_mm = a.D;
-    f.D_min_mm = a.D_min;
-    f.D_max_mm = a.D_max;
-    f.ratio_min = a.ratio_min;
-    f.ratio_max = a.ratio_max;
-    f.since_utc = a.since;
-    f.until_utc = a.until;
-    f.status = a.status;
-    f.source = a.source;
-    f.excluded_only = a.excluded;
-    static const char* statuses[] = {"recording", "complete", "aborted", "failed", "interrupted"};
-    if (a.status && std::none_of(std::begin(statuses), std::end(statuses),
-                                 [&](const char* s) { return *a.status == s; }))
-        throw UsageError(fmt::format(
-            "--status must be recording, complete, aborted, failed or interrupted, not '{}'", *a.status));
-    static const char* sources[] = {"bench", "simulation", "replay", "liggghts", "import"};
-    if (a.source && std::none_of(std::begin(sources), std::end(sources),
-                                 [&](const char* s) { return *a.source == s; }))
-        throw UsageError(fmt::format(
-            "--source must be bench, simulation, replay, liggghts or import, not '{}'", *a.source));
     auto trials = db::list_trials(d, f);
     if (a.json) {
         nlohmann::json out = nlohmann::json::array();
@@ -444,8 +423,58 @@ int run_catalog_add(const std::string& kind, const CatalogAddArgs& a) {
 
 struct AnalyzeArgs {
     std::string db, trial, window_kg = "0.5,2", time_window = "1,30";
-    bool json = false, no_store = false;
+    bool json = false, no_store = false, campaign = false;
+    FilterArgs filter;
+    std::optional<double> phi_ff;
+    double threshold = 50;
 };
+
+void print_campaign(const CampaignRun& run) {
+    const auto& r = run.result;
+    if (!r.ok) {
+        fmt::print("campaign: {}\n", r.message);
+        return;
+    }
+    fmt::print("{:<12} {:>7} {:>7} {:>7} {:>3} {:>11} {:>10} {:>10} {:>7} {:>7} {:>7}\n", "grain", "d mm",
+               "D mm", "D/d", "n", "Q kg/s", "± se", "Q_ff", "F", "± se", "<phi>_A");
+    for (const auto& g : r.groups)
+        fmt::print("{:<12} {:>7.3g} {:>7.3g} {:>7.1f} {:>3} {:>11.5g} {:>10.2g} {:>10.4g} {:>7.3f} {:>7.3f} {:>7.3f}\n",
+                   g.grain, g.d_m * 1000, g.D_m * 1000, g.ratio(), g.n, g.Q_mean, g.Q_se, g.Q_ff, g.F, g.F_se, g.phi_A);
+    const auto& pf = r.phi_ff;
+    fmt::print("\nphi_ff = {:.4f} ± {:.4f}  ({})\n", pf.value, pf.se, pf.method);
+    if (pf.large_D)
+        fmt::print("  from {} group(s) with D/d > {:g}: {:.4f}, RMSE {:.4f}; velocity-corrected {:.4f}; biased low by "
+                   "about {:.4f} under F = 1 - exp(-D/{:.3g}d)\n",
+                   pf.large_D->groups, run.config.ratio_threshold, pf.large_D->value, pf.large_D->rmse,
+                   pf.large_D->velocity_corrected, pf.large_D->bias, pf.large_D->bias_n);
+    if (pf.joint)
+        fmt::print("  joint fit of phi_ff and n: {}\n",
+                   pf.joint->ok ? fmt::format("phi_ff = {:.4f} ± {:.4f}, n = {:.3g} ± {:.2g}, RMSE {:.4f}",
+                                              pf.joint->phi_ff, pf.joint->phi_ff_se, pf.joint->n, pf.joint->n_se,
+                                              pf.joint->rmse)
+                                : std::string("did not converge"));
+    fmt::print("\nlaws fitted to F(D/d):\n");
+    for (const auto& f : r.fits) {
+        const auto& info = analysis::law_info(f.law);
+        std::string ps;
+        for (std::size_t i = 0; i < info.params.size() && i < f.params.size(); ++i)
+            ps += fmt::format("{}{} = {:.4g} ± {:.2g}", i ? ", " : "", info.params[i], f.params[i],
+                              i < f.se.size() ? f.se[i] : NAN);
+        std::string pub;
+        for (const auto& p : r.published)
+            if (p.law == f.law) pub = fmt::format("; published parameters give RMSE {:.4f}", p.rmse);
+        fmt::print("  {:<14} {}{}\n", f.name,
+                   f.ok ? fmt::format("{}, RMSE {:.4f}", ps, f.rmse) : "not fitted: " + f.message, pub);
+    }
+    fmt::print("\nsaturation against Q_ff: Beverloo 4 C phi_b / (pi phi_ff) = {:.3f}, Benyamine C' phi_b / phi_ff "
+               "= {:.3f} (phi_b = {:.3f})\n",
+               r.beverloo_saturation, r.benyamine_saturation, r.phi_b);
+    if (!run.left_out.empty()) {
+        fmt::print("left out:");
+        for (const auto& [why, n] : run.left_out) fmt::print(" {} {};", n, why);
+        fmt::print("\n");
+    }
+}
 
 int run_analyze(const AnalyzeArgs& a) {
     analysis::WindowConfig cfg;
@@ -455,6 +484,30 @@ int run_analyze(const AnalyzeArgs& a) {
         cfg.validate();
     } catch (const std::invalid_argument& e) {
         throw UsageError(e.what());
+    }
+    if (a.campaign == !a.trial.empty()) throw UsageError("give --trial ID or --campaign");
+    if (a.campaign) {
+        analysis::CampaignConfig cc;
+        cc.phi_ff_given = a.phi_ff;
+        cc.ratio_threshold = a.threshold;
+        try {
+            cc.validate();
+        } catch (const std::invalid_argument& e) {
+            throw UsageError(e.what());
+        }
+        auto f = a.filter.filter();
+        db::Database d(a.db, db::OpenMode::existing);
+        auto run = analyse_campaign_from_db(d, f, cfg, cc);
+        auto j = run.json();
+        if (!a.no_store) {
+            db::recover_interrupted(d);
+            j["analysis_id"] = store_campaign(d, run, a.filter.json());
+        }
+        if (a.json)
+            fmt::print("{}\n", j.dump(2));
+        else
+            print_campaign(run);
+        return run.result.ok ? exit_ok : exit_failure;
     }
     db::Database d(a.db, db::OpenMode::existing);
     auto r = analyse_trial(d, a.trial, cfg);
@@ -487,18 +540,7 @@ void register_database_commands(CLI::App& app, Action& action) {
     auto la = std::make_shared<TrialsListArgs>();
     auto* list = trials->add_subcommand("list", "list trials, with filters");
     add_db_option(list, la->db);
-    list->add_option("--grain", la->grain, "grain batch name");
-    list->add_option("--d", la->d, "grain diameter in mm (within the batch's std. deviation)");
-    list->add_option("--D", la->D, "aperture diameter in mm");
-    list->add_option("--D-min", la->D_min, "smallest aperture diameter, mm");
-    list->add_option("--D-max", la->D_max, "largest aperture diameter, mm");
-    list->add_option("--ratio-min", la->ratio_min, "smallest D/d");
-    list->add_option("--ratio-max", la->ratio_max, "largest D/d");
-    list->add_option("--since", la->since, "created at or after (UTC, ISO 8601, e.g. 2026-12-01)");
-    list->add_option("--until", la->until, "created before (UTC, ISO 8601)");
-    list->add_option("--status", la->status, "recording, complete, aborted, failed or interrupted");
-    list->add_option("--source", la->source, "bench, simulation, replay, liggghts or import");
-    list->add_flag("--excluded", la->excluded, "only trials excluded from campaigns");
+    la->filter.add(list);
     list->add_flag("--json", la->json, "print a JSON array");
     list->callback([la, &action] { action = [la] { return run_trials_list(*la); }; });
 
@@ -610,7 +652,12 @@ void register_database_commands(CLI::App& app, Action& action) {
     auto aa = std::make_shared<AnalyzeArgs>();
     auto* an = app.add_subcommand("analyze", "fit the steady flux Q of a trial and store the result");
     add_db_option(an, aa->db);
-    an->add_option("--trial", aa->trial, "trial id or uid")->required();
+    an->add_option("--trial", aa->trial, "trial id or uid");
+    an->add_flag("--campaign", aa->campaign, "analyse a campaign: the trials of the filters, grouped by grain and aperture");
+    aa->filter.add(an, false);
+    an->add_option("--phi-ff", aa->phi_ff, "campaign: use this free-fall packing (e.g. 0.56) instead of estimating it");
+    an->add_option("--threshold", aa->threshold, "campaign: phi_ff from the groups with D/d above this")
+        ->capture_default_str();
     an->add_option("--window-kg", aa->window_kg, "mass window: discharged mass from,to in kg")
         ->capture_default_str();
     an->add_option("--time-window", aa->time_window,

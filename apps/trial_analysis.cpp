@@ -46,16 +46,20 @@ nlohmann::json TrialAnalysis::json() const {
 }
 
 TrialAnalysis analyse_trial(db::Database& db, const std::string& id, const analysis::WindowConfig& cfg) {
+    return analyse_trial(db, db::find_trial(db, id), cfg);
+}
+
+TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial, const analysis::WindowConfig& cfg) {
     TrialAnalysis a;
     a.config = cfg;
-    a.trial = db::find_trial(db, id);
+    a.trial = trial;
     auto s = db::load_samples(db, a.trial.id);
     std::vector<double> m_kg(s.value.size());
     for (std::size_t i = 0; i < s.value.size(); ++i) {
-        auto g = daq::ohaus::grams_per_unit(s.unit[i]);
+        auto g = daq::ohaus::grams_per_unit(s.unit(i));
         if (!g)
             throw db::BadInput(fmt::format("trial {}: sample {} has unit '{}', which is not a mass",
-                                           a.trial.id, i, s.unit[i]));
+                                           a.trial.id, i, s.unit(i)));
         m_kg[i] = s.value[i] * *g / 1000.0;
     }
     std::optional<double> mark;

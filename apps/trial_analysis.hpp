@@ -22,6 +22,8 @@ struct TrialAnalysis {
 // Throws db::BadInput for an unknown trial or a sample whose unit is not a mass.
 TrialAnalysis analyse_trial(db::Database& db, const std::string& id_or_uid,
                             const analysis::WindowConfig& config);
+TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
+                            const analysis::WindowConfig& config);
 
 // Appends an analysis record (never overwrites). Returns its id.
 std::int64_t store_analysis(db::Database& db, const TrialAnalysis& a);

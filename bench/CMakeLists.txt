@@ -3,3 +3,8 @@
 add_executable(bench_db_insert db_insert.cpp)
 target_link_libraries(bench_db_insert PRIVATE siloflux::db SQLite::SQLite3 fmt::fmt)
 siloflux_set_warnings(bench_db_insert)
+
+add_executable(bench_campaign campaign_analysis.cpp)
+target_link_libraries(bench_campaign PRIVATE siloflux_app)
+target_include_directories(bench_campaign PRIVATE ${PROJECT_SOURCE_DIR})
+siloflux_set_warnings(bench_campaign)

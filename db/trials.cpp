@@ -329,6 +329,10 @@ std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& f) {
     if (f.since_utc) add_text(" AND t.created_utc >= ?", *f.since_utc);
     if (f.until_utc) add_text(" AND t.created_utc < ?", *f.until_utc);
     if (f.source) add_text(" AND t.source = ?", *f.source);
+    if (f.id) {
+        sql += " AND t.id = ?";
+        binds.push_back({false, {}, static_cast<double>(*f.id)});
+    }
     if (f.excluded_only) sql += " AND e.trial_id IS NOT NULL";
     if (!f.include_excluded) sql += " AND e.trial_id IS NULL";
     sql += " ORDER BY t.id";
@@ -382,8 +386,12 @@ TrialSummary find_trial(Database& db, const std::string& key) {
         q.bind(1, key);
         if (q.executeStep()) id = q.getColumn(0).getInt64();
     }
-    for (auto& t : list_trials(db))  // small tables; keeps one definition of the summary
-        if (t.id == id) return t;
+    if (id >= 0) {
+        TrialFilter f;
+        f.id = id;
+        auto found = list_trials(db, f);
+        if (!found.empty()) return found.front();
+    }
     throw BadInput(fmt::format("no trial '{}' in {}", key, db.path()));
 }
 
@@ -487,16 +495,49 @@ std::vector<CoverageRow> coverage(Database& db, int default_repeats) {
 }
 
 SampleSeries load_samples(Database& db, std::int64_t trial_id) {
+    // The campaign analysis reads millions of samples: the C API, and vectors sized up front.
     SampleSeries s;
-    SQLite::Statement q(db.sql(),
-                        "SELECT t_s, value, unit, stable FROM samples WHERE trial_id = ? ORDER BY seq");
-    q.bind(1, trial_id);
-    while (q.executeStep()) {
-        s.t_s.push_back(q.getColumn(0).getDouble());
-        s.value.push_back(q.getColumn(1).getDouble());
-        s.unit.push_back(q.getColumn(2).getString());
-        s.stable.push_back(q.getColumn(3).getInt() != 0);
+    sqlite3* h = db.sql().getHandle();
+    {
+        SQLite::Statement n(db.sql(), "SELECT count(*) FROM samples WHERE trial_id = ?");
+        n.bind(1, trial_id);
+        n.executeStep();
+        auto count = static_cast<std::size_t>(n.getColumn(0).getInt64());
+        s.t_s.reserve(count);
+        s.value.reserve(count);
+        s.unit_id.reserve(count);
+        s.stable.reserve(count);
     }
+    sqlite3_stmt* st = nullptr;
+    int rc = sqlite3_prepare_v2(h, "SELECT t_s, value, unit, stable FROM samples WHERE trial_id = ? ORDER BY seq",
+                                -1, &st, nullptr);
+    if (rc != SQLITE_OK) throw SQLite::Exception(h, rc);
+    sqlite3_bind_int64(st, 1, trial_id);
+    std::string last_unit;
+    std::uint8_t last_id = 0;
+    while ((rc = sqlite3_step(st)) == SQLITE_ROW) {
+        s.t_s.push_back(sqlite3_column_double(st, 0));
+        s.value.push_back(sqlite3_column_double(st, 1));
+        const char* u = reinterpret_cast<const char*>(sqlite3_column_text(st, 2));
+        std::string_view unit = u ? u : "";
+        if (s.units.empty() || unit != last_unit) {
+            auto it = std::find(s.units.begin(), s.units.end(), unit);
+            if (it == s.units.end()) {
+                if (s.units.size() == 255) {
+                    sqlite3_finalize(st);
+                    throw BadInput(fmt::format("trial {} has more than 255 different units", trial_id));
+                }
+                s.units.emplace_back(unit);
+                it = s.units.end() - 1;
+            }
+            last_id = static_cast<std::uint8_t>(it - s.units.begin());
+            last_unit = std::string(unit);
+        }
+        s.unit_id.push_back(last_id);
+        s.stable.push_back(sqlite3_column_int(st, 3) != 0);
+    }
+    sqlite3_finalize(st);
+    if (rc != SQLITE_DONE) throw SQLite::Exception(h, rc);
     return s;
 }
 

@@ -99,6 +99,7 @@ struct TrialFilter {
     std::optional<std::string> status, source;
     bool excluded_only = false;   // only excluded trials
     bool include_excluded = true;
+    std::optional<std::int64_t> id;  // just this trial
 };
 
 struct TrialSummary {
@@ -142,8 +143,11 @@ std::vector<CoverageRow> coverage(Database& db, int default_repeats = 3);
 
 struct SampleSeries {
     std::vector<double> t_s, value;
-    std::vector<std::string> unit;
+    std::vector<std::uint8_t> unit_id;  // index into units, per sample
+    std::vector<std::string> units;     // the distinct units, in order of appearance
     std::vector<bool> stable;
+    const std::string& unit(std::size_t i) const { return units[unit_id[i]]; }
+    std::size_t size() const { return t_s.size(); }
 };
 SampleSeries load_samples(Database& db, std::int64_t trial_id);
 

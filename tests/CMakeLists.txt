@@ -25,3 +25,6 @@ siloflux_test(test_campaign SOURCES test_campaign.cpp DEPS siloflux::analysis)
 siloflux_test(test_cli SOURCES test_cli.cpp process.cpp DEPS siloflux::db siloflux::analysis
   siloflux::daq nlohmann_json::nlohmann_json)
 add_dependencies(test_cli siloflux)
+siloflux_test(test_report SOURCES test_report.cpp process.cpp DEPS siloflux::db siloflux::analysis
+  nlohmann_json::nlohmann_json)
+add_dependencies(test_report siloflux)
