@@ -305,8 +305,16 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
     double q_mean = span > 0 ? (mf[i_last] - r.m_open_kg) / span : 0;
     double min_gap = std::max(cfg.clog_min_s, q_mean > 0 ? 5.0 * thr / q_mean : cfg.clog_min_s);
     for (std::size_t k = 1; k < progress.size(); ++k) {
-        double gap = t[progress[k]] - t[progress[k - 1]];
-        if (gap >= min_gap) r.clogs.push_back({t[progress[k - 1]], gap});
+        const std::size_t a = progress[k - 1], b = progress[k];
+        double gap = t[b] - t[a];
+        if (gap < min_gap) continue;
+        // A hole in the record (a reconnect) is not a clog when the mass kept rising across it
+        // at the mean rate: the samples just were not there.
+        double hole = 0;
+        for (std::size_t i = a + 1; i <= b; ++i) hole = std::max(hole, t[i] - t[i - 1]);
+        bool rose_across = mf[b] - mf[a] >= 0.5 * q_mean * gap;
+        if (hole >= 0.5 * gap && rose_across) continue;
+        r.clogs.push_back({t[a], gap});
     }
     if (t[n - 1] - t[i_last] >= min_gap) r.t_end_s = t[i_last];
     bool stopped_for_good = r.t_end_s && fill_kg && r.discharged_kg < 0.9 * *fill_kg;

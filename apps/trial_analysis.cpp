@@ -23,6 +23,8 @@ nlohmann::json TrialAnalysis::json() const {
         {"classification", f.classification},
         {"Q_kg_s", f.ok ? num(f.Q_kg_s) : nlohmann::json(nullptr)},
         {"Q_se_kg_s", f.ok ? num(f.Q_se_kg_s) : nlohmann::json(nullptr)},
+        {"Q_ci95_kg_s", f.ok ? num(f.Q_ci95_kg_s) : nlohmann::json(nullptr)},
+        {"dof", num(f.dof)},
         {"se_method", f.se_method},
         {"r2", num(f.r2)},
         {"n", f.n},

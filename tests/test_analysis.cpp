@@ -19,6 +19,7 @@ struct Synth {
     double noise_g = 0.02, tau_s = 0.15, drop_m = 0.3, jitter_s = 0.001;
     std::vector<std::pair<double, double>> stops;  // (start after opening, length)
     bool spike = true, lose_one = true;
+    std::pair<double, double> hole{0, 0};  // a reconnect: no samples from .first for .second s
     std::uint64_t seed = 1;
 
     // Seconds of flow between the opening and time t (stops excluded).
@@ -54,6 +55,7 @@ struct Synth {
             filt += (raw - filt) * (dt / (tau_s + dt));
             if (k % 10 != 0) continue;
             if (lose_one && k == 1230) continue;
+            if (t >= hole.first && t < hole.first + hole.second) continue;
             double shown = std::round(filt * 1e5) / 1e5;  // 0.01 g = 1e-5 kg
             if (spike && k == 1500) shown += 0.005;       // a 5 g knock on the bench
             ts.push_back(t + jit(rng));
@@ -194,6 +196,20 @@ TEST_CASE("a trial with two clogs is intermittent, each clog with its time and d
     CHECK(r.clogs[1].t_s == Approx(s.t_open + 12.0).margin(0.5));
     CHECK(r.clogs[1].duration_s == Approx(2.0).margin(0.5));
     no_nan(r);
+}
+
+TEST_CASE("a reconnect gap in the record is neither a clog nor a bias") {
+    Synth s;
+    s.Q_kg_s = 0.1;
+    s.fill_kg = 5.0;
+    s.duration = 30.0;
+    s.hole = {12.0, 4.0};  // 4 s without samples inside the mass window (7 to 22 s)
+    auto r = run(s);
+    REQUIRE(r.ok);
+    CHECK(r.clogs.empty());
+    CHECK(r.classification == "steady");
+    CHECK(r.rule == WindowRule::mass);
+    CHECK(r.Q_kg_s == Approx(0.1).epsilon(0.003));
 }
 
 TEST_CASE("a flow that stops for good before the silo is empty is clogged") {
