@@ -22,6 +22,7 @@ siloflux_test(test_driver SOURCES test_driver.cpp DEPS siloflux::daq siloflux::s
 siloflux_test(test_analysis SOURCES test_analysis.cpp DEPS siloflux::analysis)
 siloflux_test(test_db SOURCES test_db.cpp DEPS siloflux::db)
 siloflux_test(test_campaign SOURCES test_campaign.cpp DEPS siloflux::analysis)
+siloflux_test(test_dem SOURCES test_dem.cpp DEPS siloflux::sim)
 siloflux_test(test_cli SOURCES test_cli.cpp process.cpp DEPS siloflux::db siloflux::analysis
   siloflux::daq nlohmann_json::nlohmann_json)
 add_dependencies(test_cli siloflux)

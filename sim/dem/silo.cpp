@@ -1,0 +1,516 @@
+#include "sim/dem/silo.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <stdexcept>
+
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+namespace siloflux::sim::dem {
+
+// ---- configuration -------------------------------------------------------------------------
+
+double SiloConfig::max_radius() const { return 0.5 * (d_m + 3.0 * d_std_m); }
+
+double SiloConfig::rayleigh_time_s() const {
+    double r_min = std::max(0.5 * (d_m - 3.0 * d_std_m), 0.15 * d_m);
+    return rayleigh_time(r_min, material);
+}
+
+double SiloConfig::hertz_time_s() const {
+    // The fastest impacts: grains rained in from about four column heights, or the jet.
+    double r = 0.5 * d_m, m = material.rho * 4.0 / 3.0 * M_PI * r * r * r;
+    double H = 4.0 * grains * m / (material.rho * 0.6 * M_PI * 0.25 * silo_d_m * silo_d_m) + 10 * d_m;
+    double v = std::sqrt(2.0 * g * H) + 1.0;
+    PairProps p = pair_props(material);
+    return hertz_time(m / 2.0, r / 2.0, p.Ystar, v);
+}
+
+double SiloConfig::safe_dt() const { return dt_fraction * std::min(rayleigh_time_s(), hertz_time_s()); }
+
+void SiloConfig::validate() const {
+    auto positive = [](const char* name, double v) {
+        if (!(v > 0) || !std::isfinite(v)) throw std::invalid_argument(fmt::format("{} must be > 0, not {}", name, v));
+    };
+    positive("d", d_m);
+    positive("D (aperture)", D_m);
+    positive("silo diameter", silo_d_m);
+    positive("E", material.E);
+    positive("density", material.rho);
+    if (!(g >= 0) || !std::isfinite(g)) throw std::invalid_argument(fmt::format("g must be >= 0, not {}", g));
+    if (!(d_std_m >= 0 && d_std_m < 0.3 * d_m))
+        throw std::invalid_argument(fmt::format("d std must be 0 to 0.3 d, not {} m", d_std_m));
+    if (!(material.nu > -1 && material.nu < 0.5))
+        throw std::invalid_argument(fmt::format("Poisson ratio must lie in (-1, 0.5), not {}", material.nu));
+    if (!(material.e > 0 && material.e <= 1))
+        throw std::invalid_argument(fmt::format("restitution must lie in (0, 1], not {}", material.e));
+    if (!(material.mu_s >= 0)) throw std::invalid_argument("sliding friction must be >= 0");
+    if (!(material.mu_r >= 0)) throw std::invalid_argument("rolling friction must be >= 0");
+    if (!(D_m < silo_d_m))
+        throw std::invalid_argument(fmt::format("the aperture ({} mm) must be smaller than the silo ({} mm)",
+                                                D_m * 1e3, silo_d_m * 1e3));
+    if (!(silo_d_m > 4 * max_radius()))
+        throw std::invalid_argument("the silo must be wider than two grain diameters");
+    if (grains < 0 || grains > 20000000) throw std::invalid_argument(fmt::format("grains must be 0 to 2e7, not {}", grains));
+    if (threads < 1 || threads > 256) throw std::invalid_argument(fmt::format("threads must be 1 to 256, not {}", threads));
+    if (!(skin_d > 0 && skin_d <= 2)) throw std::invalid_argument("skin must be 0 to 2 d");
+    if (!(dt_fraction > 0 && dt_fraction <= max_dt_fraction))
+        throw std::invalid_argument(fmt::format("dt fraction must be 0 to {}, not {}", max_dt_fraction, dt_fraction));
+    if (dt < 0) throw std::invalid_argument("dt must be >= 0 (0: automatic)");
+    double limit = max_dt_fraction * std::min(rayleigh_time_s(), hertz_time_s());
+    if (dt > limit)
+        throw std::invalid_argument(fmt::format(
+            "time step {:.3g} s is unsafe: it exceeds {} of the Rayleigh time ({:.3g} s) or of the Hertz "
+            "time ({:.3g} s); use {:.3g} s or less (safe default: {:.3g} s)",
+            dt, max_dt_fraction, rayleigh_time_s(), hertz_time_s(), limit, safe_dt()));
+}
+
+// ---- set-up --------------------------------------------------------------------------------
+
+Silo::Silo(SiloConfig config) : cfg_(config), rng_(config.seed) {
+    cfg_.validate();
+    props_ = pair_props(cfg_.material);
+    dt_ = cfg_.dt > 0 ? cfg_.dt : cfg_.safe_dt();
+    R_cyl_ = 0.5 * cfg_.silo_d_m;
+    R_hole_ = 0.5 * cfg_.D_m;
+    skin_ = cfg_.skin_d * cfg_.d_m;
+    z_out_ = -2.0 * 2.0 * cfg_.max_radius();  // two diameters below the plate: out
+#ifdef _OPENMP
+    omp_set_num_threads(cfg_.threads);
+#endif
+}
+
+int Silo::add_grain(Vec3 p, Vec3 v, Vec3 w, double r) {
+    auto push = [](std::vector<double>& a, double value) { a.push_back(value); };
+    push(x_, p.x), push(y_, p.y), push(z_, p.z);
+    push(vx_, v.x), push(vy_, v.y), push(vz_, v.z);
+    push(wx_, w.x), push(wy_, w.y), push(wz_, w.z);
+    for (auto* a : {&fx_, &fy_, &fz_, &tx_, &ty_, &tz_}) a->push_back(0.0);
+    double m = cfg_.material.rho * 4.0 / 3.0 * M_PI * r * r * r;
+    push(r_, r), push(m_, m), push(inv_m_, 1.0 / m), push(inv_I_, 1.0 / (0.4 * m * r * r));
+    active_.push_back(1);
+    x0_.push_back(p.x), y0_.push_back(p.y), z0_.push_back(p.z);
+    for (int k = 0; k < 3; ++k) wall_xi_.push_back({});
+    rebuild_ = true;
+    forces_valid_ = false;
+    return static_cast<int>(x_.size()) - 1;
+}
+
+void Silo::set_open(bool open) {
+    open_ = open;
+    forces_valid_ = false;
+}
+
+double Silo::draw_radius(std::mt19937_64& rng) const {
+    if (cfg_.d_std_m <= 0) return 0.5 * cfg_.d_m;
+    std::normal_distribution<double> nd(cfg_.d_m, cfg_.d_std_m);
+    double d;
+    do d = nd(rng);
+    while (std::abs(d - cfg_.d_m) > 3.0 * cfg_.d_std_m);
+    return 0.5 * d;
+}
+
+// ---- neighbours ----------------------------------------------------------------------------
+
+bool Silo::needs_rebuild() const {
+    if (rebuild_) return true;
+    double lim2 = 0.25 * skin_ * skin_;  // half the skin
+    for (std::size_t i = 0; i < x_.size(); ++i) {
+        if (!active_[i]) continue;
+        double dx = x_[i] - x0_[i], dy = y_[i] - y0_[i], dz = z_[i] - z0_[i];
+        if (dx * dx + dy * dy + dz * dz > lim2) return true;
+    }
+    return false;
+}
+
+void Silo::build_neighbours() {
+    const std::size_t N = x_.size();
+    ++builds_;
+    rebuild_ = false;
+    double zmax = 0;
+    for (std::size_t i = 0; i < N; ++i)
+        if (active_[i]) zmax = std::max(zmax, z_[i]);
+    cell_ = 2.0 * cfg_.max_radius() + skin_;
+    gx0_ = gy0_ = -R_cyl_ - cell_;
+    gz0_ = z_out_ - cell_;
+    nx_ = ny_ = static_cast<int>(std::ceil((2 * R_cyl_ + 2 * cell_) / cell_)) + 1;
+    nz_ = static_cast<int>(std::ceil((zmax - gz0_ + cell_) / cell_)) + 1;
+    const std::size_t ncell = static_cast<std::size_t>(nx_) * ny_ * nz_;
+    auto cell_of = [&](std::size_t i) {
+        int cx = std::clamp(static_cast<int>((x_[i] - gx0_) / cell_), 0, nx_ - 1);
+        int cy = std::clamp(static_cast<int>((y_[i] - gy0_) / cell_), 0, ny_ - 1);
+        int cz = std::clamp(static_cast<int>((z_[i] - gz0_) / cell_), 0, nz_ - 1);
+        return (static_cast<std::size_t>(cz) * ny_ + cy) * nx_ + cx;
+    };
+    cell_start_.assign(ncell + 1, 0);
+    std::vector<std::size_t> cell_idx(N);
+    for (std::size_t i = 0; i < N; ++i) {
+        if (!active_[i]) continue;
+        cell_idx[i] = cell_of(i);
+        ++cell_start_[cell_idx[i] + 1];
+    }
+    for (std::size_t c = 0; c < ncell; ++c) cell_start_[c + 1] += cell_start_[c];
+    cell_items_.assign(static_cast<std::size_t>(cell_start_[ncell]), 0);
+    {
+        std::vector<int> fill(cell_start_.begin(), cell_start_.end() - 1);
+        for (std::size_t i = 0; i < N; ++i)
+            if (active_[i]) cell_items_[static_cast<std::size_t>(fill[cell_idx[i]]++)] = static_cast<int>(i);
+    }
+    // Pass 1: candidates per grain; pass 2: fill, sorted by j, carrying the shear history of
+    // contacts that existed before.
+    std::vector<std::vector<std::pair<int, Vec3>>> rows(N);
+    #pragma omp parallel for schedule(dynamic, 64)
+    for (std::size_t i = 0; i < N; ++i) {
+        if (!active_[i]) continue;
+        auto& row = rows[i];
+        std::size_t c = cell_idx[i];
+        int cx = static_cast<int>(c % nx_), cy = static_cast<int>((c / nx_) % ny_), cz = static_cast<int>(c / (static_cast<std::size_t>(nx_) * ny_));
+        for (int dz = -1; dz <= 1; ++dz)
+            for (int dy = -1; dy <= 1; ++dy)
+                for (int dx = -1; dx <= 1; ++dx) {
+                    int X = cx + dx, Y = cy + dy, Z = cz + dz;
+                    if (X < 0 || Y < 0 || Z < 0 || X >= nx_ || Y >= ny_ || Z >= nz_) continue;
+                    std::size_t cc = (static_cast<std::size_t>(Z) * ny_ + Y) * nx_ + X;
+                    for (int k = cell_start_[cc]; k < cell_start_[cc + 1]; ++k) {
+                        int j = cell_items_[static_cast<std::size_t>(k)];
+                        if (static_cast<std::size_t>(j) == i) continue;
+                        double ddx = x_[i] - x_[j], ddy = y_[i] - y_[j], ddz = z_[i] - z_[j];
+                        double cut = r_[i] + r_[j] + skin_;
+                        if (ddx * ddx + ddy * ddy + ddz * ddz < cut * cut) row.push_back({j, Vec3{}});
+                    }
+                }
+        std::sort(row.begin(), row.end(), [](auto& a, auto& b) { return a.first < b.first; });
+        // Merge with the old row (sorted by j as well).
+        if (i + 1 < nb_start_.size()) {
+            std::size_t a = nb_start_[i], b = nb_start_[i + 1];
+            std::size_t k = 0;
+            for (std::size_t o = a; o < b && k < row.size(); ++o) {
+                while (k < row.size() && row[k].first < nb_j_[o]) ++k;
+                if (k < row.size() && row[k].first == nb_j_[o]) row[k].second = nb_xi_[o];
+            }
+        }
+    }
+    nb_start_.assign(N + 1, 0);
+    for (std::size_t i = 0; i < N; ++i) nb_start_[i + 1] = nb_start_[i] + rows[i].size();
+    nb_j_.resize(nb_start_[N]);
+    nb_xi_.resize(nb_start_[N]);
+    #pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < N; ++i) {
+        std::size_t o = nb_start_[i];
+        for (const auto& [j, xi] : rows[i]) {
+            nb_j_[o] = j;
+            nb_xi_[o] = xi;
+            ++o;
+        }
+    }
+    x0_ = x_;
+    y0_ = y_;
+    z0_ = z_;
+}
+
+// ---- forces --------------------------------------------------------------------------------
+
+void Silo::compute_forces() {
+    const std::size_t N = x_.size();
+    const double mu_s = cfg_.material.mu_s, mu_r = cfg_.material.mu_r, dt = dt_, g = cfg_.g;
+    const PairProps P = props_;
+    const double Rc = R_cyl_, Rh = R_hole_;
+    const bool open = open_;
+    #pragma omp parallel for schedule(dynamic, 128)
+    for (std::size_t i = 0; i < N; ++i) {
+        if (!active_[i]) continue;
+        const Vec3 xi{x_[i], y_[i], z_[i]}, vi{vx_[i], vy_[i], vz_[i]}, wi{wx_[i], wy_[i], wz_[i]};
+        const double ri = r_[i], mi = m_[i];
+        Vec3 F{0, 0, -mi * g}, T{};
+        // Grain-grain. n from j to i; the relative velocity at the contact point is
+        // v_i - v_j - (r_i w_i + r_j w_j) x n.
+        for (std::size_t k = nb_start_[i]; k < nb_start_[i + 1]; ++k) {
+            const int j = nb_j_[k];
+            const Vec3 d{xi.x - x_[j], xi.y - y_[j], xi.z - z_[j]};
+            const double rsum = ri + r_[j];
+            const double dist2 = dot(d, d);
+            if (dist2 >= rsum * rsum || !active_[j]) {
+                nb_xi_[k] = {};
+                continue;
+            }
+            const double dist = std::sqrt(dist2);
+            const Vec3 n = (1.0 / dist) * d;
+            const double dn = rsum - dist;
+            const Vec3 vj{vx_[j], vy_[j], vz_[j]}, wj{wx_[j], wy_[j], wz_[j]};
+            const Vec3 wsum = ri * wi + r_[j] * wj;
+            const Vec3 vrel = (vi - vj) - cross(wsum, n);
+            const double vn = dot(vrel, n);
+            const Vec3 vt = vrel - vn * n;
+            const double Rstar = ri * r_[j] / rsum, mstar = mi * m_[j] / (mi + m_[j]);
+            const NormalContact nc = hertz_normal(dn, vn, Rstar, mstar, P);
+            const Vec3 Ft = tangential_history(nb_xi_[k], vt, n, dt, nc, mu_s);
+            F = F + nc.Fn * n + Ft;
+            T = T - ri * cross(n, Ft);
+            T = T + cdt_rolling_torque(wi - wj, n, mu_r, nc.Fn_elastic, Rstar);
+        }
+        // Walls: R* = r_i, m* = m_i; the wall is at rest.
+        auto wall = [&](Vec3 n, double dn, Vec3& hist) {
+            const Vec3 vrel = vi - cross(ri * wi, n);
+            const double vn = dot(vrel, n);
+            const Vec3 vt = vrel - vn * n;
+            const NormalContact nc = hertz_normal(dn, vn, ri, mi, P);
+            const Vec3 Ft = tangential_history(hist, vt, n, dt, nc, mu_s);
+            F = F + nc.Fn * n + Ft;
+            T = T - ri * cross(n, Ft);
+            T = T + cdt_rolling_torque(wi, n, mu_r, nc.Fn_elastic, ri);
+        };
+        Vec3* hist = &wall_xi_[3 * i];
+        const double rho2 = xi.x * xi.x + xi.y * xi.y, rho = std::sqrt(rho2);
+        // Base plane: over its solid part (everywhere while plugged).
+        bool plane = false, rim = false;
+        if (!open || rho >= Rh) {
+            if (xi.z >= 0 && xi.z < ri) {
+                wall({0, 0, 1}, ri - xi.z, hist[0]);
+                plane = true;
+            } else if (xi.z < 0 && xi.z > -ri) {
+                wall({0, 0, -1}, ri + xi.z, hist[0]);
+                plane = true;
+            }
+        } else if (rho > 0) {
+            // Over the hole: the rim edge, the circle of radius R_hole in the plane z = 0.
+            const Vec3 p{Rh * xi.x / rho, Rh * xi.y / rho, 0};
+            const Vec3 d = xi - p;
+            const double dist = norm(d);
+            if (dist < ri && dist > 0) {
+                wall((1.0 / dist) * d, ri - dist, hist[1]);
+                rim = true;
+            }
+        }
+        if (!plane) hist[0] = {};
+        if (!rim) hist[1] = {};
+        // Cylinder.
+        const double dc = rho + ri - Rc;
+        if (dc > 0 && rho > 0) {
+            wall({-xi.x / rho, -xi.y / rho, 0}, dc, hist[2]);
+        } else {
+            hist[2] = {};
+        }
+        fx_[i] = F.x, fy_[i] = F.y, fz_[i] = F.z;
+        tx_[i] = T.x, ty_[i] = T.y, tz_[i] = T.z;
+    }
+    forces_valid_ = true;
+}
+
+// ---- time stepping -------------------------------------------------------------------------
+
+void Silo::step() {
+    const std::size_t N = x_.size();
+    if (rebuild_ || nb_start_.size() != N + 1) build_neighbours();
+    if (!forces_valid_) compute_forces();
+    const double h = 0.5 * dt_;
+    long active = 0;
+    #pragma omp parallel for schedule(static) reduction(+ : active)
+    for (std::size_t i = 0; i < N; ++i) {
+        if (!active_[i]) continue;
+        ++active;
+        vx_[i] += h * fx_[i] * inv_m_[i], vy_[i] += h * fy_[i] * inv_m_[i], vz_[i] += h * fz_[i] * inv_m_[i];
+        wx_[i] += h * tx_[i] * inv_I_[i], wy_[i] += h * ty_[i] * inv_I_[i], wz_[i] += h * tz_[i] * inv_I_[i];
+        x_[i] += dt_ * vx_[i], y_[i] += dt_ * vy_[i], z_[i] += dt_ * vz_[i];
+    }
+    handle_outflow();
+    if (needs_rebuild()) build_neighbours();
+    compute_forces();
+    #pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < N; ++i) {
+        if (!active_[i]) continue;
+        vx_[i] += h * fx_[i] * inv_m_[i], vy_[i] += h * fy_[i] * inv_m_[i], vz_[i] += h * fz_[i] * inv_m_[i];
+        wx_[i] += h * tx_[i] * inv_I_[i], wy_[i] += h * ty_[i] * inv_I_[i], wz_[i] += h * tz_[i] * inv_I_[i];
+    }
+    t_ += dt_;
+    ++steps_;
+    particle_steps_ += active;
+}
+
+void Silo::run(double seconds) {
+    long n = static_cast<long>(std::llround(seconds / dt_));
+    for (long k = 0; k < n; ++k) step();
+}
+
+void Silo::handle_outflow() {
+    for (std::size_t i = 0; i < x_.size(); ++i) {
+        if (!active_[i] || z_[i] >= z_out_) continue;
+        mass_out_ += m_[i];
+        ++grains_out_;
+        wall_xi_[3 * i] = wall_xi_[3 * i + 1] = wall_xi_[3 * i + 2] = {};
+        if (!(cfg_.recycle && place_on_top(i))) active_[i] = 0;
+        rebuild_ = true;
+    }
+}
+
+double Silo::bed_height() const {
+    // From the mass in the silo at the packing of a poured column: stable while grains fall.
+    double V = 0;
+    for (std::size_t i = 0; i < x_.size(); ++i)
+        if (active_[i] && z_[i] > 0) V += m_[i] / cfg_.material.rho;
+    return V / (0.6 * M_PI * R_cyl_ * R_cyl_);
+}
+
+bool Silo::place_on_top(std::size_t i) {
+    std::uniform_real_distribution<double> u(0.0, 1.0);
+    const double r = r_[i], Rmax = R_cyl_ - r - 0.05 * cfg_.d_m;
+    const double z0 = bed_height() + 3.0 * cfg_.d_m;
+    for (int attempt = 0; attempt < 50; ++attempt) {
+        double a = 2 * M_PI * u(rng_), s = Rmax * std::sqrt(u(rng_));
+        Vec3 p{s * std::cos(a), s * std::sin(a), z0 + 2.0 * cfg_.d_m * u(rng_)};
+        bool free = true;
+        for (std::size_t j = 0; j < x_.size() && free; ++j) {
+            if (j == i || !active_[j] || z_[j] < z0 - 3 * cfg_.d_m) continue;
+            double dx = p.x - x_[j], dy = p.y - y_[j], dz = p.z - z_[j], c = r + r_[j] + 0.02 * cfg_.d_m;
+            free = dx * dx + dy * dy + dz * dz > c * c;
+        }
+        if (!free) continue;
+        x_[i] = p.x, y_[i] = p.y, z_[i] = p.z;
+        vx_[i] = vy_[i] = 0, vz_[i] = -0.5;
+        wx_[i] = wy_[i] = wz_[i] = 0;
+        fx_[i] = fy_[i] = fz_[i] = tx_[i] = ty_[i] = tz_[i] = 0;
+        return true;
+    }
+    return false;
+}
+
+double Silo::kinetic_energy() const {
+    double e = 0;
+    for (std::size_t i = 0; i < x_.size(); ++i) {
+        if (!active_[i]) continue;
+        e += 0.5 * m_[i] * (vx_[i] * vx_[i] + vy_[i] * vy_[i] + vz_[i] * vz_[i]);
+        e += 0.5 / inv_I_[i] * (wx_[i] * wx_[i] + wy_[i] * wy_[i] + wz_[i] * wz_[i]);
+    }
+    return e;
+}
+
+// ---- the protocol --------------------------------------------------------------------------
+
+int Silo::insert_layer(int count, double z0, std::mt19937_64& rng) {
+    // A jittered square lattice over the cross-section: its points never overlap each other,
+    // and the layer is above everything else.
+    const double rmax = cfg_.max_radius(), a = 2.0 * rmax * 1.08;
+    std::uniform_real_distribution<double> jit(-0.02 * a, 0.02 * a), u(0.0, 1.0);
+    std::vector<Vec3> spots;
+    const double lim = R_cyl_ - rmax - 0.03 * cfg_.d_m;
+    for (double px = -lim; px <= lim; px += a)
+        for (double py = -lim; py <= lim; py += a)
+            if (px * px + py * py <= lim * lim) spots.push_back({px, py, z0});
+    std::shuffle(spots.begin(), spots.end(), rng);
+    int n = std::min<int>(count, static_cast<int>(spots.size()));
+    for (int k = 0; k < n; ++k) {
+        Vec3 p = spots[static_cast<std::size_t>(k)];
+        p.x += jit(rng), p.y += jit(rng), p.z += 0.3 * rmax * u(rng);
+        add_grain(p, {0.02 * (u(rng) - 0.5), 0.02 * (u(rng) - 0.5), -0.5}, {}, draw_radius(rng));
+    }
+    return n;
+}
+
+void Silo::fill(const std::function<void(double, int)>& progress) {
+    set_open(false);
+    std::mt19937_64 rng(cfg_.seed * 0x9E3779B97F4A7C15ULL + 1);
+    const double d = cfg_.d_m, rmax = cfg_.max_radius();
+    double H_bed = cfg_.grains * (cfg_.material.rho * 4.0 / 3.0 * M_PI * 0.125 * d * d * d) /
+                   (cfg_.material.rho * 0.6 * M_PI * R_cyl_ * R_cyl_);
+    const double z_ins = 1.2 * H_bed + 6.0 * d;
+    int inserted = 0;
+    double last_report = -1;
+    double t_last_insert = 0;
+    while (inserted < cfg_.grains) {
+        bool clear = true;
+        for (std::size_t i = 0; i < x_.size() && clear; ++i)
+            clear = !active_[i] || z_[i] < z_ins - 2.4 * rmax;
+        if (clear) {
+            inserted += insert_layer(cfg_.grains - inserted, z_ins, rng);
+            t_last_insert = t_;
+        }
+        step();
+        if (progress && t_ - last_report > 0.01) {
+            progress(t_, inserted);
+            last_report = t_;
+        }
+        if (t_ > 60.0) throw std::runtime_error("filling did not finish within 60 s of simulated time");
+    }
+    // Settle: until the kinetic energy is small (and at least the free-fall time has passed).
+    const double m = cfg_.material.rho * 4.0 / 3.0 * M_PI * 0.125 * d * d * d;
+    const double threshold = cfg_.settle_ke_ratio * cfg_.grains * m * cfg_.g * d;
+    const double t_fall = std::sqrt(2.0 * z_ins / cfg_.g);
+    const double t_end = t_last_insert + cfg_.max_settle_s;
+    while (t_ < t_end) {
+        run(0.01);
+        if (progress && t_ - last_report > 0.01) {
+            progress(t_, inserted);
+            last_report = t_;
+        }
+        if (t_ - t_last_insert > t_fall && kinetic_energy() < threshold) break;
+    }
+}
+
+std::vector<Silo::Sample> Silo::discharge(double seconds, double rate_hz,
+                                          const std::function<void(double, double)>& progress) {
+    if (!(seconds > 0)) throw std::invalid_argument("discharge time must be > 0 s");
+    if (!(rate_hz >= 1 && rate_hz <= 1.0 / dt_))
+        throw std::invalid_argument(fmt::format("output rate must be 1 Hz to 1/dt, not {}", rate_hz));
+    set_open(true);
+    const double t0 = t_;
+    const double m0 = mass_out_;
+    std::vector<Sample> out{{0.0, 0.0}};
+    const long per = std::max(1L, static_cast<long>(std::llround(1.0 / (rate_hz * dt_))));
+    const long total = static_cast<long>(std::llround(seconds / dt_));
+    for (long k = 1; k <= total; ++k) {
+        step();
+        if (k % per == 0) {
+            out.push_back({t_ - t0, mass_out_ - m0});
+            if (progress) progress(t_ - t0, mass_out_ - m0);
+        }
+    }
+    return out;
+}
+
+double Silo::packing_fraction(double rmax, double zlo, double zhi, int points) const {
+    std::mt19937_64 rng(12345);
+    std::uniform_real_distribution<double> u(0.0, 1.0);
+    // Grains near the region, in a coarse grid for the look-up.
+    const double c = 2.0 * cfg_.max_radius();
+    std::vector<std::size_t> near;
+    for (std::size_t i = 0; i < x_.size(); ++i)
+        if (active_[i] && z_[i] > zlo - c && z_[i] < zhi + c) near.push_back(i);
+    const int nxy = static_cast<int>(std::ceil(2 * R_cyl_ / c)) + 2;
+    const int nzz = static_cast<int>(std::ceil((zhi - zlo + 2 * c) / c)) + 1;
+    std::vector<std::vector<std::size_t>> grid(static_cast<std::size_t>(nxy) * nxy * nzz);
+    auto key = [&](double x, double y, double z) -> long {
+        int a = static_cast<int>((x + R_cyl_ + c) / c), b = static_cast<int>((y + R_cyl_ + c) / c),
+            e = static_cast<int>((z - zlo + c) / c);
+        if (a < 0 || b < 0 || e < 0 || a >= nxy || b >= nxy || e >= nzz) return -1;
+        return (static_cast<long>(e) * nxy + b) * nxy + a;
+    };
+    for (auto i : near)
+        if (auto k = key(x_[i], y_[i], z_[i]); k >= 0) grid[static_cast<std::size_t>(k)].push_back(i);
+    int inside = 0;
+    for (int p = 0; p < points; ++p) {
+        double a = 2 * M_PI * u(rng), s = rmax * std::sqrt(u(rng));
+        double px = s * std::cos(a), py = s * std::sin(a), pz = zlo + (zhi - zlo) * u(rng);
+        bool hit = false;
+        for (int dz = -1; dz <= 1 && !hit; ++dz)
+            for (int dy = -1; dy <= 1 && !hit; ++dy)
+                for (int dx = -1; dx <= 1 && !hit; ++dx) {
+                    long k = key(px + dx * c, py + dy * c, pz + dz * c);
+                    if (k < 0) continue;
+                    for (auto i : grid[static_cast<std::size_t>(k)]) {
+                        double ex = px - x_[i], ey = py - y_[i], ez = pz - z_[i];
+                        if (ex * ex + ey * ey + ez * ez < r_[i] * r_[i]) {
+                            hit = true;
+                            break;
+                        }
+                    }
+                }
+        inside += hit;
+    }
+    return static_cast<double>(inside) / points;
+}
+
+}  // namespace siloflux::sim::dem

@@ -1,0 +1,134 @@
+// The mini-DEM of a flat-bottomed cylindrical silo with a circular aperture in its base:
+// spheres, the contact model of contact.hpp for grain-grain and grain-wall contacts, analytic
+// walls (the cylinder, the base plane with its hole, the hole's rim edge), velocity-Verlet
+// integration, cell lists with a skin, and OpenMP threads over grains.
+//
+// Layout: structure of arrays, indexed by grain; a grain keeps its index for its lifetime (a
+// recycled grain is moved, a removed one made inactive), so contact histories follow indices.
+// Forces use a full neighbour list: each pair is computed from both sides with exactly
+// sign-symmetric arithmetic, so no two threads write the same grain and the result does not
+// depend on the thread count.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "sim/dem/contact.hpp"
+
+namespace siloflux::sim::dem {
+
+struct SiloConfig {
+    Material material;
+    double d_m = 2e-3;      // mean grain diameter
+    double d_std_m = 0.0;   // its standard deviation (normal, truncated at 3 sigma)
+    double D_m = 10e-3;     // aperture diameter
+    double silo_d_m = 40e-3;  // cylinder's inner diameter
+    int grains = 2000;
+    double g = 9.81;
+    double dt = 0.0;            // 0: dt_fraction of the smaller of the Rayleigh and Hertz times
+    double dt_fraction = 0.1;
+    double max_dt_fraction = 0.2;  // a larger step is refused
+    double skin_d = 0.3;           // neighbour-list skin, in mean diameters
+    bool recycle = true;           // grains that leave are put back on top of the column
+    std::uint64_t seed = 1;
+    int threads = 1;
+    double settle_ke_ratio = 1e-4;  // settled when KE < ratio * N m g d
+    double max_settle_s = 3.0;
+
+    // Throws std::invalid_argument naming the field (an unsafe dt: with the safe one).
+    void validate() const;
+    // The Rayleigh time of the smallest grain and the Hertz time at the largest expected
+    // impact speed (free fall from the insertion height); the step is the smaller times
+    // dt_fraction.
+    double rayleigh_time_s() const;
+    double hertz_time_s() const;
+    double safe_dt() const;
+    double max_radius() const;
+};
+
+class Silo {
+public:
+    explicit Silo(SiloConfig config);
+
+    // ---- building blocks (also for tests) ----
+    // Adds a grain; returns its index.
+    int add_grain(Vec3 x, Vec3 v, Vec3 w, double r);
+    void set_open(bool open);  // the aperture: plugged (false) or open
+    void step();
+    void run(double seconds);
+
+    // ---- the protocol ----
+    // Rains the grains in at random from above onto the plugged base and lets them settle.
+    // `progress(t, inserted)` is called now and then.
+    void fill(const std::function<void(double t_s, int inserted)>& progress = {});
+    struct Sample {
+        double t_s, mass_out_kg;
+    };
+    // Opens the aperture (t = 0 from now) and discharges for `seconds`, sampling the mass
+    // that has left at `rate_hz`. `progress(t, mass)` after every sample.
+    std::vector<Sample> discharge(double seconds, double rate_hz,
+                                  const std::function<void(double t_s, double mass_kg)>& progress = {});
+
+    // ---- state ----
+    std::size_t size() const { return x_.size(); }
+    bool active(std::size_t i) const { return active_[i] != 0; }
+    Vec3 position(std::size_t i) const { return {x_[i], y_[i], z_[i]}; }
+    Vec3 velocity(std::size_t i) const { return {vx_[i], vy_[i], vz_[i]}; }
+    Vec3 omega(std::size_t i) const { return {wx_[i], wy_[i], wz_[i]}; }
+    Vec3 force(std::size_t i) const { return {fx_[i], fy_[i], fz_[i]}; }
+    double radius(std::size_t i) const { return r_[i]; }
+    double mass(std::size_t i) const { return m_[i]; }
+    double time() const { return t_; }
+    double dt() const { return dt_; }
+    long steps() const { return steps_; }
+    long particle_steps() const { return particle_steps_; }
+    double kinetic_energy() const;
+    double mass_out_kg() const { return mass_out_; }
+    long grains_out() const { return grains_out_; }
+    long neighbour_builds() const { return builds_; }
+    const SiloConfig& config() const { return cfg_; }
+    // Solid fraction inside r < rmax, zlo < z < zhi, by point sampling (`points`, seeded).
+    double packing_fraction(double rmax, double zlo, double zhi, int points = 200000) const;
+    // Height of the column's top: the highest grain resting in the silo (z > 0, |v| small).
+    double bed_height() const;
+
+private:
+    void compute_forces();
+    void build_neighbours();
+    bool needs_rebuild() const;
+    void handle_outflow();
+    bool place_on_top(std::size_t i);
+    int insert_layer(int count, double z0, std::mt19937_64& rng);
+    double draw_radius(std::mt19937_64& rng) const;
+
+    SiloConfig cfg_;
+    PairProps props_;
+    double dt_ = 0, t_ = 0;
+    long steps_ = 0, particle_steps_ = 0, builds_ = 0, grains_out_ = 0;
+    double mass_out_ = 0;
+    bool open_ = false, forces_valid_ = false, rebuild_ = true;
+    double R_cyl_, R_hole_, skin_, z_out_;
+    std::mt19937_64 rng_;
+
+    std::vector<double> x_, y_, z_, vx_, vy_, vz_, wx_, wy_, wz_, fx_, fy_, fz_, tx_, ty_, tz_;
+    std::vector<double> r_, m_, inv_m_, inv_I_;
+    std::vector<std::uint8_t> active_;
+    std::vector<double> x0_, y0_, z0_;  // positions at the last neighbour build
+
+    // Full neighbour list (CSR) with one shear displacement per directed contact.
+    std::vector<std::size_t> nb_start_;
+    std::vector<int> nb_j_;
+    std::vector<Vec3> nb_xi_;
+    // Wall contacts: base plane, rim edge, cylinder (one history each per grain).
+    std::vector<Vec3> wall_xi_;
+
+    // Cell grid.
+    double cell_ = 0, gx0_ = 0, gy0_ = 0, gz0_ = 0;
+    int nx_ = 0, ny_ = 0, nz_ = 0;
+    std::vector<int> cell_start_, cell_items_;
+};
+
+}  // namespace siloflux::sim::dem

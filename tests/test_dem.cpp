@@ -1,0 +1,193 @@
+// The mini-DEM against closed forms: the contact kernels, a rebound, the Hertz overlap at rest,
+// Coulomb sliding and CDT rolling friction; the packing of a rained-in column; determinism.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+
+#include "sim/dem/contact.hpp"
+#include "sim/dem/silo.hpp"
+
+using namespace siloflux::sim::dem;
+
+namespace {
+SiloConfig plate_config(double g = 9.81) {
+    SiloConfig c;
+    c.silo_d_m = 0.2;  // far walls: only the base plate matters
+    c.D_m = 0.01;
+    c.g = g;
+    c.grains = 0;
+    return c;
+}
+constexpr double r = 1e-3;
+}  // namespace
+
+TEST_CASE("kernels: effective properties and Hertz stiffness as LIGGGHTS defines them") {
+    Material m;  // E = 1 MPa, nu = 0.2, e = 0.5
+    auto p = pair_props(m);
+    CHECK(p.Ystar == Approx(1e6 / (2 * 0.96)));
+    CHECK(p.Gstar == Approx(1e6 / (4 * 1.8 * 1.2)));
+    CHECK(p.beta == Approx(std::log(0.5) / std::sqrt(std::log(0.5) * std::log(0.5) + M_PI * M_PI)));
+    auto nc = hertz_normal(1e-5, 0.0, 5e-4, 5e-6, p);
+    CHECK(nc.Fn == Approx(4.0 / 3.0 * p.Ystar * std::sqrt(5e-4 * 1e-5) * 1e-5));
+    CHECK(nc.kt == Approx(8 * p.Gstar * std::sqrt(5e-4 * 1e-5)));
+    // Damping opposes approach (v_n < 0 adds repulsion) and separation (subtracts).
+    CHECK(hertz_normal(1e-5, -0.1, 5e-4, 5e-6, p).Fn > nc.Fn);
+    CHECK(hertz_normal(1e-5, 0.1, 5e-4, 5e-6, p).Fn < nc.Fn);
+    // Time scales of the dem reference: d = 2 mm, E = 1 MPa, nu = 0.2, rho = 2500.
+    CHECK(rayleigh_time(1e-3, m) == Approx(2.7e-4).epsilon(0.02));
+}
+
+TEST_CASE("kernels: the tangential spring sticks below mu_s F_n and slides at it") {
+    Material m;
+    auto p = pair_props(m);
+    auto nc = hertz_normal(1e-5, 0.0, 1e-3, 1e-5, p);
+    Vec3 xi{}, n{0, 0, 1};
+    Vec3 F = tangential_history(xi, {1e-3, 0, 0}, n, 1e-5, nc, 0.5);
+    CHECK(xi.x == Approx(1e-8));
+    CHECK(F.x == Approx(-nc.kt * 1e-8 - nc.gt * 1e-3));
+    Vec3 big{};
+    Vec3 Fs = tangential_history(big, {100.0, 0, 0}, n, 1e-3, nc, 0.5);
+    CHECK(std::abs(Fs.x) == Approx(0.5 * nc.Fn));
+    CHECK(big.x == Approx(-Fs.x / nc.kt));
+    // The history is projected onto the tangent plane.
+    Vec3 tilted{1e-8, 0, 1e-8};
+    tangential_history(tilted, {}, n, 1e-5, nc, 0.5);
+    CHECK(tilted.z == 0.0);
+    // CDT: constant magnitude mu_r F R*, against the relative rotation, no component along n.
+    Vec3 M = cdt_rolling_torque({0, 5.0, 3.0}, n, 0.01, 2.0, 1e-3);
+    CHECK(M.y == Approx(-0.01 * 2.0 * 1e-3 * 5.0 / std::sqrt(34.0)));
+    CHECK(M.z == 0.0);
+}
+
+TEST_CASE("a grain dropped on the plate rebounds with the restitution e") {
+    for (double e : {0.5, 0.8}) {
+        auto c = plate_config(0.0);  // no gravity: the impact and rebound speeds are clean
+        c.material.e = e;
+        Silo s(c);
+        s.add_grain({0, 0, 1.5 * r}, {0, 0, -1.0}, {}, r);
+        s.run(0.01);
+        // With the normal force not clipped at zero (LIGGGHTS' default) the Hertz damping of
+        // this model gives the nominal e; 1 % allows the step's discretisation.
+        INFO("e = " << e);
+        CHECK(s.velocity(0).z == Approx(e * 1.0).epsilon(0.01));
+    }
+}
+
+TEST_CASE("two grains colliding head-on also separate with e, momentum conserved") {
+    auto c = plate_config(0.0);
+    Silo s(c);
+    s.add_grain({-1.5 * r, 0, 0.05}, {0.5, 0, 0}, {}, r);
+    s.add_grain({1.5 * r, 0, 0.05}, {-0.5, 0, 0}, {}, r);
+    s.run(0.01);
+    // 2 %: at the default step (0.1 t_R) a pair contact (m* = m/2) lasts fewer steps than a
+    // wall contact; measured e = 0.494, converging to 0.499 at a tenth of the step.
+    CHECK(s.velocity(0).x == Approx(-0.25).epsilon(0.02));
+    CHECK(s.velocity(0).x + s.velocity(1).x == Approx(0.0).margin(1e-12));
+}
+
+TEST_CASE("a grain at rest on the plate has the Hertz overlap for its weight") {
+    auto c = plate_config();
+    Silo s(c);
+    s.add_grain({0, 0, r}, {}, {}, r);
+    s.run(0.3);  // the damping brings it to rest
+    auto p = pair_props(c.material);
+    double m = s.mass(0);
+    // m g = (4/3) Y* sqrt(R*) dn^(3/2), R* = r against a wall.
+    double dn = std::pow(3 * m * c.g / (4 * p.Ystar * std::sqrt(r)), 2.0 / 3.0);
+    CHECK(r - s.position(0).z == Approx(dn).epsilon(1e-3));
+    CHECK(std::abs(s.velocity(0).z) < 1e-6);
+}
+
+TEST_CASE("Coulomb sliding: v = v0 - mu g t, then rolling at 5/7 v0") {
+    auto c = plate_config();
+    c.material.mu_r = 0.0;
+    Silo s(c);
+    auto p = pair_props(c.material);
+    double m = c.material.rho * 4.0 / 3.0 * M_PI * r * r * r;
+    double dn = std::pow(3 * m * c.g / (4 * p.Ystar * std::sqrt(r)), 2.0 / 3.0);
+    const double v0 = 0.5, mu = c.material.mu_s;
+    s.add_grain({0, 0, r - dn}, {v0, 0, 0}, {}, r);
+    const double t_star = 2 * v0 / (7 * mu * c.g);  // end of sliding for a solid sphere
+    s.run(0.5 * t_star);
+    // 1 %: the contact settles in its first steps (the spring loads before it slides).
+    CHECK(s.velocity(0).x == Approx(v0 - mu * c.g * s.time()).epsilon(0.01));
+    s.run(2.5 * t_star);
+    CHECK(s.velocity(0).x == Approx(5.0 / 7.0 * v0).epsilon(0.01));
+    // Rolling without slip on the floor: v + w x (-r z) = 0, so w_y r = v.
+    CHECK(s.omega(0).y * r == Approx(s.velocity(0).x).epsilon(0.01));
+}
+
+TEST_CASE("CDT rolling friction decelerates a rolling sphere at (5/7) mu_r g") {
+    auto c = plate_config();
+    c.material.mu_r = 0.05;
+    Silo s(c);
+    auto p = pair_props(c.material);
+    double m = c.material.rho * 4.0 / 3.0 * M_PI * r * r * r;
+    double dn = std::pow(3 * m * c.g / (4 * p.Ystar * std::sqrt(r)), 2.0 / 3.0);
+    const double v0 = 0.2;
+    s.add_grain({0, 0, r - dn}, {v0, 0, 0}, {0, v0 / r, 0}, r);  // already rolling
+    s.run(0.02);
+    double v1 = s.velocity(0).x, t1 = s.time();
+    s.run(0.1);
+    double a = (s.velocity(0).x - v1) / (s.time() - t1);
+    // Rolling: m a = -f, I a / r = f r - M, M = mu_r m g r  =>  a = -(5/7) mu_r g. 3 %: the
+    // torque acts on the lever r while the contact is at r - dn (0.5 %) and CDT jitters.
+    CHECK(a == Approx(-5.0 / 7.0 * 0.05 * c.g).epsilon(0.03));
+}
+
+TEST_CASE("an unsafe time step is refused with the safe one in the message") {
+    SiloConfig c;
+    c.dt = 1e-4;  // t_R is 2.7e-4 s: 37 %
+    CHECK_THROWS_WITH(c.validate(), Catch::Contains("unsafe") && Catch::Contains("use"));
+    c.dt = 0;
+    CHECK(c.safe_dt() < 0.11 * c.rayleigh_time_s());
+    SiloConfig bad;
+    bad.D_m = 0.05;
+    CHECK_THROWS_WITH(bad.validate(), Catch::Contains("smaller than the silo"));
+}
+
+TEST_CASE("a rained-in column packs at 0.58-0.62 in its interior") {
+    SiloConfig c;
+    c.silo_d_m = 0.024;  // 12 d
+    c.D_m = 0.006;
+    c.grains = 1300;     // a column of about 10 d
+    c.seed = 3;
+    c.threads = 2;
+    Silo s(c);
+    s.fill();
+    double H = 0;
+    for (std::size_t i = 0; i < s.size(); ++i) H = std::max(H, s.position(i).z);
+    const double d = c.d_m;
+    REQUIRE(H > 8 * d);
+    // At least 2 d from the wall, the floor and the free surface (the top grain less 1 d).
+    double phi = s.packing_fraction(0.5 * c.silo_d_m - 2 * d, 2 * d, H - 3 * d);
+    INFO("packing " << phi << ", column height " << H / d << " d");
+    CHECK(phi >= 0.58);
+    CHECK(phi <= 0.62);
+}
+
+TEST_CASE("same seed: identical discharge, with 1 and with 2 threads") {
+    auto run = [](int threads) {
+        SiloConfig c;
+        c.silo_d_m = 0.02;
+        c.D_m = 0.01;
+        c.grains = 300;
+        c.seed = 11;
+        c.threads = threads;
+        c.max_settle_s = 0.1;
+        Silo s(c);
+        s.fill();
+        return s.discharge(0.2, 200);
+    };
+    auto a = run(1), b = run(1), c2 = run(2);
+    REQUIRE(a.size() == b.size());
+    REQUIRE(a.size() == c2.size());
+    bool same = true, same2 = true;
+    for (std::size_t i = 0; i < a.size(); ++i) {
+        same = same && a[i].mass_out_kg == b[i].mass_out_kg;
+        same2 = same2 && a[i].mass_out_kg == c2[i].mass_out_kg;
+    }
+    CHECK(same);
+    CHECK(same2);
+    CHECK(a.back().mass_out_kg > 0);  // it did flow
+}
