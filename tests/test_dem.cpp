@@ -4,6 +4,7 @@
 
 #include <cmath>
 
+#include "sim/dem/aperture_fields.hpp"
 #include "sim/dem/contact.hpp"
 #include "sim/dem/silo.hpp"
 
@@ -190,4 +191,28 @@ TEST_CASE("same seed: identical discharge, with 1 and with 2 threads") {
     CHECK(same);
     CHECK(same2);
     CHECK(a.back().mass_out_kg > 0);  // it did flow
+}
+
+TEST_CASE("aperture fields: the level-set solid fraction recovers a sphere's slab volume") {
+    // One grain of d = 2 mm inside a 20 mm aperture, at several heights in the puck: the summed
+    // solid fraction times the cell volume against the exact slab pi (r^2 h - h^3/12 - z^2 h).
+    // 1 %: Kempe's corner formula on half-size sub-cells reads 0.4-0.9 % low (measured).
+    const double d = 2e-3, rr = 1e-3, D = 20e-3, h = d / 10;
+    for (double z : {0.0, 0.3e-3, 0.6e-3, 0.9e-3}) {
+        ApertureFields f(D, d);
+        f.add_snapshot(0.0, {{0.37e-3, 0.11e-3, z}}, {{0, 0, -2.0}}, {rr});
+        auto res = f.result(-1, 1);
+        REQUIRE(res.snapshots == 1);
+        double vol = res.phi_A * res.area_m2 * h;
+        double exact = M_PI * ((rr * rr - z * z) * h - h * h * h / 12);
+        INFO("z = " << z);
+        CHECK(vol == Approx(exact).epsilon(0.01));
+        // A single grain: the phase-averaged velocity is its own, and the flux is phi u.
+        CHECK(res.u_phase_A == Approx(2.0));
+        CHECK(res.uphi_A == Approx(2.0 * res.phi_A));
+    }
+    // Outside the time interval nothing counts.
+    ApertureFields f(D, d);
+    f.add_snapshot(5.0, {{0, 0, 0}}, {{0, 0, -1}}, {rr});
+    CHECK(f.result(0, 1).snapshots == 0);
 }

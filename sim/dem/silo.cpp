@@ -450,8 +450,19 @@ void Silo::fill(const std::function<void(double, int)>& progress) {
     }
 }
 
+void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r) const {
+    x.clear(), v.clear(), r.clear();
+    for (std::size_t i = 0; i < x_.size(); ++i) {
+        if (!active_[i]) continue;
+        x.push_back(position(i));
+        v.push_back(velocity(i));
+        r.push_back(r_[i]);
+    }
+}
+
 std::vector<Silo::Sample> Silo::discharge(double seconds, double rate_hz,
-                                          const std::function<void(double, double)>& progress) {
+                                          const std::function<void(double, double)>& progress,
+                                          const std::function<void(double)>& snapshot, double snapshot_hz) {
     if (!(seconds > 0)) throw std::invalid_argument("discharge time must be > 0 s");
     if (!(rate_hz >= 1 && rate_hz <= 1.0 / dt_))
         throw std::invalid_argument(fmt::format("output rate must be 1 Hz to 1/dt, not {}", rate_hz));
@@ -461,12 +472,14 @@ std::vector<Silo::Sample> Silo::discharge(double seconds, double rate_hz,
     std::vector<Sample> out{{0.0, 0.0}};
     const long per = std::max(1L, static_cast<long>(std::llround(1.0 / (rate_hz * dt_))));
     const long total = static_cast<long>(std::llround(seconds / dt_));
+    const long snap = std::max(1L, static_cast<long>(std::llround(1.0 / (snapshot_hz * dt_))));
     for (long k = 1; k <= total; ++k) {
         step();
         if (k % per == 0) {
             out.push_back({t_ - t0, mass_out_ - m0});
             if (progress) progress(t_ - t0, mass_out_ - m0);
         }
+        if (snapshot && k % snap == 0) snapshot(t_ - t0);
     }
     return out;
 }

@@ -70,7 +70,10 @@ public:
     // Opens the aperture (t = 0 from now) and discharges for `seconds`, sampling the mass
     // that has left at `rate_hz`. `progress(t, mass)` after every sample.
     std::vector<Sample> discharge(double seconds, double rate_hz,
-                                  const std::function<void(double t_s, double mass_kg)>& progress = {});
+                                  const std::function<void(double t_s, double mass_kg)>& progress = {},
+                                  const std::function<void(double t_s)>& snapshot = {}, double snapshot_hz = 20);
+    // The active grains' positions, velocities and radii (for snapshots).
+    void snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r) const;
 
     // ---- state ----
     std::size_t size() const { return x_.size(); }
