@@ -212,7 +212,7 @@ TEST_CASE("every command answers --help with exit code 0") {
         {"trials", "show"}, {"catalog"}, {"catalog", "load-paper"}, {"catalog", "list"}, {"catalog", "show"},
         {"catalog", "grain"}, {"catalog", "aperture"}, {"catalog", "silo"}, {"analyze"},
         {"trials", "export"}, {"trials", "delete"}, {"trials", "exclude"}, {"trials", "include"},
-        {"trials", "coverage"}, {"trials", "plan"}, {"trials", "repeat"}, {"demo"}};
+        {"trials", "coverage"}, {"trials", "plan"}, {"trials", "repeat"}, {"dem"}, {"dem", "run"}, {"report"}, {"demo"}};
     for (auto c : cmds) {
         std::vector<std::string> argv{bin()};
         argv.insert(argv.end(), c.begin(), c.end());
@@ -317,5 +317,40 @@ TEST_CASE("a port where no balance answers: exit 1, the clear message, no databa
     CHECK(r.err.find("no OHAUS balance answered on " + silent.slave_path() + " at 9600 8N1 within 0.5 s") !=
           std::string::npos);
     CHECK_FALSE(fs::exists(db_path));
+    fs::remove_all(dir);
+}
+
+TEST_CASE("dem run: a small silo through the CLI, its files and JSON; bad values refused") {
+    auto dir = test::temp_dir();
+    auto r = run({bin(), "dem", "run", "--grains", "400", "--D", "10", "--silo-d", "24", "--discharge-s", "0.4",
+                  "--threads", "2", "--seed", "5", "--out", dir + "/run", "--json", "--quiet", "--snapshot-hz", "200"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    auto j = nlohmann::json::parse(r.out);
+    CHECK(j["grains"] == 400);
+    CHECK(j["Q_kg_s"].get<double>() > 0);
+    CHECK(j["Q_interval_kg_s"].size() == 2);
+    CHECK(j["throughput_particle_steps_per_s"].get<double>() > 0);
+    CHECK(j["aperture"]["snapshots"].get<int>() > 10);
+    std::ifstream csv(dir + "/run/mass_out.csv");
+    std::string header;
+    std::getline(csv, header);
+    CHECK(header == "t_s,mass_out_kg");
+    CHECK(fs::exists(dir + "/run/run.json"));
+    for (const auto& bad : std::vector<std::vector<std::string>>{
+             {"--D", "50", "--silo-d", "40"},
+             {"--dt", "1e-3"},
+             {"--grains", "5"},
+             {"--grains", "100", "--fill-kg", "1"},
+             {"--e", "1.5"},
+             {"--threads", "0"},
+             {"--discharge-s", "-1"}}) {
+        std::vector<std::string> argv{bin(), "dem", "run", "--quiet"};
+        argv.insert(argv.end(), bad.begin(), bad.end());
+        auto b = run(argv);
+        INFO(bad[0] << ": " << b.err);
+        CHECK(b.exit_code == 2);
+        CHECK_FALSE(b.err.empty());
+    }
     fs::remove_all(dir);
 }
