@@ -80,6 +80,7 @@ int main(int argc, char** argv) {
     register_demo_command(app, action);
     register_report_command(app, action);
     register_dem_command(app, action);
+    register_simulate_command(app, action);
     try {
         app.parse(argc, argv);
     } catch (const CLI::CallForHelp& e) {

@@ -1,4 +1,4 @@
-siloflux_library(sim SOURCES analytic_discharge.cpp dem/silo.cpp dem/aperture_fields.cpp DEPS fmt::fmt)
+siloflux_library(sim SOURCES analytic_discharge.cpp balance_model.cpp dem/silo.cpp dem/aperture_fields.cpp DEPS fmt::fmt)
 find_package(OpenMP)
 if(OpenMP_CXX_FOUND)
   target_link_libraries(siloflux_sim PUBLIC OpenMP::OpenMP_CXX)

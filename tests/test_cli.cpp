@@ -212,7 +212,7 @@ TEST_CASE("every command answers --help with exit code 0") {
         {"trials", "show"}, {"catalog"}, {"catalog", "load-paper"}, {"catalog", "list"}, {"catalog", "show"},
         {"catalog", "grain"}, {"catalog", "aperture"}, {"catalog", "silo"}, {"analyze"},
         {"trials", "export"}, {"trials", "delete"}, {"trials", "exclude"}, {"trials", "include"},
-        {"trials", "coverage"}, {"trials", "plan"}, {"trials", "repeat"}, {"dem"}, {"dem", "run"}, {"report"}, {"demo"}};
+        {"trials", "coverage"}, {"trials", "plan"}, {"trials", "repeat"}, {"dem"}, {"dem", "run"}, {"report"}, {"simulate"}, {"demo"}};
     for (auto c : cmds) {
         std::vector<std::string> argv{bin()};
         argv.insert(argv.end(), c.begin(), c.end());
@@ -352,5 +352,47 @@ TEST_CASE("dem run: a small silo through the CLI, its files and JSON; bad values
         CHECK(b.exit_code == 2);
         CHECK_FALSE(b.err.empty());
     }
+    fs::remove_all(dir);
+}
+
+TEST_CASE("simulate: a DEM trial through the real pipeline; its analysed Q equals the DEM's own flux") {
+    // DEM -> balance model -> simulated balance on a pty -> driver -> database -> analysis.
+    // Three seeds. Each analysed Q within 1.5 % of the DEM's M(t) slope over the same interval
+    // (mapped back by the opening, the fall and the filter's lag), their mean within 1 %: the
+    // stream's impact force (Q v / g on the reading) follows the flux's fluctuations at the
+    // window's ends, which the DEM's slope does not see (measured: -0.8, -0.2, +0.3 %).
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/sim.db";
+    double sum = 0;
+    for (int seed = 1; seed <= 3; ++seed) {
+        auto r = run({bin(), "simulate", "--db", db_path, "--grains", "600", "--D", "10", "--silo-d", "24",
+                      "--discharge-s", "3", "--threads", "2", "--quiet", "--drop-height-mm", "50", "--seed",
+                      std::to_string(seed), "--json"});
+        INFO(r.err);
+        REQUIRE(r.exit_code == 0);
+        auto j = nlohmann::json::parse(r.out);
+        double q = j["trial"]["Q_kg_s"], dem = j["dem_flux_same_interval_kg_s"];
+        INFO("seed " << seed << ": " << q << " vs " << dem);
+        CHECK(q == Approx(dem).epsilon(0.015));
+        sum += q / dem - 1;
+    }
+    CHECK(std::abs(sum / 3) < 0.01);
+    db::Database d(db_path, db::OpenMode::existing);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM trials WHERE source = 'simulation' AND seed IS NOT NULL "
+                             "AND scenario_json LIKE '%\"model\":\"dem\"%'").getInt() == 3);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM analyses WHERE method = 'dem'").getInt() == 3);
+    // A scenario file with a bad key, and a bad value: refused, nothing recorded.
+    std::ofstream(dir + "/bad.json") << R"({"d": 2, "colour": "blue"})";
+    auto b = run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/bad.json", "--quiet"});
+    CHECK(b.exit_code == 2);
+    CHECK(b.err.find("colour") != std::string::npos);
+    std::ofstream(dir + "/bad2.json") << R"({"D": "wide"})";
+    auto b2 = run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/bad2.json", "--quiet"});
+    CHECK(b2.exit_code == 2);
+    CHECK(b2.err.find("'D' must be a number") != std::string::npos);
+    std::ofstream(dir + "/bad3.json") << "{ not json";
+    CHECK(run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/bad3.json", "--quiet"}).exit_code == 2);
+    CHECK(run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/none.json", "--quiet"}).exit_code == 2);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM trials").getInt() == 3);
     fs::remove_all(dir);
 }

@@ -1,0 +1,240 @@
+#include "apps/dem_runner.hpp"
+
+#include <fmt/format.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+
+#include "apps/cli.hpp"
+#include "config.hpp"
+
+namespace siloflux::app {
+
+namespace {
+using clk = std::chrono::steady_clock;
+
+std::string duration_text(double s) {
+    if (!std::isfinite(s) || s < 0) return "?";
+    if (s < 60) return fmt::format("{:.0f} s", s);
+    return fmt::format("{:.0f} min {:02.0f} s", std::floor(s / 60), std::fmod(s, 60));
+}
+}  // namespace
+
+void DemArgs::add_options(CLI::App* r) {
+    r->add_option("--d", d_mm, "grain diameter, mm")->capture_default_str();
+    r->add_option("--d-std", d_std_mm, "standard deviation of the diameter, mm")->capture_default_str();
+    r->add_option("--rho", rho, "grain density, kg/m3")->capture_default_str();
+    r->add_option("--D", D_mm, "aperture diameter, mm")->capture_default_str();
+    r->add_option("--silo-d", silo_d_mm, "silo inner diameter, mm")->capture_default_str();
+    r->add_option("--grains", grains, "number of grains (default 2000)");
+    r->add_option("--fill-kg", fill_kg, "or the mass filled in, kg");
+    r->add_option("--discharge-s", discharge_s, "simulated seconds of discharge")->capture_default_str();
+    r->add_option("--seed", seed, "random seed")->capture_default_str();
+    r->add_option("--threads", threads, "OpenMP threads")->capture_default_str();
+    r->add_option("--rate-hz", rate_hz, "M(t) sampling rate")->capture_default_str();
+    r->add_option("--snapshot-hz", snapshot_hz, "aperture snapshots per second (the paper: 20)")->capture_default_str();
+    r->add_option("--dt", dt, "time step, s (default: a tenth of the Rayleigh time)");
+    r->add_option("--e", e, "coefficient of restitution")->capture_default_str();
+    r->add_option("--E", E, "Young's modulus, Pa")->capture_default_str();
+    r->add_option("--nu", nu, "Poisson ratio")->capture_default_str();
+    r->add_option("--mu-s", mu_s, "sliding friction")->capture_default_str();
+    r->add_option("--mu-r", mu_r, "rolling friction (CDT)")->capture_default_str();
+    r->add_flag("--no-recycle", no_recycle, "do not put grains that left back on top");
+}
+
+void DemArgs::from_json(const nlohmann::json& j, const std::string& where) {
+    if (!j.is_object()) throw UsageError(fmt::format("{}: a scenario is a JSON object", where));
+    for (const auto& [k, v] : j.items()) {
+        auto num = [&]() {
+            if (!v.is_number()) throw UsageError(fmt::format("{}: '{}' must be a number, not {}", where, k, v.dump()));
+            return v.get<double>();
+        };
+        if (k == "d") d_mm = num();
+        else if (k == "d-std") d_std_mm = num();
+        else if (k == "rho") rho = num();
+        else if (k == "D") D_mm = num();
+        else if (k == "silo-d") silo_d_mm = num();
+        else if (k == "grains") grains = static_cast<int>(num());
+        else if (k == "fill-kg") fill_kg = num();
+        else if (k == "discharge-s") discharge_s = num();
+        else if (k == "seed") seed = static_cast<std::uint64_t>(num());
+        else if (k == "threads") threads = static_cast<int>(num());
+        else if (k == "rate-hz") rate_hz = num();
+        else if (k == "snapshot-hz") snapshot_hz = num();
+        else if (k == "dt") dt = num();
+        else if (k == "e") e = num();
+        else if (k == "E") E = num();
+        else if (k == "nu") nu = num();
+        else if (k == "mu-s") mu_s = num();
+        else if (k == "mu-r") mu_r = num();
+        else if (k == "no-recycle") {
+            if (!v.is_boolean()) throw UsageError(fmt::format("{}: 'no-recycle' must be true or false", where));
+            no_recycle = v.get<bool>();
+        } else if (k == "balance" || k == "grain" || k == "aperture" || k == "silo" || k == "model") {
+            // read by `simulate`
+        } else {
+            throw UsageError(fmt::format("{}: unknown key '{}' (keys are the `dem run` flags without dashes)", where, k));
+        }
+    }
+}
+
+nlohmann::json DemArgs::to_json() const {
+    nlohmann::json j = {{"d", d_mm}, {"d-std", d_std_mm}, {"rho", rho}, {"D", D_mm}, {"silo-d", silo_d_mm},
+                        {"discharge-s", discharge_s}, {"seed", seed}, {"threads", threads}, {"rate-hz", rate_hz},
+                        {"snapshot-hz", snapshot_hz}, {"dt", dt}, {"e", e}, {"E", E}, {"nu", nu},
+                        {"mu-s", mu_s}, {"mu-r", mu_r}, {"no-recycle", no_recycle}};
+    if (grains) j["grains"] = *grains;
+    if (fill_kg) j["fill-kg"] = *fill_kg;
+    return j;
+}
+
+sim::dem::SiloConfig DemArgs::config() const {
+    sim::dem::SiloConfig c;
+    c.d_m = d_mm / 1000;
+    c.d_std_m = d_std_mm / 1000;
+    c.material.rho = rho;
+    c.material.e = e;
+    c.material.E = E;
+    c.material.nu = nu;
+    c.material.mu_s = mu_s;
+    c.material.mu_r = mu_r;
+    c.D_m = D_mm / 1000;
+    c.silo_d_m = silo_d_mm / 1000;
+    c.seed = seed;
+    c.threads = threads;
+    c.recycle = !no_recycle;
+    c.dt = dt;
+    if (grains && fill_kg) throw UsageError("give --grains or --fill-kg, not both");
+    double m_grain = rho * M_PI / 6.0 * std::pow(c.d_m, 3);
+    if (fill_kg) {
+        if (!(*fill_kg > 0)) throw UsageError(fmt::format("--fill-kg must be > 0, not {}", *fill_kg));
+        c.grains = static_cast<int>(std::llround(*fill_kg / m_grain));
+    } else {
+        c.grains = grains.value_or(2000);
+    }
+    if (c.grains < 10) throw UsageError(fmt::format("at least 10 grains, not {}", c.grains));
+    if (!(discharge_s > 0 && discharge_s <= 3600))
+        throw UsageError(fmt::format("--discharge-s must be 0 to 3600, not {}", discharge_s));
+    if (!(snapshot_hz >= 1 && snapshot_hz <= 2000))
+        throw UsageError(fmt::format("--snapshot-hz must be 1 to 2000, not {}", snapshot_hz));
+    if (!(rate_hz >= 100 && rate_hz <= 10000))
+        throw UsageError(fmt::format("--rate-hz must be 100 to 10000, not {}", rate_hz));
+    try {
+        c.validate();
+    } catch (const std::invalid_argument& ex) {
+        throw UsageError(ex.what());
+    }
+    return c;
+}
+
+analysis::WindowConfig dem_window(double discharge_s, double rate_hz) {
+    analysis::WindowConfig w;
+    w.m_lo_kg = 0.5;
+    w.m_hi_kg = 2.5;
+    w.t_delay_s = 0.3;
+    w.t_len_s = std::max(0.05, discharge_s - 0.3 - 2.0 / rate_hz);
+    w.onset_skip_s = 0.3;
+    return w;
+}
+
+DemRun run_dem(const DemArgs& a, bool progress_bar) {
+    DemRun run;
+    sim::dem::SiloConfig c = a.config();
+    const double m_grain = a.rho * M_PI / 6.0 * std::pow(c.d_m, 3);
+    install_signal_handlers();
+    const bool bar = progress_bar && ::isatty(STDERR_FILENO);
+    const auto wall0 = clk::now();
+    sim::dem::Silo silo(c);
+    auto elapsed = [&] { return std::chrono::duration<double>(clk::now() - wall0).count(); };
+    silo.fill([&](double t, int inserted) {
+        if (interrupted.load()) throw std::runtime_error("interrupted while filling");
+        if (bar) fmt::print(stderr, "\r\033[Kfill: t = {:.2f} s, {}/{} grains in, {:.0f} s", t, inserted, c.grains, elapsed());
+    });
+    const double fill_wall = elapsed();
+    const long fill_ps = silo.particle_steps();
+    const double t_open = silo.time();
+    sim::dem::ApertureFields fields(c.D_m, c.d_m);
+    std::vector<sim::dem::Vec3> sx, sv;
+    std::vector<double> sr;
+    auto snapshot = [&](double t) {
+        silo.snapshot(sx, sv, sr);
+        fields.add_snapshot(t, sx, sv, sr);
+    };
+    auto samples = silo.discharge(a.discharge_s, a.rate_hz, [&](double t, double m) {
+        if (interrupted.load()) throw std::runtime_error("interrupted during the discharge");
+        if (!bar || std::fmod(t, 0.05) > 1.0 / a.rate_hz) return;
+        double w = elapsed() - fill_wall;
+        double rate = static_cast<double>(silo.particle_steps() - fill_ps) / std::max(w, 1e-9);
+        int filled = static_cast<int>(30 * t / a.discharge_s);
+        fmt::print(stderr, "\r\033[K[{}{}] {:.2f}/{:.2f} s  M = {:.3f} kg  {:.2f} M particle-steps/s  left {}",
+                   std::string(static_cast<std::size_t>(filled), '#'), std::string(static_cast<std::size_t>(30 - filled), '.'),
+                   t, a.discharge_s, m, rate / 1e6, duration_text(w / t * (a.discharge_s - t)));
+    }, snapshot, a.snapshot_hz);
+    if (bar) fmt::print(stderr, "\n");
+    const double wall = elapsed();
+
+    // Q over the steady interval (S.III): 0.5-2.5 kg discharged when the run is big enough,
+    // else from 0.3 s after the opening to the end.
+    std::vector<double> t, m;
+    for (const auto& s : samples) t.push_back(s.t_s), m.push_back(s.mass_out_kg);
+    analysis::WindowConfig w = dem_window(a.discharge_s, a.rate_hz);
+    auto q = analysis::analyse_flux(t, m, 0.0, w, c.recycle ? std::nullopt : std::optional<double>(c.grains * m_grain));
+    double ps = static_cast<double>(silo.particle_steps());
+    auto f = fields.result(q.t0_s, q.t1_s);
+    const double sqrt_gD = std::sqrt(c.g * c.D_m);
+    nlohmann::json ap = {
+        {"snapshots", f.snapshots},
+        {"interval_s", {q.t0_s, q.t1_s}},
+        {"phi_A", f.phi_A},
+        {"uphi_A_m_s", f.uphi_A},
+        {"u_phase_A_m_s", f.u_phase_A},
+        {"u_area_A_m_s", f.u_area_A},
+        {"u_centre_m_s", f.u_centre},
+        {"u_phase_A_over_sqrt_gD", f.u_phase_A / sqrt_gD},
+        {"u_centre_over_sqrt_gD", f.u_centre / sqrt_gD},
+        {"covariance_error", f.covariance_error},
+        {"flux_from_fields_kg_s", f.flux_kg_s(c.material.rho)},
+        {"r_m", f.r_m},
+        {"phi_r", f.phi_r},
+        {"u_r_m_s", f.u_r},
+    };
+    nlohmann::json j = {
+        {"Q_kg_s", q.ok ? nlohmann::json(q.Q_kg_s) : nlohmann::json(nullptr)},
+        {"Q_se_kg_s", q.ok ? nlohmann::json(q.Q_se_kg_s) : nlohmann::json(nullptr)},
+        {"Q_ci95_kg_s", q.ok ? nlohmann::json(q.Q_ci95_kg_s) : nlohmann::json(nullptr)},
+        {"Q_interval_kg_s", q.ok ? nlohmann::json({q.Q_kg_s - q.Q_ci95_kg_s, q.Q_kg_s + q.Q_ci95_kg_s}) : nlohmann::json(nullptr)},
+        {"classification", q.classification},
+        {"message", q.message},
+        {"window", {{"rule", analysis::to_string(q.rule)}, {"t0_s", q.t0_s}, {"t1_s", q.t1_s}, {"m0_kg", q.m0_kg}, {"m1_kg", q.m1_kg}}},
+        {"grains", c.grains},
+        {"grains_out", silo.grains_out()},
+        {"mass_out_kg", silo.mass_out_kg()},
+        {"steps", silo.steps()},
+        {"dt_s", silo.dt()},
+        {"fill_s_simulated", t_open},
+        {"wall_s", wall},
+        {"wall_fill_s", fill_wall},
+        {"particle_steps", silo.particle_steps()},
+        {"throughput_particle_steps_per_s", ps / std::max(wall, 1e-9)},
+        {"neighbour_builds", silo.neighbour_builds()},
+        {"threads", c.threads},
+        {"seed", c.seed},
+        {"D_over_d", a.D_mm / a.d_mm},
+        {"aperture", ap},
+        {"params",
+         {{"d_mm", a.d_mm}, {"d_std_mm", a.d_std_mm}, {"rho", a.rho}, {"D_mm", a.D_mm}, {"silo_d_mm", a.silo_d_mm},
+          {"grains", c.grains}, {"discharge_s", a.discharge_s}, {"seed", a.seed}, {"threads", a.threads},
+          {"recycle", c.recycle}, {"e", a.e}, {"E", a.E}, {"nu", a.nu}, {"mu_s", a.mu_s}, {"mu_r", a.mu_r},
+          {"dt", silo.dt()}, {"rate_hz", a.rate_hz}, {"siloflux_version", version_string}}},
+    };
+    run.config = c;
+    run.samples = std::move(samples);
+    run.fields = f;
+    run.q = q;
+    run.window = w;
+    run.json = std::move(j);
+    return run;
+}
+
+}  // namespace siloflux::app
