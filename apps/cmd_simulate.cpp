@@ -42,6 +42,8 @@ nlohmann::json read_scenario(const std::string& path) {
     }
 }
 
+int simulate_trial_impl(SimulateArgs a, nlohmann::json* result);
+
 int run_simulate(SimulateArgs a, CLI::App* cmd) {
     // A scenario file gives the defaults; flags given on the command line win.
     if (!a.scenario.empty()) {
@@ -75,6 +77,10 @@ int run_simulate(SimulateArgs a, CLI::App* cmd) {
             if (j.contains(k) && j[k].is_string() && !given((std::string("--") + k).c_str()))
                 (k[0] == 'g' ? a.grain : k[0] == 'a' ? a.aperture : a.silo) = j[k].get<std::string>();
     }
+    return simulate_trial_impl(std::move(a), nullptr);
+}
+
+int simulate_trial_impl(SimulateArgs a, nlohmann::json* result) {
     auto cfg = a.dem.config();  // validated
     sim::BalanceModelConfig bm;
     bm.drop_height_m = a.drop_height_mm / 1000;
@@ -192,7 +198,9 @@ int run_simulate(SimulateArgs a, CLI::App* cmd) {
         st.bind(4, db::utc_now_iso());
         st.exec();
     }
-    if (a.json) {
+    if (result) {
+        *result = out;
+    } else if (a.json) {
         fmt::print("{}\n", out.dump(2));
     } else {
         fmt::print("trial {} recorded through {} ({} samples)\n", r.trial_id, pty.slave_path(), r.samples);
@@ -208,6 +216,22 @@ int run_simulate(SimulateArgs a, CLI::App* cmd) {
 }
 
 }  // namespace
+
+nlohmann::json simulate_dem_trial(const DemArgs& dem, const std::string& db_path, const std::string& grain,
+                                  const std::string& aperture, const std::string& silo, bool quiet) {
+    SimulateArgs a;
+    a.dem = dem;
+    a.db = db_path;
+    a.grain = grain;
+    a.aperture = aperture;
+    a.silo = silo;
+    a.quiet = quiet;
+    a.drop_height_mm = 50;
+    nlohmann::json out;
+    if (simulate_trial_impl(a, &out) != exit_ok && out.is_null())
+        throw std::runtime_error("the simulated trial did not complete");
+    return out;
+}
 
 void register_simulate_command(CLI::App& app, Action& action) {
     auto a = std::make_shared<SimulateArgs>();
