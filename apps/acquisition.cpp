@@ -5,10 +5,12 @@
 
 #include <cmath>
 #include <deque>
+#include <thread>
 
 #include "apps/terminal.hpp"
 #include "config.hpp"
 #include "daq/ohaus_protocol.hpp"
+#include "daq/pty.hpp"
 #include "db/catalog.hpp"
 
 namespace siloflux::app {
@@ -236,6 +238,28 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
     writer.add_event(res.recording_s, "recording_ended", res.reason);
     writer.finish({res.status, res.reason, res.samples, res.bad_lines});
     return res;
+}
+
+}  // namespace siloflux::app
+
+namespace siloflux::app {
+
+AcquireResult acquire_from_simulated(daq::SimulatedBalance& balance, AcquireOptions options,
+                                     const std::atomic<bool>& interrupt, std::string* port) {
+    daq::PseudoTerminal pty;
+    std::atomic<bool> stop{false};
+    std::thread server([&] { daq::serve_pty(pty.master_fd(), balance, stop); });
+    struct Join {  // the server stops and is joined however the acquisition ends
+        std::atomic<bool>& stop;
+        std::thread& t;
+        ~Join() {
+            stop.store(true);
+            t.join();
+        }
+    } join{stop, server};
+    options.serial.port = pty.slave_path();
+    if (port) *port = pty.slave_path();
+    return run_acquisition(options, interrupt);
 }
 
 }  // namespace siloflux::app

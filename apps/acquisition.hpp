@@ -9,6 +9,7 @@
 
 #include "daq/ohaus_balance.hpp"
 #include "daq/serial_port.hpp"
+#include "daq/simulated_balance.hpp"
 #include "db/trials.hpp"
 
 namespace siloflux::app {
@@ -38,5 +39,10 @@ struct AcquireResult {
 // db::BadInput for an unusable database. Once the trial exists, failures end it 'failed' and are
 // reported in the result, not thrown. `interrupt` (set by SIGINT) ends the trial 'aborted'.
 AcquireResult run_acquisition(const AcquireOptions& options, const std::atomic<bool>& interrupt);
+
+// The same, from a simulated balance served on a fresh pseudo-terminal for the duration of the
+// call (options.serial.port is set to it). `port` receives the device path.
+AcquireResult acquire_from_simulated(daq::SimulatedBalance& balance, AcquireOptions options,
+                                     const std::atomic<bool>& interrupt, std::string* port = nullptr);
 
 }  // namespace siloflux::app

@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <cmath>
 #include <memory>
-#include <thread>
 
 #include "apps/acquisition.hpp"
 #include "apps/cli.hpp"
@@ -13,7 +12,6 @@
 #include "apps/dem_runner.hpp"
 #include "apps/report.hpp"
 #include "apps/trial_analysis.hpp"
-#include "daq/pty.hpp"
 #include "daq/simulated_balance.hpp"
 #include "db/catalog.hpp"
 #include "sim/analytic_discharge.hpp"
@@ -129,12 +127,7 @@ int run_demo(const DemoArgs& a) {
         daq::SimulatedBalanceConfig cfg;
         cfg.seed = static_cast<std::uint64_t>(seed++);
         daq::SimulatedBalance balance([model](double t) { return model.mass_g(t); }, cfg);
-        daq::PseudoTerminal pty;
-        std::atomic<bool> stop{false};
-        std::thread server([&] { daq::serve_pty(pty.master_fd(), balance, stop); });
-
         AcquireOptions o;
-        o.serial.port = pty.slave_path();
         o.balance.mode = mode;
         o.duration_s = a.duration_s;
         o.db_path = a.db;
@@ -147,19 +140,10 @@ int run_demo(const DemoArgs& a) {
         o.start.operator_name = "demo";
         o.start.command = command_line;
         o.start.notes = fmt::format("demo, {} mode, true Q = {:.6f} kg/s", daq::to_string(mode), Q_true);
-        fmt::print("recording a {:g} s trial in {} mode from the simulated balance on {} ...\n",
-                   a.duration_s, daq::to_string(mode), pty.slave_path());
+        fmt::print("recording a {:g} s trial in {} mode from the simulated balance on a pseudo-terminal ...\n",
+                   a.duration_s, daq::to_string(mode));
         std::fflush(stdout);
-        AcquireResult r;
-        try {
-            r = run_acquisition(o, interrupted);
-        } catch (...) {
-            stop.store(true);
-            server.join();
-            throw;
-        }
-        stop.store(true);
-        server.join();
+        AcquireResult r = acquire_from_simulated(balance, o, interrupted);
         if (r.status != "complete") {
             fmt::print(stderr, "trial {} ended {}: {}\n", r.trial_id, r.status, r.reason);
             return exit_failure;

@@ -10,13 +10,11 @@
 #include <filesystem>
 #include <fstream>
 #include <memory>
-#include <thread>
 
 #include "apps/acquisition.hpp"
 #include "apps/cli.hpp"
 #include "apps/dem_runner.hpp"
 #include "apps/trial_analysis.hpp"
-#include "daq/pty.hpp"
 #include "daq/simulated_balance.hpp"
 #include "db/catalog.hpp"
 #include "sim/balance_model.hpp"
@@ -129,11 +127,7 @@ int simulate_trial_impl(SimulateArgs a, nlohmann::json* result) {
     bc.seed = a.dem.seed;
     bc.noise_g = a.noise_g;
     daq::SimulatedBalance balance([&signal](double tb) { return signal.at(tb); }, bc);
-    daq::PseudoTerminal pty;
-    std::atomic<bool> stop{false};
-    std::thread server([&] { daq::serve_pty(pty.master_fd(), balance, stop); });
     AcquireOptions o;
-    o.serial.port = pty.slave_path();
     o.balance.mode = daq::AcquisitionMode::continuous;
     o.duration_s = a.open_at_s + bm.fall_time_s() + a.dem.discharge_s + 5 * a.filter_tau_s + 1.0;
     o.db_path = a.db;
@@ -150,16 +144,8 @@ int simulate_trial_impl(SimulateArgs a, nlohmann::json* result) {
     start.command = command_line;
     start.notes = fmt::format("DEM: {} grains, d = {} mm, D = {} mm", cfg.grains, a.dem.d_mm, a.dem.D_mm);
     o.start = start;
-    AcquireResult r;
-    try {
-        r = run_acquisition(o, interrupted);
-    } catch (...) {
-        stop.store(true);
-        server.join();
-        throw;
-    }
-    stop.store(true);
-    server.join();
+    std::string port;
+    AcquireResult r = acquire_from_simulated(balance, o, interrupted, &port);
     if (r.status != "complete") {
         fmt::print(stderr, "trial {} ended {}: {}\n", r.trial_id, r.status, r.reason);
         return exit_failure;
@@ -203,7 +189,7 @@ int simulate_trial_impl(SimulateArgs a, nlohmann::json* result) {
     } else if (a.json) {
         fmt::print("{}\n", out.dump(2));
     } else {
-        fmt::print("trial {} recorded through {} ({} samples)\n", r.trial_id, pty.slave_path(), r.samples);
+        fmt::print("trial {} recorded through {} ({} samples)\n", r.trial_id, port, r.samples);
         if (an.flux.ok && dem_same)
             fmt::print("analysed Q = {:.5f} ± {:.5f} kg/s ({} window); the DEM's own flux over the same interval "
                        "{:.5f} kg/s ({:+.2f} %); the DEM's Q over its own window {:.5f} kg/s\n",
