@@ -7,7 +7,11 @@
 #include <deque>
 #include <thread>
 
+#include "apps/line_recorder.hpp"
 #include "apps/terminal.hpp"
+
+#include <filesystem>
+#include <optional>
 #include "config.hpp"
 #include "daq/ohaus_protocol.hpp"
 #include "daq/pty.hpp"
@@ -62,6 +66,31 @@ private:
     double level_ = -1e300, since_ = 0;
 };
 
+// A ByteStream that also writes what passes through it into a capture file.
+class CapturingStream final : public daq::ByteStream {
+public:
+    CapturingStream(daq::ByteStream& inner, CaptureFile& capture)
+        : inner_(inner), capture_(capture), t0_(daq::Clock::now()) {}
+    std::size_t read_some(char* buf, std::size_t n, std::chrono::milliseconds timeout) override {
+        std::size_t k = inner_.read_some(buf, n, timeout);
+        if (k) capture_.received(now(), std::string_view(buf, k));
+        return k;
+    }
+    void write(std::string_view bytes) override {
+        capture_.sent(now(), bytes);
+        inner_.write(bytes);
+    }
+    void discard_input() override { inner_.discard_input(); }
+    std::string describe() const override { return inner_.describe(); }
+    double now() const { return std::chrono::duration<double>(daq::Clock::now() - t0_).count(); }
+    double since(daq::Clock::time_point t) const { return std::chrono::duration<double>(t - t0_).count(); }
+
+private:
+    daq::ByteStream& inner_;
+    CaptureFile& capture_;
+    daq::Clock::time_point t0_;
+};
+
 std::string model_from_version(const std::string& pv) {
     auto end = pv.find(' ');
     std::string first = pv.substr(0, end);
@@ -73,10 +102,27 @@ std::string model_from_version(const std::string& pv) {
 AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>& interrupt) {
     // 1. Set-up first, with its own timeout. Nothing is written before it succeeds.
     daq::SerialPort port(opt.serial);
-    daq::OhausBalance balance(port, opt.balance);
+    std::optional<CaptureFile> capture;
+    std::optional<CapturingStream> capturing;
+    if (!opt.capture_path.empty()) {
+        capture.emplace(opt.capture_path, fmt::format("port={} format={} mode={}", opt.serial.port,
+                                                      opt.serial.line_format(), daq::to_string(opt.balance.mode)));
+        capturing.emplace(port, *capture);
+    }
+    daq::ByteStream& stream = capturing ? static_cast<daq::ByteStream&>(*capturing) : port;
+    daq::OhausBalance balance(stream, opt.balance);
     AcquireResult res;
-    res.balance = balance.set_up();
-    res.source = res.balance.simulated ? "simulation" : opt.start.source;
+    try {
+        res.balance = balance.set_up();
+    } catch (...) {
+        if (capture) {  // nothing half-written: no trial, no capture
+            capture.reset();
+            std::error_code ec;
+            std::filesystem::remove(opt.capture_path, ec);
+        }
+        throw;
+    }
+    res.source = res.balance.simulated ? "simulation" : res.balance.replay ? "replay" : opt.start.source;
 
     // 2. The trial.
     db::Database database(opt.db_path, db::OpenMode::create, db::Durability::full);
@@ -109,7 +155,6 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
     LiveLine live(opt.live_line);
     RunningFlux flux;
     DrainDetector drain;
-    std::string last_unit = res.balance.unit;
     std::string note;
     bool typing_note = false;
     double last_mass_g = 0;
@@ -124,7 +169,9 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
     };
     std::uint64_t invalid_seen = 0;
     res.status.clear();
+    LineRecorder recorder(writer, wall0, res.balance.unit);
     try {
+        if (capturing) capture->event(capturing->since(t0), "recording_started");
         balance.start();
         writer.add_event(0.0, "recording_started", daq::to_string(opt.balance.mode));
         while (res.status.empty()) {
@@ -164,48 +211,23 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
             auto until = std::min(end, daq::Clock::now() + 100ms);
             for (auto& line : balance.receive(until)) {
                 double t_s = since_t0(line.t);
-                std::string raw = daq::ohaus::escape_raw(line.bytes);
-                switch (line.parsed.kind) {
-                    case daq::ohaus::LineKind::weight: {
-                        const auto& w = *line.parsed.weight;
-                        writer.add_sample({res.samples, t_s, wall0 + t_s, w.value, w.unit,
-                                           w.stable, raw});
-                        ++res.samples;
-                        if (w.unit != last_unit) {
-                            writer.add_event(t_s, "unit_change",
-                                             fmt::format("{} -> {}", last_unit, w.unit));
-                            ++res.events;
-                            last_unit = w.unit;
-                        }
-                        double g = w.value * daq::ohaus::grams_per_unit(w.unit).value_or(NAN);
-                        if (std::isfinite(g)) {
-                            last_mass_g = g;
-                            flux.add(t_s, g);
-                            if (opt.until_drained && drain.add(t_s, g)) {
-                                res.status = "complete";
-                                res.reason = "the flow has ended";
-                            }
-                        }
-                        break;
+                auto g = recorder.record(t_s, line.bytes, line.parsed);
+                if (g) {
+                    last_mass_g = *g;
+                    flux.add(t_s, *g);
+                    if (opt.until_drained && drain.add(t_s, *g)) {
+                        res.status = "complete";
+                        res.reason = "the flow has ended";
                     }
-                    case daq::ohaus::LineKind::header:
-                        writer.add_raw_line(t_s, "header", raw);
-                        ++res.header_lines;
-                        break;
-                    case daq::ohaus::LineKind::ok:
-                    case daq::ohaus::LineKind::error:
-                        writer.add_raw_line(t_s, daq::ohaus::to_string(line.parsed.kind), raw);
-                        break;
-                    default:
-                        writer.add_raw_line(t_s, "unknown", raw);
-                        ++res.bad_lines;
-                        break;
                 }
             }
             if (balance.invalid_frames() > invalid_seen) {
-                res.bad_lines += static_cast<std::int64_t>(balance.invalid_frames() - invalid_seen);
+                recorder.add_invalid(balance.invalid_frames() - invalid_seen);
                 invalid_seen = balance.invalid_frames();
             }
+            res.samples = recorder.samples;
+            res.bad_lines = recorder.bad_lines;
+            res.header_lines = recorder.header_lines;
             writer.maybe_commit();
             auto now = daq::Clock::now();
             double el = since_t0(now);
@@ -233,6 +255,11 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
     }
     live.finish();
     balance.stop();
+    res.samples = recorder.samples;
+    res.bad_lines = recorder.bad_lines;
+    res.header_lines = recorder.header_lines;
+    res.events += recorder.events;
+    if (capture) capture->flush();
     res.recording_s = since_t0(daq::Clock::now());
     res.rate_hz = res.recording_s > 0 ? static_cast<double>(res.samples) / res.recording_s : 0.0;
     writer.add_event(res.recording_s, "recording_ended", res.reason);

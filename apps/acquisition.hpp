@@ -22,6 +22,7 @@ struct AcquireOptions {
     std::string db_path;
     db::TrialStart start;              // metadata (catalog ids resolved); source is set here
     std::optional<double> readability_g;
+    std::string capture_path;  // also keep the raw byte stream here (docs/replay-import.md)
     bool interactive = true;  // keys and the live line, when on a terminal
     bool live_line = true;
 };

@@ -30,15 +30,9 @@ OhausBalance::OhausBalance(ByteStream& stream, BalanceSettings settings)
             "poll period must be 20 ms to 60 s, not {} ms", settings_.poll_period.count()));
 }
 
-void OhausBalance::read_into(std::vector<ReceivedLine>& out, milliseconds timeout) {
-    char chunk[512];
-    std::size_t n = stream_.read_some(chunk, sizeof chunk, std::max(timeout, 0ms));
-    if (n == 0) return;
-    const auto now = Clock::now();
-    bytes_received_ += n;
-    buffer_.append(chunk, n);
-    // Take every complete line in the buffer, not just one: a line must never wait for the
-    // next chunk, or its timestamp would be a sample late.
+std::vector<ReceivedLine> LineFramer::push(std::string_view chunk, Clock::time_point t) {
+    std::vector<ReceivedLine> out;
+    buffer_.append(chunk);
     std::size_t pos = 0;
     for (;;) {
         auto frame = ohaus::next_frame(std::string_view(buffer_).substr(pos));
@@ -47,12 +41,21 @@ void OhausBalance::read_into(std::vector<ReceivedLine>& out, milliseconds timeou
             ++invalid_frames_;
         } else {
             auto parsed = ohaus::parse_line(frame.line);
-            if (parsed.kind != ohaus::LineKind::empty)
-                out.push_back({std::string(frame.line), std::move(parsed), now});
+            if (parsed.kind != ohaus::LineKind::empty) out.push_back({std::string(frame.line), std::move(parsed), t});
         }
         pos += frame.consumed;
     }
     buffer_.erase(0, pos);
+    return out;
+}
+
+void OhausBalance::read_into(std::vector<ReceivedLine>& out, milliseconds timeout) {
+    char chunk[512];
+    std::size_t n = stream_.read_some(chunk, sizeof chunk, std::max(timeout, 0ms));
+    if (n == 0) return;
+    bytes_received_ += n;
+    auto lines = framer_.push(std::string_view(chunk, n), Clock::now());
+    for (auto& l : lines) out.push_back(std::move(l));
 }
 
 std::vector<ReceivedLine> OhausBalance::exchange(const std::string& command, milliseconds timeout,
@@ -109,15 +112,16 @@ bool contains_nocase(std::string hay, std::string needle) {
 BalanceInfo OhausBalance::set_up() {
     const double timeout_s = static_cast<double>(settings_.setup_timeout.count()) / 1000.0;
     stream_.discard_input();
-    buffer_.clear();
+    framer_.reset();
     // A balance left streaming by an earlier session keeps printing: stop it and drain.
     stream_.write(ohaus::cmd_stop_print());
     std::vector<ReceivedLine> drained;
     const auto drain_until = Clock::now() + 300ms;
     while (Clock::now() < drain_until)
         read_into(drained, duration_cast<milliseconds>(drain_until - Clock::now()) + 1ms);
-    buffer_.clear();
+    framer_.reset();
     const auto bytes_before = bytes_received_;
+    const auto invalid_before = framer_.invalid_frames();
 
     BalanceInfo info;
     auto pv = exchange(ohaus::cmd_print_version(), settings_.setup_timeout, 200ms);
@@ -125,7 +129,7 @@ BalanceInfo OhausBalance::set_up() {
         return l.parsed.kind == ohaus::LineKind::weight || l.parsed.kind == ohaus::LineKind::ok;
     });
     if (pv.empty()) {
-        if (bytes_received_ > bytes_before || invalid_frames_ > 0)
+        if (bytes_received_ > bytes_before || framer_.invalid_frames() > invalid_before)
             throw SetupError(fmt::format(
                 "bytes arrive on {} but no valid answer to PV within {:g} s: check the baud "
                 "rate, data bits and parity against the balance's RS-232 menu",
@@ -145,7 +149,8 @@ BalanceInfo OhausBalance::set_up() {
             "bytes arrive on {} but no valid line: check baud and parity (first line: '{}')",
             stream_.describe(), ohaus::escape_raw(pv.front().bytes)));
     info.version = join_text(pv);
-    info.simulated = contains_nocase(info.version, "simulated");
+    info.replay = contains_nocase(info.version, "replay");
+    info.simulated = !info.replay && contains_nocase(info.version, "simulated");
     info.lft = contains_nocase(info.version, "LFT ON");
 
     auto psn = exchange(ohaus::cmd_print_serial(), settings_.setup_timeout, 200ms);
@@ -175,7 +180,7 @@ BalanceInfo OhausBalance::set_up() {
                 stream_.describe(), info.unit));
     }
     if (settings_.tare) tare_and_wait();
-    buffer_.clear();
+    framer_.reset();
     return info;
 }
 
@@ -201,7 +206,7 @@ void OhausBalance::tare_and_wait() {
 }
 
 void OhausBalance::start() {
-    buffer_.clear();
+    framer_.reset();
     started_ = true;
     if (settings_.mode == AcquisitionMode::continuous) {
         stream_.write(ohaus::cmd_continuous_print());

@@ -43,6 +43,7 @@ struct BalanceInfo {
     std::string serial;   // the PSN answer
     std::string unit;     // the PU answer after set-up
     bool simulated = false;  // the PV answer says SIMULATED (siloflux's simulated balance)
+    bool replay = false;     // the PV answer says REPLAY (siloflux replaying a recorded trial)
     bool lft = false;        // "LFT ON": legal-for-trade, no CP, stable-only IP
 };
 
@@ -50,6 +51,19 @@ struct ReceivedLine {
     std::string bytes;        // the line as received, terminator removed
     ohaus::ParsedLine parsed;
     Clock::time_point t;      // host monotonic clock when the line completed
+};
+
+// Splits a byte stream into classified lines, every complete line of each chunk at once (a line
+// never waits for the next chunk). Stamps each with the chunk's time.
+class LineFramer {
+public:
+    std::vector<ReceivedLine> push(std::string_view chunk, Clock::time_point t);
+    void reset() { buffer_.clear(); }
+    std::uint64_t invalid_frames() const { return invalid_frames_; }
+
+private:
+    std::string buffer_;
+    std::uint64_t invalid_frames_ = 0;
 };
 
 class OhausBalance {
@@ -71,7 +85,7 @@ public:
     // Stops streaming (0P). Best effort: never throws.
     void stop() noexcept;
 
-    std::uint64_t invalid_frames() const { return invalid_frames_; }
+    std::uint64_t invalid_frames() const { return framer_.invalid_frames(); }
     std::uint64_t polls_sent() const { return polls_sent_; }
     std::uint64_t polls_missed() const { return polls_missed_; }
     std::uint64_t bytes_received() const { return bytes_received_; }
@@ -90,10 +104,10 @@ private:
 
     ByteStream& stream_;
     BalanceSettings settings_;
-    std::string buffer_;
+    LineFramer framer_;
     Clock::time_point next_poll_{};
     bool started_ = false;
-    std::uint64_t invalid_frames_ = 0, polls_sent_ = 0, polls_missed_ = 0, bytes_received_ = 0;
+    std::uint64_t polls_sent_ = 0, polls_missed_ = 0, bytes_received_ = 0;
 };
 
 }  // namespace siloflux::daq
