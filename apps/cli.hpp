@@ -42,5 +42,6 @@ void register_demo_command(CLI::App& app, Action& action);
 void register_report_command(CLI::App& app, Action& action);
 void register_dem_command(CLI::App& app, Action& action);
 void register_simulate_command(CLI::App& app, Action& action);
+void register_import_commands(CLI::App& app, Action& action);
 
 }  // namespace siloflux::app

@@ -190,7 +190,7 @@ struct AcquireArgs {
     bool until_drained = false, tare = false, json = false, quiet = false;
     std::string grain, aperture, silo, operator_name, notes;
     std::optional<double> fill_kg, tare_g, drop_height_mm, temperature_c, humidity_pct;
-    std::string repeat_of;
+    std::string repeat_of, capture;
 };
 
 int run_acquire(const AcquireArgs& a) {
@@ -210,6 +210,12 @@ int run_acquire(const AcquireArgs& a) {
     o.interactive = !a.quiet;
     o.live_line = !a.quiet;
     o.readability_g = 0.01;
+    o.capture_path = a.capture;
+    if (!a.capture.empty()) {
+        std::error_code ec;
+        if (std::filesystem::exists(a.capture, ec))
+            throw UsageError(fmt::format("the capture {} exists already; captures are never overwritten", a.capture));
+    }
 
     auto& s = o.start;
     s.fill_kg = a.fill_kg;
@@ -335,6 +341,7 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
     ac->add_option("--humidity", aa->humidity_pct, "relative humidity, %");
     ac->add_option("--operator", aa->operator_name, "who ran the trial");
     ac->add_option("--notes", aa->notes, "free notes");
+    ac->add_option("--capture", aa->capture, "also keep the raw byte stream in this new file (docs/replay-import.md)");
     ac->add_option("--repeat-of", aa->repeat_of, "the trial this one repeats (id or uid)");
     ac->add_flag("--json", aa->json, "print a JSON summary at the end");
     ac->add_flag("--quiet", aa->quiet, "no live line and no keys");

@@ -81,6 +81,7 @@ int main(int argc, char** argv) {
     register_report_command(app, action);
     register_dem_command(app, action);
     register_simulate_command(app, action);
+    register_import_commands(app, action);
     try {
         app.parse(argc, argv);
     } catch (const CLI::CallForHelp& e) {

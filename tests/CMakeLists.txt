@@ -29,3 +29,6 @@ add_dependencies(test_cli siloflux)
 siloflux_test(test_report SOURCES test_report.cpp process.cpp DEPS siloflux::db siloflux::analysis
   nlohmann_json::nlohmann_json)
 add_dependencies(test_report siloflux)
+siloflux_test(test_replay_import SOURCES test_replay_import.cpp process.cpp DEPS siloflux::db
+  nlohmann_json::nlohmann_json)
+add_dependencies(test_replay_import siloflux)

@@ -212,7 +212,7 @@ TEST_CASE("every command answers --help with exit code 0") {
         {"trials", "show"}, {"catalog"}, {"catalog", "load-paper"}, {"catalog", "list"}, {"catalog", "show"},
         {"catalog", "grain"}, {"catalog", "aperture"}, {"catalog", "silo"}, {"analyze"},
         {"trials", "export"}, {"trials", "delete"}, {"trials", "exclude"}, {"trials", "include"},
-        {"trials", "coverage"}, {"trials", "plan"}, {"trials", "repeat"}, {"dem"}, {"dem", "run"}, {"report"}, {"simulate"}, {"demo"}};
+        {"trials", "coverage"}, {"trials", "plan"}, {"trials", "repeat"}, {"dem"}, {"dem", "run"}, {"report"}, {"simulate"}, {"import"}, {"reparse"}, {"replay"}, {"demo"}};
     for (auto c : cmds) {
         std::vector<std::string> argv{bin()};
         argv.insert(argv.end(), c.begin(), c.end());

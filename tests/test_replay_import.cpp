@@ -1,0 +1,154 @@
+// Raw captures, reparse, replay and CSV import, through the binary.
+#include <catch2/catch.hpp>
+#include <SQLiteCpp/Statement.h>
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <fstream>
+
+#include "db/database.hpp"
+#include "process.hpp"
+
+using namespace siloflux;
+using test::bin;
+using test::run;
+namespace fs = std::filesystem;
+
+namespace {
+struct Row {
+    long seq;
+    double t;
+    double value;
+    std::string unit;
+    int stable;
+    std::string raw;
+    bool operator==(const Row&) const = default;
+};
+std::vector<Row> rows(const std::string& db_path, long trial) {
+    db::Database d(db_path, db::OpenMode::existing);
+    SQLite::Statement q(d.sql(), "SELECT seq, t_s, value, unit, stable, raw FROM samples WHERE trial_id = ? ORDER BY seq");
+    q.bind(1, static_cast<std::int64_t>(trial));
+    std::vector<Row> out;
+    while (q.executeStep())
+        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getDouble(), q.getColumn(2).getDouble(),
+                       q.getColumn(3).getString(), q.getColumn(4).getInt(), q.getColumn(5).getString()});
+    return out;
+}
+int trials(const std::string& db_path) {
+    db::Database d(db_path, db::OpenMode::existing);
+    return d.sql().execAndGet("SELECT count(*) FROM trials").getInt();
+}
+}  // namespace
+
+TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/r.db", cap = dir + "/cap.txt";
+    test::Background scale({bin(), "sim-scale", "--flux-g-s", "60", "--open-at", "0.5"});
+    auto port = scale.first_line();
+    REQUIRE(run({bin(), "acquire", "--port", port, "--db", db_path, "--duration", "3", "--quiet", "--capture", cap}).exit_code == 0);
+    auto orig = rows(db_path, 1);
+    REQUIRE(orig.size() >= 28);
+    // An existing capture is never overwritten.
+    auto again = run({bin(), "acquire", "--port", port, "--db", db_path, "--duration", "1", "--quiet", "--capture", cap});
+    CHECK(again.exit_code == 2);
+    CHECK(again.err.find("exists already") != std::string::npos);
+
+    // reparse: the same values, flags, sequence numbers and raw lines; times from the capture's
+    // own stamps (taken at the same reads, microseconds apart).
+    auto rp = run({bin(), "reparse", cap, "--db", db_path, "--trial", "1", "--json"});
+    INFO(rp.err);
+    REQUIRE(rp.exit_code == 0);
+    long rid = nlohmann::json::parse(rp.out)["trial_id"];
+    auto re = rows(db_path, rid);
+    REQUIRE(re.size() == orig.size());
+    for (std::size_t i = 0; i < re.size(); ++i) {
+        CHECK(re[i].seq == orig[i].seq);
+        CHECK(re[i].value == orig[i].value);
+        CHECK(re[i].stable == orig[i].stable);
+        CHECK(re[i].raw == orig[i].raw);
+        CHECK(re[i].t == Approx(orig[i].t).margin(1e-3));  // the same read, stamped twice
+    }
+    // replay in-process, at full speed and 5x: exactly the original, times included.
+    for (std::vector<std::string> speed : {std::vector<std::string>{"--max"}, {"--speed", "5"}}) {
+        std::vector<std::string> argv{bin(), "replay", "--db", db_path, "--trial", "1", "--json"};
+        argv.insert(argv.end(), speed.begin(), speed.end());
+        auto r = run(argv);
+        INFO(r.err);
+        REQUIRE(r.exit_code == 0);
+        long id = nlohmann::json::parse(r.out)["trial_id"];
+        CHECK(rows(db_path, id) == orig);
+        db::Database d(db_path, db::OpenMode::existing);
+        SQLite::Statement q(d.sql(), "SELECT source, parent_trial_id FROM trials WHERE id = ?");
+        q.bind(1, static_cast<std::int64_t>(id));
+        REQUIRE(q.executeStep());
+        CHECK(q.getColumn(0).getString() == "replay");
+        CHECK(q.getColumn(1).getInt64() == 1);
+    }
+    // Bad captures: named with the line, nothing written.
+    int before = trials(db_path);
+    std::ofstream(dir + "/notcap.txt") << "hello\n";
+    CHECK(run({bin(), "import", dir + "/notcap.txt", "--db", db_path, "--format", "capture"}).exit_code == 2);
+    std::ofstream(dir + "/badcap.txt") << "# siloflux capture 1\nR 0.1 ok\\x0D\\x0A\nR 0.05 back in time\n";
+    auto bc = run({bin(), "reparse", dir + "/badcap.txt", "--db", db_path});
+    CHECK(bc.exit_code == 2);
+    CHECK(bc.err.find("line 3") != std::string::npos);
+    std::ofstream(dir + "/badesc.txt") << "# siloflux capture 1\nR 0.1 \\q\n";
+    CHECK(run({bin(), "reparse", dir + "/badesc.txt", "--db", db_path}).exit_code == 2);
+    CHECK(run({bin(), "replay", "--db", db_path, "--trial", "99"}).exit_code == 2);
+    CHECK(run({bin(), "replay", "--db", db_path, "--trial", "1", "--speed", "0"}).exit_code == 2);
+    CHECK(trials(db_path) == before);
+    CHECK(scale.terminate() == 0);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("CSV imports: siloflux's export, spreadsheet exports, units from the header; malformed files") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/i.db";
+    // A spreadsheet export: semicolons, decimal commas, time in ms, mass in kg.
+    std::ofstream(dir + "/sheet.csv") << "Time (ms);Mass (kg);Note\n0;0,000;a\n100;0,0125;b\n200;0,0250;c\n300;0,0375;d\n";
+    auto r = run({bin(), "import", dir + "/sheet.csv", "--db", db_path, "--json"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    auto s = rows(db_path, nlohmann::json::parse(r.out)["trial_id"]);
+    REQUIRE(s.size() == 4);
+    CHECK(s[2].t == Approx(0.2));
+    CHECK(s[2].unit == "kg");
+    CHECK(s[2].value == Approx(0.025));
+    // A logger's comma CSV with other names, given by flags.
+    std::ofstream(dir + "/logger.csv") << "stamp,reading_grams\n1.5,10.00\n1.6,10.50\n1.7,11.00\n";
+    auto r2 = run({bin(), "import", dir + "/logger.csv", "--db", db_path, "--time-col", "stamp", "--mass-col",
+                   "reading_grams", "--unit", "g", "--json"});
+    INFO(r2.err);
+    REQUIRE(r2.exit_code == 0);
+    auto s2 = rows(db_path, nlohmann::json::parse(r2.out)["trial_id"]);
+    REQUIRE(s2.size() == 3);
+    CHECK(s2[1].t == Approx(0.1));  // times from the first row
+    CHECK(s2[1].value == 10.5);
+    int before = trials(db_path);
+    struct Bad {
+        const char* name;
+        const char* text;
+        const char* needle;
+    };
+    for (const auto& b : std::vector<Bad>{
+             {"badnum.csv", "t_s,mass_g\n0,1\n0.1,abc\n", "line 3"},
+             {"backwards.csv", "t_s,mass_g\n0,1\n0.1,2\n0.05,3\n", "line 4"},
+             {"fields.csv", "t_s,mass_g\n0,1\n0.1\n", "line 3"},
+             {"nocols.csv", "when,what\n0,1\n", "--time-col"},
+             {"empty.csv", "t_s,mass_g\n", "no data"},
+         }) {
+        std::ofstream(dir + "/" + b.name) << b.text;
+        auto res = run({bin(), "import", dir + "/" + b.name, "--db", db_path});
+        INFO(b.name << ": " << res.err);
+        CHECK(res.exit_code == 2);
+        CHECK(res.err.find(b.needle) != std::string::npos);
+    }
+    CHECK(run({bin(), "import", dir + "/logger.csv", "--db", db_path, "--time-col", "nope"}).exit_code == 2);
+    CHECK(run({bin(), "import", dir + "/logger.csv", "--db", db_path, "--unit", "furlong", "--time-col", "stamp",
+               "--mass-col", "reading_grams"}).exit_code == 2);
+    CHECK(run({bin(), "import", dir + "/missing.csv", "--db", db_path}).exit_code == 2);
+    CHECK(run({bin(), "import", dir + "/sheet.csv", "--db", db_path, "--format", "xlsx"}).exit_code == 2);
+    CHECK(run({bin(), "import", dir + "/sheet.csv", "--db", db_path, "--grain", "sand"}).exit_code == 2);
+    CHECK(trials(db_path) == before);
+    fs::remove_all(dir);
+}
