@@ -16,6 +16,8 @@
 #include "apps/cli.hpp"
 #include "apps/line_recorder.hpp"
 #include "daq/ohaus_balance.hpp"
+#include "daq/pty.hpp"
+#include "daq/simulated_balance.hpp"
 #include "db/catalog.hpp"
 #include "db/trials.hpp"
 
@@ -291,10 +293,47 @@ int run_import(const ImportArgs& a) {
 // ---- replay ---------------------------------------------------------------------------------
 
 struct ReplayArgs {
-    std::string db, trial;
+    std::string db, trial, symlink;
     double speed = 1.0;
-    bool max = false, json = false;
+    bool max = false, json = false, to_pty = false;
 };
+
+// A simulated balance on a pseudo-terminal that plays the recording when asked to print (CP),
+// for a second siloflux or any serial tool.
+int replay_to_pty(const ReplayArgs& a, const db::TrialSummary& t, std::vector<std::pair<double, std::string>> lines) {
+    if (a.max) throw UsageError("--max needs an in-process replay; give --speed with --to-pty");
+    daq::SimulatedBalanceConfig cfg;
+    cfg.noise_g = 0;
+    daq::SimulatedBalance balance([](double) { return 0.0; }, cfg);
+    balance.set_script(std::move(lines), a.speed);
+    daq::PseudoTerminal pty;
+    if (!a.symlink.empty()) {
+        std::error_code ec;
+        std::filesystem::remove(a.symlink, ec);
+        std::filesystem::create_symlink(pty.slave_path(), a.symlink, ec);
+        if (ec) throw std::runtime_error(fmt::format("cannot create the symlink {}: {}", a.symlink, ec.message()));
+    }
+    fmt::print("{}\n", pty.slave_path());
+    std::fflush(stdout);
+    fmt::print(stderr, "replaying trial {} on {} at {}x once a client starts continuous print (CP); Ctrl-C ends it\n",
+               t.id, pty.slave_path(), a.speed);
+    std::atomic<bool> stop{false};
+    std::thread server([&] { daq::serve_pty(pty.master_fd(), balance, stop); });
+    auto done_since = std::chrono::steady_clock::time_point::max();
+    while (!interrupted.load()) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        if (balance.script_done() && done_since == std::chrono::steady_clock::time_point::max())
+            done_since = std::chrono::steady_clock::now();
+        if (std::chrono::steady_clock::now() - done_since > std::chrono::seconds(3)) break;
+    }
+    stop.store(true);
+    server.join();
+    if (!a.symlink.empty()) {
+        std::error_code ec;
+        std::filesystem::remove(a.symlink, ec);
+    }
+    return exit_ok;
+}
 
 int run_replay(const ReplayArgs& a) {
     if (!a.max && !(a.speed > 0 && a.speed <= 1000))
@@ -316,6 +355,7 @@ int run_replay(const ReplayArgs& a) {
             lines.push_back({q.getColumn(0).getDouble(), *raw});
         }
     }
+    if (a.to_pty) return replay_to_pty(a, t, std::move(lines));
     db::recover_interrupted(d);
     db::TrialStart s;
     s.source = "replay";
@@ -402,6 +442,8 @@ void register_import_commands(CLI::App& app, Action& action) {
     c->add_option("--trial", r->trial, "trial id or uid")->required();
     c->add_option("--speed", r->speed, "N times faster than recorded")->capture_default_str();
     c->add_flag("--max", r->max, "as fast as possible");
+    c->add_flag("--to-pty", r->to_pty, "play the recording as a simulated balance on a pseudo-terminal (prints its path)");
+    c->add_option("--symlink", r->symlink, "with --to-pty: also make this symlink to the device");
     c->add_flag("--json", r->json, "print JSON");
     c->callback([r, &action] {
         action = [r] {

@@ -34,6 +34,13 @@ SimulatedBalance::SimulatedBalance(MassFunction mass_g, SimulatedBalanceConfig c
     display_g_ = mass_g_(0.0);
 }
 
+void SimulatedBalance::set_script(std::vector<std::pair<double, std::string>> lines, double speed) {
+    if (!(speed > 0)) throw std::invalid_argument(fmt::format("replay speed must be > 0, not {}", speed));
+    script_ = std::move(lines);
+    script_speed_ = speed;
+    next_line_ = 0;
+}
+
 void SimulatedBalance::start_clock(double now_s) {
     if (origin_set_) return;
     origin_s_ = now_s;
@@ -72,6 +79,12 @@ std::string SimulatedBalance::handle(std::string_view command, double now_s) {
     const std::string ok = config_.ok_responses ? "OK!\r\n" : "";
     const std::string es = "ES\r\n";
 
+    if (script_ && (c == "IP" || c == "P" || c == "SP")) {
+        start_clock(now_s);
+        if (script_->empty()) return es;
+        std::size_t k = next_line_ > 0 ? next_line_ - 1 : 0;
+        return (*script_)[k].second + "\r\n";
+    }
     if (c == "IP" || c == "P" || c == "SP") {
         bool first = !origin_set_;
         start_clock(now_s);
@@ -87,7 +100,8 @@ std::string SimulatedBalance::handle(std::string_view command, double now_s) {
         streaming_ = false;
         return ok;
     }
-    if (c == "PV") return fmt::format("{} SIMULATED siloflux {}\r\n", config_.model, version_string);
+    if (c == "PV")
+        return fmt::format("{} {} siloflux {}\r\n", config_.model, script_ ? "REPLAY" : "SIMULATED", version_string);
     if (c == "PSN") return config_.serial + "\r\n";
     if (c == "PU") {
         static const char* units[] = {"mg", "g", "kg", "ct", "oz", "ozt", "lb"};
@@ -131,6 +145,16 @@ std::string SimulatedBalance::handle(std::string_view command, double now_s) {
 
 std::string SimulatedBalance::tick(double now_s) {
     if (!origin_set_) return {};
+    if (script_) {
+        std::string out;
+        const double t = model_time(now_s) * script_speed_;
+        while (streaming_ && next_line_ < script_->size() && (*script_)[next_line_].first <= t) {
+            out += (*script_)[next_line_].second + "\r\n";
+            ++next_line_;
+            ++lines_printed_;
+        }
+        return out;
+    }
     if (!ticking_) {
         ticking_ = true;
         next_tick_s_ = now_s;
@@ -153,7 +177,7 @@ void serve_pty(int master_fd, SimulatedBalance& balance, const std::atomic<bool>
         (void)n;  // EAGAIN: nobody reads; the line is lost, as on a real unread port
     };
     while (!stop.load()) {
-        double wait_s = balance.clock_started() ? balance.period_s() / 4.0 : 0.05;
+        double wait_s = balance.clock_started() ? std::min(balance.period_s() / 4.0, 0.002) : 0.05;
         pollfd p{master_fd, POLLIN, 0};
         int r = ::poll(&p, 1, static_cast<int>(wait_s * 1000.0) + 1);
         if (r > 0 && (p.revents & POLLIN)) {

@@ -11,6 +11,9 @@
 #include <cstdint>
 #include <deque>
 #include <functional>
+#include <optional>
+#include <utility>
+#include <vector>
 #include <random>
 #include <string>
 #include <string_view>
@@ -42,6 +45,11 @@ public:
     using MassFunction = std::function<double(double t_s)>;
 
     SimulatedBalance(MassFunction mass_g, SimulatedBalanceConfig config);
+
+    // Replay mode: instead of readings of the mass function, stream these lines (terminator
+    // removed) at their times (s since the clock started) divided by `speed`; PV says REPLAY.
+    void set_script(std::vector<std::pair<double, std::string>> lines, double speed);
+    bool script_done() const { return script_ && next_line_ >= script_->size(); }
 
     // One command line from the host (terminator removed), at host time `now_s` (any monotonic
     // origin). Returns the bytes to send back (possibly empty).
@@ -77,6 +85,9 @@ private:
     double display_g_ = 0.0;          // the displayed gross-minus-tare reading, in g
     std::deque<double> recent_;       // displayed readings over the last second
     std::uint64_t lines_printed_ = 0, commands_ = 0;
+    std::optional<std::vector<std::pair<double, std::string>>> script_;
+    double script_speed_ = 1.0;
+    std::size_t next_line_ = 0;
 };
 
 // Runs the balance on the master side of a pseudo-terminal until `stop` becomes true.

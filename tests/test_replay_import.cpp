@@ -84,6 +84,26 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
         CHECK(q.getColumn(0).getString() == "replay");
         CHECK(q.getColumn(1).getInt64() == 1);
     }
+    // replay --to-pty, acquired by a second acquire: the same values, flags and raw lines, the
+    // times within 20 ms (the bound: the pty, the scheduler and the 2 ms poll of the
+    // player).
+    {
+        test::Background player({bin(), "replay", "--db", db_path, "--trial", "1", "--to-pty"});
+        auto pport = player.first_line();
+        auto acq = run({bin(), "acquire", "--port", pport, "--db", db_path, "--duration", "3.5", "--quiet", "--json"});
+        INFO(acq.err);
+        REQUIRE(acq.exit_code == 0);
+        auto j = nlohmann::json::parse(acq.out);
+        CHECK(j["source"] == "replay");
+        auto got = rows(db_path, j["trial_id"]);
+        REQUIRE(got.size() == orig.size());
+        for (std::size_t i = 0; i < got.size(); ++i) {
+            CHECK(got[i].value == orig[i].value);
+            CHECK(got[i].stable == orig[i].stable);
+            CHECK(got[i].raw == orig[i].raw);
+            CHECK(got[i].t == Approx(orig[i].t).margin(0.02));
+        }
+    }
     // Bad captures: named with the line, nothing written.
     int before = trials(db_path);
     std::ofstream(dir + "/notcap.txt") << "hello\n";
