@@ -16,6 +16,8 @@ using test::run;
 namespace fs = std::filesystem;
 
 namespace {
+// "A,B" for the first campaign analysis and the one after it.
+std::string fmt_ids(std::int64_t id, const std::string& sep = ",") { return std::to_string(id) + sep + std::to_string(id + 1); }
 std::string head(const std::string& path, std::size_t n) {
     std::ifstream f(path, std::ios::binary);
     std::string s(n, '\0');
@@ -64,6 +66,16 @@ TEST_CASE("analyze --campaign and report on a synthetic campaign") {
         db::Database d(db_path, db::OpenMode::existing);
         CHECK(d.sql().execAndGet("SELECT count(*) FROM analyses WHERE scope = 'campaign'").getInt() == 2);
     }
+    // The two analyses side by side.
+    auto cmp = run({bin(), "report", "--db", db_path, "--out", dir + "/cmp", "--compare", fmt_ids(id)});
+    INFO(cmp.err);
+    REQUIRE(cmp.exit_code == 0);
+    std::ifstream cf(dir + "/cmp/compare-" + fmt_ids(id, "-") + ".md");
+    std::string ctext((std::istreambuf_iterator<char>(cf)), {});
+    CHECK(ctext.find("[0.3,1.5]") != std::string::npos);
+    CHECK(ctext.find("| exponential | n |") != std::string::npos);
+    CHECK(run({bin(), "report", "--db", db_path, "--out", dir + "/cmp", "--compare", "1,999"}).exit_code == 2);
+    CHECK(run({bin(), "report", "--db", db_path, "--out", dir + "/cmp", "--compare", "x"}).exit_code == 2);
     // Filters narrow the campaign; given phi_ff is said.
     auto small = run({bin(), "analyze", "--db", db_path, "--campaign", "--json", "--no-store", "--ratio-max",
                       "40", "--phi-ff", "0.56"});
