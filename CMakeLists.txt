@@ -8,6 +8,11 @@ endif()
 
 option(SILOFLUX_BUILD_TESTS "Build the Catch2 test suite" ${SILOFLUX_TOP_LEVEL})
 option(SILOFLUX_WERROR "Treat compiler warnings as errors (CI)" OFF)
+set(SILOFLUX_SANITIZE "" CACHE STRING "Sanitizers for every target, e.g. address,undefined or thread")
+if(SILOFLUX_SANITIZE)
+  add_compile_options(-fsanitize=${SILOFLUX_SANITIZE} -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=${SILOFLUX_SANITIZE})
+endif()
 
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)

@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Builds siloflux with sanitizers into build-<name>/ and runs the tests there.
+#   bash scripts/sanitize.sh            # AddressSanitizer + UndefinedBehaviorSanitizer
+#   bash scripts/sanitize.sh thread     # ThreadSanitizer (the acquisition tests)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+kind=${1:-address,undefined}
+dir=build-$(echo "$kind" | tr ',' '-')
+bash scripts/setup.sh
+generator=()
+command -v ninja >/dev/null 2>&1 && generator=(-G Ninja)
+cmake -S . -B "$dir" "${generator[@]}" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSILOFLUX_SANITIZE="$kind"
+cmake --build "$dir" --parallel "$(nproc)"
+export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1
+export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+export TSAN_OPTIONS=halt_on_error=1
+cd "$dir"
+# The DEM's physics tests are long under sanitizers and touch no I/O: left out here.
+ctest --output-on-failure --parallel "$(nproc)" --timeout 1200 -E "rained-in|simulate:|dem run"
