@@ -7,6 +7,7 @@
 #include <deque>
 #include <thread>
 
+#include "apps/cli.hpp"
 #include "apps/line_recorder.hpp"
 #include "apps/terminal.hpp"
 
@@ -270,6 +271,34 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
 }  // namespace siloflux::app
 
 namespace siloflux::app {
+
+void serve_simulated_balance(daq::SimulatedBalance& balance, const std::string& symlink,
+                             const std::function<std::string(const std::string&)>& banner,
+                             const std::function<bool()>& finished) {
+    daq::PseudoTerminal pty;
+    if (!symlink.empty()) {
+        std::error_code ec;
+        if (std::filesystem::exists(std::filesystem::symlink_status(symlink, ec))) {
+            if (!std::filesystem::is_symlink(symlink, ec))
+                throw std::invalid_argument(fmt::format("--symlink {} exists and is not a symlink", symlink));
+            std::filesystem::remove(symlink, ec);
+        }
+        std::filesystem::create_symlink(pty.slave_path(), symlink, ec);
+        if (ec) throw std::runtime_error(fmt::format("cannot create the symlink {}: {}", symlink, ec.message()));
+    }
+    fmt::print("{}\n", pty.slave_path());
+    std::fflush(stdout);
+    fmt::print(stderr, "{}\n", banner(pty.slave_path()));
+    std::atomic<bool> stop{false};
+    std::thread server([&] { daq::serve_pty(pty.master_fd(), balance, stop); });
+    while (!interrupted.load() && !finished()) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    stop.store(true);
+    server.join();
+    if (!symlink.empty()) {
+        std::error_code ec;
+        std::filesystem::remove(symlink, ec);
+    }
+}
 
 AcquireResult acquire_from_simulated(daq::SimulatedBalance& balance, AcquireOptions options,
                                      const std::atomic<bool>& interrupt, std::string* port) {

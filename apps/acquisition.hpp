@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <string>
 
@@ -43,6 +44,13 @@ AcquireResult run_acquisition(const AcquireOptions& options, const std::atomic<b
 
 // The same, from a simulated balance served on a fresh pseudo-terminal for the duration of the
 // call (options.serial.port is set to it). `port` receives the device path.
+// Serves a simulated balance on a fresh pseudo-terminal for other programs (sim-scale, replay
+// --to-pty): prints the device path on stdout (and `banner(path)` on stderr), makes `symlink` to
+// it if given, and serves until Ctrl-C or `finished()` says so. Removes the symlink at the end.
+void serve_simulated_balance(daq::SimulatedBalance& balance, const std::string& symlink,
+                             const std::function<std::string(const std::string&)>& banner,
+                             const std::function<bool()>& finished);
+
 AcquireResult acquire_from_simulated(daq::SimulatedBalance& balance, AcquireOptions options,
                                      const std::atomic<bool>& interrupt, std::string* port = nullptr);
 

@@ -142,42 +142,20 @@ int run_sim_scale(const SimScaleArgs& a) {
     cfg.validate();
     if (a.duration_s < 0) throw UsageError("--duration must be >= 0 s");
     daq::SimulatedBalance balance([model](double t) { return model.mass_g(t); }, cfg);
-    daq::PseudoTerminal pty;
-    if (!a.symlink.empty()) {
-        std::error_code ec;
-        if (std::filesystem::exists(std::filesystem::symlink_status(a.symlink, ec))) {
-            if (!std::filesystem::is_symlink(a.symlink, ec))
-                throw UsageError(fmt::format("--symlink {} exists and is not a symlink", a.symlink));
-            std::filesystem::remove(a.symlink, ec);
-        }
-        std::filesystem::create_symlink(pty.slave_path(), a.symlink, ec);
-        if (ec)
-            throw std::runtime_error(
-                fmt::format("cannot create the symlink {}: {}", a.symlink, ec.message()));
-    }
-    fmt::print("{}\n", pty.slave_path());
-    std::fflush(stdout);
-    fmt::print(stderr,
-               "simulated {} balance on {}{}: Q = {:g} g/s, opening {:g} s after the first print "
-               "command, fill {:g} g. Ctrl-C ends it.\n",
-               cfg.model, pty.slave_path(), a.symlink.empty() ? "" : " (" + a.symlink + ")",
-               a.flux_g_s, a.open_at_s, a.fill_g);
     install_signal_handlers();
-    std::atomic<bool> stop{false};
-    std::thread server([&] { daq::serve_pty(pty.master_fd(), balance, stop); });
     const auto t0 = std::chrono::steady_clock::now();
-    while (!interrupted.load()) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(50));
-        if (a.duration_s > 0 &&
-            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() >= a.duration_s)
-            break;
-    }
-    stop.store(true);
-    server.join();
-    if (!a.symlink.empty()) {
-        std::error_code ec;
-        std::filesystem::remove(a.symlink, ec);
-    }
+    serve_simulated_balance(
+        balance, a.symlink,
+        [&](const std::string& path) {
+            return fmt::format("simulated {} balance on {}{}: Q = {:g} g/s, opening {:g} s after the first print "
+                               "command, fill {:g} g. Ctrl-C ends it.",
+                               cfg.model, path, a.symlink.empty() ? "" : " (" + a.symlink + ")", a.flux_g_s,
+                               a.open_at_s, a.fill_g);
+        },
+        [&] {
+            return a.duration_s > 0 &&
+                   std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() >= a.duration_s;
+        });
     return exit_ok;
 }
 

@@ -13,6 +13,7 @@
 #include <sstream>
 #include <thread>
 
+#include "apps/acquisition.hpp"
 #include "apps/cli.hpp"
 #include "apps/line_recorder.hpp"
 #include "daq/ohaus_balance.hpp"
@@ -306,32 +307,19 @@ int replay_to_pty(const ReplayArgs& a, const db::TrialSummary& t, std::vector<st
     cfg.noise_g = 0;
     daq::SimulatedBalance balance([](double) { return 0.0; }, cfg);
     balance.set_script(std::move(lines), a.speed);
-    daq::PseudoTerminal pty;
-    if (!a.symlink.empty()) {
-        std::error_code ec;
-        std::filesystem::remove(a.symlink, ec);
-        std::filesystem::create_symlink(pty.slave_path(), a.symlink, ec);
-        if (ec) throw std::runtime_error(fmt::format("cannot create the symlink {}: {}", a.symlink, ec.message()));
-    }
-    fmt::print("{}\n", pty.slave_path());
-    std::fflush(stdout);
-    fmt::print(stderr, "replaying trial {} on {} at {}x once a client starts continuous print (CP); Ctrl-C ends it\n",
-               t.id, pty.slave_path(), a.speed);
-    std::atomic<bool> stop{false};
-    std::thread server([&] { daq::serve_pty(pty.master_fd(), balance, stop); });
     auto done_since = std::chrono::steady_clock::time_point::max();
-    while (!interrupted.load()) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(20));
-        if (balance.script_done() && done_since == std::chrono::steady_clock::time_point::max())
-            done_since = std::chrono::steady_clock::now();
-        if (std::chrono::steady_clock::now() - done_since > std::chrono::seconds(3)) break;
-    }
-    stop.store(true);
-    server.join();
-    if (!a.symlink.empty()) {
-        std::error_code ec;
-        std::filesystem::remove(a.symlink, ec);
-    }
+    serve_simulated_balance(
+        balance, a.symlink,
+        [&](const std::string& path) {
+            return fmt::format("replaying trial {} on {} at {}x once a client starts continuous print (CP); "
+                               "Ctrl-C ends it",
+                               t.id, path, a.speed);
+        },
+        [&] {  // three seconds after the last line
+            auto now = std::chrono::steady_clock::now();
+            if (balance.script_done() && done_since == std::chrono::steady_clock::time_point::max()) done_since = now;
+            return done_since != std::chrono::steady_clock::time_point::max() && now - done_since > std::chrono::seconds(3);
+        });
     return exit_ok;
 }
 
