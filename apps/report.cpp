@@ -277,10 +277,10 @@ ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::st
             }
             p.series.push_back(s);
         }
+        int pub_color = 7;
         for (const auto& pub : r.published) {
-            if (pub.law != analysis::Law::exponential && pub.law != analysis::Law::beverloo) continue;
             PlotSeries s;
-            s.color = pub.law == analysis::Law::exponential ? 0 : 7;
+            s.color = pub.law == analysis::Law::exponential ? 0 : pub_color++;
             s.style = PlotSeries::Style::dashed;
             s.label = fmt::format("{} (published), RMSE {:.3f}", pub.name, pub.rmse);
             for (double x : xs) {
