@@ -181,25 +181,33 @@ ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::st
     std::vector<std::string> grains;
     for (const auto& g : r.groups)
         if (std::find(grains.begin(), grains.end(), g.grain) == grains.end()) grains.push_back(g.grain);
-    {
-        PlotSpec p{"Mass flux", "D (mm)", "Q (kg/s)", true, true, {}};
-        double Dmin = 1e9, Dmax = 0, rho = 0;
+    // One point series per grain batch: x(group), and (value, standard error) for the error bars.
+    auto per_grain = [&](PlotSpec& p, auto x_of, auto y_of) {
         for (std::size_t k = 0; k < grains.size(); ++k) {
             PlotSeries s;
             s.label = grains[k];
             s.color = static_cast<int>(k) + 1;
             s.style = PlotSeries::Style::points;
-            for (const auto& g : r.groups)
-                if (g.grain == grains[k]) {
-                    s.x.push_back(g.D_m * 1000);
-                    s.y.push_back(g.Q_mean);
-                    s.y_lo.push_back(g.Q_mean - g.Q_se);
-                    s.y_hi.push_back(g.Q_mean + g.Q_se);
-                    Dmin = std::min(Dmin, g.D_m);
-                    Dmax = std::max(Dmax, g.D_m);
-                    rho += g.rho_kg_m3;
-                }
+            for (const auto& g : r.groups) {
+                if (g.grain != grains[k]) continue;
+                auto [y, se] = y_of(g);
+                s.x.push_back(x_of(g));
+                s.y.push_back(y);
+                s.y_lo.push_back(y - se);
+                s.y_hi.push_back(y + se);
+            }
             p.series.push_back(s);
+        }
+    };
+    {
+        PlotSpec p{"Mass flux", "D (mm)", "Q (kg/s)", true, true, {}};
+        double Dmin = 1e9, Dmax = 0, rho = 0;
+        per_grain(p, [](const analysis::Group& g) { return g.D_m * 1000; },
+                  [](const analysis::Group& g) { return std::pair{g.Q_mean, g.Q_se}; });
+        for (const auto& g : r.groups) {
+            Dmin = std::min(Dmin, g.D_m);
+            Dmax = std::max(Dmax, g.D_m);
+            rho += g.rho_kg_m3;
         }
         rho /= static_cast<double>(r.groups.size());
         PlotSeries ff;
@@ -219,20 +227,8 @@ ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::st
     // Fig. 3c: <phi>_A vs D/d, with phi_ff.
     {
         PlotSpec p{"Aperture packing <phi>_A = Q / (A rho_g sqrt(gD))", "D/d", "<phi>_A", true, false, {}};
-        for (std::size_t k = 0; k < grains.size(); ++k) {
-            PlotSeries s;
-            s.label = grains[k];
-            s.color = static_cast<int>(k) + 1;
-            s.style = PlotSeries::Style::points;
-            for (const auto& g : r.groups)
-                if (g.grain == grains[k]) {
-                    s.x.push_back(g.ratio());
-                    s.y.push_back(g.phi_A);
-                    s.y_lo.push_back(g.phi_A - g.phi_A_se);
-                    s.y_hi.push_back(g.phi_A + g.phi_A_se);
-                }
-            p.series.push_back(s);
-        }
+        per_grain(p, [](const analysis::Group& g) { return g.ratio(); },
+                  [](const analysis::Group& g) { return std::pair{g.phi_A, g.phi_A_se}; });
         PlotSeries ff;
         ff.label = fmt::format("phi_ff = {:.3f} ({})", r.phi_ff.value, r.phi_ff.method);
         ff.color = 0;

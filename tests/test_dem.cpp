@@ -20,6 +20,12 @@ SiloConfig plate_config(double g = 9.81) {
     return c;
 }
 constexpr double r = 1e-3;
+// The Hertz overlap of a grain of radius r resting on the plate: m g = (4/3) Y* sqrt(r) dn^(3/2).
+double rest_overlap(const SiloConfig& c) {
+    auto p = pair_props(c.material);
+    double m = c.material.rho * 4.0 / 3.0 * M_PI * r * r * r;
+    return std::pow(3 * m * c.g / (4 * p.Ystar * std::sqrt(r)), 2.0 / 3.0);
+}
 }  // namespace
 
 TEST_CASE("kernels: effective properties and Hertz stiffness as LIGGGHTS defines them") {
@@ -103,9 +109,7 @@ TEST_CASE("Coulomb sliding: v = v0 - mu g t, then rolling at 5/7 v0") {
     auto c = plate_config();
     c.material.mu_r = 0.0;
     Silo s(c);
-    auto p = pair_props(c.material);
-    double m = c.material.rho * 4.0 / 3.0 * M_PI * r * r * r;
-    double dn = std::pow(3 * m * c.g / (4 * p.Ystar * std::sqrt(r)), 2.0 / 3.0);
+    const double dn = rest_overlap(c);
     const double v0 = 0.5, mu = c.material.mu_s;
     s.add_grain({0, 0, r - dn}, {v0, 0, 0}, {}, r);
     const double t_star = 2 * v0 / (7 * mu * c.g);  // end of sliding for a solid sphere
@@ -122,9 +126,7 @@ TEST_CASE("CDT rolling friction decelerates a rolling sphere at (5/7) mu_r g") {
     auto c = plate_config();
     c.material.mu_r = 0.05;
     Silo s(c);
-    auto p = pair_props(c.material);
-    double m = c.material.rho * 4.0 / 3.0 * M_PI * r * r * r;
-    double dn = std::pow(3 * m * c.g / (4 * p.Ystar * std::sqrt(r)), 2.0 / 3.0);
+    const double dn = rest_overlap(c);
     const double v0 = 0.2;
     s.add_grain({0, 0, r - dn}, {v0, 0, 0}, {0, v0 / r, 0}, r);  // already rolling
     s.run(0.02);
