@@ -121,9 +121,21 @@ TEST_CASE("SIGKILL during acquisition: integrity kept, old samples kept, then in
     test::Background scale({bin(), "sim-scale", "--flux-g-s", "100"});
     auto port = scale.first_line();
     std::mt19937 rng(std::random_device{}());
-    std::uniform_real_distribution<double> when(2.0, 6.0);
+    std::uniform_real_distribution<double> when(0.5, 4.0);
     for (int round = 0; round < 3; ++round) {
         test::Background acq({bin(), "acquire", "--port", port, "--db", db_path, "--quiet"});
+        // The bound below holds once the recorder is streaming: wait for its first commit
+        // (set-up takes longer under sanitizers), then kill at a random moment after it.
+        auto on_disk = [&] {
+            db::Database d(db_path, db::OpenMode::existing);
+            return d.sql().execAndGet("SELECT count(*) FROM samples WHERE trial_id = "
+                                      "(SELECT max(id) FROM trials) AND "
+                                      "(SELECT count(*) FROM trials) = " + std::to_string(round + 1)).getInt();
+        };
+        auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+        while ((!fs::exists(db_path) || on_disk() == 0) && std::chrono::steady_clock::now() < deadline)
+            std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        REQUIRE(on_disk() > 0);
         double wait_s = when(rng);
         std::this_thread::sleep_for(std::chrono::duration<double>(wait_s));
         auto listing = run({bin(), "trials", "list", "--db", db_path, "--json", "--status", "recording"});
@@ -137,7 +149,7 @@ TEST_CASE("SIGKILL during acquisition: integrity kept, old samples kept, then in
             CHECK(d.sql().execAndGet("PRAGMA integrity_check").getString() == "ok");
             auto last = d.sql().execAndGet(
                 "SELECT max(wall_unix_s) FROM samples WHERE trial_id = (SELECT max(id) FROM trials)");
-            INFO("round " << round << " killed after " << wait_s << " s");
+            INFO("round " << round << " killed " << wait_s << " s after its first commit");
             // The last sample on disk is at most the commit interval (1 s) plus one sample
             // period (0.1 s) and scheduling slack (0.2 s) older than the kill.
             CHECK(last.getDouble() >= kill_wall - 1.3);
