@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <optional>
 #include "config.hpp"
+#include "daq/memory_stream.hpp"
 #include "daq/ohaus_protocol.hpp"
 #include "daq/pty.hpp"
 #include "db/catalog.hpp"
@@ -71,19 +72,21 @@ private:
 class CapturingStream final : public daq::ByteStream {
 public:
     CapturingStream(daq::ByteStream& inner, CaptureFile& capture)
-        : inner_(inner), capture_(capture), t0_(daq::Clock::now()) {}
+        : inner_(inner), capture_(capture), t0_(inner.now()) {}
     std::size_t read_some(char* buf, std::size_t n, std::chrono::milliseconds timeout) override {
         std::size_t k = inner_.read_some(buf, n, timeout);
-        if (k) capture_.received(now(), std::string_view(buf, k));
+        if (k) capture_.received(elapsed(), std::string_view(buf, k));
         return k;
     }
     void write(std::string_view bytes) override {
-        capture_.sent(now(), bytes);
+        capture_.sent(elapsed(), bytes);
         inner_.write(bytes);
     }
     void discard_input() override { inner_.discard_input(); }
     std::string describe() const override { return inner_.describe(); }
-    double now() const { return std::chrono::duration<double>(daq::Clock::now() - t0_).count(); }
+    daq::Clock::time_point now() const override { return inner_.now(); }
+    void idle(std::chrono::milliseconds d) override { inner_.idle(d); }
+    double elapsed() const { return std::chrono::duration<double>(inner_.now() - t0_).count(); }
     double since(daq::Clock::time_point t) const { return std::chrono::duration<double>(t - t0_).count(); }
 
 private:
@@ -101,8 +104,12 @@ std::string model_from_version(const std::string& pv) {
 }  // namespace
 
 AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>& interrupt) {
-    // 1. Set-up first, with its own timeout. Nothing is written before it succeeds.
     daq::SerialPort port(opt.serial);
+    return record_from(port, opt, interrupt);
+}
+
+AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, const std::atomic<bool>& interrupt) {
+    // 1. Set-up first, with its own timeout. Nothing is written before it succeeds.
     std::optional<CaptureFile> capture;
     std::optional<CapturingStream> capturing;
     if (!opt.capture_path.empty()) {
@@ -160,7 +167,7 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
     bool typing_note = false;
     double last_mass_g = 0;
 
-    const auto t0 = daq::Clock::now();
+    const auto t0 = stream.now();
     const double wall0 = db::unix_now_s();
     const auto end = opt.duration_s ? t0 + std::chrono::duration_cast<daq::Clock::duration>(
                                                std::chrono::duration<double>(*opt.duration_s))
@@ -183,7 +190,7 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
             }
             if (keys) {
                 while (auto k = keys->poll_key()) {
-                    double now_s = since_t0(daq::Clock::now());
+                    double now_s = since_t0(stream.now());
                     if (typing_note) {
                         if (*k == '\n' || *k == '\r') {
                             writer.add_event(now_s, "mark", note);
@@ -209,7 +216,7 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
                 }
                 if (!res.status.empty()) break;
             }
-            auto until = std::min(end, daq::Clock::now() + 100ms);
+            auto until = std::min(end, stream.now() + 100ms);
             for (auto& line : balance.receive(until)) {
                 double t_s = since_t0(line.t);
                 auto g = recorder.record(t_s, line.bytes, line.parsed);
@@ -230,7 +237,7 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
             res.bad_lines = recorder.bad_lines;
             res.header_lines = recorder.header_lines;
             writer.maybe_commit();
-            auto now = daq::Clock::now();
+            auto now = stream.now();
             double el = since_t0(now);
             if (res.status.empty() && now >= end) {
                 res.status = "complete";
@@ -261,7 +268,7 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
     res.header_lines = recorder.header_lines;
     res.events += recorder.events;
     if (capture) capture->flush();
-    res.recording_s = since_t0(daq::Clock::now());
+    res.recording_s = since_t0(stream.now());
     res.rate_hz = res.recording_s > 0 ? static_cast<double>(res.samples) / res.recording_s : 0.0;
     writer.add_event(res.recording_s, "recording_ended", res.reason);
     writer.finish({res.status, res.reason, res.samples, res.bad_lines});
@@ -316,6 +323,14 @@ AcquireResult acquire_from_simulated(daq::SimulatedBalance& balance, AcquireOpti
     options.serial.port = pty.slave_path();
     if (port) *port = pty.slave_path();
     return run_acquisition(options, interrupt);
+}
+
+AcquireResult acquire_from_memory(daq::SimulatedBalance& balance, AcquireOptions options,
+                                  const std::atomic<bool>& interrupt) {
+    daq::MemoryBalanceStream stream(balance);
+    options.serial.port = "memory";
+    options.interactive = false;
+    return record_from(stream, options, interrupt);
 }
 
 }  // namespace siloflux::app

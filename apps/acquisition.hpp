@@ -42,6 +42,10 @@ struct AcquireResult {
 // reported in the result, not thrown. `interrupt` (set by SIGINT) ends the trial 'aborted'.
 AcquireResult run_acquisition(const AcquireOptions& options, const std::atomic<bool>& interrupt);
 
+// The same over an already open transport (options.serial then only describes it). Every wait
+// and every time stamp uses the transport's clock.
+AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& options, const std::atomic<bool>& interrupt);
+
 // The same, from a simulated balance served on a fresh pseudo-terminal for the duration of the
 // call (options.serial.port is set to it). `port` receives the device path.
 // Serves a simulated balance on a fresh pseudo-terminal for other programs (sim-scale, replay
@@ -53,5 +57,11 @@ void serve_simulated_balance(daq::SimulatedBalance& balance, const std::string& 
 
 AcquireResult acquire_from_simulated(daq::SimulatedBalance& balance, AcquireOptions options,
                                      const std::atomic<bool>& interrupt, std::string* port = nullptr);
+
+// The same through an in-memory stream on a simulated clock (daq/memory_stream.hpp): the same
+// driver, recorder and database, as fast as the machine allows. options.serial.port is set to
+// "memory".
+AcquireResult acquire_from_memory(daq::SimulatedBalance& balance, AcquireOptions options,
+                                  const std::atomic<bool>& interrupt);
 
 }  // namespace siloflux::app

@@ -7,8 +7,11 @@
 #include <stdexcept>
 #include <string>
 #include <string_view>
+#include <thread>
 
 namespace siloflux::daq {
+
+using Clock = std::chrono::steady_clock;
 
 // The device went away: EOF (a closed pseudo-terminal), EIO/ENODEV (a pulled USB adapter), or a
 // failed write. All of them mean the same to the driver.
@@ -29,6 +32,12 @@ public:
     virtual void discard_input() = 0;
     // For messages: "/dev/ttyUSB0 at 9600 8N1".
     virtual std::string describe() const = 0;
+    // The transport's clock. A device runs on the host's monotonic clock; an in-memory stream
+    // with a simulated clock (daq/memory_stream.hpp) advances its own as the driver waits, so a
+    // trial runs as fast as the machine allows and its times are exact.
+    virtual Clock::time_point now() const { return Clock::now(); }
+    // Lets `d` pass on that clock without reading.
+    virtual void idle(std::chrono::milliseconds d) { std::this_thread::sleep_for(d); }
 };
 
 }  // namespace siloflux::daq

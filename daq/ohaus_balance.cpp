@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
-#include <thread>
 
 namespace siloflux::daq {
 
@@ -54,7 +53,7 @@ void OhausBalance::read_into(std::vector<ReceivedLine>& out, milliseconds timeou
     std::size_t n = stream_.read_some(chunk, sizeof chunk, std::max(timeout, 0ms));
     if (n == 0) return;
     bytes_received_ += n;
-    auto lines = framer_.push(std::string_view(chunk, n), Clock::now());
+    auto lines = framer_.push(std::string_view(chunk, n), stream_.now());
     for (auto& l : lines) out.push_back(std::move(l));
 }
 
@@ -62,15 +61,15 @@ std::vector<ReceivedLine> OhausBalance::exchange(const std::string& command, mil
                                                  milliseconds quiet) {
     stream_.write(command);
     std::vector<ReceivedLine> lines;
-    const auto give_up = Clock::now() + timeout;
+    const auto give_up = stream_.now() + timeout;
     auto quiet_until = give_up;
     for (;;) {
-        auto now = Clock::now();
+        auto now = stream_.now();
         auto until = lines.empty() ? give_up : std::min(give_up, quiet_until);
         if (now >= until) break;
         std::size_t before = lines.size();
         read_into(lines, duration_cast<milliseconds>(until - now) + 1ms);
-        if (lines.size() > before) quiet_until = Clock::now() + quiet;
+        if (lines.size() > before) quiet_until = stream_.now() + quiet;
     }
     return lines;
 }
@@ -116,9 +115,9 @@ BalanceInfo OhausBalance::set_up() {
     // A balance left streaming by an earlier session keeps printing: stop it and drain.
     stream_.write(ohaus::cmd_stop_print());
     std::vector<ReceivedLine> drained;
-    const auto drain_until = Clock::now() + 300ms;
-    while (Clock::now() < drain_until)
-        read_into(drained, duration_cast<milliseconds>(drain_until - Clock::now()) + 1ms);
+    const auto drain_until = stream_.now() + 300ms;
+    while (stream_.now() < drain_until)
+        read_into(drained, duration_cast<milliseconds>(drain_until - stream_.now()) + 1ms);
     framer_.reset();
     const auto bytes_before = bytes_received_;
     const auto invalid_before = framer_.invalid_frames();
@@ -186,9 +185,9 @@ BalanceInfo OhausBalance::set_up() {
 
 void OhausBalance::tare_and_wait() {
     command_expect_ok(ohaus::cmd_tare(), "tare");
-    const auto give_up = Clock::now() + settings_.tare_timeout;
+    const auto give_up = stream_.now() + settings_.tare_timeout;
     std::string last = "no reading";
-    while (Clock::now() < give_up) {
+    while (stream_.now() < give_up) {
         auto lines = exchange(ohaus::cmd_immediate_print(), 1000ms, 50ms);
         for (const auto& l : lines) {
             if (!l.parsed.weight) continue;
@@ -197,7 +196,7 @@ void OhausBalance::tare_and_wait() {
             last = l.parsed.text;
             if (w.stable && std::abs(w.value * gpu) <= settings_.zero_tolerance_g) return;
         }
-        std::this_thread::sleep_for(100ms);
+        stream_.idle(100ms);
     }
     throw SetupError(fmt::format(
         "the balance on {} did not settle at a stable zero within {} s after the tare (last "
@@ -211,14 +210,14 @@ void OhausBalance::start() {
     if (settings_.mode == AcquisitionMode::continuous) {
         stream_.write(ohaus::cmd_continuous_print());
     } else {
-        next_poll_ = Clock::now();
+        next_poll_ = stream_.now();
     }
 }
 
 std::vector<ReceivedLine> OhausBalance::receive(Clock::time_point deadline) {
     std::vector<ReceivedLine> out;
     for (;;) {
-        auto now = Clock::now();
+        auto now = stream_.now();
         if (started_ && settings_.mode == AcquisitionMode::poll && now >= next_poll_) {
             stream_.write(ohaus::cmd_immediate_print());
             ++polls_sent_;
@@ -236,7 +235,7 @@ std::vector<ReceivedLine> OhausBalance::receive(Clock::time_point deadline) {
             continue;
         }
         read_into(out, duration_cast<milliseconds>(until - now) + 1ms);
-        if (!out.empty() || Clock::now() >= deadline) return out;
+        if (!out.empty() || stream_.now() >= deadline) return out;
     }
 }
 

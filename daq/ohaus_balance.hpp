@@ -15,8 +15,6 @@
 
 namespace siloflux::daq {
 
-using Clock = std::chrono::steady_clock;
-
 enum class AcquisitionMode { continuous, poll };
 const char* to_string(AcquisitionMode mode);
 AcquisitionMode parse_mode(const std::string& s);  // continuous|poll; throws invalid_argument

@@ -45,6 +45,17 @@ void SimulatedBalance::start_clock(double now_s) {
     if (origin_set_) return;
     origin_s_ = now_s;
     origin_set_ = true;
+    next_tick_s_ = now_s;  // the display's slots: origin + k / rate
+    ticks_ = 0;
+}
+
+std::optional<double> SimulatedBalance::next_due_s() const {
+    if (!origin_set_) return std::nullopt;
+    if (script_) {
+        if (!streaming_ || next_line_ >= script_->size()) return std::nullopt;
+        return origin_s_ + (*script_)[next_line_].first / script_speed_;
+    }
+    return next_tick_s_;
 }
 
 void SimulatedBalance::update_display(double now_s) {
@@ -155,14 +166,18 @@ std::string SimulatedBalance::tick(double now_s) {
         }
         return out;
     }
-    if (!ticking_) {
-        ticking_ = true;
-        next_tick_s_ = now_s;
-    }
+    ticking_ = true;
     if (now_s < next_tick_s_) return {};
-    // Fixed-rate display: catch up without printing a burst of stale lines.
-    while (next_tick_s_ <= now_s) next_tick_s_ += period_s();
-    update_display(now_s);
+    // Fixed-rate display: catch up without printing a burst of stale lines. The reading is the
+    // pan's at the slot's own time, however late the host asks, so that a pseudo-terminal served
+    // in real time and a memory stream on a simulated clock print the same values.
+    double slot = next_tick_s_;
+    while (next_tick_s_ <= now_s) {
+        slot = next_tick_s_;
+        ++ticks_;
+        next_tick_s_ = origin_s_ + static_cast<double>(ticks_) * period_s();
+    }
+    update_display(slot);
     return streaming_ ? reading_line() : std::string{};
 }
 

@@ -58,6 +58,9 @@ public:
     std::string tick(double now_s);
     // Seconds between display updates.
     double period_s() const { return 1.0 / config_.rate_hz; }
+    // Host time at which tick() next has something to do (a display slot, or the next scripted
+    // line while streaming); none before the clock has started or after the script's end.
+    std::optional<double> next_due_s() const;
 
     bool streaming() const { return streaming_; }
     bool clock_started() const { return origin_set_; }
@@ -78,6 +81,7 @@ private:
     bool origin_set_ = false;
     bool streaming_ = false;
     double next_tick_s_ = 0.0;
+    std::uint64_t ticks_ = 0;  // display slots passed since the clock started
     bool ticking_ = false;
     double tare_g_ = 0.0;
     int unit_index_ = 1;  // Explorer numbering: 1 = g

@@ -32,3 +32,4 @@ add_dependencies(test_report siloflux)
 siloflux_test(test_replay_import SOURCES test_replay_import.cpp process.cpp DEPS siloflux::db
   nlohmann_json::nlohmann_json)
 add_dependencies(test_replay_import siloflux)
+siloflux_test(test_pipeline SOURCES test_pipeline.cpp DEPS siloflux_app)

@@ -66,8 +66,10 @@ TEST_CASE("the clock starts at the first print command; CP streams at the displa
         last = p.weight->value;
     }
     CHECK(lines == 41);
-    // t = 4.01 s after the clock started: 3.01 s of flow at 100 g/s.
-    CHECK(last == Approx(301.0).margin(0.011));
+    // Asked at host time 4.01 s, the display shows its 4.00 s slot (it samples the pan on its
+    // own schedule, not when the host happens to ask): 3.00 s of flow at 100 g/s. The margin
+    // is one readability step, for the rounding to 0.01 g.
+    CHECK(last == Approx(300.0).margin(0.011));
     b.handle("0P", 104.0);
     CHECK(b.tick(104.2).empty());
 }

@@ -1,0 +1,43 @@
+// An in-memory byte stream to a simulated balance, on a simulated clock.
+//
+// The driver talks to it exactly as to a serial port; the difference is time. Whenever the driver
+// waits for bytes, the stream moves its clock forward to the balance's next display slot (or to
+// the end of the wait) instead of sleeping, so a ten-minute trial records in well under a second
+// and every line is stamped with its slot's exact time. The pseudo-terminal path runs the same
+// balance in real time; for the same seed both store the same lines (tests/test_driver.cpp).
+#pragma once
+
+#include <string>
+
+#include "daq/byte_stream.hpp"
+#include "daq/simulated_balance.hpp"
+
+namespace siloflux::daq {
+
+class MemoryBalanceStream final : public ByteStream {
+public:
+    // The simulated clock starts at `start` (any time point; the host's now() by default).
+    explicit MemoryBalanceStream(SimulatedBalance& balance, Clock::time_point start = Clock::now());
+
+    std::size_t read_some(char* buf, std::size_t n, std::chrono::milliseconds timeout) override;
+    void write(std::string_view bytes) override;
+    void discard_input() override { outbox_.clear(); }
+    std::string describe() const override { return "an in-memory simulated balance (simulated clock)"; }
+    Clock::time_point now() const override { return now_; }
+    void idle(std::chrono::milliseconds d) override { advance_to(now_ + d, false); }
+
+    // Seconds on the balance's side of the line (since the stream was made).
+    double balance_time_s() const;
+
+private:
+    // Moves the clock to `until`, running every display slot on the way. With `stop_on_output`,
+    // stops at the first slot that prints something.
+    void advance_to(Clock::time_point until, bool stop_on_output);
+    Clock::time_point at(double balance_s) const;
+
+    SimulatedBalance& balance_;
+    Clock::time_point start_, now_;
+    std::string inbox_, outbox_;
+};
+
+}  // namespace siloflux::daq
