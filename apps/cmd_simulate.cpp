@@ -1,33 +1,25 @@
 // simulate: a DEM discharge behind a simulated balance, recorded through the same path as a
-// bench trial: balance model -> simulated balance on a pseudo-terminal -> serial driver ->
-// database -> analysis.
+// bench trial (balance model -> simulated balance -> serial driver -> database -> analysis), one
+// trial or a campaign of them.
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
-#include <SQLiteCpp/Statement.h>
-
 #include <cmath>
-#include <filesystem>
 #include <fstream>
 #include <memory>
 
-#include "apps/acquisition.hpp"
 #include "apps/cli.hpp"
-#include "apps/dem_runner.hpp"
-#include "apps/trial_analysis.hpp"
-#include "daq/simulated_balance.hpp"
-#include "db/catalog.hpp"
-#include "sim/balance_model.hpp"
+#include "apps/sim_campaign.hpp"
+#include "apps/simulation.hpp"
 
 namespace siloflux::app {
 
 namespace {
 
-struct SimulateArgs {
-    DemArgs dem;
-    std::string scenario, db, grain, aperture, silo;
-    double drop_height_mm = 300, filter_tau_s = 0.15, open_at_s = 2.0, noise_g = 0.01;
-    bool json = false, quiet = false;
+struct SimulateCommand {
+    SimulateArgs args;
+    std::string campaign;
+    int jobs = 0;
 };
 
 nlohmann::json read_scenario(const std::string& path) {
@@ -40,165 +32,149 @@ nlohmann::json read_scenario(const std::string& path) {
     }
 }
 
-int simulate_trial_impl(SimulateArgs a, nlohmann::json* result);
+void print_trial(const nlohmann::json& out) {
+    const auto& tr = out["trial"];
+    if (!out["ok"].get<bool>()) {
+        fmt::print("trial {} recorded; no flux: {}\n", out["trial_id"].get<long>(),
+                   tr.contains("message") ? tr["message"].get<std::string>() : std::string("?"));
+        return;
+    }
+    double q = tr["Q_kg_s"].get<double>(), se = tr["Q_se_kg_s"].get<double>();
+    fmt::print("trial {} recorded through {} ({} samples)\n", out["trial_id"].get<long>(),
+               out["port"].get<std::string>(), out["samples"].get<long>());
+    if (out["dem_flux_same_interval_kg_s"].is_number()) {
+        double own = out["dem_flux_same_interval_kg_s"].get<double>();
+        fmt::print("analysed Q = {:.5f} ± {:.5f} kg/s ({} window); the DEM's own flux over the same interval "
+                   "{:.5f} kg/s ({:+.2f} %); the DEM's Q over its own window {}\n",
+                   q, se, tr["window"]["rule"].get<std::string>(), own, 100 * (q / own - 1),
+                   out["dem"]["Q_kg_s"].is_number() ? fmt::format("{:.5f} kg/s", out["dem"]["Q_kg_s"].get<double>())
+                                                    : std::string("-"));
+    }
+}
 
-int run_simulate(SimulateArgs a, CLI::App* cmd) {
+int run_one(SimulateCommand& s, CLI::App* cmd) {
+    SimulateArgs& a = s.args;
     // A scenario file gives the defaults; flags given on the command line win.
     if (!a.scenario.empty()) {
         auto j = read_scenario(a.scenario);
-        DemArgs from_file = a.dem;
-        from_file.from_json(j, a.scenario);
-        // Re-apply the flags the user gave.
+        DemArgs merged = a.dem;
+        merged.from_json(j, a.scenario);
         auto given = [&](const char* flag) { return cmd->count(flag) > 0; };
-        DemArgs merged = from_file;
         if (given("--d")) merged.d_mm = a.dem.d_mm;
+        if (given("--d-std")) merged.d_std_mm = a.dem.d_std_mm;
         if (given("--D")) merged.D_mm = a.dem.D_mm;
         if (given("--silo-d")) merged.silo_d_mm = a.dem.silo_d_mm;
         if (given("--grains")) merged.grains = a.dem.grains;
+        if (given("--fill-kg")) merged.fill_kg = a.dem.fill_kg;
         if (given("--discharge-s")) merged.discharge_s = a.dem.discharge_s;
         if (given("--seed")) merged.seed = a.dem.seed;
         if (given("--threads")) merged.threads = a.dem.threads;
         a.dem = merged;
         if (j.contains("balance")) {
-            const auto& b = j["balance"];
-            auto num = [&](const char* k, double& v) {
-                if (!b.contains(k)) return;
-                if (!b[k].is_number()) throw UsageError(fmt::format("{}: balance.{} must be a number", a.scenario, k));
-                v = b[k].get<double>();
-            };
-            num("drop-height-mm", a.drop_height_mm);
-            num("filter-tau-s", a.filter_tau_s);
-            num("open-at-s", a.open_at_s);
-            num("noise-g", a.noise_g);
+            SimulateArgs from_file = a;
+            from_file.balance_from_json(j["balance"], a.scenario);
+            if (!given("--drop-height-mm")) a.drop_height_mm = from_file.drop_height_mm;
+            if (!given("--filter-tau")) a.filter_tau_s = from_file.filter_tau_s;
+            if (!given("--open-at")) a.open_at_s = from_file.open_at_s;
+            if (!given("--noise-g")) a.noise_g = from_file.noise_g;
         }
-        for (const char* k : {"grain", "aperture", "silo"})
-            if (j.contains(k) && j[k].is_string() && !given((std::string("--") + k).c_str()))
+        for (const char* k : {"grain", "aperture", "silo"}) {
+            if (!j.contains(k)) continue;
+            if (!j[k].is_string()) throw UsageError(fmt::format("{}: '{}' must be a catalog name", a.scenario, k));
+            if (!given((std::string("--") + k).c_str()))
                 (k[0] == 'g' ? a.grain : k[0] == 'a' ? a.aperture : a.silo) = j[k].get<std::string>();
-    }
-    return simulate_trial_impl(std::move(a), nullptr);
-}
-
-int simulate_trial_impl(SimulateArgs a, nlohmann::json* result) {
-    auto cfg = a.dem.config();  // validated
-    sim::BalanceModelConfig bm;
-    bm.drop_height_m = a.drop_height_mm / 1000;
-    bm.filter_tau_s = a.filter_tau_s;
-    bm.open_at_s = a.open_at_s;
-    bm.exit_velocity_m_s = std::sqrt(9.81 * cfg.D_m);
-    try {
-        bm.validate();
-    } catch (const std::invalid_argument& e) {
-        throw UsageError(e.what());
-    }
-    if (!(a.noise_g >= 0 && a.noise_g < 100)) throw UsageError(fmt::format("noise must be 0 to 100 g, not {}", a.noise_g));
-    // Catalog references, checked before anything runs.
-    db::TrialStart start;
-    {
-        std::error_code ec;
-        if ((!a.grain.empty() || !a.aperture.empty() || !a.silo.empty()) && !std::filesystem::exists(a.db, ec))
-            throw UsageError(fmt::format("{} does not exist, so its catalog has no grain, aperture or silo yet", a.db));
-        if (!a.grain.empty() || !a.aperture.empty() || !a.silo.empty()) {
-            db::Database d(a.db, db::OpenMode::existing);
-            if (!a.grain.empty()) {
-                auto g = db::find_grain(d, a.grain);
-                if (std::abs(g.d_mm - a.dem.d_mm) > 1e-9)
-                    throw UsageError(fmt::format("grain {} has d = {} mm but the simulation uses --d {}", g.name, g.d_mm, a.dem.d_mm));
-                start.grain_id = g.id;
-            }
-            if (!a.aperture.empty()) {
-                auto ap = db::find_aperture(d, a.aperture);
-                if (std::abs(ap.D_mm - a.dem.D_mm) > 1e-9)
-                    throw UsageError(fmt::format("aperture {} has D = {} mm but the simulation uses --D {}", ap.name, ap.D_mm, a.dem.D_mm));
-                start.aperture_id = ap.id;
-            }
-            if (!a.silo.empty()) start.silo_id = db::find_silo(d, a.silo).id;
         }
     }
-
+    auto prepared = prepare_simulated_trial(a);  // everything checked before the DEM runs
     install_signal_handlers();
+    auto cfg = a.dem.config();
     if (!a.quiet) fmt::print(stderr, "simulating {} grains through D = {} mm ...\n", cfg.grains, a.dem.D_mm);
     auto run = run_dem(a.dem, !a.quiet);
-    std::vector<double> t, m;
-    for (const auto& s : run.samples) t.push_back(s.t_s), m.push_back(s.mass_out_kg);
-    auto signal = sim::balance_signal(t, m, bm);
-
-    // The same path as the bench: the simulated balance on a pseudo-terminal, the driver.
-    daq::SimulatedBalanceConfig bc;
-    bc.seed = a.dem.seed;
-    bc.noise_g = a.noise_g;
-    daq::SimulatedBalance balance([&signal](double tb) { return signal.at(tb); }, bc);
-    AcquireOptions o;
-    o.balance.mode = daq::AcquisitionMode::continuous;
-    o.duration_s = a.open_at_s + bm.fall_time_s() + a.dem.discharge_s + 5 * a.filter_tau_s + 1.0;
-    o.db_path = a.db;
-    o.interactive = false;
-    o.live_line = !a.quiet;
-    start.source = "simulation";
-    start.seed = static_cast<std::int64_t>(a.dem.seed);
-    nlohmann::json scenario = a.dem.to_json();
-    scenario["model"] = "dem";
-    scenario["balance"] = {{"drop-height-mm", a.drop_height_mm}, {"filter-tau-s", a.filter_tau_s},
-                           {"open-at-s", a.open_at_s}, {"noise-g", a.noise_g}};
-    start.scenario_json = scenario.dump();
-    start.drop_height_mm = a.drop_height_mm;
-    start.command = command_line;
-    start.notes = fmt::format("DEM: {} grains, d = {} mm, D = {} mm", cfg.grains, a.dem.d_mm, a.dem.D_mm);
-    o.start = start;
-    std::string port;
-    AcquireResult r = acquire_from_simulated(balance, o, interrupted, &port);
-    if (r.status != "complete") {
-        fmt::print(stderr, "trial {} ended {}: {}\n", r.trial_id, r.status, r.reason);
+    auto out = record_simulated_trial(prepared, run);
+    if (out["status"] != "complete") {
+        fmt::print(stderr, "trial {} ended {}: {}\n", out["trial_id"].get<long>(), out["status"].get<std::string>(),
+                   out["reason"].get<std::string>());
         return exit_failure;
     }
-
-    // The recorded trial analysed with the DEM's window kind, beside the DEM's own flux over the
-    // same interval (the balance's clock mapped back: opening, fall, and the filter's lag).
-    db::Database d(a.db, db::OpenMode::existing);
-    auto w = dem_window(a.dem.discharge_s, 10.0);
-    auto an = analyse_trial(d, std::to_string(r.trial_id), w);
-    store_analysis(d, an);
-    nlohmann::json out = {{"trial_id", r.trial_id}, {"uid", r.uid}, {"samples", r.samples}, {"db", a.db}};
-    out["trial"] = an.json();
-    out["dem"] = run.json;
-    std::optional<double> dem_same;
-    if (an.flux.ok) {
-        // The opening on the balance's clock is at open_at + fall; the filter lags a ramp by tau.
-        double shift = a.open_at_s + bm.fall_time_s() + a.filter_tau_s;
-        std::size_t i0 = 0, i1 = 0;
-        while (i0 < t.size() && t[i0] < an.flux.t0_s - shift) ++i0;
-        i1 = i0;
-        while (i1 < t.size() && t[i1] <= an.flux.t1_s - shift) ++i1;
-        auto fl = analysis::fit_line(t, m, i0, i1);
-        if (fl.n >= 3) dem_same = fl.slope;
-    }
-    out["dem_flux_same_interval_kg_s"] = dem_same ? nlohmann::json(*dem_same) : nlohmann::json(nullptr);
-    {
-        // The DEM's own results, stored with the trial.
-        SQLite::Statement st(d.sql(), "INSERT INTO analyses (scope, trial_id, method, version, params_json, "
-                                      "results_json, created_utc) VALUES ('trial', ?, 'dem', '1', ?, ?, ?)");
-        st.bind(1, r.trial_id);
-        st.bind(2, scenario.dump());
-        nlohmann::json res = run.json;
-        res["dem_flux_same_interval_kg_s"] = out["dem_flux_same_interval_kg_s"];
-        st.bind(3, res.dump());
-        st.bind(4, db::utc_now_iso());
-        st.exec();
-    }
-    if (result) {
-        *result = out;
-    } else if (a.json) {
+    if (a.json)
         fmt::print("{}\n", out.dump(2));
-    } else {
-        fmt::print("trial {} recorded through {} ({} samples)\n", r.trial_id, port, r.samples);
-        if (an.flux.ok && dem_same)
-            fmt::print("analysed Q = {:.5f} ± {:.5f} kg/s ({} window); the DEM's own flux over the same interval "
-                       "{:.5f} kg/s ({:+.2f} %); the DEM's Q over its own window {:.5f} kg/s\n",
-                       an.flux.Q_kg_s, an.flux.Q_se_kg_s, analysis::to_string(an.flux.rule), *dem_same,
-                       100 * (an.flux.Q_kg_s / *dem_same - 1), run.q.Q_kg_s);
-        else
-            fmt::print("no flux: {}\n", an.flux.message);
+    else
+        print_trial(out);
+    return out["ok"].get<bool>() ? exit_ok : exit_failure;
+}
+
+int run_campaign(SimulateCommand& s, CLI::App* cmd) {
+    // A campaign takes its DEM and balance settings from its file; the single-trial flags would
+    // be silently ignored, so they are refused.
+    for (const auto* opt : cmd->get_options()) {
+        std::string name = opt->get_name();
+        if (opt->count() == 0) continue;
+        if (name == "--campaign" || name == "--db" || name == "--jobs" || name == "--transport" || name == "--json" ||
+            name == "--quiet")
+            continue;
+        throw UsageError(fmt::format("{} does not go with --campaign: a campaign's settings are in its file "
+                                     "(\"base\"; see docs/simulation.md)",
+                                     name));
     }
-    return an.flux.ok ? exit_ok : exit_failure;
+    auto c = SimCampaign::read(s.campaign);
+    if (s.jobs < 0) throw UsageError(fmt::format("--jobs must be >= 0 (0: the cores available), not {}", s.jobs));
+    CampaignRunOptions o;
+    o.db = s.args.db;
+    o.jobs = s.jobs;
+    if (cmd->count("--transport")) o.transport = s.args.transport;
+    o.quiet = s.args.quiet;
+    const std::size_t total = c.grains.size() * c.apertures_mm.size() * static_cast<std::size_t>(c.repeats);
+    if (!s.args.quiet && !s.args.json) {
+        fmt::print("campaign {}: {} grains x {} apertures x {} repeats = {} cases into {}\n", c.name, c.grains.size(),
+                   c.apertures_mm.size(), c.repeats, total, o.db);
+        fmt::print("{:<24} {:>6} {:>6} {:>12} {:>12} {:>9}\n", "case", "trial", "D/d", "fitted Q", "DEM's own", "diff");
+        std::fflush(stdout);
+    }
+    std::size_t n = 0;
+    o.on_case = [&](const CampaignOutcome& oc) {
+        ++n;
+        if (s.args.quiet || s.args.json) return;
+        if (oc.state == "done-before") {
+            fmt::print("{:<24} {:>6} {:>6.2f}   done before\n", oc.c.key, oc.result["trial_id"].get<long>(),
+                       oc.c.D_mm / oc.c.grain->d_mm);
+        } else if (oc.state == "failed") {
+            fmt::print("{:<24} failed: {}\n", oc.c.key, oc.message);
+        } else {
+            const auto& r = oc.result;
+            bool both = r["ok"].get<bool>() && r["dem_flux_same_interval_kg_s"].is_number();
+            double q = both ? r["trial"]["Q_kg_s"].get<double>() : NAN;
+            double own = both ? r["dem_flux_same_interval_kg_s"].get<double>() : NAN;
+            fmt::print("{:<24} {:>6} {:>6.2f} {:>7.5f} kg/s {:>7.5f} kg/s {:>+8.2f} %   [{}/{}]\n", oc.c.key,
+                       r["trial_id"].get<long>(), oc.c.D_mm / oc.c.grain->d_mm, q, own, 100 * (q / own - 1), n, total);
+        }
+        std::fflush(stdout);
+    };
+    auto outcomes = run_sim_campaign(c, o);
+    std::size_t failed = 0, done = 0, before = 0;
+    nlohmann::json cases = nlohmann::json::array();
+    for (const auto& oc : outcomes) {
+        failed += oc.state == "failed";
+        done += oc.state == "recorded";
+        before += oc.state == "done-before";
+        cases.push_back({{"case", oc.c.key}, {"state", oc.state}, {"message", oc.message},
+                         {"D_mm", oc.c.D_mm}, {"d_mm", oc.c.grain->d_mm}, {"seed", oc.c.seed},
+                         {"result", oc.result}});
+    }
+    const bool cut_short = outcomes.size() < total;
+    if (s.args.json) {
+        fmt::print("{}\n", nlohmann::json{{"campaign", c.name}, {"db", o.db}, {"cases", cases},
+                                          {"recorded", done}, {"done_before", before}, {"failed", failed},
+                                          {"not_run", total - outcomes.size()}}
+                               .dump(2));
+    } else if (!s.args.quiet) {
+        fmt::print("campaign {}: {} recorded now, {} done before, {} failed{}\n", c.name, done, before, failed,
+                   cut_short ? fmt::format(", {} not run (interrupted: run the same command to go on)",
+                                           total - outcomes.size())
+                             : std::string());
+        if (!cut_short && failed == 0)
+            fmt::print("analyse it with: siloflux analyze --db {} --campaign\n", o.db);
+    }
+    return failed || cut_short ? exit_failure : exit_ok;
 }
 
 }  // namespace
@@ -213,24 +189,33 @@ nlohmann::json simulate_dem_trial(const DemArgs& dem, const std::string& db_path
     a.silo = silo;
     a.quiet = quiet;
     a.drop_height_mm = 50;
-    nlohmann::json out;
-    if (simulate_trial_impl(a, &out) != exit_ok && out.is_null())
-        throw std::runtime_error("the simulated trial did not complete");
+    auto p = prepare_simulated_trial(a);
+    auto out = record_simulated_trial(p, run_dem(a.dem, !quiet));
+    if (out["status"] != "complete") throw std::runtime_error("the simulated trial did not complete");
     return out;
 }
 
 void register_simulate_command(CLI::App& app, Action& action) {
-    auto a = std::make_shared<SimulateArgs>();
+    auto s = std::make_shared<SimulateCommand>();
+    SimulateArgs* a = &s->args;
     auto* c = app.add_subcommand(
         "simulate",
-        "run the DEM, then record its discharge from a simulated balance on a pseudo-terminal through the "
-        "real driver into the database, and analyse it");
+        "run the DEM, then record its discharge from a simulated balance through the real driver into the "
+        "database and analyse it; or a whole campaign of such trials (--campaign)");
     c->add_option("--scenario", a->scenario, "JSON file whose keys are the `dem run` flags (and a \"balance\" object)");
+    c->add_option("--campaign", s->campaign,
+                  "JSON file: grains x apertures x repeats (docs/simulation.md); cases already recorded are skipped, "
+                  "so the same command goes on after a crash");
+    c->add_option("--jobs", s->jobs, "campaign: cases at once (0: the cores available)")->capture_default_str();
     a->dem.add_options(c);
     add_db_option(c, a->db);
     c->add_option("--grain", a->grain, "catalog grain for the trial (its d must match --d)");
     c->add_option("--aperture", a->aperture, "catalog aperture for the trial (its D must match --D)");
     c->add_option("--silo", a->silo, "catalog silo for the trial");
+    c->add_option("--transport", a->transport,
+                  "pty: a simulated balance on a pseudo-terminal, in real time (the bench's path); memory: an "
+                  "in-memory stream on a simulated clock, as fast as the machine allows (campaigns' default)")
+        ->capture_default_str();
     c->add_option("--drop-height-mm", a->drop_height_mm, "balance model: fall from the aperture to the container")
         ->capture_default_str();
     c->add_option("--filter-tau", a->filter_tau_s, "balance model: filter time constant, s")->capture_default_str();
@@ -239,7 +224,15 @@ void register_simulate_command(CLI::App& app, Action& action) {
     c->add_option("--noise-g", a->noise_g, "balance: reading noise, g")->capture_default_str();
     c->add_flag("--json", a->json, "print JSON");
     c->add_flag("--quiet", a->quiet, "no progress output");
-    c->callback([a, c, &action] { action = [a, c] { return run_simulate(*a, c); }; });
+    c->callback([s, c, &action] {
+        action = [s, c] {
+            if (!s->campaign.empty()) {
+                if (!s->args.scenario.empty()) throw UsageError("give --scenario or --campaign, not both");
+                return run_campaign(*s, c);
+            }
+            return run_one(*s, c);
+        };
+    });
 }
 
 }  // namespace siloflux::app

@@ -33,3 +33,5 @@ siloflux_test(test_replay_import SOURCES test_replay_import.cpp process.cpp DEPS
   nlohmann_json::nlohmann_json)
 add_dependencies(test_replay_import siloflux)
 siloflux_test(test_pipeline SOURCES test_pipeline.cpp DEPS siloflux_app)
+siloflux_test(test_sim_campaign SOURCES test_sim_campaign.cpp process.cpp DEPS siloflux::db nlohmann_json::nlohmann_json)
+add_dependencies(test_sim_campaign siloflux)

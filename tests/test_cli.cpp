@@ -375,7 +375,7 @@ TEST_CASE("simulate: a DEM trial through the real pipeline; its analysed Q equal
     // window's ends, which the DEM's slope does not see (measured: -0.8, -0.2, +0.3 %).
     auto dir = test::temp_dir();
     auto db_path = dir + "/sim.db";
-    double sum = 0;
+    double sum = 0, q_seed1_pty = 0;
     for (int seed = 1; seed <= 3; ++seed) {
         auto r = run({bin(), "simulate", "--db", db_path, "--grains", "600", "--D", "10", "--silo-d", "24",
                       "--discharge-s", "3", "--threads", "2", "--quiet", "--drop-height-mm", "50", "--seed",
@@ -387,12 +387,27 @@ TEST_CASE("simulate: a DEM trial through the real pipeline; its analysed Q equal
         INFO("seed " << seed << ": " << q << " vs " << dem);
         CHECK(q == Approx(dem).epsilon(0.015));
         sum += q / dem - 1;
+        if (seed == 1) q_seed1_pty = q;
     }
     CHECK(std::abs(sum / 3) < 0.01);
+    // Seed 1 again through the memory stream on a simulated clock: the same lines (see
+    // test_pipeline), stamped at their slots instead of on arrival, so the fitted Q moves only by
+    // the pty's few-millisecond arrival jitter over a window of about 2 s (0.3 % is ten times the
+    // worst seen).
+    auto m = run({bin(), "simulate", "--db", db_path, "--grains", "600", "--D", "10", "--silo-d", "24",
+                  "--discharge-s", "3", "--threads", "2", "--quiet", "--drop-height-mm", "50", "--seed", "1",
+                  "--transport", "memory", "--json"});
+    INFO(m.err);
+    REQUIRE(m.exit_code == 0);
+    auto mj = nlohmann::json::parse(m.out);
+    CHECK(mj["port"] == "memory");
+    CHECK(mj["trial"]["Q_kg_s"].get<double>() == Approx(q_seed1_pty).epsilon(0.003));
     db::Database d(db_path, db::OpenMode::existing);
     CHECK(d.sql().execAndGet("SELECT count(*) FROM trials WHERE source = 'simulation' AND seed IS NOT NULL "
-                             "AND scenario_json LIKE '%\"model\":\"dem\"%'").getInt() == 3);
-    CHECK(d.sql().execAndGet("SELECT count(*) FROM analyses WHERE method = 'dem'").getInt() == 3);
+                             "AND scenario_json LIKE '%\"model\":\"dem\"%'").getInt() == 4);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM analyses WHERE method = 'dem'").getInt() == 4);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM trials WHERE json_extract(scenario_json, '$.transport') = "
+                             "'memory'").getInt() == 1);
     // A scenario file with a bad key, and a bad value: refused, nothing recorded.
     std::ofstream(dir + "/bad.json") << R"({"d": 2, "colour": "blue"})";
     auto b = run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/bad.json", "--quiet"});
@@ -405,6 +420,6 @@ TEST_CASE("simulate: a DEM trial through the real pipeline; its analysed Q equal
     std::ofstream(dir + "/bad3.json") << "{ not json";
     CHECK(run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/bad3.json", "--quiet"}).exit_code == 2);
     CHECK(run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/none.json", "--quiet"}).exit_code == 2);
-    CHECK(d.sql().execAndGet("SELECT count(*) FROM trials").getInt() == 3);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM trials").getInt() == 4);
     fs::remove_all(dir);
 }

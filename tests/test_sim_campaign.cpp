@@ -1,0 +1,143 @@
+// simulate --campaign through the CLI: a small sweep, its resume after SIGKILL, and bad files.
+#include <catch2/catch.hpp>
+#include <SQLiteCpp/Statement.h>
+#include <nlohmann/json.hpp>
+#include <signal.h>
+
+#include <filesystem>
+#include <fstream>
+#include <set>
+#include <thread>
+
+#include "db/database.hpp"
+#include "process.hpp"
+
+using namespace siloflux;
+using siloflux::test::bin;
+using siloflux::test::run;
+namespace fs = std::filesystem;
+
+namespace {
+
+// Four small cases (250 grains, 1 s of discharge: about 2 s each on one core).
+const char* tiny_campaign = R"({
+  "name": "tiny",
+  "base": {"silo-d": 20, "grains": 250, "discharge-s": 1.0, "balance": {"drop-height-mm": 50}},
+  "grains": [{"name": "sim-2.00", "d": 2.0}],
+  "apertures": [8, 10],
+  "repeats": 2,
+  "seed": 5
+})";
+
+int complete_cases(const std::string& db_path) {
+    if (!fs::exists(db_path)) return 0;
+    db::Database d(db_path, db::OpenMode::existing);
+    return d.sql().execAndGet(
+        "SELECT count(*) FROM trials t JOIN trial_stops s ON s.trial_id = t.id WHERE s.status = 'complete' "
+        "AND EXISTS (SELECT 1 FROM analyses a WHERE a.trial_id = t.id AND a.method = 'dem')").getInt();
+}
+
+}  // namespace
+
+TEST_CASE("simulate --campaign: killed mid-way, the same command records only the cases not done") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/c.db", file = dir + "/c.json";
+    std::ofstream(file) << tiny_campaign;
+    std::map<std::string, std::int64_t> before;  // case -> trial, as they stood at the kill
+    {
+        test::Background c({bin(), "simulate", "--campaign", file, "--db", db_path, "--jobs", "1"});
+        auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+        while (complete_cases(db_path) < 1 && std::chrono::steady_clock::now() < deadline)
+            std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        ::kill(c.pid(), SIGKILL);
+        c.terminate();
+    }
+    {
+        db::Database d(db_path, db::OpenMode::existing);
+        CHECK(d.sql().execAndGet("PRAGMA integrity_check").getString() == "ok");
+        SQLite::Statement q(d.sql(), "SELECT json_extract(t.scenario_json, '$.case'), t.id FROM trials t "
+                                     "JOIN trial_stops s ON s.trial_id = t.id WHERE s.status = 'complete' "
+                                     "AND EXISTS (SELECT 1 FROM analyses a WHERE a.trial_id = t.id AND a.method = 'dem')");
+        while (q.executeStep()) before[q.getColumn(0).getString()] = q.getColumn(1).getInt64();
+    }
+    INFO("cases complete at the kill: " << before.size());
+    REQUIRE(before.size() >= 1);
+    REQUIRE(before.size() < 4);  // killed before the end, or there is nothing to resume
+
+    auto r = run({bin(), "simulate", "--campaign", file, "--db", db_path, "--jobs", "2", "--json"}, std::chrono::seconds(300));
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    auto j = nlohmann::json::parse(r.out);
+    CHECK(j["done_before"].get<std::size_t>() == before.size());
+    CHECK(j["recorded"].get<std::size_t>() == 4 - before.size());
+    CHECK(j["failed"] == 0);
+
+    db::Database d(db_path, db::OpenMode::existing);
+    // Each case has exactly one complete, counted trial; those done before kept their trial.
+    SQLite::Statement q(d.sql(), "SELECT json_extract(t.scenario_json, '$.case'), t.id, t.seed FROM trials t "
+                                 "JOIN trial_stops s ON s.trial_id = t.id WHERE s.status = 'complete' "
+                                 "AND NOT EXISTS (SELECT 1 FROM exclusions e WHERE e.trial_id = t.id)");
+    std::map<std::string, std::int64_t> after;
+    std::set<std::int64_t> seeds;
+    while (q.executeStep()) {
+        CHECK(after.count(q.getColumn(0).getString()) == 0);
+        after[q.getColumn(0).getString()] = q.getColumn(1).getInt64();
+        seeds.insert(q.getColumn(2).getInt64());
+    }
+    CHECK(after.size() == 4);
+    CHECK(seeds == std::set<std::int64_t>{5, 6, 7, 8});  // seed + case index, however the run was cut
+    for (const auto& [k, id] : before) CHECK(after[k] == id);
+    // The killed trial (if the kill caught one recording) reads as interrupted, not as data.
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM trial_stops WHERE status NOT IN ('complete', 'interrupted')").getInt() == 0);
+    // A third run has nothing to do.
+    auto again = run({bin(), "simulate", "--campaign", file, "--db", db_path, "--json"});
+    REQUIRE(again.exit_code == 0);
+    CHECK(nlohmann::json::parse(again.out)["done_before"] == 4);
+
+    // The campaign analysis sees the two apertures with two trials each.
+    // One second of flow: the time window is set to fit it (the default 30 s would not).
+    auto an = run({bin(), "analyze", "--db", db_path, "--campaign", "--phi-ff", "0.56", "--time-window", "0.2,0.7", "--json"});
+    INFO(an.err);
+    REQUIRE(an.exit_code == 0);
+    auto aj = nlohmann::json::parse(an.out);
+    REQUIRE(aj["groups"].size() == 2);
+    for (const auto& g : aj["groups"]) CHECK(g["n"] == 2);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("simulate --campaign: bad campaign files and flags are refused, named, nothing written") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/c.db";
+    auto bad = [&](const std::string& text, const std::string& expect) {
+        std::ofstream(dir + "/bad.json") << text;
+        auto r = run({bin(), "simulate", "--campaign", dir + "/bad.json", "--db", db_path});
+        INFO(text << "\n-> " << r.err);
+        CHECK(r.exit_code == 2);
+        CHECK(r.err.find(expect) != std::string::npos);
+        CHECK_FALSE(fs::exists(db_path));
+    };
+    const std::string ok_rest = R"("grains": [{"name": "g", "d": 2}], "apertures": [8])";
+    bad(R"({"name": "x", "colour": 1, )" + ok_rest + "}", "unknown key 'colour'");
+    bad(R"({)" + ok_rest + "}", "needs a \"name\"");
+    bad(R"({"name": "x", "grains": [{"name": "g"}], "apertures": [8]})", "needs a \"name\" and a \"d\"");
+    bad(R"({"name": "x", "grains": [{"name": "g", "d": 2}], "apertures": [-8]})", "not -8");
+    bad(R"({"name": "x", "repeats": 0, )" + ok_rest + "}", "'repeats'");
+    bad(R"({"name": "x", "base": {"D": 10}, )" + ok_rest + "}", "base.D is set per case");
+    bad(R"({"name": "x", "base": {"colour": 1}, )" + ok_rest + "}", "unknown key 'colour'");
+    bad(R"({"name": "x", "base": {"grains": 3}, )" + ok_rest + "}", "at least 10 grains");
+    bad(R"({"name": "x", "base": {"balance": {"noise-g": "loud"}}, )" + ok_rest + "}", "balance.noise-g");
+    bad(R"({"name": "x", "transport": "carrier pigeon", )" + ok_rest + "}", "pty or memory");
+    bad("{ not json", "not valid JSON");
+    auto r = run({bin(), "simulate", "--campaign", dir + "/none.json", "--db", db_path});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("cannot read the campaign file") != std::string::npos);
+    std::ofstream(dir + "/ok.json") << tiny_campaign;
+    auto f = run({bin(), "simulate", "--campaign", dir + "/ok.json", "--db", db_path, "--D", "12"});
+    CHECK(f.exit_code == 2);
+    CHECK(f.err.find("--D does not go with --campaign") != std::string::npos);
+    auto t = run({bin(), "simulate", "--campaign", dir + "/ok.json", "--db", db_path, "--transport", "wire"});
+    CHECK(t.exit_code == 2);
+    CHECK(t.err.find("'wire'") != std::string::npos);
+    CHECK_FALSE(fs::exists(db_path));
+    fs::remove_all(dir);
+}
