@@ -5,11 +5,13 @@
 #include <algorithm>
 #include <cmath>
 #include <memory>
+#include <thread>
 
 #include "apps/acquisition.hpp"
 #include "apps/cli.hpp"
 #include "apps/campaign_analysis.hpp"
 #include "apps/dem_runner.hpp"
+#include "apps/sim_campaign.hpp"
 #include "apps/report.hpp"
 #include "apps/trial_analysis.hpp"
 #include "daq/simulated_balance.hpp"
@@ -23,68 +25,79 @@ namespace {
 struct DemoArgs {
     std::string db = "siloflux-demo.db", report = "siloflux-demo-report";
     bool no_dem = false;
-    int dem_threads = 2;
+    int jobs = 0;  // DEM cases at once; 0 = the cores available
     std::string grain = "glass-1.15", aperture = "D30.0", silo = "pmma-200";
     double duration_s = 10.0, phi_ff = 0.54, n = 13.0;
 };
 
-// A small DEM campaign through the same pipeline: d = 2 mm grains through three apertures.
+// A small DEM campaign through the same pipeline (simulate --campaign's code): d = 2 mm grains
+// through three apertures, two seeds each (1000 grains: a bed about 14 mm deep, above the largest
+// aperture), every discharge recorded from the simulated balance
+// on a pseudo-terminal by the real driver.
 int run_dem_campaign(const DemoArgs& a, db::Database& database) {
-    const char* grain = "demo-dem-2.00";
-    const char* silo = "demo-dem-28";
-    const auto grains = db::list_grains(database);
-    if (std::none_of(grains.begin(), grains.end(), [&](const db::Grain& g) { return g.name == grain; })) {
-        db::add_grain(database, {0, grain, "DEM glass", 2.0, 0.0, 2500, 0.60});
-        db::add_silo(database, {0, silo, "DEM", 28.0});
-    }
-    const double Ds[] = {10.0, 12.0, 14.0};
-    for (double D : Ds) {
-        std::string name = fmt::format("demo-dem-D{:.0f}", D);
-        bool have = false;
-        for (const auto& ap : db::list_apertures(database)) have = have || ap.name == name;
-        if (!have) db::add_aperture(database, {0, name, "DEM", D, std::nullopt});
-    }
-    fmt::print("\nDEM campaign: d = 2 mm grains (700, recycled) in a 28 mm silo, D/d = 5, 6, 7; each discharge "
-               "recorded from the simulated balance on a pseudo-terminal\n");
-    fmt::print("{:>6}  {:>5}  {:>12}  {:>12}  {:>12}  {:>8}\n", "trial", "D/d", "fitted Q", "DEM's own", "difference",
-               "DEM wall");
-    int seed = 1;
-    for (double D : Ds) {
-        DemArgs dem;
-        dem.d_mm = 2.0;
-        dem.D_mm = D;
-        dem.silo_d_mm = 28.0;
-        dem.grains = 700;
-        dem.discharge_s = 3.0;
-        dem.threads = a.dem_threads;
-        dem.seed = static_cast<std::uint64_t>(seed++);
-        auto j = simulate_dem_trial(dem, a.db, grain, fmt::format("demo-dem-D{:.0f}", D), silo, true);
-        double q = j["trial"]["Q_kg_s"].is_number() ? j["trial"]["Q_kg_s"].get<double>() : NAN;
-        double own = j["dem_flux_same_interval_kg_s"].is_number() ? j["dem_flux_same_interval_kg_s"].get<double>() : NAN;
-        fmt::print("{:>6}  {:>5.1f}  {:>7.5f} kg/s  {:>7.5f} kg/s  {:>+10.2f} %  {:>6.0f} s\n", j["trial_id"].get<long>(),
-                   D / 2.0, q, own, 100 * (q / own - 1), j["dem"]["wall_s"].get<double>());
+    SimCampaign c;
+    c.name = "demo-dem";
+    c.base = {{"silo-d", 28.0}, {"grains", 1000}, {"discharge-s", 3.0}, {"balance", {{"drop-height-mm", 50.0}}}};
+    c.grains = {{"demo-dem-2.00", 2.0, 0.0, 2500.0}};
+    c.apertures_mm = {8.0, 10.0, 12.0};
+    c.repeats = 2;
+    c.seed = 1;
+    c.transport = "pty";
+    const std::size_t total = c.apertures_mm.size() * static_cast<std::size_t>(c.repeats);
+    fmt::print("\nDEM campaign: d = 2 mm grains (1000, recycled) in a 28 mm silo, D/d = 4, 5, 6, two seeds each "
+               "({} cases, {} at a time); each discharge recorded from the simulated balance on a pseudo-terminal\n",
+               total, a.jobs > 0 ? a.jobs : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())));
+    fmt::print("{:<22}  {:>6}  {:>5}  {:>12}  {:>12}  {:>10}  {:>8}\n", "case", "trial", "D/d", "fitted Q", "DEM's own",
+               "difference", "DEM wall");
+    std::fflush(stdout);
+    CampaignRunOptions o;
+    o.db = a.db;
+    o.jobs = a.jobs;
+    bool all_ok = true;
+    o.on_case = [&](const CampaignOutcome& oc) {
+        if (oc.state == "done-before") {
+            fmt::print("{:<22}  {:>6}  {:>5.1f}  recorded by an earlier demo\n", oc.c.key,
+                       oc.result["trial_id"].get<long>(), oc.c.D_mm / 2.0);
+        } else if (oc.state == "failed") {
+            all_ok = false;
+            fmt::print("{:<22}  failed: {}\n", oc.c.key, oc.message);
+        } else if (!oc.result["ok"].get<bool>() || !oc.result["dem_flux_same_interval_kg_s"].is_number()) {
+            // Small apertures clog: an arch forms and the flow stops. A result, not a failure.
+            const auto& tr = oc.result["trial"];
+            fmt::print("{:<22}  {:>6}  {:>5.1f}  {} ({}): left out of F below\n", oc.c.key,
+                       oc.result["trial_id"].get<long>(), oc.c.D_mm / 2.0,
+                       tr.value("classification", std::string("no flux")), tr.value("message", std::string("")));
+        } else {
+            double q = oc.result["trial"]["Q_kg_s"].get<double>();
+            double own = oc.result["dem_flux_same_interval_kg_s"].get<double>();
+            fmt::print("{:<22}  {:>6}  {:>5.1f}  {:>7.5f} kg/s  {:>7.5f} kg/s  {:>+8.2f} %  {:>6.0f} s\n", oc.c.key,
+                       oc.result["trial_id"].get<long>(), oc.c.D_mm / 2.0, q, own, 100 * (q / own - 1),
+                       oc.result["dem"]["wall_s"].get<double>());
+        }
         std::fflush(stdout);
-    }
+    };
+    auto outcomes = run_sim_campaign(c, o);
+    if (!all_ok || outcomes.size() < total) return exit_failure;
     // The campaign: F vs D/d with the paper's DEM value of phi_ff (no D/d > 50 on one machine).
     analysis::CampaignConfig cc;
     cc.phi_ff_given = 0.56;
     db::TrialFilter f;
-    f.grain = grain;
+    f.grain = c.grains.front().name;
     auto run = analyse_campaign_from_db(database, f, dem_window(3.0, 10.0), cc);
     if (!run.result.ok) {
         fmt::print(stderr, "campaign: {}\n", run.result.message);
         return exit_failure;
     }
-    fmt::print("\nF = Q / Q_ff with phi_ff = 0.56 (given: the paper's DEM value):\n");
+    fmt::print("\nF = Q / Q_ff with phi_ff = 0.56 (given: the paper's DEM value), mean of the seeds:\n");
     for (const auto& g : run.result.groups)
-        fmt::print("  D/d = {:4.1f}  F = {:.3f} ± {:.3f}   paper's F = 1 - exp(-D/13d) = {:.3f}\n", g.ratio(), g.F,
-                   g.F_se, 1 - std::exp(-g.ratio() / 13));
+        fmt::print("  D/d = {:4.1f}  n = {}  F = {:.3f} ± {:.3f}   paper's F = 1 - exp(-D/13d) = {:.3f}\n", g.ratio(),
+                   g.n, g.F, g.F_se, 1 - std::exp(-g.ratio() / 13));
     const auto& e = run.result.fits.front();
     if (e.ok)
         fmt::print("fitted n = {:.1f} ± {:.1f} (the paper: 13 from experiments; its simulations approach free fall "
                    "more slowly)\n",
                    e.params[0], e.se[0]);
-    store_campaign(database, run, {{"grain", grain}});
+    store_campaign(database, run, {{"grain", c.grains.front().name}});
     auto files = write_report(database, run, a.report, true);
     fmt::print("wrote {} figure and table files to {}/\n", files.written.size(), a.report);
     return exit_ok;
@@ -93,6 +106,7 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
 int run_demo(const DemoArgs& a) {
     if (!(a.duration_s >= 5 && a.duration_s <= 600))
         throw UsageError(fmt::format("--duration must be 5 to 600 s, not {}", a.duration_s));
+    if (a.jobs < 0) throw UsageError(fmt::format("--jobs must be >= 0 (0: the cores available), not {}", a.jobs));
     db::Database database(a.db, db::OpenMode::create);
     db::load_paper_catalog(database);
     auto grain = db::find_grain(database, a.grain);
@@ -190,7 +204,7 @@ void register_demo_command(CLI::App& app, Action& action) {
     c->add_option("--grain", a->grain, "grain batch from the paper's catalog")->capture_default_str();
     c->add_option("--aperture", a->aperture, "aperture from the paper's catalog")->capture_default_str();
     c->add_option("--report", a->report, "folder for the DEM campaign's figures")->capture_default_str();
-    c->add_option("--dem-threads", a->dem_threads, "threads for the DEM")->capture_default_str();
+    c->add_option("--jobs", a->jobs, "DEM cases at once (0: the cores available)")->capture_default_str();
     c->add_flag("--no-dem", a->no_dem, "skip the DEM campaign (the analytic trials only)");
     c->callback([a, &action] { action = [a] { return run_demo(*a); }; });
 }

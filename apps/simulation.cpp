@@ -119,7 +119,9 @@ nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run)
     // Until the filter has settled after the last grain; ending halfway between two readings,
     // so that both transports keep the same number of lines.
     double want = a.open_at_s + bm.fall_time_s() + a.dem.discharge_s + 5 * a.filter_tau_s + 1.0;
-    o.duration_s = (std::ceil(want * bc.rate_hz) + 0.5) / bc.rate_hz;
+    // The slots are at (k + phase) / rate; the end at (k + phase + 1/2) / rate, the first such
+    // point after `want`.
+    o.duration_s = (std::ceil(want * bc.rate_hz - bc.phase - 0.5) + bc.phase + 0.5) / bc.rate_hz;
     o.db_path = a.db;
     o.interactive = false;
     o.live_line = !a.quiet && p.transport == Transport::pty;

@@ -18,6 +18,8 @@ namespace siloflux::daq {
 void SimulatedBalanceConfig::validate() const {
     if (!(rate_hz >= 0.5 && rate_hz <= 50.0))
         throw std::invalid_argument(fmt::format("rate must be 0.5 to 50 Hz, not {}", rate_hz));
+    if (!(phase >= 0.0 && phase < 1.0))
+        throw std::invalid_argument(fmt::format("display phase must be 0 to 1 (a fraction of the period), not {}", phase));
     if (decimals < 0 || decimals > 4)
         throw std::invalid_argument(fmt::format("decimals must be 0 to 4, not {}", decimals));
     if (!(noise_g >= 0.0 && noise_g < 100.0))
@@ -45,7 +47,7 @@ void SimulatedBalance::start_clock(double now_s) {
     if (origin_set_) return;
     origin_s_ = now_s;
     origin_set_ = true;
-    next_tick_s_ = now_s;  // the display's slots: origin + k / rate
+    next_tick_s_ = now_s + config_.phase * period_s();  // the display's slots: origin + (k + phase) / rate
     ticks_ = 0;
 }
 
@@ -175,7 +177,7 @@ std::string SimulatedBalance::tick(double now_s) {
     while (next_tick_s_ <= now_s) {
         slot = next_tick_s_;
         ++ticks_;
-        next_tick_s_ = origin_s_ + static_cast<double>(ticks_) * period_s();
+        next_tick_s_ = origin_s_ + (static_cast<double>(ticks_) + config_.phase) * period_s();
     }
     update_display(slot);
     return streaming_ ? reading_line() : std::string{};

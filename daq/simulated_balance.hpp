@@ -24,6 +24,11 @@ namespace siloflux::daq {
 
 struct SimulatedBalanceConfig {
     double rate_hz = 10.0;        // display updates per second = CP lines per second
+    // Where the display's slots fall: at (k + phase) / rate after the clock started. A real
+    // balance's display runs on its own clock, out of step with the host's polls; half a period
+    // keeps a poll (sent on the host's schedule from the same start) from racing a slot, which
+    // would hand it the reading of one slot or the next at random.
+    double phase = 0.5;
     int decimals = 2;             // 0.01 g readability
     double noise_g = 0.01;        // standard deviation of the reading noise
     double stable_band_g = 0.05;  // '?' while the reading moved more than this in the last second

@@ -50,7 +50,7 @@ daq::SimulatedBalance make_balance() {
 app::AcquireOptions options(const std::string& db) {
     app::AcquireOptions o;
     o.db_path = db;
-    o.duration_s = 4.05;  // ends between two slots: both paths keep the same count of lines
+    o.duration_s = 4.0;  // ends between two slots (3.95 and 4.05 s): both paths keep the same count
     o.interactive = false;
     o.live_line = false;
     o.start.source = "simulation";
@@ -77,8 +77,8 @@ TEST_CASE("memory and pty paths store the same lines; memory times are exact, pt
     REQUIRE(p.status == "complete");
 
     auto a = rows(db, m1.trial_id), b = rows(db, m2.trial_id), c = rows(db, p.trial_id);
-    // 4.05 s at 10 Hz: the slots 0.0, 0.1, ..., 4.0 s.
-    REQUIRE(a.size() == 41);
+    // 4 s at 10 Hz: the display's slots 0.05, 0.15, ..., 3.95 s (half a period after CP).
+    REQUIRE(a.size() == 40);
     REQUIRE(b.size() == a.size());
     REQUIRE(c.size() == a.size());
     double worst_pty = 0;
@@ -88,9 +88,9 @@ TEST_CASE("memory and pty paths store the same lines; memory times are exact, pt
         CHECK(a[i].seq == b[i].seq);
         CHECK(a[i].t_s == b[i].t_s);
         CHECK(a[i].raw == b[i].raw);
-        // The simulated clock stamps each line at its display slot, k / 10 Hz, to the clock's
-        // nanosecond (the slot is rounded up to it).
-        CHECK(a[i].t_s == Approx(0.1 * static_cast<double>(i)).margin(2e-9));
+        // The simulated clock stamps each line at its display slot, (k + 1/2) / 10 Hz, to the
+        // clock's nanosecond (the slot is rounded up to it).
+        CHECK(a[i].t_s == Approx(0.1 * (static_cast<double>(i) + 0.5)).margin(2e-9));
         // The pty path: the same lines, received in real time.
         CHECK(c[i].seq == a[i].seq);
         CHECK(c[i].value == a[i].value);

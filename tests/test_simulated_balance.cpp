@@ -17,6 +17,7 @@ std::string strip(std::string s) {
 daq::SimulatedBalanceConfig quiet_config() {
     daq::SimulatedBalanceConfig c;
     c.noise_g = 0.0;
+    c.phase = 0.0;  // slots at k / rate exactly: the times below are the slots'
     return c;
 }
 }  // namespace
@@ -115,6 +116,9 @@ TEST_CASE("bad simulated-balance and model settings are refused with the field n
     c.rate_hz = 0;
     CHECK_THROWS_WITH(c.validate(), Catch::Contains("rate"));
     c = {};
+    c.phase = 1.0;
+    CHECK_THROWS_WITH(c.validate(), Catch::Contains("phase"));
+    c = {};
     c.noise_g = -1;
     CHECK_THROWS_WITH(c.validate(), Catch::Contains("noise"));
     sim::AnalyticDischarge m;
@@ -133,4 +137,19 @@ TEST_CASE("the analytic discharge: onset ramp, constant flux, end when drained")
     CHECK(m.mass_g(4.0) - m.mass_g(3.0) == Approx(200.0));
     CHECK(m.mass_g(m.end_s() + 1.0) == Approx(1050.0));
     CHECK(m.mass_g(m.end_s() - 0.01) == Approx(1050.0 - 2.0));
+}
+
+TEST_CASE("by default the display's slots fall half a period after the host's clock start") {
+    // A poll sent on the host's schedule then never races a slot (see SimulatedBalanceConfig).
+    daq::SimulatedBalanceConfig c;
+    c.noise_g = 0.0;
+    double t_seen = -1;
+    daq::SimulatedBalance b([&t_seen](double t) { t_seen = t; return 1000.0 * t; }, c);
+    b.handle("CP", 10.0);
+    CHECK(b.tick(10.04).empty());
+    auto line = b.tick(10.051);
+    REQUIRE_FALSE(line.empty());
+    CHECK(t_seen == Approx(0.05).margin(1e-12));  // the pan read at its slot, not at 10.051
+    REQUIRE(b.next_due_s());
+    CHECK(*b.next_due_s() == Approx(10.15).margin(1e-12));
 }
