@@ -45,9 +45,13 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
         db_ = std::make_unique<SQLite::Database>(path, SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE);
         db_->setBusyTimeout(10000);
         // Reading the schema is the first access: a file that is not SQLite fails here.
+        // One read transaction: a file being created by another process (schema, version and
+        // id in one commit) is seen before or after that commit, never half-way.
+        db_->exec("BEGIN");
         int app = db_->execAndGet("PRAGMA application_id").getInt();
         int version = db_->execAndGet("PRAGMA user_version").getInt();
         int tables = db_->execAndGet("SELECT count(*) FROM sqlite_master").getInt();
+        db_->exec("COMMIT");
         if (app != application_id && !(app == 0 && version == 0 && tables == 0))
             throw BadInput(fmt::format("{} is an SQLite file but not a siloflux database", path));
         if (version > current_schema_version())

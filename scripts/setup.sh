@@ -10,6 +10,7 @@ packages=(
   libeigen3-dev libfmt-dev libspdlog-dev libcli11-dev nlohmann-json3-dev
   catch2                  # Catch2 v2.13
   libplplot-dev plplot-driver-cairo
+  liggghts                # DEM runs beyond the mini-DEM, and the CI round trip (docs/simulation.md)
 )
 
 missing=()

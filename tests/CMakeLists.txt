@@ -35,3 +35,9 @@ add_dependencies(test_replay_import siloflux)
 siloflux_test(test_pipeline SOURCES test_pipeline.cpp DEPS siloflux_app)
 siloflux_test(test_sim_campaign SOURCES test_sim_campaign.cpp process.cpp DEPS siloflux::db nlohmann_json::nlohmann_json)
 add_dependencies(test_sim_campaign siloflux)
+siloflux_test(test_liggghts SOURCES test_liggghts.cpp process.cpp DEPS siloflux_app)
+add_dependencies(test_liggghts siloflux)
+
+# CTest splits a discovered test's name at ';': such a Catch2 test would silently never run.
+add_test(NAME test_names_have_no_semicolons
+  COMMAND sh -c "! grep -n 'TEST_CASE(\"[^\"]*;' ${PROJECT_SOURCE_DIR}/tests/*.cpp")

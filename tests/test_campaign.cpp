@@ -162,7 +162,7 @@ TEST_CASE("each law's fit recovers the parameters that generated the data") {
     }
 }
 
-TEST_CASE("campaign edge cases: a single trial, all D < 50 d; never a NaN") {
+TEST_CASE("campaign edge cases: a single trial, all D < 50 d, never a NaN") {
     TrialQ t{1, "glass-2.10", 0.0021, 0.02, 2560, 0.61, 0.1, 0.001};
     auto r = analyse_campaign({t});
     CHECK_FALSE(r.ok);

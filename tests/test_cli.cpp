@@ -332,7 +332,7 @@ TEST_CASE("a port where no balance answers: exit 1, the clear message, no databa
     fs::remove_all(dir);
 }
 
-TEST_CASE("dem run: a small silo through the CLI, its files and JSON; bad values refused") {
+TEST_CASE("dem run: a small silo through the CLI, its files and JSON, bad values refused") {
     auto dir = test::temp_dir();
     auto r = run({bin(), "dem", "run", "--grains", "400", "--D", "10", "--silo-d", "24", "--discharge-s", "0.4",
                   "--threads", "2", "--seed", "5", "--out", dir + "/run", "--json", "--quiet", "--snapshot-hz", "200"});
@@ -367,7 +367,7 @@ TEST_CASE("dem run: a small silo through the CLI, its files and JSON; bad values
     fs::remove_all(dir);
 }
 
-TEST_CASE("simulate: a DEM trial through the real pipeline; its analysed Q equals the DEM's own flux") {
+TEST_CASE("simulate: a DEM trial through the real pipeline, its analysed Q equals the DEM's own flux") {
     // DEM -> balance model -> simulated balance on a pty -> driver -> database -> analysis.
     // Three seeds. Each analysed Q within 1.5 % of the DEM's M(t) slope over the same interval
     // (mapped back by the opening, the fall and the filter's lag), their mean within 1 %: the
@@ -390,10 +390,10 @@ TEST_CASE("simulate: a DEM trial through the real pipeline; its analysed Q equal
         if (seed == 1) q_seed1_pty = q;
     }
     CHECK(std::abs(sum / 3) < 0.01);
-    // Seed 1 again through the memory stream on a simulated clock: the same lines (see
-    // test_pipeline), stamped at their slots instead of on arrival, so the fitted Q moves only by
-    // the pty's few-millisecond arrival jitter over a window of about 2 s (0.3 % is ten times the
-    // worst seen).
+    // Seed 1 again through the memory stream on a simulated clock: the same lines as through
+    // the pty, stamped at their slots instead of on arrival. Its Q meets the DEM's own flux as
+    // closely as the pty's (the arrival jitter can move a sample across the window's edge, which
+    // shifts Q by a few tenths of a percent either way).
     auto m = run({bin(), "simulate", "--db", db_path, "--grains", "600", "--D", "10", "--silo-d", "24",
                   "--discharge-s", "3", "--threads", "2", "--quiet", "--drop-height-mm", "50", "--seed", "1",
                   "--transport", "memory", "--json"});
@@ -401,7 +401,21 @@ TEST_CASE("simulate: a DEM trial through the real pipeline; its analysed Q equal
     REQUIRE(m.exit_code == 0);
     auto mj = nlohmann::json::parse(m.out);
     CHECK(mj["port"] == "memory");
-    CHECK(mj["trial"]["Q_kg_s"].get<double>() == Approx(q_seed1_pty).epsilon(0.003));
+    CHECK(mj["trial"]["Q_kg_s"].get<double>() == Approx(mj["dem_flux_same_interval_kg_s"].get<double>()).epsilon(0.015));
+    CHECK(mj["trial"]["Q_kg_s"].get<double>() == Approx(q_seed1_pty).epsilon(0.015));
+    {
+        db::Database d(db_path, db::OpenMode::existing);
+        auto lines = [&](std::int64_t trial) {
+            SQLite::Statement q(d.sql(), "SELECT raw FROM samples WHERE trial_id = ? ORDER BY seq");
+            q.bind(1, trial);
+            std::vector<std::string> v;
+            while (q.executeStep()) v.push_back(q.getColumn(0).getString());
+            return v;
+        };
+        auto pty_lines = lines(1), mem_lines = lines(mj["trial_id"].get<std::int64_t>());
+        CHECK(pty_lines.size() > 50);
+        CHECK(mem_lines == pty_lines);
+    }
     db::Database d(db_path, db::OpenMode::existing);
     CHECK(d.sql().execAndGet("SELECT count(*) FROM trials WHERE source = 'simulation' AND seed IS NOT NULL "
                              "AND scenario_json LIKE '%\"model\":\"dem\"%'").getInt() == 4);

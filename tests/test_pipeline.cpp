@@ -59,7 +59,7 @@ app::AcquireOptions options(const std::string& db) {
 
 }  // namespace
 
-TEST_CASE("memory and pty paths store the same lines; memory times are exact, pty times within 20 ms") {
+TEST_CASE("memory and pty paths store the same lines, memory times are exact, pty times within 20 ms") {
     auto dir = fs::temp_directory_path() / fs::path("siloflux-pipeline-" + std::to_string(::getpid()));
     fs::remove_all(dir);
     fs::create_directories(dir);

@@ -91,7 +91,7 @@ TEST_CASE("random bytes never crash the parser and never make a negative zero") 
     }
 }
 
-TEST_CASE("framing: CR LF, CR-only and LF-only endings; over-long junk; partial lines") {
+TEST_CASE("framing: CR LF, CR-only and LF-only endings, over-long junk, partial lines") {
     auto f = next_frame("     192.21 g\r\n");
     REQUIRE(f.status == FrameStatus::line);
     CHECK(f.line == "     192.21 g");

@@ -121,7 +121,7 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
     fs::remove_all(dir);
 }
 
-TEST_CASE("CSV imports: siloflux's export, spreadsheet exports, units from the header; malformed files") {
+TEST_CASE("CSV imports: siloflux's export, spreadsheet exports, units from the header, malformed files") {
     auto dir = test::temp_dir();
     auto db_path = dir + "/i.db";
     // A spreadsheet export: semicolons, decimal commas, time in ms, mass in kg.

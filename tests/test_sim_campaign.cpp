@@ -94,14 +94,24 @@ TEST_CASE("simulate --campaign: killed mid-way, the same command records only th
     REQUIRE(again.exit_code == 0);
     CHECK(nlohmann::json::parse(again.out)["done_before"] == 4);
 
-    // The campaign analysis sees the two apertures with two trials each.
+    // The campaign analysis sees the two apertures and accounts for all four trials: each one
+    // in its group, or left out with its reason (at D/d = 4 an arch can stop the flow at once).
     // One second of flow: the time window is set to fit it (the default 30 s would not).
     auto an = run({bin(), "analyze", "--db", db_path, "--campaign", "--phi-ff", "0.56", "--time-window", "0.2,0.7", "--json"});
     INFO(an.err);
     REQUIRE(an.exit_code == 0);
     auto aj = nlohmann::json::parse(an.out);
     REQUIRE(aj["groups"].size() == 2);
-    for (const auto& g : aj["groups"]) CHECK(g["n"] == 2);
+    int counted = 0;
+    for (const auto& g : aj["groups"]) {
+        CHECK(g["n"].get<int>() >= 1);
+        counted += g["n"].get<int>();
+    }
+    for (const auto& [why, n] : aj["left_out"].items()) {
+        INFO("left out: " << why);
+        if (why.rfind("status ", 0) != 0) counted += n.get<int>();  // not the killed, interrupted trial
+    }
+    CHECK(counted == 4);
     fs::remove_all(dir);
 }
 

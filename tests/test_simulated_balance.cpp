@@ -48,7 +48,7 @@ TEST_CASE("OK! responses can be switched off, as with the balance's xRL setting"
     CHECK(b.handle("bogus", 0.0) == "ES\r\n");
 }
 
-TEST_CASE("the clock starts at the first print command; CP streams at the display rate") {
+TEST_CASE("the clock starts at the first print command, CP streams at the display rate") {
     sim::AnalyticDischarge model;
     model.flux_g_s = 100.0;
     model.open_at_s = 1.0;
@@ -94,7 +94,7 @@ TEST_CASE("readings are flagged unstable while they move and stable at rest") {
     CHECK(stable[60]);        // long after the fill has drained
 }
 
-TEST_CASE("tare zeroes the reading; the overload line appears above capacity") {
+TEST_CASE("tare zeroes the reading, the overload line appears above capacity") {
     auto cfg = quiet_config();
     cfg.capacity_g = 500.0;
     double pan = 250.0;

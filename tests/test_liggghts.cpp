@@ -1,0 +1,210 @@
+// LIGGGHTS export and import: the deck's geometry and model lines, the import's checks on
+// fabricated run folders, and the round trip with the Debian liggghts package.
+#include <catch2/catch.hpp>
+#include <SQLiteCpp/Statement.h>
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
+
+#include "apps/liggghts.hpp"
+#include "db/database.hpp"
+#include "process.hpp"
+
+using namespace siloflux;
+using siloflux::test::bin;
+using siloflux::test::run;
+namespace fs = std::filesystem;
+
+namespace {
+
+// Sum of the (signed, z-up) areas of an ASCII STL's facets, and the largest |z| of a vertex.
+std::pair<double, double> stl_area(const std::string& stl) {
+    std::istringstream in(stl);
+    std::string word;
+    std::vector<std::array<double, 3>> v;
+    double area = 0, zmax = 0;
+    while (in >> word) {
+        if (word != "vertex") continue;
+        std::array<double, 3> p{};
+        in >> p[0] >> p[1] >> p[2];
+        zmax = std::max(zmax, std::abs(p[2]));
+        v.push_back(p);
+        if (v.size() == 3) {
+            area += 0.5 * ((v[1][0] - v[0][0]) * (v[2][1] - v[0][1]) - (v[2][0] - v[0][0]) * (v[1][1] - v[0][1]));
+            v.clear();
+        }
+    }
+    return {area, zmax};
+}
+
+bool is_prime(long n) {
+    for (long p = 2; p * p <= n; ++p)
+        if (n % p == 0) return false;
+    return n > 1;
+}
+
+// A run folder as LIGGGHTS leaves it, made by hand: the exported deck plus mass.txt and dumps.
+std::string fake_run(const std::string& dir, const std::string& mass_text) {
+    auto scen = dir + "/s.json";
+    std::ofstream(scen) << R"({"d": 2, "D": 10, "silo-d": 20, "grains": 400, "discharge-s": 1.0, "no-recycle": true})";
+    auto deck = dir + "/deck";
+    auto r = run({bin(), "liggghts", "export", scen, deck});
+    REQUIRE(r.exit_code == 0);
+    std::ofstream(deck + "/mass.txt") << mass_text;
+    return deck;
+}
+
+}  // namespace
+
+TEST_CASE("liggghts export: the plate's hole has the aperture's area, the deck has the paper's contact model") {
+    const double D = 0.010, r_out = 0.014;
+    auto [plate, zp] = stl_area(app::plate_stl(D, r_out, 64));
+    // The annulus = the outer polygon minus a hole of exactly pi D^2 / 4 (the hole's polygon
+    // has the circle's area by construction; the outer edge is an inscribed 64-gon).
+    const double outer = 0.5 * 64 * r_out * r_out * std::sin(2 * M_PI / 64);
+    CHECK(plate == Approx(outer - M_PI * D * D / 4).epsilon(1e-9));
+    CHECK(zp == 0.0);
+    auto [plug, zq] = stl_area(app::plug_stl(D, 0.004, 64));
+    CHECK(plug == Approx(0.5 * 64 * 0.009 * 0.009 * std::sin(2 * M_PI / 64)).epsilon(1e-9));
+
+    app::DemArgs a;
+    a.d_mm = 2.0;
+    a.d_std_mm = 0.2;
+    a.D_mm = 10;
+    a.silo_d_mm = 20;
+    a.grains = 400;
+    auto deck = app::make_liggghts_deck(a, 1.5);
+    std::string in;
+    for (const auto& [name, text] : deck.files)
+        if (name == "in.silo") in = text;
+    REQUIRE_FALSE(in.empty());
+    CHECK(in.find("soft_particles  yes") != std::string::npos);  // E = 1 MPa is refused without it
+    CHECK(in.find("pair_style      gran model hertz tangential history rolling_friction cdt") != std::string::npos);
+    CHECK(in.find("youngsModulus peratomtype 1000000") != std::string::npos);
+    CHECK(in.find("coefficientRestitution peratomtypepair 1 0.5") != std::string::npos);
+    CHECK(in.find("coefficientRollingFriction peratomtypepair 1 0.01") != std::string::npos);
+    CHECK(in.find("particles_in_region 400") != std::string::npos);
+    // The mini-DEM's safe step, in the deck and the manifest alike.
+    double dt = deck.manifest["dt_s"];
+    CHECK(dt == Approx(a.config().safe_dt()).epsilon(1e-12));
+    CHECK(in.find(fmt::format("timestep        {:.9g}", dt)) != std::string::npos);
+    // Seven size classes, number weights summing to 1; every seed a prime above 10000.
+    std::smatch m;
+    std::regex dist("particledistribution/discrete/numberbased (\\d+) 7((?: pts\\d [0-9.e-]+){7})");
+    REQUIRE(std::regex_search(in, m, dist));
+    double sum = 0;
+    std::istringstream ws(m[2].str());
+    std::string id;
+    double w = 0;
+    while (ws >> id >> w) sum += w;
+    CHECK(sum == Approx(1.0).epsilon(1e-6));
+    std::regex seed("(?:particletemplate/sphere|numberbased|seed) (\\d+)");
+    int seeds = 0;
+    for (auto it = std::sregex_iterator(in.begin(), in.end(), seed); it != std::sregex_iterator(); ++it, ++seeds) {
+        long s = std::stol((*it)[1].str());
+        CHECK(s > 10000);
+        CHECK(is_prime(s));
+    }
+    CHECK(seeds == 9);  // 7 templates, the distribution, the insertion
+}
+
+TEST_CASE("liggghts export and import: bad input is named, exit code 2, nothing written") {
+    auto dir = test::temp_dir();
+    std::ofstream(dir + "/bad.json") << R"({"d": 2, "colour": "blue"})";
+    auto r = run({bin(), "liggghts", "export", dir + "/bad.json", dir + "/out"});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("colour") != std::string::npos);
+    CHECK_FALSE(fs::exists(dir + "/out"));
+    std::ofstream(dir + "/few.json") << R"({"grains": 3})";
+    r = run({bin(), "liggghts", "export", dir + "/few.json", dir + "/out"});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("at least 10 grains") != std::string::npos);
+    CHECK_FALSE(fs::exists(dir + "/out"));
+    // An export does not overwrite a folder with something in it.
+    fs::create_directories(dir + "/full");
+    std::ofstream(dir + "/full/keep.txt") << "mine";
+    std::ofstream(dir + "/ok.json") << R"({"grains": 100})";
+    r = run({bin(), "liggghts", "export", dir + "/ok.json", dir + "/full"});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("not empty") != std::string::npos);
+    CHECK(fs::exists(dir + "/full/keep.txt"));
+
+    const std::string db = dir + "/l.db";
+    // Not run yet: no mass.txt.
+    auto deck = fake_run(dir, "");
+    fs::remove(deck + "/mass.txt");
+    r = run({bin(), "liggghts", "import", deck, "--db", db});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("has LIGGGHTS run the deck") != std::string::npos);
+    // A malformed row: its line number.
+    fs::remove_all(deck);
+    deck = fake_run(dir, "# step mass_in_silo_kg\n56100 0.0041\n56287 lots\n");
+    r = run({bin(), "liggghts", "import", deck, "--db", db});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("mass.txt:3") != std::string::npos);
+    // Time going backwards.
+    fs::remove_all(deck);
+    deck = fake_run(dir, "56287 0.0041\n56100 0.0040\n");
+    r = run({bin(), "liggghts", "import", deck, "--db", db});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("backwards") != std::string::npos);
+    // A dump without the radius column.
+    fs::remove_all(deck);
+    std::string rows;
+    for (int k = 0; k < 40; ++k) rows += fmt::format("{} {}\n", 56100 + 187 * k, 0.0041 - 1e-5 * k);
+    deck = fake_run(dir, rows);
+    std::ofstream(deck + "/aperture/dump.57908.txt")
+        << "ITEM: TIMESTEP\n57908\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS\n0 1\n0 1\n0 1\nITEM: ATOMS id x y z vx vy vz\n"
+           "1 0 0 0 0 0 -1\n";
+    r = run({bin(), "liggghts", "import", deck, "--db", db});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("no 'radius' column") != std::string::npos);
+    // Not an export at all.
+    r = run({bin(), "liggghts", "import", dir, "--db", db});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("siloflux liggghts export") != std::string::npos);
+    CHECK_FALSE(fs::exists(db));
+    fs::remove_all(dir);
+}
+
+TEST_CASE("liggghts round trip: export, the Debian liggghts runs the deck, import, analyze") {
+    // 400 grains, 1.5 s of fill and 1 s of discharge: about 15 s of LIGGGHTS on one core. The
+    // bed is shallow, so this checks the plumbing and the mass balance, not the steady flux
+    // (that is the LIGGGHTS benchmark's, bench/README.md).
+    auto dir = test::temp_dir();
+    std::ofstream(dir + "/s.json") << R"({"d": 2, "D": 10, "silo-d": 20, "grains": 400, "discharge-s": 1.0, "no-recycle": true})";
+    auto deck = dir + "/deck";
+    REQUIRE(run({bin(), "liggghts", "export", dir + "/s.json", deck}).exit_code == 0);
+    auto lig = run({"/bin/sh", "-c", "cd '" + deck + "' && liggghts -in in.silo > log.txt 2>&1"}, std::chrono::seconds(600));
+    INFO("liggghts is installed by scripts/setup.sh; its log is " << deck << "/log.txt");
+    REQUIRE(lig.exit_code == 0);
+    auto db = dir + "/l.db";
+    auto im = run({bin(), "liggghts", "import", deck, "--db", db, "--json"});
+    INFO(im.err);
+    REQUIRE(im.exit_code == 0);
+    auto j = nlohmann::json::parse(im.out);
+    // Mass balance: the silo held 400 grains of 2 mm glass at the opening.
+    const double grain_kg = 2500 * M_PI / 6 * 8e-9;
+    CHECK(j["dem"]["mass_in_silo_at_opening_kg"].get<double>() == Approx(400 * grain_kg).epsilon(1e-6));
+    double out_kg = j["dem"]["mass_out_kg"];
+    CHECK(out_kg > 50 * grain_kg);  // the aperture opened and grains left
+    CHECK(out_kg <= 400 * grain_kg * (1 + 1e-9));
+    CHECK(j["samples"].get<int>() >= 150);  // 200 Hz for 1 s
+    CHECK(j["snapshots"].get<int>() >= 15);  // 20 Hz
+    CHECK(j["dem"]["aperture"]["phi_A"].get<double>() > 0);
+    // Stored as a trial of source liggghts; the ordinary analysis applies.
+    auto list = run({bin(), "trials", "list", "--db", db, "--source", "liggghts", "--json"});
+    REQUIRE(list.exit_code == 0);
+    REQUIRE(nlohmann::json::parse(list.out).size() == 1);
+    auto an = run({bin(), "analyze", "--db", db, "--trial", "1", "--time-window", "0.1,0.5", "--json"});
+    INFO(an.err);
+    CHECK(an.exit_code == 0);
+    db::Database d(db, db::OpenMode::existing);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM analyses WHERE method = 'dem' AND trial_id = 1").getInt() == 1);
+    fs::remove_all(dir);
+}
