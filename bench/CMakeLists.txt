@@ -8,3 +8,8 @@ add_executable(bench_campaign campaign_analysis.cpp)
 target_link_libraries(bench_campaign PRIVATE siloflux_app)
 target_include_directories(bench_campaign PRIVATE ${PROJECT_SOURCE_DIR})
 siloflux_set_warnings(bench_campaign)
+
+add_executable(bench_liggghts liggghts_compare.cpp)
+target_link_libraries(bench_liggghts PRIVATE siloflux_app)
+target_include_directories(bench_liggghts PRIVATE ${PROJECT_SOURCE_DIR})
+siloflux_set_warnings(bench_liggghts)

@@ -1,0 +1,248 @@
+// The mini-DEM against LIGGGHTS on the same silo deck: the same grains, contact model, time step
+// and discharge (no recycling, since LIGGGHTS does not recycle). Prints, for interleaved repeated
+// runs, both throughputs in particle-steps per second and their ratio, both peak memories, and Q
+// from both with their standard errors.
+//
+//   bench_liggghts [--grains 2000] [--D 10,14] [--d 2] [--silo-d 40] [--discharge-s 1.5]
+//                  [--seeds 1,2] [--repeats 1] [--threads 1] [--keep DIR]
+//
+// Needs `liggghts` on the PATH (Debian package liggghts, installed by scripts/setup.sh) and the
+// siloflux binary next to this one.
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include <fcntl.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "analysis/flux_fit.hpp"
+#include "apps/dem_runner.hpp"
+#include "apps/liggghts.hpp"
+
+namespace fs = std::filesystem;
+using namespace siloflux;
+
+namespace {
+
+struct Child {
+    int status = -1;
+    double wall_s = 0;
+    long maxrss_kb = 0;
+    std::string out;
+};
+
+// (LIGGGHTS 3.8 crashes reading an STL with -screen none: its screen goes to a file.)
+// Runs argv in `dir` with stdout captured (stderr to /dev/null); its own peak RSS via wait4.
+Child spawn(const std::vector<std::string>& argv, const std::string& dir) {
+    int fds[2];
+    if (pipe(fds) != 0) throw std::runtime_error("pipe failed");
+    auto t0 = std::chrono::steady_clock::now();
+    pid_t pid = fork();
+    if (pid == 0) {
+        if (!dir.empty() && chdir(dir.c_str()) != 0) _exit(126);
+        dup2(fds[1], STDOUT_FILENO);
+        int devnull = ::open("/dev/null", O_WRONLY);
+        if (devnull >= 0) dup2(devnull, STDERR_FILENO);
+        close(fds[0]);
+        close(fds[1]);
+        std::vector<char*> a;
+        for (const auto& s : argv) a.push_back(const_cast<char*>(s.c_str()));
+        a.push_back(nullptr);
+        execvp(a[0], a.data());
+        _exit(127);
+    }
+    close(fds[1]);
+    Child c;
+    char buf[4096];
+    ssize_t n;
+    while ((n = read(fds[0], buf, sizeof buf)) > 0) c.out.append(buf, static_cast<std::size_t>(n));
+    close(fds[0]);
+    rusage ru{};
+    wait4(pid, &c.status, 0, &ru);
+    c.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    c.maxrss_kb = ru.ru_maxrss;
+    return c;
+}
+
+std::vector<double> numbers(const std::string& s) {
+    std::vector<double> v;
+    std::stringstream ss(s);
+    std::string item;
+    while (std::getline(ss, item, ',')) v.push_back(std::stod(item));
+    return v;
+}
+
+double median(std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v.empty() ? NAN : v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
+}
+
+struct Run {
+    double ps = 0, wall = 0, rss_mb = 0, Q = NAN, Q_se = NAN;
+};
+
+Run run_mini(const std::string& siloflux, const app::DemArgs& a) {
+    std::vector<std::string> argv = {siloflux, "dem", "run", "--d", fmt::format("{}", a.d_mm), "--D", fmt::format("{}", a.D_mm),
+                                     "--silo-d", fmt::format("{}", a.silo_d_mm), "--grains", std::to_string(*a.grains),
+                                     "--discharge-s", fmt::format("{}", a.discharge_s), "--seed", std::to_string(a.seed),
+                                     "--threads", std::to_string(a.threads), "--no-recycle", "--json"};
+    auto c = spawn(argv, "");
+    if (c.status != 0) throw std::runtime_error("dem run failed");
+    auto j = nlohmann::json::parse(c.out);
+    Run r;
+    r.ps = j["particle_steps"].get<double>();
+    r.wall = j["wall_s"].get<double>();
+    r.rss_mb = static_cast<double>(c.maxrss_kb) / 1024.0;
+    if (j["Q_kg_s"].is_number()) r.Q = j["Q_kg_s"].get<double>(), r.Q_se = j["Q_se_kg_s"].get<double>();
+    return r;
+}
+
+Run run_liggghts(const app::DemArgs& a, double fill_s, const fs::path& dir) {
+    fs::remove_all(dir);
+    fs::create_directories(dir / "aperture");
+    auto deck = app::make_liggghts_deck(a, fill_s);
+    for (const auto& [name, text] : deck.files) std::ofstream(dir / name) << text;
+    auto c = spawn({"liggghts", "-in", "in.silo", "-log", "log.lammps", "-screen", "screen.txt"}, dir.string());
+    if (c.status != 0) throw std::runtime_error(fmt::format("liggghts failed in {} (see its log.lammps)", dir.string()));
+    Run r;
+    r.rss_mb = static_cast<double>(c.maxrss_kb) / 1024.0;
+    // The engine's own loop times (set-up and file writing excluded, as for the mini-DEM's
+    // wall_s), and its particle-steps: the fill at constant N, the discharge from the mass left.
+    std::ifstream log(dir / "log.lammps");
+    std::string line;
+    std::regex loop("Loop time of ([0-9.eE+-]+) on \\d+ procs for (\\d+) steps with (\\d+) atoms");
+    std::vector<std::array<double, 3>> loops;
+    std::smatch m;
+    while (std::getline(log, line))
+        if (std::regex_search(line, m, loop)) loops.push_back({std::stod(m[1]), std::stod(m[2]), std::stod(m[3])});
+    if (loops.size() != 3) throw std::runtime_error(fmt::format("{}: expected 3 runs in log.lammps", dir.string()));
+    const double m_grain = a.rho * M_PI / 6 * std::pow(a.d_mm / 1000, 3);
+    const double dt = deck.manifest["dt_s"], every = deck.manifest["print_every"];
+    const long open_step = deck.manifest["open_step"];
+    std::ifstream mf(dir / "mass.txt");
+    std::vector<double> t, mo;
+    double m0 = NAN, ps_dis = 0;
+    while (std::getline(mf, line)) {
+        if (line.empty() || line[0] == '#') continue;
+        std::istringstream s(line);
+        double step = 0, mass = 0;
+        s >> step >> mass;
+        if (std::isnan(m0)) m0 = mass;
+        t.push_back((step - static_cast<double>(open_step)) * dt);
+        mo.push_back(m0 - mass);
+        ps_dis += mass / m_grain * every;
+    }
+    r.ps = loops[0][1] * loops[0][2] + loops[1][1] * loops[1][2] + ps_dis;
+    r.wall = loops[0][0] + loops[1][0] + loops[2][0];
+    auto q = analysis::analyse_flux(t, mo, 0.0, app::dem_window(a.discharge_s, a.rate_hz), m0);
+    if (q.ok) r.Q = q.Q_kg_s, r.Q_se = q.Q_se_kg_s;
+    return r;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    std::map<std::string, std::string> opt = {{"--grains", "2000"}, {"--D", "10"},        {"--d", "2"},
+                                              {"--silo-d", "40"},   {"--discharge-s", "1.5"}, {"--seeds", "1"},
+                                              {"--repeats", "1"},   {"--threads", "1"},   {"--fill-s", "1.5"},
+                                              {"--keep", ""}};
+    for (int i = 1; i < argc; ++i) {
+        std::string k = argv[i];
+        if (k == "--help" || k == "-h") {
+            fmt::print("usage: bench_liggghts [--grains N] [--D a,b] [--d mm] [--silo-d mm] [--discharge-s s] "
+                       "[--fill-s s] [--seeds 1,2] [--repeats N] [--threads N] [--keep DIR]\n");
+            return 0;
+        }
+        if (!opt.count(k) || i + 1 >= argc) {
+            fmt::print(stderr, "bench_liggghts: unknown option or missing value: {}\n", k);
+            return 2;
+        }
+        opt[k] = argv[++i];
+    }
+    const std::string siloflux = (fs::path(argv[0]).parent_path() / "siloflux").string();
+    const fs::path work = opt["--keep"].empty() ? fs::temp_directory_path() / fmt::format("bench-liggghts-{}", getpid())
+                                                : fs::path(opt["--keep"]);
+    const int repeats = std::stoi(opt["--repeats"]);
+    const double fill_s = std::stod(opt["--fill-s"]);
+    fmt::print("mini-DEM vs LIGGGHTS: d = {} mm, D = {} mm, silo {} mm, {} grains, {} s of discharge, no recycling, "
+               "{} thread(s); runs interleaved\n",
+               opt["--d"], opt["--D"], opt["--silo-d"], opt["--grains"], opt["--discharge-s"], opt["--threads"]);
+    fmt::print("{:>5} {:>5} {:>3}  {:>14} {:>14} {:>6}  {:>8} {:>8}  {:>20} {:>20}\n", "D/d", "seed", "rep",
+               "mini Mps/s", "LIGGGHTS Mps/s", "ratio", "mini MB", "LIG MB", "mini Q kg/s", "LIGGGHTS Q kg/s");
+    std::vector<double> ratios, mem_ratios, mini_tp, lig_tp;
+    std::map<double, std::vector<std::pair<Run, Run>>> by_D;
+    for (int rep = 1; rep <= repeats; ++rep) {
+        for (double D : numbers(opt["--D"])) {
+            for (double seed : numbers(opt["--seeds"])) {
+                app::DemArgs a;
+                a.d_mm = std::stod(opt["--d"]);
+                a.D_mm = D;
+                a.silo_d_mm = std::stod(opt["--silo-d"]);
+                a.grains = std::stoi(opt["--grains"]);
+                a.discharge_s = std::stod(opt["--discharge-s"]);
+                a.seed = static_cast<std::uint64_t>(seed);
+                a.threads = std::stoi(opt["--threads"]);
+                a.no_recycle = true;
+                // Alternate which engine goes first, so that drift does not favour one.
+                Run mini, lig;
+                auto dir = work / fmt::format("D{}-s{}-r{}", D, seed, rep);
+                if (rep % 2) {
+                    mini = run_mini(siloflux, a);
+                    lig = run_liggghts(a, fill_s, dir);
+                } else {
+                    lig = run_liggghts(a, fill_s, dir);
+                    mini = run_mini(siloflux, a);
+                }
+                double tm = mini.ps / mini.wall, tl = lig.ps / lig.wall;
+                mini_tp.push_back(tm);
+                lig_tp.push_back(tl);
+                ratios.push_back(tm / tl);
+                mem_ratios.push_back(mini.rss_mb / lig.rss_mb);
+                by_D[D / a.d_mm].push_back({mini, lig});
+                fmt::print("{:>5.1f} {:>5} {:>3}  {:>14.3f} {:>14.3f} {:>6.2f}  {:>8.1f} {:>8.1f}  {:>9.5f} ± {:>7.5f} "
+                           "{:>9.5f} ± {:>7.5f}\n",
+                           D / a.d_mm, seed, rep, tm / 1e6, tl / 1e6, tm / tl, mini.rss_mb, lig.rss_mb, mini.Q, mini.Q_se,
+                           lig.Q, lig.Q_se);
+                std::fflush(stdout);
+            }
+        }
+    }
+    fmt::print("\nthroughput: mini-DEM {:.3f} M particle-steps/s, LIGGGHTS {:.3f} (medians); ratio {:.2f} (median of "
+               "{} pairs; goal >= 2 on one core)\n",
+               median(mini_tp) / 1e6, median(lig_tp) / 1e6, median(ratios), ratios.size());
+    fmt::print("peak memory: mini-DEM / LIGGGHTS = {:.2f} (median; goal <= 0.5)\n", median(mem_ratios));
+    fmt::print("\nQ by D/d (mean over seeds and repeats, standard error of the mean):\n");
+    for (const auto& [ratio, runs] : by_D) {
+        auto stats = [&](bool first) {
+            std::vector<double> q;
+            for (const auto& p : runs) q.push_back(first ? p.first.Q : p.second.Q);
+            double mean = 0;
+            for (double x : q) mean += x;
+            mean /= static_cast<double>(q.size());
+            double var = 0;
+            for (double x : q) var += (x - mean) * (x - mean);
+            double se = q.size() > 1 ? std::sqrt(var / static_cast<double>(q.size() - 1) / static_cast<double>(q.size()))
+                                     : (first ? runs[0].first.Q_se : runs[0].second.Q_se);
+            return std::pair{mean, se};
+        };
+        auto [qm, sm] = stats(true);
+        auto [ql, sl] = stats(false);
+        double comb = std::sqrt(sm * sm + sl * sl);
+        fmt::print("  D/d = {:4.1f}: mini {:.5f} ± {:.5f}, LIGGGHTS {:.5f} ± {:.5f} kg/s; difference {:+.2f} % "
+                   "({:.1f} combined standard errors; goal: within 1 and within 5 %)\n",
+                   ratio, qm, sm, ql, sl, 100 * (qm / ql - 1), std::abs(qm - ql) / comb);
+    }
+    if (opt["--keep"].empty()) fs::remove_all(work);
+    return 0;
+}
