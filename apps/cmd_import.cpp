@@ -15,6 +15,7 @@
 
 #include "apps/acquisition.hpp"
 #include "apps/cli.hpp"
+#include "apps/importers.hpp"
 #include "apps/line_recorder.hpp"
 #include "daq/ohaus_balance.hpp"
 #include "daq/pty.hpp"
@@ -26,11 +27,7 @@ namespace siloflux::app {
 
 namespace {
 
-// A line to record: its time since the start of recording, the bytes, and how they parse.
-struct Line {
-    double t_s;
-    std::string bytes;
-};
+using Line = ImportLine;
 
 std::optional<double> number(std::string s, bool decimal_comma) {
     auto b = s.find_first_not_of(" \t\"");
@@ -72,6 +69,8 @@ std::string lower_trim(std::string s) {
     std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
     return s;
 }
+
+}  // namespace
 
 // A raw capture: the received bytes after "recording_started", through the same framer and
 // parser as the driver.
@@ -124,10 +123,6 @@ std::vector<Line> read_capture(const std::string& path, std::uint64_t& invalid) 
     invalid = framer.invalid_frames();
     return out;
 }
-
-struct CsvOptions {
-    std::string time_col, mass_col, unit;
-};
 
 // A CSV of time and mass (a spreadsheet, another logger, siloflux's own export): turned into
 // balance lines in the manual's format, so that the same parser and recorder take them.
@@ -215,6 +210,8 @@ std::vector<Line> read_csv(const std::string& path, const CsvOptions& o) {
     if (out.empty()) throw UsageError(fmt::format("{}: no data rows", path));
     return out;
 }
+
+namespace {
 
 struct ImportArgs {
     std::string file, db, format = "auto", grain, aperture, silo, operator_name, notes, time_col, mass_col, unit;

@@ -45,7 +45,10 @@ void DemArgs::add_options(CLI::App* r) {
 
 void DemArgs::from_json(const nlohmann::json& j, const std::string& where) {
     if (!j.is_object()) throw UsageError(fmt::format("{}: a scenario is a JSON object", where));
-    for (const auto& [k, v] : j.items()) {
+    for (auto it = j.begin(); it != j.end(); ++it) {
+        // Named references, not a structured binding: clang 14 cannot capture those.
+        const std::string& k = it.key();
+        const nlohmann::json& v = it.value();
         auto num = [&]() {
             if (!v.is_number()) throw UsageError(fmt::format("{}: '{}' must be a number, not {}", where, k, v.dump()));
             return v.get<double>();

@@ -11,6 +11,7 @@ packages=(
   catch2                  # Catch2 v2.13
   libplplot-dev plplot-driver-cairo
   liggghts                # DEM runs beyond the mini-DEM, and the CI round trip (docs/simulation.md)
+  clang-14 libclang-rt-14-dev   # the libFuzzer targets (scripts/fuzz.sh)
 )
 
 missing=()

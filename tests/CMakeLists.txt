@@ -13,7 +13,8 @@ function(siloflux_test name)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR}/generated)
   target_compile_definitions(${name} PRIVATE SILOFLUX_BIN="$<TARGET_FILE:siloflux>")
   siloflux_set_warnings(${name})
-  catch_discover_tests(${name} TEST_PREFIX "${name}: " PROPERTIES TIMEOUT 300)
+  # A hang still fails, after 20 minutes: the DEM tests can take minutes on a loaded machine.
+  catch_discover_tests(${name} TEST_PREFIX "${name}: " PROPERTIES TIMEOUT 1200)
 endfunction()
 
 siloflux_test(test_protocol SOURCES test_protocol.cpp DEPS siloflux::daq)

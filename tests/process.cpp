@@ -53,6 +53,7 @@ Result run(const std::vector<std::string>& argv, std::chrono::seconds timeout) {
         auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
         if (left.count() <= 0) {
             kill(pid, SIGKILL);
+            r.err += "\n[test harness: killed after " + std::to_string(timeout.count()) + " s without exiting]\n";
             break;
         }
         if (poll(fds, 2, static_cast<int>(left.count())) <= 0) continue;

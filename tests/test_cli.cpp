@@ -379,7 +379,8 @@ TEST_CASE("simulate: a DEM trial through the real pipeline, its analysed Q equal
     for (int seed = 1; seed <= 3; ++seed) {
         auto r = run({bin(), "simulate", "--db", db_path, "--grains", "600", "--D", "10", "--silo-d", "24",
                       "--discharge-s", "3", "--threads", "2", "--quiet", "--drop-height-mm", "50", "--seed",
-                      std::to_string(seed), "--json"});
+                      std::to_string(seed), "--json"},
+                     std::chrono::seconds(600));  // about 30 s on an idle 2-core machine; far more when loaded
         INFO(r.err);
         REQUIRE(r.exit_code == 0);
         auto j = nlohmann::json::parse(r.out);
@@ -396,7 +397,8 @@ TEST_CASE("simulate: a DEM trial through the real pipeline, its analysed Q equal
     // shifts Q by a few tenths of a percent either way).
     auto m = run({bin(), "simulate", "--db", db_path, "--grains", "600", "--D", "10", "--silo-d", "24",
                   "--discharge-s", "3", "--threads", "2", "--quiet", "--drop-height-mm", "50", "--seed", "1",
-                  "--transport", "memory", "--json"});
+                  "--transport", "memory", "--json"},
+                 std::chrono::seconds(600));
     INFO(m.err);
     REQUIRE(m.exit_code == 0);
     auto mj = nlohmann::json::parse(m.out);

@@ -1,0 +1,25 @@
+// libFuzzer target: `import --format capture` on arbitrary files. A bad file is a UsageError
+// (exit code 2 at the CLI), never a crash.
+#include <cstddef>
+#include <cstdint>
+#include <fstream>
+#include <string>
+
+#include <unistd.h>
+
+#include "apps/cli.hpp"
+#include "apps/importers.hpp"
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+    static const std::string path = "/tmp/siloflux-fuzz-capture-" + std::to_string(::getpid());
+    {
+        std::ofstream f(path, std::ios::binary | std::ios::trunc);
+        f.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
+    }
+    std::uint64_t invalid = 0;
+    try {
+        (void)siloflux::app::read_capture(path, invalid);
+    } catch (const siloflux::app::UsageError&) {
+    }
+    return 0;
+}

@@ -1,0 +1,24 @@
+// libFuzzer target: `import --format csv` on arbitrary files (decimal commas, semicolons, units
+// in the header...). A bad file is a UsageError, never a crash.
+#include <cstddef>
+#include <cstdint>
+#include <fstream>
+#include <string>
+
+#include <unistd.h>
+
+#include "apps/cli.hpp"
+#include "apps/importers.hpp"
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+    static const std::string path = "/tmp/siloflux-fuzz-csv-" + std::to_string(::getpid());
+    {
+        std::ofstream f(path, std::ios::binary | std::ios::trunc);
+        f.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
+    }
+    try {
+        (void)siloflux::app::read_csv(path, {});
+    } catch (const siloflux::app::UsageError&) {
+    }
+    return 0;
+}
