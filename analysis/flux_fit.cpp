@@ -234,11 +234,17 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
         r.message = fmt::format("too few samples ({}) to analyse", n);
         return r;
     }
+    // Equal times are data, not an error: lines that complete in one read (a host stalled for a
+    // moment, two poll answers together) share that read's time stamp.
     for (std::size_t i = 1; i < n; ++i) {
-        if (!(t[i] > t[i - 1])) {
-            r.message = fmt::format("sample times are not increasing at sample {}", i);
+        if (!(t[i] >= t[i - 1])) {
+            r.message = fmt::format("sample times go backwards at sample {}", i);
             return r;
         }
+    }
+    if (!(t[n - 1] > t[0])) {
+        r.message = "all samples have the same time";
+        return r;
     }
     for (std::size_t i = 0; i < n; ++i) {
         if (!std::isfinite(m[i]) || !std::isfinite(t[i])) {

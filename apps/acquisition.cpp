@@ -72,25 +72,26 @@ private:
 class CapturingStream final : public daq::ByteStream {
 public:
     CapturingStream(daq::ByteStream& inner, CaptureFile& capture)
-        : inner_(inner), capture_(capture), t0_(inner.now()) {}
+        : inner_(&inner), capture_(capture), t0_(inner.now()) {}
     std::size_t read_some(char* buf, std::size_t n, std::chrono::milliseconds timeout) override {
-        std::size_t k = inner_.read_some(buf, n, timeout);
+        std::size_t k = inner_->read_some(buf, n, timeout);
         if (k) capture_.received(elapsed(), std::string_view(buf, k));
         return k;
     }
     void write(std::string_view bytes) override {
         capture_.sent(elapsed(), bytes);
-        inner_.write(bytes);
+        inner_->write(bytes);
     }
-    void discard_input() override { inner_.discard_input(); }
-    std::string describe() const override { return inner_.describe(); }
-    daq::Clock::time_point now() const override { return inner_.now(); }
-    void idle(std::chrono::milliseconds d) override { inner_.idle(d); }
-    double elapsed() const { return std::chrono::duration<double>(inner_.now() - t0_).count(); }
+    void discard_input() override { inner_->discard_input(); }
+    std::string describe() const override { return inner_->describe(); }
+    daq::Clock::time_point now() const override { return inner_->now(); }
+    void idle(std::chrono::milliseconds d) override { inner_->idle(d); }
+    double elapsed() const { return std::chrono::duration<double>(inner_->now() - t0_).count(); }
+    void rebind(daq::ByteStream& inner) { inner_ = &inner; }
     double since(daq::Clock::time_point t) const { return std::chrono::duration<double>(t - t0_).count(); }
 
 private:
-    daq::ByteStream& inner_;
+    daq::ByteStream* inner_;
     CaptureFile& capture_;
     daq::Clock::time_point t0_;
 };
@@ -105,10 +106,14 @@ std::string model_from_version(const std::string& pv) {
 
 AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>& interrupt) {
     daq::SerialPort port(opt.serial);
-    return record_from(port, opt, interrupt);
+    // A pulled adapter or a balance switched off: the port is opened again by its path.
+    return record_from(port, opt, interrupt, [&opt]() -> std::unique_ptr<daq::ByteStream> {
+        return std::make_unique<daq::SerialPort>(opt.serial);
+    });
 }
 
-AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, const std::atomic<bool>& interrupt) {
+AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, const std::atomic<bool>& interrupt,
+                          const Reopen& reopen) {
     // 1. Set-up first, with its own timeout. Nothing is written before it succeeds.
     std::optional<CaptureFile> capture;
     std::optional<CapturingStream> capturing;
@@ -118,6 +123,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
         capturing.emplace(port, *capture);
     }
     daq::ByteStream& stream = capturing ? static_cast<daq::ByteStream&>(*capturing) : port;
+    std::unique_ptr<daq::ByteStream> reopened;  // the port after a reconnect
     daq::OhausBalance balance(stream, opt.balance);
     AcquireResult res;
     try {
@@ -183,6 +189,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
         balance.start();
         writer.add_event(0.0, "recording_started", daq::to_string(opt.balance.mode));
         while (res.status.empty()) {
+          try {
             if (interrupt.load()) {
                 res.status = "aborted";
                 res.reason = "the operator pressed Ctrl-C";
@@ -253,6 +260,65 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
             else if (keys && keys->active())
                 text += "  [o] opened  [m] mark  [q] end";
             live.show(el, text);
+          } catch (const daq::Disconnected& e) {
+            if (!reopen) throw;
+            // The device went away. Record the gap, then open the port again by its path with
+            // backoff until it answers as the same balance, the duration is over or the
+            // operator ends the trial; then restore the acquisition mode.
+            const double t_gone = since_t0(stream.now());
+            writer.add_event(t_gone, "disconnected", e.what());
+            writer.commit();
+            ++res.events;
+            ++res.gaps;
+            live.finish();
+            if (opt.live_line) fmt::print(stderr, "the balance went away at {:.1f} s ({}): opening {} again ...\n", t_gone, e.what(), opt.serial.port);
+            auto delay = 250ms;
+            std::string last_error;
+            for (;;) {
+                if (interrupt.load()) {
+                    res.status = "aborted";
+                    res.reason = fmt::format("the operator pressed Ctrl-C while the balance was disconnected ({})", last_error);
+                    break;
+                }
+                if (keys)
+                    while (auto k = keys->poll_key())
+                        if (*k == 'q') {
+                            res.status = "complete";
+                            res.reason = "ended by the operator while the balance was disconnected";
+                        }
+                if (!res.status.empty()) break;
+                if (daq::Clock::now() >= end) {
+                    res.status = "complete";
+                    res.reason = fmt::format("the duration of {:g} s was reached while the balance was disconnected",
+                                             *opt.duration_s);
+                    break;
+                }
+                try {
+                    auto fresh = reopen();
+                    if (capturing) capturing->rebind(*fresh);
+                    balance.rebind(capturing ? static_cast<daq::ByteStream&>(*capturing) : *fresh);
+                    reopened = std::move(fresh);
+                    auto info = balance.set_up();
+                    if (info.serial != res.balance.serial) {
+                        res.status = "failed";
+                        res.reason = fmt::format("after the disconnect a different balance answered (serial '{}', not '{}')",
+                                                 info.serial, res.balance.serial);
+                        break;
+                    }
+                    balance.start();
+                    double t_back = since_t0(stream.now());
+                    writer.add_event(t_back, "reconnected", fmt::format("after {:.1f} s", t_back - t_gone));
+                    ++res.events;
+                    if (opt.live_line) fmt::print(stderr, "the balance is back after {:.1f} s\n", t_back - t_gone);
+                    break;
+                } catch (const std::exception& x) {
+                    last_error = x.what();
+                }
+                for (auto waited = 0ms; waited < delay && !interrupt.load(); waited += 50ms)
+                    std::this_thread::sleep_for(50ms);
+                delay = std::min<std::chrono::milliseconds>(2 * delay, 1000ms);
+            }
+          }
         }
     } catch (const daq::Disconnected& e) {
         res.status = "failed";
@@ -279,31 +345,64 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
 
 namespace siloflux::app {
 
+namespace {
+
+void point_symlink(const std::string& symlink, const std::string& target) {
+    std::error_code ec;
+    if (std::filesystem::exists(std::filesystem::symlink_status(symlink, ec))) {
+        if (!std::filesystem::is_symlink(symlink, ec))
+            throw std::invalid_argument(fmt::format("--symlink {} exists and is not a symlink", symlink));
+        std::filesystem::remove(symlink, ec);
+    }
+    std::filesystem::create_symlink(target, symlink, ec);
+    if (ec) throw std::runtime_error(fmt::format("cannot create the symlink {}: {}", symlink, ec.message()));
+}
+
+}  // namespace
+
 void serve_simulated_balance(daq::SimulatedBalance& balance, const std::string& symlink,
                              const std::function<std::string(const std::string&)>& banner,
-                             const std::function<bool()>& finished) {
-    daq::PseudoTerminal pty;
-    if (!symlink.empty()) {
-        std::error_code ec;
-        if (std::filesystem::exists(std::filesystem::symlink_status(symlink, ec))) {
-            if (!std::filesystem::is_symlink(symlink, ec))
-                throw std::invalid_argument(fmt::format("--symlink {} exists and is not a symlink", symlink));
-            std::filesystem::remove(symlink, ec);
+                             const std::function<bool()>& finished, const std::vector<Unplug>& unplugs) {
+    if (!unplugs.empty() && symlink.empty())
+        throw std::invalid_argument("an unplug needs --symlink: the device comes back at a new /dev/pts path");
+    const auto t0 = std::chrono::steady_clock::now();
+    auto since = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+    std::size_t next_unplug = 0;
+    bool first = true;
+    for (;;) {
+        auto pty = std::make_unique<daq::PseudoTerminal>();
+        if (!symlink.empty()) point_symlink(symlink, pty->slave_path());
+        if (first) {
+            fmt::print("{}\n", pty->slave_path());
+            std::fflush(stdout);
+            fmt::print(stderr, "{}\n", banner(pty->slave_path()));
+            first = false;
+        } else {
+            fmt::print(stderr, "plugged in again: {} -> {}\n", symlink, pty->slave_path());
         }
-        std::filesystem::create_symlink(pty.slave_path(), symlink, ec);
-        if (ec) throw std::runtime_error(fmt::format("cannot create the symlink {}: {}", symlink, ec.message()));
-    }
-    fmt::print("{}\n", pty.slave_path());
-    std::fflush(stdout);
-    fmt::print(stderr, "{}\n", banner(pty.slave_path()));
-    std::atomic<bool> stop{false};
-    std::thread server([&] { daq::serve_pty(pty.master_fd(), balance, stop); });
-    while (!interrupted.load() && !finished()) std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    stop.store(true);
-    server.join();
-    if (!symlink.empty()) {
+        std::atomic<bool> stop{false};
+        std::thread server([&] { daq::serve_pty(pty->master_fd(), balance, stop, t0); });
+        bool unplug = false;
+        while (!interrupted.load() && !finished()) {
+            if (next_unplug < unplugs.size() && since() >= unplugs[next_unplug].at_s) {
+                unplug = true;
+                break;
+            }
+            std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        }
+        stop.store(true);
+        server.join();
         std::error_code ec;
-        std::filesystem::remove(symlink, ec);
+        if (!symlink.empty()) std::filesystem::remove(symlink, ec);
+        if (!unplug) break;
+        // Unplugged: the pty goes (the client's reads fail), the path vanishes for a while.
+        fmt::print(stderr, "unplugged at {:.1f} s for {:g} s\n", since(), unplugs[next_unplug].for_s);
+        const double back = since() + unplugs[next_unplug].for_s;
+        ++next_unplug;
+        pty.reset();
+        while (since() < back && !interrupted.load() && !finished())
+            std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        if (interrupted.load() || finished()) break;
     }
 }
 

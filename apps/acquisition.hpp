@@ -5,8 +5,10 @@
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "daq/ohaus_balance.hpp"
 #include "daq/serial_port.hpp"
@@ -32,6 +34,7 @@ struct AcquireResult {
     std::int64_t trial_id = 0;
     std::string uid, status, reason;
     std::int64_t samples = 0, bad_lines = 0, header_lines = 0, events = 0;
+    int gaps = 0;  // disconnects survived (each a 'disconnected' and, if it came back, 'reconnected' event)
     double recording_s = 0, rate_hz = 0;
     daq::BalanceInfo balance;
     std::string source;
@@ -43,17 +46,28 @@ struct AcquireResult {
 AcquireResult run_acquisition(const AcquireOptions& options, const std::atomic<bool>& interrupt);
 
 // The same over an already open transport (options.serial then only describes it). Every wait
-// and every time stamp uses the transport's clock.
-AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& options, const std::atomic<bool>& interrupt);
+// and every time stamp uses the transport's clock. With `reopen`, a disconnect (EOF, EIO,
+// ENODEV, a failed write) is a gap, not the end: the trial records a 'disconnected' event, calls
+// `reopen` with backoff (0.25 s doubling to 1 s) until the same balance answers, restores the
+// mode and records 'reconnected'. Without it a disconnect ends the trial 'failed'.
+using Reopen = std::function<std::unique_ptr<daq::ByteStream>()>;
+AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& options, const std::atomic<bool>& interrupt,
+                          const Reopen& reopen = {});
 
 // The same, from a simulated balance served on a fresh pseudo-terminal for the duration of the
 // call (options.serial.port is set to it). `port` receives the device path.
 // Serves a simulated balance on a fresh pseudo-terminal for other programs (sim-scale, replay
 // --to-pty): prints the device path on stdout (and `banner(path)` on stderr), makes `symlink` to
 // it if given, and serves until Ctrl-C or `finished()` says so. Removes the symlink at the end.
+// With `unplugs`, the device vanishes at each `at_s` (seconds since serving began) for `for_s`
+// and comes back on a new pseudo-terminal behind the same symlink, as a USB adapter pulled and
+// plugged in again does behind /dev/serial/by-id/. The balance itself runs on meanwhile.
+struct Unplug {
+    double at_s = 0, for_s = 0;
+};
 void serve_simulated_balance(daq::SimulatedBalance& balance, const std::string& symlink,
                              const std::function<std::string(const std::string&)>& banner,
-                             const std::function<bool()>& finished);
+                             const std::function<bool()>& finished, const std::vector<Unplug>& unplugs = {});
 
 AcquireResult acquire_from_simulated(daq::SimulatedBalance& balance, AcquireOptions options,
                                      const std::atomic<bool>& interrupt, std::string* port = nullptr);

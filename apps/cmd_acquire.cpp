@@ -122,6 +122,7 @@ struct SimScaleArgs {
     std::uint64_t seed = 1;
     bool no_ok = false;
     double duration_s = 0.0;
+    std::vector<std::string> unplugs;  // "AT,FOR" in seconds
 };
 
 int run_sim_scale(const SimScaleArgs& a) {
@@ -141,6 +142,17 @@ int run_sim_scale(const SimScaleArgs& a) {
         throw UsageError(fmt::format("--style must be manual or spec, not '{}'", a.style));
     cfg.validate();
     if (a.duration_s < 0) throw UsageError("--duration must be >= 0 s");
+    std::vector<Unplug> unplugs;
+    for (const auto& u : a.unplugs) {
+        auto [at, len] = parse_pair(u, "--unplug");
+        if (!(at >= 0) || !(len > 0))
+            throw UsageError(fmt::format("--unplug AT,FOR needs AT >= 0 and FOR > 0 seconds, not '{}'", u));
+        if (!unplugs.empty() && at <= unplugs.back().at_s + unplugs.back().for_s)
+            throw UsageError(fmt::format("--unplug {} starts before the previous unplug has ended", u));
+        unplugs.push_back({at, len});
+    }
+    if (!unplugs.empty() && a.symlink.empty())
+        throw UsageError("--unplug needs --symlink PATH: the device comes back at a new /dev/pts path, the symlink stays");
     daq::SimulatedBalance balance([model](double t) { return model.mass_g(t); }, cfg);
     install_signal_handlers();
     const auto t0 = std::chrono::steady_clock::now();
@@ -155,7 +167,9 @@ int run_sim_scale(const SimScaleArgs& a) {
         [&] {
             return a.duration_s > 0 &&
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() >= a.duration_s;
-        });
+        },
+        unplugs);
+    fmt::print(stderr, "sim-scale: {} reading lines printed\n", balance.lines_printed());
     return exit_ok;
 }
 
@@ -292,6 +306,9 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
     ss->add_option("--style", sa->style, "line format: manual (the manual's examples) or spec")
         ->capture_default_str();
     ss->add_flag("--no-ok", sa->no_ok, "do not acknowledge commands with OK!");
+    ss->add_option("--unplug", sa->unplugs,
+                   "AT,FOR: the device vanishes AT seconds after start for FOR seconds, then comes back behind "
+                   "--symlink (a pulled USB adapter); repeatable");
     ss->add_option("--duration", sa->duration_s, "exit after this many seconds (0: run until Ctrl-C)");
     ss->callback([sa, &action] { action = [sa] { return run_sim_scale(*sa); }; });
 

@@ -23,7 +23,7 @@ AcquisitionMode parse_mode(const std::string& s) {
 }
 
 OhausBalance::OhausBalance(ByteStream& stream, BalanceSettings settings)
-    : stream_(stream), settings_(settings) {
+    : stream_(&stream), settings_(settings) {
     if (settings_.poll_period < 20ms || settings_.poll_period > 60s)
         throw std::invalid_argument(fmt::format(
             "poll period must be 20 ms to 60 s, not {} ms", settings_.poll_period.count()));
@@ -50,26 +50,26 @@ std::vector<ReceivedLine> LineFramer::push(std::string_view chunk, Clock::time_p
 
 void OhausBalance::read_into(std::vector<ReceivedLine>& out, milliseconds timeout) {
     char chunk[512];
-    std::size_t n = stream_.read_some(chunk, sizeof chunk, std::max(timeout, 0ms));
+    std::size_t n = stream_->read_some(chunk, sizeof chunk, std::max(timeout, 0ms));
     if (n == 0) return;
     bytes_received_ += n;
-    auto lines = framer_.push(std::string_view(chunk, n), stream_.now());
+    auto lines = framer_.push(std::string_view(chunk, n), stream_->now());
     for (auto& l : lines) out.push_back(std::move(l));
 }
 
 std::vector<ReceivedLine> OhausBalance::exchange(const std::string& command, milliseconds timeout,
                                                  milliseconds quiet) {
-    stream_.write(command);
+    stream_->write(command);
     std::vector<ReceivedLine> lines;
-    const auto give_up = stream_.now() + timeout;
+    const auto give_up = stream_->now() + timeout;
     auto quiet_until = give_up;
     for (;;) {
-        auto now = stream_.now();
+        auto now = stream_->now();
         auto until = lines.empty() ? give_up : std::min(give_up, quiet_until);
         if (now >= until) break;
         std::size_t before = lines.size();
         read_into(lines, duration_cast<milliseconds>(until - now) + 1ms);
-        if (lines.size() > before) quiet_until = stream_.now() + quiet;
+        if (lines.size() > before) quiet_until = stream_->now() + quiet;
     }
     return lines;
 }
@@ -79,7 +79,7 @@ void OhausBalance::command_expect_ok(const std::string& command, const std::stri
     for (const auto& l : lines) {
         if (l.parsed.kind == ohaus::LineKind::error)
             throw SetupError(fmt::format("the balance on {} refused {} ({}): it answered ES",
-                                         stream_.describe(), command.substr(0, command.size() - 2),
+                                         stream_->describe(), command.substr(0, command.size() - 2),
                                          what));
     }
     // OK! or silence (the balance's OK! response can be switched off with 0RL) both pass.
@@ -110,14 +110,14 @@ bool contains_nocase(std::string hay, std::string needle) {
 
 BalanceInfo OhausBalance::set_up() {
     const double timeout_s = static_cast<double>(settings_.setup_timeout.count()) / 1000.0;
-    stream_.discard_input();
+    stream_->discard_input();
     framer_.reset();
     // A balance left streaming by an earlier session keeps printing: stop it and drain.
-    stream_.write(ohaus::cmd_stop_print());
+    stream_->write(ohaus::cmd_stop_print());
     std::vector<ReceivedLine> drained;
-    const auto drain_until = stream_.now() + 300ms;
-    while (stream_.now() < drain_until)
-        read_into(drained, duration_cast<milliseconds>(drain_until - stream_.now()) + 1ms);
+    const auto drain_until = stream_->now() + 300ms;
+    while (stream_->now() < drain_until)
+        read_into(drained, duration_cast<milliseconds>(drain_until - stream_->now()) + 1ms);
     framer_.reset();
     const auto bytes_before = bytes_received_;
     const auto invalid_before = framer_.invalid_frames();
@@ -132,11 +132,11 @@ BalanceInfo OhausBalance::set_up() {
             throw SetupError(fmt::format(
                 "bytes arrive on {} but no valid answer to PV within {:g} s: check the baud "
                 "rate, data bits and parity against the balance's RS-232 menu",
-                stream_.describe(), timeout_s));
+                stream_->describe(), timeout_s));
         throw SetupError(fmt::format(
             "no OHAUS balance answered on {} within {:g} s (is it on, RS-232 enabled in its "
             "menu, and the cable a straight one?)",
-            stream_.describe(), timeout_s));
+            stream_->describe(), timeout_s));
     }
     // A real answer is text (a header-like line) or ES (a balance that does not know PV).
     // Lines that are all noise mean the line format does not match.
@@ -146,7 +146,7 @@ BalanceInfo OhausBalance::set_up() {
     if (!answered)
         throw SetupError(fmt::format(
             "bytes arrive on {} but no valid line: check baud and parity (first line: '{}')",
-            stream_.describe(), ohaus::escape_raw(pv.front().bytes)));
+            stream_->describe(), ohaus::escape_raw(pv.front().bytes)));
     info.version = join_text(pv);
     info.replay = contains_nocase(info.version, "replay");
     info.simulated = !info.replay && contains_nocase(info.version, "simulated");
@@ -159,7 +159,7 @@ BalanceInfo OhausBalance::set_up() {
     if (info.lft && settings_.mode == AcquisitionMode::continuous)
         throw SetupError(fmt::format(
             "the balance on {} has LFT ON: it does not print continuously (CP); use --mode poll",
-            stream_.describe()));
+            stream_->describe()));
 
     if (settings_.select_weighing) command_expect_ok(ohaus::cmd_set_mode(ohaus::Mode::weighing),
                                                      "weighing mode");
@@ -176,7 +176,7 @@ BalanceInfo OhausBalance::set_up() {
             throw SetupError(fmt::format(
                 "the balance on {} reports unit '{}' after 1U (grams); is it an Explorer? (other "
                 "OHAUS families number units differently)",
-                stream_.describe(), info.unit));
+                stream_->describe(), info.unit));
     }
     if (settings_.tare) tare_and_wait();
     framer_.reset();
@@ -185,9 +185,9 @@ BalanceInfo OhausBalance::set_up() {
 
 void OhausBalance::tare_and_wait() {
     command_expect_ok(ohaus::cmd_tare(), "tare");
-    const auto give_up = stream_.now() + settings_.tare_timeout;
+    const auto give_up = stream_->now() + settings_.tare_timeout;
     std::string last = "no reading";
-    while (stream_.now() < give_up) {
+    while (stream_->now() < give_up) {
         auto lines = exchange(ohaus::cmd_immediate_print(), 1000ms, 50ms);
         for (const auto& l : lines) {
             if (!l.parsed.weight) continue;
@@ -196,30 +196,30 @@ void OhausBalance::tare_and_wait() {
             last = l.parsed.text;
             if (w.stable && std::abs(w.value * gpu) <= settings_.zero_tolerance_g) return;
         }
-        stream_.idle(100ms);
+        stream_->idle(100ms);
     }
     throw SetupError(fmt::format(
         "the balance on {} did not settle at a stable zero within {} s after the tare (last "
         "reading: {})",
-        stream_.describe(), settings_.tare_timeout.count() / 1000, last));
+        stream_->describe(), settings_.tare_timeout.count() / 1000, last));
 }
 
 void OhausBalance::start() {
     framer_.reset();
     started_ = true;
     if (settings_.mode == AcquisitionMode::continuous) {
-        stream_.write(ohaus::cmd_continuous_print());
+        stream_->write(ohaus::cmd_continuous_print());
     } else {
-        next_poll_ = stream_.now();
+        next_poll_ = stream_->now();
     }
 }
 
 std::vector<ReceivedLine> OhausBalance::receive(Clock::time_point deadline) {
     std::vector<ReceivedLine> out;
     for (;;) {
-        auto now = stream_.now();
+        auto now = stream_->now();
         if (started_ && settings_.mode == AcquisitionMode::poll && now >= next_poll_) {
-            stream_.write(ohaus::cmd_immediate_print());
+            stream_->write(ohaus::cmd_immediate_print());
             ++polls_sent_;
             next_poll_ += settings_.poll_period;
             // Fixed-rate schedule: a slot that has already passed is skipped, not sent late.
@@ -235,13 +235,19 @@ std::vector<ReceivedLine> OhausBalance::receive(Clock::time_point deadline) {
             continue;
         }
         read_into(out, duration_cast<milliseconds>(until - now) + 1ms);
-        if (!out.empty() || stream_.now() >= deadline) return out;
+        if (!out.empty() || stream_->now() >= deadline) return out;
     }
+}
+
+void OhausBalance::rebind(ByteStream& stream) {
+    stream_ = &stream;
+    framer_.reset();
+    started_ = false;
 }
 
 void OhausBalance::stop() noexcept {
     try {
-        stream_.write(ohaus::cmd_stop_print());
+        stream_->write(ohaus::cmd_stop_print());
     } catch (...) {
     }
     started_ = false;

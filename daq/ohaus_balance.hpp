@@ -83,6 +83,10 @@ public:
     // Stops streaming (0P). Best effort: never throws.
     void stop() noexcept;
 
+    // After a disconnect: talk through `stream` (the port opened again) from now on. Partial
+    // lines of the old stream are dropped; call set_up() and start() to restore the mode.
+    void rebind(ByteStream& stream);
+
     std::uint64_t invalid_frames() const { return framer_.invalid_frames(); }
     std::uint64_t polls_sent() const { return polls_sent_; }
     std::uint64_t polls_missed() const { return polls_missed_; }
@@ -100,7 +104,7 @@ private:
     void command_expect_ok(const std::string& command, const std::string& what);
     void tare_and_wait();
 
-    ByteStream& stream_;
+    ByteStream* stream_;
     BalanceSettings settings_;
     LineFramer framer_;
     Clock::time_point next_poll_{};

@@ -183,9 +183,9 @@ std::string SimulatedBalance::tick(double now_s) {
     return streaming_ ? reading_line() : std::string{};
 }
 
-void serve_pty(int master_fd, SimulatedBalance& balance, const std::atomic<bool>& stop) {
+void serve_pty(int master_fd, SimulatedBalance& balance, const std::atomic<bool>& stop,
+               std::chrono::steady_clock::time_point t0) {
     using clock = std::chrono::steady_clock;
-    const auto t0 = clock::now();
     auto now_s = [&] { return std::chrono::duration<double>(clock::now() - t0).count(); };
     std::string inbox;
     auto send = [&](const std::string& bytes) {

@@ -8,6 +8,7 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <deque>
 #include <functional>
@@ -102,6 +103,9 @@ private:
 // Runs the balance on the master side of a pseudo-terminal until `stop` becomes true.
 // Lines the client does not read are dropped once the terminal's buffer is full, as a real
 // balance goes on printing to an unread port.
-void serve_pty(int master_fd, SimulatedBalance& balance, const std::atomic<bool>& stop);
+// The balance's host clock counts from `t0`: a balance served again on a new pseudo-terminal
+// (an unplug) keeps its clock when given the same t0.
+void serve_pty(int master_fd, SimulatedBalance& balance, const std::atomic<bool>& stop,
+               std::chrono::steady_clock::time_point t0 = std::chrono::steady_clock::now());
 
 }  // namespace siloflux::daq

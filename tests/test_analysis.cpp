@@ -247,9 +247,27 @@ TEST_CASE("bad records and window settings give a reason, not a number") {
     CHECK_THAT(r.message, Catch::Contains("too few"));
     std::vector<double> t2(20), m2(20, 0.0);
     for (int i = 0; i < 20; ++i) t2[static_cast<std::size_t>(i)] = i % 5;
-    CHECK_THAT(analyse_flux(t2, m2, std::nullopt).message, Catch::Contains("not increasing"));
+    CHECK_THAT(analyse_flux(t2, m2, std::nullopt).message, Catch::Contains("go backwards"));
+    std::vector<double> t3(20, 4.0);
+    CHECK_THAT(analyse_flux(t3, m2, std::nullopt).message, Catch::Contains("same time"));
     WindowConfig bad;
     bad.m_lo_kg = 2.0;
     bad.m_hi_kg = 0.5;
     CHECK_THROWS_AS(bad.validate(), std::invalid_argument);
+}
+
+TEST_CASE("lines that share a read's time stamp are fitted like any others") {
+    // A host stalled for 0.2 s delivers two or three lines in one read, all stamped with that
+    // read's time. Q must come out as without the stall (within 0.5 %: the stamps move by up
+    // to 0.2 s for 3 of 200 samples).
+    std::vector<double> t, m;
+    for (int i = 0; i < 300; ++i) {
+        double ti = 0.1 * i;
+        t.push_back(ti);
+        m.push_back(ti < 2.0 ? 0.0 : 0.25 * (ti - 2.0));
+    }
+    for (int k : {80, 150, 220}) t[static_cast<std::size_t>(k)] = t[static_cast<std::size_t>(k) + 1] = t[static_cast<std::size_t>(k) + 2];
+    auto r = analyse_flux(t, m, std::nullopt);
+    REQUIRE(r.ok);
+    CHECK(r.Q_kg_s == Approx(0.25).epsilon(0.005));
 }

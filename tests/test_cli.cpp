@@ -53,8 +53,9 @@ void acquire_from_sim_scale(const std::string& mode) {
         int n = 0;
         while (q.executeStep()) {
             double t = q.getColumn(0).getDouble(), w = q.getColumn(1).getDouble();
-            CHECK(t > last_t);  // strictly increasing
-            CHECK(w > last_w);
+            // Never backwards; equal when two lines complete in one read (a loaded host).
+            CHECK(t >= last_t);
+            CHECK(w >= last_w);
             last_t = t;
             last_w = w;
             ++n;
@@ -437,5 +438,52 @@ TEST_CASE("simulate: a DEM trial through the real pipeline, its analysed Q equal
     CHECK(run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/bad3.json", "--quiet"}).exit_code == 2);
     CHECK(run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/none.json", "--quiet"}).exit_code == 2);
     CHECK(d.sql().execAndGet("SELECT count(*) FROM trials").getInt() == 4);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("a pulled USB adapter: the trial records the gap, reopens the port by its path and ends complete") {
+    // sim-scale vanishes 4 s after its start for 2 s and comes back on a new pty behind the same
+    // symlink, as an FTDI adapter does behind /dev/serial/by-id/. The recorder must note the
+    // disconnect, open the path again with backoff, restore continuous print and go on.
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/gap.db", link = dir + "/balance";
+    test::Background scale({bin(), "sim-scale", "--flux-g-s", "100", "--open-at", "1", "--symlink", link,
+                            "--unplug", "4,2"});
+    scale.first_line();
+    auto r = run({bin(), "acquire", "--port", link, "--db", db_path, "--quiet", "--duration", "12", "--json"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    auto j = nlohmann::json::parse(r.out);
+    CHECK(j["status"] == "complete");
+    db::Database d(db_path, db::OpenMode::existing);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM events WHERE kind = 'disconnected'").getInt() == 1);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM events WHERE kind = 'reconnected'").getInt() == 1);
+    // The samples: seq without holes, times increasing, one gap of about the 2 s outage plus at
+    // most one backoff step (1 s), the set-up after it (about 1.2 s: drain, PV, PSN, 0M, 1U, PU)
+    // and 1 s of slack for a loaded machine.
+    SQLite::Statement q(d.sql(), "SELECT seq, t_s FROM samples WHERE trial_id = 1 ORDER BY seq");
+    std::int64_t expect = 0;
+    double last = -1, widest = 0;
+    int n = 0;
+    while (q.executeStep()) {
+        CHECK(q.getColumn(0).getInt64() == expect++);
+        double t = q.getColumn(1).getDouble();
+        CHECK(t > last);
+        if (last >= 0) widest = std::max(widest, t - last);
+        last = t;
+        ++n;
+    }
+    INFO("samples " << n << ", widest gap " << widest << " s");
+    CHECK(widest >= 1.9);
+    CHECK(widest <= 5.2);
+    CHECK(n >= 70);   // 12 s at 10 Hz less the gap (82 measured)
+    CHECK(n <= 101);
+    // Bad unplug arguments.
+    auto b = run({bin(), "sim-scale", "--unplug", "4,2"});
+    CHECK(b.exit_code == 2);
+    CHECK(b.err.find("--symlink") != std::string::npos);
+    b = run({bin(), "sim-scale", "--symlink", dir + "/x", "--unplug", "4,-1"});
+    CHECK(b.exit_code == 2);
+    CHECK(b.err.find("FOR > 0") != std::string::npos);
     fs::remove_all(dir);
 }
