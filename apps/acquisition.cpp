@@ -329,7 +329,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
     }
     live.finish();
     balance.stop();
-    res.samples = recorder.samples;
+    res.samples = writer.disk_full() ? writer.samples_committed() : recorder.samples;
     res.bad_lines = recorder.bad_lines;
     res.header_lines = recorder.header_lines;
     res.events += recorder.events;

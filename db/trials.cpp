@@ -9,6 +9,7 @@
 #include <cerrno>
 #include <tuple>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -108,64 +109,99 @@ struct TrialWriter::SampleInsert {
 TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::milliseconds interval)
     : db_(db), uid_(new_uid()), interval_(interval) {
     recover_interrupted(db_);
-    auto& sql = db_.sql();
-    SQLite::Transaction tx(sql, SQLite::TransactionBehavior::IMMEDIATE);
-    SQLite::Statement ins(sql,
-                          "INSERT INTO trials (uid, created_utc, source, grain_id, aperture_id, "
-                          "silo_id, balance_id, fill_kg, tare_g, drop_height_mm, operator, notes, "
-                          "temperature_c, humidity_pct, siloflux_version, command, settings_json, "
-                          "scenario_json, seed, parent_trial_id) VALUES "
-                          "(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
-    ins.bind(1, uid_);
-    ins.bind(2, utc_now_iso());
-    ins.bind(3, s.source);
-    bind_opt(ins, 4, s.grain_id);
-    bind_opt(ins, 5, s.aperture_id);
-    bind_opt(ins, 6, s.silo_id);
-    bind_opt(ins, 7, s.balance_id);
-    bind_opt(ins, 8, s.fill_kg);
-    bind_opt(ins, 9, s.tare_g);
-    bind_opt(ins, 10, s.drop_height_mm);
-    bind_text_or_null(ins, 11, s.operator_name);
-    bind_text_or_null(ins, 12, s.notes);
-    bind_opt(ins, 13, s.temperature_c);
-    bind_opt(ins, 14, s.humidity_pct);
-    ins.bind(15, version_string);
-    bind_text_or_null(ins, 16, s.command);
-    ins.bind(17, s.settings_json);
-    bind_text_or_null(ins, 18, s.scenario_json);
-    bind_opt(ins, 19, s.seed);
-    bind_opt(ins, 20, s.parent_trial_id);
-    ins.exec();
-    id_ = sql.getLastInsertRowid();
-    SQLite::Statement rec(sql,
-                          "INSERT INTO recorders (trial_id, pid, pid_start, host, "
-                          "heartbeat_unix_s) VALUES (?,?,?,?,?)");
-    rec.bind(1, id_);
-    rec.bind(2, static_cast<std::int64_t>(::getpid()));
-    rec.bind(3, process_start(::getpid()));
-    rec.bind(4, host_name());
-    rec.bind(5, unix_now_s());
-    rec.exec();
-    tx.commit();
-    last_commit_ = std::chrono::steady_clock::now();
+    // The reserve: room kept on the database's disk for the stop record, should it fill up.
+    if (!db_.path().empty() && db_.path() != ":memory:") {
+        reserve_path_ = db_.path() + ".reserve-" + uid_;
+        std::ofstream r(reserve_path_, std::ios::binary | std::ios::trunc);
+        const std::string block(4096, '\0');
+        for (int i = 0; i < 64 && r; ++i) r.write(block.data(), static_cast<std::streamsize>(block.size()));
+        r.close();
+        if (!r) {
+            std::error_code ec;
+            std::filesystem::remove(reserve_path_, ec);
+            reserve_path_.clear();
+            throw DiskFull(fmt::format("cannot start a trial: less than 256 KiB free on the disk of {}", db_.path()));
+        }
+    }
+    try {
+        auto& sql = db_.sql();
+        SQLite::Transaction tx(sql, SQLite::TransactionBehavior::IMMEDIATE);
+        SQLite::Statement ins(sql,
+                              "INSERT INTO trials (uid, created_utc, source, grain_id, aperture_id, "
+                              "silo_id, balance_id, fill_kg, tare_g, drop_height_mm, operator, notes, "
+                              "temperature_c, humidity_pct, siloflux_version, command, settings_json, "
+                              "scenario_json, seed, parent_trial_id) VALUES "
+                              "(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
+        ins.bind(1, uid_);
+        ins.bind(2, utc_now_iso());
+        ins.bind(3, s.source);
+        bind_opt(ins, 4, s.grain_id);
+        bind_opt(ins, 5, s.aperture_id);
+        bind_opt(ins, 6, s.silo_id);
+        bind_opt(ins, 7, s.balance_id);
+        bind_opt(ins, 8, s.fill_kg);
+        bind_opt(ins, 9, s.tare_g);
+        bind_opt(ins, 10, s.drop_height_mm);
+        bind_text_or_null(ins, 11, s.operator_name);
+        bind_text_or_null(ins, 12, s.notes);
+        bind_opt(ins, 13, s.temperature_c);
+        bind_opt(ins, 14, s.humidity_pct);
+        ins.bind(15, version_string);
+        bind_text_or_null(ins, 16, s.command);
+        ins.bind(17, s.settings_json);
+        bind_text_or_null(ins, 18, s.scenario_json);
+        bind_opt(ins, 19, s.seed);
+        bind_opt(ins, 20, s.parent_trial_id);
+        ins.exec();
+        id_ = sql.getLastInsertRowid();
+        SQLite::Statement rec(sql,
+                              "INSERT INTO recorders (trial_id, pid, pid_start, host, "
+                              "heartbeat_unix_s) VALUES (?,?,?,?,?)");
+        rec.bind(1, id_);
+        rec.bind(2, static_cast<std::int64_t>(::getpid()));
+        rec.bind(3, process_start(::getpid()));
+        rec.bind(4, host_name());
+        rec.bind(5, unix_now_s());
+        rec.exec();
+        tx.commit();
+        last_commit_ = std::chrono::steady_clock::now();
 
-    ins_sample_ = std::make_unique<SampleInsert>(sql.getHandle());
-    ins_raw_ = std::make_unique<SQLite::Statement>(
-        sql, "INSERT INTO raw_lines (trial_id, t_s, kind, raw) VALUES (?,?,?,?)");
-    ins_event_ = std::make_unique<SQLite::Statement>(
-        sql, "INSERT INTO events (trial_id, t_s, kind, note, created_utc) VALUES (?,?,?,?,?)");
-    beat_ = std::make_unique<SQLite::Statement>(
-        sql, "UPDATE recorders SET heartbeat_unix_s = ? WHERE trial_id = ?");
+        ins_sample_ = std::make_unique<SampleInsert>(sql.getHandle());
+        ins_raw_ = std::make_unique<SQLite::Statement>(
+            sql, "INSERT INTO raw_lines (trial_id, t_s, kind, raw) VALUES (?,?,?,?)");
+        ins_event_ = std::make_unique<SQLite::Statement>(
+            sql, "INSERT INTO events (trial_id, t_s, kind, note, created_utc) VALUES (?,?,?,?,?)");
+        beat_ = std::make_unique<SQLite::Statement>(
+            sql, "UPDATE recorders SET heartbeat_unix_s = ? WHERE trial_id = ?");
+    } catch (...) {  // no trial: no reserve left behind either
+        std::error_code ec;
+        if (!reserve_path_.empty()) std::filesystem::remove(reserve_path_, ec);
+        throw;
+    }
 }
 
 TrialWriter::~TrialWriter() {
-    if (finished_) return;
-    try {
-        finish({"failed", "the recorder ended without closing the trial", samples_, 0});
-    } catch (...) {
-        // Nothing more can be done here; the next writer marks the trial interrupted.
+    if (!finished_) {
+        try {
+            finish({"failed", "the recorder ended without closing the trial", samples_, 0});
+        } catch (...) {
+            // Nothing more can be done here; the next writer marks the trial interrupted.
+        }
     }
+    std::error_code ec;
+    if (!reserve_path_.empty()) std::filesystem::remove(reserve_path_, ec);
+}
+
+void TrialWriter::on_full(const std::string& what) {
+    // Roll the batch back, give the reserve's room back for the stop record, and say so.
+    tx_.reset();
+    full_ = true;
+    samples_ = samples_committed_;
+    std::error_code ec;
+    if (!reserve_path_.empty()) std::filesystem::remove(reserve_path_, ec);
+    reserve_path_.clear();
+    throw DiskFull(fmt::format("the disk holding {} is full ({}): the {} samples committed so far are kept",
+                               db_.path(), what, samples_committed_));
 }
 
 void TrialWriter::begin_if_needed() {
@@ -187,6 +223,7 @@ void TrialWriter::add_sample(const SampleRow& s) {
     sqlite3_bind_text(st, 8, s.raw.data(), static_cast<int>(s.raw.size()), SQLITE_STATIC);
     int rc = sqlite3_step(st);
     sqlite3_reset(st);
+    if ((rc & 0xff) == SQLITE_FULL) on_full("a cache spill");
     if (rc != SQLITE_DONE) throw SQLite::Exception(db_.sql().getHandle(), rc);
     ++samples_;
     maybe_commit();
@@ -225,15 +262,24 @@ void TrialWriter::commit() {
     begin_if_needed();
     beat_->bind(1, unix_now_s());
     beat_->bind(2, id_);
-    beat_->exec();
-    beat_->reset();
-    tx_->commit();
+    try {
+        beat_->exec();
+        beat_->reset();
+        tx_->commit();
+    } catch (const SQLite::Exception& e) {
+        beat_->reset();
+        if ((e.getErrorCode() & 0xff) == SQLITE_FULL && !finished_) on_full(e.what());
+        throw;
+    }
     tx_.reset();
+    samples_committed_ = samples_;
     last_commit_ = std::chrono::steady_clock::now();
 }
 
-void TrialWriter::finish(const TrialStop& stop) {
+void TrialWriter::finish(const TrialStop& given) {
     if (finished_) return;
+    TrialStop stop = given;
+    if (full_) stop.sample_count = samples_committed_;
     begin_if_needed();
     SQLite::Statement st(db_.sql(),
                          "INSERT INTO trial_stops (trial_id, stopped_utc, status, reason, "

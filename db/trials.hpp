@@ -47,6 +47,14 @@ struct TrialStop {
 // least once per second).
 inline constexpr double heartbeat_stale_s = 10.0;
 
+// The disk holding the database is full (SQLITE_FULL). The batch since the last commit is lost;
+// the trial can still be finished: the writer keeps a reserve file beside the database (256 KiB)
+// and gives that room back for the stop record.
+class DiskFull : public std::runtime_error {
+public:
+    using std::runtime_error::runtime_error;
+};
+
 class TrialWriter {
 public:
     // Records any interrupted trials first (see recover_interrupted), then writes the start
@@ -68,13 +76,20 @@ public:
     void maybe_commit();
     // Commits now and beats the heartbeat.
     void commit();
-    // Commits and writes the stop document.
+    // Commits and writes the stop document. After a DiskFull its sample count is the samples
+    // committed, whatever `stop` says.
     void finish(const TrialStop& stop);
     bool finished() const { return finished_; }
+    bool disk_full() const { return full_; }
+    std::int64_t samples_committed() const { return samples_committed_; }
 
 private:
     void begin_if_needed();
+    [[noreturn]] void on_full(const std::string& what);
     Database& db_;
+    std::string reserve_path_;
+    bool full_ = false;
+    std::int64_t samples_committed_ = 0;
     std::int64_t id_ = 0;
     std::string uid_;
     std::chrono::milliseconds interval_;

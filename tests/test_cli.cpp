@@ -487,3 +487,64 @@ TEST_CASE("a pulled USB adapter: the trial records the gap, reopens the port by 
     CHECK(b.err.find("FOR > 0") != std::string::npos);
     fs::remove_all(dir);
 }
+
+TEST_CASE("a full disk ends the trial failed with a message, every committed sample kept") {
+    // A 1 MiB tmpfs holds the database; a filler leaves about 200 KiB, which the recorder's
+    // commits (about 16 KiB/s of WAL at 10 Hz) use up in seconds. Mounting needs root: where
+    // it cannot be done (a developer's account) the test says so and does not run; CI is root.
+    auto dir = test::temp_dir();
+    auto mnt = dir + "/small";
+    fs::create_directories(mnt);
+    if (run({"/bin/mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", mnt}).exit_code != 0) {
+        WARN("cannot mount a tmpfs here (needs root): the full-disk test did not run");
+        fs::remove_all(dir);
+        return;
+    }
+    struct Unmount {
+        std::string m;
+        ~Unmount() { run({"/bin/umount", m}); }
+    } unmount{mnt};
+    auto db_path = mnt + "/full.db";
+    REQUIRE(run({bin(), "catalog", "load-paper", "--db", db_path}).exit_code == 0);
+    auto leave_free = [&](std::uintmax_t bytes) {
+        fs::remove(mnt + "/filler");
+        auto space = fs::space(mnt);
+        auto filler_bytes = space.available > bytes ? space.available - bytes : 0;
+        std::ofstream filler(mnt + "/filler", std::ios::binary);
+        std::string block(4096, 'x');
+        for (std::uintmax_t k = 0; k + 4096 <= filler_bytes; k += 4096) filler.write(block.data(), 4096);
+    };
+    test::Background scale({bin(), "sim-scale", "--flux-g-s", "100"});
+    auto port = scale.first_line();
+    // Less room than the recorder's reserve: no trial is started, and it says why.
+    leave_free(100 * 1024);
+    auto no = run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "5"});
+    CHECK(no.exit_code == 1);
+    CHECK(no.err.find("less than 256 KiB free") != std::string::npos);
+    {
+        db::Database d(db_path, db::OpenMode::existing);
+        CHECK(d.sql().execAndGet("SELECT count(*) FROM trials").getInt() == 0);
+    }
+    // Room for the reserve and a few hundred KiB of samples: the disk fills during the trial.
+    leave_free(600 * 1024);
+    auto r = run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "120", "--json"},
+                 std::chrono::seconds(180));
+    INFO(r.out << r.err);
+    CHECK(r.exit_code == 1);
+    auto j = nlohmann::json::parse(r.out);
+    CHECK(j["status"] == "failed");
+    CHECK(j["reason"].get<std::string>().find("is full") != std::string::npos);
+    {
+        db::Database d(db_path, db::OpenMode::existing);
+        CHECK(d.sql().execAndGet("PRAGMA integrity_check").getString() == "ok");
+        auto stored = d.sql().execAndGet("SELECT count(*) FROM samples WHERE trial_id = 1").getInt();
+        CHECK(stored > 10);  // the samples of the commits before the disk filled
+        CHECK(stored == j["samples"].get<int>());
+        CHECK(d.sql().execAndGet("SELECT sample_count FROM trial_stops WHERE trial_id = 1").getInt() == stored);
+        CHECK(d.sql().execAndGet("SELECT status FROM trial_stops WHERE trial_id = 1").getString() == "failed");
+    }
+    // The reserve file went back to the disk.
+    for (const auto& e : fs::directory_iterator(mnt))
+        CHECK(e.path().filename().string().find(".reserve-") == std::string::npos);
+    fs::remove(mnt + "/filler");
+}
