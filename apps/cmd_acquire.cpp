@@ -123,6 +123,9 @@ struct SimScaleArgs {
     bool no_ok = false;
     double duration_s = 0.0;
     std::vector<std::string> unplugs;  // "AT,FOR" in seconds
+    double junk = 0;
+    bool cr_only = false, garble = false, mute = false;
+    std::vector<std::string> stalls, unit_switches;  // "AT,FOR" and "AT,UNIT"
 };
 
 int run_sim_scale(const SimScaleArgs& a) {
@@ -134,6 +137,27 @@ int run_sim_scale(const SimScaleArgs& a) {
     cfg.capacity_g = a.capacity_g;
     cfg.seed = a.seed;
     cfg.ok_responses = !a.no_ok;
+    cfg.faults.junk_probability = a.junk;
+    cfg.faults.cr_only = a.cr_only;
+    cfg.faults.garble = a.garble;
+    cfg.faults.mute = a.mute;
+    for (const auto& st : a.stalls) {
+        auto [at, len] = parse_pair(st, "--stall");
+        cfg.faults.stalls.push_back({at, len});
+    }
+    for (const auto& us : a.unit_switches) {
+        auto comma = us.find(',');
+        double at = -1;
+        try {
+            if (comma == std::string::npos) throw std::invalid_argument("no comma");
+            std::size_t used = 0;
+            at = std::stod(us.substr(0, comma), &used);
+            if (used != comma) throw std::invalid_argument("trailing");
+        } catch (const std::exception&) {
+            throw UsageError(fmt::format("--unit-switch takes AT,UNIT like 4,kg; not '{}'", us));
+        }
+        cfg.faults.unit_switches.push_back({at, us.substr(comma + 1)});
+    }
     if (a.style == "manual")
         cfg.style = daq::ohaus::LineStyle::manual;
     else if (a.style == "spec")
@@ -306,6 +330,14 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
     ss->add_option("--style", sa->style, "line format: manual (the manual's examples) or spec")
         ->capture_default_str();
     ss->add_flag("--no-ok", sa->no_ok, "do not acknowledge commands with OK!");
+    ss->add_option("--junk", sa->junk, "fault: chance per line of a burst of line noise before it (0-1)")
+        ->capture_default_str();
+    ss->add_flag("--cr-only", sa->cr_only, "fault: end lines with CR only");
+    ss->add_option("--stall", sa->stalls, "fault: AT,FOR: print nothing from AT for FOR seconds (balance time); repeatable");
+    ss->add_option("--unit-switch", sa->unit_switches,
+                   "fault: AT,UNIT: the display switches to UNIT (mg, g, kg, ...) at AT seconds; repeatable");
+    ss->add_flag("--garble", sa->garble, "fault: every byte with its high bit set (what a wrong baud rate looks like)");
+    ss->add_flag("--mute", sa->mute, "fault: answer nothing (a wrong port, a balance switched off)");
     ss->add_option("--unplug", sa->unplugs,
                    "AT,FOR: the device vanishes AT seconds after start for FOR seconds, then comes back behind "
                    "--symlink (a pulled USB adapter); repeatable");

@@ -39,7 +39,7 @@ void MemoryBalanceStream::advance_to(Clock::time_point until, bool stop_on_outpu
 
 std::size_t MemoryBalanceStream::read_some(char* buf, std::size_t n, std::chrono::milliseconds timeout) {
     if (outbox_.empty()) advance_to(now_ + timeout, true);
-    std::size_t k = std::min(n, outbox_.size());
+    std::size_t k = std::min({n, outbox_.size(), max_read_});
     std::memcpy(buf, outbox_.data(), k);
     outbox_.erase(0, k);
     return k;

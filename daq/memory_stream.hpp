@@ -28,6 +28,8 @@ public:
 
     // Seconds on the balance's side of the line (since the stream was made).
     double balance_time_s() const;
+    // At most this many bytes per read: lines split across reads, as a slow UART delivers them.
+    void set_max_read(std::size_t n) { max_read_ = n ? n : 1; }
 
 private:
     // Moves the clock to `until`, running every display slot on the way. With `stop_on_output`,
@@ -38,6 +40,7 @@ private:
     SimulatedBalance& balance_;
     Clock::time_point start_, now_;
     std::string inbox_, outbox_;
+    std::size_t max_read_ = static_cast<std::size_t>(-1);
 };
 
 }  // namespace siloflux::daq

@@ -28,10 +28,19 @@ void SimulatedBalanceConfig::validate() const {
         throw std::invalid_argument(fmt::format("stable band must be >= 0 g, not {}", stable_band_g));
     if (!(capacity_g > 0.0))
         throw std::invalid_argument(fmt::format("capacity must be > 0 g, not {}", capacity_g));
+    if (!(faults.junk_probability >= 0.0 && faults.junk_probability <= 1.0))
+        throw std::invalid_argument(fmt::format("junk probability must be 0 to 1, not {}", faults.junk_probability));
+    for (const auto& [at, len] : faults.stalls)
+        if (!(at >= 0 && len > 0)) throw std::invalid_argument(fmt::format("a stall needs at >= 0 and a length > 0 s, not {},{}", at, len));
+    for (const auto& [at, unit] : faults.unit_switches) {
+        static const char* known[] = {"mg", "g", "kg", "ct", "oz", "ozt", "lb"};
+        if (!(at >= 0) || std::find(std::begin(known), std::end(known), unit) == std::end(known))
+            throw std::invalid_argument(fmt::format("a unit switch needs at >= 0 and one of mg, g, kg, ct, oz, ozt, lb, not {},{}", at, unit));
+    }
 }
 
 SimulatedBalance::SimulatedBalance(MassFunction mass_g, SimulatedBalanceConfig config)
-    : mass_g_(std::move(mass_g)), config_(std::move(config)), rng_(config_.seed) {
+    : mass_g_(std::move(mass_g)), config_(std::move(config)), rng_(config_.seed), fault_rng_(config_.seed + 0x9e3779b9u) {
     config_.validate();
     display_g_ = mass_g_(0.0);
 }
@@ -80,10 +89,23 @@ std::string SimulatedBalance::reading_line() {
     int decimals = unit_index_ == 0 ? std::max(0, config_.decimals - 3)
                    : unit_index_ == 2 ? config_.decimals + 3
                                       : config_.decimals;
-    return ohaus::format_weight_line(value, unit, stable, decimals, {}, config_.style) + "\r\n";
+    if (!config_.faults.garble && !config_.faults.mute) ++good_lines_;
+    return ohaus::format_weight_line(value, unit, stable, decimals, {}, config_.style) +
+           (config_.faults.cr_only ? "\r" : "\r\n");
+}
+
+std::string SimulatedBalance::faulty(std::string bytes) {
+    if (config_.faults.mute) return {};
+    if (config_.faults.garble)
+        for (auto& c : bytes) c = static_cast<char>(static_cast<unsigned char>(c) | 0x80u);
+    return bytes;
 }
 
 std::string SimulatedBalance::handle(std::string_view command, double now_s) {
+    return faulty(handle_clean(command, now_s));
+}
+
+std::string SimulatedBalance::handle_clean(std::string_view command, double now_s) {
     ++commands_;
     auto b = command.find_first_not_of(' ');
     if (b == std::string_view::npos) return {};
@@ -179,8 +201,29 @@ std::string SimulatedBalance::tick(double now_s) {
         ++ticks_;
         next_tick_s_ = origin_s_ + (static_cast<double>(ticks_) + config_.phase) * period_s();
     }
+    const double t = model_time(slot);
+    const auto& f = config_.faults;
+    static const char* units[] = {"mg", "g", "kg", "ct", "oz", "ozt", "lb"};
+    while (next_switch_ < f.unit_switches.size() && f.unit_switches[next_switch_].first <= t) {
+        for (int k = 0; k < 7; ++k)
+            if (f.unit_switches[next_switch_].second == units[k]) unit_index_ = k;
+        ++next_switch_;
+    }
     update_display(slot);
-    return streaming_ ? reading_line() : std::string{};
+    if (!streaming_) return {};
+    for (const auto& [at, len] : f.stalls)
+        if (t >= at && t < at + len) return {};  // the balance prints nothing for a while
+    std::string out;
+    if (f.junk_probability > 0 && std::uniform_real_distribution<double>(0, 1)(fault_rng_) < f.junk_probability) {
+        // Line noise: bytes that can never read as a weight (no digits), ended as their own line.
+        static const char noise[] = {'\0', '\x7f', '\x1b', '#', '~', '\xff', '\xfe', '*', '!', '\x01'};
+        int n = 1 + static_cast<int>(fault_rng_() % 12);
+        for (int k = 0; k < n; ++k) out += noise[fault_rng_() % sizeof noise];
+        out += f.cr_only ? "\r" : "\r\n";
+        ++junk_bursts_;
+    }
+    out += reading_line();
+    return faulty(out);
 }
 
 void serve_pty(int master_fd, SimulatedBalance& balance, const std::atomic<bool>& stop,

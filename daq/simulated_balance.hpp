@@ -23,6 +23,17 @@
 
 namespace siloflux::daq {
 
+// Faults a bench throws at the serial line, for the reliability tests (docs/reliability.md).
+// Times are the balance's model time (s since its clock started).
+struct LineFaults {
+    double junk_probability = 0;  // before a reading line, a burst of line noise (its own line)
+    bool cr_only = false;         // lines end with CR only
+    std::vector<std::pair<double, double>> stalls;          // [at, at + for): no lines printed
+    std::vector<std::pair<double, std::string>> unit_switches;  // at t the display switches to this unit
+    bool garble = false;  // every byte with its high bit set: bytes arrive, never a line (a wrong baud)
+    bool mute = false;    // nothing answers, nothing is printed (a wrong port, a balance off)
+};
+
 struct SimulatedBalanceConfig {
     double rate_hz = 10.0;        // display updates per second = CP lines per second
     // Where the display's slots fall: at (k + phase) / rate after the clock started. A real
@@ -39,6 +50,7 @@ struct SimulatedBalanceConfig {
     std::string serial = "SIM-0000001";
     bool ok_responses = true;  // answer set/action commands with OK! (the balance's xRL setting)
     std::uint64_t seed = 1;
+    LineFaults faults;
 
     void validate() const;  // throws std::invalid_argument naming the field
 };
@@ -71,6 +83,10 @@ public:
     bool streaming() const { return streaming_; }
     bool clock_started() const { return origin_set_; }
     std::uint64_t lines_printed() const { return lines_printed_; }
+    // Reading lines sent intact (weights, not overload lines, not garbled): what a recorder must
+    // store as samples, one for one.
+    std::uint64_t good_lines_sent() const { return good_lines_; }
+    std::uint64_t junk_bursts_sent() const { return junk_bursts_; }
     std::uint64_t commands_received() const { return commands_; }
 
 private:
@@ -94,7 +110,11 @@ private:
     int mode_index_ = 0;  // 0 = weighing
     double display_g_ = 0.0;          // the displayed gross-minus-tare reading, in g
     std::deque<double> recent_;       // displayed readings over the last second
-    std::uint64_t lines_printed_ = 0, commands_ = 0;
+    std::uint64_t lines_printed_ = 0, commands_ = 0, good_lines_ = 0, junk_bursts_ = 0;
+    std::mt19937_64 fault_rng_;
+    std::size_t next_switch_ = 0;
+    std::string faulty(std::string bytes);  // applies garble / mute to what goes out
+    std::string handle_clean(std::string_view command, double now_s);
     std::optional<std::vector<std::pair<double, std::string>>> script_;
     double script_speed_ = 1.0;
     std::size_t next_line_ = 0;

@@ -6,15 +6,20 @@ target_link_libraries(siloflux_test_main PUBLIC Catch2::Catch2)
 target_compile_features(siloflux_test_main PUBLIC cxx_std_20)
 
 # siloflux_test(NAME SOURCES... DEPS...): one Catch2 executable, each TEST_CASE a CTest test.
+# SERIAL: its tests measure real-time latency and run with no other test beside them.
 function(siloflux_test name)
-  cmake_parse_arguments(ARG "" "" "SOURCES;DEPS" ${ARGN})
+  cmake_parse_arguments(ARG "SERIAL" "" "SOURCES;DEPS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE siloflux_test_main Catch2::Catch2 ${ARG_DEPS})
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR}/generated)
   target_compile_definitions(${name} PRIVATE SILOFLUX_BIN="$<TARGET_FILE:siloflux>")
   siloflux_set_warnings(${name})
   # A hang still fails, after 20 minutes: the DEM tests can take minutes on a loaded machine.
-  catch_discover_tests(${name} TEST_PREFIX "${name}: " PROPERTIES TIMEOUT 1200)
+  set(serial FALSE)
+  if(ARG_SERIAL)
+    set(serial TRUE)
+  endif()
+  catch_discover_tests(${name} TEST_PREFIX "${name}: " PROPERTIES TIMEOUT 1200 RUN_SERIAL ${serial})
 endfunction()
 
 siloflux_test(test_protocol SOURCES test_protocol.cpp DEPS siloflux::daq)
@@ -33,7 +38,7 @@ add_dependencies(test_report siloflux)
 siloflux_test(test_replay_import SOURCES test_replay_import.cpp process.cpp DEPS siloflux::db
   nlohmann_json::nlohmann_json)
 add_dependencies(test_replay_import siloflux)
-siloflux_test(test_pipeline SOURCES test_pipeline.cpp DEPS siloflux_app)
+siloflux_test(test_pipeline SERIAL SOURCES test_pipeline.cpp DEPS siloflux_app)
 siloflux_test(test_sim_campaign SOURCES test_sim_campaign.cpp process.cpp DEPS siloflux::db nlohmann_json::nlohmann_json)
 add_dependencies(test_sim_campaign siloflux)
 siloflux_test(test_liggghts SOURCES test_liggghts.cpp process.cpp DEPS siloflux_app)

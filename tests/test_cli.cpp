@@ -485,6 +485,20 @@ TEST_CASE("a pulled USB adapter: the trial records the gap, reopens the port by 
     b = run({bin(), "sim-scale", "--symlink", dir + "/x", "--unplug", "4,-1"});
     CHECK(b.exit_code == 2);
     CHECK(b.err.find("FOR > 0") != std::string::npos);
+    // The other faults' bad values.
+    for (const auto& [args, expect] : std::vector<std::pair<std::vector<std::string>, std::string>>{
+             {{"--junk", "2"}, "junk probability must be 0 to 1, not 2"},
+             {{"--stall", "3"}, "--stall takes two numbers"},
+             {{"--stall", "3,0"}, "a stall needs"},
+             {{"--unit-switch", "3,parsec"}, "one of mg, g, kg"},
+             {{"--unit-switch", "soon,kg"}, "--unit-switch takes AT,UNIT"}}) {
+        std::vector<std::string> argv{bin(), "sim-scale"};
+        argv.insert(argv.end(), args.begin(), args.end());
+        auto e = run(argv);
+        INFO(args[0] << " " << args[1] << ": " << e.err);
+        CHECK(e.exit_code == 2);
+        CHECK(e.err.find(expect) != std::string::npos);
+    }
     fs::remove_all(dir);
 }
 

@@ -10,6 +10,8 @@
 #include <vector>
 
 #include "apps/acquisition.hpp"
+#include "apps/trial_analysis.hpp"
+#include "daq/memory_stream.hpp"
 #include "db/database.hpp"
 #include "sim/analytic_discharge.hpp"
 
@@ -103,5 +105,112 @@ TEST_CASE("memory and pty paths store the same lines, memory times are exact, pt
     CHECK(worst_pty <= 0.020);
     // The flow is in the lines (not a flat reading that would match trivially).
     CHECK(a.back().value - a.front().value == Approx(250.0 * 2.8).margin(60.0));
+    fs::remove_all(dir);
+}
+
+namespace {
+
+struct FaultRun {
+    app::AcquireResult r;
+    std::uint64_t good_sent = 0, junk_sent = 0;
+    std::int64_t stored = 0;
+};
+
+// One trial from a faulty simulated balance through the memory stream: deterministic, so every
+// good line the balance sent can be counted against the samples stored.
+FaultRun record_with(const std::string& db, daq::LineFaults faults, std::size_t max_read = 0, double duration = 12.0) {
+    sim::AnalyticDischarge model{250.0, 1.0, 0.2, 5000.0, 0.0};
+    daq::SimulatedBalanceConfig c;
+    c.seed = 3;
+    c.faults = faults;
+    daq::SimulatedBalance balance([model](double t) { return model.mass_g(t); }, c);
+    daq::MemoryBalanceStream stream(balance);
+    if (max_read) stream.set_max_read(max_read);
+    auto o = options(db);
+    o.duration_s = duration;
+    std::atomic<bool> no{false};
+    FaultRun f;
+    f.r = app::record_from(stream, o, no);
+    f.good_sent = balance.good_lines_sent();
+    f.junk_sent = balance.junk_bursts_sent();
+    SQLite::Database d(db, SQLite::OPEN_READONLY);
+    SQLite::Statement q(d, "SELECT count(*) FROM samples WHERE trial_id = ?");
+    q.bind(1, f.r.trial_id);
+    q.executeStep();
+    f.stored = q.getColumn(0).getInt64();
+    return f;
+}
+
+}  // namespace
+
+TEST_CASE("line faults: every good line the balance sent is a sample, the rest counted as bad lines") {
+    auto dir = fs::temp_directory_path() / fs::path("siloflux-faults-" + std::to_string(::getpid()));
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    const std::string db = (dir / "f.db").string();
+
+    SECTION("line noise between the lines, and lines split across reads of 5 bytes") {
+        daq::LineFaults lf;
+        lf.junk_probability = 0.3;
+        auto f = record_with(db, lf, 5);
+        REQUIRE(f.r.status == "complete");
+        CHECK(f.good_sent > 100);
+        CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
+        CHECK(f.junk_sent > 10);
+        // Each burst is one bad line, unless it was all NUL bytes (dropped as an empty line).
+        CHECK(f.r.bad_lines >= 1);
+        CHECK(static_cast<std::uint64_t>(f.r.bad_lines) <= f.junk_sent);
+    }
+    SECTION("CR-only line endings") {
+        daq::LineFaults lf;
+        lf.cr_only = true;
+        auto f = record_with(db, lf);
+        REQUIRE(f.r.status == "complete");
+        CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
+        CHECK(f.r.bad_lines == 0);
+    }
+    SECTION("a stall: the balance prints nothing for 2 s") {
+        daq::LineFaults lf;
+        lf.stalls = {{3.0, 2.0}};
+        auto f = record_with(db, lf);
+        REQUIRE(f.r.status == "complete");
+        CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
+        CHECK(f.stored == 120 - 20);  // 12 s at 10 Hz less the 2 s stall
+    }
+    SECTION("the unit switched to kg, then mg: events, units kept, Q in grams") {
+        daq::LineFaults lf;
+        lf.unit_switches = {{4.0, "kg"}, {6.0, "mg"}};
+        auto f = record_with(db, lf);
+        REQUIRE(f.r.status == "complete");
+        CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
+        db::Database d(db, db::OpenMode::existing);
+        SQLite::Statement ev(d.sql(), "SELECT note FROM events WHERE trial_id = ? AND kind = 'unit_change' ORDER BY t_s");
+        ev.bind(1, f.r.trial_id);
+        std::vector<std::string> notes;
+        while (ev.executeStep()) notes.push_back(ev.getColumn(0).getString());
+        CHECK(notes == std::vector<std::string>{"g -> kg", "kg -> mg"});
+        SQLite::Statement u(d.sql(), "SELECT DISTINCT unit FROM samples WHERE trial_id = ? ORDER BY unit");
+        u.bind(1, f.r.trial_id);
+        std::vector<std::string> units;
+        while (u.executeStep()) units.push_back(u.getColumn(0).getString());
+        CHECK(units == std::vector<std::string>{"g", "kg", "mg"});
+        // The analysis converts to grams: the model's 250 g/s, within 0.5 % (noise and the
+        // 1 mg / 0.01 g steps over a 6 s window).
+        auto an = app::analyse_trial(d, std::to_string(f.r.trial_id), {});
+        REQUIRE(an.flux.ok);
+        CHECK(an.flux.Q_kg_s == Approx(0.250).epsilon(0.005));
+    }
+    SECTION("a wrong baud rate (bytes, never a line) and a mute port: set-up fails, nothing written") {
+        daq::LineFaults garbled;
+        garbled.garble = true;
+        CHECK_THROWS_WITH(record_with(db, garbled), Catch::Contains("check the baud"));
+        daq::LineFaults mute;
+        mute.mute = true;
+        CHECK_THROWS_WITH(record_with(db, mute), Catch::Contains("no OHAUS balance answered"));
+        if (fs::exists(db)) {
+            SQLite::Database d(db, SQLite::OPEN_READONLY);
+            CHECK(d.execAndGet("SELECT count(*) FROM trials").getInt() == 0);
+        }
+    }
     fs::remove_all(dir);
 }
