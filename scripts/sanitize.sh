@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Builds siloflux with sanitizers into build-<name>/ and runs the tests there.
-#   bash scripts/sanitize.sh            # AddressSanitizer + UndefinedBehaviorSanitizer
-#   bash scripts/sanitize.sh thread     # ThreadSanitizer (the acquisition tests)
+#   bash scripts/sanitize.sh            # AddressSanitizer + UndefinedBehaviorSanitizer, all but the DEM physics
+#   bash scripts/sanitize.sh thread     # ThreadSanitizer: the acquisition tests (driver, pipeline, CLI acquisition)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 kind=${1:-address,undefined}
@@ -10,11 +10,22 @@ bash scripts/setup.sh
 generator=()
 command -v ninja >/dev/null 2>&1 && generator=(-G Ninja)
 cmake -S . -B "$dir" "${generator[@]}" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSILOFLUX_SANITIZE="$kind"
-cmake --build "$dir" --parallel "$(nproc)"
+if [ "$kind" = thread ]; then
+  # The threads are the acquisition's (pty servers, the recorder, campaigns' workers); the DEM's
+  # OpenMP runtime is not instrumented and is left out.
+  cmake --build "$dir" --parallel "$(nproc)" --target siloflux test_driver test_pipeline test_cli
+else
+  cmake --build "$dir" --parallel "$(nproc)"
+fi
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1
 export LSAN_OPTIONS=suppressions=$PWD/scripts/lsan.supp
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 export TSAN_OPTIONS=halt_on_error=1
 cd "$dir"
-# The DEM's physics tests are long under sanitizers and touch no I/O: left out here.
-ctest --output-on-failure --parallel "$(nproc)" --timeout 1200 -E "rained-in|simulate:|dem run"
+if [ "$kind" = thread ]; then
+  ctest --output-on-failure --parallel "$(nproc)" --timeout 1200 -R "test_driver|test_pipeline|test_cli" \
+    -E "simulate:|dem run"
+else
+  # The DEM's physics tests are long under sanitizers and touch no I/O: left out here.
+  ctest --output-on-failure --parallel "$(nproc)" --timeout 1200 -E "rained-in|simulate:|dem run"
+fi
