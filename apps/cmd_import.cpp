@@ -17,6 +17,7 @@
 #include "apps/cli.hpp"
 #include "apps/importers.hpp"
 #include "apps/line_recorder.hpp"
+#include "apps/trial_analysis.hpp"
 #include "daq/ohaus_balance.hpp"
 #include "daq/pty.hpp"
 #include "daq/simulated_balance.hpp"
@@ -252,12 +253,7 @@ int write_trial(const ImportArgs& a, const std::vector<Line>& lines, std::uint64
             fmt::print("trial {} ({}): {} samples, {} bad lines from {} ({})\n", id, w.uid(), rec.samples,
                        rec.bad_lines, a.file, how);
     } catch (...) {
-        if (id) {
-            try {
-                db::delete_trial(d, id);
-            } catch (...) {
-            }
-        }
+        discard_trial(d, id);
         throw;
     }
     return exit_ok;

@@ -17,6 +17,7 @@
 
 #include "analysis/flux_fit.hpp"
 #include "apps/cli.hpp"
+#include "apps/simulation.hpp"
 #include "apps/trial_analysis.hpp"
 #include "config.hpp"
 #include "db/catalog.hpp"
@@ -445,8 +446,9 @@ int run_import(const ImportArgs& x) {
     };
 
     // The trial: M_out(t) in grams as samples (source liggghts), in one transaction.
-    db::Database d(x.db, db::OpenMode::create, db::Durability::normal);
     db::TrialStart s;
+    resolve_run_catalog(x.db, a, x.grain, x.aperture, x.silo, s);  // before anything is written
+    db::Database d(x.db, db::OpenMode::create, db::Durability::normal);
     s.source = "liggghts";
     s.seed = static_cast<std::int64_t>(a.seed);
     s.scenario_json = get("scenario").dump();
@@ -454,19 +456,6 @@ int run_import(const ImportArgs& x) {
     s.notes = fmt::format("LIGGGHTS run imported from {}", fs::absolute(dir).string());
     s.settings_json = nlohmann::json{{"imported_from", fs::absolute(dir).string()}, {"format", "liggghts"}}.dump();
     s.fill_kg = m_open;
-    if (!x.grain.empty()) {
-        auto g = db::find_grain(d, x.grain);
-        if (std::abs(g.d_mm - a.d_mm) > 1e-9)
-            throw UsageError(fmt::format("grain {} has d = {} mm but the run used d = {} mm", g.name, g.d_mm, a.d_mm));
-        s.grain_id = g.id;
-    }
-    if (!x.aperture.empty()) {
-        auto ap = db::find_aperture(d, x.aperture);
-        if (std::abs(ap.D_mm - a.D_mm) > 1e-9)
-            throw UsageError(fmt::format("aperture {} has D = {} mm but the run used D = {} mm", ap.name, ap.D_mm, a.D_mm));
-        s.aperture_id = ap.id;
-    }
-    if (!x.silo.empty()) s.silo_id = db::find_silo(d, x.silo).id;
     std::int64_t id = 0;
     try {
         db::TrialWriter wr(d, s, std::chrono::hours(24));
@@ -477,20 +466,9 @@ int run_import(const ImportArgs& x) {
                            true, raw[i]});
         wr.add_event(0.0, "aperture_opened", "the deck's opening step");
         wr.finish({"complete", "imported from LIGGGHTS", static_cast<std::int64_t>(t.size()), 0});
-        SQLite::Statement st(d.sql(), "INSERT INTO analyses (scope, trial_id, method, version, params_json, "
-                                      "results_json, created_utc) VALUES ('trial', ?, 'dem', '1', ?, ?, ?)");
-        st.bind(1, id);
-        st.bind(2, get("scenario").dump());
-        st.bind(3, dem.dump());
-        st.bind(4, db::utc_now_iso());
-        st.exec();
+        store_dem_record(d, id, get("scenario"), dem);
     } catch (...) {
-        if (id) {
-            try {
-                db::delete_trial(d, id);
-            } catch (...) {
-            }
-        }
+        discard_trial(d, id);
         throw;
     }
     auto an = analyse_trial(d, std::to_string(id), w);

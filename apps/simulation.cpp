@@ -53,6 +53,28 @@ sim::BalanceModelConfig balance_model(const SimulateArgs& a, const sim::dem::Sil
 
 }  // namespace
 
+void resolve_run_catalog(const std::string& db_path, const DemArgs& run, const std::string& grain,
+                         const std::string& aperture, const std::string& silo, db::TrialStart& start) {
+    if (grain.empty() && aperture.empty() && silo.empty()) return;
+    std::error_code ec;
+    if (!std::filesystem::exists(db_path, ec))
+        throw UsageError(fmt::format("{} does not exist, so its catalog has no grain, aperture or silo yet", db_path));
+    db::Database d(db_path, db::OpenMode::existing);
+    if (!grain.empty()) {
+        auto g = db::find_grain(d, grain);
+        if (std::abs(g.d_mm - run.d_mm) > 1e-9)
+            throw UsageError(fmt::format("grain {} has d = {} mm but the run's d is {} mm", g.name, g.d_mm, run.d_mm));
+        start.grain_id = g.id;
+    }
+    if (!aperture.empty()) {
+        auto ap = db::find_aperture(d, aperture);
+        if (std::abs(ap.D_mm - run.D_mm) > 1e-9)
+            throw UsageError(fmt::format("aperture {} has D = {} mm but the run's D is {} mm", ap.name, ap.D_mm, run.D_mm));
+        start.aperture_id = ap.id;
+    }
+    if (!silo.empty()) start.silo_id = db::find_silo(d, silo).id;
+}
+
 PreparedTrial prepare_simulated_trial(const SimulateArgs& a) {
     PreparedTrial p;
     p.args = a;
@@ -67,25 +89,7 @@ PreparedTrial prepare_simulated_trial(const SimulateArgs& a) {
     if (!(a.noise_g >= 0 && a.noise_g < 100)) throw UsageError(fmt::format("noise must be 0 to 100 g, not {}", a.noise_g));
     // Catalog references, checked before anything runs.
     db::TrialStart& start = p.start;
-    if (!a.grain.empty() || !a.aperture.empty() || !a.silo.empty()) {
-        std::error_code ec;
-        if (!std::filesystem::exists(a.db, ec))
-            throw UsageError(fmt::format("{} does not exist, so its catalog has no grain, aperture or silo yet", a.db));
-        db::Database d(a.db, db::OpenMode::existing);
-        if (!a.grain.empty()) {
-            auto g = db::find_grain(d, a.grain);
-            if (std::abs(g.d_mm - a.dem.d_mm) > 1e-9)
-                throw UsageError(fmt::format("grain {} has d = {} mm but the simulation uses --d {}", g.name, g.d_mm, a.dem.d_mm));
-            start.grain_id = g.id;
-        }
-        if (!a.aperture.empty()) {
-            auto ap = db::find_aperture(d, a.aperture);
-            if (std::abs(ap.D_mm - a.dem.D_mm) > 1e-9)
-                throw UsageError(fmt::format("aperture {} has D = {} mm but the simulation uses --D {}", ap.name, ap.D_mm, a.dem.D_mm));
-            start.aperture_id = ap.id;
-        }
-        if (!a.silo.empty()) start.silo_id = db::find_silo(d, a.silo).id;
-    }
+    resolve_run_catalog(a.db, a.dem, a.grain, a.aperture, a.silo, start);
     start.source = "simulation";
     start.seed = static_cast<std::int64_t>(a.dem.seed);
     nlohmann::json scenario = a.dem.to_json();
@@ -155,15 +159,9 @@ nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run)
     }
     out["dem_flux_same_interval_kg_s"] = dem_same ? nlohmann::json(*dem_same) : nlohmann::json(nullptr);
     // The DEM's own results (its Q, the aperture fields), stored with the trial.
-    SQLite::Statement st(d.sql(), "INSERT INTO analyses (scope, trial_id, method, version, params_json, "
-                                  "results_json, created_utc) VALUES ('trial', ?, 'dem', '1', ?, ?, ?)");
-    st.bind(1, r.trial_id);
-    st.bind(2, p.scenario.dump());
     nlohmann::json res = run.json;
     res["dem_flux_same_interval_kg_s"] = out["dem_flux_same_interval_kg_s"];
-    st.bind(3, res.dump());
-    st.bind(4, db::utc_now_iso());
-    st.exec();
+    store_dem_record(d, r.trial_id, p.scenario, res);
     return out;
 }
 

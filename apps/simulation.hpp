@@ -38,6 +38,11 @@ struct PreparedTrial {
     Transport transport = Transport::pty;
 };
 
+// The catalog names of a simulated run (mini-DEM or LIGGGHTS) into `start`: the database must
+// exist and hold them, the grain's d and the aperture's D must be the run's. Throws UsageError.
+void resolve_run_catalog(const std::string& db_path, const DemArgs& run, const std::string& grain,
+                         const std::string& aperture, const std::string& silo, db::TrialStart& start);
+
 // Checks every value and the catalog names against `args.db`; throws UsageError.
 PreparedTrial prepare_simulated_trial(const SimulateArgs& args);
 

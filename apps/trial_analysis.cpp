@@ -86,4 +86,25 @@ std::int64_t store_analysis(db::Database& db, const TrialAnalysis& a) {
     return db.sql().getLastInsertRowid();
 }
 
+std::int64_t store_dem_record(db::Database& db, std::int64_t trial_id, const nlohmann::json& params,
+                              const nlohmann::json& results) {
+    SQLite::Statement st(db.sql(), "INSERT INTO analyses (scope, trial_id, method, version, params_json, "
+                                   "results_json, created_utc) VALUES ('trial', ?, 'dem', '1', ?, ?, ?)");
+    st.bind(1, trial_id);
+    st.bind(2, params.dump());
+    st.bind(3, results.dump());
+    st.bind(4, db::utc_now_iso());
+    st.exec();
+    return db.sql().getLastInsertRowid();
+}
+
+void discard_trial(db::Database& db, std::int64_t trial_id) noexcept {
+    if (!trial_id) return;
+    try {
+        db::delete_trial(db, trial_id);
+    } catch (...) {
+        // The trial stays, marked by its stop record (or as interrupted): nothing is hidden.
+    }
+}
+
 }  // namespace siloflux::app

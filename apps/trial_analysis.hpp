@@ -28,4 +28,12 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
 // Appends an analysis record (never overwrites). Returns its id.
 std::int64_t store_analysis(db::Database& db, const TrialAnalysis& a);
 
+// The DEM's own results for a simulated trial (its Q, the aperture fields; mini-DEM or
+// LIGGGHTS), stored beside the trial as an analysis record of method 'dem'.
+std::int64_t store_dem_record(db::Database& db, std::int64_t trial_id, const nlohmann::json& params,
+                              const nlohmann::json& results);
+
+// A trial written in one go (an import) that failed half-way is removed again; never throws.
+void discard_trial(db::Database& db, std::int64_t trial_id) noexcept;
+
 }  // namespace siloflux::app
