@@ -486,7 +486,7 @@ TEST_CASE("a pulled USB adapter: the trial records the gap, reopens the port by 
     CHECK(b.exit_code == 2);
     CHECK(b.err.find("FOR > 0") != std::string::npos);
     // The other faults' bad values.
-    for (const auto& [args, expect] : std::vector<std::pair<std::vector<std::string>, std::string>>{
+    for (const auto& [args, message] : std::vector<std::pair<std::vector<std::string>, std::string>>{
              {{"--junk", "2"}, "junk probability must be 0 to 1, not 2"},
              {{"--stall", "3"}, "--stall takes two numbers"},
              {{"--stall", "3,0"}, "a stall needs"},
@@ -497,7 +497,7 @@ TEST_CASE("a pulled USB adapter: the trial records the gap, reopens the port by 
         auto e = run(argv);
         INFO(args[0] << " " << args[1] << ": " << e.err);
         CHECK(e.exit_code == 2);
-        CHECK(e.err.find(expect) != std::string::npos);
+        CHECK(e.err.find(message) != std::string::npos);
     }
     fs::remove_all(dir);
 }
