@@ -122,9 +122,11 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
                                                       opt.serial.line_format(), daq::to_string(opt.balance.mode)));
         capturing.emplace(port, *capture);
     }
-    daq::ByteStream& stream = capturing ? static_cast<daq::ByteStream&>(*capturing) : port;
-    std::unique_ptr<daq::ByteStream> reopened;  // the port after a reconnect
-    daq::OhausBalance balance(stream, opt.balance);
+    // The link the driver talks through: the port, wrapped by the capture; after a reconnect,
+    // the port opened again. Every time comes from its clock.
+    daq::ByteStream* link = capturing ? static_cast<daq::ByteStream*>(&*capturing) : &port;
+    std::unique_ptr<daq::ByteStream> reopened;
+    daq::OhausBalance balance(*link, opt.balance);
     AcquireResult res;
     try {
         res.balance = balance.set_up();
@@ -173,7 +175,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
     bool typing_note = false;
     double last_mass_g = 0;
 
-    const auto t0 = stream.now();
+    const auto t0 = link->now();
     const double wall0 = db::unix_now_s();
     const auto end = opt.duration_s ? t0 + std::chrono::duration_cast<daq::Clock::duration>(
                                                std::chrono::duration<double>(*opt.duration_s))
@@ -184,6 +186,64 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
     std::uint64_t invalid_seen = 0;
     res.status.clear();
     LineRecorder recorder(writer, wall0, res.balance.unit);
+    // The device went away. Record the gap, then open the port again by its path with backoff
+    // until it answers as the same balance, the duration is over or the operator ends the trial;
+    // then restore the acquisition mode.
+    auto reconnect = [&](const std::string& why) {
+        const double t_gone = since_t0(link->now());
+        writer.add_event(t_gone, "disconnected", why);
+        writer.commit();
+        ++res.events;
+        ++res.gaps;
+        live.finish();
+        if (opt.live_line) fmt::print(stderr, "the balance went away at {:.1f} s ({}): opening {} again ...\n", t_gone, why, opt.serial.port);
+        auto delay = 250ms;
+        std::string last_error;
+        for (;;) {
+            if (interrupt.load()) {
+                res.status = "aborted";
+                res.reason = fmt::format("the operator pressed Ctrl-C while the balance was disconnected ({})", last_error);
+                break;
+            }
+            if (keys)
+                while (auto k = keys->poll_key())
+                    if (*k == 'q') {
+                        res.status = "complete";
+                        res.reason = "ended by the operator while the balance was disconnected";
+                    }
+            if (!res.status.empty()) break;
+            if (link->now() >= end) {
+                res.status = "complete";
+                res.reason = fmt::format("the duration of {:g} s was reached while the balance was disconnected",
+                                         *opt.duration_s);
+                break;
+            }
+            try {
+                auto fresh = reopen();
+                if (capturing) capturing->rebind(*fresh);
+                balance.rebind(capturing ? static_cast<daq::ByteStream&>(*capturing) : *fresh);
+                reopened = std::move(fresh);
+                auto info = balance.set_up();
+                if (info.serial != res.balance.serial) {
+                    res.status = "failed";
+                    res.reason = fmt::format("after the disconnect a different balance answered (serial '{}', not '{}')",
+                                             info.serial, res.balance.serial);
+                    break;
+                }
+                balance.start();
+                double t_back = since_t0(link->now());
+                writer.add_event(t_back, "reconnected", fmt::format("after {:.1f} s", t_back - t_gone));
+                ++res.events;
+                if (opt.live_line) fmt::print(stderr, "the balance is back after {:.1f} s\n", t_back - t_gone);
+                break;
+            } catch (const std::exception& x) {
+                last_error = x.what();
+            }
+            for (auto waited = 0ms; waited < delay && !interrupt.load(); waited += 50ms)
+                std::this_thread::sleep_for(50ms);
+            delay = std::min<std::chrono::milliseconds>(2 * delay, 1000ms);
+        }
+    };
     try {
         if (capturing) capture->event(capturing->since(t0), "recording_started");
         balance.start();
@@ -197,7 +257,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
             }
             if (keys) {
                 while (auto k = keys->poll_key()) {
-                    double now_s = since_t0(stream.now());
+                    double now_s = since_t0(link->now());
                     if (typing_note) {
                         if (*k == '\n' || *k == '\r') {
                             writer.add_event(now_s, "mark", note);
@@ -223,7 +283,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
                 }
                 if (!res.status.empty()) break;
             }
-            auto until = std::min(end, stream.now() + 100ms);
+            auto until = std::min(end, link->now() + 100ms);
             for (auto& line : balance.receive(until)) {
                 double t_s = since_t0(line.t);
                 auto g = recorder.record(t_s, line.bytes, line.parsed);
@@ -244,7 +304,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
             res.bad_lines = recorder.bad_lines;
             res.header_lines = recorder.header_lines;
             writer.maybe_commit();
-            auto now = stream.now();
+            auto now = link->now();
             double el = since_t0(now);
             if (res.status.empty() && now >= end) {
                 res.status = "complete";
@@ -262,62 +322,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
             live.show(el, text);
           } catch (const daq::Disconnected& e) {
             if (!reopen) throw;
-            // The device went away. Record the gap, then open the port again by its path with
-            // backoff until it answers as the same balance, the duration is over or the
-            // operator ends the trial; then restore the acquisition mode.
-            const double t_gone = since_t0(stream.now());
-            writer.add_event(t_gone, "disconnected", e.what());
-            writer.commit();
-            ++res.events;
-            ++res.gaps;
-            live.finish();
-            if (opt.live_line) fmt::print(stderr, "the balance went away at {:.1f} s ({}): opening {} again ...\n", t_gone, e.what(), opt.serial.port);
-            auto delay = 250ms;
-            std::string last_error;
-            for (;;) {
-                if (interrupt.load()) {
-                    res.status = "aborted";
-                    res.reason = fmt::format("the operator pressed Ctrl-C while the balance was disconnected ({})", last_error);
-                    break;
-                }
-                if (keys)
-                    while (auto k = keys->poll_key())
-                        if (*k == 'q') {
-                            res.status = "complete";
-                            res.reason = "ended by the operator while the balance was disconnected";
-                        }
-                if (!res.status.empty()) break;
-                if (daq::Clock::now() >= end) {
-                    res.status = "complete";
-                    res.reason = fmt::format("the duration of {:g} s was reached while the balance was disconnected",
-                                             *opt.duration_s);
-                    break;
-                }
-                try {
-                    auto fresh = reopen();
-                    if (capturing) capturing->rebind(*fresh);
-                    balance.rebind(capturing ? static_cast<daq::ByteStream&>(*capturing) : *fresh);
-                    reopened = std::move(fresh);
-                    auto info = balance.set_up();
-                    if (info.serial != res.balance.serial) {
-                        res.status = "failed";
-                        res.reason = fmt::format("after the disconnect a different balance answered (serial '{}', not '{}')",
-                                                 info.serial, res.balance.serial);
-                        break;
-                    }
-                    balance.start();
-                    double t_back = since_t0(stream.now());
-                    writer.add_event(t_back, "reconnected", fmt::format("after {:.1f} s", t_back - t_gone));
-                    ++res.events;
-                    if (opt.live_line) fmt::print(stderr, "the balance is back after {:.1f} s\n", t_back - t_gone);
-                    break;
-                } catch (const std::exception& x) {
-                    last_error = x.what();
-                }
-                for (auto waited = 0ms; waited < delay && !interrupt.load(); waited += 50ms)
-                    std::this_thread::sleep_for(50ms);
-                delay = std::min<std::chrono::milliseconds>(2 * delay, 1000ms);
-            }
+            reconnect(e.what());
           }
         }
     } catch (const daq::Disconnected& e) {
@@ -334,7 +339,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
     res.header_lines = recorder.header_lines;
     res.events += recorder.events;
     if (capture) capture->flush();
-    res.recording_s = since_t0(stream.now());
+    res.recording_s = since_t0(link->now());
     res.rate_hz = res.recording_s > 0 ? static_cast<double>(res.samples) / res.recording_s : 0.0;
     writer.add_event(res.recording_s, "recording_ended", res.reason);
     writer.finish({res.status, res.reason, res.samples, res.bad_lines});
