@@ -96,6 +96,9 @@ std::vector<Line> read_capture(const std::string& path, std::uint64_t& invalid) 
         auto sp = line.find(' ', 2);
         auto t = number(line.substr(2, sp == std::string::npos ? std::string::npos : sp - 2), false);
         if (!t) throw UsageError(fmt::format("{} line {}: the time is not a number", path, no));
+        if (*t < 0 || *t >= max_record_time_s)
+            throw UsageError(fmt::format("{} line {}: the time {} s is outside 0 to {:g} s", path, no, *t,
+                                         max_record_time_s));
         if (!recs.empty() && *t < recs.back().t)
             throw UsageError(fmt::format("{} line {}: the time goes backwards", path, no));
         std::string text = sp == std::string::npos ? "" : line.substr(sp + 1);
@@ -188,6 +191,9 @@ std::vector<Line> read_csv(const std::string& path, const CsvOptions& o) {
         double ts = *t * t_scale;
         if (std::isnan(t0)) t0 = ts;
         if (!(ts > last)) throw UsageError(fmt::format("{} line {}: the time does not increase", path, no));
+        if (!std::isfinite(ts) || ts - t0 >= max_record_time_s)
+            throw UsageError(fmt::format("{} line {}: the time {} s is more than {:g} s after the first row", path, no,
+                                         *t, max_record_time_s));
         last = ts;
         std::string u = ui >= 0 ? lower_trim(v[static_cast<std::size_t>(ui)]) : unit;
         if (ui >= 0 && !daq::ohaus::grams_per_unit(u))
@@ -318,7 +324,7 @@ int replay_to_pty(const ReplayArgs& a, const db::TrialSummary& t, std::vector<st
 
 int run_replay(const ReplayArgs& a) {
     if (!a.max && !(a.speed > 0 && a.speed <= 1000))
-        throw UsageError(fmt::format("--speed must be 0 to 1000, not {}", a.speed));
+        throw UsageError(fmt::format("--speed must be greater than 0 and at most 1000, not {}", a.speed));
     db::Database d(a.db, db::OpenMode::existing);
     auto t = db::find_trial(d, a.trial);
     if (t.status == "recording") throw UsageError(fmt::format("trial {} is still being recorded", t.id));
@@ -336,6 +342,9 @@ int run_replay(const ReplayArgs& a) {
             lines.push_back({q.getColumn(0).getDouble(), *raw});
         }
     }
+    if (!a.max && !lines.empty() && !(lines.back().first / a.speed < max_record_time_s))
+        throw UsageError(fmt::format("replaying trial {} at {}x would take {:g} s: give a larger --speed or --max",
+                                     t.id, a.speed, lines.back().first / a.speed));
     if (a.to_pty) return replay_to_pty(a, t, std::move(lines));
     db::recover_interrupted(d);
     db::TrialStart s;

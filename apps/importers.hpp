@@ -15,6 +15,11 @@ struct ImportLine {
     std::string bytes;
 };
 
+// The longest time a record may carry, in s from the start of its file (about 31 years). Longer
+// times are refused with the line: they are not a trial, and they would overflow the driver's
+// nanosecond clock (a signed 64-bit count holds about 292 years).
+inline constexpr double max_record_time_s = 1e9;
+
 struct CsvOptions {
     std::string time_col, mass_col, unit;  // empty: found from the header
 };

@@ -114,6 +114,15 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
     CHECK(bc.err.find("line 3") != std::string::npos);
     std::ofstream(dir + "/badesc.txt") << "# siloflux capture 1\nR 0.1 \\q\n";
     CHECK(run({bin(), "reparse", dir + "/badesc.txt", "--db", db_path}).exit_code == 2);
+    // A time beyond 1e9 s (found by fuzz_capture: it overflowed the nanosecond clock) or before 0.
+    for (const char* t : {"1444444444444444.0", "-1"}) {
+        std::ofstream(dir + "/badtime.txt") << "# siloflux capture 1\nR 0.1 ok\\x0D\\x0A\nR " << t << " 1\\x0A\n";
+        auto bt = run({bin(), "reparse", dir + "/badtime.txt", "--db", db_path});
+        INFO(t << ": " << bt.err);
+        CHECK(bt.exit_code == 2);
+        CHECK(bt.err.find("line 3") != std::string::npos);
+    }
+    CHECK(run({bin(), "replay", "--db", db_path, "--trial", "1", "--speed", "1e-300"}).exit_code == 2);
     CHECK(run({bin(), "replay", "--db", db_path, "--trial", "99"}).exit_code == 2);
     CHECK(run({bin(), "replay", "--db", db_path, "--trial", "1", "--speed", "0"}).exit_code == 2);
     CHECK(trials(db_path) == before);
@@ -156,6 +165,9 @@ TEST_CASE("CSV imports: siloflux's export, spreadsheet exports, units from the h
              {"fields.csv", "t_s,mass_g\n0,1\n0.1\n", "line 3"},
              {"nocols.csv", "when,what\n0,1\n", "--time-col"},
              {"empty.csv", "t_s,mass_g\n", "no data"},
+             // Times beyond max_record_time_s (1e9 s) would overflow the driver's clock.
+             {"huge.csv", "t_s,mass_g\n0,1\n1e15,2\n", "line 3"},
+             {"hugemin.csv", "time (min),mass_g\n0,1\n1e300,2\n", "line 3"},
          }) {
         std::ofstream(dir + "/" + b.name) << b.text;
         auto res = run({bin(), "import", dir + "/" + b.name, "--db", db_path});
