@@ -25,7 +25,8 @@ int Database::current_schema_version() { return static_cast<int>(schema::migrati
 Database::Database(const std::string& path, OpenMode mode, Durability durability) : path_(path) {
     std::error_code ec;
     bool exists = fs::exists(path, ec);
-    if (!exists && mode == OpenMode::existing)
+    const bool read_only = mode == OpenMode::read_only;
+    if (!exists && mode != OpenMode::create)
         throw BadInput(fmt::format("no siloflux database at {} (give --db FILE, or record a trial "
                                    "first)",
                                    path));
@@ -42,7 +43,8 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
         }
     }
     try {
-        db_ = std::make_unique<SQLite::Database>(path, SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE);
+        db_ = std::make_unique<SQLite::Database>(
+            path, read_only ? SQLite::OPEN_READONLY : SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE);
         db_->setBusyTimeout(10000);
         // Reading the schema is the first access: a file that is not SQLite fails here.
         // One read transaction: a file being created by another process (schema, version and
@@ -58,6 +60,13 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
             throw BadInput(fmt::format(
                 "{} has schema version {}, made by a newer siloflux; this one reads up to {}",
                 path, version, current_schema_version()));
+        if (read_only) {
+            if (version < current_schema_version())
+                throw BadInput(fmt::format("{} has schema version {}; this siloflux reads {}: upgrade it once "
+                                           "with any writing command (e.g. `siloflux trials list --db {}`)",
+                                           path, version, current_schema_version(), path));
+            return;
+        }
         db_->exec("PRAGMA journal_mode=WAL");
         db_->exec(durability == Durability::full ? "PRAGMA synchronous=FULL"
                                                  : "PRAGMA synchronous=NORMAL");

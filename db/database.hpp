@@ -25,6 +25,7 @@ enum class Durability {
 enum class OpenMode {
     existing,  // the file must exist
     create,    // create it (and its folder) if missing
+    read_only, // the file must exist and be of this schema version; nothing is ever written
 };
 
 class Database {
