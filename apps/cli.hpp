@@ -44,5 +44,6 @@ void register_dem_command(CLI::App& app, Action& action);
 void register_simulate_command(CLI::App& app, Action& action);
 void register_import_commands(CLI::App& app, Action& action);
 void register_liggghts_command(CLI::App& app, Action& action);
+void register_serve_command(CLI::App& app, Action& action);
 
 }  // namespace siloflux::app

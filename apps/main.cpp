@@ -40,6 +40,7 @@ int main(int argc, char** argv) {
     register_simulate_command(app, action);
     register_import_commands(app, action);
     register_liggghts_command(app, action);
+    register_serve_command(app, action);
     try {
         app.parse(argc, argv);
     } catch (const CLI::CallForHelp& e) {

@@ -43,6 +43,24 @@ siloflux_test(test_sim_campaign SOURCES test_sim_campaign.cpp process.cpp DEPS s
 add_dependencies(test_sim_campaign siloflux)
 siloflux_test(test_liggghts SOURCES test_liggghts.cpp process.cpp DEPS siloflux_app)
 add_dependencies(test_liggghts siloflux)
+siloflux_test(test_serve SOURCES test_serve.cpp process.cpp DEPS siloflux::db nlohmann_json::nlohmann_json)
+add_dependencies(test_serve siloflux)
+
+# The dashboard in a real browser (Debian's chromium, playwright-core from web/node_modules).
+# Required wherever the dashboard is built, so that a missing browser fails the build instead
+# of skipping the test.
+if(SILOFLUX_WEB)
+  find_program(SILOFLUX_NODE node)
+  find_program(SILOFLUX_CHROMIUM chromium)
+  if(NOT SILOFLUX_NODE OR NOT SILOFLUX_CHROMIUM OR NOT EXISTS ${PROJECT_SOURCE_DIR}/web/node_modules/playwright-core)
+    message(FATAL_ERROR "the browser tests need node, chromium and web/node_modules/playwright-core: run "
+                        "scripts/setup.sh (or configure with -DSILOFLUX_WEB=OFF)")
+  endif()
+  add_test(NAME dashboard_in_chromium
+    COMMAND ${SILOFLUX_NODE} ${PROJECT_SOURCE_DIR}/tests/web/dashboard.test.mjs $<TARGET_FILE:siloflux>)
+  set_tests_properties(dashboard_in_chromium PROPERTIES RUN_SERIAL TRUE TIMEOUT 300
+    ENVIRONMENT "CHROMIUM=${SILOFLUX_CHROMIUM}")
+endif()
 
 # CTest splits a discovered test's name at ';': such a Catch2 test would silently never run.
 add_test(NAME test_names_have_no_semicolons

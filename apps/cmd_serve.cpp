@@ -1,0 +1,557 @@
+// `siloflux serve`: the dashboard. A read-only JSON API over the trial database, a stream of a
+// recording trial's new samples (server-sent events, following the WAL database), and the
+// front end's files (web/, built by scripts/setup.sh). docs/dashboard.md describes the API.
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include <SQLiteCpp/Statement.h>
+
+#include <algorithm>
+#include <charconv>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include <unistd.h>
+
+#include "apps/campaign_analysis.hpp"
+#include "apps/cli.hpp"
+#include "apps/filter_args.hpp"
+#include "apps/http_server.hpp"
+#include "apps/trial_analysis.hpp"
+#include "apps/trial_json.hpp"
+#include "daq/ohaus_protocol.hpp"
+#include "db/database.hpp"
+#include "db/trials.hpp"
+
+namespace siloflux::app {
+
+namespace {
+
+namespace fs = std::filesystem;
+using http::error_response;
+using http::json_response;
+using http::Reply;
+using http::Request;
+using http::Response;
+using json = nlohmann::json;
+
+// A bad request parameter: answered 400 with the message.
+struct BadParam : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+// ---- the front end's files --------------------------------------------------------------------
+
+// Read once at start: a request can only ever name one of these, never a path on disk.
+class Assets {
+public:
+    explicit Assets(const fs::path& dir) {
+        std::error_code ec;
+        if (!fs::is_directory(dir, ec) || !fs::exists(dir / "index.html", ec))
+            throw UsageError(fmt::format("no dashboard files in {} (index.html missing): run scripts/setup.sh and "
+                                         "build, or give --assets DIR",
+                                         dir.string()));
+        for (auto it = fs::recursive_directory_iterator(dir, ec); it != fs::recursive_directory_iterator();
+             it.increment(ec)) {
+            if (ec) break;
+            if (!it->is_regular_file()) continue;
+            auto rel = fs::relative(it->path(), dir).generic_string();
+            std::ifstream f(it->path(), std::ios::binary);
+            std::ostringstream s;
+            s << f.rdbuf();
+            files_["/" + rel] = s.str();
+        }
+        dir_ = dir.string();
+    }
+    const std::string* find(const std::string& path) const {
+        auto it = files_.find(path == "/" ? "/index.html" : path);
+        return it == files_.end() ? nullptr : &it->second;
+    }
+    const std::string& dir() const { return dir_; }
+    std::size_t size() const { return files_.size(); }
+
+    static std::string content_type(const std::string& path) {
+        static const std::map<std::string, std::string> types = {
+            {".html", "text/html; charset=utf-8"}, {".js", "text/javascript; charset=utf-8"},
+            {".mjs", "text/javascript; charset=utf-8"}, {".css", "text/css; charset=utf-8"},
+            {".svg", "image/svg+xml"}, {".png", "image/png"}, {".json", "application/json"},
+            {".ico", "image/x-icon"}, {".txt", "text/plain; charset=utf-8"}};
+        auto ext = fs::path(path == "/" ? "/index.html" : path).extension().string();
+        auto it = types.find(ext);
+        return it == types.end() ? "application/octet-stream" : it->second;
+    }
+
+private:
+    std::map<std::string, std::string> files_;
+    std::string dir_;
+};
+
+fs::path default_assets_dir() {
+    // Beside the binary: build/bin/siloflux -> build/share/siloflux/web.
+    std::error_code ec;
+    auto exe = fs::read_symlink("/proc/self/exe", ec);
+    if (ec) return "share/siloflux/web";
+    return exe.parent_path().parent_path() / "share" / "siloflux" / "web";
+}
+
+// ---- request parameters -----------------------------------------------------------------------
+
+void check_known(const Request& r, std::initializer_list<const char*> known) {
+    for (const auto& [k, v] : r.query) {
+        if (std::none_of(known.begin(), known.end(), [&](const char* n) { return k == n; })) {
+            std::string list;
+            for (const char* n : known) list += fmt::format("{}{}", list.empty() ? "" : ", ", n);
+            throw BadParam(fmt::format("unknown parameter '{}' (this address takes: {})", k,
+                                       list.empty() ? "none" : list));
+        }
+    }
+}
+
+std::optional<double> number_param(const Request& r, const char* name) {
+    auto it = r.query.find(name);
+    if (it == r.query.end() || it->second.empty()) return std::nullopt;
+    double v = 0;
+    const auto& s = it->second;
+    auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+    if (ec != std::errc{} || p != s.data() + s.size() || !std::isfinite(v))
+        throw BadParam(fmt::format("{} must be a number, not '{}'", name, s));
+    return v;
+}
+
+std::optional<std::string> text_param(const Request& r, const char* name) {
+    auto it = r.query.find(name);
+    if (it == r.query.end() || it->second.empty()) return std::nullopt;
+    return it->second;
+}
+
+std::int64_t whole(const std::string& s, const char* what) {
+    std::int64_t v = 0;
+    auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+    if (s.empty() || ec != std::errc{} || p != s.data() + s.size() || v < 0)
+        throw BadParam(fmt::format("{} must be a whole number ≥ 0, not '{}'", what, s));
+    return v;
+}
+
+constexpr std::initializer_list<const char*> filter_params = {
+    "grain", "d", "D", "D_min", "D_max", "ratio_min", "ratio_max", "since", "until", "status", "source", "excluded"};
+
+// The same filters as `trials list` (the query's names are the flags' without dashes).
+FilterArgs filter_from(const Request& r) {
+    FilterArgs f;
+    f.grain = text_param(r, "grain");
+    f.d = number_param(r, "d");
+    f.D = number_param(r, "D");
+    f.D_min = number_param(r, "D_min");
+    f.D_max = number_param(r, "D_max");
+    f.ratio_min = number_param(r, "ratio_min");
+    f.ratio_max = number_param(r, "ratio_max");
+    f.since = text_param(r, "since");
+    f.until = text_param(r, "until");
+    f.status = text_param(r, "status");
+    f.source = text_param(r, "source");
+    if (auto e = text_param(r, "excluded")) {
+        if (*e != "0" && *e != "1") throw BadParam(fmt::format("excluded must be 0 or 1, not '{}'", *e));
+        f.excluded = *e == "1";
+    }
+    return f;
+}
+
+db::TrialFilter checked(const FilterArgs& f) {
+    try {
+        return f.filter();
+    } catch (const UsageError& e) {
+        throw BadParam(e.what());
+    }
+}
+
+analysis::WindowConfig window_from(const Request& r) {
+    analysis::WindowConfig cfg;
+    try {
+        if (auto w = text_param(r, "window_kg")) std::tie(cfg.m_lo_kg, cfg.m_hi_kg) = parse_pair(*w, "window_kg");
+        if (auto w = text_param(r, "time_window")) std::tie(cfg.t_delay_s, cfg.t_len_s) = parse_pair(*w, "time_window");
+        cfg.validate();
+    } catch (const UsageError& e) {
+        throw BadParam(e.what());
+    } catch (const std::invalid_argument& e) {
+        throw BadParam(e.what());
+    }
+    return cfg;
+}
+
+// ---- the API ----------------------------------------------------------------------------------
+
+// A sample's value in grams (the balance may have sent kg or mg).
+double grams(double value, const std::string& unit) {
+    auto g = daq::ohaus::grams_per_unit(unit);
+    if (!g) throw db::BadInput(fmt::format("a sample's unit '{}' is not a mass", unit));
+    return value * *g;
+}
+
+class Api : public http::Handler {
+public:
+    Api(std::string db_path, const Assets& assets, std::chrono::milliseconds poll)
+        : db_path_(std::move(db_path)), assets_(assets), poll_(poll) {}
+
+    Reply handle(const Request& r) override {
+        try {
+            if (r.path.rfind("/api/", 0) == 0 || r.path == "/api") return api(r);
+            if (const auto* body = assets_.find(r.path)) {
+                Response res{200, Assets::content_type(r.path), *body, "no-cache"};
+                return res;
+            }
+            return Response{404, "text/plain; charset=utf-8", fmt::format("nothing at {}\n", r.path)};
+        } catch (const BadParam& e) {
+            return error_response(400, e.what());
+        } catch (const db::BadInput& e) {
+            std::string m = e.what();
+            return error_response(m.find("no trial") != std::string::npos ? 404 : 400, m);
+        }
+    }
+
+private:
+    db::Database& database() {
+        if (!db_) db_ = std::make_unique<db::Database>(db_path_, db::OpenMode::read_only);
+        return *db_;
+    }
+
+    Reply api(const Request& r) {
+        std::vector<std::string> parts;
+        std::stringstream ss(r.path.substr(5));
+        for (std::string p; std::getline(ss, p, '/');)
+            if (!p.empty()) parts.push_back(p);
+        if (parts.size() == 1 && parts[0] == "trials") return trials(r);
+        if (parts.size() == 1 && parts[0] == "campaign") return campaign(r);
+        if (parts.size() == 1 && parts[0] == "status") return status(r);
+        if (parts.size() >= 2 && parts[0] == "trials") {
+            auto id = whole(parts[1], "the trial id");
+            if (parts.size() == 2) return trial(r, id);
+            if (parts.size() == 3 && parts[2] == "samples") return samples(r, id);
+            if (parts.size() == 3 && parts[2] == "analyses") return analyses(r, id);
+            if (parts.size() == 3 && parts[2] == "live") return live(r, id);
+        }
+        return error_response(404, fmt::format("no API at {} (see docs/dashboard.md)", r.path));
+    }
+
+    db::TrialSummary summary(std::int64_t id) { return db::find_trial(database(), std::to_string(id)); }
+
+    Reply status(const Request& r) {
+        check_known(r, {});
+        auto& d = database();
+        return json_response(200, json{{"db", d.path()},
+                                       {"schema_version", d.schema_version()},
+                                       {"read_only", true},
+                                       {"assets", assets_.dir()}}
+                                      .dump());
+    }
+
+    Reply trials(const Request& r) {
+        check_known(r, filter_params);
+        auto f = checked(filter_from(r));
+        json out = json::array();
+        for (const auto& t : db::list_trials(database(), f)) out.push_back(trial_json(t));
+        return json_response(200, out.dump());
+    }
+
+    Reply trial(const Request& r, std::int64_t id) {
+        check_known(r, {"window_kg", "time_window"});
+        auto cfg = window_from(r);
+        auto t = summary(id);
+        auto& d = database();
+        json j = trial_detail_json(d, t);
+        if (t.status == "recording") {
+            j["analysis"] = {{"ok", false}, {"message", "the trial is being recorded"}};
+            return json_response(200, j.dump());
+        }
+        TrialAnalysis a;
+        try {
+            a = analyse_trial(d, t, cfg);
+        } catch (const db::BadInput& e) {
+            j["analysis"] = {{"ok", false}, {"message", e.what()}};
+            return json_response(200, j.dump());
+        }
+        j["analysis"] = a.json();
+        if (a.flux.ok) j["fit"] = fit(d, t.id, a.flux);
+        return json_response(200, j.dump());
+    }
+
+    // The least-squares line over the window and its residuals (in g), drawn by the trial page.
+    json fit(db::Database& d, std::int64_t id, const analysis::FluxResult& f) {
+        auto s = db::load_samples(d, id);
+        std::vector<double> t, m;
+        for (std::size_t i = 0; i < s.size(); ++i)
+            if (s.t_s[i] >= f.t0_s && s.t_s[i] <= f.t1_s) {
+                t.push_back(s.t_s[i]);
+                m.push_back(grams(s.value[i], s.unit(i)) / 1000.0);
+            }
+        if (t.size() < 2) return nullptr;
+        double tm = 0, mm = 0;
+        for (std::size_t i = 0; i < t.size(); ++i) tm += t[i], mm += m[i];
+        tm /= static_cast<double>(t.size());
+        mm /= static_cast<double>(t.size());
+        double sxy = 0, sxx = 0;
+        for (std::size_t i = 0; i < t.size(); ++i) sxy += (t[i] - tm) * (m[i] - mm), sxx += (t[i] - tm) * (t[i] - tm);
+        double slope = sxx > 0 ? sxy / sxx : 0, icpt = mm - slope * tm;
+        const std::size_t stride = std::max<std::size_t>(1, t.size() / 2000);
+        json rt = json::array(), rg = json::array();
+        for (std::size_t i = 0; i < t.size(); i += stride) {
+            rt.push_back(t[i]);
+            rg.push_back((m[i] - (icpt + slope * t[i])) * 1000.0);
+        }
+        return {{"slope_kg_s", num(slope)},
+                {"intercept_kg", num(icpt)},
+                {"t_s", {t.front(), t.back()}},
+                {"m_g", {(icpt + slope * t.front()) * 1000.0, (icpt + slope * t.back()) * 1000.0}},
+                {"residuals", {{"t_s", rt}, {"r_g", rg}, {"every", stride}}}};
+    }
+
+    Reply samples(const Request& r, std::int64_t id) {
+        check_known(r, {"max"});
+        std::int64_t max = 5000;
+        if (auto m = text_param(r, "max")) max = whole(*m, "max");
+        if (max < 2 || max > 200000) throw BadParam(fmt::format("max must be 2 to 200000, not {}", max));
+        auto t = summary(id);
+        auto& d = database();
+        // One read transaction: the samples and the last seq agree while a recorder adds rows.
+        d.sql().exec("BEGIN");
+        std::optional<std::int64_t> last_seq;
+        db::SampleSeries s;
+        try {
+            SQLite::Statement q(d.sql(), "SELECT max(seq) FROM samples WHERE trial_id = ?");
+            q.bind(1, t.id);
+            if (q.executeStep() && !q.getColumn(0).isNull()) last_seq = q.getColumn(0).getInt64();
+            s = db::load_samples(d, t.id);
+            d.sql().exec("COMMIT");
+        } catch (...) {
+            d.sql().exec("ROLLBACK");
+            throw;
+        }
+        const std::size_t n = s.size();
+        // Every k-th sample, and the last one: the plot's shape in at most `max` points.
+        const auto mx = static_cast<std::size_t>(max);
+        const std::size_t stride = n <= mx ? 1 : (n - 1 + mx - 2) / (mx - 1);
+        std::vector<std::size_t> pick;
+        for (std::size_t i = 0; i < n; i += stride) pick.push_back(i);
+        if (n > 0 && pick.back() != n - 1) pick.push_back(n - 1);
+        json ts = json::array(), ms = json::array(), st = json::array();
+        for (auto i : pick) {
+            ts.push_back(s.t_s[i]);
+            ms.push_back(grams(s.value[i], s.unit(i)));
+            st.push_back(s.stable[i] ? 1 : 0);
+        }
+        return json_response(200, json{{"trial_id", t.id},
+                                       {"status", t.status},
+                                       {"total", n},
+                                       {"every", stride},
+                                       {"last_seq", last_seq ? json(*last_seq) : json(nullptr)},
+                                       {"t_s", ts},
+                                       {"m_g", ms},
+                                       {"stable", st}}
+                                      .dump());
+    }
+
+    Reply analyses(const Request& r, std::int64_t id) {
+        check_known(r, {});
+        auto t = summary(id);
+        SQLite::Statement q(database().sql(), "SELECT id, method, version, params_json, results_json, created_utc "
+                                              "FROM analyses WHERE trial_id = ? ORDER BY id");
+        q.bind(1, t.id);
+        json out = json::array();
+        while (q.executeStep())
+            out.push_back({{"id", q.getColumn(0).getInt64()},
+                           {"method", q.getColumn(1).getString()},
+                           {"version", q.getColumn(2).getString()},
+                           {"params", json::parse(q.getColumn(3).getString(), nullptr, false)},
+                           {"results", json::parse(q.getColumn(4).getString(), nullptr, false)},
+                           {"created_utc", q.getColumn(5).getString()}});
+        return json_response(200, out.dump());
+    }
+
+    Reply campaign(const Request& r) {
+        std::vector<const char*> known(filter_params);
+        for (const char* k : {"window_kg", "time_window", "phi_ff", "threshold"}) known.push_back(k);
+        for (const auto& [k, v] : r.query)
+            if (std::none_of(known.begin(), known.end(), [&](const char* n) { return k == n; }))
+                throw BadParam(fmt::format("unknown parameter '{}' for /api/campaign", k));
+        auto cfg = window_from(r);
+        FilterArgs fa = filter_from(r);
+        if (fa.status) throw BadParam("a campaign uses complete trials only: no status parameter");
+        auto f = checked(fa);
+        analysis::CampaignConfig cc;
+        cc.phi_ff_given = number_param(r, "phi_ff");
+        if (auto th = number_param(r, "threshold")) cc.ratio_threshold = *th;
+        try {
+            cc.validate();
+        } catch (const std::invalid_argument& e) {
+            throw BadParam(e.what());
+        }
+        auto run = analyse_campaign_from_db(database(), f, cfg, cc);
+        json j = run.json();
+        j["curves"] = curves(run);
+        return json_response(200, j.dump());
+    }
+
+    // Each fitted law as F(D/d) over the campaign's range, for the F vs D/d plot. The laws that
+    // depend on d itself (Beverloo's k d, ...) are drawn for the campaign's mean grain.
+    json curves(const CampaignRun& run) {
+        const auto& r = run.result;
+        json out = json::array();
+        if (!r.ok || r.groups.empty()) return out;
+        double lo = 1e9, hi = 0, d = 0, rho = 0, phi_b = 0;
+        for (const auto& g : r.groups) {
+            lo = std::min(lo, g.ratio());
+            hi = std::max(hi, g.ratio());
+            d += g.d_m, rho += g.rho_kg_m3, phi_b += g.phi_cyl;
+        }
+        const double k = static_cast<double>(r.groups.size());
+        d /= k, rho /= k, phi_b /= k;
+        lo = std::max(1.05, lo * 0.8);
+        hi = hi * 1.25;
+        for (const auto& f : r.fits) {
+            if (!f.ok) continue;
+            json x = json::array(), y = json::array();
+            for (int i = 0; i <= 200; ++i) {
+                double ratio = lo * std::pow(hi / lo, i / 200.0);
+                analysis::FluxPoint pt;
+                pt.d_m = d, pt.D_m = ratio * d, pt.rho_kg_m3 = rho, pt.phi_b = phi_b > 0 ? phi_b : 0.6;
+                double F = analysis::law_F(f.law, f.params, pt, r.phi_ff.value);
+                x.push_back(ratio);
+                y.push_back(num(F));
+            }
+            out.push_back({{"law", f.name}, {"ratio", x}, {"F", y}});
+        }
+        return out;
+    }
+
+    // Server-sent events for one trial: `samples` (new rows since the last, in g), `status`
+    // each second, `end` when the trial stops being recorded. ?after=SEQ resumes a stream.
+    Reply live(const Request& r, std::int64_t id) {
+        check_known(r, {"after"});
+        std::int64_t after = -1;
+        if (auto a = text_param(r, "after")) after = whole(*a, "after");
+        auto t = summary(id);
+        struct State {
+            std::int64_t id, after;
+            std::chrono::steady_clock::time_point last_status{};
+            bool ended = false;
+        };
+        auto st = std::make_shared<State>(State{t.id, after});
+        http::EventStream es;
+        es.interval = poll_;
+        es.next = [this, st]() -> std::optional<std::string> {
+            if (st->ended) return std::nullopt;
+            std::string out;
+            auto& d = database();
+            SQLite::Statement q(d.sql(), "SELECT seq, t_s, value, unit, wall_unix_s FROM samples WHERE trial_id = ? "
+                                         "AND seq > ? ORDER BY seq LIMIT 5000");
+            q.bind(1, st->id);
+            q.bind(2, st->after);
+            json seq = json::array(), ts = json::array(), ms = json::array(), wall = json::array();
+            while (q.executeStep()) {
+                st->after = q.getColumn(0).getInt64();
+                seq.push_back(st->after);
+                ts.push_back(q.getColumn(1).getDouble());
+                ms.push_back(grams(q.getColumn(2).getDouble(), q.getColumn(3).getString()));
+                wall.push_back(q.getColumn(4).getDouble());
+            }
+            if (!seq.empty())
+                out += fmt::format("event: samples\nid: {}\ndata: {}\n\n", st->after,
+                                   json{{"seq", seq}, {"t_s", ts}, {"m_g", ms}, {"wall_unix_s", wall}}.dump());
+            auto now = std::chrono::steady_clock::now();
+            if (now - st->last_status >= std::chrono::seconds(1) || !seq.empty()) {
+                auto s = db::find_trial(d, std::to_string(st->id));
+                bool more = seq.size() == 5000;  // a backlog: its rows first
+                if (now - st->last_status >= std::chrono::seconds(1) || s.status != "recording") {
+                    st->last_status = now;
+                    out += fmt::format("event: status\ndata: {}\n\n", trial_json(s).dump());
+                }
+                if (s.status != "recording" && !more) {
+                    out += fmt::format("event: end\ndata: {}\n\n", json{{"status", s.status}}.dump());
+                    st->ended = true;
+                }
+            }
+            return out;
+        };
+        return es;
+    }
+
+    std::string db_path_;
+    const Assets& assets_;
+    std::chrono::milliseconds poll_;
+    std::unique_ptr<db::Database> db_;
+};
+
+struct ServeArgs {
+    std::string db, listen = "127.0.0.1:8080", assets;
+    int threads = 2;
+    double poll_s = 0.2;
+};
+
+
+int run_serve(const ServeArgs& a) {
+    auto colon = a.listen.rfind(':');
+    if (colon == std::string::npos || colon == 0)
+        throw UsageError(fmt::format("--listen must be HOST:PORT (e.g. 127.0.0.1:8080), not '{}'", a.listen));
+    std::string host = a.listen.substr(0, colon), port_text = a.listen.substr(colon + 1);
+    if (host.size() > 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
+    unsigned port = 0;
+    auto [p, ec] = std::from_chars(port_text.data(), port_text.data() + port_text.size(), port);
+    if (port_text.empty() || ec != std::errc{} || p != port_text.data() + port_text.size() || port > 65535)
+        throw UsageError(fmt::format("--listen: the port must be 0 to 65535, not '{}'", port_text));
+    if (a.threads < 1 || a.threads > 64) throw UsageError(fmt::format("--threads must be 1 to 64, not {}", a.threads));
+    if (!(a.poll_s >= 0.01 && a.poll_s <= 5)) throw UsageError(fmt::format("--poll must be 0.01 to 5 s, not {}", a.poll_s));
+    {
+        db::Database check(a.db, db::OpenMode::read_only);  // a bad file is named now, not per request
+    }
+    Assets assets(a.assets.empty() ? default_assets_dir() : fs::path(a.assets));
+    http::ServerOptions o;
+    o.host = host;
+    o.port = static_cast<unsigned short>(port);
+    o.threads = a.threads;
+    const auto poll = std::chrono::milliseconds(static_cast<int>(a.poll_s * 1000));
+    std::unique_ptr<http::Server> server;
+    try {
+        server = std::make_unique<http::Server>(
+            o, [&] { return std::make_unique<Api>(a.db, assets, poll); });
+    } catch (const std::invalid_argument& e) {
+        throw UsageError(fmt::format("--listen: {}", e.what()));
+    }
+    bool loopback = host == "127.0.0.1" || host == "::1" || host == "localhost";
+    fmt::print("serving {} read-only on http://{}:{}/ ({} files from {}){}\n", a.db,
+               host.find(':') != std::string::npos ? "[" + host + "]" : host, server->port(), assets.size(),
+               assets.dir(), loopback ? "" : "; NOTE: reachable from other machines");
+    std::fflush(stdout);
+    // Ctrl-C or SIGTERM stops the server: a watcher thread polls the CLI's interrupted flag.
+    install_signal_handlers();
+    std::thread watcher([&] {
+        while (!interrupted.load()) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+        server->stop();
+    });
+    server->run();
+    interrupted = true;
+    watcher.join();
+    return exit_ok;
+}
+
+}  // namespace
+
+void register_serve_command(CLI::App& app, Action& action) {
+    auto a = std::make_shared<ServeArgs>();
+    auto* c = app.add_subcommand("serve", "the dashboard: browse trials and campaigns, watch a trial live (read-only)");
+    add_db_option(c, a->db);
+    c->add_option("--listen", a->listen, "HOST:PORT to listen on (0 as the port: any free one)")->capture_default_str();
+    c->add_option("--assets", a->assets, "the front end's folder (default: share/siloflux/web beside the binary)");
+    c->add_option("--threads", a->threads, "threads serving connections")->capture_default_str();
+    c->add_option("--poll", a->poll_s, "seconds between looks for new samples of a live trial")->capture_default_str();
+    c->callback([a, &action] { action = [a] { return run_serve(*a); }; });
+}
+
+}  // namespace siloflux::app

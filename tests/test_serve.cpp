@@ -1,0 +1,405 @@
+// `siloflux serve`: its JSON API against what `trials list` reports, its answers to bad requests,
+// that it never writes, and the live stream of a trial being recorded (latency and a client that
+// never reads). The pages themselves are tested in a browser: tests/web/dashboard.test.mjs.
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
+
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
+#include <thread>
+
+#include "db/database.hpp"
+#include "db/trials.hpp"
+#include "process.hpp"
+
+using namespace siloflux;
+using nlohmann::json;
+using test::bin;
+using test::run;
+namespace fs = std::filesystem;
+
+namespace {
+
+struct HttpResult {
+    int status = 0;
+    std::string headers, body;
+};
+
+int connect_to(int port) {
+    int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+    REQUIRE(fd >= 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(static_cast<std::uint16_t>(port));
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    REQUIRE(::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0);
+    return fd;
+}
+
+void send_all(int fd, const std::string& s) {
+    std::size_t off = 0;
+    while (off < s.size()) {
+        auto n = ::send(fd, s.data() + off, s.size() - off, MSG_NOSIGNAL);
+        REQUIRE(n > 0);
+        off += static_cast<std::size_t>(n);
+    }
+}
+
+// One request on its own connection (Connection: close), read to the end.
+HttpResult request(int port, const std::string& target, const std::string& method = "GET") {
+    int fd = connect_to(port);
+    send_all(fd, method + " " + target + " HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
+    std::string all;
+    char buf[65536];
+    for (;;) {
+        pollfd p{fd, POLLIN, 0};
+        REQUIRE(::poll(&p, 1, 20000) == 1);
+        auto n = ::recv(fd, buf, sizeof buf, 0);
+        if (n <= 0) break;
+        all.append(buf, static_cast<std::size_t>(n));
+    }
+    ::close(fd);
+    HttpResult r;
+    auto end = all.find("\r\n\r\n");
+    REQUIRE(end != std::string::npos);
+    r.headers = all.substr(0, end);
+    r.body = all.substr(end + 4);
+    r.status = std::stoi(all.substr(9, 3));
+    return r;
+}
+
+json get_json(int port, const std::string& target) {
+    auto r = request(port, target);
+    INFO(target << ": " << r.status << " " << r.body);
+    REQUIRE(r.status == 200);
+    return json::parse(r.body);
+}
+
+std::string file_bytes(const std::string& path) {
+    std::ifstream f(path, std::ios::binary);
+    std::ostringstream s;
+    s << f.rdbuf();
+    return s.str();
+}
+
+// Three imported trials of glass-1.15 (D 8, 11.9 and 16 mm), linear discharges.
+void make_database(const std::string& dir, const std::string& db) {
+    REQUIRE(run({bin(), "catalog", "load-paper", "--db", db}).exit_code == 0);
+    int k = 0;
+    for (const char* D : {"8.0", "11.9", "16.0"}) {
+        double q_g_s = 10.0 * std::pow(std::stod(D) / 8.0, 2.5);
+        std::string path = dir + "/t" + std::to_string(k++) + ".csv";
+        std::ofstream f(path);
+        f << "t_s,mass_g\n";
+        for (int i = 0; i < 900; ++i) {
+            double t = i / 10.0;
+            f << t << "," << (t < 2 ? 0.0 : q_g_s * (t - 2)) + 0.01 * ((i * 7) % 5 - 2) << "\n";
+        }
+        f.close();
+        REQUIRE(run({bin(), "import", path, "--db", db, "--grain", "glass-1.15", "--aperture", std::string("D") + D})
+                    .exit_code == 0);
+    }
+}
+
+double now_unix() {
+    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+// Reads server-sent events from `fd` until `on_event(name, data, received_unix_s)` returns false,
+// the stream ends or the deadline passes. Returns false on the deadline.
+template <class F>
+bool read_events(int fd, std::chrono::seconds limit, F on_event) {
+    std::string buf;
+    const auto deadline = std::chrono::steady_clock::now() + limit;
+    while (std::chrono::steady_clock::now() < deadline) {
+        pollfd p{fd, POLLIN, 0};
+        if (::poll(&p, 1, 200) != 1) continue;
+        char chunk[65536];
+        auto n = ::recv(fd, chunk, sizeof chunk, 0);
+        if (n <= 0) return true;
+        const double got = now_unix();
+        buf.append(chunk, static_cast<std::size_t>(n));
+        for (auto end = buf.find("\n\n"); end != std::string::npos; end = buf.find("\n\n")) {
+            std::string ev = buf.substr(0, end);
+            buf.erase(0, end + 2);
+            auto e = ev.find("event: "), d = ev.find("data: ");
+            if (e == std::string::npos || d == std::string::npos) continue;
+            auto name = ev.substr(e + 7, ev.find('\n', e) - e - 7);
+            if (!on_event(name, json::parse(ev.substr(d + 6, ev.find('\n', d) - d - 6)), got)) return true;
+        }
+    }
+    return false;
+}
+
+struct Server {
+    std::unique_ptr<test::Background> proc;
+    int port = 0;
+    explicit Server(const std::vector<std::string>& extra) {
+        std::vector<std::string> argv{bin(), "serve", "--listen", "127.0.0.1:0"};
+        argv.insert(argv.end(), extra.begin(), extra.end());
+        proc = std::make_unique<test::Background>(argv);
+        auto line = proc->first_line();
+        std::smatch m;
+        REQUIRE(std::regex_search(line, m, std::regex(R"(127\.0\.0\.1:(\d+)/)")));
+        port = std::stoi(m[1]);
+    }
+};
+
+}  // namespace
+
+TEST_CASE("serve: the API reports trials exactly as trials list, samples decimated, never writes") {
+    auto dir = test::temp_dir();
+    auto db = dir + "/t.db";
+    make_database(dir, db);
+    REQUIRE(run({bin(), "analyze", "--db", db, "--trial", "2"}).exit_code == 0);  // a stored record
+    const auto db_before = file_bytes(db), wal_before = file_bytes(db + "-wal");
+    Server s({"--db", db});
+
+    // The list and a filter: the same JSON as the CLI.
+    auto listed = json::parse(run({bin(), "trials", "list", "--db", db, "--json"}).out);
+    CHECK(get_json(s.port, "/api/trials") == listed);
+    auto big = json::parse(run({bin(), "trials", "list", "--db", db, "--json", "--D-min", "11"}).out);
+    CHECK(big.size() == 2);
+    CHECK(get_json(s.port, "/api/trials?D_min=11") == big);
+    CHECK(get_json(s.port, "/api/trials?grain=glass-1.15&status=complete").size() == 3);
+
+    // One trial: its record, the analysis with its window, the fit over it.
+    auto t = get_json(s.port, "/api/trials/2");
+    CHECK(t["id"] == 2);
+    CHECK(t["analysis"]["ok"] == true);
+    const double q = t["analysis"]["Q_kg_s"];
+    CHECK(q == Approx(10.0 * std::pow(11.9 / 8.0, 2.5) / 1000).epsilon(1e-3));  // the CSV's slope
+    CHECK(t["fit"]["slope_kg_s"].get<double>() == Approx(q).epsilon(1e-6));  // both are OLS over the window
+    CHECK(t["fit"]["t_s"][0].get<double>() >= t["analysis"]["window"]["t0_s"].get<double>());
+    CHECK(!t["fit"]["residuals"]["r_g"].empty());
+    auto other = get_json(s.port, "/api/trials/2?window_kg=0.3,1.5");
+    CHECK(other["analysis"]["window"]["m0_kg"].get<double>() < 0.31);
+
+    // Samples: all of them, or at most `max` with the first and the last kept.
+    auto all = get_json(s.port, "/api/trials/1/samples");
+    CHECK(all["total"] == 900);
+    CHECK(all["t_s"].size() == 900);
+    CHECK(all["last_seq"].is_number());
+    auto few = get_json(s.port, "/api/trials/1/samples?max=50");
+    CHECK(few["t_s"].size() <= 50);
+    CHECK(few["t_s"].size() >= 45);
+    CHECK(few["t_s"].front() == all["t_s"].front());
+    CHECK(few["t_s"].back() == all["t_s"].back());
+    CHECK(few["m_g"].back() == all["m_g"].back());
+
+    // Stored analysis records, and the campaign.
+    auto recs = get_json(s.port, "/api/trials/2/analyses");
+    REQUIRE(recs.size() == 1);
+    CHECK(recs[0]["method"] == "flux-window");
+    auto c = get_json(s.port, "/api/campaign?phi_ff=0.56");
+    CHECK(c["ok"] == true);
+    CHECK(c["groups"].size() == 3);
+    CHECK(c["phi_ff"]["method"] == "given");
+    CHECK(!c["curves"].empty());
+
+    // The front end's files, and nothing else on disk.
+    auto index = request(s.port, "/");
+    CHECK(index.status == 200);
+    CHECK(index.body.find("<title>siloflux</title>") != std::string::npos);
+    CHECK(request(s.port, "/vendor/uPlot.iife.min.js").status == 200);
+    for (const char* evil : {"/../../../../etc/passwd", "/%2e%2e/%2e%2e/%2e%2e/etc/passwd", "/vendor/../../CMakeCache.txt",
+                             "//etc/passwd", "/index.html%00.js", "/api/../../etc/passwd"}) {
+        auto r = request(s.port, evil);
+        INFO(evil << " -> " << r.status << " " << r.body);
+        CHECK((r.status == 404 || r.status == 400));
+        CHECK(r.body.find("root:") == std::string::npos);
+    }
+
+    // Nothing was written: the database and its WAL are byte for byte what they were.
+    CHECK(file_bytes(db) == db_before);
+    CHECK(file_bytes(db + "-wal") == wal_before);
+    CHECK(s.proc->terminate() == 0);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("serve: bad requests answer 400, 404 or 405 with a message naming the value") {
+    auto dir = test::temp_dir();
+    auto db = dir + "/t.db";
+    make_database(dir, db);
+    Server s({"--db", db});
+    struct Bad {
+        const char* target;
+        int status;
+        const char* needle;
+    };
+    for (const auto& b : std::vector<Bad>{
+             {"/api/trials?status=foo", 400, "'foo'"},
+             {"/api/trials?D_min=abc", 400, "'abc'"},
+             {"/api/trials?D_min=-3", 400, "-3"},
+             {"/api/trials?colour=red", 400, "'colour'"},
+             {"/api/trials?excluded=maybe", 400, "'maybe'"},
+             {"/api/trials?D=%zz", 400, "escape"},
+             {"/api/trials/x", 400, "'x'"},
+             {"/api/trials/-1", 400, "'-1'"},
+             {"/api/trials/99", 404, "'99'"},
+             {"/api/trials/1/samples?max=1", 400, "max"},
+             {"/api/trials/1/samples?max=lots", 400, "'lots'"},
+             {"/api/trials/1?window_kg=2,1", 400, "window"},
+             {"/api/trials/1/live?after=soon", 400, "'soon'"},
+             {"/api/campaign?phi_ff=2", 400, "phi_ff"},
+             {"/api/campaign?status=complete", 400, "status"},
+             {"/api/nothing", 404, "/api/nothing"},
+             {"/no/such/page.html", 404, "/no/such/page.html"},
+         }) {
+        auto r = request(s.port, b.target);
+        INFO(b.target << " -> " << r.status << " " << r.body);
+        CHECK(r.status == b.status);
+        CHECK(r.body.find(b.needle) != std::string::npos);
+    }
+    auto post = request(s.port, "/api/trials", "POST");
+    CHECK(post.status == 405);
+    CHECK(post.headers.find("Allow: GET") != std::string::npos);
+    CHECK(request(s.port, "/api/trials/1", "DELETE").status == 405);
+    // A malformed request line gets no answer and harms nothing: the next request is served.
+    {
+        int fd = connect_to(s.port);
+        send_all(fd, "NONSENSE\r\n\r\n");
+        ::close(fd);
+    }
+    CHECK(request(s.port, "/api/trials").status == 200);
+    CHECK(s.proc->terminate() == 0);
+
+    // The command's own bad arguments: exit code 2 and the value named; a busy port: 1.
+    for (const auto& [args, needle] : std::vector<std::pair<std::vector<std::string>, std::string>>{
+             {{"--db", db, "--listen", "nowhere"}, "'nowhere'"},
+             {{"--db", db, "--listen", "127.0.0.1:99999"}, "'99999'"},
+             {{"--db", db, "--listen", "localhostt:80"}, "'localhostt'"},
+             {{"--db", dir + "/missing.db"}, "missing.db"},
+             {{"--db", db, "--assets", dir + "/nope"}, "nope"},
+             {{"--db", db, "--threads", "0"}, "--threads"},
+             {{"--db", db, "--poll", "0"}, "--poll"}}) {
+        std::vector<std::string> argv{bin(), "serve"};
+        argv.insert(argv.end(), args.begin(), args.end());
+        auto r = run(argv);
+        INFO(r.err);
+        CHECK(r.exit_code == 2);
+        CHECK(r.err.find(needle) != std::string::npos);
+    }
+    Server holder({"--db", db});
+    auto busy = run({bin(), "serve", "--db", db, "--listen", "127.0.0.1:" + std::to_string(holder.port)});
+    INFO(busy.err);
+    CHECK(busy.exit_code == 1);
+    CHECK(busy.err.find(std::to_string(holder.port)) != std::string::npos);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("serve: a trial being recorded streams every sample in order, and a stuck client slows nothing") {
+    auto dir = test::temp_dir();
+    auto db = dir + "/t.db";
+    REQUIRE(run({bin(), "catalog", "load-paper", "--db", db}).exit_code == 0);
+    auto link = dir + "/balance";
+    test::Background scale({bin(), "sim-scale", "--symlink", link, "--flux-g-s", "40", "--open-at", "1"});
+    scale.first_line();
+    test::Background acq({bin(), "acquire", "--port", link, "--db", db, "--duration", "10", "--quiet"});
+    Server s({"--db", db, "--poll", "0.1"});
+    // Wait for the trial to show as recording.
+    json live;
+    for (int i = 0; i < 100 && live.empty(); ++i) {
+        live = get_json(s.port, "/api/trials?status=recording");
+        if (live.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    REQUIRE(live.size() == 1);
+    const int id = live[0]["id"];
+    const std::string target = "/api/trials/" + std::to_string(id) + "/live";
+
+    // A client that asks for the stream and then never reads, with a tiny receive buffer.
+    int stuck = connect_to(s.port);
+    int small = 1024;
+    ::setsockopt(stuck, SOL_SOCKET, SO_RCVBUF, &small, sizeof small);
+    send_all(stuck, "GET " + target + " HTTP/1.1\r\nHost: x\r\n\r\n");
+
+    // A client that reads: every sample once, in order, each soon after it was read.
+    int fd = connect_to(s.port);
+    send_all(fd, "GET " + target + " HTTP/1.1\r\nHost: x\r\n\r\n");
+    std::vector<long> seqs;
+    double worst = 0;
+    bool ended = false;
+    CHECK(read_events(fd, std::chrono::seconds(60), [&](const std::string& name, const json& d, double got) {
+        if (name == "samples")
+            for (std::size_t i = 0; i < d["seq"].size(); ++i) {
+                seqs.push_back(d["seq"][i]);
+                worst = std::max(worst, got - d["wall_unix_s"][i].get<double>());
+            }
+        ended = ended || name == "end";
+        return !ended;
+    }));
+    ::close(fd);
+    ::close(stuck);
+    REQUIRE(ended);
+    CHECK(acq.terminate() == 0);
+    auto t = json::parse(run({bin(), "trials", "show", std::to_string(id), "--db", db, "--json"}).out);
+    CHECK(t["status"] == "complete");
+    // 10 s at 10 Hz: the stuck client did not hold the recorder back (a missed line or two at the
+    // edges of the duration is the balance's timing, not the server's).
+    CHECK(t["samples"].get<int>() >= 95);
+    REQUIRE(seqs.size() == t["samples"].get<std::size_t>());
+    for (std::size_t i = 1; i < seqs.size(); ++i) CHECK(seqs[i] == seqs[i - 1] + 1);
+    // A sample waits for the recorder's commit (every 1 s), then for the server's look (0.1 s).
+    INFO("worst time from the balance's reading to the client: " << worst << " s");
+    CHECK(worst < 2.0);
+    CHECK(scale.terminate() == 0);
+    CHECK(s.proc->terminate() == 0);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("serve: a committed sample reaches the live stream within 1 s") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/t.db";
+    db::Database d(db_path, db::OpenMode::create);
+    db::TrialWriter w(d, db::TrialStart{}, std::chrono::hours(1));  // commits only when told
+    w.commit();
+    Server s({"--db", db_path});  // the default look every 0.2 s
+    int fd = connect_to(s.port);
+    send_all(fd, "GET /api/trials/" + std::to_string(w.id()) + "/live HTTP/1.1\r\nHost: x\r\n\r\n");
+    // Twenty samples, one commit each, 0.3 s apart; the time just before each commit is kept
+    // (so the latency measured is, if anything, longer than the true one).
+    std::array<std::atomic<double>, 20> committed{};
+    std::thread writer([&] {
+        for (int i = 0; i < 20; ++i) {
+            std::this_thread::sleep_for(std::chrono::milliseconds(300));
+            db::SampleRow r;
+            r.seq = i;
+            r.t_s = i * 0.3;
+            r.wall_unix_s = now_unix();
+            r.value = i;
+            r.unit = "g";
+            r.raw = "x";
+            committed[static_cast<std::size_t>(i)] = now_unix();
+            w.add_sample(r);
+            w.commit();
+        }
+    });
+    std::vector<double> latency;
+    read_events(fd, std::chrono::seconds(30), [&](const std::string& name, const json& ev, double got) {
+        if (name == "samples")
+            for (const auto& q : ev["seq"]) latency.push_back(got - committed[q.get<std::size_t>()]);
+        return latency.size() < 20;
+    });
+    writer.join();
+    ::close(fd);
+    w.finish({"complete", "", 20, 0});
+    REQUIRE(latency.size() == 20);
+    std::sort(latency.begin(), latency.end());
+    INFO("from commit to client: median " << latency[10] << " s, worst " << latency.back() << " s");
+    CHECK(latency.back() < 1.0);  // the requirement; the server looks every 0.2 s
+    CHECK(s.proc->terminate() == 0);
+    fs::remove_all(dir);
+}
