@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Installs every Debian 12 package siloflux needs to build, test and run.
-# Idempotent: does nothing when all packages are present. Needs root (or sudo).
+# Installs every Debian 12 package siloflux needs to build, test and run, and the dashboard's
+# npm packages (web/package-lock.json) into web/node_modules.
+# Idempotent: does nothing when all are present. Needs root (or sudo) for the Debian packages.
 set -euo pipefail
+cd "$(dirname "$0")/.."
 
 packages=(
   build-essential cmake ninja-build pkg-config
@@ -12,7 +14,11 @@ packages=(
   libplplot-dev plplot-driver-cairo
   liggghts                # DEM runs beyond the mini-DEM, and the CI round trip (docs/simulation.md)
   clang-14 libclang-rt-14-dev   # the libFuzzer targets (scripts/fuzz.sh)
+  chromium                # the dashboard's browser tests (tests/web), headless
 )
+# Node.js and npm build the dashboard (web/). A machine that has them from elsewhere (e.g.
+# NodeSource) keeps them; otherwise Debian's.
+if ! command -v npm >/dev/null 2>&1; then packages+=(nodejs npm); fi
 
 missing=()
 for p in "${packages[@]}"; do
@@ -21,19 +27,35 @@ for p in "${packages[@]}"; do
   fi
 done
 
-if [ ${#missing[@]} -eq 0 ]; then
-  echo "setup: all ${#packages[@]} packages are installed"
-  exit 0
-fi
-
-sudo=""
-if [ "$(id -u)" -ne 0 ]; then
-  if command -v sudo >/dev/null 2>&1; then sudo="sudo"; else
-    echo "setup: these packages are missing and I am not root: ${missing[*]}" >&2
-    exit 1
+install_debian() {
+  if [ ${#missing[@]} -eq 0 ]; then
+    echo "setup: all ${#packages[@]} Debian packages are installed"
+    return 0
   fi
-fi
-echo "setup: installing ${missing[*]}"
-export DEBIAN_FRONTEND=noninteractive
-$sudo apt-get update -qq
-$sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  local sudo=""
+  if [ "$(id -u)" -ne 0 ]; then
+    if command -v sudo >/dev/null 2>&1; then sudo="sudo"; else
+      echo "setup: these packages are missing and I am not root: ${missing[*]}" >&2
+      exit 1
+    fi
+  fi
+  echo "setup: installing ${missing[*]}"
+  export DEBIAN_FRONTEND=noninteractive
+  $sudo apt-get update -qq
+  $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
+}
+
+# The dashboard's packages, exactly as locked; again only when the lock file changed.
+install_npm() {
+  local stamp=web/node_modules/.siloflux-lock
+  if [ -f "$stamp" ] && cmp -s web/package-lock.json "$stamp"; then
+    echo "setup: web/node_modules is up to date"
+    return 0
+  fi
+  echo "setup: npm ci in web/"
+  (cd web && npm ci --no-audit --no-fund --loglevel=error)
+  cp web/package-lock.json "$stamp"
+}
+
+install_debian
+install_npm
