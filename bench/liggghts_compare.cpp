@@ -223,7 +223,9 @@ int main(int argc, char** argv) {
                median(mini_tp) / 1e6, median(lig_tp) / 1e6, median(ratios), ratios.size());
     fmt::print("peak memory: mini-DEM / LIGGGHTS = {:.2f} (median; goal <= 0.5)\n", median(mem_ratios));
     fmt::print("\nQ by D/d (mean over seeds and repeats, standard error of the mean):\n");
-    for (const auto& [ratio, runs] : by_D) {
+    for (const auto& entry : by_D) {
+        const auto& ratio = entry.first;
+        const auto& runs = entry.second;  // named references: clang 14 cannot capture a binding
         auto stats = [&](bool first) {
             std::vector<double> q;
             for (const auto& p : runs) q.push_back(first ? p.first.Q : p.second.Q);
