@@ -201,27 +201,41 @@ function livePage(t, s) {
   // dropped and the stream sends every sample from the first.
   let last = s.last_seq ?? -1;
   if (s.every !== 1) { ts.length = 0; ms.length = 0; last = -1; }
-  const src = new EventSource(`/api/trials/${t.id}/live${last >= 0 ? `?after=${last}` : ""}`);
-  src.addEventListener("samples", (ev) => {
-    const d = JSON.parse(ev.data);
-    for (let i = 0; i < d.seq.length; ++i) { ts.push(d.t_s[i]); ms.push(d.m_g[i]); }
-    dirty = true;
-  });
-  src.addEventListener("status", (ev) => {
-    const d = JSON.parse(ev.data);
-    document.getElementById("live-bad").textContent = String(d.bad_lines);
-  });
-  src.addEventListener("end", (ev) => {
-    const d = JSON.parse(ev.data);
-    src.close();
-    dirty = true;
-    update();
-    document.getElementById("live-state").innerHTML = `ended: ${statusBadge(d.status)} <a href="#/trial/${t.id}" id="reload">show the analysis</a>`;
-    document.getElementById("reload").addEventListener("click", (e) => { e.preventDefault(); route(); });
-  });
+  // The stream; after a network hiccup it is opened again after the last sample received.
+  let src = null, ended = false, retry = null;
+  const open = () => {
+    src = new EventSource(`/api/trials/${t.id}/live${last >= 0 ? `?after=${last}` : ""}`);
+    src.addEventListener("samples", (ev) => {
+      const d = JSON.parse(ev.data);
+      for (let i = 0; i < d.seq.length; ++i) { ts.push(d.t_s[i]); ms.push(d.m_g[i]); }
+      if (d.seq.length) last = d.seq[d.seq.length - 1];
+      dirty = true;
+    });
+    src.addEventListener("status", (ev) => {
+      const d = JSON.parse(ev.data);
+      document.getElementById("live-bad").textContent = String(d.bad_lines);
+    });
+    src.addEventListener("end", (ev) => {
+      const d = JSON.parse(ev.data);
+      ended = true;
+      src.close();
+      dirty = true;
+      update();
+      document.getElementById("live-state").innerHTML = `ended: ${statusBadge(d.status)} <a href="#/trial/${t.id}" id="reload">show the analysis</a>`;
+      document.getElementById("reload").addEventListener("click", (e) => { e.preventDefault(); route(); });
+    });
+    src.onerror = () => {
+      src.close();
+      if (!ended) {
+        document.getElementById("live-state").textContent = "reconnecting…";
+        retry = setTimeout(() => { document.getElementById("live-state").textContent = "live"; open(); }, 1000);
+      }
+    };
+  };
+  open();
   const timer = setInterval(update, 250);
   update();
-  cleanup.push(() => { src.close(); clearInterval(timer); plot.destroy(); });
+  cleanup.push(() => { ended = true; src.close(); clearTimeout(retry); clearInterval(timer); plot.destroy(); });
 }
 
 // ---- campaign ------------------------------------------------------------------------------------
