@@ -126,6 +126,7 @@ struct SimScaleArgs {
     double junk = 0;
     bool cr_only = false, garble = false, mute = false;
     std::vector<std::string> stalls, unit_switches;  // "AT,FOR" and "AT,UNIT"
+    std::vector<std::string> pan_off, busy;           // "AT,FOR"
 };
 
 int run_sim_scale(const SimScaleArgs& a) {
@@ -141,10 +142,9 @@ int run_sim_scale(const SimScaleArgs& a) {
     cfg.faults.cr_only = a.cr_only;
     cfg.faults.garble = a.garble;
     cfg.faults.mute = a.mute;
-    for (const auto& st : a.stalls) {
-        auto [at, len] = parse_pair(st, "--stall");
-        cfg.faults.stalls.push_back({at, len});
-    }
+    for (const auto& st : a.stalls) cfg.faults.stalls.push_back(parse_pair(st, "--stall"));
+    for (const auto& st : a.pan_off) cfg.faults.pan_off.push_back(parse_pair(st, "--pan-off"));
+    for (const auto& st : a.busy) cfg.faults.busy.push_back(parse_pair(st, "--busy"));
     for (const auto& us : a.unit_switches) {
         auto comma = us.find(',');
         double at = -1;
@@ -334,6 +334,9 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
         ->capture_default_str();
     ss->add_flag("--cr-only", sa->cr_only, "fault: end lines with CR only");
     ss->add_option("--stall", sa->stalls, "fault: AT,FOR: print nothing from AT for FOR seconds (balance time); repeatable");
+    ss->add_option("--pan-off", sa->pan_off,
+                   "fault: AT,FOR: the pan is lifted off from AT for FOR seconds: underload lines (-UL-); repeatable");
+    ss->add_option("--busy", sa->busy, "fault: AT,FOR: the balance answers and prints ES from AT for FOR seconds; repeatable");
     ss->add_option("--unit-switch", sa->unit_switches,
                    "fault: AT,UNIT: the display switches to UNIT (mg, g, kg, ...) at AT seconds; repeatable");
     ss->add_flag("--garble", sa->garble, "fault: every byte with its high bit set (what a wrong baud rate looks like)");

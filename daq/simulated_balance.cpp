@@ -32,6 +32,10 @@ void SimulatedBalanceConfig::validate() const {
         throw std::invalid_argument(fmt::format("junk probability must be 0 to 1, not {}", faults.junk_probability));
     for (const auto& [at, len] : faults.stalls)
         if (!(at >= 0 && len > 0)) throw std::invalid_argument(fmt::format("a stall needs at >= 0 and a length > 0 s, not {},{}", at, len));
+    for (const auto& [at, len] : faults.pan_off)
+        if (!(at >= 0 && len > 0)) throw std::invalid_argument(fmt::format("a pan-off needs at >= 0 and a length > 0 s, not {},{}", at, len));
+    for (const auto& [at, len] : faults.busy)
+        if (!(at >= 0 && len > 0)) throw std::invalid_argument(fmt::format("a busy spell needs at >= 0 and a length > 0 s, not {},{}", at, len));
     for (const auto& [at, unit] : faults.unit_switches) {
         static const char* known[] = {"mg", "g", "kg", "ct", "oz", "ozt", "lb"};
         if (!(at >= 0) || std::find(std::begin(known), std::end(known), unit) == std::end(known))
@@ -77,8 +81,23 @@ void SimulatedBalance::update_display(double now_s) {
     while (recent_.size() > keep) recent_.pop_front();
 }
 
-std::string SimulatedBalance::reading_line() {
+namespace {
+bool within(const std::vector<std::pair<double, double>>& spans, double t) {
+    return std::any_of(spans.begin(), spans.end(), [t](const auto& s) { return t >= s.first && t < s.first + s.second; });
+}
+}  // namespace
+
+std::string SimulatedBalance::reading_line(double t) {
     ++lines_printed_;
+    const char* end = config_.faults.cr_only ? "\r" : "\r\n";
+    if (within(config_.faults.busy, t)) {
+        ++es_sent_;
+        return std::string("ES") + end;
+    }
+    if (within(config_.faults.pan_off, t)) {
+        ++underloads_;
+        return std::string("-UL-") + end;
+    }
     double gross_g = display_g_ + tare_g_;
     if (gross_g > config_.capacity_g) return "-OL-\r\n";  // the overload form is not documented
     auto [lo, hi] = std::minmax_element(recent_.begin(), recent_.end());
@@ -124,7 +143,7 @@ std::string SimulatedBalance::handle_clean(std::string_view command, double now_
         bool first = !origin_set_;
         start_clock(now_s);
         if (first || !ticking_) update_display(now_s);
-        return reading_line();
+        return reading_line(model_time(now_s));
     }
     if (c == "CP") {
         start_clock(now_s);
@@ -222,7 +241,7 @@ std::string SimulatedBalance::tick(double now_s) {
         out += f.cr_only ? "\r" : "\r\n";
         ++junk_bursts_;
     }
-    out += reading_line();
+    out += reading_line(t);
     return faulty(out);
 }
 

@@ -32,6 +32,12 @@ struct LineFaults {
     std::vector<std::pair<double, std::string>> unit_switches;  // at t the display switches to this unit
     bool garble = false;  // every byte with its high bit set: bytes arrive, never a line (a wrong baud)
     bool mute = false;    // nothing answers, nothing is printed (a wrong port, a balance off)
+    // [at, at + for): the pan is lifted off: the balance shows underload and prints "-UL-"
+    // (the form is not documented, like "-OL-": both are kept raw and counted as bad lines).
+    std::vector<std::pair<double, double>> pan_off;
+    // [at, at + for): the balance is busy (a menu open, a calibration): it answers and prints
+    // "ES" instead of readings.
+    std::vector<std::pair<double, double>> busy;
 };
 
 struct SimulatedBalanceConfig {
@@ -87,12 +93,14 @@ public:
     // store as samples, one for one.
     std::uint64_t good_lines_sent() const { return good_lines_; }
     std::uint64_t junk_bursts_sent() const { return junk_bursts_; }
+    std::uint64_t underload_lines_sent() const { return underloads_; }
+    std::uint64_t es_lines_sent() const { return es_sent_; }
     std::uint64_t commands_received() const { return commands_; }
 
 private:
     double model_time(double now_s) const { return origin_set_ ? now_s - origin_s_ : 0.0; }
     void update_display(double now_s);
-    std::string reading_line();
+    std::string reading_line(double t);  // t: model time of the reading
     void start_clock(double now_s);
 
     MassFunction mass_g_;
@@ -110,7 +118,8 @@ private:
     int mode_index_ = 0;  // 0 = weighing
     double display_g_ = 0.0;          // the displayed gross-minus-tare reading, in g
     std::deque<double> recent_;       // displayed readings over the last second
-    std::uint64_t lines_printed_ = 0, commands_ = 0, good_lines_ = 0, junk_bursts_ = 0;
+    std::uint64_t lines_printed_ = 0, commands_ = 0, good_lines_ = 0, junk_bursts_ = 0, underloads_ = 0,
+                  es_sent_ = 0;
     std::mt19937_64 fault_rng_;
     std::size_t next_switch_ = 0;
     std::string faulty(std::string bytes);  // applies garble / mute to what goes out

@@ -490,6 +490,9 @@ TEST_CASE("a pulled USB adapter: the trial records the gap, reopens the port by 
              {{"--junk", "2"}, "junk probability must be 0 to 1, not 2"},
              {{"--stall", "3"}, "--stall takes two numbers"},
              {{"--stall", "3,0"}, "a stall needs"},
+             {{"--pan-off", "x,1"}, "--pan-off takes two numbers"},
+             {{"--pan-off", "2,-1"}, "a pan-off needs"},
+             {{"--busy", "-1,1"}, "a busy spell needs"},
              {{"--unit-switch", "3,parsec"}, "one of mg, g, kg"},
              {{"--unit-switch", "soon,kg"}, "--unit-switch takes AT,UNIT"}}) {
         std::vector<std::string> argv{bin(), "sim-scale"};

@@ -177,6 +177,42 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
         CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
         CHECK(f.stored == 120 - 20);  // 12 s at 10 Hz less the 2 s stall
     }
+    SECTION("the pan lifted off for 1.5 s (underload lines) and the balance busy for 1 s (ES lines)") {
+        daq::LineFaults lf;
+        lf.pan_off = {{3.0, 1.5}};
+        lf.busy = {{6.0, 1.0}};
+        sim::AnalyticDischarge model{250.0, 1.0, 0.2, 5000.0, 0.0};
+        daq::SimulatedBalanceConfig c;
+        c.seed = 3;
+        c.faults = lf;
+        daq::SimulatedBalance balance([model](double t) { return model.mass_g(t); }, c);
+        daq::MemoryBalanceStream stream(balance);
+        auto o = options(db);
+        o.duration_s = 12.0;
+        std::atomic<bool> no{false};
+        auto r = app::record_from(stream, o, no);
+        REQUIRE(r.status == "complete");
+        // 12 s at 10 Hz: 15 underload lines and 10 ES lines instead of readings.
+        CHECK(balance.underload_lines_sent() == 15);
+        CHECK(balance.es_lines_sent() == 10);
+        db::Database d(db, db::OpenMode::existing);
+        auto count = [&](const char* sql) {
+            SQLite::Statement q(d.sql(), sql);
+            q.bind(1, r.trial_id);
+            q.executeStep();
+            return static_cast<std::uint64_t>(q.getColumn(0).getInt64());
+        };
+        CHECK(count("SELECT count(*) FROM samples WHERE trial_id = ?") == balance.good_lines_sent());
+        CHECK(balance.good_lines_sent() == 120 - 15 - 10);
+        // Each underload line is kept raw and counted as a bad line; each ES kept raw as an error.
+        CHECK(static_cast<std::uint64_t>(r.bad_lines) == balance.underload_lines_sent());
+        CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND raw LIKE '-UL-%'") == 15);
+        CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND kind = 'error' AND raw LIKE 'ES%'") >= 10);
+        // The analysis fits across the holes: the model's 250 g/s within 0.5 %.
+        auto an = app::analyse_trial(d, std::to_string(r.trial_id), {});
+        REQUIRE(an.flux.ok);
+        CHECK(an.flux.Q_kg_s == Approx(0.250).epsilon(0.005));
+    }
     SECTION("the unit switched to kg, then mg: events, units kept, Q in grams") {
         daq::LineFaults lf;
         lf.unit_switches = {{4.0, "kg"}, {6.0, "mg"}};
