@@ -178,7 +178,7 @@ void Silo::build_neighbours() {
                     std::size_t cc = (static_cast<std::size_t>(Z) * ny_ + Y) * nx_ + X;
                     for (int k = cell_start_[cc]; k < cell_start_[cc + 1]; ++k) {
                         int j = cell_items_[static_cast<std::size_t>(k)];
-                        if (static_cast<std::size_t>(j) == i) continue;
+                        if (static_cast<std::size_t>(j) <= i) continue;  // each pair once, from its lower index
                         double ddx = x_[i] - x_[j], ddy = y_[i] - y_[j], ddz = z_[i] - z_[j];
                         double cut = r_[i] + r_[j] + skin_;
                         if (ddx * ddx + ddy * ddy + ddz * ddz < cut * cut) row.push_back({j, Vec3{}});
@@ -197,8 +197,12 @@ void Silo::build_neighbours() {
     }
     nb_start_.assign(N + 1, 0);
     for (std::size_t i = 0; i < N; ++i) nb_start_[i + 1] = nb_start_[i] + rows[i].size();
-    nb_j_.resize(nb_start_[N]);
-    nb_xi_.resize(nb_start_[N]);
+    const std::size_t pairs = nb_start_[N];
+    nb_j_.resize(pairs);
+    nb_xi_.resize(pairs);
+    pair_f_.assign(pairs, {});
+    pair_c_.assign(pairs, {});
+    pair_roll_.assign(pairs, {});
     #pragma omp parallel for schedule(static)
     for (std::size_t i = 0; i < N; ++i) {
         std::size_t o = nb_start_[i];
@@ -207,6 +211,15 @@ void Silo::build_neighbours() {
             nb_xi_[o] = xi;
             ++o;
         }
+    }
+    // The transpose: for each grain j, the pairs (i, j) with i < j, in increasing i.
+    in_start_.assign(N + 1, 0);
+    for (std::size_t k = 0; k < pairs; ++k) ++in_start_[static_cast<std::size_t>(nb_j_[k]) + 1];
+    for (std::size_t j = 0; j < N; ++j) in_start_[j + 1] += in_start_[j];
+    in_k_.resize(pairs);
+    {
+        std::vector<std::size_t> at(in_start_.begin(), in_start_.end() - 1);
+        for (std::size_t k = 0; k < pairs; ++k) in_k_[at[static_cast<std::size_t>(nb_j_[k])]++] = k;
     }
     x0_ = x_;
     y0_ = y_;
@@ -221,14 +234,16 @@ void Silo::compute_forces() {
     const PairProps P = props_;
     const double Rc = R_cyl_, Rh = R_hole_;
     const bool open = open_;
+    // Pass 1, each pair once (half list, owned by its lower index i): the force on i, n x F_t and
+    // the rolling torque on i. n points from j to i; the relative velocity at the contact point
+    // is v_i - v_j - (r_i w_i + r_j w_j) x n. Grain j receives the opposite force, the torque
+    // -r_j n x F_t from it, and the opposite rolling torque (the CDT torque is odd in w_i - w_j
+    // and even in n).
     #pragma omp parallel for schedule(dynamic, 128)
     for (std::size_t i = 0; i < N; ++i) {
         if (!active_[i]) continue;
         const Vec3 xi{x_[i], y_[i], z_[i]}, vi{vx_[i], vy_[i], vz_[i]}, wi{wx_[i], wy_[i], wz_[i]};
         const double ri = r_[i], mi = m_[i];
-        Vec3 F{0, 0, -mi * g}, T{};
-        // Grain-grain. n from j to i; the relative velocity at the contact point is
-        // v_i - v_j - (r_i w_i + r_j w_j) x n.
         for (std::size_t k = nb_start_[i]; k < nb_start_[i + 1]; ++k) {
             const int j = nb_j_[k];
             const Vec3 d{xi.x - x_[j], xi.y - y_[j], xi.z - z_[j]};
@@ -236,6 +251,7 @@ void Silo::compute_forces() {
             const double dist2 = dot(d, d);
             if (dist2 >= rsum * rsum || !active_[j]) {
                 nb_xi_[k] = {};
+                pair_f_[k] = pair_c_[k] = pair_roll_[k] = {};
                 continue;
             }
             const double dist = std::sqrt(dist2);
@@ -249,9 +265,28 @@ void Silo::compute_forces() {
             const double Rstar = ri * r_[j] / rsum, mstar = mi * m_[j] / (mi + m_[j]);
             const NormalContact nc = hertz_normal(dn, vn, Rstar, mstar, P);
             const Vec3 Ft = tangential_history(nb_xi_[k], vt, n, dt, nc, mu_s);
-            F = F + nc.Fn * n + Ft;
-            T = T - ri * cross(n, Ft);
-            T = T + cdt_rolling_torque(wi - wj, n, mu_r, nc.Fn_elastic, Rstar);
+            pair_f_[k] = nc.Fn * n + Ft;
+            pair_c_[k] = cross(n, Ft);
+            pair_roll_[k] = cdt_rolling_torque(wi - wj, n, mu_r, nc.Fn_elastic, Rstar);
+        }
+    }
+    // Pass 2, per grain: its pairs in a fixed order (its own, then those it is the upper index
+    // of), gravity and the walls. Every grain's sum is written by one thread in the same order
+    // whatever the thread count, so the result does not depend on it.
+    #pragma omp parallel for schedule(dynamic, 128)
+    for (std::size_t i = 0; i < N; ++i) {
+        if (!active_[i]) continue;
+        const Vec3 xi{x_[i], y_[i], z_[i]}, vi{vx_[i], vy_[i], vz_[i]}, wi{wx_[i], wy_[i], wz_[i]};
+        const double ri = r_[i], mi = m_[i];
+        Vec3 F{0, 0, -mi * g}, T{};
+        for (std::size_t k = nb_start_[i]; k < nb_start_[i + 1]; ++k) {
+            F = F + pair_f_[k];
+            T = T - ri * pair_c_[k] + pair_roll_[k];
+        }
+        for (std::size_t q = in_start_[i]; q < in_start_[i + 1]; ++q) {
+            const std::size_t k = in_k_[q];
+            F = F - pair_f_[k];
+            T = T - ri * pair_c_[k] - pair_roll_[k];
         }
         // Walls: R* = r_i, m* = m_i; the wall is at rest.
         auto wall = [&](Vec3 n, double dn, Vec3& hist) {
@@ -337,13 +372,22 @@ void Silo::run(double seconds) {
 }
 
 void Silo::handle_outflow() {
+    // No neighbour rebuild for a grain that leaves. A removed grain's contacts are skipped by the
+    // active check. A recycled one keeps its old row (grains far below: the distance check keeps
+    // those contacts off and clears their histories) and has none of its new neighbours yet; it
+    // is placed at least a skin away from every grain and its reference position is reset, so the
+    // skin criterion (no grain moves more than half a skin between builds) still guarantees a
+    // rebuild before it can touch anything.
     for (std::size_t i = 0; i < x_.size(); ++i) {
         if (!active_[i] || z_[i] >= z_out_) continue;
         mass_out_ += m_[i];
         ++grains_out_;
         wall_xi_[3 * i] = wall_xi_[3 * i + 1] = wall_xi_[3 * i + 2] = {};
-        if (!(cfg_.recycle && place_on_top(i))) active_[i] = 0;
-        rebuild_ = true;
+        if (cfg_.recycle && place_on_top(i)) {
+            x0_[i] = x_[i], y0_[i] = y_[i], z0_[i] = z_[i];
+        } else {
+            active_[i] = 0;
+        }
     }
 }
 
@@ -359,13 +403,15 @@ bool Silo::place_on_top(std::size_t i) {
     std::uniform_real_distribution<double> u(0.0, 1.0);
     const double r = r_[i], Rmax = R_cyl_ - r - 0.05 * cfg_.d_m;
     const double z0 = bed_height() + 3.0 * cfg_.d_m;
+    const double reach = 2.0 * cfg_.max_radius() + skin_;  // grains lower than z0 - reach are too far
     for (int attempt = 0; attempt < 50; ++attempt) {
         double a = 2 * M_PI * u(rng_), s = Rmax * std::sqrt(u(rng_));
         Vec3 p{s * std::cos(a), s * std::sin(a), z0 + 2.0 * cfg_.d_m * u(rng_)};
         bool free = true;
         for (std::size_t j = 0; j < x_.size() && free; ++j) {
-            if (j == i || !active_[j] || z_[j] < z0 - 3 * cfg_.d_m) continue;
-            double dx = p.x - x_[j], dy = p.y - y_[j], dz = p.z - z_[j], c = r + r_[j] + 0.02 * cfg_.d_m;
+            if (j == i || !active_[j] || z_[j] < z0 - reach) continue;
+            // A skin's clearance: the grain is in nobody's neighbour list until the next build.
+            double dx = p.x - x_[j], dy = p.y - y_[j], dz = p.z - z_[j], c = r + r_[j] + skin_;
             free = dx * dx + dy * dy + dz * dz > c * c;
         }
         if (!free) continue;

@@ -5,9 +5,9 @@
 //
 // Layout: structure of arrays, indexed by grain; a grain keeps its index for its lifetime (a
 // recycled grain is moved, a removed one made inactive), so contact histories follow indices.
-// Forces use a full neighbour list: each pair is computed from both sides with exactly
-// sign-symmetric arithmetic, so no two threads write the same grain and the result does not
-// depend on the thread count.
+// Forces use a half neighbour list: each pair's force is computed once, by the thread that owns
+// its lower index, into per-pair slots; a second pass sums each grain's pairs in a fixed order.
+// No two threads write the same grain and the result does not depend on the thread count.
 #pragma once
 
 #include <cstdint>
@@ -121,10 +121,14 @@ private:
     std::vector<std::uint8_t> active_;
     std::vector<double> x0_, y0_, z0_;  // positions at the last neighbour build
 
-    // Full neighbour list (CSR) with one shear displacement per directed contact.
+    // Half neighbour list (CSR, j > i) with one shear displacement per pair (i's view), the
+    // pair's results of the current step (force on i, n x F_t, rolling torque on i), and its
+    // transpose (for each j, the pairs it is the upper index of).
     std::vector<std::size_t> nb_start_;
     std::vector<int> nb_j_;
     std::vector<Vec3> nb_xi_;
+    std::vector<Vec3> pair_f_, pair_c_, pair_roll_;
+    std::vector<std::size_t> in_start_, in_k_;
     // Wall contacts: base plane, rim edge, cylinder (one history each per grain).
     std::vector<Vec3> wall_xi_;
 
