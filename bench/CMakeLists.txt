@@ -13,3 +13,8 @@ add_executable(bench_liggghts liggghts_compare.cpp)
 target_link_libraries(bench_liggghts PRIVATE siloflux_app)
 target_include_directories(bench_liggghts PRIVATE ${PROJECT_SOURCE_DIR})
 siloflux_set_warnings(bench_liggghts)
+
+add_executable(bench_dem_threads dem_threads.cpp)
+target_link_libraries(bench_dem_threads PRIVATE siloflux::sim fmt::fmt)
+target_include_directories(bench_dem_threads PRIVATE ${PROJECT_SOURCE_DIR})
+siloflux_set_warnings(bench_dem_threads)

@@ -117,17 +117,6 @@ double Silo::draw_radius(std::mt19937_64& rng) const {
 
 // ---- neighbours ----------------------------------------------------------------------------
 
-bool Silo::needs_rebuild() const {
-    if (rebuild_) return true;
-    double lim2 = 0.25 * skin_ * skin_;  // half the skin
-    for (std::size_t i = 0; i < x_.size(); ++i) {
-        if (!active_[i]) continue;
-        double dx = x_[i] - x0_[i], dy = y_[i] - y0_[i], dz = z_[i] - z0_[i];
-        if (dx * dx + dy * dy + dz * dz > lim2) return true;
-    }
-    return false;
-}
-
 void Silo::build_neighbours() {
     const std::size_t N = x_.size();
     ++builds_;
@@ -147,6 +136,12 @@ void Silo::build_neighbours() {
         int cz = std::clamp(static_cast<int>((z_[i] - gz0_) / cell_), 0, nz_ - 1);
         return (static_cast<std::size_t>(cz) * ny_ + cy) * nx_ + cx;
     };
+    if (N >= sort_min_grains && builds_ - last_sort_ >= sort_every_builds) {
+        std::vector<std::size_t> key(N);
+        for (std::size_t i = 0; i < N; ++i) key[i] = active_[i] ? cell_of(i) : ncell;  // inactive last
+        sort_grains(key);
+        last_sort_ = builds_;
+    }
     cell_start_.assign(ncell + 1, 0);
     std::vector<std::size_t> cell_idx(N);
     for (std::size_t i = 0; i < N; ++i) {
@@ -163,9 +158,12 @@ void Silo::build_neighbours() {
     }
     // Pass 1: candidates per grain; pass 2: fill, sorted by j, carrying the shear history of
     // contacts that existed before.
-    std::vector<std::vector<std::pair<int, Vec3>>> rows(N);
-    #pragma omp parallel for schedule(dynamic, 64)
+    // The rows are kept between builds: their capacity is reused, no allocation per build.
+    auto& rows = rows_;
+    rows.resize(N);
+    #pragma omp parallel for schedule(static)
     for (std::size_t i = 0; i < N; ++i) {
+        rows[i].clear();
         if (!active_[i]) continue;
         auto& row = rows[i];
         std::size_t c = cell_idx[i];
@@ -226,9 +224,58 @@ void Silo::build_neighbours() {
     z0_ = z_;
 }
 
+// Renumbers the grains in the order of `key` (stable), so that a thread's range of indices is a
+// compact region of the silo and its grains' neighbours are mostly its own: without it, grains
+// mixed by the flow (and recycled ones) put every cache line in both cores' caches, and two
+// threads ran slower than one. Contact histories follow their pairs into the new numbering.
+void Silo::sort_grains(const std::vector<std::size_t>& key) {
+    const std::size_t N = x_.size();
+    std::vector<std::size_t> perm(N);  // new -> old
+    for (std::size_t i = 0; i < N; ++i) perm[i] = i;
+    std::stable_sort(perm.begin(), perm.end(), [&](std::size_t a, std::size_t b) { return key[a] < key[b]; });
+    std::vector<std::size_t> inv(N);  // old -> new
+    for (std::size_t i = 0; i < N; ++i) inv[perm[i]] = i;
+    auto apply = [&](auto& a) {
+        auto old = a;
+        for (std::size_t i = 0; i < N; ++i) a[i] = old[perm[i]];
+    };
+    for (auto* a : {&x_, &y_, &z_, &vx_, &vy_, &vz_, &wx_, &wy_, &wz_, &fx_, &fy_, &fz_, &tx_, &ty_, &tz_, &r_, &m_,
+                    &inv_m_, &inv_I_, &x0_, &y0_, &z0_})
+        apply(*a);
+    apply(active_);
+    {
+        auto old = wall_xi_;
+        for (std::size_t i = 0; i < N; ++i)
+            for (int w = 0; w < 3; ++w) wall_xi_[3 * i + w] = old[3 * perm[i] + w];
+    }
+    // The pairs with a shear history, renumbered: kept under the lower new index; seen from the
+    // other grain, the shear displacement is the opposite.
+    if (nb_start_.size() != N + 1) return;
+    std::vector<std::vector<std::pair<int, Vec3>>> rows(N);
+    for (std::size_t a = 0; a < N; ++a)
+        for (std::size_t k = nb_start_[a]; k < nb_start_[a + 1]; ++k) {
+            const Vec3 xi = nb_xi_[k];
+            if (xi.x == 0 && xi.y == 0 && xi.z == 0) continue;
+            std::size_t A = inv[a], B = inv[static_cast<std::size_t>(nb_j_[k])];
+            if (A < B) rows[A].push_back({static_cast<int>(B), xi});
+            else rows[B].push_back({static_cast<int>(A), -xi});
+        }
+    nb_start_.assign(N + 1, 0);
+    for (std::size_t i = 0; i < N; ++i) {
+        std::sort(rows[i].begin(), rows[i].end(), [](const auto& p, const auto& q) { return p.first < q.first; });
+        nb_start_[i + 1] = nb_start_[i] + rows[i].size();
+    }
+    nb_j_.resize(nb_start_[N]);
+    nb_xi_.resize(nb_start_[N]);
+    for (std::size_t i = 0; i < N; ++i) {
+        std::size_t o = nb_start_[i];
+        for (const auto& [j, xi] : rows[i]) nb_j_[o] = j, nb_xi_[o++] = xi;
+    }
+}
+
 // ---- forces --------------------------------------------------------------------------------
 
-void Silo::compute_forces() {
+void Silo::compute_forces(double kick_h) {
     const std::size_t N = x_.size();
     const double mu_s = cfg_.material.mu_s, mu_r = cfg_.material.mu_r, dt = dt_, g = cfg_.g;
     const PairProps P = props_;
@@ -239,7 +286,7 @@ void Silo::compute_forces() {
     // is v_i - v_j - (r_i w_i + r_j w_j) x n. Grain j receives the opposite force, the torque
     // -r_j n x F_t from it, and the opposite rolling torque (the CDT torque is odd in w_i - w_j
     // and even in n).
-    #pragma omp parallel for schedule(dynamic, 128)
+    #pragma omp parallel for schedule(static)
     for (std::size_t i = 0; i < N; ++i) {
         if (!active_[i]) continue;
         const Vec3 xi{x_[i], y_[i], z_[i]}, vi{vx_[i], vy_[i], vz_[i]}, wi{wx_[i], wy_[i], wz_[i]};
@@ -273,7 +320,7 @@ void Silo::compute_forces() {
     // Pass 2, per grain: its pairs in a fixed order (its own, then those it is the upper index
     // of), gravity and the walls. Every grain's sum is written by one thread in the same order
     // whatever the thread count, so the result does not depend on it.
-    #pragma omp parallel for schedule(dynamic, 128)
+    #pragma omp parallel for schedule(static)
     for (std::size_t i = 0; i < N; ++i) {
         if (!active_[i]) continue;
         const Vec3 xi{x_[i], y_[i], z_[i]}, vi{vx_[i], vy_[i], vz_[i]}, wi{wx_[i], wy_[i], wz_[i]};
@@ -332,6 +379,10 @@ void Silo::compute_forces() {
         }
         fx_[i] = F.x, fy_[i] = F.y, fz_[i] = F.z;
         tx_[i] = T.x, ty_[i] = T.y, tz_[i] = T.z;
+        if (kick_h > 0) {  // the step's second half kick, while the grain is in cache
+            vx_[i] += kick_h * F.x * inv_m_[i], vy_[i] += kick_h * F.y * inv_m_[i], vz_[i] += kick_h * F.z * inv_m_[i];
+            wx_[i] += kick_h * T.x * inv_I_[i], wy_[i] += kick_h * T.y * inv_I_[i], wz_[i] += kick_h * T.z * inv_I_[i];
+        }
     }
     forces_valid_ = true;
 }
@@ -344,23 +395,24 @@ void Silo::step() {
     if (!forces_valid_) compute_forces();
     const double h = 0.5 * dt_;
     long active = 0;
-    #pragma omp parallel for schedule(static) reduction(+ : active)
+    // The first half kick and the drift, with the largest displacement since the last build (a
+    // grain below the exit is left out: it is recycled or removed next, never a reason to build).
+    double moved2 = 0;
+    #pragma omp parallel for schedule(static) reduction(+ : active) reduction(max : moved2)
     for (std::size_t i = 0; i < N; ++i) {
         if (!active_[i]) continue;
         ++active;
         vx_[i] += h * fx_[i] * inv_m_[i], vy_[i] += h * fy_[i] * inv_m_[i], vz_[i] += h * fz_[i] * inv_m_[i];
         wx_[i] += h * tx_[i] * inv_I_[i], wy_[i] += h * ty_[i] * inv_I_[i], wz_[i] += h * tz_[i] * inv_I_[i];
         x_[i] += dt_ * vx_[i], y_[i] += dt_ * vy_[i], z_[i] += dt_ * vz_[i];
+        if (z_[i] >= z_out_) {
+            const double dx = x_[i] - x0_[i], dy = y_[i] - y0_[i], dz = z_[i] - z0_[i];
+            moved2 = std::max(moved2, dx * dx + dy * dy + dz * dz);
+        }
     }
     handle_outflow();
-    if (needs_rebuild()) build_neighbours();
-    compute_forces();
-    #pragma omp parallel for schedule(static)
-    for (std::size_t i = 0; i < N; ++i) {
-        if (!active_[i]) continue;
-        vx_[i] += h * fx_[i] * inv_m_[i], vy_[i] += h * fy_[i] * inv_m_[i], vz_[i] += h * fz_[i] * inv_m_[i];
-        wx_[i] += h * tx_[i] * inv_I_[i], wy_[i] += h * ty_[i] * inv_I_[i], wz_[i] += h * tz_[i] * inv_I_[i];
-    }
+    if (rebuild_ || moved2 > 0.25 * skin_ * skin_) build_neighbours();  // half the skin
+    compute_forces(h);  // with the second half kick
     t_ += dt_;
     ++steps_;
     particle_steps_ += active;

@@ -3,8 +3,10 @@
 // walls (the cylinder, the base plane with its hole, the hole's rim edge), velocity-Verlet
 // integration, cell lists with a skin, and OpenMP threads over grains.
 //
-// Layout: structure of arrays, indexed by grain; a grain keeps its index for its lifetime (a
-// recycled grain is moved, a removed one made inactive), so contact histories follow indices.
+// Layout: structure of arrays, indexed by grain (a recycled grain is moved, a removed one made
+// inactive). In silos of at least `sort_min_grains` grains the arrays are sorted by cell now and
+// then (every `sort_every_builds` neighbour builds), so a grain's index can change there; the
+// contact histories follow. Smaller systems (the unit tests' few grains) keep their indices.
 // Forces use a half neighbour list: each pair's force is computed once, by the thread that owns
 // its lower index, into per-pair slots; a second pass sums each grain's pairs in a fixed order.
 // No two threads write the same grain and the result does not depend on the thread count.
@@ -99,9 +101,10 @@ public:
     double bed_height() const;
 
 private:
-    void compute_forces();
+    // Forces and torques; with kick_h > 0 also the half kick v += kick_h F/m, w += kick_h T/I.
+    void compute_forces(double kick_h = 0);
     void build_neighbours();
-    bool needs_rebuild() const;
+    void sort_grains(const std::vector<std::size_t>& key);
     void handle_outflow();
     bool place_on_top(std::size_t i);
     int insert_layer(int count, double z0, std::mt19937_64& rng);
@@ -110,7 +113,9 @@ private:
     SiloConfig cfg_;
     PairProps props_;
     double dt_ = 0, t_ = 0;
-    long steps_ = 0, particle_steps_ = 0, builds_ = 0, grains_out_ = 0;
+    long steps_ = 0, particle_steps_ = 0, builds_ = 0, grains_out_ = 0, last_sort_ = -1000000;
+    static constexpr std::size_t sort_min_grains = 512;
+    static constexpr long sort_every_builds = 25;
     double mass_out_ = 0;
     bool open_ = false, forces_valid_ = false, rebuild_ = true;
     double R_cyl_, R_hole_, skin_, z_out_;
@@ -129,6 +134,7 @@ private:
     std::vector<Vec3> nb_xi_;
     std::vector<Vec3> pair_f_, pair_c_, pair_roll_;
     std::vector<std::size_t> in_start_, in_k_;
+    std::vector<std::vector<std::pair<int, Vec3>>> rows_;  // the build's scratch rows
     // Wall contacts: base plane, rim edge, cylinder (one history each per grain).
     std::vector<Vec3> wall_xi_;
 
