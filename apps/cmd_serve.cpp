@@ -105,7 +105,7 @@ fs::path default_assets_dir() {
 
 // ---- request parameters -----------------------------------------------------------------------
 
-void check_known(const Request& r, std::initializer_list<const char*> known) {
+void check_known(const Request& r, const std::vector<const char*>& known) {
     for (const auto& kv : r.query) {
         const std::string& k = kv.first;  // a named reference: clang 14 cannot capture a binding
         if (std::none_of(known.begin(), known.end(), [&](const char* n) { return k == n; })) {
@@ -379,11 +379,7 @@ private:
     Reply campaign(const Request& r) {
         std::vector<const char*> known(filter_params);
         for (const char* k : {"window_kg", "time_window", "phi_ff", "threshold"}) known.push_back(k);
-        for (const auto& kv : r.query) {
-            const std::string& k = kv.first;
-            if (std::none_of(known.begin(), known.end(), [&](const char* n) { return k == n; }))
-                throw BadParam(fmt::format("unknown parameter '{}' for /api/campaign", k));
-        }
+        check_known(r, known);
         auto cfg = window_from(r);
         FilterArgs fa = filter_from(r);
         if (fa.status) throw BadParam("a campaign uses complete trials only: no status parameter");

@@ -112,7 +112,7 @@ namespace {
 
 struct FaultRun {
     app::AcquireResult r;
-    std::uint64_t good_sent = 0, junk_sent = 0;
+    std::uint64_t good_sent = 0, junk_sent = 0, underloads_sent = 0, es_sent = 0;
     std::int64_t stored = 0;
 };
 
@@ -133,6 +133,8 @@ FaultRun record_with(const std::string& db, daq::LineFaults faults, std::size_t 
     f.r = app::record_from(stream, o, no);
     f.good_sent = balance.good_lines_sent();
     f.junk_sent = balance.junk_bursts_sent();
+    f.underloads_sent = balance.underload_lines_sent();
+    f.es_sent = balance.es_lines_sent();
     SQLite::Database d(db, SQLite::OPEN_READONLY);
     SQLite::Statement q(d, "SELECT count(*) FROM samples WHERE trial_id = ?");
     q.bind(1, f.r.trial_id);
@@ -181,20 +183,14 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
         daq::LineFaults lf;
         lf.pan_off = {{3.0, 1.5}};
         lf.busy = {{6.0, 1.0}};
-        sim::AnalyticDischarge model{250.0, 1.0, 0.2, 5000.0, 0.0};
-        daq::SimulatedBalanceConfig c;
-        c.seed = 3;
-        c.faults = lf;
-        daq::SimulatedBalance balance([model](double t) { return model.mass_g(t); }, c);
-        daq::MemoryBalanceStream stream(balance);
-        auto o = options(db);
-        o.duration_s = 12.0;
-        std::atomic<bool> no{false};
-        auto r = app::record_from(stream, o, no);
+        auto f = record_with(db, lf);
+        const auto& r = f.r;
         REQUIRE(r.status == "complete");
         // 12 s at 10 Hz: 15 underload lines and 10 ES lines instead of readings.
-        CHECK(balance.underload_lines_sent() == 15);
-        CHECK(balance.es_lines_sent() == 10);
+        CHECK(f.underloads_sent == 15);
+        CHECK(f.es_sent == 10);
+        CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
+        CHECK(f.good_sent == 120 - 15 - 10);
         db::Database d(db, db::OpenMode::existing);
         auto count = [&](const char* sql) {
             SQLite::Statement q(d.sql(), sql);
@@ -202,10 +198,8 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
             q.executeStep();
             return static_cast<std::uint64_t>(q.getColumn(0).getInt64());
         };
-        CHECK(count("SELECT count(*) FROM samples WHERE trial_id = ?") == balance.good_lines_sent());
-        CHECK(balance.good_lines_sent() == 120 - 15 - 10);
         // Each underload line is kept raw and counted as a bad line; each ES kept raw as an error.
-        CHECK(static_cast<std::uint64_t>(r.bad_lines) == balance.underload_lines_sent());
+        CHECK(static_cast<std::uint64_t>(r.bad_lines) == f.underloads_sent);
         CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND raw LIKE '-UL-%'") == 15);
         CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND kind = 'error' AND raw LIKE 'ES%'") >= 10);
         // The analysis fits across the holes: the model's 250 g/s within 0.5 %.
