@@ -51,6 +51,7 @@ int main(int argc, char** argv) {
         }
     }
     c.threads = 2;
+    c.min_grains_per_thread = 0;  // measure two threads even where siloflux would use one
     Silo filled(c);
     fmt::print("filling {} grains (d = {} mm, D = {} mm, silo {} mm) ...\n", c.grains, c.d_m * 1e3, c.D_m * 1e3,
                c.silo_d_m * 1e3);

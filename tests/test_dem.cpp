@@ -177,6 +177,7 @@ TEST_CASE("same seed: identical discharge, with 1 and with 2 threads") {
         c.grains = 300;
         c.seed = 11;
         c.threads = threads;
+        c.min_grains_per_thread = 0;  // 300 grains: force the parallel loops, or nothing is compared
         c.max_settle_s = 0.1;
         Silo s(c);
         s.fill();

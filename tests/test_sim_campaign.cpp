@@ -46,7 +46,8 @@ TEST_CASE("simulate --campaign: killed mid-way, the same command records only th
     std::map<std::string, std::int64_t> before;  // case -> trial, as they stood at the kill
     {
         test::Background c({bin(), "simulate", "--campaign", file, "--db", db_path, "--jobs", "1"});
-        auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+        // Generous: the loop ends at the first complete case, and a loaded CI machine is slow.
+        auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(600);
         while (complete_cases(db_path) < 1 && std::chrono::steady_clock::now() < deadline)
             std::this_thread::sleep_for(std::chrono::milliseconds(20));
         ::kill(c.pid(), SIGKILL);

@@ -119,6 +119,7 @@ double Silo::draw_radius(std::mt19937_64& rng) const {
 
 void Silo::build_neighbours() {
     const std::size_t N = x_.size();
+    [[maybe_unused]] const bool par = parallel();
     ++builds_;
     rebuild_ = false;
     double zmax = 0;
@@ -161,7 +162,7 @@ void Silo::build_neighbours() {
     // The rows are kept between builds: their capacity is reused, no allocation per build.
     auto& rows = rows_;
     rows.resize(N);
-    #pragma omp parallel for schedule(static)
+    #pragma omp parallel for schedule(static) if (par)
     for (std::size_t i = 0; i < N; ++i) {
         rows[i].clear();
         if (!active_[i]) continue;
@@ -201,7 +202,7 @@ void Silo::build_neighbours() {
     pair_f_.assign(pairs, {});
     pair_c_.assign(pairs, {});
     pair_roll_.assign(pairs, {});
-    #pragma omp parallel for schedule(static)
+    #pragma omp parallel for schedule(static) if (par)
     for (std::size_t i = 0; i < N; ++i) {
         std::size_t o = nb_start_[i];
         for (const auto& [j, xi] : rows[i]) {
@@ -277,6 +278,7 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
 
 void Silo::compute_forces(double kick_h) {
     const std::size_t N = x_.size();
+    [[maybe_unused]] const bool par = parallel();
     const double mu_s = cfg_.material.mu_s, mu_r = cfg_.material.mu_r, dt = dt_, g = cfg_.g;
     const PairProps P = props_;
     const double Rc = R_cyl_, Rh = R_hole_;
@@ -286,7 +288,7 @@ void Silo::compute_forces(double kick_h) {
     // is v_i - v_j - (r_i w_i + r_j w_j) x n. Grain j receives the opposite force, the torque
     // -r_j n x F_t from it, and the opposite rolling torque (the CDT torque is odd in w_i - w_j
     // and even in n).
-    #pragma omp parallel for schedule(static)
+    #pragma omp parallel for schedule(static) if (par)
     for (std::size_t i = 0; i < N; ++i) {
         if (!active_[i]) continue;
         const Vec3 xi{x_[i], y_[i], z_[i]}, vi{vx_[i], vy_[i], vz_[i]}, wi{wx_[i], wy_[i], wz_[i]};
@@ -320,7 +322,7 @@ void Silo::compute_forces(double kick_h) {
     // Pass 2, per grain: its pairs in a fixed order (its own, then those it is the upper index
     // of), gravity and the walls. Every grain's sum is written by one thread in the same order
     // whatever the thread count, so the result does not depend on it.
-    #pragma omp parallel for schedule(static)
+    #pragma omp parallel for schedule(static) if (par)
     for (std::size_t i = 0; i < N; ++i) {
         if (!active_[i]) continue;
         const Vec3 xi{x_[i], y_[i], z_[i]}, vi{vx_[i], vy_[i], vz_[i]}, wi{wx_[i], wy_[i], wz_[i]};
@@ -391,6 +393,7 @@ void Silo::compute_forces(double kick_h) {
 
 void Silo::step() {
     const std::size_t N = x_.size();
+    [[maybe_unused]] const bool par = parallel();
     if (rebuild_ || nb_start_.size() != N + 1) build_neighbours();
     if (!forces_valid_) compute_forces();
     const double h = 0.5 * dt_;
@@ -398,7 +401,7 @@ void Silo::step() {
     // The first half kick and the drift, with the largest displacement since the last build (a
     // grain below the exit is left out: it is recycled or removed next, never a reason to build).
     double moved2 = 0;
-    #pragma omp parallel for schedule(static) reduction(+ : active) reduction(max : moved2)
+    #pragma omp parallel for schedule(static) if (par) reduction(+ : active) reduction(max : moved2)
     for (std::size_t i = 0; i < N; ++i) {
         if (!active_[i]) continue;
         ++active;

@@ -37,6 +37,11 @@ struct SiloConfig {
     bool recycle = true;           // grains that leave are put back on top of the column
     std::uint64_t seed = 1;
     int threads = 1;
+    // Below this many grains per thread the loops run on one thread whatever `threads` says: a
+    // parallel loop then costs more than it saves (bench_dem_threads: 250 grains ran at 0.53x on
+    // two threads, 600 at 1.09x, 1200 at 1.31x), and on a machine shared with other processes each
+    // fork and join can wait a whole time slice. The result is the same either way.
+    std::size_t min_grains_per_thread = 500;
     double settle_ke_ratio = 1e-4;  // settled when KE < ratio * N m g d
     double max_settle_s = 3.0;
 
@@ -116,6 +121,10 @@ private:
     long steps_ = 0, particle_steps_ = 0, builds_ = 0, grains_out_ = 0, last_sort_ = -1000000;
     static constexpr std::size_t sort_min_grains = 512;
     static constexpr long sort_every_builds = 25;
+    bool parallel() const {
+        return cfg_.threads > 1 &&
+               x_.size() >= cfg_.min_grains_per_thread * static_cast<std::size_t>(cfg_.threads);
+    }
     double mass_out_ = 0;
     bool open_ = false, forces_valid_ = false, rebuild_ = true;
     double R_cyl_, R_hole_, skin_, z_out_;
