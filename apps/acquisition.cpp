@@ -239,8 +239,8 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
             } catch (const std::exception& x) {
                 last_error = x.what();
             }
-            for (auto waited = 0ms; waited < delay && !interrupt.load(); waited += 50ms)
-                std::this_thread::sleep_for(50ms);
+            // On the link's clock: a device sleeps, an in-memory stream moves its simulated clock.
+            for (auto waited = 0ms; waited < delay && !interrupt.load(); waited += 50ms) link->idle(50ms);
             delay = std::min<std::chrono::milliseconds>(2 * delay, 1000ms);
         }
     };

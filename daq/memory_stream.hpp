@@ -7,7 +7,10 @@
 // balance in real time; for the same seed both store the same lines (tests/test_driver.cpp).
 #pragma once
 
+#include <memory>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "daq/byte_stream.hpp"
 #include "daq/simulated_balance.hpp"
@@ -31,11 +34,28 @@ public:
     // At most this many bytes per read: lines split across reads, as a slow UART delivers them.
     void set_max_read(std::size_t n) { max_read_ = n ? n : 1; }
 
+    // Simulated unplugs: from balance time `at` for `for` seconds the device is gone. The pull
+    // falls between two lines: what the balance printed before it is still read, then every read
+    // and write throws Disconnected and what the balance prints meanwhile goes nowhere. replug()
+    // opens the device again (a new handle on this stream, as the recorder's reopen gives) and
+    // throws while the device is still away. Each (at, for) must start after the previous ends.
+    void set_unplugs(std::vector<std::pair<double, double>> unplugs);
+    std::unique_ptr<ByteStream> replug();
+    // Reading lines the balance printed while unplugged (sent, but to nobody).
+    std::uint64_t good_lines_unheard() const { return unheard_; }
+
 private:
     // Moves the clock to `until`, running every display slot on the way. With `stop_on_output`,
     // stops at the first slot that prints something.
     void advance_to(Clock::time_point until, bool stop_on_output);
     Clock::time_point at(double balance_s) const;
+    bool gone() const { return gone_; }
+    void check_plugged() const;
+
+    std::vector<std::pair<double, double>> unplugs_;
+    std::size_t next_unplug_ = 0;
+    bool gone_ = false;
+    std::uint64_t unheard_ = 0;
 
     SimulatedBalance& balance_;
     Clock::time_point start_, now_;

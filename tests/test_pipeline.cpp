@@ -112,13 +112,14 @@ namespace {
 
 struct FaultRun {
     app::AcquireResult r;
-    std::uint64_t good_sent = 0, junk_sent = 0, underloads_sent = 0, es_sent = 0;
+    std::uint64_t good_sent = 0, junk_sent = 0, underloads_sent = 0, es_sent = 0, unheard = 0;
     std::int64_t stored = 0;
 };
 
 // One trial from a faulty simulated balance through the memory stream: deterministic, so every
 // good line the balance sent can be counted against the samples stored.
-FaultRun record_with(const std::string& db, daq::LineFaults faults, std::size_t max_read = 0, double duration = 12.0) {
+FaultRun record_with(const std::string& db, daq::LineFaults faults, std::size_t max_read = 0, double duration = 12.0,
+                     std::vector<std::pair<double, double>> unplugs = {}) {
     sim::AnalyticDischarge model{250.0, 1.0, 0.2, 5000.0, 0.0};
     daq::SimulatedBalanceConfig c;
     c.seed = 3;
@@ -130,8 +131,14 @@ FaultRun record_with(const std::string& db, daq::LineFaults faults, std::size_t 
     o.duration_s = duration;
     std::atomic<bool> no{false};
     FaultRun f;
-    f.r = app::record_from(stream, o, no);
+    app::Reopen reopen;
+    if (!unplugs.empty()) {
+        stream.set_unplugs(std::move(unplugs));
+        reopen = [&stream] { return stream.replug(); };
+    }
+    f.r = app::record_from(stream, o, no, reopen);
     f.good_sent = balance.good_lines_sent();
+    f.unheard = stream.good_lines_unheard();
     f.junk_sent = balance.junk_bursts_sent();
     f.underloads_sent = balance.underload_lines_sent();
     f.es_sent = balance.es_lines_sent();
@@ -203,6 +210,59 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
         CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND raw LIKE '-UL-%'") == 15);
         CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND kind = 'error' AND raw LIKE 'ES%'") >= 10);
         // The analysis fits across the holes: the model's 250 g/s within 0.5 %.
+        auto an = app::analyse_trial(d, std::to_string(r.trial_id), {});
+        REQUIRE(an.flux.ok);
+        CHECK(an.flux.Q_kg_s == Approx(0.250).epsilon(0.005));
+    }
+    SECTION("the device unplugged twice: every line sent to a connected port is a sample") {
+        // Pulled at 3 s for 2 s and at 7.05 s (mid-slot) for 0.5 s. The recorder notices (the
+        // read fails), opens the device again with backoff (0.25, 0.5, 1 s ...), sets the
+        // balance up again and goes on. What the balance printed while unplugged went nowhere.
+        auto f = record_with(db, {}, 0, 12.0, {{3.0, 2.0}, {7.05, 0.5}});
+        {  // Overlapping or empty unplugs are refused.
+            daq::SimulatedBalance b([](double) { return 0.0; }, {});
+            daq::MemoryBalanceStream m(b);
+            CHECK_THROWS_AS(m.set_unplugs({{3.0, 2.0}, {4.0, 1.0}}), std::invalid_argument);
+            CHECK_THROWS_AS(m.set_unplugs({{3.0, 0.0}}), std::invalid_argument);
+        }
+        const auto& r = f.r;
+        REQUIRE(r.status == "complete");
+        CHECK(r.gaps == 2);
+        CHECK(f.unheard > 0);
+        CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent - f.unheard);
+        db::Database d(db, db::OpenMode::existing);
+        SQLite::Statement ev(d.sql(), "SELECT kind, t_s FROM events WHERE trial_id = ? AND kind IN "
+                                      "('disconnected', 'reconnected') ORDER BY t_s");
+        ev.bind(1, r.trial_id);
+        std::vector<std::pair<std::string, double>> events;
+        while (ev.executeStep()) events.emplace_back(ev.getColumn(0).getString(), ev.getColumn(1).getDouble());
+        REQUIRE(events.size() == 4);
+        CHECK(events[0].first == "disconnected");
+        CHECK(events[1].first == "reconnected");
+        CHECK(events[2].first == "disconnected");
+        CHECK(events[3].first == "reconnected");
+        // The simulated clock is exact: each pull is noticed within the 100 ms read it falls in
+        // (event times count from the end of the first set-up, about 1 s of the balance's
+        // time), and each gap ends after its outage plus at most one backoff step (1 s) and the
+        // set-up (about 1.2 s of simulated exchanges).
+        CHECK(events[0].second > 3.0 - 1.5);
+        CHECK(events[0].second < 3.0);
+        CHECK(events[2].second - events[0].second == Approx(7.05 - 3.0).margin(0.1));
+        CHECK(events[1].second - events[0].second >= 2.0);
+        CHECK(events[1].second - events[0].second <= 2.0 + 1.0 + 1.5);
+        CHECK(events[3].second - events[2].second >= 0.5);
+        CHECK(events[3].second - events[2].second <= 0.5 + 1.0 + 1.5);
+        // Samples: seq without holes, times increasing.
+        SQLite::Statement q(d.sql(), "SELECT seq, t_s FROM samples WHERE trial_id = ? ORDER BY seq");
+        q.bind(1, r.trial_id);
+        std::int64_t expect = 0;
+        double last = -1;
+        while (q.executeStep()) {
+            CHECK(q.getColumn(0).getInt64() == expect++);
+            CHECK(q.getColumn(1).getDouble() > last);
+            last = q.getColumn(1).getDouble();
+        }
+        CHECK(expect == f.stored);
         auto an = app::analyse_trial(d, std::to_string(r.trial_id), {});
         REQUIRE(an.flux.ok);
         CHECK(an.flux.Q_kg_s == Approx(0.250).epsilon(0.005));
