@@ -288,8 +288,37 @@ void Silo::compute_forces(double kick_h) {
     // is v_i - v_j - (r_i w_i + r_j w_j) x n. Grain j receives the opposite force, the torque
     // -r_j n x F_t from it, and the opposite rolling torque (the CDT torque is odd in w_i - w_j
     // and even in n).
-    #pragma omp parallel for schedule(static) if (par)
-    for (std::size_t i = 0; i < N; ++i) {
+    // One parallel region for both passes. Each thread takes a contiguous range of grains with
+    // an equal share of the work (pass 1: the pairs it owns; pass 2: all its pairs), not an equal
+    // number of grains: the free-falling grains above the column have no pairs.
+    #pragma omp parallel if (par)
+    {
+    int tid = 0, nt = 1;
+#ifdef _OPENMP
+    tid = omp_get_thread_num();
+    nt = omp_get_num_threads();
+#endif
+    // The first grain whose work before it reaches `share` of the total, for work(i) monotone.
+    auto range = [&](auto work) {
+        const double total = static_cast<double>(work(N));
+        auto bound = [&](int t) {
+            if (t == 0) return std::size_t{0};
+            if (t == nt) return N;
+            const double target = total * t / nt;
+            std::size_t lo = 0, hi = N;
+            while (lo < hi) {
+                std::size_t mid = (lo + hi) / 2;
+                if (static_cast<double>(work(mid)) < target) lo = mid + 1;
+                else hi = mid;
+            }
+            return lo;
+        };
+        return std::pair{bound(tid), bound(tid + 1)};
+    };
+    const auto r1 = range([&](std::size_t i) { return nb_start_[i] + i; });
+    const auto r2 = range([&](std::size_t i) { return nb_start_[i] + in_start_[i] + 2 * i; });
+    const std::size_t b1 = r1.first, e1 = r1.second, b2 = r2.first, e2 = r2.second;
+    for (std::size_t i = b1; i < e1; ++i) {
         if (!active_[i]) continue;
         const Vec3 xi{x_[i], y_[i], z_[i]}, vi{vx_[i], vy_[i], vz_[i]}, wi{wx_[i], wy_[i], wz_[i]};
         const double ri = r_[i], mi = m_[i];
@@ -322,8 +351,8 @@ void Silo::compute_forces(double kick_h) {
     // Pass 2, per grain: its pairs in a fixed order (its own, then those it is the upper index
     // of), gravity and the walls. Every grain's sum is written by one thread in the same order
     // whatever the thread count, so the result does not depend on it.
-    #pragma omp parallel for schedule(static) if (par)
-    for (std::size_t i = 0; i < N; ++i) {
+    #pragma omp barrier
+    for (std::size_t i = b2; i < e2; ++i) {
         if (!active_[i]) continue;
         const Vec3 xi{x_[i], y_[i], z_[i]}, vi{vx_[i], vy_[i], vz_[i]}, wi{wx_[i], wy_[i], wz_[i]};
         const double ri = r_[i], mi = m_[i];
@@ -386,6 +415,7 @@ void Silo::compute_forces(double kick_h) {
             wx_[i] += kick_h * T.x * inv_I_[i], wy_[i] += kick_h * T.y * inv_I_[i], wz_[i] += kick_h * T.z * inv_I_[i];
         }
     }
+    }  // omp parallel
     forces_valid_ = true;
 }
 
