@@ -90,7 +90,13 @@ double median(std::vector<double> v) {
 
 struct Run {
     double ps = 0, wall = 0, rss_mb = 0, Q = NAN, Q_se = NAN;
+    double phi_A = NAN, uphi_A = NAN;  // the aperture fields over the same interval: <phi>_A, <u_z phi>_A
 };
+
+void read_fields(const nlohmann::json& ap, Run& r) {
+    if (ap.is_object() && ap["phi_A"].is_number() && ap["uphi_A_m_s"].is_number())
+        r.phi_A = ap["phi_A"].get<double>(), r.uphi_A = ap["uphi_A_m_s"].get<double>();
+}
 
 Run run_mini(const std::string& siloflux, const app::DemArgs& a) {
     std::vector<std::string> argv = {siloflux, "dem", "run", "--d", fmt::format("{}", a.d_mm), "--D", fmt::format("{}", a.D_mm),
@@ -105,14 +111,16 @@ Run run_mini(const std::string& siloflux, const app::DemArgs& a) {
     r.wall = j["wall_s"].get<double>();
     r.rss_mb = static_cast<double>(c.maxrss_kb) / 1024.0;
     if (j["Q_kg_s"].is_number()) r.Q = j["Q_kg_s"].get<double>(), r.Q_se = j["Q_se_kg_s"].get<double>();
+    read_fields(j["aperture"], r);
     return r;
 }
 
-Run run_liggghts(const app::DemArgs& a, double fill_s, const fs::path& dir) {
+Run run_liggghts(const std::string& siloflux, const app::DemArgs& a, double fill_s, const fs::path& dir) {
     fs::remove_all(dir);
     fs::create_directories(dir / "aperture");
     auto deck = app::make_liggghts_deck(a, fill_s);
     for (const auto& [name, text] : deck.files) std::ofstream(dir / name) << text;
+    std::ofstream(dir / "siloflux-export.json") << deck.manifest.dump(2) << "\n";  // what the import reads
     auto c = spawn({"liggghts", "-in", "in.silo", "-log", "log.lammps", "-screen", "screen.txt"}, dir.string());
     if (c.status != 0) throw std::runtime_error(fmt::format("liggghts failed in {} (see its log.lammps)", dir.string()));
     Run r;
@@ -147,6 +155,10 @@ Run run_liggghts(const app::DemArgs& a, double fill_s, const fs::path& dir) {
     r.wall = loops[0][0] + loops[1][0] + loops[2][0];
     auto q = analysis::analyse_flux(t, mo, 0.0, app::dem_window(a.discharge_s, a.rate_hz), m0);
     if (q.ok) r.Q = q.Q_kg_s, r.Q_se = q.Q_se_kg_s;
+    // The aperture fields from its dumps, through the import (a scratch database in the run's folder).
+    auto im = spawn({siloflux, "liggghts", "import", dir.string(), "--db", (dir / "import.db").string(), "--json"}, "");
+    if (im.status != 0) throw std::runtime_error(fmt::format("siloflux liggghts import {} failed", dir.string()));
+    read_fields(nlohmann::json::parse(im.out)["dem"]["aperture"], r);
     return r;
 }
 
@@ -199,9 +211,9 @@ int main(int argc, char** argv) {
                 auto dir = work / fmt::format("D{}-s{}-r{}", D, seed, rep);
                 if (rep % 2) {
                     mini = run_mini(siloflux, a);
-                    lig = run_liggghts(a, fill_s, dir);
+                    lig = run_liggghts(siloflux, a, fill_s, dir);
                 } else {
-                    lig = run_liggghts(a, fill_s, dir);
+                    lig = run_liggghts(siloflux, a, fill_s, dir);
                     mini = run_mini(siloflux, a);
                 }
                 double tm = mini.ps / mini.wall, tl = lig.ps / lig.wall;
@@ -244,6 +256,19 @@ int main(int argc, char** argv) {
         fmt::print("  D/d = {:4.1f}: mini {:.5f} ± {:.5f}, LIGGGHTS {:.5f} ± {:.5f} kg/s; difference {:+.2f} % "
                    "({:.1f} combined standard errors; goal: within 1 and within 5 %)\n",
                    ratio, qm, sm, ql, sl, 100 * (qm / ql - 1), std::abs(qm - ql) / comb);
+        // Where a difference comes from: Q = rho_g A <u_z phi>_A; <phi>_A is the packing's share.
+        auto mean_of = [&](auto get) {
+            double sum = 0;
+            for (const auto& p : runs) sum += get(p);
+            return sum / static_cast<double>(runs.size());
+        };
+        double pm = mean_of([](const auto& p) { return p.first.phi_A; });
+        double pl = mean_of([](const auto& p) { return p.second.phi_A; });
+        double fm = mean_of([](const auto& p) { return p.first.uphi_A; });
+        double fl = mean_of([](const auto& p) { return p.second.uphi_A; });
+        fmt::print("             aperture fields: <phi>_A mini {:.4f}, LIGGGHTS {:.4f} ({:+.2f} %); <u_z phi>_A mini "
+                   "{:.5f}, LIGGGHTS {:.5f} m/s ({:+.2f} %)\n",
+                   pm, pl, 100 * (pm / pl - 1), fm, fl, 100 * (fm / fl - 1));
     }
     if (opt["--keep"].empty()) fs::remove_all(work);
     return 0;
