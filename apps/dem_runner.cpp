@@ -31,7 +31,7 @@ void DemArgs::add_options(CLI::App* r) {
     r->add_option("--fill-kg", fill_kg, "or the mass filled in, kg");
     r->add_option("--discharge-s", discharge_s, "simulated seconds of discharge")->capture_default_str();
     r->add_option("--seed", seed, "random seed")->capture_default_str();
-    r->add_option("--threads", threads, "OpenMP threads")->capture_default_str();
+    r->add_option("--threads", threads, "OpenMP threads (below 500 grains per thread the silo runs on one)")->capture_default_str();
     r->add_option("--rate-hz", rate_hz, "M(t) sampling rate")->capture_default_str();
     r->add_option("--snapshot-hz", snapshot_hz, "aperture snapshots per second (the paper: 20)")->capture_default_str();
     r->add_option("--dt", dt, "time step, s (default: a tenth of the Rayleigh time)");
