@@ -15,6 +15,21 @@
 
 namespace siloflux::daq {
 
+namespace {
+// The display units in the Explorer's numbering (1 = g).
+const char* const display_units[] = {"mg", "g", "kg", "ct", "oz", "ozt", "lb"};
+
+// Fault spans are (at, for) in seconds of balance time: [at, at + for).
+void check_spans(const std::vector<std::pair<double, double>>& spans, const char* what) {
+    for (const auto& [at, len] : spans)
+        if (!(at >= 0 && len > 0))
+            throw std::invalid_argument(fmt::format("{} needs at >= 0 and a length > 0 s, not {},{}", what, at, len));
+}
+bool within(const std::vector<std::pair<double, double>>& spans, double t) {
+    return std::any_of(spans.begin(), spans.end(), [t](const auto& s) { return t >= s.first && t < s.first + s.second; });
+}
+}  // namespace
+
 void SimulatedBalanceConfig::validate() const {
     if (!(rate_hz >= 0.5 && rate_hz <= 50.0))
         throw std::invalid_argument(fmt::format("rate must be 0.5 to 50 Hz, not {}", rate_hz));
@@ -30,15 +45,11 @@ void SimulatedBalanceConfig::validate() const {
         throw std::invalid_argument(fmt::format("capacity must be > 0 g, not {}", capacity_g));
     if (!(faults.junk_probability >= 0.0 && faults.junk_probability <= 1.0))
         throw std::invalid_argument(fmt::format("junk probability must be 0 to 1, not {}", faults.junk_probability));
-    for (const auto& [at, len] : faults.stalls)
-        if (!(at >= 0 && len > 0)) throw std::invalid_argument(fmt::format("a stall needs at >= 0 and a length > 0 s, not {},{}", at, len));
-    for (const auto& [at, len] : faults.pan_off)
-        if (!(at >= 0 && len > 0)) throw std::invalid_argument(fmt::format("a pan-off needs at >= 0 and a length > 0 s, not {},{}", at, len));
-    for (const auto& [at, len] : faults.busy)
-        if (!(at >= 0 && len > 0)) throw std::invalid_argument(fmt::format("a busy spell needs at >= 0 and a length > 0 s, not {},{}", at, len));
+    check_spans(faults.stalls, "a stall");
+    check_spans(faults.pan_off, "a pan-off");
+    check_spans(faults.busy, "a busy spell");
     for (const auto& [at, unit] : faults.unit_switches) {
-        static const char* known[] = {"mg", "g", "kg", "ct", "oz", "ozt", "lb"};
-        if (!(at >= 0) || std::find(std::begin(known), std::end(known), unit) == std::end(known))
+        if (!(at >= 0) || std::find(std::begin(display_units), std::end(display_units), unit) == std::end(display_units))
             throw std::invalid_argument(fmt::format("a unit switch needs at >= 0 and one of mg, g, kg, ct, oz, ozt, lb, not {},{}", at, unit));
     }
 }
@@ -81,12 +92,6 @@ void SimulatedBalance::update_display(double now_s) {
     while (recent_.size() > keep) recent_.pop_front();
 }
 
-namespace {
-bool within(const std::vector<std::pair<double, double>>& spans, double t) {
-    return std::any_of(spans.begin(), spans.end(), [t](const auto& s) { return t >= s.first && t < s.first + s.second; });
-}
-}  // namespace
-
 std::string SimulatedBalance::reading_line(double t) {
     ++lines_printed_;
     const char* end = config_.faults.cr_only ? "\r" : "\r\n";
@@ -102,8 +107,7 @@ std::string SimulatedBalance::reading_line(double t) {
     if (gross_g > config_.capacity_g) return "-OL-\r\n";  // the overload form is not documented
     auto [lo, hi] = std::minmax_element(recent_.begin(), recent_.end());
     bool stable = recent_.empty() || (*hi - *lo) <= config_.stable_band_g;
-    static const char* units[] = {"mg", "g", "kg", "ct", "oz", "ozt", "lb"};
-    const char* unit = units[std::clamp(unit_index_, 0, 6)];
+    const char* unit = display_units[std::clamp(unit_index_, 0, 6)];
     double value = display_g_ / ohaus::grams_per_unit(unit).value_or(1.0);
     int decimals = unit_index_ == 0 ? std::max(0, config_.decimals - 3)
                    : unit_index_ == 2 ? config_.decimals + 3
@@ -157,10 +161,7 @@ std::string SimulatedBalance::handle_clean(std::string_view command, double now_
     if (c == "PV")
         return fmt::format("{} {} siloflux {}\r\n", config_.model, script_ ? "REPLAY" : "SIMULATED", version_string);
     if (c == "PSN") return config_.serial + "\r\n";
-    if (c == "PU") {
-        static const char* units[] = {"mg", "g", "kg", "ct", "oz", "ozt", "lb"};
-        return std::string(units[std::clamp(unit_index_, 0, 6)]) + "\r\n";
-    }
+    if (c == "PU") return std::string(display_units[std::clamp(unit_index_, 0, 6)]) + "\r\n";
     if (c == "PM") return mode_index_ == 0 ? "Weighing\r\n" : fmt::format("Mode {}\r\n", mode_index_);
     if (c == "T" || c == "Z") {
         update_display(now_s);
@@ -222,16 +223,14 @@ std::string SimulatedBalance::tick(double now_s) {
     }
     const double t = model_time(slot);
     const auto& f = config_.faults;
-    static const char* units[] = {"mg", "g", "kg", "ct", "oz", "ozt", "lb"};
     while (next_switch_ < f.unit_switches.size() && f.unit_switches[next_switch_].first <= t) {
         for (int k = 0; k < 7; ++k)
-            if (f.unit_switches[next_switch_].second == units[k]) unit_index_ = k;
+            if (f.unit_switches[next_switch_].second == display_units[k]) unit_index_ = k;
         ++next_switch_;
     }
     update_display(slot);
     if (!streaming_) return {};
-    for (const auto& [at, len] : f.stalls)
-        if (t >= at && t < at + len) return {};  // the balance prints nothing for a while
+    if (within(f.stalls, t)) return {};  // the balance prints nothing for a while
     std::string out;
     if (f.junk_probability > 0 && std::uniform_real_distribution<double>(0, 1)(fault_rng_) < f.junk_probability) {
         // Line noise: bytes that can never read as a weight (no digits), ended as their own line.

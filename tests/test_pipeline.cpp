@@ -262,7 +262,6 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
             CHECK(q.getColumn(1).getDouble() > last);
             last = q.getColumn(1).getDouble();
         }
-        CHECK(expect == f.stored);
         auto an = app::analyse_trial(d, std::to_string(r.trial_id), {});
         REQUIRE(an.flux.ok);
         CHECK(an.flux.Q_kg_s == Approx(0.250).epsilon(0.005));

@@ -298,7 +298,8 @@ void Silo::compute_forces(double kick_h) {
     tid = omp_get_thread_num();
     nt = omp_get_num_threads();
 #endif
-    // The first grain whose work before it reaches `share` of the total, for work(i) monotone.
+    // This thread's range [b, e): thread t starts at the first grain whose work before it (work(i),
+    // non-decreasing in i) reaches t/nt of the total.
     auto range = [&](auto work) {
         const double total = static_cast<double>(work(N));
         auto bound = [&](int t) {
@@ -427,11 +428,12 @@ void Silo::step() {
     if (rebuild_ || nb_start_.size() != N + 1) build_neighbours();
     if (!forces_valid_) compute_forces();
     const double h = 0.5 * dt_;
-    long active = 0;
+    long active = 0, below = 0;
     // The first half kick and the drift, with the largest displacement since the last build (a
-    // grain below the exit is left out: it is recycled or removed next, never a reason to build).
+    // grain below the exit is left out: it is recycled or removed next, never a reason to build)
+    // and the count of those grains, so that the serial outflow pass runs only when one left.
     double moved2 = 0;
-    #pragma omp parallel for schedule(static) if (par) reduction(+ : active) reduction(max : moved2)
+    #pragma omp parallel for schedule(static) if (par) reduction(+ : active, below) reduction(max : moved2)
     for (std::size_t i = 0; i < N; ++i) {
         if (!active_[i]) continue;
         ++active;
@@ -441,9 +443,11 @@ void Silo::step() {
         if (z_[i] >= z_out_) {
             const double dx = x_[i] - x0_[i], dy = y_[i] - y0_[i], dz = z_[i] - z0_[i];
             moved2 = std::max(moved2, dx * dx + dy * dy + dz * dz);
+        } else {
+            ++below;
         }
     }
-    handle_outflow();
+    if (below) handle_outflow();
     if (rebuild_ || moved2 > 0.25 * skin_ * skin_) build_neighbours();  // half the skin
     compute_forces(h);  // with the second half kick
     t_ += dt_;
