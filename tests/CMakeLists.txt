@@ -6,7 +6,8 @@ target_link_libraries(siloflux_test_main PUBLIC Catch2::Catch2)
 target_compile_features(siloflux_test_main PUBLIC cxx_std_20)
 
 # siloflux_test(NAME SOURCES... DEPS...): one Catch2 executable, each TEST_CASE a CTest test.
-# SERIAL: its tests measure real-time latency and run with no other test beside them.
+# SERIAL: its tests measure real-time latency (pty times within 20 ms) and run with no other test
+# beside them: on a loaded machine a line can be stamped 50 ms late (seen in CI: replay --to-pty).
 function(siloflux_test name)
   cmake_parse_arguments(ARG "SERIAL" "" "SOURCES;DEPS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
@@ -35,7 +36,7 @@ add_dependencies(test_cli siloflux)
 siloflux_test(test_report SOURCES test_report.cpp process.cpp DEPS siloflux::db siloflux::analysis
   nlohmann_json::nlohmann_json)
 add_dependencies(test_report siloflux)
-siloflux_test(test_replay_import SOURCES test_replay_import.cpp process.cpp DEPS siloflux::db
+siloflux_test(test_replay_import SERIAL SOURCES test_replay_import.cpp process.cpp DEPS siloflux::db
   nlohmann_json::nlohmann_json)
 add_dependencies(test_replay_import siloflux)
 siloflux_test(test_pipeline SERIAL SOURCES test_pipeline.cpp DEPS siloflux_app)
