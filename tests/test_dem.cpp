@@ -169,31 +169,62 @@ TEST_CASE("a rained-in column packs at 0.58-0.62 in its interior") {
     CHECK(phi <= 0.62);
 }
 
-TEST_CASE("same seed: identical discharge, with 1 and with 2 threads") {
-    auto run = [](int threads) {
+TEST_CASE("same seed: identical discharge, with 1, 2 and 3 threads") {
+    // One thread does every pair straight into both grains; on two or three, each thread has a
+    // range of grains and the pairs crossing between ranges go through slots. Every grain's sum
+    // is taken in the same order, so the discharge and every grain's final position and velocity
+    // must be equal to the last bit.
+    // Without recycling, grains leave between neighbour builds: their rows must then count for
+    // nothing in either pass.
+    const bool recycle = GENERATE(true, false);
+    INFO("recycle: " << recycle);
+    struct Result {
+        std::vector<Silo::Sample> samples;
+        std::vector<Vec3> x, v;
+        std::vector<double> r;
+    };
+    auto run = [recycle](int threads) {
         SiloConfig c;
         c.silo_d_m = 0.02;
         c.D_m = 0.01;
         c.grains = 300;
+        c.recycle = recycle;
         c.seed = 11;
         c.threads = threads;
         c.min_grains_per_thread = 0;  // 300 grains: force the parallel loops, or nothing is compared
         c.max_settle_s = 0.1;
         Silo s(c);
         s.fill();
-        return s.discharge(0.2, 200);
+        Result res;
+        res.samples = s.discharge(0.2, 200);
+        s.snapshot(res.x, res.v, res.r);
+        return res;
     };
-    auto a = run(1), b = run(1), c2 = run(2);
-    REQUIRE(a.size() == b.size());
-    REQUIRE(a.size() == c2.size());
-    bool same = true, same2 = true;
-    for (std::size_t i = 0; i < a.size(); ++i) {
-        same = same && a[i].mass_out_kg == b[i].mass_out_kg;
-        same2 = same2 && a[i].mass_out_kg == c2[i].mass_out_kg;
-    }
-    CHECK(same);
-    CHECK(same2);
-    CHECK(a.back().mass_out_kg > 0);  // it did flow
+    auto a = run(1), b = run(1), c2 = run(2), c3 = run(3);  // three: a range with two borders
+    REQUIRE(a.samples.size() == b.samples.size());
+    CHECK(a.samples.back().mass_out_kg > 0);  // it did flow
+    REQUIRE(!a.x.empty());
+    auto same_discharge = [&](const Result& o) {
+        if (o.samples.size() != a.samples.size()) return false;
+        for (std::size_t i = 0; i < a.samples.size(); ++i)
+            if (a.samples[i].mass_out_kg != o.samples[i].mass_out_kg) return false;
+        return true;
+    };
+    auto grains_differing = [&](const Result& o) {
+        if (o.x.size() != a.x.size()) return a.x.size() + o.x.size();
+        std::size_t differ = 0;
+        for (std::size_t i = 0; i < a.x.size(); ++i)
+            if (a.x[i].x != o.x[i].x || a.x[i].y != o.x[i].y || a.x[i].z != o.x[i].z || a.v[i].x != o.v[i].x ||
+                a.v[i].y != o.v[i].y || a.v[i].z != o.v[i].z)
+                ++differ;
+        return differ;
+    };
+    CHECK(same_discharge(b));
+    CHECK(same_discharge(c2));
+    CHECK(same_discharge(c3));
+    CHECK(grains_differing(b) == 0);
+    CHECK(grains_differing(c2) == 0);
+    CHECK(grains_differing(c3) == 0);
 }
 
 TEST_CASE("aperture fields: the level-set solid fraction recovers a sphere's slab volume") {

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <numeric>
 #include <stdexcept>
@@ -199,9 +200,6 @@ void Silo::build_neighbours() {
     const std::size_t pairs = nb_start_[N];
     nb_j_.resize(pairs);
     nb_xi_.resize(pairs);
-    pair_f_.assign(pairs, {});
-    pair_c_.assign(pairs, {});
-    pair_roll_.assign(pairs, {});
     #pragma omp parallel for schedule(static) if (par)
     for (std::size_t i = 0; i < N; ++i) {
         std::size_t o = nb_start_[i];
@@ -210,15 +208,6 @@ void Silo::build_neighbours() {
             nb_xi_[o] = xi;
             ++o;
         }
-    }
-    // The transpose: for each grain j, the pairs (i, j) with i < j, in increasing i.
-    in_start_.assign(N + 1, 0);
-    for (std::size_t k = 0; k < pairs; ++k) ++in_start_[static_cast<std::size_t>(nb_j_[k]) + 1];
-    for (std::size_t j = 0; j < N; ++j) in_start_[j + 1] += in_start_[j];
-    in_k_.resize(pairs);
-    {
-        std::vector<std::size_t> at(in_start_.begin(), in_start_.end() - 1);
-        for (std::size_t k = 0; k < pairs; ++k) in_k_[at[static_cast<std::size_t>(nb_j_[k])]++] = k;
     }
     x0_ = x_;
     y0_ = y_;
@@ -244,6 +233,7 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
                     &inv_m_, &inv_I_, &x0_, &y0_, &z0_})
         apply(*a);
     apply(active_);
+    if (touching_.size() == N) apply(touching_);  // (only the threads' work estimate)
     {
         auto old = wall_xi_;
         for (std::size_t i = 0; i < N; ++i)
@@ -276,148 +266,289 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
 
 // ---- forces --------------------------------------------------------------------------------
 
+// One pair of the half list (slot k, i < j = nb_j_[k]): the force on i, n x F_t and the rolling
+// torque on i. n points from j to i; the relative velocity at the contact point is
+// v_i - v_j - (r_i w_i + r_j w_j) x n. Grain j receives the opposite force, the torque
+// -r_j n x F_t from it, and the opposite rolling torque (the CDT torque is odd in w_i - w_j and
+// even in n). Only for a pair that touches (touching_pairs).
+[[gnu::always_inline]] inline void Silo::pair_force(std::size_t k, const GrainState& gi, Vec3& f, Vec3& c, Vec3& roll) {
+    const int j = nb_j_[k];
+    const Vec3 d{gi.x.x - x_[j], gi.x.y - y_[j], gi.x.z - z_[j]};
+    const double rj = r_[j], rsum = gi.r + rj;
+    const double dist = std::sqrt(dot(d, d));
+    const Vec3 n = (1.0 / dist) * d;
+    const double dn = rsum - dist;
+    const Vec3 vj{vx_[j], vy_[j], vz_[j]}, wj{wx_[j], wy_[j], wz_[j]};
+    const Vec3 wsum = gi.r * gi.w + rj * wj;
+    const Vec3 vrel = (gi.v - vj) - cross(wsum, n);
+    const double vn = dot(vrel, n);
+    const Vec3 vt = vrel - vn * n;
+    const double Rstar = gi.r * rj / rsum, mstar = gi.m * m_[j] / (gi.m + m_[j]);
+    const NormalContact nc = hertz_normal(dn, vn, Rstar, mstar, props_);
+    const Vec3 Ft = tangential_history(nb_xi_[k], vt, n, dt_, nc, cfg_.material.mu_s);
+    f = nc.Fn * n + Ft;
+    c = cross(n, Ft);
+    roll = cdt_rolling_torque(gi.w - wj, n, cfg_.material.mu_r, nc.Fn_elastic, Rstar);
+}
+
+// Which of grain i's pairs in slots [k0, k1) touch, into `touch` (their slots, in order); the
+// others lose their shear history. No branch on the answer: about half the pairs of the list touch, and a branch
+// mispredicted often (measured: the serial pass ran about 20 % faster without it).
+[[gnu::always_inline]] inline std::size_t Silo::touching_pairs(std::size_t k0, std::size_t k1, const GrainState& gi,
+                                                                 std::vector<std::size_t>& touch) {
+    if (touch.size() < k1 - k0) touch.resize(2 * (k1 - k0));
+    std::size_t nt = 0;
+    for (std::size_t k = k0; k < k1; ++k) {
+        const int j = nb_j_[k];
+        const double dx = gi.x.x - x_[j], dy = gi.x.y - y_[j], dz = gi.x.z - z_[j];
+        const double rsum = gi.r + r_[j];
+        const bool t = (dx * dx + dy * dy + dz * dz < rsum * rsum) & (active_[j] != 0);
+        touch[nt] = k;
+        nt += t;
+        const double keep = t;
+        nb_xi_[k] = keep * nb_xi_[k];
+    }
+    return nt;
+}
+
+// The walls' forces and torques on grain i, added to F and T: the base plane over its solid part
+// (everywhere while plugged), the hole's rim edge, the cylinder. A wall is at rest; R* = r_i,
+// m* = m_i.
+[[gnu::always_inline]] inline void Silo::wall_contacts(std::size_t i, const GrainState& gi, Vec3& F, Vec3& T) {
+    const double ri = gi.r, mi = gi.m;
+    const double mu_s = cfg_.material.mu_s, mu_r = cfg_.material.mu_r;
+    auto wall = [&](Vec3 n, double dn, Vec3& hist) {
+        const Vec3 vrel = gi.v - cross(ri * gi.w, n);
+        const double vn = dot(vrel, n);
+        const Vec3 vt = vrel - vn * n;
+        const NormalContact nc = hertz_normal(dn, vn, ri, mi, props_);
+        const Vec3 Ft = tangential_history(hist, vt, n, dt_, nc, mu_s);
+        F = F + nc.Fn * n + Ft;
+        T = T - ri * cross(n, Ft);
+        T = T + cdt_rolling_torque(gi.w, n, mu_r, nc.Fn_elastic, ri);
+    };
+    const Vec3 xi = gi.x;
+    Vec3* hist = &wall_xi_[3 * i];
+    const double rho2 = xi.x * xi.x + xi.y * xi.y, rho = std::sqrt(rho2);
+    bool plane = false, rim = false;
+    if (!open_ || rho >= R_hole_) {
+        if (xi.z >= 0 && xi.z < ri) {
+            wall({0, 0, 1}, ri - xi.z, hist[0]);
+            plane = true;
+        } else if (xi.z < 0 && xi.z > -ri) {
+            wall({0, 0, -1}, ri + xi.z, hist[0]);
+            plane = true;
+        }
+    } else if (rho > 0) {
+        // Over the hole: the rim edge, the circle of radius R_hole in the plane z = 0.
+        const Vec3 p{R_hole_ * xi.x / rho, R_hole_ * xi.y / rho, 0};
+        const Vec3 d = xi - p;
+        const double dist = norm(d);
+        if (dist < ri && dist > 0) {
+            wall((1.0 / dist) * d, ri - dist, hist[1]);
+            rim = true;
+        }
+    }
+    if (!plane) hist[0] = {};
+    if (!rim) hist[1] = {};
+    const double dc = rho + ri - R_cyl_;
+    if (dc > 0 && rho > 0) {
+        wall({-xi.x / rho, -xi.y / rho, 0}, dc, hist[2]);
+    } else {
+        hist[2] = {};
+    }
+}
+
+// Stores grain i's force and torque and, with kick_h > 0, gives it the step's second half kick
+// (while the grain is in cache).
+[[gnu::always_inline]] inline void Silo::finish_grain(std::size_t i, Vec3 F, Vec3 T, double kick_h) {
+    fx_[i] = F.x, fy_[i] = F.y, fz_[i] = F.z;
+    tx_[i] = T.x, ty_[i] = T.y, tz_[i] = T.z;
+    if (kick_h > 0) {
+        vx_[i] += kick_h * F.x * inv_m_[i], vy_[i] += kick_h * F.y * inv_m_[i], vz_[i] += kick_h * F.z * inv_m_[i];
+        wx_[i] += kick_h * T.x * inv_I_[i], wy_[i] += kick_h * T.y * inv_I_[i], wz_[i] += kick_h * T.z * inv_I_[i];
+    }
+}
+
+// Forces on every grain: each pair computed once and its result given to both grains (Newton's
+// third law). Every grain's sum is taken in one order: gravity, then the pairs it is the upper
+// index of (in increasing lower index), then its own pairs (in increasing j), then the walls; so
+// one thread and several give identical results (tested).
+//
+// On several threads each takes a contiguous range of grains with an equal share of the estimated
+// work (not an equal number of grains: those falling onto the column have few pairs). The pairs
+// whose upper grain lies in a later thread's range are computed first, shared evenly between the
+// threads, into slots; after a barrier each thread adds those to its grains and does the rest of
+// its range as one thread would.
 void Silo::compute_forces(double kick_h) {
     const std::size_t N = x_.size();
-    [[maybe_unused]] const bool par = parallel();
-    const double mu_s = cfg_.material.mu_s, mu_r = cfg_.material.mu_r, dt = dt_, g = cfg_.g;
-    const PairProps P = props_;
-    const double Rc = R_cyl_, Rh = R_hole_;
-    const bool open = open_;
-    // Pass 1, each pair once (half list, owned by its lower index i): the force on i, n x F_t and
-    // the rolling torque on i. n points from j to i; the relative velocity at the contact point
-    // is v_i - v_j - (r_i w_i + r_j w_j) x n. Grain j receives the opposite force, the torque
-    // -r_j n x F_t from it, and the opposite rolling torque (the CDT torque is odd in w_i - w_j
-    // and even in n).
-    // One parallel region for both passes. Each thread takes a contiguous range of grains with
-    // an equal share of the work (pass 1: the pairs it owns; pass 2: all its pairs), not an equal
-    // number of grains: the free-falling grains above the column have no pairs.
-    #pragma omp parallel if (par)
+    int nt = 1;
+#ifdef _OPENMP
+    nt = omp_get_max_threads();
+#endif
+    if (!parallel() || nt < 2) {
+        force_range(0, N, 0, kick_h, touch_);
+        forces_valid_ = true;
+        return;
+    }
+    if (plan_build_ != builds_ || range_start_.size() != static_cast<std::size_t>(nt) + 1) plan_ranges(nt);
+    #pragma omp parallel num_threads(nt)
     {
-    int tid = 0, nt = 1;
+    int tid = 0;
 #ifdef _OPENMP
     tid = omp_get_thread_num();
-    nt = omp_get_num_threads();
 #endif
-    // This thread's range [b, e): thread t starts at the first grain whose work before it (work(i),
-    // non-decreasing in i) reaches t/nt of the total.
-    auto range = [&](auto work) {
-        const double total = static_cast<double>(work(N));
-        auto bound = [&](int t) {
-            if (t == 0) return std::size_t{0};
-            if (t == nt) return N;
-            const double target = total * t / nt;
-            std::size_t lo = 0, hi = N;
-            while (lo < hi) {
-                std::size_t mid = (lo + hi) / 2;
-                if (static_cast<double>(work(mid)) < target) lo = mid + 1;
-                else hi = mid;
-            }
-            return lo;
-        };
-        return std::pair{bound(tid), bound(tid + 1)};
-    };
-    const auto r1 = range([&](std::size_t i) { return nb_start_[i] + i; });
-    const auto r2 = range([&](std::size_t i) { return nb_start_[i] + in_start_[i] + 2 * i; });
-    const std::size_t b1 = r1.first, e1 = r1.second, b2 = r2.first, e2 = r2.second;
-    for (std::size_t i = b1; i < e1; ++i) {
-        if (!active_[i]) continue;
-        const Vec3 xi{x_[i], y_[i], z_[i]}, vi{vx_[i], vy_[i], vz_[i]}, wi{wx_[i], wy_[i], wz_[i]};
-        const double ri = r_[i], mi = m_[i];
-        for (std::size_t k = nb_start_[i]; k < nb_start_[i + 1]; ++k) {
-            const int j = nb_j_[k];
-            const Vec3 d{xi.x - x_[j], xi.y - y_[j], xi.z - z_[j]};
-            const double rsum = ri + r_[j];
-            const double dist2 = dot(d, d);
-            if (dist2 >= rsum * rsum || !active_[j]) {
-                nb_xi_[k] = {};
-                pair_f_[k] = pair_c_[k] = pair_roll_[k] = {};
-                continue;
-            }
-            const double dist = std::sqrt(dist2);
-            const Vec3 n = (1.0 / dist) * d;
-            const double dn = rsum - dist;
-            const Vec3 vj{vx_[j], vy_[j], vz_[j]}, wj{wx_[j], wy_[j], wz_[j]};
-            const Vec3 wsum = ri * wi + r_[j] * wj;
-            const Vec3 vrel = (vi - vj) - cross(wsum, n);
-            const double vn = dot(vrel, n);
-            const Vec3 vt = vrel - vn * n;
-            const double Rstar = ri * r_[j] / rsum, mstar = mi * m_[j] / (mi + m_[j]);
-            const NormalContact nc = hertz_normal(dn, vn, Rstar, mstar, P);
-            const Vec3 Ft = tangential_history(nb_xi_[k], vt, n, dt, nc, mu_s);
-            pair_f_[k] = nc.Fn * n + Ft;
-            pair_c_[k] = cross(n, Ft);
-            pair_roll_[k] = cdt_rolling_torque(wi - wj, n, mu_r, nc.Fn_elastic, Rstar);
-        }
+    std::vector<std::size_t> touch(64);
+    // The pairs that cross from one range into a later one, shared evenly between the threads.
+    const std::size_t C = cross_.size();
+    const std::size_t c0 = C * static_cast<std::size_t>(tid) / static_cast<std::size_t>(nt);
+    const std::size_t c1 = C * static_cast<std::size_t>(tid + 1) / static_cast<std::size_t>(nt);
+    for (std::size_t q = c0; q < c1; ++q) {
+        const auto [i, k] = cross_[q];
+        pair_f_[q] = pair_c_[q] = pair_roll_[q] = {};
+        if (!active_[i]) continue;  // (a grain removed since the last build still has its row)
+        const GrainState gi{{x_[i], y_[i], z_[i]}, {vx_[i], vy_[i], vz_[i]}, {wx_[i], wy_[i], wz_[i]}, r_[i], m_[i]};
+        if (touching_pairs(k, k + 1, gi, touch)) pair_force(k, gi, pair_f_[q], pair_c_[q], pair_roll_[q]);
     }
-    // Pass 2, per grain: its pairs in a fixed order (its own, then those it is the upper index
-    // of), gravity and the walls. Every grain's sum is written by one thread in the same order
-    // whatever the thread count, so the result does not depend on it.
     #pragma omp barrier
-    for (std::size_t i = b2; i < e2; ++i) {
-        if (!active_[i]) continue;
-        const Vec3 xi{x_[i], y_[i], z_[i]}, vi{vx_[i], vy_[i], vz_[i]}, wi{wx_[i], wy_[i], wz_[i]};
-        const double ri = r_[i], mi = m_[i];
-        Vec3 F{0, 0, -mi * g}, T{};
-        for (std::size_t k = nb_start_[i]; k < nb_start_[i + 1]; ++k) {
-            F = F + pair_f_[k];
-            T = T - ri * pair_c_[k] + pair_roll_[k];
-        }
-        for (std::size_t q = in_start_[i]; q < in_start_[i + 1]; ++q) {
-            const std::size_t k = in_k_[q];
-            F = F - pair_f_[k];
-            T = T - ri * pair_c_[k] - pair_roll_[k];
-        }
-        // Walls: R* = r_i, m* = m_i; the wall is at rest.
-        auto wall = [&](Vec3 n, double dn, Vec3& hist) {
-            const Vec3 vrel = vi - cross(ri * wi, n);
-            const double vn = dot(vrel, n);
-            const Vec3 vt = vrel - vn * n;
-            const NormalContact nc = hertz_normal(dn, vn, ri, mi, P);
-            const Vec3 Ft = tangential_history(hist, vt, n, dt, nc, mu_s);
-            F = F + nc.Fn * n + Ft;
-            T = T - ri * cross(n, Ft);
-            T = T + cdt_rolling_torque(wi, n, mu_r, nc.Fn_elastic, ri);
-        };
-        Vec3* hist = &wall_xi_[3 * i];
-        const double rho2 = xi.x * xi.x + xi.y * xi.y, rho = std::sqrt(rho2);
-        // Base plane: over its solid part (everywhere while plugged).
-        bool plane = false, rim = false;
-        if (!open || rho >= Rh) {
-            if (xi.z >= 0 && xi.z < ri) {
-                wall({0, 0, 1}, ri - xi.z, hist[0]);
-                plane = true;
-            } else if (xi.z < 0 && xi.z > -ri) {
-                wall({0, 0, -1}, ri + xi.z, hist[0]);
-                plane = true;
-            }
-        } else if (rho > 0) {
-            // Over the hole: the rim edge, the circle of radius R_hole in the plane z = 0.
-            const Vec3 p{Rh * xi.x / rho, Rh * xi.y / rho, 0};
-            const Vec3 d = xi - p;
-            const double dist = norm(d);
-            if (dist < ri && dist > 0) {
-                wall((1.0 / dist) * d, ri - dist, hist[1]);
-                rim = true;
-            }
-        }
-        if (!plane) hist[0] = {};
-        if (!rim) hist[1] = {};
-        // Cylinder.
-        const double dc = rho + ri - Rc;
-        if (dc > 0 && rho > 0) {
-            wall({-xi.x / rho, -xi.y / rho, 0}, dc, hist[2]);
-        } else {
-            hist[2] = {};
-        }
-        fx_[i] = F.x, fy_[i] = F.y, fz_[i] = F.z;
-        tx_[i] = T.x, ty_[i] = T.y, tz_[i] = T.z;
-        if (kick_h > 0) {  // the step's second half kick, while the grain is in cache
-            vx_[i] += kick_h * F.x * inv_m_[i], vy_[i] += kick_h * F.y * inv_m_[i], vz_[i] += kick_h * F.z * inv_m_[i];
-            wx_[i] += kick_h * T.x * inv_I_[i], wy_[i] += kick_h * T.y * inv_I_[i], wz_[i] += kick_h * T.z * inv_I_[i];
-        }
-    }
+    const auto t = static_cast<std::size_t>(tid);
+    const auto t0 = std::chrono::steady_clock::now();
+    force_range(range_start_[t], range_start_[t + 1], cross_begin_[t], kick_h, touch);
+    range_time_[t] += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     }  // omp parallel
     forces_valid_ = true;
+}
+
+// The threads' ranges of grains, kept until the next neighbour build: thread t starts at the first
+// grain whose work before it reaches t/nt of the total. A grain's work is estimated from the last
+// step: a touching pair costs about as much as ten pairs that only share the list, and a grain
+// (its walls and kick) about four. Then the list of the pairs that cross into a later range.
+// The ranges decide only who computes what, never the order of a sum: the result is the same.
+void Silo::plan_ranges(int nt) {
+    const std::size_t N = x_.size();
+    if (touching_.size() != N) touching_.assign(N, 0);
+    work_.resize(N + 1);
+    work_[0] = 0;
+    auto estimate = [&](std::size_t i) {
+        return active_[i] ? 4.0 + static_cast<double>(nb_start_[i + 1] - nb_start_[i]) + 9.0 * touching_[i] : 0.0;
+    };
+    // The estimate misses costs (cache misses, sliding contacts, walls) that differ between parts
+    // of the silo; so each thread's time since the last plan corrects it over that thread's old
+    // range: a range that took longer than its estimate said weighs more (by at most 2x).
+    std::vector<double> scale(N, 1.0);
+    const auto nts = static_cast<std::size_t>(nt);
+    if (range_time_.size() == nts && range_start_.size() == nts + 1 && range_start_[nts] == N) {
+        std::vector<double> rate(nts, 0.0);
+        double sum = 0;
+        for (std::size_t t = 0; t < nts; ++t) {
+            double w = 0;
+            for (std::size_t i = range_start_[t]; i < range_start_[t + 1]; ++i) w += estimate(i);
+            rate[t] = w > 0 && range_time_[t] > 0 ? range_time_[t] / w : 0.0;
+            sum += rate[t];
+        }
+        const bool all = std::all_of(rate.begin(), rate.end(), [](double r) { return r > 0; });
+        if (all && sum > 0)
+            for (std::size_t t = 0; t < nts; ++t)
+                for (std::size_t i = range_start_[t]; i < range_start_[t + 1]; ++i)
+                    scale[i] = std::clamp(rate[t] * static_cast<double>(nts) / sum, 0.5, 2.0);
+    }
+    range_time_.assign(nts, 0.0);
+    for (std::size_t i = 0; i < N; ++i) work_[i + 1] = work_[i] + scale[i] * estimate(i);
+    range_start_.assign(static_cast<std::size_t>(nt) + 1, N);
+    range_start_[0] = 0;
+    for (int t = 1; t < nt; ++t) {
+        const double target = work_[N] * t / nt;
+        range_start_[static_cast<std::size_t>(t)] =
+            static_cast<std::size_t>(std::lower_bound(work_.begin(), work_.end(), target) - work_.begin());
+    }
+    // The crossing pairs in increasing i (so each range's, and each grain's, are consecutive), their
+    // slots, and the transpose: for each upper grain j, its crossing pairs in increasing i.
+    cross_.clear();
+    cross_begin_.assign(static_cast<std::size_t>(nt) + 1, 0);
+    for (std::size_t t = 0; t + 1 < range_start_.size(); ++t) {
+        cross_begin_[t] = cross_.size();
+        const std::size_t e = range_start_[t + 1];
+        if (e == N) continue;
+        for (std::size_t i = range_start_[t]; i < e; ++i)
+            for (std::size_t k = split_at(i, e); k < nb_start_[i + 1]; ++k) cross_.push_back({i, k});
+    }
+    cross_begin_[static_cast<std::size_t>(nt)] = cross_.size();
+    const std::size_t C = cross_.size();
+    pair_f_.resize(C);
+    pair_c_.resize(C);
+    pair_roll_.resize(C);
+    cross_in_start_.assign(N + 1, 0);
+    for (const auto& ik : cross_) ++cross_in_start_[static_cast<std::size_t>(nb_j_[ik.second]) + 1];
+    for (std::size_t j = 0; j < N; ++j) cross_in_start_[j + 1] += cross_in_start_[j];
+    cross_in_.resize(C);
+    std::vector<std::size_t> at(cross_in_start_.begin(), cross_in_start_.end() - 1);
+    for (std::size_t q = 0; q < C; ++q) cross_in_[at[static_cast<std::size_t>(nb_j_[cross_[q].second])]++] = q;
+    plan_build_ = builds_;
+}
+
+// The first of grain i's slots whose upper grain is at or beyond `e` (the row is sorted by j).
+[[gnu::always_inline]] inline std::size_t Silo::split_at(std::size_t i, std::size_t e) const {
+    std::size_t k = nb_start_[i + 1];
+    while (k > nb_start_[i] && static_cast<std::size_t>(nb_j_[k - 1]) >= e) --k;
+    return k;
+}
+
+// Grains [b, e): their forces and torques, and the second half kick. The pairs reaching into a
+// later range, and those reaching into this one from an earlier range, are already in the slots.
+// Grain j > i receives its share while i is done, so by the time the loop reaches j it holds
+// gravity and its lower pairs in increasing i; no grain below i is read again here, so i can be
+// kicked at once.
+void Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h,
+                       std::vector<std::size_t>& touch) {
+    const double g = cfg_.g;
+    for (std::size_t i = b; i < e; ++i) {
+        fx_[i] = 0, fy_[i] = 0, fz_[i] = -m_[i] * g;
+        tx_[i] = ty_[i] = tz_[i] = 0;
+    }
+    // From earlier ranges: the crossing pairs (i < b, j), in increasing i.
+    if (b > 0) {
+        for (std::size_t j = b; j < e; ++j) {
+            if (!active_[j]) continue;
+            const double rj = r_[j];
+            for (std::size_t q = cross_in_start_[j]; q < cross_in_start_[j + 1]; ++q) {
+                const std::size_t c = cross_in_[q];
+                const Vec3 f = pair_f_[c], tc = pair_c_[c], roll = pair_roll_[c];
+                fx_[j] = fx_[j] - f.x, fy_[j] = fy_[j] - f.y, fz_[j] = fz_[j] - f.z;
+                tx_[j] = (tx_[j] - rj * tc.x) - roll.x;
+                ty_[j] = (ty_[j] - rj * tc.y) - roll.y;
+                tz_[j] = (tz_[j] - rj * tc.z) - roll.z;
+            }
+        }
+    }
+    for (std::size_t i = b; i < e; ++i) {
+        const std::size_t k0 = nb_start_[i], ks = e == x_.size() ? nb_start_[i + 1] : split_at(i, e), k1 = nb_start_[i + 1];
+        const std::size_t slot0 = cross_slot;
+        cross_slot += k1 - ks;
+        if (!active_[i]) continue;
+        const GrainState gi{{x_[i], y_[i], z_[i]}, {vx_[i], vy_[i], vz_[i]}, {wx_[i], wy_[i], wz_[i]}, r_[i], m_[i]};
+        Vec3 F{fx_[i], fy_[i], fz_[i]}, T{tx_[i], ty_[i], tz_[i]};
+        Vec3 f, c, roll;
+        const std::size_t nt = touching_pairs(k0, ks, gi, touch);
+        if (touching_.size() == x_.size()) touching_[i] = static_cast<std::uint32_t>(nt);
+        for (std::size_t q = 0; q < nt; ++q) {
+            const std::size_t k = touch[q];
+            pair_force(k, gi, f, c, roll);
+            F = F + f;
+            T = T - gi.r * c + roll;
+            const auto j = static_cast<std::size_t>(nb_j_[k]);
+            const double rj = r_[j];
+            fx_[j] = fx_[j] - f.x, fy_[j] = fy_[j] - f.y, fz_[j] = fz_[j] - f.z;
+            tx_[j] = (tx_[j] - rj * c.x) - roll.x;
+            ty_[j] = (ty_[j] - rj * c.y) - roll.y;
+            tz_[j] = (tz_[j] - rj * c.z) - roll.z;
+        }
+        for (std::size_t q = slot0; q < slot0 + (k1 - ks); ++q) {  // into later ranges: before the barrier
+            F = F + pair_f_[q];
+            T = T - gi.r * pair_c_[q] + pair_roll_[q];
+        }
+        wall_contacts(i, gi, F, T);
+        finish_grain(i, F, T, kick_h);
+    }
 }
 
 // ---- time stepping -------------------------------------------------------------------------

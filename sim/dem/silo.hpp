@@ -7,9 +7,11 @@
 // inactive). In silos of at least `sort_min_grains` grains the arrays are sorted by cell now and
 // then (every `sort_every_builds` neighbour builds), so a grain's index can change there; the
 // contact histories follow. Smaller systems (the unit tests' few grains) keep their indices.
-// Forces use a half neighbour list: each pair's force is computed once, by the thread that owns
-// its lower index, into per-pair slots; a second pass sums each grain's pairs in a fixed order.
-// No two threads write the same grain and the result does not depend on the thread count.
+// Forces use a half neighbour list: each pair's force is computed once and goes straight into
+// both grains (Newton's third law). On several threads each takes a contiguous range of grains;
+// the pairs that cross from one range into a later one are computed first, into slots, and added
+// after a barrier. Every grain's terms are summed in the same order either way, so the result does
+// not depend on the thread count.
 #pragma once
 
 #include <cstdint>
@@ -108,6 +110,17 @@ public:
 private:
     // Forces and torques; with kick_h > 0 also the half kick v += kick_h F/m, w += kick_h T/I.
     void compute_forces(double kick_h = 0);
+    void force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h, std::vector<std::size_t>& touch);
+    std::size_t split_at(std::size_t i, std::size_t e) const;
+    void plan_ranges(int nt);
+    struct GrainState {
+        Vec3 x, v, w;
+        double r, m;
+    };
+    void pair_force(std::size_t k, const GrainState& gi, Vec3& f, Vec3& c, Vec3& roll);
+    std::size_t touching_pairs(std::size_t k0, std::size_t k1, const GrainState& gi, std::vector<std::size_t>& touch);
+    void wall_contacts(std::size_t i, const GrainState& gi, Vec3& F, Vec3& T);
+    void finish_grain(std::size_t i, Vec3 F, Vec3 T, double kick_h);
     void build_neighbours();
     void sort_grains(const std::vector<std::size_t>& key);
     void handle_outflow();
@@ -135,14 +148,24 @@ private:
     std::vector<std::uint8_t> active_;
     std::vector<double> x0_, y0_, z0_;  // positions at the last neighbour build
 
-    // Half neighbour list (CSR, j > i) with one shear displacement per pair (i's view), the
-    // pair's results of the current step (force on i, n x F_t, rolling torque on i), and its
-    // transpose (for each j, the pairs it is the upper index of).
+    // Half neighbour list (CSR, j > i) with one shear displacement per pair (i's view); for the
+    // threads, the results of the crossing pairs at the current step (force on i, n x F_t, rolling
+    // torque on i).
     std::vector<std::size_t> nb_start_;
     std::vector<int> nb_j_;
     std::vector<Vec3> nb_xi_;
-    std::vector<Vec3> pair_f_, pair_c_, pair_roll_;
-    std::vector<std::size_t> in_start_, in_k_;
+    std::vector<Vec3> pair_f_, pair_c_, pair_roll_;  // one slot per crossing pair (threads only)
+    std::vector<std::size_t> touch_;  // the serial pass's scratch: one grain's touching pairs
+    // Threads: each grain's touching pairs at the last step (in its own range), the prefix sum of
+    // the work estimate that splits the grains between threads, the ranges and the crossing pairs.
+    std::vector<std::uint32_t> touching_;
+    std::vector<double> work_;
+    std::vector<std::size_t> range_start_;  // thread t: grains [range_start_[t], range_start_[t + 1])
+    std::vector<double> range_time_;        // each thread's time in its range since the last plan
+    std::vector<std::pair<std::size_t, std::size_t>> cross_;  // (i, k) of the pairs between ranges
+    std::vector<std::size_t> cross_begin_;  // range t's crossing pairs start at cross_begin_[t]
+    std::vector<std::size_t> cross_in_start_, cross_in_;  // for each j: its crossing pairs, as slots
+    long plan_build_ = -1;                   // the neighbour build the ranges were planned at
     std::vector<std::vector<std::pair<int, Vec3>>> rows_;  // the build's scratch rows
     // Wall contacts: base plane, rim edge, cylinder (one history each per grain).
     std::vector<Vec3> wall_xi_;
