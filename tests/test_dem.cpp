@@ -37,6 +37,15 @@ TEST_CASE("kernels: effective properties and Hertz stiffness as LIGGGHTS defines
     auto nc = hertz_normal(1e-5, 0.0, 5e-4, 5e-6, p);
     CHECK(nc.Fn == Approx(4.0 / 3.0 * p.Ystar * std::sqrt(5e-4 * 1e-5) * 1e-5));
     CHECK(nc.kt == Approx(8 * p.Gstar * std::sqrt(5e-4 * 1e-5)));
+    // The dampings as dem-reference.md writes them, g = -2 sqrt(5/6) beta sqrt(S m*), against the
+    // kernel's one-square-root form (1e-12: the two differ by rounding only).
+    {
+        const double sq = std::sqrt(5e-4 * 1e-5), Sn = 2 * p.Ystar * sq, St = 8 * p.Gstar * sq;
+        const double c = 2 * std::sqrt(5.0 / 6.0);
+        CHECK(nc.gt == Approx(-c * p.beta * std::sqrt(St * 5e-6)).epsilon(1e-12));
+        const double vn = 0.1, gn = -c * p.beta * std::sqrt(Sn * 5e-6);
+        CHECK(hertz_normal(1e-5, vn, 5e-4, 5e-6, p).Fn == Approx(nc.Fn - gn * vn).epsilon(1e-12));
+    }
     // Damping opposes approach (v_n < 0 adds repulsion) and separation (subtracts).
     CHECK(hertz_normal(1e-5, -0.1, 5e-4, 5e-6, p).Fn > nc.Fn);
     CHECK(hertz_normal(1e-5, 0.1, 5e-4, 5e-6, p).Fn < nc.Fn);

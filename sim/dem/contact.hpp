@@ -37,6 +37,7 @@ struct Material {
 //   beta = ln e / sqrt(ln^2 e + pi^2)   (< 0)
 struct PairProps {
     double Ystar = 0, Gstar = 0, beta = 0;
+    double root_2Y = 0, root_8G = 0;  // sqrt(2 Y*), sqrt(8 G*): for the damping below
 };
 inline PairProps pair_props(const Material& m) {
     PairProps p;
@@ -44,6 +45,8 @@ inline PairProps pair_props(const Material& m) {
     p.Gstar = 1.0 / (2.0 * 2.0 * (2.0 - m.nu) * (1.0 + m.nu) / m.E);
     double le = std::log(m.e);
     p.beta = le / std::sqrt(le * le + M_PI * M_PI);
+    p.root_2Y = std::sqrt(2.0 * p.Ystar);
+    p.root_8G = std::sqrt(8.0 * p.Gstar);
     return p;
 }
 
@@ -52,6 +55,8 @@ inline PairProps pair_props(const Material& m) {
 //   k_n = (4/3) Y* sqrt(R* dn),  k_t = S_t
 //   g_n = -2 sqrt(5/6) beta sqrt(S_n m*),  g_t = -2 sqrt(5/6) beta sqrt(S_t m*)
 //   F_n = k_n dn - g_n v_n   (v_n = v_rel . n, negative on approach; not clipped at zero)
+// Computed with one square root for both dampings: sqrt(S m*) = sqrt(2 Y*) sqrt(sqrt(R* dn) m*)
+// for S_n, and sqrt(8 G*) times the same for S_t.
 struct NormalContact {
     double Fn = 0;          // along n, on i
     double Fn_elastic = 0;  // k_n dn: what CDT rolling friction uses
@@ -61,12 +66,12 @@ inline NormalContact hertz_normal(double dn, double vn, double Rstar, double mst
     constexpr double c = 1.8257418583505538;  // 2 sqrt(5/6)
     NormalContact out;
     double sq = std::sqrt(Rstar * dn);
-    double Sn = 2.0 * p.Ystar * sq;
     double St = 8.0 * p.Gstar * sq;
     double kn = (4.0 / 3.0) * p.Ystar * sq;
-    double gn = -c * p.beta * std::sqrt(Sn * mstar);
+    double root = std::sqrt(sq * mstar);
+    double gn = -c * p.beta * p.root_2Y * root;
     out.kt = St;
-    out.gt = -c * p.beta * std::sqrt(St * mstar);
+    out.gt = -c * p.beta * p.root_8G * root;
     out.Fn_elastic = kn * dn;
     out.Fn = out.Fn_elastic - gn * vn;
     return out;
