@@ -292,8 +292,9 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
 }
 
 // Which of grain i's pairs in slots [k0, k1) touch, into `touch` (their slots, in order); the
-// others lose their shear history. No branch on the answer: about half the pairs of the list touch, and a branch
-// mispredicted often (measured: the serial pass ran about 20 % faster without it).
+// others lose their shear history. No branch on the answer: about 45 % of the listed pairs touch,
+// so a branch on it is hard to predict. Measured against the same pass with that branch, two
+// processes side by side: 1.08-1.25x in three pairs (4000 grains, one thread).
 [[gnu::always_inline]] inline std::size_t Silo::touching_pairs(std::size_t k0, std::size_t k1, const GrainState& gi,
                                                                  std::vector<std::size_t>& touch) {
     if (touch.size() < k1 - k0) touch.resize(2 * (k1 - k0));
