@@ -408,7 +408,7 @@ void Silo::compute_forces(double kick_h) {
         const auto [i, k] = cross_[q];
         pair_f_[q] = pair_c_[q] = pair_roll_[q] = {};
         if (!active_[i]) continue;  // (a grain removed since the last build still has its row)
-        const GrainState gi{{x_[i], y_[i], z_[i]}, {vx_[i], vy_[i], vz_[i]}, {wx_[i], wy_[i], wz_[i]}, r_[i], m_[i]};
+        const GrainState gi = grain(i);
         if (touching_pairs(k, k + 1, gi, touch)) pair_force(k, gi, pair_f_[q], pair_c_[q], pair_roll_[q]);
     }
     #pragma omp barrier
@@ -428,8 +428,7 @@ void Silo::compute_forces(double kick_h) {
 void Silo::plan_ranges(int nt) {
     const std::size_t N = x_.size();
     if (touching_.size() != N) touching_.assign(N, 0);
-    work_.resize(N + 1);
-    work_[0] = 0;
+    std::vector<double> work(N + 1, 0.0);  // its prefix sum
     auto estimate = [&](std::size_t i) {
         return active_[i] ? 4.0 + static_cast<double>(nb_start_[i + 1] - nb_start_[i]) + 9.0 * touching_[i] : 0.0;
     };
@@ -454,13 +453,13 @@ void Silo::plan_ranges(int nt) {
                     scale[i] = std::clamp(rate[t] * static_cast<double>(nts) / sum, 0.5, 2.0);
     }
     range_time_.assign(nts, 0.0);
-    for (std::size_t i = 0; i < N; ++i) work_[i + 1] = work_[i] + scale[i] * estimate(i);
+    for (std::size_t i = 0; i < N; ++i) work[i + 1] = work[i] + scale[i] * estimate(i);
     range_start_.assign(static_cast<std::size_t>(nt) + 1, N);
     range_start_[0] = 0;
     for (int t = 1; t < nt; ++t) {
-        const double target = work_[N] * t / nt;
+        const double target = work[N] * t / nt;
         range_start_[static_cast<std::size_t>(t)] =
-            static_cast<std::size_t>(std::lower_bound(work_.begin(), work_.end(), target) - work_.begin());
+            static_cast<std::size_t>(std::lower_bound(work.begin(), work.end(), target) - work.begin());
     }
     // The crossing pairs in increasing i (so each range's, and each grain's, are consecutive), their
     // slots, and the transpose: for each upper grain j, its crossing pairs in increasing i.
@@ -526,7 +525,7 @@ void Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot, dou
         const std::size_t slot0 = cross_slot;
         cross_slot += k1 - ks;
         if (!active_[i]) continue;
-        const GrainState gi{{x_[i], y_[i], z_[i]}, {vx_[i], vy_[i], vz_[i]}, {wx_[i], wy_[i], wz_[i]}, r_[i], m_[i]};
+        const GrainState gi = grain(i);
         Vec3 F{fx_[i], fy_[i], fz_[i]}, T{tx_[i], ty_[i], tz_[i]};
         Vec3 f, c, roll;
         const std::size_t nt = touching_pairs(k0, ks, gi, touch);

@@ -117,6 +117,9 @@ private:
         Vec3 x, v, w;
         double r, m;
     };
+    GrainState grain(std::size_t i) const {
+        return {{x_[i], y_[i], z_[i]}, {vx_[i], vy_[i], vz_[i]}, {wx_[i], wy_[i], wz_[i]}, r_[i], m_[i]};
+    }
     void pair_force(std::size_t k, const GrainState& gi, Vec3& f, Vec3& c, Vec3& roll);
     std::size_t touching_pairs(std::size_t k0, std::size_t k1, const GrainState& gi, std::vector<std::size_t>& touch);
     void wall_contacts(std::size_t i, const GrainState& gi, Vec3& F, Vec3& T);
@@ -156,10 +159,9 @@ private:
     std::vector<Vec3> nb_xi_;
     std::vector<Vec3> pair_f_, pair_c_, pair_roll_;  // one slot per crossing pair (threads only)
     std::vector<std::size_t> touch_;  // the serial pass's scratch: one grain's touching pairs
-    // Threads: each grain's touching pairs at the last step (in its own range), the prefix sum of
-    // the work estimate that splits the grains between threads, the ranges and the crossing pairs.
+    // Threads: each grain's touching pairs at the last step (in its own range), the ranges and
+    // the crossing pairs.
     std::vector<std::uint32_t> touching_;
-    std::vector<double> work_;
     std::vector<std::size_t> range_start_;  // thread t: grains [range_start_[t], range_start_[t + 1])
     std::vector<double> range_time_;        // each thread's time in its range since the last plan
     std::vector<std::pair<std::size_t, std::size_t>> cross_;  // (i, k) of the pairs between ranges
