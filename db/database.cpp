@@ -4,7 +4,13 @@
 #include <SQLiteCpp/Transaction.h>
 #include <fmt/format.h>
 
+#include <fcntl.h>
+#include <stdio.h>
+#include <unistd.h>
+
 #include <array>
+#include <cerrno>
+#include <cstring>
 #include <chrono>
 #include <cstdlib>
 #include <ctime>
@@ -24,7 +30,8 @@ int Database::current_schema_version() { return static_cast<int>(schema::migrati
 
 Database::Database(const std::string& path, OpenMode mode, Durability durability) : path_(path) {
     std::error_code ec;
-    bool exists = fs::exists(path, ec);
+    const bool in_memory = path == ":memory:";
+    bool exists = in_memory || fs::exists(path, ec);
     const bool read_only = mode == OpenMode::read_only;
     if (!exists && mode != OpenMode::create)
         throw BadInput(fmt::format("no siloflux database at {} (give --db FILE, or record a trial "
@@ -41,14 +48,17 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
                     fmt::format("cannot create the folder {} for the database: {}", parent.string(),
                                 ec.message()));
         }
+        create_complete(path);
     }
     try {
         db_ = std::make_unique<SQLite::Database>(
-            path, read_only ? SQLite::OPEN_READONLY : SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE);
+            path, read_only   ? SQLite::OPEN_READONLY
+                  : in_memory ? SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE
+                              : SQLite::OPEN_READWRITE);
         db_->setBusyTimeout(10000);
         // Reading the schema is the first access: a file that is not SQLite fails here.
-        // One read transaction: a file being created by another process (schema, version and
-        // id in one commit) is seen before or after that commit, never half-way.
+        // One read transaction: an older file being upgraded by another process is seen before
+        // or after that commit, never half-way.
         db_->exec("BEGIN");
         int app = db_->execAndGet("PRAGMA application_id").getInt();
         int version = db_->execAndGet("PRAGMA user_version").getInt();
@@ -71,24 +81,51 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
         db_->exec(durability == Durability::full ? "PRAGMA synchronous=FULL"
                                                  : "PRAGMA synchronous=NORMAL");
         db_->exec("PRAGMA foreign_keys=ON");
-        if (version < current_schema_version()) migrate();
+        if (version < current_schema_version()) migrate(*db_);
     } catch (const SQLite::Exception& e) {
-        if (!exists) {
-            db_.reset();
-            fs::remove(path, ec);
-        }
         throw BadInput(fmt::format("cannot use {} as a siloflux database: {}", path, e.what()));
     }
 }
 
-void Database::migrate() {
-    SQLite::Transaction tx(*db_, SQLite::TransactionBehavior::IMMEDIATE);
-    int version = db_->execAndGet("PRAGMA user_version").getInt();  // re-read under the lock
-    for (int v = version; v < current_schema_version(); ++v) {
-        db_->exec(std::string(schema::migrations[static_cast<std::size_t>(v)]));
-        db_->exec(fmt::format("PRAGMA user_version={}", v + 1));
+// A new database is built whole in a file of its own, then put in place under its name by a
+// rename that never replaces. So a process that opens the name sees either no file or a
+// complete database in WAL mode, never one half created, however many processes race to
+// create it (two campaign runs, a reader polling for the file). Whoever loses the race uses
+// the winner's database and removes its own.
+void Database::create_complete(const std::string& path) {
+    const std::string tmp = fmt::format("{}.creating-{}-{}", path, ::getpid(), new_uid());
+    auto remove_tmp = [&] {
+        std::error_code ec;
+        for (const char* suffix : {"", "-wal", "-shm", "-journal"}) fs::remove(tmp + suffix, ec);
+    };
+    try {
+        SQLite::Database fresh(tmp, SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE);
+        fresh.exec("PRAGMA journal_mode=WAL");
+        fresh.exec("PRAGMA synchronous=FULL");
+        migrate(fresh);
+    } catch (const SQLite::Exception& e) {  // closed (and its WAL folded in) before the rename
+        remove_tmp();
+        throw BadInput(fmt::format("cannot create the database {}: {}", path, e.what()));
     }
-    db_->exec(fmt::format("PRAGMA application_id={}", application_id));
+    if (::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, path.c_str(), RENAME_NOREPLACE) != 0) {
+        int err = errno;
+        if (err == EINVAL || err == ENOSYS) {  // a file system without it: a hard link does the same
+            err = ::link(tmp.c_str(), path.c_str()) == 0 ? 0 : errno;
+        }
+        remove_tmp();
+        if (err != 0 && err != EEXIST)
+            throw BadInput(fmt::format("cannot create the database {}: {}", path, std::strerror(err)));
+    }
+}
+
+void Database::migrate(SQLite::Database& db) {
+    SQLite::Transaction tx(db, SQLite::TransactionBehavior::IMMEDIATE);
+    int version = db.execAndGet("PRAGMA user_version").getInt();  // re-read under the lock
+    for (int v = version; v < current_schema_version(); ++v) {
+        db.exec(std::string(schema::migrations[static_cast<std::size_t>(v)]));
+        db.exec(fmt::format("PRAGMA user_version={}", v + 1));
+    }
+    db.exec(fmt::format("PRAGMA application_id={}", application_id));
     tx.commit();
 }
 

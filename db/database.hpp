@@ -43,7 +43,8 @@ public:
     static constexpr int application_id = 0x53464C58;
 
 private:
-    void migrate();
+    static void migrate(SQLite::Database& db);
+    static void create_complete(const std::string& path);
     std::string path_;
     std::unique_ptr<SQLite::Database> db_;
 };

@@ -6,6 +6,8 @@
 
 #include <filesystem>
 #include <fstream>
+#include <thread>
+#include <vector>
 
 #include "db/catalog.hpp"
 #include "db/database.hpp"
@@ -268,4 +270,40 @@ TEST_CASE("exclusions, deletion, the plan and coverage") {
     CHECK_THROWS_AS(db::find_trial(d, std::to_string(t4)), db::BadInput);
     CHECK(count(d, "SELECT count(*) FROM samples WHERE trial_id = " + std::to_string(t4)) == 0);
     CHECK_THROWS_WITH(db::set_plan(d, g.id, a20.id, 0), Catch::Contains("repeats"));
+}
+
+TEST_CASE("processes racing to create or poll for a new database all open it whole") {
+    // Two campaign runs started together, or a reader polling for the file a writer is about
+    // to create: each must see no file or a complete database. Before the database was built
+    // aside and renamed into place, about 1 round in 100 failed here with "database is locked"
+    // or "disk I/O error"; 60 rounds of 4 openers make a regression all but certain to show.
+    TempDir tmp;
+    const std::string path = tmp.file("race.db");
+    for (int round = 0; round < 60; ++round) {
+        for (const char* s : {"", "-wal", "-shm"}) fs::remove(path + s);
+        std::vector<std::string> errors(4);
+        std::vector<std::thread> openers;
+        for (std::size_t k = 0; k < errors.size(); ++k)
+            openers.emplace_back([&, k] {
+                try {
+                    if (k % 2 == 1)  // a poller: waits for the file, then opens what is there
+                        while (!fs::exists(path)) std::this_thread::yield();
+                    db::Database d(path, k % 2 == 1 ? db::OpenMode::existing : db::OpenMode::create);
+                    if (d.schema_version() != db::Database::current_schema_version())
+                        errors[k] = "schema version " + std::to_string(d.schema_version());
+                } catch (const std::exception& e) {
+                    errors[k] = e.what();
+                }
+            });
+        for (auto& t : openers) t.join();
+        for (const auto& e : errors) {
+            INFO("round " << round);
+            CHECK(e.empty());
+            if (!e.empty()) WARN(e);
+        }
+    }
+    std::size_t left = 0;  // no temporary file is left behind
+    for (const auto& f : fs::directory_iterator(tmp.path))
+        left += f.path().filename().string().find(".creating-") != std::string::npos;
+    CHECK(left == 0);
 }
