@@ -109,8 +109,11 @@ void Database::create_complete(const std::string& path) {
     }
     if (::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, path.c_str(), RENAME_NOREPLACE) != 0) {
         int err = errno;
-        if (err == EINVAL || err == ENOSYS) {  // a file system without it: a hard link does the same
+        if (err == EINVAL || err == ENOSYS)  // a file system without it: a hard link does the same
             err = ::link(tmp.c_str(), path.c_str()) == 0 ? 0 : errno;
+        if (err == EPERM || err == EOPNOTSUPP) {  // no hard links either (FAT)
+            std::error_code ec;  // a plain rename: only a creator racing in this instant can lose
+            err = fs::exists(path, ec) ? EEXIST : ::rename(tmp.c_str(), path.c_str()) == 0 ? 0 : errno;
         }
         remove_tmp();
         if (err != 0 && err != EEXIST)
