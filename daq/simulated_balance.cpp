@@ -104,7 +104,7 @@ std::string SimulatedBalance::reading_line(double t) {
         return std::string("-UL-") + end;
     }
     double gross_g = display_g_ + tare_g_;
-    if (gross_g > config_.capacity_g) return "-OL-\r\n";  // the overload form is not documented
+    if (gross_g > config_.capacity_g) return std::string("-OL-") + end;  // the form is not documented
     auto [lo, hi] = std::minmax_element(recent_.begin(), recent_.end());
     bool stable = recent_.empty() || (*hi - *lo) <= config_.stable_band_g;
     const char* unit = display_units[std::clamp(unit_index_, 0, 6)];
@@ -113,8 +113,7 @@ std::string SimulatedBalance::reading_line(double t) {
                    : unit_index_ == 2 ? config_.decimals + 3
                                       : config_.decimals;
     if (!config_.faults.garble && !config_.faults.mute) ++good_lines_;
-    return ohaus::format_weight_line(value, unit, stable, decimals, {}, config_.style) +
-           (config_.faults.cr_only ? "\r" : "\r\n");
+    return ohaus::format_weight_line(value, unit, stable, decimals, {}, config_.style) + end;
 }
 
 std::string SimulatedBalance::faulty(std::string bytes) {

@@ -109,6 +109,16 @@ TEST_CASE("tare zeroes the reading, the overload line appears above capacity") {
     b.tick(0.35);
     auto over = parse_line(strip(b.handle("IP", 0.35)));
     CHECK(over.kind == LineKind::unknown);
+    CHECK(b.handle("IP", 0.4) == "-OL-\r\n");
+    // With the CR-only fault every line ends in CR alone, the overload line too.
+    cfg.faults.cr_only = true;
+    daq::SimulatedBalance cr([&pan](double) { return pan; }, cfg);
+    CHECK(cr.handle("IP", 0.0) == "-OL-\r");
+    pan = 100.0;
+    cr.tick(0.1);
+    const std::string reading = cr.handle("IP", 0.1);
+    CHECK(reading.back() == '\r');
+    CHECK(reading.find('\n') == std::string::npos);
 }
 
 TEST_CASE("bad simulated-balance and model settings are refused with the field named") {
