@@ -190,13 +190,6 @@ analysis::WindowConfig window_from(const Request& r) {
 
 // ---- the API ----------------------------------------------------------------------------------
 
-// A sample's value in grams (the balance may have sent kg or mg).
-double grams(double value, const std::string& unit) {
-    auto g = daq::ohaus::grams_per_unit(unit);
-    if (!g) throw db::BadInput(fmt::format("a sample's unit '{}' is not a mass", unit));
-    return value * *g;
-}
-
 class Api : public http::Handler {
 public:
     Api(std::string db_path, const Assets& assets, std::chrono::milliseconds poll)
@@ -291,7 +284,7 @@ private:
         for (std::size_t i = 0; i < s.size(); ++i)
             if (s.t_s[i] >= f.t0_s && s.t_s[i] <= f.t1_s) {
                 t.push_back(s.t_s[i]);
-                m.push_back(grams(s.value[i], s.unit(i)) / 1000.0);
+                m.push_back(sample_grams(s.value[i], s.unit(i), id, static_cast<std::int64_t>(i)) / 1000.0);
             }
         if (t.size() < 2) return nullptr;
         double tm = 0, mm = 0;
@@ -345,7 +338,7 @@ private:
         json ts = json::array(), ms = json::array(), st = json::array();
         for (auto i : pick) {
             ts.push_back(s.t_s[i]);
-            ms.push_back(grams(s.value[i], s.unit(i)));
+            ms.push_back(sample_grams(s.value[i], s.unit(i), t.id, static_cast<std::int64_t>(i)));
             st.push_back(s.stable[i] ? 1 : 0);
         }
         return json_response(200, json{{"trial_id", t.id},
@@ -458,7 +451,8 @@ private:
                 st->after = q.getColumn(0).getInt64();
                 seq.push_back(st->after);
                 ts.push_back(q.getColumn(1).getDouble());
-                ms.push_back(grams(q.getColumn(2).getDouble(), q.getColumn(3).getString()));
+                ms.push_back(sample_grams(q.getColumn(2).getDouble(), q.getColumn(3).getString(), st->id,
+                                          st->after));
                 wall.push_back(q.getColumn(4).getDouble());
             }
             if (!seq.empty())

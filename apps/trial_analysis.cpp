@@ -47,6 +47,14 @@ nlohmann::json TrialAnalysis::json() const {
     };
 }
 
+double sample_grams(double value, const std::string& unit, std::int64_t trial_id, std::int64_t sample) {
+    auto g = daq::ohaus::grams_per_unit(unit);
+    if (!g)
+        throw db::BadInput(
+            fmt::format("trial {}: sample {} has unit '{}', which is not a mass", trial_id, sample, unit));
+    return value * *g;
+}
+
 TrialAnalysis analyse_trial(db::Database& db, const std::string& id, const analysis::WindowConfig& cfg) {
     return analyse_trial(db, db::find_trial(db, id), cfg);
 }
@@ -57,13 +65,8 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial, con
     a.trial = trial;
     auto s = db::load_samples(db, a.trial.id);
     std::vector<double> m_kg(s.value.size());
-    for (std::size_t i = 0; i < s.value.size(); ++i) {
-        auto g = daq::ohaus::grams_per_unit(s.unit(i));
-        if (!g)
-            throw db::BadInput(fmt::format("trial {}: sample {} has unit '{}', which is not a mass",
-                                           a.trial.id, i, s.unit(i)));
-        m_kg[i] = s.value[i] * *g / 1000.0;
-    }
+    for (std::size_t i = 0; i < s.value.size(); ++i)
+        m_kg[i] = sample_grams(s.value[i], s.unit(i), a.trial.id, static_cast<std::int64_t>(i)) / 1000.0;
     std::optional<double> mark;
     for (const auto& e : db::load_events(db, a.trial.id))
         if (e.kind == "aperture_opened" && e.t_s) mark = *e.t_s;

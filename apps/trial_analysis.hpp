@@ -4,6 +4,9 @@
 
 #include <nlohmann/json.hpp>
 
+#include <cstdint>
+#include <string>
+
 #include "analysis/flux_fit.hpp"
 #include "db/trials.hpp"
 
@@ -18,6 +21,11 @@ struct TrialAnalysis {
     analysis::WindowConfig config;
     nlohmann::json json() const;  // the result as `analyze --json` prints it
 };
+
+// A stored sample's value in grams (the balance may have sent kg, mg, oz, ...). Throws
+// db::BadInput for a unit that is not a mass (a counting or percent mode), naming the trial, the
+// sample and the unit.
+double sample_grams(double value, const std::string& unit, std::int64_t trial_id, std::int64_t sample);
 
 // Throws db::BadInput for an unknown trial or a sample whose unit is not a mass.
 TrialAnalysis analyse_trial(db::Database& db, const std::string& id_or_uid,

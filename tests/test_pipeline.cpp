@@ -4,6 +4,7 @@
 
 #include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
+#include <fmt/format.h>
 
 #include <cmath>
 #include <filesystem>
@@ -302,4 +303,21 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
         }
     }
     fs::remove_all(dir);
+}
+
+TEST_CASE("analysis refuses a trial whose samples are not masses, naming the trial, sample and unit") {
+    // A balance left in its counting mode sends "PCS": such a trial cannot give a flux.
+    db::Database d(":memory:", db::OpenMode::create);
+    db::TrialStart s;
+    s.source = "bench";
+    std::int64_t id = 0;
+    {
+        db::TrialWriter w(d, s, std::chrono::milliseconds(0));
+        id = w.id();
+        for (int i = 0; i < 40; ++i) w.add_sample({i, 0.1 * i, 1.7e9 + 0.1 * i, 2.0 * i, i < 30 ? "g" : "PCS", true, "raw"});
+        w.finish({"complete", "duration reached", 40, 0});
+    }
+    CHECK_THROWS_WITH(app::analyse_trial(d, std::to_string(id), {}),
+                      fmt::format("trial {}: sample 30 has unit 'PCS', which is not a mass", id));
+    CHECK(app::sample_grams(1.5, "kg", id, 0) == Approx(1500.0));
 }
