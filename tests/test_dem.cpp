@@ -183,8 +183,9 @@ TEST_CASE("same seed: identical discharge, with 1, 2 and 3 threads") {
     // range of grains and the pairs crossing between ranges go through slots. Every grain's sum
     // is taken in the same order, so the discharge and every grain's final position and velocity
     // must be equal to the last bit.
-    // Without recycling, grains leave between neighbour builds: their rows must then count for
-    // nothing in either pass.
+    // Without recycling, grains leave between neighbour builds and their rows must count for
+    // nothing. (That case runs, but 300 grains are too few for it to catch a deliberately broken
+    // zeroing of a removed grain's crossing slots: checked, it still passed.)
     const bool recycle = GENERATE(true, false);
     INFO("recycle: " << recycle);
     struct Result {
