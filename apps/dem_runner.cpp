@@ -53,16 +53,30 @@ void DemArgs::from_json(const nlohmann::json& j, const std::string& where) {
             if (!v.is_number()) throw UsageError(fmt::format("{}: '{}' must be a number, not {}", where, k, v.dump()));
             return v.get<double>();
         };
+        // A count or a seed: a whole number in [lo, hi], checked before any conversion (a double
+        // out of an integer's range converts to nothing defined).
+        auto whole = [&](double lo, double hi) {
+            const double x = num();
+            if (!(x >= lo && x <= hi) || x != std::floor(x))
+                throw UsageError(fmt::format("{}: '{}' must be a whole number from {:.0f} to {:.0f}, not {}", where, k,
+                                             lo, hi, v.dump()));
+            return x;
+        };
         if (k == "d") d_mm = num();
         else if (k == "d-std") d_std_mm = num();
         else if (k == "rho") rho = num();
         else if (k == "D") D_mm = num();
         else if (k == "silo-d") silo_d_mm = num();
-        else if (k == "grains") grains = static_cast<int>(num());
+        else if (k == "grains") grains = static_cast<int>(whole(0, sim::dem::SiloConfig::max_grains));
         else if (k == "fill-kg") fill_kg = num();
         else if (k == "discharge-s") discharge_s = num();
-        else if (k == "seed") seed = static_cast<std::uint64_t>(num());
-        else if (k == "threads") threads = static_cast<int>(num());
+        else if (k == "seed") {
+            // An integer seed is taken exactly; a double only up to 2^53, where doubles stop being
+            // whole numbers one apart.
+            if (v.is_number_unsigned()) seed = v.get<std::uint64_t>();
+            else seed = static_cast<std::uint64_t>(whole(0, 9007199254740992.0));
+        }
+        else if (k == "threads") threads = static_cast<int>(whole(1, 256));
         else if (k == "rate-hz") rate_hz = num();
         else if (k == "snapshot-hz") snapshot_hz = num();
         else if (k == "dt") dt = num();
@@ -112,7 +126,13 @@ sim::dem::SiloConfig DemArgs::config() const {
     double m_grain = rho * M_PI / 6.0 * std::pow(c.d_m, 3);
     if (fill_kg) {
         if (!(*fill_kg > 0)) throw UsageError(fmt::format("--fill-kg must be > 0, not {}", *fill_kg));
-        c.grains = static_cast<int>(std::llround(*fill_kg / m_grain));
+        if (!(d_mm > 0 && std::isfinite(d_mm))) throw UsageError(fmt::format("--d must be > 0 mm, not {}", d_mm));
+        constexpr double max_grains = sim::dem::SiloConfig::max_grains;
+        const double n = std::round(*fill_kg / m_grain);
+        if (!(n <= max_grains))
+            throw UsageError(fmt::format("--fill-kg {} kg is {:.3g} grains of {} mm; at most {:.0f}", *fill_kg, n, d_mm,
+                                         max_grains));
+        c.grains = static_cast<int>(n);
     } else {
         c.grains = grains.value_or(2000);
     }

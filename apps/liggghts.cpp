@@ -369,12 +369,26 @@ int run_import(const ImportArgs& x) {
     DemArgs a;
     a.from_json(get("scenario"), (dir / manifest_name).string());
     auto cfg = a.config();
-    const double dt = get("dt_s").get<double>();
-    const long open_step = get("open_step").get<long>();
-    if (!(dt > 0)) throw UsageError(fmt::format("{}: dt_s must be > 0", (dir / manifest_name).string()));
+    // The manifest is a file that can be edited or damaged: each value is checked for its type
+    // and range before it is converted.
+    auto bad_value = [&](const char* k, const char* what) {
+        return UsageError(fmt::format("{}: '{}' must be {}, not {}", (dir / manifest_name).string(), k, what,
+                                      get(k).dump()));
+    };
+    auto text = [&](const char* k) {
+        if (!get(k).is_string()) throw bad_value(k, "a file name");
+        return get(k).get<std::string>();
+    };
+    const auto& dt_j = get("dt_s");
+    if (!dt_j.is_number() || !(dt_j.get<double>() > 0 && dt_j.get<double>() < 1)) throw bad_value("dt_s", "a time step in s, 0 to 1");
+    const double dt = dt_j.get<double>();
+    const auto& open_j = get("open_step");
+    if (!open_j.is_number_integer() || open_j.get<long long>() < 0 || open_j.get<long long>() > (1LL << 53))
+        throw bad_value("open_step", "a whole number of steps, 0 to 2^53");
+    const long open_step = static_cast<long>(open_j.get<long long>());
 
     // M(t): the mass in the silo, printed by the deck after the opening; M_out = M(open) - M(t).
-    const fs::path mass_path = dir / get("mass_file").get<std::string>();
+    const fs::path mass_path = dir / text("mass_file");
     std::ifstream mf(mass_path);
     if (!mf) throw UsageError(fmt::format("{} is missing: has LIGGGHTS run the deck (liggghts -in in.silo)?", mass_path.string()));
     std::vector<double> t, m;
@@ -404,7 +418,7 @@ int run_import(const ImportArgs& x) {
     // The aperture fields from the dumps.
     sim::dem::ApertureFields fields(cfg.D_m, cfg.d_m);
     int snapshots = 0;
-    const fs::path dumps = dir / get("dump_dir").get<std::string>();
+    const fs::path dumps = dir / text("dump_dir");
     std::vector<fs::path> files;
     std::error_code ec;
     if (fs::is_directory(dumps, ec))

@@ -155,11 +155,13 @@ SimCampaign SimCampaign::parse(const nlohmann::json& j, const std::string& where
                 c.apertures_mm.push_back(D.get<double>());
             }
         } else if (k == "repeats") {
-            if (!v.is_number_integer() || v.get<int>() < 1 || v.get<int>() > 1000)
+            // Compared as the JSON's own 64-bit integer: 4294967297 must not pass as 1.
+            if (!v.is_number_integer() || v.get<long long>() < 1 || v.get<long long>() > 1000)
                 throw UsageError(fmt::format("{}: 'repeats' must be a whole number 1 to 1000, not {}", where, v.dump()));
-            c.repeats = v.get<int>();
+            c.repeats = static_cast<int>(v.get<long long>());
         } else if (k == "seed") {
-            if (!v.is_number_integer() || v.get<long long>() < 0)
+            // Any whole number >= 0, up to 2^64 - 1 (parsed, those are unsigned; built in code, signed).
+            if (!(v.is_number_unsigned() || (v.is_number_integer() && v.get<long long>() >= 0)))
                 throw UsageError(fmt::format("{}: 'seed' must be a whole number >= 0, not {}", where, v.dump()));
             c.seed = v.get<std::uint64_t>();
         } else if (k == "transport") {

@@ -156,6 +156,18 @@ TEST_CASE("an unsafe time step is refused with the safe one in the message") {
     SiloConfig bad;
     bad.D_m = 0.05;
     CHECK_THROWS_WITH(bad.validate(), Catch::Contains("smaller than the silo"));
+    // Bounds that keep the grid and the step counts in range: a 1e300 mm silo would reach a
+    // double-to-int conversion of its cell count (found by reading, not by a crash).
+    SiloConfig wide;
+    wide.silo_d_m = 1e297;
+    CHECK_THROWS_WITH(wide.validate(), Catch::Contains("at most 1000 grain diameters"));
+    SiloConfig fine;
+    fine.dt = 1e-300;
+    CHECK_THROWS_WITH(fine.validate(), Catch::Contains("below a thousandth of the safe step"));
+    fine.dt = std::nan("");
+    CHECK_THROWS_WITH(fine.validate(), Catch::Contains("dt must be >= 0"));
+    fine.dt = 0.5 * fine.safe_dt();  // a smaller step than the default is allowed
+    CHECK_NOTHROW(fine.validate());
 }
 
 TEST_CASE("a rained-in column packs at 0.58-0.62 in its interior") {

@@ -10,7 +10,10 @@
 #include <fstream>
 #include <regex>
 #include <sstream>
+#include <tuple>
+#include <vector>
 
+#include "apps/cli.hpp"
 #include "apps/liggghts.hpp"
 #include "db/database.hpp"
 #include "process.hpp"
@@ -113,6 +116,42 @@ TEST_CASE("liggghts export: the plate's hole has the aperture's area, the deck h
     CHECK(seeds == 9);  // 7 templates, the distribution, the insertion
 }
 
+TEST_CASE("scenario counts and seeds: whole numbers in range, refused by name before any conversion") {
+    // {"grains": 10111111111} was found by fuzz_scenario: it reached a double-to-int conversion
+    // out of the int's range, which has no defined result.
+    auto refused = [](const std::string& text, const std::string& expect) {
+        app::DemArgs a;
+        INFO(text);
+        try {
+            a.from_json(nlohmann::json::parse(text), "s.json");
+            (void)a.config();
+            FAIL("accepted");
+        } catch (const app::UsageError& e) {
+            INFO(e.what());
+            CHECK(std::string(e.what()).find(expect) != std::string::npos);
+        }
+    };
+    refused(R"({"grains": 10111111111})", "s.json: 'grains' must be a whole number from 0 to 20000000");
+    refused(R"({"grains": 2000.5})", "'grains' must be a whole number");
+    refused(R"({"grains": -1})", "'grains' must be a whole number");
+    refused(R"({"threads": 1e300})", "'threads' must be a whole number from 1 to 256");
+    refused(R"({"threads": 0})", "'threads' must be a whole number from 1 to 256");
+    refused(R"({"seed": -1})", "'seed' must be a whole number");
+    refused(R"({"seed": 1e30})", "'seed' must be a whole number");
+    refused(R"({"fill-kg": 1e300})", "at most 20000000");
+    refused(R"({"fill-kg": 0.5, "d": 0})", "--d must be > 0 mm, not 0");
+    // Good values: an integer seed is taken exactly, even above 2^53.
+    app::DemArgs a;
+    a.from_json(nlohmann::json::parse(R"({"grains": 400, "threads": 2, "seed": 18446744073709551615})"), "s.json");
+    auto c = a.config();
+    CHECK(c.grains == 400);
+    CHECK(c.threads == 2);
+    CHECK(c.seed == 18446744073709551615ULL);
+    a.from_json(nlohmann::json::parse(R"({"grains": 4e2, "seed": 7.0})"), "s.json");
+    CHECK(a.config().grains == 400);
+    CHECK(a.config().seed == 7);
+}
+
 TEST_CASE("liggghts export and import: bad input is named, exit code 2, nothing written") {
     auto dir = test::temp_dir();
     std::ofstream(dir + "/bad.json") << R"({"d": 2, "colour": "blue"})";
@@ -164,6 +203,27 @@ TEST_CASE("liggghts export and import: bad input is named, exit code 2, nothing 
     r = run({bin(), "liggghts", "import", deck, "--db", db});
     CHECK(r.exit_code == 2);
     CHECK(r.err.find("no 'radius' column") != std::string::npos);
+    // A damaged manifest: each bad value is named before anything is converted (an open_step of
+    // 1e300 once reached a double-to-integer conversion with no defined result).
+    for (const auto& [key, value, expect] : std::vector<std::tuple<std::string, nlohmann::json, std::string>>{
+             {"open_step", 1e300, "'open_step' must be a whole number of steps"},
+             {"open_step", -5, "'open_step' must be a whole number of steps"},
+             {"dt_s", "fast", "'dt_s' must be a time step"},
+             {"dt_s", 0, "'dt_s' must be a time step"},
+             {"mass_file", 3, "'mass_file' must be a file name"},
+             {"scenario", {{"grains", 1e300}}, "'grains' must be a whole number from 0 to 20000000"}}) {
+        fs::remove_all(deck);
+        deck = fake_run(dir, rows);
+        nlohmann::json m;
+        std::ifstream(deck + "/siloflux-export.json") >> m;
+        if (key == "scenario") m[key]["grains"] = value["grains"];
+        else m[key] = value;
+        std::ofstream(deck + "/siloflux-export.json") << m.dump();
+        r = run({bin(), "liggghts", "import", deck, "--db", db});
+        INFO(key << " = " << value.dump() << " -> " << r.err);
+        CHECK(r.exit_code == 2);
+        CHECK(r.err.find(expect) != std::string::npos);
+    }
     // Not an export at all.
     r = run({bin(), "liggghts", "import", dir, "--db", db});
     CHECK(r.exit_code == 2);

@@ -133,6 +133,9 @@ TEST_CASE("simulate --campaign: bad campaign files and flags are refused, named,
     bad(R"({"name": "x", "grains": [{"name": "g"}], "apertures": [8]})", "needs a \"name\" and a \"d\"");
     bad(R"({"name": "x", "grains": [{"name": "g", "d": 2}], "apertures": [-8]})", "not -8");
     bad(R"({"name": "x", "repeats": 0, )" + ok_rest + "}", "'repeats'");
+    bad(R"({"name": "x", "repeats": 4294967297, )" + ok_rest + "}", "'repeats' must be a whole number 1 to 1000");
+    bad(R"({"name": "x", "seed": -3, )" + ok_rest + "}", "'seed' must be a whole number >= 0, not -3");
+    bad(R"({"name": "x", "base": {"threads": 1e300}, )" + ok_rest + "}", "'threads' must be a whole number");
     bad(R"({"name": "x", "base": {"D": 10}, )" + ok_rest + "}", "base.D is set per case");
     bad(R"({"name": "x", "base": {"colour": 1}, )" + ok_rest + "}", "unknown key 'colour'");
     bad(R"({"name": "x", "base": {"grains": 3}, )" + ok_rest + "}", "at least 10 grains");

@@ -57,12 +57,23 @@ void SiloConfig::validate() const {
                                                 D_m * 1e3, silo_d_m * 1e3));
     if (!(silo_d_m > 4 * max_radius()))
         throw std::invalid_argument("the silo must be wider than two grain diameters");
-    if (grains < 0 || grains > 20000000) throw std::invalid_argument(fmt::format("grains must be 0 to 2e7, not {}", grains));
+    // The cell grid spans the silo's width in cells of about d: bounded so that its size stays
+    // an int and its memory sane. 1000 d is 25 times the paper's widest silo (40 d).
+    if (!(silo_d_m <= 1000 * d_m))
+        throw std::invalid_argument(fmt::format("the silo ({} mm) must be at most 1000 grain diameters wide ({} mm)",
+                                                silo_d_m * 1e3, 1000 * d_m * 1e3));
+    if (grains < 0 || grains > max_grains)
+        throw std::invalid_argument(fmt::format("grains must be 0 to {}, not {}", max_grains, grains));
     if (threads < 1 || threads > 256) throw std::invalid_argument(fmt::format("threads must be 1 to 256, not {}", threads));
     if (!(skin_d > 0 && skin_d <= 2)) throw std::invalid_argument("skin must be 0 to 2 d");
     if (!(dt_fraction > 0 && dt_fraction <= max_dt_fraction))
         throw std::invalid_argument(fmt::format("dt fraction must be 0 to {}, not {}", max_dt_fraction, dt_fraction));
-    if (dt < 0) throw std::invalid_argument("dt must be >= 0 (0: automatic)");
+    if (!(dt >= 0) || !std::isfinite(dt)) throw std::invalid_argument(fmt::format("dt must be >= 0 (0: automatic), not {}", dt));
+    // A step far below the safe one gains nothing and makes a second of silo take days; the
+    // step counts derived from it must also stay in range.
+    if (dt > 0 && dt < 1e-3 * safe_dt())
+        throw std::invalid_argument(fmt::format("time step {:.3g} s is below a thousandth of the safe step ({:.3g} s)",
+                                                dt, safe_dt()));
     double limit = max_dt_fraction * std::min(rayleigh_time_s(), hertz_time_s());
     if (dt > limit)
         throw std::invalid_argument(fmt::format(

@@ -31,6 +31,7 @@ struct SiloConfig {
     double D_m = 10e-3;     // aperture diameter
     double silo_d_m = 40e-3;  // cylinder's inner diameter
     int grains = 2000;
+    static constexpr int max_grains = 20000000;  // far beyond one machine; keeps counts in an int
     double g = 9.81;
     double dt = 0.0;            // 0: dt_fraction of the smaller of the Rayleigh and Hertz times
     double dt_fraction = 0.1;
