@@ -12,6 +12,18 @@
 #include <omp.h>
 #endif
 
+// The hot loops (forces, neighbour build, step) are compiled twice, for x86-64-v3 (AVX2, FMA) and
+// for the x86-64 baseline; the one to run is chosen when the program loads, by what the CPU has.
+// The gain is the fused multiply-adds: one thread on 4000 grains ran 1.04-1.17x (median 1.12, four
+// alternated pairs) the baseline's speed, the clones without FMA (-ffp-contract=off) 0.86-1.08x.
+// So M(t) for a seed is identical between runs on one CPU kind (and any thread count), not between
+// a CPU with FMA and one without. Left out under clang (the fuzzers and clang-tidy).
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define SILOFLUX_HOT __attribute__((target_clones("arch=x86-64-v3", "default")))
+#else
+#define SILOFLUX_HOT
+#endif
+
 namespace siloflux::sim::dem {
 
 // ---- configuration -------------------------------------------------------------------------
@@ -129,7 +141,7 @@ double Silo::draw_radius(std::mt19937_64& rng) const {
 
 // ---- neighbours ----------------------------------------------------------------------------
 
-void Silo::build_neighbours() {
+SILOFLUX_HOT void Silo::build_neighbours() {
     const std::size_t N = x_.size();
     [[maybe_unused]] const bool par = parallel();
     ++builds_;
@@ -392,7 +404,7 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
 // whose upper grain lies in a later thread's range are computed first, shared evenly between the
 // threads, into slots; after a barrier each thread adds those to its grains and does the rest of
 // its range as one thread would.
-void Silo::compute_forces(double kick_h) {
+SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
     const std::size_t N = x_.size();
     int nt = 1;
 #ifdef _OPENMP
@@ -509,7 +521,7 @@ void Silo::plan_ranges(int nt) {
 // Grain j > i receives its share while i is done, so by the time the loop reaches j it holds
 // gravity and its lower pairs in increasing i; no grain below i is read again here, so i can be
 // kicked at once.
-void Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h,
+SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h,
                        std::vector<std::size_t>& touch) {
     const double g = cfg_.g;
     for (std::size_t i = b; i < e; ++i) {
@@ -564,7 +576,7 @@ void Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot, dou
 
 // ---- time stepping -------------------------------------------------------------------------
 
-void Silo::step() {
+SILOFLUX_HOT void Silo::step() {
     const std::size_t N = x_.size();
     [[maybe_unused]] const bool par = parallel();
     if (rebuild_ || nb_start_.size() != N + 1) build_neighbours();
