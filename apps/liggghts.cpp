@@ -380,7 +380,8 @@ int run_import(const ImportArgs& x) {
         return get(k).get<std::string>();
     };
     const auto& dt_j = get("dt_s");
-    if (!dt_j.is_number() || !(dt_j.get<double>() > 0 && dt_j.get<double>() < 1)) throw bad_value("dt_s", "a time step in s, 0 to 1");
+    if (!dt_j.is_number() || !(dt_j.get<double>() > 0 && dt_j.get<double>() < 1))
+        throw bad_value("dt_s", "a time step in s, 0 to 1");
     const double dt = dt_j.get<double>();
     const auto& open_j = get("open_step");
     if (!open_j.is_number_integer() || open_j.get<long long>() < 0 || open_j.get<long long>() > (1LL << 53))

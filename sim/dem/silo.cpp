@@ -70,7 +70,7 @@ void SiloConfig::validate() const {
     if (!(silo_d_m > 4 * max_radius()))
         throw std::invalid_argument("the silo must be wider than two grain diameters");
     // The cell grid spans the silo's width in cells of about d: bounded so that its size stays
-    // an int and its memory sane. 1000 d is 25 times the paper's widest silo (40 d).
+    // an int and its memory sane. 1000 d is five times the paper's widest (20 cm of 1 mm grains).
     if (!(silo_d_m <= 1000 * d_m))
         throw std::invalid_argument(fmt::format("the silo ({} mm) must be at most 1000 grain diameters wide ({} mm)",
                                                 silo_d_m * 1e3, 1000 * d_m * 1e3));
