@@ -204,7 +204,7 @@ TEST_CASE("liggghts export and import: bad input is named, exit code 2, nothing 
     CHECK(r.exit_code == 2);
     CHECK(r.err.find("no 'radius' column") != std::string::npos);
     // A damaged manifest: each bad value is named before anything is converted (an open_step of
-    // 1e300 once reached a double-to-integer conversion with no defined result).
+    // 1e300 would reach a double-to-integer conversion with no defined result; found by reading).
     for (const auto& [key, value, expect] : std::vector<std::tuple<std::string, nlohmann::json, std::string>>{
              {"open_step", 1e300, "'open_step' must be a whole number of steps"},
              {"open_step", -5, "'open_step' must be a whole number of steps"},
