@@ -3,3 +3,11 @@ find_package(OpenMP)
 if(OpenMP_CXX_FOUND)
   target_link_libraries(siloflux_sim PUBLIC OpenMP::OpenMP_CXX)
 endif()
+# The DEM's contact loop (Silo::pair_kernel) is computed in vector registers. GCC needs: sqrt
+# without errno (it never sees a negative argument there), no trapping floating point (the
+# loop's selects compute both cases; nothing here enables traps) and a cost model that accepts a
+# loop with gathers. None of them changes a computed value.
+target_compile_options(siloflux_sim PRIVATE -fno-math-errno -fno-trapping-math)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  set_source_files_properties(dem/silo.cpp PROPERTIES COMPILE_OPTIONS -fvect-cost-model=dynamic)
+endif()

@@ -83,26 +83,30 @@ inline NormalContact hertz_normal(double dn, double vn, double Rstar, double mst
 //   |F_t| > mu_s |F_n|: F_t scaled to mu_s |F_n|, xi = -F_t / k_t (sliding, no damping)
 //   else:                F_t -= g_t vt (sticking)
 inline Vec3 tangential_history(Vec3& xi, Vec3 vt, Vec3 n, double dt, const NormalContact& nc, double mu_s) {
+    // Written without branches (both cases computed, one chosen), so that a loop over many
+    // contacts can be vectorized; each case computes what it would alone.
     xi = xi + dt * vt;
     xi = xi - dot(xi, n) * n;
-    Vec3 Ft = -nc.kt * xi;
-    double Ft2 = dot(Ft, Ft);
-    double lim = mu_s * std::abs(nc.Fn);
-    if (Ft2 > lim * lim) {
-        double f = Ft2 > 0 ? lim / std::sqrt(Ft2) : 0.0;
-        Ft = f * Ft;
-        xi = nc.kt > 0 ? (-1.0 / nc.kt) * Ft : Vec3{};
-        return Ft;
-    }
-    return Ft - nc.gt * vt;
+    const Vec3 Ft = -nc.kt * xi;
+    const double Ft2 = dot(Ft, Ft);
+    const double lim = mu_s * std::abs(nc.Fn);
+    const bool slide = Ft2 > lim * lim;  // (then Ft2 > 0)
+    const Vec3 Fs = (lim / std::sqrt(slide ? Ft2 : 1.0)) * Ft;
+    const double back_any = -1.0 / (nc.kt > 0 ? nc.kt : 1.0);  // (divisions outside the selects)
+    const double back = nc.kt > 0 ? back_any : 0.0;
+    const Vec3 xs = back * Fs;
+    const Vec3 Fk = Ft - nc.gt * vt;
+    xi = {slide ? xs.x : xi.x, slide ? xs.y : xi.y, slide ? xs.z : xi.z};
+    return {slide ? Fs.x : Fk.x, slide ? Fs.y : Fk.y, slide ? Fs.z : Fk.z};
 }
 
 // CDT rolling friction: with w_r = w_i - w_j (w_i for a wall),
 //   M = mu_r (k_n dn) R* w_r / |w_r|, without its component along n; i receives -M.
 inline Vec3 cdt_rolling_torque(Vec3 wr, Vec3 n, double mu_r, double Fn_elastic, double Rstar) {
-    double w = norm(wr);
-    if (w <= 0) return {};
-    Vec3 M = (mu_r * Fn_elastic * Rstar / w) * wr;
+    const double w = norm(wr);  // (no branch: see tangential_history)
+    const double s_any = mu_r * Fn_elastic * Rstar / (w > 0 ? w : 1.0);
+    const double s = w > 0 ? s_any : 0.0;
+    Vec3 M = s * wr;
     M = M - dot(M, n) * n;
     return -M;
 }

@@ -289,45 +289,103 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
 
 // ---- forces --------------------------------------------------------------------------------
 
-// One pair of the half list (slot k, i < j = nb_j_[k]): the force on i, n x F_t and the rolling
-// torque on i. n points from j to i; the relative velocity at the contact point is
-// v_i - v_j - (r_i w_i + r_j w_j) x n. Grain j receives the opposite force, the torque
-// -r_j n x F_t from it, and the opposite rolling torque (the CDT torque is odd in w_i - w_j and
-// even in n). Only for a pair that touches (touching_pairs).
-[[gnu::always_inline]] inline void Silo::pair_force(std::size_t k, const GrainState& gi, Vec3& f, Vec3& c, Vec3& roll) {
-    const int j = nb_j_[k];
-    const Vec3 d{gi.x.x - x_[j], gi.x.y - y_[j], gi.x.z - z_[j]};
-    const double rj = r_[j], rsum = gi.r + rj;
-    const double dist = std::sqrt(dot(d, d));
-    const Vec3 n = (1.0 / dist) * d;
-    const double dn = rsum - dist;
-    const Vec3 vj{vx_[j], vy_[j], vz_[j]}, wj{wx_[j], wy_[j], wz_[j]};
-    const Vec3 wsum = gi.r * gi.w + rj * wj;
-    const Vec3 vrel = (gi.v - vj) - cross(wsum, n);
-    const double vn = dot(vrel, n);
-    const Vec3 vt = vrel - vn * n;
-    const double Rstar = gi.r * rj / rsum, mstar = gi.m * m_[j] / (gi.m + m_[j]);
-    const NormalContact nc = hertz_normal(dn, vn, Rstar, mstar, props_);
-    const Vec3 Ft = tangential_history(nb_xi_[k], vt, n, dt_, nc, cfg_.material.mu_s);
-    f = nc.Fn * n + Ft;
-    c = cross(n, Ft);
-    roll = cdt_rolling_torque(gi.w - wj, n, cfg_.material.mu_r, nc.Fn_elastic, Rstar);
+void Silo::PairBatch::reserve(std::size_t pairs) {
+    const std::size_t need = n + pairs + lanes;
+    if (i.size() >= need) return;
+    const std::size_t cap = std::max(need, 2 * i.size());
+    i.resize(cap), k.resize(cap), dest.resize(cap);
+    for (auto* a : {&fx, &fy, &fz, &cx, &cy, &cz, &rx, &ry, &rz, &sx, &sy, &sz}) a->resize(cap);
 }
 
-// Which of grain i's pairs in slots [k0, k1) touch, into `touch` (their slots, in order); the
+void Silo::PairBatch::pad() {
+    if (n == 0) return;
+    for (std::size_t q = n; q % lanes != 0; ++q) i[q] = i[n - 1], k[q] = k[n - 1];
+}
+
+// The pairs of a batch (each i < j = nb_j_[k], touching): the force on i, n x F_t and the rolling
+// torque on i, and the new shear displacement, which is then stored for the real pairs. n points
+// from j to i; the relative velocity at the contact point is v_i - v_j - (r_i w_i + r_j w_j) x n.
+// Grain j receives the opposite force, the torque -r_j n x F_t from it, and the opposite rolling
+// torque (the CDT torque is odd in w_i - w_j and even in n).
+//
+// The pairs are taken in groups of `lanes`, the group's loop without branches, so the compiler
+// computes a group in vector registers (each lane is the same arithmetic as contact.hpp's
+// functions on one pair); one compiled copy of it serves the serial pass and the threads alike.
+SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b) {
+    constexpr std::size_t L = PairBatch::lanes;
+    const std::size_t padded = (b.n + L - 1) / L * L;
+    const double* __restrict X = x_.data();
+    const double* __restrict Y = y_.data();
+    const double* __restrict Z = z_.data();
+    const double* __restrict VX = vx_.data();
+    const double* __restrict VY = vy_.data();
+    const double* __restrict VZ = vz_.data();
+    const double* __restrict WX = wx_.data();
+    const double* __restrict WY = wy_.data();
+    const double* __restrict WZ = wz_.data();
+    const double* __restrict R = r_.data();
+    const double* __restrict M = m_.data();
+    const int* __restrict J = nb_j_.data();
+    const Vec3* __restrict XI = nb_xi_.data();
+    const int* __restrict BI = b.i.data();
+    const int* __restrict BK = b.k.data();
+    double* __restrict fx = b.fx.data();
+    double* __restrict fy = b.fy.data();
+    double* __restrict fz = b.fz.data();
+    double* __restrict cx = b.cx.data();
+    double* __restrict cy = b.cy.data();
+    double* __restrict cz = b.cz.data();
+    double* __restrict rx = b.rx.data();
+    double* __restrict ry = b.ry.data();
+    double* __restrict rz = b.rz.data();
+    double* __restrict sx = b.sx.data();
+    double* __restrict sy = b.sy.data();
+    double* __restrict sz = b.sz.data();
+    const PairProps props = props_;
+    const double dt = dt_, mu_s = cfg_.material.mu_s, mu_r = cfg_.material.mu_r;
+    #pragma GCC ivdep
+    for (std::size_t q = 0; q < padded; ++q) {
+        {
+            const int i = BI[q], k = BK[q], j = J[k];
+            const Vec3 d{X[i] - X[j], Y[i] - Y[j], Z[i] - Z[j]};
+            const double ri = R[i], rj = R[j], rsum = ri + rj;
+            const double dist = std::sqrt(dot(d, d));
+            const Vec3 n = (1.0 / dist) * d;
+            const double dn = rsum - dist;
+            const Vec3 wi{WX[i], WY[i], WZ[i]}, wj{WX[j], WY[j], WZ[j]};
+            const Vec3 wsum = ri * wi + rj * wj;
+            const Vec3 vrel = (Vec3{VX[i], VY[i], VZ[i]} - Vec3{VX[j], VY[j], VZ[j]}) - cross(wsum, n);
+            const double vn = dot(vrel, n);
+            const Vec3 vt = vrel - vn * n;
+            const double mi = M[i], mj = M[j];
+            const double Rstar = ri * rj / rsum, mstar = mi * mj / (mi + mj);
+            const NormalContact nc = hertz_normal(dn, vn, Rstar, mstar, props);
+            Vec3 xi{XI[k].x, XI[k].y, XI[k].z};
+            const Vec3 Ft = tangential_history(xi, vt, n, dt, nc, mu_s);
+            const Vec3 f = nc.Fn * n + Ft, c = cross(n, Ft);
+            const Vec3 roll = cdt_rolling_torque(wi - wj, n, mu_r, nc.Fn_elastic, Rstar);
+            fx[q] = f.x, fy[q] = f.y, fz[q] = f.z;
+            cx[q] = c.x, cy[q] = c.y, cz[q] = c.z;
+            rx[q] = roll.x, ry[q] = roll.y, rz[q] = roll.z;
+            sx[q] = xi.x, sy[q] = xi.y, sz[q] = xi.z;
+        }
+    }
+    for (std::size_t q = 0; q < b.n; ++q) nb_xi_[static_cast<std::size_t>(BK[q])] = {sx[q], sy[q], sz[q]};
+}
+
+// Which of grain i's pairs in slots [k0, k1) touch, into `out` (their slots, in order); the
 // others lose their shear history. No branch on the answer: about 45 % of the listed pairs touch,
 // so a branch on it is hard to predict. Measured against the same pass with that branch, two
 // processes side by side: 1.08-1.25x in three pairs (4000 grains, one thread).
-[[gnu::always_inline]] inline std::size_t Silo::touching_pairs(std::size_t k0, std::size_t k1, const GrainState& gi,
-                                                                 std::vector<std::size_t>& touch) {
-    if (touch.size() < k1 - k0) touch.resize(2 * (k1 - k0));
+[[gnu::always_inline]] inline std::size_t Silo::touching_pairs(std::size_t k0, std::size_t k1, std::size_t i, int* out) {
+    const double xi = x_[i], yi = y_[i], zi = z_[i], ri = r_[i];
     std::size_t nt = 0;
     for (std::size_t k = k0; k < k1; ++k) {
         const int j = nb_j_[k];
-        const double dx = gi.x.x - x_[j], dy = gi.x.y - y_[j], dz = gi.x.z - z_[j];
-        const double rsum = gi.r + r_[j];
+        const double dx = xi - x_[j], dy = yi - y_[j], dz = zi - z_[j];
+        const double rsum = ri + r_[j];
         const bool t = (dx * dx + dy * dy + dz * dz < rsum * rsum) & (active_[j] != 0);
-        touch[nt] = k;
+        out[nt] = static_cast<int>(k);
         nt += t;
         const double keep = t;
         nb_xi_[k] = keep * nb_xi_[k];
@@ -411,33 +469,47 @@ SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
     nt = omp_get_max_threads();
 #endif
     if (!parallel() || nt < 2) {
-        force_range(0, N, 0, kick_h, touch_);
+        if (batches_.empty()) batches_.resize(1);
+        force_range(0, N, 0, kick_h, batches_[0]);
         forces_valid_ = true;
         return;
     }
     if (plan_build_ != builds_ || range_start_.size() != static_cast<std::size_t>(nt) + 1) plan_ranges(nt);
+    if (batches_.size() < static_cast<std::size_t>(nt)) batches_.resize(static_cast<std::size_t>(nt));
     #pragma omp parallel num_threads(nt)
     {
     int tid = 0;
 #ifdef _OPENMP
     tid = omp_get_thread_num();
 #endif
-    std::vector<std::size_t> touch(64);
+    PairBatch& batch = batches_[static_cast<std::size_t>(tid)];
     // The pairs that cross from one range into a later one, shared evenly between the threads.
     const std::size_t C = cross_.size();
     const std::size_t c0 = C * static_cast<std::size_t>(tid) / static_cast<std::size_t>(nt);
     const std::size_t c1 = C * static_cast<std::size_t>(tid + 1) / static_cast<std::size_t>(nt);
+    batch.n = 0;
+    batch.reserve(c1 - c0);
     for (std::size_t q = c0; q < c1; ++q) {
         const auto [i, k] = cross_[q];
         pair_f_[q] = pair_c_[q] = pair_roll_[q] = {};
         if (!active_[i]) continue;  // (a grain removed since the last build still has its row)
-        const GrainState gi = grain(i);
-        if (touching_pairs(k, k + 1, gi, touch)) pair_force(k, gi, pair_f_[q], pair_c_[q], pair_roll_[q]);
+        if (touching_pairs(k, k + 1, i, &batch.k[batch.n])) {
+            batch.i[batch.n] = static_cast<int>(i);
+            batch.dest[batch.n++] = q;
+        }
+    }
+    batch.pad();
+    pair_kernel(batch);
+    for (std::size_t p = 0; p < batch.n; ++p) {
+        const std::size_t q = batch.dest[p];
+        pair_f_[q] = {batch.fx[p], batch.fy[p], batch.fz[p]};
+        pair_c_[q] = {batch.cx[p], batch.cy[p], batch.cz[p]};
+        pair_roll_[q] = {batch.rx[p], batch.ry[p], batch.rz[p]};
     }
     #pragma omp barrier
     const auto t = static_cast<std::size_t>(tid);
     const auto t0 = std::chrono::steady_clock::now();
-    force_range(range_start_[t], range_start_[t + 1], cross_begin_[t], kick_h, touch);
+    force_range(range_start_[t], range_start_[t + 1], cross_begin_[t], kick_h, batch);
     range_time_[t] += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     }  // omp parallel
     forces_valid_ = true;
@@ -521,9 +593,16 @@ void Silo::plan_ranges(int nt) {
 // Grain j > i receives its share while i is done, so by the time the loop reaches j it holds
 // gravity and its lower pairs in increasing i; no grain below i is read again here, so i can be
 // kicked at once.
+//
+// The grains go in blocks of about `block_pairs` touching pairs: first the block's pairs are
+// found and computed (pair_kernel), then each grain of the block, in order, sums them and hands
+// j its share, as above. The pairs of a block read only grains of index at or above the block's
+// first, none of them kicked yet, so computing them ahead changes nothing.
 SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h,
-                       std::vector<std::size_t>& touch) {
+                                    PairBatch& batch) {
+    constexpr std::size_t block_pairs = 256;
     const double g = cfg_.g;
+    const std::size_t N = x_.size();
     for (std::size_t i = b; i < e; ++i) {
         fx_[i] = 0, fy_[i] = 0, fz_[i] = -m_[i] * g;
         tx_[i] = ty_[i] = tz_[i] = 0;
@@ -543,34 +622,56 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
             }
         }
     }
-    for (std::size_t i = b; i < e; ++i) {
-        const std::size_t k0 = nb_start_[i], ks = e == x_.size() ? nb_start_[i + 1] : split_at(i, e), k1 = nb_start_[i + 1];
-        const std::size_t slot0 = cross_slot;
-        cross_slot += k1 - ks;
-        if (!active_[i]) continue;
-        const GrainState gi = grain(i);
-        Vec3 F{fx_[i], fy_[i], fz_[i]}, T{tx_[i], ty_[i], tz_[i]};
-        Vec3 f, c, roll;
-        const std::size_t nt = touching_pairs(k0, ks, gi, touch);
-        if (touching_.size() == x_.size()) touching_[i] = static_cast<std::uint32_t>(nt);
-        for (std::size_t q = 0; q < nt; ++q) {
-            const std::size_t k = touch[q];
-            pair_force(k, gi, f, c, roll);
-            F = F + f;
-            T = T - gi.r * c + roll;
-            const auto j = static_cast<std::size_t>(nb_j_[k]);
-            const double rj = r_[j];
-            fx_[j] = fx_[j] - f.x, fy_[j] = fy_[j] - f.y, fz_[j] = fz_[j] - f.z;
-            tx_[j] = (tx_[j] - rj * c.x) - roll.x;
-            ty_[j] = (ty_[j] - rj * c.y) - roll.y;
-            tz_[j] = (tz_[j] - rj * c.z) - roll.z;
+    const bool count = touching_.size() == N;
+    for (std::size_t i0 = b; i0 < e;) {
+        // The block's touching pairs.
+        batch.n = 0;
+        batch.grain_end.clear();
+        batch.grain_split.clear();
+        std::size_t i1 = i0;
+        for (; i1 < e && batch.n < block_pairs; ++i1) {
+            const std::size_t k0 = nb_start_[i1], ks = e == N ? nb_start_[i1 + 1] : split_at(i1, e);
+            batch.grain_split.push_back(ks);
+            if (active_[i1]) {
+                batch.reserve(ks - k0);
+                const std::size_t nt = touching_pairs(k0, ks, i1, &batch.k[batch.n]);
+                std::fill_n(batch.i.begin() + static_cast<std::ptrdiff_t>(batch.n), nt, static_cast<int>(i1));
+                batch.n += nt;
+                if (count) touching_[i1] = static_cast<std::uint32_t>(nt);
+            }
+            batch.grain_end.push_back(batch.n);
         }
-        for (std::size_t q = slot0; q < slot0 + (k1 - ks); ++q) {  // into later ranges: before the barrier
-            F = F + pair_f_[q];
-            T = T - gi.r * pair_c_[q] + pair_roll_[q];
+        batch.pad();
+        pair_kernel(batch);
+        // Each grain in order: its pairs, its share to each j, its outgoing crossing pairs, walls, kick.
+        std::size_t p = 0;
+        for (std::size_t i = i0; i < i1; ++i) {
+            const std::size_t ks = batch.grain_split[i - i0], k1 = nb_start_[i + 1];
+            const std::size_t slot0 = cross_slot;
+            cross_slot += k1 - ks;
+            if (!active_[i]) continue;
+            const GrainState gi = grain(i);
+            Vec3 F{fx_[i], fy_[i], fz_[i]}, T{tx_[i], ty_[i], tz_[i]};
+            for (const std::size_t pe = batch.grain_end[i - i0]; p < pe; ++p) {
+                const Vec3 f{batch.fx[p], batch.fy[p], batch.fz[p]}, c{batch.cx[p], batch.cy[p], batch.cz[p]};
+                const Vec3 roll{batch.rx[p], batch.ry[p], batch.rz[p]};
+                F = F + f;
+                T = T - gi.r * c + roll;
+                const auto j = static_cast<std::size_t>(nb_j_[static_cast<std::size_t>(batch.k[p])]);
+                const double rj = r_[j];
+                fx_[j] = fx_[j] - f.x, fy_[j] = fy_[j] - f.y, fz_[j] = fz_[j] - f.z;
+                tx_[j] = (tx_[j] - rj * c.x) - roll.x;
+                ty_[j] = (ty_[j] - rj * c.y) - roll.y;
+                tz_[j] = (tz_[j] - rj * c.z) - roll.z;
+            }
+            for (std::size_t q = slot0; q < slot0 + (k1 - ks); ++q) {  // into later ranges: before the barrier
+                F = F + pair_f_[q];
+                T = T - gi.r * pair_c_[q] + pair_roll_[q];
+            }
+            wall_contacts(i, gi, F, T);
+            finish_grain(i, F, T, kick_h);
         }
-        wall_contacts(i, gi, F, T);
-        finish_grain(i, F, T, kick_h);
+        i0 = i1;
     }
 }
 

@@ -111,7 +111,24 @@ public:
 private:
     // Forces and torques; with kick_h > 0 also the half kick v += kick_h F/m, w += kick_h T/I.
     void compute_forces(double kick_h = 0);
-    void force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h, std::vector<std::size_t>& touch);
+    // A batch of touching pairs (lower grain i, list slot k) and their results: the force on i,
+    // n x F_t, the rolling torque on i and the new shear displacement. Each thread has its own.
+    // Its length is padded to a multiple of `lanes` with copies of its last pair, so that every
+    // pair goes through the same vector code whatever its place in the batch (and so the result
+    // does not depend on the thread count); the copies' results are not used.
+    struct PairBatch {
+        static constexpr std::size_t lanes = 8;
+        std::vector<int> i, k;
+        std::vector<std::size_t> dest;  // crossing pairs: their slot in pair_f_ (else unused)
+        std::vector<double> fx, fy, fz, cx, cy, cz, rx, ry, rz, sx, sy, sz;
+        std::size_t n = 0;  // the pairs (without the padding)
+        // Per grain of a block of the force pass: the end of its pairs in the batch, and the
+        // first slot of its pairs that reach into a later range.
+        std::vector<std::size_t> grain_end, grain_split;
+        void reserve(std::size_t pairs);  // room for `pairs` more than n, and the padding
+        void pad();
+    };
+    void force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h, PairBatch& batch);
     std::size_t split_at(std::size_t i, std::size_t e) const;
     void plan_ranges(int nt);
     struct GrainState {
@@ -121,8 +138,8 @@ private:
     GrainState grain(std::size_t i) const {
         return {{x_[i], y_[i], z_[i]}, {vx_[i], vy_[i], vz_[i]}, {wx_[i], wy_[i], wz_[i]}, r_[i], m_[i]};
     }
-    void pair_force(std::size_t k, const GrainState& gi, Vec3& f, Vec3& c, Vec3& roll);
-    std::size_t touching_pairs(std::size_t k0, std::size_t k1, const GrainState& gi, std::vector<std::size_t>& touch);
+    void pair_kernel(PairBatch& batch);
+    std::size_t touching_pairs(std::size_t k0, std::size_t k1, std::size_t i, int* out);
     void wall_contacts(std::size_t i, const GrainState& gi, Vec3& F, Vec3& T);
     void finish_grain(std::size_t i, Vec3 F, Vec3 T, double kick_h);
     void build_neighbours();
@@ -159,7 +176,7 @@ private:
     std::vector<int> nb_j_;
     std::vector<Vec3> nb_xi_;
     std::vector<Vec3> pair_f_, pair_c_, pair_roll_;  // one slot per crossing pair (threads only)
-    std::vector<std::size_t> touch_;  // the serial pass's scratch: one grain's touching pairs
+    std::vector<PairBatch> batches_;  // one per thread
     // Threads: each grain's touching pairs at the last step (in its own range), the ranges and
     // the crossing pairs.
     std::vector<std::uint32_t> touching_;
