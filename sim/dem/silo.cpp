@@ -393,6 +393,32 @@ SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b) {
     return nt;
 }
 
+// Which of the listed pairs in slots [K0, K1) touch, into batch.touch (0 or 1, indexed from K0;
+// the lower grain of each slot in batch.own); the others lose their shear history. One loop
+// without branches over a block's slots, which GCC vectorizes. A removed grain needs no check of
+// its own: it was moved to `removed_z`, far from every grain (handle_outflow).
+SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, PairBatch& batch) {
+    const double* __restrict X = x_.data();
+    const double* __restrict Y = y_.data();
+    const double* __restrict Z = z_.data();
+    const double* __restrict R = r_.data();
+    const int* __restrict J = nb_j_.data() + K0;
+    const int* __restrict I = batch.own.data();
+    int* __restrict T = batch.touch.data();
+    double* __restrict XI = &nb_xi_[K0].x;
+    const std::size_t S = K1 - K0;
+    #pragma GCC ivdep
+    for (std::size_t m = 0; m < S; ++m) {
+        const int i = I[m], j = J[m];
+        const double dx = X[i] - X[j], dy = Y[i] - Y[j], dz = Z[i] - Z[j];
+        const double rsum = R[i] + R[j];
+        const bool t = dx * dx + dy * dy + dz * dz < rsum * rsum;
+        T[m] = t ? 1 : 0;
+        const double keep = t ? 1.0 : 0.0;
+        XI[3 * m] *= keep, XI[3 * m + 1] *= keep, XI[3 * m + 2] *= keep;
+    }
+}
+
 // The walls' forces and torques on grain i, added to F and T: the base plane over its solid part
 // (everywhere while plugged), the hole's rim edge, the cylinder. A wall is at rest; R* = r_i,
 // m* = m_i.
@@ -600,7 +626,7 @@ void Silo::plan_ranges(int nt) {
 // first, none of them kicked yet, so computing them ahead changes nothing.
 SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h,
                                     PairBatch& batch) {
-    constexpr std::size_t block_pairs = 256;
+    constexpr std::size_t block_slots = 512;  // listed pairs per block: about 230 touching
     const double g = cfg_.g;
     const std::size_t N = x_.size();
     for (std::size_t i = b; i < e; ++i) {
@@ -624,21 +650,33 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
     }
     const bool count = touching_.size() == N;
     for (std::size_t i0 = b; i0 < e;) {
-        // The block's touching pairs.
+        // The block: grains [i0, i1), their listed pairs the slots [K0, K1).
+        std::size_t i1 = i0;
+        const std::size_t K0 = nb_start_[i0];
+        while (i1 < e && nb_start_[i1] - K0 < block_slots) ++i1;
+        const std::size_t K1 = nb_start_[i1], S = K1 - K0;
         batch.n = 0;
+        batch.reserve(S);
+        if (batch.own.size() < S) batch.own.resize(2 * S), batch.touch.resize(2 * S);
+        for (std::size_t i = i0; i < i1; ++i)
+            std::fill(batch.own.begin() + static_cast<std::ptrdiff_t>(nb_start_[i] - K0),
+                      batch.own.begin() + static_cast<std::ptrdiff_t>(nb_start_[i + 1] - K0), static_cast<int>(i));
+        scan_block(K0, K1, batch);
+        // Its touching pairs, in order. (Slots reaching into a later range were scanned too: their
+        // pairs were found and computed before the barrier, and scanning them again leaves them
+        // as they are; they are not taken here.)
         batch.grain_end.clear();
         batch.grain_split.clear();
-        std::size_t i1 = i0;
-        for (; i1 < e && batch.n < block_pairs; ++i1) {
-            const std::size_t k0 = nb_start_[i1], ks = e == N ? nb_start_[i1 + 1] : split_at(i1, e);
+        for (std::size_t i = i0; i < i1; ++i) {
+            const std::size_t k0 = nb_start_[i], ks = e == N ? nb_start_[i + 1] : split_at(i, e);
             batch.grain_split.push_back(ks);
-            if (active_[i1]) {
-                batch.reserve(ks - k0);
-                const std::size_t nt = touching_pairs(k0, ks, i1, &batch.k[batch.n]);
-                std::fill_n(batch.i.begin() + static_cast<std::ptrdiff_t>(batch.n), nt, static_cast<int>(i1));
-                batch.n += nt;
-                if (count) touching_[i1] = static_cast<std::uint32_t>(nt);
+            const std::size_t n0 = batch.n;
+            for (std::size_t k = k0; k < ks; ++k) {
+                batch.k[batch.n] = static_cast<int>(k);
+                batch.i[batch.n] = static_cast<int>(i);
+                batch.n += batch.touch[k - K0];
             }
+            if (count) touching_[i] = static_cast<std::uint32_t>(batch.n - n0);
             batch.grain_end.push_back(batch.n);
         }
         batch.pad();
@@ -731,6 +769,7 @@ void Silo::handle_outflow() {
             x0_[i] = x_[i], y0_[i] = y_[i], z0_[i] = z_[i];
         } else {
             active_[i] = 0;
+            z_[i] = removed_z;  // far below everything: no distance check can find it (scan_block)
         }
     }
 }

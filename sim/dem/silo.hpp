@@ -125,6 +125,8 @@ private:
         // Per grain of a block of the force pass: the end of its pairs in the batch, and the
         // first slot of its pairs that reach into a later range.
         std::vector<std::size_t> grain_end, grain_split;
+        std::vector<int> own;             // a block's slots: the lower grain of each
+        std::vector<int> touch;  // a block's slots: 1 if the pair touches
         void reserve(std::size_t pairs);  // room for `pairs` more than n, and the padding
         void pad();
     };
@@ -139,6 +141,7 @@ private:
         return {{x_[i], y_[i], z_[i]}, {vx_[i], vy_[i], vz_[i]}, {wx_[i], wy_[i], wz_[i]}, r_[i], m_[i]};
     }
     void pair_kernel(PairBatch& batch);
+    void scan_block(std::size_t K0, std::size_t K1, PairBatch& batch);
     std::size_t touching_pairs(std::size_t k0, std::size_t k1, std::size_t i, int* out);
     void wall_contacts(std::size_t i, const GrainState& gi, Vec3& F, Vec3& T);
     void finish_grain(std::size_t i, Vec3 F, Vec3 T, double kick_h);
@@ -154,6 +157,7 @@ private:
     double dt_ = 0, t_ = 0;
     long steps_ = 0, particle_steps_ = 0, builds_ = 0, grains_out_ = 0, last_sort_ = -1000000;
     static constexpr std::size_t sort_min_grains = 512;
+    static constexpr double removed_z = -1e100;  // where a removed grain is put (squares stay finite)
     static constexpr long sort_every_builds = 25;
     bool parallel() const {
         return cfg_.threads > 1 &&
