@@ -101,25 +101,29 @@ TEST_CASE("two grains colliding head-on also separate with e, momentum conserved
     CHECK(s.velocity(0).x + s.velocity(1).x == Approx(0.0).margin(1e-12));
 }
 
-TEST_CASE("a grain that has left the silo is not felt by the grain falling behind it") {
-    // A leaves through the open hole at once (it starts just above the exit plane, two diameters
-    // below the plate) and is removed; B, falling at the same speed 0.05 mm behind it, would run
-    // into A's last position within two steps, before the next neighbour build (their pair is
-    // still listed). B must fall freely: its velocity is v0 - g t to rounding.
+TEST_CASE("grains that have left the silo are not felt by the grain falling behind them") {
+    // A and A' leave side by side through the open hole at once (they start just above the exit
+    // plane, two diameters below the plate, overlapping by 0.2 r) and are removed; B, falling at
+    // the same speed 0.05 mm behind A, would run into A's last position within two steps, before
+    // the next neighbour build (their pair is still listed), and A and A' still overlap where
+    // they were removed. B must fall freely: its velocity is v0 - g t to rounding.
     auto c = plate_config();
     c.recycle = false;
     Silo s(c);
     const double z_exit = -4 * r;  // Silo's exit plane: two diameters below the plate
-    s.add_grain({0, 0, z_exit + 1e-5}, {0, 0, -1.0}, {}, r);
-    s.add_grain({0, 0, z_exit + 1e-5 + 2 * r + 5e-5}, {0, 0, -1.0}, {}, r);
+    s.add_grain({-0.9 * r, 0, z_exit + 1e-5}, {0, 0, -1.0}, {}, r);  // A
+    s.add_grain({0.9 * r, 0, z_exit + 1e-5}, {0, 0, -1.0}, {}, r);   // A'
+    s.add_grain({-0.9 * r, 0, z_exit + 1e-5 + 2 * r + 5e-5}, {0, 0, -1.0}, {}, r);  // B
     s.set_open(true);
     for (int k = 0; k < 20; ++k) s.step();
     REQUIRE_FALSE(s.active(0));
-    REQUIRE(s.active(1));
+    REQUIRE_FALSE(s.active(1));
+    REQUIRE(s.active(2));
     // 1e-9: velocity Verlet integrates a constant force exactly; only rounding is left. A contact
-    // with A's last position would change B's speed by metres per second.
-    CHECK(s.velocity(1).z == Approx(-1.0 - c.g * s.time()).epsilon(1e-9));
-    CHECK(s.force(1).z == Approx(-s.mass(1) * c.g).epsilon(1e-12));
+    // with A's last position, or the removed pair's force, would change B's speed by far more.
+    CHECK(s.velocity(2).z == Approx(-1.0 - c.g * s.time()).epsilon(1e-9));
+    CHECK(s.velocity(2).x == 0.0);
+    CHECK(s.force(2).z == Approx(-s.mass(2) * c.g).epsilon(1e-12));
 }
 
 TEST_CASE("a grain at rest on the plate has the Hertz overlap for its weight") {

@@ -395,8 +395,9 @@ SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b) {
 
 // Which of the listed pairs in slots [K0, K1) touch, into batch.touch (0 or 1, indexed from K0;
 // the lower grain of each slot in batch.own); the others lose their shear history. One loop
-// without branches over a block's slots, which GCC vectorizes. A removed grain needs no check of
-// its own: it was moved to `removed_z`, far from every grain (handle_outflow).
+// without branches over a block's slots, which GCC vectorizes. A removed grain needs no check
+// here: it was moved to `removed_z`, far from every grain in the silo (handle_outflow); the
+// pairs of two removed grains are dropped by the caller.
 SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, PairBatch& batch) {
     const double* __restrict X = x_.data();
     const double* __restrict Y = y_.data();
@@ -671,11 +672,14 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
             const std::size_t k0 = nb_start_[i], ks = e == N ? nb_start_[i + 1] : split_at(i, e);
             batch.grain_split.push_back(ks);
             const std::size_t n0 = batch.n;
-            for (std::size_t k = k0; k < ks; ++k) {
-                batch.k[batch.n] = static_cast<int>(k);
-                batch.i[batch.n] = static_cast<int>(i);
-                batch.n += batch.touch[k - K0];
-            }
+            // (A removed grain's pairs are never taken: two grains removed side by side sit at the
+            // same z and may still seem to touch.)
+            if (active_[i])
+                for (std::size_t k = k0; k < ks; ++k) {
+                    batch.k[batch.n] = static_cast<int>(k);
+                    batch.i[batch.n] = static_cast<int>(i);
+                    batch.n += batch.touch[k - K0];
+                }
             if (count) touching_[i] = static_cast<std::uint32_t>(batch.n - n0);
             batch.grain_end.push_back(batch.n);
         }
