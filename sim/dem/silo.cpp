@@ -23,6 +23,13 @@
 #else
 #define SILOFLUX_HOT
 #endif
+// The loops of the kernel and the scan have no dependence between iterations (their writes go to
+// distinct slots): tell GCC, which otherwise cannot prove it through the index arrays.
+#if defined(__GNUC__) && !defined(__clang__)
+#define SILOFLUX_IVDEP _Pragma("GCC ivdep")
+#else
+#define SILOFLUX_IVDEP
+#endif
 
 namespace siloflux::sim::dem {
 
@@ -343,7 +350,7 @@ SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b) {
     double* __restrict sz = b.sz.data();
     const PairProps props = props_;
     const double dt = dt_, mu_s = cfg_.material.mu_s, mu_r = cfg_.material.mu_r;
-    #pragma GCC ivdep
+    SILOFLUX_IVDEP
     for (std::size_t q = 0; q < padded; ++q) {
         {
             const int i = BI[q], k = BK[q], j = J[k];
@@ -408,7 +415,7 @@ SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, PairBatch& ba
     int* __restrict T = batch.touch.data();
     double* __restrict XI = &nb_xi_[K0].x;
     const std::size_t S = K1 - K0;
-    #pragma GCC ivdep
+    SILOFLUX_IVDEP
     for (std::size_t m = 0; m < S; ++m) {
         const int i = I[m], j = J[m];
         const double dx = X[i] - X[j], dy = Y[i] - Y[j], dz = Z[i] - Z[j];
