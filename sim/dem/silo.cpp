@@ -406,6 +406,7 @@ SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b) {
 // here: it was moved to `removed_z`, far from every grain in the silo (handle_outflow); the
 // pairs of two removed grains are dropped by the caller.
 SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, PairBatch& batch) {
+    if (K1 == K0) return;  // (no slots: the arrays may be empty)
     const double* __restrict X = x_.data();
     const double* __restrict Y = y_.data();
     const double* __restrict Z = z_.data();
@@ -413,7 +414,7 @@ SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, PairBatch& ba
     const int* __restrict J = nb_j_.data() + K0;
     const int* __restrict I = batch.own.data();
     int* __restrict T = batch.touch.data();
-    double* __restrict XI = &nb_xi_[K0].x;
+    Vec3* __restrict XI = nb_xi_.data() + K0;
     const std::size_t S = K1 - K0;
     SILOFLUX_IVDEP
     for (std::size_t m = 0; m < S; ++m) {
@@ -423,7 +424,7 @@ SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, PairBatch& ba
         const bool t = dx * dx + dy * dy + dz * dz < rsum * rsum;
         T[m] = t ? 1 : 0;
         const double keep = t ? 1.0 : 0.0;
-        XI[3 * m] *= keep, XI[3 * m + 1] *= keep, XI[3 * m + 2] *= keep;
+        XI[m].x *= keep, XI[m].y *= keep, XI[m].z *= keep;
     }
 }
 
