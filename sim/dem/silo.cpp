@@ -315,9 +315,9 @@ void Silo::PairBatch::pad() {
 // Grain j receives the opposite force, the torque -r_j n x F_t from it, and the opposite rolling
 // torque (the CDT torque is odd in w_i - w_j and even in n).
 //
-// The pairs are taken in groups of `lanes`, the group's loop without branches, so the compiler
-// computes a group in vector registers (each lane is the same arithmetic as contact.hpp's
-// functions on one pair); one compiled copy of it serves the serial pass and the threads alike.
+// One loop without branches over the batch (padded to a multiple of `lanes`), so the compiler
+// computes several pairs at a time in vector registers (each lane is the same arithmetic as
+// contact.hpp's functions on one pair); one compiled copy serves the serial pass and the threads.
 SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b) {
     constexpr std::size_t L = PairBatch::lanes;
     const std::size_t padded = (b.n + L - 1) / L * L;
