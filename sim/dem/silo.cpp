@@ -733,27 +733,67 @@ SILOFLUX_HOT void Silo::step() {
     if (rebuild_ || nb_start_.size() != N + 1) build_neighbours();
     if (!forces_valid_) compute_forces();
     const double h = 0.5 * dt_;
-    long active = 0, below = 0;
-    // The first half kick and the drift, with the largest displacement since the last build (a
-    // grain below the exit is left out: it is recycled or removed next, never a reason to build)
-    // and the count of those grains, so that the serial outflow pass runs only when one left.
-    double moved2 = 0;
-    #pragma omp parallel for schedule(static) if (par) reduction(+ : active, below) reduction(max : moved2)
-    for (std::size_t i = 0; i < N; ++i) {
-        if (!active_[i]) continue;
-        ++active;
-        vx_[i] += h * fx_[i] * inv_m_[i], vy_[i] += h * fy_[i] * inv_m_[i], vz_[i] += h * fz_[i] * inv_m_[i];
-        wx_[i] += h * tx_[i] * inv_I_[i], wy_[i] += h * ty_[i] * inv_I_[i], wz_[i] += h * tz_[i] * inv_I_[i];
-        x_[i] += dt_ * vx_[i], y_[i] += dt_ * vy_[i], z_[i] += dt_ * vz_[i];
-        if (z_[i] >= z_out_) {
-            const double dx = x_[i] - x0_[i], dy = y_[i] - y0_[i], dz = z_[i] - z0_[i];
-            moved2 = std::max(moved2, dx * dx + dy * dy + dz * dz);
-        } else {
-            ++below;
-        }
+    long active = 0, below = 0, far = 0;
+    // The first half kick and the drift, counting the active grains, those below the exit (for
+    // the serial outflow pass, run only when one left) and those that moved more than half the
+    // skin since the last build (a grain below the exit is not counted there: it is recycled or
+    // removed next, never a reason to build).
+    // Each thread takes the grains of its range in the force pass, whose lines are in its cache
+    // already: with an even split by index, the grains between the two boundaries went from one
+    // core's cache to the other's twice a step.
+    // The loop has no branch, so GCC vectorizes it: an inactive grain gets a zero kick and drift,
+    // an active one the same arithmetic as with the branch (h and dt times one).
+    const double lim2 = 0.25 * skin_ * skin_, dt = dt_, z_out = z_out_;
+    int nt = 1;
+#ifdef _OPENMP
+    if (par) nt = omp_get_max_threads();
+#endif
+    const bool planned = range_start_.size() == static_cast<std::size_t>(nt) + 1 && range_start_.back() == N;
+    #pragma omp parallel num_threads(nt) if (nt > 1) reduction(+ : active, below, far)
+    {
+    std::size_t b = 0, e = N;
+#ifdef _OPENMP
+    const auto t = static_cast<std::size_t>(omp_get_thread_num());
+    b = planned ? range_start_[t] : N * t / static_cast<std::size_t>(nt);
+    e = planned ? range_start_[t + 1] : N * (t + 1) / static_cast<std::size_t>(nt);
+#endif
+    const double* __restrict FX = fx_.data();
+    const double* __restrict FY = fy_.data();
+    const double* __restrict FZ = fz_.data();
+    const double* __restrict TX = tx_.data();
+    const double* __restrict TY = ty_.data();
+    const double* __restrict TZ = tz_.data();
+    const double* __restrict IM = inv_m_.data();
+    const double* __restrict II = inv_I_.data();
+    const double* __restrict X0 = x0_.data();
+    const double* __restrict Y0 = y0_.data();
+    const double* __restrict Z0 = z0_.data();
+    const std::uint8_t* __restrict A = active_.data();
+    double* __restrict VX = vx_.data();
+    double* __restrict VY = vy_.data();
+    double* __restrict VZ = vz_.data();
+    double* __restrict WX = wx_.data();
+    double* __restrict WY = wy_.data();
+    double* __restrict WZ = wz_.data();
+    double* __restrict X = x_.data();
+    double* __restrict Y = y_.data();
+    double* __restrict Z = z_.data();
+    SILOFLUX_IVDEP
+    for (std::size_t i = b; i < e; ++i) {
+        const int a = A[i];
+        const double ha = a ? h : 0.0, dta = a ? dt : 0.0;
+        VX[i] += ha * FX[i] * IM[i], VY[i] += ha * FY[i] * IM[i], VZ[i] += ha * FZ[i] * IM[i];
+        WX[i] += ha * TX[i] * II[i], WY[i] += ha * TY[i] * II[i], WZ[i] += ha * TZ[i] * II[i];
+        X[i] += dta * VX[i], Y[i] += dta * VY[i], Z[i] += dta * VZ[i];
+        const double dx = X[i] - X0[i], dy = Y[i] - Y0[i], dz = Z[i] - Z0[i];
+        const int in = Z[i] >= z_out;
+        active += a;
+        below += a & (1 - in);
+        far += a & in & (dx * dx + dy * dy + dz * dz > lim2);
     }
+    }  // omp parallel
     if (below) handle_outflow();
-    if (rebuild_ || moved2 > 0.25 * skin_ * skin_) build_neighbours();  // half the skin
+    if (rebuild_ || far > 0) build_neighbours();
     compute_forces(h);  // with the second half kick
     t_ += dt_;
     ++steps_;
