@@ -30,6 +30,12 @@ siloflux_test(test_analysis SOURCES test_analysis.cpp DEPS siloflux::analysis)
 siloflux_test(test_db SOURCES test_db.cpp DEPS siloflux::db)
 siloflux_test(test_campaign SOURCES test_campaign.cpp DEPS siloflux::analysis)
 siloflux_test(test_dem SOURCES test_dem.cpp DEPS siloflux::sim)
+# The identity test again under a thread limit of one: the runtime then gives the silo fewer threads
+# than it asks for, and the ranges of the missing threads must not go undone (they did: the fill
+# never finished).
+add_test(NAME "test_dem: same seed, under OMP_THREAD_LIMIT=1" COMMAND test_dem "same seed*")
+set_tests_properties("test_dem: same seed, under OMP_THREAD_LIMIT=1" PROPERTIES ENVIRONMENT OMP_THREAD_LIMIT=1
+  TIMEOUT 1200)
 siloflux_test(test_cli SOURCES test_cli.cpp process.cpp DEPS siloflux::db siloflux::analysis
   siloflux::daq nlohmann_json::nlohmann_json)
 add_dependencies(test_cli siloflux)

@@ -511,11 +511,18 @@ SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
     }
     if (plan_build_ != builds_ || range_start_.size() != static_cast<std::size_t>(nt) + 1) plan_ranges(nt);
     if (batches_.size() < static_cast<std::size_t>(nt)) batches_.resize(static_cast<std::size_t>(nt));
+    bool short_of_threads = false;
     #pragma omp parallel num_threads(nt)
     {
     int tid = 0;
 #ifdef _OPENMP
     tid = omp_get_thread_num();
+    // (A thread limit can give fewer threads than asked for: then the ranges of the missing ones
+    // would go undone, and the pass is done again below on one thread.)
+    if (omp_get_num_threads() != nt) {
+        #pragma omp single
+        short_of_threads = true;
+    } else {
 #endif
     PairBatch& batch = batches_[static_cast<std::size_t>(tid)];
     // The pairs that cross from one range into a later one, shared evenly between the threads.
@@ -546,7 +553,11 @@ SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
     const auto t0 = std::chrono::steady_clock::now();
     force_range(range_start_[t], range_start_[t + 1], cross_begin_[t], kick_h, batch);
     range_time_[t] += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+#ifdef _OPENMP
+    }
+#endif
     }  // omp parallel
+    if (short_of_threads) force_range(0, N, 0, kick_h, batches_[0]);
     forces_valid_ = true;
 }
 
@@ -753,9 +764,12 @@ SILOFLUX_HOT void Silo::step() {
     {
     std::size_t b = 0, e = N;
 #ifdef _OPENMP
+    // (The ranges only if the runtime gave all the threads asked for: a thread limit can give fewer.)
     const auto t = static_cast<std::size_t>(omp_get_thread_num());
-    b = planned ? range_start_[t] : N * t / static_cast<std::size_t>(nt);
-    e = planned ? range_start_[t + 1] : N * (t + 1) / static_cast<std::size_t>(nt);
+    const auto got = static_cast<std::size_t>(omp_get_num_threads());
+    const bool ranges = planned && got == static_cast<std::size_t>(nt);
+    b = ranges ? range_start_[t] : N * t / got;
+    e = ranges ? range_start_[t + 1] : N * (t + 1) / got;
 #endif
     const double* __restrict FX = fx_.data();
     const double* __restrict FY = fy_.data();
