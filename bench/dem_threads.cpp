@@ -1,12 +1,22 @@
 // The mini-DEM's speed-up from one thread to two: one silo filled once, then the same discharge
-// run from copies of it with 1 and with 2 threads, interleaved and alternating which goes first
-// (these machines drift by tens of percent). Prints each run's throughput in particle-steps per
-// second, the medians and their ratio, and checks that both thread counts gave the same M(t).
+// run from copies of it on one thread pinned to the first CPU, on one thread pinned to the second,
+// and on two threads, interleaved, the order rotating (these machines drift by tens of percent).
+// The two CPUs of this project's virtual machines need not be equally fast: one measured 20-30 %
+// slower than the other, in compute and in memory latency, and which one is slower changed within
+// minutes. So a one-thread run unpinned measures whichever CPU it landed on, and the speed-up is
+// taken against the mean of the two pinned one-thread runs of the same repeat: that is what two
+// threads would reach at perfect scaling divided by two. Also printed: against each CPU alone.
+// Prints each run's throughput in particle-steps per second, the medians and the ratios, and
+// checks that both thread counts gave the same M(t).
 //
 //   bench_dem_threads [--grains 3000] [--D 12] [--silo-d 40] [--discharge-s 0.5] [--repeats 3]
 #include <fmt/format.h>
 #ifdef _OPENMP
 #include <omp.h>
+#endif
+
+#ifdef __linux__
+#include <sched.h>
 #endif
 
 #include <algorithm>
@@ -23,6 +33,33 @@ namespace {
 double median(std::vector<double> v) {
     std::sort(v.begin(), v.end());
     return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
+}
+// The CPUs this process may run on (Linux), so that a one-thread run can be pinned to each.
+std::vector<int> allowed_cpus() {
+    std::vector<int> cpus;
+#ifdef __linux__
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    if (sched_getaffinity(0, sizeof set, &set) == 0)
+        for (int c = 0; c < CPU_SETSIZE; ++c)
+            if (CPU_ISSET(c, &set)) cpus.push_back(c);
+#endif
+    return cpus;
+}
+
+// Pins the calling thread to `cpu`, or (cpu < 0) lets it run on all of `all` again.
+bool pin(int cpu, const std::vector<int>& all) {
+#ifdef __linux__
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    if (cpu >= 0) CPU_SET(cpu, &set);
+    else
+        for (int c : all) CPU_SET(c, &set);
+    return sched_setaffinity(0, sizeof set, &set) == 0;
+#else
+    (void)cpu, (void)all;
+    return false;
+#endif
 }
 }  // namespace
 
@@ -50,41 +87,66 @@ int main(int argc, char** argv) {
             return 2;
         }
     }
+    if (repeats < 1 || c.grains < 1 || discharge_s <= 0) {
+        fmt::print(stderr, "bench_dem_threads: --repeats, --grains and --discharge-s must be positive\n");
+        return 2;
+    }
     c.threads = 2;
     c.min_grains_per_thread = 0;  // measure two threads even where siloflux would use one
     Silo filled(c);
     fmt::print("filling {} grains (d = {} mm, D = {} mm, silo {} mm) ...\n", c.grains, c.d_m * 1e3, c.D_m * 1e3,
                c.silo_d_m * 1e3);
     filled.fill();
-    std::vector<double> tp1, tp2, ratios;
+    const std::vector<int> cpus = allowed_cpus();
+    const bool pinned = cpus.size() >= 2;
+    if (!pinned) fmt::print("fewer than two CPUs to pin to: the one-thread runs are not pinned\n");
+    // Per repeat: run 0 one thread on cpus[0], run 1 one thread on cpus[1], run 2 two threads.
+    std::vector<double> tp_a, tp_b, tp2, ratios, ratio_a, ratio_b;
     bool same = true;
     for (int r = 0; r < repeats; ++r) {
         double tp[3] = {0, 0, 0};
         std::vector<Silo::Sample> out[3];
-        for (int k = 0; k < 2; ++k) {
-            const int threads = (r % 2 == 0) == (k == 0) ? 1 : 2;
+        for (int k = 0; k < 3; ++k) {
+            const int run = (k + r) % 3;
+            const int threads = run == 2 ? 2 : 1;
+            if (pinned && !pin(run == 2 ? -1 : cpus[static_cast<std::size_t>(run)], cpus)) {
+                fmt::print(stderr, "bench_dem_threads: could not set the CPU affinity\n");
+                return 1;
+            }
             Silo s = filled;
 #ifdef _OPENMP
             omp_set_num_threads(threads);
 #endif
             const long ps0 = s.particle_steps();
             auto t0 = std::chrono::steady_clock::now();
-            out[threads] = s.discharge(discharge_s, 100);
+            out[run] = s.discharge(discharge_s, 100);
             double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-            tp[threads] = static_cast<double>(s.particle_steps() - ps0) / wall;
-            fmt::print("repeat {} threads {}: {:.3f} M particle-steps/s ({:.2f} s, {} neighbour builds)\n", r + 1,
-                       threads, tp[threads] / 1e6, wall, s.neighbour_builds() - filled.neighbour_builds());
+            tp[run] = static_cast<double>(s.particle_steps() - ps0) / wall;
+            const std::string where =
+                run == 2 ? "2 threads      " : pinned ? fmt::format("1 thread, CPU {}", cpus[static_cast<std::size_t>(run)])
+                                                      : std::string("1 thread       ");
+            fmt::print("repeat {} {}: {:.3f} M particle-steps/s ({:.2f} s, {} neighbour builds)\n", r + 1, where,
+                       tp[run] / 1e6, wall, s.neighbour_builds() - filled.neighbour_builds());
         }
-        tp1.push_back(tp[1]);
+        if (pinned) pin(-1, cpus);
+        tp_a.push_back(tp[0]);
+        tp_b.push_back(tp[1]);
         tp2.push_back(tp[2]);
-        ratios.push_back(tp[2] / tp[1]);
-        same = same && out[1].size() == out[2].size() &&
-               std::equal(out[1].begin(), out[1].end(), out[2].begin(),
-                          [](const auto& a, const auto& b) { return a.mass_out_kg == b.mass_out_kg; });
+        ratios.push_back(tp[2] / (0.5 * (tp[0] + tp[1])));
+        ratio_a.push_back(tp[2] / tp[0]);
+        ratio_b.push_back(tp[2] / tp[1]);
+        for (int run = 0; run < 2; ++run)
+            same = same && out[run].size() == out[2].size() &&
+                   std::equal(out[run].begin(), out[run].end(), out[2].begin(),
+                              [](const auto& x, const auto& y) { return x.mass_out_kg == y.mass_out_kg; });
     }
-    fmt::print("\n1 thread {:.3f}, 2 threads {:.3f} M particle-steps/s (medians); speed-up {:.2f} (median of {} "
-               "pairs; goal >= 1.7)\n",
-               median(tp1) / 1e6, median(tp2) / 1e6, median(ratios), ratios.size());
+    const std::string a = pinned ? fmt::format("CPU {}", cpus[0]) : "run a";
+    const std::string b = pinned ? fmt::format("CPU {}", cpus[1]) : "run b";
+    fmt::print("\none thread: {} {:.3f}, {} {:.3f}; two threads {:.3f} M particle-steps/s (medians)\n", a,
+               median(tp_a) / 1e6, b, median(tp_b) / 1e6, median(tp2) / 1e6);
+    fmt::print("speed-up against one thread on {}: {:.2f}, on {}: {:.2f}\n", a, median(ratio_a), b, median(ratio_b));
+    fmt::print("speed-up against the mean of the two one-thread runs: {:.2f} (median of {} repeats; goal >= 1.7)\n",
+               median(ratios), ratios.size());
     fmt::print("M(t) identical with 1 and 2 threads: {}\n", same ? "yes" : "NO");
     return same ? 0 : 1;
 }
