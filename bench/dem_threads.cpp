@@ -74,16 +74,31 @@ int main(int argc, char** argv) {
     c.silo_d_m = 40e-3;
     double discharge_s = 0.5;
     int repeats = 3;
-    for (int i = 1; i + 1 < argc; i += 2) {
+    const char* usage = "usage: bench_dem_threads [--grains 3000] [--D 12] [--silo-d 40] [--discharge-s 0.5] "
+                        "[--repeats 3]\n";
+    for (int i = 1; i < argc; i += 2) {
         std::string k = argv[i];
-        double v = std::atof(argv[i + 1]);
+        if (k == "--help" || k == "-h") {
+            fmt::print("{}", usage);
+            return 0;
+        }
+        if (i + 1 >= argc) {
+            fmt::print(stderr, "bench_dem_threads: {} needs a value\n{}", k, usage);
+            return 2;
+        }
+        char* end = nullptr;
+        const double v = std::strtod(argv[i + 1], &end);
+        if (end == argv[i + 1] || *end != '\0') {
+            fmt::print(stderr, "bench_dem_threads: {} takes a number, not '{}'\n", k, argv[i + 1]);
+            return 2;
+        }
         if (k == "--grains") c.grains = static_cast<int>(v);
         else if (k == "--D") c.D_m = v * 1e-3;
         else if (k == "--silo-d") c.silo_d_m = v * 1e-3;
         else if (k == "--discharge-s") discharge_s = v;
         else if (k == "--repeats") repeats = static_cast<int>(v);
         else {
-            fmt::print(stderr, "bench_dem_threads: unknown option {}\n", k);
+            fmt::print(stderr, "bench_dem_threads: unknown option {}\n{}", k, usage);
             return 2;
         }
     }
