@@ -256,6 +256,10 @@ int main(int argc, char** argv) {
         fmt::print("  D/d = {:4.1f}: mini {:.5f} ± {:.5f}, LIGGGHTS {:.5f} ± {:.5f} kg/s; difference {:+.2f} % "
                    "({:.1f} combined standard errors; goal: within 1 and within 5 %)\n",
                    ratio, qm, sm, ql, sl, 100 * (qm / ql - 1), std::abs(qm - ql) / comb);
+        if (runs.size() < 3)
+            fmt::print("             only {} run(s) at this D/d: the standard errors are {}, which understates the "
+                       "spread between seeds; give 3 or more seeds for the comparison\n",
+                       runs.size(), runs.size() == 1 ? "each run's own fit's" : "from two values");
         // Where a difference comes from: Q = rho_g A <u_z phi>_A; <phi>_A is the packing's share.
         auto mean_of = [&](auto get) {
             double sum = 0;

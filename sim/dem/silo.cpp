@@ -90,15 +90,16 @@ void SiloConfig::validate() const {
     if (!(dt >= 0) || !std::isfinite(dt)) throw std::invalid_argument(fmt::format("dt must be >= 0 (0: automatic), not {}", dt));
     // A step far below the safe one gains nothing and makes a second of silo take days; the
     // step counts derived from it must also stay in range.
-    if (dt > 0 && dt < 1e-3 * safe_dt())
+    const double t_rayleigh = rayleigh_time_s(), t_hertz = hertz_time_s(), safe = safe_dt();
+    if (dt > 0 && dt < 1e-3 * safe)
         throw std::invalid_argument(fmt::format("time step {:.3g} s is below a thousandth of the safe step ({:.3g} s)",
-                                                dt, safe_dt()));
-    double limit = max_dt_fraction * std::min(rayleigh_time_s(), hertz_time_s());
+                                                dt, safe));
+    const double limit = max_dt_fraction * std::min(t_rayleigh, t_hertz);
     if (dt > limit)
         throw std::invalid_argument(fmt::format(
             "time step {:.3g} s is unsafe: it exceeds {} of the Rayleigh time ({:.3g} s) or of the Hertz "
             "time ({:.3g} s); use {:.3g} s or less (safe default: {:.3g} s)",
-            dt, max_dt_fraction, rayleigh_time_s(), hertz_time_s(), limit, safe_dt()));
+            dt, max_dt_fraction, t_rayleigh, t_hertz, limit, safe));
 }
 
 // ---- set-up --------------------------------------------------------------------------------
