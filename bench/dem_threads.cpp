@@ -143,7 +143,6 @@ int main(int argc, char** argv) {
             fmt::print("repeat {} {}: {:.3f} M particle-steps/s ({:.2f} s, {} neighbour builds)\n", r + 1, where,
                        tp[run] / 1e6, wall, s.neighbour_builds() - filled.neighbour_builds());
         }
-        if (pinned) pin(-1, cpus);
         tp_a.push_back(tp[0]);
         tp_b.push_back(tp[1]);
         tp2.push_back(tp[2]);

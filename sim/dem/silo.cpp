@@ -23,7 +23,7 @@
 #else
 #define SILOFLUX_HOT
 #endif
-// The loops of the kernel and the scan have no dependence between iterations (their writes go to
+// The loops of the kernel, the scan and the step have no dependence between iterations (their writes go to
 // distinct slots): tell GCC, which otherwise cannot prove it through the index arrays.
 #if defined(__GNUC__) && !defined(__clang__)
 #define SILOFLUX_IVDEP _Pragma("GCC ivdep")
@@ -114,6 +114,20 @@ Silo::Silo(SiloConfig config) : cfg_(config), rng_(config.seed) {
     z_out_ = -2.0 * 2.0 * cfg_.max_radius();  // two diameters below the plate: out
 #ifdef _OPENMP
     omp_set_num_threads(cfg_.threads);
+    omp_set_dynamic(0);  // a team of the size team() says, not fewer at the runtime's choice
+#endif
+}
+
+// The threads the passes run on: one unless parallel(); else the team the runtime gives a region
+// (the count set by omp_set_num_threads, within OMP_THREAD_LIMIT, and one inside a region already
+// at the nesting limit). The threads' ranges are planned for exactly this many: a smaller team
+// would leave ranges undone.
+int Silo::team() const {
+#ifdef _OPENMP
+    if (!parallel() || omp_get_active_level() >= omp_get_max_active_levels()) return 1;
+    return std::max(1, std::min(omp_get_max_threads(), omp_get_thread_limit()));
+#else
+    return 1;
 #endif
 }
 
@@ -500,11 +514,8 @@ SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, PairBatch& ba
 // its range as one thread would.
 SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
     const std::size_t N = x_.size();
-    int nt = 1;
-#ifdef _OPENMP
-    nt = omp_get_max_threads();
-#endif
-    if (!parallel() || nt < 2) {
+    const int nt = team();
+    if (nt < 2) {
         if (batches_.empty()) batches_.resize(1);
         force_range(0, N, 0, kick_h, batches_[0]);
         forces_valid_ = true;
@@ -512,18 +523,11 @@ SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
     }
     if (plan_build_ != builds_ || range_start_.size() != static_cast<std::size_t>(nt) + 1) plan_ranges(nt);
     if (batches_.size() < static_cast<std::size_t>(nt)) batches_.resize(static_cast<std::size_t>(nt));
-    bool short_of_threads = false;
     #pragma omp parallel num_threads(nt)
     {
     int tid = 0;
 #ifdef _OPENMP
     tid = omp_get_thread_num();
-    // (A thread limit can give fewer threads than asked for: then the ranges of the missing ones
-    // would go undone, and the pass is done again below on one thread.)
-    if (omp_get_num_threads() != nt) {
-        #pragma omp single
-        short_of_threads = true;
-    } else {
 #endif
     PairBatch& batch = batches_[static_cast<std::size_t>(tid)];
     // The pairs that cross from one range into a later one, shared evenly between the threads.
@@ -554,11 +558,7 @@ SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
     const auto t0 = std::chrono::steady_clock::now();
     force_range(range_start_[t], range_start_[t + 1], cross_begin_[t], kick_h, batch);
     range_time_[t] += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-#ifdef _OPENMP
-    }
-#endif
     }  // omp parallel
-    if (short_of_threads) force_range(0, N, 0, kick_h, batches_[0]);
     forces_valid_ = true;
 }
 
@@ -741,7 +741,6 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
 
 SILOFLUX_HOT void Silo::step() {
     const std::size_t N = x_.size();
-    [[maybe_unused]] const bool par = parallel();
     if (rebuild_ || nb_start_.size() != N + 1) build_neighbours();
     if (!forces_valid_) compute_forces();
     const double h = 0.5 * dt_;
@@ -756,52 +755,25 @@ SILOFLUX_HOT void Silo::step() {
     // The loop has no branch, so GCC vectorizes it: an inactive grain gets a zero kick and drift,
     // an active one the same arithmetic as with the branch (h and dt times one).
     const double lim2 = 0.25 * skin_ * skin_, dt = dt_, z_out = z_out_;
-    int nt = 1;
-#ifdef _OPENMP
-    if (par) nt = omp_get_max_threads();
-#endif
+    const int nt = team();
     const bool planned = range_start_.size() == static_cast<std::size_t>(nt) + 1 && range_start_.back() == N;
     #pragma omp parallel num_threads(nt) if (nt > 1) reduction(+ : active, below, far)
     {
     std::size_t b = 0, e = N;
 #ifdef _OPENMP
-    // (The ranges only if the runtime gave all the threads asked for: a thread limit can give fewer.)
-    const auto t = static_cast<std::size_t>(omp_get_thread_num());
-    const auto got = static_cast<std::size_t>(omp_get_num_threads());
-    const bool ranges = planned && got == static_cast<std::size_t>(nt);
-    b = ranges ? range_start_[t] : N * t / got;
-    e = ranges ? range_start_[t + 1] : N * (t + 1) / got;
+    const auto t = static_cast<std::size_t>(omp_get_thread_num()), nts = static_cast<std::size_t>(nt);
+    b = planned ? range_start_[t] : N * t / nts;
+    e = planned ? range_start_[t + 1] : N * (t + 1) / nts;
 #endif
-    const double* __restrict FX = fx_.data();
-    const double* __restrict FY = fy_.data();
-    const double* __restrict FZ = fz_.data();
-    const double* __restrict TX = tx_.data();
-    const double* __restrict TY = ty_.data();
-    const double* __restrict TZ = tz_.data();
-    const double* __restrict IM = inv_m_.data();
-    const double* __restrict II = inv_I_.data();
-    const double* __restrict X0 = x0_.data();
-    const double* __restrict Y0 = y0_.data();
-    const double* __restrict Z0 = z0_.data();
-    const std::uint8_t* __restrict A = active_.data();
-    double* __restrict VX = vx_.data();
-    double* __restrict VY = vy_.data();
-    double* __restrict VZ = vz_.data();
-    double* __restrict WX = wx_.data();
-    double* __restrict WY = wy_.data();
-    double* __restrict WZ = wz_.data();
-    double* __restrict X = x_.data();
-    double* __restrict Y = y_.data();
-    double* __restrict Z = z_.data();
     SILOFLUX_IVDEP
     for (std::size_t i = b; i < e; ++i) {
-        const int a = A[i];
+        const int a = active_[i];
         const double ha = a ? h : 0.0, dta = a ? dt : 0.0;
-        VX[i] += ha * FX[i] * IM[i], VY[i] += ha * FY[i] * IM[i], VZ[i] += ha * FZ[i] * IM[i];
-        WX[i] += ha * TX[i] * II[i], WY[i] += ha * TY[i] * II[i], WZ[i] += ha * TZ[i] * II[i];
-        X[i] += dta * VX[i], Y[i] += dta * VY[i], Z[i] += dta * VZ[i];
-        const double dx = X[i] - X0[i], dy = Y[i] - Y0[i], dz = Z[i] - Z0[i];
-        const int in = Z[i] >= z_out;
+        vx_[i] += ha * fx_[i] * inv_m_[i], vy_[i] += ha * fy_[i] * inv_m_[i], vz_[i] += ha * fz_[i] * inv_m_[i];
+        wx_[i] += ha * tx_[i] * inv_I_[i], wy_[i] += ha * ty_[i] * inv_I_[i], wz_[i] += ha * tz_[i] * inv_I_[i];
+        x_[i] += dta * vx_[i], y_[i] += dta * vy_[i], z_[i] += dta * vz_[i];
+        const double dx = x_[i] - x0_[i], dy = y_[i] - y0_[i], dz = z_[i] - z0_[i];
+        const int in = z_[i] >= z_out;
         active += a;
         below += a & (1 - in);
         far += a & in & (dx * dx + dy * dy + dz * dz > lim2);

@@ -159,6 +159,7 @@ private:
     static constexpr std::size_t sort_min_grains = 512;
     static constexpr double removed_z = -1e100;  // where a removed grain is put (squares stay finite)
     static constexpr long sort_every_builds = 25;
+    int team() const;
     bool parallel() const {
         return cfg_.threads > 1 &&
                x_.size() >= cfg_.min_grains_per_thread * static_cast<std::size_t>(cfg_.threads);
