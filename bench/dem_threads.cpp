@@ -6,10 +6,15 @@
 // minutes. So a one-thread run unpinned measures whichever CPU it landed on, and the speed-up is
 // taken against the mean of the two pinned one-thread runs of the same repeat: that is what two
 // threads would reach at perfect scaling divided by two. Also printed: against each CPU alone.
-// Prints each run's throughput in particle-steps per second, the medians and the ratios, and
-// checks that both thread counts gave the same M(t).
+// Before each repeat it times how long a cache line takes to go from one CPU to the other (two
+// threads pass a counter back and forth): the pairs that cross between the threads' ranges pay
+// this for their grains' data every step, and on these machines it has measured about 230-240 ns
+// (between cores that share a cache it is a few tens).
+// Prints each run's throughput in particle-steps per second, the medians and the ratios, the
+// share of listed pairs that crossed between the two threads' ranges, and checks that both
+// thread counts gave the same M(t).
 //
-//   bench_dem_threads [--grains 3000] [--D 12] [--silo-d 40] [--discharge-s 0.5] [--repeats 3]
+//   bench_dem_threads [--grains 3000] [--D 12] [--silo-d 40] [--discharge-s 0.5] [--repeats 3] [--order auto]
 #include <fmt/format.h>
 #ifdef _OPENMP
 #include <omp.h>
@@ -20,9 +25,11 @@
 #endif
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cstdlib>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "sim/dem/silo.hpp"
@@ -61,6 +68,34 @@ bool pin(int cpu, const std::vector<int>& all) {
     return false;
 #endif
 }
+
+// The one-way time of a cache line between CPUs a and b, in ns: threads pinned to each pass a
+// counter back and forth (each waits for the other's store). Negative if they cannot be pinned.
+double handoff_ns(int a, int b, const std::vector<int>& all) {
+    struct alignas(64) Line {
+        std::atomic<long> v{0};
+    } line;
+    constexpr long n = 200000;
+    bool ok_b = true;
+    std::thread other([&] {
+        ok_b = pin(b, all);
+        for (long k = 1; k < n; k += 2) {
+            while (line.v.load(std::memory_order_acquire) != k) {
+            }
+            line.v.store(k + 1, std::memory_order_release);
+        }
+    });
+    const bool ok_a = pin(a, all);
+    const auto t0 = std::chrono::steady_clock::now();
+    for (long k = 0; k < n; k += 2) {
+        while (line.v.load(std::memory_order_acquire) != k) {
+        }
+        line.v.store(k + 1, std::memory_order_release);
+    }
+    other.join();
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return ok_a && ok_b ? s / static_cast<double>(n) * 1e9 : -1.0;
+}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -75,7 +110,8 @@ int main(int argc, char** argv) {
     double discharge_s = 0.5;
     int repeats = 3;
     const char* usage = "usage: bench_dem_threads [--grains 3000] [--D 12] [--silo-d 40] [--discharge-s 0.5] "
-                        "[--repeats 3]\n";
+                        "[--repeats 3] [--order auto|z|x]\n"
+                        "  --order: the cell order of the spatial sort (auto: the smaller cut between the threads)\n";
     for (int i = 1; i < argc; i += 2) {
         std::string k = argv[i];
         if (k == "--help" || k == "-h") {
@@ -85,6 +121,17 @@ int main(int argc, char** argv) {
         if (i + 1 >= argc) {
             fmt::print(stderr, "bench_dem_threads: {} needs a value\n{}", k, usage);
             return 2;
+        }
+        if (k == "--order") {
+            const std::string o = argv[i + 1];
+            if (o == "auto") c.sort_order = SiloConfig::SortOrder::automatic;
+            else if (o == "z") c.sort_order = SiloConfig::SortOrder::z;
+            else if (o == "x") c.sort_order = SiloConfig::SortOrder::x;
+            else {
+                fmt::print(stderr, "bench_dem_threads: --order takes auto, z or x, not '{}'\n", o);
+                return 2;
+            }
+            continue;
         }
         char* end = nullptr;
         const double v = std::strtod(argv[i + 1], &end);
@@ -116,9 +163,16 @@ int main(int argc, char** argv) {
     const bool pinned = cpus.size() >= 2;
     if (!pinned) fmt::print("fewer than two CPUs to pin to: the one-thread runs are not pinned\n");
     // Per repeat: run 0 one thread on cpus[0], run 1 one thread on cpus[1], run 2 two threads.
-    std::vector<double> tp_a, tp_b, tp2, ratios, ratio_a, ratio_b;
+    std::vector<double> tp_a, tp_b, tp2, ratios, ratio_a, ratio_b, handoff;
     bool same = true;
+    double crossing = 0;
+    bool by_x = false;
     for (int r = 0; r < repeats; ++r) {
+        if (pinned) {
+            handoff.push_back(handoff_ns(cpus[0], cpus[1], cpus));
+            fmt::print("repeat {} a cache line from CPU {} to CPU {}: {:.0f} ns\n", r + 1, cpus[0], cpus[1],
+                       handoff.back());
+        }
         double tp[3] = {0, 0, 0};
         std::vector<Silo::Sample> out[3];
         for (int k = 0; k < 3; ++k) {
@@ -137,6 +191,7 @@ int main(int argc, char** argv) {
             out[run] = s.discharge(discharge_s, 100);
             double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
             tp[run] = static_cast<double>(s.particle_steps() - ps0) / wall;
+            if (run == 2) crossing = s.crossing_share(), by_x = s.sorted_by_x();
             const std::string where =
                 run == 2 ? "2 threads      " : pinned ? fmt::format("1 thread, CPU {}", cpus[static_cast<std::size_t>(run)])
                                                       : std::string("1 thread       ");
@@ -161,6 +216,10 @@ int main(int argc, char** argv) {
     fmt::print("speed-up against one thread on {}: {:.2f}, on {}: {:.2f}\n", a, median(ratio_a), b, median(ratio_b));
     fmt::print("speed-up against the mean of the two one-thread runs: {:.2f} (median of {} repeats; goal >= 1.7)\n",
                median(ratios), ratios.size());
+    fmt::print("listed pairs crossing between the two threads' ranges: {:.1f} % (the cells sorted in order of {})\n",
+               100 * crossing, by_x ? "x: a vertical cut" : "z: a horizontal cut");
+    if (!handoff.empty())
+        fmt::print("a cache line from CPU {} to CPU {}: {:.0f} ns (median)\n", cpus[0], cpus[1], median(handoff));
     fmt::print("M(t) identical with 1 and 2 threads: {}\n", same ? "yes" : "NO");
     return same ? 0 : 1;
 }

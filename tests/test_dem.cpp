@@ -274,6 +274,60 @@ TEST_CASE("same seed: identical discharge, with 1, 2 and 3 threads") {
     CHECK(grains_differing(c3) == 0);
 }
 
+TEST_CASE("sorted in either cell order: identical discharge with 1 and 2 threads") {
+    // From 512 grains the arrays are sorted by cell now and then, in order of z or of x (the cut
+    // between the threads' ranges horizontal or vertical): grains are renumbered and their contact
+    // histories follow. Either way one and two threads must compute the same, to the last bit.
+    using Order = SiloConfig::SortOrder;
+    const Order order = GENERATE(Order::z, Order::x);
+    INFO("order: " << (order == Order::x ? "x" : "z"));
+    auto run = [order](int threads, bool& by_x) {
+        SiloConfig c;
+        c.silo_d_m = 0.024;
+        c.D_m = 0.01;
+        c.grains = 600;
+        c.seed = 5;
+        c.threads = threads;
+        c.min_grains_per_thread = 0;
+        c.max_settle_s = 0.1;
+        c.sort_order = order;
+        Silo s(c);
+        s.fill();
+        auto m = s.discharge(0.1, 200);
+        by_x = s.sorted_by_x();
+        return m;
+    };
+    bool x1 = false, x2 = false;
+    const auto a = run(1, x1), b = run(2, x2);
+    CHECK(x1 == (order == Order::x));
+    CHECK(x2 == x1);
+    REQUIRE(a.size() == b.size());
+    CHECK(a.back().mass_out_kg > 0);
+    bool same = true;
+    for (std::size_t i = 0; i < a.size(); ++i) same = same && a[i].mass_out_kg == b[i].mass_out_kg;
+    CHECK(same);
+}
+
+TEST_CASE("the sort takes the cell order with the smaller cut: x in a squat column, z in a tall one") {
+    // A horizontal cut has the silo's section, pi R^2; a vertical one through the axis 2 R H.
+    // 600 grains of 2 mm stand about 2 d in a 30 mm silo (x) and about 18 d in a 12 mm one (z);
+    // both far from the crossover at H = (pi / 2) R, so the raining and the flow do not matter.
+    auto sorted_by_x = [](double silo_d_m) {
+        SiloConfig c;
+        c.silo_d_m = silo_d_m;
+        c.D_m = 0.006;
+        c.grains = 600;
+        c.seed = 2;
+        c.max_settle_s = 0.1;
+        Silo s(c);
+        s.fill();
+        s.discharge(0.15, 100);
+        return s.sorted_by_x();
+    };
+    CHECK(sorted_by_x(0.030));
+    CHECK_FALSE(sorted_by_x(0.012));
+}
+
 TEST_CASE("aperture fields: the level-set solid fraction recovers a sphere's slab volume") {
     // One grain of d = 2 mm inside a 20 mm aperture, at several heights in the puck: the summed
     // solid fraction times the cell volume against the exact slab pi (r^2 h - h^3/12 - z^2 h).

@@ -3,8 +3,10 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <stdexcept>
 
@@ -168,24 +170,48 @@ SILOFLUX_HOT void Silo::build_neighbours() {
     [[maybe_unused]] const bool par = parallel();
     ++builds_;
     rebuild_ = false;
-    double zmax = 0;
+    double zmax = 0, zmin = std::numeric_limits<double>::max();
     for (std::size_t i = 0; i < N; ++i)
-        if (active_[i]) zmax = std::max(zmax, z_[i]);
+        if (active_[i]) zmax = std::max(zmax, z_[i]), zmin = std::min(zmin, z_[i]);
+    zmin = std::min(zmin, zmax);
     cell_ = 2.0 * cfg_.max_radius() + skin_;
     gx0_ = gy0_ = -R_cyl_ - cell_;
     gz0_ = z_out_ - cell_;
     nx_ = ny_ = static_cast<int>(std::ceil((2 * R_cyl_ + 2 * cell_) / cell_)) + 1;
     nz_ = static_cast<int>(std::ceil((zmax - gz0_ + cell_) / cell_)) + 1;
     const std::size_t ncell = static_cast<std::size_t>(nx_) * ny_ * nz_;
+    auto cell_xyz = [&](std::size_t i) {
+        return std::array<std::size_t, 3>{
+            static_cast<std::size_t>(std::clamp(static_cast<int>((x_[i] - gx0_) / cell_), 0, nx_ - 1)),
+            static_cast<std::size_t>(std::clamp(static_cast<int>((y_[i] - gy0_) / cell_), 0, ny_ - 1)),
+            static_cast<std::size_t>(std::clamp(static_cast<int>((z_[i] - gz0_) / cell_), 0, nz_ - 1))};
+    };
+    const auto nx = static_cast<std::size_t>(nx_), ny = static_cast<std::size_t>(ny_), nz = static_cast<std::size_t>(nz_);
     auto cell_of = [&](std::size_t i) {
-        int cx = std::clamp(static_cast<int>((x_[i] - gx0_) / cell_), 0, nx_ - 1);
-        int cy = std::clamp(static_cast<int>((y_[i] - gy0_) / cell_), 0, ny_ - 1);
-        int cz = std::clamp(static_cast<int>((z_[i] - gz0_) / cell_), 0, nz_ - 1);
-        return (static_cast<std::size_t>(cz) * ny_ + cy) * nx_ + cx;
+        const auto c = cell_xyz(i);
+        return (c[2] * ny + c[1]) * nx + c[0];
     };
     if (N >= sort_min_grains && builds_ - last_sort_ >= sort_every_builds) {
+        // The threads' ranges are contiguous in the sorted order, so the cut between two ranges
+        // is a plane across the column: horizontal if the cells go in order of z (then y, x),
+        // vertical if in order of x (then y, z). The pairs across a cut cost the most per pair:
+        // their grains' cache lines go from one core to the other every step (about 240 ns a line
+        // on this project's machines). So the order with the smaller cut is taken: a horizontal
+        // cut has the silo's section, pi R^2; a vertical one through the axis 2 R H, with H the
+        // height the grains span. The choice depends on the grains alone, never on the thread
+        // count, so one thread and several still compute the same.
+        using Order = SiloConfig::SortOrder;
+        sorted_by_x_ = cfg_.sort_order == Order::x ||
+                       (cfg_.sort_order == Order::automatic && 2.0 * R_cyl_ * (zmax - zmin) < M_PI * R_cyl_ * R_cyl_);
         std::vector<std::size_t> key(N);
-        for (std::size_t i = 0; i < N; ++i) key[i] = active_[i] ? cell_of(i) : ncell;  // inactive last
+        for (std::size_t i = 0; i < N; ++i) {
+            if (!active_[i]) {
+                key[i] = ncell;  // inactive last
+                continue;
+            }
+            const auto c = cell_xyz(i);
+            key[i] = sorted_by_x_ ? (c[0] * ny + c[1]) * nz + c[2] : (c[2] * ny + c[1]) * nx + c[0];
+        }
         sort_grains(key);
         last_sort_ = builds_;
     }
@@ -616,6 +642,8 @@ void Silo::plan_ranges(int nt) {
     }
     cross_begin_[static_cast<std::size_t>(nt)] = cross_.size();
     const std::size_t C = cross_.size();
+    crossing_slots_ += C;
+    planned_slots_ += nb_start_[N];
     pair_f_.resize(C);
     pair_c_.resize(C);
     pair_roll_.resize(C);

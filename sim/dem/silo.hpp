@@ -5,7 +5,8 @@
 //
 // Layout: structure of arrays, indexed by grain (a recycled grain is moved, a removed one made
 // inactive). In silos of at least `sort_min_grains` grains the arrays are sorted by cell now and
-// then (every `sort_every_builds` neighbour builds), so a grain's index can change there; the
+// then (every `sort_every_builds` neighbour builds; cells in order of z, or of x where the grains
+// span less height than that makes the cut between threads' ranges smaller), so a grain's index can change there; the
 // contact histories follow. Smaller systems (the unit tests' few grains) keep their indices.
 // Forces use a half neighbour list: each pair's force is computed once and goes straight into
 // both grains (Newton's third law). On several threads each takes a contiguous range of grains;
@@ -45,6 +46,11 @@ struct SiloConfig {
     // two threads, 600 at 1.09x, 1200 at 1.31x), and on a machine shared with other processes each
     // fork and join can wait a whole time slice. The result is the same either way.
     std::size_t min_grains_per_thread = 500;
+    // The cell order of the spatial sort: by default the one whose cut between the threads'
+    // ranges is smaller (z where the grains stand taller than about 0.8 silo diameters, else x);
+    // z or x forces one (bench_dem_threads compares them).
+    enum class SortOrder { automatic, z, x };
+    SortOrder sort_order = SortOrder::automatic;
     double settle_ke_ratio = 1e-4;  // settled when KE < ratio * N m g d
     double max_settle_s = 3.0;
 
@@ -102,6 +108,14 @@ public:
     double mass_out_kg() const { return mass_out_; }
     long grains_out() const { return grains_out_; }
     long neighbour_builds() const { return builds_; }
+    // The share of the listed pairs that reached from one thread's range into another's, over
+    // all the threads' plans so far (0 if none): the pairs whose grains' data go between cores.
+    double crossing_share() const {
+        return planned_slots_ > 0 ? static_cast<double>(crossing_slots_) / static_cast<double>(planned_slots_) : 0.0;
+    }
+    // Whether the last spatial sort put the cells in order of x (a vertical cut between the
+    // threads' ranges) rather than of z (a horizontal one).
+    bool sorted_by_x() const { return sorted_by_x_; }
     const SiloConfig& config() const { return cfg_; }
     // Solid fraction inside r < rmax, zlo < z < zhi, by point sampling (`points`, seeded).
     double packing_fraction(double rmax, double zlo, double zhi, int points = 200000) const;
@@ -165,6 +179,8 @@ private:
                x_.size() >= cfg_.min_grains_per_thread * static_cast<std::size_t>(cfg_.threads);
     }
     double mass_out_ = 0;
+    bool sorted_by_x_ = false;
+    std::size_t crossing_slots_ = 0, planned_slots_ = 0;  // summed over the plans (crossing_share)
     bool open_ = false, forces_valid_ = false, rebuild_ = true;
     double R_cyl_, R_hole_, skin_, z_out_;
     std::mt19937_64 rng_;
