@@ -8,8 +8,8 @@
 // threads would reach at perfect scaling divided by two. Also printed: against each CPU alone.
 // Before each repeat it times how long a cache line takes to go from one CPU to the other (two
 // threads pass a counter back and forth): the pairs that cross between the threads' ranges pay
-// this for their grains' data every step, and on these machines it has measured about 230-240 ns
-// (between cores that share a cache it is a few tens).
+// this for their grains' data every step. On these machines it has measured 230-270 ns at some
+// times and about 80 ns at others (the host moves the virtual CPUs), and the speed-up follows it.
 // Prints each run's throughput in particle-steps per second, the medians and the ratios, the
 // share of listed pairs that crossed between the two threads' ranges, and checks that both
 // thread counts gave the same M(t).

@@ -90,6 +90,10 @@ double median(std::vector<double> v) {
 
 struct Run {
     double ps = 0, wall = 0, rss_mb = 0, Q = NAN, Q_se = NAN;
+    // The analysis' verdict on the discharge: only a steady one enters the Q comparison. A small
+    // aperture can clog (an arch forms and the flow stops, in either engine): a result of that
+    // run, counted apart, not a Q of zero.
+    std::string cls = "steady";
     double phi_A = NAN, uphi_A = NAN;  // the aperture fields over the same interval: <phi>_A, <u_z phi>_A
 };
 
@@ -111,6 +115,7 @@ Run run_mini(const std::string& siloflux, const app::DemArgs& a) {
     r.wall = j["wall_s"].get<double>();
     r.rss_mb = static_cast<double>(c.maxrss_kb) / 1024.0;
     if (j["Q_kg_s"].is_number()) r.Q = j["Q_kg_s"].get<double>(), r.Q_se = j["Q_se_kg_s"].get<double>();
+    if (j["classification"].is_string()) r.cls = j["classification"].get<std::string>();
     read_fields(j["aperture"], r);
     return r;
 }
@@ -155,6 +160,7 @@ Run run_liggghts(const std::string& siloflux, const app::DemArgs& a, double fill
     r.wall = loops[0][0] + loops[1][0] + loops[2][0];
     auto q = analysis::analyse_flux(t, mo, 0.0, app::dem_window(a.discharge_s, a.rate_hz), m0);
     if (q.ok) r.Q = q.Q_kg_s, r.Q_se = q.Q_se_kg_s;
+    r.cls = q.classification;
     // The aperture fields from its dumps, through the import (a scratch database in the run's folder).
     auto im = spawn({siloflux, "liggghts", "import", dir.string(), "--db", (dir / "import.db").string(), "--json"}, "");
     if (im.status != 0) throw std::runtime_error(fmt::format("siloflux liggghts import {} failed", dir.string()));
@@ -222,10 +228,13 @@ int main(int argc, char** argv) {
                 ratios.push_back(tm / tl);
                 mem_ratios.push_back(mini.rss_mb / lig.rss_mb);
                 by_D[D / a.d_mm].push_back({mini, lig});
+                std::string flow;
+                if (mini.cls != "steady") flow += fmt::format("  mini-DEM: {}", mini.cls);
+                if (lig.cls != "steady") flow += fmt::format("  LIGGGHTS: {}", lig.cls);
                 fmt::print("{:>5.1f} {:>5} {:>3}  {:>14.3f} {:>14.3f} {:>6.2f}  {:>8.1f} {:>8.1f}  {:>9.5f} ± {:>7.5f} "
-                           "{:>9.5f} ± {:>7.5f}\n",
+                           "{:>9.5f} ± {:>7.5f}{}\n",
                            D / a.d_mm, seed, rep, tm / 1e6, tl / 1e6, tm / tl, mini.rss_mb, lig.rss_mb, mini.Q, mini.Q_se,
-                           lig.Q, lig.Q_se);
+                           lig.Q, lig.Q_se, flow);
                 std::fflush(stdout);
             }
         }
@@ -234,20 +243,42 @@ int main(int argc, char** argv) {
                "{} pairs; goal >= 2 on one core)\n",
                median(mini_tp) / 1e6, median(lig_tp) / 1e6, median(ratios), ratios.size());
     fmt::print("peak memory: mini-DEM / LIGGGHTS = {:.2f} (median; goal <= 0.5)\n", median(mem_ratios));
-    fmt::print("\nQ by D/d (mean over seeds and repeats, standard error of the mean):\n");
+    fmt::print("\nQ by D/d (mean over the steady runs of each engine, standard error of the mean):\n");
     for (const auto& entry : by_D) {
         const auto& ratio = entry.first;
         const auto& runs = entry.second;  // named references: clang 14 cannot capture a binding
+        auto steady = [&](bool first) {
+            std::vector<const Run*> v;
+            for (const auto& p : runs)
+                if ((first ? p.first : p.second).cls == "steady") v.push_back(first ? &p.first : &p.second);
+            return v;
+        };
+        const auto mini_ok = steady(true), lig_ok = steady(false);
+        for (int e = 0; e < 2; ++e) {
+            const std::size_t left = runs.size() - (e == 0 ? mini_ok : lig_ok).size();
+            if (left == 0) continue;
+            std::map<std::string, int> why;
+            for (const auto& p : runs)
+                if (const auto& r = e == 0 ? p.first : p.second; r.cls != "steady") ++why[r.cls];
+            std::string list;
+            for (const auto& w : why) list += fmt::format("{}{} {}", list.empty() ? "" : ", ", w.second, w.first);
+            fmt::print("  D/d = {:4.1f}: {} of {} {} runs did not flow steadily ({}): left out of its Q\n", ratio, left,
+                       runs.size(), e == 0 ? "mini-DEM" : "LIGGGHTS", list);
+        }
+        if (mini_ok.empty() || lig_ok.empty()) {
+            fmt::print("  D/d = {:4.1f}: no Q to compare (an engine has no steady run)\n", ratio);
+            continue;
+        }
         auto stats = [&](bool first) {
             std::vector<double> q;
-            for (const auto& p : runs) q.push_back(first ? p.first.Q : p.second.Q);
+            for (const Run* r : first ? mini_ok : lig_ok) q.push_back(r->Q);
             double mean = 0;
             for (double x : q) mean += x;
             mean /= static_cast<double>(q.size());
             double var = 0;
             for (double x : q) var += (x - mean) * (x - mean);
             double se = q.size() > 1 ? std::sqrt(var / static_cast<double>(q.size() - 1) / static_cast<double>(q.size()))
-                                     : (first ? runs[0].first.Q_se : runs[0].second.Q_se);
+                                     : (first ? mini_ok : lig_ok)[0]->Q_se;
             return std::pair{mean, se};
         };
         auto [qm, sm] = stats(true);
@@ -256,20 +287,19 @@ int main(int argc, char** argv) {
         fmt::print("  D/d = {:4.1f}: mini {:.5f} ± {:.5f}, LIGGGHTS {:.5f} ± {:.5f} kg/s; difference {:+.2f} % "
                    "({:.1f} combined standard errors; goal: within 1 and within 5 %)\n",
                    ratio, qm, sm, ql, sl, 100 * (qm / ql - 1), std::abs(qm - ql) / comb);
-        if (runs.size() < 3)
-            fmt::print("             only {} run(s) at this D/d: the standard errors are {}, which understates the "
+        const std::size_t fewest = std::min(mini_ok.size(), lig_ok.size());
+        if (fewest < 3)
+            fmt::print("             only {} steady run(s) at this D/d: the standard errors are {}, which understates the "
                        "spread between seeds; give 3 or more seeds for the comparison\n",
-                       runs.size(), runs.size() == 1 ? "each run's own fit's" : "from two values");
+                       fewest, fewest == 1 ? "a run's own fit's" : "from two values");
         // Where a difference comes from: Q = rho_g A <u_z phi>_A; <phi>_A is the packing's share.
-        auto mean_of = [&](auto get) {
+        auto mean_of = [](const std::vector<const Run*>& v, double Run::*field) {
             double sum = 0;
-            for (const auto& p : runs) sum += get(p);
-            return sum / static_cast<double>(runs.size());
+            for (const Run* r : v) sum += r->*field;
+            return sum / static_cast<double>(v.size());
         };
-        double pm = mean_of([](const auto& p) { return p.first.phi_A; });
-        double pl = mean_of([](const auto& p) { return p.second.phi_A; });
-        double fm = mean_of([](const auto& p) { return p.first.uphi_A; });
-        double fl = mean_of([](const auto& p) { return p.second.uphi_A; });
+        double pm = mean_of(mini_ok, &Run::phi_A), pl = mean_of(lig_ok, &Run::phi_A);
+        double fm = mean_of(mini_ok, &Run::uphi_A), fl = mean_of(lig_ok, &Run::uphi_A);
         fmt::print("             aperture fields: <phi>_A mini {:.4f}, LIGGGHTS {:.4f} ({:+.2f} %); <u_z phi>_A mini "
                    "{:.5f}, LIGGGHTS {:.5f} m/s ({:+.2f} %)\n",
                    pm, pl, 100 * (pm / pl - 1), fm, fl, 100 * (fm / fl - 1));

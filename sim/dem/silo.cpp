@@ -195,8 +195,8 @@ SILOFLUX_HOT void Silo::build_neighbours() {
         // The threads' ranges are contiguous in the sorted order, so the cut between two ranges
         // is a plane across the column: horizontal if the cells go in order of z (then y, x),
         // vertical if in order of x (then y, z). The pairs across a cut cost the most per pair:
-        // their grains' cache lines go from one core to the other every step (about 240 ns a line
-        // on this project's machines). So the order with the smaller cut is taken: a horizontal
+        // their grains' cache lines go from one core to the other every step (80-270 ns a line on
+        // this project's machines, as the host places them). So the order with the smaller cut is taken: a horizontal
         // cut has the silo's section, pi R^2; a vertical one through the axis 2 R H, with H the
         // height the grains span. The choice depends on the grains alone, never on the thread
         // count, so one thread and several still compute the same.
