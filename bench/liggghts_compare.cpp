@@ -18,11 +18,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <regex>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -75,11 +77,31 @@ Child spawn(const std::vector<std::string>& argv, const std::string& dir) {
     return c;
 }
 
-std::vector<double> numbers(const std::string& s) {
+// A bad option value: its message, and exit status 2.
+struct BadOption : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+// The value of option `k`: a finite number, whole if `whole`, within [lo, hi].
+double number(const std::string& k, const std::string& text, bool whole, double lo, double hi) {
+    char* end = nullptr;
+    const double v = text.empty() ? NAN : std::strtod(text.c_str(), &end);
+    const bool ok = !text.empty() && end && *end == '\0' && std::isfinite(v) && (!whole || v == std::floor(v)) &&
+                    v >= lo && v <= hi;
+    auto show = [](double x) { return x == std::floor(x) ? fmt::format("{:.0f}", x) : fmt::format("{}", x); };
+    if (!ok)
+        throw BadOption(fmt::format("{} takes {} from {} to {}, not '{}'", k, whole ? "a whole number" : "a number",
+                                    show(lo), show(hi), text));
+    return v;
+}
+
+// A comma-separated list of such values, at least one.
+std::vector<double> numbers(const std::string& k, const std::string& s, bool whole, double lo, double hi) {
     std::vector<double> v;
     std::stringstream ss(s);
     std::string item;
-    while (std::getline(ss, item, ',')) v.push_back(std::stod(item));
+    while (std::getline(ss, item, ',')) v.push_back(number(k, item, whole, lo, hi));
+    if (v.empty() || (!s.empty() && s.back() == ',')) throw BadOption(fmt::format("{} takes a list such as 1,2, not '{}'", k, s));
     return v;
 }
 
@@ -108,7 +130,12 @@ Run run_mini(const std::string& siloflux, const app::DemArgs& a) {
                                      "--discharge-s", fmt::format("{}", a.discharge_s), "--seed", std::to_string(a.seed),
                                      "--threads", std::to_string(a.threads), "--no-recycle", "--json"};
     auto c = spawn(argv, "");
-    if (c.status != 0) throw std::runtime_error("dem run failed");
+    if (c.status != 0) {
+        std::string cmd;
+        for (const auto& w : argv) cmd += (cmd.empty() ? "" : " ") + w;
+        throw std::runtime_error(fmt::format("the mini-DEM run failed (exit status {}); run it by hand to see why: {}",
+                                             WIFEXITED(c.status) ? WEXITSTATUS(c.status) : -1, cmd));
+    }
     auto j = nlohmann::json::parse(c.out);
     Run r;
     r.ps = j["particle_steps"].get<double>();
@@ -170,7 +197,7 @@ Run run_liggghts(const std::string& siloflux, const app::DemArgs& a, double fill
 
 }  // namespace
 
-int main(int argc, char** argv) {
+int main(int argc, char** argv) try {
     std::map<std::string, std::string> opt = {{"--grains", "2000"}, {"--D", "10"},        {"--d", "2"},
                                               {"--silo-d", "40"},   {"--discharge-s", "1.5"}, {"--seeds", "1"},
                                               {"--repeats", "1"},   {"--threads", "1"},   {"--fill-s", "1.5"},
@@ -188,29 +215,47 @@ int main(int argc, char** argv) {
         }
         opt[k] = argv[++i];
     }
+    // Every value checked before anything runs (the engines check the deck itself: an aperture
+    // wider than the silo, say, is refused by the mini-DEM's run).
+    std::vector<double> Ds, seeds;
+    double d_mm = 0, silo_mm = 0, discharge_s = 0, fill_s = 0;
+    int grains = 0, repeats = 0, threads = 0;
+    try {
+        Ds = numbers("--D", opt["--D"], false, 1e-3, 1e4);
+        seeds = numbers("--seeds", opt["--seeds"], true, 0, 9007199254740992.0);
+        d_mm = number("--d", opt["--d"], false, 1e-3, 1e3);
+        silo_mm = number("--silo-d", opt["--silo-d"], false, 1e-3, 1e5);
+        discharge_s = number("--discharge-s", opt["--discharge-s"], false, 1e-3, 1e5);
+        fill_s = number("--fill-s", opt["--fill-s"], false, 1e-3, 1e5);
+        grains = static_cast<int>(number("--grains", opt["--grains"], true, 1, 20000000));
+        repeats = static_cast<int>(number("--repeats", opt["--repeats"], true, 1, 1000));
+        threads = static_cast<int>(number("--threads", opt["--threads"], true, 1, 1024));
+    } catch (const BadOption& e) {
+        fmt::print(stderr, "bench_liggghts: {}\n", e.what());
+        return 2;
+    }
     const std::string siloflux = (fs::path(argv[0]).parent_path() / "siloflux").string();
     const fs::path work = opt["--keep"].empty() ? fs::temp_directory_path() / fmt::format("bench-liggghts-{}", getpid())
                                                 : fs::path(opt["--keep"]);
-    const int repeats = std::stoi(opt["--repeats"]);
-    const double fill_s = std::stod(opt["--fill-s"]);
     fmt::print("mini-DEM vs LIGGGHTS: d = {} mm, D = {} mm, silo {} mm, {} grains, {} s of discharge, no recycling, "
                "{} thread(s); runs interleaved\n",
                opt["--d"], opt["--D"], opt["--silo-d"], opt["--grains"], opt["--discharge-s"], opt["--threads"]);
     fmt::print("{:>5} {:>5} {:>3}  {:>14} {:>14} {:>6}  {:>8} {:>8}  {:>20} {:>20}\n", "D/d", "seed", "rep",
                "mini Mps/s", "LIGGGHTS Mps/s", "ratio", "mini MB", "LIG MB", "mini Q kg/s", "LIGGGHTS Q kg/s");
     std::vector<double> ratios, mem_ratios, mini_tp, lig_tp;
+    int uneven = 0;  // pairs left out of the throughput medians
     std::map<double, std::vector<std::pair<Run, Run>>> by_D;
     for (int rep = 1; rep <= repeats; ++rep) {
-        for (double D : numbers(opt["--D"])) {
-            for (double seed : numbers(opt["--seeds"])) {
+        for (double D : Ds) {
+            for (double seed : seeds) {
                 app::DemArgs a;
-                a.d_mm = std::stod(opt["--d"]);
+                a.d_mm = d_mm;
                 a.D_mm = D;
-                a.silo_d_mm = std::stod(opt["--silo-d"]);
-                a.grains = std::stoi(opt["--grains"]);
-                a.discharge_s = std::stod(opt["--discharge-s"]);
+                a.silo_d_mm = silo_mm;
+                a.grains = grains;
+                a.discharge_s = discharge_s;
                 a.seed = static_cast<std::uint64_t>(seed);
-                a.threads = std::stoi(opt["--threads"]);
+                a.threads = threads;
                 a.no_recycle = true;
                 // Alternate which engine goes first, so that drift does not favour one.
                 Run mini, lig;
@@ -223,9 +268,14 @@ int main(int argc, char** argv) {
                     mini = run_mini(siloflux, a);
                 }
                 double tm = mini.ps / mini.wall, tl = lig.ps / lig.wall;
-                mini_tp.push_back(tm);
-                lig_tp.push_back(tl);
-                ratios.push_back(tm / tl);
+                // A pair where one run clogged compares different work (grains at rest are cheap).
+                if (mini.cls == "steady" && lig.cls == "steady") {
+                    mini_tp.push_back(tm);
+                    lig_tp.push_back(tl);
+                    ratios.push_back(tm / tl);
+                } else {
+                    ++uneven;
+                }
                 mem_ratios.push_back(mini.rss_mb / lig.rss_mb);
                 by_D[D / a.d_mm].push_back({mini, lig});
                 std::string flow;
@@ -242,6 +292,10 @@ int main(int argc, char** argv) {
     fmt::print("\nthroughput: mini-DEM {:.3f} M particle-steps/s, LIGGGHTS {:.3f} (medians); ratio {:.2f} (median of "
                "{} pairs; goal >= 2 on one core)\n",
                median(mini_tp) / 1e6, median(lig_tp) / 1e6, median(ratios), ratios.size());
+    if (uneven > 0)
+        fmt::print("            ({} pair(s) left out of these medians: a run did not flow steadily, so the two did "
+                   "different work)\n",
+                   uneven);
     fmt::print("peak memory: mini-DEM / LIGGGHTS = {:.2f} (median; goal <= 0.5)\n", median(mem_ratios));
     fmt::print("\nQ by D/d (mean over the steady runs of each engine, standard error of the mean):\n");
     for (const auto& entry : by_D) {
@@ -306,4 +360,8 @@ int main(int argc, char** argv) {
     }
     if (opt["--keep"].empty()) fs::remove_all(work);
     return 0;
+} catch (const std::exception& e) {
+    // A failed run: its message, and its folder kept (a LIGGGHTS failure points at its log there).
+    fmt::print(stderr, "bench_liggghts: {}\n", e.what());
+    return 1;
 }

@@ -72,3 +72,7 @@ endif()
 # CTest splits a discovered test's name at ';': such a Catch2 test would silently never run.
 add_test(NAME test_names_have_no_semicolons
   COMMAND sh -c "! grep -n 'TEST_CASE(\"[^\"]*;' ${PROJECT_SOURCE_DIR}/tests/*.cpp")
+
+# The benches' options: a bad value refused by name, exit status 2, before anything runs.
+add_test(NAME bench_options_refused COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_options.sh
+  $<TARGET_FILE_DIR:bench_liggghts>)
