@@ -195,7 +195,7 @@ SILOFLUX_HOT void Silo::build_neighbours() {
         // The threads' ranges are contiguous in the sorted order, so the cut between two ranges
         // is a plane across the column: horizontal if the cells go in order of z (then y, x),
         // vertical if in order of x (then y, z). The pairs across a cut cost the most per pair:
-        // their grains' cache lines go from one core to the other every step (80-270 ns a line on
+        // their grains' cache lines go from one core to the other every step (80-280 ns a line on
         // this project's machines, as the host places them). So the order with the smaller cut is taken: a horizontal
         // cut has the silo's section, pi R^2; a vertical one through the axis 2 R H, with H the
         // height the grains span. The choice depends on the grains alone, never on the thread
@@ -204,14 +204,12 @@ SILOFLUX_HOT void Silo::build_neighbours() {
         sorted_by_x_ = cfg_.sort_order == Order::x ||
                        (cfg_.sort_order == Order::automatic && 2.0 * R_cyl_ * (zmax - zmin) < M_PI * R_cyl_ * R_cyl_);
         std::vector<std::size_t> key(N);
-        for (std::size_t i = 0; i < N; ++i) {
-            if (!active_[i]) {
-                key[i] = ncell;  // inactive last
-                continue;
-            }
+        auto x_major = [&](std::size_t i) {
             const auto c = cell_xyz(i);
-            key[i] = sorted_by_x_ ? (c[0] * ny + c[1]) * nz + c[2] : (c[2] * ny + c[1]) * nx + c[0];
-        }
+            return (c[0] * ny + c[1]) * nz + c[2];
+        };
+        for (std::size_t i = 0; i < N; ++i)  // inactive last
+            key[i] = !active_[i] ? ncell : sorted_by_x_ ? x_major(i) : cell_of(i);
         sort_grains(key);
         last_sort_ = builds_;
     }
