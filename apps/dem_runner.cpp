@@ -41,6 +41,12 @@ void DemArgs::add_options(CLI::App* r) {
     r->add_option("--mu-s", mu_s, "sliding friction")->capture_default_str();
     r->add_option("--mu-r", mu_r, "rolling friction (CDT)")->capture_default_str();
     r->add_flag("--no-recycle", no_recycle, "do not put grains that left back on top");
+    r->add_option("--fill", fill,
+                  "rain: layer by layer from above the column, as the lab's funnel; pack: all at once at random "
+                  "in a tall cylinder, as the LIGGGHTS deck inserts them")
+        ->capture_default_str();
+    r->add_option("--fall-s", fall_s, "with --fill pack: seconds the grains fall before the settling test")
+        ->capture_default_str();
 }
 
 void DemArgs::from_json(const nlohmann::json& j, const std::string& where) {
@@ -85,6 +91,10 @@ void DemArgs::from_json(const nlohmann::json& j, const std::string& where) {
         else if (k == "nu") nu = num();
         else if (k == "mu-s") mu_s = num();
         else if (k == "mu-r") mu_r = num();
+        else if (k == "fill") {
+            if (!v.is_string()) throw UsageError(fmt::format("{}: 'fill' must be \"rain\" or \"pack\", not {}", where, v.dump()));
+            fill = v.get<std::string>();
+        } else if (k == "fall-s") fall_s = num();
         else if (k == "no-recycle") {
             if (!v.is_boolean()) throw UsageError(fmt::format("{}: 'no-recycle' must be true or false", where));
             no_recycle = v.get<bool>();
@@ -100,7 +110,8 @@ nlohmann::json DemArgs::to_json() const {
     nlohmann::json j = {{"d", d_mm}, {"d-std", d_std_mm}, {"rho", rho}, {"D", D_mm}, {"silo-d", silo_d_mm},
                         {"discharge-s", discharge_s}, {"seed", seed}, {"threads", threads}, {"rate-hz", rate_hz},
                         {"snapshot-hz", snapshot_hz}, {"dt", dt}, {"e", e}, {"E", E}, {"nu", nu},
-                        {"mu-s", mu_s}, {"mu-r", mu_r}, {"no-recycle", no_recycle}};
+                        {"mu-s", mu_s}, {"mu-r", mu_r}, {"no-recycle", no_recycle}, {"fill", fill},
+                        {"fall-s", fall_s}};
     if (grains) j["grains"] = *grains;
     if (fill_kg) j["fill-kg"] = *fill_kg;
     return j;
@@ -122,6 +133,11 @@ sim::dem::SiloConfig DemArgs::config() const {
     c.threads = threads;
     c.recycle = !no_recycle;
     c.dt = dt;
+    if (fill == "rain") c.fill_mode = sim::dem::SiloConfig::FillMode::rain;
+    else if (fill == "pack") c.fill_mode = sim::dem::SiloConfig::FillMode::pack;
+    else throw UsageError(fmt::format("--fill must be rain or pack, not '{}'", fill));
+    if (!(fall_s > 0 && fall_s <= 60)) throw UsageError(fmt::format("--fall-s must be 0 to 60 s, not {}", fall_s));
+    c.pack_fall_s = fall_s;
     if (grains && fill_kg) throw UsageError("give --grains or --fill-kg, not both");
     double m_grain = rho * M_PI / 6.0 * std::pow(c.d_m, 3);
     if (fill_kg) {
@@ -248,7 +264,7 @@ DemRun run_dem(const DemArgs& a, bool progress_bar) {
         {"params",
          {{"d_mm", a.d_mm}, {"d_std_mm", a.d_std_mm}, {"rho", a.rho}, {"D_mm", a.D_mm}, {"silo_d_mm", a.silo_d_mm},
           {"grains", c.grains}, {"discharge_s", a.discharge_s}, {"seed", a.seed}, {"threads", a.threads},
-          {"recycle", c.recycle}, {"e", a.e}, {"E", a.E}, {"nu", a.nu}, {"mu_s", a.mu_s}, {"mu_r", a.mu_r},
+          {"recycle", c.recycle}, {"fill", a.fill}, {"fall_s", a.fall_s}, {"e", a.e}, {"E", a.E}, {"nu", a.nu}, {"mu_s", a.mu_s}, {"mu_r", a.mu_r},
           {"dt", silo.dt()}, {"rate_hz", a.rate_hz}, {"siloflux_version", version_string}}},
     };
     run.config = c;

@@ -24,6 +24,8 @@ struct DemArgs {
     std::uint64_t seed = 1;
     int threads = 1;
     bool no_recycle = false;
+    std::string fill = "rain";  // or "pack": all grains at once, as the LIGGGHTS deck inserts them
+    double fall_s = 1.5;        // pack: seconds they fall before the settling test
     double e = 0.5, E = 1e6, nu = 0.2, mu_s = 0.5, mu_r = 0.01;
 
     void add_options(CLI::App* cmd);

@@ -357,13 +357,16 @@ TEST_CASE("dem run: a small silo through the CLI, its files and JSON, bad values
              {"--grains", "100", "--fill-kg", "1"},
              {"--e", "1.5"},
              {"--threads", "0"},
-             {"--discharge-s", "-1"}}) {
+             {"--discharge-s", "-1"},
+             {"--fill", "funnel"},
+             {"--fill", "pack", "--fall-s", "0"}}) {
         std::vector<std::string> argv{bin(), "dem", "run", "--quiet"};
         argv.insert(argv.end(), bad.begin(), bad.end());
         auto b = run(argv);
         INFO(bad[0] << ": " << b.err);
         CHECK(b.exit_code == 2);
         CHECK_FALSE(b.err.empty());
+        if (bad[0] == "--fill") CHECK_THAT(b.err, Catch::Contains(bad.size() == 2 ? "'funnel'" : "--fall-s"));
     }
     fs::remove_all(dir);
 }

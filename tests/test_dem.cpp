@@ -215,6 +215,64 @@ TEST_CASE("a rained-in column packs at 0.58-0.62 in its interior") {
     CHECK(phi <= 0.62);
 }
 
+TEST_CASE("a packed fill: every grain at once without overlap, fallen and settled, 0.58-0.62 inside") {
+    // The LIGGGHTS deck's insert/pack, replicated: the grains start at rest at random in a tall
+    // cylinder, none overlapping another, and fall for pack_fall_s before the settling test.
+    SiloConfig c;
+    c.silo_d_m = 0.024;  // 12 d, as the rained-in column above
+    c.D_m = 0.006;
+    c.grains = 1300;
+    c.seed = 3;
+    c.threads = 2;
+    c.fill_mode = SiloConfig::FillMode::pack;
+    Silo s(c);
+    const double d = c.d_m, R = 0.5 * c.silo_d_m;
+    bool checked = false;
+    double min_gap = 1e9, z_top = 0, rho_max = 0;
+    s.fill([&](double, int inserted) {
+        if (checked) return;
+        checked = true;
+        // At the first report (0.01 s) every grain has fallen the same distance, so their
+        // spacing is as inserted.
+        CHECK(inserted == c.grains);
+        for (std::size_t i = 0; i < s.size(); ++i) {
+            const Vec3 p = s.position(i);
+            z_top = std::max(z_top, p.z + s.radius(i));
+            rho_max = std::max(rho_max, std::hypot(p.x, p.y) + s.radius(i));
+            for (std::size_t j = i + 1; j < s.size(); ++j) {
+                const Vec3 q = s.position(j);
+                const double gap = std::sqrt((p.x - q.x) * (p.x - q.x) + (p.y - q.y) * (p.y - q.y) + (p.z - q.z) * (p.z - q.z)) -
+                                   s.radius(i) - s.radius(j);
+                min_gap = std::min(min_gap, gap);
+            }
+        }
+    });
+    REQUIRE(checked);
+    CHECK(min_gap >= 0);  // no overlap: exact, the insertion tests every neighbour
+    CHECK(rho_max <= R - 0.05 * 0.5 * d + 1e-12);  // inside r < R - 1.05 r_max
+    // About 20 % solid: 1300 grains need a cylinder of (1300 v)/(0.2 pi r_ins^2) = 72.3 mm above
+    // 2 d. The highest grain's top is within that (less the g t^2/2 = 0.5 mm fallen by 0.01 s)
+    // and, with 1300 grains spread over it, within about 1 mm of it.
+    const double z1 = 2 * d + 1300 * M_PI / 6 * d * d * d / (0.2 * M_PI * (R - 1.05 * 0.5 * d) * (R - 1.05 * 0.5 * d));
+    CHECK(z1 == Approx(2 * d + 0.0723).epsilon(1e-3));
+    CHECK(z_top <= z1);
+    CHECK(z_top > z1 - 1.5e-3);
+    CHECK(s.time() >= c.pack_fall_s);
+    const double m = s.mass(0);
+    CHECK(s.kinetic_energy() < c.settle_ke_ratio * c.grains * m * c.g * d);
+    double H = 0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        const Vec3 p = s.position(i);
+        CHECK(p.z > 0);
+        H = std::max(H, p.z);
+    }
+    REQUIRE(H > 8 * d);
+    double phi = s.packing_fraction(R - 2 * d, 2 * d, H - 3 * d);
+    INFO("packing " << phi << ", column height " << H / d << " d");
+    CHECK(phi >= 0.58);
+    CHECK(phi <= 0.62);
+}
+
 TEST_CASE("same seed: identical discharge, with 1, 2 and 3 threads") {
     // One thread does every pair straight into both grains; on two or three, each thread has a
     // range of grains and the pairs crossing between ranges go through slots. Every grain's sum

@@ -86,6 +86,8 @@ void SiloConfig::validate() const {
     if (grains < 0 || grains > max_grains)
         throw std::invalid_argument(fmt::format("grains must be 0 to {}, not {}", max_grains, grains));
     if (threads < 1 || threads > 256) throw std::invalid_argument(fmt::format("threads must be 1 to 256, not {}", threads));
+    if (!(pack_fall_s > 0 && pack_fall_s <= 60))
+        throw std::invalid_argument(fmt::format("the packed fill's fall time must be 0 to 60 s, not {}", pack_fall_s));
     if (!(skin_d > 0 && skin_d <= 2)) throw std::invalid_argument("skin must be 0 to 2 d");
     if (!(dt_fraction > 0 && dt_fraction <= max_dt_fraction))
         throw std::invalid_argument(fmt::format("dt fraction must be 0 to {}, not {}", max_dt_fraction, dt_fraction));
@@ -113,7 +115,7 @@ Silo::Silo(SiloConfig config) : cfg_(config), rng_(config.seed) {
     R_cyl_ = 0.5 * cfg_.silo_d_m;
     R_hole_ = 0.5 * cfg_.D_m;
     skin_ = cfg_.skin_d * cfg_.d_m;
-    z_out_ = -2.0 * 2.0 * cfg_.max_radius();  // two diameters below the plate: out
+    z_out_ = cfg_.exit_z();
 #ifdef _OPENMP
     omp_set_num_threads(cfg_.threads);
     omp_set_dynamic(0);  // a team of the size team() says, not fewer at the runtime's choice
@@ -904,16 +906,66 @@ int Silo::insert_layer(int count, double z0, std::mt19937_64& rng) {
     return n;
 }
 
+// The LIGGGHTS deck's fill (apps/liggghts.cpp): every grain at once, at random without overlap,
+// wholly inside a cylinder of radius R - 1.05 r_max from 2 d above the base, tall enough to be
+// about 20 % solid, at rest. As insert/pack, 1000 tries per grain.
+double Silo::insert_pack(std::mt19937_64& rng) {
+    const double d = cfg_.d_m, rmax = cfg_.max_radius(), s = cfg_.d_std_m / d;
+    const double v_grain = M_PI / 6 * d * d * d * (1 + 3 * s * s);
+    const double r_ins = R_cyl_ - 1.05 * rmax;
+    const double z0 = 2 * d, z1 = z0 + cfg_.grains * v_grain / (0.2 * M_PI * r_ins * r_ins);
+    // Placed grains in cells of 2 r_max: a new one can overlap only those in its 27 cells.
+    const double c = 2 * rmax;
+    const int nxy = static_cast<int>(std::ceil(2 * r_ins / c)) + 1, nz = static_cast<int>(std::ceil((z1 - z0) / c)) + 1;
+    std::vector<std::vector<int>> cells(static_cast<std::size_t>(nxy) * nxy * nz);
+    auto cell = [&](double v, double lo, int n) { return std::clamp(static_cast<int>((v - lo) / c), 0, n - 1); };
+    std::uniform_real_distribution<double> u(0.0, 1.0);
+    for (int k = 0; k < cfg_.grains; ++k) {
+        const double r = draw_radius(rng);
+        bool placed = false;
+        for (int attempt = 0; attempt < 1000 && !placed; ++attempt) {
+            const double a = 2 * M_PI * u(rng), rho = (r_ins - r) * std::sqrt(u(rng));
+            const Vec3 p{rho * std::cos(a), rho * std::sin(a), z0 + r + (z1 - z0 - 2 * r) * u(rng)};
+            const int cx = cell(p.x, -r_ins, nxy), cy = cell(p.y, -r_ins, nxy), cz = cell(p.z, z0, nz);
+            bool free = true;
+            for (int ez = std::max(0, cz - 1); ez <= std::min(nz - 1, cz + 1) && free; ++ez)
+                for (int ey = std::max(0, cy - 1); ey <= std::min(nxy - 1, cy + 1) && free; ++ey)
+                    for (int ex = std::max(0, cx - 1); ex <= std::min(nxy - 1, cx + 1) && free; ++ex)
+                        for (int j : cells[(static_cast<std::size_t>(ez) * nxy + ey) * nxy + ex]) {
+                            const auto jj = static_cast<std::size_t>(j);
+                            const double dx = p.x - x_[jj], dy = p.y - y_[jj], dz = p.z - z_[jj], rr = r + r_[jj];
+                            if (dx * dx + dy * dy + dz * dz < rr * rr) {
+                                free = false;
+                                break;
+                            }
+                        }
+            if (!free) continue;
+            const int i = add_grain(p, {}, {}, r);
+            cells[(static_cast<std::size_t>(cz) * nxy + cy) * nxy + cx].push_back(i);
+            placed = true;
+        }
+        if (!placed)
+            throw std::runtime_error(fmt::format("the packed fill found no room for grain {} of {} in 1000 tries", k + 1,
+                                                 cfg_.grains));
+    }
+    return z1;
+}
+
 void Silo::fill(const std::function<void(double, int)>& progress) {
     set_open(false);
     std::mt19937_64 rng(cfg_.seed * 0x9E3779B97F4A7C15ULL + 1);
     const double d = cfg_.d_m, rmax = cfg_.max_radius();
     double H_bed = cfg_.grains * (cfg_.material.rho * 4.0 / 3.0 * M_PI * 0.125 * d * d * d) /
                    (cfg_.material.rho * 0.6 * M_PI * R_cyl_ * R_cyl_);
-    const double z_ins = 1.2 * H_bed + 6.0 * d;
+    double z_ins = 1.2 * H_bed + 6.0 * d;
     int inserted = 0;
     double last_report = -1;
     double t_last_insert = 0;
+    if (cfg_.fill_mode == SiloConfig::FillMode::pack) {
+        z_ins = insert_pack(rng);
+        inserted = cfg_.grains;
+        t_last_insert = t_;
+    }
     while (inserted < cfg_.grains) {
         bool clear = true;
         for (std::size_t i = 0; i < x_.size() && clear; ++i)
@@ -932,8 +984,9 @@ void Silo::fill(const std::function<void(double, int)>& progress) {
     // Settle: until the kinetic energy is small (and at least the free-fall time has passed).
     const double m = cfg_.material.rho * 4.0 / 3.0 * M_PI * 0.125 * d * d * d;
     const double threshold = cfg_.settle_ke_ratio * cfg_.grains * m * cfg_.g * d;
-    const double t_fall = std::sqrt(2.0 * z_ins / cfg_.g);
-    const double t_end = t_last_insert + cfg_.max_settle_s;
+    const bool pack = cfg_.fill_mode == SiloConfig::FillMode::pack;
+    const double t_fall = pack ? cfg_.pack_fall_s : std::sqrt(2.0 * z_ins / cfg_.g);
+    const double t_end = t_last_insert + std::max(cfg_.max_settle_s, pack ? cfg_.pack_fall_s : 0.0);
     while (t_ < t_end) {
         run(0.01);
         if (progress && t_ - last_report > 0.01) {

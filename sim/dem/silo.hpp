@@ -51,6 +51,13 @@ struct SiloConfig {
     // z or x forces one (bench_dem_threads compares them).
     enum class SortOrder { automatic, z, x };
     SortOrder sort_order = SortOrder::automatic;
+    // How the grains go in: rained in layer by layer from just above the column (as the lab's
+    // funnel does), or all at once at random in a tall cylinder about 20 % solid, left to fall
+    // for `pack_fall_s` before the settling test (as the LIGGGHTS deck's insert/pack does, so the
+    // two engines can also start from the same kind of fill).
+    enum class FillMode { rain, pack };
+    FillMode fill_mode = FillMode::rain;
+    double pack_fall_s = 1.5;       // the deck's default --fill-s
     double settle_ke_ratio = 1e-4;  // settled when KE < ratio * N m g d
     double max_settle_s = 3.0;
 
@@ -63,6 +70,9 @@ struct SiloConfig {
     double hertz_time_s() const;
     double safe_dt() const;
     double max_radius() const;
+    // The exit plane: a grain whose centre falls below it, two of the largest diameters below
+    // the plate, has left the silo and its mass counts in M(t) (the LIGGGHTS deck counts there too).
+    double exit_z() const { return -4.0 * max_radius(); }
 };
 
 class Silo {
@@ -77,7 +87,7 @@ public:
     void run(double seconds);
 
     // ---- the protocol ----
-    // Rains the grains in at random from above onto the plugged base and lets them settle.
+    // Fills the plugged silo (rained in, or packed in at once: `fill_mode`) and lets it settle.
     // `progress(t, inserted)` is called now and then.
     void fill(const std::function<void(double t_s, int inserted)>& progress = {});
     struct Sample {
@@ -164,6 +174,7 @@ private:
     void handle_outflow();
     bool place_on_top(std::size_t i);
     int insert_layer(int count, double z0, std::mt19937_64& rng);
+    double insert_pack(std::mt19937_64& rng);  // all grains at once; returns the region's top
     double draw_radius(std::mt19937_64& rng) const;
 
     SiloConfig cfg_;
