@@ -100,6 +100,7 @@ LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
     const double r_ins = R - 1.05 * rmax;
     const double h_ins = c.grains * v_grain / (0.2 * M_PI * r_ins * r_ins);
     const double z_ins0 = 2 * d, z_ins1 = z_ins0 + h_ins, z_top = z_ins1 + 2 * d, z_bottom = -4 * d;
+    const double z_exit = c.exit_z();  // the mini-DEM's; above z_bottom, since r_max < d
     const long fill_steps = std::lround(fill_s / dt);
     const long discharge_steps = std::lround(a.discharge_s / dt);
     const long print_every = std::max(1L, std::lround(1.0 / (a.rate_hz * dt)));
@@ -197,7 +198,11 @@ LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
     line("unfix mesh_walls");
     line("unfix plug");
     line("fix mesh_walls all wall/gran model hertz tangential history rolling_friction cdt mesh n_meshes 1 meshes plate");
-    line(fmt::format("region in_silo cylinder z 0.0 0.0 {:.9g} 0.0 {:.9g} units box", R + d, z_top));
+    // A grain has left when its centre passes the mini-DEM's exit plane, two of the largest
+    // diameters below the plate (Silo), not the plate itself: the grains take about 10 ms from one
+    // to the other, and over a window where the flux falls as the column drains, a 10 ms lag
+    // changes the fitted slope by up to 1 % (at D/d 7 in a 30 mm silo of 4000 grains: 0.8 %).
+    line(fmt::format("region in_silo cylinder z 0.0 0.0 {:.9g} {:.9g} {:.9g} units box", R + d, z_exit, z_top));
     line("variable s equal step");
     line("variable m_silo equal mass(all,in_silo)");
     line(fmt::format("fix mass_out all print {} \"${{s}} ${{m_silo}}\" file {} screen no title \"# step mass_in_silo_kg\"",
@@ -212,6 +217,9 @@ LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
     deck.files.push_back({"plug.stl", plug_stl(c.D_m, 2 * d, 64)});
     nlohmann::json scenario = a.to_json();
     scenario["model"] = "liggghts";
+    // The deck always fills as `dem run --fill pack --fall-s <fill_s>` does.
+    scenario["fill"] = "pack";
+    scenario["fall-s"] = fill_s;
     deck.manifest = {{"siloflux_export", 1},
                      {"siloflux_version", version_string},
                      {"scenario", scenario},
@@ -223,6 +231,7 @@ LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
                      {"mass_file", mass_name},
                      {"dump_dir", dump_dir},
                      {"grains", c.grains},
+                     {"exit_plane_z_m", z_exit},
                      {"hole_polygon", {{"segments", 64}, {"vertex_radius_over_D2", std::sqrt((2 * M_PI / 64) / std::sin(2 * M_PI / 64))}}}};
     return deck;
 }

@@ -114,6 +114,19 @@ TEST_CASE("liggghts export: the plate's hole has the aperture's area, the deck h
         CHECK(is_prime(s));
     }
     CHECK(seeds == 9);  // 7 templates, the distribution, the insertion
+    // Both engines count a grain as gone at the same plane, the mini-DEM's exit plane (two of the
+    // largest diameters below the plate), not at the plate: over the 30 mm, 4000-grain deck's
+    // window at D/d 7, counting at the plate put LIGGGHTS' Q 0.8-0.9 % lower for the same
+    // trajectories (docs/dem.md).
+    const double z_exit = a.config().exit_z();
+    CHECK(z_exit == Approx(-4 * 0.5 * (2e-3 + 3 * 0.2e-3)).epsilon(1e-12));
+    CHECK(deck.manifest["exit_plane_z_m"].get<double>() == z_exit);
+    std::regex region("region in_silo cylinder z 0\\.0 0\\.0 ([0-9.e-]+) ([0-9.e-]+) ([0-9.e-]+) units box");
+    REQUIRE(std::regex_search(in, m, region));
+    CHECK(std::stod(m[2].str()) == Approx(z_exit).epsilon(1e-8));
+    // And the manifest's scenario says how the deck fills, so `dem run` can do the same.
+    CHECK(deck.manifest["scenario"]["fill"] == "pack");
+    CHECK(deck.manifest["scenario"]["fall-s"].get<double>() == 1.5);
 }
 
 TEST_CASE("scenario counts and seeds: whole numbers in range, refused by name before any conversion") {
