@@ -70,7 +70,7 @@ void register_dem_command(CLI::App& app, Action& action) {
     auto* dem = app.add_subcommand("dem", "the built-in DEM of the silo");
     dem->require_subcommand(1);
     auto a = std::make_shared<DemCommand>();
-    auto* r = dem->add_subcommand("run", "fill a silo by raining grains in, open the aperture, discharge; print Q");
+    auto* r = dem->add_subcommand("run", "fill a silo (grains rained in, or packed in at once: --fill), open the aperture, discharge; print Q");
     a->dem.add_options(r);
     r->add_option("--out", a->out, "folder for mass_out.csv (t_s,mass_out_kg) and run.json");
     r->add_flag("--json", a->json, "print JSON");
