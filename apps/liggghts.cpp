@@ -96,10 +96,8 @@ LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
     const double R = c.silo_d_m / 2, d = c.d_m, rmax = c.max_radius();
     // The grains start at random in a tall cylinder above the base (about 20 % solid, so that
     // the packing's insertion succeeds) and rain down, as from the lab's funnel.
-    const double v_grain = M_PI / 6 * d * d * d * (1 + 3 * (c.d_std_m / d) * (c.d_std_m / d));
-    const double r_ins = R - 1.05 * rmax;
-    const double h_ins = c.grains * v_grain / (0.2 * M_PI * r_ins * r_ins);
-    const double z_ins0 = 2 * d, z_ins1 = z_ins0 + h_ins, z_top = z_ins1 + 2 * d, z_bottom = -4 * d;
+    const auto ins = c.pack_region();  // as the mini-DEM's --fill pack
+    const double z_top = ins.z1 + 2 * d, z_bottom = -4 * d;
     const double z_exit = c.exit_z();  // the mini-DEM's; above z_bottom, since r_max < d
     const long fill_steps = std::lround(fill_s / dt);
     const long discharge_steps = std::lround(a.discharge_s / dt);
@@ -177,7 +175,7 @@ LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
     std::string dist = fmt::format("fix pdd all particledistribution/discrete/numberbased {} {}", next_seed(), classes.size());
     for (std::size_t k = 0; k < classes.size(); ++k) dist += fmt::format(" pts{} {:.9g}", k + 1, classes[k].second);
     line(dist);
-    line(fmt::format("region fill_region cylinder z 0.0 0.0 {:.9g} {:.9g} {:.9g} units box", r_ins, z_ins0, z_ins1));
+    line(fmt::format("region fill_region cylinder z 0.0 0.0 {:.9g} {:.9g} {:.9g} units box", ins.r, ins.z0, ins.z1));
     line(fmt::format("fix insert all insert/pack seed {} distributiontemplate pdd maxattempt 1000 insert_every once "
                      "overlapcheck yes all_in yes vel constant 0.0 0.0 0.0 region fill_region particles_in_region {}",
                      next_seed(), c.grains));

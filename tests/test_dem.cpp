@@ -249,11 +249,16 @@ TEST_CASE("a packed fill: every grain at once without overlap, fallen and settle
     });
     REQUIRE(checked);
     CHECK(min_gap >= 0);  // no overlap: exact, the insertion tests every neighbour
-    CHECK(rho_max <= R - 0.05 * 0.5 * d + 1e-12);  // inside r < R - 1.05 r_max
-    // About 20 % solid: 1300 grains need a cylinder of (1300 v)/(0.2 pi r_ins^2) = 72.3 mm above
+    // Inside r < R - 1.05 r_max (no grain has touched another or the wall by 0.01 s, so none has
+    // moved sideways).
+    const auto region = c.pack_region();
+    CHECK(region.r == Approx(R - 1.05 * 0.5 * d).epsilon(1e-12));
+    CHECK(rho_max <= region.r + 1e-12);
+    // About 20 % solid: 1300 grains need a cylinder of (1300 v)/(0.2 pi r^2) = 72.3 mm above
     // 2 d. The highest grain's top is within that (less the g t^2/2 = 0.5 mm fallen by 0.01 s)
     // and, with 1300 grains spread over it, within about 1 mm of it.
-    const double z1 = 2 * d + 1300 * M_PI / 6 * d * d * d / (0.2 * M_PI * (R - 1.05 * 0.5 * d) * (R - 1.05 * 0.5 * d));
+    const double z1 = region.z1;
+    CHECK(region.z0 == Approx(2 * d).epsilon(1e-12));
     CHECK(z1 == Approx(2 * d + 0.0723).epsilon(1e-3));
     CHECK(z_top <= z1);
     CHECK(z_top > z1 - 1.5e-3);

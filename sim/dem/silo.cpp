@@ -39,6 +39,13 @@ namespace siloflux::sim::dem {
 
 double SiloConfig::max_radius() const { return 0.5 * (d_m + 3.0 * d_std_m); }
 
+SiloConfig::PackRegion SiloConfig::pack_region() const {
+    const double d = d_m, s = d_std_m / d;
+    const double v_grain = M_PI / 6 * d * d * d * (1 + 3 * s * s);  // the mean volume of a grain
+    const double r = 0.5 * silo_d_m - 1.05 * max_radius();
+    return {r, 2 * d, 2 * d + grains * v_grain / (0.2 * M_PI * r * r)};
+}
+
 double SiloConfig::rayleigh_time_s() const {
     double r_min = std::max(0.5 * (d_m - 3.0 * d_std_m), 0.15 * d_m);
     return rayleigh_time(r_min, material);
@@ -906,16 +913,12 @@ int Silo::insert_layer(int count, double z0, std::mt19937_64& rng) {
     return n;
 }
 
-// The LIGGGHTS deck's fill (apps/liggghts.cpp): every grain at once, at random without overlap,
-// wholly inside a cylinder of radius R - 1.05 r_max from 2 d above the base, tall enough to be
-// about 20 % solid, at rest. As insert/pack, 1000 tries per grain.
-double Silo::insert_pack(std::mt19937_64& rng) {
-    const double d = cfg_.d_m, rmax = cfg_.max_radius(), s = cfg_.d_std_m / d;
-    const double v_grain = M_PI / 6 * d * d * d * (1 + 3 * s * s);
-    const double r_ins = R_cyl_ - 1.05 * rmax;
-    const double z0 = 2 * d, z1 = z0 + cfg_.grains * v_grain / (0.2 * M_PI * r_ins * r_ins);
+// The LIGGGHTS deck's fill (apps/liggghts.cpp): every grain at once, at rest, at random without
+// overlap, wholly inside pack_region(). As insert/pack, 1000 tries per grain.
+void Silo::insert_pack(std::mt19937_64& rng) {
+    const auto [r_ins, z0, z1] = cfg_.pack_region();
     // Placed grains in cells of 2 r_max: a new one can overlap only those in its 27 cells.
-    const double c = 2 * rmax;
+    const double c = 2 * cfg_.max_radius();
     const int nxy = static_cast<int>(std::ceil(2 * r_ins / c)) + 1, nz = static_cast<int>(std::ceil((z1 - z0) / c)) + 1;
     std::vector<std::vector<int>> cells(static_cast<std::size_t>(nxy) * nxy * nz);
     auto cell = [&](double v, double lo, int n) { return std::clamp(static_cast<int>((v - lo) / c), 0, n - 1); };
@@ -948,7 +951,6 @@ double Silo::insert_pack(std::mt19937_64& rng) {
             throw std::runtime_error(fmt::format("the packed fill found no room for grain {} of {} in 1000 tries", k + 1,
                                                  cfg_.grains));
     }
-    return z1;
 }
 
 void Silo::fill(const std::function<void(double, int)>& progress) {
@@ -957,12 +959,13 @@ void Silo::fill(const std::function<void(double, int)>& progress) {
     const double d = cfg_.d_m, rmax = cfg_.max_radius();
     double H_bed = cfg_.grains * (cfg_.material.rho * 4.0 / 3.0 * M_PI * 0.125 * d * d * d) /
                    (cfg_.material.rho * 0.6 * M_PI * R_cyl_ * R_cyl_);
-    double z_ins = 1.2 * H_bed + 6.0 * d;
+    const double z_ins = 1.2 * H_bed + 6.0 * d;
+    const bool pack = cfg_.fill_mode == SiloConfig::FillMode::pack;
     int inserted = 0;
     double last_report = -1;
     double t_last_insert = 0;
-    if (cfg_.fill_mode == SiloConfig::FillMode::pack) {
-        z_ins = insert_pack(rng);
+    if (pack) {
+        insert_pack(rng);
         inserted = cfg_.grains;
         t_last_insert = t_;
     }
@@ -984,7 +987,6 @@ void Silo::fill(const std::function<void(double, int)>& progress) {
     // Settle: until the kinetic energy is small (and at least the free-fall time has passed).
     const double m = cfg_.material.rho * 4.0 / 3.0 * M_PI * 0.125 * d * d * d;
     const double threshold = cfg_.settle_ke_ratio * cfg_.grains * m * cfg_.g * d;
-    const bool pack = cfg_.fill_mode == SiloConfig::FillMode::pack;
     const double t_fall = pack ? cfg_.pack_fall_s : std::sqrt(2.0 * z_ins / cfg_.g);
     const double t_end = t_last_insert + std::max(cfg_.max_settle_s, pack ? cfg_.pack_fall_s : 0.0);
     while (t_ < t_end) {

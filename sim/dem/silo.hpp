@@ -73,6 +73,12 @@ struct SiloConfig {
     // The exit plane: a grain whose centre falls below it, two of the largest diameters below
     // the plate, has left the silo and its mass counts in M(t) (the LIGGGHTS deck counts there too).
     double exit_z() const { return -4.0 * max_radius(); }
+    // The packed fill's region, the LIGGGHTS deck's insert/pack region too: a cylinder of radius
+    // r (R - 1.05 r_max) from z0 = 2 d above the base to z1, tall enough to be 20 % solid.
+    struct PackRegion {
+        double r, z0, z1;
+    };
+    PackRegion pack_region() const;
 };
 
 class Silo {
@@ -174,7 +180,7 @@ private:
     void handle_outflow();
     bool place_on_top(std::size_t i);
     int insert_layer(int count, double z0, std::mt19937_64& rng);
-    double insert_pack(std::mt19937_64& rng);  // all grains at once; returns the region's top
+    void insert_pack(std::mt19937_64& rng);  // all grains at once, in pack_region()
     double draw_radius(std::mt19937_64& rng) const;
 
     SiloConfig cfg_;
