@@ -4,11 +4,13 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <limits>
 #include <numeric>
 #include <stdexcept>
+#include <thread>
 
 #ifdef _OPENMP
 #include <omp.h>
@@ -175,6 +177,7 @@ double Silo::draw_radius(std::mt19937_64& rng) const {
 // ---- neighbours ----------------------------------------------------------------------------
 
 SILOFLUX_HOT void Silo::build_neighbours() {
+    sync_cross_history();
     const std::size_t N = x_.size();
     [[maybe_unused]] const bool par = parallel();
     ++builds_;
@@ -348,7 +351,7 @@ void Silo::PairBatch::reserve(std::size_t pairs) {
     const std::size_t need = n + pairs + lanes;
     if (i.size() >= need) return;
     const std::size_t cap = std::max(need, 2 * i.size());
-    i.resize(cap), k.resize(cap), dest.resize(cap);
+    i.resize(cap), k.resize(cap);
     for (auto* a : {&fx, &fy, &fz, &cx, &cy, &cz, &rx, &ry, &rz, &sx, &sy, &sz}) a->resize(cap);
 }
 
@@ -366,7 +369,7 @@ void Silo::PairBatch::pad() {
 // One loop without branches over the batch (padded to a multiple of `lanes`), so the compiler
 // computes several pairs at a time in vector registers (each lane is the same arithmetic as
 // contact.hpp's functions on one pair); one compiled copy serves the serial pass and the threads.
-SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b) {
+SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b, const int* J_, Vec3* XI_) {
     constexpr std::size_t L = PairBatch::lanes;
     const std::size_t padded = (b.n + L - 1) / L * L;
     const double* __restrict X = x_.data();
@@ -380,8 +383,8 @@ SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b) {
     const double* __restrict WZ = wz_.data();
     const double* __restrict R = r_.data();
     const double* __restrict M = m_.data();
-    const int* __restrict J = nb_j_.data();
-    const Vec3* __restrict XI = nb_xi_.data();
+    const int* __restrict J = J_;
+    const Vec3* __restrict XI = XI_;
     const int* __restrict BI = b.i.data();
     const int* __restrict BK = b.k.data();
     double* __restrict fx = b.fx.data();
@@ -425,41 +428,22 @@ SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b) {
             sx[q] = xi.x, sy[q] = xi.y, sz[q] = xi.z;
         }
     }
-    for (std::size_t q = 0; q < b.n; ++q) nb_xi_[static_cast<std::size_t>(BK[q])] = {sx[q], sy[q], sz[q]};
-}
-
-// Which of grain i's pairs in slots [k0, k1) touch, into `out` (their slots, in order); the
-// others lose their shear history. No branch on the answer: about 45 % of the listed pairs touch,
-// so a branch on it is hard to predict. Measured against the same pass with that branch, two
-// processes side by side: 1.08-1.25x in three pairs (4000 grains, one thread).
-[[gnu::always_inline]] inline std::size_t Silo::touching_pairs(std::size_t k0, std::size_t k1, std::size_t i, int* out) {
-    const double xi = x_[i], yi = y_[i], zi = z_[i], ri = r_[i];
-    std::size_t nt = 0;
-    for (std::size_t k = k0; k < k1; ++k) {
-        const int j = nb_j_[k];
-        const double dx = xi - x_[j], dy = yi - y_[j], dz = zi - z_[j];
-        const double rsum = ri + r_[j];
-        const bool t = (dx * dx + dy * dy + dz * dz < rsum * rsum) & (active_[j] != 0);
-        out[nt] = static_cast<int>(k);
-        nt += t;
-        const double keep = t;
-        nb_xi_[k] = keep * nb_xi_[k];
-    }
-    return nt;
+    for (std::size_t q = 0; q < b.n; ++q) XI_[static_cast<std::size_t>(BK[q])] = {sx[q], sy[q], sz[q]};
 }
 
 // Which of the listed pairs in slots [K0, K1) touch, into batch.touch (0 or 1, indexed from K0;
-// the lower grain of each slot in batch.own); the others lose their shear history. One loop
+// the lower grain of each slot in batch.own, the upper in `upper`); the others lose their shear
+// history. One loop
 // without branches over a block's slots, which GCC vectorizes. A removed grain needs no check
 // here: it was moved to `removed_z`, far from every grain in the silo (handle_outflow); the
 // pairs of two removed grains are dropped by the caller.
-SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, PairBatch& batch) {
+SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, const int* upper, PairBatch& batch) {
     if (K1 == K0) return;  // (no slots: the arrays may be empty)
     const double* __restrict X = x_.data();
     const double* __restrict Y = y_.data();
     const double* __restrict Z = z_.data();
     const double* __restrict R = r_.data();
-    const int* __restrict J = nb_j_.data() + K0;
+    const int* __restrict J = upper;
     const int* __restrict I = batch.own.data();
     int* __restrict T = batch.touch.data();
     Vec3* __restrict XI = nb_xi_.data() + K0;
@@ -542,57 +526,107 @@ SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, PairBatch& ba
 //
 // On several threads each takes a contiguous range of grains with an equal share of the estimated
 // work (not an equal number of grains: those falling onto the column have few pairs). The pairs
-// whose upper grain lies in a later thread's range are computed first, shared evenly between the
-// threads, into slots; after a barrier each thread adds those to its grains and does the rest of
-// its range as one thread would.
+// whose upper grain lies in a later thread's range ("crossing") are computed by that later thread
+// first, into slots; then it does its range as one thread would. The earlier thread needs those
+// slots only when its sums reach the first grain with a crossing pair (near the end of its range,
+// the grains nearest the cut), and waits there for a flag, not at a barrier for the whole team:
+// by then the slots are normally long ready. So each crossing pair's data go between the cores
+// once each way a step, and the earlier thread's lines of a crossing pair are read by the other
+// thread only before the flag, the kick that writes them comes after it.
 SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
     const std::size_t N = x_.size();
     const int nt = team();
     if (nt < 2) {
+        sync_cross_history();
         if (batches_.empty()) batches_.resize(1);
-        force_range(0, N, 0, kick_h, batches_[0]);
+        force_range(0, N, 0, kick_h, batches_[0], 0);
         forces_valid_ = true;
         return;
     }
     if (plan_build_ != builds_ || range_start_.size() != static_cast<std::size_t>(nt) + 1) plan_ranges(nt);
     if (batches_.size() < static_cast<std::size_t>(nt)) batches_.resize(static_cast<std::size_t>(nt));
+    if (ready_.size() != static_cast<std::size_t>(nt) * ready_stride) ready_.assign(static_cast<std::size_t>(nt) * ready_stride, 0);
+    ++force_gen_;
     #pragma omp parallel num_threads(nt)
     {
     int tid = 0;
 #ifdef _OPENMP
     tid = omp_get_thread_num();
 #endif
-    PairBatch& batch = batches_[static_cast<std::size_t>(tid)];
-    // The pairs that cross from one range into a later one, shared evenly between the threads.
-    const std::size_t C = cross_.size();
-    const std::size_t c0 = C * static_cast<std::size_t>(tid) / static_cast<std::size_t>(nt);
-    const std::size_t c1 = C * static_cast<std::size_t>(tid + 1) / static_cast<std::size_t>(nt);
-    batch.n = 0;
-    batch.reserve(c1 - c0);
-    for (std::size_t q = c0; q < c1; ++q) {
-        const auto [i, k] = cross_[q];
-        pair_f_[q] = pair_c_[q] = pair_roll_[q] = {};
-        if (!active_[i]) continue;  // (a grain removed since the last build still has its row)
-        if (touching_pairs(k, k + 1, i, &batch.k[batch.n])) {
-            batch.i[batch.n] = static_cast<int>(i);
-            batch.dest[batch.n++] = q;
-        }
-    }
-    batch.pad();
-    pair_kernel(batch);
-    for (std::size_t p = 0; p < batch.n; ++p) {
-        const std::size_t q = batch.dest[p];
-        pair_f_[q] = {batch.fx[p], batch.fy[p], batch.fz[p]};
-        pair_c_[q] = {batch.cx[p], batch.cy[p], batch.cz[p]};
-        pair_roll_[q] = {batch.rx[p], batch.ry[p], batch.rz[p]};
-    }
-    #pragma omp barrier
     const auto t = static_cast<std::size_t>(tid);
+    PairBatch& batch = batches_[t];
     const auto t0 = std::chrono::steady_clock::now();
-    force_range(range_start_[t], range_start_[t + 1], cross_begin_[t], kick_h, batch);
+    crossing_pairs(tid, batch);
+    std::atomic_ref<long>(ready_[t * ready_stride]).store(force_gen_, std::memory_order_release);
+    force_range(range_start_[t], range_start_[t + 1], cross_begin_[t], kick_h, batch, tid);
+    // (the time spent waiting for the slots was taken off in force_range)
     range_time_[t] += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     }  // omp parallel
     forces_valid_ = true;
+}
+
+// Thread tid's crossing pairs: those whose upper grain is in its range, in increasing lower grain
+// (so the other range's lines are read in order). The touch test is scan_block's (and a removed grain's pairs are dropped); the pairs go
+// through the same kernel as all others, so their results do not depend on which thread computes
+// them.
+void Silo::crossing_pairs(int tid, PairBatch& batch) {
+    const auto t = static_cast<std::size_t>(tid);
+    batch.n = 0;
+    if (t == 0) return;  // (no earlier range)
+    // Results go to this thread's part of cross_res_, from m0, one per touching pair; a pair that
+    // does not touch points at the zero result at the end.
+    const std::size_t m0 = cross_own_start_[t], m1 = cross_own_start_[t + 1], zero = cross_.size();
+    batch.reserve(m1 - m0);
+    for (std::size_t m = m0; m < m1; ++m) {
+        const std::size_t q = cross_own_[m];
+        const std::size_t i = cross_[q].first, j = static_cast<std::size_t>(cross_j_[q]);
+        const double dx = x_[i] - x_[j], dy = y_[i] - y_[j], dz = z_[i] - z_[j], rsum = r_[i] + r_[j];
+        // (a grain removed since the last build still has its row: its pairs are dropped)
+        const int touch = static_cast<int>(dx * dx + dy * dy + dz * dz < rsum * rsum) & active_[i] & active_[j];
+        if (active_[i]) cross_xi_[q] = static_cast<double>(touch) * cross_xi_[q];
+        cross_at_[q] = static_cast<std::uint32_t>(touch ? m0 + batch.n : zero);
+        batch.i[batch.n] = static_cast<int>(i);
+        batch.k[batch.n] = static_cast<int>(q);
+        batch.n += static_cast<std::size_t>(touch);
+    }
+    batch.pad();
+    pair_kernel(batch, cross_j_.data(), cross_xi_.data());
+    for (std::size_t p = 0; p < batch.n; ++p)
+        cross_res_[m0 + p] = {{batch.fx[p], batch.fy[p], batch.fz[p]},
+                              {batch.cx[p], batch.cy[p], batch.cz[p]},
+                              {batch.rx[p], batch.ry[p], batch.rz[p]}};
+}
+
+// Waits until every later thread has published this step's crossing slots; returns the time it
+// waited (0 if they were ready). Spins, then yields, so that an overloaded machine (more threads
+// than cores) still lets the other thread run.
+double Silo::wait_crossing(int tid) const {
+    const std::size_t nts = ready_.size() / ready_stride;
+    double waited = 0;
+    for (std::size_t u = static_cast<std::size_t>(tid) + 1; u < nts; ++u) {
+        std::atomic_ref<const long> flag(ready_[u * ready_stride]);
+        if (flag.load(std::memory_order_acquire) >= force_gen_) continue;
+        const auto w0 = std::chrono::steady_clock::now();
+        for (long spins = 0; flag.load(std::memory_order_acquire) < force_gen_; ++spins) {
+            if (spins < 20000) {
+#if defined(__x86_64__) || defined(__i386__)
+                __builtin_ia32_pause();
+#endif
+            } else {
+                std::this_thread::yield();
+            }
+        }
+        waited += std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();
+    }
+    return waited;
+}
+
+// While the threads' plan holds the crossing pairs' histories (cross_xi_), those in nb_xi_ are
+// stale: this puts them back, before anything else reads nb_xi_ (a build, a sort, one thread).
+void Silo::sync_cross_history() {
+    if (!cross_xi_live_) return;
+    for (std::size_t q = 0; q < cross_.size(); ++q) nb_xi_[cross_[q].second] = cross_xi_[q];
+    cross_xi_live_ = false;
 }
 
 // The threads' ranges of grains, kept until the next neighbour build: thread t starts at the first
@@ -602,6 +636,7 @@ SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
 // The ranges decide only who computes what, never the order of a sum: the result is the same.
 void Silo::plan_ranges(int nt) {
     const std::size_t N = x_.size();
+    sync_cross_history();  // (the old plan's crossing pairs)
     if (touching_.size() != N) touching_.assign(N, 0);
     std::vector<double> work(N + 1, 0.0);  // its prefix sum
     auto estimate = [&](std::size_t i) {
@@ -651,15 +686,30 @@ void Silo::plan_ranges(int nt) {
     const std::size_t C = cross_.size();
     crossing_slots_ += C;
     planned_slots_ += nb_start_[N];
-    pair_f_.resize(C);
-    pair_c_.resize(C);
-    pair_roll_.resize(C);
+    cross_res_.assign(C + 1, CrossResult{});  // (the last: the zero result)
+    cross_at_.assign(C, static_cast<std::uint32_t>(C));
     cross_in_start_.assign(N + 1, 0);
     for (const auto& ik : cross_) ++cross_in_start_[static_cast<std::size_t>(nb_j_[ik.second]) + 1];
     for (std::size_t j = 0; j < N; ++j) cross_in_start_[j + 1] += cross_in_start_[j];
     cross_in_.resize(C);
     std::vector<std::size_t> at(cross_in_start_.begin(), cross_in_start_.end() - 1);
     for (std::size_t q = 0; q < C; ++q) cross_in_[at[static_cast<std::size_t>(nb_j_[cross_[q].second])]++] = q;
+    cross_j_.resize(C);
+    cross_xi_.resize(C);
+    for (std::size_t q = 0; q < C; ++q) cross_j_[q] = nb_j_[cross_[q].second], cross_xi_[q] = nb_xi_[cross_[q].second];
+    cross_xi_live_ = true;
+    // Each thread's share of them (those into its range), in increasing lower grain: the lines of
+    // the earlier range are then read in order, which the hardware prefetches.
+    auto owner = [&](std::size_t q) {
+        const auto j = static_cast<std::size_t>(cross_j_[q]);
+        return static_cast<std::size_t>(std::upper_bound(range_start_.begin(), range_start_.end(), j) - range_start_.begin()) - 1;
+    };
+    cross_own_start_.assign(nts + 1, 0);
+    for (std::size_t q = 0; q < C; ++q) ++cross_own_start_[owner(q) + 1];
+    for (std::size_t t = 0; t < nts; ++t) cross_own_start_[t + 1] += cross_own_start_[t];
+    cross_own_.resize(C);
+    std::vector<std::size_t> fill(cross_own_start_.begin(), cross_own_start_.end() - 1);
+    for (std::size_t q = 0; q < C; ++q) cross_own_[fill[owner(q)]++] = q;
     plan_build_ = builds_;
 }
 
@@ -670,8 +720,11 @@ void Silo::plan_ranges(int nt) {
     return k;
 }
 
-// Grains [b, e): their forces and torques, and the second half kick. The pairs reaching into a
-// later range, and those reaching into this one from an earlier range, are already in the slots.
+// Grains [b, e): their forces and torques, and the second half kick. The pairs reaching into this
+// range from an earlier one are in the slots already (this thread computed them); those reaching
+// into a later range are once that range's thread raises its flag, which the first grain that
+// needs one waits for (thread tid). Until then the other thread may be reading those grains, and
+// none of them is kicked before it.
 // Grain j > i receives its share while i is done, so by the time the loop reaches j it holds
 // gravity and its lower pairs in increasing i; no grain below i is read again here, so i can be
 // kicked at once.
@@ -681,7 +734,7 @@ void Silo::plan_ranges(int nt) {
 // j its share, as above. The pairs of a block read only grains of index at or above the block's
 // first, none of them kicked yet, so computing them ahead changes nothing.
 SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h,
-                                    PairBatch& batch) {
+                                    PairBatch& batch, int tid) {
     constexpr std::size_t block_slots = 512;  // listed pairs per block: about 230 touching
     const double g = cfg_.g;
     const std::size_t N = x_.size();
@@ -695,8 +748,8 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
             if (!active_[j]) continue;
             const double rj = r_[j];
             for (std::size_t q = cross_in_start_[j]; q < cross_in_start_[j + 1]; ++q) {
-                const std::size_t c = cross_in_[q];
-                const Vec3 f = pair_f_[c], tc = pair_c_[c], roll = pair_roll_[c];
+                const CrossResult& res = cross_res_[cross_at_[cross_in_[q]]];
+                const Vec3 f = res.f, tc = res.c, roll = res.roll;
                 fx_[j] = fx_[j] - f.x, fy_[j] = fy_[j] - f.y, fz_[j] = fz_[j] - f.z;
                 tx_[j] = (tx_[j] - rj * tc.x) - roll.x;
                 ty_[j] = (ty_[j] - rj * tc.y) - roll.y;
@@ -705,6 +758,7 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
         }
     }
     const bool count = touching_.size() == N;
+    bool slots_ready = e == N;
     for (std::size_t i0 = b; i0 < e;) {
         // The block: grains [i0, i1), their listed pairs the slots [K0, K1).
         std::size_t i1 = i0;
@@ -713,19 +767,31 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
         const std::size_t K1 = nb_start_[i1], S = K1 - K0;
         batch.n = 0;
         batch.reserve(S);
-        if (batch.own.size() < S) batch.own.resize(2 * S), batch.touch.resize(2 * S);
-        for (std::size_t i = i0; i < i1; ++i)
-            std::fill(batch.own.begin() + static_cast<std::ptrdiff_t>(nb_start_[i] - K0),
-                      batch.own.begin() + static_cast<std::ptrdiff_t>(nb_start_[i + 1] - K0), static_cast<int>(i));
-        scan_block(K0, K1, batch);
-        // Its touching pairs, in order. (Slots reaching into a later range were scanned too: their
-        // pairs were found and computed before the barrier, and scanning them again leaves them
-        // as they are; they are not taken here.)
-        batch.grain_end.clear();
+        if (batch.own.size() < S) batch.own.resize(2 * S), batch.touch.resize(2 * S), batch.upper.resize(2 * S);
         batch.grain_split.clear();
         for (std::size_t i = i0; i < i1; ++i) {
-            const std::size_t k0 = nb_start_[i], ks = e == N ? nb_start_[i + 1] : split_at(i, e);
-            batch.grain_split.push_back(ks);
+            std::fill(batch.own.begin() + static_cast<std::ptrdiff_t>(nb_start_[i] - K0),
+                      batch.own.begin() + static_cast<std::ptrdiff_t>(nb_start_[i + 1] - K0), static_cast<int>(i));
+            batch.grain_split.push_back(e == N ? nb_start_[i + 1] : split_at(i, e));
+        }
+        // The slots reaching into a later range are scanned with the grain itself in place of
+        // the upper grain: that thread computes those pairs (their histories are in cross_xi_),
+        // and reading the other range's positions here would only put its lines in this core's
+        // cache, to be taken back when that thread's drift writes them.
+        const int* upper = nb_j_.data() + K0;
+        if (e != N) {
+            std::copy(nb_j_.begin() + static_cast<std::ptrdiff_t>(K0), nb_j_.begin() + static_cast<std::ptrdiff_t>(K1),
+                      batch.upper.begin());
+            for (std::size_t i = i0; i < i1; ++i)
+                for (std::size_t k = batch.grain_split[i - i0]; k < nb_start_[i + 1]; ++k)
+                    batch.upper[k - K0] = static_cast<int>(i);
+            upper = batch.upper.data();
+        }
+        scan_block(K0, K1, upper, batch);
+        // Its touching pairs, in order (not those reaching into a later range).
+        batch.grain_end.clear();
+        for (std::size_t i = i0; i < i1; ++i) {
+            const std::size_t k0 = nb_start_[i], ks = batch.grain_split[i - i0];
             const std::size_t n0 = batch.n;
             // (A removed grain's pairs are never taken: two grains removed side by side sit at the
             // same z and may still seem to touch.)
@@ -739,7 +805,7 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
             batch.grain_end.push_back(batch.n);
         }
         batch.pad();
-        pair_kernel(batch);
+        pair_kernel(batch, nb_j_.data(), nb_xi_.data());
         // Each grain in order: its pairs, its share to each j, its outgoing crossing pairs, walls, kick.
         std::size_t p = 0;
         for (std::size_t i = i0; i < i1; ++i) {
@@ -761,9 +827,14 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
                 ty_[j] = (ty_[j] - rj * c.y) - roll.y;
                 tz_[j] = (tz_[j] - rj * c.z) - roll.z;
             }
-            for (std::size_t q = slot0; q < slot0 + (k1 - ks); ++q) {  // into later ranges: before the barrier
-                F = F + pair_f_[q];
-                T = T - gi.r * pair_c_[q] + pair_roll_[q];
+            if (k1 > ks && !slots_ready) {  // the first pair into a later range: its slot from that thread
+                range_time_[static_cast<std::size_t>(tid)] -= wait_crossing(tid);
+                slots_ready = true;
+            }
+            for (std::size_t q = slot0; q < slot0 + (k1 - ks); ++q) {  // into later ranges
+                const CrossResult& res = cross_res_[cross_at_[q]];
+                F = F + res.f;
+                T = T - gi.r * res.c + res.roll;
             }
             wall_contacts(i, gi, F, T);
             finish_grain(i, F, T, kick_h);

@@ -149,18 +149,21 @@ private:
     struct PairBatch {
         static constexpr std::size_t lanes = 8;
         std::vector<int> i, k;
-        std::vector<std::size_t> dest;  // crossing pairs: their slot in pair_f_ (else unused)
         std::vector<double> fx, fy, fz, cx, cy, cz, rx, ry, rz, sx, sy, sz;
         std::size_t n = 0;  // the pairs (without the padding)
         // Per grain of a block of the force pass: the end of its pairs in the batch, and the
         // first slot of its pairs that reach into a later range.
         std::vector<std::size_t> grain_end, grain_split;
-        std::vector<int> own;             // a block's slots: the lower grain of each
+        std::vector<int> own;    // a block's slots: the lower grain of each
         std::vector<int> touch;  // a block's slots: 1 if the pair touches
+        std::vector<int> upper;  // a block's slots on several threads: the upper grain scanned
         void reserve(std::size_t pairs);  // room for `pairs` more than n, and the padding
         void pad();
     };
-    void force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h, PairBatch& batch);
+    void force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h, PairBatch& batch, int tid);
+    void crossing_pairs(int tid, PairBatch& batch);  // those into thread tid's range, into the slots
+    double wait_crossing(int tid) const;             // until the later threads' slots are ready; seconds
+    void sync_cross_history();                       // the crossing pairs' histories back into nb_xi_
     std::size_t split_at(std::size_t i, std::size_t e) const;
     void plan_ranges(int nt);
     struct GrainState {
@@ -170,9 +173,9 @@ private:
     GrainState grain(std::size_t i) const {
         return {{x_[i], y_[i], z_[i]}, {vx_[i], vy_[i], vz_[i]}, {wx_[i], wy_[i], wz_[i]}, r_[i], m_[i]};
     }
-    void pair_kernel(PairBatch& batch);
-    void scan_block(std::size_t K0, std::size_t K1, PairBatch& batch);
-    std::size_t touching_pairs(std::size_t k0, std::size_t k1, std::size_t i, int* out);
+    // The batch's pairs; batch.k indexes J (the upper grains) and XI (their shear histories).
+    void pair_kernel(PairBatch& batch, const int* J, Vec3* XI);
+    void scan_block(std::size_t K0, std::size_t K1, const int* upper, PairBatch& batch);  // upper: from slot K0
     void wall_contacts(std::size_t i, const GrainState& gi, Vec3& F, Vec3& T);
     void finish_grain(std::size_t i, Vec3 F, Vec3 T, double kick_h);
     void build_neighbours();
@@ -207,13 +210,18 @@ private:
     std::vector<std::uint8_t> active_;
     std::vector<double> x0_, y0_, z0_;  // positions at the last neighbour build
 
-    // Half neighbour list (CSR, j > i) with one shear displacement per pair (i's view); for the
-    // threads, the results of the crossing pairs at the current step (force on i, n x F_t, rolling
-    // torque on i).
+    // Half neighbour list (CSR, j > i) with one shear displacement per pair (i's view).
     std::vector<std::size_t> nb_start_;
     std::vector<int> nb_j_;
     std::vector<Vec3> nb_xi_;
-    std::vector<Vec3> pair_f_, pair_c_, pair_roll_;  // one slot per crossing pair (threads only)
+    // Threads: the results of the crossing pairs at the current step (force on i, n x F_t, rolling
+    // torque on i), only the touching ones, packed (the other thread reads fewer lines); crossing
+    // pair q's is cross_res_[cross_at_[q]], the last entry the zero result of a pair not touching.
+    struct CrossResult {
+        Vec3 f, c, roll;
+    };
+    std::vector<CrossResult> cross_res_;
+    std::vector<std::uint32_t> cross_at_;
     std::vector<PairBatch> batches_;  // one per thread
     // Threads: each grain's touching pairs at the last step (in its own range), the ranges and
     // the crossing pairs.
@@ -223,6 +231,18 @@ private:
     std::vector<std::pair<std::size_t, std::size_t>> cross_;  // (i, k) of the pairs between ranges
     std::vector<std::size_t> cross_begin_;  // range t's crossing pairs start at cross_begin_[t]
     std::vector<std::size_t> cross_in_start_, cross_in_;  // for each j: its crossing pairs, as slots
+    // The crossing pairs' upper grains and, while cross_xi_live_, their shear histories (then
+    // those in nb_xi_ are stale): each is computed by the thread of its upper grain, which keeps
+    // the history in lines the lower grain's thread never writes.
+    std::vector<int> cross_j_;
+    std::vector<std::size_t> cross_own_start_, cross_own_;  // thread t's: cross_own_[cross_own_start_[t]...]
+    std::vector<Vec3> cross_xi_;
+    bool cross_xi_live_ = false;
+    // Thread t's crossing slots are ready for the step whose number is in ready_[t * ready_stride]
+    // (one flag per pair of cache lines); force_gen_ counts the threaded force passes.
+    static constexpr std::size_t ready_stride = 16;
+    std::vector<long> ready_;
+    long force_gen_ = 0;
     long plan_build_ = -1;                   // the neighbour build the ranges were planned at
     std::vector<std::vector<std::pair<int, Vec3>>> rows_;  // the build's scratch rows
     // Wall contacts: base plane, rim edge, cylinder (one history each per grain).
