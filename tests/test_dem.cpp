@@ -4,6 +4,10 @@
 
 #include <cmath>
 
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
 #include "sim/dem/aperture_fields.hpp"
 #include "sim/dem/contact.hpp"
 #include "sim/dem/silo.hpp"
@@ -370,6 +374,42 @@ TEST_CASE("sorted in either cell order: identical discharge with 1 and 2 threads
     for (std::size_t i = 0; i < a.size(); ++i) same = same && a[i].mass_out_kg == b[i].mass_out_kg;
     CHECK(same);
 }
+
+#ifdef _OPENMP
+TEST_CASE("a silo planned for two threads and continued on one computes what two threads do") {
+    // On two threads the crossing pairs' shear histories are kept apart from the neighbour list;
+    // a pass on one thread must first put them back, or those contacts restart with no history.
+    // Filled on two threads (its plan holds then), copied, and each copy discharged: one on two
+    // threads, one with the runtime's team cut to one. Exactly equal, to the last bit.
+    SiloConfig c;
+    c.silo_d_m = 0.024;
+    c.D_m = 0.01;
+    c.grains = 600;
+    c.seed = 7;
+    c.threads = 2;
+    c.min_grains_per_thread = 0;
+    c.max_settle_s = 0.1;
+    Silo filled(c);
+    filled.fill();
+    Silo two = filled, one = filled;
+    omp_set_num_threads(2);
+    const auto a = two.discharge(0.1, 200);
+    omp_set_num_threads(1);
+    const auto b = one.discharge(0.1, 200);
+    omp_set_num_threads(2);
+    REQUIRE(a.size() == b.size());
+    CHECK(a.back().mass_out_kg > 0);
+    bool same = true;
+    for (std::size_t i = 0; i < a.size(); ++i) same = same && a[i].mass_out_kg == b[i].mass_out_kg;
+    CHECK(same);
+    std::size_t differ = 0;
+    for (std::size_t i = 0; i < two.size(); ++i) {
+        const Vec3 p = two.position(i), q = one.position(i), v = two.velocity(i), w = one.velocity(i);
+        differ += p.x != q.x || p.y != q.y || p.z != q.z || v.x != w.x || v.y != w.y || v.z != w.z;
+    }
+    CHECK(differ == 0);
+}
+#endif
 
 TEST_CASE("the sort takes the cell order with the smaller cut: x in a squat column, z in a tall one") {
     // A horizontal cut has the silo's section, pi R^2; a vertical one through the axis 2 R H.

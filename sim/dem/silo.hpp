@@ -227,7 +227,7 @@ private:
     // the crossing pairs.
     std::vector<std::uint32_t> touching_;
     std::vector<std::size_t> range_start_;  // thread t: grains [range_start_[t], range_start_[t + 1])
-    std::vector<double> range_time_;        // each thread's time in its range since the last plan
+    std::vector<double> range_time_;        // each thread's time in the force pass since the last plan, less its waits
     std::vector<std::pair<std::size_t, std::size_t>> cross_;  // (i, k) of the pairs between ranges
     std::vector<std::size_t> cross_begin_;  // range t's crossing pairs start at cross_begin_[t]
     std::vector<std::size_t> cross_in_start_, cross_in_;  // for each j: its crossing pairs, as slots
