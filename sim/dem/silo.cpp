@@ -37,6 +37,36 @@
 
 namespace siloflux::sim::dem {
 
+namespace {
+// Asks for the cache lines of a few memory regions ahead of their use, a given number of lines
+// at a time (so that the requests overlap the work between two calls, rather than filling the
+// core's queue of misses at once). Only a hint: nothing depends on it but the time.
+class LinePrefetcher {
+public:
+    void add(const void* p, std::size_t bytes, bool write) {
+        if (n_ < regions_.size() && bytes > 0) regions_[n_++] = {static_cast<const char*>(p), bytes, write};
+    }
+    void issue(int lines) {
+        for (; lines > 0 && at_ < n_; --lines) {
+            const Region& r = regions_[at_];
+            if (r.write) __builtin_prefetch(r.p + off_, 1, 3);
+            else __builtin_prefetch(r.p + off_, 0, 3);
+            off_ += 64;
+            if (off_ >= r.bytes) ++at_, off_ = 0;
+        }
+    }
+
+private:
+    struct Region {
+        const char* p;
+        std::size_t bytes;
+        bool write;
+    };
+    std::array<Region, 16> regions_{};
+    std::size_t n_ = 0, at_ = 0, off_ = 0;
+};
+}  // namespace
+
 // ---- configuration -------------------------------------------------------------------------
 
 double SiloConfig::max_radius() const { return 0.5 * (d_m + 3.0 * d_std_m); }
@@ -557,6 +587,7 @@ SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
     PairBatch& batch = batches_[t];
     const auto t0 = std::chrono::steady_clock::now();
     crossing_pairs(tid, batch);
+    ready_[t * ready_stride + 1] = static_cast<long>(batch.n);
     std::atomic_ref<long>(ready_[t * ready_stride]).store(force_gen_, std::memory_order_release);
     force_range(range_start_[t], range_start_[t + 1], cross_begin_[t], kick_h, batch, tid);
     // (the time spent waiting for the slots was taken off in force_range)
@@ -595,6 +626,14 @@ void Silo::crossing_pairs(int tid, PairBatch& batch) {
         cross_res_[m0 + p] = {{batch.fx[p], batch.fy[p], batch.fz[p]},
                               {batch.cx[p], batch.cy[p], batch.cz[p]},
                               {batch.rx[p], batch.ry[p], batch.rz[p]}};
+}
+
+// Whether every later thread has published this step's crossing slots (no wait).
+bool Silo::crossing_ready(int tid) const {
+    const std::size_t nts = ready_.size() / ready_stride;
+    for (std::size_t u = static_cast<std::size_t>(tid) + 1; u < nts; ++u)
+        if (std::atomic_ref<const long>(ready_[u * ready_stride]).load(std::memory_order_acquire) < force_gen_) return false;
+    return true;
 }
 
 // Waits until every later thread has published this step's crossing slots; returns the time it
@@ -759,7 +798,25 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
     }
     const bool count = touching_.size() == N;
     bool slots_ready = e == N;
+    // Once the later threads' flags are up, the lines this range will read from their caches (the
+    // packed results) and those of its crossing grains, which it will write (the kick, then the
+    // drift) and which the other core read, are asked for ahead: 40 a block, so that their way
+    // between the cores overlaps the blocks before the crossing grains. Alternated in one
+    // invocation against the same pass without it (default deck, 245-353 ns): 1.03x (median of 8).
+    const auto tt = static_cast<std::size_t>(tid);
+    bool flags_seen = e == N || cross_begin_[tt] == cross_begin_[tt + 1];  // (nothing to ask for)
+    LinePrefetcher ahead;
     for (std::size_t i0 = b; i0 < e;) {
+        if (!flags_seen && (flags_seen = crossing_ready(tid))) {
+            const std::size_t nts = ready_.size() / ready_stride;
+            for (std::size_t u = tt + 1; u < nts; ++u)
+                ahead.add(cross_res_.data() + cross_own_start_[u],
+                          static_cast<std::size_t>(ready_[u * ready_stride + 1]) * sizeof(CrossResult), false);
+            const std::size_t f = cross_[cross_begin_[tt]].first;
+            for (const std::vector<double>* a : {&vx_, &vy_, &vz_, &wx_, &wy_, &wz_, &x_, &y_, &z_})
+                ahead.add(a->data() + f, (e - f) * sizeof(double), true);
+        }
+        ahead.issue(40);
         // The block: grains [i0, i1), their listed pairs the slots [K0, K1).
         std::size_t i1 = i0;
         const std::size_t K0 = nb_start_[i0];

@@ -162,7 +162,8 @@ private:
     };
     void force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h, PairBatch& batch, int tid);
     void crossing_pairs(int tid, PairBatch& batch);  // those into thread tid's range, into the slots
-    double wait_crossing(int tid) const;             // until the later threads' slots are ready; seconds
+    bool crossing_ready(int tid) const;              // whether the later threads' slots are ready
+    double wait_crossing(int tid) const;             // until they are; seconds
     void sync_cross_history();                       // the crossing pairs' histories back into nb_xi_
     std::size_t split_at(std::size_t i, std::size_t e) const;
     void plan_ranges(int nt);
@@ -240,7 +241,7 @@ private:
     bool cross_xi_live_ = false;
     // Thread t's crossing slots are ready for the step whose number is in ready_[t * ready_stride]
     // (one flag per pair of cache lines); force_gen_ counts the threaded force passes.
-    static constexpr std::size_t ready_stride = 16;
+    static constexpr std::size_t ready_stride = 16;  // (entry 1 after the flag: its count of touching pairs)
     std::vector<long> ready_;
     long force_gen_ = 0;
     long plan_build_ = -1;                   // the neighbour build the ranges were planned at
