@@ -239,9 +239,10 @@ private:
     std::vector<std::size_t> cross_own_start_, cross_own_;  // thread t's: cross_own_[cross_own_start_[t]...]
     std::vector<Vec3> cross_xi_;
     bool cross_xi_live_ = false;
-    // Thread t's crossing slots are ready for the step whose number is in ready_[t * ready_stride]
-    // (one flag per pair of cache lines); force_gen_ counts the threaded force passes.
-    static constexpr std::size_t ready_stride = 16;  // (entry 1 after the flag: its count of touching pairs)
+    // Thread t's crossing slots are ready for the threaded force pass whose count (force_gen_) is in
+    // ready_[t * ready_stride], and ready_[t * ready_stride + 1] holds how many of them touch. The
+    // stride keeps two threads' flags 128 bytes apart, never in one cache line.
+    static constexpr std::size_t ready_stride = 16;
     std::vector<long> ready_;
     long force_gen_ = 0;
     long plan_build_ = -1;                   // the neighbour build the ranges were planned at
