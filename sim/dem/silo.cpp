@@ -597,9 +597,9 @@ SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
 }
 
 // Thread tid's crossing pairs: those whose upper grain is in its range, in increasing lower grain
-// (so the other range's lines are read in order). The touch test is scan_block's (and a removed grain's pairs are dropped); the pairs go
-// through the same kernel as all others, so their results do not depend on which thread computes
-// them.
+// (so the other range's lines are read in order). The touch test is scan_block's (and a removed
+// grain's pairs are dropped); the pairs go through the same kernel as all others, so their results
+// do not depend on which thread computes them.
 void Silo::crossing_pairs(int tid, PairBatch& batch) {
     const auto t = static_cast<std::size_t>(tid);
     batch.n = 0;
@@ -640,24 +640,18 @@ bool Silo::crossing_ready(int tid) const {
 // waited (0 if they were ready). Spins, then yields, so that an overloaded machine (more threads
 // than cores) still lets the other thread run.
 double Silo::wait_crossing(int tid) const {
-    const std::size_t nts = ready_.size() / ready_stride;
-    double waited = 0;
-    for (std::size_t u = static_cast<std::size_t>(tid) + 1; u < nts; ++u) {
-        std::atomic_ref<const long> flag(ready_[u * ready_stride]);
-        if (flag.load(std::memory_order_acquire) >= force_gen_) continue;
-        const auto w0 = std::chrono::steady_clock::now();
-        for (long spins = 0; flag.load(std::memory_order_acquire) < force_gen_; ++spins) {
-            if (spins < 20000) {
+    if (crossing_ready(tid)) return 0;
+    const auto w0 = std::chrono::steady_clock::now();
+    for (long spins = 0; !crossing_ready(tid); ++spins) {
+        if (spins < 20000) {
 #if defined(__x86_64__) || defined(__i386__)
-                __builtin_ia32_pause();
+            __builtin_ia32_pause();
 #endif
-            } else {
-                std::this_thread::yield();
-            }
+        } else {
+            std::this_thread::yield();
         }
-        waited += std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();
     }
-    return waited;
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();
 }
 
 // While the threads' plan holds the crossing pairs' histories (cross_xi_), those in nb_xi_ are
