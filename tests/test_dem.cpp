@@ -376,21 +376,29 @@ TEST_CASE("sorted in either cell order: identical discharge with 1 and 2 threads
 }
 
 #ifdef _OPENMP
-TEST_CASE("a silo planned for two threads and continued on one computes what two threads do") {
-    // On two threads the crossing pairs' shear histories are kept apart from the neighbour list;
-    // a pass on one thread must first put them back, or those contacts restart with no history.
-    // Filled on two threads (its plan holds then), copied, and each copy discharged: one on two
-    // threads, one with the runtime's team cut to one. Exactly equal, to the last bit.
+// 600 grains of 2 mm in a 24 mm silo with D = 10 mm, filled on two threads (below the 500 grains
+// a thread at which siloflux would use one): a plan for two threads holds when it is returned.
+Silo filled_for_two_threads(unsigned seed) {
     SiloConfig c;
     c.silo_d_m = 0.024;
     c.D_m = 0.01;
     c.grains = 600;
-    c.seed = 7;
+    c.seed = seed;
     c.threads = 2;
     c.min_grains_per_thread = 0;
     c.max_settle_s = 0.1;
     Silo filled(c);
     filled.fill();
+    return filled;
+}
+
+TEST_CASE("a silo planned for two threads and continued on one computes what two threads do") {
+    // On two threads the crossing pairs' shear histories are kept apart from the neighbour list;
+    // a pass on one thread must first put them back, or those contacts restart with no history.
+    // Filled on two threads (its plan holds then), copied, and each copy discharged: one on two
+    // threads, one with the runtime's team cut to one. Exactly equal, to the last bit.
+    omp_set_num_threads(2);
+    Silo filled = filled_for_two_threads(7);
     Silo two = filled, one = filled;
     omp_set_num_threads(2);
     const auto a = two.discharge(0.1, 200);
@@ -405,6 +413,36 @@ TEST_CASE("a silo planned for two threads and continued on one computes what two
     std::size_t differ = 0;
     for (std::size_t i = 0; i < two.size(); ++i) {
         const Vec3 p = two.position(i), q = one.position(i), v = two.velocity(i), w = one.velocity(i);
+        differ += p.x != q.x || p.y != q.y || p.z != q.z || v.x != w.x || v.y != w.y || v.z != w.z;
+    }
+    CHECK(differ == 0);
+}
+#endif
+
+#ifdef _OPENMP
+TEST_CASE("on two threads, steps run many to a parallel region compute what steps run one by one do") {
+    // advance() runs the steps between two serial passes (an outflow, a neighbour build) in one
+    // parallel region, the threads meeting once a step; step() opens a region per pass. The same
+    // passes on the same ranges: M(t) and every grain's state are equal to the last bit. 0.1 s of
+    // discharge through D = 5 d has outflows and builds, so both ways of leaving a region are taken.
+    omp_set_num_threads(2);
+    Silo filled = filled_for_two_threads(11);
+    filled.set_open(true);
+    Silo many = filled, single = filled;
+    const long n = static_cast<long>(std::llround(0.1 / filled.dt()));
+    const long builds0 = many.neighbour_builds(), regions0 = many.steps_in_regions();
+    many.advance(n);
+    for (long k = 0; k < n; ++k) single.step();
+    CHECK(many.steps() == single.steps());
+    CHECK(many.grains_out() > 0);
+    CHECK(many.neighbour_builds() > builds0);
+    CHECK(many.steps_in_regions() - regions0 > n / 2);  // (the path under test was taken)
+    CHECK(single.steps_in_regions() == filled.steps_in_regions());
+    CHECK(many.mass_out_kg() == single.mass_out_kg());
+    CHECK(many.time() == single.time());
+    std::size_t differ = 0;
+    for (std::size_t i = 0; i < many.size(); ++i) {
+        const Vec3 p = many.position(i), q = single.position(i), v = many.velocity(i), w = single.velocity(i);
         differ += p.x != q.x || p.y != q.y || p.z != q.z || v.x != w.x || v.y != w.y || v.z != w.z;
     }
     CHECK(differ == 0);

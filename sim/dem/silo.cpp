@@ -12,6 +12,10 @@
 #include <stdexcept>
 #include <thread>
 
+#if defined(__x86_64__) || defined(__i386__)
+#include <cpuid.h>
+#endif
+
 #ifdef _OPENMP
 #include <omp.h>
 #endif
@@ -38,6 +42,30 @@
 namespace siloflux::sim::dem {
 
 namespace {
+// Whether the CPU has PREFETCHW (x86: CPUID 0x80000001, ECX bit 8), which asks for a line to be
+// written: the line comes with the other cores' copies dropped. Without -mprfchw (the build does
+// not assume the CPU) GCC turns a write prefetch into a read one, after which the first store
+// still waits for the other core to drop its copy.
+bool has_prefetchw() {
+#if defined(__x86_64__) || defined(__i386__)
+    unsigned a = 0, b = 0, c = 0, d = 0;
+    return __get_cpuid(0x80000001u, &a, &b, &c, &d) && (c & bit_PRFCHW) != 0;
+#else
+    return false;
+#endif
+}
+const bool prefetchw_ok = has_prefetchw();
+
+inline void prefetch_write(const char* p) {
+#if defined(__x86_64__) || defined(__i386__)
+    if (prefetchw_ok) {
+        asm volatile("prefetchw %0" : : "m"(*p));
+        return;
+    }
+#endif
+    __builtin_prefetch(p, 1, 3);
+}
+
 // Asks for the cache lines of a few memory regions ahead of their use, a given number of lines
 // at a time (so that the requests overlap the work between two calls, rather than filling the
 // core's queue of misses at once). Only a hint: nothing depends on it but the time.
@@ -49,7 +77,7 @@ public:
     void issue(int lines) {
         for (; lines > 0 && at_ < n_; --lines) {
             const Region& r = regions_[at_];
-            if (r.write) __builtin_prefetch(r.p + off_, 1, 3);
+            if (r.write) prefetch_write(r.p + off_);
             else __builtin_prefetch(r.p + off_, 0, 3);
             off_ += 64;
             if (off_ >= r.bytes) ++at_, off_ = 0;
@@ -174,6 +202,28 @@ int Silo::team() const {
 #endif
 }
 
+std::pair<std::size_t, std::size_t> Silo::span(std::size_t t, std::size_t nt) const {
+    const std::size_t N = x_.size();
+    if (range_start_.size() == nt + 1 && range_start_.back() == N) return {range_start_[t], range_start_[t + 1]};
+    return {N * t / nt, N * (t + 1) / nt};
+}
+
+// Runs f(t, b, e) on each thread t of the team, over its span [b, e): a pass over the grains
+// in which each thread takes the grains whose lines it has in its cache from the force pass.
+template <class F>
+void Silo::on_spans(F&& f) {
+    const int nt = team();
+    #pragma omp parallel num_threads(nt) if (nt > 1)
+    {
+        std::size_t t = 0;
+#ifdef _OPENMP
+        t = static_cast<std::size_t>(omp_get_thread_num());
+#endif
+        const auto [b, e] = span(t, static_cast<std::size_t>(nt));
+        f(t, b, e);
+    }
+}
+
 int Silo::add_grain(Vec3 p, Vec3 v, Vec3 w, double r) {
     auto push = [](std::vector<double>& a, double value) { a.push_back(value); };
     push(x_, p.x), push(y_, p.y), push(z_, p.z);
@@ -209,12 +259,19 @@ double Silo::draw_radius(std::mt19937_64& rng) const {
 SILOFLUX_HOT void Silo::build_neighbours() {
     sync_cross_history();
     const std::size_t N = x_.size();
-    [[maybe_unused]] const bool par = parallel();
     ++builds_;
     rebuild_ = false;
+    // Each pass over the grains goes by the threads' ranges of the force pass (span), so a thread
+    // reads and writes the lines that are in its cache already; a serial pass, or an even split by
+    // index, would move the other range's lines to this core and back at every build.
+    const auto nts = static_cast<std::size_t>(team());
+    std::vector<Extent> extent(nts);
+    on_spans([&](std::size_t t, std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i)
+            if (active_[i]) extent[t].hi = std::max(extent[t].hi, z_[i]), extent[t].lo = std::min(extent[t].lo, z_[i]);
+    });
     double zmax = 0, zmin = std::numeric_limits<double>::max();
-    for (std::size_t i = 0; i < N; ++i)
-        if (active_[i]) zmax = std::max(zmax, z_[i]), zmin = std::min(zmin, z_[i]);
+    for (const Extent& x : extent) zmax = std::max(zmax, x.hi), zmin = std::min(zmin, x.lo);
     zmin = std::min(zmin, zmax);
     cell_ = 2.0 * cfg_.max_radius() + skin_;
     gx0_ = gy0_ = -R_cyl_ - cell_;
@@ -257,11 +314,10 @@ SILOFLUX_HOT void Silo::build_neighbours() {
     }
     cell_start_.assign(ncell + 1, 0);
     std::vector<std::size_t> cell_idx(N);
-    for (std::size_t i = 0; i < N; ++i) {
-        if (!active_[i]) continue;
-        cell_idx[i] = cell_of(i);
-        ++cell_start_[cell_idx[i] + 1];
-    }
+    on_spans([&](std::size_t, std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) cell_idx[i] = active_[i] ? cell_of(i) : 0;
+    });
+    for (std::size_t i = 0; i < N; ++i) cell_start_[cell_idx[i] + 1] += active_[i];
     for (std::size_t c = 0; c < ncell; ++c) cell_start_[c + 1] += cell_start_[c];
     cell_items_.assign(static_cast<std::size_t>(cell_start_[ncell]), 0);
     {
@@ -274,8 +330,8 @@ SILOFLUX_HOT void Silo::build_neighbours() {
     // The rows are kept between builds: their capacity is reused, no allocation per build.
     auto& rows = rows_;
     rows.resize(N);
-    #pragma omp parallel for schedule(static) if (par)
-    for (std::size_t i = 0; i < N; ++i) {
+    on_spans([&](std::size_t, std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
         rows[i].clear();
         if (!active_[i]) continue;
         auto& row = rows[i];
@@ -295,24 +351,25 @@ SILOFLUX_HOT void Silo::build_neighbours() {
                         if (ddx * ddx + ddy * ddy + ddz * ddz < cut * cut) row.push_back({j, Vec3{}});
                     }
                 }
-        std::sort(row.begin(), row.end(), [](auto& a, auto& b) { return a.first < b.first; });
+        std::sort(row.begin(), row.end(), [](auto& p, auto& q) { return p.first < q.first; });
         // Merge with the old row (sorted by j as well).
         if (i + 1 < nb_start_.size()) {
-            std::size_t a = nb_start_[i], b = nb_start_[i + 1];
             std::size_t k = 0;
-            for (std::size_t o = a; o < b && k < row.size(); ++o) {
+            for (std::size_t o = nb_start_[i]; o < nb_start_[i + 1] && k < row.size(); ++o) {
                 while (k < row.size() && row[k].first < nb_j_[o]) ++k;
                 if (k < row.size() && row[k].first == nb_j_[o]) row[k].second = nb_xi_[o];
             }
         }
     }
+    });
     nb_start_.assign(N + 1, 0);
     for (std::size_t i = 0; i < N; ++i) nb_start_[i + 1] = nb_start_[i] + rows[i].size();
     const std::size_t pairs = nb_start_[N];
     nb_j_.resize(pairs);
     nb_xi_.resize(pairs);
-    #pragma omp parallel for schedule(static) if (par)
-    for (std::size_t i = 0; i < N; ++i) {
+    x0_.resize(N), y0_.resize(N), z0_.resize(N);
+    on_spans([&](std::size_t, std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
         std::size_t o = nb_start_[i];
         for (const auto& [j, xi] : rows[i]) {
             nb_j_[o] = j;
@@ -320,9 +377,8 @@ SILOFLUX_HOT void Silo::build_neighbours() {
             ++o;
         }
     }
-    x0_ = x_;
-    y0_ = y_;
-    z0_ = z_;
+    for (std::size_t i = b; i < e; ++i) x0_[i] = x_[i], y0_[i] = y_[i], z0_[i] = z_[i];
+    });
 }
 
 // Renumbers the grains in the order of `key` (stable), so that a thread's range of indices is a
@@ -569,7 +625,7 @@ SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
     if (nt < 2) {
         sync_cross_history();
         if (batches_.empty()) batches_.resize(1);
-        force_range(0, N, 0, kick_h, batches_[0], 0);
+        force_range(0, N, 0, kick_h, batches_[0], 0, 0);
         forces_valid_ = true;
         return;
     }
@@ -583,17 +639,22 @@ SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
 #ifdef _OPENMP
     tid = omp_get_thread_num();
 #endif
+    range_time_[static_cast<std::size_t>(tid) * ready_stride] += force_share(tid, force_gen_, kick_h);
+    }  // omp parallel
+    forces_valid_ = true;
+}
+
+// Thread tid's part of the threaded force pass numbered gen: its crossing pairs, its flag, its
+// range. Returns the time it took, less the time it waited for the later threads' slots.
+double Silo::force_share(int tid, long gen, double kick_h) {
     const auto t = static_cast<std::size_t>(tid);
     PairBatch& batch = batches_[t];
     const auto t0 = std::chrono::steady_clock::now();
     crossing_pairs(tid, batch);
     ready_[t * ready_stride + 1] = static_cast<long>(batch.n);
-    std::atomic_ref<long>(ready_[t * ready_stride]).store(force_gen_, std::memory_order_release);
-    force_range(range_start_[t], range_start_[t + 1], cross_begin_[t], kick_h, batch, tid);
-    // (the time spent waiting for the slots was taken off in force_range)
-    range_time_[t] += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    }  // omp parallel
-    forces_valid_ = true;
+    std::atomic_ref<long>(ready_[t * ready_stride]).store(gen, std::memory_order_release);
+    const double waited = force_range(range_start_[t], range_start_[t + 1], cross_begin_[t], kick_h, batch, tid, gen);
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() - waited;
 }
 
 // Thread tid's crossing pairs: those whose upper grain is in its range, in increasing lower grain
@@ -629,20 +690,20 @@ void Silo::crossing_pairs(int tid, PairBatch& batch) {
 }
 
 // Whether every later thread has published this step's crossing slots (no wait).
-bool Silo::crossing_ready(int tid) const {
+bool Silo::crossing_ready(int tid, long gen) const {
     const std::size_t nts = ready_.size() / ready_stride;
     for (std::size_t u = static_cast<std::size_t>(tid) + 1; u < nts; ++u)
-        if (std::atomic_ref<const long>(ready_[u * ready_stride]).load(std::memory_order_acquire) < force_gen_) return false;
+        if (std::atomic_ref<const long>(ready_[u * ready_stride]).load(std::memory_order_acquire) < gen) return false;
     return true;
 }
 
 // Waits until every later thread has published this step's crossing slots; returns the time it
 // waited (0 if they were ready). Spins, then yields, so that an overloaded machine (more threads
 // than cores) still lets the other thread run.
-double Silo::wait_crossing(int tid) const {
-    if (crossing_ready(tid)) return 0;
+double Silo::wait_crossing(int tid, long gen) const {
+    if (crossing_ready(tid, gen)) return 0;
     const auto w0 = std::chrono::steady_clock::now();
-    for (long spins = 0; !crossing_ready(tid); ++spins) {
+    for (long spins = 0; !crossing_ready(tid, gen); ++spins) {
         if (spins < 20000) {
 #if defined(__x86_64__) || defined(__i386__)
             __builtin_ia32_pause();
@@ -680,13 +741,14 @@ void Silo::plan_ranges(int nt) {
     // range: a range that took longer than its estimate said weighs more (by at most 2x).
     std::vector<double> scale(N, 1.0);
     const auto nts = static_cast<std::size_t>(nt);
-    if (range_time_.size() == nts && range_start_.size() == nts + 1 && range_start_[nts] == N) {
+    if (range_time_.size() == nts * ready_stride && range_start_.size() == nts + 1 && range_start_[nts] == N) {
         std::vector<double> rate(nts, 0.0);
         double sum = 0;
         for (std::size_t t = 0; t < nts; ++t) {
             double w = 0;
             for (std::size_t i = range_start_[t]; i < range_start_[t + 1]; ++i) w += estimate(i);
-            rate[t] = w > 0 && range_time_[t] > 0 ? range_time_[t] / w : 0.0;
+            const double time = range_time_[t * ready_stride];
+            rate[t] = w > 0 && time > 0 ? time / w : 0.0;
             sum += rate[t];
         }
         const bool all = std::all_of(rate.begin(), rate.end(), [](double r) { return r > 0; });
@@ -695,7 +757,7 @@ void Silo::plan_ranges(int nt) {
                 for (std::size_t i = range_start_[t]; i < range_start_[t + 1]; ++i)
                     scale[i] = std::clamp(rate[t] * static_cast<double>(nts) / sum, 0.5, 2.0);
     }
-    range_time_.assign(nts, 0.0);
+    range_time_.assign(nts * ready_stride, 0.0);
     for (std::size_t i = 0; i < N; ++i) work[i + 1] = work[i] + scale[i] * estimate(i);
     range_start_.assign(static_cast<std::size_t>(nt) + 1, N);
     range_start_[0] = 0;
@@ -766,8 +828,8 @@ void Silo::plan_ranges(int nt) {
 // found and computed (pair_kernel), then each grain of the block, in order, sums them and hands
 // j its share, as above. The pairs of a block read only grains of index at or above the block's
 // first, none of them kicked yet, so computing them ahead changes nothing.
-SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h,
-                                    PairBatch& batch, int tid) {
+SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h,
+                                      PairBatch& batch, int tid, long gen) {
     constexpr std::size_t block_slots = 512;  // listed pairs per block: about 230 touching
     const double g = cfg_.g;
     const std::size_t N = x_.size();
@@ -792,6 +854,7 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
     }
     const bool count = touching_.size() == N;
     bool slots_ready = e == N;
+    double waited = 0;
     // Once the later threads' flags are up, the lines this range will read from their caches (the
     // packed results) and those of its crossing grains, which it will write (the kick, then the
     // drift) and which the other core read, are asked for ahead: 40 a block, so that their way
@@ -801,7 +864,7 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
     bool flags_seen = e == N || cross_begin_[tt] == cross_begin_[tt + 1];  // (nothing to ask for)
     LinePrefetcher ahead;
     for (std::size_t i0 = b; i0 < e;) {
-        if (!flags_seen && (flags_seen = crossing_ready(tid))) {
+        if (!flags_seen && (flags_seen = crossing_ready(tid, gen))) {
             const std::size_t nts = ready_.size() / ready_stride;
             for (std::size_t u = tt + 1; u < nts; ++u)
                 ahead.add(cross_res_.data() + cross_own_start_[u],
@@ -830,7 +893,10 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
         // and reading the other range's positions here would only put its lines in this core's
         // cache, to be taken back when that thread's drift writes them.
         const int* upper = nb_j_.data() + K0;
-        if (e != N) {
+        bool crossing = false;  // (only the blocks at the end of an earlier range have such slots)
+        if (e != N)
+            for (std::size_t i = i0; i < i1; ++i) crossing |= batch.grain_split[i - i0] < nb_start_[i + 1];
+        if (crossing) {
             std::copy(nb_j_.begin() + static_cast<std::ptrdiff_t>(K0), nb_j_.begin() + static_cast<std::ptrdiff_t>(K1),
                       batch.upper.begin());
             for (std::size_t i = i0; i < i1; ++i)
@@ -879,7 +945,7 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
                 tz_[j] = (tz_[j] - rj * c.z) - roll.z;
             }
             if (k1 > ks && !slots_ready) {  // the first pair into a later range: its slot from that thread
-                range_time_[static_cast<std::size_t>(tid)] -= wait_crossing(tid);
+                waited = wait_crossing(tid, gen);
                 slots_ready = true;
             }
             for (std::size_t q = slot0; q < slot0 + (k1 - ks); ++q) {  // into later ranges
@@ -892,36 +958,23 @@ SILOFLUX_HOT void Silo::force_range(std::size_t b, std::size_t e, std::size_t cr
         }
         i0 = i1;
     }
+    return waited;
 }
 
 // ---- time stepping -------------------------------------------------------------------------
 
-SILOFLUX_HOT void Silo::step() {
-    const std::size_t N = x_.size();
-    if (rebuild_ || nb_start_.size() != N + 1) build_neighbours();
-    if (!forces_valid_) compute_forces();
-    const double h = 0.5 * dt_;
-    long active = 0, below = 0, far = 0;
-    // The first half kick and the drift, counting the active grains, those below the exit (for
-    // the serial outflow pass, run only when one left) and those that moved more than half the
-    // skin since the last build (a grain below the exit is not counted there: it is recycled or
-    // removed next, never a reason to build).
-    // Each thread takes the grains of its range in the force pass, whose lines are in its cache
-    // already: with an even split by index, the grains between the two boundaries went from one
-    // core's cache to the other's twice a step.
-    // The loop has no branch, so GCC vectorizes it: an inactive grain gets a zero kick and drift,
-    // an active one the same arithmetic as with the branch (h and dt times one).
+// The first half kick and the drift of grains [b, e), counting the active grains, those below the
+// exit (for the serial outflow pass, run only when one left) and those that moved more than half
+// the skin since the last build (a grain below the exit is not counted there: it is recycled or
+// removed next, never a reason to build).
+// On several threads each takes the grains of its range in the force pass, whose lines are in its
+// cache already: with an even split by index, the grains between the two boundaries went from one
+// core's cache to the other's twice a step.
+// The loop has no branch, so GCC vectorizes it: an inactive grain gets a zero kick and drift,
+// an active one the same arithmetic as with the branch (h and dt times one).
+SILOFLUX_HOT Silo::DriftCounts Silo::drift(std::size_t b, std::size_t e, double h) {
     const double lim2 = 0.25 * skin_ * skin_, dt = dt_, z_out = z_out_;
-    const int nt = team();
-    const bool planned = range_start_.size() == static_cast<std::size_t>(nt) + 1 && range_start_.back() == N;
-    #pragma omp parallel num_threads(nt) if (nt > 1) reduction(+ : active, below, far)
-    {
-    std::size_t b = 0, e = N;
-#ifdef _OPENMP
-    const auto t = static_cast<std::size_t>(omp_get_thread_num()), nts = static_cast<std::size_t>(nt);
-    b = planned ? range_start_[t] : N * t / nts;
-    e = planned ? range_start_[t + 1] : N * (t + 1) / nts;
-#endif
+    long active = 0, below = 0, far = 0;
     SILOFLUX_IVDEP
     for (std::size_t i = b; i < e; ++i) {
         const int a = active_[i];
@@ -935,18 +988,92 @@ SILOFLUX_HOT void Silo::step() {
         below += a & (1 - in);
         far += a & in & (dx * dx + dy * dy + dz * dz > lim2);
     }
-    }  // omp parallel
-    if (below) handle_outflow();
-    if (rebuild_ || far > 0) build_neighbours();
-    compute_forces(h);  // with the second half kick
+    return {active, below, far};
+}
+
+SILOFLUX_HOT void Silo::step() {
+    const std::size_t N = x_.size();
+    if (rebuild_ || nb_start_.size() != N + 1) build_neighbours();
+    if (!forces_valid_) compute_forces();
+    std::vector<DriftCounts> counts(static_cast<std::size_t>(team()));
+    on_spans([&](std::size_t t, std::size_t b, std::size_t e) { counts[t] = drift(b, e, 0.5 * dt_); });
+    DriftCounts sum;
+    for (const DriftCounts& c : counts) sum.active += c.active, sum.below += c.below, sum.far += c.far;
+    finish_step(sum);
+}
+
+// The rest of a step after its drift: the outflow, a neighbour build if one is due, the force
+// pass with the second half kick.
+void Silo::finish_step(const DriftCounts& c) {
+    if (c.below) handle_outflow();
+    if (rebuild_ || c.far > 0) build_neighbours();
+    compute_forces(0.5 * dt_);
     t_ += dt_;
     ++steps_;
+    particle_steps_ += c.active;
+}
+
+// Up to n steps on the threads' team in one parallel region, until a step needs the serial work
+// between its drift and its force pass (a grain below the exit, a neighbour build): that step is
+// finished outside the region. Returns the steps done. Between two steps of the region the threads
+// meet once, at a barrier after the drift (the later thread's crossing pairs read the earlier
+// thread's drifted grains); a region per pass met four times (two forks, two joins), each a few
+// cache lines between the cores. Nothing else changes: the passes are those of step(), on the same
+// ranges, so the results are the same.
+long Silo::team_steps(long n) {
+    const std::size_t N = x_.size();
+    const int nt = team();
+    const auto nts = static_cast<std::size_t>(nt);
+    const bool ready = nt > 1 && !rebuild_ && nb_start_.size() == N + 1 && forces_valid_ && plan_build_ == builds_ &&
+                       range_start_.size() == nts + 1 && range_start_.back() == N && batches_.size() >= nts &&
+                       ready_.size() == nts * ready_stride && range_time_.size() == nts * ready_stride;
+    if (!ready) {
+        step();
+        return 1;
+    }
+    const double h = 0.5 * dt_;
+    const long gen0 = force_gen_;
+    // Each thread's counts of the drift, two sets (by the step's parity): a thread may be in the
+    // next step's drift while another still reads this step's sums.
+    std::vector<DriftCounts> counts(2 * nts);
+    long done = 0, active = 0;
+    bool tail = false;
+    DriftCounts last;
+    on_spans([&](std::size_t t, std::size_t b, std::size_t e) {  // (the ranges: planned for nt)
+        double busy = 0;
+        for (long k = 0; k < n; ++k) {
+            const DriftCounts c = drift(b, e, h);
+            const std::size_t set = static_cast<std::size_t>(k & 1) * nts;
+            counts[set + t] = c;
+            #pragma omp barrier
+            DriftCounts sum;
+            for (std::size_t u = set; u < set + nts; ++u)
+                sum.active += counts[u].active, sum.below += counts[u].below, sum.far += counts[u].far;
+            if (sum.below > 0 || sum.far > 0) {  // (every thread sees the same sums: all leave here)
+                if (t == 0) tail = true, last = sum, done = k;
+                break;
+            }
+            busy += force_share(static_cast<int>(t), gen0 + k + 1, h);
+            if (t == 0) done = k + 1, active += sum.active;
+        }
+        range_time_[t * ready_stride] += busy;
+    });
+    force_gen_ = gen0 + done;
+    for (long k = 0; k < done; ++k) t_ += dt_;  // (as step() adds it: the same t_)
+    steps_ += done;
+    region_steps_ += done;
     particle_steps_ += active;
+    if (!tail) return done;
+    finish_step(last);
+    return done + 1;
+}
+
+void Silo::advance(long n) {
+    while (n > 0) n -= team() > 1 ? team_steps(n) : (step(), 1);
 }
 
 void Silo::run(double seconds) {
-    long n = static_cast<long>(std::llround(seconds / dt_));
-    for (long k = 0; k < n; ++k) step();
+    advance(static_cast<long>(std::llround(seconds / dt_)));
 }
 
 void Silo::handle_outflow() {
@@ -1144,8 +1271,12 @@ std::vector<Silo::Sample> Silo::discharge(double seconds, double rate_hz,
     const long per = std::max(1L, static_cast<long>(std::llround(1.0 / (rate_hz * dt_))));
     const long total = static_cast<long>(std::llround(seconds / dt_));
     const long snap = std::max(1L, static_cast<long>(std::llround(1.0 / (snapshot_hz * dt_))));
-    for (long k = 1; k <= total; ++k) {
-        step();
+    for (long k = 0; k < total;) {
+        // To the next step that is sampled or snapshot (or the last).
+        long next = std::min(total, (k / per + 1) * per);
+        if (snapshot) next = std::min(next, (k / snap + 1) * snap);
+        advance(next - k);
+        k = next;
         if (k % per == 0) {
             out.push_back({t_ - t0, mass_out_ - m0});
             if (progress) progress(t_ - t0, mass_out_ - m0);

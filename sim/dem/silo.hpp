@@ -17,6 +17,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <limits>
 #include <random>
 #include <string>
 #include <vector>
@@ -90,7 +91,8 @@ public:
     int add_grain(Vec3 x, Vec3 v, Vec3 w, double r);
     void set_open(bool open);  // the aperture: plugged (false) or open
     void step();
-    void run(double seconds);
+    void advance(long steps);  // that many steps (on several threads, several to a parallel region)
+    void run(double seconds);  // advance by the steps nearest `seconds`
 
     // ---- the protocol ----
     // Fills the plugged silo (rained in, or packed in at once: `fill_mode`) and lets it settle.
@@ -124,6 +126,7 @@ public:
     double mass_out_kg() const { return mass_out_; }
     long grains_out() const { return grains_out_; }
     long neighbour_builds() const { return builds_; }
+    long steps_in_regions() const { return region_steps_; }  // steps run several to a parallel region
     // The share of the listed pairs that reached from one thread's range into another's, over
     // all the threads' plans so far (0 if none): the pairs whose grains' data go between cores.
     double crossing_share() const {
@@ -160,10 +163,12 @@ private:
         void reserve(std::size_t pairs);  // room for `pairs` more than n, and the padding
         void pad();
     };
-    void force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h, PairBatch& batch, int tid);
+    double force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h, PairBatch& batch, int tid,
+                       long gen);
+    double force_share(int tid, long gen, double kick_h);
     void crossing_pairs(int tid, PairBatch& batch);  // those into thread tid's range, into the slots
-    bool crossing_ready(int tid) const;              // whether the later threads' slots are ready
-    double wait_crossing(int tid) const;             // until they are; seconds
+    bool crossing_ready(int tid, long gen) const;    // whether the later threads' slots of pass gen are ready
+    double wait_crossing(int tid, long gen) const;   // until they are; seconds
     void sync_cross_history();                       // the crossing pairs' histories back into nb_xi_
     std::size_t split_at(std::size_t i, std::size_t e) const;
     void plan_ranges(int nt);
@@ -179,6 +184,12 @@ private:
     void scan_block(std::size_t K0, std::size_t K1, const int* upper, PairBatch& batch);  // upper: from slot K0
     void wall_contacts(std::size_t i, const GrainState& gi, Vec3& F, Vec3& T);
     void finish_grain(std::size_t i, Vec3 F, Vec3 T, double kick_h);
+    struct alignas(64) DriftCounts {  // (a line each: each thread writes its own)
+        long active = 0, below = 0, far = 0;
+    };
+    DriftCounts drift(std::size_t b, std::size_t e, double h);
+    void finish_step(const DriftCounts& c);
+    long team_steps(long n);
     void build_neighbours();
     void sort_grains(const std::vector<std::size_t>& key);
     void handle_outflow();
@@ -190,11 +201,20 @@ private:
     SiloConfig cfg_;
     PairProps props_;
     double dt_ = 0, t_ = 0;
-    long steps_ = 0, particle_steps_ = 0, builds_ = 0, grains_out_ = 0, last_sort_ = -1000000;
+    long steps_ = 0, particle_steps_ = 0, builds_ = 0, region_steps_ = 0, grains_out_ = 0, last_sort_ = -1000000;
     static constexpr std::size_t sort_min_grains = 512;
     static constexpr double removed_z = -1e100;  // where a removed grain is put (squares stay finite)
     static constexpr long sort_every_builds = 25;
     int team() const;
+    // Thread t's grains in a pass of an nt-thread team: its range in the force pass where one is
+    // planned for nt threads and this many grains, else an even share by index.
+    std::pair<std::size_t, std::size_t> span(std::size_t t, std::size_t nt) const;
+    template <class F>
+    void on_spans(F&& f);
+    // A thread's part of a sum over its span, in a cache line of its own.
+    struct alignas(64) Extent {
+        double lo = std::numeric_limits<double>::max(), hi = 0;
+    };
     bool parallel() const {
         return cfg_.threads > 1 &&
                x_.size() >= cfg_.min_grains_per_thread * static_cast<std::size_t>(cfg_.threads);
