@@ -11,8 +11,9 @@
 // this for their grains' data every step. On these machines it has measured 230-270 ns at some
 // times and about 80 ns at others (the host moves the virtual CPUs), and the speed-up follows it.
 // Prints each run's throughput in particle-steps per second, the medians and the ratios, the
-// share of listed pairs that crossed between the two threads' ranges, and checks that both
-// thread counts gave the same M(t).
+// share of listed pairs that crossed between the two threads' ranges, the share of the two-thread
+// run's steps done several to a parallel region, and checks that both thread counts gave the same
+// M(t).
 //
 //   bench_dem_threads [--grains 3000] [--D 12] [--silo-d 40] [--discharge-s 0.5] [--repeats 3] [--order auto]
 #include <fmt/format.h>
@@ -165,7 +166,7 @@ int main(int argc, char** argv) {
     // Per repeat: run 0 one thread on cpus[0], run 1 one thread on cpus[1], run 2 two threads.
     std::vector<double> tp_a, tp_b, tp2, ratios, ratio_a, ratio_b, handoff;
     bool same = true;
-    double crossing = 0;
+    double crossing = 0, in_regions = 0;
     bool by_x = false;
     for (int r = 0; r < repeats; ++r) {
         if (pinned) {
@@ -191,7 +192,11 @@ int main(int argc, char** argv) {
             out[run] = s.discharge(discharge_s, 100);
             double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
             tp[run] = static_cast<double>(s.particle_steps() - ps0) / wall;
-            if (run == 2) crossing = s.crossing_share(), by_x = s.sorted_by_x();
+            if (run == 2) {
+                crossing = s.crossing_share(), by_x = s.sorted_by_x();
+                in_regions = static_cast<double>(s.steps_in_regions() - filled.steps_in_regions()) /
+                             static_cast<double>(std::max(1L, s.steps() - filled.steps()));
+            }
             const std::string where =
                 run == 2 ? "2 threads      " : pinned ? fmt::format("1 thread, CPU {}", cpus[static_cast<std::size_t>(run)])
                                                       : std::string("1 thread       ");
@@ -218,6 +223,9 @@ int main(int argc, char** argv) {
                median(ratios), ratios.size());
     fmt::print("listed pairs crossing between the two threads' ranges: {:.1f} % (the cells sorted in order of {})\n",
                100 * crossing, by_x ? "x: a vertical cut" : "z: a horizontal cut");
+    fmt::print("steps of the two-thread run done several to a parallel region: {:.1f} % (the others end in an "
+               "outflow or a neighbour build)\n",
+               100 * in_regions);
     if (!handoff.empty())
         fmt::print("a cache line from CPU {} to CPU {}: {:.0f} ns (median)\n", cpus[0], cpus[1], median(handoff));
     fmt::print("M(t) identical with 1 and 2 threads: {}\n", same ? "yes" : "NO");
