@@ -293,6 +293,10 @@ int run_export(const ExportArgs& x) {
     if (!a.no_recycle)
         fmt::print("note: LIGGGHTS does not recycle grains; the discharge lasts as long as the fill of {} grains does\n",
                    deck.manifest["grains"].get<int>());
+    if (a.fill != "pack")
+        fmt::print("note: the deck inserts all the grains at once and lets them fall for {:g} s, as `dem run --fill pack "
+                   "--fall-s {:g}` does; it does not rain them in layer by layer (its manifest says \"fill\": \"pack\")\n",
+                   x.fill_s, x.fill_s);
     fmt::print("run it with:  cd {} && liggghts -in in.silo   (or mpirun -np N liggghts -in in.silo)\n", x.dir);
     fmt::print("then:         siloflux liggghts import {} --db FILE\n", x.dir);
     return exit_ok;

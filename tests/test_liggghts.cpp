@@ -58,6 +58,8 @@ std::string fake_run(const std::string& dir, const std::string& mass_text) {
     auto deck = dir + "/deck";
     auto r = run({bin(), "liggghts", "export", scen, deck});
     REQUIRE(r.exit_code == 0);
+    // The scenario asks for the default fill, rain, which the deck cannot do: said, not silent.
+    CHECK(r.out.find("does not rain them in layer by layer") != std::string::npos);
     std::ofstream(deck + "/mass.txt") << mass_text;
     return deck;
 }
