@@ -211,7 +211,7 @@ private:
     std::pair<std::size_t, std::size_t> span(std::size_t t, std::size_t nt) const;
     template <class F>
     void on_spans(F&& f);
-    // A thread's part of a sum over its span, in a cache line of its own.
+    // The lowest and highest z of a thread's active grains (the build's grid), a cache line each.
     struct alignas(64) Extent {
         double lo = std::numeric_limits<double>::max(), hi = 0;
     };
