@@ -10,9 +10,11 @@
 // contact histories follow. Smaller systems (the unit tests' few grains) keep their indices.
 // Forces use a half neighbour list: each pair's force is computed once and goes straight into
 // both grains (Newton's third law). On several threads each takes a contiguous range of grains;
-// the pairs that cross from one range into a later one are computed first, into slots, and added
-// after a barrier. Every grain's terms are summed in the same order either way, so the result does
-// not depend on the thread count.
+// the pairs that cross from one range into a later one are computed first by the later range's
+// thread, into slots that the earlier one reads after that thread's flag, and the steps between
+// two serial passes (an outflow, a neighbour build) run in one parallel region. Every grain's
+// terms are summed in the same order either way, so the result does not depend on the thread
+// count.
 #pragma once
 
 #include <cstdint>
