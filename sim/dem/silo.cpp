@@ -995,10 +995,11 @@ SILOFLUX_HOT void Silo::step() {
     const std::size_t N = x_.size();
     if (rebuild_ || nb_start_.size() != N + 1) build_neighbours();
     if (!forces_valid_) compute_forces();
-    std::vector<DriftCounts> counts(static_cast<std::size_t>(team()));
-    on_spans([&](std::size_t t, std::size_t b, std::size_t e) { counts[t] = drift(b, e, 0.5 * dt_); });
+    const auto nts = static_cast<std::size_t>(team());
+    if (drift_counts_.size() < 2 * nts) drift_counts_.resize(2 * nts);
+    on_spans([&](std::size_t t, std::size_t b, std::size_t e) { drift_counts_[t] = drift(b, e, 0.5 * dt_); });
     DriftCounts sum;
-    for (const DriftCounts& c : counts) sum.active += c.active, sum.below += c.below, sum.far += c.far;
+    for (std::size_t t = 0; t < nts; ++t) sum += drift_counts_[t];
     finish_step(sum);
 }
 
@@ -1035,7 +1036,7 @@ long Silo::team_steps(long n) {
     const long gen0 = force_gen_;
     // Each thread's counts of the drift, two sets (by the step's parity): a thread may be in the
     // next step's drift while another still reads this step's sums.
-    std::vector<DriftCounts> counts(2 * nts);
+    if (drift_counts_.size() < 2 * nts) drift_counts_.resize(2 * nts);
     long done = 0, active = 0;
     bool tail = false;
     DriftCounts last;
@@ -1044,11 +1045,10 @@ long Silo::team_steps(long n) {
         for (long k = 0; k < n; ++k) {
             const DriftCounts c = drift(b, e, h);
             const std::size_t set = static_cast<std::size_t>(k & 1) * nts;
-            counts[set + t] = c;
+            drift_counts_[set + t] = c;
             #pragma omp barrier
             DriftCounts sum;
-            for (std::size_t u = set; u < set + nts; ++u)
-                sum.active += counts[u].active, sum.below += counts[u].below, sum.far += counts[u].far;
+            for (std::size_t u = set; u < set + nts; ++u) sum += drift_counts_[u];
             if (sum.below > 0 || sum.far > 0) {  // (every thread sees the same sums: all leave here)
                 if (t == 0) tail = true, last = sum, done = k;
                 break;

@@ -188,7 +188,12 @@ private:
     void finish_grain(std::size_t i, Vec3 F, Vec3 T, double kick_h);
     struct alignas(64) DriftCounts {  // (a line each: each thread writes its own)
         long active = 0, below = 0, far = 0;
+        DriftCounts& operator+=(const DriftCounts& o) {
+            active += o.active, below += o.below, far += o.far;
+            return *this;
+        }
     };
+    std::vector<DriftCounts> drift_counts_;  // each thread's, two sets (team_steps: by the step's parity)
     DriftCounts drift(std::size_t b, std::size_t e, double h);
     void finish_step(const DriftCounts& c);
     long team_steps(long n);
@@ -250,7 +255,8 @@ private:
     // the crossing pairs.
     std::vector<std::uint32_t> touching_;
     std::vector<std::size_t> range_start_;  // thread t: grains [range_start_[t], range_start_[t + 1])
-    std::vector<double> range_time_;        // each thread's time in the force pass since the last plan, less its waits
+    std::vector<double> range_time_;        // each thread's time in the force pass since the last plan, less its
+                                            // waits: thread t's at t * ready_stride (a line of its own)
     std::vector<std::pair<std::size_t, std::size_t>> cross_;  // (i, k) of the pairs between ranges
     std::vector<std::size_t> cross_begin_;  // range t's crossing pairs start at cross_begin_[t]
     std::vector<std::size_t> cross_in_start_, cross_in_;  // for each j: its crossing pairs, as slots
