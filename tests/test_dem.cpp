@@ -417,6 +417,35 @@ TEST_CASE("a silo planned for two threads and continued on one computes what two
     }
     CHECK(differ == 0);
 }
+
+TEST_CASE("a silo run on two threads, then one, then two again between two builds computes what two threads do") {
+    // The team can shrink and grow between two calls (omp_set_num_threads, here; a thread limit;
+    // a call from inside a parallel region), with no neighbour build between. The pass on one
+    // thread takes the crossing pairs' histories back into the list and updates them there; back
+    // on two threads they must be taken from the list again, not from the copy the plan made.
+    // The settled, plugged silo moves too little to build its list in these steps (checked), and
+    // its contacts' histories change every step, so a stale history changes the grains' state.
+    omp_set_num_threads(2);
+    Silo filled = filled_for_two_threads(5);
+    Silo two = filled, mixed = filled;
+    constexpr long n = 40;
+    two.advance(3 * n);
+    mixed.advance(n);
+    omp_set_num_threads(1);
+    mixed.advance(n);
+    omp_set_num_threads(2);
+    const long builds = mixed.neighbour_builds();
+    mixed.advance(n);
+    CHECK(mixed.neighbour_builds() == filled.neighbour_builds());  // (no build: the case under test)
+    CHECK(builds == filled.neighbour_builds());
+    REQUIRE(two.steps() == mixed.steps());
+    std::size_t differ = 0;
+    for (std::size_t i = 0; i < two.size(); ++i) {
+        const Vec3 p = two.position(i), q = mixed.position(i), v = two.velocity(i), w = mixed.velocity(i);
+        differ += p.x != q.x || p.y != q.y || p.z != q.z || v.x != w.x || v.y != w.y || v.z != w.z;
+    }
+    CHECK(differ == 0);
+}
 #endif
 
 #ifdef _OPENMP

@@ -629,7 +629,7 @@ SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
         forces_valid_ = true;
         return;
     }
-    if (plan_build_ != builds_ || range_start_.size() != static_cast<std::size_t>(nt) + 1) plan_ranges(nt);
+    if (!plan_holds(nt)) plan_ranges(nt);
     if (batches_.size() < static_cast<std::size_t>(nt)) batches_.resize(static_cast<std::size_t>(nt));
     if (ready_.size() != static_cast<std::size_t>(nt) * ready_stride) ready_.assign(static_cast<std::size_t>(nt) * ready_stride, 0);
     ++force_gen_;
@@ -713,6 +713,17 @@ double Silo::wait_crossing(int tid, long gen) const {
         }
     }
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();
+}
+
+// Whether the threads' plan made by plan_ranges still holds for a pass on nt threads: made at the
+// last neighbour build, for nt threads and these grains, and with the crossing pairs' histories
+// still in cross_xi_. A pass on one thread (the team can shrink and grow between two calls) takes
+// them back into nb_xi_ and goes on there: cross_xi_ is stale from then on, and a new plan takes
+// them from nb_xi_ again.
+bool Silo::plan_holds(int nt) const {
+    const auto nts = static_cast<std::size_t>(nt);
+    return plan_build_ == builds_ && range_start_.size() == nts + 1 && range_start_.back() == x_.size() &&
+           cross_xi_live_;
 }
 
 // While the threads' plan holds the crossing pairs' histories (cross_xi_), those in nb_xi_ are
@@ -1025,9 +1036,9 @@ long Silo::team_steps(long n) {
     const std::size_t N = x_.size();
     const int nt = team();
     const auto nts = static_cast<std::size_t>(nt);
-    const bool ready = nt > 1 && !rebuild_ && nb_start_.size() == N + 1 && forces_valid_ && plan_build_ == builds_ &&
-                       range_start_.size() == nts + 1 && range_start_.back() == N && batches_.size() >= nts &&
-                       ready_.size() == nts * ready_stride && range_time_.size() == nts * ready_stride;
+    const bool ready = nt > 1 && !rebuild_ && nb_start_.size() == N + 1 && forces_valid_ && plan_holds(nt) &&
+                       batches_.size() >= nts && ready_.size() == nts * ready_stride &&
+                       range_time_.size() == nts * ready_stride;
     if (!ready) {
         step();
         return 1;

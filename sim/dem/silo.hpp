@@ -174,6 +174,7 @@ private:
     void sync_cross_history();                       // the crossing pairs' histories back into nb_xi_
     std::size_t split_at(std::size_t i, std::size_t e) const;
     void plan_ranges(int nt);
+    bool plan_holds(int nt) const;  // whether plan_ranges' plan is still good for a pass on nt threads
     struct GrainState {
         Vec3 x, v, w;
         double r, m;
