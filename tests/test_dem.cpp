@@ -498,6 +498,35 @@ TEST_CASE("the sort takes the cell order with the smaller cut: x in a squat colu
     CHECK_FALSE(sorted_by_x(0.012));
 }
 
+TEST_CASE("M(t) ends with the mass that left in all, also when the discharge is not whole sampling intervals") {
+    // 0.1037 s at 100 Hz: ten intervals and a part one. The samples come every interval from t = 0,
+    // and one more at the end, which is the mass the silo counts as out (the grains of the part
+    // interval were missing from M(t) before). The times are sums of the step: equal to rounding.
+    SiloConfig c;
+    c.silo_d_m = 0.02;
+    c.D_m = 0.008;
+    c.grains = 300;
+    c.seed = 4;
+    c.max_settle_s = 0.1;
+    Silo s(c);
+    s.fill();
+    const double t_open = s.time(), m_open = s.mass_out_kg();
+    const auto m = s.discharge(0.1037, 100);
+    const long per = std::llround(0.01 / s.dt()), total = std::llround(0.1037 / s.dt());
+    REQUIRE(total % per != 0);  // (the case under test)
+    REQUIRE(m.size() == static_cast<std::size_t>(total / per) + 2);  // t = 0, the intervals, the end
+    for (std::size_t i = 0; i + 1 < m.size(); ++i) CHECK(m[i].t_s == Approx(static_cast<double>(i * per) * s.dt()));
+    CHECK(m.back().t_s == Approx(s.time() - t_open).margin(1e-12));
+    CHECK(m.back().t_s == Approx(static_cast<double>(total) * s.dt()));
+    CHECK(m.back().mass_out_kg == s.mass_out_kg() - m_open);
+    CHECK(m.back().mass_out_kg > 0);
+    // A whole number of intervals: no sample twice at the end.
+    Silo w(c);
+    w.fill();
+    const auto mw = w.discharge(static_cast<double>(3 * per) * w.dt(), 100);
+    CHECK(mw.size() == 4);
+}
+
 TEST_CASE("aperture fields: the level-set solid fraction recovers a sphere's slab volume") {
     // One grain of d = 2 mm inside a 20 mm aperture, at several heights in the puck: the summed
     // solid fraction times the cell volume against the exact slab pi (r^2 h - h^3/12 - z^2 h).

@@ -1294,6 +1294,12 @@ std::vector<Silo::Sample> Silo::discharge(double seconds, double rate_hz,
         }
         if (snapshot && k % snap == 0) snapshot(t_ - t0);
     }
+    // The end, when the discharge is not a whole number of sampling intervals: the grains that left
+    // in the last part interval belong in M(t) too (its last sample is then the mass that left).
+    if (total % per != 0) {
+        out.push_back({t_ - t0, mass_out_ - m0});
+        if (progress) progress(t_ - t0, mass_out_ - m0);
+    }
     return out;
 }
 

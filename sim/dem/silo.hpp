@@ -104,7 +104,8 @@ public:
         double t_s, mass_out_kg;
     };
     // Opens the aperture (t = 0 from now) and discharges for `seconds`, sampling the mass
-    // that has left at `rate_hz`. `progress(t, mass)` after every sample.
+    // that has left at `rate_hz`, and at the end if that is not on a sample (so the last sample
+    // is the mass that left in all). `progress(t, mass)` after every sample.
     std::vector<Sample> discharge(double seconds, double rate_hz,
                                   const std::function<void(double t_s, double mass_kg)>& progress = {},
                                   const std::function<void(double t_s)>& snapshot = {}, double snapshot_hz = 20);
