@@ -376,6 +376,16 @@ TEST_CASE("sorted in either cell order: identical discharge with 1 and 2 threads
 }
 
 #ifdef _OPENMP
+// How many grains differ between two silos in position or velocity, to the last bit.
+std::size_t grains_not_equal(const Silo& a, const Silo& b) {
+    std::size_t differ = 0;
+    for (std::size_t i = 0; i < a.size(); ++i) {
+        const Vec3 p = a.position(i), q = b.position(i), v = a.velocity(i), w = b.velocity(i);
+        differ += p.x != q.x || p.y != q.y || p.z != q.z || v.x != w.x || v.y != w.y || v.z != w.z;
+    }
+    return differ;
+}
+
 // 600 grains of 2 mm in a 24 mm silo with D = 10 mm, filled on two threads (below the 500 grains
 // a thread at which siloflux would use one): a plan for two threads holds when it is returned.
 Silo filled_for_two_threads(unsigned seed) {
@@ -410,12 +420,7 @@ TEST_CASE("a silo planned for two threads and continued on one computes what two
     bool same = true;
     for (std::size_t i = 0; i < a.size(); ++i) same = same && a[i].mass_out_kg == b[i].mass_out_kg;
     CHECK(same);
-    std::size_t differ = 0;
-    for (std::size_t i = 0; i < two.size(); ++i) {
-        const Vec3 p = two.position(i), q = one.position(i), v = two.velocity(i), w = one.velocity(i);
-        differ += p.x != q.x || p.y != q.y || p.z != q.z || v.x != w.x || v.y != w.y || v.z != w.z;
-    }
-    CHECK(differ == 0);
+    CHECK(grains_not_equal(two, one) == 0);
 }
 
 TEST_CASE("a silo run on two threads, then one, then two again between two builds computes what two threads do") {
@@ -439,12 +444,7 @@ TEST_CASE("a silo run on two threads, then one, then two again between two build
     CHECK(mixed.neighbour_builds() == filled.neighbour_builds());  // (no build: the case under test)
     CHECK(builds == filled.neighbour_builds());
     REQUIRE(two.steps() == mixed.steps());
-    std::size_t differ = 0;
-    for (std::size_t i = 0; i < two.size(); ++i) {
-        const Vec3 p = two.position(i), q = mixed.position(i), v = two.velocity(i), w = mixed.velocity(i);
-        differ += p.x != q.x || p.y != q.y || p.z != q.z || v.x != w.x || v.y != w.y || v.z != w.z;
-    }
-    CHECK(differ == 0);
+    CHECK(grains_not_equal(two, mixed) == 0);
 }
 #endif
 
@@ -469,12 +469,7 @@ TEST_CASE("on two threads, steps run many to a parallel region compute what step
     CHECK(single.steps_in_regions() == filled.steps_in_regions());
     CHECK(many.mass_out_kg() == single.mass_out_kg());
     CHECK(many.time() == single.time());
-    std::size_t differ = 0;
-    for (std::size_t i = 0; i < many.size(); ++i) {
-        const Vec3 p = many.position(i), q = single.position(i), v = many.velocity(i), w = single.velocity(i);
-        differ += p.x != q.x || p.y != q.y || p.z != q.z || v.x != w.x || v.y != w.y || v.z != w.z;
-    }
-    CHECK(differ == 0);
+    CHECK(grains_not_equal(many, single) == 0);
 }
 #endif
 
