@@ -13,7 +13,8 @@
 // Prints each run's throughput in particle-steps per second, the medians and the ratios, the
 // share of listed pairs that crossed between the two threads' ranges, the share of the two-thread
 // run's steps done several to a parallel region, and checks that both thread counts gave the same
-// M(t).
+// M(t). Last, the same comparison inside one run, the three kinds of run taken in turn in short
+// segments (below), which the host's slow phases cannot favour.
 //
 //   bench_dem_threads [--grains 3000] [--D 12] [--silo-d 40] [--discharge-s 0.5] [--repeats 3] [--order auto]
 #include <fmt/format.h>
@@ -166,7 +167,7 @@ int main(int argc, char** argv) {
     // Per repeat: run 0 one thread on cpus[0], run 1 one thread on cpus[1], run 2 two threads.
     std::vector<double> tp_a, tp_b, tp2, ratios, ratio_a, ratio_b, handoff;
     bool same = true;
-    double crossing = 0, in_regions = 0;
+    double crossing = 0, in_regions = 0, whole_mass_out = 0;
     bool by_x = false;
     for (int r = 0; r < repeats; ++r) {
         if (pinned) {
@@ -193,6 +194,7 @@ int main(int argc, char** argv) {
             double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
             tp[run] = static_cast<double>(s.particle_steps() - ps0) / wall;
             if (run == 2) {
+                whole_mass_out = s.mass_out_kg() - filled.mass_out_kg();  // (M(t)'s last sample may be before the end)
                 crossing = s.crossing_share(), by_x = s.sorted_by_x();
                 in_regions = static_cast<double>(s.steps_in_regions() - filled.steps_in_regions()) /
                              static_cast<double>(std::max(1L, s.steps() - filled.steps()));
@@ -214,6 +216,44 @@ int main(int argc, char** argv) {
                    std::equal(out[run].begin(), out[run].end(), out[2].begin(),
                               [](const auto& x, const auto& y) { return x.mass_out_kg == y.mass_out_kg; });
     }
+    // The same comparison inside one run: a copy of the filled silo discharged for three times as
+    // long, in segments of 0.04 s (about 1500 steps) taken in turn on one thread pinned to each CPU
+    // and on two threads, the order rotating from one round to the next. The host's slow phases,
+    // which last seconds to minutes on these machines, then fall on the three alike; runs made one
+    // after another can differ by more than the speed-up's distance from its goal. What it costs
+    // instead: at the start of each segment the lines that the other core holds move over (after a
+    // two-thread segment, about half the silo's data: under a megabyte on the default deck, some
+    // tenths of a millisecond against a segment's few tenths of a second). The run is the same run on any
+    // thread count (tested), so its M(t) is checked against the whole runs' too.
+    double seg_time[3] = {0, 0, 0};
+    long seg_ps[3] = {0, 0, 0}, segments = 0;
+    bool same_interleaved = true;
+    {
+        Silo s = filled;
+        s.set_open(true);
+        const long total = 3 * static_cast<long>(std::llround(discharge_s / s.dt()));
+        const long seg = std::max(1L, static_cast<long>(std::llround(0.04 / s.dt())));
+        const long whole = total / 3;  // (the whole runs' steps: their M(t) ends there)
+        const double m0 = s.mass_out_kg();
+        for (long k = 0; k < total; ++segments) {
+            const int mode = static_cast<int>((segments % 3 + segments / 3) % 3);  // 0, 1: one thread on CPU 0, 1; 2: two
+            if (pinned && !pin(mode == 2 ? -1 : cpus[static_cast<std::size_t>(mode)], cpus)) {
+                fmt::print(stderr, "bench_dem_threads: could not set the CPU affinity\n");
+                return 1;
+            }
+#ifdef _OPENMP
+            omp_set_num_threads(mode == 2 ? 2 : 1);
+#endif
+            const long n = std::min(seg, (k < whole ? whole : total) - k);
+            const long ps0 = s.particle_steps();
+            const auto t0 = std::chrono::steady_clock::now();
+            s.advance(n);
+            seg_time[mode] += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+            seg_ps[mode] += s.particle_steps() - ps0;
+            k += n;
+            if (k == whole) same_interleaved = s.mass_out_kg() - m0 == whole_mass_out;
+        }
+    }
     const std::string a = pinned ? fmt::format("CPU {}", cpus[0]) : "run a";
     const std::string b = pinned ? fmt::format("CPU {}", cpus[1]) : "run b";
     fmt::print("\none thread: {} {:.3f}, {} {:.3f}; two threads {:.3f} M particle-steps/s (medians)\n", a,
@@ -228,6 +268,15 @@ int main(int argc, char** argv) {
                100 * in_regions);
     if (!handoff.empty())
         fmt::print("a cache line from CPU {} to CPU {}: {:.0f} ns (median)\n", cpus[0], cpus[1], median(handoff));
-    fmt::print("M(t) identical with 1 and 2 threads: {}\n", same ? "yes" : "NO");
+    double seg_tp[3];
+    for (int m = 0; m < 3; ++m) seg_tp[m] = static_cast<double>(seg_ps[m]) / seg_time[m];
+    fmt::print("interleaved in one run ({} segments of 0.04 s, the order rotating): one thread: {} {:.3f}, {} {:.3f}; "
+               "two threads {:.3f} M particle-steps/s\n",
+               segments, a, seg_tp[0] / 1e6, b, seg_tp[1] / 1e6, seg_tp[2] / 1e6);
+    fmt::print("speed-up, interleaved, against the mean of the two one-thread segments: {:.2f} (goal >= 1.7)\n",
+               seg_tp[2] / (0.5 * (seg_tp[0] + seg_tp[1])));
+    same = same && same_interleaved;
+    fmt::print("M(t) identical with 1 and 2 threads, and the interleaved run's mass out after as many steps: {}\n",
+               same ? "yes" : "NO");
     return same ? 0 : 1;
 }
