@@ -223,8 +223,8 @@ int main(int argc, char** argv) {
     // after another can differ by more than the speed-up's distance from its goal. What it costs
     // instead: at the start of each segment the lines that the other core holds move over (after a
     // two-thread segment, about half the silo's data: under a megabyte on the default deck, some
-    // tenths of a millisecond against a segment's few tenths of a second). The run is the same run on any
-    // thread count (tested), so its M(t) is checked against the whole runs' too.
+    // tenths of a millisecond against a segment's few tenths of a second). The run is the same run
+    // on any thread count (tested), so its mass out is checked against the whole runs' too.
     double seg_time[3] = {0, 0, 0};
     long seg_ps[3] = {0, 0, 0}, segments = 0;
     bool same_interleaved = true;

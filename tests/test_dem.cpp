@@ -505,6 +505,7 @@ TEST_CASE("M(t) ends with the mass that left in all, also when the discharge is 
     c.max_settle_s = 0.1;
     Silo s(c);
     s.fill();
+    Silo w = s;  // (for the whole number of intervals, below)
     const double t_open = s.time(), m_open = s.mass_out_kg();
     const auto m = s.discharge(0.1037, 100);
     const long per = std::llround(0.01 / s.dt()), total = std::llround(0.1037 / s.dt());
@@ -516,8 +517,6 @@ TEST_CASE("M(t) ends with the mass that left in all, also when the discharge is 
     CHECK(m.back().mass_out_kg == s.mass_out_kg() - m_open);
     CHECK(m.back().mass_out_kg > 0);
     // A whole number of intervals: no sample twice at the end.
-    Silo w(c);
-    w.fill();
     const auto mw = w.discharge(static_cast<double>(3 * per) * w.dt(), 100);
     CHECK(mw.size() == 4);
 }

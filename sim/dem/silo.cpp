@@ -1288,17 +1288,13 @@ std::vector<Silo::Sample> Silo::discharge(double seconds, double rate_hz,
         if (snapshot) next = std::min(next, (k / snap + 1) * snap);
         advance(next - k);
         k = next;
-        if (k % per == 0) {
+        // Every interval, and the end when the discharge is not a whole number of intervals: the
+        // grains that left in the last part interval belong in M(t) too.
+        if (k % per == 0 || k == total) {
             out.push_back({t_ - t0, mass_out_ - m0});
             if (progress) progress(t_ - t0, mass_out_ - m0);
         }
         if (snapshot && k % snap == 0) snapshot(t_ - t0);
-    }
-    // The end, when the discharge is not a whole number of sampling intervals: the grains that left
-    // in the last part interval belong in M(t) too (its last sample is then the mass that left).
-    if (total % per != 0) {
-        out.push_back({t_ - t0, mass_out_ - m0});
-        if (progress) progress(t_ - t0, mass_out_ - m0);
     }
     return out;
 }
