@@ -12,7 +12,8 @@
 // times and about 80 ns at others (the host moves the virtual CPUs), and the speed-up follows it.
 // Prints each run's throughput in particle-steps per second, the medians and the ratios, the
 // share of listed pairs that crossed between the two threads' ranges, the share of the two-thread
-// run's steps done several to a parallel region, and checks that both thread counts gave the same
+// run's steps done several to a parallel region, the neighbour builds' share of each run's wall
+// time and how the builds and the rest scaled, and checks that both thread counts gave the same
 // M(t). Last, the same comparison inside one run, the three kinds of run taken in turn in short
 // segments (below), which the host's slow phases cannot favour.
 //
@@ -166,6 +167,9 @@ int main(int argc, char** argv) {
     if (!pinned) fmt::print("fewer than two CPUs to pin to: the one-thread runs are not pinned\n");
     // Per repeat: run 0 one thread on cpus[0], run 1 one thread on cpus[1], run 2 two threads.
     std::vector<double> tp_a, tp_b, tp2, ratios, ratio_a, ratio_b, handoff;
+    // The neighbour builds' share of each kind of run's wall time, and the speed-up of the builds
+    // and of the rest (the same form as the whole run's: against the mean of the two CPUs' rates).
+    std::vector<double> build_share1, build_share2, build_ratio, rest_ratio;
     bool same = true;
     double crossing = 0, in_regions = 0, whole_mass_out = 0;
     bool by_x = false;
@@ -175,7 +179,7 @@ int main(int argc, char** argv) {
             fmt::print("repeat {} a cache line from CPU {} to CPU {}: {:.0f} ns\n", r + 1, cpus[0], cpus[1],
                        handoff.back());
         }
-        double tp[3] = {0, 0, 0};
+        double tp[3] = {0, 0, 0}, build_s[3] = {0, 0, 0}, wall_s[3] = {0, 0, 0};
         std::vector<Silo::Sample> out[3];
         for (int k = 0; k < 3; ++k) {
             const int run = (k + r) % 3;
@@ -193,6 +197,8 @@ int main(int argc, char** argv) {
             out[run] = s.discharge(discharge_s, 100);
             double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
             tp[run] = static_cast<double>(s.particle_steps() - ps0) / wall;
+            build_s[run] = s.neighbour_build_seconds() - filled.neighbour_build_seconds();
+            wall_s[run] = wall;
             if (run == 2) {
                 whole_mass_out = s.mass_out_kg() - filled.mass_out_kg();  // (M(t)'s last sample may be before the end)
                 crossing = s.crossing_share(), by_x = s.sorted_by_x();
@@ -211,6 +217,12 @@ int main(int argc, char** argv) {
         ratios.push_back(tp[2] / (0.5 * (tp[0] + tp[1])));
         ratio_a.push_back(tp[2] / tp[0]);
         ratio_b.push_back(tp[2] / tp[1]);
+        auto against_mean = [](const double* t) { return (1 / t[2]) / (0.5 * (1 / t[0] + 1 / t[1])); };
+        const double rest_s[3] = {wall_s[0] - build_s[0], wall_s[1] - build_s[1], wall_s[2] - build_s[2]};
+        build_share1.push_back(0.5 * (build_s[0] / wall_s[0] + build_s[1] / wall_s[1]));
+        build_share2.push_back(build_s[2] / wall_s[2]);
+        build_ratio.push_back(against_mean(build_s));
+        rest_ratio.push_back(against_mean(rest_s));
         for (int run = 0; run < 2; ++run)
             same = same && out[run].size() == out[2].size() &&
                    std::equal(out[run].begin(), out[run].end(), out[2].begin(),
@@ -266,6 +278,9 @@ int main(int argc, char** argv) {
     fmt::print("steps of the two-thread run done several to a parallel region: {:.1f} % (the others end in an "
                "outflow or a neighbour build)\n",
                100 * in_regions);
+    fmt::print("neighbour builds: {:.1f} % of the one-thread runs' wall time, {:.1f} % of the two-thread run's; "
+               "speed-up of the builds {:.2f}, of the rest {:.2f} (medians)\n",
+               100 * median(build_share1), 100 * median(build_share2), median(build_ratio), median(rest_ratio));
     if (!handoff.empty())
         fmt::print("a cache line from CPU {} to CPU {}: {:.0f} ns (median)\n", cpus[0], cpus[1], median(handoff));
     double seg_tp[3];

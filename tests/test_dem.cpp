@@ -1,6 +1,7 @@
 // The mini-DEM against closed forms: the contact kernels, a rebound, the Hertz overlap at rest,
 // Coulomb sliding and CDT rolling friction; the packing of a rained-in column; determinism.
 #include <catch2/catch.hpp>
+#include <chrono>
 
 #include <cmath>
 
@@ -519,6 +520,32 @@ TEST_CASE("M(t) ends with the mass that left in all, also when the discharge is 
     // A whole number of intervals: no sample twice at the end.
     const auto mw = w.discharge(static_cast<double>(3 * per) * w.dt(), 100);
     CHECK(mw.size() == 4);
+}
+
+TEST_CASE("the neighbour builds' wall time is summed, a part of the run's, and copied with the silo") {
+    // bench_dem_threads reports the builds' share of a run from it. Bounds, not a value: a build of
+    // 300 grains takes microseconds to a millisecond, as the machine goes.
+    SiloConfig c;
+    c.silo_d_m = 0.02;
+    c.D_m = 0.008;
+    c.grains = 300;
+    c.seed = 5;
+    c.max_settle_s = 0.1;
+    Silo s(c);
+    REQUIRE(s.neighbour_build_seconds() == 0);
+    s.fill();
+    const double b0 = s.neighbour_build_seconds();
+    const long n0 = s.neighbour_builds();
+    REQUIRE(n0 > 0);
+    CHECK(b0 > 0);
+    Silo copy = s;
+    CHECK(copy.neighbour_build_seconds() == b0);
+    const auto t0 = std::chrono::steady_clock::now();
+    s.discharge(0.05, 100);
+    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    REQUIRE(s.neighbour_builds() > n0);
+    CHECK(s.neighbour_build_seconds() > b0);
+    CHECK(s.neighbour_build_seconds() - b0 <= wall);
 }
 
 TEST_CASE("aperture fields: the level-set solid fraction recovers a sphere's slab volume") {

@@ -257,6 +257,13 @@ double Silo::draw_radius(std::mt19937_64& rng) const {
 // ---- neighbours ----------------------------------------------------------------------------
 
 SILOFLUX_HOT void Silo::build_neighbours() {
+    // Its wall time is summed (two clock reads a build, one build in about 20 steps): the share of
+    // a run the builds take, and how well they scale, is what bench_dem_threads reports.
+    struct Timer {
+        double& sum;
+        std::chrono::steady_clock::time_point t0 = std::chrono::steady_clock::now();
+        ~Timer() { sum += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); }
+    } timer{build_s_};
     sync_cross_history();
     const std::size_t N = x_.size();
     ++builds_;

@@ -129,6 +129,7 @@ public:
     double mass_out_kg() const { return mass_out_; }
     long grains_out() const { return grains_out_; }
     long neighbour_builds() const { return builds_; }
+    double neighbour_build_seconds() const { return build_s_; }  // wall time in the builds so far
     long steps_in_regions() const { return region_steps_; }  // steps run several to a parallel region
     // The share of the listed pairs that reached from one thread's range into another's, over
     // all the threads' plans so far (0 if none): the pairs whose grains' data go between cores.
@@ -209,7 +210,7 @@ private:
 
     SiloConfig cfg_;
     PairProps props_;
-    double dt_ = 0, t_ = 0;
+    double dt_ = 0, t_ = 0, build_s_ = 0;
     long steps_ = 0, particle_steps_ = 0, builds_ = 0, region_steps_ = 0, grains_out_ = 0, last_sort_ = -1000000;
     static constexpr std::size_t sort_min_grains = 512;
     static constexpr double removed_z = -1e100;  // where a removed grain is put (squares stay finite)
