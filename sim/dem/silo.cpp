@@ -325,7 +325,8 @@ SILOFLUX_HOT void Silo::build_neighbours() {
         for (std::size_t i = b; i < e; ++i) cell_idx[i] = active_[i] ? cell_of(i) : 0;
     });
     for (std::size_t i = 0; i < N; ++i) cell_start_[cell_idx[i] + 1] += active_[i];
-    for (std::size_t c = 0; c < ncell; ++c) cell_start_[c + 1] += cell_start_[c];
+    int most = 0;  // the most grains in one cell: 27 of those bound a grain's candidates
+    for (std::size_t c = 0; c < ncell; ++c) most = std::max(most, cell_start_[c + 1]), cell_start_[c + 1] += cell_start_[c];
     cell_items_.assign(static_cast<std::size_t>(cell_start_[ncell]), 0);
     {
         std::vector<int> fill(cell_start_.begin(), cell_start_.end() - 1);
@@ -338,33 +339,55 @@ SILOFLUX_HOT void Silo::build_neighbours() {
     auto& rows = rows_;
     rows.resize(N);
     on_spans([&](std::size_t, std::size_t b, std::size_t e) {
+    // The arrays through local pointers (a row's push_back in the loop made the compiler load the
+    // members' data pointers again for every candidate), and the pairs found go to a buffer of
+    // indices with room for every candidate, written without a branch, sorted, then put in the row.
+    const double *px = x_.data(), *py = y_.data(), *pz = z_.data(), *pr = r_.data();
+    std::vector<int> found(27 * static_cast<std::size_t>(most) + 1);
+    const int *items = cell_items_.data(), *starts = cell_start_.data();
+    const double skin = skin_;
+    const int gnx = nx_, gny = ny_, gnz = nz_;
     for (std::size_t i = b; i < e; ++i) {
         rows[i].clear();
         if (!active_[i]) continue;
         auto& row = rows[i];
         std::size_t c = cell_idx[i];
         int cx = static_cast<int>(c % nx_), cy = static_cast<int>((c / nx_) % ny_), cz = static_cast<int>(c / (static_cast<std::size_t>(nx_) * ny_));
+        const double xi = px[i], yi = py[i], zi = pz[i], ri = pr[i];
+        const int ii = static_cast<int>(i);
+        std::size_t n = 0;
         for (int dz = -1; dz <= 1; ++dz)
             for (int dy = -1; dy <= 1; ++dy)
                 for (int dx = -1; dx <= 1; ++dx) {
                     int X = cx + dx, Y = cy + dy, Z = cz + dz;
-                    if (X < 0 || Y < 0 || Z < 0 || X >= nx_ || Y >= ny_ || Z >= nz_) continue;
-                    std::size_t cc = (static_cast<std::size_t>(Z) * ny_ + Y) * nx_ + X;
-                    for (int k = cell_start_[cc]; k < cell_start_[cc + 1]; ++k) {
-                        int j = cell_items_[static_cast<std::size_t>(k)];
-                        if (static_cast<std::size_t>(j) <= i) continue;  // each pair once, from its lower index
-                        double ddx = x_[i] - x_[j], ddy = y_[i] - y_[j], ddz = z_[i] - z_[j];
-                        double cut = r_[i] + r_[j] + skin_;
-                        if (ddx * ddx + ddy * ddy + ddz * ddz < cut * cut) row.push_back({j, Vec3{}});
+                    if (X < 0 || Y < 0 || Z < 0 || X >= gnx || Y >= gny || Z >= gnz) continue;
+                    std::size_t cc = (static_cast<std::size_t>(Z) * gny + Y) * gnx + X;
+                    // A cell's grains are in increasing index (filled so, above): each pair once,
+                    // from its lower index, so only the cell's grains above i, taken from its end.
+                    // (The row is sorted by j below: the order taken here does not matter.)
+                    for (int k = starts[cc + 1] - 1; k >= starts[cc]; --k) {
+                        const int j = items[k];
+                        if (j <= ii) break;
+                        const double ddx = xi - px[j], ddy = yi - py[j], ddz = zi - pz[j];
+                        const double cut = ri + pr[j] + skin;
+                        found[n] = j;
+                        n += static_cast<std::size_t>(ddx * ddx + ddy * ddy + ddz * ddz < cut * cut);
                     }
                 }
-        std::sort(row.begin(), row.end(), [](auto& p, auto& q) { return p.first < q.first; });
-        // Merge with the old row (sorted by j as well).
+        std::sort(found.begin(), found.begin() + static_cast<std::ptrdiff_t>(n));
+        row.resize(n);
+        for (std::size_t m = 0; m < n; ++m) row[m].first = found[m];
+        // Merge with the old row (sorted by j as well), through local pointers: the stores into
+        // the row made the compiler load its size and the old list's data again at every slot.
         if (i + 1 < nb_start_.size()) {
+            const int* old_j = nb_j_.data();
+            const Vec3* old_xi = nb_xi_.data();
+            auto* nw = row.data();
             std::size_t k = 0;
-            for (std::size_t o = nb_start_[i]; o < nb_start_[i + 1] && k < row.size(); ++o) {
-                while (k < row.size() && row[k].first < nb_j_[o]) ++k;
-                if (k < row.size() && row[k].first == nb_j_[o]) row[k].second = nb_xi_[o];
+            for (std::size_t o = nb_start_[i], o1 = nb_start_[i + 1]; o < o1 && k < n; ++o) {
+                const int j = old_j[o];
+                while (k < n && nw[k].first < j) ++k;
+                if (k < n && nw[k].first == j) nw[k].second = old_xi[o];
             }
         }
     }
