@@ -1,8 +1,8 @@
 // The mini-DEM against closed forms: the contact kernels, a rebound, the Hertz overlap at rest,
 // Coulomb sliding and CDT rolling friction; the packing of a rained-in column; determinism.
 #include <catch2/catch.hpp>
-#include <chrono>
 
+#include <chrono>
 #include <cmath>
 
 #ifdef _OPENMP
@@ -22,6 +22,16 @@ SiloConfig plate_config(double g = 9.81) {
     c.D_m = 0.01;
     c.g = g;
     c.grains = 0;
+    return c;
+}
+// A small silo that fills in a few seconds: 300 grains in a 20 mm silo, an 8 mm aperture.
+SiloConfig small_silo(std::uint64_t seed) {
+    SiloConfig c;
+    c.silo_d_m = 0.02;
+    c.D_m = 0.008;
+    c.grains = 300;
+    c.seed = seed;
+    c.max_settle_s = 0.1;
     return c;
 }
 constexpr double r = 1e-3;
@@ -498,13 +508,7 @@ TEST_CASE("M(t) ends with the mass that left in all, also when the discharge is 
     // 0.1037 s at 100 Hz: ten intervals and a part one. The samples come every interval from t = 0,
     // and one more at the end, which is the mass the silo counts as out (the grains of the part
     // interval were missing from M(t) before). The times are sums of the step: equal to rounding.
-    SiloConfig c;
-    c.silo_d_m = 0.02;
-    c.D_m = 0.008;
-    c.grains = 300;
-    c.seed = 4;
-    c.max_settle_s = 0.1;
-    Silo s(c);
+    Silo s(small_silo(4));
     s.fill();
     Silo w = s;  // (for the whole number of intervals, below)
     const double t_open = s.time(), m_open = s.mass_out_kg();
@@ -525,13 +529,7 @@ TEST_CASE("M(t) ends with the mass that left in all, also when the discharge is 
 TEST_CASE("the neighbour builds' wall time is summed, a part of the run's, and copied with the silo") {
     // bench_dem_threads reports the builds' share of a run from it. Bounds, not a value: a build of
     // 300 grains takes microseconds to a millisecond, as the machine goes.
-    SiloConfig c;
-    c.silo_d_m = 0.02;
-    c.D_m = 0.008;
-    c.grains = 300;
-    c.seed = 5;
-    c.max_settle_s = 0.1;
-    Silo s(c);
+    Silo s(small_silo(5));
     REQUIRE(s.neighbour_build_seconds() == 0);
     s.fill();
     const double b0 = s.neighbour_build_seconds();
