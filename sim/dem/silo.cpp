@@ -352,7 +352,7 @@ SILOFLUX_HOT void Silo::build_neighbours() {
         if (!active_[i]) continue;
         auto& row = rows[i];
         std::size_t c = cell_idx[i];
-        int cx = static_cast<int>(c % nx_), cy = static_cast<int>((c / nx_) % ny_), cz = static_cast<int>(c / (static_cast<std::size_t>(nx_) * ny_));
+        int cx = static_cast<int>(c % gnx), cy = static_cast<int>((c / gnx) % gny), cz = static_cast<int>(c / (static_cast<std::size_t>(gnx) * gny));
         const double xi = px[i], yi = py[i], zi = pz[i], ri = pr[i];
         const int ii = static_cast<int>(i);
         std::size_t n = 0;
