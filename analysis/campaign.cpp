@@ -15,16 +15,19 @@ namespace siloflux::analysis {
 
 void CampaignConfig::validate() const {
     if (!(ratio_threshold > 0))
-        throw std::invalid_argument(fmt::format("the D/d threshold must be > 0, not {}", ratio_threshold));
+        throw std::invalid_argument(
+            fmt::format("the D/d threshold must be > 0, not {}", ratio_threshold));
     if (phi_ff_given && !(*phi_ff_given > 0 && *phi_ff_given < 1))
-        throw std::invalid_argument(fmt::format("phi_ff must lie between 0 and 1, not {}", *phi_ff_given));
+        throw std::invalid_argument(
+            fmt::format("phi_ff must lie between 0 and 1, not {}", *phi_ff_given));
     if (!(g > 0)) throw std::invalid_argument("g must be > 0");
 }
 
 namespace {
 
 double mean(const std::vector<double>& v) {
-    return v.empty() ? 0.0 : std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size());
+    return v.empty() ? 0.0
+                     : std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size());
 }
 
 double sd(const std::vector<double>& v) {
@@ -88,12 +91,14 @@ CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const Campaig
         Residuals res = [&](const Eigen::VectorXd& p, Eigen::VectorXd& r) {
             for (std::size_t i = 0; i < out.groups.size(); ++i) {
                 const auto& g = out.groups[i];
-                r[static_cast<Eigen::Index>(i)] = p[0] * (1.0 - std::exp(-g.ratio() / p[1])) - g.phi_A;
+                r[static_cast<Eigen::Index>(i)] =
+                    p[0] * (1.0 - std::exp(-g.ratio() / p[1])) - g.phi_A;
             }
         };
         Eigen::VectorXd p0(2);
         p0 << std::max_element(out.groups.begin(), out.groups.end(),
-                               [](auto& a, auto& b) { return a.phi_A < b.phi_A; })->phi_A,
+                               [](auto& a, auto& b) { return a.phi_A < b.phi_A; })
+                  ->phi_A,
             10.0;
         auto fit = least_squares(res, static_cast<int>(out.groups.size()), p0);
         PhiFF::Joint j;
@@ -163,7 +168,8 @@ CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const Campaig
     for (const auto& info : all_laws()) {
         auto f = fit_law(info.law, pts, pf.value);
         if (static_cast<int>(pts.size()) <= static_cast<int>(info.params.size()))
-            f.message = fmt::format("{} points are too few for {} parameters", pts.size(), info.params.size());
+            f.message = fmt::format("{} points are too few for {} parameters", pts.size(),
+                                    info.params.size());
         out.fits.push_back(f);
         if (info.published)
             out.published.push_back({info.law, info.name, *info.published,

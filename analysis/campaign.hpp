@@ -22,8 +22,8 @@ struct TrialQ {
 };
 
 struct CampaignConfig {
-    double ratio_threshold = 50.0;        // phi_ff from the groups with D/d above this
-    std::optional<double> phi_ff_given;   // or given (e.g. the paper's DEM value 0.56)
+    double ratio_threshold = 50.0;       // phi_ff from the groups with D/d above this
+    std::optional<double> phi_ff_given;  // or given (e.g. the paper's DEM value 0.56)
     double g = g_m_s2;
     void validate() const;  // throws std::invalid_argument naming the field
 };
@@ -78,6 +78,7 @@ struct CampaignResult {
     double phi_b = 0.6;                                        // the mean phi_cyl used
 };
 
-CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const CampaignConfig& config = {});
+CampaignResult analyse_campaign(const std::vector<TrialQ>& trials,
+                                const CampaignConfig& config = {});
 
 }  // namespace siloflux::analysis

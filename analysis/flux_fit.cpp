@@ -20,9 +20,12 @@ void WindowConfig::validate() const {
 
 const char* to_string(WindowRule r) {
     switch (r) {
-        case WindowRule::mass: return "mass";
-        case WindowRule::time: return "time";
-        case WindowRule::steady_stretch: return "steady-stretch";
+        case WindowRule::mass:
+            return "mass";
+        case WindowRule::time:
+            return "time";
+        case WindowRule::steady_stretch:
+            return "steady-stretch";
     }
     return "mass";
 }
@@ -101,7 +104,9 @@ double curvature(const std::vector<double>& t, const std::vector<double>& m, std
     }
     // Normal equations [s0 s1 s2; s1 s2 s3; s2 s3 s4] [a b c] = [r0 r1 r2], by Cramer's rule.
     auto det3 = [](double a, double b, double c, double d, double e, double f, double g, double h,
-                   double k) { return a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g); };
+                   double k) {
+        return a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g);
+    };
     double D = det3(s[0], s[1], s[2], s[1], s[2], s[3], s[2], s[3], s[4]);
     if (std::abs(D) < 1e-300) return 0;
     double Db = det3(s[0], r[0], s[2], s[1], r[1], s[3], s[2], r[2], s[4]);
@@ -110,7 +115,6 @@ double curvature(const std::vector<double>& t, const std::vector<double>& m, std
     if (b == 0) return 0;
     return 2.0 * c * (t[i1 - 1] - t[i0]) / b;
 }
-
 
 // sum_j rho^|i-j| v_j for all i (the AR(1) correlation matrix times v), by the forward and
 // backward recursions f_i = v_i + rho f_(i-1), g_i = v_i + rho g_(i+1): O(N).
@@ -255,8 +259,8 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
     const auto mf = median3(m);
 
     // Noise of the reading, from the first differences of the quiet start (robust: MAD).
-    std::size_t quiet_end = marked_open_s ? first_at_or_after(t, *marked_open_s)
-                                          : first_at_or_after(t, t[0] + 1.0);
+    std::size_t quiet_end =
+        marked_open_s ? first_at_or_after(t, *marked_open_s) : first_at_or_after(t, t[0] + 1.0);
     quiet_end = std::clamp<std::size_t>(quiet_end, std::min<std::size_t>(5, n), n);
     std::vector<double> d;
     for (std::size_t i = 1; i < quiet_end; ++i) d.push_back(std::abs(m[i] - m[i - 1]));
@@ -264,7 +268,8 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
     const double thr = std::max(6.0 * sigma, 0.5e-3);  // 0.5 g: 50 steps of the 0.01 g display
 
     // The opening: the operator's mark, else the first sample of a sustained rise.
-    std::vector<double> base(mf.begin(), mf.begin() + static_cast<std::ptrdiff_t>(std::max<std::size_t>(quiet_end, 1)));
+    std::vector<double> base(
+        mf.begin(), mf.begin() + static_cast<std::ptrdiff_t>(std::max<std::size_t>(quiet_end, 1)));
     double baseline = median(base);
     std::size_t i_open = n;
     if (marked_open_s) {
@@ -280,7 +285,8 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
         if (!rises) i_open = n;
     } else {
         for (std::size_t i = 1; i + 2 < n; ++i) {
-            if (mf[i] - baseline > thr && mf[i + 1] - baseline > thr && mf[i + 2] - baseline > thr) {
+            if (mf[i] - baseline > thr && mf[i + 1] - baseline > thr &&
+                mf[i + 2] - baseline > thr) {
                 i_open = i - 1;
                 break;
             }
@@ -369,8 +375,9 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
         });
         i0 = first_at_or_after(t, best->first);
         i1 = first_at_or_after(t, best->second + 1e-9);
-        r.message = "neither the mass nor the time window fits this record: used the longest "
-                    "steady stretch after the opening";
+        r.message =
+            "neither the mass nor the time window fits this record: used the longest "
+            "steady stretch after the opening";
     }
     // At least 5 samples: a flux of 3 kg/s crosses the 1.5 kg of the mass window in half a
     // second at 10 Hz. Fewer than 10 are fitted but said.
@@ -379,15 +386,19 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
         return r;
     }
     if (i1 - i0 < 10)
-        r.message = fmt::format("only {} samples in the {} window: the balance's rate is low for this flux",
-                                i1 - i0, to_string(r.rule));
+        r.message =
+            fmt::format("only {} samples in the {} window: the balance's rate is low for this flux",
+                        i1 - i0, to_string(r.rule));
 
     // Fit, drop gross outliers (spikes) once, fit again.
-    std::vector<double> tw(t.begin() + static_cast<std::ptrdiff_t>(i0), t.begin() + static_cast<std::ptrdiff_t>(i1));
-    std::vector<double> mw(m.begin() + static_cast<std::ptrdiff_t>(i0), m.begin() + static_cast<std::ptrdiff_t>(i1));
+    std::vector<double> tw(t.begin() + static_cast<std::ptrdiff_t>(i0),
+                           t.begin() + static_cast<std::ptrdiff_t>(i1));
+    std::vector<double> mw(m.begin() + static_cast<std::ptrdiff_t>(i0),
+                           m.begin() + static_cast<std::ptrdiff_t>(i1));
     auto fit = fit_line(tw, mw, 0, tw.size());
     std::vector<double> res;
-    for (std::size_t i = 0; i < tw.size(); ++i) res.push_back(std::abs(mw[i] - (fit.intercept + fit.slope * tw[i])));
+    for (std::size_t i = 0; i < tw.size(); ++i)
+        res.push_back(std::abs(mw[i] - (fit.intercept + fit.slope * tw[i])));
     double cut = std::max(8.0 * 1.4826 * median(res), 5.0 * thr);
     std::vector<double> tk, mk;
     for (std::size_t i = 0; i < tw.size(); ++i)

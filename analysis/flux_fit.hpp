@@ -23,13 +23,13 @@ LinearFit fit_line(const std::vector<double>& x, const std::vector<double>& y, s
                    std::size_t i1);
 
 struct WindowConfig {
-    double m_lo_kg = 0.5;     // mass window: from this much discharged ...
-    double m_hi_kg = 2.0;     // ... to this much (Supplement S.I: the first 0.5-2 kg)
-    double t_delay_s = 1.0;   // time window, for small fluxes: from this long after the opening
-    double t_len_s = 30.0;    // ... for this long (S.I: 30 s starting 1 s after opening)
+    double m_lo_kg = 0.5;       // mass window: from this much discharged ...
+    double m_hi_kg = 2.0;       // ... to this much (Supplement S.I: the first 0.5-2 kg)
+    double t_delay_s = 1.0;     // time window, for small fluxes: from this long after the opening
+    double t_len_s = 30.0;      // ... for this long (S.I: 30 s starting 1 s after opening)
     double onset_skip_s = 1.0;  // steady-stretch fallback: skip this much after the opening
-    double clog_min_s = 1.0;  // a stop of at least this long is a clog
-    void validate() const;    // throws std::invalid_argument naming the field
+    double clog_min_s = 1.0;    // a stop of at least this long is a clog
+    void validate() const;      // throws std::invalid_argument naming the field
 };
 
 enum class WindowRule { mass, time, steady_stretch };
@@ -52,8 +52,8 @@ struct FluxResult {
     double t0_s = 0, t1_s = 0, m0_kg = 0, m1_kg = 0;  // the window: times and M - M_open
     std::size_t n = 0;                                // samples in the window
     double t_open_s = 0;
-    bool opening_marked = false;  // from the operator's mark, not detected
-    double m_open_kg = 0;         // the reading at the opening
+    bool opening_marked = false;    // from the operator's mark, not detected
+    double m_open_kg = 0;           // the reading at the opening
     std::optional<double> t_end_s;  // end of flow, when it was seen
     double discharged_kg = 0;       // total M - M_open at the end of the record
     double curvature = 0;  // relative change of the slope across the window (quadratic fit)

@@ -13,17 +13,36 @@ double free_fall_flux_kg_s(double D_m, double rho, double phi_ff, double g) {
 
 const std::vector<LawInfo>& all_laws() {
     static const std::vector<LawInfo> laws = {
-        {Law::exponential, "exponential", "F = 1 - exp(-D/(n d))", {"n"}, {10.0},
+        {Law::exponential,
+         "exponential",
+         "F = 1 - exp(-D/(n d))",
+         {"n"},
+         {10.0},
          std::vector<double>{13.0}},
-        {Law::beverloo, "beverloo", "Q = C rho_b sqrt(g) (D - k d)^(5/2)", {"C", "k"}, {0.58, 1.5},
+        {Law::beverloo,
+         "beverloo",
+         "Q = C rho_b sqrt(g) (D - k d)^(5/2)",
+         {"C", "k"},
+         {0.58, 1.5},
          std::vector<double>{0.58, 1.5}},
-        {Law::mankoc, "mankoc", "Q = C rho_b sqrt(g) (D - d)^(5/2) [1 - a1 exp(-a2 (D/d - 1))]",
-         {"C", "a1", "a2"}, {0.58, 0.5, 0.1}, std::nullopt},
-        {Law::benyamine, "benyamine", "Q = C' A rho_b sqrt(g D) [1 - a1 exp(-a2 D/d)]",
-         {"C'", "a1", "a2"}, {0.75, 0.96, 0.09}, std::vector<double>{0.75, 0.96, 0.09}},
-        {Law::two_parameter, "two-parameter",
-         "F = [1 - (D/d)^beta] [1 - 4 l/D + 8 l^2/D^2 (1 - exp(-D/2l))]", {"beta", "l/d"},
-         {-0.63, 1.2}, std::vector<double>{-0.63, 1.2}},
+        {Law::mankoc,
+         "mankoc",
+         "Q = C rho_b sqrt(g) (D - d)^(5/2) [1 - a1 exp(-a2 (D/d - 1))]",
+         {"C", "a1", "a2"},
+         {0.58, 0.5, 0.1},
+         std::nullopt},
+        {Law::benyamine,
+         "benyamine",
+         "Q = C' A rho_b sqrt(g D) [1 - a1 exp(-a2 D/d)]",
+         {"C'", "a1", "a2"},
+         {0.75, 0.96, 0.09},
+         std::vector<double>{0.75, 0.96, 0.09}},
+        {Law::two_parameter,
+         "two-parameter",
+         "F = [1 - (D/d)^beta] [1 - 4 l/D + 8 l^2/D^2 (1 - exp(-D/2l))]",
+         {"beta", "l/d"},
+         {-0.63, 1.2},
+         std::vector<double>{-0.63, 1.2}},
     };
     return laws;
 }
@@ -78,7 +97,8 @@ LawFit fit_law(Law law, const std::vector<FluxPoint>& pts, double phi_ff) {
     out.name = info.name;
     out.n = static_cast<int>(pts.size());
     Eigen::VectorXd p0(static_cast<Eigen::Index>(info.start.size()));
-    for (std::size_t i = 0; i < info.start.size(); ++i) p0[static_cast<Eigen::Index>(i)] = info.start[i];
+    for (std::size_t i = 0; i < info.start.size(); ++i)
+        p0[static_cast<Eigen::Index>(i)] = info.start[i];
     Residuals res = [&](const Eigen::VectorXd& p, Eigen::VectorXd& r) {
         std::vector<double> pv(p.data(), p.data() + p.size());
         for (std::size_t i = 0; i < pts.size(); ++i)
@@ -88,12 +108,14 @@ LawFit fit_law(Law law, const std::vector<FluxPoint>& pts, double phi_ff) {
     out.ok = fit.ok;
     out.message = fit.message;
     out.rmse = fit.rmse;
-    if (fit.params.size() > 0) out.params.assign(fit.params.data(), fit.params.data() + fit.params.size());
+    if (fit.params.size() > 0)
+        out.params.assign(fit.params.data(), fit.params.data() + fit.params.size());
     if (fit.se.size() > 0) out.se.assign(fit.se.data(), fit.se.data() + fit.se.size());
     return out;
 }
 
-double law_rmse(Law law, const std::vector<double>& p, const std::vector<FluxPoint>& pts, double phi_ff) {
+double law_rmse(Law law, const std::vector<double>& p, const std::vector<FluxPoint>& pts,
+                double phi_ff) {
     if (pts.empty()) return 0.0;
     double s = 0;
     for (const auto& pt : pts) {

@@ -27,8 +27,8 @@ enum class Law { exponential, beverloo, mankoc, benyamine, two_parameter };
 
 struct LawInfo {
     Law law;
-    const char* name;         // "exponential", ...
-    const char* formula;      // for reports
+    const char* name;     // "exponential", ...
+    const char* formula;  // for reports
     std::vector<const char*> params;
     std::vector<double> start;                     // starting values for fits
     std::optional<std::vector<double>> published;  // the values the paper quotes
@@ -68,6 +68,7 @@ struct LawFit {
 // Least squares of F over the points (unweighted, as the paper's RMSE is of F).
 LawFit fit_law(Law law, const std::vector<FluxPoint>& pts, double phi_ff);
 // The RMSE of F for given parameters (e.g. the published ones).
-double law_rmse(Law law, const std::vector<double>& p, const std::vector<FluxPoint>& pts, double phi_ff);
+double law_rmse(Law law, const std::vector<double>& p, const std::vector<FluxPoint>& pts,
+                double phi_ff);
 
 }  // namespace siloflux::analysis

@@ -27,7 +27,7 @@ namespace {
 
 // Running flux over the last few seconds, for the live line (least squares on a short window).
 class RunningFlux {
-public:
+  public:
     void add(double t_s, double m_g) {
         pts_.push_back({t_s, m_g});
         while (!pts_.empty() && pts_.front().first < t_s - 5.0) pts_.pop_front();
@@ -39,18 +39,19 @@ public:
         mt /= n;
         mm /= n;
         double sxx = 0, sxy = 0;
-        for (auto& p : pts_) sxx += (p.first - mt) * (p.first - mt), sxy += (p.first - mt) * (p.second - mm);
+        for (auto& p : pts_)
+            sxx += (p.first - mt) * (p.first - mt), sxy += (p.first - mt) * (p.second - mm);
         if (sxx <= 0) return std::nullopt;
         return sxy / sxx / 1000.0;
     }
 
-private:
+  private:
     std::deque<std::pair<double, double>> pts_;
 };
 
 // The flow has ended: the mass rose by 20 g or more, then stayed within 0.5 g for 3 s.
 class DrainDetector {
-public:
+  public:
     bool add(double t_s, double m_g) {
         if (!first_) first_ = m_g;
         if (m_g - *first_ >= 20.0) rose_ = true;
@@ -62,7 +63,7 @@ public:
         return t_s - since_ >= 3.0;
     }
 
-private:
+  private:
     std::optional<double> first_;
     bool rose_ = false;
     double level_ = -1e300, since_ = 0;
@@ -70,7 +71,7 @@ private:
 
 // A ByteStream that also writes what passes through it into a capture file.
 class CapturingStream final : public daq::ByteStream {
-public:
+  public:
     CapturingStream(daq::ByteStream& inner, CaptureFile& capture)
         : inner_(&inner), capture_(capture), t0_(inner.now()) {}
     std::size_t read_some(char* buf, std::size_t n, std::chrono::milliseconds timeout) override {
@@ -88,9 +89,11 @@ public:
     void idle(std::chrono::milliseconds d) override { inner_->idle(d); }
     double elapsed() const { return std::chrono::duration<double>(inner_->now() - t0_).count(); }
     void rebind(daq::ByteStream& inner) { inner_ = &inner; }
-    double since(daq::Clock::time_point t) const { return std::chrono::duration<double>(t - t0_).count(); }
+    double since(daq::Clock::time_point t) const {
+        return std::chrono::duration<double>(t - t0_).count();
+    }
 
-private:
+  private:
     daq::ByteStream* inner_;
     CaptureFile& capture_;
     daq::Clock::time_point t0_;
@@ -112,14 +115,15 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
     });
 }
 
-AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, const std::atomic<bool>& interrupt,
-                          const Reopen& reopen) {
+AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
+                          const std::atomic<bool>& interrupt, const Reopen& reopen) {
     // 1. Set-up first, with its own timeout. Nothing is written before it succeeds.
     std::optional<CaptureFile> capture;
     std::optional<CapturingStream> capturing;
     if (!opt.capture_path.empty()) {
-        capture.emplace(opt.capture_path, fmt::format("port={} format={} mode={}", opt.serial.port,
-                                                      opt.serial.line_format(), daq::to_string(opt.balance.mode)));
+        capture.emplace(opt.capture_path,
+                        fmt::format("port={} format={} mode={}", opt.serial.port,
+                                    opt.serial.line_format(), daq::to_string(opt.balance.mode)));
         capturing.emplace(port, *capture);
     }
     // The link the driver talks through: the port, wrapped by the capture; after a reconnect,
@@ -138,7 +142,9 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
         }
         throw;
     }
-    res.source = res.balance.simulated ? "simulation" : res.balance.replay ? "replay" : opt.start.source;
+    res.source = res.balance.simulated ? "simulation"
+                 : res.balance.replay  ? "replay"
+                                       : opt.start.source;
 
     // 2. The trial.
     db::Database database(opt.db_path, db::OpenMode::create, db::Durability::full);
@@ -196,13 +202,17 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
         ++res.events;
         ++res.gaps;
         live.finish();
-        if (opt.live_line) fmt::print(stderr, "the balance went away at {:.1f} s ({}): opening {} again ...\n", t_gone, why, opt.serial.port);
+        if (opt.live_line)
+            fmt::print(stderr, "the balance went away at {:.1f} s ({}): opening {} again ...\n",
+                       t_gone, why, opt.serial.port);
         auto delay = 250ms;
         std::string last_error;
         for (;;) {
             if (interrupt.load()) {
                 res.status = "aborted";
-                res.reason = fmt::format("the operator pressed Ctrl-C while the balance was disconnected ({})", last_error);
+                res.reason = fmt::format(
+                    "the operator pressed Ctrl-C while the balance was disconnected ({})",
+                    last_error);
                 break;
             }
             if (keys)
@@ -214,8 +224,9 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
             if (!res.status.empty()) break;
             if (link->now() >= end) {
                 res.status = "complete";
-                res.reason = fmt::format("the duration of {:g} s was reached while the balance was disconnected",
-                                         *opt.duration_s);
+                res.reason = fmt::format(
+                    "the duration of {:g} s was reached while the balance was disconnected",
+                    *opt.duration_s);
                 break;
             }
             try {
@@ -226,21 +237,25 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
                 auto info = balance.set_up();
                 if (info.serial != res.balance.serial) {
                     res.status = "failed";
-                    res.reason = fmt::format("after the disconnect a different balance answered (serial '{}', not '{}')",
-                                             info.serial, res.balance.serial);
+                    res.reason = fmt::format(
+                        "after the disconnect a different balance answered (serial '{}', not '{}')",
+                        info.serial, res.balance.serial);
                     break;
                 }
                 balance.start();
                 double t_back = since_t0(link->now());
-                writer.add_event(t_back, "reconnected", fmt::format("after {:.1f} s", t_back - t_gone));
+                writer.add_event(t_back, "reconnected",
+                                 fmt::format("after {:.1f} s", t_back - t_gone));
                 ++res.events;
-                if (opt.live_line) fmt::print(stderr, "the balance is back after {:.1f} s\n", t_back - t_gone);
+                if (opt.live_line)
+                    fmt::print(stderr, "the balance is back after {:.1f} s\n", t_back - t_gone);
                 break;
             } catch (const std::exception& x) {
                 last_error = x.what();
             }
             // On the link's clock: a device sleeps, an in-memory stream moves its simulated clock.
-            for (auto waited = 0ms; waited < delay && !interrupt.load(); waited += 50ms) link->idle(50ms);
+            for (auto waited = 0ms; waited < delay && !interrupt.load(); waited += 50ms)
+                link->idle(50ms);
             delay = std::min<std::chrono::milliseconds>(2 * delay, 1000ms);
         }
     };
@@ -249,81 +264,82 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt, cons
         balance.start();
         writer.add_event(0.0, "recording_started", daq::to_string(opt.balance.mode));
         while (res.status.empty()) {
-          try {
-            if (interrupt.load()) {
-                res.status = "aborted";
-                res.reason = "the operator pressed Ctrl-C";
-                break;
-            }
-            if (keys) {
-                while (auto k = keys->poll_key()) {
-                    double now_s = since_t0(link->now());
-                    if (typing_note) {
-                        if (*k == '\n' || *k == '\r') {
-                            writer.add_event(now_s, "mark", note);
+            try {
+                if (interrupt.load()) {
+                    res.status = "aborted";
+                    res.reason = "the operator pressed Ctrl-C";
+                    break;
+                }
+                if (keys) {
+                    while (auto k = keys->poll_key()) {
+                        double now_s = since_t0(link->now());
+                        if (typing_note) {
+                            if (*k == '\n' || *k == '\r') {
+                                writer.add_event(now_s, "mark", note);
+                                ++res.events;
+                                typing_note = false;
+                            } else if (*k == 27) {
+                                typing_note = false;
+                            } else if (*k == 127 || *k == 8) {
+                                if (!note.empty()) note.pop_back();
+                            } else if (note.size() < 200) {
+                                note += *k;
+                            }
+                        } else if (*k == 'o') {
+                            writer.add_event(now_s, "aperture_opened", "operator's mark");
                             ++res.events;
-                            typing_note = false;
-                        } else if (*k == 27) {
-                            typing_note = false;
-                        } else if (*k == 127 || *k == 8) {
-                            if (!note.empty()) note.pop_back();
-                        } else if (note.size() < 200) {
-                            note += *k;
+                        } else if (*k == 'm') {
+                            typing_note = true;
+                            note.clear();
+                        } else if (*k == 'q') {
+                            res.status = "complete";
+                            res.reason = "ended by the operator";
                         }
-                    } else if (*k == 'o') {
-                        writer.add_event(now_s, "aperture_opened", "operator's mark");
-                        ++res.events;
-                    } else if (*k == 'm') {
-                        typing_note = true;
-                        note.clear();
-                    } else if (*k == 'q') {
-                        res.status = "complete";
-                        res.reason = "ended by the operator";
+                    }
+                    if (!res.status.empty()) break;
+                }
+                auto until = std::min(end, link->now() + 100ms);
+                for (auto& line : balance.receive(until)) {
+                    double t_s = since_t0(line.t);
+                    auto g = recorder.record(t_s, line.bytes, line.parsed);
+                    if (g) {
+                        last_mass_g = *g;
+                        flux.add(t_s, *g);
+                        if (opt.until_drained && drain.add(t_s, *g)) {
+                            res.status = "complete";
+                            res.reason = "the flow has ended";
+                        }
                     }
                 }
-                if (!res.status.empty()) break;
-            }
-            auto until = std::min(end, link->now() + 100ms);
-            for (auto& line : balance.receive(until)) {
-                double t_s = since_t0(line.t);
-                auto g = recorder.record(t_s, line.bytes, line.parsed);
-                if (g) {
-                    last_mass_g = *g;
-                    flux.add(t_s, *g);
-                    if (opt.until_drained && drain.add(t_s, *g)) {
-                        res.status = "complete";
-                        res.reason = "the flow has ended";
-                    }
+                if (balance.invalid_frames() > invalid_seen) {
+                    recorder.add_invalid(balance.invalid_frames() - invalid_seen);
+                    invalid_seen = balance.invalid_frames();
                 }
+                res.samples = recorder.samples;
+                res.bad_lines = recorder.bad_lines;
+                res.header_lines = recorder.header_lines;
+                writer.maybe_commit();
+                auto now = link->now();
+                double el = since_t0(now);
+                if (res.status.empty() && now >= end) {
+                    res.status = "complete";
+                    res.reason = fmt::format("the duration of {:g} s was reached", *opt.duration_s);
+                }
+                auto q = flux.kg_s();
+                std::string text = fmt::format(
+                    "{:7.1f} s  {:10.2f} g  {:6} samples  {:5.1f} Hz  Q {}  bad {}", el,
+                    last_mass_g, res.samples,
+                    el >= 1.0 ? static_cast<double>(res.samples) / el : 0.0,
+                    q ? fmt::format("{:.4f} kg/s", *q) : std::string("   -      "), res.bad_lines);
+                if (typing_note)
+                    text += fmt::format("  note: {}_", note);
+                else if (keys && keys->active())
+                    text += "  [o] opened  [m] mark  [q] end";
+                live.show(el, text);
+            } catch (const daq::Disconnected& e) {
+                if (!reopen) throw;
+                reconnect(e.what());
             }
-            if (balance.invalid_frames() > invalid_seen) {
-                recorder.add_invalid(balance.invalid_frames() - invalid_seen);
-                invalid_seen = balance.invalid_frames();
-            }
-            res.samples = recorder.samples;
-            res.bad_lines = recorder.bad_lines;
-            res.header_lines = recorder.header_lines;
-            writer.maybe_commit();
-            auto now = link->now();
-            double el = since_t0(now);
-            if (res.status.empty() && now >= end) {
-                res.status = "complete";
-                res.reason = fmt::format("the duration of {:g} s was reached", *opt.duration_s);
-            }
-            auto q = flux.kg_s();
-            std::string text = fmt::format(
-                "{:7.1f} s  {:10.2f} g  {:6} samples  {:5.1f} Hz  Q {}  bad {}", el, last_mass_g,
-                res.samples, el >= 1.0 ? static_cast<double>(res.samples) / el : 0.0,
-                q ? fmt::format("{:.4f} kg/s", *q) : std::string("   -      "), res.bad_lines);
-            if (typing_note)
-                text += fmt::format("  note: {}_", note);
-            else if (keys && keys->active())
-                text += "  [o] opened  [m] mark  [q] end";
-            live.show(el, text);
-          } catch (const daq::Disconnected& e) {
-            if (!reopen) throw;
-            reconnect(e.what());
-          }
         }
     } catch (const daq::Disconnected& e) {
         res.status = "failed";
@@ -356,22 +372,29 @@ void point_symlink(const std::string& symlink, const std::string& target) {
     std::error_code ec;
     if (std::filesystem::exists(std::filesystem::symlink_status(symlink, ec))) {
         if (!std::filesystem::is_symlink(symlink, ec))
-            throw std::invalid_argument(fmt::format("--symlink {} exists and is not a symlink", symlink));
+            throw std::invalid_argument(
+                fmt::format("--symlink {} exists and is not a symlink", symlink));
         std::filesystem::remove(symlink, ec);
     }
     std::filesystem::create_symlink(target, symlink, ec);
-    if (ec) throw std::runtime_error(fmt::format("cannot create the symlink {}: {}", symlink, ec.message()));
+    if (ec)
+        throw std::runtime_error(
+            fmt::format("cannot create the symlink {}: {}", symlink, ec.message()));
 }
 
 }  // namespace
 
 void serve_simulated_balance(daq::SimulatedBalance& balance, const std::string& symlink,
                              const std::function<std::string(const std::string&)>& banner,
-                             const std::function<bool()>& finished, const std::vector<Unplug>& unplugs) {
+                             const std::function<bool()>& finished,
+                             const std::vector<Unplug>& unplugs) {
     if (!unplugs.empty() && symlink.empty())
-        throw std::invalid_argument("an unplug needs --symlink: the device comes back at a new /dev/pts path");
+        throw std::invalid_argument(
+            "an unplug needs --symlink: the device comes back at a new /dev/pts path");
     const auto t0 = std::chrono::steady_clock::now();
-    auto since = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+    auto since = [&] {
+        return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    };
     std::size_t next_unplug = 0;
     bool first = true;
     for (;;) {
@@ -401,7 +424,8 @@ void serve_simulated_balance(daq::SimulatedBalance& balance, const std::string& 
         if (!symlink.empty()) std::filesystem::remove(symlink, ec);
         if (!unplug) break;
         // Unplugged: the pty goes (the client's reads fail), the path vanishes for a while.
-        fmt::print(stderr, "unplugged at {:.1f} s for {:g} s\n", since(), unplugs[next_unplug].for_s);
+        fmt::print(stderr, "unplugged at {:.1f} s for {:g} s\n", since(),
+                   unplugs[next_unplug].for_s);
         const double back = since() + unplugs[next_unplug].for_s;
         ++next_unplug;
         pty.reset();

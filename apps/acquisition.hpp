@@ -23,10 +23,10 @@ struct AcquireOptions {
     std::optional<double> duration_s;  // recording time after set-up
     bool until_drained = false;        // end when the flow has ended
     std::string db_path;
-    db::TrialStart start;              // metadata (catalog ids resolved); source is set here
+    db::TrialStart start;  // metadata (catalog ids resolved); source is set here
     std::optional<double> readability_g;
     std::string capture_path;  // also keep the raw byte stream here (docs/replay-import.md)
-    bool interactive = true;  // keys and the live line, when on a terminal
+    bool interactive = true;   // keys and the live line, when on a terminal
     bool live_line = true;
 };
 
@@ -34,7 +34,8 @@ struct AcquireResult {
     std::int64_t trial_id = 0;
     std::string uid, status, reason;
     std::int64_t samples = 0, bad_lines = 0, header_lines = 0, events = 0;
-    int gaps = 0;  // disconnects survived (each a 'disconnected' and, if it came back, 'reconnected' event)
+    int gaps = 0;  // disconnects survived (each a 'disconnected' and, if it came back,
+                   // 'reconnected' event)
     double recording_s = 0, rate_hz = 0;
     daq::BalanceInfo balance;
     std::string source;
@@ -51,8 +52,8 @@ AcquireResult run_acquisition(const AcquireOptions& options, const std::atomic<b
 // `reopen` with backoff (0.25 s doubling to 1 s) until the same balance answers, restores the
 // mode and records 'reconnected'. Without it a disconnect ends the trial 'failed'.
 using Reopen = std::function<std::unique_ptr<daq::ByteStream>()>;
-AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& options, const std::atomic<bool>& interrupt,
-                          const Reopen& reopen = {});
+AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& options,
+                          const std::atomic<bool>& interrupt, const Reopen& reopen = {});
 
 // The same, from a simulated balance served on a fresh pseudo-terminal for the duration of the
 // call (options.serial.port is set to it). `port` receives the device path.
@@ -67,10 +68,12 @@ struct Unplug {
 };
 void serve_simulated_balance(daq::SimulatedBalance& balance, const std::string& symlink,
                              const std::function<std::string(const std::string&)>& banner,
-                             const std::function<bool()>& finished, const std::vector<Unplug>& unplugs = {});
+                             const std::function<bool()>& finished,
+                             const std::vector<Unplug>& unplugs = {});
 
 AcquireResult acquire_from_simulated(daq::SimulatedBalance& balance, AcquireOptions options,
-                                     const std::atomic<bool>& interrupt, std::string* port = nullptr);
+                                     const std::atomic<bool>& interrupt,
+                                     std::string* port = nullptr);
 
 // The same through an in-memory stream on a simulated clock (daq/memory_stream.hpp): the same
 // driver, recorder and database, as fast as the machine allows. options.serial.port is set to

@@ -9,7 +9,9 @@
 namespace siloflux::app {
 
 namespace {
-nlohmann::json num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
+nlohmann::json num(double v) {
+    return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
+}
 }  // namespace
 
 nlohmann::json CampaignRun::json() const {
@@ -31,7 +33,8 @@ nlohmann::json CampaignRun::json() const {
                           {"phi_A", num(g.phi_A)},
                           {"phi_A_se", num(g.phi_A_se)},
                           {"phi_A_velocity_corrected", num(g.phi_A_vel)}});
-    nlohmann::json phi = {{"value", num(r.phi_ff.value)}, {"se", num(r.phi_ff.se)}, {"method", r.phi_ff.method}};
+    nlohmann::json phi = {
+        {"value", num(r.phi_ff.value)}, {"se", num(r.phi_ff.se)}, {"method", r.phi_ff.method}};
     if (r.phi_ff.large_D) {
         const auto& L = *r.phi_ff.large_D;
         phi["large_D"] = {{"groups", L.groups},
@@ -44,21 +47,25 @@ nlohmann::json CampaignRun::json() const {
     }
     if (r.phi_ff.joint) {
         const auto& j = *r.phi_ff.joint;
-        phi["joint_fit"] = {{"ok", j.ok}, {"phi_ff", num(j.phi_ff)}, {"phi_ff_se", num(j.phi_ff_se)},
-                            {"n", num(j.n)}, {"n_se", num(j.n_se)}, {"rmse", num(j.rmse)}};
+        phi["joint_fit"] = {
+            {"ok", j.ok},    {"phi_ff", num(j.phi_ff)}, {"phi_ff_se", num(j.phi_ff_se)},
+            {"n", num(j.n)}, {"n_se", num(j.n_se)},     {"rmse", num(j.rmse)}};
     }
     nlohmann::json laws = nlohmann::json::array();
     for (const auto& f : r.fits) {
         const auto& info = analysis::law_info(f.law);
         nlohmann::json params = nlohmann::json::object();
         for (std::size_t i = 0; i < info.params.size() && i < f.params.size(); ++i)
-            params[info.params[i]] = {{"value", num(f.params[i])}, {"se", i < f.se.size() ? num(f.se[i]) : nullptr}};
-        nlohmann::json law = {{"law", f.name}, {"formula", info.formula}, {"ok", f.ok}, {"message", f.message},
-                              {"params", params}, {"rmse_F", num(f.rmse)}, {"n", f.n}};
+            params[info.params[i]] = {{"value", num(f.params[i])},
+                                      {"se", i < f.se.size() ? num(f.se[i]) : nullptr}};
+        nlohmann::json law = {
+            {"law", f.name},    {"formula", info.formula}, {"ok", f.ok}, {"message", f.message},
+            {"params", params}, {"rmse_F", num(f.rmse)},   {"n", f.n}};
         for (const auto& p : r.published)
             if (p.law == f.law) {
                 nlohmann::json pp = nlohmann::json::object();
-                for (std::size_t i = 0; i < info.params.size(); ++i) pp[info.params[i]] = p.params[i];
+                for (std::size_t i = 0; i < info.params.size(); ++i)
+                    pp[info.params[i]] = p.params[i];
                 law["published"] = {{"params", pp}, {"rmse_F", num(p.rmse)}};
             }
         laws.push_back(law);
@@ -66,7 +73,8 @@ nlohmann::json CampaignRun::json() const {
     return {{"ok", r.ok},
             {"message", r.message},
             {"method", {{"name", campaign_method}, {"version", campaign_method_version}}},
-            {"trials_used", [&] {
+            {"trials_used",
+             [&] {
                  int n = 0;
                  for (const auto& g : r.groups) n += g.n;
                  return n;
@@ -81,7 +89,8 @@ nlohmann::json CampaignRun::json() const {
               {"phi_b", num(r.phi_b)}}},
             {"params",
              {{"ratio_threshold", config.ratio_threshold},
-              {"phi_ff_given", config.phi_ff_given ? nlohmann::json(*config.phi_ff_given) : nlohmann::json(nullptr)},
+              {"phi_ff_given", config.phi_ff_given ? nlohmann::json(*config.phi_ff_given)
+                                                   : nlohmann::json(nullptr)},
               {"window_kg", {window.m_lo_kg, window.m_hi_kg}},
               {"time_window_s", {window.t_delay_s, window.t_len_s}}}}};
 }
@@ -119,7 +128,8 @@ CampaignRun analyse_campaign_from_db(db::Database& db, const db::TrialFilter& fi
     return run;
 }
 
-std::int64_t store_campaign(db::Database& db, const CampaignRun& run, const nlohmann::json& filter) {
+std::int64_t store_campaign(db::Database& db, const CampaignRun& run,
+                            const nlohmann::json& filter) {
     auto j = run.json();
     j["filter"] = filter;
     nlohmann::json params = j["params"];

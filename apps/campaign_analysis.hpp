@@ -21,8 +21,8 @@ struct CampaignRun {
     analysis::CampaignResult result;
     analysis::CampaignConfig config;
     analysis::WindowConfig window;
-    std::vector<TrialAnalysis> trials;       // every trial considered, with its flux result
-    std::map<std::string, int> left_out;     // reason -> count
+    std::vector<TrialAnalysis> trials;    // every trial considered, with its flux result
+    std::map<std::string, int> left_out;  // reason -> count
     nlohmann::json json() const;
 };
 

@@ -40,9 +40,10 @@ std::pair<double, double> parse_pair(const std::string& text, const std::string&
         if (a != comma || b != text.size() - comma - 1) throw std::invalid_argument("trailing");
         return {x, y};
     } catch (const std::exception&) {
-        throw UsageError(fmt::format("{} takes two numbers separated by a comma, like 0.5,2; "
-                                     "not '{}'",
-                                     what, text));
+        throw UsageError(
+            fmt::format("{} takes two numbers separated by a comma, like 0.5,2; "
+                        "not '{}'",
+                        what, text));
     }
 }
 

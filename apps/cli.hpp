@@ -17,7 +17,7 @@ inline constexpr int exit_usage = 2;    // bad usage or bad input
 
 // A bad argument or input found after parsing: exit code 2.
 class UsageError : public std::runtime_error {
-public:
+  public:
     using std::runtime_error::runtime_error;
 };
 

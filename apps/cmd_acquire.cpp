@@ -1,7 +1,7 @@
 // ports, sim-scale, acquire.
 #include <fmt/format.h>
-#include <nlohmann/json.hpp>
 #include <unistd.h>
+#include <nlohmann/json.hpp>
 
 #include <filesystem>
 #include <memory>
@@ -26,9 +26,11 @@ struct SerialArgs {
 
     void add(CLI::App* c, bool with_port) {
         if (with_port)
-            c->add_option("--port,-p", port, "serial device, e.g. /dev/ttyUSB0 or /dev/serial/by-id/...")
+            c->add_option("--port,-p", port,
+                          "serial device, e.g. /dev/ttyUSB0 or /dev/serial/by-id/...")
                 ->required();
-        c->add_option("--baud", baud, "baud rate (the balance's RS-232 menu)")->capture_default_str();
+        c->add_option("--baud", baud, "baud rate (the balance's RS-232 menu)")
+            ->capture_default_str();
         c->add_option("--data-bits", data_bits, "data bits, 7 or 8")->capture_default_str();
         c->add_option("--parity", parity, "none, odd or even")->capture_default_str();
         c->add_option("--stop-bits", stop_bits, "1 or 2")->capture_default_str();
@@ -50,7 +52,8 @@ struct SerialArgs {
     }
     std::chrono::milliseconds timeout() const {
         if (!(setup_timeout_s > 0.0 && setup_timeout_s <= 60.0))
-            throw UsageError(fmt::format("--setup-timeout must be 0 to 60 s, not {}", setup_timeout_s));
+            throw UsageError(
+                fmt::format("--setup-timeout must be 0 to 60 s, not {}", setup_timeout_s));
         return std::chrono::milliseconds(static_cast<long>(setup_timeout_s * 1000.0));
     }
 };
@@ -77,8 +80,9 @@ int run_ports(const PortsArgs& a) {
     }
     nlohmann::json out = nlohmann::json::array();
     if (ports.empty() && !a.json)
-        fmt::print("no serial ports found (a USB adapter shows up as /dev/ttyUSB0; see "
-                   "docs/acquisition.md)\n");
+        fmt::print(
+            "no serial ports found (a USB adapter shows up as /dev/ttyUSB0; see "
+            "docs/acquisition.md)\n");
     for (const auto& p : ports) {
         nlohmann::json j = {{"device", p.device}, {"by_id", p.by_id}, {"driver", p.driver}};
         std::string answer;
@@ -93,7 +97,8 @@ int run_ports(const PortsArgs& a) {
                 auto info = bal.set_up();
                 answer = fmt::format("OHAUS balance: {} (serial {})", info.version,
                                      info.serial.empty() ? "?" : info.serial);
-                j["balance"] = {{"version", info.version}, {"serial", info.serial},
+                j["balance"] = {{"version", info.version},
+                                {"serial", info.serial},
                                 {"simulated", info.simulated}};
             } catch (const std::exception& e) {
                 answer = e.what();
@@ -126,7 +131,7 @@ struct SimScaleArgs {
     double junk = 0;
     bool cr_only = false, garble = false, mute = false;
     std::vector<std::string> stalls, unit_switches;  // "AT,FOR" and "AT,UNIT"
-    std::vector<std::string> pan_off, busy;           // "AT,FOR"
+    std::vector<std::string> pan_off, busy;          // "AT,FOR"
 };
 
 int run_sim_scale(const SimScaleArgs& a) {
@@ -170,27 +175,33 @@ int run_sim_scale(const SimScaleArgs& a) {
     for (const auto& u : a.unplugs) {
         auto [at, len] = parse_pair(u, "--unplug");
         if (!(at >= 0) || !(len > 0))
-            throw UsageError(fmt::format("--unplug AT,FOR needs AT >= 0 and FOR > 0 seconds, not '{}'", u));
+            throw UsageError(
+                fmt::format("--unplug AT,FOR needs AT >= 0 and FOR > 0 seconds, not '{}'", u));
         if (!unplugs.empty() && at <= unplugs.back().at_s + unplugs.back().for_s)
-            throw UsageError(fmt::format("--unplug {} starts before the previous unplug has ended", u));
+            throw UsageError(
+                fmt::format("--unplug {} starts before the previous unplug has ended", u));
         unplugs.push_back({at, len});
     }
     if (!unplugs.empty() && a.symlink.empty())
-        throw UsageError("--unplug needs --symlink PATH: the device comes back at a new /dev/pts path, the symlink stays");
+        throw UsageError(
+            "--unplug needs --symlink PATH: the device comes back at a new /dev/pts path, the "
+            "symlink stays");
     daq::SimulatedBalance balance([model](double t) { return model.mass_g(t); }, cfg);
     install_signal_handlers();
     const auto t0 = std::chrono::steady_clock::now();
     serve_simulated_balance(
         balance, a.symlink,
         [&](const std::string& path) {
-            return fmt::format("simulated {} balance on {}{}: Q = {:g} g/s, opening {:g} s after the first print "
-                               "command, fill {:g} g. Ctrl-C ends it.",
-                               cfg.model, path, a.symlink.empty() ? "" : " (" + a.symlink + ")", a.flux_g_s,
-                               a.open_at_s, a.fill_g);
+            return fmt::format(
+                "simulated {} balance on {}{}: Q = {:g} g/s, opening {:g} s after the first print "
+                "command, fill {:g} g. Ctrl-C ends it.",
+                cfg.model, path, a.symlink.empty() ? "" : " (" + a.symlink + ")", a.flux_g_s,
+                a.open_at_s, a.fill_g);
         },
         [&] {
             return a.duration_s > 0 &&
-                   std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() >= a.duration_s;
+                   std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() >=
+                       a.duration_s;
         },
         unplugs);
     fmt::print(stderr, "sim-scale: {} reading lines printed\n", balance.lines_printed());
@@ -219,7 +230,8 @@ int run_acquire(const AcquireArgs& a) {
     o.balance.poll_period = std::chrono::milliseconds(static_cast<long>(a.period_ms));
     o.balance.setup_timeout = a.serial.timeout();
     o.balance.tare = a.tare;
-    if (a.duration_s < 0) throw UsageError(fmt::format("--duration must be > 0 s, not {}", a.duration_s));
+    if (a.duration_s < 0)
+        throw UsageError(fmt::format("--duration must be > 0 s, not {}", a.duration_s));
     if (a.duration_s > 0) o.duration_s = a.duration_s;
     o.until_drained = a.until_drained;
     o.db_path = a.db;
@@ -230,7 +242,8 @@ int run_acquire(const AcquireArgs& a) {
     if (!a.capture.empty()) {
         std::error_code ec;
         if (std::filesystem::exists(a.capture, ec))
-            throw UsageError(fmt::format("the capture {} exists already; captures are never overwritten", a.capture));
+            throw UsageError(fmt::format(
+                "the capture {} exists already; captures are never overwritten", a.capture));
     }
 
     auto& s = o.start;
@@ -241,7 +254,8 @@ int run_acquire(const AcquireArgs& a) {
     s.humidity_pct = a.humidity_pct;
     s.operator_name = a.operator_name;
     s.notes = a.notes;
-    if (a.fill_kg && !(*a.fill_kg > 0)) throw UsageError(fmt::format("--fill-kg must be > 0, not {}", *a.fill_kg));
+    if (a.fill_kg && !(*a.fill_kg > 0))
+        throw UsageError(fmt::format("--fill-kg must be > 0, not {}", *a.fill_kg));
     if (a.drop_height_mm && !(*a.drop_height_mm >= 0))
         throw UsageError(fmt::format("--drop-height-mm must be >= 0, not {}", *a.drop_height_mm));
     if (a.humidity_pct && !(*a.humidity_pct >= 0 && *a.humidity_pct <= 100))
@@ -250,9 +264,10 @@ int run_acquire(const AcquireArgs& a) {
     if (!a.grain.empty() || !a.aperture.empty() || !a.silo.empty()) {
         std::error_code ec;
         if (!std::filesystem::exists(a.db, ec))
-            throw UsageError(fmt::format("{} does not exist, so its catalog has no grain, aperture "
-                                         "or silo yet (see `siloflux catalog load-paper`)",
-                                         a.db));
+            throw UsageError(
+                fmt::format("{} does not exist, so its catalog has no grain, aperture "
+                            "or silo yet (see `siloflux catalog load-paper`)",
+                            a.db));
         db::Database d(a.db, db::OpenMode::existing);
         std::optional<db::Aperture> ap;
         std::optional<db::Silo> si;
@@ -260,12 +275,14 @@ int run_acquire(const AcquireArgs& a) {
         if (!a.aperture.empty()) ap = db::find_aperture(d, a.aperture), s.aperture_id = ap->id;
         if (!a.silo.empty()) si = db::find_silo(d, a.silo), s.silo_id = si->id;
         if (ap && si && ap->D_mm >= si->diameter_mm)
-            throw UsageError(fmt::format("aperture {} (D = {} mm) is not smaller than silo {} ({} mm)",
-                                         ap->name, ap->D_mm, si->name, si->diameter_mm));
+            throw UsageError(
+                fmt::format("aperture {} (D = {} mm) is not smaller than silo {} ({} mm)", ap->name,
+                            ap->D_mm, si->name, si->diameter_mm));
     }
     if (!a.repeat_of.empty()) {
         std::error_code ec;
-        if (!std::filesystem::exists(a.db, ec)) throw UsageError(fmt::format("{} does not exist", a.db));
+        if (!std::filesystem::exists(a.db, ec))
+            throw UsageError(fmt::format("{} does not exist", a.db));
         db::Database d(a.db, db::OpenMode::existing);
         s.parent_trial_id = db::find_trial(d, a.repeat_of).id;
     }
@@ -274,21 +291,28 @@ int run_acquire(const AcquireArgs& a) {
     install_signal_handlers();
     auto r = run_acquisition(o, interrupted);
     if (a.json) {
-        nlohmann::json j = {{"trial_id", r.trial_id},   {"uid", r.uid},
-                            {"status", r.status},       {"reason", r.reason},
-                            {"source", r.source},       {"samples", r.samples},
-                            {"bad_lines", r.bad_lines}, {"header_lines", r.header_lines},
-                            {"recording_s", r.recording_s}, {"rate_hz", r.rate_hz},
-                            {"balance", {{"version", r.balance.version},
-                                         {"serial", r.balance.serial},
-                                         {"simulated", r.balance.simulated}}},
+        nlohmann::json j = {{"trial_id", r.trial_id},
+                            {"uid", r.uid},
+                            {"status", r.status},
+                            {"reason", r.reason},
+                            {"source", r.source},
+                            {"samples", r.samples},
+                            {"bad_lines", r.bad_lines},
+                            {"header_lines", r.header_lines},
+                            {"recording_s", r.recording_s},
+                            {"rate_hz", r.rate_hz},
+                            {"balance",
+                             {{"version", r.balance.version},
+                              {"serial", r.balance.serial},
+                              {"simulated", r.balance.simulated}}},
                             {"db", a.db}};
         fmt::print("{}\n", j.dump(2));
     } else {
-        fmt::print("trial {} ({}) {}: {}; {} samples in {:.1f} s ({:.2f} Hz), {} bad lines; "
-                   "source {}\n",
-                   r.trial_id, r.uid, r.status, r.reason, r.samples, r.recording_s, r.rate_hz,
-                   r.bad_lines, r.source);
+        fmt::print(
+            "trial {} ({}) {}: {}; {} samples in {:.1f} s ({:.2f} Hz), {} bad lines; "
+            "source {}\n",
+            r.trial_id, r.uid, r.status, r.reason, r.samples, r.recording_s, r.rate_hz, r.bad_lines,
+            r.source);
     }
     return r.status == "complete" ? exit_ok : exit_failure;
 }
@@ -298,10 +322,12 @@ int run_acquire(const AcquireArgs& a) {
 void register_acquisition_commands(CLI::App& app, Action& action) {
     // ports
     auto pa = std::make_shared<PortsArgs>();
-    auto* ports = app.add_subcommand("ports", "list serial ports; --probe asks each for an OHAUS balance");
+    auto* ports =
+        app.add_subcommand("ports", "list serial ports; --probe asks each for an OHAUS balance");
     ports->add_flag("--probe", pa->probe, "send PV/PSN to each port and report what answers");
     ports->add_flag("--json", pa->json, "print JSON");
-    ports->add_option("devices", pa->extra, "further devices to list/probe (e.g. a pseudo-terminal)");
+    ports->add_option("devices", pa->extra,
+                      "further devices to list/probe (e.g. a pseudo-terminal)");
     pa->serial.add(ports, false);
     ports->callback([pa, &action] { action = [pa] { return run_ports(*pa); }; });
 
@@ -313,9 +339,11 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
         "answers like the real balance until Ctrl-C");
     ss->add_option("--symlink", sa->symlink, "also make this symlink to the device");
     ss->add_option("--flux-g-s", sa->flux_g_s, "steady mass flux Q in g/s")->capture_default_str();
-    ss->add_option("--open-at", sa->open_at_s, "seconds from the first print command to the opening")
+    ss->add_option("--open-at", sa->open_at_s,
+                   "seconds from the first print command to the opening")
         ->capture_default_str();
-    ss->add_option("--onset", sa->onset_s, "seconds for the flux to ramp up to Q")->capture_default_str();
+    ss->add_option("--onset", sa->onset_s, "seconds for the flux to ramp up to Q")
+        ->capture_default_str();
     ss->add_option("--fill-g", sa->fill_g, "grams in the silo; the flow ends when drained")
         ->capture_default_str();
     ss->add_option("--container-g", sa->container_g, "container on the pan, before any tare")
@@ -330,21 +358,32 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
     ss->add_option("--style", sa->style, "line format: manual (the manual's examples) or spec")
         ->capture_default_str();
     ss->add_flag("--no-ok", sa->no_ok, "do not acknowledge commands with OK!");
-    ss->add_option("--junk", sa->junk, "fault: chance per line of a burst of line noise before it (0-1)")
+    ss->add_option("--junk", sa->junk,
+                   "fault: chance per line of a burst of line noise before it (0-1)")
         ->capture_default_str();
     ss->add_flag("--cr-only", sa->cr_only, "fault: end lines with CR only");
-    ss->add_option("--stall", sa->stalls, "fault: AT,FOR: print nothing from AT for FOR seconds (balance time); repeatable");
+    ss->add_option(
+        "--stall", sa->stalls,
+        "fault: AT,FOR: print nothing from AT for FOR seconds (balance time); repeatable");
     ss->add_option("--pan-off", sa->pan_off,
-                   "fault: AT,FOR: the pan is lifted off from AT for FOR seconds: underload lines (-UL-); repeatable");
-    ss->add_option("--busy", sa->busy, "fault: AT,FOR: the balance answers and prints ES from AT for FOR seconds; repeatable");
-    ss->add_option("--unit-switch", sa->unit_switches,
-                   "fault: AT,UNIT: the display switches to UNIT (mg, g, kg, ...) at AT seconds; repeatable");
-    ss->add_flag("--garble", sa->garble, "fault: every byte with its high bit set (what a wrong baud rate looks like)");
-    ss->add_flag("--mute", sa->mute, "fault: answer nothing (a wrong port, a balance switched off)");
+                   "fault: AT,FOR: the pan is lifted off from AT for FOR seconds: underload lines "
+                   "(-UL-); repeatable");
+    ss->add_option(
+        "--busy", sa->busy,
+        "fault: AT,FOR: the balance answers and prints ES from AT for FOR seconds; repeatable");
+    ss->add_option(
+        "--unit-switch", sa->unit_switches,
+        "fault: AT,UNIT: the display switches to UNIT (mg, g, kg, ...) at AT seconds; repeatable");
+    ss->add_flag("--garble", sa->garble,
+                 "fault: every byte with its high bit set (what a wrong baud rate looks like)");
+    ss->add_flag("--mute", sa->mute,
+                 "fault: answer nothing (a wrong port, a balance switched off)");
     ss->add_option("--unplug", sa->unplugs,
-                   "AT,FOR: the device vanishes AT seconds after start for FOR seconds, then comes back behind "
+                   "AT,FOR: the device vanishes AT seconds after start for FOR seconds, then comes "
+                   "back behind "
                    "--symlink (a pulled USB adapter); repeatable");
-    ss->add_option("--duration", sa->duration_s, "exit after this many seconds (0: run until Ctrl-C)");
+    ss->add_option("--duration", sa->duration_s,
+                   "exit after this many seconds (0: run until Ctrl-C)");
     ss->callback([sa, &action] { action = [sa] { return run_sim_scale(*sa); }; });
 
     // acquire
@@ -355,10 +394,13 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
         "with a note, q = end; Ctrl-C aborts)");
     aa->serial.add(ac, true);
     add_db_option(ac, aa->db);
-    ac->add_option("--mode", aa->mode, "continuous (CP: the balance streams) or poll (IP on a schedule)")
+    ac->add_option("--mode", aa->mode,
+                   "continuous (CP: the balance streams) or poll (IP on a schedule)")
         ->capture_default_str();
-    ac->add_option("--period-ms", aa->period_ms, "poll mode: schedule period")->capture_default_str();
-    ac->add_option("--duration", aa->duration_s, "seconds of recording after set-up (default: until q or Ctrl-C)");
+    ac->add_option("--period-ms", aa->period_ms, "poll mode: schedule period")
+        ->capture_default_str();
+    ac->add_option("--duration", aa->duration_s,
+                   "seconds of recording after set-up (default: until q or Ctrl-C)");
     ac->add_flag("--until-drained", aa->until_drained, "end the trial when the flow has ended");
     ac->add_flag("--tare", aa->tare, "tare before recording and wait for a stable zero");
     ac->add_option("--grain", aa->grain, "grain batch (catalog name)");
@@ -366,12 +408,14 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
     ac->add_option("--silo", aa->silo, "silo (catalog name)");
     ac->add_option("--fill-kg", aa->fill_kg, "mass filled into the silo, kg");
     ac->add_option("--tare-g", aa->tare_g, "container tare, g");
-    ac->add_option("--drop-height-mm", aa->drop_height_mm, "drop from the aperture to the container, mm");
+    ac->add_option("--drop-height-mm", aa->drop_height_mm,
+                   "drop from the aperture to the container, mm");
     ac->add_option("--temperature-c", aa->temperature_c, "room temperature, °C");
     ac->add_option("--humidity", aa->humidity_pct, "relative humidity, %");
     ac->add_option("--operator", aa->operator_name, "who ran the trial");
     ac->add_option("--notes", aa->notes, "free notes");
-    ac->add_option("--capture", aa->capture, "also keep the raw byte stream in this new file (docs/replay-import.md)");
+    ac->add_option("--capture", aa->capture,
+                   "also keep the raw byte stream in this new file (docs/replay-import.md)");
     ac->add_option("--repeat-of", aa->repeat_of, "the trial this one repeats (id or uid)");
     ac->add_flag("--json", aa->json, "print a JSON summary at the end");
     ac->add_flag("--quiet", aa->quiet, "no live line and no keys");

@@ -12,12 +12,12 @@
 #include <iostream>
 #include <memory>
 
-#include "apps/cli.hpp"
 #include "apps/campaign_analysis.hpp"
+#include "apps/cli.hpp"
 #include "apps/filter_args.hpp"
 #include "apps/trial_analysis.hpp"
-#include "daq/ohaus_protocol.hpp"
 #include "apps/trial_json.hpp"
+#include "daq/ohaus_protocol.hpp"
 #include "db/catalog.hpp"
 #include "db/trials.hpp"
 
@@ -84,7 +84,8 @@ int run_trials_show(const TrialsShowArgs& a) {
     if (j.contains("settings") && j["settings"].is_object())
         fmt::print("  settings {}\n", j["settings"].dump());
     for (const auto& e : events)
-        fmt::print("  event    {:>8}  {}  {}\n", e.t_s ? fmt::format("{:.2f} s", *e.t_s) : "-", e.kind, e.note);
+        fmt::print("  event    {:>8}  {}  {}\n", e.t_s ? fmt::format("{:.2f} s", *e.t_s) : "-",
+                   e.kind, e.note);
     return exit_ok;
 }
 
@@ -118,8 +119,9 @@ int run_export(const ExportArgs& a) {
     if (a.format == "csv")
         text = "trial_id,trial_uid,seq,t_s,wall_time_utc,value,unit,mass_g,stable,raw\n";
     for (const auto& t : trials) {
-        SQLite::Statement q(d.sql(), "SELECT seq, t_s, wall_unix_s, value, unit, stable, raw FROM "
-                                     "samples WHERE trial_id = ? ORDER BY seq");
+        SQLite::Statement q(d.sql(),
+                            "SELECT seq, t_s, wall_unix_s, value, unit, stable, raw FROM "
+                            "samples WHERE trial_id = ? ORDER BY seq");
         q.bind(1, t.id);
         nlohmann::json samples = nlohmann::json::array();
         while (q.executeStep()) {
@@ -133,9 +135,12 @@ int run_export(const ExportArgs& a) {
                                     gpu ? fmt::format("{:.6g}", value * *gpu) : std::string(),
                                     q.getColumn(5).getInt(), csv_field(q.getColumn(6).getString()));
             } else {
-                samples.push_back({{"seq", q.getColumn(0).getInt64()}, {"t_s", q.getColumn(1).getDouble()},
-                                   {"wall_unix_s", q.getColumn(2).getDouble()}, {"value", value},
-                                   {"unit", unit}, {"stable", q.getColumn(5).getInt() != 0},
+                samples.push_back({{"seq", q.getColumn(0).getInt64()},
+                                   {"t_s", q.getColumn(1).getDouble()},
+                                   {"wall_unix_s", q.getColumn(2).getDouble()},
+                                   {"value", value},
+                                   {"unit", unit},
+                                   {"stable", q.getColumn(5).getInt() != 0},
                                    {"raw", q.getColumn(6).getString()}});
             }
         }
@@ -159,7 +164,8 @@ int run_export(const ExportArgs& a) {
         if (!f.flush()) throw std::runtime_error(fmt::format("writing {} failed", a.out));
     }
     std::filesystem::rename(tmp, a.out);
-    fmt::print(stderr, "wrote {} trial{} to {}\n", trials.size(), trials.size() == 1 ? "" : "s", a.out);
+    fmt::print(stderr, "wrote {} trial{} to {}\n", trials.size(), trials.size() == 1 ? "" : "s",
+               a.out);
     return exit_ok;
 }
 
@@ -169,7 +175,8 @@ int run_delete(const std::string& path, const std::string& id, bool yes) {
     if (!yes) {
         if (!::isatty(STDIN_FILENO))
             throw UsageError("not deleting without --yes when not asked on a terminal");
-        fmt::print(stderr, "delete trial {} ({}, {} samples, {})? [y/N] ", t.id, t.uid, t.samples, t.status);
+        fmt::print(stderr, "delete trial {} ({}, {} samples, {})? [y/N] ", t.id, t.uid, t.samples,
+                   t.status);
         std::string answer;
         std::getline(std::cin, answer);
         if (answer != "y" && answer != "Y" && answer != "yes") {
@@ -183,7 +190,8 @@ int run_delete(const std::string& path, const std::string& id, bool yes) {
     return exit_ok;
 }
 
-int run_exclude(const std::string& path, const std::string& id, const std::string& reason, bool include) {
+int run_exclude(const std::string& path, const std::string& id, const std::string& reason,
+                bool include) {
     db::Database d(path, db::OpenMode::existing);
     db::recover_interrupted(d);
     auto t = db::find_trial(d, id);
@@ -210,21 +218,26 @@ int run_coverage(const CoverageArgs& a) {
         nlohmann::json out = nlohmann::json::array();
         for (const auto& r : rows)
             if (!a.missing_only || r.missing > 0)
-                out.push_back({{"grain", r.pair.grain}, {"d_mm", r.pair.d_mm}, {"aperture", r.pair.aperture},
-                               {"D_mm", r.pair.D_mm}, {"ratio", r.pair.D_mm / r.pair.d_mm},
-                               {"repeats", r.pair.repeats}, {"good", r.good}, {"missing", r.missing},
+                out.push_back({{"grain", r.pair.grain},
+                               {"d_mm", r.pair.d_mm},
+                               {"aperture", r.pair.aperture},
+                               {"D_mm", r.pair.D_mm},
+                               {"ratio", r.pair.D_mm / r.pair.d_mm},
+                               {"repeats", r.pair.repeats},
+                               {"good", r.good},
+                               {"missing", r.missing},
                                {"planned", r.planned}});
         fmt::print("{}\n", out.dump(2));
         return exit_ok;
     }
-    fmt::print("{:<12}  {:<12}  {:>6}  {:>6}  {:>6}  {:>7}  {}\n", "grain", "aperture", "D/d", "good",
-               "needed", "missing", "");
+    fmt::print("{:<12}  {:<12}  {:>6}  {:>6}  {:>6}  {:>7}  {}\n", "grain", "aperture", "D/d",
+               "good", "needed", "missing", "");
     int missing = 0;
     for (const auto& r : rows) {
         missing += r.missing;
         if (a.missing_only && r.missing == 0) continue;
-        fmt::print("{:<12}  {:<12}  {:>6.1f}  {:>6}  {:>6}  {:>7}  {}\n", r.pair.grain, r.pair.aperture,
-                   r.pair.D_mm / r.pair.d_mm, r.good, r.pair.repeats, r.missing,
+        fmt::print("{:<12}  {:<12}  {:>6.1f}  {:>6}  {:>6}  {:>7}  {}\n", r.pair.grain,
+                   r.pair.aperture, r.pair.D_mm / r.pair.d_mm, r.good, r.pair.repeats, r.missing,
                    r.planned ? "" : "(not in the plan)");
     }
     fmt::print("{} pairs, {} trials still needed\n", rows.size(), missing);
@@ -241,7 +254,8 @@ int run_plan_add(const PlanArgs& a) {
     db::Database d(a.db, db::OpenMode::existing);
     auto g = db::find_grain(d, a.grain);
     std::vector<db::Aperture> aps;
-    for (const auto& key : a.apertures) aps.push_back(db::find_aperture(d, key));  // all checked first
+    for (const auto& key : a.apertures)
+        aps.push_back(db::find_aperture(d, key));  // all checked first
     SQLite::Transaction tx(d.sql());
     for (const auto& ap : aps) db::set_plan(d, g.id, ap.id, a.repeats);
     tx.commit();
@@ -253,9 +267,11 @@ int run_plan_add(const PlanArgs& a) {
 int run_repeat(const std::string& path, const std::string& id, bool run_it) {
     db::Database d(path, db::OpenMode::existing);
     auto t = db::find_trial(d, id);
-    SQLite::Statement q(d.sql(), "SELECT settings_json, s.name, coalesce(operator,''), fill_kg, "
-                                 "drop_height_mm, tare_g FROM trials t LEFT JOIN silos s ON s.id = t.silo_id "
-                                 "WHERE t.id = ?");
+    SQLite::Statement q(
+        d.sql(),
+        "SELECT settings_json, s.name, coalesce(operator,''), fill_kg, "
+        "drop_height_mm, tare_g FROM trials t LEFT JOIN silos s ON s.id = t.silo_id "
+        "WHERE t.id = ?");
     q.bind(1, t.id);
     q.executeStep();
     auto settings = nlohmann::json::parse(q.getColumn(0).getString(), nullptr, false);
@@ -272,7 +288,8 @@ int run_repeat(const std::string& path, const std::string& id, bool run_it) {
     add("--aperture", t.aperture);
     add("--silo", q.getColumn(1).getString());
     if (t.fill_kg) add("--fill-kg", fmt::format("{:g}", *t.fill_kg));
-    if (!q.getColumn(4).isNull()) add("--drop-height-mm", fmt::format("{:g}", q.getColumn(4).getDouble()));
+    if (!q.getColumn(4).isNull())
+        add("--drop-height-mm", fmt::format("{:g}", q.getColumn(4).getDouble()));
     if (!q.getColumn(5).isNull()) add("--tare-g", fmt::format("{:g}", q.getColumn(5).getDouble()));
     add("--operator", q.getColumn(2).getString());
     add("--repeat-of", std::to_string(t.id));
@@ -297,32 +314,40 @@ int run_repeat(const std::string& path, const std::string& id, bool run_it) {
 int run_catalog_load_paper(const std::string& path) {
     db::Database d(path, db::OpenMode::create);
     int n = db::load_paper_catalog(d);
-    fmt::print("added {} catalog entries from the paper's Tables S1 and S2 and its silos to {}\n", n, path);
+    fmt::print("added {} catalog entries from the paper's Tables S1 and S2 and its silos to {}\n",
+               n, path);
     return exit_ok;
 }
 
 int run_catalog_list(const std::string& path, const std::string& what, bool json) {
     if (what != "grains" && what != "apertures" && what != "silos" && what != "all")
-        throw UsageError(fmt::format("catalog list takes grains, apertures, silos or all, not '{}'", what));
+        throw UsageError(
+            fmt::format("catalog list takes grains, apertures, silos or all, not '{}'", what));
     db::Database d(path, db::OpenMode::existing);
     nlohmann::json out;
     if (what == "grains" || what == "all") {
         out["grains"] = nlohmann::json::array();
         for (const auto& g : db::list_grains(d))
-            out["grains"].push_back({{"name", g.name}, {"material", g.material}, {"d_mm", g.d_mm},
-                                     {"d_std_mm", opt_json(g.d_std_mm)}, {"rho_kg_m3", opt_json(g.rho_kg_m3)},
+            out["grains"].push_back({{"name", g.name},
+                                     {"material", g.material},
+                                     {"d_mm", g.d_mm},
+                                     {"d_std_mm", opt_json(g.d_std_mm)},
+                                     {"rho_kg_m3", opt_json(g.rho_kg_m3)},
                                      {"phi_cyl", opt_json(g.phi_cyl)}});
     }
     if (what == "apertures" || what == "all") {
         out["apertures"] = nlohmann::json::array();
         for (const auto& a : db::list_apertures(d))
-            out["apertures"].push_back({{"name", a.name}, {"material", a.material}, {"D_mm", a.D_mm},
+            out["apertures"].push_back({{"name", a.name},
+                                        {"material", a.material},
+                                        {"D_mm", a.D_mm},
                                         {"thickness_mm", opt_json(a.thickness_mm)}});
     }
     if (what == "silos" || what == "all") {
         out["silos"] = nlohmann::json::array();
         for (const auto& s : db::list_silos(d))
-            out["silos"].push_back({{"name", s.name}, {"material", s.material}, {"diameter_mm", s.diameter_mm}});
+            out["silos"].push_back(
+                {{"name", s.name}, {"material", s.material}, {"diameter_mm", s.diameter_mm}});
     }
     if (json) {
         fmt::print("{}\n", out.dump(2));
@@ -332,7 +357,8 @@ int run_catalog_list(const std::string& path, const std::string& what, bool json
         fmt::print("{}:\n", kind);
         for (auto& i : items) {
             std::string line = "  ";
-            for (auto& [k, v] : i.items()) line += fmt::format("{}={}  ", k, v.is_string() ? v.get<std::string>() : v.dump());
+            for (auto& [k, v] : i.items())
+                line += fmt::format("{}={}  ", k, v.is_string() ? v.get<std::string>() : v.dump());
             fmt::print("{}\n", line);
         }
     }
@@ -344,17 +370,28 @@ int run_catalog_show(const std::string& path, const std::string& name) {
     nlohmann::json j;
     for (const auto& g : db::list_grains(d))
         if (g.name == name)
-            j = {{"kind", "grain"}, {"name", g.name}, {"material", g.material}, {"d_mm", g.d_mm},
-                 {"d_std_mm", opt_json(g.d_std_mm)}, {"rho_kg_m3", opt_json(g.rho_kg_m3)},
+            j = {{"kind", "grain"},
+                 {"name", g.name},
+                 {"material", g.material},
+                 {"d_mm", g.d_mm},
+                 {"d_std_mm", opt_json(g.d_std_mm)},
+                 {"rho_kg_m3", opt_json(g.rho_kg_m3)},
                  {"phi_cyl", opt_json(g.phi_cyl)}};
     for (const auto& a : db::list_apertures(d))
         if (a.name == name)
-            j = {{"kind", "aperture"}, {"name", a.name}, {"material", a.material}, {"D_mm", a.D_mm},
+            j = {{"kind", "aperture"},
+                 {"name", a.name},
+                 {"material", a.material},
+                 {"D_mm", a.D_mm},
                  {"thickness_mm", opt_json(a.thickness_mm)}};
     for (const auto& s : db::list_silos(d))
         if (s.name == name)
-            j = {{"kind", "silo"}, {"name", s.name}, {"material", s.material}, {"diameter_mm", s.diameter_mm}};
-    if (j.is_null()) throw UsageError(fmt::format("no grain, aperture or silo named '{}' in {}", name, path));
+            j = {{"kind", "silo"},
+                 {"name", s.name},
+                 {"material", s.material},
+                 {"diameter_mm", s.diameter_mm}};
+    if (j.is_null())
+        throw UsageError(fmt::format("no grain, aperture or silo named '{}' in {}", name, path));
     db::TrialFilter f;
     if (j["kind"] == "grain") f.grain = name;
     std::size_t trials = 0;
@@ -400,24 +437,30 @@ void print_campaign(const CampaignRun& run) {
         fmt::print("campaign: {}\n", r.message);
         return;
     }
-    fmt::print("{:<12} {:>7} {:>7} {:>7} {:>3} {:>11} {:>10} {:>10} {:>7} {:>7} {:>7}\n", "grain", "d mm",
-               "D mm", "D/d", "n", "Q kg/s", "± se", "Q_ff", "F", "± se", "<phi>_A");
+    fmt::print("{:<12} {:>7} {:>7} {:>7} {:>3} {:>11} {:>10} {:>10} {:>7} {:>7} {:>7}\n", "grain",
+               "d mm", "D mm", "D/d", "n", "Q kg/s", "± se", "Q_ff", "F", "± se", "<phi>_A");
     for (const auto& g : r.groups)
-        fmt::print("{:<12} {:>7.3g} {:>7.3g} {:>7.1f} {:>3} {:>11.5g} {:>10.2g} {:>10.4g} {:>7.3f} {:>7.3f} {:>7.3f}\n",
-                   g.grain, g.d_m * 1000, g.D_m * 1000, g.ratio(), g.n, g.Q_mean, g.Q_se, g.Q_ff, g.F, g.F_se, g.phi_A);
+        fmt::print(
+            "{:<12} {:>7.3g} {:>7.3g} {:>7.1f} {:>3} {:>11.5g} {:>10.2g} {:>10.4g} {:>7.3f} "
+            "{:>7.3f} {:>7.3f}\n",
+            g.grain, g.d_m * 1000, g.D_m * 1000, g.ratio(), g.n, g.Q_mean, g.Q_se, g.Q_ff, g.F,
+            g.F_se, g.phi_A);
     const auto& pf = r.phi_ff;
     fmt::print("\nphi_ff = {:.4f} ± {:.4f}  ({})\n", pf.value, pf.se, pf.method);
     if (pf.large_D)
-        fmt::print("  from {} group(s) with D/d > {:g}: {:.4f}, RMSE {:.4f}; velocity-corrected {:.4f}; biased low by "
-                   "about {:.4f} under F = 1 - exp(-D/{:.3g}d)\n",
-                   pf.large_D->groups, run.config.ratio_threshold, pf.large_D->value, pf.large_D->rmse,
-                   pf.large_D->velocity_corrected, pf.large_D->bias, pf.large_D->bias_n);
+        fmt::print(
+            "  from {} group(s) with D/d > {:g}: {:.4f}, RMSE {:.4f}; velocity-corrected {:.4f}; "
+            "biased low by "
+            "about {:.4f} under F = 1 - exp(-D/{:.3g}d)\n",
+            pf.large_D->groups, run.config.ratio_threshold, pf.large_D->value, pf.large_D->rmse,
+            pf.large_D->velocity_corrected, pf.large_D->bias, pf.large_D->bias_n);
     if (pf.joint)
         fmt::print("  joint fit of phi_ff and n: {}\n",
-                   pf.joint->ok ? fmt::format("phi_ff = {:.4f} ± {:.4f}, n = {:.3g} ± {:.2g}, RMSE {:.4f}",
-                                              pf.joint->phi_ff, pf.joint->phi_ff_se, pf.joint->n, pf.joint->n_se,
-                                              pf.joint->rmse)
-                                : std::string("did not converge"));
+                   pf.joint->ok
+                       ? fmt::format("phi_ff = {:.4f} ± {:.4f}, n = {:.3g} ± {:.2g}, RMSE {:.4f}",
+                                     pf.joint->phi_ff, pf.joint->phi_ff_se, pf.joint->n,
+                                     pf.joint->n_se, pf.joint->rmse)
+                       : std::string("did not converge"));
     fmt::print("\nlaws fitted to F(D/d):\n");
     for (const auto& f : r.fits) {
         const auto& info = analysis::law_info(f.law);
@@ -427,13 +470,17 @@ void print_campaign(const CampaignRun& run) {
                               i < f.se.size() ? f.se[i] : NAN);
         std::string pub;
         for (const auto& p : r.published)
-            if (p.law == f.law) pub = fmt::format("; published parameters give RMSE {:.4f}", p.rmse);
+            if (p.law == f.law)
+                pub = fmt::format("; published parameters give RMSE {:.4f}", p.rmse);
         fmt::print("  {:<14} {}{}\n", f.name,
-                   f.ok ? fmt::format("{}, RMSE {:.4f}", ps, f.rmse) : "not fitted: " + f.message, pub);
+                   f.ok ? fmt::format("{}, RMSE {:.4f}", ps, f.rmse) : "not fitted: " + f.message,
+                   pub);
     }
-    fmt::print("\nsaturation against Q_ff: Beverloo 4 C phi_b / (pi phi_ff) = {:.3f}, Benyamine C' phi_b / phi_ff "
-               "= {:.3f} (phi_b = {:.3f})\n",
-               r.beverloo_saturation, r.benyamine_saturation, r.phi_b);
+    fmt::print(
+        "\nsaturation against Q_ff: Beverloo 4 C phi_b / (pi phi_ff) = {:.3f}, Benyamine C' phi_b "
+        "/ phi_ff "
+        "= {:.3f} (phi_b = {:.3f})\n",
+        r.beverloo_saturation, r.benyamine_saturation, r.phi_b);
     if (!run.left_out.empty()) {
         fmt::print("left out:");
         for (const auto& [why, n] : run.left_out) fmt::print(" {} {};", n, why);
@@ -484,13 +531,15 @@ int run_analyze(const AnalyzeArgs& a) {
         fmt::print("trial {}: no flux: {}\n", r.trial.id, r.flux.message);
     } else {
         const auto& f = r.flux;
-        fmt::print("trial {}  {}  Q = {:.5f} ± {:.5f} kg/s  ({}; R² = {:.6f}; n = {})\n", r.trial.id,
-                   f.classification, f.Q_kg_s, f.Q_se_kg_s, f.se_method, f.r2, f.n);
-        fmt::print("  window: {} rule, t = {:.2f}..{:.2f} s, M - M_open = {:.3f}..{:.3f} kg; opening at "
-                   "{:.2f} s ({})\n",
-                   analysis::to_string(f.rule), f.t0_s, f.t1_s, f.m0_kg, f.m1_kg, f.t_open_s,
-                   f.opening_marked ? "operator's mark" : "detected");
-        for (const auto& c : f.clogs) fmt::print("  clog at {:.2f} s for {:.2f} s\n", c.t_s, c.duration_s);
+        fmt::print("trial {}  {}  Q = {:.5f} ± {:.5f} kg/s  ({}; R² = {:.6f}; n = {})\n",
+                   r.trial.id, f.classification, f.Q_kg_s, f.Q_se_kg_s, f.se_method, f.r2, f.n);
+        fmt::print(
+            "  window: {} rule, t = {:.2f}..{:.2f} s, M - M_open = {:.3f}..{:.3f} kg; opening at "
+            "{:.2f} s ({})\n",
+            analysis::to_string(f.rule), f.t0_s, f.t1_s, f.m0_kg, f.m1_kg, f.t_open_s,
+            f.opening_marked ? "operator's mark" : "detected");
+        for (const auto& c : f.clogs)
+            fmt::print("  clog at {:.2f} s for {:.2f} s\n", c.t_s, c.duration_s);
         if (!f.message.empty()) fmt::print("  note: {}\n", f.message);
     }
     return r.flux.ok ? exit_ok : exit_failure;
@@ -517,7 +566,9 @@ void register_database_commands(CLI::App& app, Action& action) {
     show->callback([sa, &action] { action = [sa] { return run_trials_show(*sa); }; });
 
     auto ea = std::make_shared<ExportArgs>();
-    auto* ex = trials->add_subcommand("export", "write trials' samples as CSV (one header row, units in the column names) or JSON");
+    auto* ex = trials->add_subcommand(
+        "export",
+        "write trials' samples as CSV (one header row, units in the column names) or JSON");
     add_db_option(ex, ea->db);
     ex->add_option("id", ea->id, "trial id or uid");
     ex->add_flag("--all", ea->all, "every trial");
@@ -541,18 +592,23 @@ void register_database_commands(CLI::App& app, Action& action) {
     add_db_option(exc, xa->db);
     exc->add_option("id", xa->id, "trial id or uid")->required();
     exc->add_option("--reason", xa->reason, "why")->required();
-    exc->callback([xa, &action] { action = [xa] { return run_exclude(xa->db, xa->id, xa->reason, false); }; });
+    exc->callback([xa, &action] {
+        action = [xa] { return run_exclude(xa->db, xa->id, xa->reason, false); };
+    });
 
     auto ia = std::make_shared<IdArgs>();
     auto* inc = trials->add_subcommand("include", "take an excluded trial back into campaigns");
     add_db_option(inc, ia->db);
     inc->add_option("id", ia->id, "trial id or uid")->required();
-    inc->callback([ia, &action] { action = [ia] { return run_exclude(ia->db, ia->id, "", true); }; });
+    inc->callback(
+        [ia, &action] { action = [ia] { return run_exclude(ia->db, ia->id, "", true); }; });
 
     auto cva = std::make_shared<CoverageArgs>();
-    auto* cov = trials->add_subcommand("coverage", "good trials per grain x aperture pair of the plan, and what is missing");
+    auto* cov = trials->add_subcommand(
+        "coverage", "good trials per grain x aperture pair of the plan, and what is missing");
     add_db_option(cov, cva->db);
-    cov->add_option("--repeats", cva->repeats, "good trials needed for pairs not in the plan")->capture_default_str();
+    cov->add_option("--repeats", cva->repeats, "good trials needed for pairs not in the plan")
+        ->capture_default_str();
     cov->add_flag("--missing", cva->missing_only, "only the pairs that still need trials");
     cov->add_flag("--json", cva->json, "print JSON");
     cov->callback([cva, &action] { action = [cva] { return run_coverage(*cva); }; });
@@ -562,11 +618,13 @@ void register_database_commands(CLI::App& app, Action& action) {
     add_db_option(plan, pla->db);
     plan->add_option("--grain", pla->grain, "grain batch")->required();
     plan->add_option("--aperture", pla->apertures, "apertures (names or D in mm)")->required();
-    plan->add_option("--repeats", pla->repeats, "good trials needed per pair")->capture_default_str();
+    plan->add_option("--repeats", pla->repeats, "good trials needed per pair")
+        ->capture_default_str();
     plan->callback([pla, &action] { action = [pla] { return run_plan_add(*pla); }; });
 
     auto ra = std::make_shared<IdArgs>();
-    auto* rep = trials->add_subcommand("repeat", "print the acquire command that repeats a trial's metadata (--run runs it)");
+    auto* rep = trials->add_subcommand(
+        "repeat", "print the acquire command that repeats a trial's metadata (--run runs it)");
     add_db_option(rep, ra->db);
     rep->add_option("id", ra->id, "trial id or uid")->required();
     rep->add_flag("--run", ra->run, "run the command");
@@ -575,7 +633,8 @@ void register_database_commands(CLI::App& app, Action& action) {
     auto* catalog = app.add_subcommand("catalog", "grain batches, apertures and silos");
     catalog->require_subcommand(1);
     auto cdb = std::make_shared<std::string>();
-    auto* lp = catalog->add_subcommand("load-paper", "load the paper's grains (Table S1), apertures (Table S2) and silos");
+    auto* lp = catalog->add_subcommand(
+        "load-paper", "load the paper's grains (Table S1), apertures (Table S2) and silos");
     add_db_option(lp, *cdb);
     lp->callback([cdb, &action] { action = [cdb] { return run_catalog_load_paper(*cdb); }; });
     auto ldb = std::make_shared<std::string>();
@@ -611,17 +670,22 @@ void register_database_commands(CLI::App& app, Action& action) {
         } else {
             add->add_option("--diameter", ca->diameter_mm, "inner diameter, mm")->required();
         }
-        add->callback([ca, kind, &action] { action = [ca, kind] { return run_catalog_add(kind, *ca); }; });
+        add->callback(
+            [ca, kind, &action] { action = [ca, kind] { return run_catalog_add(kind, *ca); }; });
     }
 
     auto aa = std::make_shared<AnalyzeArgs>();
-    auto* an = app.add_subcommand("analyze", "fit the steady flux Q of a trial and store the result");
+    auto* an =
+        app.add_subcommand("analyze", "fit the steady flux Q of a trial and store the result");
     add_db_option(an, aa->db);
     an->add_option("--trial", aa->trial, "trial id or uid");
-    an->add_flag("--campaign", aa->campaign, "analyse a campaign: the trials of the filters, grouped by grain and aperture");
+    an->add_flag("--campaign", aa->campaign,
+                 "analyse a campaign: the trials of the filters, grouped by grain and aperture");
     aa->filter.add(an, false);
-    an->add_option("--phi-ff", aa->phi_ff, "campaign: use this free-fall packing (e.g. 0.56) instead of estimating it");
-    an->add_option("--threshold", aa->threshold, "campaign: phi_ff from the groups with D/d above this")
+    an->add_option("--phi-ff", aa->phi_ff,
+                   "campaign: use this free-fall packing (e.g. 0.56) instead of estimating it");
+    an->add_option("--threshold", aa->threshold,
+                   "campaign: phi_ff from the groups with D/d above this")
         ->capture_default_str();
     an->add_option("--window-kg", aa->window_kg, "mass window: discharged mass from,to in kg")
         ->capture_default_str();

@@ -35,7 +35,8 @@ int run_dem_command(const DemCommand& a) {
     if (!a.out.empty()) {
         std::ofstream csv(fs::path(a.out) / "mass_out.csv");
         csv << "t_s,mass_out_kg\n";
-        for (const auto& s : run.samples) csv << fmt::format("{:.6f},{:.9g}\n", s.t_s, s.mass_out_kg);
+        for (const auto& s : run.samples)
+            csv << fmt::format("{:.6f},{:.9g}\n", s.t_s, s.mass_out_kg);
         std::ofstream js(fs::path(a.out) / "run.json");
         js << run.json.dump(2) << "\n";
         if (!csv || !js) throw std::runtime_error(fmt::format("cannot write into {}", a.out));
@@ -44,22 +45,28 @@ int run_dem_command(const DemCommand& a) {
         fmt::print("{}\n", run.json.dump(2));
     } else {
         const double sqrt_gD = std::sqrt(c.g * c.D_m);
-        fmt::print("{} grains (d = {} mm) through D = {} mm (D/d = {:.1f}), {:.2f} s of discharge: ", c.grains,
-                   a.dem.d_mm, a.dem.D_mm, a.dem.D_mm / a.dem.d_mm, a.dem.discharge_s);
+        fmt::print(
+            "{} grains (d = {} mm) through D = {} mm (D/d = {:.1f}), {:.2f} s of discharge: ",
+            c.grains, a.dem.d_mm, a.dem.D_mm, a.dem.D_mm / a.dem.d_mm, a.dem.discharge_s);
         if (q.ok) {
-            fmt::print("Q = {:.5f} ± {:.5f} kg/s (95 %: ± {:.5f}; {} window)\n", q.Q_kg_s, q.Q_se_kg_s, q.Q_ci95_kg_s,
-                       analysis::to_string(q.rule));
-            fmt::print("aperture fields ({} snapshots): <phi>_A = {:.3f}, <u_z>_A = {:.3f} sqrt(gD) (phase average; "
-                       "area average of the profile {:.3f}), u_c = {:.3f} sqrt(gD), rho A <u_z phi>_A = {:.5f} kg/s, "
-                       "covariance error {:.2f} %\n",
-                       f.snapshots, f.phi_A, f.u_phase_A / sqrt_gD, f.u_area_A / sqrt_gD, f.u_centre / sqrt_gD,
-                       f.flux_kg_s(c.material.rho), 100 * f.covariance_error);
+            fmt::print("Q = {:.5f} ± {:.5f} kg/s (95 %: ± {:.5f}; {} window)\n", q.Q_kg_s,
+                       q.Q_se_kg_s, q.Q_ci95_kg_s, analysis::to_string(q.rule));
+            fmt::print(
+                "aperture fields ({} snapshots): <phi>_A = {:.3f}, <u_z>_A = {:.3f} sqrt(gD) "
+                "(phase average; "
+                "area average of the profile {:.3f}), u_c = {:.3f} sqrt(gD), rho A <u_z phi>_A = "
+                "{:.5f} kg/s, "
+                "covariance error {:.2f} %\n",
+                f.snapshots, f.phi_A, f.u_phase_A / sqrt_gD, f.u_area_A / sqrt_gD,
+                f.u_centre / sqrt_gD, f.flux_kg_s(c.material.rho), 100 * f.covariance_error);
         } else {
             fmt::print("no flux: {}\n", q.message);
         }
         fmt::print("{} steps of {:.3g} s in {:.1f} s ({:.2f} M particle-steps/s, {} thread{})\n",
-                   run.json["steps"].get<long>(), run.json["dt_s"].get<double>(), run.json["wall_s"].get<double>(),
-                   run.json["throughput_particle_steps_per_s"].get<double>() / 1e6, c.threads, c.threads == 1 ? "" : "s");
+                   run.json["steps"].get<long>(), run.json["dt_s"].get<double>(),
+                   run.json["wall_s"].get<double>(),
+                   run.json["throughput_particle_steps_per_s"].get<double>() / 1e6, c.threads,
+                   c.threads == 1 ? "" : "s");
     }
     return q.ok ? exit_ok : exit_failure;
 }
@@ -70,7 +77,9 @@ void register_dem_command(CLI::App& app, Action& action) {
     auto* dem = app.add_subcommand("dem", "the built-in DEM of the silo");
     dem->require_subcommand(1);
     auto a = std::make_shared<DemCommand>();
-    auto* r = dem->add_subcommand("run", "fill a silo (grains rained in, or packed in at once: --fill), open the aperture, discharge; print Q");
+    auto* r = dem->add_subcommand("run",
+                                  "fill a silo (grains rained in, or packed in at once: --fill), "
+                                  "open the aperture, discharge; print Q");
     a->dem.add_options(r);
     r->add_option("--out", a->out, "folder for mass_out.csv (t_s,mass_out_kg) and run.json");
     r->add_flag("--json", a->json, "print JSON");

@@ -8,11 +8,11 @@
 #include <thread>
 
 #include "apps/acquisition.hpp"
-#include "apps/cli.hpp"
 #include "apps/campaign_analysis.hpp"
+#include "apps/cli.hpp"
 #include "apps/dem_runner.hpp"
-#include "apps/sim_campaign.hpp"
 #include "apps/report.hpp"
+#include "apps/sim_campaign.hpp"
 #include "apps/trial_analysis.hpp"
 #include "daq/simulated_balance.hpp"
 #include "db/catalog.hpp"
@@ -37,18 +37,25 @@ struct DemoArgs {
 int run_dem_campaign(const DemoArgs& a, db::Database& database) {
     SimCampaign c;
     c.name = "demo-dem";
-    c.base = {{"silo-d", 28.0}, {"grains", 1000}, {"discharge-s", 3.0}, {"balance", {{"drop-height-mm", 50.0}}}};
+    c.base = {{"silo-d", 28.0},
+              {"grains", 1000},
+              {"discharge-s", 3.0},
+              {"balance", {{"drop-height-mm", 50.0}}}};
     c.grains = {{"demo-dem-2.00", 2.0, 0.0, 2500.0}};
     c.apertures_mm = {8.0, 10.0, 12.0};
     c.repeats = 2;
     c.seed = 1;
     c.transport = "pty";
     const std::size_t total = c.apertures_mm.size() * static_cast<std::size_t>(c.repeats);
-    fmt::print("\nDEM campaign: d = 2 mm grains (1000, recycled) in a 28 mm silo, D/d = 4, 5, 6, two seeds each "
-               "({} cases, {} at a time); each discharge recorded from the simulated balance on a pseudo-terminal\n",
-               total, a.jobs > 0 ? a.jobs : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())));
-    fmt::print("{:<22}  {:>6}  {:>5}  {:>12}  {:>12}  {:>10}  {:>8}\n", "case", "trial", "D/d", "fitted Q", "DEM's own",
-               "difference", "DEM wall");
+    fmt::print(
+        "\nDEM campaign: d = 2 mm grains (1000, recycled) in a 28 mm silo, D/d = 4, 5, 6, two "
+        "seeds each "
+        "({} cases, {} at a time); each discharge recorded from the simulated balance on a "
+        "pseudo-terminal\n",
+        total,
+        a.jobs > 0 ? a.jobs : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())));
+    fmt::print("{:<22}  {:>6}  {:>5}  {:>12}  {:>12}  {:>10}  {:>8}\n", "case", "trial", "D/d",
+               "fitted Q", "DEM's own", "difference", "DEM wall");
     std::fflush(stdout);
     CampaignRunOptions o;
     o.db = a.db;
@@ -61,18 +68,21 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
         } else if (oc.state == "failed") {
             all_ok = false;
             fmt::print("{:<22}  failed: {}\n", oc.c.key, oc.message);
-        } else if (!oc.result["ok"].get<bool>() || !oc.result["dem_flux_same_interval_kg_s"].is_number()) {
+        } else if (!oc.result["ok"].get<bool>() ||
+                   !oc.result["dem_flux_same_interval_kg_s"].is_number()) {
             // Small apertures clog: an arch forms and the flow stops. A result, not a failure.
             const auto& tr = oc.result["trial"];
             fmt::print("{:<22}  {:>6}  {:>5.1f}  {} ({}): left out of F below\n", oc.c.key,
                        oc.result["trial_id"].get<long>(), oc.c.D_mm / 2.0,
-                       tr.value("classification", std::string("no flux")), tr.value("message", std::string("")));
+                       tr.value("classification", std::string("no flux")),
+                       tr.value("message", std::string("")));
         } else {
             double q = oc.result["trial"]["Q_kg_s"].get<double>();
             double own = oc.result["dem_flux_same_interval_kg_s"].get<double>();
-            fmt::print("{:<22}  {:>6}  {:>5.1f}  {:>7.5f} kg/s  {:>7.5f} kg/s  {:>+8.2f} %  {:>6.0f} s\n", oc.c.key,
-                       oc.result["trial_id"].get<long>(), oc.c.D_mm / 2.0, q, own, 100 * (q / own - 1),
-                       oc.result["dem"]["wall_s"].get<double>());
+            fmt::print(
+                "{:<22}  {:>6}  {:>5.1f}  {:>7.5f} kg/s  {:>7.5f} kg/s  {:>+8.2f} %  {:>6.0f} s\n",
+                oc.c.key, oc.result["trial_id"].get<long>(), oc.c.D_mm / 2.0, q, own,
+                100 * (q / own - 1), oc.result["dem"]["wall_s"].get<double>());
         }
         std::fflush(stdout);
     };
@@ -88,15 +98,19 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
         fmt::print(stderr, "campaign: {}\n", run.result.message);
         return exit_failure;
     }
-    fmt::print("\nF = Q / Q_ff with phi_ff = 0.56 (given: the paper's DEM value), mean of the seeds:\n");
+    fmt::print(
+        "\nF = Q / Q_ff with phi_ff = 0.56 (given: the paper's DEM value), mean of the seeds:\n");
     for (const auto& g : run.result.groups)
-        fmt::print("  D/d = {:4.1f}  n = {}  F = {:.3f} ± {:.3f}   paper's F = 1 - exp(-D/13d) = {:.3f}\n", g.ratio(),
-                   g.n, g.F, g.F_se, 1 - std::exp(-g.ratio() / 13));
+        fmt::print(
+            "  D/d = {:4.1f}  n = {}  F = {:.3f} ± {:.3f}   paper's F = 1 - exp(-D/13d) = {:.3f}\n",
+            g.ratio(), g.n, g.F, g.F_se, 1 - std::exp(-g.ratio() / 13));
     const auto& e = run.result.fits.front();
     if (e.ok)
-        fmt::print("fitted n = {:.1f} ± {:.1f} (the paper: 13 from experiments; its simulations approach free fall "
-                   "more slowly)\n",
-                   e.params[0], e.se[0]);
+        fmt::print(
+            "fitted n = {:.1f} ± {:.1f} (the paper: 13 from experiments; its simulations approach "
+            "free fall "
+            "more slowly)\n",
+            e.params[0], e.se[0]);
     store_campaign(database, run, {{"grain", c.grains.front().name}});
     auto files = write_report(database, run, a.report, true);
     fmt::print("wrote {} figure and table files to {}/\n", files.written.size(), a.report);
@@ -106,7 +120,9 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
 int run_demo(const DemoArgs& a) {
     if (!(a.duration_s >= 5 && a.duration_s <= 600))
         throw UsageError(fmt::format("--duration must be 5 to 600 s, not {}", a.duration_s));
-    if (a.jobs < 0) throw UsageError(fmt::format("--jobs must be >= 0 (0: the cores available), not {}", a.jobs));
+    if (a.jobs < 0)
+        throw UsageError(
+            fmt::format("--jobs must be >= 0 (0: the cores available), not {}", a.jobs));
     db::Database database(a.db, db::OpenMode::create);
     db::load_paper_catalog(database);
     auto grain = db::find_grain(database, a.grain);
@@ -118,8 +134,9 @@ int run_demo(const DemoArgs& a) {
     const double rho = grain.rho_kg_m3.value_or(2500.0);
     const double A = M_PI * D * D / 4.0;
     const double Q_true = A * rho * std::sqrt(g * D) * a.phi_ff * (1.0 - std::exp(-D / (a.n * d)));
-    fmt::print("siloflux demo: {} grains (d = {} mm) through {} (D = {} mm, D/d = {:.1f}) in silo {}\n",
-               grain.name, grain.d_mm, ap.name, ap.D_mm, ap.D_mm / grain.d_mm, silo.name);
+    fmt::print(
+        "siloflux demo: {} grains (d = {} mm) through {} (D = {} mm, D/d = {:.1f}) in silo {}\n",
+        grain.name, grain.d_mm, ap.name, ap.D_mm, ap.D_mm / grain.d_mm, silo.name);
     fmt::print("simulated flux from F = 1 - exp(-D/{}d), phi_ff = {}: Q = {:.4f} kg/s\n\n", a.n,
                a.phi_ff, Q_true);
 
@@ -153,9 +170,12 @@ int run_demo(const DemoArgs& a) {
         o.start.fill_kg = model.fill_g / 1000.0;
         o.start.operator_name = "demo";
         o.start.command = command_line;
-        o.start.notes = fmt::format("demo, {} mode, true Q = {:.6f} kg/s", daq::to_string(mode), Q_true);
-        fmt::print("recording a {:g} s trial in {} mode from the simulated balance on a pseudo-terminal ...\n",
-                   a.duration_s, daq::to_string(mode));
+        o.start.notes =
+            fmt::format("demo, {} mode, true Q = {:.6f} kg/s", daq::to_string(mode), Q_true);
+        fmt::print(
+            "recording a {:g} s trial in {} mode from the simulated balance on a pseudo-terminal "
+            "...\n",
+            a.duration_s, daq::to_string(mode));
         std::fflush(stdout);
         AcquireResult r = acquire_from_simulated(balance, o, interrupted);
         if (r.status != "complete") {
@@ -168,26 +188,29 @@ int run_demo(const DemoArgs& a) {
             fmt::print(stderr, "trial {}: {}\n", r.trial_id, an.flux.message);
             return exit_failure;
         }
-        rows.push_back({daq::to_string(mode), r.trial_id, an.flux.Q_kg_s, an.flux.Q_se_kg_s, r.rate_hz,
-                        analysis::to_string(an.flux.rule), r.status, r.samples});
+        rows.push_back({daq::to_string(mode), r.trial_id, an.flux.Q_kg_s, an.flux.Q_se_kg_s,
+                        r.rate_hz, analysis::to_string(an.flux.rule), r.status, r.samples});
     }
-    fmt::print("\n{:>6}  {:<10}  {:>7}  {:>7}  {:<7}  {:>12}  {:>12}  {:>10}  {:>8}\n", "trial", "mode",
-               "samples", "rate Hz", "window", "fitted Q", "± se", "true Q", "error");
+    fmt::print("\n{:>6}  {:<10}  {:>7}  {:>7}  {:<7}  {:>12}  {:>12}  {:>10}  {:>8}\n", "trial",
+               "mode", "samples", "rate Hz", "window", "fitted Q", "± se", "true Q", "error");
     bool all_good = true;
     for (const auto& r : rows) {
         double err = (r.Q - Q_true) / Q_true;
         all_good = all_good && std::abs(err) < 0.01;
-        fmt::print("{:>6}  {:<10}  {:>7}  {:>7.2f}  {:<7}  {:>8.5f} kg/s  {:>7.5f} kg/s  {:>10.5f}  {:>+7.3f} %\n",
-                   r.id, r.mode, r.samples, r.rate, r.rule, r.Q, r.se, Q_true, 100.0 * err);
+        fmt::print(
+            "{:>6}  {:<10}  {:>7}  {:>7.2f}  {:<7}  {:>8.5f} kg/s  {:>7.5f} kg/s  {:>10.5f}  "
+            "{:>+7.3f} %\n",
+            r.id, r.mode, r.samples, r.rate, r.rule, r.Q, r.se, Q_true, 100.0 * err);
     }
     if (!all_good) {
         fmt::print(stderr, "a fitted Q is more than 1 % off the simulated one\n");
         return exit_failure;
     }
     if (!a.no_dem && run_dem_campaign(a, database) != exit_ok) return exit_failure;
-    fmt::print("\nthe trials are in {}: try `build/bin/siloflux trials list --db {}` and "
-               "`build/bin/siloflux analyze --db {} --campaign`\n",
-               a.db, a.db, a.db);
+    fmt::print(
+        "\nthe trials are in {}: try `build/bin/siloflux trials list --db {}` and "
+        "`build/bin/siloflux analyze --db {} --campaign`\n",
+        a.db, a.db, a.db);
     return exit_ok;
 }
 
@@ -201,10 +224,14 @@ void register_demo_command(CLI::App& app, Action& action) {
                                  "with the simulated one");
     c->add_option("--db", a->db, "database to record into")->capture_default_str();
     c->add_option("--duration", a->duration_s, "seconds per trial")->capture_default_str();
-    c->add_option("--grain", a->grain, "grain batch from the paper's catalog")->capture_default_str();
-    c->add_option("--aperture", a->aperture, "aperture from the paper's catalog")->capture_default_str();
-    c->add_option("--report", a->report, "folder for the DEM campaign's figures")->capture_default_str();
-    c->add_option("--jobs", a->jobs, "DEM cases at once (0: the cores available)")->capture_default_str();
+    c->add_option("--grain", a->grain, "grain batch from the paper's catalog")
+        ->capture_default_str();
+    c->add_option("--aperture", a->aperture, "aperture from the paper's catalog")
+        ->capture_default_str();
+    c->add_option("--report", a->report, "folder for the DEM campaign's figures")
+        ->capture_default_str();
+    c->add_option("--jobs", a->jobs, "DEM cases at once (0: the cores available)")
+        ->capture_default_str();
     c->add_flag("--no-dem", a->no_dem, "skip the DEM campaign (the analytic trials only)");
     c->callback([a, &action] { action = [a] { return run_demo(*a); }; });
 }

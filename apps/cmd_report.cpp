@@ -28,16 +28,20 @@ struct ReportArgs {
 // Two stored campaign analyses side by side (e.g. before and after a change of window).
 int run_compare(const ReportArgs& a) {
     auto comma = a.compare.find(',');
-    if (comma == std::string::npos) throw UsageError(fmt::format("--compare takes two analysis ids, like 3,7; not '{}'", a.compare));
+    if (comma == std::string::npos)
+        throw UsageError(
+            fmt::format("--compare takes two analysis ids, like 3,7; not '{}'", a.compare));
     std::string ids[2] = {a.compare.substr(0, comma), a.compare.substr(comma + 1)};
     db::Database d(a.db, db::OpenMode::existing);
     nlohmann::json res[2];
     for (int k = 0; k < 2; ++k) {
         if (ids[k].empty() || ids[k].find_first_not_of("0123456789") != std::string::npos)
             throw UsageError(fmt::format("--compare: '{}' is not an analysis id", ids[k]));
-        SQLite::Statement q(d.sql(), "SELECT results_json FROM analyses WHERE id = ? AND scope = 'campaign'");
+        SQLite::Statement q(
+            d.sql(), "SELECT results_json FROM analyses WHERE id = ? AND scope = 'campaign'");
         q.bind(1, static_cast<std::int64_t>(std::stoll(ids[k])));
-        if (!q.executeStep()) throw UsageError(fmt::format("no campaign analysis {} in {}", ids[k], a.db));
+        if (!q.executeStep())
+            throw UsageError(fmt::format("no campaign analysis {} in {}", ids[k], a.db));
         res[k] = nlohmann::json::parse(q.getColumn(0).getString());
     }
     std::error_code ec;
@@ -49,28 +53,37 @@ int run_compare(const ReportArgs& a) {
     std::string md = fmt::format("# Campaign analyses {} and {} side by side\n\n", ids[0], ids[1]);
     for (int k = 0; k < 2; ++k)
         md += fmt::format("- analysis {}: window {} kg, time window {} s, phi_ff {} ({})\n", ids[k],
-                          res[k]["params"]["window_kg"].dump(), res[k]["params"]["time_window_s"].dump(),
-                          num(res[k]["phi_ff"]["value"], "{:.4f}"), res[k]["phi_ff"]["method"].get<std::string>());
-    md += fmt::format("\n| grain | D (mm) | D/d | Q ({}) kg/s | Q ({}) kg/s | change | F ({}) | F ({}) |\n|---|---|---|---|---|---|---|---|\n",
-                      ids[0], ids[1], ids[0], ids[1]);
+                          res[k]["params"]["window_kg"].dump(),
+                          res[k]["params"]["time_window_s"].dump(),
+                          num(res[k]["phi_ff"]["value"], "{:.4f}"),
+                          res[k]["phi_ff"]["method"].get<std::string>());
+    md += fmt::format(
+        "\n| grain | D (mm) | D/d | Q ({}) kg/s | Q ({}) kg/s | change | F ({}) | F ({}) "
+        "|\n|---|---|---|---|---|---|---|---|\n",
+        ids[0], ids[1], ids[0], ids[1]);
     for (const auto& g : res[0]["groups"]) {
         const nlohmann::json* other = nullptr;
         for (const auto& h : res[1]["groups"])
             if (h["grain"] == g["grain"] && h["D_mm"] == g["D_mm"]) other = &h;
         std::string change = "-";
         if (other && (*other)["Q_mean_kg_s"].is_number() && g["Q_mean_kg_s"].is_number())
-            change = fmt::format("{:+.2f} %", 100 * ((*other)["Q_mean_kg_s"].get<double>() / g["Q_mean_kg_s"].get<double>() - 1));
-        md += fmt::format("| {} | {} | {:.1f} | {} | {} | {} | {} | {} |\n", g["grain"].get<std::string>(),
-                          num(g["D_mm"]), g["ratio"].get<double>(), num(g["Q_mean_kg_s"]),
-                          other ? num((*other)["Q_mean_kg_s"]) : "-", change, num(g["F"], "{:.3f}"),
-                          other ? num((*other)["F"], "{:.3f}") : "-");
+            change = fmt::format(
+                "{:+.2f} %",
+                100 * ((*other)["Q_mean_kg_s"].get<double>() / g["Q_mean_kg_s"].get<double>() - 1));
+        md += fmt::format("| {} | {} | {:.1f} | {} | {} | {} | {} | {} |\n",
+                          g["grain"].get<std::string>(), num(g["D_mm"]), g["ratio"].get<double>(),
+                          num(g["Q_mean_kg_s"]), other ? num((*other)["Q_mean_kg_s"]) : "-", change,
+                          num(g["F"], "{:.3f}"), other ? num((*other)["F"], "{:.3f}") : "-");
     }
-    md += "\n| law | parameter | analysis " + ids[0] + " | analysis " + ids[1] + " |\n|---|---|---|---|\n";
+    md += "\n| law | parameter | analysis " + ids[0] + " | analysis " + ids[1] +
+          " |\n|---|---|---|---|\n";
     for (std::size_t l = 0; l < res[0]["laws"].size() && l < res[1]["laws"].size(); ++l)
         for (const auto& [p, v] : res[0]["laws"][l]["params"].items())
-            md += fmt::format("| {} | {} | {} | {} |\n", res[0]["laws"][l]["law"].get<std::string>(), p,
-                              num(v["value"]), num(res[1]["laws"][l]["params"][p]["value"]));
-    auto path = (std::filesystem::path(a.out) / fmt::format("compare-{}-{}.md", ids[0], ids[1])).string();
+            md +=
+                fmt::format("| {} | {} | {} | {} |\n", res[0]["laws"][l]["law"].get<std::string>(),
+                            p, num(v["value"]), num(res[1]["laws"][l]["params"][p]["value"]));
+    auto path =
+        (std::filesystem::path(a.out) / fmt::format("compare-{}-{}.md", ids[0], ids[1])).string();
     std::ofstream f(path);
     f << md;
     if (!f) throw std::runtime_error(fmt::format("cannot write {}", path));
@@ -111,19 +124,24 @@ int run_report(const ReportArgs& a) {
 
 void register_report_command(CLI::App& app, Action& action) {
     auto a = std::make_shared<ReportArgs>();
-    auto* c = app.add_subcommand("report",
-                                 "write the campaign's figures (PNG and SVG: M(t) per trial, Q vs D, "
-                                 "<phi>_A vs D/d, F vs D/d with the laws) and its parameter tables");
+    auto* c =
+        app.add_subcommand("report",
+                           "write the campaign's figures (PNG and SVG: M(t) per trial, Q vs D, "
+                           "<phi>_A vs D/d, F vs D/d with the laws) and its parameter tables");
     add_db_option(c, a->db);
     c->add_option("--out,-o", a->out, "folder to write into")->required();
     a->filter.add(c, false);
     c->add_option("--phi-ff", a->phi_ff, "use this free-fall packing instead of estimating it");
-    c->add_option("--threshold", a->threshold, "phi_ff from the groups with D/d above this")->capture_default_str();
-    c->add_option("--window-kg", a->window_kg, "mass window of each trial, kg")->capture_default_str();
-    c->add_option("--time-window", a->time_window, "time window for small fluxes: delay,length in s")
+    c->add_option("--threshold", a->threshold, "phi_ff from the groups with D/d above this")
+        ->capture_default_str();
+    c->add_option("--window-kg", a->window_kg, "mass window of each trial, kg")
+        ->capture_default_str();
+    c->add_option("--time-window", a->time_window,
+                  "time window for small fluxes: delay,length in s")
         ->capture_default_str();
     c->add_flag("--no-trials", a->no_trials, "no per-trial M(t) figures");
-    c->add_option("--compare", a->compare, "two stored campaign analysis ids, A,B: a table of both side by side");
+    c->add_option("--compare", a->compare,
+                  "two stored campaign analysis ids, A,B: a table of both side by side");
     c->callback([a, &action] { action = [a] { return run_report(*a); }; });
 }
 

@@ -53,15 +53,16 @@ json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 // Read once at start: a request can only ever name one of these, never a path on disk.
 class Assets {
-public:
+  public:
     explicit Assets(const fs::path& dir) {
         std::error_code ec;
         if (!fs::is_directory(dir, ec) || !fs::exists(dir / "index.html", ec))
-            throw UsageError(fmt::format("no dashboard files in {} (index.html missing): run scripts/setup.sh and "
-                                         "build, or give --assets DIR",
-                                         dir.string()));
-        for (auto it = fs::recursive_directory_iterator(dir, ec); it != fs::recursive_directory_iterator();
-             it.increment(ec)) {
+            throw UsageError(fmt::format(
+                "no dashboard files in {} (index.html missing): run scripts/setup.sh and "
+                "build, or give --assets DIR",
+                dir.string()));
+        for (auto it = fs::recursive_directory_iterator(dir, ec);
+             it != fs::recursive_directory_iterator(); it.increment(ec)) {
             if (ec) break;
             if (!it->is_regular_file()) continue;
             auto rel = fs::relative(it->path(), dir).generic_string();
@@ -81,16 +82,21 @@ public:
 
     static std::string content_type(const std::string& path) {
         static const std::map<std::string, std::string> types = {
-            {".html", "text/html; charset=utf-8"}, {".js", "text/javascript; charset=utf-8"},
-            {".mjs", "text/javascript; charset=utf-8"}, {".css", "text/css; charset=utf-8"},
-            {".svg", "image/svg+xml"}, {".png", "image/png"}, {".json", "application/json"},
-            {".ico", "image/x-icon"}, {".txt", "text/plain; charset=utf-8"}};
+            {".html", "text/html; charset=utf-8"},
+            {".js", "text/javascript; charset=utf-8"},
+            {".mjs", "text/javascript; charset=utf-8"},
+            {".css", "text/css; charset=utf-8"},
+            {".svg", "image/svg+xml"},
+            {".png", "image/png"},
+            {".json", "application/json"},
+            {".ico", "image/x-icon"},
+            {".txt", "text/plain; charset=utf-8"}};
         auto ext = fs::path(path == "/" ? "/index.html" : path).extension().string();
         auto it = types.find(ext);
         return it == types.end() ? "application/octet-stream" : it->second;
     }
 
-private:
+  private:
     std::map<std::string, std::string> files_;
     std::string dir_;
 };
@@ -143,7 +149,8 @@ std::int64_t whole(const std::string& s, const char* what) {
 }
 
 constexpr std::initializer_list<const char*> filter_params = {
-    "grain", "d", "D", "D_min", "D_max", "ratio_min", "ratio_max", "since", "until", "status", "source", "excluded"};
+    "grain",     "d",     "D",     "D_min",  "D_max",  "ratio_min",
+    "ratio_max", "since", "until", "status", "source", "excluded"};
 
 // The same filters as `trials list` (the query's names are the flags' without dashes).
 FilterArgs filter_from(const Request& r) {
@@ -160,7 +167,8 @@ FilterArgs filter_from(const Request& r) {
     f.status = text_param(r, "status");
     f.source = text_param(r, "source");
     if (auto e = text_param(r, "excluded")) {
-        if (*e != "0" && *e != "1") throw BadParam(fmt::format("excluded must be 0 or 1, not '{}'", *e));
+        if (*e != "0" && *e != "1")
+            throw BadParam(fmt::format("excluded must be 0 or 1, not '{}'", *e));
         f.excluded = *e == "1";
     }
     return f;
@@ -177,8 +185,10 @@ db::TrialFilter checked(const FilterArgs& f) {
 analysis::WindowConfig window_from(const Request& r) {
     analysis::WindowConfig cfg;
     try {
-        if (auto w = text_param(r, "window_kg")) std::tie(cfg.m_lo_kg, cfg.m_hi_kg) = parse_pair(*w, "window_kg");
-        if (auto w = text_param(r, "time_window")) std::tie(cfg.t_delay_s, cfg.t_len_s) = parse_pair(*w, "time_window");
+        if (auto w = text_param(r, "window_kg"))
+            std::tie(cfg.m_lo_kg, cfg.m_hi_kg) = parse_pair(*w, "window_kg");
+        if (auto w = text_param(r, "time_window"))
+            std::tie(cfg.t_delay_s, cfg.t_len_s) = parse_pair(*w, "time_window");
         cfg.validate();
     } catch (const UsageError& e) {
         throw BadParam(e.what());
@@ -191,7 +201,7 @@ analysis::WindowConfig window_from(const Request& r) {
 // ---- the API ----------------------------------------------------------------------------------
 
 class Api : public http::Handler {
-public:
+  public:
     Api(std::string db_path, const Assets& assets, std::chrono::milliseconds poll)
         : db_path_(std::move(db_path)), assets_(assets), poll_(poll) {}
 
@@ -202,7 +212,8 @@ public:
                 Response res{200, Assets::content_type(r.path), *body, "no-cache"};
                 return res;
             }
-            return Response{404, "text/plain; charset=utf-8", fmt::format("nothing at {}\n", r.path)};
+            return Response{404, "text/plain; charset=utf-8",
+                            fmt::format("nothing at {}\n", r.path)};
         } catch (const BadParam& e) {
             return error_response(400, e.what());
         } catch (const db::BadInput& e) {
@@ -211,7 +222,7 @@ public:
         }
     }
 
-private:
+  private:
     db::Database& database() {
         if (!db_) db_ = std::make_unique<db::Database>(db_path_, db::OpenMode::read_only);
         return *db_;
@@ -235,7 +246,9 @@ private:
         return error_response(404, fmt::format("no API at {} (see docs/dashboard.md)", r.path));
     }
 
-    db::TrialSummary summary(std::int64_t id) { return db::find_trial(database(), std::to_string(id)); }
+    db::TrialSummary summary(std::int64_t id) {
+        return db::find_trial(database(), std::to_string(id));
+    }
 
     Reply status(const Request& r) {
         check_known(r, {});
@@ -284,7 +297,8 @@ private:
         for (std::size_t i = 0; i < s.size(); ++i)
             if (s.t_s[i] >= f.t0_s && s.t_s[i] <= f.t1_s) {
                 t.push_back(s.t_s[i]);
-                m.push_back(sample_grams(s.value[i], s.unit(i), id, static_cast<std::int64_t>(i)) / 1000.0);
+                m.push_back(sample_grams(s.value[i], s.unit(i), id, static_cast<std::int64_t>(i)) /
+                            1000.0);
             }
         if (t.size() < 2) return nullptr;
         double tm = 0, mm = 0;
@@ -292,7 +306,8 @@ private:
         tm /= static_cast<double>(t.size());
         mm /= static_cast<double>(t.size());
         double sxy = 0, sxx = 0;
-        for (std::size_t i = 0; i < t.size(); ++i) sxy += (t[i] - tm) * (m[i] - mm), sxx += (t[i] - tm) * (t[i] - tm);
+        for (std::size_t i = 0; i < t.size(); ++i)
+            sxy += (t[i] - tm) * (m[i] - mm), sxx += (t[i] - tm) * (t[i] - tm);
         double slope = sxx > 0 ? sxy / sxx : 0, icpt = mm - slope * tm;
         const std::size_t stride = std::max<std::size_t>(1, t.size() / 2000);
         json rt = json::array(), rg = json::array();
@@ -311,7 +326,8 @@ private:
         check_known(r, {"max"});
         std::int64_t max = 5000;
         if (auto m = text_param(r, "max")) max = whole(*m, "max");
-        if (max < 2 || max > 200000) throw BadParam(fmt::format("max must be 2 to 200000, not {}", max));
+        if (max < 2 || max > 200000)
+            throw BadParam(fmt::format("max must be 2 to 200000, not {}", max));
         auto t = summary(id);
         auto& d = database();
         // One read transaction: the samples and the last seq agree while a recorder adds rows.
@@ -355,8 +371,9 @@ private:
     Reply analyses(const Request& r, std::int64_t id) {
         check_known(r, {});
         auto t = summary(id);
-        SQLite::Statement q(database().sql(), "SELECT id, method, version, params_json, results_json, created_utc "
-                                              "FROM analyses WHERE trial_id = ? ORDER BY id");
+        SQLite::Statement q(database().sql(),
+                            "SELECT id, method, version, params_json, results_json, created_utc "
+                            "FROM analyses WHERE trial_id = ? ORDER BY id");
         q.bind(1, t.id);
         json out = json::array();
         while (q.executeStep())
@@ -371,7 +388,8 @@ private:
 
     Reply campaign(const Request& r) {
         std::vector<const char*> known(filter_params);
-        for (const char* k : {"window_kg", "time_window", "phi_ff", "threshold"}) known.push_back(k);
+        for (const char* k : {"window_kg", "time_window", "phi_ff", "threshold"})
+            known.push_back(k);
         check_known(r, known);
         auto cfg = window_from(r);
         FilterArgs fa = filter_from(r);
@@ -413,7 +431,8 @@ private:
             for (int i = 0; i <= 200; ++i) {
                 double ratio = lo * std::pow(hi / lo, i / 200.0);
                 analysis::FluxPoint pt;
-                pt.d_m = d, pt.D_m = ratio * d, pt.rho_kg_m3 = rho, pt.phi_b = phi_b > 0 ? phi_b : 0.6;
+                pt.d_m = d, pt.D_m = ratio * d, pt.rho_kg_m3 = rho,
+                pt.phi_b = phi_b > 0 ? phi_b : 0.6;
                 double F = analysis::law_F(f.law, f.params, pt, r.phi_ff.value);
                 x.push_back(ratio);
                 y.push_back(num(F));
@@ -442,8 +461,10 @@ private:
             if (st->ended) return std::nullopt;
             std::string out;
             auto& d = database();
-            SQLite::Statement q(d.sql(), "SELECT seq, t_s, value, unit, wall_unix_s FROM samples WHERE trial_id = ? "
-                                         "AND seq > ? ORDER BY seq LIMIT 5000");
+            SQLite::Statement q(
+                d.sql(),
+                "SELECT seq, t_s, value, unit, wall_unix_s FROM samples WHERE trial_id = ? "
+                "AND seq > ? ORDER BY seq LIMIT 5000");
             q.bind(1, st->id);
             q.bind(2, st->after);
             json seq = json::array(), ts = json::array(), ms = json::array(), wall = json::array();
@@ -451,13 +472,14 @@ private:
                 st->after = q.getColumn(0).getInt64();
                 seq.push_back(st->after);
                 ts.push_back(q.getColumn(1).getDouble());
-                ms.push_back(sample_grams(q.getColumn(2).getDouble(), q.getColumn(3).getString(), st->id,
-                                          st->after));
+                ms.push_back(sample_grams(q.getColumn(2).getDouble(), q.getColumn(3).getString(),
+                                          st->id, st->after));
                 wall.push_back(q.getColumn(4).getDouble());
             }
             if (!seq.empty())
-                out += fmt::format("event: samples\nid: {}\ndata: {}\n\n", st->after,
-                                   json{{"seq", seq}, {"t_s", ts}, {"m_g", ms}, {"wall_unix_s", wall}}.dump());
+                out += fmt::format(
+                    "event: samples\nid: {}\ndata: {}\n\n", st->after,
+                    json{{"seq", seq}, {"t_s", ts}, {"m_g", ms}, {"wall_unix_s", wall}}.dump());
             auto now = std::chrono::steady_clock::now();
             if (now - st->last_status >= std::chrono::seconds(1) || !seq.empty()) {
                 auto s = db::find_trial(d, std::to_string(st->id));
@@ -467,7 +489,8 @@ private:
                     out += fmt::format("event: status\ndata: {}\n\n", trial_json(s).dump());
                 }
                 if (s.status != "recording" && !more) {
-                    out += fmt::format("event: end\ndata: {}\n\n", json{{"status", s.status}}.dump());
+                    out +=
+                        fmt::format("event: end\ndata: {}\n\n", json{{"status", s.status}}.dump());
                     st->ended = true;
                 }
             }
@@ -488,21 +511,26 @@ struct ServeArgs {
     double poll_s = 0.2;
 };
 
-
 int run_serve(const ServeArgs& a) {
     auto colon = a.listen.rfind(':');
     if (colon == std::string::npos || colon == 0)
-        throw UsageError(fmt::format("--listen must be HOST:PORT (e.g. 127.0.0.1:8080), not '{}'", a.listen));
+        throw UsageError(
+            fmt::format("--listen must be HOST:PORT (e.g. 127.0.0.1:8080), not '{}'", a.listen));
     std::string host = a.listen.substr(0, colon), port_text = a.listen.substr(colon + 1);
-    if (host.size() > 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
+    if (host.size() > 2 && host.front() == '[' && host.back() == ']')
+        host = host.substr(1, host.size() - 2);
     unsigned port = 0;
     auto [p, ec] = std::from_chars(port_text.data(), port_text.data() + port_text.size(), port);
-    if (port_text.empty() || ec != std::errc{} || p != port_text.data() + port_text.size() || port > 65535)
+    if (port_text.empty() || ec != std::errc{} || p != port_text.data() + port_text.size() ||
+        port > 65535)
         throw UsageError(fmt::format("--listen: the port must be 0 to 65535, not '{}'", port_text));
-    if (a.threads < 1 || a.threads > 64) throw UsageError(fmt::format("--threads must be 1 to 64, not {}", a.threads));
-    if (!(a.poll_s >= 0.01 && a.poll_s <= 5)) throw UsageError(fmt::format("--poll must be 0.01 to 5 s, not {}", a.poll_s));
+    if (a.threads < 1 || a.threads > 64)
+        throw UsageError(fmt::format("--threads must be 1 to 64, not {}", a.threads));
+    if (!(a.poll_s >= 0.01 && a.poll_s <= 5))
+        throw UsageError(fmt::format("--poll must be 0.01 to 5 s, not {}", a.poll_s));
     {
-        db::Database check(a.db, db::OpenMode::read_only);  // a bad file is named now, not per request
+        db::Database check(a.db,
+                           db::OpenMode::read_only);  // a bad file is named now, not per request
     }
     Assets assets(a.assets.empty() ? default_assets_dir() : fs::path(a.assets));
     http::ServerOptions o;
@@ -519,8 +547,9 @@ int run_serve(const ServeArgs& a) {
     }
     bool loopback = host == "127.0.0.1" || host == "::1" || host == "localhost";
     fmt::print("serving {} read-only on http://{}:{}/ ({} files from {}){}\n", a.db,
-               host.find(':') != std::string::npos ? "[" + host + "]" : host, server->port(), assets.size(),
-               assets.dir(), loopback ? "" : "; NOTE: reachable from other machines");
+               host.find(':') != std::string::npos ? "[" + host + "]" : host, server->port(),
+               assets.size(), assets.dir(),
+               loopback ? "" : "; NOTE: reachable from other machines");
     std::fflush(stdout);
     // Ctrl-C or SIGTERM stops the server: a watcher thread polls the CLI's interrupted flag.
     install_signal_handlers();
@@ -538,12 +567,16 @@ int run_serve(const ServeArgs& a) {
 
 void register_serve_command(CLI::App& app, Action& action) {
     auto a = std::make_shared<ServeArgs>();
-    auto* c = app.add_subcommand("serve", "the dashboard: browse trials and campaigns, watch a trial live (read-only)");
+    auto* c = app.add_subcommand(
+        "serve", "the dashboard: browse trials and campaigns, watch a trial live (read-only)");
     add_db_option(c, a->db);
-    c->add_option("--listen", a->listen, "HOST:PORT to listen on (0 as the port: any free one)")->capture_default_str();
-    c->add_option("--assets", a->assets, "the front end's folder (default: share/siloflux/web beside the binary)");
+    c->add_option("--listen", a->listen, "HOST:PORT to listen on (0 as the port: any free one)")
+        ->capture_default_str();
+    c->add_option("--assets", a->assets,
+                  "the front end's folder (default: share/siloflux/web beside the binary)");
     c->add_option("--threads", a->threads, "threads serving connections")->capture_default_str();
-    c->add_option("--poll", a->poll_s, "seconds between looks for new samples of a live trial")->capture_default_str();
+    c->add_option("--poll", a->poll_s, "seconds between looks for new samples of a live trial")
+        ->capture_default_str();
     c->callback([a, &action] { action = [a] { return run_serve(*a); }; });
 }
 

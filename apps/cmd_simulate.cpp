@@ -44,11 +44,14 @@ void print_trial(const nlohmann::json& out) {
                out["port"].get<std::string>(), out["samples"].get<long>());
     if (out["dem_flux_same_interval_kg_s"].is_number()) {
         double own = out["dem_flux_same_interval_kg_s"].get<double>();
-        fmt::print("analysed Q = {:.5f} ± {:.5f} kg/s ({} window); the DEM's own flux over the same interval "
-                   "{:.5f} kg/s ({:+.2f} %); the DEM's Q over its own window {}\n",
-                   q, se, tr["window"]["rule"].get<std::string>(), own, 100 * (q / own - 1),
-                   out["dem"]["Q_kg_s"].is_number() ? fmt::format("{:.5f} kg/s", out["dem"]["Q_kg_s"].get<double>())
-                                                    : std::string("-"));
+        fmt::print(
+            "analysed Q = {:.5f} ± {:.5f} kg/s ({} window); the DEM's own flux over the same "
+            "interval "
+            "{:.5f} kg/s ({:+.2f} %); the DEM's Q over its own window {}\n",
+            q, se, tr["window"]["rule"].get<std::string>(), own, 100 * (q / own - 1),
+            out["dem"]["Q_kg_s"].is_number()
+                ? fmt::format("{:.5f} kg/s", out["dem"]["Q_kg_s"].get<double>())
+                : std::string("-"));
     }
 }
 
@@ -80,20 +83,24 @@ int run_one(SimulateCommand& s, CLI::App* cmd) {
         }
         for (const char* k : {"grain", "aperture", "silo"}) {
             if (!j.contains(k)) continue;
-            if (!j[k].is_string()) throw UsageError(fmt::format("{}: '{}' must be a catalog name", a.scenario, k));
+            if (!j[k].is_string())
+                throw UsageError(fmt::format("{}: '{}' must be a catalog name", a.scenario, k));
             if (!given((std::string("--") + k).c_str()))
-                (k[0] == 'g' ? a.grain : k[0] == 'a' ? a.aperture : a.silo) = j[k].get<std::string>();
+                (k[0] == 'g'   ? a.grain
+                 : k[0] == 'a' ? a.aperture
+                               : a.silo) = j[k].get<std::string>();
         }
     }
     auto prepared = prepare_simulated_trial(a);  // everything checked before the DEM runs
     install_signal_handlers();
     auto cfg = a.dem.config();
-    if (!a.quiet) fmt::print(stderr, "simulating {} grains through D = {} mm ...\n", cfg.grains, a.dem.D_mm);
+    if (!a.quiet)
+        fmt::print(stderr, "simulating {} grains through D = {} mm ...\n", cfg.grains, a.dem.D_mm);
     auto run = run_dem(a.dem, !a.quiet);
     auto out = record_simulated_trial(prepared, run);
     if (out["status"] != "complete") {
-        fmt::print(stderr, "trial {} ended {}: {}\n", out["trial_id"].get<long>(), out["status"].get<std::string>(),
-                   out["reason"].get<std::string>());
+        fmt::print(stderr, "trial {} ended {}: {}\n", out["trial_id"].get<long>(),
+                   out["status"].get<std::string>(), out["reason"].get<std::string>());
         return exit_failure;
     }
     if (a.json)
@@ -109,25 +116,30 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
     for (const auto* opt : cmd->get_options()) {
         std::string name = opt->get_name();
         if (opt->count() == 0) continue;
-        if (name == "--campaign" || name == "--db" || name == "--jobs" || name == "--transport" || name == "--json" ||
-            name == "--quiet")
+        if (name == "--campaign" || name == "--db" || name == "--jobs" || name == "--transport" ||
+            name == "--json" || name == "--quiet")
             continue;
-        throw UsageError(fmt::format("{} does not go with --campaign: a campaign's settings are in its file "
-                                     "(\"base\"; see docs/simulation.md)",
-                                     name));
+        throw UsageError(
+            fmt::format("{} does not go with --campaign: a campaign's settings are in its file "
+                        "(\"base\"; see docs/simulation.md)",
+                        name));
     }
     auto c = SimCampaign::read(s.campaign);
-    if (s.jobs < 0) throw UsageError(fmt::format("--jobs must be >= 0 (0: the cores available), not {}", s.jobs));
+    if (s.jobs < 0)
+        throw UsageError(
+            fmt::format("--jobs must be >= 0 (0: the cores available), not {}", s.jobs));
     CampaignRunOptions o;
     o.db = s.args.db;
     o.jobs = s.jobs;
     if (cmd->count("--transport")) o.transport = s.args.transport;
     o.quiet = s.args.quiet;
-    const std::size_t total = c.grains.size() * c.apertures_mm.size() * static_cast<std::size_t>(c.repeats);
+    const std::size_t total =
+        c.grains.size() * c.apertures_mm.size() * static_cast<std::size_t>(c.repeats);
     if (!s.args.quiet && !s.args.json) {
-        fmt::print("campaign {}: {} grains x {} apertures x {} repeats = {} cases into {}\n", c.name, c.grains.size(),
-                   c.apertures_mm.size(), c.repeats, total, o.db);
-        fmt::print("{:<24} {:>6} {:>6} {:>12} {:>12} {:>9}\n", "case", "trial", "D/d", "fitted Q", "DEM's own", "diff");
+        fmt::print("campaign {}: {} grains x {} apertures x {} repeats = {} cases into {}\n",
+                   c.name, c.grains.size(), c.apertures_mm.size(), c.repeats, total, o.db);
+        fmt::print("{:<24} {:>6} {:>6} {:>12} {:>12} {:>9}\n", "case", "trial", "D/d", "fitted Q",
+                   "DEM's own", "diff");
         std::fflush(stdout);
     }
     std::size_t n = 0;
@@ -135,8 +147,8 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
         ++n;
         if (s.args.quiet || s.args.json) return;
         if (oc.state == "done-before") {
-            fmt::print("{:<24} {:>6} {:>6.2f}   done before\n", oc.c.key, oc.result["trial_id"].get<long>(),
-                       oc.c.D_mm / oc.c.grain->d_mm);
+            fmt::print("{:<24} {:>6} {:>6.2f}   done before\n", oc.c.key,
+                       oc.result["trial_id"].get<long>(), oc.c.D_mm / oc.c.grain->d_mm);
         } else if (oc.state == "failed") {
             fmt::print("{:<24} failed: {}\n", oc.c.key, oc.message);
         } else {
@@ -144,8 +156,9 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
             bool both = r["ok"].get<bool>() && r["dem_flux_same_interval_kg_s"].is_number();
             double q = both ? r["trial"]["Q_kg_s"].get<double>() : NAN;
             double own = both ? r["dem_flux_same_interval_kg_s"].get<double>() : NAN;
-            fmt::print("{:<24} {:>6} {:>6.2f} {:>7.5f} kg/s {:>7.5f} kg/s {:>+8.2f} %   [{}/{}]\n", oc.c.key,
-                       r["trial_id"].get<long>(), oc.c.D_mm / oc.c.grain->d_mm, q, own, 100 * (q / own - 1), n, total);
+            fmt::print("{:<24} {:>6} {:>6.2f} {:>7.5f} kg/s {:>7.5f} kg/s {:>+8.2f} %   [{}/{}]\n",
+                       oc.c.key, r["trial_id"].get<long>(), oc.c.D_mm / oc.c.grain->d_mm, q, own,
+                       100 * (q / own - 1), n, total);
         }
         std::fflush(stdout);
     };
@@ -156,21 +169,31 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
         failed += oc.state == "failed";
         done += oc.state == "recorded";
         before += oc.state == "done-before";
-        cases.push_back({{"case", oc.c.key}, {"state", oc.state}, {"message", oc.message},
-                         {"D_mm", oc.c.D_mm}, {"d_mm", oc.c.grain->d_mm}, {"seed", oc.c.seed},
+        cases.push_back({{"case", oc.c.key},
+                         {"state", oc.state},
+                         {"message", oc.message},
+                         {"D_mm", oc.c.D_mm},
+                         {"d_mm", oc.c.grain->d_mm},
+                         {"seed", oc.c.seed},
                          {"result", oc.result}});
     }
     const bool cut_short = outcomes.size() < total;
     if (s.args.json) {
-        fmt::print("{}\n", nlohmann::json{{"campaign", c.name}, {"db", o.db}, {"cases", cases},
-                                          {"recorded", done}, {"done_before", before}, {"failed", failed},
+        fmt::print("{}\n", nlohmann::json{{"campaign", c.name},
+                                          {"db", o.db},
+                                          {"cases", cases},
+                                          {"recorded", done},
+                                          {"done_before", before},
+                                          {"failed", failed},
                                           {"not_run", total - outcomes.size()}}
                                .dump(2));
     } else if (!s.args.quiet) {
-        fmt::print("campaign {}: {} recorded now, {} done before, {} failed{}\n", c.name, done, before, failed,
-                   cut_short ? fmt::format(", {} not run (interrupted: run the same command to go on)",
-                                           total - outcomes.size())
-                             : std::string());
+        fmt::print("campaign {}: {} recorded now, {} done before, {} failed{}\n", c.name, done,
+                   before, failed,
+                   cut_short
+                       ? fmt::format(", {} not run (interrupted: run the same command to go on)",
+                                     total - outcomes.size())
+                       : std::string());
         if (!cut_short && failed == 0)
             fmt::print("analyse it with: siloflux analyze --db {} --campaign\n", o.db);
     }
@@ -179,8 +202,9 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
 
 }  // namespace
 
-nlohmann::json simulate_dem_trial(const DemArgs& dem, const std::string& db_path, const std::string& grain,
-                                  const std::string& aperture, const std::string& silo, bool quiet) {
+nlohmann::json simulate_dem_trial(const DemArgs& dem, const std::string& db_path,
+                                  const std::string& grain, const std::string& aperture,
+                                  const std::string& silo, bool quiet) {
     SimulateArgs a;
     a.dem = dem;
     a.db = db_path;
@@ -191,7 +215,8 @@ nlohmann::json simulate_dem_trial(const DemArgs& dem, const std::string& db_path
     a.drop_height_mm = 50;
     auto p = prepare_simulated_trial(a);
     auto out = record_simulated_trial(p, run_dem(a.dem, !quiet));
-    if (out["status"] != "complete") throw std::runtime_error("the simulated trial did not complete");
+    if (out["status"] != "complete")
+        throw std::runtime_error("the simulated trial did not complete");
     return out;
 }
 
@@ -200,26 +225,36 @@ void register_simulate_command(CLI::App& app, Action& action) {
     SimulateArgs* a = &s->args;
     auto* c = app.add_subcommand(
         "simulate",
-        "run the DEM, then record its discharge from a simulated balance through the real driver into the "
+        "run the DEM, then record its discharge from a simulated balance through the real driver "
+        "into the "
         "database and analyse it; or a whole campaign of such trials (--campaign)");
-    c->add_option("--scenario", a->scenario, "JSON file whose keys are the `dem run` flags (and a \"balance\" object)");
+    c->add_option("--scenario", a->scenario,
+                  "JSON file whose keys are the `dem run` flags (and a \"balance\" object)");
     c->add_option("--campaign", s->campaign,
-                  "JSON file: grains x apertures x repeats (docs/simulation.md); cases already recorded are skipped, "
+                  "JSON file: grains x apertures x repeats (docs/simulation.md); cases already "
+                  "recorded are skipped, "
                   "so the same command goes on after a crash");
-    c->add_option("--jobs", s->jobs, "campaign: cases at once (0: the cores available)")->capture_default_str();
+    c->add_option("--jobs", s->jobs, "campaign: cases at once (0: the cores available)")
+        ->capture_default_str();
     a->dem.add_options(c);
     add_db_option(c, a->db);
     c->add_option("--grain", a->grain, "catalog grain for the trial (its d must match --d)");
-    c->add_option("--aperture", a->aperture, "catalog aperture for the trial (its D must match --D)");
+    c->add_option("--aperture", a->aperture,
+                  "catalog aperture for the trial (its D must match --D)");
     c->add_option("--silo", a->silo, "catalog silo for the trial");
     c->add_option("--transport", a->transport,
-                  "pty: a simulated balance on a pseudo-terminal, in real time (the bench's path); memory: an "
-                  "in-memory stream on a simulated clock, as fast as the machine allows (campaigns' default)")
+                  "pty: a simulated balance on a pseudo-terminal, in real time (the bench's path); "
+                  "memory: an "
+                  "in-memory stream on a simulated clock, as fast as the machine allows "
+                  "(campaigns' default)")
         ->capture_default_str();
-    c->add_option("--drop-height-mm", a->drop_height_mm, "balance model: fall from the aperture to the container")
+    c->add_option("--drop-height-mm", a->drop_height_mm,
+                  "balance model: fall from the aperture to the container")
         ->capture_default_str();
-    c->add_option("--filter-tau", a->filter_tau_s, "balance model: filter time constant, s")->capture_default_str();
-    c->add_option("--open-at", a->open_at_s, "balance model: seconds of recording before the opening")
+    c->add_option("--filter-tau", a->filter_tau_s, "balance model: filter time constant, s")
+        ->capture_default_str();
+    c->add_option("--open-at", a->open_at_s,
+                  "balance model: seconds of recording before the opening")
         ->capture_default_str();
     c->add_option("--noise-g", a->noise_g, "balance: reading noise, g")->capture_default_str();
     c->add_flag("--json", a->json, "print JSON");
@@ -227,7 +262,8 @@ void register_simulate_command(CLI::App& app, Action& action) {
     c->callback([s, c, &action] {
         action = [s, c] {
             if (!s->campaign.empty()) {
-                if (!s->args.scenario.empty()) throw UsageError("give --scenario or --campaign, not both");
+                if (!s->args.scenario.empty())
+                    throw UsageError("give --scenario or --campaign, not both");
                 return run_campaign(*s, c);
             }
             return run_one(*s, c);

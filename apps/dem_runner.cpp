@@ -23,17 +23,22 @@ std::string duration_text(double s) {
 
 void DemArgs::add_options(CLI::App* r) {
     r->add_option("--d", d_mm, "grain diameter, mm")->capture_default_str();
-    r->add_option("--d-std", d_std_mm, "standard deviation of the diameter, mm")->capture_default_str();
+    r->add_option("--d-std", d_std_mm, "standard deviation of the diameter, mm")
+        ->capture_default_str();
     r->add_option("--rho", rho, "grain density, kg/m3")->capture_default_str();
     r->add_option("--D", D_mm, "aperture diameter, mm")->capture_default_str();
     r->add_option("--silo-d", silo_d_mm, "silo inner diameter, mm")->capture_default_str();
     r->add_option("--grains", grains, "number of grains (default 2000)");
     r->add_option("--fill-kg", fill_kg, "or the mass filled in, kg");
-    r->add_option("--discharge-s", discharge_s, "simulated seconds of discharge")->capture_default_str();
+    r->add_option("--discharge-s", discharge_s, "simulated seconds of discharge")
+        ->capture_default_str();
     r->add_option("--seed", seed, "random seed")->capture_default_str();
-    r->add_option("--threads", threads, "OpenMP threads (below 500 grains per thread the silo runs on one)")->capture_default_str();
+    r->add_option("--threads", threads,
+                  "OpenMP threads (below 500 grains per thread the silo runs on one)")
+        ->capture_default_str();
     r->add_option("--rate-hz", rate_hz, "M(t) sampling rate")->capture_default_str();
-    r->add_option("--snapshot-hz", snapshot_hz, "aperture snapshots per second (the paper: 20)")->capture_default_str();
+    r->add_option("--snapshot-hz", snapshot_hz, "aperture snapshots per second (the paper: 20)")
+        ->capture_default_str();
     r->add_option("--dt", dt, "time step, s (default: a tenth of the Rayleigh time)");
     r->add_option("--e", e, "coefficient of restitution")->capture_default_str();
     r->add_option("--E", E, "Young's modulus, Pa")->capture_default_str();
@@ -42,10 +47,12 @@ void DemArgs::add_options(CLI::App* r) {
     r->add_option("--mu-r", mu_r, "rolling friction (CDT)")->capture_default_str();
     r->add_flag("--no-recycle", no_recycle, "do not put grains that left back on top");
     r->add_option("--fill", fill,
-                  "rain: layer by layer from above the column, as the lab's funnel; pack: all at once at random "
+                  "rain: layer by layer from above the column, as the lab's funnel; pack: all at "
+                  "once at random "
                   "in a tall cylinder, as the LIGGGHTS deck inserts them")
         ->capture_default_str();
-    r->add_option("--fall-s", fall_s, "with --fill pack: seconds the grains fall before the settling test")
+    r->add_option("--fall-s", fall_s,
+                  "with --fill pack: seconds the grains fall before the settling test")
         ->capture_default_str();
 }
 
@@ -56,7 +63,9 @@ void DemArgs::from_json(const nlohmann::json& j, const std::string& where) {
         const std::string& k = it.key();
         const nlohmann::json& v = it.value();
         auto num = [&]() {
-            if (!v.is_number()) throw UsageError(fmt::format("{}: '{}' must be a number, not {}", where, k, v.dump()));
+            if (!v.is_number())
+                throw UsageError(
+                    fmt::format("{}: '{}' must be a number, not {}", where, k, v.dump()));
             return v.get<double>();
         };
         // A count or a seed: a whole number in [lo, hi], checked before any conversion (a double
@@ -64,53 +73,92 @@ void DemArgs::from_json(const nlohmann::json& j, const std::string& where) {
         auto whole = [&](double lo, double hi) {
             const double x = num();
             if (!(x >= lo && x <= hi) || x != std::floor(x))
-                throw UsageError(fmt::format("{}: '{}' must be a whole number from {:.0f} to {:.0f}, not {}", where, k,
-                                             lo, hi, v.dump()));
+                throw UsageError(
+                    fmt::format("{}: '{}' must be a whole number from {:.0f} to {:.0f}, not {}",
+                                where, k, lo, hi, v.dump()));
             return x;
         };
-        if (k == "d") d_mm = num();
-        else if (k == "d-std") d_std_mm = num();
-        else if (k == "rho") rho = num();
-        else if (k == "D") D_mm = num();
-        else if (k == "silo-d") silo_d_mm = num();
-        else if (k == "grains") grains = static_cast<int>(whole(0, sim::dem::SiloConfig::max_grains));
-        else if (k == "fill-kg") fill_kg = num();
-        else if (k == "discharge-s") discharge_s = num();
+        if (k == "d")
+            d_mm = num();
+        else if (k == "d-std")
+            d_std_mm = num();
+        else if (k == "rho")
+            rho = num();
+        else if (k == "D")
+            D_mm = num();
+        else if (k == "silo-d")
+            silo_d_mm = num();
+        else if (k == "grains")
+            grains = static_cast<int>(whole(0, sim::dem::SiloConfig::max_grains));
+        else if (k == "fill-kg")
+            fill_kg = num();
+        else if (k == "discharge-s")
+            discharge_s = num();
         else if (k == "seed") {
             // An integer seed is taken exactly; a double only up to 2^53, where doubles stop being
             // whole numbers one apart.
-            if (v.is_number_unsigned()) seed = v.get<std::uint64_t>();
-            else seed = static_cast<std::uint64_t>(whole(0, 9007199254740992.0));
-        }
-        else if (k == "threads") threads = static_cast<int>(whole(1, 256));
-        else if (k == "rate-hz") rate_hz = num();
-        else if (k == "snapshot-hz") snapshot_hz = num();
-        else if (k == "dt") dt = num();
-        else if (k == "e") e = num();
-        else if (k == "E") E = num();
-        else if (k == "nu") nu = num();
-        else if (k == "mu-s") mu_s = num();
-        else if (k == "mu-r") mu_r = num();
+            if (v.is_number_unsigned())
+                seed = v.get<std::uint64_t>();
+            else
+                seed = static_cast<std::uint64_t>(whole(0, 9007199254740992.0));
+        } else if (k == "threads")
+            threads = static_cast<int>(whole(1, 256));
+        else if (k == "rate-hz")
+            rate_hz = num();
+        else if (k == "snapshot-hz")
+            snapshot_hz = num();
+        else if (k == "dt")
+            dt = num();
+        else if (k == "e")
+            e = num();
+        else if (k == "E")
+            E = num();
+        else if (k == "nu")
+            nu = num();
+        else if (k == "mu-s")
+            mu_s = num();
+        else if (k == "mu-r")
+            mu_r = num();
         else if (k == "fill") {
-            if (!v.is_string()) throw UsageError(fmt::format("{}: 'fill' must be \"rain\" or \"pack\", not {}", where, v.dump()));
+            if (!v.is_string())
+                throw UsageError(fmt::format("{}: 'fill' must be \"rain\" or \"pack\", not {}",
+                                             where, v.dump()));
             fill = v.get<std::string>();
-        } else if (k == "fall-s") fall_s = num();
+        } else if (k == "fall-s")
+            fall_s = num();
         else if (k == "no-recycle") {
-            if (!v.is_boolean()) throw UsageError(fmt::format("{}: 'no-recycle' must be true or false", where));
+            if (!v.is_boolean())
+                throw UsageError(fmt::format("{}: 'no-recycle' must be true or false", where));
             no_recycle = v.get<bool>();
-        } else if (k == "balance" || k == "grain" || k == "aperture" || k == "silo" || k == "model") {
+        } else if (k == "balance" || k == "grain" || k == "aperture" || k == "silo" ||
+                   k == "model") {
             // read by `simulate`
         } else {
-            throw UsageError(fmt::format("{}: unknown key '{}' (keys are the `dem run` flags without dashes)", where, k));
+            throw UsageError(fmt::format(
+                "{}: unknown key '{}' (keys are the `dem run` flags without dashes)", where, k));
         }
     }
 }
 
 nlohmann::json DemArgs::to_json() const {
-    nlohmann::json j = {{"d", d_mm}, {"d-std", d_std_mm}, {"rho", rho}, {"D", D_mm}, {"silo-d", silo_d_mm},
-                        {"discharge-s", discharge_s}, {"seed", seed}, {"threads", threads}, {"rate-hz", rate_hz},
-                        {"snapshot-hz", snapshot_hz}, {"dt", dt}, {"e", e}, {"E", E}, {"nu", nu},
-                        {"mu-s", mu_s}, {"mu-r", mu_r}, {"no-recycle", no_recycle}, {"fill", fill},
+    nlohmann::json j = {{"d", d_mm},
+                        {"d-std", d_std_mm},
+                        {"rho", rho},
+                        {"D", D_mm},
+                        {"silo-d", silo_d_mm},
+                        {"discharge-s", discharge_s},
+                        {"seed", seed},
+                        {"threads", threads},
+                        {"rate-hz", rate_hz},
+                        {"snapshot-hz", snapshot_hz},
+                        {"dt", dt},
+                        {"e", e},
+                        {"E", E},
+                        {"nu", nu},
+                        {"mu-s", mu_s},
+                        {"mu-r", mu_r},
+                        {"no-recycle", no_recycle},
+                        {"fill", fill},
                         {"fall-s", fall_s}};
     if (grains) j["grains"] = *grains;
     if (fill_kg) j["fill-kg"] = *fill_kg;
@@ -133,21 +181,28 @@ sim::dem::SiloConfig DemArgs::config() const {
     c.threads = threads;
     c.recycle = !no_recycle;
     c.dt = dt;
-    if (fill == "rain") c.fill_mode = sim::dem::SiloConfig::FillMode::rain;
-    else if (fill == "pack") c.fill_mode = sim::dem::SiloConfig::FillMode::pack;
-    else throw UsageError(fmt::format("--fill must be rain or pack, not '{}'", fill));
-    if (!(fall_s > 0 && fall_s <= 60)) throw UsageError(fmt::format("--fall-s must be 0 to 60 s, not {}", fall_s));
+    if (fill == "rain")
+        c.fill_mode = sim::dem::SiloConfig::FillMode::rain;
+    else if (fill == "pack")
+        c.fill_mode = sim::dem::SiloConfig::FillMode::pack;
+    else
+        throw UsageError(fmt::format("--fill must be rain or pack, not '{}'", fill));
+    if (!(fall_s > 0 && fall_s <= 60))
+        throw UsageError(fmt::format("--fall-s must be 0 to 60 s, not {}", fall_s));
     c.pack_fall_s = fall_s;
     if (grains && fill_kg) throw UsageError("give --grains or --fill-kg, not both");
     double m_grain = rho * M_PI / 6.0 * std::pow(c.d_m, 3);
     if (fill_kg) {
-        if (!(*fill_kg > 0)) throw UsageError(fmt::format("--fill-kg must be > 0, not {}", *fill_kg));
-        if (!(d_mm > 0 && std::isfinite(d_mm))) throw UsageError(fmt::format("--d must be > 0 mm, not {}", d_mm));
+        if (!(*fill_kg > 0))
+            throw UsageError(fmt::format("--fill-kg must be > 0, not {}", *fill_kg));
+        if (!(d_mm > 0 && std::isfinite(d_mm)))
+            throw UsageError(fmt::format("--d must be > 0 mm, not {}", d_mm));
         constexpr double max_grains = sim::dem::SiloConfig::max_grains;
         const double n = std::round(*fill_kg / m_grain);
         if (!(n <= max_grains))
-            throw UsageError(fmt::format("--fill-kg {} kg is {:.3g} grains of {} mm; at most {:.0f}", *fill_kg, n, d_mm,
-                                         max_grains));
+            throw UsageError(
+                fmt::format("--fill-kg {} kg is {:.3g} grains of {} mm; at most {:.0f}", *fill_kg,
+                            n, d_mm, max_grains));
         c.grains = static_cast<int>(n);
     } else {
         c.grains = grains.value_or(2000);
@@ -188,7 +243,9 @@ DemRun run_dem(const DemArgs& a, bool progress_bar) {
     auto elapsed = [&] { return std::chrono::duration<double>(clk::now() - wall0).count(); };
     silo.fill([&](double t, int inserted) {
         if (interrupted.load()) throw std::runtime_error("interrupted while filling");
-        if (bar) fmt::print(stderr, "\r\033[Kfill: t = {:.2f} s, {}/{} grains in, {:.0f} s", t, inserted, c.grains, elapsed());
+        if (bar)
+            fmt::print(stderr, "\r\033[Kfill: t = {:.2f} s, {}/{} grains in, {:.0f} s", t, inserted,
+                       c.grains, elapsed());
     });
     const double fill_wall = elapsed();
     const long fill_ps = silo.particle_steps();
@@ -200,16 +257,22 @@ DemRun run_dem(const DemArgs& a, bool progress_bar) {
         silo.snapshot(sx, sv, sr);
         fields.add_snapshot(t, sx, sv, sr);
     };
-    auto samples = silo.discharge(a.discharge_s, a.rate_hz, [&](double t, double m) {
-        if (interrupted.load()) throw std::runtime_error("interrupted during the discharge");
-        if (!bar || std::fmod(t, 0.05) > 1.0 / a.rate_hz) return;
-        double w = elapsed() - fill_wall;
-        double rate = static_cast<double>(silo.particle_steps() - fill_ps) / std::max(w, 1e-9);
-        int filled = static_cast<int>(30 * t / a.discharge_s);
-        fmt::print(stderr, "\r\033[K[{}{}] {:.2f}/{:.2f} s  M = {:.3f} kg  {:.2f} M particle-steps/s  left {}",
-                   std::string(static_cast<std::size_t>(filled), '#'), std::string(static_cast<std::size_t>(30 - filled), '.'),
-                   t, a.discharge_s, m, rate / 1e6, duration_text(w / t * (a.discharge_s - t)));
-    }, snapshot, a.snapshot_hz);
+    auto samples = silo.discharge(
+        a.discharge_s, a.rate_hz,
+        [&](double t, double m) {
+            if (interrupted.load()) throw std::runtime_error("interrupted during the discharge");
+            if (!bar || std::fmod(t, 0.05) > 1.0 / a.rate_hz) return;
+            double w = elapsed() - fill_wall;
+            double rate = static_cast<double>(silo.particle_steps() - fill_ps) / std::max(w, 1e-9);
+            int filled = static_cast<int>(30 * t / a.discharge_s);
+            fmt::print(
+                stderr,
+                "\r\033[K[{}{}] {:.2f}/{:.2f} s  M = {:.3f} kg  {:.2f} M particle-steps/s  left {}",
+                std::string(static_cast<std::size_t>(filled), '#'),
+                std::string(static_cast<std::size_t>(30 - filled), '.'), t, a.discharge_s, m,
+                rate / 1e6, duration_text(w / t * (a.discharge_s - t)));
+        },
+        snapshot, a.snapshot_hz);
     if (bar) fmt::print(stderr, "\n");
     const double wall = elapsed();
 
@@ -218,7 +281,8 @@ DemRun run_dem(const DemArgs& a, bool progress_bar) {
     std::vector<double> t, m;
     for (const auto& s : samples) t.push_back(s.t_s), m.push_back(s.mass_out_kg);
     analysis::WindowConfig w = dem_window(a.discharge_s, a.rate_hz);
-    auto q = analysis::analyse_flux(t, m, 0.0, w, c.recycle ? std::nullopt : std::optional<double>(c.grains * m_grain));
+    auto q = analysis::analyse_flux(
+        t, m, 0.0, w, c.recycle ? std::nullopt : std::optional<double>(c.grains * m_grain));
     double ps = static_cast<double>(silo.particle_steps());
     auto f = fields.result(q.t0_s, q.t1_s);
     const double sqrt_gD = std::sqrt(c.g * c.D_m);
@@ -242,10 +306,17 @@ DemRun run_dem(const DemArgs& a, bool progress_bar) {
         {"Q_kg_s", q.ok ? nlohmann::json(q.Q_kg_s) : nlohmann::json(nullptr)},
         {"Q_se_kg_s", q.ok ? nlohmann::json(q.Q_se_kg_s) : nlohmann::json(nullptr)},
         {"Q_ci95_kg_s", q.ok ? nlohmann::json(q.Q_ci95_kg_s) : nlohmann::json(nullptr)},
-        {"Q_interval_kg_s", q.ok ? nlohmann::json({q.Q_kg_s - q.Q_ci95_kg_s, q.Q_kg_s + q.Q_ci95_kg_s}) : nlohmann::json(nullptr)},
+        {"Q_interval_kg_s",
+         q.ok ? nlohmann::json({q.Q_kg_s - q.Q_ci95_kg_s, q.Q_kg_s + q.Q_ci95_kg_s})
+              : nlohmann::json(nullptr)},
         {"classification", q.classification},
         {"message", q.message},
-        {"window", {{"rule", analysis::to_string(q.rule)}, {"t0_s", q.t0_s}, {"t1_s", q.t1_s}, {"m0_kg", q.m0_kg}, {"m1_kg", q.m1_kg}}},
+        {"window",
+         {{"rule", analysis::to_string(q.rule)},
+          {"t0_s", q.t0_s},
+          {"t1_s", q.t1_s},
+          {"m0_kg", q.m0_kg},
+          {"m1_kg", q.m1_kg}}},
         {"grains", c.grains},
         {"grains_out", silo.grains_out()},
         {"mass_out_kg", silo.mass_out_kg()},
@@ -262,10 +333,26 @@ DemRun run_dem(const DemArgs& a, bool progress_bar) {
         {"D_over_d", a.D_mm / a.d_mm},
         {"aperture", ap},
         {"params",
-         {{"d_mm", a.d_mm}, {"d_std_mm", a.d_std_mm}, {"rho", a.rho}, {"D_mm", a.D_mm}, {"silo_d_mm", a.silo_d_mm},
-          {"grains", c.grains}, {"discharge_s", a.discharge_s}, {"seed", a.seed}, {"threads", a.threads},
-          {"recycle", c.recycle}, {"fill", a.fill}, {"fall_s", a.fall_s}, {"e", a.e}, {"E", a.E}, {"nu", a.nu}, {"mu_s", a.mu_s}, {"mu_r", a.mu_r},
-          {"dt", silo.dt()}, {"rate_hz", a.rate_hz}, {"siloflux_version", version_string}}},
+         {{"d_mm", a.d_mm},
+          {"d_std_mm", a.d_std_mm},
+          {"rho", a.rho},
+          {"D_mm", a.D_mm},
+          {"silo_d_mm", a.silo_d_mm},
+          {"grains", c.grains},
+          {"discharge_s", a.discharge_s},
+          {"seed", a.seed},
+          {"threads", a.threads},
+          {"recycle", c.recycle},
+          {"fill", a.fill},
+          {"fall_s", a.fall_s},
+          {"e", a.e},
+          {"E", a.E},
+          {"nu", a.nu},
+          {"mu_s", a.mu_s},
+          {"mu_r", a.mu_r},
+          {"dt", silo.dt()},
+          {"rate_hz", a.rate_hz},
+          {"siloflux_version", version_string}}},
     };
     run.config = c;
     run.samples = std::move(samples);

@@ -51,7 +51,8 @@ DemRun run_dem(const DemArgs& args, bool progress_bar);
 
 // One `simulate` trial (drop height 50 mm, the other balance-model defaults) into `db_path`;
 // returns what `simulate --json` prints. Throws when the trial does not complete.
-nlohmann::json simulate_dem_trial(const DemArgs& dem, const std::string& db_path, const std::string& grain,
-                                  const std::string& aperture, const std::string& silo, bool quiet);
+nlohmann::json simulate_dem_trial(const DemArgs& dem, const std::string& db_path,
+                                  const std::string& grain, const std::string& aperture,
+                                  const std::string& silo, bool quiet);
 
 }  // namespace siloflux::app

@@ -27,11 +27,14 @@ void FilterArgs::add(CLI::App* c, bool with_status_and_excluded) {
 
 db::TrialFilter FilterArgs::filter() const {
     static const char* statuses[] = {"recording", "complete", "aborted", "failed", "interrupted"};
-    if (status && std::none_of(std::begin(statuses), std::end(statuses), [&](const char* s) { return *status == s; }))
+    if (status && std::none_of(std::begin(statuses), std::end(statuses),
+                               [&](const char* s) { return *status == s; }))
         throw UsageError(fmt::format(
-            "--status must be recording, complete, aborted, failed or interrupted, not '{}'", *status));
+            "--status must be recording, complete, aborted, failed or interrupted, not '{}'",
+            *status));
     static const char* sources[] = {"bench", "simulation", "replay", "liggghts", "import"};
-    if (source && std::none_of(std::begin(sources), std::end(sources), [&](const char* s) { return *source == s; }))
+    if (source && std::none_of(std::begin(sources), std::end(sources),
+                               [&](const char* s) { return *source == s; }))
         throw UsageError(fmt::format(
             "--source must be bench, simulation, replay, liggghts or import, not '{}'", *source));
     for (auto [name, v] : {std::pair{"--d", d}, std::pair{"--D", D}, std::pair{"--D-min", D_min},

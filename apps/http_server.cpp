@@ -3,13 +3,13 @@
 // Asio first, through the project's one wrapper (it includes <utility> before Boost 1.74's Asio).
 #include "daq/asio.hpp"
 
+#include <fmt/format.h>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/steady_timer.hpp>
 #include <boost/asio/strand.hpp>
 #include <boost/asio/write.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
-#include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
 #include <atomic>
@@ -49,7 +49,9 @@ std::optional<std::string> percent_decode(const std::string& s, bool plus_is_spa
     return out;
 }
 
-Response json_response(int status, const std::string& body) { return Response{status, "application/json", body}; }
+Response json_response(int status, const std::string& body) {
+    return Response{status, "application/json", body};
+}
 
 Response error_response(int status, const std::string& message) {
     return json_response(status, nlohmann::json{{"error", message}}.dump());
@@ -100,10 +102,14 @@ struct Server::Impl {
 namespace {
 
 class Session : public std::enable_shared_from_this<Session> {
-public:
-    Session(tcp::socket socket, Server::Impl& server, std::unique_ptr<Handler> handler, bool overloaded)
-        : stream_(std::move(socket)), timer_(stream_.get_executor()), server_(server),
-          handler_(std::move(handler)), overloaded_(overloaded) {
+  public:
+    Session(tcp::socket socket, Server::Impl& server, std::unique_ptr<Handler> handler,
+            bool overloaded)
+        : stream_(std::move(socket)),
+          timer_(stream_.get_executor()),
+          server_(server),
+          handler_(std::move(handler)),
+          overloaded_(overloaded) {
         ++server_.connections;
     }
     ~Session() { --server_.connections; }
@@ -113,11 +119,12 @@ public:
         parser_->header_limit(16 * 1024);
         parser_->body_limit(16 * 1024);
         stream_.expires_after(server_.options.read_timeout);
-        bhttp::async_read(stream_, buffer_, *parser_,
-                          [self = shared_from_this()](beast::error_code ec, std::size_t) { self->on_read(ec); });
+        bhttp::async_read(
+            stream_, buffer_, *parser_,
+            [self = shared_from_this()](beast::error_code ec, std::size_t) { self->on_read(ec); });
     }
 
-private:
+  private:
     void on_read(beast::error_code ec) {
         if (ec) return close();  // end of stream, a timeout, a malformed request: nothing to answer
         auto req = parser_->release();
@@ -126,8 +133,9 @@ private:
         if (overloaded_) {
             reply = error_response(503, "too many connections; try again");
         } else if (req.method() != bhttp::verb::get) {
-            reply = error_response(405, fmt::format("{} is not served: the dashboard is read-only (GET only)",
-                                                    std::string(req.method_string())));
+            reply = error_response(
+                405, fmt::format("{} is not served: the dashboard is read-only (GET only)",
+                                 std::string(req.method_string())));
         } else if (auto r = parse_target("GET", std::string(req.target())); !r) {
             reply = error_response(400, "a malformed percent escape in the address");
         } else {
@@ -137,12 +145,14 @@ private:
                 reply = error_response(500, e.what());
             }
         }
-        if (auto* stream = std::get_if<EventStream>(&reply)) return start_events(std::move(*stream), req.version());
+        if (auto* stream = std::get_if<EventStream>(&reply))
+            return start_events(std::move(*stream), req.version());
         send(std::get<Response>(std::move(reply)), req.version());
     }
 
     void send(Response r, unsigned version) {
-        auto res = std::make_shared<bhttp::response<bhttp::string_body>>(static_cast<bhttp::status>(r.status), version);
+        auto res = std::make_shared<bhttp::response<bhttp::string_body>>(
+            static_cast<bhttp::status>(r.status), version);
         res->set(bhttp::field::server, "siloflux");
         res->set(bhttp::field::content_type, r.content_type);
         res->set(bhttp::field::cache_control, r.cache_control);
@@ -152,16 +162,18 @@ private:
         res->body() = std::move(r.body);
         res->prepare_payload();
         stream_.expires_after(server_.options.write_timeout);
-        bhttp::async_write(stream_, *res, [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
-            if (ec || !self->keep_alive_) return self->close();
-            self->read();
-        });
+        bhttp::async_write(stream_, *res,
+                           [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
+                               if (ec || !self->keep_alive_) return self->close();
+                               self->read();
+                           });
     }
 
     void start_events(EventStream es, unsigned version) {
         events_ = std::move(es);
         header_ = fmt::format(
-            "HTTP/{}.{} 200 OK\r\nServer: siloflux\r\nContent-Type: text/event-stream\r\nCache-Control: no-store\r\n"
+            "HTTP/{}.{} 200 OK\r\nServer: siloflux\r\nContent-Type: "
+            "text/event-stream\r\nCache-Control: no-store\r\n"
             "X-Content-Type-Options: nosniff\r\nConnection: close\r\n\r\nretry: 1000\n\n",
             version / 10, version % 10);
         write_text(header_);
@@ -169,10 +181,14 @@ private:
 
     void write_text(const std::string& text) {
         stream_.expires_after(server_.options.write_timeout);
-        asio::async_write(stream_, asio::buffer(text), [self = shared_from_this()](beast::error_code ec, std::size_t) {
-            if (ec || self->last_) return self->close();  // a vanished or stuck client ends only its own connection
-            self->wait();
-        });
+        asio::async_write(
+            stream_, asio::buffer(text),
+            [self = shared_from_this()](beast::error_code ec, std::size_t) {
+                if (ec || self->last_)
+                    return self
+                        ->close();  // a vanished or stuck client ends only its own connection
+                self->wait();
+            });
     }
 
     void wait() {
@@ -188,7 +204,8 @@ private:
         try {
             next = events_.next();
         } catch (const std::exception& e) {
-            next = fmt::format("event: error\ndata: {}\n\n", nlohmann::json{{"error", e.what()}}.dump());
+            next = fmt::format("event: error\ndata: {}\n\n",
+                               nlohmann::json{{"error", e.what()}}.dump());
             last_ = true;  // the stream ends after this event
         }
         if (!next) return close();
@@ -249,10 +266,13 @@ Server::Server(const ServerOptions& options, std::function<std::unique_ptr<Handl
     impl_->make_handler = std::move(make_handler);
     beast::error_code ec;
     auto address = asio::ip::make_address(options.host, ec);
-    if (ec) throw std::invalid_argument(fmt::format("'{}' is not an IP address to listen on", options.host));
+    if (ec)
+        throw std::invalid_argument(
+            fmt::format("'{}' is not an IP address to listen on", options.host));
     tcp::endpoint ep(address, options.port);
     auto fail = [&](const char* what) {
-        throw std::runtime_error(fmt::format("cannot {} {}:{}: {}", what, options.host, options.port, ec.message()));
+        throw std::runtime_error(
+            fmt::format("cannot {} {}:{}: {}", what, options.host, options.port, ec.message()));
     };
     impl_->acceptor.open(ep.protocol(), ec);
     if (ec) fail("open");
@@ -270,7 +290,8 @@ unsigned short Server::port() const { return impl_->acceptor.local_endpoint().po
 
 void Server::run() {
     std::vector<std::thread> extra;
-    for (int i = 1; i < impl_->options.threads; ++i) extra.emplace_back([this] { impl_->ioc.run(); });
+    for (int i = 1; i < impl_->options.threads; ++i)
+        extra.emplace_back([this] { impl_->ioc.run(); });
     impl_->ioc.run();
     for (auto& t : extra) t.join();
 }

@@ -15,7 +15,7 @@
 namespace siloflux::app::http {
 
 struct Request {
-    std::string method, target, path;           // target = path?query; path percent-decoded
+    std::string method, target, path;          // target = path?query; path percent-decoded
     std::map<std::string, std::string> query;  // decoded; a repeated key keeps the last value
 };
 
@@ -37,7 +37,7 @@ using Reply = std::variant<Response, EventStream>;
 
 // One per connection, made when it is accepted; its calls never overlap.
 class Handler {
-public:
+  public:
     virtual ~Handler() = default;
     virtual Reply handle(const Request& request) = 0;
 };
@@ -51,7 +51,7 @@ struct ServerOptions {
 };
 
 class Server {
-public:
+  public:
     // Binds and listens. Throws std::invalid_argument for a host that is not an IP address,
     // std::runtime_error naming the address when it cannot listen (in use, not this machine's).
     Server(const ServerOptions& options, std::function<std::unique_ptr<Handler>()> make_handler);
@@ -65,7 +65,7 @@ public:
 
     struct Impl;  // opaque: defined in http_server.cpp
 
-private:
+  private:
     std::unique_ptr<Impl> impl_;
 };
 

@@ -46,10 +46,13 @@ std::uint64_t prime_at_least(std::uint64_t n) {
     return n;
 }
 
-void facet(std::ostringstream& o, double ax, double ay, double bx, double by, double cx, double cy) {
+void facet(std::ostringstream& o, double ax, double ay, double bx, double by, double cx,
+           double cy) {
     o << "  facet normal 0 0 1\n    outer loop\n"
-      << fmt::format("      vertex {:.9e} {:.9e} 0\n      vertex {:.9e} {:.9e} 0\n      vertex {:.9e} {:.9e} 0\n", ax, ay,
-                     bx, by, cx, cy)
+      << fmt::format(
+             "      vertex {:.9e} {:.9e} 0\n      vertex {:.9e} {:.9e} 0\n      vertex {:.9e} "
+             "{:.9e} 0\n",
+             ax, ay, bx, by, cx, cy)
       << "    endloop\n  endfacet\n";
 }
 
@@ -68,8 +71,10 @@ std::string plate_stl(double D_m, double r_out_m, int segments) {
     for (std::size_t k = 0; k + 1 < rings.size(); ++k) {
         for (int s = 0; s < segments; ++s) {
             double a0 = s * step, a1 = (s + 1) * step, r0 = rings[k], r1 = rings[k + 1];
-            double x00 = r0 * std::cos(a0), y00 = r0 * std::sin(a0), x01 = r0 * std::cos(a1), y01 = r0 * std::sin(a1);
-            double x10 = r1 * std::cos(a0), y10 = r1 * std::sin(a0), x11 = r1 * std::cos(a1), y11 = r1 * std::sin(a1);
+            double x00 = r0 * std::cos(a0), y00 = r0 * std::sin(a0), x01 = r0 * std::cos(a1),
+                   y01 = r0 * std::sin(a1);
+            double x10 = r1 * std::cos(a0), y10 = r1 * std::sin(a0), x11 = r1 * std::cos(a1),
+                   y11 = r1 * std::sin(a1);
             facet(o, x00, y00, x10, y10, x11, y11);
             facet(o, x00, y00, x11, y11, x01, y01);
         }
@@ -91,7 +96,8 @@ std::string plug_stl(double D_m, double overlap_m, int segments) {
 
 LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
     auto c = a.config();  // validated, as for `dem run`
-    if (!(fill_s > 0 && fill_s <= 60)) throw UsageError(fmt::format("--fill-s must be 0 to 60 s, not {}", fill_s));
+    if (!(fill_s > 0 && fill_s <= 60))
+        throw UsageError(fmt::format("--fill-s must be 0 to 60 s, not {}", fill_s));
     const double dt = c.dt > 0 ? c.dt : c.safe_dt();
     const double R = c.silo_d_m / 2, d = c.d_m, rmax = c.max_radius();
     // The grains start at random in a tall cylinder above the base (about 20 % solid, so that
@@ -128,10 +134,14 @@ LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
 
     std::string in;
     auto line = [&](const std::string& s) { in += s + "\n"; };
-    line(fmt::format("# LIGGGHTS deck written by siloflux {}: a flat-bottomed silo (D_cyl = {:g} mm) with a circular",
-                     version_string, a.silo_d_mm));
-    line(fmt::format("# aperture (D = {:g} mm), {} grains of d = {:g} mm (sd {:g} mm), Hertz-Mindlin with CDT rolling friction.",
-                     a.D_mm, c.grains, a.d_mm, a.d_std_mm));
+    line(
+        fmt::format("# LIGGGHTS deck written by siloflux {}: a flat-bottomed silo (D_cyl = {:g} "
+                    "mm) with a circular",
+                    version_string, a.silo_d_mm));
+    line(
+        fmt::format("# aperture (D = {:g} mm), {} grains of d = {:g} mm (sd {:g} mm), "
+                    "Hertz-Mindlin with CDT rolling friction.",
+                    a.D_mm, c.grains, a.d_mm, a.d_std_mm));
     line("# Run:  liggghts -in in.silo    (or mpirun -np N liggghts -in in.silo)");
     line("# Then: siloflux liggghts import <this folder> --db FILE");
     line("");
@@ -143,49 +153,72 @@ LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
     line("communicate     single vel yes");
     line("units           si");
     line("");
-    line(fmt::format("region          domain block {:.9g} {:.9g} {:.9g} {:.9g} {:.9g} {:.9g} units box", -R - 3 * d,
-                     R + 3 * d, -R - 3 * d, R + 3 * d, z_bottom, z_top));
+    line(fmt::format(
+        "region          domain block {:.9g} {:.9g} {:.9g} {:.9g} {:.9g} {:.9g} units box",
+        -R - 3 * d, R + 3 * d, -R - 3 * d, R + 3 * d, z_bottom, z_top));
     line("create_box      1 domain");
     line(fmt::format("neighbor        {:.9g} bin", c.skin_d * d));
     line("neigh_modify    delay 0");
     line("");
     line(fmt::format("fix m1 all property/global youngsModulus peratomtype {:.9g}", c.material.E));
     line(fmt::format("fix m2 all property/global poissonsRatio peratomtype {:.9g}", c.material.nu));
-    line(fmt::format("fix m3 all property/global coefficientRestitution peratomtypepair 1 {:.9g}", c.material.e));
-    line(fmt::format("fix m4 all property/global coefficientFriction peratomtypepair 1 {:.9g}", c.material.mu_s));
-    line(fmt::format("fix m5 all property/global coefficientRollingFriction peratomtypepair 1 {:.9g}", c.material.mu_r));
+    line(fmt::format("fix m3 all property/global coefficientRestitution peratomtypepair 1 {:.9g}",
+                     c.material.e));
+    line(fmt::format("fix m4 all property/global coefficientFriction peratomtypepair 1 {:.9g}",
+                     c.material.mu_s));
+    line(fmt::format(
+        "fix m5 all property/global coefficientRollingFriction peratomtypepair 1 {:.9g}",
+        c.material.mu_r));
     line("");
     line("pair_style      gran model hertz tangential history rolling_friction cdt");
     line("pair_coeff      * *");
     line(fmt::format("timestep        {:.9g}", dt));
     line(fmt::format("fix gravity all gravity {:.9g} vector 0.0 0.0 -1.0", c.g));
     line("");
-    line("# Walls: the cylinder (a primitive), the base plate with its hole and the plug (STL meshes).");
-    line(fmt::format("fix cylinder all wall/gran model hertz tangential history rolling_friction cdt primitive type 1 "
-                     "zcylinder {:.9g} 0.0 0.0",
-                     R));
+    line(
+        "# Walls: the cylinder (a primitive), the base plate with its hole and the plug (STL "
+        "meshes).");
+    line(
+        fmt::format("fix cylinder all wall/gran model hertz tangential history rolling_friction "
+                    "cdt primitive type 1 "
+                    "zcylinder {:.9g} 0.0 0.0",
+                    R));
     line("fix plate all mesh/surface file plate.stl type 1");
     line("fix plug all mesh/surface file plug.stl type 1");
-    line("# LIGGGHTS takes one mesh wall fix: plate and plug together, then the plate alone after the opening.");
-    line("fix mesh_walls all wall/gran model hertz tangential history rolling_friction cdt mesh n_meshes 2 meshes plate plug");
+    line(
+        "# LIGGGHTS takes one mesh wall fix: plate and plug together, then the plate alone after "
+        "the opening.");
+    line(
+        "fix mesh_walls all wall/gran model hertz tangential history rolling_friction cdt mesh "
+        "n_meshes 2 meshes plate plug");
     line("");
     for (std::size_t k = 0; k < classes.size(); ++k)
-        line(fmt::format("fix pts{} all particletemplate/sphere {} atom_type 1 density constant {:.9g} radius constant {:.9g}",
-                         k + 1, next_seed(), c.material.rho, classes[k].first));
-    std::string dist = fmt::format("fix pdd all particledistribution/discrete/numberbased {} {}", next_seed(), classes.size());
-    for (std::size_t k = 0; k < classes.size(); ++k) dist += fmt::format(" pts{} {:.9g}", k + 1, classes[k].second);
+        line(
+            fmt::format("fix pts{} all particletemplate/sphere {} atom_type 1 density constant "
+                        "{:.9g} radius constant {:.9g}",
+                        k + 1, next_seed(), c.material.rho, classes[k].first));
+    std::string dist = fmt::format("fix pdd all particledistribution/discrete/numberbased {} {}",
+                                   next_seed(), classes.size());
+    for (std::size_t k = 0; k < classes.size(); ++k)
+        dist += fmt::format(" pts{} {:.9g}", k + 1, classes[k].second);
     line(dist);
-    line(fmt::format("region fill_region cylinder z 0.0 0.0 {:.9g} {:.9g} {:.9g} units box", ins.r, ins.z0, ins.z1));
-    line(fmt::format("fix insert all insert/pack seed {} distributiontemplate pdd maxattempt 1000 insert_every once "
-                     "overlapcheck yes all_in yes vel constant 0.0 0.0 0.0 region fill_region particles_in_region {}",
-                     next_seed(), c.grains));
+    line(fmt::format("region fill_region cylinder z 0.0 0.0 {:.9g} {:.9g} {:.9g} units box", ins.r,
+                     ins.z0, ins.z1));
+    line(
+        fmt::format("fix insert all insert/pack seed {} distributiontemplate pdd maxattempt 1000 "
+                    "insert_every once "
+                    "overlapcheck yes all_in yes vel constant 0.0 0.0 0.0 region fill_region "
+                    "particles_in_region {}",
+                    next_seed(), c.grains));
     line("fix integrate all nve/sphere");
     line("fix ts all check/timestep/gran 1000 0.2 0.2");
     line("");
     line("compute rke all erotate/sphere");
     line("thermo_style    custom step atoms ke c_rke f_ts[1] f_ts[2]");
     line("thermo          2000");
-    line("thermo_modify   lost ignore norm no  # grains that left fall out of the box and are dropped");
+    line(
+        "thermo_modify   lost ignore norm no  # grains that left fall out of the box and are "
+        "dropped");
     line("");
     line("# Fill: insert, then let the grains rain down and settle on the plugged base.");
     line("run 1");
@@ -195,17 +228,23 @@ LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
     line(fmt::format("# Open (step {}) and discharge for {:g} s.", open_step, a.discharge_s));
     line("unfix mesh_walls");
     line("unfix plug");
-    line("fix mesh_walls all wall/gran model hertz tangential history rolling_friction cdt mesh n_meshes 1 meshes plate");
+    line(
+        "fix mesh_walls all wall/gran model hertz tangential history rolling_friction cdt mesh "
+        "n_meshes 1 meshes plate");
     // A grain has left when its centre passes the mini-DEM's exit plane, two of the largest
     // diameters below the plate (Silo), not the plate itself: the grains take about 10 ms from one
     // to the other, and over a window where the flux falls as the column drains, a 10 ms lag
     // changes the fitted slope by up to 1 % (at D/d 7 in a 30 mm silo of 4000 grains: 0.8 %).
-    line(fmt::format("region in_silo cylinder z 0.0 0.0 {:.9g} {:.9g} {:.9g} units box", R + d, z_exit, z_top));
+    line(fmt::format("region in_silo cylinder z 0.0 0.0 {:.9g} {:.9g} {:.9g} units box", R + d,
+                     z_exit, z_top));
     line("variable s equal step");
     line("variable m_silo equal mass(all,in_silo)");
-    line(fmt::format("fix mass_out all print {} \"${{s}} ${{m_silo}}\" file {} screen no title \"# step mass_in_silo_kg\"",
-                     print_every, mass_name));
-    line(fmt::format("dump aperture all custom {} {}/dump.*.txt id x y z vx vy vz radius", dump_every, dump_dir));
+    line(
+        fmt::format("fix mass_out all print {} \"${{s}} ${{m_silo}}\" file {} screen no title \"# "
+                    "step mass_in_silo_kg\"",
+                    print_every, mass_name));
+    line(fmt::format("dump aperture all custom {} {}/dump.*.txt id x y z vx vy vz radius",
+                     dump_every, dump_dir));
     line(fmt::format("dump_modify aperture thresh z > {:.9g} thresh z < {:.9g}", -puck, puck));
     line(fmt::format("run {}", discharge_steps));
 
@@ -218,19 +257,22 @@ LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
     // The deck always fills as `dem run --fill pack --fall-s <fill_s>` does.
     scenario["fill"] = "pack";
     scenario["fall-s"] = fill_s;
-    deck.manifest = {{"siloflux_export", 1},
-                     {"siloflux_version", version_string},
-                     {"scenario", scenario},
-                     {"dt_s", dt},
-                     {"open_step", open_step},
-                     {"fill_s", fill_s},
-                     {"print_every", print_every},
-                     {"dump_every", dump_every},
-                     {"mass_file", mass_name},
-                     {"dump_dir", dump_dir},
-                     {"grains", c.grains},
-                     {"exit_plane_z_m", z_exit},
-                     {"hole_polygon", {{"segments", 64}, {"vertex_radius_over_D2", std::sqrt((2 * M_PI / 64) / std::sin(2 * M_PI / 64))}}}};
+    deck.manifest = {
+        {"siloflux_export", 1},
+        {"siloflux_version", version_string},
+        {"scenario", scenario},
+        {"dt_s", dt},
+        {"open_step", open_step},
+        {"fill_s", fill_s},
+        {"print_every", print_every},
+        {"dump_every", dump_every},
+        {"mass_file", mass_name},
+        {"dump_dir", dump_dir},
+        {"grains", c.grains},
+        {"exit_plane_z_m", z_exit},
+        {"hole_polygon",
+         {{"segments", 64},
+          {"vertex_radius_over_D2", std::sqrt((2 * M_PI / 64) / std::sin(2 * M_PI / 64))}}}};
     return deck;
 }
 
@@ -258,13 +300,15 @@ int run_export(const ExportArgs& x) {
     auto deck = make_liggghts_deck(a, x.fill_s);
     std::error_code ec;
     if (fs::exists(x.dir, ec) && !fs::is_empty(x.dir, ec) && !x.force)
-        throw UsageError(fmt::format("{} exists and is not empty (--force to write into it)", x.dir));
+        throw UsageError(
+            fmt::format("{} exists and is not empty (--force to write into it)", x.dir));
     // Written into a sibling folder first, then moved into place: never a half-written deck.
     fs::path target(x.dir), tmp = target;
     tmp += fmt::format(".siloflux-tmp-{}", ::getpid());
     fs::remove_all(tmp, ec);
     fs::create_directories(tmp / dump_dir, ec);
-    if (ec) throw std::runtime_error(fmt::format("cannot create {}: {}", tmp.string(), ec.message()));
+    if (ec)
+        throw std::runtime_error(fmt::format("cannot create {}: {}", tmp.string(), ec.message()));
     try {
         for (const auto& [name, text] : deck.files) {
             std::ofstream f(tmp / name);
@@ -273,7 +317,9 @@ int run_export(const ExportArgs& x) {
         }
         std::ofstream m(tmp / manifest_name);
         m << deck.manifest.dump(2) << "\n";
-        if (!m) throw std::runtime_error(fmt::format("cannot write {}", (tmp / manifest_name).string()));
+        if (!m)
+            throw std::runtime_error(
+                fmt::format("cannot write {}", (tmp / manifest_name).string()));
         m.close();
         if (fs::exists(target)) {
             for (const auto& e : fs::directory_iterator(tmp)) {
@@ -288,16 +334,23 @@ int run_export(const ExportArgs& x) {
         fs::remove_all(tmp, ec);
         throw;
     }
-    fmt::print("wrote a LIGGGHTS deck for {} grains (D = {:g} mm, d = {:g} mm) to {}/\n", deck.manifest["grains"].get<int>(),
-               a.D_mm, a.d_mm, x.dir);
+    fmt::print("wrote a LIGGGHTS deck for {} grains (D = {:g} mm, d = {:g} mm) to {}/\n",
+               deck.manifest["grains"].get<int>(), a.D_mm, a.d_mm, x.dir);
     if (!a.no_recycle)
-        fmt::print("note: LIGGGHTS does not recycle grains; the discharge lasts as long as the fill of {} grains does\n",
-                   deck.manifest["grains"].get<int>());
+        fmt::print(
+            "note: LIGGGHTS does not recycle grains; the discharge lasts as long as the fill of {} "
+            "grains does\n",
+            deck.manifest["grains"].get<int>());
     if (a.fill != "pack")
-        fmt::print("note: the deck inserts all the grains at once and lets them fall for {:g} s, as `dem run --fill pack "
-                   "--fall-s {:g}` does; it does not rain them in layer by layer (its manifest says \"fill\": \"pack\")\n",
-                   x.fill_s, x.fill_s);
-    fmt::print("run it with:  cd {} && liggghts -in in.silo   (or mpirun -np N liggghts -in in.silo)\n", x.dir);
+        fmt::print(
+            "note: the deck inserts all the grains at once and lets them fall for {:g} s, as `dem "
+            "run --fill pack "
+            "--fall-s {:g}` does; it does not rain them in layer by layer (its manifest says "
+            "\"fill\": \"pack\")\n",
+            x.fill_s, x.fill_s);
+    fmt::print(
+        "run it with:  cd {} && liggghts -in in.silo   (or mpirun -np N liggghts -in in.silo)\n",
+        x.dir);
     fmt::print("then:         siloflux liggghts import {} --db FILE\n", x.dir);
     return exit_ok;
 }
@@ -353,28 +406,36 @@ Snapshot read_dump(const fs::path& p) {
             if (n < 0) throw bad("ITEM: ATOMS before ITEM: NUMBER OF ATOMS");
             std::vector<double> vals(static_cast<std::size_t>(k));
             for (long i = 0; i < n; ++i) {
-                if (!std::getline(f, line)) throw bad(fmt::format("{} atoms announced, {} found", n, i));
+                if (!std::getline(f, line))
+                    throw bad(fmt::format("{} atoms announced, {} found", n, i));
                 ++lineno;
                 std::istringstream r(line);
                 for (auto& v : vals)
-                    if (!(r >> v) || !std::isfinite(v)) throw bad(fmt::format("not {} numbers: '{}'", k, line));
-                s.x.push_back({vals[static_cast<std::size_t>(col["x"])], vals[static_cast<std::size_t>(col["y"])],
+                    if (!(r >> v) || !std::isfinite(v))
+                        throw bad(fmt::format("not {} numbers: '{}'", k, line));
+                s.x.push_back({vals[static_cast<std::size_t>(col["x"])],
+                               vals[static_cast<std::size_t>(col["y"])],
                                vals[static_cast<std::size_t>(col["z"])]});
-                s.v.push_back({vals[static_cast<std::size_t>(col["vx"])], vals[static_cast<std::size_t>(col["vy"])],
+                s.v.push_back({vals[static_cast<std::size_t>(col["vx"])],
+                               vals[static_cast<std::size_t>(col["vy"])],
                                vals[static_cast<std::size_t>(col["vz"])]});
                 s.r.push_back(vals[static_cast<std::size_t>(col["radius"])]);
             }
         }
     }
-    if (n < 0) throw UsageError(fmt::format("{}: not a LIGGGHTS dump (no ITEM: NUMBER OF ATOMS)", p.string()));
+    if (n < 0)
+        throw UsageError(
+            fmt::format("{}: not a LIGGGHTS dump (no ITEM: NUMBER OF ATOMS)", p.string()));
     return s;
 }
 
 int run_import(const ImportArgs& x) {
     const fs::path dir(x.dir);
-    auto manifest = read_json_file((dir / manifest_name).string(), "export manifest (is this a siloflux liggghts export?)");
+    auto manifest = read_json_file((dir / manifest_name).string(),
+                                   "export manifest (is this a siloflux liggghts export?)");
     auto get = [&](const char* k) -> const nlohmann::json& {
-        if (!manifest.contains(k)) throw UsageError(fmt::format("{}: no '{}'", (dir / manifest_name).string(), k));
+        if (!manifest.contains(k))
+            throw UsageError(fmt::format("{}: no '{}'", (dir / manifest_name).string(), k));
         return manifest[k];
     };
     DemArgs a;
@@ -383,8 +444,8 @@ int run_import(const ImportArgs& x) {
     // The manifest is a file that can be edited or damaged: each value is checked for its type
     // and range before it is converted.
     auto bad_value = [&](const char* k, const char* what) {
-        return UsageError(fmt::format("{}: '{}' must be {}, not {}", (dir / manifest_name).string(), k, what,
-                                      get(k).dump()));
+        return UsageError(fmt::format("{}: '{}' must be {}, not {}", (dir / manifest_name).string(),
+                                      k, what, get(k).dump()));
     };
     auto text = [&](const char* k) {
         if (!get(k).is_string()) throw bad_value(k, "a file name");
@@ -395,14 +456,18 @@ int run_import(const ImportArgs& x) {
         throw bad_value("dt_s", "a time step in s, 0 to 1");
     const double dt = dt_j.get<double>();
     const auto& open_j = get("open_step");
-    if (!open_j.is_number_integer() || open_j.get<long long>() < 0 || open_j.get<long long>() > (1LL << 53))
+    if (!open_j.is_number_integer() || open_j.get<long long>() < 0 ||
+        open_j.get<long long>() > (1LL << 53))
         throw bad_value("open_step", "a whole number of steps, 0 to 2^53");
     const long open_step = static_cast<long>(open_j.get<long long>());
 
     // M(t): the mass in the silo, printed by the deck after the opening; M_out = M(open) - M(t).
     const fs::path mass_path = dir / text("mass_file");
     std::ifstream mf(mass_path);
-    if (!mf) throw UsageError(fmt::format("{} is missing: has LIGGGHTS run the deck (liggghts -in in.silo)?", mass_path.string()));
+    if (!mf)
+        throw UsageError(
+            fmt::format("{} is missing: has LIGGGHTS run the deck (liggghts -in in.silo)?",
+                        mass_path.string()));
     std::vector<double> t, m;
     std::vector<std::string> raw;
     std::string line;
@@ -415,17 +480,20 @@ int run_import(const ImportArgs& x) {
         double step = 0, mass = 0;
         std::string extra;
         if (!(r >> step >> mass) || (r >> extra) || !std::isfinite(mass) || mass < 0)
-            throw UsageError(fmt::format("{}:{}: expected 'step mass_kg', not '{}'", mass_path.string(), lineno, line));
+            throw UsageError(fmt::format("{}:{}: expected 'step mass_kg', not '{}'",
+                                         mass_path.string(), lineno, line));
         double ts = (step - static_cast<double>(open_step)) * dt;
         if (!t.empty() && ts <= t.back())
-            throw UsageError(fmt::format("{}:{}: the time goes backwards (step {})", mass_path.string(), lineno, step));
+            throw UsageError(fmt::format("{}:{}: the time goes backwards (step {})",
+                                         mass_path.string(), lineno, step));
         if (std::isnan(m_open)) m_open = mass;
         t.push_back(ts);
         m.push_back(m_open - mass);
         raw.push_back(line);
     }
     if (t.size() < 10)
-        throw UsageError(fmt::format("{} has {} rows: the run did not get far (at least 10 needed)", mass_path.string(), t.size()));
+        throw UsageError(fmt::format("{} has {} rows: the run did not get far (at least 10 needed)",
+                                     mass_path.string(), t.size()));
 
     // The aperture fields from the dumps.
     sim::dem::ApertureFields fields(cfg.D_m, cfg.d_m);
@@ -438,7 +506,8 @@ int run_import(const ImportArgs& x) {
     std::sort(files.begin(), files.end());
     for (const auto& p : files) {
         auto s = read_dump(p);
-        fields.add_snapshot((static_cast<double>(s.step) - static_cast<double>(open_step)) * dt, s.x, s.v, s.r);
+        fields.add_snapshot((static_cast<double>(s.step) - static_cast<double>(open_step)) * dt,
+                            s.x, s.v, s.r);
         ++snapshots;
     }
 
@@ -480,7 +549,10 @@ int run_import(const ImportArgs& x) {
     s.scenario_json = get("scenario").dump();
     s.command = command_line;
     s.notes = fmt::format("LIGGGHTS run imported from {}", fs::absolute(dir).string());
-    s.settings_json = nlohmann::json{{"imported_from", fs::absolute(dir).string()}, {"format", "liggghts"}}.dump();
+    s.settings_json = nlohmann::json{
+        {"imported_from", fs::absolute(dir).string()},
+        {"format",
+         "liggghts"}}.dump();
     s.fill_kg = m_open;
     std::int64_t id = 0;
     try {
@@ -488,8 +560,8 @@ int run_import(const ImportArgs& x) {
         id = wr.id();
         const double wall0 = db::unix_now_s();
         for (std::size_t i = 0; i < t.size(); ++i)
-            wr.add_sample({static_cast<std::int64_t>(i), t[i] - t.front(), wall0 + t[i] - t.front(), m[i] * 1000.0, "g",
-                           true, raw[i]});
+            wr.add_sample({static_cast<std::int64_t>(i), t[i] - t.front(), wall0 + t[i] - t.front(),
+                           m[i] * 1000.0, "g", true, raw[i]});
         wr.add_event(0.0, "aperture_opened", "the deck's opening step");
         wr.finish({"complete", "imported from LIGGGHTS", static_cast<std::int64_t>(t.size()), 0});
         store_dem_record(d, id, get("scenario"), dem);
@@ -499,17 +571,24 @@ int run_import(const ImportArgs& x) {
     }
     auto an = analyse_trial(d, std::to_string(id), w);
     store_analysis(d, an);
-    nlohmann::json out = {{"trial_id", id}, {"samples", t.size()}, {"snapshots", snapshots}, {"dem", dem},
+    nlohmann::json out = {{"trial_id", id},
+                          {"samples", t.size()},
+                          {"snapshots", snapshots},
+                          {"dem", dem},
                           {"trial", an.json()}};
     if (x.json) {
         fmt::print("{}\n", out.dump(2));
     } else {
-        fmt::print("trial {} (source liggghts): {} samples of M_out(t) over {:.2f} s, {} aperture snapshots\n", id, t.size(),
-                   t.back() - t.front(), snapshots);
+        fmt::print(
+            "trial {} (source liggghts): {} samples of M_out(t) over {:.2f} s, {} aperture "
+            "snapshots\n",
+            id, t.size(), t.back() - t.front(), snapshots);
         if (an.flux.ok)
-            fmt::print("Q = {:.5f} ± {:.5f} kg/s ({} window); phi_A = {:.3f}, flux from the fields {:.5f} kg/s\n",
-                       an.flux.Q_kg_s, an.flux.Q_se_kg_s, analysis::to_string(an.flux.rule), f.phi_A,
-                       f.flux_kg_s(cfg.material.rho));
+            fmt::print(
+                "Q = {:.5f} ± {:.5f} kg/s ({} window); phi_A = {:.3f}, flux from the fields {:.5f} "
+                "kg/s\n",
+                an.flux.Q_kg_s, an.flux.Q_se_kg_s, analysis::to_string(an.flux.rule), f.phi_A,
+                f.flux_kg_s(cfg.material.rho));
         else
             fmt::print("no flux: {}\n", an.flux.message);
     }
@@ -519,17 +598,23 @@ int run_import(const ImportArgs& x) {
 }  // namespace
 
 void register_liggghts_command(CLI::App& app, Action& action) {
-    auto* l = app.add_subcommand("liggghts", "runs beyond one machine: write a LIGGGHTS deck, import its results");
+    auto* l = app.add_subcommand(
+        "liggghts", "runs beyond one machine: write a LIGGGHTS deck, import its results");
     l->require_subcommand(1);
     auto x = std::make_shared<ExportArgs>();
-    auto* e = l->add_subcommand("export", "write a LIGGGHTS deck (in.silo, STL meshes) for a scenario");
-    e->add_option("scenario", x->scenario, "scenario JSON: the `dem run` flags as keys (docs/simulation.md)")->required();
+    auto* e =
+        l->add_subcommand("export", "write a LIGGGHTS deck (in.silo, STL meshes) for a scenario");
+    e->add_option("scenario", x->scenario,
+                  "scenario JSON: the `dem run` flags as keys (docs/simulation.md)")
+        ->required();
     e->add_option("dir", x->dir, "folder to write the deck into")->required();
-    e->add_option("--fill-s", x->fill_s, "simulated seconds for the grains to rain in and settle")->capture_default_str();
+    e->add_option("--fill-s", x->fill_s, "simulated seconds for the grains to rain in and settle")
+        ->capture_default_str();
     e->add_flag("--force", x->force, "write into a folder that is not empty");
     e->callback([x, &action] { action = [x] { return run_export(*x); }; });
     auto i = std::make_shared<ImportArgs>();
-    auto* im = l->add_subcommand("import", "store a finished LIGGGHTS run of an exported deck as a trial (source liggghts)");
+    auto* im = l->add_subcommand(
+        "import", "store a finished LIGGGHTS run of an exported deck as a trial (source liggghts)");
     im->add_option("dir", i->dir, "the deck's folder, after `liggghts -in in.silo`")->required();
     add_db_option(im, i->db);
     im->add_option("--grain", i->grain, "catalog grain (its d must match the run's)");

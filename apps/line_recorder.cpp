@@ -8,7 +8,8 @@
 
 namespace siloflux::app {
 
-std::optional<double> LineRecorder::record(double t_s, const std::string& bytes, const daq::ohaus::ParsedLine& p) {
+std::optional<double> LineRecorder::record(double t_s, const std::string& bytes,
+                                           const daq::ohaus::ParsedLine& p) {
     using daq::ohaus::LineKind;
     std::string raw = daq::ohaus::escape_raw(bytes);
     switch (p.kind) {
@@ -50,11 +51,13 @@ struct CaptureFile::Impl {
     }
 };
 
-CaptureFile::CaptureFile(const std::string& path, const std::string& header) : impl_(std::make_shared<Impl>()) {
+CaptureFile::CaptureFile(const std::string& path, const std::string& header)
+    : impl_(std::make_shared<Impl>()) {
     impl_->path = path;
     impl_->f = std::fopen(path.c_str(), "wx");  // never overwrite a capture
     if (!impl_->f)
-        throw std::runtime_error(fmt::format("cannot create the capture {} (it must not exist yet)", path));
+        throw std::runtime_error(
+            fmt::format("cannot create the capture {} (it must not exist yet)", path));
     std::fprintf(impl_->f, "# siloflux capture 1 %s\n", header.c_str());
 }
 

@@ -12,19 +12,20 @@
 namespace siloflux::app {
 
 class LineRecorder {
-public:
+  public:
     LineRecorder(db::TrialWriter& writer, double wall0_unix_s, std::string unit)
         : writer_(writer), wall0_(wall0_unix_s), last_unit_(std::move(unit)) {}
 
     // One line (terminator removed) at t_s after the start of recording. Returns the reading in
     // grams for a weight line in a mass unit.
-    std::optional<double> record(double t_s, const std::string& bytes, const daq::ohaus::ParsedLine& parsed);
+    std::optional<double> record(double t_s, const std::string& bytes,
+                                 const daq::ohaus::ParsedLine& parsed);
     // Junk the framer discarded (over-long runs without a terminator): bad lines too.
     void add_invalid(std::uint64_t n) { bad_lines += static_cast<std::int64_t>(n); }
 
     std::int64_t samples = 0, bad_lines = 0, header_lines = 0, events = 0;
 
-private:
+  private:
     db::TrialWriter& writer_;
     double wall0_;
     std::string last_unit_;
@@ -38,14 +39,16 @@ private:
 //   E <t_s> <event>             e.g. recording_started
 // t_s: seconds on the host's monotonic clock since the capture began.
 class CaptureFile {
-public:
+  public:
     explicit CaptureFile(const std::string& path, const std::string& header);  // throws
-    void received(double t_s, std::string_view bytes) { put('R', t_s, daq::ohaus::escape_raw(bytes)); }
+    void received(double t_s, std::string_view bytes) {
+        put('R', t_s, daq::ohaus::escape_raw(bytes));
+    }
     void sent(double t_s, std::string_view bytes) { put('S', t_s, daq::ohaus::escape_raw(bytes)); }
     void event(double t_s, const std::string& what) { put('E', t_s, what); }
     void flush();
 
-private:
+  private:
     void put(char kind, double t_s, const std::string& text);
     struct Impl;
     std::shared_ptr<Impl> impl_;

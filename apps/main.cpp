@@ -9,7 +9,6 @@
 #include "daq/ohaus_balance.hpp"
 #include "db/database.hpp"
 
-
 int main(int argc, char** argv) {
     using namespace siloflux::app;
     spdlog::set_pattern("%^%l%$: %v");
@@ -22,8 +21,9 @@ int main(int argc, char** argv) {
     app.fallthrough(false);
     for (int i = 0; i < argc; ++i) {
         std::string a = i == 0 ? "siloflux" : argv[i];
-        bool plain = !a.empty() && a.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
-                                                       "0123456789-_./=,:+@%") == std::string::npos;
+        bool plain = !a.empty() && a.find_first_not_of(
+                                       "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+                                       "0123456789-_./=,:+@%") == std::string::npos;
         if (!plain) {
             std::string q = "'";
             for (char c : a) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
@@ -52,7 +52,8 @@ int main(int argc, char** argv) {
     } catch (const CLI::ParseError& e) {
         // An unknown command word shows up as "a subcommand is required": name the word.
         bool known = false;
-        for (const auto* sub : app.get_subcommands({})) known = known || (argc > 1 && sub->get_name() == argv[1]);
+        for (const auto* sub : app.get_subcommands({}))
+            known = known || (argc > 1 && sub->get_name() == argv[1]);
         if (argc > 1 && argv[1][0] != '-' && !known) {
             fmt::print(stderr, "siloflux: unknown command '{}' (see siloflux --help)\n", argv[1]);
             return exit_usage;

@@ -21,9 +21,9 @@ namespace {
 struct Rgb {
     int r, g, b;
 };
-const Rgb palette[] = {{255, 255, 255}, {0, 0, 0},     {31, 119, 180}, {214, 39, 40},  {44, 160, 44},
-                       {255, 127, 14},  {148, 103, 189}, {140, 86, 75}, {127, 127, 127}, {23, 190, 207},
-                       {188, 189, 34},  {227, 119, 194}};
+const Rgb palette[] = {{255, 255, 255}, {0, 0, 0},      {31, 119, 180},  {214, 39, 40},
+                       {44, 160, 44},   {255, 127, 14}, {148, 103, 189}, {140, 86, 75},
+                       {127, 127, 127}, {23, 190, 207}, {188, 189, 34},  {227, 119, 194}};
 constexpr int palette_size = sizeof palette / sizeof palette[0];
 
 void draw(const PlotSpec& s, const char* device, const std::string& file) {
@@ -39,7 +39,9 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
     for (const auto& ser : s.series)
         for (std::size_t i = 0; i < ser.x.size(); ++i) {
             double x = ser.x[i], y = ser.y[i];
-            if (!std::isfinite(x) || !std::isfinite(y) || (s.log_x && x <= 0) || (s.log_y && y <= 0)) continue;
+            if (!std::isfinite(x) || !std::isfinite(y) || (s.log_x && x <= 0) ||
+                (s.log_y && y <= 0))
+                continue;
             x0 = std::min(x0, tx(x)), x1 = std::max(x1, tx(x));
             y0 = std::min(y0, ty(y)), y1 = std::max(y1, ty(y));
         }
@@ -61,7 +63,9 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
         std::vector<PLFLT> x, y, lo, hi, ex;
         for (std::size_t i = 0; i < ser.x.size(); ++i) {
             double a = ser.x[i], b = ser.y[i];
-            if (!std::isfinite(a) || !std::isfinite(b) || (s.log_x && a <= 0) || (s.log_y && b <= 0)) continue;
+            if (!std::isfinite(a) || !std::isfinite(b) || (s.log_x && a <= 0) ||
+                (s.log_y && b <= 0))
+                continue;
             x.push_back(tx(a));
             y.push_back(ty(b));
             if (!ser.y_lo.empty()) {
@@ -84,7 +88,8 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
             pllsty(1);
         }
         if (!ser.label.empty()) {
-            opts.push_back(ser.style == PlotSeries::Style::points ? PL_LEGEND_SYMBOL : PL_LEGEND_LINE);
+            opts.push_back(ser.style == PlotSeries::Style::points ? PL_LEGEND_SYMBOL
+                                                                  : PL_LEGEND_LINE);
             lcol.push_back(color);
             lsty.push_back(ser.style == PlotSeries::Style::dashed ? 2 : 1);
             lwid.push_back(2.0);
@@ -100,9 +105,10 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
         std::vector<PLINT> tcol(text.size(), 1);
         plwidth(1.0);
         pllegend(&w, &h, PL_LEGEND_BACKGROUND | PL_LEGEND_BOUNDING_BOX,
-                 PL_POSITION_RIGHT | PL_POSITION_OUTSIDE, 0.015, 0.0, 0.04, 0, 1, 1, 0, 0, static_cast<PLINT>(text.size()), opts.data(), 0.6,
-                 0.6, 1.8, 0.0, tcol.data(), text.data(), nullptr, nullptr, nullptr, nullptr, lcol.data(),
-                 lsty.data(), lwid.data(), scol.data(), sscale.data(), snum.data(), syms.data());
+                 PL_POSITION_RIGHT | PL_POSITION_OUTSIDE, 0.015, 0.0, 0.04, 0, 1, 1, 0, 0,
+                 static_cast<PLINT>(text.size()), opts.data(), 0.6, 0.6, 1.8, 0.0, tcol.data(),
+                 text.data(), nullptr, nullptr, nullptr, nullptr, lcol.data(), lsty.data(),
+                 lwid.data(), scol.data(), sscale.data(), snum.data(), syms.data());
     }
     plend1();
 }
@@ -125,7 +131,8 @@ void write_plot(const PlotSpec& spec, const std::string& base) {
     }
 }
 
-ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::string& dir, bool per_trial) {
+ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::string& dir,
+                         bool per_trial) {
     ReportFiles out;
     std::error_code ec;
     fs::create_directories(dir, ec);
@@ -154,7 +161,8 @@ ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::st
             fit.label = fmt::format("Q = {:.4g} ± {:.2g} kg/s", a.flux.Q_kg_s, a.flux.Q_se_kg_s);
             fit.color = 2;
             for (std::size_t i = 0; i < s.t_s.size(); ++i) {
-                double kg = s.value[i] * daq::ohaus::grams_per_unit(s.unit(i)).value_or(NAN) / 1000.0;
+                double kg =
+                    s.value[i] * daq::ohaus::grams_per_unit(s.unit(i)).value_or(NAN) / 1000.0;
                 all.x.push_back(s.t_s[i]);
                 all.y.push_back(kg);
                 if (s.t_s[i] >= a.flux.t0_s && s.t_s[i] <= a.flux.t1_s) {
@@ -162,14 +170,20 @@ ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::st
                     win.y.push_back(kg);
                 }
             }
-            double mid_t = 0.5 * (a.flux.t0_s + a.flux.t1_s), mid_m = a.flux.m_open_kg + 0.5 * (a.flux.m0_kg + a.flux.m1_kg);
+            double mid_t = 0.5 * (a.flux.t0_s + a.flux.t1_s),
+                   mid_m = a.flux.m_open_kg + 0.5 * (a.flux.m0_kg + a.flux.m1_kg);
             for (double t : {a.flux.t0_s, a.flux.t1_s}) {
                 fit.x.push_back(t);
                 fit.y.push_back(mid_m + a.flux.Q_kg_s * (t - mid_t));
             }
-            PlotSpec p{fmt::format("trial {} ({}, {})", a.trial.id, a.trial.grain.empty() ? "-" : a.trial.grain,
+            PlotSpec p{fmt::format("trial {} ({}, {})", a.trial.id,
+                                   a.trial.grain.empty() ? "-" : a.trial.grain,
                                    a.trial.aperture.empty() ? "-" : a.trial.aperture),
-                       "t (s)", "M (kg)", false, false, {all, win, fit}};
+                       "t (s)",
+                       "M (kg)",
+                       false,
+                       false,
+                       {all, win, fit}};
             auto base = (fs::path(dir) / fmt::format("trial-{}", a.trial.id)).string();
             write_plot(p, base);
             add(base, true);
@@ -180,7 +194,8 @@ ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::st
     // Fig. 2: Q vs D for every grain, with Q_ff.
     std::vector<std::string> grains;
     for (const auto& g : r.groups)
-        if (std::find(grains.begin(), grains.end(), g.grain) == grains.end()) grains.push_back(g.grain);
+        if (std::find(grains.begin(), grains.end(), g.grain) == grains.end())
+            grains.push_back(g.grain);
     // One point series per grain batch: x(group), and (value, standard error) for the error bars.
     auto per_grain = [&](PlotSpec& p, auto x_of, auto y_of) {
         for (std::size_t k = 0; k < grains.size(); ++k) {
@@ -202,8 +217,11 @@ ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::st
     {
         PlotSpec p{"Mass flux", "D (mm)", "Q (kg/s)", true, true, {}};
         double Dmin = 1e9, Dmax = 0, rho = 0;
-        per_grain(p, [](const analysis::Group& g) { return g.D_m * 1000; },
-                  [](const analysis::Group& g) { return std::pair{g.Q_mean, g.Q_se}; });
+        per_grain(
+            p, [](const analysis::Group& g) { return g.D_m * 1000; },
+            [](const analysis::Group& g) {
+                return std::pair{g.Q_mean, g.Q_se};
+            });
         for (const auto& g : r.groups) {
             Dmin = std::min(Dmin, g.D_m);
             Dmax = std::max(Dmax, g.D_m);
@@ -223,12 +241,17 @@ ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::st
         add(base, true);
     }
     double xmin = 1e9, xmax = 0;
-    for (const auto& g : r.groups) xmin = std::min(xmin, g.ratio()), xmax = std::max(xmax, g.ratio());
+    for (const auto& g : r.groups)
+        xmin = std::min(xmin, g.ratio()), xmax = std::max(xmax, g.ratio());
     // Fig. 3c: <phi>_A vs D/d, with phi_ff.
     {
-        PlotSpec p{"Aperture packing <phi>_A = Q / (A rho_g sqrt(gD))", "D/d", "<phi>_A", true, false, {}};
-        per_grain(p, [](const analysis::Group& g) { return g.ratio(); },
-                  [](const analysis::Group& g) { return std::pair{g.phi_A, g.phi_A_se}; });
+        PlotSpec p{
+            "Aperture packing <phi>_A = Q / (A rho_g sqrt(gD))", "D/d", "<phi>_A", true, false, {}};
+        per_grain(
+            p, [](const analysis::Group& g) { return g.ratio(); },
+            [](const analysis::Group& g) {
+                return std::pair{g.phi_A, g.phi_A_se};
+            });
         PlotSeries ff;
         ff.label = fmt::format("phi_ff = {:.3f} ({})", r.phi_ff.value, r.phi_ff.method);
         ff.color = 0;
@@ -292,8 +315,10 @@ ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::st
     }
     // The table of fitted parameters beside the published ones (Markdown and CSV).
     {
-        std::string md = "| law | parameter | fitted | ± se | published | RMSE of F (fitted) | RMSE of F (published) |\n"
-                         "|---|---|---|---|---|---|---|\n";
+        std::string md =
+            "| law | parameter | fitted | ± se | published | RMSE of F (fitted) | RMSE of F "
+            "(published) |\n"
+            "|---|---|---|---|---|---|---|\n";
         std::string csv = "law,parameter,fitted,se,published,rmse_F_fitted,rmse_F_published\n";
         for (const auto& f : r.fits) {
             const auto& info = analysis::law_info(f.law);
@@ -301,29 +326,39 @@ ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::st
             for (const auto& p : r.published)
                 if (p.law == f.law) pub = &p;
             for (std::size_t i = 0; i < info.params.size(); ++i) {
-                std::string fitted = f.ok && i < f.params.size() ? fmt::format("{:.4g}", f.params[i]) : "-";
+                std::string fitted =
+                    f.ok && i < f.params.size() ? fmt::format("{:.4g}", f.params[i]) : "-";
                 std::string se = f.ok && i < f.se.size() ? fmt::format("{:.2g}", f.se[i]) : "-";
                 std::string pv = pub ? fmt::format("{:g}", pub->params[i]) : "-";
                 std::string rf = f.ok ? fmt::format("{:.4f}", f.rmse) : "-";
                 std::string rp = pub ? fmt::format("{:.4f}", pub->rmse) : "-";
-                md += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", f.name, info.params[i], fitted, se, pv, rf, rp);
-                csv += fmt::format("{},{},{},{},{},{},{}\n", f.name, info.params[i], fitted == "-" ? "" : fitted,
-                                   se == "-" ? "" : se, pv == "-" ? "" : pv, rf == "-" ? "" : rf, rp == "-" ? "" : rp);
+                md += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", f.name, info.params[i],
+                                  fitted, se, pv, rf, rp);
+                csv += fmt::format("{},{},{},{},{},{},{}\n", f.name, info.params[i],
+                                   fitted == "-" ? "" : fitted, se == "-" ? "" : se,
+                                   pv == "-" ? "" : pv, rf == "-" ? "" : rf, rp == "-" ? "" : rp);
             }
         }
-        md += fmt::format("\nphi_ff = {:.4f} ± {:.4f} ({})", r.phi_ff.value, r.phi_ff.se, r.phi_ff.method);
+        md += fmt::format("\nphi_ff = {:.4f} ± {:.4f} ({})", r.phi_ff.value, r.phi_ff.se,
+                          r.phi_ff.method);
         if (r.phi_ff.large_D)
-            md += fmt::format("; from D/d > threshold: {:.4f} (RMSE {:.4f}, {} groups), biased low by about {:.4f} "
-                              "under F = 1 - exp(-D/{:.3g}d)",
-                              r.phi_ff.large_D->value, r.phi_ff.large_D->rmse, r.phi_ff.large_D->groups,
-                              r.phi_ff.large_D->bias, r.phi_ff.large_D->bias_n);
+            md += fmt::format(
+                "; from D/d > threshold: {:.4f} (RMSE {:.4f}, {} groups), biased low by about "
+                "{:.4f} "
+                "under F = 1 - exp(-D/{:.3g}d)",
+                r.phi_ff.large_D->value, r.phi_ff.large_D->rmse, r.phi_ff.large_D->groups,
+                r.phi_ff.large_D->bias, r.phi_ff.large_D->bias_n);
         if (r.phi_ff.joint && r.phi_ff.joint->ok)
-            md += fmt::format("; joint fit: phi_ff = {:.4f} ± {:.4f}, n = {:.3g} ± {:.2g}", r.phi_ff.joint->phi_ff,
-                              r.phi_ff.joint->phi_ff_se, r.phi_ff.joint->n, r.phi_ff.joint->n_se);
-        md += fmt::format(".\n\nSaturation against Q_ff: Beverloo (C = 0.58) at 4 C phi_b / (pi phi_ff) = {:.3f}, "
-                          "Benyamine (C' = 0.75) at C' phi_b / phi_ff = {:.3f}, for phi_b = {:.3f}.\n",
-                          r.beverloo_saturation, r.benyamine_saturation, r.phi_b);
-        for (auto [name, text] : {std::pair{"parameters.md", &md}, std::pair{"parameters.csv", &csv}}) {
+            md += fmt::format("; joint fit: phi_ff = {:.4f} ± {:.4f}, n = {:.3g} ± {:.2g}",
+                              r.phi_ff.joint->phi_ff, r.phi_ff.joint->phi_ff_se, r.phi_ff.joint->n,
+                              r.phi_ff.joint->n_se);
+        md += fmt::format(
+            ".\n\nSaturation against Q_ff: Beverloo (C = 0.58) at 4 C phi_b / (pi phi_ff) = "
+            "{:.3f}, "
+            "Benyamine (C' = 0.75) at C' phi_b / phi_ff = {:.3f}, for phi_b = {:.3f}.\n",
+            r.beverloo_saturation, r.benyamine_saturation, r.phi_b);
+        for (auto [name, text] :
+             {std::pair{"parameters.md", &md}, std::pair{"parameters.csv", &csv}}) {
             auto path = (fs::path(dir) / name).string();
             std::ofstream f(path);
             f << *text;

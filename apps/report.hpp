@@ -32,6 +32,7 @@ struct ReportFiles {
 
 // Writes the campaign's figures and tables into `dir` (created if needed); `per_trial` adds
 // one M(t) figure per analysed trial.
-ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::string& dir, bool per_trial);
+ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::string& dir,
+                         bool per_trial);
 
 }  // namespace siloflux::app

@@ -37,8 +37,8 @@ std::vector<CampaignCase> cases_of(const SimCampaign& c) {
     return out;
 }
 
-SimulateArgs args_for(const SimCampaign& c, const CampaignCase& k, const std::string& db, const std::string& transport,
-                      bool with_catalog) {
+SimulateArgs args_for(const SimCampaign& c, const CampaignCase& k, const std::string& db,
+                      const std::string& transport, bool with_catalog) {
     SimulateArgs a;
     a.dem.from_json(c.base, c.name);
     if (c.base.contains("balance")) a.balance_from_json(c.base["balance"], c.name);
@@ -63,18 +63,22 @@ SimulateArgs args_for(const SimCampaign& c, const CampaignCase& k, const std::st
 void ensure_catalog(db::Database& d, const SimCampaign& c) {
     for (const auto& g : c.grains) {
         auto have = db::list_grains(d);
-        auto it = std::find_if(have.begin(), have.end(), [&](const db::Grain& x) { return x.name == g.name; });
+        auto it = std::find_if(have.begin(), have.end(),
+                               [&](const db::Grain& x) { return x.name == g.name; });
         if (it == have.end()) {
-            db::add_grain(d, {0, g.name, "DEM (simulated)", g.d_mm, g.d_std_mm, g.rho, std::nullopt});
+            db::add_grain(d,
+                          {0, g.name, "DEM (simulated)", g.d_mm, g.d_std_mm, g.rho, std::nullopt});
         } else if (std::abs(it->d_mm - g.d_mm) > 1e-9) {
-            throw UsageError(fmt::format("{}: grain {} is in the catalog with d = {} mm, the campaign says {} mm", c.name,
-                                         g.name, it->d_mm, g.d_mm));
+            throw UsageError(fmt::format(
+                "{}: grain {} is in the catalog with d = {} mm, the campaign says {} mm", c.name,
+                g.name, it->d_mm, g.d_mm));
         }
     }
     for (double D : c.apertures_mm) {
         auto have = db::list_apertures(d);
         auto name = aperture_name(D);
-        auto it = std::find_if(have.begin(), have.end(), [&](const db::Aperture& x) { return x.name == name; });
+        auto it = std::find_if(have.begin(), have.end(),
+                               [&](const db::Aperture& x) { return x.name == name; });
         if (it == have.end()) db::add_aperture(d, {0, name, "DEM (simulated)", D, std::nullopt});
     }
     double sd = base_silo_d(c);
@@ -86,14 +90,17 @@ void ensure_catalog(db::Database& d, const SimCampaign& c) {
 
 // The campaign's complete trial of a case that has its DEM record, if any; older complete
 // trials of the case (from a run cut off between the two records) are excluded.
-std::optional<std::int64_t> done_trial(db::Database& d, const std::string& campaign, const std::string& key) {
-    SQLite::Statement q(d.sql(),
-                        "SELECT t.id, EXISTS (SELECT 1 FROM analyses a WHERE a.trial_id = t.id AND a.method = 'dem') "
-                        "FROM trials t JOIN trial_stops s ON s.trial_id = t.id "
-                        "WHERE t.source = 'simulation' AND s.status = 'complete' "
-                        "AND json_extract(t.scenario_json, '$.campaign') = ? "
-                        "AND json_extract(t.scenario_json, '$.case') = ? "
-                        "AND NOT EXISTS (SELECT 1 FROM exclusions e WHERE e.trial_id = t.id) ORDER BY t.id");
+std::optional<std::int64_t> done_trial(db::Database& d, const std::string& campaign,
+                                       const std::string& key) {
+    SQLite::Statement q(
+        d.sql(),
+        "SELECT t.id, EXISTS (SELECT 1 FROM analyses a WHERE a.trial_id = t.id AND a.method = "
+        "'dem') "
+        "FROM trials t JOIN trial_stops s ON s.trial_id = t.id "
+        "WHERE t.source = 'simulation' AND s.status = 'complete' "
+        "AND json_extract(t.scenario_json, '$.campaign') = ? "
+        "AND json_extract(t.scenario_json, '$.case') = ? "
+        "AND NOT EXISTS (SELECT 1 FROM exclusions e WHERE e.trial_id = t.id) ORDER BY t.id");
     q.bind(1, campaign);
     q.bind(2, key);
     std::optional<std::int64_t> done;
@@ -105,7 +112,8 @@ std::optional<std::int64_t> done_trial(db::Database& d, const std::string& campa
             partial.push_back(q.getColumn(0).getInt64());
     }
     for (auto id : partial)
-        db::exclude_trial(d, id, fmt::format("campaign {}: case {} was recorded again", campaign, key));
+        db::exclude_trial(d, id,
+                          fmt::format("campaign {}: case {} was recorded again", campaign, key));
     return done;
 }
 
@@ -120,66 +128,88 @@ SimCampaign SimCampaign::parse(const nlohmann::json& j, const std::string& where
                 throw UsageError(fmt::format("{}: 'name' must be a non-empty string", where));
             c.name = v.get<std::string>();
         } else if (k == "base") {
-            if (!v.is_object()) throw UsageError(fmt::format("{}: 'base' must be an object of `dem run` keys", where));
+            if (!v.is_object())
+                throw UsageError(
+                    fmt::format("{}: 'base' must be an object of `dem run` keys", where));
             for (const char* own : {"d", "d-std", "rho", "D", "seed"})
                 if (v.contains(own))
-                    throw UsageError(fmt::format("{}: base.{} is set per case by the campaign; remove it", where, own));
+                    throw UsageError(fmt::format(
+                        "{}: base.{} is set per case by the campaign; remove it", where, own));
             c.base = v;
         } else if (k == "grains") {
-            if (!v.is_array() || v.empty()) throw UsageError(fmt::format("{}: 'grains' must be a non-empty array", where));
+            if (!v.is_array() || v.empty())
+                throw UsageError(fmt::format("{}: 'grains' must be a non-empty array", where));
             for (const auto& g : v) {
-                if (!g.is_object() || !g.contains("name") || !g["name"].is_string() || !g.contains("d") ||
-                    !g["d"].is_number())
-                    throw UsageError(fmt::format("{}: each grain needs a \"name\" and a \"d\" in mm, not {}", where, g.dump()));
+                if (!g.is_object() || !g.contains("name") || !g["name"].is_string() ||
+                    !g.contains("d") || !g["d"].is_number())
+                    throw UsageError(
+                        fmt::format("{}: each grain needs a \"name\" and a \"d\" in mm, not {}",
+                                    where, g.dump()));
                 CampaignGrain cg;
                 cg.name = g["name"].get<std::string>();
                 cg.d_mm = g["d"].get<double>();
                 for (const auto& [gk, gv] : g.items()) {
                     if (gk == "name" || gk == "d") continue;
                     if ((gk != "d-std" && gk != "rho") || !gv.is_number())
-                        throw UsageError(fmt::format("{}: grain {}: '{}' is not a grain key (name, d, d-std, rho) or not a number",
-                                                     where, cg.name, gk));
+                        throw UsageError(
+                            fmt::format("{}: grain {}: '{}' is not a grain key (name, d, d-std, "
+                                        "rho) or not a number",
+                                        where, cg.name, gk));
                     (gk == "rho" ? cg.rho : cg.d_std_mm) = gv.get<double>();
                 }
-                if (!(cg.d_mm > 0)) throw UsageError(fmt::format("{}: grain {}: d must be > 0 mm, not {}", where, cg.name, cg.d_mm));
+                if (!(cg.d_mm > 0))
+                    throw UsageError(fmt::format("{}: grain {}: d must be > 0 mm, not {}", where,
+                                                 cg.name, cg.d_mm));
                 for (const auto& o : c.grains)
-                    if (o.name == cg.name) throw UsageError(fmt::format("{}: grain {} is listed twice", where, cg.name));
+                    if (o.name == cg.name)
+                        throw UsageError(
+                            fmt::format("{}: grain {} is listed twice", where, cg.name));
                 c.grains.push_back(cg);
             }
         } else if (k == "apertures") {
             if (!v.is_array() || v.empty())
-                throw UsageError(fmt::format("{}: 'apertures' must be a non-empty array of D in mm", where));
+                throw UsageError(
+                    fmt::format("{}: 'apertures' must be a non-empty array of D in mm", where));
             for (const auto& D : v) {
                 if (!D.is_number() || !(D.get<double>() > 0))
-                    throw UsageError(fmt::format("{}: an aperture is a diameter in mm > 0, not {}", where, D.dump()));
+                    throw UsageError(fmt::format("{}: an aperture is a diameter in mm > 0, not {}",
+                                                 where, D.dump()));
                 c.apertures_mm.push_back(D.get<double>());
             }
         } else if (k == "repeats") {
             // Compared as the JSON's own 64-bit integer: 4294967297 must not pass as 1.
             if (!v.is_number_integer() || v.get<long long>() < 1 || v.get<long long>() > 1000)
-                throw UsageError(fmt::format("{}: 'repeats' must be a whole number 1 to 1000, not {}", where, v.dump()));
+                throw UsageError(fmt::format(
+                    "{}: 'repeats' must be a whole number 1 to 1000, not {}", where, v.dump()));
             c.repeats = static_cast<int>(v.get<long long>());
         } else if (k == "seed") {
-            // Any whole number >= 0, up to 2^64 - 1 (parsed, those are unsigned; built in code, signed).
+            // Any whole number >= 0, up to 2^64 - 1 (parsed, those are unsigned; built in code,
+            // signed).
             if (!(v.is_number_unsigned() || (v.is_number_integer() && v.get<long long>() >= 0)))
-                throw UsageError(fmt::format("{}: 'seed' must be a whole number >= 0, not {}", where, v.dump()));
+                throw UsageError(
+                    fmt::format("{}: 'seed' must be a whole number >= 0, not {}", where, v.dump()));
             c.seed = v.get<std::uint64_t>();
         } else if (k == "transport") {
-            if (!v.is_string()) throw UsageError(fmt::format("{}: 'transport' must be \"pty\" or \"memory\"", where));
+            if (!v.is_string())
+                throw UsageError(
+                    fmt::format("{}: 'transport' must be \"pty\" or \"memory\"", where));
             c.transport = v.get<std::string>();
             parse_transport(c.transport);
         } else {
             throw UsageError(fmt::format(
-                "{}: unknown key '{}' (name, base, grains, apertures, repeats, seed, transport)", where, k));
+                "{}: unknown key '{}' (name, base, grains, apertures, repeats, seed, transport)",
+                where, k));
         }
     }
     if (c.name.empty()) throw UsageError(fmt::format("{}: the campaign needs a \"name\"", where));
     if (c.grains.empty()) throw UsageError(fmt::format("{}: the campaign needs \"grains\"", where));
-    if (c.apertures_mm.empty()) throw UsageError(fmt::format("{}: the campaign needs \"apertures\"", where));
+    if (c.apertures_mm.empty())
+        throw UsageError(fmt::format("{}: the campaign needs \"apertures\"", where));
     // The base must read as `dem run` keys (a typo is named here, not after an hour of DEM).
     DemArgs probe;
     probe.from_json(c.base, where + ": base");
-    if (c.base.contains("balance")) SimulateArgs{}.balance_from_json(c.base["balance"], where + ": base");
+    if (c.base.contains("balance"))
+        SimulateArgs{}.balance_from_json(c.base["balance"], where + ": base");
     return c;
 }
 
@@ -215,7 +245,8 @@ std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const Campai
         ensure_catalog(d, c);
         for (const auto& k : cases) {
             if (auto id = done_trial(d, c.name, k.key)) {
-                CampaignOutcome oc{k, "done-before", fmt::format("trial {}", *id), {{"trial_id", *id}}};
+                CampaignOutcome oc{
+                    k, "done-before", fmt::format("trial {}", *id), {{"trial_id", *id}}};
                 if (o.on_case) o.on_case(oc);
                 out.push_back(std::move(oc));
             } else {
@@ -225,7 +256,8 @@ std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const Campai
     }
     // 3. The rest, `jobs` at a time. The DEM runs in parallel; recordings take turns.
     const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-    const int jobs = std::clamp(o.jobs > 0 ? o.jobs : cores, 1, std::max<int>(1, static_cast<int>(todo.size())));
+    const int jobs =
+        std::clamp(o.jobs > 0 ? o.jobs : cores, 1, std::max<int>(1, static_cast<int>(todo.size())));
     install_signal_handlers();
     std::mutex record_mutex, out_mutex;
     std::atomic<std::size_t> next{0};
@@ -243,10 +275,13 @@ std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const Campai
                 std::lock_guard lock(record_mutex);
                 oc.result = record_simulated_trial(prepared, run);
                 if (oc.result["status"] != "complete") {
-                    oc.message = fmt::format("trial {} ended {}: {}", oc.result["trial_id"].get<long>(),
-                                             oc.result["status"].get<std::string>(), oc.result["reason"].get<std::string>());
+                    oc.message =
+                        fmt::format("trial {} ended {}: {}", oc.result["trial_id"].get<long>(),
+                                    oc.result["status"].get<std::string>(),
+                                    oc.result["reason"].get<std::string>());
                 } else if (!oc.result["ok"].get<bool>()) {
-                    oc.message = fmt::format("trial {}: no flux found", oc.result["trial_id"].get<long>());
+                    oc.message =
+                        fmt::format("trial {}: no flux found", oc.result["trial_id"].get<long>());
                     oc.state = "recorded";
                 } else {
                     oc.state = "recorded";

@@ -50,8 +50,8 @@ struct CampaignOutcome {
 
 struct CampaignRunOptions {
     std::string db;
-    int jobs = 0;                    // cases at once; 0 = the cores available
-    std::string transport;           // overrides the file's when set
+    int jobs = 0;           // cases at once; 0 = the cores available
+    std::string transport;  // overrides the file's when set
     bool quiet = false;
     // Called (one at a time) as each case ends, in the order they end.
     std::function<void(const CampaignOutcome&)> on_case;
@@ -59,6 +59,7 @@ struct CampaignRunOptions {
 
 // Validates every case before anything runs, adds the campaign's grains, apertures and silo to
 // the catalog (or checks the ones there), and runs the cases not yet done.
-std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& campaign, const CampaignRunOptions& options);
+std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& campaign,
+                                              const CampaignRunOptions& options);
 
 }  // namespace siloflux::app

@@ -33,9 +33,12 @@ void SimulateArgs::balance_from_json(const nlohmann::json& b, const std::string&
                         : k == "noise-g"      ? &noise_g
                                               : nullptr;
         if (!field)
-            throw UsageError(fmt::format("{}: unknown balance key '{}' (drop-height-mm, filter-tau-s, open-at-s, noise-g)",
-                                         where, k));
-        if (!v.is_number()) throw UsageError(fmt::format("{}: balance.{} must be a number, not {}", where, k, v.dump()));
+            throw UsageError(fmt::format(
+                "{}: unknown balance key '{}' (drop-height-mm, filter-tau-s, open-at-s, noise-g)",
+                where, k));
+        if (!v.is_number())
+            throw UsageError(
+                fmt::format("{}: balance.{} must be a number, not {}", where, k, v.dump()));
         *field = v.get<double>();
     }
 }
@@ -54,22 +57,26 @@ sim::BalanceModelConfig balance_model(const SimulateArgs& a, const sim::dem::Sil
 }  // namespace
 
 void resolve_run_catalog(const std::string& db_path, const DemArgs& run, const std::string& grain,
-                         const std::string& aperture, const std::string& silo, db::TrialStart& start) {
+                         const std::string& aperture, const std::string& silo,
+                         db::TrialStart& start) {
     if (grain.empty() && aperture.empty() && silo.empty()) return;
     std::error_code ec;
     if (!std::filesystem::exists(db_path, ec))
-        throw UsageError(fmt::format("{} does not exist, so its catalog has no grain, aperture or silo yet", db_path));
+        throw UsageError(fmt::format(
+            "{} does not exist, so its catalog has no grain, aperture or silo yet", db_path));
     db::Database d(db_path, db::OpenMode::existing);
     if (!grain.empty()) {
         auto g = db::find_grain(d, grain);
         if (std::abs(g.d_mm - run.d_mm) > 1e-9)
-            throw UsageError(fmt::format("grain {} has d = {} mm but the run's d is {} mm", g.name, g.d_mm, run.d_mm));
+            throw UsageError(fmt::format("grain {} has d = {} mm but the run's d is {} mm", g.name,
+                                         g.d_mm, run.d_mm));
         start.grain_id = g.id;
     }
     if (!aperture.empty()) {
         auto ap = db::find_aperture(d, aperture);
         if (std::abs(ap.D_mm - run.D_mm) > 1e-9)
-            throw UsageError(fmt::format("aperture {} has D = {} mm but the run's D is {} mm", ap.name, ap.D_mm, run.D_mm));
+            throw UsageError(fmt::format("aperture {} has D = {} mm but the run's D is {} mm",
+                                         ap.name, ap.D_mm, run.D_mm));
         start.aperture_id = ap.id;
     }
     if (!silo.empty()) start.silo_id = db::find_silo(d, silo).id;
@@ -86,7 +93,8 @@ PreparedTrial prepare_simulated_trial(const SimulateArgs& a) {
     } catch (const std::invalid_argument& e) {
         throw UsageError(e.what());
     }
-    if (!(a.noise_g >= 0 && a.noise_g < 100)) throw UsageError(fmt::format("noise must be 0 to 100 g, not {}", a.noise_g));
+    if (!(a.noise_g >= 0 && a.noise_g < 100))
+        throw UsageError(fmt::format("noise must be 0 to 100 g, not {}", a.noise_g));
     // Catalog references, checked before anything runs.
     db::TrialStart& start = p.start;
     resolve_run_catalog(a.db, a.dem, a.grain, a.aperture, a.silo, start);
@@ -94,15 +102,18 @@ PreparedTrial prepare_simulated_trial(const SimulateArgs& a) {
     start.seed = static_cast<std::int64_t>(a.dem.seed);
     nlohmann::json scenario = a.dem.to_json();
     scenario["model"] = "dem";
-    scenario["balance"] = {{"drop-height-mm", a.drop_height_mm}, {"filter-tau-s", a.filter_tau_s},
-                           {"open-at-s", a.open_at_s}, {"noise-g", a.noise_g}};
+    scenario["balance"] = {{"drop-height-mm", a.drop_height_mm},
+                           {"filter-tau-s", a.filter_tau_s},
+                           {"open-at-s", a.open_at_s},
+                           {"noise-g", a.noise_g}};
     scenario["transport"] = to_string(p.transport);
     for (const auto& [k, v] : a.extra_scenario.items()) scenario[k] = v;
     p.scenario = scenario;
     start.scenario_json = scenario.dump();
     start.drop_height_mm = a.drop_height_mm;
     start.command = command_line;
-    start.notes = fmt::format("DEM: {} grains, d = {} mm, D = {} mm", cfg.grains, a.dem.d_mm, a.dem.D_mm);
+    start.notes =
+        fmt::format("DEM: {} grains, d = {} mm, D = {} mm", cfg.grains, a.dem.d_mm, a.dem.D_mm);
     return p;
 }
 
@@ -131,11 +142,18 @@ nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run)
     o.live_line = !a.quiet && p.transport == Transport::pty;
     o.start = p.start;
     std::string port = "memory";
-    AcquireResult r = p.transport == Transport::pty ? acquire_from_simulated(balance, o, interrupted, &port)
-                                                    : acquire_from_memory(balance, o, interrupted);
-    nlohmann::json out = {{"trial_id", r.trial_id}, {"uid", r.uid},        {"samples", r.samples},
-                          {"db", a.db},             {"status", r.status},  {"reason", r.reason},
-                          {"transport", to_string(p.transport)}, {"port", port}, {"ok", false}};
+    AcquireResult r = p.transport == Transport::pty
+                          ? acquire_from_simulated(balance, o, interrupted, &port)
+                          : acquire_from_memory(balance, o, interrupted);
+    nlohmann::json out = {{"trial_id", r.trial_id},
+                          {"uid", r.uid},
+                          {"samples", r.samples},
+                          {"db", a.db},
+                          {"status", r.status},
+                          {"reason", r.reason},
+                          {"transport", to_string(p.transport)},
+                          {"port", port},
+                          {"ok", false}};
     out["dem"] = run.json;
     if (r.status != "complete") return out;
 
@@ -157,7 +175,8 @@ nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run)
         auto fl = analysis::fit_line(t, m, i0, i1);
         if (fl.n >= 3) dem_same = fl.slope;
     }
-    out["dem_flux_same_interval_kg_s"] = dem_same ? nlohmann::json(*dem_same) : nlohmann::json(nullptr);
+    out["dem_flux_same_interval_kg_s"] =
+        dem_same ? nlohmann::json(*dem_same) : nlohmann::json(nullptr);
     // The DEM's own results (its Q, the aperture fields), stored with the trial.
     nlohmann::json res = run.json;
     res["dem_flux_same_interval_kg_s"] = out["dem_flux_same_interval_kg_s"];

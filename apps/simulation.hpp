@@ -23,7 +23,8 @@ struct SimulateArgs {
     double drop_height_mm = 300, filter_tau_s = 0.15, open_at_s = 2.0, noise_g = 0.01;
     std::string transport = "pty";
     bool json = false, quiet = false;
-    nlohmann::json extra_scenario = nlohmann::json::object();  // stored with the scenario (campaign, case)
+    nlohmann::json extra_scenario =
+        nlohmann::json::object();  // stored with the scenario (campaign, case)
 
     // The balance model's keys of a scenario's "balance" object (drop-height-mm, filter-tau-s,
     // open-at-s, noise-g); throws UsageError naming a bad one.
@@ -41,7 +42,8 @@ struct PreparedTrial {
 // The catalog names of a simulated run (mini-DEM or LIGGGHTS) into `start`: the database must
 // exist and hold them, the grain's d and the aperture's D must be the run's. Throws UsageError.
 void resolve_run_catalog(const std::string& db_path, const DemArgs& run, const std::string& grain,
-                         const std::string& aperture, const std::string& silo, db::TrialStart& start);
+                         const std::string& aperture, const std::string& silo,
+                         db::TrialStart& start);
 
 // Checks every value and the catalog names against `args.db`; throws UsageError.
 PreparedTrial prepare_simulated_trial(const SimulateArgs& args);

@@ -9,7 +9,7 @@ namespace siloflux::app {
 // While alive, a terminal on stdin delivers keys one by one (no echo, no Enter). Ctrl-C still
 // raises SIGINT. Restores the terminal in its destructor. Inactive when stdin is not a terminal.
 class KeyReader {
-public:
+  public:
     KeyReader();
     ~KeyReader();
     KeyReader(const KeyReader&) = delete;
@@ -18,7 +18,7 @@ public:
     // A key pressed since the last call, if any. Never blocks.
     std::optional<char> poll_key();
 
-private:
+  private:
     bool active_ = false;
     struct Saved;
     Saved* saved_ = nullptr;
@@ -27,11 +27,11 @@ private:
 // One status line on stderr, redrawn in place when stderr is a terminal; otherwise printed as a
 // plain line at most every `plain_every_s` seconds.
 class LiveLine {
-public:
+  public:
     explicit LiveLine(bool enabled, double plain_every_s = 10.0);
     void show(double elapsed_s, const std::string& text);
     void finish();  // ends the line
-private:
+  private:
     bool enabled_, tty_;
     double plain_every_s_, last_plain_ = -1e9;
     bool drawn_ = false;

@@ -13,7 +13,9 @@ nlohmann::json TrialAnalysis::json() const {
     const auto& f = flux;
     nlohmann::json clogs = nlohmann::json::array();
     for (const auto& c : f.clogs) clogs.push_back({{"t_s", c.t_s}, {"duration_s", c.duration_s}});
-    auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+    auto num = [](double v) {
+        return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
+    };
     return {
         {"trial_id", trial.id},
         {"uid", trial.uid},
@@ -34,7 +36,8 @@ nlohmann::json TrialAnalysis::json() const {
           {"t1_s", num(f.t1_s)},
           {"m0_kg", num(f.m0_kg)},
           {"m1_kg", num(f.m1_kg)}}},
-        {"opening", {{"t_s", num(f.t_open_s)}, {"marked", f.opening_marked}, {"m_kg", num(f.m_open_kg)}}},
+        {"opening",
+         {{"t_s", num(f.t_open_s)}, {"marked", f.opening_marked}, {"m_kg", num(f.m_open_kg)}}},
         {"flow_end_t_s", f.t_end_s ? num(*f.t_end_s) : nlohmann::json(nullptr)},
         {"discharged_kg", num(f.discharged_kg)},
         {"curvature", num(f.curvature)},
@@ -47,26 +50,30 @@ nlohmann::json TrialAnalysis::json() const {
     };
 }
 
-double sample_grams(double value, const std::string& unit, std::int64_t trial_id, std::int64_t sample) {
+double sample_grams(double value, const std::string& unit, std::int64_t trial_id,
+                    std::int64_t sample) {
     auto g = daq::ohaus::grams_per_unit(unit);
     if (!g)
-        throw db::BadInput(
-            fmt::format("trial {}: sample {} has unit '{}', which is not a mass", trial_id, sample, unit));
+        throw db::BadInput(fmt::format("trial {}: sample {} has unit '{}', which is not a mass",
+                                       trial_id, sample, unit));
     return value * *g;
 }
 
-TrialAnalysis analyse_trial(db::Database& db, const std::string& id, const analysis::WindowConfig& cfg) {
+TrialAnalysis analyse_trial(db::Database& db, const std::string& id,
+                            const analysis::WindowConfig& cfg) {
     return analyse_trial(db, db::find_trial(db, id), cfg);
 }
 
-TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial, const analysis::WindowConfig& cfg) {
+TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
+                            const analysis::WindowConfig& cfg) {
     TrialAnalysis a;
     a.config = cfg;
     a.trial = trial;
     auto s = db::load_samples(db, a.trial.id);
     std::vector<double> m_kg(s.value.size());
     for (std::size_t i = 0; i < s.value.size(); ++i)
-        m_kg[i] = sample_grams(s.value[i], s.unit(i), a.trial.id, static_cast<std::int64_t>(i)) / 1000.0;
+        m_kg[i] =
+            sample_grams(s.value[i], s.unit(i), a.trial.id, static_cast<std::int64_t>(i)) / 1000.0;
     std::optional<double> mark;
     for (const auto& e : db::load_events(db, a.trial.id))
         if (e.kind == "aperture_opened" && e.t_s) mark = *e.t_s;
@@ -91,8 +98,9 @@ std::int64_t store_analysis(db::Database& db, const TrialAnalysis& a) {
 
 std::int64_t store_dem_record(db::Database& db, std::int64_t trial_id, const nlohmann::json& params,
                               const nlohmann::json& results) {
-    SQLite::Statement st(db.sql(), "INSERT INTO analyses (scope, trial_id, method, version, params_json, "
-                                   "results_json, created_utc) VALUES ('trial', ?, 'dem', '1', ?, ?, ?)");
+    SQLite::Statement st(db.sql(),
+                         "INSERT INTO analyses (scope, trial_id, method, version, params_json, "
+                         "results_json, created_utc) VALUES ('trial', ?, 'dem', '1', ?, ?, ?)");
     st.bind(1, trial_id);
     st.bind(2, params.dump());
     st.bind(3, results.dump());

@@ -25,7 +25,8 @@ struct TrialAnalysis {
 // A stored sample's value in grams (the balance may have sent kg, mg, oz, ...). Throws
 // db::BadInput for a unit that is not a mass (a counting or percent mode), naming the trial, the
 // sample and the unit.
-double sample_grams(double value, const std::string& unit, std::int64_t trial_id, std::int64_t sample);
+double sample_grams(double value, const std::string& unit, std::int64_t trial_id,
+                    std::int64_t sample);
 
 // Throws db::BadInput for an unknown trial or a sample whose unit is not a mass.
 TrialAnalysis analyse_trial(db::Database& db, const std::string& id_or_uid,

@@ -4,7 +4,9 @@
 
 namespace siloflux::app {
 
-nlohmann::json opt_json(const std::optional<double>& v) { return v ? nlohmann::json(*v) : nlohmann::json(nullptr); }
+nlohmann::json opt_json(const std::optional<double>& v) {
+    return v ? nlohmann::json(*v) : nlohmann::json(nullptr);
+}
 
 nlohmann::json trial_json(const db::TrialSummary& t) {
     return {{"id", t.id},
@@ -22,16 +24,19 @@ nlohmann::json trial_json(const db::TrialSummary& t) {
             {"samples", t.samples},
             {"bad_lines", t.bad_lines},
             {"excluded", t.excluded},
-            {"exclusion_reason", t.excluded ? nlohmann::json(t.exclusion_reason) : nlohmann::json(nullptr)}};
+            {"exclusion_reason",
+             t.excluded ? nlohmann::json(t.exclusion_reason) : nlohmann::json(nullptr)}};
 }
 
 nlohmann::json trial_detail_json(db::Database& d, const db::TrialSummary& t) {
     nlohmann::json j = trial_json(t);
     nlohmann::json ev = nlohmann::json::array();
-    for (const auto& e : db::load_events(d, t.id)) ev.push_back({{"t_s", opt_json(e.t_s)}, {"kind", e.kind}, {"note", e.note}});
+    for (const auto& e : db::load_events(d, t.id))
+        ev.push_back({{"t_s", opt_json(e.t_s)}, {"kind", e.kind}, {"note", e.note}});
     j["events"] = ev;
-    SQLite::Statement q(d.sql(), "SELECT settings_json, coalesce(command,''), siloflux_version, "
-                                 "coalesce(operator,''), coalesce(notes,'') FROM trials WHERE id = ?");
+    SQLite::Statement q(d.sql(),
+                        "SELECT settings_json, coalesce(command,''), siloflux_version, "
+                        "coalesce(operator,''), coalesce(notes,'') FROM trials WHERE id = ?");
     q.bind(1, t.id);
     if (q.executeStep()) {
         j["settings"] = nlohmann::json::parse(q.getColumn(0).getString(), nullptr, false);

@@ -50,7 +50,8 @@ int main(int argc, char** argv) {
         {
             db::Database d(path, db::OpenMode::existing);
             auto t0 = clk::now();
-            SQLite::Statement q(d.sql(), "SELECT t_s, value, unit, stable FROM samples ORDER BY trial_id, seq");
+            SQLite::Statement q(
+                d.sql(), "SELECT t_s, value, unit, stable FROM samples ORDER BY trial_id, seq");
             double sum = 0;
             while (q.executeStep()) sum += q.getColumn(0).getDouble() + q.getColumn(1).getDouble();
             bare.push_back(std::chrono::duration<double>(clk::now() - t0).count());
@@ -61,16 +62,20 @@ int main(int argc, char** argv) {
             auto t0 = clk::now();
             auto run = app::analyse_campaign_from_db(d, {}, {}, {});
             full.push_back(std::chrono::duration<double>(clk::now() - t0).count());
-            fmt::print("run {}: bare read {:.3f} s, campaign analysis {:.3f} s ({} groups, phi_ff {:.4f} {}), "
-                       "ratio {:.2f}\n",
-                       k + 1, bare.back(), full.back(), run.result.groups.size(), run.result.phi_ff.value,
-                       run.result.phi_ff.method, full.back() / bare.back());
+            fmt::print(
+                "run {}: bare read {:.3f} s, campaign analysis {:.3f} s ({} groups, phi_ff {:.4f} "
+                "{}), "
+                "ratio {:.2f}\n",
+                k + 1, bare.back(), full.back(), run.result.groups.size(), run.result.phi_ff.value,
+                run.result.phi_ff.method, full.back() / bare.back());
         }
     }
     std::sort(bare.begin(), bare.end());
     std::sort(full.begin(), full.end());
-    fmt::print("median: bare read {:.3f} s, campaign analysis {:.3f} s (goal < 2 s), ratio {:.2f}\n",
-               bare[bare.size() / 2], full[full.size() / 2], full[full.size() / 2] / bare[bare.size() / 2]);
+    fmt::print(
+        "median: bare read {:.3f} s, campaign analysis {:.3f} s (goal < 2 s), ratio {:.2f}\n",
+        bare[bare.size() / 2], full[full.size() / 2],
+        full[full.size() / 2] / bare[bare.size() / 2]);
     std::filesystem::remove_all(dir);
     return 0;
 }

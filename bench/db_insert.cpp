@@ -34,14 +34,18 @@ double bare_loop(const std::string& path, long rows) {
     { db::Database d(path, db::OpenMode::create, db::Durability::normal); }
     sqlite3* h = nullptr;
     sqlite3_open(path.c_str(), &h);
-    sqlite3_exec(h, "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL;", nullptr, nullptr, nullptr);
-    sqlite3_exec(h, "INSERT INTO trials (uid, created_utc, source, siloflux_version) VALUES ('b', 'now', 'import', 'x')",
+    sqlite3_exec(h, "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL;", nullptr, nullptr,
+                 nullptr);
+    sqlite3_exec(h,
+                 "INSERT INTO trials (uid, created_utc, source, siloflux_version) VALUES ('b', "
+                 "'now', 'import', 'x')",
                  nullptr, nullptr, nullptr);
     sqlite3_stmt* st = nullptr;
-    sqlite3_prepare_v2(h,
-                       "INSERT INTO samples (trial_id, seq, t_s, wall_unix_s, value, unit, stable, raw) "
-                       "VALUES (?,?,?,?,?,?,?,?)",
-                       -1, &st, nullptr);
+    sqlite3_prepare_v2(
+        h,
+        "INSERT INTO samples (trial_id, seq, t_s, wall_unix_s, value, unit, stable, raw) "
+        "VALUES (?,?,?,?,?,?,?,?)",
+        -1, &st, nullptr);
     const std::string unit = "g", raw = "     192.21 g";
     auto t0 = clk::now();
     auto last_commit = t0;
@@ -106,17 +110,18 @@ int main(int argc, char** argv) {
     for (int k = 0; k < repeats; ++k) {  // interleaved: drift hits both alike
         bare.push_back(bare_loop(fresh(dir, "bare.db"), rows));
         ours.push_back(trial_writer(fresh(dir, "ours.db"), rows));
-        fmt::print("run {}: bare sqlite3 {:.0f} rows/s, TrialWriter {:.0f} rows/s, ratio {:.3f}\n", k + 1,
-                   bare.back(), ours.back(), ours.back() / bare.back());
+        fmt::print("run {}: bare sqlite3 {:.0f} rows/s, TrialWriter {:.0f} rows/s, ratio {:.3f}\n",
+                   k + 1, bare.back(), ours.back(), ours.back() / bare.back());
     }
     auto median = [](std::vector<double> v) {
         std::sort(v.begin(), v.end());
         return v[v.size() / 2];
     };
     double mb = median(bare), mo = median(ours);
-    fmt::print("median of {} runs of {} rows: bare {:.0f} rows/s, TrialWriter {:.0f} rows/s, ratio {:.3f} "
-               "(goal >= 0.9)\n",
-               repeats, rows, mb, mo, mo / mb);
+    fmt::print(
+        "median of {} runs of {} rows: bare {:.0f} rows/s, TrialWriter {:.0f} rows/s, ratio {:.3f} "
+        "(goal >= 0.9)\n",
+        repeats, rows, mb, mo, mo / mb);
     fs::remove_all(dir);
     return 0;
 }

@@ -8,12 +8,12 @@
 //
 // Needs `liggghts` on the PATH (Debian package liggghts, installed by scripts/setup.sh) and the
 // siloflux binary next to this one.
-#include <fmt/format.h>
-#include <nlohmann/json.hpp>
 #include <fcntl.h>
+#include <fmt/format.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <chrono>
@@ -86,28 +86,35 @@ struct BadOption : std::runtime_error {
 double number(const std::string& k, const std::string& text, bool whole, double lo, double hi) {
     char* end = nullptr;
     const double v = text.empty() ? NAN : std::strtod(text.c_str(), &end);
-    const bool ok = !text.empty() && end && *end == '\0' && std::isfinite(v) && (!whole || v == std::floor(v)) &&
-                    v >= lo && v <= hi;
-    auto show = [](double x) { return x == std::floor(x) ? fmt::format("{:.0f}", x) : fmt::format("{}", x); };
+    const bool ok = !text.empty() && end && *end == '\0' && std::isfinite(v) &&
+                    (!whole || v == std::floor(v)) && v >= lo && v <= hi;
+    auto show = [](double x) {
+        return x == std::floor(x) ? fmt::format("{:.0f}", x) : fmt::format("{}", x);
+    };
     if (!ok)
-        throw BadOption(fmt::format("{} takes {} from {} to {}, not '{}'", k, whole ? "a whole number" : "a number",
-                                    show(lo), show(hi), text));
+        throw BadOption(fmt::format("{} takes {} from {} to {}, not '{}'", k,
+                                    whole ? "a whole number" : "a number", show(lo), show(hi),
+                                    text));
     return v;
 }
 
 // A comma-separated list of such values, at least one.
-std::vector<double> numbers(const std::string& k, const std::string& s, bool whole, double lo, double hi) {
+std::vector<double> numbers(const std::string& k, const std::string& s, bool whole, double lo,
+                            double hi) {
     std::vector<double> v;
     std::stringstream ss(s);
     std::string item;
     while (std::getline(ss, item, ',')) v.push_back(number(k, item, whole, lo, hi));
-    if (v.empty() || (!s.empty() && s.back() == ',')) throw BadOption(fmt::format("{} takes a list such as 1,2, not '{}'", k, s));
+    if (v.empty() || (!s.empty() && s.back() == ','))
+        throw BadOption(fmt::format("{} takes a list such as 1,2, not '{}'", k, s));
     return v;
 }
 
 double median(std::vector<double> v) {
     std::sort(v.begin(), v.end());
-    return v.empty() ? NAN : v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
+    return v.empty()      ? NAN
+           : v.size() % 2 ? v[v.size() / 2]
+                          : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
 }
 
 struct Run {
@@ -116,7 +123,8 @@ struct Run {
     // aperture can clog (an arch forms and the flow stops, in either engine): a result of that
     // run, counted apart, not a Q of zero.
     std::string cls = "steady";
-    double phi_A = NAN, uphi_A = NAN;  // the aperture fields over the same interval: <phi>_A, <u_z phi>_A
+    double phi_A = NAN,
+           uphi_A = NAN;  // the aperture fields over the same interval: <phi>_A, <u_z phi>_A
 };
 
 void read_fields(const nlohmann::json& ap, Run& r) {
@@ -125,36 +133,58 @@ void read_fields(const nlohmann::json& ap, Run& r) {
 }
 
 Run run_mini(const std::string& siloflux, const app::DemArgs& a) {
-    std::vector<std::string> argv = {siloflux, "dem", "run", "--d", fmt::format("{}", a.d_mm), "--D", fmt::format("{}", a.D_mm),
-                                     "--silo-d", fmt::format("{}", a.silo_d_mm), "--grains", std::to_string(*a.grains),
-                                     "--discharge-s", fmt::format("{}", a.discharge_s), "--seed", std::to_string(a.seed),
-                                     "--threads", std::to_string(a.threads), "--no-recycle", "--json"};
+    std::vector<std::string> argv = {siloflux,
+                                     "dem",
+                                     "run",
+                                     "--d",
+                                     fmt::format("{}", a.d_mm),
+                                     "--D",
+                                     fmt::format("{}", a.D_mm),
+                                     "--silo-d",
+                                     fmt::format("{}", a.silo_d_mm),
+                                     "--grains",
+                                     std::to_string(*a.grains),
+                                     "--discharge-s",
+                                     fmt::format("{}", a.discharge_s),
+                                     "--seed",
+                                     std::to_string(a.seed),
+                                     "--threads",
+                                     std::to_string(a.threads),
+                                     "--no-recycle",
+                                     "--json"};
     auto c = spawn(argv, "");
     if (c.status != 0) {
         std::string cmd;
         for (const auto& w : argv) cmd += (cmd.empty() ? "" : " ") + w;
-        throw std::runtime_error(fmt::format("the mini-DEM run failed (exit status {}); run it by hand to see why: {}",
-                                             WIFEXITED(c.status) ? WEXITSTATUS(c.status) : -1, cmd));
+        throw std::runtime_error(
+            fmt::format("the mini-DEM run failed (exit status {}); run it by hand to see why: {}",
+                        WIFEXITED(c.status) ? WEXITSTATUS(c.status) : -1, cmd));
     }
     auto j = nlohmann::json::parse(c.out);
     Run r;
     r.ps = j["particle_steps"].get<double>();
     r.wall = j["wall_s"].get<double>();
     r.rss_mb = static_cast<double>(c.maxrss_kb) / 1024.0;
-    if (j["Q_kg_s"].is_number()) r.Q = j["Q_kg_s"].get<double>(), r.Q_se = j["Q_se_kg_s"].get<double>();
+    if (j["Q_kg_s"].is_number())
+        r.Q = j["Q_kg_s"].get<double>(), r.Q_se = j["Q_se_kg_s"].get<double>();
     if (j["classification"].is_string()) r.cls = j["classification"].get<std::string>();
     read_fields(j["aperture"], r);
     return r;
 }
 
-Run run_liggghts(const std::string& siloflux, const app::DemArgs& a, double fill_s, const fs::path& dir) {
+Run run_liggghts(const std::string& siloflux, const app::DemArgs& a, double fill_s,
+                 const fs::path& dir) {
     fs::remove_all(dir);
     fs::create_directories(dir / "aperture");
     auto deck = app::make_liggghts_deck(a, fill_s);
     for (const auto& [name, text] : deck.files) std::ofstream(dir / name) << text;
-    std::ofstream(dir / "siloflux-export.json") << deck.manifest.dump(2) << "\n";  // what the import reads
-    auto c = spawn({"liggghts", "-in", "in.silo", "-log", "log.lammps", "-screen", "screen.txt"}, dir.string());
-    if (c.status != 0) throw std::runtime_error(fmt::format("liggghts failed in {} (see its log.lammps)", dir.string()));
+    std::ofstream(dir / "siloflux-export.json")
+        << deck.manifest.dump(2) << "\n";  // what the import reads
+    auto c = spawn({"liggghts", "-in", "in.silo", "-log", "log.lammps", "-screen", "screen.txt"},
+                   dir.string());
+    if (c.status != 0)
+        throw std::runtime_error(
+            fmt::format("liggghts failed in {} (see its log.lammps)", dir.string()));
     Run r;
     r.rss_mb = static_cast<double>(c.maxrss_kb) / 1024.0;
     // The engine's own loop times (set-up and file writing excluded, as for the mini-DEM's
@@ -165,8 +195,10 @@ Run run_liggghts(const std::string& siloflux, const app::DemArgs& a, double fill
     std::vector<std::array<double, 3>> loops;
     std::smatch m;
     while (std::getline(log, line))
-        if (std::regex_search(line, m, loop)) loops.push_back({std::stod(m[1]), std::stod(m[2]), std::stod(m[3])});
-    if (loops.size() != 3) throw std::runtime_error(fmt::format("{}: expected 3 runs in log.lammps", dir.string()));
+        if (std::regex_search(line, m, loop))
+            loops.push_back({std::stod(m[1]), std::stod(m[2]), std::stod(m[3])});
+    if (loops.size() != 3)
+        throw std::runtime_error(fmt::format("{}: expected 3 runs in log.lammps", dir.string()));
     const double m_grain = a.rho * M_PI / 6 * std::pow(a.d_mm / 1000, 3);
     const double dt = deck.manifest["dt_s"], every = deck.manifest["print_every"];
     const long open_step = deck.manifest["open_step"];
@@ -188,9 +220,13 @@ Run run_liggghts(const std::string& siloflux, const app::DemArgs& a, double fill
     auto q = analysis::analyse_flux(t, mo, 0.0, app::dem_window(a.discharge_s, a.rate_hz), m0);
     if (q.ok) r.Q = q.Q_kg_s, r.Q_se = q.Q_se_kg_s;
     r.cls = q.classification;
-    // The aperture fields from its dumps, through the import (a scratch database in the run's folder).
-    auto im = spawn({siloflux, "liggghts", "import", dir.string(), "--db", (dir / "import.db").string(), "--json"}, "");
-    if (im.status != 0) throw std::runtime_error(fmt::format("siloflux liggghts import {} failed", dir.string()));
+    // The aperture fields from its dumps, through the import (a scratch database in the run's
+    // folder).
+    auto im = spawn({siloflux, "liggghts", "import", dir.string(), "--db",
+                     (dir / "import.db").string(), "--json"},
+                    "");
+    if (im.status != 0)
+        throw std::runtime_error(fmt::format("siloflux liggghts import {} failed", dir.string()));
     read_fields(nlohmann::json::parse(im.out)["dem"]["aperture"], r);
     return r;
 }
@@ -198,15 +234,17 @@ Run run_liggghts(const std::string& siloflux, const app::DemArgs& a, double fill
 }  // namespace
 
 int main(int argc, char** argv) try {
-    std::map<std::string, std::string> opt = {{"--grains", "2000"}, {"--D", "10"},        {"--d", "2"},
-                                              {"--silo-d", "40"},   {"--discharge-s", "1.5"}, {"--seeds", "1"},
-                                              {"--repeats", "1"},   {"--threads", "1"},   {"--fill-s", "1.5"},
-                                              {"--keep", ""}};
+    std::map<std::string, std::string> opt = {
+        {"--grains", "2000"},     {"--D", "10"},    {"--d", "2"},       {"--silo-d", "40"},
+        {"--discharge-s", "1.5"}, {"--seeds", "1"}, {"--repeats", "1"}, {"--threads", "1"},
+        {"--fill-s", "1.5"},      {"--keep", ""}};
     for (int i = 1; i < argc; ++i) {
         std::string k = argv[i];
         if (k == "--help" || k == "-h") {
-            fmt::print("usage: bench_liggghts [--grains N] [--D a,b] [--d mm] [--silo-d mm] [--discharge-s s] "
-                       "[--fill-s s] [--seeds 1,2] [--repeats N] [--threads N] [--keep DIR]\n");
+            fmt::print(
+                "usage: bench_liggghts [--grains N] [--D a,b] [--d mm] [--silo-d mm] "
+                "[--discharge-s s] "
+                "[--fill-s s] [--seeds 1,2] [--repeats N] [--threads N] [--keep DIR]\n");
             return 0;
         }
         if (!opt.count(k) || i + 1 >= argc) {
@@ -235,13 +273,18 @@ int main(int argc, char** argv) try {
         return 2;
     }
     const std::string siloflux = (fs::path(argv[0]).parent_path() / "siloflux").string();
-    const fs::path work = opt["--keep"].empty() ? fs::temp_directory_path() / fmt::format("bench-liggghts-{}", getpid())
+    const fs::path work = opt["--keep"].empty() ? fs::temp_directory_path() /
+                                                      fmt::format("bench-liggghts-{}", getpid())
                                                 : fs::path(opt["--keep"]);
-    fmt::print("mini-DEM vs LIGGGHTS: d = {} mm, D = {} mm, silo {} mm, {} grains, {} s of discharge, no recycling, "
-               "{} thread(s); runs interleaved\n",
-               opt["--d"], opt["--D"], opt["--silo-d"], opt["--grains"], opt["--discharge-s"], opt["--threads"]);
-    fmt::print("{:>5} {:>5} {:>3}  {:>14} {:>14} {:>6}  {:>8} {:>8}  {:>20} {:>20}\n", "D/d", "seed", "rep",
-               "mini Mps/s", "LIGGGHTS Mps/s", "ratio", "mini MB", "LIG MB", "mini Q kg/s", "LIGGGHTS Q kg/s");
+    fmt::print(
+        "mini-DEM vs LIGGGHTS: d = {} mm, D = {} mm, silo {} mm, {} grains, {} s of discharge, no "
+        "recycling, "
+        "{} thread(s); runs interleaved\n",
+        opt["--d"], opt["--D"], opt["--silo-d"], opt["--grains"], opt["--discharge-s"],
+        opt["--threads"]);
+    fmt::print("{:>5} {:>5} {:>3}  {:>14} {:>14} {:>6}  {:>8} {:>8}  {:>20} {:>20}\n", "D/d",
+               "seed", "rep", "mini Mps/s", "LIGGGHTS Mps/s", "ratio", "mini MB", "LIG MB",
+               "mini Q kg/s", "LIGGGHTS Q kg/s");
     std::vector<double> ratios, mem_ratios, mini_tp, lig_tp;
     int uneven = 0;  // pairs left out of the throughput medians
     std::map<double, std::vector<std::pair<Run, Run>>> by_D;
@@ -281,30 +324,39 @@ int main(int argc, char** argv) try {
                 std::string flow;
                 if (mini.cls != "steady") flow += fmt::format("  mini-DEM: {}", mini.cls);
                 if (lig.cls != "steady") flow += fmt::format("  LIGGGHTS: {}", lig.cls);
-                fmt::print("{:>5.1f} {:>5} {:>3}  {:>14.3f} {:>14.3f} {:>6.2f}  {:>8.1f} {:>8.1f}  {:>9.5f} ± {:>7.5f} "
-                           "{:>9.5f} ± {:>7.5f}{}\n",
-                           D / a.d_mm, seed, rep, tm / 1e6, tl / 1e6, tm / tl, mini.rss_mb, lig.rss_mb, mini.Q, mini.Q_se,
-                           lig.Q, lig.Q_se, flow);
+                fmt::print(
+                    "{:>5.1f} {:>5} {:>3}  {:>14.3f} {:>14.3f} {:>6.2f}  {:>8.1f} {:>8.1f}  "
+                    "{:>9.5f} ± {:>7.5f} "
+                    "{:>9.5f} ± {:>7.5f}{}\n",
+                    D / a.d_mm, seed, rep, tm / 1e6, tl / 1e6, tm / tl, mini.rss_mb, lig.rss_mb,
+                    mini.Q, mini.Q_se, lig.Q, lig.Q_se, flow);
                 std::fflush(stdout);
             }
         }
     }
-    fmt::print("\nthroughput: mini-DEM {:.3f} M particle-steps/s, LIGGGHTS {:.3f} (medians); ratio {:.2f} (median of "
-               "{} pairs; goal >= 2 on one core)\n",
-               median(mini_tp) / 1e6, median(lig_tp) / 1e6, median(ratios), ratios.size());
+    fmt::print(
+        "\nthroughput: mini-DEM {:.3f} M particle-steps/s, LIGGGHTS {:.3f} (medians); ratio {:.2f} "
+        "(median of "
+        "{} pairs; goal >= 2 on one core)\n",
+        median(mini_tp) / 1e6, median(lig_tp) / 1e6, median(ratios), ratios.size());
     if (uneven > 0)
-        fmt::print("            ({} pair(s) left out of these medians: a run did not flow steadily, so the two did "
-                   "different work)\n",
-                   uneven);
-    fmt::print("peak memory: mini-DEM / LIGGGHTS = {:.2f} (median; goal <= 0.5)\n", median(mem_ratios));
-    fmt::print("\nQ by D/d (mean over the steady runs of each engine, standard error of the mean):\n");
+        fmt::print(
+            "            ({} pair(s) left out of these medians: a run did not flow steadily, so "
+            "the two did "
+            "different work)\n",
+            uneven);
+    fmt::print("peak memory: mini-DEM / LIGGGHTS = {:.2f} (median; goal <= 0.5)\n",
+               median(mem_ratios));
+    fmt::print(
+        "\nQ by D/d (mean over the steady runs of each engine, standard error of the mean):\n");
     for (const auto& entry : by_D) {
         const auto& ratio = entry.first;
         const auto& runs = entry.second;  // named references: clang 14 cannot capture a binding
         auto steady = [&](bool first) {
             std::vector<const Run*> v;
             for (const auto& p : runs)
-                if ((first ? p.first : p.second).cls == "steady") v.push_back(first ? &p.first : &p.second);
+                if ((first ? p.first : p.second).cls == "steady")
+                    v.push_back(first ? &p.first : &p.second);
             return v;
         };
         const auto mini_ok = steady(true), lig_ok = steady(false);
@@ -315,9 +367,11 @@ int main(int argc, char** argv) try {
             for (const auto& p : runs)
                 if (const auto& r = e == 0 ? p.first : p.second; r.cls != "steady") ++why[r.cls];
             std::string list;
-            for (const auto& w : why) list += fmt::format("{}{} {}", list.empty() ? "" : ", ", w.second, w.first);
-            fmt::print("  D/d = {:4.1f}: {} of {} {} runs did not flow steadily ({}): left out of its Q\n", ratio, left,
-                       runs.size(), e == 0 ? "mini-DEM" : "LIGGGHTS", list);
+            for (const auto& w : why)
+                list += fmt::format("{}{} {}", list.empty() ? "" : ", ", w.second, w.first);
+            fmt::print(
+                "  D/d = {:4.1f}: {} of {} {} runs did not flow steadily ({}): left out of its Q\n",
+                ratio, left, runs.size(), e == 0 ? "mini-DEM" : "LIGGGHTS", list);
         }
         if (mini_ok.empty() || lig_ok.empty()) {
             fmt::print("  D/d = {:4.1f}: no Q to compare (an engine has no steady run)\n", ratio);
@@ -331,21 +385,26 @@ int main(int argc, char** argv) try {
             mean /= static_cast<double>(q.size());
             double var = 0;
             for (double x : q) var += (x - mean) * (x - mean);
-            double se = q.size() > 1 ? std::sqrt(var / static_cast<double>(q.size() - 1) / static_cast<double>(q.size()))
+            double se = q.size() > 1 ? std::sqrt(var / static_cast<double>(q.size() - 1) /
+                                                 static_cast<double>(q.size()))
                                      : (first ? mini_ok : lig_ok)[0]->Q_se;
             return std::pair{mean, se};
         };
         auto [qm, sm] = stats(true);
         auto [ql, sl] = stats(false);
         double comb = std::sqrt(sm * sm + sl * sl);
-        fmt::print("  D/d = {:4.1f}: mini {:.5f} ± {:.5f}, LIGGGHTS {:.5f} ± {:.5f} kg/s; difference {:+.2f} % "
-                   "({:.1f} combined standard errors; goal: within 1 and within 5 %)\n",
-                   ratio, qm, sm, ql, sl, 100 * (qm / ql - 1), std::abs(qm - ql) / comb);
+        fmt::print(
+            "  D/d = {:4.1f}: mini {:.5f} ± {:.5f}, LIGGGHTS {:.5f} ± {:.5f} kg/s; difference "
+            "{:+.2f} % "
+            "({:.1f} combined standard errors; goal: within 1 and within 5 %)\n",
+            ratio, qm, sm, ql, sl, 100 * (qm / ql - 1), std::abs(qm - ql) / comb);
         const std::size_t fewest = std::min(mini_ok.size(), lig_ok.size());
         if (fewest < 3)
-            fmt::print("             only {} steady run(s) at this D/d: the standard errors are {}, which understates the "
-                       "spread between seeds; give 3 or more seeds for the comparison\n",
-                       fewest, fewest == 1 ? "a run's own fit's" : "from two values");
+            fmt::print(
+                "             only {} steady run(s) at this D/d: the standard errors are {}, which "
+                "understates the "
+                "spread between seeds; give 3 or more seeds for the comparison\n",
+                fewest, fewest == 1 ? "a run's own fit's" : "from two values");
         // Where a difference comes from: Q = rho_g A <u_z phi>_A; <phi>_A is the packing's share.
         auto mean_of = [](const std::vector<const Run*>& v, double Run::*field) {
             double sum = 0;
@@ -354,9 +413,11 @@ int main(int argc, char** argv) try {
         };
         double pm = mean_of(mini_ok, &Run::phi_A), pl = mean_of(lig_ok, &Run::phi_A);
         double fm = mean_of(mini_ok, &Run::uphi_A), fl = mean_of(lig_ok, &Run::uphi_A);
-        fmt::print("             aperture fields: <phi>_A mini {:.4f}, LIGGGHTS {:.4f} ({:+.2f} %); <u_z phi>_A mini "
-                   "{:.5f}, LIGGGHTS {:.5f} m/s ({:+.2f} %)\n",
-                   pm, pl, 100 * (pm / pl - 1), fm, fl, 100 * (fm / fl - 1));
+        fmt::print(
+            "             aperture fields: <phi>_A mini {:.4f}, LIGGGHTS {:.4f} ({:+.2f} %); <u_z "
+            "phi>_A mini "
+            "{:.5f}, LIGGGHTS {:.5f} m/s ({:+.2f} %)\n",
+            pm, pl, 100 * (pm / pl - 1), fm, fl, 100 * (fm / fl - 1));
     }
     if (opt["--keep"].empty()) fs::remove_all(work);
     return 0;

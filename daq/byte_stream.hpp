@@ -16,12 +16,12 @@ using Clock = std::chrono::steady_clock;
 // The device went away: EOF (a closed pseudo-terminal), EIO/ENODEV (a pulled USB adapter), or a
 // failed write. All of them mean the same to the driver.
 class Disconnected : public std::runtime_error {
-public:
+  public:
     using std::runtime_error::runtime_error;
 };
 
 class ByteStream {
-public:
+  public:
     virtual ~ByteStream() = default;
     // Waits at most `timeout` for bytes and reads what is there, up to `n`. Returns the count
     // (0 = nothing arrived in time). Throws Disconnected when the device is gone.

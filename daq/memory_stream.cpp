@@ -27,7 +27,8 @@ void MemoryBalanceStream::set_unplugs(std::vector<std::pair<double, double>> unp
     double end = -1;
     for (const auto& [at_s, for_s] : unplugs) {
         if (!(at_s > end) || !(for_s > 0))
-            throw std::invalid_argument("unplugs must be (at, for) with for > 0, each after the previous one ends");
+            throw std::invalid_argument(
+                "unplugs must be (at, for) with for > 0, each after the previous one ends");
         end = at_s + for_s;
     }
     unplugs_ = std::move(unplugs);
@@ -41,7 +42,7 @@ void MemoryBalanceStream::check_plugged() const {
 namespace {
 // Another handle on the same in-memory device: what opening the port again gives.
 class Handle final : public ByteStream {
-public:
+  public:
     explicit Handle(MemoryBalanceStream& s) : s_(s) {}
     std::size_t read_some(char* buf, std::size_t n, std::chrono::milliseconds timeout) override {
         return s_.read_some(buf, n, timeout);
@@ -52,7 +53,7 @@ public:
     Clock::time_point now() const override { return s_.now(); }
     void idle(std::chrono::milliseconds d) override { s_.idle(d); }
 
-private:
+  private:
     MemoryBalanceStream& s_;
 };
 }  // namespace
@@ -96,7 +97,8 @@ void MemoryBalanceStream::advance_to(Clock::time_point until, bool stop_on_outpu
     now_ = std::max(now_, until);
 }
 
-std::size_t MemoryBalanceStream::read_some(char* buf, std::size_t n, std::chrono::milliseconds timeout) {
+std::size_t MemoryBalanceStream::read_some(char* buf, std::size_t n,
+                                           std::chrono::milliseconds timeout) {
     if (outbox_.empty()) {
         check_plugged();
         advance_to(now_ + timeout, true);
@@ -114,7 +116,8 @@ void MemoryBalanceStream::write(std::string_view bytes) {
     for (;;) {
         auto f = ohaus::next_frame(inbox_);
         if (f.status == ohaus::FrameStatus::need_more) break;
-        if (f.status == ohaus::FrameStatus::line) outbox_ += balance_.handle(f.line, balance_time_s());
+        if (f.status == ohaus::FrameStatus::line)
+            outbox_ += balance_.handle(f.line, balance_time_s());
         inbox_.erase(0, f.consumed);
     }
 }

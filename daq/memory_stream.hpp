@@ -18,14 +18,16 @@
 namespace siloflux::daq {
 
 class MemoryBalanceStream final : public ByteStream {
-public:
+  public:
     // The simulated clock starts at `start` (any time point; the host's now() by default).
     explicit MemoryBalanceStream(SimulatedBalance& balance, Clock::time_point start = Clock::now());
 
     std::size_t read_some(char* buf, std::size_t n, std::chrono::milliseconds timeout) override;
     void write(std::string_view bytes) override;
     void discard_input() override { outbox_.clear(); }
-    std::string describe() const override { return "an in-memory simulated balance (simulated clock)"; }
+    std::string describe() const override {
+        return "an in-memory simulated balance (simulated clock)";
+    }
     Clock::time_point now() const override { return now_; }
     void idle(std::chrono::milliseconds d) override { advance_to(now_ + d, false); }
 
@@ -44,7 +46,7 @@ public:
     // Reading lines the balance printed while unplugged (sent, but to nobody).
     std::uint64_t good_lines_unheard() const { return unheard_; }
 
-private:
+  private:
     // Moves the clock to `until`, running every display slot on the way. With `stop_on_output`,
     // stops at the first slot that prints something.
     void advance_to(Clock::time_point until, bool stop_on_output);

@@ -25,8 +25,8 @@ AcquisitionMode parse_mode(const std::string& s) {
 OhausBalance::OhausBalance(ByteStream& stream, BalanceSettings settings)
     : stream_(&stream), settings_(settings) {
     if (settings_.poll_period < 20ms || settings_.poll_period > 60s)
-        throw std::invalid_argument(fmt::format(
-            "poll period must be 20 ms to 60 s, not {} ms", settings_.poll_period.count()));
+        throw std::invalid_argument(fmt::format("poll period must be 20 ms to 60 s, not {} ms",
+                                                settings_.poll_period.count()));
 }
 
 std::vector<ReceivedLine> LineFramer::push(std::string_view chunk, Clock::time_point t) {
@@ -40,7 +40,8 @@ std::vector<ReceivedLine> LineFramer::push(std::string_view chunk, Clock::time_p
             ++invalid_frames_;
         } else {
             auto parsed = ohaus::parse_line(frame.line);
-            if (parsed.kind != ohaus::LineKind::empty) out.push_back({std::string(frame.line), std::move(parsed), t});
+            if (parsed.kind != ohaus::LineKind::empty)
+                out.push_back({std::string(frame.line), std::move(parsed), t});
         }
         pos += frame.consumed;
     }
@@ -161,13 +162,14 @@ BalanceInfo OhausBalance::set_up() {
             "the balance on {} has LFT ON: it does not print continuously (CP); use --mode poll",
             stream_->describe()));
 
-    if (settings_.select_weighing) command_expect_ok(ohaus::cmd_set_mode(ohaus::Mode::weighing),
-                                                     "weighing mode");
+    if (settings_.select_weighing)
+        command_expect_ok(ohaus::cmd_set_mode(ohaus::Mode::weighing), "weighing mode");
     if (settings_.select_grams) {
         command_expect_ok(ohaus::cmd_set_unit(ohaus::Unit::g), "grams");
         auto pu = exchange(ohaus::cmd_print_unit(), settings_.setup_timeout, 150ms);
         for (const auto& l : pu) {
-            if (l.parsed.kind == ohaus::LineKind::header || l.parsed.kind == ohaus::LineKind::unknown) {
+            if (l.parsed.kind == ohaus::LineKind::header ||
+                l.parsed.kind == ohaus::LineKind::unknown) {
                 info.unit = l.parsed.text;
                 break;
             }
@@ -229,7 +231,8 @@ std::vector<ReceivedLine> OhausBalance::receive(Clock::time_point deadline) {
             }
         }
         auto until = deadline;
-        if (started_ && settings_.mode == AcquisitionMode::poll) until = std::min(until, next_poll_);
+        if (started_ && settings_.mode == AcquisitionMode::poll)
+            until = std::min(until, next_poll_);
         if (until <= now) {
             if (now >= deadline) return out;
             continue;

@@ -21,7 +21,7 @@ AcquisitionMode parse_mode(const std::string& s);  // continuous|poll; throws in
 
 struct BalanceSettings {
     AcquisitionMode mode = AcquisitionMode::continuous;
-    std::chrono::milliseconds poll_period{100};  // poll mode: schedule-to-schedule period
+    std::chrono::milliseconds poll_period{100};     // poll mode: schedule-to-schedule period
     std::chrono::milliseconds setup_timeout{2000};  // per set-up exchange
     bool tare = false;                              // send T and wait for a stable zero
     std::chrono::milliseconds tare_timeout{20000};
@@ -32,40 +32,40 @@ struct BalanceSettings {
 
 // Thrown when set-up fails: nothing answered, the wrong thing answered, or a command was refused.
 class SetupError : public std::runtime_error {
-public:
+  public:
     using std::runtime_error::runtime_error;
 };
 
 struct BalanceInfo {
-    std::string version;  // the PV answer (all its lines, joined by " | ")
-    std::string serial;   // the PSN answer
-    std::string unit;     // the PU answer after set-up
+    std::string version;     // the PV answer (all its lines, joined by " | ")
+    std::string serial;      // the PSN answer
+    std::string unit;        // the PU answer after set-up
     bool simulated = false;  // the PV answer says SIMULATED (siloflux's simulated balance)
     bool replay = false;     // the PV answer says REPLAY (siloflux replaying a recorded trial)
     bool lft = false;        // "LFT ON": legal-for-trade, no CP, stable-only IP
 };
 
 struct ReceivedLine {
-    std::string bytes;        // the line as received, terminator removed
+    std::string bytes;  // the line as received, terminator removed
     ohaus::ParsedLine parsed;
-    Clock::time_point t;      // host monotonic clock when the line completed
+    Clock::time_point t;  // host monotonic clock when the line completed
 };
 
 // Splits a byte stream into classified lines, every complete line of each chunk at once (a line
 // never waits for the next chunk). Stamps each with the chunk's time.
 class LineFramer {
-public:
+  public:
     std::vector<ReceivedLine> push(std::string_view chunk, Clock::time_point t);
     void reset() { buffer_.clear(); }
     std::uint64_t invalid_frames() const { return invalid_frames_; }
 
-private:
+  private:
     std::string buffer_;
     std::uint64_t invalid_frames_ = 0;
 };
 
 class OhausBalance {
-public:
+  public:
     OhausBalance(ByteStream& stream, BalanceSettings settings);
 
     // Probes the balance (PV, PSN) and prepares it. Throws SetupError with a message that names
@@ -93,12 +93,13 @@ public:
     std::uint64_t bytes_received() const { return bytes_received_; }
     const BalanceSettings& settings() const { return settings_; }
 
-private:
+  private:
     // Reads once (up to `timeout`) and appends completed lines to `out`.
     void read_into(std::vector<ReceivedLine>& out, std::chrono::milliseconds timeout);
     // Sends a command and collects the answer: lines until `quiet` passes without a new one,
     // after the first. Gives up after `timeout` with no line at all (returns empty).
-    std::vector<ReceivedLine> exchange(const std::string& command, std::chrono::milliseconds timeout,
+    std::vector<ReceivedLine> exchange(const std::string& command,
+                                       std::chrono::milliseconds timeout,
                                        std::chrono::milliseconds quiet);
     // For commands answered with OK! (or nothing, when the balance's OK! response is off).
     void command_expect_ok(const std::string& command, const std::string& what);

@@ -23,12 +23,18 @@ Frame next_frame(std::string_view buf, std::size_t max_line) {
 
 const char* to_string(LineKind kind) {
     switch (kind) {
-        case LineKind::empty: return "empty";
-        case LineKind::weight: return "weight";
-        case LineKind::ok: return "ok";
-        case LineKind::error: return "error";
-        case LineKind::header: return "header";
-        case LineKind::unknown: return "unknown";
+        case LineKind::empty:
+            return "empty";
+        case LineKind::weight:
+            return "weight";
+        case LineKind::ok:
+            return "ok";
+        case LineKind::error:
+            return "error";
+        case LineKind::header:
+            return "header";
+        case LineKind::unknown:
+            return "unknown";
     }
     return "unknown";
 }

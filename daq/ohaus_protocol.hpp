@@ -80,23 +80,23 @@ std::optional<double> grams_per_unit(std::string_view unit);
 enum class Unit : int { mg = 0, g = 1, kg = 2, ct = 3, oz = 4, ozt = 5, lb = 6 };
 enum class Mode : int { weighing = 0, parts_counting = 1, percent = 2 };
 
-std::string cmd(std::string_view token);  // token + CR LF, e.g. cmd("IP") == "IP\r\n"
-std::string cmd_immediate_print();        // IP: print the displayed weight, stable or not
-std::string cmd_print();                  // P: print, following the menu's stable-only setting
-std::string cmd_stable_print();           // SP: print when stable (ES after 40 s)
-std::string cmd_continuous_print();       // CP: stream continuously
+std::string cmd(std::string_view token);      // token + CR LF, e.g. cmd("IP") == "IP\r\n"
+std::string cmd_immediate_print();            // IP: print the displayed weight, stable or not
+std::string cmd_print();                      // P: print, following the menu's stable-only setting
+std::string cmd_stable_print();               // SP: print when stable (ES after 40 s)
+std::string cmd_continuous_print();           // CP: stream continuously
 std::string cmd_interval_print(int seconds);  // xP, 1..3600 s; throws std::invalid_argument
-std::string cmd_stop_print();             // 0P: end interval/continuous print
-std::string cmd_zero();                   // Z
-std::string cmd_tare();                   // T
-std::string cmd_print_unit();             // PU
-std::string cmd_set_unit(Unit unit);      // xU
-std::string cmd_set_unit(int index);      // xU, 0..20; throws std::invalid_argument
-std::string cmd_set_mode(Mode mode);      // xM
-std::string cmd_set_mode(int index);      // xM, 0..14; throws std::invalid_argument
-std::string cmd_print_version();          // PV
-std::string cmd_print_serial();           // PSN
-std::string cmd_on();                     // ON: leave standby
+std::string cmd_stop_print();                 // 0P: end interval/continuous print
+std::string cmd_zero();                       // Z
+std::string cmd_tare();                       // T
+std::string cmd_print_unit();                 // PU
+std::string cmd_set_unit(Unit unit);          // xU
+std::string cmd_set_unit(int index);          // xU, 0..20; throws std::invalid_argument
+std::string cmd_set_mode(Mode mode);          // xM
+std::string cmd_set_mode(int index);          // xM, 0..14; throws std::invalid_argument
+std::string cmd_print_version();              // PV
+std::string cmd_print_serial();               // PSN
+std::string cmd_on();                         // ON: leave standby
 
 // ---- balance side (used by the simulated balance) --------------------------------------------
 

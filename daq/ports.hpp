@@ -7,9 +7,9 @@
 namespace siloflux::daq {
 
 struct PortInfo {
-    std::string device;                // /dev/ttyUSB0
-    std::vector<std::string> by_id;    // /dev/serial/by-id/usb-FTDI_..., stable across replugs
-    std::string driver;                // ftdi_sio, cdc_acm, serial8250, ...
+    std::string device;              // /dev/ttyUSB0
+    std::vector<std::string> by_id;  // /dev/serial/by-id/usb-FTDI_..., stable across replugs
+    std::string driver;              // ftdi_sio, cdc_acm, serial8250, ...
 };
 
 // USB-serial adapters, ACM devices and on-board UARTs that have hardware behind them

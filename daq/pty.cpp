@@ -15,17 +15,20 @@ namespace siloflux::daq {
 PseudoTerminal::PseudoTerminal() {
     master_ = ::posix_openpt(O_RDWR | O_NOCTTY);
     if (master_ < 0)
-        throw std::runtime_error(fmt::format("cannot open a pseudo-terminal: {}", std::strerror(errno)));
+        throw std::runtime_error(
+            fmt::format("cannot open a pseudo-terminal: {}", std::strerror(errno)));
     if (::grantpt(master_) != 0 || ::unlockpt(master_) != 0) {
         int e = errno;
         ::close(master_);
-        throw std::runtime_error(fmt::format("cannot unlock the pseudo-terminal: {}", std::strerror(e)));
+        throw std::runtime_error(
+            fmt::format("cannot unlock the pseudo-terminal: {}", std::strerror(e)));
     }
     char name[128];
     if (::ptsname_r(master_, name, sizeof name) != 0) {
         int e = errno;
         ::close(master_);
-        throw std::runtime_error(fmt::format("cannot name the pseudo-terminal: {}", std::strerror(e)));
+        throw std::runtime_error(
+            fmt::format("cannot name the pseudo-terminal: {}", std::strerror(e)));
     }
     path_ = name;
     held_slave_ = ::open(name, O_RDWR | O_NOCTTY);

@@ -7,6 +7,7 @@
 #include <cstring>
 
 #include "daq/asio.hpp"
+
 #include <boost/asio/write.hpp>
 
 namespace siloflux::daq {
@@ -23,7 +24,7 @@ std::string SerialSettings::line_format() const {
 
 void SerialSettings::validate() const {
     if (port.empty()) throw std::invalid_argument("serial port: no port given (--port)");
-    static const unsigned rates[] = {300,   600,   1200,  2400,   4800,   9600,
+    static const unsigned rates[] = {300,   600,   1200,  2400,   4800,  9600,
                                      19200, 38400, 57600, 115200, 230400};
     bool ok = false;
     for (unsigned r : rates) ok = ok || r == baud;
@@ -66,8 +67,9 @@ SerialPort::SerialPort(SerialSettings settings)
     if (ec) {
         std::string hint;
         if (ec == boost::system::errc::permission_denied)
-            hint = " (add yourself to the dialout group: sudo usermod -aG dialout $USER, then log "
-                   "in again)";
+            hint =
+                " (add yourself to the dialout group: sudo usermod -aG dialout $USER, then log "
+                "in again)";
         else if (ec == boost::system::errc::no_such_file_or_directory)
             hint = " (no such device: see `siloflux ports`)";
         throw std::runtime_error(
@@ -88,9 +90,8 @@ SerialPort::SerialPort(SerialSettings settings)
         impl_->port.set_option(sp::stop_bits(stop));
         impl_->port.set_option(sp::flow_control(flow));
     } catch (const boost::system::system_error& e) {
-        throw std::runtime_error(
-            fmt::format("cannot configure {} as {}: {}", settings_.port, settings_.line_format(),
-                        e.code().message()));
+        throw std::runtime_error(fmt::format("cannot configure {} as {}: {}", settings_.port,
+                                             settings_.line_format(), e.code().message()));
     }
 }
 
@@ -127,7 +128,8 @@ std::size_t SerialPort::read_some(char* buf, std::size_t n, std::chrono::millise
 void SerialPort::write(std::string_view bytes) {
     boost::system::error_code ec;
     asio::write(impl_->port, asio::buffer(bytes.data(), bytes.size()), ec);
-    if (ec) throw Disconnected(fmt::format("writing to {} failed: {}", settings_.port, ec.message()));
+    if (ec)
+        throw Disconnected(fmt::format("writing to {} failed: {}", settings_.port, ec.message()));
 }
 
 void SerialPort::discard_input() { ::tcflush(impl_->port.native_handle(), TCIFLUSH); }

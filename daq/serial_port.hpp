@@ -25,11 +25,11 @@ struct SerialSettings {
     void validate() const;
 };
 
-Parity parse_parity(const std::string& s);       // none|odd|even (or N|O|E); throws
-FlowControl parse_flow(const std::string& s);    // none|software|hardware (xonxoff|rtscts)
+Parity parse_parity(const std::string& s);     // none|odd|even (or N|O|E); throws
+FlowControl parse_flow(const std::string& s);  // none|software|hardware (xonxoff|rtscts)
 
 class SerialPort final : public ByteStream {
-public:
+  public:
     // Opens and configures the port. Throws std::runtime_error with the port, the reason and,
     // for "permission denied", how to fix it.
     explicit SerialPort(SerialSettings settings);
@@ -43,7 +43,7 @@ public:
     std::string describe() const override;
     const SerialSettings& settings() const { return settings_; }
 
-private:
+  private:
     struct Impl;
     SerialSettings settings_;
     std::unique_ptr<Impl> impl_;

@@ -23,10 +23,12 @@ const char* const display_units[] = {"mg", "g", "kg", "ct", "oz", "ozt", "lb"};
 void check_spans(const std::vector<std::pair<double, double>>& spans, const char* what) {
     for (const auto& [at, len] : spans)
         if (!(at >= 0 && len > 0))
-            throw std::invalid_argument(fmt::format("{} needs at >= 0 and a length > 0 s, not {},{}", what, at, len));
+            throw std::invalid_argument(
+                fmt::format("{} needs at >= 0 and a length > 0 s, not {},{}", what, at, len));
 }
 bool within(const std::vector<std::pair<double, double>>& spans, double t) {
-    return std::any_of(spans.begin(), spans.end(), [t](const auto& s) { return t >= s.first && t < s.first + s.second; });
+    return std::any_of(spans.begin(), spans.end(),
+                       [t](const auto& s) { return t >= s.first && t < s.first + s.second; });
 }
 }  // namespace
 
@@ -34,34 +36,44 @@ void SimulatedBalanceConfig::validate() const {
     if (!(rate_hz >= 0.5 && rate_hz <= 50.0))
         throw std::invalid_argument(fmt::format("rate must be 0.5 to 50 Hz, not {}", rate_hz));
     if (!(phase >= 0.0 && phase < 1.0))
-        throw std::invalid_argument(fmt::format("display phase must be 0 to 1 (a fraction of the period), not {}", phase));
+        throw std::invalid_argument(
+            fmt::format("display phase must be 0 to 1 (a fraction of the period), not {}", phase));
     if (decimals < 0 || decimals > 4)
         throw std::invalid_argument(fmt::format("decimals must be 0 to 4, not {}", decimals));
     if (!(noise_g >= 0.0 && noise_g < 100.0))
         throw std::invalid_argument(fmt::format("noise must be 0 to 100 g, not {}", noise_g));
     if (!(stable_band_g >= 0.0))
-        throw std::invalid_argument(fmt::format("stable band must be >= 0 g, not {}", stable_band_g));
+        throw std::invalid_argument(
+            fmt::format("stable band must be >= 0 g, not {}", stable_band_g));
     if (!(capacity_g > 0.0))
         throw std::invalid_argument(fmt::format("capacity must be > 0 g, not {}", capacity_g));
     if (!(faults.junk_probability >= 0.0 && faults.junk_probability <= 1.0))
-        throw std::invalid_argument(fmt::format("junk probability must be 0 to 1, not {}", faults.junk_probability));
+        throw std::invalid_argument(
+            fmt::format("junk probability must be 0 to 1, not {}", faults.junk_probability));
     check_spans(faults.stalls, "a stall");
     check_spans(faults.pan_off, "a pan-off");
     check_spans(faults.busy, "a busy spell");
     for (const auto& [at, unit] : faults.unit_switches) {
-        if (!(at >= 0) || std::find(std::begin(display_units), std::end(display_units), unit) == std::end(display_units))
-            throw std::invalid_argument(fmt::format("a unit switch needs at >= 0 and one of mg, g, kg, ct, oz, ozt, lb, not {},{}", at, unit));
+        if (!(at >= 0) || std::find(std::begin(display_units), std::end(display_units), unit) ==
+                              std::end(display_units))
+            throw std::invalid_argument(fmt::format(
+                "a unit switch needs at >= 0 and one of mg, g, kg, ct, oz, ozt, lb, not {},{}", at,
+                unit));
     }
 }
 
 SimulatedBalance::SimulatedBalance(MassFunction mass_g, SimulatedBalanceConfig config)
-    : mass_g_(std::move(mass_g)), config_(std::move(config)), rng_(config_.seed), fault_rng_(config_.seed + 0x9e3779b9u) {
+    : mass_g_(std::move(mass_g)),
+      config_(std::move(config)),
+      rng_(config_.seed),
+      fault_rng_(config_.seed + 0x9e3779b9u) {
     config_.validate();
     display_g_ = mass_g_(0.0);
 }
 
 void SimulatedBalance::set_script(std::vector<std::pair<double, std::string>> lines, double speed) {
-    if (!(speed > 0)) throw std::invalid_argument(fmt::format("replay speed must be > 0, not {}", speed));
+    if (!(speed > 0))
+        throw std::invalid_argument(fmt::format("replay speed must be > 0, not {}", speed));
     script_ = std::move(lines);
     script_speed_ = speed;
     next_line_ = 0;
@@ -71,7 +83,8 @@ void SimulatedBalance::start_clock(double now_s) {
     if (origin_set_) return;
     origin_s_ = now_s;
     origin_set_ = true;
-    next_tick_s_ = now_s + config_.phase * period_s();  // the display's slots: origin + (k + phase) / rate
+    next_tick_s_ =
+        now_s + config_.phase * period_s();  // the display's slots: origin + (k + phase) / rate
     ticks_ = 0;
 }
 
@@ -104,12 +117,13 @@ std::string SimulatedBalance::reading_line(double t) {
         return std::string("-UL-") + end;
     }
     double gross_g = display_g_ + tare_g_;
-    if (gross_g > config_.capacity_g) return std::string("-OL-") + end;  // the form is not documented
+    if (gross_g > config_.capacity_g)
+        return std::string("-OL-") + end;  // the form is not documented
     auto [lo, hi] = std::minmax_element(recent_.begin(), recent_.end());
     bool stable = recent_.empty() || (*hi - *lo) <= config_.stable_band_g;
     const char* unit = display_units[std::clamp(unit_index_, 0, 6)];
     double value = display_g_ / ohaus::grams_per_unit(unit).value_or(1.0);
-    int decimals = unit_index_ == 0 ? std::max(0, config_.decimals - 3)
+    int decimals = unit_index_ == 0   ? std::max(0, config_.decimals - 3)
                    : unit_index_ == 2 ? config_.decimals + 3
                                       : config_.decimals;
     if (!config_.faults.garble && !config_.faults.mute) ++good_lines_;
@@ -158,10 +172,12 @@ std::string SimulatedBalance::handle_clean(std::string_view command, double now_
         return ok;
     }
     if (c == "PV")
-        return fmt::format("{} {} siloflux {}\r\n", config_.model, script_ ? "REPLAY" : "SIMULATED", version_string);
+        return fmt::format("{} {} siloflux {}\r\n", config_.model, script_ ? "REPLAY" : "SIMULATED",
+                           version_string);
     if (c == "PSN") return config_.serial + "\r\n";
     if (c == "PU") return std::string(display_units[std::clamp(unit_index_, 0, 6)]) + "\r\n";
-    if (c == "PM") return mode_index_ == 0 ? "Weighing\r\n" : fmt::format("Mode {}\r\n", mode_index_);
+    if (c == "PM")
+        return mode_index_ == 0 ? "Weighing\r\n" : fmt::format("Mode {}\r\n", mode_index_);
     if (c == "T" || c == "Z") {
         update_display(now_s);
         tare_g_ += display_g_;
@@ -231,9 +247,11 @@ std::string SimulatedBalance::tick(double now_s) {
     if (!streaming_) return {};
     if (within(f.stalls, t)) return {};  // the balance prints nothing for a while
     std::string out;
-    if (f.junk_probability > 0 && std::uniform_real_distribution<double>(0, 1)(fault_rng_) < f.junk_probability) {
+    if (f.junk_probability > 0 &&
+        std::uniform_real_distribution<double>(0, 1)(fault_rng_) < f.junk_probability) {
         // Line noise: bytes that can never read as a weight (no digits), ended as their own line.
-        static const char noise[] = {'\0', '\x7f', '\x1b', '#', '~', '\xff', '\xfe', '*', '!', '\x01'};
+        static const char noise[] = {'\0',   '\x7f', '\x1b', '#', '~',
+                                     '\xff', '\xfe', '*',    '!', '\x01'};
         int n = 1 + static_cast<int>(fault_rng_() % 12);
         for (int k = 0; k < n; ++k) out += noise[fault_rng_() % sizeof noise];
         out += f.cr_only ? "\r" : "\r\n";

@@ -13,11 +13,11 @@
 #include <deque>
 #include <functional>
 #include <optional>
-#include <utility>
-#include <vector>
 #include <random>
 #include <string>
 #include <string_view>
+#include <utility>
+#include <vector>
 
 #include "daq/ohaus_protocol.hpp"
 
@@ -28,10 +28,12 @@ namespace siloflux::daq {
 struct LineFaults {
     double junk_probability = 0;  // before a reading line, a burst of line noise (its own line)
     bool cr_only = false;         // lines end with CR only
-    std::vector<std::pair<double, double>> stalls;          // [at, at + for): no lines printed
-    std::vector<std::pair<double, std::string>> unit_switches;  // at t the display switches to this unit
-    bool garble = false;  // every byte with its high bit set: bytes arrive, never a line (a wrong baud)
-    bool mute = false;    // nothing answers, nothing is printed (a wrong port, a balance off)
+    std::vector<std::pair<double, double>> stalls;  // [at, at + for): no lines printed
+    std::vector<std::pair<double, std::string>>
+        unit_switches;  // at t the display switches to this unit
+    bool garble =
+        false;  // every byte with its high bit set: bytes arrive, never a line (a wrong baud)
+    bool mute = false;  // nothing answers, nothing is printed (a wrong port, a balance off)
     // [at, at + for): the pan is lifted off: the balance shows underload and prints "-UL-"
     // (the form is not documented, like "-OL-": both are kept raw and counted as bad lines).
     std::vector<std::pair<double, double>> pan_off;
@@ -41,7 +43,7 @@ struct LineFaults {
 };
 
 struct SimulatedBalanceConfig {
-    double rate_hz = 10.0;        // display updates per second = CP lines per second
+    double rate_hz = 10.0;  // display updates per second = CP lines per second
     // Where the display's slots fall: at (k + phase) / rate after the clock started. A real
     // balance's display runs on its own clock, out of step with the host's polls; half a period
     // keeps a poll (sent on the host's schedule from the same start) from racing a slot, which
@@ -62,7 +64,7 @@ struct SimulatedBalanceConfig {
 };
 
 class SimulatedBalance {
-public:
+  public:
     // `mass_g(t)`: gross mass on the pan in grams, t in seconds since the clock started. The
     // clock starts at the first print command (CP or IP) after power-up, i.e. when a client
     // starts acquiring; before that the pan holds mass_g(0).
@@ -97,7 +99,7 @@ public:
     std::uint64_t es_lines_sent() const { return es_sent_; }
     std::uint64_t commands_received() const { return commands_; }
 
-private:
+  private:
     double model_time(double now_s) const { return origin_set_ ? now_s - origin_s_ : 0.0; }
     void update_display(double now_s);
     std::string reading_line(double t);  // t: model time of the reading
@@ -114,12 +116,12 @@ private:
     std::uint64_t ticks_ = 0;  // display slots passed since the clock started
     bool ticking_ = false;
     double tare_g_ = 0.0;
-    int unit_index_ = 1;  // Explorer numbering: 1 = g
-    int mode_index_ = 0;  // 0 = weighing
-    double display_g_ = 0.0;          // the displayed gross-minus-tare reading, in g
-    std::deque<double> recent_;       // displayed readings over the last second
-    std::uint64_t lines_printed_ = 0, commands_ = 0, good_lines_ = 0, junk_bursts_ = 0, underloads_ = 0,
-                  es_sent_ = 0;
+    int unit_index_ = 1;         // Explorer numbering: 1 = g
+    int mode_index_ = 0;         // 0 = weighing
+    double display_g_ = 0.0;     // the displayed gross-minus-tare reading, in g
+    std::deque<double> recent_;  // displayed readings over the last second
+    std::uint64_t lines_printed_ = 0, commands_ = 0, good_lines_ = 0, junk_bursts_ = 0,
+                  underloads_ = 0, es_sent_ = 0;
     std::mt19937_64 fault_rng_;
     std::size_t next_switch_ = 0;
     std::string faulty(std::string bytes);  // applies garble / mute to what goes out

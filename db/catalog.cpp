@@ -26,7 +26,8 @@ std::optional<double> col_opt(SQLite::Statement& q, int c) {
 
 void require_name(const std::string& what, const std::string& name) {
     if (name.empty()) throw BadInput(fmt::format("{}: the name is empty", what));
-    if (name.size() > 64) throw BadInput(fmt::format("{}: the name '{}' is longer than 64 characters", what, name));
+    if (name.size() > 64)
+        throw BadInput(fmt::format("{}: the name '{}' is longer than 64 characters", what, name));
 }
 
 void require_positive(const std::string& field, double v) {
@@ -71,8 +72,8 @@ std::int64_t add_aperture(Database& db, const Aperture& a) {
     if (a.thickness_mm) require_positive("aperture thickness (mm)", *a.thickness_mm);
     if (name_exists(db, "apertures", a.name))
         throw BadInput(fmt::format("an aperture named '{}' exists already", a.name));
-    SQLite::Statement st(db.sql(),
-                         "INSERT INTO apertures (name, D_mm, material, thickness_mm) VALUES (?,?,?,?)");
+    SQLite::Statement st(
+        db.sql(), "INSERT INTO apertures (name, D_mm, material, thickness_mm) VALUES (?,?,?,?)");
     st.bind(1, a.name);
     st.bind(2, a.D_mm);
     st.bind(3, a.material);
@@ -86,7 +87,8 @@ std::int64_t add_silo(Database& db, const Silo& s) {
     require_positive("silo diameter (mm)", s.diameter_mm);
     if (name_exists(db, "silos", s.name))
         throw BadInput(fmt::format("a silo named '{}' exists already", s.name));
-    SQLite::Statement st(db.sql(), "INSERT INTO silos (name, diameter_mm, material) VALUES (?,?,?)");
+    SQLite::Statement st(db.sql(),
+                         "INSERT INTO silos (name, diameter_mm, material) VALUES (?,?,?)");
     st.bind(1, s.name);
     st.bind(2, s.diameter_mm);
     st.bind(3, s.material);
@@ -113,9 +115,10 @@ std::int64_t ensure_balance(Database& db, const std::string& model, const std::s
 
 std::vector<Grain> list_grains(Database& db) {
     std::vector<Grain> out;
-    SQLite::Statement q(db.sql(),
-                        "SELECT id, name, coalesce(material,''), d_mm, d_std_mm, rho_kg_m3, phi_cyl "
-                        "FROM grains ORDER BY d_mm, name");
+    SQLite::Statement q(
+        db.sql(),
+        "SELECT id, name, coalesce(material,''), d_mm, d_std_mm, rho_kg_m3, phi_cyl "
+        "FROM grains ORDER BY d_mm, name");
     while (q.executeStep())
         out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getString(),
                        q.getColumn(2).getString(), q.getColumn(3).getDouble(), col_opt(q, 4),
@@ -136,8 +139,8 @@ std::vector<Aperture> list_apertures(Database& db) {
 
 std::vector<Silo> list_silos(Database& db) {
     std::vector<Silo> out;
-    SQLite::Statement q(db.sql(),
-                        "SELECT id, name, coalesce(material,''), diameter_mm FROM silos ORDER BY name");
+    SQLite::Statement q(
+        db.sql(), "SELECT id, name, coalesce(material,''), diameter_mm FROM silos ORDER BY name");
     while (q.executeStep())
         out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getString(),
                        q.getColumn(2).getString(), q.getColumn(3).getDouble()});
@@ -230,8 +233,8 @@ int load_paper_catalog(Database& db) {
     for (const auto& a : apertures) {
         int same_D = 0;
         for (const auto& b : apertures) same_D += std::abs(b.D - a.D) < 1e-9 ? 1 : 0;
-        std::string name = same_D > 1 ? fmt::format("D{:.1f}-{}", a.D, a.material)
-                                       : fmt::format("D{:.1f}", a.D);
+        std::string name =
+            same_D > 1 ? fmt::format("D{:.1f}-{}", a.D, a.material) : fmt::format("D{:.1f}", a.D);
         if (!name_exists(db, "apertures", name))
             add_aperture(db, {0, name, a.material, a.D, a.thickness}), ++added;
     }

@@ -34,9 +34,10 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
     bool exists = in_memory || fs::exists(path, ec);
     const bool read_only = mode == OpenMode::read_only;
     if (!exists && mode != OpenMode::create)
-        throw BadInput(fmt::format("no siloflux database at {} (give --db FILE, or record a trial "
-                                   "first)",
-                                   path));
+        throw BadInput(
+            fmt::format("no siloflux database at {} (give --db FILE, or record a trial "
+                        "first)",
+                        path));
     if (exists && fs::is_directory(path, ec))
         throw BadInput(fmt::format("{} is a directory, not a siloflux database", path));
     if (!exists) {
@@ -44,9 +45,8 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
         if (!parent.empty()) {
             fs::create_directories(parent, ec);
             if (ec)
-                throw BadInput(
-                    fmt::format("cannot create the folder {} for the database: {}", parent.string(),
-                                ec.message()));
+                throw BadInput(fmt::format("cannot create the folder {} for the database: {}",
+                                           parent.string(), ec.message()));
         }
         create_complete(path);
     }
@@ -68,13 +68,14 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
             throw BadInput(fmt::format("{} is an SQLite file but not a siloflux database", path));
         if (version > current_schema_version())
             throw BadInput(fmt::format(
-                "{} has schema version {}, made by a newer siloflux; this one reads up to {}",
-                path, version, current_schema_version()));
+                "{} has schema version {}, made by a newer siloflux; this one reads up to {}", path,
+                version, current_schema_version()));
         if (read_only) {
             if (version < current_schema_version())
-                throw BadInput(fmt::format("{} has schema version {}; this siloflux reads {}: upgrade it once "
-                                           "with any writing command (e.g. `siloflux trials list --db {}`)",
-                                           path, version, current_schema_version(), path));
+                throw BadInput(
+                    fmt::format("{} has schema version {}; this siloflux reads {}: upgrade it once "
+                                "with any writing command (e.g. `siloflux trials list --db {}`)",
+                                path, version, current_schema_version(), path));
             return;
         }
         db_->exec("PRAGMA journal_mode=WAL");
@@ -113,11 +114,14 @@ void Database::create_complete(const std::string& path) {
             err = ::link(tmp.c_str(), path.c_str()) == 0 ? 0 : errno;
         if (err == EPERM || err == EOPNOTSUPP) {  // no hard links either (FAT)
             std::error_code ec;  // a plain rename: only a creator racing in this instant can lose
-            err = fs::exists(path, ec) ? EEXIST : ::rename(tmp.c_str(), path.c_str()) == 0 ? 0 : errno;
+            err = fs::exists(path, ec)                       ? EEXIST
+                  : ::rename(tmp.c_str(), path.c_str()) == 0 ? 0
+                                                             : errno;
         }
         remove_tmp();
         if (err != 0 && err != EEXIST)
-            throw BadInput(fmt::format("cannot create the database {}: {}", path, std::strerror(err)));
+            throw BadInput(
+                fmt::format("cannot create the database {}: {}", path, std::strerror(err)));
     }
 }
 
@@ -155,18 +159,16 @@ std::string utc_iso(double unix_s) {
     if (ms > 999) ms = 999;
     std::tm tm{};
     gmtime_r(&secs, &tm);
-    return fmt::format("{:04}-{:02}-{:02}T{:02}:{:02}:{:02}.{:03}Z", tm.tm_year + 1900, tm.tm_mon + 1,
-                       tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, ms);
+    return fmt::format("{:04}-{:02}-{:02}T{:02}:{:02}:{:02}.{:03}Z", tm.tm_year + 1900,
+                       tm.tm_mon + 1, tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, ms);
 }
 
 std::string utc_now_iso() { return utc_iso(unix_now_s()); }
 
 std::string new_uid() {
-    static thread_local std::mt19937_64 rng{std::random_device{}() ^
-                                            static_cast<std::uint64_t>(
-                                                std::chrono::steady_clock::now()
-                                                    .time_since_epoch()
-                                                    .count())};
+    static thread_local std::mt19937_64 rng{
+        std::random_device{}() ^
+        static_cast<std::uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count())};
     std::uint64_t a = rng(), b = rng();
     a = (a & 0xFFFFFFFFFFFF0FFFULL) | 0x0000000000004000ULL;  // version 4
     b = (b & 0x3FFFFFFFFFFFFFFFULL) | 0x8000000000000000ULL;  // RFC 4122 variant

@@ -13,7 +13,7 @@ namespace siloflux::db {
 // A file or value that cannot be used (exit code 2): not a siloflux database, made by a newer
 // siloflux, an unknown catalog entry...
 class BadInput : public std::runtime_error {
-public:
+  public:
     using std::runtime_error::runtime_error;
 };
 
@@ -23,13 +23,13 @@ enum class Durability {
 };
 
 enum class OpenMode {
-    existing,  // the file must exist
-    create,    // create it (and its folder) if missing
-    read_only, // the file must exist and be of this schema version; nothing is ever written
+    existing,   // the file must exist
+    create,     // create it (and its folder) if missing
+    read_only,  // the file must exist and be of this schema version; nothing is ever written
 };
 
 class Database {
-public:
+  public:
     // Opens (or creates) the file, checks that it is a siloflux database and upgrades an older
     // schema. Throws BadInput for a missing, foreign or newer file.
     Database(const std::string& path, OpenMode mode, Durability durability = Durability::full);
@@ -42,7 +42,7 @@ public:
     // 'SFLX': marks a file as a siloflux database (PRAGMA application_id).
     static constexpr int application_id = 0x53464C58;
 
-private:
+  private:
     static void migrate(SQLite::Database& db);
     static void create_complete(const std::string& path);
     std::string path_;

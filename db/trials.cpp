@@ -7,11 +7,11 @@
 
 #include <algorithm>
 #include <cerrno>
-#include <tuple>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <tuple>
 
 #include "config.hpp"
 
@@ -114,24 +114,27 @@ TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::millise
         reserve_path_ = db_.path() + ".reserve-" + uid_;
         std::ofstream r(reserve_path_, std::ios::binary | std::ios::trunc);
         const std::string block(4096, '\0');
-        for (int i = 0; i < 64 && r; ++i) r.write(block.data(), static_cast<std::streamsize>(block.size()));
+        for (int i = 0; i < 64 && r; ++i)
+            r.write(block.data(), static_cast<std::streamsize>(block.size()));
         r.close();
         if (!r) {
             std::error_code ec;
             std::filesystem::remove(reserve_path_, ec);
             reserve_path_.clear();
-            throw DiskFull(fmt::format("cannot start a trial: less than 256 KiB free on the disk of {}", db_.path()));
+            throw DiskFull(fmt::format(
+                "cannot start a trial: less than 256 KiB free on the disk of {}", db_.path()));
         }
     }
     try {
         auto& sql = db_.sql();
         SQLite::Transaction tx(sql, SQLite::TransactionBehavior::IMMEDIATE);
-        SQLite::Statement ins(sql,
-                              "INSERT INTO trials (uid, created_utc, source, grain_id, aperture_id, "
-                              "silo_id, balance_id, fill_kg, tare_g, drop_height_mm, operator, notes, "
-                              "temperature_c, humidity_pct, siloflux_version, command, settings_json, "
-                              "scenario_json, seed, parent_trial_id) VALUES "
-                              "(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
+        SQLite::Statement ins(
+            sql,
+            "INSERT INTO trials (uid, created_utc, source, grain_id, aperture_id, "
+            "silo_id, balance_id, fill_kg, tare_g, drop_height_mm, operator, notes, "
+            "temperature_c, humidity_pct, siloflux_version, command, settings_json, "
+            "scenario_json, seed, parent_trial_id) VALUES "
+            "(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
         ins.bind(1, uid_);
         ins.bind(2, utc_now_iso());
         ins.bind(3, s.source);
@@ -200,8 +203,9 @@ void TrialWriter::on_full(const std::string& what) {
     std::error_code ec;
     if (!reserve_path_.empty()) std::filesystem::remove(reserve_path_, ec);
     reserve_path_.clear();
-    throw DiskFull(fmt::format("the disk holding {} is full ({}): the {} samples committed so far are kept",
-                               db_.path(), what, samples_committed_));
+    throw DiskFull(
+        fmt::format("the disk holding {} is full ({}): the {} samples committed so far are kept",
+                    db_.path(), what, samples_committed_));
 }
 
 void TrialWriter::begin_if_needed() {
@@ -241,7 +245,8 @@ void TrialWriter::add_raw_line(double t_s, std::string_view kind, std::string_vi
     maybe_commit();
 }
 
-void TrialWriter::add_event(std::optional<double> t_s, std::string_view kind, std::string_view note) {
+void TrialWriter::add_event(std::optional<double> t_s, std::string_view kind,
+                            std::string_view note) {
     begin_if_needed();
     auto& st = *ins_event_;
     st.bind(1, id_);
@@ -310,12 +315,14 @@ int recover_interrupted(Database& db) {
         n.bind(1, id);
         n.executeStep();
         auto count = n.getColumn(0).getInt64();
-        SQLite::Statement b(sql, "SELECT count(*) FROM raw_lines WHERE trial_id = ? AND kind = 'unknown'");
+        SQLite::Statement b(
+            sql, "SELECT count(*) FROM raw_lines WHERE trial_id = ? AND kind = 'unknown'");
         b.bind(1, id);
         b.executeStep();
-        SQLite::Statement st(sql,
-                             "INSERT OR IGNORE INTO trial_stops (trial_id, stopped_utc, status, "
-                             "reason, sample_count, bad_line_count) VALUES (?,?,'interrupted',?,?,?)");
+        SQLite::Statement st(
+            sql,
+            "INSERT OR IGNORE INTO trial_stops (trial_id, stopped_utc, status, "
+            "reason, sample_count, bad_line_count) VALUES (?,?,'interrupted',?,?,?)");
         st.bind(1, id);
         st.bind(2, utc_now_iso());
         st.bind(3, "the recorder died without closing the trial (found by a later command)");
@@ -423,8 +430,8 @@ std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& f) {
 
 TrialSummary find_trial(Database& db, const std::string& key) {
     std::int64_t id = -1;
-    bool numeric = !key.empty() && key.find_first_not_of("0123456789") == std::string::npos &&
-                   key.size() < 19;
+    bool numeric =
+        !key.empty() && key.find_first_not_of("0123456789") == std::string::npos && key.size() < 19;
     if (numeric) {
         id = std::stoll(key);
     } else {
@@ -467,13 +474,14 @@ void delete_trial(Database& db, std::int64_t id) {
     if (t.status == "recording")
         throw BadInput(fmt::format("trial {} is being recorded; end it first", t.id));
     SQLite::Transaction tx(db.sql(), SQLite::TransactionBehavior::IMMEDIATE);
-    for (const char* table : {"samples", "raw_lines", "events", "trial_stops", "recorders",
-                              "exclusions", "analyses"}) {
+    for (const char* table :
+         {"samples", "raw_lines", "events", "trial_stops", "recorders", "exclusions", "analyses"}) {
         SQLite::Statement st(db.sql(), fmt::format("DELETE FROM {} WHERE trial_id = ?", table));
         st.bind(1, t.id);
         st.exec();
     }
-    SQLite::Statement children(db.sql(), "UPDATE trials SET parent_trial_id = NULL WHERE parent_trial_id = ?");
+    SQLite::Statement children(
+        db.sql(), "UPDATE trials SET parent_trial_id = NULL WHERE parent_trial_id = ?");
     children.bind(1, t.id);
     children.exec();
     SQLite::Statement st(db.sql(), "DELETE FROM trials WHERE id = ?");
@@ -485,9 +493,10 @@ void delete_trial(Database& db, std::int64_t id) {
 void set_plan(Database& db, std::int64_t grain_id, std::int64_t aperture_id, int repeats) {
     if (repeats < 1 || repeats > 1000)
         throw BadInput(fmt::format("repeats must be 1 to 1000, not {}", repeats));
-    SQLite::Statement st(db.sql(),
-                         "INSERT INTO plan (grain_id, aperture_id, repeats) VALUES (?,?,?) "
-                         "ON CONFLICT(grain_id, aperture_id) DO UPDATE SET repeats = excluded.repeats");
+    SQLite::Statement st(
+        db.sql(),
+        "INSERT INTO plan (grain_id, aperture_id, repeats) VALUES (?,?,?) "
+        "ON CONFLICT(grain_id, aperture_id) DO UPDATE SET repeats = excluded.repeats");
     st.bind(1, grain_id);
     st.bind(2, aperture_id);
     st.bind(3, repeats);
@@ -496,13 +505,15 @@ void set_plan(Database& db, std::int64_t grain_id, std::int64_t aperture_id, int
 
 std::vector<PlanEntry> list_plan(Database& db) {
     std::vector<PlanEntry> out;
-    SQLite::Statement q(db.sql(),
-                        "SELECT p.grain_id, p.aperture_id, g.name, a.name, g.d_mm, a.D_mm, p.repeats "
-                        "FROM plan p JOIN grains g ON g.id = p.grain_id "
-                        "JOIN apertures a ON a.id = p.aperture_id ORDER BY g.d_mm, a.D_mm");
+    SQLite::Statement q(
+        db.sql(),
+        "SELECT p.grain_id, p.aperture_id, g.name, a.name, g.d_mm, a.D_mm, p.repeats "
+        "FROM plan p JOIN grains g ON g.id = p.grain_id "
+        "JOIN apertures a ON a.id = p.aperture_id ORDER BY g.d_mm, a.D_mm");
     while (q.executeStep())
-        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getInt64(), q.getColumn(2).getString(),
-                       q.getColumn(3).getString(), q.getColumn(4).getDouble(), q.getColumn(5).getDouble(),
+        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getInt64(),
+                       q.getColumn(2).getString(), q.getColumn(3).getString(),
+                       q.getColumn(4).getDouble(), q.getColumn(5).getDouble(),
                        q.getColumn(6).getInt()});
     return out;
 }
@@ -526,16 +537,20 @@ std::vector<CoverageRow> coverage(Database& db, int default_repeats) {
             return r.pair.grain_id == gid && r.pair.aperture_id == aid;
         });
         if (it == rows.end()) {
-            rows.push_back({{gid, aid, q.getColumn(3).getString(), q.getColumn(4).getString(),
-                             q.getColumn(5).getDouble(), q.getColumn(6).getDouble(), default_repeats},
-                            0, 0, false});
+            rows.push_back(
+                {{gid, aid, q.getColumn(3).getString(), q.getColumn(4).getString(),
+                  q.getColumn(5).getDouble(), q.getColumn(6).getDouble(), default_repeats},
+                 0,
+                 0,
+                 false});
             it = rows.end() - 1;
         }
         ++it->good;
     }
     for (auto& r : rows) r.missing = std::max(0, r.pair.repeats - r.good);
     std::sort(rows.begin(), rows.end(), [](const CoverageRow& a, const CoverageRow& b) {
-        return std::tie(a.pair.d_mm, a.pair.D_mm, a.pair.grain) < std::tie(b.pair.d_mm, b.pair.D_mm, b.pair.grain);
+        return std::tie(a.pair.d_mm, a.pair.D_mm, a.pair.grain) <
+               std::tie(b.pair.d_mm, b.pair.D_mm, b.pair.grain);
     });
     return rows;
 }
@@ -555,8 +570,9 @@ SampleSeries load_samples(Database& db, std::int64_t trial_id) {
         s.stable.reserve(count);
     }
     sqlite3_stmt* st = nullptr;
-    int rc = sqlite3_prepare_v2(h, "SELECT t_s, value, unit, stable FROM samples WHERE trial_id = ? ORDER BY seq",
-                                -1, &st, nullptr);
+    int rc = sqlite3_prepare_v2(
+        h, "SELECT t_s, value, unit, stable FROM samples WHERE trial_id = ? ORDER BY seq", -1, &st,
+        nullptr);
     if (rc != SQLITE_OK) throw SQLite::Exception(h, rc);
     sqlite3_bind_int64(st, 1, trial_id);
     std::string last_unit;
@@ -571,7 +587,8 @@ SampleSeries load_samples(Database& db, std::int64_t trial_id) {
             if (it == s.units.end()) {
                 if (s.units.size() == 255) {
                     sqlite3_finalize(st);
-                    throw BadInput(fmt::format("trial {} has more than 255 different units", trial_id));
+                    throw BadInput(
+                        fmt::format("trial {} has more than 255 different units", trial_id));
                 }
                 s.units.emplace_back(unit);
                 it = s.units.end() - 1;
@@ -589,8 +606,9 @@ SampleSeries load_samples(Database& db, std::int64_t trial_id) {
 
 std::vector<EventRecord> load_events(Database& db, std::int64_t trial_id) {
     std::vector<EventRecord> out;
-    SQLite::Statement q(db.sql(),
-                        "SELECT t_s, kind, coalesce(note, '') FROM events WHERE trial_id = ? ORDER BY id");
+    SQLite::Statement q(
+        db.sql(),
+        "SELECT t_s, kind, coalesce(note, '') FROM events WHERE trial_id = ? ORDER BY id");
     q.bind(1, trial_id);
     while (q.executeStep()) {
         EventRecord e;

@@ -51,12 +51,12 @@ inline constexpr double heartbeat_stale_s = 10.0;
 // the trial can still be finished: the writer keeps a reserve file beside the database (256 KiB)
 // and gives that room back for the stop record.
 class DiskFull : public std::runtime_error {
-public:
+  public:
     using std::runtime_error::runtime_error;
 };
 
 class TrialWriter {
-public:
+  public:
     // Records any interrupted trials first (see recover_interrupted), then writes the start
     // document. Rows are committed in batches, at least every `commit_interval`.
     TrialWriter(Database& db, const TrialStart& start,
@@ -83,7 +83,7 @@ public:
     bool disk_full() const { return full_; }
     std::int64_t samples_committed() const { return samples_committed_; }
 
-private:
+  private:
     void begin_if_needed();
     [[noreturn]] void on_full(const std::string& what);
     Database& db_;
@@ -107,12 +107,12 @@ private:
 int recover_interrupted(Database& db);
 
 struct TrialFilter {
-    std::optional<std::string> grain;           // grain batch name
-    std::optional<double> d_mm;                 // matched within the batch's std. deviation
+    std::optional<std::string> grain;  // grain batch name
+    std::optional<double> d_mm;        // matched within the batch's std. deviation
     std::optional<double> D_mm, D_min_mm, D_max_mm, ratio_min, ratio_max;
     std::optional<std::string> since_utc, until_utc;  // ISO 8601 prefixes, compared as text
     std::optional<std::string> status, source;
-    bool excluded_only = false;   // only excluded trials
+    bool excluded_only = false;  // only excluded trials
     bool include_excluded = true;
     std::optional<std::int64_t> id;  // just this trial
 };
@@ -148,8 +148,8 @@ std::vector<PlanEntry> list_plan(Database& db);
 
 struct CoverageRow {
     PlanEntry pair;
-    int good = 0;     // complete and not excluded
-    int missing = 0;  // repeats still needed
+    int good = 0;         // complete and not excluded
+    int missing = 0;      // repeats still needed
     bool planned = true;  // false: a pair with trials but not in the plan
 };
 // The plan's pairs (and any other pair that has trials), with their good trials. Pairs not in

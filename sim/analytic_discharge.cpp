@@ -17,14 +17,15 @@ void AnalyticDischarge::validate() const {
     if (!(fill_g > 0.0))
         throw std::invalid_argument(fmt::format("fill must be > 0 g, not {}", fill_g));
     if (!(container_g >= 0.0))
-        throw std::invalid_argument(fmt::format("container mass must be >= 0 g, not {}", container_g));
+        throw std::invalid_argument(
+            fmt::format("container mass must be >= 0 g, not {}", container_g));
 }
 
 double AnalyticDischarge::mass_g(double t_s) const {
     double tau = t_s - open_at_s;
     if (tau <= 0.0) return container_g;
-    double m = tau < onset_s ? flux_g_s * tau * tau / (2.0 * onset_s)
-                             : flux_g_s * (tau - onset_s / 2.0);
+    double m =
+        tau < onset_s ? flux_g_s * tau * tau / (2.0 * onset_s) : flux_g_s * (tau - onset_s / 2.0);
     return container_g + std::min(m, fill_g);
 }
 

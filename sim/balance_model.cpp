@@ -10,15 +10,20 @@ namespace siloflux::sim {
 
 void BalanceModelConfig::validate() const {
     if (!(drop_height_m >= 0 && drop_height_m < 10))
-        throw std::invalid_argument(fmt::format("drop height must be 0 to 10 m, not {}", drop_height_m));
+        throw std::invalid_argument(
+            fmt::format("drop height must be 0 to 10 m, not {}", drop_height_m));
     if (!(exit_velocity_m_s >= 0 && exit_velocity_m_s < 20))
-        throw std::invalid_argument(fmt::format("exit velocity must be 0 to 20 m/s, not {}", exit_velocity_m_s));
+        throw std::invalid_argument(
+            fmt::format("exit velocity must be 0 to 20 m/s, not {}", exit_velocity_m_s));
     if (!(filter_tau_s >= 0 && filter_tau_s < 10))
-        throw std::invalid_argument(fmt::format("filter time constant must be 0 to 10 s, not {}", filter_tau_s));
+        throw std::invalid_argument(
+            fmt::format("filter time constant must be 0 to 10 s, not {}", filter_tau_s));
     if (!(impact_window_s > 0 && impact_window_s < 5))
-        throw std::invalid_argument(fmt::format("impact window must be 0 to 5 s, not {}", impact_window_s));
+        throw std::invalid_argument(
+            fmt::format("impact window must be 0 to 5 s, not {}", impact_window_s));
     if (!(open_at_s >= 0 && open_at_s < 600))
-        throw std::invalid_argument(fmt::format("opening time must be 0 to 600 s, not {}", open_at_s));
+        throw std::invalid_argument(
+            fmt::format("opening time must be 0 to 600 s, not {}", open_at_s));
     if (!(g > 0)) throw std::invalid_argument("g must be > 0");
 }
 
@@ -44,9 +49,10 @@ double SampledSignal::at(double t) const {
 SampledSignal balance_signal(const std::vector<double>& t, const std::vector<double>& M,
                              const BalanceModelConfig& c, double grid_dt) {
     c.validate();
-    if (t.size() != M.size() || t.size() < 2) throw std::invalid_argument("the mass record needs at least 2 samples");
+    if (t.size() != M.size() || t.size() < 2)
+        throw std::invalid_argument("the mass record needs at least 2 samples");
     const double t_fall = c.fall_time_s(), v_imp = c.impact_velocity_m_s();
-    auto landed = [&](double tb) {  // kg in the container at balance time tb
+    auto landed = [&](double tb) {              // kg in the container at balance time tb
         double ts = tb - c.open_at_s - t_fall;  // when it left the silo
         if (ts <= t.front()) return 0.0;
         if (ts >= t.back()) return M.back();

@@ -10,13 +10,13 @@
 namespace siloflux::sim {
 
 struct BalanceModelConfig {
-    double drop_height_m = 0.3;   // from the aperture to the container's floor
+    double drop_height_m = 0.3;      // from the aperture to the container's floor
     double exit_velocity_m_s = 0.3;  // grains' mean speed through the aperture (~ sqrt(g D))
-    double filter_tau_s = 0.15;   // the balance's filter (its menu's filter level)
-    double impact_window_s = 0.05;  // the flux Q in Q v / g is averaged over this long
-    double open_at_s = 2.0;       // the balance's clock runs this long before the opening
+    double filter_tau_s = 0.15;      // the balance's filter (its menu's filter level)
+    double impact_window_s = 0.05;   // the flux Q in Q v / g is averaged over this long
+    double open_at_s = 2.0;          // the balance's clock runs this long before the opening
     double g = 9.81;
-    void validate() const;        // throws std::invalid_argument naming the field
+    void validate() const;  // throws std::invalid_argument naming the field
     // Fall time from the aperture with the exit velocity: h = u t + g t^2 / 2.
     double fall_time_s() const;
     // Impact speed on the container: sqrt(u^2 + 2 g h).

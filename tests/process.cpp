@@ -50,10 +50,12 @@ Result run(const std::vector<std::string>& argv, std::chrono::seconds timeout) {
     pollfd fds[2] = {{out[0], POLLIN, 0}, {err[0], POLLIN, 0}};
     int open_fds = 2;
     while (open_fds > 0) {
-        auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+        auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+            deadline - std::chrono::steady_clock::now());
         if (left.count() <= 0) {
             kill(pid, SIGKILL);
-            r.err += "\n[test harness: killed after " + std::to_string(timeout.count()) + " s without exiting]\n";
+            r.err += "\n[test harness: killed after " + std::to_string(timeout.count()) +
+                     " s without exiting]\n";
             break;
         }
         if (poll(fds, 2, static_cast<int>(left.count())) <= 0) continue;
@@ -91,7 +93,8 @@ Background::Background(const std::vector<std::string>& argv) {
 std::string Background::first_line(std::chrono::seconds timeout) {
     auto deadline = std::chrono::steady_clock::now() + timeout;
     while (buf_.find('\n') == std::string::npos) {
-        auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+        auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+            deadline - std::chrono::steady_clock::now());
         if (left.count() <= 0) throw std::runtime_error("no line from the background process");
         pollfd p{out_fd_, POLLIN, 0};
         if (poll(&p, 1, static_cast<int>(left.count())) <= 0) continue;

@@ -20,7 +20,7 @@ Result run(const std::vector<std::string>& argv,
 
 // A process in the background whose stdout can be read line by line.
 class Background {
-public:
+  public:
     explicit Background(const std::vector<std::string>& argv);
     ~Background();  // SIGTERM, then SIGKILL after 2 s
     Background(const Background&) = delete;
@@ -30,13 +30,13 @@ public:
     pid_t pid() const { return pid_; }
     int terminate();  // SIGTERM and wait; returns the exit code
 
-private:
+  private:
     pid_t pid_ = -1;
     int out_fd_ = -1;
     std::string buf_;
 };
 
-std::string bin();  // path of the siloflux binary under test
+std::string bin();       // path of the siloflux binary under test
 std::string temp_dir();  // a fresh folder under /tmp
 
 }  // namespace siloflux::test

@@ -18,7 +18,7 @@ struct SyntheticCampaign {
     double phi_ff = 0.55, n = 13.0, noise_rel = 0.02;  // trial-to-trial scatter of Q
     double ratio_min = 4, ratio_max = 160;
     int repeats = 3;
-    int samples = 600;    // per trial, at 10 Hz
+    int samples = 600;  // per trial, at 10 Hz
     int max_trials = 1 << 30;
     std::uint64_t seed = 1;
 
@@ -31,7 +31,8 @@ struct SyntheticCampaign {
         for (const auto& g : db::list_grains(d)) {
             for (const auto& a : db::list_apertures(d)) {
                 double x = a.D_mm / g.d_mm;
-                if (x < ratio_min || x > ratio_max || a.name.find("steel") != std::string::npos) continue;
+                if (x < ratio_min || x > ratio_max || a.name.find("steel") != std::string::npos)
+                    continue;
                 double Q = analysis::free_fall_flux_kg_s(a.D_mm / 1000, *g.rho_kg_m3, phi_ff) *
                            (1 - std::exp(-x / n));
                 for (int k = 0; k < repeats && written < max_trials; ++k) {
@@ -45,7 +46,9 @@ struct SyntheticCampaign {
                     db::TrialWriter w(d, s);
                     for (int i = 0; i < samples; ++i) {
                         double t = 0.1 * i, tau = t - 1.0;
-                        double m = tau <= 0 ? 0 : tau < 0.3 ? q * tau * tau / 0.6 : q * (tau - 0.15);
+                        double m = tau <= 0    ? 0
+                                   : tau < 0.3 ? q * tau * tau / 0.6
+                                               : q * (tau - 0.15);
                         m = std::min(m, fill) * 1000.0 + 0.01 * n01(rng);
                         double v = std::round(m * 100) / 100;
                         w.add_sample({i, t, 1.8e9 + t, v, "g", tau <= 0, "synthetic"});

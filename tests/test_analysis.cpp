@@ -266,7 +266,9 @@ TEST_CASE("lines that share a read's time stamp are fitted like any others") {
         t.push_back(ti);
         m.push_back(ti < 2.0 ? 0.0 : 0.25 * (ti - 2.0));
     }
-    for (int k : {80, 150, 220}) t[static_cast<std::size_t>(k)] = t[static_cast<std::size_t>(k) + 1] = t[static_cast<std::size_t>(k) + 2];
+    for (int k : {80, 150, 220})
+        t[static_cast<std::size_t>(k)] = t[static_cast<std::size_t>(k) + 1] =
+            t[static_cast<std::size_t>(k) + 2];
     auto r = analyse_flux(t, m, std::nullopt);
     REQUIRE(r.ok);
     CHECK(r.Q_kg_s == Approx(0.25).epsilon(0.005));

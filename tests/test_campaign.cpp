@@ -18,12 +18,14 @@ struct GrainDef {
     const char* name;
     double d_mm, rho, phi_cyl;
 };
-const GrainDef grains[] = {{"glass-0.26", 0.26, 2520, 0.61}, {"glass-0.55", 0.55, 2500, 0.60},
-                           {"glass-1.15", 1.15, 2540, 0.60}, {"glass-2.10", 2.10, 2560, 0.61},
+const GrainDef grains[] = {{"glass-0.26", 0.26, 2520, 0.61},
+                           {"glass-0.55", 0.55, 2500, 0.60},
+                           {"glass-1.15", 1.15, 2540, 0.60},
+                           {"glass-2.10", 2.10, 2560, 0.61},
                            {"glass-4.25", 4.25, 2510, 0.60}};
-const double apertures_mm[] = {2.0,  2.5,  3.3,  4.0,  4.7,  5.0,  5.6,  6.7,  7.2,  8.0,  8.7,  9.5,
-                               10.0, 11.0, 11.9, 12.7, 14.3, 16.0, 17.5, 18.5, 20.0, 21.0, 22.0, 24.0,
-                               25.5, 27.0, 30.0, 33.4, 35.0, 42.0, 50.0, 60.0, 70.0};
+const double apertures_mm[] = {2.0,  2.5,  3.3,  4.0,  4.7,  5.0,  5.6,  6.7,  7.2,  8.0,  8.7,
+                               9.5,  10.0, 11.0, 11.9, 12.7, 14.3, 16.0, 17.5, 18.5, 20.0, 21.0,
+                               22.0, 24.0, 25.5, 27.0, 30.0, 33.4, 35.0, 42.0, 50.0, 60.0, 70.0};
 
 // Trials whose Q follows `F(D, d)` times Q_ff(phi_ff), each with relative noise `noise`.
 template <class Fn>
@@ -101,8 +103,9 @@ TEST_CASE("packing profile: the closed-form aperture average equals the integral
 }
 
 TEST_CASE("campaign from F = 1 - exp(-D/13d), 3 % noise, D/d 4-160: n and phi_ff recovered") {
-    auto trials = campaign([](double D, double d, const TrialQ&) { return 1 - std::exp(-D / (13 * d)); },
-                           0.55, 0.03, 4, 160, 3, 42);
+    auto trials =
+        campaign([](double D, double d, const TrialQ&) { return 1 - std::exp(-D / (13 * d)); },
+                 0.55, 0.03, 4, 160, 3, 42);
     REQUIRE(trials.size() > 150);
     auto r = analyse_campaign(trials);
     REQUIRE(r.ok);
@@ -137,10 +140,8 @@ TEST_CASE("each law's fit recovers the parameters that generated the data") {
         double tol;  // relative, per parameter: the data have 0.2 % noise
     };
     const std::vector<Case> cases = {
-        {Law::exponential, {13.0}, 0.01},
-        {Law::beverloo, {0.58, 1.5}, 0.03},
-        {Law::mankoc, {0.62, 0.4, 0.12}, 0.05},
-        {Law::benyamine, {0.75, 0.96, 0.09}, 0.03},
+        {Law::exponential, {13.0}, 0.01},         {Law::beverloo, {0.58, 1.5}, 0.03},
+        {Law::mankoc, {0.62, 0.4, 0.12}, 0.05},   {Law::benyamine, {0.75, 0.96, 0.09}, 0.03},
         {Law::two_parameter, {-0.63, 1.2}, 0.03},
     };
     for (const auto& c : cases) {
@@ -154,10 +155,12 @@ TEST_CASE("each law's fit recovers the parameters that generated the data") {
         cfg.phi_ff_given = 0.55;
         auto r = analyse_campaign(trials, cfg);
         REQUIRE(r.ok);
-        const auto& f = *std::find_if(r.fits.begin(), r.fits.end(), [&](auto& x) { return x.law == c.law; });
+        const auto& f =
+            *std::find_if(r.fits.begin(), r.fits.end(), [&](auto& x) { return x.law == c.law; });
         INFO(f.name << " " << f.message);
         REQUIRE(f.ok);
-        for (std::size_t i = 0; i < c.p.size(); ++i) CHECK(f.params[i] == Approx(c.p[i]).epsilon(c.tol));
+        for (std::size_t i = 0; i < c.p.size(); ++i)
+            CHECK(f.params[i] == Approx(c.p[i]).epsilon(c.tol));
         CHECK(f.rmse < 0.01);
     }
 }
@@ -176,8 +179,9 @@ TEST_CASE("campaign edge cases: a single trial, all D < 50 d, never a NaN") {
     CHECK(std::isfinite(r2.groups[0].F));
     for (const auto& f : r2.fits) CHECK_FALSE(f.ok);  // one point fits nothing
     // All D/d below 50: phi_ff from the joint fit, and the output says so.
-    auto small = campaign([](double D, double d, const TrialQ&) { return 1 - std::exp(-D / (13 * d)); },
-                          0.55, 0.01, 4, 45, 3, 9);
+    auto small =
+        campaign([](double D, double d, const TrialQ&) { return 1 - std::exp(-D / (13 * d)); },
+                 0.55, 0.01, 4, 45, 3, 9);
     auto r3 = analyse_campaign(small);
     REQUIRE(r3.ok);
     CHECK(r3.phi_ff.method == "joint fit");

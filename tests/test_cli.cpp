@@ -1,14 +1,14 @@
 // The siloflux binary end to end: sim-scale on a pseudo-terminal, acquire through the real
 // driver into SQLite, analyze; --help everywhere; bad input everywhere.
-#include <catch2/catch.hpp>
 #include <SQLiteCpp/Statement.h>
-#include <nlohmann/json.hpp>
 #include <signal.h>
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
 
 #include <filesystem>
+#include <fstream>
 #include <random>
 #include <sstream>
-#include <fstream>
 #include <thread>
 
 #include "daq/pty.hpp"
@@ -27,8 +27,8 @@ void acquire_from_sim_scale(const std::string& mode) {
     auto dir = test::temp_dir();
     auto db_path = dir + "/trials.db";
     const double Q_g_s = 300.0;
-    test::Background scale({bin(), "sim-scale", "--flux-g-s", "300", "--open-at", "1",
-                            "--fill-g", "6000", "--seed", "7"});
+    test::Background scale({bin(), "sim-scale", "--flux-g-s", "300", "--open-at", "1", "--fill-g",
+                            "6000", "--seed", "7"});
     auto port = scale.first_line();
     REQUIRE(port.rfind("/dev/pts/", 0) == 0);
 
@@ -47,7 +47,8 @@ void acquire_from_sim_scale(const std::string& mode) {
 
     {
         db::Database d(db_path, db::OpenMode::existing);
-        SQLite::Statement q(d.sql(), "SELECT t_s, wall_unix_s FROM samples WHERE trial_id = ? ORDER BY seq");
+        SQLite::Statement q(d.sql(),
+                            "SELECT t_s, wall_unix_s FROM samples WHERE trial_id = ? ORDER BY seq");
         q.bind(1, id);
         double last_t = -1, last_w = 0;
         int n = 0;
@@ -61,12 +62,14 @@ void acquire_from_sim_scale(const std::string& mode) {
             ++n;
         }
         CHECK(n == j["samples"].get<int>());
-        SQLite::Statement stop(d.sql(), "SELECT status, sample_count FROM trial_stops WHERE trial_id = ?");
+        SQLite::Statement stop(d.sql(),
+                               "SELECT status, sample_count FROM trial_stops WHERE trial_id = ?");
         stop.bind(1, id);
         REQUIRE(stop.executeStep());
         CHECK(stop.getColumn(0).getString() == "complete");
         CHECK(stop.getColumn(1).getInt() == n);
-        SQLite::Statement src(d.sql(), "SELECT source, settings_json, command FROM trials WHERE id = ?");
+        SQLite::Statement src(d.sql(),
+                              "SELECT source, settings_json, command FROM trials WHERE id = ?");
         src.bind(1, id);
         REQUIRE(src.executeStep());
         CHECK(src.getColumn(0).getString() == "simulation");
@@ -90,7 +93,9 @@ void acquire_from_sim_scale(const std::string& mode) {
 
 }  // namespace
 
-TEST_CASE("acquire from sim-scale on a pty in continuous mode") { acquire_from_sim_scale("continuous"); }
+TEST_CASE("acquire from sim-scale on a pty in continuous mode") {
+    acquire_from_sim_scale("continuous");
+}
 
 TEST_CASE("acquire from sim-scale on a pty in poll mode") { acquire_from_sim_scale("poll"); }
 
@@ -129,17 +134,23 @@ TEST_CASE("SIGKILL during acquisition: integrity kept, old samples kept, then in
         // (set-up takes longer under sanitizers), then kill at a random moment after it.
         auto on_disk = [&] {
             db::Database d(db_path, db::OpenMode::existing);
-            return d.sql().execAndGet("SELECT count(*) FROM samples WHERE trial_id = "
-                                      "(SELECT max(id) FROM trials) AND "
-                                      "(SELECT count(*) FROM trials) = " + std::to_string(round + 1)).getInt();
+            return d.sql()
+                .execAndGet(
+                    "SELECT count(*) FROM samples WHERE trial_id = "
+                    "(SELECT max(id) FROM trials) AND "
+                    "(SELECT count(*) FROM trials) = " +
+                    std::to_string(round + 1))
+                .getInt();
         };
         auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
-        while ((!fs::exists(db_path) || on_disk() == 0) && std::chrono::steady_clock::now() < deadline)
+        while ((!fs::exists(db_path) || on_disk() == 0) &&
+               std::chrono::steady_clock::now() < deadline)
             std::this_thread::sleep_for(std::chrono::milliseconds(50));
         REQUIRE(on_disk() > 0);
         double wait_s = when(rng);
         std::this_thread::sleep_for(std::chrono::duration<double>(wait_s));
-        auto listing = run({bin(), "trials", "list", "--db", db_path, "--json", "--status", "recording"});
+        auto listing =
+            run({bin(), "trials", "list", "--db", db_path, "--json", "--status", "recording"});
         REQUIRE(listing.exit_code == 0);
         CHECK(nlohmann::json::parse(listing.out).size() == 1);
         double kill_wall = db::unix_now_s();
@@ -149,7 +160,8 @@ TEST_CASE("SIGKILL during acquisition: integrity kept, old samples kept, then in
             db::Database d(db_path, db::OpenMode::existing);
             CHECK(d.sql().execAndGet("PRAGMA integrity_check").getString() == "ok");
             auto last = d.sql().execAndGet(
-                "SELECT max(wall_unix_s) FROM samples WHERE trial_id = (SELECT max(id) FROM trials)");
+                "SELECT max(wall_unix_s) FROM samples WHERE trial_id = (SELECT max(id) FROM "
+                "trials)");
             INFO("round " << round << " killed " << wait_s << " s after its first commit");
             // The last sample on disk is at most the commit interval (1 s) plus one sample
             // period (0.1 s) and scheduling slack (0.2 s) older than the kill.
@@ -160,12 +172,16 @@ TEST_CASE("SIGKILL during acquisition: integrity kept, old samples kept, then in
         CHECK(j.back()["status"] == "interrupted");
     }
     // The next writer (here: the catalog) records the recovery of all three.
-    REQUIRE(run({bin(), "catalog", "silo", "--db", db_path, "s1", "--diameter", "100"}).exit_code == 0);
-    auto acq = run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "1"});
+    REQUIRE(run({bin(), "catalog", "silo", "--db", db_path, "s1", "--diameter", "100"}).exit_code ==
+            0);
+    auto acq =
+        run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "1"});
     CHECK(acq.exit_code == 0);
     db::Database d(db_path, db::OpenMode::existing);
     CHECK(d.sql().execAndGet("SELECT count(*) FROM events WHERE kind = 'recovered'").getInt() == 3);
-    CHECK(d.sql().execAndGet("SELECT count(*) FROM trial_stops WHERE status = 'interrupted'").getInt() == 3);
+    CHECK(d.sql()
+              .execAndGet("SELECT count(*) FROM trial_stops WHERE status = 'interrupted'")
+              .getInt() == 3);
     fs::remove_all(dir);
 }
 
@@ -174,16 +190,20 @@ TEST_CASE("CSV export round trip: every value, unit, flag and time comes back") 
     auto db_path = dir + "/x.db";
     test::Background scale({bin(), "sim-scale", "--flux-g-s", "50", "--open-at", "0.5"});
     auto port = scale.first_line();
-    REQUIRE(run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "3"}).exit_code == 0);
+    REQUIRE(run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "3"})
+                .exit_code == 0);
     auto out = dir + "/t.csv";
-    auto r = run({bin(), "trials", "export", "--db", db_path, "1", "--format", "csv", "--out", out});
+    auto r =
+        run({bin(), "trials", "export", "--db", db_path, "1", "--format", "csv", "--out", out});
     REQUIRE(r.exit_code == 0);
     std::ifstream f(out);
     std::string header;
     std::getline(f, header);
     CHECK(header == "trial_id,trial_uid,seq,t_s,wall_time_utc,value,unit,mass_g,stable,raw");
     db::Database d(db_path, db::OpenMode::existing);
-    SQLite::Statement q(d.sql(), "SELECT seq, t_s, value, unit, stable, raw FROM samples WHERE trial_id = 1 ORDER BY seq");
+    SQLite::Statement q(
+        d.sql(),
+        "SELECT seq, t_s, value, unit, stable, raw FROM samples WHERE trial_id = 1 ORDER BY seq");
     std::string line;
     int rows = 0;
     while (std::getline(f, line)) {
@@ -209,7 +229,8 @@ TEST_CASE("CSV export round trip: every value, unit, flag and time comes back") 
     // Bad export arguments.
     CHECK(run({bin(), "trials", "export", "--db", db_path, "1", "--format", "xls"}).exit_code == 2);
     CHECK(run({bin(), "trials", "export", "--db", db_path}).exit_code == 2);
-    CHECK(run({bin(), "trials", "export", "--db", db_path, "1", "--out", dir + "/nope/t.csv"}).exit_code == 2);
+    CHECK(run({bin(), "trials", "export", "--db", db_path, "1", "--out", dir + "/nope/t.csv"})
+              .exit_code == 2);
     CHECK_FALSE(fs::exists(dir + "/nope"));
     // Delete asks: without a terminal and without --yes it refuses.
     auto del = run({bin(), "trials", "delete", "--db", db_path, "1"});
@@ -220,12 +241,36 @@ TEST_CASE("CSV export round trip: every value, unit, flag and time comes back") 
 }
 
 TEST_CASE("every command answers --help with exit code 0") {
-    const std::vector<std::vector<std::string>> cmds = {
-        {}, {"ports"}, {"sim-scale"}, {"acquire"}, {"trials"}, {"trials", "list"},
-        {"trials", "show"}, {"catalog"}, {"catalog", "load-paper"}, {"catalog", "list"}, {"catalog", "show"},
-        {"catalog", "grain"}, {"catalog", "aperture"}, {"catalog", "silo"}, {"analyze"},
-        {"trials", "export"}, {"trials", "delete"}, {"trials", "exclude"}, {"trials", "include"},
-        {"trials", "coverage"}, {"trials", "plan"}, {"trials", "repeat"}, {"dem"}, {"dem", "run"}, {"report"}, {"simulate"}, {"import"}, {"reparse"}, {"replay"}, {"demo"}};
+    const std::vector<std::vector<std::string>> cmds = {{},
+                                                        {"ports"},
+                                                        {"sim-scale"},
+                                                        {"acquire"},
+                                                        {"trials"},
+                                                        {"trials", "list"},
+                                                        {"trials", "show"},
+                                                        {"catalog"},
+                                                        {"catalog", "load-paper"},
+                                                        {"catalog", "list"},
+                                                        {"catalog", "show"},
+                                                        {"catalog", "grain"},
+                                                        {"catalog", "aperture"},
+                                                        {"catalog", "silo"},
+                                                        {"analyze"},
+                                                        {"trials", "export"},
+                                                        {"trials", "delete"},
+                                                        {"trials", "exclude"},
+                                                        {"trials", "include"},
+                                                        {"trials", "coverage"},
+                                                        {"trials", "plan"},
+                                                        {"trials", "repeat"},
+                                                        {"dem"},
+                                                        {"dem", "run"},
+                                                        {"report"},
+                                                        {"simulate"},
+                                                        {"import"},
+                                                        {"reparse"},
+                                                        {"replay"},
+                                                        {"demo"}};
     for (auto c : cmds) {
         std::vector<std::string> argv{bin()};
         argv.insert(argv.end(), c.begin(), c.end());
@@ -246,7 +291,8 @@ TEST_CASE("bad arguments: one clear message naming the value, exit code 2, nothi
         std::string needle;
     };
     const std::vector<Case> cases = {
-        {{"acquire", "--port", "/dev/nonexistent-siloflux", "--db", db_path}, "/dev/nonexistent-siloflux"},
+        {{"acquire", "--port", "/dev/nonexistent-siloflux", "--db", db_path},
+         "/dev/nonexistent-siloflux"},
         {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--baud", "1234"}, "1234"},
         {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--mode", "stream"}, "stream"},
         {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--parity", "mark"}, "mark"},
@@ -277,7 +323,9 @@ TEST_CASE("bad input against an existing database: named, exit code 2, nothing w
     auto dir = test::temp_dir();
     auto db_path = dir + "/lab.db";
     REQUIRE(run({bin(), "catalog", "load-paper", "--db", db_path}).exit_code == 0);
-    REQUIRE(run({bin(), "catalog", "silo", "--db", db_path, "narrow", "--diameter", "50"}).exit_code == 0);
+    REQUIRE(
+        run({bin(), "catalog", "silo", "--db", db_path, "narrow", "--diameter", "50"}).exit_code ==
+        0);
     auto size_before = fs::file_size(db_path);
     daq::PseudoTerminal pty;
     struct Case {
@@ -285,11 +333,13 @@ TEST_CASE("bad input against an existing database: named, exit code 2, nothing w
         std::string needle;
     };
     const std::vector<Case> cases = {
-        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--grain", "sand"}, "unknown grain 'sand'"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--grain", "sand"},
+         "unknown grain 'sand'"},
         {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--aperture", "11"}, "ambiguous"},
         {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--silo", "tank"}, "tank"},
         {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--aperture", "D70.0", "--silo",
-          "narrow"}, "not smaller"},
+          "narrow"},
+         "not smaller"},
         {{"catalog", "aperture", "--db", db_path, "neg", "--D", "-2"}, "-2"},
         {{"catalog", "grain", "--db", db_path, "glass-0.26", "--d", "0.26"}, "exists already"},
         {{"catalog", "grain", "--db", db_path, "g", "--d", "1", "--phi-cyl", "1.3"}, "phi_cyl"},
@@ -313,7 +363,8 @@ TEST_CASE("bad input against an existing database: named, exit code 2, nothing w
     CHECK(d.sql().execAndGet("SELECT count(*) FROM trials").getInt() == 0);
     CHECK(fs::file_size(db_path) == size_before);
     // A text file given as the database.
-    std::ofstream(dir + "/notes.txt") << "grain batch 7 looked damp today, and so on and so forth\n";
+    std::ofstream(dir + "/notes.txt")
+        << "grain batch 7 looked damp today, and so on and so forth\n";
     auto r = run({bin(), "trials", "list", "--db", dir + "/notes.txt"});
     CHECK(r.exit_code == 2);
     CHECK(r.err.find("notes.txt") != std::string::npos);
@@ -327,16 +378,18 @@ TEST_CASE("a port where no balance answers: exit 1, the clear message, no databa
     auto r = run({bin(), "acquire", "--port", silent.slave_path(), "--db", db_path,
                   "--setup-timeout", "0.5", "--quiet"});
     CHECK(r.exit_code == 1);
-    CHECK(r.err.find("no OHAUS balance answered on " + silent.slave_path() + " at 9600 8N1 within 0.5 s") !=
-          std::string::npos);
+    CHECK(r.err.find("no OHAUS balance answered on " + silent.slave_path() +
+                     " at 9600 8N1 within 0.5 s") != std::string::npos);
     CHECK_FALSE(fs::exists(db_path));
     fs::remove_all(dir);
 }
 
 TEST_CASE("dem run: a small silo through the CLI, its files and JSON, bad values refused") {
     auto dir = test::temp_dir();
-    auto r = run({bin(), "dem", "run", "--grains", "400", "--D", "10", "--silo-d", "24", "--discharge-s", "0.4",
-                  "--threads", "2", "--seed", "5", "--out", dir + "/run", "--json", "--quiet", "--snapshot-hz", "200"});
+    auto r = run({bin(),     "dem",           "run", "--grains",      "400",        "--D",
+                  "10",      "--silo-d",      "24",  "--discharge-s", "0.4",        "--threads",
+                  "2",       "--seed",        "5",   "--out",         dir + "/run", "--json",
+                  "--quiet", "--snapshot-hz", "200"});
     INFO(r.err);
     REQUIRE(r.exit_code == 0);
     auto j = nlohmann::json::parse(r.out);
@@ -350,28 +403,30 @@ TEST_CASE("dem run: a small silo through the CLI, its files and JSON, bad values
     std::getline(csv, header);
     CHECK(header == "t_s,mass_out_kg");
     CHECK(fs::exists(dir + "/run/run.json"));
-    for (const auto& bad : std::vector<std::vector<std::string>>{
-             {"--D", "50", "--silo-d", "40"},
-             {"--dt", "1e-3"},
-             {"--grains", "5"},
-             {"--grains", "100", "--fill-kg", "1"},
-             {"--e", "1.5"},
-             {"--threads", "0"},
-             {"--discharge-s", "-1"},
-             {"--fill", "funnel"},
-             {"--fill", "pack", "--fall-s", "0"}}) {
+    for (const auto& bad :
+         std::vector<std::vector<std::string>>{{"--D", "50", "--silo-d", "40"},
+                                               {"--dt", "1e-3"},
+                                               {"--grains", "5"},
+                                               {"--grains", "100", "--fill-kg", "1"},
+                                               {"--e", "1.5"},
+                                               {"--threads", "0"},
+                                               {"--discharge-s", "-1"},
+                                               {"--fill", "funnel"},
+                                               {"--fill", "pack", "--fall-s", "0"}}) {
         std::vector<std::string> argv{bin(), "dem", "run", "--quiet"};
         argv.insert(argv.end(), bad.begin(), bad.end());
         auto b = run(argv);
         INFO(bad[0] << ": " << b.err);
         CHECK(b.exit_code == 2);
         CHECK_FALSE(b.err.empty());
-        if (bad[0] == "--fill") CHECK_THAT(b.err, Catch::Contains(bad.size() == 2 ? "'funnel'" : "--fall-s"));
+        if (bad[0] == "--fill")
+            CHECK_THAT(b.err, Catch::Contains(bad.size() == 2 ? "'funnel'" : "--fall-s"));
     }
     fs::remove_all(dir);
 }
 
-TEST_CASE("simulate: a DEM trial through the real pipeline, its analysed Q equals the DEM's own flux") {
+TEST_CASE(
+    "simulate: a DEM trial through the real pipeline, its analysed Q equals the DEM's own flux") {
     // DEM -> balance model -> simulated balance on a pty -> driver -> database -> analysis.
     // Three seeds. Each analysed Q within 1.5 % of the DEM's M(t) slope over the same interval
     // (mapped back by the opening, the fall and the filter's lag), their mean within 1 %: the
@@ -381,10 +436,28 @@ TEST_CASE("simulate: a DEM trial through the real pipeline, its analysed Q equal
     auto db_path = dir + "/sim.db";
     double sum = 0, q_seed1_pty = 0;
     for (int seed = 1; seed <= 3; ++seed) {
-        auto r = run({bin(), "simulate", "--db", db_path, "--grains", "600", "--D", "10", "--silo-d", "24",
-                      "--discharge-s", "3", "--threads", "2", "--quiet", "--drop-height-mm", "50", "--seed",
-                      std::to_string(seed), "--json"},
-                     std::chrono::seconds(600));  // about 30 s on an idle 2-core machine; far more when loaded
+        auto r = run({bin(),
+                      "simulate",
+                      "--db",
+                      db_path,
+                      "--grains",
+                      "600",
+                      "--D",
+                      "10",
+                      "--silo-d",
+                      "24",
+                      "--discharge-s",
+                      "3",
+                      "--threads",
+                      "2",
+                      "--quiet",
+                      "--drop-height-mm",
+                      "50",
+                      "--seed",
+                      std::to_string(seed),
+                      "--json"},
+                     std::chrono::seconds(
+                         600));  // about 30 s on an idle 2-core machine; far more when loaded
         INFO(r.err);
         REQUIRE(r.exit_code == 0);
         auto j = nlohmann::json::parse(r.out);
@@ -399,15 +472,35 @@ TEST_CASE("simulate: a DEM trial through the real pipeline, its analysed Q equal
     // the pty, stamped at their slots instead of on arrival. Its Q meets the DEM's own flux as
     // closely as the pty's (the arrival jitter can move a sample across the window's edge, which
     // shifts Q by a few tenths of a percent either way).
-    auto m = run({bin(), "simulate", "--db", db_path, "--grains", "600", "--D", "10", "--silo-d", "24",
-                  "--discharge-s", "3", "--threads", "2", "--quiet", "--drop-height-mm", "50", "--seed", "1",
-                  "--transport", "memory", "--json"},
+    auto m = run({bin(),
+                  "simulate",
+                  "--db",
+                  db_path,
+                  "--grains",
+                  "600",
+                  "--D",
+                  "10",
+                  "--silo-d",
+                  "24",
+                  "--discharge-s",
+                  "3",
+                  "--threads",
+                  "2",
+                  "--quiet",
+                  "--drop-height-mm",
+                  "50",
+                  "--seed",
+                  "1",
+                  "--transport",
+                  "memory",
+                  "--json"},
                  std::chrono::seconds(600));
     INFO(m.err);
     REQUIRE(m.exit_code == 0);
     auto mj = nlohmann::json::parse(m.out);
     CHECK(mj["port"] == "memory");
-    CHECK(mj["trial"]["Q_kg_s"].get<double>() == Approx(mj["dem_flux_same_interval_kg_s"].get<double>()).epsilon(0.015));
+    CHECK(mj["trial"]["Q_kg_s"].get<double>() ==
+          Approx(mj["dem_flux_same_interval_kg_s"].get<double>()).epsilon(0.015));
     CHECK(mj["trial"]["Q_kg_s"].get<double>() == Approx(q_seed1_pty).epsilon(0.015));
     {
         db::Database d(db_path, db::OpenMode::existing);
@@ -423,44 +516,58 @@ TEST_CASE("simulate: a DEM trial through the real pipeline, its analysed Q equal
         CHECK(mem_lines == pty_lines);
     }
     db::Database d(db_path, db::OpenMode::existing);
-    CHECK(d.sql().execAndGet("SELECT count(*) FROM trials WHERE source = 'simulation' AND seed IS NOT NULL "
-                             "AND scenario_json LIKE '%\"model\":\"dem\"%'").getInt() == 4);
+    CHECK(d.sql()
+              .execAndGet(
+                  "SELECT count(*) FROM trials WHERE source = 'simulation' AND seed IS NOT NULL "
+                  "AND scenario_json LIKE '%\"model\":\"dem\"%'")
+              .getInt() == 4);
     CHECK(d.sql().execAndGet("SELECT count(*) FROM analyses WHERE method = 'dem'").getInt() == 4);
-    CHECK(d.sql().execAndGet("SELECT count(*) FROM trials WHERE json_extract(scenario_json, '$.transport') = "
-                             "'memory'").getInt() == 1);
+    CHECK(d.sql()
+              .execAndGet(
+                  "SELECT count(*) FROM trials WHERE json_extract(scenario_json, '$.transport') = "
+                  "'memory'")
+              .getInt() == 1);
     // A scenario file with a bad key, and a bad value: refused, nothing recorded.
     std::ofstream(dir + "/bad.json") << R"({"d": 2, "colour": "blue"})";
     auto b = run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/bad.json", "--quiet"});
     CHECK(b.exit_code == 2);
     CHECK(b.err.find("colour") != std::string::npos);
     std::ofstream(dir + "/bad2.json") << R"({"D": "wide"})";
-    auto b2 = run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/bad2.json", "--quiet"});
+    auto b2 =
+        run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/bad2.json", "--quiet"});
     CHECK(b2.exit_code == 2);
     CHECK(b2.err.find("'D' must be a number") != std::string::npos);
     std::ofstream(dir + "/bad3.json") << "{ not json";
-    CHECK(run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/bad3.json", "--quiet"}).exit_code == 2);
-    CHECK(run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/none.json", "--quiet"}).exit_code == 2);
+    CHECK(run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/bad3.json", "--quiet"})
+              .exit_code == 2);
+    CHECK(run({bin(), "simulate", "--db", db_path, "--scenario", dir + "/none.json", "--quiet"})
+              .exit_code == 2);
     CHECK(d.sql().execAndGet("SELECT count(*) FROM trials").getInt() == 4);
     fs::remove_all(dir);
 }
 
-TEST_CASE("a pulled USB adapter: the trial records the gap, reopens the port by its path and ends complete") {
+TEST_CASE(
+    "a pulled USB adapter: the trial records the gap, reopens the port by its path and ends "
+    "complete") {
     // sim-scale vanishes 4 s after its start for 2 s and comes back on a new pty behind the same
     // symlink, as an FTDI adapter does behind /dev/serial/by-id/. The recorder must note the
     // disconnect, open the path again with backoff, restore continuous print and go on.
     auto dir = test::temp_dir();
     auto db_path = dir + "/gap.db", link = dir + "/balance";
-    test::Background scale({bin(), "sim-scale", "--flux-g-s", "100", "--open-at", "1", "--symlink", link,
-                            "--unplug", "4,2"});
+    test::Background scale({bin(), "sim-scale", "--flux-g-s", "100", "--open-at", "1", "--symlink",
+                            link, "--unplug", "4,2"});
     scale.first_line();
-    auto r = run({bin(), "acquire", "--port", link, "--db", db_path, "--quiet", "--duration", "12", "--json"});
+    auto r = run({bin(), "acquire", "--port", link, "--db", db_path, "--quiet", "--duration", "12",
+                  "--json"});
     INFO(r.err);
     REQUIRE(r.exit_code == 0);
     auto j = nlohmann::json::parse(r.out);
     CHECK(j["status"] == "complete");
     db::Database d(db_path, db::OpenMode::existing);
-    CHECK(d.sql().execAndGet("SELECT count(*) FROM events WHERE kind = 'disconnected'").getInt() == 1);
-    CHECK(d.sql().execAndGet("SELECT count(*) FROM events WHERE kind = 'reconnected'").getInt() == 1);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM events WHERE kind = 'disconnected'").getInt() ==
+          1);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM events WHERE kind = 'reconnected'").getInt() ==
+          1);
     // The samples: seq without holes, times increasing, one gap of about the 2 s outage plus at
     // most one backoff step (1 s), the set-up after it (about 1.2 s: drain, PV, PSN, 0M, 1U, PU)
     // and 1 s of slack for a loaded machine.
@@ -479,7 +586,7 @@ TEST_CASE("a pulled USB adapter: the trial records the gap, reopens the port by 
     INFO("samples " << n << ", widest gap " << widest << " s");
     CHECK(widest >= 1.9);
     CHECK(widest <= 5.2);
-    CHECK(n >= 70);   // 12 s at 10 Hz less the gap (82 measured)
+    CHECK(n >= 70);  // 12 s at 10 Hz less the gap (82 measured)
     CHECK(n <= 101);
     // Bad unplug arguments.
     auto b = run({bin(), "sim-scale", "--unplug", "4,2"});
@@ -489,7 +596,8 @@ TEST_CASE("a pulled USB adapter: the trial records the gap, reopens the port by 
     CHECK(b.exit_code == 2);
     CHECK(b.err.find("FOR > 0") != std::string::npos);
     // The other faults' bad values.
-    for (const auto& [args, message] : std::vector<std::pair<std::vector<std::string>, std::string>>{
+    for (const auto& [args, message] :
+         std::vector<std::pair<std::vector<std::string>, std::string>>{
              {{"--junk", "2"}, "junk probability must be 0 to 1, not 2"},
              {{"--stall", "3"}, "--stall takes two numbers"},
              {{"--stall", "3,0"}, "a stall needs"},
@@ -532,13 +640,15 @@ TEST_CASE("a full disk ends the trial failed with a message, every committed sam
         auto filler_bytes = space.available > bytes ? space.available - bytes : 0;
         std::ofstream filler(mnt + "/filler", std::ios::binary);
         std::string block(4096, 'x');
-        for (std::uintmax_t k = 0; k + 4096 <= filler_bytes; k += 4096) filler.write(block.data(), 4096);
+        for (std::uintmax_t k = 0; k + 4096 <= filler_bytes; k += 4096)
+            filler.write(block.data(), 4096);
     };
     test::Background scale({bin(), "sim-scale", "--flux-g-s", "100"});
     auto port = scale.first_line();
     // Less room than the recorder's reserve: no trial is started, and it says why.
     leave_free(100 * 1024);
-    auto no = run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "5"});
+    auto no =
+        run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "5"});
     CHECK(no.exit_code == 1);
     CHECK(no.err.find("less than 256 KiB free") != std::string::npos);
     {
@@ -547,7 +657,8 @@ TEST_CASE("a full disk ends the trial failed with a message, every committed sam
     }
     // Room for the reserve and a few hundred KiB of samples: the disk fills during the trial.
     leave_free(600 * 1024);
-    auto r = run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "120", "--json"},
+    auto r = run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "120",
+                  "--json"},
                  std::chrono::seconds(180));
     INFO(r.out << r.err);
     CHECK(r.exit_code == 1);
@@ -557,11 +668,15 @@ TEST_CASE("a full disk ends the trial failed with a message, every committed sam
     {
         db::Database d(db_path, db::OpenMode::existing);
         CHECK(d.sql().execAndGet("PRAGMA integrity_check").getString() == "ok");
-        auto stored = d.sql().execAndGet("SELECT count(*) FROM samples WHERE trial_id = 1").getInt();
+        auto stored =
+            d.sql().execAndGet("SELECT count(*) FROM samples WHERE trial_id = 1").getInt();
         CHECK(stored > 10);  // the samples of the commits before the disk filled
         CHECK(stored == j["samples"].get<int>());
-        CHECK(d.sql().execAndGet("SELECT sample_count FROM trial_stops WHERE trial_id = 1").getInt() == stored);
-        CHECK(d.sql().execAndGet("SELECT status FROM trial_stops WHERE trial_id = 1").getString() == "failed");
+        CHECK(d.sql()
+                  .execAndGet("SELECT sample_count FROM trial_stops WHERE trial_id = 1")
+                  .getInt() == stored);
+        CHECK(d.sql().execAndGet("SELECT status FROM trial_stops WHERE trial_id = 1").getString() ==
+              "failed");
     }
     // The reserve file went back to the disk.
     for (const auto& e : fs::directory_iterator(mnt))

@@ -1,8 +1,8 @@
 // The trial database: schema and migrations, foreign files, the trial documents, liveness,
 // recovery of interrupted trials, filters and the catalog.
-#include <catch2/catch.hpp>
 #include <SQLiteCpp/Statement.h>
 #include <unistd.h>
+#include <catch2/catch.hpp>
 
 #include <filesystem>
 #include <fstream>
@@ -256,7 +256,8 @@ TEST_CASE("exclusions, deletion, the plan and coverage") {
     auto rows = db::coverage(d, 3);
     REQUIRE(rows.size() == 3);  // two planned pairs and D30 with a trial but not planned
     auto find = [&](const std::string& ap) {
-        return *std::find_if(rows.begin(), rows.end(), [&](auto& r) { return r.pair.aperture == ap; });
+        return *std::find_if(rows.begin(), rows.end(),
+                             [&](auto& r) { return r.pair.aperture == ap; });
     };
     CHECK(find("D20.0").good == 1);  // one excluded, one aborted
     CHECK(find("D20.0").missing == 2);
@@ -288,7 +289,8 @@ TEST_CASE("processes racing to create or poll for a new database all open it who
                 try {
                     if (k % 2 == 1)  // a poller: waits for the file, then opens what is there
                         while (!fs::exists(path)) std::this_thread::yield();
-                    db::Database d(path, k % 2 == 1 ? db::OpenMode::existing : db::OpenMode::create);
+                    db::Database d(path,
+                                   k % 2 == 1 ? db::OpenMode::existing : db::OpenMode::create);
                     if (d.schema_version() != db::Database::current_schema_version())
                         errors[k] = "schema version " + std::to_string(d.schema_version());
                 } catch (const std::exception& e) {

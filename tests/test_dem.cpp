@@ -126,8 +126,8 @@ TEST_CASE("grains that have left the silo are not felt by the grain falling behi
     c.recycle = false;
     Silo s(c);
     const double z_exit = -4 * r;  // Silo's exit plane: two diameters below the plate
-    s.add_grain({-0.9 * r, 0, z_exit + 1e-5}, {0, 0, -1.0}, {}, r);  // A
-    s.add_grain({0.9 * r, 0, z_exit + 1e-5}, {0, 0, -1.0}, {}, r);   // A'
+    s.add_grain({-0.9 * r, 0, z_exit + 1e-5}, {0, 0, -1.0}, {}, r);                 // A
+    s.add_grain({0.9 * r, 0, z_exit + 1e-5}, {0, 0, -1.0}, {}, r);                  // A'
     s.add_grain({-0.9 * r, 0, z_exit + 1e-5 + 2 * r + 5e-5}, {0, 0, -1.0}, {}, r);  // B
     s.set_open(true);
     for (int k = 0; k < 20; ++k) s.step();
@@ -214,7 +214,7 @@ TEST_CASE("a rained-in column packs at 0.58-0.62 in its interior") {
     SiloConfig c;
     c.silo_d_m = 0.024;  // 12 d
     c.D_m = 0.006;
-    c.grains = 1300;     // a column of about 10 d
+    c.grains = 1300;  // a column of about 10 d
     c.seed = 3;
     c.threads = 2;
     Silo s(c);
@@ -230,7 +230,8 @@ TEST_CASE("a rained-in column packs at 0.58-0.62 in its interior") {
     CHECK(phi <= 0.62);
 }
 
-TEST_CASE("a packed fill: every grain at once without overlap, fallen and settled, 0.58-0.62 inside") {
+TEST_CASE(
+    "a packed fill: every grain at once without overlap, fallen and settled, 0.58-0.62 inside") {
     // The LIGGGHTS deck's insert/pack, replicated: the grains start at rest at random in a tall
     // cylinder, none overlapping another, and fall for pack_fall_s before the settling test.
     SiloConfig c;
@@ -256,7 +257,8 @@ TEST_CASE("a packed fill: every grain at once without overlap, fallen and settle
             rho_max = std::max(rho_max, std::hypot(p.x, p.y) + s.radius(i));
             for (std::size_t j = i + 1; j < s.size(); ++j) {
                 const Vec3 q = s.position(j);
-                const double gap = std::sqrt((p.x - q.x) * (p.x - q.x) + (p.y - q.y) * (p.y - q.y) + (p.z - q.z) * (p.z - q.z)) -
+                const double gap = std::sqrt((p.x - q.x) * (p.x - q.x) + (p.y - q.y) * (p.y - q.y) +
+                                             (p.z - q.z) * (p.z - q.z)) -
                                    s.radius(i) - s.radius(j);
                 min_gap = std::min(min_gap, gap);
             }
@@ -316,7 +318,8 @@ TEST_CASE("same seed: identical discharge, with 1, 2 and 3 threads") {
         c.recycle = recycle;
         c.seed = 11;
         c.threads = threads;
-        c.min_grains_per_thread = 0;  // 300 grains: force the parallel loops, or nothing is compared
+        c.min_grains_per_thread =
+            0;  // 300 grains: force the parallel loops, or nothing is compared
         c.max_settle_s = 0.1;
         Silo s(c);
         s.fill();
@@ -339,8 +342,8 @@ TEST_CASE("same seed: identical discharge, with 1, 2 and 3 threads") {
         if (o.x.size() != a.x.size()) return a.x.size() + o.x.size();
         std::size_t differ = 0;
         for (std::size_t i = 0; i < a.x.size(); ++i)
-            if (a.x[i].x != o.x[i].x || a.x[i].y != o.x[i].y || a.x[i].z != o.x[i].z || a.v[i].x != o.v[i].x ||
-                a.v[i].y != o.v[i].y || a.v[i].z != o.v[i].z)
+            if (a.x[i].x != o.x[i].x || a.x[i].y != o.x[i].y || a.x[i].z != o.x[i].z ||
+                a.v[i].x != o.v[i].x || a.v[i].y != o.v[i].y || a.v[i].z != o.v[i].z)
                 ++differ;
         return differ;
     };
@@ -434,7 +437,9 @@ TEST_CASE("a silo planned for two threads and continued on one computes what two
     CHECK(grains_not_equal(two, one) == 0);
 }
 
-TEST_CASE("a silo run on two threads, then one, then two again between two builds computes what two threads do") {
+TEST_CASE(
+    "a silo run on two threads, then one, then two again between two builds computes what two "
+    "threads do") {
     // The team can shrink and grow between two calls (omp_set_num_threads, here; a thread limit;
     // a call from inside a parallel region), with no neighbour build between. The pass on one
     // thread takes the crossing pairs' histories back into the list and updates them there; back
@@ -452,7 +457,8 @@ TEST_CASE("a silo run on two threads, then one, then two again between two build
     omp_set_num_threads(2);
     const long builds = mixed.neighbour_builds();
     mixed.advance(n);
-    CHECK(mixed.neighbour_builds() == filled.neighbour_builds());  // (no build: the case under test)
+    CHECK(mixed.neighbour_builds() ==
+          filled.neighbour_builds());  // (no build: the case under test)
     CHECK(builds == filled.neighbour_builds());
     REQUIRE(two.steps() == mixed.steps());
     CHECK(grains_not_equal(two, mixed) == 0);
@@ -460,11 +466,13 @@ TEST_CASE("a silo run on two threads, then one, then two again between two build
 #endif
 
 #ifdef _OPENMP
-TEST_CASE("on two threads, steps run many to a parallel region compute what steps run one by one do") {
+TEST_CASE(
+    "on two threads, steps run many to a parallel region compute what steps run one by one do") {
     // advance() runs the steps between two serial passes (an outflow, a neighbour build) in one
     // parallel region, the threads meeting once a step; step() opens a region per pass. The same
     // passes on the same ranges: M(t) and every grain's state are equal to the last bit. 0.1 s of
-    // discharge through D = 5 d has outflows and builds, so both ways of leaving a region are taken.
+    // discharge through D = 5 d has outflows and builds, so both ways of leaving a region are
+    // taken.
     omp_set_num_threads(2);
     Silo filled = filled_for_two_threads(11);
     filled.set_open(true);
@@ -484,7 +492,8 @@ TEST_CASE("on two threads, steps run many to a parallel region compute what step
 }
 #endif
 
-TEST_CASE("the sort takes the cell order with the smaller cut: x in a squat column, z in a tall one") {
+TEST_CASE(
+    "the sort takes the cell order with the smaller cut: x in a squat column, z in a tall one") {
     // A horizontal cut has the silo's section, pi R^2; a vertical one through the axis 2 R H.
     // 600 grains of 2 mm stand about 2 d in a 30 mm silo (x) and about 18 d in a 12 mm one (z);
     // both far from the crossover at H = (pi / 2) R, so the raining and the flow do not matter.
@@ -504,7 +513,9 @@ TEST_CASE("the sort takes the cell order with the smaller cut: x in a squat colu
     CHECK_FALSE(sorted_by_x(0.012));
 }
 
-TEST_CASE("M(t) ends with the mass that left in all, also when the discharge is not whole sampling intervals") {
+TEST_CASE(
+    "M(t) ends with the mass that left in all, also when the discharge is not whole sampling "
+    "intervals") {
     // 0.1037 s at 100 Hz: ten intervals and a part one. The samples come every interval from t = 0,
     // and one more at the end, which is the mass the silo counts as out (the grains of the part
     // interval were missing from M(t) before). The times are sums of the step: equal to rounding.
@@ -515,8 +526,10 @@ TEST_CASE("M(t) ends with the mass that left in all, also when the discharge is 
     const auto m = s.discharge(0.1037, 100);
     const long per = std::llround(0.01 / s.dt()), total = std::llround(0.1037 / s.dt());
     REQUIRE(total % per != 0);  // (the case under test)
-    REQUIRE(m.size() == static_cast<std::size_t>(total / per) + 2);  // t = 0, the intervals, the end
-    for (std::size_t i = 0; i + 1 < m.size(); ++i) CHECK(m[i].t_s == Approx(static_cast<double>(i * per) * s.dt()));
+    REQUIRE(m.size() ==
+            static_cast<std::size_t>(total / per) + 2);  // t = 0, the intervals, the end
+    for (std::size_t i = 0; i + 1 < m.size(); ++i)
+        CHECK(m[i].t_s == Approx(static_cast<double>(i * per) * s.dt()));
     CHECK(m.back().t_s == Approx(s.time() - t_open).margin(1e-12));
     CHECK(m.back().t_s == Approx(static_cast<double>(total) * s.dt()));
     CHECK(m.back().mass_out_kg == s.mass_out_kg() - m_open);
@@ -526,7 +539,8 @@ TEST_CASE("M(t) ends with the mass that left in all, also when the discharge is 
     CHECK(mw.size() == 4);
 }
 
-TEST_CASE("the neighbour builds' wall time is summed, a part of the run's, and copied with the silo") {
+TEST_CASE(
+    "the neighbour builds' wall time is summed, a part of the run's, and copied with the silo") {
     // bench_dem_threads reports the builds' share of a run from it. Bounds, not a value: a build of
     // 300 grains takes microseconds to a millisecond, as the machine goes.
     Silo s(small_silo(5));
@@ -540,7 +554,8 @@ TEST_CASE("the neighbour builds' wall time is summed, a part of the run's, and c
     CHECK(copy.neighbour_build_seconds() == b0);
     const auto t0 = std::chrono::steady_clock::now();
     s.discharge(0.05, 100);
-    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double wall =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     REQUIRE(s.neighbour_builds() > n0);
     CHECK(s.neighbour_build_seconds() > b0);
     CHECK(s.neighbour_build_seconds() - b0 <= wall);

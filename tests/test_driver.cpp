@@ -1,7 +1,7 @@
 // The OHAUS driver over a real pseudo-terminal: set-up, both acquisition modes, timeouts,
 // diagnosis of a wrong line format, and disconnects.
-#include <catch2/catch.hpp>
 #include <unistd.h>
+#include <catch2/catch.hpp>
 
 #include <thread>
 
@@ -108,8 +108,8 @@ TEST_CASE("nothing answering gives the clear set-up error") {
     daq::BalanceSettings s;
     s.setup_timeout = 500ms;
     daq::OhausBalance bal(port, s);
-    std::string expected = "no OHAUS balance answered on " + silent.slave_path() +
-                           " at 9600 8N1 within 0.5 s";
+    std::string expected =
+        "no OHAUS balance answered on " + silent.slave_path() + " at 9600 8N1 within 0.5 s";
     CHECK_THROWS_WITH(bal.set_up(), Catch::StartsWith(expected));
 }
 
@@ -143,7 +143,8 @@ TEST_CASE("all complete lines of one read are taken at once") {
     daq::SerialPort port(ss);
     daq::OhausBalance bal(port, {});
     std::string burst = "      1.00 g\r\n      2.00 g ?\r\n      3.0";
-    REQUIRE(::write(pty.master_fd(), burst.data(), burst.size()) == static_cast<ssize_t>(burst.size()));
+    REQUIRE(::write(pty.master_fd(), burst.data(), burst.size()) ==
+            static_cast<ssize_t>(burst.size()));
     auto got = bal.receive(daq::Clock::now() + 500ms);
     REQUIRE(got.size() == 2);
     CHECK(got[0].parsed.weight->value == 1.0);
@@ -151,7 +152,8 @@ TEST_CASE("all complete lines of one read are taken at once") {
     CHECK_FALSE(got[1].parsed.weight->stable);
     CHECK(got[0].t == got[1].t);
     std::string tail = "0 g\r\n";
-    REQUIRE(::write(pty.master_fd(), tail.data(), tail.size()) == static_cast<ssize_t>(tail.size()));
+    REQUIRE(::write(pty.master_fd(), tail.data(), tail.size()) ==
+            static_cast<ssize_t>(tail.size()));
     auto rest = bal.receive(daq::Clock::now() + 500ms);
     REQUIRE(rest.size() == 1);
     CHECK(rest[0].parsed.weight->value == 3.0);

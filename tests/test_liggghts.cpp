@@ -1,8 +1,8 @@
 // LIGGGHTS export and import: the deck's geometry and model lines, the import's checks on
 // fabricated run folders, and the round trip with the Debian liggghts package.
-#include <catch2/catch.hpp>
 #include <SQLiteCpp/Statement.h>
 #include <fmt/format.h>
+#include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
 #include <cmath>
@@ -38,7 +38,8 @@ std::pair<double, double> stl_area(const std::string& stl) {
         zmax = std::max(zmax, std::abs(p[2]));
         v.push_back(p);
         if (v.size() == 3) {
-            area += 0.5 * ((v[1][0] - v[0][0]) * (v[2][1] - v[0][1]) - (v[2][0] - v[0][0]) * (v[1][1] - v[0][1]));
+            area += 0.5 * ((v[1][0] - v[0][0]) * (v[2][1] - v[0][1]) -
+                           (v[2][0] - v[0][0]) * (v[1][1] - v[0][1]));
             v.clear();
         }
     }
@@ -54,7 +55,8 @@ bool is_prime(long n) {
 // A run folder as LIGGGHTS leaves it, made by hand: the exported deck plus mass.txt and dumps.
 std::string fake_run(const std::string& dir, const std::string& mass_text) {
     auto scen = dir + "/s.json";
-    std::ofstream(scen) << R"({"d": 2, "D": 10, "silo-d": 20, "grains": 400, "discharge-s": 1.0, "no-recycle": true})";
+    std::ofstream(scen)
+        << R"({"d": 2, "D": 10, "silo-d": 20, "grains": 400, "discharge-s": 1.0, "no-recycle": true})";
     auto deck = dir + "/deck";
     auto r = run({bin(), "liggghts", "export", scen, deck});
     REQUIRE(r.exit_code == 0);
@@ -66,7 +68,9 @@ std::string fake_run(const std::string& dir, const std::string& mass_text) {
 
 }  // namespace
 
-TEST_CASE("liggghts export: the plate's hole has the aperture's area, the deck has the paper's contact model") {
+TEST_CASE(
+    "liggghts export: the plate's hole has the aperture's area, the deck has the paper's contact "
+    "model") {
     const double D = 0.010, r_out = 0.014;
     auto [plate, zp] = stl_area(app::plate_stl(D, r_out, 64));
     // The annulus = the outer polygon minus a hole of exactly pi D^2 / 4 (the hole's polygon
@@ -89,7 +93,8 @@ TEST_CASE("liggghts export: the plate's hole has the aperture's area, the deck h
         if (name == "in.silo") in = text;
     REQUIRE_FALSE(in.empty());
     CHECK(in.find("soft_particles  yes") != std::string::npos);  // E = 1 MPa is refused without it
-    CHECK(in.find("pair_style      gran model hertz tangential history rolling_friction cdt") != std::string::npos);
+    CHECK(in.find("pair_style      gran model hertz tangential history rolling_friction cdt") !=
+          std::string::npos);
     CHECK(in.find("youngsModulus peratomtype 1000000") != std::string::npos);
     CHECK(in.find("coefficientRestitution peratomtypepair 1 0.5") != std::string::npos);
     CHECK(in.find("coefficientRollingFriction peratomtypepair 1 0.01") != std::string::npos);
@@ -110,7 +115,8 @@ TEST_CASE("liggghts export: the plate's hole has the aperture's area, the deck h
     CHECK(sum == Approx(1.0).epsilon(1e-6));
     std::regex seed("(?:particletemplate/sphere|numberbased|seed) (\\d+)");
     int seeds = 0;
-    for (auto it = std::sregex_iterator(in.begin(), in.end(), seed); it != std::sregex_iterator(); ++it, ++seeds) {
+    for (auto it = std::sregex_iterator(in.begin(), in.end(), seed); it != std::sregex_iterator();
+         ++it, ++seeds) {
         long s = std::stol((*it)[1].str());
         CHECK(s > 10000);
         CHECK(is_prime(s));
@@ -123,7 +129,8 @@ TEST_CASE("liggghts export: the plate's hole has the aperture's area, the deck h
     const double z_exit = a.config().exit_z();
     CHECK(z_exit == Approx(-4 * 0.5 * (2e-3 + 3 * 0.2e-3)).epsilon(1e-12));
     CHECK(deck.manifest["exit_plane_z_m"].get<double>() == z_exit);
-    std::regex region("region in_silo cylinder z 0\\.0 0\\.0 ([0-9.e-]+) ([0-9.e-]+) ([0-9.e-]+) units box");
+    std::regex region(
+        "region in_silo cylinder z 0\\.0 0\\.0 ([0-9.e-]+) ([0-9.e-]+) ([0-9.e-]+) units box");
     REQUIRE(std::regex_search(in, m, region));
     CHECK(std::stod(m[2].str()) == Approx(z_exit).epsilon(1e-8));
     // And the manifest's scenario says how the deck fills, so `dem run` can do the same.
@@ -131,7 +138,8 @@ TEST_CASE("liggghts export: the plate's hole has the aperture's area, the deck h
     CHECK(deck.manifest["scenario"]["fall-s"].get<double>() == 1.5);
 }
 
-TEST_CASE("scenario counts and seeds: whole numbers in range, refused by name before any conversion") {
+TEST_CASE(
+    "scenario counts and seeds: whole numbers in range, refused by name before any conversion") {
     // {"grains": 10111111111} was found by fuzz_scenario: it reached a double-to-int conversion
     // out of the int's range, which has no defined result.
     auto refused = [](const std::string& text, const std::string& expect) {
@@ -146,7 +154,8 @@ TEST_CASE("scenario counts and seeds: whole numbers in range, refused by name be
             CHECK(std::string(e.what()).find(expect) != std::string::npos);
         }
     };
-    refused(R"({"grains": 10111111111})", "s.json: 'grains' must be a whole number from 0 to 20000000");
+    refused(R"({"grains": 10111111111})",
+            "s.json: 'grains' must be a whole number from 0 to 20000000");
     refused(R"({"grains": 2000.5})", "'grains' must be a whole number");
     refused(R"({"grains": -1})", "'grains' must be a whole number");
     refused(R"({"threads": 1e300})", "'threads' must be a whole number from 1 to 256");
@@ -157,7 +166,9 @@ TEST_CASE("scenario counts and seeds: whole numbers in range, refused by name be
     refused(R"({"fill-kg": 0.5, "d": 0})", "--d must be > 0 mm, not 0");
     // Good values: an integer seed is taken exactly, even above 2^53.
     app::DemArgs a;
-    a.from_json(nlohmann::json::parse(R"({"grains": 400, "threads": 2, "seed": 18446744073709551615})"), "s.json");
+    a.from_json(
+        nlohmann::json::parse(R"({"grains": 400, "threads": 2, "seed": 18446744073709551615})"),
+        "s.json");
     auto c = a.config();
     CHECK(c.grains == 400);
     CHECK(c.threads == 2);
@@ -213,26 +224,32 @@ TEST_CASE("liggghts export and import: bad input is named, exit code 2, nothing 
     for (int k = 0; k < 40; ++k) rows += fmt::format("{} {}\n", 56100 + 187 * k, 0.0041 - 1e-5 * k);
     deck = fake_run(dir, rows);
     std::ofstream(deck + "/aperture/dump.57908.txt")
-        << "ITEM: TIMESTEP\n57908\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS\n0 1\n0 1\n0 1\nITEM: ATOMS id x y z vx vy vz\n"
+        << "ITEM: TIMESTEP\n57908\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS\n0 1\n0 1\n0 "
+           "1\nITEM: ATOMS id x y z vx vy vz\n"
            "1 0 0 0 0 0 -1\n";
     r = run({bin(), "liggghts", "import", deck, "--db", db});
     CHECK(r.exit_code == 2);
     CHECK(r.err.find("no 'radius' column") != std::string::npos);
     // A damaged manifest: each bad value is named before anything is converted (an open_step of
     // 1e300 would reach a double-to-integer conversion with no defined result; found by reading).
-    for (const auto& [key, value, expect] : std::vector<std::tuple<std::string, nlohmann::json, std::string>>{
+    for (const auto& [key, value, expect] :
+         std::vector<std::tuple<std::string, nlohmann::json, std::string>>{
              {"open_step", 1e300, "'open_step' must be a whole number of steps"},
              {"open_step", -5, "'open_step' must be a whole number of steps"},
              {"dt_s", "fast", "'dt_s' must be a time step"},
              {"dt_s", 0, "'dt_s' must be a time step"},
              {"mass_file", 3, "'mass_file' must be a file name"},
-             {"scenario", {{"grains", 1e300}}, "'grains' must be a whole number from 0 to 20000000"}}) {
+             {"scenario",
+              {{"grains", 1e300}},
+              "'grains' must be a whole number from 0 to 20000000"}}) {
         fs::remove_all(deck);
         deck = fake_run(dir, rows);
         nlohmann::json m;
         std::ifstream(deck + "/siloflux-export.json") >> m;
-        if (key == "scenario") m[key]["grains"] = value["grains"];
-        else m[key] = value;
+        if (key == "scenario")
+            m[key]["grains"] = value["grains"];
+        else
+            m[key] = value;
         std::ofstream(deck + "/siloflux-export.json") << m.dump();
         r = run({bin(), "liggghts", "import", deck, "--db", db});
         INFO(key << " = " << value.dump() << " -> " << r.err);
@@ -252,10 +269,12 @@ TEST_CASE("liggghts round trip: export, the Debian liggghts runs the deck, impor
     // bed is shallow, so this checks the plumbing and the mass balance, not the steady flux
     // (that is the LIGGGHTS benchmark's, bench/README.md).
     auto dir = test::temp_dir();
-    std::ofstream(dir + "/s.json") << R"({"d": 2, "D": 10, "silo-d": 20, "grains": 400, "discharge-s": 1.0, "no-recycle": true})";
+    std::ofstream(dir + "/s.json")
+        << R"({"d": 2, "D": 10, "silo-d": 20, "grains": 400, "discharge-s": 1.0, "no-recycle": true})";
     auto deck = dir + "/deck";
     REQUIRE(run({bin(), "liggghts", "export", dir + "/s.json", deck}).exit_code == 0);
-    auto lig = run({"/bin/sh", "-c", "cd '" + deck + "' && liggghts -in in.silo > log.txt 2>&1"}, std::chrono::seconds(600));
+    auto lig = run({"/bin/sh", "-c", "cd '" + deck + "' && liggghts -in in.silo > log.txt 2>&1"},
+                   std::chrono::seconds(600));
     INFO("liggghts is installed by scripts/setup.sh; its log is " << deck << "/log.txt");
     REQUIRE(lig.exit_code == 0);
     auto db = dir + "/l.db";
@@ -265,21 +284,25 @@ TEST_CASE("liggghts round trip: export, the Debian liggghts runs the deck, impor
     auto j = nlohmann::json::parse(im.out);
     // Mass balance: the silo held 400 grains of 2 mm glass at the opening.
     const double grain_kg = 2500 * M_PI / 6 * 8e-9;
-    CHECK(j["dem"]["mass_in_silo_at_opening_kg"].get<double>() == Approx(400 * grain_kg).epsilon(1e-6));
+    CHECK(j["dem"]["mass_in_silo_at_opening_kg"].get<double>() ==
+          Approx(400 * grain_kg).epsilon(1e-6));
     double out_kg = j["dem"]["mass_out_kg"];
     CHECK(out_kg > 50 * grain_kg);  // the aperture opened and grains left
     CHECK(out_kg <= 400 * grain_kg * (1 + 1e-9));
-    CHECK(j["samples"].get<int>() >= 150);  // 200 Hz for 1 s
+    CHECK(j["samples"].get<int>() >= 150);   // 200 Hz for 1 s
     CHECK(j["snapshots"].get<int>() >= 15);  // 20 Hz
     CHECK(j["dem"]["aperture"]["phi_A"].get<double>() > 0);
     // Stored as a trial of source liggghts; the ordinary analysis applies.
     auto list = run({bin(), "trials", "list", "--db", db, "--source", "liggghts", "--json"});
     REQUIRE(list.exit_code == 0);
     REQUIRE(nlohmann::json::parse(list.out).size() == 1);
-    auto an = run({bin(), "analyze", "--db", db, "--trial", "1", "--time-window", "0.1,0.5", "--json"});
+    auto an =
+        run({bin(), "analyze", "--db", db, "--trial", "1", "--time-window", "0.1,0.5", "--json"});
     INFO(an.err);
     CHECK(an.exit_code == 0);
     db::Database d(db, db::OpenMode::existing);
-    CHECK(d.sql().execAndGet("SELECT count(*) FROM analyses WHERE method = 'dem' AND trial_id = 1").getInt() == 1);
+    CHECK(d.sql()
+              .execAndGet("SELECT count(*) FROM analyses WHERE method = 'dem' AND trial_id = 1")
+              .getInt() == 1);
     fs::remove_all(dir);
 }

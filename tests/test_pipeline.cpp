@@ -31,12 +31,15 @@ struct Row {
 
 std::vector<Row> rows(const std::string& db, std::int64_t trial) {
     SQLite::Database d(db, SQLite::OPEN_READONLY);
-    SQLite::Statement q(d, "SELECT seq, t_s, value, unit, stable, raw FROM samples WHERE trial_id = ? ORDER BY seq");
+    SQLite::Statement q(
+        d,
+        "SELECT seq, t_s, value, unit, stable, raw FROM samples WHERE trial_id = ? ORDER BY seq");
     q.bind(1, trial);
     std::vector<Row> out;
     while (q.executeStep())
-        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getDouble(), q.getColumn(2).getDouble(),
-                       q.getColumn(3).getString(), q.getColumn(5).getString(), q.getColumn(4).getInt() != 0});
+        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getDouble(),
+                       q.getColumn(2).getDouble(), q.getColumn(3).getString(),
+                       q.getColumn(5).getString(), q.getColumn(4).getInt() != 0});
     return out;
 }
 
@@ -62,8 +65,10 @@ app::AcquireOptions options(const std::string& db) {
 
 }  // namespace
 
-TEST_CASE("memory and pty paths store the same lines, memory times are exact, pty times within 20 ms") {
-    auto dir = fs::temp_directory_path() / fs::path("siloflux-pipeline-" + std::to_string(::getpid()));
+TEST_CASE(
+    "memory and pty paths store the same lines, memory times are exact, pty times within 20 ms") {
+    auto dir =
+        fs::temp_directory_path() / fs::path("siloflux-pipeline-" + std::to_string(::getpid()));
     fs::remove_all(dir);
     fs::create_directories(dir);
     const std::string db = (dir / "t.db").string();
@@ -119,8 +124,8 @@ struct FaultRun {
 
 // One trial from a faulty simulated balance through the memory stream: deterministic, so every
 // good line the balance sent can be counted against the samples stored.
-FaultRun record_with(const std::string& db, daq::LineFaults faults, std::size_t max_read = 0, double duration = 12.0,
-                     std::vector<std::pair<double, double>> unplugs = {}) {
+FaultRun record_with(const std::string& db, daq::LineFaults faults, std::size_t max_read = 0,
+                     double duration = 12.0, std::vector<std::pair<double, double>> unplugs = {}) {
     sim::AnalyticDischarge model{250.0, 1.0, 0.2, 5000.0, 0.0};
     daq::SimulatedBalanceConfig c;
     c.seed = 3;
@@ -153,8 +158,10 @@ FaultRun record_with(const std::string& db, daq::LineFaults faults, std::size_t 
 
 }  // namespace
 
-TEST_CASE("line faults: every good line the balance sent is a sample, the rest counted as bad lines") {
-    auto dir = fs::temp_directory_path() / fs::path("siloflux-faults-" + std::to_string(::getpid()));
+TEST_CASE(
+    "line faults: every good line the balance sent is a sample, the rest counted as bad lines") {
+    auto dir =
+        fs::temp_directory_path() / fs::path("siloflux-faults-" + std::to_string(::getpid()));
     fs::remove_all(dir);
     fs::create_directories(dir);
     const std::string db = (dir / "f.db").string();
@@ -187,7 +194,8 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
         CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
         CHECK(f.stored == 120 - 20);  // 12 s at 10 Hz less the 2 s stall
     }
-    SECTION("the pan lifted off for 1.5 s (underload lines) and the balance busy for 1 s (ES lines)") {
+    SECTION(
+        "the pan lifted off for 1.5 s (underload lines) and the balance busy for 1 s (ES lines)") {
         daq::LineFaults lf;
         lf.pan_off = {{3.0, 1.5}};
         lf.busy = {{6.0, 1.0}};
@@ -208,8 +216,10 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
         };
         // Each underload line is kept raw and counted as a bad line; each ES kept raw as an error.
         CHECK(static_cast<std::uint64_t>(r.bad_lines) == f.underloads_sent);
-        CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND raw LIKE '-UL-%'") == 15);
-        CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND kind = 'error' AND raw LIKE 'ES%'") >= 10);
+        CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND raw LIKE '-UL-%'") ==
+              15);
+        CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND kind = 'error' AND raw "
+                    "LIKE 'ES%'") >= 10);
         // The analysis fits across the holes: the model's 250 g/s within 0.5 %.
         auto an = app::analyse_trial(d, std::to_string(r.trial_id), {});
         REQUIRE(an.flux.ok);
@@ -232,11 +242,13 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
         CHECK(f.unheard > 0);
         CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent - f.unheard);
         db::Database d(db, db::OpenMode::existing);
-        SQLite::Statement ev(d.sql(), "SELECT kind, t_s FROM events WHERE trial_id = ? AND kind IN "
-                                      "('disconnected', 'reconnected') ORDER BY t_s");
+        SQLite::Statement ev(d.sql(),
+                             "SELECT kind, t_s FROM events WHERE trial_id = ? AND kind IN "
+                             "('disconnected', 'reconnected') ORDER BY t_s");
         ev.bind(1, r.trial_id);
         std::vector<std::pair<std::string, double>> events;
-        while (ev.executeStep()) events.emplace_back(ev.getColumn(0).getString(), ev.getColumn(1).getDouble());
+        while (ev.executeStep())
+            events.emplace_back(ev.getColumn(0).getString(), ev.getColumn(1).getDouble());
         REQUIRE(events.size() == 4);
         CHECK(events[0].first == "disconnected");
         CHECK(events[1].first == "reconnected");
@@ -254,7 +266,8 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
         CHECK(events[3].second - events[2].second >= 0.5);
         CHECK(events[3].second - events[2].second <= 0.5 + 1.0 + 1.5);
         // Samples: seq without holes, times increasing.
-        SQLite::Statement q(d.sql(), "SELECT seq, t_s FROM samples WHERE trial_id = ? ORDER BY seq");
+        SQLite::Statement q(d.sql(),
+                            "SELECT seq, t_s FROM samples WHERE trial_id = ? ORDER BY seq");
         q.bind(1, r.trial_id);
         std::int64_t expect = 0;
         double last = -1;
@@ -274,12 +287,15 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
         REQUIRE(f.r.status == "complete");
         CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
         db::Database d(db, db::OpenMode::existing);
-        SQLite::Statement ev(d.sql(), "SELECT note FROM events WHERE trial_id = ? AND kind = 'unit_change' ORDER BY t_s");
+        SQLite::Statement ev(
+            d.sql(),
+            "SELECT note FROM events WHERE trial_id = ? AND kind = 'unit_change' ORDER BY t_s");
         ev.bind(1, f.r.trial_id);
         std::vector<std::string> notes;
         while (ev.executeStep()) notes.push_back(ev.getColumn(0).getString());
         CHECK(notes == std::vector<std::string>{"g -> kg", "kg -> mg"});
-        SQLite::Statement u(d.sql(), "SELECT DISTINCT unit FROM samples WHERE trial_id = ? ORDER BY unit");
+        SQLite::Statement u(d.sql(),
+                            "SELECT DISTINCT unit FROM samples WHERE trial_id = ? ORDER BY unit");
         u.bind(1, f.r.trial_id);
         std::vector<std::string> units;
         while (u.executeStep()) units.push_back(u.getColumn(0).getString());
@@ -290,7 +306,8 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
         REQUIRE(an.flux.ok);
         CHECK(an.flux.Q_kg_s == Approx(0.250).epsilon(0.005));
     }
-    SECTION("a wrong baud rate (bytes, never a line) and a mute port: set-up fails, nothing written") {
+    SECTION(
+        "a wrong baud rate (bytes, never a line) and a mute port: set-up fails, nothing written") {
         daq::LineFaults garbled;
         garbled.garble = true;
         CHECK_THROWS_WITH(record_with(db, garbled), Catch::Contains("check the baud"));
@@ -305,7 +322,8 @@ TEST_CASE("line faults: every good line the balance sent is a sample, the rest c
     fs::remove_all(dir);
 }
 
-TEST_CASE("analysis refuses a trial whose samples are not masses, naming the trial, sample and unit") {
+TEST_CASE(
+    "analysis refuses a trial whose samples are not masses, naming the trial, sample and unit") {
     // A balance left in its counting mode sends "PCS": such a trial cannot give a flux.
     db::Database d(":memory:", db::OpenMode::create);
     db::TrialStart s;
@@ -314,7 +332,8 @@ TEST_CASE("analysis refuses a trial whose samples are not masses, naming the tri
     {
         db::TrialWriter w(d, s, std::chrono::milliseconds(0));
         id = w.id();
-        for (int i = 0; i < 40; ++i) w.add_sample({i, 0.1 * i, 1.7e9 + 0.1 * i, 2.0 * i, i < 30 ? "g" : "PCS", true, "raw"});
+        for (int i = 0; i < 40; ++i)
+            w.add_sample({i, 0.1 * i, 1.7e9 + 0.1 * i, 2.0 * i, i < 30 ? "g" : "PCS", true, "raw"});
         w.finish({"complete", "duration reached", 40, 0});
     }
     CHECK_THROWS_WITH(app::analyse_trial(d, std::to_string(id), {}),

@@ -61,16 +61,18 @@ TEST_CASE("acknowledgements, errors and print-content headers are classified, ne
 }
 
 TEST_CASE("hostile lines are unknown, not weights") {
-    for (std::string s : {"12.34", "12.34 g extra", "1.2.3 g", "--12 g", "12.34 g ? ?", "-OL-",
-                          "Err 4", "#$%^&*", "12..3 g", "[1] g", "12.34 gramsgrams",
-                          "9999999999999999999 g", "- ", "-"}) {
+    for (std::string s :
+         {"12.34", "12.34 g extra", "1.2.3 g", "--12 g", "12.34 g ? ?", "-OL-", "Err 4", "#$%^&*",
+          "12..3 g", "[1] g", "12.34 gramsgrams", "9999999999999999999 g", "- ", "-"}) {
         INFO(s);
         auto p = parse_line(s);
         CHECK(p.kind != LineKind::weight);
         CHECK_FALSE(p.weight);
     }
     // A byte of line noise inside a reading may have replaced a digit: never a weight.
-    auto p = parse_line(std::string("   12\xff" "3.45 g"));
+    auto p =
+        parse_line(std::string("   12\xff"
+                               "3.45 g"));
     CHECK(p.kind == LineKind::unknown);
     // Noise before or after the line (NUL padding, a Latin-1 byte after a reset) is dropped.
     auto q = parse_line(std::string("\0\xe9   12.34 g\0", 13));
@@ -120,7 +122,7 @@ TEST_CASE("commands use the Explorer numbering and CR LF") {
     CHECK(cmd_zero() == "Z\r\n");
     CHECK(cmd_tare() == "T\r\n");
     CHECK(cmd_print_unit() == "PU\r\n");
-    CHECK(cmd_set_unit(Unit::g) == "1U\r\n");   // Explorer: 1 = g (Scout: 1 = g too, 2 = kg)
+    CHECK(cmd_set_unit(Unit::g) == "1U\r\n");  // Explorer: 1 = g (Scout: 1 = g too, 2 = kg)
     CHECK(cmd_set_unit(Unit::mg) == "0U\r\n");
     CHECK(cmd_set_mode(Mode::weighing) == "0M\r\n");  // Explorer: 0 = weighing (Scout: 1M)
     CHECK(cmd_print_version() == "PV\r\n");

@@ -1,6 +1,6 @@
 // Raw captures, reparse, replay and CSV import, through the binary.
-#include <catch2/catch.hpp>
 #include <SQLiteCpp/Statement.h>
+#include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
 #include <filesystem>
@@ -26,12 +26,15 @@ struct Row {
 };
 std::vector<Row> rows(const std::string& db_path, long trial) {
     db::Database d(db_path, db::OpenMode::existing);
-    SQLite::Statement q(d.sql(), "SELECT seq, t_s, value, unit, stable, raw FROM samples WHERE trial_id = ? ORDER BY seq");
+    SQLite::Statement q(
+        d.sql(),
+        "SELECT seq, t_s, value, unit, stable, raw FROM samples WHERE trial_id = ? ORDER BY seq");
     q.bind(1, static_cast<std::int64_t>(trial));
     std::vector<Row> out;
     while (q.executeStep())
-        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getDouble(), q.getColumn(2).getDouble(),
-                       q.getColumn(3).getString(), q.getColumn(4).getInt(), q.getColumn(5).getString()});
+        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getDouble(),
+                       q.getColumn(2).getDouble(), q.getColumn(3).getString(),
+                       q.getColumn(4).getInt(), q.getColumn(5).getString()});
     return out;
 }
 int trials(const std::string& db_path) {
@@ -45,11 +48,14 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
     auto db_path = dir + "/r.db", cap = dir + "/cap.txt";
     test::Background scale({bin(), "sim-scale", "--flux-g-s", "60", "--open-at", "0.5"});
     auto port = scale.first_line();
-    REQUIRE(run({bin(), "acquire", "--port", port, "--db", db_path, "--duration", "3", "--quiet", "--capture", cap}).exit_code == 0);
+    REQUIRE(run({bin(), "acquire", "--port", port, "--db", db_path, "--duration", "3", "--quiet",
+                 "--capture", cap})
+                .exit_code == 0);
     auto orig = rows(db_path, 1);
     REQUIRE(orig.size() >= 28);
     // An existing capture is never overwritten.
-    auto again = run({bin(), "acquire", "--port", port, "--db", db_path, "--duration", "1", "--quiet", "--capture", cap});
+    auto again = run({bin(), "acquire", "--port", port, "--db", db_path, "--duration", "1",
+                      "--quiet", "--capture", cap});
     CHECK(again.exit_code == 2);
     CHECK(again.err.find("exists already") != std::string::npos);
 
@@ -90,7 +96,8 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
     {
         test::Background player({bin(), "replay", "--db", db_path, "--trial", "1", "--to-pty"});
         auto pport = player.first_line();
-        auto acq = run({bin(), "acquire", "--port", pport, "--db", db_path, "--duration", "3.5", "--quiet", "--json"});
+        auto acq = run({bin(), "acquire", "--port", pport, "--db", db_path, "--duration", "3.5",
+                        "--quiet", "--json"});
         INFO(acq.err);
         REQUIRE(acq.exit_code == 0);
         auto j = nlohmann::json::parse(acq.out);
@@ -107,8 +114,10 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
     // Bad captures: named with the line, nothing written.
     int before = trials(db_path);
     std::ofstream(dir + "/notcap.txt") << "hello\n";
-    CHECK(run({bin(), "import", dir + "/notcap.txt", "--db", db_path, "--format", "capture"}).exit_code == 2);
-    std::ofstream(dir + "/badcap.txt") << "# siloflux capture 1\nR 0.1 ok\\x0D\\x0A\nR 0.05 back in time\n";
+    CHECK(run({bin(), "import", dir + "/notcap.txt", "--db", db_path, "--format", "capture"})
+              .exit_code == 2);
+    std::ofstream(dir + "/badcap.txt")
+        << "# siloflux capture 1\nR 0.1 ok\\x0D\\x0A\nR 0.05 back in time\n";
     auto bc = run({bin(), "reparse", dir + "/badcap.txt", "--db", db_path});
     CHECK(bc.exit_code == 2);
     CHECK(bc.err.find("line 3") != std::string::npos);
@@ -116,13 +125,15 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
     CHECK(run({bin(), "reparse", dir + "/badesc.txt", "--db", db_path}).exit_code == 2);
     // A time beyond 1e9 s (found by fuzz_capture: it overflowed the nanosecond clock) or before 0.
     for (const char* t : {"1444444444444444.0", "-1"}) {
-        std::ofstream(dir + "/badtime.txt") << "# siloflux capture 1\nR 0.1 ok\\x0D\\x0A\nR " << t << " 1\\x0A\n";
+        std::ofstream(dir + "/badtime.txt")
+            << "# siloflux capture 1\nR 0.1 ok\\x0D\\x0A\nR " << t << " 1\\x0A\n";
         auto bt = run({bin(), "reparse", dir + "/badtime.txt", "--db", db_path});
         INFO(t << ": " << bt.err);
         CHECK(bt.exit_code == 2);
         CHECK(bt.err.find("line 3") != std::string::npos);
     }
-    CHECK(run({bin(), "replay", "--db", db_path, "--trial", "1", "--speed", "1e-300"}).exit_code == 2);
+    CHECK(run({bin(), "replay", "--db", db_path, "--trial", "1", "--speed", "1e-300"}).exit_code ==
+          2);
     CHECK(run({bin(), "replay", "--db", db_path, "--trial", "99"}).exit_code == 2);
     CHECK(run({bin(), "replay", "--db", db_path, "--trial", "1", "--speed", "0"}).exit_code == 2);
     CHECK(trials(db_path) == before);
@@ -130,11 +141,13 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
     fs::remove_all(dir);
 }
 
-TEST_CASE("CSV imports: siloflux's export, spreadsheet exports, units from the header, malformed files") {
+TEST_CASE(
+    "CSV imports: siloflux's export, spreadsheet exports, units from the header, malformed files") {
     auto dir = test::temp_dir();
     auto db_path = dir + "/i.db";
     // A spreadsheet export: semicolons, decimal commas, time in ms, mass in kg.
-    std::ofstream(dir + "/sheet.csv") << "Time (ms);Mass (kg);Note\n0;0,000;a\n100;0,0125;b\n200;0,0250;c\n300;0,0375;d\n";
+    std::ofstream(dir + "/sheet.csv")
+        << "Time (ms);Mass (kg);Note\n0;0,000;a\n100;0,0125;b\n200;0,0250;c\n300;0,0375;d\n";
     auto r = run({bin(), "import", dir + "/sheet.csv", "--db", db_path, "--json"});
     INFO(r.err);
     REQUIRE(r.exit_code == 0);
@@ -145,8 +158,8 @@ TEST_CASE("CSV imports: siloflux's export, spreadsheet exports, units from the h
     CHECK(s[2].value == Approx(0.025));
     // A logger's comma CSV with other names, given by flags.
     std::ofstream(dir + "/logger.csv") << "stamp,reading_grams\n1.5,10.00\n1.6,10.50\n1.7,11.00\n";
-    auto r2 = run({bin(), "import", dir + "/logger.csv", "--db", db_path, "--time-col", "stamp", "--mass-col",
-                   "reading_grams", "--unit", "g", "--json"});
+    auto r2 = run({bin(), "import", dir + "/logger.csv", "--db", db_path, "--time-col", "stamp",
+                   "--mass-col", "reading_grams", "--unit", "g", "--json"});
     INFO(r2.err);
     REQUIRE(r2.exit_code == 0);
     auto s2 = rows(db_path, nlohmann::json::parse(r2.out)["trial_id"]);
@@ -175,12 +188,18 @@ TEST_CASE("CSV imports: siloflux's export, spreadsheet exports, units from the h
         CHECK(res.exit_code == 2);
         CHECK(res.err.find(b.needle) != std::string::npos);
     }
-    CHECK(run({bin(), "import", dir + "/logger.csv", "--db", db_path, "--time-col", "nope"}).exit_code == 2);
-    CHECK(run({bin(), "import", dir + "/logger.csv", "--db", db_path, "--unit", "furlong", "--time-col", "stamp",
-               "--mass-col", "reading_grams"}).exit_code == 2);
+    CHECK(run({bin(), "import", dir + "/logger.csv", "--db", db_path, "--time-col", "nope"})
+              .exit_code == 2);
+    CHECK(run({bin(), "import", dir + "/logger.csv", "--db", db_path, "--unit", "furlong",
+               "--time-col", "stamp", "--mass-col", "reading_grams"})
+              .exit_code == 2);
     CHECK(run({bin(), "import", dir + "/missing.csv", "--db", db_path}).exit_code == 2);
-    CHECK(run({bin(), "import", dir + "/sheet.csv", "--db", db_path, "--format", "xlsx"}).exit_code == 2);
-    CHECK(run({bin(), "import", dir + "/sheet.csv", "--db", db_path, "--grain", "sand"}).exit_code == 2);
+    CHECK(
+        run({bin(), "import", dir + "/sheet.csv", "--db", db_path, "--format", "xlsx"}).exit_code ==
+        2);
+    CHECK(
+        run({bin(), "import", dir + "/sheet.csv", "--db", db_path, "--grain", "sand"}).exit_code ==
+        2);
     CHECK(trials(db_path) == before);
     fs::remove_all(dir);
 }

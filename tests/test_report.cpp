@@ -1,7 +1,7 @@
 // analyze --campaign and report on a campaign database: the numbers, the stored record, the
 // figures (real PNG and SVG files) and the tables; bad arguments.
-#include <catch2/catch.hpp>
 #include <SQLiteCpp/Statement.h>
+#include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
 #include <filesystem>
@@ -17,7 +17,9 @@ namespace fs = std::filesystem;
 
 namespace {
 // "A,B" for the first campaign analysis and the one after it.
-std::string fmt_ids(std::int64_t id, const std::string& sep = ",") { return std::to_string(id) + sep + std::to_string(id + 1); }
+std::string fmt_ids(std::int64_t id, const std::string& sep = ",") {
+    return std::to_string(id) + sep + std::to_string(id + 1);
+}
 std::string head(const std::string& path, std::size_t n) {
     std::ifstream f(path, std::ios::binary);
     std::string s(n, '\0');
@@ -61,24 +63,30 @@ TEST_CASE("analyze --campaign and report on a synthetic campaign") {
         CHECK(q.getColumn(0).getString() == "campaign");
     }
     // A second run adds a record and keeps the first.
-    REQUIRE(run({bin(), "analyze", "--db", db_path, "--campaign", "--window-kg", "0.3,1.5"}).exit_code == 0);
+    REQUIRE(run({bin(), "analyze", "--db", db_path, "--campaign", "--window-kg", "0.3,1.5"})
+                .exit_code == 0);
     {
         db::Database d(db_path, db::OpenMode::existing);
-        CHECK(d.sql().execAndGet("SELECT count(*) FROM analyses WHERE scope = 'campaign'").getInt() == 2);
+        CHECK(
+            d.sql().execAndGet("SELECT count(*) FROM analyses WHERE scope = 'campaign'").getInt() ==
+            2);
     }
     // The two analyses side by side.
-    auto cmp = run({bin(), "report", "--db", db_path, "--out", dir + "/cmp", "--compare", fmt_ids(id)});
+    auto cmp =
+        run({bin(), "report", "--db", db_path, "--out", dir + "/cmp", "--compare", fmt_ids(id)});
     INFO(cmp.err);
     REQUIRE(cmp.exit_code == 0);
     std::ifstream cf(dir + "/cmp/compare-" + fmt_ids(id, "-") + ".md");
     std::string ctext((std::istreambuf_iterator<char>(cf)), {});
     CHECK(ctext.find("[0.3,1.5]") != std::string::npos);
     CHECK(ctext.find("| exponential | n |") != std::string::npos);
-    CHECK(run({bin(), "report", "--db", db_path, "--out", dir + "/cmp", "--compare", "1,999"}).exit_code == 2);
-    CHECK(run({bin(), "report", "--db", db_path, "--out", dir + "/cmp", "--compare", "x"}).exit_code == 2);
+    CHECK(run({bin(), "report", "--db", db_path, "--out", dir + "/cmp", "--compare", "1,999"})
+              .exit_code == 2);
+    CHECK(run({bin(), "report", "--db", db_path, "--out", dir + "/cmp", "--compare", "x"})
+              .exit_code == 2);
     // Filters narrow the campaign; given phi_ff is said.
-    auto small = run({bin(), "analyze", "--db", db_path, "--campaign", "--json", "--no-store", "--ratio-max",
-                      "40", "--phi-ff", "0.56"});
+    auto small = run({bin(), "analyze", "--db", db_path, "--campaign", "--json", "--no-store",
+                      "--ratio-max", "40", "--phi-ff", "0.56"});
     REQUIRE(small.exit_code == 0);
     auto sj = nlohmann::json::parse(small.out);
     CHECK(sj["phi_ff"]["method"] == "given");
@@ -98,7 +106,8 @@ TEST_CASE("analyze --campaign and report on a synthetic campaign") {
     CHECK(fs::exists(out + "/trial-1.png") == false);  // trial 1 is not glass-1.15
     std::size_t trial_figs = 0;
     for (const auto& e : fs::directory_iterator(out))
-        trial_figs += e.path().filename().string().rfind("trial-", 0) == 0 && e.path().extension() == ".png";
+        trial_figs +=
+            e.path().filename().string().rfind("trial-", 0) == 0 && e.path().extension() == ".png";
     CHECK(trial_figs > 10);
     std::ifstream md(out + "/parameters.md");
     std::string table((std::istreambuf_iterator<char>(md)), {});

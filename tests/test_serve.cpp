@@ -61,7 +61,8 @@ void send_all(int fd, const std::string& s) {
 // One request on its own connection (Connection: close), read to the end.
 HttpResult request(int port, const std::string& target, const std::string& method = "GET") {
     int fd = connect_to(port);
-    send_all(fd, method + " " + target + " HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
+    send_all(fd,
+             method + " " + target + " HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
     std::string all;
     char buf[65536];
     for (;;) {
@@ -109,13 +110,15 @@ void make_database(const std::string& dir, const std::string& db) {
             f << t << "," << (t < 2 ? 0.0 : q_g_s * (t - 2)) + 0.01 * ((i * 7) % 5 - 2) << "\n";
         }
         f.close();
-        REQUIRE(run({bin(), "import", path, "--db", db, "--grain", "glass-1.15", "--aperture", std::string("D") + D})
+        REQUIRE(run({bin(), "import", path, "--db", db, "--grain", "glass-1.15", "--aperture",
+                     std::string("D") + D})
                     .exit_code == 0);
     }
 }
 
 double now_unix() {
-    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
+        .count();
 }
 
 // Reads server-sent events from `fd` until `on_event(name, data, received_unix_s)` returns false,
@@ -138,7 +141,8 @@ bool read_events(int fd, std::chrono::seconds limit, F on_event) {
             auto e = ev.find("event: "), d = ev.find("data: ");
             if (e == std::string::npos || d == std::string::npos) continue;
             auto name = ev.substr(e + 7, ev.find('\n', e) - e - 7);
-            if (!on_event(name, json::parse(ev.substr(d + 6, ev.find('\n', d) - d - 6)), got)) return true;
+            if (!on_event(name, json::parse(ev.substr(d + 6, ev.find('\n', d) - d - 6)), got))
+                return true;
         }
     }
     return false;
@@ -171,7 +175,8 @@ TEST_CASE("serve: the API reports trials exactly as trials list, samples decimat
     // The list and a filter: the same JSON as the CLI.
     auto listed = json::parse(run({bin(), "trials", "list", "--db", db, "--json"}).out);
     CHECK(get_json(s.port, "/api/trials") == listed);
-    auto big = json::parse(run({bin(), "trials", "list", "--db", db, "--json", "--D-min", "11"}).out);
+    auto big =
+        json::parse(run({bin(), "trials", "list", "--db", db, "--json", "--D-min", "11"}).out);
     CHECK(big.size() == 2);
     CHECK(get_json(s.port, "/api/trials?D_min=11") == big);
     CHECK(get_json(s.port, "/api/trials?grain=glass-1.15&status=complete").size() == 3);
@@ -182,7 +187,8 @@ TEST_CASE("serve: the API reports trials exactly as trials list, samples decimat
     CHECK(t["analysis"]["ok"] == true);
     const double q = t["analysis"]["Q_kg_s"];
     CHECK(q == Approx(10.0 * std::pow(11.9 / 8.0, 2.5) / 1000).epsilon(1e-3));  // the CSV's slope
-    CHECK(t["fit"]["slope_kg_s"].get<double>() == Approx(q).epsilon(1e-6));  // both are OLS over the window
+    CHECK(t["fit"]["slope_kg_s"].get<double>() ==
+          Approx(q).epsilon(1e-6));  // both are OLS over the window
     CHECK(t["fit"]["t_s"][0].get<double>() >= t["analysis"]["window"]["t0_s"].get<double>());
     CHECK(!t["fit"]["residuals"]["r_g"].empty());
     auto other = get_json(s.port, "/api/trials/2?window_kg=0.3,1.5");
@@ -215,8 +221,9 @@ TEST_CASE("serve: the API reports trials exactly as trials list, samples decimat
     CHECK(index.status == 200);
     CHECK(index.body.find("<title>siloflux</title>") != std::string::npos);
     CHECK(request(s.port, "/vendor/uPlot.iife.min.js").status == 200);
-    for (const char* evil : {"/../../../../etc/passwd", "/%2e%2e/%2e%2e/%2e%2e/etc/passwd", "/vendor/../../CMakeCache.txt",
-                             "//etc/passwd", "/index.html%00.js", "/api/../../etc/passwd"}) {
+    for (const char* evil : {"/../../../../etc/passwd", "/%2e%2e/%2e%2e/%2e%2e/etc/passwd",
+                             "/vendor/../../CMakeCache.txt", "//etc/passwd", "/index.html%00.js",
+                             "/api/../../etc/passwd"}) {
         auto r = request(s.port, evil);
         INFO(evil << " -> " << r.status << " " << r.body);
         CHECK((r.status == 404 || r.status == 400));
@@ -294,21 +301,26 @@ TEST_CASE("serve: bad requests answer 400, 404 or 405 with a message naming the 
         CHECK(r.err.find(needle) != std::string::npos);
     }
     Server holder({"--db", db});
-    auto busy = run({bin(), "serve", "--db", db, "--listen", "127.0.0.1:" + std::to_string(holder.port)});
+    auto busy =
+        run({bin(), "serve", "--db", db, "--listen", "127.0.0.1:" + std::to_string(holder.port)});
     INFO(busy.err);
     CHECK(busy.exit_code == 1);
     CHECK(busy.err.find(std::to_string(holder.port)) != std::string::npos);
     fs::remove_all(dir);
 }
 
-TEST_CASE("serve: a trial being recorded streams every sample in order, and a stuck client slows nothing") {
+TEST_CASE(
+    "serve: a trial being recorded streams every sample in order, and a stuck client slows "
+    "nothing") {
     auto dir = test::temp_dir();
     auto db = dir + "/t.db";
     REQUIRE(run({bin(), "catalog", "load-paper", "--db", db}).exit_code == 0);
     auto link = dir + "/balance";
-    test::Background scale({bin(), "sim-scale", "--symlink", link, "--flux-g-s", "40", "--open-at", "1"});
+    test::Background scale(
+        {bin(), "sim-scale", "--symlink", link, "--flux-g-s", "40", "--open-at", "1"});
     scale.first_line();
-    test::Background acq({bin(), "acquire", "--port", link, "--db", db, "--duration", "10", "--quiet"});
+    test::Background acq(
+        {bin(), "acquire", "--port", link, "--db", db, "--duration", "10", "--quiet"});
     Server s({"--db", db, "--poll", "0.1"});
     // Wait for the trial to show as recording.
     json live;
@@ -332,20 +344,22 @@ TEST_CASE("serve: a trial being recorded streams every sample in order, and a st
     std::vector<long> seqs;
     double worst = 0;
     bool ended = false;
-    CHECK(read_events(fd, std::chrono::seconds(60), [&](const std::string& name, const json& d, double got) {
-        if (name == "samples")
-            for (std::size_t i = 0; i < d["seq"].size(); ++i) {
-                seqs.push_back(d["seq"][i]);
-                worst = std::max(worst, got - d["wall_unix_s"][i].get<double>());
-            }
-        ended = ended || name == "end";
-        return !ended;
-    }));
+    CHECK(read_events(fd, std::chrono::seconds(60),
+                      [&](const std::string& name, const json& d, double got) {
+                          if (name == "samples")
+                              for (std::size_t i = 0; i < d["seq"].size(); ++i) {
+                                  seqs.push_back(d["seq"][i]);
+                                  worst = std::max(worst, got - d["wall_unix_s"][i].get<double>());
+                              }
+                          ended = ended || name == "end";
+                          return !ended;
+                      }));
     ::close(fd);
     ::close(stuck);
     REQUIRE(ended);
     CHECK(acq.terminate() == 0);
-    auto t = json::parse(run({bin(), "trials", "show", std::to_string(id), "--db", db, "--json"}).out);
+    auto t =
+        json::parse(run({bin(), "trials", "show", std::to_string(id), "--db", db, "--json"}).out);
     CHECK(t["status"] == "complete");
     // 10 s at 10 Hz: the stuck client did not hold the recorder back (a missed line or two at the
     // edges of the duration is the balance's timing, not the server's).
@@ -388,11 +402,13 @@ TEST_CASE("serve: a committed sample reaches the live stream within 1 s") {
         }
     });
     std::vector<double> latency;
-    read_events(fd, std::chrono::seconds(30), [&](const std::string& name, const json& ev, double got) {
-        if (name == "samples")
-            for (const auto& q : ev["seq"]) latency.push_back(got - committed[q.get<std::size_t>()]);
-        return latency.size() < 20;
-    });
+    read_events(fd, std::chrono::seconds(30),
+                [&](const std::string& name, const json& ev, double got) {
+                    if (name == "samples")
+                        for (const auto& q : ev["seq"])
+                            latency.push_back(got - committed[q.get<std::size_t>()]);
+                    return latency.size() < 20;
+                });
     writer.join();
     ::close(fd);
     w.finish({"complete", "", 20, 0});

@@ -1,8 +1,8 @@
 // simulate --campaign through the CLI: a small sweep, its resume after SIGKILL, and bad files.
-#include <catch2/catch.hpp>
 #include <SQLiteCpp/Statement.h>
-#include <nlohmann/json.hpp>
 #include <signal.h>
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
 
 #include <filesystem>
 #include <fstream>
@@ -32,9 +32,12 @@ const char* tiny_campaign = R"({
 int complete_cases(const std::string& db_path) {
     if (!fs::exists(db_path)) return 0;
     db::Database d(db_path, db::OpenMode::existing);
-    return d.sql().execAndGet(
-        "SELECT count(*) FROM trials t JOIN trial_stops s ON s.trial_id = t.id WHERE s.status = 'complete' "
-        "AND EXISTS (SELECT 1 FROM analyses a WHERE a.trial_id = t.id AND a.method = 'dem')").getInt();
+    return d.sql()
+        .execAndGet(
+            "SELECT count(*) FROM trials t JOIN trial_stops s ON s.trial_id = t.id WHERE s.status "
+            "= 'complete' "
+            "AND EXISTS (SELECT 1 FROM analyses a WHERE a.trial_id = t.id AND a.method = 'dem')")
+        .getInt();
 }
 
 }  // namespace
@@ -56,16 +59,19 @@ TEST_CASE("simulate --campaign: killed mid-way, the same command records only th
     {
         db::Database d(db_path, db::OpenMode::existing);
         CHECK(d.sql().execAndGet("PRAGMA integrity_check").getString() == "ok");
-        SQLite::Statement q(d.sql(), "SELECT json_extract(t.scenario_json, '$.case'), t.id FROM trials t "
-                                     "JOIN trial_stops s ON s.trial_id = t.id WHERE s.status = 'complete' "
-                                     "AND EXISTS (SELECT 1 FROM analyses a WHERE a.trial_id = t.id AND a.method = 'dem')");
+        SQLite::Statement q(
+            d.sql(),
+            "SELECT json_extract(t.scenario_json, '$.case'), t.id FROM trials t "
+            "JOIN trial_stops s ON s.trial_id = t.id WHERE s.status = 'complete' "
+            "AND EXISTS (SELECT 1 FROM analyses a WHERE a.trial_id = t.id AND a.method = 'dem')");
         while (q.executeStep()) before[q.getColumn(0).getString()] = q.getColumn(1).getInt64();
     }
     INFO("cases complete at the kill: " << before.size());
     REQUIRE(before.size() >= 1);
     REQUIRE(before.size() < 4);  // killed before the end, or there is nothing to resume
 
-    auto r = run({bin(), "simulate", "--campaign", file, "--db", db_path, "--jobs", "2", "--json"}, std::chrono::seconds(300));
+    auto r = run({bin(), "simulate", "--campaign", file, "--db", db_path, "--jobs", "2", "--json"},
+                 std::chrono::seconds(300));
     INFO(r.err);
     REQUIRE(r.exit_code == 0);
     auto j = nlohmann::json::parse(r.out);
@@ -75,9 +81,11 @@ TEST_CASE("simulate --campaign: killed mid-way, the same command records only th
 
     db::Database d(db_path, db::OpenMode::existing);
     // Each case has exactly one complete, counted trial; those done before kept their trial.
-    SQLite::Statement q(d.sql(), "SELECT json_extract(t.scenario_json, '$.case'), t.id, t.seed FROM trials t "
-                                 "JOIN trial_stops s ON s.trial_id = t.id WHERE s.status = 'complete' "
-                                 "AND NOT EXISTS (SELECT 1 FROM exclusions e WHERE e.trial_id = t.id)");
+    SQLite::Statement q(
+        d.sql(),
+        "SELECT json_extract(t.scenario_json, '$.case'), t.id, t.seed FROM trials t "
+        "JOIN trial_stops s ON s.trial_id = t.id WHERE s.status = 'complete' "
+        "AND NOT EXISTS (SELECT 1 FROM exclusions e WHERE e.trial_id = t.id)");
     std::map<std::string, std::int64_t> after;
     std::set<std::int64_t> seeds;
     while (q.executeStep()) {
@@ -86,10 +94,15 @@ TEST_CASE("simulate --campaign: killed mid-way, the same command records only th
         seeds.insert(q.getColumn(2).getInt64());
     }
     CHECK(after.size() == 4);
-    CHECK(seeds == std::set<std::int64_t>{5, 6, 7, 8});  // seed + case index, however the run was cut
+    CHECK(seeds ==
+          std::set<std::int64_t>{5, 6, 7, 8});  // seed + case index, however the run was cut
     for (const auto& [k, id] : before) CHECK(after[k] == id);
     // The killed trial (if the kill caught one recording) reads as interrupted, not as data.
-    CHECK(d.sql().execAndGet("SELECT count(*) FROM trial_stops WHERE status NOT IN ('complete', 'interrupted')").getInt() == 0);
+    CHECK(
+        d.sql()
+            .execAndGet(
+                "SELECT count(*) FROM trial_stops WHERE status NOT IN ('complete', 'interrupted')")
+            .getInt() == 0);
     // A third run has nothing to do.
     auto again = run({bin(), "simulate", "--campaign", file, "--db", db_path, "--json"});
     REQUIRE(again.exit_code == 0);
@@ -98,7 +111,8 @@ TEST_CASE("simulate --campaign: killed mid-way, the same command records only th
     // The campaign analysis sees the two apertures and accounts for all four trials: each one
     // in its group, or left out with its reason (at D/d = 4 an arch can stop the flow at once).
     // One second of flow: the time window is set to fit it (the default 30 s would not).
-    auto an = run({bin(), "analyze", "--db", db_path, "--campaign", "--phi-ff", "0.56", "--time-window", "0.2,0.7", "--json"});
+    auto an = run({bin(), "analyze", "--db", db_path, "--campaign", "--phi-ff", "0.56",
+                   "--time-window", "0.2,0.7", "--json"});
     INFO(an.err);
     REQUIRE(an.exit_code == 0);
     auto aj = nlohmann::json::parse(an.out);
@@ -110,7 +124,8 @@ TEST_CASE("simulate --campaign: killed mid-way, the same command records only th
     }
     for (const auto& [why, n] : aj["left_out"].items()) {
         INFO("left out: " << why);
-        if (why.rfind("status ", 0) != 0) counted += n.get<int>();  // not the killed, interrupted trial
+        if (why.rfind("status ", 0) != 0)
+            counted += n.get<int>();  // not the killed, interrupted trial
     }
     CHECK(counted == 4);
     fs::remove_all(dir);
@@ -130,16 +145,21 @@ TEST_CASE("simulate --campaign: bad campaign files and flags are refused, named,
     const std::string ok_rest = R"("grains": [{"name": "g", "d": 2}], "apertures": [8])";
     bad(R"({"name": "x", "colour": 1, )" + ok_rest + "}", "unknown key 'colour'");
     bad(R"({)" + ok_rest + "}", "needs a \"name\"");
-    bad(R"({"name": "x", "grains": [{"name": "g"}], "apertures": [8]})", "needs a \"name\" and a \"d\"");
+    bad(R"({"name": "x", "grains": [{"name": "g"}], "apertures": [8]})",
+        "needs a \"name\" and a \"d\"");
     bad(R"({"name": "x", "grains": [{"name": "g", "d": 2}], "apertures": [-8]})", "not -8");
     bad(R"({"name": "x", "repeats": 0, )" + ok_rest + "}", "'repeats'");
-    bad(R"({"name": "x", "repeats": 4294967297, )" + ok_rest + "}", "'repeats' must be a whole number 1 to 1000");
-    bad(R"({"name": "x", "seed": -3, )" + ok_rest + "}", "'seed' must be a whole number >= 0, not -3");
-    bad(R"({"name": "x", "base": {"threads": 1e300}, )" + ok_rest + "}", "'threads' must be a whole number");
+    bad(R"({"name": "x", "repeats": 4294967297, )" + ok_rest + "}",
+        "'repeats' must be a whole number 1 to 1000");
+    bad(R"({"name": "x", "seed": -3, )" + ok_rest + "}",
+        "'seed' must be a whole number >= 0, not -3");
+    bad(R"({"name": "x", "base": {"threads": 1e300}, )" + ok_rest + "}",
+        "'threads' must be a whole number");
     bad(R"({"name": "x", "base": {"D": 10}, )" + ok_rest + "}", "base.D is set per case");
     bad(R"({"name": "x", "base": {"colour": 1}, )" + ok_rest + "}", "unknown key 'colour'");
     bad(R"({"name": "x", "base": {"grains": 3}, )" + ok_rest + "}", "at least 10 grains");
-    bad(R"({"name": "x", "base": {"balance": {"noise-g": "loud"}}, )" + ok_rest + "}", "balance.noise-g");
+    bad(R"({"name": "x", "base": {"balance": {"noise-g": "loud"}}, )" + ok_rest + "}",
+        "balance.noise-g");
     bad(R"({"name": "x", "transport": "carrier pigeon", )" + ok_rest + "}", "pty or memory");
     bad("{ not json", "not valid JSON");
     auto r = run({bin(), "simulate", "--campaign", dir + "/none.json", "--db", db_path});
@@ -149,7 +169,8 @@ TEST_CASE("simulate --campaign: bad campaign files and flags are refused, named,
     auto f = run({bin(), "simulate", "--campaign", dir + "/ok.json", "--db", db_path, "--D", "12"});
     CHECK(f.exit_code == 2);
     CHECK(f.err.find("--D does not go with --campaign") != std::string::npos);
-    auto t = run({bin(), "simulate", "--campaign", dir + "/ok.json", "--db", db_path, "--transport", "wire"});
+    auto t = run({bin(), "simulate", "--campaign", dir + "/ok.json", "--db", db_path, "--transport",
+                  "wire"});
     CHECK(t.exit_code == 2);
     CHECK(t.err.find("'wire'") != std::string::npos);
     CHECK_FALSE(fs::exists(db_path));

@@ -58,7 +58,7 @@ TEST_CASE("the clock starts at the first print command, CP streams at the displa
     CHECK(b.handle("CP", 100.0).empty());
     int lines = 0;
     double last = 0;
-    for (int k = 0; k <= 40; ++k) {  // 4 s of host time at 10 Hz
+    for (int k = 0; k <= 40; ++k) {                             // 4 s of host time at 10 Hz
         auto out = b.tick(100.0 + 0.1 * k + (k ? 0.01 : 0.0));  // off the slot edges
         if (out.empty()) continue;
         ++lines;
@@ -154,7 +154,12 @@ TEST_CASE("by default the display's slots fall half a period after the host's cl
     daq::SimulatedBalanceConfig c;
     c.noise_g = 0.0;
     double t_seen = -1;
-    daq::SimulatedBalance b([&t_seen](double t) { t_seen = t; return 1000.0 * t; }, c);
+    daq::SimulatedBalance b(
+        [&t_seen](double t) {
+            t_seen = t;
+            return 1000.0 * t;
+        },
+        c);
     b.handle("CP", 10.0);
     CHECK(b.tick(10.04).empty());
     auto line = b.tick(10.051);

@@ -27,8 +27,8 @@ ApertureFields::ApertureFields(double D, double d) : D_(D), d_(d), dx_(d / 10.0)
         }
 }
 
-void ApertureFields::add_snapshot(double t_s, const std::vector<Vec3>& x, const std::vector<Vec3>& v,
-                                  const std::vector<double>& r) {
+void ApertureFields::add_snapshot(double t_s, const std::vector<Vec3>& x,
+                                  const std::vector<Vec3>& v, const std::vector<double>& r) {
     const double R = D_ / 2.0;
     const std::size_t nc = cx_.size();
     std::vector<double> phi(nc, 0.0), phiu(nc, 0.0);
@@ -74,7 +74,8 @@ void ApertureFields::add_snapshot(double t_s, const std::vector<Vec3>& x, const 
             }
     }
     double s_phi = 0, s_uphi = 0;
-    std::vector<double> b_phi(static_cast<std::size_t>(nbins_), 0.0), b_uphi(static_cast<std::size_t>(nbins_), 0.0);
+    std::vector<double> b_phi(static_cast<std::size_t>(nbins_), 0.0),
+        b_uphi(static_cast<std::size_t>(nbins_), 0.0);
     for (std::size_t c = 0; c < nc; ++c) {
         int b = cell_bin_[c];
         if (b < 0) continue;
@@ -85,7 +86,13 @@ void ApertureFields::add_snapshot(double t_s, const std::vector<Vec3>& x, const 
         b_phi[static_cast<std::size_t>(b)] += f;
         b_uphi[static_cast<std::size_t>(b)] += fu;
     }
-    Snap sn{t_s, s_phi / ncells_in_, s_uphi / ncells_in_, s_phi > 0 ? s_uphi / s_phi : 0.0, s_phi > 0, {}, {}};
+    Snap sn{t_s,
+            s_phi / ncells_in_,
+            s_uphi / ncells_in_,
+            s_phi > 0 ? s_uphi / s_phi : 0.0,
+            s_phi > 0,
+            {},
+            {}};
     for (int b = 0; b < nbins_; ++b) {
         auto B = static_cast<std::size_t>(b);
         sn.bin_phi.push_back(bin_cells_[B] ? b_phi[B] / bin_cells_[B] : 0.0);
@@ -101,7 +108,8 @@ ApertureFields::Result ApertureFields::result(double t0, double t1) const {
     r.area_m2 = M_PI * D_ * D_ / 4.0;
     double phi = 0, uphi = 0, uph = 0;
     int nph = 0;
-    std::vector<double> bphi(static_cast<std::size_t>(nbins_), 0.0), bu(static_cast<std::size_t>(nbins_), 0.0);
+    std::vector<double> bphi(static_cast<std::size_t>(nbins_), 0.0),
+        bu(static_cast<std::size_t>(nbins_), 0.0);
     std::vector<int> bun(static_cast<std::size_t>(nbins_), 0);
     for (const auto& s : snaps_) {
         if (s.t < t0 || s.t > t1) continue;

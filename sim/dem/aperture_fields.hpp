@@ -21,23 +21,23 @@ struct ApertureFields {
 
     struct Result {
         int snapshots = 0;
-        double phi_A = 0;         // <phi>_A, the mean solid fraction over the aperture
-        double uphi_A = 0;        // <u_z phi>_A (u_z > 0 downwards), m/s
-        double u_phase_A = 0;     // the paper's <u_z>_A: time mean of sum(phi u) / sum(phi)
-        double u_area_A = 0;      // the plain area average of the binned velocity profile
-        double u_centre = 0;      // u_c: the central bin of the profile
+        double phi_A = 0;             // <phi>_A, the mean solid fraction over the aperture
+        double uphi_A = 0;            // <u_z phi>_A (u_z > 0 downwards), m/s
+        double u_phase_A = 0;         // the paper's <u_z>_A: time mean of sum(phi u) / sum(phi)
+        double u_area_A = 0;          // the plain area average of the binned velocity profile
+        double u_centre = 0;          // u_c: the central bin of the profile
         double covariance_error = 0;  // |<u phi>_A - <u>_A <phi>_A| / <u phi>_A
-        double area_m2 = 0;                  // A = pi D^2 / 4
-        double flux_kg_s(double rho) const;  // rho_g A <u_z phi>_A
+        double area_m2 = 0;           // A = pi D^2 / 4
+        double flux_kg_s(double rho) const;   // rho_g A <u_z phi>_A
         std::vector<double> r_m, phi_r, u_r;  // radial profiles, bins of d/2 out to R
     };
     // Time averages over the snapshots with t0 <= t <= t1 (the steady interval).
     Result result(double t0_s, double t1_s) const;
 
-private:
+  private:
     double D_, d_, dx_, h_;
-    int n_;  // cells per side
-    std::vector<int> cell_bin_;   // radial bin of each cell, -1 outside the aperture
+    int n_;                        // cells per side
+    std::vector<int> cell_bin_;    // radial bin of each cell, -1 outside the aperture
     std::vector<double> cx_, cy_;  // cell centres
     int ncells_in_ = 0, nbins_ = 0;
     std::vector<int> bin_cells_;

@@ -24,12 +24,12 @@ inline Vec3 cross(Vec3 a, Vec3 b) {
 inline double norm(Vec3 a) { return std::sqrt(dot(a, a)); }
 
 struct Material {
-    double E = 1e6;     // Young's modulus, Pa
-    double nu = 0.2;    // Poisson ratio
-    double e = 0.5;     // coefficient of restitution
-    double mu_s = 0.5;  // sliding friction
-    double mu_r = 0.01; // rolling friction (CDT)
-    double rho = 2500;  // kg/m3
+    double E = 1e6;      // Young's modulus, Pa
+    double nu = 0.2;     // Poisson ratio
+    double e = 0.5;      // coefficient of restitution
+    double mu_s = 0.5;   // sliding friction
+    double mu_r = 0.01;  // rolling friction (CDT)
+    double rho = 2500;   // kg/m3
 };
 
 // Effective properties of a pair of one material (a wall uses the grain's own material):
@@ -62,7 +62,8 @@ struct NormalContact {
     double Fn_elastic = 0;  // k_n dn: what CDT rolling friction uses
     double kt = 0, gt = 0;  // tangential spring and damping
 };
-inline NormalContact hertz_normal(double dn, double vn, double Rstar, double mstar, const PairProps& p) {
+inline NormalContact hertz_normal(double dn, double vn, double Rstar, double mstar,
+                                  const PairProps& p) {
     constexpr double c = 1.8257418583505538;  // 2 sqrt(5/6)
     NormalContact out;
     double sq = std::sqrt(Rstar * dn);
@@ -82,7 +83,8 @@ inline NormalContact hertz_normal(double dn, double vn, double Rstar, double mst
 //   xi += vt dt; xi -= (xi . n) n;  F_t = -k_t xi
 //   |F_t| > mu_s |F_n|: F_t scaled to mu_s |F_n|, xi = -F_t / k_t (sliding, no damping)
 //   else:                F_t -= g_t vt (sticking)
-inline Vec3 tangential_history(Vec3& xi, Vec3 vt, Vec3 n, double dt, const NormalContact& nc, double mu_s) {
+inline Vec3 tangential_history(Vec3& xi, Vec3 vt, Vec3 n, double dt, const NormalContact& nc,
+                               double mu_s) {
     // Written without branches (both cases computed, one chosen), so that a loop over many
     // contacts can be vectorized; each case computes what it would alone.
     xi = xi + dt * vt;

@@ -31,8 +31,8 @@
 #else
 #define SILOFLUX_HOT
 #endif
-// The loops of the kernel, the scan and the step have no dependence between iterations (their writes go to
-// distinct slots): tell GCC, which otherwise cannot prove it through the index arrays.
+// The loops of the kernel, the scan and the step have no dependence between iterations (their
+// writes go to distinct slots): tell GCC, which otherwise cannot prove it through the index arrays.
 #if defined(__GNUC__) && !defined(__clang__)
 #define SILOFLUX_IVDEP _Pragma("GCC ivdep")
 #else
@@ -70,21 +70,24 @@ inline void prefetch_write(const char* p) {
 // at a time (so that the requests overlap the work between two calls, rather than filling the
 // core's queue of misses at once). Only a hint: nothing depends on it but the time.
 class LinePrefetcher {
-public:
+  public:
     void add(const void* p, std::size_t bytes, bool write) {
-        if (n_ < regions_.size() && bytes > 0) regions_[n_++] = {static_cast<const char*>(p), bytes, write};
+        if (n_ < regions_.size() && bytes > 0)
+            regions_[n_++] = {static_cast<const char*>(p), bytes, write};
     }
     void issue(int lines) {
         for (; lines > 0 && at_ < n_; --lines) {
             const Region& r = regions_[at_];
-            if (r.write) prefetch_write(r.p + off_);
-            else __builtin_prefetch(r.p + off_, 0, 3);
+            if (r.write)
+                prefetch_write(r.p + off_);
+            else
+                __builtin_prefetch(r.p + off_, 0, 3);
             off_ += 64;
             if (off_ >= r.bytes) ++at_, off_ = 0;
         }
     }
 
-private:
+  private:
     struct Region {
         const char* p;
         std::size_t bytes;
@@ -114,63 +117,78 @@ double SiloConfig::rayleigh_time_s() const {
 double SiloConfig::hertz_time_s() const {
     // The fastest impacts: grains rained in from about four column heights, or the jet.
     double r = 0.5 * d_m, m = material.rho * 4.0 / 3.0 * M_PI * r * r * r;
-    double H = 4.0 * grains * m / (material.rho * 0.6 * M_PI * 0.25 * silo_d_m * silo_d_m) + 10 * d_m;
+    double H =
+        4.0 * grains * m / (material.rho * 0.6 * M_PI * 0.25 * silo_d_m * silo_d_m) + 10 * d_m;
     double v = std::sqrt(2.0 * g * H) + 1.0;
     PairProps p = pair_props(material);
     return hertz_time(m / 2.0, r / 2.0, p.Ystar, v);
 }
 
-double SiloConfig::safe_dt() const { return dt_fraction * std::min(rayleigh_time_s(), hertz_time_s()); }
+double SiloConfig::safe_dt() const {
+    return dt_fraction * std::min(rayleigh_time_s(), hertz_time_s());
+}
 
 void SiloConfig::validate() const {
     auto positive = [](const char* name, double v) {
-        if (!(v > 0) || !std::isfinite(v)) throw std::invalid_argument(fmt::format("{} must be > 0, not {}", name, v));
+        if (!(v > 0) || !std::isfinite(v))
+            throw std::invalid_argument(fmt::format("{} must be > 0, not {}", name, v));
     };
     positive("d", d_m);
     positive("D (aperture)", D_m);
     positive("silo diameter", silo_d_m);
     positive("E", material.E);
     positive("density", material.rho);
-    if (!(g >= 0) || !std::isfinite(g)) throw std::invalid_argument(fmt::format("g must be >= 0, not {}", g));
+    if (!(g >= 0) || !std::isfinite(g))
+        throw std::invalid_argument(fmt::format("g must be >= 0, not {}", g));
     if (!(d_std_m >= 0 && d_std_m < 0.3 * d_m))
         throw std::invalid_argument(fmt::format("d std must be 0 to 0.3 d, not {} m", d_std_m));
     if (!(material.nu > -1 && material.nu < 0.5))
-        throw std::invalid_argument(fmt::format("Poisson ratio must lie in (-1, 0.5), not {}", material.nu));
+        throw std::invalid_argument(
+            fmt::format("Poisson ratio must lie in (-1, 0.5), not {}", material.nu));
     if (!(material.e > 0 && material.e <= 1))
-        throw std::invalid_argument(fmt::format("restitution must lie in (0, 1], not {}", material.e));
+        throw std::invalid_argument(
+            fmt::format("restitution must lie in (0, 1], not {}", material.e));
     if (!(material.mu_s >= 0)) throw std::invalid_argument("sliding friction must be >= 0");
     if (!(material.mu_r >= 0)) throw std::invalid_argument("rolling friction must be >= 0");
     if (!(D_m < silo_d_m))
-        throw std::invalid_argument(fmt::format("the aperture ({} mm) must be smaller than the silo ({} mm)",
-                                                D_m * 1e3, silo_d_m * 1e3));
+        throw std::invalid_argument(
+            fmt::format("the aperture ({} mm) must be smaller than the silo ({} mm)", D_m * 1e3,
+                        silo_d_m * 1e3));
     if (!(silo_d_m > 4 * max_radius()))
         throw std::invalid_argument("the silo must be wider than two grain diameters");
     // The cell grid spans the silo's width in cells of about d: bounded so that its size stays
     // an int and its memory sane. 1000 d is five times the paper's widest (20 cm of 1 mm grains).
     if (!(silo_d_m <= 1000 * d_m))
-        throw std::invalid_argument(fmt::format("the silo ({} mm) must be at most 1000 grain diameters wide ({} mm)",
-                                                silo_d_m * 1e3, 1000 * d_m * 1e3));
+        throw std::invalid_argument(
+            fmt::format("the silo ({} mm) must be at most 1000 grain diameters wide ({} mm)",
+                        silo_d_m * 1e3, 1000 * d_m * 1e3));
     if (grains < 0 || grains > max_grains)
-        throw std::invalid_argument(fmt::format("grains must be 0 to {}, not {}", max_grains, grains));
-    if (threads < 1 || threads > 256) throw std::invalid_argument(fmt::format("threads must be 1 to 256, not {}", threads));
+        throw std::invalid_argument(
+            fmt::format("grains must be 0 to {}, not {}", max_grains, grains));
+    if (threads < 1 || threads > 256)
+        throw std::invalid_argument(fmt::format("threads must be 1 to 256, not {}", threads));
     if (!(pack_fall_s > 0 && pack_fall_s <= 60))
-        throw std::invalid_argument(fmt::format("the packed fill's fall time must be 0 to 60 s, not {}", pack_fall_s));
+        throw std::invalid_argument(
+            fmt::format("the packed fill's fall time must be 0 to 60 s, not {}", pack_fall_s));
     if (!(skin_d > 0 && skin_d <= 2)) throw std::invalid_argument("skin must be 0 to 2 d");
     if (!(dt_fraction > 0 && dt_fraction <= max_dt_fraction))
-        throw std::invalid_argument(fmt::format("dt fraction must be 0 to {}, not {}", max_dt_fraction, dt_fraction));
-    if (!(dt >= 0) || !std::isfinite(dt)) throw std::invalid_argument(fmt::format("dt must be >= 0 (0: automatic), not {}", dt));
+        throw std::invalid_argument(
+            fmt::format("dt fraction must be 0 to {}, not {}", max_dt_fraction, dt_fraction));
+    if (!(dt >= 0) || !std::isfinite(dt))
+        throw std::invalid_argument(fmt::format("dt must be >= 0 (0: automatic), not {}", dt));
     // A step far below the safe one gains nothing and makes a second of silo take days; the
     // step counts derived from it must also stay in range.
     const double t_rayleigh = rayleigh_time_s(), t_hertz = hertz_time_s(), safe = safe_dt();
     if (dt > 0 && dt < 1e-3 * safe)
-        throw std::invalid_argument(fmt::format("time step {:.3g} s is below a thousandth of the safe step ({:.3g} s)",
-                                                dt, safe));
+        throw std::invalid_argument(fmt::format(
+            "time step {:.3g} s is below a thousandth of the safe step ({:.3g} s)", dt, safe));
     const double limit = max_dt_fraction * std::min(t_rayleigh, t_hertz);
     if (dt > limit)
-        throw std::invalid_argument(fmt::format(
-            "time step {:.3g} s is unsafe: it exceeds {} of the Rayleigh time ({:.3g} s) or of the Hertz "
-            "time ({:.3g} s); use {:.3g} s or less (safe default: {:.3g} s)",
-            dt, max_dt_fraction, t_rayleigh, t_hertz, limit, safe));
+        throw std::invalid_argument(
+            fmt::format("time step {:.3g} s is unsafe: it exceeds {} of the Rayleigh time ({:.3g} "
+                        "s) or of the Hertz "
+                        "time ({:.3g} s); use {:.3g} s or less (safe default: {:.3g} s)",
+                        dt, max_dt_fraction, t_rayleigh, t_hertz, limit, safe));
 }
 
 // ---- set-up --------------------------------------------------------------------------------
@@ -204,7 +222,8 @@ int Silo::team() const {
 
 std::pair<std::size_t, std::size_t> Silo::span(std::size_t t, std::size_t nt) const {
     const std::size_t N = x_.size();
-    if (range_start_.size() == nt + 1 && range_start_.back() == N) return {range_start_[t], range_start_[t + 1]};
+    if (range_start_.size() == nt + 1 && range_start_.back() == N)
+        return {range_start_[t], range_start_[t + 1]};
     return {N * t / nt, N * (t + 1) / nt};
 }
 
@@ -213,7 +232,7 @@ std::pair<std::size_t, std::size_t> Silo::span(std::size_t t, std::size_t nt) co
 template <class F>
 void Silo::on_spans(F&& f) {
     const int nt = team();
-    #pragma omp parallel num_threads(nt) if (nt > 1)
+#pragma omp parallel num_threads(nt) if (nt > 1)
     {
         std::size_t t = 0;
 #ifdef _OPENMP
@@ -262,7 +281,9 @@ SILOFLUX_HOT void Silo::build_neighbours() {
     struct Timer {
         double& sum;
         std::chrono::steady_clock::time_point t0 = std::chrono::steady_clock::now();
-        ~Timer() { sum += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); }
+        ~Timer() {
+            sum += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        }
     } timer{build_s_};
     sync_cross_history();
     const std::size_t N = x_.size();
@@ -275,7 +296,9 @@ SILOFLUX_HOT void Silo::build_neighbours() {
     std::vector<Extent> extent(nts);
     on_spans([&](std::size_t t, std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i)
-            if (active_[i]) extent[t].hi = std::max(extent[t].hi, z_[i]), extent[t].lo = std::min(extent[t].lo, z_[i]);
+            if (active_[i])
+                extent[t].hi = std::max(extent[t].hi, z_[i]),
+                extent[t].lo = std::min(extent[t].lo, z_[i]);
     });
     double zmax = 0, zmin = std::numeric_limits<double>::max();
     for (const Extent& x : extent) zmax = std::max(zmax, x.hi), zmin = std::min(zmin, x.lo);
@@ -288,11 +311,15 @@ SILOFLUX_HOT void Silo::build_neighbours() {
     const std::size_t ncell = static_cast<std::size_t>(nx_) * ny_ * nz_;
     auto cell_xyz = [&](std::size_t i) {
         return std::array<std::size_t, 3>{
-            static_cast<std::size_t>(std::clamp(static_cast<int>((x_[i] - gx0_) / cell_), 0, nx_ - 1)),
-            static_cast<std::size_t>(std::clamp(static_cast<int>((y_[i] - gy0_) / cell_), 0, ny_ - 1)),
-            static_cast<std::size_t>(std::clamp(static_cast<int>((z_[i] - gz0_) / cell_), 0, nz_ - 1))};
+            static_cast<std::size_t>(
+                std::clamp(static_cast<int>((x_[i] - gx0_) / cell_), 0, nx_ - 1)),
+            static_cast<std::size_t>(
+                std::clamp(static_cast<int>((y_[i] - gy0_) / cell_), 0, ny_ - 1)),
+            static_cast<std::size_t>(
+                std::clamp(static_cast<int>((z_[i] - gz0_) / cell_), 0, nz_ - 1))};
     };
-    const auto nx = static_cast<std::size_t>(nx_), ny = static_cast<std::size_t>(ny_), nz = static_cast<std::size_t>(nz_);
+    const auto nx = static_cast<std::size_t>(nx_), ny = static_cast<std::size_t>(ny_),
+               nz = static_cast<std::size_t>(nz_);
     auto cell_of = [&](std::size_t i) {
         const auto c = cell_xyz(i);
         return (c[2] * ny + c[1]) * nx + c[0];
@@ -302,13 +329,14 @@ SILOFLUX_HOT void Silo::build_neighbours() {
         // is a plane across the column: horizontal if the cells go in order of z (then y, x),
         // vertical if in order of x (then y, z). The pairs across a cut cost the most per pair:
         // their grains' cache lines go from one core to the other every step (80-280 ns a line on
-        // this project's machines, as the host places them). So the order with the smaller cut is taken: a horizontal
-        // cut has the silo's section, pi R^2; a vertical one through the axis 2 R H, with H the
-        // height the grains span. The choice depends on the grains alone, never on the thread
-        // count, so one thread and several still compute the same.
+        // this project's machines, as the host places them). So the order with the smaller cut is
+        // taken: a horizontal cut has the silo's section, pi R^2; a vertical one through the axis 2
+        // R H, with H the height the grains span. The choice depends on the grains alone, never on
+        // the thread count, so one thread and several still compute the same.
         using Order = SiloConfig::SortOrder;
-        sorted_by_x_ = cfg_.sort_order == Order::x ||
-                       (cfg_.sort_order == Order::automatic && 2.0 * R_cyl_ * (zmax - zmin) < M_PI * R_cyl_ * R_cyl_);
+        sorted_by_x_ =
+            cfg_.sort_order == Order::x || (cfg_.sort_order == Order::automatic &&
+                                            2.0 * R_cyl_ * (zmax - zmin) < M_PI * R_cyl_ * R_cyl_);
         std::vector<std::size_t> key(N);
         auto x_major = [&](std::size_t i) {
             const auto c = cell_xyz(i);
@@ -326,12 +354,14 @@ SILOFLUX_HOT void Silo::build_neighbours() {
     });
     for (std::size_t i = 0; i < N; ++i) cell_start_[cell_idx[i] + 1] += active_[i];
     int most = 0;  // the most grains in one cell: 27 of those bound a grain's candidates
-    for (std::size_t c = 0; c < ncell; ++c) most = std::max(most, cell_start_[c + 1]), cell_start_[c + 1] += cell_start_[c];
+    for (std::size_t c = 0; c < ncell; ++c)
+        most = std::max(most, cell_start_[c + 1]), cell_start_[c + 1] += cell_start_[c];
     cell_items_.assign(static_cast<std::size_t>(cell_start_[ncell]), 0);
     {
         std::vector<int> fill(cell_start_.begin(), cell_start_.end() - 1);
         for (std::size_t i = 0; i < N; ++i)
-            if (active_[i]) cell_items_[static_cast<std::size_t>(fill[cell_idx[i]]++)] = static_cast<int>(i);
+            if (active_[i])
+                cell_items_[static_cast<std::size_t>(fill[cell_idx[i]]++)] = static_cast<int>(i);
     }
     // Pass 1: candidates per grain; pass 2: fill, sorted by j, carrying the shear history of
     // contacts that existed before.
@@ -339,58 +369,62 @@ SILOFLUX_HOT void Silo::build_neighbours() {
     auto& rows = rows_;
     rows.resize(N);
     on_spans([&](std::size_t, std::size_t b, std::size_t e) {
-    // The arrays through local pointers (a row's push_back in the loop made the compiler load the
-    // members' data pointers again for every candidate), and the pairs found go to a buffer of
-    // indices with room for every candidate, written without a branch, sorted, then put in the row.
-    const double *px = x_.data(), *py = y_.data(), *pz = z_.data(), *pr = r_.data();
-    std::vector<int> found(27 * static_cast<std::size_t>(most) + 1);
-    const int *items = cell_items_.data(), *starts = cell_start_.data();
-    const double skin = skin_;
-    const int gnx = nx_, gny = ny_, gnz = nz_;
-    for (std::size_t i = b; i < e; ++i) {
-        rows[i].clear();
-        if (!active_[i]) continue;
-        auto& row = rows[i];
-        std::size_t c = cell_idx[i];
-        int cx = static_cast<int>(c % gnx), cy = static_cast<int>((c / gnx) % gny), cz = static_cast<int>(c / (static_cast<std::size_t>(gnx) * gny));
-        const double xi = px[i], yi = py[i], zi = pz[i], ri = pr[i];
-        const int ii = static_cast<int>(i);
-        std::size_t n = 0;
-        for (int dz = -1; dz <= 1; ++dz)
-            for (int dy = -1; dy <= 1; ++dy)
-                for (int dx = -1; dx <= 1; ++dx) {
-                    int X = cx + dx, Y = cy + dy, Z = cz + dz;
-                    if (X < 0 || Y < 0 || Z < 0 || X >= gnx || Y >= gny || Z >= gnz) continue;
-                    std::size_t cc = (static_cast<std::size_t>(Z) * gny + Y) * gnx + X;
-                    // A cell's grains are in increasing index (filled so, above): each pair once,
-                    // from its lower index, so only the cell's grains above i, taken from its end.
-                    // (The row is sorted by j below: the order taken here does not matter.)
-                    for (int k = starts[cc + 1] - 1; k >= starts[cc]; --k) {
-                        const int j = items[k];
-                        if (j <= ii) break;
-                        const double ddx = xi - px[j], ddy = yi - py[j], ddz = zi - pz[j];
-                        const double cut = ri + pr[j] + skin;
-                        found[n] = j;
-                        n += static_cast<std::size_t>(ddx * ddx + ddy * ddy + ddz * ddz < cut * cut);
+        // The arrays through local pointers (a row's push_back in the loop made the compiler load
+        // the members' data pointers again for every candidate), and the pairs found go to a buffer
+        // of indices with room for every candidate, written without a branch, sorted, then put in
+        // the row.
+        const double *px = x_.data(), *py = y_.data(), *pz = z_.data(), *pr = r_.data();
+        std::vector<int> found(27 * static_cast<std::size_t>(most) + 1);
+        const int *items = cell_items_.data(), *starts = cell_start_.data();
+        const double skin = skin_;
+        const int gnx = nx_, gny = ny_, gnz = nz_;
+        for (std::size_t i = b; i < e; ++i) {
+            rows[i].clear();
+            if (!active_[i]) continue;
+            auto& row = rows[i];
+            std::size_t c = cell_idx[i];
+            int cx = static_cast<int>(c % gnx), cy = static_cast<int>((c / gnx) % gny),
+                cz = static_cast<int>(c / (static_cast<std::size_t>(gnx) * gny));
+            const double xi = px[i], yi = py[i], zi = pz[i], ri = pr[i];
+            const int ii = static_cast<int>(i);
+            std::size_t n = 0;
+            for (int dz = -1; dz <= 1; ++dz)
+                for (int dy = -1; dy <= 1; ++dy)
+                    for (int dx = -1; dx <= 1; ++dx) {
+                        int X = cx + dx, Y = cy + dy, Z = cz + dz;
+                        if (X < 0 || Y < 0 || Z < 0 || X >= gnx || Y >= gny || Z >= gnz) continue;
+                        std::size_t cc = (static_cast<std::size_t>(Z) * gny + Y) * gnx + X;
+                        // A cell's grains are in increasing index (filled so, above): each pair
+                        // once, from its lower index, so only the cell's grains above i, taken from
+                        // its end. (The row is sorted by j below: the order taken here does not
+                        // matter.)
+                        for (int k = starts[cc + 1] - 1; k >= starts[cc]; --k) {
+                            const int j = items[k];
+                            if (j <= ii) break;
+                            const double ddx = xi - px[j], ddy = yi - py[j], ddz = zi - pz[j];
+                            const double cut = ri + pr[j] + skin;
+                            found[n] = j;
+                            n += static_cast<std::size_t>(ddx * ddx + ddy * ddy + ddz * ddz <
+                                                          cut * cut);
+                        }
                     }
+            std::sort(found.begin(), found.begin() + static_cast<std::ptrdiff_t>(n));
+            row.resize(n);
+            for (std::size_t m = 0; m < n; ++m) row[m].first = found[m];
+            // Merge with the old row (sorted by j as well), through local pointers: the stores into
+            // the row made the compiler load its size and the old list's data again at every slot.
+            if (i + 1 < nb_start_.size()) {
+                const int* old_j = nb_j_.data();
+                const Vec3* old_xi = nb_xi_.data();
+                auto* nw = row.data();
+                std::size_t k = 0;
+                for (std::size_t o = nb_start_[i], o1 = nb_start_[i + 1]; o < o1 && k < n; ++o) {
+                    const int j = old_j[o];
+                    while (k < n && nw[k].first < j) ++k;
+                    if (k < n && nw[k].first == j) nw[k].second = old_xi[o];
                 }
-        std::sort(found.begin(), found.begin() + static_cast<std::ptrdiff_t>(n));
-        row.resize(n);
-        for (std::size_t m = 0; m < n; ++m) row[m].first = found[m];
-        // Merge with the old row (sorted by j as well), through local pointers: the stores into
-        // the row made the compiler load its size and the old list's data again at every slot.
-        if (i + 1 < nb_start_.size()) {
-            const int* old_j = nb_j_.data();
-            const Vec3* old_xi = nb_xi_.data();
-            auto* nw = row.data();
-            std::size_t k = 0;
-            for (std::size_t o = nb_start_[i], o1 = nb_start_[i + 1]; o < o1 && k < n; ++o) {
-                const int j = old_j[o];
-                while (k < n && nw[k].first < j) ++k;
-                if (k < n && nw[k].first == j) nw[k].second = old_xi[o];
             }
         }
-    }
     });
     nb_start_.assign(N + 1, 0);
     for (std::size_t i = 0; i < N; ++i) nb_start_[i + 1] = nb_start_[i] + rows[i].size();
@@ -399,15 +433,15 @@ SILOFLUX_HOT void Silo::build_neighbours() {
     nb_xi_.resize(pairs);
     x0_.resize(N), y0_.resize(N), z0_.resize(N);
     on_spans([&](std::size_t, std::size_t b, std::size_t e) {
-    for (std::size_t i = b; i < e; ++i) {
-        std::size_t o = nb_start_[i];
-        for (const auto& [j, xi] : rows[i]) {
-            nb_j_[o] = j;
-            nb_xi_[o] = xi;
-            ++o;
+        for (std::size_t i = b; i < e; ++i) {
+            std::size_t o = nb_start_[i];
+            for (const auto& [j, xi] : rows[i]) {
+                nb_j_[o] = j;
+                nb_xi_[o] = xi;
+                ++o;
+            }
         }
-    }
-    for (std::size_t i = b; i < e; ++i) x0_[i] = x_[i], y0_[i] = y_[i], z0_[i] = z_[i];
+        for (std::size_t i = b; i < e; ++i) x0_[i] = x_[i], y0_[i] = y_[i], z0_[i] = z_[i];
     });
 }
 
@@ -419,15 +453,16 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
     const std::size_t N = x_.size();
     std::vector<std::size_t> perm(N);  // new -> old
     for (std::size_t i = 0; i < N; ++i) perm[i] = i;
-    std::stable_sort(perm.begin(), perm.end(), [&](std::size_t a, std::size_t b) { return key[a] < key[b]; });
+    std::stable_sort(perm.begin(), perm.end(),
+                     [&](std::size_t a, std::size_t b) { return key[a] < key[b]; });
     std::vector<std::size_t> inv(N);  // old -> new
     for (std::size_t i = 0; i < N; ++i) inv[perm[i]] = i;
     auto apply = [&](auto& a) {
         auto old = a;
         for (std::size_t i = 0; i < N; ++i) a[i] = old[perm[i]];
     };
-    for (auto* a : {&x_, &y_, &z_, &vx_, &vy_, &vz_, &wx_, &wy_, &wz_, &fx_, &fy_, &fz_, &tx_, &ty_, &tz_, &r_, &m_,
-                    &inv_m_, &inv_I_, &x0_, &y0_, &z0_})
+    for (auto* a : {&x_,  &y_,  &z_,  &vx_, &vy_, &vz_, &wx_,    &wy_,    &wz_, &fx_, &fy_,
+                    &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &inv_m_, &inv_I_, &x0_, &y0_, &z0_})
         apply(*a);
     apply(active_);
     if (touching_.size() == N) apply(touching_);  // (only the threads' work estimate)
@@ -445,12 +480,15 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
             const Vec3 xi = nb_xi_[k];
             if (xi.x == 0 && xi.y == 0 && xi.z == 0) continue;
             std::size_t A = inv[a], B = inv[static_cast<std::size_t>(nb_j_[k])];
-            if (A < B) rows[A].push_back({static_cast<int>(B), xi});
-            else rows[B].push_back({static_cast<int>(A), -xi});
+            if (A < B)
+                rows[A].push_back({static_cast<int>(B), xi});
+            else
+                rows[B].push_back({static_cast<int>(A), -xi});
         }
     nb_start_.assign(N + 1, 0);
     for (std::size_t i = 0; i < N; ++i) {
-        std::sort(rows[i].begin(), rows[i].end(), [](const auto& p, const auto& q) { return p.first < q.first; });
+        std::sort(rows[i].begin(), rows[i].end(),
+                  [](const auto& p, const auto& q) { return p.first < q.first; });
         nb_start_[i + 1] = nb_start_[i] + rows[i].size();
     }
     nb_j_.resize(nb_start_[N]);
@@ -528,7 +566,8 @@ SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b, const int* J_, Vec3* XI_) {
             const double dn = rsum - dist;
             const Vec3 wi{WX[i], WY[i], WZ[i]}, wj{WX[j], WY[j], WZ[j]};
             const Vec3 wsum = ri * wi + rj * wj;
-            const Vec3 vrel = (Vec3{VX[i], VY[i], VZ[i]} - Vec3{VX[j], VY[j], VZ[j]}) - cross(wsum, n);
+            const Vec3 vrel =
+                (Vec3{VX[i], VY[i], VZ[i]} - Vec3{VX[j], VY[j], VZ[j]}) - cross(wsum, n);
             const double vn = dot(vrel, n);
             const Vec3 vt = vrel - vn * n;
             const double mi = M[i], mj = M[j];
@@ -544,7 +583,8 @@ SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b, const int* J_, Vec3* XI_) {
             sx[q] = xi.x, sy[q] = xi.y, sz[q] = xi.z;
         }
     }
-    for (std::size_t q = 0; q < b.n; ++q) XI_[static_cast<std::size_t>(BK[q])] = {sx[q], sy[q], sz[q]};
+    for (std::size_t q = 0; q < b.n; ++q)
+        XI_[static_cast<std::size_t>(BK[q])] = {sx[q], sy[q], sz[q]};
 }
 
 // Which of the listed pairs in slots [K0, K1) touch, into batch.touch (0 or 1, indexed from K0;
@@ -553,7 +593,8 @@ SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b, const int* J_, Vec3* XI_) {
 // without branches over a block's slots, which GCC vectorizes. A removed grain needs no check
 // here: it was moved to `removed_z`, far from every grain in the silo (handle_outflow); the
 // pairs of two removed grains are dropped by the caller.
-SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, const int* upper, PairBatch& batch) {
+SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, const int* upper,
+                                   PairBatch& batch) {
     if (K1 == K0) return;  // (no slots: the arrays may be empty)
     const double* __restrict X = x_.data();
     const double* __restrict Y = y_.data();
@@ -579,7 +620,8 @@ SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, const int* up
 // The walls' forces and torques on grain i, added to F and T: the base plane over its solid part
 // (everywhere while plugged), the hole's rim edge, the cylinder. A wall is at rest; R* = r_i,
 // m* = m_i.
-[[gnu::always_inline]] inline void Silo::wall_contacts(std::size_t i, const GrainState& gi, Vec3& F, Vec3& T) {
+[[gnu::always_inline]] inline void Silo::wall_contacts(std::size_t i, const GrainState& gi, Vec3& F,
+                                                       Vec3& T) {
     const double ri = gi.r, mi = gi.m;
     const double mu_s = cfg_.material.mu_s, mu_r = cfg_.material.mu_r;
     auto wall = [&](Vec3 n, double dn, Vec3& hist) {
@@ -626,12 +668,15 @@ SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, const int* up
 
 // Stores grain i's force and torque and, with kick_h > 0, gives it the step's second half kick
 // (while the grain is in cache).
-[[gnu::always_inline]] inline void Silo::finish_grain(std::size_t i, Vec3 F, Vec3 T, double kick_h) {
+[[gnu::always_inline]] inline void Silo::finish_grain(std::size_t i, Vec3 F, Vec3 T,
+                                                      double kick_h) {
     fx_[i] = F.x, fy_[i] = F.y, fz_[i] = F.z;
     tx_[i] = T.x, ty_[i] = T.y, tz_[i] = T.z;
     if (kick_h > 0) {
-        vx_[i] += kick_h * F.x * inv_m_[i], vy_[i] += kick_h * F.y * inv_m_[i], vz_[i] += kick_h * F.z * inv_m_[i];
-        wx_[i] += kick_h * T.x * inv_I_[i], wy_[i] += kick_h * T.y * inv_I_[i], wz_[i] += kick_h * T.z * inv_I_[i];
+        vx_[i] += kick_h * F.x * inv_m_[i], vy_[i] += kick_h * F.y * inv_m_[i],
+            vz_[i] += kick_h * F.z * inv_m_[i];
+        wx_[i] += kick_h * T.x * inv_I_[i], wy_[i] += kick_h * T.y * inv_I_[i],
+            wz_[i] += kick_h * T.z * inv_I_[i];
     }
 }
 
@@ -660,16 +705,19 @@ SILOFLUX_HOT void Silo::compute_forces(double kick_h) {
         return;
     }
     if (!plan_holds(nt)) plan_ranges(nt);
-    if (batches_.size() < static_cast<std::size_t>(nt)) batches_.resize(static_cast<std::size_t>(nt));
-    if (ready_.size() != static_cast<std::size_t>(nt) * ready_stride) ready_.assign(static_cast<std::size_t>(nt) * ready_stride, 0);
+    if (batches_.size() < static_cast<std::size_t>(nt))
+        batches_.resize(static_cast<std::size_t>(nt));
+    if (ready_.size() != static_cast<std::size_t>(nt) * ready_stride)
+        ready_.assign(static_cast<std::size_t>(nt) * ready_stride, 0);
     ++force_gen_;
-    #pragma omp parallel num_threads(nt)
+#pragma omp parallel num_threads(nt)
     {
-    int tid = 0;
+        int tid = 0;
 #ifdef _OPENMP
-    tid = omp_get_thread_num();
+        tid = omp_get_thread_num();
 #endif
-    range_time_[static_cast<std::size_t>(tid) * ready_stride] += force_share(tid, force_gen_, kick_h);
+        range_time_[static_cast<std::size_t>(tid) * ready_stride] +=
+            force_share(tid, force_gen_, kick_h);
     }  // omp parallel
     forces_valid_ = true;
 }
@@ -683,7 +731,8 @@ double Silo::force_share(int tid, long gen, double kick_h) {
     crossing_pairs(tid, batch);
     ready_[t * ready_stride + 1] = static_cast<long>(batch.n);
     std::atomic_ref<long>(ready_[t * ready_stride]).store(gen, std::memory_order_release);
-    const double waited = force_range(range_start_[t], range_start_[t + 1], cross_begin_[t], kick_h, batch, tid, gen);
+    const double waited =
+        force_range(range_start_[t], range_start_[t + 1], cross_begin_[t], kick_h, batch, tid, gen);
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() - waited;
 }
 
@@ -702,9 +751,11 @@ void Silo::crossing_pairs(int tid, PairBatch& batch) {
     for (std::size_t m = m0; m < m1; ++m) {
         const std::size_t q = cross_own_[m];
         const std::size_t i = cross_[q].first, j = static_cast<std::size_t>(cross_j_[q]);
-        const double dx = x_[i] - x_[j], dy = y_[i] - y_[j], dz = z_[i] - z_[j], rsum = r_[i] + r_[j];
+        const double dx = x_[i] - x_[j], dy = y_[i] - y_[j], dz = z_[i] - z_[j],
+                     rsum = r_[i] + r_[j];
         // (a grain removed since the last build still has its row: its pairs are dropped)
-        const int touch = static_cast<int>(dx * dx + dy * dy + dz * dz < rsum * rsum) & active_[i] & active_[j];
+        const int touch =
+            static_cast<int>(dx * dx + dy * dy + dz * dz < rsum * rsum) & active_[i] & active_[j];
         if (active_[i]) cross_xi_[q] = static_cast<double>(touch) * cross_xi_[q];
         cross_at_[q] = static_cast<std::uint32_t>(touch ? m0 + batch.n : zero);
         batch.i[batch.n] = static_cast<int>(i);
@@ -723,7 +774,9 @@ void Silo::crossing_pairs(int tid, PairBatch& batch) {
 bool Silo::crossing_ready(int tid, long gen) const {
     const std::size_t nts = ready_.size() / ready_stride;
     for (std::size_t u = static_cast<std::size_t>(tid) + 1; u < nts; ++u)
-        if (std::atomic_ref<const long>(ready_[u * ready_stride]).load(std::memory_order_acquire) < gen) return false;
+        if (std::atomic_ref<const long>(ready_[u * ready_stride]).load(std::memory_order_acquire) <
+            gen)
+            return false;
     return true;
 }
 
@@ -752,8 +805,8 @@ double Silo::wait_crossing(int tid, long gen) const {
 // them from nb_xi_ again.
 bool Silo::plan_holds(int nt) const {
     const auto nts = static_cast<std::size_t>(nt);
-    return plan_build_ == builds_ && range_start_.size() == nts + 1 && range_start_.back() == x_.size() &&
-           cross_xi_live_;
+    return plan_build_ == builds_ && range_start_.size() == nts + 1 &&
+           range_start_.back() == x_.size() && cross_xi_live_;
 }
 
 // While the threads' plan holds the crossing pairs' histories (cross_xi_), those in nb_xi_ are
@@ -775,14 +828,17 @@ void Silo::plan_ranges(int nt) {
     if (touching_.size() != N) touching_.assign(N, 0);
     std::vector<double> work(N + 1, 0.0);  // its prefix sum
     auto estimate = [&](std::size_t i) {
-        return active_[i] ? 4.0 + static_cast<double>(nb_start_[i + 1] - nb_start_[i]) + 9.0 * touching_[i] : 0.0;
+        return active_[i]
+                   ? 4.0 + static_cast<double>(nb_start_[i + 1] - nb_start_[i]) + 9.0 * touching_[i]
+                   : 0.0;
     };
     // The estimate misses costs (cache misses, sliding contacts, walls) that differ between parts
     // of the silo; so each thread's time since the last plan corrects it over that thread's old
     // range: a range that took longer than its estimate said weighs more (by at most 2x).
     std::vector<double> scale(N, 1.0);
     const auto nts = static_cast<std::size_t>(nt);
-    if (range_time_.size() == nts * ready_stride && range_start_.size() == nts + 1 && range_start_[nts] == N) {
+    if (range_time_.size() == nts * ready_stride && range_start_.size() == nts + 1 &&
+        range_start_[nts] == N) {
         std::vector<double> rate(nts, 0.0);
         double sum = 0;
         for (std::size_t t = 0; t < nts; ++t) {
@@ -804,11 +860,11 @@ void Silo::plan_ranges(int nt) {
     range_start_[0] = 0;
     for (int t = 1; t < nt; ++t) {
         const double target = work[N] * t / nt;
-        range_start_[static_cast<std::size_t>(t)] =
-            static_cast<std::size_t>(std::lower_bound(work.begin(), work.end(), target) - work.begin());
+        range_start_[static_cast<std::size_t>(t)] = static_cast<std::size_t>(
+            std::lower_bound(work.begin(), work.end(), target) - work.begin());
     }
-    // The crossing pairs in increasing i (so each range's, and each grain's, are consecutive), their
-    // slots, and the transpose: for each upper grain j, its crossing pairs in increasing i.
+    // The crossing pairs in increasing i (so each range's, and each grain's, are consecutive),
+    // their slots, and the transpose: for each upper grain j, its crossing pairs in increasing i.
     cross_.clear();
     cross_begin_.assign(static_cast<std::size_t>(nt) + 1, 0);
     for (std::size_t t = 0; t + 1 < range_start_.size(); ++t) {
@@ -816,7 +872,8 @@ void Silo::plan_ranges(int nt) {
         const std::size_t e = range_start_[t + 1];
         if (e == N) continue;
         for (std::size_t i = range_start_[t]; i < e; ++i)
-            for (std::size_t k = split_at(i, e); k < nb_start_[i + 1]; ++k) cross_.push_back({i, k});
+            for (std::size_t k = split_at(i, e); k < nb_start_[i + 1]; ++k)
+                cross_.push_back({i, k});
     }
     cross_begin_[static_cast<std::size_t>(nt)] = cross_.size();
     const std::size_t C = cross_.size();
@@ -829,16 +886,21 @@ void Silo::plan_ranges(int nt) {
     for (std::size_t j = 0; j < N; ++j) cross_in_start_[j + 1] += cross_in_start_[j];
     cross_in_.resize(C);
     std::vector<std::size_t> at(cross_in_start_.begin(), cross_in_start_.end() - 1);
-    for (std::size_t q = 0; q < C; ++q) cross_in_[at[static_cast<std::size_t>(nb_j_[cross_[q].second])]++] = q;
+    for (std::size_t q = 0; q < C; ++q)
+        cross_in_[at[static_cast<std::size_t>(nb_j_[cross_[q].second])]++] = q;
     cross_j_.resize(C);
     cross_xi_.resize(C);
-    for (std::size_t q = 0; q < C; ++q) cross_j_[q] = nb_j_[cross_[q].second], cross_xi_[q] = nb_xi_[cross_[q].second];
+    for (std::size_t q = 0; q < C; ++q)
+        cross_j_[q] = nb_j_[cross_[q].second], cross_xi_[q] = nb_xi_[cross_[q].second];
     cross_xi_live_ = true;
     // Each thread's share of them (those into its range), in increasing lower grain: the lines of
     // the earlier range are then read in order, which the hardware prefetches.
     auto owner = [&](std::size_t q) {
         const auto j = static_cast<std::size_t>(cross_j_[q]);
-        return static_cast<std::size_t>(std::upper_bound(range_start_.begin(), range_start_.end(), j) - range_start_.begin()) - 1;
+        return static_cast<std::size_t>(
+                   std::upper_bound(range_start_.begin(), range_start_.end(), j) -
+                   range_start_.begin()) -
+               1;
     };
     cross_own_start_.assign(nts + 1, 0);
     for (std::size_t q = 0; q < C; ++q) ++cross_own_start_[owner(q) + 1];
@@ -869,8 +931,8 @@ void Silo::plan_ranges(int nt) {
 // found and computed (pair_kernel), then each grain of the block, in order, sums them and hands
 // j its share, as above. The pairs of a block read only grains of index at or above the block's
 // first, none of them kicked yet, so computing them ahead changes nothing.
-SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h,
-                                      PairBatch& batch, int tid, long gen) {
+SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot,
+                                      double kick_h, PairBatch& batch, int tid, long gen) {
     constexpr std::size_t block_slots = 512;  // listed pairs per block: about 230 touching
     const double g = cfg_.g;
     const std::size_t N = x_.size();
@@ -908,8 +970,10 @@ SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t 
         if (!flags_seen && (flags_seen = crossing_ready(tid, gen))) {
             const std::size_t nts = ready_.size() / ready_stride;
             for (std::size_t u = tt + 1; u < nts; ++u)
-                ahead.add(cross_res_.data() + cross_own_start_[u],
-                          static_cast<std::size_t>(ready_[u * ready_stride + 1]) * sizeof(CrossResult), false);
+                ahead.add(
+                    cross_res_.data() + cross_own_start_[u],
+                    static_cast<std::size_t>(ready_[u * ready_stride + 1]) * sizeof(CrossResult),
+                    false);
             const std::size_t f = cross_[cross_begin_[tt]].first;
             for (const std::vector<double>* a : {&vx_, &vy_, &vz_, &wx_, &wy_, &wz_, &x_, &y_, &z_})
                 ahead.add(a->data() + f, (e - f) * sizeof(double), true);
@@ -922,11 +986,13 @@ SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t 
         const std::size_t K1 = nb_start_[i1], S = K1 - K0;
         batch.n = 0;
         batch.reserve(S);
-        if (batch.own.size() < S) batch.own.resize(2 * S), batch.touch.resize(2 * S), batch.upper.resize(2 * S);
+        if (batch.own.size() < S)
+            batch.own.resize(2 * S), batch.touch.resize(2 * S), batch.upper.resize(2 * S);
         batch.grain_split.clear();
         for (std::size_t i = i0; i < i1; ++i) {
             std::fill(batch.own.begin() + static_cast<std::ptrdiff_t>(nb_start_[i] - K0),
-                      batch.own.begin() + static_cast<std::ptrdiff_t>(nb_start_[i + 1] - K0), static_cast<int>(i));
+                      batch.own.begin() + static_cast<std::ptrdiff_t>(nb_start_[i + 1] - K0),
+                      static_cast<int>(i));
             batch.grain_split.push_back(e == N ? nb_start_[i + 1] : split_at(i, e));
         }
         // The slots reaching into a later range are scanned with the grain itself in place of
@@ -936,10 +1002,11 @@ SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t 
         const int* upper = nb_j_.data() + K0;
         bool crossing = false;  // (only the blocks at the end of an earlier range have such slots)
         if (e != N)
-            for (std::size_t i = i0; i < i1; ++i) crossing |= batch.grain_split[i - i0] < nb_start_[i + 1];
+            for (std::size_t i = i0; i < i1; ++i)
+                crossing |= batch.grain_split[i - i0] < nb_start_[i + 1];
         if (crossing) {
-            std::copy(nb_j_.begin() + static_cast<std::ptrdiff_t>(K0), nb_j_.begin() + static_cast<std::ptrdiff_t>(K1),
-                      batch.upper.begin());
+            std::copy(nb_j_.begin() + static_cast<std::ptrdiff_t>(K0),
+                      nb_j_.begin() + static_cast<std::ptrdiff_t>(K1), batch.upper.begin());
             for (std::size_t i = i0; i < i1; ++i)
                 for (std::size_t k = batch.grain_split[i - i0]; k < nb_start_[i + 1]; ++k)
                     batch.upper[k - K0] = static_cast<int>(i);
@@ -964,7 +1031,8 @@ SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t 
         }
         batch.pad();
         pair_kernel(batch, nb_j_.data(), nb_xi_.data());
-        // Each grain in order: its pairs, its share to each j, its outgoing crossing pairs, walls, kick.
+        // Each grain in order: its pairs, its share to each j, its outgoing crossing pairs, walls,
+        // kick.
         std::size_t p = 0;
         for (std::size_t i = i0; i < i1; ++i) {
             const std::size_t ks = batch.grain_split[i - i0], k1 = nb_start_[i + 1];
@@ -974,18 +1042,21 @@ SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t 
             const GrainState gi = grain(i);
             Vec3 F{fx_[i], fy_[i], fz_[i]}, T{tx_[i], ty_[i], tz_[i]};
             for (const std::size_t pe = batch.grain_end[i - i0]; p < pe; ++p) {
-                const Vec3 f{batch.fx[p], batch.fy[p], batch.fz[p]}, c{batch.cx[p], batch.cy[p], batch.cz[p]};
+                const Vec3 f{batch.fx[p], batch.fy[p], batch.fz[p]},
+                    c{batch.cx[p], batch.cy[p], batch.cz[p]};
                 const Vec3 roll{batch.rx[p], batch.ry[p], batch.rz[p]};
                 F = F + f;
                 T = T - gi.r * c + roll;
-                const auto j = static_cast<std::size_t>(nb_j_[static_cast<std::size_t>(batch.k[p])]);
+                const auto j =
+                    static_cast<std::size_t>(nb_j_[static_cast<std::size_t>(batch.k[p])]);
                 const double rj = r_[j];
                 fx_[j] = fx_[j] - f.x, fy_[j] = fy_[j] - f.y, fz_[j] = fz_[j] - f.z;
                 tx_[j] = (tx_[j] - rj * c.x) - roll.x;
                 ty_[j] = (ty_[j] - rj * c.y) - roll.y;
                 tz_[j] = (tz_[j] - rj * c.z) - roll.z;
             }
-            if (k1 > ks && !slots_ready) {  // the first pair into a later range: its slot from that thread
+            if (k1 > ks &&
+                !slots_ready) {  // the first pair into a later range: its slot from that thread
                 waited = wait_crossing(tid, gen);
                 slots_ready = true;
             }
@@ -1020,8 +1091,10 @@ SILOFLUX_HOT Silo::DriftCounts Silo::drift(std::size_t b, std::size_t e, double 
     for (std::size_t i = b; i < e; ++i) {
         const int a = active_[i];
         const double ha = a ? h : 0.0, dta = a ? dt : 0.0;
-        vx_[i] += ha * fx_[i] * inv_m_[i], vy_[i] += ha * fy_[i] * inv_m_[i], vz_[i] += ha * fz_[i] * inv_m_[i];
-        wx_[i] += ha * tx_[i] * inv_I_[i], wy_[i] += ha * ty_[i] * inv_I_[i], wz_[i] += ha * tz_[i] * inv_I_[i];
+        vx_[i] += ha * fx_[i] * inv_m_[i], vy_[i] += ha * fy_[i] * inv_m_[i],
+            vz_[i] += ha * fz_[i] * inv_m_[i];
+        wx_[i] += ha * tx_[i] * inv_I_[i], wy_[i] += ha * ty_[i] * inv_I_[i],
+            wz_[i] += ha * tz_[i] * inv_I_[i];
         x_[i] += dta * vx_[i], y_[i] += dta * vy_[i], z_[i] += dta * vz_[i];
         const double dx = x_[i] - x0_[i], dy = y_[i] - y0_[i], dz = z_[i] - z0_[i];
         const int in = z_[i] >= z_out;
@@ -1038,7 +1111,9 @@ SILOFLUX_HOT void Silo::step() {
     if (!forces_valid_) compute_forces();
     const auto nts = static_cast<std::size_t>(team());
     if (drift_counts_.size() < 2 * nts) drift_counts_.resize(2 * nts);
-    on_spans([&](std::size_t t, std::size_t b, std::size_t e) { drift_counts_[t] = drift(b, e, 0.5 * dt_); });
+    on_spans([&](std::size_t t, std::size_t b, std::size_t e) {
+        drift_counts_[t] = drift(b, e, 0.5 * dt_);
+    });
     DriftCounts sum;
     for (std::size_t t = 0; t < nts; ++t) sum += drift_counts_[t];
     finish_step(sum);
@@ -1066,8 +1141,9 @@ long Silo::team_steps(long n) {
     const std::size_t N = x_.size();
     const int nt = team();
     const auto nts = static_cast<std::size_t>(nt);
-    const bool ready = nt > 1 && !rebuild_ && nb_start_.size() == N + 1 && forces_valid_ && plan_holds(nt) &&
-                       batches_.size() >= nts && ready_.size() == nts * ready_stride &&
+    const bool ready = nt > 1 && !rebuild_ && nb_start_.size() == N + 1 && forces_valid_ &&
+                       plan_holds(nt) && batches_.size() >= nts &&
+                       ready_.size() == nts * ready_stride &&
                        range_time_.size() == nts * ready_stride;
     if (!ready) {
         step();
@@ -1087,10 +1163,11 @@ long Silo::team_steps(long n) {
             const DriftCounts c = drift(b, e, h);
             const std::size_t set = static_cast<std::size_t>(k & 1) * nts;
             drift_counts_[set + t] = c;
-            #pragma omp barrier
+#pragma omp barrier
             DriftCounts sum;
             for (std::size_t u = set; u < set + nts; ++u) sum += drift_counts_[u];
-            if (sum.below > 0 || sum.far > 0) {  // (every thread sees the same sums: all leave here)
+            if (sum.below > 0 ||
+                sum.far > 0) {  // (every thread sees the same sums: all leave here)
                 if (t == 0) tail = true, last = sum, done = k;
                 break;
             }
@@ -1113,9 +1190,7 @@ void Silo::advance(long n) {
     while (n > 0) n -= team() > 1 ? team_steps(n) : (step(), 1);
 }
 
-void Silo::run(double seconds) {
-    advance(static_cast<long>(std::llround(seconds / dt_)));
-}
+void Silo::run(double seconds) { advance(static_cast<long>(std::llround(seconds / dt_))); }
 
 void Silo::handle_outflow() {
     // No neighbour rebuild for a grain that leaves. A removed grain's contacts are skipped by the
@@ -1150,7 +1225,8 @@ bool Silo::place_on_top(std::size_t i) {
     std::uniform_real_distribution<double> u(0.0, 1.0);
     const double r = r_[i], Rmax = R_cyl_ - r - 0.05 * cfg_.d_m;
     const double z0 = bed_height() + 3.0 * cfg_.d_m;
-    const double reach = 2.0 * cfg_.max_radius() + skin_;  // grains lower than z0 - reach are too far
+    const double reach =
+        2.0 * cfg_.max_radius() + skin_;  // grains lower than z0 - reach are too far
     for (int attempt = 0; attempt < 50; ++attempt) {
         double a = 2 * M_PI * u(rng_), s = Rmax * std::sqrt(u(rng_));
         Vec3 p{s * std::cos(a), s * std::sin(a), z0 + 2.0 * cfg_.d_m * u(rng_)};
@@ -1209,9 +1285,12 @@ void Silo::insert_pack(std::mt19937_64& rng) {
     const auto [r_ins, z0, z1] = cfg_.pack_region();
     // Placed grains in cells of 2 r_max: a new one can overlap only those in its 27 cells.
     const double c = 2 * cfg_.max_radius();
-    const int nxy = static_cast<int>(std::ceil(2 * r_ins / c)) + 1, nz = static_cast<int>(std::ceil((z1 - z0) / c)) + 1;
+    const int nxy = static_cast<int>(std::ceil(2 * r_ins / c)) + 1,
+              nz = static_cast<int>(std::ceil((z1 - z0) / c)) + 1;
     std::vector<std::vector<int>> cells(static_cast<std::size_t>(nxy) * nxy * nz);
-    auto cell = [&](double v, double lo, int n) { return std::clamp(static_cast<int>((v - lo) / c), 0, n - 1); };
+    auto cell = [&](double v, double lo, int n) {
+        return std::clamp(static_cast<int>((v - lo) / c), 0, n - 1);
+    };
     std::uniform_real_distribution<double> u(0.0, 1.0);
     for (int k = 0; k < cfg_.grains; ++k) {
         const double r = draw_radius(rng);
@@ -1219,14 +1298,17 @@ void Silo::insert_pack(std::mt19937_64& rng) {
         for (int attempt = 0; attempt < 1000 && !placed; ++attempt) {
             const double a = 2 * M_PI * u(rng), rho = (r_ins - r) * std::sqrt(u(rng));
             const Vec3 p{rho * std::cos(a), rho * std::sin(a), z0 + r + (z1 - z0 - 2 * r) * u(rng)};
-            const int cx = cell(p.x, -r_ins, nxy), cy = cell(p.y, -r_ins, nxy), cz = cell(p.z, z0, nz);
+            const int cx = cell(p.x, -r_ins, nxy), cy = cell(p.y, -r_ins, nxy),
+                      cz = cell(p.z, z0, nz);
             bool free = true;
             for (int ez = std::max(0, cz - 1); ez <= std::min(nz - 1, cz + 1) && free; ++ez)
                 for (int ey = std::max(0, cy - 1); ey <= std::min(nxy - 1, cy + 1) && free; ++ey)
-                    for (int ex = std::max(0, cx - 1); ex <= std::min(nxy - 1, cx + 1) && free; ++ex)
+                    for (int ex = std::max(0, cx - 1); ex <= std::min(nxy - 1, cx + 1) && free;
+                         ++ex)
                         for (int j : cells[(static_cast<std::size_t>(ez) * nxy + ey) * nxy + ex]) {
                             const auto jj = static_cast<std::size_t>(j);
-                            const double dx = p.x - x_[jj], dy = p.y - y_[jj], dz = p.z - z_[jj], rr = r + r_[jj];
+                            const double dx = p.x - x_[jj], dy = p.y - y_[jj], dz = p.z - z_[jj],
+                                         rr = r + r_[jj];
                             if (dx * dx + dy * dy + dz * dz < rr * rr) {
                                 free = false;
                                 break;
@@ -1238,8 +1320,9 @@ void Silo::insert_pack(std::mt19937_64& rng) {
             placed = true;
         }
         if (!placed)
-            throw std::runtime_error(fmt::format("the packed fill found no room for grain {} of {} in 1000 tries", k + 1,
-                                                 cfg_.grains));
+            throw std::runtime_error(
+                fmt::format("the packed fill found no room for grain {} of {} in 1000 tries", k + 1,
+                            cfg_.grains));
     }
 }
 
@@ -1272,7 +1355,8 @@ void Silo::fill(const std::function<void(double, int)>& progress) {
             progress(t_, inserted);
             last_report = t_;
         }
-        if (t_ > 60.0) throw std::runtime_error("filling did not finish within 60 s of simulated time");
+        if (t_ > 60.0)
+            throw std::runtime_error("filling did not finish within 60 s of simulated time");
     }
     // Settle: until the kinetic energy is small (and at least the free-fall time has passed).
     const double m = cfg_.material.rho * 4.0 / 3.0 * M_PI * 0.125 * d * d * d;
@@ -1301,10 +1385,12 @@ void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<doub
 
 std::vector<Silo::Sample> Silo::discharge(double seconds, double rate_hz,
                                           const std::function<void(double, double)>& progress,
-                                          const std::function<void(double)>& snapshot, double snapshot_hz) {
+                                          const std::function<void(double)>& snapshot,
+                                          double snapshot_hz) {
     if (!(seconds > 0)) throw std::invalid_argument("discharge time must be > 0 s");
     if (!(rate_hz >= 1 && rate_hz <= 1.0 / dt_))
-        throw std::invalid_argument(fmt::format("output rate must be 1 Hz to 1/dt, not {}", rate_hz));
+        throw std::invalid_argument(
+            fmt::format("output rate must be 1 Hz to 1/dt, not {}", rate_hz));
     set_open(true);
     const double t0 = t_;
     const double m0 = mass_out_;
@@ -1347,7 +1433,8 @@ double Silo::packing_fraction(double rmax, double zlo, double zhi, int points) c
         return (static_cast<long>(e) * nxy + b) * nxy + a;
     };
     for (auto i : near)
-        if (auto k = key(x_[i], y_[i], z_[i]); k >= 0) grid[static_cast<std::size_t>(k)].push_back(i);
+        if (auto k = key(x_[i], y_[i], z_[i]); k >= 0)
+            grid[static_cast<std::size_t>(k)].push_back(i);
     int inside = 0;
     for (int p = 0; p < points; ++p) {
         double a = 2 * M_PI * u(rng), s = rmax * std::sqrt(u(rng));

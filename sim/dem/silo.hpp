@@ -6,15 +6,15 @@
 // Layout: structure of arrays, indexed by grain (a recycled grain is moved, a removed one made
 // inactive). In silos of at least `sort_min_grains` grains the arrays are sorted by cell now and
 // then (every `sort_every_builds` neighbour builds; cells in order of z, or of x where the grains
-// span less height than that makes the cut between threads' ranges smaller), so a grain's index can change there; the
-// contact histories follow. Smaller systems (the unit tests' few grains) keep their indices.
-// Forces use a half neighbour list: each pair's force is computed once and goes straight into
-// both grains (Newton's third law). On several threads each takes a contiguous range of grains;
-// the pairs that cross from one range into a later one are computed first by the later range's
-// thread, into slots that the earlier one reads after that thread's flag, and the steps between
-// two serial passes (an outflow, a neighbour build) run in one parallel region. Every grain's
-// terms are summed in the same order either way, so the result does not depend on the thread
-// count.
+// span less height than that makes the cut between threads' ranges smaller), so a grain's index can
+// change there; the contact histories follow. Smaller systems (the unit tests' few grains) keep
+// their indices. Forces use a half neighbour list: each pair's force is computed once and goes
+// straight into both grains (Newton's third law). On several threads each takes a contiguous range
+// of grains; the pairs that cross from one range into a later one are computed first by the later
+// range's thread, into slots that the earlier one reads after that thread's flag, and the steps
+// between two serial passes (an outflow, a neighbour build) run in one parallel region. Every
+// grain's terms are summed in the same order either way, so the result does not depend on the
+// thread count.
 #pragma once
 
 #include <cstdint>
@@ -30,14 +30,14 @@ namespace siloflux::sim::dem {
 
 struct SiloConfig {
     Material material;
-    double d_m = 2e-3;      // mean grain diameter
-    double d_std_m = 0.0;   // its standard deviation (normal, truncated at 3 sigma)
-    double D_m = 10e-3;     // aperture diameter
+    double d_m = 2e-3;        // mean grain diameter
+    double d_std_m = 0.0;     // its standard deviation (normal, truncated at 3 sigma)
+    double D_m = 10e-3;       // aperture diameter
     double silo_d_m = 40e-3;  // cylinder's inner diameter
     int grains = 2000;
     static constexpr int max_grains = 20000000;  // far beyond one machine; keeps counts in an int
     double g = 9.81;
-    double dt = 0.0;            // 0: dt_fraction of the smaller of the Rayleigh and Hertz times
+    double dt = 0.0;  // 0: dt_fraction of the smaller of the Rayleigh and Hertz times
     double dt_fraction = 0.1;
     double max_dt_fraction = 0.2;  // a larger step is refused
     double skin_d = 0.3;           // neighbour-list skin, in mean diameters
@@ -74,7 +74,8 @@ struct SiloConfig {
     double safe_dt() const;
     double max_radius() const;
     // The exit plane: a grain whose centre falls below it, two of the largest diameters below
-    // the plate, has left the silo and its mass counts in M(t) (the LIGGGHTS deck counts there too).
+    // the plate, has left the silo and its mass counts in M(t) (the LIGGGHTS deck counts there
+    // too).
     double exit_z() const { return -4.0 * max_radius(); }
     // The packed fill's region, the LIGGGHTS deck's insert/pack region too: a cylinder of radius
     // r (R - 1.05 r_max) from z0 = 2 d above the base to z1, tall enough to be 20 % solid.
@@ -85,7 +86,7 @@ struct SiloConfig {
 };
 
 class Silo {
-public:
+  public:
     explicit Silo(SiloConfig config);
 
     // ---- building blocks (also for tests) ----
@@ -106,9 +107,10 @@ public:
     // Opens the aperture (t = 0 from now) and discharges for `seconds`, sampling the mass
     // that has left at `rate_hz`, and at the end if that is not on a sample (so the last sample
     // is the mass that left in all). `progress(t, mass)` after every sample.
-    std::vector<Sample> discharge(double seconds, double rate_hz,
-                                  const std::function<void(double t_s, double mass_kg)>& progress = {},
-                                  const std::function<void(double t_s)>& snapshot = {}, double snapshot_hz = 20);
+    std::vector<Sample> discharge(
+        double seconds, double rate_hz,
+        const std::function<void(double t_s, double mass_kg)>& progress = {},
+        const std::function<void(double t_s)>& snapshot = {}, double snapshot_hz = 20);
     // The active grains' positions, velocities and radii (for snapshots).
     void snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r) const;
 
@@ -130,11 +132,15 @@ public:
     long grains_out() const { return grains_out_; }
     long neighbour_builds() const { return builds_; }
     double neighbour_build_seconds() const { return build_s_; }  // wall time in the builds so far
-    long steps_in_regions() const { return region_steps_; }  // steps run several to a parallel region
+    long steps_in_regions() const {
+        return region_steps_;
+    }  // steps run several to a parallel region
     // The share of the listed pairs that reached from one thread's range into another's, over
     // all the threads' plans so far (0 if none): the pairs whose grains' data go between cores.
     double crossing_share() const {
-        return planned_slots_ > 0 ? static_cast<double>(crossing_slots_) / static_cast<double>(planned_slots_) : 0.0;
+        return planned_slots_ > 0
+                   ? static_cast<double>(crossing_slots_) / static_cast<double>(planned_slots_)
+                   : 0.0;
     }
     // Whether the last spatial sort put the cells in order of x (a vertical cut between the
     // threads' ranges) rather than of z (a horizontal one).
@@ -145,7 +151,7 @@ public:
     // Height of the column's top: the highest grain resting in the silo (z > 0, |v| small).
     double bed_height() const;
 
-private:
+  private:
     // Forces and torques; with kick_h > 0 also the half kick v += kick_h F/m, w += kick_h T/I.
     void compute_forces(double kick_h = 0);
     // A batch of touching pairs (lower grain i, list slot k) and their results: the force on i,
@@ -167,26 +173,34 @@ private:
         void reserve(std::size_t pairs);  // room for `pairs` more than n, and the padding
         void pad();
     };
-    double force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h, PairBatch& batch, int tid,
-                       long gen);
+    double force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h,
+                       PairBatch& batch, int tid, long gen);
     double force_share(int tid, long gen, double kick_h);
-    void crossing_pairs(int tid, PairBatch& batch);  // those into thread tid's range, into the slots
-    bool crossing_ready(int tid, long gen) const;    // whether the later threads' slots of pass gen are ready
-    double wait_crossing(int tid, long gen) const;   // until they are; seconds
-    void sync_cross_history();                       // the crossing pairs' histories back into nb_xi_
+    void crossing_pairs(int tid,
+                        PairBatch& batch);  // those into thread tid's range, into the slots
+    bool crossing_ready(int tid,
+                        long gen) const;  // whether the later threads' slots of pass gen are ready
+    double wait_crossing(int tid, long gen) const;  // until they are; seconds
+    void sync_cross_history();  // the crossing pairs' histories back into nb_xi_
     std::size_t split_at(std::size_t i, std::size_t e) const;
     void plan_ranges(int nt);
-    bool plan_holds(int nt) const;  // whether plan_ranges' plan is still good for a pass on nt threads
+    bool plan_holds(
+        int nt) const;  // whether plan_ranges' plan is still good for a pass on nt threads
     struct GrainState {
         Vec3 x, v, w;
         double r, m;
     };
     GrainState grain(std::size_t i) const {
-        return {{x_[i], y_[i], z_[i]}, {vx_[i], vy_[i], vz_[i]}, {wx_[i], wy_[i], wz_[i]}, r_[i], m_[i]};
+        return {{x_[i], y_[i], z_[i]},
+                {vx_[i], vy_[i], vz_[i]},
+                {wx_[i], wy_[i], wz_[i]},
+                r_[i],
+                m_[i]};
     }
     // The batch's pairs; batch.k indexes J (the upper grains) and XI (their shear histories).
     void pair_kernel(PairBatch& batch, const int* J, Vec3* XI);
-    void scan_block(std::size_t K0, std::size_t K1, const int* upper, PairBatch& batch);  // upper: from slot K0
+    void scan_block(std::size_t K0, std::size_t K1, const int* upper,
+                    PairBatch& batch);  // upper: from slot K0
     void wall_contacts(std::size_t i, const GrainState& gi, Vec3& F, Vec3& T);
     void finish_grain(std::size_t i, Vec3 F, Vec3 T, double kick_h);
     struct alignas(64) DriftCounts {  // (a line each: each thread writes its own)
@@ -196,7 +210,8 @@ private:
             return *this;
         }
     };
-    std::vector<DriftCounts> drift_counts_;  // each thread's, two sets (team_steps: by the step's parity)
+    std::vector<DriftCounts>
+        drift_counts_;  // each thread's, two sets (team_steps: by the step's parity)
     DriftCounts drift(std::size_t b, std::size_t e, double h);
     void finish_step(const DriftCounts& c);
     long team_steps(long n);
@@ -211,9 +226,11 @@ private:
     SiloConfig cfg_;
     PairProps props_;
     double dt_ = 0, t_ = 0, build_s_ = 0;
-    long steps_ = 0, particle_steps_ = 0, builds_ = 0, region_steps_ = 0, grains_out_ = 0, last_sort_ = -1000000;
+    long steps_ = 0, particle_steps_ = 0, builds_ = 0, region_steps_ = 0, grains_out_ = 0,
+         last_sort_ = -1000000;
     static constexpr std::size_t sort_min_grains = 512;
-    static constexpr double removed_z = -1e100;  // where a removed grain is put (squares stay finite)
+    static constexpr double removed_z =
+        -1e100;  // where a removed grain is put (squares stay finite)
     static constexpr long sort_every_builds = 25;
     int team() const;
     // Thread t's grains in a pass of an nt-thread team: its range in the force pass where one is
@@ -257,26 +274,30 @@ private:
     // Threads: each grain's touching pairs at the last step (in its own range), the ranges and
     // the crossing pairs.
     std::vector<std::uint32_t> touching_;
-    std::vector<std::size_t> range_start_;  // thread t: grains [range_start_[t], range_start_[t + 1])
-    std::vector<double> range_time_;        // each thread's time in the force pass since the last plan, less its
-                                            // waits: thread t's at t * ready_stride (a line of its own)
+    std::vector<std::size_t>
+        range_start_;  // thread t: grains [range_start_[t], range_start_[t + 1])
+    std::vector<double>
+        range_time_;  // each thread's time in the force pass since the last plan, less its
+                      // waits: thread t's at t * ready_stride (a line of its own)
     std::vector<std::pair<std::size_t, std::size_t>> cross_;  // (i, k) of the pairs between ranges
     std::vector<std::size_t> cross_begin_;  // range t's crossing pairs start at cross_begin_[t]
-    std::vector<std::size_t> cross_in_start_, cross_in_;  // for each j: its crossing pairs, as slots
+    std::vector<std::size_t> cross_in_start_,
+        cross_in_;  // for each j: its crossing pairs, as slots
     // The crossing pairs' upper grains and, while cross_xi_live_, their shear histories (then
     // those in nb_xi_ are stale): each is computed by the thread of its upper grain, which keeps
     // the history in lines the lower grain's thread never writes.
     std::vector<int> cross_j_;
-    std::vector<std::size_t> cross_own_start_, cross_own_;  // thread t's: cross_own_[cross_own_start_[t]...]
+    std::vector<std::size_t> cross_own_start_,
+        cross_own_;  // thread t's: cross_own_[cross_own_start_[t]...]
     std::vector<Vec3> cross_xi_;
     bool cross_xi_live_ = false;
-    // Thread t's crossing slots are ready for the threaded force pass whose count (force_gen_) is in
-    // ready_[t * ready_stride], and ready_[t * ready_stride + 1] holds how many of them touch. The
-    // stride keeps two threads' flags 128 bytes apart, never in one cache line.
+    // Thread t's crossing slots are ready for the threaded force pass whose count (force_gen_) is
+    // in ready_[t * ready_stride], and ready_[t * ready_stride + 1] holds how many of them touch.
+    // The stride keeps two threads' flags 128 bytes apart, never in one cache line.
     static constexpr std::size_t ready_stride = 16;
     std::vector<long> ready_;
     long force_gen_ = 0;
-    long plan_build_ = -1;                   // the neighbour build the ranges were planned at
+    long plan_build_ = -1;  // the neighbour build the ranges were planned at
     std::vector<std::vector<std::pair<int, Vec3>>> rows_;  // the build's scratch rows
     // Wall contacts: base plane, rim edge, cylinder (one history each per grain).
     std::vector<Vec3> wall_xi_;

@@ -22,7 +22,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         for (const auto& l : *lines) {
             auto raw = ohaus::escape_raw(l.bytes);
             auto back = ohaus::unescape_raw(raw);
-            if (!back || *back != l.bytes) std::abort();  // the stored raw line must give the bytes back
+            if (!back || *back != l.bytes)
+                std::abort();  // the stored raw line must give the bytes back
         }
     // The parser on the whole buffer as one line, and the unescaper on arbitrary text.
     (void)ohaus::parse_line(bytes);
