@@ -124,7 +124,7 @@ std::vector<Line> read_capture(const std::string& path, std::uint64_t& invalid) 
             t_start = recs[i].t;
             first = i + 1;
         }
-    daq::LineFramer framer;
+    daq::LineReceiver framer;
     const auto origin = daq::Clock::time_point{};
     std::vector<Line> out;
     for (std::size_t i = first; i < recs.size(); ++i) {

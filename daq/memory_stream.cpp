@@ -112,14 +112,7 @@ std::size_t MemoryBalanceStream::read_some(char* buf, std::size_t n,
 
 void MemoryBalanceStream::write(std::string_view bytes) {
     check_plugged();
-    inbox_.append(bytes);
-    for (;;) {
-        auto f = ohaus::next_frame(inbox_);
-        if (f.status == ohaus::FrameStatus::need_more) break;
-        if (f.status == ohaus::FrameStatus::line)
-            outbox_ += balance_.handle(f.line, balance_time_s());
-        inbox_.erase(0, f.consumed);
-    }
+    outbox_ += balance_.receive(bytes, balance_time_s());
 }
 
 }  // namespace siloflux::daq

@@ -61,7 +61,7 @@ class MemoryBalanceStream final : public ByteStream {
 
     SimulatedBalance& balance_;
     Clock::time_point start_, now_;
-    std::string inbox_, outbox_;
+    std::string outbox_;
     std::size_t max_read_ = static_cast<std::size_t>(-1);
 };
 

@@ -29,23 +29,16 @@ OhausBalance::OhausBalance(ByteStream& stream, BalanceSettings settings)
                                                 settings_.poll_period.count()));
 }
 
-std::vector<ReceivedLine> LineFramer::push(std::string_view chunk, Clock::time_point t) {
+std::vector<ReceivedLine> LineReceiver::push(std::string_view chunk, Clock::time_point t) {
     std::vector<ReceivedLine> out;
-    buffer_.append(chunk);
-    std::size_t pos = 0;
-    for (;;) {
-        auto frame = ohaus::next_frame(std::string_view(buffer_).substr(pos));
-        if (frame.status == ohaus::FrameStatus::need_more) break;
-        if (frame.status == ohaus::FrameStatus::invalid) {
-            ++invalid_frames_;
-        } else {
-            auto parsed = ohaus::parse_line(frame.line);
-            if (parsed.kind != ohaus::LineKind::empty)
-                out.push_back({std::string(frame.line), std::move(parsed), t});
-        }
-        pos += frame.consumed;
+    framer_.push(chunk);
+    for (auto frame = framer_.next(); frame.status != ohaus::FrameStatus::need_more;
+         frame = framer_.next()) {
+        if (frame.status != ohaus::FrameStatus::line) continue;  // counted by the framer
+        auto parsed = ohaus::parse_line(frame.line);
+        if (parsed.kind != ohaus::LineKind::empty)
+            out.push_back({std::string(frame.line), std::move(parsed), t});
     }
-    buffer_.erase(0, pos);
     return out;
 }
 
@@ -240,6 +233,18 @@ std::vector<ReceivedLine> OhausBalance::receive(Clock::time_point deadline) {
         read_into(out, duration_cast<milliseconds>(until - now) + 1ms);
         if (!out.empty() || stream_->now() >= deadline) return out;
     }
+}
+
+std::vector<ReceivedLine> OhausBalance::drain() {
+    std::vector<ReceivedLine> out;
+    // A read of 1 ms returns at once what is buffered; it stops when nothing more is. At most
+    // 64 reads: a balance streaming faster than it can be read does not hold the trial open.
+    for (int k = 0; k < 64; ++k) {
+        const auto before = bytes_received_;
+        read_into(out, 1ms);
+        if (bytes_received_ == before) break;
+    }
+    return out;
 }
 
 void OhausBalance::rebind(ByteStream& stream) {

@@ -51,17 +51,18 @@ struct ReceivedLine {
     Clock::time_point t;  // host monotonic clock when the line completed
 };
 
-// Splits a byte stream into classified lines, every complete line of each chunk at once (a line
-// never waits for the next chunk). Stamps each with the chunk's time.
-class LineFramer {
+// Turns the chunks a transport delivers into classified, time-stamped lines: every complete
+// line of each chunk at once (a line never waits for the next chunk), each stamped with its
+// chunk's time. Framing is ohaus::LineFramer's, overflows included.
+class LineReceiver {
   public:
     std::vector<ReceivedLine> push(std::string_view chunk, Clock::time_point t);
-    void reset() { buffer_.clear(); }
-    std::uint64_t invalid_frames() const { return invalid_frames_; }
+    void reset() { framer_.reset(); }
+    // Overflows so far: each is one bad line (ohaus::LineFramer).
+    std::uint64_t invalid_frames() const { return framer_.overflows(); }
 
   private:
-    std::string buffer_;
-    std::uint64_t invalid_frames_ = 0;
+    ohaus::LineFramer framer_;
 };
 
 class OhausBalance {
@@ -79,6 +80,11 @@ class OhausBalance {
     // Waits until `deadline` at most and returns every complete line received (possibly none).
     // In poll mode sends IP whenever its slot comes. Throws Disconnected.
     std::vector<ReceivedLine> receive(Clock::time_point deadline);
+
+    // Every complete line already received by the transport, without waiting for more and
+    // without sending anything (no poll): what arrived up to now, read at the end of a trial.
+    // Throws Disconnected.
+    std::vector<ReceivedLine> drain();
 
     // Stops streaming (0P). Best effort: never throws.
     void stop() noexcept;
@@ -107,7 +113,7 @@ class OhausBalance {
 
     ByteStream* stream_;
     BalanceSettings settings_;
-    LineFramer framer_;
+    LineReceiver framer_;
     Clock::time_point next_poll_{};
     bool started_ = false;
     std::uint64_t polls_sent_ = 0, polls_missed_ = 0, bytes_received_ = 0;

@@ -10,15 +10,49 @@
 
 namespace siloflux::daq::ohaus {
 
-Frame next_frame(std::string_view buf, std::size_t max_line) {
-    for (std::size_t i = 0; i < buf.size(); ++i) {
-        if (buf[i] == '\r' || buf[i] == '\n') {
-            if (i > max_line) return {FrameStatus::invalid, i + 1, {}};
-            return {FrameStatus::line, i + 1, buf.substr(0, i)};
-        }
+void LineFramer::push(std::string_view bytes) {
+    if (pos_ > 0) {  // the lines already returned are dropped before the buffer grows
+        buf_.erase(0, pos_);
+        pos_ = 0;
     }
-    if (buf.size() > max_line) return {FrameStatus::invalid, buf.size(), {}};
-    return {FrameStatus::need_more, 0, {}};
+    buf_.append(bytes);
+}
+
+Frame LineFramer::next() {
+    for (;;) {
+        const std::string_view rest = std::string_view(buf_).substr(pos_);
+        const std::size_t end = rest.find_first_of("\r\n");
+        if (discarding_) {
+            if (end == std::string_view::npos) {  // still inside the overflow: drop it all
+                buf_.clear();
+                pos_ = 0;
+                return {};
+            }
+            discarding_ = false;  // the overflow ends with its terminator
+            pos_ += end + 1;
+            continue;
+        }
+        if (end == std::string_view::npos) {
+            if (rest.size() <= max_line_) return {};
+            ++overflows_;  // too long to be a line: one bad line, whatever follows up to CR/LF
+            discarding_ = true;
+            buf_.clear();
+            pos_ = 0;
+            return {FrameStatus::invalid, {}};
+        }
+        pos_ += end + 1;
+        if (end > max_line_) {  // a complete but over-long run: one bad line
+            ++overflows_;
+            return {FrameStatus::invalid, {}};
+        }
+        return {FrameStatus::line, rest.substr(0, end)};
+    }
+}
+
+void LineFramer::reset() {
+    buf_.clear();
+    pos_ = 0;
+    discarding_ = false;
 }
 
 const char* to_string(LineKind kind) {

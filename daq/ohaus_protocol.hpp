@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -13,26 +14,56 @@ namespace siloflux::daq::ohaus {
 
 // ---- framing ---------------------------------------------------------------------------------
 
-// What the front of a receive buffer holds.
+// What the framer has next.
 enum class FrameStatus {
-    need_more,  // no line terminator yet: wait for more bytes
-    line,       // a complete line (terminator removed) of `consumed` bytes
-    invalid,    // `consumed` bytes of junk (an over-long run with no terminator) to discard
+    need_more,  // no complete line: wait for more bytes
+    line,       // a complete line, its terminator removed
+    invalid,    // an overflow: a run of more than the longest line without a terminator, and
+                // everything up to the next terminator after it, discarded as one bad line
 };
 
 struct Frame {
     FrameStatus status = FrameStatus::need_more;
-    std::size_t consumed = 0;  // bytes to drop from the buffer's front
-    std::string_view line;     // the line without its terminator (status == line)
+    // The line without its terminator (status == line). It points into the framer's buffer and
+    // is valid until the framer's next push(), next() or reset().
+    std::string_view line;
 };
 
 // Longest line the balance can send: 10+1+5+1+1+1+10 characters plus CR LF per the manual;
 // anything far longer without a terminator is junk (a wrong baud rate, line noise).
 inline constexpr std::size_t max_line_bytes = 128;
 
-// Finds the first line in `buf`. A line ends at CR or LF, so CR LF, CR-only and LF-only
-// endings all work; the LF of a CR LF pair shows up as an empty line, which callers skip.
-Frame next_frame(std::string_view buf, std::size_t max_line = max_line_bytes);
+// Splits a byte stream, fed in chunks of any size, into lines. A line ends at CR or LF, so CR
+// LF, CR-only and LF-only endings all work; the LF of a CR LF pair shows up as an empty line,
+// which callers skip.
+//
+// Overflow: when more than `max_line` bytes arrive without a terminator, the framer reports one
+// invalid frame and then discards every byte up to and including the next CR or LF. A line
+// that began inside the noise is never returned, however the bytes were split across reads:
+// without that state, the tail of a real line after the cut (`2.45 g` of `    312.45 g`) would
+// frame as a valid weight the balance never printed. Every user of the line layer (the driver,
+// the simulated balance's command reader, capture import) goes through this one framer.
+class LineFramer {
+  public:
+    explicit LineFramer(std::size_t max_line = max_line_bytes) : max_line_(max_line) {}
+    // Appends bytes. Invalidates the line of the last frame returned.
+    void push(std::string_view bytes);
+    // The next frame of what has been pushed: a line, an overflow, or need_more.
+    Frame next();
+    // Forgets everything buffered, and any overflow being discarded.
+    void reset();
+    // Overflows reported so far (each one bad line).
+    std::uint64_t overflows() const { return overflows_; }
+    // Whether the framer is discarding the rest of an overflow (waiting for its terminator).
+    bool discarding() const { return discarding_; }
+
+  private:
+    std::size_t max_line_;
+    std::string buf_;
+    std::size_t pos_ = 0;  // start of the unread bytes in buf_
+    bool discarding_ = false;
+    std::uint64_t overflows_ = 0;
+};
 
 // ---- lines -----------------------------------------------------------------------------------
 

@@ -53,6 +53,19 @@ void SimulatedBalanceConfig::validate() const {
     check_spans(faults.stalls, "a stall");
     check_spans(faults.pan_off, "a pan-off");
     check_spans(faults.busy, "a busy spell");
+    double previous = -1;
+    for (const auto& nb : faults.noise) {
+        if (!(nb.at_s >= 0) || nb.length < 1 || nb.length > 100000)
+            throw std::invalid_argument(
+                fmt::format("a noise burst needs at >= 0 s and 1 to 100000 bytes, not {},{}",
+                            nb.at_s, nb.length));
+        if (!(nb.at_s > previous))
+            throw std::invalid_argument(fmt::format(
+                "noise bursts must come in increasing time, each after the last: {} s is not "
+                "after {} s",
+                nb.at_s, previous));
+        previous = nb.at_s;
+    }
     for (const auto& [at, unit] : faults.unit_switches) {
         if (!(at >= 0) || std::find(std::begin(display_units), std::end(display_units), unit) ==
                               std::end(display_units))
@@ -94,6 +107,7 @@ std::optional<double> SimulatedBalance::next_due_s() const {
         if (!streaming_ || next_line_ >= script_->size()) return std::nullopt;
         return origin_s_ + (*script_)[next_line_].first / script_speed_;
     }
+    if (!held_.empty()) return std::min(held_due_s_, next_tick_s_);
     return next_tick_s_;
 }
 
@@ -107,6 +121,7 @@ void SimulatedBalance::update_display(double now_s) {
 
 std::string SimulatedBalance::reading_line(double t) {
     ++lines_printed_;
+    last_line_good_ = false;
     const char* end = config_.faults.cr_only ? "\r" : "\r\n";
     if (within(config_.faults.busy, t)) {
         ++es_sent_;
@@ -126,8 +141,25 @@ std::string SimulatedBalance::reading_line(double t) {
     int decimals = unit_index_ == 0   ? std::max(0, config_.decimals - 3)
                    : unit_index_ == 2 ? config_.decimals + 3
                                       : config_.decimals;
-    if (!config_.faults.garble && !config_.faults.mute) ++good_lines_;
-    return ohaus::format_weight_line(value, unit, stable, decimals, {}, config_.style) + end;
+    std::string line = ohaus::format_weight_line(value, unit, stable, decimals, {}, config_.style);
+    if (!config_.faults.garble && !config_.faults.mute) {
+        ++good_lines_;
+        last_line_good_ = true;
+        if (config_.log_good_lines) good_log_.push_back(line);
+    }
+    return line + end;
+}
+
+namespace {
+// Line noise: bytes that can never read as a weight (no digits) and never end a line.
+constexpr char noise_bytes[] = {'\0', '\x7f', '\x1b', '#', '~', '\xff', '\xfe', '*', '!', '\x01'};
+}  // namespace
+
+std::string SimulatedBalance::noise(std::size_t n) {
+    std::string out;
+    out.reserve(n);
+    for (std::size_t k = 0; k < n; ++k) out += noise_bytes[fault_rng_() % sizeof noise_bytes];
+    return out;
 }
 
 std::string SimulatedBalance::faulty(std::string bytes) {
@@ -135,6 +167,15 @@ std::string SimulatedBalance::faulty(std::string bytes) {
     if (config_.faults.garble)
         for (auto& c : bytes) c = static_cast<char>(static_cast<unsigned char>(c) | 0x80u);
     return bytes;
+}
+
+std::string SimulatedBalance::receive(std::string_view bytes, double now_s) {
+    std::string out;
+    commands_in_.push(bytes);
+    for (auto f = commands_in_.next(); f.status != ohaus::FrameStatus::need_more;
+         f = commands_in_.next())
+        if (f.status == ohaus::FrameStatus::line) out += handle(f.line, now_s);
+    return out;
 }
 
 std::string SimulatedBalance::handle(std::string_view command, double now_s) {
@@ -226,7 +267,9 @@ std::string SimulatedBalance::tick(double now_s) {
         return out;
     }
     ticking_ = true;
-    if (now_s < next_tick_s_) return {};
+    std::string early;  // the held tail of a split line, when it is due
+    if (!held_.empty() && now_s >= held_due_s_) early = std::move(held_), held_.clear();
+    if (now_s < next_tick_s_) return faulty(std::move(early));
     // Fixed-rate display: catch up without printing a burst of stale lines. The reading is the
     // pan's at the slot's own time, however late the host asks, so that a pseudo-terminal served
     // in real time and a memory stream on a simulated clock print the same values.
@@ -244,20 +287,34 @@ std::string SimulatedBalance::tick(double now_s) {
         ++next_switch_;
     }
     update_display(slot);
-    if (!streaming_) return {};
-    if (within(f.stalls, t)) return {};  // the balance prints nothing for a while
-    std::string out;
+    if (!streaming_) return faulty(std::move(early));
+    if (within(f.stalls, t)) return faulty(std::move(early));  // it prints nothing for a while
+    std::string out = std::move(early);
     if (f.junk_probability > 0 &&
         std::uniform_real_distribution<double>(0, 1)(fault_rng_) < f.junk_probability) {
-        // Line noise: bytes that can never read as a weight (no digits), ended as their own line.
-        static const char noise[] = {'\0',   '\x7f', '\x1b', '#', '~',
-                                     '\xff', '\xfe', '*',    '!', '\x01'};
-        int n = 1 + static_cast<int>(fault_rng_() % 12);
-        for (int k = 0; k < n; ++k) out += noise[fault_rng_() % sizeof noise];
+        // A burst of line noise, ended as its own line.
+        out += noise(1 + fault_rng_() % 12);
         out += f.cr_only ? "\r" : "\r\n";
         ++junk_bursts_;
     }
-    out += reading_line(t);
+    std::string line = reading_line(t);
+    if (next_noise_ < f.noise.size() && f.noise[next_noise_].at_s <= t) {
+        // Unterminated noise glued to the front of this line, and the line sent in two writes
+        // split at `split`: the tail 5 ms later, so that a reader gets it in a read of its own.
+        const auto& nb = f.noise[next_noise_++];
+        if (last_line_good_) {
+            --good_lines_;
+            if (config_.log_good_lines) good_log_.pop_back();
+        }
+        ++noisy_lines_;
+        const std::size_t cut = std::min(nb.split, line.size());
+        out += noise(nb.length);
+        out += line.substr(0, cut);
+        held_ = line.substr(cut);
+        held_due_s_ = now_s + 0.005;
+    } else {
+        out += line;
+    }
     return faulty(out);
 }
 
@@ -265,7 +322,6 @@ void serve_pty(int master_fd, SimulatedBalance& balance, const std::atomic<bool>
                std::chrono::steady_clock::time_point t0) {
     using clock = std::chrono::steady_clock;
     auto now_s = [&] { return std::chrono::duration<double>(clock::now() - t0).count(); };
-    std::string inbox;
     auto send = [&](const std::string& bytes) {
         if (bytes.empty()) return;
         ssize_t n = ::write(master_fd, bytes.data(), bytes.size());
@@ -278,13 +334,8 @@ void serve_pty(int master_fd, SimulatedBalance& balance, const std::atomic<bool>
         if (r > 0 && (p.revents & POLLIN)) {
             char buf[256];
             ssize_t n = ::read(master_fd, buf, sizeof buf);
-            if (n > 0) inbox.append(buf, static_cast<std::size_t>(n));
-        }
-        for (;;) {
-            auto f = ohaus::next_frame(inbox);
-            if (f.status == ohaus::FrameStatus::need_more) break;
-            if (f.status == ohaus::FrameStatus::line) send(balance.handle(f.line, now_s()));
-            inbox.erase(0, f.consumed);
+            if (n > 0)
+                send(balance.receive(std::string_view(buf, static_cast<std::size_t>(n)), now_s()));
         }
         send(balance.tick(now_s()));
     }

@@ -40,6 +40,16 @@ struct LineFaults {
     // [at, at + for): the balance is busy (a menu open, a calibration): it answers and prints
     // "ES" instead of readings.
     std::vector<std::pair<double, double>> busy;
+    // At the first reading at or after `at_s`: `length` bytes of noise without a line end glued
+    // to the front of the reading line, which is sent in two writes split after its first
+    // `split` bytes (a cable glitch, a balance printing while it powers up). Noise longer than
+    // the framer's longest line (ohaus::max_line_bytes) overflows it; a shorter one makes the
+    // line unreadable. Either way the line is damaged: one bad line, never a reading.
+    struct NoiseBurst {
+        double at_s = 0;
+        std::size_t length = 0, split = 0;
+    };
+    std::vector<NoiseBurst> noise;  // in increasing at_s
 };
 
 struct SimulatedBalanceConfig {
@@ -59,6 +69,9 @@ struct SimulatedBalanceConfig {
     bool ok_responses = true;  // answer set/action commands with OK! (the balance's xRL setting)
     std::uint64_t seed = 1;
     LineFaults faults;
+    // Keep the text of every intact reading line sent (good_lines()), for tests that compare the
+    // stored samples with what was sent.
+    bool log_good_lines = false;
 
     void validate() const;  // throws std::invalid_argument naming the field
 };
@@ -77,6 +90,10 @@ class SimulatedBalance {
     void set_script(std::vector<std::pair<double, std::string>> lines, double speed);
     bool script_done() const { return script_ && next_line_ >= script_->size(); }
 
+    // Bytes from the host, at host time `now_s` (any monotonic origin): framed into command
+    // lines (ohaus::LineFramer, so a command split across reads still counts once). Returns the
+    // bytes to send back (possibly empty).
+    std::string receive(std::string_view bytes, double now_s);
     // One command line from the host (terminator removed), at host time `now_s` (any monotonic
     // origin). Returns the bytes to send back (possibly empty).
     std::string handle(std::string_view command, double now_s);
@@ -95,6 +112,10 @@ class SimulatedBalance {
     // store as samples, one for one.
     std::uint64_t good_lines_sent() const { return good_lines_; }
     std::uint64_t junk_bursts_sent() const { return junk_bursts_; }
+    // Reading lines damaged by a noise burst (LineFaults::noise).
+    std::uint64_t noisy_lines_sent() const { return noisy_lines_; }
+    // With config.log_good_lines: the intact reading lines sent, without their terminator.
+    const std::vector<std::string>& good_lines() const { return good_log_; }
     std::uint64_t underload_lines_sent() const { return underloads_; }
     std::uint64_t es_lines_sent() const { return es_sent_; }
     std::uint64_t commands_received() const { return commands_; }
@@ -123,8 +144,16 @@ class SimulatedBalance {
     std::uint64_t lines_printed_ = 0, commands_ = 0, good_lines_ = 0, junk_bursts_ = 0,
                   underloads_ = 0, es_sent_ = 0;
     std::mt19937_64 fault_rng_;
+    ohaus::LineFramer commands_in_;
     std::size_t next_switch_ = 0;
     std::string faulty(std::string bytes);  // applies garble / mute to what goes out
+    std::string noise(std::size_t n);       // n bytes of line noise, never a CR or LF
+    bool last_line_good_ = false;           // reading_line() just made an intact reading
+    std::uint64_t noisy_lines_ = 0;
+    std::vector<std::string> good_log_;
+    std::size_t next_noise_ = 0;
+    std::string held_;  // the tail of a split line, sent at held_due_s_
+    double held_due_s_ = 0;
     std::string handle_clean(std::string_view command, double now_s);
     std::optional<std::vector<std::pair<double, std::string>>> script_;
     double script_speed_ = 1.0;

@@ -322,6 +322,75 @@ TEST_CASE(
     fs::remove_all(dir);
 }
 
+namespace {
+
+// Noise bursts before the readings from 1 s on, every 0.3 s: for each length, the line split
+// after each of its 13 bytes ("     312.45 g": the field's blanks, every digit, the point, the
+// unit), so that the split falls at every position inside the number.
+daq::SimulatedBalance noisy_balance(const std::vector<std::size_t>& lengths) {
+    sim::AnalyticDischarge model{250.0, 1.0, 0.2, 5000.0, 0.0};
+    daq::SimulatedBalanceConfig c;
+    c.seed = 11;
+    c.log_good_lines = true;
+    double at = 1.0;
+    for (auto len : lengths)
+        for (std::size_t split = 0; split <= 13; ++split, at += 0.3)
+            c.faults.noise.push_back({at, len, split});
+    return daq::SimulatedBalance([model](double t) { return model.mass_g(t); }, c);
+}
+
+// Every stored sample is an intact line the balance sent, in the order sent, and none is
+// missing; each damaged line is one bad line.
+void check_noisy_trial(const std::string& db, const app::AcquireResult& r,
+                       const daq::SimulatedBalance& balance) {
+    REQUIRE(r.status == "complete");
+    auto stored = rows(db, r.trial_id);
+    const auto& sent = balance.good_lines();
+    REQUIRE(balance.noisy_lines_sent() > 0);
+    INFO(stored.size() << " samples stored, " << sent.size() << " intact lines sent, "
+                       << balance.noisy_lines_sent() << " damaged");
+    REQUIRE(stored.size() == sent.size());
+    for (std::size_t i = 0; i < stored.size(); ++i) {
+        INFO("sample " << i);
+        CHECK(stored[i].raw == sent[i]);
+    }
+    CHECK(static_cast<std::uint64_t>(r.bad_lines) == balance.noisy_lines_sent());
+}
+
+}  // namespace
+
+TEST_CASE(
+    "line noise under and over the framer's cap, the line split at every byte: no reading the "
+    "balance did not send, every clean line kept") {
+    auto dir = fs::temp_directory_path() / fs::path("siloflux-noise-" + std::to_string(::getpid()));
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    const std::string db = (dir / "n.db").string();
+    std::atomic<bool> no{false};
+    SECTION("through the driver on a pseudo-terminal, in real time") {
+        // 100 bytes (joined to the line: an unreadable line) and 200 bytes (an overflow: the
+        // line's tail after the cut must not become a reading): 28 bursts from 1 to 9.1 s.
+        auto balance = noisy_balance({100, 200});
+        auto o = options(db);
+        o.duration_s = 10.0;
+        auto r = app::acquire_from_simulated(balance, o, no);
+        check_noisy_trial(db, r, balance);
+        CHECK(balance.noisy_lines_sent() == 28);
+    }
+    SECTION("through the memory stream, the noise on both sides of the cap and at it") {
+        // (At least 100 bytes: a shorter burst may be all bytes that the parser strips from a
+        // line's ends, and the line then reads as the reading it is.)
+        auto balance = noisy_balance({127, 128, 129, 130, 300, 5000});
+        daq::MemoryBalanceStream stream(balance);
+        auto o = options(db);
+        o.duration_s = 31.0;
+        auto r = app::record_from(stream, o, no);
+        check_noisy_trial(db, r, balance);
+        CHECK(balance.noisy_lines_sent() == 6 * 14);
+    }
+    fs::remove_all(dir);
+}
+
 TEST_CASE(
     "analysis refuses a trial whose samples are not masses, naming the trial, sample and unit") {
     // A balance left in its counting mode sends "PCS": such a trial cannot give a flux.

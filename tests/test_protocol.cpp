@@ -1,9 +1,11 @@
 // The OHAUS protocol layer: framing, line classification, commands, the balance-side format.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <random>
 
 #include "daq/ohaus_protocol.hpp"
+#include "tests/line_oracle.hpp"
 
 using namespace siloflux::daq::ohaus;
 
@@ -88,28 +90,90 @@ TEST_CASE("random bytes never crash the parser and never make a negative zero") 
         for (auto& c : s) c = static_cast<char>(byte(rng));
         auto p = parse_line(s);
         if (p.weight) CHECK_FALSE((std::signbit(p.weight->value) && p.weight->value == 0.0));
-        auto f = next_frame(s);
-        CHECK(f.consumed <= s.size());
     }
 }
 
-TEST_CASE("framing: CR LF, CR-only and LF-only endings, over-long junk, partial lines") {
-    auto f = next_frame("     192.21 g\r\n");
-    REQUIRE(f.status == FrameStatus::line);
-    CHECK(f.line == "     192.21 g");
-    CHECK(f.consumed == 14);  // the LF is left: it frames as an empty line next
-    auto rest = next_frame("\n");
-    CHECK(rest.status == FrameStatus::line);
-    CHECK(parse_line(rest.line).kind == LineKind::empty);
-    CHECK(next_frame("  12.3 g\r  13.4 g\r").line == "  12.3 g");
-    CHECK(next_frame("  12.3 g\n").line == "  12.3 g");
-    CHECK(next_frame("  12.3").status == FrameStatus::need_more);
-    std::string junk(300, 'x');
-    auto j = next_frame(junk);
-    CHECK(j.status == FrameStatus::invalid);
-    CHECK(j.consumed == 300);
-    auto j2 = next_frame(junk + "\r\n");
-    CHECK(j2.status == FrameStatus::invalid);
+TEST_CASE("framing: CR LF, CR-only and LF-only endings, partial lines, over-long runs") {
+    LineFramer f;
+    f.push("     192.21 g\r\n");
+    auto a = f.next();
+    REQUIRE(a.status == FrameStatus::line);
+    CHECK(a.line == "     192.21 g");
+    auto lf = f.next();  // the LF of the CR LF pair: an empty line
+    REQUIRE(lf.status == FrameStatus::line);
+    CHECK(parse_line(lf.line).kind == LineKind::empty);
+    CHECK(f.next().status == FrameStatus::need_more);
+    f.push("  12.3 g\r  13.4 g\n  12.");
+    CHECK(f.next().line == "  12.3 g");
+    CHECK(f.next().line == "  13.4 g");
+    CHECK(f.next().status == FrameStatus::need_more);
+    f.push("5 g\r");
+    CHECK(f.next().line == "  12.5 g");  // a line split across pushes comes out whole
+    // A terminated run longer than the longest line: one invalid frame, then framing goes on.
+    f.push(std::string(300, 'x') + "\r  14.0 g\r");
+    CHECK(f.next().status == FrameStatus::invalid);
+    CHECK(f.next().line == "  14.0 g");
+    CHECK(f.overflows() == 1);
+    // Exactly the longest line is a line; one byte more is not.
+    f.push(std::string(max_line_bytes, ' ') + "\r" + std::string(max_line_bytes + 1, ' ') + "\r");
+    CHECK(f.next().status == FrameStatus::line);
+    CHECK(f.next().status == FrameStatus::invalid);
+    CHECK(f.overflows() == 2);
+}
+
+TEST_CASE(
+    "an overflow discards everything up to the next line end: a line begun in noise never comes "
+    "out") {
+    // 300 bytes of noise without a line end, then "    312.45 g" split at every byte: the old
+    // framer dropped the noise and framed the line's tail ("2.45 g", "45 g") as a reading.
+    const std::string line = "    312.45 g";
+    for (std::size_t noise : {129u, 200u, 300u, 1000u})
+        for (std::size_t cut = 0; cut <= line.size(); ++cut) {
+            INFO("noise " << noise << " bytes, line split after " << cut << " bytes");
+            LineFramer f;
+            f.push(std::string(noise, '#'));
+            CHECK(f.next().status == FrameStatus::invalid);
+            CHECK(f.discarding());
+            f.push(line.substr(0, cut));
+            CHECK(f.next().status == FrameStatus::need_more);
+            f.push(line.substr(cut) + "\r\n     312.55 g\r\n");
+            auto n = f.next();  // the LF after the discarded CR: empty
+            REQUIRE(n.status == FrameStatus::line);
+            CHECK(n.line.empty());
+            CHECK_FALSE(f.discarding());
+            CHECK(f.next().line == "     312.55 g");  // the next clean line is kept
+            CHECK(f.overflows() == 1);                // the noise and its tail: one bad line
+        }
+    // Noise shorter than the cap joins the line: one line, never a weight.
+    LineFramer f;
+    f.push(std::string(100, '#') + "    31");
+    CHECK(f.next().status == FrameStatus::need_more);
+    f.push("2.45 g\r");
+    auto j = f.next();
+    REQUIRE(j.status == FrameStatus::line);
+    CHECK(parse_line(j.line).kind == LineKind::unknown);
+}
+
+TEST_CASE("framing does not depend on how the bytes are split into reads") {
+    // Random streams of lines, noise runs around the cap and line ends, fed in random chunks:
+    // always what the whole input cut at its line ends gives (tests/line_oracle.hpp).
+    std::mt19937 rng(7);
+    const std::string alphabet = "0123456789. g#\x01\xff";
+    for (int round = 0; round < 3000; ++round) {
+        std::string s;
+        int parts = 1 + static_cast<int>(rng() % 8);
+        for (int p = 0; p < parts; ++p) {
+            std::size_t len = rng() % 3 == 0 ? 100 + rng() % 60 : rng() % 20;
+            for (std::size_t k = 0; k < len; ++k) s += alphabet[rng() % alphabet.size()];
+            s += "\r\n"[rng() % 2];
+        }
+        if (rng() % 2) s.resize(rng() % (s.size() + 1));
+        std::vector<std::size_t> cuts;
+        for (std::size_t k = rng() % 6; k > 0; --k) cuts.push_back(rng() % (s.size() + 1));
+        std::sort(cuts.begin(), cuts.end());
+        INFO("round " << round);
+        CHECK(siloflux::test::frame_in_chunks(s, cuts) == siloflux::test::frame_whole(s));
+    }
 }
 
 TEST_CASE("commands use the Explorer numbering and CR LF") {
