@@ -10,6 +10,7 @@
 #include "apps/cli.hpp"
 #include "apps/line_recorder.hpp"
 #include "apps/terminal.hpp"
+#include "apps/trial_queue.hpp"
 
 #include <filesystem>
 #include <optional>
@@ -167,9 +168,13 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     if (!res.balance.serial.empty())
         start.balance_id = db::ensure_balance(database, model_from_version(res.balance.version),
                                               res.balance.serial, std::nullopt, opt.readability_g);
-    db::TrialWriter writer(database, start);
+    // The writer never commits by itself (its interval is longer than any trial): the queue
+    // in front of it commits, in a thread of its own, so that reading never waits on SQLite.
+    db::TrialWriter writer(database, start, std::chrono::hours(24 * 366));
     res.trial_id = writer.id();
     res.uid = writer.uid();
+    QueuedTrialWriter queue(writer, opt.commit_interval);
+    db::LockWaits waits_told;
 
     // 3. Record.
     KeyReader keys_holder;
@@ -191,14 +196,44 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     };
     std::uint64_t invalid_seen = 0;
     res.status.clear();
-    LineRecorder recorder(writer, wall0, res.balance.unit);
+    LineRecorder recorder(queue, wall0, res.balance.unit);
+    // The lines of one read, stored and followed by the live view and the end-of-flow rule.
+    auto take = [&](std::vector<daq::ReceivedLine> lines) {
+        for (auto& line : lines) {
+            double t_s = since_t0(line.t);
+            auto g = recorder.record(t_s, line.bytes, line.parsed);
+            if (g) {
+                last_mass_g = *g;
+                flux.add(t_s, *g);
+                if (opt.until_drained && drain.add(t_s, *g) && res.status.empty()) {
+                    res.status = "complete";
+                    res.reason = "the flow has ended";
+                }
+            }
+        }
+        if (balance.invalid_frames() > invalid_seen) {
+            recorder.add_invalid(balance.invalid_frames() - invalid_seen);
+            invalid_seen = balance.invalid_frames();
+        }
+    };
+    // A commit that waited for another process's lock is said once per wait, never silently.
+    auto tell_waits = [&] {
+        auto w = queue.lock_waits();
+        if (w.count == waits_told.count) return;
+        waits_told = w;
+        live.finish();
+        fmt::print(stderr,
+                   "the database is locked by another process: {} commit{} waited so far "
+                   "(longest {:.1f} s); the lines wait in memory, none is lost\n",
+                   w.count, w.count == 1 ? "" : "s", w.longest_s);
+    };
     // The device went away. Record the gap, then open the port again by its path with backoff
     // until it answers as the same balance, the duration is over or the operator ends the trial;
     // then restore the acquisition mode.
     auto reconnect = [&](const std::string& why) {
         const double t_gone = since_t0(link->now());
-        writer.add_event(t_gone, "disconnected", why);
-        writer.commit();
+        queue.add_event(t_gone, "disconnected", why);
+        queue.commit_soon();
         ++res.events;
         ++res.gaps;
         live.finish();
@@ -244,8 +279,8 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
                 }
                 balance.start();
                 double t_back = since_t0(link->now());
-                writer.add_event(t_back, "reconnected",
-                                 fmt::format("after {:.1f} s", t_back - t_gone));
+                queue.add_event(t_back, "reconnected",
+                                fmt::format("after {:.1f} s", t_back - t_gone));
                 ++res.events;
                 if (opt.live_line)
                     fmt::print(stderr, "the balance is back after {:.1f} s\n", t_back - t_gone);
@@ -262,7 +297,8 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     try {
         if (capturing) capture->event(capturing->since(t0), "recording_started");
         balance.start();
-        writer.add_event(0.0, "recording_started", daq::to_string(opt.balance.mode));
+        queue.add_event(0.0, "recording_started", daq::to_string(opt.balance.mode));
+        for (const auto& e : opt.source_events) queue.add_event(e.t_s, e.kind, e.note);
         while (res.status.empty()) {
             try {
                 if (interrupt.load()) {
@@ -275,7 +311,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
                         double now_s = since_t0(link->now());
                         if (typing_note) {
                             if (*k == '\n' || *k == '\r') {
-                                writer.add_event(now_s, "mark", note);
+                                queue.add_event(now_s, "mark", note);
                                 ++res.events;
                                 typing_note = false;
                             } else if (*k == 27) {
@@ -286,7 +322,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
                                 note += *k;
                             }
                         } else if (*k == 'o') {
-                            writer.add_event(now_s, "aperture_opened", "operator's mark");
+                            queue.add_event(now_s, "aperture_opened", "operator's mark");
                             ++res.events;
                         } else if (*k == 'm') {
                             typing_note = true;
@@ -299,26 +335,12 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
                     if (!res.status.empty()) break;
                 }
                 auto until = std::min(end, link->now() + 100ms);
-                for (auto& line : balance.receive(until)) {
-                    double t_s = since_t0(line.t);
-                    auto g = recorder.record(t_s, line.bytes, line.parsed);
-                    if (g) {
-                        last_mass_g = *g;
-                        flux.add(t_s, *g);
-                        if (opt.until_drained && drain.add(t_s, *g)) {
-                            res.status = "complete";
-                            res.reason = "the flow has ended";
-                        }
-                    }
-                }
-                if (balance.invalid_frames() > invalid_seen) {
-                    recorder.add_invalid(balance.invalid_frames() - invalid_seen);
-                    invalid_seen = balance.invalid_frames();
-                }
+                take(balance.receive(until));
                 res.samples = recorder.samples;
                 res.bad_lines = recorder.bad_lines;
                 res.header_lines = recorder.header_lines;
-                writer.maybe_commit();
+                queue.check();  // the committing thread's failure (a full disk) ends the trial
+                tell_waits();
                 auto now = link->now();
                 double el = since_t0(now);
                 if (res.status.empty() && now >= end) {
@@ -341,6 +363,9 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
                 reconnect(e.what());
             }
         }
+        // The trial ends (duration, q, the flow ended): the lines that arrived up to now are
+        // read and stored before the stop.
+        if (res.status == "complete") take(balance.drain());
     } catch (const daq::Disconnected& e) {
         res.status = "failed";
         res.reason = fmt::format("the balance went away: {}", e.what());
@@ -350,6 +375,15 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     }
     live.finish();
     balance.stop();
+    try {
+        queue.close();  // every row queued is committed (or the failure that stopped it is here)
+    } catch (const std::exception& e) {
+        if (res.status != "failed") {
+            res.status = "failed";
+            res.reason = e.what();
+        }
+    }
+    tell_waits();
     res.samples = writer.disk_full() ? writer.samples_committed() : recorder.samples;
     res.bad_lines = recorder.bad_lines;
     res.header_lines = recorder.header_lines;
@@ -357,6 +391,15 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     if (capture) capture->flush();
     res.recording_s = since_t0(link->now());
     res.rate_hz = res.recording_s > 0 ? static_cast<double>(res.samples) / res.recording_s : 0.0;
+    res.lock_waits = waits_told;
+    if (waits_told.count > 0) {
+        writer.add_event(res.recording_s, "database_waits",
+                         fmt::format("{} commit{} waited for another process's lock, {:.2f} s in "
+                                     "all, longest {:.2f} s; the lines waited in memory",
+                                     waits_told.count, waits_told.count == 1 ? "" : "s",
+                                     waits_told.total_s, waits_told.longest_s));
+        ++res.events;
+    }
     writer.add_event(res.recording_s, "recording_ended", res.reason);
     writer.finish({res.status, res.reason, res.samples, res.bad_lines});
     return res;

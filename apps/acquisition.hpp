@@ -3,6 +3,7 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -28,6 +29,13 @@ struct AcquireOptions {
     std::string capture_path;  // also keep the raw byte stream here (docs/replay-import.md)
     bool interactive = true;   // keys and the live line, when on a terminal
     bool live_line = true;
+    // Rows are committed at least this often (the most a power cut loses), by a thread of
+    // their own (QueuedTrialWriter).
+    std::chrono::milliseconds commit_interval{1000};
+    // Events the source knows of in advance, recorded with the trial when it starts: a
+    // simulated discharge's end (kind "supply_ended"), which the analysis does not take for a
+    // clog.
+    std::vector<db::EventRecord> source_events;
 };
 
 struct AcquireResult {
@@ -39,6 +47,7 @@ struct AcquireResult {
     double recording_s = 0, rate_hz = 0;
     daq::BalanceInfo balance;
     std::string source;
+    db::LockWaits lock_waits;  // commits that waited for another process's write lock
 };
 
 // Throws daq::SetupError / std::runtime_error when set-up fails (no trial is created then), and

@@ -3,7 +3,9 @@
 #include <unistd.h>
 #include <nlohmann/json.hpp>
 
+#include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <memory>
 #include <thread>
 
@@ -132,7 +134,40 @@ struct SimScaleArgs {
     bool cr_only = false, garble = false, mute = false;
     std::vector<std::string> stalls, unit_switches;  // "AT,FOR" and "AT,UNIT"
     std::vector<std::string> pan_off, busy;          // "AT,FOR"
+    std::vector<std::string> noise;                  // "AT,LEN,SPLIT"
+    std::string serial = "SIM-0000001";
+    std::string sent_log;  // every intact reading line sent, written at the end
 };
+
+// "AT,LEN,SPLIT": a noise burst of LEN bytes before the reading at AT s, split after SPLIT bytes.
+daq::LineFaults::NoiseBurst parse_noise(const std::string& text) {
+    auto bad = [&] {
+        return UsageError(fmt::format(
+            "--noise takes AT,LEN,SPLIT (seconds, bytes of noise, the byte of the line after "
+            "which it is split), like 3.5,200,7; not '{}'",
+            text));
+    };
+    auto comma = text.find(',');
+    if (comma == std::string::npos) throw bad();
+    double at = 0, len = 0, split = 0;
+    try {
+        std::tie(len, split) = parse_pair(text.substr(comma + 1), "--noise");
+        std::size_t used = 0;
+        at = std::stod(text.substr(0, comma), &used);
+        if (used != comma) throw bad();
+    } catch (const std::logic_error&) {
+        throw bad();
+    } catch (const UsageError&) {
+        throw bad();
+    }
+    if (!(len >= 1 && len <= 100000 && len == std::floor(len)) ||
+        !(split >= 0 && split <= 1000 && split == std::floor(split)))
+        throw UsageError(fmt::format(
+            "--noise {}: the length must be a whole number of bytes from 1 to 100000 and the "
+            "split a whole number from 0 to 1000",
+            text));
+    return {at, static_cast<std::size_t>(len), static_cast<std::size_t>(split)};
+}
 
 int run_sim_scale(const SimScaleArgs& a) {
     sim::AnalyticDischarge model{a.flux_g_s, a.open_at_s, a.onset_s, a.fill_g, a.container_g};
@@ -150,6 +185,13 @@ int run_sim_scale(const SimScaleArgs& a) {
     for (const auto& st : a.stalls) cfg.faults.stalls.push_back(parse_pair(st, "--stall"));
     for (const auto& st : a.pan_off) cfg.faults.pan_off.push_back(parse_pair(st, "--pan-off"));
     for (const auto& st : a.busy) cfg.faults.busy.push_back(parse_pair(st, "--busy"));
+    for (const auto& nb : a.noise) cfg.faults.noise.push_back(parse_noise(nb));
+    if (a.serial.empty() || a.serial.size() > 64 ||
+        a.serial.find_first_of("\r\n") != std::string::npos)
+        throw UsageError(fmt::format(
+            "--serial must be 1 to 64 characters without a line break, not '{}'", a.serial));
+    cfg.serial = a.serial;
+    cfg.log_good_lines = !a.sent_log.empty();
     for (const auto& us : a.unit_switches) {
         auto comma = us.find(',');
         double at = -1;
@@ -205,6 +247,12 @@ int run_sim_scale(const SimScaleArgs& a) {
         },
         unplugs);
     fmt::print(stderr, "sim-scale: {} reading lines printed\n", balance.lines_printed());
+    if (!a.sent_log.empty()) {
+        std::ofstream log(a.sent_log, std::ios::trunc);
+        for (const auto& line : balance.good_lines()) log << line << '\n';
+        if (!log.flush())
+            throw std::runtime_error(fmt::format("cannot write --sent-log {}", a.sent_log));
+    }
     return exit_ok;
 }
 
@@ -305,6 +353,10 @@ int run_acquire(const AcquireArgs& a) {
                              {{"version", r.balance.version},
                               {"serial", r.balance.serial},
                               {"simulated", r.balance.simulated}}},
+                            {"lock_waits",
+                             {{"count", r.lock_waits.count},
+                              {"total_s", r.lock_waits.total_s},
+                              {"longest_s", r.lock_waits.longest_s}}},
                             {"db", a.db}};
         fmt::print("{}\n", j.dump(2));
     } else {
@@ -374,6 +426,18 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
     ss->add_option(
         "--unit-switch", sa->unit_switches,
         "fault: AT,UNIT: the display switches to UNIT (mg, g, kg, ...) at AT seconds; repeatable");
+    ss->add_option(
+        "--noise", sa->noise,
+        "fault: AT,LEN,SPLIT: LEN bytes of line noise without a line end glued before the "
+        "reading at AT s, the line sent in two parts split after SPLIT bytes (over 128 "
+        "bytes the noise overflows the framer); repeatable, in increasing AT");
+    ss->add_option("--serial", sa->serial,
+                   "the serial number the balance answers to PSN (two simulated rigs on one "
+                   "database)")
+        ->capture_default_str();
+    ss->add_option("--sent-log", sa->sent_log,
+                   "at the end, write every intact reading line sent to this file, one per line "
+                   "(to compare with what a recorder stored)");
     ss->add_flag("--garble", sa->garble,
                  "fault: every byte with its high bit set (what a wrong baud rate looks like)");
     ss->add_flag("--mute", sa->mute,

@@ -13,7 +13,7 @@ namespace siloflux::app {
 
 class LineRecorder {
   public:
-    LineRecorder(db::TrialWriter& writer, double wall0_unix_s, std::string unit)
+    LineRecorder(db::TrialSink& writer, double wall0_unix_s, std::string unit)
         : writer_(writer), wall0_(wall0_unix_s), last_unit_(std::move(unit)) {}
 
     // One line (terminator removed) at t_s after the start of recording. Returns the reading in
@@ -26,7 +26,7 @@ class LineRecorder {
     std::int64_t samples = 0, bad_lines = 0, header_lines = 0, events = 0;
 
   private:
-    db::TrialWriter& writer_;
+    db::TrialSink& writer_;
     double wall0_;
     std::string last_unit_;
 };

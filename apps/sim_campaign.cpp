@@ -61,31 +61,19 @@ SimulateArgs args_for(const SimCampaign& c, const CampaignCase& k, const std::st
 
 // The campaign's catalog entries: added when missing, checked when there.
 void ensure_catalog(db::Database& d, const SimCampaign& c) {
+    // Atomic registrations: two campaigns started together on one database both find them.
     for (const auto& g : c.grains) {
-        auto have = db::list_grains(d);
-        auto it = std::find_if(have.begin(), have.end(),
-                               [&](const db::Grain& x) { return x.name == g.name; });
-        if (it == have.end()) {
-            db::add_grain(d,
-                          {0, g.name, "DEM (simulated)", g.d_mm, g.d_std_mm, g.rho, std::nullopt});
-        } else if (std::abs(it->d_mm - g.d_mm) > 1e-9) {
+        auto have =
+            db::ensure_grain(d, {0, g.name, "DEM (simulated)", g.d_mm, g.d_std_mm, g.rho, {}});
+        if (std::abs(have.d_mm - g.d_mm) > 1e-9)
             throw UsageError(fmt::format(
                 "{}: grain {} is in the catalog with d = {} mm, the campaign says {} mm", c.name,
-                g.name, it->d_mm, g.d_mm));
-        }
+                g.name, have.d_mm, g.d_mm));
     }
-    for (double D : c.apertures_mm) {
-        auto have = db::list_apertures(d);
-        auto name = aperture_name(D);
-        auto it = std::find_if(have.begin(), have.end(),
-                               [&](const db::Aperture& x) { return x.name == name; });
-        if (it == have.end()) db::add_aperture(d, {0, name, "DEM (simulated)", D, std::nullopt});
-    }
+    for (double D : c.apertures_mm)
+        db::ensure_aperture(d, {0, aperture_name(D), "DEM (simulated)", D, std::nullopt});
     double sd = base_silo_d(c);
-    auto have = db::list_silos(d);
-    auto name = silo_name(sd);
-    if (std::none_of(have.begin(), have.end(), [&](const db::Silo& x) { return x.name == name; }))
-        db::add_silo(d, {0, name, "DEM (simulated)", sd});
+    db::ensure_silo(d, {0, silo_name(sd), "DEM (simulated)", sd});
 }
 
 // The campaign's complete trial of a case that has its DEM record, if any; older complete

@@ -41,9 +41,7 @@ bool name_exists(Database& db, const char* table, const std::string& name) {
     return q.executeStep();
 }
 
-}  // namespace
-
-std::int64_t add_grain(Database& db, const Grain& g) {
+void check_grain(const Grain& g) {
     require_name("grain", g.name);
     require_positive("grain d (mm)", g.d_mm);
     if (g.d_std_mm && !(*g.d_std_mm >= 0.0))
@@ -51,11 +49,26 @@ std::int64_t add_grain(Database& db, const Grain& g) {
     if (g.rho_kg_m3) require_positive("grain density (kg/m3)", *g.rho_kg_m3);
     if (g.phi_cyl && !(*g.phi_cyl > 0.0 && *g.phi_cyl < 1.0))
         throw BadInput(fmt::format("phi_cyl must lie between 0 and 1, not {}", *g.phi_cyl));
-    if (name_exists(db, "grains", g.name))
-        throw BadInput(fmt::format("a grain batch named '{}' exists already", g.name));
+}
+
+void check_aperture(const Aperture& a) {
+    require_name("aperture", a.name);
+    require_positive("aperture D (mm)", a.D_mm);
+    if (a.thickness_mm) require_positive("aperture thickness (mm)", *a.thickness_mm);
+}
+
+void check_silo(const Silo& s) {
+    require_name("silo", s.name);
+    require_positive("silo diameter (mm)", s.diameter_mm);
+}
+
+// The INSERT of each kind; `tail` is "" (add: a name that exists fails) or an ON CONFLICT
+// clause (ensure).
+void insert_grain(Database& db, const Grain& g, const char* tail) {
     SQLite::Statement st(db.sql(),
-                         "INSERT INTO grains (name, material, d_mm, d_std_mm, rho_kg_m3, phi_cyl) "
-                         "VALUES (?,?,?,?,?,?)");
+                         fmt::format("INSERT INTO grains (name, material, d_mm, "
+                                     "d_std_mm, rho_kg_m3, phi_cyl) VALUES (?,?,?,?,?,?){}",
+                                     tail));
     st.bind(1, g.name);
     st.bind(2, g.material);
     st.bind(3, g.d_mm);
@@ -63,54 +76,90 @@ std::int64_t add_grain(Database& db, const Grain& g) {
     bind_opt(st, 5, g.rho_kg_m3);
     bind_opt(st, 6, g.phi_cyl);
     st.exec();
-    return db.sql().getLastInsertRowid();
 }
 
-std::int64_t add_aperture(Database& db, const Aperture& a) {
-    require_name("aperture", a.name);
-    require_positive("aperture D (mm)", a.D_mm);
-    if (a.thickness_mm) require_positive("aperture thickness (mm)", *a.thickness_mm);
-    if (name_exists(db, "apertures", a.name))
-        throw BadInput(fmt::format("an aperture named '{}' exists already", a.name));
-    SQLite::Statement st(
-        db.sql(), "INSERT INTO apertures (name, D_mm, material, thickness_mm) VALUES (?,?,?,?)");
+void insert_aperture(Database& db, const Aperture& a, const char* tail) {
+    SQLite::Statement st(db.sql(), fmt::format("INSERT INTO apertures (name, D_mm, material, "
+                                               "thickness_mm) VALUES (?,?,?,?){}",
+                                               tail));
     st.bind(1, a.name);
     st.bind(2, a.D_mm);
     st.bind(3, a.material);
     bind_opt(st, 4, a.thickness_mm);
     st.exec();
-    return db.sql().getLastInsertRowid();
 }
 
-std::int64_t add_silo(Database& db, const Silo& s) {
-    require_name("silo", s.name);
-    require_positive("silo diameter (mm)", s.diameter_mm);
-    if (name_exists(db, "silos", s.name))
-        throw BadInput(fmt::format("a silo named '{}' exists already", s.name));
-    SQLite::Statement st(db.sql(),
-                         "INSERT INTO silos (name, diameter_mm, material) VALUES (?,?,?)");
+void insert_silo(Database& db, const Silo& s, const char* tail) {
+    SQLite::Statement st(
+        db.sql(),
+        fmt::format("INSERT INTO silos (name, diameter_mm, material) VALUES (?,?,?){}", tail));
     st.bind(1, s.name);
     st.bind(2, s.diameter_mm);
     st.bind(3, s.material);
     st.exec();
+}
+
+constexpr const char* on_name_conflict = " ON CONFLICT(name) DO NOTHING";
+
+}  // namespace
+
+std::int64_t add_grain(Database& db, const Grain& g) {
+    check_grain(g);
+    if (name_exists(db, "grains", g.name))
+        throw BadInput(fmt::format("a grain batch named '{}' exists already", g.name));
+    insert_grain(db, g, "");
     return db.sql().getLastInsertRowid();
+}
+
+std::int64_t add_aperture(Database& db, const Aperture& a) {
+    check_aperture(a);
+    if (name_exists(db, "apertures", a.name))
+        throw BadInput(fmt::format("an aperture named '{}' exists already", a.name));
+    insert_aperture(db, a, "");
+    return db.sql().getLastInsertRowid();
+}
+
+std::int64_t add_silo(Database& db, const Silo& s) {
+    check_silo(s);
+    if (name_exists(db, "silos", s.name))
+        throw BadInput(fmt::format("a silo named '{}' exists already", s.name));
+    insert_silo(db, s, "");
+    return db.sql().getLastInsertRowid();
+}
+
+Grain ensure_grain(Database& db, const Grain& g) {
+    check_grain(g);
+    insert_grain(db, g, on_name_conflict);
+    return find_grain(db, g.name);
+}
+
+Aperture ensure_aperture(Database& db, const Aperture& a) {
+    check_aperture(a);
+    insert_aperture(db, a, on_name_conflict);
+    return find_aperture(db, a.name);
+}
+
+Silo ensure_silo(Database& db, const Silo& s) {
+    check_silo(s);
+    insert_silo(db, s, on_name_conflict);
+    return find_silo(db, s.name);
 }
 
 std::int64_t ensure_balance(Database& db, const std::string& model, const std::string& serial,
                             std::optional<double> capacity_g, std::optional<double> readability_g) {
-    SQLite::Statement q(db.sql(), "SELECT id FROM balances WHERE model = ? AND serial = ?");
-    q.bind(1, model);
-    q.bind(2, serial);
-    if (q.executeStep()) return q.getColumn(0).getInt64();
     SQLite::Statement st(db.sql(),
                          "INSERT INTO balances (model, serial, capacity_g, readability_g) VALUES "
-                         "(?,?,?,?)");
+                         "(?,?,?,?) ON CONFLICT(model, serial) DO NOTHING");
     st.bind(1, model);
     st.bind(2, serial);
     bind_opt(st, 3, capacity_g);
     bind_opt(st, 4, readability_g);
     st.exec();
-    return db.sql().getLastInsertRowid();
+    SQLite::Statement q(db.sql(), "SELECT id FROM balances WHERE model = ? AND serial = ?");
+    q.bind(1, model);
+    q.bind(2, serial);
+    q.executeStep();
+    return q.getColumn(0).getInt64();
 }
 
 std::vector<Grain> list_grains(Database& db) {

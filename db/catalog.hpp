@@ -33,7 +33,14 @@ struct Silo {
 std::int64_t add_grain(Database& db, const Grain& g);
 std::int64_t add_aperture(Database& db, const Aperture& a);
 std::int64_t add_silo(Database& db, const Silo& s);
-// The balance by model and serial number, added on first use.
+// The entry of that name, added first if missing. Atomic (INSERT ... ON CONFLICT DO NOTHING,
+// then SELECT): two processes registering the same entry at once both get it. The entry
+// returned may differ from the one given in its other fields (an older one of that name): the
+// caller compares what matters to it.
+Grain ensure_grain(Database& db, const Grain& g);
+Aperture ensure_aperture(Database& db, const Aperture& a);
+Silo ensure_silo(Database& db, const Silo& s);
+// The balance by model and serial number, added on first use; atomic as above.
 std::int64_t ensure_balance(Database& db, const std::string& model, const std::string& serial,
                             std::optional<double> capacity_g, std::optional<double> readability_g);
 

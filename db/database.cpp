@@ -55,7 +55,7 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
             path, read_only   ? SQLite::OPEN_READONLY
                   : in_memory ? SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE
                               : SQLite::OPEN_READWRITE);
-        db_->setBusyTimeout(10000);
+        db_->setBusyTimeout(busy_timeout_ms);
         // Reading the schema is the first access: a file that is not SQLite fails here.
         // One read transaction: an older file being upgraded by another process is seen before
         // or after that commit, never half-way.

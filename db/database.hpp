@@ -39,6 +39,8 @@ class Database {
     int schema_version();
 
     static int current_schema_version();
+    // How long a statement waits for another process's lock before it fails with SQLITE_BUSY.
+    static constexpr int busy_timeout_ms = 10000;
     // 'SFLX': marks a file as a siloflux database (PRAGMA application_id).
     static constexpr int application_id = 0x53464C58;
 

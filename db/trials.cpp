@@ -212,6 +212,53 @@ void TrialWriter::begin_if_needed() {
     if (!tx_) tx_ = std::make_unique<SQLite::Transaction>(db_.sql());
 }
 
+namespace {
+// A busy handler that notes when a wait began and gives up after `patience`.
+struct BusyWait {
+    std::chrono::steady_clock::time_point began;
+    std::chrono::milliseconds patience;
+    bool waited = false;
+};
+extern "C" int on_busy(void* arg, int tries) {
+    auto* w = static_cast<BusyWait*>(arg);
+    const auto now = std::chrono::steady_clock::now();
+    if (tries == 0) {
+        w->began = now;
+        w->waited = true;
+    }
+    if (now - w->began >= w->patience) return 0;
+    ::usleep(static_cast<useconds_t>(1000 * std::min(1 + tries, 20)));  // 1 ms, growing to 20
+    return 1;
+}
+}  // namespace
+
+bool TrialWriter::try_begin(std::chrono::milliseconds patience) {
+    if (tx_) return true;
+    sqlite3* h = db_.sql().getHandle();
+    BusyWait wait{{}, patience};
+    sqlite3_busy_handler(h, on_busy, &wait);
+    bool begun = false;
+    try {
+        tx_ = std::make_unique<SQLite::Transaction>(db_.sql(),
+                                                    SQLite::TransactionBehavior::IMMEDIATE);
+        begun = true;
+    } catch (const SQLite::Exception& e) {
+        if ((e.getErrorCode() & 0xff) != SQLITE_BUSY) {
+            db_.sql().setBusyTimeout(Database::busy_timeout_ms);
+            throw;
+        }
+    }
+    db_.sql().setBusyTimeout(Database::busy_timeout_ms);
+    if (wait.waited) {
+        const double s =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - wait.began).count();
+        ++waits_.count;
+        waits_.total_s += s;
+        waits_.longest_s = std::max(waits_.longest_s, s);
+    }
+    return begun;
+}
+
 void TrialWriter::add_sample(const SampleRow& s) {
     begin_if_needed();
     // The hot path of imports and replays: the C API on the prepared statement, with no copies
@@ -285,7 +332,9 @@ void TrialWriter::finish(const TrialStop& given) {
     if (finished_) return;
     TrialStop stop = given;
     if (full_) stop.sample_count = samples_committed_;
-    begin_if_needed();
+    // The stop is always written: a lock held by another process only delays it.
+    while (!try_begin(std::chrono::seconds(10))) {
+    }
     SQLite::Statement st(db_.sql(),
                          "INSERT INTO trial_stops (trial_id, stopped_utc, status, reason, "
                          "sample_count, bad_line_count) VALUES (?,?,?,?,?,?)");

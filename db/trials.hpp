@@ -55,7 +55,26 @@ class DiskFull : public std::runtime_error {
     using std::runtime_error::runtime_error;
 };
 
-class TrialWriter {
+// Where a recorder puts a trial's rows: the TrialWriter itself (imports, replays: one thread),
+// or a queue in front of it that a thread of its own commits (the bench, where reading the port
+// must never wait on the database: pipeline's QueuedTrialWriter).
+class TrialSink {
+  public:
+    virtual ~TrialSink() = default;
+    virtual void add_sample(const SampleRow& s) = 0;
+    virtual void add_raw_line(double t_s, std::string_view kind, std::string_view raw) = 0;
+    virtual void add_event(std::optional<double> t_s, std::string_view kind,
+                           std::string_view note = {}) = 0;
+};
+
+// Waits for another process's write lock on the database (two rigs on one file, a reader
+// upgrading, an import): how many commits had to wait, and for how long.
+struct LockWaits {
+    std::int64_t count = 0;
+    double total_s = 0, longest_s = 0;
+};
+
+class TrialWriter final : public TrialSink {
   public:
     // Records any interrupted trials first (see recover_interrupted), then writes the start
     // document. Rows are committed in batches, at least every `commit_interval`.
@@ -69,15 +88,22 @@ class TrialWriter {
     std::int64_t id() const { return id_; }
     const std::string& uid() const { return uid_; }
 
-    void add_sample(const SampleRow& s);
-    void add_raw_line(double t_s, std::string_view kind, std::string_view raw);
-    void add_event(std::optional<double> t_s, std::string_view kind, std::string_view note = {});
+    void add_sample(const SampleRow& s) override;
+    void add_raw_line(double t_s, std::string_view kind, std::string_view raw) override;
+    void add_event(std::optional<double> t_s, std::string_view kind,
+                   std::string_view note = {}) override;
     // Commits if the interval has passed since the last commit (call it when idle, too).
     void maybe_commit();
     // Commits now and beats the heartbeat.
     void commit();
-    // Commits and writes the stop document. After a DiskFull its sample count is the samples
-    // committed, whatever `stop` says.
+    // Opens the next batch's transaction with the database's write lock taken at once (BEGIN
+    // IMMEDIATE). While another process holds that lock it waits up to `patience`, then returns
+    // false: nothing was written, the caller keeps its rows and tries again later. Every wait
+    // is counted in lock_waits(). True when a batch is open (also one opened before).
+    bool try_begin(std::chrono::milliseconds patience);
+    const LockWaits& lock_waits() const { return waits_; }
+    // Commits and writes the stop document, waiting for the write lock as long as it takes.
+    // After a DiskFull its sample count is the samples committed, whatever `stop` says.
     void finish(const TrialStop& stop);
     bool finished() const { return finished_; }
     bool disk_full() const { return full_; }
@@ -100,6 +126,7 @@ class TrialWriter {
     std::unique_ptr<SQLite::Statement> ins_raw_, ins_event_, beat_;
     std::int64_t samples_ = 0;
     bool finished_ = false;
+    LockWaits waits_;
 };
 
 // Gives every trial that has no stop document, no live recorder and a stale heartbeat an

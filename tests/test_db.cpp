@@ -309,3 +309,38 @@ TEST_CASE("processes racing to create or poll for a new database all open it who
         left += f.path().filename().string().find(".creating-") != std::string::npos;
     CHECK(left == 0);
 }
+
+TEST_CASE("rigs registering the same balance and catalog rows at once all get them, once each") {
+    // Four connections (as four processes) register the same 100 balances and grains in the
+    // same order, all at once. A select-then-insert lets two of them see "missing" and insert
+    // both: one fails with "UNIQUE constraint failed". Insert-or-ignore, then select, cannot.
+    TempDir tmp;
+    const std::string path = tmp.file("rigs.db");
+    { db::Database create(path, db::OpenMode::create); }
+    std::vector<std::string> errors(4);
+    std::vector<std::vector<std::int64_t>> ids(4);
+    std::vector<std::thread> rigs;
+    for (std::size_t k = 0; k < errors.size(); ++k)
+        rigs.emplace_back([&, k] {
+            try {
+                db::Database d(path, db::OpenMode::existing);
+                for (int i = 0; i < 100; ++i) {
+                    ids[k].push_back(db::ensure_balance(d, "EX602", "SN-" + std::to_string(i),
+                                                        std::nullopt, 0.01));
+                    auto g = db::ensure_grain(
+                        d, {0, "sim-" + std::to_string(i), "DEM", 2.0, {}, 2500.0, {}});
+                    if (g.d_mm != 2.0) errors[k] = "grain d " + std::to_string(g.d_mm);
+                }
+            } catch (const std::exception& e) {
+                errors[k] = e.what();
+            }
+        });
+    for (auto& t : rigs) t.join();
+    for (const auto& e : errors) CHECK(e.empty());
+    for (std::size_t k = 1; k < ids.size(); ++k) CHECK(ids[k] == ids[0]);  // the same rows
+    db::Database d(path, db::OpenMode::existing);
+    CHECK(count(d, "SELECT count(*) FROM balances") == 100);
+    CHECK(count(d, "SELECT count(*) FROM grains") == 100);
+    // An entry of that name with other values is returned as it is: the caller compares.
+    CHECK(db::ensure_grain(d, {0, "sim-1", "DEM", 3.0, {}, 2500.0, {}}).d_mm == 2.0);
+}

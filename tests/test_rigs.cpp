@@ -1,0 +1,146 @@
+// Several rigs on one lab database: two simulated balances (sim-scale processes), two acquire
+// processes recording them into one SQLite file at once, and this test process holding a write
+// transaction for 3 s in the middle, as an import or a third rig would. Every line each balance
+// sent must be stored, in order, both trials complete, no disconnect, and the waits counted.
+#include <SQLiteCpp/Database.h>
+#include <SQLiteCpp/Statement.h>
+#include <SQLiteCpp/Transaction.h>
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <fstream>
+#include <future>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "db/database.hpp"
+#include "process.hpp"
+
+using namespace siloflux;
+using siloflux::test::bin;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::vector<std::string> read_lines(const std::string& path) {
+    std::ifstream f(path);
+    std::vector<std::string> out;
+    for (std::string l; std::getline(f, l);) out.push_back(l);
+    return out;
+}
+
+struct Stored {
+    std::vector<std::int64_t> seq;
+    std::vector<double> t_s;
+    std::vector<std::string> raw;
+};
+
+Stored samples_of(const std::string& db, std::int64_t trial) {
+    SQLite::Database d(db, SQLite::OPEN_READONLY);
+    SQLite::Statement q(d, "SELECT seq, t_s, raw FROM samples WHERE trial_id = ? ORDER BY seq");
+    q.bind(1, trial);
+    Stored s;
+    while (q.executeStep()) {
+        s.seq.push_back(q.getColumn(0).getInt64());
+        s.t_s.push_back(q.getColumn(1).getDouble());
+        s.raw.push_back(q.getColumn(2).getString());
+    }
+    return s;
+}
+
+int count(const std::string& db, const std::string& sql) {
+    SQLite::Database d(db, SQLite::OPEN_READONLY);
+    return d.execAndGet(sql).getInt();
+}
+
+void two_rigs(const std::string& serial_a, const std::string& serial_b) {
+    auto dir = test::temp_dir();
+    const std::string db = dir + "/lab.db";
+    const std::string log_a = dir + "/a.sent", log_b = dir + "/b.sent";
+    // The balances run until they are told to stop, so that each writes its log of lines sent.
+    test::Background scale_a(
+        {bin(), "sim-scale", "--serial", serial_a, "--seed", "1", "--sent-log", log_a});
+    test::Background scale_b(
+        {bin(), "sim-scale", "--serial", serial_b, "--seed", "2", "--sent-log", log_b});
+    const auto port_a = scale_a.first_line(), port_b = scale_b.first_line();
+    // Both recorders start together on a database that does not exist yet.
+    auto acquire = [&](const std::string& port) {
+        return test::run(
+            {bin(), "acquire", "--port", port, "--db", db, "--duration", "12", "--quiet", "--json"},
+            std::chrono::seconds(120));
+    };
+    auto fa = std::async(std::launch::async, acquire, port_a);
+    auto fb = std::async(std::launch::async, acquire, port_b);
+    // A third process's write transaction, 3 s long, once both trials are recording.
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (std::chrono::steady_clock::now() < deadline &&
+           (!fs::exists(db) || count(db, "SELECT count(*) FROM samples") < 20))
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    std::this_thread::sleep_for(std::chrono::seconds(2));
+    double held_s = 0;
+    {
+        SQLite::Database d(db, SQLite::OPEN_READWRITE);
+        d.setBusyTimeout(10000);
+        const auto t0 = std::chrono::steady_clock::now();
+        SQLite::Transaction tx(d, SQLite::TransactionBehavior::IMMEDIATE);
+        d.exec("UPDATE trials SET notes = notes WHERE 0");
+        std::this_thread::sleep_for(std::chrono::seconds(3));
+        tx.commit();
+        held_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    }
+    auto ra = fa.get(), rb = fb.get();
+    CHECK(scale_a.terminate() == 0);
+    CHECK(scale_b.terminate() == 0);
+    INFO(ra.err << rb.err);
+    REQUIRE(ra.exit_code == 0);
+    REQUIRE(rb.exit_code == 0);
+    CHECK(held_s >= 3.0);
+    int waited = 0;
+    for (const auto& [r, log] : {std::pair{ra, log_a}, std::pair{rb, log_b}}) {
+        auto j = nlohmann::json::parse(r.out);
+        CHECK(j["status"] == "complete");
+        const std::int64_t id = j["trial_id"];
+        auto sent = read_lines(log);
+        auto got = samples_of(db, id);
+        INFO("trial " << id << ": " << got.raw.size() << " samples stored, " << sent.size()
+                      << " lines sent");
+        // 12 s at 10 Hz (a balance process starved of CPU skips display slots: those lines were
+        // never sent). It stops printing when the recorder sends 0P at the end, so at most a
+        // line or two sent after the end are not the trial's.
+        REQUIRE(got.raw.size() >= 100);
+        REQUIRE(sent.size() >= got.raw.size());
+        CHECK(sent.size() - got.raw.size() <= 2);
+        for (std::size_t i = 0; i < got.raw.size(); ++i) {
+            INFO("sample " << i);
+            CHECK(got.seq[i] == static_cast<std::int64_t>(i));
+            CHECK(got.raw[i] == sent[i]);  // every line, in the order sent, none invented
+            if (i > 0) CHECK(got.t_s[i] >= got.t_s[i - 1]);
+        }
+        CHECK(count(db, "SELECT count(*) FROM events WHERE kind = 'disconnected' AND trial_id = " +
+                            std::to_string(id)) == 0);
+        if (j["lock_waits"]["count"].get<int>() > 0) {
+            ++waited;
+            CHECK(count(db,
+                        "SELECT count(*) FROM events WHERE kind = 'database_waits' AND "
+                        "trial_id = " +
+                            std::to_string(id)) == 1);
+        }
+    }
+    // Each recorder commits every second: the 3 s lock made both wait.
+    CHECK(waited == 2);
+    // One balance row per serial number.
+    CHECK(count(db, "SELECT count(*) FROM balances") == (serial_a == serial_b ? 1 : 2));
+    fs::remove_all(dir);
+}
+
+}  // namespace
+
+TEST_CASE("two rigs on one database, distinct serial numbers, a third process locking it 3 s") {
+    two_rigs("SIM-A-001", "SIM-B-002");
+}
+
+TEST_CASE("two rigs on one database, the same serial number, a third process locking it 3 s") {
+    two_rigs("SIM-0000001", "SIM-0000001");
+}
