@@ -1,3 +1,3 @@
 siloflux_library(analysis
   SOURCES flux_fit.cpp least_squares.cpp flux_laws.cpp profiles.cpp campaign.cpp
-  DEPS fmt::fmt Eigen3::Eigen)
+  DEPS fmt::fmt Eigen3::Eigen Boost::headers)

@@ -100,7 +100,8 @@ CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const Campaig
                                [](auto& a, auto& b) { return a.phi_A < b.phi_A; })
                   ->phi_A,
             10.0;
-        auto fit = least_squares(res, static_cast<int>(out.groups.size()), p0);
+        auto fit = least_squares(res, static_cast<int>(out.groups.size()), p0,
+                                 "the joint fit of phi_ff and n");
         PhiFF::Joint j;
         j.ok = fit.ok && fit.params[0] > 0 && fit.params[0] < 1 && fit.params[1] > 0;
         if (fit.params.size() == 2) {
@@ -133,18 +134,28 @@ CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const Campaig
         L.bias_n = pf.joint && pf.joint->ok ? pf.joint->n : 13.0;
         double e = 0;
         for (double x : big_ratios) e += std::exp(-x / L.bias_n);
-        double phi_true = L.value / (1.0 - e / static_cast<double>(big_ratios.size()));
+        const double factor = 1.0 - e / static_cast<double>(big_ratios.size());
+        double phi_true = L.value / factor;
         L.bias = phi_true * e / static_cast<double>(big_ratios.size());
+        L.corrected = phi_true;
+        L.corrected_se = L.se / factor;
         pf.large_D = L;
     }
     if (cfg.phi_ff_given) {
         pf.value = *cfg.phi_ff_given;
         pf.se = 0;
         pf.method = "given";
-    } else if (pf.large_D) {
+    } else if (pf.large_D && cfg.phi_ff_plain_mean) {
         pf.value = pf.large_D->value;
         pf.se = pf.large_D->se;
-        pf.method = fmt::format("D/d > {:g}", cfg.ratio_threshold);
+        pf.method = fmt::format("D/d > {:g}, plain mean", cfg.ratio_threshold);
+    } else if (pf.large_D) {
+        // The groups above the threshold still carry 1 - exp(-D/nd): their mean, divided by
+        // the mean of that factor (the paper's own packing model; n from the joint fit, else 13).
+        pf.value = pf.large_D->corrected;
+        pf.se = pf.large_D->corrected_se;
+        pf.method = fmt::format("D/d > {:g}, bias-corrected (n = {:.3g})", cfg.ratio_threshold,
+                                pf.large_D->bias_n);
     } else if (pf.joint && pf.joint->ok) {
         pf.value = pf.joint->phi_ff;
         pf.se = pf.joint->phi_ff_se;

@@ -24,6 +24,9 @@ struct TrialQ {
 struct CampaignConfig {
     double ratio_threshold = 50.0;       // phi_ff from the groups with D/d above this
     std::optional<double> phi_ff_given;  // or given (e.g. the paper's DEM value 0.56)
+    // phi_ff from the groups above the threshold as their plain mean <phi>_A (the paper's way),
+    // rather than corrected for the bias its own packing model predicts (the default).
+    bool phi_ff_plain_mean = false;
     double g = g_m_s2;
     void validate() const;  // throws std::invalid_argument naming the field
 };
@@ -42,7 +45,9 @@ struct Group {
 
 struct PhiFF {
     double value = 0, se = 0;
-    std::string method;  // "D/d > 50" | "joint fit" | "given"
+    // "D/d > 50, bias-corrected (n = 13)" (the default when such groups exist), "D/d > 50,
+    // plain mean", "joint fit" (no group above the threshold), or "given".
+    std::string method;
     // The estimate from the groups above the threshold, when there are any.
     struct LargeD {
         int groups = 0;
@@ -50,7 +55,8 @@ struct PhiFF {
         double velocity_corrected = 0;  // the same with <phi>_A velocity-corrected
         // Under F = 1 - exp(-D/nd) the estimate sits low by phi_ff * mean(exp(-D/nd)).
         double bias = 0;
-        double bias_n = 13;  // the n used for the bias
+        double bias_n = 13;                      // the n used for the bias
+        double corrected = 0, corrected_se = 0;  // value + bias: value / (1 - mean(exp(-D/nd)))
     };
     std::optional<LargeD> large_D;
     // The joint fit of phi_ff and n to <phi>_A = phi_ff (1 - exp(-D/nd)), when >= 3 groups.

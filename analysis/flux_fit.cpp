@@ -1,6 +1,7 @@
 #include "analysis/flux_fit.hpp"
 
 #include <fmt/format.h>
+#include <boost/math/distributions/students_t.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -142,14 +143,106 @@ double dot(const std::vector<double>& a, const std::vector<double>& b) {
     return std::inner_product(a.begin(), a.end(), b.begin(), 0.0);
 }
 
-// Two-sided 97.5 % quantile of Student's t with nu degrees of freedom (Cornish-Fisher series
-// in 1/nu; better than 1e-3 for nu >= 3, and nu is clamped there).
-double t975(double nu) {
-    nu = std::max(nu, 3.0);
-    const double z = 1.959963985;
-    const double z3 = z * z * z, z5 = z3 * z * z, z7 = z5 * z * z;
-    return z + (z3 + z) / (4 * nu) + (5 * z5 + 16 * z3 + 3 * z) / (96 * nu * nu) +
-           (3 * z7 + 19 * z5 + 17 * z3 - 15 * z) / (384 * nu * nu * nu);
+}  // namespace
+
+// S = M R M with M = I - P, P = QQ', and B = M A M = A - W with W = PA + AP - PAP = U G U',
+// U = [q1 q2 Aq1 Aq2], G = [[-Q'AQ, I], [I, 0]] (rank 4). Then
+//   tr S    = N - sum_k q_k'Rq_k
+//   tr AS   = tr AR - tr G (U'RU)
+//   tr S^2  = tr R^2 - 2 sum_k |Rq_k|^2 + sum_kl (q_k'Rq_l)^2
+//   tr ASS  = tr BRMR = tr AR^2 - tr G (U'R^2U) - sum_k (Rq_k)' B (Rq_k)
+//   tr ASAS = tr BRBR = tr ARAR - 2 tr G (U'RARU) + tr G (U'RU) G (U'RU)
+// and the traces of R and A alone in closed form (R is Toeplitz, A the two shifts' mean):
+//   tr AR = (N - 1) rho, (R^2)_ii = G(i) + G(N-1-i) - 1, (R^2)_(i,i-1) = rho [G(i-1) + G(N-1-i)]
+//   with G(n) = sum_(m=0..n) rho^2m, and tr ARAR = (T1 + T2) / 2,
+//   T1 = sum_k (N-1-|k|) rho^(2 max(|k|,1)), T2 = sum_k (N-1-|k|) rho^(2|k|), |k| <= N-2.
+// Every term is O(N): a few products by R (ar1_times) and A (lag1_times), and 4x4 matrices.
+QuadraticMoments quadratic_form_moments(const std::vector<double>& q1,
+                                        const std::vector<double>& q2, double rho) {
+    const std::size_t N = q1.size();
+    QuadraticMoments m;
+    if (N < 2) return m;
+    const double Nd = static_cast<double>(N);
+    const std::vector<double>* U[4];
+    const std::vector<double> a1 = lag1_times(q1), a2 = lag1_times(q2);
+    U[0] = &q1, U[1] = &q2, U[2] = &a1, U[3] = &a2;
+    std::vector<double> RU[4];
+    for (int a = 0; a < 4; ++a) RU[a] = ar1_times(*U[a], rho);
+    std::vector<double> ARU[4];
+    for (int a = 0; a < 4; ++a) ARU[a] = lag1_times(RU[a]);
+    double URU[4][4], UR2U[4][4], URARU[4][4];
+    for (int a = 0; a < 4; ++a)
+        for (int b = 0; b < 4; ++b) {
+            URU[a][b] = dot(RU[a], *U[b]);
+            UR2U[a][b] = dot(RU[a], RU[b]);
+            URARU[a][b] = dot(RU[a], ARU[b]);
+        }
+    const double QAQ[2][2] = {{dot(q1, a1), dot(q1, a2)}, {dot(q2, a1), dot(q2, a2)}};
+    double G[4][4] = {};
+    for (int k = 0; k < 2; ++k)
+        for (int l = 0; l < 2; ++l) G[k][l] = -QAQ[k][l];
+    G[0][2] = G[1][3] = G[2][0] = G[3][1] = 1.0;
+    auto tr_G = [&](const double X[4][4]) {  // tr(G X)
+        double s = 0;
+        for (int a = 0; a < 4; ++a)
+            for (int b = 0; b < 4; ++b) s += G[a][b] * X[b][a];
+        return s;
+    };
+    double GX[4][4] = {};  // G (U'RU)
+    for (int a = 0; a < 4; ++a)
+        for (int b = 0; b < 4; ++b)
+            for (int c = 0; c < 4; ++c) GX[a][b] += G[a][c] * URU[c][b];
+    double trGXGX = 0;
+    for (int a = 0; a < 4; ++a)
+        for (int b = 0; b < 4; ++b) trGXGX += GX[a][b] * GX[b][a];
+
+    // The closed forms of R and A alone.
+    const double r2 = rho * rho;
+    std::vector<double> Gs(N);  // G(n) = sum_(m<=n) rho^2m
+    double p = 1.0, acc = 0.0;
+    for (std::size_t n = 0; n < N; ++n) {
+        acc += p;
+        Gs[n] = acc;
+        p *= r2;
+    }
+    double trR2 = 0, trAR2 = 0;
+    for (std::size_t i = 0; i < N; ++i) {
+        trR2 += Gs[i] + Gs[N - 1 - i] - 1.0;
+        if (i >= 1) trAR2 += rho * (Gs[i - 1] + Gs[N - 1 - i]);
+    }
+    double T1 = 0, T2 = 0;
+    p = 1.0;  // rho^2|k|
+    for (std::size_t k = 0; k + 2 <= N; ++k) {
+        const double w = (Nd - 1.0 - static_cast<double>(k)) * (k == 0 ? 1.0 : 2.0);
+        T2 += w * p;
+        T1 += w * (k == 0 ? r2 : p);
+        p *= r2;
+    }
+    const double trARAR = 0.5 * (T1 + T2);
+    const double trAR = (Nd - 1.0) * rho;
+
+    // sum_k (Rq_k)' B (Rq_k), B v = A v - U G U' v.
+    double RqBRq = 0;
+    for (int k = 0; k < 2; ++k) {
+        const auto& v = RU[k];
+        double Uv[4], GUv[4] = {};
+        for (int a = 0; a < 4; ++a) Uv[a] = dot(*U[a], v);
+        for (int a = 0; a < 4; ++a)
+            for (int b = 0; b < 4; ++b) GUv[a] += G[a][b] * Uv[b];
+        double w = dot(v, ARU[k]);  // v'Av
+        for (int a = 0; a < 4; ++a) w -= Uv[a] * GUv[a];
+        RqBRq += w;
+    }
+    m.EY = Nd - URU[0][0] - URU[1][1];
+    m.EX = trAR - tr_G(URU);
+    const double trS2 = trR2 - 2.0 * (UR2U[0][0] + UR2U[1][1]) + URU[0][0] * URU[0][0] +
+                        2.0 * URU[0][1] * URU[1][0] + URU[1][1] * URU[1][1];
+    const double trASS = trAR2 - tr_G(UR2U) - RqBRq;
+    const double trASAS = trARAR - 2.0 * tr_G(URARU) + trGXGX;
+    m.VY = 2.0 * trS2;
+    m.VX = 2.0 * trASAS;
+    m.CXY = 2.0 * trASS;
+    return m;
 }
 
 // The slope's standard error when the residuals are serially correlated, as the balance's
@@ -162,19 +255,34 @@ double t975(double nu) {
 // With H = QQ' (Q: orthonormal basis of [1, t]):
 //   E[e'e]  = N - tr(Q'RQ)
 //   E[e'Ae] = (N - 1) rho - 2 tr(Q'ARQ) + tr((Q'AQ)(Q'RQ)).
-// s^2 = e'e / (N - tr(Q'RQ)) is then unbiased. The 95 % half-width uses Student's t with the
-// effective number of samples N (1 - rho) / (1 + rho), less 2, as degrees of freedom.
-void slope_uncertainty(const std::vector<double>& t, const std::vector<double>& m,
-                       const LinearFit& fit, FluxResult& r) {
-    const std::size_t N = t.size();
+// s^2 = e'e / (N - tr(Q'RQ)) is then unbiased.
+//
+// Degrees of freedom (Satterthwaite): the estimated variance V = e'e h(rho), h = x'Rx / ((N -
+// tr(Q'RQ)) (x'x)^2), is uncertain through e'e and through rho. Its relative variance is
+//   2 / nu_s + (d ln h / d rho)^2 var(rho),
+// with nu_s = N (1 - rho^2) / (1 + rho^2) - 2 the degrees of freedom of a sum of squares of
+// AR(1) residuals, and var(rho) = [(1 - rho^2) / N] / g'(rho)^2: Bartlett's variance of the
+// observed lag-1 autocorrelation carried through the bias correction g (the expected
+// autocorrelation as a function of rho; g' < 1 for short windows, so rho is less certain
+// than the raw autocorrelation). Then nu = 2 / (relative variance), and the 95 % half-width is
+// Student's t quantile at nu (Boost.Math) times the standard error. Leaving out the second
+// term, as an earlier version did, made the interval cover 92 % instead of 95 %.
+SlopeInterval slope_interval(const std::vector<double>& t, const std::vector<double>& m) {
+    SlopeInterval out;
+    const std::size_t N = std::min(t.size(), m.size());
+    out.fit = fit_line(t, m, 0, N);
+    if (out.fit.n < 3 || !(out.fit.slope == out.fit.slope)) return out;
+    const auto& fit = out.fit;
     const double Nd = static_cast<double>(N);
-    const double mt = std::accumulate(t.begin(), t.end(), 0.0) / Nd;
+    const double mt =
+        std::accumulate(t.begin(), t.begin() + static_cast<std::ptrdiff_t>(N), 0.0) / Nd;
     std::vector<double> x(N), e(N);
     for (std::size_t i = 0; i < N; ++i) {
         x[i] = t[i] - mt;
         e[i] = m[i] - (fit.intercept + fit.slope * t[i]);
     }
     const double sxx = dot(x, x);
+    if (!(sxx > 0)) return out;
     const double ee = dot(e, e);
     double eAe = 0;
     for (std::size_t i = 1; i < N; ++i) eAe += e[i] * e[i - 1];
@@ -202,35 +310,97 @@ void slope_uncertainty(const std::vector<double>& t, const std::vector<double>& 
         e_eAe = (Nd - 1.0) * rho - 2.0 * trQARQ + trProd;
     };
     auto expected_rho = [&](double rho) {
-        double a, b;
+        double a = 0, b = 0;
         moments(rho, a, b);
         return b / a;
     };
-    double lo = 0.0, hi = 0.995, rho = 0.0;
-    if (rho_obs >= expected_rho(hi)) {
-        rho = hi;
-    } else if (rho_obs > expected_rho(lo)) {
-        for (int it = 0; it < 26; ++it) {  // rho to 1.5e-8
-            double mid = 0.5 * (lo + hi);
-            (expected_rho(mid) < rho_obs ? lo : hi) = mid;
+    // h(rho): the estimated variance per unit of e'e.
+    auto h = [&](double rho) {
+        double a = 0, b = 0;
+        moments(rho, a, b);
+        return dot(x, ar1_times(x, rho)) / (a * sxx * sxx);
+    };
+    // The rho in [rho_lo, rho_max] whose expected autocorrelation is `target` (increasing in
+    // rho): regula falsi with the Illinois step, to 1e-10 in the autocorrelation.
+    auto solve = [&](double target) {
+        double a = rho_lo, b = rho_max, fa = expected_rho(a) - target,
+               fb = expected_rho(b) - target;
+        if (fb <= 0) return b;
+        if (fa >= 0) return a;
+        int side = 0;
+        for (int it = 0; it < 60; ++it) {
+            const double c = (a * fb - b * fa) / (fb - fa), fc = expected_rho(c) - target;
+            if (std::abs(fc) < 1e-10 || b - a < 1e-12) return c;
+            if (fc < 0) {
+                a = c, fa = fc;
+                if (side == -1) fb *= 0.5;
+                side = -1;
+            } else {
+                b = c, fb = fc;
+                if (side == 1) fa *= 0.5;
+                side = 1;
+            }
         }
-        rho = 0.5 * (lo + hi);
+        return 0.5 * (a + b);
+    };
+    double rho = solve(rho_obs);
+    // Second order: E[X/Y] is not E[X]/E[Y]. With the moments of X and Y,
+    //   E[X/Y] ~ EX/EY - cov(X,Y)/EY^2 + EX var(Y)/EY^3.
+    // The correction varies slowly with rho: it is taken at the first-order root, and the
+    // corrected equation solved as the first.
+    if (rho < rho_max) {
+        const auto qm = quadratic_form_moments(q1, q2, rho);
+        const double delta = -qm.CXY / (qm.EY * qm.EY) + qm.EX * qm.VY / (qm.EY * qm.EY * qm.EY);
+        rho = solve(rho_obs - delta);
     }
-    double e_ee, e_eAe;
-    moments(rho, e_ee, e_eAe);
-    const double s2 = ee / e_ee;
-    const double xRx = dot(x, ar1_times(x, rho));
-    r.Q_se_kg_s = std::sqrt(std::max(s2 * xRx, 0.0)) / sxx;
-    r.dof = std::max(Nd * (1.0 - rho) / (1.0 + rho) - 2.0, 1.0);
-    r.Q_ci95_kg_s = t975(r.dof) * r.Q_se_kg_s;
-    r.se_method = fmt::format("ols-ar1(rho={:.3f}, bias-corrected)", rho);
+    out.rho_at_limit = rho >= rho_max;
+    out.rho = rho;
+    const double V = ee * h(rho);
+    out.se = std::sqrt(std::max(V, 0.0));
+
+    // Satterthwaite degrees of freedom (see above), by central differences in rho.
+    const double d = 1e-4, ra = std::max(rho - d, rho_lo), rb = std::min(rho + d, rho_max);
+    const double dlogh = (std::log(h(rb)) - std::log(h(ra))) / (rb - ra);
+    const double g_slope = std::max((expected_rho(rb) - expected_rho(ra)) / (rb - ra), 0.05);
+    const auto qf = quadratic_form_moments(q1, q2, rho);
+    // r = X / Y, X = e'Ae, Y = e'e: delta-method variance, and its covariance with Y.
+    const double EY = qf.EY, EX = qf.EX;
+    const double var_r = qf.VX / (EY * EY) - 2.0 * EX * qf.CXY / (EY * EY * EY) +
+                         EX * EX * qf.VY / (EY * EY * EY * EY);
+    const double cov_Yr = qf.CXY / EY - EX * qf.VY / (EY * EY);
+    const double var_rho = std::max(var_r, 0.0) / (g_slope * g_slope);
+    const double cov_logY_rho = cov_Yr / (EY * g_slope);
+    const double rel = qf.VY / (EY * EY) + dlogh * dlogh * var_rho + 2.0 * dlogh * cov_logY_rho;
+    out.dof = rel > 0 ? 2.0 / rel : 1e6;
+    if (out.dof < dof_min) {
+        out.dof = dof_min;
+        out.dof_at_floor = true;
+    }
+    const boost::math::students_t student(out.dof);
+    out.ci95 = boost::math::quantile(student, 0.975) * out.se;
+    out.method = fmt::format("ols-ar1(rho={:.3f}, bias-corrected, Satterthwaite dof)", rho);
+    return out;
+}
+
+namespace {
+
+void slope_uncertainty(const std::vector<double>& t, const std::vector<double>& m, FluxResult& r) {
+    auto s = slope_interval(t, m);
+    r.Q_se_kg_s = s.se;
+    r.dof = s.dof;
+    r.Q_ci95_kg_s = s.ci95;
+    r.se_method = s.method;
+    r.rho = s.rho;
+    if (s.rho_at_limit) r.flags.emplace_back("rho_at_limit");
+    if (s.dof_at_floor) r.flags.emplace_back("dof_at_floor");
+    if (s.dof < 3) r.flags.emplace_back("few_dof");
 }
 
 }  // namespace
 
 FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>& m,
                         std::optional<double> marked_open_s, const WindowConfig& cfg,
-                        std::optional<double> fill_kg) {
+                        std::optional<double> fill_kg, std::optional<double> supply_end_s) {
     cfg.validate();
     FluxResult r;
     const std::size_t n = std::min(t.size(), m.size());
@@ -329,8 +499,16 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
         r.clogs.push_back({t[a], gap});
     }
     if (t[n - 1] - t[i_last] >= min_gap) r.t_end_s = t[i_last];
-    bool stopped_for_good = r.t_end_s && fill_kg && r.discharged_kg < 0.9 * *fill_kg;
-    r.classification = stopped_for_good ? "clogged" : r.clogs.empty() ? "steady" : "intermittent";
+    // A flow that ends before the record does: clogged under 90 % of a known fill, drained at or
+    // above it, ended when no fill is known. Unless the end is the end of a simulated supply:
+    // a DEM run stops after its discharge time, which is the record's end, not the flow's.
+    r.flow_ended =
+        r.t_end_s && !(supply_end_s && *r.t_end_s >= *supply_end_s - supply_end_margin_s);
+    std::string end_class;
+    if (r.flow_ended)
+        end_class = !fill_kg ? "ended" : r.discharged_kg < 0.9 * *fill_kg ? "clogged" : "drained";
+    // Refined below once the window is known (intermittent: a stop inside the window).
+    r.classification = end_class.empty() ? "steady" : end_class;
 
     // The window.
     std::size_t i0 = n, i1 = n;
@@ -415,7 +593,25 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
     r.m1_kg = mk.back() - r.m_open_kg;
     r.curvature = curvature(tk, mk, 0, tk.size());
 
-    slope_uncertainty(tk, mk, fit, r);
+    // A stop inside the window makes the trial intermittent (a clog that never cleared stays
+    // clogged).
+    r.stops_in_window =
+        static_cast<int>(std::count_if(r.clogs.begin(), r.clogs.end(), [&](const Clog& c) {
+            return c.t_s + c.duration_s > r.t0_s && c.t_s < r.t1_s;
+        }));
+    if (r.classification != "clogged" && r.stops_in_window > 0) r.classification = "intermittent";
+    r.window_closed_before_end = !r.t_end_s || r.t1_s <= *r.t_end_s;
+
+    slope_uncertainty(tk, mk, r);
+    if (!r.flags.empty()) {
+        std::string which;
+        for (const auto& f : r.flags) which += (which.empty() ? "" : ", ") + f;
+        if (!r.message.empty()) r.message += "; ";
+        r.message += fmt::format(
+            "the interval is less certain than it looks ({}: {:.1f} degrees of freedom, rho "
+            "{:.3f})",
+            which, r.dof, r.rho);
+    }
     r.ok = true;
     return r;
 }

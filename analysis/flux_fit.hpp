@@ -22,6 +22,34 @@ struct LinearFit {
 LinearFit fit_line(const std::vector<double>& x, const std::vector<double>& y, std::size_t i0,
                    std::size_t i1);
 
+// The slope of M(t) with an uncertainty that holds for serially correlated residuals (the
+// balance's filter correlates them): OLS, an AR(1) model of the residuals with a
+// bias-corrected coefficient, and Satterthwaite degrees of freedom (flux_fit.cpp says how).
+inline constexpr double rho_max = 0.995;  // the AR(1) coefficient is not taken above this
+inline constexpr double rho_lo = -0.9;    // nor below this
+inline constexpr double dof_min = 1.0;    // nor the degrees of freedom below this
+struct SlopeInterval {
+    LinearFit fit;
+    double se = 0;    // standard error of the slope
+    double rho = 0;   // the AR(1) coefficient of the residuals
+    double dof = 0;   // effective degrees of freedom of `se`
+    double ci95 = 0;  // half-width of the 95 % interval: Student's t at `dof` times `se`
+    bool rho_at_limit = false, dof_at_floor = false;
+    std::string method;
+};
+// Needs at least 3 points with distinct t (else se, dof and ci95 stay 0).
+SlopeInterval slope_interval(const std::vector<double>& t, const std::vector<double>& m);
+
+// The first two moments of Y = e'e and X = e'Ae for residuals e = M eps of AR(1) noise eps
+// (unit variance, R_ij = rho^|i-j|) after a fit whose design has the orthonormal basis q1, q2
+// (M = I - q1 q1' - q2 q2'), A the lag-1 matrix (1/2 beside the diagonal): EY = tr S, EX =
+// tr AS, VY = 2 tr S^2, VX = 2 tr (AS)^2, CXY = 2 tr ASS with S = MRM. O(N) (flux_fit.cpp).
+struct QuadraticMoments {
+    double EY = 0, EX = 0, VY = 0, VX = 0, CXY = 0;
+};
+QuadraticMoments quadratic_form_moments(const std::vector<double>& q1,
+                                        const std::vector<double>& q2, double rho);
+
 struct WindowConfig {
     double m_lo_kg = 0.5;       // mass window: from this much discharged ...
     double m_hi_kg = 2.0;       // ... to this much (Supplement S.I: the first 0.5-2 kg)
@@ -46,8 +74,14 @@ struct FluxResult {
     std::string classification;  // steady | intermittent | clogged | no_flow
     double Q_kg_s = 0, Q_se_kg_s = 0, r2 = 0;
     double Q_ci95_kg_s = 0;  // half-width of the 95 % interval (Student's t, `dof`)
-    double dof = 0;          // effective degrees of freedom of the residuals
+    double dof = 0;          // effective degrees of freedom of the standard error
+    double rho = 0;          // the residuals' AR(1) coefficient
     std::string se_method;
+    // What makes the number less than it seems, each also said in `message`:
+    //   few_dof       fewer than 3 degrees of freedom: the interval is wide and itself uncertain
+    //   rho_at_limit  the residuals' correlation at rho_max: the error may be larger still
+    //   dof_at_floor  the degrees of freedom at dof_min
+    std::vector<std::string> flags;
     WindowRule rule = WindowRule::mass;
     double t0_s = 0, t1_s = 0, m0_kg = 0, m1_kg = 0;  // the window: times and M - M_open
     std::size_t n = 0;                                // samples in the window
@@ -59,13 +93,33 @@ struct FluxResult {
     double curvature = 0;  // relative change of the slope across the window (quadratic fit)
     std::size_t outliers_removed = 0;
     std::vector<Clog> clogs;
+    int stops_in_window = 0;  // clogs that overlap the window
+    // The flow ended before the record did (t_end_s), and not at a simulated supply's end.
+    bool flow_ended = false;
+    // The window's last sample is not after the end of flow (always, without an end).
+    bool window_closed_before_end = true;
 };
+
+// A simulated discharge's end (a DEM run stops after its discharge time): a flow that ends
+// less than this before it ended with its supply, not by a clog.
+inline constexpr double supply_end_margin_s = 1.0;
 
 // `t_s`, `m_kg`: the samples in time order (the reading in kg). `marked_open_s`: the operator's
 // mark of the opening, if any. `fill_kg`: what was in the silo, if known (tells a clog from a
-// drained silo).
+// drained silo). `supply_end_s`: when a simulated supply ended (the DEM's discharge time on
+// the record's clock), if the record is of one.
+//
+// classification:
+//   no_flow       the reading never rose
+//   clogged       the flow ended before the record, under 90 % of the known fill discharged
+//   intermittent  a stop inside the window (Q then says whether the stopped time is in it)
+//   drained       the flow ended, at least 90 % of the known fill discharged
+//   ended         the flow ended before the record and no fill is known (a clog or an empty
+//                 silo: the record cannot tell which)
+//   steady        the flow ran to the end of the record (or of its simulated supply)
 FluxResult analyse_flux(const std::vector<double>& t_s, const std::vector<double>& m_kg,
                         std::optional<double> marked_open_s, const WindowConfig& config = {},
-                        std::optional<double> fill_kg = std::nullopt);
+                        std::optional<double> fill_kg = std::nullopt,
+                        std::optional<double> supply_end_s = std::nullopt);
 
 }  // namespace siloflux::analysis

@@ -1,5 +1,7 @@
 #include "analysis/flux_laws.hpp"
 
+#include <fmt/format.h>
+
 #include <cmath>
 #include <stdexcept>
 
@@ -104,7 +106,7 @@ LawFit fit_law(Law law, const std::vector<FluxPoint>& pts, double phi_ff) {
         for (std::size_t i = 0; i < pts.size(); ++i)
             r[static_cast<Eigen::Index>(i)] = law_F(law, pv, pts[i], phi_ff) - pts[i].F;
     };
-    auto fit = least_squares(res, out.n, p0);
+    auto fit = least_squares(res, out.n, p0, fmt::format("the {} law", info.name));
     out.ok = fit.ok;
     out.message = fit.message;
     out.rmse = fit.rmse;

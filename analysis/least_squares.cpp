@@ -1,5 +1,7 @@
 #include "analysis/least_squares.hpp"
 
+#include <fmt/format.h>
+
 #include <Eigen/Dense>
 #include <unsupported/Eigen/NonLinearOptimization>
 #include <unsupported/Eigen/NumericalDiff>
@@ -32,18 +34,19 @@ struct Functor {
 
 }  // namespace
 
-LeastSquaresResult least_squares(const Residuals& residuals, int n, const Eigen::VectorXd& p0) {
+LeastSquaresResult least_squares(const Residuals& residuals, int n, const Eigen::VectorXd& p0,
+                                 const std::string& what, int max_evaluations) {
     LeastSquaresResult out;
     const int p = static_cast<int>(p0.size());
     out.n = n;
     if (n <= p) {
-        out.message = "fewer points than parameters + 1";
+        out.message = fmt::format("{}: {} points are too few for {} parameters", what, n, p);
         return out;
     }
     Functor fun{&residuals, p, n};
     Eigen::NumericalDiff<Functor, Eigen::Central> diff(fun);
     Eigen::LevenbergMarquardt<Eigen::NumericalDiff<Functor, Eigen::Central>> lm(diff);
-    lm.parameters.maxfev = 4000;
+    lm.parameters.maxfev = max_evaluations;
     lm.parameters.xtol = 1e-12;
     lm.parameters.ftol = 1e-12;
     Eigen::VectorXd x = p0;
@@ -58,15 +61,32 @@ LeastSquaresResult least_squares(const Residuals& residuals, int n, const Eigen:
     Eigen::MatrixXd JtJ = J.transpose() * J;
     Eigen::FullPivLU<Eigen::MatrixXd> lu(JtJ);
     if (!lu.isInvertible()) {
-        out.message = "the parameters are not determined by the data (singular Jacobian)";
+        out.message = fmt::format(
+            "{}: the parameters are not determined by the data (singular Jacobian)", what);
         out.se = Eigen::VectorXd::Constant(p, std::nan(""));
         return out;
     }
     Eigen::MatrixXd cov = lu.inverse() * (ssr / (n - p));
     out.se = cov.diagonal().cwiseMax(0.0).cwiseSqrt();
-    bool finite = x.allFinite() && out.se.allFinite() && std::isfinite(out.rmse);
-    out.ok = finite && status != Eigen::LevenbergMarquardtSpace::ImproperInputParameters;
-    if (!out.ok) out.message = "the fit did not converge";
+    namespace lms = Eigen::LevenbergMarquardtSpace;
+    // Converged: a tolerance met (1-4), or none can be met any better at machine precision
+    // (6-8, MINPACK's "no further reduction is possible"). Not: too many evaluations (5),
+    // improper input (0), stopped by the user (9) or still running.
+    const bool converged =
+        (status >= lms::RelativeReductionTooSmall && status <= lms::CosinusTooSmall) ||
+        (status >= lms::FtolTooSmall && status <= lms::GtolTooSmall);
+    const bool finite = x.allFinite() && out.se.allFinite() && std::isfinite(out.rmse);
+    out.ok = converged && finite;
+    if (!converged)
+        out.message = status == lms::TooManyFunctionEvaluation
+                          ? fmt::format(
+                                "{} did not converge: Levenberg-Marquardt stopped after {} "
+                                "evaluations without meeting its tolerances",
+                                what, max_evaluations)
+                          : fmt::format("{} did not converge (Levenberg-Marquardt status {})", what,
+                                        static_cast<int>(status));
+    else if (!finite)
+        out.message = fmt::format("{} gave numbers that are not finite", what);
     return out;
 }
 

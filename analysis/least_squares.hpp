@@ -21,6 +21,11 @@ struct LeastSquaresResult {
 // `residuals(p, r)` fills r (size n) with the residuals at parameters p.
 using Residuals = std::function<void(const Eigen::VectorXd& p, Eigen::VectorXd& r)>;
 
-LeastSquaresResult least_squares(const Residuals& residuals, int n, const Eigen::VectorXd& p0);
+// `what` names the fit in messages ("the exponential law"). A fit is ok only when
+// Levenberg-Marquardt stopped because it converged (a tolerance met, or no further reduction
+// possible at machine precision), the parameters are determined (J'J invertible) and every
+// number is finite; otherwise `message` says which, naming `what`.
+LeastSquaresResult least_squares(const Residuals& residuals, int n, const Eigen::VectorXd& p0,
+                                 const std::string& what = "the fit", int max_evaluations = 4000);
 
 }  // namespace siloflux::analysis

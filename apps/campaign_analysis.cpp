@@ -43,6 +43,8 @@ nlohmann::json CampaignRun::json() const {
                           {"se", num(L.se)},
                           {"velocity_corrected", num(L.velocity_corrected)},
                           {"bias_low_by", num(L.bias)},
+                          {"bias_corrected", num(L.corrected)},
+                          {"bias_corrected_se", num(L.corrected_se)},
                           {"bias_for_n", num(L.bias_n)}};
     }
     if (r.phi_ff.joint) {
@@ -80,6 +82,8 @@ nlohmann::json CampaignRun::json() const {
                  return n;
              }()},
             {"left_out", left_out},
+            {"taken_ended", taken_ended},
+            {"taken_flagged", taken_flagged},
             {"groups", groups},
             {"phi_ff", phi},
             {"laws", laws},
@@ -91,6 +95,7 @@ nlohmann::json CampaignRun::json() const {
              {{"ratio_threshold", config.ratio_threshold},
               {"phi_ff_given", config.phi_ff_given ? nlohmann::json(*config.phi_ff_given)
                                                    : nlohmann::json(nullptr)},
+              {"phi_ff_plain_mean", config.phi_ff_plain_mean},
               {"window_kg", {window.m_lo_kg, window.m_hi_kg}},
               {"time_window_s", {window.t_delay_s, window.t_len_s}}}}};
 }
@@ -114,11 +119,17 @@ CampaignRun analyse_campaign_from_db(db::Database& db, const db::TrialFilter& fi
             continue;
         }
         auto a = analyse_trial(db, t, window);
+        const auto& c = a.flux.classification;
+        // A flow that ended with no fill known (a clog or an empty silo, the record cannot
+        // tell) is taken when its window closed before the end: the flux in it is the steady one.
+        const bool ended_ok = c == "ended" && a.flux.window_closed_before_end;
         if (!a.flux.ok) {
             ++run.left_out["no flux: " + a.flux.message];
-        } else if (a.flux.classification != "steady") {
-            ++run.left_out[a.flux.classification];
+        } else if (c != "steady" && c != "drained" && !ended_ok) {
+            ++run.left_out[c == "ended" ? "ended (the window reaches the end of flow)" : c];
         } else {
+            if (ended_ok) ++run.taken_ended;
+            if (!a.flux.flags.empty()) ++run.taken_flagged;
             qs.push_back({t.id, t.grain, *t.d_mm / 1000.0, *t.D_mm / 1000.0, *t.rho_kg_m3,
                           t.phi_cyl.value_or(0.6), a.flux.Q_kg_s, a.flux.Q_se_kg_s});
         }

@@ -23,6 +23,9 @@ struct CampaignRun {
     analysis::WindowConfig window;
     std::vector<TrialAnalysis> trials;    // every trial considered, with its flux result
     std::map<std::string, int> left_out;  // reason -> count
+    // Taken: trials whose flow ended with no fill known (their window closed before the end),
+    // and trials whose interval carries a flag (few degrees of freedom, rho at its limit).
+    int taken_ended = 0, taken_flagged = 0;
     nlohmann::json json() const;
 };
 

@@ -428,6 +428,7 @@ struct AnalyzeArgs {
     bool json = false, no_store = false, campaign = false;
     FilterArgs filter;
     std::optional<double> phi_ff;
+    bool phi_ff_plain_mean = false;
     double threshold = 50;
 };
 
@@ -449,11 +450,12 @@ void print_campaign(const CampaignRun& run) {
     fmt::print("\nphi_ff = {:.4f} ± {:.4f}  ({})\n", pf.value, pf.se, pf.method);
     if (pf.large_D)
         fmt::print(
-            "  from {} group(s) with D/d > {:g}: {:.4f}, RMSE {:.4f}; velocity-corrected {:.4f}; "
-            "biased low by "
-            "about {:.4f} under F = 1 - exp(-D/{:.3g}d)\n",
+            "  from {} group(s) with D/d > {:g}: plain mean {:.4f}, RMSE {:.4f}; biased low by "
+            "about {:.4f} under F = 1 - exp(-D/{:.3g}d), corrected {:.4f}; velocity-corrected "
+            "mean {:.4f}\n",
             pf.large_D->groups, run.config.ratio_threshold, pf.large_D->value, pf.large_D->rmse,
-            pf.large_D->velocity_corrected, pf.large_D->bias, pf.large_D->bias_n);
+            pf.large_D->bias, pf.large_D->bias_n, pf.large_D->corrected,
+            pf.large_D->velocity_corrected);
     if (pf.joint)
         fmt::print("  joint fit of phi_ff and n: {}\n",
                    pf.joint->ok
@@ -486,6 +488,16 @@ void print_campaign(const CampaignRun& run) {
         for (const auto& [why, n] : run.left_out) fmt::print(" {} {};", n, why);
         fmt::print("\n");
     }
+    if (run.taken_ended > 0)
+        fmt::print(
+            "taken: {} trial{} whose flow ended with no fill known, the window closed "
+            "before the end\n",
+            run.taken_ended, run.taken_ended == 1 ? "" : "s");
+    if (run.taken_flagged > 0)
+        fmt::print(
+            "flagged: {} trial{} taken whose interval rests on few degrees of freedom or "
+            "a correlation at its limit (see analyze --trial)\n",
+            run.taken_flagged, run.taken_flagged == 1 ? "" : "s");
 }
 
 int run_analyze(const AnalyzeArgs& a) {
@@ -501,6 +513,7 @@ int run_analyze(const AnalyzeArgs& a) {
     if (a.campaign) {
         analysis::CampaignConfig cc;
         cc.phi_ff_given = a.phi_ff;
+        cc.phi_ff_plain_mean = a.phi_ff_plain_mean;
         cc.ratio_threshold = a.threshold;
         try {
             cc.validate();
@@ -684,6 +697,9 @@ void register_database_commands(CLI::App& app, Action& action) {
     aa->filter.add(an, false);
     an->add_option("--phi-ff", aa->phi_ff,
                    "campaign: use this free-fall packing (e.g. 0.56) instead of estimating it");
+    an->add_flag("--phi-ff-plain-mean", aa->phi_ff_plain_mean,
+                 "campaign: phi_ff as the plain mean of <phi>_A over D/d above the threshold (the "
+                 "paper's way), not corrected for its bias under F = 1 - exp(-D/nd)");
     an->add_option("--threshold", aa->threshold,
                    "campaign: phi_ff from the groups with D/d above this")
         ->capture_default_str();

@@ -22,7 +22,7 @@ struct ReportArgs {
     FilterArgs filter;
     std::optional<double> phi_ff;
     double threshold = 50;
-    bool no_trials = false;
+    bool no_trials = false, phi_ff_plain_mean = false;
 };
 
 // Two stored campaign analyses side by side (e.g. before and after a change of window).
@@ -99,6 +99,7 @@ int run_report(const ReportArgs& a) {
     std::tie(w.t_delay_s, w.t_len_s) = parse_pair(a.time_window, "--time-window");
     analysis::CampaignConfig cc;
     cc.phi_ff_given = a.phi_ff;
+    cc.phi_ff_plain_mean = a.phi_ff_plain_mean;
     cc.ratio_threshold = a.threshold;
     try {
         w.validate();
@@ -132,6 +133,8 @@ void register_report_command(CLI::App& app, Action& action) {
     c->add_option("--out,-o", a->out, "folder to write into")->required();
     a->filter.add(c, false);
     c->add_option("--phi-ff", a->phi_ff, "use this free-fall packing instead of estimating it");
+    c->add_flag("--phi-ff-plain-mean", a->phi_ff_plain_mean,
+                "phi_ff as the plain mean of <phi>_A above the threshold, not bias-corrected");
     c->add_option("--threshold", a->threshold, "phi_ff from the groups with D/d above this")
         ->capture_default_str();
     c->add_option("--window-kg", a->window_kg, "mass window of each trial, kg")

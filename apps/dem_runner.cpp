@@ -248,6 +248,8 @@ DemRun run_dem(const DemArgs& a, bool progress_bar) {
                        c.grains, elapsed());
     });
     const double fill_wall = elapsed();
+    for (std::size_t i = 0; i < silo.size(); ++i)
+        if (silo.active(i)) run.fill_kg += silo.mass(i);
     const long fill_ps = silo.particle_steps();
     const double t_open = silo.time();
     sim::dem::ApertureFields fields(c.D_m, c.d_m);

@@ -39,6 +39,7 @@ struct DemRun {
     sim::dem::SiloConfig config;
     std::vector<sim::dem::Silo::Sample> samples;  // M_out(t), t = 0 at the opening
     sim::dem::ApertureFields::Result fields;
+    double fill_kg = 0;  // the grains in the silo at the opening
     analysis::FluxResult q;
     analysis::WindowConfig window;
     nlohmann::json json;  // everything `dem run --json` prints

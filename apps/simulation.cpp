@@ -141,6 +141,14 @@ nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run)
     o.interactive = false;
     o.live_line = !a.quiet && p.transport == Transport::pty;
     o.start = p.start;
+    // What the trial knows of its source: the grains in the silo, and when the DEM's discharge
+    // ended on the balance's clock (opening, fall, the run's discharge time).
+    o.start.fill_kg = run.fill_kg;
+    const double supply_end = a.open_at_s + bm.fall_time_s() + a.dem.discharge_s;
+    o.source_events.push_back(
+        {supply_end, "supply_ended",
+         fmt::format("the simulated discharge ended: the DEM ran {:g} s after the opening",
+                     a.dem.discharge_s)});
     std::string port = "memory";
     AcquireResult r = p.transport == Transport::pty
                           ? acquire_from_simulated(balance, o, interrupted, &port)

@@ -27,6 +27,8 @@ nlohmann::json TrialAnalysis::json() const {
         {"Q_se_kg_s", f.ok ? num(f.Q_se_kg_s) : nlohmann::json(nullptr)},
         {"Q_ci95_kg_s", f.ok ? num(f.Q_ci95_kg_s) : nlohmann::json(nullptr)},
         {"dof", num(f.dof)},
+        {"rho", num(f.rho)},
+        {"flags", f.flags},
         {"se_method", f.se_method},
         {"r2", num(f.r2)},
         {"n", f.n},
@@ -39,6 +41,10 @@ nlohmann::json TrialAnalysis::json() const {
         {"opening",
          {{"t_s", num(f.t_open_s)}, {"marked", f.opening_marked}, {"m_kg", num(f.m_open_kg)}}},
         {"flow_end_t_s", f.t_end_s ? num(*f.t_end_s) : nlohmann::json(nullptr)},
+        {"flow_ended", f.flow_ended},
+        {"window_closed_before_end", f.window_closed_before_end},
+        {"stops_in_window", f.stops_in_window},
+        {"fill_kg", trial.fill_kg ? num(*trial.fill_kg) : nlohmann::json(nullptr)},
         {"discharged_kg", num(f.discharged_kg)},
         {"curvature", num(f.curvature)},
         {"outliers_removed", f.outliers_removed},
@@ -74,10 +80,12 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
     for (std::size_t i = 0; i < s.value.size(); ++i)
         m_kg[i] =
             sample_grams(s.value[i], s.unit(i), a.trial.id, static_cast<std::int64_t>(i)) / 1000.0;
-    std::optional<double> mark;
-    for (const auto& e : db::load_events(db, a.trial.id))
+    std::optional<double> mark, supply_end;
+    for (const auto& e : db::load_events(db, a.trial.id)) {
         if (e.kind == "aperture_opened" && e.t_s) mark = *e.t_s;
-    a.flux = analysis::analyse_flux(s.t_s, m_kg, mark, cfg, a.trial.fill_kg);
+        if (e.kind == "supply_ended" && e.t_s) supply_end = *e.t_s;
+    }
+    a.flux = analysis::analyse_flux(s.t_s, m_kg, mark, cfg, a.trial.fill_kg, supply_end);
     return a;
 }
 

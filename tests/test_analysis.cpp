@@ -1,8 +1,10 @@
 // The flux analysis on synthetic balance records of known Q.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
+#include <vector>
 
 #include "analysis/flux_fit.hpp"
 
@@ -97,7 +99,8 @@ TEST_CASE("Q within 0.3 % on realistic records, for fluxes from 1 g/s to 1 kg/s"
         auto r = run(s);
         INFO("Q = " << Q << " rule " << to_string(r.rule) << " msg " << r.message);
         REQUIRE(r.ok);
-        CHECK(r.classification == "steady");
+        // At 1 kg/s the 5 kg fill runs out at 7 s: the flow ends before the record does.
+        CHECK(r.classification == (Q >= 1.0 ? "drained" : "steady"));
         CHECK(r.Q_kg_s == Approx(Q).epsilon(0.003));
         CHECK(r.rule == (Q >= 0.2 ? WindowRule::mass : WindowRule::time));
         no_nan(r);
@@ -123,9 +126,10 @@ TEST_CASE("the mass window spans 0.5 to 2 kg discharged") {
 TEST_CASE("the standard error covers the truth at its stated level over many seeds") {
     // 400 records whose noise the balance's filter correlates (rho = 0.5 between samples). The
     // stated 95 % interval (Student's t on the effective degrees of freedom) should cover the
-    // true Q in about 95 % of them. Measured when this test was written: 0.92. The bounds
-    // 0.89-0.99 allow the binomial spread for n = 400 (+-1.1 %) and the known shortfall of an
-    // AR(1) error model when white noise (timestamp jitter, 0.01 g steps) is mixed in.
+    // true Q in about 95 % of them. Measured when this test was written: 0.945 (0.92 before
+    // the second-order rho and the Satterthwaite degrees of freedom). The bounds 0.92-0.99
+    // allow the binomial spread for n = 400 (+-1.1 %) and the known shortfall of an AR(1)
+    // error model when white noise (timestamp jitter, 0.01 g steps) is mixed in.
     int covered = 0, n = 400;
     double se_sum = 0, err2 = 0;
     for (int i = 0; i < n; ++i) {
@@ -143,16 +147,108 @@ TEST_CASE("the standard error covers the truth at its stated level over many see
     double frac = static_cast<double>(covered) / n;
     double ratio = std::sqrt(err2 / n) / (se_sum / n);
     INFO("coverage " << frac << ", rms error / mean se " << ratio);
-    CHECK(frac >= 0.89);
+    CHECK(frac >= 0.92);
     CHECK(frac <= 0.99);
     CHECK(ratio == Approx(1.0).margin(0.15));
+}
+
+TEST_CASE("the 95 % interval covers at least 94 % at every number of degrees of freedom") {
+    // Pure AR(1) residuals about a line (t every 0.1 s, unit variance), short and strongly
+    // correlated windows chosen for their effective degrees of freedom (the mean nu reported):
+    //   N = 20,  rho = 0.9: nu ~ 1.3    N = 30,  rho = 0.7: nu ~ 2.0
+    //   N = 60,  rho = 0.6: nu ~ 5.6    N = 100, rho = 0.0: nu ~ 33
+    // 2000 seeded records each: the Monte Carlo error of a coverage near 95 % is 0.49 points.
+    // Measured when written: 0.9455, 0.9555, 0.966, 0.9465 (the earlier t quantile clamped at
+    // nu = 3 and nu = N(1 - rho)/(1 + rho) - 2 gave 0.89, 0.93, 0.94, 0.94). Below about 20
+    // samples at rho = 0.9 it falls to 93 % (N = 12 to 15), with nu ~ 1.4: such results carry
+    // the few_dof flag. The upper bound 0.985 keeps the interval from being merely wide.
+    struct Case {
+        std::size_t N;
+        double rho, nu_lo, nu_hi;
+    };
+    for (const Case c : {Case{20, 0.9, 1.0, 1.8}, Case{30, 0.7, 1.6, 2.6}, Case{60, 0.6, 4.5, 7.0},
+                         Case{100, 0.0, 25.0, 40.0}}) {
+        const int reps = 2000;
+        int covered = 0, flagged = 0;
+        double nu_sum = 0;
+        for (int k = 0; k < reps; ++k) {
+            std::mt19937_64 rng(static_cast<std::uint64_t>(1000 + k));
+            std::normal_distribution<double> n01(0, 1);
+            std::vector<double> t(c.N), m(c.N);
+            double e = n01(rng);
+            for (std::size_t i = 0; i < c.N; ++i) {
+                if (i) e = c.rho * e + std::sqrt(1 - c.rho * c.rho) * n01(rng);
+                t[i] = 0.1 * static_cast<double>(i);
+                m[i] = 0.2 * t[i] + 1e-3 * e;
+            }
+            auto s = slope_interval(t, m);
+            covered += std::abs(s.fit.slope - 0.2) <= s.ci95;
+            nu_sum += s.dof;
+            flagged += s.dof < 3 ? 1 : 0;
+        }
+        const double frac = static_cast<double>(covered) / reps, nu = nu_sum / reps;
+        INFO("N = " << c.N << ", rho = " << c.rho << ": coverage " << frac << ", mean nu " << nu
+                    << ", " << flagged << " with nu < 3");
+        CHECK(frac >= 0.94);
+        CHECK(frac <= 0.985);
+        CHECK(nu >= c.nu_lo);
+        CHECK(nu <= c.nu_hi);
+    }
+}
+
+TEST_CASE("the residual moments in O(N) equal the dense matrix traces") {
+    // E, var and cov of e'e and e'Ae for AR(1) noise after a line fit, against S = MRM built
+    // as dense matrices (irregular times, rho of both signs): to rounding.
+    for (std::size_t N : {3u, 5u, 17u, 40u})
+        for (double rho : {0.0, 0.3, -0.4, 0.9}) {
+            std::vector<double> t(N), q1(N, 1.0 / std::sqrt(static_cast<double>(N))), q2(N);
+            std::mt19937 rng(static_cast<unsigned>(N));
+            std::uniform_real_distribution<double> jitter(-0.02, 0.02);
+            double mt = 0;
+            for (std::size_t i = 0; i < N; ++i)
+                mt += t[i] = 0.1 * static_cast<double>(i) + jitter(rng);
+            mt /= static_cast<double>(N);
+            double sxx = 0;
+            for (double x : t) sxx += (x - mt) * (x - mt);
+            for (std::size_t i = 0; i < N; ++i) q2[i] = (t[i] - mt) / std::sqrt(sxx);
+            using Mat = std::vector<std::vector<double>>;
+            Mat R(N, std::vector<double>(N)), M = R, A(N, std::vector<double>(N, 0.0));
+            for (std::size_t i = 0; i < N; ++i)
+                for (std::size_t j = 0; j < N; ++j) {
+                    R[i][j] =
+                        std::pow(rho, std::abs(static_cast<double>(i) - static_cast<double>(j)));
+                    M[i][j] = (i == j ? 1.0 : 0.0) - q1[i] * q1[j] - q2[i] * q2[j];
+                    if (i + 1 == j || j + 1 == i) A[i][j] = 0.5;
+                }
+            auto mul = [&](const Mat& X, const Mat& Y) {
+                Mat Z(N, std::vector<double>(N, 0.0));
+                for (std::size_t i = 0; i < N; ++i)
+                    for (std::size_t k = 0; k < N; ++k)
+                        for (std::size_t j = 0; j < N; ++j) Z[i][j] += X[i][k] * Y[k][j];
+                return Z;
+            };
+            auto tr = [&](const Mat& X) {
+                double s = 0;
+                for (std::size_t i = 0; i < N; ++i) s += X[i][i];
+                return s;
+            };
+            const Mat S = mul(mul(M, R), M), AS = mul(A, S);
+            const auto m = quadratic_form_moments(q1, q2, rho);
+            INFO("N = " << N << ", rho = " << rho);
+            CHECK(m.EY == Approx(tr(S)).margin(1e-10));
+            CHECK(m.EX == Approx(tr(AS)).margin(1e-10));
+            CHECK(m.VY == Approx(2 * tr(mul(S, S))).margin(1e-10));
+            CHECK(m.VX == Approx(2 * tr(mul(AS, AS))).margin(1e-10));
+            CHECK(m.CXY == Approx(2 * tr(mul(AS, S))).margin(1e-10));
+        }
 }
 
 TEST_CASE("strongly filtered noise (pure AR(1), rho = 0.82): the interval still covers") {
     // Without timestamp jitter a sampled first-order filter makes exactly AR(1) residuals.
     // With tau = 0.5 s the window holds only about 15 effective samples, so rho and the error
-    // are themselves uncertain; the t interval accounts for that. Measured over four sets of
-    // 400 seeds when this test was written: 0.925-0.932 for a stated 0.95.
+    // are themselves uncertain; the t interval accounts for that. Measured when this test was
+    // written: 0.965 (0.925-0.932 over four sets of 400 seeds before the second-order rho
+    // and the Satterthwaite degrees of freedom).
     int covered = 0, n = 400;
     for (int i = 0; i < n; ++i) {
         Synth s;
@@ -167,7 +263,7 @@ TEST_CASE("strongly filtered noise (pure AR(1), rho = 0.82): the interval still 
     }
     double frac = static_cast<double>(covered) / n;
     INFO("coverage " << frac);
-    CHECK(frac >= 0.90);
+    CHECK(frac >= 0.92);
     CHECK(frac <= 0.99);
 }
 
@@ -236,8 +332,49 @@ TEST_CASE("a small fill that ends early falls back to the steady stretch and say
     REQUIRE(r.ok);
     CHECK(r.rule == WindowRule::steady_stretch);
     CHECK_FALSE(r.message.empty());
-    CHECK(r.classification == "steady");
+    CHECK(r.classification == "drained");  // all of the known fill left
+    CHECK(r.window_closed_before_end);
     CHECK(r.Q_kg_s == Approx(0.05).epsilon(0.005));
+}
+
+TEST_CASE("a flow that ends: clogged, drained or ended, with and without a known fill") {
+    auto classify = [](std::optional<double> fill, double stop_after_s,
+                       std::optional<double> supply_end = std::nullopt) {
+        Synth s;
+        s.Q_kg_s = 0.1;
+        s.fill_kg = 3.0;  // the grains actually there: 30 s of flow
+        s.duration = 45.0;
+        if (stop_after_s > 0) s.stops = {{stop_after_s, 1000.0}};
+        std::vector<double> t, m;
+        s.make(t, m);
+        return analyse_flux(t, m, std::nullopt, {}, fill, supply_end);
+    };
+    SECTION("an arch after 8 s (0.8 kg of 3 kg)") {
+        auto known = classify(3.0, 8.0);
+        CHECK(known.classification == "clogged");
+        CHECK(known.flow_ended);
+        auto unknown = classify(std::nullopt, 8.0);
+        CHECK(unknown.classification == "ended");  // the record cannot tell a clog from a drain
+        CHECK(unknown.flow_ended);
+        CHECK(unknown.window_closed_before_end);
+    }
+    SECTION("the silo emptied (all 3 kg)") {
+        auto known = classify(3.0, 0);
+        CHECK(known.classification == "drained");
+        auto unknown = classify(std::nullopt, 0);
+        CHECK(unknown.classification == "ended");
+        // A fill given larger than what was there: the same record is a clog at 3 of 5 kg.
+        CHECK(classify(5.0, 0).classification == "clogged");
+    }
+    SECTION("a simulated supply that ended: the flow's end is the record's, not a clog") {
+        // The DEM stopped after its discharge time; the flow ends there (about 32 s after the
+        // record's start: 2 s before the opening, 30 s of flow).
+        auto r = classify(5.0, 0, 32.0);
+        CHECK_FALSE(r.flow_ended);
+        CHECK(r.classification == "steady");
+        // An arch well before the supply's end is still one.
+        CHECK(classify(5.0, 8.0, 32.0).classification == "clogged");
+    }
 }
 
 TEST_CASE("bad records and window settings give a reason, not a number") {

@@ -7,6 +7,7 @@
 
 #include "analysis/campaign.hpp"
 #include "analysis/flux_laws.hpp"
+#include "analysis/least_squares.hpp"
 #include "analysis/profiles.hpp"
 
 using namespace siloflux::analysis;
@@ -118,10 +119,19 @@ TEST_CASE("campaign from F = 1 - exp(-D/13d), 3 % noise, D/d 4-160: n and phi_ff
     // The paper's estimate from D/d > 50 sits low by its stated bias (within 0.005 noise).
     REQUIRE(r.phi_ff.large_D);
     const auto& L = *r.phi_ff.large_D;
-    CHECK(r.phi_ff.method == "D/d > 50");
+    // The default is the bias-corrected value: within the noise of the true 0.55, where the
+    // plain mean sits low.
+    CHECK(r.phi_ff.method == "D/d > 50, bias-corrected (n = 13)");
     CHECK(L.value < 0.55);
     CHECK(L.bias > 0.002);
-    CHECK(L.value + L.bias == Approx(0.55).margin(0.005));
+    CHECK(L.corrected == Approx(L.value + L.bias));
+    CHECK(r.phi_ff.value == Approx(L.corrected));
+    CHECK(r.phi_ff.value == Approx(0.55).margin(0.005));
+    CampaignConfig plain;
+    plain.phi_ff_plain_mean = true;
+    auto rp = analyse_campaign(trials, plain);
+    CHECK(rp.phi_ff.method == "D/d > 50, plain mean");
+    CHECK(rp.phi_ff.value == Approx(L.value));
     // The exponential fitted with the chosen phi_ff: its RMSE is about the 3 % noise over sqrt(3).
     const auto& e = r.fits[0];
     CHECK(e.name == "exponential");
@@ -133,22 +143,69 @@ TEST_CASE("campaign from F = 1 - exp(-D/13d), 3 % noise, D/d 4-160: n and phi_ff
     }
 }
 
-TEST_CASE("each law's fit recovers the parameters that generated the data") {
+TEST_CASE("each law at one point equals the paper's formula computed by hand") {
+    // D = 10 mm, d = 1.15 mm (glass-1.15), rho_g = 2540 kg/m3, phi_b = 0.60, phi_ff = 0.55, g =
+    // 9.81: Q_ff = pi D^2/4 rho_g sqrt(gD) phi_ff = 0.0343653515630834 kg/s. Each F below was
+    // computed outside siloflux (Python, the formulas of eqs. 1-2, S.VI and the End Matter
+    // written out) with the paper's parameters, Mankoc's with C = 0.58, a1 = 0.5, a2 = 0.1.
+    const FluxPoint pt{10e-3, 1.15e-3, 2540, 0.60, 0, 0};
+    CHECK(free_fall_flux_kg_s(pt.D_m, pt.rho_kg_m3, 0.55) ==
+          Approx(0.0343653515630834).epsilon(1e-12));
+    const double eps = 1e-12;  // the same arithmetic in another order: rounding only
+    CHECK(law_F(Law::exponential, {13}, pt, 0.55) == Approx(0.48772634846533924).epsilon(eps));
+    CHECK(law_F(Law::beverloo, {0.58, 1.5}, pt, 0.55) == Approx(0.5018185130185506).epsilon(eps));
+    CHECK(law_F(Law::mankoc, {0.58, 0.5, 0.1}, pt, 0.55) ==
+          Approx(0.4561084627899132).epsilon(eps));
+    CHECK(law_F(Law::benyamine, {0.75, 0.96, 0.09}, pt, 0.55) ==
+          Approx(0.4590627882089202).epsilon(eps));
+    CHECK(law_F(Law::two_parameter, {-0.63, 1.2}, pt, 0.55) ==
+          Approx(0.44363585315537674).epsilon(eps));
+}
+
+TEST_CASE("each law's fit recovers parameters away from its starting values") {
+    // The data come from the paper's formulas written out here (not law_F), with parameters
+    // away from LawInfo::start, so that a fit that does not move cannot pass.
+    const double g = 9.81;
+    auto hand = [g](Law law, const std::vector<double>& p, double D, double d, double rho,
+                    double phi_b, double phi_ff) {
+        const double x = D / d, rb = rho * phi_b;
+        const double qff = M_PI * D * D / 4 * rho * std::sqrt(g * D) * phi_ff;
+        switch (law) {
+            case Law::exponential:
+                return 1 - std::exp(-x / p[0]);
+            case Law::beverloo:
+                return p[0] * rb * std::sqrt(g) * std::pow(D - p[1] * d, 2.5) / qff;
+            case Law::mankoc:
+                return p[0] * rb * std::sqrt(g) * std::pow(D - d, 2.5) *
+                       (1 - p[1] * std::exp(-p[2] * (x - 1))) / qff;
+            case Law::benyamine:
+                return p[0] * M_PI * D * D / 4 * rb * std::sqrt(g * D) *
+                       (1 - p[1] * std::exp(-p[2] * x)) / qff;
+            case Law::two_parameter: {
+                const double l = p[1] * d;
+                return (1 - std::pow(x, p[0])) *
+                       (1 - 4 * l / D + 8 * l * l / (D * D) * (1 - std::exp(-D / (2 * l))));
+            }
+        }
+        return 0.0;
+    };
     struct Case {
         Law law;
         std::vector<double> p;
         double tol;  // relative, per parameter: the data have 0.2 % noise
     };
     const std::vector<Case> cases = {
-        {Law::exponential, {13.0}, 0.01},         {Law::beverloo, {0.58, 1.5}, 0.03},
-        {Law::mankoc, {0.62, 0.4, 0.12}, 0.05},   {Law::benyamine, {0.75, 0.96, 0.09}, 0.03},
-        {Law::two_parameter, {-0.63, 1.2}, 0.03},
+        {Law::exponential, {15.5}, 0.01},         {Law::beverloo, {0.66, 2.1}, 0.03},
+        {Law::mankoc, {0.66, 0.3, 0.15}, 0.05},   {Law::benyamine, {0.64, 0.8, 0.14}, 0.03},
+        {Law::two_parameter, {-0.85, 1.7}, 0.03},
     };
     for (const auto& c : cases) {
+        const auto& start = law_info(c.law).start;
+        for (std::size_t i = 0; i < c.p.size(); ++i)  // at least 10 % from where the fit starts
+            REQUIRE(std::abs(c.p[i] - start[i]) > 0.1 * std::abs(start[i]));
         auto trials = campaign(
             [&](double D, double d, const TrialQ& t) {
-                FluxPoint pt{D, d, t.rho_kg_m3, t.phi_cyl, 0, 0};
-                return law_F(c.law, c.p, pt, 0.55);
+                return hand(c.law, c.p, D, d, t.rho_kg_m3, t.phi_cyl, 0.55);
             },
             0.55, 0.002, 4, 160, 1, 7);
         CampaignConfig cfg;
@@ -163,6 +220,30 @@ TEST_CASE("each law's fit recovers the parameters that generated the data") {
             CHECK(f.params[i] == Approx(c.p[i]).epsilon(c.tol));
         CHECK(f.rmse < 0.01);
     }
+}
+
+TEST_CASE("a fit that does not converge is reported as failed, with the law's name") {
+    // Two points for the three parameters of Mankoc cannot be fitted; and a fit stopped by its
+    // evaluation budget is not a result either.
+    std::vector<FluxPoint> two{{5e-3, 1e-3, 2500, 0.6, 0.3, 0.01},
+                               {20e-3, 1e-3, 2500, 0.6, 0.7, 0.01}};
+    auto f = fit_law(Law::mankoc, two, 0.55);
+    CHECK_FALSE(f.ok);
+    CHECK_THAT(f.message, Catch::Contains("mankoc"));
+    // A fit stopped by its evaluation budget (3 here, a valley that needs more) is not a result.
+    Residuals rosenbrock = [](const Eigen::VectorXd& p, Eigen::VectorXd& r) {
+        r[0] = 10 * (p[1] - p[0] * p[0]);
+        r[1] = 1 - p[0];
+        r[2] = 0.1 * (p[0] + p[1]);
+    };
+    Eigen::VectorXd p0(2);
+    p0 << -1.2, 1.0;
+    auto stopped = least_squares(rosenbrock, 3, p0, "the test valley", 3);
+    CHECK_FALSE(stopped.ok);
+    CHECK_THAT(stopped.message, Catch::Contains("the test valley did not converge"));
+    auto done = least_squares(rosenbrock, 3, p0, "the test valley");  // with the full budget
+    INFO(done.message);
+    CHECK(done.ok);
 }
 
 TEST_CASE("campaign edge cases: a single trial, all D < 50 d, never a NaN") {

@@ -44,7 +44,10 @@ TEST_CASE("analyze --campaign and report on a synthetic campaign") {
     REQUIRE(r.exit_code == 0);
     auto j = nlohmann::json::parse(r.out);
     CHECK(j["ok"] == true);
-    CHECK(j["phi_ff"]["method"] == "D/d > 50");
+    // The default phi_ff: the groups above D/d 50, corrected for the bias of their plain mean.
+    CHECK_THAT(j["phi_ff"]["method"].get<std::string>(),
+               Catch::StartsWith("D/d > 50, bias-corrected (n = "));
+    CHECK(j["phi_ff"]["value"].get<double>() == Approx(0.55).margin(0.01));
     // Generated with phi_ff = 0.55, n = 13 and 1 % scatter: the joint fit recovers both
     // (bounds as in the analysis tests, looser for the smaller campaign: 0.01 and 1.0).
     CHECK(j["phi_ff"]["joint_fit"]["phi_ff"].get<double>() == Approx(0.55).margin(0.01));
