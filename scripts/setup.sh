@@ -14,6 +14,8 @@ packages=(
   libplplot-dev plplot-driver-cairo
   liggghts                # DEM runs beyond the mini-DEM, and the CI round trip (docs/simulation.md)
   clang-14 libclang-rt-14-dev   # the libFuzzer targets (scripts/fuzz.sh)
+  libomp-14-dev           # OpenMP for clang 14 (the DEM's threads; required, as with GCC)
+  clang-format-14 clang-tidy-14  # the format and lint checks (scripts/lint.sh)
   chromium                # the dashboard's browser tests (tests/web), headless
 )
 # Node.js and npm build the dashboard (web/). A machine that has them from elsewhere (e.g.

@@ -1,8 +1,8 @@
 siloflux_library(sim SOURCES analytic_discharge.cpp balance_model.cpp dem/silo.cpp dem/aperture_fields.cpp DEPS fmt::fmt)
-find_package(OpenMP)
-if(OpenMP_CXX_FOUND)
-  target_link_libraries(siloflux_sim PUBLIC OpenMP::OpenMP_CXX)
-endif()
+# The DEM's threads are OpenMP's, and required: without it the thread tests would compare one
+# thread with itself (GCC's libgomp comes with the compiler; clang 14 needs libomp-14-dev).
+find_package(OpenMP REQUIRED)
+target_link_libraries(siloflux_sim PUBLIC OpenMP::OpenMP_CXX)
 # The DEM's contact loop (Silo::pair_kernel) is computed in vector registers. GCC needs: sqrt
 # without errno (it never sees a negative argument there), no trapping floating point (the
 # loop's selects compute both cases; nothing here enables traps) and a cost model that accepts a

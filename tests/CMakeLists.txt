@@ -20,7 +20,9 @@ function(siloflux_test name)
   if(ARG_SERIAL)
     set(serial TRUE)
   endif()
-  catch_discover_tests(${name} TEST_PREFIX "${name}: " PROPERTIES TIMEOUT 1200 RUN_SERIAL ${serial})
+  # A test that cannot run here prints SILOFLUX-SKIPPED (tests/skip.hpp): CTest shows it skipped.
+  catch_discover_tests(${name} TEST_PREFIX "${name}: " PROPERTIES TIMEOUT 1200 RUN_SERIAL ${serial}
+    SKIP_REGULAR_EXPRESSION "SILOFLUX-SKIPPED")
 endfunction()
 
 siloflux_test(test_protocol SOURCES test_protocol.cpp DEPS siloflux::daq)

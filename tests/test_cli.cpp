@@ -14,6 +14,7 @@
 #include "daq/pty.hpp"
 #include "db/database.hpp"
 #include "process.hpp"
+#include "skip.hpp"
 
 using namespace siloflux;
 using siloflux::test::bin;
@@ -624,9 +625,8 @@ TEST_CASE("a full disk ends the trial failed with a message, every committed sam
     auto mnt = dir + "/small";
     fs::create_directories(mnt);
     if (run({"/bin/mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", mnt}).exit_code != 0) {
-        WARN("cannot mount a tmpfs here (needs root): the full-disk test did not run");
         fs::remove_all(dir);
-        return;
+        SILOFLUX_SKIP("cannot mount a tmpfs here (it needs root): the full-disk test did not run");
     }
     struct Unmount {
         std::string m;

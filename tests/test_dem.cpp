@@ -5,9 +5,7 @@
 #include <chrono>
 #include <cmath>
 
-#ifdef _OPENMP
 #include <omp.h>
-#endif
 
 #include "sim/dem/aperture_fields.hpp"
 #include "sim/dem/contact.hpp"
@@ -88,6 +86,221 @@ TEST_CASE("kernels: the tangential spring sticks below mu_s F_n and slides at it
     Vec3 M = cdt_rolling_torque({0, 5.0, 3.0}, n, 0.01, 2.0, 1e-3);
     CHECK(M.y == Approx(-0.01 * 2.0 * 1e-3 * 5.0 / std::sqrt(34.0)));
     CHECK(M.z == 0.0);
+}
+
+namespace {
+
+// One step of velocity Verlet replayed by hand with the stateless kernels of contact.hpp, for
+// grains whose contacts the test names: the forces and torques at the start (histories from
+// zero), the half kick and the drift, the forces again at the new positions with the half-kicked
+// velocities (histories carried), the second half kick. g = 0.
+struct Grain {
+    Vec3 x, v, w;
+    double r = 0, m = 0, I = 0;
+    Vec3 F, T;
+};
+struct Contact {  // a pair (a, b; b = -1: a wall of normal n from the wall to the grain)
+    int a = 0, b = -1;
+    Vec3 xi;  // the shear history, in a's view
+};
+using WallGeometry = void (*)(const Grain& g, Vec3& n, double& dn);
+
+void contact_forces(std::vector<Grain>& gs, std::vector<Contact>& cs, const Material& mat,
+                    double dt, WallGeometry wall) {
+    const PairProps p = pair_props(mat);
+    for (auto& g : gs) g.F = {}, g.T = {};
+    for (auto& c : cs) {
+        Grain& a = gs[static_cast<std::size_t>(c.a)];
+        if (c.b >= 0) {
+            Grain& b = gs[static_cast<std::size_t>(c.b)];
+            const Vec3 d = a.x - b.x;
+            const double dist = norm(d), dn = a.r + b.r - dist;
+            const Vec3 n = (1.0 / dist) * d;
+            const Vec3 vrel = (a.v - b.v) - cross(a.r * a.w + b.r * b.w, n);
+            const double vn = dot(vrel, n);
+            const double Rs = a.r * b.r / (a.r + b.r), ms = a.m * b.m / (a.m + b.m);
+            const NormalContact nc = hertz_normal(dn, vn, Rs, ms, p);
+            const Vec3 Ft = tangential_history(c.xi, vrel - vn * n, n, dt, nc, mat.mu_s);
+            const Vec3 f = nc.Fn * n + Ft, tc = cross(n, Ft);
+            const Vec3 roll = cdt_rolling_torque(a.w - b.w, n, mat.mu_r, nc.Fn_elastic, Rs);
+            a.F = a.F + f, b.F = b.F - f;
+            a.T = a.T - a.r * tc + roll, b.T = b.T - b.r * tc - roll;
+        } else {
+            Vec3 n;
+            double dn = 0;
+            wall(a, n, dn);
+            const Vec3 vrel = a.v - cross(a.r * a.w, n);
+            const double vn = dot(vrel, n);
+            const NormalContact nc = hertz_normal(dn, vn, a.r, a.m, p);
+            const Vec3 Ft = tangential_history(c.xi, vrel - vn * n, n, dt, nc, mat.mu_s);
+            a.F = a.F + nc.Fn * n + Ft;
+            a.T =
+                a.T - a.r * cross(n, Ft) + cdt_rolling_torque(a.w, n, mat.mu_r, nc.Fn_elastic, a.r);
+        }
+    }
+}
+
+void verlet_step(std::vector<Grain>& gs, std::vector<Contact>& cs, const Material& mat, double dt,
+                 WallGeometry wall = nullptr) {
+    contact_forces(gs, cs, mat, dt, wall);
+    for (auto& g : gs) {
+        g.v = g.v + (0.5 * dt / g.m) * g.F, g.w = g.w + (0.5 * dt / g.I) * g.T;
+        g.x = g.x + dt * g.v;
+    }
+    contact_forces(gs, cs, mat, dt, wall);
+    for (auto& g : gs) g.v = g.v + (0.5 * dt / g.m) * g.F, g.w = g.w + (0.5 * dt / g.I) * g.T;
+}
+
+Grain grain_at(const Silo& s, std::size_t i) {
+    Grain g{s.position(i), s.velocity(i), s.omega(i), s.radius(i), s.mass(i), 0, {}, {}};
+    g.I = 0.4 * g.m * g.r * g.r;
+    return g;
+}
+
+// |a - b| against the scale of b: the silo sums the same terms, possibly in another order.
+void check_close(Vec3 got, Vec3 want, double scale, const char* what) {
+    INFO(what << ": got " << got.x << " " << got.y << " " << got.z << ", want " << want.x << " "
+              << want.y << " " << want.z);
+    CHECK(norm(got - want) <= 1e-10 * scale);
+}
+
+}  // namespace
+
+TEST_CASE(
+    "a grain-grain contact with sliding and spin: the tangential spring and rolling torque, one "
+    "step by hand") {
+    // Two grains overlapping by 10 um, far from every wall, g = 0; the lower one slides across
+    // the upper at 5 cm/s and both spin: the step's forces and torques on both grains, their
+    // velocities and spins, equal the kernels' applied by hand (the contact point's velocity
+    // with both spins, n from j to i, the torques -r n x F_t on each and the CDT torque
+    // opposite on the two).
+    auto c = plate_config(0.0);
+    Silo s(c);
+    s.add_grain({0, 0, 0.05}, {0.05, 0, -0.01}, {0, 3.0, 20.0}, r);
+    s.add_grain({0, 0, 0.05 + 2 * r - 1e-5}, {0, 0.01, 0}, {-5.0, 0, 0}, r);
+    std::vector<Grain> gs{grain_at(s, 0), grain_at(s, 1)};
+    std::vector<Contact> cs{{0, 1, {}}};
+    s.step();
+    verlet_step(gs, cs, c.material, s.dt());
+    const double Fs = norm(gs[0].F);
+    REQUIRE(Fs > 0);
+    REQUIRE(norm(cs[0].xi) > 0);  // the spring is loaded
+    for (std::size_t k = 0; k < 2; ++k) {
+        INFO("grain " << k);
+        check_close(s.force(k), gs[k].F, Fs, "force");
+        check_close(s.velocity(k), gs[k].v, norm(gs[k].v), "velocity");
+        check_close(s.omega(k), gs[k].w, norm(gs[k].w), "spin");
+        check_close(s.position(k), gs[k].x, 0.05, "position");
+    }
+}
+
+TEST_CASE("the cylinder wall and the rim edge: contacts with sliding and spin, one step by hand") {
+    auto c = plate_config(0.0);
+    c.silo_d_m = 0.02;  // R = 10 mm
+    c.D_m = 0.008;      // the hole's radius: 4 mm
+    SECTION("the cylinder: n points from the wall to the axis, the overlap r + rho - R") {
+        Silo s(c);
+        const double R = 0.01, rho = R - r + 2e-5;
+        s.add_grain({rho * 0.6, rho * 0.8, 0.005}, {0.0, 0.0, 0.04}, {2.0, -1.0, 8.0}, r);
+        std::vector<Grain> gs{grain_at(s, 0)};
+        std::vector<Contact> cs{{0, -1, {}}};
+        s.step();
+        verlet_step(gs, cs, c.material, s.dt(), [](const Grain& g, Vec3& n, double& dn) {
+            const double q = std::hypot(g.x.x, g.x.y);
+            n = {-g.x.x / q, -g.x.y / q, 0};
+            dn = q + g.r - 0.01;
+        });
+        REQUIRE(norm(cs[0].xi) > 0);
+        check_close(s.force(0), gs[0].F, norm(gs[0].F), "force");
+        check_close(s.velocity(0), gs[0].v, norm(gs[0].v), "velocity");
+        check_close(s.omega(0), gs[0].w, norm(gs[0].w), "spin");
+    }
+    SECTION("the rim: over the open hole, n from the edge's nearest point to the centre") {
+        Silo s(c);
+        s.set_open(true);
+        const double Rh = 0.004;
+        // The centre 0.3 r inside the hole's radius and 0.5 r above the plate: 0.583 r from the
+        // edge circle (overlap 0.417 r would be violent: this is 0.99 r away, 10 um in).
+        const double a = 0.6 * r, h = std::sqrt((r - 1e-5) * (r - 1e-5) - a * a);
+        s.add_grain({Rh - a, 0.0, h}, {0.01, 0.03, -0.02}, {0.0, 4.0, 1.0}, r);
+        std::vector<Grain> gs{grain_at(s, 0)};
+        std::vector<Contact> cs{{0, -1, {}}};
+        s.step();
+        verlet_step(gs, cs, c.material, s.dt(), [](const Grain& g, Vec3& n, double& dn) {
+            const double q = std::hypot(g.x.x, g.x.y);
+            const Vec3 edge{0.004 * g.x.x / q, 0.004 * g.x.y / q, 0};
+            const Vec3 d = g.x - edge;
+            n = (1.0 / norm(d)) * d;
+            dn = g.r - norm(d);
+        });
+        REQUIRE(norm(cs[0].xi) > 0);
+        check_close(s.force(0), gs[0].F, norm(gs[0].F), "force");
+        check_close(s.velocity(0), gs[0].v, norm(gs[0].v), "velocity");
+        check_close(s.omega(0), gs[0].w, norm(gs[0].w), "spin");
+    }
+}
+
+namespace {
+// A pyramid on the plate: B resting in the groove of A1 and A2, which friction with the plate
+// keeps from sliding apart; B pushed sideways, so that every contact's spring loads and swings
+// (B in the groove, A1 and A2 on the plate). And `spectators` grains far out near the cylinder,
+// on the plate, sliding fast, so that the neighbour list is rebuilt every few steps (and, from
+// 512 grains, the arrays sorted). The pyramid's grains are found by where they are.
+struct Pyramid {
+    Vec3 A1, A2, B;
+    long builds = 0;
+    double t_s = 0;
+};
+Pyramid pyramid_after(int spectators, long steps) {
+    SiloConfig c = plate_config();
+    c.silo_d_m = 0.2;
+    Silo s(c);
+    const double rest = rest_overlap(c), gap = 1e-6;
+    s.add_grain({-(r - gap), 0, r - rest}, {}, {}, r);
+    s.add_grain({r - gap, 0, r - rest}, {}, {}, r);
+    s.add_grain({0, 0, r - rest + std::sqrt(3.0) * r - gap}, {0.01, 0, 0}, {}, r);
+    for (int k = 0; k < spectators; ++k) {  // rings at 80-95 mm, moving along them at 1 m/s
+        const double phi = 2 * M_PI * k / spectators, rad = 0.08 + 0.015 * (k % 5) / 4.0;
+        s.add_grain({rad * std::cos(phi), rad * std::sin(phi), r - rest},
+                    {-std::sin(phi), std::cos(phi), 0}, {}, r);
+    }
+    s.advance(steps);
+    Pyramid out;
+    out.builds = s.neighbour_builds();
+    out.t_s = s.time();
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        const Vec3 x = s.position(i);
+        if (std::hypot(x.x, x.y) > 0.01) continue;
+        (x.z > 2 * r ? out.B : x.x < 0 ? out.A1 : out.A2) = x;
+    }
+    return out;
+}
+}  // namespace
+
+TEST_CASE("shear histories survive neighbour rebuilds and the spatial sort") {
+    // The pyramid's springs evolve the same, to the last bits' noise, whether the rest of the
+    // silo makes the list be rebuilt often and the grains re-indexed by the sort, or hardly at
+    // all. A history dropped or given to the wrong pair at a rebuild or a sort changes the
+    // tangential forces, and the grains' paths with them.
+    const long steps = 3000;
+    auto alone = pyramid_after(0, steps);
+    auto rebuilt = pyramid_after(300, steps);  // fewer than 512 grains: rebuilds, no sort
+    auto sorted = pyramid_after(700, steps);   // from 512 grains: sorted every 25 builds
+    INFO("builds: " << alone.builds << ", " << rebuilt.builds << ", " << sorted.builds);
+    CHECK(5 * alone.builds < rebuilt.builds);
+    CHECK(rebuilt.builds >= 50);
+    CHECK(sorted.builds >= 50);  // at least two sorts
+    // The pyramid held (B still in the groove) and its springs did work: B moved sideways less
+    // than the push alone would have taken it.
+    INFO("B at " << alone.B.x << ", " << alone.B.z << " m after " << alone.t_s << " s");
+    CHECK(alone.B.z > 2.5 * r);
+    CHECK(std::abs(alone.B.x) > 1e-7);
+    CHECK(std::abs(alone.B.x) < 0.5 * 0.01 * alone.t_s);
+    for (const auto* run : {&rebuilt, &sorted}) {
+        check_close(run->A1, alone.A1, r, "A1");
+        check_close(run->A2, alone.A2, r, "A2");
+        check_close(run->B, alone.B, r, "B");
+    }
 }
 
 TEST_CASE("a grain dropped on the plate rebounds with the restitution e") {
@@ -389,7 +602,6 @@ TEST_CASE("sorted in either cell order: identical discharge with 1 and 2 threads
     CHECK(same);
 }
 
-#ifdef _OPENMP
 // How many grains differ between two silos in position or velocity, to the last bit.
 std::size_t grains_not_equal(const Silo& a, const Silo& b) {
     std::size_t differ = 0;
@@ -463,9 +675,7 @@ TEST_CASE(
     REQUIRE(two.steps() == mixed.steps());
     CHECK(grains_not_equal(two, mixed) == 0);
 }
-#endif
 
-#ifdef _OPENMP
 TEST_CASE(
     "on two threads, steps run many to a parallel region compute what steps run one by one do") {
     // advance() runs the steps between two serial passes (an outflow, a neighbour build) in one
@@ -490,7 +700,6 @@ TEST_CASE(
     CHECK(many.time() == single.time());
     CHECK(grains_not_equal(many, single) == 0);
 }
-#endif
 
 TEST_CASE(
     "the sort takes the cell order with the smaller cut: x in a squat column, z in a tall one") {
