@@ -102,6 +102,7 @@ async function main() {
   ok(/mass rule, t = [\d.]+ … [\d.]+ s/.test(info), `the window is stated (${info.slice(0, 40)}…)`);
   const q = await page.locator("#q-value").textContent();
   ok(q.startsWith("Q = 0.0"), `Q is shown (${q.slice(0, 30)}…)`);
+  ok(/95 %: ± [\d.e-]+, ν = [\d.]+/.test(q), `the 95 % interval and its degrees of freedom are shown (${q.slice(0, 80)}…)`);
   // Pixels: inside the window the plot's background is shaded, outside it is not.
   const shade = await page.evaluate(() => {
     const u = window.siloflux.plots.mass;

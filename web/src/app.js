@@ -121,7 +121,8 @@ async function trialPage(id) {
       <dt>aperture</dt><dd>${esc(t.aperture ?? "–")} (D = ${fmt(t.D_mm)} mm, D/d = ${fmt(t.ratio)})</dd>
       <dt>source</dt><dd>${esc(t.source)}, created ${esc(t.created_utc)}</dd>
       <dt>samples</dt><dd>${s.total}${s.every > 1 ? ` (every ${s.every}th plotted)` : ""}, ${t.bad_lines} bad lines</dd>
-      <dt>flux</dt><dd id="q-value">${a.ok ? `Q = ${fmt(a.Q_kg_s, 5)} ± ${fmt(a.Q_se_kg_s, 2)} kg/s (${esc(a.classification)}; R² = ${fmt(a.r2, 6)}; ${esc(a.se_method)})` : `no flux: ${esc(a.message)}`}</dd>
+      <dt>flux</dt><dd id="q-value">${a.ok ? `Q = ${fmt(a.Q_kg_s, 5)} ± ${fmt(a.Q_se_kg_s, 2)} kg/s (95 %: ± ${fmt(a.Q_ci95_kg_s, 2)}, ν = ${fmt(a.dof, 2)}; ${esc(a.classification)}; R² = ${fmt(a.r2, 6)}; ${esc(a.se_method)})` : `no flux: ${esc(a.message)}`}</dd>
+      ${a.ok && (a.flags || []).length ? `<dt>caution</dt><dd id="q-flags" class="warn">${(a.flags || []).map(esc).join(", ")}: ${esc(a.message)}</dd>` : ""}
       <dt>window</dt><dd id="window-info">${a.ok ? `${esc(a.window.rule)} rule, t = ${fmt(w[0], 4)} … ${fmt(w[1], 4)} s, M − M<sub>open</sub> = ${fmt(a.window.m0_kg)} … ${fmt(a.window.m1_kg)} kg; opening at ${fmt(a.opening.t_s, 4)} s (${a.opening.marked ? "operator's mark" : "detected"})` : "–"}</dd>
     </dl>
     <div class="plots"><div id="plot-mass" ${w ? `data-t0="${w[0]}" data-t1="${w[1]}"` : ""}></div><div id="plot-resid"></div></div>
@@ -264,6 +265,7 @@ async function campaignPage(params) {
   app.innerHTML = `
     <h1>Campaign</h1>
     <p id="phi-ff">φ<sub>ff</sub> = ${fmt(pf.value, 4)} ± ${fmt(pf.se, 2)} (${esc(pf.method)}); ${c.trials_used} trials in ${c.groups.length} groups</p>
+    ${c.taken_flagged || c.taken_ended ? `<p id="campaign-flags" class="warn">${c.taken_flagged ? `${c.taken_flagged} of the trials taken have an interval with a flag (few degrees of freedom or a correlation at its limit)` : ""}${c.taken_flagged && c.taken_ended ? "; " : ""}${c.taken_ended ? `${c.taken_ended} taken whose flow ended with no fill known (the window closed before the end)` : ""}</p>` : ""}
     <div class="plots"><div id="plot-q"></div><div id="plot-f"></div></div>
     <h2>Groups</h2>
     <table id="groups"><thead><tr><th class="text">grain</th><th>d mm</th><th>D mm</th><th>D/d</th><th>n</th>
