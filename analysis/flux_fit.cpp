@@ -525,8 +525,14 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
                 break;
             }
         }
+        // (Not across a stop: a line through a window with a stop in it crosses the bounds
+        // late, and the window would end past them. The first samples past the bounds then.)
+        const double ta0 = i0 < n ? t[i0] : t[n - 1], tb0 = i1 < n ? t[i1] : t[n - 1];
+        const bool stop_inside = std::any_of(r.clogs.begin(), r.clogs.end(), [&](const Clog& c) {
+            return c.t_s + c.duration_s > ta0 && c.t_s < tb0;
+        });
         auto rough = fit_line(t, m, i0, std::min(i1 + 1, n));
-        if (rough.n >= 3 && rough.slope > 0) {
+        if (!stop_inside && rough.n >= 3 && rough.slope > 0) {
             double ta = (r.m_open_kg + cfg.m_lo_kg - rough.intercept) / rough.slope;
             double tb = (r.m_open_kg + cfg.m_hi_kg - rough.intercept) / rough.slope;
             i0 = first_at_or_after(t, ta);
@@ -568,49 +574,133 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
             fmt::format("only {} samples in the {} window: the balance's rate is low for this flux",
                         i1 - i0, to_string(r.rule));
 
-    // Fit, drop gross outliers (spikes) once, fit again.
-    std::vector<double> tw(t.begin() + static_cast<std::ptrdiff_t>(i0),
-                           t.begin() + static_cast<std::ptrdiff_t>(i1));
-    std::vector<double> mw(m.begin() + static_cast<std::ptrdiff_t>(i0),
-                           m.begin() + static_cast<std::ptrdiff_t>(i1));
-    auto fit = fit_line(tw, mw, 0, tw.size());
+    // The window's flowing segments: a stop inside it is left out, from a little before it
+    // (the impact force fades as the stream stops) to onset_skip_s after the flow resumed.
+    const double t_first = t[i0], t_last = t[i1 - 1];
+    std::vector<std::pair<double, double>> gaps;
+    for (const auto& c : r.clogs)
+        if (c.t_s + c.duration_s > t_first && c.t_s < t_last)
+            gaps.push_back({c.t_s - stop_margin_s, c.t_s + c.duration_s + cfg.onset_skip_s});
+    std::vector<double> tw, mw;
+    std::vector<int> seg;  // each sample's segment
+    for (std::size_t i = i0; i < i1; ++i) {
+        int k = 0;
+        bool stopped = false;
+        for (const auto& g : gaps) {
+            if (t[i] > g.first && t[i] < g.second) stopped = true;
+            if (t[i] >= g.second) ++k;
+        }
+        if (stopped) continue;
+        tw.push_back(t[i]), mw.push_back(m[i]), seg.push_back(k);
+    }
+    const int segments = seg.empty() ? 0 : seg.back() + 1;
+    // One slope over the segments with an intercept each: the line within each segment about
+    // its own means (a segment of fewer than 3 samples says nothing of the slope: dropped).
+    auto within = [&](const std::vector<double>& tt, const std::vector<double>& mm,
+                      const std::vector<int>& sg, std::vector<double>& td, std::vector<double>& md,
+                      std::vector<int>& keep) {
+        td.clear(), md.clear(), keep.clear();
+        for (int k = 0; k < segments; ++k) {
+            double st = 0, sm = 0;
+            std::vector<std::size_t> idx;
+            for (std::size_t i = 0; i < tt.size(); ++i)
+                if (sg[i] == k) idx.push_back(i), st += tt[i], sm += mm[i];
+            if (idx.size() < 3) continue;
+            st /= static_cast<double>(idx.size()), sm /= static_cast<double>(idx.size());
+            for (auto i : idx)
+                td.push_back(tt[i] - st), md.push_back(mm[i] - sm),
+                    keep.push_back(static_cast<int>(i));
+        }
+    };
+    std::vector<double> td, md;
+    std::vector<int> keep;
+    within(tw, mw, seg, td, md, keep);
+    if (td.size() < 5) {
+        r.message =
+            fmt::format("no window with at least 5 flowing samples (rule {})", to_string(r.rule));
+        return r;
+    }
+    // Drop gross outliers (spikes) once, fit again.
+    auto fit = fit_line(td, md, 0, td.size());
     std::vector<double> res;
-    for (std::size_t i = 0; i < tw.size(); ++i)
-        res.push_back(std::abs(mw[i] - (fit.intercept + fit.slope * tw[i])));
+    for (std::size_t i = 0; i < td.size(); ++i)
+        res.push_back(std::abs(md[i] - (fit.intercept + fit.slope * td[i])));
     double cut = std::max(8.0 * 1.4826 * median(res), 5.0 * thr);
     std::vector<double> tk, mk;
-    for (std::size_t i = 0; i < tw.size(); ++i)
-        if (res[i] <= cut) tk.push_back(tw[i]), mk.push_back(mw[i]);
-    r.outliers_removed = tw.size() - tk.size();
-    if (r.outliers_removed > 0) fit = fit_line(tk, mk, 0, tk.size());
+    std::vector<int> sk;
+    for (std::size_t i = 0; i < td.size(); ++i) {
+        const auto j = static_cast<std::size_t>(keep[i]);
+        if (res[i] <= cut) tk.push_back(tw[j]), mk.push_back(mw[j]), sk.push_back(seg[j]);
+    }
+    r.outliers_removed = td.size() - tk.size();
+    within(tk, mk, sk, td, md, keep);
+    fit = fit_line(td, md, 0, td.size());
 
     r.Q_kg_s = fit.slope;
     r.r2 = fit.r2;
-    r.n = tk.size();
+    r.n = td.size();
     r.t0_s = tk.front();
     r.t1_s = tk.back();
     r.m0_kg = mk.front() - r.m_open_kg;
     r.m1_kg = mk.back() - r.m_open_kg;
-    r.curvature = curvature(tk, mk, 0, tk.size());
+    r.window_gaps = gaps;
+    r.stops_in_window = static_cast<int>(gaps.size());
+    for (int k = 0; k < segments; ++k) {
+        double st = 0, sm = 0, lo = 0, hi = 0;
+        int c = 0;
+        for (std::size_t i = 0; i < tk.size(); ++i)
+            if (sk[i] == k) {
+                if (c == 0) lo = tk[i];
+                hi = tk[i], st += tk[i], sm += mk[i], ++c;
+            }
+        if (c < 3) continue;  // (dropped from the fit too: see within())
+        r.segments.push_back({lo, hi, sm / c - fit.slope * st / c});
+    }
+    // The mean flux over the window, the stops in it included.
+    r.Q_with_stops_kg_s = r.t1_s > r.t0_s ? (mk.back() - mk.front()) / (r.t1_s - r.t0_s) : 0.0;
+    // Curvature of the flowing parts joined end to end (each stop's time taken out, each
+    // segment moved onto the line of the first): 0 for a flux that did not change.
+    {
+        std::vector<double> tj, mj;
+        double cut_s = 0;
+        int last_k = sk.empty() ? 0 : sk.front();
+        double last_t = tk.empty() ? 0 : tk.front();
+        for (std::size_t i = 0; i < tk.size(); ++i) {
+            if (sk[i] != last_k) cut_s += tk[i] - last_t, last_k = sk[i];
+            last_t = tk[i];
+            tj.push_back(tk[i] - cut_s);
+        }
+        for (std::size_t i = 0; i < td.size(); ++i)
+            mj.push_back(md[i] + fit.slope * (tj[i] - td[i]));
+        r.curvature = curvature(tj, mj, 0, tj.size());
+    }
 
     // A stop inside the window makes the trial intermittent (a clog that never cleared stays
     // clogged).
-    r.stops_in_window =
-        static_cast<int>(std::count_if(r.clogs.begin(), r.clogs.end(), [&](const Clog& c) {
-            return c.t_s + c.duration_s > r.t0_s && c.t_s < r.t1_s;
-        }));
     if (r.classification != "clogged" && r.stops_in_window > 0) r.classification = "intermittent";
     r.window_closed_before_end = !r.t_end_s || r.t1_s <= *r.t_end_s;
-
-    slope_uncertainty(tk, mk, r);
-    if (!r.flags.empty()) {
-        std::string which;
-        for (const auto& f : r.flags) which += (which.empty() ? "" : ", ") + f;
+    if (r.stops_in_window > 0) {
         if (!r.message.empty()) r.message += "; ";
         r.message += fmt::format(
-            "the interval is less certain than it looks ({}: {:.1f} degrees of freedom, rho "
-            "{:.3f})",
-            which, r.dof, r.rho);
+            "{} stop{} inside the window left out: Q is the flux of the flowing parts ({} "
+            "segments); {} kg/s over the window with the stops",
+            r.stops_in_window, r.stops_in_window == 1 ? "" : "s", segments, r.Q_with_stops_kg_s);
+    }
+
+    slope_uncertainty(td, md, r);
+    if (std::abs(r.curvature) > curvature_flag) r.flags.emplace_back("curved_window");
+    for (const auto& f : r.flags) {
+        if (!r.message.empty()) r.message += "; ";
+        if (f == "curved_window")
+            r.message += fmt::format(
+                "curved_window: the slope changes by {:.0f} % across the window, which is not a "
+                "line",
+                100 * std::abs(r.curvature));
+        else
+            r.message += fmt::format(
+                "{}: the interval is less certain than it looks ({:.1f} degrees of freedom, rho "
+                "{:.3f})",
+                f, r.dof, r.rho);
     }
     r.ok = true;
     return r;

@@ -81,6 +81,7 @@ struct FluxResult {
     //   few_dof       fewer than 3 degrees of freedom: the interval is wide and itself uncertain
     //   rho_at_limit  the residuals' correlation at rho_max: the error may be larger still
     //   dof_at_floor  the degrees of freedom at dof_min
+    //   curved_window the slope changes by more than curvature_flag across the window
     std::vector<std::string> flags;
     WindowRule rule = WindowRule::mass;
     double t0_s = 0, t1_s = 0, m0_kg = 0, m1_kg = 0;  // the window: times and M - M_open
@@ -93,12 +94,28 @@ struct FluxResult {
     double curvature = 0;  // relative change of the slope across the window (quadratic fit)
     std::size_t outliers_removed = 0;
     std::vector<Clog> clogs;
-    int stops_in_window = 0;  // clogs that overlap the window
+    int stops_in_window = 0;  // clogs that overlap the window, left out of the fit
+    // The stretches left out of the window (a stop, a little before it and onset_skip_s after
+    // it): Q is the flux of the flowing parts, one slope with an intercept per segment.
+    std::vector<std::pair<double, double>> window_gaps;
+    double Q_with_stops_kg_s = 0;  // the mean flux over the window, the stops included
+    // The fitted line of each flowing segment of the window (one without a stop: one segment):
+    // the reading M = intercept_kg + Q_kg_s t over [t0_s, t1_s], in kg.
+    struct Segment {
+        double t0_s = 0, t1_s = 0, intercept_kg = 0;
+    };
+    std::vector<Segment> segments;
     // The flow ended before the record did (t_end_s), and not at a simulated supply's end.
     bool flow_ended = false;
     // The window's last sample is not after the end of flow (always, without an end).
     bool window_closed_before_end = true;
 };
+
+// How long before a stop the window's flowing part ends (the stream's impact force fades).
+inline constexpr double stop_margin_s = 0.3;
+// A relative change of the slope across the window above this says the window is not a line:
+// the result is flagged curved_window.
+inline constexpr double curvature_flag = 0.1;
 
 // A simulated discharge's end (a DEM run stops after its discharge time): a flow that ends
 // less than this before it ended with its supply, not by a clog.

@@ -51,22 +51,60 @@ class RunningFlux {
 };
 
 // The flow has ended: the mass rose by 20 g or more, then stayed within 0.5 g for 3 s.
+// With a fill known and less than 90 % of it out, a flow that stopped is a clog, not the end:
+// the trial waits up to clog_wait_s for it to resume (an arch that breaks, a tap on the silo),
+// and ends only if it does not.
 class DrainDetector {
   public:
-    bool add(double t_s, double m_g) {
+    DrainDetector(std::optional<double> fill_kg, double clog_wait_s)
+        : fill_g_(fill_kg ? std::optional<double>(*fill_kg * 1000.0) : std::nullopt),
+          wait_s_(clog_wait_s) {}
+    struct Verdict {
+        bool end = false;
+        std::string reason;                                        // why it ends
+        std::optional<std::pair<std::string, std::string>> event;  // (kind, note) to record
+    };
+    Verdict add(double t_s, double m_g) {
+        Verdict v;
         if (!first_) first_ = m_g;
         if (m_g - *first_ >= 20.0) rose_ = true;
-        if (!rose_) return false;
+        if (!rose_) return v;
         if (std::abs(m_g - level_) > 0.5) {
+            if (waiting_)
+                v.event = {"flow_resumed", fmt::format("after {:.1f} s stopped at {:.3f} kg",
+                                                       t_s - since_, (level_ - *first_) / 1000.0)};
+            waiting_ = false;
             level_ = m_g;
             since_ = t_s;
         }
-        return t_s - since_ >= 3.0;
+        if (t_s - since_ < 3.0) return v;
+        const double out_g = m_g - *first_;
+        if (!fill_g_ || out_g >= 0.9 * *fill_g_) {
+            v.end = true;
+            v.reason = "the flow has ended";
+            return v;
+        }
+        if (!waiting_) {
+            waiting_ = true;
+            v.event = {"flow_stopped",
+                       fmt::format("{:.3f} of {:.3f} kg out: waiting up to {:g} s for the flow to "
+                                   "resume",
+                                   out_g / 1000.0, *fill_g_ / 1000.0, wait_s_)};
+        } else if (t_s - since_ >= wait_s_) {
+            v.end = true;
+            v.reason = fmt::format(
+                "the flow stopped with {:.3f} of {:.3f} kg out and did not resume within {:g} s "
+                "(a clog)",
+                out_g / 1000.0, *fill_g_ / 1000.0, wait_s_);
+        }
+        return v;
     }
 
   private:
+    std::optional<double> fill_g_;
+    double wait_s_;
     std::optional<double> first_;
-    bool rose_ = false;
+    bool rose_ = false, waiting_ = false;
     double level_ = -1e300, since_ = 0;
 };
 
@@ -151,6 +189,27 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     db::Database database(opt.db_path, db::OpenMode::create, db::Durability::full);
     db::TrialStart start = opt.start;
     start.source = res.source;
+    if (res.balance.replay) {
+        // A recorded trial played back by siloflux: this trial is a copy of it, on a clock
+        // compressed by the replay's speed; with the original's catalog entries when this
+        // database holds it and none were given.
+        start.copy_kind = db::CopyKind::replay;
+        start.copy_of_uid = res.balance.replay_of;
+        start.time_scale = res.balance.replay_speed;
+        if (!start.copy_of_uid.empty())
+            if (auto id = db::trial_id_of_uid(database, start.copy_of_uid)) {
+                const auto original = db::load_trial_start(database, *id);
+                if (!original.copy_of_uid.empty()) start.copy_of_uid = original.copy_of_uid;
+                start.time_scale = *start.time_scale * original.time_scale.value_or(1.0);
+                start.parent_trial_id = *id;
+                if (!start.grain_id && !start.aperture_id && !start.silo_id) {
+                    start.grain_id = original.grain_id;
+                    start.aperture_id = original.aperture_id;
+                    start.silo_id = original.silo_id;
+                }
+                if (!start.fill_kg) start.fill_kg = original.fill_kg;
+            }
+    }
     nlohmann::json settings = {
         {"port", opt.serial.port},
         {"baud", opt.serial.baud},
@@ -158,6 +217,8 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
         {"mode", daq::to_string(opt.balance.mode)},
         {"poll_period_ms", opt.balance.poll_period.count()},
         {"tare", opt.balance.tare},
+        {"until_drained", opt.until_drained},
+        {"duration_s", opt.duration_s ? nlohmann::json(*opt.duration_s) : nlohmann::json(nullptr)},
         {"balance_model", model_from_version(res.balance.version)},
         {"balance_serial", res.balance.serial},
         {"balance_version", res.balance.version},
@@ -173,6 +234,10 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     db::TrialWriter writer(database, start, std::chrono::hours(24 * 366));
     res.trial_id = writer.id();
     res.uid = writer.uid();
+    // (Read before the queue's thread starts: from then on the connection is that thread's.)
+    std::vector<db::EventRecord> parent_events;
+    if (start.parent_trial_id && res.balance.replay)
+        parent_events = db::load_events(database, *start.parent_trial_id);
     QueuedTrialWriter queue(writer, opt.commit_interval);
     db::LockWaits waits_told;
 
@@ -181,7 +246,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     KeyReader* keys = opt.interactive ? &keys_holder : nullptr;
     LiveLine live(opt.live_line);
     RunningFlux flux;
-    DrainDetector drain;
+    DrainDetector drain(start.fill_kg, opt.clog_wait_s);
     std::string note;
     bool typing_note = false;
     double last_mass_g = 0;
@@ -205,9 +270,19 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
             if (g) {
                 last_mass_g = *g;
                 flux.add(t_s, *g);
-                if (opt.until_drained && drain.add(t_s, *g) && res.status.empty()) {
-                    res.status = "complete";
-                    res.reason = "the flow has ended";
+                if (opt.until_drained) {
+                    auto v = drain.add(t_s, *g);
+                    if (v.event) {
+                        queue.add_event(t_s, v.event->first, v.event->second);
+                        ++res.events;
+                        live.finish();
+                        if (opt.live_line)
+                            fmt::print(stderr, "{}: {}\n", v.event->first, v.event->second);
+                    }
+                    if (v.end && res.status.empty()) {
+                        res.status = "complete";
+                        res.reason = v.reason;
+                    }
                 }
             }
         }
@@ -245,9 +320,8 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
         for (;;) {
             if (interrupt.load()) {
                 res.status = "aborted";
-                res.reason = fmt::format(
-                    "the operator pressed Ctrl-C while the balance was disconnected ({})",
-                    last_error);
+                res.reason = fmt::format("{} while the balance was disconnected ({})",
+                                         interrupt_reason(), last_error);
                 break;
             }
             if (keys)
@@ -295,15 +369,20 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
         }
     };
     try {
-        if (capturing) capture->event(capturing->since(t0), "recording_started");
+        if (capturing) {  // the capture names its trial: a reparse checks it
+            capture->event(capturing->since(t0), "trial " + res.uid);
+            capture->event(capturing->since(t0), "recording_started");
+        }
         balance.start();
         queue.add_event(0.0, "recording_started", daq::to_string(opt.balance.mode));
         for (const auto& e : opt.source_events) queue.add_event(e.t_s, e.kind, e.note);
+        if (start.parent_trial_id && res.balance.replay)  // the replayed trial's events, too
+            res.events += copy_trial_events(parent_events, queue, res.balance.replay_speed);
         while (res.status.empty()) {
             try {
                 if (interrupt.load()) {
                     res.status = "aborted";
-                    res.reason = "the operator pressed Ctrl-C";
+                    res.reason = interrupt_reason();
                     break;
                 }
                 if (keys) {

@@ -23,6 +23,9 @@ struct AcquireOptions {
     daq::BalanceSettings balance;
     std::optional<double> duration_s;  // recording time after set-up
     bool until_drained = false;        // end when the flow has ended
+    // With until_drained and a fill known: how long a flow that stopped with less than 90 % of
+    // the fill out (a clog) is waited for before the trial ends.
+    double clog_wait_s = 60.0;
     std::string db_path;
     db::TrialStart start;  // metadata (catalog ids resolved); source is set here
     std::optional<double> readability_g;

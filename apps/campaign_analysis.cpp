@@ -1,10 +1,13 @@
 #include "apps/campaign_analysis.hpp"
 
-#include <SQLiteCpp/Statement.h>
-#include <SQLiteCpp/Transaction.h>
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
+#include <set>
+#include <tuple>
+
+#include "db/analyses.hpp"
 
 namespace siloflux::app {
 
@@ -96,47 +99,144 @@ nlohmann::json CampaignRun::json() const {
               {"phi_ff_given", config.phi_ff_given ? nlohmann::json(*config.phi_ff_given)
                                                    : nlohmann::json(nullptr)},
               {"phi_ff_plain_mean", config.phi_ff_plain_mean},
-              {"window_kg", {window.m_lo_kg, window.m_hi_kg}},
-              {"time_window_s", {window.t_delay_s, window.t_len_s}}}}};
+              {"window",
+               select.window ? window_json(*select.window) : nlohmann::json("each trial's own")},
+              {"prefer_reparse", select.prefer_reparse}}}};
 }
 
-CampaignRun analyse_campaign_from_db(db::Database& db, const db::TrialFilter& filter,
-                                     const analysis::WindowConfig& window,
-                                     const analysis::CampaignConfig& config) {
-    CampaignRun run;
-    run.window = window;
-    run.config = config;
+namespace {
+
+// Of each discharge, one trial: see CampaignTrials.
+std::vector<db::TrialSummary> one_per_discharge(db::Database& db,
+                                                const std::vector<db::TrialSummary>& trials,
+                                                bool prefer_reparse,
+                                                std::map<std::string, int>& left_out) {
+    // The excluded trials of the whole database: a copy of one is left out with it.
+    db::TrialFilter ex;
+    ex.excluded_only = true;
+    std::set<std::string> excluded;
+    for (const auto& t : db::list_trials(db, ex)) excluded.insert(t.uid);
+    std::map<std::string, std::vector<const db::TrialSummary*>> by_discharge;
+    std::vector<std::string> order;  // the discharges in the order of their first trial
+    for (const auto& t : trials) {
+        if (t.time_scale && std::abs(*t.time_scale - 1.0) > 1e-9) {
+            ++left_out["time-compressed copies (replayed faster and recorded again)"];
+            continue;
+        }
+        if (!t.copy_of_uid.empty() && excluded.count(t.copy_of_uid)) {
+            ++left_out["copies of an excluded trial"];
+            continue;
+        }
+        auto [it, fresh] = by_discharge.try_emplace(t.discharge_uid());
+        if (fresh) order.push_back(t.discharge_uid());
+        it->second.push_back(&t);
+    }
+    std::vector<db::TrialSummary> out;
+    for (const auto& key : order) {
+        const auto& group = by_discharge[key];
+        const db::TrialSummary* pick = nullptr;
+        if (prefer_reparse)
+            for (const auto* t : group)
+                if (t->copy_kind == db::CopyKind::reparse && (!pick || t->id > pick->id)) pick = t;
+        if (!pick)
+            for (const auto* t : group)
+                if (!t->copy_kind) pick = t;  // the original
+        if (!pick)
+            pick = *std::min_element(group.begin(), group.end(),
+                                     [](auto* a, auto* b) { return a->id < b->id; });
+        if (group.size() > 1)
+            left_out["copies of a discharge counted once (replays, reparses, imports)"] +=
+                static_cast<int>(group.size()) - 1;
+        out.push_back(*pick);
+    }
+    return out;
+}
+
+}  // namespace
+
+CampaignTrials take_campaign_trials(db::Database& db, const db::TrialFilter& filter,
+                                    const CampaignSelect& select) {
+    CampaignTrials out;
     db::TrialFilter f = filter;
     f.include_excluded = false;
-    std::vector<analysis::TrialQ> qs;
-    for (const auto& t : db::list_trials(db, f)) {
-        if (t.status != "complete") {
-            ++run.left_out[fmt::format("status {}", t.status)];
-            continue;
-        }
+    std::vector<db::TrialSummary> complete;
+    for (auto& t : db::list_trials(db, f)) {
+        if (t.status != "complete")
+            ++out.left_out[fmt::format("status {}", t.status)];
+        else
+            complete.push_back(std::move(t));
+    }
+    for (const auto& t : one_per_discharge(db, complete, select.prefer_reparse, out.left_out)) {
         if (!t.d_mm || !t.D_mm || !t.rho_kg_m3) {
-            ++run.left_out["no grain (with its density) or aperture recorded"];
+            ++out.left_out["no grain (with its density) or aperture recorded"];
             continue;
         }
-        auto a = analyse_trial(db, t, window);
+        auto a = analyse_trial(db, t, select.window);
         const auto& c = a.flux.classification;
         // A flow that ended with no fill known (a clog or an empty silo, the record cannot
         // tell) is taken when its window closed before the end: the flux in it is the steady one.
         const bool ended_ok = c == "ended" && a.flux.window_closed_before_end;
         if (!a.flux.ok) {
-            ++run.left_out["no flux: " + a.flux.message];
+            ++out.left_out["no flux: " + a.flux.message];
         } else if (c != "steady" && c != "drained" && !ended_ok) {
-            ++run.left_out[c == "ended" ? "ended (the window reaches the end of flow)" : c];
+            ++out.left_out[c == "ended" ? "ended (the window reaches the end of flow)" : c];
         } else {
-            if (ended_ok) ++run.taken_ended;
-            if (!a.flux.flags.empty()) ++run.taken_flagged;
-            qs.push_back({t.id, t.grain, *t.d_mm / 1000.0, *t.D_mm / 1000.0, *t.rho_kg_m3,
-                          t.phi_cyl.value_or(0.6), a.flux.Q_kg_s, a.flux.Q_se_kg_s});
+            if (ended_ok) ++out.taken_ended;
+            if (!a.flux.flags.empty()) ++out.taken_flagged;
+            out.taken.push_back(out.considered.size());
         }
-        run.trials.push_back(std::move(a));
+        out.considered.push_back(std::move(a));
     }
+    return out;
+}
+
+CampaignRun analyse_campaign_from_db(db::Database& db, const db::TrialFilter& filter,
+                                     const CampaignSelect& select,
+                                     const analysis::CampaignConfig& config) {
+    CampaignRun run;
+    run.select = select;
+    run.config = config;
+    auto taken = take_campaign_trials(db, filter, select);
+    std::vector<analysis::TrialQ> qs;
+    for (auto k : taken.taken) {
+        const auto& a = taken.considered[k];
+        const auto& t = a.trial;
+        qs.push_back({t.id, t.grain, *t.d_mm / 1000.0, *t.D_mm / 1000.0, *t.rho_kg_m3,
+                      t.phi_cyl.value_or(0.6), a.flux.Q_kg_s, a.flux.Q_se_kg_s});
+    }
+    run.trials = std::move(taken.considered);
+    run.left_out = std::move(taken.left_out);
+    run.taken_ended = taken.taken_ended;
+    run.taken_flagged = taken.taken_flagged;
     run.result = analysis::analyse_campaign(qs, config);
     return run;
+}
+
+Coverage campaign_coverage(db::Database& db, const CampaignSelect& select, int default_repeats) {
+    if (default_repeats < 1 || default_repeats > 1000)
+        throw db::BadInput(fmt::format("repeats must be 1 to 1000, not {}", default_repeats));
+    Coverage out;
+    for (const auto& p : db::list_plan(db))
+        out.rows.push_back({p.grain, p.aperture, p.d_mm, p.D_mm, p.repeats, 0, 0, true});
+    auto taken = take_campaign_trials(db, {}, select);
+    for (auto k : taken.taken) {
+        const auto& t = taken.considered[k].trial;
+        auto it = std::find_if(out.rows.begin(), out.rows.end(), [&](const CoverageRow& r) {
+            return r.grain == t.grain && r.aperture == t.aperture;
+        });
+        if (it == out.rows.end()) {
+            out.rows.push_back(
+                {t.grain, t.aperture, *t.d_mm, *t.D_mm, default_repeats, 0, 0, false});
+            it = out.rows.end() - 1;
+        }
+        ++it->good;
+    }
+    for (auto& r : out.rows) r.missing = std::max(0, r.repeats - r.good);
+    std::sort(out.rows.begin(), out.rows.end(), [](const CoverageRow& a, const CoverageRow& b) {
+        return std::tie(a.d_mm, a.D_mm, a.grain) < std::tie(b.d_mm, b.D_mm, b.grain);
+    });
+    out.left_out = std::move(taken.left_out);
+    return out;
 }
 
 std::int64_t store_campaign(db::Database& db, const CampaignRun& run,
@@ -145,16 +245,9 @@ std::int64_t store_campaign(db::Database& db, const CampaignRun& run,
     j["filter"] = filter;
     nlohmann::json params = j["params"];
     params["filter"] = filter;
-    SQLite::Statement st(db.sql(),
-                         "INSERT INTO analyses (scope, trial_id, method, version, params_json, "
-                         "results_json, created_utc) VALUES ('campaign', NULL, ?, ?, ?, ?, ?)");
-    st.bind(1, campaign_method);
-    st.bind(2, campaign_method_version);
-    st.bind(3, params.dump());
-    st.bind(4, j.dump());
-    st.bind(5, db::utc_now_iso());
-    st.exec();
-    return db.sql().getLastInsertRowid();
+    return db::store_analysis_record(
+        db, {0, db::AnalysisScope::campaign, std::nullopt, campaign_method, campaign_method_version,
+             params.dump(), j.dump(), ""});
 }
 
 }  // namespace siloflux::app

@@ -3,8 +3,12 @@
 
 #include <CLI/CLI.hpp>
 
+#include "analysis/flux_fit.hpp"
+#include "db/database.hpp"
+
 #include <atomic>
 #include <functional>
+#include <optional>
 #include <stdexcept>
 #include <string>
 
@@ -32,9 +36,34 @@ extern std::string command_line;
 // Set by SIGINT and SIGTERM once install_signal_handlers() has run.
 extern std::atomic<bool> interrupted;
 void install_signal_handlers();
+// Which of them came, for a trial's stop: "the operator pressed Ctrl-C" (SIGINT) or "ended by
+// SIGTERM (a service manager, kill, a shutdown)".
+std::string interrupt_reason();
+
+// The database for a command that only reads: opened read-only, immutable where its folder may
+// not be written (said once on stderr); a file of an older schema is upgraded first where it may
+// be written.
+db::Database open_for_reading(const std::string& path);
 
 // Parses "a,b" into two numbers; throws UsageError naming `what`.
 std::pair<double, double> parse_pair(const std::string& text, const std::string& what);
+
+// A value with its standard error, the error to two significant digits and the value to the
+// same decimal place: "0.0500030 ± 0.0000023". An error of 0 or not finite is said as such.
+std::string value_with_error(double value, double se);
+// A number to two significant digits, in fixed notation ("0.0000046").
+std::string two_digits(double x);
+
+// --window-kg and --time-window: a window for every trial, or (neither given) each trial's
+// own (a simulated trial's DEM window, the bench's otherwise). The same names, without the
+// dashes, are the API's parameters.
+struct WindowArgs {
+    std::optional<std::string> window_kg, time_window;
+    void add(CLI::App* cmd);
+    // The window given (missing halves from the bench's default), or nullopt; throws
+    // UsageError naming a bad value.
+    std::optional<analysis::WindowConfig> window() const;
+};
 
 void register_acquisition_commands(CLI::App& app, Action& action);
 void register_database_commands(CLI::App& app, Action& action);

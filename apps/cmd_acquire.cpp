@@ -75,6 +75,14 @@ struct PortsArgs {
 };
 
 int run_ports(const PortsArgs& a) {
+    if (a.probe) {  // the line format and timeout are checked once, not reported per port
+        try {
+            (void)a.serial.settings("probe");
+        } catch (const std::invalid_argument& e) {
+            throw UsageError(e.what());
+        }
+        (void)a.serial.timeout();
+    }
     auto ports = daq::list_ports();
     for (const auto& e : a.extra) {
         require_device(e);
@@ -261,7 +269,8 @@ int run_sim_scale(const SimScaleArgs& a) {
 struct AcquireArgs {
     SerialArgs serial;
     std::string db, mode = "continuous";
-    double period_ms = 100, duration_s = 0;
+    double period_ms = 100, clog_wait_s = 60;
+    std::optional<double> duration_s;
     bool until_drained = false, tare = false, json = false, quiet = false;
     std::string grain, aperture, silo, operator_name, notes;
     std::optional<double> fill_kg, tare_g, drop_height_mm, temperature_c, humidity_pct;
@@ -278,10 +287,15 @@ int run_acquire(const AcquireArgs& a) {
     o.balance.poll_period = std::chrono::milliseconds(static_cast<long>(a.period_ms));
     o.balance.setup_timeout = a.serial.timeout();
     o.balance.tare = a.tare;
-    if (a.duration_s < 0)
-        throw UsageError(fmt::format("--duration must be > 0 s, not {}", a.duration_s));
-    if (a.duration_s > 0) o.duration_s = a.duration_s;
+    if (a.duration_s && !(*a.duration_s > 0 && *a.duration_s <= 1e7))
+        throw UsageError(fmt::format(
+            "--duration must be more than 0 s (leave it out to record until q or Ctrl-C), not {}",
+            *a.duration_s));
+    o.duration_s = a.duration_s;
     o.until_drained = a.until_drained;
+    if (!(a.clog_wait_s >= 1 && a.clog_wait_s <= 3600))
+        throw UsageError(fmt::format("--clog-wait must be 1 to 3600 s, not {}", a.clog_wait_s));
+    o.clog_wait_s = a.clog_wait_s;
     o.db_path = a.db;
     o.interactive = !a.quiet;
     o.live_line = !a.quiet;
@@ -466,6 +480,10 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
     ac->add_option("--duration", aa->duration_s,
                    "seconds of recording after set-up (default: until q or Ctrl-C)");
     ac->add_flag("--until-drained", aa->until_drained, "end the trial when the flow has ended");
+    ac->add_option("--clog-wait", aa->clog_wait_s,
+                   "with --until-drained and --fill-kg: seconds to wait for a flow that stopped "
+                   "with less than 90 % of the fill out (a clog) to resume before ending")
+        ->capture_default_str();
     ac->add_flag("--tare", aa->tare, "tare before recording and wait for a stable zero");
     ac->add_option("--grain", aa->grain, "grain batch (catalog name)");
     ac->add_option("--aperture", aa->aperture, "aperture (catalog name, or D in mm)");

@@ -39,7 +39,7 @@ struct TrialsListArgs {
 
 int run_trials_list(const TrialsListArgs& a) {
     auto f = a.filter.filter();
-    db::Database d(a.db, db::OpenMode::existing);
+    auto d = open_for_reading(a.db);
     auto trials = db::list_trials(d, f);
     if (a.json) {
         nlohmann::json out = nlohmann::json::array();
@@ -65,7 +65,7 @@ struct TrialsShowArgs {
 };
 
 int run_trials_show(const TrialsShowArgs& a) {
-    db::Database d(a.db, db::OpenMode::existing);
+    auto d = open_for_reading(a.db);
     auto t = db::find_trial(d, a.id);
     auto events = db::load_events(d, t.id);
     nlohmann::json j = trial_detail_json(d, t);
@@ -79,6 +79,16 @@ int run_trials_show(const TrialsShowArgs& a) {
                t.grain.empty() ? "-" : t.grain, opt_text(t.d_mm),
                t.aperture.empty() ? "-" : t.aperture, opt_text(t.D_mm), opt_text(t.ratio, "{:.2f}"),
                opt_text(t.fill_kg));
+    fmt::print("  silo     {}\n  operator {}\n  notes    {}\n", t.silo.empty() ? "-" : t.silo,
+               t.operator_name.empty() ? "-" : t.operator_name, t.notes.empty() ? "-" : t.notes);
+    if (t.excluded) fmt::print("  excluded {}\n", t.exclusion_reason);
+    if (t.parent_trial_id) fmt::print("  parent   trial {}\n", *t.parent_trial_id);
+    if (t.copy_kind)
+        fmt::print("  copy     {} of {}{}\n", db::to_string(*t.copy_kind), t.copy_of_uid,
+                   t.time_scale && *t.time_scale != 1.0
+                       ? fmt::format(", its clock {:g} times the original's (time-compressed)",
+                                     *t.time_scale)
+                       : "");
     fmt::print("  samples  {}   bad lines {}\n  command  {}\n", t.samples, t.bad_lines,
                j.value("command", ""));
     if (j.contains("settings") && j["settings"].is_object())
@@ -108,7 +118,7 @@ int run_export(const ExportArgs& a) {
     if (a.format != "csv" && a.format != "json")
         throw UsageError(fmt::format("--format must be csv or json, not '{}'", a.format));
     if (a.all == !a.id.empty()) throw UsageError("give a trial id, or --all");
-    db::Database d(a.db, db::OpenMode::existing);
+    auto d = open_for_reading(a.db);
     std::vector<db::TrialSummary> trials;
     if (a.all)
         trials = db::list_trials(d);
@@ -116,39 +126,44 @@ int run_export(const ExportArgs& a) {
         trials.push_back(db::find_trial(d, a.id));
     std::string text;
     nlohmann::json docs = nlohmann::json::array();
+    // The CSV: one row per sample and one per event (its kind in `event`), times to the last
+    // digit (a round trip through `import` gives them back exactly).
     if (a.format == "csv")
-        text = "trial_id,trial_uid,seq,t_s,wall_time_utc,value,unit,mass_g,stable,raw\n";
+        text = "trial_id,trial_uid,seq,t_s,wall_time_utc,value,unit,mass_g,stable,raw,event,note\n";
     for (const auto& t : trials) {
-        SQLite::Statement q(d.sql(),
-                            "SELECT seq, t_s, wall_unix_s, value, unit, stable, raw FROM "
-                            "samples WHERE trial_id = ? ORDER BY seq");
-        q.bind(1, t.id);
-        nlohmann::json samples = nlohmann::json::array();
-        while (q.executeStep()) {
-            auto unit = q.getColumn(4).getString();
-            auto gpu = daq::ohaus::grams_per_unit(unit);
-            double value = q.getColumn(3).getDouble();
-            if (a.format == "csv") {
-                text += fmt::format("{},{},{},{:.4f},{},{},{},{},{},{}\n", t.id, t.uid,
-                                    q.getColumn(0).getInt64(), q.getColumn(1).getDouble(),
-                                    db::utc_iso(q.getColumn(2).getDouble()), value, csv_field(unit),
-                                    gpu ? fmt::format("{:.6g}", value * *gpu) : std::string(),
-                                    q.getColumn(5).getInt(), csv_field(q.getColumn(6).getString()));
-            } else {
-                samples.push_back({{"seq", q.getColumn(0).getInt64()},
-                                   {"t_s", q.getColumn(1).getDouble()},
-                                   {"wall_unix_s", q.getColumn(2).getDouble()},
-                                   {"value", value},
-                                   {"unit", unit},
-                                   {"stable", q.getColumn(5).getInt() != 0},
-                                   {"raw", q.getColumn(6).getString()}});
+        const auto rows = db::load_sample_rows(d, t.id);
+        const auto events = db::load_events(d, t.id);
+        if (a.format == "csv") {
+            for (const auto& r : rows) {
+                auto g = daq::ohaus::to_grams(r.value, r.unit);
+                text += fmt::format("{},{},{},{},{},{},{},{},{},{},,\n", t.id, t.uid, r.seq, r.t_s,
+                                    db::utc_iso(r.wall_unix_s), r.value, csv_field(r.unit),
+                                    g ? fmt::format("{}", *g) : std::string(), r.stable ? 1 : 0,
+                                    csv_field(r.raw));
             }
+            for (const auto& e : events)
+                text += fmt::format("{},{},,{},,,,,,,{},{}\n", t.id, t.uid,
+                                    e.t_s ? fmt::format("{}", *e.t_s) : std::string(),
+                                    csv_field(e.kind), csv_field(e.note));
+            continue;
         }
-        if (a.format == "json") {
-            auto j = trial_json(t);
-            j["samples"] = samples;
-            docs.push_back(j);
-        }
+        // JSON: the whole trial, as `import` reads it back.
+        auto j = trial_detail_json(d, t);
+        nlohmann::json samples = nlohmann::json::array(), raws = nlohmann::json::array();
+        for (const auto& r : rows)
+            samples.push_back({{"seq", r.seq},
+                               {"t_s", r.t_s},
+                               {"wall_unix_s", r.wall_unix_s},
+                               {"value", r.value},
+                               {"unit", r.unit},
+                               {"stable", r.stable},
+                               {"raw", r.raw}});
+        for (const auto& r : db::load_raw_lines(d, t.id))
+            raws.push_back({{"t_s", r.t_s}, {"kind", r.kind}, {"raw", r.raw}});
+        j["format"] = "siloflux trial 1";
+        j["samples"] = samples;
+        j["raw_lines"] = raws;
+        docs.push_back(j);
     }
     if (a.format == "json") text = (a.all ? docs : docs[0]).dump(1) + "\n";
     if (a.out.empty() || a.out == "-") {
@@ -184,7 +199,7 @@ int run_delete(const std::string& path, const std::string& id, bool yes) {
             return exit_failure;
         }
     }
-    db::recover_interrupted(d);
+
     db::delete_trial(d, t.id);
     fmt::print("deleted trial {} ({})\n", t.id, t.uid);
     return exit_ok;
@@ -193,7 +208,7 @@ int run_delete(const std::string& path, const std::string& id, bool yes) {
 int run_exclude(const std::string& path, const std::string& id, const std::string& reason,
                 bool include) {
     db::Database d(path, db::OpenMode::existing);
-    db::recover_interrupted(d);
+
     auto t = db::find_trial(d, id);
     if (include) {
         db::include_trial(d, t.id);
@@ -208,26 +223,29 @@ int run_exclude(const std::string& path, const std::string& id, const std::strin
 struct CoverageArgs {
     std::string db;
     int repeats = 3;
-    bool json = false, missing_only = false;
+    bool json = false, missing_only = false, prefer_reparse = false;
+    WindowArgs window;
 };
 
+// Counts the trials the campaign would take: each discharge once, with a flux it uses.
 int run_coverage(const CoverageArgs& a) {
-    db::Database d(a.db, db::OpenMode::existing);
-    auto rows = db::coverage(d, a.repeats);
+    auto d = open_for_reading(a.db);
+    auto cov = campaign_coverage(d, {a.window.window(), a.prefer_reparse}, a.repeats);
+    const auto& rows = cov.rows;
     if (a.json) {
         nlohmann::json out = nlohmann::json::array();
         for (const auto& r : rows)
             if (!a.missing_only || r.missing > 0)
-                out.push_back({{"grain", r.pair.grain},
-                               {"d_mm", r.pair.d_mm},
-                               {"aperture", r.pair.aperture},
-                               {"D_mm", r.pair.D_mm},
-                               {"ratio", r.pair.D_mm / r.pair.d_mm},
-                               {"repeats", r.pair.repeats},
+                out.push_back({{"grain", r.grain},
+                               {"d_mm", r.d_mm},
+                               {"aperture", r.aperture},
+                               {"D_mm", r.D_mm},
+                               {"ratio", r.D_mm / r.d_mm},
+                               {"repeats", r.repeats},
                                {"good", r.good},
                                {"missing", r.missing},
                                {"planned", r.planned}});
-        fmt::print("{}\n", out.dump(2));
+        fmt::print("{}\n", nlohmann::json{{"pairs", out}, {"left_out", cov.left_out}}.dump(2));
         return exit_ok;
     }
     fmt::print("{:<12}  {:<12}  {:>6}  {:>6}  {:>6}  {:>7}  {}\n", "grain", "aperture", "D/d",
@@ -236,11 +254,16 @@ int run_coverage(const CoverageArgs& a) {
     for (const auto& r : rows) {
         missing += r.missing;
         if (a.missing_only && r.missing == 0) continue;
-        fmt::print("{:<12}  {:<12}  {:>6.1f}  {:>6}  {:>6}  {:>7}  {}\n", r.pair.grain,
-                   r.pair.aperture, r.pair.D_mm / r.pair.d_mm, r.good, r.pair.repeats, r.missing,
+        fmt::print("{:<12}  {:<12}  {:>6.1f}  {:>6}  {:>6}  {:>7}  {}\n", r.grain, r.aperture,
+                   r.D_mm / r.d_mm, r.good, r.repeats, r.missing,
                    r.planned ? "" : "(not in the plan)");
     }
     fmt::print("{} pairs, {} trials still needed\n", rows.size(), missing);
+    if (!cov.left_out.empty()) {
+        fmt::print("not counted:");
+        for (const auto& [why, n] : cov.left_out) fmt::print(" {} {};", n, why);
+        fmt::print("\n");
+    }
     return exit_ok;
 }
 
@@ -267,36 +290,51 @@ int run_plan_add(const PlanArgs& a) {
 int run_repeat(const std::string& path, const std::string& id, bool run_it) {
     db::Database d(path, db::OpenMode::existing);
     auto t = db::find_trial(d, id);
-    SQLite::Statement q(
-        d.sql(),
-        "SELECT settings_json, s.name, coalesce(operator,''), fill_kg, "
-        "drop_height_mm, tare_g FROM trials t LEFT JOIN silos s ON s.id = t.silo_id "
-        "WHERE t.id = ?");
-    q.bind(1, t.id);
-    q.executeStep();
-    auto settings = nlohmann::json::parse(q.getColumn(0).getString(), nullptr, false);
+    const auto start = db::load_trial_start(d, t.id);
+    auto settings = nlohmann::json::parse(start.settings_json, nullptr, false);
+    if (!settings.is_object()) settings = nlohmann::json::object();
     std::vector<std::string> argv{"siloflux", "acquire", "--db", path};
     auto add = [&](const std::string& flag, const std::string& v) {
         if (!v.empty()) argv.insert(argv.end(), {flag, v});
     };
-    if (settings.is_object()) {
-        add("--port", settings.value("port", ""));
-        if (settings.contains("baud")) add("--baud", std::to_string(settings["baud"].get<int>()));
-        add("--mode", settings.value("mode", ""));
-    }
+    auto flag = [&](const char* key, const std::string& f) {
+        if (settings.contains(key) && settings[key].is_boolean() && settings[key].get<bool>())
+            argv.push_back(f);
+    };
+    // A trial not recorded from a port (an import, a simulation): the port is for the operator
+    // to give.
+    const std::string port = settings.value("port", "");
+    const bool has_port = !port.empty() && port != "memory";
+    add("--port", has_port ? port : "PORT");
+    if (settings.contains("baud") && settings["baud"].is_number_integer())
+        add("--baud", std::to_string(settings["baud"].get<int>()));
+    add("--mode", settings.value("mode", ""));
+    flag("tare", "--tare");
+    flag("until_drained", "--until-drained");
+    if (settings.contains("duration_s") && settings["duration_s"].is_number())
+        add("--duration", fmt::format("{:g}", settings["duration_s"].get<double>()));
     add("--grain", t.grain);
     add("--aperture", t.aperture);
-    add("--silo", q.getColumn(1).getString());
+    add("--silo", t.silo);
     if (t.fill_kg) add("--fill-kg", fmt::format("{:g}", *t.fill_kg));
-    if (!q.getColumn(4).isNull())
-        add("--drop-height-mm", fmt::format("{:g}", q.getColumn(4).getDouble()));
-    if (!q.getColumn(5).isNull()) add("--tare-g", fmt::format("{:g}", q.getColumn(5).getDouble()));
-    add("--operator", q.getColumn(2).getString());
+    if (start.drop_height_mm) add("--drop-height-mm", fmt::format("{:g}", *start.drop_height_mm));
+    if (start.tare_g) add("--tare-g", fmt::format("{:g}", *start.tare_g));
+    add("--operator", t.operator_name);
     add("--repeat-of", std::to_string(t.id));
     std::string line;
     for (const auto& a : argv) {
         bool plain = a.find_first_of(" '\"$\\") == std::string::npos && !a.empty();
         line += (line.empty() ? "" : " ") + (plain ? a : "'" + a + "'");
+    }
+    if (!has_port) {
+        if (run_it)
+            throw UsageError(fmt::format(
+                "trial {} was not recorded from a port (source {}): run the printed command with "
+                "the balance's port in place of PORT",
+                t.id, t.source));
+        fmt::print(stderr,
+                   "trial {} was not recorded from a port (source {}): give the port for PORT\n",
+                   t.id, t.source);
     }
     if (!run_it) {
         fmt::print("{}\n", line);
@@ -323,7 +361,7 @@ int run_catalog_list(const std::string& path, const std::string& what, bool json
     if (what != "grains" && what != "apertures" && what != "silos" && what != "all")
         throw UsageError(
             fmt::format("catalog list takes grains, apertures, silos or all, not '{}'", what));
-    db::Database d(path, db::OpenMode::existing);
+    auto d = open_for_reading(path);
     nlohmann::json out;
     if (what == "grains" || what == "all") {
         out["grains"] = nlohmann::json::array();
@@ -366,7 +404,7 @@ int run_catalog_list(const std::string& path, const std::string& what, bool json
 }
 
 int run_catalog_show(const std::string& path, const std::string& name) {
-    db::Database d(path, db::OpenMode::existing);
+    auto d = open_for_reading(path);
     nlohmann::json j;
     for (const auto& g : db::list_grains(d))
         if (g.name == name)
@@ -424,8 +462,9 @@ int run_catalog_add(const std::string& kind, const CatalogAddArgs& a) {
 // ---- analyze --------------------------------------------------------------------------------
 
 struct AnalyzeArgs {
-    std::string db, trial, window_kg = "0.5,2", time_window = "1,30";
-    bool json = false, no_store = false, campaign = false;
+    std::string db, trial;
+    WindowArgs window;
+    bool json = false, no_store = false, campaign = false, prefer_reparse = false;
     FilterArgs filter;
     std::optional<double> phi_ff;
     bool phi_ff_plain_mean = false;
@@ -501,15 +540,10 @@ void print_campaign(const CampaignRun& run) {
 }
 
 int run_analyze(const AnalyzeArgs& a) {
-    analysis::WindowConfig cfg;
-    std::tie(cfg.m_lo_kg, cfg.m_hi_kg) = parse_pair(a.window_kg, "--window-kg");
-    std::tie(cfg.t_delay_s, cfg.t_len_s) = parse_pair(a.time_window, "--time-window");
-    try {
-        cfg.validate();
-    } catch (const std::invalid_argument& e) {
-        throw UsageError(e.what());
-    }
+    const auto cfg = a.window.window();
     if (a.campaign == !a.trial.empty()) throw UsageError("give --trial ID or --campaign");
+    if (!a.campaign && a.prefer_reparse)
+        throw UsageError("--prefer-reparse chooses among a campaign's copies: give --campaign");
     if (a.campaign) {
         analysis::CampaignConfig cc;
         cc.phi_ff_given = a.phi_ff;
@@ -521,11 +555,11 @@ int run_analyze(const AnalyzeArgs& a) {
             throw UsageError(e.what());
         }
         auto f = a.filter.filter();
-        db::Database d(a.db, db::OpenMode::existing);
-        auto run = analyse_campaign_from_db(d, f, cfg, cc);
+        // --no-store only reads: a read-only database will do.
+        auto d = a.no_store ? open_for_reading(a.db) : db::Database(a.db, db::OpenMode::existing);
+        auto run = analyse_campaign_from_db(d, f, {cfg, a.prefer_reparse}, cc);
         auto j = run.json();
-        if (!a.no_store) {
-            db::recover_interrupted(d);
+        if (!a.no_store && run.result.ok) {  // a campaign that failed stores nothing
             j["analysis_id"] = store_campaign(d, run, a.filter.json());
         }
         if (a.json)
@@ -534,18 +568,21 @@ int run_analyze(const AnalyzeArgs& a) {
             print_campaign(run);
         return run.result.ok ? exit_ok : exit_failure;
     }
-    db::Database d(a.db, db::OpenMode::existing);
+    auto d = a.no_store ? open_for_reading(a.db) : db::Database(a.db, db::OpenMode::existing);
     auto r = analyse_trial(d, a.trial, cfg);
     auto j = r.json();
-    if (!a.no_store) j["analysis_id"] = store_analysis(d, r);
+    if (!a.no_store && r.flux.ok) j["analysis_id"] = store_analysis(d, r);
     if (a.json) {
         fmt::print("{}\n", j.dump(2));
     } else if (!r.flux.ok) {
         fmt::print("trial {}: no flux: {}\n", r.trial.id, r.flux.message);
     } else {
         const auto& f = r.flux;
-        fmt::print("trial {}  {}  Q = {:.5f} ± {:.5f} kg/s  ({}; R² = {:.6f}; n = {})\n",
-                   r.trial.id, f.classification, f.Q_kg_s, f.Q_se_kg_s, f.se_method, f.r2, f.n);
+        fmt::print(
+            "trial {}  {}  Q = {} kg/s  (95 %: ± {}, {:.3g} degrees of freedom; {}; R² = "
+            "{:.6f}; n = {})\n",
+            r.trial.id, f.classification, value_with_error(f.Q_kg_s, f.Q_se_kg_s),
+            two_digits(f.Q_ci95_kg_s), f.dof, f.se_method, f.r2, f.n);
         fmt::print(
             "  window: {} rule, t = {:.2f}..{:.2f} s, M - M_open = {:.3f}..{:.3f} kg; opening at "
             "{:.2f} s ({})\n",
@@ -553,6 +590,12 @@ int run_analyze(const AnalyzeArgs& a) {
             f.opening_marked ? "operator's mark" : "detected");
         for (const auto& c : f.clogs)
             fmt::print("  clog at {:.2f} s for {:.2f} s\n", c.t_s, c.duration_s);
+        if (f.stops_in_window > 0)
+            fmt::print(
+                "  Q above is the flux of the flowing parts, the {} stop{} in the window left "
+                "out; over the window with the stops: {} kg/s\n",
+                f.stops_in_window, f.stops_in_window == 1 ? "" : "s",
+                fmt::format("{:.4g}", f.Q_with_stops_kg_s));
         if (!f.message.empty()) fmt::print("  note: {}\n", f.message);
     }
     return r.flux.ok ? exit_ok : exit_failure;
@@ -624,6 +667,10 @@ void register_database_commands(CLI::App& app, Action& action) {
         ->capture_default_str();
     cov->add_flag("--missing", cva->missing_only, "only the pairs that still need trials");
     cov->add_flag("--json", cva->json, "print JSON");
+    cov->add_flag("--prefer-reparse", cva->prefer_reparse,
+                  "count the newest reparse of a discharge rather than the original (as analyze "
+                  "--campaign --prefer-reparse)");
+    cva->window.add(cov);
     cov->callback([cva, &action] { action = [cva] { return run_coverage(*cva); }; });
 
     auto pla = std::make_shared<PlanArgs>();
@@ -703,11 +750,10 @@ void register_database_commands(CLI::App& app, Action& action) {
     an->add_option("--threshold", aa->threshold,
                    "campaign: phi_ff from the groups with D/d above this")
         ->capture_default_str();
-    an->add_option("--window-kg", aa->window_kg, "mass window: discharged mass from,to in kg")
-        ->capture_default_str();
-    an->add_option("--time-window", aa->time_window,
-                   "time window for small fluxes: delay after the opening,length in s")
-        ->capture_default_str();
+    aa->window.add(an);
+    an->add_flag("--prefer-reparse", aa->prefer_reparse,
+                 "campaign: of the copies of one discharge, take the newest reparse of its capture "
+                 "rather than the original recording");
     an->add_flag("--no-store", aa->no_store, "do not store an analysis record");
     an->add_flag("--json", aa->json, "print JSON");
     an->callback([aa, &action] { action = [aa] { return run_analyze(*aa); }; });

@@ -20,26 +20,58 @@ struct DemCommand {
     bool json = false, quiet = false;
 };
 
+// The run's files, written into a folder beside `out` and put in its place only when whole: an
+// earlier run's files there stay as they were until then (and when this run fails).
+void write_out(const std::string& out, const DemRun& run) {
+    const fs::path dir(out);
+    const fs::path tmp = dir.string() + ".partial";
+    std::error_code ec;
+    fs::remove_all(tmp, ec);
+    fs::create_directories(dir, ec);
+    if (!ec) fs::create_directories(tmp, ec);
+    if (ec)
+        throw std::runtime_error(fmt::format("cannot create {}: {}", tmp.string(), ec.message()));
+    {
+        std::ofstream csv(tmp / "mass_out.csv");
+        csv << "t_s,mass_out_kg\n";
+        for (const auto& s : run.samples)
+            csv << fmt::format("{:.6f},{:.9g}\n", s.t_s, s.mass_out_kg);
+        std::ofstream js(tmp / "run.json");
+        js << run.json.dump(2) << "\n";
+        if (!csv.flush() || !js.flush())
+            throw std::runtime_error(fmt::format("cannot write into {}", tmp.string()));
+    }
+    for (const char* name : {"mass_out.csv", "run.json"}) {
+        fs::rename(tmp / name, dir / name, ec);
+        if (ec)
+            throw std::runtime_error(
+                fmt::format("cannot put {} into {}: {}", name, out, ec.message()));
+    }
+    fs::remove_all(tmp, ec);
+}
+
 int run_dem_command(const DemCommand& a) {
     a.dem.config();  // bad values before anything is written
     if (!a.out.empty()) {
         std::error_code ec;
-        fs::create_directories(a.out, ec);
-        if (ec) throw UsageError(fmt::format("cannot create {}: {}", a.out, ec.message()));
+        if (fs::exists(a.out, ec) && !fs::is_directory(a.out, ec))
+            throw UsageError(fmt::format("--out {} exists and is not a folder", a.out));
     }
     install_signal_handlers();
     auto run = run_dem(a.dem, !a.quiet);
     const auto& q = run.q;
     const auto& f = run.fields;
     const auto& c = run.config;
+    const bool flux = q.ok && q.classification != "no_flow";
     if (!a.out.empty()) {
-        std::ofstream csv(fs::path(a.out) / "mass_out.csv");
-        csv << "t_s,mass_out_kg\n";
-        for (const auto& s : run.samples)
-            csv << fmt::format("{:.6f},{:.9g}\n", s.t_s, s.mass_out_kg);
-        std::ofstream js(fs::path(a.out) / "run.json");
-        js << run.json.dump(2) << "\n";
-        if (!csv || !js) throw std::runtime_error(fmt::format("cannot write into {}", a.out));
+        // A run without a flux leaves an earlier run's files in --out as they were: its own go
+        // beside them.
+        const std::string where = flux ? a.out : a.out + ".failed";
+        write_out(where, run);
+        if (!flux)
+            fmt::print(stderr,
+                       "dem run: no flux, so {} is left as it was; this run's files are in {}\n",
+                       a.out, where);
     }
     if (a.json) {
         fmt::print("{}\n", run.json.dump(2));
@@ -48,9 +80,10 @@ int run_dem_command(const DemCommand& a) {
         fmt::print(
             "{} grains (d = {} mm) through D = {} mm (D/d = {:.1f}), {:.2f} s of discharge: ",
             c.grains, a.dem.d_mm, a.dem.D_mm, a.dem.D_mm / a.dem.d_mm, a.dem.discharge_s);
-        if (q.ok) {
-            fmt::print("Q = {:.5f} ± {:.5f} kg/s (95 %: ± {:.5f}; {} window)\n", q.Q_kg_s,
-                       q.Q_se_kg_s, q.Q_ci95_kg_s, analysis::to_string(q.rule));
+        if (flux) {
+            fmt::print("Q = {} kg/s (95 %: ± {}; {} window; {})\n",
+                       value_with_error(q.Q_kg_s, q.Q_se_kg_s), two_digits(q.Q_ci95_kg_s),
+                       analysis::to_string(q.rule), q.classification);
             fmt::print(
                 "aperture fields ({} snapshots): <phi>_A = {:.3f}, <u_z>_A = {:.3f} sqrt(gD) "
                 "(phase average; "
@@ -60,7 +93,8 @@ int run_dem_command(const DemCommand& a) {
                 f.snapshots, f.phi_A, f.u_phase_A / sqrt_gD, f.u_area_A / sqrt_gD,
                 f.u_centre / sqrt_gD, f.flux_kg_s(c.material.rho), 100 * f.covariance_error);
         } else {
-            fmt::print("no flux: {}\n", q.message);
+            fmt::print("{}: {}\n", q.classification == "no_flow" ? "no flow" : "no flux",
+                       q.message);
         }
         fmt::print("{} steps of {:.3g} s in {:.1f} s ({:.2f} M particle-steps/s, {} thread{})\n",
                    run.json["steps"].get<long>(), run.json["dt_s"].get<double>(),
@@ -68,7 +102,7 @@ int run_dem_command(const DemCommand& a) {
                    run.json["throughput_particle_steps_per_s"].get<double>() / 1e6, c.threads,
                    c.threads == 1 ? "" : "s");
     }
-    return q.ok ? exit_ok : exit_failure;
+    return flux ? exit_ok : exit_failure;
 }
 
 }  // namespace

@@ -93,7 +93,7 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
     cc.phi_ff_given = 0.56;
     db::TrialFilter f;
     f.grain = c.grains.front().name;
-    auto run = analyse_campaign_from_db(database, f, dem_window(3.0, 10.0), cc);
+    auto run = analyse_campaign_from_db(database, f, {}, cc);  // each trial's own (DEM) window
     if (!run.result.ok) {
         fmt::print(stderr, "campaign: {}\n", run.result.message);
         return exit_failure;

@@ -28,305 +28,180 @@ namespace siloflux::app {
 
 namespace {
 
-using Line = ImportLine;
-
-std::optional<double> number(std::string s, bool decimal_comma) {
-    auto b = s.find_first_not_of(" \t\"");
-    auto e = s.find_last_not_of(" \t\"\r");
-    if (b == std::string::npos) return std::nullopt;
-    s = s.substr(b, e - b + 1);
-    if (decimal_comma) std::replace(s.begin(), s.end(), ',', '.');
-    double v = 0;
-    auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
-    if (ec != std::errc{} || p != s.data() + s.size() || !std::isfinite(v)) return std::nullopt;
-    return v;
-}
-
-std::vector<std::string> split(const std::string& line, char sep) {
-    std::vector<std::string> out;
-    std::string cur;
-    bool quoted = false;
-    for (char c : line) {
-        if (c == '"') {
-            quoted = !quoted;
-            continue;
-        }
-        if (c == sep && !quoted) {
-            out.push_back(cur);
-            cur.clear();
-        } else if (c != '\r') {
-            cur += c;
-        }
-    }
-    out.push_back(cur);
-    return out;
-}
-
-std::string lower_trim(std::string s) {
-    auto b = s.find_first_not_of(" \t\"");
-    auto e = s.find_last_not_of(" \t\"\r");
-    if (b == std::string::npos) return "";
-    s = s.substr(b, e - b + 1);
-    std::transform(s.begin(), s.end(), s.begin(),
-                   [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
-    return s;
-}
-
-}  // namespace
-
-// A raw capture: the received bytes after "recording_started", through the same framer and
-// parser as the driver.
-std::vector<Line> read_capture(const std::string& path, std::uint64_t& invalid) {
-    std::ifstream f(path);
-    if (!f) throw UsageError(fmt::format("cannot read {}", path));
-    std::string line;
-    if (!std::getline(f, line) || line.rfind("# siloflux capture 1", 0) != 0)
-        throw UsageError(fmt::format(
-            "{} is not a siloflux capture (its first line must be '# siloflux capture 1 ...')",
-            path));
-    struct Rec {
-        char kind;
-        double t;
-        std::string text;
-    };
-    std::vector<Rec> recs;
-    int no = 1;
-    while (std::getline(f, line)) {
-        ++no;
-        if (line.empty()) continue;
-        if (line.size() < 3 || (line[0] != 'R' && line[0] != 'S' && line[0] != 'E') ||
-            line[1] != ' ')
-            throw UsageError(
-                fmt::format("{} line {}: a record starts with R, S or E and a space", path, no));
-        auto sp = line.find(' ', 2);
-        auto t =
-            number(line.substr(2, sp == std::string::npos ? std::string::npos : sp - 2), false);
-        if (!t) throw UsageError(fmt::format("{} line {}: the time is not a number", path, no));
-        if (*t < 0 || *t >= max_record_time_s)
-            throw UsageError(fmt::format("{} line {}: the time {} s is outside 0 to {:g} s", path,
-                                         no, *t, max_record_time_s));
-        if (!recs.empty() && *t < recs.back().t)
-            throw UsageError(fmt::format("{} line {}: the time goes backwards", path, no));
-        std::string text = sp == std::string::npos ? "" : line.substr(sp + 1);
-        if (line[0] != 'E') {
-            auto bytes = daq::ohaus::unescape_raw(text);
-            if (!bytes)
-                throw UsageError(
-                    fmt::format("{} line {}: a malformed escape in the bytes", path, no));
-            text = *bytes;
-        }
-        recs.push_back({line[0], *t, text});
-    }
-    double t_start = 0;
-    std::size_t first = 0;
-    for (std::size_t i = 0; i < recs.size(); ++i)
-        if (recs[i].kind == 'E' && recs[i].text == "recording_started") {
-            t_start = recs[i].t;
-            first = i + 1;
-        }
-    daq::LineReceiver framer;
-    const auto origin = daq::Clock::time_point{};
-    std::vector<Line> out;
-    for (std::size_t i = first; i < recs.size(); ++i) {
-        if (recs[i].kind != 'R') continue;
-        auto stamp = origin + std::chrono::duration_cast<daq::Clock::duration>(
-                                  std::chrono::duration<double>(recs[i].t));
-        for (auto& l : framer.push(recs[i].text, stamp))
-            out.push_back({recs[i].t - t_start, l.bytes});
-    }
-    invalid = framer.invalid_frames();
-    return out;
-}
-
-// A CSV of time and mass (a spreadsheet, another logger, siloflux's own export): turned into
-// balance lines in the manual's format, so that the same parser and recorder take them.
-std::vector<Line> read_csv(const std::string& path, const CsvOptions& o) {
-    std::ifstream f(path);
-    if (!f) throw UsageError(fmt::format("cannot read {}", path));
-    std::string header;
-    if (!std::getline(f, header)) throw UsageError(fmt::format("{} is empty", path));
-    if (header.size() >= 3 && header.compare(0, 3, "\xEF\xBB\xBF") == 0)
-        header.erase(0, 3);  // UTF-8 BOM
-    char sep = ',';
-    auto count = [&](char c) { return std::count(header.begin(), header.end(), c); };
-    if (count('\t') > count(sep)) sep = '\t';
-    if (count(';') > count(sep)) sep = ';';
-    const bool decimal_comma = sep != ',';
-    auto cols = split(header, sep);
-    std::vector<std::string> names;
-    for (auto& c : cols) names.push_back(lower_trim(c));
-    auto find = [&](const std::string& wanted,
-                    std::initializer_list<const char*> candidates) -> int {
-        if (!wanted.empty()) {
-            for (std::size_t i = 0; i < names.size(); ++i)
-                if (names[i] == lower_trim(wanted)) return static_cast<int>(i);
-            throw UsageError(
-                fmt::format("{}: no column named '{}' (columns: {})", path, wanted, header));
-        }
-        for (const char* c : candidates)
-            for (std::size_t i = 0; i < names.size(); ++i)
-                if (names[i] == c) return static_cast<int>(i);
-        return -1;
-    };
-    int ti = find(o.time_col, {"t_s", "time_s", "time (s)", "t (s)", "time [s]", "time", "t",
-                               "seconds", "elapsed", "elapsed_s", "t_ms", "time_ms", "time (ms)",
-                               "time [ms]", "time (min)", "t_min"});
-    int mi = find(o.mass_col, {"mass_g", "mass (g)", "mass [g]", "weight_g", "weight (g)",
-                               "weight [g]", "value", "mass", "weight", "reading", "m_g", "mass_kg",
-                               "mass (kg)", "mass [kg]", "weight (kg)", "mass_mg", "mass (mg)"});
-    if (ti < 0 || mi < 0)
-        throw UsageError(fmt::format(
-            "{}: cannot tell the time and mass columns apart in '{}': give --time-col and "
-            "--mass-col",
-            path, header));
-    const std::string& tn = names[static_cast<std::size_t>(ti)];
-    const double t_scale = tn.find("ms") != std::string::npos    ? 1e-3
-                           : tn.find("min") != std::string::npos ? 60.0
-                                                                 : 1.0;
-    const std::string& mn = names[static_cast<std::size_t>(mi)];
-    std::string unit = o.unit;
-    if (unit.empty())
-        unit = mn.find("kg") != std::string::npos   ? "kg"
-               : mn.find("mg") != std::string::npos ? "mg"
-                                                    : "g";
-    if (!daq::ohaus::grams_per_unit(unit))
-        throw UsageError(
-            fmt::format("--unit must be a mass unit (g, kg, mg, lb, oz ...), not '{}'", unit));
-    int ui = find("", {"unit"});
-    int si = find("", {"stable"});
-    int ri = find("", {"raw"});
-    std::vector<Line> out;
-    std::string row;
-    int no = 1;
-    double t0 = NAN, last = -INFINITY;
-    while (std::getline(f, row)) {
-        ++no;
-        if (row.find_first_not_of(" \t\r") == std::string::npos) continue;
-        auto v = split(row, sep);
-        if (v.size() != cols.size())
-            throw UsageError(fmt::format("{} line {}: {} fields where the header has {}", path, no,
-                                         v.size(), cols.size()));
-        auto t = number(v[static_cast<std::size_t>(ti)], decimal_comma);
-        if (!t)
-            throw UsageError(fmt::format("{} line {}: the time '{}' is not a number", path, no,
-                                         v[static_cast<std::size_t>(ti)]));
-        auto m = number(v[static_cast<std::size_t>(mi)], decimal_comma);
-        if (!m)
-            throw UsageError(fmt::format("{} line {}: the mass '{}' is not a number", path, no,
-                                         v[static_cast<std::size_t>(mi)]));
-        double ts = *t * t_scale;
-        if (std::isnan(t0)) t0 = ts;
-        if (!(ts > last))
-            throw UsageError(fmt::format("{} line {}: the time does not increase", path, no));
-        if (!std::isfinite(ts) || ts - t0 >= max_record_time_s)
-            throw UsageError(
-                fmt::format("{} line {}: the time {} s is more than {:g} s after the first row",
-                            path, no, *t, max_record_time_s));
-        last = ts;
-        std::string u = ui >= 0 ? lower_trim(v[static_cast<std::size_t>(ui)]) : unit;
-        if (ui >= 0 && !daq::ohaus::grams_per_unit(u))
-            throw UsageError(
-                fmt::format("{} line {}: the unit '{}' is not a mass unit", path, no, u));
-        bool stable = true;
-        if (si >= 0) {
-            auto s = lower_trim(v[static_cast<std::size_t>(si)]);
-            stable = !(s == "0" || s == "false" || s == "no" || s == "?");
-        }
-        if (ri >= 0) {
-            auto raw = daq::ohaus::unescape_raw(v[static_cast<std::size_t>(ri)]);
-            if (raw && daq::ohaus::parse_line(*raw).weight) {
-                out.push_back({ts - t0, *raw});
-                continue;
-            }
-        }
-        // Enough decimals that the line parses back to the CSV's value.
-        int decimals = u == "kg" ? 9 : u == "mg" ? 3 : 6;
-        out.push_back({ts - t0, daq::ohaus::format_weight_line(*m, u, stable, decimals)});
-    }
-    if (out.empty()) throw UsageError(fmt::format("{}: no data rows", path));
-    return out;
-}
-
-namespace {
-
 struct ImportArgs {
     std::string file, db, format = "auto", grain, aperture, silo, operator_name, notes, time_col,
                           mass_col, unit;
     std::optional<double> fill_kg;
     std::string reparse_of;
-    bool json = false;
+    bool reparse = false, json = false;
 };
 
-// Writes the lines as one trial; on any failure the trial is removed again: never half done.
-int write_trial(const ImportArgs& a, const std::vector<Line>& lines, std::uint64_t invalid,
-                const std::string& source, std::optional<std::int64_t> parent,
-                const std::string& how) {
-    db::Database d(a.db, db::OpenMode::create, db::Durability::normal);
-    db::TrialStart s;
-    s.source = source;
-    s.parent_trial_id = parent;
-    s.fill_kg = a.fill_kg;
-    s.operator_name = a.operator_name;
-    s.notes = a.notes.empty() ? how : a.notes;
-    s.command = command_line;
-    s.settings_json = nlohmann::json{
-        {"imported_from", std::filesystem::absolute(a.file).string()},
-        {"format", how}}.dump();
-    if (!a.grain.empty()) s.grain_id = db::find_grain(d, a.grain).id;
-    if (!a.aperture.empty()) s.aperture_id = db::find_aperture(d, a.aperture).id;
-    if (!a.silo.empty()) s.silo_id = db::find_silo(d, a.silo).id;
-    if (a.fill_kg && !(*a.fill_kg > 0))
-        throw UsageError(fmt::format("--fill-kg must be > 0, not {}", *a.fill_kg));
-    std::int64_t id = 0;
-    try {
-        db::TrialWriter w(d, s, std::chrono::hours(24));  // one batch: committed at the end
-        id = w.id();
-        LineRecorder rec(w, db::unix_now_s(), "g");
-        for (const auto& l : lines) rec.record(l.t_s, l.bytes, daq::ohaus::parse_line(l.bytes));
-        rec.add_invalid(invalid);
-        w.finish({"complete", how, rec.samples, rec.bad_lines});
-        if (a.json)
-            fmt::print("{}\n", nlohmann::json{{"trial_id", id},
-                                              {"uid", w.uid()},
-                                              {"samples", rec.samples},
-                                              {"bad_lines", rec.bad_lines},
-                                              {"source", source}}
-                                   .dump(2));
-        else
-            fmt::print("trial {} ({}): {} samples, {} bad lines from {} ({})\n", id, w.uid(),
-                       rec.samples, rec.bad_lines, a.file, how);
-    } catch (...) {
-        discard_trial(d, id);
-        throw;
+// A reparse must parse the capture of the trial it names: the capture says which trial it
+// recorded (acquire writes "E t trial UID"); an older capture is compared with the trial's
+// first readings instead.
+void check_capture_is_of(db::Database& d, const ImportedTrial& cap, const db::TrialSummary& t,
+                         const std::string& path) {
+    if (!cap.uid.empty()) {
+        if (cap.uid != t.uid)
+            throw UsageError(fmt::format("{} is the capture of trial {}, not of trial {} ({})",
+                                         path, cap.uid, t.id, t.uid));
+        return;
     }
-    return exit_ok;
+    std::vector<std::string> raws = db::load_sample_raw(d, t.id, 20);
+    std::size_t k = 0;
+    for (const auto& l : cap.lines) {
+        if (k >= raws.size()) break;
+        if (daq::ohaus::parse_line(l.bytes).kind != daq::ohaus::LineKind::weight) continue;
+        if (daq::ohaus::escape_raw(l.bytes) != raws[k])
+            throw UsageError(fmt::format(
+                "{} does not hold trial {}'s readings (reading {} is '{}', the trial's '{}'): "
+                "give the trial it was captured with",
+                path, t.id, k + 1, daq::ohaus::escape_raw(l.bytes), raws[k]));
+        ++k;
+    }
+    if (k < raws.size())
+        throw UsageError(fmt::format("{} has fewer readings than trial {} ({} of its first {})",
+                                     path, t.id, k, raws.size()));
 }
 
-bool looks_like_capture(const std::string& path) {
-    std::ifstream f(path);
-    std::string first;
-    return std::getline(f, first) && first.rfind("# siloflux capture", 0) == 0;
+// The trials of one file, each written whole; on any failure every one written is removed
+// again: never half done.
+int write_trials(const ImportArgs& a, const std::vector<ImportedTrial>& trials,
+                 std::optional<db::TrialSummary> reparse_of) {
+    if (a.fill_kg && !(*a.fill_kg > 0))
+        throw UsageError(fmt::format("--fill-kg must be > 0, not {}", *a.fill_kg));
+    db::Database d(a.db, db::OpenMode::create, db::Durability::normal);
+    // The catalog entries given, checked before anything is written.
+    std::optional<std::int64_t> grain, aperture, silo;
+    if (!a.grain.empty()) grain = db::find_grain(d, a.grain).id;
+    if (!a.aperture.empty()) aperture = db::find_aperture(d, a.aperture).id;
+    if (!a.silo.empty()) silo = db::find_silo(d, a.silo).id;
+    std::vector<db::TrialStart> starts;
+    for (const auto& it : trials) {
+        db::TrialStart s;
+        std::optional<std::int64_t> original;
+        if (reparse_of) {
+            check_capture_is_of(d, it, *reparse_of, a.file);
+            s = db::load_trial_start(d, reparse_of->id);
+            s.source = "replay";
+            s.copy_kind = db::CopyKind::reparse;
+            s.copy_of_uid = reparse_of->discharge_uid();
+            s.time_scale = reparse_of->time_scale.value_or(1.0);
+            s.parent_trial_id = reparse_of->id;
+            s.seed.reset();
+        } else {
+            s.source = "import";
+            if (!it.uid.empty()) {  // a siloflux export: a copy of the trial it exported
+                s.copy_kind = db::CopyKind::import;
+                s.copy_of_uid = it.copy_of_uid.empty() ? it.uid : it.copy_of_uid;
+                s.time_scale = it.time_scale.value_or(1.0);
+                original = db::trial_id_of_uid(d, it.uid);
+                s.parent_trial_id = original;
+            }
+            if (original) {  // the exported trial is here: its catalog entries and fill
+                const auto o = db::load_trial_start(d, *original);
+                s.grain_id = o.grain_id, s.aperture_id = o.aperture_id, s.silo_id = o.silo_id;
+                s.fill_kg = o.fill_kg;
+            }
+            // The export's own metadata, resolved in this database's catalog.
+            if (!it.grain.empty() && !s.grain_id && !grain)
+                s.grain_id = db::find_grain(d, it.grain).id;
+            if (!it.aperture.empty() && !s.aperture_id && !aperture)
+                s.aperture_id = db::find_aperture(d, it.aperture).id;
+            if (!it.silo.empty() && !s.silo_id && !silo) s.silo_id = db::find_silo(d, it.silo).id;
+            if (!s.fill_kg) s.fill_kg = it.fill_kg;
+            s.operator_name = it.operator_name;
+            s.notes = it.notes;
+        }
+        if (grain) s.grain_id = grain;
+        if (aperture) s.aperture_id = aperture;
+        if (silo) s.silo_id = silo;
+        if (a.fill_kg) s.fill_kg = a.fill_kg;
+        if (!a.operator_name.empty()) s.operator_name = a.operator_name;
+        if (!a.notes.empty()) s.notes = a.notes;
+        if (s.notes.empty()) s.notes = it.format;
+        s.command = command_line;
+        auto settings = nlohmann::json::parse(it.settings_json.empty() ? "{}" : it.settings_json,
+                                              nullptr, false);
+        if (!settings.is_object()) settings = nlohmann::json::object();
+        settings["imported_from"] = std::filesystem::absolute(a.file).string();
+        settings["format"] = it.format;
+        s.settings_json = settings.dump();
+        starts.push_back(std::move(s));
+    }
+    std::vector<std::int64_t> written;
+    nlohmann::json out = nlohmann::json::array();
+    try {
+        for (std::size_t k = 0; k < trials.size(); ++k) {
+            const auto& it = trials[k];
+            db::TrialWriter w(d, starts[k], std::chrono::hours(24));  // one batch: at the end
+            written.push_back(w.id());
+            LineRecorder rec(w, db::unix_now_s(), "g");
+            for (const auto& l : it.lines)
+                rec.record(l.t_s, l.bytes, daq::ohaus::parse_line(l.bytes));
+            rec.add_invalid(it.invalid);
+            for (const auto& e : it.events) w.add_event(e.t_s, e.kind, e.note);
+            int copied = 0;
+            if (reparse_of)  // the same discharge: its operator's marks and the rest
+                copied = copy_trial_events(db::load_events(d, reparse_of->id), w, 1.0);
+            w.finish({"complete", it.format, rec.samples, rec.bad_lines});
+            out.push_back({{"trial_id", w.id()},
+                           {"uid", w.uid()},
+                           {"samples", rec.samples},
+                           {"bad_lines", rec.bad_lines},
+                           {"events", static_cast<int>(it.events.size()) + copied},
+                           {"source", starts[k].source},
+                           {"copy_of_uid", starts[k].copy_of_uid},
+                           {"format", it.format}});
+        }
+    } catch (...) {
+        for (auto id : written) discard_trial(d, id);
+        throw;
+    }
+    if (a.json) {
+        fmt::print("{}\n", (out.size() == 1 ? out[0] : out).dump(2));
+    } else {
+        for (const auto& t : out)
+            fmt::print("trial {} ({}): {} samples, {} bad lines, {} events from {} ({}){}\n",
+                       t["trial_id"].get<std::int64_t>(), t["uid"].get<std::string>(),
+                       t["samples"].get<std::int64_t>(), t["bad_lines"].get<std::int64_t>(),
+                       t["events"].get<int>(), a.file, t["format"].get<std::string>(),
+                       t["copy_of_uid"].get<std::string>().empty()
+                           ? ""
+                           : fmt::format(", a copy of {}", t["copy_of_uid"].get<std::string>()));
+    }
+    return exit_ok;
 }
 
 int run_import(const ImportArgs& a) {
     std::error_code ec;
     if (!std::filesystem::is_regular_file(a.file, ec))
         throw UsageError(fmt::format("no file {}", a.file));
-    std::string format = a.format;
-    if (format == "auto") format = looks_like_capture(a.file) ? "capture" : "csv";
-    if (format != "capture" && format != "csv")
-        throw UsageError(fmt::format("--format must be auto, capture or csv, not '{}'", a.format));
+    std::string format = a.format == "auto" ? detect_format(a.file) : a.format;
+    if (format != "capture" && format != "csv" && format != "json")
+        throw UsageError(
+            fmt::format("--format must be auto, capture, csv or json, not '{}'", a.format));
     // Everything is read and checked before the database is touched.
-    std::uint64_t invalid = 0;
-    auto lines = format == "capture" ? read_capture(a.file, invalid)
-                                     : read_csv(a.file, {a.time_col, a.mass_col, a.unit});
-    std::optional<std::int64_t> parent;
-    if (!a.reparse_of.empty()) {
+    std::vector<ImportedTrial> trials =
+        format == "capture" ? std::vector<ImportedTrial>{read_capture(a.file)}
+        : format == "json"  ? read_json_export(a.file)
+                            : read_csv(a.file, {a.time_col, a.mass_col, a.unit});
+    std::optional<db::TrialSummary> parent;
+    if (a.reparse) {  // the trial it is the capture of: given, or named by the capture itself
+        if (format != "capture")
+            throw UsageError(fmt::format("reparse reads a raw capture; {} is {}", a.file, format));
         db::Database d(a.db, db::OpenMode::existing);
-        parent = db::find_trial(d, a.reparse_of).id;
+        if (!a.reparse_of.empty())
+            parent = db::find_trial(d, a.reparse_of);
+        else if (!trials[0].uid.empty())
+            parent = db::find_trial(d, trials[0].uid);
+        else
+            throw UsageError(fmt::format(
+                "{} does not say which trial it is the capture of (an older capture): give "
+                "--trial",
+                a.file));
     }
-    return write_trial(a, lines, invalid, format == "capture" && parent ? "replay" : "import",
-                       parent, format == "capture" ? "raw capture parsed again" : "CSV import");
+    return write_trials(a, trials, parent);
 }
 
 // ---- replay ---------------------------------------------------------------------------------
@@ -334,7 +209,7 @@ int run_import(const ImportArgs& a) {
 struct ReplayArgs {
     std::string db, trial, symlink;
     double speed = 1.0;
-    bool max = false, json = false, to_pty = false;
+    bool max = false, json = false, to_pty = false, speed_given = false;
 };
 
 // A simulated balance on a pseudo-terminal that plays the recording when asked to print (CP),
@@ -345,7 +220,7 @@ int replay_to_pty(const ReplayArgs& a, const db::TrialSummary& t,
     daq::SimulatedBalanceConfig cfg;
     cfg.noise_g = 0;
     daq::SimulatedBalance balance([](double) { return 0.0; }, cfg);
-    balance.set_script(std::move(lines), a.speed);
+    balance.set_script(std::move(lines), a.speed, t.discharge_uid());
     auto done_since = std::chrono::steady_clock::time_point::max();
     serve_simulated_balance(
         balance, a.symlink,
@@ -369,60 +244,41 @@ int run_replay(const ReplayArgs& a) {
     if (!a.max && !(a.speed > 0 && a.speed <= 1000))
         throw UsageError(
             fmt::format("--speed must be greater than 0 and at most 1000, not {}", a.speed));
-    db::Database d(a.db, db::OpenMode::existing);
+    if (a.max && a.speed_given) throw UsageError("give --speed or --max, not both");
+    if (!a.symlink.empty() && !a.to_pty)
+        throw UsageError("--symlink names the pseudo-terminal of --to-pty: give --to-pty too");
+    // Played to a pseudo-terminal, the trial is only read; replayed in-process, a copy is written.
+    auto d = a.to_pty ? open_for_reading(a.db) : db::Database(a.db, db::OpenMode::existing);
     auto t = db::find_trial(d, a.trial);
     if (t.status == "recording")
         throw UsageError(fmt::format("trial {} is still being recorded", t.id));
     // The original lines in time order: samples and the other lines, as they arrived.
     std::vector<std::pair<double, std::string>> lines;
-    {
-        SQLite::Statement q(
-            d.sql(),
-            "SELECT t_s, raw, 0 AS k, seq FROM samples WHERE trial_id = ? UNION ALL "
-            "SELECT t_s, raw, 1, rowid FROM raw_lines WHERE trial_id = ? ORDER BY 1, 3, 4");
-        q.bind(1, t.id);
-        q.bind(2, t.id);
-        while (q.executeStep()) {
-            auto raw = daq::ohaus::unescape_raw(q.getColumn(1).getString());
-            if (!raw)
-                throw std::runtime_error(
-                    fmt::format("trial {}: a stored raw line is malformed", t.id));
-            lines.push_back({q.getColumn(0).getDouble(), *raw});
-        }
+    for (auto& [ts, escaped] : db::load_trial_lines(d, t.id)) {
+        auto raw = daq::ohaus::unescape_raw(escaped);
+        if (!raw)
+            throw std::runtime_error(fmt::format("trial {}: a stored raw line is malformed", t.id));
+        lines.push_back({ts, *raw});
     }
     if (!a.max && !lines.empty() && !(lines.back().first / a.speed < max_record_time_s))
         throw UsageError(fmt::format(
             "replaying trial {} at {}x would take {:g} s: give a larger --speed or --max", t.id,
             a.speed, lines.back().first / a.speed));
     if (a.to_pty) return replay_to_pty(a, t, std::move(lines));
-    db::recover_interrupted(d);
-    db::TrialStart s;
+
+    // The original's start document, as a copy of it: the same catalog entries, fill and
+    // settings, on the original's clock (the lines keep their times at any speed).
+    db::TrialStart s = db::load_trial_start(d, t.id);
     s.source = "replay";
     s.parent_trial_id = t.id;
+    s.copy_kind = db::CopyKind::replay;
+    s.copy_of_uid = t.discharge_uid();
+    s.time_scale = t.time_scale.value_or(1.0);
     s.command = command_line;
     s.notes = fmt::format("replay of trial {} ({})", t.id, t.uid);
-    {
-        SQLite::Statement q(
-            d.sql(),
-            "SELECT grain_id, aperture_id, silo_id, balance_id, fill_kg, tare_g, drop_height_mm, "
-            "coalesce(operator,''), settings_json FROM trials WHERE id = ?");
-        q.bind(1, t.id);
-        q.executeStep();
-        auto opt_id = [&](int c) -> std::optional<std::int64_t> {
-            if (q.getColumn(c).isNull()) return std::nullopt;
-            return q.getColumn(c).getInt64();
-        };
-        auto opt_d = [&](int c) -> std::optional<double> {
-            if (q.getColumn(c).isNull()) return std::nullopt;
-            return q.getColumn(c).getDouble();
-        };
-        s.grain_id = opt_id(0), s.aperture_id = opt_id(1), s.silo_id = opt_id(2),
-        s.balance_id = opt_id(3);
-        s.fill_kg = opt_d(4), s.tare_g = opt_d(5), s.drop_height_mm = opt_d(6);
-        s.operator_name = q.getColumn(7).getString();
-        s.settings_json = q.getColumn(8).getString();
-    }
+    s.seed.reset();
     db::TrialWriter w(d, s);
+    copy_trial_events(db::load_events(d, t.id), w, 1.0);
     LineRecorder rec(w, db::unix_now_s(), "g");
     const auto start = std::chrono::steady_clock::now();
     for (const auto& [ts, bytes] : lines) {
@@ -433,7 +289,7 @@ int run_replay(const ReplayArgs& a) {
             w.maybe_commit();
         }
         if (interrupted.load()) {
-            w.finish({"aborted", "the operator pressed Ctrl-C", rec.samples, rec.bad_lines});
+            w.finish({"aborted", interrupt_reason(), rec.samples, rec.bad_lines});
             return exit_failure;
         }
         rec.record(ts, bytes, daq::ohaus::parse_line(bytes));  // the original times, at any speed
@@ -464,10 +320,14 @@ void register_import_commands(CLI::App& app, Action& action) {
         add_db_option(c, a->db);
         if (reparse) {
             a->format = "capture";
+            a->reparse = true;
             c->add_option("--trial", a->reparse_of,
-                          "the trial the capture belongs to (the new one is linked to it)");
+                          "the trial the capture belongs to (default: the one the capture names); "
+                          "the new trial is linked to it and takes its grain, aperture and silo");
         } else {
-            c->add_option("--format", a->format, "auto, capture or csv")->capture_default_str();
+            c->add_option("--format", a->format,
+                          "auto, capture, csv or json (siloflux's JSON export)")
+                ->capture_default_str();
             c->add_option("--time-col", a->time_col,
                           "CSV: the time column (found by its name otherwise)");
             c->add_option("--mass-col", a->mass_col,
@@ -486,7 +346,8 @@ void register_import_commands(CLI::App& app, Action& action) {
     };
     add_import(
         "import",
-        "store a raw capture or a CSV file (time and mass columns) as a trial, in one transaction",
+        "store a raw capture, a CSV file (time and mass columns; siloflux's export: each of its "
+        "trials) or siloflux's JSON export as trials, in one go",
         false);
     add_import("reparse", "parse a raw capture again into a new trial (after a parser improvement)",
                true);
@@ -496,13 +357,17 @@ void register_import_commands(CLI::App& app, Action& action) {
         "replay", "re-emit a recorded trial's balance lines into a new trial (source replay)");
     add_db_option(c, r->db);
     c->add_option("--trial", r->trial, "trial id or uid")->required();
-    c->add_option("--speed", r->speed, "N times faster than recorded")->capture_default_str();
+    auto* speed = c->add_option("--speed", r->speed,
+                                "N times faster than recorded (a copy recorded from --to-pty "
+                                "keeps the speed: a campaign never mixes it with real-time trials)")
+                      ->capture_default_str();
     c->add_flag("--max", r->max, "as fast as possible");
     c->add_flag("--to-pty", r->to_pty,
                 "play the recording as a simulated balance on a pseudo-terminal (prints its path)");
     c->add_option("--symlink", r->symlink, "with --to-pty: also make this symlink to the device");
     c->add_flag("--json", r->json, "print JSON");
-    c->callback([r, &action] {
+    c->callback([r, speed, &action] {
+        r->speed_given = speed->count() > 0;
         action = [r] {
             install_signal_handlers();
             return run_replay(*r);

@@ -1,7 +1,6 @@
 // report: the campaign's figures and parameter tables.
 #include <fmt/format.h>
 
-#include <SQLiteCpp/Statement.h>
 #include <nlohmann/json.hpp>
 
 #include <filesystem>
@@ -12,17 +11,19 @@
 #include "apps/cli.hpp"
 #include "apps/filter_args.hpp"
 #include "apps/report.hpp"
+#include "db/analyses.hpp"
 
 namespace siloflux::app {
 
 namespace {
 
 struct ReportArgs {
-    std::string db, out, window_kg = "0.5,2", time_window = "1,30", compare;
+    std::string db, out, compare;
+    WindowArgs window;
     FilterArgs filter;
     std::optional<double> phi_ff;
     double threshold = 50;
-    bool no_trials = false, phi_ff_plain_mean = false;
+    bool no_trials = false, phi_ff_plain_mean = false, prefer_reparse = false;
 };
 
 // Two stored campaign analyses side by side (e.g. before and after a change of window).
@@ -32,17 +33,22 @@ int run_compare(const ReportArgs& a) {
         throw UsageError(
             fmt::format("--compare takes two analysis ids, like 3,7; not '{}'", a.compare));
     std::string ids[2] = {a.compare.substr(0, comma), a.compare.substr(comma + 1)};
-    db::Database d(a.db, db::OpenMode::existing);
+    auto d = open_for_reading(a.db);
     nlohmann::json res[2];
     for (int k = 0; k < 2; ++k) {
         if (ids[k].empty() || ids[k].find_first_not_of("0123456789") != std::string::npos)
             throw UsageError(fmt::format("--compare: '{}' is not an analysis id", ids[k]));
-        SQLite::Statement q(
-            d.sql(), "SELECT results_json FROM analyses WHERE id = ? AND scope = 'campaign'");
-        q.bind(1, static_cast<std::int64_t>(std::stoll(ids[k])));
-        if (!q.executeStep())
-            throw UsageError(fmt::format("no campaign analysis {} in {}", ids[k], a.db));
-        res[k] = nlohmann::json::parse(q.getColumn(0).getString());
+        if (ids[k].size() > 18)
+            throw UsageError(fmt::format("--compare: '{}' is not an analysis id", ids[k]));
+        auto rec = db::load_analysis_record(d, std::stoll(ids[k]), db::AnalysisScope::campaign);
+        if (!rec) throw UsageError(fmt::format("no campaign analysis {} in {}", ids[k], a.db));
+        res[k] = nlohmann::json::parse(rec->results_json, nullptr, false);
+        if (!res[k].is_object())
+            throw UsageError(fmt::format("campaign analysis {} is damaged (not JSON)", ids[k]));
+        // A campaign that failed has nothing to compare (older siloflux stored those too).
+        if (!res[k].value("ok", false))
+            throw UsageError(fmt::format("campaign analysis {} failed ({}): nothing to compare",
+                                         ids[k], res[k].value("message", "no message")));
     }
     std::error_code ec;
     std::filesystem::create_directories(a.out, ec);
@@ -51,12 +57,18 @@ int run_compare(const ReportArgs& a) {
         return j.is_number() ? fmt::format(fmt::runtime(f), j.get<double>()) : std::string("-");
     };
     std::string md = fmt::format("# Campaign analyses {} and {} side by side\n\n", ids[0], ids[1]);
-    for (int k = 0; k < 2; ++k)
-        md += fmt::format("- analysis {}: window {} kg, time window {} s, phi_ff {} ({})\n", ids[k],
-                          res[k]["params"]["window_kg"].dump(),
-                          res[k]["params"]["time_window_s"].dump(),
+    for (int k = 0; k < 2; ++k) {
+        const auto& p = res[k]["params"];
+        // Its window: one for all trials (given), each trial's own, or (older records) the pair.
+        std::string window = p.contains("window") ? p["window"].dump()
+                             : p.contains("window_kg")
+                                 ? fmt::format("{} kg, time window {} s", p["window_kg"].dump(),
+                                               p.value("time_window_s", nlohmann::json()).dump())
+                                 : std::string("-");
+        md += fmt::format("- analysis {}: window {}, phi_ff {} ({})\n", ids[k], window,
                           num(res[k]["phi_ff"]["value"], "{:.4f}"),
-                          res[k]["phi_ff"]["method"].get<std::string>());
+                          res[k]["phi_ff"].value("method", std::string("-")));
+    }
     md += fmt::format(
         "\n| grain | D (mm) | D/d | Q ({}) kg/s | Q ({}) kg/s | change | F ({}) | F ({}) "
         "|\n|---|---|---|---|---|---|---|---|\n",
@@ -77,11 +89,17 @@ int run_compare(const ReportArgs& a) {
     }
     md += "\n| law | parameter | analysis " + ids[0] + " | analysis " + ids[1] +
           " |\n|---|---|---|---|\n";
+    // A law that was not fitted (too few points, no convergence, a singular Jacobian) shows as
+    // failed, with why, never with the numbers the fit stopped at.
+    auto param = [&](const nlohmann::json& law, const std::string& p) {
+        if (!law.value("ok", false)) return fmt::format("failed: {}", law.value("message", ""));
+        return num(law["params"][p]["value"]);
+    };
     for (std::size_t l = 0; l < res[0]["laws"].size() && l < res[1]["laws"].size(); ++l)
         for (const auto& [p, v] : res[0]["laws"][l]["params"].items())
             md +=
                 fmt::format("| {} | {} | {} | {} |\n", res[0]["laws"][l]["law"].get<std::string>(),
-                            p, num(v["value"]), num(res[1]["laws"][l]["params"][p]["value"]));
+                            p, param(res[0]["laws"][l], p), param(res[1]["laws"][l], p));
     auto path =
         (std::filesystem::path(a.out) / fmt::format("compare-{}-{}.md", ids[0], ids[1])).string();
     std::ofstream f(path);
@@ -94,22 +112,19 @@ int run_compare(const ReportArgs& a) {
 int run_report(const ReportArgs& a) {
     if (a.out.empty()) throw UsageError("--out DIR is required");
     if (!a.compare.empty()) return run_compare(a);
-    analysis::WindowConfig w;
-    std::tie(w.m_lo_kg, w.m_hi_kg) = parse_pair(a.window_kg, "--window-kg");
-    std::tie(w.t_delay_s, w.t_len_s) = parse_pair(a.time_window, "--time-window");
+    const auto w = a.window.window();
     analysis::CampaignConfig cc;
     cc.phi_ff_given = a.phi_ff;
     cc.phi_ff_plain_mean = a.phi_ff_plain_mean;
     cc.ratio_threshold = a.threshold;
     try {
-        w.validate();
         cc.validate();
     } catch (const std::invalid_argument& e) {
         throw UsageError(e.what());
     }
     auto f = a.filter.filter();
-    db::Database d(a.db, db::OpenMode::existing);
-    auto run = analyse_campaign_from_db(d, f, w, cc);
+    auto d = open_for_reading(a.db);
+    auto run = analyse_campaign_from_db(d, f, {w, a.prefer_reparse}, cc);
     auto files = write_report(d, run, a.out, !a.no_trials);
     for (const auto& p : files.written) fmt::print("{}\n", p);
     if (!run.result.ok) {
@@ -137,11 +152,9 @@ void register_report_command(CLI::App& app, Action& action) {
                 "phi_ff as the plain mean of <phi>_A above the threshold, not bias-corrected");
     c->add_option("--threshold", a->threshold, "phi_ff from the groups with D/d above this")
         ->capture_default_str();
-    c->add_option("--window-kg", a->window_kg, "mass window of each trial, kg")
-        ->capture_default_str();
-    c->add_option("--time-window", a->time_window,
-                  "time window for small fluxes: delay,length in s")
-        ->capture_default_str();
+    a->window.add(c);
+    c->add_flag("--prefer-reparse", a->prefer_reparse,
+                "of the copies of one discharge, take the newest reparse rather than the original");
     c->add_flag("--no-trials", a->no_trials, "no per-trial M(t) figures");
     c->add_option("--compare", a->compare,
                   "two stored campaign analysis ids, A,B: a table of both side by side");

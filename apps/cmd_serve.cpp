@@ -182,20 +182,16 @@ db::TrialFilter checked(const FilterArgs& f) {
     }
 }
 
-analysis::WindowConfig window_from(const Request& r) {
-    analysis::WindowConfig cfg;
+// window_kg and time_window: a window for every trial, or (neither given) each trial's own.
+std::optional<analysis::WindowConfig> window_from(const Request& r) {
+    WindowArgs w;
+    w.window_kg = text_param(r, "window_kg");
+    w.time_window = text_param(r, "time_window");
     try {
-        if (auto w = text_param(r, "window_kg"))
-            std::tie(cfg.m_lo_kg, cfg.m_hi_kg) = parse_pair(*w, "window_kg");
-        if (auto w = text_param(r, "time_window"))
-            std::tie(cfg.t_delay_s, cfg.t_len_s) = parse_pair(*w, "time_window");
-        cfg.validate();
+        return w.window();
     } catch (const UsageError& e) {
         throw BadParam(e.what());
-    } catch (const std::invalid_argument& e) {
-        throw BadParam(e.what());
     }
-    return cfg;
 }
 
 // ---- the API ----------------------------------------------------------------------------------
@@ -291,34 +287,33 @@ class Api : public http::Handler {
     }
 
     // The least-squares line over the window and its residuals (in g), drawn by the trial page.
+    // The analysis's fitted line over the window (one per flowing segment when a stop lies in
+    // it) and its residuals (in g), drawn by the trial page. The line is the analysis's own:
+    // nothing is fitted here.
     json fit(db::Database& d, std::int64_t id, const analysis::FluxResult& f) {
+        if (f.segments.empty()) return nullptr;
         auto s = db::load_samples(d, id);
-        std::vector<double> t, m;
+        std::vector<double> t, r;
         for (std::size_t i = 0; i < s.size(); ++i)
-            if (s.t_s[i] >= f.t0_s && s.t_s[i] <= f.t1_s) {
-                t.push_back(s.t_s[i]);
-                m.push_back(sample_grams(s.value[i], s.unit(i), id, static_cast<std::int64_t>(i)) /
-                            1000.0);
-            }
-        if (t.size() < 2) return nullptr;
-        double tm = 0, mm = 0;
-        for (std::size_t i = 0; i < t.size(); ++i) tm += t[i], mm += m[i];
-        tm /= static_cast<double>(t.size());
-        mm /= static_cast<double>(t.size());
-        double sxy = 0, sxx = 0;
-        for (std::size_t i = 0; i < t.size(); ++i)
-            sxy += (t[i] - tm) * (m[i] - mm), sxx += (t[i] - tm) * (t[i] - tm);
-        double slope = sxx > 0 ? sxy / sxx : 0, icpt = mm - slope * tm;
+            for (const auto& seg : f.segments)
+                if (s.t_s[i] >= seg.t0_s && s.t_s[i] <= seg.t1_s) {
+                    const double kg =
+                        sample_grams(s.value[i], s.unit(i), id, static_cast<std::int64_t>(i)) /
+                        1000.0;
+                    t.push_back(s.t_s[i]);
+                    r.push_back((kg - (seg.intercept_kg + f.Q_kg_s * s.t_s[i])) * 1000.0);
+                }
         const std::size_t stride = std::max<std::size_t>(1, t.size() / 2000);
-        json rt = json::array(), rg = json::array();
-        for (std::size_t i = 0; i < t.size(); i += stride) {
-            rt.push_back(t[i]);
-            rg.push_back((m[i] - (icpt + slope * t[i])) * 1000.0);
-        }
-        return {{"slope_kg_s", num(slope)},
-                {"intercept_kg", num(icpt)},
-                {"t_s", {t.front(), t.back()}},
-                {"m_g", {(icpt + slope * t.front()) * 1000.0, (icpt + slope * t.back()) * 1000.0}},
+        json rt = json::array(), rg = json::array(), segs = json::array();
+        for (std::size_t i = 0; i < t.size(); i += stride) rt.push_back(t[i]), rg.push_back(r[i]);
+        for (const auto& seg : f.segments)
+            segs.push_back(
+                {{"t_s", {seg.t0_s, seg.t1_s}}, {"intercept_kg", num(seg.intercept_kg)}});
+        const auto& first = f.segments.front();
+        return {{"slope_kg_s", num(f.Q_kg_s)},
+                {"intercept_kg", num(first.intercept_kg)},
+                {"t_s", {first.t0_s, f.segments.back().t1_s}},
+                {"segments", segs},
                 {"residuals", {{"t_s", rt}, {"r_g", rg}, {"every", stride}}}};
     }
 
@@ -388,7 +383,7 @@ class Api : public http::Handler {
 
     Reply campaign(const Request& r) {
         std::vector<const char*> known(filter_params);
-        for (const char* k : {"window_kg", "time_window", "phi_ff", "threshold"})
+        for (const char* k : {"window_kg", "time_window", "phi_ff", "threshold", "prefer_reparse"})
             known.push_back(k);
         check_known(r, known);
         auto cfg = window_from(r);
@@ -403,7 +398,10 @@ class Api : public http::Handler {
         } catch (const std::invalid_argument& e) {
             throw BadParam(e.what());
         }
-        auto run = analyse_campaign_from_db(database(), f, cfg, cc);
+        const auto prefer = text_param(r, "prefer_reparse");
+        if (prefer && *prefer != "0" && *prefer != "1")
+            throw BadParam(fmt::format("prefer_reparse must be 0 or 1, not '{}'", *prefer));
+        auto run = analyse_campaign_from_db(database(), f, {cfg, prefer && *prefer == "1"}, cc);
         json j = run.json();
         j["curves"] = curves(run);
         return json_response(200, j.dump());
@@ -528,10 +526,7 @@ int run_serve(const ServeArgs& a) {
         throw UsageError(fmt::format("--threads must be 1 to 64, not {}", a.threads));
     if (!(a.poll_s >= 0.01 && a.poll_s <= 5))
         throw UsageError(fmt::format("--poll must be 0.01 to 5 s, not {}", a.poll_s));
-    {
-        db::Database check(a.db,
-                           db::OpenMode::read_only);  // a bad file is named now, not per request
-    }
+    { auto check = open_for_reading(a.db); }  // a bad file is named now, not per request
     Assets assets(a.assets.empty() ? default_assets_dir() : fs::path(a.assets));
     http::ServerOptions o;
     o.host = host;

@@ -1,9 +1,12 @@
-// The readers of `import`: siloflux's raw captures and CSV files of time and mass. Both turn a
-// file into balance lines for the same parser and recorder as the bench. Throw UsageError with
-// the file and line at fault; the fuzzers (tests/fuzz/) drive them with arbitrary bytes.
+// The readers of `import`: siloflux's raw captures, CSV files of time and mass (another logger's,
+// a spreadsheet's, siloflux's own export) and siloflux's JSON export. Each turns a file into
+// balance lines for the same parser and recorder as the bench, with what the file says of the
+// trial. They throw UsageError with the file and line at fault, and never echo raw bytes; the
+// fuzzers (tests/fuzz/) drive them with arbitrary files.
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -20,15 +23,47 @@ struct ImportLine {
 // nanosecond clock (a signed 64-bit count holds about 292 years).
 inline constexpr double max_record_time_s = 1e9;
 
+struct ImportEvent {
+    std::optional<double> t_s;
+    std::string kind, note;
+};
+
+// One trial as a file gives it.
+struct ImportedTrial {
+    std::string
+        format;  // "raw capture", "CSV import", "siloflux CSV export", "siloflux JSON export"
+    std::vector<ImportLine> lines;
+    std::uint64_t invalid = 0;  // framer overflows (captures): bad lines too
+    std::vector<ImportEvent> events;
+    // The trial the file records: a siloflux export's trial, or the one a capture names.
+    std::string uid;
+    // A siloflux JSON export's metadata (catalog entries by name, the fill, who and what).
+    std::string grain, aperture, silo, operator_name, notes, settings_json;
+    std::optional<double> fill_kg;
+    // The exported trial's own copy fields, when it was itself a copy.
+    std::string copy_of_uid;
+    std::optional<double> time_scale;
+};
+
 struct CsvOptions {
     std::string time_col, mass_col, unit;  // empty: found from the header
 };
 
 // A raw capture (docs/replay-import.md): the received bytes after "recording_started", through
-// the driver's framer. `invalid` receives the count of invalid frames.
-std::vector<ImportLine> read_capture(const std::string& path, std::uint64_t& invalid);
+// the driver's framer; the trial it names ("E t trial UID"), if it does. Refused when it holds
+// no reading.
+ImportedTrial read_capture(const std::string& path);
 
-// A CSV of time and mass (a spreadsheet, another logger, siloflux's own export).
-std::vector<ImportLine> read_csv(const std::string& path, const CsvOptions& o);
+// A CSV of time and mass. siloflux's own export (columns trial_uid, seq, t_s, raw, event, ...)
+// gives one trial per trial_uid, with its events and its times exactly as recorded; any other
+// CSV gives one trial, its times counted from the first row. Equal times are data (a balance
+// that paused); a time that goes back is refused.
+std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o);
+
+// siloflux's JSON export (`trials export --format json`): one trial, or an array of them.
+std::vector<ImportedTrial> read_json_export(const std::string& path);
+
+// `auto`: a capture by its first line, JSON by its first character, else CSV.
+std::string detect_format(const std::string& path);
 
 }  // namespace siloflux::app

@@ -546,7 +546,9 @@ int run_import(const ImportArgs& x) {
     db::Database d(x.db, db::OpenMode::create, db::Durability::normal);
     s.source = "liggghts";
     s.seed = static_cast<std::int64_t>(a.seed);
-    s.scenario_json = get("scenario").dump();
+    auto scenario = get("scenario");
+    if (scenario.is_object()) scenario["analysis_window"] = window_json(w);  // its own window
+    s.scenario_json = scenario.dump();
     s.command = command_line;
     s.notes = fmt::format("LIGGGHTS run imported from {}", fs::absolute(dir).string());
     s.settings_json = nlohmann::json{

@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <stdexcept>
@@ -22,9 +23,7 @@ std::optional<double> LineRecorder::record(double t_s, const std::string& bytes,
                 ++events;
                 last_unit_ = w.unit;
             }
-            auto gpu = daq::ohaus::grams_per_unit(w.unit);
-            if (gpu) return w.value * *gpu;
-            return std::nullopt;
+            return daq::ohaus::to_grams(w.value, w.unit);
         }
         case LineKind::header:
             writer_.add_raw_line(t_s, "header", raw);
@@ -41,6 +40,21 @@ std::optional<double> LineRecorder::record(double t_s, const std::string& bytes,
             ++bad_lines;
             return std::nullopt;
     }
+}
+
+int copy_trial_events(const std::vector<db::EventRecord>& events, db::TrialSink& sink,
+                      double time_scale) {
+    static const char* own[] = {"recording_started", "recording_ended", "database_waits",
+                                "recovered", "unit_change"};
+    int n = 0;
+    for (const auto& e : events) {
+        if (std::find(std::begin(own), std::end(own), e.kind) != std::end(own)) continue;
+        std::optional<double> t;
+        if (e.t_s) t = *e.t_s / time_scale;
+        sink.add_event(t, e.kind, e.note);  // verbatim: the copy's own fields say what it copies
+        ++n;
+    }
+    return n;
 }
 
 struct CaptureFile::Impl {

@@ -31,6 +31,14 @@ class LineRecorder {
     std::string last_unit_;
 };
 
+// A copy's events (a replay, a reparse, an import): the original's operator marks, clogs,
+// disconnects and the rest, on the copy's clock (t / time_scale), their notes as they were (the
+// copy's trial says what it copies). The recorder's own events (recording_started,
+// recording_ended, database_waits, recovered, and unit_change, which the copy's recorder makes
+// again from the lines) are left out. Returns how many were copied.
+int copy_trial_events(const std::vector<db::EventRecord>& events, db::TrialSink& sink,
+                      double time_scale);
+
 // A raw capture file (docs/replay-import.md): the bytes as the port delivered them, with host
 // times, so that a trial can be parsed again by a later parser.
 //   # siloflux capture 1 <key=value ...>

@@ -1,5 +1,7 @@
 #include "apps/report.hpp"
 
+#include "apps/cli.hpp"
+
 #include <fmt/format.h>
 #include <plplot.h>
 
@@ -158,23 +160,32 @@ ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::st
             win.label = fmt::format("{} window", analysis::to_string(a.flux.rule));
             win.color = 1;
             win.style = PlotSeries::Style::points;
-            fit.label = fmt::format("Q = {:.4g} ± {:.2g} kg/s", a.flux.Q_kg_s, a.flux.Q_se_kg_s);
+            fit.label =
+                fmt::format("Q = {} kg/s", value_with_error(a.flux.Q_kg_s, a.flux.Q_se_kg_s));
             fit.color = 2;
+            // The window's flowing segments, each with the analysis's line: a stop in the
+            // window is a gap, without window points or line.
+            const auto& segs = a.flux.segments;
             for (std::size_t i = 0; i < s.t_s.size(); ++i) {
-                double kg =
-                    s.value[i] * daq::ohaus::grams_per_unit(s.unit(i)).value_or(NAN) / 1000.0;
+                double kg = daq::ohaus::to_grams(s.value[i], s.unit(i)).value_or(NAN) / 1000.0;
                 all.x.push_back(s.t_s[i]);
                 all.y.push_back(kg);
-                if (s.t_s[i] >= a.flux.t0_s && s.t_s[i] <= a.flux.t1_s) {
+                if (std::any_of(segs.begin(), segs.end(), [&](const auto& g) {
+                        return s.t_s[i] >= g.t0_s && s.t_s[i] <= g.t1_s;
+                    })) {
                     win.x.push_back(s.t_s[i]);
                     win.y.push_back(kg);
                 }
             }
-            double mid_t = 0.5 * (a.flux.t0_s + a.flux.t1_s),
-                   mid_m = a.flux.m_open_kg + 0.5 * (a.flux.m0_kg + a.flux.m1_kg);
-            for (double t : {a.flux.t0_s, a.flux.t1_s}) {
-                fit.x.push_back(t);
-                fit.y.push_back(mid_m + a.flux.Q_kg_s * (t - mid_t));
+            std::vector<PlotSeries> series{all, win};
+            for (const auto& g : segs) {
+                PlotSeries line = fit;
+                if (series.size() > 2) line.label.clear();  // one legend entry
+                for (double t : {g.t0_s, g.t1_s}) {
+                    line.x.push_back(t);
+                    line.y.push_back(g.intercept_kg + a.flux.Q_kg_s * t);
+                }
+                series.push_back(line);
             }
             PlotSpec p{fmt::format("trial {} ({}, {})", a.trial.id,
                                    a.trial.grain.empty() ? "-" : a.trial.grain,
@@ -183,7 +194,7 @@ ReportFiles write_report(db::Database& db, const CampaignRun& run, const std::st
                        "M (kg)",
                        false,
                        false,
-                       {all, win, fit}};
+                       series};
             auto base = (fs::path(dir) / fmt::format("trial-{}", a.trial.id)).string();
             write_plot(p, base);
             add(base, true);

@@ -107,6 +107,8 @@ PreparedTrial prepare_simulated_trial(const SimulateArgs& a) {
                            {"open-at-s", a.open_at_s},
                            {"noise-g", a.noise_g}};
     scenario["transport"] = to_string(p.transport);
+    // The window this trial is analysed with by default (the DEM's, S.III), kept with it.
+    scenario["analysis_window"] = window_json(dem_window(a.dem.discharge_s, 10.0));
     for (const auto& [k, v] : a.extra_scenario.items()) scenario[k] = v;
     p.scenario = scenario;
     start.scenario_json = scenario.dump();

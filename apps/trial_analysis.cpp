@@ -1,11 +1,11 @@
 #include "apps/trial_analysis.hpp"
 
-#include <SQLiteCpp/Statement.h>
 #include <fmt/format.h>
 
 #include <cmath>
 
 #include "daq/ohaus_protocol.hpp"
+#include "db/analyses.hpp"
 
 namespace siloflux::app {
 
@@ -37,13 +37,24 @@ nlohmann::json TrialAnalysis::json() const {
           {"t0_s", num(f.t0_s)},
           {"t1_s", num(f.t1_s)},
           {"m0_kg", num(f.m0_kg)},
-          {"m1_kg", num(f.m1_kg)}}},
+          {"m1_kg", num(f.m1_kg)},
+          {"gaps",
+           [&] {
+               nlohmann::json g = nlohmann::json::array();
+               for (const auto& [a, b] : f.window_gaps) g.push_back({a, b});
+               return g;
+           }()}}},
         {"opening",
          {{"t_s", num(f.t_open_s)}, {"marked", f.opening_marked}, {"m_kg", num(f.m_open_kg)}}},
         {"flow_end_t_s", f.t_end_s ? num(*f.t_end_s) : nlohmann::json(nullptr)},
         {"flow_ended", f.flow_ended},
         {"window_closed_before_end", f.window_closed_before_end},
         {"stops_in_window", f.stops_in_window},
+        // Q is the flux of the flowing parts when a stop lies in the window; this is the mean
+        // flux over the window with the stops.
+        {"Q_basis", f.stops_in_window > 0 ? "flowing parts (the stops in the window left out)"
+                                          : "the whole window"},
+        {"Q_with_stops_kg_s", f.ok ? num(f.Q_with_stops_kg_s) : nlohmann::json(nullptr)},
         {"fill_kg", trial.fill_kg ? num(*trial.fill_kg) : nlohmann::json(nullptr)},
         {"discharged_kg", num(f.discharged_kg)},
         {"curvature", num(f.curvature)},
@@ -58,21 +69,68 @@ nlohmann::json TrialAnalysis::json() const {
 
 double sample_grams(double value, const std::string& unit, std::int64_t trial_id,
                     std::int64_t sample) {
-    auto g = daq::ohaus::grams_per_unit(unit);
+    auto g = daq::ohaus::to_grams(value, unit);
     if (!g)
         throw db::BadInput(fmt::format("trial {}: sample {} has unit '{}', which is not a mass",
                                        trial_id, sample, unit));
-    return value * *g;
+    return *g;
+}
+
+nlohmann::json window_json(const analysis::WindowConfig& w) {
+    return {{"window_kg", {w.m_lo_kg, w.m_hi_kg}},
+            {"time_window_s", {w.t_delay_s, w.t_len_s}},
+            {"onset_skip_s", w.onset_skip_s},
+            {"clog_min_s", w.clog_min_s}};
+}
+
+analysis::WindowConfig window_from_json(const nlohmann::json& j) {
+    analysis::WindowConfig w;
+    auto pair = [&](const char* key, double& a, double& b) {
+        if (!j.contains(key)) return;
+        const auto& v = j[key];
+        if (!v.is_array() || v.size() != 2 || !v[0].is_number() || !v[1].is_number())
+            throw db::BadInput(
+                fmt::format("analysis_window.{} must be two numbers, not {}", key, v.dump()));
+        a = v[0].get<double>(), b = v[1].get<double>();
+    };
+    if (!j.is_object()) throw db::BadInput("analysis_window must be an object");
+    pair("window_kg", w.m_lo_kg, w.m_hi_kg);
+    pair("time_window_s", w.t_delay_s, w.t_len_s);
+    if (j.contains("onset_skip_s") && j["onset_skip_s"].is_number())
+        w.onset_skip_s = j["onset_skip_s"].get<double>();
+    if (j.contains("clog_min_s") && j["clog_min_s"].is_number())
+        w.clog_min_s = j["clog_min_s"].get<double>();
+    try {
+        w.validate();
+    } catch (const std::invalid_argument& e) {
+        throw db::BadInput(fmt::format("analysis_window: {}", e.what()));
+    }
+    return w;
+}
+
+analysis::WindowConfig trial_window(db::Database& db, const db::TrialSummary& trial) {
+    const auto start = db::load_trial_start(db, trial.id);
+    if (start.scenario_json.empty()) return {};
+    auto sc = nlohmann::json::parse(start.scenario_json, nullptr, false);
+    if (sc.is_object() && sc.contains("analysis_window")) {
+        try {
+            return window_from_json(sc["analysis_window"]);
+        } catch (const db::BadInput& e) {
+            throw db::BadInput(fmt::format("trial {}: {}", trial.id, e.what()));
+        }
+    }
+    return {};
 }
 
 TrialAnalysis analyse_trial(db::Database& db, const std::string& id,
-                            const analysis::WindowConfig& cfg) {
+                            const std::optional<analysis::WindowConfig>& cfg) {
     return analyse_trial(db, db::find_trial(db, id), cfg);
 }
 
 TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
-                            const analysis::WindowConfig& cfg) {
+                            const std::optional<analysis::WindowConfig>& given) {
     TrialAnalysis a;
+    const analysis::WindowConfig cfg = given ? *given : trial_window(db, trial);
     a.config = cfg;
     a.trial = trial;
     auto s = db::load_samples(db, a.trial.id);
@@ -91,30 +149,14 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
 
 std::int64_t store_analysis(db::Database& db, const TrialAnalysis& a) {
     auto j = a.json();
-    SQLite::Statement st(db.sql(),
-                         "INSERT INTO analyses (scope, trial_id, method, version, params_json, "
-                         "results_json, created_utc) VALUES ('trial', ?, ?, ?, ?, ?, ?)");
-    st.bind(1, a.trial.id);
-    st.bind(2, flux_method);
-    st.bind(3, flux_method_version);
-    st.bind(4, j["params"].dump());
-    st.bind(5, j.dump());
-    st.bind(6, db::utc_now_iso());
-    st.exec();
-    return db.sql().getLastInsertRowid();
+    return db::store_analysis_record(db, {0, db::AnalysisScope::trial, a.trial.id, flux_method,
+                                          flux_method_version, j["params"].dump(), j.dump(), ""});
 }
 
 std::int64_t store_dem_record(db::Database& db, std::int64_t trial_id, const nlohmann::json& params,
                               const nlohmann::json& results) {
-    SQLite::Statement st(db.sql(),
-                         "INSERT INTO analyses (scope, trial_id, method, version, params_json, "
-                         "results_json, created_utc) VALUES ('trial', ?, 'dem', '1', ?, ?, ?)");
-    st.bind(1, trial_id);
-    st.bind(2, params.dump());
-    st.bind(3, results.dump());
-    st.bind(4, db::utc_now_iso());
-    st.exec();
-    return db.sql().getLastInsertRowid();
+    return db::store_analysis_record(
+        db, {0, db::AnalysisScope::trial, trial_id, "dem", "1", params.dump(), results.dump(), ""});
 }
 
 void discard_trial(db::Database& db, std::int64_t trial_id) noexcept {

@@ -28,11 +28,20 @@ struct TrialAnalysis {
 double sample_grams(double value, const std::string& unit, std::int64_t trial_id,
                     std::int64_t sample);
 
-// Throws db::BadInput for an unknown trial or a sample whose unit is not a mass.
+// The window rule a trial was recorded for: a simulated or LIGGGHTS trial stores the DEM's
+// (0.5-2.5 kg, S.III) in its scenario as "analysis_window"; a bench trial has the bench's
+// (0.5-2 kg, 30 s from 1 s after the opening, S.I).
+analysis::WindowConfig trial_window(db::Database& db, const db::TrialSummary& trial);
+nlohmann::json window_json(const analysis::WindowConfig& w);
+// Throws db::BadInput for a malformed one.
+analysis::WindowConfig window_from_json(const nlohmann::json& j);
+
+// Throws db::BadInput for an unknown trial or a sample whose unit is not a mass. Without a
+// window, the trial's own (trial_window).
 TrialAnalysis analyse_trial(db::Database& db, const std::string& id_or_uid,
-                            const analysis::WindowConfig& config);
+                            const std::optional<analysis::WindowConfig>& config = std::nullopt);
 TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
-                            const analysis::WindowConfig& config);
+                            const std::optional<analysis::WindowConfig>& config = std::nullopt);
 
 // Appends an analysis record (never overwrites). Returns its id.
 std::int64_t store_analysis(db::Database& db, const TrialAnalysis& a);

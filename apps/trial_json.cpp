@@ -1,7 +1,5 @@
 #include "apps/trial_json.hpp"
 
-#include <SQLiteCpp/Statement.h>
-
 namespace siloflux::app {
 
 nlohmann::json opt_json(const std::optional<double>& v) {
@@ -25,7 +23,17 @@ nlohmann::json trial_json(const db::TrialSummary& t) {
             {"bad_lines", t.bad_lines},
             {"excluded", t.excluded},
             {"exclusion_reason",
-             t.excluded ? nlohmann::json(t.exclusion_reason) : nlohmann::json(nullptr)}};
+             t.excluded ? nlohmann::json(t.exclusion_reason) : nlohmann::json(nullptr)},
+            {"silo", t.silo.empty() ? nlohmann::json(nullptr) : nlohmann::json(t.silo)},
+            {"operator", t.operator_name},
+            {"notes", t.notes},
+            {"parent_trial_id",
+             t.parent_trial_id ? nlohmann::json(*t.parent_trial_id) : nlohmann::json(nullptr)},
+            {"copy_kind",
+             t.copy_kind ? nlohmann::json(db::to_string(*t.copy_kind)) : nlohmann::json(nullptr)},
+            {"copy_of_uid",
+             t.copy_of_uid.empty() ? nlohmann::json(nullptr) : nlohmann::json(t.copy_of_uid)},
+            {"time_scale", opt_json(t.time_scale)}};
 }
 
 nlohmann::json trial_detail_json(db::Database& d, const db::TrialSummary& t) {
@@ -34,17 +42,16 @@ nlohmann::json trial_detail_json(db::Database& d, const db::TrialSummary& t) {
     for (const auto& e : db::load_events(d, t.id))
         ev.push_back({{"t_s", opt_json(e.t_s)}, {"kind", e.kind}, {"note", e.note}});
     j["events"] = ev;
-    SQLite::Statement q(d.sql(),
-                        "SELECT settings_json, coalesce(command,''), siloflux_version, "
-                        "coalesce(operator,''), coalesce(notes,'') FROM trials WHERE id = ?");
-    q.bind(1, t.id);
-    if (q.executeStep()) {
-        j["settings"] = nlohmann::json::parse(q.getColumn(0).getString(), nullptr, false);
-        j["command"] = q.getColumn(1).getString();
-        j["siloflux_version"] = q.getColumn(2).getString();
-        j["operator"] = q.getColumn(3).getString();
-        j["notes"] = q.getColumn(4).getString();
-    }
+    const auto start = db::load_trial_start(d, t.id);
+    auto settings = nlohmann::json::parse(start.settings_json, nullptr, false);
+    j["settings"] = settings.is_discarded() ? nlohmann::json(nullptr) : settings;
+    j["command"] = start.command;
+    j["siloflux_version"] = db::trial_version(d, t.id);
+    j["seed"] = start.seed ? nlohmann::json(*start.seed) : nlohmann::json(nullptr);
+    j["tare_g"] = opt_json(start.tare_g);
+    j["drop_height_mm"] = opt_json(start.drop_height_mm);
+    j["temperature_c"] = opt_json(start.temperature_c);
+    j["humidity_pct"] = opt_json(start.humidity_pct);
     return j;
 }
 

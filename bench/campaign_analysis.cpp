@@ -60,7 +60,7 @@ int main(int argc, char** argv) {
         {
             db::Database d(path, db::OpenMode::existing);
             auto t0 = clk::now();
-            auto run = app::analyse_campaign_from_db(d, {}, {}, {});
+            auto run = app::analyse_campaign_from_db(d, {}, {analysis::WindowConfig{}, false}, {});
             full.push_back(std::chrono::duration<double>(clk::now() - t0).count());
             fmt::print(
                 "run {}: bare read {:.3f} s, campaign analysis {:.3f} s ({} groups, phi_ff {:.4f} "

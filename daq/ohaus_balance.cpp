@@ -4,7 +4,9 @@
 
 #include <algorithm>
 #include <cctype>
+#include <charconv>
 #include <cmath>
+#include <sstream>
 
 namespace siloflux::daq {
 
@@ -144,6 +146,19 @@ BalanceInfo OhausBalance::set_up() {
     info.version = join_text(pv);
     info.replay = contains_nocase(info.version, "replay");
     info.simulated = !info.replay && contains_nocase(info.version, "simulated");
+    if (info.replay) {  // "... REPLAY siloflux 0.1.0 trial=UID speed=2"
+        std::istringstream words(info.version);
+        for (std::string w; words >> w;) {
+            if (w.rfind("trial=", 0) == 0 && w.size() > 6 && w != "trial=-")
+                info.replay_of = w.substr(6);
+            if (w.rfind("speed=", 0) == 0) {
+                double v = 0;
+                auto [p, ec] = std::from_chars(w.data() + 6, w.data() + w.size(), v);
+                if (ec == std::errc{} && p == w.data() + w.size() && v > 0 && std::isfinite(v))
+                    info.replay_speed = v;
+            }
+        }
+    }
     info.lft = contains_nocase(info.version, "LFT ON");
 
     auto psn = exchange(ohaus::cmd_print_serial(), settings_.setup_timeout, 200ms);
@@ -187,9 +202,9 @@ void OhausBalance::tare_and_wait() {
         for (const auto& l : lines) {
             if (!l.parsed.weight) continue;
             const auto& w = *l.parsed.weight;
-            auto gpu = ohaus::grams_per_unit(w.unit).value_or(1.0);
             last = l.parsed.text;
-            if (w.stable && std::abs(w.value * gpu) <= settings_.zero_tolerance_g) return;
+            auto g = ohaus::to_grams(w.value, w.unit);
+            if (w.stable && g && std::abs(*g) <= settings_.zero_tolerance_g) return;
         }
         stream_->idle(100ms);
     }

@@ -37,12 +37,14 @@ class SetupError : public std::runtime_error {
 };
 
 struct BalanceInfo {
-    std::string version;     // the PV answer (all its lines, joined by " | ")
-    std::string serial;      // the PSN answer
-    std::string unit;        // the PU answer after set-up
-    bool simulated = false;  // the PV answer says SIMULATED (siloflux's simulated balance)
-    bool replay = false;     // the PV answer says REPLAY (siloflux replaying a recorded trial)
-    bool lft = false;        // "LFT ON": legal-for-trade, no CP, stable-only IP
+    std::string version;        // the PV answer (all its lines, joined by " | ")
+    std::string serial;         // the PSN answer
+    std::string unit;           // the PU answer after set-up
+    bool simulated = false;     // the PV answer says SIMULATED (siloflux's simulated balance)
+    bool replay = false;        // the PV answer says REPLAY (siloflux replaying a recorded trial)
+    std::string replay_of;      // ... and the replayed trial's uid ("trial=UID"), if it says
+    double replay_speed = 1.0;  // ... and how fast it plays ("speed=2"): 1 = real time
+    bool lft = false;           // "LFT ON": legal-for-trade, no CP, stable-only IP
 };
 
 struct ReceivedLine {

@@ -298,6 +298,12 @@ std::optional<double> grams_per_unit(std::string_view unit) {
     return std::nullopt;
 }
 
+std::optional<double> to_grams(double value, std::string_view unit) {
+    auto g = grams_per_unit(unit);
+    if (!g) return std::nullopt;
+    return value * *g;
+}
+
 std::string cmd(std::string_view token) { return std::string(token) + "\r\n"; }
 std::string cmd_immediate_print() { return cmd("IP"); }
 std::string cmd_print() { return cmd("P"); }

@@ -103,6 +103,9 @@ std::optional<std::string> unescape_raw(std::string_view text);
 // Grams per unit for the mass units the Explorer can print; nullopt for non-mass units
 // (ct is a mass unit: 0.2 g; "N" is force, not mass).
 std::optional<double> grams_per_unit(std::string_view unit);
+// A reading in grams: value times grams_per_unit(unit); nullopt for a unit that is not a mass.
+// The one conversion from the balance's unit: the analysis, exports and reports all use it.
+std::optional<double> to_grams(double value, std::string_view unit);
 
 // ---- commands (host -> balance), each terminated with CR LF ---------------------------------
 

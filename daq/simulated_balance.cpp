@@ -84,7 +84,9 @@ SimulatedBalance::SimulatedBalance(MassFunction mass_g, SimulatedBalanceConfig c
     display_g_ = mass_g_(0.0);
 }
 
-void SimulatedBalance::set_script(std::vector<std::pair<double, std::string>> lines, double speed) {
+void SimulatedBalance::set_script(std::vector<std::pair<double, std::string>> lines, double speed,
+                                  std::string uid) {
+    script_uid_ = std::move(uid);
     if (!(speed > 0))
         throw std::invalid_argument(fmt::format("replay speed must be > 0, not {}", speed));
     script_ = std::move(lines);
@@ -212,9 +214,13 @@ std::string SimulatedBalance::handle_clean(std::string_view command, double now_
         streaming_ = false;
         return ok;
     }
-    if (c == "PV")
-        return fmt::format("{} {} siloflux {}\r\n", config_.model, script_ ? "REPLAY" : "SIMULATED",
-                           version_string);
+    if (c == "PV") {
+        if (script_)  // what is replayed, and how fast: a recorder keeps both with the copy
+            return fmt::format("{} REPLAY siloflux {} trial={} speed={:g}\r\n", config_.model,
+                               version_string, script_uid_.empty() ? "-" : script_uid_,
+                               script_speed_);
+        return fmt::format("{} SIMULATED siloflux {}\r\n", config_.model, version_string);
+    }
     if (c == "PSN") return config_.serial + "\r\n";
     if (c == "PU") return std::string(display_units[std::clamp(unit_index_, 0, 6)]) + "\r\n";
     if (c == "PM")

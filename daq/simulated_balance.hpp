@@ -86,8 +86,11 @@ class SimulatedBalance {
     SimulatedBalance(MassFunction mass_g, SimulatedBalanceConfig config);
 
     // Replay mode: instead of readings of the mass function, stream these lines (terminator
-    // removed) at their times (s since the clock started) divided by `speed`; PV says REPLAY.
-    void set_script(std::vector<std::pair<double, std::string>> lines, double speed);
+    // removed) at their times (s since the clock started) divided by `speed`; PV says REPLAY,
+    // with the replayed trial's uid and the speed ("EX602 REPLAY siloflux 0.1.0 trial=UID
+    // speed=2"), so that a recorder can mark what it records as a copy.
+    void set_script(std::vector<std::pair<double, std::string>> lines, double speed,
+                    std::string uid = {});
     bool script_done() const { return script_ && next_line_ >= script_->size(); }
 
     // Bytes from the host, at host time `now_s` (any monotonic origin): framed into command
@@ -157,6 +160,7 @@ class SimulatedBalance {
     std::string handle_clean(std::string_view command, double now_s);
     std::optional<std::vector<std::pair<double, std::string>>> script_;
     double script_speed_ = 1.0;
+    std::string script_uid_;
     std::size_t next_line_ = 0;
 };
 

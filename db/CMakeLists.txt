@@ -1,2 +1,2 @@
-siloflux_library(db SOURCES database.cpp schema.cpp trials.cpp catalog.cpp
+siloflux_library(db SOURCES database.cpp schema.cpp trials.cpp catalog.cpp analyses.cpp
   DEPS SQLiteCpp SQLite::SQLite3 fmt::fmt nlohmann_json::nlohmann_json)

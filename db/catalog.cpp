@@ -6,6 +6,8 @@
 
 #include <charconv>
 #include <cmath>
+#include <string_view>
+#include <utility>
 
 namespace siloflux::db {
 
@@ -39,6 +41,19 @@ bool name_exists(Database& db, const char* table, const std::string& name) {
     SQLite::Statement q(db.sql(), fmt::format("SELECT 1 FROM {} WHERE name = ?", table));
     q.bind(1, name);
     return q.executeStep();
+}
+
+// Names are unique across grains, apertures and silos, so that `catalog show NAME` and every
+// --grain/--aperture/--silo mean one thing: a name another kind has is refused.
+void require_unused_elsewhere(Database& db, const char* table, const std::string& name) {
+    static const std::pair<const char*, const char*> kinds[] = {
+        {"grains", "a grain batch"}, {"apertures", "an aperture"}, {"silos", "a silo"}};
+    for (const auto& [t, what] : kinds)
+        if (std::string_view(t) != table && name_exists(db, t, name))
+            throw BadInput(fmt::format(
+                "'{}' is the name of {} already: catalog names are unique across grains, "
+                "apertures and silos",
+                name, what));
 }
 
 void check_grain(const Grain& g) {
@@ -105,6 +120,7 @@ constexpr const char* on_name_conflict = " ON CONFLICT(name) DO NOTHING";
 
 std::int64_t add_grain(Database& db, const Grain& g) {
     check_grain(g);
+    require_unused_elsewhere(db, "grains", g.name);
     if (name_exists(db, "grains", g.name))
         throw BadInput(fmt::format("a grain batch named '{}' exists already", g.name));
     insert_grain(db, g, "");
@@ -113,6 +129,7 @@ std::int64_t add_grain(Database& db, const Grain& g) {
 
 std::int64_t add_aperture(Database& db, const Aperture& a) {
     check_aperture(a);
+    require_unused_elsewhere(db, "apertures", a.name);
     if (name_exists(db, "apertures", a.name))
         throw BadInput(fmt::format("an aperture named '{}' exists already", a.name));
     insert_aperture(db, a, "");
@@ -121,6 +138,7 @@ std::int64_t add_aperture(Database& db, const Aperture& a) {
 
 std::int64_t add_silo(Database& db, const Silo& s) {
     check_silo(s);
+    require_unused_elsewhere(db, "silos", s.name);
     if (name_exists(db, "silos", s.name))
         throw BadInput(fmt::format("a silo named '{}' exists already", s.name));
     insert_silo(db, s, "");
@@ -129,18 +147,21 @@ std::int64_t add_silo(Database& db, const Silo& s) {
 
 Grain ensure_grain(Database& db, const Grain& g) {
     check_grain(g);
+    require_unused_elsewhere(db, "grains", g.name);
     insert_grain(db, g, on_name_conflict);
     return find_grain(db, g.name);
 }
 
 Aperture ensure_aperture(Database& db, const Aperture& a) {
     check_aperture(a);
+    require_unused_elsewhere(db, "apertures", a.name);
     insert_aperture(db, a, on_name_conflict);
     return find_aperture(db, a.name);
 }
 
 Silo ensure_silo(Database& db, const Silo& s) {
     check_silo(s);
+    require_unused_elsewhere(db, "silos", s.name);
     insert_silo(db, s, on_name_conflict);
     return find_silo(db, s.name);
 }

@@ -21,10 +21,26 @@
 namespace siloflux::db {
 
 namespace schema {
-extern const std::array<std::string_view, 2> migrations;
+extern const std::array<std::string_view, 3> migrations;
 }
 
 namespace fs = std::filesystem;
+
+int recover_interrupted(Database& db);  // trials.cpp
+
+namespace {
+// A file name for an SQLite URI: '%', '?' and '#' escaped.
+std::string uri_path(const std::string& path) {
+    std::string out;
+    for (char c : path) {
+        if (c == '%' || c == '?' || c == '#')
+            out += fmt::format("%{:02X}", static_cast<unsigned char>(c));
+        else
+            out += c;
+    }
+    return out;
+}
+}  // namespace
 
 int Database::current_schema_version() { return static_cast<int>(schema::migrations.size()); }
 
@@ -40,6 +56,34 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
                         path));
     if (exists && fs::is_directory(path, ec))
         throw BadInput(fmt::format("{} is a directory, not a siloflux database", path));
+    // Where this process may not write: the file itself, or its folder (the WAL and its shared
+    // memory are made beside the file).
+    auto folder = fs::path(path).parent_path();
+    if (folder.empty()) folder = ".";
+    const bool folder_writable = in_memory || ::access(folder.c_str(), W_OK) == 0;
+    const bool file_writable = in_memory || !exists || ::access(path.c_str(), W_OK) == 0;
+    if (!in_memory && !read_only && exists && (!folder_writable || !file_writable))
+        throw BadInput(fmt::format(
+            "{} is read-only here ({} may not be written): commands that only read work on it "
+            "(trials list/show/export, analyze --no-store, report, serve); recording or storing "
+            "needs a writable copy",
+            path, file_writable ? "its folder " + folder.string() : std::string("the file")));
+    if (!in_memory && !read_only && !exists && !folder_writable && fs::exists(folder, ec))
+        throw BadInput(fmt::format("cannot create {}: its folder {} may not be written", path,
+                                   folder.string()));
+    if (read_only && !in_memory && !folder_writable) {
+        // No shared memory can be made: immutable, unless a write-ahead log was left here.
+        std::error_code e2;
+        const auto wal = fs::file_size(path + "-wal", e2);
+        const bool wal_left = !e2 && wal > 0;
+        const bool shm_there = fs::exists(path + "-shm", e2);
+        if (wal_left && !shm_there)
+            throw BadInput(fmt::format(
+                "{} has a write-ahead log ({}-wal) that cannot be read in its read-only folder "
+                "without its shared-memory file: copy the three files to a writable folder",
+                path, path));
+        immutable_ = !wal_left;
+    }
     if (!exists) {
         auto parent = fs::path(path).parent_path();
         if (!parent.empty()) {
@@ -51,10 +95,14 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
         create_complete(path);
     }
     try {
-        db_ = std::make_unique<SQLite::Database>(
-            path, read_only   ? SQLite::OPEN_READONLY
-                  : in_memory ? SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE
-                              : SQLite::OPEN_READWRITE);
+        if (immutable_)
+            db_ = std::make_unique<SQLite::Database>("file:" + uri_path(path) + "?immutable=1",
+                                                     SQLite::OPEN_READONLY | SQLite::OPEN_URI);
+        else
+            db_ = std::make_unique<SQLite::Database>(
+                path, read_only   ? SQLite::OPEN_READONLY
+                      : in_memory ? SQLite::OPEN_READWRITE | SQLite::OPEN_CREATE
+                                  : SQLite::OPEN_READWRITE);
         db_->setBusyTimeout(busy_timeout_ms);
         // Reading the schema is the first access: a file that is not SQLite fails here.
         // One read transaction: an older file being upgraded by another process is seen before
@@ -72,10 +120,11 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
                 version, current_schema_version()));
         if (read_only) {
             if (version < current_schema_version())
-                throw BadInput(
-                    fmt::format("{} has schema version {}; this siloflux reads {}: upgrade it once "
-                                "with any writing command (e.g. `siloflux trials list --db {}`)",
-                                path, version, current_schema_version(), path));
+                throw OlderSchema(fmt::format(
+                    "{} has schema version {}; this siloflux reads {}: upgrade it once with a "
+                    "command that writes (e.g. `siloflux catalog list --db {}` where the file "
+                    "may be written)",
+                    path, version, current_schema_version(), path));
             return;
         }
         db_->exec("PRAGMA journal_mode=WAL");
@@ -83,6 +132,7 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
                                                  : "PRAGMA synchronous=NORMAL");
         db_->exec("PRAGMA foreign_keys=ON");
         if (version < current_schema_version()) migrate(*db_);
+        if (!in_memory) recover_interrupted(*this);
     } catch (const SQLite::Exception& e) {
         throw BadInput(fmt::format("cannot use {} as a siloflux database: {}", path, e.what()));
     }

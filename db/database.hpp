@@ -17,6 +17,13 @@ class BadInput : public std::runtime_error {
     using std::runtime_error::runtime_error;
 };
 
+// A read-only open of a file made by an older siloflux: it must be upgraded first (by a command
+// that opens it for writing).
+class OlderSchema : public BadInput {
+  public:
+    using BadInput::BadInput;
+};
+
 enum class Durability {
     full,    // synchronous=FULL: bench acquisition; a power cut loses at most the last commit
     normal,  // synchronous=NORMAL: bulk imports and replays
@@ -32,7 +39,17 @@ class Database {
   public:
     // Opens (or creates) the file, checks that it is a siloflux database and upgrades an older
     // schema. Throws BadInput for a missing, foreign or newer file.
+    //
+    // read_only: nothing is written, not even the WAL's shared memory where it cannot be made:
+    // a file in a folder this process may not write (an archive, a write-protected share, a
+    // USB stick) is opened immutable (SQLite's immutable=1), which is exact when no write-ahead
+    // log is left beside it; one that is left there is read through if its shared-memory file
+    // exists too, else refused with the reason. immutable() then says so.
+    // existing, create: a file or folder that may not be written is refused with that reason;
+    // the trials left without a stop by a recorder that died are recovered (recover_interrupted)
+    // by this, the next command that writes.
     Database(const std::string& path, OpenMode mode, Durability durability = Durability::full);
+    bool immutable() const { return immutable_; }
 
     SQLite::Database& sql() { return *db_; }
     const std::string& path() const { return path_; }
@@ -49,6 +66,7 @@ class Database {
     static void create_complete(const std::string& path);
     std::string path_;
     std::unique_ptr<SQLite::Database> db_;
+    bool immutable_ = false;
 };
 
 // The default database when no --db is given: $SILOFLUX_DB, else

@@ -5,9 +5,9 @@
 
 namespace siloflux::db::schema {
 
-extern const std::array<std::string_view, 2> migrations;
+extern const std::array<std::string_view, 3> migrations;
 
-const std::array<std::string_view, 2> migrations{
+const std::array<std::string_view, 3> migrations{
     // 0 -> 1: catalog, trial documents (start, samples, raw lines, events, stop), recorder
     // heartbeats, exclusions and analysis records.
     R"sql(
@@ -132,6 +132,20 @@ CREATE TABLE plan (
     aperture_id INTEGER NOT NULL REFERENCES apertures(id),
     repeats     INTEGER NOT NULL CHECK (repeats >= 1),
     PRIMARY KEY (grain_id, aperture_id)
+);
+)sql",
+    // 2 -> 3: what a copy of a trial copies (a replay, a reparse, an import of a siloflux export),
+    // the original's uid, and the copy's clock (a replay played faster and recorded again
+    // compresses time); the trials deleted, so that their ids are never given again.
+    R"sql(
+ALTER TABLE trials ADD COLUMN copy_kind TEXT CHECK (copy_kind IN ('replay','reparse','import'));
+ALTER TABLE trials ADD COLUMN copy_of_uid TEXT;
+ALTER TABLE trials ADD COLUMN time_scale REAL CHECK (time_scale > 0);
+CREATE INDEX trials_copy_of ON trials(copy_of_uid);
+CREATE TABLE deleted_trials (
+    id          INTEGER PRIMARY KEY,
+    uid         TEXT NOT NULL,
+    deleted_utc TEXT NOT NULL
 );
 )sql",
 };

@@ -14,6 +14,7 @@
 #include <tuple>
 
 #include "config.hpp"
+#include "db/catalog.hpp"
 
 namespace siloflux::db {
 
@@ -61,6 +62,29 @@ void bind_text_or_null(SQLite::Statement& st, int i, const std::string& s) {
         st.bind(i, s);
 }
 
+}  // namespace
+
+const char* to_string(CopyKind k) {
+    switch (k) {
+        case CopyKind::replay:
+            return "replay";
+        case CopyKind::reparse:
+            return "reparse";
+        case CopyKind::import:
+            return "import";
+    }
+    return "replay";
+}
+
+std::optional<CopyKind> parse_copy_kind(std::string_view s) {
+    if (s == "replay") return CopyKind::replay;
+    if (s == "reparse") return CopyKind::reparse;
+    if (s == "import") return CopyKind::import;
+    return std::nullopt;
+}
+
+namespace {
+
 std::string derive_status(bool has_stop, const std::string& stop_status, bool has_recorder,
                           long pid, const std::string& pid_start, const std::string& host,
                           double heartbeat) {
@@ -76,7 +100,7 @@ std::string derive_status(bool has_stop, const std::string& stop_status, bool ha
 
 const char* status_sql =
     "SELECT t.id, s.status, r.pid, r.pid_start, r.host, r.heartbeat_unix_s, "
-    "s.trial_id IS NOT NULL, r.trial_id IS NOT NULL FROM trials t "
+    "s.trial_id IS NOT NULL, r.trial_id IS NOT NULL, t.uid FROM trials t "
     "LEFT JOIN trial_stops s ON s.trial_id = t.id LEFT JOIN recorders r ON r.trial_id = t.id";
 
 std::string row_status(SQLite::Statement& q, int first) {
@@ -130,11 +154,14 @@ TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::millise
         SQLite::Transaction tx(sql, SQLite::TransactionBehavior::IMMEDIATE);
         SQLite::Statement ins(
             sql,
-            "INSERT INTO trials (uid, created_utc, source, grain_id, aperture_id, "
+            "INSERT INTO trials (id, uid, created_utc, source, grain_id, aperture_id, "
             "silo_id, balance_id, fill_kg, tare_g, drop_height_mm, operator, notes, "
             "temperature_c, humidity_pct, siloflux_version, command, settings_json, "
-            "scenario_json, seed, parent_trial_id) VALUES "
-            "(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
+            "scenario_json, seed, parent_trial_id, copy_kind, copy_of_uid, time_scale) VALUES "
+            // The next id after every id ever given, the deleted ones too: never reused.
+            "((SELECT coalesce(max(m), 0) + 1 FROM (SELECT max(id) AS m FROM trials UNION ALL "
+            "SELECT max(id) FROM deleted_trials)),"
+            "?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
         ins.bind(1, uid_);
         ins.bind(2, utc_now_iso());
         ins.bind(3, s.source);
@@ -155,6 +182,12 @@ TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::millise
         bind_text_or_null(ins, 18, s.scenario_json);
         bind_opt(ins, 19, s.seed);
         bind_opt(ins, 20, s.parent_trial_id);
+        if (s.copy_kind)
+            ins.bind(21, to_string(*s.copy_kind));
+        else
+            ins.bind(21);
+        bind_text_or_null(ins, 22, s.copy_of_uid);
+        bind_opt(ins, 23, s.time_scale);
         ins.exec();
         id_ = sql.getLastInsertRowid();
         SQLite::Statement rec(sql,
@@ -352,12 +385,22 @@ void TrialWriter::finish(const TrialStop& given) {
 int recover_interrupted(Database& db) {
     auto& sql = db.sql();
     std::vector<std::int64_t> dead;
+    std::vector<std::string> uids;
     {
         SQLite::Statement q(sql, std::string(status_sql) + " WHERE s.trial_id IS NULL");
         while (q.executeStep())
-            if (row_status(q, 1) == "interrupted") dead.push_back(q.getColumn(0).getInt64());
+            if (row_status(q, 1) == "interrupted") {
+                dead.push_back(q.getColumn(0).getInt64());
+                uids.push_back(q.getColumn(8).getString());
+            }
     }
     if (dead.empty()) return 0;
+    // The dead recorders' disk-full reserves (TrialWriter) go with them.
+    for (const auto& uid : uids) {
+        std::error_code ec;
+        if (!db.path().empty() && db.path() != ":memory:")
+            std::filesystem::remove(db.path() + ".reserve-" + uid, ec);
+    }
     SQLite::Transaction tx(sql, SQLite::TransactionBehavior::IMMEDIATE);
     for (auto id : dead) {
         SQLite::Statement n(sql, "SELECT count(*), max(t_s) FROM samples WHERE trial_id = ?");
@@ -390,7 +433,57 @@ int recover_interrupted(Database& db) {
     return static_cast<int>(dead.size());
 }
 
-std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& f) {
+namespace {
+
+// A UTC time as --since/--until take it: YYYY-MM-DD, optionally followed by THH:MM, :SS and
+// .fff (a space for the T, and a trailing Z, allowed). Returns it as the trials' created_utc
+// is written (T, no Z), or throws BadInput naming it.
+std::string check_date(std::string text, const char* what) {
+    auto bad = [&](const char* why) {
+        return BadInput(fmt::format(
+            "{} '{}' is not a date ({}): give YYYY-MM-DD, or YYYY-MM-DDTHH:MM[:SS] (UTC)", what,
+            text, why));
+    };
+    std::string s = text;
+    if (!s.empty() && (s.back() == 'Z' || s.back() == 'z')) s.pop_back();
+    if (s.size() > 10 && s[10] == ' ') s[10] = 'T';
+    auto digits = [&](std::size_t at, std::size_t n) {
+        if (at + n > s.size()) return -1;
+        int v = 0;
+        for (std::size_t k = at; k < at + n; ++k) {
+            if (s[k] < '0' || s[k] > '9') return -1;
+            v = v * 10 + (s[k] - '0');
+        }
+        return v;
+    };
+    const int y = digits(0, 4), mo = digits(5, 2), d = digits(8, 2);
+    if (s.size() < 10 || y < 0 || mo < 0 || d < 0 || s[4] != '-' || s[7] != '-')
+        throw bad("not YYYY-MM-DD");
+    if (mo < 1 || mo > 12) throw bad("no such month");
+    static const int days[] = {31, 29, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31};
+    const bool leap = (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
+    if (d < 1 || d > days[mo - 1] || (mo == 2 && d == 29 && !leap)) throw bad("no such day");
+    if (s.size() == 10) return s;
+    const int h = digits(11, 2), mi = digits(14, 2);
+    if (s[10] != 'T' || h < 0 || mi < 0 || s.size() < 16 || s[13] != ':')
+        throw bad("the time is not THH:MM");
+    if (h > 23 || mi > 59) throw bad("no such time");
+    if (s.size() == 16) return s;
+    const int sec = digits(17, 2);
+    if (s[16] != ':' || sec < 0 || sec > 59) throw bad("the seconds are not :SS");
+    if (s.size() == 19) return s;
+    if (s[19] != '.' || s.size() == 20 || s.size() > 29 || digits(20, s.size() - 20) < 0)
+        throw bad("the fraction is not .fff");
+    return s;
+}
+
+}  // namespace
+
+std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& given) {
+    TrialFilter f = given;
+    if (f.since_utc) f.since_utc = check_date(*f.since_utc, "--since");
+    if (f.until_utc) f.until_utc = check_date(*f.until_utc, "--until");
+    if (f.grain) find_grain(db, *f.grain);  // an unknown grain is named, not taken for "none"
     std::string sql =
         "SELECT t.id, s.status, r.pid, r.pid_start, r.host, r.heartbeat_unix_s, "
         "s.trial_id IS NOT NULL, r.trial_id IS NOT NULL, "
@@ -398,10 +491,12 @@ std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& f) {
         "(SELECT count(*) FROM samples x WHERE x.trial_id = t.id), "
         "coalesce(s.bad_line_count, (SELECT count(*) FROM raw_lines y WHERE y.trial_id = t.id "
         "AND y.kind = 'unknown')), e.trial_id IS NOT NULL, e.reason, s.reason, g.rho_kg_m3, "
-        "g.phi_cyl "
+        "g.phi_cyl, coalesce(si.name, ''), coalesce(t.operator, ''), coalesce(t.notes, ''), "
+        "t.parent_trial_id, coalesce(t.copy_kind, ''), coalesce(t.copy_of_uid, ''), t.time_scale "
         "FROM trials t LEFT JOIN trial_stops s ON s.trial_id = t.id "
         "LEFT JOIN recorders r ON r.trial_id = t.id "
         "LEFT JOIN grains g ON g.id = t.grain_id LEFT JOIN apertures a ON a.id = t.aperture_id "
+        "LEFT JOIN silos si ON si.id = t.silo_id "
         "LEFT JOIN exclusions e ON e.trial_id = t.id WHERE 1=1";
     // Each clause comes with its value; they are bound in the order they were added.
     struct Bind {
@@ -472,9 +567,65 @@ std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& f) {
         t.reason = q.getColumn(20).getString();
         t.rho_kg_m3 = opt(21);
         t.phi_cyl = opt(22);
+        t.silo = q.getColumn(23).getString();
+        t.operator_name = q.getColumn(24).getString();
+        t.notes = q.getColumn(25).getString();
+        if (!q.getColumn(26).isNull()) t.parent_trial_id = q.getColumn(26).getInt64();
+        t.copy_kind = parse_copy_kind(q.getColumn(27).getString());
+        t.copy_of_uid = q.getColumn(28).getString();
+        t.time_scale = opt(29);
         out.push_back(std::move(t));
     }
     return out;
+}
+
+TrialStart load_trial_start(Database& db, std::int64_t id) {
+    SQLite::Statement q(
+        db.sql(),
+        "SELECT source, grain_id, aperture_id, silo_id, balance_id, parent_trial_id, "
+        "seed, fill_kg, tare_g, drop_height_mm, temperature_c, humidity_pct, "
+        "coalesce(operator,''), coalesce(notes,''), coalesce(command,''), "
+        "coalesce(settings_json,'{}'), coalesce(scenario_json,''), "
+        "coalesce(copy_kind,''), coalesce(copy_of_uid,''), time_scale "
+        "FROM trials WHERE id = ?");
+    q.bind(1, id);
+    if (!q.executeStep()) throw BadInput(fmt::format("no trial {} in {}", id, db.path()));
+    auto oid = [&](int c) -> std::optional<std::int64_t> {
+        if (q.getColumn(c).isNull()) return std::nullopt;
+        return q.getColumn(c).getInt64();
+    };
+    auto od = [&](int c) -> std::optional<double> {
+        if (q.getColumn(c).isNull()) return std::nullopt;
+        return q.getColumn(c).getDouble();
+    };
+    TrialStart s;
+    s.source = q.getColumn(0).getString();
+    s.grain_id = oid(1), s.aperture_id = oid(2), s.silo_id = oid(3), s.balance_id = oid(4);
+    s.parent_trial_id = oid(5), s.seed = oid(6);
+    s.fill_kg = od(7), s.tare_g = od(8), s.drop_height_mm = od(9), s.temperature_c = od(10);
+    s.humidity_pct = od(11);
+    s.operator_name = q.getColumn(12).getString();
+    s.notes = q.getColumn(13).getString();
+    s.command = q.getColumn(14).getString();
+    s.settings_json = q.getColumn(15).getString();
+    s.scenario_json = q.getColumn(16).getString();
+    s.copy_kind = parse_copy_kind(q.getColumn(17).getString());
+    s.copy_of_uid = q.getColumn(18).getString();
+    s.time_scale = od(19);
+    return s;
+}
+
+std::string trial_version(Database& db, std::int64_t id) {
+    SQLite::Statement q(db.sql(), "SELECT siloflux_version FROM trials WHERE id = ?");
+    q.bind(1, id);
+    return q.executeStep() ? q.getColumn(0).getString() : std::string();
+}
+
+std::optional<std::int64_t> trial_id_of_uid(Database& db, const std::string& uid) {
+    SQLite::Statement q(db.sql(), "SELECT id FROM trials WHERE uid = ?");
+    q.bind(1, uid);
+    if (!q.executeStep()) return std::nullopt;
+    return q.getColumn(0).getInt64();
 }
 
 TrialSummary find_trial(Database& db, const std::string& key) {
@@ -529,6 +680,13 @@ void delete_trial(Database& db, std::int64_t id) {
         st.bind(1, t.id);
         st.exec();
     }
+    SQLite::Statement gone(db.sql(),
+                           "INSERT INTO deleted_trials (id, uid, deleted_utc) VALUES (?,?,?)");
+    gone.bind(1, t.id);
+    gone.bind(2, t.uid);
+    gone.bind(3, utc_now_iso());
+    gone.exec();
+    // Its copies keep the uid of what they copy (copy_of_uid); only the link goes.
     SQLite::Statement children(
         db.sql(), "UPDATE trials SET parent_trial_id = NULL WHERE parent_trial_id = ?");
     children.bind(1, t.id);
@@ -565,43 +723,6 @@ std::vector<PlanEntry> list_plan(Database& db) {
                        q.getColumn(4).getDouble(), q.getColumn(5).getDouble(),
                        q.getColumn(6).getInt()});
     return out;
-}
-
-std::vector<CoverageRow> coverage(Database& db, int default_repeats) {
-    if (default_repeats < 1 || default_repeats > 1000)
-        throw BadInput(fmt::format("repeats must be 1 to 1000, not {}", default_repeats));
-    std::vector<CoverageRow> rows;
-    for (auto& p : list_plan(db)) rows.push_back({p, 0, 0, true});
-    // Good trials per pair: complete and not excluded (status is derived, so count in C++).
-    SQLite::Statement q(db.sql(),
-                        "SELECT t.id, t.grain_id, t.aperture_id, g.name, a.name, g.d_mm, a.D_mm "
-                        "FROM trials t JOIN grains g ON g.id = t.grain_id "
-                        "JOIN apertures a ON a.id = t.aperture_id "
-                        "JOIN trial_stops s ON s.trial_id = t.id "
-                        "LEFT JOIN exclusions e ON e.trial_id = t.id "
-                        "WHERE s.status = 'complete' AND e.trial_id IS NULL");
-    while (q.executeStep()) {
-        auto gid = q.getColumn(1).getInt64(), aid = q.getColumn(2).getInt64();
-        auto it = std::find_if(rows.begin(), rows.end(), [&](const CoverageRow& r) {
-            return r.pair.grain_id == gid && r.pair.aperture_id == aid;
-        });
-        if (it == rows.end()) {
-            rows.push_back(
-                {{gid, aid, q.getColumn(3).getString(), q.getColumn(4).getString(),
-                  q.getColumn(5).getDouble(), q.getColumn(6).getDouble(), default_repeats},
-                 0,
-                 0,
-                 false});
-            it = rows.end() - 1;
-        }
-        ++it->good;
-    }
-    for (auto& r : rows) r.missing = std::max(0, r.pair.repeats - r.good);
-    std::sort(rows.begin(), rows.end(), [](const CoverageRow& a, const CoverageRow& b) {
-        return std::tie(a.pair.d_mm, a.pair.D_mm, a.pair.grain) <
-               std::tie(b.pair.d_mm, b.pair.D_mm, b.pair.grain);
-    });
-    return rows;
 }
 
 SampleSeries load_samples(Database& db, std::int64_t trial_id) {
@@ -651,6 +772,54 @@ SampleSeries load_samples(Database& db, std::int64_t trial_id) {
     sqlite3_finalize(st);
     if (rc != SQLITE_DONE) throw SQLite::Exception(h, rc);
     return s;
+}
+
+std::vector<std::pair<double, std::string>> load_trial_lines(Database& db, std::int64_t trial_id) {
+    SQLite::Statement q(
+        db.sql(),
+        "SELECT t_s, raw, 0 AS k, seq FROM samples WHERE trial_id = ? UNION ALL "
+        "SELECT t_s, raw, 1, rowid FROM raw_lines WHERE trial_id = ? ORDER BY 1, 3, 4");
+    q.bind(1, trial_id);
+    q.bind(2, trial_id);
+    std::vector<std::pair<double, std::string>> out;
+    while (q.executeStep())
+        out.emplace_back(q.getColumn(0).getDouble(), q.getColumn(1).getString());
+    return out;
+}
+
+std::vector<SampleRow> load_sample_rows(Database& db, std::int64_t trial_id) {
+    SQLite::Statement q(db.sql(),
+                        "SELECT seq, t_s, wall_unix_s, value, unit, stable, raw FROM samples "
+                        "WHERE trial_id = ? ORDER BY seq");
+    q.bind(1, trial_id);
+    std::vector<SampleRow> out;
+    while (q.executeStep())
+        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getDouble(),
+                       q.getColumn(2).getDouble(), q.getColumn(3).getDouble(),
+                       q.getColumn(4).getString(), q.getColumn(5).getInt() != 0,
+                       q.getColumn(6).getString()});
+    return out;
+}
+
+std::vector<RawLineRecord> load_raw_lines(Database& db, std::int64_t trial_id) {
+    SQLite::Statement q(db.sql(),
+                        "SELECT t_s, kind, raw FROM raw_lines WHERE trial_id = ? ORDER BY rowid");
+    q.bind(1, trial_id);
+    std::vector<RawLineRecord> out;
+    while (q.executeStep())
+        out.push_back(
+            {q.getColumn(0).getDouble(), q.getColumn(1).getString(), q.getColumn(2).getString()});
+    return out;
+}
+
+std::vector<std::string> load_sample_raw(Database& db, std::int64_t trial_id, int n) {
+    SQLite::Statement q(db.sql(),
+                        "SELECT raw FROM samples WHERE trial_id = ? ORDER BY seq LIMIT ?");
+    q.bind(1, trial_id);
+    q.bind(2, n);
+    std::vector<std::string> out;
+    while (q.executeStep()) out.push_back(q.getColumn(0).getString());
+    return out;
 }
 
 std::vector<EventRecord> load_events(Database& db, std::int64_t trial_id) {

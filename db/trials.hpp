@@ -17,6 +17,10 @@
 
 namespace siloflux::db {
 
+enum class CopyKind { replay, reparse, import };
+const char* to_string(CopyKind k);
+std::optional<CopyKind> parse_copy_kind(std::string_view s);  // nullopt for anything else
+
 struct TrialStart {
     std::string source = "bench";  // bench | simulation | replay | liggghts | import
     std::optional<std::int64_t> grain_id, aperture_id, silo_id, balance_id, parent_trial_id, seed;
@@ -24,6 +28,13 @@ struct TrialStart {
     std::string operator_name, notes, command;
     std::string settings_json = "{}";  // acquisition settings: port, baud, mode, balance...
     std::string scenario_json;         // simulations: the scenario
+    // A copy of a discharge recorded before (a replay, a reparse of its capture, an import of a
+    // siloflux export): what kind, the original's uid (also when it is not in this database),
+    // and the copy's clock against the original's (2: played twice as fast and recorded in
+    // real time; 1: the original times). A campaign counts one trial per discharge.
+    std::optional<CopyKind> copy_kind;
+    std::string copy_of_uid;
+    std::optional<double> time_scale;
 };
 
 struct SampleRow {
@@ -151,9 +162,23 @@ struct TrialSummary {
     std::int64_t samples = 0, bad_lines = 0;
     bool excluded = false;
     std::string exclusion_reason;
+    std::string silo, operator_name, notes;
+    std::optional<std::int64_t> parent_trial_id;
+    std::optional<CopyKind> copy_kind;
+    std::string copy_of_uid;
+    std::optional<double> time_scale;
+    // The uid of the discharge this trial records: its own, or the original's for a copy.
+    const std::string& discharge_uid() const { return copy_of_uid.empty() ? uid : copy_of_uid; }
 };
 
 std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& filter = {});
+// A trial's start document as it was written (catalog ids, fill, metadata, settings, copy
+// fields). Throws BadInput for an unknown id.
+TrialStart load_trial_start(Database& db, std::int64_t id);
+// The siloflux version that recorded the trial.
+std::string trial_version(Database& db, std::int64_t id);
+// The trial with this uid, if this database has it.
+std::optional<std::int64_t> trial_id_of_uid(Database& db, const std::string& uid);
 // By integer id or uid. Throws BadInput naming the id when there is no such trial.
 TrialSummary find_trial(Database& db, const std::string& id_or_uid);
 
@@ -173,16 +198,6 @@ struct PlanEntry {
 void set_plan(Database& db, std::int64_t grain_id, std::int64_t aperture_id, int repeats);
 std::vector<PlanEntry> list_plan(Database& db);
 
-struct CoverageRow {
-    PlanEntry pair;
-    int good = 0;         // complete and not excluded
-    int missing = 0;      // repeats still needed
-    bool planned = true;  // false: a pair with trials but not in the plan
-};
-// The plan's pairs (and any other pair that has trials), with their good trials. Pairs not in
-// the plan need `default_repeats`.
-std::vector<CoverageRow> coverage(Database& db, int default_repeats = 3);
-
 struct SampleSeries {
     std::vector<double> t_s, value;
     std::vector<std::uint8_t> unit_id;  // index into units, per sample
@@ -192,6 +207,19 @@ struct SampleSeries {
     std::size_t size() const { return t_s.size(); }
 };
 SampleSeries load_samples(Database& db, std::int64_t trial_id);
+// Every line of a trial as it arrived, samples and the other lines, in time order (the samples
+// first at equal times): (t_s, raw escaped as stored). What a replay plays.
+std::vector<std::pair<double, std::string>> load_trial_lines(Database& db, std::int64_t trial_id);
+// Every sample as stored, in order (exports).
+std::vector<SampleRow> load_sample_rows(Database& db, std::int64_t trial_id);
+struct RawLineRecord {
+    double t_s = 0;
+    std::string kind, raw;
+};
+// The lines that were not readings, in the order they arrived.
+std::vector<RawLineRecord> load_raw_lines(Database& db, std::int64_t trial_id);
+// The raw lines (escaped, as stored) of a trial's first `n` samples.
+std::vector<std::string> load_sample_raw(Database& db, std::int64_t trial_id, int n);
 
 struct EventRecord {
     std::optional<double> t_s;

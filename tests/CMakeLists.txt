@@ -44,7 +44,7 @@ add_dependencies(test_cli siloflux)
 siloflux_test(test_report SOURCES test_report.cpp process.cpp DEPS siloflux::db siloflux::analysis
   nlohmann_json::nlohmann_json)
 add_dependencies(test_report siloflux)
-siloflux_test(test_replay_import SERIAL SOURCES test_replay_import.cpp process.cpp DEPS siloflux::db
+siloflux_test(test_replay_import SERIAL SOURCES test_replay_import.cpp process.cpp DEPS siloflux::db siloflux::daq
   nlohmann_json::nlohmann_json)
 add_dependencies(test_replay_import siloflux)
 siloflux_test(test_pipeline SERIAL SOURCES test_pipeline.cpp DEPS siloflux_app)

@@ -294,6 +294,67 @@ TEST_CASE("a trial with two clogs is intermittent, each clog with its time and d
     no_nan(r);
 }
 
+TEST_CASE(
+    "a clog inside the mass window: Q of the flowing parts, the stop left out, the bounds kept") {
+    // 150 g/s stopping for 2.5 s when 1 kg has left (inside the 0.5-2 kg window). Fitting
+    // the whole window gave 0.1188 kg/s (21 % low), curvature 1.28 and a window from 0.559 to
+    // 2.152 kg, past its bounds.
+    Synth s;
+    s.Q_kg_s = 0.15;
+    s.fill_kg = 5.0;
+    s.duration = 30.0;
+    s.stops = {{1.0 / 0.15 + 0.15, 2.5}};  // 1 kg out (the onset's 0.15 s of lag included)
+    auto r = run(s);
+    REQUIRE(r.ok);
+    INFO(r.message);
+    CHECK(r.classification == "intermittent");
+    CHECK(r.rule == WindowRule::mass);
+    CHECK(r.stops_in_window == 1);
+    REQUIRE(r.window_gaps.size() == 1);
+    // Within 1 %: the flowing parts follow the true Q; the window's ends are the first samples
+    // past its bounds (0.15 kg/s at 10 Hz: 15 g a sample, so within 0.02 kg of them).
+    CHECK(r.Q_kg_s == Approx(0.15).epsilon(0.01));
+    CHECK(r.m0_kg >= 0.5 - 0.02);
+    CHECK(r.m0_kg <= 0.5 + 0.02);
+    CHECK(r.m1_kg <= 2.0);
+    CHECK(r.m1_kg >= 2.0 - 0.02);
+    // The mean over the window with the stop: 1.5 kg over 10 s of flow and 2.5 s stopped.
+    CHECK(r.Q_with_stops_kg_s == Approx(1.5 / (10.0 + 2.5)).epsilon(0.03));
+    CHECK(std::abs(r.curvature) < curvature_flag);
+    CHECK(std::find(r.flags.begin(), r.flags.end(), "curved_window") == r.flags.end());
+    CHECK(r.dof > 3);
+    no_nan(r);
+    // Without the stop, the same record's window has no gap and a plain line.
+    s.stops.clear();
+    auto plain = run(s);
+    CHECK(plain.classification == "steady");
+    CHECK(plain.window_gaps.empty());
+    CHECK(plain.Q_kg_s == Approx(0.15).epsilon(0.005));
+}
+
+TEST_CASE("a window that is not a line is flagged") {
+    // The flux halves half-way through the window (a silo that runs nearly empty): the slope
+    // changes by far more than 10 % across it.
+    // 0.2 kg/s until 1 kg has left, 0.1 kg/s after: the slope halves inside the 0.5-2 kg window.
+    std::vector<double> t, m;
+    std::mt19937_64 rng(5);
+    std::normal_distribution<double> n01(0, 1);
+    for (int i = 0; i < 400; ++i) {
+        const double ti = 0.1 * i;
+        t.push_back(ti);
+        const double tau = ti - 2.0;
+        m.push_back((tau <= 0  ? 0.0
+                     : tau < 5 ? 0.2 * tau
+                               : 1.0 + 0.1 * (tau - 5)) +
+                    1e-4 * n01(rng));
+    }
+    auto r = analyse_flux(t, m, std::nullopt);
+    REQUIRE(r.ok);
+    CHECK(std::abs(r.curvature) > curvature_flag);
+    CHECK(std::find(r.flags.begin(), r.flags.end(), "curved_window") != r.flags.end());
+    CHECK_THAT(r.message, Catch::Contains("curved_window"));
+}
+
 TEST_CASE("a reconnect gap in the record is neither a clog nor a bias") {
     Synth s;
     s.Q_kg_s = 0.1;

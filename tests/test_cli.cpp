@@ -200,22 +200,29 @@ TEST_CASE("CSV export round trip: every value, unit, flag and time comes back") 
     std::ifstream f(out);
     std::string header;
     std::getline(f, header);
-    CHECK(header == "trial_id,trial_uid,seq,t_s,wall_time_utc,value,unit,mass_g,stable,raw");
+    CHECK(header ==
+          "trial_id,trial_uid,seq,t_s,wall_time_utc,value,unit,mass_g,stable,raw,event,note");
     db::Database d(db_path, db::OpenMode::existing);
     SQLite::Statement q(
         d.sql(),
         "SELECT seq, t_s, value, unit, stable, raw FROM samples WHERE trial_id = 1 ORDER BY seq");
     std::string line;
     int rows = 0;
+    int event_rows = 0;
     while (std::getline(f, line)) {
-        REQUIRE(q.executeStep());
         std::vector<std::string> cols;
-        std::stringstream ss(line);
+        std::stringstream ss(line + ",");  // (the trailing empty note is a field too)
         std::string c;
         while (std::getline(ss, c, ',')) cols.push_back(c);
-        REQUIRE(cols.size() == 10);
+        REQUIRE(cols.size() == 12);
+        if (!cols[10].empty()) {  // an event row: its kind, no sample
+            CHECK(cols[2].empty());
+            ++event_rows;
+            continue;
+        }
+        REQUIRE(q.executeStep());
         CHECK(std::stoll(cols[2]) == q.getColumn(0).getInt64());
-        CHECK(std::stod(cols[3]) == Approx(q.getColumn(1).getDouble()).margin(5e-5));  // 4 decimals
+        CHECK(std::stod(cols[3]) == q.getColumn(1).getDouble());  // to the last digit
         CHECK(std::stod(cols[5]) == q.getColumn(2).getDouble());
         CHECK(cols[6] == q.getColumn(3).getString());
         CHECK(std::stoi(cols[8]) == q.getColumn(4).getInt());
@@ -224,6 +231,7 @@ TEST_CASE("CSV export round trip: every value, unit, flag and time comes back") 
     }
     CHECK_FALSE(q.executeStep());
     CHECK(rows > 25);
+    CHECK(event_rows >= 2);  // recording_started and recording_ended at least
     auto j = run({bin(), "trials", "export", "--db", db_path, "--all", "--format", "json"});
     REQUIRE(j.exit_code == 0);
     CHECK(nlohmann::json::parse(j.out)[0]["samples"].size() == static_cast<std::size_t>(rows));

@@ -135,20 +135,24 @@ TEST_CASE("liveness: a live recorder shows recording, a dead one interrupted, th
     w.add_sample({0, 0.0, 0.0, 1.0, "g", true, "x"});
     w.commit();
     {
-        db::Database reader(path, db::OpenMode::existing);
+        db::Database reader(path, db::OpenMode::read_only);
         CHECK(db::find_trial(reader, std::to_string(w.id())).status == "recording");
     }
     // Pretend the recorder was another process that has died: a pid that cannot exist.
     d.sql().exec("UPDATE recorders SET pid = 999999999, heartbeat_unix_s = heartbeat_unix_s - 60");
     {
-        db::Database reader(path, db::OpenMode::existing);
+        db::Database reader(path, db::OpenMode::read_only);
         auto t = db::find_trial(reader, std::to_string(w.id()));
         CHECK(t.status == "interrupted");
         CHECK(count(reader, "SELECT count(*) FROM trial_stops") == 0);  // readers never write
-        CHECK(db::recover_interrupted(reader) == 1);
-        CHECK(count(reader, "SELECT count(*) FROM events WHERE kind = 'recovered'") == 1);
-        CHECK(db::find_trial(reader, std::to_string(w.id())).status == "interrupted");
-        CHECK(db::recover_interrupted(reader) == 0);
+    }
+    {
+        // The next command that opens the file to write records the recovery, at once.
+        db::Database writer(path, db::OpenMode::existing);
+        CHECK(count(writer, "SELECT count(*) FROM trial_stops") == 1);
+        CHECK(count(writer, "SELECT count(*) FROM events WHERE kind = 'recovered'") == 1);
+        CHECK(db::find_trial(writer, std::to_string(w.id())).status == "interrupted");
+        CHECK(db::recover_interrupted(writer) == 0);
     }
 }
 
@@ -221,17 +225,23 @@ TEST_CASE("a file of the first schema (v1) with data is upgraded to the current 
         db::TrialWriter w(d, {});
         w.add_sample({0, 0.0, 0.0, 1.0, "g", true, "x"});
         w.finish({"complete", "", 1, 0});
-        // Back to what the first release wrote: no plan table, user_version 1.
-        d.sql().exec("DROP TABLE plan; PRAGMA user_version=1;");
+        // Back to what the first release wrote: no plan table, none of the copies' columns,
+        // user_version 1.
+        d.sql().exec(
+            "DROP TABLE plan; DROP TABLE deleted_trials; DROP INDEX trials_copy_of; "
+            "ALTER TABLE trials DROP COLUMN copy_kind; ALTER TABLE trials DROP COLUMN "
+            "copy_of_uid; ALTER TABLE trials DROP COLUMN time_scale; PRAGMA user_version=1;");
     }
     db::Database d(path, db::OpenMode::existing);
     CHECK(d.schema_version() == db::Database::current_schema_version());
     CHECK(d.sql().tableExists("plan"));
+    CHECK(d.sql().tableExists("deleted_trials"));
+    CHECK(db::find_trial(d, "1").status == "complete");  // read with the new columns
     CHECK(count(d, "SELECT count(*) FROM samples") == 1);
     CHECK(count(d, "SELECT count(*) FROM grains") == 5);
 }
 
-TEST_CASE("exclusions, deletion, the plan and coverage") {
+TEST_CASE("exclusions, deletion and the plan, and a deleted trial's id never given again") {
     db::Database d(":memory:", db::OpenMode::create);
     db::load_paper_catalog(d);
     auto g = db::find_grain(d, "glass-1.15");
@@ -253,23 +263,23 @@ TEST_CASE("exclusions, deletion, the plan and coverage") {
     db::set_plan(d, g.id, db::find_aperture(d, "D42.0").id, 2);
     db::exclude_trial(d, t1, "spilled");
     CHECK_THROWS_WITH(db::exclude_trial(d, t1, ""), Catch::Contains("reason"));
-    auto rows = db::coverage(d, 3);
-    REQUIRE(rows.size() == 3);  // two planned pairs and D30 with a trial but not planned
-    auto find = [&](const std::string& ap) {
-        return *std::find_if(rows.begin(), rows.end(),
-                             [&](auto& r) { return r.pair.aperture == ap; });
-    };
-    CHECK(find("D20.0").good == 1);  // one excluded, one aborted
-    CHECK(find("D20.0").missing == 2);
-    CHECK(find("D42.0").missing == 2);
-    CHECK(find("D30.0").good == 1);
-    CHECK_FALSE(find("D30.0").planned);
+    // (What the plan's pairs have of good trials is the campaign's count: test_report.)
+    auto plan = db::list_plan(d);
+    REQUIRE(plan.size() == 2);
+    CHECK(plan[0].aperture == "D20.0");
+    CHECK(plan[0].repeats == 3);
+    CHECK(plan[1].aperture == "D42.0");
+    CHECK(db::find_trial(d, std::to_string(t1)).excluded);
     db::include_trial(d, t1);
-    CHECK(db::coverage(d)[0].good == 2);
+    CHECK_FALSE(db::find_trial(d, std::to_string(t1)).excluded);
     CHECK_THROWS_WITH(db::include_trial(d, t1), Catch::Contains("not excluded"));
+    // The newest trial deleted: its id is not given to the next trial (SQLite's rowid would).
+    REQUIRE(t4 == 4);
     db::delete_trial(d, t4);
     CHECK_THROWS_AS(db::find_trial(d, std::to_string(t4)), db::BadInput);
     CHECK(count(d, "SELECT count(*) FROM samples WHERE trial_id = " + std::to_string(t4)) == 0);
+    CHECK(count(d, "SELECT count(*) FROM deleted_trials WHERE id = 4") == 1);
+    CHECK(add(a30, "complete") == 5);
     CHECK_THROWS_WITH(db::set_plan(d, g.id, a20.id, 0), Catch::Contains("repeats"));
 }
 

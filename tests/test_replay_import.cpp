@@ -5,8 +5,12 @@
 
 #include <filesystem>
 #include <fstream>
+#include <optional>
 
+#include "daq/ohaus_protocol.hpp"
+#include "db/catalog.hpp"
 #include "db/database.hpp"
+#include "db/trials.hpp"
 #include "process.hpp"
 
 using namespace siloflux;
@@ -102,6 +106,16 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
         REQUIRE(acq.exit_code == 0);
         auto j = nlohmann::json::parse(acq.out);
         CHECK(j["source"] == "replay");
+        {  // The recorder knows what it recorded: a copy of trial 1, in real time.
+            db::Database d(db_path, db::OpenMode::existing);
+            auto t = db::find_trial(d, std::to_string(j["trial_id"].get<long>()));
+            CHECK(t.copy_kind == db::CopyKind::replay);
+            CHECK(t.copy_of_uid == db::find_trial(d, "1").uid);
+            REQUIRE(t.parent_trial_id);
+            CHECK(*t.parent_trial_id == 1);
+            REQUIRE(t.time_scale);
+            CHECK(*t.time_scale == 1.0);
+        }
         auto got = rows(db_path, j["trial_id"]);
         REQUIRE(got.size() == orig.size());
         for (std::size_t i = 0; i < got.size(); ++i) {
@@ -110,6 +124,22 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
             CHECK(got[i].raw == orig[i].raw);
             CHECK(got[i].t == Approx(orig[i].t).margin(0.02));
         }
+    }
+    // Played twice as fast and recorded again: the copy says its clock is compressed.
+    {
+        test::Background player(
+            {bin(), "replay", "--db", db_path, "--trial", "1", "--to-pty", "--speed", "2"});
+        auto pport = player.first_line();
+        auto acq = run({bin(), "acquire", "--port", pport, "--db", db_path, "--duration", "2",
+                        "--quiet", "--json"});
+        INFO(acq.err);
+        REQUIRE(acq.exit_code == 0);
+        db::Database d(db_path, db::OpenMode::existing);
+        auto t = db::find_trial(
+            d, std::to_string(nlohmann::json::parse(acq.out)["trial_id"].get<long>()));
+        REQUIRE(t.time_scale);
+        CHECK(*t.time_scale == 2.0);
+        CHECK(t.copy_of_uid == db::find_trial(d, "1").uid);
     }
     // Bad captures: named with the line, nothing written.
     int before = trials(db_path);
@@ -201,5 +231,185 @@ TEST_CASE(
         run({bin(), "import", dir + "/sheet.csv", "--db", db_path, "--grain", "sand"}).exit_code ==
         2);
     CHECK(trials(db_path) == before);
+    fs::remove_all(dir);
+}
+
+namespace {
+
+struct Event {
+    std::optional<double> t;
+    std::string kind, note;
+    bool operator==(const Event&) const = default;
+};
+std::vector<Event> events(const std::string& db_path, long trial) {
+    db::Database d(db_path, db::OpenMode::existing);
+    std::vector<Event> out;
+    for (const auto& e : db::load_events(d, trial))
+        if (e.kind != "recording_ended") out.push_back({e.t_s, e.kind, e.note});
+    return out;
+}
+
+// A bench trial as a balance that paused would leave it: lines completing in one read share a
+// stamp (0.123456789 s, to the last digit), an operator's opening mark, a clog, a disconnect;
+// the catalog's grain, aperture and silo, a fill, an operator, notes.
+long paused_trial(const std::string& db_path) {
+    db::Database d(db_path, db::OpenMode::create);
+    db::load_paper_catalog(d);
+    db::TrialStart s;
+    s.source = "bench";
+    s.grain_id = db::find_grain(d, "glass-1.15").id;
+    s.aperture_id = db::find_aperture(d, "D20.0").id;
+    s.silo_id = db::find_silo(d, "steel-102").id;
+    s.fill_kg = 3.25;
+    s.operator_name = "ana";
+    s.notes = "batch dried 24 h, \"as usual\"";
+    db::TrialWriter w(d, s, std::chrono::hours(1));
+    const double times[] = {0.0, 0.1, 0.123456789, 0.123456789, 0.123456789, 0.4, 1.3, 1.4};
+    long seq = 0;
+    for (double t : times) {
+        const double v = 100.0 + 12.5 * static_cast<double>(seq);
+        const bool stable = seq != 3;
+        auto line = daq::ohaus::format_weight_line(v, "g", stable, 2);
+        w.add_sample({seq, t, 1.8e9 + t, v, "g", stable, daq::ohaus::escape_raw(line)});
+        ++seq;
+    }
+    w.add_raw_line(0.2, "header", "Explorer EX602");
+    w.add_event(0.05, "aperture_opened", "operator's mark");
+    w.add_event(0.4, "disconnected", "reading /dev/ttyUSB0 failed, comma, here");
+    w.add_event(1.2, "reconnected", "after 0.8 s");
+    w.add_event(std::nullopt, "mark", "no time");
+    w.finish({"complete", "duration", seq, 0});
+    return w.id();
+}
+
+}  // namespace
+
+TEST_CASE(
+    "trials export then import gives the trial back: equal times, events, metadata, exact times") {
+    auto dir = test::temp_dir();
+    const std::string a = dir + "/a.db", b = dir + "/b.db";
+    const long id = paused_trial(a);
+    const auto orig = rows(a, id);
+    const auto ev = events(a, id);
+    REQUIRE(orig.size() == 8);
+    REQUIRE(ev.size() == 4);
+    REQUIRE(run({bin(), "catalog", "load-paper", "--db", b}).exit_code == 0);
+    for (const char* format : {"csv", "json"}) {
+        INFO(format);
+        const std::string file = dir + "/t." + format;
+        auto ex = run({bin(), "trials", "export", std::to_string(id), "--db", a, "--format", format,
+                       "--out", file});
+        INFO(ex.err);
+        REQUIRE(ex.exit_code == 0);
+        auto im = run({bin(), "import", file, "--db", b, "--json"});
+        INFO(im.err);
+        REQUIRE(im.exit_code == 0);
+        long copy = nlohmann::json::parse(im.out)["trial_id"];
+        CHECK(rows(b, copy) == orig);  // every sample: seq, time to the bit, value, flag, raw line
+        CHECK(events(b, copy) == ev);
+        db::Database d(b, db::OpenMode::existing);
+        auto t = db::find_trial(d, std::to_string(copy));
+        db::Database da(a, db::OpenMode::existing);
+        auto o = db::find_trial(da, std::to_string(id));
+        CHECK(t.copy_kind == db::CopyKind::import);
+        CHECK(t.copy_of_uid == o.uid);        // a copy of that trial, wherever it is
+        CHECK_FALSE(t.parent_trial_id);       // (not in this database)
+        if (std::string(format) == "json") {  // the JSON export carries the metadata too
+            CHECK(t.grain == "glass-1.15");
+            CHECK(t.aperture == "D20.0");
+            CHECK(t.silo == "steel-102");
+            CHECK(t.fill_kg == Approx(3.25));
+            CHECK(t.operator_name == "ana");
+            CHECK(t.notes == o.notes);
+        }
+    }
+    // Imported again into the database that holds the original: linked to it, its catalog
+    // entries taken.
+    auto ex = run(
+        {bin(), "trials", "export", std::to_string(id), "--db", a, "--out", dir + "/again.csv"});
+    REQUIRE(ex.exit_code == 0);
+    auto im = run({bin(), "import", dir + "/again.csv", "--db", a, "--json"});
+    INFO(im.err);
+    REQUIRE(im.exit_code == 0);
+    {
+        db::Database d(a, db::OpenMode::existing);
+        auto t = db::find_trial(
+            d, std::to_string(nlohmann::json::parse(im.out)["trial_id"].get<long>()));
+        REQUIRE(t.parent_trial_id);
+        CHECK(*t.parent_trial_id == id);
+        CHECK(t.grain == "glass-1.15");
+        CHECK(t.fill_kg == Approx(3.25));
+    }
+    // Several trials in one file (--all): as many trials.
+    for (const char* format : {"csv", "json"}) {
+        const std::string file = dir + "/all." + format;
+        REQUIRE(
+            run({bin(), "trials", "export", "--all", "--db", a, "--format", format, "--out", file})
+                .exit_code == 0);
+        const int before = trials(b);
+        auto all = run({bin(), "import", file, "--db", b, "--json"});
+        INFO(format << ": " << all.err);
+        REQUIRE(all.exit_code == 0);
+        CHECK(trials(b) == before + 2);
+        CHECK(nlohmann::json::parse(all.out).size() == 2);
+    }
+    // And through an in-process replay: the events come along.
+    auto rp = run({bin(), "replay", "--db", a, "--trial", std::to_string(id), "--max", "--json"});
+    INFO(rp.err);
+    REQUIRE(rp.exit_code == 0);
+    long rid = nlohmann::json::parse(rp.out)["trial_id"];
+    CHECK(rows(a, rid) == orig);
+    CHECK(events(a, rid) == ev);
+    fs::remove_all(dir);
+}
+
+TEST_CASE(
+    "reparse checks that the capture is the trial's, and an import of a capture without readings "
+    "is refused") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/r.db", cap1 = dir + "/c1.txt", cap2 = dir + "/c2.txt";
+    REQUIRE(run({bin(), "catalog", "load-paper", "--db", db_path}).exit_code == 0);
+    test::Background scale({bin(), "sim-scale", "--flux-g-s", "60", "--open-at", "0.5"});
+    auto port = scale.first_line();
+    REQUIRE(run({bin(), "acquire", "--port", port, "--db", db_path, "--duration", "2", "--quiet",
+                 "--capture", cap1, "--grain", "glass-1.15", "--aperture", "D20.0"})
+                .exit_code == 0);
+    REQUIRE(run({bin(), "acquire", "--port", port, "--db", db_path, "--duration", "2", "--quiet",
+                 "--capture", cap2})
+                .exit_code == 0);
+    // The capture of trial 1 given as trial 2's: refused, naming both.
+    auto wrong = run({bin(), "reparse", cap1, "--db", db_path, "--trial", "2"});
+    CHECK(wrong.exit_code == 2);
+    CHECK_THAT(wrong.err, Catch::Contains("not of trial 2"));
+    // Without --trial: the trial the capture names, with its grain and aperture.
+    auto right = run({bin(), "reparse", cap1, "--db", db_path, "--json"});
+    INFO(right.err);
+    REQUIRE(right.exit_code == 0);
+    {
+        db::Database d(db_path, db::OpenMode::existing);
+        auto t = db::find_trial(
+            d, std::to_string(nlohmann::json::parse(right.out)["trial_id"].get<long>()));
+        CHECK(t.copy_kind == db::CopyKind::reparse);
+        REQUIRE(t.parent_trial_id);
+        CHECK(*t.parent_trial_id == 1);
+        CHECK(t.grain == "glass-1.15");
+        CHECK(t.aperture == "D20.0");
+    }
+    // A capture whose recording has no reading is refused like an empty CSV.
+    std::ofstream(dir + "/empty.txt")
+        << "# siloflux capture 1 port=x\nE 0.1 recording_started\nR 0.2 OK!\\x0D\\x0A\n";
+    auto empty = run({bin(), "import", dir + "/empty.txt", "--db", db_path});
+    CHECK(empty.exit_code == 2);
+    CHECK_THAT(empty.err, Catch::Contains("no reading"));
+    // A binary file is named, never echoed raw.
+    {
+        std::ofstream bin_file(dir + "/blob.csv", std::ios::binary);
+        for (int k = 0; k < 300; ++k) bin_file.put(static_cast<char>((k * 37) % 256));
+    }
+    auto blob = run({bin(), "import", dir + "/blob.csv", "--db", db_path});
+    CHECK(blob.exit_code == 2);
+    for (unsigned char c : blob.err) CHECK((c == '\n' || (c >= 0x20 && c < 0x7f)));
+    CHECK(blob.err.size() < 600);
+    CHECK(scale.terminate() == 0);
     fs::remove_all(dir);
 }

@@ -129,19 +129,22 @@ double SiloConfig::safe_dt() const {
 }
 
 void SiloConfig::validate() const {
-    auto positive = [](const char* name, double v) {
+    // Lengths are said in mm, as they are given (the fields are SI, m).
+    auto positive = [](const char* name, double v, double scale, const char* unit) {
         if (!(v > 0) || !std::isfinite(v))
-            throw std::invalid_argument(fmt::format("{} must be > 0, not {}", name, v));
+            throw std::invalid_argument(
+                fmt::format("{} must be > 0 {}, not {:g} {}", name, unit, v * scale, unit));
     };
-    positive("d", d_m);
-    positive("D (aperture)", D_m);
-    positive("silo diameter", silo_d_m);
-    positive("E", material.E);
-    positive("density", material.rho);
+    positive("d", d_m, 1e3, "mm");
+    positive("D (the aperture)", D_m, 1e3, "mm");
+    positive("the silo's diameter", silo_d_m, 1e3, "mm");
+    positive("E", material.E, 1.0, "Pa");
+    positive("the density", material.rho, 1.0, "kg/m3");
     if (!(g >= 0) || !std::isfinite(g))
         throw std::invalid_argument(fmt::format("g must be >= 0, not {}", g));
     if (!(d_std_m >= 0 && d_std_m < 0.3 * d_m))
-        throw std::invalid_argument(fmt::format("d std must be 0 to 0.3 d, not {} m", d_std_m));
+        throw std::invalid_argument(fmt::format("d std must be 0 to 0.3 d ({:g} mm), not {:g} mm",
+                                                0.3 * d_m * 1e3, d_std_m * 1e3));
     if (!(material.nu > -1 && material.nu < 0.5))
         throw std::invalid_argument(
             fmt::format("Poisson ratio must lie in (-1, 0.5), not {}", material.nu));

@@ -16,9 +16,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         std::ofstream f(path, std::ios::binary | std::ios::trunc);
         f.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
     }
-    std::uint64_t invalid = 0;
     try {
-        (void)siloflux::app::read_capture(path, invalid);
+        (void)siloflux::app::read_capture(path);
     } catch (const siloflux::app::UsageError&) {
     }
     return 0;

@@ -1,5 +1,6 @@
-// libFuzzer target: `import --format csv` on arbitrary files (decimal commas, semicolons, units
-// in the header...). A bad file is a UsageError, never a crash.
+// libFuzzer target: `import --format csv` (decimal commas, semicolons, units in the header,
+// siloflux's own export with events and several trials) and `--format json` on arbitrary
+// files. A bad file is a UsageError, never a crash.
 #include <cstddef>
 #include <cstdint>
 #include <fstream>
@@ -18,6 +19,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     }
     try {
         (void)siloflux::app::read_csv(path, {});
+    } catch (const siloflux::app::UsageError&) {
+    }
+    try {
+        (void)siloflux::app::read_json_export(path);
     } catch (const siloflux::app::UsageError&) {
     }
     return 0;

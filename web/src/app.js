@@ -76,17 +76,30 @@ async function trialList(params) {
 
 // ---- one trial -----------------------------------------------------------------------------------
 
-// A uPlot hook that shades [t0, t1] and draws vertical marks at event times.
-function overlay(window, marks) {
+// The window [t0, t1] without its gaps (the stops left out of the fit): the shaded spans.
+function windowSpans(window, gaps) {
+  let spans = [[window[0], window[1]]];
+  for (const [a, b] of gaps || []) {
+    spans = spans.flatMap(([s, e]) => (b <= s || a >= e ? [[s, e]] : [[s, Math.max(s, a)], [Math.min(e, b), e]]))
+      .filter(([s, e]) => e > s);
+  }
+  return spans;
+}
+
+// A uPlot hook that shades the window (a stop in it left as a gap) and draws vertical marks at
+// event times.
+function overlay(window, marks, gaps) {
   return {
     hooks: {
       drawClear: [(u) => {
         if (!window) return;
         const ctx = u.ctx;
-        const x0 = u.valToPos(window[0], "x", true), x1 = u.valToPos(window[1], "x", true);
         ctx.save();
         ctx.fillStyle = "rgba(255, 200, 40, 0.18)";
-        ctx.fillRect(x0, u.bbox.top, x1 - x0, u.bbox.height);
+        for (const [s, e] of windowSpans(window, gaps)) {
+          const x0 = u.valToPos(s, "x", true), x1 = u.valToPos(e, "x", true);
+          ctx.fillRect(x0, u.bbox.top, x1 - x0, u.bbox.height);
+        }
         ctx.restore();
       }],
       draw: [(u) => {
@@ -132,11 +145,16 @@ async function trialPage(id) {
       ${(a.clogs || []).map((c) => `<tr><td>${fmt(c.t_s, 5)}</td><td class="text">clog (analysis)</td><td class="text">${fmt(c.duration_s)} s</td></tr>`).join("")}
     </tbody></table>`;
   // M(t) and the fitted line over the window.
-  const fitY = s.t_s.map((x) => (t.fit && x >= t.fit.t_s[0] && x <= t.fit.t_s[1] ? (t.fit.intercept_kg + t.fit.slope_kg_s * x) * 1000 : null));
+  // The analysis's line over each flowing segment of the window (a stop in it is a gap).
+  const segs = t.fit ? (t.fit.segments || [{ t_s: t.fit.t_s, intercept_kg: t.fit.intercept_kg }]) : [];
+  const fitY = s.t_s.map((x) => {
+    const g = segs.find((sg) => x >= sg.t_s[0] && x <= sg.t_s[1]);
+    return g ? (g.intercept_kg + t.fit.slope_kg_s * x) * 1000 : null;
+  });
   const marks = [...(t.events || []).filter((e) => e.t_s !== null && eventColors[e.kind]).map((e) => ({ t: e.t_s, color: eventColors[e.kind] })),
     ...(a.clogs || []).map((c) => ({ t: c.t_s, color: eventColors.clog }))];
   const massPlot = new uPlot({
-    title: "M(t)", width: plotWidth(), height: 360, ...overlay(w, marks),
+    title: "M(t)", width: plotWidth(), height: 360, ...overlay(w, marks, a.ok ? a.window.gaps : []),
     scales: { x: { time: false } },
     axes: [{ label: "t (s)" }, { label: "M (g)", size: 70 }],
     series: [{ label: "t (s)" }, { label: "mass (g)", stroke: "#1f77b4", width: 1.5 }, { label: "fit (g)", stroke: "#d62728", width: 2, dash: [6, 4] }],

@@ -1,0 +1,400 @@
+#include "apps/importers.hpp"
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <fstream>
+#include <map>
+
+#include "apps/cli.hpp"
+#include "daq/ohaus_balance.hpp"
+#include "daq/ohaus_protocol.hpp"
+
+namespace siloflux::app {
+
+namespace {
+
+std::optional<double> number(std::string s, bool decimal_comma) {
+    auto b = s.find_first_not_of(" \t\"");
+    auto e = s.find_last_not_of(" \t\"\r");
+    if (b == std::string::npos) return std::nullopt;
+    s = s.substr(b, e - b + 1);
+    if (decimal_comma) std::replace(s.begin(), s.end(), ',', '.');
+    double v = 0;
+    auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+    if (ec != std::errc{} || p != s.data() + s.size() || !std::isfinite(v)) return std::nullopt;
+    return v;
+}
+
+// CSV fields, with quotes ("a, b" and "" for a quote inside).
+std::vector<std::string> split(const std::string& line, char sep) {
+    std::vector<std::string> out;
+    std::string cur;
+    bool quoted = false;
+    for (std::size_t i = 0; i < line.size(); ++i) {
+        const char c = line[i];
+        if (c == '"') {
+            if (quoted && i + 1 < line.size() && line[i + 1] == '"') {
+                cur += '"';
+                ++i;
+            } else {
+                quoted = !quoted;
+            }
+            continue;
+        }
+        if (c == sep && !quoted) {
+            out.push_back(cur);
+            cur.clear();
+        } else if (c != '\r') {
+            cur += c;
+        }
+    }
+    out.push_back(cur);
+    return out;
+}
+
+std::string lower_trim(std::string s) {
+    auto b = s.find_first_not_of(" \t\"");
+    auto e = s.find_last_not_of(" \t\"\r");
+    if (b == std::string::npos) return "";
+    s = s.substr(b, e - b + 1);
+    std::transform(s.begin(), s.end(), s.begin(),
+                   [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+    return s;
+}
+
+// Text from the file, for a message: bytes that are not printable escaped, at most 60 shown.
+std::string shown(const std::string& s) {
+    std::string e = daq::ohaus::escape_raw(s);
+    return e.size() > 60 ? e.substr(0, 60) + "..." : e;
+}
+
+void check_time(double t, const std::string& path, int line) {
+    if (!(t >= 0 && t < max_record_time_s))
+        throw UsageError(fmt::format("{} line {}: the time {} s is outside 0 to {:g} s", path, line,
+                                     t, max_record_time_s));
+}
+
+}  // namespace
+
+ImportedTrial read_capture(const std::string& path) {
+    std::ifstream f(path, std::ios::binary);
+    if (!f) throw UsageError(fmt::format("cannot read {}", path));
+    std::string line;
+    if (!std::getline(f, line) || line.rfind("# siloflux capture 1", 0) != 0)
+        throw UsageError(fmt::format(
+            "{} is not a siloflux capture (its first line must be '# siloflux capture 1 ...')",
+            path));
+    struct Rec {
+        char kind;
+        double t;
+        std::string text;
+    };
+    std::vector<Rec> recs;
+    int no = 1;
+    while (std::getline(f, line)) {
+        ++no;
+        if (line.empty()) continue;
+        if (line.size() < 3 || (line[0] != 'R' && line[0] != 'S' && line[0] != 'E') ||
+            line[1] != ' ')
+            throw UsageError(
+                fmt::format("{} line {}: a record starts with R, S or E and a space", path, no));
+        auto sp = line.find(' ', 2);
+        auto t =
+            number(line.substr(2, sp == std::string::npos ? std::string::npos : sp - 2), false);
+        if (!t) throw UsageError(fmt::format("{} line {}: the time is not a number", path, no));
+        check_time(*t, path, no);
+        if (!recs.empty() && *t < recs.back().t)
+            throw UsageError(fmt::format("{} line {}: the time goes backwards", path, no));
+        std::string text = sp == std::string::npos ? "" : line.substr(sp + 1);
+        if (line[0] != 'E') {
+            auto bytes = daq::ohaus::unescape_raw(text);
+            if (!bytes)
+                throw UsageError(
+                    fmt::format("{} line {}: a malformed escape in the bytes", path, no));
+            text = *bytes;
+        }
+        recs.push_back({line[0], *t, text});
+    }
+    ImportedTrial out;
+    out.format = "raw capture";
+    double t_start = 0;
+    std::size_t first = 0;
+    for (std::size_t i = 0; i < recs.size(); ++i) {
+        if (recs[i].kind != 'E') continue;
+        if (recs[i].text == "recording_started") {
+            t_start = recs[i].t;
+            first = i + 1;
+        } else if (recs[i].text.rfind("trial ", 0) == 0) {
+            out.uid = recs[i].text.substr(6);
+        }
+    }
+    daq::LineReceiver receiver;
+    const auto origin = daq::Clock::time_point{};
+    for (std::size_t i = first; i < recs.size(); ++i) {
+        if (recs[i].kind != 'R') continue;
+        auto stamp = origin + std::chrono::duration_cast<daq::Clock::duration>(
+                                  std::chrono::duration<double>(recs[i].t));
+        for (auto& l : receiver.push(recs[i].text, stamp))
+            out.lines.push_back({recs[i].t - t_start, l.bytes});
+    }
+    out.invalid = receiver.invalid_frames();
+    const bool any_reading = std::any_of(out.lines.begin(), out.lines.end(), [](const auto& l) {
+        return daq::ohaus::parse_line(l.bytes).kind == daq::ohaus::LineKind::weight;
+    });
+    if (!any_reading)
+        throw UsageError(
+            fmt::format("{}: no reading after recording_started ({} lines): nothing to import",
+                        path, out.lines.size()));
+    return out;
+}
+
+std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o) {
+    std::ifstream f(path, std::ios::binary);
+    if (!f) throw UsageError(fmt::format("cannot read {}", path));
+    std::string header;
+    if (!std::getline(f, header)) throw UsageError(fmt::format("{} is empty", path));
+    if (header.size() >= 3 && header.compare(0, 3, "\xEF\xBB\xBF") == 0)
+        header.erase(0, 3);  // UTF-8 BOM
+    char sep = ',';
+    auto count = [&](char c) { return std::count(header.begin(), header.end(), c); };
+    if (count('\t') > count(sep)) sep = '\t';
+    if (count(';') > count(sep)) sep = ';';
+    const bool decimal_comma = sep != ',';
+    auto cols = split(header, sep);
+    std::vector<std::string> names;
+    for (auto& c : cols) names.push_back(lower_trim(c));
+    auto find = [&](const std::string& wanted, std::initializer_list<const char*> candidates) {
+        if (!wanted.empty()) {
+            for (std::size_t i = 0; i < names.size(); ++i)
+                if (names[i] == lower_trim(wanted)) return static_cast<int>(i);
+            throw UsageError(fmt::format("{}: no column named '{}' (columns: {})", path,
+                                         shown(wanted), shown(header)));
+        }
+        for (const char* c : candidates)
+            for (std::size_t i = 0; i < names.size(); ++i)
+                if (names[i] == c) return static_cast<int>(i);
+        return -1;
+    };
+    int ti = find(o.time_col, {"t_s", "time_s", "time (s)", "t (s)", "time [s]", "time", "t",
+                               "seconds", "elapsed", "elapsed_s", "t_ms", "time_ms", "time (ms)",
+                               "time [ms]", "time (min)", "t_min"});
+    int mi = find(o.mass_col, {"mass_g", "mass (g)", "mass [g]", "weight_g", "weight (g)",
+                               "weight [g]", "value", "mass", "weight", "reading", "m_g", "mass_kg",
+                               "mass (kg)", "mass [kg]", "weight (kg)", "mass_mg", "mass (mg)"});
+    if (ti < 0 || mi < 0)
+        throw UsageError(fmt::format(
+            "{}: cannot tell the time and mass columns apart in '{}': give --time-col and "
+            "--mass-col",
+            path, shown(header)));
+    const std::string& tn = names[static_cast<std::size_t>(ti)];
+    const double t_scale = tn.find("ms") != std::string::npos    ? 1e-3
+                           : tn.find("min") != std::string::npos ? 60.0
+                                                                 : 1.0;
+    const std::string& mn = names[static_cast<std::size_t>(mi)];
+    std::string unit = o.unit;
+    if (unit.empty())
+        unit = mn.find("kg") != std::string::npos   ? "kg"
+               : mn.find("mg") != std::string::npos ? "mg"
+                                                    : "g";
+    if (!daq::ohaus::grams_per_unit(unit))
+        throw UsageError(fmt::format("--unit must be a mass unit (g, kg, mg, lb, oz ...), not '{}'",
+                                     shown(unit)));
+    const int ui = find("", {"unit"}), si = find("", {"stable"}), ri = find("", {"raw"});
+    // siloflux's own export: its trials by uid, their events, their times as recorded.
+    const int uidi = find("", {"trial_uid"}), seqi = find("", {"seq"});
+    const int evi = find("", {"event"}), notei = find("", {"note"});
+    const bool own = uidi >= 0 && seqi >= 0 && ri >= 0 && tn == "t_s";
+    std::vector<ImportedTrial> out;
+    std::map<std::string, std::size_t> by_uid;
+    auto trial_of = [&](const std::string& uid) -> ImportedTrial& {
+        auto [it, fresh] = by_uid.try_emplace(uid, out.size());
+        if (fresh) {
+            out.emplace_back();
+            out.back().format = own ? "siloflux CSV export" : "CSV import";
+            out.back().uid = uid;
+        }
+        return out[it->second];
+    };
+    std::string row;
+    int no = 1;
+    double t0 = NAN;
+    std::map<std::string, double> last;  // per trial: the last sample's time
+    auto field = [&](const std::vector<std::string>& v, int i) {
+        return v[static_cast<std::size_t>(i)];
+    };
+    while (std::getline(f, row)) {
+        ++no;
+        if (row.find_first_not_of(" \t\r") == std::string::npos) continue;
+        auto v = split(row, sep);
+        if (v.size() != cols.size())
+            throw UsageError(fmt::format("{} line {}: {} fields where the header has {}", path, no,
+                                         v.size(), cols.size()));
+        const std::string uid = own ? lower_trim(field(v, uidi)) : std::string();
+        ImportedTrial& tr = trial_of(uid);
+        if (own && evi >= 0 && !lower_trim(field(v, evi)).empty()) {  // an event row
+            ImportEvent e;
+            e.kind = field(v, evi);
+            e.note = notei >= 0 ? field(v, notei) : std::string();
+            if (auto t = number(field(v, ti), false)) {
+                check_time(*t, path, no);
+                e.t_s = *t;
+            }
+            tr.events.push_back(std::move(e));
+            continue;
+        }
+        auto t = number(field(v, ti), decimal_comma);
+        if (!t)
+            throw UsageError(fmt::format("{} line {}: the time '{}' is not a number", path, no,
+                                         shown(field(v, ti))));
+        auto m = number(field(v, mi), decimal_comma);
+        if (!m)
+            throw UsageError(fmt::format("{} line {}: the mass '{}' is not a number", path, no,
+                                         shown(field(v, mi))));
+        double ts = *t * t_scale;
+        if (!std::isfinite(ts))
+            throw UsageError(fmt::format("{} line {}: the time {} is not finite", path, no, *t));
+        if (own) {
+            check_time(ts, path, no);  // the recorded times, as they were
+        } else {
+            if (std::isnan(t0)) t0 = ts;
+            if (ts - t0 >= max_record_time_s || ts < t0)
+                throw UsageError(fmt::format(
+                    "{} line {}: the time {} s is more than {:g} s after the first row, or "
+                    "before it",
+                    path, no, *t, max_record_time_s));
+            ts -= t0;
+        }
+        auto [lt, fresh] = last.try_emplace(uid, ts);
+        if (!fresh && ts < lt->second)
+            throw UsageError(fmt::format("{} line {}: the time goes back ({} s after {} s)", path,
+                                         no, ts, lt->second));
+        lt->second = ts;
+        std::string u = ui >= 0 ? lower_trim(field(v, ui)) : unit;
+        if (ui >= 0 && !daq::ohaus::grams_per_unit(u))
+            throw UsageError(
+                fmt::format("{} line {}: the unit '{}' is not a mass unit", path, no, shown(u)));
+        bool stable = true;
+        if (si >= 0) {
+            auto s = lower_trim(field(v, si));
+            stable = !(s == "0" || s == "false" || s == "no" || s == "?");
+        }
+        if (ri >= 0) {
+            auto raw = daq::ohaus::unescape_raw(field(v, ri));
+            if (raw && daq::ohaus::parse_line(*raw).weight) {
+                tr.lines.push_back({ts, *raw});
+                continue;
+            }
+        }
+        // Enough decimals that the line parses back to the CSV's value.
+        int decimals = u == "kg" ? 9 : u == "mg" ? 3 : 6;
+        tr.lines.push_back({ts, daq::ohaus::format_weight_line(*m, u, stable, decimals)});
+    }
+    std::erase_if(out, [](const ImportedTrial& t) { return t.lines.empty(); });
+    if (out.empty()) throw UsageError(fmt::format("{}: no data rows", path));
+    return out;
+}
+
+std::vector<ImportedTrial> read_json_export(const std::string& path) {
+    std::ifstream f(path, std::ios::binary);
+    if (!f) throw UsageError(fmt::format("cannot read {}", path));
+    nlohmann::json doc = nlohmann::json::parse(f, nullptr, false);
+    if (doc.is_discarded())
+        throw UsageError(fmt::format("{} is not JSON (nor a siloflux capture or CSV)", path));
+    if (doc.is_object()) doc = nlohmann::json::array({doc});
+    if (!doc.is_array() || doc.empty())
+        throw UsageError(
+            fmt::format("{}: a siloflux JSON export is a trial or an array of them", path));
+    std::vector<ImportedTrial> out;
+    int k = 0;
+    for (const auto& j : doc) {
+        ++k;
+        const std::string where = fmt::format("{}: trial {} of {}", path, k, doc.size());
+        if (!j.is_object() || !j.contains("uid") || !j["uid"].is_string() ||
+            !j.contains("samples") || !j["samples"].is_array())
+            throw UsageError(fmt::format(
+                "{}: not a trial of siloflux's JSON export (it needs 'uid' and 'samples')", where));
+        ImportedTrial t;
+        t.format = "siloflux JSON export";
+        t.uid = j["uid"].get<std::string>();
+        auto text = [&](const char* key) {
+            return j.contains(key) && j[key].is_string() ? j[key].get<std::string>()
+                                                         : std::string();
+        };
+        auto num = [&](const char* key) -> std::optional<double> {
+            if (!j.contains(key) || !j[key].is_number()) return std::nullopt;
+            return j[key].get<double>();
+        };
+        t.grain = text("grain"), t.aperture = text("aperture"), t.silo = text("silo");
+        t.operator_name = text("operator"), t.notes = text("notes");
+        t.copy_of_uid = text("copy_of_uid");
+        t.fill_kg = num("fill_kg");
+        t.time_scale = num("time_scale");
+        if (j.contains("settings") && j["settings"].is_object())
+            t.settings_json = j["settings"].dump();
+        struct Timed {
+            double t;
+            int order;
+            std::string bytes;
+        };
+        std::vector<Timed> lines;
+        auto take = [&](const nlohmann::json& rows, const char* what, int order) {
+            double prev = -1;
+            for (const auto& r : rows) {
+                if (!r.is_object() || !r.contains("t_s") || !r["t_s"].is_number() ||
+                    !r.contains("raw") || !r["raw"].is_string())
+                    throw UsageError(fmt::format("{}: a {} without t_s and raw", where, what));
+                const double ts = r["t_s"].get<double>();
+                if (!(ts >= 0 && ts < max_record_time_s))
+                    throw UsageError(fmt::format("{}: a {} at {} s, outside 0 to {:g} s", where,
+                                                 what, ts, max_record_time_s));
+                if (order == 0 && ts < prev)
+                    throw UsageError(
+                        fmt::format("{}: the {}s' times go back at {} s", where, what, ts));
+                prev = ts;
+                auto raw = daq::ohaus::unescape_raw(r["raw"].get<std::string>());
+                if (!raw)
+                    throw UsageError(
+                        fmt::format("{}: a {} with a malformed raw line", where, what));
+                lines.push_back({ts, order, *raw});
+            }
+        };
+        take(j["samples"], "sample", 0);
+        if (j.contains("raw_lines") && j["raw_lines"].is_array())
+            take(j["raw_lines"], "raw line", 1);
+        // As the replay orders them: by time, the readings first at equal times.
+        std::stable_sort(lines.begin(), lines.end(), [](const Timed& a, const Timed& b) {
+            return a.t < b.t || (a.t == b.t && a.order < b.order);
+        });
+        for (auto& l : lines) t.lines.push_back({l.t, std::move(l.bytes)});
+        if (j.contains("events") && j["events"].is_array())
+            for (const auto& e : j["events"]) {
+                if (!e.is_object() || !e.contains("kind") || !e["kind"].is_string())
+                    throw UsageError(fmt::format("{}: an event without its kind", where));
+                ImportEvent ev;
+                ev.kind = e["kind"].get<std::string>();
+                if (e.contains("note") && e["note"].is_string())
+                    ev.note = e["note"].get<std::string>();
+                if (e.contains("t_s") && e["t_s"].is_number()) ev.t_s = e["t_s"].get<double>();
+                t.events.push_back(std::move(ev));
+            }
+        if (t.lines.empty()) throw UsageError(fmt::format("{}: no samples", where));
+        out.push_back(std::move(t));
+    }
+    return out;
+}
+
+std::string detect_format(const std::string& path) {
+    std::ifstream f(path, std::ios::binary);
+    std::string first;
+    if (!std::getline(f, first)) return "csv";
+    if (first.rfind("# siloflux capture", 0) == 0) return "capture";
+    auto b = first.find_first_not_of(" \t\r\xEF\xBB\xBF");
+    if (b != std::string::npos && (first[b] == '{' || first[b] == '[')) return "json";
+    return "csv";
+}
+
+}  // namespace siloflux::app

@@ -1,0 +1,49 @@
+#include "db/analyses.hpp"
+
+#include <SQLiteCpp/Statement.h>
+
+namespace siloflux::db {
+
+namespace {
+const char* scope_name(AnalysisScope s) { return s == AnalysisScope::trial ? "trial" : "campaign"; }
+}  // namespace
+
+std::int64_t store_analysis_record(Database& db, const AnalysisRecord& r) {
+    SQLite::Statement st(db.sql(),
+                         "INSERT INTO analyses (scope, trial_id, method, version, params_json, "
+                         "results_json, created_utc) VALUES (?, ?, ?, ?, ?, ?, ?)");
+    st.bind(1, scope_name(r.scope));
+    if (r.trial_id)
+        st.bind(2, *r.trial_id);
+    else
+        st.bind(2);
+    st.bind(3, r.method);
+    st.bind(4, r.version);
+    st.bind(5, r.params_json);
+    st.bind(6, r.results_json);
+    st.bind(7, utc_now_iso());
+    st.exec();
+    return db.sql().getLastInsertRowid();
+}
+
+std::optional<AnalysisRecord> load_analysis_record(Database& db, std::int64_t id,
+                                                   AnalysisScope scope) {
+    SQLite::Statement q(db.sql(),
+                        "SELECT trial_id, method, version, params_json, results_json, created_utc "
+                        "FROM analyses WHERE id = ? AND scope = ?");
+    q.bind(1, id);
+    q.bind(2, scope_name(scope));
+    if (!q.executeStep()) return std::nullopt;
+    AnalysisRecord r;
+    r.id = id;
+    r.scope = scope;
+    if (!q.getColumn(0).isNull()) r.trial_id = q.getColumn(0).getInt64();
+    r.method = q.getColumn(1).getString();
+    r.version = q.getColumn(2).getString();
+    r.params_json = q.getColumn(3).getString();
+    r.results_json = q.getColumn(4).getString();
+    r.created_utc = q.getColumn(5).getString();
+    return r;
+}
+
+}  // namespace siloflux::db
