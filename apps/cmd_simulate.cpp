@@ -8,6 +8,7 @@
 #include <fstream>
 #include <memory>
 
+#include "apps/campaign_analysis.hpp"
 #include "apps/cli.hpp"
 #include "apps/sim_campaign.hpp"
 #include "apps/simulation.hpp"
@@ -29,6 +30,26 @@ nlohmann::json read_scenario(const std::string& path) {
         return nlohmann::json::parse(f);
     } catch (const nlohmann::json::parse_error& e) {
         throw UsageError(fmt::format("{} is not valid JSON: {}", path, e.what()));
+    }
+}
+
+// The command that analyses the campaign, checked by running it without storing: a campaign
+// that cannot estimate phi_ff itself (no group above the D/d threshold and too few groups for
+// the joint fit) is told so, with the flag it needs.
+void print_analysis_hint(const std::string& db_path) {
+    auto d = open_for_reading(db_path);
+    const auto run = analyse_campaign_from_db(d, {}, {}, {});
+    if (run.result.ok) {
+        fmt::print("analyse it with: siloflux analyze --db {} --campaign\n", db_path);
+    } else if (run.result.message.find("give phi_ff") != std::string::npos) {
+        fmt::print(
+            "analyse it with: siloflux analyze --db {} --campaign --phi-ff 0.56\n"
+            "  (it cannot estimate phi_ff itself: {}; 0.56 is the paper's value for its glass "
+            "beads: give your grains' own)\n",
+            db_path, run.result.message);
+    } else {
+        fmt::print("the campaign analysis of {} fails as it stands: {}\n", db_path,
+                   run.result.message);
     }
 }
 
@@ -194,8 +215,7 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
                        ? fmt::format(", {} not run (interrupted: run the same command to go on)",
                                      total - outcomes.size())
                        : std::string());
-        if (!cut_short && failed == 0)
-            fmt::print("analyse it with: siloflux analyze --db {} --campaign\n", o.db);
+        if (!cut_short && failed == 0) print_analysis_hint(o.db);
     }
     return failed || cut_short ? exit_failure : exit_ok;
 }

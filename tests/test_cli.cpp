@@ -116,6 +116,16 @@ TEST_CASE("SIGTERM during acquisition ends the trial aborted, with its stop reco
     REQUIRE(j.size() == 1);
     CHECK(j[0]["status"] == "aborted");
     CHECK(j[0]["samples"].get<int>() > 5);
+    // The signal is named: not taken for the operator's Ctrl-C.
+    CHECK_THAT(j[0]["reason"].get<std::string>(), Catch::Contains("SIGTERM"));
+    // trials show gives the whole start document; repeat gives an acquire that runs the same.
+    auto show = run({bin(), "trials", "show", "--db", db_path, "1"});
+    REQUIRE(show.exit_code == 0);
+    for (const char* field : {"silo", "operator", "notes", "settings"})
+        CHECK_THAT(show.out, Catch::Contains(field));
+    auto rep = run({bin(), "trials", "repeat", "--db", db_path, "1"});
+    REQUIRE(rep.exit_code == 0);
+    CHECK_THAT(rep.out, Catch::Contains("--port " + port));
     fs::remove_all(dir);
 }
 
@@ -158,7 +168,8 @@ TEST_CASE("SIGKILL during acquisition: integrity kept, old samples kept, then in
         ::kill(acq.pid(), SIGKILL);
         acq.terminate();  // reaps it
         {
-            db::Database d(db_path, db::OpenMode::existing);
+            // Read only, as a reader would: a writing open would record the recovery itself.
+            db::Database d(db_path, db::OpenMode::read_only);
             CHECK(d.sql().execAndGet("PRAGMA integrity_check").getString() == "ok");
             auto last = d.sql().execAndGet(
                 "SELECT max(wall_unix_s) FROM samples WHERE trial_id = (SELECT max(id) FROM "
@@ -172,9 +183,19 @@ TEST_CASE("SIGKILL during acquisition: integrity kept, old samples kept, then in
         auto j = nlohmann::json::parse(after.out);
         CHECK(j.back()["status"] == "interrupted");
     }
-    // The next writer (here: the catalog) records the recovery of all three.
+    // A killed recorder leaves its disk-full reserve beside the database; the recovery removes
+    // it. Rounds 1 and 2 were recovered by the next round's recorder: one reserve is left.
+    auto reserves = [&] {
+        int n = 0;
+        for (const auto& e : fs::directory_iterator(dir))
+            n += e.path().filename().string().find("kill.db.reserve-") == 0;
+        return n;
+    };
+    CHECK(reserves() == 1);
+    // The next command that writes (here: the catalog) records the recovery of the last.
     REQUIRE(run({bin(), "catalog", "silo", "--db", db_path, "s1", "--diameter", "100"}).exit_code ==
             0);
+    CHECK(reserves() == 0);
     auto acq =
         run({bin(), "acquire", "--port", port, "--db", db_path, "--quiet", "--duration", "1"});
     CHECK(acq.exit_code == 0);
@@ -315,6 +336,13 @@ TEST_CASE("bad arguments: one clear message naming the value, exit code 2, nothi
         {{"sim-scale", "--rate-hz", "0"}, "rate"},
         {{"sim-scale", "--style", "fancy"}, "fancy"},
         {{"frobnicate"}, "frobnicate"},
+        // A duration of 0 s is not "until killed" (that is no --duration at all).
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--duration", "0"}, "--duration"},
+        {{"replay", "--db", db_path, "--trial", "1", "--speed", "2", "--max"}, "not both"},
+        {{"replay", "--db", db_path, "--trial", "1", "--symlink", dir + "/bal"}, "--to-pty"},
+        {{"ports", "--probe", "--baud", "7"}, "baud rate 7"},
+        // The DEM's values are given and refused in mm, not in metres.
+        {{"dem", "run", "--d", "-2"}, "d must be > 0 mm, not -2 mm"},
     };
     for (const auto& c : cases) {
         std::vector<std::string> argv{bin()};
@@ -359,6 +387,15 @@ TEST_CASE("bad input against an existing database: named, exit code 2, nothing w
         {{"trials", "list", "--db", db_path, "--source", "moon"}, "moon"},
         {{"catalog", "list", "--db", db_path, "planets"}, "planets"},
         {{"catalog", "show", "--db", db_path, "unobtainium"}, "unobtainium"},
+        // A date that is not a date, and a grain the catalog does not have, are named: not
+        // taken for "no trial matches".
+        {{"trials", "list", "--db", db_path, "--since", "yesterday"}, "'yesterday' is not a date"},
+        {{"trials", "list", "--db", db_path, "--since", "2026-13-45"}, "no such month"},
+        {{"trials", "list", "--db", db_path, "--until", "2026-02-30"}, "no such day"},
+        {{"trials", "list", "--db", db_path, "--grain", "nope"}, "unknown grain 'nope'"},
+        {{"analyze", "--db", db_path, "--campaign", "--grain", "nope"}, "unknown grain 'nope'"},
+        // Names are unique across grains, apertures and silos.
+        {{"catalog", "aperture", "--db", db_path, "glass-2.10", "--D", "5"}, "unique across"},
     };
     for (const auto& c : cases) {
         std::vector<std::string> argv{bin()};
@@ -412,6 +449,21 @@ TEST_CASE("dem run: a small silo through the CLI, its files and JSON, bad values
     std::getline(csv, header);
     CHECK(header == "t_s,mass_out_kg");
     CHECK(fs::exists(dir + "/run/run.json"));
+    // A run without a flow (10 grains leave less than the threshold of 0.5 g) says so, exits 1,
+    // and leaves the earlier run's files in --out as they were.
+    {
+        std::ifstream before(dir + "/run/mass_out.csv");
+        std::string kept((std::istreambuf_iterator<char>(before)), {});
+        auto none = run({bin(), "dem", "run", "--grains", "10", "--discharge-s", "0.2", "--out",
+                         dir + "/run", "--quiet"});
+        INFO(none.out << none.err);
+        CHECK(none.exit_code == 1);
+        CHECK_THAT(none.out, Catch::Contains("no flow"));
+        CHECK(none.out.find("Q = ") == std::string::npos);
+        std::ifstream after(dir + "/run/mass_out.csv");
+        CHECK(std::string((std::istreambuf_iterator<char>(after)), {}) == kept);
+        CHECK(fs::exists(dir + "/run.failed/mass_out.csv"));
+    }
     for (const auto& bad :
          std::vector<std::vector<std::string>>{{"--D", "50", "--silo-d", "40"},
                                                {"--dt", "1e-3"},

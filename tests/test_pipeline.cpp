@@ -6,14 +6,17 @@
 #include <SQLiteCpp/Statement.h>
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <optional>
 #include <vector>
 
 #include "apps/acquisition.hpp"
 #include "apps/trial_analysis.hpp"
 #include "daq/memory_stream.hpp"
 #include "db/database.hpp"
+#include "db/trials.hpp"
 #include "sim/analytic_discharge.hpp"
 
 using namespace siloflux;
@@ -408,4 +411,64 @@ TEST_CASE(
     CHECK_THROWS_WITH(app::analyse_trial(d, std::to_string(id), {}),
                       fmt::format("trial {}: sample 30 has unit 'PCS', which is not a mass", id));
     CHECK(app::sample_grams(1.5, "kg", id, 0) == Approx(1500.0));
+}
+
+TEST_CASE(
+    "acquire --until-drained waits through a clog when a fill is known, and ends a clog that "
+    "lasts") {
+    auto dir = fs::temp_directory_path() / fs::path("siloflux-clog-" + std::to_string(::getpid()));
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    const std::string db = (dir / "c.db").string();
+    // 250 g/s from 1 s; an arch when 1 kg has left (at 5 s), for `stop_s`; a 3 kg fill.
+    auto record = [&](double stop_s, std::optional<double> fill_kg, double wait_s) {
+        auto mass = [stop_s](double t) {
+            const double flowing = std::max(0.0, t - 1.0), before = 4.0;
+            const double f = flowing < before ? flowing : std::max(before, flowing - stop_s);
+            return std::min(250.0 * f, 3000.0);
+        };
+        daq::SimulatedBalanceConfig c;
+        c.seed = 9;
+        daq::SimulatedBalance balance(mass, c);
+        daq::MemoryBalanceStream stream(balance);
+        auto o = options(db);
+        o.duration_s = 120.0;  // a bound: the drain rule must end it first
+        o.until_drained = true;
+        o.start.fill_kg = fill_kg;
+        o.clog_wait_s = wait_s;
+        std::atomic<bool> no{false};
+        auto r = app::record_from(stream, o, no);
+        db::Database d(db, db::OpenMode::existing);
+        std::vector<std::string> kinds;
+        for (const auto& e : db::load_events(d, r.trial_id)) kinds.push_back(e.kind);
+        return std::pair{r, kinds};
+    };
+    auto has = [](const std::vector<std::string>& v, const char* k) {
+        return std::find(v.begin(), v.end(), k) != v.end();
+    };
+    SECTION("a clog of 8 s with 1 of 3 kg out: waited for, the trial ends when the silo is empty") {
+        auto [r, kinds] = record(8.0, 3.0, 20.0);
+        REQUIRE(r.status == "complete");
+        CHECK(r.reason == "the flow has ended");
+        // Empty at 1 + 12 + 8 = 21 s, then 3 s still: not ended at the clog (5 + 3 s).
+        CHECK(r.recording_s > 21.0);
+        CHECK(r.recording_s < 26.0);
+        CHECK(has(kinds, "flow_stopped"));
+        CHECK(has(kinds, "flow_resumed"));
+    }
+    SECTION("an arch that never breaks: ended after the wait, said to be a clog") {
+        auto [r, kinds] = record(1000.0, 3.0, 5.0);
+        REQUIRE(r.status == "complete");
+        CHECK_THAT(r.reason, Catch::Contains("did not resume within 5 s"));
+        CHECK(r.recording_s < 5.0 + 3.0 + 5.0 + 1.0);
+        CHECK(has(kinds, "flow_stopped"));
+    }
+    SECTION("no fill known: a flow that stops has ended (the record cannot tell a clog)") {
+        auto [r, kinds] = record(8.0, std::nullopt, 20.0);
+        REQUIRE(r.status == "complete");
+        CHECK(r.reason == "the flow has ended");
+        CHECK(r.recording_s < 5.0 + 3.0 + 1.0);
+        CHECK_FALSE(has(kinds, "flow_stopped"));
+    }
+    fs::remove_all(dir);
 }

@@ -144,3 +144,101 @@ TEST_CASE("analyze --campaign and report on a synthetic campaign") {
     }
     fs::remove_all(dir);
 }
+
+TEST_CASE(
+    "a campaign counts each discharge once, never a time-compressed copy, and coverage counts what "
+    "it takes") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/copies.db";
+    {
+        db::Database d(db_path, db::OpenMode::create, db::Durability::normal);
+        test::SyntheticCampaign c;
+        c.samples = 500;
+        c.repeats = 1;
+        c.ratio_min = 20;
+        c.ratio_max = 30;
+        REQUIRE(c.write(d) >= 3);
+    }
+    auto group_of_trial_1 = [&](const nlohmann::json& j) {
+        for (const auto& g : j["groups"])
+            for (const auto& id : g["trial_ids"])
+                if (id == 1) return g;
+        return nlohmann::json();
+    };
+    auto campaign = [&] {
+        auto r = run({bin(), "analyze", "--db", db_path, "--campaign", "--json", "--no-store",
+                      "--phi-ff", "0.55"});
+        INFO(r.err);
+        REQUIRE(r.exit_code == 0);
+        return nlohmann::json::parse(r.out);
+    };
+    const auto before = campaign();
+    const int groups = static_cast<int>(before["groups"].size());
+    REQUIRE(group_of_trial_1(before)["n"] == 1);
+    // Trial 1 replayed twice, exported and imported back, and a copy of it whose clock ran at
+    // twice the speed (as `replay --to-pty --speed 2` recorded by acquire gives).
+    for (int k = 0; k < 2; ++k)
+        REQUIRE(run({bin(), "replay", "--db", db_path, "--trial", "1", "--max"}).exit_code == 0);
+    REQUIRE(run({bin(), "trials", "export", "1", "--db", db_path, "--out", dir + "/t1.csv"})
+                .exit_code == 0);
+    REQUIRE(run({bin(), "import", dir + "/t1.csv", "--db", db_path}).exit_code == 0);
+    REQUIRE(run({bin(), "trials", "export", "1", "--db", db_path, "--format", "json", "--out",
+                 dir + "/t1.json"})
+                .exit_code == 0);
+    {
+        std::ifstream f(dir + "/t1.json");
+        auto j = nlohmann::json::parse(f);
+        j["time_scale"] = 2.0;
+        std::ofstream(dir + "/fast.json") << j.dump();
+    }
+    REQUIRE(run({bin(), "import", dir + "/fast.json", "--db", db_path}).exit_code == 0);
+    const auto after = campaign();
+    CHECK(after["groups"].size() == static_cast<std::size_t>(groups));
+    CHECK(group_of_trial_1(after)["n"] == 1);  // one discharge, however many copies
+    CHECK(group_of_trial_1(after)["Q_mean_kg_s"] == group_of_trial_1(before)["Q_mean_kg_s"]);
+    const auto& left = after["left_out"];
+    CHECK(left["copies of a discharge counted once (replays, reparses, imports)"] == 3);
+    CHECK(left["time-compressed copies (replayed faster and recorded again)"] == 1);
+    // Coverage counts what the campaign takes: one good trial for trial 1's pair, not five.
+    db::TrialSummary t1;
+    {
+        db::Database d(db_path, db::OpenMode::existing);
+        t1 = db::find_trial(d, "1");
+    }
+    REQUIRE(run({bin(), "trials", "plan", "--db", db_path, "--grain", t1.grain, "--aperture",
+                 t1.aperture, "--repeats", "3"})
+                .exit_code == 0);
+    auto cov = run({bin(), "trials", "coverage", "--db", db_path, "--json"});
+    INFO(cov.err);
+    REQUIRE(cov.exit_code == 0);
+    auto cj = nlohmann::json::parse(cov.out);
+    bool found = false;
+    for (const auto& p : cj["pairs"])
+        if (p["grain"] == t1.grain && p["aperture"] == t1.aperture) {
+            found = true;
+            CHECK(p["good"] == 1);
+            CHECK(p["missing"] == 2);
+        }
+    CHECK(found);
+    CHECK(cj["left_out"]["copies of a discharge counted once (replays, reparses, imports)"] == 3);
+    // A campaign that fails stores nothing: an unknown grain (exit 2), or no phi_ff (exit 1).
+    auto stored = [&] {
+        db::Database d(db_path, db::OpenMode::existing);
+        return d.sql()
+            .execAndGet("SELECT count(*) FROM analyses WHERE scope = 'campaign'")
+            .getInt();
+    };
+    const int n0 = stored();
+    auto nope = run({bin(), "analyze", "--db", db_path, "--campaign", "--grain", "nope"});
+    CHECK(nope.exit_code == 2);
+    CHECK_THAT(nope.err, Catch::Contains("unknown grain 'nope'"));
+    // One group (trial 1's aperture), none above the D/d threshold: phi_ff cannot be estimated.
+    REQUIRE(t1.D_mm);
+    auto no_phi =
+        run({bin(), "analyze", "--db", db_path, "--campaign", "--D", std::to_string(*t1.D_mm)});
+    INFO(no_phi.out << no_phi.err);
+    CHECK(no_phi.exit_code == 1);
+    CHECK_THAT(no_phi.out + no_phi.err, Catch::Contains("phi_ff"));
+    CHECK(stored() == n0);
+    fs::remove_all(dir);
+}

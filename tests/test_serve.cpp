@@ -24,6 +24,7 @@
 #include "db/database.hpp"
 #include "db/trials.hpp"
 #include "process.hpp"
+#include "skip.hpp"
 
 using namespace siloflux;
 using nlohmann::json;
@@ -418,4 +419,97 @@ TEST_CASE("serve: a committed sample reaches the live stream within 1 s") {
     CHECK(latency.back() < 1.0);  // the requirement; the server looks every 0.2 s
     CHECK(s.proc->terminate() == 0);
     fs::remove_all(dir);
+}
+
+TEST_CASE(
+    "a database in a folder that may not be written: read by the commands that only read, refused "
+    "by those that write") {
+    // As a user without root's override of permissions (root writes anywhere): nobody, through
+    // setpriv, or this user where the test does not run as root.
+    auto dir = test::temp_dir();
+    auto db = dir + "/archive/lab.db";
+    fs::create_directories(dir + "/archive");
+    make_database(dir, db);
+    REQUIRE(run({bin(), "analyze", "--db", db, "--trial", "2"}).exit_code == 0);
+    // The binary where nobody may run it (with the dashboard's files beside it, where serve
+    // looks for them), and a folder nobody may write the report into.
+    const std::string exe = dir + "/bin/siloflux", out = dir + "/out";
+    fs::create_directories(dir + "/bin");
+    fs::copy_file(bin(), exe);
+    fs::create_directories(dir + "/share/siloflux");
+    fs::copy(fs::path(bin()).parent_path().parent_path() / "share" / "siloflux" / "web",
+             dir + "/share/siloflux/web", fs::copy_options::recursive);
+    fs::create_directories(out);
+    fs::permissions(out, fs::perms::all);
+    fs::permissions(dir, fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec |
+                             fs::perms::others_read | fs::perms::others_exec);
+    REQUIRE_FALSE(fs::exists(db + "-wal"));  // closed cleanly: no write-ahead log left
+    fs::permissions(db, fs::perms::owner_read | fs::perms::group_read | fs::perms::others_read);
+    fs::permissions(dir + "/archive", fs::perms::owner_read | fs::perms::owner_exec |
+                                          fs::perms::group_read | fs::perms::group_exec |
+                                          fs::perms::others_read | fs::perms::others_exec);
+    struct Restore {  // so that the folder can be removed
+        std::string d;
+        ~Restore() {
+            std::error_code ec;
+            fs::permissions(d, fs::perms::owner_all, fs::perm_options::add, ec);
+        }
+    } restore{dir + "/archive"};
+    std::vector<std::string> as_user;
+    if (::geteuid() == 0) {
+        if (run({"/usr/bin/setpriv", "--reuid=nobody", "--regid=nogroup", "--clear-groups", exe,
+                 "--version"})
+                .exit_code != 0)
+            SILOFLUX_SKIP("cannot run the binary as nobody through setpriv here");
+        as_user = {"/usr/bin/setpriv", "--reuid=nobody", "--regid=nogroup", "--clear-groups"};
+    }
+    auto as = [&](std::vector<std::string> args) {
+        std::vector<std::string> argv = as_user;
+        argv.push_back(exe);
+        argv.insert(argv.end(), args.begin(), args.end());
+        return run(argv);
+    };
+    const auto bytes_before = file_bytes(db);
+    for (const auto& args : std::vector<std::vector<std::string>>{
+             {"trials", "list", "--db", db},
+             {"trials", "show", "--db", db, "2"},
+             {"trials", "export", "--db", db, "2"},
+             {"trials", "coverage", "--db", db},
+             {"catalog", "list", "--db", db, "grains"},
+             {"analyze", "--db", db, "--trial", "2", "--no-store"},
+             {"analyze", "--db", db, "--campaign", "--no-store", "--phi-ff", "0.55"},
+             {"report", "--db", db, "--out", out, "--phi-ff", "0.55"}}) {
+        auto r = as(args);
+        INFO(args[0] << " " << args[1] << ": " << r.err);
+        CHECK(r.exit_code == 0);
+        CHECK_THAT(r.err, Catch::Contains("may not be written"));  // said, once
+        CHECK(r.err.find("may not be written") == r.err.rfind("may not be written"));
+    }
+    // The dashboard serves it too.
+    {
+        std::vector<std::string> argv = as_user;
+        argv.insert(argv.end(), {exe, "serve", "--listen", "127.0.0.1:0", "--db", db});
+        test::Background server(argv);
+        auto line = server.first_line();
+        std::smatch m;
+        REQUIRE(std::regex_search(line, m, std::regex(R"(127\.0\.0\.1:(\d+)/)")));
+        auto trials = get_json(std::stoi(m[1]), "/api/trials");
+        CHECK(trials.size() >= 3);
+    }
+    // The commands that write say why they cannot.
+    for (const auto& args : std::vector<std::vector<std::string>>{
+             {"analyze", "--db", db, "--trial", "2"},
+             {"catalog", "silo", "--db", db, "tank", "--diameter", "100"},
+             {"trials", "exclude", "--db", db, "2", "--reason", "spilled"}}) {
+        auto r = as(args);
+        INFO(args[0] << " " << args[1] << ": " << r.err);
+        CHECK(r.exit_code == 2);
+        CHECK_THAT(r.err, Catch::Contains("is read-only here"));
+    }
+    CHECK(file_bytes(db) == bytes_before);  // nothing written
+    CHECK_FALSE(fs::exists(db + "-wal"));
+    CHECK_FALSE(fs::exists(db + "-shm"));
+    std::error_code ec;
+    fs::permissions(dir + "/archive", fs::perms::owner_all, fs::perm_options::add, ec);
+    fs::remove_all(dir, ec);
 }

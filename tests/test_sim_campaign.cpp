@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <set>
+#include <sstream>
 #include <thread>
 
 #include "db/database.hpp"
@@ -107,6 +108,21 @@ TEST_CASE("simulate --campaign: killed mid-way, the same command records only th
     auto again = run({bin(), "simulate", "--campaign", file, "--db", db_path, "--json"});
     REQUIRE(again.exit_code == 0);
     CHECK(nlohmann::json::parse(again.out)["done_before"] == 4);
+
+    // The command it prints to analyse the campaign is one that works, as printed.
+    auto told = run({bin(), "simulate", "--campaign", file, "--db", db_path});
+    REQUIRE(told.exit_code == 0);
+    const std::string lead = "analyse it with: siloflux ";
+    const auto at = told.out.find(lead);
+    INFO(told.out);
+    REQUIRE(at != std::string::npos);
+    std::vector<std::string> hint{bin()};
+    std::istringstream words(
+        told.out.substr(at + lead.size(), told.out.find('\n', at) - at - lead.size()));
+    for (std::string w; words >> w;) hint.push_back(w);
+    auto hinted = run(hint);
+    INFO(hinted.out << hinted.err);
+    CHECK(hinted.exit_code == 0);
 
     // The campaign analysis sees the two apertures and accounts for all four trials: each one
     // in its group, or left out with its reason (at D/d = 4 an arch can stop the flow at once).
