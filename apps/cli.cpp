@@ -1,5 +1,6 @@
 // The CLI's shared pieces: the signal flag, --db, the recorded command line, "a,b" pairs.
 #include <fmt/format.h>
+#include <CLI/CLI.hpp>
 
 #include <algorithm>
 #include <cmath>

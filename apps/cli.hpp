@@ -1,8 +1,6 @@
 // Shared pieces of the siloflux command line: exit codes, the --db option, signal handling.
 #pragma once
 
-#include <CLI/CLI.hpp>
-
 #include "analysis/flux_fit.hpp"
 #include "db/database.hpp"
 
@@ -11,6 +9,12 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+
+// CLI11 is included only where options are declared: its header costs every file that includes
+// it about 15 s of compilation (its validators are built in each one).
+namespace CLI {
+class App;
+}  // namespace CLI
 
 namespace siloflux::app {
 

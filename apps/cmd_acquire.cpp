@@ -1,6 +1,7 @@
 // ports, sim-scale, acquire.
 #include <fmt/format.h>
 #include <unistd.h>
+#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include <cmath>

@@ -1,5 +1,6 @@
 // trials, catalog, analyze.
 #include <fmt/format.h>
+#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include <SQLiteCpp/Transaction.h>

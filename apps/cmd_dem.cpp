@@ -1,5 +1,6 @@
 // dem run: the mini-DEM of the silo, with M(t) and the fitted Q.
 #include <fmt/format.h>
+#include <CLI/CLI.hpp>
 
 #include <filesystem>
 #include <fstream>

@@ -1,6 +1,7 @@
 // demo: a simulated trial through the whole path, twice (continuous and poll mode):
 // simulated balance on a pseudo-terminal -> serial driver -> SQLite -> analysis.
 #include <fmt/format.h>
+#include <CLI/CLI.hpp>
 
 #include <algorithm>
 #include <cmath>

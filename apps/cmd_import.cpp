@@ -1,5 +1,6 @@
 // import (raw captures and CSV files), reparse, replay.
 #include <fmt/format.h>
+#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include <SQLiteCpp/Statement.h>

@@ -1,5 +1,6 @@
 // report: the campaign's figures and parameter tables.
 #include <fmt/format.h>
+#include <CLI/CLI.hpp>
 
 #include <nlohmann/json.hpp>
 

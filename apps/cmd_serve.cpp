@@ -2,6 +2,7 @@
 // recording trial's new samples (server-sent events, following the WAL database), and the
 // front end's files (web/, built by scripts/setup.sh). docs/dashboard.md describes the API.
 #include <fmt/format.h>
+#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include <SQLiteCpp/Statement.h>

@@ -2,6 +2,7 @@
 // bench trial (balance model -> simulated balance -> serial driver -> database -> analysis), one
 // trial or a campaign of them.
 #include <fmt/format.h>
+#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include <cmath>

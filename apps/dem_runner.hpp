@@ -3,7 +3,6 @@
 // is JSON whose keys are the same names ("d", "D", "silo-d", "grains", ...).
 #pragma once
 
-#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include <optional>
@@ -13,6 +12,12 @@
 #include "analysis/flux_fit.hpp"
 #include "sim/dem/aperture_fields.hpp"
 #include "sim/dem/silo.hpp"
+
+// CLI11 is included only where options are declared: its header costs every file that includes
+// it about 15 s of compilation (its validators are built in each one).
+namespace CLI {
+class App;
+}  // namespace CLI
 
 namespace siloflux::app {
 

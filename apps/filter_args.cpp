@@ -1,6 +1,7 @@
 #include "apps/filter_args.hpp"
 
 #include <fmt/format.h>
+#include <CLI/CLI.hpp>
 
 #include <algorithm>
 

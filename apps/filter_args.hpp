@@ -1,13 +1,18 @@
 // The trial filters shared by `trials list`, `analyze --campaign` and `report`.
 #pragma once
 
-#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include <optional>
 #include <string>
 
 #include "db/trials.hpp"
+
+// CLI11 is included only where options are declared: its header costs every file that includes
+// it about 15 s of compilation (its validators are built in each one).
+namespace CLI {
+class App;
+}  // namespace CLI
 
 namespace siloflux::app {
 

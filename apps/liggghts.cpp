@@ -2,6 +2,7 @@
 #include "apps/liggghts.hpp"
 
 #include <fmt/format.h>
+#include <CLI/CLI.hpp>
 
 #include <SQLiteCpp/Statement.h>
 

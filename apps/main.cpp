@@ -1,6 +1,7 @@
 // siloflux: data acquisition and analysis for silo discharge experiments.
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
+#include <CLI/CLI.hpp>
 
 #include <SQLiteCpp/Exception.h>
 

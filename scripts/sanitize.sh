@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Builds siloflux with sanitizers into build-<name>/ and runs the tests there.
 #   bash scripts/sanitize.sh            # AddressSanitizer + UndefinedBehaviorSanitizer, all but the DEM physics
+# Only what the tests need is built (the target siloflux_tests: no benchmarks).
 #   bash scripts/sanitize.sh thread     # ThreadSanitizer: the acquisition tests (driver, pipeline, CLI acquisition)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,7 +20,7 @@ if [ "$kind" = thread ]; then
   # OpenMP runtime is not instrumented and is left out.
   cmake --build "$dir" --parallel "$(nproc)" --target siloflux test_driver test_pipeline test_cli
 else
-  cmake --build "$dir" --parallel "$(nproc)"
+  cmake --build "$dir" --parallel "$(nproc)" --target siloflux_tests
 fi
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1
 export LSAN_OPTIONS=suppressions=$PWD/scripts/lsan.supp
@@ -30,6 +31,9 @@ if [ "$kind" = thread ]; then
   ctest --output-on-failure --parallel "$(nproc)" --timeout 1200 -R "test_driver|test_pipeline|test_cli" \
     -E "simulate:|dem run"
 else
-  # The DEM's physics tests are long under sanitizers and touch no I/O: left out here.
-  ctest --output-on-failure --parallel "$(nproc)" --timeout 1200 -E "rained-in|simulate:|dem run"
+  # The DEM's packing tests and the CLI's DEM runs are long under sanitizers and run no code that
+  # the DEM's other tests do not (the fills, the threads, the sort are all here); the benchmarks'
+  # option test needs the benchmarks, which are not built here.
+  ctest --output-on-failure --parallel "$(nproc)" --timeout 1200 \
+    -E "rained-in|packed fill|simulate:|dem run|bench_options"
 fi

@@ -5,12 +5,20 @@ add_library(siloflux_test_main OBJECT test_main.cpp)
 target_link_libraries(siloflux_test_main PUBLIC Catch2::Catch2)
 target_compile_features(siloflux_test_main PUBLIC cxx_std_20)
 
+# Everything the suite runs, and nothing else (no benchmarks): scripts/sanitize.sh builds this.
+add_custom_target(siloflux_tests)
+add_dependencies(siloflux_tests siloflux)
+if(SILOFLUX_WEB)
+  add_dependencies(siloflux_tests siloflux_web)
+endif()
+
 # siloflux_test(NAME SOURCES... DEPS...): one Catch2 executable, each TEST_CASE a CTest test.
 # SERIAL: its tests measure real-time latency (pty times within 20 ms) and run with no other test
 # beside them: on a loaded machine a line can be stamped 50 ms late (seen in CI: replay --to-pty).
 function(siloflux_test name)
   cmake_parse_arguments(ARG "SERIAL" "" "SOURCES;DEPS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
+  add_dependencies(siloflux_tests ${name})
   target_link_libraries(${name} PRIVATE siloflux_test_main Catch2::Catch2 ${ARG_DEPS})
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR}/generated)
   target_compile_definitions(${name} PRIVATE SILOFLUX_BIN="$<TARGET_FILE:siloflux>")

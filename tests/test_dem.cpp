@@ -508,6 +508,42 @@ TEST_CASE(
     CHECK(phi <= 0.62);
 }
 
+TEST_CASE("a small packed fill on two threads: inserted without overlap, fallen and settled") {
+    // The packed fill's code on few grains, quick enough for the sanitizers' run, which leaves
+    // the long packing tests above out (scripts/sanitize.sh).
+    SiloConfig c;
+    c.silo_d_m = 0.016;
+    c.D_m = 0.006;
+    c.grains = 200;
+    c.seed = 4;
+    c.threads = 2;
+    c.min_grains_per_thread = 0;  // 200 grains: force the parallel loops
+    c.fill_mode = SiloConfig::FillMode::pack;
+    Silo s(c);
+    bool checked = false;
+    double min_gap = 1e9;
+    s.fill([&](double, int inserted) {
+        if (checked) return;
+        checked = true;
+        CHECK(inserted == c.grains);
+        for (std::size_t i = 0; i < s.size(); ++i)
+            for (std::size_t j = i + 1; j < s.size(); ++j) {
+                const Vec3 p = s.position(i), q = s.position(j);
+                min_gap = std::min(min_gap,
+                                   std::sqrt((p.x - q.x) * (p.x - q.x) + (p.y - q.y) * (p.y - q.y) +
+                                             (p.z - q.z) * (p.z - q.z)) -
+                                       s.radius(i) - s.radius(j));
+            }
+    });
+    REQUIRE(checked);
+    CHECK(min_gap >= 0);
+    CHECK(s.time() >= c.pack_fall_s);
+    CHECK(s.kinetic_energy() < c.settle_ke_ratio * c.grains * s.mass(0) * c.g * c.d_m);
+    std::size_t below_floor = 0;
+    for (std::size_t i = 0; i < s.size(); ++i) below_floor += s.position(i).z <= 0;
+    CHECK(below_floor == 0);
+}
+
 TEST_CASE("same seed: identical discharge, with 1, 2 and 3 threads") {
     // One thread does every pair straight into both grains; on two or three, each thread has a
     // range of grains and the pairs crossing between ranges go through slots. Every grain's sum
