@@ -7,6 +7,7 @@
 #include <deque>
 #include <thread>
 
+#include "analysis/live.hpp"
 #include "apps/cli.hpp"
 #include "apps/line_recorder.hpp"
 #include "apps/terminal.hpp"
@@ -25,88 +26,6 @@ namespace siloflux::app {
 using namespace std::chrono_literals;
 
 namespace {
-
-// Running flux over the last few seconds, for the live line (least squares on a short window).
-class RunningFlux {
-  public:
-    void add(double t_s, double m_g) {
-        pts_.push_back({t_s, m_g});
-        while (!pts_.empty() && pts_.front().first < t_s - 5.0) pts_.pop_front();
-    }
-    std::optional<double> kg_s() const {
-        if (pts_.size() < 5) return std::nullopt;
-        double n = static_cast<double>(pts_.size()), mt = 0, mm = 0;
-        for (auto& p : pts_) mt += p.first, mm += p.second;
-        mt /= n;
-        mm /= n;
-        double sxx = 0, sxy = 0;
-        for (auto& p : pts_)
-            sxx += (p.first - mt) * (p.first - mt), sxy += (p.first - mt) * (p.second - mm);
-        if (sxx <= 0) return std::nullopt;
-        return sxy / sxx / 1000.0;
-    }
-
-  private:
-    std::deque<std::pair<double, double>> pts_;
-};
-
-// The flow has ended: the mass rose by 20 g or more, then stayed within 0.5 g for 3 s.
-// With a fill known and less than 90 % of it out, a flow that stopped is a clog, not the end:
-// the trial waits up to clog_wait_s for it to resume (an arch that breaks, a tap on the silo),
-// and ends only if it does not.
-class DrainDetector {
-  public:
-    DrainDetector(std::optional<double> fill_kg, double clog_wait_s)
-        : fill_g_(fill_kg ? std::optional<double>(*fill_kg * 1000.0) : std::nullopt),
-          wait_s_(clog_wait_s) {}
-    struct Verdict {
-        bool end = false;
-        std::string reason;                                        // why it ends
-        std::optional<std::pair<std::string, std::string>> event;  // (kind, note) to record
-    };
-    Verdict add(double t_s, double m_g) {
-        Verdict v;
-        if (!first_) first_ = m_g;
-        if (m_g - *first_ >= 20.0) rose_ = true;
-        if (!rose_) return v;
-        if (std::abs(m_g - level_) > 0.5) {
-            if (waiting_)
-                v.event = {"flow_resumed", fmt::format("after {:.1f} s stopped at {:.3f} kg",
-                                                       t_s - since_, (level_ - *first_) / 1000.0)};
-            waiting_ = false;
-            level_ = m_g;
-            since_ = t_s;
-        }
-        if (t_s - since_ < 3.0) return v;
-        const double out_g = m_g - *first_;
-        if (!fill_g_ || out_g >= 0.9 * *fill_g_) {
-            v.end = true;
-            v.reason = "the flow has ended";
-            return v;
-        }
-        if (!waiting_) {
-            waiting_ = true;
-            v.event = {"flow_stopped",
-                       fmt::format("{:.3f} of {:.3f} kg out: waiting up to {:g} s for the flow to "
-                                   "resume",
-                                   out_g / 1000.0, *fill_g_ / 1000.0, wait_s_)};
-        } else if (t_s - since_ >= wait_s_) {
-            v.end = true;
-            v.reason = fmt::format(
-                "the flow stopped with {:.3f} of {:.3f} kg out and did not resume within {:g} s "
-                "(a clog)",
-                out_g / 1000.0, *fill_g_ / 1000.0, wait_s_);
-        }
-        return v;
-    }
-
-  private:
-    std::optional<double> fill_g_;
-    double wait_s_;
-    std::optional<double> first_;
-    bool rose_ = false, waiting_ = false;
-    double level_ = -1e300, since_ = 0;
-};
 
 // A ByteStream that also writes what passes through it into a capture file.
 class CapturingStream final : public daq::ByteStream {
@@ -245,8 +164,8 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     KeyReader keys_holder;
     KeyReader* keys = opt.interactive ? &keys_holder : nullptr;
     LiveLine live(opt.live_line);
-    RunningFlux flux;
-    DrainDetector drain(start.fill_kg, opt.clog_wait_s);
+    analysis::RunningFlux flux;
+    analysis::DrainDetector drain(start.fill_kg, opt.clog_wait_s);
     std::string note;
     bool typing_note = false;
     double last_mass_g = 0;

@@ -3,7 +3,6 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
-#include <SQLiteCpp/Transaction.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -280,9 +279,9 @@ int run_plan_add(const PlanArgs& a) {
     std::vector<db::Aperture> aps;
     for (const auto& key : a.apertures)
         aps.push_back(db::find_aperture(d, key));  // all checked first
-    SQLite::Transaction tx(d.sql());
-    for (const auto& ap : aps) db::set_plan(d, g.id, ap.id, a.repeats);
-    tx.commit();
+    std::vector<std::int64_t> ids;
+    for (const auto& ap : aps) ids.push_back(ap.id);
+    db::set_plan(d, g.id, ids, a.repeats);  // all or none
     fmt::print("plan: {} x {} aperture{}, {} good trials each\n", g.name, aps.size(),
                aps.size() == 1 ? "" : "s", a.repeats);
     return exit_ok;

@@ -94,8 +94,11 @@ int run_dem_command(const DemCommand& a) {
                 f.snapshots, f.phi_A, f.u_phase_A / sqrt_gD, f.u_area_A / sqrt_gD,
                 f.u_centre / sqrt_gD, f.flux_kg_s(c.material.rho), 100 * f.covariance_error);
         } else {
-            fmt::print("{}: {}\n", q.classification == "no_flow" ? "no flow" : "no flux",
-                       q.message);
+            // A no-flow result's message says "no flow" itself.
+            if (q.classification == "no_flow")
+                fmt::print("{}\n", q.message);
+            else
+                fmt::print("no flux: {}\n", q.message);
         }
         fmt::print("{} steps of {:.3g} s in {:.1f} s ({:.2f} M particle-steps/s, {} thread{})\n",
                    run.json["steps"].get<long>(), run.json["dt_s"].get<double>(),

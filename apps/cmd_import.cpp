@@ -3,8 +3,6 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
-#include <SQLiteCpp/Statement.h>
-
 #include <algorithm>
 #include <charconv>
 #include <cmath>
@@ -16,9 +14,9 @@
 
 #include "apps/acquisition.hpp"
 #include "apps/cli.hpp"
-#include "apps/importers.hpp"
 #include "apps/line_recorder.hpp"
 #include "apps/trial_analysis.hpp"
+#include "daq/importers.hpp"
 #include "daq/ohaus_balance.hpp"
 #include "daq/pty.hpp"
 #include "daq/simulated_balance.hpp"
@@ -26,6 +24,16 @@
 #include "db/trials.hpp"
 
 namespace siloflux::app {
+
+using daq::CsvOptions;
+using daq::detect_format;
+using daq::ImportedTrial;
+using daq::ImportEvent;
+using daq::ImportLine;
+using daq::max_record_time_s;
+using daq::read_capture;
+using daq::read_csv;
+using daq::read_json_export;
 
 namespace {
 

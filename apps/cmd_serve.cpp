@@ -5,8 +5,6 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
-#include <SQLiteCpp/Statement.h>
-
 #include <algorithm>
 #include <charconv>
 #include <chrono>
@@ -28,6 +26,7 @@
 #include "apps/trial_analysis.hpp"
 #include "apps/trial_json.hpp"
 #include "daq/ohaus_protocol.hpp"
+#include "db/analyses.hpp"
 #include "db/database.hpp"
 #include "db/trials.hpp"
 
@@ -326,20 +325,10 @@ class Api : public http::Handler {
             throw BadParam(fmt::format("max must be 2 to 200000, not {}", max));
         auto t = summary(id);
         auto& d = database();
-        // One read transaction: the samples and the last seq agree while a recorder adds rows.
-        d.sql().exec("BEGIN");
-        std::optional<std::int64_t> last_seq;
-        db::SampleSeries s;
-        try {
-            SQLite::Statement q(d.sql(), "SELECT max(seq) FROM samples WHERE trial_id = ?");
-            q.bind(1, t.id);
-            if (q.executeStep() && !q.getColumn(0).isNull()) last_seq = q.getColumn(0).getInt64();
-            s = db::load_samples(d, t.id);
-            d.sql().exec("COMMIT");
-        } catch (...) {
-            d.sql().exec("ROLLBACK");
-            throw;
-        }
+        // The samples and the last seq agree while a recorder adds rows.
+        auto snapshot = db::load_samples_snapshot(d, t.id);
+        const auto& s = snapshot.samples;
+        const auto last_seq = snapshot.last_seq;
         const std::size_t n = s.size();
         // Every k-th sample, and the last one: the plot's shape in at most `max` points.
         const auto mx = static_cast<std::size_t>(max);
@@ -367,18 +356,14 @@ class Api : public http::Handler {
     Reply analyses(const Request& r, std::int64_t id) {
         check_known(r, {});
         auto t = summary(id);
-        SQLite::Statement q(database().sql(),
-                            "SELECT id, method, version, params_json, results_json, created_utc "
-                            "FROM analyses WHERE trial_id = ? ORDER BY id");
-        q.bind(1, t.id);
         json out = json::array();
-        while (q.executeStep())
-            out.push_back({{"id", q.getColumn(0).getInt64()},
-                           {"method", q.getColumn(1).getString()},
-                           {"version", q.getColumn(2).getString()},
-                           {"params", json::parse(q.getColumn(3).getString(), nullptr, false)},
-                           {"results", json::parse(q.getColumn(4).getString(), nullptr, false)},
-                           {"created_utc", q.getColumn(5).getString()}});
+        for (const auto& a : db::trial_analysis_records(database(), t.id))
+            out.push_back({{"id", a.id},
+                           {"method", a.method},
+                           {"version", a.version},
+                           {"params", json::parse(a.params_json, nullptr, false)},
+                           {"results", json::parse(a.results_json, nullptr, false)},
+                           {"created_utc", a.created_utc}});
         return json_response(200, out.dump());
     }
 
@@ -460,20 +445,13 @@ class Api : public http::Handler {
             if (st->ended) return std::nullopt;
             std::string out;
             auto& d = database();
-            SQLite::Statement q(
-                d.sql(),
-                "SELECT seq, t_s, value, unit, wall_unix_s FROM samples WHERE trial_id = ? "
-                "AND seq > ? ORDER BY seq LIMIT 5000");
-            q.bind(1, st->id);
-            q.bind(2, st->after);
             json seq = json::array(), ts = json::array(), ms = json::array(), wall = json::array();
-            while (q.executeStep()) {
-                st->after = q.getColumn(0).getInt64();
-                seq.push_back(st->after);
-                ts.push_back(q.getColumn(1).getDouble());
-                ms.push_back(sample_grams(q.getColumn(2).getDouble(), q.getColumn(3).getString(),
-                                          st->id, st->after));
-                wall.push_back(q.getColumn(4).getDouble());
+            for (const auto& x : db::samples_after(d, st->id, st->after, 5000)) {
+                st->after = x.seq;
+                seq.push_back(x.seq);
+                ts.push_back(x.t_s);
+                ms.push_back(sample_grams(x.value, x.unit, st->id, x.seq));
+                wall.push_back(x.wall_unix_s);
             }
             if (!seq.empty())
                 out += fmt::format(

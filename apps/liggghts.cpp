@@ -4,8 +4,6 @@
 #include <fmt/format.h>
 #include <CLI/CLI.hpp>
 
-#include <SQLiteCpp/Statement.h>
-
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -120,12 +118,12 @@ LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
         double sum = 0;
         for (int k = -3; k <= 3; ++k) {
             double z = 0.5 * k, w = std::exp(-0.5 * z * z);
-            classes.push_back({(d + z * c.d_std_m) / 2, w});
+            classes.emplace_back((d + z * c.d_std_m) / 2, w);
             sum += w;
         }
         for (auto& cl : classes) cl.second /= sum;
     } else {
-        classes.push_back({d / 2, 1.0});
+        classes.emplace_back(d / 2, 1.0);
     }
     std::uint64_t seed = prime_at_least(10007 + 1000 * (c.seed % 100000));
     auto next_seed = [&] {
@@ -250,9 +248,9 @@ LiggghtsDeck make_liggghts_deck(const DemArgs& a, double fill_s) {
     line(fmt::format("run {}", discharge_steps));
 
     LiggghtsDeck deck;
-    deck.files.push_back({"in.silo", in});
-    deck.files.push_back({"plate.stl", plate_stl(c.D_m, R + 2 * d, 64)});
-    deck.files.push_back({"plug.stl", plug_stl(c.D_m, 2 * d, 64)});
+    deck.files.emplace_back("in.silo", in);
+    deck.files.emplace_back("plate.stl", plate_stl(c.D_m, R + 2 * d, 64));
+    deck.files.emplace_back("plug.stl", plug_stl(c.D_m, 2 * d, 64));
     nlohmann::json scenario = a.to_json();
     scenario["model"] = "liggghts";
     // The deck always fills as `dem run --fill pack --fall-s <fill_s>` does.

@@ -7,6 +7,7 @@
 
 #include "apps/cli.hpp"
 #include "config.hpp"
+#include "daq/importers.hpp"
 #include "daq/ohaus_balance.hpp"
 #include "db/database.hpp"
 
@@ -69,6 +70,9 @@ int main(int argc, char** argv) {
     try {
         return action();
     } catch (const UsageError& e) {
+        fmt::print(stderr, "siloflux: {}\n", e.what());
+        return exit_usage;
+    } catch (const siloflux::daq::BadFile& e) {
         fmt::print(stderr, "siloflux: {}\n", e.what());
         return exit_usage;
     } catch (const siloflux::db::BadInput& e) {

@@ -2,8 +2,6 @@
 
 #include <fmt/format.h>
 
-#include <SQLiteCpp/Statement.h>
-
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -80,25 +78,7 @@ void ensure_catalog(db::Database& d, const SimCampaign& c) {
 // trials of the case (from a run cut off between the two records) are excluded.
 std::optional<std::int64_t> done_trial(db::Database& d, const std::string& campaign,
                                        const std::string& key) {
-    SQLite::Statement q(
-        d.sql(),
-        "SELECT t.id, EXISTS (SELECT 1 FROM analyses a WHERE a.trial_id = t.id AND a.method = "
-        "'dem') "
-        "FROM trials t JOIN trial_stops s ON s.trial_id = t.id "
-        "WHERE t.source = 'simulation' AND s.status = 'complete' "
-        "AND json_extract(t.scenario_json, '$.campaign') = ? "
-        "AND json_extract(t.scenario_json, '$.case') = ? "
-        "AND NOT EXISTS (SELECT 1 FROM exclusions e WHERE e.trial_id = t.id) ORDER BY t.id");
-    q.bind(1, campaign);
-    q.bind(2, key);
-    std::optional<std::int64_t> done;
-    std::vector<std::int64_t> partial;
-    while (q.executeStep()) {
-        if (q.getColumn(1).getInt() && !done)
-            done = q.getColumn(0).getInt64();
-        else
-            partial.push_back(q.getColumn(0).getInt64());
-    }
+    const auto [done, partial] = db::campaign_case_trials(d, campaign, key);
     for (auto id : partial)
         db::exclude_trial(d, id,
                           fmt::format("campaign {}: case {} was recorded again", campaign, key));

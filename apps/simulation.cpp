@@ -2,8 +2,6 @@
 
 #include <fmt/format.h>
 
-#include <SQLiteCpp/Statement.h>
-
 #include <cmath>
 #include <filesystem>
 

@@ -8,6 +8,18 @@ function(siloflux_set_warnings target)
   endif()
 endfunction()
 
+# Under sanitizers (scripts/sanitize.sh) everything is built at -O0, which compiles instrumented
+# template code (CLI11, nlohmann-json, Asio) in about half the time of -O1 (measured on
+# apps/cmd_db.cpp: 83 s against 180 s); the numeric rooms, whose tests are long computations,
+# get SILOFLUX_NUMERIC_OPT on top (e.g. -O2).
+set(SILOFLUX_NUMERIC_OPT "" CACHE STRING "Extra optimisation flags for analysis/ and sim/ (sanitizer builds)")
+function(siloflux_numeric_room target)
+  if(SILOFLUX_NUMERIC_OPT)
+    separate_arguments(opt UNIX_COMMAND "${SILOFLUX_NUMERIC_OPT}")
+    target_compile_options(${target} PRIVATE ${opt})
+  endif()
+endfunction()
+
 function(siloflux_library name)
   cmake_parse_arguments(ARG "" "" "SOURCES;DEPS" ${ARGN})
   add_library(siloflux_${name} STATIC ${ARG_SOURCES})

@@ -46,4 +46,24 @@ std::optional<AnalysisRecord> load_analysis_record(Database& db, std::int64_t id
     return r;
 }
 
+std::vector<AnalysisRecord> trial_analysis_records(Database& db, std::int64_t trial_id) {
+    SQLite::Statement q(db.sql(),
+                        "SELECT id, method, version, params_json, results_json, created_utc "
+                        "FROM analyses WHERE trial_id = ? ORDER BY id");
+    q.bind(1, trial_id);
+    std::vector<AnalysisRecord> out;
+    while (q.executeStep()) {
+        AnalysisRecord r;
+        r.id = q.getColumn(0).getInt64();
+        r.trial_id = trial_id;
+        r.method = q.getColumn(1).getString();
+        r.version = q.getColumn(2).getString();
+        r.params_json = q.getColumn(3).getString();
+        r.results_json = q.getColumn(4).getString();
+        r.created_utc = q.getColumn(5).getString();
+        out.push_back(std::move(r));
+    }
+    return out;
+}
+
 }  // namespace siloflux::db

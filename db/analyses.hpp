@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "db/database.hpp"
 
@@ -25,5 +26,7 @@ std::int64_t store_analysis_record(Database& db, const AnalysisRecord& record);
 // The record of that id and scope, if there is one.
 std::optional<AnalysisRecord> load_analysis_record(Database& db, std::int64_t id,
                                                    AnalysisScope scope);
+// Every record of one trial, oldest first.
+std::vector<AnalysisRecord> trial_analysis_records(Database& db, std::int64_t trial_id);
 
 }  // namespace siloflux::db

@@ -710,6 +710,36 @@ void set_plan(Database& db, std::int64_t grain_id, std::int64_t aperture_id, int
     st.exec();
 }
 
+void set_plan(Database& db, std::int64_t grain_id, const std::vector<std::int64_t>& aperture_ids,
+              int repeats) {
+    SQLite::Transaction tx(db.sql());
+    for (auto id : aperture_ids) set_plan(db, grain_id, id, repeats);
+    tx.commit();
+}
+
+CaseTrials campaign_case_trials(Database& db, const std::string& campaign,
+                                const std::string& case_key) {
+    SQLite::Statement q(
+        db.sql(),
+        "SELECT t.id, EXISTS (SELECT 1 FROM analyses a WHERE a.trial_id = t.id AND a.method = "
+        "'dem') "
+        "FROM trials t JOIN trial_stops s ON s.trial_id = t.id "
+        "WHERE t.source = 'simulation' AND s.status = 'complete' "
+        "AND json_extract(t.scenario_json, '$.campaign') = ? "
+        "AND json_extract(t.scenario_json, '$.case') = ? "
+        "AND NOT EXISTS (SELECT 1 FROM exclusions e WHERE e.trial_id = t.id) ORDER BY t.id");
+    q.bind(1, campaign);
+    q.bind(2, case_key);
+    CaseTrials out;
+    while (q.executeStep()) {
+        if (q.getColumn(1).getInt() && !out.done)
+            out.done = q.getColumn(0).getInt64();
+        else
+            out.partial.push_back(q.getColumn(0).getInt64());
+    }
+    return out;
+}
+
 std::vector<PlanEntry> list_plan(Database& db) {
     std::vector<PlanEntry> out;
     SQLite::Statement q(
@@ -772,6 +802,33 @@ SampleSeries load_samples(Database& db, std::int64_t trial_id) {
     sqlite3_finalize(st);
     if (rc != SQLITE_DONE) throw SQLite::Exception(h, rc);
     return s;
+}
+
+SampleSnapshot load_samples_snapshot(Database& db, std::int64_t trial_id) {
+    SampleSnapshot out;
+    SQLite::Transaction tx(db.sql());  // one read transaction: a deferred BEGIN
+    SQLite::Statement q(db.sql(), "SELECT max(seq) FROM samples WHERE trial_id = ?");
+    q.bind(1, trial_id);
+    if (q.executeStep() && !q.getColumn(0).isNull()) out.last_seq = q.getColumn(0).getInt64();
+    out.samples = load_samples(db, trial_id);
+    tx.commit();
+    return out;
+}
+
+std::vector<StoredSample> samples_after(Database& db, std::int64_t trial_id, std::int64_t after_seq,
+                                        std::size_t limit) {
+    SQLite::Statement q(db.sql(),
+                        "SELECT seq, t_s, value, unit, wall_unix_s FROM samples WHERE trial_id = ? "
+                        "AND seq > ? ORDER BY seq LIMIT ?");
+    q.bind(1, trial_id);
+    q.bind(2, after_seq);
+    q.bind(3, static_cast<std::int64_t>(limit));
+    std::vector<StoredSample> out;
+    while (q.executeStep())
+        out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getDouble(),
+                       q.getColumn(2).getDouble(), q.getColumn(4).getDouble(),
+                       q.getColumn(3).getString()});
+    return out;
 }
 
 std::vector<std::pair<double, std::string>> load_trial_lines(Database& db, std::int64_t trial_id) {

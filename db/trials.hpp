@@ -92,7 +92,7 @@ class TrialWriter final : public TrialSink {
     TrialWriter(Database& db, const TrialStart& start,
                 std::chrono::milliseconds commit_interval = std::chrono::milliseconds(1000));
     // A trial left without finish() (an exception unwinding) gets a 'failed' stop. Never throws.
-    ~TrialWriter();
+    ~TrialWriter() override;
     TrialWriter(const TrialWriter&) = delete;
     TrialWriter& operator=(const TrialWriter&) = delete;
 
@@ -196,6 +196,18 @@ struct PlanEntry {
 };
 // Adds or updates a grain x aperture pair of the plan.
 void set_plan(Database& db, std::int64_t grain_id, std::int64_t aperture_id, int repeats);
+// The same for several apertures, in one transaction: all or none.
+void set_plan(Database& db, std::int64_t grain_id, const std::vector<std::int64_t>& aperture_ids,
+              int repeats);
+// A simulated campaign's case (scenario_json's campaign and case): its complete, counted trial
+// with the DEM's record, if any (`done`), and the other complete, counted trials of the case
+// (`partial`: a run cut off between the trial and its DEM record, or recorded again).
+struct CaseTrials {
+    std::optional<std::int64_t> done;
+    std::vector<std::int64_t> partial;
+};
+CaseTrials campaign_case_trials(Database& db, const std::string& campaign,
+                                const std::string& case_key);
 std::vector<PlanEntry> list_plan(Database& db);
 
 struct SampleSeries {
@@ -207,6 +219,21 @@ struct SampleSeries {
     std::size_t size() const { return t_s.size(); }
 };
 SampleSeries load_samples(Database& db, std::int64_t trial_id);
+// The samples and the last seq read in one transaction, so that they agree while a recorder
+// adds rows (the dashboard's plot, then its live stream from that seq).
+struct SampleSnapshot {
+    SampleSeries samples;
+    std::optional<std::int64_t> last_seq;  // none: no sample yet
+};
+SampleSnapshot load_samples_snapshot(Database& db, std::int64_t trial_id);
+// The samples of a trial after `after_seq`, in order, at most `limit` (a live stream's poll).
+struct StoredSample {
+    std::int64_t seq = 0;
+    double t_s = 0, value = 0, wall_unix_s = 0;
+    std::string unit;
+};
+std::vector<StoredSample> samples_after(Database& db, std::int64_t trial_id, std::int64_t after_seq,
+                                        std::size_t limit);
 // Every line of a trial as it arrived, samples and the other lines, in time order (the samples
 // first at equal times): (t_s, raw escaped as stored). What a replay plays.
 std::vector<std::pair<double, std::string>> load_trial_lines(Database& db, std::int64_t trial_id);

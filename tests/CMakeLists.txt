@@ -23,6 +23,12 @@ function(siloflux_test name)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR}/generated)
   target_compile_definitions(${name} PRIVATE SILOFLUX_BIN="$<TARGET_FILE:siloflux>")
   siloflux_set_warnings(${name})
+  # A test that drives the siloflux binary (through process.cpp) checks the binary under the
+  # sanitizers; its own code (spawning, reading output) is left uninstrumented there, which
+  # halves its compile time in the sanitizer build.
+  if(SILOFLUX_SANITIZE AND "process.cpp" IN_LIST ARG_SOURCES)
+    target_compile_options(${name} PRIVATE -fno-sanitize=all)
+  endif()
   # A hang still fails, after 20 minutes: the DEM tests can take minutes on a loaded machine.
   set(serial FALSE)
   if(ARG_SERIAL)
@@ -65,6 +71,12 @@ add_dependencies(test_liggghts siloflux)
 siloflux_test(test_serve SOURCES test_serve.cpp process.cpp DEPS siloflux::db nlohmann_json::nlohmann_json)
 add_dependencies(test_serve siloflux)
 
+# The live line's running flux, printed for tests/web/running.test.mjs (below).
+add_executable(running_flux_probe running_flux_probe.cpp)
+target_link_libraries(running_flux_probe PRIVATE siloflux::analysis fmt::fmt)
+siloflux_set_warnings(running_flux_probe)
+add_dependencies(siloflux_tests running_flux_probe)
+
 # The dashboard in a real browser (Debian's chromium, playwright-core from web/node_modules).
 # Required wherever the dashboard is built, so that a missing browser fails the build instead
 # of skipping the test.
@@ -77,9 +89,15 @@ if(SILOFLUX_WEB)
   endif()
   add_test(NAME dashboard_in_chromium
     COMMAND ${SILOFLUX_NODE} ${PROJECT_SOURCE_DIR}/tests/web/dashboard.test.mjs $<TARGET_FILE:siloflux>)
+  # The dashboard's running flux is the terminal's: the same readings through both.
+  add_test(NAME dashboard_running_flux_is_the_terminals
+    COMMAND ${SILOFLUX_NODE} ${PROJECT_SOURCE_DIR}/tests/web/running.test.mjs $<TARGET_FILE:running_flux_probe>)
   set_tests_properties(dashboard_in_chromium PROPERTIES RUN_SERIAL TRUE TIMEOUT 300
     ENVIRONMENT "CHROMIUM=${SILOFLUX_CHROMIUM}")
 endif()
+
+# The rooms' boundaries (docs/architecture.md): no include crosses one.
+add_test(NAME rooms_keep_their_boundaries COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/rooms.sh ${PROJECT_SOURCE_DIR})
 
 # CTest splits a discovered test's name at ';': such a Catch2 test would silently never run.
 add_test(NAME test_names_have_no_semicolons

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "analysis/flux_fit.hpp"
+#include "analysis/live.hpp"
 
 using namespace siloflux::analysis;
 
@@ -470,4 +471,80 @@ TEST_CASE("lines that share a read's time stamp are fitted like any others") {
     auto r = analyse_flux(t, m, std::nullopt);
     REQUIRE(r.ok);
     CHECK(r.Q_kg_s == Approx(0.25).epsilon(0.005));
+}
+
+TEST_CASE("the live line's running flux is the slope over the last 5 s, in kg/s") {
+    RunningFlux q;
+    CHECK_FALSE(q.kg_s());  // nothing yet
+    // 250 g/s after t = 10 s, still before: the window at t = 20 s holds only the flow. 10 Hz.
+    for (int i = 0; i <= 200; ++i) {
+        const double t = 0.1 * i;
+        q.add(t, t < 10 ? 100.0 : 100.0 + 250.0 * (t - 10));
+        if (i == 3) CHECK_FALSE(q.kg_s());  // fewer than 5 readings
+    }
+    REQUIRE(q.kg_s());
+    CHECK(*q.kg_s() == Approx(0.25).epsilon(1e-12));  // an exact line: exact up to rounding
+    // Readings at one time only: no slope.
+    RunningFlux same;
+    for (int i = 0; i < 10; ++i) same.add(1.0, 5.0 + i);
+    CHECK_FALSE(same.kg_s());
+    // Long recordings: the window slides (the old readings dropped), the slope still that of
+    // the last 5 s. 20 g/s, then 40 g/s from t = 500 s.
+    RunningFlux slide;
+    for (int i = 0; i <= 6000; ++i) {
+        const double t = 0.1 * i;
+        slide.add(t, t < 500 ? 20.0 * t : 10000.0 + 40.0 * (t - 500));
+    }
+    CHECK(*slide.kg_s() == Approx(0.04).epsilon(1e-9));
+}
+
+TEST_CASE("the live view's end of flow: drained, a clog waited for, a clog that resumes") {
+    auto feed = [](DrainDetector& d, double t0, double t1, double m0, double g_s,
+                   std::vector<DrainDetector::Verdict>& out) {
+        for (double t = t0; t < t1 - 1e-9; t += 0.1) out.push_back(d.add(t, m0 + g_s * (t - t0)));
+    };
+    // No fill known: 100 g/s for 5 s, then still: ends 3 s after the mass stops.
+    {
+        DrainDetector d(std::nullopt, 30);
+        std::vector<DrainDetector::Verdict> v;
+        feed(d, 0, 5, 0, 100, v);
+        feed(d, 5, 9, 500, 0, v);
+        std::size_t first_end = v.size();
+        for (std::size_t i = 0; i < v.size(); ++i)
+            if (v[i].end && first_end == v.size()) first_end = i;
+        REQUIRE(first_end < v.size());
+        CHECK(static_cast<double>(first_end) * 0.1 ==
+              Approx(5.0 + 3.0).margin(0.15));  // one reading of slack
+        CHECK(v[first_end].reason == "the flow has ended");
+    }
+    // A fill of 2 kg, stopped at 0.5 kg: a clog, waited for 10 s, then the end with the reason.
+    {
+        DrainDetector d(2.0, 10);
+        std::vector<DrainDetector::Verdict> v;
+        feed(d, 0, 5, 0, 100, v);
+        feed(d, 5, 20, 500, 0, v);
+        int stopped = 0, ends = 0;
+        double end_t = -1;
+        for (std::size_t i = 0; i < v.size(); ++i) {
+            stopped += v[i].event && v[i].event->first == "flow_stopped";
+            if (v[i].end && end_t < 0) end_t = 0.1 * static_cast<double>(i), ++ends;
+        }
+        CHECK(stopped == 1);
+        CHECK(end_t == Approx(5.0 + 10.0).margin(0.15));  // stopped since t = 5 s, waited 10 s
+        CHECK_THAT(v[static_cast<std::size_t>(std::lround(end_t * 10))].reason,
+                   Catch::Contains("a clog"));
+    }
+    // The same clog resuming after 6 s: an event, no end.
+    {
+        DrainDetector d(2.0, 10);
+        std::vector<DrainDetector::Verdict> v;
+        feed(d, 0, 5, 0, 100, v);
+        feed(d, 5, 11, 500, 0, v);
+        feed(d, 11, 14, 500, 100, v);
+        int resumed = 0, ends = 0;
+        for (const auto& x : v)
+            resumed += x.event && x.event->first == "flow_resumed", ends += x.end;
+        CHECK(resumed == 1);
+        CHECK(ends == 0);
+    }
 }

@@ -9,6 +9,6 @@ function(siloflux_fuzzer name)
 endfunction()
 
 siloflux_fuzzer(fuzz_line siloflux::daq)
-siloflux_fuzzer(fuzz_capture siloflux_app)
-siloflux_fuzzer(fuzz_csv siloflux_app)
+siloflux_fuzzer(fuzz_capture siloflux::daq)
+siloflux_fuzzer(fuzz_csv siloflux::daq)
 siloflux_fuzzer(fuzz_scenario siloflux_app)

@@ -7,8 +7,7 @@
 
 #include <unistd.h>
 
-#include "apps/cli.hpp"
-#include "apps/importers.hpp"
+#include "daq/importers.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
     static const std::string path = "/tmp/siloflux-fuzz-capture-" + std::to_string(::getpid());
@@ -17,8 +16,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         f.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
     }
     try {
-        (void)siloflux::app::read_capture(path);
-    } catch (const siloflux::app::UsageError&) {
+        (void)siloflux::daq::read_capture(path);
+    } catch (const siloflux::daq::BadFile&) {
     }
     return 0;
 }

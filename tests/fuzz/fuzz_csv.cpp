@@ -8,8 +8,7 @@
 
 #include <unistd.h>
 
-#include "apps/cli.hpp"
-#include "apps/importers.hpp"
+#include "daq/importers.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
     static const std::string path = "/tmp/siloflux-fuzz-csv-" + std::to_string(::getpid());
@@ -18,12 +17,12 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         f.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
     }
     try {
-        (void)siloflux::app::read_csv(path, {});
-    } catch (const siloflux::app::UsageError&) {
+        (void)siloflux::daq::read_csv(path, {});
+    } catch (const siloflux::daq::BadFile&) {
     }
     try {
-        (void)siloflux::app::read_json_export(path);
-    } catch (const siloflux::app::UsageError&) {
+        (void)siloflux::daq::read_json_export(path);
+    } catch (const siloflux::daq::BadFile&) {
     }
     return 0;
 }

@@ -2,6 +2,7 @@
 // view of a trial being recorded, and the campaign. Talks only to the read-only API of
 // `siloflux serve` (docs/dashboard.md). Plots: uPlot (vendor/, from npm).
 /* global uPlot */
+import { runningSlope } from "./running.js";
 
 const app = document.getElementById("app");
 let cleanup = [];
@@ -170,17 +171,6 @@ async function trialPage(id) {
     }, [r.t_s, r.r_g], document.getElementById("plot-resid"));
     cleanup.push(() => resid.destroy());
   }
-}
-
-// Least-squares slope of the last `span` seconds, in g/s.
-function runningSlope(ts, ms, span) {
-  const tEnd = ts[ts.length - 1];
-  let n = 0, st = 0, sm = 0, stt = 0, stm = 0;
-  for (let i = ts.length - 1; i >= 0 && ts[i] >= tEnd - span; --i) {
-    n++; st += ts[i]; sm += ms[i]; stt += ts[i] * ts[i]; stm += ts[i] * ms[i];
-  }
-  const den = n * stt - st * st;
-  return n >= 3 && den > 0 ? (n * stm - st * sm) / den : null;
 }
 
 function livePage(t, s) {

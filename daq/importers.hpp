@@ -1,16 +1,23 @@
 // The readers of `import`: siloflux's raw captures, CSV files of time and mass (another logger's,
 // a spreadsheet's, siloflux's own export) and siloflux's JSON export. Each turns a file into
 // balance lines for the same parser and recorder as the bench, with what the file says of the
-// trial. They throw UsageError with the file and line at fault, and never echo raw bytes; the
+// trial. They throw BadFile with the file and line at fault, and never echo raw bytes; the
 // fuzzers (tests/fuzz/) drive them with arbitrary files.
 #pragma once
 
 #include <cstdint>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
-namespace siloflux::app {
+namespace siloflux::daq {
+
+// A file that cannot be imported: the message names the file and the line at fault.
+class BadFile : public std::runtime_error {
+  public:
+    using std::runtime_error::runtime_error;
+};
 
 // A line to record: its time since the start of recording, and the bytes.
 struct ImportLine {
@@ -66,4 +73,4 @@ std::vector<ImportedTrial> read_json_export(const std::string& path);
 // `auto`: a capture by its first line, JSON by its first character, else CSV.
 std::string detect_format(const std::string& path);
 
-}  // namespace siloflux::app
+}  // namespace siloflux::daq

@@ -1,4 +1,4 @@
-#include "apps/importers.hpp"
+#include "daq/importers.hpp"
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -9,11 +9,10 @@
 #include <fstream>
 #include <map>
 
-#include "apps/cli.hpp"
 #include "daq/ohaus_balance.hpp"
 #include "daq/ohaus_protocol.hpp"
 
-namespace siloflux::app {
+namespace siloflux::daq {
 
 namespace {
 
@@ -74,18 +73,18 @@ std::string shown(const std::string& s) {
 
 void check_time(double t, const std::string& path, int line) {
     if (!(t >= 0 && t < max_record_time_s))
-        throw UsageError(fmt::format("{} line {}: the time {} s is outside 0 to {:g} s", path, line,
-                                     t, max_record_time_s));
+        throw BadFile(fmt::format("{} line {}: the time {} s is outside 0 to {:g} s", path, line, t,
+                                  max_record_time_s));
 }
 
 }  // namespace
 
 ImportedTrial read_capture(const std::string& path) {
     std::ifstream f(path, std::ios::binary);
-    if (!f) throw UsageError(fmt::format("cannot read {}", path));
+    if (!f) throw BadFile(fmt::format("cannot read {}", path));
     std::string line;
     if (!std::getline(f, line) || line.rfind("# siloflux capture 1", 0) != 0)
-        throw UsageError(fmt::format(
+        throw BadFile(fmt::format(
             "{} is not a siloflux capture (its first line must be '# siloflux capture 1 ...')",
             path));
     struct Rec {
@@ -100,21 +99,20 @@ ImportedTrial read_capture(const std::string& path) {
         if (line.empty()) continue;
         if (line.size() < 3 || (line[0] != 'R' && line[0] != 'S' && line[0] != 'E') ||
             line[1] != ' ')
-            throw UsageError(
+            throw BadFile(
                 fmt::format("{} line {}: a record starts with R, S or E and a space", path, no));
         auto sp = line.find(' ', 2);
         auto t =
             number(line.substr(2, sp == std::string::npos ? std::string::npos : sp - 2), false);
-        if (!t) throw UsageError(fmt::format("{} line {}: the time is not a number", path, no));
+        if (!t) throw BadFile(fmt::format("{} line {}: the time is not a number", path, no));
         check_time(*t, path, no);
         if (!recs.empty() && *t < recs.back().t)
-            throw UsageError(fmt::format("{} line {}: the time goes backwards", path, no));
+            throw BadFile(fmt::format("{} line {}: the time goes backwards", path, no));
         std::string text = sp == std::string::npos ? "" : line.substr(sp + 1);
         if (line[0] != 'E') {
             auto bytes = daq::ohaus::unescape_raw(text);
             if (!bytes)
-                throw UsageError(
-                    fmt::format("{} line {}: a malformed escape in the bytes", path, no));
+                throw BadFile(fmt::format("{} line {}: a malformed escape in the bytes", path, no));
             text = *bytes;
         }
         recs.push_back({line[0], *t, text});
@@ -146,7 +144,7 @@ ImportedTrial read_capture(const std::string& path) {
         return daq::ohaus::parse_line(l.bytes).kind == daq::ohaus::LineKind::weight;
     });
     if (!any_reading)
-        throw UsageError(
+        throw BadFile(
             fmt::format("{}: no reading after recording_started ({} lines): nothing to import",
                         path, out.lines.size()));
     return out;
@@ -154,9 +152,9 @@ ImportedTrial read_capture(const std::string& path) {
 
 std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o) {
     std::ifstream f(path, std::ios::binary);
-    if (!f) throw UsageError(fmt::format("cannot read {}", path));
+    if (!f) throw BadFile(fmt::format("cannot read {}", path));
     std::string header;
-    if (!std::getline(f, header)) throw UsageError(fmt::format("{} is empty", path));
+    if (!std::getline(f, header)) throw BadFile(fmt::format("{} is empty", path));
     if (header.size() >= 3 && header.compare(0, 3, "\xEF\xBB\xBF") == 0)
         header.erase(0, 3);  // UTF-8 BOM
     char sep = ',';
@@ -171,8 +169,8 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
         if (!wanted.empty()) {
             for (std::size_t i = 0; i < names.size(); ++i)
                 if (names[i] == lower_trim(wanted)) return static_cast<int>(i);
-            throw UsageError(fmt::format("{}: no column named '{}' (columns: {})", path,
-                                         shown(wanted), shown(header)));
+            throw BadFile(fmt::format("{}: no column named '{}' (columns: {})", path, shown(wanted),
+                                      shown(header)));
         }
         for (const char* c : candidates)
             for (std::size_t i = 0; i < names.size(); ++i)
@@ -186,7 +184,7 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
                                "weight [g]", "value", "mass", "weight", "reading", "m_g", "mass_kg",
                                "mass (kg)", "mass [kg]", "weight (kg)", "mass_mg", "mass (mg)"});
     if (ti < 0 || mi < 0)
-        throw UsageError(fmt::format(
+        throw BadFile(fmt::format(
             "{}: cannot tell the time and mass columns apart in '{}': give --time-col and "
             "--mass-col",
             path, shown(header)));
@@ -201,8 +199,8 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
                : mn.find("mg") != std::string::npos ? "mg"
                                                     : "g";
     if (!daq::ohaus::grams_per_unit(unit))
-        throw UsageError(fmt::format("--unit must be a mass unit (g, kg, mg, lb, oz ...), not '{}'",
-                                     shown(unit)));
+        throw BadFile(fmt::format("--unit must be a mass unit (g, kg, mg, lb, oz ...), not '{}'",
+                                  shown(unit)));
     const int ui = find("", {"unit"}), si = find("", {"stable"}), ri = find("", {"raw"});
     // siloflux's own export: its trials by uid, their events, their times as recorded.
     const int uidi = find("", {"trial_uid"}), seqi = find("", {"seq"});
@@ -231,8 +229,8 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
         if (row.find_first_not_of(" \t\r") == std::string::npos) continue;
         auto v = split(row, sep);
         if (v.size() != cols.size())
-            throw UsageError(fmt::format("{} line {}: {} fields where the header has {}", path, no,
-                                         v.size(), cols.size()));
+            throw BadFile(fmt::format("{} line {}: {} fields where the header has {}", path, no,
+                                      v.size(), cols.size()));
         const std::string uid = own ? lower_trim(field(v, uidi)) : std::string();
         ImportedTrial& tr = trial_of(uid);
         if (own && evi >= 0 && !lower_trim(field(v, evi)).empty()) {  // an event row
@@ -248,21 +246,21 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
         }
         auto t = number(field(v, ti), decimal_comma);
         if (!t)
-            throw UsageError(fmt::format("{} line {}: the time '{}' is not a number", path, no,
-                                         shown(field(v, ti))));
+            throw BadFile(fmt::format("{} line {}: the time '{}' is not a number", path, no,
+                                      shown(field(v, ti))));
         auto m = number(field(v, mi), decimal_comma);
         if (!m)
-            throw UsageError(fmt::format("{} line {}: the mass '{}' is not a number", path, no,
-                                         shown(field(v, mi))));
+            throw BadFile(fmt::format("{} line {}: the mass '{}' is not a number", path, no,
+                                      shown(field(v, mi))));
         double ts = *t * t_scale;
         if (!std::isfinite(ts))
-            throw UsageError(fmt::format("{} line {}: the time {} is not finite", path, no, *t));
+            throw BadFile(fmt::format("{} line {}: the time {} is not finite", path, no, *t));
         if (own) {
             check_time(ts, path, no);  // the recorded times, as they were
         } else {
             if (std::isnan(t0)) t0 = ts;
             if (ts - t0 >= max_record_time_s || ts < t0)
-                throw UsageError(fmt::format(
+                throw BadFile(fmt::format(
                     "{} line {}: the time {} s is more than {:g} s after the first row, or "
                     "before it",
                     path, no, *t, max_record_time_s));
@@ -270,12 +268,12 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
         }
         auto [lt, fresh] = last.try_emplace(uid, ts);
         if (!fresh && ts < lt->second)
-            throw UsageError(fmt::format("{} line {}: the time goes back ({} s after {} s)", path,
-                                         no, ts, lt->second));
+            throw BadFile(fmt::format("{} line {}: the time goes back ({} s after {} s)", path, no,
+                                      ts, lt->second));
         lt->second = ts;
         std::string u = ui >= 0 ? lower_trim(field(v, ui)) : unit;
         if (ui >= 0 && !daq::ohaus::grams_per_unit(u))
-            throw UsageError(
+            throw BadFile(
                 fmt::format("{} line {}: the unit '{}' is not a mass unit", path, no, shown(u)));
         bool stable = true;
         if (si >= 0) {
@@ -294,19 +292,19 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
         tr.lines.push_back({ts, daq::ohaus::format_weight_line(*m, u, stable, decimals)});
     }
     std::erase_if(out, [](const ImportedTrial& t) { return t.lines.empty(); });
-    if (out.empty()) throw UsageError(fmt::format("{}: no data rows", path));
+    if (out.empty()) throw BadFile(fmt::format("{}: no data rows", path));
     return out;
 }
 
 std::vector<ImportedTrial> read_json_export(const std::string& path) {
     std::ifstream f(path, std::ios::binary);
-    if (!f) throw UsageError(fmt::format("cannot read {}", path));
+    if (!f) throw BadFile(fmt::format("cannot read {}", path));
     nlohmann::json doc = nlohmann::json::parse(f, nullptr, false);
     if (doc.is_discarded())
-        throw UsageError(fmt::format("{} is not JSON (nor a siloflux capture or CSV)", path));
+        throw BadFile(fmt::format("{} is not JSON (nor a siloflux capture or CSV)", path));
     if (doc.is_object()) doc = nlohmann::json::array({doc});
     if (!doc.is_array() || doc.empty())
-        throw UsageError(
+        throw BadFile(
             fmt::format("{}: a siloflux JSON export is a trial or an array of them", path));
     std::vector<ImportedTrial> out;
     int k = 0;
@@ -315,7 +313,7 @@ std::vector<ImportedTrial> read_json_export(const std::string& path) {
         const std::string where = fmt::format("{}: trial {} of {}", path, k, doc.size());
         if (!j.is_object() || !j.contains("uid") || !j["uid"].is_string() ||
             !j.contains("samples") || !j["samples"].is_array())
-            throw UsageError(fmt::format(
+            throw BadFile(fmt::format(
                 "{}: not a trial of siloflux's JSON export (it needs 'uid' and 'samples')", where));
         ImportedTrial t;
         t.format = "siloflux JSON export";
@@ -346,19 +344,18 @@ std::vector<ImportedTrial> read_json_export(const std::string& path) {
             for (const auto& r : rows) {
                 if (!r.is_object() || !r.contains("t_s") || !r["t_s"].is_number() ||
                     !r.contains("raw") || !r["raw"].is_string())
-                    throw UsageError(fmt::format("{}: a {} without t_s and raw", where, what));
+                    throw BadFile(fmt::format("{}: a {} without t_s and raw", where, what));
                 const double ts = r["t_s"].get<double>();
                 if (!(ts >= 0 && ts < max_record_time_s))
-                    throw UsageError(fmt::format("{}: a {} at {} s, outside 0 to {:g} s", where,
-                                                 what, ts, max_record_time_s));
+                    throw BadFile(fmt::format("{}: a {} at {} s, outside 0 to {:g} s", where, what,
+                                              ts, max_record_time_s));
                 if (order == 0 && ts < prev)
-                    throw UsageError(
+                    throw BadFile(
                         fmt::format("{}: the {}s' times go back at {} s", where, what, ts));
                 prev = ts;
                 auto raw = daq::ohaus::unescape_raw(r["raw"].get<std::string>());
                 if (!raw)
-                    throw UsageError(
-                        fmt::format("{}: a {} with a malformed raw line", where, what));
+                    throw BadFile(fmt::format("{}: a {} with a malformed raw line", where, what));
                 lines.push_back({ts, order, *raw});
             }
         };
@@ -373,7 +370,7 @@ std::vector<ImportedTrial> read_json_export(const std::string& path) {
         if (j.contains("events") && j["events"].is_array())
             for (const auto& e : j["events"]) {
                 if (!e.is_object() || !e.contains("kind") || !e["kind"].is_string())
-                    throw UsageError(fmt::format("{}: an event without its kind", where));
+                    throw BadFile(fmt::format("{}: an event without its kind", where));
                 ImportEvent ev;
                 ev.kind = e["kind"].get<std::string>();
                 if (e.contains("note") && e["note"].is_string())
@@ -381,7 +378,7 @@ std::vector<ImportedTrial> read_json_export(const std::string& path) {
                 if (e.contains("t_s") && e["t_s"].is_number()) ev.t_s = e["t_s"].get<double>();
                 t.events.push_back(std::move(ev));
             }
-        if (t.lines.empty()) throw UsageError(fmt::format("{}: no samples", where));
+        if (t.lines.empty()) throw BadFile(fmt::format("{}: no samples", where));
         out.push_back(std::move(t));
     }
     return out;
@@ -397,4 +394,4 @@ std::string detect_format(const std::string& path) {
     return "csv";
 }
 
-}  // namespace siloflux::app
+}  // namespace siloflux::daq
