@@ -548,12 +548,12 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
         std::vector<std::pair<double, double>> stretches;
         double from = r.t_open_s + cfg.onset_skip_s;
         for (const auto& c : r.clogs) {
-            stretches.push_back({from, c.t_s});
+            stretches.emplace_back(from, c.t_s);
             from = c.t_s + c.duration_s + cfg.onset_skip_s;
         }
         // Leave out the last tenth before the end of flow: the final transient.
         double last = r.t_end_s ? flow_end_t - 0.1 * (flow_end_t - from) : flow_end_t;
-        stretches.push_back({from, last});
+        stretches.emplace_back(from, last);
         auto best = std::max_element(stretches.begin(), stretches.end(), [](auto a, auto b) {
             return a.second - a.first < b.second - b.first;
         });
@@ -580,7 +580,7 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
     std::vector<std::pair<double, double>> gaps;
     for (const auto& c : r.clogs)
         if (c.t_s + c.duration_s > t_first && c.t_s < t_last)
-            gaps.push_back({c.t_s - stop_margin_s, c.t_s + c.duration_s + cfg.onset_skip_s});
+            gaps.emplace_back(c.t_s - stop_margin_s, c.t_s + c.duration_s + cfg.onset_skip_s);
     std::vector<double> tw, mw;
     std::vector<int> seg;  // each sample's segment
     for (std::size_t i = i0; i < i1; ++i) {

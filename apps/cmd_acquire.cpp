@@ -212,7 +212,7 @@ int run_sim_scale(const SimScaleArgs& a) {
         } catch (const std::exception&) {
             throw UsageError(fmt::format("--unit-switch takes AT,UNIT like 4,kg; not '{}'", us));
         }
-        cfg.faults.unit_switches.push_back({at, us.substr(comma + 1)});
+        cfg.faults.unit_switches.emplace_back(at, us.substr(comma + 1));
     }
     if (a.style == "manual")
         cfg.style = daq::ohaus::LineStyle::manual;

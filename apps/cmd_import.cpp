@@ -267,7 +267,7 @@ int run_replay(const ReplayArgs& a) {
         auto raw = daq::ohaus::unescape_raw(escaped);
         if (!raw)
             throw std::runtime_error(fmt::format("trial {}: a stored raw line is malformed", t.id));
-        lines.push_back({ts, *raw});
+        lines.emplace_back(ts, *raw);
     }
     if (!a.max && !lines.empty() && !(lines.back().first / a.speed < max_record_time_s))
         throw UsageError(fmt::format(

@@ -190,8 +190,8 @@ std::string SimulatedBalance::handle_clean(std::string_view command, double now_
     if (b == std::string_view::npos) return {};
     auto e = command.find_last_not_of(' ');
     std::string c(command.substr(b, e - b + 1));
-    const std::string ok = config_.ok_responses ? "OK!\r\n" : "";
-    const std::string es = "ES\r\n";
+    std::string ok = config_.ok_responses ? "OK!\r\n" : "";
+    std::string es = "ES\r\n";
 
     if (script_ && (c == "IP" || c == "P" || c == "SP")) {
         start_clock(now_s);

@@ -10,11 +10,11 @@ dir=build-$(echo "$kind" | tr ',' '-')
 bash scripts/setup.sh
 generator=()
 command -v ninja >/dev/null 2>&1 && generator=(-G Ninja)
-# -O1 and line tables only, as the sanitizers' documentation suggests: the build takes about 40 %
-# less time than at -O2 -g (measured on apps/cli.cpp: 28 s against 47 s), the reports keep their
-# file and line.
-cmake -S . -B "$dir" "${generator[@]}" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
-  -DSILOFLUX_SANITIZE="$kind"
+# -O0 and line tables only: instrumented template code compiles in half the time of -O1 (measured
+# on apps/cmd_db.cpp: 83 s against 180 s), the reports keep their file and line. The numeric
+# rooms (analysis/, sim/), where the long tests compute, are built at -O2 on top.
+cmake -S . -B "$dir" "${generator[@]}" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O0 -g1 -DNDEBUG" \
+  -DSILOFLUX_NUMERIC_OPT=-O2 -DSILOFLUX_SANITIZE="$kind"
 if [ "$kind" = thread ]; then
   # The threads are the acquisition's (pty servers, the recorder, campaigns' workers); the DEM's
   # OpenMP runtime is not instrumented and is left out.
@@ -31,9 +31,12 @@ if [ "$kind" = thread ]; then
   ctest --output-on-failure --parallel "$(nproc)" --timeout 1200 -R "test_driver|test_pipeline|test_cli" \
     -E "simulate:|dem run"
 else
-  # The DEM's packing tests and the CLI's DEM runs are long under sanitizers and run no code that
-  # the DEM's other tests do not (the fills, the threads, the sort are all here); the benchmarks'
-  # option test needs the benchmarks, which are not built here.
+  # Left out here, and run by the release suite: the DEM's two packing tests, its three longest
+  # thread-identity runs (same seed on 1-3 threads, twice; the sorted discharge: 370 s of the
+  # 650 s this stage took with them) and the CLI's `dem run`. They run no code that the DEM tests
+  # kept here do not: the fills (a small packed one), the threads' ranges and crossing pairs, the
+  # team shrinking and growing, the sort and its histories. The benchmarks' option test needs the
+  # benchmarks, which are not built here.
   ctest --output-on-failure --parallel "$(nproc)" --timeout 1200 \
-    -E "rained-in|packed fill|simulate:|dem run|bench_options"
+    -E "rained-in|a packed fill:|same seed|sorted in either|simulate:|dem run|bench_options"
 fi

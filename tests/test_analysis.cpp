@@ -135,7 +135,7 @@ TEST_CASE("the standard error covers the truth at its stated level over many see
     double se_sum = 0, err2 = 0;
     for (int i = 0; i < n; ++i) {
         Synth s;
-        s.seed = static_cast<std::uint64_t>(1000 + i);
+        s.seed = 1000 + static_cast<std::uint64_t>(i);
         s.noise_g = 2.0;  // enough noise that the interval is not dominated by the 0.01 g steps
         s.spike = false;
         auto r = run(s);
@@ -253,7 +253,7 @@ TEST_CASE("strongly filtered noise (pure AR(1), rho = 0.82): the interval still 
     int covered = 0, n = 400;
     for (int i = 0; i < n; ++i) {
         Synth s;
-        s.seed = static_cast<std::uint64_t>(5000 + i);
+        s.seed = 5000 + static_cast<std::uint64_t>(i);
         s.noise_g = 5.0;
         s.tau_s = 0.5;
         s.jitter_s = 0.0;

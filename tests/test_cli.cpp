@@ -304,7 +304,7 @@ TEST_CASE("every command answers --help with exit code 0") {
     for (auto c : cmds) {
         std::vector<std::string> argv{bin()};
         argv.insert(argv.end(), c.begin(), c.end());
-        argv.push_back("--help");
+        argv.emplace_back("--help");
         auto r = run(argv);
         INFO(argv.size());
         CHECK(r.exit_code == 0);

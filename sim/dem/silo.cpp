@@ -876,7 +876,7 @@ void Silo::plan_ranges(int nt) {
         if (e == N) continue;
         for (std::size_t i = range_start_[t]; i < e; ++i)
             for (std::size_t k = split_at(i, e); k < nb_start_[i + 1]; ++k)
-                cross_.push_back({i, k});
+                cross_.emplace_back(i, k);
     }
     cross_begin_[static_cast<std::size_t>(nt)] = cross_.size();
     const std::size_t C = cross_.size();
