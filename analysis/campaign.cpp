@@ -165,6 +165,7 @@ CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const Campaig
             "no group has D/d > {:g} and the joint fit of phi_ff and n needs at least 3 groups "
             "that determine it: give phi_ff (e.g. --phi-ff 0.56)",
             cfg.ratio_threshold);
+        out.needs_phi_ff = true;
         return out;
     }
 

@@ -70,6 +70,8 @@ struct PhiFF {
 struct CampaignResult {
     bool ok = false;
     std::string message;
+    // Failed for want of phi_ff alone: no group above the threshold and no joint fit (give it).
+    bool needs_phi_ff = false;
     std::vector<Group> groups;
     PhiFF phi_ff;
     std::vector<LawFit> fits;  // every law, fitted

@@ -42,7 +42,7 @@ void print_analysis_hint(const std::string& db_path) {
     const auto run = analyse_campaign_from_db(d, {}, {}, {});
     if (run.result.ok) {
         fmt::print("analyse it with: siloflux analyze --db {} --campaign\n", db_path);
-    } else if (run.result.message.find("give phi_ff") != std::string::npos) {
+    } else if (run.result.needs_phi_ff) {
         fmt::print(
             "analyse it with: siloflux analyze --db {} --campaign --phi-ff 0.56\n"
             "  (it cannot estimate phi_ff itself: {}; 0.56 is the paper's value for its glass "

@@ -523,11 +523,11 @@ TEST_CASE("the live view's end of flow: drained, a clog waited for, a clog that 
         std::vector<DrainDetector::Verdict> v;
         feed(d, 0, 5, 0, 100, v);
         feed(d, 5, 20, 500, 0, v);
-        int stopped = 0, ends = 0;
+        int stopped = 0;
         double end_t = -1;
         for (std::size_t i = 0; i < v.size(); ++i) {
             stopped += v[i].event && v[i].event->first == "flow_stopped";
-            if (v[i].end && end_t < 0) end_t = 0.1 * static_cast<double>(i), ++ends;
+            if (v[i].end && end_t < 0) end_t = 0.1 * static_cast<double>(i);
         }
         CHECK(stopped == 1);
         CHECK(end_t == Approx(5.0 + 10.0).margin(0.15));  // stopped since t = 5 s, waited 10 s
