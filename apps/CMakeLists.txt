@@ -1,9 +1,10 @@
-# Everything but main() is a library, so that benchmarks can run the same code paths.
+# The command line: one cmd_*.cpp per command group, each parsing its flags and calling a room.
+# Everything but main() is a library, so that tests can drive the commands in-process.
 add_library(siloflux_app STATIC cli.cpp cmd_acquire.cpp cmd_db.cpp cmd_demo.cpp cmd_report.cpp
-  acquisition.cpp terminal.cpp trial_analysis.cpp campaign_analysis.cpp report.cpp filter_args.cpp cmd_dem.cpp dem_runner.cpp cmd_simulate.cpp simulation.cpp sim_campaign.cpp liggghts.cpp line_recorder.cpp cmd_import.cpp
-  trial_json.cpp http_server.cpp cmd_serve.cpp trial_queue.cpp)
-target_link_libraries(siloflux_app PUBLIC siloflux::daq siloflux::db siloflux::analysis siloflux::sim
-  CLI11::CLI11 spdlog::spdlog nlohmann_json::nlohmann_json PkgConfig::PLPLOT)
+  cmd_dem.cpp cmd_simulate.cpp cmd_import.cpp cmd_liggghts.cpp cmd_serve.cpp)
+target_link_libraries(siloflux_app PUBLIC siloflux::pipeline siloflux::serve siloflux::report
+  siloflux::daq siloflux::db siloflux::analysis siloflux::sim
+  CLI11::CLI11 spdlog::spdlog nlohmann_json::nlohmann_json)
 target_include_directories(siloflux_app PUBLIC ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR}/generated)
 siloflux_set_warnings(siloflux_app)
 

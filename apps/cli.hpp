@@ -3,6 +3,10 @@
 
 #include "analysis/flux_fit.hpp"
 #include "db/database.hpp"
+#include "pipeline/database.hpp"
+#include "pipeline/dem_runner.hpp"
+#include "pipeline/filter_args.hpp"
+#include "report/numbers.hpp"
 
 #include <atomic>
 #include <functional>
@@ -44,19 +48,11 @@ void install_signal_handlers();
 // SIGTERM (a service manager, kill, a shutdown)".
 std::string interrupt_reason();
 
-// The database for a command that only reads: opened read-only, immutable where its folder may
-// not be written (said once on stderr); a file of an older schema is upgraded first where it may
-// be written.
-db::Database open_for_reading(const std::string& path);
+using pipeline::open_for_reading;
+using pipeline::parse_pair;
 
-// Parses "a,b" into two numbers; throws UsageError naming `what`.
-std::pair<double, double> parse_pair(const std::string& text, const std::string& what);
-
-// A value with its standard error, the error to two significant digits and the value to the
-// same decimal place: "0.0500030 ± 0.0000023". An error of 0 or not finite is said as such.
-std::string value_with_error(double value, double se);
-// A number to two significant digits, in fixed notation ("0.0000046").
-std::string two_digits(double x);
+using report::two_digits;
+using report::value_with_error;
 
 // --window-kg and --time-window: a window for every trial, or (neither given) each trial's
 // own (a simulated trial's DEM window, the bench's otherwise). The same names, without the
@@ -65,9 +61,17 @@ struct WindowArgs {
     std::optional<std::string> window_kg, time_window;
     void add(CLI::App* cmd);
     // The window given (missing halves from the bench's default), or nullopt; throws
-    // UsageError naming a bad value.
+    // pipeline::BadInput naming a bad value.
     std::optional<analysis::WindowConfig> window() const;
 };
+
+// The trial filter's options (--grain, --d, --D, ...); with_status_and_excluded adds --status and
+// --excluded.
+void add_filter_options(CLI::App* cmd, pipeline::FilterArgs& f,
+                        bool with_status_and_excluded = true);
+
+// The `dem run` flags, also `simulate`'s (cmd_dem.cpp).
+void add_dem_options(CLI::App* cmd, pipeline::DemArgs& a);
 
 void register_acquisition_commands(CLI::App& app, Action& action);
 void register_database_commands(CLI::App& app, Action& action);

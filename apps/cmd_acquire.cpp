@@ -10,12 +10,12 @@
 #include <memory>
 #include <thread>
 
-#include "apps/acquisition.hpp"
 #include "apps/cli.hpp"
 #include "daq/ports.hpp"
 #include "daq/pty.hpp"
 #include "daq/simulated_balance.hpp"
 #include "db/catalog.hpp"
+#include "pipeline/acquisition.hpp"
 #include "sim/analytic_discharge.hpp"
 
 namespace siloflux::app {
@@ -222,7 +222,7 @@ int run_sim_scale(const SimScaleArgs& a) {
         throw UsageError(fmt::format("--style must be manual or spec, not '{}'", a.style));
     cfg.validate();
     if (a.duration_s < 0) throw UsageError("--duration must be >= 0 s");
-    std::vector<Unplug> unplugs;
+    std::vector<pipeline::Unplug> unplugs;
     for (const auto& u : a.unplugs) {
         auto [at, len] = parse_pair(u, "--unplug");
         if (!(at >= 0) || !(len > 0))
@@ -240,7 +240,7 @@ int run_sim_scale(const SimScaleArgs& a) {
     daq::SimulatedBalance balance([model](double t) { return model.mass_g(t); }, cfg);
     install_signal_handlers();
     const auto t0 = std::chrono::steady_clock::now();
-    serve_simulated_balance(
+    pipeline::serve_simulated_balance(
         balance, a.symlink,
         [&](const std::string& path) {
             return fmt::format(
@@ -254,7 +254,7 @@ int run_sim_scale(const SimScaleArgs& a) {
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() >=
                        a.duration_s;
         },
-        unplugs);
+        interrupted, unplugs);
     fmt::print(stderr, "sim-scale: {} reading lines printed\n", balance.lines_printed());
     if (!a.sent_log.empty()) {
         std::ofstream log(a.sent_log, std::ios::trunc);
@@ -279,7 +279,8 @@ struct AcquireArgs {
 };
 
 int run_acquire(const AcquireArgs& a) {
-    AcquireOptions o;
+    pipeline::AcquireOptions o;
+    o.interrupt_reason = interrupt_reason;
     o.serial = a.serial.settings(a.serial.port);
     require_device(o.serial.port);
     o.balance.mode = daq::parse_mode(a.mode);
@@ -352,7 +353,7 @@ int run_acquire(const AcquireArgs& a) {
     s.command = command_line;
 
     install_signal_handlers();
-    auto r = run_acquisition(o, interrupted);
+    auto r = pipeline::run_acquisition(o, interrupted);
     if (a.json) {
         nlohmann::json j = {{"trial_id", r.trial_id},
                             {"uid", r.uid},

@@ -12,14 +12,14 @@
 #include <iostream>
 #include <memory>
 
-#include "apps/campaign_analysis.hpp"
 #include "apps/cli.hpp"
-#include "apps/filter_args.hpp"
-#include "apps/trial_analysis.hpp"
-#include "apps/trial_json.hpp"
 #include "daq/ohaus_protocol.hpp"
 #include "db/catalog.hpp"
 #include "db/trials.hpp"
+#include "pipeline/campaign_analysis.hpp"
+#include "pipeline/filter_args.hpp"
+#include "pipeline/trial_analysis.hpp"
+#include "pipeline/trial_json.hpp"
 
 namespace siloflux::app {
 
@@ -33,7 +33,7 @@ std::string opt_text(const std::optional<double>& v, const char* f = "{:g}") {
 
 struct TrialsListArgs {
     std::string db;
-    FilterArgs filter;
+    pipeline::FilterArgs filter;
     bool json = false;
 };
 
@@ -43,7 +43,7 @@ int run_trials_list(const TrialsListArgs& a) {
     auto trials = db::list_trials(d, f);
     if (a.json) {
         nlohmann::json out = nlohmann::json::array();
-        for (const auto& t : trials) out.push_back(trial_json(t));
+        for (const auto& t : trials) out.push_back(pipeline::trial_json(t));
         fmt::print("{}\n", out.dump(2));
         return exit_ok;
     }
@@ -68,7 +68,7 @@ int run_trials_show(const TrialsShowArgs& a) {
     auto d = open_for_reading(a.db);
     auto t = db::find_trial(d, a.id);
     auto events = db::load_events(d, t.id);
-    nlohmann::json j = trial_detail_json(d, t);
+    nlohmann::json j = pipeline::trial_detail_json(d, t);
     if (a.json) {
         fmt::print("{}\n", j.dump(2));
         return exit_ok;
@@ -148,7 +148,7 @@ int run_export(const ExportArgs& a) {
             continue;
         }
         // JSON: the whole trial, as `import` reads it back.
-        auto j = trial_detail_json(d, t);
+        auto j = pipeline::trial_detail_json(d, t);
         nlohmann::json samples = nlohmann::json::array(), raws = nlohmann::json::array();
         for (const auto& r : rows)
             samples.push_back({{"seq", r.seq},
@@ -230,7 +230,7 @@ struct CoverageArgs {
 // Counts the trials the campaign would take: each discharge once, with a flux it uses.
 int run_coverage(const CoverageArgs& a) {
     auto d = open_for_reading(a.db);
-    auto cov = campaign_coverage(d, {a.window.window(), a.prefer_reparse}, a.repeats);
+    auto cov = pipeline::campaign_coverage(d, {a.window.window(), a.prefer_reparse}, a.repeats);
     const auto& rows = cov.rows;
     if (a.json) {
         nlohmann::json out = nlohmann::json::array();
@@ -369,9 +369,9 @@ int run_catalog_list(const std::string& path, const std::string& what, bool json
             out["grains"].push_back({{"name", g.name},
                                      {"material", g.material},
                                      {"d_mm", g.d_mm},
-                                     {"d_std_mm", opt_json(g.d_std_mm)},
-                                     {"rho_kg_m3", opt_json(g.rho_kg_m3)},
-                                     {"phi_cyl", opt_json(g.phi_cyl)}});
+                                     {"d_std_mm", pipeline::opt_json(g.d_std_mm)},
+                                     {"rho_kg_m3", pipeline::opt_json(g.rho_kg_m3)},
+                                     {"phi_cyl", pipeline::opt_json(g.phi_cyl)}});
     }
     if (what == "apertures" || what == "all") {
         out["apertures"] = nlohmann::json::array();
@@ -379,7 +379,7 @@ int run_catalog_list(const std::string& path, const std::string& what, bool json
             out["apertures"].push_back({{"name", a.name},
                                         {"material", a.material},
                                         {"D_mm", a.D_mm},
-                                        {"thickness_mm", opt_json(a.thickness_mm)}});
+                                        {"thickness_mm", pipeline::opt_json(a.thickness_mm)}});
     }
     if (what == "silos" || what == "all") {
         out["silos"] = nlohmann::json::array();
@@ -412,16 +412,16 @@ int run_catalog_show(const std::string& path, const std::string& name) {
                  {"name", g.name},
                  {"material", g.material},
                  {"d_mm", g.d_mm},
-                 {"d_std_mm", opt_json(g.d_std_mm)},
-                 {"rho_kg_m3", opt_json(g.rho_kg_m3)},
-                 {"phi_cyl", opt_json(g.phi_cyl)}};
+                 {"d_std_mm", pipeline::opt_json(g.d_std_mm)},
+                 {"rho_kg_m3", pipeline::opt_json(g.rho_kg_m3)},
+                 {"phi_cyl", pipeline::opt_json(g.phi_cyl)}};
     for (const auto& a : db::list_apertures(d))
         if (a.name == name)
             j = {{"kind", "aperture"},
                  {"name", a.name},
                  {"material", a.material},
                  {"D_mm", a.D_mm},
-                 {"thickness_mm", opt_json(a.thickness_mm)}};
+                 {"thickness_mm", pipeline::opt_json(a.thickness_mm)}};
     for (const auto& s : db::list_silos(d))
         if (s.name == name)
             j = {{"kind", "silo"},
@@ -465,13 +465,13 @@ struct AnalyzeArgs {
     std::string db, trial;
     WindowArgs window;
     bool json = false, no_store = false, campaign = false, prefer_reparse = false;
-    FilterArgs filter;
+    pipeline::FilterArgs filter;
     std::optional<double> phi_ff;
     bool phi_ff_plain_mean = false;
     double threshold = 50;
 };
 
-void print_campaign(const CampaignRun& run) {
+void print_campaign(const pipeline::CampaignRun& run) {
     const auto& r = run.result;
     if (!r.ok) {
         fmt::print("campaign: {}\n", r.message);
@@ -557,10 +557,10 @@ int run_analyze(const AnalyzeArgs& a) {
         auto f = a.filter.filter();
         // --no-store only reads: a read-only database will do.
         auto d = a.no_store ? open_for_reading(a.db) : db::Database(a.db, db::OpenMode::existing);
-        auto run = analyse_campaign_from_db(d, f, {cfg, a.prefer_reparse}, cc);
+        auto run = pipeline::analyse_campaign_from_db(d, f, {cfg, a.prefer_reparse}, cc);
         auto j = run.json();
         if (!a.no_store && run.result.ok) {  // a campaign that failed stores nothing
-            j["analysis_id"] = store_campaign(d, run, a.filter.json());
+            j["analysis_id"] = pipeline::store_campaign(d, run, a.filter.json());
         }
         if (a.json)
             fmt::print("{}\n", j.dump(2));
@@ -569,9 +569,9 @@ int run_analyze(const AnalyzeArgs& a) {
         return run.result.ok ? exit_ok : exit_failure;
     }
     auto d = a.no_store ? open_for_reading(a.db) : db::Database(a.db, db::OpenMode::existing);
-    auto r = analyse_trial(d, a.trial, cfg);
+    auto r = pipeline::analyse_trial(d, a.trial, cfg);
     auto j = r.json();
-    if (!a.no_store && r.flux.ok) j["analysis_id"] = store_analysis(d, r);
+    if (!a.no_store && r.flux.ok) j["analysis_id"] = pipeline::store_analysis(d, r);
     if (a.json) {
         fmt::print("{}\n", j.dump(2));
     } else if (!r.flux.ok) {
@@ -610,7 +610,7 @@ void register_database_commands(CLI::App& app, Action& action) {
     auto la = std::make_shared<TrialsListArgs>();
     auto* list = trials->add_subcommand("list", "list trials, with filters");
     add_db_option(list, la->db);
-    la->filter.add(list);
+    add_filter_options(list, la->filter);
     list->add_flag("--json", la->json, "print a JSON array");
     list->callback([la, &action] { action = [la] { return run_trials_list(*la); }; });
 
@@ -741,7 +741,7 @@ void register_database_commands(CLI::App& app, Action& action) {
     an->add_option("--trial", aa->trial, "trial id or uid");
     an->add_flag("--campaign", aa->campaign,
                  "analyse a campaign: the trials of the filters, grouped by grain and aperture");
-    aa->filter.add(an, false);
+    add_filter_options(an, aa->filter, false);
     an->add_option("--phi-ff", aa->phi_ff,
                    "campaign: use this free-fall packing (e.g. 0.56) instead of estimating it");
     an->add_flag("--phi-ff-plain-mean", aa->phi_ff_plain_mean,

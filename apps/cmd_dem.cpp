@@ -7,23 +7,58 @@
 #include <memory>
 
 #include "apps/cli.hpp"
-#include "apps/dem_runner.hpp"
+#include "pipeline/dem_runner.hpp"
 
 namespace siloflux::app {
+
+void add_dem_options(CLI::App* r, pipeline::DemArgs& a) {
+    r->add_option("--d", a.d_mm, "grain diameter, mm")->capture_default_str();
+    r->add_option("--d-std", a.d_std_mm, "standard deviation of the diameter, mm")
+        ->capture_default_str();
+    r->add_option("--rho", a.rho, "grain density, kg/m3")->capture_default_str();
+    r->add_option("--D", a.D_mm, "aperture diameter, mm")->capture_default_str();
+    r->add_option("--silo-d", a.silo_d_mm, "silo inner diameter, mm")->capture_default_str();
+    r->add_option("--grains", a.grains, "number of grains (default 2000)");
+    r->add_option("--fill-kg", a.fill_kg, "or the mass filled in, kg");
+    r->add_option("--discharge-s", a.discharge_s, "simulated seconds of discharge")
+        ->capture_default_str();
+    r->add_option("--seed", a.seed, "random seed")->capture_default_str();
+    r->add_option("--threads", a.threads,
+                  "OpenMP threads (below 500 grains per thread the silo runs on one)")
+        ->capture_default_str();
+    r->add_option("--rate-hz", a.rate_hz, "M(t) sampling rate")->capture_default_str();
+    r->add_option("--snapshot-hz", a.snapshot_hz, "aperture snapshots per second (the paper: 20)")
+        ->capture_default_str();
+    r->add_option("--dt", a.dt, "time step, s (default: a tenth of the Rayleigh time)");
+    r->add_option("--e", a.e, "coefficient of restitution")->capture_default_str();
+    r->add_option("--E", a.E, "Young's modulus, Pa")->capture_default_str();
+    r->add_option("--nu", a.nu, "Poisson ratio")->capture_default_str();
+    r->add_option("--mu-s", a.mu_s, "sliding friction")->capture_default_str();
+    r->add_option("--mu-r", a.mu_r, "rolling friction (CDT)")->capture_default_str();
+    r->add_flag("--no-recycle", a.no_recycle, "do not put grains that left back on top");
+    r->add_option("--fill", a.fill,
+                  "rain: layer by layer from above the column, as the lab's funnel; pack: all at "
+                  "once at random "
+                  "in a tall cylinder, as the LIGGGHTS deck inserts them")
+        ->capture_default_str();
+    r->add_option("--fall-s", a.fall_s,
+                  "with --fill pack: seconds the grains fall before the settling test")
+        ->capture_default_str();
+}
 
 namespace {
 
 namespace fs = std::filesystem;
 
 struct DemCommand {
-    DemArgs dem;
+    pipeline::DemArgs dem;
     std::string out;
     bool json = false, quiet = false;
 };
 
 // The run's files, written into a folder beside `out` and put in its place only when whole: an
 // earlier run's files there stay as they were until then (and when this run fails).
-void write_out(const std::string& out, const DemRun& run) {
+void write_out(const std::string& out, const pipeline::DemRun& run) {
     const fs::path dir(out);
     const fs::path tmp = dir.string() + ".partial";
     std::error_code ec;
@@ -59,7 +94,7 @@ int run_dem_command(const DemCommand& a) {
             throw UsageError(fmt::format("--out {} exists and is not a folder", a.out));
     }
     install_signal_handlers();
-    auto run = run_dem(a.dem, !a.quiet);
+    auto run = pipeline::run_dem(a.dem, !a.quiet, interrupted);
     const auto& q = run.q;
     const auto& f = run.fields;
     const auto& c = run.config;
@@ -118,7 +153,7 @@ void register_dem_command(CLI::App& app, Action& action) {
     auto* r = dem->add_subcommand("run",
                                   "fill a silo (grains rained in, or packed in at once: --fill), "
                                   "open the aperture, discharge; print Q");
-    a->dem.add_options(r);
+    add_dem_options(r, a->dem);
     r->add_option("--out", a->out, "folder for mass_out.csv (t_s,mass_out_kg) and run.json");
     r->add_flag("--json", a->json, "print JSON");
     r->add_flag("--quiet", a->quiet, "no progress bar");

@@ -8,15 +8,15 @@
 #include <memory>
 #include <thread>
 
-#include "apps/acquisition.hpp"
-#include "apps/campaign_analysis.hpp"
 #include "apps/cli.hpp"
-#include "apps/dem_runner.hpp"
-#include "apps/report.hpp"
-#include "apps/sim_campaign.hpp"
-#include "apps/trial_analysis.hpp"
 #include "daq/simulated_balance.hpp"
 #include "db/catalog.hpp"
+#include "pipeline/acquisition.hpp"
+#include "pipeline/campaign_analysis.hpp"
+#include "pipeline/dem_runner.hpp"
+#include "pipeline/sim_campaign.hpp"
+#include "pipeline/trial_analysis.hpp"
+#include "report/report.hpp"
 #include "sim/analytic_discharge.hpp"
 
 namespace siloflux::app {
@@ -36,7 +36,7 @@ struct DemoArgs {
 // aperture), every discharge recorded from the simulated balance
 // on a pseudo-terminal by the real driver.
 int run_dem_campaign(const DemoArgs& a, db::Database& database) {
-    SimCampaign c;
+    pipeline::SimCampaign c;
     c.name = "demo-dem";
     c.base = {{"silo-d", 28.0},
               {"grains", 1000},
@@ -58,11 +58,14 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
     fmt::print("{:<22}  {:>6}  {:>5}  {:>12}  {:>12}  {:>10}  {:>8}\n", "case", "trial", "D/d",
                "fitted Q", "DEM's own", "difference", "DEM wall");
     std::fflush(stdout);
-    CampaignRunOptions o;
+    pipeline::CampaignRunOptions o;
     o.db = a.db;
+    o.command = command_line;
+    o.interrupt = &interrupted;
+    o.interrupt_reason = interrupt_reason;
     o.jobs = a.jobs;
     bool all_ok = true;
-    o.on_case = [&](const CampaignOutcome& oc) {
+    o.on_case = [&](const pipeline::CampaignOutcome& oc) {
         if (oc.state == "done-before") {
             fmt::print("{:<22}  {:>6}  {:>5.1f}  recorded by an earlier demo\n", oc.c.key,
                        oc.result["trial_id"].get<long>(), oc.c.D_mm / 2.0);
@@ -87,14 +90,15 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
         }
         std::fflush(stdout);
     };
-    auto outcomes = run_sim_campaign(c, o);
+    auto outcomes = pipeline::run_sim_campaign(c, o);
     if (!all_ok || outcomes.size() < total) return exit_failure;
     // The campaign: F vs D/d with the paper's DEM value of phi_ff (no D/d > 50 on one machine).
     analysis::CampaignConfig cc;
     cc.phi_ff_given = 0.56;
     db::TrialFilter f;
     f.grain = c.grains.front().name;
-    auto run = analyse_campaign_from_db(database, f, {}, cc);  // each trial's own (DEM) window
+    auto run =
+        pipeline::analyse_campaign_from_db(database, f, {}, cc);  // each trial's own (DEM) window
     if (!run.result.ok) {
         fmt::print(stderr, "campaign: {}\n", run.result.message);
         return exit_failure;
@@ -112,8 +116,8 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
             "free fall "
             "more slowly)\n",
             e.params[0], e.se[0]);
-    store_campaign(database, run, {{"grain", c.grains.front().name}});
-    auto files = write_report(database, run, a.report, true);
+    pipeline::store_campaign(database, run, {{"grain", c.grains.front().name}});
+    auto files = report::write_report(database, run, a.report, true);
     fmt::print("wrote {} figure and table files to {}/\n", files.written.size(), a.report);
     return exit_ok;
 }
@@ -159,7 +163,8 @@ int run_demo(const DemoArgs& a) {
         daq::SimulatedBalanceConfig cfg;
         cfg.seed = static_cast<std::uint64_t>(seed++);
         daq::SimulatedBalance balance([model](double t) { return model.mass_g(t); }, cfg);
-        AcquireOptions o;
+        pipeline::AcquireOptions o;
+        o.interrupt_reason = interrupt_reason;
         o.balance.mode = mode;
         o.duration_s = a.duration_s;
         o.db_path = a.db;
@@ -178,13 +183,13 @@ int run_demo(const DemoArgs& a) {
             "...\n",
             a.duration_s, daq::to_string(mode));
         std::fflush(stdout);
-        AcquireResult r = acquire_from_simulated(balance, o, interrupted);
+        pipeline::AcquireResult r = pipeline::acquire_from_simulated(balance, o, interrupted);
         if (r.status != "complete") {
             fmt::print(stderr, "trial {} ended {}: {}\n", r.trial_id, r.status, r.reason);
             return exit_failure;
         }
-        auto an = analyse_trial(database, std::to_string(r.trial_id), {});
-        store_analysis(database, an);
+        auto an = pipeline::analyse_trial(database, std::to_string(r.trial_id), {});
+        pipeline::store_analysis(database, an);
         if (!an.flux.ok) {
             fmt::print(stderr, "trial {}: {}\n", r.trial_id, an.flux.message);
             return exit_failure;

@@ -12,16 +12,16 @@
 #include <sstream>
 #include <thread>
 
-#include "apps/acquisition.hpp"
 #include "apps/cli.hpp"
-#include "apps/line_recorder.hpp"
-#include "apps/trial_analysis.hpp"
 #include "daq/importers.hpp"
 #include "daq/ohaus_balance.hpp"
 #include "daq/pty.hpp"
 #include "daq/simulated_balance.hpp"
 #include "db/catalog.hpp"
 #include "db/trials.hpp"
+#include "pipeline/acquisition.hpp"
+#include "pipeline/line_recorder.hpp"
+#include "pipeline/trial_analysis.hpp"
 
 namespace siloflux::app {
 
@@ -145,14 +145,14 @@ int write_trials(const ImportArgs& a, const std::vector<ImportedTrial>& trials,
             const auto& it = trials[k];
             db::TrialWriter w(d, starts[k], std::chrono::hours(24));  // one batch: at the end
             written.push_back(w.id());
-            LineRecorder rec(w, db::unix_now_s(), "g");
+            pipeline::LineRecorder rec(w, db::unix_now_s(), "g");
             for (const auto& l : it.lines)
                 rec.record(l.t_s, l.bytes, daq::ohaus::parse_line(l.bytes));
             rec.add_invalid(it.invalid);
             for (const auto& e : it.events) w.add_event(e.t_s, e.kind, e.note);
             int copied = 0;
             if (reparse_of)  // the same discharge: its operator's marks and the rest
-                copied = copy_trial_events(db::load_events(d, reparse_of->id), w, 1.0);
+                copied = pipeline::copy_trial_events(db::load_events(d, reparse_of->id), w, 1.0);
             w.finish({"complete", it.format, rec.samples, rec.bad_lines});
             out.push_back({{"trial_id", w.id()},
                            {"uid", w.uid()},
@@ -164,7 +164,7 @@ int write_trials(const ImportArgs& a, const std::vector<ImportedTrial>& trials,
                            {"format", it.format}});
         }
     } catch (...) {
-        for (auto id : written) discard_trial(d, id);
+        for (auto id : written) pipeline::discard_trial(d, id);
         throw;
     }
     if (a.json) {
@@ -231,7 +231,7 @@ int replay_to_pty(const ReplayArgs& a, const db::TrialSummary& t,
     daq::SimulatedBalance balance([](double) { return 0.0; }, cfg);
     balance.set_script(std::move(lines), a.speed, t.discharge_uid());
     auto done_since = std::chrono::steady_clock::time_point::max();
-    serve_simulated_balance(
+    pipeline::serve_simulated_balance(
         balance, a.symlink,
         [&](const std::string& path) {
             return fmt::format(
@@ -245,7 +245,8 @@ int replay_to_pty(const ReplayArgs& a, const db::TrialSummary& t,
                 done_since = now;
             return done_since != std::chrono::steady_clock::time_point::max() &&
                    now - done_since > std::chrono::seconds(3);
-        });
+        },
+        interrupted);
     return exit_ok;
 }
 
@@ -287,8 +288,8 @@ int run_replay(const ReplayArgs& a) {
     s.notes = fmt::format("replay of trial {} ({})", t.id, t.uid);
     s.seed.reset();
     db::TrialWriter w(d, s);
-    copy_trial_events(db::load_events(d, t.id), w, 1.0);
-    LineRecorder rec(w, db::unix_now_s(), "g");
+    pipeline::copy_trial_events(db::load_events(d, t.id), w, 1.0);
+    pipeline::LineRecorder rec(w, db::unix_now_s(), "g");
     const auto start = std::chrono::steady_clock::now();
     for (const auto& [ts, bytes] : lines) {
         if (!a.max) {

@@ -8,11 +8,11 @@
 #include <fstream>
 #include <memory>
 
-#include "apps/campaign_analysis.hpp"
 #include "apps/cli.hpp"
-#include "apps/filter_args.hpp"
-#include "apps/report.hpp"
 #include "db/analyses.hpp"
+#include "pipeline/campaign_analysis.hpp"
+#include "pipeline/filter_args.hpp"
+#include "report/report.hpp"
 
 namespace siloflux::app {
 
@@ -21,7 +21,7 @@ namespace {
 struct ReportArgs {
     std::string db, out, compare;
     WindowArgs window;
-    FilterArgs filter;
+    pipeline::FilterArgs filter;
     std::optional<double> phi_ff;
     double threshold = 50;
     bool no_trials = false, phi_ff_plain_mean = false, prefer_reparse = false;
@@ -125,8 +125,8 @@ int run_report(const ReportArgs& a) {
     }
     auto f = a.filter.filter();
     auto d = open_for_reading(a.db);
-    auto run = analyse_campaign_from_db(d, f, {w, a.prefer_reparse}, cc);
-    auto files = write_report(d, run, a.out, !a.no_trials);
+    auto run = pipeline::analyse_campaign_from_db(d, f, {w, a.prefer_reparse}, cc);
+    auto files = report::write_report(d, run, a.out, !a.no_trials);
     for (const auto& p : files.written) fmt::print("{}\n", p);
     if (!run.result.ok) {
         fmt::print(stderr, "campaign figures not written: {}\n", run.result.message);
@@ -147,7 +147,7 @@ void register_report_command(CLI::App& app, Action& action) {
                            "<phi>_A vs D/d, F vs D/d with the laws) and its parameter tables");
     add_db_option(c, a->db);
     c->add_option("--out,-o", a->out, "folder to write into")->required();
-    a->filter.add(c, false);
+    add_filter_options(c, a->filter, false);
     c->add_option("--phi-ff", a->phi_ff, "use this free-fall packing instead of estimating it");
     c->add_flag("--phi-ff-plain-mean", a->phi_ff_plain_mean,
                 "phi_ff as the plain mean of <phi>_A above the threshold, not bias-corrected");

@@ -9,17 +9,17 @@
 #include <fstream>
 #include <memory>
 
-#include "apps/campaign_analysis.hpp"
 #include "apps/cli.hpp"
-#include "apps/sim_campaign.hpp"
-#include "apps/simulation.hpp"
+#include "pipeline/campaign_analysis.hpp"
+#include "pipeline/sim_campaign.hpp"
+#include "pipeline/simulation.hpp"
 
 namespace siloflux::app {
 
 namespace {
 
 struct SimulateCommand {
-    SimulateArgs args;
+    pipeline::SimulateArgs args;
     std::string campaign;
     int jobs = 0;
 };
@@ -39,7 +39,7 @@ nlohmann::json read_scenario(const std::string& path) {
 // the joint fit) is told so, with the flag it needs.
 void print_analysis_hint(const std::string& db_path) {
     auto d = open_for_reading(db_path);
-    const auto run = analyse_campaign_from_db(d, {}, {}, {});
+    const auto run = pipeline::analyse_campaign_from_db(d, {}, {}, {});
     if (run.result.ok) {
         fmt::print("analyse it with: siloflux analyze --db {} --campaign\n", db_path);
     } else if (run.result.needs_phi_ff) {
@@ -78,11 +78,11 @@ void print_trial(const nlohmann::json& out) {
 }
 
 int run_one(SimulateCommand& s, CLI::App* cmd) {
-    SimulateArgs& a = s.args;
+    pipeline::SimulateArgs& a = s.args;
     // A scenario file gives the defaults; flags given on the command line win.
     if (!a.scenario.empty()) {
         auto j = read_scenario(a.scenario);
-        DemArgs merged = a.dem;
+        pipeline::DemArgs merged = a.dem;
         merged.from_json(j, a.scenario);
         auto given = [&](const char* flag) { return cmd->count(flag) > 0; };
         if (given("--d")) merged.d_mm = a.dem.d_mm;
@@ -96,7 +96,7 @@ int run_one(SimulateCommand& s, CLI::App* cmd) {
         if (given("--threads")) merged.threads = a.dem.threads;
         a.dem = merged;
         if (j.contains("balance")) {
-            SimulateArgs from_file = a;
+            pipeline::SimulateArgs from_file = a;
             from_file.balance_from_json(j["balance"], a.scenario);
             if (!given("--drop-height-mm")) a.drop_height_mm = from_file.drop_height_mm;
             if (!given("--filter-tau")) a.filter_tau_s = from_file.filter_tau_s;
@@ -113,13 +113,15 @@ int run_one(SimulateCommand& s, CLI::App* cmd) {
                                : a.silo) = j[k].get<std::string>();
         }
     }
-    auto prepared = prepare_simulated_trial(a);  // everything checked before the DEM runs
+    a.command = command_line;
+    a.interrupt_reason = interrupt_reason;
+    auto prepared = pipeline::prepare_simulated_trial(a);  // everything checked before the DEM runs
     install_signal_handlers();
     auto cfg = a.dem.config();
     if (!a.quiet)
         fmt::print(stderr, "simulating {} grains through D = {} mm ...\n", cfg.grains, a.dem.D_mm);
-    auto run = run_dem(a.dem, !a.quiet);
-    auto out = record_simulated_trial(prepared, run);
+    auto run = pipeline::run_dem(a.dem, !a.quiet, interrupted);
+    auto out = pipeline::record_simulated_trial(prepared, run, interrupted);
     if (out["status"] != "complete") {
         fmt::print(stderr, "trial {} ended {}: {}\n", out["trial_id"].get<long>(),
                    out["status"].get<std::string>(), out["reason"].get<std::string>());
@@ -146,15 +148,18 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
                         "(\"base\"; see docs/simulation.md)",
                         name));
     }
-    auto c = SimCampaign::read(s.campaign);
+    auto c = pipeline::SimCampaign::read(s.campaign);
     if (s.jobs < 0)
         throw UsageError(
             fmt::format("--jobs must be >= 0 (0: the cores available), not {}", s.jobs));
-    CampaignRunOptions o;
+    pipeline::CampaignRunOptions o;
     o.db = s.args.db;
     o.jobs = s.jobs;
     if (cmd->count("--transport")) o.transport = s.args.transport;
     o.quiet = s.args.quiet;
+    o.command = command_line;
+    o.interrupt = &interrupted;
+    o.interrupt_reason = interrupt_reason;
     const std::size_t total =
         c.grains.size() * c.apertures_mm.size() * static_cast<std::size_t>(c.repeats);
     if (!s.args.quiet && !s.args.json) {
@@ -165,7 +170,7 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
         std::fflush(stdout);
     }
     std::size_t n = 0;
-    o.on_case = [&](const CampaignOutcome& oc) {
+    o.on_case = [&](const pipeline::CampaignOutcome& oc) {
         ++n;
         if (s.args.quiet || s.args.json) return;
         if (oc.state == "done-before") {
@@ -184,7 +189,7 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
         }
         std::fflush(stdout);
     };
-    auto outcomes = run_sim_campaign(c, o);
+    auto outcomes = pipeline::run_sim_campaign(c, o);
     std::size_t failed = 0, done = 0, before = 0;
     nlohmann::json cases = nlohmann::json::array();
     for (const auto& oc : outcomes) {
@@ -223,27 +228,9 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
 
 }  // namespace
 
-nlohmann::json simulate_dem_trial(const DemArgs& dem, const std::string& db_path,
-                                  const std::string& grain, const std::string& aperture,
-                                  const std::string& silo, bool quiet) {
-    SimulateArgs a;
-    a.dem = dem;
-    a.db = db_path;
-    a.grain = grain;
-    a.aperture = aperture;
-    a.silo = silo;
-    a.quiet = quiet;
-    a.drop_height_mm = 50;
-    auto p = prepare_simulated_trial(a);
-    auto out = record_simulated_trial(p, run_dem(a.dem, !quiet));
-    if (out["status"] != "complete")
-        throw std::runtime_error("the simulated trial did not complete");
-    return out;
-}
-
 void register_simulate_command(CLI::App& app, Action& action) {
     auto s = std::make_shared<SimulateCommand>();
-    SimulateArgs* a = &s->args;
+    pipeline::SimulateArgs* a = &s->args;
     auto* c = app.add_subcommand(
         "simulate",
         "run the DEM, then record its discharge from a simulated balance through the real driver "
@@ -257,7 +244,7 @@ void register_simulate_command(CLI::App& app, Action& action) {
                   "so the same command goes on after a crash");
     c->add_option("--jobs", s->jobs, "campaign: cases at once (0: the cores available)")
         ->capture_default_str();
-    a->dem.add_options(c);
+    add_dem_options(c, a->dem);
     add_db_option(c, a->db);
     c->add_option("--grain", a->grain, "catalog grain for the trial (its d must match --d)");
     c->add_option("--aperture", a->aperture,

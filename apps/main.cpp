@@ -10,6 +10,9 @@
 #include "daq/importers.hpp"
 #include "daq/ohaus_balance.hpp"
 #include "db/database.hpp"
+#include "pipeline/errors.hpp"
+#include "serve/api.hpp"
+#include "sim/liggghts.hpp"
 
 int main(int argc, char** argv) {
     using namespace siloflux::app;
@@ -76,6 +79,15 @@ int main(int argc, char** argv) {
         fmt::print(stderr, "siloflux: {}\n", e.what());
         return exit_usage;
     } catch (const siloflux::db::BadInput& e) {
+        fmt::print(stderr, "siloflux: {}\n", e.what());
+        return exit_usage;
+    } catch (const siloflux::pipeline::BadInput& e) {
+        fmt::print(stderr, "siloflux: {}\n", e.what());
+        return exit_usage;
+    } catch (const siloflux::sim::liggghts::BadFile& e) {
+        fmt::print(stderr, "siloflux: {}\n", e.what());
+        return exit_usage;
+    } catch (const siloflux::serve::NoAssets& e) {
         fmt::print(stderr, "siloflux: {}\n", e.what());
         return exit_usage;
     } catch (const std::invalid_argument& e) {

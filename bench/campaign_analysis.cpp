@@ -15,7 +15,7 @@
 #include <filesystem>
 #include <vector>
 
-#include "apps/campaign_analysis.hpp"
+#include "pipeline/campaign_analysis.hpp"
 #include "tests/synthetic_campaign.hpp"
 
 using namespace siloflux;
@@ -60,7 +60,8 @@ int main(int argc, char** argv) {
         {
             db::Database d(path, db::OpenMode::existing);
             auto t0 = clk::now();
-            auto run = app::analyse_campaign_from_db(d, {}, {analysis::WindowConfig{}, false}, {});
+            auto run =
+                pipeline::analyse_campaign_from_db(d, {}, {analysis::WindowConfig{}, false}, {});
             full.push_back(std::chrono::duration<double>(clk::now() - t0).count());
             fmt::print(
                 "run {}: bare read {:.3f} s, campaign analysis {:.3f} s ({} groups, phi_ff {:.4f} "

@@ -29,8 +29,8 @@
 #include <vector>
 
 #include "analysis/flux_fit.hpp"
-#include "apps/dem_runner.hpp"
-#include "apps/liggghts.hpp"
+#include "pipeline/dem_runner.hpp"
+#include "pipeline/liggghts.hpp"
 
 namespace fs = std::filesystem;
 using namespace siloflux;
@@ -132,7 +132,7 @@ void read_fields(const nlohmann::json& ap, Run& r) {
         r.phi_A = ap["phi_A"].get<double>(), r.uphi_A = ap["uphi_A_m_s"].get<double>();
 }
 
-Run run_mini(const std::string& siloflux, const app::DemArgs& a) {
+Run run_mini(const std::string& siloflux, const pipeline::DemArgs& a) {
     std::vector<std::string> argv = {siloflux,
                                      "dem",
                                      "run",
@@ -172,11 +172,11 @@ Run run_mini(const std::string& siloflux, const app::DemArgs& a) {
     return r;
 }
 
-Run run_liggghts(const std::string& siloflux, const app::DemArgs& a, double fill_s,
+Run run_liggghts(const std::string& siloflux, const pipeline::DemArgs& a, double fill_s,
                  const fs::path& dir) {
     fs::remove_all(dir);
     fs::create_directories(dir / "aperture");
-    auto deck = app::make_liggghts_deck(a, fill_s);
+    auto deck = pipeline::make_liggghts_deck(a, fill_s);
     for (const auto& [name, text] : deck.files) std::ofstream(dir / name) << text;
     std::ofstream(dir / "siloflux-export.json")
         << deck.manifest.dump(2) << "\n";  // what the import reads
@@ -217,7 +217,7 @@ Run run_liggghts(const std::string& siloflux, const app::DemArgs& a, double fill
     }
     r.ps = loops[0][1] * loops[0][2] + loops[1][1] * loops[1][2] + ps_dis;
     r.wall = loops[0][0] + loops[1][0] + loops[2][0];
-    auto q = analysis::analyse_flux(t, mo, 0.0, app::dem_window(a.discharge_s, a.rate_hz), m0);
+    auto q = analysis::analyse_flux(t, mo, 0.0, pipeline::dem_window(a.discharge_s, a.rate_hz), m0);
     if (q.ok) r.Q = q.Q_kg_s, r.Q_se = q.Q_se_kg_s;
     r.cls = q.classification;
     // The aperture fields from its dumps, through the import (a scratch database in the run's
@@ -291,7 +291,7 @@ int main(int argc, char** argv) try {
     for (int rep = 1; rep <= repeats; ++rep) {
         for (double D : Ds) {
             for (double seed : seeds) {
-                app::DemArgs a;
+                pipeline::DemArgs a;
                 a.d_mm = d_mm;
                 a.D_mm = D;
                 a.silo_d_mm = silo_mm;

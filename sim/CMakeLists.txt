@@ -1,4 +1,5 @@
-siloflux_library(sim SOURCES analytic_discharge.cpp balance_model.cpp dem/silo.cpp dem/aperture_fields.cpp DEPS fmt::fmt)
+siloflux_library(sim SOURCES analytic_discharge.cpp balance_model.cpp dem/silo.cpp dem/aperture_fields.cpp liggghts.cpp DEPS fmt::fmt
+  nlohmann_json::nlohmann_json)
 # The DEM's threads are OpenMP's, and required: without it the thread tests would compare one
 # thread with itself (GCC's libgomp comes with the compiler; clang 14 needs libomp-14-dev).
 find_package(OpenMP REQUIRED)

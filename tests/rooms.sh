@@ -16,7 +16,8 @@ for room in "${!allowed[@]}"; do
   while IFS= read -r hit; do
     file=${hit%%:*}; rest=${hit#*:}; lineno=${rest%%:*}
     target=$(sed -E 's/^[^"]*"([a-z_]+)\/.*$/\1/' <<<"$rest")
-    if [[ "${allowed[$room]}" != *" $target "* ]]; then
+    header=$(sed -E 's/^[^"]*"([^"]+)".*$/\1/' <<<"$rest")
+    if [[ "${allowed[$room]}" != *" $target "* && "${allowed[$room]}" != *" $header "* ]]; then
       echo "${file#$root/}:$lineno: $room/ may not include $target/ (tests/rooms.txt)"
       bad=1
     fi

@@ -14,8 +14,9 @@
 #include <vector>
 
 #include "apps/cli.hpp"
-#include "apps/liggghts.hpp"
 #include "db/database.hpp"
+#include "pipeline/errors.hpp"
+#include "pipeline/liggghts.hpp"
 #include "process.hpp"
 
 using namespace siloflux;
@@ -72,22 +73,22 @@ TEST_CASE(
     "liggghts export: the plate's hole has the aperture's area, the deck has the paper's contact "
     "model") {
     const double D = 0.010, r_out = 0.014;
-    auto [plate, zp] = stl_area(app::plate_stl(D, r_out, 64));
+    auto [plate, zp] = stl_area(sim::liggghts::plate_stl(D, r_out, 64));
     // The annulus = the outer polygon minus a hole of exactly pi D^2 / 4 (the hole's polygon
     // has the circle's area by construction; the outer edge is an inscribed 64-gon).
     const double outer = 0.5 * 64 * r_out * r_out * std::sin(2 * M_PI / 64);
     CHECK(plate == Approx(outer - M_PI * D * D / 4).epsilon(1e-9));
     CHECK(zp == 0.0);
-    auto [plug, zq] = stl_area(app::plug_stl(D, 0.004, 64));
+    auto [plug, zq] = stl_area(sim::liggghts::plug_stl(D, 0.004, 64));
     CHECK(plug == Approx(0.5 * 64 * 0.009 * 0.009 * std::sin(2 * M_PI / 64)).epsilon(1e-9));
 
-    app::DemArgs a;
+    pipeline::DemArgs a;
     a.d_mm = 2.0;
     a.d_std_mm = 0.2;
     a.D_mm = 10;
     a.silo_d_mm = 20;
     a.grains = 400;
-    auto deck = app::make_liggghts_deck(a, 1.5);
+    auto deck = pipeline::make_liggghts_deck(a, 1.5);
     std::string in;
     for (const auto& [name, text] : deck.files)
         if (name == "in.silo") in = text;
@@ -143,13 +144,13 @@ TEST_CASE(
     // {"grains": 10111111111} was found by fuzz_scenario: it reached a double-to-int conversion
     // out of the int's range, which has no defined result.
     auto refused = [](const std::string& text, const std::string& expect) {
-        app::DemArgs a;
+        pipeline::DemArgs a;
         INFO(text);
         try {
             a.from_json(nlohmann::json::parse(text), "s.json");
             (void)a.config();
             FAIL("accepted");
-        } catch (const app::UsageError& e) {
+        } catch (const pipeline::BadInput& e) {
             INFO(e.what());
             CHECK(std::string(e.what()).find(expect) != std::string::npos);
         }
@@ -165,7 +166,7 @@ TEST_CASE(
     refused(R"({"fill-kg": 1e300})", "at most 20000000");
     refused(R"({"fill-kg": 0.5, "d": 0})", "--d must be > 0 mm, not 0");
     // Good values: an integer seed is taken exactly, even above 2^53.
-    app::DemArgs a;
+    pipeline::DemArgs a;
     a.from_json(
         nlohmann::json::parse(R"({"grains": 400, "threads": 2, "seed": 18446744073709551615})"),
         "s.json");

@@ -12,11 +12,11 @@
 #include <optional>
 #include <vector>
 
-#include "apps/acquisition.hpp"
-#include "apps/trial_analysis.hpp"
 #include "daq/memory_stream.hpp"
 #include "db/database.hpp"
 #include "db/trials.hpp"
+#include "pipeline/acquisition.hpp"
+#include "pipeline/trial_analysis.hpp"
 #include "sim/analytic_discharge.hpp"
 
 using namespace siloflux;
@@ -56,8 +56,8 @@ daq::SimulatedBalance make_balance() {
     return daq::SimulatedBalance([model](double t) { return model.mass_g(t); }, c);
 }
 
-app::AcquireOptions options(const std::string& db) {
-    app::AcquireOptions o;
+pipeline::AcquireOptions options(const std::string& db) {
+    pipeline::AcquireOptions o;
     o.db_path = db;
     o.duration_s = 4.0;  // ends between two slots (3.95 and 4.05 s): both paths keep the same count
     o.interactive = false;
@@ -78,11 +78,11 @@ TEST_CASE(
     std::atomic<bool> no{false};
 
     auto b1 = make_balance();
-    auto m1 = app::acquire_from_memory(b1, options(db), no);
+    auto m1 = pipeline::acquire_from_memory(b1, options(db), no);
     auto b2 = make_balance();
-    auto m2 = app::acquire_from_memory(b2, options(db), no);
+    auto m2 = pipeline::acquire_from_memory(b2, options(db), no);
     auto b3 = make_balance();
-    auto p = app::acquire_from_simulated(b3, options(db), no);
+    auto p = pipeline::acquire_from_simulated(b3, options(db), no);
     REQUIRE(m1.status == "complete");
     REQUIRE(m2.status == "complete");
     REQUIRE(p.status == "complete");
@@ -120,7 +120,7 @@ TEST_CASE(
 namespace {
 
 struct FaultRun {
-    app::AcquireResult r;
+    pipeline::AcquireResult r;
     std::uint64_t good_sent = 0, junk_sent = 0, underloads_sent = 0, es_sent = 0, unheard = 0;
     std::int64_t stored = 0;
 };
@@ -140,12 +140,12 @@ FaultRun record_with(const std::string& db, daq::LineFaults faults, std::size_t 
     o.duration_s = duration;
     std::atomic<bool> no{false};
     FaultRun f;
-    app::Reopen reopen;
+    pipeline::Reopen reopen;
     if (!unplugs.empty()) {
         stream.set_unplugs(std::move(unplugs));
         reopen = [&stream] { return stream.replug(); };
     }
-    f.r = app::record_from(stream, o, no, reopen);
+    f.r = pipeline::record_from(stream, o, no, reopen);
     f.good_sent = balance.good_lines_sent();
     f.unheard = stream.good_lines_unheard();
     f.junk_sent = balance.junk_bursts_sent();
@@ -224,7 +224,7 @@ TEST_CASE(
         CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND kind = 'error' AND raw "
                     "LIKE 'ES%'") >= 10);
         // The analysis fits across the holes: the model's 250 g/s within 0.5 %.
-        auto an = app::analyse_trial(d, std::to_string(r.trial_id), {});
+        auto an = pipeline::analyse_trial(d, std::to_string(r.trial_id), {});
         REQUIRE(an.flux.ok);
         CHECK(an.flux.Q_kg_s == Approx(0.250).epsilon(0.005));
     }
@@ -279,7 +279,7 @@ TEST_CASE(
             CHECK(q.getColumn(1).getDouble() > last);
             last = q.getColumn(1).getDouble();
         }
-        auto an = app::analyse_trial(d, std::to_string(r.trial_id), {});
+        auto an = pipeline::analyse_trial(d, std::to_string(r.trial_id), {});
         REQUIRE(an.flux.ok);
         CHECK(an.flux.Q_kg_s == Approx(0.250).epsilon(0.005));
     }
@@ -305,7 +305,7 @@ TEST_CASE(
         CHECK(units == std::vector<std::string>{"g", "kg", "mg"});
         // The analysis converts to grams: the model's 250 g/s, within 0.5 % (noise and the
         // 1 mg / 0.01 g steps over a 6 s window).
-        auto an = app::analyse_trial(d, std::to_string(f.r.trial_id), {});
+        auto an = pipeline::analyse_trial(d, std::to_string(f.r.trial_id), {});
         REQUIRE(an.flux.ok);
         CHECK(an.flux.Q_kg_s == Approx(0.250).epsilon(0.005));
     }
@@ -344,7 +344,7 @@ daq::SimulatedBalance noisy_balance(const std::vector<std::size_t>& lengths) {
 
 // Every stored sample is an intact line the balance sent, in the order sent, and none is
 // missing; each damaged line is one bad line.
-void check_noisy_trial(const std::string& db, const app::AcquireResult& r,
+void check_noisy_trial(const std::string& db, const pipeline::AcquireResult& r,
                        const daq::SimulatedBalance& balance) {
     REQUIRE(r.status == "complete");
     auto stored = rows(db, r.trial_id);
@@ -376,7 +376,7 @@ TEST_CASE(
         auto balance = noisy_balance({100, 200});
         auto o = options(db);
         o.duration_s = 10.0;
-        auto r = app::acquire_from_simulated(balance, o, no);
+        auto r = pipeline::acquire_from_simulated(balance, o, no);
         check_noisy_trial(db, r, balance);
         CHECK(balance.noisy_lines_sent() == 28);
     }
@@ -387,7 +387,7 @@ TEST_CASE(
         daq::MemoryBalanceStream stream(balance);
         auto o = options(db);
         o.duration_s = 31.0;
-        auto r = app::record_from(stream, o, no);
+        auto r = pipeline::record_from(stream, o, no);
         check_noisy_trial(db, r, balance);
         CHECK(balance.noisy_lines_sent() == 6 * 14);
     }
@@ -408,9 +408,9 @@ TEST_CASE(
             w.add_sample({i, 0.1 * i, 1.7e9 + 0.1 * i, 2.0 * i, i < 30 ? "g" : "PCS", true, "raw"});
         w.finish({"complete", "duration reached", 40, 0});
     }
-    CHECK_THROWS_WITH(app::analyse_trial(d, std::to_string(id), {}),
+    CHECK_THROWS_WITH(pipeline::analyse_trial(d, std::to_string(id), {}),
                       fmt::format("trial {}: sample 30 has unit 'PCS', which is not a mass", id));
-    CHECK(app::sample_grams(1.5, "kg", id, 0) == Approx(1500.0));
+    CHECK(pipeline::sample_grams(1.5, "kg", id, 0) == Approx(1500.0));
 }
 
 TEST_CASE(
@@ -437,7 +437,7 @@ TEST_CASE(
         o.start.fill_kg = fill_kg;
         o.clog_wait_s = wait_s;
         std::atomic<bool> no{false};
-        auto r = app::record_from(stream, o, no);
+        auto r = pipeline::record_from(stream, o, no);
         db::Database d(db, db::OpenMode::existing);
         std::vector<std::string> kinds;
         for (const auto& e : db::load_events(d, r.trial_id)) kinds.push_back(e.kind);

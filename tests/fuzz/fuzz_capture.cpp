@@ -1,4 +1,4 @@
-// libFuzzer target: `import --format capture` on arbitrary files. A bad file is a UsageError
+// libFuzzer target: `import --format capture` on arbitrary files. A bad file is a daq::BadFile
 // (exit code 2 at the CLI), never a crash.
 #include <cstddef>
 #include <cstdint>

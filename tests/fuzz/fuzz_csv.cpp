@@ -1,6 +1,6 @@
 // libFuzzer target: `import --format csv` (decimal commas, semicolons, units in the header,
 // siloflux's own export with events and several trials) and `--format json` on arbitrary
-// files. A bad file is a UsageError, never a crash.
+// files. A bad file is a daq::BadFile, never a crash.
 #include <cstddef>
 #include <cstdint>
 #include <fstream>

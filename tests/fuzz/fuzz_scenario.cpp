@@ -1,5 +1,5 @@
 // libFuzzer target: scenario and campaign files (`simulate --scenario`, `--campaign`,
-// `liggghts export`) on arbitrary text. Bad JSON or a bad key or value is a UsageError; a
+// `liggghts export`) on arbitrary text. Bad JSON or a bad key or value is a pipeline::BadInput; a
 // scenario that passes validation must give a deck.
 #include <nlohmann/json.hpp>
 
@@ -7,12 +7,12 @@
 #include <cstdint>
 #include <string>
 
-#include "apps/cli.hpp"
-#include "apps/dem_runner.hpp"
-#include "apps/liggghts.hpp"
-#include "apps/sim_campaign.hpp"
+#include "pipeline/dem_runner.hpp"
+#include "pipeline/errors.hpp"
+#include "pipeline/liggghts.hpp"
+#include "pipeline/sim_campaign.hpp"
 
-using namespace siloflux::app;
+using namespace siloflux::pipeline;
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
     auto j = nlohmann::json::parse(data, data + size, nullptr, false);
@@ -23,11 +23,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         a.config();
         // A huge but valid grain count would make the deck's size the fuzzer's problem.
         if (a.config().grains <= 100000) (void)make_liggghts_deck(a, 1.0);
-    } catch (const UsageError&) {
+    } catch (const BadInput&) {
     }
     try {
         (void)SimCampaign::parse(j, "fuzz");
-    } catch (const UsageError&) {
+    } catch (const BadInput&) {
     }
     return 0;
 }

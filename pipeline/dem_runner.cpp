@@ -1,0 +1,331 @@
+#include "pipeline/dem_runner.hpp"
+
+#include <fmt/format.h>
+#include <unistd.h>
+#include <atomic>
+
+#include <chrono>
+#include <cmath>
+
+#include "config.hpp"
+#include "pipeline/errors.hpp"
+
+namespace siloflux::pipeline {
+
+namespace {
+using clk = std::chrono::steady_clock;
+
+std::string duration_text(double s) {
+    if (!std::isfinite(s) || s < 0) return "?";
+    if (s < 60) return fmt::format("{:.0f} s", s);
+    return fmt::format("{:.0f} min {:02.0f} s", std::floor(s / 60), std::fmod(s, 60));
+}
+}  // namespace
+
+void DemArgs::from_json(const nlohmann::json& j, const std::string& where) {
+    if (!j.is_object()) throw BadInput(fmt::format("{}: a scenario is a JSON object", where));
+    for (auto it = j.begin(); it != j.end(); ++it) {
+        // Named references, not a structured binding: clang 14 cannot capture those.
+        const std::string& k = it.key();
+        const nlohmann::json& v = it.value();
+        auto num = [&]() {
+            if (!v.is_number())
+                throw BadInput(
+                    fmt::format("{}: '{}' must be a number, not {}", where, k, v.dump()));
+            return v.get<double>();
+        };
+        // A count or a seed: a whole number in [lo, hi], checked before any conversion (a double
+        // out of an integer's range converts to nothing defined).
+        auto whole = [&](double lo, double hi) {
+            const double x = num();
+            if (!(x >= lo && x <= hi) || x != std::floor(x))
+                throw BadInput(
+                    fmt::format("{}: '{}' must be a whole number from {:.0f} to {:.0f}, not {}",
+                                where, k, lo, hi, v.dump()));
+            return x;
+        };
+        if (k == "d")
+            d_mm = num();
+        else if (k == "d-std")
+            d_std_mm = num();
+        else if (k == "rho")
+            rho = num();
+        else if (k == "D")
+            D_mm = num();
+        else if (k == "silo-d")
+            silo_d_mm = num();
+        else if (k == "grains")
+            grains = static_cast<int>(whole(0, sim::dem::SiloConfig::max_grains));
+        else if (k == "fill-kg")
+            fill_kg = num();
+        else if (k == "discharge-s")
+            discharge_s = num();
+        else if (k == "seed") {
+            // An integer seed is taken exactly; a double only up to 2^53, where doubles stop being
+            // whole numbers one apart.
+            if (v.is_number_unsigned())
+                seed = v.get<std::uint64_t>();
+            else
+                seed = static_cast<std::uint64_t>(whole(0, 9007199254740992.0));
+        } else if (k == "threads")
+            threads = static_cast<int>(whole(1, 256));
+        else if (k == "rate-hz")
+            rate_hz = num();
+        else if (k == "snapshot-hz")
+            snapshot_hz = num();
+        else if (k == "dt")
+            dt = num();
+        else if (k == "e")
+            e = num();
+        else if (k == "E")
+            E = num();
+        else if (k == "nu")
+            nu = num();
+        else if (k == "mu-s")
+            mu_s = num();
+        else if (k == "mu-r")
+            mu_r = num();
+        else if (k == "fill") {
+            if (!v.is_string())
+                throw BadInput(fmt::format("{}: 'fill' must be \"rain\" or \"pack\", not {}", where,
+                                           v.dump()));
+            fill = v.get<std::string>();
+        } else if (k == "fall-s")
+            fall_s = num();
+        else if (k == "no-recycle") {
+            if (!v.is_boolean())
+                throw BadInput(fmt::format("{}: 'no-recycle' must be true or false", where));
+            no_recycle = v.get<bool>();
+        } else if (k == "balance" || k == "grain" || k == "aperture" || k == "silo" ||
+                   k == "model") {
+            // read by `simulate`
+        } else {
+            throw BadInput(fmt::format(
+                "{}: unknown key '{}' (keys are the `dem run` flags without dashes)", where, k));
+        }
+    }
+}
+
+nlohmann::json DemArgs::to_json() const {
+    nlohmann::json j = {{"d", d_mm},
+                        {"d-std", d_std_mm},
+                        {"rho", rho},
+                        {"D", D_mm},
+                        {"silo-d", silo_d_mm},
+                        {"discharge-s", discharge_s},
+                        {"seed", seed},
+                        {"threads", threads},
+                        {"rate-hz", rate_hz},
+                        {"snapshot-hz", snapshot_hz},
+                        {"dt", dt},
+                        {"e", e},
+                        {"E", E},
+                        {"nu", nu},
+                        {"mu-s", mu_s},
+                        {"mu-r", mu_r},
+                        {"no-recycle", no_recycle},
+                        {"fill", fill},
+                        {"fall-s", fall_s}};
+    if (grains) j["grains"] = *grains;
+    if (fill_kg) j["fill-kg"] = *fill_kg;
+    return j;
+}
+
+sim::dem::SiloConfig DemArgs::config() const {
+    sim::dem::SiloConfig c;
+    c.d_m = d_mm / 1000;
+    c.d_std_m = d_std_mm / 1000;
+    c.material.rho = rho;
+    c.material.e = e;
+    c.material.E = E;
+    c.material.nu = nu;
+    c.material.mu_s = mu_s;
+    c.material.mu_r = mu_r;
+    c.D_m = D_mm / 1000;
+    c.silo_d_m = silo_d_mm / 1000;
+    c.seed = seed;
+    c.threads = threads;
+    c.recycle = !no_recycle;
+    c.dt = dt;
+    if (fill == "rain")
+        c.fill_mode = sim::dem::SiloConfig::FillMode::rain;
+    else if (fill == "pack")
+        c.fill_mode = sim::dem::SiloConfig::FillMode::pack;
+    else
+        throw BadInput(fmt::format("--fill must be rain or pack, not '{}'", fill));
+    if (!(fall_s > 0 && fall_s <= 60))
+        throw BadInput(fmt::format("--fall-s must be 0 to 60 s, not {}", fall_s));
+    c.pack_fall_s = fall_s;
+    if (grains && fill_kg) throw BadInput("give --grains or --fill-kg, not both");
+    double m_grain = rho * M_PI / 6.0 * std::pow(c.d_m, 3);
+    if (fill_kg) {
+        if (!(*fill_kg > 0)) throw BadInput(fmt::format("--fill-kg must be > 0, not {}", *fill_kg));
+        if (!(d_mm > 0 && std::isfinite(d_mm)))
+            throw BadInput(fmt::format("--d must be > 0 mm, not {}", d_mm));
+        constexpr double max_grains = sim::dem::SiloConfig::max_grains;
+        const double n = std::round(*fill_kg / m_grain);
+        if (!(n <= max_grains))
+            throw BadInput(fmt::format("--fill-kg {} kg is {:.3g} grains of {} mm; at most {:.0f}",
+                                       *fill_kg, n, d_mm, max_grains));
+        c.grains = static_cast<int>(n);
+    } else {
+        c.grains = grains.value_or(2000);
+    }
+    if (c.grains < 10) throw BadInput(fmt::format("at least 10 grains, not {}", c.grains));
+    if (!(discharge_s > 0 && discharge_s <= 3600))
+        throw BadInput(fmt::format("--discharge-s must be 0 to 3600, not {}", discharge_s));
+    if (!(snapshot_hz >= 1 && snapshot_hz <= 2000))
+        throw BadInput(fmt::format("--snapshot-hz must be 1 to 2000, not {}", snapshot_hz));
+    if (!(rate_hz >= 100 && rate_hz <= 10000))
+        throw BadInput(fmt::format("--rate-hz must be 100 to 10000, not {}", rate_hz));
+    try {
+        c.validate();
+    } catch (const std::invalid_argument& ex) {
+        throw BadInput(ex.what());
+    }
+    return c;
+}
+
+analysis::WindowConfig dem_window(double discharge_s, double rate_hz) {
+    analysis::WindowConfig w;
+    w.m_lo_kg = 0.5;
+    w.m_hi_kg = 2.5;
+    w.t_delay_s = 0.3;
+    w.t_len_s = std::max(0.05, discharge_s - 0.3 - 2.0 / rate_hz);
+    w.onset_skip_s = 0.3;
+    return w;
+}
+
+DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& stop) {
+    DemRun run;
+    sim::dem::SiloConfig c = a.config();
+    const double m_grain = a.rho * M_PI / 6.0 * std::pow(c.d_m, 3);
+    const bool bar = progress_bar && ::isatty(STDERR_FILENO);
+    const auto wall0 = clk::now();
+    sim::dem::Silo silo(c);
+    auto elapsed = [&] { return std::chrono::duration<double>(clk::now() - wall0).count(); };
+    silo.fill([&](double t, int inserted) {
+        if (stop.load()) throw std::runtime_error("interrupted while filling");
+        if (bar)
+            fmt::print(stderr, "\r\033[Kfill: t = {:.2f} s, {}/{} grains in, {:.0f} s", t, inserted,
+                       c.grains, elapsed());
+    });
+    const double fill_wall = elapsed();
+    for (std::size_t i = 0; i < silo.size(); ++i)
+        if (silo.active(i)) run.fill_kg += silo.mass(i);
+    const long fill_ps = silo.particle_steps();
+    const double t_open = silo.time();
+    sim::dem::ApertureFields fields(c.D_m, c.d_m);
+    std::vector<sim::dem::Vec3> sx, sv;
+    std::vector<double> sr;
+    auto snapshot = [&](double t) {
+        silo.snapshot(sx, sv, sr);
+        fields.add_snapshot(t, sx, sv, sr);
+    };
+    auto samples = silo.discharge(
+        a.discharge_s, a.rate_hz,
+        [&](double t, double m) {
+            if (stop.load()) throw std::runtime_error("interrupted during the discharge");
+            if (!bar || std::fmod(t, 0.05) > 1.0 / a.rate_hz) return;
+            double w = elapsed() - fill_wall;
+            double rate = static_cast<double>(silo.particle_steps() - fill_ps) / std::max(w, 1e-9);
+            int filled = static_cast<int>(30 * t / a.discharge_s);
+            fmt::print(
+                stderr,
+                "\r\033[K[{}{}] {:.2f}/{:.2f} s  M = {:.3f} kg  {:.2f} M particle-steps/s  left {}",
+                std::string(static_cast<std::size_t>(filled), '#'),
+                std::string(static_cast<std::size_t>(30 - filled), '.'), t, a.discharge_s, m,
+                rate / 1e6, duration_text(w / t * (a.discharge_s - t)));
+        },
+        snapshot, a.snapshot_hz);
+    if (bar) fmt::print(stderr, "\n");
+    const double wall = elapsed();
+
+    // Q over the steady interval (S.III): 0.5-2.5 kg discharged when the run is big enough,
+    // else from 0.3 s after the opening to the end.
+    std::vector<double> t, m;
+    for (const auto& s : samples) t.push_back(s.t_s), m.push_back(s.mass_out_kg);
+    analysis::WindowConfig w = dem_window(a.discharge_s, a.rate_hz);
+    auto q = analysis::analyse_flux(
+        t, m, 0.0, w, c.recycle ? std::nullopt : std::optional<double>(c.grains * m_grain));
+    double ps = static_cast<double>(silo.particle_steps());
+    auto f = fields.result(q.t0_s, q.t1_s);
+    const double sqrt_gD = std::sqrt(c.g * c.D_m);
+    nlohmann::json ap = {
+        {"snapshots", f.snapshots},
+        {"interval_s", {q.t0_s, q.t1_s}},
+        {"phi_A", f.phi_A},
+        {"uphi_A_m_s", f.uphi_A},
+        {"u_phase_A_m_s", f.u_phase_A},
+        {"u_area_A_m_s", f.u_area_A},
+        {"u_centre_m_s", f.u_centre},
+        {"u_phase_A_over_sqrt_gD", f.u_phase_A / sqrt_gD},
+        {"u_centre_over_sqrt_gD", f.u_centre / sqrt_gD},
+        {"covariance_error", f.covariance_error},
+        {"flux_from_fields_kg_s", f.flux_kg_s(c.material.rho)},
+        {"r_m", f.r_m},
+        {"phi_r", f.phi_r},
+        {"u_r_m_s", f.u_r},
+    };
+    nlohmann::json j = {
+        {"Q_kg_s", q.ok ? nlohmann::json(q.Q_kg_s) : nlohmann::json(nullptr)},
+        {"Q_se_kg_s", q.ok ? nlohmann::json(q.Q_se_kg_s) : nlohmann::json(nullptr)},
+        {"Q_ci95_kg_s", q.ok ? nlohmann::json(q.Q_ci95_kg_s) : nlohmann::json(nullptr)},
+        {"Q_interval_kg_s",
+         q.ok ? nlohmann::json({q.Q_kg_s - q.Q_ci95_kg_s, q.Q_kg_s + q.Q_ci95_kg_s})
+              : nlohmann::json(nullptr)},
+        {"classification", q.classification},
+        {"message", q.message},
+        {"window",
+         {{"rule", analysis::to_string(q.rule)},
+          {"t0_s", q.t0_s},
+          {"t1_s", q.t1_s},
+          {"m0_kg", q.m0_kg},
+          {"m1_kg", q.m1_kg}}},
+        {"grains", c.grains},
+        {"grains_out", silo.grains_out()},
+        {"mass_out_kg", silo.mass_out_kg()},
+        {"steps", silo.steps()},
+        {"dt_s", silo.dt()},
+        {"fill_s_simulated", t_open},
+        {"wall_s", wall},
+        {"wall_fill_s", fill_wall},
+        {"particle_steps", silo.particle_steps()},
+        {"throughput_particle_steps_per_s", ps / std::max(wall, 1e-9)},
+        {"neighbour_builds", silo.neighbour_builds()},
+        {"threads", c.threads},
+        {"seed", c.seed},
+        {"D_over_d", a.D_mm / a.d_mm},
+        {"aperture", ap},
+        {"params",
+         {{"d_mm", a.d_mm},
+          {"d_std_mm", a.d_std_mm},
+          {"rho", a.rho},
+          {"D_mm", a.D_mm},
+          {"silo_d_mm", a.silo_d_mm},
+          {"grains", c.grains},
+          {"discharge_s", a.discharge_s},
+          {"seed", a.seed},
+          {"threads", a.threads},
+          {"recycle", c.recycle},
+          {"fill", a.fill},
+          {"fall_s", a.fall_s},
+          {"e", a.e},
+          {"E", a.E},
+          {"nu", a.nu},
+          {"mu_s", a.mu_s},
+          {"mu_r", a.mu_r},
+          {"dt", silo.dt()},
+          {"rate_hz", a.rate_hz},
+          {"siloflux_version", version_string}}},
+    };
+    run.config = c;
+    run.samples = std::move(samples);
+    run.fields = f;
+    run.q = q;
+    run.window = w;
+    run.json = std::move(j);
+    return run;
+}
+
+}  // namespace siloflux::pipeline

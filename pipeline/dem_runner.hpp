@@ -1,0 +1,53 @@
+// One DEM run as `dem run` and `simulate` do it: the silo filled, discharged, M(t), the aperture
+// fields and Q over the steady interval. The parameters are the `dem run` flags; a scenario file
+// is JSON whose keys are the same names ("d", "D", "silo-d", "grains", ...).
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <atomic>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "analysis/flux_fit.hpp"
+#include "sim/dem/aperture_fields.hpp"
+#include "sim/dem/silo.hpp"
+
+namespace siloflux::pipeline {
+
+struct DemArgs {
+    double d_mm = 2.0, d_std_mm = 0.0, rho = 2500, D_mm = 10.0, silo_d_mm = 40.0;
+    std::optional<int> grains;
+    std::optional<double> fill_kg;
+    double discharge_s = 2.0, rate_hz = 200, dt = 0, snapshot_hz = 20;
+    std::uint64_t seed = 1;
+    int threads = 1;
+    bool no_recycle = false;
+    std::string fill = "rain";  // or "pack": all grains at once, as the LIGGGHTS deck inserts them
+    double fall_s = 1.5;        // pack: seconds they fall before the settling test
+    double e = 0.5, E = 1e6, nu = 0.2, mu_s = 0.5, mu_r = 0.01;
+
+    // Reads a scenario's keys; throws BadInput naming an unknown key or a bad value.
+    void from_json(const nlohmann::json& j, const std::string& where);
+    nlohmann::json to_json() const;
+    sim::dem::SiloConfig config() const;  // validated; throws BadInput
+};
+
+struct DemRun {
+    sim::dem::SiloConfig config;
+    std::vector<sim::dem::Silo::Sample> samples;  // M_out(t), t = 0 at the opening
+    sim::dem::ApertureFields::Result fields;
+    double fill_kg = 0;  // the grains in the silo at the opening
+    analysis::FluxResult q;
+    analysis::WindowConfig window;
+    nlohmann::json json;  // everything `dem run --json` prints
+};
+
+// The steady interval of S.III: 0.5-2.5 kg discharged, else from 0.3 s after the opening.
+analysis::WindowConfig dem_window(double discharge_s, double rate_hz);
+
+// `stop` (the CLI's SIGINT/SIGTERM flag) ends the run with an exception, filling or discharging.
+DemRun run_dem(const DemArgs& args, bool progress_bar, const std::atomic<bool>& stop);
+
+}  // namespace siloflux::pipeline

@@ -1,0 +1,91 @@
+#include "pipeline/filter_args.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+
+#include "pipeline/errors.hpp"
+
+namespace siloflux::pipeline {
+
+db::TrialFilter FilterArgs::filter() const {
+    static const char* statuses[] = {"recording", "complete", "aborted", "failed", "interrupted"};
+    if (status && std::none_of(std::begin(statuses), std::end(statuses),
+                               [&](const char* s) { return *status == s; }))
+        throw BadInput(fmt::format(
+            "--status must be recording, complete, aborted, failed or interrupted, not '{}'",
+            *status));
+    static const char* sources[] = {"bench", "simulation", "replay", "liggghts", "import"};
+    if (source && std::none_of(std::begin(sources), std::end(sources),
+                               [&](const char* s) { return *source == s; }))
+        throw BadInput(fmt::format(
+            "--source must be bench, simulation, replay, liggghts or import, not '{}'", *source));
+    for (auto [name, v] : {std::pair{"--d", d}, std::pair{"--D", D}, std::pair{"--D-min", D_min},
+                           std::pair{"--D-max", D_max}, std::pair{"--ratio-min", ratio_min},
+                           std::pair{"--ratio-max", ratio_max}})
+        if (v && !(*v > 0)) throw BadInput(fmt::format("{} must be > 0, not {}", name, *v));
+    db::TrialFilter f;
+    f.grain = grain;
+    f.d_mm = d;
+    f.D_mm = D;
+    f.D_min_mm = D_min;
+    f.D_max_mm = D_max;
+    f.ratio_min = ratio_min;
+    f.ratio_max = ratio_max;
+    f.since_utc = since;
+    f.until_utc = until;
+    f.status = status;
+    f.source = source;
+    f.excluded_only = excluded;
+    return f;
+}
+
+nlohmann::json FilterArgs::json() const {
+    nlohmann::json j = nlohmann::json::object();
+    auto put = [&](const char* k, const auto& v) {
+        if (v) j[k] = *v;
+    };
+    put("grain", grain);
+    put("d_mm", d);
+    put("D_mm", D);
+    put("D_min_mm", D_min);
+    put("D_max_mm", D_max);
+    put("ratio_min", ratio_min);
+    put("ratio_max", ratio_max);
+    put("since", since);
+    put("until", until);
+    put("status", status);
+    put("source", source);
+    return j;
+}
+
+std::pair<double, double> parse_pair(const std::string& text, const std::string& what) {
+    auto comma = text.find(',');
+    try {
+        if (comma == std::string::npos) throw std::invalid_argument("no comma");
+        std::size_t a = 0, b = 0;
+        double x = std::stod(text.substr(0, comma), &a);
+        double y = std::stod(text.substr(comma + 1), &b);
+        if (a != comma || b != text.size() - comma - 1) throw std::invalid_argument("trailing");
+        return {x, y};
+    } catch (const std::exception&) {
+        throw BadInput(fmt::format(
+            "{} takes two numbers separated by a comma, like 0.5,2; not '{}'", what, text));
+    }
+}
+
+std::optional<analysis::WindowConfig> window_from(const std::optional<std::string>& window_kg,
+                                                  const std::optional<std::string>& time_window) {
+    if (!window_kg && !time_window) return std::nullopt;
+    analysis::WindowConfig w;
+    if (window_kg) std::tie(w.m_lo_kg, w.m_hi_kg) = parse_pair(*window_kg, "--window-kg");
+    if (time_window) std::tie(w.t_delay_s, w.t_len_s) = parse_pair(*time_window, "--time-window");
+    try {
+        w.validate();
+    } catch (const std::invalid_argument& e) {
+        throw BadInput(e.what());
+    }
+    return w;
+}
+
+}  // namespace siloflux::pipeline

@@ -1,0 +1,35 @@
+// The trial filters shared by `trials list`, `analyze --campaign`, `report` and the server's API,
+// and the analysis window given as text ("0.5,2"): checked here, whoever parsed them.
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <optional>
+#include <string>
+
+#include "db/trials.hpp"
+
+#include "analysis/flux_fit.hpp"
+
+namespace siloflux::pipeline {
+
+struct FilterArgs {
+    std::optional<std::string> grain, since, until, status, source;
+    std::optional<double> d, D, D_min, D_max, ratio_min, ratio_max;
+    bool excluded = false;
+
+    // Checks the values (BadInput naming the bad one) and builds the filter.
+    db::TrialFilter filter() const;
+    nlohmann::json json() const;  // as stored with campaign analyses
+};
+
+// Parses "a,b" into two numbers; throws BadInput naming `what`.
+std::pair<double, double> parse_pair(const std::string& text, const std::string& what);
+
+// The window given as a mass window ("from,to" kg discharged) and/or a time window ("delay,length"
+// s), missing halves from the bench's default; nullopt when neither is given. Throws BadInput
+// naming a bad value (`--window-kg`, `--time-window`).
+std::optional<analysis::WindowConfig> window_from(const std::optional<std::string>& window_kg,
+                                                  const std::optional<std::string>& time_window);
+
+}  // namespace siloflux::pipeline

@@ -1,0 +1,209 @@
+// liggghts export / import: the deck into its folder, a finished run into the database.
+#include "pipeline/liggghts.hpp"
+
+#include <fmt/format.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include "analysis/flux_fit.hpp"
+#include "db/catalog.hpp"
+#include "db/trials.hpp"
+#include "pipeline/errors.hpp"
+#include "pipeline/simulation.hpp"
+#include "sim/dem/aperture_fields.hpp"
+
+namespace siloflux::pipeline {
+
+namespace fs = std::filesystem;
+
+sim::liggghts::Deck make_liggghts_deck(const DemArgs& a, double fill_s) {
+    auto c = a.config();  // validated, as for `dem run`
+    if (!(fill_s > 0 && fill_s <= 60))
+        throw BadInput(fmt::format("--fill-s must be 0 to 60 s, not {}", fill_s));
+    return sim::liggghts::make_deck(c, {fill_s, a.discharge_s, a.rate_hz, a.snapshot_hz},
+                                    a.to_json());
+}
+
+nlohmann::json read_json_file(const std::string& path, const char* what) {
+    std::ifstream f(path);
+    if (!f) throw BadInput(fmt::format("cannot read the {} {}", what, path));
+    try {
+        return nlohmann::json::parse(f);
+    } catch (const nlohmann::json::parse_error& e) {
+        throw BadInput(fmt::format("{} is not valid JSON: {}", path, e.what()));
+    }
+}
+
+void write_deck(const sim::liggghts::Deck& deck, const std::string& dir, bool force) {
+    std::error_code ec;
+    if (fs::exists(dir, ec) && !fs::is_empty(dir, ec) && !force)
+        throw BadInput(fmt::format("{} exists and is not empty (--force to write into it)", dir));
+    // Written into a sibling folder first, then moved into place: never a half-written deck.
+    fs::path target(dir), tmp = target;
+    tmp += fmt::format(".siloflux-tmp-{}", ::getpid());
+    fs::remove_all(tmp, ec);
+    fs::create_directories(tmp / sim::liggghts::dump_dir, ec);
+    if (ec)
+        throw std::runtime_error(fmt::format("cannot create {}: {}", tmp.string(), ec.message()));
+    try {
+        for (const auto& [name, text] : deck.files) {
+            std::ofstream f(tmp / name);
+            f << text;
+            if (!f) throw std::runtime_error(fmt::format("cannot write {}", (tmp / name).string()));
+        }
+        std::ofstream m(tmp / sim::liggghts::manifest_name);
+        m << deck.manifest.dump(2) << "\n";
+        if (!m)
+            throw std::runtime_error(
+                fmt::format("cannot write {}", (tmp / sim::liggghts::manifest_name).string()));
+        m.close();
+        if (fs::exists(target)) {
+            for (const auto& e : fs::directory_iterator(tmp)) {
+                fs::remove_all(target / e.path().filename());
+                fs::rename(e.path(), target / e.path().filename());
+            }
+            fs::remove_all(tmp);
+        } else {
+            fs::rename(tmp, target);
+        }
+    } catch (...) {
+        fs::remove_all(tmp, ec);
+        throw;
+    }
+}
+
+ImportedRun import_liggghts_run(const LiggghtsImport& x) {
+    const fs::path dir(x.dir);
+    auto manifest = read_json_file((dir / sim::liggghts::manifest_name).string(),
+                                   "export manifest (is this a siloflux liggghts export?)");
+    auto get = [&](const char* k) -> const nlohmann::json& {
+        if (!manifest.contains(k))
+            throw BadInput(
+                fmt::format("{}: no '{}'", (dir / sim::liggghts::manifest_name).string(), k));
+        return manifest[k];
+    };
+    DemArgs a;
+    a.from_json(get("scenario"), (dir / sim::liggghts::manifest_name).string());
+    auto cfg = a.config();
+    // The manifest is a file that can be edited or damaged: each value is checked for its type
+    // and range before it is converted.
+    auto bad_value = [&](const char* k, const char* what) {
+        return BadInput(fmt::format("{}: '{}' must be {}, not {}",
+                                    (dir / sim::liggghts::manifest_name).string(), k, what,
+                                    get(k).dump()));
+    };
+    auto text = [&](const char* k) {
+        if (!get(k).is_string()) throw bad_value(k, "a file name");
+        return get(k).get<std::string>();
+    };
+    const auto& dt_j = get("dt_s");
+    if (!dt_j.is_number() || !(dt_j.get<double>() > 0 && dt_j.get<double>() < 1))
+        throw bad_value("dt_s", "a time step in s, 0 to 1");
+    const double dt = dt_j.get<double>();
+    const auto& open_j = get("open_step");
+    if (!open_j.is_number_integer() || open_j.get<long long>() < 0 ||
+        open_j.get<long long>() > (1LL << 53))
+        throw bad_value("open_step", "a whole number of steps, 0 to 2^53");
+    const long open_step = static_cast<long>(open_j.get<long long>());
+
+    // M(t): the mass in the silo, printed by the deck after the opening; M_out = M(open) - M(t).
+    const auto mass = sim::liggghts::read_mass_file(dir / text("mass_file"), open_step, dt);
+    const std::vector<double>&t = mass.t_s, &m = mass.m_out_kg;
+    const std::vector<std::string>& raw = mass.raw;
+    const double m_open = mass.m_open_kg;
+
+    // The aperture fields from the dumps.
+    sim::dem::ApertureFields fields(cfg.D_m, cfg.d_m);
+    int snapshots = 0;
+    const fs::path dumps = dir / text("dump_dir");
+    std::vector<fs::path> files;
+    std::error_code ec;
+    if (fs::is_directory(dumps, ec))
+        for (const auto& e : fs::directory_iterator(dumps)) files.push_back(e.path());
+    std::sort(files.begin(), files.end());
+    for (const auto& p : files) {
+        auto s = sim::liggghts::read_dump(p);
+        fields.add_snapshot((static_cast<double>(s.step) - static_cast<double>(open_step)) * dt,
+                            s.x, s.v, s.r);
+        ++snapshots;
+    }
+
+    // The DEM's own Q over its steady interval, as for the mini-DEM.
+    auto w = dem_window(a.discharge_s, a.rate_hz);
+    auto q = analysis::analyse_flux(t, m, 0.0, w, std::optional<double>(m_open));
+    auto f = fields.result(q.t0_s, q.t1_s);
+    const double sqrt_gD = std::sqrt(cfg.g * cfg.D_m);
+    nlohmann::json dem = {
+        {"engine", "liggghts"},
+        {"Q_kg_s", q.ok ? nlohmann::json(q.Q_kg_s) : nlohmann::json(nullptr)},
+        {"Q_se_kg_s", q.ok ? nlohmann::json(q.Q_se_kg_s) : nlohmann::json(nullptr)},
+        {"classification", q.classification},
+        {"message", q.message},
+        {"window", {{"rule", analysis::to_string(q.rule)}, {"t0_s", q.t0_s}, {"t1_s", q.t1_s}}},
+        {"mass_in_silo_at_opening_kg", m_open},
+        {"mass_out_kg", m.back()},
+        {"D_over_d", a.D_mm / a.d_mm},
+        {"aperture",
+         {{"snapshots", f.snapshots},
+          {"phi_A", f.phi_A},
+          {"uphi_A_m_s", f.uphi_A},
+          {"u_phase_A_m_s", f.u_phase_A},
+          {"u_centre_m_s", f.u_centre},
+          {"u_phase_A_over_sqrt_gD", f.u_phase_A / sqrt_gD},
+          {"flux_from_fields_kg_s", f.flux_kg_s(cfg.material.rho)},
+          {"r_m", f.r_m},
+          {"phi_r", f.phi_r},
+          {"u_r_m_s", f.u_r}}},
+        {"manifest", manifest},
+    };
+
+    // The trial: M_out(t) in grams as samples (source liggghts), in one transaction.
+    db::TrialStart s;
+    resolve_run_catalog(x.db, a, x.grain, x.aperture, x.silo, s);  // before anything is written
+    db::Database d(x.db, db::OpenMode::create, db::Durability::normal);
+    s.source = "liggghts";
+    s.seed = static_cast<std::int64_t>(a.seed);
+    auto scenario = get("scenario");
+    if (scenario.is_object()) scenario["analysis_window"] = window_json(w);  // its own window
+    s.scenario_json = scenario.dump();
+    s.command = x.command;
+    s.notes = fmt::format("LIGGGHTS run imported from {}", fs::absolute(dir).string());
+    s.settings_json = nlohmann::json{
+        {"imported_from", fs::absolute(dir).string()},
+        {"format",
+         "liggghts"}}.dump();
+    s.fill_kg = m_open;
+    std::int64_t id = 0;
+    try {
+        db::TrialWriter wr(d, s, std::chrono::hours(24));
+        id = wr.id();
+        const double wall0 = db::unix_now_s();
+        for (std::size_t i = 0; i < t.size(); ++i)
+            wr.add_sample({static_cast<std::int64_t>(i), t[i] - t.front(), wall0 + t[i] - t.front(),
+                           m[i] * 1000.0, "g", true, raw[i]});
+        wr.add_event(0.0, "aperture_opened", "the deck's opening step");
+        wr.finish({"complete", "imported from LIGGGHTS", static_cast<std::int64_t>(t.size()), 0});
+        store_dem_record(d, id, get("scenario"), dem);
+    } catch (...) {
+        discard_trial(d, id);
+        throw;
+    }
+    auto an = analyse_trial(d, std::to_string(id), w);
+    store_analysis(d, an);
+    ImportedRun out;
+    out.trial_id = id;
+    out.samples = t.size();
+    out.snapshots = snapshots;
+    out.duration_s = t.back() - t.front();
+    out.dem = std::move(dem);
+    out.analysis = std::move(an);
+    out.phi_A = f.phi_A;
+    out.flux_from_fields_kg_s = f.flux_kg_s(cfg.material.rho);
+    return out;
+}
+
+}  // namespace siloflux::pipeline

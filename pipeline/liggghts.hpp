@@ -1,0 +1,46 @@
+// Runs beyond one machine: a LIGGGHTS deck for a scenario written into a folder (export), and a
+// finished LIGGGHTS run stored as a trial (import), through the same analysis as every other
+// trial. The deck and the run's files are sim/liggghts.hpp's; docs/simulation.md describes them.
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <string>
+
+#include "pipeline/dem_runner.hpp"
+#include "pipeline/trial_analysis.hpp"
+#include "sim/liggghts.hpp"
+
+namespace siloflux::pipeline {
+
+// The deck for `args` (validated like `dem run`), filling for `fill_s`; throws BadInput.
+sim::liggghts::Deck make_liggghts_deck(const DemArgs& args, double fill_s);
+
+// Writes `deck` into `dir` through a sibling folder moved into place: never a half-written deck.
+// A folder that exists and is not empty is refused (BadInput) unless `force`.
+void write_deck(const sim::liggghts::Deck& deck, const std::string& dir, bool force);
+
+// A JSON file (a scenario, a manifest); throws BadInput naming it and `what` it should be.
+nlohmann::json read_json_file(const std::string& path, const char* what);
+
+struct LiggghtsImport {
+    std::string dir, db, grain, aperture, silo;
+    std::string command;  // the command line, stored with the trial
+};
+
+struct ImportedRun {
+    std::int64_t trial_id = 0;
+    std::size_t samples = 0;
+    int snapshots = 0;
+    double duration_s = 0;
+    nlohmann::json dem;  // the engine's own Q and aperture fields, as stored
+    TrialAnalysis analysis;
+    double phi_A = 0, flux_from_fields_kg_s = 0;
+};
+
+// Reads the run in `dir` (its manifest, M(t), the aperture dumps), checks the catalog names
+// before anything is written, stores the trial (source liggghts) in one transaction with the
+// engine's record, and analyses it. Throws BadInput (or sim::liggghts::BadFile) naming the file.
+ImportedRun import_liggghts_run(const LiggghtsImport& what);
+
+}  // namespace siloflux::pipeline

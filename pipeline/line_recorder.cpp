@@ -1,0 +1,85 @@
+#include "pipeline/line_recorder.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <stdexcept>
+
+namespace siloflux::pipeline {
+
+std::optional<double> LineRecorder::record(double t_s, const std::string& bytes,
+                                           const daq::ohaus::ParsedLine& p) {
+    using daq::ohaus::LineKind;
+    std::string raw = daq::ohaus::escape_raw(bytes);
+    switch (p.kind) {
+        case LineKind::weight: {
+            const auto& w = *p.weight;
+            writer_.add_sample({samples, t_s, wall0_ + t_s, w.value, w.unit, w.stable, raw});
+            ++samples;
+            if (w.unit != last_unit_) {
+                writer_.add_event(t_s, "unit_change", fmt::format("{} -> {}", last_unit_, w.unit));
+                ++events;
+                last_unit_ = w.unit;
+            }
+            return daq::ohaus::to_grams(w.value, w.unit);
+        }
+        case LineKind::header:
+            writer_.add_raw_line(t_s, "header", raw);
+            ++header_lines;
+            return std::nullopt;
+        case LineKind::ok:
+        case LineKind::error:
+            writer_.add_raw_line(t_s, daq::ohaus::to_string(p.kind), raw);
+            return std::nullopt;
+        case LineKind::empty:
+            return std::nullopt;
+        default:
+            writer_.add_raw_line(t_s, "unknown", raw);
+            ++bad_lines;
+            return std::nullopt;
+    }
+}
+
+int copy_trial_events(const std::vector<db::EventRecord>& events, db::TrialSink& sink,
+                      double time_scale) {
+    static const char* own[] = {"recording_started", "recording_ended", "database_waits",
+                                "recovered", "unit_change"};
+    int n = 0;
+    for (const auto& e : events) {
+        if (std::find(std::begin(own), std::end(own), e.kind) != std::end(own)) continue;
+        std::optional<double> t;
+        if (e.t_s) t = *e.t_s / time_scale;
+        sink.add_event(t, e.kind, e.note);  // verbatim: the copy's own fields say what it copies
+        ++n;
+    }
+    return n;
+}
+
+struct CaptureFile::Impl {
+    std::FILE* f = nullptr;
+    std::string path;
+    ~Impl() {
+        if (f) std::fclose(f);
+    }
+};
+
+CaptureFile::CaptureFile(const std::string& path, const std::string& header)
+    : impl_(std::make_shared<Impl>()) {
+    impl_->path = path;
+    impl_->f = std::fopen(path.c_str(), "wx");  // never overwrite a capture
+    if (!impl_->f)
+        throw std::runtime_error(
+            fmt::format("cannot create the capture {} (it must not exist yet)", path));
+    std::fprintf(impl_->f, "# siloflux capture 1 %s\n", header.c_str());
+}
+
+void CaptureFile::put(char kind, double t_s, const std::string& text) {
+    if (std::fprintf(impl_->f, "%c %.6f %s\n", kind, t_s, text.c_str()) < 0)
+        throw std::runtime_error(fmt::format("writing the capture {} failed", impl_->path));
+}
+
+void CaptureFile::flush() { std::fflush(impl_->f); }
+
+}  // namespace siloflux::pipeline

@@ -1,0 +1,273 @@
+#include "pipeline/sim_campaign.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <fstream>
+#include <mutex>
+#include <thread>
+
+#include "db/catalog.hpp"
+#include "pipeline/errors.hpp"
+
+namespace siloflux::pipeline {
+
+namespace {
+
+std::string aperture_name(double D) { return fmt::format("sim-D{:g}", D); }
+std::string silo_name(double silo_d) { return fmt::format("sim-silo-{:g}", silo_d); }
+
+double base_silo_d(const SimCampaign& c) {
+    DemArgs a;
+    a.from_json(c.base, c.name);
+    return a.silo_d_mm;
+}
+
+std::vector<CampaignCase> cases_of(const SimCampaign& c) {
+    std::vector<CampaignCase> out;
+    std::uint64_t k = 0;
+    for (const auto& g : c.grains)
+        for (double D : c.apertures_mm)
+            for (int r = 1; r <= c.repeats; ++r)
+                out.push_back({fmt::format("{}-D{:g}-r{}", g.name, D, r), &g, D, r, c.seed + k++});
+    return out;
+}
+
+SimulateArgs args_for(const SimCampaign& c, const CampaignCase& k, const std::string& db,
+                      const std::string& transport, bool with_catalog) {
+    SimulateArgs a;
+    a.dem.from_json(c.base, c.name);
+    if (c.base.contains("balance")) a.balance_from_json(c.base["balance"], c.name);
+    a.dem.d_mm = k.grain->d_mm;
+    a.dem.d_std_mm = k.grain->d_std_mm;
+    a.dem.rho = k.grain->rho;
+    a.dem.D_mm = k.D_mm;
+    a.dem.seed = k.seed;
+    a.db = db;
+    a.transport = transport;
+    a.quiet = true;
+    if (with_catalog) {
+        a.grain = k.grain->name;
+        a.aperture = aperture_name(k.D_mm);
+        a.silo = silo_name(a.dem.silo_d_mm);
+    }
+    a.extra_scenario = {{"campaign", c.name}, {"case", k.key}};
+    return a;
+}
+
+// The campaign's catalog entries: added when missing, checked when there.
+void ensure_catalog(db::Database& d, const SimCampaign& c) {
+    // Atomic registrations: two campaigns started together on one database both find them.
+    for (const auto& g : c.grains) {
+        auto have =
+            db::ensure_grain(d, {0, g.name, "DEM (simulated)", g.d_mm, g.d_std_mm, g.rho, {}});
+        if (std::abs(have.d_mm - g.d_mm) > 1e-9)
+            throw BadInput(fmt::format(
+                "{}: grain {} is in the catalog with d = {} mm, the campaign says {} mm", c.name,
+                g.name, have.d_mm, g.d_mm));
+    }
+    for (double D : c.apertures_mm)
+        db::ensure_aperture(d, {0, aperture_name(D), "DEM (simulated)", D, std::nullopt});
+    double sd = base_silo_d(c);
+    db::ensure_silo(d, {0, silo_name(sd), "DEM (simulated)", sd});
+}
+
+// The campaign's complete trial of a case that has its DEM record, if any; older complete
+// trials of the case (from a run cut off between the two records) are excluded.
+std::optional<std::int64_t> done_trial(db::Database& d, const std::string& campaign,
+                                       const std::string& key) {
+    const auto [done, partial] = db::campaign_case_trials(d, campaign, key);
+    for (auto id : partial)
+        db::exclude_trial(d, id,
+                          fmt::format("campaign {}: case {} was recorded again", campaign, key));
+    return done;
+}
+
+}  // namespace
+
+SimCampaign SimCampaign::parse(const nlohmann::json& j, const std::string& where) {
+    if (!j.is_object()) throw BadInput(fmt::format("{}: a campaign is a JSON object", where));
+    SimCampaign c;
+    for (const auto& [k, v] : j.items()) {
+        if (k == "name") {
+            if (!v.is_string() || v.get<std::string>().empty())
+                throw BadInput(fmt::format("{}: 'name' must be a non-empty string", where));
+            c.name = v.get<std::string>();
+        } else if (k == "base") {
+            if (!v.is_object())
+                throw BadInput(
+                    fmt::format("{}: 'base' must be an object of `dem run` keys", where));
+            for (const char* own : {"d", "d-std", "rho", "D", "seed"})
+                if (v.contains(own))
+                    throw BadInput(fmt::format(
+                        "{}: base.{} is set per case by the campaign; remove it", where, own));
+            c.base = v;
+        } else if (k == "grains") {
+            if (!v.is_array() || v.empty())
+                throw BadInput(fmt::format("{}: 'grains' must be a non-empty array", where));
+            for (const auto& g : v) {
+                if (!g.is_object() || !g.contains("name") || !g["name"].is_string() ||
+                    !g.contains("d") || !g["d"].is_number())
+                    throw BadInput(
+                        fmt::format("{}: each grain needs a \"name\" and a \"d\" in mm, not {}",
+                                    where, g.dump()));
+                CampaignGrain cg;
+                cg.name = g["name"].get<std::string>();
+                cg.d_mm = g["d"].get<double>();
+                for (const auto& [gk, gv] : g.items()) {
+                    if (gk == "name" || gk == "d") continue;
+                    if ((gk != "d-std" && gk != "rho") || !gv.is_number())
+                        throw BadInput(
+                            fmt::format("{}: grain {}: '{}' is not a grain key (name, d, d-std, "
+                                        "rho) or not a number",
+                                        where, cg.name, gk));
+                    (gk == "rho" ? cg.rho : cg.d_std_mm) = gv.get<double>();
+                }
+                if (!(cg.d_mm > 0))
+                    throw BadInput(fmt::format("{}: grain {}: d must be > 0 mm, not {}", where,
+                                               cg.name, cg.d_mm));
+                for (const auto& o : c.grains)
+                    if (o.name == cg.name)
+                        throw BadInput(fmt::format("{}: grain {} is listed twice", where, cg.name));
+                c.grains.push_back(cg);
+            }
+        } else if (k == "apertures") {
+            if (!v.is_array() || v.empty())
+                throw BadInput(
+                    fmt::format("{}: 'apertures' must be a non-empty array of D in mm", where));
+            for (const auto& D : v) {
+                if (!D.is_number() || !(D.get<double>() > 0))
+                    throw BadInput(fmt::format("{}: an aperture is a diameter in mm > 0, not {}",
+                                               where, D.dump()));
+                c.apertures_mm.push_back(D.get<double>());
+            }
+        } else if (k == "repeats") {
+            // Compared as the JSON's own 64-bit integer: 4294967297 must not pass as 1.
+            if (!v.is_number_integer() || v.get<long long>() < 1 || v.get<long long>() > 1000)
+                throw BadInput(fmt::format("{}: 'repeats' must be a whole number 1 to 1000, not {}",
+                                           where, v.dump()));
+            c.repeats = static_cast<int>(v.get<long long>());
+        } else if (k == "seed") {
+            // Any whole number >= 0, up to 2^64 - 1 (parsed, those are unsigned; built in code,
+            // signed).
+            if (!(v.is_number_unsigned() || (v.is_number_integer() && v.get<long long>() >= 0)))
+                throw BadInput(
+                    fmt::format("{}: 'seed' must be a whole number >= 0, not {}", where, v.dump()));
+            c.seed = v.get<std::uint64_t>();
+        } else if (k == "transport") {
+            if (!v.is_string())
+                throw BadInput(fmt::format("{}: 'transport' must be \"pty\" or \"memory\"", where));
+            c.transport = v.get<std::string>();
+            parse_transport(c.transport);
+        } else {
+            throw BadInput(fmt::format(
+                "{}: unknown key '{}' (name, base, grains, apertures, repeats, seed, transport)",
+                where, k));
+        }
+    }
+    if (c.name.empty()) throw BadInput(fmt::format("{}: the campaign needs a \"name\"", where));
+    if (c.grains.empty()) throw BadInput(fmt::format("{}: the campaign needs \"grains\"", where));
+    if (c.apertures_mm.empty())
+        throw BadInput(fmt::format("{}: the campaign needs \"apertures\"", where));
+    // The base must read as `dem run` keys (a typo is named here, not after an hour of DEM).
+    DemArgs probe;
+    probe.from_json(c.base, where + ": base");
+    if (c.base.contains("balance"))
+        SimulateArgs{}.balance_from_json(c.base["balance"], where + ": base");
+    return c;
+}
+
+SimCampaign SimCampaign::read(const std::string& path) {
+    std::ifstream f(path);
+    if (!f) throw BadInput(fmt::format("cannot read the campaign file {}", path));
+    nlohmann::json j;
+    try {
+        j = nlohmann::json::parse(f);
+    } catch (const nlohmann::json::parse_error& e) {
+        throw BadInput(fmt::format("{} is not valid JSON: {}", path, e.what()));
+    }
+    return parse(j, path);
+}
+
+std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const CampaignRunOptions& o) {
+    const std::string transport = o.transport.empty() ? c.transport : o.transport;
+    parse_transport(transport);
+    auto cases = cases_of(c);
+    // 1. Every case checked before anything is written or run.
+    for (const auto& k : cases) {
+        try {
+            prepare_simulated_trial(args_for(c, k, o.db, transport, false));
+        } catch (const BadInput& e) {
+            throw BadInput(fmt::format("{}: case {}: {}", c.name, k.key, e.what()));
+        }
+    }
+    // 2. The catalog, and what is done already.
+    std::vector<CampaignOutcome> out;
+    std::vector<CampaignCase> todo;
+    {
+        db::Database d(o.db, db::OpenMode::create);
+        ensure_catalog(d, c);
+        for (const auto& k : cases) {
+            if (auto id = done_trial(d, c.name, k.key)) {
+                CampaignOutcome oc{
+                    k, "done-before", fmt::format("trial {}", *id), {{"trial_id", *id}}};
+                if (o.on_case) o.on_case(oc);
+                out.push_back(std::move(oc));
+            } else {
+                todo.push_back(k);
+            }
+        }
+    }
+    // 3. The rest, `jobs` at a time. The DEM runs in parallel; recordings take turns.
+    const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    const int jobs =
+        std::clamp(o.jobs > 0 ? o.jobs : cores, 1, std::max<int>(1, static_cast<int>(todo.size())));
+    static const std::atomic<bool> never{false};
+    const std::atomic<bool>& stop = o.interrupt ? *o.interrupt : never;
+    std::mutex record_mutex, out_mutex;
+    std::atomic<std::size_t> next{0};
+    auto worker = [&] {
+        for (;;) {
+            std::size_t i = next.fetch_add(1);
+            if (i >= todo.size() || stop.load()) return;
+            const auto& k = todo[i];
+            CampaignOutcome oc{k, "failed", "", nullptr};
+            try {
+                auto args = args_for(c, k, o.db, transport, true);
+                args.command = o.command;
+                args.interrupt_reason = o.interrupt_reason;
+                if (!c.base.contains("threads")) args.dem.threads = std::max(1, cores / jobs);
+                auto prepared = prepare_simulated_trial(args);
+                auto run = run_dem(args.dem, false, stop);
+                std::lock_guard lock(record_mutex);
+                oc.result = record_simulated_trial(prepared, run, stop);
+                if (oc.result["status"] != "complete") {
+                    oc.message =
+                        fmt::format("trial {} ended {}: {}", oc.result["trial_id"].get<long>(),
+                                    oc.result["status"].get<std::string>(),
+                                    oc.result["reason"].get<std::string>());
+                } else if (!oc.result["ok"].get<bool>()) {
+                    oc.message =
+                        fmt::format("trial {}: no flux found", oc.result["trial_id"].get<long>());
+                    oc.state = "recorded";
+                } else {
+                    oc.state = "recorded";
+                    oc.message = fmt::format("trial {}", oc.result["trial_id"].get<long>());
+                }
+            } catch (const std::exception& e) {
+                oc.message = e.what();
+            }
+            std::lock_guard lock(out_mutex);
+            if (o.on_case) o.on_case(oc);
+            out.push_back(std::move(oc));
+        }
+    };
+    std::vector<std::thread> pool;
+    for (int j = 0; j < jobs; ++j) pool.emplace_back(worker);
+    for (auto& t : pool) t.join();
+    return out;
+}
+
+}  // namespace siloflux::pipeline

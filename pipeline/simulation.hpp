@@ -1,0 +1,63 @@
+// One simulated trial: the DEM's discharge behind the balance model, recorded from a simulated
+// balance through the real driver (on a pseudo-terminal in real time, or through a memory
+// stream on a simulated clock), stored and analysed beside the DEM's own flux. `simulate`, its
+// campaigns and the demo all go through here.
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <atomic>
+#include <functional>
+#include <string>
+
+#include "db/trials.hpp"
+#include "pipeline/dem_runner.hpp"
+
+namespace siloflux::pipeline {
+
+enum class Transport { pty, memory };
+Transport parse_transport(const std::string& s);  // pty|memory; throws BadInput
+const char* to_string(Transport t);
+
+struct SimulateArgs {
+    DemArgs dem;
+    std::string scenario, db, grain, aperture, silo;
+    double drop_height_mm = 300, filter_tau_s = 0.15, open_at_s = 2.0, noise_g = 0.01;
+    std::string transport = "pty";
+    bool json = false, quiet = false;
+    nlohmann::json extra_scenario =
+        nlohmann::json::object();  // stored with the scenario (campaign, case)
+    std::string command;           // the command line, stored with the trial
+    // Why a recording was interrupted, for its stop record (the CLI's: which signal came).
+    std::function<std::string()> interrupt_reason = [] { return std::string("interrupted"); };
+
+    // The balance model's keys of a scenario's "balance" object (drop-height-mm, filter-tau-s,
+    // open-at-s, noise-g); throws BadInput naming a bad one.
+    void balance_from_json(const nlohmann::json& b, const std::string& where);
+};
+
+// Validated arguments with the catalog references resolved: nothing has run yet.
+struct PreparedTrial {
+    SimulateArgs args;
+    db::TrialStart start;
+    nlohmann::json scenario;
+    Transport transport = Transport::pty;
+};
+
+// The catalog names of a simulated run (mini-DEM or LIGGGHTS) into `start`: the database must
+// exist and hold them, the grain's d and the aperture's D must be the run's. Throws BadInput.
+void resolve_run_catalog(const std::string& db_path, const DemArgs& run, const std::string& grain,
+                         const std::string& aperture, const std::string& silo,
+                         db::TrialStart& start);
+
+// Checks every value and the catalog names against `args.db`; throws BadInput.
+PreparedTrial prepare_simulated_trial(const SimulateArgs& args);
+
+// Records `run` through the simulated balance into the database, analyses it and stores the
+// DEM's own results with it. Returns what `simulate --json` prints; "status" says whether the
+// trial completed and "ok" whether a flux was found.
+// `interrupt` ends the recording 'aborted'.
+nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run,
+                                      const std::atomic<bool>& interrupt);
+
+}  // namespace siloflux::pipeline

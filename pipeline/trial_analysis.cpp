@@ -1,0 +1,171 @@
+#include "pipeline/trial_analysis.hpp"
+
+#include <fmt/format.h>
+
+#include <cmath>
+
+#include "daq/ohaus_protocol.hpp"
+#include "db/analyses.hpp"
+
+namespace siloflux::pipeline {
+
+nlohmann::json TrialAnalysis::json() const {
+    const auto& f = flux;
+    nlohmann::json clogs = nlohmann::json::array();
+    for (const auto& c : f.clogs) clogs.push_back({{"t_s", c.t_s}, {"duration_s", c.duration_s}});
+    auto num = [](double v) {
+        return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
+    };
+    return {
+        {"trial_id", trial.id},
+        {"uid", trial.uid},
+        {"status", trial.status},
+        {"ok", f.ok},
+        {"message", f.message},
+        {"classification", f.classification},
+        {"Q_kg_s", f.ok ? num(f.Q_kg_s) : nlohmann::json(nullptr)},
+        {"Q_se_kg_s", f.ok ? num(f.Q_se_kg_s) : nlohmann::json(nullptr)},
+        {"Q_ci95_kg_s", f.ok ? num(f.Q_ci95_kg_s) : nlohmann::json(nullptr)},
+        {"dof", num(f.dof)},
+        {"rho", num(f.rho)},
+        {"flags", f.flags},
+        {"se_method", f.se_method},
+        {"r2", num(f.r2)},
+        {"n", f.n},
+        {"window",
+         {{"rule", analysis::to_string(f.rule)},
+          {"t0_s", num(f.t0_s)},
+          {"t1_s", num(f.t1_s)},
+          {"m0_kg", num(f.m0_kg)},
+          {"m1_kg", num(f.m1_kg)},
+          {"gaps",
+           [&] {
+               nlohmann::json g = nlohmann::json::array();
+               for (const auto& [a, b] : f.window_gaps) g.push_back({a, b});
+               return g;
+           }()}}},
+        {"opening",
+         {{"t_s", num(f.t_open_s)}, {"marked", f.opening_marked}, {"m_kg", num(f.m_open_kg)}}},
+        {"flow_end_t_s", f.t_end_s ? num(*f.t_end_s) : nlohmann::json(nullptr)},
+        {"flow_ended", f.flow_ended},
+        {"window_closed_before_end", f.window_closed_before_end},
+        {"stops_in_window", f.stops_in_window},
+        // Q is the flux of the flowing parts when a stop lies in the window; this is the mean
+        // flux over the window with the stops.
+        {"Q_basis", f.stops_in_window > 0 ? "flowing parts (the stops in the window left out)"
+                                          : "the whole window"},
+        {"Q_with_stops_kg_s", f.ok ? num(f.Q_with_stops_kg_s) : nlohmann::json(nullptr)},
+        {"fill_kg", trial.fill_kg ? num(*trial.fill_kg) : nlohmann::json(nullptr)},
+        {"discharged_kg", num(f.discharged_kg)},
+        {"curvature", num(f.curvature)},
+        {"outliers_removed", f.outliers_removed},
+        {"clogs", clogs},
+        {"method", {{"name", flux_method}, {"version", flux_method_version}}},
+        {"params",
+         {{"window_kg", {config.m_lo_kg, config.m_hi_kg}},
+          {"time_window_s", {config.t_delay_s, config.t_len_s}}}},
+    };
+}
+
+double sample_grams(double value, const std::string& unit, std::int64_t trial_id,
+                    std::int64_t sample) {
+    auto g = daq::ohaus::to_grams(value, unit);
+    if (!g)
+        throw db::BadInput(fmt::format("trial {}: sample {} has unit '{}', which is not a mass",
+                                       trial_id, sample, unit));
+    return *g;
+}
+
+nlohmann::json window_json(const analysis::WindowConfig& w) {
+    return {{"window_kg", {w.m_lo_kg, w.m_hi_kg}},
+            {"time_window_s", {w.t_delay_s, w.t_len_s}},
+            {"onset_skip_s", w.onset_skip_s},
+            {"clog_min_s", w.clog_min_s}};
+}
+
+analysis::WindowConfig window_from_json(const nlohmann::json& j) {
+    analysis::WindowConfig w;
+    auto pair = [&](const char* key, double& a, double& b) {
+        if (!j.contains(key)) return;
+        const auto& v = j[key];
+        if (!v.is_array() || v.size() != 2 || !v[0].is_number() || !v[1].is_number())
+            throw db::BadInput(
+                fmt::format("analysis_window.{} must be two numbers, not {}", key, v.dump()));
+        a = v[0].get<double>(), b = v[1].get<double>();
+    };
+    if (!j.is_object()) throw db::BadInput("analysis_window must be an object");
+    pair("window_kg", w.m_lo_kg, w.m_hi_kg);
+    pair("time_window_s", w.t_delay_s, w.t_len_s);
+    if (j.contains("onset_skip_s") && j["onset_skip_s"].is_number())
+        w.onset_skip_s = j["onset_skip_s"].get<double>();
+    if (j.contains("clog_min_s") && j["clog_min_s"].is_number())
+        w.clog_min_s = j["clog_min_s"].get<double>();
+    try {
+        w.validate();
+    } catch (const std::invalid_argument& e) {
+        throw db::BadInput(fmt::format("analysis_window: {}", e.what()));
+    }
+    return w;
+}
+
+analysis::WindowConfig trial_window(db::Database& db, const db::TrialSummary& trial) {
+    const auto start = db::load_trial_start(db, trial.id);
+    if (start.scenario_json.empty()) return {};
+    auto sc = nlohmann::json::parse(start.scenario_json, nullptr, false);
+    if (sc.is_object() && sc.contains("analysis_window")) {
+        try {
+            return window_from_json(sc["analysis_window"]);
+        } catch (const db::BadInput& e) {
+            throw db::BadInput(fmt::format("trial {}: {}", trial.id, e.what()));
+        }
+    }
+    return {};
+}
+
+TrialAnalysis analyse_trial(db::Database& db, const std::string& id,
+                            const std::optional<analysis::WindowConfig>& cfg) {
+    return analyse_trial(db, db::find_trial(db, id), cfg);
+}
+
+TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
+                            const std::optional<analysis::WindowConfig>& given) {
+    TrialAnalysis a;
+    const analysis::WindowConfig cfg = given ? *given : trial_window(db, trial);
+    a.config = cfg;
+    a.trial = trial;
+    auto s = db::load_samples(db, a.trial.id);
+    std::vector<double> m_kg(s.value.size());
+    for (std::size_t i = 0; i < s.value.size(); ++i)
+        m_kg[i] =
+            sample_grams(s.value[i], s.unit(i), a.trial.id, static_cast<std::int64_t>(i)) / 1000.0;
+    std::optional<double> mark, supply_end;
+    for (const auto& e : db::load_events(db, a.trial.id)) {
+        if (e.kind == "aperture_opened" && e.t_s) mark = *e.t_s;
+        if (e.kind == "supply_ended" && e.t_s) supply_end = *e.t_s;
+    }
+    a.flux = analysis::analyse_flux(s.t_s, m_kg, mark, cfg, a.trial.fill_kg, supply_end);
+    return a;
+}
+
+std::int64_t store_analysis(db::Database& db, const TrialAnalysis& a) {
+    auto j = a.json();
+    return db::store_analysis_record(db, {0, db::AnalysisScope::trial, a.trial.id, flux_method,
+                                          flux_method_version, j["params"].dump(), j.dump(), ""});
+}
+
+std::int64_t store_dem_record(db::Database& db, std::int64_t trial_id, const nlohmann::json& params,
+                              const nlohmann::json& results) {
+    return db::store_analysis_record(
+        db, {0, db::AnalysisScope::trial, trial_id, "dem", "1", params.dump(), results.dump(), ""});
+}
+
+void discard_trial(db::Database& db, std::int64_t trial_id) noexcept {
+    if (!trial_id) return;
+    try {
+        db::delete_trial(db, trial_id);
+    } catch (...) {
+        // The trial stays, marked by its stop record (or as interrupted): nothing is hidden.
+    }
+}
+
+}  // namespace siloflux::pipeline

@@ -1,0 +1,57 @@
+// One trial's flux analysis: read the samples from the database, convert them to kg, run the
+// analysis and (optionally) store the result as an analysis record.
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <cstdint>
+#include <string>
+
+#include "analysis/flux_fit.hpp"
+#include "db/trials.hpp"
+
+namespace siloflux::pipeline {
+
+inline constexpr const char* flux_method = "flux-window";
+inline constexpr const char* flux_method_version = "1";
+
+struct TrialAnalysis {
+    db::TrialSummary trial;
+    analysis::FluxResult flux;
+    analysis::WindowConfig config;
+    nlohmann::json json() const;  // the result as `analyze --json` prints it
+};
+
+// A stored sample's value in grams (the balance may have sent kg, mg, oz, ...). Throws
+// db::BadInput for a unit that is not a mass (a counting or percent mode), naming the trial, the
+// sample and the unit.
+double sample_grams(double value, const std::string& unit, std::int64_t trial_id,
+                    std::int64_t sample);
+
+// The window rule a trial was recorded for: a simulated or LIGGGHTS trial stores the DEM's
+// (0.5-2.5 kg, S.III) in its scenario as "analysis_window"; a bench trial has the bench's
+// (0.5-2 kg, 30 s from 1 s after the opening, S.I).
+analysis::WindowConfig trial_window(db::Database& db, const db::TrialSummary& trial);
+nlohmann::json window_json(const analysis::WindowConfig& w);
+// Throws db::BadInput for a malformed one.
+analysis::WindowConfig window_from_json(const nlohmann::json& j);
+
+// Throws db::BadInput for an unknown trial or a sample whose unit is not a mass. Without a
+// window, the trial's own (trial_window).
+TrialAnalysis analyse_trial(db::Database& db, const std::string& id_or_uid,
+                            const std::optional<analysis::WindowConfig>& config = std::nullopt);
+TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
+                            const std::optional<analysis::WindowConfig>& config = std::nullopt);
+
+// Appends an analysis record (never overwrites). Returns its id.
+std::int64_t store_analysis(db::Database& db, const TrialAnalysis& a);
+
+// The DEM's own results for a simulated trial (its Q, the aperture fields; mini-DEM or
+// LIGGGHTS), stored beside the trial as an analysis record of method 'dem'.
+std::int64_t store_dem_record(db::Database& db, std::int64_t trial_id, const nlohmann::json& params,
+                              const nlohmann::json& results);
+
+// A trial written in one go (an import) that failed half-way is removed again; never throws.
+void discard_trial(db::Database& db, std::int64_t trial_id) noexcept;
+
+}  // namespace siloflux::pipeline

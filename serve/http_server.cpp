@@ -1,0 +1,301 @@
+#include "serve/http_server.hpp"
+
+// Asio first, through the project's one wrapper (it includes <utility> before Boost 1.74's Asio).
+#include "daq/asio.hpp"
+
+#include <fmt/format.h>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/steady_timer.hpp>
+#include <boost/asio/strand.hpp>
+#include <boost/asio/write.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <nlohmann/json.hpp>
+
+#include <atomic>
+#include <thread>
+#include <vector>
+
+namespace siloflux::serve::http {
+
+namespace asio = boost::asio;
+namespace beast = boost::beast;
+namespace bhttp = boost::beast::http;
+using tcp = asio::ip::tcp;
+
+std::optional<std::string> percent_decode(const std::string& s, bool plus_is_space) {
+    std::string out;
+    out.reserve(s.size());
+    auto hex = [](char c) -> int {
+        if (c >= '0' && c <= '9') return c - '0';
+        if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+        if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+        return -1;
+    };
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        char c = s[i];
+        if (c == '%') {
+            if (i + 2 >= s.size()) return std::nullopt;
+            int h = hex(s[i + 1]), l = hex(s[i + 2]);
+            if (h < 0 || l < 0) return std::nullopt;
+            c = static_cast<char>(h * 16 + l);
+            i += 2;
+        } else if (c == '+' && plus_is_space) {
+            c = ' ';
+        }
+        if (c == '\0') return std::nullopt;
+        out += c;
+    }
+    return out;
+}
+
+Response json_response(int status, const std::string& body) {
+    return Response{status, "application/json", body};
+}
+
+Response error_response(int status, const std::string& message) {
+    return json_response(status, nlohmann::json{{"error", message}}.dump());
+}
+
+namespace {
+
+std::optional<Request> parse_target(const std::string& method, const std::string& target) {
+    Request r;
+    r.method = method;
+    r.target = target;
+    auto q = target.find('?');
+    auto path = percent_decode(target.substr(0, q), false);
+    if (!path) return std::nullopt;
+    r.path = *path;
+    if (q != std::string::npos) {
+        std::string qs = target.substr(q + 1);
+        std::size_t b = 0;
+        while (b <= qs.size()) {
+            auto e = qs.find('&', b);
+            if (e == std::string::npos) e = qs.size();
+            std::string kv = qs.substr(b, e - b);
+            if (!kv.empty()) {
+                auto eq = kv.find('=');
+                auto k = percent_decode(kv.substr(0, eq), true);
+                auto v = percent_decode(eq == std::string::npos ? "" : kv.substr(eq + 1), true);
+                if (!k || !v) return std::nullopt;
+                r.query[*k] = *v;
+            }
+            b = e + 1;
+        }
+    }
+    return r;
+}
+
+}  // namespace
+
+struct Server::Impl {
+    ServerOptions options;
+    std::function<std::unique_ptr<Handler>()> make_handler;
+    asio::io_context ioc;
+    tcp::acceptor acceptor{ioc};
+    std::atomic<int> connections{0};
+
+    void accept();
+};
+
+namespace {
+
+class Session : public std::enable_shared_from_this<Session> {
+  public:
+    Session(tcp::socket socket, Server::Impl& server, std::unique_ptr<Handler> handler,
+            bool overloaded)
+        : stream_(std::move(socket)),
+          timer_(stream_.get_executor()),
+          server_(server),
+          handler_(std::move(handler)),
+          overloaded_(overloaded) {
+        ++server_.connections;
+    }
+    ~Session() { --server_.connections; }
+
+    void read() {
+        parser_.emplace();
+        parser_->header_limit(16 * 1024);
+        parser_->body_limit(16 * 1024);
+        stream_.expires_after(server_.options.read_timeout);
+        bhttp::async_read(
+            stream_, buffer_, *parser_,
+            [self = shared_from_this()](beast::error_code ec, std::size_t) { self->on_read(ec); });
+    }
+
+  private:
+    void on_read(beast::error_code ec) {
+        if (ec) return close();  // end of stream, a timeout, a malformed request: nothing to answer
+        auto req = parser_->release();
+        keep_alive_ = req.keep_alive() && !overloaded_;
+        Reply reply = Response{};
+        if (overloaded_) {
+            reply = error_response(503, "too many connections; try again");
+        } else if (req.method() != bhttp::verb::get) {
+            reply = error_response(
+                405, fmt::format("{} is not served: the dashboard is read-only (GET only)",
+                                 std::string(req.method_string())));
+        } else if (auto r = parse_target("GET", std::string(req.target())); !r) {
+            reply = error_response(400, "a malformed percent escape in the address");
+        } else {
+            try {
+                reply = handler_->handle(*r);
+            } catch (const std::exception& e) {
+                reply = error_response(500, e.what());
+            }
+        }
+        if (auto* stream = std::get_if<EventStream>(&reply))
+            return start_events(std::move(*stream), req.version());
+        send(std::get<Response>(std::move(reply)), req.version());
+    }
+
+    void send(Response r, unsigned version) {
+        auto res = std::make_shared<bhttp::response<bhttp::string_body>>(
+            static_cast<bhttp::status>(r.status), version);
+        res->set(bhttp::field::server, "siloflux");
+        res->set(bhttp::field::content_type, r.content_type);
+        res->set(bhttp::field::cache_control, r.cache_control);
+        res->set("X-Content-Type-Options", "nosniff");
+        if (r.status == 405) res->set(bhttp::field::allow, "GET");
+        res->keep_alive(keep_alive_);
+        res->body() = std::move(r.body);
+        res->prepare_payload();
+        stream_.expires_after(server_.options.write_timeout);
+        bhttp::async_write(stream_, *res,
+                           [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
+                               if (ec || !self->keep_alive_) return self->close();
+                               self->read();
+                           });
+    }
+
+    void start_events(EventStream es, unsigned version) {
+        events_ = std::move(es);
+        header_ = fmt::format(
+            "HTTP/{}.{} 200 OK\r\nServer: siloflux\r\nContent-Type: "
+            "text/event-stream\r\nCache-Control: no-store\r\n"
+            "X-Content-Type-Options: nosniff\r\nConnection: close\r\n\r\nretry: 1000\n\n",
+            version / 10, version % 10);
+        write_text(header_);
+    }
+
+    void write_text(const std::string& text) {
+        stream_.expires_after(server_.options.write_timeout);
+        asio::async_write(
+            stream_, asio::buffer(text),
+            [self = shared_from_this()](beast::error_code ec, std::size_t) {
+                if (ec || self->last_)
+                    return self
+                        ->close();  // a vanished or stuck client ends only its own connection
+                self->wait();
+            });
+    }
+
+    void wait() {
+        timer_.expires_after(events_.interval);
+        timer_.async_wait([self = shared_from_this()](beast::error_code ec) {
+            if (ec) return;
+            self->tick();
+        });
+    }
+
+    void tick() {
+        std::optional<std::string> next;
+        try {
+            next = events_.next();
+        } catch (const std::exception& e) {
+            next = fmt::format("event: error\ndata: {}\n\n",
+                               nlohmann::json{{"error", e.what()}}.dump());
+            last_ = true;  // the stream ends after this event
+        }
+        if (!next) return close();
+        auto now = std::chrono::steady_clock::now();
+        if (next->empty()) {
+            // A comment now and then: a client that has gone is noticed by the failed write.
+            if (now - last_write_ < std::chrono::seconds(10)) return wait();
+            *next = ": keep-alive\n\n";
+        }
+        last_write_ = now;
+        pending_ = std::move(*next);
+        write_text(pending_);
+    }
+
+    void close() {
+        timer_.cancel();
+        beast::error_code ec;
+        stream_.socket().shutdown(tcp::socket::shutdown_both, ec);
+        stream_.close();
+    }
+
+    beast::tcp_stream stream_;
+    asio::steady_timer timer_;
+    beast::flat_buffer buffer_;
+    std::optional<bhttp::request_parser<bhttp::string_body>> parser_;
+    Server::Impl& server_;
+    std::unique_ptr<Handler> handler_;
+    bool overloaded_ = false, keep_alive_ = false, last_ = false;
+    EventStream events_;
+    std::string header_, pending_;
+    std::chrono::steady_clock::time_point last_write_ = std::chrono::steady_clock::now();
+};
+
+}  // namespace
+
+void Server::Impl::accept() {
+    acceptor.async_accept(asio::make_strand(ioc), [this](beast::error_code ec, tcp::socket socket) {
+        if (ec == asio::error::operation_aborted) return;
+        if (!ec) {
+            bool overloaded = connections.load() >= options.max_connections;
+            std::unique_ptr<Handler> h;
+            if (!overloaded) {
+                try {
+                    h = make_handler();
+                } catch (const std::exception&) {
+                    overloaded = true;  // answered 503 rather than dropped
+                }
+            }
+            std::make_shared<Session>(std::move(socket), *this, std::move(h), overloaded)->read();
+        }
+        accept();
+    });
+}
+
+Server::Server(const ServerOptions& options, std::function<std::unique_ptr<Handler>()> make_handler)
+    : impl_(std::make_unique<Impl>()) {
+    impl_->options = options;
+    impl_->make_handler = std::move(make_handler);
+    beast::error_code ec;
+    auto address = asio::ip::make_address(options.host, ec);
+    if (ec)
+        throw std::invalid_argument(
+            fmt::format("'{}' is not an IP address to listen on", options.host));
+    tcp::endpoint ep(address, options.port);
+    auto fail = [&](const char* what) {
+        throw std::runtime_error(
+            fmt::format("cannot {} {}:{}: {}", what, options.host, options.port, ec.message()));
+    };
+    impl_->acceptor.open(ep.protocol(), ec);
+    if (ec) fail("open");
+    impl_->acceptor.set_option(asio::socket_base::reuse_address(true), ec);
+    impl_->acceptor.bind(ep, ec);
+    if (ec) fail("listen on");
+    impl_->acceptor.listen(asio::socket_base::max_listen_connections, ec);
+    if (ec) fail("listen on");
+    impl_->accept();
+}
+
+Server::~Server() { stop(); }
+
+unsigned short Server::port() const { return impl_->acceptor.local_endpoint().port(); }
+
+void Server::run() {
+    std::vector<std::thread> extra;
+    for (int i = 1; i < impl_->options.threads; ++i)
+        extra.emplace_back([this] { impl_->ioc.run(); });
+    impl_->ioc.run();
+    for (auto& t : extra) t.join();
+}
+
+void Server::stop() { impl_->ioc.stop(); }
+
+}  // namespace siloflux::serve::http

@@ -1,0 +1,68 @@
+// LIGGGHTS, the cluster engine: the deck for the same silo, grains and contact model as the
+// mini-DEM, and the readers of a finished run's files. The deck's files are described in
+// docs/simulation.md; what the pipeline does with them is pipeline/liggghts.hpp.
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <filesystem>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "sim/dem/silo.hpp"
+
+namespace siloflux::sim::liggghts {
+
+// A run's file that cannot be read as LIGGGHTS writes it, naming the file and line.
+class BadFile : public std::runtime_error {
+  public:
+    using std::runtime_error::runtime_error;
+};
+
+inline constexpr const char* manifest_name = "siloflux-export.json";
+inline constexpr const char* mass_name = "mass.txt";
+inline constexpr const char* dump_dir = "aperture";
+
+// What the deck runs beside the silo itself: seconds of fill (all grains inserted at once, as the
+// mini-DEM's --fill pack) and of discharge, how often M(t) is printed and the aperture dumped.
+struct DeckRun {
+    double fill_s = 1.5, discharge_s = 2.0, rate_hz = 200, snapshot_hz = 20;
+};
+
+// The files of a deck, by name, with their text.
+struct Deck {
+    std::vector<std::pair<std::string, std::string>> files;
+    nlohmann::json manifest;  // siloflux-export.json: the scenario and what the import needs
+};
+
+// The deck for a validated configuration; `scenario` (the `dem run` keys) goes into the manifest
+// with "model": "liggghts" and the pack fill.
+Deck make_deck(const dem::SiloConfig& config, const DeckRun& run, nlohmann::json scenario);
+
+// An ASCII STL of the base plate with its hole (an annulus from D/2 to r_out) and of the plug
+// that closes the hole while the silo fills. `segments` around the circle.
+std::string plate_stl(double D_m, double r_out_m, int segments);
+std::string plug_stl(double D_m, double overlap_m, int segments);
+
+// The deck's M(t): the mass in the silo printed every few steps after the opening, as
+// t = (step - open_step) dt and M_out = M(open) - M(t). Throws BadFile.
+struct MassSeries {
+    std::vector<double> t_s, m_out_kg;
+    std::vector<std::string> raw;  // each row as printed
+    double m_open_kg = NAN;
+};
+MassSeries read_mass_file(const std::filesystem::path& path, long open_step, double dt);
+
+// One LAMMPS-style text dump (ITEM: TIMESTEP / NUMBER OF ATOMS / BOX BOUNDS / ATOMS id x y z ...).
+// Throws BadFile.
+struct DumpFrame {
+    long step = 0;
+    std::vector<dem::Vec3> x, v;
+    std::vector<double> r;
+};
+DumpFrame read_dump(const std::filesystem::path& path);
+
+}  // namespace siloflux::sim::liggghts
