@@ -10,6 +10,7 @@
 #include "sim/dem/aperture_fields.hpp"
 #include "sim/dem/contact.hpp"
 #include "sim/dem/silo.hpp"
+#include "sim/dem/walls.hpp"
 
 using namespace siloflux::sim::dem;
 
@@ -103,10 +104,10 @@ struct Contact {  // a pair (a, b; b = -1: a wall of normal n from the wall to t
     int a = 0, b = -1;
     Vec3 xi;  // the shear history, in a's view
 };
-using WallGeometry = void (*)(const Grain& g, Vec3& n, double& dn);
+using WallOverlap = void (*)(const Grain& g, Vec3& n, double& dn);
 
 void contact_forces(std::vector<Grain>& gs, std::vector<Contact>& cs, const Material& mat,
-                    double dt, WallGeometry wall) {
+                    double dt, WallOverlap wall) {
     const PairProps p = pair_props(mat);
     for (auto& g : gs) g.F = {}, g.T = {};
     for (auto& c : cs) {
@@ -141,7 +142,7 @@ void contact_forces(std::vector<Grain>& gs, std::vector<Contact>& cs, const Mate
 }
 
 void verlet_step(std::vector<Grain>& gs, std::vector<Contact>& cs, const Material& mat, double dt,
-                 WallGeometry wall = nullptr) {
+                 WallOverlap wall = nullptr) {
     contact_forces(gs, cs, mat, dt, wall);
     for (auto& g : gs) {
         g.v = g.v + (0.5 * dt / g.m) * g.F, g.w = g.w + (0.5 * dt / g.I) * g.T;
@@ -191,6 +192,82 @@ TEST_CASE(
         check_close(s.velocity(k), gs[k].v, norm(gs[k].v), "velocity");
         check_close(s.omega(k), gs[k].w, norm(gs[k].w), "spin");
         check_close(s.position(k), gs[k].x, 0.05, "position");
+    }
+}
+
+TEST_CASE("kernels: each wall alone, the plate, the rim edge and the cylinder") {
+    // The wall kernels called alone, against the pair model with the wall as a grain at rest of
+    // the same material (R* = r, m* = m). Tolerances 1e-12 relative: the same formulas, so only
+    // rounding can differ.
+    const Material mat;
+    const PairProps p = pair_props(mat);
+    const double r = 1e-3, m = mat.rho * 4.0 / 3.0 * M_PI * r * r * r, dt = 1e-5, dn = 2e-6;
+    const siloflux::sim::dem::WallGeometry plugged{0.01, 0.004, false}, open{0.01, 0.004, true};
+    auto run = [&](WallGrain g, const siloflux::sim::dem::WallGeometry& w, Vec3* hist) {
+        Vec3 F{}, T{};
+        wall_contacts(g, w, hist, p, dt, mat.mu_s, mat.mu_r, F, T);
+        return std::pair{F, T};
+    };
+    const Vec3 stale{1e-9, 1e-9, 0};
+    SECTION(
+        "the plate, plugged over the hole: F_n along +z, nothing else; other histories cleared") {
+        Vec3 hist[3] = {{}, stale, stale};
+        auto [F, T] = run({{0.0, 0.0, r - dn}, {}, {}, r, m}, plugged, hist);
+        CHECK(F.z == Approx(hertz_normal(dn, 0.0, r, m, p).Fn).epsilon(1e-12));
+        CHECK(F.x == 0.0);
+        CHECK(F.y == 0.0);
+        CHECK(norm(T) == 0.0);
+        CHECK(norm(hist[1]) == 0.0);
+        CHECK(norm(hist[2]) == 0.0);
+    }
+    SECTION("the plate from below (a grain just under it, plugged): F_n along -z") {
+        Vec3 hist[3] = {};
+        auto [F, T] = run({{0.002, 0.0, -(r - dn)}, {}, {}, r, m}, plugged, hist);
+        CHECK(F.z == Approx(-hertz_normal(dn, 0.0, r, m, p).Fn).epsilon(1e-12));
+    }
+    SECTION(
+        "over the open hole the plate is not felt; the rim edge pushes from its nearest point") {
+        // The grain's centre 0.4 r above the plane and inside the hole, so that its distance to
+        // the rim point (R_hole, 0, 0) is r - dn.
+        const double h = 0.4 * r, a = std::sqrt((r - dn) * (r - dn) - h * h);
+        Vec3 hist[3] = {stale, {}, {}};
+        auto [F, T] = run({{0.004 - a, 0.0, h}, {}, {}, r, m}, open, hist);
+        const double Fn = hertz_normal(dn, 0.0, r, m, p).Fn;
+        CHECK(F.x == Approx(-Fn * a / (r - dn)).epsilon(1e-12));
+        CHECK(F.z == Approx(Fn * h / (r - dn)).epsilon(1e-12));
+        CHECK(norm(hist[0]) == 0.0);
+        // The same grain with the hole plugged sits on the plate instead (0.4 r < r).
+        Vec3 hist2[3] = {};
+        auto [F2, T2] = run({{0.004 - a, 0.0, h}, {}, {}, r, m}, plugged, hist2);
+        CHECK(F2.x == 0.0);
+        CHECK(F2.z == Approx(hertz_normal(r - h, 0.0, r, m, p).Fn).epsilon(1e-12));
+    }
+    SECTION(
+        "the cylinder: n from the wall to the axis; sliding at mu_s F_n with torque -r n x F_t") {
+        const double rho = 0.01 - r + dn;
+        Vec3 hist[3] = {};
+        // Sliding fast along +y, spinning about z: the tangential force saturates.
+        auto [F, T] =
+            run({{rho, 0.0, 0.02}, {0.0, 1.0, 0.0}, {0.0, 0.0, 5.0}, r, m}, plugged, hist);
+        const Vec3 n{-1, 0, 0};
+        const NormalContact nc = hertz_normal(dn, 0.0, r, m, p);
+        CHECK(F.x == Approx(-nc.Fn).epsilon(1e-12));
+        const Vec3 Ft{0.0, F.y, F.z};
+        CHECK(norm(Ft) == Approx(mat.mu_s * nc.Fn).epsilon(1e-12));
+        CHECK(F.y < 0);  // against the sliding, which is v - r w x n = (0, 1 + 5 r, 0)
+        const Vec3 roll = cdt_rolling_torque({0.0, 0.0, 5.0}, n, mat.mu_r, nc.Fn_elastic, r);
+        const Vec3 want = -r * cross(n, Ft) + roll;
+        CHECK(T.x == Approx(want.x).margin(1e-15));
+        CHECK(T.y == Approx(want.y).margin(1e-15));
+        CHECK(T.z == Approx(want.z).epsilon(1e-12));
+        CHECK(T.z < 0);  // the wall's friction slows the spin that adds to the sliding
+    }
+    SECTION("no wall within reach: no force, every history cleared") {
+        Vec3 hist[3] = {stale, stale, stale};
+        auto [F, T] = run({{0.0, 0.0, 0.02}, {0.0, 0.0, -1.0}, {}, r, m}, open, hist);
+        CHECK(norm(F) == 0.0);
+        CHECK(norm(T) == 0.0);
+        for (const auto& h : hist) CHECK(norm(h) == 0.0);
     }
 }
 

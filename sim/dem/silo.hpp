@@ -17,6 +17,7 @@
 // thread count.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <functional>
 #include <limits>
@@ -45,9 +46,9 @@ struct SiloConfig {
     std::uint64_t seed = 1;
     int threads = 1;
     // Below this many grains per thread the loops run on one thread whatever `threads` says: a
-    // parallel loop then costs more than it saves (bench_dem_threads: 250 grains ran at 0.53x on
-    // two threads, 600 at 1.09x, 1200 at 1.31x), and on a machine shared with other processes each
-    // fork and join can wait a whole time slice. The result is the same either way.
+    // parallel loop then costs more than it saves (docs/dem.md, "Speed"), and on a machine shared
+    // with other processes each fork and join can wait a whole time slice. The result is the same
+    // either way.
     std::size_t min_grains_per_thread = 500;
     // The cell order of the spatial sort: by default the one whose cut between the threads'
     // ranges is smaller (z where the grains stand taller than about 0.8 silo diameters, else x);
@@ -173,8 +174,15 @@ class Silo {
         void reserve(std::size_t pairs);  // room for `pairs` more than n, and the padding
         void pad();
     };
+    // The force pass over grains [b, e) (forces.cpp): their start, then block by block the pairs
+    // computed and the grains summed.
     double force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h,
                        PairBatch& batch, int tid, long gen);
+    void begin_range(std::size_t b, std::size_t e);
+    void take_reaction(std::size_t j, double rj, Vec3 f, Vec3 c, Vec3 roll);
+    std::size_t compute_block(std::size_t i0, std::size_t e, PairBatch& batch);
+    double sum_block(std::size_t i0, std::size_t i1, std::size_t& cross_slot, double kick_h,
+                     const PairBatch& batch, bool& slots_ready, int tid, long gen);
     double force_share(int tid, long gen, double kick_h);
     void crossing_pairs(int tid,
                         PairBatch& batch);  // those into thread tid's range, into the slots
@@ -183,7 +191,9 @@ class Silo {
     double wait_crossing(int tid, long gen) const;  // until they are; seconds
     void sync_cross_history();  // the crossing pairs' histories back into nb_xi_
     std::size_t split_at(std::size_t i, std::size_t e) const;
-    void plan_ranges(int nt);
+    void plan_ranges(int nt);  // cut_ranges, then plan_crossing
+    void cut_ranges(int nt);
+    void plan_crossing(int nt);
     bool plan_holds(
         int nt) const;  // whether plan_ranges' plan is still good for a pass on nt threads
     struct GrainState {
@@ -203,6 +213,12 @@ class Silo {
                     PairBatch& batch);  // upper: from slot K0
     void wall_contacts(std::size_t i, const GrainState& gi, Vec3& F, Vec3& T);
     void finish_grain(std::size_t i, Vec3 F, Vec3 T, double kick_h);
+    // Velocity Verlet's half kick of grain i by force F and torque T: v += h F/m, w += h T/I
+    // (the first half in the drift, the second in the force pass).
+    [[gnu::always_inline]] void kick(std::size_t i, double h, Vec3 F, Vec3 T) {
+        vx_[i] += h * F.x * inv_m_[i], vy_[i] += h * F.y * inv_m_[i], vz_[i] += h * F.z * inv_m_[i];
+        wx_[i] += h * T.x * inv_I_[i], wy_[i] += h * T.y * inv_I_[i], wz_[i] += h * T.z * inv_I_[i];
+    }
     struct alignas(64) DriftCounts {  // (a line each: each thread writes its own)
         long active = 0, below = 0, far = 0;
         DriftCounts& operator+=(const DriftCounts& o) {
@@ -215,7 +231,19 @@ class Silo {
     DriftCounts drift(std::size_t b, std::size_t e, double h);
     void finish_step(const DriftCounts& c);
     long team_steps(long n);
+    // The neighbour build (neighbours.cpp): the grains' extent in z, the cell grid over it, the
+    // spatial sort when due, the grains into cells, each grain's row, the rows into the list.
     void build_neighbours();
+    std::pair<double, double> z_extent();
+    void set_grid(double zmax);
+    std::array<std::size_t, 3> cell_xyz(std::size_t i) const;
+    std::size_t cell_of(std::size_t i) const;
+    std::size_t cells() const;
+    void sort_by_cells(double zmin, double zmax);
+    int bin_grains(std::vector<std::size_t>& cell_idx);  // returns the most grains in a cell
+    void find_rows(std::size_t b, std::size_t e, const std::vector<std::size_t>& cell_idx,
+                   int most);
+    void pack_rows();
     void sort_grains(const std::vector<std::size_t>& key);
     void handle_outflow();
     bool place_on_top(std::size_t i);
