@@ -8,8 +8,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds=${1:-30}
+step=${2:-all}  # build, run or all (CI builds beside the sanitizer tests, then runs)
 case "$seconds" in ''|*[!0-9]*) echo "fuzz: SECONDS must be a whole number, not '$seconds'" >&2; exit 2;; esac
-bash scripts/setup.sh
+case "$step" in build|run|all) ;; *) echo "fuzz: STEP is build, run or all, not '$step'" >&2; exit 2;; esac
+targets=(fuzz_line fuzz_capture fuzz_csv fuzz_scenario)
+if [ "$step" != run ]; then
+[ "${SILOFLUX_SETUP_DONE:-}" = 1 ] || bash scripts/setup.sh  # (CI has run it already)
 generator=()
 command -v ninja >/dev/null 2>&1 && generator=(-G Ninja)
 # -O1 with line tables, as libFuzzer's documentation builds its targets: the targets link much of
@@ -17,8 +21,9 @@ command -v ninja >/dev/null 2>&1 && generator=(-G Ninja)
 CXX=clang++-14 cmake -S . -B build-fuzz "${generator[@]}" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
   -DSILOFLUX_FUZZ=ON -DSILOFLUX_SANITIZE=address,undefined -DSILOFLUX_BUILD_TESTS=OFF
-targets=(fuzz_line fuzz_capture fuzz_csv fuzz_scenario)
 cmake --build build-fuzz --parallel "$(nproc)" --target "${targets[@]}"
+fi
+[ "$step" = build ] && exit 0
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1
 export LSAN_OPTIONS=suppressions=$PWD/scripts/lsan.supp
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1

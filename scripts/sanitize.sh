@@ -6,8 +6,11 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 kind=${1:-address,undefined}
+step=${2:-all}  # build, test or all (CI builds first, then fuzzes' build beside the tests)
+case "$step" in build|test|all) ;; *) echo "sanitize: STEP is build, test or all, not '$step'" >&2; exit 2;; esac
 dir=build-$(echo "$kind" | tr ',' '-')
-bash scripts/setup.sh
+if [ "$step" != test ]; then
+[ "${SILOFLUX_SETUP_DONE:-}" = 1 ] || bash scripts/setup.sh  # (CI has run it already)
 generator=()
 command -v ninja >/dev/null 2>&1 && generator=(-G Ninja)
 # -O0 and line tables only: instrumented template code compiles in half the time of -O1 (measured
@@ -22,6 +25,8 @@ if [ "$kind" = thread ]; then
 else
   cmake --build "$dir" --parallel "$(nproc)" --target siloflux_tests
 fi
+fi
+[ "$step" = build ] && exit 0
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1
 export LSAN_OPTIONS=suppressions=$PWD/scripts/lsan.supp
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
