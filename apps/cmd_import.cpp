@@ -92,14 +92,14 @@ int write_trials(const ImportArgs& a, const std::vector<ImportedTrial>& trials,
         if (reparse_of) {
             check_capture_is_of(d, it, *reparse_of, a.file);
             s = db::load_trial_start(d, reparse_of->id);
-            s.source = "replay";
+            s.source = db::TrialSource::replay;
             s.copy_kind = db::CopyKind::reparse;
             s.copy_of_uid = reparse_of->discharge_uid();
             s.time_scale = reparse_of->time_scale.value_or(1.0);
             s.parent_trial_id = reparse_of->id;
             s.seed.reset();
         } else {
-            s.source = "import";
+            s.source = db::TrialSource::import;
             if (!it.uid.empty()) {  // a siloflux export: a copy of the trial it exported
                 s.copy_kind = db::CopyKind::import;
                 s.copy_of_uid = it.copy_of_uid.empty() ? it.uid : it.copy_of_uid;
@@ -153,7 +153,7 @@ int write_trials(const ImportArgs& a, const std::vector<ImportedTrial>& trials,
             int copied = 0;
             if (reparse_of)  // the same discharge: its operator's marks and the rest
                 copied = pipeline::copy_trial_events(db::load_events(d, reparse_of->id), w, 1.0);
-            w.finish({"complete", it.format, rec.samples, rec.bad_lines});
+            w.finish({db::TrialStatus::complete, it.format, rec.samples, rec.bad_lines});
             out.push_back({{"trial_id", w.id()},
                            {"uid", w.uid()},
                            {"samples", rec.samples},
@@ -279,7 +279,7 @@ int run_replay(const ReplayArgs& a) {
     // The original's start document, as a copy of it: the same catalog entries, fill and
     // settings, on the original's clock (the lines keep their times at any speed).
     db::TrialStart s = db::load_trial_start(d, t.id);
-    s.source = "replay";
+    s.source = db::TrialSource::replay;
     s.parent_trial_id = t.id;
     s.copy_kind = db::CopyKind::replay;
     s.copy_of_uid = t.discharge_uid();
@@ -299,12 +299,13 @@ int run_replay(const ReplayArgs& a) {
             w.maybe_commit();
         }
         if (interrupted.load()) {
-            w.finish({"aborted", interrupt_reason(), rec.samples, rec.bad_lines});
+            w.finish({db::TrialStatus::aborted, interrupt_reason(), rec.samples, rec.bad_lines});
             return exit_failure;
         }
         rec.record(ts, bytes, daq::ohaus::parse_line(bytes));  // the original times, at any speed
     }
-    w.finish({"complete", fmt::format("replay of trial {}", t.id), rec.samples, rec.bad_lines});
+    w.finish({db::TrialStatus::complete, fmt::format("replay of trial {}", t.id), rec.samples,
+              rec.bad_lines});
     if (a.json)
         fmt::print("{}\n", nlohmann::json{{"trial_id", w.id()},
                                           {"uid", w.uid()},

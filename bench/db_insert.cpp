@@ -77,7 +77,7 @@ double bare_loop(const std::string& path, long rows) {
 double trial_writer(const std::string& path, long rows) {
     db::Database d(path, db::OpenMode::create, db::Durability::normal);
     db::TrialStart start;
-    start.source = "import";
+    start.source = db::TrialSource::import;
     db::TrialWriter w(d, start);
     db::SampleRow r;
     r.unit = "g";
@@ -90,7 +90,7 @@ double trial_writer(const std::string& path, long rows) {
         r.value = 0.01 * static_cast<double>(i);
         w.add_sample(r);
     }
-    w.finish({"complete", "", rows, 0});
+    w.finish({db::TrialStatus::complete, "", rows, 0});
     double s = std::chrono::duration<double>(clk::now() - t0).count();
     return static_cast<double>(rows) / s;
 }

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cerrno>
 #include <cmath>
 #include <filesystem>
@@ -82,6 +83,38 @@ std::optional<CopyKind> parse_copy_kind(std::string_view s) {
     if (s == "import") return CopyKind::import;
     return std::nullopt;
 }
+
+namespace {
+constexpr std::array<const char*, 5> source_name = {"bench", "simulation", "replay", "liggghts",
+                                                    "import"};
+constexpr std::array<const char*, 5> status_name = {"recording", "complete", "aborted", "failed",
+                                                    "interrupted"};
+template <std::size_t n>
+std::string names(const std::array<const char*, n>& all) {
+    std::string out;
+    for (std::size_t i = 0; i < n; ++i)
+        out += std::string(i == 0 ? "" : i + 1 == n ? " or " : ", ") + all[i];
+    return out;
+}
+}  // namespace
+
+const char* to_string(TrialSource s) { return source_name.at(static_cast<std::size_t>(s)); }
+const char* to_string(TrialStatus s) { return status_name.at(static_cast<std::size_t>(s)); }
+
+std::optional<TrialSource> parse_source(std::string_view s) {
+    for (std::size_t i = 0; i < source_name.size(); ++i)
+        if (s == source_name[i]) return static_cast<TrialSource>(i);
+    return std::nullopt;
+}
+
+std::optional<TrialStatus> parse_status(std::string_view s) {
+    for (std::size_t i = 0; i < status_name.size(); ++i)
+        if (s == status_name[i]) return static_cast<TrialStatus>(i);
+    return std::nullopt;
+}
+
+std::string source_names() { return names(source_name); }
+std::string status_names() { return names(status_name); }
 
 namespace {
 
@@ -164,7 +197,7 @@ TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::millise
             "?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
         ins.bind(1, uid_);
         ins.bind(2, utc_now_iso());
-        ins.bind(3, s.source);
+        ins.bind(3, to_string(s.source));
         bind_opt(ins, 4, s.grain_id);
         bind_opt(ins, 5, s.aperture_id);
         bind_opt(ins, 6, s.silo_id);
@@ -219,7 +252,8 @@ TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::millise
 TrialWriter::~TrialWriter() {
     if (!finished_) {
         try {
-            finish({"failed", "the recorder ended without closing the trial", samples_, 0});
+            finish(
+                {TrialStatus::failed, "the recorder ended without closing the trial", samples_, 0});
         } catch (...) {
             // Nothing more can be done here; the next writer marks the trial interrupted.
         }
@@ -373,7 +407,7 @@ void TrialWriter::finish(const TrialStop& given) {
                          "sample_count, bad_line_count) VALUES (?,?,?,?,?,?)");
     st.bind(1, id_);
     st.bind(2, utc_now_iso());
-    st.bind(3, stop.status);
+    st.bind(3, to_string(stop.status));
     bind_text_or_null(st, 4, stop.reason);
     st.bind(5, stop.sample_count);
     st.bind(6, stop.bad_line_count);
@@ -525,7 +559,7 @@ std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& given) {
     if (f.ratio_max) add_num(" AND a.D_mm / g.d_mm <= ?", *f.ratio_max);
     if (f.since_utc) add_text(" AND t.created_utc >= ?", *f.since_utc);
     if (f.until_utc) add_text(" AND t.created_utc < ?", *f.until_utc);
-    if (f.source) add_text(" AND t.source = ?", *f.source);
+    if (f.source) add_text(" AND t.source = ?", to_string(*f.source));
     if (f.id) {
         sql += " AND t.id = ?";
         binds.push_back({false, {}, static_cast<double>(*f.id)});
@@ -550,7 +584,7 @@ std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& given) {
         TrialSummary t;
         t.id = q.getColumn(0).getInt64();
         t.status = row_status(q, 1);
-        if (f.status && t.status != *f.status) continue;
+        if (f.status && t.status != to_string(*f.status)) continue;
         t.uid = q.getColumn(8).getString();
         t.source = q.getColumn(9).getString();
         t.created_utc = q.getColumn(10).getString();
@@ -599,7 +633,13 @@ TrialStart load_trial_start(Database& db, std::int64_t id) {
         return q.getColumn(c).getDouble();
     };
     TrialStart s;
-    s.source = q.getColumn(0).getString();
+    const std::string source = q.getColumn(0).getString();
+    if (auto src = parse_source(source)) {
+        s.source = *src;
+    } else {
+        throw BadInput(
+            fmt::format("trial {} has the source '{}', not one of {}", id, source, source_names()));
+    }
     s.grain_id = oid(1), s.aperture_id = oid(2), s.silo_id = oid(3), s.balance_id = oid(4);
     s.parent_trial_id = oid(5), s.seed = oid(6);
     s.fill_kg = od(7), s.tare_g = od(8), s.drop_height_mm = od(9), s.temperature_c = od(10);

@@ -21,8 +21,20 @@ enum class CopyKind { replay, reparse, import };
 const char* to_string(CopyKind k);
 std::optional<CopyKind> parse_copy_kind(std::string_view s);  // nullopt for anything else
 
+// Where a trial's readings came from, and how it ended (a trial without a stop is recording):
+// enums here, their names in the file.
+enum class TrialSource { bench, simulation, replay, liggghts, import };
+enum class TrialStatus { recording, complete, aborted, failed, interrupted };
+const char* to_string(TrialSource s);
+const char* to_string(TrialStatus s);
+std::optional<TrialSource> parse_source(std::string_view s);  // nullopt for any other text
+std::optional<TrialStatus> parse_status(std::string_view s);
+// The names, for a message: "bench, simulation, replay, liggghts or import".
+std::string source_names();
+std::string status_names();
+
 struct TrialStart {
-    std::string source = "bench";  // bench | simulation | replay | liggghts | import
+    TrialSource source = TrialSource::bench;
     std::optional<std::int64_t> grain_id, aperture_id, silo_id, balance_id, parent_trial_id, seed;
     std::optional<double> fill_kg, tare_g, drop_height_mm, temperature_c, humidity_pct;
     std::string operator_name, notes, command;
@@ -48,7 +60,7 @@ struct SampleRow {
 };
 
 struct TrialStop {
-    std::string status;  // complete | aborted | failed | interrupted
+    TrialStatus status = TrialStatus::complete;  // (never recording)
     std::string reason;
     std::int64_t sample_count = 0;
     std::int64_t bad_line_count = 0;
@@ -149,7 +161,8 @@ struct TrialFilter {
     std::optional<double> d_mm;        // matched within the batch's std. deviation
     std::optional<double> D_mm, D_min_mm, D_max_mm, ratio_min, ratio_max;
     std::optional<std::string> since_utc, until_utc;  // ISO 8601 prefixes, compared as text
-    std::optional<std::string> status, source;
+    std::optional<TrialStatus> status;
+    std::optional<TrialSource> source;
     bool excluded_only = false;  // only excluded trials
     bool include_excluded = true;
     std::optional<std::int64_t> id;  // just this trial

@@ -27,6 +27,14 @@ using namespace std::chrono_literals;
 
 namespace {
 
+// The recording's end as the database stores it. The recorder sets only these four names.
+db::TrialStatus stop_status(const std::string& s) {
+    auto st = db::parse_status(s);
+    if (!st || *st == db::TrialStatus::recording)
+        throw std::logic_error("a recording ended with the status '" + s + "'");
+    return *st;
+}
+
 // A ByteStream that also writes what passes through it into a capture file.
 class CapturingStream final : public daq::ByteStream {
   public:
@@ -100,14 +108,15 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
         }
         throw;
     }
-    res.source = res.balance.simulated ? "simulation"
-                 : res.balance.replay  ? "replay"
-                                       : opt.start.source;
+    const db::TrialSource source = res.balance.simulated ? db::TrialSource::simulation
+                                   : res.balance.replay  ? db::TrialSource::replay
+                                                         : opt.start.source;
+    res.source = db::to_string(source);
 
     // 2. The trial.
     db::Database database(opt.db_path, db::OpenMode::create, db::Durability::full);
     db::TrialStart start = opt.start;
-    start.source = res.source;
+    start.source = source;
     if (res.balance.replay) {
         // A recorded trial played back by siloflux: this trial is a copy of it, on a clock
         // compressed by the replay's speed; with the original's catalog entries when this
@@ -399,7 +408,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
         ++res.events;
     }
     writer.add_event(res.recording_s, "recording_ended", res.reason);
-    writer.finish({res.status, res.reason, res.samples, res.bad_lines});
+    writer.finish({stop_status(res.status), res.reason, res.samples, res.bad_lines});
     return res;
 }
 

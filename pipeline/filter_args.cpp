@@ -9,22 +9,23 @@
 namespace siloflux::pipeline {
 
 db::TrialFilter FilterArgs::filter() const {
-    static const char* statuses[] = {"recording", "complete", "aborted", "failed", "interrupted"};
-    if (status && std::none_of(std::begin(statuses), std::end(statuses),
-                               [&](const char* s) { return *status == s; }))
-        throw BadInput(fmt::format(
-            "--status must be recording, complete, aborted, failed or interrupted, not '{}'",
-            *status));
-    static const char* sources[] = {"bench", "simulation", "replay", "liggghts", "import"};
-    if (source && std::none_of(std::begin(sources), std::end(sources),
-                               [&](const char* s) { return *source == s; }))
-        throw BadInput(fmt::format(
-            "--source must be bench, simulation, replay, liggghts or import, not '{}'", *source));
+    db::TrialFilter f;
+    if (status) {
+        f.status = db::parse_status(*status);
+        if (!f.status)
+            throw BadInput(
+                fmt::format("--status must be {}, not '{}'", db::status_names(), *status));
+    }
+    if (source) {
+        f.source = db::parse_source(*source);
+        if (!f.source)
+            throw BadInput(
+                fmt::format("--source must be {}, not '{}'", db::source_names(), *source));
+    }
     for (auto [name, v] : {std::pair{"--d", d}, std::pair{"--D", D}, std::pair{"--D-min", D_min},
                            std::pair{"--D-max", D_max}, std::pair{"--ratio-min", ratio_min},
                            std::pair{"--ratio-max", ratio_max}})
         if (v && !(*v > 0)) throw BadInput(fmt::format("{} must be > 0, not {}", name, *v));
-    db::TrialFilter f;
     f.grain = grain;
     f.d_mm = d;
     f.D_mm = D;
@@ -34,8 +35,6 @@ db::TrialFilter FilterArgs::filter() const {
     f.ratio_max = ratio_max;
     f.since_utc = since;
     f.until_utc = until;
-    f.status = status;
-    f.source = source;
     f.excluded_only = excluded;
     return f;
 }

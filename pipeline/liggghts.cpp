@@ -165,7 +165,7 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
     db::TrialStart s;
     resolve_run_catalog(x.db, a, x.grain, x.aperture, x.silo, s);  // before anything is written
     db::Database d(x.db, db::OpenMode::create, db::Durability::normal);
-    s.source = "liggghts";
+    s.source = db::TrialSource::liggghts;
     s.seed = static_cast<std::int64_t>(a.seed);
     auto scenario = get("scenario");
     if (scenario.is_object()) scenario["analysis_window"] = window_json(w);  // its own window
@@ -186,7 +186,8 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
             wr.add_sample({static_cast<std::int64_t>(i), t[i] - t.front(), wall0 + t[i] - t.front(),
                            m[i] * 1000.0, "g", true, raw[i]});
         wr.add_event(0.0, "aperture_opened", "the deck's opening step");
-        wr.finish({"complete", "imported from LIGGGHTS", static_cast<std::int64_t>(t.size()), 0});
+        wr.finish({db::TrialStatus::complete, "imported from LIGGGHTS",
+                   static_cast<std::int64_t>(t.size()), 0});
         store_dem_record(d, id, get("scenario"), dem);
     } catch (...) {
         discard_trial(d, id);

@@ -96,7 +96,7 @@ PreparedTrial prepare_simulated_trial(const SimulateArgs& a) {
     // Catalog references, checked before anything runs.
     db::TrialStart& start = p.start;
     resolve_run_catalog(a.db, a.dem, a.grain, a.aperture, a.silo, start);
-    start.source = "simulation";
+    start.source = db::TrialSource::simulation;
     start.seed = static_cast<std::int64_t>(a.dem.seed);
     nlohmann::json scenario = a.dem.to_json();
     scenario["model"] = "dem";

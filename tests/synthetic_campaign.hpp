@@ -38,7 +38,7 @@ struct SyntheticCampaign {
                 for (int k = 0; k < repeats && written < max_trials; ++k) {
                     double q = Q * (1 + noise_rel * n01(rng));
                     db::TrialStart s;
-                    s.source = "simulation";
+                    s.source = db::TrialSource::simulation;
                     s.grain_id = g.id;
                     s.aperture_id = a.id;
                     double fill = std::min(5.0, q * samples / 10.0 * 1.5);
@@ -53,7 +53,7 @@ struct SyntheticCampaign {
                         double v = std::round(m * 100) / 100;
                         w.add_sample({i, t, 1.8e9 + t, v, "g", tau <= 0, "synthetic"});
                     }
-                    w.finish({"complete", "synthetic", samples, 0});
+                    w.finish({db::TrialStatus::complete, "synthetic", samples, 0});
                     ++written;
                 }
             }

@@ -83,7 +83,7 @@ TEST_CASE("an older file is upgraded on open") {
 TEST_CASE("a trial: start, samples, events and the stop, committed in batches") {
     db::Database d(":memory:", db::OpenMode::create);
     db::TrialStart s;
-    s.source = "simulation";
+    s.source = db::TrialSource::simulation;
     s.fill_kg = 3.0;
     s.operator_name = "test";
     std::int64_t id = 0;
@@ -94,7 +94,7 @@ TEST_CASE("a trial: start, samples, events and the stop, committed in batches") 
             w.add_sample({i, 0.1 * i, 1.7e9 + 0.1 * i, 1.5 * i, "g", i % 2 == 0, "raw"});
         w.add_event(1.0, "aperture_opened", "operator's mark");
         w.add_raw_line(2.0, "unknown", "\\xFF");
-        w.finish({"complete", "duration reached", 50, 1});
+        w.finish({db::TrialStatus::complete, "duration reached", 50, 1});
     }
     auto t = db::find_trial(d, std::to_string(id));
     CHECK(t.status == "complete");
@@ -162,18 +162,18 @@ TEST_CASE("trial filters select by grain, diameter, ratio, source and exclusion"
     CHECK(db::load_paper_catalog(d) == 0);  // idempotent
     auto g1 = db::find_grain(d, "glass-2.10"), g2 = db::find_grain(d, "glass-0.55");
     auto a20 = db::find_aperture(d, "20"), a42 = db::find_aperture(d, "D42.0");
-    auto add = [&](const db::Grain& g, const db::Aperture& a, const char* src) {
+    auto add = [&](const db::Grain& g, const db::Aperture& a, db::TrialSource src) {
         db::TrialStart s;
         s.grain_id = g.id;
         s.aperture_id = a.id;
         s.source = src;
         db::TrialWriter w(d, s);
-        w.finish({"complete", "", 0, 0});
+        w.finish({db::TrialStatus::complete, "", 0, 0});
         return w.id();
     };
-    auto t1 = add(g1, a20, "bench");
-    add(g1, a42, "simulation");
-    add(g2, a20, "bench");
+    auto t1 = add(g1, a20, db::TrialSource::bench);
+    add(g1, a42, db::TrialSource::simulation);
+    add(g2, a20, db::TrialSource::bench);
     d.sql().exec("INSERT INTO exclusions VALUES (" + std::to_string(t1) + ", 'spilled', 'now')");
     auto n = [&](db::TrialFilter f) { return db::list_trials(d, f).size(); };
     db::TrialFilter f;
@@ -190,8 +190,16 @@ TEST_CASE("trial filters select by grain, diameter, ratio, source and exclusion"
     f.ratio_min = 15;  // 42/2.1 = 20 and 20/0.55 = 36
     CHECK(n(f) == 2);
     f = {};
-    f.source = "simulation";
+    f.source = db::TrialSource::simulation;
     CHECK(n(f) == 1);
+    // The names as stored, both ways, and nothing else taken for one.
+    for (auto src : {db::TrialSource::bench, db::TrialSource::simulation, db::TrialSource::replay,
+                     db::TrialSource::liggghts, db::TrialSource::import})
+        CHECK(db::parse_source(db::to_string(src)) == src);
+    CHECK(std::string(db::to_string(db::TrialSource::liggghts)) == "liggghts");
+    CHECK_FALSE(db::parse_source("Bench").has_value());
+    CHECK_FALSE(db::parse_status("done").has_value());
+    CHECK(db::status_names() == "recording, complete, aborted, failed or interrupted");
     f = {};
     f.excluded_only = true;
     CHECK(n(f) == 1);
@@ -224,7 +232,7 @@ TEST_CASE("a file of the first schema (v1) with data is upgraded to the current 
         db::load_paper_catalog(d);
         db::TrialWriter w(d, {});
         w.add_sample({0, 0.0, 0.0, 1.0, "g", true, "x"});
-        w.finish({"complete", "", 1, 0});
+        w.finish({db::TrialStatus::complete, "", 1, 0});
         // Back to what the first release wrote: no plan table, none of the copies' columns,
         // user_version 1.
         d.sql().exec(
@@ -246,7 +254,7 @@ TEST_CASE("exclusions, deletion and the plan, and a deleted trial's id never giv
     db::load_paper_catalog(d);
     auto g = db::find_grain(d, "glass-1.15");
     auto a20 = db::find_aperture(d, "D20.0"), a30 = db::find_aperture(d, "D30.0");
-    auto add = [&](const db::Aperture& a, const char* status) {
+    auto add = [&](const db::Aperture& a, db::TrialStatus status) {
         db::TrialStart s;
         s.grain_id = g.id;
         s.aperture_id = a.id;
@@ -255,10 +263,10 @@ TEST_CASE("exclusions, deletion and the plan, and a deleted trial's id never giv
         w.finish({status, "", 1, 0});
         return w.id();
     };
-    auto t1 = add(a20, "complete");
-    add(a20, "complete");
-    add(a20, "aborted");  // not a good trial
-    auto t4 = add(a30, "complete");
+    auto t1 = add(a20, db::TrialStatus::complete);
+    add(a20, db::TrialStatus::complete);
+    add(a20, db::TrialStatus::aborted);  // not a good trial
+    auto t4 = add(a30, db::TrialStatus::complete);
     db::set_plan(d, g.id, a20.id, 3);
     db::set_plan(d, g.id, db::find_aperture(d, "D42.0").id, 2);
     db::exclude_trial(d, t1, "spilled");
@@ -279,7 +287,7 @@ TEST_CASE("exclusions, deletion and the plan, and a deleted trial's id never giv
     CHECK_THROWS_AS(db::find_trial(d, std::to_string(t4)), db::BadInput);
     CHECK(count(d, "SELECT count(*) FROM samples WHERE trial_id = " + std::to_string(t4)) == 0);
     CHECK(count(d, "SELECT count(*) FROM deleted_trials WHERE id = 4") == 1);
-    CHECK(add(a30, "complete") == 5);
+    CHECK(add(a30, db::TrialStatus::complete) == 5);
     CHECK_THROWS_WITH(db::set_plan(d, g.id, a20.id, 0), Catch::Contains("repeats"));
 }
 

@@ -62,7 +62,7 @@ pipeline::AcquireOptions options(const std::string& db) {
     o.duration_s = 4.0;  // ends between two slots (3.95 and 4.05 s): both paths keep the same count
     o.interactive = false;
     o.live_line = false;
-    o.start.source = "simulation";
+    o.start.source = db::TrialSource::simulation;
     return o;
 }
 
@@ -399,14 +399,14 @@ TEST_CASE(
     // A balance left in its counting mode sends "PCS": such a trial cannot give a flux.
     db::Database d(":memory:", db::OpenMode::create);
     db::TrialStart s;
-    s.source = "bench";
+    s.source = db::TrialSource::bench;
     std::int64_t id = 0;
     {
         db::TrialWriter w(d, s, std::chrono::milliseconds(0));
         id = w.id();
         for (int i = 0; i < 40; ++i)
             w.add_sample({i, 0.1 * i, 1.7e9 + 0.1 * i, 2.0 * i, i < 30 ? "g" : "PCS", true, "raw"});
-        w.finish({"complete", "duration reached", 40, 0});
+        w.finish({db::TrialStatus::complete, "duration reached", 40, 0});
     }
     CHECK_THROWS_WITH(pipeline::analyse_trial(d, std::to_string(id), {}),
                       fmt::format("trial {}: sample 30 has unit 'PCS', which is not a mass", id));

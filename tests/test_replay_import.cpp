@@ -256,7 +256,7 @@ long paused_trial(const std::string& db_path) {
     db::Database d(db_path, db::OpenMode::create);
     db::load_paper_catalog(d);
     db::TrialStart s;
-    s.source = "bench";
+    s.source = db::TrialSource::bench;
     s.grain_id = db::find_grain(d, "glass-1.15").id;
     s.aperture_id = db::find_aperture(d, "D20.0").id;
     s.silo_id = db::find_silo(d, "steel-102").id;
@@ -278,7 +278,7 @@ long paused_trial(const std::string& db_path) {
     w.add_event(0.4, "disconnected", "reading /dev/ttyUSB0 failed, comma, here");
     w.add_event(1.2, "reconnected", "after 0.8 s");
     w.add_event(std::nullopt, "mark", "no time");
-    w.finish({"complete", "duration", seq, 0});
+    w.finish({db::TrialStatus::complete, "duration", seq, 0});
     return w.id();
 }
 

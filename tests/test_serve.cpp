@@ -412,7 +412,7 @@ TEST_CASE("serve: a committed sample reaches the live stream within 1 s") {
                 });
     writer.join();
     ::close(fd);
-    w.finish({"complete", "", 20, 0});
+    w.finish({db::TrialStatus::complete, "", 20, 0});
     REQUIRE(latency.size() == 20);
     std::sort(latency.begin(), latency.end());
     INFO("from commit to client: median " << latency[10] << " s, worst " << latency.back() << " s");
