@@ -18,6 +18,11 @@
 
 namespace siloflux::pipeline {
 
+// Why a run was interrupted, for its trial's stop record: the CLI says which signal came; a
+// caller that does not know says "interrupted".
+using InterruptReason = std::function<std::string()>;
+inline std::string unexplained_interrupt() { return "interrupted"; }
+
 struct AcquireOptions {
     daq::SerialSettings serial;
     daq::BalanceSettings balance;
@@ -40,7 +45,7 @@ struct AcquireOptions {
     // clog.
     std::vector<db::EventRecord> source_events;
     // Why `interrupt` was set, for the trial's stop record (the CLI's: which signal came).
-    std::function<std::string()> interrupt_reason = [] { return std::string("interrupted"); };
+    InterruptReason interrupt_reason = unexplained_interrupt;
 };
 
 struct AcquireResult {

@@ -57,7 +57,7 @@ struct CampaignRunOptions {
     std::string command;  // the command line, stored with each trial
     // Set (SIGINT, SIGTERM) to end the campaign: no case starts after it, a recording ends.
     const std::atomic<bool>* interrupt = nullptr;
-    std::function<std::string()> interrupt_reason = [] { return std::string("interrupted"); };
+    InterruptReason interrupt_reason = unexplained_interrupt;
     // Called (one at a time) as each case ends, in the order they end.
     std::function<void(const CampaignOutcome&)> on_case;
 };

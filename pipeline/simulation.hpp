@@ -11,6 +11,7 @@
 #include <string>
 
 #include "db/trials.hpp"
+#include "pipeline/acquisition.hpp"
 #include "pipeline/dem_runner.hpp"
 
 namespace siloflux::pipeline {
@@ -29,7 +30,7 @@ struct SimulateArgs {
         nlohmann::json::object();  // stored with the scenario (campaign, case)
     std::string command;           // the command line, stored with the trial
     // Why a recording was interrupted, for its stop record (the CLI's: which signal came).
-    std::function<std::string()> interrupt_reason = [] { return std::string("interrupted"); };
+    InterruptReason interrupt_reason = unexplained_interrupt;
 
     // The balance model's keys of a scenario's "balance" object (drop-height-mm, filter-tau-s,
     // open-at-s, noise-g); throws BadInput naming a bad one.

@@ -13,15 +13,15 @@ case "$seconds" in ''|*[!0-9]*) echo "fuzz: SECONDS must be a whole number, not 
 case "$step" in build|run|all) ;; *) echo "fuzz: STEP is build, run or all, not '$step'" >&2; exit 2;; esac
 targets=(fuzz_line fuzz_capture fuzz_csv fuzz_scenario)
 if [ "$step" != run ]; then
-[ "${SILOFLUX_SETUP_DONE:-}" = 1 ] || bash scripts/setup.sh  # (CI has run it already)
-generator=()
-command -v ninja >/dev/null 2>&1 && generator=(-G Ninja)
-# -O1 with line tables, as libFuzzer's documentation builds its targets: the targets link much of
-# the application (the scenario reader), and -O1 -g1 compiles it faster than -O2 -g.
-CXX=clang++-14 cmake -S . -B build-fuzz "${generator[@]}" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
-  -DSILOFLUX_FUZZ=ON -DSILOFLUX_SANITIZE=address,undefined -DSILOFLUX_BUILD_TESTS=OFF
-cmake --build build-fuzz --parallel "$(nproc)" --target "${targets[@]}"
+  [ "${SILOFLUX_SETUP_DONE:-}" = 1 ] || bash scripts/setup.sh  # (CI has run it already)
+  generator=()
+  command -v ninja >/dev/null 2>&1 && generator=(-G Ninja)
+  # -O1 with line tables, as libFuzzer's documentation builds its targets: the scenario fuzzer
+  # links the pipeline room with all it uses, and -O1 -g1 compiles that faster than -O2 -g.
+  CXX=clang++-14 cmake -S . -B build-fuzz "${generator[@]}" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+    -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
+    -DSILOFLUX_FUZZ=ON -DSILOFLUX_SANITIZE=address,undefined -DSILOFLUX_BUILD_TESTS=OFF
+  cmake --build build-fuzz --parallel "$(nproc)" --target "${targets[@]}"
 fi
 [ "$step" = build ] && exit 0
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1

@@ -10,21 +10,21 @@ step=${2:-all}  # build, test or all (CI builds first, then fuzzes' build beside
 case "$step" in build|test|all) ;; *) echo "sanitize: STEP is build, test or all, not '$step'" >&2; exit 2;; esac
 dir=build-$(echo "$kind" | tr ',' '-')
 if [ "$step" != test ]; then
-[ "${SILOFLUX_SETUP_DONE:-}" = 1 ] || bash scripts/setup.sh  # (CI has run it already)
-generator=()
-command -v ninja >/dev/null 2>&1 && generator=(-G Ninja)
-# -O0 and line tables only: instrumented template code compiles in half the time of -O1 (measured
-# on apps/cmd_db.cpp: 83 s against 180 s), the reports keep their file and line. The numeric
-# rooms (analysis/, sim/), where the long tests compute, are built at -O2 on top.
-cmake -S . -B "$dir" "${generator[@]}" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O0 -g1 -DNDEBUG" \
-  -DSILOFLUX_NUMERIC_OPT=-O2 -DSILOFLUX_SANITIZE="$kind"
-if [ "$kind" = thread ]; then
-  # The threads are the acquisition's (pty servers, the recorder, campaigns' workers); the DEM's
-  # OpenMP runtime is not instrumented and is left out.
-  cmake --build "$dir" --parallel "$(nproc)" --target siloflux test_driver test_pipeline test_cli
-else
-  cmake --build "$dir" --parallel "$(nproc)" --target siloflux_tests
-fi
+  [ "${SILOFLUX_SETUP_DONE:-}" = 1 ] || bash scripts/setup.sh  # (CI has run it already)
+  generator=()
+  command -v ninja >/dev/null 2>&1 && generator=(-G Ninja)
+  # -O0 and line tables only: instrumented template code compiles in half the time of -O1 (measured
+  # on apps/cmd_db.cpp: 83 s against 180 s), the reports keep their file and line. The numeric
+  # rooms (analysis/, sim/), where the long tests compute, are built at -O2 on top.
+  cmake -S . -B "$dir" "${generator[@]}" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O0 -g1 -DNDEBUG" \
+    -DSILOFLUX_NUMERIC_OPT=-O2 -DSILOFLUX_SANITIZE="$kind"
+  if [ "$kind" = thread ]; then
+    # The threads are the acquisition's (pty servers, the recorder, campaigns' workers); the DEM's
+    # OpenMP runtime is not instrumented and is left out.
+    cmake --build "$dir" --parallel "$(nproc)" --target siloflux test_driver test_pipeline test_cli
+  else
+    cmake --build "$dir" --parallel "$(nproc)" --target siloflux_tests
+  fi
 fi
 [ "$step" = build ] && exit 0
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1
