@@ -2,40 +2,94 @@
 #include <fmt/format.h>
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
+#include <cmath>
+#include <map>
 #include <memory>
 
 #include "apps/cli.hpp"
 #include "pipeline/liggghts.hpp"
+#include "pipeline/liggghts_campaign.hpp"
 
 namespace siloflux::app {
 
 namespace {
 
 struct ExportArgs {
-    std::string scenario, dir;
+    std::string scenario, dir, campaign;
     double fill_s = 1.5;
+    pipeline::SlurmSettings slurm;
     bool force = false;
 };
 
-int run_export(const ExportArgs& x) {
+// What a deck does otherwise than the mini-DEM would with the same keys.
+void print_deck_notes(const pipeline::DemArgs& a, double fill_s) {
+    if (!a.no_recycle)
+        fmt::print(
+            "note: LIGGGHTS does not recycle grains; the discharge lasts as long as the fill "
+            "does\n");
+    if (a.fill != "pack")
+        fmt::print(
+            "note: the deck inserts all the grains at once and lets them fall for {:g} s, as `dem "
+            "run --fill pack --fall-s {:g}` does; it does not rain them in layer by layer (its "
+            "manifest says \"fill\": \"pack\")\n",
+            fill_s, fill_s);
+}
+
+int run_campaign_export(const ExportArgs& x) {
+    auto c = pipeline::SimCampaign::read(x.campaign);
+    auto cases = pipeline::export_liggghts_campaign(c, {x.dir, x.fill_s, x.slurm, x.force});
+    int most = 0;
+    long long all = 0;
+    for (const auto& e : cases) {
+        most = std::max(most, e.grains);
+        all += e.grains;
+    }
+    fmt::print(
+        "wrote campaign {}: {} cases ({} grains x {} apertures x {} repeats), {} to {} grains "
+        "each, {} in all, to {}/\n",
+        c.name, cases.size(), c.grains.size(), c.apertures_mm.size(), c.repeats,
+        cases.front().grains, most, all, x.dir);
+    for (const auto& e : cases)
+        fmt::print("  {:<28} {}  D/d = {:.2f}, {} grains, seed {}\n", e.c.key, e.folder,
+                   e.c.D_mm / e.c.grain->d_mm, e.grains, e.c.seed);
+    print_deck_notes(pipeline::case_dem_args(c, cases.front().c), x.fill_s);
+    fmt::print("run it here:       {}/{} [-j CASES_AT_ONCE] [-n RANKS]\n", x.dir,
+               pipeline::run_local_name);
+    fmt::print(
+        "or on a cluster:   cd {} && sbatch {}   ({} tasks of {} rank(s), {} each; edit its "
+        "#SBATCH lines)\n",
+        x.dir, pipeline::sbatch_name, cases.size(), x.slurm.ranks, x.slurm.time);
+    fmt::print("then:              siloflux liggghts import {} --db FILE\n", x.dir);
+    return exit_ok;
+}
+
+int run_export(ExportArgs x, CLI::App* cmd) {
+    if (!x.campaign.empty()) {
+        // One positional with --campaign: the folder (CLI11 fills the first, `scenario`).
+        if (!x.dir.empty())
+            throw UsageError(fmt::format(
+                "--campaign takes the place of the scenario: give only the folder, not '{}' and "
+                "'{}'",
+                x.scenario, x.dir));
+        if (x.scenario.empty()) throw UsageError("--campaign needs the folder to write into");
+        x.dir = x.scenario;
+        return run_campaign_export(x);
+    }
+    for (const char* f : {"--ranks", "--time", "--partition", "--account"})
+        if (cmd->count(f))
+            throw UsageError(fmt::format(
+                "{} is a Slurm setting of a campaign's array job: it goes with --campaign", f));
+    if (x.scenario.empty() || x.dir.empty())
+        throw UsageError(
+            "liggghts export needs a scenario and a folder (or --campaign FILE and a folder)");
     pipeline::DemArgs a;
     a.from_json(pipeline::read_json_file(x.scenario, "scenario"), x.scenario);
     auto deck = pipeline::make_liggghts_deck(a, x.fill_s);
     pipeline::write_deck(deck, x.dir, x.force);
     fmt::print("wrote a LIGGGHTS deck for {} grains (D = {:g} mm, d = {:g} mm) to {}/\n",
                deck.manifest["grains"].get<int>(), a.D_mm, a.d_mm, x.dir);
-    if (!a.no_recycle)
-        fmt::print(
-            "note: LIGGGHTS does not recycle grains; the discharge lasts as long as the fill of {} "
-            "grains does\n",
-            deck.manifest["grains"].get<int>());
-    if (a.fill != "pack")
-        fmt::print(
-            "note: the deck inserts all the grains at once and lets them fall for {:g} s, as `dem "
-            "run --fill pack "
-            "--fall-s {:g}` does; it does not rain them in layer by layer (its manifest says "
-            "\"fill\": \"pack\")\n",
-            x.fill_s, x.fill_s);
+    print_deck_notes(a, x.fill_s);
     fmt::print(
         "run it with:  cd {} && liggghts -in in.silo   (or mpirun -np N liggghts -in in.silo)\n",
         x.dir);
@@ -48,7 +102,73 @@ struct ImportArgs {
     bool json = false;
 };
 
+int run_campaign_import(const ImportArgs& x) {
+    for (const auto* f : {&x.grain, &x.aperture, &x.silo})
+        if (!f->empty())
+            throw UsageError(fmt::format(
+                "{} is a campaign export: its cases take grain, aperture and silo from the "
+                "campaign (sim-... entries); leave out --grain, --aperture and --silo",
+                x.dir));
+    pipeline::CampaignImportOptions o{x.dir, x.db, command_line, {}};
+    if (!x.json)
+        o.on_case = [](const pipeline::CaseImportOutcome& oc) {
+            if (oc.state == "imported" && oc.run->analysis.flux.ok) {
+                const auto& r = *oc.run;
+                double own = r.dem["Q_kg_s"].is_number() ? r.dem["Q_kg_s"].get<double>() : NAN;
+                fmt::print(
+                    "{:<28} imported     trial {:<5} D/d {:>6.2f}  Q = {:.5f} ± {:.5f} kg/s "
+                    "(LIGGGHTS' own {:.5f})\n",
+                    oc.c.key, r.trial_id, oc.c.D_mm / oc.c.grain->d_mm, r.analysis.flux.Q_kg_s,
+                    r.analysis.flux.Q_se_kg_s, own);
+            } else if (oc.state == "imported") {
+                fmt::print("{:<28} imported     trial {:<5} no flux: {}\n", oc.c.key,
+                           oc.run->trial_id, oc.run->analysis.flux.message);
+            } else {
+                fmt::print("{:<28} {:<12} {}\n", oc.c.key, oc.state, oc.message);
+                if (!oc.log_tail.empty()) {
+                    fmt::print("    the end of its log:\n");
+                    std::string line;
+                    for (char ch : oc.log_tail) {
+                        if (ch != '\n') {
+                            line += ch;
+                            continue;
+                        }
+                        fmt::print("    | {}\n", line);
+                        line.clear();
+                    }
+                }
+            }
+            std::fflush(stdout);
+        };
+    if (!x.json) fmt::print("campaign export {} into {}\n", x.dir, x.db);
+    auto r = pipeline::import_liggghts_campaign(o);
+    std::map<std::string, int> n;
+    nlohmann::json cases = nlohmann::json::array();
+    for (const auto& oc : r.cases) {
+        ++n[oc.state];
+        nlohmann::json j = {{"case", oc.c.key}, {"state", oc.state}, {"message", oc.message}};
+        if (oc.trial_id) j["trial_id"] = *oc.trial_id;
+        if (!oc.log_tail.empty()) j["log_tail"] = oc.log_tail;
+        if (oc.run) j["trial"] = oc.run->analysis.json();
+        cases.push_back(j);
+    }
+    if (x.json) {
+        fmt::print("{}\n", nlohmann::json{{"campaign", r.campaign.name}, {"cases", cases}}.dump(2));
+    } else {
+        fmt::print(
+            "campaign {}: {} imported, {} in the database before, {} unfinished, {} failed (of "
+            "{})\n",
+            r.campaign.name, n["imported"], n["done-before"], n["unfinished"], n["failed"],
+            r.cases.size());
+        if (n["imported"] + n["done-before"] > 0)
+            fmt::print("analyse:  siloflux analyze --db {} --campaign --source liggghts\n", x.db);
+    }
+    // Unfinished cases are a campaign still running; a failed one needs a look.
+    return n["failed"] > 0 ? exit_failure : exit_ok;
+}
+
 int run_import(const ImportArgs& x) {
+    if (pipeline::is_campaign_folder(x.dir)) return run_campaign_import(x);
     auto r =
         pipeline::import_liggghts_run({x.dir, x.db, x.grain, x.aperture, x.silo, command_line});
     nlohmann::json out = {{"trial_id", r.trial_id},
@@ -83,19 +203,36 @@ void register_liggghts_command(CLI::App& app, Action& action) {
     l->require_subcommand(1);
     auto x = std::make_shared<ExportArgs>();
     auto* e =
-        l->add_subcommand("export", "write a LIGGGHTS deck (in.silo, STL meshes) for a scenario");
+        l->add_subcommand("export",
+                          "write a LIGGGHTS deck (in.silo, STL meshes) for a scenario, or one per "
+                          "case of a campaign with the scripts that run them");
     e->add_option("scenario", x->scenario,
-                  "scenario JSON: the `dem run` flags as keys (docs/simulation.md)")
-        ->required();
-    e->add_option("dir", x->dir, "folder to write the deck into")->required();
+                  "scenario JSON: the `dem run` flags as keys (docs/simulation.md); with "
+                  "--campaign, leave it out");
+    e->add_option("dir", x->dir, "folder to write the deck (or the campaign's decks) into");
+    e->add_option("--campaign", x->campaign,
+                  "a campaign file, as `simulate --campaign` reads: one deck per case, "
+                  "run-local.sh and a Slurm array job");
     e->add_option("--fill-s", x->fill_s, "simulated seconds for the grains to rain in and settle")
         ->capture_default_str();
+    e->add_option("--ranks", x->slurm.ranks, "with --campaign: MPI ranks per case in the Slurm job")
+        ->capture_default_str();
+    e->add_option("--time", x->slurm.time,
+                  "with --campaign: each Slurm task's time limit (H:MM:SS, D-HH:MM:SS)")
+        ->capture_default_str();
+    e->add_option("--partition", x->slurm.partition, "with --campaign: the Slurm partition");
+    e->add_option("--account", x->slurm.account, "with --campaign: the Slurm account");
     e->add_flag("--force", x->force, "write into a folder that is not empty");
-    e->callback([x, &action] { action = [x] { return run_export(*x); }; });
+    e->callback([x, e, &action] { action = [x, e] { return run_export(*x, e); }; });
     auto i = std::make_shared<ImportArgs>();
     auto* im = l->add_subcommand(
-        "import", "store a finished LIGGGHTS run of an exported deck as a trial (source liggghts)");
-    im->add_option("dir", i->dir, "the deck's folder, after `liggghts -in in.silo`")->required();
+        "import",
+        "store a finished LIGGGHTS run of an exported deck (or a campaign's finished runs) as "
+        "trials (source liggghts)");
+    im->add_option("dir", i->dir,
+                   "the deck's folder, after `liggghts -in in.silo`; or a campaign's folder "
+                   "(every finished case not yet in the database)")
+        ->required();
     add_db_option(im, i->db);
     im->add_option("--grain", i->grain, "catalog grain (its d must match the run's)");
     im->add_option("--aperture", i->aperture, "catalog aperture (its D must match the run's)");

@@ -757,19 +757,20 @@ void set_plan(Database& db, std::int64_t grain_id, const std::vector<std::int64_
     tx.commit();
 }
 
-CaseTrials campaign_case_trials(Database& db, const std::string& campaign,
+CaseTrials campaign_case_trials(Database& db, TrialSource source, const std::string& campaign,
                                 const std::string& case_key) {
     SQLite::Statement q(
         db.sql(),
         "SELECT t.id, EXISTS (SELECT 1 FROM analyses a WHERE a.trial_id = t.id AND a.method = "
         "'dem') "
         "FROM trials t JOIN trial_stops s ON s.trial_id = t.id "
-        "WHERE t.source = 'simulation' AND s.status = 'complete' "
+        "WHERE t.source = ? AND s.status = 'complete' "
         "AND json_extract(t.scenario_json, '$.campaign') = ? "
         "AND json_extract(t.scenario_json, '$.case') = ? "
         "AND NOT EXISTS (SELECT 1 FROM exclusions e WHERE e.trial_id = t.id) ORDER BY t.id");
-    q.bind(1, campaign);
-    q.bind(2, case_key);
+    q.bind(1, to_string(source));
+    q.bind(2, campaign);
+    q.bind(3, case_key);
     CaseTrials out;
     while (q.executeStep()) {
         if (q.getColumn(1).getInt() && !out.done)

@@ -212,14 +212,15 @@ void set_plan(Database& db, std::int64_t grain_id, std::int64_t aperture_id, int
 // The same for several apertures, in one transaction: all or none.
 void set_plan(Database& db, std::int64_t grain_id, const std::vector<std::int64_t>& aperture_ids,
               int repeats);
-// A simulated campaign's case (scenario_json's campaign and case): its complete, counted trial
-// with the DEM's record, if any (`done`), and the other complete, counted trials of the case
+// A simulated campaign's case (scenario_json's campaign and case) run by one engine (`source`:
+// simulation for the mini-DEM, liggghts): its complete, counted trial with the DEM's record, if any
+// (`done`), and the other complete, counted trials of the case
 // (`partial`: a run cut off between the trial and its DEM record, or recorded again).
 struct CaseTrials {
     std::optional<std::int64_t> done;
     std::vector<std::int64_t> partial;
 };
-CaseTrials campaign_case_trials(Database& db, const std::string& campaign,
+CaseTrials campaign_case_trials(Database& db, TrialSource source, const std::string& campaign,
                                 const std::string& case_key);
 std::vector<PlanEntry> list_plan(Database& db);
 

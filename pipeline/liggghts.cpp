@@ -168,7 +168,10 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
     s.source = db::TrialSource::liggghts;
     s.seed = static_cast<std::int64_t>(a.seed);
     auto scenario = get("scenario");
-    if (scenario.is_object()) scenario["analysis_window"] = window_json(w);  // its own window
+    if (scenario.is_object()) {
+        scenario["analysis_window"] = window_json(w);  // its own window
+        for (const auto& [k, v] : x.extra_scenario.items()) scenario[k] = v;
+    }
     s.scenario_json = scenario.dump();
     s.command = x.command;
     s.notes = fmt::format("LIGGGHTS run imported from {}", fs::absolute(dir).string());

@@ -26,6 +26,8 @@ nlohmann::json read_json_file(const std::string& path, const char* what);
 struct LiggghtsImport {
     std::string dir, db, grain, aperture, silo;
     std::string command;  // the command line, stored with the trial
+    // Stored with the scenario (a campaign's {"campaign", "case"}).
+    nlohmann::json extra_scenario = nlohmann::json::object();
 };
 
 struct ImportedRun {

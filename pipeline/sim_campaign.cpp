@@ -25,7 +25,27 @@ double base_silo_d(const SimCampaign& c) {
     return a.silo_d_mm;
 }
 
-std::vector<CampaignCase> cases_of(const SimCampaign& c) {
+SimulateArgs args_for(const SimCampaign& c, const CampaignCase& k, const std::string& db,
+                      const std::string& transport, bool with_catalog) {
+    SimulateArgs a;
+    a.dem = case_dem_args(c, k);
+    if (c.base.contains("balance")) a.balance_from_json(c.base["balance"], c.name);
+    a.db = db;
+    a.transport = transport;
+    a.quiet = true;
+    if (with_catalog) {
+        auto names = case_catalog(c, k);
+        a.grain = names.grain;
+        a.aperture = names.aperture;
+        a.silo = names.silo;
+    }
+    a.extra_scenario = case_scenario_keys(c, k);
+    return a;
+}
+
+}  // namespace
+
+std::vector<CampaignCase> campaign_cases(const SimCampaign& c) {
     std::vector<CampaignCase> out;
     std::uint64_t k = 0;
     for (const auto& g : c.grains)
@@ -35,30 +55,26 @@ std::vector<CampaignCase> cases_of(const SimCampaign& c) {
     return out;
 }
 
-SimulateArgs args_for(const SimCampaign& c, const CampaignCase& k, const std::string& db,
-                      const std::string& transport, bool with_catalog) {
-    SimulateArgs a;
-    a.dem.from_json(c.base, c.name);
-    if (c.base.contains("balance")) a.balance_from_json(c.base["balance"], c.name);
-    a.dem.d_mm = k.grain->d_mm;
-    a.dem.d_std_mm = k.grain->d_std_mm;
-    a.dem.rho = k.grain->rho;
-    a.dem.D_mm = k.D_mm;
-    a.dem.seed = k.seed;
-    a.db = db;
-    a.transport = transport;
-    a.quiet = true;
-    if (with_catalog) {
-        a.grain = k.grain->name;
-        a.aperture = aperture_name(k.D_mm);
-        a.silo = silo_name(a.dem.silo_d_mm);
-    }
-    a.extra_scenario = {{"campaign", c.name}, {"case", k.key}};
+DemArgs case_dem_args(const SimCampaign& c, const CampaignCase& k) {
+    DemArgs a;
+    a.from_json(c.base, c.name);
+    a.d_mm = k.grain->d_mm;
+    a.d_std_mm = k.grain->d_std_mm;
+    a.rho = k.grain->rho;
+    a.D_mm = k.D_mm;
+    a.seed = k.seed;
     return a;
 }
 
-// The campaign's catalog entries: added when missing, checked when there.
-void ensure_catalog(db::Database& d, const SimCampaign& c) {
+CaseCatalog case_catalog(const SimCampaign& c, const CampaignCase& k) {
+    return {k.grain->name, aperture_name(k.D_mm), silo_name(base_silo_d(c))};
+}
+
+nlohmann::json case_scenario_keys(const SimCampaign& c, const CampaignCase& k) {
+    return {{"campaign", c.name}, {"case", k.key}};
+}
+
+void ensure_campaign_catalog(db::Database& d, const SimCampaign& c) {
     // Atomic registrations: two campaigns started together on one database both find them.
     for (const auto& g : c.grains) {
         auto have =
@@ -74,22 +90,20 @@ void ensure_catalog(db::Database& d, const SimCampaign& c) {
     db::ensure_silo(d, {0, silo_name(sd), "DEM (simulated)", sd});
 }
 
-// The campaign's complete trial of a case that has its DEM record, if any; older complete
-// trials of the case (from a run cut off between the two records) are excluded.
-std::optional<std::int64_t> done_trial(db::Database& d, const std::string& campaign,
-                                       const std::string& key) {
-    const auto [done, partial] = db::campaign_case_trials(d, campaign, key);
+std::optional<std::int64_t> campaign_case_done(db::Database& d, db::TrialSource source,
+                                               const std::string& campaign,
+                                               const std::string& key) {
+    const auto [done, partial] = db::campaign_case_trials(d, source, campaign, key);
     for (auto id : partial)
         db::exclude_trial(d, id,
                           fmt::format("campaign {}: case {} was recorded again", campaign, key));
     return done;
 }
 
-}  // namespace
-
 SimCampaign SimCampaign::parse(const nlohmann::json& j, const std::string& where) {
     if (!j.is_object()) throw BadInput(fmt::format("{}: a campaign is a JSON object", where));
     SimCampaign c;
+    c.source = j;
     for (const auto& [k, v] : j.items()) {
         if (k == "name") {
             if (!v.is_string() || v.get<std::string>().empty())
@@ -194,7 +208,7 @@ SimCampaign SimCampaign::read(const std::string& path) {
 std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const CampaignRunOptions& o) {
     const std::string transport = o.transport.empty() ? c.transport : o.transport;
     parse_transport(transport);
-    auto cases = cases_of(c);
+    auto cases = campaign_cases(c);
     // 1. Every case checked before anything is written or run.
     for (const auto& k : cases) {
         try {
@@ -208,9 +222,9 @@ std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const Campai
     std::vector<CampaignCase> todo;
     {
         db::Database d(o.db, db::OpenMode::create);
-        ensure_catalog(d, c);
+        ensure_campaign_catalog(d, c);
         for (const auto& k : cases) {
-            if (auto id = done_trial(d, c.name, k.key)) {
+            if (auto id = campaign_case_done(d, db::TrialSource::simulation, c.name, k.key)) {
                 CampaignOutcome oc{
                     k, "done-before", fmt::format("trial {}", *id), {{"trial_id", *id}}};
                 if (o.on_case) o.on_case(oc);

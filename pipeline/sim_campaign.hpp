@@ -28,6 +28,7 @@ struct SimCampaign {
     int repeats = 3;
     std::uint64_t seed = 1;
     std::string transport = "memory";
+    nlohmann::json source;  // the file's JSON as read, kept with exports of the campaign
 
     // Throws BadInput naming the key or value at fault.
     static SimCampaign parse(const nlohmann::json& j, const std::string& where);
@@ -61,6 +62,34 @@ struct CampaignRunOptions {
     // Called (one at a time) as each case ends, in the order they end.
     std::function<void(const CampaignOutcome&)> on_case;
 };
+
+// The campaign's cases in their order (grain, aperture, repeat), each with its seed: the same
+// for `simulate --campaign` and `liggghts export --campaign`, so a case is the same run on
+// either engine.
+std::vector<CampaignCase> campaign_cases(const SimCampaign& campaign);
+
+// A case's `dem run` settings: the campaign's base with the case's grain, aperture and seed.
+DemArgs case_dem_args(const SimCampaign& campaign, const CampaignCase& c);
+
+// The catalog entries a case's trial is stored under: the grain's name, sim-D<D>,
+// sim-silo-<silo d>.
+struct CaseCatalog {
+    std::string grain, aperture, silo;
+};
+CaseCatalog case_catalog(const SimCampaign& campaign, const CampaignCase& c);
+
+// The keys stored with a case's scenario: {"campaign": name, "case": key}.
+nlohmann::json case_scenario_keys(const SimCampaign& campaign, const CampaignCase& c);
+
+// The campaign's grains, apertures and silo in the catalog: added when missing (atomically: two
+// campaigns started together both find them), checked when there. Throws BadInput.
+void ensure_campaign_catalog(db::Database& d, const SimCampaign& campaign);
+
+// The complete trial of a case recorded by `source` (simulation, liggghts) that has its DEM
+// record, if any; older complete trials of the case (a run cut off between the two records, or
+// recorded again) are excluded from campaigns.
+std::optional<std::int64_t> campaign_case_done(db::Database& d, db::TrialSource source,
+                                               const std::string& campaign, const std::string& key);
 
 // Validates every case before anything runs, adds the campaign's grains, apertures and silo to
 // the catalog (or checks the ones there), and runs the cases not yet done.

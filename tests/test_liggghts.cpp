@@ -265,45 +265,202 @@ TEST_CASE("liggghts export and import: bad input is named, exit code 2, nothing 
     fs::remove_all(dir);
 }
 
-TEST_CASE("liggghts round trip: export, the Debian liggghts runs the deck, import, analyze") {
-    // 400 grains, 1.5 s of fill and 1 s of discharge: about 15 s of LIGGGHTS on one core. The
-    // bed is shallow, so this checks the plumbing and the mass balance, not the steady flux
-    // (that is the LIGGGHTS benchmark's, bench/README.md).
+namespace {
+
+// Two cases of 300 grains of 2 mm glass through D = 8 and 10 mm, 1 s of fill, 0.6 s of
+// discharge: about 20 s of LIGGGHTS each on one core. The bed is shallow: this checks the
+// plumbing and the mass balance, not the steady flux (that is the LIGGGHTS benchmark's).
+constexpr const char* tiny_campaign = R"({"name": "tiny",
+  "base": {"silo-d": 20, "grains": 300, "discharge-s": 0.6, "no-recycle": true, "fill": "pack"},
+  "grains": [{"name": "glass2", "d": 2}], "apertures": [8, 10], "repeats": 1, "seed": 5})";
+
+std::string read_text(const std::string& path) {
+    std::ifstream f(path);
+    std::stringstream ss;
+    ss << f.rdbuf();
+    return ss.str();
+}
+
+}  // namespace
+
+TEST_CASE(
+    "liggghts campaign: exported, run by run-local.sh with Debian's liggghts, imported twice, "
+    "analysed beside the mini-DEM's") {
     auto dir = test::temp_dir();
-    std::ofstream(dir + "/s.json")
-        << R"({"d": 2, "D": 10, "silo-d": 20, "grains": 400, "discharge-s": 1.0, "no-recycle": true})";
-    auto deck = dir + "/deck";
-    REQUIRE(run({bin(), "liggghts", "export", dir + "/s.json", deck}).exit_code == 0);
-    auto lig = run({"/bin/sh", "-c", "cd '" + deck + "' && liggghts -in in.silo > log.txt 2>&1"},
-                   std::chrono::seconds(600));
-    INFO("liggghts is installed by scripts/setup.sh; its log is " << deck << "/log.txt");
+    std::ofstream(dir + "/c.json") << tiny_campaign;
+    const auto out = dir + "/out";
+    auto r = run({bin(), "liggghts", "export", "--campaign", dir + "/c.json", out, "--fill-s",
+                  "1.0", "--ranks", "2", "--time", "0:30:00", "--partition", "short"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    // The Slurm settings at the top, as given; the account left for the user to fill in.
+    auto sbatch = read_text(out + "/siloflux-campaign.sbatch");
+    CHECK(sbatch.find("#SBATCH --array=1-2\n") != std::string::npos);
+    CHECK(sbatch.find("#SBATCH --ntasks=2\n") != std::string::npos);
+    CHECK(sbatch.find("#SBATCH --time=0:30:00\n") != std::string::npos);
+    CHECK(sbatch.find("#SBATCH --partition=short\n") != std::string::npos);
+    CHECK(sbatch.find("##SBATCH --account=ACCOUNT\n") != std::string::npos);
+    CHECK(sbatch.find("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1") != std::string::npos);
+    CHECK(read_text(out + "/cases.txt") == "cases/glass2-D8-r1\ncases/glass2-D10-r1\n");
+    // The cases and seeds of `simulate --campaign` (the campaign's seed, then one more a case).
+    nlohmann::json m;
+    std::ifstream(out + "/siloflux-campaign.json") >> m;
+    REQUIRE(m["cases"].size() == 2);
+    CHECK(m["cases"][0]["case"] == "glass2-D8-r1");
+    CHECK(m["cases"][1]["seed"] == 6);
+    nlohmann::json deck;
+    std::ifstream(out + "/cases/glass2-D10-r1/siloflux-export.json") >> deck;
+    CHECK(deck["scenario"]["seed"] == 6);
+    CHECK(deck["scenario"]["D"] == 10.0);
+
+    auto lig = run({out + "/run-local.sh", "-j", "2"}, std::chrono::seconds(600));
+    INFO("liggghts is installed by scripts/setup.sh; " << lig.out << lig.err);
     REQUIRE(lig.exit_code == 0);
-    auto db = dir + "/l.db";
-    auto im = run({bin(), "liggghts", "import", deck, "--db", db, "--json"});
+    CHECK(fs::exists(out + "/cases/glass2-D8-r1/done"));
+    CHECK(fs::exists(out + "/cases/glass2-D10-r1/done"));
+    // Run again, it runs nothing.
+    lig = run({out + "/run-local.sh"});
+    CHECK(lig.exit_code == 0);
+    CHECK(lig.out.find("0 cases run, 2 finished before, 0 failed") != std::string::npos);
+
+    const auto db = dir + "/l.db";
+    auto im = run({bin(), "liggghts", "import", out, "--db", db, "--json"});
     INFO(im.err);
     REQUIRE(im.exit_code == 0);
     auto j = nlohmann::json::parse(im.out);
-    // Mass balance: the silo held 400 grains of 2 mm glass at the opening.
+    REQUIRE(j["cases"].size() == 2);
     const double grain_kg = 2500 * M_PI / 6 * 8e-9;
-    CHECK(j["dem"]["mass_in_silo_at_opening_kg"].get<double>() ==
-          Approx(400 * grain_kg).epsilon(1e-6));
-    double out_kg = j["dem"]["mass_out_kg"];
-    CHECK(out_kg > 50 * grain_kg);  // the aperture opened and grains left
-    CHECK(out_kg <= 400 * grain_kg * (1 + 1e-9));
-    CHECK(j["samples"].get<int>() >= 150);   // 200 Hz for 1 s
-    CHECK(j["snapshots"].get<int>() >= 15);  // 20 Hz
-    CHECK(j["dem"]["aperture"]["phi_A"].get<double>() > 0);
-    // Stored as a trial of source liggghts; the ordinary analysis applies.
-    auto list = run({bin(), "trials", "list", "--db", db, "--source", "liggghts", "--json"});
-    REQUIRE(list.exit_code == 0);
-    REQUIRE(nlohmann::json::parse(list.out).size() == 1);
-    auto an =
-        run({bin(), "analyze", "--db", db, "--trial", "1", "--time-window", "0.1,0.5", "--json"});
+    for (const auto& c : j["cases"]) {
+        CHECK(c["state"] == "imported");
+        CHECK(c["trial"]["ok"] == true);
+    }
+    {
+        db::Database d(db, db::OpenMode::existing);
+        SQLite::Statement q(d.sql(),
+                            "SELECT json_extract(t.scenario_json, '$.campaign'), "
+                            "json_extract(t.scenario_json, '$.case'), g.name, a.name, "
+                            "json_extract(a2.results_json, '$.mass_in_silo_at_opening_kg'), "
+                            "json_extract(a2.results_json, '$.mass_out_kg'), "
+                            "(SELECT count(*) FROM samples s WHERE s.trial_id = t.id) "
+                            "FROM trials t JOIN grains g ON g.id = t.grain_id "
+                            "JOIN apertures a ON a.id = t.aperture_id "
+                            "JOIN analyses a2 ON a2.trial_id = t.id AND a2.method = 'dem' "
+                            "WHERE t.source = 'liggghts' ORDER BY t.id");
+        int n = 0;
+        while (q.executeStep()) {
+            ++n;
+            CHECK(q.getColumn(0).getString() == "tiny");
+            CHECK(q.getColumn(1).getString() == (n == 1 ? "glass2-D8-r1" : "glass2-D10-r1"));
+            CHECK(q.getColumn(2).getString() == "glass2");
+            CHECK(q.getColumn(3).getString() == (n == 1 ? "sim-D8" : "sim-D10"));
+            // Mass balance: the silo held 300 grains at the opening (LIGGGHTS prints the mass to
+            // 6 digits, hence 1e-5); some of them left, none was invented.
+            CHECK(q.getColumn(4).getDouble() == Approx(300 * grain_kg).epsilon(1e-5));
+            CHECK(q.getColumn(5).getDouble() > 20 * grain_kg);
+            CHECK(q.getColumn(5).getDouble() <= 300 * grain_kg * (1 + 1e-5));
+            CHECK(q.getColumn(6).getInt() >= 100);  // 200 Hz for 0.6 s
+        }
+        CHECK(n == 2);
+    }
+    // A case's folder is a deck of its own: imported alone, with catalog names given.
+    auto one = run({bin(), "liggghts", "import", out + "/cases/glass2-D8-r1", "--db",
+                    dir + "/one.db", "--json"});
+    INFO(one.err);
+    CHECK(one.exit_code == 0);
+    if (one.exit_code == 0) {
+        auto o = nlohmann::json::parse(one.out);
+        CHECK(o["samples"].get<int>() >= 100);
+        CHECK(o["snapshots"].get<int>() >= 10);  // 20 Hz for 0.6 s
+        CHECK(o["dem"]["aperture"]["phi_A"].get<double>() > 0);
+    }
+    // A second import adds nothing.
+    im = run({bin(), "liggghts", "import", out, "--db", db});
+    CHECK(im.exit_code == 0);
+    CHECK(im.out.find("0 imported, 2 in the database before, 0 unfinished, 0 failed") !=
+          std::string::npos);
+    // The mini-DEM's run of the same campaign beside it: each engine's cases are its own.
+    auto sim = run({bin(), "simulate", "--campaign", dir + "/c.json", "--db", db, "--quiet"},
+                   std::chrono::seconds(300));
+    INFO(sim.err);
+    CHECK(sim.exit_code != 2);
+    im = run({bin(), "liggghts", "import", out, "--db", db});
+    CHECK(im.out.find("0 imported, 2 in the database before") != std::string::npos);
+    for (const char* source : {"liggghts", "simulation"}) {
+        auto list = run({bin(), "trials", "list", "--db", db, "--source", source, "--json"});
+        REQUIRE(list.exit_code == 0);
+        CHECK(nlohmann::json::parse(list.out).size() == 2);
+    }
+    // The campaign analysis takes the LIGGGHTS trials alone with --source.
+    auto an = run({bin(), "analyze", "--db", db, "--campaign", "--source", "liggghts", "--phi-ff",
+                   "0.56", "--json"});
     INFO(an.err);
-    CHECK(an.exit_code == 0);
-    db::Database d(db, db::OpenMode::existing);
-    CHECK(d.sql()
-              .execAndGet("SELECT count(*) FROM analyses WHERE method = 'dem' AND trial_id = 1")
-              .getInt() == 1);
+    REQUIRE(an.exit_code == 0);
+    auto a = nlohmann::json::parse(an.out);
+    REQUIRE(a["groups"].size() == 2);
+    for (const auto& g : a["groups"]) CHECK(g["n"] == 1);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("liggghts campaign: bad flags and files named, unfinished and failed cases reported") {
+    auto dir = test::temp_dir();
+    std::ofstream(dir + "/c.json") << tiny_campaign;
+    const auto c = dir + "/c.json", out = dir + "/out";
+    for (const auto& [args, expect] : std::vector<std::pair<std::vector<std::string>, std::string>>{
+             {{"--campaign", c, dir + "/s.json", out}, "give only the folder"},
+             {{dir + "/s.json", out, "--ranks", "4"}, "--ranks is a Slurm setting"},
+             {{"--campaign", c, out, "--ranks", "0"}, "--ranks must be 1 to 100000"},
+             {{"--campaign", c, out, "--time", "soon"}, "not 'soon'"},
+             {{"--campaign", c, out, "--partition", "a b"}, "not 'a b'"},
+             {{"--campaign", dir + "/none.json", out}, "none.json"}}) {
+        std::vector<std::string> argv = {bin(), "liggghts", "export"};
+        argv.insert(argv.end(), args.begin(), args.end());
+        auto r = run(argv);
+        INFO(expect << " -> " << r.err);
+        CHECK(r.exit_code == 2);
+        CHECK(r.err.find(expect) != std::string::npos);
+        CHECK_FALSE(fs::exists(out));
+    }
+    std::ofstream(dir + "/bad.json") << R"({"name": "x", "grains": [{"name": "g", "d": 2}],
+        "apertures": [8], "base": {"grains": 300, "colour": "blue"}})";
+    auto r = run({bin(), "liggghts", "export", "--campaign", dir + "/bad.json", out});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("colour") != std::string::npos);
+    CHECK_FALSE(fs::exists(out));
+
+    REQUIRE(run({bin(), "liggghts", "export", "--campaign", c, out}).exit_code == 0);
+    const auto db = dir + "/l.db";
+    // The catalog comes from the campaign: no --grain with a campaign folder.
+    r = run({bin(), "liggghts", "import", out, "--db", db, "--grain", "glass2"});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("leave out --grain") != std::string::npos);
+    // The first case failed (its log's end is shown), the second has not started.
+    std::ofstream(out + "/cases/glass2-D8-r1/failed") << "exit status 1\n";
+    std::ofstream(out + "/cases/glass2-D8-r1/log.txt") << "Setting up run ...\nERROR: Lost atoms\n";
+    r = run({bin(), "liggghts", "import", out, "--db", db});
+    CHECK(r.exit_code == 1);
+    CHECK(r.out.find("glass2-D8-r1                 failed") != std::string::npos);
+    CHECK(r.out.find("| ERROR: Lost atoms") != std::string::npos);
+    CHECK(r.out.find("glass2-D10-r1                unfinished   not started") != std::string::npos);
+    // A case marked done whose M(t) is damaged: named, the other cases still dealt with.
+    std::ofstream(out + "/cases/glass2-D10-r1/done");
+    std::ofstream(out + "/cases/glass2-D10-r1/mass.txt") << "56100 0.0041\n56287 lots\n";
+    r = run({bin(), "liggghts", "import", out, "--db", db});
+    CHECK(r.exit_code == 1);
+    CHECK(r.out.find("cannot import") != std::string::npos);
+    CHECK(r.out.find("mass.txt:2") != std::string::npos);
+    auto list = run({bin(), "trials", "list", "--db", db, "--json"});
+    CHECK(nlohmann::json::parse(list.out).empty());
+    // A manifest whose case list is not its campaign's is refused before anything is read.
+    nlohmann::json m;
+    std::ifstream(out + "/siloflux-campaign.json") >> m;
+    m["cases"][1]["case"] = "glass2-D12-r1";
+    std::ofstream(out + "/siloflux-campaign.json") << m.dump();
+    r = run({bin(), "liggghts", "import", out, "--db", db});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("case 2 is listed as") != std::string::npos);
+    // Not an export of any kind.
+    r = run({bin(), "liggghts", "import", dir, "--db", dir + "/other.db"});
+    CHECK(r.exit_code == 2);
+    CHECK_FALSE(fs::exists(dir + "/other.db"));
     fs::remove_all(dir);
 }

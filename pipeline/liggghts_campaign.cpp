@@ -1,0 +1,380 @@
+#include "pipeline/liggghts_campaign.hpp"
+
+#include <fmt/format.h>
+#include <unistd.h>
+
+#include <cctype>
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+
+#include "db/database.hpp"
+#include "pipeline/errors.hpp"
+
+namespace siloflux::pipeline {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr const char* manifest_format = "siloflux liggghts campaign";
+constexpr int manifest_version = 1;
+
+// run-local.sh: the cases without a done marker, N at a time. Bash for `wait -n`.
+constexpr const char* run_local_script = R"sh(#!/usr/bin/env bash
+# Runs the cases of campaign {name} that have not finished yet, N at a time, on this machine.
+# Written by `siloflux liggghts export --campaign`; docs/simulation.md describes the folder.
+#   ./run-local.sh            one case at a time, each on one core
+#   ./run-local.sh -j 4       four cases at a time
+#   ./run-local.sh -n 2       each case on 2 MPI ranks (mpirun)
+# A case that ran to its end leaves cases/<case>/done; one that failed, cases/<case>/failed; its
+# output is cases/<case>/log.txt. Run again, it skips the finished cases. Then:
+#   siloflux liggghts import <this folder> --db FILE
+# LIGGGHTS=/path/to/liggghts picks another build than the one on the PATH.
+set -euo pipefail
+cd "$(dirname "$0")"
+jobs=1
+ranks=1
+usage() {{ echo "usage: $0 [-j CASES_AT_ONCE] [-n MPI_RANKS_PER_CASE]" >&2; exit 2; }}
+while getopts "j:n:h" opt; do
+  case $opt in
+    j) jobs=$OPTARG ;;
+    n) ranks=$OPTARG ;;
+    *) usage ;;
+  esac
+done
+shift $((OPTIND - 1))
+[ $# -eq 0 ] || usage
+for v in "$jobs" "$ranks"; do
+  case $v in ''|*[!0-9]*|0*) echo "$0: -j and -n take a whole number >= 1, not '$v'" >&2; exit 2 ;; esac
+done
+liggghts=${{LIGGGHTS:-liggghts}}
+command -v "$liggghts" >/dev/null 2>&1 ||
+  {{ echo "$0: '$liggghts' is not on the PATH (Debian: apt-get install liggghts)" >&2; exit 1; }}
+# Open MPI refuses root without these, and more ranks than cores without --oversubscribe.
+export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+
+run_case() {{
+  local dir=$1 rc=0
+  rm -f "$dir/{failed}" "$dir/{mass}" "$dir"/{dumps}/dump.*.txt
+  if [ "$ranks" -gt 1 ]; then
+    (cd "$dir" && mpirun --oversubscribe -np "$ranks" "$liggghts" -in in.silo > {log} 2>&1) || rc=$?
+  else
+    (cd "$dir" && "$liggghts" -in in.silo > {log} 2>&1) || rc=$?
+  fi
+  if [ "$rc" -eq 0 ] && [ -s "$dir/{mass}" ]; then
+    touch "$dir/{done}"
+    echo "run-local: $dir done"
+  else
+    echo "exit status $rc" > "$dir/{failed}"
+    echo "run-local: $dir FAILED (exit status $rc; see $dir/{log})" >&2
+  fi
+}}
+
+started=0
+skipped=0
+while read -r dir; do
+  [ -n "$dir" ] || continue
+  if [ -f "$dir/{done}" ]; then skipped=$((skipped + 1)); continue; fi
+  while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do wait -n || true; done
+  echo "run-local: $dir starts"
+  run_case "$dir" &
+  started=$((started + 1))
+done < {cases}
+wait
+failed=0
+while read -r dir; do
+  [ -z "$dir" ] || [ ! -f "$dir/{failed}" ] || failed=$((failed + 1))
+done < {cases}
+echo "run-local: $started cases run, $skipped finished before, $failed failed"
+[ "$failed" -eq 0 ]
+)sh";
+
+// The Slurm array job: one task per line of cases.txt, the settings at the top.
+constexpr const char* sbatch_script = R"sh(#!/bin/bash
+# Slurm array job for campaign {name}: one task per case, each on {ranks} MPI rank(s).
+# Edit the #SBATCH lines for your cluster (an unused one starts with ##), then from this folder:
+#   sbatch {sbatch}
+# Each task runs `mpirun -np <ranks> liggghts -in in.silo` in its case's folder (cases.txt, line
+# = task number) and leaves cases/<case>/done when the run ends well; submitted again, the array
+# skips the finished cases. Then: siloflux liggghts import <this folder> --db FILE
+#SBATCH --job-name=siloflux-{job}
+#SBATCH --array=1-{count}
+#SBATCH --ntasks={ranks}
+#SBATCH --time={time}
+{partition}
+{account}
+#SBATCH --output=slurm-%A_%a.out
+
+set -euo pipefail
+cd "${{SLURM_SUBMIT_DIR:-$(dirname "$0")}}"
+task=${{SLURM_ARRAY_TASK_ID:?submit this with sbatch: it is an array job}}
+dir=$(sed -n "${{task}}p" {cases})
+[ -n "$dir" ] || {{ echo "task $task: no such line in {cases}" >&2; exit 1; }}
+if [ -f "$dir/{done}" ]; then echo "$dir: finished before, skipped"; exit 0; fi
+# Open MPI refuses root without these, and more ranks than cores without --oversubscribe.
+export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+liggghts=${{LIGGGHTS:-liggghts}}
+ranks=${{SLURM_NTASKS:-{ranks}}}
+rm -f "$dir/{failed}" "$dir/{mass}" "$dir"/{dumps}/dump.*.txt
+cd "$dir"
+echo "task $task: $dir on $ranks rank(s) on $(hostname)"
+rc=0
+mpirun --oversubscribe -np "$ranks" "$liggghts" -in in.silo > {log} 2>&1 || rc=$?
+if [ "$rc" -eq 0 ] && [ -s {mass} ]; then
+  touch {done}
+  echo "task $task: $dir done"
+else
+  echo "exit status $rc" > {failed}
+  echo "task $task: $dir FAILED (exit status $rc; see $dir/{log})" >&2
+  exit 1
+fi
+)sh";
+
+void check_slurm(const SlurmSettings& s) {
+    if (s.ranks < 1 || s.ranks > 100000)
+        throw BadInput(
+            fmt::format("--ranks must be 1 to 100000 MPI ranks per case, not {}", s.ranks));
+    // sbatch's forms: minutes, M:S, H:M:S, D-H, D-H:M, D-H:M:S.
+    static const std::regex time_re(R"(^(\d+-)?\d+(:\d{1,2}){0,2}$)");
+    if (!std::regex_match(s.time, time_re))
+        throw BadInput(fmt::format(
+            "--time must be a Slurm time limit (MINUTES, H:MM:SS or D-HH:MM:SS), not '{}'",
+            s.time));
+    static const std::regex name_re(R"(^[A-Za-z0-9_.\-]*$)");
+    if (!std::regex_match(s.partition, name_re))
+        throw BadInput(
+            fmt::format("--partition must be a Slurm partition's name, not '{}'", s.partition));
+    if (!std::regex_match(s.account, name_re))
+        throw BadInput(
+            fmt::format("--account must be a Slurm account's name, not '{}'", s.account));
+}
+
+// A folder's name for the job name: letters, digits and - _ . only.
+std::string job_name(const std::string& s) {
+    std::string out;
+    for (char ch : s)
+        out += std::isalnum(static_cast<unsigned char>(ch)) || ch == '-' || ch == '_' || ch == '.'
+                   ? ch
+                   : '_';
+    return out;
+}
+
+std::string case_folder(const CampaignCase& k) { return "cases/" + job_name(k.key); }
+
+std::string script_text(const char* pattern, const SimCampaign& c, const CampaignExportOptions& o,
+                        std::size_t count) {
+    return fmt::format(
+        fmt::runtime(pattern), fmt::arg("name", c.name), fmt::arg("job", job_name(c.name)),
+        fmt::arg("count", count), fmt::arg("ranks", o.slurm.ranks), fmt::arg("time", o.slurm.time),
+        fmt::arg("partition", o.slurm.partition.empty()
+                                  ? "##SBATCH --partition=PARTITION"
+                                  : "#SBATCH --partition=" + o.slurm.partition),
+        fmt::arg("account", o.slurm.account.empty() ? "##SBATCH --account=ACCOUNT"
+                                                    : "#SBATCH --account=" + o.slurm.account),
+        fmt::arg("sbatch", sbatch_name), fmt::arg("cases", campaign_cases_list),
+        fmt::arg("done", case_done_marker), fmt::arg("failed", case_failed_marker),
+        fmt::arg("log", case_log_name), fmt::arg("mass", sim::liggghts::mass_name),
+        fmt::arg("dumps", sim::liggghts::dump_dir));
+}
+
+// The last `n` lines of a file, or "" when there is none.
+std::string tail_of(const fs::path& p, std::size_t n) {
+    std::ifstream f(p);
+    std::deque<std::string> lines;
+    for (std::string l; std::getline(f, l);) {
+        lines.push_back(l);
+        if (lines.size() > n) lines.pop_front();
+    }
+    std::string out;
+    for (const auto& l : lines) out += l + "\n";
+    return out;
+}
+
+void write_file(const fs::path& p, const std::string& text, bool executable) {
+    std::ofstream f(p);
+    f << text;
+    f.close();
+    if (!f) throw std::runtime_error(fmt::format("cannot write {}", p.string()));
+    if (executable)
+        fs::permissions(p, fs::perms::owner_exec | fs::perms::group_exec | fs::perms::others_exec,
+                        fs::perm_options::add);
+}
+
+}  // namespace
+
+bool is_campaign_folder(const std::string& dir) {
+    std::error_code ec;
+    return fs::is_regular_file(fs::path(dir) / campaign_manifest_name, ec);
+}
+
+std::vector<ExportedCase> export_liggghts_campaign(const SimCampaign& c,
+                                                   const CampaignExportOptions& o) {
+    check_slurm(o.slurm);
+    // Every case's deck made (and so checked) before anything is written.
+    std::vector<ExportedCase> out;
+    std::vector<sim::liggghts::Deck> decks;
+    nlohmann::json cases = nlohmann::json::array();
+    for (const auto& k : campaign_cases(c)) {
+        try {
+            decks.push_back(make_liggghts_deck(case_dem_args(c, k), o.fill_s));
+        } catch (const BadInput& e) {
+            throw BadInput(fmt::format("{}: case {}: {}", c.name, k.key, e.what()));
+        }
+        ExportedCase e{k, case_folder(k), decks.back().manifest["grains"].get<int>()};
+        cases.push_back({{"case", k.key},
+                         {"folder", e.folder},
+                         {"grain", k.grain->name},
+                         {"d_mm", k.grain->d_mm},
+                         {"D_mm", k.D_mm},
+                         {"repeat", k.repeat},
+                         {"seed", k.seed},
+                         {"grains", e.grains}});
+        out.push_back(std::move(e));
+    }
+    for (std::size_t i = 0; i < out.size(); ++i)
+        for (std::size_t j = 0; j < i; ++j)
+            if (out[i].folder == out[j].folder)
+                throw BadInput(fmt::format("{}: cases {} and {} would share the folder {}", c.name,
+                                           out[j].c.key, out[i].c.key, out[i].folder));
+
+    std::error_code ec;
+    const fs::path target(o.dir);
+    if (fs::exists(target, ec) && !fs::is_empty(target, ec) && !o.force)
+        throw BadInput(fmt::format("{} exists and is not empty (--force to write into it)", o.dir));
+    // Written into a sibling folder, then moved into place: never a half-written campaign.
+    fs::path tmp = target;
+    tmp += fmt::format(".siloflux-tmp-{}", ::getpid());
+    fs::remove_all(tmp, ec);
+    fs::create_directories(tmp / "cases", ec);
+    if (ec)
+        throw std::runtime_error(fmt::format("cannot create {}: {}", tmp.string(), ec.message()));
+    try {
+        std::string list;
+        for (std::size_t i = 0; i < out.size(); ++i) {
+            write_deck(decks[i], (tmp / out[i].folder).string(), false);
+            list += out[i].folder + "\n";
+        }
+        nlohmann::json manifest = {{"format", manifest_format},
+                                   {"version", manifest_version},
+                                   {"name", c.name},
+                                   {"campaign", c.source},
+                                   {"fill_s", o.fill_s},
+                                   {"slurm",
+                                    {{"ranks", o.slurm.ranks},
+                                     {"time", o.slurm.time},
+                                     {"partition", o.slurm.partition},
+                                     {"account", o.slurm.account}}},
+                                   {"cases", cases}};
+        write_file(tmp / campaign_manifest_name, manifest.dump(2) + "\n", false);
+        write_file(tmp / campaign_cases_list, list, false);
+        write_file(tmp / run_local_name, script_text(run_local_script, c, o, out.size()), true);
+        write_file(tmp / sbatch_name, script_text(sbatch_script, c, o, out.size()), true);
+        if (fs::exists(target)) {
+            for (const auto& e : fs::directory_iterator(tmp)) {
+                fs::remove_all(target / e.path().filename());
+                fs::rename(e.path(), target / e.path().filename());
+            }
+            fs::remove_all(tmp);
+        } else {
+            fs::rename(tmp, target);
+        }
+    } catch (...) {
+        fs::remove_all(tmp, ec);
+        throw;
+    }
+    return out;
+}
+
+CampaignImport import_liggghts_campaign(const CampaignImportOptions& o) {
+    const fs::path dir(o.dir);
+    const auto manifest_path = (dir / campaign_manifest_name).string();
+    auto m = read_json_file(manifest_path, "campaign manifest (is this a campaign export?)");
+    if (!m.is_object() || m.value("format", "") != manifest_format)
+        throw BadInput(fmt::format("{}: not a siloflux campaign export (\"format\" is not \"{}\")",
+                                   manifest_path, manifest_format));
+    if (!m.contains("version") || m["version"] != manifest_version)
+        throw BadInput(fmt::format("{}: version {} is not this siloflux's ({})", manifest_path,
+                                   m.value("version", nlohmann::json()).dump(), manifest_version));
+    if (!m.contains("campaign") || !m.contains("cases") || !m["cases"].is_array())
+        throw BadInput(fmt::format("{}: no \"campaign\" or \"cases\"", manifest_path));
+    CampaignImport out;
+    out.campaign = SimCampaign::parse(m["campaign"], manifest_path + ": campaign");
+    const auto& c = out.campaign;
+    const auto cases = campaign_cases(c);
+    // The manifest's list is what the scripts ran: it must be the campaign's, case for case.
+    if (m["cases"].size() != cases.size())
+        throw BadInput(fmt::format("{}: {} cases listed, the campaign has {}", manifest_path,
+                                   m["cases"].size(), cases.size()));
+    for (std::size_t i = 0; i < cases.size(); ++i) {
+        const auto& e = m["cases"][i];
+        if (!e.is_object() || e.value("case", "") != cases[i].key ||
+            e.value("folder", "") != case_folder(cases[i]))
+            throw BadInput(fmt::format("{}: case {} is listed as {}, the campaign's is {} in {}",
+                                       manifest_path, i + 1, e.dump(), cases[i].key,
+                                       case_folder(cases[i])));
+    }
+    {
+        db::Database d(o.db, db::OpenMode::create);
+        ensure_campaign_catalog(d, c);
+    }
+    for (const auto& k : cases) {
+        CaseImportOutcome oc{k, "", "", "", std::nullopt, std::nullopt};
+        const fs::path folder = dir / case_folder(k);
+        {
+            db::Database d(o.db, db::OpenMode::existing);
+            oc.trial_id = campaign_case_done(d, db::TrialSource::liggghts, c.name, k.key);
+        }
+        std::error_code ec;
+        if (oc.trial_id) {
+            oc.state = "done-before";
+            oc.message = fmt::format("trial {}", *oc.trial_id);
+        } else if (fs::exists(folder / case_failed_marker, ec)) {
+            oc.state = "failed";
+            oc.message = fmt::format("the run failed ({})",
+                                     tail_of(folder / case_failed_marker, 1).substr(0, 200));
+            if (!oc.message.empty() && oc.message.back() == '\n') oc.message.pop_back();
+            oc.log_tail = tail_of(folder / case_log_name, 8);
+        } else if (!fs::exists(folder / case_done_marker, ec)) {
+            oc.state = "unfinished";
+            oc.message = fs::exists(folder / case_log_name, ec)
+                             ? "running, or stopped before its end"
+                             : "not started";
+            oc.log_tail = tail_of(folder / case_log_name, 8);
+        } else {
+            try {
+                auto names = case_catalog(c, k);
+                LiggghtsImport li{folder.string(),         o.db,       names.grain,
+                                  names.aperture,          names.silo, o.command,
+                                  case_scenario_keys(c, k)};
+                // The folder must hold this case's deck, not another's copied over it.
+                auto own = read_json_file((folder / sim::liggghts::manifest_name).string(),
+                                          "case's export manifest");
+                auto want = case_dem_args(c, k).to_json();
+                if (!own.contains("scenario") || !own["scenario"].is_object() ||
+                    own["scenario"].value("seed", nlohmann::json()) != want["seed"] ||
+                    own["scenario"].value("D", nlohmann::json()) != want["D"] ||
+                    own["scenario"].value("d", nlohmann::json()) != want["d"])
+                    throw BadInput(fmt::format("{}: not case {}'s deck (its seed, D or d differ)",
+                                               (folder / sim::liggghts::manifest_name).string(),
+                                               k.key));
+                oc.run = import_liggghts_run(li);
+                oc.trial_id = oc.run->trial_id;
+                oc.state = "imported";
+                oc.message = fmt::format("trial {}", oc.run->trial_id);
+            } catch (const BadInput& e) {
+                oc.state = "failed";
+                oc.message = fmt::format("cannot import: {}", e.what());
+            } catch (const sim::liggghts::BadFile& e) {
+                oc.state = "failed";
+                oc.message = fmt::format("cannot import: {}", e.what());
+            }
+        }
+        if (o.on_case) o.on_case(oc);
+        out.cases.push_back(std::move(oc));
+    }
+    return out;
+}
+
+}  // namespace siloflux::pipeline
