@@ -39,17 +39,18 @@ void print_deck_notes(const pipeline::DemArgs& a, double fill_s) {
 int run_campaign_export(const ExportArgs& x) {
     auto c = pipeline::SimCampaign::read(x.campaign);
     auto cases = pipeline::export_liggghts_campaign(c, {x.dir, x.fill_s, x.slurm, x.force});
-    int most = 0;
+    int most = 0, least = cases.front().grains;
     long long all = 0;
     for (const auto& e : cases) {
         most = std::max(most, e.grains);
+        least = std::min(least, e.grains);
         all += e.grains;
     }
     fmt::print(
         "wrote campaign {}: {} cases ({} grains x {} apertures x {} repeats), {} to {} grains "
         "each, {} in all, to {}/\n",
         c.name, cases.size(), c.grains.size(), c.apertures_mm.size(), c.repeats,
-        cases.front().grains, most, all, x.dir);
+        least, most, all, x.dir);
     for (const auto& e : cases)
         fmt::print("  {:<28} {}  D/d = {:.2f}, {} grains, seed {}\n", e.c.key, e.folder,
                    e.c.D_mm / e.c.grain->d_mm, e.grains, e.c.seed);

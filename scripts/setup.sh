@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
 # Installs every Debian 12 package siloflux needs to build, test and run, and the dashboard's
 # npm packages (web/package-lock.json) into web/node_modules.
+#   bash scripts/setup.sh          # what the build, the tests and the demo need
+#   bash scripts/setup.sh slurm    # and Slurm with munge, for bench/slurm_campaign.sh
 # Idempotent: does nothing when all are present. Needs root (or sudo) for the Debian packages.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+extra=${1:-}
+case "$extra" in ''|slurm) ;; *) echo "setup: say nothing or 'slurm', not '$extra'" >&2; exit 2;; esac
 
 packages=(
   build-essential cmake ninja-build pkg-config
@@ -17,7 +21,10 @@ packages=(
   libomp-14-dev           # OpenMP for clang 14 (the DEM's threads; required, as with GCC)
   clang-format-14 clang-tidy-14  # the format and lint checks (scripts/lint.sh)
   chromium                # the dashboard's browser tests (tests/web), headless
+  python3-vtk9            # an independent reader of the DEM's ParaView files (tests)
 )
+# A one-node Slurm for the cluster bench (bench/slurm_campaign.sh): not needed otherwise.
+if [ "$extra" = slurm ]; then packages+=(slurm-wlm munge); fi
 # Node.js and npm build the dashboard (web/). A machine that has them from elsewhere (e.g.
 # NodeSource) keeps them; otherwise Debian's.
 if ! command -v npm >/dev/null 2>&1; then packages+=(nodejs npm); fi

@@ -35,8 +35,12 @@ function(siloflux_test name)
     set(serial TRUE)
   endif()
   # A test that cannot run here prints SILOFLUX-SKIPPED (tests/skip.hpp): CTest shows it skipped.
+  # The DEM's OpenMP threads sleep at a barrier instead of spinning (GOMP's default spins first):
+  # with two tests on two cores, a spinning thread takes the time slice its partner (or the other
+  # test) needs, and a 200-grain fill on two threads took 21 s instead of 3 s beside a LIGGGHTS
+  # run. Results do not depend on it; the DEM's own default is left for the machines it runs on.
   catch_discover_tests(${name} TEST_PREFIX "${name}: " PROPERTIES TIMEOUT 1200 RUN_SERIAL ${serial}
-    SKIP_REGULAR_EXPRESSION "SILOFLUX-SKIPPED")
+    SKIP_REGULAR_EXPRESSION "SILOFLUX-SKIPPED" ENVIRONMENT "OMP_WAIT_POLICY=passive")
 endfunction()
 
 siloflux_test(test_protocol SOURCES test_protocol.cpp DEPS siloflux::daq)
@@ -50,8 +54,8 @@ siloflux_test(test_dem SOURCES test_dem.cpp DEPS siloflux::sim)
 # than it asks for, and the ranges of the missing threads must not go undone (they did: the fill
 # never finished).
 add_test(NAME "test_dem: same seed, under OMP_THREAD_LIMIT=1" COMMAND test_dem "same seed*")
-set_tests_properties("test_dem: same seed, under OMP_THREAD_LIMIT=1" PROPERTIES ENVIRONMENT OMP_THREAD_LIMIT=1
-  TIMEOUT 1200)
+set_tests_properties("test_dem: same seed, under OMP_THREAD_LIMIT=1" PROPERTIES
+  ENVIRONMENT "OMP_THREAD_LIMIT=1;OMP_WAIT_POLICY=passive" TIMEOUT 1200)
 siloflux_test(test_cli SOURCES test_cli.cpp process.cpp DEPS siloflux::db siloflux::analysis
   siloflux::daq nlohmann_json::nlohmann_json)
 add_dependencies(test_cli siloflux)

@@ -1,0 +1,94 @@
+#!/usr/bin/env bash
+# A LIGGGHTS campaign through a real Slurm: a one-node cluster started on this machine by hand
+# (no systemd), the campaign's array job submitted to it, the finished cases imported and the
+# campaign analysed; then the array submitted again (it must run nothing) and the daemons stopped.
+#   bash bench/slurm_campaign.sh [CAMPAIGN.json]    # default: a four-case campaign of 300 grains
+# Needs root (munged and slurmd run as root here) and scripts/setup.sh's slurm group, which it
+# installs: bash scripts/setup.sh slurm. Everything it writes is under a fresh folder in /tmp,
+# kept for a look (its path is printed); the daemons' logs are there too.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+repo=$PWD
+siloflux=${SILOFLUX:-$repo/build/bin/siloflux}
+[ -x "$siloflux" ] || { echo "slurm_campaign: build siloflux first (bash scripts/build.sh)" >&2; exit 1; }
+[ "$(id -u)" -eq 0 ] || { echo "slurm_campaign: run as root (munged, slurmctld and slurmd)" >&2; exit 1; }
+bash scripts/setup.sh slurm
+
+work=$(mktemp -d /tmp/siloflux-slurm.XXXXXX)
+echo "slurm_campaign: working in $work"
+campaign=${1:-$work/campaign.json}
+if [ $# -eq 0 ]; then
+  cat > "$campaign" <<'EOF'
+{"name": "slurm-bench",
+ "base": {"silo-d": 20, "grains": 300, "discharge-s": 0.6, "no-recycle": true, "fill": "pack"},
+ "grains": [{"name": "glass2", "d": 2}], "apertures": [8, 10], "repeats": 2, "seed": 11}
+EOF
+fi
+
+# --- a one-node Slurm ------------------------------------------------------------------------
+host=$(hostname -s)
+node=$(slurmd -C | head -1)  # NodeName=... CPUs=... RealMemory=...: this machine as Slurm sees it
+mkdir -p "$work/state" "$work/spool" "$work/munge"
+cat > "$work/slurm.conf" <<EOF
+ClusterName=siloflux-bench
+SlurmctldHost=$host
+SlurmUser=root
+SlurmdUser=root
+AuthType=auth/munge
+AuthInfo=socket=$work/munge/munge.socket
+StateSaveLocation=$work/state
+SlurmdSpoolDir=$work/spool
+SlurmctldPidFile=$work/slurmctld.pid
+SlurmdPidFile=$work/slurmd.pid
+SlurmctldLogFile=$work/slurmctld.log
+SlurmdLogFile=$work/slurmd.log
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+JobAcctGatherType=jobacct_gather/none
+SelectType=select/cons_tres
+SelectTypeParameters=CR_Core
+MpiDefault=none
+ReturnToService=2
+$node
+PartitionName=bench Nodes=$host Default=YES MaxTime=INFINITE State=UP
+EOF
+export SLURM_CONF=$work/slurm.conf
+pids=()
+stop_daemons() {
+  for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
+  wait 2>/dev/null || true
+  echo "slurm_campaign: daemons stopped (logs in $work)"
+}
+trap stop_daemons EXIT
+munged --force --socket="$work/munge/munge.socket" --pid-file="$work/munge/munged.pid" \
+  --log-file="$work/munge/munged.log" --seed-file="$work/munge/munged.seed" --foreground \
+  2> "$work/munge/munged.out" &
+pids+=($!)
+for _ in $(seq 20); do [ -S "$work/munge/munge.socket" ] && break; sleep 0.5; done
+slurmctld -D -i > "$work/slurmctld.out" 2>&1 &
+pids+=($!)
+slurmd -D > "$work/slurmd.out" 2>&1 &
+pids+=($!)
+for _ in $(seq 60); do
+  sinfo -h -o %T 2>/dev/null | grep -q idle && break
+  sleep 1
+done
+sinfo
+sinfo -h -o %T | grep -q idle || { echo "slurm_campaign: the node never came up" >&2; tail "$work"/*.log >&2; exit 1; }
+
+# --- the campaign ----------------------------------------------------------------------------
+out=$work/campaign
+"$siloflux" liggghts export --campaign "$campaign" "$out" --ranks 1 --time 0:20:00 \
+  --partition bench --fill-s 1.0
+t0=$SECONDS
+(cd "$out" && sbatch --wait siloflux-campaign.sbatch)
+echo "slurm_campaign: the array ran in $((SECONDS - t0)) s"
+cat "$out"/slurm-*.out
+"$siloflux" liggghts import "$out" --db "$work/bench.db"
+"$siloflux" liggghts import "$out" --db "$work/bench.db"  # again: adds nothing
+"$siloflux" analyze --db "$work/bench.db" --campaign --source liggghts --phi-ff 0.56
+# Submitted again, every task finds its case done and runs nothing.
+rm -f "$out"/slurm-*.out
+(cd "$out" && sbatch --wait siloflux-campaign.sbatch)
+grep -h "finished before, skipped" "$out"/slurm-*.out
+echo "slurm_campaign: passed"
