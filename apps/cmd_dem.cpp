@@ -44,6 +44,11 @@ void add_dem_options(CLI::App* r, pipeline::DemArgs& a) {
     r->add_option("--fall-s", a.fall_s,
                   "with --fill pack: seconds the grains fall before the settling test")
         ->capture_default_str();
+    r->add_option("--dump", a.dump_dir,
+                  "folder for the grains as a ParaView time series (grains.pvd and one .vtp a "
+                  "frame, from the opening on)");
+    r->add_option("--dump-hz", a.dump_hz, "with --dump: frames per second of the discharge")
+        ->capture_default_str();
 }
 
 namespace {

@@ -6,14 +6,62 @@
 
 #include <chrono>
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 
 #include "config.hpp"
 #include "pipeline/errors.hpp"
+#include "sim/vtk.hpp"
 
 namespace siloflux::pipeline {
 
 namespace {
 using clk = std::chrono::steady_clock;
+
+// The grains' frames into a folder as the discharge goes (sim/vtk.hpp); the collection is
+// rewritten after each frame, so that an interrupted run leaves a series ParaView opens.
+class GrainDump {
+  public:
+    GrainDump(std::string dir, double hz) : dir_(std::move(dir)), every_(1.0 / hz) {
+        if (dir_.empty()) return;
+        std::error_code ec;
+        std::filesystem::create_directories(dir_, ec);
+        if (ec || !std::filesystem::is_directory(dir_))
+            throw BadInput(fmt::format("--dump {}: cannot make the folder ({})", dir_,
+                                       ec ? ec.message() : "not a folder"));
+    }
+    // A frame at `t` when the next one is due (t = 0 is the opening).
+    void frame(const sim::dem::Silo& silo, double t) {
+        if (dir_.empty() || t < next_ - 1e-9) return;
+        next_ = (static_cast<double>(frames_.size()) + 1) * every_;
+        silo.snapshot(x_, v_, r_);
+        sim::vtk::Frame f{t, fmt::format("grains_{:06d}.vtp", frames_.size())};
+        write(f.file, [&](std::ostream& o) { sim::vtk::write_polydata(o, x_, v_, r_); });
+        frames_.push_back(f);
+        write(dump_collection_name,
+              [&](std::ostream& o) { sim::vtk::write_collection(o, frames_); });
+    }
+    int frames() const { return static_cast<int>(frames_.size()); }
+
+  private:
+    template <class F>
+    void write(const std::string& name, F&& body) {
+        const auto path = std::filesystem::path(dir_) / name;
+        const auto tmp = std::filesystem::path(dir_) / (name + ".tmp");
+        {
+            std::ofstream o(tmp);
+            body(o);
+            o.close();
+            if (!o) throw std::runtime_error(fmt::format("cannot write {}", tmp.string()));
+        }
+        std::filesystem::rename(tmp, path);  // whole files only
+    }
+    std::string dir_;
+    double every_, next_ = 0;
+    std::vector<sim::vtk::Frame> frames_;
+    std::vector<sim::dem::Vec3> x_, v_;
+    std::vector<double> r_;
+};
 
 std::string duration_text(double s) {
     if (!std::isfinite(s) || s < 0) return "?";
@@ -92,6 +140,13 @@ void DemArgs::from_json(const nlohmann::json& j, const std::string& where) {
             fill = v.get<std::string>();
         } else if (k == "fall-s")
             fall_s = num();
+        else if (k == "dump") {
+            if (!v.is_string() || v.get<std::string>().empty())
+                throw BadInput(
+                    fmt::format("{}: 'dump' must be a folder's name, not {}", where, v.dump()));
+            dump_dir = v.get<std::string>();
+        } else if (k == "dump-hz")
+            dump_hz = num();
         else if (k == "no-recycle") {
             if (!v.is_boolean())
                 throw BadInput(fmt::format("{}: 'no-recycle' must be true or false", where));
@@ -128,6 +183,8 @@ nlohmann::json DemArgs::to_json() const {
                         {"fall-s", fall_s}};
     if (grains) j["grains"] = *grains;
     if (fill_kg) j["fill-kg"] = *fill_kg;
+    if (!dump_dir.empty()) j["dump"] = dump_dir;
+    j["dump-hz"] = dump_hz;
     return j;
 }
 
@@ -178,6 +235,10 @@ sim::dem::SiloConfig DemArgs::config() const {
         throw BadInput(fmt::format("--snapshot-hz must be 1 to 2000, not {}", snapshot_hz));
     if (!(rate_hz >= 100 && rate_hz <= 10000))
         throw BadInput(fmt::format("--rate-hz must be 100 to 10000, not {}", rate_hz));
+    // A frame is taken at a sample of M(t): at most one a sample.
+    if (!(dump_hz > 0 && dump_hz <= rate_hz))
+        throw BadInput(fmt::format("--dump-hz must be above 0 and at most --rate-hz ({}), not {}",
+                                   rate_hz, dump_hz));
     try {
         c.validate();
     } catch (const std::invalid_argument& ex) {
@@ -222,10 +283,13 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         silo.snapshot(sx, sv, sr);
         fields.add_snapshot(t, sx, sv, sr);
     };
+    GrainDump dump(a.dump_dir, a.dump_hz);
+    dump.frame(silo, 0.0);  // the opening
     auto samples = silo.discharge(
         a.discharge_s, a.rate_hz,
         [&](double t, double m) {
             if (stop.load()) throw std::runtime_error("interrupted during the discharge");
+            dump.frame(silo, t);
             if (!bar || std::fmod(t, 0.05) > 1.0 / a.rate_hz) return;
             double w = elapsed() - fill_wall;
             double rate = static_cast<double>(silo.particle_steps() - fill_ps) / std::max(w, 1e-9);
@@ -324,6 +388,10 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     run.fields = f;
     run.q = q;
     run.window = w;
+    run.dump_frames = dump.frames();
+    if (!a.dump_dir.empty())
+        j["dump"] = {
+            {"dir", a.dump_dir}, {"frames", dump.frames()}, {"collection", dump_collection_name}};
     run.json = std::move(j);
     return run;
 }

@@ -27,6 +27,10 @@ struct DemArgs {
     std::string fill = "rain";  // or "pack": all grains at once, as the LIGGGHTS deck inserts them
     double fall_s = 1.5;        // pack: seconds they fall before the settling test
     double e = 0.5, E = 1e6, nu = 0.2, mu_s = 0.5, mu_r = 0.01;
+    // The grains as a ParaView time series (sim/vtk.hpp) into this folder, `dump_hz` frames a
+    // second of the discharge from the opening on; none when empty.
+    std::string dump_dir;
+    double dump_hz = 20;
 
     // Reads a scenario's keys; throws BadInput naming an unknown key or a bad value.
     void from_json(const nlohmann::json& j, const std::string& where);
@@ -42,7 +46,10 @@ struct DemRun {
     analysis::FluxResult q;
     analysis::WindowConfig window;
     nlohmann::json json;  // everything `dem run --json` prints
+    int dump_frames = 0;  // frames written into args.dump_dir
 };
+
+inline constexpr const char* dump_collection_name = "grains.pvd";
 
 // The steady interval of S.III: 0.5-2.5 kg discharged, else from 0.3 s after the opening.
 analysis::WindowConfig dem_window(double discharge_s, double rate_hz);

@@ -24,8 +24,10 @@ sim::liggghts::Deck make_liggghts_deck(const DemArgs& a, double fill_s) {
     auto c = a.config();  // validated, as for `dem run`
     if (!(fill_s > 0 && fill_s <= 60))
         throw BadInput(fmt::format("--fill-s must be 0 to 60 s, not {}", fill_s));
-    return sim::liggghts::make_deck(c, {fill_s, a.discharge_s, a.rate_hz, a.snapshot_hz},
-                                    a.to_json());
+    // A scenario's "dump" folder is the mini-DEM's; the deck writes its frames into its own.
+    return sim::liggghts::make_deck(
+        c, {fill_s, a.discharge_s, a.rate_hz, a.snapshot_hz, a.dump_dir.empty() ? 0.0 : a.dump_hz},
+        a.to_json());
 }
 
 nlohmann::json read_json_file(const std::string& path, const char* what) {
@@ -46,7 +48,8 @@ void write_deck(const sim::liggghts::Deck& deck, const std::string& dir, bool fo
     fs::path target(dir), tmp = target;
     tmp += fmt::format(".siloflux-tmp-{}", ::getpid());
     fs::remove_all(tmp, ec);
-    fs::create_directories(tmp / sim::liggghts::dump_dir, ec);
+    fs::create_directories(tmp, ec);
+    for (const auto& f : deck.folders) fs::create_directories(tmp / f, ec);
     if (ec)
         throw std::runtime_error(fmt::format("cannot create {}: {}", tmp.string(), ec.message()));
     try {

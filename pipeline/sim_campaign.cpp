@@ -29,6 +29,8 @@ SimulateArgs args_for(const SimCampaign& c, const CampaignCase& k, const std::st
                       const std::string& transport, bool with_catalog) {
     SimulateArgs a;
     a.dem = case_dem_args(c, k);
+    // The cases run side by side: each dumps its frames into a folder of its own.
+    if (!a.dem.dump_dir.empty()) a.dem.dump_dir += "/" + k.key;
     if (c.base.contains("balance")) a.balance_from_json(c.base["balance"], c.name);
     a.db = db;
     a.transport = transport;

@@ -228,9 +228,19 @@ Deck make_deck(const dem::SiloConfig& c, const DeckRun& run, nlohmann::json scen
     line(fmt::format("dump aperture all custom {} {}/dump.*.txt id x y z vx vy vz radius",
                      dump_every, dump_dir));
     line(fmt::format("dump_modify aperture thresh z > {:.9g} thresh z < {:.9g}", -puck, puck));
+    long grains_every = 0;
+    if (run.grains_dump_hz > 0) {
+        // The same arrays as `dem run --dump` (LIGGGHTS names the radius "radius" and the
+        // velocity "v"); ParaView takes grains_*.vtp as one time series by their numbers.
+        grains_every = std::max(1L, std::lround(1.0 / (run.grains_dump_hz * dt)));
+        line(fmt::format("dump grains all custom/vtk {} {}/grains_*.vtp id x y z vx vy vz radius",
+                         grains_every, grains_dump_dir));
+    }
     line(fmt::format("run {}", discharge_steps));
 
     Deck deck;
+    deck.folders = {dump_dir};
+    if (grains_every > 0) deck.folders.emplace_back(grains_dump_dir);
     deck.files.emplace_back("in.silo", in);
     deck.files.emplace_back("plate.stl", plate_stl(c.D_m, R + 2 * d, 64));
     deck.files.emplace_back("plug.stl", plug_stl(c.D_m, 2 * d, 64));
@@ -249,6 +259,9 @@ Deck make_deck(const dem::SiloConfig& c, const DeckRun& run, nlohmann::json scen
         {"dump_every", dump_every},
         {"mass_file", mass_name},
         {"dump_dir", dump_dir},
+        {"grains_dump", grains_every > 0
+                            ? nlohmann::json{{"dir", grains_dump_dir}, {"every", grains_every}}
+                            : nlohmann::json(nullptr)},
         {"grains", c.grains},
         {"exit_plane_z_m", z_exit},
         {"hole_polygon",

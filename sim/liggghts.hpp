@@ -30,11 +30,17 @@ inline constexpr const char* dump_dir = "aperture";
 // mini-DEM's --fill pack) and of discharge, how often M(t) is printed and the aperture dumped.
 struct DeckRun {
     double fill_s = 1.5, discharge_s = 2.0, rate_hz = 200, snapshot_hz = 20;
+    // Every grain as ParaView reads it (LIGGGHTS' `dump custom/vtk`, one .vtp a frame in
+    // grains_dump_dir), this many frames a second from the opening on; none when 0.
+    double grains_dump_hz = 0;
 };
+
+inline constexpr const char* grains_dump_dir = "grains";
 
 // The files of a deck, by name, with their text.
 struct Deck {
     std::vector<std::pair<std::string, std::string>> files;
+    std::vector<std::string> folders;  // made empty beside the files (the dumps' folders)
     nlohmann::json manifest;  // siloflux-export.json: the scenario and what the import needs
 };
 

@@ -270,9 +270,13 @@ namespace {
 // Two cases of 300 grains of 2 mm glass through D = 8 and 10 mm, 1 s of fill, 0.6 s of
 // discharge: about 20 s of LIGGGHTS each on one core. The bed is shallow: this checks the
 // plumbing and the mass balance, not the steady flux (that is the LIGGGHTS benchmark's).
-constexpr const char* tiny_campaign = R"({"name": "tiny",
-  "base": {"silo-d": 20, "grains": 300, "discharge-s": 0.6, "no-recycle": true, "fill": "pack"},
-  "grains": [{"name": "glass2", "d": 2}], "apertures": [8, 10], "repeats": 1, "seed": 5})";
+// `extra` adds keys to the base.
+std::string tiny_campaign(const std::string& extra = "") {
+    return fmt::format(R"({{"name": "tiny",
+  "base": {{"silo-d": 20, "grains": 300, "discharge-s": 0.6, "no-recycle": true, "fill": "pack"{}}},
+  "grains": [{{"name": "glass2", "d": 2}}], "apertures": [8, 10], "repeats": 1, "seed": 5}})",
+                       extra);
+}
 
 std::string read_text(const std::string& path) {
     std::ifstream f(path);
@@ -287,7 +291,9 @@ TEST_CASE(
     "liggghts campaign: exported, run by run-local.sh with Debian's liggghts, imported twice, "
     "analysed beside the mini-DEM's") {
     auto dir = test::temp_dir();
-    std::ofstream(dir + "/c.json") << tiny_campaign;
+    // Frames of every grain at 10 Hz: LIGGGHTS' dump custom/vtk, the mini-DEM's own writer.
+    std::ofstream(dir + "/c.json")
+        << tiny_campaign(fmt::format(R"(, "dump": "{}/mini-frames", "dump-hz": 10)", dir));
     const auto out = dir + "/out";
     auto r = run({bin(), "liggghts", "export", "--campaign", dir + "/c.json", out, "--fill-s",
                   "1.0", "--ranks", "2", "--time", "0:30:00", "--partition", "short"});
@@ -318,6 +324,25 @@ TEST_CASE(
     REQUIRE(lig.exit_code == 0);
     CHECK(fs::exists(out + "/cases/glass2-D8-r1/done"));
     CHECK(fs::exists(out + "/cases/glass2-D10-r1/done"));
+    // LIGGGHTS' frames of the grains open in VTK's own reader (Debian's python3-vtk9).
+    if (run({"/usr/bin/python3", "-c", "import vtk"}).exit_code == 0) {
+        std::vector<std::string> vtp;
+        for (const auto& e : fs::directory_iterator(out + "/cases/glass2-D8-r1/grains"))
+            if (e.path().filename().string().rfind("grains_", 0) == 0 &&
+                e.path().extension() == ".vtp")
+                vtp.push_back(e.path().string());
+        REQUIRE(vtp.size() >= 5);  // 10 Hz over 0.6 s
+        auto rd = run({"/usr/bin/python3", SILOFLUX_TESTS_DIR "/vtk_read.py", vtp.front()});
+        INFO(rd.err);
+        REQUIRE(rd.exit_code == 0);
+        auto f = nlohmann::json::parse(rd.out);
+        CHECK(f["points"].get<int>() > 0);
+        CHECK(f["points"].get<int>() <= 300);
+        CHECK(f["radius_range"][0].get<double>() == Approx(0.001).epsilon(1e-6));
+        CHECK(f["max_rho_plus_r"].get<double>() < 0.010 + 0.02 * 0.002);
+    } else {
+        WARN("no VTK for Python: LIGGGHTS' frames not read back (scripts/setup.sh installs it)");
+    }
     // Run again, it runs nothing.
     lig = run({out + "/run-local.sh"});
     CHECK(lig.exit_code == 0);
@@ -385,6 +410,9 @@ TEST_CASE(
     CHECK(sim.exit_code != 2);
     im = run({bin(), "liggghts", "import", out, "--db", db});
     CHECK(im.out.find("0 imported, 2 in the database before") != std::string::npos);
+    // The mini-DEM's cases ran side by side, each dumping into a folder of its own.
+    CHECK(fs::exists(dir + "/mini-frames/glass2-D8-r1/grains.pvd"));
+    CHECK(fs::exists(dir + "/mini-frames/glass2-D10-r1/grains.pvd"));
     for (const char* source : {"liggghts", "simulation"}) {
         auto list = run({bin(), "trials", "list", "--db", db, "--source", source, "--json"});
         REQUIRE(list.exit_code == 0);
@@ -403,7 +431,7 @@ TEST_CASE(
 
 TEST_CASE("liggghts campaign: bad flags and files named, unfinished and failed cases reported") {
     auto dir = test::temp_dir();
-    std::ofstream(dir + "/c.json") << tiny_campaign;
+    std::ofstream(dir + "/c.json") << tiny_campaign();
     const auto c = dir + "/c.json", out = dir + "/out";
     for (const auto& [args, expect] : std::vector<std::pair<std::vector<std::string>, std::string>>{
              {{"--campaign", c, dir + "/s.json", out}, "give only the folder"},
