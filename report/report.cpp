@@ -25,10 +25,99 @@ const Rgb palette[] = {{255, 255, 255}, {0, 0, 0},      {31, 119, 180},  {214, 3
                        {127, 127, 127}, {23, 190, 207}, {188, 189, 34},  {227, 119, 194}};
 constexpr int palette_size = sizeof palette / sizeof palette[0];
 
+// A figure for a journal column: 85 mm wide, drawn 1004 pixels wide (300 dpi), text of 2.8 mm
+// (8 pt) and lines of at least 0.5 pt, the legend below the plot so that it hides no data and
+// takes no width from it. PLplot's cairo and svg drivers size text for 90 dpi whatever the page
+// says, so every length in mm is drawn `scale` times larger than the mm it is at 85 mm.
+constexpr double page_w_mm = 85, mm_per_inch = 25.4, page_w_px = 1004, driver_dpi = 90;
+constexpr double scale = page_w_px / (page_w_mm / mm_per_inch * driver_dpi);
+constexpr double px_per_mm = page_w_px / page_w_mm;
+constexpr double char_mm = 2.8;    // PLplot's character height: the tick labels' size
+constexpr double line_px = 2.5;    // 0.6 pt at 85 mm (PLplot's width unit is a device pixel)
+constexpr double series_px = 4.5;  // 1.1 pt
+
+struct Tick {
+    double w;  // world coordinate (log10 of the value on a log axis)
+    std::string text;
+};
+
+// The value printed without a float's tail (0.30000000000000004) or an exponent multiplier.
+std::string tick_text(double v, double step) {
+    if (std::abs(v) < step * 1e-9) return "0";
+    int decimals = std::max(0, -static_cast<int>(std::floor(std::log10(step) + 1e-9)));
+    if (std::abs(step / std::pow(10.0, -decimals) - std::round(step / std::pow(10.0, -decimals))) >
+        1e-6)
+        ++decimals;  // a step of 2.5 x 10^k
+    if (std::abs(v) >= 1e5 || std::abs(v) < 1e-4) return fmt::format("{:.2g}", v);
+    return fmt::format("{:.{}f}", v, decimals);
+}
+
+// A nice step of the range for about `n` intervals: 1, 2, 2.5 or 5 times a power of ten.
+double nice_step(double range, int n) {
+    const double raw = range / n, p = std::pow(10.0, std::floor(std::log10(raw)));
+    for (double m : {1.0, 2.0, 2.5, 5.0, 10.0})
+        if (m * p >= raw * (1 - 1e-9)) return m * p;
+    return 10 * p;
+}
+
+std::vector<Tick> linear_ticks(double v0, double v1, bool log) {
+    std::vector<Tick> out;
+    const double step = nice_step(v1 - v0, 4);
+    for (double k = std::ceil(v0 / step - 1e-9); k * step <= v1 * (1 + 1e-12) + 1e-300; k += 1) {
+        double v = k * step;
+        if (log && v <= 0) continue;
+        out.push_back({log ? std::log10(v) : v, tick_text(v, step)});
+    }
+    return out;
+}
+
+// Labels for an axis from w0 to w1 (world coordinates): every decade on a long log axis, 2-5
+// values within one on a short one, 3-6 nice values on a linear one.
+std::vector<Tick> axis_ticks(double w0, double w1, bool log) {
+    if (!log) return linear_ticks(w0, w1, false);
+    const double span = w1 - w0;
+    const std::vector<std::vector<double>> sets = {
+        {1}, {1, 3}, {1, 2, 5}, {1, 2, 3, 5}, {1, 1.5, 2, 3, 4, 5, 6, 7, 8}};
+    std::vector<Tick> best;
+    for (const auto& m : sets) {
+        if (span >= 3 && m.size() > 1) break;  // a long axis: decades only
+        std::vector<Tick> t;
+        for (int e = static_cast<int>(std::floor(w0)) - 1; e <= static_cast<int>(std::ceil(w1));
+             ++e)
+            for (double mm : m) {
+                double v = mm * std::pow(10.0, e), w = std::log10(v);
+                if (w >= w0 - 1e-9 && w <= w1 + 1e-9) t.push_back({w, fmt::format("{:g}", v)});
+            }
+        best = t;
+        if (t.size() >= 3 || (span >= 1 && t.size() >= 2)) break;
+    }
+    // Less than a few values in reach (a tenth of a decade): nice linear values.
+    if (best.size() < 2) best = linear_ticks(std::pow(10.0, w0), std::pow(10.0, w1), true);
+    while (best.size() > 7) {
+        std::vector<Tick> half;
+        for (std::size_t i = 0; i < best.size(); i += 2) half.push_back(best[i]);
+        best = half;
+    }
+    return best;
+}
+
+int legend_entries(const PlotSpec& s) {
+    int n = 0;
+    for (const auto& ser : s.series) n += !ser.label.empty();
+    return n;
+}
+
 void draw(const PlotSpec& s, const char* device, const std::string& file) {
+    // The page: 85 mm wide; the plot 50 mm tall; the legend's rows below it.
+    const int rows = legend_entries(s);
+    const double legend_mm = rows > 0 ? 2.0 + 1.25 * char_mm * rows : 0;  // measured rows
+    const double top_mm = s.title.empty() ? 3 : 3 + 1.8 * char_mm;
+    const double plot_mm = 50, under_mm = 4.2 * char_mm;  // tick labels and the axis title
+    const double page_h_mm = top_mm + plot_mm + under_mm + legend_mm + 1;
     plsdev(device);
     plsfnam(file.c_str());
-    plspage(0, 0, 1200, 640, 0, 0);
+    plspage(0, 0, static_cast<PLINT>(page_w_px),
+            static_cast<PLINT>(std::lround(page_h_mm * px_per_mm)), 0, 0);
     for (int i = 0; i < palette_size; ++i) plscol0(i, palette[i].r, palette[i].g, palette[i].b);
     plscolbg(255, 255, 255);
     plinit();
@@ -43,19 +132,44 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
                 continue;
             x0 = std::min(x0, tx(x)), x1 = std::max(x1, tx(x));
             y0 = std::min(y0, ty(y)), y1 = std::max(y1, ty(y));
+            if (!ser.y_hi.empty() && std::isfinite(ser.y_hi[i]) && (!s.log_y || ser.y_hi[i] > 0))
+                y1 = std::max(y1, ty(ser.y_hi[i]));
+            if (!ser.y_lo.empty() && std::isfinite(ser.y_lo[i]) && (!s.log_y || ser.y_lo[i] > 0))
+                y0 = std::min(y0, ty(ser.y_lo[i]));
         }
-    if (!(x1 > x0)) x0 -= 1, x1 += 1;
-    if (!(y1 > y0)) y0 -= 1, y1 += 1;
-    double px = 0.04 * (x1 - x0), py = 0.06 * (y1 - y0);
+    if (!(x1 > x0)) x0 -= s.log_x ? 0.1 : 1, x1 += s.log_x ? 0.1 : 1;
+    if (!(y1 > y0)) y0 -= s.log_y ? 0.1 : 1, y1 += s.log_y ? 0.1 : 1;
+    const double px = 0.04 * (x1 - x0), py = 0.06 * (y1 - y0);
+    const double wx0 = x0 - px, wx1 = x1 + px, wy0 = y0 - py, wy1 = y1 + py;
+    const auto xt = axis_ticks(wx0, wx1, s.log_x), yt = axis_ticks(wy0, wy1, s.log_y);
+    std::size_t ylen = 1;
+    for (const auto& t : yt) ylen = std::max(ylen, t.text.size());
+    // The left margin holds the widest y label (about 0.62 of the height a character) and the
+    // axis title beside it.
+    const double ylab_disp = 0.9 + 0.62 * static_cast<double>(ylen);
+    const double left_mm = (ylab_disp + 2.4) * char_mm, right_mm = 4;
     plcol0(1);
-    plschr(0, 1.1);
-    // The plot on the left 60 %, the legend outside it on the right: it never hides data.
+    plschr(char_mm * scale, 1.0);
+    plwidth(line_px);
     pladv(0);
-    plvpor(0.12, 0.58, 0.14, 0.9);
-    plwind(x0 - px, x1 + px, y0 - py, y1 + py);
-    plbox(s.log_x ? "bcnstl" : "bcnst", 0, 0, s.log_y ? "bcnstvl" : "bcnstv", 0, 0);
-    pllab(s.xlabel.c_str(), s.ylabel.c_str(), s.title.c_str());
-    std::vector<PLINT> opts, lcol, lsty, scol, snum;
+    const double bottom_mm = legend_mm + under_mm;
+    plvpor(left_mm / page_w_mm, 1 - right_mm / page_w_mm, bottom_mm / page_h_mm,
+           1 - top_mm / page_h_mm);
+    plwind(wx0, wx1, wy0, wy1);
+    // The frame and ticks from PLplot (a log axis: its decades and the 2-9 between); the
+    // numbers are ours, so that a short log axis has them too and no axis gets a multiplier.
+    auto opts = [](bool log, const std::vector<Tick>& t) {
+        return log ? std::pair{0.0, 0} : std::pair{t.size() >= 2 ? t[1].w - t[0].w : 0.0, 5};
+    };
+    auto [xstep, xsub] = opts(s.log_x, xt);
+    auto [ystep, ysub] = opts(s.log_y, yt);
+    plbox(s.log_x ? "bcstl" : "bcst", xstep, xsub, s.log_y ? "bcstl" : "bcst", ystep, ysub);
+    for (const auto& t : xt) plmtex("b", 1.5, (t.w - wx0) / (wx1 - wx0), 0.5, t.text.c_str());
+    for (const auto& t : yt) plmtex("lv", 0.6, (t.w - wy0) / (wy1 - wy0), 1.0, t.text.c_str());
+    plmtex("b", 3.1, 0.5, 0.5, s.xlabel.c_str());
+    plmtex("l", ylab_disp + 1.2, 0.5, 0.5, s.ylabel.c_str());
+    if (!s.title.empty()) plmtex("t", 1.0, 0.5, 0.5, s.title.c_str());
+    std::vector<PLINT> lopt, lcol, lsty, scol, snum;
     std::vector<PLFLT> lwid, sscale;
     std::vector<const char*> text, syms;
     for (const auto& ser : s.series) {
@@ -76,22 +190,22 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
         int color = 1 + (ser.color % (palette_size - 1));
         plcol0(color);
         if (ser.style == PlotSeries::Style::points) {
-            plwidth(1.0);
+            plwidth(line_px);
             pllsty(1);
             if (!x.empty()) plstring(static_cast<PLINT>(x.size()), x.data(), y.data(), "#(728)");
             if (!ex.empty()) plerry(static_cast<PLINT>(ex.size()), ex.data(), lo.data(), hi.data());
         } else {
             pllsty(ser.style == PlotSeries::Style::dashed ? 2 : 1);
-            plwidth(2.0);
+            plwidth(series_px);
             if (x.size() >= 2) plline(static_cast<PLINT>(x.size()), x.data(), y.data());
             pllsty(1);
         }
         if (!ser.label.empty()) {
-            opts.push_back(ser.style == PlotSeries::Style::points ? PL_LEGEND_SYMBOL
+            lopt.push_back(ser.style == PlotSeries::Style::points ? PL_LEGEND_SYMBOL
                                                                   : PL_LEGEND_LINE);
             lcol.push_back(color);
             lsty.push_back(ser.style == PlotSeries::Style::dashed ? 2 : 1);
-            lwid.push_back(2.0);
+            lwid.push_back(series_px);
             scol.push_back(color);
             sscale.push_back(1.0);
             snum.push_back(3);
@@ -102,10 +216,12 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
     if (!text.empty()) {
         PLFLT w = 0, h = 0;
         std::vector<PLINT> tcol(text.size(), 1);
-        plwidth(1.0);
-        pllegend(&w, &h, PL_LEGEND_BACKGROUND | PL_LEGEND_BOUNDING_BOX,
-                 PL_POSITION_RIGHT | PL_POSITION_OUTSIDE, 0.015, 0.0, 0.04, 0, 1, 1, 0, 0,
-                 static_cast<PLINT>(text.size()), opts.data(), 0.6, 0.6, 1.8, 0.0, tcol.data(),
+        plwidth(line_px);
+        // At the foot of the page, under the x axis's title, 3 mm from the left edge.
+        pllegend(&w, &h, 0,
+                 PL_POSITION_SUBPAGE | PL_POSITION_BOTTOM | PL_POSITION_LEFT | PL_POSITION_INSIDE,
+                 3 / page_w_mm, 0.5 / page_h_mm, 8 / page_w_mm, 0, 1, 1, 0, 0,
+                 static_cast<PLINT>(text.size()), lopt.data(), 0.5, 1.0, 1.55, 0.0, tcol.data(),
                  text.data(), nullptr, nullptr, nullptr, nullptr, lcol.data(), lsty.data(),
                  lwid.data(), scol.data(), sscale.data(), snum.data(), syms.data());
     }
@@ -121,7 +237,9 @@ std::vector<double> logspace(double a, double b, int n) {
 }  // namespace
 
 void write_plot(const PlotSpec& spec, const std::string& base) {
-    for (auto [dev, ext] : {std::pair{"pngcairo", ".png"}, std::pair{"svgcairo", ".svg"}}) {
+    // The SVG from PLplot's own driver: its text stays text (cairo's draws glyphs as paths), so
+    // a journal's editor can change it, and a test can read it.
+    for (auto [dev, ext] : {std::pair{"pngcairo", ".png"}, std::pair{"svg", ".svg"}}) {
         std::string file = base + ext;
         draw(spec, dev, file);
         std::error_code ec;
@@ -255,8 +373,7 @@ ReportFiles write_report(db::Database& db, const pipeline::CampaignRun& run, con
         xmin = std::min(xmin, g.ratio()), xmax = std::max(xmax, g.ratio());
     // Fig. 3c: <phi>_A vs D/d, with phi_ff.
     {
-        PlotSpec p{
-            "Aperture packing <phi>_A = Q / (A rho_g sqrt(gD))", "D/d", "<phi>_A", true, false, {}};
+        PlotSpec p{"<phi>_A = Q / (A rho_g sqrt(gD))", "D/d", "<phi>_A", true, false, {}};
         per_grain(
             p, [](const analysis::Group& g) { return g.ratio(); },
             [](const analysis::Group& g) {
@@ -294,11 +411,7 @@ ReportFiles write_report(db::Database& db, const pipeline::CampaignRun& run, con
             if (!f.ok) continue;
             PlotSeries s;
             s.color = color++;
-            std::string ps;
-            const auto& info = analysis::law_info(f.law);
-            for (std::size_t i = 0; i < f.params.size(); ++i)
-                ps += fmt::format("{}{}={:.3g}", i ? ", " : "", info.params[i], f.params[i]);
-            s.label = fmt::format("{} ({}), RMSE {:.3f}", f.name, ps, f.rmse);
+            s.label = fmt::format("{}, fitted (RMSE {:.3f})", f.name, f.rmse);
             for (double x : xs) {
                 ref.D_m = x * ref.d_m;
                 s.x.push_back(x);
@@ -311,7 +424,7 @@ ReportFiles write_report(db::Database& db, const pipeline::CampaignRun& run, con
             PlotSeries s;
             s.color = pub.law == analysis::Law::exponential ? 0 : pub_color++;
             s.style = PlotSeries::Style::dashed;
-            s.label = fmt::format("{} (published), RMSE {:.3f}", pub.name, pub.rmse);
+            s.label = fmt::format("{}, published (RMSE {:.3f})", pub.name, pub.rmse);
             for (double x : xs) {
                 ref.D_m = x * ref.d_m;
                 s.x.push_back(x);

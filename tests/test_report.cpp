@@ -6,6 +6,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
 
 #include "process.hpp"
 #include "synthetic_campaign.hpp"
@@ -240,5 +241,135 @@ TEST_CASE(
     CHECK(no_phi.exit_code == 1);
     CHECK_THAT(no_phi.out + no_phi.err, Catch::Contains("phi_ff"));
     CHECK(stored() == n0);
+    fs::remove_all(dir);
+}
+
+namespace {
+
+// A text element of PLplot's plain SVG, in page coordinates (y down): where its string starts
+// and ends along its baseline, the direction "up" from the baseline, its size and its string.
+struct SvgText {
+    double x0 = 0, y0 = 0, x1 = 0, y1 = 0, up_x = 0, up_y = 0, size = 0;
+    std::string text;
+};
+
+// The page's size and every text element of an SVG written by PLplot's `svg` driver: the page
+// group flips y (matrix(1 0 0 -1 0 H)), each text has its own matrix(a b c d e f) in it, and its
+// characters are written as &#xNN; entities. A string's width is estimated at 0.62 of the size
+// a character (wider than the sans-serif digits and letters of these figures).
+std::pair<std::pair<double, double>, std::vector<SvgText>> read_svg(const std::string& path) {
+    std::ifstream f(path);
+    std::string s((std::istreambuf_iterator<char>(f)), {});
+    auto attr = [](const std::string& tag, const std::string& name) -> std::string {
+        auto p = tag.find(name + "=\"");
+        if (p == std::string::npos) return "";
+        p += name.size() + 2;
+        return tag.substr(p, tag.find('"', p) - p);
+    };
+    auto svg = s.substr(s.find("<svg"), s.find('>', s.find("<svg")) - s.find("<svg"));
+    const auto vb = attr(svg, "viewBox");
+    double W = 0, H = 0;
+    std::sscanf(vb.c_str(), "%*f %*f %lf %lf", &W, &H);
+    std::vector<SvgText> out;
+    for (std::size_t p = s.find("<text"); p != std::string::npos; p = s.find("<text", p + 1)) {
+        auto close = s.find('>', p);
+        auto tag = s.substr(p, close - p);
+        double a = 1, b = 0, c = 0, d = -1, e = 0, fy = 0;
+        std::sscanf(attr(tag, "transform").c_str(), "matrix(%lf %lf %lf %lf %lf %lf)", &a, &b, &c,
+                    &d, &e, &fy);
+        const double x = std::stod(attr(tag, "x")), y = std::stod(attr(tag, "y"));
+        SvgText t;
+        t.size = std::stod(attr(tag, "font-size"));
+        // The characters, without the tspans.
+        auto end = s.find("</text>", close);
+        std::string inner = s.substr(close + 1, end - close - 1);
+        bool in_tag = false;
+        for (std::size_t k = 0; k < inner.size(); ++k) {
+            if (inner[k] == '<') in_tag = true;
+            if (!in_tag && inner.compare(k, 3, "&#x") == 0) {
+                auto semi = inner.find(';', k);
+                t.text +=
+                    static_cast<char>(std::stoi(inner.substr(k + 3, semi - k - 3), nullptr, 16));
+                k = semi;
+            } else if (!in_tag) {
+                t.text += inner[k];
+            }
+            if (inner[k] == '>') in_tag = false;
+        }
+        // The anchor in page coordinates; the baseline's direction (a, b) flipped to y down.
+        const double px = e + a * x + c * y, py = H - (fy + b * x + d * y);
+        const double len = std::hypot(a, b), ux = a / len, uy = -b / len;
+        const double w = 0.62 * t.size * static_cast<double>(t.text.size());
+        const auto anchor = attr(tag, "text-anchor");
+        const double back = anchor == "middle" ? w / 2 : anchor == "end" ? w : 0;
+        t.x0 = px - back * ux, t.y0 = py - back * uy;
+        t.x1 = t.x0 + w * ux, t.y1 = t.y0 + w * uy;
+        t.up_x = uy, t.up_y = -ux;  // the baseline turned a quarter turn back
+        out.push_back(t);
+    }
+    return {{W, H}, out};
+}
+
+bool is_number(const std::string& s) {
+    if (s.empty()) return false;
+    char* end = nullptr;
+    std::strtod(s.c_str(), &end);
+    return end && *end == '\0';
+}
+
+}  // namespace
+
+TEST_CASE("report: every figure's axes carry numbers, its text fits the page at 85 mm and 7 pt") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/c.db";
+    {
+        db::Database d(db_path, db::OpenMode::create, db::Durability::normal);
+        test::SyntheticCampaign c;
+        c.samples = 300;
+        c.repeats = 2;
+        c.noise_rel = 0.01;
+        REQUIRE(c.write(d) > 20);
+    }
+    auto out = dir + "/report";
+    // One grain: its D/d spans less than a decade (the axes that had no labels at all).
+    auto rep = run({bin(), "report", "--db", db_path, "--out", out, "--grain", "glass-2.10"});
+    INFO(rep.err);
+    REQUIRE(rep.exit_code == 0);
+    std::vector<std::string> figures;
+    for (const auto& e : fs::directory_iterator(out))
+        if (e.path().extension() == ".svg") figures.push_back(e.path().string());
+    REQUIRE(figures.size() >= 4);
+    for (const auto& svg : figures) {
+        INFO(svg);
+        auto [page, texts] = read_svg(svg);
+        // 85 mm wide: a point is page width / 241 (85 mm = 241 pt).
+        const double pt = page.first / (85 / 25.4 * 72);
+        int numbers_low = 0, numbers_left = 0;
+        std::map<long, int> on_baseline, right_edge;
+        for (const auto& t : texts) {
+            INFO("'" << t.text << "' from (" << t.x0 << ", " << t.y0 << ") to (" << t.x1 << ", "
+                     << t.y1 << "), size " << t.size << ", page " << page.first << " x "
+                     << page.second);
+            CHECK(t.size >= 7 * pt);
+            // The string's box (its baseline, and a size above it) on the page.
+            for (double up : {0.0, t.size})
+                for (auto [x, y] : {std::pair{t.x0, t.y0}, std::pair{t.x1, t.y1}}) {
+                    CHECK(x + up * t.up_x >= -0.5);
+                    CHECK(x + up * t.up_x <= page.first + 0.5);
+                    CHECK(y + up * t.up_y >= -0.5);
+                    CHECK(y + up * t.up_y <= page.second + 0.5);
+                }
+            // A number on a horizontal baseline: a tick label.
+            if (is_number(t.text) && std::abs(t.y1 - t.y0) < 1e-6) {
+                ++on_baseline[std::lround(t.y0)];  // the x axis's share a baseline
+                ++right_edge[std::lround(t.x1)];   // the y axis's end at the axis
+            }
+        }
+        for (const auto& [y, n] : on_baseline) numbers_low = std::max(numbers_low, n);
+        for (const auto& [x, n] : right_edge) numbers_left = std::max(numbers_left, n);
+        CHECK(numbers_low >= 2);
+        CHECK(numbers_left >= 2);
+    }
+    if (const char* keep = std::getenv("SILOFLUX_KEEP_REPORT")) fs::copy(out, keep);
     fs::remove_all(dir);
 }
