@@ -9,6 +9,11 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <optional>
+#include <tuple>
+
+#include <nlohmann/json.hpp>
+#include "db/analyses.hpp"
 
 namespace siloflux::report {
 
@@ -99,6 +104,61 @@ std::vector<Tick> axis_ticks(double w0, double w1, bool log) {
         best = half;
     }
     return best;
+}
+
+// The inset: linear axes in the lower right of the plot, text a tenth smaller (7.2 pt).
+void draw_inset(const PlotSpec& s, double left_mm, double right_frac, double bottom_mm,
+                double page_h_mm) {
+    const double x0f = left_mm / page_w_mm, w = right_frac - x0f;
+    const double plot_h = 50 / page_h_mm, y0f = bottom_mm / page_h_mm;
+    double x0 = std::numeric_limits<double>::infinity(), x1 = -x0, y0 = x0, y1 = -x0;
+    for (const auto& ser : s.inset)
+        for (std::size_t i = 0; i < ser.x.size(); ++i)
+            if (std::isfinite(ser.x[i]) && std::isfinite(ser.y[i])) {
+                x0 = std::min(x0, ser.x[i]), x1 = std::max(x1, ser.x[i]);
+                y0 = std::min(y0, ser.y[i]), y1 = std::max(y1, ser.y[i]);
+            }
+    if (!(x1 > x0) || !(y1 > y0)) return;
+    plschr(0.9 * char_mm * scale, 1.0);
+    plvpor(x0f + 0.55 * w, x0f + 0.97 * w, y0f + 0.16 * plot_h, y0f + 0.5 * plot_h);
+    const double px = 0.03 * (x1 - x0), py = 0.06 * (y1 - y0);
+    plwind(x0 - px, x1 + px, y0 - py, y1 + py);
+    const auto xt = linear_ticks(x0 - px, x1 + px, false),
+               yt = linear_ticks(y0 - py, y1 + py, false);
+    plcol0(1);
+    plwidth(line_px);
+    plbox("bcst", xt.size() >= 2 ? xt[1].w - xt[0].w : 0, 2, "bcst",
+          yt.size() >= 2 ? yt[1].w - yt[0].w : 0, 2);
+    // Every other label: the inset is a third of the plot's width.
+    for (std::size_t i = 0; i < xt.size(); i += 2)
+        plmtex("b", 1.4, (xt[i].w - x0 + px) / (x1 - x0 + 2 * px), 0.5, xt[i].text.c_str());
+    for (std::size_t i = 0; i < yt.size(); i += 2)
+        plmtex("lv", 0.5, (yt[i].w - y0 + py) / (y1 - y0 + 2 * py), 1.0, yt[i].text.c_str());
+    plmtex("b", 2.7, 0.5, 0.5, s.inset_xlabel.c_str());
+    plmtex("t", 0.5, 0.02, 0.0, s.inset_ylabel.c_str());
+    for (const auto& ser : s.inset) {
+        std::vector<PLFLT> x(ser.x.begin(), ser.x.end()), y(ser.y.begin(), ser.y.end());
+        plcol0(1 + (ser.color % (palette_size - 1)));
+        if (ser.style == PlotSeries::Style::points) {
+            if (!x.empty()) plstring(static_cast<PLINT>(x.size()), x.data(), y.data(), ".");
+        } else {
+            plwidth(series_px);
+            if (x.size() >= 2) plline(static_cast<PLINT>(x.size()), x.data(), y.data());
+            plwidth(line_px);
+        }
+    }
+    plschr(char_mm * scale, 1.0);
+}
+
+PlotSpec plot_spec(std::string title, std::string xlabel, std::string ylabel, bool log_x,
+                   bool log_y) {
+    PlotSpec p;
+    p.title = std::move(title);
+    p.xlabel = std::move(xlabel);
+    p.ylabel = std::move(ylabel);
+    p.log_x = log_x;
+    p.log_y = log_y;
+    return p;
 }
 
 int legend_entries(const PlotSpec& s) {
@@ -213,6 +273,7 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
             syms.push_back("#(728)");
         }
     }
+    if (!s.inset.empty()) draw_inset(s, left_mm, 1 - right_mm / page_w_mm, bottom_mm, page_h_mm);
     if (!text.empty()) {
         PLFLT w = 0, h = 0;
         std::vector<PLINT> tcol(text.size(), 1);
@@ -232,6 +293,67 @@ std::vector<double> logspace(double a, double b, int n) {
     std::vector<double> v;
     for (int i = 0; i < n; ++i) v.push_back(a * std::pow(b / a, static_cast<double>(i) / (n - 1)));
     return v;
+}
+
+// A group's DEM aperture fields, from its simulated trials' records (method dem): the mean and
+// standard error over the trials of <u_z>_A / sqrt(gD), u_c / sqrt(gD) and <phi>_A.
+struct DemGroup {
+    std::string grain;
+    double D_m = 0, ratio = 0;
+    double uz = 0, uz_se = 0, uc = 0, uc_se = 0, phi = 0, phi_se = 0;
+    int n = 0;
+};
+
+std::pair<double, double> mean_se(const std::vector<double>& v) {
+    double m = 0, ss = 0;
+    for (double x : v) m += x;
+    m /= static_cast<double>(v.size());
+    for (double x : v) ss += (x - m) * (x - m);
+    const double n = static_cast<double>(v.size());
+    return {m, v.size() > 1 ? std::sqrt(ss / (n - 1) / n) : 0.0};
+}
+
+std::vector<DemGroup> dem_groups(db::Database& db, const analysis::CampaignResult& r) {
+    std::vector<DemGroup> out;
+    for (const auto& g : r.groups) {
+        std::vector<double> uz, uc, phi;
+        for (auto id : g.trial_ids) {
+            std::optional<nlohmann::json> rec;
+            for (const auto& a : db::trial_analysis_records(db, id))
+                if (a.method == "dem") rec = nlohmann::json::parse(a.results_json, nullptr, false);
+            if (!rec || !rec->is_object() || !rec->contains("aperture")) continue;
+            const auto& ap = (*rec)["aperture"];
+            auto num = [&](const char* k) {
+                return ap.contains(k) && ap[k].is_number() ? ap[k].get<double>() : NAN;
+            };
+            // <u_z>_A: the phase average (S.III's <v>), as the paper plots it.
+            const double u = num("u_phase_A_over_sqrt_gD"), c = num("u_centre_over_sqrt_gD"),
+                         p = num("phi_A");
+            if (!std::isfinite(u) || !std::isfinite(p)) continue;
+            uz.push_back(u);
+            phi.push_back(p);
+            if (std::isfinite(c)) uc.push_back(c);
+        }
+        if (uz.empty()) continue;
+        DemGroup d;
+        d.grain = g.grain;
+        d.D_m = g.D_m;
+        d.ratio = g.ratio();
+        d.n = static_cast<int>(uz.size());
+        std::tie(d.uz, d.uz_se) = mean_se(uz);
+        std::tie(d.phi, d.phi_se) = mean_se(phi);
+        if (!uc.empty())
+            std::tie(d.uc, d.uc_se) = mean_se(uc);
+        else
+            d.uc = d.uc_se = NAN;
+        out.push_back(d);
+    }
+    return out;
+}
+
+bool is_dem_group(const std::vector<DemGroup>& dem, const analysis::Group& g) {
+    return std::any_of(dem.begin(), dem.end(),
+                       [&](const DemGroup& d) { return d.grain == g.grain && d.D_m == g.D_m; });
 }
 
 }  // namespace
@@ -304,14 +426,11 @@ ReportFiles write_report(db::Database& db, const pipeline::CampaignRun& run, con
                 }
                 series.push_back(line);
             }
-            PlotSpec p{fmt::format("trial {} ({}, {})", a.trial.id,
-                                   a.trial.grain.empty() ? "-" : a.trial.grain,
-                                   a.trial.aperture.empty() ? "-" : a.trial.aperture),
-                       "t (s)",
-                       "M (kg)",
-                       false,
-                       false,
-                       series};
+            auto p = plot_spec(fmt::format("trial {} ({}, {})", a.trial.id,
+                                           a.trial.grain.empty() ? "-" : a.trial.grain,
+                                           a.trial.aperture.empty() ? "-" : a.trial.aperture),
+                               "t (s)", "M (kg)", false, false);
+            p.series = series;
             auto base = (fs::path(dir) / fmt::format("trial-{}", a.trial.id)).string();
             write_plot(p, base);
             add(base, true);
@@ -343,7 +462,7 @@ ReportFiles write_report(db::Database& db, const pipeline::CampaignRun& run, con
         }
     };
     {
-        PlotSpec p{"Mass flux", "D (mm)", "Q (kg/s)", true, true, {}};
+        auto p = plot_spec("Mass flux", "D (mm)", "Q (kg/s)", true, true);
         double Dmin = 1e9, Dmax = 0, rho = 0;
         per_grain(
             p, [](const analysis::Group& g) { return g.D_m * 1000; },
@@ -364,7 +483,34 @@ ReportFiles write_report(db::Database& db, const pipeline::CampaignRun& run, con
             ff.y.push_back(analysis::free_fall_flux_kg_s(D, rho, r.phi_ff.value));
         }
         p.series.push_back(ff);
-        auto base = (fs::path(dir) / "flux_vs_D").string();
+        // The inset: M(t) of the trial nearest D = 20 mm, its window's line over it.
+        const pipeline::TrialAnalysis* pick = nullptr;
+        for (const auto& a : run.trials)
+            if (a.flux.ok && a.trial.D_mm &&
+                (!pick || std::abs(*a.trial.D_mm - 20) < std::abs(*pick->trial.D_mm - 20)))
+                pick = &a;
+        if (pick) {
+            auto smp = db::load_samples(db, pick->trial.id);
+            PlotSeries m, fit;
+            m.color = 7;
+            for (std::size_t i = 0; i < smp.t_s.size();
+                 i += std::max<std::size_t>(1, smp.t_s.size() / 400)) {
+                m.x.push_back(smp.t_s[i]);
+                m.y.push_back(pipeline::sample_grams(smp.value[i], smp.unit(i), pick->trial.id,
+                                                     static_cast<std::int64_t>(i)) /
+                              1000.0);
+            }
+            fit.color = 2;
+            for (const auto& g : pick->flux.segments)
+                for (double t : {g.t0_s, g.t1_s}) {
+                    fit.x.push_back(t);
+                    fit.y.push_back(g.intercept_kg + pick->flux.Q_kg_s * t);
+                }
+            p.inset = {m, fit};
+            p.inset_xlabel = "t (s)";
+            p.inset_ylabel = fmt::format("M (kg), D = {:g} mm", *pick->trial.D_mm);
+        }
+        auto base = (fs::path(dir) / "fig2_flux_vs_D").string();
         write_plot(p, base);
         add(base, true);
     }
@@ -373,66 +519,172 @@ ReportFiles write_report(db::Database& db, const pipeline::CampaignRun& run, con
         xmin = std::min(xmin, g.ratio()), xmax = std::max(xmax, g.ratio());
     // Fig. 3c: <phi>_A vs D/d, with phi_ff.
     {
-        PlotSpec p{"<phi>_A = Q / (A rho_g sqrt(gD))", "D/d", "<phi>_A", true, false, {}};
+        auto p = plot_spec("<phi>_A = Q / (A rho_g sqrt(gD))", "D/d", "<phi>_A", true, false);
         per_grain(
             p, [](const analysis::Group& g) { return g.ratio(); },
             [](const analysis::Group& g) {
                 return std::pair{g.phi_A, g.phi_A_se};
             });
         PlotSeries ff;
-        ff.label = fmt::format("phi_ff = {:.3f} ({})", r.phi_ff.value, r.phi_ff.method);
+        ff.label = fmt::format("phi_ff = {:.3f}", r.phi_ff.value);
         ff.color = 0;
         ff.style = PlotSeries::Style::dashed;
         ff.x = {xmin, xmax};
         ff.y = {r.phi_ff.value, r.phi_ff.value};
         p.series.push_back(ff);
-        auto base = (fs::path(dir) / "phi_vs_ratio").string();
+        auto base = (fs::path(dir) / "fig3c_phi_vs_ratio").string();
         write_plot(p, base);
         add(base, true);
     }
-    // Figs. 4 and S7: F vs D/d with the fitted laws, and the published ones dashed.
-    {
-        PlotSpec p{"F = Q / Q_ff", "D/d", "F", true, false, {}};
-        PlotSeries pts;
-        pts.label = "trials (group means)";
-        pts.color = 1;
-        pts.style = PlotSeries::Style::points;
-        for (const auto& g : r.groups) {
-            pts.x.push_back(g.ratio());
-            pts.y.push_back(g.F);
-            pts.y_lo.push_back(g.F - g.F_se);
-            pts.y_hi.push_back(g.F + g.F_se);
+    // The DEM's aperture fields, group by group (the simulated trials' records).
+    const auto dem = dem_groups(db, r);
+    auto dem_series = [&](PlotSpec& p, auto y_of, const std::string& suffix, int color0,
+                          PlotSeries::Style style) {
+        for (std::size_t k = 0; k < grains.size(); ++k) {
+            PlotSeries s;
+            s.label = grains[k] + suffix;
+            s.color = static_cast<int>(k) + color0;
+            s.style = style;
+            for (const auto& g : dem) {
+                if (g.grain != grains[k]) continue;
+                auto [y, se] = y_of(g);
+                s.x.push_back(g.ratio);
+                s.y.push_back(y);
+                s.y_lo.push_back(y - se);
+                s.y_hi.push_back(y + se);
+            }
+            if (!s.x.empty()) p.series.push_back(s);
         }
-        p.series.push_back(pts);
-        auto xs = logspace(std::max(1.05, xmin * 0.9), xmax * 1.1, 120);
-        analysis::FluxPoint ref{0, 1e-3, r.groups.front().rho_kg_m3, r.phi_b, 0, 0};
-        int color = 2;
+    };
+    auto line_of = [&](const std::string& label, int color, PlotSeries::Style style, auto f) {
+        PlotSeries s;
+        s.label = label;
+        s.color = color;
+        s.style = style;
+        for (double x : logspace(std::max(1.05, xmin * 0.9), xmax * 1.1, 120)) {
+            s.x.push_back(x);
+            s.y.push_back(f(x));
+        }
+        return s;
+    };
+    if (!dem.empty()) {
+        // Fig. 3a: <u_z>_A / sqrt(gD) from the DEM, with 1 - (D/d)^beta (S.V, beta = -0.63).
+        {
+            auto p = plot_spec("DEM: mean velocity at the aperture", "D/d", "<u_z>_A / sqrt(gD)",
+                               true, false);
+            dem_series(
+                p,
+                [](const DemGroup& g) {
+                    return std::pair{g.uz, g.uz_se};
+                },
+                "", 1, PlotSeries::Style::points);
+            p.series.push_back(line_of("1 - (D/d)^-0.63 (S.V)", 0, PlotSeries::Style::dashed,
+                                       [](double x) { return 1 - std::pow(x, -0.63); }));
+            auto base = (fs::path(dir) / "fig3a_uz_vs_ratio").string();
+            write_plot(p, base);
+            add(base, true);
+        }
+        // Fig. S3: u_c and <u_z>_A over sqrt(gD), with the free-fall centre value 5/4.
+        {
+            auto p =
+                plot_spec("DEM: centre and mean velocities", "D/d", "u / sqrt(gD)", true, false);
+            dem_series(
+                p,
+                [](const DemGroup& g) {
+                    return std::pair{g.uc, g.uc_se};
+                },
+                ", u_c", 1, PlotSeries::Style::points);
+            dem_series(
+                p,
+                [](const DemGroup& g) {
+                    return std::pair{g.uz, g.uz_se};
+                },
+                ", <u_z>_A", 1 + static_cast<int>(grains.size()), PlotSeries::Style::points);
+            p.series.push_back(line_of("u_c = (5/4) sqrt(gD) (free fall)", 0,
+                                       PlotSeries::Style::dashed, [](double) { return 1.25; }));
+            auto base = (fs::path(dir) / "figS3_uc_uz_vs_ratio").string();
+            write_plot(p, base);
+            add(base, true);
+        }
+    }
+    // Fig. S4: <phi>_A from the DEM's fields beside the experiments' by mass conservation.
+    {
+        auto p = plot_spec("<phi>_A: DEM and experiments", "D/d", "<phi>_A", true, false);
+        dem_series(
+            p,
+            [](const DemGroup& g) {
+                return std::pair{g.phi, g.phi_se};
+            },
+            " (DEM fields)", 1, PlotSeries::Style::points);
+        PlotSeries exp;
+        exp.label = "experiments (mass conservation)";
+        exp.color = 1 + static_cast<int>(grains.size());
+        exp.style = PlotSeries::Style::points;
+        for (const auto& g : r.groups) {
+            if (is_dem_group(dem, g)) continue;
+            exp.x.push_back(g.ratio());
+            exp.y.push_back(g.phi_A);
+            exp.y_lo.push_back(g.phi_A - g.phi_A_se);
+            exp.y_hi.push_back(g.phi_A + g.phi_A_se);
+        }
+        if (!exp.x.empty()) p.series.push_back(exp);
+        p.series.push_back(line_of(fmt::format("phi_ff = {:.3f}", r.phi_ff.value), 0,
+                                   PlotSeries::Style::dashed,
+                                   [&](double) { return r.phi_ff.value; }));
+        if (p.series.size() > 1) {
+            auto base = (fs::path(dir) / "figS4_phi_vs_ratio").string();
+            write_plot(p, base);
+            add(base, true);
+        }
+    }
+    // Figs. 4 and S7: F vs D/d with the laws (fitted solid, published dashed). Fig. 4: the
+    // exponential and Beverloo; Fig. S7: every law, experiments and simulations apart.
+    analysis::FluxPoint ref{0, 1e-3, r.groups.front().rho_kg_m3, r.phi_b, 0, 0};
+    auto law_line = [&](analysis::Law law, const std::vector<double>& params,
+                        const std::string& label, int color, PlotSeries::Style style) {
+        return line_of(label, color, style, [&, law](double x) {
+            auto at = ref;
+            at.D_m = x * at.d_m;
+            return analysis::law_F(law, params, at, r.phi_ff.value);
+        });
+    };
+    for (bool all_laws : {false, true}) {
+        auto p = plot_spec("F = Q / Q_ff", "D/d", "F", true, false);
+        for (bool simulated : {false, true}) {
+            PlotSeries pts;
+            pts.label = simulated ? "simulations" : "experiments";
+            pts.color = simulated ? 2 : 1;
+            pts.style = PlotSeries::Style::points;
+            for (const auto& g : r.groups) {
+                if (is_dem_group(dem, g) != simulated) continue;
+                pts.x.push_back(g.ratio());
+                pts.y.push_back(g.F);
+                pts.y_lo.push_back(g.F - g.F_se);
+                pts.y_hi.push_back(g.F + g.F_se);
+            }
+            if (!pts.x.empty()) p.series.push_back(pts);
+        }
+        int color = 3;
         for (const auto& f : r.fits) {
             if (!f.ok) continue;
-            PlotSeries s;
-            s.color = color++;
-            s.label = fmt::format("{}, fitted (RMSE {:.3f})", f.name, f.rmse);
-            for (double x : xs) {
-                ref.D_m = x * ref.d_m;
-                s.x.push_back(x);
-                s.y.push_back(analysis::law_F(f.law, f.params, ref, r.phi_ff.value));
-            }
-            p.series.push_back(s);
+            if (!all_laws && f.law != analysis::Law::exponential &&
+                f.law != analysis::Law::beverloo)
+                continue;
+            p.series.push_back(law_line(f.law, f.params,
+                                        fmt::format("{}, fitted (RMSE {:.3f})", f.name, f.rmse),
+                                        color++, PlotSeries::Style::line));
         }
         int pub_color = 7;
         for (const auto& pub : r.published) {
-            PlotSeries s;
-            s.color = pub.law == analysis::Law::exponential ? 0 : pub_color++;
-            s.style = PlotSeries::Style::dashed;
-            s.label = fmt::format("{}, published (RMSE {:.3f})", pub.name, pub.rmse);
-            for (double x : xs) {
-                ref.D_m = x * ref.d_m;
-                s.x.push_back(x);
-                s.y.push_back(analysis::law_F(pub.law, pub.params, ref, r.phi_ff.value));
-            }
-            p.series.push_back(s);
+            if (!all_laws && pub.law != analysis::Law::exponential &&
+                pub.law != analysis::Law::beverloo)
+                continue;
+            p.series.push_back(law_line(
+                pub.law, pub.params, fmt::format("{}, published (RMSE {:.3f})", pub.name, pub.rmse),
+                pub.law == analysis::Law::exponential ? 0 : pub_color++,
+                PlotSeries::Style::dashed));
         }
-        auto base = (fs::path(dir) / "F_vs_ratio").string();
+        auto base = (fs::path(dir) / (all_laws ? "figS7_F_vs_ratio" : "fig4_F_vs_ratio")).string();
         write_plot(p, base);
         add(base, true);
     }

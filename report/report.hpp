@@ -1,5 +1,8 @@
-// Figures (PLplot, PNG and SVG) and parameter tables for a campaign: the paper's Fig. 2 inset
-// per trial, Fig. 2 (Q vs D), Fig. 3c (<phi>_A vs D/d), Figs. 4 and S7 (F vs D/d with the laws).
+// Figures (PLplot, PNG and SVG) and parameter tables for a campaign, each figure named after the
+// paper's figure it reproduces: fig2 (Q vs D with Q_ff, an M(t) inset), fig3a (<u_z>_A/sqrt(gD)
+// from the DEM), fig3c (<phi>_A by mass conservation), fig4 (F with the exponential and
+// Beverloo), figS3 (u_c and <u_z>_A from the DEM), figS4 (<phi>_A, DEM and experiments), figS7
+// (F of experiments and simulations with every law), and M(t) per trial (the Fig. 2 inset).
 #pragma once
 
 #include <string>
@@ -21,6 +24,9 @@ struct PlotSpec {
     std::string title, xlabel, ylabel;
     bool log_x = false, log_y = false;
     std::vector<PlotSeries> series;
+    // An inset in the plot's lower right (linear axes; its series are not in the legend).
+    std::vector<PlotSeries> inset;
+    std::string inset_xlabel, inset_ylabel;
 };
 
 // Writes PATH.png and PATH.svg. Throws std::runtime_error naming the file.

@@ -8,6 +8,7 @@
 #include <fstream>
 #include <map>
 
+#include "db/analyses.hpp"
 #include "process.hpp"
 #include "synthetic_campaign.hpp"
 
@@ -100,7 +101,8 @@ TEST_CASE("analyze --campaign and report on a synthetic campaign") {
     auto rep = run({bin(), "report", "--db", db_path, "--out", out, "--grain", "glass-1.15"});
     INFO(rep.err);
     REQUIRE(rep.exit_code == 0);
-    for (const char* f : {"flux_vs_D", "phi_vs_ratio", "F_vs_ratio"}) {
+    for (const char* f :
+         {"fig2_flux_vs_D", "fig3c_phi_vs_ratio", "fig4_F_vs_ratio", "figS7_F_vs_ratio"}) {
         auto png = out + "/" + f + ".png", svg = out + "/" + f + ".svg";
         REQUIRE(fs::exists(png));
         CHECK(head(png, 8) == "\x89PNG\r\n\x1a\n");
@@ -329,16 +331,44 @@ TEST_CASE("report: every figure's axes carry numbers, its text fits the page at 
         c.repeats = 2;
         c.noise_rel = 0.01;
         REQUIRE(c.write(d) > 20);
+        // The glass-1.15 trials as simulated ones: a DEM record each, with aperture fields
+        // near the paper's (S.V: <u_z>_A / sqrt(gD) = 1 - (D/d)^-0.63; u_c 1.25 x that).
+        SQLite::Statement q(d.sql(),
+                            "SELECT t.id, a.D_mm / g.d_mm FROM trials t JOIN grains g ON "
+                            "g.id = t.grain_id JOIN apertures a ON a.id = t.aperture_id WHERE "
+                            "g.name = 'glass-1.15'");
+        int simulated = 0;
+        while (q.executeStep()) {
+            const double x = q.getColumn(1).getDouble(), u = 1 - std::pow(x, -0.63);
+            nlohmann::json res = {{"aperture",
+                                   {{"u_phase_A_over_sqrt_gD", u},
+                                    {"u_centre_over_sqrt_gD", 1.25 * u},
+                                    {"phi_A", 0.56 * (1 - std::exp(-x / 13)) / u}}}};
+            db::store_analysis_record(d, {0, db::AnalysisScope::trial, q.getColumn(0).getInt64(),
+                                          "dem", "1", "{}", res.dump(), ""});
+            ++simulated;
+        }
+        REQUIRE(simulated > 10);
     }
-    auto out = dir + "/report";
-    // One grain: its D/d spans less than a decade (the axes that had no labels at all).
-    auto rep = run({bin(), "report", "--db", db_path, "--out", out, "--grain", "glass-2.10"});
+    // One grain, whose D/d spans less than a decade (the axes that had no labels at all); then
+    // every grain, glass-1.15's groups as simulations, for the DEM's figures.
+    REQUIRE(run({bin(), "report", "--db", db_path, "--out", dir + "/one", "--grain", "glass-2.10"})
+                .exit_code == 0);
+    auto rep = run({bin(), "report", "--db", db_path, "--out", dir + "/all", "--no-trials"});
     INFO(rep.err);
     REQUIRE(rep.exit_code == 0);
+    for (const char* f :
+         {"fig2_flux_vs_D", "fig3a_uz_vs_ratio", "fig3c_phi_vs_ratio", "fig4_F_vs_ratio",
+          "figS3_uc_uz_vs_ratio", "figS4_phi_vs_ratio", "figS7_F_vs_ratio"}) {
+        INFO(f);
+        CHECK(fs::exists(dir + "/all/" + f + ".svg"));
+        CHECK(fs::exists(dir + "/all/" + f + ".png"));
+    }
     std::vector<std::string> figures;
-    for (const auto& e : fs::directory_iterator(out))
-        if (e.path().extension() == ".svg") figures.push_back(e.path().string());
-    REQUIRE(figures.size() >= 4);
+    for (const char* sub : {"/one", "/all"})
+        for (const auto& e : fs::directory_iterator(dir + sub))
+            if (e.path().extension() == ".svg") figures.push_back(e.path().string());
+    REQUIRE(figures.size() >= 14);
     for (const auto& svg : figures) {
         INFO(svg);
         auto [page, texts] = read_svg(svg);
@@ -370,6 +400,8 @@ TEST_CASE("report: every figure's axes carry numbers, its text fits the page at 
         CHECK(numbers_low >= 2);
         CHECK(numbers_left >= 2);
     }
-    if (const char* keep = std::getenv("SILOFLUX_KEEP_REPORT")) fs::copy(out, keep);
+    // SILOFLUX_KEEP_REPORT=DIR keeps the figures for a look.
+    if (const char* keep = std::getenv("SILOFLUX_KEEP_REPORT"))
+        fs::copy(dir, keep, fs::copy_options::recursive);
     fs::remove_all(dir);
 }
