@@ -8,6 +8,7 @@
 
 #include "apps/cli.hpp"
 #include "pipeline/dem_runner.hpp"
+#include "report/report.hpp"
 
 namespace siloflux::app {
 
@@ -82,7 +83,11 @@ void write_out(const std::string& out, const pipeline::DemRun& run) {
         if (!csv.flush() || !js.flush())
             throw std::runtime_error(fmt::format("cannot write into {}", tmp.string()));
     }
-    for (const char* name : {"mass_out.csv", "run.json"}) {
+    // Pictures of the grains in a slice through the axis: the opening, mid-discharge, the end.
+    std::vector<std::string> names = {"mass_out.csv", "run.json"};
+    for (const auto& f : report::write_slices(run, tmp.string()))
+        names.push_back(fs::path(f).filename().string());
+    for (const auto& name : names) {
         fs::rename(tmp / name, dir / name, ec);
         if (ec)
             throw std::runtime_error(
@@ -159,7 +164,9 @@ void register_dem_command(CLI::App& app, Action& action) {
                                   "fill a silo (grains rained in, or packed in at once: --fill), "
                                   "open the aperture, discharge; print Q");
     add_dem_options(r, a->dem);
-    r->add_option("--out", a->out, "folder for mass_out.csv (t_s,mass_out_kg) and run.json");
+    r->add_option("--out", a->out,
+                  "folder for mass_out.csv (t_s,mass_out_kg), run.json and PNG pictures of a "
+                  "slice through the axis (slice_opening, slice_mid, slice_end)");
     r->add_flag("--json", a->json, "print JSON");
     r->add_flag("--quiet", a->quiet, "no progress bar");
     r->callback([a, &action] { action = [a] { return run_dem_command(*a); }; });

@@ -285,11 +285,27 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     };
     GrainDump dump(a.dump_dir, a.dump_hz);
     dump.frame(silo, 0.0);  // the opening
+    auto slice = [&](const char* name, double t) {
+        DemSlice sl{name, t, {}, {}, {}, {}};
+        std::vector<sim::dem::Vec3> x, v;
+        std::vector<double> r;
+        silo.snapshot(x, v, r);
+        for (std::size_t i = 0; i < x.size(); ++i)
+            if (std::abs(x[i].y) < r[i]) {
+                sl.x.push_back(x[i].x);
+                sl.z.push_back(x[i].z);
+                sl.r.push_back(std::sqrt(r[i] * r[i] - x[i].y * x[i].y));
+                sl.speed.push_back(std::sqrt(v[i].x * v[i].x + v[i].y * v[i].y + v[i].z * v[i].z));
+            }
+        run.slices.push_back(std::move(sl));
+    };
+    slice("opening", 0.0);
     auto samples = silo.discharge(
         a.discharge_s, a.rate_hz,
         [&](double t, double m) {
             if (stop.load()) throw std::runtime_error("interrupted during the discharge");
             dump.frame(silo, t);
+            if (run.slices.size() == 1 && t >= 0.5 * a.discharge_s) slice("mid", t);
             if (!bar || std::fmod(t, 0.05) > 1.0 / a.rate_hz) return;
             double w = elapsed() - fill_wall;
             double rate = static_cast<double>(silo.particle_steps() - fill_ps) / std::max(w, 1e-9);
@@ -304,6 +320,7 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         snapshot, a.snapshot_hz);
     if (bar) fmt::print(stderr, "\n");
     const double wall = elapsed();
+    slice("end", samples.empty() ? a.discharge_s : samples.back().t_s);
 
     // Q over the steady interval (S.III): 0.5-2.5 kg discharged when the run is big enough,
     // else from 0.3 s after the opening to the end.
@@ -389,6 +406,20 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     run.q = q;
     run.window = w;
     run.dump_frames = dump.frames();
+    nlohmann::json slices = nlohmann::json::array();
+    for (const auto& sl : run.slices) {
+        double reach = 0, low = 0;
+        for (std::size_t i = 0; i < sl.x.size(); ++i) {
+            reach = std::max(reach, std::abs(sl.x[i]) + sl.r[i]);
+            low = i ? std::min(low, sl.z[i] - sl.r[i]) : sl.z[i] - sl.r[i];
+        }
+        slices.push_back({{"name", sl.name},
+                          {"t_s", sl.t_s},
+                          {"grains", sl.x.size()},
+                          {"max_abs_x_plus_r_m", reach},
+                          {"min_z_minus_r_m", low}});
+    }
+    j["slices"] = slices;
     if (!a.dump_dir.empty())
         j["dump"] = {
             {"dir", a.dump_dir}, {"frames", dump.frames()}, {"collection", dump_collection_name}};

@@ -38,6 +38,14 @@ struct DemArgs {
     sim::dem::SiloConfig config() const;  // validated; throws BadInput
 };
 
+// A thin vertical slice through the silo's axis, for a picture: the grains that cross the plane
+// y = 0, each as its section there (a disc of radius sqrt(r^2 - y^2)), with its speed.
+struct DemSlice {
+    std::string name;  // opening, mid, end
+    double t_s = 0;    // since the opening
+    std::vector<double> x, z, r, speed;
+};
+
 struct DemRun {
     sim::dem::SiloConfig config;
     std::vector<sim::dem::Silo::Sample> samples;  // M_out(t), t = 0 at the opening
@@ -45,8 +53,9 @@ struct DemRun {
     double fill_kg = 0;  // the grains in the silo at the opening
     analysis::FluxResult q;
     analysis::WindowConfig window;
-    nlohmann::json json;  // everything `dem run --json` prints
-    int dump_frames = 0;  // frames written into args.dump_dir
+    nlohmann::json json;           // everything `dem run --json` prints
+    int dump_frames = 0;           // frames written into args.dump_dir
+    std::vector<DemSlice> slices;  // at the opening, mid-discharge and the end
 };
 
 inline constexpr const char* dump_collection_name = "grains.pvd";

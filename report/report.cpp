@@ -356,7 +356,102 @@ bool is_dem_group(const std::vector<DemGroup>& dem, const analysis::Group& g) {
                        [&](const DemGroup& d) { return d.grain == g.grain && d.D_m == g.D_m; });
 }
 
+void draw_slice(const pipeline::DemSlice& sl, const sim::dem::SiloConfig& c, double vmax,
+                double z_top, const std::string& file) {
+    // In mm: the silo from wall to wall, from below the exit plane to the top of the fill.
+    const double R = 500 * c.silo_d_m, D2 = 500 * c.D_m, d = 1000 * c.d_m;
+    const double zx = 1000 * c.exit_z(), x0 = -R - 0.5 * d, x1 = R + 0.5 * d, z0 = zx - d,
+                 z1 = 1000 * z_top + d;
+    const double left_mm = 4.5 * char_mm, bar_mm = 24, top_mm = 3 + 1.8 * char_mm,
+                 bottom_mm = 4.5 * char_mm;
+    const double plot_w = page_w_mm - left_mm - bar_mm;
+    const double plot_h = std::min(170.0, plot_w * (z1 - z0) / (x1 - x0));
+    const double page_h_mm = top_mm + plot_h + bottom_mm;
+    plsdev("pngcairo");
+    plsfnam(file.c_str());
+    plspage(0, 0, static_cast<PLINT>(page_w_px),
+            static_cast<PLINT>(std::lround(page_h_mm * px_per_mm)), 0, 0);
+    for (int i = 0; i < palette_size; ++i) plscol0(i, palette[i].r, palette[i].g, palette[i].b);
+    plscolbg(255, 255, 255);
+    // Speed from slow (blue) to fast (red) through pale yellow.
+    const PLFLT pos[] = {0, 0.5, 1}, red[] = {0.15, 0.95, 0.75}, green[] = {0.25, 0.85, 0.1},
+                blue[] = {0.7, 0.45, 0.1};
+    plscmap1n(64);
+    plscmap1l(1, 3, pos, red, green, blue, nullptr);
+    plinit();
+    pladv(0);
+    plschr(char_mm * scale, 1.0);
+    plwidth(line_px);
+    // Equal scales on both axes: the silo's true shape.
+    plvpas(left_mm / page_w_mm, 1 - bar_mm / page_w_mm, bottom_mm / page_h_mm,
+           1 - top_mm / page_h_mm, (z1 - z0) / (x1 - x0));
+    plwind(x0, x1, z0, z1);
+    const auto xt = linear_ticks(x0, x1, false), zt = linear_ticks(z0, z1, false);
+    plcol0(1);
+    plbox("bcst", xt.size() >= 2 ? xt[1].w - xt[0].w : 0, 2, "bcst",
+          zt.size() >= 2 ? zt[1].w - zt[0].w : 0, 2);
+    for (const auto& t : xt) plmtex("b", 1.5, (t.w - x0) / (x1 - x0), 0.5, t.text.c_str());
+    for (const auto& t : zt) plmtex("lv", 0.6, (t.w - z0) / (z1 - z0), 1.0, t.text.c_str());
+    plmtex("b", 3.1, 0.5, 0.5, "x (mm), slice y = 0");
+    plmtex("l", 3.6, 0.5, 0.5, "z (mm)");
+    plmtex("t", 1.0, 0.5, 0.5,
+           fmt::format("t = {:.2f} s after the opening ({})", sl.t_s, sl.name).c_str());
+    for (std::size_t i = 0; i < sl.x.size(); ++i) {
+        plcol1(vmax > 0 ? std::clamp(sl.speed[i] / vmax, 0.0, 1.0) : 0.0);
+        const double rr = 1000 * sl.r[i];
+        plarc(1000 * sl.x[i], 1000 * sl.z[i], rr, rr, 0, 360, 0, 1);
+    }
+    // The walls, the plate with its aperture (thick), the exit plane (dashed).
+    plcol0(1);
+    plwidth(2 * series_px);
+    pljoin(-R, 0, -R, z1);
+    pljoin(R, 0, R, z1);
+    pljoin(-R, 0, -D2, 0);
+    pljoin(D2, 0, R, 0);
+    plwidth(line_px);
+    pllsty(2);
+    pljoin(-R, zx, R, zx);
+    pllsty(1);
+    // The colour bar, to the right: 64 shades from 0 to vmax, labelled in m/s.
+    const double bx0 = 1 - (bar_mm - 3) / page_w_mm, bx1 = bx0 + 3.5 / page_w_mm;
+    plvpor(bx0, bx1, bottom_mm / page_h_mm, 1 - top_mm / page_h_mm);
+    const double vtop = vmax > 0 ? vmax : 1;
+    plwind(0, 1, 0, vtop);
+    for (int k = 0; k < 64; ++k) {
+        PLFLT bxs[] = {0, 1, 1, 0};
+        PLFLT bys[] = {vtop * k / 64, vtop * k / 64, vtop * (k + 1) / 64, vtop * (k + 1) / 64};
+        plcol1((k + 0.5) / 64);
+        plfill(4, bxs, bys);
+    }
+    plcol0(1);
+    plbox("bc", 0, 0, "bc", 0, 0);
+    for (const auto& t : linear_ticks(0, vtop, false))
+        plmtex("rv", 0.5, t.w / vtop, 0.0, t.text.c_str());
+    plmtex("r", 4.8, 0.5, 0.5, "speed (m/s)");
+    plend1();
+}
+
 }  // namespace
+
+std::vector<std::string> write_slices(const pipeline::DemRun& run, const std::string& dir) {
+    std::error_code ec;
+    fs::create_directories(dir, ec);
+    double vmax = 0, z_top = 0;
+    for (const auto& sl : run.slices)
+        for (std::size_t i = 0; i < sl.x.size(); ++i) {
+            vmax = std::max(vmax, sl.speed[i]);
+            z_top = std::max(z_top, sl.z[i] + sl.r[i]);
+        }
+    std::vector<std::string> out;
+    for (const auto& sl : run.slices) {
+        auto file = (fs::path(dir) / fmt::format("slice_{}.png", sl.name)).string();
+        draw_slice(sl, run.config, vmax, z_top, file);
+        if (!fs::exists(file, ec) || fs::file_size(file, ec) == 0)
+            throw std::runtime_error(fmt::format("PLplot did not write {}", file));
+        out.push_back(file);
+    }
+    return out;
+}
 
 void write_plot(const PlotSpec& spec, const std::string& base) {
     // The SVG from PLplot's own driver: its text stays text (cairo's draws glyphs as paths), so

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "pipeline/campaign_analysis.hpp"
+#include "pipeline/dem_runner.hpp"
 
 namespace siloflux::report {
 
@@ -31,6 +32,12 @@ struct PlotSpec {
 
 // Writes PATH.png and PATH.svg. Throws std::runtime_error naming the file.
 void write_plot(const PlotSpec& spec, const std::string& path_without_extension);
+
+// PNG pictures of a DEM run's slices through the axis (pipeline::DemSlice): each grain's section
+// as a disc coloured by speed (one scale for all the run's pictures, its bar in m/s), the walls,
+// the base plate with its aperture and the exit plane. Writes DIR/slice_<name>.png; returns the
+// paths. Throws std::runtime_error naming a file it could not write.
+std::vector<std::string> write_slices(const pipeline::DemRun& run, const std::string& dir);
 
 struct ReportFiles {
     std::vector<std::string> written;

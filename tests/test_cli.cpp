@@ -449,6 +449,29 @@ TEST_CASE("dem run: a small silo through the CLI, its files and JSON, bad values
     std::getline(csv, header);
     CHECK(header == "t_s,mass_out_kg");
     CHECK(fs::exists(dir + "/run/run.json"));
+    // The slices through the axis: the opening, mid-discharge, the end; each a PNG. At the
+    // opening every grain in the slice is inside the silo (the walls at 12 mm) and above the
+    // plate (a contact's overlap: under 2 % of d); fewer remain at the end than at the opening
+    // (grains are recycled onto the top, so the slice holds about as many: a fifth either way).
+    REQUIRE(j["slices"].size() == 3);
+    CHECK(j["slices"][0]["name"] == "opening");
+    CHECK(j["slices"][1]["t_s"].get<double>() == Approx(0.2).margin(0.006));
+    CHECK(j["slices"][2]["name"] == "end");
+    const int at_open = j["slices"][0]["grains"];
+    CHECK(at_open > 20);
+    CHECK(j["slices"][0]["max_abs_x_plus_r_m"].get<double>() < 0.012 + 0.02 * 0.002);
+    CHECK(j["slices"][0]["min_z_minus_r_m"].get<double>() > -0.02 * 0.002);
+    CHECK(j["slices"][2]["grains"].get<int>() == Approx(at_open).epsilon(0.2));
+    for (const char* name : {"opening", "mid", "end"}) {
+        auto png = dir + "/run/slice_" + std::string(name) + ".png";
+        INFO(png);
+        REQUIRE(fs::exists(png));
+        std::ifstream f(png, std::ios::binary);
+        std::string magic(8, '\0');
+        f.read(magic.data(), 8);
+        CHECK(magic == "\x89PNG\r\n\x1a\n");
+        CHECK(fs::file_size(png) > 20000);  // discs, walls, a colour bar: not an empty page
+    }
     // A run without a flow (10 grains leave less than the threshold of 0.5 g) says so, exits 1,
     // and leaves the earlier run's files in --out as they were.
     {
