@@ -41,7 +41,9 @@ else
   # 650 s this stage took with them) and the CLI's `dem run`. They run no code that the DEM tests
   # kept here do not: the fills (a small packed one), the threads' ranges and crossing pairs, the
   # team shrinking and growing, the sort and its histories. The benchmarks' option test needs the
-  # benchmarks, which are not built here.
+  # benchmarks, which are not built here. The LIGGGHTS campaign's round trip spends its time in
+  # LIGGGHTS (not instrumented) and the mini-DEM's campaign (run by test_sim_campaign here); the
+  # export and import code it runs is run here by the campaign's bad-input test and the fake runs.
   ctest --output-on-failure --parallel "$(nproc)" --timeout 1200 \
-    -E "rained-in|a packed fill:|same seed|sorted in either|simulate:|dem run|bench_options"
+    -E "rained-in|a packed fill:|same seed|sorted in either|simulate:|dem run|bench_options|run by run-local.sh"
 fi

@@ -470,7 +470,7 @@ TEST_CASE("liggghts campaign: bad flags and files named, unfinished and failed c
     CHECK(r.out.find("| ERROR: Lost atoms") != std::string::npos);
     CHECK(r.out.find("glass2-D10-r1                unfinished   not started") != std::string::npos);
     // A case marked done whose M(t) is damaged: named, the other cases still dealt with.
-    std::ofstream(out + "/cases/glass2-D10-r1/done");
+    { std::ofstream done(out + "/cases/glass2-D10-r1/done"); }
     std::ofstream(out + "/cases/glass2-D10-r1/mass.txt") << "56100 0.0041\n56287 lots\n";
     r = run({bin(), "liggghts", "import", out, "--db", db});
     CHECK(r.exit_code == 1);
