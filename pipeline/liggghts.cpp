@@ -40,6 +40,18 @@ nlohmann::json read_json_file(const std::string& path, const char* what) {
     }
 }
 
+void move_into_place(const std::filesystem::path& tmp, const std::filesystem::path& target) {
+    if (fs::exists(target)) {
+        for (const auto& e : fs::directory_iterator(tmp)) {
+            fs::remove_all(target / e.path().filename());
+            fs::rename(e.path(), target / e.path().filename());
+        }
+        fs::remove_all(tmp);
+    } else {
+        fs::rename(tmp, target);
+    }
+}
+
 void write_deck(const sim::liggghts::Deck& deck, const std::string& dir, bool force) {
     std::error_code ec;
     if (fs::exists(dir, ec) && !fs::is_empty(dir, ec) && !force)
@@ -64,15 +76,7 @@ void write_deck(const sim::liggghts::Deck& deck, const std::string& dir, bool fo
             throw std::runtime_error(
                 fmt::format("cannot write {}", (tmp / sim::liggghts::manifest_name).string()));
         m.close();
-        if (fs::exists(target)) {
-            for (const auto& e : fs::directory_iterator(tmp)) {
-                fs::remove_all(target / e.path().filename());
-                fs::rename(e.path(), target / e.path().filename());
-            }
-            fs::remove_all(tmp);
-        } else {
-            fs::rename(tmp, target);
-        }
+        move_into_place(tmp, target);
     } catch (...) {
         fs::remove_all(tmp, ec);
         throw;

@@ -5,6 +5,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <filesystem>
 #include <string>
 
 #include "pipeline/dem_runner.hpp"
@@ -19,6 +20,10 @@ sim::liggghts::Deck make_liggghts_deck(const DemArgs& args, double fill_s);
 // Writes `deck` into `dir` through a sibling folder moved into place: never a half-written deck.
 // A folder that exists and is not empty is refused (BadInput) unless `force`.
 void write_deck(const sim::liggghts::Deck& deck, const std::string& dir, bool force);
+
+// Puts the files of the finished folder `tmp` into `target`: the folder itself when `target`
+// does not exist, else file by file over what is there (a --force export).
+void move_into_place(const std::filesystem::path& tmp, const std::filesystem::path& target);
 
 // A JSON file (a scenario, a manifest); throws BadInput naming it and `what` it should be.
 nlohmann::json read_json_file(const std::string& path, const char* what);

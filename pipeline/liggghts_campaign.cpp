@@ -271,15 +271,7 @@ std::vector<ExportedCase> export_liggghts_campaign(const SimCampaign& c,
         write_file(tmp / campaign_cases_list, list, false);
         write_file(tmp / run_local_name, script_text(run_local_script, c, o, out.size()), true);
         write_file(tmp / sbatch_name, script_text(sbatch_script, c, o, out.size()), true);
-        if (fs::exists(target)) {
-            for (const auto& e : fs::directory_iterator(tmp)) {
-                fs::remove_all(target / e.path().filename());
-                fs::rename(e.path(), target / e.path().filename());
-            }
-            fs::remove_all(tmp);
-        } else {
-            fs::rename(tmp, target);
-        }
+        move_into_place(tmp, target);
     } catch (...) {
         fs::remove_all(tmp, ec);
         throw;
