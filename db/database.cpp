@@ -21,7 +21,7 @@
 namespace siloflux::db {
 
 namespace schema {
-extern const std::array<std::string_view, 3> migrations;
+extern const std::array<std::string_view, 4> migrations;
 }
 
 namespace fs = std::filesystem;

@@ -5,9 +5,9 @@
 
 namespace siloflux::db::schema {
 
-extern const std::array<std::string_view, 3> migrations;
+extern const std::array<std::string_view, 4> migrations;
 
-const std::array<std::string_view, 3> migrations{
+const std::array<std::string_view, 4> migrations{
     // 0 -> 1: catalog, trial documents (start, samples, raw lines, events, stop), recorder
     // heartbeats, exclusions and analysis records.
     R"sql(
@@ -146,6 +146,22 @@ CREATE TABLE deleted_trials (
     id          INTEGER PRIMARY KEY,
     uid         TEXT NOT NULL,
     deleted_utc TEXT NOT NULL
+);
+)sql",
+    // 3 -> 4: pictures stored with a trial (a simulated run's slices through the axis), shown
+    // on the dashboard's trial page.
+    R"sql(
+CREATE TABLE trial_pictures (
+    trial_id    INTEGER NOT NULL REFERENCES trials(id) ON DELETE CASCADE,
+    name        TEXT NOT NULL CHECK (name GLOB '[a-z0-9]*' AND name NOT GLOB '*[^a-z0-9_-]*'),
+    caption     TEXT NOT NULL,
+    t_s         REAL,
+    mime        TEXT NOT NULL CHECK (mime IN ('image/png')),
+    width_px    INTEGER NOT NULL CHECK (width_px > 0),
+    height_px   INTEGER NOT NULL CHECK (height_px > 0),
+    data        BLOB NOT NULL,
+    created_utc TEXT NOT NULL,
+    PRIMARY KEY (trial_id, name)
 );
 )sql",
 };

@@ -714,8 +714,8 @@ void delete_trial(Database& db, std::int64_t id) {
     if (t.status == "recording")
         throw BadInput(fmt::format("trial {} is being recorded; end it first", t.id));
     SQLite::Transaction tx(db.sql(), SQLite::TransactionBehavior::IMMEDIATE);
-    for (const char* table :
-         {"samples", "raw_lines", "events", "trial_stops", "recorders", "exclusions", "analyses"}) {
+    for (const char* table : {"samples", "raw_lines", "events", "trial_stops", "recorders",
+                              "exclusions", "analyses", "trial_pictures"}) {
         SQLite::Statement st(db.sql(), fmt::format("DELETE FROM {} WHERE trial_id = ?", table));
         st.bind(1, t.id);
         st.exec();

@@ -11,6 +11,7 @@
 
 #include "db/catalog.hpp"
 #include "db/database.hpp"
+#include "db/pictures.hpp"
 #include "db/trials.hpp"
 
 using namespace siloflux;
@@ -236,7 +237,8 @@ TEST_CASE("a file of the first schema (v1) with data is upgraded to the current 
         // Back to what the first release wrote: no plan table, none of the copies' columns,
         // user_version 1.
         d.sql().exec(
-            "DROP TABLE plan; DROP TABLE deleted_trials; DROP INDEX trials_copy_of; "
+            "DROP TABLE trial_pictures; DROP TABLE plan; DROP TABLE deleted_trials; DROP INDEX "
+            "trials_copy_of; "
             "ALTER TABLE trials DROP COLUMN copy_kind; ALTER TABLE trials DROP COLUMN "
             "copy_of_uid; ALTER TABLE trials DROP COLUMN time_scale; PRAGMA user_version=1;");
     }
@@ -244,6 +246,7 @@ TEST_CASE("a file of the first schema (v1) with data is upgraded to the current 
     CHECK(d.schema_version() == db::Database::current_schema_version());
     CHECK(d.sql().tableExists("plan"));
     CHECK(d.sql().tableExists("deleted_trials"));
+    CHECK(d.sql().tableExists("trial_pictures"));
     CHECK(db::find_trial(d, "1").status == "complete");  // read with the new columns
     CHECK(count(d, "SELECT count(*) FROM samples") == 1);
     CHECK(count(d, "SELECT count(*) FROM grains") == 5);
@@ -361,4 +364,89 @@ TEST_CASE("rigs registering the same balance and catalog rows at once all get th
     CHECK(count(d, "SELECT count(*) FROM grains") == 100);
     // An entry of that name with other values is returned as it is: the caller compares.
     CHECK(db::ensure_grain(d, {0, "sim-1", "DEM", 3.0, {}, 2500.0, {}}).d_mm == 2.0);
+}
+
+namespace {
+// The start of a PNG as the PNG specification lays it out (signature, then the IHDR chunk's
+// length, type, width and height), and some bytes after it: enough for what the database reads
+// of a picture. The real ones, drawn by the report, are tested in test_serve.cpp.
+std::string png_head(std::uint32_t w, std::uint32_t h, const std::string& tail = "rest") {
+    std::string s = "\x89PNG\r\n\x1a\n";
+    s += std::string("\0\0\0\x0d", 4) + "IHDR";
+    for (auto v : {w, h})
+        for (int sh = 24; sh >= 0; sh -= 8) s += static_cast<char>((v >> sh) & 0xffU);
+    s += std::string("\x08\x02\0\0\0", 5) + "CRC!" + tail;
+    return s;
+}
+}  // namespace
+
+TEST_CASE("a trial's pictures: stored all or none, listed in order, read back byte for byte") {
+    db::Database d(":memory:", db::OpenMode::create);
+    db::TrialWriter w(d, {});
+    w.finish({db::TrialStatus::complete, "", 0, 0});
+    const auto id = w.id();
+    CHECK(db::list_trial_pictures(d, id).empty());
+    const std::string a = png_head(1004, 700, std::string("\0\x01\xff", 3)), b = png_head(300, 20);
+    db::store_trial_pictures(d, id,
+                             {{"slice_opening", "at the opening", 0.0, a},
+                              {"slice-end", "at the end", std::nullopt, b}});
+    auto list = db::list_trial_pictures(d, id);
+    REQUIRE(list.size() == 2);
+    CHECK(list[0].name == "slice_opening");
+    CHECK(list[0].caption == "at the opening");
+    CHECK(list[0].t_s == 0.0);
+    CHECK(list[0].width_px == 1004);
+    CHECK(list[0].height_px == 700);
+    CHECK(list[0].png.empty());  // the list carries no bytes
+    CHECK(list[1].name == "slice-end");
+    CHECK_FALSE(list[1].t_s.has_value());
+    CHECK(list[1].width_px == 300);
+    auto one = db::load_trial_picture(d, id, "slice_opening");
+    REQUIRE(one.has_value());
+    CHECK(one->png == a);  // with its NUL and 0xff bytes
+    CHECK_FALSE(db::load_trial_picture(d, id, "slice_mid").has_value());
+    CHECK(db::trial_pictures_bytes(d, id) == static_cast<std::int64_t>(a.size() + b.size()));
+
+    // Refused, naming what is wrong, and nothing of the batch stored: a bad name, bytes that are
+    // not a PNG, a name already stored, an unknown trial.
+    auto refused = [&](const std::vector<db::TrialPicture>& pics, std::int64_t trial,
+                       const std::string& says) {
+        try {
+            db::store_trial_pictures(d, trial, pics);
+            FAIL("stored: " << says);
+        } catch (const db::BadInput& e) {
+            CHECK_THAT(e.what(), Catch::Contains(says));
+        }
+        CHECK(db::list_trial_pictures(d, id).size() == 2);
+    };
+    refused({{"fine", "", 1.0, b}, {"Slice Mid", "", 1.0, b}}, id, "not 'Slice Mid'");
+    refused({{"fine", "", 1.0, b}, {"_x", "", 1.0, b}}, id, "not '_x'");
+    refused({{"fine", "", 1.0, b}, {"mid", "", 1.0, "GIF89a...................................."}},
+            id, "picture mid of trial 1 is not a PNG");
+    refused({{"fine", "", 1.0, b}, {"slice-end", "", 1.0, b}}, id,
+            "already has a picture named slice-end");
+    refused({{"fine", "", 1.0, b}}, 99, "no trial 99");
+    CHECK_FALSE(db::load_trial_picture(d, id, "fine").has_value());
+
+    // Deleting the trial deletes its pictures.
+    db::delete_trial(d, id);
+    CHECK(count(d, "SELECT count(*) FROM trial_pictures") == 0);
+}
+
+TEST_CASE("a file of schema v3 with a trial is upgraded: the pictures' table added, data kept") {
+    TempDir tmp;
+    auto path = tmp.file("v3.db");
+    {
+        db::Database d(path, db::OpenMode::create);
+        db::TrialWriter w(d, {});
+        w.add_sample({0, 0.0, 0.0, 1.0, "g", true, "x"});
+        w.finish({db::TrialStatus::complete, "", 1, 0});
+        d.sql().exec("DROP TABLE trial_pictures; PRAGMA user_version=3;");
+    }
+    db::Database d(path, db::OpenMode::existing);
+    CHECK(d.schema_version() == db::Database::current_schema_version());
+    CHECK(db::list_trial_pictures(d, 1).empty());
+    db::store_trial_pictures(d, 1, {{"p", "", std::nullopt, png_head(2, 2)}});
+    CHECK(db::list_trial_pictures(d, 1).size() == 1);
+    CHECK(count(d, "SELECT count(*) FROM samples") == 1);
 }
