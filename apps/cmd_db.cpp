@@ -96,6 +96,10 @@ int run_trials_show(const TrialsShowArgs& a) {
     for (const auto& e : events)
         fmt::print("  event    {:>8}  {}  {}\n", e.t_s ? fmt::format("{:.2f} s", *e.t_s) : "-",
                    e.kind, e.note);
+    for (const auto& p : j["pictures"])
+        fmt::print("  picture  {} ({} x {} px): {}\n", p["name"].get<std::string>(),
+                   p["width_px"].get<int>(), p["height_px"].get<int>(),
+                   p["caption"].get<std::string>());
     return exit_ok;
 }
 

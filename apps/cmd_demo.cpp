@@ -64,6 +64,8 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
     o.interrupt = &interrupted;
     o.interrupt_reason = interrupt_reason;
     o.jobs = a.jobs;
+    // Each case's slices through the axis, stored with its trial for the dashboard.
+    o.pictures = [](const pipeline::DemRun& run) { return report::slice_pictures(run); };
     bool all_ok = true;
     o.on_case = [&](const pipeline::CampaignOutcome& oc) {
         if (oc.state == "done-before") {
@@ -215,8 +217,9 @@ int run_demo(const DemoArgs& a) {
     if (!a.no_dem && run_dem_campaign(a, database) != exit_ok) return exit_failure;
     fmt::print(
         "\nthe trials are in {}: try `build/bin/siloflux trials list --db {}` and "
-        "`build/bin/siloflux analyze --db {} --campaign`\n",
-        a.db, a.db, a.db);
+        "`build/bin/siloflux analyze --db {} --campaign`; `build/bin/siloflux serve --db {}` "
+        "shows them in a browser (a DEM trial's page with its pictures of the grains)\n",
+        a.db, a.db, a.db, a.db);
     return exit_ok;
 }
 

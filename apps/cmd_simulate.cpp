@@ -13,6 +13,7 @@
 #include "pipeline/campaign_analysis.hpp"
 #include "pipeline/sim_campaign.hpp"
 #include "pipeline/simulation.hpp"
+#include "report/report.hpp"
 
 namespace siloflux::app {
 
@@ -22,7 +23,21 @@ struct SimulateCommand {
     pipeline::SimulateArgs args;
     std::string campaign;
     int jobs = 0;
+    bool no_pictures = false;
 };
+
+// The pictures stored with each trial: the report's slices through the axis at the opening,
+// mid-discharge and the end (about 0.3 MB a trial), unless --no-pictures.
+pipeline::PictureMaker picture_maker(const SimulateCommand& s) {
+    if (s.no_pictures) return {};
+    return [](const pipeline::DemRun& run) { return report::slice_pictures(run); };
+}
+
+void warn_pictures(const nlohmann::json& out, const std::string& trial) {
+    if (out.contains("pictures_error"))
+        fmt::print(stderr, "warning: {}: no pictures stored: {}\n", trial,
+                   out["pictures_error"].get<std::string>());
+}
 
 nlohmann::json read_scenario(const std::string& path) {
     std::ifstream f(path);
@@ -121,7 +136,8 @@ int run_one(SimulateCommand& s, CLI::App* cmd) {
     if (!a.quiet)
         fmt::print(stderr, "simulating {} grains through D = {} mm ...\n", cfg.grains, a.dem.D_mm);
     auto run = pipeline::run_dem(a.dem, !a.quiet, interrupted);
-    auto out = pipeline::record_simulated_trial(prepared, run, interrupted);
+    auto out = pipeline::record_simulated_trial(prepared, run, interrupted, picture_maker(s));
+    warn_pictures(out, fmt::format("trial {}", out["trial_id"].get<long>()));
     if (out["status"] != "complete") {
         fmt::print(stderr, "trial {} ended {}: {}\n", out["trial_id"].get<long>(),
                    out["status"].get<std::string>(), out["reason"].get<std::string>());
@@ -141,7 +157,7 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
         std::string name = opt->get_name();
         if (opt->count() == 0) continue;
         if (name == "--campaign" || name == "--db" || name == "--jobs" || name == "--transport" ||
-            name == "--json" || name == "--quiet")
+            name == "--json" || name == "--quiet" || name == "--no-pictures")
             continue;
         throw UsageError(
             fmt::format("{} does not go with --campaign: a campaign's settings are in its file "
@@ -160,6 +176,7 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
     o.command = command_line;
     o.interrupt = &interrupted;
     o.interrupt_reason = interrupt_reason;
+    o.pictures = picture_maker(s);
     const std::size_t total =
         c.grains.size() * c.apertures_mm.size() * static_cast<std::size_t>(c.repeats);
     if (!s.args.quiet && !s.args.json) {
@@ -172,6 +189,7 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
     std::size_t n = 0;
     o.on_case = [&](const pipeline::CampaignOutcome& oc) {
         ++n;
+        warn_pictures(oc.result, oc.c.key);
         if (s.args.quiet || s.args.json) return;
         if (oc.state == "done-before") {
             fmt::print("{:<24} {:>6} {:>6.2f}   done before\n", oc.c.key,
@@ -267,6 +285,9 @@ void register_simulate_command(CLI::App& app, Action& action) {
     c->add_option("--noise-g", a->noise_g, "balance: reading noise, g")->capture_default_str();
     c->add_flag("--json", a->json, "print JSON");
     c->add_flag("--quiet", a->quiet, "no progress output");
+    c->add_flag("--no-pictures", s->no_pictures,
+                "store no pictures with the trial (by default: three slices through the axis, "
+                "shown on the dashboard's trial page; about 0.3 MB a trial)");
     c->callback([s, c, &action] {
         action = [s, c] {
             if (!s->campaign.empty()) {

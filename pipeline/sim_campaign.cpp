@@ -258,7 +258,7 @@ std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const Campai
                 auto prepared = prepare_simulated_trial(args);
                 auto run = run_dem(args.dem, false, stop);
                 std::lock_guard lock(record_mutex);
-                oc.result = record_simulated_trial(prepared, run, stop);
+                oc.result = record_simulated_trial(prepared, run, stop, o.pictures);
                 if (oc.result["status"] != "complete") {
                     oc.message =
                         fmt::format("trial {} ended {}: {}", oc.result["trial_id"].get<long>(),

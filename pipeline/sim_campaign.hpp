@@ -59,6 +59,8 @@ struct CampaignRunOptions {
     // Set (SIGINT, SIGTERM) to end the campaign: no case starts after it, a recording ends.
     const std::atomic<bool>* interrupt = nullptr;
     InterruptReason interrupt_reason = unexplained_interrupt;
+    // Draws the pictures stored with each case's trial (record_simulated_trial); empty: none.
+    PictureMaker pictures;
     // Called (one at a time) as each case ends, in the order they end.
     std::function<void(const CampaignOutcome&)> on_case;
 };

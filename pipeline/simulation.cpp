@@ -118,7 +118,8 @@ PreparedTrial prepare_simulated_trial(const SimulateArgs& a) {
 }
 
 nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run,
-                                      const std::atomic<bool>& interrupt) {
+                                      const std::atomic<bool>& interrupt,
+                                      const PictureMaker& pictures) {
     const SimulateArgs& a = p.args;
     auto bm = balance_model(a, run.config);
     std::vector<double> t, m;
@@ -187,6 +188,20 @@ nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run,
     }
     out["dem_flux_same_interval_kg_s"] =
         dem_same ? nlohmann::json(*dem_same) : nlohmann::json(nullptr);
+    // Pictures of the grains for the dashboard, before the DEM's record: that record marks a
+    // campaign's case done, so a run killed in between records the case again, pictures and
+    // all. A picture that cannot be drawn or stored costs the trial nothing: it is said, and
+    // the trial is kept as recorded.
+    out["pictures"] = nlohmann::json::array();
+    if (pictures && !run.slices.empty()) {
+        try {
+            auto made = pictures(run);
+            db::store_trial_pictures(d, r.trial_id, made);
+            for (const auto& pic : made) out["pictures"].push_back(pic.name);
+        } catch (const std::exception& e) {
+            out["pictures_error"] = e.what();
+        }
+    }
     // The DEM's own results (its Q, the aperture fields), stored with the trial.
     nlohmann::json res = run.json;
     res["dem_flux_same_interval_kg_s"] = out["dem_flux_same_interval_kg_s"];

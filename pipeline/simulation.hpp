@@ -10,6 +10,7 @@
 #include <functional>
 #include <string>
 
+#include "db/pictures.hpp"
 #include "db/trials.hpp"
 #include "pipeline/acquisition.hpp"
 #include "pipeline/dem_runner.hpp"
@@ -54,11 +55,17 @@ void resolve_run_catalog(const std::string& db_path, const DemArgs& run, const s
 // Checks every value and the catalog names against `args.db`; throws BadInput.
 PreparedTrial prepare_simulated_trial(const SimulateArgs& args);
 
+// Draws a run's pictures to store with its trial (the report's slices through the axis: the
+// pipeline does not draw). Empty: no pictures.
+using PictureMaker = std::function<std::vector<db::TrialPicture>(const DemRun&)>;
+
 // Records `run` through the simulated balance into the database, analyses it and stores the
-// DEM's own results with it. Returns what `simulate --json` prints; "status" says whether the
-// trial completed and "ok" whether a flux was found.
-// `interrupt` ends the recording 'aborted'.
+// DEM's own results with it, and the pictures `pictures` draws of it. Returns what
+// `simulate --json` prints; "status" says whether the trial completed, "ok" whether a flux was
+// found, "pictures" the names stored (or "pictures_error" why none could be: the trial and its
+// analysis are kept). `interrupt` ends the recording 'aborted'.
 nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run,
-                                      const std::atomic<bool>& interrupt);
+                                      const std::atomic<bool>& interrupt,
+                                      const PictureMaker& pictures = {});
 
 }  // namespace siloflux::pipeline

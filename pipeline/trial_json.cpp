@@ -1,5 +1,7 @@
 #include "pipeline/trial_json.hpp"
 
+#include "db/pictures.hpp"
+
 namespace siloflux::pipeline {
 
 nlohmann::json opt_json(const std::optional<double>& v) {
@@ -52,6 +54,14 @@ nlohmann::json trial_detail_json(db::Database& d, const db::TrialSummary& t) {
     j["drop_height_mm"] = opt_json(start.drop_height_mm);
     j["temperature_c"] = opt_json(start.temperature_c);
     j["humidity_pct"] = opt_json(start.humidity_pct);
+    nlohmann::json pics = nlohmann::json::array();
+    for (const auto& p : db::list_trial_pictures(d, t.id))
+        pics.push_back({{"name", p.name},
+                        {"caption", p.caption},
+                        {"t_s", opt_json(p.t_s)},
+                        {"width_px", p.width_px},
+                        {"height_px", p.height_px}});
+    j["pictures"] = pics;
     return j;
 }
 

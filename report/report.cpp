@@ -9,7 +9,10 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <mutex>
 #include <optional>
+#include <random>
+#include <sstream>
 #include <tuple>
 
 #include <nlohmann/json.hpp>
@@ -20,6 +23,10 @@ namespace siloflux::report {
 namespace fs = std::filesystem;
 
 namespace {
+
+// PLplot keeps its streams in global state: one figure is drawn at a time (a campaign's cases
+// store their pictures from several threads).
+std::mutex plplot_mutex;
 
 // Palette for colour map 0: white background (PLplot's default is black), black axes.
 struct Rgb {
@@ -174,6 +181,7 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
     const double top_mm = s.title.empty() ? 3 : 3 + 1.8 * char_mm;
     const double plot_mm = 50, under_mm = 4.2 * char_mm;  // tick labels and the axis title
     const double page_h_mm = top_mm + plot_mm + under_mm + legend_mm + 1;
+    std::lock_guard lock(plplot_mutex);
     plsdev(device);
     plsfnam(file.c_str());
     plspage(0, 0, static_cast<PLINT>(page_w_px),
@@ -367,6 +375,7 @@ void draw_slice(const pipeline::DemSlice& sl, const sim::dem::SiloConfig& c, dou
     const double plot_w = page_w_mm - left_mm - bar_mm;
     const double plot_h = std::min(170.0, plot_w * (z1 - z0) / (x1 - x0));
     const double page_h_mm = top_mm + plot_h + bottom_mm;
+    std::lock_guard lock(plplot_mutex);
     plsdev("pngcairo");
     plsfnam(file.c_str());
     plspage(0, 0, static_cast<PLINT>(page_w_px),
@@ -449,6 +458,39 @@ std::vector<std::string> write_slices(const pipeline::DemRun& run, const std::st
         if (!fs::exists(file, ec) || fs::file_size(file, ec) == 0)
             throw std::runtime_error(fmt::format("PLplot did not write {}", file));
         out.push_back(file);
+    }
+    return out;
+}
+
+std::vector<db::TrialPicture> slice_pictures(const pipeline::DemRun& run) {
+    std::random_device rd;
+    const auto dir = fs::temp_directory_path() / fmt::format("siloflux-slices-{:x}", rd());
+    struct Remove {
+        fs::path p;
+        ~Remove() {
+            std::error_code ec;
+            fs::remove_all(p, ec);
+        }
+    } remove{dir};
+    const auto files = write_slices(run, dir.string());
+    std::vector<db::TrialPicture> out;
+    for (std::size_t k = 0; k < files.size(); ++k) {
+        const auto& sl = run.slices[k];
+        std::ifstream f(files[k], std::ios::binary);
+        std::ostringstream bytes;
+        bytes << f.rdbuf();
+        db::TrialPicture p;
+        p.name = "slice_" + sl.name;
+        const std::string when = sl.name == "opening" ? "At the opening"
+                                 : sl.name == "mid"   ? "Mid-discharge"
+                                 : sl.name == "end"   ? "At the end of the run"
+                                                      : sl.name;
+        p.caption = fmt::format(
+            "{} (t = {:.2f} s): the grains in a slice through the axis, coloured by speed", when,
+            sl.t_s);
+        p.t_s = sl.t_s;
+        p.png = bytes.str();
+        out.push_back(std::move(p));
     }
     return out;
 }

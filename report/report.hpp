@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "db/pictures.hpp"
 #include "pipeline/campaign_analysis.hpp"
 #include "pipeline/dem_runner.hpp"
 
@@ -38,6 +39,9 @@ void write_plot(const PlotSpec& spec, const std::string& path_without_extension)
 // the base plate with its aperture and the exit plane. Writes DIR/slice_<name>.png; returns the
 // paths. Throws std::runtime_error naming a file it could not write.
 std::vector<std::string> write_slices(const pipeline::DemRun& run, const std::string& dir);
+// The same pictures as the trial's to store (db::store_trial_pictures): named slice_<name>,
+// captioned, drawn in a temporary folder that is removed again.
+std::vector<db::TrialPicture> slice_pictures(const pipeline::DemRun& run);
 
 struct ReportFiles {
     std::vector<std::string> written;

@@ -7,15 +7,19 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <filesystem>
 #include <optional>
 #include <vector>
 
 #include "daq/memory_stream.hpp"
+#include "db/analyses.hpp"
 #include "db/database.hpp"
+#include "db/pictures.hpp"
 #include "db/trials.hpp"
 #include "pipeline/acquisition.hpp"
+#include "pipeline/simulation.hpp"
 #include "pipeline/trial_analysis.hpp"
 #include "sim/analytic_discharge.hpp"
 
@@ -469,6 +473,67 @@ TEST_CASE(
         CHECK(r.reason == "the flow has ended");
         CHECK(r.recording_s < 5.0 + 3.0 + 1.0);
         CHECK_FALSE(has(kinds, "flow_stopped"));
+    }
+    fs::remove_all(dir);
+}
+
+TEST_CASE("a simulated trial whose pictures cannot be drawn or stored is kept, and says why") {
+    // The DEM's run (250 grains, 1 s: about 2 s on one core), recorded three times: with a
+    // drawer that throws, with one whose second picture is not a PNG (nothing stored: all or
+    // none), and with one that works.
+    auto dir = fs::temp_directory_path() / fs::path("siloflux-pics-" + std::to_string(::getpid()));
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    const std::string db_path = (dir / "t.db").string();
+    { db::Database d(db_path, db::OpenMode::create); }
+    pipeline::SimulateArgs a;
+    a.dem.grains = 250;
+    a.dem.silo_d_mm = 20;
+    a.dem.D_mm = 8;
+    a.dem.discharge_s = 1.0;
+    a.drop_height_mm = 50;
+    a.db = db_path;
+    a.transport = "memory";
+    a.quiet = true;
+    const auto prepared = pipeline::prepare_simulated_trial(a);
+    const std::atomic<bool> never{false};
+    const auto run = pipeline::run_dem(a.dem, false, never);
+    REQUIRE(run.slices.size() == 3);
+    std::string png = "\x89PNG\r\n\x1a\n";
+    png += std::string("\0\0\0\x0d", 4) + "IHDR" + std::string("\0\0\0\x10\0\0\0\x10", 8) +
+           std::string(13, 'x');
+    const std::vector<std::pair<pipeline::PictureMaker, std::string>> makers = {
+        {[](const pipeline::DemRun&) -> std::vector<db::TrialPicture> {
+             throw std::runtime_error("PLplot did not write /tmp/x/slice_mid.png");
+         },
+         "PLplot did not write /tmp/x/slice_mid.png"},
+        {[&](const pipeline::DemRun&) {
+             return std::vector<db::TrialPicture>{{"one", "", 0.0, png}, {"two", "", 0.1, "GIF"}};
+         },
+         "picture two of trial 2 is not a PNG"},
+        {[&](const pipeline::DemRun&) {
+             return std::vector<db::TrialPicture>{{"one", "", 0.0, png}};
+         },
+         ""}};
+    std::int64_t trial = 0;
+    for (const auto& [maker, error] : makers) {
+        auto out = pipeline::record_simulated_trial(prepared, run, never, maker);
+        ++trial;
+        INFO(out.dump());
+        REQUIRE(out["trial_id"] == trial);
+        CHECK(out["status"] == "complete");
+        CHECK(out["ok"] == true);  // the flux analysed and stored whatever the pictures did
+        db::Database d(db_path, db::OpenMode::existing);
+        CHECK(db::trial_analysis_records(d, trial).size() == 2);  // the flux, the DEM's own
+        if (error.empty()) {
+            CHECK_FALSE(out.contains("pictures_error"));
+            CHECK(out["pictures"] == nlohmann::json::array({"one"}));
+            CHECK(db::list_trial_pictures(d, trial).size() == 1);
+        } else {
+            CHECK_THAT(out["pictures_error"].get<std::string>(), Catch::Contains(error));
+            CHECK(out["pictures"].empty());
+            CHECK(db::list_trial_pictures(d, trial).empty());
+        }
     }
     fs::remove_all(dir);
 }

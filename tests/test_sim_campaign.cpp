@@ -98,6 +98,19 @@ TEST_CASE("simulate --campaign: killed mid-way, the same command records only th
     CHECK(seeds ==
           std::set<std::int64_t>{5, 6, 7, 8});  // seed + case index, however the run was cut
     for (const auto& [k, id] : before) CHECK(after[k] == id);
+    // Each case's trial has its three slices through the axis, stored once, whichever run
+    // recorded it (cases run in parallel: the pictures are drawn one at a time).
+    for (const auto& [k, id] : after) {
+        SQLite::Statement p(d.sql(),
+                            "SELECT group_concat(name, ','), min(substr(data, 1, 4) = x'89504e47') "
+                            "FROM (SELECT name, data FROM trial_pictures WHERE trial_id = ? ORDER "
+                            "BY rowid)");
+        p.bind(1, id);
+        REQUIRE(p.executeStep());
+        INFO(k << ": trial " << id);
+        CHECK(p.getColumn(0).getString() == "slice_opening,slice_mid,slice_end");
+        CHECK(p.getColumn(1).getInt() == 1);  // each starts as a PNG does
+    }
     // The killed trial (if the kill caught one recording) reads as interrupted, not as data.
     CHECK(
         d.sql()
