@@ -20,6 +20,7 @@
 
 #include "db/analyses.hpp"
 #include "db/database.hpp"
+#include "db/pictures.hpp"
 #include "db/trials.hpp"
 #include "pipeline/campaign_analysis.hpp"
 #include "pipeline/database.hpp"
@@ -174,6 +175,7 @@ class Api : public http::Handler {
             if (parts.size() == 3 && parts[2] == "samples") return samples(r, id);
             if (parts.size() == 3 && parts[2] == "analyses") return analyses(r, id);
             if (parts.size() == 3 && parts[2] == "live") return live(r, id);
+            if (parts.size() == 4 && parts[2] == "pictures") return picture(r, id, parts[3]);
         }
         return error_response(404, fmt::format("no API at {} (see docs/dashboard.md)", r.path));
     }
@@ -206,6 +208,9 @@ class Api : public http::Handler {
         auto t = summary(id);
         auto& d = database();
         json j = pipeline::trial_detail_json(d, t);
+        for (auto& p : j["pictures"])
+            p["url"] =
+                fmt::format("/api/trials/{}/pictures/{}", t.id, p["name"].get<std::string>());
         if (t.status == "recording") {
             j["analysis"] = {{"ok", false}, {"message", "the trial is being recorded"}};
             return json_response(200, j.dump());
@@ -288,6 +293,22 @@ class Api : public http::Handler {
                                        {"m_g", ms},
                                        {"stable", st}}
                                       .dump());
+    }
+
+    // One stored picture's PNG (no-cache: another database may be served at the same address).
+    Reply picture(const Request& r, std::int64_t id, const std::string& name) {
+        check_known(r, {});
+        auto t = summary(id);
+        auto p = db::load_trial_picture(database(), t.id, name);
+        if (!p) {
+            std::string names;
+            for (const auto& q : db::list_trial_pictures(database(), t.id))
+                names += fmt::format("{}{}", names.empty() ? "" : ", ", q.name);
+            return error_response(404,
+                                  fmt::format("trial {} has no picture '{}' ({})", t.id, name,
+                                              names.empty() ? "it has none" : "it has: " + names));
+        }
+        return Response{200, "image/png", std::move(p->png), "no-cache"};
     }
 
     Reply analyses(const Request& r, std::int64_t id) {

@@ -1,6 +1,8 @@
 // `siloflux serve`: its JSON API against what `trials list` reports, its answers to bad requests,
 // that it never writes, and the live stream of a trial being recorded (latency and a client that
 // never reads). The pages themselves are tested in a browser: tests/web/dashboard.test.mjs.
+#include <SQLiteCpp/Statement.h>
+#include <fmt/format.h>
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
@@ -512,4 +514,99 @@ TEST_CASE(
     std::error_code ec;
     fs::permissions(dir + "/archive", fs::perms::owner_all, fs::perm_options::add, ec);
     fs::remove_all(dir, ec);
+}
+
+TEST_CASE("serve: a simulated trial's pictures of the grains, listed with it and served as PNG") {
+    // `simulate` stores the run's three slices through the axis with its trial (a small run:
+    // 250 grains, 1 s of discharge, on the memory transport: a few seconds); --no-pictures
+    // stores none. The API lists them on the trial and serves each PNG as stored.
+    auto dir = test::temp_dir();
+    auto db = dir + "/t.db";
+    const std::vector<std::string> sim = {bin(),
+                                          "simulate",
+                                          "--db",
+                                          db,
+                                          "--grains",
+                                          "250",
+                                          "--silo-d",
+                                          "20",
+                                          "--D",
+                                          "8",
+                                          "--discharge-s",
+                                          "1",
+                                          "--drop-height-mm",
+                                          "50",
+                                          "--transport",
+                                          "memory",
+                                          "--quiet",
+                                          "--json"};
+    REQUIRE(run({bin(), "catalog", "load-paper", "--db", db}).exit_code == 0);
+    auto with = run(sim, std::chrono::seconds(300));
+    INFO(with.err);
+    REQUIRE(with.exit_code == 0);
+    auto j = json::parse(with.out);
+    CHECK(j["pictures"] == json::array({"slice_opening", "slice_mid", "slice_end"}));
+    auto without_argv = sim;
+    without_argv.emplace_back("--no-pictures");
+    auto without = run(without_argv, std::chrono::seconds(300));
+    REQUIRE(without.exit_code == 0);
+    CHECK(json::parse(without.out)["pictures"].empty());
+    const std::int64_t id = j["trial_id"], bare = json::parse(without.out)["trial_id"];
+
+    // `trials show` names them.
+    auto shown = run({bin(), "trials", "show", std::to_string(id), "--db", db});
+    CHECK_THAT(shown.out, Catch::Contains("picture  slice_mid (1004 x "));
+    CHECK_THAT(shown.out, Catch::Contains("coloured by speed"));
+
+    std::vector<std::pair<std::string, std::string>> stored;  // name, bytes
+    {
+        db::Database d(db, db::OpenMode::existing);
+        SQLite::Statement q(d.sql(),
+                            "SELECT name, data FROM trial_pictures WHERE trial_id = ? ORDER BY "
+                            "rowid");
+        q.bind(1, id);
+        while (q.executeStep()) {
+            const auto c = q.getColumn(1);
+            stored.emplace_back(q.getColumn(0).getString(),
+                                std::string(static_cast<const char*>(c.getBlob()),
+                                            static_cast<std::size_t>(c.getBytes())));
+        }
+    }
+    REQUIRE(stored.size() == 3);
+    const auto db_before = file_bytes(db);
+    Server s({"--db", db});
+    auto t = get_json(s.port, "/api/trials/" + std::to_string(id));
+    REQUIRE(t["pictures"].size() == 3);
+    CHECK(get_json(s.port, "/api/trials/" + std::to_string(bare))["pictures"].empty());
+    double t_prev = -1;
+    for (std::size_t k = 0; k < 3; ++k) {
+        const auto& p = t["pictures"][k];
+        INFO(p.dump());
+        CHECK(p["name"] == stored[k].first);
+        CHECK(p["url"] == fmt::format("/api/trials/{}/pictures/{}", id, stored[k].first));
+        CHECK(p["width_px"] == 1004);            // the report's 85 mm at 300 dpi
+        CHECK(p["t_s"].get<double>() > t_prev);  // the opening, mid-discharge, the end
+        t_prev = p["t_s"].get<double>();
+        auto r = request(s.port, p["url"].get<std::string>());
+        CHECK(r.status == 200);
+        CHECK_THAT(r.headers, Catch::Contains("Content-Type: image/png"));
+        CHECK(r.body == stored[k].second);
+        CHECK(r.body.compare(0, 8, "\x89PNG\r\n\x1a\n") == 0);
+        CHECK(r.body.size() > 20000);  // discs, walls, a colour bar: not an empty page
+        // The height in the list is the PNG's own (IHDR, bytes 20-23, big-endian).
+        std::uint32_t h = 0;
+        for (int b = 20; b < 24; ++b) h = (h << 8U) | static_cast<unsigned char>(r.body[b]);
+        CHECK(p["height_px"] == h);
+    }
+    // An unknown picture names what the trial has; an unknown trial is 404 too.
+    auto none = request(s.port, fmt::format("/api/trials/{}/pictures/slice_middle", id));
+    CHECK(none.status == 404);
+    CHECK_THAT(none.body, Catch::Contains("no picture 'slice_middle'"));
+    CHECK_THAT(none.body, Catch::Contains("slice_opening, slice_mid, slice_end"));
+    CHECK(request(s.port, fmt::format("/api/trials/{}/pictures/slice_mid", bare)).status == 404);
+    CHECK(request(s.port, "/api/trials/999/pictures/slice_mid").status == 404);
+    CHECK(request(s.port, fmt::format("/api/trials/{}/pictures/slice_mid?x=1", id)).status == 400);
+    CHECK(file_bytes(db) == db_before);
+    CHECK(s.proc->terminate() == 0);
+    fs::remove_all(dir);
 }

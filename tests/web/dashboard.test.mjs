@@ -169,6 +169,35 @@ async function main() {
   const stored = JSON.parse(sf("trials", "show", String(liveId), "--json"));
   const shown = await page.evaluate(() => window.siloflux.plots.live.data[0].length);
   ok(shown === stored.samples, `the live view received every stored sample (${shown} of ${stored.samples})`);
+
+  // A simulated trial's pictures of the grains: `simulate` stores three slices through the axis
+  // with the trial (250 grains, 1 s, on the memory transport: a few seconds); its page shows
+  // them, each decoded by the browser at the PNG's size, with discs in colour (speed) on it.
+  const simOut = JSON.parse(execFileSync(bin, ["simulate", "--db", db, "--grains", "250", "--silo-d", "20", "--D", "8",
+    "--discharge-s", "1", "--drop-height-mm", "50", "--transport", "memory", "--quiet", "--json"], { encoding: "utf8" }));
+  await page.goto(`${base}/#/trial/${simOut.trial_id}`);
+  await page.waitForSelector("#pictures figure");
+  await page.waitForFunction(() => [...document.querySelectorAll("#pictures img")].every((i) => i.complete && i.naturalWidth > 0), null, { timeout: 10000 });
+  const pics = await page.evaluate(() => [...document.querySelectorAll("#pictures figure")].map((f) => {
+    const img = f.querySelector("img");
+    const c = document.createElement("canvas");
+    c.width = img.naturalWidth;
+    c.height = img.naturalHeight;
+    const ctx = c.getContext("2d");
+    ctx.drawImage(img, 0, 0);
+    const d = ctx.getImageData(0, 0, c.width, c.height).data;
+    let coloured = 0;
+    for (let k = 0; k < d.length; k += 4) {
+      const hi = Math.max(d[k], d[k + 1], d[k + 2]), lo = Math.min(d[k], d[k + 1], d[k + 2]);
+      if (hi - lo > 60) ++coloured;
+    }
+    return { name: f.dataset.name, w: img.naturalWidth, h: img.naturalHeight, caption: f.querySelector("figcaption").textContent, coloured, shown: img.getBoundingClientRect().width };
+  }));
+  ok(pics.map((p) => p.name).join(",") === "slice_opening,slice_mid,slice_end", `the trial page shows its three slices (${pics.map((p) => p.name)})`);
+  ok(pics.every((p) => p.w === 1004 && p.h > 300 && p.shown > 100), `each decoded at its size and drawn on the page (${pics.map((p) => `${p.w}x${p.h} shown ${Math.round(p.shown)} px`).join("; ")})`);
+  ok(pics.every((p) => p.coloured > 2000), `each has grains in colour on it (${pics.map((p) => p.coloured).join(", ")} coloured pixels)`);
+  ok(pics.every((p) => /\(t = [\d.]+ s\): the grains in a slice/.test(p.caption)), `each is captioned (${pics[1].caption})`);
+  if (shots) await page.locator("#pictures").screenshot({ path: path.join(shots, "dashboard-pictures.png") });
   ok(pageErrors.length === 0, `no script errors (${pageErrors.join("; ")})`);
   console.log(`1..${checks}`);
 }

@@ -123,6 +123,15 @@ function overlay(window, marks, gaps) {
 
 const eventColors = { clog: "#c0392b", flow_resumed: "#27ae60", disconnect: "#8e44ad", reconnect: "#2980b9", aperture_opened: "#e67e22" };
 
+// The pictures stored with the trial (a simulated run's slices through the axis), in the order
+// they were stored, each linked to its full-size PNG.
+function pictures(list) {
+  if (!list || !list.length) return "";
+  return `<h2>Pictures of the grains</h2><div id="pictures" class="pictures">
+    ${list.map((p) => `<figure data-name="${esc(p.name)}"><a href="${esc(p.url)}" target="_blank" rel="noopener"><img src="${esc(p.url)}" alt="${esc(p.caption)}" width="${p.width_px}" height="${p.height_px}"></a>
+      <figcaption>${esc(p.caption)}</figcaption></figure>`).join("")}</div>`;
+}
+
 async function trialPage(id) {
   const [t, s] = await Promise.all([api(`/api/trials/${id}`), api(`/api/trials/${id}/samples?max=6000`)]);
   if (t.status === "recording") return livePage(t, s);
@@ -140,6 +149,7 @@ async function trialPage(id) {
       <dt>window</dt><dd id="window-info">${a.ok ? `${esc(a.window.rule)} rule, t = ${fmt(w[0], 4)} … ${fmt(w[1], 4)} s, M − M<sub>open</sub> = ${fmt(a.window.m0_kg)} … ${fmt(a.window.m1_kg)} kg; opening at ${fmt(a.opening.t_s, 4)} s (${a.opening.marked ? "operator's mark" : "detected"})` : "–"}</dd>
     </dl>
     <div class="plots"><div id="plot-mass" ${w ? `data-t0="${w[0]}" data-t1="${w[1]}"` : ""}></div><div id="plot-resid"></div></div>
+    ${pictures(t.pictures)}
     <h2>Events</h2>
     <table id="events"><thead><tr><th>t (s)</th><th class="text">event</th><th class="text">note</th></tr></thead><tbody>
       ${(t.events || []).map((e) => `<tr><td>${fmt(e.t_s, 5)}</td><td class="text">${esc(e.kind)}</td><td class="text">${esc(e.note)}</td></tr>`).join("")}
