@@ -404,10 +404,15 @@ TEST_CASE(
     CHECK(im.out.find("0 imported, 2 in the database before, 0 unfinished, 0 failed") !=
           std::string::npos);
     // The mini-DEM's run of the same campaign beside it: each engine's cases are its own.
-    auto sim = run({bin(), "simulate", "--campaign", dir + "/c.json", "--db", db, "--quiet"},
-                   std::chrono::seconds(300));
+    auto sim =
+        run({bin(), "simulate", "--campaign", dir + "/c.json", "--db", db, "--quiet", "--json"},
+            std::chrono::seconds(300));
     INFO(sim.err);
-    CHECK(sim.exit_code != 2);
+    REQUIRE(sim.exit_code == 0);  // a case that finds no flux is recorded all the same
+    const auto sj = nlohmann::json::parse(sim.out);
+    CHECK(sj["recorded"] == 2);  // the LIGGGHTS trials of the same cases do not count as done
+    CHECK(sj["done_before"] == 0);
+    CHECK(sj["failed"] == 0);
     im = run({bin(), "liggghts", "import", out, "--db", db});
     CHECK(im.out.find("0 imported, 2 in the database before") != std::string::npos);
     // The mini-DEM's cases ran side by side, each dumping into a folder of its own.
