@@ -13,8 +13,10 @@
 #include <memory>
 
 #include "apps/cli.hpp"
+#include "daq/base64.hpp"
 #include "daq/ohaus_protocol.hpp"
 #include "db/catalog.hpp"
+#include "db/pictures.hpp"
 #include "db/trials.hpp"
 #include "pipeline/campaign_analysis.hpp"
 #include "pipeline/filter_args.hpp"
@@ -167,6 +169,10 @@ int run_export(const ExportArgs& a) {
         j["format"] = "siloflux trial 1";
         j["samples"] = samples;
         j["raw_lines"] = raws;
+        // The pictures' bytes too: they cannot be made again from the samples.
+        for (auto& p : j["pictures"])
+            p["png_base64"] = daq::base64_encode(
+                db::load_trial_picture(d, t.id, p["name"].get<std::string>()).value().png);
         docs.push_back(j);
     }
     if (a.format == "json") text = (a.all ? docs : docs[0]).dump(1) + "\n";

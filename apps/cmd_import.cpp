@@ -18,6 +18,7 @@
 #include "daq/pty.hpp"
 #include "daq/simulated_balance.hpp"
 #include "db/catalog.hpp"
+#include "db/pictures.hpp"
 #include "db/trials.hpp"
 #include "pipeline/acquisition.hpp"
 #include "pipeline/line_recorder.hpp"
@@ -154,11 +155,16 @@ int write_trials(const ImportArgs& a, const std::vector<ImportedTrial>& trials,
             if (reparse_of)  // the same discharge: its operator's marks and the rest
                 copied = pipeline::copy_trial_events(db::load_events(d, reparse_of->id), w, 1.0);
             w.finish({db::TrialStatus::complete, it.format, rec.samples, rec.bad_lines});
+            std::vector<db::TrialPicture> pictures;
+            for (const auto& p : it.pictures)
+                pictures.push_back({p.name, p.caption, p.t_s, p.bytes});
+            if (!pictures.empty()) db::store_trial_pictures(d, w.id(), pictures);
             out.push_back({{"trial_id", w.id()},
                            {"uid", w.uid()},
                            {"samples", rec.samples},
                            {"bad_lines", rec.bad_lines},
                            {"events", static_cast<int>(it.events.size()) + copied},
+                           {"pictures", pictures.size()},
                            {"source", starts[k].source},
                            {"copy_of_uid", starts[k].copy_of_uid},
                            {"format", it.format}});

@@ -9,6 +9,7 @@
 #include <fstream>
 #include <map>
 
+#include "daq/base64.hpp"
 #include "daq/ohaus_balance.hpp"
 #include "daq/ohaus_protocol.hpp"
 
@@ -377,6 +378,24 @@ std::vector<ImportedTrial> read_json_export(const std::string& path) {
                     ev.note = e["note"].get<std::string>();
                 if (e.contains("t_s") && e["t_s"].is_number()) ev.t_s = e["t_s"].get<double>();
                 t.events.push_back(std::move(ev));
+            }
+        if (j.contains("pictures") && j["pictures"].is_array())
+            for (const auto& p : j["pictures"]) {
+                if (!p.is_object() || !p.contains("name") || !p["name"].is_string() ||
+                    !p.contains("png_base64") || !p["png_base64"].is_string())
+                    throw BadFile(
+                        fmt::format("{}: a picture without its name and png_base64", where));
+                ImportedTrial::Picture pic;
+                pic.name = p["name"].get<std::string>();
+                if (p.contains("caption") && p["caption"].is_string())
+                    pic.caption = p["caption"].get<std::string>();
+                if (p.contains("t_s") && p["t_s"].is_number()) pic.t_s = p["t_s"].get<double>();
+                auto bytes = base64_decode(p["png_base64"].get<std::string>());
+                if (!bytes)
+                    throw BadFile(
+                        fmt::format("{}: picture {}: png_base64 is not base64", where, pic.name));
+                pic.bytes = std::move(*bytes);
+                t.pictures.push_back(std::move(pic));
             }
         if (t.lines.empty()) throw BadFile(fmt::format("{}: no samples", where));
         out.push_back(std::move(t));

@@ -50,6 +50,13 @@ struct ImportedTrial {
     // The exported trial's own copy fields, when it was itself a copy.
     std::string copy_of_uid;
     std::optional<double> time_scale;
+    // A siloflux JSON export's pictures (a simulated trial's slices), their bytes decoded.
+    struct Picture {
+        std::string name, caption;
+        std::optional<double> t_s;
+        std::string bytes;
+    };
+    std::vector<Picture> pictures;
 };
 
 struct CsvOptions {

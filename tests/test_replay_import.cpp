@@ -10,6 +10,7 @@
 #include "daq/ohaus_protocol.hpp"
 #include "db/catalog.hpp"
 #include "db/database.hpp"
+#include "db/pictures.hpp"
 #include "db/trials.hpp"
 #include "process.hpp"
 
@@ -291,6 +292,17 @@ TEST_CASE(
     const long id = paused_trial(a);
     const auto orig = rows(a, id);
     const auto ev = events(a, id);
+    // Two pictures with the trial (a PNG's first bytes, then every byte value): the JSON export
+    // carries them, byte for byte.
+    std::string png = "\x89PNG\r\n\x1a\n";
+    png += std::string("\0\0\0\x0d", 4) + "IHDR" + std::string("\0\0\x03\xec\0\0\x02\x26", 8);
+    for (int i = 0; i < 256; ++i) png += static_cast<char>(i);
+    {
+        db::Database d(a, db::OpenMode::existing);
+        db::store_trial_pictures(d, id,
+                                 {{"slice_opening", "at the opening", 0.0, png},
+                                  {"slice_end", "at the end", 1.5, png + "x"}});
+    }
     REQUIRE(orig.size() == 8);
     REQUIRE(ev.size() == 4);
     REQUIRE(run({bin(), "catalog", "load-paper", "--db", b}).exit_code == 0);
@@ -321,6 +333,18 @@ TEST_CASE(
             CHECK(t.fill_kg == Approx(3.25));
             CHECK(t.operator_name == "ana");
             CHECK(t.notes == o.notes);
+            auto pics = db::list_trial_pictures(d, copy);
+            REQUIRE(pics.size() == 2);
+            CHECK(pics[0].name == "slice_opening");
+            CHECK(pics[0].caption == "at the opening");
+            CHECK(pics[1].t_s == 1.5);
+            CHECK(pics[1].width_px == 1004);
+            CHECK(pics[1].height_px == 550);
+            CHECK(db::load_trial_picture(d, copy, "slice_opening").value().png == png);
+            CHECK(db::load_trial_picture(d, copy, "slice_end").value().png == png + "x");
+            CHECK(nlohmann::json::parse(im.out)["pictures"] == 2);
+        } else {  // the CSV holds the readings and events only
+            CHECK(db::list_trial_pictures(d, copy).empty());
         }
     }
     // Imported again into the database that holds the original: linked to it, its catalog
@@ -360,6 +384,44 @@ TEST_CASE(
     long rid = nlohmann::json::parse(rp.out)["trial_id"];
     CHECK(rows(a, rid) == orig);
     CHECK(events(a, rid) == ev);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("a JSON export with a damaged picture is refused, the picture named, nothing imported") {
+    auto dir = test::temp_dir();
+    const std::string a = dir + "/a.db", b = dir + "/b.db";
+    const long id = paused_trial(a);
+    std::string png = "\x89PNG\r\n\x1a\n";
+    png += std::string("\0\0\0\x0d", 4) + "IHDR" + std::string("\0\0\0\x10\0\0\0\x10", 8) +
+           std::string(20, 'x');
+    {
+        db::Database d(a, db::OpenMode::existing);
+        db::store_trial_pictures(d, id, {{"slice_mid", "", 0.5, png}});
+    }
+    REQUIRE(run({bin(), "catalog", "load-paper", "--db", b}).exit_code == 0);
+    auto ex = run({bin(), "trials", "export", std::to_string(id), "--db", a, "--format", "json"});
+    REQUIRE(ex.exit_code == 0);
+    const auto good = nlohmann::json::parse(ex.out);
+    REQUIRE(good["pictures"].size() == 1);
+    const int before = trials(b);
+    for (const auto& [change, says] : std::vector<std::pair<std::string, std::string>>{
+             {"not base64", "picture slice_mid: png_base64 is not base64"},
+             {"R0lGODlhAQABAAAAACw=", "picture slice_mid of trial"},  // a GIF's bytes
+             {"", "not a PNG"},
+             {"drop", "a picture without its name and png_base64"}}) {
+        auto j = good;
+        if (change == "drop")
+            j["pictures"][0].erase("png_base64");
+        else
+            j["pictures"][0]["png_base64"] = change;
+        const auto file = dir + "/bad.json";
+        std::ofstream(file) << j.dump();
+        auto im = run({bin(), "import", file, "--db", b});
+        INFO(change << ": " << im.err);
+        CHECK(im.exit_code == 2);
+        CHECK_THAT(im.err, Catch::Contains(says));
+        CHECK(trials(b) == before);
+    }
     fs::remove_all(dir);
 }
 
