@@ -10,6 +10,7 @@
 #include "apps/cli.hpp"
 #include "pipeline/liggghts.hpp"
 #include "pipeline/liggghts_campaign.hpp"
+#include "report/report.hpp"
 
 namespace siloflux::app {
 
@@ -100,8 +101,20 @@ int run_export(ExportArgs x, CLI::App* cmd) {
 
 struct ImportArgs {
     std::string dir, db, grain, aperture, silo;
-    bool json = false;
+    bool json = false, no_pictures = false;
 };
+
+// The pictures stored with each run's trial: the report's slices through the axis, drawn from
+// the deck's write_dump files, unless --no-pictures.
+pipeline::PictureMaker picture_maker(const ImportArgs& x) {
+    if (x.no_pictures) return {};
+    return [](const pipeline::DemRun& run) { return report::slice_pictures(run); };
+}
+
+void warn_pictures(const pipeline::ImportedRun& r, const std::string& what) {
+    if (!r.pictures_error.empty())
+        fmt::print(stderr, "warning: {}: no pictures stored: {}\n", what, r.pictures_error);
+}
 
 int run_campaign_import(const ImportArgs& x) {
     for (const auto* f : {&x.grain, &x.aperture, &x.silo})
@@ -110,37 +123,38 @@ int run_campaign_import(const ImportArgs& x) {
                 "{} is a campaign export: its cases take grain, aperture and silo from the "
                 "campaign (sim-... entries); leave out --grain, --aperture and --silo",
                 x.dir));
-    pipeline::CampaignImportOptions o{x.dir, x.db, command_line, {}};
-    if (!x.json)
-        o.on_case = [](const pipeline::CaseImportOutcome& oc) {
-            if (oc.state == "imported" && oc.run->analysis.flux.ok) {
-                const auto& r = *oc.run;
-                double own = r.dem["Q_kg_s"].is_number() ? r.dem["Q_kg_s"].get<double>() : NAN;
-                fmt::print(
-                    "{:<28} imported     trial {:<5} D/d {:>6.2f}  Q = {:.5f} ± {:.5f} kg/s "
-                    "(LIGGGHTS' own {:.5f})\n",
-                    oc.c.key, r.trial_id, oc.c.D_mm / oc.c.grain->d_mm, r.analysis.flux.Q_kg_s,
-                    r.analysis.flux.Q_se_kg_s, own);
-            } else if (oc.state == "imported") {
-                fmt::print("{:<28} imported     trial {:<5} no flux: {}\n", oc.c.key,
-                           oc.run->trial_id, oc.run->analysis.flux.message);
-            } else {
-                fmt::print("{:<28} {:<12} {}\n", oc.c.key, oc.state, oc.message);
-                if (!oc.log_tail.empty()) {
-                    fmt::print("    the end of its log:\n");
-                    std::string line;
-                    for (char ch : oc.log_tail) {
-                        if (ch != '\n') {
-                            line += ch;
-                            continue;
-                        }
-                        fmt::print("    | {}\n", line);
-                        line.clear();
+    pipeline::CampaignImportOptions o{x.dir, x.db, command_line, picture_maker(x), {}};
+    o.on_case = [json = x.json](const pipeline::CaseImportOutcome& oc) {
+        if (oc.run) warn_pictures(*oc.run, oc.c.key);
+        if (json) return;
+        if (oc.state == "imported" && oc.run->analysis.flux.ok) {
+            const auto& r = *oc.run;
+            double own = r.dem["Q_kg_s"].is_number() ? r.dem["Q_kg_s"].get<double>() : NAN;
+            fmt::print(
+                "{:<28} imported     trial {:<5} D/d {:>6.2f}  Q = {:.5f} ± {:.5f} kg/s "
+                "(LIGGGHTS' own {:.5f})\n",
+                oc.c.key, r.trial_id, oc.c.D_mm / oc.c.grain->d_mm, r.analysis.flux.Q_kg_s,
+                r.analysis.flux.Q_se_kg_s, own);
+        } else if (oc.state == "imported") {
+            fmt::print("{:<28} imported     trial {:<5} no flux: {}\n", oc.c.key, oc.run->trial_id,
+                       oc.run->analysis.flux.message);
+        } else {
+            fmt::print("{:<28} {:<12} {}\n", oc.c.key, oc.state, oc.message);
+            if (!oc.log_tail.empty()) {
+                fmt::print("    the end of its log:\n");
+                std::string line;
+                for (char ch : oc.log_tail) {
+                    if (ch != '\n') {
+                        line += ch;
+                        continue;
                     }
+                    fmt::print("    | {}\n", line);
+                    line.clear();
                 }
             }
-            std::fflush(stdout);
-        };
+        }
+        std::fflush(stdout);
+    };
     if (!x.json) fmt::print("campaign export {} into {}\n", x.dir, x.db);
     auto r = pipeline::import_liggghts_campaign(o);
     std::map<std::string, int> n;
@@ -150,7 +164,11 @@ int run_campaign_import(const ImportArgs& x) {
         nlohmann::json j = {{"case", oc.c.key}, {"state", oc.state}, {"message", oc.message}};
         if (oc.trial_id) j["trial_id"] = *oc.trial_id;
         if (!oc.log_tail.empty()) j["log_tail"] = oc.log_tail;
-        if (oc.run) j["trial"] = oc.run->analysis.json();
+        if (oc.run) {
+            j["trial"] = oc.run->analysis.json();
+            j["pictures"] = oc.run->pictures;
+            if (!oc.run->pictures_error.empty()) j["pictures_error"] = oc.run->pictures_error;
+        }
         cases.push_back(j);
     }
     if (x.json) {
@@ -170,13 +188,13 @@ int run_campaign_import(const ImportArgs& x) {
 
 int run_import(const ImportArgs& x) {
     if (pipeline::is_campaign_folder(x.dir)) return run_campaign_import(x);
-    auto r =
-        pipeline::import_liggghts_run({x.dir, x.db, x.grain, x.aperture, x.silo, command_line});
-    nlohmann::json out = {{"trial_id", r.trial_id},
-                          {"samples", r.samples},
-                          {"snapshots", r.snapshots},
-                          {"dem", r.dem},
-                          {"trial", r.analysis.json()}};
+    auto r = pipeline::import_liggghts_run({x.dir, x.db, x.grain, x.aperture, x.silo, command_line,
+                                            nlohmann::json::object(), picture_maker(x)});
+    warn_pictures(r, fmt::format("trial {}", r.trial_id));
+    nlohmann::json out = {{"trial_id", r.trial_id},     {"samples", r.samples},
+                          {"snapshots", r.snapshots},   {"dem", r.dem},
+                          {"trial", r.analysis.json()}, {"pictures", r.pictures}};
+    if (!r.pictures_error.empty()) out["pictures_error"] = r.pictures_error;
     if (x.json) {
         fmt::print("{}\n", out.dump(2));
     } else {
@@ -239,6 +257,9 @@ void register_liggghts_command(CLI::App& app, Action& action) {
     im->add_option("--aperture", i->aperture, "catalog aperture (its D must match the run's)");
     im->add_option("--silo", i->silo, "catalog silo");
     im->add_flag("--json", i->json, "print JSON");
+    im->add_flag("--no-pictures", i->no_pictures,
+                 "store no pictures with the trials (by default: the deck's three slices through "
+                 "the axis, shown on the dashboard's trial page)");
     im->callback([i, &action] { action = [i] { return run_import(*i); }; });
 }
 

@@ -257,6 +257,19 @@ analysis::WindowConfig dem_window(double discharge_s, double rate_hz) {
     return w;
 }
 
+DemSlice slice_through_axis(std::string name, double t_s, const std::vector<sim::dem::Vec3>& x,
+                            const std::vector<sim::dem::Vec3>& v, const std::vector<double>& r) {
+    DemSlice sl{std::move(name), t_s, {}, {}, {}, {}};
+    for (std::size_t i = 0; i < x.size(); ++i)
+        if (std::abs(x[i].y) < r[i]) {
+            sl.x.push_back(x[i].x);
+            sl.z.push_back(x[i].z);
+            sl.r.push_back(std::sqrt(r[i] * r[i] - x[i].y * x[i].y));
+            sl.speed.push_back(std::sqrt(v[i].x * v[i].x + v[i].y * v[i].y + v[i].z * v[i].z));
+        }
+    return sl;
+}
+
 DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& stop) {
     DemRun run;
     sim::dem::SiloConfig c = a.config();
@@ -286,18 +299,10 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     GrainDump dump(a.dump_dir, a.dump_hz);
     dump.frame(silo, 0.0);  // the opening
     auto slice = [&](const char* name, double t) {
-        DemSlice sl{name, t, {}, {}, {}, {}};
         std::vector<sim::dem::Vec3> x, v;
         std::vector<double> r;
         silo.snapshot(x, v, r);
-        for (std::size_t i = 0; i < x.size(); ++i)
-            if (std::abs(x[i].y) < r[i]) {
-                sl.x.push_back(x[i].x);
-                sl.z.push_back(x[i].z);
-                sl.r.push_back(std::sqrt(r[i] * r[i] - x[i].y * x[i].y));
-                sl.speed.push_back(std::sqrt(v[i].x * v[i].x + v[i].y * v[i].y + v[i].z * v[i].z));
-            }
-        run.slices.push_back(std::move(sl));
+        run.slices.push_back(slice_through_axis(name, t, x, v, r));
     };
     slice("opening", 0.0);
     auto samples = silo.discharge(

@@ -6,11 +6,13 @@
 #include <nlohmann/json.hpp>
 
 #include <atomic>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "analysis/flux_fit.hpp"
+#include "db/pictures.hpp"
 #include "sim/dem/aperture_fields.hpp"
 #include "sim/dem/silo.hpp"
 
@@ -57,6 +59,15 @@ struct DemRun {
     int dump_frames = 0;           // frames written into args.dump_dir
     std::vector<DemSlice> slices;  // at the opening, mid-discharge and the end
 };
+
+// The slice through the axis of grains at x with velocities v and radii r: those that cross the
+// plane y = 0, each as its section there, with its speed.
+DemSlice slice_through_axis(std::string name, double t_s, const std::vector<sim::dem::Vec3>& x,
+                            const std::vector<sim::dem::Vec3>& v, const std::vector<double>& r);
+
+// Draws a run's pictures to store with its trial (the report's slices through the axis: the
+// pipeline does not draw); reads the run's config and slices. Empty: no pictures.
+using PictureMaker = std::function<std::vector<db::TrialPicture>(const DemRun&)>;
 
 inline constexpr const char* dump_collection_name = "grains.pvd";
 

@@ -11,6 +11,7 @@
 
 #include "analysis/flux_fit.hpp"
 #include "db/catalog.hpp"
+#include "db/pictures.hpp"
 #include "db/trials.hpp"
 #include "pipeline/errors.hpp"
 #include "pipeline/simulation.hpp"
@@ -139,6 +140,31 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
         ++snapshots;
     }
 
+    // The slices for the pictures (a deck exported before siloflux wrote them has none). A slice
+    // that cannot be read costs the trial nothing: it is said, with no pictures.
+    DemRun sliced;
+    sliced.config = cfg;
+    std::string pictures_error;
+    if (manifest.contains("slices_dir") && manifest["slices_dir"].is_string()) {
+        try {
+            for (const char* name : sim::liggghts::slice_names) {
+                const auto p = dir / manifest["slices_dir"].get<std::string>() /
+                               fmt::format("slice_{}.txt", name);
+                if (!fs::exists(p, ec))
+                    throw sim::liggghts::BadFile(fmt::format(
+                        "no {}: the deck writes it (write_dump); did LIGGGHTS stop early?",
+                        p.string()));
+                auto s = sim::liggghts::read_dump(p);
+                sliced.slices.push_back(slice_through_axis(
+                    name, (static_cast<double>(s.step) - static_cast<double>(open_step)) * dt, s.x,
+                    s.v, s.r));
+            }
+        } catch (const sim::liggghts::BadFile& e) {
+            sliced.slices.clear();
+            pictures_error = e.what();
+        }
+    }
+
     // The DEM's own Q over its steady interval, as for the mini-DEM.
     auto w = dem_window(a.discharge_s, a.rate_hz);
     auto q = analysis::analyse_flux(t, m, 0.0, w, std::optional<double>(m_open));
@@ -188,6 +214,7 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
          "liggghts"}}.dump();
     s.fill_kg = m_open;
     std::int64_t id = 0;
+    std::vector<std::string> pictures;
     try {
         db::TrialWriter wr(d, s, std::chrono::hours(24));
         id = wr.id();
@@ -198,6 +225,17 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
         wr.add_event(0.0, "aperture_opened", "the deck's opening step");
         wr.finish({db::TrialStatus::complete, "imported from LIGGGHTS",
                    static_cast<std::int64_t>(t.size()), 0});
+        // Before the engine's record, which marks a campaign's case imported: an import cut
+        // off in between imports the case again, pictures and all.
+        if (x.pictures && !sliced.slices.empty()) {
+            try {
+                auto made = x.pictures(sliced);
+                db::store_trial_pictures(d, id, made);
+                for (const auto& p : made) pictures.push_back(p.name);
+            } catch (const std::exception& e) {
+                pictures_error = e.what();
+            }
+        }
         store_dem_record(d, id, get("scenario"), dem);
     } catch (...) {
         discard_trial(d, id);
@@ -214,6 +252,8 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
     out.analysis = std::move(an);
     out.phi_A = f.phi_A;
     out.flux_from_fields_kg_s = f.flux_kg_s(cfg.material.rho);
+    out.pictures = std::move(pictures);
+    out.pictures_error = std::move(pictures_error);
     return out;
 }
 

@@ -33,6 +33,9 @@ struct LiggghtsImport {
     std::string command;  // the command line, stored with the trial
     // Stored with the scenario (a campaign's {"campaign", "case"}).
     nlohmann::json extra_scenario = nlohmann::json::object();
+    // Draws the pictures stored with the trial from the run's slices (the deck's write_dump
+    // files); empty, or a deck without them: none.
+    PictureMaker pictures;
 };
 
 struct ImportedRun {
@@ -43,11 +46,14 @@ struct ImportedRun {
     nlohmann::json dem;  // the engine's own Q and aperture fields, as stored
     TrialAnalysis analysis;
     double phi_A = 0, flux_from_fields_kg_s = 0;
+    std::vector<std::string> pictures;  // the names stored
+    std::string pictures_error;         // why none could be (the trial is kept all the same)
 };
 
-// Reads the run in `dir` (its manifest, M(t), the aperture dumps), checks the catalog names
-// before anything is written, stores the trial (source liggghts) in one transaction with the
-// engine's record, and analyses it. Throws BadInput (or sim::liggghts::BadFile) naming the file.
+// Reads the run in `dir` (its manifest, M(t), the aperture dumps, the slices), checks the catalog
+// names before anything is written, stores the trial (source liggghts) in one transaction, its
+// pictures, the engine's record, and analyses it. Throws BadInput (or sim::liggghts::BadFile)
+// naming the file.
 ImportedRun import_liggghts_run(const LiggghtsImport& what);
 
 }  // namespace siloflux::pipeline

@@ -337,9 +337,9 @@ CampaignImport import_liggghts_campaign(const CampaignImportOptions& o) {
         } else {
             try {
                 auto names = case_catalog(c, k);
-                LiggghtsImport li{folder.string(),         o.db,       names.grain,
-                                  names.aperture,          names.silo, o.command,
-                                  case_scenario_keys(c, k)};
+                LiggghtsImport li{folder.string(),          o.db,       names.grain,
+                                  names.aperture,           names.silo, o.command,
+                                  case_scenario_keys(c, k), o.pictures};
                 // The folder must hold this case's deck, not another's copied over it.
                 auto own = read_json_file((folder / sim::liggghts::manifest_name).string(),
                                           "case's export manifest");

@@ -66,7 +66,8 @@ struct CaseImportOutcome {
 
 struct CampaignImportOptions {
     std::string dir, db;
-    std::string command;  // the command line, stored with each trial
+    std::string command;    // the command line, stored with each trial
+    PictureMaker pictures;  // each case's pictures (import_liggghts_run); empty: none
     // Called as each case is dealt with, in the campaign's order.
     std::function<void(const CaseImportOutcome&)> on_case;
 };

@@ -10,7 +10,6 @@
 #include <functional>
 #include <string>
 
-#include "db/pictures.hpp"
 #include "db/trials.hpp"
 #include "pipeline/acquisition.hpp"
 #include "pipeline/dem_runner.hpp"
@@ -54,10 +53,6 @@ void resolve_run_catalog(const std::string& db_path, const DemArgs& run, const s
 
 // Checks every value and the catalog names against `args.db`; throws BadInput.
 PreparedTrial prepare_simulated_trial(const SimulateArgs& args);
-
-// Draws a run's pictures to store with its trial (the report's slices through the axis: the
-// pipeline does not draw). Empty: no pictures.
-using PictureMaker = std::function<std::vector<db::TrialPicture>(const DemRun&)>;
 
 // Records `run` through the simulated balance into the database, analyses it and stores the
 // DEM's own results with it, and the pictures `pictures` draws of it. Returns what

@@ -236,10 +236,24 @@ Deck make_deck(const dem::SiloConfig& c, const DeckRun& run, nlohmann::json scen
         line(fmt::format("dump grains all custom/vtk {} {}/grains_*.vtp id x y z vx vy vz radius",
                          grains_every, grains_dump_dir));
     }
-    line(fmt::format("run {}", discharge_steps));
+    // The slices for the pictures: every grain within a radius of the plane y = 0, at the
+    // opening, after half the discharge's steps and at the end (the run in two halves: the
+    // same steps, a neighbour-list rebuild between them).
+    auto slice = [&](const char* name) {
+        line(
+            fmt::format("write_dump all custom {}/slice_{}.txt id x y z vx vy vz radius modify "
+                        "thresh y > {:.9g} thresh y < {:.9g}",
+                        slices_dir, name, -rmax, rmax));
+    };
+    const long first_half = discharge_steps / 2;
+    slice(slice_names[0]);
+    line(fmt::format("run {}", first_half));
+    slice(slice_names[1]);
+    line(fmt::format("run {}", discharge_steps - first_half));
+    slice(slice_names[2]);
 
     Deck deck;
-    deck.folders = {dump_dir};
+    deck.folders = {dump_dir, slices_dir};
     if (grains_every > 0) deck.folders.emplace_back(grains_dump_dir);
     deck.files.emplace_back("in.silo", in);
     deck.files.emplace_back("plate.stl", plate_stl(c.D_m, R + 2 * d, 64));
@@ -259,6 +273,7 @@ Deck make_deck(const dem::SiloConfig& c, const DeckRun& run, nlohmann::json scen
         {"dump_every", dump_every},
         {"mass_file", mass_name},
         {"dump_dir", dump_dir},
+        {"slices_dir", slices_dir},
         {"grains_dump", grains_every > 0
                             ? nlohmann::json{{"dir", grains_dump_dir}, {"every", grains_every}}
                             : nlohmann::json(nullptr)},

@@ -5,6 +5,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <array>
 #include <cmath>
 #include <filesystem>
 #include <stdexcept>
@@ -36,6 +37,11 @@ struct DeckRun {
 };
 
 inline constexpr const char* grains_dump_dir = "grains";
+// The grains that cross the plane y = 0 at the opening, mid-discharge and the end
+// (`write_dump`, the text format of read_dump below), for the pictures of `dem run --out`:
+// slices_dir/slice_<name>.txt, name opening, mid, end.
+inline constexpr const char* slices_dir = "slices";
+inline constexpr std::array<const char*, 3> slice_names = {"opening", "mid", "end"};
 
 // The files of a deck, by name, with their text.
 struct Deck {

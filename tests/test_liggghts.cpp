@@ -137,6 +137,17 @@ TEST_CASE(
     // And the manifest's scenario says how the deck fills, so `dem run` can do the same.
     CHECK(deck.manifest["scenario"]["fill"] == "pack");
     CHECK(deck.manifest["scenario"]["fall-s"].get<double>() == 1.5);
+    // The slices for the pictures: a write_dump of the grains within the largest radius (1.3 mm)
+    // of y = 0 at the opening, between the discharge's two halves and at the end; the halves'
+    // steps add up to the discharge's (2 s by default).
+    std::regex slices(
+        "write_dump all custom slices/slice_opening\\.txt id x y z vx vy vz radius modify thresh "
+        "y > -0\\.0013 thresh y < 0\\.0013\nrun (\\d+)\nwrite_dump all custom "
+        "slices/slice_mid\\.txt [^\\n]*\nrun (\\d+)\nwrite_dump all custom slices/slice_end\\.txt");
+    REQUIRE(std::regex_search(in, m, slices));
+    CHECK(std::stol(m[1].str()) + std::stol(m[2].str()) == std::lround(2.0 / dt));
+    CHECK(std::abs(std::stol(m[1].str()) - std::stol(m[2].str())) <= 1);
+    CHECK(deck.manifest["slices_dir"] == "slices");
 }
 
 TEST_CASE(
@@ -358,6 +369,26 @@ TEST_CASE(
     for (const auto& c : j["cases"]) {
         CHECK(c["state"] == "imported");
         CHECK(c["trial"]["ok"] == true);
+        // The deck's slices (write_dump at the opening, after half the steps, at the end) drawn
+        // as the mini-DEM's and stored with the trial.
+        CHECK(c["pictures"] == nlohmann::json::array({"slice_opening", "slice_mid", "slice_end"}));
+        CHECK_FALSE(c.contains("pictures_error"));
+    }
+    {
+        db::Database d(db, db::OpenMode::existing);
+        SQLite::Statement q(d.sql(),
+                            "SELECT p.name, p.t_s, length(p.data) FROM trial_pictures p JOIN "
+                            "trials t ON t.id = p.trial_id WHERE t.source = 'liggghts' ORDER BY "
+                            "p.trial_id, p.rowid");
+        int n = 0;
+        while (q.executeStep()) {
+            const double want = 0.3 * (n % 3);  // 0, 0.3 and 0.6 s of the 0.6 s discharge
+            INFO(q.getColumn(0).getString());
+            CHECK(q.getColumn(1).getDouble() == Approx(want).margin(1e-4));  // to a step
+            CHECK(q.getColumn(2).getInt() > 10000);  // discs, walls, a colour bar
+            ++n;
+        }
+        CHECK(n == 6);
     }
     {
         db::Database d(db, db::OpenMode::existing);
