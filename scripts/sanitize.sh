@@ -44,6 +44,11 @@ else
   # benchmarks, which are not built here. The LIGGGHTS campaign's round trip spends its time in
   # LIGGGHTS (not instrumented) and the mini-DEM's campaign (run by test_sim_campaign here); the
   # export and import code it runs is run here by the campaign's bad-input test and the fake runs.
+  # The dashboard in Chromium spends its time in the browser and in a `simulate` (the DEM: 25 s
+  # under the sanitizers for its 250 grains); the server's handlers it calls, the live stream
+  # and the pictures included, are run here by test_serve. The DEM's choice of sort axis by the
+  # bed's shape (two fills of 600 grains: 68 s here) is a decision, not memory; the sort itself
+  # runs here in the shear-history test.
   ctest --output-on-failure --parallel "$(nproc)" --timeout 1200 \
-    -E "rained-in|a packed fill:|same seed|sorted in either|simulate:|dem run|bench_options|run by run-local.sh"
+    -E "rained-in|a packed fill:|same seed|sorted in either|the sort takes the cell order|simulate:|dem run|bench_options|run by run-local.sh|dashboard_in_chromium"
 fi

@@ -76,7 +76,8 @@ siloflux_test(test_vtk SOURCES test_vtk.cpp process.cpp DEPS siloflux::sim nlohm
 target_compile_definitions(test_vtk PRIVATE SILOFLUX_TESTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 add_dependencies(test_vtk siloflux)
 add_dependencies(test_liggghts siloflux)
-siloflux_test(test_serve SOURCES test_serve.cpp process.cpp DEPS siloflux::db nlohmann_json::nlohmann_json)
+siloflux_test(test_serve SOURCES test_serve.cpp process.cpp DEPS siloflux::db siloflux::report
+  nlohmann_json::nlohmann_json)
 add_dependencies(test_serve siloflux)
 
 # The live line's running flux, printed for tests/web/running.test.mjs (below).

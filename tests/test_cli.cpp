@@ -547,6 +547,8 @@ TEST_CASE(
         auto j = nlohmann::json::parse(r.out);
         double q = j["trial"]["Q_kg_s"], dem = j["dem_flux_same_interval_kg_s"];
         INFO("seed " << seed << ": " << q << " vs " << dem);
+        // The run's three slices through the axis, stored with the trial for the dashboard.
+        CHECK(j["pictures"] == nlohmann::json::array({"slice_opening", "slice_mid", "slice_end"}));
         CHECK(q == Approx(dem).epsilon(0.015));
         sum += q / dem - 1;
         if (seed == 1) q_seed1_pty = q;
@@ -577,12 +579,21 @@ TEST_CASE(
                   "1",
                   "--transport",
                   "memory",
+                  "--no-pictures",
                   "--json"},
                  std::chrono::seconds(600));
     INFO(m.err);
     REQUIRE(m.exit_code == 0);
     auto mj = nlohmann::json::parse(m.out);
     CHECK(mj["port"] == "memory");
+    CHECK(mj["pictures"].empty());
+    // `trials show` lists a trial's pictures; --no-pictures stored none.
+    auto shown = run({bin(), "trials", "show", "1", "--db", db_path});
+    CHECK_THAT(shown.out, Catch::Contains("picture  slice_opening (1004 x "));
+    CHECK_THAT(shown.out, Catch::Contains("picture  slice_end (1004 x "));
+    CHECK(
+        run({bin(), "trials", "show", std::to_string(mj["trial_id"].get<long>()), "--db", db_path})
+            .out.find("picture ") == std::string::npos);
     CHECK(mj["trial"]["Q_kg_s"].get<double>() ==
           Approx(mj["dem_flux_same_interval_kg_s"].get<double>()).epsilon(0.015));
     CHECK(mj["trial"]["Q_kg_s"].get<double>() == Approx(q_seed1_pty).epsilon(0.015));

@@ -478,9 +478,10 @@ TEST_CASE(
 }
 
 TEST_CASE("a simulated trial whose pictures cannot be drawn or stored is kept, and says why") {
-    // The DEM's run (250 grains, 1 s: about 2 s on one core), recorded three times: with a
-    // drawer that throws, with one whose second picture is not a PNG (nothing stored: all or
-    // none), and with one that works.
+    // A made-up run (M_out(t) rising at 6 g/s for 2 s, three slices of one grain each: no DEM,
+    // so that the sanitizers' suite keeps this cheap), recorded three times: with a drawer that
+    // throws, with one whose second picture is not a PNG (nothing stored: all or none), and with
+    // one that works.
     auto dir = fs::temp_directory_path() / fs::path("siloflux-pics-" + std::to_string(::getpid()));
     fs::remove_all(dir);
     fs::create_directories(dir);
@@ -490,15 +491,20 @@ TEST_CASE("a simulated trial whose pictures cannot be drawn or stored is kept, a
     a.dem.grains = 250;
     a.dem.silo_d_mm = 20;
     a.dem.D_mm = 8;
-    a.dem.discharge_s = 1.0;
+    a.dem.discharge_s = 2.0;
     a.drop_height_mm = 50;
     a.db = db_path;
     a.transport = "memory";
     a.quiet = true;
     const auto prepared = pipeline::prepare_simulated_trial(a);
     const std::atomic<bool> never{false};
-    const auto run = pipeline::run_dem(a.dem, false, never);
-    REQUIRE(run.slices.size() == 3);
+    pipeline::DemRun run;
+    run.config = a.dem.config();
+    run.fill_kg = 0.02;
+    for (int i = 0; i <= 400; ++i) run.samples.push_back({i / 200.0, 0.006 * i / 200.0});
+    run.json = {{"Q_kg_s", 0.006}};
+    for (const auto& [name, t] : {std::pair{"opening", 0.0}, {"mid", 1.0}, {"end", 2.0}})
+        run.slices.push_back({name, t, {0.0}, {0.002}, {0.001}, {0.1}});
     std::string png = "\x89PNG\r\n\x1a\n";
     png += std::string("\0\0\0\x0d", 4) + "IHDR" + std::string("\0\0\0\x10\0\0\0\x10", 8) +
            std::string(13, 'x');

@@ -24,8 +24,11 @@
 #include <thread>
 
 #include "db/database.hpp"
+#include "db/pictures.hpp"
 #include "db/trials.hpp"
+#include "pipeline/dem_runner.hpp"
 #include "process.hpp"
+#include "report/report.hpp"
 #include "skip.hpp"
 
 using namespace siloflux;
@@ -516,47 +519,41 @@ TEST_CASE(
     fs::remove_all(dir, ec);
 }
 
-TEST_CASE("serve: a simulated trial's pictures of the grains, listed with it and served as PNG") {
-    // `simulate` stores the run's three slices through the axis with its trial (a small run:
-    // 250 grains, 1 s of discharge, on the memory transport: a few seconds); --no-pictures
-    // stores none. The API lists them on the trial and serves each PNG as stored.
+TEST_CASE("serve: a trial's pictures of the grains, listed with it and served as PNG") {
+    // Three imported trials; the second gets the report's three slices through the axis of a
+    // small made-up run, drawn and stored as `simulate` draws and stores them (that `simulate`
+    // does: test_cli.cpp, test_sim_campaign.cpp; no DEM runs here, so that the sanitizers' suite
+    // keeps this test cheap). The API lists them on the trial and serves each PNG as stored.
     auto dir = test::temp_dir();
     auto db = dir + "/t.db";
-    const std::vector<std::string> sim = {bin(),
-                                          "simulate",
-                                          "--db",
-                                          db,
-                                          "--grains",
-                                          "250",
-                                          "--silo-d",
-                                          "20",
-                                          "--D",
-                                          "8",
-                                          "--discharge-s",
-                                          "1",
-                                          "--drop-height-mm",
-                                          "50",
-                                          "--transport",
-                                          "memory",
-                                          "--quiet",
-                                          "--json"};
-    REQUIRE(run({bin(), "catalog", "load-paper", "--db", db}).exit_code == 0);
-    auto with = run(sim, std::chrono::seconds(300));
-    INFO(with.err);
-    REQUIRE(with.exit_code == 0);
-    auto j = json::parse(with.out);
-    CHECK(j["pictures"] == json::array({"slice_opening", "slice_mid", "slice_end"}));
-    auto without_argv = sim;
-    without_argv.emplace_back("--no-pictures");
-    auto without = run(without_argv, std::chrono::seconds(300));
-    REQUIRE(without.exit_code == 0);
-    CHECK(json::parse(without.out)["pictures"].empty());
-    const std::int64_t id = j["trial_id"], bare = json::parse(without.out)["trial_id"];
+    make_database(dir, db);
+    pipeline::DemArgs args;
+    args.D_mm = 8;
+    args.silo_d_mm = 20;
+    args.grains = 250;
+    pipeline::DemRun made;
+    made.config = args.config();
+    for (const auto& [name, t] : {std::pair{"opening", 0.0}, {"mid", 0.5}, {"end", 1.0}}) {
+        pipeline::DemSlice sl{name, t, {}, {}, {}, {}};
+        for (int row = 0; row < 4; ++row)  // a bed of discs 2 mm apart, faster towards the hole
+            for (int col = 0; col < 9; ++col) {
+                sl.x.push_back((-8.0 + 2.0 * col) * 1e-3);
+                sl.z.push_back((1.0 + 2.0 * row) * 1e-3);
+                sl.r.push_back(0.9e-3);
+                sl.speed.push_back(t * (0.1 + 0.05 * (4 - std::abs(col - 4))));
+            }
+        made.slices.push_back(std::move(sl));
+    }
+    const std::int64_t id = 2, bare = 1;
+    {
+        db::Database d(db, db::OpenMode::existing);
+        db::store_trial_pictures(d, id, report::slice_pictures(made));
+    }
 
     // `trials show` names them.
     auto shown = run({bin(), "trials", "show", std::to_string(id), "--db", db});
     CHECK_THAT(shown.out, Catch::Contains("picture  slice_mid (1004 x "));
-    CHECK_THAT(shown.out, Catch::Contains("coloured by speed"));
+    CHECK_THAT(shown.out, Catch::Contains("Mid-discharge (t = 0.50 s)"));
 
     std::vector<std::pair<std::string, std::string>> stored;  // name, bytes
     {
@@ -592,7 +589,7 @@ TEST_CASE("serve: a simulated trial's pictures of the grains, listed with it and
         CHECK_THAT(r.headers, Catch::Contains("Content-Type: image/png"));
         CHECK(r.body == stored[k].second);
         CHECK(r.body.compare(0, 8, "\x89PNG\r\n\x1a\n") == 0);
-        CHECK(r.body.size() > 20000);  // discs, walls, a colour bar: not an empty page
+        CHECK(r.body.size() > 10000);  // discs, walls, a colour bar: not an empty page
         // The height in the list is the PNG's own (IHDR, bytes 20-23, big-endian).
         std::uint32_t h = 0;
         for (int b = 20; b < 24; ++b) h = (h << 8U) | static_cast<unsigned char>(r.body[b]);
