@@ -10,6 +10,7 @@
 #include "apps/cli.hpp"
 #include "db/database.hpp"
 #include "pipeline/filter_args.hpp"
+#include "report/report.hpp"
 
 namespace siloflux::app {
 
@@ -75,6 +76,15 @@ void add_filter_options(CLI::App* c, pipeline::FilterArgs& f, bool with_status_a
         c->add_option("--status", f.status, "recording, complete, aborted, failed or interrupted");
         c->add_flag("--excluded", f.excluded, "only trials excluded from campaigns");
     }
+}
+
+pipeline::PictureMaker slice_picture_maker(bool no_pictures) {
+    if (no_pictures) return {};
+    return [](const pipeline::DemRun& run) { return report::slice_pictures(run); };
+}
+
+void warn_no_pictures(const std::string& what, const std::string& error) {
+    if (!error.empty()) fmt::print(stderr, "warning: {}: no pictures stored: {}\n", what, error);
 }
 
 }  // namespace siloflux::app

@@ -70,6 +70,12 @@ struct WindowArgs {
 void add_filter_options(CLI::App* cmd, pipeline::FilterArgs& f,
                         bool with_status_and_excluded = true);
 
+// The pictures `simulate`, the demo and `liggghts import` store with a trial: the report's slices
+// through the axis (report::slice_pictures), or none (--no-pictures).
+pipeline::PictureMaker slice_picture_maker(bool no_pictures = false);
+// Says on stderr that `what` has no pictures stored, and why, when `error` is not empty.
+void warn_no_pictures(const std::string& what, const std::string& error);
+
 // The `dem run` flags, also `simulate`'s (cmd_dem.cpp).
 void add_dem_options(CLI::App* cmd, pipeline::DemArgs& a);
 

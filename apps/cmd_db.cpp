@@ -102,6 +102,9 @@ int run_trials_show(const TrialsShowArgs& a) {
         fmt::print("  picture  {} ({} x {} px): {}\n", p["name"].get<std::string>(),
                    p["width_px"].get<int>(), p["height_px"].get<int>(),
                    p["caption"].get<std::string>());
+    if (!j["pictures"].empty())
+        fmt::print("  pictures {} KB in the database\n",
+                   (db::trial_pictures_bytes(d, t.id) + 512) / 1024);
     return exit_ok;
 }
 

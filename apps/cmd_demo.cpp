@@ -65,7 +65,7 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
     o.interrupt_reason = interrupt_reason;
     o.jobs = a.jobs;
     // Each case's slices through the axis, stored with its trial for the dashboard.
-    o.pictures = [](const pipeline::DemRun& run) { return report::slice_pictures(run); };
+    o.pictures = slice_picture_maker();
     bool all_ok = true;
     o.on_case = [&](const pipeline::CampaignOutcome& oc) {
         if (oc.state == "done-before") {

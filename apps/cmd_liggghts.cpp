@@ -10,7 +10,6 @@
 #include "apps/cli.hpp"
 #include "pipeline/liggghts.hpp"
 #include "pipeline/liggghts_campaign.hpp"
-#include "report/report.hpp"
 
 namespace siloflux::app {
 
@@ -104,18 +103,6 @@ struct ImportArgs {
     bool json = false, no_pictures = false;
 };
 
-// The pictures stored with each run's trial: the report's slices through the axis, drawn from
-// the deck's write_dump files, unless --no-pictures.
-pipeline::PictureMaker picture_maker(const ImportArgs& x) {
-    if (x.no_pictures) return {};
-    return [](const pipeline::DemRun& run) { return report::slice_pictures(run); };
-}
-
-void warn_pictures(const pipeline::ImportedRun& r, const std::string& what) {
-    if (!r.pictures_error.empty())
-        fmt::print(stderr, "warning: {}: no pictures stored: {}\n", what, r.pictures_error);
-}
-
 int run_campaign_import(const ImportArgs& x) {
     for (const auto* f : {&x.grain, &x.aperture, &x.silo})
         if (!f->empty())
@@ -123,9 +110,10 @@ int run_campaign_import(const ImportArgs& x) {
                 "{} is a campaign export: its cases take grain, aperture and silo from the "
                 "campaign (sim-... entries); leave out --grain, --aperture and --silo",
                 x.dir));
-    pipeline::CampaignImportOptions o{x.dir, x.db, command_line, picture_maker(x), {}};
+    pipeline::CampaignImportOptions o{
+        x.dir, x.db, command_line, slice_picture_maker(x.no_pictures), {}};
     o.on_case = [json = x.json](const pipeline::CaseImportOutcome& oc) {
-        if (oc.run) warn_pictures(*oc.run, oc.c.key);
+        if (oc.run) warn_no_pictures(oc.c.key, oc.run->pictures_error);
         if (json) return;
         if (oc.state == "imported" && oc.run->analysis.flux.ok) {
             const auto& r = *oc.run;
@@ -189,8 +177,9 @@ int run_campaign_import(const ImportArgs& x) {
 int run_import(const ImportArgs& x) {
     if (pipeline::is_campaign_folder(x.dir)) return run_campaign_import(x);
     auto r = pipeline::import_liggghts_run({x.dir, x.db, x.grain, x.aperture, x.silo, command_line,
-                                            nlohmann::json::object(), picture_maker(x)});
-    warn_pictures(r, fmt::format("trial {}", r.trial_id));
+                                            nlohmann::json::object(),
+                                            slice_picture_maker(x.no_pictures)});
+    warn_no_pictures(fmt::format("trial {}", r.trial_id), r.pictures_error);
     nlohmann::json out = {{"trial_id", r.trial_id},     {"samples", r.samples},
                           {"snapshots", r.snapshots},   {"dem", r.dem},
                           {"trial", r.analysis.json()}, {"pictures", r.pictures}};

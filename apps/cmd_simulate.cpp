@@ -13,7 +13,6 @@
 #include "pipeline/campaign_analysis.hpp"
 #include "pipeline/sim_campaign.hpp"
 #include "pipeline/simulation.hpp"
-#include "report/report.hpp"
 
 namespace siloflux::app {
 
@@ -26,17 +25,10 @@ struct SimulateCommand {
     bool no_pictures = false;
 };
 
-// The pictures stored with each trial: the report's slices through the axis at the opening,
-// mid-discharge and the end (about 0.3 MB a trial), unless --no-pictures.
-pipeline::PictureMaker picture_maker(const SimulateCommand& s) {
-    if (s.no_pictures) return {};
-    return [](const pipeline::DemRun& run) { return report::slice_pictures(run); };
-}
-
+// Says why a trial has no pictures, if it says (record_simulated_trial's "pictures_error").
 void warn_pictures(const nlohmann::json& out, const std::string& trial) {
     if (out.contains("pictures_error"))
-        fmt::print(stderr, "warning: {}: no pictures stored: {}\n", trial,
-                   out["pictures_error"].get<std::string>());
+        warn_no_pictures(trial, out["pictures_error"].get<std::string>());
 }
 
 nlohmann::json read_scenario(const std::string& path) {
@@ -136,7 +128,8 @@ int run_one(SimulateCommand& s, CLI::App* cmd) {
     if (!a.quiet)
         fmt::print(stderr, "simulating {} grains through D = {} mm ...\n", cfg.grains, a.dem.D_mm);
     auto run = pipeline::run_dem(a.dem, !a.quiet, interrupted);
-    auto out = pipeline::record_simulated_trial(prepared, run, interrupted, picture_maker(s));
+    auto out = pipeline::record_simulated_trial(prepared, run, interrupted,
+                                                slice_picture_maker(s.no_pictures));
     warn_pictures(out, fmt::format("trial {}", out["trial_id"].get<long>()));
     if (out["status"] != "complete") {
         fmt::print(stderr, "trial {} ended {}: {}\n", out["trial_id"].get<long>(),
@@ -176,7 +169,7 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
     o.command = command_line;
     o.interrupt = &interrupted;
     o.interrupt_reason = interrupt_reason;
-    o.pictures = picture_maker(s);
+    o.pictures = slice_picture_maker(s.no_pictures);
     const std::size_t total =
         c.grains.size() * c.apertures_mm.size() * static_cast<std::size_t>(c.repeats);
     if (!s.args.quiet && !s.args.json) {

@@ -29,7 +29,7 @@ std::vector<TrialPicture> list_trial_pictures(Database& db, std::int64_t trial_i
 // One picture with its bytes, if the trial has one of that name.
 std::optional<TrialPicture> load_trial_picture(Database& db, std::int64_t trial_id,
                                                const std::string& name);
-// The stored size of a trial's pictures, in bytes (trials show).
+// The stored size of a trial's pictures, in bytes (`trials show` says it).
 std::int64_t trial_pictures_bytes(Database& db, std::int64_t trial_id);
 
 }  // namespace siloflux::db

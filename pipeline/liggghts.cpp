@@ -11,7 +11,6 @@
 
 #include "analysis/flux_fit.hpp"
 #include "db/catalog.hpp"
-#include "db/pictures.hpp"
 #include "db/trials.hpp"
 #include "pipeline/errors.hpp"
 #include "pipeline/simulation.hpp"
@@ -214,7 +213,7 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
          "liggghts"}}.dump();
     s.fill_kg = m_open;
     std::int64_t id = 0;
-    std::vector<std::string> pictures;
+    StoredPictures stored;
     try {
         db::TrialWriter wr(d, s, std::chrono::hours(24));
         id = wr.id();
@@ -227,15 +226,7 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
                    static_cast<std::int64_t>(t.size()), 0});
         // Before the engine's record, which marks a campaign's case imported: an import cut
         // off in between imports the case again, pictures and all.
-        if (x.pictures && !sliced.slices.empty()) {
-            try {
-                auto made = x.pictures(sliced);
-                db::store_trial_pictures(d, id, made);
-                for (const auto& p : made) pictures.push_back(p.name);
-            } catch (const std::exception& e) {
-                pictures_error = e.what();
-            }
-        }
+        stored = store_run_pictures(d, id, sliced, x.pictures);
         store_dem_record(d, id, get("scenario"), dem);
     } catch (...) {
         discard_trial(d, id);
@@ -252,8 +243,9 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
     out.analysis = std::move(an);
     out.phi_A = f.phi_A;
     out.flux_from_fields_kg_s = f.flux_kg_s(cfg.material.rho);
-    out.pictures = std::move(pictures);
-    out.pictures_error = std::move(pictures_error);
+    out.pictures = std::move(stored.names);
+    // A slice that could not be read, or the drawing or storing that failed.
+    out.pictures_error = pictures_error.empty() ? std::move(stored.error) : pictures_error;
     return out;
 }
 

@@ -7,6 +7,7 @@
 
 #include "daq/simulated_balance.hpp"
 #include "db/catalog.hpp"
+#include "db/pictures.hpp"
 #include "pipeline/acquisition.hpp"
 #include "pipeline/errors.hpp"
 #include "pipeline/trial_analysis.hpp"
@@ -117,6 +118,20 @@ PreparedTrial prepare_simulated_trial(const SimulateArgs& a) {
     return p;
 }
 
+StoredPictures store_run_pictures(db::Database& d, std::int64_t trial_id, const DemRun& run,
+                                  const PictureMaker& pictures) {
+    StoredPictures out;
+    if (!pictures || run.slices.empty()) return out;
+    try {
+        auto made = pictures(run);
+        db::store_trial_pictures(d, trial_id, made);
+        for (const auto& p : made) out.names.push_back(p.name);
+    } catch (const std::exception& e) {
+        out.error = e.what();
+    }
+    return out;
+}
+
 nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run,
                                       const std::atomic<bool>& interrupt,
                                       const PictureMaker& pictures) {
@@ -189,19 +204,10 @@ nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run,
     out["dem_flux_same_interval_kg_s"] =
         dem_same ? nlohmann::json(*dem_same) : nlohmann::json(nullptr);
     // Pictures of the grains for the dashboard, before the DEM's record: that record marks a
-    // campaign's case done, so a run killed in between records the case again, pictures and
-    // all. A picture that cannot be drawn or stored costs the trial nothing: it is said, and
-    // the trial is kept as recorded.
-    out["pictures"] = nlohmann::json::array();
-    if (pictures && !run.slices.empty()) {
-        try {
-            auto made = pictures(run);
-            db::store_trial_pictures(d, r.trial_id, made);
-            for (const auto& pic : made) out["pictures"].push_back(pic.name);
-        } catch (const std::exception& e) {
-            out["pictures_error"] = e.what();
-        }
-    }
+    // campaign's case done, so a run killed in between records the case again, pictures and all.
+    const auto stored = store_run_pictures(d, r.trial_id, run, pictures);
+    out["pictures"] = stored.names;
+    if (!stored.error.empty()) out["pictures_error"] = stored.error;
     // The DEM's own results (its Q, the aperture fields), stored with the trial.
     nlohmann::json res = run.json;
     res["dem_flux_same_interval_kg_s"] = out["dem_flux_same_interval_kg_s"];

@@ -54,6 +54,16 @@ void resolve_run_catalog(const std::string& db_path, const DemArgs& run, const s
 // Checks every value and the catalog names against `args.db`; throws BadInput.
 PreparedTrial prepare_simulated_trial(const SimulateArgs& args);
 
+// Draws `run`'s pictures with `pictures` and stores them with trial `trial_id`, for either engine.
+// A picture that cannot be drawn or stored costs the trial nothing: `error` says why none was
+// stored. Nothing is drawn when `pictures` is empty or the run has no slices.
+struct StoredPictures {
+    std::vector<std::string> names;
+    std::string error;
+};
+StoredPictures store_run_pictures(db::Database& d, std::int64_t trial_id, const DemRun& run,
+                                  const PictureMaker& pictures);
+
 // Records `run` through the simulated balance into the database, analyses it and stores the
 // DEM's own results with it, and the pictures `pictures` draws of it. Returns what
 // `simulate --json` prints; "status" says whether the trial completed, "ok" whether a flux was

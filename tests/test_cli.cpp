@@ -591,6 +591,7 @@ TEST_CASE(
     auto shown = run({bin(), "trials", "show", "1", "--db", db_path});
     CHECK_THAT(shown.out, Catch::Contains("picture  slice_opening (1004 x "));
     CHECK_THAT(shown.out, Catch::Contains("picture  slice_end (1004 x "));
+    CHECK_THAT(shown.out, Catch::Contains(" KB in the database"));
     CHECK(
         run({bin(), "trials", "show", std::to_string(mj["trial_id"].get<long>()), "--db", db_path})
             .out.find("picture ") == std::string::npos);

@@ -13,8 +13,10 @@
 #include "db/database.hpp"
 #include "db/pictures.hpp"
 #include "db/trials.hpp"
+#include "png_head.hpp"
 
 using namespace siloflux;
+using test::png_head;
 namespace fs = std::filesystem;
 
 namespace {
@@ -365,20 +367,6 @@ TEST_CASE("rigs registering the same balance and catalog rows at once all get th
     // An entry of that name with other values is returned as it is: the caller compares.
     CHECK(db::ensure_grain(d, {0, "sim-1", "DEM", 3.0, {}, 2500.0, {}}).d_mm == 2.0);
 }
-
-namespace {
-// The start of a PNG as the PNG specification lays it out (signature, then the IHDR chunk's
-// length, type, width and height), and some bytes after it: enough for what the database reads
-// of a picture. The real ones, drawn by the report, are tested in test_serve.cpp.
-std::string png_head(std::uint32_t w, std::uint32_t h, const std::string& tail = "rest") {
-    std::string s = "\x89PNG\r\n\x1a\n";
-    s += std::string("\0\0\0\x0d", 4) + "IHDR";
-    for (auto v : {w, h})
-        for (int sh = 24; sh >= 0; sh -= 8) s += static_cast<char>((v >> sh) & 0xffU);
-    s += std::string("\x08\x02\0\0\0", 5) + "CRC!" + tail;
-    return s;
-}
-}  // namespace
 
 TEST_CASE("a trial's pictures: stored all or none, listed in order, read back byte for byte") {
     db::Database d(":memory:", db::OpenMode::create);

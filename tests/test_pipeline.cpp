@@ -21,6 +21,7 @@
 #include "pipeline/acquisition.hpp"
 #include "pipeline/simulation.hpp"
 #include "pipeline/trial_analysis.hpp"
+#include "png_head.hpp"
 #include "sim/analytic_discharge.hpp"
 
 using namespace siloflux;
@@ -505,9 +506,7 @@ TEST_CASE("a simulated trial whose pictures cannot be drawn or stored is kept, a
     run.json = {{"Q_kg_s", 0.006}};
     for (const auto& [name, t] : {std::pair{"opening", 0.0}, {"mid", 1.0}, {"end", 2.0}})
         run.slices.push_back({name, t, {0.0}, {0.002}, {0.001}, {0.1}});
-    std::string png = "\x89PNG\r\n\x1a\n";
-    png += std::string("\0\0\0\x0d", 4) + "IHDR" + std::string("\0\0\0\x10\0\0\0\x10", 8) +
-           std::string(13, 'x');
+    const std::string png = test::png_head(16, 16);
     const std::vector<std::pair<pipeline::PictureMaker, std::string>> makers = {
         {[](const pipeline::DemRun&) -> std::vector<db::TrialPicture> {
              throw std::runtime_error("PLplot did not write /tmp/x/slice_mid.png");

@@ -12,6 +12,7 @@
 #include "db/database.hpp"
 #include "db/pictures.hpp"
 #include "db/trials.hpp"
+#include "png_head.hpp"
 #include "process.hpp"
 
 using namespace siloflux;
@@ -294,9 +295,9 @@ TEST_CASE(
     const auto ev = events(a, id);
     // Two pictures with the trial (a PNG's first bytes, then every byte value): the JSON export
     // carries them, byte for byte.
-    std::string png = "\x89PNG\r\n\x1a\n";
-    png += std::string("\0\0\0\x0d", 4) + "IHDR" + std::string("\0\0\x03\xec\0\0\x02\x26", 8);
-    for (int i = 0; i < 256; ++i) png += static_cast<char>(i);
+    std::string every_byte;
+    for (int i = 0; i < 256; ++i) every_byte += static_cast<char>(i);
+    const std::string png = test::png_head(1004, 550, every_byte);
     {
         db::Database d(a, db::OpenMode::existing);
         db::store_trial_pictures(d, id,
@@ -391,9 +392,7 @@ TEST_CASE("a JSON export with a damaged picture is refused, the picture named, n
     auto dir = test::temp_dir();
     const std::string a = dir + "/a.db", b = dir + "/b.db";
     const long id = paused_trial(a);
-    std::string png = "\x89PNG\r\n\x1a\n";
-    png += std::string("\0\0\0\x0d", 4) + "IHDR" + std::string("\0\0\0\x10\0\0\0\x10", 8) +
-           std::string(20, 'x');
+    const std::string png = test::png_head(16, 16);
     {
         db::Database d(a, db::OpenMode::existing);
         db::store_trial_pictures(d, id, {{"slice_mid", "", 0.5, png}});
