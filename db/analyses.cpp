@@ -21,7 +21,7 @@ std::int64_t store_analysis_record(Database& db, const AnalysisRecord& r) {
     st.bind(4, r.version);
     st.bind(5, r.params_json);
     st.bind(6, r.results_json);
-    st.bind(7, utc_now_iso());
+    st.bind(7, r.created_utc.empty() ? utc_now_iso() : r.created_utc);
     st.exec();
     return db.sql().getLastInsertRowid();
 }

@@ -21,7 +21,8 @@ struct AnalysisRecord {
     std::string method, version, params_json, results_json, created_utc;
 };
 
-// Appends a record (id and created_utc are set here); returns its id.
+// Appends a record (its id is set here, and created_utc when it is empty: a copy of a trial
+// keeps its records' times); returns its id.
 std::int64_t store_analysis_record(Database& db, const AnalysisRecord& record);
 // The record of that id and scope, if there is one.
 std::optional<AnalysisRecord> load_analysis_record(Database& db, std::int64_t id,

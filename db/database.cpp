@@ -21,7 +21,7 @@
 namespace siloflux::db {
 
 namespace schema {
-extern const std::array<std::string_view, 4> migrations;
+extern const std::array<std::string_view, 5> migrations;
 }
 
 namespace fs = std::filesystem;

@@ -45,8 +45,9 @@ TrialPicture read_row(SQLite::Statement& q, bool with_bytes) {
     if (!q.getColumn(2).isNull()) p.t_s = q.getColumn(2).getDouble();
     p.width_px = q.getColumn(3).getInt();
     p.height_px = q.getColumn(4).getInt();
+    p.created_utc = q.getColumn(5).getString();
     if (with_bytes) {
-        const auto c = q.getColumn(5);
+        const auto c = q.getColumn(6);
         p.png.assign(static_cast<const char*>(c.getBlob()), static_cast<std::size_t>(c.getBytes()));
     }
     return p;
@@ -96,7 +97,7 @@ void store_trial_pictures(Database& db, std::int64_t trial_id,
         ins.bind(6, size->first);
         ins.bind(7, size->second);
         ins.bind(8, p.png.data(), static_cast<int>(p.png.size()));
-        ins.bind(9, now);
+        ins.bind(9, p.created_utc.empty() ? now : p.created_utc);
         ins.exec();
         ins.reset();
     }
@@ -105,7 +106,8 @@ void store_trial_pictures(Database& db, std::int64_t trial_id,
 
 std::vector<TrialPicture> list_trial_pictures(Database& db, std::int64_t trial_id) {
     SQLite::Statement q(db.sql(),
-                        "SELECT name, caption, t_s, width_px, height_px FROM trial_pictures "
+                        "SELECT name, caption, t_s, width_px, height_px, created_utc FROM "
+                        "trial_pictures "
                         "WHERE trial_id = ? ORDER BY rowid");
     q.bind(1, trial_id);
     std::vector<TrialPicture> out;
@@ -116,7 +118,8 @@ std::vector<TrialPicture> list_trial_pictures(Database& db, std::int64_t trial_i
 std::optional<TrialPicture> load_trial_picture(Database& db, std::int64_t trial_id,
                                                const std::string& name) {
     SQLite::Statement q(db.sql(),
-                        "SELECT name, caption, t_s, width_px, height_px, data FROM trial_pictures "
+                        "SELECT name, caption, t_s, width_px, height_px, created_utc, data FROM "
+                        "trial_pictures "
                         "WHERE trial_id = ? AND name = ?");
     q.bind(1, trial_id);
     q.bind(2, name);

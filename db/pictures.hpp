@@ -17,6 +17,7 @@ struct TrialPicture {
     std::optional<double> t_s;        // the moment it shows (a DEM run's time since the opening)
     std::string png;                  // the file's bytes
     int width_px = 0, height_px = 0;  // read from the PNG by store_trial_pictures
+    std::string created_utc{};        // empty: now (a copy of a trial keeps the original's)
 };
 
 // Stores the pictures of one trial in one transaction: all or none. Throws BadInput for an

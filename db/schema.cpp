@@ -5,9 +5,9 @@
 
 namespace siloflux::db::schema {
 
-extern const std::array<std::string_view, 4> migrations;
+extern const std::array<std::string_view, 5> migrations;
 
-const std::array<std::string_view, 4> migrations{
+const std::array<std::string_view, 5> migrations{
     // 0 -> 1: catalog, trial documents (start, samples, raw lines, events, stop), recorder
     // heartbeats, exclusions and analysis records.
     R"sql(
@@ -163,6 +163,14 @@ CREATE TABLE trial_pictures (
     created_utc TEXT NOT NULL,
     PRIMARY KEY (trial_id, name)
 );
+)sql",
+    // 4 -> 5: where an import's bytes came from (their SHA-256: the same file is imported once)
+    // and what made a copy (the file, its format, the command, when), apart from the documents
+    // a copy keeps whole.
+    R"sql(
+ALTER TABLE trials ADD COLUMN source_digest TEXT;
+ALTER TABLE trials ADD COLUMN copy_json TEXT;
+CREATE INDEX trials_source_digest ON trials(source_digest);
 )sql",
 };
 

@@ -190,13 +190,14 @@ TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::millise
             "INSERT INTO trials (id, uid, created_utc, source, grain_id, aperture_id, "
             "silo_id, balance_id, fill_kg, tare_g, drop_height_mm, operator, notes, "
             "temperature_c, humidity_pct, siloflux_version, command, settings_json, "
-            "scenario_json, seed, parent_trial_id, copy_kind, copy_of_uid, time_scale) VALUES "
+            "scenario_json, seed, parent_trial_id, copy_kind, copy_of_uid, time_scale, "
+            "source_digest, copy_json) VALUES "
             // The next id after every id ever given, the deleted ones too: never reused.
             "((SELECT coalesce(max(m), 0) + 1 FROM (SELECT max(id) AS m FROM trials UNION ALL "
             "SELECT max(id) FROM deleted_trials)),"
-            "?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
+            "?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
         ins.bind(1, uid_);
-        ins.bind(2, utc_now_iso());
+        ins.bind(2, s.created_utc.empty() ? utc_now_iso() : s.created_utc);
         ins.bind(3, to_string(s.source));
         bind_opt(ins, 4, s.grain_id);
         bind_opt(ins, 5, s.aperture_id);
@@ -209,7 +210,7 @@ TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::millise
         bind_text_or_null(ins, 12, s.notes);
         bind_opt(ins, 13, s.temperature_c);
         bind_opt(ins, 14, s.humidity_pct);
-        ins.bind(15, version_string);
+        ins.bind(15, s.recorded_version.empty() ? std::string(version_string) : s.recorded_version);
         bind_text_or_null(ins, 16, s.command);
         ins.bind(17, s.settings_json);
         bind_text_or_null(ins, 18, s.scenario_json);
@@ -221,6 +222,8 @@ TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::millise
             ins.bind(21);
         bind_text_or_null(ins, 22, s.copy_of_uid);
         bind_opt(ins, 23, s.time_scale);
+        bind_text_or_null(ins, 24, s.source_digest);
+        bind_text_or_null(ins, 25, s.copy_json);
         ins.exec();
         id_ = sql.getLastInsertRowid();
         SQLite::Statement rec(sql,
@@ -373,6 +376,19 @@ void TrialWriter::add_event(std::optional<double> t_s, std::string_view kind,
     maybe_commit();
 }
 
+void TrialWriter::restore_event(const EventRecord& e) {
+    begin_if_needed();
+    auto& st = *ins_event_;
+    st.bind(1, id_);
+    bind_opt(st, 2, e.t_s);
+    st.bind(3, e.kind);
+    bind_text_or_null(st, 4, e.note);
+    st.bind(5, e.created_utc.empty() ? utc_now_iso() : e.created_utc);
+    st.exec();
+    st.reset();
+    maybe_commit();
+}
+
 void TrialWriter::maybe_commit() {
     if (std::chrono::steady_clock::now() - last_commit_ >= interval_) commit();
 }
@@ -406,7 +422,7 @@ void TrialWriter::finish(const TrialStop& given) {
                          "INSERT INTO trial_stops (trial_id, stopped_utc, status, reason, "
                          "sample_count, bad_line_count) VALUES (?,?,?,?,?,?)");
     st.bind(1, id_);
-    st.bind(2, utc_now_iso());
+    st.bind(2, stop.stopped_utc.empty() ? utc_now_iso() : stop.stopped_utc);
     st.bind(3, to_string(stop.status));
     bind_text_or_null(st, 4, stop.reason);
     st.bind(5, stop.sample_count);
@@ -655,6 +671,53 @@ TrialStart load_trial_start(Database& db, std::int64_t id) {
     return s;
 }
 
+TrialDocuments load_trial_documents(Database& db, std::int64_t id) {
+    TrialDocuments d;
+    d.start = load_trial_start(db, id);
+    SQLite::Statement q(db.sql(),
+                        "SELECT t.uid, t.created_utc, t.siloflux_version, b.model, b.serial, "
+                        "b.capacity_g, b.readability_g, s.status, coalesce(s.reason, ''), "
+                        "s.sample_count, s.bad_line_count, s.stopped_utc, e.reason, e.created_utc, "
+                        "coalesce(t.source_digest, ''), coalesce(t.copy_json, '') "
+                        "FROM trials t LEFT JOIN balances b ON b.id = t.balance_id "
+                        "LEFT JOIN trial_stops s ON s.trial_id = t.id "
+                        "LEFT JOIN exclusions e ON e.trial_id = t.id WHERE t.id = ?");
+    q.bind(1, id);
+    q.executeStep();
+    auto od = [&](int c) -> std::optional<double> {
+        if (q.getColumn(c).isNull()) return std::nullopt;
+        return q.getColumn(c).getDouble();
+    };
+    d.uid = q.getColumn(0).getString();
+    d.start.created_utc = q.getColumn(1).getString();
+    d.start.recorded_version = q.getColumn(2).getString();
+    if (!q.getColumn(3).isNull())
+        d.balance =
+            TrialBalance{q.getColumn(3).getString(), q.getColumn(4).getString(), od(5), od(6)};
+    if (!q.getColumn(7).isNull()) {
+        const std::string status = q.getColumn(7).getString();
+        auto st = parse_status(status);
+        if (!st)
+            throw BadInput(fmt::format("trial {} has the status '{}', not one of {}", id, status,
+                                       status_names()));
+        d.stop = TrialStop{*st, q.getColumn(8).getString(), q.getColumn(9).getInt64(),
+                           q.getColumn(10).getInt64(), q.getColumn(11).getString()};
+    }
+    if (!q.getColumn(12).isNull())
+        d.exclusion = TrialExclusion{q.getColumn(12).getString(), q.getColumn(13).getString()};
+    d.start.source_digest = q.getColumn(14).getString();
+    d.start.copy_json = q.getColumn(15).getString();
+    return d;
+}
+
+std::vector<std::int64_t> trials_with_digest(Database& db, const std::string& digest) {
+    SQLite::Statement q(db.sql(), "SELECT id FROM trials WHERE source_digest = ? ORDER BY id");
+    q.bind(1, digest);
+    std::vector<std::int64_t> out;
+    while (q.executeStep()) out.push_back(q.getColumn(0).getInt64());
+    return out;
+}
+
 std::string trial_version(Database& db, std::int64_t id) {
     SQLite::Statement q(db.sql(), "SELECT siloflux_version FROM trials WHERE id = ?");
     q.bind(1, id);
@@ -688,7 +751,8 @@ TrialSummary find_trial(Database& db, const std::string& key) {
     throw BadInput(fmt::format("no trial '{}' in {}", key, db.path()));
 }
 
-void exclude_trial(Database& db, std::int64_t id, const std::string& reason) {
+void exclude_trial(Database& db, std::int64_t id, const std::string& reason,
+                   const std::string& created_utc) {
     if (reason.empty()) throw BadInput("an exclusion needs a reason (--reason)");
     auto t = find_trial(db, std::to_string(id));
     SQLite::Statement st(db.sql(),
@@ -697,7 +761,7 @@ void exclude_trial(Database& db, std::int64_t id, const std::string& reason) {
                          "created_utc = excluded.created_utc");
     st.bind(1, t.id);
     st.bind(2, reason);
-    st.bind(3, utc_now_iso());
+    st.bind(3, created_utc.empty() ? utc_now_iso() : created_utc);
     st.exec();
 }
 
@@ -924,13 +988,15 @@ std::vector<EventRecord> load_events(Database& db, std::int64_t trial_id) {
     std::vector<EventRecord> out;
     SQLite::Statement q(
         db.sql(),
-        "SELECT t_s, kind, coalesce(note, '') FROM events WHERE trial_id = ? ORDER BY id");
+        "SELECT t_s, kind, coalesce(note, ''), created_utc FROM events WHERE trial_id = ? "
+        "ORDER BY id");
     q.bind(1, trial_id);
     while (q.executeStep()) {
         EventRecord e;
         if (!q.getColumn(0).isNull()) e.t_s = q.getColumn(0).getDouble();
         e.kind = q.getColumn(1).getString();
         e.note = q.getColumn(2).getString();
+        e.created_utc = q.getColumn(3).getString();
         out.push_back(std::move(e));
     }
     return out;

@@ -47,6 +47,13 @@ struct TrialStart {
     std::optional<CopyKind> copy_kind;
     std::string copy_of_uid;
     std::optional<double> time_scale;
+    // Kept by a copy that restores a trial's documents whole (an import of a siloflux export):
+    // when the original was created and by which version. Empty: now, this version.
+    std::string created_utc{}, recorded_version{};
+    // Where an import's bytes came from: the SHA-256 of the file (or of a LIGGGHTS run's
+    // manifest and mass file), so that the same bytes are imported once; and, for a copy, what
+    // made it (`copy_json`: the file, its format, the command, when). Both are a copy's own.
+    std::string source_digest{}, copy_json{};
 };
 
 struct SampleRow {
@@ -64,6 +71,14 @@ struct TrialStop {
     std::string reason;
     std::int64_t sample_count = 0;
     std::int64_t bad_line_count = 0;
+    std::string stopped_utc{};  // empty: now (a copy keeps the original's)
+};
+
+// An event as stored.
+struct EventRecord {
+    std::optional<double> t_s;
+    std::string kind, note;
+    std::string created_utc{};
 };
 
 // Seconds after which a recorder's heartbeat counts as stale (it beats at every commit, at
@@ -115,6 +130,8 @@ class TrialWriter final : public TrialSink {
     void add_raw_line(double t_s, std::string_view kind, std::string_view raw) override;
     void add_event(std::optional<double> t_s, std::string_view kind,
                    std::string_view note = {}) override;
+    // An event of a copy that restores the original's documents: with its own created_utc.
+    void restore_event(const EventRecord& e);
     // Commits if the interval has passed since the last commit (call it when idle, too).
     void maybe_commit();
     // Commits now and beats the heartbeat.
@@ -188,15 +205,37 @@ std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& filter = 
 // A trial's start document as it was written (catalog ids, fill, metadata, settings, copy
 // fields). Throws BadInput for an unknown id.
 TrialStart load_trial_start(Database& db, std::int64_t id);
+// What a copy of a trial keeps beside its rows (a siloflux export carries it): the start as
+// stored, with its time and version; the balance by model and serial (its id is this
+// database's); the stop, if the trial has one; the exclusion, if any.
+struct TrialBalance {
+    std::string model, serial;
+    std::optional<double> capacity_g, readability_g;
+};
+struct TrialExclusion {
+    std::string reason, created_utc;
+};
+struct TrialDocuments {
+    std::string uid;
+    TrialStart start;  // created_utc and recorded_version filled
+    std::optional<TrialBalance> balance;
+    std::optional<TrialStop> stop;  // none: still being recorded, or cut off without a stop
+    std::optional<TrialExclusion> exclusion;
+};
+TrialDocuments load_trial_documents(Database& db, std::int64_t id);
 // The siloflux version that recorded the trial.
 std::string trial_version(Database& db, std::int64_t id);
 // The trial with this uid, if this database has it.
 std::optional<std::int64_t> trial_id_of_uid(Database& db, const std::string& uid);
+// The trials whose imported bytes had this SHA-256 (TrialStart::source_digest), oldest first.
+std::vector<std::int64_t> trials_with_digest(Database& db, const std::string& digest);
 // By integer id or uid. Throws BadInput naming the id when there is no such trial.
 TrialSummary find_trial(Database& db, const std::string& id_or_uid);
 
-// Exclusions keep the trial and its data; they only leave it out of campaigns.
-void exclude_trial(Database& db, std::int64_t id, const std::string& reason);
+// Exclusions keep the trial and its data; they only leave it out of campaigns. `created_utc`:
+// when it was made (empty: now; a copy keeps the original's).
+void exclude_trial(Database& db, std::int64_t id, const std::string& reason,
+                   const std::string& created_utc = {});
 void include_trial(Database& db, std::int64_t id);
 // Deletes a trial and everything recorded with it. Refuses one that is being recorded.
 void delete_trial(Database& db, std::int64_t id);
@@ -262,10 +301,6 @@ std::vector<RawLineRecord> load_raw_lines(Database& db, std::int64_t trial_id);
 // The raw lines (escaped, as stored) of a trial's first `n` samples.
 std::vector<std::string> load_sample_raw(Database& db, std::int64_t trial_id, int n);
 
-struct EventRecord {
-    std::optional<double> t_s;
-    std::string kind, note;
-};
 std::vector<EventRecord> load_events(Database& db, std::int64_t trial_id);
 
 }  // namespace siloflux::db

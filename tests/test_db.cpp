@@ -239,6 +239,8 @@ TEST_CASE("a file of the first schema (v1) with data is upgraded to the current 
         // Back to what the first release wrote: no plan table, none of the copies' columns,
         // user_version 1.
         d.sql().exec(
+            "DROP INDEX trials_source_digest; ALTER TABLE trials DROP COLUMN source_digest; "
+            "ALTER TABLE trials DROP COLUMN copy_json; "
             "DROP TABLE trial_pictures; DROP TABLE plan; DROP TABLE deleted_trials; DROP INDEX "
             "trials_copy_of; "
             "ALTER TABLE trials DROP COLUMN copy_kind; ALTER TABLE trials DROP COLUMN "
@@ -421,6 +423,40 @@ TEST_CASE("a trial's pictures: stored all or none, listed in order, read back by
     CHECK(count(d, "SELECT count(*) FROM trial_pictures") == 0);
 }
 
+TEST_CASE("files of schema v2 and v4 with a trial are upgraded, data kept, the digest added") {
+    TempDir tmp;
+    for (int version : {2, 4}) {
+        INFO("v" << version);
+        auto path = tmp.file("v" + std::to_string(version) + ".db");
+        {
+            db::Database d(path, db::OpenMode::create);
+            db::TrialWriter w(d, {});
+            w.add_sample({0, 0.0, 0.0, 1.0, "g", true, "x"});
+            w.finish({db::TrialStatus::complete, "", 1, 0});
+            d.sql().exec(
+                "DROP INDEX trials_source_digest; ALTER TABLE trials DROP COLUMN source_digest; "
+                "ALTER TABLE trials DROP COLUMN copy_json; "
+                "PRAGMA user_version=4;");
+            if (version == 2)  // before the copies' columns and the pictures
+                d.sql().exec(
+                    "DROP TABLE trial_pictures; DROP TABLE deleted_trials; DROP INDEX "
+                    "trials_copy_of; ALTER TABLE trials DROP COLUMN copy_kind; ALTER TABLE "
+                    "trials DROP COLUMN copy_of_uid; ALTER TABLE trials DROP COLUMN time_scale; "
+                    "PRAGMA user_version=2;");
+        }
+        db::Database d(path, db::OpenMode::existing);
+        CHECK(d.schema_version() == db::Database::current_schema_version());
+        CHECK(db::find_trial(d, "1").status == "complete");
+        CHECK(count(d, "SELECT count(*) FROM samples") == 1);
+        CHECK(db::trials_with_digest(d, "abc").empty());
+        db::TrialStart s;
+        s.source_digest = "abc";
+        db::TrialWriter w(d, s);
+        w.finish({db::TrialStatus::complete, "", 0, 0});
+        CHECK(db::trials_with_digest(d, "abc") == std::vector<std::int64_t>{w.id()});
+    }
+}
+
 TEST_CASE("a file of schema v3 with a trial is upgraded: the pictures' table added, data kept") {
     TempDir tmp;
     auto path = tmp.file("v3.db");
@@ -429,7 +465,10 @@ TEST_CASE("a file of schema v3 with a trial is upgraded: the pictures' table add
         db::TrialWriter w(d, {});
         w.add_sample({0, 0.0, 0.0, 1.0, "g", true, "x"});
         w.finish({db::TrialStatus::complete, "", 1, 0});
-        d.sql().exec("DROP TABLE trial_pictures; PRAGMA user_version=3;");
+        d.sql().exec(
+            "DROP INDEX trials_source_digest; ALTER TABLE trials DROP COLUMN source_digest; "
+            "ALTER TABLE trials DROP COLUMN copy_json; "
+            "DROP TABLE trial_pictures; PRAGMA user_version=3;");
     }
     db::Database d(path, db::OpenMode::existing);
     CHECK(d.schema_version() == db::Database::current_schema_version());
