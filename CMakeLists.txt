@@ -37,6 +37,7 @@ find_package(fmt REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(OpenSSL 3 REQUIRED COMPONENTS Crypto)  # SHA-256 of imported files (daq/digest)
 # PLplot through pkg-config: Debian's plplotConfig.cmake also imports the Tcl, Ada, Qt ...
 # bindings, whose libraries libplplot-dev does not pull in.
 find_package(PkgConfig REQUIRED)

@@ -13,7 +13,6 @@
 #include <memory>
 
 #include "apps/cli.hpp"
-#include "daq/base64.hpp"
 #include "daq/ohaus_protocol.hpp"
 #include "db/catalog.hpp"
 #include "db/pictures.hpp"
@@ -21,6 +20,7 @@
 #include "pipeline/campaign_analysis.hpp"
 #include "pipeline/filter_args.hpp"
 #include "pipeline/trial_analysis.hpp"
+#include "pipeline/trial_export.hpp"
 #include "pipeline/trial_json.hpp"
 
 namespace siloflux::app {
@@ -115,14 +115,6 @@ struct ExportArgs {
     bool all = false;
 };
 
-// CSV quoting for a field that may hold a comma, quote or line break.
-std::string csv_field(const std::string& s) {
-    if (s.find_first_of(",\"\r\n") == std::string::npos) return s;
-    std::string q = "\"";
-    for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
-    return q + "\"";
-}
-
 int run_export(const ExportArgs& a) {
     if (a.format != "csv" && a.format != "json")
         throw UsageError(fmt::format("--format must be csv or json, not '{}'", a.format));
@@ -133,65 +125,14 @@ int run_export(const ExportArgs& a) {
         trials = db::list_trials(d);
     else
         trials.push_back(db::find_trial(d, a.id));
-    std::string text;
-    nlohmann::json docs = nlohmann::json::array();
-    // The CSV: one row per sample and one per event (its kind in `event`), times to the last
-    // digit (a round trip through `import` gives them back exactly).
-    if (a.format == "csv")
-        text = "trial_id,trial_uid,seq,t_s,wall_time_utc,value,unit,mass_g,stable,raw,event,note\n";
-    for (const auto& t : trials) {
-        const auto rows = db::load_sample_rows(d, t.id);
-        const auto events = db::load_events(d, t.id);
-        if (a.format == "csv") {
-            for (const auto& r : rows) {
-                auto g = daq::ohaus::to_grams(r.value, r.unit);
-                text += fmt::format("{},{},{},{},{},{},{},{},{},{},,\n", t.id, t.uid, r.seq, r.t_s,
-                                    db::utc_iso(r.wall_unix_s), r.value, csv_field(r.unit),
-                                    g ? fmt::format("{}", *g) : std::string(), r.stable ? 1 : 0,
-                                    csv_field(r.raw));
-            }
-            for (const auto& e : events)
-                text += fmt::format("{},{},,{},,,,,,,{},{}\n", t.id, t.uid,
-                                    e.t_s ? fmt::format("{}", *e.t_s) : std::string(),
-                                    csv_field(e.kind), csv_field(e.note));
-            continue;
-        }
-        // JSON: the whole trial, as `import` reads it back.
-        auto j = pipeline::trial_detail_json(d, t);
-        nlohmann::json samples = nlohmann::json::array(), raws = nlohmann::json::array();
-        for (const auto& r : rows)
-            samples.push_back({{"seq", r.seq},
-                               {"t_s", r.t_s},
-                               {"wall_unix_s", r.wall_unix_s},
-                               {"value", r.value},
-                               {"unit", r.unit},
-                               {"stable", r.stable},
-                               {"raw", r.raw}});
-        for (const auto& r : db::load_raw_lines(d, t.id))
-            raws.push_back({{"t_s", r.t_s}, {"kind", r.kind}, {"raw", r.raw}});
-        j["format"] = "siloflux trial 1";
-        j["samples"] = samples;
-        j["raw_lines"] = raws;
-        // The pictures' bytes too: they cannot be made again from the samples.
-        for (auto& p : j["pictures"])
-            p["png_base64"] = daq::base64_encode(
-                db::load_trial_picture(d, t.id, p["name"].get<std::string>()).value().png);
-        docs.push_back(j);
-    }
-    if (a.format == "json") text = (a.all ? docs : docs[0]).dump(1) + "\n";
+    const std::string text = pipeline::export_trials(
+        d, trials, a.format == "csv" ? pipeline::ExportFormat::csv : pipeline::ExportFormat::json,
+        a.all);
     if (a.out.empty() || a.out == "-") {
         fmt::print("{}", text);
         return exit_ok;
     }
-    // Written to a temporary file and renamed: never a half-written export.
-    auto tmp = a.out + ".partial";
-    {
-        std::ofstream f(tmp, std::ios::binary);
-        if (!f) throw UsageError(fmt::format("cannot write {}", a.out));
-        f << text;
-        if (!f.flush()) throw std::runtime_error(fmt::format("writing {} failed", a.out));
-    }
-    std::filesystem::rename(tmp, a.out);
+    pipeline::write_file_atomically(a.out, text);
     fmt::print(stderr, "wrote {} trial{} to {}\n", trials.size(), trials.size() == 1 ? "" : "s",
                a.out);
     return exit_ok;

@@ -78,6 +78,36 @@ void check_time(double t, const std::string& path, int line) {
                                   max_record_time_s));
 }
 
+// A trial's pictures, as an export carries them (their bytes in base64).
+void take_pictures(ImportedTrial& t, const nlohmann::json& pictures, const std::string& where) {
+    if (!pictures.is_array()) return;
+    for (const auto& p : pictures) {
+        if (!p.is_object() || !p.contains("name") || !p["name"].is_string() ||
+            !p.contains("png_base64") || !p["png_base64"].is_string())
+            throw BadFile(fmt::format("{}: a picture without its name and png_base64", where));
+        ImportedTrial::Picture pic;
+        pic.name = p["name"].get<std::string>();
+        if (p.contains("caption") && p["caption"].is_string())
+            pic.caption = p["caption"].get<std::string>();
+        if (p.contains("t_s") && p["t_s"].is_number()) pic.t_s = p["t_s"].get<double>();
+        if (p.contains("created_utc") && p["created_utc"].is_string())
+            pic.created_utc = p["created_utc"].get<std::string>();
+        auto bytes = base64_decode(p["png_base64"].get<std::string>());
+        if (!bytes)
+            throw BadFile(fmt::format("{}: picture {}: png_base64 is not base64", where, pic.name));
+        pic.bytes = std::move(*bytes);
+        t.pictures.push_back(std::move(pic));
+    }
+}
+
+// The documents of a format-2 export ("siloflux trial 2"): kept as JSON for the import, which
+// checks each field; here only that they are there.
+void take_documents(ImportedTrial& t, const nlohmann::json& documents, const std::string& where) {
+    if (!documents.is_object() || !documents.contains("start") || !documents["start"].is_object())
+        throw BadFile(fmt::format("{}: its documents have no start document", where));
+    t.documents_json = documents.dump();
+}
+
 }  // namespace
 
 ImportedTrial read_capture(const std::string& path) {
@@ -207,6 +237,9 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
     const int uidi = find("", {"trial_uid"}), seqi = find("", {"seq"});
     const int evi = find("", {"event"}), notei = find("", {"note"});
     const bool own = uidi >= 0 && seqi >= 0 && ri >= 0 && tn == "t_s";
+    // Format 2 of the export: the documents of each trial in one row, the samples' wall times.
+    const int walli = find("", {"wall_unix_s"}), doci = find("", {"document"});
+    const int vali = find("", {"value"});
     std::vector<ImportedTrial> out;
     std::map<std::string, std::size_t> by_uid;
     auto trial_of = [&](const std::string& uid) -> ImportedTrial& {
@@ -234,6 +267,17 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
                                       v.size(), cols.size()));
         const std::string uid = own ? lower_trim(field(v, uidi)) : std::string();
         ImportedTrial& tr = trial_of(uid);
+        if (own && doci >= 0 && !lower_trim(field(v, doci)).empty()) {  // a trial's documents
+            const std::string where = fmt::format("{} line {}", path, no);
+            auto doc = nlohmann::json::parse(field(v, doci), nullptr, false);
+            if (!doc.is_object() || !doc.contains("format") ||
+                doc["format"] != "siloflux trial 2" || !doc.contains("documents"))
+                throw BadFile(fmt::format(
+                    "{}: the document column holds no siloflux trial 2 document", where));
+            take_documents(tr, doc["documents"], where);
+            if (doc.contains("pictures")) take_pictures(tr, doc["pictures"], where);
+            continue;
+        }
         if (own && evi >= 0 && !lower_trim(field(v, evi)).empty()) {  // an event row
             ImportEvent e;
             e.kind = field(v, evi);
@@ -281,6 +325,21 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
             auto s = lower_trim(field(v, si));
             stable = !(s == "0" || s == "false" || s == "no" || s == "?");
         }
+        if (own && walli >= 0 && vali >= 0) {  // the sample as stored, for a format-2 export
+            ImportedTrial::StoredSample x;
+            auto seq = number(field(v, seqi), false);
+            auto wall = number(field(v, walli), false);
+            auto value = number(field(v, vali), false);
+            if (!seq || *seq != std::floor(*seq) || !wall || !value)
+                throw BadFile(fmt::format(
+                    "{} line {}: a sample without its seq, wall_unix_s and value", path, no));
+            x.seq = static_cast<std::int64_t>(*seq);
+            x.t_s = ts, x.wall_unix_s = *wall, x.value = *value;
+            x.unit = ui >= 0 ? field(v, ui) : unit;
+            x.stable = stable;
+            x.raw = field(v, ri);
+            tr.stored.push_back(std::move(x));
+        }
         if (ri >= 0) {
             auto raw = daq::ohaus::unescape_raw(field(v, ri));
             if (raw && daq::ohaus::parse_line(*raw).weight) {
@@ -291,6 +350,13 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
         // Enough decimals that the line parses back to the CSV's value.
         int decimals = u == "kg" ? 9 : u == "mg" ? 3 : 6;
         tr.lines.push_back({ts, daq::ohaus::format_weight_line(*m, u, stable, decimals)});
+    }
+    for (auto& t : out) {
+        if (t.documents_json.empty()) {
+            t.stored.clear();  // an older export: the readings are parsed again
+        } else {
+            t.events.clear();  // the document's events, with their times of entry
+        }
     }
     std::erase_if(out, [](const ImportedTrial& t) { return t.lines.empty(); });
     if (out.empty()) throw BadFile(fmt::format("{}: no data rows", path));
@@ -379,24 +445,28 @@ std::vector<ImportedTrial> read_json_export(const std::string& path) {
                 if (e.contains("t_s") && e["t_s"].is_number()) ev.t_s = e["t_s"].get<double>();
                 t.events.push_back(std::move(ev));
             }
-        if (j.contains("pictures") && j["pictures"].is_array())
-            for (const auto& p : j["pictures"]) {
-                if (!p.is_object() || !p.contains("name") || !p["name"].is_string() ||
-                    !p.contains("png_base64") || !p["png_base64"].is_string())
-                    throw BadFile(
-                        fmt::format("{}: a picture without its name and png_base64", where));
-                ImportedTrial::Picture pic;
-                pic.name = p["name"].get<std::string>();
-                if (p.contains("caption") && p["caption"].is_string())
-                    pic.caption = p["caption"].get<std::string>();
-                if (p.contains("t_s") && p["t_s"].is_number()) pic.t_s = p["t_s"].get<double>();
-                auto bytes = base64_decode(p["png_base64"].get<std::string>());
-                if (!bytes)
-                    throw BadFile(
-                        fmt::format("{}: picture {}: png_base64 is not base64", where, pic.name));
-                pic.bytes = std::move(*bytes);
-                t.pictures.push_back(std::move(pic));
+        if (j.contains("pictures")) take_pictures(t, j["pictures"], where);
+        if (text("format") == "siloflux trial 2") {
+            if (!j.contains("documents"))
+                throw BadFile(fmt::format("{}: a siloflux trial 2 without its documents", where));
+            take_documents(t, j["documents"], where);
+            for (const auto& r : j["samples"]) {
+                auto field = [&](const char* key, bool (nlohmann::json::*is)() const noexcept) {
+                    if (!r.contains(key) || !(r[key].*is)())
+                        throw BadFile(fmt::format("{}: a sample without its {}", where, key));
+                    return r[key];
+                };
+                ImportedTrial::StoredSample x;
+                x.seq = field("seq", &nlohmann::json::is_number_integer).get<std::int64_t>();
+                x.t_s = field("t_s", &nlohmann::json::is_number).get<double>();
+                x.wall_unix_s = field("wall_unix_s", &nlohmann::json::is_number).get<double>();
+                x.value = field("value", &nlohmann::json::is_number).get<double>();
+                x.unit = field("unit", &nlohmann::json::is_string).get<std::string>();
+                x.stable = field("stable", &nlohmann::json::is_boolean).get<bool>();
+                x.raw = field("raw", &nlohmann::json::is_string).get<std::string>();
+                t.stored.push_back(std::move(x));
             }
+        }
         if (t.lines.empty()) throw BadFile(fmt::format("{}: no samples", where));
         out.push_back(std::move(t));
     }

@@ -55,8 +55,23 @@ struct ImportedTrial {
         std::string name, caption;
         std::optional<double> t_s;
         std::string bytes;
+        std::string created_utc{};
     };
     std::vector<Picture> pictures;
+    // A siloflux export of format 2 ("siloflux trial 2") carries the trial's documents whole:
+    // `documents_json` (the start, events, raw lines, stop, exclusion and analysis records, as
+    // pipeline/trial_export writes them; empty for an older export or another logger's file)
+    // and every sample as stored, its wall time too (`stored`, in order). The import restores
+    // them as they were.
+    std::string documents_json;
+    struct StoredSample {
+        std::int64_t seq = 0;
+        double t_s = 0, wall_unix_s = 0, value = 0;
+        std::string unit;
+        bool stable = true;
+        std::string raw;  // escaped, as stored
+    };
+    std::vector<StoredSample> stored;
 };
 
 struct CsvOptions {

@@ -11,6 +11,7 @@
 #include "pipeline/errors.hpp"
 #include "pipeline/line_recorder.hpp"
 #include "pipeline/terminal.hpp"
+#include "pipeline/trial_copy.hpp"
 #include "pipeline/trial_queue.hpp"
 
 #include <filesystem>
@@ -117,27 +118,9 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     db::Database database(opt.db_path, db::OpenMode::create, db::Durability::full);
     db::TrialStart start = opt.start;
     start.source = source;
-    if (res.balance.replay) {
-        // A recorded trial played back by siloflux: this trial is a copy of it, on a clock
-        // compressed by the replay's speed; with the original's catalog entries when this
-        // database holds it and none were given.
-        start.copy_kind = db::CopyKind::replay;
-        start.copy_of_uid = res.balance.replay_of;
-        start.time_scale = res.balance.replay_speed;
-        if (!start.copy_of_uid.empty())
-            if (auto id = db::trial_id_of_uid(database, start.copy_of_uid)) {
-                const auto original = db::load_trial_start(database, *id);
-                if (!original.copy_of_uid.empty()) start.copy_of_uid = original.copy_of_uid;
-                start.time_scale = *start.time_scale * original.time_scale.value_or(1.0);
-                start.parent_trial_id = *id;
-                if (!start.grain_id && !start.aperture_id && !start.silo_id) {
-                    start.grain_id = original.grain_id;
-                    start.aperture_id = original.aperture_id;
-                    start.silo_id = original.silo_id;
-                }
-                if (!start.fill_kg) start.fill_kg = original.fill_kg;
-            }
-    }
+    if (res.balance.replay)  // a recorded trial played back by siloflux: a copy of it
+        mark_copy(database, start, db::CopyKind::replay, {res.balance.replay_of, "", 1.0},
+                  res.balance.replay_speed);
     nlohmann::json settings = {
         {"port", opt.serial.port},
         {"baud", opt.serial.baud},

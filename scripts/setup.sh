@@ -13,6 +13,7 @@ packages=(
   build-essential cmake ninja-build pkg-config
   libboost-dev            # Boost.Asio (header-only in Boost 1.74)
   libsqlite3-dev sqlite3 libsqlitecpp-dev
+  libssl-dev              # SHA-256 of imported files (OpenSSL's libcrypto)
   libeigen3-dev libfmt-dev libspdlog-dev libcli11-dev nlohmann-json3-dev
   catch2                  # Catch2 v2.13
   libplplot-dev plplot-driver-cairo

@@ -65,6 +65,7 @@ add_dependencies(test_report siloflux)
 siloflux_test(test_replay_import SERIAL SOURCES test_replay_import.cpp process.cpp DEPS siloflux::db siloflux::daq
   nlohmann_json::nlohmann_json)
 add_dependencies(test_replay_import siloflux)
+siloflux_test(test_copies SOURCES test_copies.cpp process.cpp DEPS siloflux::pipeline)
 siloflux_test(test_pipeline SERIAL SOURCES test_pipeline.cpp DEPS siloflux_app)
 siloflux_test(test_sim_campaign SOURCES test_sim_campaign.cpp process.cpp DEPS siloflux::db nlohmann_json::nlohmann_json)
 add_dependencies(test_sim_campaign siloflux)

@@ -1,5 +1,7 @@
 #include "process.hpp"
 
+#include <filesystem>
+
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
@@ -133,6 +135,11 @@ std::string bin() { return SILOFLUX_BIN; }
 std::string temp_dir() {
     char tmpl[] = "/tmp/siloflux-cli-XXXXXX";
     return mkdtemp(tmpl);
+}
+
+TempDir::~TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path_, ec);
 }
 
 }  // namespace siloflux::test

@@ -39,4 +39,19 @@ class Background {
 std::string bin();       // path of the siloflux binary under test
 std::string temp_dir();  // a fresh folder under /tmp
 
+// A fresh folder under /tmp, removed with everything in it when the test ends (a failing
+// REQUIRE too).
+class TempDir {
+  public:
+    TempDir() : path_(temp_dir()) {}
+    ~TempDir();
+    TempDir(const TempDir&) = delete;
+    TempDir& operator=(const TempDir&) = delete;
+    const std::string& path() const { return path_; }
+    std::string file(const std::string& name) const { return path_ + "/" + name; }
+
+  private:
+    std::string path_;
+};
+
 }  // namespace siloflux::test

@@ -222,20 +222,24 @@ TEST_CASE("CSV export round trip: every value, unit, flag and time comes back") 
     std::string header;
     std::getline(f, header);
     CHECK(header ==
-          "trial_id,trial_uid,seq,t_s,wall_time_utc,value,unit,mass_g,stable,raw,event,note");
+          "trial_id,trial_uid,seq,t_s,wall_time_utc,value,unit,mass_g,stable,raw,event,note,"
+          "wall_unix_s,document");
     db::Database d(db_path, db::OpenMode::existing);
-    SQLite::Statement q(
-        d.sql(),
-        "SELECT seq, t_s, value, unit, stable, raw FROM samples WHERE trial_id = 1 ORDER BY seq");
+    SQLite::Statement q(d.sql(),
+                        "SELECT seq, t_s, value, unit, stable, raw, wall_unix_s FROM samples "
+                        "WHERE trial_id = 1 ORDER BY seq");
     std::string line;
     int rows = 0;
     int event_rows = 0;
+    // First the trial's documents, in one row: its last field, quoted JSON.
+    REQUIRE(std::getline(f, line));
+    CHECK_THAT(line, Catch::StartsWith("1,") && Catch::Contains(",\"{\"\"documents\"\""));
     while (std::getline(f, line)) {
         std::vector<std::string> cols;
         std::stringstream ss(line + ",");  // (the trailing empty note is a field too)
         std::string c;
         while (std::getline(ss, c, ',')) cols.push_back(c);
-        REQUIRE(cols.size() == 12);
+        REQUIRE(cols.size() == 14);
         if (!cols[10].empty()) {  // an event row: its kind, no sample
             CHECK(cols[2].empty());
             ++event_rows;
@@ -248,6 +252,7 @@ TEST_CASE("CSV export round trip: every value, unit, flag and time comes back") 
         CHECK(cols[6] == q.getColumn(3).getString());
         CHECK(std::stoi(cols[8]) == q.getColumn(4).getInt());
         CHECK(cols[9] == q.getColumn(5).getString());
+        CHECK(std::stod(cols[12]) == q.getColumn(6).getDouble());  // the wall time, every digit
         ++rows;
     }
     CHECK_FALSE(q.executeStep());

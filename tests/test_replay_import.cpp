@@ -325,9 +325,9 @@ TEST_CASE(
         db::Database da(a, db::OpenMode::existing);
         auto o = db::find_trial(da, std::to_string(id));
         CHECK(t.copy_kind == db::CopyKind::import);
-        CHECK(t.copy_of_uid == o.uid);        // a copy of that trial, wherever it is
-        CHECK_FALSE(t.parent_trial_id);       // (not in this database)
-        if (std::string(format) == "json") {  // the JSON export carries the metadata too
+        CHECK(t.copy_of_uid == o.uid);   // a copy of that trial, wherever it is
+        CHECK_FALSE(t.parent_trial_id);  // (not in this database)
+        {                                // both carry the metadata and the pictures
             CHECK(t.grain == "glass-1.15");
             CHECK(t.aperture == "D20.0");
             CHECK(t.silo == "steel-102");
@@ -344,8 +344,6 @@ TEST_CASE(
             CHECK(db::load_trial_picture(d, copy, "slice_opening").value().png == png);
             CHECK(db::load_trial_picture(d, copy, "slice_end").value().png == png + "x");
             CHECK(nlohmann::json::parse(im.out)["pictures"] == 2);
-        } else {  // the CSV holds the readings and events only
-            CHECK(db::list_trial_pictures(d, copy).empty());
         }
     }
     // Imported again into the database that holds the original: linked to it, its catalog
