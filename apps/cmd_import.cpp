@@ -105,6 +105,9 @@ void register_import_commands(CLI::App& app, Action& action) {
                           "CSV: the time column (found by its name otherwise)");
             c->add_option("--mass-col", a->o.csv.mass_col,
                           "CSV: the mass column (found by its name otherwise)");
+            c->add_option("--time-unit", a->o.csv.time_unit,
+                          "CSV: the time unit, s, ms, min or h (from the header otherwise; "
+                          "else s, or epoch milliseconds found by their size)");
             c->add_option("--unit", a->o.csv.unit,
                           "CSV: the mass unit (from the header otherwise; default g)");
         }

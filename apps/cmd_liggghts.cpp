@@ -100,7 +100,7 @@ int run_export(ExportArgs x, CLI::App* cmd) {
 
 struct ImportArgs {
     std::string dir, db, grain, aperture, silo;
-    bool json = false, no_pictures = false;
+    bool json = false, no_pictures = false, partial = false, again = false;
 };
 
 int run_campaign_import(const ImportArgs& x) {
@@ -176,9 +176,9 @@ int run_campaign_import(const ImportArgs& x) {
 
 int run_import(const ImportArgs& x) {
     if (pipeline::is_campaign_folder(x.dir)) return run_campaign_import(x);
-    auto r = pipeline::import_liggghts_run({x.dir, x.db, x.grain, x.aperture, x.silo, command_line,
-                                            nlohmann::json::object(),
-                                            slice_picture_maker(x.no_pictures)});
+    auto r = pipeline::import_liggghts_run(
+        {x.dir, x.db, x.grain, x.aperture, x.silo, command_line, nlohmann::json::object(),
+         slice_picture_maker(x.no_pictures), x.partial, x.again});
     warn_no_pictures(fmt::format("trial {}", r.trial_id), r.pictures_error);
     nlohmann::json out = {{"trial_id", r.trial_id},     {"samples", r.samples},
                           {"snapshots", r.snapshots},   {"dem", r.dem},
@@ -245,6 +245,12 @@ void register_liggghts_command(CLI::App& app, Action& action) {
     im->add_option("--grain", i->grain, "catalog grain (its d must match the run's)");
     im->add_option("--aperture", i->aperture, "catalog aperture (its D must match the run's)");
     im->add_option("--silo", i->silo, "catalog silo");
+    im->add_flag("--partial", i->partial,
+                 "store a run that ended before its deck's end (cut off by a time limit or a kill) "
+                 "as an interrupted trial; without it such a run is refused");
+    im->add_flag("--again", i->again,
+                 "store a run imported before again, marked as a copy of the first (without it "
+                 "the same manifest and mass file are refused)");
     im->add_flag("--json", i->json, "print JSON");
     im->add_flag("--no-pictures", i->no_pictures,
                  "store no pictures with the trials (by default: the deck's three slices through "

@@ -72,6 +72,59 @@ std::string shown(const std::string& s) {
     return e.size() > 60 ? e.substr(0, 60) + "..." : e;
 }
 
+std::optional<double> seconds_per(const std::string& unit) {
+    if (unit == "s" || unit == "sec" || unit == "seconds") return 1.0;
+    if (unit == "ms") return 1e-3;
+    if (unit == "min") return 60.0;
+    if (unit == "h") return 3600.0;
+    return std::nullopt;
+}
+
+// The unit a column's header names: "mass (lb)", "time [ms]", "mass_kg", "t_s" (lower case).
+std::optional<std::string> header_unit(const std::string& name) {
+    if (!name.empty() && (name.back() == ')' || name.back() == ']')) {
+        const auto open = name.find_last_of(name.back() == ')' ? '(' : '[');
+        if (open != std::string::npos) {
+            auto u = lower_trim(name.substr(open + 1, name.size() - open - 2));
+            if (!u.empty()) return u;
+        }
+    }
+    // A suffix only when it is a unit: "mass_kg", "t_ms"; not "time_stamp".
+    const auto us = name.rfind('_');
+    if (us != std::string::npos && us + 1 < name.size()) {
+        auto u = name.substr(us + 1);
+        if (seconds_per(u) || daq::ohaus::grams_per_unit(u)) return u;
+    }
+    return std::nullopt;
+}
+
+// A balance prints every 0.01 to 10 s: a record whose median interval is outside that has its
+// times in another unit than they were read in. Refused, naming the unit that fits.
+void check_interval(const ImportedTrial& t, const std::string& path, const std::string& col,
+                    double read_scale) {
+    std::vector<double> dt;
+    for (std::size_t i = 1; i < t.lines.size(); ++i)
+        if (t.lines[i].t_s > t.lines[i - 1].t_s) dt.push_back(t.lines[i].t_s - t.lines[i - 1].t_s);
+    if (dt.empty()) return;
+    std::nth_element(dt.begin(), dt.begin() + static_cast<std::ptrdiff_t>(dt.size() / 2), dt.end());
+    const double median = dt[dt.size() / 2];
+    if (median >= 0.01 && median <= 10) return;
+    // The unit that brings the interval nearest 0.1 s (a balance's usual 10 Hz).
+    const std::pair<const char*, double> units[] = {
+        {"ms", 1e-3}, {"s", 1.0}, {"min", 60.0}, {"h", 3600.0}};
+    const char* likely = "s";
+    double best = INFINITY;
+    for (const auto& [name, scale] : units) {
+        const double d = std::abs(std::log10(median / read_scale * scale / 0.1));
+        if (d < best) best = d, likely = name;
+    }
+    throw BadFile(fmt::format(
+        "{}: the median interval between readings is {:g} s, which no balance prints at (0.01 "
+        "to 10 s): the time column '{}' is likely in another unit; give --time-unit (if these "
+        "numbers are {}: --time-unit {})",
+        path, median, shown(col), likely, likely));
+}
+
 void check_time(double t, const std::string& path, int line) {
     if (!(t >= 0 && t < max_record_time_s))
         throw BadFile(fmt::format("{} line {}: the time {} s is outside 0 to {:g} s", path, line, t,
@@ -206,6 +259,13 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
         for (const char* c : candidates)
             for (std::size_t i = 0; i < names.size(); ++i)
                 if (names[i] == c) return static_cast<int>(i);
+        // Then by the name before its unit: "mass (lb)", "time [h]" (the unit is read below).
+        for (const char* c : candidates)
+            for (std::size_t i = 0; i < names.size(); ++i) {
+                const auto cut = names[i].find_first_of("([");
+                if (cut != std::string::npos && cut > 0 && lower_trim(names[i].substr(0, cut)) == c)
+                    return static_cast<int>(i);
+            }
         return -1;
     };
     int ti = find(o.time_col, {"t_s", "time_s", "time (s)", "t (s)", "time [s]", "time", "t",
@@ -220,18 +280,44 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
             "--mass-col",
             path, shown(header)));
     const std::string& tn = names[static_cast<std::size_t>(ti)];
-    const double t_scale = tn.find("ms") != std::string::npos    ? 1e-3
-                           : tn.find("min") != std::string::npos ? 60.0
-                                                                 : 1.0;
     const std::string& mn = names[static_cast<std::size_t>(mi)];
+    // The time's unit: --time-unit, the header's, or (neither) seconds, epoch milliseconds
+    // found by their size. A header unit that is not understood, or that --time-unit
+    // contradicts, is refused.
+    std::optional<double> t_scale;
+    std::string time_note;
+    const auto t_header = header_unit(tn);
+    if (!o.time_unit.empty()) {
+        t_scale = seconds_per(o.time_unit);
+        if (!t_scale)
+            throw BadFile(
+                fmt::format("--time-unit must be s, ms, min or h, not '{}'", shown(o.time_unit)));
+        if (t_header && seconds_per(*t_header) != t_scale)
+            throw BadFile(fmt::format("{}: the time column '{}' says {}, --time-unit says {}", path,
+                                      shown(tn), shown(*t_header), shown(o.time_unit)));
+    } else if (t_header) {
+        t_scale = seconds_per(*t_header);
+        if (!t_scale)
+            throw BadFile(fmt::format(
+                "{}: the time column '{}' gives the unit '{}', which is not s, ms, min or h: "
+                "give --time-unit",
+                path, shown(tn), shown(*t_header)));
+    }
+    // The mass's unit: --unit, the header's, or g. The same refusals.
+    const auto m_header = header_unit(mn);
     std::string unit = o.unit;
-    if (unit.empty())
-        unit = mn.find("kg") != std::string::npos   ? "kg"
-               : mn.find("mg") != std::string::npos ? "mg"
-                                                    : "g";
-    if (!daq::ohaus::grams_per_unit(unit))
+    if (!unit.empty() && !daq::ohaus::grams_per_unit(unit))
         throw BadFile(fmt::format("--unit must be a mass unit (g, kg, mg, lb, oz ...), not '{}'",
                                   shown(unit)));
+    if (m_header && !daq::ohaus::grams_per_unit(*m_header))
+        throw BadFile(fmt::format(
+            "{}: the mass column '{}' gives the unit '{}', which is not a mass unit siloflux "
+            "knows (g, kg, mg, lb, oz, ct, ozt, dwt, gr): give --unit",
+            path, shown(mn), shown(*m_header)));
+    if (!unit.empty() && m_header && *m_header != unit)
+        throw BadFile(fmt::format("{}: the mass column '{}' says {}, --unit says {}", path,
+                                  shown(mn), shown(*m_header), shown(unit)));
+    if (unit.empty()) unit = m_header.value_or("g");
     const int ui = find("", {"unit"}), si = find("", {"stable"}), ri = find("", {"raw"});
     // siloflux's own export: its trials by uid, their events, their times as recorded.
     const int uidi = find("", {"trial_uid"}), seqi = find("", {"seq"});
@@ -297,7 +383,14 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
         if (!m)
             throw BadFile(fmt::format("{} line {}: the mass '{}' is not a number", path, no,
                                       shown(field(v, mi))));
-        double ts = *t * t_scale;
+        if (!t_scale) {  // no unit said: seconds, or epoch milliseconds by their size
+            t_scale = 1.0;
+            if (std::abs(*t) >= 1e11 && std::abs(*t) < 1e14) {
+                t_scale = 1e-3;
+                time_note = " (times read as epoch milliseconds)";
+            }
+        }
+        double ts = *t * *t_scale;
         if (!std::isfinite(ts))
             throw BadFile(fmt::format("{} line {}: the time {} is not finite", path, no, *t));
         if (own) {
@@ -352,6 +445,10 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
         tr.lines.push_back({ts, daq::ohaus::format_weight_line(*m, u, stable, decimals)});
     }
     for (auto& t : out) {
+        if (!own) {
+            t.format += time_note;
+            check_interval(t, path, tn, t_scale.value_or(1.0));
+        }
         if (t.documents_json.empty()) {
             t.stored.clear();  // an older export: the readings are parsed again
         } else {

@@ -76,6 +76,9 @@ struct ImportedTrial {
 
 struct CsvOptions {
     std::string time_col, mass_col, unit;  // empty: found from the header
+    // s, ms, min or h. Empty: the time column's header ("time (ms)", "t_min"), else seconds,
+    // or epoch milliseconds found by their size (10^11 to 10^14).
+    std::string time_unit;
 };
 
 // A raw capture (docs/replay-import.md): the received bytes after "recording_started", through

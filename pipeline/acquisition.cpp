@@ -119,7 +119,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     db::TrialStart start = opt.start;
     start.source = source;
     if (res.balance.replay)  // a recorded trial played back by siloflux: a copy of it
-        mark_copy(database, start, db::CopyKind::replay, {res.balance.replay_of, "", 1.0},
+        mark_copy(database, start, db::CopyKind::replay, {res.balance.replay_of, "", std::nullopt},
                   res.balance.replay_speed);
     nlohmann::json settings = {
         {"port", opt.serial.port},

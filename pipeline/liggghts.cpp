@@ -10,10 +10,12 @@
 #include <fstream>
 
 #include "analysis/flux_fit.hpp"
+#include "daq/digest.hpp"
 #include "db/catalog.hpp"
 #include "db/trials.hpp"
 #include "pipeline/errors.hpp"
 #include "pipeline/simulation.hpp"
+#include "pipeline/trial_copy.hpp"
 #include "sim/dem/aperture_fields.hpp"
 
 namespace siloflux::pipeline {
@@ -193,10 +195,37 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
         {"manifest", manifest},
     };
 
+    // A run cut off (a time limit, a kill) is not a whole run: its mass file stops early.
+    const auto& every_j = manifest.contains("print_every") ? manifest["print_every"] : nullptr;
+    const double print_dt = (every_j.is_number_integer() && every_j.get<long long>() > 0
+                                 ? static_cast<double>(every_j.get<long long>())
+                                 : 1.0) *
+                            dt;
+    std::string cut;
+    if (t.back() < a.discharge_s - 2 * print_dt - 1e-9)
+        cut = fmt::format("the run ended at {:.2f} s of {:.2f} s", t.back(), a.discharge_s);
+    if (!cut.empty() && !x.partial)
+        throw BadInput(fmt::format(
+            "{}: {} (its mass file stops there: a run cut off by a time limit or a kill); "
+            "--partial stores what it has as an interrupted trial",
+            dir.string(), cut));
+    const std::string digest = daq::sha256_of_files(
+        {(dir / sim::liggghts::manifest_name).string(), (dir / text("mass_file")).string()});
+
     // The trial: M_out(t) in grams as samples (source liggghts), in one transaction.
     db::TrialStart s;
     resolve_run_catalog(x.db, a, x.grain, x.aperture, x.silo, s);  // before anything is written
     db::Database d(x.db, db::OpenMode::create, db::Durability::normal);
+    if (const auto earlier = db::trials_with_digest(d, digest); !earlier.empty()) {
+        if (!x.again)
+            throw BadInput(fmt::format(
+                "{} is already imported as trial {} (the same manifest and mass file): nothing "
+                "added; --again stores it again, marked as a copy",
+                dir.string(), earlier.front()));
+        const auto first = db::find_trial(d, std::to_string(earlier.front()));
+        mark_copy(d, s, db::CopyKind::import, {first.uid, first.copy_of_uid, first.time_scale});
+    }
+    s.source_digest = digest;
     s.source = db::TrialSource::liggghts;
     s.seed = static_cast<std::int64_t>(a.seed);
     auto scenario = get("scenario");
@@ -222,7 +251,13 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
             wr.add_sample({static_cast<std::int64_t>(i), t[i] - t.front(), wall0 + t[i] - t.front(),
                            m[i] * 1000.0, "g", true, raw[i]});
         wr.add_event(0.0, "aperture_opened", "the deck's opening step");
-        wr.finish({db::TrialStatus::complete, "imported from LIGGGHTS",
+        if (!mass.torn_last_line.empty())
+            wr.add_event(t.back() - t.front(), "torn_line",
+                         fmt::format("the mass file's last line was cut while being written "
+                                     "('{}'): left out",
+                                     mass.torn_last_line.substr(0, 80)));
+        wr.finish({cut.empty() ? db::TrialStatus::complete : db::TrialStatus::interrupted,
+                   cut.empty() ? "imported from LIGGGHTS" : cut + "; imported with --partial",
                    static_cast<std::int64_t>(t.size()), 0});
         // Before the engine's record, which marks a campaign's case imported: an import cut
         // off in between imports the case again, pictures and all.

@@ -36,6 +36,12 @@ struct LiggghtsImport {
     // Draws the pictures stored with the trial from the run's slices (the deck's write_dump
     // files); empty, or a deck without them: none.
     PictureMaker pictures;
+    // A run that ended before its deck's end (cut off by a time limit or a kill) is refused;
+    // with `partial` it is stored, as interrupted, its end said.
+    bool partial = false;
+    // The same manifest and mass file imported before are refused; with `again`, stored again
+    // as a copy of the first.
+    bool again = false;
 };
 
 struct ImportedRun {

@@ -12,7 +12,7 @@
 namespace siloflux::pipeline {
 
 // What a copy knows of the trial it copies. When this database holds that trial (by `uid`), its
-// stored copy fields are used instead of `copy_of_uid` and `time_scale`.
+// stored copy fields fill in what is not given here (an empty copy_of_uid, no time_scale).
 struct CopiedTrial {
     std::string uid;                   // the trial copied
     std::string copy_of_uid;           // that trial's own copy_of_uid (it was itself a copy)

@@ -286,20 +286,35 @@ Deck make_deck(const dem::SiloConfig& c, const DeckRun& run, nlohmann::json scen
 }
 
 MassSeries read_mass_file(const fs::path& path, long open_step, double dt) {
-    std::ifstream mf(path);
+    std::ifstream mf(path, std::ios::binary);
     if (!mf)
         throw BadFile(fmt::format(
             "{} is missing: has LIGGGHTS run the deck (liggghts -in in.silo)?", path.string()));
+    const std::string text((std::istreambuf_iterator<char>(mf)), std::istreambuf_iterator<char>());
     MassSeries out;
-    std::string line;
+    std::size_t at = 0;
     int lineno = 0;
-    while (std::getline(mf, line)) {
+    while (at < text.size()) {
+        const auto end = text.find('\n', at);
+        const bool ended = end != std::string::npos;
+        std::string line = text.substr(at, ended ? end - at : std::string::npos);
+        at = ended ? end + 1 : text.size();
         ++lineno;
+        if (!line.empty() && line.back() == '\r') line.pop_back();
         if (line.empty() || line[0] == '#') continue;
         std::istringstream r(line);
         double step = 0, mass = 0;
         std::string extra;
-        if (!(r >> step >> mass) || (r >> extra) || !std::isfinite(mass) || mass < 0)
+        std::istringstream words(line);
+        int fields = 0;
+        for (std::string w; words >> w;) ++fields;
+        const bool two = static_cast<bool>(r >> step >> mass);
+        const bool last = at >= text.size();
+        if (last && (!ended || fields < 2)) {  // cut while being written: never a row
+            out.torn_last_line = line;
+            break;
+        }
+        if (!two || (r >> extra) || !std::isfinite(mass) || mass < 0)
             throw BadFile(fmt::format("{}:{}: expected 'step mass_kg', not '{}'", path.string(),
                                       lineno, line));
         double ts = (step - static_cast<double>(open_step)) * dt;

@@ -60,11 +60,14 @@ std::string plate_stl(double D_m, double r_out_m, int segments);
 std::string plug_stl(double D_m, double overlap_m, int segments);
 
 // The deck's M(t): the mass in the silo printed every few steps after the opening, as
-// t = (step - open_step) dt and M_out = M(open) - M(t). Throws BadFile.
+// t = (step - open_step) dt and M_out = M(open) - M(t). Throws BadFile. A last line that was
+// cut while being written (no line end, or fewer fields than a row has: what a run killed at a
+// time limit leaves) is never a row: it is left out and kept in `torn_last_line`.
 struct MassSeries {
     std::vector<double> t_s, m_out_kg;
     std::vector<std::string> raw;  // each row as printed
     double m_open_kg = NAN;
+    std::string torn_last_line;
 };
 MassSeries read_mass_file(const std::filesystem::path& path, long open_step, double dt);
 

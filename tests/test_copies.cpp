@@ -317,6 +317,12 @@ TEST_CASE("the copy rules: each kind of copy names its discharge, clock and pare
         given.fill_kg = 1.0;
         pipeline::mark_copy(d, given, kind, {w.uid(), "", std::nullopt});
         CHECK(given.fill_kg == 1.0);
+        // What the caller was told stands (an export's fields), here too.
+        db::TrialStart told;
+        pipeline::mark_copy(d, told, kind, {w.uid(), "discharge", 3.0});
+        CHECK(told.copy_of_uid == "discharge");
+        CHECK(told.time_scale == 3.0);
+        CHECK(told.parent_trial_id == w.id());
         // Of a trial elsewhere that was itself a copy: its discharge and its clock.
         db::TrialStart far;
         CHECK_FALSE(pipeline::mark_copy(d, far, kind, {"elsewhere", "discharge", 4.0}, 0.5));

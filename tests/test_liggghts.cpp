@@ -5,6 +5,7 @@
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -15,6 +16,7 @@
 
 #include "apps/cli.hpp"
 #include "db/database.hpp"
+#include "db/trials.hpp"
 #include "pipeline/errors.hpp"
 #include "pipeline/liggghts.hpp"
 #include "process.hpp"
@@ -273,6 +275,68 @@ TEST_CASE("liggghts export and import: bad input is named, exit code 2, nothing 
     CHECK(r.exit_code == 2);
     CHECK(r.err.find("siloflux liggghts export") != std::string::npos);
     CHECK_FALSE(fs::exists(db));
+    fs::remove_all(dir);
+}
+
+TEST_CASE(
+    "liggghts import: a run cut off is refused (--partial: interrupted), a torn line is no "
+    "sample, the same run is imported once") {
+    auto dir = test::temp_dir();
+    auto deck = fake_run(dir, "");
+    nlohmann::json m;
+    std::ifstream(deck + "/siloflux-export.json") >> m;
+    const double dt = m["dt_s"];
+    const long open = m["open_step"], every = m["print_every"];
+    // M(t) of a whole 1.0 s discharge, a row per print, 3 g/s; and the same cut at 0.38 s, its
+    // last line torn while being written (no line end), as a run killed at a time limit leaves.
+    std::string full, cut;
+    for (long k = 0; static_cast<double>(k * every) * dt <= 1.0; ++k) {
+        const double t = static_cast<double>(k * every) * dt;
+        const auto row = fmt::format("{} {:.7g}\n", open + k * every, 0.0041 - 0.003 * t);
+        full += row;
+        if (t <= 0.38) cut += row;
+    }
+    cut += "70312 0.0015";
+    const std::string db = dir + "/l.db";
+    std::ofstream(deck + "/mass.txt") << cut;
+    auto r = run({bin(), "liggghts", "import", deck, "--db", db, "--no-pictures"});
+    CHECK(r.exit_code == 2);
+    CHECK_THAT(r.err, Catch::Contains("the run ended at 0.38 s of 1.00 s"));
+    CHECK_FALSE(fs::exists(db));
+    r = run(
+        {bin(), "liggghts", "import", deck, "--db", db, "--no-pictures", "--partial", "--json"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    {
+        db::Database d(db, db::OpenMode::existing);
+        auto t = db::find_trial(d, "1");
+        CHECK(t.status == "interrupted");
+        CHECK_THAT(t.reason, Catch::Contains("the run ended at 0.38 s of 1.00 s"));
+        // The torn line is no sample: every stored mass is a row of the file, none 1.5 g.
+        auto rows = db::load_sample_rows(d, 1);
+        CHECK(rows.size() == static_cast<std::size_t>(std::count(cut.begin(), cut.end(), '\n')));
+        for (const auto& s : rows) CHECK(s.raw.find("70312") == std::string::npos);
+        bool torn = false;
+        for (const auto& e : db::load_events(d, 1)) torn = torn || e.kind == "torn_line";
+        CHECK(torn);
+    }
+    // The whole run: complete; a second import of it adds nothing, --again a marked copy.
+    std::ofstream(deck + "/mass.txt") << full;
+    r = run({bin(), "liggghts", "import", deck, "--db", db, "--no-pictures"});
+    REQUIRE(r.exit_code == 0);
+    r = run({bin(), "liggghts", "import", deck, "--db", db, "--no-pictures"});
+    CHECK(r.exit_code == 2);
+    CHECK_THAT(r.err, Catch::Contains("already imported as trial 2"));
+    r = run({bin(), "liggghts", "import", deck, "--db", db, "--no-pictures", "--again"});
+    CHECK(r.exit_code == 0);
+    {
+        db::Database d(db, db::OpenMode::existing);
+        CHECK(db::list_trials(d).size() == 3);
+        CHECK(db::find_trial(d, "2").status == "complete");
+        auto copy = db::find_trial(d, "3");
+        CHECK(copy.copy_kind == db::CopyKind::import);
+        CHECK(copy.copy_of_uid == db::find_trial(d, "2").uid);
+    }
     fs::remove_all(dir);
 }
 

@@ -1,5 +1,6 @@
 // Raw captures, reparse, replay and CSV import, through the binary.
 #include <SQLiteCpp/Statement.h>
+#include <fmt/format.h>
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
@@ -237,6 +238,98 @@ TEST_CASE(
 }
 
 namespace {
+
+TEST_CASE(
+    "CSV units and times read or refused: pounds, epoch milliseconds, implausible "
+    "intervals; the same file imported once") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/u.db";
+    // 10 Hz, 50 g/s: in pounds (1 lb = 453.59237 g), 0.0110231 lb a reading.
+    {
+        std::ofstream f(dir + "/lb.csv");
+        f << "time (s),mass (lb)\n";
+        for (int i = 0; i < 20; ++i)
+            f << fmt::format("{:.1f},{:.7f}\n", 0.1 * i, 5.0 * i / 453.59237);
+    }
+    auto r = run(
+        {bin(), "import", dir + "/lb.csv", "--db", db_path, "--mass-col", "mass (lb)", "--json"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    auto s = rows(db_path, nlohmann::json::parse(r.out)["trial_id"]);
+    REQUIRE(s.size() == 20);
+    CHECK(s[10].unit == "lb");
+    // Read back in grams: 50 g at 1.0 s (7 decimals of a pound: 5e-5 g).
+    CHECK(*daq::ohaus::to_grams(s[10].value, s[10].unit) == Approx(50.0).margin(1e-4));
+    // The same bytes again: refused, naming the trial; --again: a copy of it.
+    auto again = run({bin(), "import", dir + "/lb.csv", "--db", db_path});
+    CHECK(again.exit_code == 2);
+    CHECK_THAT(again.err, Catch::Contains("already imported as trial 1"));
+    auto forced = run({bin(), "import", dir + "/lb.csv", "--db", db_path, "--again", "--json"});
+    REQUIRE(forced.exit_code == 0);
+    {
+        db::Database d(db_path, db::OpenMode::existing);
+        auto t = db::find_trial(
+            d, std::to_string(nlohmann::json::parse(forced.out)["trial_id"].get<long>()));
+        CHECK(t.copy_kind == db::CopyKind::import);
+        CHECK(t.copy_of_uid == db::find_trial(d, "1").uid);
+    }
+    // Epoch milliseconds (a logger's `timestamp`): read as ms, and said so.
+    {
+        std::ofstream f(dir + "/epoch.csv");
+        f << "timestamp,mass_g\n";
+        for (int i = 0; i < 20; ++i)
+            f << fmt::format("{},{:.2f}\n", 1766000000000LL + 100 * i, 5.0 * i);
+    }
+    r = run({bin(), "import", dir + "/epoch.csv", "--db", db_path, "--time-col", "timestamp",
+             "--json"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    CHECK_THAT(r.out, Catch::Contains("epoch milliseconds"));
+    s = rows(db_path, nlohmann::json::parse(r.out)["trial_id"]);
+    REQUIRE(s.size() == 20);
+    CHECK(s[10].t == Approx(1.0).margin(1e-9));
+    // Milliseconds in a column that does not say so: refused, the likely unit named; then read
+    // with --time-unit ms.
+    {
+        std::ofstream f(dir + "/ms.csv");
+        f << "t,mass_g\n";
+        for (int i = 0; i < 20; ++i) f << fmt::format("{},{:.2f}\n", 100 * i, 5.0 * i);
+    }
+    r = run({bin(), "import", dir + "/ms.csv", "--db", db_path});
+    CHECK(r.exit_code == 2);
+    CHECK_THAT(r.err, Catch::Contains("median interval between readings is 100 s") &&
+                          Catch::Contains("--time-unit ms"));
+    r = run({bin(), "import", dir + "/ms.csv", "--db", db_path, "--time-unit", "ms", "--json"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    CHECK(rows(db_path, nlohmann::json::parse(r.out)["trial_id"])[10].t == Approx(1.0));
+    const int before = trials(db_path);
+    struct Bad {
+        std::vector<std::string> args;
+        const char* header;
+        const char* needle;
+    };
+    for (const auto& b : std::vector<Bad>{
+             {{}, "time (s),mass (stone)", "the unit 'stone', which is not a mass unit"},
+             {{"--unit", "g"}, "time (s),mass (kg)", "says kg, --unit says g"},
+             {{}, "time (days),mass_g", "the unit 'days', which is not s, ms, min or h"},
+             {{"--time-unit", "ms"}, "time (s),mass_g", "says s, --time-unit says ms"},
+             {{"--time-unit", "fortnight"}, "t,mass_g", "--time-unit must be s, ms, min or h"},
+         }) {
+        std::ofstream f(dir + "/bad.csv");
+        f << b.header << "\n";
+        for (int i = 0; i < 5; ++i) f << fmt::format("{:.1f},{}\n", 0.1 * i, i);
+        f.close();
+        std::vector<std::string> args = {bin(), "import", dir + "/bad.csv", "--db", db_path};
+        args.insert(args.end(), b.args.begin(), b.args.end());
+        auto res = run(args);
+        INFO(b.header << ": " << res.err);
+        CHECK(res.exit_code == 2);
+        CHECK_THAT(res.err, Catch::Contains(b.needle));
+    }
+    CHECK(trials(db_path) == before);
+    fs::remove_all(dir);
+}
 
 struct Event {
     std::optional<double> t;

@@ -191,7 +191,8 @@ TEST_CASE(
     {
         std::ifstream f(dir + "/t1.json");
         auto j = nlohmann::json::parse(f);
-        j["time_scale"] = 2.0;
+        j["time_scale"] = 2.0;  // (the dashboard's field; the import reads the documents')
+        j["documents"]["start"]["time_scale"] = 2.0;
         std::ofstream(dir + "/fast.json") << j.dump();
     }
     REQUIRE(run({bin(), "import", dir + "/fast.json", "--db", db_path}).exit_code == 0);
