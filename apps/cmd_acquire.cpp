@@ -111,6 +111,13 @@ int run_ports(const PortsArgs& a) {
                 j["balance"] = {{"version", info.version},
                                 {"serial", info.serial},
                                 {"simulated", info.simulated}};
+            } catch (const daq::PortInUse& e) {  // not touched: another program's
+                answer = e.pid > 0 ? fmt::format("in use by pid {} ({}): not probed", e.pid,
+                                                 e.command.empty() ? "?" : e.command)
+                                   : "in use by another program: not probed";
+                j["balance"] = nullptr;
+                j["in_use"] = {{"pid", e.pid}, {"command", e.command}};
+                j["error"] = e.what();
             } catch (const std::exception& e) {
                 answer = e.what();
                 j["balance"] = nullptr;

@@ -1,10 +1,18 @@
 #include "daq/serial_port.hpp"
 
+#include <fcntl.h>
 #include <fmt/format.h>
+#include <sys/file.h>
+#include <sys/ioctl.h>
+#include <sys/stat.h>
+#include <sys/sysmacros.h>
 #include <termios.h>
+#include <unistd.h>
 
 #include <cerrno>
 #include <cstring>
+#include <fstream>
+#include <sstream>
 
 #include "daq/asio.hpp"
 
@@ -54,6 +62,50 @@ FlowControl parse_flow(const std::string& s) {
         fmt::format("flow control must be none, software or hardware, not '{}'", s));
 }
 
+PortInUse::PortInUse(const std::string& port, long holder, const std::string& cmd)
+    : std::runtime_error(
+          holder > 0
+              ? fmt::format("{}: port in use by pid {} ({}): nothing was sent to it; stop that "
+                            "program first, or choose another port",
+                            port, holder, cmd.empty() ? "its command line is not readable" : cmd)
+              : fmt::format("{}: port in use by another program (its lock is held): nothing was "
+                            "sent to it",
+                            port)),
+      pid(holder),
+      command(cmd) {}
+
+PortHolder port_holder(const std::string& path) {
+    struct stat st {};
+    if (::stat(path.c_str(), &st) != 0) return {};
+    // /proc/locks: "1: FLOCK  ADVISORY  WRITE 3506 00:19:4 0 EOF" (device in hex, inode).
+    const std::string want =
+        fmt::format("{:02x}:{:02x}:{}", major(st.st_dev), minor(st.st_dev), st.st_ino);
+    std::ifstream locks("/proc/locks");
+    std::string line;
+    PortHolder h;
+    while (std::getline(locks, line)) {
+        std::istringstream r(line);
+        std::string id, kind, mode, rw, dev;
+        long pid = 0;
+        if (!(r >> id >> kind)) continue;
+        if (kind == "->") r >> kind;  // a waiter: "1: -> FLOCK ..."
+        if (!(r >> mode >> rw >> pid >> dev)) continue;
+        if (kind == "FLOCK" && dev == want) {
+            h.pid = pid;
+            break;
+        }
+    }
+    if (h.pid > 0) {
+        std::ifstream f(fmt::format("/proc/{}/cmdline", h.pid), std::ios::binary);
+        std::string cmd((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+        while (!cmd.empty() && cmd.back() == '\0') cmd.pop_back();
+        for (auto& c : cmd)
+            if (c == '\0') c = ' ';
+        h.command = cmd.substr(0, 200);
+    }
+    return h;
+}
+
 struct SerialPort::Impl {
     asio::io_context io;
     asio::serial_port port{io};
@@ -62,18 +114,48 @@ struct SerialPort::Impl {
 SerialPort::SerialPort(SerialSettings settings)
     : settings_(std::move(settings)), impl_(std::make_unique<Impl>()) {
     settings_.validate();
-    boost::system::error_code ec;
-    impl_->port.open(settings_.port, ec);
-    if (ec) {
+    // Opened by hand, not by Asio's open (which sets the line's options at once): a port that
+    // is another process's must be left as it is, its settings too.
+    const int fd = ::open(settings_.port.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0) {
+        const int err = errno;
+        if (err == EBUSY) {  // TIOCEXCL of another process
+            const auto h = port_holder(settings_.port);
+            throw PortInUse(settings_.port, h.pid, h.command);
+        }
         std::string hint;
-        if (ec == boost::system::errc::permission_denied)
+        if (err == EACCES)
             hint =
                 " (add yourself to the dialout group: sudo usermod -aG dialout $USER, then log "
                 "in again)";
-        else if (ec == boost::system::errc::no_such_file_or_directory)
+        else if (err == ENOENT)
             hint = " (no such device: see `siloflux ports`)";
         throw std::runtime_error(
-            fmt::format("cannot open {}: {}{}", settings_.port, ec.message(), hint));
+            fmt::format("cannot open {}: {}{}", settings_.port, std::strerror(err), hint));
+    }
+    if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+        const auto h = port_holder(settings_.port);
+        // This process's own earlier descriptor (a reconnect to the same device while the old
+        // one is still open) holds it already: that one is ours.
+        if (h.pid != static_cast<long>(::getpid())) {
+            ::close(fd);
+            throw PortInUse(settings_.port, h.pid, h.command);
+        }
+    }
+    ::ioctl(fd, TIOCEXCL);  // other openers get EBUSY (root is not stopped by it: the flock is)
+    // A raw line, as Asio's open makes it: no echo, no line editing, no translation.
+    termios t{};
+    if (::tcgetattr(fd, &t) == 0) {
+        ::cfmakeraw(&t);
+        t.c_iflag |= IGNPAR;
+        t.c_cflag |= CREAD | CLOCAL;
+        ::tcsetattr(fd, TCSANOW, &t);
+    }
+    boost::system::error_code ec;
+    impl_->port.assign(fd, ec);
+    if (ec) {
+        ::close(fd);
+        throw std::runtime_error(fmt::format("cannot use {}: {}", settings_.port, ec.message()));
     }
     using sp = asio::serial_port_base;
     auto parity = settings_.parity == Parity::none  ? sp::parity::none

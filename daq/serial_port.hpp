@@ -28,10 +28,30 @@ struct SerialSettings {
 Parity parse_parity(const std::string& s);     // none|odd|even (or N|O|E); throws
 FlowControl parse_flow(const std::string& s);  // none|software|hardware (xonxoff|rtscts)
 
+// The port is another program's: it holds the port's lock (another siloflux acquire or probe,
+// or any program that locks a serial device as siloflux does). Nothing was sent to it and its
+// settings were not touched. `pid` 0: the holder could not be found.
+class PortInUse : public std::runtime_error {
+  public:
+    PortInUse(const std::string& port, long pid, const std::string& command);
+    long pid;
+    std::string command;  // the holder's command line, if it could be read
+};
+
+// Who holds the lock of the device at `path` (/proc/locks), and their command line; pid 0 when
+// no process is found.
+struct PortHolder {
+    long pid = 0;
+    std::string command;
+};
+PortHolder port_holder(const std::string& path);
+
 class SerialPort final : public ByteStream {
   public:
-    // Opens and configures the port. Throws std::runtime_error with the port, the reason and,
-    // for "permission denied", how to fix it.
+    // Opens the port for this process alone (TIOCEXCL, and an advisory flock that every
+    // siloflux takes, root's too), then configures it. Throws PortInUse when another process
+    // holds it (before anything is sent or set), std::runtime_error with the port, the reason
+    // and, for "permission denied", how to fix it.
     explicit SerialPort(SerialSettings settings);
     ~SerialPort() override;
     SerialPort(const SerialPort&) = delete;

@@ -432,6 +432,17 @@ void TrialWriter::finish(const TrialStop& given) {
     commit();
 }
 
+std::optional<std::int64_t> trial_recorded_by(Database& db, long pid) {
+    SQLite::Statement q(db.sql(),
+                        "SELECT r.trial_id FROM recorders r LEFT JOIN trial_stops s ON "
+                        "s.trial_id = r.trial_id WHERE r.pid = ? AND r.host = ? AND s.trial_id "
+                        "IS NULL ORDER BY r.trial_id DESC LIMIT 1");
+    q.bind(1, static_cast<std::int64_t>(pid));
+    q.bind(2, host_name());
+    if (!q.executeStep()) return std::nullopt;
+    return q.getColumn(0).getInt64();
+}
+
 int recover_interrupted(Database& db) {
     auto& sql = db.sql();
     std::vector<std::int64_t> dead;

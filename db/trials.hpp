@@ -169,6 +169,10 @@ class TrialWriter final : public TrialSink {
     LockWaits waits_;
 };
 
+// The trial a process of this host is recording now (the recorders' table), if any: what a
+// second program on the same port is told.
+std::optional<std::int64_t> trial_recorded_by(Database& db, long pid);
+
 // Gives every trial that has no stop document, no live recorder and a stale heartbeat an
 // 'interrupted' stop and a 'recovered' event. Called by writers only. Returns how many.
 int recover_interrupted(Database& db);

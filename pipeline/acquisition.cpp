@@ -75,7 +75,26 @@ std::string model_from_version(const std::string& pv) {
 }  // namespace
 
 AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>& interrupt) {
-    daq::SerialPort port(opt.serial);
+    std::optional<daq::SerialPort> opened;
+    try {
+        opened.emplace(opt.serial);
+    } catch (const daq::PortInUse& e) {
+        // Another siloflux recording into this database: its trial, too.
+        std::error_code ec;
+        if (e.pid > 0 && std::filesystem::is_regular_file(opt.db_path, ec)) {
+            std::optional<std::int64_t> trial;
+            try {
+                db::Database d(opt.db_path, db::OpenMode::read_only);
+                trial = db::trial_recorded_by(d, e.pid);
+            } catch (const std::exception&) {  // (an older schema: the message as it is)
+            }
+            if (trial)
+                throw daq::PortInUse(opt.serial.port, e.pid,
+                                     fmt::format("{}, recording trial {}", e.command, *trial));
+        }
+        throw;
+    }
+    daq::SerialPort& port = *opened;
     // A pulled adapter or a balance switched off: the port is opened again by its path.
     return record_from(port, opt, interrupt, [&opt]() -> std::unique_ptr<daq::ByteStream> {
         return std::make_unique<daq::SerialPort>(opt.serial);

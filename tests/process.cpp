@@ -125,6 +125,20 @@ int Background::terminate() {
     return -1;
 }
 
+int Background::wait(std::chrono::seconds timeout) {
+    if (pid_ < 0) return -1;
+    int status = 0;
+    const auto until = std::chrono::steady_clock::now() + timeout;
+    while (std::chrono::steady_clock::now() < until) {
+        if (waitpid(pid_, &status, WNOHANG) == pid_) {
+            pid_ = -1;
+            return exit_code_of(status);
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return terminate(), -1;
+}
+
 Background::~Background() {
     terminate();
     if (out_fd_ >= 0) close(out_fd_);

@@ -29,6 +29,9 @@ class Background {
     std::string first_line(std::chrono::seconds timeout = std::chrono::seconds(10));
     pid_t pid() const { return pid_; }
     int terminate();  // SIGTERM and wait; returns the exit code
+    // Waits for it to end by itself; its exit code (-1: it did not within `timeout`, and was
+    // ended).
+    int wait(std::chrono::seconds timeout = std::chrono::seconds(60));
 
   private:
     pid_t pid_ = -1;

@@ -218,7 +218,7 @@ TEST_CASE("an export imported keeps every column of every table: each source and
     }
 }
 
-TEST_CASE("an export of a trial being recorded is refused; a document that lies is named") {
+TEST_CASE("an export of a trial being recorded is refused, and a document that lies is named") {
     test::TempDir dir;
     db::Database a(dir.file("a.db"), db::OpenMode::create);
     db::TrialWriter w(a, {});

@@ -8,6 +8,8 @@
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include <chrono>
+
 #include <filesystem>
 #include <fstream>
 #include <future>
@@ -143,4 +145,41 @@ TEST_CASE("two rigs on one database, distinct serial numbers, a third process lo
 
 TEST_CASE("two rigs on one database, the same serial number, a third process locking it 3 s") {
     two_rigs("SIM-0000001", "SIM-0000001");
+}
+
+TEST_CASE(
+    "a port has one owner: a probe and a second acquire are told who holds it and leave "
+    "the recording whole") {
+    test::TempDir dir;
+    const std::string db = dir.file("lab.db");
+    test::Background scale({bin(), "sim-scale", "--flux-g-s", "50", "--open-at", "0.5"});
+    const auto port = scale.first_line();
+    // The first acquire: 6 s at the balance's 10 Hz. Its pid is the lock's holder.
+    test::Background first(
+        {bin(), "acquire", "--port", port, "--db", db, "--duration", "6", "--quiet", "--json"});
+    std::this_thread::sleep_for(std::chrono::seconds(2));
+    const auto holder = std::to_string(first.pid());
+    auto probe = test::run({bin(), "ports", "--probe", port, "--json"});
+    INFO(probe.err);
+    REQUIRE(probe.exit_code == 0);
+    bool listed = false;
+    for (const auto& p : nlohmann::json::parse(probe.out))
+        if (p["device"] == port) {
+            listed = true;
+            REQUIRE(p.contains("in_use"));
+            CHECK(std::to_string(p["in_use"]["pid"].get<long>()) == holder);
+            CHECK(p["balance"].is_null());  // not probed: nothing was sent
+        }
+    CHECK(listed);
+    auto second =
+        test::run({bin(), "acquire", "--port", port, "--db", db, "--duration", "2", "--quiet"});
+    CHECK(second.exit_code == 1);
+    CHECK_THAT(second.err, Catch::Contains("port in use by pid " + holder) &&
+                               Catch::Contains("recording trial 1"));
+    CHECK(first.wait() == 0);
+    // The first trial is whole: the balance's 10 Hz for 6 s (at least 90 %: its first line
+    // comes a set-up after the start), none lost to the probe or the second acquire.
+    CHECK(count(db, "SELECT count(*) FROM trials") == 1);
+    CHECK(count(db, "SELECT count(*) FROM samples WHERE trial_id = 1") >= 54);
+    CHECK(count(db, "SELECT count(*) FROM trial_stops WHERE status = 'complete'") == 1);
 }
