@@ -86,6 +86,13 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
     }
     if (!exists) {
         auto parent = fs::path(path).parent_path();
+        // Folders are made for the default database only: a mistyped --db is refused, never a
+        // new database in new folders.
+        if (!parent.empty() && !fs::is_directory(parent, ec) && path != default_database_path())
+            throw BadInput(fmt::format(
+                "no folder {} for the database {}: siloflux makes no folders for --db (a "
+                "mistyped path would be a new, empty database); create it first if it is meant",
+                parent.string(), path));
         if (!parent.empty()) {
             fs::create_directories(parent, ec);
             if (ec)
@@ -114,6 +121,13 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
         db_->exec("COMMIT");
         if (app != application_id && !(app == 0 && version == 0 && tables == 0))
             throw BadInput(fmt::format("{} is an SQLite file but not a siloflux database", path));
+        // An empty file (0 bytes, or SQLite's with nothing in it) becomes a database only for a
+        // command that creates one: a command that reads, or changes a trial, writes nothing.
+        if (!in_memory && mode != OpenMode::create && version == 0 && tables == 0)
+            throw BadInput(fmt::format(
+                "{} is empty, not a siloflux database yet: nothing was written to it (a "
+                "command that records trials makes it one)",
+                path));
         if (version > current_schema_version())
             throw BadInput(fmt::format(
                 "{} has schema version {}, made by a newer siloflux; this one reads up to {}", path,

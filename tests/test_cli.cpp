@@ -783,3 +783,38 @@ TEST_CASE("a full disk ends the trial failed with a message, every committed sam
         CHECK(e.path().filename().string().find(".reserve-") == std::string::npos);
     fs::remove(mnt + "/filler");
 }
+
+TEST_CASE(
+    "a mistyped --db makes no folders and no database; an empty file is not written by a "
+    "command that reads") {
+    test::TempDir dir;
+    const std::string csv = dir.file("m.csv");
+    std::ofstream(csv) << "t_s,mass_g\n0,1\n0.1,2\n0.2,3\n";
+    const std::string typo = dir.file("no/such/dir/x.db");
+    auto r = run({bin(), "import", csv, "--db", typo});
+    CHECK(r.exit_code == 2);
+    CHECK_THAT(r.err, Catch::Contains("no folder " + dir.file("no/such/dir")));
+    CHECK_FALSE(fs::exists(dir.file("no")));
+    // A 0-byte file: reading commands and a command that changes a trial leave it as it is.
+    const std::string empty = dir.file("empty.db");
+    std::ofstream(empty).close();
+    for (const std::vector<std::string>& cmd : {std::vector<std::string>{"trials", "list"},
+                                                {"trials", "show", "1"},
+                                                {"analyze", "--campaign"},
+                                                {"trials", "exclude", "1", "--reason", "x"}}) {
+        std::vector<std::string> argv = {bin()};
+        argv.insert(argv.end(), cmd.begin(), cmd.end());
+        argv.insert(argv.end(), {"--db", empty});
+        auto e = run(argv);
+        INFO(cmd[0] << " " << cmd[1] << ": " << e.err);
+        CHECK(e.exit_code == 2);
+        CHECK_THAT(e.err, Catch::Contains("is empty, not a siloflux database yet"));
+        CHECK(fs::file_size(empty) == 0);
+        CHECK_FALSE(fs::exists(empty + "-wal"));
+    }
+    // A command that records trials makes it one.
+    auto s = run({bin(), "import", csv, "--db", empty});
+    INFO(s.err);
+    CHECK(s.exit_code == 0);
+    CHECK(fs::file_size(empty) > 0);
+}
