@@ -39,6 +39,10 @@ double sd(const std::vector<double>& v) {
 
 }  // namespace
 
+const char* to_string(ErrorBasis b) {
+    return b == ErrorBasis::between_trials ? "between trials" : "within trials";
+}
+
 CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const CampaignConfig& cfg) {
     cfg.validate();
     CampaignResult out;
@@ -70,7 +74,14 @@ CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const Campaig
         g.n = static_cast<int>(qs.size());
         g.Q_mean = mean(qs);
         g.Q_sd = sd(qs);
-        g.Q_se = g.n >= 2 ? g.Q_sd / std::sqrt(static_cast<double>(g.n)) : ts.front()->Q_se_kg_s;
+        double var_within = 0;
+        for (const auto* t : ts) var_within += t->Q_se_kg_s * t->Q_se_kg_s;
+        g.Q_se_within = std::sqrt(var_within) / static_cast<double>(g.n);
+        g.Q_se_between = g.n >= 2 ? g.Q_sd / std::sqrt(static_cast<double>(g.n)) : 0.0;
+        g.Q_se_basis =
+            g.Q_se_between > g.Q_se_within ? ErrorBasis::between_trials : ErrorBasis::within_trials;
+        g.Q_se = std::max(g.Q_se_between, g.Q_se_within);
+        g.few_trials = g.n < min_trials_per_group;
         double base = M_PI * g.D_m * g.D_m / 4.0 * g.rho_kg_m3 * std::sqrt(cfg.g * g.D_m);
         g.phi_A = g.Q_mean / base;
         g.phi_A_se = g.Q_se / base;

@@ -31,12 +31,28 @@ struct CampaignConfig {
     void validate() const;  // throws std::invalid_argument naming the field
 };
 
+// The paper's minimum of trials per group: a group of fewer is flagged (Group::few_trials).
+inline constexpr int min_trials_per_group = 3;
+
+// Where a group's error of Q comes from: the larger of the two, never less than its trials' own
+// errors imply (two trials that happen to agree give a small sd, not a small error).
+enum class ErrorBasis {
+    between_trials,  // sd / sqrt(n), the trials' spread
+    within_trials,   // sqrt(sum se_i^2) / n, the trials' own errors (also a group of one)
+};
+const char* to_string(ErrorBasis b);
+
 struct Group {
     std::string grain;
     double d_m = 0, D_m = 0, rho_kg_m3 = 0, phi_cyl = 0;
     std::vector<std::int64_t> trial_ids;
     int n = 0;
-    double Q_mean = 0, Q_sd = 0, Q_se = 0;  // Q_se: sd/sqrt(n), or the trial's own se for n = 1
+    double Q_mean = 0, Q_sd = 0;
+    double Q_se_between = 0;  // sd / sqrt(n); 0 for a group of one
+    double Q_se_within = 0;   // sqrt(sum se_i^2) / n
+    double Q_se = 0;          // the larger of the two
+    ErrorBasis Q_se_basis = ErrorBasis::within_trials;
+    bool few_trials = false;  // n < min_trials_per_group
     double Q_ff = 0, F = 0, F_se = 0;
     double phi_A = 0, phi_A_se = 0;          // Q / (A rho_g sqrt(gD))
     double phi_A_vel = 0, phi_A_vel_se = 0;  // with the velocity correction (1 - (D/d)^-1) (S.V)

@@ -433,12 +433,21 @@ void print_campaign(const pipeline::CampaignRun& run) {
     }
     fmt::print("{:<12} {:>7} {:>7} {:>7} {:>3} {:>11} {:>10} {:>10} {:>7} {:>7} {:>7}\n", "grain",
                "d mm", "D mm", "D/d", "n", "Q kg/s", "± se", "Q_ff", "F", "± se", "<phi>_A");
-    for (const auto& g : r.groups)
+    bool few = false;
+    for (const auto& g : r.groups) {
+        few = few || g.few_trials;
         fmt::print(
             "{:<12} {:>7.3g} {:>7.3g} {:>7.1f} {:>3} {:>11.5g} {:>10.2g} {:>10.4g} {:>7.3f} "
-            "{:>7.3f} {:>7.3f}\n",
+            "{:>7.3f} {:>7.3f}{}\n",
             g.grain, g.d_m * 1000, g.D_m * 1000, g.ratio(), g.n, g.Q_mean, g.Q_se, g.Q_ff, g.F,
-            g.F_se, g.phi_A);
+            g.F_se, g.phi_A, g.few_trials ? "  (few)" : "");
+    }
+    fmt::print(
+        "(± se: the larger of the trials' spread, sd/sqrt(n), and their own errors, "
+        "sqrt(sum se^2)/n{})\n",
+        few ? fmt::format("; (few): fewer than {} trials, the paper's minimum",
+                          analysis::min_trials_per_group)
+            : "");
     const auto& pf = r.phi_ff;
     fmt::print("\nphi_ff = {:.4f} ± {:.4f}  ({})\n", pf.value, pf.se, pf.method);
     if (pf.large_D)

@@ -273,3 +273,41 @@ TEST_CASE("campaign edge cases: a single trial, all D < 50 d, never a NaN") {
     bad.phi_ff_given = 1.5;
     CHECK_THROWS_AS(analyse_campaign({t}, bad), std::invalid_argument);
 }
+
+TEST_CASE(
+    "a group's error is never smaller than its trials' own errors imply; few trials are "
+    "flagged") {
+    auto trial = [](std::int64_t id, double D_mm, double Q, double se) {
+        TrialQ t;
+        t.trial_id = id;
+        t.grain = "glass";
+        t.d_m = 0.002;
+        t.D_m = D_mm / 1000;
+        t.rho_kg_m3 = 2500;
+        t.Q_kg_s = Q;
+        t.Q_se_kg_s = se;
+        return t;
+    };
+    CampaignConfig cfg;
+    cfg.phi_ff_given = 0.56;
+    // Two trials that happen to agree to 1e-4 of their own errors of 0.01: the spread says
+    // 5e-5, their errors sqrt(2) 0.01 / 2 = 0.00707. The error is the larger.
+    // Three trials spread by 0.1 with errors of 0.001: the spread, 0.1 / sqrt(3), is larger.
+    auto r = analyse_campaign(
+        {trial(1, 20, 1.0, 0.01), trial(2, 20, 1.0001, 0.01), trial(3, 30, 1.0, 0.001),
+         trial(4, 30, 1.1, 0.001), trial(5, 30, 1.2, 0.001)},
+        cfg);
+    REQUIRE(r.groups.size() == 2);
+    const auto& two = r.groups[0].n == 2 ? r.groups[0] : r.groups[1];
+    const auto& three = r.groups[0].n == 3 ? r.groups[0] : r.groups[1];
+    // (Closed forms; the tolerance is rounding.)
+    CHECK(two.Q_se == Approx(std::sqrt(2.0) * 0.01 / 2).epsilon(1e-12));
+    CHECK(two.Q_se_basis == ErrorBasis::within_trials);
+    CHECK(two.Q_se_between == Approx(0.0001 / std::sqrt(2.0) / std::sqrt(2.0)).epsilon(1e-9));
+    CHECK(two.few_trials);
+    CHECK(three.Q_se == Approx(0.1 / std::sqrt(3.0)).epsilon(1e-9));
+    CHECK(three.Q_se_basis == ErrorBasis::between_trials);
+    CHECK_FALSE(three.few_trials);
+    // F's error follows: never below the trials' own.
+    CHECK(two.F_se == Approx(two.Q_se / two.Q_ff).epsilon(1e-12));
+}
