@@ -534,9 +534,14 @@ int run_analyze(const AnalyzeArgs& a) {
     auto d = a.no_store ? open_for_reading(a.db) : db::Database(a.db, db::OpenMode::existing);
     auto r = pipeline::analyse_trial(d, a.trial, cfg);
     auto j = r.json();
-    if (!a.no_store && r.flux.ok) j["analysis_id"] = pipeline::store_analysis(d, r);
+    // No Q where the flow never started: said as "no window" is, with its class, and not stored.
+    const bool no_flow = r.flux.ok && r.flux.classification == "no_flow";
+    const bool has_q = r.flux.ok && !no_flow;
+    if (!a.no_store && has_q) j["analysis_id"] = pipeline::store_analysis(d, r);
     if (a.json) {
         fmt::print("{}\n", j.dump(2));
+    } else if (no_flow) {
+        fmt::print("trial {}: no flow (class no_flow): {}; no Q\n", r.trial.id, r.flux.message);
     } else if (!r.flux.ok) {
         fmt::print("trial {}: no flux: {}\n", r.trial.id, r.flux.message);
     } else {
@@ -561,7 +566,7 @@ int run_analyze(const AnalyzeArgs& a) {
                 fmt::format("{:.4g}", f.Q_with_stops_kg_s));
         if (!f.message.empty()) fmt::print("  note: {}\n", f.message);
     }
-    return r.flux.ok ? exit_ok : exit_failure;
+    return has_q ? exit_ok : exit_failure;
 }
 
 }  // namespace

@@ -16,6 +16,8 @@ nlohmann::json TrialAnalysis::json() const {
     auto num = [](double v) {
         return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
     };
+    // A flow that never started has no Q (not Q = 0 ± 0): its class says what it was.
+    const bool has_q = f.ok && f.classification != "no_flow";
     return {
         {"trial_id", trial.id},
         {"uid", trial.uid},
@@ -23,9 +25,9 @@ nlohmann::json TrialAnalysis::json() const {
         {"ok", f.ok},
         {"message", f.message},
         {"classification", f.classification},
-        {"Q_kg_s", f.ok ? num(f.Q_kg_s) : nlohmann::json(nullptr)},
-        {"Q_se_kg_s", f.ok ? num(f.Q_se_kg_s) : nlohmann::json(nullptr)},
-        {"Q_ci95_kg_s", f.ok ? num(f.Q_ci95_kg_s) : nlohmann::json(nullptr)},
+        {"Q_kg_s", has_q ? num(f.Q_kg_s) : nlohmann::json(nullptr)},
+        {"Q_se_kg_s", has_q ? num(f.Q_se_kg_s) : nlohmann::json(nullptr)},
+        {"Q_ci95_kg_s", has_q ? num(f.Q_ci95_kg_s) : nlohmann::json(nullptr)},
         {"dof", num(f.dof)},
         {"rho", num(f.rho)},
         {"flags", f.flags},

@@ -1,6 +1,7 @@
 // The siloflux binary end to end: sim-scale on a pseudo-terminal, acquire through the real
 // driver into SQLite, analyze; --help everywhere; bad input everywhere.
 #include <SQLiteCpp/Statement.h>
+#include <fmt/format.h>
 #include <signal.h>
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
@@ -817,4 +818,28 @@ TEST_CASE(
     INFO(s.err);
     CHECK(s.exit_code == 0);
     CHECK(fs::file_size(empty) > 0);
+}
+
+TEST_CASE("a trial with no flow prints no Q, stores nothing and exits 1, its class kept") {
+    test::TempDir dir;
+    const std::string csv = dir.file("still.csv"), db = dir.file("n.db");
+    {
+        std::ofstream f(csv);
+        f << "t_s,mass_g\n";
+        for (int i = 0; i < 100; ++i)
+            f << fmt::format("{:.1f},{:.2f}\n", 0.1 * i, 12.0 + 0.01 * (i % 2));
+    }
+    REQUIRE(run({bin(), "import", csv, "--db", db}).exit_code == 0);
+    auto r = run({bin(), "analyze", "--trial", "1", "--db", db});
+    CHECK(r.exit_code == 1);
+    CHECK_THAT(r.out, Catch::Contains("no flow (class no_flow)") && Catch::Contains("no Q"));
+    CHECK(r.out.find("Q =") == std::string::npos);
+    auto j = run({bin(), "analyze", "--trial", "1", "--db", db, "--json"});
+    CHECK(j.exit_code == 1);
+    auto out = nlohmann::json::parse(j.out);
+    CHECK(out["classification"] == "no_flow");
+    CHECK(out["Q_kg_s"].is_null());
+    CHECK_FALSE(out.contains("analysis_id"));
+    db::Database d(db, db::OpenMode::existing);
+    CHECK(d.sql().execAndGet("SELECT count(*) FROM analyses").getInt() == 0);
 }
