@@ -14,6 +14,16 @@
 
 namespace siloflux::app {
 
+std::string shell_quote(const std::string& s) {
+    const bool plain = !s.empty() && s.find_first_not_of(
+                                         "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+                                         "0123456789-_./=,:+@%") == std::string::npos;
+    if (plain) return s;
+    std::string q = "'";
+    for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+    return q + "'";
+}
+
 std::atomic<bool> interrupted{false};
 namespace {
 std::atomic<int> interrupt_signal{0};

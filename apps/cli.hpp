@@ -38,6 +38,10 @@ using Action = std::function<int()>;
 // Adds --db FILE (default: db::default_database_path()) to `cmd`.
 void add_db_option(CLI::App* cmd, std::string& path);
 
+// `s` as one word for a POSIX shell: as it is when it is plain, else in single quotes (a quote
+// inside as '\'').
+std::string shell_quote(const std::string& s);
+
 // The command line that is running, shell-quoted: stored with each trial it records.
 extern std::string command_line;
 

@@ -276,10 +276,7 @@ int run_repeat(const std::string& path, const std::string& id, bool run_it) {
     add("--operator", t.operator_name);
     add("--repeat-of", std::to_string(t.id));
     std::string line;
-    for (const auto& a : argv) {
-        bool plain = a.find_first_of(" '\"$\\") == std::string::npos && !a.empty();
-        line += (line.empty() ? "" : " ") + (plain ? a : "'" + a + "'");
-    }
+    for (const auto& a : argv) line += (line.empty() ? "" : " ") + shell_quote(a);
     if (!has_port) {
         if (run_it)
             throw UsageError(fmt::format(

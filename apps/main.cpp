@@ -25,16 +25,7 @@ int main(int argc, char** argv) {
     app.require_subcommand(1);
     app.fallthrough(false);
     for (int i = 0; i < argc; ++i) {
-        std::string a = i == 0 ? "siloflux" : argv[i];
-        bool plain = !a.empty() && a.find_first_not_of(
-                                       "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
-                                       "0123456789-_./=,:+@%") == std::string::npos;
-        if (!plain) {
-            std::string q = "'";
-            for (char c : a) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-            a = q + "'";
-        }
-        command_line += (i ? " " : "") + a;
+        command_line += (i ? " " : "") + shell_quote(i == 0 ? "siloflux" : argv[i]);
     }
     Action action;
     register_acquisition_commands(app, action);

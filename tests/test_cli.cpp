@@ -843,3 +843,20 @@ TEST_CASE("a trial with no flow prints no Q, stores nothing and exits 1, its cla
     db::Database d(db, db::OpenMode::existing);
     CHECK(d.sql().execAndGet("SELECT count(*) FROM analyses").getInt() == 0);
 }
+
+TEST_CASE("trials repeat quotes every argument for the shell, an operator named O'Brien too") {
+    test::TempDir dir;
+    const std::string csv = dir.file("m.csv"), db = dir.file("r.db");
+    std::ofstream(csv) << "t_s,mass_g\n0,1\n0.1,2\n0.2,3\n";
+    REQUIRE(
+        run({bin(), "import", csv, "--db", db, "--operator", "O'Brien $HOME \"x\""}).exit_code ==
+        0);
+    auto r = run({bin(), "trials", "repeat", "1", "--db", db});
+    REQUIRE(r.exit_code == 0);
+    std::string line = r.out.substr(0, r.out.find('\n'));
+    REQUIRE(line.rfind("siloflux ", 0) == 0);
+    // The shell splits it back into the same words: each printed on a line of its own.
+    auto words = run({"/bin/sh", "-c", "printf '%s\\n' " + line.substr(9)});
+    REQUIRE(words.exit_code == 0);
+    CHECK_THAT(words.out, Catch::Contains("\nO'Brien $HOME \"x\"\n"));
+}
