@@ -188,12 +188,20 @@ BalanceInfo OhausBalance::set_up() {
                 "OHAUS families number units differently)",
                 stream_->describe(), info.unit));
     }
-    if (settings_.tare) tare_and_wait();
+    if (settings_.tare) tare_and_wait(info);
     framer_.reset();
     return info;
 }
 
-void OhausBalance::tare_and_wait() {
+void OhausBalance::tare_and_wait(BalanceInfo& info) {
+    // What is on the pan before the tare: kept, so that the trial says what was tared.
+    for (const auto& l : exchange(ohaus::cmd_immediate_print(), 1000ms, 50ms)) {
+        if (!l.parsed.weight) continue;
+        if (auto g = ohaus::to_grams(l.parsed.weight->value, l.parsed.weight->unit)) {
+            info.tared_g = *g;
+            info.tared_stable = l.parsed.weight->stable;
+        }
+    }
     command_expect_ok(ohaus::cmd_tare(), "tare");
     const auto give_up = stream_->now() + settings_.tare_timeout;
     std::string last = "no reading";

@@ -7,6 +7,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -45,6 +46,10 @@ struct BalanceInfo {
     std::string replay_of;      // ... and the replayed trial's uid ("trial=UID"), if it says
     double replay_speed = 1.0;  // ... and how fast it plays ("speed=2"): 1 = real time
     bool lft = false;           // "LFT ON": legal-for-trade, no CP, stable-only IP
+    // With `tare`: the load the tare took off, in grams, read (IP) just before T, and whether
+    // that reading was stable; none when no reading came.
+    std::optional<double> tared_g;
+    bool tared_stable = false;
 };
 
 struct ReceivedLine {
@@ -111,7 +116,7 @@ class OhausBalance {
                                        std::chrono::milliseconds quiet);
     // For commands answered with OK! (or nothing, when the balance's OK! response is off).
     void command_expect_ok(const std::string& command, const std::string& what);
-    void tare_and_wait();
+    void tare_and_wait(BalanceInfo& info);
 
     ByteStream* stream_;
     BalanceSettings settings_;

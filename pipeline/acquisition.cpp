@@ -137,6 +137,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     db::Database database(opt.db_path, db::OpenMode::create, db::Durability::full);
     db::TrialStart start = opt.start;
     start.source = source;
+    if (res.balance.tared_g && !start.tare_g) start.tare_g = res.balance.tared_g;
     if (res.balance.replay)  // a recorded trial played back by siloflux: a copy of it
         mark_copy(database, start, db::CopyKind::replay, {res.balance.replay_of, "", std::nullopt},
                   res.balance.replay_speed);
@@ -306,6 +307,18 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
         balance.start();
         queue.add_event(0.0, "recording_started", daq::to_string(opt.balance.mode));
         for (const auto& e : opt.source_events) queue.add_event(e.t_s, e.kind, e.note);
+        if (opt.balance.tare)
+            queue.add_event(
+                0.0, "tared",
+                res.balance.tared_g
+                    ? fmt::format("{:.2f} g on the pan ({}) was tared before recording{}",
+                                  *res.balance.tared_g,
+                                  res.balance.tared_stable ? "stable" : "not yet stable",
+                                  opt.start.tare_g && *opt.start.tare_g != *res.balance.tared_g
+                                      ? fmt::format("; --tare-g said {:.2f} g", *opt.start.tare_g)
+                                      : "")
+                    : std::string("tared before recording; the balance sent no reading of "
+                                  "the load before the tare"));
         if (start.parent_trial_id && res.balance.replay)  // the replayed trial's events, too
             res.events += copy_trial_events(parent_events, queue, res.balance.replay_speed);
         while (res.status.empty()) {

@@ -860,3 +860,26 @@ TEST_CASE("trials repeat quotes every argument for the shell, an operator named 
     REQUIRE(words.exit_code == 0);
     CHECK_THAT(words.out, Catch::Contains("\nO'Brien $HOME \"x\"\n"));
 }
+
+TEST_CASE("acquire --tare keeps what it tared: the trial's tare_g and a tared event") {
+    test::TempDir dir;
+    const std::string db = dir.file("t.db");
+    test::Background scale(
+        {bin(), "sim-scale", "--flux-g-s", "50", "--open-at", "5", "--container-g", "412.5"});
+    const auto port = scale.first_line();
+    auto r =
+        run({bin(), "acquire", "--port", port, "--db", db, "--duration", "1", "--quiet", "--tare"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    auto j = nlohmann::json::parse(run({bin(), "trials", "show", "1", "--db", db, "--json"}).out);
+    // The simulated container, read before T (its noise is 0.01 g: two decimals, as printed).
+    CHECK(j["tare_g"].get<double>() == Approx(412.5).margin(0.05));
+    bool tared = false;
+    for (const auto& e : j["events"])
+        if (e["kind"] == "tared") {
+            tared = true;
+            CHECK_THAT(e["note"].get<std::string>(), Catch::Contains("g on the pan"));
+        }
+    CHECK(tared);
+    CHECK(scale.terminate() == 0);
+}
