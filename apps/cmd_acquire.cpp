@@ -372,6 +372,9 @@ int run_acquire(const AcquireArgs& a) {
                             {"header_lines", r.header_lines},
                             {"recording_s", r.recording_s},
                             {"rate_hz", r.rate_hz},
+                            {"expected_hz", r.expected_hz},
+                            {"stalls", r.stalls},
+                            {"rate_low", r.rate_low},
                             {"balance",
                              {{"version", r.balance.version},
                               {"serial", r.balance.serial},
@@ -388,6 +391,11 @@ int run_acquire(const AcquireArgs& a) {
             "source {}\n",
             r.trial_id, r.uid, r.status, r.reason, r.samples, r.recording_s, r.rate_hz, r.bad_lines,
             r.source);
+        if (r.rate_low)
+            fmt::print(
+                "rate_low: {:.2f} Hz is below 90 % of the balance's own {:.2f} Hz ({} stall{}): "
+                "readings are missing; see the trial's events\n",
+                r.rate_hz, r.expected_hz, r.stalls, r.stalls == 1 ? "" : "s");
     }
     return r.status == "complete" ? exit_ok : exit_failure;
 }

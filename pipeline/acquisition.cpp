@@ -193,10 +193,64 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     std::uint64_t invalid_seen = 0;
     res.status.clear();
     LineRecorder recorder(queue, wall0, res.balance.unit);
+    // The stream's cadence, from its first lines, and its stalls (see AcquireResult).
+    std::vector<double> first_gaps;
+    double interval_s = 0, last_line_s = -1, stalled_since = -1, last_cp_s = -1;
+    auto watch_line = [&](double t_s) {
+        // (The median of the first gaps, known from the 5th, kept from the 10th on: before
+        // anything can have disturbed the stream.)
+        if (last_line_s >= 0 && first_gaps.size() < 10 && t_s > last_line_s) {
+            first_gaps.push_back(t_s - last_line_s);
+            if (first_gaps.size() >= 5) {
+                auto g = first_gaps;
+                const auto mid = g.begin() + static_cast<std::ptrdiff_t>(g.size() / 2);
+                std::nth_element(g.begin(), mid, g.end());
+                interval_s = *mid;
+            }
+        }
+        if (stalled_since >= 0) {
+            queue.add_event(t_s, "stream_resumed",
+                            fmt::format("after {:.1f} s without a line", t_s - stalled_since));
+            ++res.events;
+            live.finish();
+            if (opt.live_line)
+                fmt::print(stderr, "the balance prints again after {:.1f} s\n",
+                           t_s - stalled_since);
+            stalled_since = -1;
+        }
+        last_line_s = t_s;
+    };
+    auto watch_stall = [&](double now_s) {
+        if (interval_s <= 0 || last_line_s < 0 || now_s - last_line_s <= 3 * interval_s) return;
+        const bool continuous = opt.balance.mode == daq::AcquisitionMode::continuous;
+        if (stalled_since < 0) {
+            stalled_since = last_line_s;
+            ++res.stalls;
+            queue.add_event(
+                now_s, "stream_stalled",
+                fmt::format("no line for {:.1f} s (3 of its {:.3g} s intervals) while "
+                            "connected; {}",
+                            now_s - last_line_s, interval_s,
+                            continuous ? "continuous print (CP) sent again" : "polling goes on"));
+            ++res.events;
+            live.finish();
+            if (opt.live_line)
+                fmt::print(stderr,
+                           "the balance stopped printing at {:.1f} s (no line for {:.1f} s): "
+                           "{}\n",
+                           last_line_s, now_s - last_line_s,
+                           continuous ? "asking it again (CP)" : "polling on");
+        }
+        if (continuous && (last_cp_s < 0 || now_s - last_cp_s >= 1.0)) {
+            balance.start();  // CP again, at most once a second
+            last_cp_s = now_s;
+        }
+    };
     // The lines of one read, stored and followed by the live view and the end-of-flow rule.
     auto take = [&](std::vector<daq::ReceivedLine> lines) {
         for (auto& line : lines) {
             double t_s = since_t0(line.t);
+            watch_line(t_s);
             auto g = recorder.record(t_s, line.bytes, line.parsed);
             if (g) {
                 last_mass_g = *g;
@@ -365,6 +419,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
                 tell_waits();
                 auto now = link->now();
                 double el = since_t0(now);
+                watch_stall(el);
                 if (res.status.empty() && now >= end) {
                     res.status = "complete";
                     res.reason = fmt::format("the duration of {:g} s was reached", *opt.duration_s);
@@ -414,6 +469,16 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     res.recording_s = since_t0(link->now());
     res.rate_hz = res.recording_s > 0 ? static_cast<double>(res.samples) / res.recording_s : 0.0;
     res.lock_waits = waits_told;
+    if (interval_s > 0) {
+        res.expected_hz = 1.0 / interval_s;
+        res.rate_low = res.rate_hz < 0.9 * res.expected_hz;
+        if (res.rate_low)
+            writer.add_event(res.recording_s, "rate_low",
+                             fmt::format("{:.2f} Hz over the trial, {:.0f} % of the stream's own "
+                                         "{:.2f} Hz ({} stall{})",
+                                         res.rate_hz, 100 * res.rate_hz / res.expected_hz,
+                                         res.expected_hz, res.stalls, res.stalls == 1 ? "" : "s"));
+    }
     if (waits_told.count > 0) {
         writer.add_event(res.recording_s, "database_waits",
                          fmt::format("{} commit{} waited for another process's lock, {:.2f} s in "

@@ -58,6 +58,13 @@ struct AcquireResult {
     daq::BalanceInfo balance;
     std::string source;
     db::LockWaits lock_waits;  // commits that waited for another process's write lock
+    // The stream's own cadence (the median interval of its first 10 lines), how often it
+    // stopped while connected (no line for 3 intervals: a `stream_stalled` event, and CP sent
+    // again in continuous mode), and whether the rate fell below 90 % of that cadence
+    // (`rate_low`: said in the summary, an event, and a flag of the trial's analysis).
+    double expected_hz = 0;
+    int stalls = 0;
+    bool rate_low = false;
 };
 
 // Throws daq::SetupError / std::runtime_error when set-up fails (no trial is created then), and

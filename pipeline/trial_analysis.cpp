@@ -141,11 +141,15 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
         m_kg[i] =
             sample_grams(s.value[i], s.unit(i), a.trial.id, static_cast<std::int64_t>(i)) / 1000.0;
     std::optional<double> mark, supply_end;
+    bool rate_low = false;
     for (const auto& e : db::load_events(db, a.trial.id)) {
         if (e.kind == "aperture_opened" && e.t_s) mark = *e.t_s;
         if (e.kind == "supply_ended" && e.t_s) supply_end = *e.t_s;
+        rate_low = rate_low || e.kind == "rate_low";
     }
     a.flux = analysis::analyse_flux(s.t_s, m_kg, mark, cfg, a.trial.fill_kg, supply_end);
+    // A recording whose rate fell below its stream's own (acquire's rate_low event).
+    if (rate_low) a.flux.flags.push_back("rate_low");
     return a;
 }
 

@@ -5,9 +5,12 @@
 #include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 #include <SQLiteCpp/Transaction.h>
+#include <fcntl.h>
+#include <unistd.h>
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <chrono>
 
 #include <filesystem>
@@ -19,6 +22,7 @@
 
 #include "db/database.hpp"
 #include "process.hpp"
+#include "skip.hpp"
 
 using namespace siloflux;
 using siloflux::test::bin;
@@ -182,4 +186,63 @@ TEST_CASE(
     CHECK(count(db, "SELECT count(*) FROM trials") == 1);
     CHECK(count(db, "SELECT count(*) FROM samples WHERE trial_id = 1") >= 54);
     CHECK(count(db, "SELECT count(*) FROM trial_stops WHERE status = 'complete'") == 1);
+}
+
+namespace {
+// Writes `text` to the device as a second program would (root passes TIOCEXCL; others cannot).
+bool write_to_device(const std::string& path, const std::string& text) {
+    const int fd = ::open(path.c_str(), O_WRONLY | O_NOCTTY | O_NONBLOCK);
+    if (fd < 0) return false;
+    const bool ok = ::write(fd, text.data(), text.size()) == static_cast<ssize_t>(text.size());
+    ::close(fd);
+    return ok;
+}
+}  // namespace
+
+TEST_CASE(
+    "a stream that stops is noticed: an event, CP again, and rate_low when readings are "
+    "missing") {
+    if (::geteuid() != 0) SILOFLUX_SKIP("needs root to write to a port another process holds");
+    test::TempDir dir;
+    const std::string db = dir.file("s.db");
+    test::Background scale({bin(), "sim-scale", "--flux-g-s", "50", "--open-at", "1"});
+    const auto port = scale.first_line();
+    // Once: a second program sends 0P (stop printing) 3 s into a trial of 8 s. The trial sees
+    // no line for 3 intervals, says so, sends CP, and the balance prints again.
+    {
+        test::Background acq(
+            {bin(), "acquire", "--port", port, "--db", db, "--duration", "8", "--quiet", "--json"});
+        std::this_thread::sleep_for(std::chrono::seconds(3));
+        REQUIRE(write_to_device(port, "0P\r\n"));
+        REQUIRE(acq.wait() == 0);
+    }
+    CHECK(count(db, "SELECT count(*) FROM events WHERE trial_id = 1 AND kind = 'stream_stalled'") ==
+          1);
+    CHECK(count(db, "SELECT count(*) FROM events WHERE trial_id = 1 AND kind = 'stream_resumed'") ==
+          1);
+    // At most a second lost of 8 at 10 Hz: the rate stays above 90 %, not flagged.
+    CHECK(count(db, "SELECT count(*) FROM samples WHERE trial_id = 1") >= 70);
+    CHECK(count(db, "SELECT count(*) FROM events WHERE trial_id = 1 AND kind = 'rate_low'") == 0);
+    // 0P again and again for 3 s: readings are missing, the trial says rate_low and its analysis
+    // carries the flag.
+    {
+        auto out = dir.file("a2.json");
+        test::Background acq({"/bin/sh", "-c",
+                              bin() + " acquire --port " + port + " --db " + db +
+                                  " --duration 8 --quiet --json > " + out});
+        std::this_thread::sleep_for(std::chrono::seconds(2));
+        for (int i = 0; i < 15; ++i) {
+            write_to_device(port, "0P\r\n");
+            std::this_thread::sleep_for(std::chrono::milliseconds(200));
+        }
+        REQUIRE(acq.wait() == 0);
+        std::ifstream f(out);
+        auto j = nlohmann::json::parse(f);
+        CHECK(j["rate_low"] == true);
+        CHECK(j["expected_hz"].get<double>() == Approx(10).epsilon(0.05));  // the balance's 10 Hz
+        CHECK(j["status"] == "complete");
+    }
+    auto an = test::run({bin(), "analyze", "--trial", "2", "--db", db, "--json", "--no-store"});
+    auto flags = nlohmann::json::parse(an.out)["flags"];
+    CHECK(std::find(flags.begin(), flags.end(), "rate_low") != flags.end());
 }
