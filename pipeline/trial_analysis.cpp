@@ -149,7 +149,7 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
     }
     a.flux = analysis::analyse_flux(s.t_s, m_kg, mark, cfg, a.trial.fill_kg, supply_end);
     // A recording whose rate fell below its stream's own (acquire's rate_low event).
-    if (rate_low) a.flux.flags.push_back("rate_low");
+    if (rate_low) a.flux.flags.emplace_back("rate_low");
     return a;
 }
 
