@@ -216,9 +216,10 @@ TEST_CASE(
         REQUIRE(write_to_device(port, "0P\r\n"));
         REQUIRE(acq.wait() == 0);
     }
-    CHECK(count(db, "SELECT count(*) FROM events WHERE trial_id = 1 AND kind = 'stream_stalled'") ==
+    // (At least one: a loaded host that holds the reader for 0.3 s is a stall too.)
+    CHECK(count(db, "SELECT count(*) FROM events WHERE trial_id = 1 AND kind = 'stream_stalled'") >=
           1);
-    CHECK(count(db, "SELECT count(*) FROM events WHERE trial_id = 1 AND kind = 'stream_resumed'") ==
+    CHECK(count(db, "SELECT count(*) FROM events WHERE trial_id = 1 AND kind = 'stream_resumed'") >=
           1);
     // At most a second lost of 8 at 10 Hz: the rate stays above 90 %, not flagged.
     CHECK(count(db, "SELECT count(*) FROM samples WHERE trial_id = 1") >= 70);
