@@ -123,7 +123,7 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
             throw BadInput(fmt::format("{} is an SQLite file but not a siloflux database", path));
         // An empty file (0 bytes, or SQLite's with nothing in it) becomes a database only for a
         // command that creates one: a command that reads, or changes a trial, writes nothing.
-        if (!in_memory && mode != OpenMode::create && version == 0 && tables == 0)
+        if (!in_memory && mode != OpenMode::create && app == 0 && version == 0 && tables == 0)
             throw BadInput(fmt::format(
                 "{} is empty, not a siloflux database yet: nothing was written to it (a "
                 "command that records trials makes it one)",
