@@ -287,7 +287,8 @@ std::vector<ImportResult> import_file(const ImportOptions& o) {
         format == "capture" ? std::vector<daq::ImportedTrial>{daq::read_capture(o.file)}
         : format == "json"  ? daq::read_json_export(o.file)
                             : daq::read_csv(o.file, o.csv);
-    const std::string digest = daq::sha256_of_files({o.file});
+    // (A reparse parses a capture again on purpose: it is never refused as imported before.)
+    const std::string digest = o.reparse ? std::string() : daq::sha256_of_files({o.file});
     std::optional<db::TrialSummary> reparse_of;
     if (o.reparse) {  // the trial it is the capture of: given, or named by the capture itself
         db::Database d(o.db_path, db::OpenMode::existing);
