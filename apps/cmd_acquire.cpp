@@ -277,7 +277,7 @@ int run_sim_scale(const SimScaleArgs& a) {
 struct AcquireArgs {
     SerialArgs serial;
     std::string db, mode = "continuous";
-    double period_ms = 100, clog_wait_s = 60;
+    double period_ms = 100, clog_wait_s = 60, give_up_after_s = 300;
     std::optional<double> duration_s;
     bool until_drained = false, tare = false, json = false, quiet = false;
     std::string grain, aperture, silo, operator_name, notes;
@@ -305,6 +305,10 @@ int run_acquire(const AcquireArgs& a) {
     if (!(a.clog_wait_s >= 1 && a.clog_wait_s <= 3600))
         throw UsageError(fmt::format("--clog-wait must be 1 to 3600 s, not {}", a.clog_wait_s));
     o.clog_wait_s = a.clog_wait_s;
+    if (!(a.give_up_after_s >= 1 && a.give_up_after_s <= 86400))
+        throw UsageError(
+            fmt::format("--give-up-after must be 1 to 86400 s, not {}", a.give_up_after_s));
+    o.give_up_after_s = a.give_up_after_s;
     o.db_path = a.db;
     o.interactive = !a.quiet;
     o.live_line = !a.quiet;
@@ -500,6 +504,10 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
     ac->add_option("--clog-wait", aa->clog_wait_s,
                    "with --until-drained and --fill-kg: seconds to wait for a flow that stopped "
                    "with less than 90 % of the fill out (a clog) to resume before ending")
+        ->capture_default_str();
+    ac->add_option("--give-up-after", aa->give_up_after_s,
+                   "seconds a disconnected balance is waited for; then the trial ends "
+                   "'interrupted' with the samples it has")
         ->capture_default_str();
     ac->add_flag("--tare", aa->tare, "tare before recording and wait for a stable zero");
     ac->add_option("--grain", aa->grain, "grain batch (catalog name)");

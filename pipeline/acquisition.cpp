@@ -323,6 +323,15 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
                     *opt.duration_s);
                 break;
             }
+            if (since_t0(link->now()) - t_gone >= opt.give_up_after_s) {
+                res.status = "interrupted";
+                res.reason = fmt::format(
+                    "the balance was disconnected for {:.0f} s, longer than --give-up-after "
+                    "{:g} s ({}); the {} samples before it are kept",
+                    since_t0(link->now()) - t_gone, opt.give_up_after_s,
+                    last_error.empty() ? why : last_error, recorder.samples);
+                break;
+            }
             try {
                 auto fresh = reopen();
                 if (capturing) capturing->rebind(*fresh);

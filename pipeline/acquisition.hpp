@@ -31,6 +31,9 @@ struct AcquireOptions {
     // With until_drained and a fill known: how long a flow that stopped with less than 90 % of
     // the fill out (a clog) is waited for before the trial ends.
     double clog_wait_s = 60.0;
+    // A disconnect longer than this ends the trial 'interrupted', with the samples it has: the
+    // device is not tried again for ever.
+    double give_up_after_s = 300.0;
     std::string db_path;
     db::TrialStart start;  // metadata (catalog ids resolved); source is set here
     std::optional<double> readability_g;
@@ -76,7 +79,8 @@ AcquireResult run_acquisition(const AcquireOptions& options, const std::atomic<b
 // and every time stamp uses the transport's clock. With `reopen`, a disconnect (EOF, EIO,
 // ENODEV, a failed write) is a gap, not the end: the trial records a 'disconnected' event, calls
 // `reopen` with backoff (0.25 s doubling to 1 s) until the same balance answers, restores the
-// mode and records 'reconnected'. Without it a disconnect ends the trial 'failed'.
+// mode and records 'reconnected'. A disconnect longer than options.give_up_after_s ends the
+// trial 'interrupted' with what it has. Without `reopen` a disconnect ends the trial 'failed'.
 using Reopen = std::function<std::unique_ptr<daq::ByteStream>()>;
 AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& options,
                           const std::atomic<bool>& interrupt, const Reopen& reopen = {});

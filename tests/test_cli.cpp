@@ -336,6 +336,8 @@ TEST_CASE("bad arguments: one clear message naming the value, exit code 2, nothi
         {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--fill-kg", "-1"}, "-1"},
         {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--fill-kg", "lots"}, "lots"},
         {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--period-ms", "5"}, "5"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--give-up-after", "0"},
+         "--give-up-after must be 1 to 86400 s, not 0"},
         {{"acquire", "--db", db_path}, "--port"},
         {{"analyze", "--db", db_path, "--trial", "1"}, "never.db"},
         {{"trials", "list", "--db", db_path}, "never.db"},
@@ -690,6 +692,31 @@ TEST_CASE(
     CHECK(widest <= 5.2);
     CHECK(n >= 70);  // 12 s at 10 Hz less the gap (82 measured)
     CHECK(n <= 101);
+    // A balance that does not come back: after --give-up-after the trial ends 'interrupted',
+    // with the samples from before the gap, and acquire exits 1 (it used to try for ever).
+    {
+        auto link2 = dir + "/gone";
+        test::Background gone({bin(), "sim-scale", "--flux-g-s", "100", "--open-at", "1",
+                               "--symlink", link2, "--unplug", "3,3600"});
+        gone.first_line();
+        const auto t0 = std::chrono::steady_clock::now();
+        auto g = run({bin(), "acquire", "--port", link2, "--db", dir + "/gone.db", "--quiet",
+                      "--give-up-after", "2", "--json"});
+        const double took =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        INFO(g.err);
+        CHECK(g.exit_code == 1);
+        auto gj = nlohmann::json::parse(g.out);
+        CHECK(gj["status"] == "interrupted");
+        CHECK(gj["reason"].get<std::string>().find("--give-up-after 2 s") != std::string::npos);
+        // About 2 s of 10 Hz lines before the device went (set-up takes about 1 s of its 3 s).
+        CHECK(gj["samples"].get<int>() >= 10);
+        CHECK(took < 30);  // set-up, 3 s, 2 s of backoff: far less; a loaded machine, slack
+        db::Database gd(dir + "/gone.db", db::OpenMode::existing);
+        CHECK(gd.sql().execAndGet("SELECT count(*) FROM samples").getInt() ==
+              gj["samples"].get<int>());
+        CHECK(gd.sql().execAndGet("SELECT status FROM trial_stops").getString() == "interrupted");
+    }
     // Bad unplug arguments.
     auto b = run({bin(), "sim-scale", "--unplug", "4,2"});
     CHECK(b.exit_code == 2);
