@@ -465,7 +465,7 @@ void replay_to_pty(const ReplayOptions& o, const std::string& symlink,
     cfg.noise_g = 0;
     daq::SimulatedBalance balance([](double) { return 0.0; }, cfg);
     balance.set_script(std::move(rec.lines), o.speed, rec.trial.discharge_uid());
-    auto done_since = std::chrono::steady_clock::time_point::max();
+    bool told = false;
     serve_simulated_balance(
         balance, symlink,
         [&](const std::string& path) {
@@ -474,12 +474,15 @@ void replay_to_pty(const ReplayOptions& o, const std::string& symlink,
                 "Ctrl-C ends it",
                 rec.trial.id, path, o.speed);
         },
-        [&] {  // three seconds after the last line
-            auto now = std::chrono::steady_clock::now();
-            if (balance.script_done() && done_since == std::chrono::steady_clock::time_point::max())
-                done_since = now;
-            return done_since != std::chrono::steady_clock::time_point::max() &&
-                   now - done_since > std::chrono::seconds(3);
+        [&] {  // the device stays open (and silent) after the last line, until Ctrl-C
+            if (!told && balance.script_done()) {
+                fmt::print(stderr,
+                           "trial {} is replayed to its last line; the device stays open, "
+                           "printing nothing, until Ctrl-C\n",
+                           rec.trial.id);
+                told = true;
+            }
+            return false;
         },
         interrupt);
 }

@@ -64,7 +64,9 @@ ReplayResult replay_in_process(const ReplayOptions& options, const std::atomic<b
                                const InterruptReason& why = unexplained_interrupt);
 // The recording played by a simulated balance on a pseudo-terminal, once a client starts
 // continuous print (CP), for a second siloflux or any serial tool; `symlink` names the device
-// too. The database is only read.
+// too. After the last line the device stays open and silent until `interrupt` (Ctrl-C), as a
+// balance left on does: the recorder ends its trial itself (q, --duration). The database is only
+// read.
 void replay_to_pty(const ReplayOptions& options, const std::string& symlink,
                    const std::atomic<bool>& interrupt);
 

@@ -143,6 +143,11 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
         REQUIRE(t.time_scale);
         CHECK(*t.time_scale == 2.0);
         CHECK(t.copy_of_uid == db::find_trial(d, "1").uid);
+        // The player's banner says Ctrl-C ends it: 4 s after the recorder is done (the last line
+        // went out about 1.5 s after the start), the device is still there. It used to close 3 s
+        // after the last line, and a recorder without --duration then looked for it for ever.
+        CHECK(fs::exists(pport));
+        CHECK(player.wait(std::chrono::seconds(4)) == -1);  // -1: still running, then ended
     }
     // Bad captures: named with the line, nothing written.
     int before = trials(db_path);
