@@ -104,17 +104,27 @@ int run_dem_command(const DemCommand& a) {
             throw UsageError(fmt::format("--out {} exists and is not a folder", a.out));
     }
     install_signal_handlers();
-    auto run = pipeline::run_dem(a.dem, !a.quiet, interrupted);
+    // Ctrl-C during the discharge keeps what was computed: the run comes back partial.
+    auto run = pipeline::run_dem(a.dem, !a.quiet, interrupted, true);
     const auto& q = run.q;
     const auto& f = run.fields;
     const auto& c = run.config;
     const bool flux = q.ok && q.classification != "no_flow";
+    const bool partial = run.stopped_at_s.has_value();
+    if (partial)
+        fmt::print(
+            stderr,
+            "dem run: interrupted at {:.2f} s of the {:g} s discharge; what was computed "
+            "up to then is kept{}\n",
+            *run.stopped_at_s, a.dem.discharge_s,
+            a.out.empty() ? "" : fmt::format(", in {}.interrupted (run.json: \"partial\")", a.out));
     if (!a.out.empty()) {
-        // A run without a flux leaves an earlier run's files in --out as they were: its own go
-        // beside them.
-        const std::string where = flux ? a.out : a.out + ".failed";
+        // A run without a flux, or cut short, leaves an earlier run's files in --out as they
+        // were: its own go beside them.
+        const std::string where =
+            partial ? a.out + ".interrupted" : (flux ? a.out : a.out + ".failed");
         write_out(where, run);
-        if (!flux)
+        if (!flux && !partial)
             fmt::print(stderr,
                        "dem run: no flux, so {} is left as it was; this run's files are in {}\n",
                        a.out, where);
@@ -151,7 +161,7 @@ int run_dem_command(const DemCommand& a) {
                    run.json["throughput_particle_steps_per_s"].get<double>() / 1e6, c.threads,
                    c.threads == 1 ? "" : "s");
     }
-    return flux ? exit_ok : exit_failure;
+    return flux && !partial ? exit_ok : exit_failure;
 }
 
 }  // namespace
@@ -166,7 +176,8 @@ void register_dem_command(CLI::App& app, Action& action) {
     add_dem_options(r, a->dem);
     r->add_option("--out", a->out,
                   "folder for mass_out.csv (t_s,mass_out_kg), run.json and PNG pictures of a "
-                  "slice through the axis (slice_opening, slice_mid, slice_end)");
+                  "slice through the axis (slice_opening, slice_mid, slice_end); a run ended by "
+                  "Ctrl-C during the discharge writes what it computed into FOLDER.interrupted");
     r->add_flag("--json", a->json, "print JSON");
     r->add_flag("--quiet", a->quiet, "no progress bar");
     r->callback([a, &action] { action = [a] { return run_dem_command(*a); }; });

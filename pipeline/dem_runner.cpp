@@ -270,7 +270,12 @@ DemSlice slice_through_axis(std::string name, double t_s, const std::vector<sim:
     return sl;
 }
 
-DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& stop) {
+namespace {
+struct DischargeStopped {};  // thrown from the discharge's callback: the run keeps its samples
+}  // namespace
+
+DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& stop,
+               bool keep_partial) {
     DemRun run;
     sim::dem::SiloConfig c = a.config();
     const double m_grain = a.rho * M_PI / 6.0 * std::pow(c.d_m, 3);
@@ -305,24 +310,30 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         run.slices.push_back(slice_through_axis(name, t, x, v, r));
     };
     slice("opening", 0.0);
-    auto samples = silo.discharge(
-        a.discharge_s, a.rate_hz,
-        [&](double t, double m) {
-            if (stop.load()) throw std::runtime_error("interrupted during the discharge");
-            dump.frame(silo, t);
-            if (run.slices.size() == 1 && t >= 0.5 * a.discharge_s) slice("mid", t);
-            if (!bar || std::fmod(t, 0.05) > 1.0 / a.rate_hz) return;
-            double w = elapsed() - fill_wall;
-            double rate = static_cast<double>(silo.particle_steps() - fill_ps) / std::max(w, 1e-9);
-            int filled = static_cast<int>(30 * t / a.discharge_s);
-            fmt::print(
-                stderr,
-                "\r\033[K[{}{}] {:.2f}/{:.2f} s  M = {:.3f} kg  {:.2f} M particle-steps/s  left {}",
-                std::string(static_cast<std::size_t>(filled), '#'),
-                std::string(static_cast<std::size_t>(30 - filled), '.'), t, a.discharge_s, m,
-                rate / 1e6, duration_text(w / t * (a.discharge_s - t)));
-        },
-        snapshot, a.snapshot_hz);
+    std::vector<sim::dem::Silo::Sample> samples, computed{{0.0, 0.0}};  // as discharge() starts
+    auto progress = [&](double t, double m) {
+        computed.push_back({t, m});
+        if (stop.load()) throw DischargeStopped{};
+        dump.frame(silo, t);
+        if (run.slices.size() == 1 && t >= 0.5 * a.discharge_s) slice("mid", t);
+        if (!bar || std::fmod(t, 0.05) > 1.0 / a.rate_hz) return;
+        double w = elapsed() - fill_wall;
+        double rate = static_cast<double>(silo.particle_steps() - fill_ps) / std::max(w, 1e-9);
+        int filled = static_cast<int>(30 * t / a.discharge_s);
+        fmt::print(
+            stderr,
+            "\r\033[K[{}{}] {:.2f}/{:.2f} s  M = {:.3f} kg  {:.2f} M particle-steps/s  left {}",
+            std::string(static_cast<std::size_t>(filled), '#'),
+            std::string(static_cast<std::size_t>(30 - filled), '.'), t, a.discharge_s, m,
+            rate / 1e6, duration_text(w / t * (a.discharge_s - t)));
+    };
+    try {
+        samples = silo.discharge(a.discharge_s, a.rate_hz, progress, snapshot, a.snapshot_hz);
+    } catch (const DischargeStopped&) {
+        if (!keep_partial) throw std::runtime_error("interrupted during the discharge");
+        samples = std::move(computed);
+        run.stopped_at_s = samples.back().t_s;
+    }
     if (bar) fmt::print(stderr, "\n");
     const double wall = elapsed();
     slice("end", samples.empty() ? a.discharge_s : samples.back().t_s);
@@ -425,6 +436,10 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
                           {"min_z_minus_r_m", low}});
     }
     j["slices"] = slices;
+    j["partial"] = run.stopped_at_s ? nlohmann::json{{"stopped_at_s", *run.stopped_at_s},
+                                                     {"of_discharge_s", a.discharge_s},
+                                                     {"reason", "interrupted"}}
+                                    : nlohmann::json(nullptr);
     if (!a.dump_dir.empty())
         j["dump"] = {
             {"dir", a.dump_dir}, {"frames", dump.frames()}, {"collection", dump_collection_name}};

@@ -58,6 +58,9 @@ struct DemRun {
     nlohmann::json json;           // everything `dem run --json` prints
     int dump_frames = 0;           // frames written into args.dump_dir
     std::vector<DemSlice> slices;  // at the opening, mid-discharge and the end
+    // Set when `stop` came during the discharge of a run that keeps what it computed: the
+    // simulated time of its last sample. The samples, fields and Q are those up to it.
+    std::optional<double> stopped_at_s;
 };
 
 // The slice through the axis of grains at x with velocities v and radii r: those that cross the
@@ -74,7 +77,10 @@ inline constexpr const char* dump_collection_name = "grains.pvd";
 // The steady interval of S.III: 0.5-2.5 kg discharged, else from 0.3 s after the opening.
 analysis::WindowConfig dem_window(double discharge_s, double rate_hz);
 
-// `stop` (the CLI's SIGINT/SIGTERM flag) ends the run with an exception, filling or discharging.
-DemRun run_dem(const DemArgs& args, bool progress_bar, const std::atomic<bool>& stop);
+// `stop` (the CLI's SIGINT/SIGTERM flag) ends the run with an exception while filling, and
+// during the discharge too unless `keep_partial`: then the run returns what it computed, with
+// `stopped_at_s` set and its JSON's "partial" saying so.
+DemRun run_dem(const DemArgs& args, bool progress_bar, const std::atomic<bool>& stop,
+               bool keep_partial = false);
 
 }  // namespace siloflux::pipeline

@@ -495,6 +495,41 @@ TEST_CASE("dem run: a small silo through the CLI, its files and JSON, bad values
         CHECK(std::string((std::istreambuf_iterator<char>(after)), {}) == kept);
         CHECK(fs::exists(dir + "/run.failed/mass_out.csv"));
     }
+    // Ctrl-C during the discharge: what was computed is written, marked partial, beside --out
+    // (it used to be lost). The dump's collection appears at the opening: the discharge has begun.
+    {
+        const auto frames = dir + "/frames", out = dir + "/cut";
+        test::Background dem({bin(),  "dem",           "run", "--grains", "300",  "--d",
+                              "2",    "--D",           "8",   "--silo-d", "20",   "--fill",
+                              "pack", "--discharge-s", "600", "--dump",   frames, "--dump-hz",
+                              "1",    "--out",         out,   "--quiet"});
+        const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+        while (!fs::exists(frames + "/grains.pvd") && std::chrono::steady_clock::now() < until)
+            std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        REQUIRE(fs::exists(frames + "/grains.pvd"));
+        std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+        ::kill(dem.pid(), SIGINT);
+        CHECK(dem.wait(std::chrono::seconds(60)) == 1);
+        CHECK_FALSE(fs::exists(out));  // no earlier run there; the partial one goes beside it
+        std::ifstream js(out + ".interrupted/run.json");
+        REQUIRE(js);
+        auto pj = nlohmann::json::parse(js);
+        REQUIRE(pj["partial"].is_object());
+        const double stopped = pj["partial"]["stopped_at_s"].get<double>();
+        CHECK(stopped > 0);
+        CHECK(stopped < 600);
+        CHECK(pj["partial"]["of_discharge_s"] == 600);
+        std::ifstream pcsv(out + ".interrupted/mass_out.csv");
+        std::string line, last;
+        int rows = 0;
+        std::getline(pcsv, line);
+        CHECK(line == "t_s,mass_out_kg");
+        while (std::getline(pcsv, line)) last = line, ++rows;
+        CHECK(rows >= 2);
+        // Every sample computed, the last one the time the run stopped (200 Hz from t = 0).
+        CHECK(std::stod(last.substr(0, last.find(','))) == Approx(stopped).margin(1e-6));
+        CHECK(rows == static_cast<int>(std::lround(stopped * 200)) + 1);
+    }
     for (const auto& bad :
          std::vector<std::vector<std::string>>{{"--D", "50", "--silo-d", "40"},
                                                {"--dt", "1e-3"},
