@@ -62,8 +62,6 @@ LinearFit fit_line(const std::vector<double>& x, const std::vector<double>& y, s
     return f;
 }
 
-namespace {
-
 double median(std::vector<double> v) {
     if (v.empty()) return 0;
     auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
@@ -72,6 +70,8 @@ double median(std::vector<double> v) {
     if (v.size() % 2 == 0) m = (m + *std::max_element(v.begin(), mid)) / 2.0;
     return m;
 }
+
+namespace {
 
 // Median of three: removes isolated spikes for the detection steps (never for the fit).
 std::vector<double> median3(const std::vector<double>& m) {

@@ -18,6 +18,9 @@ struct LinearFit {
     std::size_t n = 0;
 };
 
+// The median (0 for none; the mean of the middle two for an even count).
+double median(std::vector<double> v);
+
 // Least squares of y on x over [i0, i1). Needs at least 3 points with distinct x.
 LinearFit fit_line(const std::vector<double>& x, const std::vector<double>& y, std::size_t i0,
                    std::size_t i1);

@@ -416,6 +416,7 @@ struct AnalyzeArgs {
     std::string db, trial;
     WindowArgs window;
     bool json = false, no_store = false, campaign = false, prefer_reparse = false;
+    bool host_times = false;
     pipeline::FilterArgs filter;
     std::optional<double> phi_ff;
     bool phi_ff_plain_mean = false;
@@ -504,6 +505,10 @@ int run_analyze(const AnalyzeArgs& a) {
     if (a.campaign == !a.trial.empty()) throw UsageError("give --trial ID or --campaign");
     if (!a.campaign && a.prefer_reparse)
         throw UsageError("--prefer-reparse chooses among a campaign's copies: give --campaign");
+    if (a.campaign && a.host_times)
+        throw UsageError(
+            "--host-times is for one trial's analysis (--trial): a campaign fits each "
+            "continuous stream on the balance's clock");
     if (a.campaign) {
         analysis::CampaignConfig cc;
         cc.phi_ff_given = a.phi_ff;
@@ -529,7 +534,9 @@ int run_analyze(const AnalyzeArgs& a) {
         return run.result.ok ? exit_ok : exit_failure;
     }
     auto d = a.no_store ? open_for_reading(a.db) : db::Database(a.db, db::OpenMode::existing);
-    auto r = pipeline::analyse_trial(d, a.trial, cfg);
+    auto r = pipeline::analyse_trial(
+        d, a.trial, cfg,
+        a.host_times ? pipeline::TimeBasis::host : pipeline::TimeBasis::balance_clock);
     auto j = r.json();
     // No Q where the flow never started: said as "no window" is, with its class, and not stored.
     const bool no_flow = r.flux.ok && r.flux.classification == "no_flow";
@@ -561,6 +568,7 @@ int run_analyze(const AnalyzeArgs& a) {
                 "out; over the window with the stops: {} kg/s\n",
                 f.stops_in_window, f.stops_in_window == 1 ? "" : "s",
                 fmt::format("{:.4g}", f.Q_with_stops_kg_s));
+        fmt::print("  times: {}\n", r.clock.note);
         if (!f.message.empty()) fmt::print("  note: {}\n", f.message);
     }
     return has_q ? exit_ok : exit_failure;
@@ -719,6 +727,9 @@ void register_database_commands(CLI::App& app, Action& action) {
     an->add_flag("--prefer-reparse", aa->prefer_reparse,
                  "campaign: of the copies of one discharge, take the newest reparse of its capture "
                  "rather than the original recording");
+    an->add_flag("--host-times", aa->host_times,
+                 "fit against the host's time stamps of each line, not the balance's own clock "
+                 "(which a continuous stream is fitted against by default)");
     an->add_flag("--no-store", aa->no_store, "do not store an analysis record");
     an->add_flag("--json", aa->json, "print JSON");
     an->callback([aa, &action] { action = [aa] { return run_analyze(*aa); }; });

@@ -62,6 +62,15 @@ nlohmann::json TrialAnalysis::json() const {
         {"curvature", num(f.curvature)},
         {"outliers_removed", f.outliers_removed},
         {"clogs", clogs},
+        {"times",
+         {{"basis", clock.used ? "balance clock" : "host stamps"},
+          {"note", clock.note},
+          {"period_s", clock.used ? num(clock.period_s) : nlohmann::json(nullptr)},
+          {"period_se_s", clock.used ? num(clock.period_se_s) : nlohmann::json(nullptr)},
+          {"jitter_rms_s", clock.used ? num(clock.jitter_rms_s) : nlohmann::json(nullptr)},
+          {"jitter_max_s", clock.used ? num(clock.jitter_max_s) : nlohmann::json(nullptr)},
+          {"segments", clock.segments},
+          {"missed_lines", clock.missed}}},
         {"method", {{"name", flux_method}, {"version", flux_method_version}}},
         {"params",
          {{"window_kg", {config.m_lo_kg, config.m_hi_kg}},
@@ -125,12 +134,21 @@ analysis::WindowConfig trial_window(db::Database& db, const db::TrialSummary& tr
 }
 
 TrialAnalysis analyse_trial(db::Database& db, const std::string& id,
-                            const std::optional<analysis::WindowConfig>& cfg) {
-    return analyse_trial(db, db::find_trial(db, id), cfg);
+                            const std::optional<analysis::WindowConfig>& cfg, TimeBasis times) {
+    return analyse_trial(db, db::find_trial(db, id), cfg, times);
 }
 
+namespace {
+// Recorded in continuous print (CP): acquire's settings say so (a copy keeps them).
+bool continuous_stream(db::Database& db, std::int64_t trial_id) {
+    auto j =
+        nlohmann::json::parse(db::load_trial_start(db, trial_id).settings_json, nullptr, false);
+    return j.is_object() && j.value("mode", "") == "continuous";
+}
+}  // namespace
+
 TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
-                            const std::optional<analysis::WindowConfig>& given) {
+                            const std::optional<analysis::WindowConfig>& given, TimeBasis times) {
     TrialAnalysis a;
     const analysis::WindowConfig cfg = given ? *given : trial_window(db, trial);
     a.config = cfg;
@@ -147,7 +165,16 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
         if (e.kind == "supply_ended" && e.t_s) supply_end = *e.t_s;
         rate_low = rate_low || e.kind == "rate_low";
     }
-    a.flux = analysis::analyse_flux(s.t_s, m_kg, mark, cfg, a.trial.fill_kg, supply_end);
+    if (times == TimeBasis::balance_clock && continuous_stream(db, a.trial.id)) {
+        a.clock = analysis::balance_clock(s.t_s);
+    } else {
+        a.clock.t_s = s.t_s;
+        a.clock.note = times == TimeBasis::host ? "host time stamps, as asked (--host-times)"
+                                                : "host time stamps: not a continuous stream";
+    }
+    // Marks and events stay on the host's clock: the balance's is within its jitter of it.
+    a.flux = analysis::analyse_flux(a.clock.t_s, m_kg, mark, cfg, a.trial.fill_kg, supply_end);
+    analysis::carry_clock_error(a.flux, a.clock);
     // A recording whose rate fell below its stream's own (acquire's rate_low event).
     if (rate_low) a.flux.flags.emplace_back("rate_low");
     return a;

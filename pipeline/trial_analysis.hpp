@@ -8,17 +8,22 @@
 #include <string>
 
 #include "analysis/flux_fit.hpp"
+#include "analysis/sample_clock.hpp"
 #include "db/trials.hpp"
 
 namespace siloflux::pipeline {
 
 inline constexpr const char* flux_method = "flux-window";
-inline constexpr const char* flux_method_version = "1";
+// 2: a continuous stream is analysed on the balance's clock (analysis/sample_clock.hpp).
+inline constexpr const char* flux_method_version = "2";
 
 struct TrialAnalysis {
     db::TrialSummary trial;
     analysis::FluxResult flux;
     analysis::WindowConfig config;
+    // The times the flux was fitted against: a continuous stream's on the balance's clock, else
+    // (poll mode, imports, simulations without a balance, --host-times) the recorded ones.
+    analysis::SampleClock clock;
     nlohmann::json json() const;  // the result as `analyze --json` prints it
 };
 
@@ -36,12 +41,20 @@ nlohmann::json window_json(const analysis::WindowConfig& w);
 // Throws db::BadInput for a malformed one.
 analysis::WindowConfig window_from_json(const nlohmann::json& j);
 
+// Which times a trial's flux is fitted against.
+enum class TimeBasis {
+    balance_clock,  // a continuous (CP) stream's on the balance's own cadence; others as stored
+    host,           // as stored: the host's stamps of each line
+};
+
 // Throws db::BadInput for an unknown trial or a sample whose unit is not a mass. Without a
 // window, the trial's own (trial_window).
 TrialAnalysis analyse_trial(db::Database& db, const std::string& id_or_uid,
-                            const std::optional<analysis::WindowConfig>& config = std::nullopt);
+                            const std::optional<analysis::WindowConfig>& config = std::nullopt,
+                            TimeBasis times = TimeBasis::balance_clock);
 TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
-                            const std::optional<analysis::WindowConfig>& config = std::nullopt);
+                            const std::optional<analysis::WindowConfig>& config = std::nullopt,
+                            TimeBasis times = TimeBasis::balance_clock);
 
 // Appends an analysis record (never overwrites). Returns its id.
 std::int64_t store_analysis(db::Database& db, const TrialAnalysis& a);

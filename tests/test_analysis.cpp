@@ -8,6 +8,7 @@
 
 #include "analysis/flux_fit.hpp"
 #include "analysis/live.hpp"
+#include "analysis/sample_clock.hpp"
 
 using namespace siloflux::analysis;
 
@@ -547,4 +548,101 @@ TEST_CASE("the live view's end of flow: drained, a clog waited for, a clog that 
         CHECK(resumed == 1);
         CHECK(ends == 0);
     }
+}
+
+namespace {
+
+// A loaded host's stamps of lines the balance printed at `t`: each read returns late by a
+// fraction of a millisecond to a few, and now and then the host pauses (50-300 ms) and the lines
+// printed meanwhile arrive together when it resumes, a millisecond apart. Never early.
+std::vector<double> loaded_host_stamps(const std::vector<double>& t, std::uint64_t seed) {
+    std::mt19937_64 rng(seed);
+    std::exponential_distribution<double> late(1.0 / 0.001);
+    std::uniform_real_distribution<double> u(0, 1), pause(0.05, 0.3);
+    std::vector<double> h(t.size());
+    double resume = -1, last = -1;
+    for (std::size_t i = 0; i < t.size(); ++i) {
+        if (t[i] > resume && u(rng) < 0.01) resume = t[i] + pause(rng);
+        double s = t[i] + 0.0005 + late(rng);
+        if (t[i] < resume) s = std::max(s, resume);
+        h[i] = std::max(s, last + 0.0002);
+        last = h[i];
+    }
+    return h;
+}
+
+}  // namespace
+
+TEST_CASE("the balance's clock from a loaded host's stamps: the times, a missed line, a restart") {
+    Synth s;
+    s.jitter_s = 0;  // the balance's own slots, every 0.1 s
+    s.hole = {12.0, 2.05};
+    std::vector<double> t, m;
+    s.make(t, m);
+    // A restart on a new phase: the stream came back 43 ms off its old slots after 15 s.
+    for (auto& x : t)
+        if (x > 15.0) x += 0.043;
+    const auto host = loaded_host_stamps(t, 7);
+    auto c = balance_clock(host);
+    INFO(c.note);
+    REQUIRE(c.used);
+    CHECK(c.segments == 2);
+    // The 2.05 s hole: 20 or 21 slots, by where its edges fall on the summed 0.01 s steps (the
+    // line lose_one drops lies inside it).
+    CHECK(c.missed >= 20);
+    CHECK(c.missed <= 21);
+    CHECK(c.period_s == Approx(0.1).margin(2e-6));  // 40 ppm of slack around the exact 0.1 s
+    double worst = 0, worst_host = 0;
+    for (std::size_t i = 0; i < t.size(); ++i) {
+        worst = std::max(worst, std::abs(c.t_s[i] - t[i]));
+        worst_host = std::max(worst_host, host[i] - t[i]);
+    }
+    INFO("the host's stamps up to " << worst_host << " s late; the clock's times " << worst);
+    CHECK(worst_host > 0.05);  // the pauses are there
+    CHECK(worst < 0.002);      // the clock's offset is the median lateness, about 1.2 ms
+    CHECK(c.jitter_max_s > 0.05);
+    // Stamps of no one cadence (poll answers, a spreadsheet's rows) are kept as they are.
+    std::mt19937_64 rng(3);
+    std::uniform_real_distribution<double> step(0.05, 0.25);
+    std::vector<double> irregular{0.0};
+    for (int i = 0; i < 200; ++i) irregular.push_back(irregular.back() + step(rng));
+    auto ir = balance_clock(irregular);
+    CHECK_FALSE(ir.used);
+    CHECK(ir.t_s == irregular);
+    CHECK(ir.note.find("no one cadence") != std::string::npos);
+    auto few = balance_clock({0.0, 0.1, 0.2});
+    CHECK_FALSE(few.used);
+    CHECK(few.note.find("too few") != std::string::npos);
+}
+
+TEST_CASE("on a loaded host the balance's clock keeps the 95 % interval's coverage") {
+    // 400 records with the balance's noise of sim-scale (0.02 g, its filter), stamped by a loaded
+    // host (loaded_host_stamps). On the balance's clock, with its period's error carried into
+    // Q's, the interval must hold the true Q in 93-99 % (the issue's bound; the binomial spread
+    // of 400 is 1.1 points). On the host's stamps it is printed for comparison, not asserted.
+    int n = 400, in_clock = 0, in_host = 0;
+    for (int i = 0; i < n; ++i) {
+        Synth s;
+        s.seed = 9000 + static_cast<std::uint64_t>(i);
+        s.jitter_s = 0;
+        s.spike = false;
+        std::vector<double> t, m;
+        s.make(t, m);
+        const auto host = loaded_host_stamps(t, s.seed);
+        auto c = balance_clock(host);
+        INFO("seed " << s.seed << ": " << c.note);
+        REQUIRE(c.used);
+        auto r = analyse_flux(c.t_s, m, std::nullopt, {}, s.fill_kg);
+        carry_clock_error(r, c);
+        REQUIRE(r.ok);
+        in_clock += std::abs(r.Q_kg_s - s.Q_kg_s) <= r.Q_ci95_kg_s;
+        auto h = analyse_flux(host, m, std::nullopt, {}, s.fill_kg);
+        REQUIRE(h.ok);
+        in_host += std::abs(h.Q_kg_s - s.Q_kg_s) <= h.Q_ci95_kg_s;
+    }
+    const double frac = static_cast<double>(in_clock) / n;
+    INFO("coverage on the balance's clock " << frac << ", on the host's stamps "
+                                            << static_cast<double>(in_host) / n);
+    CHECK(frac >= 0.93);
+    CHECK(frac <= 0.99);
 }
