@@ -6,6 +6,7 @@
 
 #include <fcntl.h>
 #include <stdio.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <array>
@@ -15,6 +16,7 @@
 #include <cstring>
 #include <ctime>
 #include <filesystem>
+#include <fstream>
 #include <random>
 #include <string_view>
 
@@ -29,6 +31,33 @@ namespace fs = std::filesystem;
 int recover_interrupted(Database& db);  // trials.cpp
 
 namespace {
+// The write-ahead log and its shared memory, when this process made them, take the database's
+// group and mode: SQLite gives them the mode but the maker's group, and in a shared folder
+// without the setgid bit a colleague then could not write them. Best effort: a group this user
+// is not in is left as it is.
+void match_side_files(const std::string& path) {
+    struct stat db {};
+    if (::stat(path.c_str(), &db) != 0) return;
+    for (const char* suffix : {"-wal", "-shm"}) {
+        const std::string side = path + suffix;
+        struct stat st {};
+        if (::stat(side.c_str(), &st) != 0 || st.st_uid != ::geteuid()) continue;
+        if (st.st_gid != db.st_gid) (void)::chown(side.c_str(), static_cast<uid_t>(-1), db.st_gid);
+        const mode_t want = db.st_mode & 0666;
+        if ((st.st_mode & 0777) != want) (void)::chmod(side.c_str(), want);
+    }
+}
+
+// This process's umask, read where it does not change it (umask() would, for a moment, for
+// every thread); 022 if it cannot be read.
+mode_t process_umask() {
+    std::ifstream status("/proc/self/status");
+    for (std::string line; std::getline(status, line);)
+        if (line.rfind("Umask:", 0) == 0)
+            return static_cast<mode_t>(std::stoul(line.substr(6), nullptr, 8));
+    return 022;
+}
+
 // A file name for an SQLite URI: '%', '?' and '#' escaped.
 std::string uri_path(const std::string& path) {
     std::string out;
@@ -71,17 +100,20 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
     if (!in_memory && !read_only && !exists && !folder_writable && fs::exists(folder, ec))
         throw BadInput(fmt::format("cannot create {}: its folder {} may not be written", path,
                                    folder.string()));
-    if (read_only && !in_memory && !folder_writable) {
-        // No shared memory can be made: immutable, unless a write-ahead log was left here.
+    if (read_only && !in_memory && (!folder_writable || !file_writable)) {
+        // No shared memory can be made, or none should be: side files made by a reader that may
+        // not write the database would be the reader's, and the owner could write them no more.
+        // Immutable, unless a write-ahead log was left here (by the owner, with its memory).
         std::error_code e2;
         const auto wal = fs::file_size(path + "-wal", e2);
         const bool wal_left = !e2 && wal > 0;
         const bool shm_there = fs::exists(path + "-shm", e2);
         if (wal_left && !shm_there)
             throw BadInput(fmt::format(
-                "{} has a write-ahead log ({}-wal) that cannot be read in its read-only folder "
-                "without its shared-memory file: copy the three files to a writable folder",
-                path, path));
+                "{} has a write-ahead log ({}-wal) that cannot be read without its "
+                "shared-memory file, which this user may not make (the {} is not writable "
+                "here): copy the files to a writable folder, or ask the owner to open it once",
+                path, path, folder_writable ? "database" : "folder"));
         immutable_ = !wal_left;
     }
     if (!exists) {
@@ -119,6 +151,7 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
         int version = db_->execAndGet("PRAGMA user_version").getInt();
         int tables = db_->execAndGet("SELECT count(*) FROM sqlite_master").getInt();
         db_->exec("COMMIT");
+        if (!in_memory && !immutable_) match_side_files(path);
         if (app != application_id && !(app == 0 && version == 0 && tables == 0))
             throw BadInput(fmt::format("{} is an SQLite file but not a siloflux database", path));
         // An empty file (0 bytes, or SQLite's with nothing in it) becomes a database only for a
@@ -172,6 +205,10 @@ void Database::create_complete(const std::string& path) {
         remove_tmp();
         throw BadInput(fmt::format("cannot create the database {}: {}", path, e.what()));
     }
+    // SQLite makes the file rw-r--r-- whatever the umask: it takes the mode a new file of this
+    // user's would have (0666 less the umask), so that under `umask 002` in a group's folder the
+    // group may record into it too (docs/database.md).
+    (void)::chmod(tmp.c_str(), 0666 & ~process_umask());
     if (::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, path.c_str(), RENAME_NOREPLACE) != 0) {
         int err = errno;
         if (err == EINVAL || err == ENOSYS)  // a file system without it: a hard link does the same

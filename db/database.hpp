@@ -40,11 +40,15 @@ class Database {
     // Opens (or creates) the file, checks that it is a siloflux database and upgrades an older
     // schema. Throws BadInput for a missing, foreign or newer file.
     //
-    // read_only: nothing is written, not even the WAL's shared memory where it cannot be made:
-    // a file in a folder this process may not write (an archive, a write-protected share, a
-    // USB stick) is opened immutable (SQLite's immutable=1), which is exact when no write-ahead
-    // log is left beside it; one that is left there is read through if its shared-memory file
-    // exists too, else refused with the reason. immutable() then says so.
+    // read_only: nothing is written, not even the WAL's shared memory where it cannot be made
+    // or should not be: a file in a folder this process may not write (an archive, a
+    // write-protected share, a USB stick), or a file it may not write (a colleague's database in
+    // a shared folder, whose side files it would own and lock the colleague out of), is opened
+    // immutable (SQLite's immutable=1), which is exact when no write-ahead log is left beside
+    // it; one that is left there is read through its shared-memory file if that exists (the
+    // owner's), else refused with the reason. immutable() then says so.
+    // Side files (-wal, -shm) this process makes take the database file's group and mode, so
+    // that a group-shared database stays writable by the group (docs/database.md).
     // existing, create: a file or folder that may not be written is refused with that reason;
     // the trials left without a stop by a recorder that died are recovered (recover_interrupted)
     // by this, the next command that writes.

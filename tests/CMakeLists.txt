@@ -71,6 +71,8 @@ siloflux_test(test_sim_campaign SOURCES test_sim_campaign.cpp process.cpp DEPS s
 add_dependencies(test_sim_campaign siloflux)
 siloflux_test(test_rigs SOURCES test_rigs.cpp process.cpp DEPS siloflux::db nlohmann_json::nlohmann_json)
 add_dependencies(test_rigs siloflux)
+siloflux_test(test_shared_db SOURCES test_shared_db.cpp process.cpp DEPS fmt::fmt)
+add_dependencies(test_shared_db siloflux)
 siloflux_test(test_liggghts SOURCES test_liggghts.cpp process.cpp DEPS siloflux_app)
 target_compile_definitions(test_liggghts PRIVATE SILOFLUX_TESTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 siloflux_test(test_vtk SOURCES test_vtk.cpp process.cpp DEPS siloflux::sim nlohmann_json::nlohmann_json)
