@@ -1,6 +1,7 @@
 #include "analysis/campaign.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include <algorithm>
 #include <cmath>
@@ -88,6 +89,12 @@ CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const Campaig
         double vel = 1.0 - 1.0 / g.ratio();
         g.phi_A_vel = vel > 0 ? g.phi_A / vel : 0.0;
         g.phi_A_vel_se = vel > 0 ? g.phi_A_se / vel : 0.0;
+        if (g.phi_A > random_close_packing)
+            g.implausible.push_back(fmt::format(
+                "<phi>_A = {:.3f} is above random close packing ({:.2f}), which no flow exceeds: "
+                "the grain (its d or density) or the aperture (its D) recorded for trial{} {} is "
+                "likely wrong",
+                g.phi_A, random_close_packing, g.n == 1 ? "" : "s", fmt::join(g.trial_ids, ", ")));
         phi_bs.push_back(g.phi_cyl);
         out.groups.push_back(std::move(g));
     }
@@ -186,6 +193,12 @@ CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const Campaig
         g.Q_ff = free_fall_flux_kg_s(g.D_m, g.rho_kg_m3, pf.value, cfg.g);
         g.F = g.Q_mean / g.Q_ff;
         g.F_se = g.Q_se / g.Q_ff;
+        if (g.F > F_implausible)
+            g.implausible.push_back(fmt::format(
+                "F = {:.2f} is above {:.1f}, more than free fall through the aperture passes: the "
+                "grain (its d or density) or the aperture (its D) recorded for trial{} {} is "
+                "likely wrong",
+                g.F, F_implausible, g.n == 1 ? "" : "s", fmt::join(g.trial_ids, ", ")));
         pts.push_back({g.D_m, g.d_m, g.rho_kg_m3, g.phi_cyl, g.F, g.F_se});
     }
     for (const auto& info : all_laws()) {

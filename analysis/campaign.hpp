@@ -33,6 +33,10 @@ struct CampaignConfig {
 
 // The paper's minimum of trials per group: a group of fewer is flagged (Group::few_trials).
 inline constexpr int min_trials_per_group = 3;
+// No flow packs denser than random close packing, and F well above 1 is more than free fall
+// through the aperture passes: a group beyond either is flagged (Group::implausible).
+inline constexpr double random_close_packing = 0.64;
+inline constexpr double F_implausible = 1.2;
 
 // Where a group's error of Q comes from: the larger of the two, never less than its trials' own
 // errors imply (two trials that happen to agree give a small sd, not a small error).
@@ -56,6 +60,9 @@ struct Group {
     double Q_ff = 0, F = 0, F_se = 0;
     double phi_A = 0, phi_A_se = 0;          // Q / (A rho_g sqrt(gD))
     double phi_A_vel = 0, phi_A_vel_se = 0;  // with the velocity correction (1 - (D/d)^-1) (S.V)
+    // Why the group's numbers cannot be right, each naming the likely cause (empty: nothing
+    // seen): <phi>_A above random_close_packing, F above F_implausible.
+    std::vector<std::string> implausible;
     double ratio() const { return D_m / d_m; }
 };
 

@@ -504,11 +504,14 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
     // a DEM run stops after its discharge time, which is the record's end, not the flow's.
     r.flow_ended =
         r.t_end_s && !(supply_end_s && *r.t_end_s >= *supply_end_s - supply_end_margin_s);
-    std::string end_class;
     if (r.flow_ended)
-        end_class = !fill_kg ? "ended" : r.discharged_kg < 0.9 * *fill_kg ? "clogged" : "drained";
-    // Refined below once the window is known (intermittent: a stop inside the window).
-    r.classification = end_class.empty() ? "steady" : end_class;
+        r.flow_end = !fill_kg ? "ended" : r.discharged_kg < 0.9 * *fill_kg ? "clogged" : "drained";
+    // A clog that never cleared names the flow; else a stop it resumed from, wherever it lies
+    // (the window may well miss it); else how it ended.
+    r.classification = r.flow_end == "clogged" ? "clogged"
+                       : !r.clogs.empty()      ? "intermittent"
+                       : r.flow_end.empty()    ? "steady"
+                                               : r.flow_end;
 
     // The window.
     std::size_t i0 = n, i1 = n;
@@ -538,30 +541,61 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
             i0 = first_at_or_after(t, ta);
             i1 = first_at_or_after(t, tb);
         }
-    } else if (flow_end_t >= r.t_open_s + cfg.t_delay_s + cfg.t_len_s) {
+    } else if (flow_end_t >= r.t_open_s + cfg.t_delay_s + cfg.t_len_s - time_slack_s) {
         r.rule = WindowRule::time;
-        i0 = first_at_or_after(t, r.t_open_s + cfg.t_delay_s);
-        i1 = first_at_or_after(t, r.t_open_s + cfg.t_delay_s + cfg.t_len_s + 1e-9);
+        i0 = first_at_or_after(t, r.t_open_s + cfg.t_delay_s - time_slack_s);
+        i1 = first_at_or_after(t, r.t_open_s + cfg.t_delay_s + cfg.t_len_s + time_slack_s);
     } else {
-        // The longest stretch between the opening transient, the stops and the end of flow.
         r.rule = WindowRule::steady_stretch;
+    }
+    // The longest stretch between the opening transient (`skip` after the opening and after
+    // each stop), the stops and the end of flow, less the last tenth before the end (the final
+    // transient).
+    auto steady_stretch = [&](double skip) {
         std::vector<std::pair<double, double>> stretches;
-        double from = r.t_open_s + cfg.onset_skip_s;
+        double from = r.t_open_s + skip;
         for (const auto& c : r.clogs) {
             stretches.emplace_back(from, c.t_s);
-            from = c.t_s + c.duration_s + cfg.onset_skip_s;
+            from = c.t_s + c.duration_s + skip;
         }
-        // Leave out the last tenth before the end of flow: the final transient.
         double last = r.t_end_s ? flow_end_t - 0.1 * (flow_end_t - from) : flow_end_t;
         stretches.emplace_back(from, last);
         auto best = std::max_element(stretches.begin(), stretches.end(), [](auto a, auto b) {
             return a.second - a.first < b.second - b.first;
         });
-        i0 = first_at_or_after(t, best->first);
-        i1 = first_at_or_after(t, best->second + 1e-9);
+        return std::pair{first_at_or_after(t, best->first),
+                         first_at_or_after(t, best->second + time_slack_s)};
+    };
+    if (r.rule == WindowRule::steady_stretch) {
+        std::tie(i0, i1) = steady_stretch(cfg.onset_skip_s);
         r.message =
             "neither the mass nor the time window fits this record: used the longest "
             "steady stretch after the opening";
+    } else if (r.rule == WindowRule::mass && (i0 >= n || i1 <= i0 || i1 - i0 < 10)) {
+        // A fast flow: at 4 kg/s and 10 Hz the 1.5 kg of the mass window pass in four samples.
+        // The steady stretch of the flow then, flagged short_flow, its onset skip short_flow_skip_s
+        // (a whole second would leave nothing of a flow of 1.5 s).
+        const double flow_s = flow_end_t - r.t_open_s;
+        auto [a, b] = steady_stretch(std::min(cfg.onset_skip_s, short_flow_skip_s));
+        // A flow that ended: up to 80 % of what it discharged. The balance's filter rounds the
+        // end off over a few of its time constants, which the end of flow (the last rise of
+        // 0.5 g) lies far beyond.
+        if (r.t_end_s)
+            for (std::size_t i = a; i < b; ++i)
+                if (mf[i] - r.m_open_kg > short_flow_end_share * r.discharged_kg) {
+                    b = i;
+                    break;
+                }
+        const std::size_t had = i0 < n && i1 > i0 ? i1 - i0 : 0;
+        if (b > a && b - a > had) {
+            r.flags.emplace_back("short_flow");
+            r.message = fmt::format(
+                "short_flow: the flow lasted {:.2f} s and its mass window held {} sample{}: used "
+                "its steady stretch of {} samples instead, whose interval is from those few",
+                flow_s, had, had == 1 ? "" : "s", b - a);
+            r.rule = WindowRule::steady_stretch;
+            i0 = a, i1 = b;
+        }
     }
     // At least 5 samples: a flux of 3 kg/s crosses the 1.5 kg of the mass window in half a
     // second at 10 Hz. Fewer than 10 are fitted but said.
@@ -570,9 +604,9 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
         return r;
     }
     if (i1 - i0 < 10)
-        r.message =
-            fmt::format("only {} samples in the {} window: the balance's rate is low for this flux",
-                        i1 - i0, to_string(r.rule));
+        r.message += fmt::format(
+            "{}only {} samples in the {} window: the balance's rate is low for this flux",
+            r.message.empty() ? "" : "; ", i1 - i0, to_string(r.rule));
 
     // The window's flowing segments: a stop inside it is left out, from a little before it
     // (the impact force fades as the stream stops) to onset_skip_s after the flow resumed.
@@ -675,9 +709,9 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
         r.curvature = curvature(tj, mj, 0, tj.size());
     }
 
-    // A stop inside the window makes the trial intermittent (a clog that never cleared stays
-    // clogged).
-    if (r.classification != "clogged" && r.stops_in_window > 0) r.classification = "intermittent";
+    r.window_basis = r.stops_in_window > 0                  ? "flowing parts"
+                     : r.rule == WindowRule::steady_stretch ? "steady stretch"
+                                                            : "whole window";
     r.window_closed_before_end = !r.t_end_s || r.t1_s <= *r.t_end_s;
     if (r.stops_in_window > 0) {
         if (!r.message.empty()) r.message += "; ";
@@ -690,6 +724,7 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
     slope_uncertainty(td, md, r);
     if (std::abs(r.curvature) > curvature_flag) r.flags.emplace_back("curved_window");
     for (const auto& f : r.flags) {
+        if (f == "short_flow") continue;  // said where the window was chosen
         if (!r.message.empty()) r.message += "; ";
         if (f == "curved_window")
             r.message += fmt::format(

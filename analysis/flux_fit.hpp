@@ -74,7 +74,15 @@ struct Clog {
 struct FluxResult {
     bool ok = false;
     std::string message;         // why not ok, or a remark on the window used
-    std::string classification;  // steady | intermittent | clogged | no_flow
+    std::string classification;  // the flow: see analyse_flux (no_flow ... steady)
+    // How the flow ended: "" (it ran to the end of the record, or of its simulated supply),
+    // "drained", "clogged" or "ended" (no fill known: the record cannot tell which).
+    std::string flow_end;
+    // What Q was fitted over, apart from the flow's class: "whole window" (the mass or time
+    // window, no stop inside it), "flowing parts" (a stop inside the window left out, one slope
+    // with an intercept per part) or "steady stretch" (neither window fits: the longest stretch
+    // between the transients and the stops).
+    std::string window_basis;
     double Q_kg_s = 0, Q_se_kg_s = 0, r2 = 0;
     double Q_ci95_kg_s = 0;  // half-width of the 95 % interval (Student's t, `dof`)
     double dof = 0;          // effective degrees of freedom of the standard error
@@ -85,6 +93,8 @@ struct FluxResult {
     //   rho_at_limit  the residuals' correlation at rho_max: the error may be larger still
     //   dof_at_floor  the degrees of freedom at dof_min
     //   curved_window the slope changes by more than curvature_flag across the window
+    //   short_flow    the flow was too short for the mass window to hold 10 samples (a fast
+    //                 flow at 10 Hz): the steady stretch of the flow was fitted instead
     std::vector<std::string> flags;
     WindowRule rule = WindowRule::mass;
     double t0_s = 0, t1_s = 0, m0_kg = 0, m1_kg = 0;  // the window: times and M - M_open
@@ -114,8 +124,17 @@ struct FluxResult {
     bool window_closed_before_end = true;
 };
 
+// Times that differ by less than this are the same time, at a window's bounds: on an exact
+// clock (a simulated stream, the balance's reconstructed one) a sample falls on a bound, and
+// rounding must not decide whether it is in.
+inline constexpr double time_slack_s = 1e-6;
 // How long before a stop the window's flowing part ends (the stream's impact force fades).
 inline constexpr double stop_margin_s = 0.3;
+// A short flow's steady stretch starts this long after the opening: the flux's onset and the
+// balance's filter settle within it (0.3 s of ramp and a 0.15 s filter in the tests' records).
+inline constexpr double short_flow_skip_s = 0.4;
+// ... and, when the flow ended, it ends where this share of the discharged mass is out.
+inline constexpr double short_flow_end_share = 0.8;
 // A relative change of the slope across the window above this says the window is not a line:
 // the result is flagged curved_window.
 inline constexpr double curvature_flag = 0.1;
@@ -129,10 +148,12 @@ inline constexpr double supply_end_margin_s = 1.0;
 // drained silo). `supply_end_s`: when a simulated supply ended (the DEM's discharge time on
 // the record's clock), if the record is of one.
 //
-// classification:
+// classification, the flow (the first that applies):
 //   no_flow       the reading never rose
 //   clogged       the flow ended before the record, under 90 % of the known fill discharged
-//   intermittent  a stop inside the window (Q then says whether the stopped time is in it)
+//   intermittent  the flow stopped (a clog of at least clog_min_s) and resumed, once or more,
+//                 anywhere in the record (`clogs`; `stops_in_window` says whether the window
+//                 holds one, and `window_basis` what Q was fitted over)
 //   drained       the flow ended, at least 90 % of the known fill discharged
 //   ended         the flow ended before the record and no fill is known (a clog or an empty
 //                 silo: the record cannot tell which)

@@ -177,14 +177,15 @@ int run_exclude(const std::string& path, const std::string& id, const std::strin
 struct CoverageArgs {
     std::string db;
     int repeats = 3;
-    bool json = false, missing_only = false, prefer_reparse = false;
+    bool json = false, missing_only = false, prefer_reparse = false, accept_curved = false;
     WindowArgs window;
 };
 
 // Counts the trials the campaign would take: each discharge once, with a flux it uses.
 int run_coverage(const CoverageArgs& a) {
     auto d = open_for_reading(a.db);
-    auto cov = pipeline::campaign_coverage(d, {a.window.window(), a.prefer_reparse}, a.repeats);
+    auto cov = pipeline::campaign_coverage(
+        d, {a.window.window(), a.prefer_reparse, a.accept_curved}, a.repeats);
     const auto& rows = cov.rows;
     if (a.json) {
         nlohmann::json out = nlohmann::json::array();
@@ -416,7 +417,7 @@ struct AnalyzeArgs {
     std::string db, trial;
     WindowArgs window;
     bool json = false, no_store = false, campaign = false, prefer_reparse = false;
-    bool host_times = false;
+    bool host_times = false, accept_curved = false;
     pipeline::FilterArgs filter;
     std::optional<double> phi_ff;
     bool phi_ff_plain_mean = false;
@@ -446,6 +447,9 @@ void print_campaign(const pipeline::CampaignRun& run) {
         few ? fmt::format("; (few): fewer than {} trials, the paper's minimum",
                           analysis::min_trials_per_group)
             : "");
+    for (const auto& g : r.groups)
+        for (const auto& why : g.implausible)
+            fmt::print("implausible: {} at D = {:g} mm: {}\n", g.grain, g.D_m * 1000, why);
     const auto& pf = r.phi_ff;
     fmt::print("\nphi_ff = {:.4f} ± {:.4f}  ({})\n", pf.value, pf.se, pf.method);
     if (pf.large_D)
@@ -505,6 +509,8 @@ int run_analyze(const AnalyzeArgs& a) {
     if (a.campaign == !a.trial.empty()) throw UsageError("give --trial ID or --campaign");
     if (!a.campaign && a.prefer_reparse)
         throw UsageError("--prefer-reparse chooses among a campaign's copies: give --campaign");
+    if (!a.campaign && a.accept_curved)
+        throw UsageError("--accept-curved says which trials a campaign takes: give --campaign");
     if (a.campaign && a.host_times)
         throw UsageError(
             "--host-times is for one trial's analysis (--trial): a campaign fits each "
@@ -522,7 +528,8 @@ int run_analyze(const AnalyzeArgs& a) {
         auto f = a.filter.filter();
         // --no-store only reads: a read-only database will do.
         auto d = a.no_store ? open_for_reading(a.db) : db::Database(a.db, db::OpenMode::existing);
-        auto run = pipeline::analyse_campaign_from_db(d, f, {cfg, a.prefer_reparse}, cc);
+        auto run =
+            pipeline::analyse_campaign_from_db(d, f, {cfg, a.prefer_reparse, a.accept_curved}, cc);
         auto j = run.json();
         if (!a.no_store && run.result.ok) {  // a campaign that failed stores nothing
             j["analysis_id"] = pipeline::store_campaign(d, run, a.filter.json());
@@ -643,6 +650,9 @@ void register_database_commands(CLI::App& app, Action& action) {
     cov->add_flag("--prefer-reparse", cva->prefer_reparse,
                   "count the newest reparse of a discharge rather than the original (as analyze "
                   "--campaign --prefer-reparse)");
+    cov->add_flag(
+        "--accept-curved", cva->accept_curved,
+        "count trials whose window is curved too (as analyze --campaign --accept-curved)");
     cva->window.add(cov);
     cov->callback([cva, &action] { action = [cva] { return run_coverage(*cva); }; });
 
@@ -727,6 +737,9 @@ void register_database_commands(CLI::App& app, Action& action) {
     an->add_flag("--prefer-reparse", aa->prefer_reparse,
                  "campaign: of the copies of one discharge, take the newest reparse of its capture "
                  "rather than the original recording");
+    an->add_flag("--accept-curved", aa->accept_curved,
+                 "campaign: take trials whose window is curved (the slope changes by more than "
+                 "10 % across it) too; by default they are left out, as not steady");
     an->add_flag("--host-times", aa->host_times,
                  "fit against the host's time stamps of each line, not the balance's own clock "
                  "(which a continuous stream is fitted against by default)");

@@ -25,6 +25,7 @@ struct ReportArgs {
     std::optional<double> phi_ff;
     double threshold = 50;
     bool no_trials = false, phi_ff_plain_mean = false, prefer_reparse = false;
+    bool accept_curved = false;
 };
 
 // Two stored campaign analyses side by side (e.g. before and after a change of window).
@@ -125,7 +126,7 @@ int run_report(const ReportArgs& a) {
     }
     auto f = a.filter.filter();
     auto d = open_for_reading(a.db);
-    auto run = pipeline::analyse_campaign_from_db(d, f, {w, a.prefer_reparse}, cc);
+    auto run = pipeline::analyse_campaign_from_db(d, f, {w, a.prefer_reparse, a.accept_curved}, cc);
     auto files = report::write_report(d, run, a.out, !a.no_trials);
     for (const auto& p : files.written) fmt::print("{}\n", p);
     if (!run.result.ok) {
@@ -156,6 +157,8 @@ void register_report_command(CLI::App& app, Action& action) {
     a->window.add(c);
     c->add_flag("--prefer-reparse", a->prefer_reparse,
                 "of the copies of one discharge, take the newest reparse rather than the original");
+    c->add_flag("--accept-curved", a->accept_curved,
+                "take trials whose window is curved too (left out by default, as not steady)");
     c->add_flag("--no-trials", a->no_trials, "no per-trial M(t) figures");
     c->add_option("--compare", a->compare,
                   "two stored campaign analysis ids, A,B: a table of both side by side");

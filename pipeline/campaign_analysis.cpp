@@ -39,7 +39,8 @@ nlohmann::json CampaignRun::json() const {
                           {"F_se", num(g.F_se)},
                           {"phi_A", num(g.phi_A)},
                           {"phi_A_se", num(g.phi_A_se)},
-                          {"phi_A_velocity_corrected", num(g.phi_A_vel)}});
+                          {"phi_A_velocity_corrected", num(g.phi_A_vel)},
+                          {"implausible", g.implausible}});
     nlohmann::json phi = {
         {"value", num(r.phi_ff.value)}, {"se", num(r.phi_ff.se)}, {"method", r.phi_ff.method}};
     if (r.phi_ff.large_D) {
@@ -105,7 +106,8 @@ nlohmann::json CampaignRun::json() const {
               {"phi_ff_plain_mean", config.phi_ff_plain_mean},
               {"window",
                select.window ? window_json(*select.window) : nlohmann::json("each trial's own")},
-              {"prefer_reparse", select.prefer_reparse}}}};
+              {"prefer_reparse", select.prefer_reparse},
+              {"accept_curved", select.accept_curved}}}};
 }
 
 namespace {
@@ -158,6 +160,24 @@ std::vector<db::TrialSummary> one_per_discharge(db::Database& db,
 
 }  // namespace
 
+std::string campaign_refusal(const analysis::FluxResult& f, bool accept_curved) {
+    if (!f.ok) return "no flux: " + f.message;
+    if (f.classification == "no_flow" || f.classification == "clogged") return f.classification;
+    if (f.stops_in_window > 0)
+        return "a stop inside the window (Q of the flowing parts only: not the steady flux)";
+    // A flow that ended with no fill known (a clog or an empty silo, the record cannot tell)
+    // is taken when its window closed before the end: the flux in it is the steady one.
+    if (f.flow_end == "ended" && !f.window_closed_before_end)
+        return "ended (the window reaches the end of flow)";
+    const bool curved = std::find(f.flags.begin(), f.flags.end(), "curved_window") != f.flags.end();
+    if (curved && !accept_curved)
+        return fmt::format(
+            "curved window (the slope changes by more than {:.0f} % across it: not steady; "
+            "--accept-curved takes it)",
+            100 * analysis::curvature_flag);
+    return {};
+}
+
 CampaignTrials take_campaign_trials(db::Database& db, const db::TrialFilter& filter,
                                     const CampaignSelect& select) {
     CampaignTrials out;
@@ -176,16 +196,10 @@ CampaignTrials take_campaign_trials(db::Database& db, const db::TrialFilter& fil
             continue;
         }
         auto a = analyse_trial(db, t, select.window);
-        const auto& c = a.flux.classification;
-        // A flow that ended with no fill known (a clog or an empty silo, the record cannot
-        // tell) is taken when its window closed before the end: the flux in it is the steady one.
-        const bool ended_ok = c == "ended" && a.flux.window_closed_before_end;
-        if (!a.flux.ok) {
-            ++out.left_out["no flux: " + a.flux.message];
-        } else if (c != "steady" && c != "drained" && !ended_ok) {
-            ++out.left_out[c == "ended" ? "ended (the window reaches the end of flow)" : c];
+        if (auto why = campaign_refusal(a.flux, select.accept_curved); !why.empty()) {
+            ++out.left_out[why];
         } else {
-            if (ended_ok) ++out.taken_ended;
+            if (a.flux.flow_end == "ended") ++out.taken_ended;
             if (!a.flux.flags.empty()) ++out.taken_flagged;
             out.taken.push_back(out.considered.size());
         }

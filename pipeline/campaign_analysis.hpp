@@ -25,7 +25,16 @@ struct CampaignSelect {
     std::optional<analysis::WindowConfig> window;
     // Of the copies of one discharge, the newest reparse rather than the original.
     bool prefer_reparse = false;
+    // Take trials whose window is curved (flag curved_window) too: by default such a window
+    // is not steady and the trial is left out.
+    bool accept_curved = false;
 };
+
+// Whether a campaign takes a trial's flux, by one rule (docs/analysis.md): a flux was fitted;
+// the flow is not no_flow or clogged; no stop lies inside the window; a flow that ended with no
+// fill known closed its window before the end; the window is not curved (unless
+// accept_curved). Empty: taken; else the reason it is not, for `left_out`.
+std::string campaign_refusal(const analysis::FluxResult& flux, bool accept_curved);
 
 // The trials a campaign would take from a filter: complete, not excluded, each discharge once
 // (the original, or its newest reparse when asked; an imported copy when the original is not in

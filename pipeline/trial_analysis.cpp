@@ -52,10 +52,10 @@ nlohmann::json TrialAnalysis::json() const {
         {"flow_ended", f.flow_ended},
         {"window_closed_before_end", f.window_closed_before_end},
         {"stops_in_window", f.stops_in_window},
-        // Q is the flux of the flowing parts when a stop lies in the window; this is the mean
-        // flux over the window with the stops.
-        {"Q_basis", f.stops_in_window > 0 ? "flowing parts (the stops in the window left out)"
-                                          : "the whole window"},
+        {"flow_end", f.flow_end},
+        // Q is the flux of the flowing parts when a stop lies in the window; Q_with_stops is the
+        // mean flux over the window with the stops.
+        {"window_basis", f.window_basis},
         {"Q_with_stops_kg_s", f.ok ? num(f.Q_with_stops_kg_s) : nlohmann::json(nullptr)},
         {"fill_kg", trial.fill_kg ? num(*trial.fill_kg) : nlohmann::json(nullptr)},
         {"discharged_kg", num(f.discharged_kg)},

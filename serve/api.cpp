@@ -327,7 +327,8 @@ class Api : public http::Handler {
 
     Reply campaign(const Request& r) {
         std::vector<const char*> known(filter_params);
-        for (const char* k : {"window_kg", "time_window", "phi_ff", "threshold", "prefer_reparse"})
+        for (const char* k :
+             {"window_kg", "time_window", "phi_ff", "threshold", "prefer_reparse", "accept_curved"})
             known.push_back(k);
         check_known(r, known);
         auto cfg = window_from(r);
@@ -342,11 +343,14 @@ class Api : public http::Handler {
         } catch (const std::invalid_argument& e) {
             throw BadParam(e.what());
         }
-        const auto prefer = text_param(r, "prefer_reparse");
-        if (prefer && *prefer != "0" && *prefer != "1")
-            throw BadParam(fmt::format("prefer_reparse must be 0 or 1, not '{}'", *prefer));
-        auto run =
-            pipeline::analyse_campaign_from_db(database(), f, {cfg, prefer && *prefer == "1"}, cc);
+        auto flag = [&](const char* name) {
+            const auto v = text_param(r, name);
+            if (v && *v != "0" && *v != "1")
+                throw BadParam(fmt::format("{} must be 0 or 1, not '{}'", name, *v));
+            return v && *v == "1";
+        };
+        auto run = pipeline::analyse_campaign_from_db(
+            database(), f, {cfg, flag("prefer_reparse"), flag("accept_curved")}, cc);
         json j = run.json();
         j["curves"] = curves(run);
         return json_response(200, j.dump());

@@ -311,3 +311,45 @@ TEST_CASE(
     // F's error follows: never below the trials' own.
     CHECK(two.F_se == Approx(two.Q_se / two.Q_ff).epsilon(1e-12));
 }
+
+TEST_CASE("a group beyond random close packing or with F above 1.2 is flagged, the cause named") {
+    // (A wrong grain or aperture recorded does this: Q of a 20 mm aperture filed under 16 mm.)
+    auto trial = [](std::int64_t id, double D_mm, double Q) {
+        TrialQ t;
+        t.trial_id = id;
+        t.grain = "glass";
+        t.d_m = 0.002;
+        t.D_m = D_mm / 1000;
+        t.rho_kg_m3 = 2500;
+        t.Q_kg_s = Q;
+        t.Q_se_kg_s = 1e-4;
+        return t;
+    };
+    CampaignConfig cfg;
+    cfg.phi_ff_given = 0.45;
+    auto base = [](double D_mm) {  // <phi>_A = Q / (A rho_g sqrt(gD))
+        const double D = D_mm / 1000;
+        return M_PI * D * D / 4 * 2500 * std::sqrt(g_m_s2 * D);
+    };
+    const double q_dense = 0.70 * base(20);                               // <phi>_A 0.70
+    const double q_fast = 1.25 * free_fall_flux_kg_s(0.030, 2500, 0.45);  // F 1.25
+    const double q_fine = 0.80 * free_fall_flux_kg_s(0.040, 2500, 0.45);  // F 0.80
+    auto r = analyse_campaign(
+        {trial(1, 20, q_dense), trial(2, 20, q_dense), trial(3, 30, q_fast), trial(4, 40, q_fine)},
+        cfg);
+    REQUIRE(r.groups.size() == 3);
+    const auto& dense = r.groups[0];
+    const auto& fast = r.groups[1];
+    const auto& fine = r.groups[2];
+    REQUIRE(dense.implausible.size() == 2);  // denser than packing allows, and F above 1.2
+    CHECK(dense.phi_A == Approx(0.70).epsilon(1e-9));
+    CHECK_THAT(dense.implausible[0], Catch::Contains("above random close packing (0.64)"));
+    CHECK_THAT(dense.implausible[0], Catch::Contains("trials 1, 2"));
+    CHECK_THAT(dense.implausible[0], Catch::Contains("likely wrong"));
+    REQUIRE(fast.implausible.size() == 1);
+    CHECK(fast.phi_A < random_close_packing);
+    CHECK(fast.F == Approx(1.25).epsilon(1e-9));
+    CHECK_THAT(fast.implausible[0], Catch::Contains("F = 1.25 is above 1.2"));
+    CHECK_THAT(fast.implausible[0], Catch::Contains("trial 3 is"));
+    CHECK(fine.implausible.empty());
+}

@@ -945,3 +945,81 @@ TEST_CASE("acquire --tare keeps what it tared: the trial's tare_g and a tared ev
     CHECK(tared);
     CHECK(scale.terminate() == 0);
 }
+
+TEST_CASE("a campaign leaves curved windows out unless --accept-curved, and names each flow") {
+    // Imported logger files of one grain and aperture: three steady flows, one whose flux
+    // halves inside the 0.5-2 kg window (curved: not steady), one that stopped for 3 s after
+    // its window and resumed (intermittent: its window is whole, so the campaign takes it).
+    test::TempDir dir;
+    const auto db_path = dir.file("c.db");
+    REQUIRE(run({bin(), "catalog", "load-paper", "--db", db_path}).exit_code == 0);
+    auto write = [&](const std::string& name, int seed, auto flux_g_s) {
+        std::ofstream f(dir.file(name));
+        f << "time_s,mass_g\n";
+        double m = 0;
+        for (int i = 0; i <= 400; ++i) {
+            const double t = 0.1 * i;
+            if (i > 0) m = std::min(3000.0, m + 0.1 * flux_g_s(t, m));
+            // A deterministic wobble of a few hundredths of a gram: the balance's noise.
+            f << fmt::format("{:.1f},{:.2f}\n", t, m + 0.03 * std::sin(1.7 * i + seed));
+        }
+    };
+    auto steady = [](double t, double) { return t < 2 ? 0.0 : 200.0; };
+    for (int k = 1; k <= 3; ++k) write(fmt::format("steady{}.csv", k), k, steady);
+    write("curved.csv", 4, [](double t, double m) {
+        return t < 2 ? 0.0 : m < 1000 ? 300.0 : 150.0;
+    });
+    write("stopped.csv", 5,
+          [](double t, double) { return t < 2 || (t > 14 && t < 17) ? 0.0 : 200.0; });
+    for (const char* name :
+         {"steady1.csv", "steady2.csv", "steady3.csv", "curved.csv", "stopped.csv"}) {
+        auto r = run({bin(), "import", dir.file(name), "--db", db_path, "--grain", "glass-2.10",
+                      "--aperture", "D20.0", "--fill-kg", "3"});
+        INFO(name << ": " << r.err);
+        REQUIRE(r.exit_code == 0);
+    }
+    auto trial = [&](const char* id) {
+        auto r = run({bin(), "analyze", "--db", db_path, "--trial", id, "--json", "--no-store"});
+        INFO("trial " << id << ": " << r.out << r.err);
+        REQUIRE(r.exit_code == 0);
+        return nlohmann::json::parse(r.out);
+    };
+    auto plain = trial("1");
+    CHECK(plain["classification"] == "drained");
+    CHECK(plain["flow_end"] == "drained");
+    CHECK(plain["window_basis"] == "whole window");
+    auto curved = trial("4");
+    CHECK(std::find(curved["flags"].begin(), curved["flags"].end(), "curved_window") !=
+          curved["flags"].end());
+    // The stop lies after the window: the flow is intermittent, with its clog; the window whole.
+    auto stopped = trial("5");
+    CHECK(stopped["classification"] == "intermittent");
+    REQUIRE(stopped["clogs"].size() == 1);
+    CHECK(stopped["clogs"][0]["duration_s"].get<double>() == Approx(3.0).margin(0.5));
+    CHECK(stopped["window_basis"] == "whole window");
+    CHECK(stopped["stops_in_window"] == 0);
+    auto campaign = [&](bool accept) {
+        // (One group cannot give phi_ff: the paper's is given.)
+        std::vector<std::string> argv{bin(),      "analyze", "--db",   db_path,     "--campaign",
+                                      "--phi-ff", "0.56",    "--json", "--no-store"};
+        if (accept) argv.emplace_back("--accept-curved");
+        auto r = run(argv);
+        INFO(r.out << r.err);
+        REQUIRE(r.exit_code == 0);
+        return nlohmann::json::parse(r.out);
+    };
+    auto strict = campaign(false);
+    REQUIRE(strict["groups"].size() == 1);
+    CHECK(strict["groups"][0]["n"] == 4);  // the steady three and the intermittent one
+    CHECK(strict["left_out"]
+                ["curved window (the slope changes by more than 10 % across it: not steady; "
+                 "--accept-curved takes it)"] == 1);
+    CHECK(strict["params"]["accept_curved"] == false);
+    auto loose = campaign(true);
+    CHECK(loose["groups"][0]["n"] == 5);
+    CHECK(loose["params"]["accept_curved"] == true);
+    // --accept-curved is a campaign's choice, refused for one trial.
+    auto bad = run({bin(), "analyze", "--db", db_path, "--trial", "1", "--accept-curved"});
+    CHECK(bad.exit_code == 2);
+    CHECK_THAT(bad.err, Catch::Contains("give --campaign"));
+}

@@ -518,9 +518,11 @@ TEST_CASE(
         REQUIRE(list.exit_code == 0);
         CHECK(nlohmann::json::parse(list.out).size() == 2);
     }
-    // The campaign analysis takes the LIGGGHTS trials alone with --source.
+    // The campaign analysis takes the LIGGGHTS trials alone with --source. Decks this small
+    // drain unsteadily (their windows' slopes change by more than 10 %: curved, left out of a
+    // campaign by default); --accept-curved, since what is checked is that they reach it.
     auto an = run({bin(), "analyze", "--db", db, "--campaign", "--source", "liggghts", "--phi-ff",
-                   "0.56", "--json"});
+                   "0.56", "--accept-curved", "--json"});
     INFO(an.err);
     REQUIRE(an.exit_code == 0);
     auto a = nlohmann::json::parse(an.out);

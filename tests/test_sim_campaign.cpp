@@ -139,10 +139,12 @@ TEST_CASE("simulate --campaign: killed mid-way, the same command records only th
 
     // The campaign analysis sees the two apertures and accounts for all four trials: each one
     // in its group, or left out with its reason (at D/d = 4 an arch can stop the flow at once).
-    // One second of flow: the time window is set to fit it (the default 30 s would not).
+    // One second of flow: the time window is set to fit it (the default 30 s would not). Runs
+    // this small drain unsteadily (curved windows, left out by default): --accept-curved, since
+    // what is counted here is where each trial went.
     auto an = run({bin(), "analyze", "--db", db_path, "--campaign", "--phi-ff", "0.56",
-                   "--time-window", "0.2,0.7", "--json"});
-    INFO(an.err);
+                   "--time-window", "0.2,0.7", "--accept-curved", "--json"});
+    INFO(an.err << an.out);
     REQUIRE(an.exit_code == 0);
     auto aj = nlohmann::json::parse(an.out);
     REQUIRE(aj["groups"].size() == 2);
