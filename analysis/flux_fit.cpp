@@ -573,21 +573,31 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
             "steady stretch after the opening";
     } else if (r.rule == WindowRule::mass && (i0 >= n || i1 <= i0 || i1 - i0 < 10)) {
         // A fast flow: at 4 kg/s and 10 Hz the 1.5 kg of the mass window pass in four samples.
-        // The steady stretch of the flow then, flagged short_flow, its onset skip short_flow_skip_s
-        // (a whole second would leave nothing of a flow of 1.5 s).
+        // The steady stretch of the flow then, flagged short_flow: the longest run of samples
+        // whose local slope is within short_flow_steady of the flow's median slope. The onset,
+        // the balance's filter settling and the end rounded off by it are not steady, however
+        // long they take; a fixed skip (a whole second) would leave nothing of a 1.5 s flow.
         const double flow_s = flow_end_t - r.t_open_s;
-        auto [a, b] = steady_stretch(std::min(cfg.onset_skip_s, short_flow_skip_s));
-        // A flow that ended: up to 80 % of what it discharged. The balance's filter rounds the
-        // end off over a few of its time constants, which the end of flow (the last rise of
-        // 0.5 g) lies far beyond.
-        if (r.t_end_s)
-            for (std::size_t i = a; i < b; ++i)
-                if (mf[i] - r.m_open_kg > short_flow_end_share * r.discharged_kg) {
-                    b = i;
-                    break;
-                }
+        const std::size_t f1 = std::min(n - 1, first_at_or_after(t, flow_end_t + time_slack_s));
+        std::vector<double> slope(n, 0.0);
+        std::vector<double> slopes;
+        for (std::size_t i = i_open + 1; i + 1 <= f1 && i + 1 < n; ++i) {
+            const double dt = t[i + 1] - t[i - 1];
+            if (dt > 0) slope[i] = (mf[i + 1] - mf[i - 1]) / dt, slopes.push_back(slope[i]);
+        }
+        const double typical = median(slopes);
+        std::size_t a = n, b = n, run0 = n;
+        for (std::size_t i = i_open + 1; i <= f1 + 1 && i <= n; ++i) {
+            const bool steady = i < f1 && i + 1 < n && typical > 0 &&
+                                std::abs(slope[i] - typical) <= short_flow_steady * typical;
+            if (steady && run0 == n) run0 = i;
+            if (!steady && run0 != n) {
+                if (a == n || i - run0 > b - a) a = run0, b = i;
+                run0 = n;
+            }
+        }
         const std::size_t had = i0 < n && i1 > i0 ? i1 - i0 : 0;
-        if (b > a && b - a > had) {
+        if (a < n && b > a && b - a > had) {
             r.flags.emplace_back("short_flow");
             r.message = fmt::format(
                 "short_flow: the flow lasted {:.2f} s and its mass window held {} sample{}: used "

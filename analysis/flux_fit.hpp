@@ -130,11 +130,9 @@ struct FluxResult {
 inline constexpr double time_slack_s = 1e-6;
 // How long before a stop the window's flowing part ends (the stream's impact force fades).
 inline constexpr double stop_margin_s = 0.3;
-// A short flow's steady stretch starts this long after the opening: the flux's onset and the
-// balance's filter settle within it (0.3 s of ramp and a 0.15 s filter in the tests' records).
-inline constexpr double short_flow_skip_s = 0.4;
-// ... and, when the flow ended, it ends where this share of the discharged mass is out.
-inline constexpr double short_flow_end_share = 0.8;
+// A short flow's steady stretch: its samples whose local slope (over their two neighbours) is
+// within this share of the flow's median slope.
+inline constexpr double short_flow_steady = 0.15;
 // A relative change of the slope across the window above this says the window is not a line:
 // the result is flagged curved_window.
 inline constexpr double curvature_flag = 0.1;

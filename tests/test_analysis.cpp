@@ -651,10 +651,11 @@ TEST_CASE("fast flows at 10 Hz: the steady stretch of a short flow, flagged shor
     // The paper's largest apertures pass 3-6 kg/s: a 6 kg fill drains in 1-2 s, and the 0.5-2 kg
     // mass window holds 2-5 samples at 10 Hz (it used to fail: "no window with at least 5
     // samples"). The steady stretch of the flow is fitted instead; its interval must hold the
-    // true Q, and Q must be within 3 % at 3 and 4 kg/s. At 6 kg/s the stretch holds 6 samples
+    // true Q, and Q must be within 3 % at 3 and 4 kg/s. At 6 kg/s the stretch holds 7 samples
     // and the filtered onset of the stream's impact force (1.5 kg through the 0.15 s filter)
-    // still bends it: within 10 %, its interval wide (1 degree of freedom), flagged curved.
-    // Measured when written: 2.953 ± 0.73, 3.887 ± 1.29, 5.652 ± 2.74 kg/s.
+    // still bends it: within 5 %, its interval wide (1 degree of freedom). Measured when
+    // written: 2.983 ± 0.30, 3.958 ± 0.58, 5.859 ± 1.34 kg/s (a fixed 0.4 s onset skip and an
+    // end at 80 % of the discharge gave 2.953 ± 0.73, 3.887 ± 1.29, 5.652 ± 2.74).
     for (double Q : {3.0, 4.0, 6.0}) {
         Synth s;
         s.Q_kg_s = Q;
@@ -672,7 +673,7 @@ TEST_CASE("fast flows at 10 Hz: the steady stretch of a short flow, flagged shor
         CHECK(r.classification == "drained");
         CHECK(r.n >= 5);
         CHECK(std::abs(r.Q_kg_s - Q) <= r.Q_ci95_kg_s);
-        CHECK(r.Q_kg_s == Approx(Q).epsilon(Q < 5 ? 0.03 : 0.10));
+        CHECK(r.Q_kg_s == Approx(Q).epsilon(Q < 5 ? 0.03 : 0.05));
         if (std::abs(r.curvature) > curvature_flag)
             CHECK(std::find(r.flags.begin(), r.flags.end(), "curved_window") != r.flags.end());
         no_nan(r);

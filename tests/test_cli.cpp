@@ -1023,3 +1023,39 @@ TEST_CASE("a campaign leaves curved windows out unless --accept-curved, and name
     CHECK(bad.exit_code == 2);
     CHECK_THAT(bad.err, Catch::Contains("give --campaign"));
 }
+
+TEST_CASE(
+    "a 10 Hz logger file of a fast flow is analysed: its steady stretch, flagged short_flow") {
+    // The paper's largest apertures: 3, 4 and 6 kg/s drain a 6 kg fill in 2, 1.5 and 1 s. The
+    // 0.5-2 kg window then holds 2-5 samples; it used to fail with "no window with at least 5
+    // samples". Through import and analyze, as a student with such a file would.
+    test::TempDir dir;
+    const auto db_path = dir.file("fast.db");
+    for (double Q : {3.0, 4.0, 6.0}) {
+        const auto file = dir.file(fmt::format("fast{}.csv", Q));
+        {
+            std::ofstream f(file);
+            f << "time_s,mass_kg\n";
+            for (int i = 0; i <= 80; ++i) {
+                const double t = 0.1 * i, flow = std::max(0.0, t - 2.0);
+                const double m = std::min(6.0, Q * flow) + 1e-5 * std::sin(2.3 * i);
+                f << fmt::format("{:.1f},{:.5f}\n", t, m);
+            }
+        }
+        auto im = run({bin(), "import", file, "--db", db_path, "--fill-kg", "6", "--json"});
+        INFO(im.err);
+        REQUIRE(im.exit_code == 0);
+        const auto id = std::to_string(nlohmann::json::parse(im.out)["trial_id"].get<long>());
+        auto an = run({bin(), "analyze", "--db", db_path, "--trial", id, "--json", "--no-store"});
+        INFO("Q = " << Q << ": " << an.out << an.err);
+        REQUIRE(an.exit_code == 0);
+        auto j = nlohmann::json::parse(an.out);
+        CHECK(j["window"]["rule"] == "steady-stretch");
+        CHECK(j["window_basis"] == "steady stretch");
+        CHECK(std::find(j["flags"].begin(), j["flags"].end(), "short_flow") != j["flags"].end());
+        CHECK(j["classification"] == "drained");
+        // A straight flow with 0.01 g of wobble: Q to 0.1 %, inside its interval.
+        CHECK(j["Q_kg_s"].get<double>() == Approx(Q).epsilon(0.001));
+        CHECK(std::abs(j["Q_kg_s"].get<double>() - Q) <= j["Q_ci95_kg_s"].get<double>());
+    }
+}
