@@ -12,8 +12,8 @@
 
 namespace siloflux::analysis {
 
-// One analysed trial of the campaign (steady flow only: no_flow, clogged and intermittent
-// trials are left out by the caller and counted there).
+// One analysed trial of the campaign: one whose flux the campaign's rule takes (the caller
+// applies it, pipeline::campaign_refusal, and counts the others).
 struct TrialQ {
     std::int64_t trial_id = 0;
     std::string grain;

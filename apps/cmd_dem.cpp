@@ -133,9 +133,11 @@ int run_dem_command(const DemCommand& a) {
         fmt::print("{}\n", run.json.dump(2));
     } else {
         const double sqrt_gD = std::sqrt(c.g * c.D_m);
-        fmt::print(
-            "{} grains (d = {} mm) through D = {} mm (D/d = {:.1f}), {:.2f} s of discharge: ",
-            c.grains, a.dem.d_mm, a.dem.D_mm, a.dem.D_mm / a.dem.d_mm, a.dem.discharge_s);
+        fmt::print("{} grains (d = {} mm) through D = {} mm (D/d = {:.1f}), {}: ", c.grains,
+                   a.dem.d_mm, a.dem.D_mm, a.dem.D_mm / a.dem.d_mm,
+                   partial ? fmt::format("{:.2f} s of the {:g} s discharge (interrupted)",
+                                         *run.stopped_at_s, a.dem.discharge_s)
+                           : fmt::format("{:.2f} s of discharge", a.dem.discharge_s));
         if (flux) {
             fmt::print("Q = {} kg/s (95 %: ± {}; {} window; {})\n",
                        value_with_error(q.Q_kg_s, q.Q_se_kg_s), two_digits(q.Q_ci95_kg_s),

@@ -105,6 +105,14 @@ void check_interval(const ImportedTrial& t, const std::string& path, const std::
     std::vector<double> dt;
     for (std::size_t i = 1; i < t.lines.size(); ++i)
         if (t.lines[i].t_s > t.lines[i - 1].t_s) dt.push_back(t.lines[i].t_s - t.lines[i - 1].t_s);
+    // Times that do not advance are not a record of a discharge (a column of one number: a
+    // counter that overflowed, a date without its time): refused rather than stored.
+    const std::size_t steps = t.lines.size() > 1 ? t.lines.size() - 1 : 0;
+    if (steps > 0 && 2 * dt.size() < steps)
+        throw BadFile(fmt::format(
+            "{}: the time column '{}' does not advance: {} of its {} steps between readings are "
+            "0; is it the right column, and in numbers?",
+            path, shown(col), steps - dt.size(), steps));
     if (dt.empty()) return;
     std::nth_element(dt.begin(), dt.begin() + static_cast<std::ptrdiff_t>(dt.size() / 2), dt.end());
     const double median = dt[dt.size() / 2];
@@ -268,17 +276,23 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
             }
         return -1;
     };
-    int ti = find(o.time_col, {"t_s", "time_s", "time (s)", "t (s)", "time [s]", "time", "t",
-                               "seconds", "elapsed", "elapsed_s", "t_ms", "time_ms", "time (ms)",
-                               "time [ms]", "time (min)", "t_min"});
+    int ti = find(
+        o.time_col,
+        {"t_s",        "time_s",  "time (s)",  "t (s)",      "time [s]",  "time",      "t",
+         "seconds",    "elapsed", "elapsed_s", "t_ms",       "time_ms",   "time (ms)", "time [ms]",
+         "time (min)", "t_min",   "timestamp", "time_stamp", "unix_time", "epoch",     "epoch_ms"});
     int mi = find(o.mass_col, {"mass_g", "mass (g)", "mass [g]", "weight_g", "weight (g)",
                                "weight [g]", "value", "mass", "weight", "reading", "m_g", "mass_kg",
                                "mass (kg)", "mass [kg]", "weight (kg)", "mass_mg", "mass (mg)"});
     if (ti < 0 || mi < 0)
-        throw BadFile(fmt::format(
-            "{}: cannot tell the time and mass columns apart in '{}': give --time-col and "
-            "--mass-col",
-            path, shown(header)));
+        throw BadFile(fmt::format("{}: found no {} column by its name in '{}': give {}", path,
+                                  ti < 0 && mi < 0 ? "time or mass"
+                                  : ti < 0         ? "time"
+                                                   : "mass",
+                                  shown(header),
+                                  ti < 0 && mi < 0 ? "--time-col and --mass-col"
+                                  : ti < 0         ? "--time-col"
+                                                   : "--mass-col"));
     const std::string& tn = names[static_cast<std::size_t>(ti)];
     const std::string& mn = names[static_cast<std::size_t>(mi)];
     // The time's unit: --time-unit, the header's, or (neither) seconds, epoch milliseconds

@@ -308,6 +308,20 @@ TEST_CASE(
     INFO(r.err);
     REQUIRE(r.exit_code == 0);
     CHECK(rows(db_path, nlohmann::json::parse(r.out)["trial_id"])[10].t == Approx(1.0));
+    // A time column that never advances (a counter stuck at its largest value, found by its
+    // name `timestamp`): refused, not stored as a record whose samples share one time.
+    {
+        const int had = trials(db_path);
+        std::ofstream f(dir + "/stuck.csv");
+        f << "timestamp,mass_g\n";
+        for (int i = 0; i < 20; ++i) f << fmt::format("2147483647,{:.2f}\n", 5.0 * i);
+        f.close();
+        r = run({bin(), "import", dir + "/stuck.csv", "--db", db_path});
+        CHECK(r.exit_code == 2);
+        CHECK_THAT(r.err, Catch::Contains("the time column 'timestamp' does not advance: 19 of "
+                                          "its 19 steps between readings are 0"));
+        CHECK(trials(db_path) == had);
+    }
     const int before = trials(db_path);
     struct Bad {
         std::vector<std::string> args;
