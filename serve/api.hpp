@@ -77,7 +77,8 @@ class Assets {
 // Beside the binary: build/bin/siloflux -> build/share/siloflux/web.
 std::filesystem::path default_assets_dir();
 
-// One handler per server thread: each opens the database read-only on its first request.
+// One handler per connection (the server makes one for each): each opens the database
+// read-only on its first request.
 std::unique_ptr<http::Handler> make_api(std::string db_path, const Assets& assets,
                                         std::chrono::milliseconds poll);
 

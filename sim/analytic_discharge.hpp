@@ -1,6 +1,6 @@
 // The analytic mass model of a discharge, for the simulated balance: a tared container, an
 // opening time, a flux that ramps up over a short onset and then stays constant, and an end when
-// the fill has drained. The DEM plugs into the same place later.
+// the fill has drained. `simulate` gives the simulated balance the DEM's M(t) in its place.
 #pragma once
 
 namespace siloflux::sim {
