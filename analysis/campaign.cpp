@@ -44,6 +44,16 @@ const char* to_string(ErrorBasis b) {
     return b == ErrorBasis::between_trials ? "between trials" : "within trials";
 }
 
+namespace {
+// A group whose numbers cannot be right: what is wrong, and the likely cause, naming its trials.
+void flag_implausible(Group& g, const std::string& what) {
+    g.implausible.push_back(fmt::format(
+        "{}: the grain (its d or density) or the aperture (its D) recorded for trial{} {} is "
+        "likely wrong",
+        what, g.n == 1 ? "" : "s", fmt::join(g.trial_ids, ", ")));
+}
+}  // namespace
+
 CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const CampaignConfig& cfg) {
     cfg.validate();
     CampaignResult out;
@@ -90,11 +100,9 @@ CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const Campaig
         g.phi_A_vel = vel > 0 ? g.phi_A / vel : 0.0;
         g.phi_A_vel_se = vel > 0 ? g.phi_A_se / vel : 0.0;
         if (g.phi_A > random_close_packing)
-            g.implausible.push_back(fmt::format(
-                "<phi>_A = {:.3f} is above random close packing ({:.2f}), which no flow exceeds: "
-                "the grain (its d or density) or the aperture (its D) recorded for trial{} {} is "
-                "likely wrong",
-                g.phi_A, random_close_packing, g.n == 1 ? "" : "s", fmt::join(g.trial_ids, ", ")));
+            flag_implausible(g, fmt::format("<phi>_A = {:.3f} is above random close packing "
+                                            "({:.2f}), which no flow exceeds",
+                                            g.phi_A, random_close_packing));
         phi_bs.push_back(g.phi_cyl);
         out.groups.push_back(std::move(g));
     }
@@ -194,11 +202,9 @@ CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const Campaig
         g.F = g.Q_mean / g.Q_ff;
         g.F_se = g.Q_se / g.Q_ff;
         if (g.F > F_implausible)
-            g.implausible.push_back(fmt::format(
-                "F = {:.2f} is above {:.1f}, more than free fall through the aperture passes: the "
-                "grain (its d or density) or the aperture (its D) recorded for trial{} {} is "
-                "likely wrong",
-                g.F, F_implausible, g.n == 1 ? "" : "s", fmt::join(g.trial_ids, ", ")));
+            flag_implausible(g, fmt::format("F = {:.2f} is above {:.1f}, more than free fall "
+                                            "through the aperture passes",
+                                            g.F, F_implausible));
         pts.push_back({g.D_m, g.d_m, g.rho_kg_m3, g.phi_cyl, g.F, g.F_se});
     }
     for (const auto& info : all_laws()) {

@@ -274,20 +274,25 @@ TEST_CASE("campaign edge cases: a single trial, all D < 50 d, never a NaN") {
     CHECK_THROWS_AS(analyse_campaign({t}, bad), std::invalid_argument);
 }
 
+namespace {
+// One trial of 2 mm glass (2500 kg/m3) through D_mm with its Q and standard error.
+TrialQ glass_trial(std::int64_t id, double D_mm, double Q, double se) {
+    TrialQ t;
+    t.trial_id = id;
+    t.grain = "glass";
+    t.d_m = 0.002;
+    t.D_m = D_mm / 1000;
+    t.rho_kg_m3 = 2500;
+    t.Q_kg_s = Q;
+    t.Q_se_kg_s = se;
+    return t;
+}
+}  // namespace
+
 TEST_CASE(
     "a group's error is never smaller than its trials' own errors imply; few trials are "
     "flagged") {
-    auto trial = [](std::int64_t id, double D_mm, double Q, double se) {
-        TrialQ t;
-        t.trial_id = id;
-        t.grain = "glass";
-        t.d_m = 0.002;
-        t.D_m = D_mm / 1000;
-        t.rho_kg_m3 = 2500;
-        t.Q_kg_s = Q;
-        t.Q_se_kg_s = se;
-        return t;
-    };
+    const auto trial = glass_trial;
     CampaignConfig cfg;
     cfg.phi_ff_given = 0.56;
     // Two trials that happen to agree to 1e-4 of their own errors of 0.01: the spread says
@@ -315,15 +320,7 @@ TEST_CASE(
 TEST_CASE("a group beyond random close packing or with F above 1.2 is flagged, the cause named") {
     // (A wrong grain or aperture recorded does this: Q of a 20 mm aperture filed under 16 mm.)
     auto trial = [](std::int64_t id, double D_mm, double Q) {
-        TrialQ t;
-        t.trial_id = id;
-        t.grain = "glass";
-        t.d_m = 0.002;
-        t.D_m = D_mm / 1000;
-        t.rho_kg_m3 = 2500;
-        t.Q_kg_s = Q;
-        t.Q_se_kg_s = 1e-4;
-        return t;
+        return glass_trial(id, D_mm, Q, 1e-4);
     };
     CampaignConfig cfg;
     cfg.phi_ff_given = 0.45;
