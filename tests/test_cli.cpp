@@ -1018,6 +1018,29 @@ TEST_CASE("a campaign leaves curved windows out unless --accept-curved, and name
     auto loose = campaign(true);
     CHECK(loose["groups"][0]["n"] == 5);
     CHECK(loose["params"]["accept_curved"] == true);
+    // A steady flow filed under a 5 mm aperture (it drained through 20 mm): <phi>_A far above
+    // random close packing, so its group is flagged implausible, naming the trial and the cause.
+    {
+        write("steady4.csv", 6, steady);
+        auto r = run({bin(), "import", dir.file("steady4.csv"), "--db", db_path, "--grain",
+                      "glass-2.10", "--aperture", "D5.0", "--fill-kg", "3"});
+        INFO(r.err);
+        REQUIRE(r.exit_code == 0);
+        auto j = campaign(false);
+        bool seen = false;
+        for (const auto& g : j["groups"]) {
+            if (g["D_mm"].get<double>() != 5.0) {
+                CHECK(g["implausible"].empty());
+                continue;
+            }
+            seen = true;
+            REQUIRE(g["implausible"].size() >= 1);
+            const auto why = g["implausible"][0].get<std::string>();
+            CHECK_THAT(why, Catch::Contains("above random close packing (0.64)") &&
+                                Catch::Contains("trial 6 is likely wrong"));
+        }
+        CHECK(seen);
+    }
     // --accept-curved is a campaign's choice, refused for one trial.
     auto bad = run({bin(), "analyze", "--db", db_path, "--trial", "1", "--accept-curved"});
     CHECK(bad.exit_code == 2);
