@@ -2,10 +2,11 @@
 #pragma once
 
 #include "analysis/flux_fit.hpp"
+#include "core/errors.hpp"
 #include "db/database.hpp"
-#include "pipeline/database.hpp"
 #include "pipeline/dem_runner.hpp"
 #include "pipeline/filter_args.hpp"
+#include "pipeline/open_for_reading.hpp"
 #include "report/numbers.hpp"
 
 #include <atomic>
@@ -28,9 +29,9 @@ inline constexpr int exit_failure = 1;  // runtime failure (also: a trial that d
 inline constexpr int exit_usage = 2;    // bad usage or bad input
 
 // A bad argument or input found after parsing: exit code 2.
-class UsageError : public std::runtime_error {
+class UsageError : public InputError {
   public:
-    using std::runtime_error::runtime_error;
+    using InputError::InputError;
 };
 
 using Action = std::function<int()>;

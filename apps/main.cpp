@@ -7,12 +7,8 @@
 
 #include "apps/cli.hpp"
 #include "config.hpp"
-#include "daq/importers.hpp"
+#include "core/errors.hpp"
 #include "daq/ohaus_balance.hpp"
-#include "db/database.hpp"
-#include "pipeline/errors.hpp"
-#include "serve/api.hpp"
-#include "sim/liggghts.hpp"
 
 int main(int argc, char** argv) {
     using namespace siloflux::app;
@@ -63,22 +59,8 @@ int main(int argc, char** argv) {
     }
     try {
         return action();
-    } catch (const UsageError& e) {
-        fmt::print(stderr, "siloflux: {}\n", e.what());
-        return exit_usage;
-    } catch (const siloflux::daq::BadFile& e) {
-        fmt::print(stderr, "siloflux: {}\n", e.what());
-        return exit_usage;
-    } catch (const siloflux::db::BadInput& e) {
-        fmt::print(stderr, "siloflux: {}\n", e.what());
-        return exit_usage;
-    } catch (const siloflux::pipeline::BadInput& e) {
-        fmt::print(stderr, "siloflux: {}\n", e.what());
-        return exit_usage;
-    } catch (const siloflux::sim::liggghts::BadFile& e) {
-        fmt::print(stderr, "siloflux: {}\n", e.what());
-        return exit_usage;
-    } catch (const siloflux::serve::NoAssets& e) {
+    } catch (const siloflux::InputError& e) {
+        // every room's bad input (UsageError, daq::BadFile, db::BadInput, NotFound, ...)
         fmt::print(stderr, "siloflux: {}\n", e.what());
         return exit_usage;
     } catch (const std::invalid_argument& e) {

@@ -11,12 +11,14 @@
 #include <string>
 #include <vector>
 
+#include "core/errors.hpp"
+
 namespace siloflux::daq {
 
 // A file that cannot be imported: the message names the file and the line at fault.
-class BadFile : public std::runtime_error {
+class BadFile : public InputError {
   public:
-    using std::runtime_error::runtime_error;
+    using InputError::InputError;
 };
 
 // A line to record: its time since the start of recording, and the bytes.

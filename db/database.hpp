@@ -8,13 +8,15 @@
 #include <stdexcept>
 #include <string>
 
+#include "core/errors.hpp"
+
 namespace siloflux::db {
 
 // A file or value that cannot be used (exit code 2): not a siloflux database, made by a newer
 // siloflux, an unknown catalog entry...
-class BadInput : public std::runtime_error {
+class BadInput : public InputError {
   public:
-    using std::runtime_error::runtime_error;
+    using InputError::InputError;
 };
 
 // A read-only open of a file made by an older siloflux: it must be upgraded first (by a command

@@ -61,7 +61,7 @@ void store_trial_pictures(Database& db, std::int64_t trial_id,
     SQLite::Statement trial(db.sql(), "SELECT count(*) FROM trials WHERE id = ?");
     trial.bind(1, trial_id);
     trial.executeStep();
-    if (trial.getColumn(0).getInt() == 0) throw BadInput(fmt::format("no trial {}", trial_id));
+    if (trial.getColumn(0).getInt() == 0) throw NotFound(fmt::format("no trial {}", trial_id));
     SQLite::Statement there(db.sql(),
                             "SELECT count(*) FROM trial_pictures WHERE trial_id = ? AND name = ?");
     SQLite::Statement ins(db.sql(),

@@ -650,7 +650,7 @@ TrialStart load_trial_start(Database& db, std::int64_t id) {
         "coalesce(copy_kind,''), coalesce(copy_of_uid,''), time_scale "
         "FROM trials WHERE id = ?");
     q.bind(1, id);
-    if (!q.executeStep()) throw BadInput(fmt::format("no trial {} in {}", id, db.path()));
+    if (!q.executeStep()) throw NotFound(fmt::format("no trial {} in {}", id, db.path()));
     auto oid = [&](int c) -> std::optional<std::int64_t> {
         if (q.getColumn(c).isNull()) return std::nullopt;
         return q.getColumn(c).getInt64();
@@ -759,7 +759,7 @@ TrialSummary find_trial(Database& db, const std::string& key) {
         auto found = list_trials(db, f);
         if (!found.empty()) return found.front();
     }
-    throw BadInput(fmt::format("no trial '{}' in {}", key, db.path()));
+    throw NotFound(fmt::format("no trial '{}' in {}", key, db.path()));
 }
 
 void exclude_trial(Database& db, std::int64_t id, const std::string& reason,

@@ -1,4 +1,5 @@
 #include "pipeline/campaign_analysis.hpp"
+#include "pipeline/errors.hpp"
 
 #include <fmt/format.h>
 
@@ -232,7 +233,7 @@ CampaignRun analyse_campaign_from_db(db::Database& db, const db::TrialFilter& fi
 
 Coverage campaign_coverage(db::Database& db, const CampaignSelect& select, int default_repeats) {
     if (default_repeats < 1 || default_repeats > 1000)
-        throw db::BadInput(fmt::format("repeats must be 1 to 1000, not {}", default_repeats));
+        throw BadInput(fmt::format("repeats must be 1 to 1000, not {}", default_repeats));
     Coverage out;
     for (const auto& p : db::list_plan(db))
         out.rows.push_back({p.grain, p.aperture, p.d_mm, p.D_mm, p.repeats, 0, 0, true});

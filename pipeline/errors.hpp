@@ -4,11 +4,13 @@
 
 #include <stdexcept>
 
+#include "core/errors.hpp"
+
 namespace siloflux::pipeline {
 
-class BadInput : public std::runtime_error {
+class BadInput : public InputError {
   public:
-    using std::runtime_error::runtime_error;
+    using InputError::InputError;
 };
 
 }  // namespace siloflux::pipeline

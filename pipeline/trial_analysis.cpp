@@ -1,4 +1,5 @@
 #include "pipeline/trial_analysis.hpp"
+#include "pipeline/errors.hpp"
 
 #include <fmt/format.h>
 
@@ -82,8 +83,8 @@ double sample_grams(double value, const std::string& unit, std::int64_t trial_id
                     std::int64_t sample) {
     auto g = daq::ohaus::to_grams(value, unit);
     if (!g)
-        throw db::BadInput(fmt::format("trial {}: sample {} has unit '{}', which is not a mass",
-                                       trial_id, sample, unit));
+        throw BadInput(fmt::format("trial {}: sample {} has unit '{}', which is not a mass",
+                                   trial_id, sample, unit));
     return *g;
 }
 
@@ -100,11 +101,11 @@ analysis::WindowConfig window_from_json(const nlohmann::json& j) {
         if (!j.contains(key)) return;
         const auto& v = j[key];
         if (!v.is_array() || v.size() != 2 || !v[0].is_number() || !v[1].is_number())
-            throw db::BadInput(
+            throw BadInput(
                 fmt::format("analysis_window.{} must be two numbers, not {}", key, v.dump()));
         a = v[0].get<double>(), b = v[1].get<double>();
     };
-    if (!j.is_object()) throw db::BadInput("analysis_window must be an object");
+    if (!j.is_object()) throw BadInput("analysis_window must be an object");
     pair("window_kg", w.m_lo_kg, w.m_hi_kg);
     pair("time_window_s", w.t_delay_s, w.t_len_s);
     if (j.contains("onset_skip_s") && j["onset_skip_s"].is_number())
@@ -114,7 +115,7 @@ analysis::WindowConfig window_from_json(const nlohmann::json& j) {
     try {
         w.validate();
     } catch (const std::invalid_argument& e) {
-        throw db::BadInput(fmt::format("analysis_window: {}", e.what()));
+        throw BadInput(fmt::format("analysis_window: {}", e.what()));
     }
     return w;
 }
@@ -126,8 +127,8 @@ analysis::WindowConfig trial_window(db::Database& db, const db::TrialSummary& tr
     if (sc.is_object() && sc.contains("analysis_window")) {
         try {
             return window_from_json(sc["analysis_window"]);
-        } catch (const db::BadInput& e) {
-            throw db::BadInput(fmt::format("trial {}: {}", trial.id, e.what()));
+        } catch (const InputError& e) {
+            throw BadInput(fmt::format("trial {}: {}", trial.id, e.what()));
         }
     }
     return {};

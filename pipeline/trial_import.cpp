@@ -12,9 +12,9 @@
 #include "db/analyses.hpp"
 #include "db/catalog.hpp"
 #include "db/pictures.hpp"
-#include "pipeline/database.hpp"
 #include "pipeline/errors.hpp"
 #include "pipeline/line_recorder.hpp"
+#include "pipeline/open_for_reading.hpp"
 #include "pipeline/trial_analysis.hpp"
 #include "pipeline/trial_copy.hpp"
 

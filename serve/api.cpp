@@ -23,9 +23,9 @@
 #include "db/pictures.hpp"
 #include "db/trials.hpp"
 #include "pipeline/campaign_analysis.hpp"
-#include "pipeline/database.hpp"
 #include "pipeline/errors.hpp"
 #include "pipeline/filter_args.hpp"
+#include "pipeline/open_for_reading.hpp"
 #include "pipeline/trial_analysis.hpp"
 #include "pipeline/trial_json.hpp"
 #include "serve/http_server.hpp"
@@ -149,9 +149,10 @@ class Api : public http::Handler {
                             fmt::format("nothing at {}\n", r.path)};
         } catch (const BadParam& e) {
             return error_response(400, e.what());
-        } catch (const db::BadInput& e) {
-            std::string m = e.what();
-            return error_response(m.find("no trial") != std::string::npos ? 404 : 400, m);
+        } catch (const NotFound& e) {
+            return error_response(404, e.what());
+        } catch (const InputError& e) {
+            return error_response(400, e.what());
         }
     }
 
@@ -218,7 +219,7 @@ class Api : public http::Handler {
         pipeline::TrialAnalysis a;
         try {
             a = pipeline::analyse_trial(d, t, cfg);
-        } catch (const db::BadInput& e) {
+        } catch (const InputError& e) {
             j["analysis"] = {{"ok", false}, {"message", e.what()}};
             return json_response(200, j.dump());
         }

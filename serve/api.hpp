@@ -12,14 +12,15 @@
 #include <stdexcept>
 #include <string>
 
+#include "core/errors.hpp"
 #include "serve/http_server.hpp"
 
 namespace siloflux::serve {
 
 // The front end's folder cannot be served (no index.html), naming it.
-class NoAssets : public std::runtime_error {
+class NoAssets : public InputError {
   public:
-    using std::runtime_error::runtime_error;
+    using InputError::InputError;
 };
 
 // ---- the front end's files --------------------------------------------------------------------

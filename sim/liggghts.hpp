@@ -13,14 +13,15 @@
 #include <utility>
 #include <vector>
 
+#include "core/errors.hpp"
 #include "sim/dem/silo.hpp"
 
 namespace siloflux::sim::liggghts {
 
 // A run's file that cannot be read as LIGGGHTS writes it, naming the file and line.
-class BadFile : public std::runtime_error {
+class BadFile : public InputError {
   public:
-    using std::runtime_error::runtime_error;
+    using InputError::InputError;
 };
 
 inline constexpr const char* manifest_name = "siloflux-export.json";

@@ -291,7 +291,7 @@ TEST_CASE("exclusions, deletion and the plan, and a deleted trial's id never giv
     // The newest trial deleted: its id is not given to the next trial (SQLite's rowid would).
     REQUIRE(t4 == 4);
     db::delete_trial(d, t4);
-    CHECK_THROWS_AS(db::find_trial(d, std::to_string(t4)), db::BadInput);
+    CHECK_THROWS_AS(db::find_trial(d, std::to_string(t4)), siloflux::NotFound);
     CHECK(count(d, "SELECT count(*) FROM samples WHERE trial_id = " + std::to_string(t4)) == 0);
     CHECK(count(d, "SELECT count(*) FROM deleted_trials WHERE id = 4") == 1);
     CHECK(add(a30, db::TrialStatus::complete) == 5);
@@ -404,7 +404,7 @@ TEST_CASE("a trial's pictures: stored all or none, listed in order, read back by
         try {
             db::store_trial_pictures(d, trial, pics);
             FAIL("stored: " << says);
-        } catch (const db::BadInput& e) {
+        } catch (const siloflux::InputError& e) {
             CHECK_THAT(e.what(), Catch::Contains(says));
         }
         CHECK(db::list_trial_pictures(d, id).size() == 2);

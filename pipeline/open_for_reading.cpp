@@ -1,4 +1,4 @@
-#include "pipeline/database.hpp"
+#include "pipeline/open_for_reading.hpp"
 
 #include <fmt/format.h>
 
