@@ -4,22 +4,23 @@
 
 #include <string>
 
+#include "daq/unique_fd.hpp"
+
 namespace siloflux::daq {
 
 class PseudoTerminal {
   public:
     // Opens a master/slave pair in raw mode. Throws std::runtime_error.
     PseudoTerminal();
-    ~PseudoTerminal();
     PseudoTerminal(const PseudoTerminal&) = delete;
     PseudoTerminal& operator=(const PseudoTerminal&) = delete;
 
-    int master_fd() const { return master_; }                // non-blocking
+    int master_fd() const { return master_.get(); }          // non-blocking
     const std::string& slave_path() const { return path_; }  // e.g. /dev/pts/3
 
   private:
-    int master_ = -1;
-    int held_slave_ = -1;  // kept open so that the master never sees a hang-up between clients
+    UniqueFd master_;
+    UniqueFd held_slave_;  // kept open so that the master never sees a hang-up between clients
     std::string path_;
 };
 

@@ -10,18 +10,15 @@
 namespace siloflux::pipeline {
 
 struct KeyReader::Saved {
-    termios tio;
+    termios tio{};
 };
 
 KeyReader::KeyReader() {
     if (!::isatty(STDIN_FILENO)) return;
-    saved_ = new Saved;
-    if (::tcgetattr(STDIN_FILENO, &saved_->tio) != 0) {
-        delete saved_;
-        saved_ = nullptr;
-        return;
-    }
-    termios raw = saved_->tio;
+    termios before{};
+    if (::tcgetattr(STDIN_FILENO, &before) != 0) return;
+    saved_ = std::make_unique<Saved>(Saved{before});
+    termios raw = before;
     raw.c_lflag &= ~static_cast<tcflag_t>(ICANON | ECHO);
     raw.c_cc[VMIN] = 0;
     raw.c_cc[VTIME] = 0;
@@ -29,10 +26,7 @@ KeyReader::KeyReader() {
 }
 
 KeyReader::~KeyReader() {
-    if (saved_) {
-        ::tcsetattr(STDIN_FILENO, TCSANOW, &saved_->tio);
-        delete saved_;
-    }
+    if (saved_) ::tcsetattr(STDIN_FILENO, TCSANOW, &saved_->tio);
 }
 
 std::optional<char> KeyReader::poll_key() {

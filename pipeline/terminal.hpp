@@ -1,6 +1,7 @@
 // The operator's terminal during a trial: single keys without Enter, and one live status line.
 #pragma once
 
+#include <memory>
 #include <optional>
 #include <string>
 
@@ -20,8 +21,8 @@ class KeyReader {
 
   private:
     bool active_ = false;
-    struct Saved;
-    Saved* saved_ = nullptr;
+    struct Saved;  // the terminal's settings before, put back on destruction
+    std::unique_ptr<Saved> saved_;
 };
 
 // One status line on stderr, redrawn in place when stderr is a terminal; otherwise printed as a
