@@ -396,51 +396,62 @@ void slope_uncertainty(const std::vector<double>& t, const std::vector<double>& 
     if (s.dof < 3) r.flags.emplace_back("few_dof");
 }
 
-}  // namespace
+// The stages of analyse_flux, in the order it runs them: refusal, noise, opening, stops, window,
+// flowing samples, fit, curvature, messages. Each reads the record and what the stages before it
+// found, and writes its part of the FluxResult.
 
-FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>& m,
-                        std::optional<double> marked_open_s, const WindowConfig& cfg,
-                        std::optional<double> fill_kg, std::optional<double> supply_end_s) {
-    cfg.validate();
-    FluxResult r;
-    const std::size_t n = std::min(t.size(), m.size());
-    if (n < 10) {
-        r.message = fmt::format("too few samples ({}) to analyse", n);
-        return r;
-    }
-    // Equal times are data, not an error: lines that complete in one read (a host stalled for a
-    // moment, two poll answers together) share that read's time stamp.
-    for (std::size_t i = 1; i < n; ++i) {
-        if (!(t[i] >= t[i - 1])) {
-            r.message = fmt::format("sample times go backwards at sample {}", i);
-            return r;
-        }
-    }
-    if (!(t[n - 1] > t[0])) {
-        r.message = "all samples have the same time";
-        return r;
-    }
-    for (std::size_t i = 0; i < n; ++i) {
-        if (!std::isfinite(m[i]) || !std::isfinite(t[i])) {
-            r.message = fmt::format("sample {} is not a finite number", i);
-            return r;
-        }
-    }
-    const auto mf = median3(m);
+// The record as the stages see it: times, readings, and the readings with isolated spikes taken
+// out (median of three) for the detection steps; never for the fit.
+struct Record {
+    const std::vector<double>& t;
+    const std::vector<double>& m;
+    std::size_t n;
+    std::vector<double> mf;
+};
 
-    // Noise of the reading, from the first differences of the quiet start (robust: MAD).
-    std::size_t quiet_end =
+// Why a record cannot be analysed at all, or an empty text. Equal times are data, not an error:
+// lines that complete in one read (a host stalled for a moment, two poll answers together) share
+// that read's time stamp.
+std::string refusal(const std::vector<double>& t, const std::vector<double>& m, std::size_t n) {
+    if (n < 10) return fmt::format("too few samples ({}) to analyse", n);
+    for (std::size_t i = 1; i < n; ++i)
+        if (!(t[i] >= t[i - 1])) return fmt::format("sample times go backwards at sample {}", i);
+    if (!(t[n - 1] > t[0])) return "all samples have the same time";
+    for (std::size_t i = 0; i < n; ++i)
+        if (!std::isfinite(m[i]) || !std::isfinite(t[i]))
+            return fmt::format("sample {} is not a finite number", i);
+    return {};
+}
+
+// The reading's noise, from the first differences of the quiet start (robust: MAD), and the
+// rise that counts as progress (`thr`). `quiet_end` is the first sample after the quiet start.
+struct Noise {
+    std::size_t quiet_end = 0;
+    double thr = 0;
+};
+
+Noise reading_noise(const Record& rec, std::optional<double> marked_open_s) {
+    const auto& t = rec.t;
+    const auto& m = rec.m;
+    Noise noise;
+    noise.quiet_end =
         marked_open_s ? first_at_or_after(t, *marked_open_s) : first_at_or_after(t, t[0] + 1.0);
-    quiet_end = std::clamp<std::size_t>(quiet_end, std::min<std::size_t>(5, n), n);
+    noise.quiet_end =
+        std::clamp<std::size_t>(noise.quiet_end, std::min<std::size_t>(5, rec.n), rec.n);
     std::vector<double> d;
-    for (std::size_t i = 1; i < quiet_end; ++i) d.push_back(std::abs(m[i] - m[i - 1]));
+    for (std::size_t i = 1; i < noise.quiet_end; ++i) d.push_back(std::abs(m[i] - m[i - 1]));
     double sigma = 1.4826 * median(d) / std::sqrt(2.0);
-    const double thr = std::max(6.0 * sigma, 0.5e-3);  // 0.5 g: 50 steps of the 0.01 g display
+    noise.thr = std::max(6.0 * sigma, 0.5e-3);  // 0.5 g: 50 steps of the 0.01 g display
+    return noise;
+}
 
-    // The opening: the operator's mark, else the first sample of a sustained rise.
-    std::vector<double> base(
-        mf.begin(), mf.begin() + static_cast<std::ptrdiff_t>(std::max<std::size_t>(quiet_end, 1)));
-    double baseline = median(base);
+// The opening: the operator's mark, else the first sample of a sustained rise. Sets the
+// opening's time and mass; returns its sample, or n when the mass never rose (no flow).
+std::size_t find_opening(const Record& rec, const Noise& noise, std::optional<double> marked_open_s,
+                         FluxResult& r) {
+    const auto& t = rec.t;
+    const auto& mf = rec.mf;
+    const std::size_t n = rec.n;
     std::size_t i_open = n;
     if (marked_open_s) {
         r.opening_marked = true;
@@ -451,12 +462,16 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
             if (t[i] >= *marked_open_s - 0.5) before.push_back(mf[i]);
         r.m_open_kg = before.empty() ? mf[i_open] : median(before);
         bool rises = false;
-        for (std::size_t i = i_open; i < n; ++i) rises = rises || mf[i] - r.m_open_kg > thr;
+        for (std::size_t i = i_open; i < n; ++i) rises = rises || mf[i] - r.m_open_kg > noise.thr;
         if (!rises) i_open = n;
     } else {
+        std::vector<double> base(
+            mf.begin(),
+            mf.begin() + static_cast<std::ptrdiff_t>(std::max<std::size_t>(noise.quiet_end, 1)));
+        const double baseline = median(base);
         for (std::size_t i = 1; i + 2 < n; ++i) {
-            if (mf[i] - baseline > thr && mf[i + 1] - baseline > thr &&
-                mf[i + 2] - baseline > thr) {
+            if (mf[i] - baseline > noise.thr && mf[i + 1] - baseline > noise.thr &&
+                mf[i + 2] - baseline > noise.thr) {
                 i_open = i - 1;
                 break;
             }
@@ -464,19 +479,20 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
         r.m_open_kg = baseline;
         if (i_open < n) r.t_open_s = t[i_open];
     }
-    if (i_open >= n) {
-        r.ok = true;
-        r.classification = "no_flow";
-        r.message = "the mass never rose above the noise: no flow";
-        return r;
-    }
+    return i_open;
+}
 
-    // Progress points: samples where the (spike-free) reading has risen by `thr` over the last
-    // progress point. A gap between two of them of at least clog_min_s (and at least the time
-    // the mean flux needs to rise by thr, so that a slow steady flow is not a clog) is a stop;
-    // a record that ends in such a gap has seen the end of the flow, at the last progress point.
-    // (The reading drops when the flow stops, as the stream's impact force goes; the running
-    // level ignores that drop.)
+// The stops and the end of the flow, and the flow's name. Progress points are samples where
+// the (spike-free) reading has risen by `thr` over the last progress point. A gap between two of
+// them of at least clog_min_s (and at least the time the mean flux needs to rise by thr, so that
+// a slow steady flow is not a clog) is a stop; a record that ends in such a gap has seen the end
+// of the flow, at the last progress point. (The reading drops when the flow stops, as the
+// stream's impact force goes; the running level ignores that drop.)
+void find_stops(const Record& rec, double thr, std::size_t i_open, const WindowConfig& cfg,
+                std::optional<double> fill_kg, std::optional<double> supply_end_s, FluxResult& r) {
+    const auto& t = rec.t;
+    const auto& mf = rec.mf;
+    const std::size_t n = rec.n;
     std::vector<double> tail(mf.end() - 5, mf.end());
     r.discharged_kg = median(tail) - r.m_open_kg;
     std::vector<std::size_t> progress{i_open};
@@ -512,217 +528,281 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
                        : !r.clogs.empty()      ? "intermittent"
                        : r.flow_end.empty()    ? "steady"
                                                : r.flow_end;
+}
 
-    // The window.
+// The samples of a window, [i0, i1).
+struct Span {
+    std::size_t i0 = 0;
+    std::size_t i1 = 0;
+};
+
+// The mass window. Bounds by time, where a line through the rough window crosses the mass
+// bounds: taking the first noisy sample past each bound would select on the noise and bias the
+// slope. (Not across a stop: a line through a window with a stop in it crosses the bounds late,
+// and the window would end past them. The first samples past the bounds then.)
+Span mass_window(const Record& rec, std::size_t i_open, const WindowConfig& cfg,
+                 const FluxResult& r) {
+    const auto& t = rec.t;
+    const auto& mf = rec.mf;
+    const std::size_t n = rec.n;
     std::size_t i0 = n, i1 = n;
+    for (std::size_t i = i_open; i < n; ++i) {
+        double dm = mf[i] - r.m_open_kg;
+        if (i0 == n && dm >= cfg.m_lo_kg) i0 = i;
+        if (dm > cfg.m_hi_kg) {
+            i1 = i;
+            break;
+        }
+    }
+    const double ta0 = i0 < n ? t[i0] : t[n - 1], tb0 = i1 < n ? t[i1] : t[n - 1];
+    const bool stop_inside = std::any_of(r.clogs.begin(), r.clogs.end(), [&](const Clog& c) {
+        return c.t_s + c.duration_s > ta0 && c.t_s < tb0;
+    });
+    auto rough = fit_line(t, rec.m, i0, std::min(i1 + 1, n));
+    if (!stop_inside && rough.n >= 3 && rough.slope > 0) {
+        double ta = (r.m_open_kg + cfg.m_lo_kg - rough.intercept) / rough.slope;
+        double tb = (r.m_open_kg + cfg.m_hi_kg - rough.intercept) / rough.slope;
+        i0 = first_at_or_after(t, ta);
+        i1 = first_at_or_after(t, tb);
+    }
+    return {i0, i1};
+}
+
+// The longest stretch between the opening transient (`skip` after the opening and after each
+// stop), the stops and the end of flow, less the last tenth before the end (the final
+// transient).
+Span steady_stretch(const Record& rec, const FluxResult& r, double flow_end_t, double skip) {
+    std::vector<std::pair<double, double>> stretches;
+    double from = r.t_open_s + skip;
+    for (const auto& c : r.clogs) {
+        stretches.emplace_back(from, c.t_s);
+        from = c.t_s + c.duration_s + skip;
+    }
+    double last = r.t_end_s ? flow_end_t - 0.1 * (flow_end_t - from) : flow_end_t;
+    stretches.emplace_back(from, last);
+    auto best = std::max_element(stretches.begin(), stretches.end(), [](auto a, auto b) {
+        return a.second - a.first < b.second - b.first;
+    });
+    return {first_at_or_after(rec.t, best->first),
+            first_at_or_after(rec.t, best->second + time_slack_s)};
+}
+
+// A fast flow's steady stretch: the longest run of samples whose local slope is within
+// short_flow_steady of the flow's median slope. The onset, the balance's filter settling and the
+// end rounded off by it are not steady, however long they take; a fixed skip (a whole second)
+// would leave nothing of a 1.5 s flow. Nothing when no sample is steady.
+std::optional<Span> short_flow_stretch(const Record& rec, std::size_t i_open, double flow_end_t) {
+    const auto& t = rec.t;
+    const auto& mf = rec.mf;
+    const std::size_t n = rec.n;
+    const std::size_t f1 = std::min(n - 1, first_at_or_after(t, flow_end_t + time_slack_s));
+    std::vector<double> slope(n, 0.0);
+    std::vector<double> slopes;
+    for (std::size_t i = i_open + 1; i + 1 <= f1 && i + 1 < n; ++i) {
+        const double dt = t[i + 1] - t[i - 1];
+        if (dt > 0) slope[i] = (mf[i + 1] - mf[i - 1]) / dt, slopes.push_back(slope[i]);
+    }
+    const double typical = median(slopes);
+    std::size_t a = n, b = n, run0 = n;
+    for (std::size_t i = i_open + 1; i <= f1 + 1 && i <= n; ++i) {
+        const bool steady = i < f1 && i + 1 < n && typical > 0 &&
+                            std::abs(slope[i] - typical) <= short_flow_steady * typical;
+        if (steady && run0 == n) run0 = i;
+        if (!steady && run0 != n) {
+            if (a == n || i - run0 > b - a) a = run0, b = i;
+            run0 = n;
+        }
+    }
+    if (a < n && b > a) return Span{a, b};
+    return std::nullopt;
+}
+
+// The rule and its window: the mass window when the flow passed its upper bound, else the time
+// window when the flow lasted past it, else the longest steady stretch. A fast flow's mass
+// window of fewer than 10 samples gives way to its steady stretch when that is longer
+// (short_flow): at 4 kg/s and 10 Hz the 1.5 kg of the mass window pass in four samples.
+Span choose_window(const Record& rec, std::size_t i_open, const WindowConfig& cfg, FluxResult& r) {
+    const auto& t = rec.t;
+    const std::size_t n = rec.n;
     const double flow_end_t = r.t_end_s.value_or(t[n - 1]);
+    Span w{n, n};
     if (r.discharged_kg >= cfg.m_hi_kg) {
         r.rule = WindowRule::mass;
-        // Bounds by time, where a line through the rough window crosses the mass bounds: taking
-        // the first noisy sample past each bound would select on the noise and bias the slope.
-        for (std::size_t i = i_open; i < n; ++i) {
-            double dm = mf[i] - r.m_open_kg;
-            if (i0 == n && dm >= cfg.m_lo_kg) i0 = i;
-            if (dm > cfg.m_hi_kg) {
-                i1 = i;
-                break;
-            }
-        }
-        // (Not across a stop: a line through a window with a stop in it crosses the bounds
-        // late, and the window would end past them. The first samples past the bounds then.)
-        const double ta0 = i0 < n ? t[i0] : t[n - 1], tb0 = i1 < n ? t[i1] : t[n - 1];
-        const bool stop_inside = std::any_of(r.clogs.begin(), r.clogs.end(), [&](const Clog& c) {
-            return c.t_s + c.duration_s > ta0 && c.t_s < tb0;
-        });
-        auto rough = fit_line(t, m, i0, std::min(i1 + 1, n));
-        if (!stop_inside && rough.n >= 3 && rough.slope > 0) {
-            double ta = (r.m_open_kg + cfg.m_lo_kg - rough.intercept) / rough.slope;
-            double tb = (r.m_open_kg + cfg.m_hi_kg - rough.intercept) / rough.slope;
-            i0 = first_at_or_after(t, ta);
-            i1 = first_at_or_after(t, tb);
-        }
+        w = mass_window(rec, i_open, cfg, r);
     } else if (flow_end_t >= r.t_open_s + cfg.t_delay_s + cfg.t_len_s - time_slack_s) {
         r.rule = WindowRule::time;
-        i0 = first_at_or_after(t, r.t_open_s + cfg.t_delay_s - time_slack_s);
-        i1 = first_at_or_after(t, r.t_open_s + cfg.t_delay_s + cfg.t_len_s + time_slack_s);
+        w.i0 = first_at_or_after(t, r.t_open_s + cfg.t_delay_s - time_slack_s);
+        w.i1 = first_at_or_after(t, r.t_open_s + cfg.t_delay_s + cfg.t_len_s + time_slack_s);
     } else {
         r.rule = WindowRule::steady_stretch;
     }
-    // The longest stretch between the opening transient (`skip` after the opening and after
-    // each stop), the stops and the end of flow, less the last tenth before the end (the final
-    // transient).
-    auto steady_stretch = [&](double skip) {
-        std::vector<std::pair<double, double>> stretches;
-        double from = r.t_open_s + skip;
-        for (const auto& c : r.clogs) {
-            stretches.emplace_back(from, c.t_s);
-            from = c.t_s + c.duration_s + skip;
-        }
-        double last = r.t_end_s ? flow_end_t - 0.1 * (flow_end_t - from) : flow_end_t;
-        stretches.emplace_back(from, last);
-        auto best = std::max_element(stretches.begin(), stretches.end(), [](auto a, auto b) {
-            return a.second - a.first < b.second - b.first;
-        });
-        return std::pair{first_at_or_after(t, best->first),
-                         first_at_or_after(t, best->second + time_slack_s)};
-    };
     if (r.rule == WindowRule::steady_stretch) {
-        std::tie(i0, i1) = steady_stretch(cfg.onset_skip_s);
+        w = steady_stretch(rec, r, flow_end_t, cfg.onset_skip_s);
         r.message =
             "neither the mass nor the time window fits this record: used the longest "
             "steady stretch after the opening";
-    } else if (r.rule == WindowRule::mass && (i0 >= n || i1 <= i0 || i1 - i0 < 10)) {
-        // A fast flow: at 4 kg/s and 10 Hz the 1.5 kg of the mass window pass in four samples.
-        // The steady stretch of the flow then, flagged short_flow: the longest run of samples
-        // whose local slope is within short_flow_steady of the flow's median slope. The onset,
-        // the balance's filter settling and the end rounded off by it are not steady, however
-        // long they take; a fixed skip (a whole second) would leave nothing of a 1.5 s flow.
-        const double flow_s = flow_end_t - r.t_open_s;
-        const std::size_t f1 = std::min(n - 1, first_at_or_after(t, flow_end_t + time_slack_s));
-        std::vector<double> slope(n, 0.0);
-        std::vector<double> slopes;
-        for (std::size_t i = i_open + 1; i + 1 <= f1 && i + 1 < n; ++i) {
-            const double dt = t[i + 1] - t[i - 1];
-            if (dt > 0) slope[i] = (mf[i + 1] - mf[i - 1]) / dt, slopes.push_back(slope[i]);
-        }
-        const double typical = median(slopes);
-        std::size_t a = n, b = n, run0 = n;
-        for (std::size_t i = i_open + 1; i <= f1 + 1 && i <= n; ++i) {
-            const bool steady = i < f1 && i + 1 < n && typical > 0 &&
-                                std::abs(slope[i] - typical) <= short_flow_steady * typical;
-            if (steady && run0 == n) run0 = i;
-            if (!steady && run0 != n) {
-                if (a == n || i - run0 > b - a) a = run0, b = i;
-                run0 = n;
-            }
-        }
-        const std::size_t had = i0 < n && i1 > i0 ? i1 - i0 : 0;
-        if (a < n && b > a && b - a > had) {
+    } else if (r.rule == WindowRule::mass && (w.i0 >= n || w.i1 <= w.i0 || w.i1 - w.i0 < 10)) {
+        const std::size_t had = w.i0 < n && w.i1 > w.i0 ? w.i1 - w.i0 : 0;
+        const auto stretch = short_flow_stretch(rec, i_open, flow_end_t);
+        if (stretch && stretch->i1 - stretch->i0 > had) {
             r.flags.emplace_back("short_flow");
             r.message = fmt::format(
                 "short_flow: the flow lasted {:.2f} s and its mass window held {} sample{}: used "
                 "its steady stretch of {} samples instead, whose interval is from those few",
-                flow_s, had, had == 1 ? "" : "s", b - a);
+                flow_end_t - r.t_open_s, had, had == 1 ? "" : "s", stretch->i1 - stretch->i0);
             r.rule = WindowRule::steady_stretch;
-            i0 = a, i1 = b;
+            w = *stretch;
         }
     }
-    // At least 5 samples: a flux of 3 kg/s crosses the 1.5 kg of the mass window in half a
-    // second at 10 Hz. Fewer than 10 are fitted but said.
-    if (i0 >= n || i1 <= i0 || i1 - i0 < 5) {
-        r.message = fmt::format("no window with at least 5 samples (rule {})", to_string(r.rule));
-        return r;
-    }
-    if (i1 - i0 < 10)
-        r.message += fmt::format(
-            "{}only {} samples in the {} window: the balance's rate is low for this flux",
-            r.message.empty() ? "" : "; ", i1 - i0, to_string(r.rule));
+    return w;
+}
 
-    // The window's flowing segments: a stop inside it is left out, from a little before it
-    // (the impact force fades as the stream stops) to onset_skip_s after the flow resumed.
-    const double t_first = t[i0], t_last = t[i1 - 1];
+// The window's flowing samples: a stop inside it is left out, from a little before it (the
+// impact force fades as the stream stops) to onset_skip_s after the flow resumed. Each sample's
+// segment counts the stops before it.
+struct Flowing {
+    std::vector<double> t, m;
+    std::vector<int> seg;
+    int segments = 0;
     std::vector<std::pair<double, double>> gaps;
-    for (const auto& c : r.clogs)
+};
+
+Flowing flowing_samples(const Record& rec, Span w, const std::vector<Clog>& clogs,
+                        double onset_skip_s) {
+    const auto& t = rec.t;
+    Flowing f;
+    const double t_first = t[w.i0], t_last = t[w.i1 - 1];
+    for (const auto& c : clogs)
         if (c.t_s + c.duration_s > t_first && c.t_s < t_last)
-            gaps.emplace_back(c.t_s - stop_margin_s, c.t_s + c.duration_s + cfg.onset_skip_s);
-    std::vector<double> tw, mw;
-    std::vector<int> seg;  // each sample's segment
-    for (std::size_t i = i0; i < i1; ++i) {
+            f.gaps.emplace_back(c.t_s - stop_margin_s, c.t_s + c.duration_s + onset_skip_s);
+    for (std::size_t i = w.i0; i < w.i1; ++i) {
         int k = 0;
         bool stopped = false;
-        for (const auto& g : gaps) {
+        for (const auto& g : f.gaps) {
             if (t[i] > g.first && t[i] < g.second) stopped = true;
             if (t[i] >= g.second) ++k;
         }
         if (stopped) continue;
-        tw.push_back(t[i]), mw.push_back(m[i]), seg.push_back(k);
+        f.t.push_back(t[i]), f.m.push_back(rec.m[i]), f.seg.push_back(k);
     }
-    const int segments = seg.empty() ? 0 : seg.back() + 1;
-    // One slope over the segments with an intercept each: the line within each segment about
-    // its own means (a segment of fewer than 3 samples says nothing of the slope: dropped).
-    auto within = [&](const std::vector<double>& tt, const std::vector<double>& mm,
-                      const std::vector<int>& sg, std::vector<double>& td, std::vector<double>& md,
-                      std::vector<int>& keep) {
-        td.clear(), md.clear(), keep.clear();
-        for (int k = 0; k < segments; ++k) {
-            double st = 0, sm = 0;
-            std::vector<std::size_t> idx;
-            for (std::size_t i = 0; i < tt.size(); ++i)
-                if (sg[i] == k) idx.push_back(i), st += tt[i], sm += mm[i];
-            if (idx.size() < 3) continue;
-            st /= static_cast<double>(idx.size()), sm /= static_cast<double>(idx.size());
-            for (auto i : idx)
-                td.push_back(tt[i] - st), md.push_back(mm[i] - sm),
-                    keep.push_back(static_cast<int>(i));
-        }
-    };
-    std::vector<double> td, md;
-    std::vector<int> keep;
-    within(tw, mw, seg, td, md, keep);
-    if (td.size() < 5) {
-        r.message =
-            fmt::format("no window with at least 5 flowing samples (rule {})", to_string(r.rule));
-        return r;
-    }
-    // Drop gross outliers (spikes) once, fit again.
-    auto fit = fit_line(td, md, 0, td.size());
-    std::vector<double> res;
-    for (std::size_t i = 0; i < td.size(); ++i)
-        res.push_back(std::abs(md[i] - (fit.intercept + fit.slope * td[i])));
-    double cut = std::max(8.0 * 1.4826 * median(res), 5.0 * thr);
-    std::vector<double> tk, mk;
-    std::vector<int> sk;
-    for (std::size_t i = 0; i < td.size(); ++i) {
-        const auto j = static_cast<std::size_t>(keep[i]);
-        if (res[i] <= cut) tk.push_back(tw[j]), mk.push_back(mw[j]), sk.push_back(seg[j]);
-    }
-    r.outliers_removed = td.size() - tk.size();
-    within(tk, mk, sk, td, md, keep);
-    fit = fit_line(td, md, 0, td.size());
+    f.segments = f.seg.empty() ? 0 : f.seg.back() + 1;
+    return f;
+}
 
-    r.Q_kg_s = fit.slope;
-    r.r2 = fit.r2;
-    r.n = td.size();
-    r.t0_s = tk.front();
-    r.t1_s = tk.back();
-    r.m0_kg = mk.front() - r.m_open_kg;
-    r.m1_kg = mk.back() - r.m_open_kg;
-    r.window_gaps = gaps;
-    r.stops_in_window = static_cast<int>(gaps.size());
+// One slope over the segments with an intercept each: each segment's samples about its own
+// means (a segment of fewer than 3 samples says nothing of the slope: dropped). `keep` is each
+// centred sample's index in the samples given.
+struct Centred {
+    std::vector<double> t, m;
+    std::vector<int> keep;
+};
+
+Centred centre_segments(const std::vector<double>& tt, const std::vector<double>& mm,
+                        const std::vector<int>& sg, int segments) {
+    Centred c;
+    for (int k = 0; k < segments; ++k) {
+        double st = 0, sm = 0;
+        std::vector<std::size_t> idx;
+        for (std::size_t i = 0; i < tt.size(); ++i)
+            if (sg[i] == k) idx.push_back(i), st += tt[i], sm += mm[i];
+        if (idx.size() < 3) continue;
+        st /= static_cast<double>(idx.size()), sm /= static_cast<double>(idx.size());
+        for (auto i : idx)
+            c.t.push_back(tt[i] - st), c.m.push_back(mm[i] - sm),
+                c.keep.push_back(static_cast<int>(i));
+    }
+    return c;
+}
+
+// The fit of the flowing samples: once, then again without the gross outliers (spikes) of the
+// first. `t`, `m` and `seg` are the samples kept.
+struct WindowFit {
+    std::vector<double> t, m;
+    std::vector<int> seg;
+    Centred centred;
+    LinearFit line;
+    std::size_t outliers = 0;
+};
+
+// Nothing when fewer than 5 flowing samples are left in segments of 3 or more.
+std::optional<WindowFit> fit_window(const Flowing& f, double thr) {
+    auto first = centre_segments(f.t, f.m, f.seg, f.segments);
+    if (first.t.size() < 5) return std::nullopt;
+    auto line = fit_line(first.t, first.m, 0, first.t.size());
+    std::vector<double> res;
+    for (std::size_t i = 0; i < first.t.size(); ++i)
+        res.push_back(std::abs(first.m[i] - (line.intercept + line.slope * first.t[i])));
+    double cut = std::max(8.0 * 1.4826 * median(res), 5.0 * thr);
+    WindowFit w;
+    for (std::size_t i = 0; i < first.t.size(); ++i) {
+        const auto j = static_cast<std::size_t>(first.keep[i]);
+        if (res[i] <= cut) w.t.push_back(f.t[j]), w.m.push_back(f.m[j]), w.seg.push_back(f.seg[j]);
+    }
+    w.outliers = first.t.size() - w.t.size();
+    w.centred = centre_segments(w.t, w.m, w.seg, f.segments);
+    w.line = fit_line(w.centred.t, w.centred.m, 0, w.centred.t.size());
+    return w;
+}
+
+// Each flowing segment's span and intercept on the common slope.
+std::vector<FluxResult::Segment> segment_lines(const WindowFit& w, int segments) {
+    std::vector<FluxResult::Segment> out;
     for (int k = 0; k < segments; ++k) {
         double st = 0, sm = 0, lo = 0, hi = 0;
         int c = 0;
-        for (std::size_t i = 0; i < tk.size(); ++i)
-            if (sk[i] == k) {
-                if (c == 0) lo = tk[i];
-                hi = tk[i], st += tk[i], sm += mk[i], ++c;
+        for (std::size_t i = 0; i < w.t.size(); ++i)
+            if (w.seg[i] == k) {
+                if (c == 0) lo = w.t[i];
+                hi = w.t[i], st += w.t[i], sm += w.m[i], ++c;
             }
-        if (c < 3) continue;  // (dropped from the fit too: see within())
-        r.segments.push_back({lo, hi, sm / c - fit.slope * st / c});
+        if (c < 3) continue;  // (dropped from the fit too: see centre_segments())
+        out.push_back({lo, hi, sm / c - w.line.slope * st / c});
     }
-    // The mean flux over the window, the stops in it included.
-    r.Q_with_stops_kg_s = r.t1_s > r.t0_s ? (mk.back() - mk.front()) / (r.t1_s - r.t0_s) : 0.0;
-    // Curvature of the flowing parts joined end to end (each stop's time taken out, each
-    // segment moved onto the line of the first): 0 for a flux that did not change.
-    {
-        std::vector<double> tj, mj;
-        double cut_s = 0;
-        int last_k = sk.empty() ? 0 : sk.front();
-        double last_t = tk.empty() ? 0 : tk.front();
-        for (std::size_t i = 0; i < tk.size(); ++i) {
-            if (sk[i] != last_k) cut_s += tk[i] - last_t, last_k = sk[i];
-            last_t = tk[i];
-            tj.push_back(tk[i] - cut_s);
-        }
-        for (std::size_t i = 0; i < td.size(); ++i)
-            mj.push_back(md[i] + fit.slope * (tj[i] - td[i]));
-        r.curvature = curvature(tj, mj, 0, tj.size());
-    }
+    return out;
+}
 
+// Curvature of the flowing parts joined end to end (each stop's time taken out, each segment
+// moved onto the line of the first): 0 for a flux that did not change.
+double joined_curvature(const WindowFit& w) {
+    std::vector<double> tj, mj;
+    double cut_s = 0;
+    int last_k = w.seg.empty() ? 0 : w.seg.front();
+    double last_t = w.t.empty() ? 0 : w.t.front();
+    for (std::size_t i = 0; i < w.t.size(); ++i) {
+        if (w.seg[i] != last_k) cut_s += w.t[i] - last_t, last_k = w.seg[i];
+        last_t = w.t[i];
+        tj.push_back(w.t[i] - cut_s);
+    }
+    const auto& c = w.centred;
+    for (std::size_t i = 0; i < c.t.size(); ++i)
+        mj.push_back(c.m[i] + w.line.slope * (tj[i] - c.t[i]));
+    return curvature(tj, mj, 0, tj.size());
+}
+
+// The fit's numbers into the result.
+void store_fit(const Flowing& f, const WindowFit& w, FluxResult& r) {
+    r.Q_kg_s = w.line.slope;
+    r.r2 = w.line.r2;
+    r.n = w.centred.t.size();
+    r.outliers_removed = w.outliers;
+    r.t0_s = w.t.front();
+    r.t1_s = w.t.back();
+    r.m0_kg = w.m.front() - r.m_open_kg;
+    r.m1_kg = w.m.back() - r.m_open_kg;
+    r.window_gaps = f.gaps;
+    r.stops_in_window = static_cast<int>(f.gaps.size());
+    r.segments = segment_lines(w, f.segments);
+    // The mean flux over the window, the stops in it included.
+    r.Q_with_stops_kg_s = r.t1_s > r.t0_s ? (w.m.back() - w.m.front()) / (r.t1_s - r.t0_s) : 0.0;
+    r.curvature = joined_curvature(w);
     r.window_basis = r.stops_in_window > 0                  ? "flowing parts"
                      : r.rule == WindowRule::steady_stretch ? "steady stretch"
                                                             : "whole window";
     r.window_closed_before_end = !r.t_end_s || r.t1_s <= *r.t_end_s;
+}
+
+// What the result says in words: the stops left out of the window, then each flag.
+void say_flags(int segments, FluxResult& r) {
     if (r.stops_in_window > 0) {
         if (!r.message.empty()) r.message += "; ";
         r.message += fmt::format(
@@ -730,9 +810,6 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
             "segments); {} kg/s over the window with the stops",
             r.stops_in_window, r.stops_in_window == 1 ? "" : "s", segments, r.Q_with_stops_kg_s);
     }
-
-    slope_uncertainty(td, md, r);
-    if (std::abs(r.curvature) > curvature_flag) r.flags.emplace_back("curved_window");
     for (const auto& f : r.flags) {
         if (f == "short_flow") continue;  // said where the window was chosen
         if (!r.message.empty()) r.message += "; ";
@@ -747,6 +824,53 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
                 "{:.3f})",
                 f, r.dof, r.rho);
     }
+}
+
+}  // namespace
+
+FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>& m,
+                        std::optional<double> marked_open_s, const WindowConfig& cfg,
+                        std::optional<double> fill_kg, std::optional<double> supply_end_s) {
+    cfg.validate();
+    FluxResult r;
+    const std::size_t n = std::min(t.size(), m.size());
+    r.message = refusal(t, m, n);
+    if (!r.message.empty()) return r;
+    const Record rec{t, m, n, median3(m)};
+    const Noise noise = reading_noise(rec, marked_open_s);
+
+    const std::size_t i_open = find_opening(rec, noise, marked_open_s, r);
+    if (i_open >= n) {
+        r.ok = true;
+        r.classification = "no_flow";
+        r.message = "the mass never rose above the noise: no flow";
+        return r;
+    }
+    find_stops(rec, noise.thr, i_open, cfg, fill_kg, supply_end_s, r);
+
+    // At least 5 samples: a flux of 3 kg/s crosses the 1.5 kg of the mass window in half a
+    // second at 10 Hz. Fewer than 10 are fitted but said.
+    const Span w = choose_window(rec, i_open, cfg, r);
+    if (w.i0 >= n || w.i1 <= w.i0 || w.i1 - w.i0 < 5) {
+        r.message = fmt::format("no window with at least 5 samples (rule {})", to_string(r.rule));
+        return r;
+    }
+    if (w.i1 - w.i0 < 10)
+        r.message += fmt::format(
+            "{}only {} samples in the {} window: the balance's rate is low for this flux",
+            r.message.empty() ? "" : "; ", w.i1 - w.i0, to_string(r.rule));
+
+    const Flowing flowing = flowing_samples(rec, w, r.clogs, cfg.onset_skip_s);
+    const auto fit = fit_window(flowing, noise.thr);
+    if (!fit) {
+        r.message =
+            fmt::format("no window with at least 5 flowing samples (rule {})", to_string(r.rule));
+        return r;
+    }
+    store_fit(flowing, *fit, r);
+    slope_uncertainty(fit->centred.t, fit->centred.m, r);
+    if (std::abs(r.curvature) > curvature_flag) r.flags.emplace_back("curved_window");
+    say_flags(flowing.segments, r);
     r.ok = true;
     return r;
 }
