@@ -507,88 +507,56 @@ void write_plot(const PlotSpec& spec, const std::string& base) {
     }
 }
 
-ReportFiles write_report(db::Database& db, const pipeline::CampaignRun& run, const std::string& dir,
-                         bool per_trial) {
-    ReportFiles out;
-    std::error_code ec;
-    fs::create_directories(dir, ec);
-    if (ec) throw std::runtime_error(fmt::format("cannot create {}: {}", dir, ec.message()));
-    auto add = [&](const std::string& base, bool figure) {
-        if (figure) {
-            out.written.push_back(base + ".png");
-            out.written.push_back(base + ".svg");
-        } else {
-            out.written.push_back(base);
-        }
-    };
-    const auto& r = run.result;
+namespace {
+
+// One campaign's report, a figure a function: what the figures share (the database, the
+// campaign, the folder, the grain batches in order, the DEM groups, the range of D/d) and the
+// files written so far.
+class ReportWriter {
+  public:
+    ReportWriter(db::Database& db, const pipeline::CampaignRun& run, std::string dir)
+        : db_(db), run_(run), r_(run.result), dir_(std::move(dir)) {}
 
     // Per trial: M(t) with the window and the fit (the paper's Fig. 2 inset).
-    if (per_trial) {
-        for (const auto& a : run.trials) {
-            if (!a.flux.ok) continue;
-            auto s = db::load_samples(db, a.trial.id);
-            PlotSeries all, win, fit;
-            all.label = "M(t)";
-            all.color = 7;
-            win.label = fmt::format("{} window", analysis::to_string(a.flux.rule));
-            win.color = 1;
-            win.style = PlotSeries::Style::points;
-            fit.label =
-                fmt::format("Q = {} kg/s", value_with_error(a.flux.Q_kg_s, a.flux.Q_se_kg_s));
-            fit.color = 2;
-            // The window's flowing segments, each with the analysis's line: a stop in the
-            // window is a gap, without window points or line.
-            const auto& segs = a.flux.segments;
-            for (std::size_t i = 0; i < s.t_s.size(); ++i) {
-                double kg = pipeline::sample_grams(s.value[i], s.unit(i), a.trial.id,
-                                                   static_cast<std::int64_t>(i)) /
-                            1000.0;
-                all.x.push_back(s.t_s[i]);
-                all.y.push_back(kg);
-                if (std::any_of(segs.begin(), segs.end(), [&](const auto& g) {
-                        return s.t_s[i] >= g.t0_s && s.t_s[i] <= g.t1_s;
-                    })) {
-                    win.x.push_back(s.t_s[i]);
-                    win.y.push_back(kg);
-                }
-            }
-            std::vector<PlotSeries> series{all, win};
-            for (const auto& g : segs) {
-                PlotSeries line = fit;
-                if (series.size() > 2) line.label.clear();  // one legend entry
-                for (double t : {g.t0_s, g.t1_s}) {
-                    line.x.push_back(t);
-                    line.y.push_back(g.intercept_kg + a.flux.Q_kg_s * t);
-                }
-                series.push_back(line);
-            }
-            auto p = plot_spec(fmt::format("trial {} ({}, {})", a.trial.id,
-                                           a.trial.grain.empty() ? "-" : a.trial.grain,
-                                           a.trial.aperture.empty() ? "-" : a.trial.aperture),
-                               "t (s)", "M (kg)", false, false);
-            p.series = series;
-            auto base = (fs::path(dir) / fmt::format("trial-{}", a.trial.id)).string();
-            write_plot(p, base);
-            add(base, true);
-        }
-    }
-    if (!r.ok || r.groups.empty()) return out;
+    void trial_figures();
+    // The campaign's figures and table; only for a campaign with groups.
+    void campaign_figures();
+    ReportFiles files() && { return std::move(out_); }
 
-    // Fig. 2: Q vs D for every grain, with Q_ff.
-    std::vector<std::string> grains;
-    for (const auto& g : r.groups)
-        if (std::find(grains.begin(), grains.end(), g.grain) == grains.end())
-            grains.push_back(g.grain);
-    // One point series per grain batch: x(group), and (value, standard error) for the error bars.
-    auto per_grain = [&](PlotSpec& p, auto x_of, auto y_of) {
-        for (std::size_t k = 0; k < grains.size(); ++k) {
+  private:
+    void fig2_flux_vs_D();
+    void fig3c_phi_vs_ratio();
+    void fig3a_uz_vs_ratio();
+    void figS3_uc_uz_vs_ratio();
+    void figS4_phi_vs_ratio();
+    void fig_F_vs_ratio(bool all_laws);
+    void parameter_table();
+
+    // Draws `p` as NAME.png and NAME.svg in the folder.
+    void figure(const PlotSpec& p, const std::string& name) {
+        const auto base = (fs::path(dir_) / name).string();
+        write_plot(p, base);
+        out_.written.push_back(base + ".png");
+        out_.written.push_back(base + ".svg");
+    }
+    void table(const std::string& name, const std::string& text) {
+        const auto path = (fs::path(dir_) / name).string();
+        std::ofstream f(path);
+        f << text;
+        if (!f) throw std::runtime_error(fmt::format("cannot write {}", path));
+        out_.written.push_back(path);
+    }
+    // One point series per grain batch: x(group), and (value, standard error) for the error
+    // bars.
+    template <class X, class Y>
+    void per_grain(PlotSpec& p, X x_of, Y y_of) const {
+        for (std::size_t k = 0; k < grains_.size(); ++k) {
             PlotSeries s;
-            s.label = grains[k];
+            s.label = grains_[k];
             s.color = static_cast<int>(k) + 1;
             s.style = PlotSeries::Style::points;
-            for (const auto& g : r.groups) {
-                if (g.grain != grains[k]) continue;
+            for (const auto& g : r_.groups) {
+                if (g.grain != grains_[k]) continue;
                 auto [y, se] = y_of(g);
                 s.x.push_back(x_of(g));
                 s.y.push_back(y);
@@ -597,93 +565,18 @@ ReportFiles write_report(db::Database& db, const pipeline::CampaignRun& run, con
             }
             p.series.push_back(s);
         }
-    };
-    {
-        auto p = plot_spec("Mass flux", "D (mm)", "Q (kg/s)", true, true);
-        double Dmin = 1e9, Dmax = 0, rho = 0;
-        per_grain(
-            p, [](const analysis::Group& g) { return g.D_m * 1000; },
-            [](const analysis::Group& g) {
-                return std::pair{g.Q_mean, g.Q_se};
-            });
-        for (const auto& g : r.groups) {
-            Dmin = std::min(Dmin, g.D_m);
-            Dmax = std::max(Dmax, g.D_m);
-            rho += g.rho_kg_m3;
-        }
-        rho /= static_cast<double>(r.groups.size());
-        PlotSeries ff;
-        ff.label = fmt::format("Q_ff, phi_ff = {:.3f}", r.phi_ff.value);
-        ff.color = 0;
-        for (double D : logspace(Dmin, Dmax, 50)) {
-            ff.x.push_back(D * 1000);
-            ff.y.push_back(analysis::free_fall_flux_kg_s(D, rho, r.phi_ff.value));
-        }
-        p.series.push_back(ff);
-        // The inset: M(t) of the trial nearest D = 20 mm, its window's line over it.
-        const pipeline::TrialAnalysis* pick = nullptr;
-        for (const auto& a : run.trials)
-            if (a.flux.ok && a.trial.D_mm &&
-                (!pick || std::abs(*a.trial.D_mm - 20) < std::abs(*pick->trial.D_mm - 20)))
-                pick = &a;
-        if (pick) {
-            auto smp = db::load_samples(db, pick->trial.id);
-            PlotSeries m, fit;
-            m.color = 7;
-            for (std::size_t i = 0; i < smp.t_s.size();
-                 i += std::max<std::size_t>(1, smp.t_s.size() / 400)) {
-                m.x.push_back(smp.t_s[i]);
-                m.y.push_back(pipeline::sample_grams(smp.value[i], smp.unit(i), pick->trial.id,
-                                                     static_cast<std::int64_t>(i)) /
-                              1000.0);
-            }
-            fit.color = 2;
-            for (const auto& g : pick->flux.segments)
-                for (double t : {g.t0_s, g.t1_s}) {
-                    fit.x.push_back(t);
-                    fit.y.push_back(g.intercept_kg + pick->flux.Q_kg_s * t);
-                }
-            p.inset = {m, fit};
-            p.inset_xlabel = "t (s)";
-            p.inset_ylabel = fmt::format("M (kg), D = {:g} mm", *pick->trial.D_mm);
-        }
-        auto base = (fs::path(dir) / "fig2_flux_vs_D").string();
-        write_plot(p, base);
-        add(base, true);
     }
-    double xmin = 1e9, xmax = 0;
-    for (const auto& g : r.groups)
-        xmin = std::min(xmin, g.ratio()), xmax = std::max(xmax, g.ratio());
-    // Fig. 3c: <phi>_A vs D/d, with phi_ff.
-    {
-        auto p = plot_spec("<phi>_A = Q / (A rho_g sqrt(gD))", "D/d", "<phi>_A", true, false);
-        per_grain(
-            p, [](const analysis::Group& g) { return g.ratio(); },
-            [](const analysis::Group& g) {
-                return std::pair{g.phi_A, g.phi_A_se};
-            });
-        PlotSeries ff;
-        ff.label = fmt::format("phi_ff = {:.3f}", r.phi_ff.value);
-        ff.color = 0;
-        ff.style = PlotSeries::Style::dashed;
-        ff.x = {xmin, xmax};
-        ff.y = {r.phi_ff.value, r.phi_ff.value};
-        p.series.push_back(ff);
-        auto base = (fs::path(dir) / "fig3c_phi_vs_ratio").string();
-        write_plot(p, base);
-        add(base, true);
-    }
-    // The DEM's aperture fields, group by group (the simulated trials' records).
-    const auto dem = dem_groups(db, r);
-    auto dem_series = [&](PlotSpec& p, auto y_of, const std::string& suffix, int color0,
-                          PlotSeries::Style style) {
-        for (std::size_t k = 0; k < grains.size(); ++k) {
+    // The DEM groups of each grain batch, as (value, standard error) against D/d.
+    template <class Y>
+    void dem_series(PlotSpec& p, Y y_of, const std::string& suffix, int color0,
+                    PlotSeries::Style style) const {
+        for (std::size_t k = 0; k < grains_.size(); ++k) {
             PlotSeries s;
-            s.label = grains[k] + suffix;
+            s.label = grains_[k] + suffix;
             s.color = static_cast<int>(k) + color0;
             s.style = style;
-            for (const auto& g : dem) {
-                if (g.grain != grains[k]) continue;
+            for (const auto& g : dem_) {
+                if (g.grain != grains_[k]) continue;
                 auto [y, se] = y_of(g);
                 s.x.push_back(g.ratio);
                 s.y.push_back(y);
@@ -692,193 +585,338 @@ ReportFiles write_report(db::Database& db, const pipeline::CampaignRun& run, con
             }
             if (!s.x.empty()) p.series.push_back(s);
         }
-    };
-    auto line_of = [&](const std::string& label, int color, PlotSeries::Style style, auto f) {
+    }
+    // A curve of D/d over the campaign's range.
+    template <class F>
+    PlotSeries line_of(const std::string& label, int color, PlotSeries::Style style, F f) const {
         PlotSeries s;
         s.label = label;
         s.color = color;
         s.style = style;
-        for (double x : logspace(std::max(1.05, xmin * 0.9), xmax * 1.1, 120)) {
+        for (double x : logspace(std::max(1.05, xmin_ * 0.9), xmax_ * 1.1, 120)) {
             s.x.push_back(x);
             s.y.push_back(f(x));
         }
         return s;
-    };
-    if (!dem.empty()) {
-        // Fig. 3a: <u_z>_A / sqrt(gD) from the DEM, with 1 - (D/d)^beta (S.V, beta = -0.63).
-        {
-            auto p = plot_spec("DEM: mean velocity at the aperture", "D/d", "<u_z>_A / sqrt(gD)",
-                               true, false);
-            dem_series(
-                p,
-                [](const DemGroup& g) {
-                    return std::pair{g.uz, g.uz_se};
-                },
-                "", 1, PlotSeries::Style::points);
-            p.series.push_back(line_of("1 - (D/d)^-0.63 (S.V)", 0, PlotSeries::Style::dashed,
-                                       [](double x) { return 1 - std::pow(x, -0.63); }));
-            auto base = (fs::path(dir) / "fig3a_uz_vs_ratio").string();
-            write_plot(p, base);
-            add(base, true);
-        }
-        // Fig. S3: u_c and <u_z>_A over sqrt(gD), with the free-fall centre value 5/4.
-        {
-            auto p =
-                plot_spec("DEM: centre and mean velocities", "D/d", "u / sqrt(gD)", true, false);
-            dem_series(
-                p,
-                [](const DemGroup& g) {
-                    return std::pair{g.uc, g.uc_se};
-                },
-                ", u_c", 1, PlotSeries::Style::points);
-            dem_series(
-                p,
-                [](const DemGroup& g) {
-                    return std::pair{g.uz, g.uz_se};
-                },
-                ", <u_z>_A", 1 + static_cast<int>(grains.size()), PlotSeries::Style::points);
-            p.series.push_back(line_of("u_c = (5/4) sqrt(gD) (free fall)", 0,
-                                       PlotSeries::Style::dashed, [](double) { return 1.25; }));
-            auto base = (fs::path(dir) / "figS3_uc_uz_vs_ratio").string();
-            write_plot(p, base);
-            add(base, true);
-        }
     }
-    // Fig. S4: <phi>_A from the DEM's fields beside the experiments' by mass conservation.
-    {
-        auto p = plot_spec("<phi>_A: DEM and experiments", "D/d", "<phi>_A", true, false);
-        dem_series(
-            p,
-            [](const DemGroup& g) {
-                return std::pair{g.phi, g.phi_se};
-            },
-            " (DEM fields)", 1, PlotSeries::Style::points);
-        PlotSeries exp;
-        exp.label = "experiments (mass conservation)";
-        exp.color = 1 + static_cast<int>(grains.size());
-        exp.style = PlotSeries::Style::points;
-        for (const auto& g : r.groups) {
-            if (is_dem_group(dem, g)) continue;
-            exp.x.push_back(g.ratio());
-            exp.y.push_back(g.phi_A);
-            exp.y_lo.push_back(g.phi_A - g.phi_A_se);
-            exp.y_hi.push_back(g.phi_A + g.phi_A_se);
-        }
-        if (!exp.x.empty()) p.series.push_back(exp);
-        p.series.push_back(line_of(fmt::format("phi_ff = {:.3f}", r.phi_ff.value), 0,
-                                   PlotSeries::Style::dashed,
-                                   [&](double) { return r.phi_ff.value; }));
-        if (p.series.size() > 1) {
-            auto base = (fs::path(dir) / "figS4_phi_vs_ratio").string();
-            write_plot(p, base);
-            add(base, true);
-        }
-    }
-    // Figs. 4 and S7: F vs D/d with the laws (fitted solid, published dashed). Fig. 4: the
-    // exponential and Beverloo; Fig. S7: every law, experiments and simulations apart.
-    analysis::FluxPoint ref{0, 1e-3, r.groups.front().rho_kg_m3, r.phi_b, 0, 0};
-    auto law_line = [&](analysis::Law law, const std::vector<double>& params,
-                        const std::string& label, int color, PlotSeries::Style style) {
-        return line_of(label, color, style, [&, law](double x) {
+    // A flux law's F over the campaign's range of D/d, for its first group's grain.
+    PlotSeries law_line(analysis::Law law, const std::vector<double>& params,
+                        const std::string& label, int color, PlotSeries::Style style) const {
+        const analysis::FluxPoint ref{0, 1e-3, r_.groups.front().rho_kg_m3, r_.phi_b, 0, 0};
+        return line_of(label, color, style, [&](double x) {
             auto at = ref;
             at.D_m = x * at.d_m;
-            return analysis::law_F(law, params, at, r.phi_ff.value);
+            return analysis::law_F(law, params, at, r_.phi_ff.value);
         });
-    };
-    for (bool all_laws : {false, true}) {
-        auto p = plot_spec("F = Q / Q_ff", "D/d", "F", true, false);
-        for (bool simulated : {false, true}) {
-            PlotSeries pts;
-            pts.label = simulated ? "simulations" : "experiments";
-            pts.color = simulated ? 2 : 1;
-            pts.style = PlotSeries::Style::points;
-            for (const auto& g : r.groups) {
-                if (is_dem_group(dem, g) != simulated) continue;
-                pts.x.push_back(g.ratio());
-                pts.y.push_back(g.F);
-                pts.y_lo.push_back(g.F - g.F_se);
-                pts.y_hi.push_back(g.F + g.F_se);
-            }
-            if (!pts.x.empty()) p.series.push_back(pts);
-        }
-        int color = 3;
-        for (const auto& f : r.fits) {
-            if (!f.ok) continue;
-            if (!all_laws && f.law != analysis::Law::exponential &&
-                f.law != analysis::Law::beverloo)
-                continue;
-            p.series.push_back(law_line(f.law, f.params,
-                                        fmt::format("{}, fitted (RMSE {:.3f})", f.name, f.rmse),
-                                        color++, PlotSeries::Style::line));
-        }
-        int pub_color = 7;
-        for (const auto& pub : r.published) {
-            if (!all_laws && pub.law != analysis::Law::exponential &&
-                pub.law != analysis::Law::beverloo)
-                continue;
-            p.series.push_back(law_line(
-                pub.law, pub.params, fmt::format("{}, published (RMSE {:.3f})", pub.name, pub.rmse),
-                pub.law == analysis::Law::exponential ? 0 : pub_color++,
-                PlotSeries::Style::dashed));
-        }
-        auto base = (fs::path(dir) / (all_laws ? "figS7_F_vs_ratio" : "fig4_F_vs_ratio")).string();
-        write_plot(p, base);
-        add(base, true);
     }
-    // The table of fitted parameters beside the published ones (Markdown and CSV).
-    {
-        std::string md =
-            "| law | parameter | fitted | ± se | published | RMSE of F (fitted) | RMSE of F "
-            "(published) |\n"
-            "|---|---|---|---|---|---|---|\n";
-        std::string csv = "law,parameter,fitted,se,published,rmse_F_fitted,rmse_F_published\n";
-        for (const auto& f : r.fits) {
-            const auto& info = analysis::law_info(f.law);
-            const analysis::CampaignResult::Published* pub = nullptr;
-            for (const auto& p : r.published)
-                if (p.law == f.law) pub = &p;
-            for (std::size_t i = 0; i < info.params.size(); ++i) {
-                std::string fitted =
-                    f.ok && i < f.params.size() ? fmt::format("{:.4g}", f.params[i]) : "-";
-                std::string se = f.ok && i < f.se.size() ? fmt::format("{:.2g}", f.se[i]) : "-";
-                std::string pv = pub ? fmt::format("{:g}", pub->params[i]) : "-";
-                std::string rf = f.ok ? fmt::format("{:.4f}", f.rmse) : "-";
-                std::string rp = pub ? fmt::format("{:.4f}", pub->rmse) : "-";
-                md += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", f.name, info.params[i],
-                                  fitted, se, pv, rf, rp);
-                csv += fmt::format("{},{},{},{},{},{},{}\n", f.name, info.params[i],
-                                   fitted == "-" ? "" : fitted, se == "-" ? "" : se,
-                                   pv == "-" ? "" : pv, rf == "-" ? "" : rf, rp == "-" ? "" : rp);
+
+    db::Database& db_;
+    const pipeline::CampaignRun& run_;
+    const analysis::CampaignResult& r_;
+    std::string dir_;
+    ReportFiles out_;
+    std::vector<std::string> grains_;
+    std::vector<DemGroup> dem_;
+    double xmin_ = 1e9, xmax_ = 0;
+};
+
+void ReportWriter::trial_figures() {
+    for (const auto& a : run_.trials) {
+        if (!a.flux.ok) continue;
+        auto s = db::load_samples(db_, a.trial.id);
+        PlotSeries all, win, fit;
+        all.label = "M(t)";
+        all.color = 7;
+        win.label = fmt::format("{} window", analysis::to_string(a.flux.rule));
+        win.color = 1;
+        win.style = PlotSeries::Style::points;
+        fit.label = fmt::format("Q = {} kg/s", value_with_error(a.flux.Q_kg_s, a.flux.Q_se_kg_s));
+        fit.color = 2;
+        // The window's flowing segments, each with the analysis's line: a stop in the window is
+        // a gap, without window points or line.
+        const auto& segs = a.flux.segments;
+        for (std::size_t i = 0; i < s.t_s.size(); ++i) {
+            double kg = pipeline::sample_grams(s.value[i], s.unit(i), a.trial.id,
+                                               static_cast<std::int64_t>(i)) /
+                        1000.0;
+            all.x.push_back(s.t_s[i]);
+            all.y.push_back(kg);
+            if (std::any_of(segs.begin(), segs.end(), [&](const auto& g) {
+                    return s.t_s[i] >= g.t0_s && s.t_s[i] <= g.t1_s;
+                })) {
+                win.x.push_back(s.t_s[i]);
+                win.y.push_back(kg);
             }
         }
-        md += fmt::format("\nphi_ff = {:.4f} ± {:.4f} ({})", r.phi_ff.value, r.phi_ff.se,
-                          r.phi_ff.method);
-        if (r.phi_ff.large_D)
-            md += fmt::format(
-                "; from D/d > threshold: {:.4f} (RMSE {:.4f}, {} groups), biased low by about "
-                "{:.4f} "
-                "under F = 1 - exp(-D/{:.3g}d)",
-                r.phi_ff.large_D->value, r.phi_ff.large_D->rmse, r.phi_ff.large_D->groups,
-                r.phi_ff.large_D->bias, r.phi_ff.large_D->bias_n);
-        if (r.phi_ff.joint && r.phi_ff.joint->ok)
-            md += fmt::format("; joint fit: phi_ff = {:.4f} ± {:.4f}, n = {:.3g} ± {:.2g}",
-                              r.phi_ff.joint->phi_ff, r.phi_ff.joint->phi_ff_se, r.phi_ff.joint->n,
-                              r.phi_ff.joint->n_se);
+        std::vector<PlotSeries> series{all, win};
+        for (const auto& g : segs) {
+            PlotSeries line = fit;
+            if (series.size() > 2) line.label.clear();  // one legend entry
+            for (double t : {g.t0_s, g.t1_s}) {
+                line.x.push_back(t);
+                line.y.push_back(g.intercept_kg + a.flux.Q_kg_s * t);
+            }
+            series.push_back(line);
+        }
+        auto p = plot_spec(fmt::format("trial {} ({}, {})", a.trial.id,
+                                       a.trial.grain.empty() ? "-" : a.trial.grain,
+                                       a.trial.aperture.empty() ? "-" : a.trial.aperture),
+                           "t (s)", "M (kg)", false, false);
+        p.series = series;
+        figure(p, fmt::format("trial-{}", a.trial.id));
+    }
+}
+
+void ReportWriter::campaign_figures() {
+    for (const auto& g : r_.groups)
+        if (std::find(grains_.begin(), grains_.end(), g.grain) == grains_.end())
+            grains_.push_back(g.grain);
+    for (const auto& g : r_.groups)
+        xmin_ = std::min(xmin_, g.ratio()), xmax_ = std::max(xmax_, g.ratio());
+    // The DEM's aperture fields, group by group (the simulated trials' records).
+    dem_ = dem_groups(db_, r_);
+    fig2_flux_vs_D();
+    fig3c_phi_vs_ratio();
+    if (!dem_.empty()) {
+        fig3a_uz_vs_ratio();
+        figS3_uc_uz_vs_ratio();
+    }
+    figS4_phi_vs_ratio();
+    fig_F_vs_ratio(false);
+    fig_F_vs_ratio(true);
+    parameter_table();
+}
+
+// Fig. 2: Q vs D for every grain, with Q_ff, and an inset of one trial's M(t).
+void ReportWriter::fig2_flux_vs_D() {
+    auto p = plot_spec("Mass flux", "D (mm)", "Q (kg/s)", true, true);
+    double Dmin = 1e9, Dmax = 0, rho = 0;
+    per_grain(
+        p, [](const analysis::Group& g) { return g.D_m * 1000; },
+        [](const analysis::Group& g) {
+            return std::pair{g.Q_mean, g.Q_se};
+        });
+    for (const auto& g : r_.groups) {
+        Dmin = std::min(Dmin, g.D_m);
+        Dmax = std::max(Dmax, g.D_m);
+        rho += g.rho_kg_m3;
+    }
+    rho /= static_cast<double>(r_.groups.size());
+    PlotSeries ff;
+    ff.label = fmt::format("Q_ff, phi_ff = {:.3f}", r_.phi_ff.value);
+    ff.color = 0;
+    for (double D : logspace(Dmin, Dmax, 50)) {
+        ff.x.push_back(D * 1000);
+        ff.y.push_back(analysis::free_fall_flux_kg_s(D, rho, r_.phi_ff.value));
+    }
+    p.series.push_back(ff);
+    // The inset: M(t) of the trial nearest D = 20 mm, its window's line over it.
+    const pipeline::TrialAnalysis* pick = nullptr;
+    for (const auto& a : run_.trials)
+        if (a.flux.ok && a.trial.D_mm &&
+            (!pick || std::abs(*a.trial.D_mm - 20) < std::abs(*pick->trial.D_mm - 20)))
+            pick = &a;
+    if (pick) {
+        auto smp = db::load_samples(db_, pick->trial.id);
+        PlotSeries m, fit;
+        m.color = 7;
+        for (std::size_t i = 0; i < smp.t_s.size();
+             i += std::max<std::size_t>(1, smp.t_s.size() / 400)) {
+            m.x.push_back(smp.t_s[i]);
+            m.y.push_back(pipeline::sample_grams(smp.value[i], smp.unit(i), pick->trial.id,
+                                                 static_cast<std::int64_t>(i)) /
+                          1000.0);
+        }
+        fit.color = 2;
+        for (const auto& g : pick->flux.segments)
+            for (double t : {g.t0_s, g.t1_s}) {
+                fit.x.push_back(t);
+                fit.y.push_back(g.intercept_kg + pick->flux.Q_kg_s * t);
+            }
+        p.inset = {m, fit};
+        p.inset_xlabel = "t (s)";
+        p.inset_ylabel = fmt::format("M (kg), D = {:g} mm", *pick->trial.D_mm);
+    }
+    figure(p, "fig2_flux_vs_D");
+}
+
+// Fig. 3c: <phi>_A vs D/d, with phi_ff.
+void ReportWriter::fig3c_phi_vs_ratio() {
+    auto p = plot_spec("<phi>_A = Q / (A rho_g sqrt(gD))", "D/d", "<phi>_A", true, false);
+    per_grain(
+        p, [](const analysis::Group& g) { return g.ratio(); },
+        [](const analysis::Group& g) {
+            return std::pair{g.phi_A, g.phi_A_se};
+        });
+    PlotSeries ff;
+    ff.label = fmt::format("phi_ff = {:.3f}", r_.phi_ff.value);
+    ff.color = 0;
+    ff.style = PlotSeries::Style::dashed;
+    ff.x = {xmin_, xmax_};
+    ff.y = {r_.phi_ff.value, r_.phi_ff.value};
+    p.series.push_back(ff);
+    figure(p, "fig3c_phi_vs_ratio");
+}
+
+// Fig. 3a: <u_z>_A / sqrt(gD) from the DEM, with 1 - (D/d)^beta (S.V, beta = -0.63).
+void ReportWriter::fig3a_uz_vs_ratio() {
+    auto p =
+        plot_spec("DEM: mean velocity at the aperture", "D/d", "<u_z>_A / sqrt(gD)", true, false);
+    dem_series(
+        p,
+        [](const DemGroup& g) {
+            return std::pair{g.uz, g.uz_se};
+        },
+        "", 1, PlotSeries::Style::points);
+    p.series.push_back(line_of("1 - (D/d)^-0.63 (S.V)", 0, PlotSeries::Style::dashed,
+                               [](double x) { return 1 - std::pow(x, -0.63); }));
+    figure(p, "fig3a_uz_vs_ratio");
+}
+
+// Fig. S3: u_c and <u_z>_A over sqrt(gD), with the free-fall centre value 5/4.
+void ReportWriter::figS3_uc_uz_vs_ratio() {
+    auto p = plot_spec("DEM: centre and mean velocities", "D/d", "u / sqrt(gD)", true, false);
+    dem_series(
+        p,
+        [](const DemGroup& g) {
+            return std::pair{g.uc, g.uc_se};
+        },
+        ", u_c", 1, PlotSeries::Style::points);
+    dem_series(
+        p,
+        [](const DemGroup& g) {
+            return std::pair{g.uz, g.uz_se};
+        },
+        ", <u_z>_A", 1 + static_cast<int>(grains_.size()), PlotSeries::Style::points);
+    p.series.push_back(line_of("u_c = (5/4) sqrt(gD) (free fall)", 0, PlotSeries::Style::dashed,
+                               [](double) { return 1.25; }));
+    figure(p, "figS3_uc_uz_vs_ratio");
+}
+
+// Fig. S4: <phi>_A from the DEM's fields beside the experiments' by mass conservation.
+void ReportWriter::figS4_phi_vs_ratio() {
+    auto p = plot_spec("<phi>_A: DEM and experiments", "D/d", "<phi>_A", true, false);
+    dem_series(
+        p,
+        [](const DemGroup& g) {
+            return std::pair{g.phi, g.phi_se};
+        },
+        " (DEM fields)", 1, PlotSeries::Style::points);
+    PlotSeries exp;
+    exp.label = "experiments (mass conservation)";
+    exp.color = 1 + static_cast<int>(grains_.size());
+    exp.style = PlotSeries::Style::points;
+    for (const auto& g : r_.groups) {
+        if (is_dem_group(dem_, g)) continue;
+        exp.x.push_back(g.ratio());
+        exp.y.push_back(g.phi_A);
+        exp.y_lo.push_back(g.phi_A - g.phi_A_se);
+        exp.y_hi.push_back(g.phi_A + g.phi_A_se);
+    }
+    if (!exp.x.empty()) p.series.push_back(exp);
+    p.series.push_back(line_of(fmt::format("phi_ff = {:.3f}", r_.phi_ff.value), 0,
+                               PlotSeries::Style::dashed, [&](double) { return r_.phi_ff.value; }));
+    if (p.series.size() > 1) figure(p, "figS4_phi_vs_ratio");
+}
+
+// Figs. 4 and S7: F vs D/d with the laws (fitted solid, published dashed). Fig. 4: the
+// exponential and Beverloo; Fig. S7: every law, experiments and simulations apart.
+void ReportWriter::fig_F_vs_ratio(bool all_laws) {
+    auto p = plot_spec("F = Q / Q_ff", "D/d", "F", true, false);
+    for (bool simulated : {false, true}) {
+        PlotSeries pts;
+        pts.label = simulated ? "simulations" : "experiments";
+        pts.color = simulated ? 2 : 1;
+        pts.style = PlotSeries::Style::points;
+        for (const auto& g : r_.groups) {
+            if (is_dem_group(dem_, g) != simulated) continue;
+            pts.x.push_back(g.ratio());
+            pts.y.push_back(g.F);
+            pts.y_lo.push_back(g.F - g.F_se);
+            pts.y_hi.push_back(g.F + g.F_se);
+        }
+        if (!pts.x.empty()) p.series.push_back(pts);
+    }
+    int color = 3;
+    for (const auto& f : r_.fits) {
+        if (!f.ok) continue;
+        if (!all_laws && f.law != analysis::Law::exponential && f.law != analysis::Law::beverloo)
+            continue;
+        p.series.push_back(law_line(f.law, f.params,
+                                    fmt::format("{}, fitted (RMSE {:.3f})", f.name, f.rmse),
+                                    color++, PlotSeries::Style::line));
+    }
+    int pub_color = 7;
+    for (const auto& pub : r_.published) {
+        if (!all_laws && pub.law != analysis::Law::exponential &&
+            pub.law != analysis::Law::beverloo)
+            continue;
+        p.series.push_back(law_line(
+            pub.law, pub.params, fmt::format("{}, published (RMSE {:.3f})", pub.name, pub.rmse),
+            pub.law == analysis::Law::exponential ? 0 : pub_color++, PlotSeries::Style::dashed));
+    }
+    figure(p, all_laws ? "figS7_F_vs_ratio" : "fig4_F_vs_ratio");
+}
+
+// The table of fitted parameters beside the published ones (Markdown and CSV).
+void ReportWriter::parameter_table() {
+    std::string md =
+        "| law | parameter | fitted | ± se | published | RMSE of F (fitted) | RMSE of F "
+        "(published) |\n"
+        "|---|---|---|---|---|---|---|\n";
+    std::string csv = "law,parameter,fitted,se,published,rmse_F_fitted,rmse_F_published\n";
+    for (const auto& f : r_.fits) {
+        const auto& info = analysis::law_info(f.law);
+        const analysis::CampaignResult::Published* pub = nullptr;
+        for (const auto& p : r_.published)
+            if (p.law == f.law) pub = &p;
+        for (std::size_t i = 0; i < info.params.size(); ++i) {
+            std::string fitted =
+                f.ok && i < f.params.size() ? fmt::format("{:.4g}", f.params[i]) : "-";
+            std::string se = f.ok && i < f.se.size() ? fmt::format("{:.2g}", f.se[i]) : "-";
+            std::string pv = pub ? fmt::format("{:g}", pub->params[i]) : "-";
+            std::string rf = f.ok ? fmt::format("{:.4f}", f.rmse) : "-";
+            std::string rp = pub ? fmt::format("{:.4f}", pub->rmse) : "-";
+            md += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", f.name, info.params[i],
+                              fitted, se, pv, rf, rp);
+            csv += fmt::format("{},{},{},{},{},{},{}\n", f.name, info.params[i],
+                               fitted == "-" ? "" : fitted, se == "-" ? "" : se,
+                               pv == "-" ? "" : pv, rf == "-" ? "" : rf, rp == "-" ? "" : rp);
+        }
+    }
+    md += fmt::format("\nphi_ff = {:.4f} ± {:.4f} ({})", r_.phi_ff.value, r_.phi_ff.se,
+                      r_.phi_ff.method);
+    if (r_.phi_ff.large_D)
         md += fmt::format(
-            ".\n\nSaturation against Q_ff: Beverloo (C = 0.58) at 4 C phi_b / (pi phi_ff) = "
-            "{:.3f}, "
-            "Benyamine (C' = 0.75) at C' phi_b / phi_ff = {:.3f}, for phi_b = {:.3f}.\n",
-            r.beverloo_saturation, r.benyamine_saturation, r.phi_b);
-        for (auto [name, text] :
-             {std::pair{"parameters.md", &md}, std::pair{"parameters.csv", &csv}}) {
-            auto path = (fs::path(dir) / name).string();
-            std::ofstream f(path);
-            f << *text;
-            if (!f) throw std::runtime_error(fmt::format("cannot write {}", path));
-            add(path, false);
-        }
-    }
-    return out;
+            "; from D/d > threshold: {:.4f} (RMSE {:.4f}, {} groups), biased low by about "
+            "{:.4f} "
+            "under F = 1 - exp(-D/{:.3g}d)",
+            r_.phi_ff.large_D->value, r_.phi_ff.large_D->rmse, r_.phi_ff.large_D->groups,
+            r_.phi_ff.large_D->bias, r_.phi_ff.large_D->bias_n);
+    if (r_.phi_ff.joint && r_.phi_ff.joint->ok)
+        md += fmt::format("; joint fit: phi_ff = {:.4f} ± {:.4f}, n = {:.3g} ± {:.2g}",
+                          r_.phi_ff.joint->phi_ff, r_.phi_ff.joint->phi_ff_se, r_.phi_ff.joint->n,
+                          r_.phi_ff.joint->n_se);
+    md += fmt::format(
+        ".\n\nSaturation against Q_ff: Beverloo (C = 0.58) at 4 C phi_b / (pi phi_ff) = "
+        "{:.3f}, "
+        "Benyamine (C' = 0.75) at C' phi_b / phi_ff = {:.3f}, for phi_b = {:.3f}.\n",
+        r_.beverloo_saturation, r_.benyamine_saturation, r_.phi_b);
+    table("parameters.md", md);
+    table("parameters.csv", csv);
+}
+
+}  // namespace
+
+ReportFiles write_report(db::Database& db, const pipeline::CampaignRun& run, const std::string& dir,
+                         bool per_trial) {
+    std::error_code ec;
+    fs::create_directories(dir, ec);
+    if (ec) throw std::runtime_error(fmt::format("cannot create {}: {}", dir, ec.message()));
+    ReportWriter w(db, run, dir);
+    if (per_trial) w.trial_figures();
+    if (run.result.ok && !run.result.groups.empty()) w.campaign_figures();
+    return std::move(w).files();
 }
 
 }  // namespace siloflux::report
