@@ -101,33 +101,497 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
     });
 }
 
+namespace {
+
+// The settings a trial is recorded with, as its row stores them.
+std::string settings_json(const AcquireOptions& opt, const daq::BalanceInfo& balance) {
+    nlohmann::json settings = {
+        {"port", opt.serial.port},
+        {"baud", opt.serial.baud},
+        {"format", opt.serial.line_format()},
+        {"mode", daq::to_string(opt.balance.mode)},
+        {"poll_period_ms", opt.balance.poll_period.count()},
+        {"tare", opt.balance.tare},
+        {"until_drained", opt.until_drained},
+        {"duration_s", opt.duration_s ? nlohmann::json(*opt.duration_s) : nlohmann::json(nullptr)},
+        {"balance_model", model_from_version(balance.version)},
+        {"balance_serial", balance.serial},
+        {"balance_version", balance.version},
+        {"unit", balance.unit},
+        {"filter_level", nullptr},  // not readable over the interface; set in the balance menu
+    };
+    return settings.dump();
+}
+
+// The link the driver talks through (the port, wrapped by the capture when there is one) and
+// the balance on it, set up. Nothing is written before set-up succeeds: a failed one leaves no
+// capture behind.
+struct Link {
+    std::optional<CaptureFile> capture;
+    std::optional<CapturingStream> capturing;
+    daq::ByteStream* stream = nullptr;
+    std::unique_ptr<daq::ByteStream> reopened;  // the port opened again after a disconnect
+
+    Link(daq::ByteStream& port, const AcquireOptions& opt) {
+        if (!opt.capture_path.empty()) {
+            capture.emplace(opt.capture_path, fmt::format("port={} format={} mode={}",
+                                                          opt.serial.port, opt.serial.line_format(),
+                                                          daq::to_string(opt.balance.mode)));
+            capturing.emplace(port, *capture);
+        }
+        // After a reconnect the capture is rebound to the port opened again; every time comes
+        // from this stream's clock.
+        stream = capturing ? static_cast<daq::ByteStream*>(&*capturing) : &port;
+    }
+
+    Link(const Link&) = delete;
+    Link& operator=(const Link&) = delete;
+    ~Link() = default;
+
+    daq::BalanceInfo set_up(daq::OhausBalance& balance, const AcquireOptions& opt) {
+        try {
+            return balance.set_up();
+        } catch (...) {
+            if (capture) {  // nothing half-written: no trial, no capture
+                capture.reset();
+                std::error_code ec;
+                std::filesystem::remove(opt.capture_path, ec);
+            }
+            throw;
+        }
+    }
+};
+
+// One trial being recorded: the loop that reads the balance, stores its lines, follows the keys,
+// the live line, the stream's stalls and the end of flow, reconnects a balance that went away,
+// and at the end closes the trial with its status. Holds what the loop's steps share; the
+// trial's writer and queue are opened by record_from, which owns them.
+class Recording {
+  public:
+    Recording(const AcquireOptions& opt, const std::atomic<bool>& interrupt, const Reopen& reopen,
+              Link& link, daq::OhausBalance& balance, db::TrialWriter& writer,
+              QueuedTrialWriter& queue, const db::TrialStart& start,
+              std::vector<db::EventRecord> parent_events, AcquireResult& res)
+        : opt_(opt),
+          interrupt_(interrupt),
+          reopen_(reopen),
+          link_(link),
+          balance_(balance),
+          writer_(writer),
+          queue_(queue),
+          start_(start),
+          parent_events_(std::move(parent_events)),
+          res_(res),
+          keys_(opt.interactive ? &keys_holder_ : nullptr),
+          live_(opt.live_line),
+          drain_(start.fill_kg, opt.clog_wait_s),
+          t0_(link.stream->now()),
+          end_(opt.duration_s ? t0_ + std::chrono::duration_cast<daq::Clock::duration>(
+                                          std::chrono::duration<double>(*opt.duration_s))
+                              : daq::Clock::time_point::max()),
+          recorder_(queue, db::unix_now_s(), res.balance.unit) {
+        res_.status.clear();
+    }
+
+    // Records until the trial ends; a failure ends it as failed, with the reason.
+    void run();
+    // Commits what is queued and closes the trial with its status and the events it needs.
+    void finish();
+
+  private:
+    double since_t0(daq::Clock::time_point t) const {
+        return std::chrono::duration<double>(t - t0_).count();
+    }
+    void begin();
+    void poll_keys();
+    void step();
+    void show_live(double el);
+    void watch_line(double t_s);
+    void watch_stall(double now_s);
+    void take(std::vector<daq::ReceivedLine> lines);
+    void tell_waits();
+    void reconnect(const std::string& why);
+    bool ended_while_away(double t_gone, const std::string& why, const std::string& last_error);
+
+    const AcquireOptions& opt_;
+    const std::atomic<bool>& interrupt_;
+    const Reopen& reopen_;
+    Link& link_;
+    daq::OhausBalance& balance_;
+    db::TrialWriter& writer_;
+    QueuedTrialWriter& queue_;
+    const db::TrialStart& start_;
+    std::vector<db::EventRecord> parent_events_;
+    AcquireResult& res_;
+    db::LockWaits waits_told_;
+
+    KeyReader keys_holder_;
+    KeyReader* keys_;
+    LiveLine live_;
+    analysis::RunningFlux flux_;
+    analysis::DrainDetector drain_;
+    std::string note_;
+    bool typing_note_ = false;
+    double last_mass_g_ = 0;
+
+    daq::Clock::time_point t0_;
+    daq::Clock::time_point end_;
+    std::uint64_t invalid_seen_ = 0;
+    LineRecorder recorder_;
+    // The stream's cadence, from its first lines, and its stalls (see AcquireResult).
+    std::vector<double> first_gaps_;
+    double interval_s_ = 0, last_line_s_ = -1, stalled_since_ = -1, last_cp_s_ = -1;
+};
+
+void Recording::watch_line(double t_s) {
+    // (The median of the first gaps, known from the 5th, kept from the 10th on: before anything
+    // can have disturbed the stream.)
+    if (last_line_s_ >= 0 && first_gaps_.size() < 10 && t_s > last_line_s_) {
+        first_gaps_.push_back(t_s - last_line_s_);
+        if (first_gaps_.size() >= 5) {
+            auto g = first_gaps_;
+            const auto mid = g.begin() + static_cast<std::ptrdiff_t>(g.size() / 2);
+            std::nth_element(g.begin(), mid, g.end());
+            interval_s_ = *mid;
+        }
+    }
+    if (stalled_since_ >= 0) {
+        queue_.add_event(t_s, "stream_resumed",
+                         fmt::format("after {:.1f} s without a line", t_s - stalled_since_));
+        ++res_.events;
+        live_.finish();
+        if (opt_.live_line)
+            fmt::print(stderr, "the balance prints again after {:.1f} s\n", t_s - stalled_since_);
+        stalled_since_ = -1;
+    }
+    last_line_s_ = t_s;
+}
+
+void Recording::watch_stall(double now_s) {
+    if (interval_s_ <= 0 || last_line_s_ < 0 || now_s - last_line_s_ <= 3 * interval_s_) return;
+    const bool continuous = opt_.balance.mode == daq::AcquisitionMode::continuous;
+    if (stalled_since_ < 0) {
+        stalled_since_ = last_line_s_;
+        ++res_.stalls;
+        queue_.add_event(
+            now_s, "stream_stalled",
+            fmt::format("no line for {:.1f} s (3 of its {:.3g} s intervals) while "
+                        "connected; {}",
+                        now_s - last_line_s_, interval_s_,
+                        continuous ? "continuous print (CP) sent again" : "polling goes on"));
+        ++res_.events;
+        live_.finish();
+        if (opt_.live_line)
+            fmt::print(stderr,
+                       "the balance stopped printing at {:.1f} s (no line for {:.1f} s): "
+                       "{}\n",
+                       last_line_s_, now_s - last_line_s_,
+                       continuous ? "asking it again (CP)" : "polling on");
+    }
+    if (continuous && (last_cp_s_ < 0 || now_s - last_cp_s_ >= 1.0)) {
+        balance_.start();  // CP again, at most once a second
+        last_cp_s_ = now_s;
+    }
+}
+
+// The lines of one read, stored and followed by the live view and the end-of-flow rule.
+void Recording::take(std::vector<daq::ReceivedLine> lines) {
+    for (auto& line : lines) {
+        double t_s = since_t0(line.t);
+        watch_line(t_s);
+        auto g = recorder_.record(t_s, line.bytes, line.parsed);
+        if (!g) continue;
+        last_mass_g_ = *g;
+        flux_.add(t_s, *g);
+        if (!opt_.until_drained) continue;
+        auto v = drain_.add(t_s, *g);
+        if (v.event) {
+            queue_.add_event(t_s, v.event->first, v.event->second);
+            ++res_.events;
+            live_.finish();
+            if (opt_.live_line) fmt::print(stderr, "{}: {}\n", v.event->first, v.event->second);
+        }
+        if (v.end && res_.status.empty()) {
+            res_.status = "complete";
+            res_.reason = v.reason;
+        }
+    }
+    if (balance_.invalid_frames() > invalid_seen_) {
+        recorder_.add_invalid(balance_.invalid_frames() - invalid_seen_);
+        invalid_seen_ = balance_.invalid_frames();
+    }
+}
+
+// A commit that waited for another process's lock is said once per wait, never silently.
+void Recording::tell_waits() {
+    auto w = queue_.lock_waits();
+    if (w.count == waits_told_.count) return;
+    waits_told_ = w;
+    live_.finish();
+    fmt::print(stderr,
+               "the database is locked by another process: {} commit{} waited so far "
+               "(longest {:.1f} s); the lines wait in memory, none is lost\n",
+               w.count, w.count == 1 ? "" : "s", w.longest_s);
+}
+
+// While the balance is away: whether the trial ends (Ctrl-C, q, the duration, --give-up-after),
+// with its status and reason set.
+bool Recording::ended_while_away(double t_gone, const std::string& why,
+                                 const std::string& last_error) {
+    if (interrupt_.load()) {
+        res_.status = "aborted";
+        res_.reason = fmt::format("{} while the balance was disconnected ({})",
+                                  opt_.interrupt_reason(), last_error);
+        return true;
+    }
+    if (keys_)
+        while (auto k = keys_->poll_key())
+            if (*k == 'q') {
+                res_.status = "complete";
+                res_.reason = "ended by the operator while the balance was disconnected";
+            }
+    if (!res_.status.empty()) return true;
+    daq::ByteStream* link = link_.stream;
+    if (link->now() >= end_) {
+        res_.status = "complete";
+        res_.reason =
+            fmt::format("the duration of {:g} s was reached while the balance was disconnected",
+                        *opt_.duration_s);
+        return true;
+    }
+    if (since_t0(link->now()) - t_gone >= opt_.give_up_after_s) {
+        res_.status = "interrupted";
+        res_.reason = fmt::format(
+            "the balance was disconnected for {:.0f} s, longer than --give-up-after "
+            "{:g} s ({}); the {} samples before it are kept",
+            since_t0(link->now()) - t_gone, opt_.give_up_after_s,
+            last_error.empty() ? why : last_error, recorder_.samples);
+        return true;
+    }
+    return false;
+}
+
+// The device went away. Record the gap, then open the port again by its path with backoff until
+// it answers as the same balance, the duration is over or the operator ends the trial; then
+// restore the acquisition mode.
+void Recording::reconnect(const std::string& why) {
+    daq::ByteStream* link = link_.stream;
+    const double t_gone = since_t0(link->now());
+    queue_.add_event(t_gone, "disconnected", why);
+    queue_.commit_soon();
+    ++res_.events;
+    ++res_.gaps;
+    live_.finish();
+    if (opt_.live_line)
+        fmt::print(stderr, "the balance went away at {:.1f} s ({}): opening {} again ...\n", t_gone,
+                   why, opt_.serial.port);
+    auto delay = 250ms;
+    std::string last_error;
+    while (!ended_while_away(t_gone, why, last_error)) {
+        try {
+            auto fresh = reopen_();
+            if (link_.capturing) link_.capturing->rebind(*fresh);
+            balance_.rebind(link_.capturing ? static_cast<daq::ByteStream&>(*link_.capturing)
+                                            : *fresh);
+            link_.reopened = std::move(fresh);
+            auto info = balance_.set_up();
+            if (info.serial != res_.balance.serial) {
+                res_.status = "failed";
+                res_.reason = fmt::format(
+                    "after the disconnect a different balance answered (serial '{}', not '{}')",
+                    info.serial, res_.balance.serial);
+                return;
+            }
+            balance_.start();
+            double t_back = since_t0(link->now());
+            queue_.add_event(t_back, "reconnected", fmt::format("after {:.1f} s", t_back - t_gone));
+            ++res_.events;
+            if (opt_.live_line)
+                fmt::print(stderr, "the balance is back after {:.1f} s\n", t_back - t_gone);
+            return;
+        } catch (const std::exception& x) {
+            last_error = x.what();
+        }
+        // On the link's clock: a device sleeps, an in-memory stream moves its simulated clock.
+        for (auto waited = 0ms; waited < delay && !interrupt_.load(); waited += 50ms)
+            link->idle(50ms);
+        delay = std::min<std::chrono::milliseconds>(2 * delay, 1000ms);
+    }
+}
+
+// The trial's first events: the capture's trial, the recording's start, the source's events,
+// the tare, and a replayed trial's own events.
+void Recording::begin() {
+    if (link_.capturing) {  // the capture names its trial: a reparse checks it
+        link_.capture->event(link_.capturing->since(t0_), "trial " + res_.uid);
+        link_.capture->event(link_.capturing->since(t0_), "recording_started");
+    }
+    balance_.start();
+    queue_.add_event(0.0, "recording_started", daq::to_string(opt_.balance.mode));
+    for (const auto& e : opt_.source_events) queue_.add_event(e.t_s, e.kind, e.note);
+    if (opt_.balance.tare)
+        queue_.add_event(
+            0.0, "tared",
+            res_.balance.tared_g
+                ? fmt::format("{:.2f} g on the pan ({}) was tared before recording{}",
+                              *res_.balance.tared_g,
+                              res_.balance.tared_stable ? "stable" : "not yet stable",
+                              opt_.start.tare_g && *opt_.start.tare_g != *res_.balance.tared_g
+                                  ? fmt::format("; --tare-g said {:.2f} g", *opt_.start.tare_g)
+                                  : "")
+                : std::string("tared before recording; the balance sent no reading of "
+                              "the load before the tare"));
+    if (start_.parent_trial_id && res_.balance.replay)  // the replayed trial's events, too
+        res_.events += copy_trial_events(parent_events_, queue_, res_.balance.replay_speed);
+}
+
+// The operator's keys: o marks the opening, m a note (typed, Enter), q ends the trial.
+void Recording::poll_keys() {
+    while (auto k = keys_->poll_key()) {
+        double now_s = since_t0(link_.stream->now());
+        if (typing_note_) {
+            if (*k == '\n' || *k == '\r') {
+                queue_.add_event(now_s, "mark", note_);
+                ++res_.events;
+                typing_note_ = false;
+            } else if (*k == 27) {
+                typing_note_ = false;
+            } else if (*k == 127 || *k == 8) {
+                if (!note_.empty()) note_.pop_back();
+            } else if (note_.size() < 200) {
+                note_ += *k;
+            }
+        } else if (*k == 'o') {
+            queue_.add_event(now_s, "aperture_opened", "operator's mark");
+            ++res_.events;
+        } else if (*k == 'm') {
+            typing_note_ = true;
+            note_.clear();
+        } else if (*k == 'q') {
+            res_.status = "complete";
+            res_.reason = "ended by the operator";
+        }
+    }
+}
+
+void Recording::show_live(double el) {
+    auto q = flux_.kg_s();
+    std::string text = fmt::format(
+        "{:7.1f} s  {:10.2f} g  {:6} samples  {:5.1f} Hz  Q {}  bad {}", el, last_mass_g_,
+        res_.samples, el >= 1.0 ? static_cast<double>(res_.samples) / el : 0.0,
+        q ? fmt::format("{:.4f} kg/s", *q) : std::string("   -      "), res_.bad_lines);
+    if (typing_note_)
+        text += fmt::format("  note: {}_", note_);
+    else if (keys_ && keys_->active())
+        text += "  [o] opened  [m] mark  [q] end";
+    live_.show(el, text);
+}
+
+// One pass of the loop: keys, a read of up to 100 ms, its lines stored, the clock checked.
+void Recording::step() {
+    if (interrupt_.load()) {
+        res_.status = "aborted";
+        res_.reason = opt_.interrupt_reason();
+        return;
+    }
+    if (keys_) {
+        poll_keys();
+        if (!res_.status.empty()) return;
+    }
+    daq::ByteStream* link = link_.stream;
+    auto until = std::min(end_, link->now() + 100ms);
+    take(balance_.receive(until));
+    res_.samples = recorder_.samples;
+    res_.bad_lines = recorder_.bad_lines;
+    res_.header_lines = recorder_.header_lines;
+    queue_.check();  // the committing thread's failure (a full disk) ends the trial
+    tell_waits();
+    auto now = link->now();
+    double el = since_t0(now);
+    watch_stall(el);
+    if (res_.status.empty() && now >= end_) {
+        res_.status = "complete";
+        res_.reason = fmt::format("the duration of {:g} s was reached", *opt_.duration_s);
+    }
+    show_live(el);
+}
+
+void Recording::run() {
+    try {
+        begin();
+        while (res_.status.empty()) {
+            try {
+                step();
+            } catch (const daq::Disconnected& e) {
+                if (!reopen_) throw;
+                reconnect(e.what());
+            }
+        }
+        // The trial ends (duration, q, the flow ended): the lines that arrived up to now are
+        // read and stored before the stop.
+        if (res_.status == "complete") take(balance_.drain());
+    } catch (const daq::Disconnected& e) {
+        res_.status = "failed";
+        res_.reason = fmt::format("the balance went away: {}", e.what());
+    } catch (const std::exception& e) {
+        res_.status = "failed";
+        res_.reason = e.what();
+    }
+}
+
+void Recording::finish() {
+    live_.finish();
+    balance_.stop();
+    try {
+        queue_.close();  // every row queued is committed (or the failure that stopped it is here)
+    } catch (const std::exception& e) {
+        if (res_.status != "failed") {
+            res_.status = "failed";
+            res_.reason = e.what();
+        }
+    }
+    tell_waits();
+    res_.samples = writer_.disk_full() ? writer_.samples_committed() : recorder_.samples;
+    res_.bad_lines = recorder_.bad_lines;
+    res_.header_lines = recorder_.header_lines;
+    res_.events += recorder_.events;
+    if (link_.capture) link_.capture->flush();
+    res_.recording_s = since_t0(link_.stream->now());
+    res_.rate_hz =
+        res_.recording_s > 0 ? static_cast<double>(res_.samples) / res_.recording_s : 0.0;
+    res_.lock_waits = waits_told_;
+    if (interval_s_ > 0) {
+        res_.expected_hz = 1.0 / interval_s_;
+        res_.rate_low = res_.rate_hz < 0.9 * res_.expected_hz;
+        if (res_.rate_low)
+            writer_.add_event(
+                res_.recording_s, "rate_low",
+                fmt::format("{:.2f} Hz over the trial, {:.0f} % of the stream's own "
+                            "{:.2f} Hz ({} stall{})",
+                            res_.rate_hz, 100 * res_.rate_hz / res_.expected_hz, res_.expected_hz,
+                            res_.stalls, res_.stalls == 1 ? "" : "s"));
+    }
+    if (waits_told_.count > 0) {
+        writer_.add_event(res_.recording_s, "database_waits",
+                          fmt::format("{} commit{} waited for another process's lock, {:.2f} s in "
+                                      "all, longest {:.2f} s; the lines waited in memory",
+                                      waits_told_.count, waits_told_.count == 1 ? "" : "s",
+                                      waits_told_.total_s, waits_told_.longest_s));
+        ++res_.events;
+    }
+    writer_.add_event(res_.recording_s, "recording_ended", res_.reason);
+    writer_.finish({stop_status(res_.status), res_.reason, res_.samples, res_.bad_lines});
+}
+
+}  // namespace
+
 AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
                           const std::atomic<bool>& interrupt, const Reopen& reopen) {
     // 1. Set-up first, with its own timeout. Nothing is written before it succeeds.
-    std::optional<CaptureFile> capture;
-    std::optional<CapturingStream> capturing;
-    if (!opt.capture_path.empty()) {
-        capture.emplace(opt.capture_path,
-                        fmt::format("port={} format={} mode={}", opt.serial.port,
-                                    opt.serial.line_format(), daq::to_string(opt.balance.mode)));
-        capturing.emplace(port, *capture);
-    }
-    // The link the driver talks through: the port, wrapped by the capture; after a reconnect,
-    // the port opened again. Every time comes from its clock.
-    daq::ByteStream* link = capturing ? static_cast<daq::ByteStream*>(&*capturing) : &port;
-    std::unique_ptr<daq::ByteStream> reopened;
-    daq::OhausBalance balance(*link, opt.balance);
+    Link link(port, opt);
+    daq::OhausBalance balance(*link.stream, opt.balance);
     AcquireResult res;
-    try {
-        res.balance = balance.set_up();
-    } catch (...) {
-        if (capture) {  // nothing half-written: no trial, no capture
-            capture.reset();
-            std::error_code ec;
-            std::filesystem::remove(opt.capture_path, ec);
-        }
-        throw;
-    }
+    res.balance = link.set_up(balance, opt);
     const db::TrialSource source = res.balance.simulated ? db::TrialSource::simulation
                                    : res.balance.replay  ? db::TrialSource::replay
                                                          : opt.start.source;
@@ -141,22 +605,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     if (res.balance.replay)  // a recorded trial played back by siloflux: a copy of it
         mark_copy(database, start, db::CopyKind::replay, {res.balance.replay_of, "", std::nullopt},
                   res.balance.replay_speed);
-    nlohmann::json settings = {
-        {"port", opt.serial.port},
-        {"baud", opt.serial.baud},
-        {"format", opt.serial.line_format()},
-        {"mode", daq::to_string(opt.balance.mode)},
-        {"poll_period_ms", opt.balance.poll_period.count()},
-        {"tare", opt.balance.tare},
-        {"until_drained", opt.until_drained},
-        {"duration_s", opt.duration_s ? nlohmann::json(*opt.duration_s) : nlohmann::json(nullptr)},
-        {"balance_model", model_from_version(res.balance.version)},
-        {"balance_serial", res.balance.serial},
-        {"balance_version", res.balance.version},
-        {"unit", res.balance.unit},
-        {"filter_level", nullptr},  // not readable over the interface; set in the balance menu
-    };
-    start.settings_json = settings.dump();
+    start.settings_json = settings_json(opt, res.balance);
     if (!res.balance.serial.empty())
         start.balance_id = db::ensure_balance(database, model_from_version(res.balance.version),
                                               res.balance.serial, std::nullopt, opt.readability_g);
@@ -170,334 +619,12 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     if (start.parent_trial_id && res.balance.replay)
         parent_events = db::load_events(database, *start.parent_trial_id);
     QueuedTrialWriter queue(writer, opt.commit_interval);
-    db::LockWaits waits_told;
 
     // 3. Record.
-    KeyReader keys_holder;
-    KeyReader* keys = opt.interactive ? &keys_holder : nullptr;
-    LiveLine live(opt.live_line);
-    analysis::RunningFlux flux;
-    analysis::DrainDetector drain(start.fill_kg, opt.clog_wait_s);
-    std::string note;
-    bool typing_note = false;
-    double last_mass_g = 0;
-
-    const auto t0 = link->now();
-    const double wall0 = db::unix_now_s();
-    const auto end = opt.duration_s ? t0 + std::chrono::duration_cast<daq::Clock::duration>(
-                                               std::chrono::duration<double>(*opt.duration_s))
-                                    : daq::Clock::time_point::max();
-    auto since_t0 = [&](daq::Clock::time_point t) {
-        return std::chrono::duration<double>(t - t0).count();
-    };
-    std::uint64_t invalid_seen = 0;
-    res.status.clear();
-    LineRecorder recorder(queue, wall0, res.balance.unit);
-    // The stream's cadence, from its first lines, and its stalls (see AcquireResult).
-    std::vector<double> first_gaps;
-    double interval_s = 0, last_line_s = -1, stalled_since = -1, last_cp_s = -1;
-    auto watch_line = [&](double t_s) {
-        // (The median of the first gaps, known from the 5th, kept from the 10th on: before
-        // anything can have disturbed the stream.)
-        if (last_line_s >= 0 && first_gaps.size() < 10 && t_s > last_line_s) {
-            first_gaps.push_back(t_s - last_line_s);
-            if (first_gaps.size() >= 5) {
-                auto g = first_gaps;
-                const auto mid = g.begin() + static_cast<std::ptrdiff_t>(g.size() / 2);
-                std::nth_element(g.begin(), mid, g.end());
-                interval_s = *mid;
-            }
-        }
-        if (stalled_since >= 0) {
-            queue.add_event(t_s, "stream_resumed",
-                            fmt::format("after {:.1f} s without a line", t_s - stalled_since));
-            ++res.events;
-            live.finish();
-            if (opt.live_line)
-                fmt::print(stderr, "the balance prints again after {:.1f} s\n",
-                           t_s - stalled_since);
-            stalled_since = -1;
-        }
-        last_line_s = t_s;
-    };
-    auto watch_stall = [&](double now_s) {
-        if (interval_s <= 0 || last_line_s < 0 || now_s - last_line_s <= 3 * interval_s) return;
-        const bool continuous = opt.balance.mode == daq::AcquisitionMode::continuous;
-        if (stalled_since < 0) {
-            stalled_since = last_line_s;
-            ++res.stalls;
-            queue.add_event(
-                now_s, "stream_stalled",
-                fmt::format("no line for {:.1f} s (3 of its {:.3g} s intervals) while "
-                            "connected; {}",
-                            now_s - last_line_s, interval_s,
-                            continuous ? "continuous print (CP) sent again" : "polling goes on"));
-            ++res.events;
-            live.finish();
-            if (opt.live_line)
-                fmt::print(stderr,
-                           "the balance stopped printing at {:.1f} s (no line for {:.1f} s): "
-                           "{}\n",
-                           last_line_s, now_s - last_line_s,
-                           continuous ? "asking it again (CP)" : "polling on");
-        }
-        if (continuous && (last_cp_s < 0 || now_s - last_cp_s >= 1.0)) {
-            balance.start();  // CP again, at most once a second
-            last_cp_s = now_s;
-        }
-    };
-    // The lines of one read, stored and followed by the live view and the end-of-flow rule.
-    auto take = [&](std::vector<daq::ReceivedLine> lines) {
-        for (auto& line : lines) {
-            double t_s = since_t0(line.t);
-            watch_line(t_s);
-            auto g = recorder.record(t_s, line.bytes, line.parsed);
-            if (g) {
-                last_mass_g = *g;
-                flux.add(t_s, *g);
-                if (opt.until_drained) {
-                    auto v = drain.add(t_s, *g);
-                    if (v.event) {
-                        queue.add_event(t_s, v.event->first, v.event->second);
-                        ++res.events;
-                        live.finish();
-                        if (opt.live_line)
-                            fmt::print(stderr, "{}: {}\n", v.event->first, v.event->second);
-                    }
-                    if (v.end && res.status.empty()) {
-                        res.status = "complete";
-                        res.reason = v.reason;
-                    }
-                }
-            }
-        }
-        if (balance.invalid_frames() > invalid_seen) {
-            recorder.add_invalid(balance.invalid_frames() - invalid_seen);
-            invalid_seen = balance.invalid_frames();
-        }
-    };
-    // A commit that waited for another process's lock is said once per wait, never silently.
-    auto tell_waits = [&] {
-        auto w = queue.lock_waits();
-        if (w.count == waits_told.count) return;
-        waits_told = w;
-        live.finish();
-        fmt::print(stderr,
-                   "the database is locked by another process: {} commit{} waited so far "
-                   "(longest {:.1f} s); the lines wait in memory, none is lost\n",
-                   w.count, w.count == 1 ? "" : "s", w.longest_s);
-    };
-    // The device went away. Record the gap, then open the port again by its path with backoff
-    // until it answers as the same balance, the duration is over or the operator ends the trial;
-    // then restore the acquisition mode.
-    auto reconnect = [&](const std::string& why) {
-        const double t_gone = since_t0(link->now());
-        queue.add_event(t_gone, "disconnected", why);
-        queue.commit_soon();
-        ++res.events;
-        ++res.gaps;
-        live.finish();
-        if (opt.live_line)
-            fmt::print(stderr, "the balance went away at {:.1f} s ({}): opening {} again ...\n",
-                       t_gone, why, opt.serial.port);
-        auto delay = 250ms;
-        std::string last_error;
-        for (;;) {
-            if (interrupt.load()) {
-                res.status = "aborted";
-                res.reason = fmt::format("{} while the balance was disconnected ({})",
-                                         opt.interrupt_reason(), last_error);
-                break;
-            }
-            if (keys)
-                while (auto k = keys->poll_key())
-                    if (*k == 'q') {
-                        res.status = "complete";
-                        res.reason = "ended by the operator while the balance was disconnected";
-                    }
-            if (!res.status.empty()) break;
-            if (link->now() >= end) {
-                res.status = "complete";
-                res.reason = fmt::format(
-                    "the duration of {:g} s was reached while the balance was disconnected",
-                    *opt.duration_s);
-                break;
-            }
-            if (since_t0(link->now()) - t_gone >= opt.give_up_after_s) {
-                res.status = "interrupted";
-                res.reason = fmt::format(
-                    "the balance was disconnected for {:.0f} s, longer than --give-up-after "
-                    "{:g} s ({}); the {} samples before it are kept",
-                    since_t0(link->now()) - t_gone, opt.give_up_after_s,
-                    last_error.empty() ? why : last_error, recorder.samples);
-                break;
-            }
-            try {
-                auto fresh = reopen();
-                if (capturing) capturing->rebind(*fresh);
-                balance.rebind(capturing ? static_cast<daq::ByteStream&>(*capturing) : *fresh);
-                reopened = std::move(fresh);
-                auto info = balance.set_up();
-                if (info.serial != res.balance.serial) {
-                    res.status = "failed";
-                    res.reason = fmt::format(
-                        "after the disconnect a different balance answered (serial '{}', not '{}')",
-                        info.serial, res.balance.serial);
-                    break;
-                }
-                balance.start();
-                double t_back = since_t0(link->now());
-                queue.add_event(t_back, "reconnected",
-                                fmt::format("after {:.1f} s", t_back - t_gone));
-                ++res.events;
-                if (opt.live_line)
-                    fmt::print(stderr, "the balance is back after {:.1f} s\n", t_back - t_gone);
-                break;
-            } catch (const std::exception& x) {
-                last_error = x.what();
-            }
-            // On the link's clock: a device sleeps, an in-memory stream moves its simulated clock.
-            for (auto waited = 0ms; waited < delay && !interrupt.load(); waited += 50ms)
-                link->idle(50ms);
-            delay = std::min<std::chrono::milliseconds>(2 * delay, 1000ms);
-        }
-    };
-    try {
-        if (capturing) {  // the capture names its trial: a reparse checks it
-            capture->event(capturing->since(t0), "trial " + res.uid);
-            capture->event(capturing->since(t0), "recording_started");
-        }
-        balance.start();
-        queue.add_event(0.0, "recording_started", daq::to_string(opt.balance.mode));
-        for (const auto& e : opt.source_events) queue.add_event(e.t_s, e.kind, e.note);
-        if (opt.balance.tare)
-            queue.add_event(
-                0.0, "tared",
-                res.balance.tared_g
-                    ? fmt::format("{:.2f} g on the pan ({}) was tared before recording{}",
-                                  *res.balance.tared_g,
-                                  res.balance.tared_stable ? "stable" : "not yet stable",
-                                  opt.start.tare_g && *opt.start.tare_g != *res.balance.tared_g
-                                      ? fmt::format("; --tare-g said {:.2f} g", *opt.start.tare_g)
-                                      : "")
-                    : std::string("tared before recording; the balance sent no reading of "
-                                  "the load before the tare"));
-        if (start.parent_trial_id && res.balance.replay)  // the replayed trial's events, too
-            res.events += copy_trial_events(parent_events, queue, res.balance.replay_speed);
-        while (res.status.empty()) {
-            try {
-                if (interrupt.load()) {
-                    res.status = "aborted";
-                    res.reason = opt.interrupt_reason();
-                    break;
-                }
-                if (keys) {
-                    while (auto k = keys->poll_key()) {
-                        double now_s = since_t0(link->now());
-                        if (typing_note) {
-                            if (*k == '\n' || *k == '\r') {
-                                queue.add_event(now_s, "mark", note);
-                                ++res.events;
-                                typing_note = false;
-                            } else if (*k == 27) {
-                                typing_note = false;
-                            } else if (*k == 127 || *k == 8) {
-                                if (!note.empty()) note.pop_back();
-                            } else if (note.size() < 200) {
-                                note += *k;
-                            }
-                        } else if (*k == 'o') {
-                            queue.add_event(now_s, "aperture_opened", "operator's mark");
-                            ++res.events;
-                        } else if (*k == 'm') {
-                            typing_note = true;
-                            note.clear();
-                        } else if (*k == 'q') {
-                            res.status = "complete";
-                            res.reason = "ended by the operator";
-                        }
-                    }
-                    if (!res.status.empty()) break;
-                }
-                auto until = std::min(end, link->now() + 100ms);
-                take(balance.receive(until));
-                res.samples = recorder.samples;
-                res.bad_lines = recorder.bad_lines;
-                res.header_lines = recorder.header_lines;
-                queue.check();  // the committing thread's failure (a full disk) ends the trial
-                tell_waits();
-                auto now = link->now();
-                double el = since_t0(now);
-                watch_stall(el);
-                if (res.status.empty() && now >= end) {
-                    res.status = "complete";
-                    res.reason = fmt::format("the duration of {:g} s was reached", *opt.duration_s);
-                }
-                auto q = flux.kg_s();
-                std::string text = fmt::format(
-                    "{:7.1f} s  {:10.2f} g  {:6} samples  {:5.1f} Hz  Q {}  bad {}", el,
-                    last_mass_g, res.samples,
-                    el >= 1.0 ? static_cast<double>(res.samples) / el : 0.0,
-                    q ? fmt::format("{:.4f} kg/s", *q) : std::string("   -      "), res.bad_lines);
-                if (typing_note)
-                    text += fmt::format("  note: {}_", note);
-                else if (keys && keys->active())
-                    text += "  [o] opened  [m] mark  [q] end";
-                live.show(el, text);
-            } catch (const daq::Disconnected& e) {
-                if (!reopen) throw;
-                reconnect(e.what());
-            }
-        }
-        // The trial ends (duration, q, the flow ended): the lines that arrived up to now are
-        // read and stored before the stop.
-        if (res.status == "complete") take(balance.drain());
-    } catch (const daq::Disconnected& e) {
-        res.status = "failed";
-        res.reason = fmt::format("the balance went away: {}", e.what());
-    } catch (const std::exception& e) {
-        res.status = "failed";
-        res.reason = e.what();
-    }
-    live.finish();
-    balance.stop();
-    try {
-        queue.close();  // every row queued is committed (or the failure that stopped it is here)
-    } catch (const std::exception& e) {
-        if (res.status != "failed") {
-            res.status = "failed";
-            res.reason = e.what();
-        }
-    }
-    tell_waits();
-    res.samples = writer.disk_full() ? writer.samples_committed() : recorder.samples;
-    res.bad_lines = recorder.bad_lines;
-    res.header_lines = recorder.header_lines;
-    res.events += recorder.events;
-    if (capture) capture->flush();
-    res.recording_s = since_t0(link->now());
-    res.rate_hz = res.recording_s > 0 ? static_cast<double>(res.samples) / res.recording_s : 0.0;
-    res.lock_waits = waits_told;
-    if (interval_s > 0) {
-        res.expected_hz = 1.0 / interval_s;
-        res.rate_low = res.rate_hz < 0.9 * res.expected_hz;
-        if (res.rate_low)
-            writer.add_event(res.recording_s, "rate_low",
-                             fmt::format("{:.2f} Hz over the trial, {:.0f} % of the stream's own "
-                                         "{:.2f} Hz ({} stall{})",
-                                         res.rate_hz, 100 * res.rate_hz / res.expected_hz,
-                                         res.expected_hz, res.stalls, res.stalls == 1 ? "" : "s"));
-    }
-    if (waits_told.count > 0) {
-        writer.add_event(res.recording_s, "database_waits",
-                         fmt::format("{} commit{} waited for another process's lock, {:.2f} s in "
-                                     "all, longest {:.2f} s; the lines waited in memory",
-                                     waits_told.count, waits_told.count == 1 ? "" : "s",
-                                     waits_told.total_s, waits_told.longest_s));
-        ++res.events;
-    }
-    writer.add_event(res.recording_s, "recording_ended", res.reason);
-    writer.finish({stop_status(res.status), res.reason, res.samples, res.bad_lines});
+    Recording recording(opt, interrupt, reopen, link, balance, writer, queue, start,
+                        std::move(parent_events), res);
+    recording.run();
+    recording.finish();
     return res;
 }
 
