@@ -494,12 +494,7 @@ int recover_interrupted(Database& db) {
     return static_cast<int>(dead.size());
 }
 
-namespace {
-
-// A UTC time as --since/--until take it: YYYY-MM-DD, optionally followed by THH:MM, :SS and
-// .fff (a space for the T, and a trailing Z, allowed). Returns it as the trials' created_utc
-// is written (T, no Z), or throws BadInput naming it.
-std::string check_date(std::string text, const char* what) {
+std::string check_utc_date(std::string text, const std::string& what) {
     auto bad = [&](const char* why) {
         return BadInput(fmt::format(
             "{} '{}' is not a date ({}): give YYYY-MM-DD, or YYYY-MM-DDTHH:MM[:SS] (UTC)", what,
@@ -538,12 +533,10 @@ std::string check_date(std::string text, const char* what) {
     return s;
 }
 
-}  // namespace
-
 std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& given) {
     TrialFilter f = given;
-    if (f.since_utc) f.since_utc = check_date(*f.since_utc, "--since");
-    if (f.until_utc) f.until_utc = check_date(*f.until_utc, "--until");
+    if (f.since_utc) f.since_utc = check_utc_date(*f.since_utc, "since");
+    if (f.until_utc) f.until_utc = check_utc_date(*f.until_utc, "until");
     if (f.grain) find_grain(db, *f.grain);  // an unknown grain is named, not taken for "none"
     std::string sql =
         "SELECT t.id, s.status, r.pid, r.pid_start, r.host, r.heartbeat_unix_s, "

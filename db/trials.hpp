@@ -205,6 +205,11 @@ struct TrialSummary {
     const std::string& discharge_uid() const { return copy_of_uid.empty() ? uid : copy_of_uid; }
 };
 
+// A UTC time as a filter takes it (since, until): YYYY-MM-DD, optionally followed by THH:MM,
+// :SS and .fff (a space for the T, and a trailing Z, allowed). Returns it as the trials'
+// created_utc is written (T, no Z), or throws BadInput naming it as `what`.
+std::string check_utc_date(std::string text, const std::string& what);
+
 std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& filter = {});
 // A trial's start document as it was written (catalog ids, fill, metadata, settings, copy
 // fields). Throws BadInput for an unknown id.

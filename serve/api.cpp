@@ -116,7 +116,7 @@ pipeline::FilterArgs filter_from(const Request& r) {
 
 db::TrialFilter checked(const pipeline::FilterArgs& f) {
     try {
-        return f.filter();
+        return f.filter(pipeline::ParamNames::query);
     } catch (const pipeline::BadInput& e) {
         throw BadParam(e.what());
     }
@@ -125,7 +125,8 @@ db::TrialFilter checked(const pipeline::FilterArgs& f) {
 // window_kg and time_window: a window for every trial, or (neither given) each trial's own.
 std::optional<analysis::WindowConfig> window_from(const Request& r) {
     try {
-        return pipeline::window_from(text_param(r, "window_kg"), text_param(r, "time_window"));
+        return pipeline::window_from(text_param(r, "window_kg"), text_param(r, "time_window"),
+                                     pipeline::ParamNames::query);
     } catch (const pipeline::BadInput& e) {
         throw BadParam(e.what());
     }

@@ -397,8 +397,10 @@ TEST_CASE("bad input against an existing database: named, exit code 2, nothing w
         {{"catalog", "show", "--db", db_path, "unobtainium"}, "unobtainium"},
         // A date that is not a date, and a grain the catalog does not have, are named: not
         // taken for "no trial matches".
-        {{"trials", "list", "--db", db_path, "--since", "yesterday"}, "'yesterday' is not a date"},
+        {{"trials", "list", "--db", db_path, "--since", "yesterday"},
+         "--since 'yesterday' is not a date"},
         {{"trials", "list", "--db", db_path, "--since", "2026-13-45"}, "no such month"},
+        {{"trials", "list", "--db", db_path, "--D-min", "-3"}, "--D-min must be > 0, not -3"},
         {{"trials", "list", "--db", db_path, "--until", "2026-02-30"}, "no such day"},
         {{"trials", "list", "--db", db_path, "--grain", "nope"}, "unknown grain 'nope'"},
         {{"analyze", "--db", db_path, "--campaign", "--grain", "nope"}, "unknown grain 'nope'"},

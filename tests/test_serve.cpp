@@ -276,6 +276,22 @@ TEST_CASE("serve: bad requests answer 400, 404 or 405 with a message naming the 
         INFO(b.target << " -> " << r.status << " " << r.body);
         CHECK(r.status == b.status);
         CHECK(r.body.find(b.needle) != std::string::npos);
+        // The value is named as the request gave it, never as the command line's flag.
+        CHECK(r.body.find("--") == std::string::npos);
+    }
+    // Each filter and window parameter named as sent: d=-1 is about d, not --d.
+    for (const auto& [target, says] : std::vector<std::pair<std::string, std::string>>{
+             {"/api/trials?d=-1", "d must be > 0, not -1"},
+             {"/api/trials?ratio_max=0", "ratio_max must be > 0"},
+             {"/api/trials?since=2026-13-01", "since '2026-13-01' is not a date"},
+             {"/api/campaign?until=yesterday", "until 'yesterday' is not a date"},
+             {"/api/trials/1?time_window=1", "time_window takes two numbers"},
+         }) {
+        auto r = request(s.port, target);
+        INFO(target << " -> " << r.status << " " << r.body);
+        CHECK(r.status == 400);
+        CHECK_THAT(r.body, Catch::Contains(says));
+        CHECK(r.body.find("--") == std::string::npos);
     }
     auto post = request(s.port, "/api/trials", "POST");
     CHECK(post.status == 405);
