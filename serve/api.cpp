@@ -358,8 +358,9 @@ class Api : public http::Handler {
         return json_response(200, j.dump());
     }
 
-    // Each fitted law as F(D/d) over the campaign's range, for the F vs D/d plot. The laws that
-    // depend on d itself (Beverloo's k d, ...) are drawn for the campaign's mean grain.
+    // Each fitted law as F(D/d) over the campaign's range, for the F vs D/d plot. Every law's F is
+    // a function of D/d alone (d and the density cancel against Q_ff) and, for the three with a
+    // bulk density, of phi_b: one curve serves the campaign, drawn with its mean phi_b.
     json curves(const pipeline::CampaignRun& run) {
         const auto& r = run.result;
         json out = json::array();
