@@ -10,6 +10,7 @@
 #include <fstream>
 
 #include "config.hpp"
+#include "pipeline/dem_record.hpp"
 #include "pipeline/errors.hpp"
 #include "sim/vtk.hpp"
 
@@ -347,41 +348,12 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         t, m, 0.0, w, c.recycle ? std::nullopt : std::optional<double>(c.grains * m_grain));
     double ps = static_cast<double>(silo.particle_steps());
     auto f = fields.result(q.t0_s, q.t1_s);
-    const double sqrt_gD = std::sqrt(c.g * c.D_m);
-    nlohmann::json ap = {
-        {"snapshots", f.snapshots},
-        {"interval_s", {q.t0_s, q.t1_s}},
-        {"phi_A", f.phi_A},
-        {"uphi_A_m_s", f.uphi_A},
-        {"u_phase_A_m_s", f.u_phase_A},
-        {"u_area_A_m_s", f.u_area_A},
-        {"u_centre_m_s", f.u_centre},
-        {"u_phase_A_over_sqrt_gD", f.u_phase_A / sqrt_gD},
-        {"u_centre_over_sqrt_gD", f.u_centre / sqrt_gD},
-        {"covariance_error", f.covariance_error},
-        {"flux_from_fields_kg_s", f.flux_kg_s(c.material.rho)},
-        {"r_m", f.r_m},
-        {"phi_r", f.phi_r},
-        {"u_r_m_s", f.u_r},
-    };
-    nlohmann::json j = {
-        {"Q_kg_s", q.ok ? nlohmann::json(q.Q_kg_s) : nlohmann::json(nullptr)},
-        {"Q_se_kg_s", q.ok ? nlohmann::json(q.Q_se_kg_s) : nlohmann::json(nullptr)},
-        {"Q_ci95_kg_s", q.ok ? nlohmann::json(q.Q_ci95_kg_s) : nlohmann::json(nullptr)},
-        {"Q_interval_kg_s",
-         q.ok ? nlohmann::json({q.Q_kg_s - q.Q_ci95_kg_s, q.Q_kg_s + q.Q_ci95_kg_s})
-              : nlohmann::json(nullptr)},
-        {"classification", q.classification},
-        {"message", q.message},
-        {"window",
-         {{"rule", analysis::to_string(q.rule)},
-          {"t0_s", q.t0_s},
-          {"t1_s", q.t1_s},
-          {"m0_kg", q.m0_kg},
-          {"m1_kg", q.m1_kg}}},
+    nlohmann::json j =
+        DemRecord::from_run(q, f, c.g, c.D_m, c.material.rho, a.D_mm / a.d_mm, silo.mass_out_kg())
+            .to_json();
+    j.update(nlohmann::json{
         {"grains", c.grains},
         {"grains_out", silo.grains_out()},
-        {"mass_out_kg", silo.mass_out_kg()},
         {"steps", silo.steps()},
         {"dt_s", silo.dt()},
         {"fill_s_simulated", t_open},
@@ -392,8 +364,6 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         {"neighbour_builds", silo.neighbour_builds()},
         {"threads", c.threads},
         {"seed", c.seed},
-        {"D_over_d", a.D_mm / a.d_mm},
-        {"aperture", ap},
         {"params",
          {{"d_mm", a.d_mm},
           {"d_std_mm", a.d_std_mm},
@@ -415,7 +385,7 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
           {"dt", silo.dt()},
           {"rate_hz", a.rate_hz},
           {"siloflux_version", version_string}}},
-    };
+    });
     run.config = c;
     run.samples = std::move(samples);
     run.fields = f;

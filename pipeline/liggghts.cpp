@@ -13,6 +13,7 @@
 #include "daq/digest.hpp"
 #include "db/catalog.hpp"
 #include "db/trials.hpp"
+#include "pipeline/dem_record.hpp"
 #include "pipeline/errors.hpp"
 #include "pipeline/simulation.hpp"
 #include "pipeline/trial_copy.hpp"
@@ -170,30 +171,12 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
     auto w = dem_window(a.discharge_s, a.rate_hz);
     auto q = analysis::analyse_flux(t, m, 0.0, w, std::optional<double>(m_open));
     auto f = fields.result(q.t0_s, q.t1_s);
-    const double sqrt_gD = std::sqrt(cfg.g * cfg.D_m);
-    nlohmann::json dem = {
-        {"engine", "liggghts"},
-        {"Q_kg_s", q.ok ? nlohmann::json(q.Q_kg_s) : nlohmann::json(nullptr)},
-        {"Q_se_kg_s", q.ok ? nlohmann::json(q.Q_se_kg_s) : nlohmann::json(nullptr)},
-        {"classification", q.classification},
-        {"message", q.message},
-        {"window", {{"rule", analysis::to_string(q.rule)}, {"t0_s", q.t0_s}, {"t1_s", q.t1_s}}},
-        {"mass_in_silo_at_opening_kg", m_open},
-        {"mass_out_kg", m.back()},
-        {"D_over_d", a.D_mm / a.d_mm},
-        {"aperture",
-         {{"snapshots", f.snapshots},
-          {"phi_A", f.phi_A},
-          {"uphi_A_m_s", f.uphi_A},
-          {"u_phase_A_m_s", f.u_phase_A},
-          {"u_centre_m_s", f.u_centre},
-          {"u_phase_A_over_sqrt_gD", f.u_phase_A / sqrt_gD},
-          {"flux_from_fields_kg_s", f.flux_kg_s(cfg.material.rho)},
-          {"r_m", f.r_m},
-          {"phi_r", f.phi_r},
-          {"u_r_m_s", f.u_r}}},
-        {"manifest", manifest},
-    };
+    nlohmann::json dem =
+        DemRecord::from_run(q, f, cfg.g, cfg.D_m, cfg.material.rho, a.D_mm / a.d_mm, m.back())
+            .to_json();
+    dem["engine"] = "liggghts";
+    dem["mass_in_silo_at_opening_kg"] = m_open;
+    dem["manifest"] = manifest;
 
     // A run cut off (a time limit, a kill) is not a whole run: its mass file stops early.
     const auto& every_j = manifest.contains("print_every") ? manifest["print_every"] : nullptr;

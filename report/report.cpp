@@ -17,6 +17,8 @@
 
 #include <nlohmann/json.hpp>
 #include "db/analyses.hpp"
+#include "pipeline/dem_record.hpp"
+#include "pipeline/errors.hpp"
 
 namespace siloflux::report {
 
@@ -326,21 +328,24 @@ std::vector<DemGroup> dem_groups(db::Database& db, const analysis::CampaignResul
     for (const auto& g : r.groups) {
         std::vector<double> uz, uc, phi;
         for (auto id : g.trial_ids) {
-            std::optional<nlohmann::json> rec;
-            for (const auto& a : db::trial_analysis_records(db, id))
-                if (a.method == "dem") rec = nlohmann::json::parse(a.results_json, nullptr, false);
-            if (!rec || !rec->is_object() || !rec->contains("aperture")) continue;
-            const auto& ap = (*rec)["aperture"];
-            auto num = [&](const char* k) {
-                return ap.contains(k) && ap[k].is_number() ? ap[k].get<double>() : NAN;
-            };
+            std::optional<pipeline::DemRecord> rec;
+            for (const auto& a : db::trial_analysis_records(db, id)) {
+                if (a.method != "dem") continue;
+                try {
+                    rec = pipeline::DemRecord::from_json(
+                        nlohmann::json::parse(a.results_json, nullptr, false));
+                } catch (const pipeline::BadInput&) {  // a record from before the fields were
+                    rec.reset();                       // written: not a DEM point
+                }
+            }
+            if (!rec) continue;
+            const auto& ap = rec->aperture;
             // <u_z>_A: the phase average (S.III's <v>), as the paper plots it.
-            const double u = num("u_phase_A_over_sqrt_gD"), c = num("u_centre_over_sqrt_gD"),
-                         p = num("phi_A");
-            if (!std::isfinite(u) || !std::isfinite(p)) continue;
-            uz.push_back(u);
-            phi.push_back(p);
-            if (std::isfinite(c)) uc.push_back(c);
+            if (!std::isfinite(ap.u_phase_A_over_sqrt_gD) || !std::isfinite(ap.phi_A)) continue;
+            uz.push_back(ap.u_phase_A_over_sqrt_gD);
+            phi.push_back(ap.phi_A);
+            if (ap.u_centre_over_sqrt_gD && std::isfinite(*ap.u_centre_over_sqrt_gD))
+                uc.push_back(*ap.u_centre_over_sqrt_gD);
         }
         if (uz.empty()) continue;
         DemGroup d;
@@ -578,6 +583,7 @@ class ReportWriter {
             for (const auto& g : dem_) {
                 if (g.grain != grains_[k]) continue;
                 auto [y, se] = y_of(g);
+                if (!std::isfinite(y)) continue;  // (u_c of records that lack it: no point)
                 s.x.push_back(g.ratio);
                 s.y.push_back(y);
                 s.y_lo.push_back(y - se);

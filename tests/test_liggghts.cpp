@@ -15,8 +15,10 @@
 #include <vector>
 
 #include "apps/cli.hpp"
+#include "db/analyses.hpp"
 #include "db/database.hpp"
 #include "db/trials.hpp"
+#include "pipeline/dem_record.hpp"
 #include "pipeline/errors.hpp"
 #include "pipeline/liggghts.hpp"
 #include "process.hpp"
@@ -67,6 +69,38 @@ std::string fake_run(const std::string& dir, const std::string& mass_text) {
     CHECK(r.out.find("does not rain them in layer by layer") != std::string::npos);
     std::ofstream(deck + "/mass.txt") << mass_text;
     return deck;
+}
+
+// Every field of the DEM record, as both engines must write it: read back as the type, each
+// optional present, each number finite, and every key the type writes in the stored record.
+void check_every_field(const nlohmann::json& stored) {
+    const auto rec = pipeline::DemRecord::from_json(stored);
+    CHECK(rec.Q_kg_s.has_value());
+    CHECK(rec.Q_se_kg_s.has_value());
+    CHECK(rec.Q_ci95_kg_s.has_value());
+    const auto& a = rec.aperture;
+    CHECK(a.interval_s.has_value());
+    CHECK(a.u_area_A_m_s.has_value());
+    CHECK(a.u_centre_over_sqrt_gD.has_value());
+    CHECK(a.covariance_error.has_value());
+    for (double v :
+         {a.phi_A, a.uphi_A_m_s, a.u_phase_A_m_s, a.u_centre_m_s, a.u_phase_A_over_sqrt_gD,
+          a.flux_from_fields_kg_s, rec.D_over_d, rec.mass_out_kg})
+        CHECK(std::isfinite(v));
+    CHECK_FALSE(a.r_m.empty());
+    CHECK(a.phi_r.size() == a.r_m.size());
+    CHECK(a.u_r_m_s.size() == a.r_m.size());
+    const auto written = rec.to_json();
+    for (const auto& [k, v] : written.items()) {
+        INFO(k);
+        CHECK(stored.contains(k));
+        if (v.is_object())
+            for (const auto& [k2, v2] : v.items()) {
+                INFO(k2);
+                CHECK(stored[k].contains(k2));
+                CHECK_FALSE(stored[k][k2].is_null());
+            }
+    }
 }
 
 }  // namespace
@@ -528,6 +562,43 @@ TEST_CASE(
     auto a = nlohmann::json::parse(an.out);
     REQUIRE(a["groups"].size() == 2);
     for (const auto& g : a["groups"]) CHECK(g["n"] == 1);
+    // One DEM record for both engines: each writes every field.
+    {
+        db::Database d(db, db::OpenMode::existing);
+        int records = 0;
+        for (const auto& t : db::list_trials(d)) {
+            INFO("trial " << t.id << " (" << t.source << ")");
+            for (const auto& rec : db::trial_analysis_records(d, t.id))
+                if (rec.method == "dem") {
+                    check_every_field(nlohmann::json::parse(rec.results_json));
+                    ++records;
+                }
+        }
+        CHECK(records == 4);  // two cases, each by both engines
+    }
+    // The figures of a LIGGGHTS-only campaign: the DEM's (Figs. 3a, S3, S4) from its records.
+    // Fig. S3 draws u_c and <u_z>_A for each group, Fig. 3a <u_z>_A alone, with the same point
+    // symbol (PLplot's, the text U+2217 in the SVG) in the data and the legend: S3 carries twice
+    // 3a's symbols when every group's u_c is drawn. (LIGGGHTS' records lacked u_c: S3 had the
+    // u_c legend entry and none of its points.)
+    const auto rep = dir + "/report";
+    auto rp = run({bin(), "report", "--db", db, "--source", "liggghts", "--phi-ff", "0.56",
+                   "--accept-curved", "-o", rep});
+    INFO(rp.err);
+    REQUIRE(rp.exit_code == 0);
+    for (const char* fig : {"fig3a_uz_vs_ratio", "figS3_uc_uz_vs_ratio", "figS4_phi_vs_ratio"})
+        REQUIRE(fs::exists(rep + "/" + fig + ".svg"));
+    auto symbols = [&](const char* fig) {
+        const auto text = read_text(rep + "/" + fig + ".svg");
+        std::size_t n = 0;
+        for (auto at = text.find("&#x2217;"); at != std::string::npos;
+             at = text.find("&#x2217;", at + 1))
+            ++n;
+        return n;
+    };
+    const auto in_3a = symbols("fig3a_uz_vs_ratio"), in_S3 = symbols("figS3_uc_uz_vs_ratio");
+    CHECK(in_3a >= 2);  // at least the two groups' points
+    CHECK(in_S3 == 2 * in_3a);
     fs::remove_all(dir);
 }
 
@@ -593,4 +664,43 @@ TEST_CASE("liggghts campaign: bad flags and files named, unfinished and failed c
     CHECK(r.exit_code == 2);
     CHECK_FALSE(fs::exists(dir + "/other.db"));
     fs::remove_all(dir);
+}
+
+TEST_CASE("the DEM record: written whole from a run, read back the same, a missing field named") {
+    analysis::FluxResult q;
+    q.ok = true;
+    q.Q_kg_s = 0.0123, q.Q_se_kg_s = 1e-4, q.Q_ci95_kg_s = 3e-4;
+    q.classification = "steady";
+    q.rule = analysis::WindowRule::time;
+    q.t0_s = 0.3, q.t1_s = 1.9, q.m0_kg = 0.004, q.m1_kg = 0.024;
+    sim::dem::ApertureFields::Result f;
+    f.snapshots = 33;
+    f.phi_A = 0.31, f.uphi_A = 0.07, f.u_phase_A = 0.21, f.u_area_A = 0.19, f.u_centre = 0.28;
+    f.covariance_error = 0.004, f.area_m2 = M_PI / 4 * 1e-4;
+    f.r_m = {0, 0.001}, f.phi_r = {0.3, 0.2}, f.u_r = {0.28, 0.2};
+    const double g = 9.81, D = 0.010;
+    const auto rec = pipeline::DemRecord::from_run(q, f, g, D, 2500, 5.0, 0.03);
+    const auto j = rec.to_json();
+    // The numbers the figures read, from the fields as they are defined (exact: the same
+    // operations).
+    CHECK(j["aperture"]["u_phase_A_over_sqrt_gD"].get<double>() == 0.21 / std::sqrt(g * D));
+    CHECK(j["aperture"]["u_centre_over_sqrt_gD"].get<double>() == 0.28 / std::sqrt(g * D));
+    CHECK(j["aperture"]["flux_from_fields_kg_s"].get<double>() == f.flux_kg_s(2500));
+    CHECK(j["Q_interval_kg_s"][0].get<double>() == 0.0123 - 3e-4);
+    CHECK(j["window"]["rule"] == "time");
+    check_every_field(j);
+    // Read back, written again: the same JSON.
+    CHECK(pipeline::DemRecord::from_json(j).to_json() == j);
+    // A record with a field missing or of the wrong type is refused, the field named.
+    auto without = j;
+    without["aperture"].erase("phi_A");
+    CHECK_THROWS_WITH(pipeline::DemRecord::from_json(without), Catch::Contains("aperture.phi_A"));
+    auto wrong = j;
+    wrong["window"]["t0_s"] = "soon";
+    CHECK_THROWS_WITH(pipeline::DemRecord::from_json(wrong), Catch::Contains("window.t0_s"));
+    // A run without a flux: its Q is null, not a number invented.
+    q.ok = false;
+    const auto none = pipeline::DemRecord::from_run(q, f, g, D, 2500, 5.0, 0.03).to_json();
+    CHECK(none["Q_kg_s"].is_null());
+    CHECK(none["Q_interval_kg_s"].is_null());
 }
