@@ -8,6 +8,7 @@
 #include <memory>
 
 #include "apps/cli.hpp"
+#include "pipeline/json_file.hpp"
 #include "pipeline/liggghts.hpp"
 #include "pipeline/liggghts_campaign.hpp"
 

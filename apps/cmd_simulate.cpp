@@ -12,6 +12,7 @@
 
 #include "apps/cli.hpp"
 #include "pipeline/campaign_analysis.hpp"
+#include "pipeline/json_file.hpp"
 #include "pipeline/sim_campaign.hpp"
 #include "pipeline/simulation.hpp"
 
@@ -30,16 +31,6 @@ struct SimulateCommand {
 void warn_pictures(const nlohmann::json& out, const std::string& trial) {
     if (out.contains("pictures_error"))
         warn_no_pictures(trial, out["pictures_error"].get<std::string>());
-}
-
-nlohmann::json read_scenario(const std::string& path) {
-    std::ifstream f(path);
-    if (!f) throw UsageError(fmt::format("cannot read the scenario {}", path));
-    try {
-        return nlohmann::json::parse(f);
-    } catch (const nlohmann::json::parse_error& e) {
-        throw UsageError(fmt::format("{} is not valid JSON: {}", path, e.what()));
-    }
 }
 
 // The command that analyses the campaign, checked by running it without storing: a campaign
@@ -109,7 +100,7 @@ int run_one(SimulateCommand& s, CLI::App* cmd) {
     pipeline::SimulateArgs& a = s.args;
     // A scenario file gives the defaults; flags given on the command line win.
     if (!a.scenario.empty()) {
-        auto j = read_scenario(a.scenario);
+        auto j = pipeline::read_json_file(a.scenario, "scenario");
         pipeline::DemArgs merged = a.dem;
         merged.from_json(j, a.scenario);
         auto given = [&](const char* flag) { return cmd->count(flag) > 0; };

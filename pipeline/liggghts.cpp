@@ -15,6 +15,7 @@
 #include "db/trials.hpp"
 #include "pipeline/dem_record.hpp"
 #include "pipeline/errors.hpp"
+#include "pipeline/json_file.hpp"
 #include "pipeline/simulation.hpp"
 #include "pipeline/trial_copy.hpp"
 #include "sim/dem/aperture_fields.hpp"
@@ -31,16 +32,6 @@ sim::liggghts::Deck make_liggghts_deck(const DemArgs& a, double fill_s) {
     return sim::liggghts::make_deck(
         c, {fill_s, a.discharge_s, a.rate_hz, a.snapshot_hz, a.dump_dir.empty() ? 0.0 : a.dump_hz},
         a.to_json());
-}
-
-nlohmann::json read_json_file(const std::string& path, const char* what) {
-    std::ifstream f(path);
-    if (!f) throw BadInput(fmt::format("cannot read the {} {}", what, path));
-    try {
-        return nlohmann::json::parse(f);
-    } catch (const nlohmann::json::parse_error& e) {
-        throw BadInput(fmt::format("{} is not valid JSON: {}", path, e.what()));
-    }
 }
 
 void move_into_place(const std::filesystem::path& tmp, const std::filesystem::path& target) {

@@ -25,9 +25,6 @@ void write_deck(const sim::liggghts::Deck& deck, const std::string& dir, bool fo
 // does not exist, else file by file over what is there (a --force export).
 void move_into_place(const std::filesystem::path& tmp, const std::filesystem::path& target);
 
-// A JSON file (a scenario, a manifest); throws BadInput naming it and `what` it should be.
-nlohmann::json read_json_file(const std::string& path, const char* what);
-
 struct LiggghtsImport {
     std::string dir, db, grain, aperture, silo;
     std::string command;  // the command line, stored with the trial

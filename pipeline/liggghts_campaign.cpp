@@ -11,6 +11,7 @@
 
 #include "db/database.hpp"
 #include "pipeline/errors.hpp"
+#include "pipeline/json_file.hpp"
 
 namespace siloflux::pipeline {
 

@@ -11,6 +11,7 @@
 
 #include "db/catalog.hpp"
 #include "pipeline/errors.hpp"
+#include "pipeline/json_file.hpp"
 
 namespace siloflux::pipeline {
 
@@ -196,15 +197,7 @@ SimCampaign SimCampaign::parse(const nlohmann::json& j, const std::string& where
 }
 
 SimCampaign SimCampaign::read(const std::string& path) {
-    std::ifstream f(path);
-    if (!f) throw BadInput(fmt::format("cannot read the campaign file {}", path));
-    nlohmann::json j;
-    try {
-        j = nlohmann::json::parse(f);
-    } catch (const nlohmann::json::parse_error& e) {
-        throw BadInput(fmt::format("{} is not valid JSON: {}", path, e.what()));
-    }
-    return parse(j, path);
+    return parse(read_json_file(path, "campaign file"), path);
 }
 
 std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const CampaignRunOptions& o) {
