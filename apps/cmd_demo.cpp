@@ -8,6 +8,7 @@
 #include <memory>
 #include <thread>
 
+#include "analysis/flux_laws.hpp"
 #include "apps/cli.hpp"
 #include "daq/simulated_balance.hpp"
 #include "db/catalog.hpp"
@@ -110,7 +111,8 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
     for (const auto& g : run.result.groups)
         fmt::print(
             "  D/d = {:4.1f}  n = {}  F = {:.3f} ± {:.3f}   paper's F = 1 - exp(-D/13d) = {:.3f}\n",
-            g.ratio(), g.n, g.F, g.F_se, 1 - std::exp(-g.ratio() / 13));
+            g.ratio(), g.n, g.F, g.F_se,
+            analysis::law_F(analysis::Law::exponential, {13.0}, {g.D_m, g.d_m, g.rho_kg_m3}, 0));
     const auto& e = run.result.fits.front();
     if (e.ok)
         fmt::print(
@@ -136,11 +138,14 @@ int run_demo(const DemoArgs& a) {
     auto ap = db::find_aperture(database, a.aperture);
     auto silo = db::find_silo(database, a.silo);
 
-    // The "true" flux: the paper's law Q = A rho_g sqrt(gD) phi_ff (1 - exp(-D/(n d))).
-    const double g = 9.81, D = ap.D_mm / 1000.0, d = grain.d_mm / 1000.0;
-    const double rho = grain.rho_kg_m3.value_or(2500.0);
-    const double A = M_PI * D * D / 4.0;
-    const double Q_true = A * rho * std::sqrt(g * D) * a.phi_ff * (1.0 - std::exp(-D / (a.n * d)));
+    // The "true" flux: the paper's law Q = Q_ff F, F = 1 - exp(-D/(n d)), with analysis/'s own
+    // Q_ff and F (and their g).
+    analysis::FluxPoint pt;
+    pt.D_m = ap.D_mm / 1000.0;
+    pt.d_m = grain.d_mm / 1000.0;
+    pt.rho_kg_m3 = grain.rho_kg_m3.value_or(2500.0);
+    const double Q_true = analysis::free_fall_flux_kg_s(pt.D_m, pt.rho_kg_m3, a.phi_ff) *
+                          analysis::law_F(analysis::Law::exponential, {a.n}, pt, a.phi_ff);
     fmt::print(
         "siloflux demo: {} grains (d = {} mm) through {} (D = {} mm, D/d = {:.1f}) in silo {}\n",
         grain.name, grain.d_mm, ap.name, ap.D_mm, ap.D_mm / grain.d_mm, silo.name);
