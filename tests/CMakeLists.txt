@@ -59,7 +59,7 @@ set_tests_properties("test_dem: same seed, under OMP_THREAD_LIMIT=1" PROPERTIES
 siloflux_test(test_cli SOURCES test_cli.cpp process.cpp DEPS siloflux::db siloflux::analysis
   siloflux::daq nlohmann_json::nlohmann_json)
 add_dependencies(test_cli siloflux)
-siloflux_test(test_report SOURCES test_report.cpp process.cpp DEPS siloflux::db siloflux::analysis
+siloflux_test(test_report SOURCES test_report.cpp process.cpp DEPS siloflux::pipeline siloflux::db siloflux::analysis
   nlohmann_json::nlohmann_json)
 add_dependencies(test_report siloflux)
 siloflux_test(test_replay_import SERIAL SOURCES test_replay_import.cpp process.cpp DEPS siloflux::db siloflux::daq

@@ -9,6 +9,7 @@
 #include <map>
 
 #include "db/analyses.hpp"
+#include "pipeline/dem_record.hpp"
 #include "process.hpp"
 #include "synthetic_campaign.hpp"
 
@@ -341,12 +342,14 @@ TEST_CASE("report: every figure's axes carry numbers, its text fits the page at 
         int simulated = 0;
         while (q.executeStep()) {
             const double x = q.getColumn(1).getDouble(), u = 1 - std::pow(x, -0.63);
-            nlohmann::json res = {{"aperture",
-                                   {{"u_phase_A_over_sqrt_gD", u},
-                                    {"u_centre_over_sqrt_gD", 1.25 * u},
-                                    {"phi_A", 0.56 * (1 - std::exp(-x / 13)) / u}}}};
+            pipeline::DemRecord res;
+            res.classification = "steady";
+            res.D_over_d = x;
+            res.aperture.u_phase_A_over_sqrt_gD = u;
+            res.aperture.u_centre_over_sqrt_gD = 1.25 * u;
+            res.aperture.phi_A = 0.56 * (1 - std::exp(-x / 13)) / u;
             db::store_analysis_record(d, {0, db::AnalysisScope::trial, q.getColumn(0).getInt64(),
-                                          "dem", "1", "{}", res.dump(), ""});
+                                          "dem", "1", "{}", res.to_json().dump(), ""});
             ++simulated;
         }
         REQUIRE(simulated > 10);
