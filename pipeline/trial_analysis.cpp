@@ -155,10 +155,7 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
     a.config = cfg;
     a.trial = trial;
     auto s = db::load_samples(db, a.trial.id);
-    std::vector<double> m_kg(s.value.size());
-    for (std::size_t i = 0; i < s.value.size(); ++i)
-        m_kg[i] =
-            sample_grams(s.value[i], s.unit(i), a.trial.id, static_cast<std::int64_t>(i)) / 1000.0;
+    const auto m_kg = masses_kg(s, a.trial.id);
     std::optional<double> mark, supply_end;
     bool rate_low = false;
     for (const auto& e : db::load_events(db, a.trial.id)) {
@@ -179,6 +176,19 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
     // A recording whose rate fell below its stream's own (acquire's rate_low event).
     if (rate_low) a.flux.flags.emplace_back("rate_low");
     return a;
+}
+
+std::vector<double> masses_g(const db::SampleSeries& s, std::int64_t trial_id) {
+    std::vector<double> g(s.value.size());
+    for (std::size_t i = 0; i < s.value.size(); ++i)
+        g[i] = sample_grams(s.value[i], s.unit(i), trial_id, static_cast<std::int64_t>(i));
+    return g;
+}
+
+std::vector<double> masses_kg(const db::SampleSeries& s, std::int64_t trial_id) {
+    auto kg = masses_g(s, trial_id);
+    for (auto& x : kg) x /= 1000.0;
+    return kg;
 }
 
 std::int64_t store_analysis(db::Database& db, const TrialAnalysis& a) {

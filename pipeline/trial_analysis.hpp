@@ -27,11 +27,14 @@ struct TrialAnalysis {
     nlohmann::json json() const;  // the result as `analyze --json` prints it
 };
 
-// A stored sample's value in grams (the balance may have sent kg, mg, oz, ...). Throws
-// db::BadInput for a unit that is not a mass (a counting or percent mode), naming the trial, the
-// sample and the unit.
+// A stored sample's value in grams (the balance may have sent kg, mg, oz, ...). Throws BadInput
+// for a unit that is not a mass (a counting or percent mode), naming the trial, the sample and the
+// unit.
 double sample_grams(double value, const std::string& unit, std::int64_t trial_id,
                     std::int64_t sample);
+// Every sample of a trial's series in grams, or in kg (grams / 1000), by sample_grams.
+std::vector<double> masses_g(const db::SampleSeries& s, std::int64_t trial_id);
+std::vector<double> masses_kg(const db::SampleSeries& s, std::int64_t trial_id);
 
 // The window rule a trial was recorded for: a simulated or LIGGGHTS trial stores the DEM's
 // (0.5-2.5 kg, S.III) in its scenario as "analysis_window"; a bench trial has the bench's

@@ -641,10 +641,9 @@ void ReportWriter::trial_figures() {
         // The window's flowing segments, each with the analysis's line: a stop in the window is
         // a gap, without window points or line.
         const auto& segs = a.flux.segments;
+        const auto m_kg = pipeline::masses_kg(s, a.trial.id);
         for (std::size_t i = 0; i < s.t_s.size(); ++i) {
-            double kg = pipeline::sample_grams(s.value[i], s.unit(i), a.trial.id,
-                                               static_cast<std::int64_t>(i)) /
-                        1000.0;
+            const double kg = m_kg[i];
             all.x.push_back(s.t_s[i]);
             all.y.push_back(kg);
             if (std::any_of(segs.begin(), segs.end(), [&](const auto& g) {
@@ -724,14 +723,13 @@ void ReportWriter::fig2_flux_vs_D() {
             pick = &a;
     if (pick) {
         auto smp = db::load_samples(db_, pick->trial.id);
+        const auto m_kg = pipeline::masses_kg(smp, pick->trial.id);
         PlotSeries m, fit;
         m.color = 7;
         for (std::size_t i = 0; i < smp.t_s.size();
              i += std::max<std::size_t>(1, smp.t_s.size() / 400)) {
             m.x.push_back(smp.t_s[i]);
-            m.y.push_back(pipeline::sample_grams(smp.value[i], smp.unit(i), pick->trial.id,
-                                                 static_cast<std::int64_t>(i)) /
-                          1000.0);
+            m.y.push_back(m_kg[i]);
         }
         fit.color = 2;
         for (const auto& g : pick->flux.segments)

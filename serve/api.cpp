@@ -236,13 +236,12 @@ class Api : public http::Handler {
     json fit(db::Database& d, std::int64_t id, const analysis::FluxResult& f) {
         if (f.segments.empty()) return nullptr;
         auto s = db::load_samples(d, id);
+        const auto m_kg = pipeline::masses_kg(s, id);
         std::vector<double> t, r;
         for (std::size_t i = 0; i < s.size(); ++i)
             for (const auto& seg : f.segments)
                 if (s.t_s[i] >= seg.t0_s && s.t_s[i] <= seg.t1_s) {
-                    const double kg = pipeline::sample_grams(s.value[i], s.unit(i), id,
-                                                             static_cast<std::int64_t>(i)) /
-                                      1000.0;
+                    const double kg = m_kg[i];
                     t.push_back(s.t_s[i]);
                     r.push_back((kg - (seg.intercept_kg + f.Q_kg_s * s.t_s[i])) * 1000.0);
                 }
@@ -280,10 +279,10 @@ class Api : public http::Handler {
         for (std::size_t i = 0; i < n; i += stride) pick.push_back(i);
         if (n > 0 && pick.back() != n - 1) pick.push_back(n - 1);
         json ts = json::array(), ms = json::array(), st = json::array();
+        const auto m_g = pipeline::masses_g(s, t.id);
         for (auto i : pick) {
             ts.push_back(s.t_s[i]);
-            ms.push_back(
-                pipeline::sample_grams(s.value[i], s.unit(i), t.id, static_cast<std::int64_t>(i)));
+            ms.push_back(m_g[i]);
             st.push_back(s.stable[i] ? 1 : 0);
         }
         return json_response(200, json{{"trial_id", t.id},
