@@ -92,6 +92,22 @@ double law_F(Law law, const std::vector<double>& p, const FluxPoint& pt, double 
     return 0.0;
 }
 
+LawCurve law_curve(Law law, const std::vector<double>& p, double phi_b, double phi_ff, double lo,
+                   double hi, int n) {
+    LawCurve c;
+    FluxPoint pt;
+    pt.d_m = 1e-3;  // (any d: F depends on D/d)
+    pt.rho_kg_m3 = 2500;
+    pt.phi_b = phi_b;
+    for (int i = 0; i < n; ++i) {
+        const double x = n > 1 ? lo * std::pow(hi / lo, static_cast<double>(i) / (n - 1)) : lo;
+        pt.D_m = x * pt.d_m;
+        c.ratio.push_back(x);
+        c.F.push_back(law_F(law, p, pt, phi_ff));
+    }
+    return c;
+}
+
 LawFit fit_law(Law law, const std::vector<FluxPoint>& pts, double phi_ff) {
     const auto& info = law_info(law);
     LawFit out;

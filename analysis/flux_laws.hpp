@@ -46,6 +46,15 @@ const LawInfo& law_info(Law law);
 //   two_parameter  F = [1 - (D/d)^beta] [1 - 4 l/D + 8 l^2/D^2 (1 - exp(-D / 2l))]  (End Matter)
 double law_F(Law law, const std::vector<double>& p, const FluxPoint& pt, double phi_ff);
 
+// A law's F over D/d, at n points spaced evenly in log(D/d) from lo to hi, for grains of bulk
+// packing phi_b: the curve the figures and the dashboard draw. F is a function of D/d alone (d
+// and the density cancel against Q_ff), so one curve serves every grain of a campaign.
+struct LawCurve {
+    std::vector<double> ratio, F;
+};
+LawCurve law_curve(Law law, const std::vector<double>& p, double phi_b, double phi_ff, double lo,
+                   double hi, int n);
+
 // The aperture average of the packing profile phi(r) = phi_ff [1 - exp((r - R)/l)]:
 //   <phi>_A / phi_ff = 1 - 4 l/D + 8 l^2/D^2 (1 - exp(-D/(2 l)))
 double packing_average_ratio(double D_over_l);

@@ -605,15 +605,18 @@ class ReportWriter {
         }
         return s;
     }
-    // A flux law's F over the campaign's range of D/d, for its first group's grain.
+    // A flux law's F over the campaign's range of D/d.
     PlotSeries law_line(analysis::Law law, const std::vector<double>& params,
                         const std::string& label, int color, PlotSeries::Style style) const {
-        const analysis::FluxPoint ref{0, 1e-3, r_.groups.front().rho_kg_m3, r_.phi_b, 0, 0};
-        return line_of(label, color, style, [&](double x) {
-            auto at = ref;
-            at.D_m = x * at.d_m;
-            return analysis::law_F(law, params, at, r_.phi_ff.value);
-        });
+        PlotSeries s;
+        s.label = label;
+        s.color = color;
+        s.style = style;
+        auto c = analysis::law_curve(law, params, r_.phi_b, r_.phi_ff.value,
+                                     std::max(1.05, xmin_ * 0.9), xmax_ * 1.1, 120);
+        s.x = std::move(c.ratio);
+        s.y = std::move(c.F);
+        return s;
     }
 
     db::Database& db_;

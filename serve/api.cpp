@@ -364,29 +364,20 @@ class Api : public http::Handler {
         const auto& r = run.result;
         json out = json::array();
         if (!r.ok || r.groups.empty()) return out;
-        double lo = 1e9, hi = 0, d = 0, rho = 0, phi_b = 0;
+        double lo = 1e9, hi = 0;
         for (const auto& g : r.groups) {
             lo = std::min(lo, g.ratio());
             hi = std::max(hi, g.ratio());
-            d += g.d_m, rho += g.rho_kg_m3, phi_b += g.phi_cyl;
         }
-        const double k = static_cast<double>(r.groups.size());
-        d /= k, rho /= k, phi_b /= k;
         lo = std::max(1.05, lo * 0.8);
         hi = hi * 1.25;
+        const double phi_b = r.phi_b > 0 ? r.phi_b : 0.6;
         for (const auto& f : r.fits) {
             if (!f.ok) continue;
-            json x = json::array(), y = json::array();
-            for (int i = 0; i <= 200; ++i) {
-                double ratio = lo * std::pow(hi / lo, i / 200.0);
-                analysis::FluxPoint pt;
-                pt.d_m = d, pt.D_m = ratio * d, pt.rho_kg_m3 = rho,
-                pt.phi_b = phi_b > 0 ? phi_b : 0.6;
-                double F = analysis::law_F(f.law, f.params, pt, r.phi_ff.value);
-                x.push_back(ratio);
-                y.push_back(num(F));
-            }
-            out.push_back({{"law", f.name}, {"ratio", x}, {"F", y}});
+            auto c = analysis::law_curve(f.law, f.params, phi_b, r.phi_ff.value, lo, hi, 201);
+            json y = json::array();
+            for (double F : c.F) y.push_back(num(F));
+            out.push_back({{"law", f.name}, {"ratio", c.ratio}, {"F", y}});
         }
         return out;
     }

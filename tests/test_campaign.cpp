@@ -350,3 +350,32 @@ TEST_CASE("a group beyond random close packing or with F above 1.2 is flagged, t
     CHECK_THAT(fast.implausible[0], Catch::Contains("trial 3 is"));
     CHECK(fine.implausible.empty());
 }
+
+TEST_CASE("a law's curve: F at each D/d as law_F gives it for any grain, from lo to hi") {
+    // Published-like parameters for each law (exponential n, Beverloo C k, Mankoc C a1 a2,
+    // Benyamine C' a1 a2, two-parameter beta l).
+    const std::vector<std::pair<Law, std::vector<double>>> laws{{Law::exponential, {13}},
+                                                                {Law::beverloo, {0.58, 1.4}},
+                                                                {Law::mankoc, {0.58, 0.5, 0.1}},
+                                                                {Law::benyamine, {0.75, 0.5, 0.05}},
+                                                                {Law::two_parameter, {-0.63, 1.2}}};
+    for (const auto& [law, p] : laws) {
+        const auto c = law_curve(law, p, 0.62, 0.56, 2.0, 80.0, 41);
+        REQUIRE(c.ratio.size() == 41);
+        REQUIRE(c.F.size() == 41);
+        CHECK(c.ratio.front() == 2.0);
+        CHECK(c.ratio.back() == Approx(80.0).epsilon(1e-14));  // (pow rounds)
+        for (std::size_t i = 1; i < c.ratio.size(); ++i)       // evenly spaced in log(D/d)
+            CHECK(std::log(c.ratio[i] / c.ratio[i - 1]) == Approx(std::log(40.0) / 40));
+        // The same F for a 3 mm steel grain: d and the density cancel against Q_ff (to
+        // rounding: 1e-12).
+        for (std::size_t i = 0; i < c.ratio.size(); i += 10) {
+            FluxPoint pt;
+            pt.d_m = 3e-3;
+            pt.D_m = c.ratio[i] * pt.d_m;
+            pt.rho_kg_m3 = 7800;
+            pt.phi_b = 0.62;
+            CHECK(c.F[i] == Approx(law_F(law, p, pt, 0.56)).epsilon(1e-12).margin(1e-15));
+        }
+    }
+}
