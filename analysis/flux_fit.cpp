@@ -1,4 +1,5 @@
 #include "analysis/flux_fit.hpp"
+#include "analysis/ar1_moments.hpp"
 
 #include <fmt/format.h>
 #include <boost/math/distributions/students_t.hpp>
@@ -320,10 +321,10 @@ SlopeInterval slope_interval(const std::vector<double>& t, const std::vector<dou
         moments(rho, a, b);
         return dot(x, ar1_times(x, rho)) / (a * sxx * sxx);
     };
-    // The rho in [rho_lo, rho_max] whose expected autocorrelation is `target` (increasing in
-    // rho): regula falsi with the Illinois step, to 1e-10 in the autocorrelation.
+    // The rho in [ar1_rho_min, ar1_rho_max] whose expected autocorrelation is `target` (increasing
+    // in rho): regula falsi with the Illinois step, to 1e-10 in the autocorrelation.
     auto solve = [&](double target) {
-        double a = rho_lo, b = rho_max, fa = expected_rho(a) - target,
+        double a = ar1_rho_min, b = ar1_rho_max, fa = expected_rho(a) - target,
                fb = expected_rho(b) - target;
         if (fb <= 0) return b;
         if (fa >= 0) return a;
@@ -348,18 +349,18 @@ SlopeInterval slope_interval(const std::vector<double>& t, const std::vector<dou
     //   E[X/Y] ~ EX/EY - cov(X,Y)/EY^2 + EX var(Y)/EY^3.
     // The correction varies slowly with rho: it is taken at the first-order root, and the
     // corrected equation solved as the first.
-    if (rho < rho_max) {
+    if (rho < ar1_rho_max) {
         const auto qm = quadratic_form_moments(q1, q2, rho);
         const double delta = -qm.CXY / (qm.EY * qm.EY) + qm.EX * qm.VY / (qm.EY * qm.EY * qm.EY);
         rho = solve(rho_obs - delta);
     }
-    out.rho_at_limit = rho >= rho_max;
+    out.rho_at_limit = rho >= ar1_rho_max;
     out.rho = rho;
     const double V = ee * h(rho);
     out.se = std::sqrt(std::max(V, 0.0));
 
     // Satterthwaite degrees of freedom (see above), by central differences in rho.
-    const double d = 1e-4, ra = std::max(rho - d, rho_lo), rb = std::min(rho + d, rho_max);
+    const double d = 1e-4, ra = std::max(rho - d, ar1_rho_min), rb = std::min(rho + d, ar1_rho_max);
     const double dlogh = (std::log(h(rb)) - std::log(h(ra))) / (rb - ra);
     const double g_slope = std::max((expected_rho(rb) - expected_rho(ra)) / (rb - ra), 0.05);
     const auto qf = quadratic_form_moments(q1, q2, rho);

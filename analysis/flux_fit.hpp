@@ -28,9 +28,9 @@ LinearFit fit_line(const std::vector<double>& x, const std::vector<double>& y, s
 // The slope of M(t) with an uncertainty that holds for serially correlated residuals (the
 // balance's filter correlates them): OLS, an AR(1) model of the residuals with a
 // bias-corrected coefficient, and Satterthwaite degrees of freedom (flux_fit.cpp says how).
-inline constexpr double rho_max = 0.995;  // the AR(1) coefficient is not taken above this
-inline constexpr double rho_lo = -0.9;    // nor below this
-inline constexpr double dof_min = 1.0;    // nor the degrees of freedom below this
+inline constexpr double ar1_rho_max = 0.995;  // the AR(1) coefficient is not taken above this
+inline constexpr double ar1_rho_min = -0.9;   // nor below this
+inline constexpr double dof_min = 1.0;        // nor the degrees of freedom below this
 struct SlopeInterval {
     LinearFit fit;
     double se = 0;    // standard error of the slope
@@ -42,16 +42,6 @@ struct SlopeInterval {
 };
 // Needs at least 3 points with distinct t (else se, dof and ci95 stay 0).
 SlopeInterval slope_interval(const std::vector<double>& t, const std::vector<double>& m);
-
-// The first two moments of Y = e'e and X = e'Ae for residuals e = M eps of AR(1) noise eps
-// (unit variance, R_ij = rho^|i-j|) after a fit whose design has the orthonormal basis q1, q2
-// (M = I - q1 q1' - q2 q2'), A the lag-1 matrix (1/2 beside the diagonal): EY = tr S, EX =
-// tr AS, VY = 2 tr S^2, VX = 2 tr (AS)^2, CXY = 2 tr ASS with S = MRM. O(N) (flux_fit.cpp).
-struct QuadraticMoments {
-    double EY = 0, EX = 0, VY = 0, VX = 0, CXY = 0;
-};
-QuadraticMoments quadratic_form_moments(const std::vector<double>& q1,
-                                        const std::vector<double>& q2, double rho);
 
 struct WindowConfig {
     double m_lo_kg = 0.5;       // mass window: from this much discharged ...
@@ -90,7 +80,7 @@ struct FluxResult {
     std::string se_method;
     // What makes the number less than it seems, each also said in `message`:
     //   few_dof       fewer than 3 degrees of freedom: the interval is wide and itself uncertain
-    //   rho_at_limit  the residuals' correlation at rho_max: the error may be larger still
+    //   rho_at_limit  the residuals' correlation at ar1_rho_max: the error may be larger still
     //   dof_at_floor  the degrees of freedom at dof_min
     //   curved_window the slope changes by more than curvature_flag across the window
     //   short_flow    the flow was too short for the mass window to hold 10 samples (a fast

@@ -6,6 +6,7 @@
 #include <random>
 #include <vector>
 
+#include "analysis/ar1_moments.hpp"
 #include "analysis/flux_fit.hpp"
 #include "analysis/live.hpp"
 #include "analysis/sample_clock.hpp"
