@@ -32,6 +32,46 @@
 
 namespace siloflux::serve {
 
+Assets::Assets(const std::filesystem::path& dir) {
+    std::error_code ec;
+    if (!std::filesystem::is_directory(dir, ec) || !std::filesystem::exists(dir / "index.html", ec))
+        throw NoAssets("no dashboard files in " + dir.string() +
+                       " (index.html missing): run scripts/setup.sh and build, or give "
+                       "--assets DIR");
+    for (auto it = std::filesystem::recursive_directory_iterator(dir, ec);
+         it != std::filesystem::recursive_directory_iterator(); it.increment(ec)) {
+        if (ec) break;
+        if (!it->is_regular_file()) continue;
+        auto rel = std::filesystem::relative(it->path(), dir).generic_string();
+        std::ifstream f(it->path(), std::ios::binary);
+        std::ostringstream s;
+        s << f.rdbuf();
+        files_["/" + rel] = s.str();
+    }
+    dir_ = dir.string();
+}
+
+const std::string* Assets::find(const std::string& path) const {
+    auto it = files_.find(path == "/" ? "/index.html" : path);
+    return it == files_.end() ? nullptr : &it->second;
+}
+
+std::string Assets::content_type(const std::string& path) {
+    static const std::map<std::string, std::string> types = {
+        {".html", "text/html; charset=utf-8"},
+        {".js", "text/javascript; charset=utf-8"},
+        {".mjs", "text/javascript; charset=utf-8"},
+        {".css", "text/css; charset=utf-8"},
+        {".svg", "image/svg+xml"},
+        {".png", "image/png"},
+        {".json", "application/json"},
+        {".ico", "image/x-icon"},
+        {".txt", "text/plain; charset=utf-8"}};
+    auto ext = std::filesystem::path(path == "/" ? "/index.html" : path).extension().string();
+    auto it = types.find(ext);
+    return it == types.end() ? "application/octet-stream" : it->second;
+}
+
 namespace {
 
 namespace fs = std::filesystem;

@@ -5,10 +5,8 @@
 
 #include <chrono>
 #include <filesystem>
-#include <fstream>
 #include <map>
 #include <memory>
-#include <sstream>
 #include <stdexcept>
 #include <string>
 
@@ -28,47 +26,15 @@ class NoAssets : public InputError {
 // Read once at start: a request can only ever name one of these, never a path on disk.
 class Assets {
   public:
-    explicit Assets(const std::filesystem::path& dir) {
-        std::error_code ec;
-        if (!std::filesystem::is_directory(dir, ec) ||
-            !std::filesystem::exists(dir / "index.html", ec))
-            throw NoAssets("no dashboard files in " + dir.string() +
-                           " (index.html missing): run scripts/setup.sh and build, or give "
-                           "--assets DIR");
-        for (auto it = std::filesystem::recursive_directory_iterator(dir, ec);
-             it != std::filesystem::recursive_directory_iterator(); it.increment(ec)) {
-            if (ec) break;
-            if (!it->is_regular_file()) continue;
-            auto rel = std::filesystem::relative(it->path(), dir).generic_string();
-            std::ifstream f(it->path(), std::ios::binary);
-            std::ostringstream s;
-            s << f.rdbuf();
-            files_["/" + rel] = s.str();
-        }
-        dir_ = dir.string();
-    }
-    const std::string* find(const std::string& path) const {
-        auto it = files_.find(path == "/" ? "/index.html" : path);
-        return it == files_.end() ? nullptr : &it->second;
-    }
+    // Reads every file below `dir`; throws NoAssets when it holds no index.html.
+    explicit Assets(const std::filesystem::path& dir);
+    // The file at a request's path ("/" is index.html), or nullptr.
+    const std::string* find(const std::string& path) const;
     const std::string& dir() const { return dir_; }
     std::size_t size() const { return files_.size(); }
 
-    static std::string content_type(const std::string& path) {
-        static const std::map<std::string, std::string> types = {
-            {".html", "text/html; charset=utf-8"},
-            {".js", "text/javascript; charset=utf-8"},
-            {".mjs", "text/javascript; charset=utf-8"},
-            {".css", "text/css; charset=utf-8"},
-            {".svg", "image/svg+xml"},
-            {".png", "image/png"},
-            {".json", "application/json"},
-            {".ico", "image/x-icon"},
-            {".txt", "text/plain; charset=utf-8"}};
-        auto ext = std::filesystem::path(path == "/" ? "/index.html" : path).extension().string();
-        auto it = types.find(ext);
-        return it == types.end() ? "application/octet-stream" : it->second;
-    }
+    // The Content-Type of a path by its extension (application/octet-stream otherwise).
+    static std::string content_type(const std::string& path);
 
   private:
     std::map<std::string, std::string> files_;
