@@ -32,6 +32,12 @@ const char* to_string(WindowRule r) {
     return "mass";
 }
 
+std::optional<WindowRule> parse_window_rule(std::string_view s) {
+    for (auto r : {WindowRule::mass, WindowRule::time, WindowRule::steady_stretch})
+        if (s == to_string(r)) return r;
+    return std::nullopt;
+}
+
 LinearFit fit_line(const std::vector<double>& x, const std::vector<double>& y, std::size_t i0,
                    std::size_t i1) {
     LinearFit f;

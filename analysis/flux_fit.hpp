@@ -6,6 +6,7 @@
 #include <cstddef>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace siloflux::analysis {
@@ -55,6 +56,7 @@ struct WindowConfig {
 
 enum class WindowRule { mass, time, steady_stretch };
 const char* to_string(WindowRule r);
+std::optional<WindowRule> parse_window_rule(std::string_view s);  // to_string's names
 
 struct Clog {
     double t_s = 0;         // when the flow stopped

@@ -92,6 +92,13 @@ double law_F(Law law, const std::vector<double>& p, const FluxPoint& pt, double 
     return 0.0;
 }
 
+std::vector<double> log_spaced(double lo, double hi, int n) {
+    std::vector<double> v;
+    for (int i = 0; i < n; ++i)
+        v.push_back(n > 1 ? lo * std::pow(hi / lo, static_cast<double>(i) / (n - 1)) : lo);
+    return v;
+}
+
 LawCurve law_curve(Law law, const std::vector<double>& p, double phi_b, double phi_ff, double lo,
                    double hi, int n) {
     LawCurve c;
@@ -99,10 +106,9 @@ LawCurve law_curve(Law law, const std::vector<double>& p, double phi_b, double p
     pt.d_m = 1e-3;  // (any d: F depends on D/d)
     pt.rho_kg_m3 = 2500;
     pt.phi_b = phi_b;
-    for (int i = 0; i < n; ++i) {
-        const double x = n > 1 ? lo * std::pow(hi / lo, static_cast<double>(i) / (n - 1)) : lo;
+    c.ratio = log_spaced(lo, hi, n);
+    for (double x : c.ratio) {
         pt.D_m = x * pt.d_m;
-        c.ratio.push_back(x);
         c.F.push_back(law_F(law, p, pt, phi_ff));
     }
     return c;

@@ -46,6 +46,9 @@ const LawInfo& law_info(Law law);
 //   two_parameter  F = [1 - (D/d)^beta] [1 - 4 l/D + 8 l^2/D^2 (1 - exp(-D / 2l))]  (End Matter)
 double law_F(Law law, const std::vector<double>& p, const FluxPoint& pt, double phi_ff);
 
+// n points from lo to hi spaced evenly in log (lo alone for n = 1): the abscissae of the curves.
+std::vector<double> log_spaced(double lo, double hi, int n);
+
 // A law's F over D/d, at n points spaced evenly in log(D/d) from lo to hi, for grains of bulk
 // packing phi_b: the curve the figures and the dashboard draw. F is a function of D/d alone (d
 // and the density cancel against Q_ff), so one curve serves every grain of a campaign.

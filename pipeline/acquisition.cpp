@@ -146,7 +146,6 @@ struct Link {
 
     Link(const Link&) = delete;
     Link& operator=(const Link&) = delete;
-    ~Link() = default;
 
     daq::BalanceInfo set_up(daq::OhausBalance& balance, const AcquireOptions& opt) {
         try {

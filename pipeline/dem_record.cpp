@@ -139,11 +139,9 @@ DemRecord DemRecord::from_json(const nlohmann::json& j) {
     r.message = text(j, "message");
     const auto& w = member(j, "window", "");
     const auto rule = text(w, "rule", "window.");
-    bool known = false;
-    for (auto k : {analysis::WindowRule::mass, analysis::WindowRule::time,
-                   analysis::WindowRule::steady_stretch})
-        if (rule == analysis::to_string(k)) r.rule = k, known = true;
-    if (!known) throw BadInput(fmt::format("the DEM record's window rule '{}' is unknown", rule));
+    const auto parsed = analysis::parse_window_rule(rule);
+    if (!parsed) throw BadInput(fmt::format("the DEM record's window rule '{}' is unknown", rule));
+    r.rule = *parsed;
     r.t0_s = number(w, "t0_s", "window.");
     r.t1_s = number(w, "t1_s", "window.");
     r.m0_kg = maybe(w, "m0_kg", "window.").value_or(0.0);

@@ -299,12 +299,6 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
     plend1();
 }
 
-std::vector<double> logspace(double a, double b, int n) {
-    std::vector<double> v;
-    for (int i = 0; i < n; ++i) v.push_back(a * std::pow(b / a, static_cast<double>(i) / (n - 1)));
-    return v;
-}
-
 // A group's DEM aperture fields, from its simulated trials' records (method dem): the mean and
 // standard error over the trials of <u_z>_A / sqrt(gD), u_c / sqrt(gD) and <phi>_A.
 struct DemGroup {
@@ -599,7 +593,7 @@ class ReportWriter {
         s.label = label;
         s.color = color;
         s.style = style;
-        for (double x : logspace(std::max(1.05, xmin_ * 0.9), xmax_ * 1.1, 120)) {
+        for (double x : analysis::log_spaced(std::max(1.05, xmin_ * 0.9), xmax_ * 1.1, 120)) {
             s.x.push_back(x);
             s.y.push_back(f(x));
         }
@@ -713,7 +707,7 @@ void ReportWriter::fig2_flux_vs_D() {
     PlotSeries ff;
     ff.label = fmt::format("Q_ff, phi_ff = {:.3f}", r_.phi_ff.value);
     ff.color = 0;
-    for (double D : logspace(Dmin, Dmax, 50)) {
+    for (double D : analysis::log_spaced(Dmin, Dmax, 50)) {
         ff.x.push_back(D * 1000);
         ff.y.push_back(analysis::free_fall_flux_kg_s(D, rho, r_.phi_ff.value));
     }

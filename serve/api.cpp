@@ -82,9 +82,9 @@ using http::Request;
 using http::Response;
 using json = nlohmann::json;
 
-// A bad request parameter: answered 400 with the message.
-struct BadParam : std::runtime_error {
-    using std::runtime_error::runtime_error;
+// A bad request parameter: answered 400 with the message, as every InputError.
+struct BadParam : InputError {
+    using InputError::InputError;
 };
 
 json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
@@ -154,22 +154,10 @@ pipeline::FilterArgs filter_from(const Request& r) {
     return f;
 }
 
-db::TrialFilter checked(const pipeline::FilterArgs& f) {
-    try {
-        return f.filter(pipeline::ParamNames::query);
-    } catch (const pipeline::BadInput& e) {
-        throw BadParam(e.what());
-    }
-}
-
 // window_kg and time_window: a window for every trial, or (neither given) each trial's own.
 std::optional<analysis::WindowConfig> window_from(const Request& r) {
-    try {
-        return pipeline::window_from(text_param(r, "window_kg"), text_param(r, "time_window"),
-                                     pipeline::ParamNames::query);
-    } catch (const pipeline::BadInput& e) {
-        throw BadParam(e.what());
-    }
+    return pipeline::window_from(text_param(r, "window_kg"), text_param(r, "time_window"),
+                                 pipeline::ParamNames::query);
 }
 
 // ---- the API ----------------------------------------------------------------------------------
@@ -188,8 +176,6 @@ class Api : public http::Handler {
             }
             return Response{404, "text/plain; charset=utf-8",
                             fmt::format("nothing at {}\n", r.path)};
-        } catch (const BadParam& e) {
-            return error_response(400, e.what());
         } catch (const NotFound& e) {
             return error_response(404, e.what());
         } catch (const InputError& e) {
@@ -238,7 +224,7 @@ class Api : public http::Handler {
 
     Reply trials(const Request& r) {
         check_known(r, filter_params);
-        auto f = checked(filter_from(r));
+        auto f = filter_from(r).filter(pipeline::ParamNames::query);
         json out = json::array();
         for (const auto& t : db::list_trials(database(), f)) out.push_back(pipeline::trial_json(t));
         return json_response(200, out.dump());
@@ -375,7 +361,7 @@ class Api : public http::Handler {
         auto cfg = window_from(r);
         pipeline::FilterArgs fa = filter_from(r);
         if (fa.status) throw BadParam("a campaign uses complete trials only: no status parameter");
-        auto f = checked(fa);
+        auto f = fa.filter(pipeline::ParamNames::query);
         analysis::CampaignConfig cc;
         cc.phi_ff_given = number_param(r, "phi_ff");
         if (auto th = number_param(r, "threshold")) cc.ratio_threshold = *th;
