@@ -5,6 +5,7 @@
 #include <boost/math/distributions/students_t.hpp>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numeric>
 #include <stdexcept>
@@ -35,6 +36,21 @@ const char* to_string(WindowRule r) {
 std::optional<WindowRule> parse_window_rule(std::string_view s) {
     for (auto r : {WindowRule::mass, WindowRule::time, WindowRule::steady_stretch})
         if (s == to_string(r)) return r;
+    return std::nullopt;
+}
+
+namespace {
+constexpr std::array<const char*, 7> flow_class_name = {
+    "", "no_flow", "clogged", "intermittent", "drained", "ended", "steady"};
+constexpr std::array<const char*, 4> flow_end_name = {"", "drained", "clogged", "ended"};
+}  // namespace
+
+const char* to_string(FlowClass c) { return flow_class_name.at(static_cast<std::size_t>(c)); }
+const char* to_string(FlowEnd e) { return flow_end_name.at(static_cast<std::size_t>(e)); }
+
+std::optional<FlowClass> parse_flow_class(std::string_view s) {
+    for (std::size_t i = 0; i < flow_class_name.size(); ++i)
+        if (s == flow_class_name[i]) return static_cast<FlowClass>(i);
     return std::nullopt;
 }
 
@@ -528,13 +544,25 @@ void find_stops(const Record& rec, double thr, std::size_t i_open, const WindowC
     r.flow_ended =
         r.t_end_s && !(supply_end_s && *r.t_end_s >= *supply_end_s - supply_end_margin_s);
     if (r.flow_ended)
-        r.flow_end = !fill_kg ? "ended" : r.discharged_kg < 0.9 * *fill_kg ? "clogged" : "drained";
+        r.flow_end = !fill_kg                           ? FlowEnd::ended
+                     : r.discharged_kg < 0.9 * *fill_kg ? FlowEnd::clogged
+                                                        : FlowEnd::drained;
     // A clog that never cleared names the flow; else a stop it resumed from, wherever it lies
     // (the window may well miss it); else how it ended.
-    r.classification = r.flow_end == "clogged" ? "clogged"
-                       : !r.clogs.empty()      ? "intermittent"
-                       : r.flow_end.empty()    ? "steady"
-                                               : r.flow_end;
+    switch (r.flow_end) {
+        case FlowEnd::clogged:
+            r.classification = FlowClass::clogged;
+            break;
+        case FlowEnd::running:
+            r.classification = r.clogs.empty() ? FlowClass::steady : FlowClass::intermittent;
+            break;
+        case FlowEnd::drained:
+            r.classification = r.clogs.empty() ? FlowClass::drained : FlowClass::intermittent;
+            break;
+        case FlowEnd::ended:
+            r.classification = r.clogs.empty() ? FlowClass::ended : FlowClass::intermittent;
+            break;
+    }
 }
 
 // The samples of a window, [i0, i1).
@@ -849,7 +877,7 @@ FluxResult analyse_flux(const std::vector<double>& t, const std::vector<double>&
     const std::size_t i_open = find_opening(rec, noise, marked_open_s, r);
     if (i_open >= n) {
         r.ok = true;
-        r.classification = "no_flow";
+        r.classification = FlowClass::no_flow;
         r.message = "the mass never rose above the noise: no flow";
         return r;
     }

@@ -58,6 +58,17 @@ enum class WindowRule { mass, time, steady_stretch };
 const char* to_string(WindowRule r);
 std::optional<WindowRule> parse_window_rule(std::string_view s);  // to_string's names
 
+// The flow's class (see analyse_flux): an enum here, its name where JSON or a line is written.
+// `unclassified` (named "") is a record refused before the flow could be told.
+enum class FlowClass { unclassified, no_flow, clogged, intermittent, drained, ended, steady };
+const char* to_string(FlowClass c);
+std::optional<FlowClass> parse_flow_class(std::string_view s);  // to_string's names
+
+// How the flow ended: `running` (named "": it ran to the end of the record, or of its simulated
+// supply), drained, clogged, or ended (no fill known: the record cannot tell which).
+enum class FlowEnd { running, drained, clogged, ended };
+const char* to_string(FlowEnd e);
+
 struct Clog {
     double t_s = 0;         // when the flow stopped
     double duration_s = 0;  // how long it stayed stopped
@@ -65,11 +76,9 @@ struct Clog {
 
 struct FluxResult {
     bool ok = false;
-    std::string message;         // why not ok, or a remark on the window used
-    std::string classification;  // the flow: see analyse_flux (no_flow ... steady)
-    // How the flow ended: "" (it ran to the end of the record, or of its simulated supply),
-    // "drained", "clogged" or "ended" (no fill known: the record cannot tell which).
-    std::string flow_end;
+    std::string message;  // why not ok, or a remark on the window used
+    FlowClass classification = FlowClass::unclassified;  // the flow: see analyse_flux
+    FlowEnd flow_end = FlowEnd::running;
     // What Q was fitted over, apart from the flow's class: "whole window" (the mass or time
     // window, no stop inside it), "flowing parts" (a stop inside the window left out, one slope
     // with an intercept per part) or "steady stretch" (neither window fits: the longest stretch

@@ -153,7 +153,7 @@ SampleClock balance_clock(const std::vector<double>& t) {
 }
 
 void carry_clock_error(FluxResult& r, const SampleClock& c) {
-    if (!c.used || !r.ok || r.classification == "no_flow" || !(c.period_s > 0) ||
+    if (!c.used || !r.ok || r.classification == FlowClass::no_flow || !(c.period_s > 0) ||
         !(c.period_se_s > 0) || !(r.Q_se_kg_s > 0))
         return;
     const double se_q = r.Q_se_kg_s, se_c = std::abs(r.Q_kg_s) * c.period_se_s / c.period_s;

@@ -58,6 +58,20 @@ void add_db_option(CLI::App* cmd, std::string& path) {
         ->envname("SILOFLUX_DB");
 }
 
+void add_choice_option(CLI::App* cmd, const std::string& name, ChoiceSetter set,
+                       const std::string& names, const std::string& shown,
+                       const std::string& help) {
+    cmd->add_option_function<std::string>(
+           name,
+           [name, names, set = std::move(set)](const std::string& v) {
+               if (!set(v))
+                   throw CLI::ValidationError(
+                       fmt::format("{} must be {}, not '{}'", name, names, v));
+           },
+           help)
+        ->default_str(shown);
+}
+
 void WindowArgs::add(CLI::App* c) {
     c->add_option("--window-kg", window_kg,
                   "mass window: discharged mass from,to in kg (default: each trial's own: 0.5,2 "

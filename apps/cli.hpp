@@ -39,6 +39,13 @@ using Action = std::function<int()>;
 // Adds --db FILE (default: db::default_database_path()) to `cmd`.
 void add_db_option(CLI::App* cmd, std::string& path);
 
+// An option whose value is one of an enum's names: `set` stores the value named, or returns false
+// for a name it does not know (refused: "--fill must be rain or pack, not 'x'"). `shown` is the
+// default as --help shows it.
+using ChoiceSetter = std::function<bool(const std::string&)>;
+void add_choice_option(CLI::App* cmd, const std::string& name, ChoiceSetter set,
+                       const std::string& names, const std::string& shown, const std::string& help);
+
 // `s` as one word for a POSIX shell: as it is when it is plain, else in single quotes (a quote
 // inside as '\'').
 std::string shell_quote(const std::string& s);

@@ -393,15 +393,15 @@ int run_acquire(const AcquireArgs& a) {
         fmt::print(
             "trial {} ({}) {}: {}; {} samples in {:.1f} s ({:.2f} Hz), {} bad lines; "
             "source {}\n",
-            r.trial_id, r.uid, r.status, r.reason, r.samples, r.recording_s, r.rate_hz, r.bad_lines,
-            r.source);
+            r.trial_id, r.uid, db::to_string(r.status), r.reason, r.samples, r.recording_s,
+            r.rate_hz, r.bad_lines, db::to_string(r.source));
         if (r.rate_low)
             fmt::print(
                 "rate_low: {:.2f} Hz is below 90 % of the balance's own {:.2f} Hz ({} stall{}): "
                 "readings are missing; see the trial's events\n",
                 r.rate_hz, r.expected_hz, r.stalls, r.stalls == 1 ? "" : "s");
     }
-    return r.status == "complete" ? exit_ok : exit_failure;
+    return r.status == db::TrialStatus::complete ? exit_ok : exit_failure;
 }
 
 }  // namespace

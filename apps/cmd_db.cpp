@@ -54,9 +54,10 @@ int run_trials_list(const TrialsListArgs& a) {
                "samples");
     for (const auto& t : trials)
         fmt::print("{:>5}  {:<11}  {:<10}  {:<24}  {:<12}  {:>6}  {:>6}  {:>6}  {:>7}  {:>8}{}\n",
-                   t.id, t.status, t.source, t.created_utc, t.grain.empty() ? "-" : t.grain,
-                   opt_text(t.d_mm), opt_text(t.D_mm), opt_text(t.ratio, "{:.1f}"),
-                   opt_text(t.fill_kg), t.samples, t.excluded ? "  (excluded)" : "");
+                   t.id, db::to_string(t.status), db::to_string(t.source), t.created_utc,
+                   t.grain.empty() ? "-" : t.grain, opt_text(t.d_mm), opt_text(t.D_mm),
+                   opt_text(t.ratio, "{:.1f}"), opt_text(t.fill_kg), t.samples,
+                   t.excluded ? "  (excluded)" : "");
     fmt::print("{} trial{}\n", trials.size(), trials.size() == 1 ? "" : "s");
     return exit_ok;
 }
@@ -76,7 +77,8 @@ int run_trials_show(const TrialsShowArgs& a) {
         return exit_ok;
     }
     fmt::print("trial {}  uid {}\n  status   {}{}\n  source   {}\n  created  {}\n", t.id, t.uid,
-               t.status, t.reason.empty() ? "" : " (" + t.reason + ")", t.source, t.created_utc);
+               db::to_string(t.status), t.reason.empty() ? "" : " (" + t.reason + ")",
+               db::to_string(t.source), t.created_utc);
     fmt::print("  grain    {}  d = {} mm\n  aperture {}  D = {} mm  D/d = {}\n  fill     {} kg\n",
                t.grain.empty() ? "-" : t.grain, opt_text(t.d_mm),
                t.aperture.empty() ? "-" : t.aperture, opt_text(t.D_mm), opt_text(t.ratio, "{:.2f}"),
@@ -145,7 +147,7 @@ int run_delete(const std::string& path, const std::string& id, bool yes) {
         if (!::isatty(STDIN_FILENO))
             throw UsageError("not deleting without --yes when not asked on a terminal");
         fmt::print(stderr, "delete trial {} ({}, {} samples, {})? [y/N] ", t.id, t.uid, t.samples,
-                   t.status);
+                   db::to_string(t.status));
         std::string answer;
         std::getline(std::cin, answer);
         if (answer != "y" && answer != "Y" && answer != "yes") {
@@ -283,10 +285,10 @@ int run_repeat(const std::string& path, const std::string& id, bool run_it) {
             throw UsageError(fmt::format(
                 "trial {} was not recorded from a port (source {}): run the printed command with "
                 "the balance's port in place of PORT",
-                t.id, t.source));
+                t.id, db::to_string(t.source)));
         fmt::print(stderr,
                    "trial {} was not recorded from a port (source {}): give the port for PORT\n",
-                   t.id, t.source);
+                   t.id, db::to_string(t.source));
     }
     if (!run_it) {
         fmt::print("{}\n", line);
@@ -546,7 +548,7 @@ int run_analyze(const AnalyzeArgs& a) {
         a.host_times ? pipeline::TimeBasis::host : pipeline::TimeBasis::balance_clock);
     auto j = r.json();
     // No Q where the flow never started: said as "no window" is, with its class, and not stored.
-    const bool no_flow = r.flux.ok && r.flux.classification == "no_flow";
+    const bool no_flow = r.flux.ok && r.flux.classification == analysis::FlowClass::no_flow;
     const bool has_q = r.flux.ok && !no_flow;
     if (!a.no_store && has_q) j["analysis_id"] = pipeline::store_analysis(d, r);
     if (a.json) {
@@ -560,8 +562,9 @@ int run_analyze(const AnalyzeArgs& a) {
         fmt::print(
             "trial {}  {}  Q = {} kg/s  (95 %: ± {}, {:.3g} degrees of freedom; {}; R² = "
             "{:.6f}; n = {})\n",
-            r.trial.id, f.classification, value_with_error(f.Q_kg_s, f.Q_se_kg_s),
-            two_digits(f.Q_ci95_kg_s), f.dof, f.se_method, f.r2, f.n);
+            r.trial.id, analysis::to_string(f.classification),
+            value_with_error(f.Q_kg_s, f.Q_se_kg_s), two_digits(f.Q_ci95_kg_s), f.dof, f.se_method,
+            f.r2, f.n);
         fmt::print(
             "  window: {} rule, t = {:.2f}..{:.2f} s, M - M_open = {:.3f}..{:.3f} kg; opening at "
             "{:.2f} s ({})\n",

@@ -37,11 +37,16 @@ void add_dem_options(CLI::App* r, pipeline::DemArgs& a) {
     r->add_option("--mu-s", a.mu_s, "sliding friction")->capture_default_str();
     r->add_option("--mu-r", a.mu_r, "rolling friction (CDT)")->capture_default_str();
     r->add_flag("--no-recycle", a.no_recycle, "do not put grains that left back on top");
-    r->add_option("--fill", a.fill,
-                  "rain: layer by layer from above the column, as the lab's funnel; pack: all at "
-                  "once at random "
-                  "in a tall cylinder, as the LIGGGHTS deck inserts them")
-        ->capture_default_str();
+    add_choice_option(
+        r, "--fill",
+        [&a](const std::string& v) {
+            const auto f = sim::dem::parse_fill_mode(v);
+            if (f) a.fill = *f;
+            return f.has_value();
+        },
+        "rain or pack", sim::dem::to_string(a.fill),
+        "rain: layer by layer from above the column, as the lab's funnel; pack: all at once at "
+        "random in a tall cylinder, as the LIGGGHTS deck inserts them");
     r->add_option("--fall-s", a.fall_s,
                   "with --fill pack: seconds the grains fall before the settling test")
         ->capture_default_str();
@@ -109,7 +114,7 @@ int run_dem_command(const DemCommand& a) {
     const auto& q = run.q;
     const auto& f = run.fields;
     const auto& c = run.config;
-    const bool flux = q.ok && q.classification != "no_flow";
+    const bool flux = q.ok && q.classification != analysis::FlowClass::no_flow;
     const bool partial = run.stopped_at_s.has_value();
     if (partial)
         fmt::print(
@@ -141,7 +146,7 @@ int run_dem_command(const DemCommand& a) {
         if (flux) {
             fmt::print("Q = {} kg/s (95 %: ± {}; {} window; {})\n",
                        value_with_error(q.Q_kg_s, q.Q_se_kg_s), two_digits(q.Q_ci95_kg_s),
-                       analysis::to_string(q.rule), q.classification);
+                       analysis::to_string(q.rule), analysis::to_string(q.classification));
             fmt::print(
                 "aperture fields ({} snapshots): <phi>_A = {:.3f}, <u_z>_A = {:.3f} sqrt(gD) "
                 "(phase average; "
@@ -152,7 +157,7 @@ int run_dem_command(const DemCommand& a) {
                 f.u_centre / sqrt_gD, f.flux_kg_s(c.material.rho), 100 * f.covariance_error);
         } else {
             // A no-flow result's message says "no flow" itself.
-            if (q.classification == "no_flow")
+            if (q.classification == analysis::FlowClass::no_flow)
                 fmt::print("{}\n", q.message);
             else
                 fmt::print("no flux: {}\n", q.message);

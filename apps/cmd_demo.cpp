@@ -47,7 +47,7 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
     c.apertures_mm = {8.0, 10.0, 12.0};
     c.repeats = 2;
     c.seed = 1;
-    c.transport = "pty";
+    c.transport = pipeline::Transport::pty;
     const std::size_t total = c.apertures_mm.size() * static_cast<std::size_t>(c.repeats);
     fmt::print(
         "\nDEM campaign: d = 2 mm grains (1000, recycled) in a 28 mm silo, D/d = 4, 5, 6, two "
@@ -69,10 +69,10 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
     o.pictures = slice_picture_maker();
     bool all_ok = true;
     o.on_case = [&](const pipeline::CampaignOutcome& oc) {
-        if (oc.state == "done-before") {
+        if (oc.state == pipeline::CaseState::done_before) {
             fmt::print("{:<22}  {:>6}  {:>5.1f}  recorded by an earlier demo\n", oc.c.key,
                        oc.result["trial_id"].get<long>(), oc.c.D_mm / 2.0);
-        } else if (oc.state == "failed") {
+        } else if (oc.state == pipeline::CaseState::failed) {
             all_ok = false;
             fmt::print("{:<22}  failed: {}\n", oc.c.key, oc.message);
         } else if (!oc.result["ok"].get<bool>() ||
@@ -191,8 +191,9 @@ int run_demo(const DemoArgs& a) {
             a.duration_s, daq::to_string(mode));
         std::fflush(stdout);
         pipeline::AcquireResult r = pipeline::acquire_from_simulated(balance, o, interrupted);
-        if (r.status != "complete") {
-            fmt::print(stderr, "trial {} ended {}: {}\n", r.trial_id, r.status, r.reason);
+        if (r.status != db::TrialStatus::complete) {
+            fmt::print(stderr, "trial {} ended {}: {}\n", r.trial_id, db::to_string(r.status),
+                       r.reason);
             return exit_failure;
         }
         auto an = pipeline::analyse_trial(database, std::to_string(r.trial_id), {});
@@ -202,7 +203,8 @@ int run_demo(const DemoArgs& a) {
             return exit_failure;
         }
         rows.push_back({daq::to_string(mode), r.trial_id, an.flux.Q_kg_s, an.flux.Q_se_kg_s,
-                        r.rate_hz, analysis::to_string(an.flux.rule), r.status, r.samples});
+                        r.rate_hz, analysis::to_string(an.flux.rule), db::to_string(r.status),
+                        r.samples});
     }
     fmt::print("\n{:>6}  {:<10}  {:>7}  {:>7}  {:<7}  {:>12}  {:>12}  {:>10}  {:>8}\n", "trial",
                "mode", "samples", "rate Hz", "window", "fitted Q", "± se", "true Q", "error");

@@ -44,9 +44,9 @@ int run_import(const ImportArgs& a) {
         fmt::print("trial {} ({}): {} samples, {} bad lines, {} events from {} ({}){}{}\n",
                    r.trial_id, r.uid, r.samples, r.bad_lines, r.events, o.file, r.format,
                    r.copy_of_uid.empty() ? "" : fmt::format(", a copy of {}", r.copy_of_uid),
-                   r.whole
-                       ? fmt::format(", kept whole: {}, {} analysis records", r.status, r.analyses)
-                       : "");
+                   r.whole ? fmt::format(", kept whole: {}, {} analysis records",
+                                         db::to_string(r.status), r.analyses)
+                           : "");
     return exit_ok;
 }
 

@@ -16,6 +16,8 @@ namespace siloflux::app {
 
 namespace {
 
+using pipeline::CaseState;
+
 struct ExportArgs {
     std::string scenario, dir, campaign;
     double fill_s = 1.5;
@@ -29,7 +31,7 @@ void print_deck_notes(const pipeline::DemArgs& a, double fill_s) {
         fmt::print(
             "note: LIGGGHTS does not recycle grains; the discharge lasts as long as the fill "
             "does\n");
-    if (a.fill != "pack")
+    if (a.fill != sim::dem::SiloConfig::FillMode::pack)
         fmt::print(
             "note: the deck inserts all the grains at once and lets them fall for {:g} s, as `dem "
             "run --fill pack --fall-s {:g}` does; it does not rain them in layer by layer (its "
@@ -116,7 +118,7 @@ int run_campaign_import(const ImportArgs& x) {
     o.on_case = [json = x.json](const pipeline::CaseImportOutcome& oc) {
         if (oc.run) warn_no_pictures(oc.c.key, oc.run->pictures_error);
         if (json) return;
-        if (oc.state == "imported" && oc.run->analysis.flux.ok) {
+        if (oc.state == pipeline::CaseState::imported && oc.run->analysis.flux.ok) {
             const auto& r = *oc.run;
             double own = r.dem["Q_kg_s"].is_number() ? r.dem["Q_kg_s"].get<double>() : NAN;
             fmt::print(
@@ -124,11 +126,11 @@ int run_campaign_import(const ImportArgs& x) {
                 "(LIGGGHTS' own {:.5f})\n",
                 oc.c.key, r.trial_id, oc.c.D_mm / oc.c.grain->d_mm, r.analysis.flux.Q_kg_s,
                 r.analysis.flux.Q_se_kg_s, own);
-        } else if (oc.state == "imported") {
+        } else if (oc.state == pipeline::CaseState::imported) {
             fmt::print("{:<28} imported     trial {:<5} no flux: {}\n", oc.c.key, oc.run->trial_id,
                        oc.run->analysis.flux.message);
         } else {
-            fmt::print("{:<28} {:<12} {}\n", oc.c.key, oc.state, oc.message);
+            fmt::print("{:<28} {:<12} {}\n", oc.c.key, pipeline::to_string(oc.state), oc.message);
             if (!oc.log_tail.empty()) {
                 fmt::print("    the end of its log:\n");
                 std::string line;
@@ -146,7 +148,7 @@ int run_campaign_import(const ImportArgs& x) {
     };
     if (!x.json) fmt::print("campaign export {} into {}\n", x.dir, x.db);
     auto r = pipeline::import_liggghts_campaign(o);
-    std::map<std::string, int> n;
+    std::map<pipeline::CaseState, int> n;
     nlohmann::json cases = nlohmann::json::array();
     for (const auto& oc : r.cases) {
         ++n[oc.state];
@@ -166,13 +168,13 @@ int run_campaign_import(const ImportArgs& x) {
         fmt::print(
             "campaign {}: {} imported, {} in the database before, {} unfinished, {} failed (of "
             "{})\n",
-            r.campaign.name, n["imported"], n["done-before"], n["unfinished"], n["failed"],
-            r.cases.size());
-        if (n["imported"] + n["done-before"] > 0)
+            r.campaign.name, n[CaseState::imported], n[CaseState::done_before],
+            n[CaseState::unfinished], n[CaseState::failed], r.cases.size());
+        if (n[CaseState::imported] + n[CaseState::done_before] > 0)
             fmt::print("analyse:  siloflux analyze --db {} --campaign --source liggghts\n", x.db);
     }
     // Unfinished cases are a campaign still running; a failed one needs a look.
-    return n["failed"] > 0 ? exit_failure : exit_ok;
+    return n[CaseState::failed] > 0 ? exit_failure : exit_ok;
 }
 
 int run_import(const ImportArgs& x) {

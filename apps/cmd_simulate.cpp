@@ -143,7 +143,7 @@ int run_one(SimulateCommand& s, CLI::App* cmd) {
     auto out = pipeline::record_simulated_trial(prepared, run, interrupted,
                                                 slice_picture_maker(s.no_pictures));
     warn_pictures(out, fmt::format("trial {}", out["trial_id"].get<long>()));
-    if (out["status"] != "complete") {
+    if (out["status"] != db::to_string(db::TrialStatus::complete)) {
         fmt::print(stderr, "trial {} ended {}: {}\n", out["trial_id"].get<long>(),
                    out["status"].get<std::string>(), out["reason"].get<std::string>());
         return exit_failure;
@@ -196,10 +196,10 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
         ++n;
         warn_pictures(oc.result, oc.c.key);
         if (s.args.quiet || s.args.json) return;
-        if (oc.state == "done-before") {
+        if (oc.state == pipeline::CaseState::done_before) {
             fmt::print("{:<24} {:>6} {:>6.2f}   done before\n", oc.c.key,
                        oc.result["trial_id"].get<long>(), oc.c.D_mm / oc.c.grain->d_mm);
-        } else if (oc.state == "failed") {
+        } else if (oc.state == pipeline::CaseState::failed) {
             fmt::print("{:<24} failed: {}\n", oc.c.key, oc.message);
         } else {
             const auto& r = oc.result;
@@ -216,9 +216,9 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
     std::size_t failed = 0, done = 0, before = 0;
     nlohmann::json cases = nlohmann::json::array();
     for (const auto& oc : outcomes) {
-        failed += oc.state == "failed";
-        done += oc.state == "recorded";
-        before += oc.state == "done-before";
+        failed += oc.state == pipeline::CaseState::failed;
+        done += oc.state == pipeline::CaseState::recorded;
+        before += oc.state == pipeline::CaseState::done_before;
         cases.push_back({{"case", oc.c.key},
                          {"state", oc.state},
                          {"message", oc.message},
@@ -273,12 +273,17 @@ void register_simulate_command(CLI::App& app, Action& action) {
     c->add_option("--aperture", a->aperture,
                   "catalog aperture for the trial (its D must match --D)");
     c->add_option("--silo", a->silo, "catalog silo for the trial");
-    c->add_option("--transport", a->transport,
-                  "pty: a simulated balance on a pseudo-terminal, in real time (the bench's path); "
-                  "memory: an "
-                  "in-memory stream on a simulated clock, as fast as the machine allows "
-                  "(campaigns' default)")
-        ->capture_default_str();
+    add_choice_option(
+        c, "--transport",
+        [a](const std::string& v) {
+            const auto t = pipeline::parse_transport(v);
+            if (t) a->transport = *t;
+            return t.has_value();
+        },
+        "pty or memory", pipeline::to_string(a->transport),
+        "pty: a simulated balance on a pseudo-terminal, in real time (the bench's path); memory: "
+        "an in-memory stream on a simulated clock, as fast as the machine allows (campaigns' "
+        "default)");
     c->add_option("--drop-height-mm", a->drop_height_mm,
                   "balance model: fall from the aperture to the container")
         ->capture_default_str();

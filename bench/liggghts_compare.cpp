@@ -219,7 +219,7 @@ Run run_liggghts(const std::string& siloflux, const pipeline::DemArgs& a, double
     r.wall = loops[0][0] + loops[1][0] + loops[2][0];
     auto q = analysis::analyse_flux(t, mo, 0.0, pipeline::dem_window(a.discharge_s, a.rate_hz), m0);
     if (q.ok) r.Q = q.Q_kg_s, r.Q_se = q.Q_se_kg_s;
-    r.cls = q.classification;
+    r.cls = analysis::to_string(q.classification);
     // The aperture fields from its dumps, through the import (a scratch database in the run's
     // folder).
     auto im = spawn({siloflux, "liggghts", "import", dir.string(), "--db",

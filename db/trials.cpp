@@ -4,6 +4,7 @@
 #include <signal.h>
 #include <sqlite3.h>
 #include <unistd.h>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <array>
@@ -113,22 +114,41 @@ std::optional<TrialStatus> parse_status(std::string_view s) {
     return std::nullopt;
 }
 
+void to_json(nlohmann::json& j, CopyKind k) { j = to_string(k); }
+void to_json(nlohmann::json& j, TrialSource s) { j = to_string(s); }
+void to_json(nlohmann::json& j, TrialStatus s) { j = to_string(s); }
+
 std::string source_names() { return names(source_name); }
 std::string status_names() { return names(status_name); }
 
 namespace {
 
-std::string derive_status(bool has_stop, const std::string& stop_status, bool has_recorder,
+// A name the schema's CHECK admits, read back: anything else is a damaged file.
+TrialStatus stored_status(const std::string& text) {
+    if (auto st = parse_status(text)) return *st;
+    throw std::runtime_error(
+        fmt::format("the database holds a trial status '{}', not one of {}: is the file damaged?",
+                    text, status_names()));
+}
+
+TrialSource stored_source(const std::string& text) {
+    if (auto src = parse_source(text)) return *src;
+    throw std::runtime_error(
+        fmt::format("the database holds a trial source '{}', not one of {}: is the file damaged?",
+                    text, source_names()));
+}
+
+TrialStatus derive_status(bool has_stop, const std::string& stop_status, bool has_recorder,
                           long pid, const std::string& pid_start, const std::string& host,
                           double heartbeat) {
-    if (has_stop) return stop_status;
-    if (!has_recorder) return "interrupted";
+    if (has_stop) return stored_status(stop_status);
+    if (!has_recorder) return TrialStatus::interrupted;
     double age = unix_now_s() - heartbeat;
     if (host == host_name()) {
-        if (!recorder_alive(pid, pid_start)) return "interrupted";
-        return age < 6.0 * heartbeat_stale_s ? "recording" : "interrupted";
+        if (!recorder_alive(pid, pid_start)) return TrialStatus::interrupted;
+        return age < 6.0 * heartbeat_stale_s ? TrialStatus::recording : TrialStatus::interrupted;
     }
-    return age < heartbeat_stale_s ? "recording" : "interrupted";
+    return age < heartbeat_stale_s ? TrialStatus::recording : TrialStatus::interrupted;
 }
 
 const char* status_sql =
@@ -136,7 +156,7 @@ const char* status_sql =
     "s.trial_id IS NOT NULL, r.trial_id IS NOT NULL, t.uid FROM trials t "
     "LEFT JOIN trial_stops s ON s.trial_id = t.id LEFT JOIN recorders r ON r.trial_id = t.id";
 
-std::string row_status(SQLite::Statement& q, int first) {
+TrialStatus row_status(SQLite::Statement& q, int first) {
     bool has_stop = q.getColumn(first + 5).getInt() != 0;
     bool has_rec = q.getColumn(first + 6).getInt() != 0;
     return derive_status(has_stop, q.getColumn(first).getString(), has_rec,
@@ -450,7 +470,7 @@ int recover_interrupted(Database& db) {
     {
         SQLite::Statement q(sql, std::string(status_sql) + " WHERE s.trial_id IS NULL");
         while (q.executeStep())
-            if (row_status(q, 1) == "interrupted") {
+            if (row_status(q, 1) == TrialStatus::interrupted) {
                 dead.push_back(q.getColumn(0).getInt64());
                 uids.push_back(q.getColumn(8).getString());
             }
@@ -604,9 +624,9 @@ std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& given) {
         TrialSummary t;
         t.id = q.getColumn(0).getInt64();
         t.status = row_status(q, 1);
-        if (f.status && t.status != to_string(*f.status)) continue;
+        if (f.status && t.status != *f.status) continue;
         t.uid = q.getColumn(8).getString();
-        t.source = q.getColumn(9).getString();
+        t.source = stored_source(q.getColumn(9).getString());
         t.created_utc = q.getColumn(10).getString();
         t.grain = q.getColumn(11).getString();
         t.d_mm = opt(12);
@@ -699,13 +719,9 @@ TrialDocuments load_trial_documents(Database& db, std::int64_t id) {
         d.balance =
             TrialBalance{q.getColumn(3).getString(), q.getColumn(4).getString(), od(5), od(6)};
     if (!q.getColumn(7).isNull()) {
-        const std::string status = q.getColumn(7).getString();
-        auto st = parse_status(status);
-        if (!st)
-            throw BadInput(fmt::format("trial {} has the status '{}', not one of {}", id, status,
-                                       status_names()));
-        d.stop = TrialStop{*st, q.getColumn(8).getString(), q.getColumn(9).getInt64(),
-                           q.getColumn(10).getInt64(), q.getColumn(11).getString()};
+        d.stop = TrialStop{stored_status(q.getColumn(7).getString()), q.getColumn(8).getString(),
+                           q.getColumn(9).getInt64(), q.getColumn(10).getInt64(),
+                           q.getColumn(11).getString()};
     }
     if (!q.getColumn(12).isNull())
         d.exclusion = TrialExclusion{q.getColumn(12).getString(), q.getColumn(13).getString()};
@@ -779,7 +795,7 @@ void include_trial(Database& db, std::int64_t id) {
 
 void delete_trial(Database& db, std::int64_t id) {
     auto t = find_trial(db, std::to_string(id));
-    if (t.status == "recording")
+    if (t.status == TrialStatus::recording)
         throw BadInput(fmt::format("trial {} is being recorded; end it first", t.id));
     SQLite::Transaction tx(db.sql(), SQLite::TransactionBehavior::IMMEDIATE);
     for (const char* table : {"samples", "raw_lines", "events", "trial_stops", "recorders",

@@ -4,6 +4,7 @@
 
 #include <SQLiteCpp/Statement.h>
 #include <SQLiteCpp/Transaction.h>
+#include <nlohmann/json_fwd.hpp>
 
 #include <chrono>
 #include <cstdint>
@@ -29,6 +30,10 @@ const char* to_string(TrialSource s);
 const char* to_string(TrialStatus s);
 std::optional<TrialSource> parse_source(std::string_view s);  // nullopt for any other text
 std::optional<TrialStatus> parse_status(std::string_view s);
+// JSON holds the names, never the enums' numbers.
+void to_json(nlohmann::json& j, CopyKind k);
+void to_json(nlohmann::json& j, TrialSource s);
+void to_json(nlohmann::json& j, TrialStatus s);
 // The names, for a message: "bench, simulation, replay, liggghts or import".
 std::string source_names();
 std::string status_names();
@@ -191,7 +196,10 @@ struct TrialFilter {
 
 struct TrialSummary {
     std::int64_t id = 0;
-    std::string uid, status, source, created_utc, grain, aperture, reason;
+    std::string uid;
+    TrialStatus status = TrialStatus::recording;  // a trial without a stop is recording
+    TrialSource source = TrialSource::bench;
+    std::string created_utc, grain, aperture, reason;
     std::optional<double> d_mm, D_mm, ratio, fill_kg, rho_kg_m3, phi_cyl;
     std::int64_t samples = 0, bad_lines = 0;
     bool excluded = false;

@@ -29,11 +29,9 @@ using namespace std::chrono_literals;
 namespace {
 
 // The recording's end as the database stores it. The recorder sets only these four names.
-db::TrialStatus stop_status(const std::string& s) {
-    auto st = db::parse_status(s);
-    if (!st || *st == db::TrialStatus::recording)
-        throw std::logic_error("a recording ended with the status '" + s + "'");
-    return *st;
+db::TrialStatus stop_status(db::TrialStatus s) {
+    if (s == db::TrialStatus::recording) throw std::logic_error("a recording ended with no status");
+    return s;
 }
 
 // A ByteStream that also writes what passes through it into a capture file.
@@ -189,7 +187,7 @@ class Recording {
                                           std::chrono::duration<double>(*opt.duration_s))
                               : daq::Clock::time_point::max()),
           recorder_(queue, db::unix_now_s(), res.balance.unit) {
-        res_.status.clear();
+        res_.status = db::TrialStatus::recording;
     }
 
     // Records until the trial ends; a failure ends it as failed, with the reason.
@@ -310,8 +308,8 @@ void Recording::take(std::vector<daq::ReceivedLine> lines) {
             live_.finish();
             if (opt_.live_line) fmt::print(stderr, "{}: {}\n", v.event->first, v.event->second);
         }
-        if (v.end && res_.status.empty()) {
-            res_.status = "complete";
+        if (v.end && res_.status == db::TrialStatus::recording) {
+            res_.status = db::TrialStatus::complete;
             res_.reason = v.reason;
         }
     }
@@ -338,7 +336,7 @@ void Recording::tell_waits() {
 bool Recording::ended_while_away(double t_gone, const std::string& why,
                                  const std::string& last_error) {
     if (interrupt_.load()) {
-        res_.status = "aborted";
+        res_.status = db::TrialStatus::aborted;
         res_.reason = fmt::format("{} while the balance was disconnected ({})",
                                   opt_.interrupt_reason(), last_error);
         return true;
@@ -346,20 +344,20 @@ bool Recording::ended_while_away(double t_gone, const std::string& why,
     if (keys_)
         while (auto k = keys_->poll_key())
             if (*k == 'q') {
-                res_.status = "complete";
+                res_.status = db::TrialStatus::complete;
                 res_.reason = "ended by the operator while the balance was disconnected";
             }
-    if (!res_.status.empty()) return true;
+    if (res_.status != db::TrialStatus::recording) return true;
     daq::ByteStream* link = link_.stream;
     if (link->now() >= end_) {
-        res_.status = "complete";
+        res_.status = db::TrialStatus::complete;
         res_.reason =
             fmt::format("the duration of {:g} s was reached while the balance was disconnected",
                         *opt_.duration_s);
         return true;
     }
     if (since_t0(link->now()) - t_gone >= opt_.give_up_after_s) {
-        res_.status = "interrupted";
+        res_.status = db::TrialStatus::interrupted;
         res_.reason = fmt::format(
             "the balance was disconnected for {:.0f} s, longer than --give-up-after "
             "{:g} s ({}); the {} samples before it are kept",
@@ -395,7 +393,7 @@ void Recording::reconnect(const std::string& why) {
             link_.reopened = std::move(fresh);
             auto info = balance_.set_up();
             if (info.serial != res_.balance.serial) {
-                res_.status = "failed";
+                res_.status = db::TrialStatus::failed;
                 res_.reason = fmt::format(
                     "after the disconnect a different balance answered (serial '{}', not '{}')",
                     info.serial, res_.balance.serial);
@@ -467,7 +465,7 @@ void Recording::poll_keys() {
             typing_note_ = true;
             note_.clear();
         } else if (*k == 'q') {
-            res_.status = "complete";
+            res_.status = db::TrialStatus::complete;
             res_.reason = "ended by the operator";
         }
     }
@@ -489,13 +487,13 @@ void Recording::show_live(double el) {
 // One pass of the loop: keys, a read of up to 100 ms, its lines stored, the clock checked.
 void Recording::step() {
     if (interrupt_.load()) {
-        res_.status = "aborted";
+        res_.status = db::TrialStatus::aborted;
         res_.reason = opt_.interrupt_reason();
         return;
     }
     if (keys_) {
         poll_keys();
-        if (!res_.status.empty()) return;
+        if (res_.status != db::TrialStatus::recording) return;
     }
     daq::ByteStream* link = link_.stream;
     auto until = std::min(end_, link->now() + 100ms);
@@ -508,8 +506,8 @@ void Recording::step() {
     auto now = link->now();
     double el = since_t0(now);
     watch_stall(el);
-    if (res_.status.empty() && now >= end_) {
-        res_.status = "complete";
+    if (res_.status == db::TrialStatus::recording && now >= end_) {
+        res_.status = db::TrialStatus::complete;
         res_.reason = fmt::format("the duration of {:g} s was reached", *opt_.duration_s);
     }
     show_live(el);
@@ -518,7 +516,7 @@ void Recording::step() {
 void Recording::run() {
     try {
         begin();
-        while (res_.status.empty()) {
+        while (res_.status == db::TrialStatus::recording) {
             try {
                 step();
             } catch (const daq::Disconnected& e) {
@@ -528,12 +526,12 @@ void Recording::run() {
         }
         // The trial ends (duration, q, the flow ended): the lines that arrived up to now are
         // read and stored before the stop.
-        if (res_.status == "complete") take(balance_.drain());
+        if (res_.status == db::TrialStatus::complete) take(balance_.drain());
     } catch (const daq::Disconnected& e) {
-        res_.status = "failed";
+        res_.status = db::TrialStatus::failed;
         res_.reason = fmt::format("the balance went away: {}", e.what());
     } catch (const std::exception& e) {
-        res_.status = "failed";
+        res_.status = db::TrialStatus::failed;
         res_.reason = e.what();
     }
 }
@@ -544,8 +542,8 @@ void Recording::finish() {
     try {
         queue_.close();  // every row queued is committed (or the failure that stopped it is here)
     } catch (const std::exception& e) {
-        if (res_.status != "failed") {
-            res_.status = "failed";
+        if (res_.status != db::TrialStatus::failed) {
+            res_.status = db::TrialStatus::failed;
             res_.reason = e.what();
         }
     }
@@ -594,7 +592,7 @@ AcquireResult record_from(daq::ByteStream& port, const AcquireOptions& opt,
     const db::TrialSource source = res.balance.simulated ? db::TrialSource::simulation
                                    : res.balance.replay  ? db::TrialSource::replay
                                                          : opt.start.source;
-    res.source = db::to_string(source);
+    res.source = source;
 
     // 2. The trial.
     db::Database database(opt.db_path, db::OpenMode::create, db::Durability::full);

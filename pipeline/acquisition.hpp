@@ -53,13 +53,15 @@ struct AcquireOptions {
 
 struct AcquireResult {
     std::int64_t trial_id = 0;
-    std::string uid, status, reason;
+    std::string uid;
+    db::TrialStatus status = db::TrialStatus::recording;  // how it ended (recording: not yet)
+    std::string reason;
     std::int64_t samples = 0, bad_lines = 0, header_lines = 0, events = 0;
     int gaps = 0;  // disconnects survived (each a 'disconnected' and, if it came back,
                    // 'reconnected' event)
     double recording_s = 0, rate_hz = 0;
     daq::BalanceInfo balance;
-    std::string source;
+    db::TrialSource source = db::TrialSource::bench;
     db::LockWaits lock_waits;  // commits that waited for another process's write lock
     // The stream's own cadence (the median interval of its first 10 lines), how often it
     // stopped while connected (no line for 3 intervals: a `stream_stalled` event, and CP sent

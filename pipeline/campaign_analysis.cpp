@@ -163,12 +163,14 @@ std::vector<db::TrialSummary> one_per_discharge(db::Database& db,
 
 std::string campaign_refusal(const analysis::FluxResult& f, bool accept_curved) {
     if (!f.ok) return "no flux: " + f.message;
-    if (f.classification == "no_flow" || f.classification == "clogged") return f.classification;
+    if (f.classification == analysis::FlowClass::no_flow ||
+        f.classification == analysis::FlowClass::clogged)
+        return to_string(f.classification);
     if (f.stops_in_window > 0)
         return "a stop inside the window (Q of the flowing parts only: not the steady flux)";
     // A flow that ended with no fill known (a clog or an empty silo, the record cannot tell)
     // is taken when its window closed before the end: the flux in it is the steady one.
-    if (f.flow_end == "ended" && !f.window_closed_before_end)
+    if (f.flow_end == analysis::FlowEnd::ended && !f.window_closed_before_end)
         return "ended (the window reaches the end of flow)";
     const bool curved = std::find(f.flags.begin(), f.flags.end(), "curved_window") != f.flags.end();
     if (curved && !accept_curved)
@@ -186,8 +188,8 @@ CampaignTrials take_campaign_trials(db::Database& db, const db::TrialFilter& fil
     f.include_excluded = false;
     std::vector<db::TrialSummary> complete;
     for (auto& t : db::list_trials(db, f)) {
-        if (t.status != "complete")
-            ++out.left_out[fmt::format("status {}", t.status)];
+        if (t.status != db::TrialStatus::complete)
+            ++out.left_out[fmt::format("status {}", db::to_string(t.status))];
         else
             complete.push_back(std::move(t));
     }
@@ -200,7 +202,7 @@ CampaignTrials take_campaign_trials(db::Database& db, const db::TrialFilter& fil
         if (auto why = campaign_refusal(a.flux, select.accept_curved); !why.empty()) {
             ++out.left_out[why];
         } else {
-            if (a.flux.flow_end == "ended") ++out.taken_ended;
+            if (a.flux.flow_end == analysis::FlowEnd::ended) ++out.taken_ended;
             if (!a.flux.flags.empty()) ++out.taken_flagged;
             out.taken.push_back(out.considered.size());
         }

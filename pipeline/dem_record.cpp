@@ -70,7 +70,7 @@ nlohmann::json DemRecord::to_json() const {
         {"Q_interval_kg_s", Q_kg_s && Q_ci95_kg_s
                                 ? json({*Q_kg_s - *Q_ci95_kg_s, *Q_kg_s + *Q_ci95_kg_s})
                                 : json(nullptr)},
-        {"classification", classification},
+        {"classification", analysis::to_string(classification)},
         {"message", message},
         {"window",
          {{"rule", analysis::to_string(rule)},
@@ -135,7 +135,10 @@ DemRecord DemRecord::from_json(const nlohmann::json& j) {
     r.Q_kg_s = maybe(j, "Q_kg_s");
     r.Q_se_kg_s = maybe(j, "Q_se_kg_s");
     r.Q_ci95_kg_s = maybe(j, "Q_ci95_kg_s");
-    r.classification = text(j, "classification");
+    const auto flow = text(j, "classification");
+    const auto cls = analysis::parse_flow_class(flow);
+    if (!cls) throw BadInput(fmt::format("the DEM record's classification '{}' is unknown", flow));
+    r.classification = *cls;
     r.message = text(j, "message");
     const auto& w = member(j, "window", "");
     const auto rule = text(w, "rule", "window.");

@@ -17,7 +17,8 @@ namespace siloflux::pipeline {
 struct DemRecord {
     // The engine's Q and its errors; nothing when its M(t) gave no window.
     std::optional<double> Q_kg_s, Q_se_kg_s, Q_ci95_kg_s;
-    std::string classification, message;
+    analysis::FlowClass classification = analysis::FlowClass::unclassified;
+    std::string message;
     analysis::WindowRule rule = analysis::WindowRule::mass;
     double t0_s = 0, t1_s = 0, m0_kg = 0, m1_kg = 0;  // the window
     double D_over_d = 0;

@@ -12,6 +12,7 @@
 #include "config.hpp"
 #include "pipeline/dem_record.hpp"
 #include "pipeline/errors.hpp"
+#include "sim/dem/silo.hpp"
 #include "sim/vtk.hpp"
 
 namespace siloflux::pipeline {
@@ -135,10 +136,12 @@ void DemArgs::from_json(const nlohmann::json& j, const std::string& where) {
         else if (k == "mu-r")
             mu_r = num();
         else if (k == "fill") {
-            if (!v.is_string())
+            const auto f =
+                v.is_string() ? sim::dem::parse_fill_mode(v.get<std::string>()) : std::nullopt;
+            if (!f)
                 throw BadInput(fmt::format("{}: 'fill' must be \"rain\" or \"pack\", not {}", where,
                                            v.dump()));
-            fill = v.get<std::string>();
+            fill = *f;
         } else if (k == "fall-s")
             fall_s = num();
         else if (k == "dump") {
@@ -180,7 +183,7 @@ nlohmann::json DemArgs::to_json() const {
                         {"mu-s", mu_s},
                         {"mu-r", mu_r},
                         {"no-recycle", no_recycle},
-                        {"fill", fill},
+                        {"fill", sim::dem::to_string(fill)},
                         {"fall-s", fall_s}};
     if (grains) j["grains"] = *grains;
     if (fill_kg) j["fill-kg"] = *fill_kg;
@@ -205,12 +208,7 @@ sim::dem::SiloConfig DemArgs::config() const {
     c.threads = threads;
     c.recycle = !no_recycle;
     c.dt = dt;
-    if (fill == "rain")
-        c.fill_mode = sim::dem::SiloConfig::FillMode::rain;
-    else if (fill == "pack")
-        c.fill_mode = sim::dem::SiloConfig::FillMode::pack;
-    else
-        throw BadInput(fmt::format("--fill must be rain or pack, not '{}'", fill));
+    c.fill_mode = fill;
     if (!(fall_s > 0 && fall_s <= 60))
         throw BadInput(fmt::format("--fall-s must be 0 to 60 s, not {}", fall_s));
     c.pack_fall_s = fall_s;
@@ -273,6 +271,59 @@ DemSlice slice_through_axis(std::string name, double t_s, const std::vector<sim:
 
 namespace {
 struct DischargeStopped {};  // thrown from the discharge's callback: the run keeps its samples
+
+// The run's parameters as run.json keeps them (c: the validated configuration, dt its step).
+nlohmann::json params_json(const DemArgs& a, const sim::dem::SiloConfig& c, double dt) {
+    return {{"d_mm", a.d_mm},
+            {"d_std_mm", a.d_std_mm},
+            {"rho", a.rho},
+            {"D_mm", a.D_mm},
+            {"silo_d_mm", a.silo_d_mm},
+            {"grains", c.grains},
+            {"discharge_s", a.discharge_s},
+            {"seed", a.seed},
+            {"threads", a.threads},
+            {"recycle", c.recycle},
+            {"fill", sim::dem::to_string(a.fill)},
+            {"fall_s", a.fall_s},
+            {"e", a.e},
+            {"E", a.E},
+            {"nu", a.nu},
+            {"mu_s", a.mu_s},
+            {"mu_r", a.mu_r},
+            {"dt", dt},
+            {"rate_hz", a.rate_hz},
+            {"siloflux_version", version_string}};
+}
+
+// Each slice by its name and time, with its grains' reach: what run.json says of the pictures.
+nlohmann::json slices_json(const std::vector<DemSlice>& slices) {
+    nlohmann::json out = nlohmann::json::array();
+    for (const auto& sl : slices) {
+        double reach = 0, low = 0;
+        for (std::size_t i = 0; i < sl.x.size(); ++i) {
+            reach = std::max(reach, std::abs(sl.x[i]) + sl.r[i]);
+            low = i ? std::min(low, sl.z[i] - sl.r[i]) : sl.z[i] - sl.r[i];
+        }
+        out.push_back({{"name", sl.name},
+                       {"t_s", sl.t_s},
+                       {"grains", sl.x.size()},
+                       {"max_abs_x_plus_r_m", reach},
+                       {"min_z_minus_r_m", low}});
+    }
+    return out;
+}
+
+// The discharge's progress bar on a terminal: t of discharge_s, M, the throughput since the
+// opening (`rate`, particle-steps/s) and the time left at that pace (w: wall seconds so far).
+void print_discharge_progress(double t, double discharge_s, double m, double rate, double w) {
+    int filled = static_cast<int>(30 * t / discharge_s);
+    fmt::print(stderr,
+               "\r\033[K[{}{}] {:.2f}/{:.2f} s  M = {:.3f} kg  {:.2f} M particle-steps/s  left {}",
+               std::string(static_cast<std::size_t>(filled), '#'),
+               std::string(static_cast<std::size_t>(30 - filled), '.'), t, discharge_s, m,
+               rate / 1e6, duration_text(w / t * (discharge_s - t)));
+}
 }  // namespace
 
 DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& stop,
@@ -320,13 +371,7 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         if (!bar || std::fmod(t, 0.05) > 1.0 / a.rate_hz) return;
         double w = elapsed() - fill_wall;
         double rate = static_cast<double>(silo.particle_steps() - fill_ps) / std::max(w, 1e-9);
-        int filled = static_cast<int>(30 * t / a.discharge_s);
-        fmt::print(
-            stderr,
-            "\r\033[K[{}{}] {:.2f}/{:.2f} s  M = {:.3f} kg  {:.2f} M particle-steps/s  left {}",
-            std::string(static_cast<std::size_t>(filled), '#'),
-            std::string(static_cast<std::size_t>(30 - filled), '.'), t, a.discharge_s, m,
-            rate / 1e6, duration_text(w / t * (a.discharge_s - t)));
+        print_discharge_progress(t, a.discharge_s, m, rate, w);
     };
     try {
         samples = silo.discharge(a.discharge_s, a.rate_hz, progress, snapshot, a.snapshot_hz);
@@ -364,27 +409,7 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         {"neighbour_builds", silo.neighbour_builds()},
         {"threads", c.threads},
         {"seed", c.seed},
-        {"params",
-         {{"d_mm", a.d_mm},
-          {"d_std_mm", a.d_std_mm},
-          {"rho", a.rho},
-          {"D_mm", a.D_mm},
-          {"silo_d_mm", a.silo_d_mm},
-          {"grains", c.grains},
-          {"discharge_s", a.discharge_s},
-          {"seed", a.seed},
-          {"threads", a.threads},
-          {"recycle", c.recycle},
-          {"fill", a.fill},
-          {"fall_s", a.fall_s},
-          {"e", a.e},
-          {"E", a.E},
-          {"nu", a.nu},
-          {"mu_s", a.mu_s},
-          {"mu_r", a.mu_r},
-          {"dt", silo.dt()},
-          {"rate_hz", a.rate_hz},
-          {"siloflux_version", version_string}}},
+        {"params", params_json(a, c, silo.dt())},
     });
     run.config = c;
     run.samples = std::move(samples);
@@ -392,20 +417,7 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     run.q = q;
     run.window = w;
     run.dump_frames = dump.frames();
-    nlohmann::json slices = nlohmann::json::array();
-    for (const auto& sl : run.slices) {
-        double reach = 0, low = 0;
-        for (std::size_t i = 0; i < sl.x.size(); ++i) {
-            reach = std::max(reach, std::abs(sl.x[i]) + sl.r[i]);
-            low = i ? std::min(low, sl.z[i] - sl.r[i]) : sl.z[i] - sl.r[i];
-        }
-        slices.push_back({{"name", sl.name},
-                          {"t_s", sl.t_s},
-                          {"grains", sl.x.size()},
-                          {"max_abs_x_plus_r_m", reach},
-                          {"min_z_minus_r_m", low}});
-    }
-    j["slices"] = slices;
+    j["slices"] = slices_json(run.slices);
     j["partial"] = run.stopped_at_s ? nlohmann::json{{"stopped_at_s", *run.stopped_at_s},
                                                      {"of_discharge_s", a.discharge_s},
                                                      {"reason", "interrupted"}}

@@ -14,7 +14,7 @@
 #include "analysis/flux_fit.hpp"
 #include "db/pictures.hpp"
 #include "sim/dem/aperture_fields.hpp"
-#include "sim/dem/silo.hpp"
+#include "sim/dem/silo_config.hpp"
 
 namespace siloflux::pipeline {
 
@@ -26,8 +26,9 @@ struct DemArgs {
     std::uint64_t seed = 1;
     int threads = 1;
     bool no_recycle = false;
-    std::string fill = "rain";  // or "pack": all grains at once, as the LIGGGHTS deck inserts them
-    double fall_s = 1.5;        // pack: seconds they fall before the settling test
+    // rain, or pack: all grains at once, as the LIGGGHTS deck inserts them
+    sim::dem::SiloConfig::FillMode fill = sim::dem::SiloConfig::FillMode::rain;
+    double fall_s = 1.5;  // pack: seconds they fall before the settling test
     double e = 0.5, E = 1e6, nu = 0.2, mu_s = 0.5, mu_r = 0.01;
     // The grains as a ParaView time series (sim/vtk.hpp) into this folder, `dump_hz` frames a
     // second of the discharge from the opening on; none when empty.
@@ -50,7 +51,7 @@ struct DemSlice {
 
 struct DemRun {
     sim::dem::SiloConfig config;
-    std::vector<sim::dem::Silo::Sample> samples;  // M_out(t), t = 0 at the opening
+    std::vector<sim::dem::OutflowSample> samples;  // M_out(t), t = 0 at the opening
     sim::dem::ApertureFields::Result fields;
     double fill_kg = 0;  // the grains in the silo at the opening
     analysis::FluxResult q;

@@ -313,7 +313,7 @@ CampaignImport import_liggghts_campaign(const CampaignImportOptions& o) {
         ensure_campaign_catalog(d, c);
     }
     for (const auto& k : cases) {
-        CaseImportOutcome oc{k, "", "", "", std::nullopt, std::nullopt};
+        CaseImportOutcome oc{k, CaseState::failed, "", "", std::nullopt, std::nullopt};
         const fs::path folder = dir / case_folder(k);
         {
             db::Database d(o.db, db::OpenMode::existing);
@@ -321,16 +321,16 @@ CampaignImport import_liggghts_campaign(const CampaignImportOptions& o) {
         }
         std::error_code ec;
         if (oc.trial_id) {
-            oc.state = "done-before";
+            oc.state = CaseState::done_before;
             oc.message = fmt::format("trial {}", *oc.trial_id);
         } else if (fs::exists(folder / case_failed_marker, ec)) {
-            oc.state = "failed";
+            oc.state = CaseState::failed;
             oc.message = fmt::format("the run failed ({})",
                                      tail_of(folder / case_failed_marker, 1).substr(0, 200));
             if (!oc.message.empty() && oc.message.back() == '\n') oc.message.pop_back();
             oc.log_tail = tail_of(folder / case_log_name, 8);
         } else if (!fs::exists(folder / case_done_marker, ec)) {
-            oc.state = "unfinished";
+            oc.state = CaseState::unfinished;
             oc.message = fs::exists(folder / case_log_name, ec)
                              ? "running, or stopped before its end"
                              : "not started";
@@ -354,13 +354,13 @@ CampaignImport import_liggghts_campaign(const CampaignImportOptions& o) {
                                                k.key));
                 oc.run = import_liggghts_run(li);
                 oc.trial_id = oc.run->trial_id;
-                oc.state = "imported";
+                oc.state = CaseState::imported;
                 oc.message = fmt::format("trial {}", oc.run->trial_id);
             } catch (const BadInput& e) {
-                oc.state = "failed";
+                oc.state = CaseState::failed;
                 oc.message = fmt::format("cannot import: {}", e.what());
             } catch (const sim::liggghts::BadFile& e) {
-                oc.state = "failed";
+                oc.state = CaseState::failed;
                 oc.message = fmt::format("cannot import: {}", e.what());
             }
         }

@@ -55,9 +55,7 @@ bool is_campaign_folder(const std::string& dir);
 
 struct CaseImportOutcome {
     CampaignCase c;
-    // imported | done-before (in the database already) | unfinished (no marker yet) |
-    // failed (the run failed, or its files could not be imported)
-    std::string state;
+    CaseState state = CaseState::failed;  // imported, done_before, unfinished or failed
     std::string message;
     std::string log_tail;  // the last lines of the case's log, for unfinished and failed cases
     std::optional<std::int64_t> trial_id;

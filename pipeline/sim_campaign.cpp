@@ -27,7 +27,7 @@ double base_silo_d(const SimCampaign& c) {
 }
 
 SimulateArgs args_for(const SimCampaign& c, const CampaignCase& k, const std::string& db,
-                      const std::string& transport, bool with_catalog) {
+                      Transport transport, bool with_catalog) {
     SimulateArgs a;
     a.dem = case_dem_args(c, k);
     // The cases run side by side: each dumps its frames into a folder of its own.
@@ -174,10 +174,11 @@ SimCampaign SimCampaign::parse(const nlohmann::json& j, const std::string& where
                     fmt::format("{}: 'seed' must be a whole number >= 0, not {}", where, v.dump()));
             c.seed = v.get<std::uint64_t>();
         } else if (k == "transport") {
-            if (!v.is_string())
-                throw BadInput(fmt::format("{}: 'transport' must be \"pty\" or \"memory\"", where));
-            c.transport = v.get<std::string>();
-            parse_transport(c.transport);
+            const auto t = v.is_string() ? parse_transport(v.get<std::string>()) : std::nullopt;
+            if (!t)
+                throw BadInput(fmt::format("{}: 'transport' must be \"pty\" or \"memory\", not {}",
+                                           where, v.dump()));
+            c.transport = *t;
         } else {
             throw BadInput(fmt::format(
                 "{}: unknown key '{}' (name, base, grains, apertures, repeats, seed, transport)",
@@ -201,8 +202,7 @@ SimCampaign SimCampaign::read(const std::string& path) {
 }
 
 std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const CampaignRunOptions& o) {
-    const std::string transport = o.transport.empty() ? c.transport : o.transport;
-    parse_transport(transport);
+    const Transport transport = o.transport.value_or(c.transport);
     auto cases = campaign_cases(c);
     // 1. Every case checked before anything is written or run.
     for (const auto& k : cases) {
@@ -221,7 +221,7 @@ std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const Campai
         for (const auto& k : cases) {
             if (auto id = campaign_case_done(d, db::TrialSource::simulation, c.name, k.key)) {
                 CampaignOutcome oc{
-                    k, "done-before", fmt::format("trial {}", *id), {{"trial_id", *id}}};
+                    k, CaseState::done_before, fmt::format("trial {}", *id), {{"trial_id", *id}}};
                 if (o.on_case) o.on_case(oc);
                 out.push_back(std::move(oc));
             } else {
@@ -242,7 +242,7 @@ std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const Campai
             std::size_t i = next.fetch_add(1);
             if (i >= todo.size() || stop.load()) return;
             const auto& k = todo[i];
-            CampaignOutcome oc{k, "failed", "", nullptr};
+            CampaignOutcome oc{k, CaseState::failed, "", nullptr};
             try {
                 auto args = args_for(c, k, o.db, transport, true);
                 args.command = o.command;
@@ -252,7 +252,7 @@ std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const Campai
                 auto run = run_dem(args.dem, false, stop);
                 std::lock_guard lock(record_mutex);
                 oc.result = record_simulated_trial(prepared, run, stop, o.pictures);
-                if (oc.result["status"] != "complete") {
+                if (oc.result["status"] != db::to_string(db::TrialStatus::complete)) {
                     oc.message =
                         fmt::format("trial {} ended {}: {}", oc.result["trial_id"].get<long>(),
                                     oc.result["status"].get<std::string>(),
@@ -260,9 +260,9 @@ std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const Campai
                 } else if (!oc.result["ok"].get<bool>()) {
                     oc.message =
                         fmt::format("trial {}: no flux found", oc.result["trial_id"].get<long>());
-                    oc.state = "recorded";
+                    oc.state = CaseState::recorded;
                 } else {
-                    oc.state = "recorded";
+                    oc.state = CaseState::recorded;
                     oc.message = fmt::format("trial {}", oc.result["trial_id"].get<long>());
                 }
             } catch (const std::exception& e) {

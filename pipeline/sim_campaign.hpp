@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "pipeline/case_state.hpp"
 #include "pipeline/simulation.hpp"
 
 namespace siloflux::pipeline {
@@ -27,7 +28,7 @@ struct SimCampaign {
     std::vector<double> apertures_mm;
     int repeats = 3;
     std::uint64_t seed = 1;
-    std::string transport = "memory";
+    Transport transport = Transport::memory;
     nlohmann::json source;  // the file's JSON as read, kept with exports of the campaign
 
     // Throws BadInput naming the key or value at fault.
@@ -45,15 +46,15 @@ struct CampaignCase {
 
 struct CampaignOutcome {
     CampaignCase c;
-    std::string state;  // done-before | recorded | failed
+    CaseState state = CaseState::failed;  // done_before, recorded or failed
     std::string message;
     nlohmann::json result;  // record_simulated_trial's, or {"trial_id": ...} for done-before
 };
 
 struct CampaignRunOptions {
     std::string db;
-    int jobs = 0;           // cases at once; 0 = the cores available
-    std::string transport;  // overrides the file's when set
+    int jobs = 0;                        // cases at once; 0 = the cores available
+    std::optional<Transport> transport;  // overrides the file's when set
     bool quiet = false;
     std::string command;  // the command line, stored with each trial
     // Set (SIGINT, SIGTERM) to end the campaign: no case starts after it, a recording ends.

@@ -15,13 +15,13 @@
 
 namespace siloflux::pipeline {
 
-Transport parse_transport(const std::string& s) {
-    if (s == "pty") return Transport::pty;
-    if (s == "memory") return Transport::memory;
-    throw BadInput(fmt::format("--transport must be pty or memory, not '{}'", s));
-}
-
 const char* to_string(Transport t) { return t == Transport::pty ? "pty" : "memory"; }
+
+std::optional<Transport> parse_transport(std::string_view s) {
+    for (auto t : {Transport::pty, Transport::memory})
+        if (s == to_string(t)) return t;
+    return std::nullopt;
+}
 
 void SimulateArgs::balance_from_json(const nlohmann::json& b, const std::string& where) {
     if (!b.is_object()) throw BadInput(fmt::format("{}: \"balance\" must be an object", where));
@@ -84,7 +84,6 @@ void resolve_run_catalog(const std::string& db_path, const DemArgs& run, const s
 PreparedTrial prepare_simulated_trial(const SimulateArgs& a) {
     PreparedTrial p;
     p.args = a;
-    p.transport = parse_transport(a.transport);
     auto cfg = a.dem.config();  // validated
     auto bm = balance_model(a, cfg);
     try {
@@ -105,7 +104,7 @@ PreparedTrial prepare_simulated_trial(const SimulateArgs& a) {
                            {"filter-tau-s", a.filter_tau_s},
                            {"open-at-s", a.open_at_s},
                            {"noise-g", a.noise_g}};
-    scenario["transport"] = to_string(p.transport);
+    scenario["transport"] = to_string(a.transport);
     // The window this trial is analysed with by default (the DEM's, S.III), kept with it.
     scenario["analysis_window"] = window_json(dem_window(a.dem.discharge_s, 10.0));
     for (const auto& [k, v] : a.extra_scenario.items()) scenario[k] = v;
@@ -156,7 +155,7 @@ nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run,
     o.duration_s = (std::ceil(want * bc.rate_hz - bc.phase - 0.5) + bc.phase + 0.5) / bc.rate_hz;
     o.db_path = a.db;
     o.interactive = false;
-    o.live_line = !a.quiet && p.transport == Transport::pty;
+    o.live_line = !a.quiet && a.transport == Transport::pty;
     o.start = p.start;
     o.interrupt_reason = a.interrupt_reason;
     // What the trial knows of its source: the grains in the silo, and when the DEM's discharge
@@ -168,20 +167,20 @@ nlohmann::json record_simulated_trial(const PreparedTrial& p, const DemRun& run,
          fmt::format("the simulated discharge ended: the DEM ran {:g} s after the opening",
                      a.dem.discharge_s)});
     std::string port = "memory";
-    AcquireResult r = p.transport == Transport::pty
+    AcquireResult r = a.transport == Transport::pty
                           ? acquire_from_simulated(balance, o, interrupt, &port)
                           : acquire_from_memory(balance, o, interrupt);
     nlohmann::json out = {{"trial_id", r.trial_id},
                           {"uid", r.uid},
                           {"samples", r.samples},
                           {"db", a.db},
-                          {"status", r.status},
+                          {"status", db::to_string(r.status)},
                           {"reason", r.reason},
-                          {"transport", to_string(p.transport)},
+                          {"transport", to_string(a.transport)},
                           {"port", port},
                           {"ok", false}};
     out["dem"] = run.json;
-    if (r.status != "complete") return out;
+    if (r.status != db::TrialStatus::complete) return out;
 
     // The recorded trial analysed with the DEM's window kind, beside the DEM's own flux over the
     // same interval (the balance's clock mapped back: opening, fall, and the filter's lag).

@@ -8,7 +8,9 @@
 
 #include <atomic>
 #include <functional>
+#include <optional>
 #include <string>
+#include <string_view>
 
 #include "db/trials.hpp"
 #include "pipeline/acquisition.hpp"
@@ -17,14 +19,14 @@
 namespace siloflux::pipeline {
 
 enum class Transport { pty, memory };
-Transport parse_transport(const std::string& s);  // pty|memory; throws BadInput
-const char* to_string(Transport t);
+const char* to_string(Transport t);                            // pty, memory
+std::optional<Transport> parse_transport(std::string_view s);  // to_string's names
 
 struct SimulateArgs {
     DemArgs dem;
     std::string scenario, db, grain, aperture, silo;
     double drop_height_mm = 300, filter_tau_s = 0.15, open_at_s = 2.0, noise_g = 0.01;
-    std::string transport = "pty";
+    Transport transport = Transport::pty;
     bool json = false, quiet = false;
     nlohmann::json extra_scenario =
         nlohmann::json::object();  // stored with the scenario (campaign, case)
@@ -42,7 +44,6 @@ struct PreparedTrial {
     SimulateArgs args;
     db::TrialStart start;
     nlohmann::json scenario;
-    Transport transport = Transport::pty;
 };
 
 // The catalog names of a simulated run (mini-DEM or LIGGGHTS) into `start`: the database must

@@ -18,14 +18,14 @@ nlohmann::json TrialAnalysis::json() const {
         return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
     };
     // A flow that never started has no Q (not Q = 0 ± 0): its class says what it was.
-    const bool has_q = f.ok && f.classification != "no_flow";
+    const bool has_q = f.ok && f.classification != analysis::FlowClass::no_flow;
     return {
         {"trial_id", trial.id},
         {"uid", trial.uid},
         {"status", trial.status},
         {"ok", f.ok},
         {"message", f.message},
-        {"classification", f.classification},
+        {"classification", analysis::to_string(f.classification)},
         {"Q_kg_s", has_q ? num(f.Q_kg_s) : nlohmann::json(nullptr)},
         {"Q_se_kg_s", has_q ? num(f.Q_se_kg_s) : nlohmann::json(nullptr)},
         {"Q_ci95_kg_s", has_q ? num(f.Q_ci95_kg_s) : nlohmann::json(nullptr)},
@@ -53,7 +53,7 @@ nlohmann::json TrialAnalysis::json() const {
         {"flow_ended", f.flow_ended},
         {"window_closed_before_end", f.window_closed_before_end},
         {"stops_in_window", f.stops_in_window},
-        {"flow_end", f.flow_end},
+        {"flow_end", analysis::to_string(f.flow_end)},
         // Q is the flux of the flowing parts when a stop lies in the window; Q_with_stops is the
         // mean flux over the window with the stops.
         {"window_basis", f.window_basis},

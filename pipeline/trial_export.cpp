@@ -115,7 +115,7 @@ nlohmann::json trial_documents_json(db::Database& d, std::int64_t trial_id) {
 std::string export_trials(db::Database& d, const std::vector<db::TrialSummary>& trials,
                           ExportFormat format, bool as_array) {
     for (const auto& t : trials)
-        if (t.status == "recording")
+        if (t.status == db::TrialStatus::recording)
             throw BadInput(fmt::format(
                 "trial {} is still being recorded: export it once it has ended (its stop is "
                 "not written yet)",

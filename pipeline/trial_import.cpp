@@ -232,7 +232,7 @@ ImportResult write_trial(db::Database& d, const daq::ImportedTrial& it, const Pl
             r.bad_lines = p.stop->bad_line_count;
             r.events = static_cast<int>(p.events.size());
             w.finish(*p.stop);
-            r.status = db::to_string(p.stop->status);
+            r.status = p.stop->status;
         } else {
             LineRecorder rec(w, db::unix_now_s(), "g");
             for (const auto& l : it.lines)
@@ -246,7 +246,7 @@ ImportResult write_trial(db::Database& d, const daq::ImportedTrial& it, const Pl
             r.samples = rec.samples;
             r.bad_lines = rec.bad_lines;
             r.events = static_cast<int>(it.events.size()) + copied;
-            r.status = "complete";
+            r.status = db::TrialStatus::complete;
         }
         if (p.exclusion)
             db::exclude_trial(d, w.id(), p.exclusion->reason, p.exclusion->created_utc);
@@ -397,7 +397,7 @@ Recording load_recording(db::Database& d, const ReplayOptions& o) {
         throw BadInput(
             fmt::format("--speed must be greater than 0 and at most 1000, not {}", o.speed));
     Recording r{db::find_trial(d, o.trial), {}};
-    if (r.trial.status == "recording")
+    if (r.trial.status == db::TrialStatus::recording)
         throw BadInput(fmt::format("trial {} is still being recorded", r.trial.id));
     for (auto& [ts, escaped] : db::load_trial_lines(d, r.trial.id)) {
         auto raw = daq::ohaus::unescape_raw(escaped);

@@ -31,7 +31,8 @@ struct ImportOptions {
 
 struct ImportResult {
     std::int64_t trial_id = 0;
-    std::string uid, format, copy_of_uid, status;
+    std::string uid, format, copy_of_uid;
+    db::TrialStatus status = db::TrialStatus::complete;
     db::TrialSource source = db::TrialSource::import;
     std::int64_t samples = 0, bad_lines = 0;
     int events = 0;

@@ -239,7 +239,7 @@ class Api : public http::Handler {
         for (auto& p : j["pictures"])
             p["url"] =
                 fmt::format("/api/trials/{}/pictures/{}", t.id, p["name"].get<std::string>());
-        if (t.status == "recording") {
+        if (t.status == db::TrialStatus::recording) {
             j["analysis"] = {{"ok", false}, {"message", "the trial is being recorded"}};
             return json_response(200, j.dump());
         }
@@ -443,12 +443,13 @@ class Api : public http::Handler {
             if (now - st->last_status >= std::chrono::seconds(1) || !seq.empty()) {
                 auto s = db::find_trial(d, std::to_string(st->id));
                 bool more = seq.size() == 5000;  // a backlog: its rows first
-                if (now - st->last_status >= std::chrono::seconds(1) || s.status != "recording") {
+                if (now - st->last_status >= std::chrono::seconds(1) ||
+                    s.status != db::TrialStatus::recording) {
                     st->last_status = now;
                     out +=
                         fmt::format("event: status\ndata: {}\n\n", pipeline::trial_json(s).dump());
                 }
-                if (s.status != "recording" && !more) {
+                if (s.status != db::TrialStatus::recording && !more) {
                     out +=
                         fmt::format("event: end\ndata: {}\n\n", json{{"status", s.status}}.dump());
                     st->ended = true;

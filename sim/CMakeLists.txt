@@ -1,5 +1,5 @@
 siloflux_library(sim
-  SOURCES analytic_discharge.cpp balance_model.cpp liggghts.cpp dem/silo.cpp dem/neighbours.cpp
+  SOURCES analytic_discharge.cpp balance_model.cpp liggghts.cpp dem/silo.cpp dem/silo_config.cpp dem/neighbours.cpp
           dem/forces.cpp dem/thread_plan.cpp dem/integrator.cpp dem/aperture_fields.cpp vtk.cpp
   DEPS fmt::fmt nlohmann_json::nlohmann_json)
 # The DEM's threads are OpenMP's, and required: without it the thread tests would compare one

@@ -260,7 +260,7 @@ Deck make_deck(const dem::SiloConfig& c, const DeckRun& run, nlohmann::json scen
     deck.files.emplace_back("plug.stl", plug_stl(c.D_m, 2 * d, 64));
     scenario["model"] = "liggghts";
     // The deck always fills as `dem run --fill pack --fall-s <fill_s>` does.
-    scenario["fill"] = "pack";
+    scenario["fill"] = dem::to_string(dem::SiloConfig::FillMode::pack);
     scenario["fall-s"] = fill_s;
     deck.manifest = {
         {"siloflux_export", 1},

@@ -103,7 +103,7 @@ TEST_CASE("Q within 0.3 % on realistic records, for fluxes from 1 g/s to 1 kg/s"
         INFO("Q = " << Q << " rule " << to_string(r.rule) << " msg " << r.message);
         REQUIRE(r.ok);
         // At 1 kg/s the 5 kg fill runs out at 7 s: the flow ends before the record does.
-        CHECK(r.classification == (Q >= 1.0 ? "drained" : "steady"));
+        CHECK(r.classification == (Q >= 1.0 ? FlowClass::drained : FlowClass::steady));
         CHECK(r.Q_kg_s == Approx(Q).epsilon(0.003));
         CHECK(r.rule == (Q >= 0.2 ? WindowRule::mass : WindowRule::time));
         no_nan(r);
@@ -275,7 +275,7 @@ TEST_CASE("no flow is classified as such, without NaN") {
     s.Q_kg_s = 0.0;
     auto r = run(s);
     CHECK(r.ok);
-    CHECK(r.classification == "no_flow");
+    CHECK(r.classification == FlowClass::no_flow);
     no_nan(r);
 }
 
@@ -287,7 +287,7 @@ TEST_CASE("a trial with two clogs is intermittent, each clog with its time and d
     s.stops = {{4.0, 3.0}, {12.0, 2.0}};
     auto r = run(s);
     REQUIRE(r.ok);
-    CHECK(r.classification == "intermittent");
+    CHECK(r.classification == FlowClass::intermittent);
     REQUIRE(r.clogs.size() == 2);
     // Times within 0.5 s: the filter lag (0.15 s) and the 0.1 s sampling blur the edges.
     CHECK(r.clogs[0].t_s == Approx(s.t_open + 4.0).margin(0.5));
@@ -310,7 +310,7 @@ TEST_CASE(
     auto r = run(s);
     REQUIRE(r.ok);
     INFO(r.message);
-    CHECK(r.classification == "intermittent");
+    CHECK(r.classification == FlowClass::intermittent);
     CHECK(r.rule == WindowRule::mass);
     CHECK(r.stops_in_window == 1);
     REQUIRE(r.window_gaps.size() == 1);
@@ -330,7 +330,7 @@ TEST_CASE(
     // Without the stop, the same record's window has no gap and a plain line.
     s.stops.clear();
     auto plain = run(s);
-    CHECK(plain.classification == "steady");
+    CHECK(plain.classification == FlowClass::steady);
     CHECK(plain.window_gaps.empty());
     CHECK(plain.Q_kg_s == Approx(0.15).epsilon(0.005));
 }
@@ -367,7 +367,7 @@ TEST_CASE("a reconnect gap in the record is neither a clog nor a bias") {
     auto r = run(s);
     REQUIRE(r.ok);
     CHECK(r.clogs.empty());
-    CHECK(r.classification == "steady");
+    CHECK(r.classification == FlowClass::steady);
     CHECK(r.rule == WindowRule::mass);
     CHECK(r.Q_kg_s == Approx(0.1).epsilon(0.003));
 }
@@ -380,7 +380,7 @@ TEST_CASE("a flow that stops for good before the silo is empty is clogged") {
     s.stops = {{6.0, 100.0}};
     auto r = run(s);
     REQUIRE(r.ok);
-    CHECK(r.classification == "clogged");
+    CHECK(r.classification == FlowClass::clogged);
     REQUIRE(r.t_end_s);
     CHECK(*r.t_end_s == Approx(s.t_open + 6.0).margin(0.5));
     CHECK(r.rule == WindowRule::steady_stretch);
@@ -396,7 +396,7 @@ TEST_CASE("a small fill that ends early falls back to the steady stretch and say
     REQUIRE(r.ok);
     CHECK(r.rule == WindowRule::steady_stretch);
     CHECK_FALSE(r.message.empty());
-    CHECK(r.classification == "drained");  // all of the known fill left
+    CHECK(r.classification == FlowClass::drained);  // all of the known fill left
     CHECK(r.window_closed_before_end);
     CHECK(r.Q_kg_s == Approx(0.05).epsilon(0.005));
 }
@@ -415,29 +415,30 @@ TEST_CASE("a flow that ends: clogged, drained or ended, with and without a known
     };
     SECTION("an arch after 8 s (0.8 kg of 3 kg)") {
         auto known = classify(3.0, 8.0);
-        CHECK(known.classification == "clogged");
+        CHECK(known.classification == FlowClass::clogged);
         CHECK(known.flow_ended);
         auto unknown = classify(std::nullopt, 8.0);
-        CHECK(unknown.classification == "ended");  // the record cannot tell a clog from a drain
+        CHECK(unknown.classification ==
+              FlowClass::ended);  // the record cannot tell a clog from a drain
         CHECK(unknown.flow_ended);
         CHECK(unknown.window_closed_before_end);
     }
     SECTION("the silo emptied (all 3 kg)") {
         auto known = classify(3.0, 0);
-        CHECK(known.classification == "drained");
+        CHECK(known.classification == FlowClass::drained);
         auto unknown = classify(std::nullopt, 0);
-        CHECK(unknown.classification == "ended");
+        CHECK(unknown.classification == FlowClass::ended);
         // A fill given larger than what was there: the same record is a clog at 3 of 5 kg.
-        CHECK(classify(5.0, 0).classification == "clogged");
+        CHECK(classify(5.0, 0).classification == FlowClass::clogged);
     }
     SECTION("a simulated supply that ended: the flow's end is the record's, not a clog") {
         // The DEM stopped after its discharge time; the flow ends there (about 32 s after the
         // record's start: 2 s before the opening, 30 s of flow).
         auto r = classify(5.0, 0, 32.0);
         CHECK_FALSE(r.flow_ended);
-        CHECK(r.classification == "steady");
+        CHECK(r.classification == FlowClass::steady);
         // An arch well before the supply's end is still one.
-        CHECK(classify(5.0, 8.0, 32.0).classification == "clogged");
+        CHECK(classify(5.0, 8.0, 32.0).classification == FlowClass::clogged);
     }
 }
 
@@ -671,7 +672,7 @@ TEST_CASE("fast flows at 10 Hz: the steady stretch of a short flow, flagged shor
         CHECK(r.rule == WindowRule::steady_stretch);
         CHECK(std::find(r.flags.begin(), r.flags.end(), "short_flow") != r.flags.end());
         CHECK(r.message.find("short_flow") != std::string::npos);
-        CHECK(r.classification == "drained");
+        CHECK(r.classification == FlowClass::drained);
         CHECK(r.n >= 5);
         CHECK(std::abs(r.Q_kg_s - Q) <= r.Q_ci95_kg_s);
         CHECK(r.Q_kg_s == Approx(Q).epsilon(Q < 5 ? 0.03 : 0.05));

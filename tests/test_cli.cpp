@@ -406,6 +406,10 @@ TEST_CASE("bad input against an existing database: named, exit code 2, nothing w
         {{"analyze", "--db", db_path, "--campaign", "--grain", "nope"}, "unknown grain 'nope'"},
         // Names are unique across grains, apertures and silos.
         {{"catalog", "aperture", "--db", db_path, "glass-2.10", "--D", "5"}, "unique across"},
+        // An option that names one of a few choices says which.
+        {{"dem", "run", "--fill", "sand"}, "--fill must be rain or pack, not 'sand'"},
+        {{"simulate", "--db", db_path, "--transport", "carrier"},
+         "--transport must be pty or memory, not 'carrier'"},
     };
     for (const auto& c : cases) {
         std::vector<std::string> argv{bin()};

@@ -192,9 +192,9 @@ TEST_CASE("an export imported keeps every column of every table: each source and
             CHECK(results[k].whole);
             check_same(a, made[k].id, b, results[k].trial_id);
             const auto copy = db::find_trial(b, std::to_string(results[k].trial_id));
-            CHECK(copy.status == db::to_string(made[k].status));  // aborted stays aborted
-            CHECK(copy.excluded == (k % 2 == 1));                 // excluded stays excluded
-            CHECK(copy.copy_kind == db::CopyKind::import);        // and it is marked a copy
+            CHECK(copy.status == made[k].status);           // aborted stays aborted
+            CHECK(copy.excluded == (k % 2 == 1));           // excluded stays excluded
+            CHECK(copy.copy_kind == db::CopyKind::import);  // and it is marked a copy
             CHECK(copy.copy_of_uid == summaries[k].discharge_uid());
             CHECK(copy.time_scale == (k == 2 ? 2.0 : 1.0));
             CHECK(results[k].analyses == 1);

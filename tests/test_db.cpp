@@ -100,8 +100,8 @@ TEST_CASE("a trial: start, samples, events and the stop, committed in batches") 
         w.finish({db::TrialStatus::complete, "duration reached", 50, 1});
     }
     auto t = db::find_trial(d, std::to_string(id));
-    CHECK(t.status == "complete");
-    CHECK(t.source == "simulation");
+    CHECK(t.status == db::TrialStatus::complete);
+    CHECK(t.source == db::TrialSource::simulation);
     CHECK(t.samples == 50);
     CHECK(t.bad_lines == 1);
     CHECK(db::find_trial(d, t.uid).id == id);
@@ -126,7 +126,7 @@ TEST_CASE("a writer that is destroyed without finishing leaves a failed stop, wi
     } catch (const std::runtime_error&) {
     }
     auto t = db::find_trial(d, std::to_string(id));
-    CHECK(t.status == "failed");
+    CHECK(t.status == db::TrialStatus::failed);
     CHECK(t.samples == 1);
 }
 
@@ -139,14 +139,14 @@ TEST_CASE("liveness: a live recorder shows recording, a dead one interrupted, th
     w.commit();
     {
         db::Database reader(path, db::OpenMode::read_only);
-        CHECK(db::find_trial(reader, std::to_string(w.id())).status == "recording");
+        CHECK(db::find_trial(reader, std::to_string(w.id())).status == db::TrialStatus::recording);
     }
     // Pretend the recorder was another process that has died: a pid that cannot exist.
     d.sql().exec("UPDATE recorders SET pid = 999999999, heartbeat_unix_s = heartbeat_unix_s - 60");
     {
         db::Database reader(path, db::OpenMode::read_only);
         auto t = db::find_trial(reader, std::to_string(w.id()));
-        CHECK(t.status == "interrupted");
+        CHECK(t.status == db::TrialStatus::interrupted);
         CHECK(count(reader, "SELECT count(*) FROM trial_stops") == 0);  // readers never write
     }
     {
@@ -154,7 +154,8 @@ TEST_CASE("liveness: a live recorder shows recording, a dead one interrupted, th
         db::Database writer(path, db::OpenMode::existing);
         CHECK(count(writer, "SELECT count(*) FROM trial_stops") == 1);
         CHECK(count(writer, "SELECT count(*) FROM events WHERE kind = 'recovered'") == 1);
-        CHECK(db::find_trial(writer, std::to_string(w.id())).status == "interrupted");
+        CHECK(db::find_trial(writer, std::to_string(w.id())).status ==
+              db::TrialStatus::interrupted);
         CHECK(db::recover_interrupted(writer) == 0);
     }
 }
@@ -251,7 +252,7 @@ TEST_CASE("a file of the first schema (v1) with data is upgraded to the current 
     CHECK(d.sql().tableExists("plan"));
     CHECK(d.sql().tableExists("deleted_trials"));
     CHECK(d.sql().tableExists("trial_pictures"));
-    CHECK(db::find_trial(d, "1").status == "complete");  // read with the new columns
+    CHECK(db::find_trial(d, "1").status == db::TrialStatus::complete);  // read with the new columns
     CHECK(count(d, "SELECT count(*) FROM samples") == 1);
     CHECK(count(d, "SELECT count(*) FROM grains") == 5);
 }
@@ -446,7 +447,7 @@ TEST_CASE("files of schema v2 and v4 with a trial are upgraded, data kept, the d
         }
         db::Database d(path, db::OpenMode::existing);
         CHECK(d.schema_version() == db::Database::current_schema_version());
-        CHECK(db::find_trial(d, "1").status == "complete");
+        CHECK(db::find_trial(d, "1").status == db::TrialStatus::complete);
         CHECK(count(d, "SELECT count(*) FROM samples") == 1);
         CHECK(db::trials_with_digest(d, "abc").empty());
         db::TrialStart s;

@@ -212,6 +212,8 @@ TEST_CASE(
     refused(R"({"seed": 1e30})", "'seed' must be a whole number");
     refused(R"({"fill-kg": 1e300})", "at most 20000000");
     refused(R"({"fill-kg": 0.5, "d": 0})", "--d must be > 0 mm, not 0");
+    refused(R"({"fill": "sand"})", "s.json: 'fill' must be \"rain\" or \"pack\", not \"sand\"");
+    refused(R"({"fill": 1})", "'fill' must be \"rain\" or \"pack\", not 1");
     // Good values: an integer seed is taken exactly, even above 2^53.
     pipeline::DemArgs a;
     a.from_json(
@@ -344,7 +346,7 @@ TEST_CASE(
     {
         db::Database d(db, db::OpenMode::existing);
         auto t = db::find_trial(d, "1");
-        CHECK(t.status == "interrupted");
+        CHECK(t.status == db::TrialStatus::interrupted);
         CHECK_THAT(t.reason, Catch::Contains("the run ended at 0.38 s of 1.00 s"));
         // The torn line is no sample: every stored mass is a row of the file, none 1.5 g.
         auto rows = db::load_sample_rows(d, 1);
@@ -366,7 +368,7 @@ TEST_CASE(
     {
         db::Database d(db, db::OpenMode::existing);
         CHECK(db::list_trials(d).size() == 3);
-        CHECK(db::find_trial(d, "2").status == "complete");
+        CHECK(db::find_trial(d, "2").status == db::TrialStatus::complete);
         auto copy = db::find_trial(d, "3");
         CHECK(copy.copy_kind == db::CopyKind::import);
         CHECK(copy.copy_of_uid == db::find_trial(d, "2").uid);
@@ -567,7 +569,7 @@ TEST_CASE(
         db::Database d(db, db::OpenMode::existing);
         int records = 0;
         for (const auto& t : db::list_trials(d)) {
-            INFO("trial " << t.id << " (" << t.source << ")");
+            INFO("trial " << t.id << " (" << db::to_string(t.source) << ")");
             for (const auto& rec : db::trial_analysis_records(d, t.id))
                 if (rec.method == "dem") {
                     check_every_field(nlohmann::json::parse(rec.results_json));
@@ -670,7 +672,7 @@ TEST_CASE("the DEM record: written whole from a run, read back the same, a missi
     analysis::FluxResult q;
     q.ok = true;
     q.Q_kg_s = 0.0123, q.Q_se_kg_s = 1e-4, q.Q_ci95_kg_s = 3e-4;
-    q.classification = "steady";
+    q.classification = analysis::FlowClass::steady;
     q.rule = analysis::WindowRule::time;
     q.t0_s = 0.3, q.t1_s = 1.9, q.m0_kg = 0.004, q.m1_kg = 0.024;
     sim::dem::ApertureFields::Result f;

@@ -88,9 +88,9 @@ TEST_CASE(
     auto m2 = pipeline::acquire_from_memory(b2, options(db), no);
     auto b3 = make_balance();
     auto p = pipeline::acquire_from_simulated(b3, options(db), no);
-    REQUIRE(m1.status == "complete");
-    REQUIRE(m2.status == "complete");
-    REQUIRE(p.status == "complete");
+    REQUIRE(m1.status == db::TrialStatus::complete);
+    REQUIRE(m2.status == db::TrialStatus::complete);
+    REQUIRE(p.status == db::TrialStatus::complete);
 
     auto a = rows(db, m1.trial_id), b = rows(db, m2.trial_id), c = rows(db, p.trial_id);
     // 4 s at 10 Hz: the display's slots 0.05, 0.15, ..., 3.95 s (half a period after CP).
@@ -178,7 +178,7 @@ TEST_CASE(
         daq::LineFaults lf;
         lf.junk_probability = 0.3;
         auto f = record_with(db, lf, 5);
-        REQUIRE(f.r.status == "complete");
+        REQUIRE(f.r.status == db::TrialStatus::complete);
         CHECK(f.good_sent > 100);
         CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
         CHECK(f.junk_sent > 10);
@@ -190,7 +190,7 @@ TEST_CASE(
         daq::LineFaults lf;
         lf.cr_only = true;
         auto f = record_with(db, lf);
-        REQUIRE(f.r.status == "complete");
+        REQUIRE(f.r.status == db::TrialStatus::complete);
         CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
         CHECK(f.r.bad_lines == 0);
     }
@@ -198,7 +198,7 @@ TEST_CASE(
         daq::LineFaults lf;
         lf.stalls = {{3.0, 2.0}};
         auto f = record_with(db, lf);
-        REQUIRE(f.r.status == "complete");
+        REQUIRE(f.r.status == db::TrialStatus::complete);
         CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
         CHECK(f.stored == 120 - 20);  // 12 s at 10 Hz less the 2 s stall
     }
@@ -209,7 +209,7 @@ TEST_CASE(
         lf.busy = {{6.0, 1.0}};
         auto f = record_with(db, lf);
         const auto& r = f.r;
-        REQUIRE(r.status == "complete");
+        REQUIRE(r.status == db::TrialStatus::complete);
         // 12 s at 10 Hz: 15 underload lines and 10 ES lines instead of readings.
         CHECK(f.underloads_sent == 15);
         CHECK(f.es_sent == 10);
@@ -245,7 +245,7 @@ TEST_CASE(
             CHECK_THROWS_AS(m.set_unplugs({{3.0, 0.0}}), std::invalid_argument);
         }
         const auto& r = f.r;
-        REQUIRE(r.status == "complete");
+        REQUIRE(r.status == db::TrialStatus::complete);
         CHECK(r.gaps == 2);
         CHECK(f.unheard > 0);
         CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent - f.unheard);
@@ -292,7 +292,7 @@ TEST_CASE(
         daq::LineFaults lf;
         lf.unit_switches = {{4.0, "kg"}, {6.0, "mg"}};
         auto f = record_with(db, lf);
-        REQUIRE(f.r.status == "complete");
+        REQUIRE(f.r.status == db::TrialStatus::complete);
         CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
         db::Database d(db, db::OpenMode::existing);
         SQLite::Statement ev(
@@ -351,7 +351,7 @@ daq::SimulatedBalance noisy_balance(const std::vector<std::size_t>& lengths) {
 // missing; each damaged line is one bad line.
 void check_noisy_trial(const std::string& db, const pipeline::AcquireResult& r,
                        const daq::SimulatedBalance& balance) {
-    REQUIRE(r.status == "complete");
+    REQUIRE(r.status == db::TrialStatus::complete);
     auto stored = rows(db, r.trial_id);
     const auto& sent = balance.good_lines();
     REQUIRE(balance.noisy_lines_sent() > 0);
@@ -453,7 +453,7 @@ TEST_CASE(
     };
     SECTION("a clog of 8 s with 1 of 3 kg out: waited for, the trial ends when the silo is empty") {
         auto [r, kinds] = record(8.0, 3.0, 20.0);
-        REQUIRE(r.status == "complete");
+        REQUIRE(r.status == db::TrialStatus::complete);
         CHECK(r.reason == "the flow has ended");
         // Empty at 1 + 12 + 8 = 21 s, then 3 s still: not ended at the clog (5 + 3 s).
         CHECK(r.recording_s > 21.0);
@@ -463,14 +463,14 @@ TEST_CASE(
     }
     SECTION("an arch that never breaks: ended after the wait, said to be a clog") {
         auto [r, kinds] = record(1000.0, 3.0, 5.0);
-        REQUIRE(r.status == "complete");
+        REQUIRE(r.status == db::TrialStatus::complete);
         CHECK_THAT(r.reason, Catch::Contains("did not resume within 5 s"));
         CHECK(r.recording_s < 5.0 + 3.0 + 5.0 + 1.0);
         CHECK(has(kinds, "flow_stopped"));
     }
     SECTION("no fill known: a flow that stops has ended (the record cannot tell a clog)") {
         auto [r, kinds] = record(8.0, std::nullopt, 20.0);
-        REQUIRE(r.status == "complete");
+        REQUIRE(r.status == db::TrialStatus::complete);
         CHECK(r.reason == "the flow has ended");
         CHECK(r.recording_s < 5.0 + 3.0 + 1.0);
         CHECK_FALSE(has(kinds, "flow_stopped"));
@@ -495,7 +495,7 @@ TEST_CASE("a simulated trial whose pictures cannot be drawn or stored is kept, a
     a.dem.discharge_s = 2.0;
     a.drop_height_mm = 50;
     a.db = db_path;
-    a.transport = "memory";
+    a.transport = pipeline::Transport::memory;
     a.quiet = true;
     const auto prepared = pipeline::prepare_simulated_trial(a);
     const std::atomic<bool> never{false};

@@ -343,7 +343,7 @@ TEST_CASE("report: every figure's axes carry numbers, its text fits the page at 
         while (q.executeStep()) {
             const double x = q.getColumn(1).getDouble(), u = 1 - std::pow(x, -0.63);
             pipeline::DemRecord res;
-            res.classification = "steady";
+            res.classification = analysis::FlowClass::steady;
             res.D_over_d = x;
             res.aperture.u_phase_A_over_sqrt_gD = u;
             res.aperture.u_centre_over_sqrt_gD = 1.25 * u;

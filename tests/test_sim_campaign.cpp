@@ -191,7 +191,8 @@ TEST_CASE("simulate --campaign: bad campaign files and flags are refused, named,
     bad(R"({"name": "x", "base": {"grains": 3}, )" + ok_rest + "}", "at least 10 grains");
     bad(R"({"name": "x", "base": {"balance": {"noise-g": "loud"}}, )" + ok_rest + "}",
         "balance.noise-g");
-    bad(R"({"name": "x", "transport": "carrier pigeon", )" + ok_rest + "}", "pty or memory");
+    bad(R"({"name": "x", "transport": "carrier pigeon", )" + ok_rest + "}",
+        R"('transport' must be "pty" or "memory", not "carrier pigeon")");
     bad("{ not json", "not valid JSON");
     auto r = run({bin(), "simulate", "--campaign", dir + "/none.json", "--db", db_path});
     CHECK(r.exit_code == 2);
