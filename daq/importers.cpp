@@ -242,82 +242,72 @@ ImportedTrial read_capture(const std::string& path) {
     return out;
 }
 
-std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o) {
-    std::ifstream f(path, std::ios::binary);
-    if (!f) throw BadFile(fmt::format("cannot read {}", path));
-    std::string header;
-    if (!std::getline(f, header)) throw BadFile(fmt::format("{} is empty", path));
-    if (header.size() >= 3 && header.compare(0, 3, "\xEF\xBB\xBF") == 0)
-        header.erase(0, 3);  // UTF-8 BOM
+namespace {
+
+// What a CSV's header says: its separator, the columns found by their names, and the units.
+struct CsvLayout {
+    std::string header;  // as read, for messages
     char sep = ',';
-    auto count = [&](char c) { return std::count(header.begin(), header.end(), c); };
-    if (count('\t') > count(sep)) sep = '\t';
-    if (count(';') > count(sep)) sep = ';';
-    const bool decimal_comma = sep != ',';
-    auto cols = split(header, sep);
-    std::vector<std::string> names;
-    for (auto& c : cols) names.push_back(lower_trim(c));
-    auto find = [&](const std::string& wanted, std::initializer_list<const char*> candidates) {
-        if (!wanted.empty()) {
-            for (std::size_t i = 0; i < names.size(); ++i)
-                if (names[i] == lower_trim(wanted)) return static_cast<int>(i);
-            throw BadFile(fmt::format("{}: no column named '{}' (columns: {})", path, shown(wanted),
-                                      shown(header)));
+    bool decimal_comma = false;
+    std::vector<std::string> names;  // every column's name, lower case, trimmed
+    int time = -1, mass = -1;
+    int unit = -1, stable = -1, raw = -1;           // optional columns
+    int uid = -1, seq = -1, event = -1, note = -1;  // siloflux's own export
+    int wall = -1, document = -1, value = -1;       // ... of format 2
+    bool own = false;                               // a siloflux export
+    std::optional<double> t_scale;  // seconds per time unit; none: told by the first time
+    std::string mass_unit;
+
+    const std::string& time_name() const { return names[static_cast<std::size_t>(time)]; }
+    const std::string& mass_name() const { return names[static_cast<std::size_t>(mass)]; }
+};
+
+// The column `wanted` names (refused when none does), else the first of `candidates`, by its
+// whole name, then by the name before its unit ("mass (lb)", "time [h]"); -1 when none.
+int find_column(const CsvLayout& l, const std::string& path, const std::string& wanted,
+                std::initializer_list<const char*> candidates) {
+    const auto& names = l.names;
+    if (!wanted.empty()) {
+        for (std::size_t i = 0; i < names.size(); ++i)
+            if (names[i] == lower_trim(wanted)) return static_cast<int>(i);
+        throw BadFile(fmt::format("{}: no column named '{}' (columns: {})", path, shown(wanted),
+                                  shown(l.header)));
+    }
+    for (const char* c : candidates)
+        for (std::size_t i = 0; i < names.size(); ++i)
+            if (names[i] == c) return static_cast<int>(i);
+    for (const char* c : candidates)
+        for (std::size_t i = 0; i < names.size(); ++i) {
+            const auto cut = names[i].find_first_of("([");
+            if (cut != std::string::npos && cut > 0 && lower_trim(names[i].substr(0, cut)) == c)
+                return static_cast<int>(i);
         }
-        for (const char* c : candidates)
-            for (std::size_t i = 0; i < names.size(); ++i)
-                if (names[i] == c) return static_cast<int>(i);
-        // Then by the name before its unit: "mass (lb)", "time [h]" (the unit is read below).
-        for (const char* c : candidates)
-            for (std::size_t i = 0; i < names.size(); ++i) {
-                const auto cut = names[i].find_first_of("([");
-                if (cut != std::string::npos && cut > 0 && lower_trim(names[i].substr(0, cut)) == c)
-                    return static_cast<int>(i);
-            }
-        return -1;
-    };
-    int ti = find(
-        o.time_col,
-        {"t_s",        "time_s",  "time (s)",  "t (s)",      "time [s]",  "time",      "t",
-         "seconds",    "elapsed", "elapsed_s", "t_ms",       "time_ms",   "time (ms)", "time [ms]",
-         "time (min)", "t_min",   "timestamp", "time_stamp", "unix_time", "epoch",     "epoch_ms"});
-    int mi = find(o.mass_col, {"mass_g", "mass (g)", "mass [g]", "weight_g", "weight (g)",
-                               "weight [g]", "value", "mass", "weight", "reading", "m_g", "mass_kg",
-                               "mass (kg)", "mass [kg]", "weight (kg)", "mass_mg", "mass (mg)"});
-    if (ti < 0 || mi < 0)
-        throw BadFile(fmt::format("{}: found no {} column by its name in '{}': give {}", path,
-                                  ti < 0 && mi < 0 ? "time or mass"
-                                  : ti < 0         ? "time"
-                                                   : "mass",
-                                  shown(header),
-                                  ti < 0 && mi < 0 ? "--time-col and --mass-col"
-                                  : ti < 0         ? "--time-col"
-                                                   : "--mass-col"));
-    const std::string& tn = names[static_cast<std::size_t>(ti)];
-    const std::string& mn = names[static_cast<std::size_t>(mi)];
-    // The time's unit: --time-unit, the header's, or (neither) seconds, epoch milliseconds
-    // found by their size. A header unit that is not understood, or that --time-unit
-    // contradicts, is refused.
-    std::optional<double> t_scale;
-    std::string time_note;
+    return -1;
+}
+
+// The time's unit: --time-unit, the header's, or (neither) seconds, epoch milliseconds found by
+// their size. The mass's: --unit, the header's, or g. A header unit that is not understood, or
+// that an option contradicts, is refused.
+void csv_units(CsvLayout& l, const std::string& path, const CsvOptions& o) {
+    const std::string& tn = l.time_name();
     const auto t_header = header_unit(tn);
     if (!o.time_unit.empty()) {
-        t_scale = seconds_per(o.time_unit);
-        if (!t_scale)
+        l.t_scale = seconds_per(o.time_unit);
+        if (!l.t_scale)
             throw BadFile(
                 fmt::format("--time-unit must be s, ms, min or h, not '{}'", shown(o.time_unit)));
-        if (t_header && seconds_per(*t_header) != t_scale)
+        if (t_header && seconds_per(*t_header) != l.t_scale)
             throw BadFile(fmt::format("{}: the time column '{}' says {}, --time-unit says {}", path,
                                       shown(tn), shown(*t_header), shown(o.time_unit)));
     } else if (t_header) {
-        t_scale = seconds_per(*t_header);
-        if (!t_scale)
+        l.t_scale = seconds_per(*t_header);
+        if (!l.t_scale)
             throw BadFile(fmt::format(
                 "{}: the time column '{}' gives the unit '{}', which is not s, ms, min or h: "
                 "give --time-unit",
                 path, shown(tn), shown(*t_header)));
     }
-    // The mass's unit: --unit, the header's, or g. The same refusals.
+    const std::string& mn = l.mass_name();
     const auto m_header = header_unit(mn);
     std::string unit = o.unit;
     if (!unit.empty() && !daq::ohaus::grams_per_unit(unit))
@@ -331,147 +321,228 @@ std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o
     if (!unit.empty() && m_header && *m_header != unit)
         throw BadFile(fmt::format("{}: the mass column '{}' says {}, --unit says {}", path,
                                   shown(mn), shown(*m_header), shown(unit)));
-    if (unit.empty()) unit = m_header.value_or("g");
-    const int ui = find("", {"unit"}), si = find("", {"stable"}), ri = find("", {"raw"});
+    l.mass_unit = unit.empty() ? m_header.value_or("g") : unit;
+}
+
+// The header's separator (the most frequent of , ; and tab; ; and tab go with a decimal comma),
+// its columns and their units.
+CsvLayout csv_layout(std::string header, const std::string& path, const CsvOptions& o) {
+    if (header.size() >= 3 && header.compare(0, 3, "\xEF\xBB\xBF") == 0)
+        header.erase(0, 3);  // UTF-8 BOM
+    CsvLayout l;
+    l.header = header;
+    auto count = [&](char c) { return std::count(header.begin(), header.end(), c); };
+    if (count('\t') > count(l.sep)) l.sep = '\t';
+    if (count(';') > count(l.sep)) l.sep = ';';
+    l.decimal_comma = l.sep != ',';
+    for (auto& c : split(header, l.sep)) l.names.push_back(lower_trim(c));
+    l.time = find_column(
+        l, path, o.time_col,
+        {"t_s",        "time_s",  "time (s)",  "t (s)",      "time [s]",  "time",      "t",
+         "seconds",    "elapsed", "elapsed_s", "t_ms",       "time_ms",   "time (ms)", "time [ms]",
+         "time (min)", "t_min",   "timestamp", "time_stamp", "unix_time", "epoch",     "epoch_ms"});
+    l.mass = find_column(l, path, o.mass_col,
+                         {"mass_g", "mass (g)", "mass [g]", "weight_g", "weight (g)", "weight [g]",
+                          "value", "mass", "weight", "reading", "m_g", "mass_kg", "mass (kg)",
+                          "mass [kg]", "weight (kg)", "mass_mg", "mass (mg)"});
+    if (l.time < 0 || l.mass < 0)
+        throw BadFile(fmt::format("{}: found no {} column by its name in '{}': give {}", path,
+                                  l.time < 0 && l.mass < 0 ? "time or mass"
+                                  : l.time < 0             ? "time"
+                                                           : "mass",
+                                  shown(header),
+                                  l.time < 0 && l.mass < 0 ? "--time-col and --mass-col"
+                                  : l.time < 0             ? "--time-col"
+                                                           : "--mass-col"));
+    csv_units(l, path, o);
+    auto column = [&](const char* name) { return find_column(l, path, "", {name}); };
+    l.unit = column("unit"), l.stable = column("stable"), l.raw = column("raw");
     // siloflux's own export: its trials by uid, their events, their times as recorded.
-    const int uidi = find("", {"trial_uid"}), seqi = find("", {"seq"});
-    const int evi = find("", {"event"}), notei = find("", {"note"});
-    const bool own = uidi >= 0 && seqi >= 0 && ri >= 0 && tn == "t_s";
+    l.uid = column("trial_uid"), l.seq = column("seq");
+    l.event = column("event"), l.note = column("note");
+    l.own = l.uid >= 0 && l.seq >= 0 && l.raw >= 0 && l.time_name() == "t_s";
     // Format 2 of the export: the documents of each trial in one row, the samples' wall times.
-    const int walli = find("", {"wall_unix_s"}), doci = find("", {"document"});
-    const int vali = find("", {"value"});
-    std::vector<ImportedTrial> out;
-    std::map<std::string, std::size_t> by_uid;
-    auto trial_of = [&](const std::string& uid) -> ImportedTrial& {
-        auto [it, fresh] = by_uid.try_emplace(uid, out.size());
-        if (fresh) {
-            out.emplace_back();
-            out.back().format = own ? "siloflux CSV export" : "CSV import";
-            out.back().uid = uid;
-        }
-        return out[it->second];
-    };
-    std::string row;
-    int no = 1;
-    double t0 = NAN;
-    std::map<std::string, double> last;  // per trial: the last sample's time
-    auto field = [&](const std::vector<std::string>& v, int i) {
-        return v[static_cast<std::size_t>(i)];
-    };
-    while (std::getline(f, row)) {
-        ++no;
-        if (row.find_first_not_of(" \t\r") == std::string::npos) continue;
-        auto v = split(row, sep);
-        if (v.size() != cols.size())
-            throw BadFile(fmt::format("{} line {}: {} fields where the header has {}", path, no,
-                                      v.size(), cols.size()));
-        const std::string uid = own ? lower_trim(field(v, uidi)) : std::string();
+    l.wall = column("wall_unix_s"), l.document = column("document"), l.value = column("value");
+    return l;
+}
+
+// The data rows of a CSV, into one trial (another logger's file) or one per trial_uid
+// (siloflux's export).
+class CsvRows {
+  public:
+    CsvRows(CsvLayout layout, std::string path) : l_(std::move(layout)), path_(std::move(path)) {}
+
+    void take(const std::string& row, int no) {
+        if (row.find_first_not_of(" \t\r") == std::string::npos) return;
+        auto v = split(row, l_.sep);
+        if (v.size() != l_.names.size())
+            throw BadFile(fmt::format("{} line {}: {} fields where the header has {}", path_, no,
+                                      v.size(), l_.names.size()));
+        const std::string uid = l_.own ? lower_trim(field(v, l_.uid)) : std::string();
         ImportedTrial& tr = trial_of(uid);
-        if (own && doci >= 0 && !lower_trim(field(v, doci)).empty()) {  // a trial's documents
-            const std::string where = fmt::format("{} line {}", path, no);
-            auto doc = nlohmann::json::parse(field(v, doci), nullptr, false);
-            if (!doc.is_object() || !doc.contains("format") ||
-                doc["format"] != "siloflux trial 2" || !doc.contains("documents"))
-                throw BadFile(fmt::format(
-                    "{}: the document column holds no siloflux trial 2 document", where));
-            take_documents(tr, doc["documents"], where);
-            if (doc.contains("pictures")) take_pictures(tr, doc["pictures"], where);
-            continue;
-        }
-        if (own && evi >= 0 && !lower_trim(field(v, evi)).empty()) {  // an event row
-            ImportEvent e;
-            e.kind = field(v, evi);
-            e.note = notei >= 0 ? field(v, notei) : std::string();
-            if (auto t = number(field(v, ti), false)) {
-                check_time(*t, path, no);
-                e.t_s = *t;
+        if (l_.own && has(v, l_.document)) return take_documents_row(tr, v, no);
+        if (l_.own && has(v, l_.event)) return take_event(tr, v, no);
+        take_sample(tr, uid, v, no);
+    }
+
+    std::vector<ImportedTrial> finish() {
+        for (auto& t : out_) {
+            if (!l_.own) {
+                t.format += time_note_;
+                check_interval(t, path_, l_.time_name(), l_.t_scale.value_or(1.0));
             }
-            tr.events.push_back(std::move(e));
-            continue;
-        }
-        auto t = number(field(v, ti), decimal_comma);
-        if (!t)
-            throw BadFile(fmt::format("{} line {}: the time '{}' is not a number", path, no,
-                                      shown(field(v, ti))));
-        auto m = number(field(v, mi), decimal_comma);
-        if (!m)
-            throw BadFile(fmt::format("{} line {}: the mass '{}' is not a number", path, no,
-                                      shown(field(v, mi))));
-        if (!t_scale) {  // no unit said: seconds, or epoch milliseconds by their size
-            t_scale = 1.0;
-            if (std::abs(*t) >= 1e11 && std::abs(*t) < 1e14) {
-                t_scale = 1e-3;
-                time_note = " (times read as epoch milliseconds)";
+            if (t.documents_json.empty()) {
+                t.stored.clear();  // an older export: the readings are parsed again
+            } else {
+                t.events.clear();  // the document's events, with their times of entry
             }
         }
-        double ts = *t * *t_scale;
+        std::erase_if(out_, [](const ImportedTrial& t) { return t.lines.empty(); });
+        if (out_.empty()) throw BadFile(fmt::format("{}: no data rows", path_));
+        return std::move(out_);
+    }
+
+  private:
+    static const std::string& field(const std::vector<std::string>& v, int i) {
+        return v[static_cast<std::size_t>(i)];
+    }
+    static bool has(const std::vector<std::string>& v, int i) {
+        return i >= 0 && !lower_trim(field(v, i)).empty();
+    }
+
+    ImportedTrial& trial_of(const std::string& uid) {
+        auto [it, fresh] = by_uid_.try_emplace(uid, out_.size());
+        if (fresh) {
+            out_.emplace_back();
+            out_.back().format = l_.own ? "siloflux CSV export" : "CSV import";
+            out_.back().uid = uid;
+        }
+        return out_[it->second];
+    }
+
+    // A trial's documents, in the document column of a format-2 export.
+    void take_documents_row(ImportedTrial& tr, const std::vector<std::string>& v, int no) {
+        const std::string where = fmt::format("{} line {}", path_, no);
+        auto doc = nlohmann::json::parse(field(v, l_.document), nullptr, false);
+        if (!doc.is_object() || !doc.contains("format") || doc["format"] != "siloflux trial 2" ||
+            !doc.contains("documents"))
+            throw BadFile(
+                fmt::format("{}: the document column holds no siloflux trial 2 document", where));
+        take_documents(tr, doc["documents"], where);
+        if (doc.contains("pictures")) take_pictures(tr, doc["pictures"], where);
+    }
+
+    void take_event(ImportedTrial& tr, const std::vector<std::string>& v, int no) {
+        ImportEvent e;
+        e.kind = field(v, l_.event);
+        e.note = l_.note >= 0 ? field(v, l_.note) : std::string();
+        if (auto t = number(field(v, l_.time), false)) {
+            check_time(*t, path_, no);
+            e.t_s = *t;
+        }
+        tr.events.push_back(std::move(e));
+    }
+
+    // A row's time in seconds: an export's as recorded, another logger's from its first row.
+    double sample_time(double t, int no) {
+        if (!l_.t_scale) {  // no unit said: seconds, or epoch milliseconds by their size
+            l_.t_scale = 1.0;
+            if (std::abs(t) >= 1e11 && std::abs(t) < 1e14) {
+                l_.t_scale = 1e-3;
+                time_note_ = " (times read as epoch milliseconds)";
+            }
+        }
+        double ts = t * *l_.t_scale;
         if (!std::isfinite(ts))
-            throw BadFile(fmt::format("{} line {}: the time {} is not finite", path, no, *t));
-        if (own) {
-            check_time(ts, path, no);  // the recorded times, as they were
-        } else {
-            if (std::isnan(t0)) t0 = ts;
-            if (ts - t0 >= max_record_time_s || ts < t0)
-                throw BadFile(fmt::format(
-                    "{} line {}: the time {} s is more than {:g} s after the first row, or "
-                    "before it",
-                    path, no, *t, max_record_time_s));
-            ts -= t0;
+            throw BadFile(fmt::format("{} line {}: the time {} is not finite", path_, no, t));
+        if (l_.own) {
+            check_time(ts, path_, no);  // the recorded times, as they were
+            return ts;
         }
-        auto [lt, fresh] = last.try_emplace(uid, ts);
+        if (std::isnan(t0_)) t0_ = ts;
+        if (ts - t0_ >= max_record_time_s || ts < t0_)
+            throw BadFile(fmt::format(
+                "{} line {}: the time {} s is more than {:g} s after the first row, or before it",
+                path_, no, t, max_record_time_s));
+        return ts - t0_;
+    }
+
+    void take_sample(ImportedTrial& tr, const std::string& uid, const std::vector<std::string>& v,
+                     int no) {
+        auto t = number(field(v, l_.time), l_.decimal_comma);
+        if (!t)
+            throw BadFile(fmt::format("{} line {}: the time '{}' is not a number", path_, no,
+                                      shown(field(v, l_.time))));
+        auto m = number(field(v, l_.mass), l_.decimal_comma);
+        if (!m)
+            throw BadFile(fmt::format("{} line {}: the mass '{}' is not a number", path_, no,
+                                      shown(field(v, l_.mass))));
+        const double ts = sample_time(*t, no);
+        auto [lt, fresh] = last_.try_emplace(uid, ts);
         if (!fresh && ts < lt->second)
-            throw BadFile(fmt::format("{} line {}: the time goes back ({} s after {} s)", path, no,
+            throw BadFile(fmt::format("{} line {}: the time goes back ({} s after {} s)", path_, no,
                                       ts, lt->second));
         lt->second = ts;
-        std::string u = ui >= 0 ? lower_trim(field(v, ui)) : unit;
-        if (ui >= 0 && !daq::ohaus::grams_per_unit(u))
+        std::string u = l_.unit >= 0 ? lower_trim(field(v, l_.unit)) : l_.mass_unit;
+        if (l_.unit >= 0 && !daq::ohaus::grams_per_unit(u))
             throw BadFile(
-                fmt::format("{} line {}: the unit '{}' is not a mass unit", path, no, shown(u)));
+                fmt::format("{} line {}: the unit '{}' is not a mass unit", path_, no, shown(u)));
         bool stable = true;
-        if (si >= 0) {
-            auto s = lower_trim(field(v, si));
+        if (l_.stable >= 0) {
+            auto s = lower_trim(field(v, l_.stable));
             stable = !(s == "0" || s == "false" || s == "no" || s == "?");
         }
-        if (own && walli >= 0 && vali >= 0) {  // the sample as stored, for a format-2 export
-            ImportedTrial::StoredSample x;
-            auto seq = number(field(v, seqi), false);
-            auto wall = number(field(v, walli), false);
-            auto value = number(field(v, vali), false);
-            if (!seq || *seq != std::floor(*seq) || !wall || !value)
-                throw BadFile(fmt::format(
-                    "{} line {}: a sample without its seq, wall_unix_s and value", path, no));
-            x.seq = static_cast<std::int64_t>(*seq);
-            x.t_s = ts, x.wall_unix_s = *wall, x.value = *value;
-            x.unit = ui >= 0 ? field(v, ui) : unit;
-            x.stable = stable;
-            x.raw = field(v, ri);
-            tr.stored.push_back(std::move(x));
-        }
-        if (ri >= 0) {
-            auto raw = daq::ohaus::unescape_raw(field(v, ri));
+        if (l_.own && l_.wall >= 0 && l_.value >= 0) take_stored(tr, v, ts, stable, no);
+        if (l_.raw >= 0) {
+            auto raw = daq::ohaus::unescape_raw(field(v, l_.raw));
             if (raw && daq::ohaus::parse_line(*raw).weight) {
                 tr.lines.push_back({ts, *raw});
-                continue;
+                return;
             }
         }
         // Enough decimals that the line parses back to the CSV's value.
         int decimals = u == "kg" ? 9 : u == "mg" ? 3 : 6;
         tr.lines.push_back({ts, daq::ohaus::format_weight_line(*m, u, stable, decimals)});
     }
-    for (auto& t : out) {
-        if (!own) {
-            t.format += time_note;
-            check_interval(t, path, tn, t_scale.value_or(1.0));
-        }
-        if (t.documents_json.empty()) {
-            t.stored.clear();  // an older export: the readings are parsed again
-        } else {
-            t.events.clear();  // the document's events, with their times of entry
-        }
+
+    // The sample as stored, for a format-2 export.
+    void take_stored(ImportedTrial& tr, const std::vector<std::string>& v, double ts, bool stable,
+                     int no) {
+        ImportedTrial::StoredSample x;
+        auto seq = number(field(v, l_.seq), false);
+        auto wall = number(field(v, l_.wall), false);
+        auto value = number(field(v, l_.value), false);
+        if (!seq || *seq != std::floor(*seq) || !wall || !value)
+            throw BadFile(fmt::format("{} line {}: a sample without its seq, wall_unix_s and value",
+                                      path_, no));
+        x.seq = static_cast<std::int64_t>(*seq);
+        x.t_s = ts, x.wall_unix_s = *wall, x.value = *value;
+        x.unit = l_.unit >= 0 ? field(v, l_.unit) : l_.mass_unit;
+        x.stable = stable;
+        x.raw = field(v, l_.raw);
+        tr.stored.push_back(std::move(x));
     }
-    std::erase_if(out, [](const ImportedTrial& t) { return t.lines.empty(); });
-    if (out.empty()) throw BadFile(fmt::format("{}: no data rows", path));
-    return out;
+
+    CsvLayout l_;
+    std::string path_;
+    std::vector<ImportedTrial> out_;
+    std::map<std::string, std::size_t> by_uid_;
+    double t0_ = NAN;                     // another logger's first time
+    std::map<std::string, double> last_;  // per trial: the last sample's time
+    std::string time_note_;
+};
+
+}  // namespace
+
+std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o) {
+    std::ifstream f(path, std::ios::binary);
+    if (!f) throw BadFile(fmt::format("cannot read {}", path));
+    std::string header;
+    if (!std::getline(f, header)) throw BadFile(fmt::format("{} is empty", path));
+    CsvRows rows(csv_layout(header, path, o), path);
+    std::string row;
+    for (int no = 2; std::getline(f, row); ++no) rows.take(row, no);
+    return rows.finish();
 }
 
 std::vector<ImportedTrial> read_json_export(const std::string& path) {
