@@ -37,42 +37,6 @@ void warn_pictures(const nlohmann::json& out, const std::string& trial) {
 // that cannot estimate phi_ff itself (no group above the D/d threshold and too few groups for
 // the joint fit) is told so, with the flag it needs; one whose windows are all curved (small,
 // short runs drain unsteadily), that --accept-curved takes them, and why they were left out.
-void print_analysis_hint(const std::string& db_path) {
-    auto d = open_for_reading(db_path);
-    for (const bool curved : {false, true}) {
-        pipeline::CampaignSelect select;
-        select.accept_curved = curved;
-        const auto run = pipeline::analyse_campaign_from_db(d, {}, select, {});
-        const std::string flag = curved ? " --accept-curved" : "";
-        const std::string why_curved =
-            curved ? "  (its windows are curved, the slope changing by more than 10 % across "
-                     "them: a campaign leaves such trials out unless --accept-curved; longer runs "
-                     "of more grains are steadier)\n"
-                   : "";
-        if (run.result.ok) {
-            fmt::print("analyse it with: siloflux analyze --db {} --campaign{}\n{}", db_path, flag,
-                       why_curved);
-            return;
-        }
-        if (run.result.needs_phi_ff) {
-            fmt::print(
-                "analyse it with: siloflux analyze --db {} --campaign --phi-ff 0.56{}\n"
-                "  (it cannot estimate phi_ff itself: {}; 0.56 is the paper's value for its glass "
-                "beads: give your grains' own)\n{}",
-                db_path, flag, run.result.message, why_curved);
-            return;
-        }
-        const bool any_curved =
-            std::any_of(run.left_out.begin(), run.left_out.end(),
-                        [](const auto& kv) { return kv.first.rfind("curved window", 0) == 0; });
-        if (curved || !any_curved) {
-            fmt::print("the campaign analysis of {} fails as it stands: {}\n", db_path,
-                       run.result.message);
-            return;
-        }
-    }
-}
-
 void print_trial(const nlohmann::json& out) {
     const auto& tr = out["trial"];
     if (!out["ok"].get<bool>()) {
@@ -244,7 +208,10 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
                        ? fmt::format(", {} not run (interrupted: run the same command to go on)",
                                      total - outcomes.size())
                        : std::string());
-        if (!cut_short && failed == 0) print_analysis_hint(o.db);
+        if (!cut_short && failed == 0) {
+            auto d = open_for_reading(o.db);
+            fmt::print("{}", pipeline::campaign_analysis_hint(d, o.db));
+        }
     }
     return failed || cut_short ? exit_failure : exit_ok;
 }

@@ -4,6 +4,8 @@
 // so the ratio says how much the analysis adds to the I/O.
 //
 //   build/bin/bench_campaign [trials=1000] [samples=3000] [repeats=3]
+#include <SQLiteCpp/Database.h>
+#include <SQLiteCpp/Statement.h>
 #include <fmt/format.h>
 #include <unistd.h>
 

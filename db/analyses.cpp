@@ -1,5 +1,6 @@
 #include "db/analyses.hpp"
 
+#include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 
 namespace siloflux::db {
@@ -46,7 +47,7 @@ AnalysisRecord record_of(SQLite::Statement& q) {
 }
 }  // namespace
 
-std::optional<AnalysisRecord> load_analysis_record(Database& db, std::int64_t id,
+std::optional<AnalysisRecord> load_analysis_record(const Database& db, std::int64_t id,
                                                    AnalysisScope scope) {
     SQLite::Statement q(db.sql(), std::string(record_columns) + "WHERE id = ? AND scope = ?");
     q.bind(1, id);
@@ -55,7 +56,7 @@ std::optional<AnalysisRecord> load_analysis_record(Database& db, std::int64_t id
     return record_of(q);
 }
 
-std::vector<AnalysisRecord> trial_analysis_records(Database& db, std::int64_t trial_id) {
+std::vector<AnalysisRecord> trial_analysis_records(const Database& db, std::int64_t trial_id) {
     SQLite::Statement q(db.sql(), std::string(record_columns) + "WHERE trial_id = ? ORDER BY id");
     q.bind(1, trial_id);
     std::vector<AnalysisRecord> out;

@@ -25,9 +25,9 @@ struct AnalysisRecord {
 // keeps its records' times); returns its id.
 std::int64_t store_analysis_record(Database& db, const AnalysisRecord& record);
 // The record of that id and scope, if there is one.
-std::optional<AnalysisRecord> load_analysis_record(Database& db, std::int64_t id,
+std::optional<AnalysisRecord> load_analysis_record(const Database& db, std::int64_t id,
                                                    AnalysisScope scope);
 // Every record of one trial, oldest first.
-std::vector<AnalysisRecord> trial_analysis_records(Database& db, std::int64_t trial_id);
+std::vector<AnalysisRecord> trial_analysis_records(const Database& db, std::int64_t trial_id);
 
 }  // namespace siloflux::db

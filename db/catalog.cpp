@@ -1,5 +1,6 @@
 #include "db/catalog.hpp"
 
+#include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 #include <SQLiteCpp/Transaction.h>
 #include <fmt/format.h>
@@ -183,7 +184,7 @@ std::int64_t ensure_balance(Database& db, const std::string& model, const std::s
     return q.getColumn(0).getInt64();
 }
 
-std::vector<Grain> list_grains(Database& db) {
+std::vector<Grain> list_grains(const Database& db) {
     std::vector<Grain> out;
     SQLite::Statement q(
         db.sql(),
@@ -196,7 +197,7 @@ std::vector<Grain> list_grains(Database& db) {
     return out;
 }
 
-std::vector<Aperture> list_apertures(Database& db) {
+std::vector<Aperture> list_apertures(const Database& db) {
     std::vector<Aperture> out;
     SQLite::Statement q(db.sql(),
                         "SELECT id, name, coalesce(material,''), D_mm, thickness_mm FROM apertures "
@@ -207,7 +208,7 @@ std::vector<Aperture> list_apertures(Database& db) {
     return out;
 }
 
-std::vector<Silo> list_silos(Database& db) {
+std::vector<Silo> list_silos(const Database& db) {
     std::vector<Silo> out;
     SQLite::Statement q(
         db.sql(), "SELECT id, name, coalesce(material,''), diameter_mm FROM silos ORDER BY name");
@@ -232,14 +233,14 @@ std::string names_of(const auto& items) {
 }
 }  // namespace
 
-Grain find_grain(Database& db, const std::string& name) {
+Grain find_grain(const Database& db, const std::string& name) {
     auto all = list_grains(db);
     for (auto& g : all)
         if (g.name == name) return g;
     throw BadInput(fmt::format("unknown grain '{}' (known: {})", name, names_of(all)));
 }
 
-Aperture find_aperture(Database& db, const std::string& key) {
+Aperture find_aperture(const Database& db, const std::string& key) {
     auto all = list_apertures(db);
     for (auto& a : all)
         if (a.name == key) return a;
@@ -257,7 +258,7 @@ Aperture find_aperture(Database& db, const std::string& key) {
     throw BadInput(fmt::format("unknown aperture '{}' (known: {})", key, names_of(all)));
 }
 
-Silo find_silo(Database& db, const std::string& name) {
+Silo find_silo(const Database& db, const std::string& name) {
     auto all = list_silos(db);
     for (auto& s : all)
         if (s.name == name) return s;

@@ -44,15 +44,15 @@ Silo ensure_silo(Database& db, const Silo& s);
 std::int64_t ensure_balance(Database& db, const std::string& model, const std::string& serial,
                             std::optional<double> capacity_g, std::optional<double> readability_g);
 
-std::vector<Grain> list_grains(Database& db);
-std::vector<Aperture> list_apertures(Database& db);
-std::vector<Silo> list_silos(Database& db);
+std::vector<Grain> list_grains(const Database& db);
+std::vector<Aperture> list_apertures(const Database& db);
+std::vector<Silo> list_silos(const Database& db);
 
 // By name; apertures also by diameter in mm when exactly one has it. Throws BadInput naming the
 // value and what exists.
-Grain find_grain(Database& db, const std::string& name);
-Aperture find_aperture(Database& db, const std::string& name_or_D);
-Silo find_silo(Database& db, const std::string& name);
+Grain find_grain(const Database& db, const std::string& name);
+Aperture find_aperture(const Database& db, const std::string& name_or_D);
+Silo find_silo(const Database& db, const std::string& name);
 
 // The paper's catalog (Supplement Tables S1 and S2, and its three silos). Entries whose names
 // exist already are left alone. Returns how many were added.

@@ -1,5 +1,6 @@
 #include "db/database.hpp"
 
+#include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 #include <SQLiteCpp/Transaction.h>
 #include <fmt/format.h>
@@ -72,6 +73,10 @@ std::string uri_path(const std::string& path) {
 }  // namespace
 
 int Database::current_schema_version() { return static_cast<int>(schema::migrations.size()); }
+
+Database::~Database() = default;
+Database::Database(Database&&) noexcept = default;
+Database& Database::operator=(Database&&) noexcept = default;
 
 Database::Database(const std::string& path, OpenMode mode, Durability durability) : path_(path) {
     std::error_code ec;

@@ -1,14 +1,17 @@
 // The trial database: one SQLite file (WAL), its schema versioned by migrations.
-// <sqlite3.h> stays out of this header; SQLiteCpp's RAII types do the work.
+// <sqlite3.h> and SQLiteCpp's headers stay out of this header (what calls sql() includes
+// <SQLiteCpp/Database.h>); SQLiteCpp's RAII types do the work.
 #pragma once
-
-#include <SQLiteCpp/Database.h>
 
 #include <memory>
 #include <stdexcept>
 #include <string>
 
 #include "core/errors.hpp"
+
+namespace SQLite {
+class Database;
+}  // namespace SQLite
 
 namespace siloflux::db {
 
@@ -55,9 +58,13 @@ class Database {
     // the trials left without a stop by a recorder that died are recovered (recover_interrupted)
     // by this, the next command that writes.
     Database(const std::string& path, OpenMode mode, Durability durability = Durability::full);
+    ~Database();
+    Database(Database&&) noexcept;
+    Database& operator=(Database&&) noexcept;
     bool immutable() const { return immutable_; }
 
     SQLite::Database& sql() { return *db_; }
+    const SQLite::Database& sql() const { return *db_; }  // for the readers
     const std::string& path() const { return path_; }
     int schema_version();
 

@@ -1,5 +1,6 @@
 #include "db/pictures.hpp"
 
+#include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 #include <SQLiteCpp/Transaction.h>
 #include <fmt/format.h>
@@ -104,7 +105,7 @@ void store_trial_pictures(Database& db, std::int64_t trial_id,
     tx.commit();
 }
 
-std::vector<TrialPicture> list_trial_pictures(Database& db, std::int64_t trial_id) {
+std::vector<TrialPicture> list_trial_pictures(const Database& db, std::int64_t trial_id) {
     SQLite::Statement q(db.sql(),
                         "SELECT name, caption, t_s, width_px, height_px, created_utc FROM "
                         "trial_pictures "
@@ -115,7 +116,7 @@ std::vector<TrialPicture> list_trial_pictures(Database& db, std::int64_t trial_i
     return out;
 }
 
-std::optional<TrialPicture> load_trial_picture(Database& db, std::int64_t trial_id,
+std::optional<TrialPicture> load_trial_picture(const Database& db, std::int64_t trial_id,
                                                const std::string& name) {
     SQLite::Statement q(db.sql(),
                         "SELECT name, caption, t_s, width_px, height_px, created_utc, data FROM "
@@ -127,7 +128,7 @@ std::optional<TrialPicture> load_trial_picture(Database& db, std::int64_t trial_
     return read_row(q, true);
 }
 
-std::int64_t trial_pictures_bytes(Database& db, std::int64_t trial_id) {
+std::int64_t trial_pictures_bytes(const Database& db, std::int64_t trial_id) {
     SQLite::Statement q(db.sql(),
                         "SELECT coalesce(sum(length(data)), 0) FROM trial_pictures WHERE "
                         "trial_id = ?");

@@ -26,11 +26,11 @@ struct TrialPicture {
 void store_trial_pictures(Database& db, std::int64_t trial_id,
                           const std::vector<TrialPicture>& pictures);
 // A trial's pictures in the order they were stored, without their bytes (png left empty).
-std::vector<TrialPicture> list_trial_pictures(Database& db, std::int64_t trial_id);
+std::vector<TrialPicture> list_trial_pictures(const Database& db, std::int64_t trial_id);
 // One picture with its bytes, if the trial has one of that name.
-std::optional<TrialPicture> load_trial_picture(Database& db, std::int64_t trial_id,
+std::optional<TrialPicture> load_trial_picture(const Database& db, std::int64_t trial_id,
                                                const std::string& name);
 // The stored size of a trial's pictures, in bytes (`trials show` says it).
-std::int64_t trial_pictures_bytes(Database& db, std::int64_t trial_id);
+std::int64_t trial_pictures_bytes(const Database& db, std::int64_t trial_id);
 
 }  // namespace siloflux::db

@@ -1,5 +1,8 @@
 #include "db/trials.hpp"
 
+#include <SQLiteCpp/Database.h>
+#include <SQLiteCpp/Statement.h>
+#include <SQLiteCpp/Transaction.h>
 #include <fmt/format.h>
 #include <signal.h>
 #include <sqlite3.h>
@@ -452,7 +455,7 @@ void TrialWriter::finish(const TrialStop& given) {
     commit();
 }
 
-std::optional<std::int64_t> trial_recorded_by(Database& db, long pid) {
+std::optional<std::int64_t> trial_recorded_by(const Database& db, long pid) {
     SQLite::Statement q(db.sql(),
                         "SELECT r.trial_id FROM recorders r LEFT JOIN trial_stops s ON "
                         "s.trial_id = r.trial_id WHERE r.pid = ? AND r.host = ? AND s.trial_id "
@@ -553,7 +556,7 @@ std::string check_utc_date(std::string text, const std::string& what) {
     return s;
 }
 
-std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& given) {
+std::vector<TrialSummary> list_trials(const Database& db, const TrialFilter& given) {
     TrialFilter f = given;
     if (f.since_utc) f.since_utc = check_utc_date(*f.since_utc, "since");
     if (f.until_utc) f.until_utc = check_utc_date(*f.until_utc, "until");
@@ -653,7 +656,7 @@ std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& given) {
     return out;
 }
 
-TrialStart load_trial_start(Database& db, std::int64_t id) {
+TrialStart load_trial_start(const Database& db, std::int64_t id) {
     SQLite::Statement q(
         db.sql(),
         "SELECT source, grain_id, aperture_id, silo_id, balance_id, parent_trial_id, "
@@ -695,7 +698,7 @@ TrialStart load_trial_start(Database& db, std::int64_t id) {
     return s;
 }
 
-TrialDocuments load_trial_documents(Database& db, std::int64_t id) {
+TrialDocuments load_trial_documents(const Database& db, std::int64_t id) {
     TrialDocuments d;
     d.start = load_trial_start(db, id);
     SQLite::Statement q(db.sql(),
@@ -730,7 +733,7 @@ TrialDocuments load_trial_documents(Database& db, std::int64_t id) {
     return d;
 }
 
-std::vector<std::int64_t> trials_with_digest(Database& db, const std::string& digest) {
+std::vector<std::int64_t> trials_with_digest(const Database& db, const std::string& digest) {
     SQLite::Statement q(db.sql(), "SELECT id FROM trials WHERE source_digest = ? ORDER BY id");
     q.bind(1, digest);
     std::vector<std::int64_t> out;
@@ -738,20 +741,20 @@ std::vector<std::int64_t> trials_with_digest(Database& db, const std::string& di
     return out;
 }
 
-std::string trial_version(Database& db, std::int64_t id) {
+std::string trial_version(const Database& db, std::int64_t id) {
     SQLite::Statement q(db.sql(), "SELECT siloflux_version FROM trials WHERE id = ?");
     q.bind(1, id);
     return q.executeStep() ? q.getColumn(0).getString() : std::string();
 }
 
-std::optional<std::int64_t> trial_id_of_uid(Database& db, const std::string& uid) {
+std::optional<std::int64_t> trial_id_of_uid(const Database& db, const std::string& uid) {
     SQLite::Statement q(db.sql(), "SELECT id FROM trials WHERE uid = ?");
     q.bind(1, uid);
     if (!q.executeStep()) return std::nullopt;
     return q.getColumn(0).getInt64();
 }
 
-TrialSummary find_trial(Database& db, const std::string& key) {
+TrialSummary find_trial(const Database& db, const std::string& key) {
     std::int64_t id = -1;
     bool numeric =
         !key.empty() && key.find_first_not_of("0123456789") == std::string::npos && key.size() < 19;
@@ -841,7 +844,7 @@ void set_plan(Database& db, std::int64_t grain_id, const std::vector<std::int64_
     tx.commit();
 }
 
-CaseTrials campaign_case_trials(Database& db, TrialSource source, const std::string& campaign,
+CaseTrials campaign_case_trials(const Database& db, TrialSource source, const std::string& campaign,
                                 const std::string& case_key) {
     SQLite::Statement q(
         db.sql(),
@@ -865,7 +868,7 @@ CaseTrials campaign_case_trials(Database& db, TrialSource source, const std::str
     return out;
 }
 
-std::vector<PlanEntry> list_plan(Database& db) {
+std::vector<PlanEntry> list_plan(const Database& db) {
     std::vector<PlanEntry> out;
     SQLite::Statement q(
         db.sql(),
@@ -880,7 +883,7 @@ std::vector<PlanEntry> list_plan(Database& db) {
     return out;
 }
 
-SampleSeries load_samples(Database& db, std::int64_t trial_id) {
+SampleSeries load_samples(const Database& db, std::int64_t trial_id) {
     // The campaign analysis reads millions of samples: the C API, and vectors sized up front.
     SampleSeries s;
     sqlite3* h = db.sql().getHandle();
@@ -940,8 +943,8 @@ SampleSnapshot load_samples_snapshot(Database& db, std::int64_t trial_id) {
     return out;
 }
 
-std::vector<StoredSample> samples_after(Database& db, std::int64_t trial_id, std::int64_t after_seq,
-                                        std::size_t limit) {
+std::vector<StoredSample> samples_after(const Database& db, std::int64_t trial_id,
+                                        std::int64_t after_seq, std::size_t limit) {
     SQLite::Statement q(db.sql(),
                         "SELECT seq, t_s, value, unit, wall_unix_s FROM samples WHERE trial_id = ? "
                         "AND seq > ? ORDER BY seq LIMIT ?");
@@ -956,7 +959,8 @@ std::vector<StoredSample> samples_after(Database& db, std::int64_t trial_id, std
     return out;
 }
 
-std::vector<std::pair<double, std::string>> load_trial_lines(Database& db, std::int64_t trial_id) {
+std::vector<std::pair<double, std::string>> load_trial_lines(const Database& db,
+                                                             std::int64_t trial_id) {
     SQLite::Statement q(
         db.sql(),
         "SELECT t_s, raw, 0 AS k, seq FROM samples WHERE trial_id = ? UNION ALL "
@@ -969,7 +973,7 @@ std::vector<std::pair<double, std::string>> load_trial_lines(Database& db, std::
     return out;
 }
 
-std::vector<SampleRow> load_sample_rows(Database& db, std::int64_t trial_id) {
+std::vector<SampleRow> load_sample_rows(const Database& db, std::int64_t trial_id) {
     SQLite::Statement q(db.sql(),
                         "SELECT seq, t_s, wall_unix_s, value, unit, stable, raw FROM samples "
                         "WHERE trial_id = ? ORDER BY seq");
@@ -983,7 +987,7 @@ std::vector<SampleRow> load_sample_rows(Database& db, std::int64_t trial_id) {
     return out;
 }
 
-std::vector<RawLineRecord> load_raw_lines(Database& db, std::int64_t trial_id) {
+std::vector<RawLineRecord> load_raw_lines(const Database& db, std::int64_t trial_id) {
     SQLite::Statement q(db.sql(),
                         "SELECT t_s, kind, raw FROM raw_lines WHERE trial_id = ? ORDER BY rowid");
     q.bind(1, trial_id);
@@ -994,7 +998,7 @@ std::vector<RawLineRecord> load_raw_lines(Database& db, std::int64_t trial_id) {
     return out;
 }
 
-std::vector<std::string> load_sample_raw(Database& db, std::int64_t trial_id, int n) {
+std::vector<std::string> load_sample_raw(const Database& db, std::int64_t trial_id, int n) {
     SQLite::Statement q(db.sql(),
                         "SELECT raw FROM samples WHERE trial_id = ? ORDER BY seq LIMIT ?");
     q.bind(1, trial_id);
@@ -1004,7 +1008,7 @@ std::vector<std::string> load_sample_raw(Database& db, std::int64_t trial_id, in
     return out;
 }
 
-std::vector<EventRecord> load_events(Database& db, std::int64_t trial_id) {
+std::vector<EventRecord> load_events(const Database& db, std::int64_t trial_id) {
     std::vector<EventRecord> out;
     SQLite::Statement q(
         db.sql(),

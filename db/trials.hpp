@@ -2,8 +2,6 @@
 // TrialWriter is the only writer of a trial; the readers below never write.
 #pragma once
 
-#include <SQLiteCpp/Statement.h>
-#include <SQLiteCpp/Transaction.h>
 #include <nlohmann/json_fwd.hpp>
 
 #include <chrono>
@@ -15,6 +13,11 @@
 #include <vector>
 
 #include "db/database.hpp"
+
+namespace SQLite {
+class Statement;
+class Transaction;
+}  // namespace SQLite
 
 namespace siloflux::db {
 
@@ -176,7 +179,7 @@ class TrialWriter final : public TrialSink {
 
 // The trial a process of this host is recording now (the recorders' table), if any: what a
 // second program on the same port is told.
-std::optional<std::int64_t> trial_recorded_by(Database& db, long pid);
+std::optional<std::int64_t> trial_recorded_by(const Database& db, long pid);
 
 // Gives every trial that has no stop document, no live recorder and a stale heartbeat an
 // 'interrupted' stop and a 'recovered' event. Called by writers only. Returns how many.
@@ -218,10 +221,10 @@ struct TrialSummary {
 // created_utc is written (T, no Z), or throws BadInput naming it as `what`.
 std::string check_utc_date(std::string text, const std::string& what);
 
-std::vector<TrialSummary> list_trials(Database& db, const TrialFilter& filter = {});
+std::vector<TrialSummary> list_trials(const Database& db, const TrialFilter& filter = {});
 // A trial's start document as it was written (catalog ids, fill, metadata, settings, copy
 // fields). Throws BadInput for an unknown id.
-TrialStart load_trial_start(Database& db, std::int64_t id);
+TrialStart load_trial_start(const Database& db, std::int64_t id);
 // What a copy of a trial keeps beside its rows (a siloflux export carries it): the start as
 // stored, with its time and version; the balance by model and serial (its id is this
 // database's); the stop, if the trial has one; the exclusion, if any.
@@ -239,15 +242,15 @@ struct TrialDocuments {
     std::optional<TrialStop> stop;  // none: still being recorded, or cut off without a stop
     std::optional<TrialExclusion> exclusion;
 };
-TrialDocuments load_trial_documents(Database& db, std::int64_t id);
+TrialDocuments load_trial_documents(const Database& db, std::int64_t id);
 // The siloflux version that recorded the trial.
-std::string trial_version(Database& db, std::int64_t id);
+std::string trial_version(const Database& db, std::int64_t id);
 // The trial with this uid, if this database has it.
-std::optional<std::int64_t> trial_id_of_uid(Database& db, const std::string& uid);
+std::optional<std::int64_t> trial_id_of_uid(const Database& db, const std::string& uid);
 // The trials whose imported bytes had this SHA-256 (TrialStart::source_digest), oldest first.
-std::vector<std::int64_t> trials_with_digest(Database& db, const std::string& digest);
+std::vector<std::int64_t> trials_with_digest(const Database& db, const std::string& digest);
 // By integer id or uid. Throws BadInput naming the id when there is no such trial.
-TrialSummary find_trial(Database& db, const std::string& id_or_uid);
+TrialSummary find_trial(const Database& db, const std::string& id_or_uid);
 
 // Exclusions keep the trial and its data; they only leave it out of campaigns. `created_utc`:
 // when it was made (empty: now; a copy keeps the original's).
@@ -276,9 +279,9 @@ struct CaseTrials {
     std::optional<std::int64_t> done;
     std::vector<std::int64_t> partial;
 };
-CaseTrials campaign_case_trials(Database& db, TrialSource source, const std::string& campaign,
+CaseTrials campaign_case_trials(const Database& db, TrialSource source, const std::string& campaign,
                                 const std::string& case_key);
-std::vector<PlanEntry> list_plan(Database& db);
+std::vector<PlanEntry> list_plan(const Database& db);
 
 struct SampleSeries {
     std::vector<double> t_s, value;
@@ -288,7 +291,7 @@ struct SampleSeries {
     const std::string& unit(std::size_t i) const { return units[unit_id[i]]; }
     std::size_t size() const { return t_s.size(); }
 };
-SampleSeries load_samples(Database& db, std::int64_t trial_id);
+SampleSeries load_samples(const Database& db, std::int64_t trial_id);
 // The samples and the last seq read in one transaction, so that they agree while a recorder
 // adds rows (the dashboard's plot, then its live stream from that seq).
 struct SampleSnapshot {
@@ -302,22 +305,23 @@ struct StoredSample {
     double t_s = 0, value = 0, wall_unix_s = 0;
     std::string unit;
 };
-std::vector<StoredSample> samples_after(Database& db, std::int64_t trial_id, std::int64_t after_seq,
-                                        std::size_t limit);
+std::vector<StoredSample> samples_after(const Database& db, std::int64_t trial_id,
+                                        std::int64_t after_seq, std::size_t limit);
 // Every line of a trial as it arrived, samples and the other lines, in time order (the samples
 // first at equal times): (t_s, raw escaped as stored). What a replay plays.
-std::vector<std::pair<double, std::string>> load_trial_lines(Database& db, std::int64_t trial_id);
+std::vector<std::pair<double, std::string>> load_trial_lines(const Database& db,
+                                                             std::int64_t trial_id);
 // Every sample as stored, in order (exports).
-std::vector<SampleRow> load_sample_rows(Database& db, std::int64_t trial_id);
+std::vector<SampleRow> load_sample_rows(const Database& db, std::int64_t trial_id);
 struct RawLineRecord {
     double t_s = 0;
     std::string kind, raw;
 };
 // The lines that were not readings, in the order they arrived.
-std::vector<RawLineRecord> load_raw_lines(Database& db, std::int64_t trial_id);
+std::vector<RawLineRecord> load_raw_lines(const Database& db, std::int64_t trial_id);
 // The raw lines (escaped, as stored) of a trial's first `n` samples.
-std::vector<std::string> load_sample_raw(Database& db, std::int64_t trial_id, int n);
+std::vector<std::string> load_sample_raw(const Database& db, std::int64_t trial_id, int n);
 
-std::vector<EventRecord> load_events(Database& db, std::int64_t trial_id);
+std::vector<EventRecord> load_events(const Database& db, std::int64_t trial_id);
 
 }  // namespace siloflux::db

@@ -271,4 +271,34 @@ std::int64_t store_campaign(db::Database& db, const CampaignRun& run,
              params.dump(), j.dump(), ""});
 }
 
+std::string campaign_analysis_hint(db::Database& db, const std::string& db_path) {
+    for (const bool curved : {false, true}) {
+        CampaignSelect select;
+        select.accept_curved = curved;
+        const auto run = analyse_campaign_from_db(db, {}, select, {});
+        const std::string flag = curved ? " --accept-curved" : "";
+        const std::string why_curved =
+            curved ? "  (its windows are curved, the slope changing by more than 10 % across "
+                     "them: a campaign leaves such trials out unless --accept-curved; longer runs "
+                     "of more grains are steadier)\n"
+                   : "";
+        if (run.result.ok)
+            return fmt::format("analyse it with: siloflux analyze --db {} --campaign{}\n{}",
+                               db_path, flag, why_curved);
+        if (run.result.needs_phi_ff)
+            return fmt::format(
+                "analyse it with: siloflux analyze --db {} --campaign --phi-ff 0.56{}\n"
+                "  (it cannot estimate phi_ff itself: {}; 0.56 is the paper's value for its glass "
+                "beads: give your grains' own)\n{}",
+                db_path, flag, run.result.message, why_curved);
+        const bool any_curved =
+            std::any_of(run.left_out.begin(), run.left_out.end(),
+                        [](const auto& kv) { return kv.first.rfind("curved window", 0) == 0; });
+        if (curved || !any_curved)
+            return fmt::format("the campaign analysis of {} fails as it stands: {}\n", db_path,
+                               run.result.message);
+    }
+    return {};
+}
+
 }  // namespace siloflux::pipeline

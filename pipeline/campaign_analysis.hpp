@@ -83,4 +83,9 @@ Coverage campaign_coverage(db::Database& db, const CampaignSelect& select, int d
 
 std::int64_t store_campaign(db::Database& db, const CampaignRun& run, const nlohmann::json& filter);
 
+// What to run next on a campaign just recorded into `db_path` (its lines, for the person who ran
+// it): `analyze --campaign` as it stands, with --accept-curved when only that takes its trials,
+// with --phi-ff when it cannot estimate phi_ff itself, or why it fails.
+std::string campaign_analysis_hint(db::Database& db, const std::string& db_path);
+
 }  // namespace siloflux::pipeline

@@ -1,5 +1,6 @@
 // The siloflux binary end to end: sim-scale on a pseudo-terminal, acquire through the real
 // driver into SQLite, analyze; --help everywhere; bad input everywhere.
+#include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 #include <fmt/format.h>
 #include <signal.h>

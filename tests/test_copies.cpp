@@ -2,6 +2,7 @@
 // imported, in-process through pipeline/trial_import, then every column of every table compared,
 // original against copy, ids and the copy's own fields aside; the same after a replay. And the
 // same bytes imported once.
+#include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 #include <fmt/format.h>
 #include <catch2/catch.hpp>

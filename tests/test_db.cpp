@@ -1,5 +1,6 @@
 // The trial database: schema and migrations, foreign files, the trial documents, liveness,
 // recovery of interrupted trials, filters and the catalog.
+#include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 #include <unistd.h>
 #include <catch2/catch.hpp>

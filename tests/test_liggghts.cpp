@@ -1,5 +1,6 @@
 // LIGGGHTS export and import: the deck's geometry and model lines, the import's checks on
 // fabricated run folders, and the round trip with the Debian liggghts package.
+#include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 #include <fmt/format.h>
 #include <catch2/catch.hpp>

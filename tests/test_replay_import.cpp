@@ -1,4 +1,5 @@
 // Raw captures, reparse, replay and CSV import, through the binary.
+#include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 #include <fmt/format.h>
 #include <catch2/catch.hpp>

@@ -1,5 +1,6 @@
 // analyze --campaign and report on a campaign database: the numbers, the stored record, the
 // figures (real PNG and SVG files) and the tables; bad arguments.
+#include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>

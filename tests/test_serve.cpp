@@ -1,6 +1,7 @@
 // `siloflux serve`: its JSON API against what `trials list` reports, its answers to bad requests,
 // that it never writes, and the live stream of a trial being recorded (latency and a client that
 // never reads). The pages themselves are tested in a browser: tests/web/dashboard.test.mjs.
+#include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 #include <fmt/format.h>
 #include <catch2/catch.hpp>

@@ -1,4 +1,5 @@
 // simulate --campaign through the CLI: a small sweep, its resume after SIGKILL, and bad files.
+#include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
 #include <signal.h>
 #include <catch2/catch.hpp>
