@@ -39,7 +39,10 @@ function(siloflux_test name)
   # with two tests on two cores, a spinning thread takes the time slice its partner (or the other
   # test) needs, and a 200-grain fill on two threads took 21 s instead of 3 s beside a LIGGGHTS
   # run. Results do not depend on it; the DEM's own default is left for the machines it runs on.
-  catch_discover_tests(${name} TEST_PREFIX "${name}: " PROPERTIES TIMEOUT 1200 RUN_SERIAL ${serial}
+  # --warn NoTests: a test whose name CTest cut (at a ';' or a line break) selects no test case,
+  # which would pass without running; it fails instead.
+  catch_discover_tests(${name} TEST_PREFIX "${name}: " EXTRA_ARGS --warn NoTests
+    PROPERTIES TIMEOUT 1200 RUN_SERIAL ${serial}
     SKIP_REGULAR_EXPRESSION "SILOFLUX-SKIPPED" ENVIRONMENT "OMP_WAIT_POLICY=passive")
 endfunction()
 
@@ -65,6 +68,7 @@ add_dependencies(test_report siloflux)
 siloflux_test(test_replay_import SERIAL SOURCES test_replay_import.cpp process.cpp DEPS siloflux::db siloflux::daq
   nlohmann_json::nlohmann_json)
 add_dependencies(test_replay_import siloflux)
+target_compile_definitions(test_replay_import PRIVATE SILOFLUX_TESTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 siloflux_test(test_copies SOURCES test_copies.cpp process.cpp DEPS siloflux::pipeline)
 siloflux_test(test_pipeline SERIAL SOURCES test_pipeline.cpp DEPS siloflux_app)
 siloflux_test(test_sim_campaign SOURCES test_sim_campaign.cpp process.cpp DEPS siloflux::db nlohmann_json::nlohmann_json)
@@ -111,9 +115,10 @@ endif()
 # The rooms' boundaries (docs/architecture.md): no include crosses one.
 add_test(NAME rooms_keep_their_boundaries COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/rooms.sh ${PROJECT_SOURCE_DIR})
 
-# CTest splits a discovered test's name at ';': such a Catch2 test would silently never run.
+# CTest splits a discovered test's name at ';': such a Catch2 test would never run. Names split
+# over lines in the source are joined first (three such tests ran nothing until this looked).
 add_test(NAME test_names_have_no_semicolons
-  COMMAND sh -c "! grep -n 'TEST_CASE(\"[^\"]*;' ${PROJECT_SOURCE_DIR}/tests/*.cpp")
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_names.sh ${PROJECT_SOURCE_DIR})
 
 # The benches' options: a bad value refused by name, exit status 2, before anything runs.
 add_test(NAME bench_options_refused COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_options.sh

@@ -290,7 +290,7 @@ TrialQ glass_trial(std::int64_t id, double D_mm, double Q, double se) {
 }  // namespace
 
 TEST_CASE(
-    "a group's error is never smaller than its trials' own errors imply; few trials are "
+    "a group's error is never smaller than its trials' own errors imply, and few trials are "
     "flagged") {
     const auto trial = glass_trial;
     CampaignConfig cfg;

@@ -855,7 +855,7 @@ TEST_CASE("a full disk ends the trial failed with a message, every committed sam
 }
 
 TEST_CASE(
-    "a mistyped --db makes no folders and no database; an empty file is not written by a "
+    "a mistyped --db makes no folders and no database, and an empty file is not written by a "
     "command that reads") {
     test::TempDir dir;
     const std::string csv = dir.file("m.csv");
