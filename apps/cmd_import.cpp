@@ -34,7 +34,8 @@ int run_import(const ImportArgs& a) {
                            {"pictures", r.pictures},
                            {"analyses", r.analyses},
                            {"source", r.source},
-                           {"copy_of_uid", r.copy_of_uid},
+                           {"copy_of_uid", r.copy_of_uid.empty() ? nlohmann::json(nullptr)
+                                                                 : nlohmann::json(r.copy_of_uid)},
                            {"whole", r.whole},
                            {"format", r.format}});
         fmt::print("{}\n", (out.size() == 1 ? out[0] : out).dump(2));
@@ -102,14 +103,17 @@ void register_import_commands(CLI::App& app, Action& action) {
                           "auto, capture, csv or json (siloflux's JSON export)")
                 ->capture_default_str();
             c->add_option("--time-col", a->o.csv.time_col,
-                          "CSV: the time column (found by its name otherwise)");
+                          "CSV: the time column, by name or number (1 the first; found by its name "
+                          "otherwise)");
             c->add_option("--mass-col", a->o.csv.mass_col,
-                          "CSV: the mass column (found by its name otherwise)");
+                          "CSV: the mass column, by name or number (1 the first; found by its name "
+                          "otherwise)");
             c->add_option("--time-unit", a->o.csv.time_unit,
                           "CSV: the time unit, s, ms, min or h (from the header otherwise; "
                           "else s, or epoch milliseconds found by their size)");
             c->add_option("--unit", a->o.csv.unit,
-                          "CSV: the mass unit (from the header otherwise; default g)");
+                          "CSV: the mass unit (from the header, a unit column or the values "
+                          "otherwise; default g)");
         }
         c->add_option("--grain", a->o.grain, "grain batch (catalog name)");
         c->add_option("--aperture", a->o.aperture, "aperture (catalog name or D in mm)");

@@ -66,6 +66,173 @@ std::string lower_trim(std::string s) {
     return s;
 }
 
+// The lines of a text, whichever line ends it uses: LF, CR LF, or CR alone (older Mac software
+// and some balance loggers).
+std::vector<std::string> text_lines(const std::string& text) {
+    std::vector<std::string> out;
+    std::size_t i = 0;
+    while (i < text.size()) {
+        const std::size_t e = text.find_first_of("\r\n", i);
+        if (e == std::string::npos) {
+            out.push_back(text.substr(i));
+            break;
+        }
+        out.push_back(text.substr(i, e - i));
+        i = e + ((text[e] == '\r' && e + 1 < text.size() && text[e + 1] == '\n') ? 2 : 1);
+    }
+    return out;
+}
+
+// Exactly `n` digits at `s[i]`, as a number; advances i.
+std::optional<int> digits(std::string_view s, std::size_t& i, std::size_t n) {
+    if (i + n > s.size()) return std::nullopt;
+    int v = 0;
+    for (std::size_t k = 0; k < n; ++k) {
+        const char c = s[i + k];
+        if (c < '0' || c > '9') return std::nullopt;
+        v = 10 * v + (c - '0');
+    }
+    i += n;
+    return v;
+}
+
+// A date, 2026-01-05 or 05.01.2026, at s[i], in seconds from 1970-01-01; advances i. A date
+// with slashes is refused in `why`: 01/05/2026 may be day/month or month/day.
+std::optional<double> date_at(std::string_view s, std::size_t& i, std::string& why) {
+    std::size_t k = i;
+    int y = 0, m = 0, d = 0;
+    if (auto yy = digits(s, k, 4); yy && k < s.size() && s[k] == '-') {
+        ++k;
+        auto mm = digits(s, k, 2);
+        if (!mm || k >= s.size() || s[k] != '-') return std::nullopt;
+        ++k;
+        auto dd = digits(s, k, 2);
+        if (!dd) return std::nullopt;
+        y = *yy, m = *mm, d = *dd;
+    } else {
+        k = i;
+        auto dd = digits(s, k, 2);
+        if (!dd || k >= s.size() || (s[k] != '.' && s[k] != '/')) return std::nullopt;
+        if (s[k] == '/') {
+            why = "a date with slashes may be day/month or month/day: write it as 2026-01-05";
+            return std::nullopt;
+        }
+        ++k;
+        auto mm = digits(s, k, 2);
+        if (!mm || k >= s.size() || s[k] != '.') return std::nullopt;
+        ++k;
+        auto year = digits(s, k, 4);
+        if (!year) return std::nullopt;
+        y = *year, m = *mm, d = *dd;
+    }
+    const std::chrono::year_month_day ymd{std::chrono::year{y},
+                                          std::chrono::month{static_cast<unsigned>(m)},
+                                          std::chrono::day{static_cast<unsigned>(d)}};
+    if (!ymd.ok()) {
+        why = fmt::format("there is no day {:04}-{:02}-{:02}", y, m, d);
+        return std::nullopt;
+    }
+    i = k;
+    return 86400.0 * static_cast<double>(std::chrono::sys_days{ymd}.time_since_epoch().count());
+}
+
+// A time of day, 13:05, 13:05:07 or 13:05:07.3 (a decimal comma too), at s[i], in seconds from
+// midnight; advances i.
+std::optional<double> time_of_day_at(std::string_view s, std::size_t& i) {
+    std::size_t k = i;
+    auto h = digits(s, k, 2);
+    if (!h) {
+        k = i;
+        h = digits(s, k, 1);
+    }
+    if (!h || *h > 23 || k >= s.size() || s[k] != ':') return std::nullopt;
+    ++k;
+    auto mi = digits(s, k, 2);
+    if (!mi || *mi > 59) return std::nullopt;
+    double sec = 0;
+    if (k < s.size() && s[k] == ':') {
+        ++k;
+        auto ss = digits(s, k, 2);
+        if (!ss || *ss > 59) return std::nullopt;
+        sec = *ss;
+        if (k < s.size() && (s[k] == '.' || s[k] == ',')) {
+            ++k;
+            double scale = 0.1;
+            const std::size_t from = k;
+            for (; k < s.size() && s[k] >= '0' && s[k] <= '9'; ++k, scale /= 10)
+                sec += (s[k] - '0') * scale;
+            if (k == from) return std::nullopt;
+        }
+    }
+    i = k;
+    return 3600.0 * *h + 60.0 * *mi + sec;
+}
+
+// A time as a clock or a calendar writes it: a time of day (from midnight), or a date and a
+// time (2026-01-05T10:00:00.000, a space for the T, a trailing Z or +01:00) from 1970-01-01
+// UTC. `dated` says which. nullopt for anything else, with the reason in `why` when there is one.
+struct ClockTime {
+    double s = 0;
+    bool dated = false;
+};
+std::optional<ClockTime> clock_time(const std::string& text, std::string& why) {
+    const std::string t = lower_trim(text);
+    std::size_t i = 0;
+    ClockTime out;
+    if (auto day = date_at(t, i, why)) {
+        if (i >= t.size() || (t[i] != 't' && t[i] != ' ')) return std::nullopt;
+        ++i;
+        out.s = *day;
+        out.dated = true;
+    } else if (!why.empty()) {
+        return std::nullopt;
+    }
+    auto tod = time_of_day_at(t, i);
+    if (!tod) return std::nullopt;
+    out.s += *tod;
+    if (out.dated && i < t.size() && t[i] == 'z') {
+        ++i;
+    } else if (out.dated && i < t.size() && (t[i] == '+' || t[i] == '-')) {
+        const double sign = t[i] == '+' ? 1 : -1;
+        ++i;
+        auto oh = digits(t, i, 2);
+        if (!oh) return std::nullopt;
+        if (i < t.size() && t[i] == ':') ++i;
+        auto om = digits(t, i, 2);
+        if (!om) return std::nullopt;
+        out.s -= sign * (3600.0 * *oh + 60.0 * *om);
+    }
+    if (i != t.size()) return std::nullopt;
+    return out;
+}
+
+// A mass as a logger writes it: a number, optionally followed by its unit and the balance's
+// unstable mark ("12.34 g", "-0,02 g ?", "12.34g").
+struct MassText {
+    double value = 0;
+    std::string unit;  // empty: none written
+    bool unstable = false;
+};
+std::optional<MassText> mass_text(std::string s, bool decimal_comma) {
+    s = lower_trim(s);
+    MassText out;
+    if (!s.empty() && s.back() == '?') {
+        out.unstable = true;
+        s = lower_trim(s.substr(0, s.size() - 1));
+    }
+    const std::size_t cut =
+        s.find_first_not_of(decimal_comma ? "+-0123456789.,e" : "+-0123456789.e");
+    if (cut != std::string::npos) {
+        out.unit = lower_trim(s.substr(cut));
+        s = s.substr(0, cut);
+        if (out.unit.empty() || !daq::ohaus::grams_per_unit(out.unit)) return std::nullopt;
+    }
+    auto v = number(s, decimal_comma);
+    if (!v) return std::nullopt;
+    out.value = *v;
+    return out;
+}
+
 // Text from the file, for a message: bytes that are not printable escaped, at most 60 shown.
 std::string shown(const std::string& s) {
     std::string e = daq::ohaus::escape_raw(s);
@@ -250,26 +417,52 @@ struct CsvLayout {
     char sep = ',';
     bool decimal_comma = false;
     std::vector<std::string> names;  // every column's name, lower case, trimmed
+    bool headerless = false;         // the first line is data; names are "column 1" ...
     int time = -1, mass = -1;
+    int date = -1;                                  // a date beside a time of day (Date, Datum)
     int unit = -1, stable = -1, raw = -1;           // optional columns
     int uid = -1, seq = -1, event = -1, note = -1;  // siloflux's own export
     int wall = -1, document = -1, value = -1;       // ... of format 2
     bool own = false;                               // a siloflux export
     std::optional<double> t_scale;  // seconds per time unit; none: told by the first time
     std::string mass_unit;
+    bool time_unit_said = false;  // by --time-unit
+    bool mass_unit_said = false;  // by --unit or the header (else g, unless a value says)
+    std::string mass_unit_by;     // which: "--unit" or "the header"
 
     const std::string& time_name() const { return names[static_cast<std::size_t>(time)]; }
     const std::string& mass_name() const { return names[static_cast<std::size_t>(mass)]; }
 };
 
-// The column `wanted` names (refused when none does), else the first of `candidates`, by its
-// whole name, then by the name before its unit ("mass (lb)", "time [h]"); -1 when none.
+// A column's name before its unit: "zeit" of "zeit (s)", "mass" of "mass [kg]"; empty if none.
+std::string name_before_unit(const std::string& name) {
+    const auto cut = name.find_first_of("([");
+    return cut != std::string::npos && cut > 0 ? lower_trim(name.substr(0, cut)) : std::string();
+}
+
+// The column `wanted` names, by its whole name, by its name before the unit (--time-col Zeit
+// for "Zeit (s)"), or by its number (1 the first); refused when none does. Else the first of
+// `candidates`, by its whole name, then by the name before its unit; -1 when none.
 int find_column(const CsvLayout& l, const std::string& path, const std::string& wanted,
                 std::initializer_list<const char*> candidates) {
     const auto& names = l.names;
     if (!wanted.empty()) {
+        const std::string w = lower_trim(wanted);
         for (std::size_t i = 0; i < names.size(); ++i)
-            if (names[i] == lower_trim(wanted)) return static_cast<int>(i);
+            if (names[i] == w) return static_cast<int>(i);
+        for (std::size_t i = 0; i < names.size(); ++i)
+            if (name_before_unit(names[i]) == w) return static_cast<int>(i);
+        if (!w.empty() && w.find_first_not_of("0123456789") == std::string::npos) {
+            const auto n = std::strtoul(w.c_str(), nullptr, 10);
+            if (n >= 1 && n <= names.size()) return static_cast<int>(n - 1);
+            throw BadFile(
+                fmt::format("{}: no column {} (it has {}; 1 is the first)", path, w, names.size()));
+        }
+        if (l.headerless)
+            throw BadFile(
+                fmt::format("{} has no header row: give the column's number, not '{}' "
+                            "(1 is the first)",
+                            path, shown(wanted)));
         throw BadFile(fmt::format("{}: no column named '{}' (columns: {})", path, shown(wanted),
                                   shown(l.header)));
     }
@@ -277,11 +470,8 @@ int find_column(const CsvLayout& l, const std::string& path, const std::string& 
         for (std::size_t i = 0; i < names.size(); ++i)
             if (names[i] == c) return static_cast<int>(i);
     for (const char* c : candidates)
-        for (std::size_t i = 0; i < names.size(); ++i) {
-            const auto cut = names[i].find_first_of("([");
-            if (cut != std::string::npos && cut > 0 && lower_trim(names[i].substr(0, cut)) == c)
-                return static_cast<int>(i);
-        }
+        for (std::size_t i = 0; i < names.size(); ++i)
+            if (name_before_unit(names[i]) == c) return static_cast<int>(i);
     return -1;
 }
 
@@ -292,6 +482,7 @@ void csv_units(CsvLayout& l, const std::string& path, const CsvOptions& o) {
     const std::string& tn = l.time_name();
     const auto t_header = header_unit(tn);
     if (!o.time_unit.empty()) {
+        l.time_unit_said = true;
         l.t_scale = seconds_per(o.time_unit);
         if (!l.t_scale)
             throw BadFile(
@@ -322,47 +513,102 @@ void csv_units(CsvLayout& l, const std::string& path, const CsvOptions& o) {
         throw BadFile(fmt::format("{}: the mass column '{}' says {}, --unit says {}", path,
                                   shown(mn), shown(*m_header), shown(unit)));
     l.mass_unit = unit.empty() ? m_header.value_or("g") : unit;
+    l.mass_unit_said = !unit.empty() || m_header.has_value();
+    l.mass_unit_by = !unit.empty() ? "--unit" : "the header";
 }
 
-// The header's separator (the most frequent of , ; and tab; ; and tab go with a decimal comma),
-// its columns and their units.
-CsvLayout csv_layout(std::string header, const std::string& path, const CsvOptions& o) {
-    if (header.size() >= 3 && header.compare(0, 3, "\xEF\xBB\xBF") == 0)
-        header.erase(0, 3);  // UTF-8 BOM
+// The separator: the first of tab, semicolon and comma that splits the first lines (up to 5)
+// into the same number of fields, at least two; a comma when none does. With semicolons or
+// tabs a decimal comma is read as a point.
+char find_separator(const std::vector<std::string>& lines) {
+    for (const char sep : {'\t', ';', ','}) {
+        std::size_t fields = 0;
+        int seen = 0;
+        bool same = true;
+        for (const auto& line : lines) {
+            if (line.find_first_not_of(" \t") == std::string::npos) continue;
+            const std::size_t n = split(line, sep).size();
+            if (seen == 0) fields = n;
+            same = same && n == fields;
+            if (++seen == 5) break;
+        }
+        if (seen > 0 && same && fields >= 2) return sep;
+    }
+    return ',';
+}
+
+// Whether a line is data, not a header: every field a number, a number with its mass unit, or
+// a date or time of day.
+bool is_data_line(const std::string& line, char sep, bool decimal_comma) {
+    if (line.find_first_not_of(" \t") == std::string::npos) return false;
+    const auto fields = split(line, sep);
+    for (const auto& f : fields) {
+        std::string why;
+        if (lower_trim(f).empty() || mass_text(f, decimal_comma) || clock_time(f, why)) continue;
+        std::size_t i = 0;
+        if (date_at(lower_trim(f), i, why) && i == lower_trim(f).size()) continue;
+        return false;
+    }
+    return true;
+}
+
+// The first line's separator, columns and units; a first line that is data is no header, and
+// its columns are then given by number.
+CsvLayout csv_layout(const std::vector<std::string>& lines, const std::string& path,
+                     const CsvOptions& o) {
     CsvLayout l;
-    l.header = header;
-    auto count = [&](char c) { return std::count(header.begin(), header.end(), c); };
-    if (count('\t') > count(l.sep)) l.sep = '\t';
-    if (count(';') > count(l.sep)) l.sep = ';';
+    l.header = lines.front();
+    l.sep = find_separator(lines);
     l.decimal_comma = l.sep != ',';
-    for (auto& c : split(header, l.sep)) l.names.push_back(lower_trim(c));
+    const auto first = split(l.header, l.sep);
+    l.headerless = is_data_line(l.header, l.sep, l.decimal_comma);
+    for (std::size_t i = 0; i < first.size(); ++i)
+        l.names.push_back(l.headerless ? fmt::format("column {}", i + 1) : lower_trim(first[i]));
+    if (l.headerless && (o.time_col.empty() || o.mass_col.empty()))
+        throw BadFile(fmt::format(
+            "{} has no header row (its first line, '{}', is data): give the columns by number, "
+            "--time-col N --mass-col N (1 is the first)",
+            path, shown(l.header)));
     l.time = find_column(
         l, path, o.time_col,
-        {"t_s",        "time_s",  "time (s)",  "t (s)",      "time [s]",  "time",      "t",
-         "seconds",    "elapsed", "elapsed_s", "t_ms",       "time_ms",   "time (ms)", "time [ms]",
-         "time (min)", "t_min",   "timestamp", "time_stamp", "unix_time", "epoch",     "epoch_ms"});
-    l.mass = find_column(l, path, o.mass_col,
-                         {"mass_g", "mass (g)", "mass [g]", "weight_g", "weight (g)", "weight [g]",
-                          "value", "mass", "weight", "reading", "m_g", "mass_kg", "mass (kg)",
-                          "mass [kg]", "weight (kg)", "mass_mg", "mass (mg)"});
+        {"t_s",         "time_s",    "time (s)",   "t (s)",     "time [s]",  "time",
+         "t",           "seconds",   "elapsed",    "elapsed_s", "t_ms",      "time_ms",
+         "time (ms)",   "time [ms]", "time (min)", "t_min",     "timestamp", "time_stamp",
+         "unix_time",   "epoch",     "epoch_ms",   "datetime",  "date time", "date/time",
+         "time of day", "zeit",      "uhrzeit",    "zeitpunkt", "dauer",     "temps",
+         "heure",       "tiempo",    "hora",       "tempo",     "tijd"});
+    l.mass = find_column(
+        l, path, o.mass_col,
+        {"mass_g",    "mass (g)",  "mass [g]",     "weight_g", "weight (g)", "weight [g]",
+         "value",     "mass",      "weight",       "reading",  "m_g",        "mass_kg",
+         "mass (kg)", "mass [kg]", "weight (kg)",  "mass_mg",  "mass (mg)",  "net",
+         "masse",     "gewicht",   "nettogewicht", "netto",    "wert",       "poids",
+         "peso",      "massa",     "gewicht (g)"});
     if (l.time < 0 || l.mass < 0)
         throw BadFile(fmt::format("{}: found no {} column by its name in '{}': give {}", path,
                                   l.time < 0 && l.mass < 0 ? "time or mass"
                                   : l.time < 0             ? "time"
                                                            : "mass",
-                                  shown(header),
+                                  shown(l.header),
                                   l.time < 0 && l.mass < 0 ? "--time-col and --mass-col"
                                   : l.time < 0             ? "--time-col"
                                                            : "--mass-col"));
     csv_units(l, path, o);
-    auto column = [&](const char* name) { return find_column(l, path, "", {name}); };
-    l.unit = column("unit"), l.stable = column("stable"), l.raw = column("raw");
+    auto column = [&](std::initializer_list<const char*> names) {
+        return l.headerless ? -1 : find_column(l, path, "", names);
+    };
+    l.unit = column({"unit", "einheit", "unité", "unite", "unidad", "unità"});
+    l.stable = column({"stable", "stabil"});
+    l.raw = column({"raw"});
+    l.date = column({"date", "datum", "fecha"});
+    if (l.date == l.time) l.date = -1;
     // siloflux's own export: its trials by uid, their events, their times as recorded.
-    l.uid = column("trial_uid"), l.seq = column("seq");
-    l.event = column("event"), l.note = column("note");
+    l.uid = column({"trial_uid"}), l.seq = column({"seq"});
+    l.event = column({"event"}), l.note = column({"note"});
     l.own = l.uid >= 0 && l.seq >= 0 && l.raw >= 0 && l.time_name() == "t_s";
     // Format 2 of the export: the documents of each trial in one row, the samples' wall times.
-    l.wall = column("wall_unix_s"), l.document = column("document"), l.value = column("value");
+    l.wall = column({"wall_unix_s"}), l.document = column({"document"});
+    l.value = column({"value"});
     return l;
 }
 
@@ -467,17 +713,62 @@ class CsvRows {
         return ts - t0_;
     }
 
+    // A row's time as written: a number (in the column's unit), or a clock's time (a time of
+    // day, with the date column's date when there is one, or a date and time), in seconds.
+    // One column holds one kind: a number among times of day is refused, and so is the reverse.
+    double row_time(const std::vector<std::string>& v, int no) {
+        const std::string& text = field(v, l_.time);
+        if (!clock_) {
+            if (auto t = number(text, l_.decimal_comma)) {
+                numeric_ = true;
+                return sample_time(*t, no);
+            }
+        }
+        std::string why;
+        const auto c = numeric_ ? std::nullopt : clock_time(text, why);
+        if (!c)
+            throw BadFile(fmt::format("{} line {}: the time '{}' is not {}{}", path_, no,
+                                      shown(text),
+                                      numeric_ ? "a number, as the rows before it are"
+                                      : clock_ ? "a time of day or a date and time, as the rows "
+                                                 "before it are"
+                                               : "a number, a time of day or a date and time",
+                                      why.empty() ? "" : ": " + why));
+        if (l_.time_unit_said && l_.t_scale != 1.0)
+            throw BadFile(
+                fmt::format("{} line {}: the time '{}' is a clock's time, not a number "
+                            "in the unit --time-unit says: leave --time-unit out",
+                            path_, no, shown(text)));
+        clock_ = true;
+        l_.t_scale = 1.0;  // a clock's time is in seconds
+        double t = c->s;
+        if (!c->dated && l_.date >= 0) {
+            std::size_t i = 0;
+            const std::string d = lower_trim(field(v, l_.date));
+            const auto day = date_at(d, i, why);
+            if (!day || i != d.size())
+                throw BadFile(fmt::format(
+                    "{} line {}: the date '{}' is not a date like "
+                    "2026-01-05 or 05.01.2026{}",
+                    path_, no, shown(field(v, l_.date)), why.empty() ? "" : ": " + why));
+            t += *day;
+        } else if (!c->dated) {
+            // A time of day with no date: past midnight it starts again from 0.
+            if (!std::isnan(last_clock_) && t + day_offset_ < last_clock_ - 43200)
+                day_offset_ += 86400;
+            t += day_offset_;
+            last_clock_ = t;
+        }
+        return sample_time(t, no);
+    }
+
     void take_sample(ImportedTrial& tr, const std::string& uid, const std::vector<std::string>& v,
                      int no) {
-        auto t = number(field(v, l_.time), l_.decimal_comma);
-        if (!t)
-            throw BadFile(fmt::format("{} line {}: the time '{}' is not a number", path_, no,
-                                      shown(field(v, l_.time))));
-        auto m = number(field(v, l_.mass), l_.decimal_comma);
-        if (!m)
+        const double ts = row_time(v, no);
+        auto mt = mass_text(field(v, l_.mass), l_.decimal_comma);
+        if (!mt)
             throw BadFile(fmt::format("{} line {}: the mass '{}' is not a number", path_, no,
                                       shown(field(v, l_.mass))));
-        const double ts = sample_time(*t, no);
         auto [lt, fresh] = last_.try_emplace(uid, ts);
         if (!fresh && ts < lt->second)
             throw BadFile(fmt::format("{} line {}: the time goes back ({} s after {} s)", path_, no,
@@ -487,7 +778,17 @@ class CsvRows {
         if (l_.unit >= 0 && !daq::ohaus::grams_per_unit(u))
             throw BadFile(
                 fmt::format("{} line {}: the unit '{}' is not a mass unit", path_, no, shown(u)));
-        bool stable = true;
+        // A unit written with the value: it must be the one the column, its header or --unit
+        // says, when one says one.
+        if (!mt->unit.empty()) {
+            const bool said = l_.unit >= 0 || l_.mass_unit_said;
+            if (said && mt->unit != u)
+                throw BadFile(fmt::format("{} line {}: the mass '{}' is in {}, but {} says {}",
+                                          path_, no, shown(field(v, l_.mass)), mt->unit,
+                                          l_.unit >= 0 ? "its unit column" : l_.mass_unit_by, u));
+            u = mt->unit;
+        }
+        bool stable = !mt->unstable;
         if (l_.stable >= 0) {
             auto s = lower_trim(field(v, l_.stable));
             stable = !(s == "0" || s == "false" || s == "no" || s == "?");
@@ -502,7 +803,7 @@ class CsvRows {
         }
         // Enough decimals that the line parses back to the CSV's value.
         int decimals = u == "kg" ? 9 : u == "mg" ? 3 : 6;
-        tr.lines.push_back({ts, daq::ohaus::format_weight_line(*m, u, stable, decimals)});
+        tr.lines.push_back({ts, daq::ohaus::format_weight_line(mt->value, u, stable, decimals)});
     }
 
     // The sample as stored, for a format-2 export.
@@ -530,6 +831,8 @@ class CsvRows {
     double t0_ = NAN;                     // another logger's first time
     std::map<std::string, double> last_;  // per trial: the last sample's time
     std::string time_note_;
+    bool numeric_ = false, clock_ = false;      // the time column's kind, told by its first row
+    double last_clock_ = NAN, day_offset_ = 0;  // times of day without a date
 };
 
 }  // namespace
@@ -537,11 +840,14 @@ class CsvRows {
 std::vector<ImportedTrial> read_csv(const std::string& path, const CsvOptions& o) {
     std::ifstream f(path, std::ios::binary);
     if (!f) throw BadFile(fmt::format("cannot read {}", path));
-    std::string header;
-    if (!std::getline(f, header)) throw BadFile(fmt::format("{} is empty", path));
-    CsvRows rows(csv_layout(header, path, o), path);
-    std::string row;
-    for (int no = 2; std::getline(f, row); ++no) rows.take(row, no);
+    std::string text((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+    if (text.compare(0, 3, "\xEF\xBB\xBF") == 0) text.erase(0, 3);  // UTF-8 BOM
+    const auto lines = text_lines(text);
+    if (lines.empty()) throw BadFile(fmt::format("{} is empty", path));
+    const auto layout = csv_layout(lines, path, o);
+    const std::size_t first = layout.headerless ? 0 : 1;
+    CsvRows rows(layout, path);
+    for (std::size_t i = first; i < lines.size(); ++i) rows.take(lines[i], static_cast<int>(i) + 1);
     return rows.finish();
 }
 

@@ -9,6 +9,7 @@
 #include <fstream>
 #include <optional>
 
+#include "daq/importers.hpp"
 #include "daq/ohaus_protocol.hpp"
 #include "db/catalog.hpp"
 #include "db/database.hpp"
@@ -247,7 +248,7 @@ namespace {
 
 TEST_CASE(
     "CSV units and times read or refused: pounds, epoch milliseconds, implausible "
-    "intervals; the same file imported once") {
+    "intervals, and the same file imported once") {
     auto dir = test::temp_dir();
     auto db_path = dir + "/u.db";
     // 10 Hz, 50 g/s: in pounds (1 lb = 453.59237 g), 0.0110231 lb a reading.
@@ -583,5 +584,125 @@ TEST_CASE(
     for (unsigned char c : blob.err) CHECK((c == '\n' || (c >= 0x20 && c < 0x7f)));
     CHECK(blob.err.size() < 600);
     CHECK(scale.terminate() == 0);
+    fs::remove_all(dir);
+}
+
+namespace {
+
+std::string fixture(const std::string& name) {
+    return std::string(SILOFLUX_TESTS_DIR) + "/fixtures/import/" + name;
+}
+
+// Every fixture is 2 s at 10 Hz of a 50 g/s discharge: 5 g a reading, from 0.
+void check_fixture_record(const daq::ImportedTrial& t) {
+    REQUIRE(t.lines.size() == 21);
+    for (std::size_t i = 0; i < t.lines.size(); ++i) {
+        INFO("reading " << i << ": " << t.lines[i].bytes);
+        // Times of day carry a tenth of a second; 1e-6 s is far below it and above the
+        // rounding of 0.1 i in binary.
+        CHECK(t.lines[i].t_s == Approx(0.1 * static_cast<double>(i)).margin(1e-6));
+        const auto p = daq::ohaus::parse_line(t.lines[i].bytes);
+        REQUIRE(p.weight);
+        CHECK(*daq::ohaus::to_grams(p.weight->value, p.weight->unit) ==
+              Approx(5.0 * static_cast<double>(i)).margin(1e-9));
+    }
+}
+
+}  // namespace
+
+TEST_CASE(
+    "other loggers' files: CR line ends, times of day and ISO date-times, units in the values, "
+    "localised headers, no header") {
+    SECTION("OHAUS SPDC: CR-only line ends, a date column beside the time of day, 12.34 g") {
+        auto t = daq::read_csv(fixture("spdc_cr_time_of_day.csv"), {});
+        REQUIRE(t.size() == 1);
+        check_fixture_record(t[0]);
+        // The unit the values carry may also be said, when it is the same.
+        daq::CsvOptions o;
+        o.unit = "g";
+        check_fixture_record(daq::read_csv(fixture("spdc_cr_time_of_day.csv"), o).at(0));
+        o.unit = "lb";
+        CHECK_THROWS_WITH(daq::read_csv(fixture("spdc_cr_time_of_day.csv"), o),
+                          Catch::Contains("line 2: the mass '0.00 g' is in g, but --unit says lb"));
+    }
+    SECTION("Kern: ISO date-times, a German header, semicolons and decimal commas") {
+        check_fixture_record(daq::read_csv(fixture("kern_iso_datetime.csv"), {}).at(0));
+    }
+    SECTION("a localised header with units, its column named without them") {
+        check_fixture_record(daq::read_csv(fixture("kern_zeit_masse.csv"), {}).at(0));
+        daq::CsvOptions o;
+        o.time_col = "Zeit";
+        o.mass_col = "Masse";
+        check_fixture_record(daq::read_csv(fixture("kern_zeit_masse.csv"), o).at(0));
+    }
+    SECTION("a time of day across midnight, unstable readings marked") {
+        auto t = daq::read_csv(fixture("midnight.csv"), {}).at(0);
+        check_fixture_record(t);
+        for (std::size_t i = 0; i < t.lines.size(); ++i)
+            CHECK(daq::ohaus::parse_line(t.lines[i].bytes).weight->stable == (i % 5 != 1));
+    }
+    SECTION("no header: columns by number, refused without them") {
+        CHECK_THROWS_WITH(
+            daq::read_csv(fixture("headerless.csv"), {}),
+            Catch::Contains("has no header row") && Catch::Contains("--time-col N --mass-col N"));
+        daq::CsvOptions o;
+        o.time_col = "1";
+        o.mass_col = "2";
+        check_fixture_record(daq::read_csv(fixture("headerless.csv"), o).at(0));
+        o.mass_col = "3";
+        CHECK_THROWS_WITH(daq::read_csv(fixture("headerless.csv"), o),
+                          Catch::Contains("no column 3 (it has 2; 1 is the first)"));
+        o.mass_col = "mass";
+        CHECK_THROWS_WITH(daq::read_csv(fixture("headerless.csv"), o),
+                          Catch::Contains("give the column's number, not 'mass'"));
+    }
+    SECTION("what a clock's time cannot be: refused, naming the line") {
+        auto dir = test::temp_dir();
+        struct Bad {
+            const char* text;
+            const char* needle;
+        };
+        for (const auto& b : std::vector<Bad>{
+                 {"date,time,mass\n01/05/2026,10:00:00.0,1\n01/05/2026,10:00:00.1,2\n",
+                  "may be day/month or month/day"},
+                 {"date,time,mass\n2026-02-30,10:00:00.0,1\n", "no day 2026-02-30"},
+                 {"time,mass\n10:00:00.0,1\n10:00:00.1,2\n7.5,3\n",
+                  "line 4: the time '7.5' is not a time of day or a date and time, as the rows"},
+                 {"time,mass\n0.1,1\n10:00:00.1,2\n",
+                  "line 3: the time '10:00:00.1' is not a number, as"},
+                 {"time,mass\n25:00:00.0,1\n", "line 2: the time '25:00:00.0' is not"},
+                 {"time,mass\n10:00:00.0,1 furlong\n",
+                  "line 2: the mass '1 furlong' is not a number"},
+             }) {
+            std::ofstream(dir + "/bad.csv") << b.text;
+            INFO(b.text);
+            CHECK_THROWS_WITH(daq::read_csv(dir + "/bad.csv", {}), Catch::Contains(b.needle));
+        }
+        daq::CsvOptions o;
+        o.time_unit = "ms";
+        CHECK_THROWS_WITH(
+            daq::read_csv(fixture("midnight.csv"), o),
+            Catch::Contains("is a clock's time") && Catch::Contains("leave --time-unit out"));
+        fs::remove_all(dir);
+    }
+}
+
+TEST_CASE("import of another logger's file through the command: its samples as the file says") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/l.db";
+    auto r = run({bin(), "import", fixture("spdc_cr_time_of_day.csv"), "--db", db_path, "--json"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    const auto j = nlohmann::json::parse(r.out);
+    CHECK(j["source"] == "import");     // the name, not the enum's number
+    CHECK(j["copy_of_uid"].is_null());  // not a copy: null, not ""
+    const auto s = rows(db_path, j["trial_id"]);
+    REQUIRE(s.size() == 21);
+    CHECK(s[20].t == Approx(2.0).margin(1e-6));
+    CHECK(s[20].value == Approx(100.0));
+    CHECK(s[20].unit == "g");
+    auto h = run({bin(), "import", fixture("headerless.csv"), "--db", db_path});
+    CHECK(h.exit_code == 2);
+    CHECK_THAT(h.err, Catch::Contains("has no header row"));
     fs::remove_all(dir);
 }
