@@ -9,8 +9,6 @@
 #include <fmt/format.h>
 #include <unistd.h>
 
-#include <SQLiteCpp/Statement.h>
-
 #include <algorithm>
 #include <chrono>
 #include <cstdlib>
