@@ -427,8 +427,8 @@ struct CsvLayout {
     std::optional<double> t_scale;  // seconds per time unit; none: told by the first time
     std::string mass_unit;
     bool time_unit_said = false;  // by --time-unit
-    bool mass_unit_said = false;  // by --unit or the header (else g, unless a value says)
-    std::string mass_unit_by;     // which: "--unit" or "the header"
+    // What said the mass unit: "--unit", "the header", or empty (g, unless a value says).
+    std::string mass_unit_by;
 
     const std::string& time_name() const { return names[static_cast<std::size_t>(time)]; }
     const std::string& mass_name() const { return names[static_cast<std::size_t>(mass)]; }
@@ -513,8 +513,7 @@ void csv_units(CsvLayout& l, const std::string& path, const CsvOptions& o) {
         throw BadFile(fmt::format("{}: the mass column '{}' says {}, --unit says {}", path,
                                   shown(mn), shown(*m_header), shown(unit)));
     l.mass_unit = unit.empty() ? m_header.value_or("g") : unit;
-    l.mass_unit_said = !unit.empty() || m_header.has_value();
-    l.mass_unit_by = !unit.empty() ? "--unit" : "the header";
+    l.mass_unit_by = !unit.empty() ? "--unit" : m_header ? "the header" : "";
 }
 
 // The separator: the first of tab, semicolon and comma that splits the first lines (up to 5)
@@ -541,12 +540,13 @@ char find_separator(const std::vector<std::string>& lines) {
 // a date or time of day.
 bool is_data_line(const std::string& line, char sep, bool decimal_comma) {
     if (line.find_first_not_of(" \t") == std::string::npos) return false;
-    const auto fields = split(line, sep);
-    for (const auto& f : fields) {
+    for (const auto& field : split(line, sep)) {
+        const std::string f = lower_trim(field);
         std::string why;
-        if (lower_trim(f).empty() || mass_text(f, decimal_comma) || clock_time(f, why)) continue;
         std::size_t i = 0;
-        if (date_at(lower_trim(f), i, why) && i == lower_trim(f).size()) continue;
+        if (f.empty() || mass_text(f, decimal_comma) || clock_time(f, why) ||
+            (date_at(f, i, why) && i == f.size()))
+            continue;
         return false;
     }
     return true;
@@ -718,28 +718,28 @@ class CsvRows {
     // One column holds one kind: a number among times of day is refused, and so is the reverse.
     double row_time(const std::vector<std::string>& v, int no) {
         const std::string& text = field(v, l_.time);
-        if (!clock_) {
+        if (kind_ != TimeKind::clock) {
             if (auto t = number(text, l_.decimal_comma)) {
-                numeric_ = true;
+                kind_ = TimeKind::number;
                 return sample_time(*t, no);
             }
         }
         std::string why;
-        const auto c = numeric_ ? std::nullopt : clock_time(text, why);
+        const auto c = kind_ == TimeKind::number ? std::nullopt : clock_time(text, why);
         if (!c)
-            throw BadFile(fmt::format("{} line {}: the time '{}' is not {}{}", path_, no,
-                                      shown(text),
-                                      numeric_ ? "a number, as the rows before it are"
-                                      : clock_ ? "a time of day or a date and time, as the rows "
-                                                 "before it are"
-                                               : "a number, a time of day or a date and time",
-                                      why.empty() ? "" : ": " + why));
+            throw BadFile(fmt::format(
+                "{} line {}: the time '{}' is not {}{}", path_, no, shown(text),
+                kind_ == TimeKind::number  ? "a number, as the rows before it are"
+                : kind_ == TimeKind::clock ? "a time of day or a date and time, as the rows "
+                                             "before it are"
+                                           : "a number, a time of day or a date and time",
+                why.empty() ? "" : ": " + why));
         if (l_.time_unit_said && l_.t_scale != 1.0)
             throw BadFile(
                 fmt::format("{} line {}: the time '{}' is a clock's time, not a number "
                             "in the unit --time-unit says: leave --time-unit out",
                             path_, no, shown(text)));
-        clock_ = true;
+        kind_ = TimeKind::clock;
         l_.t_scale = 1.0;  // a clock's time is in seconds
         double t = c->s;
         if (!c->dated && l_.date >= 0) {
@@ -781,7 +781,7 @@ class CsvRows {
         // A unit written with the value: it must be the one the column, its header or --unit
         // says, when one says one.
         if (!mt->unit.empty()) {
-            const bool said = l_.unit >= 0 || l_.mass_unit_said;
+            const bool said = l_.unit >= 0 || !l_.mass_unit_by.empty();
             if (said && mt->unit != u)
                 throw BadFile(fmt::format("{} line {}: the mass '{}' is in {}, but {} says {}",
                                           path_, no, shown(field(v, l_.mass)), mt->unit,
@@ -831,7 +831,8 @@ class CsvRows {
     double t0_ = NAN;                     // another logger's first time
     std::map<std::string, double> last_;  // per trial: the last sample's time
     std::string time_note_;
-    bool numeric_ = false, clock_ = false;      // the time column's kind, told by its first row
+    enum class TimeKind { unknown, number, clock };
+    TimeKind kind_ = TimeKind::unknown;         // the time column's, told by its first row
     double last_clock_ = NAN, day_offset_ = 0;  // times of day without a date
 };
 
