@@ -10,22 +10,14 @@
 #include <string_view>
 #include <utility>
 
+#include "db/bind.hpp"
+
 namespace siloflux::db {
 
 namespace {
 
-template <class T>
-void bind_opt(SQLite::Statement& st, int i, const std::optional<T>& v) {
-    if (v)
-        st.bind(i, *v);
-    else
-        st.bind(i);
-}
-
-std::optional<double> col_opt(SQLite::Statement& q, int c) {
-    if (q.getColumn(c).isNull()) return std::nullopt;
-    return q.getColumn(c).getDouble();
-}
+using detail::bind_opt;
+using detail::column_opt;
 
 void require_name(const std::string& what, const std::string& name) {
     if (name.empty()) throw BadInput(fmt::format("{}: the name is empty", what));
@@ -192,8 +184,8 @@ std::vector<Grain> list_grains(const Database& db) {
         "FROM grains ORDER BY d_mm, name");
     while (q.executeStep())
         out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getString(),
-                       q.getColumn(2).getString(), q.getColumn(3).getDouble(), col_opt(q, 4),
-                       col_opt(q, 5), col_opt(q, 6)});
+                       q.getColumn(2).getString(), q.getColumn(3).getDouble(), column_opt(q, 4),
+                       column_opt(q, 5), column_opt(q, 6)});
     return out;
 }
 
@@ -204,7 +196,7 @@ std::vector<Aperture> list_apertures(const Database& db) {
                         "ORDER BY D_mm, name");
     while (q.executeStep())
         out.push_back({q.getColumn(0).getInt64(), q.getColumn(1).getString(),
-                       q.getColumn(2).getString(), q.getColumn(3).getDouble(), col_opt(q, 4)});
+                       q.getColumn(2).getString(), q.getColumn(3).getDouble(), column_opt(q, 4)});
     return out;
 }
 

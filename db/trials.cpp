@@ -19,6 +19,7 @@
 #include <tuple>
 
 #include "config.hpp"
+#include "db/bind.hpp"
 #include "db/catalog.hpp"
 
 namespace siloflux::db {
@@ -52,13 +53,7 @@ bool recorder_alive(long pid, const std::string& pid_start) {
     return process_start(pid) == pid_start;
 }
 
-template <class T>
-void bind_opt(SQLite::Statement& st, int i, const std::optional<T>& v) {
-    if (v)
-        st.bind(i, *v);
-    else
-        st.bind(i);
-}
+using detail::bind_opt;
 
 void bind_text_or_null(SQLite::Statement& st, int i, const std::string& s) {
     if (s.empty())

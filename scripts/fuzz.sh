@@ -20,7 +20,8 @@ if [ "$step" != run ]; then
   # links the pipeline room with all it uses, and -O1 -g1 compiles that faster than -O2 -g.
   CXX=clang++-14 cmake -S . -B build-fuzz "${generator[@]}" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
-    -DSILOFLUX_FUZZ=ON -DSILOFLUX_SANITIZE=address,undefined -DSILOFLUX_BUILD_TESTS=OFF
+    -DSILOFLUX_FUZZ=ON -DSILOFLUX_SANITIZE=address,undefined -DSILOFLUX_BUILD_TESTS=OFF \
+    -DCMAKE_UNITY_BUILD=ON  # (a third less compile time, as in scripts/sanitize.sh)
   cmake --build build-fuzz --parallel "$(nproc)" --target "${targets[@]}"
 fi
 [ "$step" = build ] && exit 0

@@ -16,8 +16,11 @@ if [ "$step" != test ]; then
   # -O0 and line tables only: instrumented template code compiles in half the time of -O1 (measured
   # on apps/cmd_db.cpp: 83 s against 180 s), the reports keep their file and line. The numeric
   # rooms (analysis/, sim/), where the long tests compute, are built at -O2 on top.
+  # A unity build (each room's files compiled eight to a unit, the headers parsed once for them):
+  # a third less time (measured: 319 s against 214 s on two cores). The clang-tidy configure
+  # compiles every file on its own, so a file that leans on another's includes is still found.
   cmake -S . -B "$dir" "${generator[@]}" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O0 -g1 -DNDEBUG" \
-    -DSILOFLUX_NUMERIC_OPT=-O2 -DSILOFLUX_SANITIZE="$kind"
+    -DSILOFLUX_NUMERIC_OPT=-O2 -DSILOFLUX_SANITIZE="$kind" -DCMAKE_UNITY_BUILD=ON
   if [ "$kind" = thread ]; then
     # The threads are the acquisition's (pty servers, the recorder, campaigns' workers); the DEM's
     # OpenMP runtime is not instrumented and is left out.
