@@ -72,6 +72,16 @@ void add_choice_option(CLI::App* cmd, const std::string& name, ChoiceSetter set,
         ->default_str(shown);
 }
 
+CLI::Validator whole_number_check() {
+    return CLI::Validator(
+        [](const std::string& v) -> std::string {
+            if (!v.empty() && v.size() <= 19 && v.find_first_not_of("0123456789") == v.npos)
+                return {};
+            return fmt::format("must be a whole number from 0 to 9999999999999999999, not '{}'", v);
+        },
+        "");
+}
+
 void WindowArgs::add(CLI::App* c) {
     c->add_option("--window-kg", window_kg,
                   "mass window: discharged mass from,to in kg (default: each trial's own: 0.5,2 "

@@ -19,6 +19,7 @@
 // it about 15 s of compilation (its validators are built in each one).
 namespace CLI {
 class App;
+class Validator;
 }  // namespace CLI
 
 namespace siloflux::app {
@@ -45,6 +46,10 @@ void add_db_option(CLI::App* cmd, std::string& path);
 using ChoiceSetter = std::function<bool(const std::string&)>;
 void add_choice_option(CLI::App* cmd, const std::string& name, ChoiceSetter set,
                        const std::string& names, const std::string& shown, const std::string& help);
+
+// The check of an unsigned option (a seed): digits only. Without it CLI11 takes "-1" as
+// 18446744073709551615.
+CLI::Validator whole_number_check();
 
 // `s` as one word for a POSIX shell: as it is when it is plain, else in single quotes (a quote
 // inside as '\'').

@@ -11,6 +11,7 @@
 #include <thread>
 
 #include "apps/cli.hpp"
+#include "core/range.hpp"
 #include "daq/ports.hpp"
 #include "daq/pty.hpp"
 #include "daq/simulated_balance.hpp"
@@ -54,9 +55,9 @@ struct SerialArgs {
         return s;
     }
     std::chrono::milliseconds timeout() const {
-        if (!(setup_timeout_s > 0.0 && setup_timeout_s <= 60.0))
-            throw UsageError(
-                fmt::format("--setup-timeout must be 0 to 60 s, not {}", setup_timeout_s));
+        constexpr auto range = Range::above(0, 60, "s");
+        if (!range.contains(setup_timeout_s))
+            throw UsageError(range.refusal("--setup-timeout", setup_timeout_s));
         return std::chrono::milliseconds(static_cast<long>(setup_timeout_s * 1000.0));
     }
 };
@@ -173,7 +174,7 @@ daq::LineFaults::NoiseBurst parse_noise(const std::string& text) {
         if (used != comma) throw bad();
     } catch (const std::logic_error&) {
         throw bad();
-    } catch (const UsageError&) {
+    } catch (const InputError&) {  // parse_pair's, which would ask for two numbers
         throw bad();
     }
     if (!(len >= 1 && len <= 100000 && len == std::floor(len)) ||
@@ -319,6 +320,10 @@ int run_acquire(const AcquireArgs& a) {
         if (std::filesystem::exists(a.capture, ec))
             throw UsageError(fmt::format(
                 "the capture {} exists already; captures are never overwritten", a.capture));
+        const auto folder = std::filesystem::absolute(a.capture).parent_path();
+        if (!std::filesystem::is_directory(folder, ec))
+            throw UsageError(
+                fmt::format("--capture {}: there is no folder {}", a.capture, folder.string()));
     }
 
     auto& s = o.start;
@@ -329,12 +334,16 @@ int run_acquire(const AcquireArgs& a) {
     s.humidity_pct = a.humidity_pct;
     s.operator_name = a.operator_name;
     s.notes = a.notes;
-    if (a.fill_kg && !(*a.fill_kg > 0))
-        throw UsageError(fmt::format("--fill-kg must be > 0, not {}", *a.fill_kg));
-    if (a.drop_height_mm && !(*a.drop_height_mm >= 0))
-        throw UsageError(fmt::format("--drop-height-mm must be >= 0, not {}", *a.drop_height_mm));
-    if (a.humidity_pct && !(*a.humidity_pct >= 0 && *a.humidity_pct <= 100))
-        throw UsageError(fmt::format("--humidity must be 0 to 100 %, not {}", *a.humidity_pct));
+    // The trial's metadata, in the ranges a bench can have (the EX602 weighs up to 6.2 kg; the
+    // limits are a few times what a lab's silo, container and room can be, not the balance's).
+    auto check = [](Range range, const char* flag, const std::optional<double>& x) {
+        if (x && !range.contains(*x)) throw UsageError(range.refusal(flag, *x));
+    };
+    check(Range::above(0, 1000, "kg"), "--fill-kg", a.fill_kg);
+    check(Range::closed(0, 100000, "g"), "--tare-g", a.tare_g);
+    check(Range::closed(0, 10000, "mm"), "--drop-height-mm", a.drop_height_mm);
+    check(Range::closed(-40, 60, "°C"), "--temperature-c", a.temperature_c);
+    check(Range::closed(0, 100, "%"), "--humidity", a.humidity_pct);
     // Catalog references are checked before the balance is touched.
     if (!a.grain.empty() || !a.aperture.empty() || !a.silo.empty()) {
         std::error_code ec;
@@ -344,15 +353,10 @@ int run_acquire(const AcquireArgs& a) {
                             "or silo yet (see `siloflux catalog load-paper`)",
                             a.db));
         db::Database d(a.db, db::OpenMode::existing);
-        std::optional<db::Aperture> ap;
-        std::optional<db::Silo> si;
         if (!a.grain.empty()) s.grain_id = db::find_grain(d, a.grain).id;
-        if (!a.aperture.empty()) ap = db::find_aperture(d, a.aperture), s.aperture_id = ap->id;
-        if (!a.silo.empty()) si = db::find_silo(d, a.silo), s.silo_id = si->id;
-        if (ap && si && ap->D_mm >= si->diameter_mm)
-            throw UsageError(
-                fmt::format("aperture {} (D = {} mm) is not smaller than silo {} ({} mm)", ap->name,
-                            ap->D_mm, si->name, si->diameter_mm));
+        if (!a.aperture.empty()) s.aperture_id = db::find_aperture(d, a.aperture).id;
+        if (!a.silo.empty()) s.silo_id = db::find_silo(d, a.silo).id;
+        db::check_fit(d, s.grain_id, s.aperture_id, s.silo_id);
     }
     if (!a.repeat_of.empty()) {
         std::error_code ec;
@@ -441,7 +445,9 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
         ->capture_default_str();
     ss->add_option("--capacity-g", sa->capacity_g, "above it the balance prints an overload line")
         ->capture_default_str();
-    ss->add_option("--seed", sa->seed, "noise seed")->capture_default_str();
+    ss->add_option("--seed", sa->seed, "noise seed")
+        ->capture_default_str()
+        ->check(whole_number_check());
     ss->add_option("--style", sa->style, "line format: manual (the manual's examples) or spec")
         ->capture_default_str();
     ss->add_flag("--no-ok", sa->no_ok, "do not acknowledge commands with OK!");

@@ -424,6 +424,7 @@ struct AnalyzeArgs {
     std::optional<double> phi_ff;
     bool phi_ff_plain_mean = false;
     double threshold = 50;
+    bool threshold_given = false;
 };
 
 void print_campaign(const pipeline::CampaignRun& run) {
@@ -508,7 +509,22 @@ void print_campaign(const pipeline::CampaignRun& run) {
 
 int run_analyze(const AnalyzeArgs& a) {
     const auto cfg = a.window.window();
-    if (a.campaign == !a.trial.empty()) throw UsageError("give --trial ID or --campaign");
+    if (a.campaign && !a.trial.empty()) throw UsageError("give --trial ID or --campaign, not both");
+    if (!a.campaign && a.trial.empty()) throw UsageError("give --trial ID or --campaign");
+    if (!a.campaign) {  // what only a campaign uses is refused, not ignored
+        const char* campaign_only = a.phi_ff              ? "--phi-ff"
+                                    : a.phi_ff_plain_mean ? "--phi-ff-plain-mean"
+                                    : a.threshold_given   ? "--threshold"
+                                                          : nullptr;
+        if (campaign_only)
+            throw UsageError(fmt::format(
+                "{} is for a campaign's phi_ff: give --campaign (one trial has no phi_ff)",
+                campaign_only));
+        if (const auto f = a.filter.json(); !f.empty())
+            throw UsageError(fmt::format(
+                "the filters ({}) choose a campaign's trials: give --campaign, or --trial alone",
+                f.dump()));
+    }
     if (!a.campaign && a.prefer_reparse)
         throw UsageError("--prefer-reparse chooses among a campaign's copies: give --campaign");
     if (!a.campaign && a.accept_curved)
@@ -748,7 +764,10 @@ void register_database_commands(CLI::App& app, Action& action) {
                  "(which a continuous stream is fitted against by default)");
     an->add_flag("--no-store", aa->no_store, "do not store an analysis record");
     an->add_flag("--json", aa->json, "print JSON");
-    an->callback([aa, &action] { action = [aa] { return run_analyze(*aa); }; });
+    an->callback([aa, an, &action] {
+        aa->threshold_given = an->count("--threshold") > 0;
+        action = [aa] { return run_analyze(*aa); };
+    });
 }
 
 }  // namespace siloflux::app

@@ -23,7 +23,9 @@ void add_dem_options(CLI::App* r, pipeline::DemArgs& a) {
     r->add_option("--fill-kg", a.fill_kg, "or the mass filled in, kg");
     r->add_option("--discharge-s", a.discharge_s, "simulated seconds of discharge")
         ->capture_default_str();
-    r->add_option("--seed", a.seed, "random seed")->capture_default_str();
+    r->add_option("--seed", a.seed, "random seed")
+        ->capture_default_str()
+        ->check(whole_number_check());
     r->add_option("--threads", a.threads,
                   "OpenMP threads (below 500 grains per thread the silo runs on one)")
         ->capture_default_str();
@@ -107,6 +109,16 @@ int run_dem_command(const DemCommand& a) {
         std::error_code ec;
         if (fs::exists(a.out, ec) && !fs::is_directory(a.out, ec))
             throw UsageError(fmt::format("--out {} exists and is not a folder", a.out));
+        // The folder the files are written into first must be possible before the run, not
+        // found impossible after it (a folder under /proc, a read-only disk).
+        const fs::path probe = a.out + ".partial";
+        if (!fs::exists(probe, ec)) {
+            fs::create_directories(probe, ec);
+            if (ec)
+                throw UsageError(
+                    fmt::format("--out {}: cannot create a folder there: {}", a.out, ec.message()));
+            fs::remove(probe, ec);
+        }
     }
     install_signal_handlers();
     // Ctrl-C during the discharge keeps what was computed: the run comes back partial.

@@ -123,6 +123,11 @@ SerialPort::SerialPort(SerialSettings settings)
             const auto h = port_holder(settings_.port);
             throw PortInUse(settings_.port, h.pid, h.command);
         }
+        if (err == EISDIR)
+            throw NotSerialPort(fmt::format(
+                "{} is a folder, not a serial device: give the balance's port (see `siloflux "
+                "ports`)",
+                settings_.port));
         std::string hint;
         if (err == EACCES)
             hint =
@@ -132,6 +137,16 @@ SerialPort::SerialPort(SerialSettings settings)
             hint = " (no such device: see `siloflux ports`)";
         throw std::runtime_error(
             fmt::format("cannot open {}: {}{}", settings_.port, std::strerror(err), hint));
+    }
+    if (!::isatty(fd)) {  // a file or another device: its bytes are no balance's lines
+        struct stat st {};
+        const bool file = ::fstat(fd, &st) == 0 && S_ISREG(st.st_mode);
+        ::close(fd);
+        throw NotSerialPort(fmt::format(
+            "{} is {}, not a serial device: give the balance's port, e.g. /dev/ttyUSB0 (see "
+            "`siloflux ports`){}",
+            settings_.port, file ? "a file" : "a device that is not a terminal",
+            file ? "; to read a recorded file, use `siloflux import`" : ""));
     }
     if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
         const auto h = port_holder(settings_.port);

@@ -4,6 +4,7 @@
 #include <memory>
 #include <string>
 
+#include "core/errors.hpp"
 #include "daq/byte_stream.hpp"
 
 namespace siloflux::daq {
@@ -36,6 +37,13 @@ class PortInUse : public std::runtime_error {
     PortInUse(const std::string& port, long pid, const std::string& command);
     long pid;
     std::string command;  // the holder's command line, if it could be read
+};
+
+// The path is not a serial device (a file, a folder, /dev/null): a mistyped --port, not a fault
+// of the line. Nothing was written to it.
+class NotSerialPort : public InputError {
+  public:
+    using InputError::InputError;
 };
 
 // Who holds the lock of the device at `path` (/proc/locks), and their command line; pid 0 when

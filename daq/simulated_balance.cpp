@@ -12,6 +12,7 @@
 #include <stdexcept>
 
 #include "config.hpp"
+#include "core/range.hpp"
 
 namespace siloflux::daq {
 
@@ -35,13 +36,13 @@ bool within(const std::vector<std::pair<double, double>>& spans, double t) {
 void SimulatedBalanceConfig::validate() const {
     if (!(rate_hz >= 0.5 && rate_hz <= 50.0))
         throw std::invalid_argument(fmt::format("rate must be 0.5 to 50 Hz, not {}", rate_hz));
-    if (!(phase >= 0.0 && phase < 1.0))
-        throw std::invalid_argument(
-            fmt::format("display phase must be 0 to 1 (a fraction of the period), not {}", phase));
+    if (constexpr auto range = Range::below(0, 1, "(a fraction of the period)");
+        !range.contains(phase))
+        throw std::invalid_argument(range.refusal("display phase", phase));
     if (decimals < 0 || decimals > 4)
         throw std::invalid_argument(fmt::format("decimals must be 0 to 4, not {}", decimals));
-    if (!(noise_g >= 0.0 && noise_g < 100.0))
-        throw std::invalid_argument(fmt::format("noise must be 0 to 100 g, not {}", noise_g));
+    if (constexpr auto range = Range::below(0, 100, "g"); !range.contains(noise_g))
+        throw std::invalid_argument(range.refusal("noise", noise_g));
     if (!(stable_band_g >= 0.0))
         throw std::invalid_argument(
             fmt::format("stable band must be >= 0 g, not {}", stable_band_g));

@@ -5,11 +5,13 @@
 #include <SQLiteCpp/Transaction.h>
 #include <fmt/format.h>
 
+#include <cctype>
 #include <charconv>
 #include <cmath>
 #include <string_view>
 #include <utility>
 
+#include "core/range.hpp"
 #include "db/bind.hpp"
 
 namespace siloflux::db {
@@ -23,11 +25,21 @@ void require_name(const std::string& what, const std::string& name) {
     if (name.empty()) throw BadInput(fmt::format("{}: the name is empty", what));
     if (name.size() > 64)
         throw BadInput(fmt::format("{}: the name '{}' is longer than 64 characters", what, name));
+    if (name.find_first_not_of(" \t") == std::string::npos)
+        throw BadInput(fmt::format("{}: the name is only blanks", what));
+    if (std::isspace(static_cast<unsigned char>(name.front())) ||
+        std::isspace(static_cast<unsigned char>(name.back())))
+        throw BadInput(fmt::format(
+            "{}: the name '{}' starts or ends with a blank, which no one would type", what, name));
+    for (unsigned char c : name)
+        if (c < 0x20 || c == 0x7f)
+            throw BadInput(
+                fmt::format("{}: the name holds a control character ({:#04x})", what, c));
 }
 
-void require_positive(const std::string& field, double v) {
-    if (!(v > 0.0) || !std::isfinite(v))
-        throw BadInput(fmt::format("{} must be a positive number, not {}", field, v));
+// The sizes a granular lab's catalog can hold: a few times its largest grain, aperture and silo.
+void require_in(Range range, const char* field, double v) {
+    if (!range.contains(v)) throw BadInput(range.refusal(field, v));
 }
 
 bool name_exists(Database& db, const char* table, const std::string& name) {
@@ -51,23 +63,23 @@ void require_unused_elsewhere(Database& db, const char* table, const std::string
 
 void check_grain(const Grain& g) {
     require_name("grain", g.name);
-    require_positive("grain d (mm)", g.d_mm);
-    if (g.d_std_mm && !(*g.d_std_mm >= 0.0))
-        throw BadInput(fmt::format("grain d std (mm) must be >= 0, not {}", *g.d_std_mm));
-    if (g.rho_kg_m3) require_positive("grain density (kg/m3)", *g.rho_kg_m3);
-    if (g.phi_cyl && !(*g.phi_cyl > 0.0 && *g.phi_cyl < 1.0))
-        throw BadInput(fmt::format("phi_cyl must lie between 0 and 1, not {}", *g.phi_cyl));
+    require_in(Range::above(0, 100, "mm"), "grain d", g.d_mm);
+    if (g.d_std_mm)  // (the DEM's own bound: a wider spread is another kind of material)
+        require_in(Range::below(0, 0.3 * g.d_mm, "mm (0.3 d)"), "grain d std", *g.d_std_mm);
+    if (g.rho_kg_m3) require_in(Range::above(0, 25000, "kg/m3"), "grain density", *g.rho_kg_m3);
+    if (g.phi_cyl) require_in(Range::open(0, 1), "phi_cyl", *g.phi_cyl);
 }
 
 void check_aperture(const Aperture& a) {
     require_name("aperture", a.name);
-    require_positive("aperture D (mm)", a.D_mm);
-    if (a.thickness_mm) require_positive("aperture thickness (mm)", *a.thickness_mm);
+    require_in(Range::above(0, 5000, "mm"), "aperture D", a.D_mm);
+    if (a.thickness_mm)
+        require_in(Range::above(0, 1000, "mm"), "aperture thickness", *a.thickness_mm);
 }
 
 void check_silo(const Silo& s) {
     require_name("silo", s.name);
-    require_positive("silo diameter (mm)", s.diameter_mm);
+    require_in(Range::above(0, 10000, "mm"), "silo diameter", s.diameter_mm);
 }
 
 // The INSERT of each kind; `tail` is "" (add: a name that exists fails) or an ON CONFLICT
@@ -248,6 +260,29 @@ Aperture find_aperture(const Database& db, const std::string& key) {
                                        names_of(hits)));
     }
     throw BadInput(fmt::format("unknown aperture '{}' (known: {})", key, names_of(all)));
+}
+
+void check_fit(const Database& db, std::optional<std::int64_t> grain_id,
+               std::optional<std::int64_t> aperture_id, std::optional<std::int64_t> silo_id) {
+    auto by_id = [](auto all, std::optional<std::int64_t> id) {
+        std::optional<typename decltype(all)::value_type> hit;
+        if (id)
+            for (auto& e : all)
+                if (e.id == *id) hit = e;
+        return hit;
+    };
+    const auto g = by_id(list_grains(db), grain_id);
+    const auto a = by_id(list_apertures(db), aperture_id);
+    const auto s = by_id(list_silos(db), silo_id);
+    if (g && a && !(a->D_mm > g->d_mm))
+        throw BadInput(fmt::format(
+            "aperture {} (D = {:g} mm) is no wider than grain {} (d = {:g} mm): D/d = {:.2f}, "
+            "and no grain can pass; D/d must be more than 1",
+            a->name, a->D_mm, g->name, g->d_mm, a->D_mm / g->d_mm));
+    if (a && s && !(a->D_mm < s->diameter_mm))
+        throw BadInput(
+            fmt::format("aperture {} (D = {:g} mm) is not smaller than silo {} ({:g} mm)", a->name,
+                        a->D_mm, s->name, s->diameter_mm));
 }
 
 Silo find_silo(const Database& db, const std::string& name) {

@@ -54,6 +54,12 @@ Grain find_grain(const Database& db, const std::string& name);
 Aperture find_aperture(const Database& db, const std::string& name_or_D);
 Silo find_silo(const Database& db, const std::string& name);
 
+// Refuses (BadInput) a trial whose grain, aperture and silo, by id, cannot go together: the
+// aperture no wider than a grain (D/d <= 1: nothing can pass), or no narrower than the silo.
+// An id not given is not checked.
+void check_fit(const Database& db, std::optional<std::int64_t> grain_id,
+               std::optional<std::int64_t> aperture_id, std::optional<std::int64_t> silo_id);
+
 // The paper's catalog (Supplement Tables S1 and S2, and its three silos). Entries whose names
 // exist already are left alone. Returns how many were added.
 int load_paper_catalog(Database& db);

@@ -183,6 +183,7 @@ struct TrialWriter::SampleInsert {
 
 TrialWriter::TrialWriter(Database& db, const TrialStart& s, std::chrono::milliseconds interval)
     : db_(db), uid_(new_uid()), interval_(interval) {
+    check_fit(db_, s.grain_id, s.aperture_id, s.silo_id);  // before anything is written
     recover_interrupted(db_);
     // The reserve: room kept on the database's disk for the stop record, should it fill up.
     if (!db_.path().empty() && db_.path() != ":memory:") {

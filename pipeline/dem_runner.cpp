@@ -10,6 +10,7 @@
 #include <fstream>
 
 #include "config.hpp"
+#include "core/range.hpp"
 #include "pipeline/dem_record.hpp"
 #include "pipeline/errors.hpp"
 #include "sim/dem/silo.hpp"
@@ -209,8 +210,8 @@ sim::dem::SiloConfig DemArgs::config() const {
     c.recycle = !no_recycle;
     c.dt = dt;
     c.fill_mode = fill;
-    if (!(fall_s > 0 && fall_s <= 60))
-        throw BadInput(fmt::format("--fall-s must be 0 to 60 s, not {}", fall_s));
+    if (constexpr auto range = Range::above(0, 60, "s"); !range.contains(fall_s))
+        throw BadInput(range.refusal("--fall-s", fall_s));
     c.pack_fall_s = fall_s;
     if (grains && fill_kg) throw BadInput("give --grains or --fill-kg, not both");
     double m_grain = rho * M_PI / 6.0 * std::pow(c.d_m, 3);
@@ -228,8 +229,8 @@ sim::dem::SiloConfig DemArgs::config() const {
         c.grains = grains.value_or(2000);
     }
     if (c.grains < 10) throw BadInput(fmt::format("at least 10 grains, not {}", c.grains));
-    if (!(discharge_s > 0 && discharge_s <= 3600))
-        throw BadInput(fmt::format("--discharge-s must be 0 to 3600, not {}", discharge_s));
+    if (constexpr auto range = Range::above(0, 3600, "s"); !range.contains(discharge_s))
+        throw BadInput(range.refusal("--discharge-s", discharge_s));
     if (!(snapshot_hz >= 1 && snapshot_hz <= 2000))
         throw BadInput(fmt::format("--snapshot-hz must be 1 to 2000, not {}", snapshot_hz));
     if (!(rate_hz >= 100 && rate_hz <= 10000))

@@ -10,6 +10,7 @@
 #include <fstream>
 
 #include "analysis/flux_fit.hpp"
+#include "core/range.hpp"
 #include "daq/digest.hpp"
 #include "db/catalog.hpp"
 #include "db/trials.hpp"
@@ -26,8 +27,8 @@ namespace fs = std::filesystem;
 
 sim::liggghts::Deck make_liggghts_deck(const DemArgs& a, double fill_s) {
     auto c = a.config();  // validated, as for `dem run`
-    if (!(fill_s > 0 && fill_s <= 60))
-        throw BadInput(fmt::format("--fill-s must be 0 to 60 s, not {}", fill_s));
+    if (constexpr auto range = Range::above(0, 60, "s"); !range.contains(fill_s))
+        throw BadInput(range.refusal("--fill-s", fill_s));
     // A scenario's "dump" folder is the mini-DEM's; the deck writes its frames into its own.
     return sim::liggghts::make_deck(
         c, {fill_s, a.discharge_s, a.rate_hz, a.snapshot_hz, a.dump_dir.empty() ? 0.0 : a.dump_hz},

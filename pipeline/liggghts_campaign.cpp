@@ -133,16 +133,35 @@ else
 fi
 )sh";
 
+// sbatch's forms: minutes, M:S, H:M:S, D-H, D-H:M, D-H:M:S, each field after the first (and the
+// hours after a day) below its next unit: 25:99 (99 seconds) is refused, as sbatch would.
+void check_slurm_time(const std::string& t) {
+    static const std::regex form(R"(^(?:(\d+)-)?(\d+)(?::(\d{1,2}))?(?::(\d{1,2}))?$)");
+    std::smatch m;
+    auto refuse = [&](const std::string& why) {
+        return BadInput(fmt::format(
+            "--time must be a Slurm time limit (MINUTES, H:MM:SS or D-HH:MM:SS), not '{}'{}", t,
+            why.empty() ? "" : ": " + why));
+    };
+    if (!std::regex_match(t, m, form)) throw refuse("");
+    const bool days = m[1].matched;
+    const int fields = 1 + int(m[3].matched) + int(m[4].matched);
+    auto value = [&](int i) { return std::stol(m[i].str()); };
+    // The unit of each field: without days 1 field = minutes, 2 = M:S, 3 = H:M:S; after D-, the
+    // first field is always hours.
+    if (days && value(2) >= 24) throw refuse(fmt::format("{} hours after the day", value(2)));
+    if (!days && fields == 2 && value(3) >= 60) throw refuse(fmt::format("{} seconds", value(3)));
+    if ((days || fields == 3) && fields >= 2 && value(3) >= 60)
+        throw refuse(fmt::format("{} minutes", value(3)));
+    if (fields == 3 && value(4) >= 60) throw refuse(fmt::format("{} seconds", value(4)));
+    if (!days && fields == 1 && value(2) == 0) throw refuse("no time at all");
+}
+
 void check_slurm(const SlurmSettings& s) {
     if (s.ranks < 1 || s.ranks > 100000)
         throw BadInput(
             fmt::format("--ranks must be 1 to 100000 MPI ranks per case, not {}", s.ranks));
-    // sbatch's forms: minutes, M:S, H:M:S, D-H, D-H:M, D-H:M:S.
-    static const std::regex time_re(R"(^(\d+-)?\d+(:\d{1,2}){0,2}$)");
-    if (!std::regex_match(s.time, time_re))
-        throw BadInput(fmt::format(
-            "--time must be a Slurm time limit (MINUTES, H:MM:SS or D-HH:MM:SS), not '{}'",
-            s.time));
+    check_slurm_time(s.time);
     static const std::regex name_re(R"(^[A-Za-z0-9_.\-]*$)");
     if (!std::regex_match(s.partition, name_re))
         throw BadInput(

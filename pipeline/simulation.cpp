@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 
+#include "core/range.hpp"
 #include "daq/simulated_balance.hpp"
 #include "db/catalog.hpp"
 #include "db/pictures.hpp"
@@ -91,8 +92,8 @@ PreparedTrial prepare_simulated_trial(const SimulateArgs& a) {
     } catch (const std::invalid_argument& e) {
         throw BadInput(e.what());
     }
-    if (!(a.noise_g >= 0 && a.noise_g < 100))
-        throw BadInput(fmt::format("noise must be 0 to 100 g, not {}", a.noise_g));
+    if (constexpr auto range = Range::below(0, 100, "g"); !range.contains(a.noise_g))
+        throw BadInput(range.refusal("noise", a.noise_g));
     // Catalog references, checked before anything runs.
     db::TrialStart& start = p.start;
     resolve_run_catalog(a.db, a.dem, a.grain, a.aperture, a.silo, start);

@@ -272,8 +272,12 @@ ImportResult write_trial(db::Database& d, const daq::ImportedTrial& it, const Pl
 
 std::vector<ImportResult> import_file(const ImportOptions& o) {
     std::error_code ec;
+    if (std::filesystem::is_directory(o.file, ec))
+        throw BadInput(fmt::format(
+            "{} is a folder; import reads one file (a capture, a CSV or a JSON export)", o.file));
+    if (!std::filesystem::exists(o.file, ec)) throw BadInput(fmt::format("no file {}", o.file));
     if (!std::filesystem::is_regular_file(o.file, ec))
-        throw BadInput(fmt::format("no file {}", o.file));
+        throw BadInput(fmt::format("{} is not a regular file", o.file));
     const std::string format = o.format == "auto" ? daq::detect_format(o.file) : o.format;
     if (format != "capture" && format != "csv" && format != "json")
         throw BadInput(

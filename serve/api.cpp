@@ -120,11 +120,15 @@ std::optional<std::string> text_param(const Request& r, const char* name) {
     return it->second;
 }
 
-std::int64_t whole(const std::string& s, const char* what) {
+// A whole number from lo to hi (none: no upper bound), or BadParam stating that range.
+std::int64_t whole(const std::string& s, const char* what, std::int64_t lo = 0,
+                   std::optional<std::int64_t> hi = std::nullopt) {
     std::int64_t v = 0;
     auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
-    if (s.empty() || ec != std::errc{} || p != s.data() + s.size() || v < 0)
-        throw BadParam(fmt::format("{} must be a whole number ≥ 0, not '{}'", what, s));
+    if (s.empty() || ec != std::errc{} || p != s.data() + s.size() || v < lo || (hi && v > *hi))
+        throw BadParam(
+            fmt::format("{} must be a whole number {}, not '{}'", what,
+                        hi ? fmt::format("from {} to {}", lo, *hi) : fmt::format("≥ {}", lo), s));
     return v;
 }
 
@@ -198,7 +202,8 @@ class Api : public http::Handler {
         if (parts.size() == 1 && parts[0] == "campaign") return campaign(r);
         if (parts.size() == 1 && parts[0] == "status") return status(r);
         if (parts.size() >= 2 && parts[0] == "trials") {
-            auto id = whole(parts[1], "the trial id");
+            // The id or the uid, as everywhere (docs/database.md).
+            const auto id = db::find_trial(database(), parts[1]).id;
             if (parts.size() == 2) return trial(r, id);
             if (parts.size() == 3 && parts[2] == "samples") return samples(r, id);
             if (parts.size() == 3 && parts[2] == "analyses") return analyses(r, id);
@@ -288,9 +293,7 @@ class Api : public http::Handler {
     Reply samples(const Request& r, std::int64_t id) {
         check_known(r, {"max"});
         std::int64_t max = 5000;
-        if (auto m = text_param(r, "max")) max = whole(*m, "max");
-        if (max < 2 || max > 200000)
-            throw BadParam(fmt::format("max must be 2 to 200000, not {}", max));
+        if (auto m = text_param(r, "max")) max = whole(*m, "max", 2, 200000);
         auto t = summary(id);
         auto& d = database();
         // The samples and the last seq agree while a recorder adds rows.

@@ -266,9 +266,20 @@ Server::Server(const ServerOptions& options, std::function<std::unique_ptr<Handl
     impl_->make_handler = std::move(make_handler);
     beast::error_code ec;
     auto address = asio::ip::make_address(options.host, ec);
-    if (ec)
-        throw std::invalid_argument(
-            fmt::format("'{}' is not an IP address to listen on", options.host));
+    if (ec) {  // a name (localhost, the machine's own): its first address, IPv4 before IPv6
+        tcp::resolver resolver(impl_->ioc);
+        auto found = resolver.resolve(options.host, "", ec);
+        if (ec || found.empty())
+            throw std::invalid_argument(
+                fmt::format("'{}' is neither an IP address nor a name this machine resolves{}",
+                            options.host, ec ? fmt::format(" ({})", ec.message()) : std::string()));
+        address = found.begin()->endpoint().address();
+        for (const auto& e : found)
+            if (e.endpoint().address().is_v4()) {
+                address = e.endpoint().address();
+                break;
+            }
+    }
     tcp::endpoint ep(address, options.port);
     auto fail = [&](const char* what) {
         throw std::runtime_error(

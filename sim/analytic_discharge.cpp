@@ -5,15 +5,17 @@
 #include <algorithm>
 #include <stdexcept>
 
+#include "core/range.hpp"
+
 namespace siloflux::sim {
 
 void AnalyticDischarge::validate() const {
-    if (!(flux_g_s >= 0.0 && flux_g_s < 1e5))
-        throw std::invalid_argument(fmt::format("flux must be 0 to 1e5 g/s, not {}", flux_g_s));
+    if (constexpr auto range = Range::below(0, 1e5, "g/s"); !range.contains(flux_g_s))
+        throw std::invalid_argument(range.refusal("flux", flux_g_s));
     if (!(open_at_s >= 0.0))
         throw std::invalid_argument(fmt::format("opening time must be >= 0 s, not {}", open_at_s));
-    if (!(onset_s >= 0.0 && onset_s < 60.0))
-        throw std::invalid_argument(fmt::format("onset must be 0 to 60 s, not {}", onset_s));
+    if (constexpr auto range = Range::below(0, 60, "s"); !range.contains(onset_s))
+        throw std::invalid_argument(range.refusal("onset", onset_s));
     if (!(fill_g > 0.0))
         throw std::invalid_argument(fmt::format("fill must be > 0 g, not {}", fill_g));
     if (!(container_g >= 0.0))

@@ -6,24 +6,19 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "core/range.hpp"
+
 namespace siloflux::sim {
 
 void BalanceModelConfig::validate() const {
-    if (!(drop_height_m >= 0 && drop_height_m < 10))
-        throw std::invalid_argument(
-            fmt::format("drop height must be 0 to 10 m, not {}", drop_height_m));
-    if (!(exit_velocity_m_s >= 0 && exit_velocity_m_s < 20))
-        throw std::invalid_argument(
-            fmt::format("exit velocity must be 0 to 20 m/s, not {}", exit_velocity_m_s));
-    if (!(filter_tau_s >= 0 && filter_tau_s < 10))
-        throw std::invalid_argument(
-            fmt::format("filter time constant must be 0 to 10 s, not {}", filter_tau_s));
-    if (!(impact_window_s > 0 && impact_window_s < 5))
-        throw std::invalid_argument(
-            fmt::format("impact window must be 0 to 5 s, not {}", impact_window_s));
-    if (!(open_at_s >= 0 && open_at_s < 600))
-        throw std::invalid_argument(
-            fmt::format("opening time must be 0 to 600 s, not {}", open_at_s));
+    auto check = [](Range range, const char* what, double x) {
+        if (!range.contains(x)) throw std::invalid_argument(range.refusal(what, x));
+    };
+    check(Range::below(0, 10, "m"), "drop height", drop_height_m);
+    check(Range::below(0, 20, "m/s"), "exit velocity", exit_velocity_m_s);
+    check(Range::below(0, 10, "s"), "filter time constant", filter_tau_s);
+    check(Range::open(0, 5, "s"), "impact window", impact_window_s);
+    check(Range::below(0, 600, "s"), "opening time", open_at_s);
     if (!(g > 0)) throw std::invalid_argument("g must be > 0");
 }
 

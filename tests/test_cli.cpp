@@ -352,7 +352,46 @@ TEST_CASE("bad arguments: one clear message naming the value, exit code 2, nothi
         {{"ports", "--probe", "--baud", "7"}, "baud rate 7"},
         // The DEM's values are given and refused in mm, not in metres.
         {{"dem", "run", "--d", "-2"}, "d must be > 0 mm, not -2 mm"},
+        // A range is stated as the check has it: 0 is outside "more than 0".
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--setup-timeout", "0"},
+         "--setup-timeout must be more than 0 and at most 60 s, not 0"},
+        {{"dem", "run", "--discharge-s", "0"},
+         "--discharge-s must be more than 0 and at most 3600 s, not 0"},
+        // Values no bench can have.
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--temperature-c", "-500"},
+         "--temperature-c must be -40 to 60 °C, not -500"},
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--tare-g", "-5"},
+         "--tare-g must be 0 to 100000 g, not -5"},
+        {{"dem", "run", "--seed", "-1"}, "not '-1'"},
+        // Paths that cannot be used, found before anything runs.
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--capture", "/no/dir/x"},
+         "there is no folder /no/dir"},
+        {{"dem", "run", "--grains", "100", "--out", "/proc/siloflux-x"},
+         "--out /proc/siloflux-x: cannot create a folder there"},
+        {{"acquire", "--port", dir + "/notes.csv", "--db", db_path},
+         "notes.csv is a file, not a serial device"},
+        {{"acquire", "--port", "/dev/null", "--db", db_path}, "/dev/null is a device that is not"},
+        {{"acquire", "--port", dir, "--db", db_path}, "is a folder, not a serial device"},
+        {{"import", dir, "--db", db_path}, "is a folder; import reads one file"},
+        // The noise burst's own form, not the two numbers of the pair inside it.
+        {{"sim-scale", "--noise", "3,10"}, "--noise takes AT,LEN,SPLIT"},
+        // What only a campaign uses is refused with one trial, not ignored.
+        {{"analyze", "--db", db_path, "--trial", "1", "--campaign"}, "not both"},
+        {{"analyze", "--db", db_path, "--trial", "1", "--phi-ff", "0.5"},
+         "--phi-ff is for a campaign's phi_ff"},
+        {{"analyze", "--db", db_path, "--trial", "1", "--threshold", "20"}, "--threshold is for"},
+        {{"analyze", "--db", db_path, "--trial", "1", "--grain", "sand"},
+         "choose a campaign's trials"},
+        // A key given twice in a scenario: nlohmann-json would keep the second without a word.
+        {{"simulate", "--scenario", dir + "/twice.json", "--db", db_path},
+         "the key \"D\" is given twice in one object"},
+        {{"simulate", "--scenario", dir + "/nested.json", "--db", db_path},
+         "the key \"balance\".\"noise_g\" is given twice"},
     };
+    std::ofstream(dir + "/notes.csv") << "t,m\n0,1\n";
+    std::ofstream(dir + "/twice.json") << R"({"D": 8, "grains": 300, "D": 9})";
+    std::ofstream(dir + "/nested.json")
+        << R"({"D": 8, "balance": {"noise_g": 0.1, "noise_g": 0.2}, "runs": [{"D": 1}, {"D": 2}]})";
     for (const auto& c : cases) {
         std::vector<std::string> argv{bin()};
         argv.insert(argv.end(), c.args.begin(), c.args.end());
@@ -372,6 +411,8 @@ TEST_CASE("bad input against an existing database: named, exit code 2, nothing w
     REQUIRE(
         run({bin(), "catalog", "silo", "--db", db_path, "narrow", "--diameter", "50"}).exit_code ==
         0);
+    REQUIRE(run({bin(), "catalog", "aperture", "--db", db_path, "pinhole", "--D", "2"}).exit_code ==
+            0);
     auto size_before = fs::file_size(db_path);
     daq::PseudoTerminal pty;
     struct Case {
@@ -389,6 +430,16 @@ TEST_CASE("bad input against an existing database: named, exit code 2, nothing w
         {{"catalog", "aperture", "--db", db_path, "neg", "--D", "-2"}, "-2"},
         {{"catalog", "grain", "--db", db_path, "glass-0.26", "--d", "0.26"}, "exists already"},
         {{"catalog", "grain", "--db", db_path, "g", "--d", "1", "--phi-cyl", "1.3"}, "phi_cyl"},
+        {{"catalog", "grain", "--db", db_path, "g", "--d", "1e300"},
+         "grain d must be more than 0 and at most 100 mm, not 1e+300"},
+        {{"catalog", "grain", "--db", db_path, "   ", "--d", "2"}, "the name is only blanks"},
+        {{"catalog", "grain", "--db", db_path, " g", "--d", "2"}, "starts or ends with a blank"},
+        {{"catalog", "grain", "--db", db_path, "g", "--d", "2", "--d-std", "5"},
+         "grain d std must be at least 0 and less than 0.6 mm (0.3 d), not 5"},
+        // D/d <= 1: no grain can pass.
+        {{"acquire", "--port", pty.slave_path(), "--db", db_path, "--grain", "glass-2.10",
+          "--aperture", "pinhole"},
+         "aperture pinhole (D = 2 mm) is no wider than grain glass-2.10"},
         {{"analyze", "--db", db_path, "--trial", "42"}, "no trial '42'"},
         {{"analyze", "--db", db_path, "--trial", "1", "--window-kg", "abc"}, "abc"},
         {{"trials", "show", "--db", db_path, "nope"}, "nope"},

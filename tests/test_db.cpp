@@ -7,9 +7,11 @@
 
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <thread>
 #include <vector>
 
+#include "core/range.hpp"
 #include "db/catalog.hpp"
 #include "db/database.hpp"
 #include "db/pictures.hpp"
@@ -478,4 +480,29 @@ TEST_CASE("a file of schema v3 with a trial is upgraded: the pictures' table add
     db::store_trial_pictures(d, 1, {{"p", "", std::nullopt, png_head(2, 2)}});
     CHECK(db::list_trial_pictures(d, 1).size() == 1);
     CHECK(count(d, "SELECT count(*) FROM samples") == 1);
+}
+
+TEST_CASE("a range states the bounds its check uses, and refuses NaN") {
+    using siloflux::Range;
+    struct Case {
+        Range r;
+        double in, out;  // a value just inside and one just outside, at the bound that differs
+        const char* text;
+    };
+    for (const auto& c : std::vector<Case>{
+             {Range::closed(0, 1), 0.0, -1e-12, "0 to 1"},
+             {Range::above(0, 60, "s"), 1e-12, 0.0, "more than 0 and at most 60 s"},
+             {Range::below(0, 100, "g"), 0.0, 100.0, "at least 0 and less than 100 g"},
+             {Range::open(0, 5, "s"), 4.999, 5.0, "more than 0 and less than 5 s"},
+         }) {
+        INFO(c.text);
+        CHECK(c.r.contains(c.in));
+        CHECK_FALSE(c.r.contains(c.out));
+        CHECK_FALSE(c.r.contains(std::numeric_limits<double>::quiet_NaN()));
+        CHECK(c.r.text() == c.text);
+    }
+    CHECK(Range::above(0, 3600, "s").refusal("--discharge-s", 0) ==
+          "--discharge-s must be more than 0 and at most 3600 s, not 0");
+    CHECK(Range::closed(-40, 60, "°C").refusal("--temperature-c", -500) ==
+          "--temperature-c must be -40 to 60 °C, not -500");
 }

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <regex>
 #include <sstream>
 #include <tuple>
@@ -614,6 +615,11 @@ TEST_CASE("liggghts campaign: bad flags and files named, unfinished and failed c
              {{dir + "/s.json", out, "--ranks", "4"}, "--ranks is a Slurm setting"},
              {{"--campaign", c, out, "--ranks", "0"}, "--ranks must be 1 to 100000"},
              {{"--campaign", c, out, "--time", "soon"}, "not 'soon'"},
+             // sbatch's fields below their next unit: M:S, H:M:S, D-H.
+             {{"--campaign", c, out, "--time", "25:99"}, "not '25:99': 99 seconds"},
+             {{"--campaign", c, out, "--time", "1:60:00"}, "60 minutes"},
+             {{"--campaign", c, out, "--time", "1-24"}, "24 hours after the day"},
+             {{"--campaign", c, out, "--time", "0"}, "no time at all"},
              {{"--campaign", c, out, "--partition", "a b"}, "not 'a b'"},
              {{"--campaign", dir + "/none.json", out}, "none.json"}}) {
         std::vector<std::string> argv = {bin(), "liggghts", "export"};
@@ -623,6 +629,16 @@ TEST_CASE("liggghts campaign: bad flags and files named, unfinished and failed c
         CHECK(r.exit_code == 2);
         CHECK(r.err.find(expect) != std::string::npos);
         CHECK_FALSE(fs::exists(out));
+    }
+    // Each of sbatch's forms is taken as written.
+    for (const char* t : {"90", "30:00", "12:00:00", "2-12", "2-12:30", "1-0:00:30"}) {
+        const auto o = dir + "/time-" + std::to_string(std::hash<std::string>{}(t));
+        auto ok = run({bin(), "liggghts", "export", "--campaign", c, o, "--time", t});
+        INFO(t << ": " << ok.err);
+        CHECK(ok.exit_code == 0);
+        CHECK(read_text(o + "/siloflux-campaign.sbatch")
+                  .find(fmt::format("#SBATCH --time={}\n", t)) != std::string::npos);
+        fs::remove_all(o);
     }
     std::ofstream(dir + "/bad.json") << R"({"name": "x", "grains": [{"name": "g", "d": 2}],
         "apertures": [8], "base": {"grains": 300, "colour": "blue"}})";

@@ -261,11 +261,12 @@ TEST_CASE("serve: bad requests answer 400, 404 or 405 with a message naming the 
              {"/api/trials?colour=red", 400, "'colour'"},
              {"/api/trials?excluded=maybe", 400, "'maybe'"},
              {"/api/trials?D=%zz", 400, "escape"},
-             {"/api/trials/x", 400, "'x'"},
-             {"/api/trials/-1", 400, "'-1'"},
+             // A trial is asked for by its id or its uid: anything else is no trial.
+             {"/api/trials/x", 404, "no trial 'x'"},
+             {"/api/trials/-1", 404, "no trial '-1'"},
              {"/api/trials/99", 404, "'99'"},
-             {"/api/trials/1/samples?max=1", 400, "max"},
-             {"/api/trials/1/samples?max=lots", 400, "'lots'"},
+             {"/api/trials/1/samples?max=1", 400, "max must be a whole number from 2 to 200000"},
+             {"/api/trials/1/samples?max=lots", 400, "from 2 to 200000, not 'lots'"},
              {"/api/trials/1?window_kg=2,1", 400, "window"},
              {"/api/trials/1/live?after=soon", 400, "'soon'"},
              {"/api/campaign?phi_ff=2", 400, "phi_ff"},
@@ -293,6 +294,18 @@ TEST_CASE("serve: bad requests answer 400, 404 or 405 with a message naming the 
         CHECK(r.status == 400);
         CHECK_THAT(r.body, Catch::Contains(says));
         CHECK(r.body.find("--") == std::string::npos);
+    }
+    // The uid names the same trial as the id, in every address (docs/database.md).
+    {
+        const auto by_id = request(s.port, "/api/trials/1");
+        REQUIRE(by_id.status == 200);
+        const auto uid = nlohmann::json::parse(by_id.body)["uid"].get<std::string>();
+        const auto by_uid = request(s.port, "/api/trials/" + uid);
+        INFO(uid << " -> " << by_uid.status << " " << by_uid.body);
+        CHECK(by_uid.status == 200);
+        CHECK(by_uid.body == by_id.body);
+        CHECK(request(s.port, "/api/trials/" + uid + "/samples?max=10").body ==
+              request(s.port, "/api/trials/1/samples?max=10").body);
     }
     auto post = request(s.port, "/api/trials", "POST");
     CHECK(post.status == 405);
@@ -329,6 +342,16 @@ TEST_CASE("serve: bad requests answer 400, 404 or 405 with a message naming the 
     INFO(busy.err);
     CHECK(busy.exit_code == 1);
     CHECK(busy.err.find(std::to_string(holder.port)) != std::string::npos);
+    // A host given by name, and port 0 (any free port): served, on its IPv4 address.
+    {
+        test::Background named({bin(), "serve", "--db", db, "--listen", "localhost:0"});
+        auto line = named.first_line();
+        INFO(line);
+        std::smatch m;
+        REQUIRE(std::regex_search(line, m, std::regex(R"(http://localhost:(\d+)/)")));
+        CHECK(request(std::stoi(m[1]), "/api/trials").status == 200);
+        CHECK(named.terminate() == 0);
+    }
     fs::remove_all(dir);
 }
 
