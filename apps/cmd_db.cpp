@@ -22,6 +22,7 @@
 #include "pipeline/trial_analysis.hpp"
 #include "pipeline/trial_export.hpp"
 #include "pipeline/trial_json.hpp"
+#include "pipeline/trial_repeat.hpp"
 
 namespace siloflux::app {
 
@@ -246,38 +247,10 @@ int run_plan_add(const PlanArgs& a) {
 
 int run_repeat(const std::string& path, const std::string& id, bool run_it) {
     db::Database d(path, db::OpenMode::existing);
-    auto t = db::find_trial(d, id);
-    const auto start = db::load_trial_start(d, t.id);
-    auto settings = nlohmann::json::parse(start.settings_json, nullptr, false);
-    if (!settings.is_object()) settings = nlohmann::json::object();
-    std::vector<std::string> argv{"siloflux", "acquire", "--db", path};
-    auto add = [&](const std::string& flag, const std::string& v) {
-        if (!v.empty()) argv.insert(argv.end(), {flag, v});
-    };
-    auto flag = [&](const char* key, const std::string& f) {
-        if (settings.contains(key) && settings[key].is_boolean() && settings[key].get<bool>())
-            argv.push_back(f);
-    };
-    // A trial not recorded from a port (an import, a simulation): the port is for the operator
-    // to give.
-    const std::string port = settings.value("port", "");
-    const bool has_port = !port.empty() && port != "memory";
-    add("--port", has_port ? port : "PORT");
-    if (settings.contains("baud") && settings["baud"].is_number_integer())
-        add("--baud", std::to_string(settings["baud"].get<int>()));
-    add("--mode", settings.value("mode", ""));
-    flag("tare", "--tare");
-    flag("until_drained", "--until-drained");
-    if (settings.contains("duration_s") && settings["duration_s"].is_number())
-        add("--duration", fmt::format("{:g}", settings["duration_s"].get<double>()));
-    add("--grain", t.grain);
-    add("--aperture", t.aperture);
-    add("--silo", t.silo);
-    if (t.fill_kg) add("--fill-kg", fmt::format("{:g}", *t.fill_kg));
-    if (start.drop_height_mm) add("--drop-height-mm", fmt::format("{:g}", *start.drop_height_mm));
-    if (start.tare_g) add("--tare-g", fmt::format("{:g}", *start.tare_g));
-    add("--operator", t.operator_name);
-    add("--repeat-of", std::to_string(t.id));
+    const auto t = db::find_trial(d, id);
+    auto cmd = pipeline::repeat_command(d, path, id);
+    auto& argv = cmd.argv;
+    const bool has_port = !cmd.needs_port;
     std::string line;
     for (const auto& a : argv) line += (line.empty() ? "" : " ") + shell_quote(a);
     if (!has_port) {
@@ -285,10 +258,10 @@ int run_repeat(const std::string& path, const std::string& id, bool run_it) {
             throw UsageError(fmt::format(
                 "trial {} was not recorded from a port (source {}): run the printed command with "
                 "the balance's port in place of PORT",
-                t.id, db::to_string(t.source)));
+                t.id, cmd.source));
         fmt::print(stderr,
                    "trial {} was not recorded from a port (source {}): give the port for PORT\n",
-                   t.id, db::to_string(t.source));
+                   t.id, cmd.source);
     }
     if (!run_it) {
         fmt::print("{}\n", line);
@@ -686,7 +659,9 @@ void register_database_commands(CLI::App& app, Action& action) {
 
     auto ra = std::make_shared<IdArgs>();
     auto* rep = trials->add_subcommand(
-        "repeat", "print the acquire command that repeats a trial's metadata (--run runs it)");
+        "repeat",
+        "print the command that records a trial like this one again: the acquire with its "
+        "metadata, or for a simulation the simulate with its scenario (--run runs it)");
     add_db_option(rep, ra->db);
     rep->add_option("id", ra->id, "trial id or uid")->required();
     rep->add_flag("--run", ra->run, "run the command");

@@ -222,11 +222,14 @@ int run_demo(const DemoArgs& a) {
         return exit_failure;
     }
     if (!a.no_dem && run_dem_campaign(a, database) != exit_ok) return exit_failure;
+    // Commands that work on what was recorded: a campaign's analysis needs the DEM campaign's
+    // groups (two analytic trials of one aperture give no phi_ff).
     fmt::print(
         "\nthe trials are in {}: try `build/bin/siloflux trials list --db {}` and "
-        "`build/bin/siloflux analyze --db {} --campaign`; `build/bin/siloflux serve --db {}` "
-        "shows them in a browser (a DEM trial's page with its pictures of the grains)\n",
-        a.db, a.db, a.db, a.db);
+        "`build/bin/siloflux analyze --db {} {}`; `build/bin/siloflux serve --db {}` "
+        "shows them in a browser{}\n",
+        a.db, a.db, a.db, a.no_dem ? fmt::format("--trial {}", rows.front().id) : "--campaign",
+        a.db, a.no_dem ? "" : " (a DEM trial's page with its pictures of the grains)");
     return exit_ok;
 }
 

@@ -8,7 +8,6 @@
 #include <memory>
 
 #include "apps/cli.hpp"
-#include "pipeline/json_file.hpp"
 #include "pipeline/liggghts.hpp"
 #include "pipeline/liggghts_campaign.hpp"
 
@@ -30,7 +29,7 @@ void print_deck_notes(const pipeline::DemArgs& a, double fill_s) {
     if (!a.no_recycle)
         fmt::print(
             "note: LIGGGHTS does not recycle grains; the discharge lasts as long as the fill "
-            "does\n");
+            "does (its manifest says \"no-recycle\": true)\n");
     if (a.fill != sim::dem::SiloConfig::FillMode::pack)
         fmt::print(
             "note: the deck inserts all the grains at once and lets them fall for {:g} s, as `dem "
@@ -87,9 +86,7 @@ int run_export(ExportArgs x, CLI::App* cmd) {
     if (x.scenario.empty() || x.dir.empty())
         throw UsageError(
             "liggghts export needs a scenario and a folder (or --campaign FILE and a folder)");
-    pipeline::DemArgs a;
-    a.from_json(pipeline::read_json_file(x.scenario, "scenario"), x.scenario);
-    auto deck = pipeline::make_liggghts_deck(a, x.fill_s);
+    auto [a, deck] = pipeline::make_scenario_deck(x.scenario, x.fill_s);
     pipeline::write_deck(deck, x.dir, x.force);
     fmt::print("wrote a LIGGGHTS deck for {} grains (D = {:g} mm, d = {:g} mm) to {}/\n",
                deck.manifest["grains"].get<int>(), a.D_mm, a.d_mm, x.dir);

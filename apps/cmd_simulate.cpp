@@ -86,15 +86,7 @@ int run_one(SimulateCommand& s, CLI::App* cmd) {
             if (!given("--open-at")) a.open_at_s = from_file.open_at_s;
             if (!given("--noise-g")) a.noise_g = from_file.noise_g;
         }
-        for (const char* k : {"grain", "aperture", "silo"}) {
-            if (!j.contains(k)) continue;
-            if (!j[k].is_string())
-                throw UsageError(fmt::format("{}: '{}' must be a catalog name", a.scenario, k));
-            if (!given((std::string("--") + k).c_str()))
-                (k[0] == 'g'   ? a.grain
-                 : k[0] == 'a' ? a.aperture
-                               : a.silo) = j[k].get<std::string>();
-        }
+        pipeline::names_from_scenario(j, a.scenario, a.grain, a.aperture, a.silo);
     }
     a.command = command_line;
     a.interrupt_reason = interrupt_reason;

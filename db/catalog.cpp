@@ -223,7 +223,8 @@ std::vector<Silo> list_silos(const Database& db) {
 }
 
 namespace {
-std::string names_of(const auto& items) {
+// `kind` is the `catalog` subcommand that adds one: grain, aperture or silo.
+std::string names_of(const auto& items, const char* kind) {
     std::string s;
     for (const auto& i : items) {
         if (!s.empty()) s += ", ";
@@ -233,7 +234,12 @@ std::string names_of(const auto& items) {
             break;
         }
     }
-    return s.empty() ? "none: load some with `siloflux catalog load-paper` or `catalog add`" : s;
+    if (s.empty())
+        return fmt::format(
+            "none: load the paper's with `siloflux catalog load-paper`, or add one with "
+            "`siloflux catalog {} NAME ...` (see `siloflux catalog {} --help`)",
+            kind, kind);
+    return s;
 }
 }  // namespace
 
@@ -241,7 +247,7 @@ Grain find_grain(const Database& db, const std::string& name) {
     auto all = list_grains(db);
     for (auto& g : all)
         if (g.name == name) return g;
-    throw BadInput(fmt::format("unknown grain '{}' (known: {})", name, names_of(all)));
+    throw BadInput(fmt::format("unknown grain '{}' (known: {})", name, names_of(all, "grain")));
 }
 
 Aperture find_aperture(const Database& db, const std::string& key) {
@@ -257,9 +263,10 @@ Aperture find_aperture(const Database& db, const std::string& key) {
         if (hits.size() == 1) return hits.front();
         if (hits.size() > 1)
             throw BadInput(fmt::format("aperture D = {} mm is ambiguous: name one of {}", key,
-                                       names_of(hits)));
+                                       names_of(hits, "aperture")));
     }
-    throw BadInput(fmt::format("unknown aperture '{}' (known: {})", key, names_of(all)));
+    throw BadInput(
+        fmt::format("unknown aperture '{}' (known: {})", key, names_of(all, "aperture")));
 }
 
 void check_fit(const Database& db, std::optional<std::int64_t> grain_id,
@@ -289,7 +296,7 @@ Silo find_silo(const Database& db, const std::string& name) {
     auto all = list_silos(db);
     for (auto& s : all)
         if (s.name == name) return s;
-    throw BadInput(fmt::format("unknown silo '{}' (known: {})", name, names_of(all)));
+    throw BadInput(fmt::format("unknown silo '{}' (known: {})", name, names_of(all, "silo")));
 }
 
 int load_paper_catalog(Database& db) {

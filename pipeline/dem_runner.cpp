@@ -36,6 +36,19 @@ class GrainDump {
     // A frame at `t` when the next one is due (t = 0 is the opening).
     void frame(const sim::dem::Silo& silo, double t) {
         if (dir_.empty() || t < next_ - 1e-9) return;
+        write_frame(silo, t);
+    }
+    // The last state, at the end of the discharge (or where it was stopped), unless the last
+    // frame is of it already: at --dump-hz 10 over 1 s, the last sample (t = 0.995 s) comes
+    // before the frame of 1.0 s is due.
+    void end(const sim::dem::Silo& silo, double t) {
+        if (dir_.empty() || (!frames_.empty() && frames_.back().t_s >= t - 1e-9)) return;
+        write_frame(silo, t);
+    }
+    int frames() const { return static_cast<int>(frames_.size()); }
+
+  private:
+    void write_frame(const sim::dem::Silo& silo, double t) {
         next_ = (static_cast<double>(frames_.size()) + 1) * every_;
         silo.snapshot(x_, v_, r_);
         sim::vtk::Frame f{t, fmt::format("grains_{:06d}.vtp", frames_.size())};
@@ -44,9 +57,6 @@ class GrainDump {
         write(dump_collection_name,
               [&](std::ostream& o) { sim::vtk::write_collection(o, frames_); });
     }
-    int frames() const { return static_cast<int>(frames_.size()); }
-
-  private:
     template <class F>
     void write(const std::string& name, F&& body) {
         const auto path = std::filesystem::path(dir_) / name;
@@ -384,6 +394,7 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     if (bar) fmt::print(stderr, "\n");
     const double wall = elapsed();
     slice("end", samples.empty() ? a.discharge_s : samples.back().t_s);
+    dump.end(silo, samples.empty() ? a.discharge_s : samples.back().t_s);
 
     // Q over the steady interval (S.III): 0.5-2.5 kg discharged when the run is big enough,
     // else from 0.3 s after the opening to the end.

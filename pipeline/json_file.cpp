@@ -21,7 +21,7 @@ class DuplicateKeys {
     bool operator()(int /*depth*/, nlohmann::json::parse_event_t event, nlohmann::json& parsed) {
         using E = nlohmann::json::parse_event_t;
         if (event == E::object_start) {
-            open_.push_back({});
+            open_.emplace_back();
         } else if (event == E::object_end) {
             if (!open_.empty()) open_.pop_back();
         } else if (event == E::key && !open_.empty()) {

@@ -35,6 +35,20 @@ sim::liggghts::Deck make_liggghts_deck(const DemArgs& a, double fill_s) {
         a.to_json());
 }
 
+ScenarioDeck make_scenario_deck(const std::string& scenario_path, double fill_s) {
+    ScenarioDeck out;
+    const auto scenario = read_json_file(scenario_path, "scenario");
+    out.args.from_json(scenario, scenario_path);
+    out.deck = make_liggghts_deck(out.args, fill_s);
+    std::string grain, aperture, silo;
+    names_from_scenario(scenario, scenario_path, grain, aperture, silo);
+    for (auto [key, name] : {std::pair<const char*, const std::string*>{"grain", &grain},
+                             {"aperture", &aperture},
+                             {"silo", &silo}})
+        if (!name->empty()) out.deck.manifest["scenario"][key] = *name;
+    return out;
+}
+
 void move_into_place(const std::filesystem::path& tmp, const std::filesystem::path& target) {
     if (fs::exists(target)) {
         for (const auto& e : fs::directory_iterator(tmp)) {
@@ -284,7 +298,10 @@ ImportedRun import_liggghts_run(const LiggghtsImport& x) {
         daq::sha256_of_files({run.manifest_path.string(), run.file("mass_file").string()});
 
     db::TrialStart s;
-    resolve_run_catalog(x.db, a, x.grain, x.aperture, x.silo, s);  // before anything is written
+    // The deck's own catalog names (its scenario's), where the command line gave none.
+    auto grain = x.grain, aperture = x.aperture, silo = x.silo;
+    names_from_scenario(run.get("scenario"), run.manifest_path.string(), grain, aperture, silo);
+    resolve_run_catalog(x.db, a, grain, aperture, silo, s);  // before anything is written
     db::Database d(x.db, db::OpenMode::create, db::Durability::normal);
     liggghts_start(d, run, x, w, digest, mass.m_open_kg, s);
     StoredPictures stored;

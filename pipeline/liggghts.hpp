@@ -17,6 +17,14 @@ namespace siloflux::pipeline {
 // The deck for `args` (validated like `dem run`), filling for `fill_s`; throws BadInput.
 sim::liggghts::Deck make_liggghts_deck(const DemArgs& args, double fill_s);
 
+// The deck of a scenario file (`liggghts export SCENARIO DIR`): its run, and the deck, whose
+// manifest keeps the scenario's catalog names ("grain", "aperture", "silo") for the import.
+struct ScenarioDeck {
+    DemArgs args;
+    sim::liggghts::Deck deck;
+};
+ScenarioDeck make_scenario_deck(const std::string& scenario_path, double fill_s);
+
 // Writes `deck` into `dir` through a sibling folder moved into place: never a half-written deck.
 // A folder that exists and is not empty is refused (BadInput) unless `force`.
 void write_deck(const sim::liggghts::Deck& deck, const std::string& dir, bool force);

@@ -56,6 +56,20 @@ sim::BalanceModelConfig balance_model(const SimulateArgs& a, const sim::dem::Sil
 
 }  // namespace
 
+void names_from_scenario(const nlohmann::json& scenario, const std::string& where,
+                         std::string& grain, std::string& aperture, std::string& silo) {
+    if (!scenario.is_object()) return;
+    for (auto [key, name] : {std::pair<const char*, std::string*>{"grain", &grain},
+                             {"aperture", &aperture},
+                             {"silo", &silo}}) {
+        if (!scenario.contains(key)) continue;
+        if (!scenario[key].is_string())
+            throw BadInput(fmt::format("{}: '{}' must be a catalog name, not {}", where, key,
+                                       scenario[key].dump()));
+        if (name->empty()) *name = scenario[key].get<std::string>();
+    }
+}
+
 void resolve_run_catalog(const std::string& db_path, const DemArgs& run, const std::string& grain,
                          const std::string& aperture, const std::string& silo,
                          db::TrialStart& start) {

@@ -46,6 +46,12 @@ struct PreparedTrial {
     nlohmann::json scenario;
 };
 
+// The catalog names a scenario gives ("grain", "aperture", "silo": names, not the run's d or
+// D), each taken where the command line gave none. Throws BadInput, naming `where`, for a value
+// that is not a name.
+void names_from_scenario(const nlohmann::json& scenario, const std::string& where,
+                         std::string& grain, std::string& aperture, std::string& silo);
+
 // The catalog names of a simulated run (mini-DEM or LIGGGHTS) into `start`: the database must
 // exist and hold them, the grain's d and the aperture's D must be the run's. Throws BadInput.
 void resolve_run_catalog(const std::string& db_path, const DemArgs& run, const std::string& grain,

@@ -428,7 +428,16 @@ ReplayResult replay_in_process(const ReplayOptions& o, const std::atomic<bool>& 
     // settings, on the original's clock (the lines keep their times at any speed).
     db::TrialStart s = db::load_trial_start(d, t.id);
     s.source = db::TrialSource::replay;
+    // The times stored are the original's at any speed, so the copy's clock is the original's
+    // (time_scale as the original's); the pace it was played at is kept in its settings.
     mark_copy(d, s, db::CopyKind::replay, {t.uid, t.copy_of_uid, t.time_scale});
+    {
+        auto settings =
+            json::parse(s.settings_json.empty() ? "{}" : s.settings_json, nullptr, false);
+        if (!settings.is_object()) settings = json::object();
+        settings["replay_speed"] = o.max ? json("max") : json(o.speed);
+        s.settings_json = settings.dump();
+    }
     s.command = o.command;
     s.seed.reset();
     db::TrialWriter w(d, s);

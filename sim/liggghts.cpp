@@ -262,6 +262,8 @@ Deck make_deck(const dem::SiloConfig& c, const DeckRun& run, nlohmann::json scen
     // The deck always fills as `dem run --fill pack --fall-s <fill_s>` does.
     scenario["fill"] = dem::to_string(dem::SiloConfig::FillMode::pack);
     scenario["fall-s"] = fill_s;
+    // Grains that leave through the aperture are deleted, never put back on top.
+    scenario["no-recycle"] = true;
     deck.manifest = {
         {"siloflux_export", 1},
         {"siloflux_version", version_string},

@@ -119,7 +119,9 @@ TEST_CASE("SIGTERM during acquisition ends the trial aborted, with its stop reco
     CHECK(j[0]["status"] == "aborted");
     CHECK(j[0]["samples"].get<int>() > 5);
     // The signal is named: not taken for the operator's Ctrl-C.
-    CHECK_THAT(j[0]["reason"].get<std::string>(), Catch::Contains("SIGTERM"));
+    // The reason as docs/reliability.md quotes it.
+    CHECK_THAT(j[0]["reason"].get<std::string>(),
+               Catch::Contains("ended by SIGTERM (a service manager, kill, a shutdown)"));
     // trials show gives the whole start document; repeat gives an acquire that runs the same.
     auto show = run({bin(), "trials", "show", "--db", db_path, "1"});
     REQUIRE(show.exit_code == 0);
@@ -979,6 +981,67 @@ TEST_CASE("trials repeat quotes every argument for the shell, an operator named 
     auto words = run({"/bin/sh", "-c", "printf '%s\\n' " + line.substr(9)});
     REQUIRE(words.exit_code == 0);
     CHECK_THAT(words.out, Catch::Contains("\nO'Brien $HOME \"x\"\n"));
+}
+
+TEST_CASE("trials repeat of a simulation prints the simulate that records the same M(t) again") {
+    test::TempDir dir;
+    const std::string db = dir.file("s.db");
+    // Flags of every kind: the DEM's, the balance model's (noise-g, open-at), a boolean, a seed.
+    REQUIRE(run({bin(),    "simulate",    "--db",         db,          "--grains",      "600",
+                 "--D",    "8",           "--silo-d",     "30",        "--discharge-s", "1.5",
+                 "--seed", "5",           "--no-recycle", "--noise-g", "0.02",          "--open-at",
+                 "1.5",    "--transport", "memory",       "--quiet"})
+                .exit_code == 0);
+    auto r = run({bin(), "trials", "repeat", "1", "--db", db});
+    INFO(r.out << r.err);
+    REQUIRE(r.exit_code == 0);
+    const std::string line = r.out.substr(0, r.out.find('\n'));
+    CHECK(line.rfind("siloflux simulate --db ", 0) == 0);
+    for (const char* part : {"--seed 5", "--no-recycle", "--noise-g 0.02", "--open-at 1.5",
+                             "--transport memory", "--grains 600"})
+        CHECK_THAT(line, Catch::Contains(part));
+    CHECK(line.find("acquire") == std::string::npos);
+    CHECK(line.find("--port") == std::string::npos);
+    // Run as printed, it records the same samples: the memory transport runs on the simulated
+    // clock, so the two trials agree sample by sample.
+    REQUIRE(run({bin(), "trials", "repeat", "1", "--db", db, "--run"}).exit_code == 0);
+    SQLite::Database d(db);
+    const auto count = [&](const char* sql) { return d.execAndGet(sql).getInt(); };
+    CHECK(count("SELECT count(*) FROM trials") == 2);
+    CHECK(count("SELECT count(*) FROM samples WHERE trial_id = 1") > 20);
+    CHECK(count("SELECT count(*) FROM samples WHERE trial_id = 1") ==
+          count("SELECT count(*) FROM samples WHERE trial_id = 2"));
+    CHECK(count("SELECT count(*) FROM (SELECT seq, t_s, value FROM samples WHERE trial_id = 1 "
+                "EXCEPT SELECT seq, t_s, value FROM samples WHERE trial_id = 2)") == 0);
+}
+
+TEST_CASE("demo --no-dem: each command it suggests at the end runs on the database it made") {
+    test::TempDir dir;
+    const std::string db = dir.file("demo.db");
+    auto r = run(
+        {bin(), "demo", "--db", db, "--no-dem", "--duration", "5", "--report", dir.file("report")});
+    INFO(r.out << r.err);
+    REQUIRE(r.exit_code == 0);
+    // The suggestions are the words between backticks on the last line.
+    const auto last = r.out.substr(r.out.rfind("the trials are in"));
+    std::vector<std::string> suggested;
+    for (auto at = last.find('`'); at != std::string::npos; at = last.find('`', at + 1)) {
+        const auto end = last.find('`', at + 1);
+        REQUIRE(end != std::string::npos);
+        suggested.push_back(last.substr(at + 1, end - at - 1));
+        at = end;
+    }
+    REQUIRE(suggested.size() == 3);
+    CHECK(suggested[2].find(" serve ") != std::string::npos);
+    suggested.pop_back();  // the server runs until stopped; the API is tested in test_serve
+    for (const auto& cmd : suggested) {
+        std::istringstream words(cmd);
+        std::vector<std::string> argv;
+        for (std::string w; words >> w;) argv.push_back(argv.empty() ? bin() : w);
+        auto s = run(argv);
+        INFO(cmd << " -> " << s.exit_code << "\n" << s.out << s.err);
+        CHECK(s.exit_code == 0);
+    }
 }
 
 TEST_CASE("acquire --tare keeps what it tared: the trial's tare_g and a tared event") {

@@ -275,12 +275,20 @@ TEST_CASE("a replay keeps the original's documents: its notes, metadata and read
     const auto r = pipeline::replay_in_process(o, stop);
     REQUIRE(r.complete);
     // A replay is a new recording of the same lines: its own times of recording, command,
-    // source, stop and events; everything else as the original's.
+    // source, stop and events; everything else as the original's. Its settings are the
+    // original's with the pace it was played at.
     auto aside = copy_fields;
     for (const char* c :
          {"created_utc", "source", "command", "siloflux_version", "seed", "wall_unix_s", "status",
-          "reason", "stopped_utc", "sample_count", "bad_line_count"})
+          "reason", "stopped_utc", "sample_count", "bad_line_count", "settings_json"})
         aside.insert(c);
+    {
+        auto settings = nlohmann::json::parse(db::load_trial_start(a, r.trial_id).settings_json);
+        CHECK(settings["replay_speed"] == "max");
+        settings.erase("replay_speed");
+        const auto original = db::load_trial_start(a, made[0].id).settings_json;
+        CHECK(settings == nlohmann::json::parse(original.empty() ? "{}" : original));
+    }
     for (const char* table : {"trials", "samples", "raw_lines"}) {
         INFO(table);
         CHECK(table_rows(a, table, table == std::string("trials") ? "id" : "trial_id", r.trial_id,

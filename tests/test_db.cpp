@@ -7,6 +7,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <thread>
 #include <vector>
@@ -505,4 +506,24 @@ TEST_CASE("a range states the bounds its check uses, and refuses NaN") {
           "--discharge-s must be more than 0 and at most 3600 s, not 0");
     CHECK(Range::closed(-40, 60, "°C").refusal("--temperature-c", -500) ==
           "--temperature-c must be -40 to 60 °C, not -500");
+}
+
+TEST_CASE("an empty catalog's refusal names the commands that fill it, which exist") {
+    db::Database d(":memory:", db::OpenMode::create);
+    for (const auto& [kind, find] :
+         std::vector<std::pair<std::string, std::function<void()>>>{
+             {"grain", [&] { db::find_grain(d, "sand"); }},
+             {"aperture", [&] { db::find_aperture(d, "D9"); }},
+             {"silo", [&] { db::find_silo(d, "tank"); }}}) {
+        try {
+            find();
+            FAIL("found in an empty catalog");
+        } catch (const db::BadInput& e) {
+            const std::string m = e.what();
+            INFO(m);
+            CHECK(m.find("siloflux catalog load-paper") != std::string::npos);
+            CHECK(m.find("siloflux catalog " + kind + " NAME") != std::string::npos);
+            CHECK(m.find("catalog add") == std::string::npos);
+        }
+    }
 }

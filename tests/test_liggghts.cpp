@@ -606,6 +606,44 @@ TEST_CASE(
     fs::remove_all(dir);
 }
 
+TEST_CASE("a single deck: its manifest says what it does, and its catalog names reach the import") {
+    auto dir = test::temp_dir();
+    const std::string db = dir + "/l.db";
+    REQUIRE(run({bin(), "catalog", "load-paper", "--db", db}).exit_code == 0);
+    // A scenario that asks for recycling (the default), which a deck cannot do, and names its
+    // grain and aperture.
+    std::ofstream(dir + "/s.json") << R"({"d": 2.1, "D": 10, "silo-d": 20, "grains": 400,
+        "discharge-s": 1.0, "grain": "glass-2.10", "aperture": "D10.0"})";
+    const auto deck = dir + "/deck";
+    auto r = run({bin(), "liggghts", "export", dir + "/s.json", deck});
+    INFO(r.out << r.err);
+    REQUIRE(r.exit_code == 0);
+    CHECK_THAT(r.out, Catch::Contains("(its manifest says \"no-recycle\": true)"));
+    nlohmann::json m;
+    std::ifstream(deck + "/siloflux-export.json") >> m;
+    CHECK(m["scenario"]["no-recycle"] == true);
+    CHECK(m["scenario"]["grain"] == "glass-2.10");
+    CHECK(m["scenario"]["aperture"] == "D10.0");
+    // A whole 1.0 s discharge at 3 g/s, as LIGGGHTS prints it.
+    const double dt = m["dt_s"];
+    const long open = m["open_step"], every = m["print_every"];
+    std::string full;
+    for (long k = 0; static_cast<double>(k * every) * dt <= 1.0; ++k) {
+        const double t = static_cast<double>(k * every) * dt;
+        full += fmt::format("{} {:.7g}\n", open + k * every, 0.0041 - 0.003 * t);
+    }
+    std::ofstream(deck + "/mass.txt") << full;
+    r = run({bin(), "liggghts", "import", deck, "--db", db, "--no-pictures", "--json"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    SQLite::Database d(db);
+    CHECK(d.execAndGet("SELECT g.name FROM trials t JOIN grains g ON g.id = t.grain_id")
+              .getString() == "glass-2.10");
+    CHECK(d.execAndGet("SELECT a.name FROM trials t JOIN apertures a ON a.id = t.aperture_id")
+              .getString() == "D10.0");
+    fs::remove_all(dir);
+}
+
 TEST_CASE("liggghts campaign: bad flags and files named, unfinished and failed cases reported") {
     auto dir = test::temp_dir();
     std::ofstream(dir + "/c.json") << tiny_campaign();

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <optional>
+#include <sstream>
 
 #include "daq/importers.hpp"
 #include "daq/ohaus_protocol.hpp"
@@ -93,11 +94,20 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
         long id = nlohmann::json::parse(r.out)["trial_id"];
         CHECK(rows(db_path, id) == orig);
         db::Database d(db_path, db::OpenMode::existing);
-        SQLite::Statement q(d.sql(), "SELECT source, parent_trial_id FROM trials WHERE id = ?");
+        SQLite::Statement q(d.sql(),
+                            "SELECT source, parent_trial_id, time_scale, settings_json FROM trials "
+                            "WHERE id = ?");
         q.bind(1, static_cast<std::int64_t>(id));
         REQUIRE(q.executeStep());
         CHECK(q.getColumn(0).getString() == "replay");
         CHECK(q.getColumn(1).getInt64() == 1);
+        // Its times are the original's, so its clock is too; the pace it was played at is kept.
+        CHECK(q.getColumn(2).getDouble() == 1.0);
+        const auto settings = nlohmann::json::parse(q.getColumn(3).getString());
+        if (speed[0] == "--max")
+            CHECK(settings["replay_speed"] == "max");
+        else
+            CHECK(settings["replay_speed"] == 5.0);
     }
     // replay --to-pty, acquired by a second acquire: the same values, flags and raw lines, the
     // times within 20 ms (the issue's bound: the pty, the scheduler and the 2 ms poll of the
@@ -705,4 +715,48 @@ TEST_CASE("import of another logger's file through the command: its samples as t
     CHECK(h.exit_code == 2);
     CHECK_THAT(h.err, Catch::Contains("has no header row"));
     fs::remove_all(dir);
+}
+
+TEST_CASE("docs/database.md's SQL for M(t) in grams converts every unit as siloflux does") {
+    // The query as the page gives it, run on a trial with one sample in each unit.
+    std::ifstream page(std::string(SILOFLUX_TESTS_DIR) + "/../docs/database.md");
+    REQUIRE(page);
+    std::stringstream text;
+    text << page.rdbuf();
+    const auto doc = text.str();
+    const auto from = doc.find("-- M(t) of trial 3 in grams");
+    REQUIRE(from != std::string::npos);
+    const auto select = doc.find("SELECT", from), end = doc.find(';', select);
+    REQUIRE(end != std::string::npos);
+    std::string sql = doc.substr(select, end - select);
+    const auto at = sql.find("trial_id = 3");
+    REQUIRE(at != std::string::npos);
+    db::Database d(":memory:", db::OpenMode::create);
+    std::int64_t id = 0;
+    const std::vector<std::string> units = {"g",  "mg",  "kg",    "ct", "oz", "ozt",
+                                            "lb", "dwt", "grain", "gr", "GN"};
+    {
+        db::TrialWriter w(d, db::TrialStart{});
+        id = w.id();
+        std::int64_t seq = 0;
+        for (const auto& u : units) {
+            db::SampleRow s;
+            s.seq = seq, s.t_s = static_cast<double>(seq), s.value = 2.0, s.unit = u;
+            w.add_sample(s);
+            ++seq;
+        }
+        w.finish({db::TrialStatus::complete, "test", static_cast<std::int64_t>(units.size()), 0});
+    }
+    sql.replace(at, 12, fmt::format("trial_id = {}", id));
+    SQLite::Statement q(d.sql(), sql);
+    std::size_t i = 0;
+    for (; q.executeStep(); ++i) {
+        REQUIRE(i < units.size());
+        INFO(units[i]);
+        REQUIRE_FALSE(q.getColumn(1).isNull());
+        const auto g = daq::ohaus::grams_per_unit(units[i]);
+        REQUIRE(g);
+        CHECK(q.getColumn(1).getDouble() == Approx(2.0 * *g).epsilon(1e-15));  // the same factor
+    }
+    CHECK(i == units.size());
 }

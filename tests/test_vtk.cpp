@@ -10,6 +10,9 @@
 #include <fstream>
 #include <limits>
 #include <random>
+#include <regex>
+#include <sstream>
+#include <vector>
 
 #include "process.hpp"
 #include "sim/vtk.hpp"
@@ -120,6 +123,31 @@ TEST_CASE("dem run --dump: a ParaView series of the run, its grains where the ru
     CHECK(frames[0]["points"] == 300);
     CHECK(frames[5]["points"].get<int>() == 300 - run_json["grains_out"].get<int>());
     CHECK(run_json["grains_out"].get<int>() > 0);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("dem run --dump: the series ends with the end of the discharge") {
+    // At 10 frames a second over 1 s, the last sample of M(t) (t = 0.995 s at 200 Hz) comes
+    // before the frame of 1.0 s is due: the end is written as a frame of its own.
+    auto dir = test::temp_dir();
+    const auto dump = dir + "/frames";
+    auto r = run({bin(), "dem", "run", "--grains", "300", "--D", "8", "--silo-d", "30",
+                  "--discharge-s", "1", "--dump", dump, "--dump-hz", "10", "--json", "--quiet"},
+                 std::chrono::seconds(300));
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    std::ifstream pvd(dump + "/grains.pvd");
+    std::stringstream text;
+    text << pvd.rdbuf();
+    std::vector<double> times;
+    const std::regex step(R"re(timestep="([^"]+)")re");
+    const auto s = text.str();
+    for (auto it = std::sregex_iterator(s.begin(), s.end(), step); it != std::sregex_iterator();
+         ++it)
+        times.push_back(std::stod((*it)[1].str()));
+    REQUIRE(times.size() == 11);                        // the opening, then every 0.1 s to the end
+    CHECK(times.back() == Approx(1.0).margin(0.0051));  // a sample at 200 Hz: within 5 ms
+    CHECK(nlohmann::json::parse(r.out)["dump"]["frames"] == 11);
     fs::remove_all(dir);
 }
 
