@@ -72,11 +72,11 @@ RepeatCommand repeat_command(const db::Database& d, const std::string& db_path,
     auto add = [&](const std::string& flag, const std::string& v) {
         if (!v.empty()) argv.insert(argv.end(), {flag, v});
     };
-    if (t.source == db::TrialSource::simulation) {
-        const auto scenario = json::parse(start.scenario_json, nullptr, false);
-        if (!scenario.is_object())
-            throw BadInput(fmt::format(
-                "trial {} is a simulation without a stored scenario: it cannot be repeated", t.id));
+    // A DEM trial of `simulate` (its scenario says so); a trial that `acquire` recorded from a
+    // simulated balance (sim-scale, the demo's) is repeated as the bench's, below.
+    const auto scenario = json::parse(start.scenario_json, nullptr, false);
+    if (t.source == db::TrialSource::simulation && scenario.is_object() &&
+        scenario.value("model", "") == "dem") {
         argv = {"siloflux", "simulate", "--db", db_path};
         add_scenario(argv, scenario, t.id);
         add("--grain", t.grain);

@@ -17,10 +17,10 @@ struct RepeatCommand {
 };
 
 // A bench trial (or a copy of one): the `acquire` with its port, line settings, duration,
-// catalog entries, fill, drop height, tare and operator, and --repeat-of. A simulation: the
-// `simulate` with its stored scenario as flags (the DEM's and the balance model's, the seed
-// too), so that on the memory transport it records the same M(t) again. `db_path` is the
-// database the command records into.
+// catalog entries, fill, drop height, tare and operator, and --repeat-of (so also a trial that
+// `acquire` recorded from sim-scale). A DEM trial of `simulate`: the `simulate` with its stored
+// scenario as flags (the DEM's and the balance model's, the seed too), so that on the memory
+// transport it records the same M(t) again. `db_path` is the database the command records into.
 RepeatCommand repeat_command(const db::Database& d, const std::string& db_path,
                              const std::string& id_or_uid);
 

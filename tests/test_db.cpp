@@ -223,8 +223,9 @@ TEST_CASE("catalog: bad values and unknown names are refused with the field name
     CHECK_THROWS_WITH(db::find_aperture(d, "11"), Catch::Contains("ambiguous"));
     CHECK(db::find_aperture(d, "D11.0-PMMA").D_mm == 11.0);
     CHECK_THROWS_WITH(db::find_aperture(d, "abc"), Catch::Contains("unknown aperture"));
-    CHECK_THROWS_WITH(db::add_aperture(d, {0, "neg", "PMMA", -3.0, std::nullopt}),
-                      Catch::Contains("D (mm)"));
+    CHECK_THROWS_WITH(
+        db::add_aperture(d, {0, "neg", "PMMA", -3.0, std::nullopt}),
+        Catch::Contains("aperture D must be more than 0 and at most 5000 mm, not -3"));
     CHECK_THROWS_WITH(db::add_grain(d, {0, "glass-0.26", "glass", 0.26, 0.03, 2520, 0.61}),
                       Catch::Contains("exists already"));
     CHECK_THROWS_WITH(db::add_grain(d, {0, "x", "glass", 1.0, 0.1, 2500, 1.5}),
@@ -510,8 +511,7 @@ TEST_CASE("a range states the bounds its check uses, and refuses NaN") {
 
 TEST_CASE("an empty catalog's refusal names the commands that fill it, which exist") {
     db::Database d(":memory:", db::OpenMode::create);
-    for (const auto& [kind, find] :
-         std::vector<std::pair<std::string, std::function<void()>>>{
+    for (const auto& [kind, find] : std::vector<std::pair<std::string, std::function<void()>>>{
              {"grain", [&] { db::find_grain(d, "sand"); }},
              {"aperture", [&] { db::find_aperture(d, "D9"); }},
              {"silo", [&] { db::find_silo(d, "tank"); }}}) {
