@@ -132,9 +132,9 @@ class Session : public std::enable_shared_from_this<Session> {
         Reply reply = Response{};
         if (overloaded_) {
             reply = error_response(503, "too many connections; try again");
-        } else if (req.method() != bhttp::verb::get) {
+        } else if (req.method() != bhttp::verb::get && req.method() != bhttp::verb::head) {
             reply = error_response(
-                405, fmt::format("{} is not served: the dashboard is read-only (GET only)",
+                405, fmt::format("{} is not served: the dashboard is read-only (GET and HEAD only)",
                                  std::string(req.method_string())));
         } else if (auto r = parse_target("GET", std::string(req.target())); !r) {
             reply = error_response(400, "a malformed percent escape in the address");
@@ -145,22 +145,44 @@ class Session : public std::enable_shared_from_this<Session> {
                 reply = error_response(500, e.what());
             }
         }
-        if (auto* stream = std::get_if<EventStream>(&reply))
-            return start_events(std::move(*stream), req.version());
+        // HEAD: the headers GET would send, no body (a stream's too: its headers only).
+        head_ = req.method() == bhttp::verb::head;
+        if (auto* stream = std::get_if<EventStream>(&reply)) {
+            if (!head_) return start_events(std::move(*stream), req.version());
+            reply = Response{200, "text/event-stream", "", "no-store"};
+        }
         send(std::get<Response>(std::move(reply)), req.version());
     }
 
     void send(Response r, unsigned version) {
+        if (head_) return send_head(std::move(r), version);
         auto res = std::make_shared<bhttp::response<bhttp::string_body>>(
             static_cast<bhttp::status>(r.status), version);
         res->set(bhttp::field::server, "siloflux");
         res->set(bhttp::field::content_type, r.content_type);
         res->set(bhttp::field::cache_control, r.cache_control);
         res->set("X-Content-Type-Options", "nosniff");
-        if (r.status == 405) res->set(bhttp::field::allow, "GET");
+        if (r.status == 405) res->set(bhttp::field::allow, "GET, HEAD");
         res->keep_alive(keep_alive_);
         res->body() = std::move(r.body);
         res->prepare_payload();
+        stream_.expires_after(server_.options.write_timeout);
+        bhttp::async_write(stream_, *res,
+                           [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
+                               if (ec || !self->keep_alive_) return self->close();
+                               self->read();
+                           });
+    }
+
+    void send_head(Response r, unsigned version) {
+        auto res = std::make_shared<bhttp::response<bhttp::empty_body>>(
+            static_cast<bhttp::status>(r.status), version);
+        res->set(bhttp::field::server, "siloflux");
+        res->set(bhttp::field::content_type, r.content_type);
+        res->set(bhttp::field::cache_control, r.cache_control);
+        res->set("X-Content-Type-Options", "nosniff");
+        res->keep_alive(keep_alive_);
+        res->content_length(r.body.size());
         stream_.expires_after(server_.options.write_timeout);
         bhttp::async_write(stream_, *res,
                            [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
@@ -233,7 +255,7 @@ class Session : public std::enable_shared_from_this<Session> {
     std::optional<bhttp::request_parser<bhttp::string_body>> parser_;
     Server::Impl& server_;
     std::unique_ptr<Handler> handler_;
-    bool overloaded_ = false, keep_alive_ = false, last_ = false;
+    bool overloaded_ = false, keep_alive_ = false, last_ = false, head_ = false;
     EventStream events_;
     std::string header_, pending_;
     std::chrono::steady_clock::time_point last_write_ = std::chrono::steady_clock::now();

@@ -309,7 +309,27 @@ TEST_CASE("serve: bad requests answer 400, 404 or 405 with a message naming the 
     }
     auto post = request(s.port, "/api/trials", "POST");
     CHECK(post.status == 405);
-    CHECK(post.headers.find("Allow: GET") != std::string::npos);
+    CHECK(post.headers.find("Allow: GET, HEAD") != std::string::npos);
+    // HEAD: GET's status and headers, its length too, and no body (a page, the API, a stream).
+    for (const char* target : {"/", "/api/trials", "/api/trials/99", "/favicon.svg"}) {
+        const auto get = request(s.port, target), head = request(s.port, target, "HEAD");
+        INFO(target << ": " << head.status << "\n" << head.headers);
+        CHECK(head.status == get.status);
+        CHECK(head.body.empty());
+        CHECK_THAT(head.headers,
+                   Catch::Contains(fmt::format("Content-Length: {}", get.body.size())));
+    }
+    {
+        const auto live = request(s.port, "/api/trials/1/live", "HEAD");
+        CHECK(live.status == 200);
+        CHECK_THAT(live.headers, Catch::Contains("text/event-stream"));
+        CHECK(live.body.empty());
+    }
+    // The page names its icon, which is served: no 404 in the browser's console.
+    CHECK_THAT(request(s.port, "/").body, Catch::Contains("href=\"favicon.svg\""));
+    const auto icon = request(s.port, "/favicon.svg");
+    CHECK(icon.status == 200);
+    CHECK_THAT(icon.headers, Catch::Contains("image/svg+xml"));
     CHECK(request(s.port, "/api/trials/1", "DELETE").status == 405);
     // A malformed request line gets no answer and harms nothing: the next request is served.
     {
