@@ -60,10 +60,11 @@ int run_campaign_export(const ExportArgs& x) {
     fmt::print("run it here:       {}/{} [-j CASES_AT_ONCE] [-n RANKS]\n", x.dir,
                pipeline::run_local_name);
     fmt::print(
-        "or on a cluster:   cd {} && sbatch {}   ({} tasks of {} rank(s), {} each; edit its "
-        "#SBATCH lines)\n",
-        x.dir, pipeline::sbatch_name, cases.size(), x.slurm.ranks, x.slurm.time);
-    fmt::print("then:              siloflux liggghts import {} --db FILE\n", x.dir);
+        "or on a cluster:   {}/{}   (the array job: {} tasks of {} rank(s), {} each; then the "
+        "import; edit the #SBATCH lines of {} first)\n",
+        x.dir, pipeline::submit_name, cases.size(), x.slurm.ranks, x.slurm.time,
+        pipeline::sbatch_name);
+    fmt::print("then, or here:     siloflux liggghts import {} --db FILE\n", x.dir);
     return exit_ok;
 }
 

@@ -81,12 +81,15 @@ out=$work/campaign
 "$siloflux" liggghts export --campaign "$campaign" "$out" --ranks 1 --time 0:20:00 \
   --partition bench --fill-s 1.0
 t0=$SECONDS
-(cd "$out" && sbatch --wait siloflux-campaign.sbatch)
+# Submitted from another folder than the campaign's: the job finds it by its --chdir.
+(cd / && sbatch --wait "$out"/siloflux-campaign.sbatch)
 echo "slurm_campaign: the array ran in $((SECONDS - t0)) s"
 cat "$out"/slurm-*.out
 "$siloflux" liggghts import "$out" --db "$work/bench.db"
 "$siloflux" liggghts import "$out" --db "$work/bench.db"  # again: adds nothing
-"$siloflux" analyze --db "$work/bench.db" --campaign --source liggghts --phi-ff 0.56
+# 300 grains drain in well under a second: their windows are short and curved, which a
+# campaign leaves out by default; the bench is about the path through Slurm, so it takes them.
+"$siloflux" analyze --db "$work/bench.db" --campaign --source liggghts --phi-ff 0.56 --accept-curved
 # Submitted again, every task finds its case done and runs nothing.
 rm -f "$out"/slurm-*.out
 (cd "$out" && sbatch --wait siloflux-campaign.sbatch)

@@ -68,8 +68,13 @@ run_case() {{
     touch "$dir/{done}"
     echo "run-local: $dir done"
   else
-    echo "exit status $rc" > "$dir/{failed}"
-    echo "run-local: $dir FAILED (exit status $rc; see $dir/{log})" >&2
+    if [ "$rc" -ne 0 ]; then
+      why="LIGGGHTS failed (exit status $rc)"
+    else
+      why="LIGGGHTS ended (exit status 0) but wrote no M(t) into {mass}"
+    fi
+    echo "$why; see $dir/{log}" > "$dir/{failed}"
+    echo "run-local: $dir FAILED: $why; see $dir/{log}" >&2
   fi
 }}
 
@@ -95,47 +100,118 @@ echo "run-local: $started cases run, $skipped finished before, $failed failed"
 // The Slurm array job: one task per line of cases.txt, the settings at the top.
 constexpr const char* sbatch_script = R"sh(#!/bin/bash
 # Slurm array job for campaign {name}: one task per case, each on {ranks} MPI rank(s).
-# Edit the #SBATCH lines for your cluster (an unused one starts with ##), then from this folder:
-#   sbatch {sbatch}
+# Edit the #SBATCH lines for your cluster (an unused one starts with ##), then, from any folder:
+#   sbatch {dir}/{sbatch}
+# or ./submit.sh, which also submits the import to run once every task has ended well.
 # Each task runs `mpirun -np <ranks> liggghts -in in.silo` in its case's folder (cases.txt, line
-# = task number) and leaves cases/<case>/done when the run ends well; submitted again, the array
-# skips the finished cases. Then: siloflux liggghts import <this folder> --db FILE
+# = task number) and leaves cases/<case>/done when the run ends well, cases/<case>/failed (with
+# the reason) when it does not, the time limit included; submitted again, the array skips the
+# finished cases. Then: siloflux liggghts import {dir} --db FILE
 #SBATCH --job-name=siloflux-{job}
 #SBATCH --array=1-{count}
 #SBATCH --ntasks={ranks}
+#SBATCH --cpus-per-task=1
+# Memory: LIGGGHTS' peak per rank for the largest case ({grains} grains over {ranks} rank(s)),
+# twice what was measured ({mem_note}).
+#SBATCH --mem-per-cpu={mem_mb}M
 #SBATCH --time={time}
+# Slurm warns the batch shell {grace_s} s before the limit, so that a case cut off says so.
+#SBATCH --signal=B:USR1@{grace_s}
+#SBATCH --chdir={dir}
 {partition}
 {account}
 #SBATCH --output=slurm-%A_%a.out
 
 set -euo pipefail
-cd "${{SLURM_SUBMIT_DIR:-$(dirname "$0")}}"
+# ---- your cluster's modules: load LIGGGHTS and MPI here, e.g.
+# module load openmpi liggghts
+# ----
+campaign={dir_q}
+cd "$campaign" 2>/dev/null || {{
+  echo "$campaign: the campaign's folder is not there (moved after export? export it again where it is)" >&2
+  exit 1
+}}
 task=${{SLURM_ARRAY_TASK_ID:?submit this with sbatch: it is an array job}}
 dir=$(sed -n "${{task}}p" {cases})
 [ -n "$dir" ] || {{ echo "task $task: no such line in {cases}" >&2; exit 1; }}
 if [ -f "$dir/{done}" ]; then echo "$dir: finished before, skipped"; exit 0; fi
-# Open MPI refuses root without these, and more ranks than cores without --oversubscribe.
+# Open MPI refuses root without these.
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 liggghts=${{LIGGGHTS:-liggghts}}
 ranks=${{SLURM_NTASKS:-{ranks}}}
 rm -f "$dir/{failed}" "$dir/{mass}" "$dir"/{dumps}/dump.*.txt
 cd "$dir"
 echo "task $task: $dir on $ranks rank(s) on $(hostname)"
+# mpirun in the background, so that the shell takes Slurm's warning while the run goes on.
 rc=0
-mpirun --oversubscribe -np "$ranks" "$liggghts" -in in.silo > {log} 2>&1 || rc=$?
+mpirun -np "$ranks" "$liggghts" -in in.silo > {log} 2>&1 &
+run=$!
+cut_off() {{
+  echo "stopped by Slurm's time limit ({time}) before the run ended; its M(t) to then is in {mass}: submit again with a longer --time" > {failed}
+  echo "task $task: $dir CUT OFF by the time limit ({time})" >&2
+  kill -TERM "$run" 2>/dev/null || true
+  wait "$run" 2>/dev/null || true
+  exit 1
+}}
+trap cut_off USR1
+wait "$run" || rc=$?
+trap - USR1
 if [ "$rc" -eq 0 ] && [ -s {mass} ]; then
   touch {done}
   echo "task $task: $dir done"
 else
-  echo "exit status $rc" > {failed}
-  echo "task $task: $dir FAILED (exit status $rc; see $dir/{log})" >&2
+  if [ "$rc" -ne 0 ]; then
+    why="LIGGGHTS failed (exit status $rc)"
+  else
+    why="LIGGGHTS ended (exit status 0) but wrote no M(t) into {mass}"
+  fi
+  echo "$why; see $dir/{log}" > {failed}
+  echo "task $task: $dir FAILED: $why; see $dir/{log}" >&2
   exit 1
+fi
+)sh";
+
+// The import, as a job of its own: submit.sh runs it once every task has ended well.
+constexpr const char* import_script = R"sh(#!/bin/bash
+# Imports campaign {name} into a database once its array job has ended (submit.sh chains it with
+# --dependency=afterok: it runs only when every task ended well). siloflux must be on the PATH
+# of the compute node (load its module below, or give SILOFLUX=/path/to/siloflux).
+#SBATCH --job-name=siloflux-{job}-import
+#SBATCH --ntasks=1
+#SBATCH --time=1:00:00
+#SBATCH --chdir={dir}
+{partition}
+{account}
+#SBATCH --output=slurm-import-%j.out
+
+set -euo pipefail
+# ---- your cluster's modules, if siloflux is one
+# ----
+cd {dir_q}
+# The database: SILOFLUX_DB (sbatch passes the environment), else campaign.db here.
+db=${{SILOFLUX_DB:-{dir_q}/campaign.db}}
+"${{SILOFLUX:-siloflux}}" liggghts import {dir_q} --db "$db"
+)sh";
+
+// Submits the array job, then (unless --no-import) the import after it.
+constexpr const char* submit_script = R"sh(#!/bin/bash
+# Submits campaign {name}'s array job to Slurm, then the import job, which Slurm starts only once
+# every task has ended well (--dependency=afterok). ./submit.sh --no-import submits the array only.
+set -euo pipefail
+cd {dir_q}
+case "${{1:-}}" in ''|--no-import) ;; *) echo "usage: $0 [--no-import]" >&2; exit 2 ;; esac
+array=$(sbatch --parsable {sbatch})
+array=${{array%%;*}}
+echo "submitted the array job $array ({count} tasks)"
+if [ "${{1:-}}" != --no-import ]; then
+  import=$(sbatch --parsable --dependency=afterok:"$array" {import})
+  echo "submitted the import job ${{import%%;*}}: it runs once every task of $array has ended well"
 fi
 )sh";
 
 // sbatch's forms: minutes, M:S, H:M:S, D-H, D-H:M, D-H:M:S, each field after the first (and the
 // hours after a day) below its next unit: 25:99 (99 seconds) is refused, as sbatch would.
-void check_slurm_time(const std::string& t) {
+long check_slurm_time(const std::string& t) {
     static const std::regex form(R"(^(?:(\d+)-)?(\d+)(?::(\d{1,2}))?(?::(\d{1,2}))?$)");
     std::smatch m;
     auto refuse = [&](const std::string& why) {
@@ -155,9 +231,54 @@ void check_slurm_time(const std::string& t) {
         throw refuse(fmt::format("{} minutes", value(3)));
     if (fields == 3 && value(4) >= 60) throw refuse(fmt::format("{} seconds", value(4)));
     if (!days && fields == 1 && value(2) == 0) throw refuse("no time at all");
+    // In seconds.
+    const long d = days ? std::stol(m[1].str()) : 0;
+    long h = 0, min = 0, sec = 0;
+    if (days) {
+        h = value(2);
+        if (fields >= 2) min = value(3);
+        if (fields == 3) sec = value(4);
+    } else if (fields == 1) {
+        min = value(2);
+    } else if (fields == 2) {
+        min = value(2), sec = value(3);
+    } else {
+        h = value(2), min = value(3), sec = value(4);
+    }
+    return ((d * 24 + h) * 60 + min) * 60 + sec;
 }
 
-void check_slurm(const SlurmSettings& s) {
+// Seconds before the time limit at which Slurm warns the task (--signal): five minutes, or a
+// tenth of a short limit (at least 30 s, which LIGGGHTS needs to stop).
+long warning_s(const std::string& time) {
+    return std::clamp(check_slurm_time(time) / 10, 30L, 300L);
+}
+
+// LIGGGHTS' peak memory per MPI rank, in MB, for `grains` over `ranks`: measured on this
+// project's decks with Debian's LIGGGHTS 3.8 (docs/simulation.md), twice that for the
+// neighbour lists' growth and the MPI buffers of a real cluster.
+constexpr double liggghts_base_mb = 47, liggghts_kb_per_grain = 1.5;
+long memory_mb_per_rank(int grains, int ranks) {
+    const double per_rank = static_cast<double>(grains) / ranks;
+    return static_cast<long>(
+        std::ceil(2.0 * (liggghts_base_mb + liggghts_kb_per_grain * per_rank / 1024.0)));
+}
+
+// The export's folder as the job scripts name it (#SBATCH --chdir and the shell): an absolute
+// path without blanks or quotes, which an #SBATCH line cannot hold.
+std::string plain_absolute(const std::string& dir) {
+    auto abs = fs::absolute(dir).lexically_normal().string();
+    static const std::regex plain(R"(^[A-Za-z0-9_./+:@=,\-]+$)");
+    if (!std::regex_match(abs, plain))
+        throw BadInput(fmt::format(
+            "the campaign's folder {} has a blank or a quote in its path, which the Slurm job's "
+            "#SBATCH --chdir line cannot hold: export it into a folder whose path has none",
+            abs));
+    return abs;
+}
+
+void check_slurm(const SlurmSettings& s, const std::string& dir) {
+    plain_absolute(dir);
     if (s.ranks < 1 || s.ranks > 100000)
         throw BadInput(
             fmt::format("--ranks must be 1 to 100000 MPI ranks per case, not {}", s.ranks));
@@ -184,9 +305,15 @@ std::string job_name(const std::string& s) {
 std::string case_folder(const CampaignCase& k) { return "cases/" + job_name(k.key); }
 
 std::string script_text(const char* pattern, const SimCampaign& c, const CampaignExportOptions& o,
-                        std::size_t count) {
+                        std::size_t count, int most_grains) {
+    const auto dir = plain_absolute(o.dir);
     return fmt::format(
         fmt::runtime(pattern), fmt::arg("name", c.name), fmt::arg("job", job_name(c.name)),
+        fmt::arg("dir", dir), fmt::arg("dir_q", dir), fmt::arg("grains", most_grains),
+        fmt::arg("mem_mb", memory_mb_per_rank(most_grains, o.slurm.ranks)),
+        fmt::arg("mem_note",
+                 fmt::format("{:g} MB + {:g} KB a grain", liggghts_base_mb, liggghts_kb_per_grain)),
+        fmt::arg("grace_s", warning_s(o.slurm.time)), fmt::arg("import", import_sbatch_name),
         fmt::arg("count", count), fmt::arg("ranks", o.slurm.ranks), fmt::arg("time", o.slurm.time),
         fmt::arg("partition", o.slurm.partition.empty()
                                   ? "##SBATCH --partition=PARTITION"
@@ -231,7 +358,7 @@ bool is_campaign_folder(const std::string& dir) {
 
 std::vector<ExportedCase> export_liggghts_campaign(const SimCampaign& c,
                                                    const CampaignExportOptions& o) {
-    check_slurm(o.slurm);
+    check_slurm(o.slurm, o.dir);
     // Every case's deck made (and so checked) before anything is written.
     std::vector<ExportedCase> out;
     std::vector<sim::liggghts::Deck> decks;
@@ -289,8 +416,15 @@ std::vector<ExportedCase> export_liggghts_campaign(const SimCampaign& c,
                                    {"cases", cases}};
         write_file(tmp / campaign_manifest_name, manifest.dump(2) + "\n", false);
         write_file(tmp / campaign_cases_list, list, false);
-        write_file(tmp / run_local_name, script_text(run_local_script, c, o, out.size()), true);
-        write_file(tmp / sbatch_name, script_text(sbatch_script, c, o, out.size()), true);
+        int most = 0;
+        for (const auto& e : out) most = std::max(most, e.grains);
+        auto script = [&](const char* pattern) {
+            return script_text(pattern, c, o, out.size(), most);
+        };
+        write_file(tmp / run_local_name, script(run_local_script), true);
+        write_file(tmp / sbatch_name, script(sbatch_script), true);
+        write_file(tmp / import_sbatch_name, script(import_script), true);
+        write_file(tmp / submit_name, script(submit_script), true);
         move_into_place(tmp, target);
     } catch (...) {
         fs::remove_all(tmp, ec);

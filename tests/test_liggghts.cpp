@@ -401,6 +401,92 @@ std::string read_text(const std::string& path) {
 }  // namespace
 
 TEST_CASE(
+    "the Slurm job: run from Slurm's spool copy in any folder, asks for memory and cores, says "
+    "why a case failed or was cut off, chains the import") {
+    auto dir = test::temp_dir();
+    std::ofstream(dir + "/c.json") << tiny_campaign();
+    const auto out = dir + "/out";
+    auto r =
+        run({bin(), "liggghts", "export", "--campaign", dir + "/c.json", out, "--time", "0:30:00"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    const auto sbatch = read_text(out + "/siloflux-campaign.sbatch");
+    const auto abs = fs::absolute(out).lexically_normal().string();
+    CHECK_THAT(sbatch, Catch::Contains("#SBATCH --chdir=" + abs + "\n"));
+    CHECK_THAT(sbatch, Catch::Contains("#SBATCH --cpus-per-task=1\n"));
+    CHECK_THAT(sbatch, Catch::Contains("#SBATCH --mem-per-cpu="));
+    CHECK_THAT(sbatch, Catch::Contains("#SBATCH --signal=B:USR1@180\n"));  // a tenth of 30 min
+    CHECK_THAT(sbatch, Catch::Contains("# module load"));
+    CHECK(sbatch.find("--oversubscribe") == std::string::npos);  // it would hide a bad allocation
+
+    // Stand-ins for mpirun and LIGGGHTS: mpirun runs its command; LIGGGHTS writes M(t), writes
+    // nothing, or runs on until it is stopped, as FAKE says.
+    const auto bin_dir = dir + "/fake";
+    fs::create_directories(bin_dir);
+    std::ofstream(bin_dir + "/mpirun") << "#!/bin/bash\n[ \"$1\" = -np ] && shift 2\nexec \"$@\"\n";
+    std::ofstream(bin_dir + "/liggghts")
+        << "#!/bin/bash\ncase $FAKE in\n  ok) echo '1 0.004' > mass.txt ;;\n  empty) ;;\n"
+           "  slow) echo '1 0.004' > mass.txt; exec sleep 30 ;;\nesac\n";
+    std::ofstream(bin_dir + "/sbatch")
+        << "#!/bin/bash\necho \"$*\" >> " << dir << "/sbatch.calls\n"
+        << "n=$(wc -l < " << dir << "/sbatch.calls)\necho \"$((1000 + n));cluster\"\n";
+    for (const char* f : {"mpirun", "liggghts", "sbatch"})
+        fs::permissions(bin_dir + "/" + f, fs::perms::owner_all, fs::perm_options::add);
+    // Slurm runs a copy of the script from its spool folder, in the --chdir folder; here the
+    // copy runs from the parent folder, so only the script's own path can find the campaign.
+    const auto spool = dir + "/spool/slurm_script";
+    fs::create_directories(dir + "/spool");
+    fs::copy_file(out + "/siloflux-campaign.sbatch", spool);
+    auto task = [&](int n, const std::string& fake, const std::string& then = "") {
+        return run({"/bin/bash", "-c",
+                    fmt::format("cd {} && export PATH={}:$PATH FAKE={} SLURM_ARRAY_TASK_ID={} && "
+                                "bash {} {}",
+                                dir, bin_dir, fake, n, spool, then)},
+                   std::chrono::seconds(60));
+    };
+    const auto case1 = out + "/cases/glass2-D8-r1", case2 = out + "/cases/glass2-D10-r1";
+    auto ok = task(1, "ok");
+    INFO(ok.out << ok.err);
+    CHECK(ok.exit_code == 0);
+    CHECK(fs::exists(case1 + "/done"));
+    // LIGGGHTS that ends well but writes no M(t): said, not "exit status 0".
+    auto empty = task(2, "empty");
+    CHECK(empty.exit_code == 1);
+    CHECK_THAT(read_text(case2 + "/failed"),
+               Catch::Contains("LIGGGHTS ended (exit status 0) but wrote no M(t) into mass.txt"));
+    CHECK_FALSE(fs::exists(case2 + "/done"));
+    // Slurm's warning before the time limit: the case is marked cut off, the run stopped.
+    auto cut = run({"/bin/bash", "-c",
+                    fmt::format("cd {} && export PATH={}:$PATH FAKE=slow SLURM_ARRAY_TASK_ID=2 && "
+                                "(bash {} & p=$!; sleep 1; kill -USR1 $p; wait $p)",
+                                dir, bin_dir, spool)},
+                   std::chrono::seconds(60));
+    INFO(cut.out << cut.err);
+    CHECK(cut.exit_code == 1);
+    CHECK_THAT(read_text(case2 + "/failed"), Catch::Contains("stopped by Slurm's time limit"));
+    CHECK_THAT(cut.err, Catch::Contains("CUT OFF by the time limit (0:30:00)"));
+    // A case done before is skipped when the array runs again.
+    CHECK_THAT(task(1, "empty").out, Catch::Contains("finished before, skipped"));
+
+    // submit.sh: the array, then the import after every task has ended well.
+    auto sub =
+        run({"/bin/bash", "-c", fmt::format("cd / && PATH={}:$PATH {}/submit.sh", bin_dir, out)});
+    INFO(sub.out << sub.err);
+    CHECK(sub.exit_code == 0);
+    CHECK(read_text(dir + "/sbatch.calls") ==
+          "--parsable siloflux-campaign.sbatch\n"
+          "--parsable --dependency=afterok:1001 siloflux-import.sbatch\n");
+    CHECK_THAT(read_text(out + "/siloflux-import.sbatch"),
+               Catch::Contains("liggghts import " + abs + " --db"));
+    // A folder whose path an #SBATCH line cannot hold is refused before anything is written.
+    auto blank = run({bin(), "liggghts", "export", "--campaign", dir + "/c.json", dir + "/a b"});
+    CHECK(blank.exit_code == 2);
+    CHECK_THAT(blank.err, Catch::Contains("has a blank or a quote in its path"));
+    CHECK_FALSE(fs::exists(dir + "/a b"));
+    fs::remove_all(dir);
+}
+
+TEST_CASE(
     "liggghts campaign: exported, run by run-local.sh with Debian's liggghts, imported twice, "
     "analysed beside the mini-DEM's") {
     auto dir = test::temp_dir();
