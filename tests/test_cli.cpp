@@ -987,11 +987,15 @@ TEST_CASE("trials repeat of a simulation prints the simulate that records the sa
     test::TempDir dir;
     const std::string db = dir.file("s.db");
     // Flags of every kind: the DEM's, the balance model's (noise-g, open-at), a boolean, a seed.
-    REQUIRE(run({bin(),    "simulate",    "--db",         db,          "--grains",      "600",
-                 "--D",    "8",           "--silo-d",     "30",        "--discharge-s", "1.5",
-                 "--seed", "5",           "--no-recycle", "--noise-g", "0.02",          "--open-at",
-                 "1.5",    "--transport", "memory",       "--quiet"})
-                .exit_code == 0);
+    // Its analysis may find no flux (exit 1, the trial kept all the same): under the
+    // sanitizers this small run gives no steady window. The samples are what is compared.
+    const auto first =
+        run({bin(),    "simulate",    "--db",         db,          "--grains",      "600",
+             "--D",    "8",           "--silo-d",     "30",        "--discharge-s", "1.5",
+             "--seed", "5",           "--no-recycle", "--noise-g", "0.02",          "--open-at",
+             "1.5",    "--transport", "memory",       "--quiet"});
+    INFO(first.out << first.err);
+    REQUIRE((first.exit_code == 0 || first.exit_code == 1));
     auto r = run({bin(), "trials", "repeat", "1", "--db", db});
     INFO(r.out << r.err);
     REQUIRE(r.exit_code == 0);
@@ -1004,7 +1008,8 @@ TEST_CASE("trials repeat of a simulation prints the simulate that records the sa
     CHECK(line.find("--port") == std::string::npos);
     // Run as printed, it records the same samples: the memory transport runs on the simulated
     // clock, so the two trials agree sample by sample.
-    REQUIRE(run({bin(), "trials", "repeat", "1", "--db", db, "--run"}).exit_code == 0);
+    const auto again = run({bin(), "trials", "repeat", "1", "--db", db, "--run"});
+    CHECK(again.exit_code == first.exit_code);  // the same run, the same analysis
     SQLite::Database d(db);
     const auto count = [&](const char* sql) { return d.execAndGet(sql).getInt(); };
     CHECK(count("SELECT count(*) FROM trials") == 2);

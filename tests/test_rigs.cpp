@@ -231,7 +231,15 @@ TEST_CASE(
         test::Background acq({"/bin/sh", "-c",
                               bin() + " acquire --port " + port + " --db " + db +
                                   " --duration 8 --quiet --json > " + out});
-        std::this_thread::sleep_for(std::chrono::seconds(2));
+        // The spam starts once the trial has its first readings at the balance's own rate (at
+        // least 1.5 s of them), whatever the set-up took: on a loaded machine under the
+        // sanitizers a fixed 2 s left the trial so few that it took the spam's 5 Hz for the
+        // balance's rate.
+        const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+        while (count(db, "SELECT count(*) FROM samples WHERE trial_id = 2") < 15) {
+            REQUIRE(std::chrono::steady_clock::now() < give_up);
+            std::this_thread::sleep_for(std::chrono::milliseconds(100));
+        }
         for (int i = 0; i < 15; ++i) {
             write_to_device(port, "0P\r\n");
             std::this_thread::sleep_for(std::chrono::milliseconds(200));
