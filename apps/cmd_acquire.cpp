@@ -55,9 +55,7 @@ struct SerialArgs {
         return s;
     }
     std::chrono::milliseconds timeout() const {
-        constexpr auto range = Range::above(0, 60, "s");
-        if (!range.contains(setup_timeout_s))
-            throw UsageError(range.refusal("--setup-timeout", setup_timeout_s));
+        Range::above(0, 60, "s").require<UsageError>("--setup-timeout", setup_timeout_s);
         return std::chrono::milliseconds(static_cast<long>(setup_timeout_s * 1000.0));
     }
 };
@@ -337,7 +335,7 @@ int run_acquire(const AcquireArgs& a) {
     // The trial's metadata, in the ranges a bench can have (the EX602 weighs up to 6.2 kg; the
     // limits are a few times what a lab's silo, container and room can be, not the balance's).
     auto check = [](Range range, const char* flag, const std::optional<double>& x) {
-        if (x && !range.contains(*x)) throw UsageError(range.refusal(flag, *x));
+        if (x) range.require<UsageError>(flag, *x);
     };
     check(Range::above(0, 1000, "kg"), "--fill-kg", a.fill_kg);
     check(Range::closed(0, 100000, "g"), "--tare-g", a.tare_g);

@@ -247,7 +247,6 @@ int run_plan_add(const PlanArgs& a) {
 
 int run_repeat(const std::string& path, const std::string& id, bool run_it) {
     db::Database d(path, db::OpenMode::existing);
-    const auto t = db::find_trial(d, id);
     auto cmd = pipeline::repeat_command(d, path, id);
     auto& argv = cmd.argv;
     const bool has_port = !cmd.needs_port;
@@ -258,10 +257,10 @@ int run_repeat(const std::string& path, const std::string& id, bool run_it) {
             throw UsageError(fmt::format(
                 "trial {} was not recorded from a port (source {}): run the printed command with "
                 "the balance's port in place of PORT",
-                t.id, cmd.source));
+                cmd.trial_id, cmd.source));
         fmt::print(stderr,
                    "trial {} was not recorded from a port (source {}): give the port for PORT\n",
-                   t.id, cmd.source);
+                   cmd.trial_id, cmd.source);
     }
     if (!run_it) {
         fmt::print("{}\n", line);

@@ -47,6 +47,12 @@ class Range {
         return fmt::format("{} must be {}, not {:g}", what, text(), x);
     }
 
+    // Throws Error(refusal(what, x)) when x is outside.
+    template <class Error>
+    void require(std::string_view what, double x) const {
+        if (!contains(x)) throw Error(refusal(what, x));
+    }
+
   private:
     constexpr Range(double lo, double hi, bool lo_in, bool hi_in, std::string_view unit)
         : lo_(lo), hi_(hi), lo_in_(lo_in), hi_in_(hi_in), unit_(unit) {}

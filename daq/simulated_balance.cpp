@@ -36,13 +36,11 @@ bool within(const std::vector<std::pair<double, double>>& spans, double t) {
 void SimulatedBalanceConfig::validate() const {
     if (!(rate_hz >= 0.5 && rate_hz <= 50.0))
         throw std::invalid_argument(fmt::format("rate must be 0.5 to 50 Hz, not {}", rate_hz));
-    if (constexpr auto range = Range::below(0, 1, "(a fraction of the period)");
-        !range.contains(phase))
-        throw std::invalid_argument(range.refusal("display phase", phase));
+    Range::below(0, 1, "(a fraction of the period)")
+        .require<std::invalid_argument>("display phase", phase);
     if (decimals < 0 || decimals > 4)
         throw std::invalid_argument(fmt::format("decimals must be 0 to 4, not {}", decimals));
-    if (constexpr auto range = Range::below(0, 100, "g"); !range.contains(noise_g))
-        throw std::invalid_argument(range.refusal("noise", noise_g));
+    Range::below(0, 100, "g").require<std::invalid_argument>("noise", noise_g);
     if (!(stable_band_g >= 0.0))
         throw std::invalid_argument(
             fmt::format("stable band must be >= 0 g, not {}", stable_band_g));

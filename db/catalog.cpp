@@ -38,9 +38,7 @@ void require_name(const std::string& what, const std::string& name) {
 }
 
 // The sizes a granular lab's catalog can hold: a few times its largest grain, aperture and silo.
-void require_in(Range range, const char* field, double v) {
-    if (!range.contains(v)) throw BadInput(range.refusal(field, v));
-}
+void require_in(Range range, const char* field, double v) { range.require<BadInput>(field, v); }
 
 bool name_exists(Database& db, const char* table, const std::string& name) {
     SQLite::Statement q(db.sql(), fmt::format("SELECT 1 FROM {} WHERE name = ?", table));

@@ -220,8 +220,7 @@ sim::dem::SiloConfig DemArgs::config() const {
     c.recycle = !no_recycle;
     c.dt = dt;
     c.fill_mode = fill;
-    if (constexpr auto range = Range::above(0, 60, "s"); !range.contains(fall_s))
-        throw BadInput(range.refusal("--fall-s", fall_s));
+    Range::above(0, 60, "s").require<BadInput>("--fall-s", fall_s);
     c.pack_fall_s = fall_s;
     if (grains && fill_kg) throw BadInput("give --grains or --fill-kg, not both");
     double m_grain = rho * M_PI / 6.0 * std::pow(c.d_m, 3);
@@ -239,8 +238,7 @@ sim::dem::SiloConfig DemArgs::config() const {
         c.grains = grains.value_or(2000);
     }
     if (c.grains < 10) throw BadInput(fmt::format("at least 10 grains, not {}", c.grains));
-    if (constexpr auto range = Range::above(0, 3600, "s"); !range.contains(discharge_s))
-        throw BadInput(range.refusal("--discharge-s", discharge_s));
+    Range::above(0, 3600, "s").require<BadInput>("--discharge-s", discharge_s);
     if (!(snapshot_hz >= 1 && snapshot_hz <= 2000))
         throw BadInput(fmt::format("--snapshot-hz must be 1 to 2000, not {}", snapshot_hz));
     if (!(rate_hz >= 100 && rate_hz <= 10000))

@@ -27,8 +27,7 @@ namespace fs = std::filesystem;
 
 sim::liggghts::Deck make_liggghts_deck(const DemArgs& a, double fill_s) {
     auto c = a.config();  // validated, as for `dem run`
-    if (constexpr auto range = Range::above(0, 60, "s"); !range.contains(fill_s))
-        throw BadInput(range.refusal("--fill-s", fill_s));
+    Range::above(0, 60, "s").require<BadInput>("--fill-s", fill_s);
     // A scenario's "dump" folder is the mini-DEM's; the deck writes its frames into its own.
     return sim::liggghts::make_deck(
         c, {fill_s, a.discharge_s, a.rate_hz, a.snapshot_hz, a.dump_dir.empty() ? 0.0 : a.dump_hz},

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <regex>
+#include <vector>
 
 #include "db/database.hpp"
 #include "pipeline/errors.hpp"
@@ -126,7 +127,7 @@ set -euo pipefail
 # ---- your cluster's modules: load LIGGGHTS and MPI here, e.g.
 # module load openmpi liggghts
 # ----
-campaign={dir_q}
+campaign={dir}
 cd "$campaign" 2>/dev/null || {{
   echo "$campaign: the campaign's folder is not there (moved after export? export it again where it is)" >&2
   exit 1
@@ -187,10 +188,10 @@ constexpr const char* import_script = R"sh(#!/bin/bash
 set -euo pipefail
 # ---- your cluster's modules, if siloflux is one
 # ----
-cd {dir_q}
+cd {dir}
 # The database: SILOFLUX_DB (sbatch passes the environment), else campaign.db here.
-db=${{SILOFLUX_DB:-{dir_q}/campaign.db}}
-"${{SILOFLUX:-siloflux}}" liggghts import {dir_q} --db "$db"
+db=${{SILOFLUX_DB:-{dir}/campaign.db}}
+"${{SILOFLUX:-siloflux}}" liggghts import {dir} --db "$db"
 )sh";
 
 // Submits the array job, then (unless --no-import) the import after it.
@@ -198,7 +199,7 @@ constexpr const char* submit_script = R"sh(#!/bin/bash
 # Submits campaign {name}'s array job to Slurm, then the import job, which Slurm starts only once
 # every task has ended well (--dependency=afterok). ./submit.sh --no-import submits the array only.
 set -euo pipefail
-cd {dir_q}
+cd {dir}
 case "${{1:-}}" in ''|--no-import) ;; *) echo "usage: $0 [--no-import]" >&2; exit 2 ;; esac
 array=$(sbatch --parsable {sbatch})
 array=${{array%%;*}}
@@ -220,32 +221,31 @@ long check_slurm_time(const std::string& t) {
             why.empty() ? "" : ": " + why));
     };
     if (!std::regex_match(t, m, form)) throw refuse("");
+    // The fields after an optional D-: without a day, 1 = minutes, 2 = M:S, 3 = H:M:S; after a
+    // day, H, H:M, H:M:S.
+    std::vector<long> f;
+    for (int i = 2; i <= 4; ++i)
+        if (m[i].matched) f.push_back(std::stol(m[i].str()));
     const bool days = m[1].matched;
-    const int fields = 1 + int(m[3].matched) + int(m[4].matched);
-    auto value = [&](int i) { return std::stol(m[i].str()); };
-    // The unit of each field: without days 1 field = minutes, 2 = M:S, 3 = H:M:S; after D-, the
-    // first field is always hours.
-    if (days && value(2) >= 24) throw refuse(fmt::format("{} hours after the day", value(2)));
-    if (!days && fields == 2 && value(3) >= 60) throw refuse(fmt::format("{} seconds", value(3)));
-    if ((days || fields == 3) && fields >= 2 && value(3) >= 60)
-        throw refuse(fmt::format("{} minutes", value(3)));
-    if (fields == 3 && value(4) >= 60) throw refuse(fmt::format("{} seconds", value(4)));
-    if (!days && fields == 1 && value(2) == 0) throw refuse("no time at all");
-    // In seconds.
     const long d = days ? std::stol(m[1].str()) : 0;
     long h = 0, min = 0, sec = 0;
-    if (days) {
-        h = value(2);
-        if (fields >= 2) min = value(3);
-        if (fields == 3) sec = value(4);
-    } else if (fields == 1) {
-        min = value(2);
-    } else if (fields == 2) {
-        min = value(2), sec = value(3);
-    } else {
-        h = value(2), min = value(3), sec = value(4);
-    }
-    return ((d * 24 + h) * 60 + min) * 60 + sec;
+    if (days)
+        h = f[0], min = f.size() > 1 ? f[1] : 0, sec = f.size() > 2 ? f[2] : 0;
+    else if (f.size() == 1)
+        min = f[0];
+    else if (f.size() == 2)
+        min = f[0], sec = f[1];
+    else
+        h = f[0], min = f[1], sec = f[2];
+    // Each field below its next unit; the leading one may be any size (90 minutes, 30 hours).
+    const bool leading_minutes = !days && f.size() <= 2;
+    if (days && h >= 24) throw refuse(fmt::format("{} hours after the day", h));
+    if (!leading_minutes && min >= 60) throw refuse(fmt::format("{} minutes", min));
+    if (sec >= 60) throw refuse(fmt::format("{} seconds", sec));
+    const long total = ((d * 24 + h) * 60 + min) * 60 + sec;
+    if (total == 0)  // (0 is no limit to Slurm; the job needs one to be warned before it)
+        throw refuse("no time at all: give the limit, which the job is warned before");
+    return total;
 }
 
 // Seconds before the time limit at which Slurm warns the task (--signal): five minutes, or a
@@ -309,7 +309,7 @@ std::string script_text(const char* pattern, const SimCampaign& c, const Campaig
     const auto dir = plain_absolute(o.dir);
     return fmt::format(
         fmt::runtime(pattern), fmt::arg("name", c.name), fmt::arg("job", job_name(c.name)),
-        fmt::arg("dir", dir), fmt::arg("dir_q", dir), fmt::arg("grains", most_grains),
+        fmt::arg("dir", dir), fmt::arg("grains", most_grains),
         fmt::arg("mem_mb", memory_mb_per_rank(most_grains, o.slurm.ranks)),
         fmt::arg("mem_note",
                  fmt::format("{:g} MB + {:g} KB a grain", liggghts_base_mb, liggghts_kb_per_grain)),

@@ -106,8 +106,7 @@ PreparedTrial prepare_simulated_trial(const SimulateArgs& a) {
     } catch (const std::invalid_argument& e) {
         throw BadInput(e.what());
     }
-    if (constexpr auto range = Range::below(0, 100, "g"); !range.contains(a.noise_g))
-        throw BadInput(range.refusal("noise", a.noise_g));
+    Range::below(0, 100, "g").require<BadInput>("noise", a.noise_g);
     // Catalog references, checked before anything runs.
     db::TrialStart& start = p.start;
     resolve_run_catalog(a.db, a.dem, a.grain, a.aperture, a.silo, start);

@@ -67,6 +67,7 @@ RepeatCommand repeat_command(const db::Database& d, const std::string& db_path,
     const auto t = db::find_trial(d, id_or_uid);
     const auto start = db::load_trial_start(d, t.id);
     RepeatCommand r;
+    r.trial_id = t.id;
     r.source = db::to_string(t.source);
     auto& argv = r.argv;
     auto add = [&](const std::string& flag, const std::string& v) {

@@ -1,6 +1,7 @@
 // The command that records a trial like a stored one again: `trials repeat`.
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -13,7 +14,8 @@ struct RepeatCommand {
     // A bench trial not recorded from a port (an import, a replay): argv holds "PORT" for the
     // operator to replace.
     bool needs_port = false;
-    std::string source;  // the trial's source, for the message about PORT
+    std::int64_t trial_id = 0;  // the trial repeated
+    std::string source;         // its source, for the message about PORT
 };
 
 // A bench trial (or a copy of one): the `acquire` with its port, line settings, duration,

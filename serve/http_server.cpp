@@ -154,35 +154,28 @@ class Session : public std::enable_shared_from_this<Session> {
         send(std::get<Response>(std::move(reply)), req.version());
     }
 
+    // GET's answer, or HEAD's: the same status and headers, its length, no body.
     void send(Response r, unsigned version) {
-        if (head_) return send_head(std::move(r), version);
-        auto res = std::make_shared<bhttp::response<bhttp::string_body>>(
-            static_cast<bhttp::status>(r.status), version);
+        if (head_) {
+            bhttp::response<bhttp::empty_body> res(static_cast<bhttp::status>(r.status), version);
+            res.content_length(r.body.size());
+            return write(std::move(res), r);
+        }
+        bhttp::response<bhttp::string_body> res(static_cast<bhttp::status>(r.status), version);
+        res.body() = r.body;
+        res.prepare_payload();
+        write(std::move(res), r);
+    }
+
+    template <class Body>
+    void write(bhttp::response<Body> response, const Response& r) {
+        auto res = std::make_shared<bhttp::response<Body>>(std::move(response));
         res->set(bhttp::field::server, "siloflux");
         res->set(bhttp::field::content_type, r.content_type);
         res->set(bhttp::field::cache_control, r.cache_control);
         res->set("X-Content-Type-Options", "nosniff");
         if (r.status == 405) res->set(bhttp::field::allow, "GET, HEAD");
         res->keep_alive(keep_alive_);
-        res->body() = std::move(r.body);
-        res->prepare_payload();
-        stream_.expires_after(server_.options.write_timeout);
-        bhttp::async_write(stream_, *res,
-                           [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
-                               if (ec || !self->keep_alive_) return self->close();
-                               self->read();
-                           });
-    }
-
-    void send_head(Response r, unsigned version) {
-        auto res = std::make_shared<bhttp::response<bhttp::empty_body>>(
-            static_cast<bhttp::status>(r.status), version);
-        res->set(bhttp::field::server, "siloflux");
-        res->set(bhttp::field::content_type, r.content_type);
-        res->set(bhttp::field::cache_control, r.cache_control);
-        res->set("X-Content-Type-Options", "nosniff");
-        res->keep_alive(keep_alive_);
-        res->content_length(r.body.size());
         stream_.expires_after(server_.options.write_timeout);
         bhttp::async_write(stream_, *res,
                            [self = shared_from_this(), res](beast::error_code ec, std::size_t) {

@@ -10,12 +10,10 @@
 namespace siloflux::sim {
 
 void AnalyticDischarge::validate() const {
-    if (constexpr auto range = Range::below(0, 1e5, "g/s"); !range.contains(flux_g_s))
-        throw std::invalid_argument(range.refusal("flux", flux_g_s));
+    Range::below(0, 1e5, "g/s").require<std::invalid_argument>("flux", flux_g_s);
     if (!(open_at_s >= 0.0))
         throw std::invalid_argument(fmt::format("opening time must be >= 0 s, not {}", open_at_s));
-    if (constexpr auto range = Range::below(0, 60, "s"); !range.contains(onset_s))
-        throw std::invalid_argument(range.refusal("onset", onset_s));
+    Range::below(0, 60, "s").require<std::invalid_argument>("onset", onset_s);
     if (!(fill_g > 0.0))
         throw std::invalid_argument(fmt::format("fill must be > 0 g, not {}", fill_g));
     if (!(container_g >= 0.0))

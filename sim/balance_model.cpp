@@ -11,14 +11,12 @@
 namespace siloflux::sim {
 
 void BalanceModelConfig::validate() const {
-    auto check = [](Range range, const char* what, double x) {
-        if (!range.contains(x)) throw std::invalid_argument(range.refusal(what, x));
-    };
-    check(Range::below(0, 10, "m"), "drop height", drop_height_m);
-    check(Range::below(0, 20, "m/s"), "exit velocity", exit_velocity_m_s);
-    check(Range::below(0, 10, "s"), "filter time constant", filter_tau_s);
-    check(Range::open(0, 5, "s"), "impact window", impact_window_s);
-    check(Range::below(0, 600, "s"), "opening time", open_at_s);
+    using E = std::invalid_argument;
+    Range::below(0, 10, "m").require<E>("drop height", drop_height_m);
+    Range::below(0, 20, "m/s").require<E>("exit velocity", exit_velocity_m_s);
+    Range::below(0, 10, "s").require<E>("filter time constant", filter_tau_s);
+    Range::open(0, 5, "s").require<E>("impact window", impact_window_s);
+    Range::below(0, 600, "s").require<E>("opening time", open_at_s);
     if (!(g > 0)) throw std::invalid_argument("g must be > 0");
 }
 

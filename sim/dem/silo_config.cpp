@@ -63,9 +63,8 @@ void SiloConfig::validate() const {
     positive("the density", material.rho, 1.0, "kg/m3");
     if (!(g >= 0) || !std::isfinite(g))
         throw std::invalid_argument(fmt::format("g must be >= 0, not {}", g));
-    if (const auto range = Range::below(0, 0.3 * d_m * 1e3, "mm (0.3 d)");
-        !range.contains(d_std_m * 1e3))
-        throw std::invalid_argument(range.refusal("the d std", d_std_m * 1e3));
+    Range::below(0, 0.3 * d_m * 1e3, "mm (0.3 d)")
+        .require<std::invalid_argument>("the d std", d_std_m * 1e3);
     if (!(material.nu > -1 && material.nu < 0.5))
         throw std::invalid_argument(
             fmt::format("Poisson ratio must lie in (-1, 0.5), not {}", material.nu));
@@ -91,12 +90,10 @@ void SiloConfig::validate() const {
             fmt::format("grains must be 0 to {}, not {}", max_grains, grains));
     if (threads < 1 || threads > 256)
         throw std::invalid_argument(fmt::format("threads must be 1 to 256, not {}", threads));
-    if (constexpr auto range = Range::above(0, 60, "s"); !range.contains(pack_fall_s))
-        throw std::invalid_argument(range.refusal("the packed fill's fall time", pack_fall_s));
-    if (constexpr auto range = Range::above(0, 2, "d"); !range.contains(skin_d))
-        throw std::invalid_argument(range.refusal("the skin", skin_d));
-    if (const auto range = Range::above(0, max_dt_fraction); !range.contains(dt_fraction))
-        throw std::invalid_argument(range.refusal("the dt fraction", dt_fraction));
+    Range::above(0, 60, "s")
+        .require<std::invalid_argument>("the packed fill's fall time", pack_fall_s);
+    Range::above(0, 2, "d").require<std::invalid_argument>("the skin", skin_d);
+    Range::above(0, max_dt_fraction).require<std::invalid_argument>("the dt fraction", dt_fraction);
     if (!(dt >= 0) || !std::isfinite(dt))
         throw std::invalid_argument(fmt::format("dt must be >= 0 (0: automatic), not {}", dt));
     // A step far below the safe one gains nothing and makes a second of silo take days; the
