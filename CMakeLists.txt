@@ -38,6 +38,7 @@ find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(OpenSSL 3 REQUIRED COMPONENTS Crypto)  # SHA-256 of imported files (daq/digest)
+find_package(ZLIB REQUIRED)  # the CRC of the pHYs chunk the report adds to its PNGs
 # PLplot through pkg-config: Debian's plplotConfig.cmake also imports the Tcl, Ada, Qt ...
 # bindings, whose libraries libplplot-dev does not pull in.
 find_package(PkgConfig REQUIRED)

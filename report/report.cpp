@@ -3,20 +3,26 @@
 
 #include <fmt/format.h>
 #include <plplot.h>
+#include <zlib.h>
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <map>
 #include <mutex>
 #include <optional>
 #include <random>
 #include <sstream>
+#include <string_view>
 #include <tuple>
 
 #include <nlohmann/json.hpp>
 #include "db/analyses.hpp"
+#include "db/catalog.hpp"
 #include "pipeline/dem_record.hpp"
 #include "pipeline/errors.hpp"
 
@@ -39,6 +45,27 @@ const Rgb palette[] = {{255, 255, 255}, {0, 0, 0},      {31, 119, 180},  {214, 3
                        {127, 127, 127}, {23, 190, 207}, {188, 189, 34},  {227, 119, 194}};
 constexpr int palette_size = sizeof palette / sizeof palette[0];
 
+// A colour a meaning, the same in every figure (a PlotSeries' colour: palette index - 1). A grain
+// batch keeps its colour from figure to figure (blue, red, green, orange, purple, brown, then
+// again), and a law its own (black, grey, cyan, olive, pink), which no grain takes: fitted
+// solid, published dashed.
+int grain_colour(std::size_t k) { return 1 + static_cast<int>(k % 6); }
+int law_colour(analysis::Law law) {
+    switch (law) {
+        case analysis::Law::exponential:
+            return 0;
+        case analysis::Law::beverloo:
+            return 7;
+        case analysis::Law::mankoc:
+            return 9;
+        case analysis::Law::benyamine:
+            return 8;
+        case analysis::Law::two_parameter:
+            return 10;
+    }
+    return 0;
+}
+
 // A figure for a journal column: 85 mm wide, drawn 1004 pixels wide (300 dpi), text of 2.8 mm
 // (8 pt) and lines of at least 0.5 pt, the legend below the plot so that it hides no data and
 // takes no width from it. PLplot's cairo and svg drivers size text for 90 dpi whatever the page
@@ -49,6 +76,7 @@ constexpr double px_per_mm = page_w_px / page_w_mm;
 constexpr double char_mm = 2.8;    // PLplot's character height: the tick labels' size
 constexpr double line_px = 2.5;    // 0.6 pt at 85 mm (PLplot's width unit is a device pixel)
 constexpr double series_px = 4.5;  // 1.1 pt
+constexpr double legend_row_mm = 1.55 * char_mm;  // room for a sub- and a superscript
 
 struct Tick {
     double w;  // world coordinate (log10 of the value on a log axis)
@@ -74,14 +102,16 @@ double nice_step(double range, int n) {
     return 10 * p;
 }
 
-std::vector<Tick> linear_ticks(double v0, double v1, bool log) {
+std::vector<Tick> linear_ticks(double v0, double v1, bool log, int intervals = 4) {
     std::vector<Tick> out;
-    const double step = nice_step(v1 - v0, 4);
+    const double step = nice_step(v1 - v0, intervals);
     for (double k = std::ceil(v0 / step - 1e-9); k * step <= v1 * (1 + 1e-12) + 1e-300; k += 1) {
         double v = k * step;
         if (log && v <= 0) continue;
         out.push_back({log ? std::log10(v) : v, tick_text(v, step)});
     }
+    // At least three labels an axis: a range just over two steps gets finer ones.
+    if (out.size() < 3 && intervals < 8) return linear_ticks(v0, v1, log, 2 * intervals);
     return out;
 }
 
@@ -103,10 +133,10 @@ std::vector<Tick> axis_ticks(double w0, double w1, bool log) {
                 if (w >= w0 - 1e-9 && w <= w1 + 1e-9) t.push_back({w, fmt::format("{:g}", v)});
             }
         best = t;
-        if (t.size() >= 3 || (span >= 1 && t.size() >= 2)) break;
+        if (t.size() >= 3) break;
     }
     // Less than a few values in reach (a tenth of a decade): nice linear values.
-    if (best.size() < 2) best = linear_ticks(std::pow(10.0, w0), std::pow(10.0, w1), true);
+    if (best.size() < 3) best = linear_ticks(std::pow(10.0, w0), std::pow(10.0, w1), true);
     while (best.size() > 7) {
         std::vector<Tick> half;
         for (std::size_t i = 0; i < best.size(); i += 2) half.push_back(best[i]);
@@ -115,11 +145,56 @@ std::vector<Tick> axis_ticks(double w0, double w1, bool log) {
     return best;
 }
 
-// The inset: linear axes in the lower right of the plot, text a tenth smaller (7.2 pt).
-void draw_inset(const PlotSpec& s, double left_mm, double right_frac, double bottom_mm,
-                double page_h_mm) {
-    const double x0f = left_mm / page_w_mm, w = right_frac - x0f;
-    const double plot_h = 50 / page_h_mm, y0f = bottom_mm / page_h_mm;
+// A marker centred on (x, y), `sx` and `sy` world units a millimetre: drawn as a shape (a
+// font's glyph sits a little above its point, by an amount that depends on the font).
+constexpr double marker_mm = 1.3;  // a disc's diameter, a square's side
+void draw_marker(PlotSeries::Marker m, double x, double y, double sx, double sy) {
+    const double rx = 0.5 * marker_mm * sx, ry = 0.5 * marker_mm * sy;
+    switch (m) {
+        case PlotSeries::Marker::disc:
+        case PlotSeries::Marker::circle:
+            plarc(x, y, rx, ry, 0, 360, 0, m == PlotSeries::Marker::disc ? 1 : 0);
+            return;
+        case PlotSeries::Marker::square: {
+            PLFLT xs[] = {x - rx, x + rx, x + rx, x - rx}, ys[] = {y - ry, y - ry, y + ry, y + ry};
+            plfill(4, xs, ys);
+            return;
+        }
+        case PlotSeries::Marker::triangle: {
+            const double k = 1.15;  // the triangle a little larger: its area nearer the disc's
+            PLFLT xs[] = {x - k * rx, x + k * rx, x, x - k * rx},
+                  ys[] = {y - 0.8 * k * ry, y - 0.8 * k * ry, y + k * ry, y - 0.8 * k * ry};
+            plline(4, xs, ys);
+            return;
+        }
+    }
+}
+
+// A published law's dashes, 2.2 mm on and 1.3 mm off at 85 mm: visibly dashed under a 1.1 pt
+// line (PLplot's own style 2, 0.3 mm on and off, reads as solid). plstyl counts micrometres of
+// its 90 dpi page.
+constexpr double dash_mm = 2.2, gap_mm = 1.3;
+void line_style(PlotSeries::Style st) {
+    if (st == PlotSeries::Style::dashed) {
+        PLINT mark = static_cast<PLINT>(std::lround(dash_mm * scale * 1000)),
+              space = static_cast<PLINT>(std::lround(gap_mm * scale * 1000));
+        plstyl(1, &mark, &space);
+    } else {
+        plstyl(0, nullptr, nullptr);
+    }
+}
+
+int colour_index(const PlotSeries& s) { return 1 + (s.color % (palette_size - 1)); }
+
+// A rectangle in fractions of the page (x0, x1, y0, y1; y up).
+struct Box {
+    double x0, x1, y0, y1;
+    bool contains(double x, double y) const { return x >= x0 && x <= x1 && y >= y0 && y <= y1; }
+};
+
+// The inset: linear axes in `frame` (page fractions), text a tenth smaller (7.2 pt), its title
+// above the frame and clear of it.
+void draw_inset(const PlotSpec& s, const Box& frame) {
     double x0 = std::numeric_limits<double>::infinity(), x1 = -x0, y0 = x0, y1 = -x0;
     for (const auto& ser : s.inset)
         for (std::size_t i = 0; i < ser.x.size(); ++i)
@@ -129,13 +204,14 @@ void draw_inset(const PlotSpec& s, double left_mm, double right_frac, double bot
             }
     if (!(x1 > x0) || !(y1 > y0)) return;
     plschr(0.9 * char_mm * scale, 1.0);
-    plvpor(x0f + 0.55 * w, x0f + 0.97 * w, y0f + 0.16 * plot_h, y0f + 0.5 * plot_h);
+    plvpor(frame.x0, frame.x1, frame.y0, frame.y1);
     const double px = 0.03 * (x1 - x0), py = 0.06 * (y1 - y0);
     plwind(x0 - px, x1 + px, y0 - py, y1 + py);
     const auto xt = linear_ticks(x0 - px, x1 + px, false),
                yt = linear_ticks(y0 - py, y1 + py, false);
     plcol0(1);
     plwidth(line_px);
+    line_style(PlotSeries::Style::line);
     plbox("bcst", xt.size() >= 2 ? xt[1].w - xt[0].w : 0, 2, "bcst",
           yt.size() >= 2 ? yt[1].w - yt[0].w : 0, 2);
     // Every other label: the inset is a third of the plot's width.
@@ -144,17 +220,15 @@ void draw_inset(const PlotSpec& s, double left_mm, double right_frac, double bot
     for (std::size_t i = 0; i < yt.size(); i += 2)
         plmtex("lv", 0.5, (yt[i].w - y0 + py) / (y1 - y0 + 2 * py), 1.0, yt[i].text.c_str());
     plmtex("b", 2.7, 0.5, 0.5, s.inset_xlabel.c_str());
-    plmtex("t", 0.5, 0.02, 0.0, s.inset_ylabel.c_str());
+    plmtex("t", 1.0, 0.0, 0.0, s.inset_ylabel.c_str());
     for (const auto& ser : s.inset) {
         std::vector<PLFLT> x(ser.x.begin(), ser.x.end()), y(ser.y.begin(), ser.y.end());
-        plcol0(1 + (ser.color % (palette_size - 1)));
-        if (ser.style == PlotSeries::Style::points) {
-            if (!x.empty()) plstring(static_cast<PLINT>(x.size()), x.data(), y.data(), ".");
-        } else {
-            plwidth(series_px);
-            if (x.size() >= 2) plline(static_cast<PLINT>(x.size()), x.data(), y.data());
-            plwidth(line_px);
-        }
+        plcol0(colour_index(ser));
+        plwidth(series_px);
+        line_style(ser.style);
+        if (x.size() >= 2) plline(static_cast<PLINT>(x.size()), x.data(), y.data());
+        line_style(PlotSeries::Style::line);
+        plwidth(line_px);
     }
     plschr(char_mm * scale, 1.0);
 }
@@ -176,13 +250,146 @@ int legend_entries(const PlotSpec& s) {
     return n;
 }
 
+// A series' points in the world coordinates of the plot (log10 on a log axis), the unplottable
+// ones left out; with the error bars' ends when it has them.
+struct WorldPoints {
+    std::vector<PLFLT> x, y, lo, hi;
+};
+WorldPoints world_points(const PlotSpec& s, const PlotSeries& ser) {
+    auto tx = [&](double v) { return s.log_x ? std::log10(v) : v; };
+    auto ty = [&](double v) { return s.log_y ? std::log10(v) : v; };
+    WorldPoints w;
+    for (std::size_t i = 0; i < ser.x.size(); ++i) {
+        const double a = ser.x[i], b = ser.y[i];
+        if (!std::isfinite(a) || !std::isfinite(b) || (s.log_x && a <= 0) || (s.log_y && b <= 0))
+            continue;
+        w.x.push_back(tx(a));
+        w.y.push_back(ty(b));
+        if (!ser.y_lo.empty()) {
+            w.lo.push_back(ty(std::max(ser.y_lo[i], s.log_y ? 1e-300 : -1e300)));
+            w.hi.push_back(ty(ser.y_hi[i]));
+        }
+    }
+    return w;
+}
+
+// Where the inset goes: the first of the plot's four corners whose frame, with its labels and
+// title around it, covers no data point and no curve (`plot`: the plot's frame in page
+// fractions; `world`: its axes' ranges). Empty when every corner holds data.
+std::optional<Box> inset_frame(const std::vector<WorldPoints>& pts, const Box& plot,
+                               const Box& world, double page_h_mm) {
+    const double pw = plot.x1 - plot.x0, ph = plot.y1 - plot.y0;
+    // The frame's share of the plot; what its labels take beside it, in page fractions.
+    const double fw = 0.36 * pw, fh = 0.30 * ph;
+    const double below = 2.6 * 0.9 * char_mm / page_h_mm, above = 1.6 * char_mm / page_h_mm,
+                 left = 3.2 * 0.9 * char_mm / page_w_mm, edge = 0.03;
+    const Box corners[] = {{plot.x0 + edge * pw + left, plot.x0 + edge * pw + left + fw,
+                            plot.y1 - edge * ph - above - fh, plot.y1 - edge * ph - above},
+                           {plot.x1 - edge * pw - fw, plot.x1 - edge * pw,
+                            plot.y0 + edge * ph + below, plot.y0 + edge * ph + below + fh},
+                           {plot.x1 - edge * pw - fw, plot.x1 - edge * pw,
+                            plot.y1 - edge * ph - above - fh, plot.y1 - edge * ph - above},
+                           {plot.x0 + edge * pw + left, plot.x0 + edge * pw + left + fw,
+                            plot.y0 + edge * ph + below, plot.y0 + edge * ph + below + fh}};
+    auto page_x = [&](double w) { return plot.x0 + pw * (w - world.x0) / (world.x1 - world.x0); };
+    auto page_y = [&](double w) { return plot.y0 + ph * (w - world.y0) / (world.y1 - world.y0); };
+    for (const auto& c : corners) {
+        const Box taken{c.x0 - left, c.x1 + 0.01, c.y0 - below, c.y1 + above};
+        bool free = true;
+        for (const auto& p : pts)
+            for (std::size_t i = 0; i < p.x.size() && free; ++i) {
+                // A point, and the middle of the segment to the next one (a curve's samples
+                // can straddle a corner).
+                free = !taken.contains(page_x(p.x[i]), page_y(p.y[i]));
+                if (free && i + 1 < p.x.size())
+                    free = !taken.contains(page_x(0.5 * (p.x[i] + p.x[i + 1])),
+                                           page_y(0.5 * (p.y[i] + p.y[i + 1])));
+            }
+        if (free) return c;
+    }
+    return std::nullopt;
+}
+
+// The legend at the foot of the page, one row a series: its line (dashed as drawn) or its
+// marker, then its label. Drawn here rather than by pllegend, which draws dashes in PLplot's
+// own style whatever plstyl says, and three markers a row.
+void draw_legend(const PlotSpec& s, double legend_mm, double page_h_mm) {
+    plvpor(0, 1, 0, 1);
+    plwind(0, page_w_mm, 0, page_h_mm);
+    const double row_mm = legend_row_mm;
+    // Lines and labels, then the markers (the figure's points are drawn last, over everything).
+    for (bool markers : {false, true}) {
+        int row = 0;
+        for (const auto& ser : s.series) {
+            if (ser.label.empty()) continue;
+            const double y = legend_mm - 1.0 - (row++ + 0.5) * row_mm;
+            const bool point = ser.style == PlotSeries::Style::points;
+            plcol0(colour_index(ser));
+            if (markers) {
+                if (point) draw_marker(ser.marker, 7, y, 1, 1);
+                continue;
+            }
+            if (!point) {
+                plwidth(series_px);
+                line_style(ser.style);
+                pljoin(3, y, 11, y);
+                line_style(PlotSeries::Style::line);
+                plwidth(line_px);
+            }
+            plcol0(1);
+            plptex(13, y, 1, 0, 0, ser.label.c_str());
+        }
+    }
+}
+
 void draw(const PlotSpec& s, const char* device, const std::string& file) {
     // The page: 85 mm wide; the plot 50 mm tall; the legend's rows below it.
     const int rows = legend_entries(s);
-    const double legend_mm = rows > 0 ? 2.0 + 1.25 * char_mm * rows : 0;  // measured rows
+    const double legend_mm = rows > 0 ? 2.0 + legend_row_mm * rows : 0;
     const double top_mm = s.title.empty() ? 3 : 3 + 1.8 * char_mm;
     const double plot_mm = 50, under_mm = 4.2 * char_mm;  // tick labels and the axis title
     const double page_h_mm = top_mm + plot_mm + under_mm + legend_mm + 1;
+    std::vector<WorldPoints> pts;
+    double x0 = std::numeric_limits<double>::infinity(), x1 = -x0, y0 = x0, y1 = -x0;
+    for (const auto& ser : s.series) {
+        pts.push_back(world_points(s, ser));
+        const auto& w = pts.back();
+        for (std::size_t i = 0; i < w.x.size(); ++i) {
+            x0 = std::min(x0, w.x[i]), x1 = std::max(x1, w.x[i]);
+            y0 = std::min(y0, w.lo.empty() ? w.y[i] : std::min(w.y[i], w.lo[i]));
+            y1 = std::max(y1, w.hi.empty() ? w.y[i] : std::max(w.y[i], w.hi[i]));
+        }
+    }
+    if (!(x1 > x0)) x0 -= s.log_x ? 0.1 : 1, x1 += s.log_x ? 0.1 : 1;
+    if (!(y1 > y0)) y0 -= s.log_y ? 0.1 : 1, y1 += s.log_y ? 0.1 : 1;
+    const double px = 0.04 * (x1 - x0), py = 0.06 * (y1 - y0);
+    double wx0 = x0 - px, wx1 = x1 + px, wy0 = y0 - py, wy1 = y1 + py;
+    const double bottom_mm = legend_mm + under_mm;
+    // The left margin holds the widest y label (about 0.62 of the height a character) and the
+    // axis title beside it.
+    auto left_margin = [&](const std::vector<Tick>& yt) {
+        std::size_t ylen = 1;
+        for (const auto& t : yt) ylen = std::max(ylen, t.text.size());
+        return 0.9 + 0.62 * static_cast<double>(ylen);
+    };
+    const double right_mm = 4;
+    auto plot_box = [&](double ylab_disp) {
+        return Box{(ylab_disp + 2.4) * char_mm / page_w_mm, 1 - right_mm / page_w_mm,
+                   bottom_mm / page_h_mm, 1 - top_mm / page_h_mm};
+    };
+    // An inset goes in a corner free of data; when none is, the y axis grows upwards (a tenth
+    // at a time, to at most twice its height) until one is. Without such a corner it is left
+    // out: it is one trial's M(t), and the trial's own figure has it.
+    std::optional<Box> inset;
+    for (int grow = 0; !s.inset.empty() && grow <= 10 && !inset; ++grow) {
+        if (grow > 0) wy1 += (y1 + py - wy0) / 10;
+        inset = inset_frame(pts, plot_box(left_margin(axis_ticks(wy0, wy1, s.log_y))),
+                            Box{wx0, wx1, wy0, wy1}, page_h_mm);
+    }
+    const auto xt = axis_ticks(wx0, wx1, s.log_x), yt = axis_ticks(wy0, wy1, s.log_y);
+    const double ylab_disp = left_margin(yt);
+    const Box plot = plot_box(ylab_disp);
+
     std::lock_guard lock(plplot_mutex);
     plsdev(device);
     plsfnam(file.c_str());
@@ -191,40 +398,11 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
     for (int i = 0; i < palette_size; ++i) plscol0(i, palette[i].r, palette[i].g, palette[i].b);
     plscolbg(255, 255, 255);
     plinit();
-    auto tx = [&](double v) { return s.log_x ? std::log10(v) : v; };
-    auto ty = [&](double v) { return s.log_y ? std::log10(v) : v; };
-    double x0 = std::numeric_limits<double>::infinity(), x1 = -x0, y0 = x0, y1 = -x0;
-    for (const auto& ser : s.series)
-        for (std::size_t i = 0; i < ser.x.size(); ++i) {
-            double x = ser.x[i], y = ser.y[i];
-            if (!std::isfinite(x) || !std::isfinite(y) || (s.log_x && x <= 0) ||
-                (s.log_y && y <= 0))
-                continue;
-            x0 = std::min(x0, tx(x)), x1 = std::max(x1, tx(x));
-            y0 = std::min(y0, ty(y)), y1 = std::max(y1, ty(y));
-            if (!ser.y_hi.empty() && std::isfinite(ser.y_hi[i]) && (!s.log_y || ser.y_hi[i] > 0))
-                y1 = std::max(y1, ty(ser.y_hi[i]));
-            if (!ser.y_lo.empty() && std::isfinite(ser.y_lo[i]) && (!s.log_y || ser.y_lo[i] > 0))
-                y0 = std::min(y0, ty(ser.y_lo[i]));
-        }
-    if (!(x1 > x0)) x0 -= s.log_x ? 0.1 : 1, x1 += s.log_x ? 0.1 : 1;
-    if (!(y1 > y0)) y0 -= s.log_y ? 0.1 : 1, y1 += s.log_y ? 0.1 : 1;
-    const double px = 0.04 * (x1 - x0), py = 0.06 * (y1 - y0);
-    const double wx0 = x0 - px, wx1 = x1 + px, wy0 = y0 - py, wy1 = y1 + py;
-    const auto xt = axis_ticks(wx0, wx1, s.log_x), yt = axis_ticks(wy0, wy1, s.log_y);
-    std::size_t ylen = 1;
-    for (const auto& t : yt) ylen = std::max(ylen, t.text.size());
-    // The left margin holds the widest y label (about 0.62 of the height a character) and the
-    // axis title beside it.
-    const double ylab_disp = 0.9 + 0.62 * static_cast<double>(ylen);
-    const double left_mm = (ylab_disp + 2.4) * char_mm, right_mm = 4;
     plcol0(1);
     plschr(char_mm * scale, 1.0);
     plwidth(line_px);
     pladv(0);
-    const double bottom_mm = legend_mm + under_mm;
-    plvpor(left_mm / page_w_mm, 1 - right_mm / page_w_mm, bottom_mm / page_h_mm,
-           1 - top_mm / page_h_mm);
+    plvpor(plot.x0, plot.x1, plot.y0, plot.y1);
     plwind(wx0, wx1, wy0, wy1);
     // The frame and ticks from PLplot (a log axis: its decades and the 2-9 between); the
     // numbers are ours, so that a short log axis has them too and no axis gets a multiplier.
@@ -238,64 +416,44 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
     for (const auto& t : yt) plmtex("lv", 0.6, (t.w - wy0) / (wy1 - wy0), 1.0, t.text.c_str());
     plmtex("b", 3.1, 0.5, 0.5, s.xlabel.c_str());
     plmtex("l", ylab_disp + 1.2, 0.5, 0.5, s.ylabel.c_str());
-    if (!s.title.empty()) plmtex("t", 1.0, 0.5, 0.5, s.title.c_str());
-    std::vector<PLINT> lopt, lcol, lsty, scol, snum;
-    std::vector<PLFLT> lwid, sscale;
-    std::vector<const char*> text, syms;
-    for (const auto& ser : s.series) {
-        std::vector<PLFLT> x, y, lo, hi, ex;
-        for (std::size_t i = 0; i < ser.x.size(); ++i) {
-            double a = ser.x[i], b = ser.y[i];
-            if (!std::isfinite(a) || !std::isfinite(b) || (s.log_x && a <= 0) ||
-                (s.log_y && b <= 0))
+    if (!s.title.empty()) plmtex("t", 1.3, 0.5, 0.5, s.title.c_str());
+    // World units a millimetre on the page, for the markers.
+    const double mm_x = (wx1 - wx0) / ((plot.x1 - plot.x0) * page_w_mm),
+                 mm_y = (wy1 - wy0) / ((plot.y1 - plot.y0) * page_h_mm);
+    // The curves, the inset and the legend first, then the points and their error bars over
+    // them: no curve hides a measurement (but a fit through them, drawn last).
+    auto curves = [&](bool over_points) {
+        for (std::size_t k = 0; k < s.series.size(); ++k) {
+            const auto& ser = s.series[k];
+            const auto& w = pts[k];
+            if (ser.style == PlotSeries::Style::points || ser.over_points != over_points ||
+                w.x.size() < 2)
                 continue;
-            x.push_back(tx(a));
-            y.push_back(ty(b));
-            if (!ser.y_lo.empty()) {
-                ex.push_back(tx(a));
-                lo.push_back(ty(std::max(ser.y_lo[i], s.log_y ? 1e-300 : -1e300)));
-                hi.push_back(ty(ser.y_hi[i]));
-            }
-        }
-        int color = 1 + (ser.color % (palette_size - 1));
-        plcol0(color);
-        if (ser.style == PlotSeries::Style::points) {
-            plwidth(line_px);
-            pllsty(1);
-            if (!x.empty()) plstring(static_cast<PLINT>(x.size()), x.data(), y.data(), "#(728)");
-            if (!ex.empty()) plerry(static_cast<PLINT>(ex.size()), ex.data(), lo.data(), hi.data());
-        } else {
-            pllsty(ser.style == PlotSeries::Style::dashed ? 2 : 1);
+            plcol0(colour_index(ser));
+            line_style(ser.style);
             plwidth(series_px);
-            if (x.size() >= 2) plline(static_cast<PLINT>(x.size()), x.data(), y.data());
-            pllsty(1);
+            plline(static_cast<PLINT>(w.x.size()), w.x.data(), w.y.data());
+            line_style(PlotSeries::Style::line);
+            plwidth(line_px);
         }
-        if (!ser.label.empty()) {
-            lopt.push_back(ser.style == PlotSeries::Style::points ? PL_LEGEND_SYMBOL
-                                                                  : PL_LEGEND_LINE);
-            lcol.push_back(color);
-            lsty.push_back(ser.style == PlotSeries::Style::dashed ? 2 : 1);
-            lwid.push_back(series_px);
-            scol.push_back(color);
-            sscale.push_back(1.0);
-            snum.push_back(3);
-            text.push_back(ser.label.c_str());
-            syms.push_back("#(728)");
-        }
+    };
+    curves(false);
+    if (inset) draw_inset(s, *inset);
+    if (rows > 0) draw_legend(s, legend_mm, page_h_mm);
+    plvpor(plot.x0, plot.x1, plot.y0, plot.y1);
+    plwind(wx0, wx1, wy0, wy1);
+    plwidth(line_px);
+    for (std::size_t k = 0; k < s.series.size(); ++k) {
+        const auto& ser = s.series[k];
+        auto& w = pts[k];
+        if (ser.style != PlotSeries::Style::points) continue;
+        plcol0(colour_index(ser));
+        if (!w.lo.empty())
+            plerry(static_cast<PLINT>(w.x.size()), w.x.data(), w.lo.data(), w.hi.data());
+        for (std::size_t i = 0; i < w.x.size(); ++i)
+            draw_marker(ser.marker, w.x[i], w.y[i], mm_x, mm_y);
     }
-    if (!s.inset.empty()) draw_inset(s, left_mm, 1 - right_mm / page_w_mm, bottom_mm, page_h_mm);
-    if (!text.empty()) {
-        PLFLT w = 0, h = 0;
-        std::vector<PLINT> tcol(text.size(), 1);
-        plwidth(line_px);
-        // At the foot of the page, under the x axis's title, 3 mm from the left edge.
-        pllegend(&w, &h, 0,
-                 PL_POSITION_SUBPAGE | PL_POSITION_BOTTOM | PL_POSITION_LEFT | PL_POSITION_INSIDE,
-                 3 / page_w_mm, 0.5 / page_h_mm, 8 / page_w_mm, 0, 1, 1, 0, 0,
-                 static_cast<PLINT>(text.size()), lopt.data(), 0.5, 1.0, 1.55, 0.0, tcol.data(),
-                 text.data(), nullptr, nullptr, nullptr, nullptr, lcol.data(), lsty.data(),
-                 lwid.data(), scol.data(), sscale.data(), snum.data(), syms.data());
-    }
+    curves(true);
     plend1();
 }
 
@@ -439,6 +597,65 @@ void draw_slice(const pipeline::DemSlice& sl, const sim::dem::SiloConfig& c, dou
     plend1();
 }
 
+// The PNG's resolution, 300 dpi, in a pHYs chunk after its IHDR (the PNG specification, 11.3.5.3):
+// cairo writes none, and without it LaTeX, Word and Inkscape take 72 or 96 dpi and place an
+// 85 mm figure 27 to 35 cm wide.
+void set_png_dpi(const std::string& file) {
+    std::string png;
+    {
+        std::ifstream f(file, std::ios::binary);
+        std::ostringstream b;
+        b << f.rdbuf();
+        png = b.str();
+    }
+    constexpr std::size_t ihdr_end =
+        8 + 4 + 4 + 13 + 4;  // signature, IHDR's length, type, data, CRC
+    if (png.size() < ihdr_end || png.compare(12, 4, "IHDR") != 0)
+        throw std::runtime_error(fmt::format("PLplot wrote {} without a PNG header", file));
+    if (png.find("pHYs") != std::string::npos) return;
+    const auto ppm = static_cast<std::uint32_t>(std::lround(300 / 0.0254));  // 11811 per metre
+    std::string chunk = "pHYs";
+    for (int k = 0; k < 2; ++k)
+        for (int sh = 24; sh >= 0; sh -= 8) chunk += static_cast<char>((ppm >> sh) & 0xffU);
+    chunk += '\x01';  // the unit: the metre
+    const auto crc = static_cast<std::uint32_t>(crc32(crc32(0, nullptr, 0),
+                                                      reinterpret_cast<const Bytef*>(chunk.data()),
+                                                      static_cast<uInt>(chunk.size())));
+    std::string out = png.substr(0, ihdr_end) + std::string("\0\0\0\x09", 4) + chunk;
+    for (int sh = 24; sh >= 0; sh -= 8) out += static_cast<char>((crc >> sh) & 0xffU);
+    out += png.substr(ihdr_end);
+    std::ofstream f(file, std::ios::binary | std::ios::trunc);
+    f << out;
+    if (!f) throw std::runtime_error(fmt::format("cannot write {}", file));
+}
+
+// The SVG's size in millimetres: PLplot's driver gives its pixels as points (1004pt, 354 mm).
+// The viewBox keeps the drawing's coordinates, so only the two attributes change.
+void set_svg_size(const std::string& file) {
+    std::string svg;
+    {
+        std::ifstream f(file, std::ios::binary);
+        std::ostringstream b;
+        b << f.rdbuf();
+        svg = b.str();
+    }
+    const auto root = svg.find("<svg");
+    const auto root_end = svg.find('>', root);
+    if (root == std::string::npos || root_end == std::string::npos)
+        throw std::runtime_error(fmt::format("PLplot wrote {} without an <svg> element", file));
+    for (const char* attr : {"width=\"", "height=\""}) {
+        const auto at = svg.find(attr, root);
+        if (at == std::string::npos || at > root_end)
+            throw std::runtime_error(fmt::format("{}: the <svg> element has no {}", file, attr));
+        const auto v0 = at + std::strlen(attr), v1 = svg.find('"', v0);
+        const double px = std::strtod(svg.substr(v0, v1 - v0).c_str(), nullptr);
+        svg.replace(v0, v1 - v0, fmt::format("{:.2f}mm", px / px_per_mm));
+    }
+    std::ofstream f(file, std::ios::binary | std::ios::trunc);
+    f << svg;
+    if (!f) throw std::runtime_error(fmt::format("cannot write {}", file));
+}
+
 }  // namespace
 
 std::vector<std::string> write_slices(const pipeline::DemRun& run, const std::string& dir) {
@@ -456,6 +673,7 @@ std::vector<std::string> write_slices(const pipeline::DemRun& run, const std::st
         draw_slice(sl, run.config, vmax, z_top, file);
         if (!fs::exists(file, ec) || fs::file_size(file, ec) == 0)
             throw std::runtime_error(fmt::format("PLplot did not write {}", file));
+        set_png_dpi(file);
         out.push_back(file);
     }
     return out;
@@ -503,6 +721,10 @@ void write_plot(const PlotSpec& spec, const std::string& base) {
         std::error_code ec;
         if (!fs::exists(file, ec) || fs::file_size(file, ec) == 0)
             throw std::runtime_error(fmt::format("PLplot did not write {}", file));
+        if (ext == std::string_view(".png"))
+            set_png_dpi(file);
+        else
+            set_svg_size(file);
     }
 }
 
@@ -547,33 +769,42 @@ class ReportWriter {
     }
     // One point series per grain batch: x(group), and (value, standard error) for the error
     // bars.
-    template <class X, class Y>
-    void per_grain(PlotSpec& p, X x_of, Y y_of) const {
+    // `keep` chooses the groups, `suffix` and `marker` tell this series from a grain's others.
+    template <class X, class Y, class K>
+    void per_grain(PlotSpec& p, X x_of, Y y_of, K keep, const std::string& suffix = "",
+                   PlotSeries::Marker marker = PlotSeries::Marker::disc) const {
         for (std::size_t k = 0; k < grains_.size(); ++k) {
             PlotSeries s;
-            s.label = grains_[k];
-            s.color = static_cast<int>(k) + 1;
+            s.label = grains_[k] + suffix;
+            s.color = colour_.at(grains_[k]);
+            s.marker = marker;
             s.style = PlotSeries::Style::points;
             for (const auto& g : r_.groups) {
-                if (g.grain != grains_[k]) continue;
+                if (g.grain != grains_[k] || !keep(g)) continue;
                 auto [y, se] = y_of(g);
                 s.x.push_back(x_of(g));
                 s.y.push_back(y);
                 s.y_lo.push_back(y - se);
                 s.y_hi.push_back(y + se);
             }
-            p.series.push_back(s);
+            if (!s.x.empty()) p.series.push_back(s);
         }
     }
-    // The DEM groups of each grain batch, as (value, standard error) against D/d.
+    template <class X, class Y>
+    void per_grain(PlotSpec& p, X x_of, Y y_of) const {
+        per_grain(p, x_of, y_of, [](const analysis::Group&) { return true; });
+    }
+    // The DEM groups of each grain batch, as (value, standard error) against D/d: open markers,
+    // the grain's colour.
     template <class Y>
-    void dem_series(PlotSpec& p, Y y_of, const std::string& suffix, int color0,
-                    PlotSeries::Style style) const {
+    void dem_series(PlotSpec& p, Y y_of, const std::string& suffix,
+                    PlotSeries::Marker marker = PlotSeries::Marker::circle) const {
         for (std::size_t k = 0; k < grains_.size(); ++k) {
             PlotSeries s;
             s.label = grains_[k] + suffix;
-            s.color = static_cast<int>(k) + color0;
-            s.style = style;
+            s.color = colour_.at(grains_[k]);
+            s.style = PlotSeries::Style::points;
+            s.marker = marker;
             for (const auto& g : dem_) {
                 if (g.grain != grains_[k]) continue;
                 auto [y, se] = y_of(g);
@@ -618,7 +849,8 @@ class ReportWriter {
     const analysis::CampaignResult& r_;
     std::string dir_;
     ReportFiles out_;
-    std::vector<std::string> grains_;
+    std::vector<std::string> grains_;    // the campaign's grain batches, finest first
+    std::map<std::string, int> colour_;  // a batch's colour: its place in the catalog
     std::vector<DemGroup> dem_;
     double xmin_ = 1e9, xmax_ = 0;
 };
@@ -635,6 +867,7 @@ void ReportWriter::trial_figures() {
         win.style = PlotSeries::Style::points;
         fit.label = fmt::format("Q = {} kg/s", value_with_error(a.flux.Q_kg_s, a.flux.Q_se_kg_s));
         fit.color = 2;
+        fit.over_points = true;
         // The window's flowing segments, each with the analysis's line: a stop in the window is
         // a gap, without window points or line.
         const auto& segs = a.flux.segments;
@@ -649,6 +882,17 @@ void ReportWriter::trial_figures() {
                 win.x.push_back(s.t_s[i]);
                 win.y.push_back(kg);
             }
+        }
+        // The window's readings as 60 markers at most, evenly spread: a marker a reading would
+        // be a solid band 1.3 mm wide (the grey line has them all).
+        if (const std::size_t step = win.x.size() / 60 + 1; step > 1) {
+            PlotSeries thin = win;
+            thin.x.clear(), thin.y.clear();
+            for (std::size_t i = 0; i < win.x.size(); i += step) {
+                thin.x.push_back(win.x[i]);
+                thin.y.push_back(win.y[i]);
+            }
+            win = std::move(thin);
         }
         std::vector<PlotSeries> series{all, win};
         for (const auto& g : segs) {
@@ -670,8 +914,19 @@ void ReportWriter::trial_figures() {
 }
 
 void ReportWriter::campaign_figures() {
-    for (const auto& g : r_.groups)
-        if (std::find(grains_.begin(), grains_.end(), g.grain) == grains_.end())
+    // The catalog's order (by d, then name) gives each batch its colour, the same in every
+    // figure and in every report of this database however its campaign is chosen.
+    const auto catalog = db::list_grains(db_);
+    for (std::size_t k = 0; k < catalog.size(); ++k) {
+        colour_[catalog[k].name] = grain_colour(k);
+        for (const auto& g : r_.groups)
+            if (g.grain == catalog[k].name) {
+                grains_.push_back(g.grain);
+                break;
+            }
+    }
+    for (const auto& g : r_.groups)  // (a campaign's grains are in the catalog)
+        if (colour_.emplace(g.grain, grain_colour(colour_.size())).second)
             grains_.push_back(g.grain);
     for (const auto& g : r_.groups)
         xmin_ = std::min(xmin_, g.ratio()), xmax_ = std::max(xmax_, g.ratio());
@@ -682,8 +937,8 @@ void ReportWriter::campaign_figures() {
     if (!dem_.empty()) {
         fig3a_uz_vs_ratio();
         figS3_uc_uz_vs_ratio();
+        figS4_phi_vs_ratio();
     }
-    figS4_phi_vs_ratio();
     fig_F_vs_ratio(false);
     fig_F_vs_ratio(true);
     parameter_table();
@@ -692,6 +947,7 @@ void ReportWriter::campaign_figures() {
 // Fig. 2: Q vs D for every grain, with Q_ff, and an inset of one trial's M(t).
 void ReportWriter::fig2_flux_vs_D() {
     auto p = plot_spec("Mass flux", "D (mm)", "Q (kg/s)", true, true);
+    // Written with PLplot's escapes: #d lowers a subscript, #u raises it back.
     double Dmin = 1e9, Dmax = 0, rho = 0;
     per_grain(
         p, [](const analysis::Group& g) { return g.D_m * 1000; },
@@ -705,7 +961,7 @@ void ReportWriter::fig2_flux_vs_D() {
     }
     rho /= static_cast<double>(r_.groups.size());
     PlotSeries ff;
-    ff.label = fmt::format("Q_ff, phi_ff = {:.3f}", r_.phi_ff.value);
+    ff.label = fmt::format("Q#dff#u, \u03c6#dff#u = {:.3f}", r_.phi_ff.value);
     ff.color = 0;
     for (double D : analysis::log_spaced(Dmin, Dmax, 50)) {
         ff.x.push_back(D * 1000);
@@ -743,14 +999,15 @@ void ReportWriter::fig2_flux_vs_D() {
 
 // Fig. 3c: <phi>_A vs D/d, with phi_ff.
 void ReportWriter::fig3c_phi_vs_ratio() {
-    auto p = plot_spec("<phi>_A = Q / (A rho_g sqrt(gD))", "D/d", "<phi>_A", true, false);
+    auto p = plot_spec("\u27e8\u03c6\u27e9#dA#u = Q / (A \u03c1#dg#u \u221a(gD))", "D/d",
+                       "\u27e8\u03c6\u27e9#dA#u", true, false);
     per_grain(
         p, [](const analysis::Group& g) { return g.ratio(); },
         [](const analysis::Group& g) {
             return std::pair{g.phi_A, g.phi_A_se};
         });
     PlotSeries ff;
-    ff.label = fmt::format("phi_ff = {:.3f}", r_.phi_ff.value);
+    ff.label = fmt::format("\u03c6#dff#u = {:.3f}", r_.phi_ff.value);
     ff.color = 0;
     ff.style = PlotSeries::Style::dashed;
     ff.x = {xmin_, xmax_};
@@ -761,100 +1018,90 @@ void ReportWriter::fig3c_phi_vs_ratio() {
 
 // Fig. 3a: <u_z>_A / sqrt(gD) from the DEM, with 1 - (D/d)^beta (S.V, beta = -0.63).
 void ReportWriter::fig3a_uz_vs_ratio() {
-    auto p =
-        plot_spec("DEM: mean velocity at the aperture", "D/d", "<u_z>_A / sqrt(gD)", true, false);
+    auto p = plot_spec("DEM: mean velocity at the aperture", "D/d",
+                       "\u27e8u#dz#u\u27e9#dA#u / \u221a(gD)", true, false);
     dem_series(
         p,
         [](const DemGroup& g) {
             return std::pair{g.uz, g.uz_se};
         },
-        "", 1, PlotSeries::Style::points);
-    p.series.push_back(line_of("1 - (D/d)^-0.63 (S.V)", 0, PlotSeries::Style::dashed,
+        "");
+    p.series.push_back(line_of("1 \u2212 (D/d)#u\u22120.63#d (S.V)", 0, PlotSeries::Style::dashed,
                                [](double x) { return 1 - std::pow(x, -0.63); }));
     figure(p, "fig3a_uz_vs_ratio");
 }
 
 // Fig. S3: u_c and <u_z>_A over sqrt(gD), with the free-fall centre value 5/4.
 void ReportWriter::figS3_uc_uz_vs_ratio() {
-    auto p = plot_spec("DEM: centre and mean velocities", "D/d", "u / sqrt(gD)", true, false);
+    auto p = plot_spec("DEM: centre and mean velocities", "D/d", "u / \u221a(gD)", true, false);
     dem_series(
         p,
         [](const DemGroup& g) {
             return std::pair{g.uc, g.uc_se};
         },
-        ", u_c", 1, PlotSeries::Style::points);
+        ", u#dc#u", PlotSeries::Marker::circle);
     dem_series(
         p,
         [](const DemGroup& g) {
             return std::pair{g.uz, g.uz_se};
         },
-        ", <u_z>_A", 1 + static_cast<int>(grains_.size()), PlotSeries::Style::points);
-    p.series.push_back(line_of("u_c = (5/4) sqrt(gD) (free fall)", 0, PlotSeries::Style::dashed,
-                               [](double) { return 1.25; }));
+        ", \u27e8u#dz#u\u27e9#dA#u", PlotSeries::Marker::triangle);
+    p.series.push_back(line_of("u#dc#u = (5/4) \u221a(gD) (free fall)", 0,
+                               PlotSeries::Style::dashed, [](double) { return 1.25; }));
     figure(p, "figS3_uc_uz_vs_ratio");
 }
 
-// Fig. S4: <phi>_A from the DEM's fields beside the experiments' by mass conservation.
+// Fig. S4: <phi>_A from the DEM's fields (open markers) beside the experiments' by mass
+// conservation (filled), a grain in its colour. Only for a campaign with DEM groups.
 void ReportWriter::figS4_phi_vs_ratio() {
-    auto p = plot_spec("<phi>_A: DEM and experiments", "D/d", "<phi>_A", true, false);
+    auto p = plot_spec("\u27e8\u03c6\u27e9#dA#u: DEM and experiments", "D/d",
+                       "\u27e8\u03c6\u27e9#dA#u", true, false);
     dem_series(
         p,
         [](const DemGroup& g) {
             return std::pair{g.phi, g.phi_se};
         },
-        " (DEM fields)", 1, PlotSeries::Style::points);
-    PlotSeries exp;
-    exp.label = "experiments (mass conservation)";
-    exp.color = 1 + static_cast<int>(grains_.size());
-    exp.style = PlotSeries::Style::points;
-    for (const auto& g : r_.groups) {
-        if (is_dem_group(dem_, g)) continue;
-        exp.x.push_back(g.ratio());
-        exp.y.push_back(g.phi_A);
-        exp.y_lo.push_back(g.phi_A - g.phi_A_se);
-        exp.y_hi.push_back(g.phi_A + g.phi_A_se);
-    }
-    if (!exp.x.empty()) p.series.push_back(exp);
-    p.series.push_back(line_of(fmt::format("phi_ff = {:.3f}", r_.phi_ff.value), 0,
+        " (DEM fields)");
+    per_grain(
+        p, [](const analysis::Group& g) { return g.ratio(); },
+        [](const analysis::Group& g) {
+            return std::pair{g.phi_A, g.phi_A_se};
+        },
+        [&](const analysis::Group& g) { return !is_dem_group(dem_, g); }, " (mass conservation)");
+    p.series.push_back(line_of(fmt::format("\u03c6#dff#u = {:.3f}", r_.phi_ff.value), 0,
                                PlotSeries::Style::dashed, [&](double) { return r_.phi_ff.value; }));
-    if (p.series.size() > 1) figure(p, "figS4_phi_vs_ratio");
+    figure(p, "figS4_phi_vs_ratio");
 }
 
 // Figs. 4 and S7: F vs D/d with the laws (fitted solid, published dashed). Fig. 4: the
 // exponential and Beverloo; Fig. S7: every law, experiments and simulations apart.
 void ReportWriter::fig_F_vs_ratio(bool all_laws) {
-    auto p = plot_spec("F = Q / Q_ff", "D/d", "F", true, false);
-    for (bool simulated : {false, true}) {
-        PlotSeries pts;
-        pts.label = simulated ? "simulations" : "experiments";
-        pts.color = simulated ? 2 : 1;
-        pts.style = PlotSeries::Style::points;
-        for (const auto& g : r_.groups) {
-            if (is_dem_group(dem_, g) != simulated) continue;
-            pts.x.push_back(g.ratio());
-            pts.y.push_back(g.F);
-            pts.y_lo.push_back(g.F - g.F_se);
-            pts.y_hi.push_back(g.F + g.F_se);
-        }
-        if (!pts.x.empty()) p.series.push_back(pts);
-    }
-    int color = 3;
+    auto p = plot_spec("F = Q / Q#dff#u", "D/d", "F", true, false);
+    // Each grain in its colour: experiments filled, simulations open.
+    for (bool simulated : {false, true})
+        per_grain(
+            p, [](const analysis::Group& g) { return g.ratio(); },
+            [](const analysis::Group& g) {
+                return std::pair{g.F, g.F_se};
+            },
+            [&](const analysis::Group& g) { return is_dem_group(dem_, g) == simulated; },
+            simulated ? " (DEM)" : "",
+            simulated ? PlotSeries::Marker::circle : PlotSeries::Marker::disc);
     for (const auto& f : r_.fits) {
         if (!f.ok) continue;
         if (!all_laws && f.law != analysis::Law::exponential && f.law != analysis::Law::beverloo)
             continue;
         p.series.push_back(law_line(f.law, f.params,
                                     fmt::format("{}, fitted (RMSE {:.3f})", f.name, f.rmse),
-                                    color++, PlotSeries::Style::line));
+                                    law_colour(f.law), PlotSeries::Style::line));
     }
-    int pub_color = 7;
     for (const auto& pub : r_.published) {
         if (!all_laws && pub.law != analysis::Law::exponential &&
             pub.law != analysis::Law::beverloo)
             continue;
-        p.series.push_back(law_line(
-            pub.law, pub.params, fmt::format("{}, published (RMSE {:.3f})", pub.name, pub.rmse),
-            pub.law == analysis::Law::exponential ? 0 : pub_color++, PlotSeries::Style::dashed));
+        p.series.push_back(law_line(pub.law, pub.params,
+                                    fmt::format("{}, published (RMSE {:.3f})", pub.name, pub.rmse),
+                                    law_colour(pub.law), PlotSeries::Style::dashed));
     }
     figure(p, all_laws ? "figS7_F_vs_ratio" : "fig4_F_vs_ratio");
 }
@@ -889,11 +1136,12 @@ void ReportWriter::parameter_table() {
                       r_.phi_ff.method);
     if (r_.phi_ff.large_D)
         md += fmt::format(
-            "; from D/d > threshold: {:.4f} (RMSE {:.4f}, {} groups), biased low by about "
+            "; from D/d > threshold: {:.4f} (RMSE {:.4f}, {} group{}), biased low by about "
             "{:.4f} "
             "under F = 1 - exp(-D/{:.3g}d)",
             r_.phi_ff.large_D->value, r_.phi_ff.large_D->rmse, r_.phi_ff.large_D->groups,
-            r_.phi_ff.large_D->bias, r_.phi_ff.large_D->bias_n);
+            r_.phi_ff.large_D->groups == 1 ? "" : "s", r_.phi_ff.large_D->bias,
+            r_.phi_ff.large_D->bias_n);
     if (r_.phi_ff.joint && r_.phi_ff.joint->ok)
         md += fmt::format("; joint fit: phi_ff = {:.4f} ± {:.4f}, n = {:.3g} ± {:.2g}",
                           r_.phi_ff.joint->phi_ff, r_.phi_ff.joint->phi_ff_se, r_.phi_ff.joint->n,

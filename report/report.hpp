@@ -16,22 +16,29 @@ namespace siloflux::report {
 
 struct PlotSeries {
     enum class Style { line, dashed, points };
+    // The points' marker: filled for measurements, open for the DEM's, a second shape for a
+    // second quantity of the same grains (Fig. S3's u_c beside <u_z>_A).
+    enum class Marker { disc, square, circle, triangle };
     std::vector<double> x, y, y_lo, y_hi;  // y_lo/y_hi: optional error bars
-    std::string label;
-    int color = 1;  // index into the report's palette
+    std::string label;  // may carry PLplot's escapes: #d subscript, #u superscript
+    int color = 1;      // index into the report's palette
     Style style = Style::line;
+    Marker marker = Marker::disc;
+    bool over_points = false;  // a line drawn after the points (a fit through them), not before
 };
 
 struct PlotSpec {
     std::string title, xlabel, ylabel;
     bool log_x = false, log_y = false;
     std::vector<PlotSeries> series;
-    // An inset in the plot's lower right (linear axes; its series are not in the legend).
+    // An inset in a corner of the plot that holds no data (linear axes; its series are not in
+    // the legend).
     std::vector<PlotSeries> inset;
     std::string inset_xlabel, inset_ylabel;
 };
 
-// Writes PATH.png and PATH.svg. Throws std::runtime_error naming the file.
+// Writes PATH.png and PATH.svg, 85 mm wide at 300 dpi with 8 pt text: the SVG's size in mm,
+// the PNG's resolution in its pHYs chunk. Throws std::runtime_error naming the file.
 void write_plot(const PlotSpec& spec, const std::string& path_without_extension);
 
 // PNG pictures of a DEM run's slices through the axis (pipeline::DemSlice): each grain's section

@@ -16,7 +16,8 @@ packages=(
   libssl-dev              # SHA-256 of imported files (OpenSSL's libcrypto)
   libeigen3-dev libfmt-dev libspdlog-dev libcli11-dev nlohmann-json3-dev
   catch2                  # Catch2 v2.13
-  libplplot-dev plplot-driver-cairo
+  libplplot-dev plplot-driver-cairo fonts-dejavu-core  # the figures, their Unicode text
+  zlib1g-dev              # the CRC of the figures' PNG resolution chunk
   liggghts                # DEM runs beyond the mini-DEM, and the CI round trip (docs/simulation.md)
   clang-14 libclang-rt-14-dev   # the libFuzzer targets (scripts/fuzz.sh)
   libomp-14-dev           # OpenMP for clang 14 (the DEM's threads; required, as with GCC)

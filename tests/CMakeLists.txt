@@ -62,7 +62,7 @@ set_tests_properties("test_dem: same seed, under OMP_THREAD_LIMIT=1" PROPERTIES
 siloflux_test(test_cli SOURCES test_cli.cpp process.cpp DEPS siloflux::db siloflux::analysis
   siloflux::daq nlohmann_json::nlohmann_json)
 add_dependencies(test_cli siloflux)
-siloflux_test(test_report SOURCES test_report.cpp process.cpp DEPS siloflux::pipeline siloflux::db siloflux::analysis
+siloflux_test(test_report SOURCES test_report.cpp process.cpp DEPS siloflux::pipeline siloflux::db siloflux::analysis ZLIB::ZLIB
   nlohmann_json::nlohmann_json)
 add_dependencies(test_report siloflux)
 siloflux_test(test_replay_import SERIAL SOURCES test_replay_import.cpp process.cpp DEPS siloflux::db siloflux::daq
@@ -92,6 +92,11 @@ add_executable(running_flux_probe running_flux_probe.cpp)
 target_link_libraries(running_flux_probe PRIVATE siloflux::analysis fmt::fmt)
 siloflux_set_warnings(running_flux_probe)
 add_dependencies(siloflux_tests running_flux_probe)
+# The report's numbers, printed for tests/web/numbers.test.mjs (below).
+add_executable(numbers_probe numbers_probe.cpp)
+target_link_libraries(numbers_probe PRIVATE siloflux::report fmt::fmt)
+siloflux_set_warnings(numbers_probe)
+add_dependencies(siloflux_tests numbers_probe)
 
 # The dashboard in a real browser (Debian's chromium, playwright-core from web/node_modules).
 # Required wherever the dashboard is built, so that a missing browser fails the build instead
@@ -108,6 +113,9 @@ if(SILOFLUX_WEB)
   # The dashboard's running flux is the terminal's: the same readings through both.
   add_test(NAME dashboard_running_flux_is_the_terminals
     COMMAND ${SILOFLUX_NODE} ${PROJECT_SOURCE_DIR}/tests/web/running.test.mjs $<TARGET_FILE:running_flux_probe>)
+  # The dashboard writes a value with its error as the report does.
+  add_test(NAME dashboard_numbers_are_the_reports
+    COMMAND ${SILOFLUX_NODE} ${PROJECT_SOURCE_DIR}/tests/web/numbers.test.mjs $<TARGET_FILE:numbers_probe>)
   set_tests_properties(dashboard_in_chromium PROPERTIES RUN_SERIAL TRUE TIMEOUT 300
     ENVIRONMENT "CHROMIUM=${SILOFLUX_CHROMIUM}")
 endif()

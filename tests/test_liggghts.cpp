@@ -667,10 +667,10 @@ TEST_CASE(
         CHECK(records == 4);  // two cases, each by both engines
     }
     // The figures of a LIGGGHTS-only campaign: the DEM's (Figs. 3a, S3, S4) from its records.
-    // Fig. S3 draws u_c and <u_z>_A for each group, Fig. 3a <u_z>_A alone, with the same point
-    // symbol (PLplot's, the text U+2217 in the SVG) in the data and the legend: S3 carries twice
-    // 3a's symbols when every group's u_c is drawn. (LIGGGHTS' records lacked u_c: S3 had the
-    // u_c legend entry and none of its points.)
+    // Fig. S3 draws u_c and <u_z>_A for each group, Fig. 3a <u_z>_A alone, each point a marker
+    // (a small closed outline in the SVG) in the data and the legend: S3 carries twice 3a's
+    // markers when every group's u_c is drawn. (LIGGGHTS' records lacked u_c: S3 had the u_c
+    // legend entry and none of its points.)
     const auto rep = dir + "/report";
     auto rp = run({bin(), "report", "--db", db, "--source", "liggghts", "--phi-ff", "0.56",
                    "--accept-curved", "-o", rep});
@@ -681,9 +681,19 @@ TEST_CASE(
     auto symbols = [&](const char* fig) {
         const auto text = read_text(rep + "/" + fig + ".svg");
         std::size_t n = 0;
-        for (auto at = text.find("&#x2217;"); at != std::string::npos;
-             at = text.find("&#x2217;", at + 1))
-            ++n;
+        for (auto at = text.find("points=\""); at != std::string::npos;
+             at = text.find("points=\"", at + 1)) {
+            std::istringstream pts(text.substr(at + 8, text.find('"', at + 8) - at - 8));
+            std::vector<std::pair<double, double>> p;
+            double x = 0, y = 0;
+            char comma = 0;
+            while (pts >> x >> comma >> y) p.emplace_back(x, y);
+            if (p.size() < 4 || p.front() != p.back()) continue;
+            double w = 0;
+            for (auto [px, py] : p)
+                w = std::max({w, std::abs(px - p[0].first), std::abs(py - p[0].second)});
+            n += w < 2 * 1004 / 85.0;  // no wider than 2 mm at 85 mm = 1004 px
+        }
         return n;
     };
     const auto in_3a = symbols("fig3a_uz_vs_ratio"), in_S3 = symbols("figS3_uc_uz_vs_ratio");

@@ -5,9 +5,16 @@
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include <zlib.h>
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <set>
+#include <sstream>
 
 #include "db/analyses.hpp"
 #include "pipeline/dem_record.hpp"
@@ -244,7 +251,8 @@ TEST_CASE(
         run({bin(), "analyze", "--db", db_path, "--campaign", "--D", std::to_string(*t1.D_mm)});
     INFO(no_phi.out << no_phi.err);
     CHECK(no_phi.exit_code == 1);
-    CHECK_THAT(no_phi.out + no_phi.err, Catch::Contains("phi_ff"));
+    CHECK_THAT(no_phi.out + no_phi.err, Catch::Contains("phi_ff has to be given (for example "
+                                                        "--phi-ff 0.56"));
     CHECK(stored() == n0);
     fs::remove_all(dir);
 }
@@ -252,17 +260,69 @@ TEST_CASE(
 namespace {
 
 // A text element of PLplot's plain SVG, in page coordinates (y down): where its string starts
-// and ends along its baseline, the direction "up" from the baseline, its size and its string.
+// and ends along its baseline, the direction "up" from the baseline, its size, its string
+// (UTF-8, sub- and superscripts run in) and where in the file it is.
 struct SvgText {
     double x0 = 0, y0 = 0, x1 = 0, y1 = 0, up_x = 0, up_y = 0, size = 0;
     std::string text;
+    std::size_t at = 0;
 };
 
-// The page's size and every text element of an SVG written by PLplot's `svg` driver: the page
-// group flips y (matrix(1 0 0 -1 0 H)), each text has its own matrix(a b c d e f) in it, and its
-// characters are written as &#xNN; entities. A string's width is estimated at 0.62 of the size
-// a character (wider than the sans-serif digits and letters of these figures).
-std::pair<std::pair<double, double>, std::vector<SvgText>> read_svg(const std::string& path) {
+// A polyline, in page coordinates (y down): its stroke, width, fill and points.
+struct SvgLine {
+    std::string stroke, fill;
+    double width = 0;
+    std::vector<std::pair<double, double>> pts;
+    std::size_t at = 0;
+    double length() const {
+        double l = 0;
+        for (std::size_t i = 1; i < pts.size(); ++i)
+            l += std::hypot(pts[i].first - pts[i - 1].first, pts[i].second - pts[i - 1].second);
+        return l;
+    }
+    // A closed outline no wider than 2 mm: a marker (a disc, circle, square or triangle).
+    bool marker(double px_per_mm) const {
+        if (pts.size() < 4 || pts.front() != pts.back()) return false;
+        auto [x0, x1, y0, y1] = box();
+        return std::max(x1 - x0, y1 - y0) < 2 * px_per_mm;
+    }
+    std::array<double, 4> box() const {
+        double x0 = 1e300, x1 = -1e300, y0 = 1e300, y1 = -1e300;
+        for (auto [x, y] : pts)
+            x0 = std::min(x0, x), x1 = std::max(x1, x), y0 = std::min(y0, y), y1 = std::max(y1, y);
+        return {x0, x1, y0, y1};
+    }
+    std::pair<double, double> centre() const {
+        auto [x0, x1, y0, y1] = box();
+        return {(x0 + x1) / 2, (y0 + y1) / 2};
+    }
+};
+
+struct SvgPage {
+    std::string width, height;  // the <svg> element's attributes
+    double W = 0, H = 0;        // its viewBox
+    std::vector<SvgText> texts;
+    std::vector<SvgLine> lines;
+};
+
+void append_utf8(std::string& out, unsigned cp) {
+    if (cp < 0x80) {
+        out += static_cast<char>(cp);
+    } else if (cp < 0x800) {
+        out += static_cast<char>(0xc0 | (cp >> 6));
+        out += static_cast<char>(0x80 | (cp & 0x3f));
+    } else {
+        out += static_cast<char>(0xe0 | (cp >> 12));
+        out += static_cast<char>(0x80 | ((cp >> 6) & 0x3f));
+        out += static_cast<char>(0x80 | (cp & 0x3f));
+    }
+}
+
+// The page's size, every text element and every polyline of an SVG written by PLplot's `svg`
+// driver: the page group flips y (matrix(1 0 0 -1 0 H)), each text has its own matrix(a b c d e
+// f) in it, and its characters are written as &#xNN; entities. A string's width is estimated at
+// 0.62 of the size a character (wider than the sans-serif digits and letters of these figures).
+SvgPage read_svg(const std::string& path) {
     std::ifstream f(path);
     std::string s((std::istreambuf_iterator<char>(f)), {});
     auto attr = [](const std::string& tag, const std::string& name) -> std::string {
@@ -271,11 +331,12 @@ std::pair<std::pair<double, double>, std::vector<SvgText>> read_svg(const std::s
         p += name.size() + 2;
         return tag.substr(p, tag.find('"', p) - p);
     };
+    SvgPage page;
     auto svg = s.substr(s.find("<svg"), s.find('>', s.find("<svg")) - s.find("<svg"));
-    const auto vb = attr(svg, "viewBox");
-    double W = 0, H = 0;
-    std::sscanf(vb.c_str(), "%*f %*f %lf %lf", &W, &H);
-    std::vector<SvgText> out;
+    page.width = attr(svg, "width");
+    page.height = attr(svg, "height");
+    std::sscanf(attr(svg, "viewBox").c_str(), "%*f %*f %lf %lf", &page.W, &page.H);
+    const double H = page.H;
     for (std::size_t p = s.find("<text"); p != std::string::npos; p = s.find("<text", p + 1)) {
         auto close = s.find('>', p);
         auto tag = s.substr(p, close - p);
@@ -284,35 +345,53 @@ std::pair<std::pair<double, double>, std::vector<SvgText>> read_svg(const std::s
                     &d, &e, &fy);
         const double x = std::stod(attr(tag, "x")), y = std::stod(attr(tag, "y"));
         SvgText t;
+        t.at = p;
         t.size = std::stod(attr(tag, "font-size"));
         // The characters, without the tspans.
         auto end = s.find("</text>", close);
         std::string inner = s.substr(close + 1, end - close - 1);
         bool in_tag = false;
+        std::size_t chars = 0;
         for (std::size_t k = 0; k < inner.size(); ++k) {
             if (inner[k] == '<') in_tag = true;
             if (!in_tag && inner.compare(k, 3, "&#x") == 0) {
                 auto semi = inner.find(';', k);
-                t.text +=
-                    static_cast<char>(std::stoi(inner.substr(k + 3, semi - k - 3), nullptr, 16));
+                append_utf8(t.text, static_cast<unsigned>(std::stoul(
+                                        inner.substr(k + 3, semi - k - 3), nullptr, 16)));
+                ++chars;
                 k = semi;
             } else if (!in_tag) {
                 t.text += inner[k];
+                ++chars;
             }
             if (inner[k] == '>') in_tag = false;
         }
         // The anchor in page coordinates; the baseline's direction (a, b) flipped to y down.
         const double px = e + a * x + c * y, py = H - (fy + b * x + d * y);
         const double len = std::hypot(a, b), ux = a / len, uy = -b / len;
-        const double w = 0.62 * t.size * static_cast<double>(t.text.size());
+        const double w = 0.62 * t.size * static_cast<double>(chars);
         const auto anchor = attr(tag, "text-anchor");
         const double back = anchor == "middle" ? w / 2 : anchor == "end" ? w : 0;
         t.x0 = px - back * ux, t.y0 = py - back * uy;
         t.x1 = t.x0 + w * ux, t.y1 = t.y0 + w * uy;
         t.up_x = uy, t.up_y = -ux;  // the baseline turned a quarter turn back
-        out.push_back(t);
+        page.texts.push_back(t);
     }
-    return {{W, H}, out};
+    for (std::size_t p = s.find("<polyline"); p != std::string::npos;
+         p = s.find("<polyline", p + 1)) {
+        auto tag = s.substr(p, s.find("/>", p) - p);
+        SvgLine l;
+        l.at = p;
+        l.stroke = attr(tag, "stroke");
+        l.fill = attr(tag, "fill");
+        l.width = std::stod(attr(tag, "stroke-width"));
+        std::istringstream pts(attr(tag, "points"));
+        double x = 0, y = 0;
+        char comma = 0;
+        while (pts >> x >> comma >> y) l.pts.emplace_back(x, H - y);
+        page.lines.push_back(l);
+    }
+    return page;
 }
 
 bool is_number(const std::string& s) {
@@ -320,6 +399,22 @@ bool is_number(const std::string& s) {
     char* end = nullptr;
     std::strtod(s.c_str(), &end);
     return end && *end == '\0';
+}
+
+std::string read_all(const std::string& path) {
+    std::ifstream f(path, std::ios::binary);
+    return {std::istreambuf_iterator<char>(f), {}};
+}
+
+std::uint32_t be32(const std::string& s, std::size_t at) {
+    std::uint32_t v = 0;
+    for (std::size_t k = 0; k < 4; ++k) v = (v << 8) | static_cast<unsigned char>(s[at + k]);
+    return v;
+}
+
+double median(std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v.empty() ? NAN : v[v.size() / 2];
 }
 
 }  // namespace
@@ -359,6 +454,10 @@ TEST_CASE("report: every figure's axes carry numbers, its text fits the page at 
     // every grain, glass-1.15's groups as simulations, for the DEM's figures.
     REQUIRE(run({bin(), "report", "--db", db_path, "--out", dir + "/one", "--grain", "glass-2.10"})
                 .exit_code == 0);
+    // And a fifth of a decade of D (8 to 12 mm, the demo's apertures), with phi_ff given.
+    REQUIRE(run({bin(), "report", "--db", db_path, "--out", dir + "/short", "--grain", "glass-2.10",
+                 "--D-min", "8", "--D-max", "12", "--phi-ff", "0.55", "--no-trials"})
+                .exit_code == 0);
     auto rep = run({bin(), "report", "--db", db_path, "--out", dir + "/all", "--no-trials"});
     INFO(rep.err);
     REQUIRE(rep.exit_code == 0);
@@ -370,13 +469,15 @@ TEST_CASE("report: every figure's axes carry numbers, its text fits the page at 
         CHECK(fs::exists(dir + "/all/" + f + ".png"));
     }
     std::vector<std::string> figures;
-    for (const char* sub : {"/one", "/all"})
+    for (const char* sub : {"/one", "/all", "/short"})
         for (const auto& e : fs::directory_iterator(dir + sub))
             if (e.path().extension() == ".svg") figures.push_back(e.path().string());
     REQUIRE(figures.size() >= 14);
     for (const auto& svg : figures) {
         INFO(svg);
-        auto [page, texts] = read_svg(svg);
+        const auto sp = read_svg(svg);
+        const auto& texts = sp.texts;
+        const std::pair<double, double> page{sp.W, sp.H};
         // 85 mm wide: a point is page width / 241 (85 mm = 241 pt).
         const double pt = page.first / (85 / 25.4 * 72);
         int numbers_low = 0, numbers_left = 0;
@@ -402,8 +503,139 @@ TEST_CASE("report: every figure's axes carry numbers, its text fits the page at 
         }
         for (const auto& [y, n] : on_baseline) numbers_low = std::max(numbers_low, n);
         for (const auto& [x, n] : right_edge) numbers_left = std::max(numbers_left, n);
-        CHECK(numbers_low >= 2);
-        CHECK(numbers_left >= 2);
+        // At least three numbers an axis, so that a reader can tell its scale.
+        CHECK(numbers_low >= 3);
+        CHECK(numbers_left >= 3);
+    }
+    // Figures that drop into a paper, read from the files.
+    constexpr double px_per_mm = 1004 / 85.0;  // the report draws 85 mm as 1004 pixels
+    // No DEM group, no DEM figure: glass-2.10's report has neither Fig. 3a, S3 nor S4.
+    for (const char* f : {"fig3a_uz_vs_ratio", "figS3_uc_uz_vs_ratio", "figS4_phi_vs_ratio"})
+        CHECK_FALSE(fs::exists(dir + "/one/" + std::string(f) + ".svg"));
+    std::map<std::string, std::set<std::string>> grain_colours;  // grain -> its legend colours
+    for (const auto& svg : figures) {
+        INFO(svg);
+        const auto sp = read_svg(svg);
+        // 85 mm wide, as tall as its viewBox at that scale (0.01 mm: the attribute's digits).
+        CHECK(sp.width == "85.00mm");
+        REQUIRE(sp.height.size() > 2);
+        CHECK(sp.height.substr(sp.height.size() - 2) == "mm");
+        CHECK(std::stod(sp.height) == Approx(sp.H / px_per_mm).margin(0.01));
+        // The PNG beside it: 300 dpi (11811 pixels a metre) in a pHYs chunk right after IHDR,
+        // its CRC right.
+        const auto png = read_all(svg.substr(0, svg.size() - 4) + ".png");
+        REQUIRE(png.size() > 60);
+        CHECK(png.compare(37, 4, "pHYs") == 0);
+        CHECK(be32(png, 33) == 9);
+        CHECK(be32(png, 41) == 11811);
+        CHECK(be32(png, 45) == 11811);
+        CHECK(png[49] == 1);
+        CHECK(be32(png, 50) == crc32(0, reinterpret_cast<const Bytef*>(png.data() + 37), 13));
+        // Unicode and sub- and superscripts, not ASCII spelling.
+        for (const auto& t : sp.texts)
+            for (const char* ascii : {"phi", "sqrt", "<u_z>", "Q_ff", "u_c"}) {
+                INFO(t.text);
+                CHECK(t.text.find(ascii) == std::string::npos);
+            }
+        // Every marker after every curve in the file: drawn over them. A trial's figure draws
+        // its fit (red) over the window's markers, and the rest under them.
+        const bool trial = svg.find("/trial-") != std::string::npos;
+        std::size_t last_curve = 0, first_marker = std::string::npos, last_marker = 0,
+                    first_fit = std::string::npos;
+        std::vector<const SvgLine*> markers;
+        for (const auto& l : sp.lines) {
+            if (trial && l.width > 4 && l.stroke == "#D62728" &&
+                l.centre().first > 12 * px_per_mm)  // (not the legend's sample)
+                first_fit = std::min(first_fit, l.at);
+            else if (l.width > 4)
+                last_curve = std::max(last_curve, l.at);
+            if (l.marker(px_per_mm)) {
+                first_marker = std::min(first_marker, l.at);
+                last_marker = std::max(last_marker, l.at);
+                markers.push_back(&l);
+            }
+        }
+        CHECK(first_marker > last_curve);
+        if (trial) CHECK(first_fit > last_marker);
+        // No marker under the inset: its frame is ringed by its labels, the smaller text.
+        double big = 0;
+        for (const auto& t : sp.texts) big = std::max(big, t.size);
+        double ix0 = 1e300, ix1 = -1e300, iy0 = 1e300, iy1 = -1e300;
+        for (const auto& t : sp.texts)
+            if (t.size < 0.95 * big)
+                for (auto [x, y] : {std::pair{t.x0, t.y0}, std::pair{t.x1, t.y1}})
+                    ix0 = std::min(ix0, x), ix1 = std::max(ix1, x), iy0 = std::min(iy0, y),
+                    iy1 = std::max(iy1, y);
+        for (const auto* m : markers) {
+            auto [x, y] = m->centre();
+            CHECK_FALSE((x > ix0 && x < ix1 && y > iy0 && y < iy1));
+        }
+        // The legend: its rows' labels start 13 mm from the left edge; a row's marker is at
+        // 7 mm, its line from 3 to 11 mm, on the label's row.
+        std::map<std::string, std::string> row_colour;  // label -> colour
+        for (const auto& t : sp.texts) {
+            if (std::abs(t.x0 / px_per_mm - 13) > 0.3) continue;
+            const double row_y = t.y0 - 0.35 * t.size;  // the text's middle
+            for (const auto& l : sp.lines) {
+                auto [x, y] = l.centre();
+                if (x > 12 * px_per_mm || std::abs(y - row_y) > 0.5 * t.size) continue;
+                if (l.marker(px_per_mm) || l.width > 4) row_colour[t.text] = l.stroke;
+            }
+        }
+        for (const auto& [label, colour] : row_colour) {
+            const auto grain = label.substr(0, label.find_first_of(" ,"));
+            if (grain.rfind("glass-", 0) == 0) grain_colours[grain].insert(colour);
+        }
+        // Fig. S7: a colour a law (fitted and published alike), no two laws in one colour, and
+        // no law in a grain's colour.
+        if (svg.find("figS7") != std::string::npos) {
+            std::map<std::string, std::set<std::string>> law;
+            std::map<std::string, std::string> colour_law;
+            for (const auto& [label, colour] : row_colour)
+                if (label.find(", fitted") != std::string::npos ||
+                    label.find(", published") != std::string::npos)
+                    law[label.substr(0, label.find(','))].insert(colour);
+            if (svg.find("/all/") != std::string::npos) CHECK(law.size() == 5);  // all fitted
+            for (const auto& [name, colours] : law) {
+                INFO(name);
+                CHECK(colours.size() == 1);
+                CHECK(colour_law.emplace(*colours.begin(), name).second);
+            }
+            for (const auto& [label, colour] : row_colour)
+                if (label.rfind("glass-", 0) == 0) CHECK(colour_law.count(colour) == 0);
+        }
+        // A dashed line is visibly dashed: dashes of about 2.2 mm with gaps of 1.3 mm (the
+        // pattern's design; 0.4 mm either way for a dash cut by a curve's samples).
+        std::map<std::string, std::vector<const SvgLine*>> pieces;  // thick 2-point polylines
+        for (const auto& l : sp.lines)
+            if (l.width > 4 && l.pts.size() <= 3) pieces[l.stroke].push_back(&l);
+        for (const auto& [colour, ls] : pieces) {
+            if (ls.size() < 6) continue;  // a legend's solid sample, not a dashed line
+            INFO(colour);
+            // A dash that spans a curve's sample points is written as one polyline a sample:
+            // pieces that meet are one dash.
+            std::vector<double> dash, gap;
+            double run = 0;
+            for (std::size_t k = 0; k < ls.size(); ++k) {
+                run += ls[k]->length() / px_per_mm;
+                if (k + 1 == ls.size()) break;  // the last dash, cut by the curve's end
+                auto [ax, ay] = ls[k]->pts.back();
+                auto [bx, by] = ls[k + 1]->pts.front();
+                const double g = std::hypot(bx - ax, by - ay) / px_per_mm;
+                if (g < 0.05) continue;
+                dash.push_back(run);
+                run = 0;
+                if (g < 5) gap.push_back(g);  // (not the jump to the legend's sample)
+            }
+            CHECK(median(dash) == Approx(2.2).margin(0.4));
+            CHECK(median(gap) == Approx(1.3).margin(0.4));
+        }
+    }
+    // A grain keeps its colour in every figure.
+    CHECK(grain_colours.size() == 5);
+    for (const auto& [grain, colours] : grain_colours) {
+        INFO(grain);
+        CHECK(colours.size() == 1);
     }
     // SILOFLUX_KEEP_REPORT=DIR keeps the figures for a look.
     if (const char* keep = std::getenv("SILOFLUX_KEEP_REPORT"))
