@@ -215,8 +215,10 @@ void fit_laws(CampaignResult& out, const CampaignConfig& cfg) {
     for (const auto& info : all_laws()) {
         auto f = fit_law(info.law, pts, phi_ff);
         if (static_cast<int>(pts.size()) <= static_cast<int>(info.params.size()))
-            f.message = fmt::format("{} points are too few for {} parameters", pts.size(),
-                                    info.params.size());
+            f.message =
+                fmt::format("{} for {} parameters is too few",
+                            pts.size() == 1 ? "1 group" : fmt::format("{} groups", pts.size()),
+                            info.params.size());
         out.fits.push_back(f);
         if (info.published)
             out.published.push_back({info.law, info.name, *info.published,
@@ -247,7 +249,7 @@ CampaignResult analyse_campaign(const std::vector<TrialQ>& trials, const Campaig
     if (!choose_phi_ff(pf, cfg)) {
         out.message = fmt::format(
             "no group has D/d > {:g} and the joint fit of phi_ff and n needs at least 3 groups "
-            "that determine it: give phi_ff (e.g. --phi-ff 0.56)",
+            "that determine it: phi_ff has to be given",
             cfg.ratio_threshold);
         out.needs_phi_ff = true;
         return out;

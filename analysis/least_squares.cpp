@@ -40,7 +40,8 @@ LeastSquaresResult least_squares(const Residuals& residuals, int n, const Eigen:
     const int p = static_cast<int>(p0.size());
     out.n = n;
     if (n <= p) {
-        out.message = fmt::format("{}: {} points are too few for {} parameters", what, n, p);
+        out.message = fmt::format("{}: {} for {} parameters is too few", what,
+                                  n == 1 ? "1 point" : fmt::format("{} points", n), p);
         return out;
     }
     Functor fun{&residuals, p, n};

@@ -402,7 +402,7 @@ struct AnalyzeArgs {
 void print_campaign(const pipeline::CampaignRun& run) {
     const auto& r = run.result;
     if (!r.ok) {
-        fmt::print("campaign: {}\n", r.message);
+        fmt::print("campaign: {}\n", pipeline::campaign_message(r, pipeline::ParamNames::cli));
         return;
     }
     fmt::print("{:<12} {:>7} {:>7} {:>7} {:>3} {:>11} {:>10} {:>10} {:>7} {:>7} {:>7}\n", "grain",

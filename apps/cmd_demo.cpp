@@ -103,7 +103,8 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
     auto run =
         pipeline::analyse_campaign_from_db(database, f, {}, cc);  // each trial's own (DEM) window
     if (!run.result.ok) {
-        fmt::print(stderr, "campaign: {}\n", run.result.message);
+        fmt::print(stderr, "campaign: {}\n",
+                   pipeline::campaign_message(run.result, pipeline::ParamNames::cli));
         return exit_failure;
     }
     fmt::print(

@@ -130,7 +130,8 @@ int run_report(const ReportArgs& a) {
     auto files = report::write_report(d, run, a.out, !a.no_trials);
     for (const auto& p : files.written) fmt::print("{}\n", p);
     if (!run.result.ok) {
-        fmt::print(stderr, "campaign figures not written: {}\n", run.result.message);
+        fmt::print(stderr, "campaign figures not written: {}\n",
+                   pipeline::campaign_message(run.result, pipeline::ParamNames::cli));
         return exit_failure;
     }
     fmt::print(stderr, "wrote {} files to {} (phi_ff = {:.4f}, {})\n", files.written.size(), a.out,

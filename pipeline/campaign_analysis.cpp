@@ -18,7 +18,7 @@ nlohmann::json num(double v) {
 }
 }  // namespace
 
-nlohmann::json CampaignRun::json() const {
+nlohmann::json CampaignRun::json(ParamNames names) const {
     const auto& r = result;
     nlohmann::json groups = nlohmann::json::array();
     for (const auto& g : r.groups)
@@ -82,7 +82,8 @@ nlohmann::json CampaignRun::json() const {
         laws.push_back(law);
     }
     return {{"ok", r.ok},
-            {"message", r.message},
+            {"message", campaign_message(r, names)},
+            {"needs_phi_ff", r.needs_phi_ff},
             {"method", {{"name", campaign_method}, {"version", campaign_method_version}}},
             {"trials_used",
              [&] {
@@ -269,6 +270,14 @@ std::int64_t store_campaign(db::Database& db, const CampaignRun& run,
     return db::store_analysis_record(
         db, {0, db::AnalysisScope::campaign, std::nullopt, campaign_method, campaign_method_version,
              params.dump(), j.dump(), ""});
+}
+
+std::string campaign_message(const analysis::CampaignResult& r, ParamNames names) {
+    if (!r.needs_phi_ff) return r.message;
+    return fmt::format(
+        "{} (for example {}: the paper's value for its glass beads; give your "
+        "grains' own)",
+        r.message, names == ParamNames::cli ? "--phi-ff 0.56" : "phi_ff=0.56");
 }
 
 std::string campaign_analysis_hint(db::Database& db, const std::string& db_path) {

@@ -11,6 +11,7 @@
 
 #include "analysis/campaign.hpp"
 #include "db/trials.hpp"
+#include "pipeline/filter_args.hpp"
 #include "pipeline/trial_analysis.hpp"
 
 namespace siloflux::pipeline {
@@ -59,7 +60,7 @@ struct CampaignRun {
     // Taken: trials whose flow ended with no fill known (their window closed before the end),
     // and trials whose interval carries a flag (few degrees of freedom, rho at its limit).
     int taken_ended = 0, taken_flagged = 0;
-    nlohmann::json json() const;
+    nlohmann::json json(ParamNames names = ParamNames::cli) const;  // messages name `names`
 };
 
 CampaignRun analyse_campaign_from_db(db::Database& db, const db::TrialFilter& filter,
@@ -82,6 +83,11 @@ struct Coverage {
 Coverage campaign_coverage(db::Database& db, const CampaignSelect& select, int default_repeats);
 
 std::int64_t store_campaign(db::Database& db, const CampaignRun& run, const nlohmann::json& filter);
+
+// The campaign's message for the person who asked, naming the parameter as they give it: a
+// campaign that cannot estimate phi_ff says how to give it (--phi-ff on the command line,
+// phi_ff in a query).
+std::string campaign_message(const analysis::CampaignResult& r, ParamNames names);
 
 // What to run next on a campaign just recorded into `db_path` (its lines, for the person who ran
 // it): `analyze --campaign` as it stands, with --accept-curved when only that takes its trials,

@@ -381,7 +381,7 @@ class Api : public http::Handler {
         };
         auto run = pipeline::analyse_campaign_from_db(
             database(), f, {cfg, flag("prefer_reparse"), flag("accept_curved")}, cc);
-        json j = run.json();
+        json j = run.json(pipeline::ParamNames::query);
         j["curves"] = curves(run);
         return json_response(200, j.dump());
     }

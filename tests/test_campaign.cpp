@@ -250,7 +250,10 @@ TEST_CASE("campaign edge cases: a single trial, all D < 50 d, never a NaN") {
     TrialQ t{1, "glass-2.10", 0.0021, 0.02, 2560, 0.61, 0.1, 0.001};
     auto r = analyse_campaign({t});
     CHECK_FALSE(r.ok);
-    CHECK_THAT(r.message, Catch::Contains("--phi-ff"));
+    // The analysis says phi_ff is needed; how to give it is the caller's word (a flag on the
+    // command line, a parameter in the HTTP API: test_cli and the dashboard's test).
+    CHECK(r.needs_phi_ff);
+    CHECK_THAT(r.message, Catch::Contains("phi_ff has to be given"));
     CampaignConfig given;
     given.phi_ff_given = 0.56;
     auto r2 = analyse_campaign({t}, given);

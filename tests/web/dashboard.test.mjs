@@ -117,6 +117,26 @@ async function main() {
   ok(shade.inside[2] < shade.inside[0] - 10 && shade.inside[3] > 0, `inside the window the background is shaded (rgba ${shade.inside})`);
   ok(shade.before[3] === 0 || (shade.before[0] > 240 && shade.before[2] > 240), `before it, not (rgba ${shade.before})`);
   ok(await page.locator("#plot-resid canvas").count() > 0, "the residuals are plotted");
+  // Q to the decimal place of its error, the error to two significant digits (the report's rule).
+  const qm = q.match(/^Q = (-?\d+\.(\d+)) ± (\d+\.(\d+)) kg\/s/);
+  ok(qm && qm[2].length === qm[4].length && /^0*[1-9]\d$/.test(qm[4].replace(/^0+/, "").padStart(2, "0").slice(-2)) &&
+     String(Number(qm[3].replace(".", ""))).length === 2, `Q is written to its error's two digits (${q.slice(0, 40)})`);
+  // The cursor's reading, and uPlot's zoom: drag across a third of the plot, then double-click.
+  const over = page.locator("#plot-mass .u-over");
+  const box = await over.boundingBox();
+  await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+  const readout = await page.locator("#readout-mass").textContent();
+  ok(/^t = \d+\.\d\d s, M = -?\d+\.\d\d g$/.test(readout), `the cursor's reading is shown (${readout})`);
+  const span = () => page.evaluate(() => { const x = window.siloflux.plots.mass.scales.x; return x.max - x.min; });
+  const full = await span();
+  await page.mouse.move(box.x + box.width * 0.3, box.y + box.height / 2);
+  await page.mouse.down();
+  await page.mouse.move(box.x + box.width * 0.6, box.y + box.height / 2, { steps: 5 });
+  await page.mouse.up();
+  const zoomed = await span();
+  ok(zoomed < 0.45 * full, `a drag zooms into that time (${full.toFixed(1)} s, then ${zoomed.toFixed(1)} s)`);
+  await page.mouse.dblclick(box.x + box.width / 2, box.y + box.height / 2);
+  ok(Math.abs(await span() - full) < 1e-6 * full, "a double-click shows all of it again");
   if (shots) await page.screenshot({ path: path.join(shots, "dashboard-trial.png") });
 
   // A bad trial id: the page says so.
@@ -130,6 +150,25 @@ async function main() {
   ok((await page.locator("#groups tbody tr").count()) === 5, "the campaign has its 5 groups");
   ok(/φff = 0\.\d+/.test(await page.locator("#phi-ff").textContent()), "phi_ff is shown");
   ok(await page.locator("#plot-f canvas").count() > 0, "F vs D/d is plotted");
+  const pfText = await page.locator("#phi-ff").textContent();
+  ok(/; 10 trials in 5 groups$/.test(pfText), `the trials and groups are counted (${pfText})`);
+  // Two groups (D 5 and 8 mm, D/d < 50): phi_ff cannot be estimated. The page says so in the
+  // page's words and has a field for it; with 0.56 given, the campaign is analysed with it, and
+  // the laws that two groups cannot fit say so, without an RMSE.
+  await page.goto(`${base}/#/campaign?D_max=8`);
+  await page.waitForSelector("#campaign-message");
+  const msg = await page.locator("#campaign-message").textContent();
+  ok(msg.includes("phi_ff=0.56") && !msg.includes("--phi-ff"), `the message names the page's parameter (${msg.slice(-90)})`);
+  await page.locator("#phi-ff-form input[name=phi_ff]").fill("0.56");
+  await page.locator("#phi-ff-form button").click();
+  await page.waitForSelector("#groups tbody tr");
+  ok((await page.locator("#groups tbody tr").count()) === 2, "with phi_ff given, the two groups are analysed");
+  const pf2 = await page.locator("#phi-ff").textContent();
+  ok(pf2.startsWith("φff = 0.56") && pf2.endsWith("4 trials in 2 groups"), `phi_ff is the one given (${pf2})`);
+  const laws = await page.locator("#laws tbody tr").evaluateAll((rows) => rows.map((r) => [...r.cells].map((c) => c.textContent)));
+  const unfitted = laws.filter((l) => l[1].startsWith("not fitted"));
+  ok(unfitted.length > 0 && unfitted.every((l) => l[2] === "–" && !/\b1 points\b|\b1 groups\b/.test(l[1])),
+     `a law not fitted has no RMSE (${unfitted.map((l) => `${l[0]}: ${l[1]} | ${l[2]}`).join("; ")})`);
   if (shots) await page.screenshot({ path: path.join(shots, "dashboard-campaign.png") });
 
   // Live: a simulated balance on a pty, `acquire` recording it, the browser watching.
@@ -165,7 +204,10 @@ async function main() {
   const code = await acqDone;
   ok(code === 0, `acquire ended cleanly (${code}) ${acqErr}`);
   await page.waitForFunction(() => document.getElementById("live-state").textContent.includes("ended"), null, { timeout: 10000 });
-  ok((await page.locator("#live-state").textContent()).includes("complete"), "the live view says the trial ended complete");
+  const liveReadout = await page.locator("#readout-live").count();
+  ok(liveReadout === 1, "the live plot has its cursor reading too");
+  ok((await page.locator("#trial-status").textContent()) === "complete", "the badge says complete once the recording ends");
+  ok((await page.locator("#live-state").textContent()).startsWith("recording ended"), "and the line says the recording ended");
   const stored = JSON.parse(sf("trials", "show", String(liveId), "--json"));
   const shown = await page.evaluate(() => window.siloflux.plots.live.data[0].length);
   ok(shown === stored.samples, `the live view received every stored sample (${shown} of ${stored.samples})`);

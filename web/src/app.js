@@ -3,6 +3,7 @@
 // `siloflux serve` (docs/dashboard.md). Plots: uPlot (vendor/, from npm).
 /* global uPlot */
 import { runningSlope } from "./running.js";
+import { withError, twoDigits, count } from "./numbers.js";
 
 const app = document.getElementById("app");
 let cleanup = [];
@@ -87,11 +88,27 @@ function windowSpans(window, gaps) {
   return spans;
 }
 
-// A uPlot hook that shades the window (a stop in it left as a gap) and draws vertical marks at
-// event times.
-function overlay(window, marks, gaps) {
+// Under an M(t) plot: the reading under the cursor, and how to zoom (uPlot's own: drag across
+// the plot to zoom into that time, double-click to see it all again).
+function readoutLine(name) {
+  return `<p class="readout"><span id="readout-${name}">t = – s, M = – g</span> · drag across the plot to zoom in, double-click to zoom out</p>`;
+}
+function readoutHook(name) {
+  return (u) => {
+    const i = u.cursor.idx;
+    const el = document.getElementById(`readout-${name}`);
+    if (!el) return;
+    const t = i === null || i === undefined ? null : u.data[0][i], m = t === null ? null : u.data[1][i];
+    el.textContent = t === null || m === null || m === undefined ? "t = – s, M = – g" : `t = ${t.toFixed(2)} s, M = ${m.toFixed(2)} g`;
+  };
+}
+
+// A uPlot hook that shades the window (a stop in it left as a gap), draws vertical marks at
+// event times, and writes the cursor's reading into readout-NAME.
+function overlay(window, marks, gaps, name) {
   return {
     hooks: {
+      setCursor: [readoutHook(name)],
       drawClear: [(u) => {
         if (!window) return;
         const ctx = u.ctx;
@@ -143,12 +160,12 @@ async function trialPage(id) {
       <dt>grain</dt><dd>${esc(t.grain ?? "–")} (d = ${fmt(t.d_mm)} mm)</dd>
       <dt>aperture</dt><dd>${esc(t.aperture ?? "–")} (D = ${fmt(t.D_mm)} mm, D/d = ${fmt(t.ratio)})</dd>
       <dt>source</dt><dd>${esc(t.source)}, created ${esc(t.created_utc)}</dd>
-      <dt>samples</dt><dd>${s.total}${s.every > 1 ? ` (every ${s.every}th plotted)` : ""}, ${t.bad_lines} bad lines</dd>
-      <dt>flux</dt><dd id="q-value">${a.ok ? `Q = ${fmt(a.Q_kg_s, 5)} ± ${fmt(a.Q_se_kg_s, 2)} kg/s (95 %: ± ${fmt(a.Q_ci95_kg_s, 2)}, ν = ${fmt(a.dof, 2)}; ${esc(a.classification)}; R² = ${fmt(a.r2, 6)}; ${esc(a.se_method)})` : `no flux: ${esc(a.message)}`}</dd>
+      <dt>samples</dt><dd>${s.total}${s.every > 1 ? ` (one in ${s.every} plotted)` : ""}, ${count(t.bad_lines, "bad line")}</dd>
+      <dt>flux</dt><dd id="q-value">${a.ok ? `Q = ${withError(a.Q_kg_s, a.Q_se_kg_s)} kg/s (95 %: ± ${twoDigits(a.Q_ci95_kg_s)}, ν = ${fmt(a.dof, 2)}; ${esc(a.classification)}; R² = ${fmt(a.r2, 6)}; ${esc(a.se_method)})` : `no flux: ${esc(a.message)}`}</dd>
       ${a.ok && (a.flags || []).length ? `<dt>caution</dt><dd id="q-flags" class="warn">${(a.flags || []).map(esc).join(", ")}: ${esc(a.message)}</dd>` : ""}
       <dt>window</dt><dd id="window-info">${a.ok ? `${esc(a.window.rule)} rule, t = ${fmt(w[0], 4)} … ${fmt(w[1], 4)} s, M − M<sub>open</sub> = ${fmt(a.window.m0_kg)} … ${fmt(a.window.m1_kg)} kg; opening at ${fmt(a.opening.t_s, 4)} s (${a.opening.marked ? "operator's mark" : "detected"})` : "–"}</dd>
     </dl>
-    <div class="plots"><div id="plot-mass" ${w ? `data-t0="${w[0]}" data-t1="${w[1]}"` : ""}></div><div id="plot-resid"></div></div>
+    <div class="plots"><div><div id="plot-mass" ${w ? `data-t0="${w[0]}" data-t1="${w[1]}"` : ""}></div>${readoutLine("mass")}</div><div id="plot-resid"></div></div>
     ${pictures(t.pictures)}
     <h2>Events</h2>
     <table id="events"><thead><tr><th>t (s)</th><th class="text">event</th><th class="text">note</th></tr></thead><tbody>
@@ -165,7 +182,7 @@ async function trialPage(id) {
   const marks = [...(t.events || []).filter((e) => e.t_s !== null && eventColors[e.kind]).map((e) => ({ t: e.t_s, color: eventColors[e.kind] })),
     ...(a.clogs || []).map((c) => ({ t: c.t_s, color: eventColors.clog }))];
   const massPlot = new uPlot({
-    title: "M(t)", width: plotWidth(), height: 360, ...overlay(w, marks, a.ok ? a.window.gaps : []),
+    title: "M(t)", width: plotWidth(), height: 360, ...overlay(w, marks, a.ok ? a.window.gaps : [], "mass"),
     scales: { x: { time: false } },
     axes: [{ label: "t (s)" }, { label: "M (g)", size: 70 }],
     series: [{ label: "t (s)" }, { label: "mass (g)", stroke: "#1f77b4", width: 1.5 }, { label: "fit (g)", stroke: "#d62728", width: 2, dash: [6, 4] }],
@@ -185,7 +202,7 @@ async function trialPage(id) {
 
 function livePage(t, s) {
   app.innerHTML = `
-    <h1>Trial ${t.id} ${statusBadge(t.status)} <span id="live-state">live</span></h1>
+    <h1>Trial ${t.id} <span id="trial-status">${statusBadge(t.status)}</span> <span id="live-state">live</span></h1>
     <p>${esc(t.grain ?? "")} ${t.D_mm ? `through D = ${fmt(t.D_mm)} mm` : ""} · ${esc(t.source)}</p>
     <div class="live">
       <div>mass<b id="live-mass">–</b></div>
@@ -195,10 +212,11 @@ function livePage(t, s) {
       <div>bad lines<b id="live-bad">${t.bad_lines}</b></div>
       <div>elapsed<b id="live-elapsed">–</b></div>
     </div>
-    <div id="plot-live"></div>`;
+    <div id="plot-live"></div>${readoutLine("live")}`;
   const ts = [...s.t_s], ms = [...s.m_g];
   const plot = new uPlot({
     title: "M(t), live", width: plotWidth(), height: 360, scales: { x: { time: false } },
+    ...overlay(null, [], [], "live"),
     axes: [{ label: "t (s)" }, { label: "M (g)", size: 70 }],
     series: [{ label: "t (s)" }, { label: "mass (g)", stroke: "#1f77b4", width: 1.5 }],
   }, [ts, ms], document.getElementById("plot-live"));
@@ -240,7 +258,9 @@ function livePage(t, s) {
       src.close();
       dirty = true;
       update();
-      document.getElementById("live-state").innerHTML = `ended: ${statusBadge(d.status)} <a href="#/trial/${t.id}" id="reload">show the analysis</a>`;
+      // The badge says what the trial is now; the line, that the recording is over.
+      document.getElementById("trial-status").innerHTML = statusBadge(d.status);
+      document.getElementById("live-state").innerHTML = `recording ended · <a href="#/trial/${t.id}" id="reload">show the analysis</a>`;
       document.getElementById("reload").addEventListener("click", (e) => { e.preventDefault(); route(); });
     });
     src.onerror = () => {
@@ -275,27 +295,39 @@ const palette = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b
 
 async function campaignPage(params) {
   const c = await api(`/api/campaign?${params}`);
+  // φ_ff to give by hand: needed when the campaign cannot estimate it, a choice otherwise.
+  const phiForm = `<form class="filters" id="phi-ff-form"><label>φ<sub>ff</sub> (empty: estimated)<input name="phi_ff" type="number" step="any" min="0.2" max="0.74" placeholder="0.56" value="${esc(params.get("phi_ff") || "")}"></label><button>Analyse</button></form>`;
+  const wireForm = () => document.getElementById("phi-ff-form").addEventListener("submit", (ev) => {
+    ev.preventDefault();
+    const q = new URLSearchParams(params);
+    const v = new FormData(ev.target).get("phi_ff");
+    if (v) q.set("phi_ff", v); else q.delete("phi_ff");
+    location.hash = `#/campaign?${q}`;
+  });
   if (!c.ok) {
-    app.innerHTML = `<h1>Campaign</h1><p id="campaign-message">${esc(c.message)}</p>`;
+    app.innerHTML = `<h1>Campaign</h1><p id="campaign-message">${esc(c.message)}</p>${c.needs_phi_ff ? phiForm : ""}`;
+    if (c.needs_phi_ff) wireForm();
     return;
   }
   const pf = c.phi_ff;
   app.innerHTML = `
     <h1>Campaign</h1>
-    <p id="phi-ff">φ<sub>ff</sub> = ${fmt(pf.value, 4)} ± ${fmt(pf.se, 2)} (${esc(pf.method)}); ${c.trials_used} trials in ${c.groups.length} groups</p>
+    <p id="phi-ff">φ<sub>ff</sub> = ${withError(pf.value, pf.se)} (${esc(pf.method)}); ${count(c.trials_used, "trial")} in ${count(c.groups.length, "group")}</p>
+    ${phiForm}
     ${c.taken_flagged || c.taken_ended ? `<p id="campaign-flags" class="warn">${c.taken_flagged ? `${c.taken_flagged} of the trials taken have an interval with a flag (few degrees of freedom or a correlation at its limit)` : ""}${c.taken_flagged && c.taken_ended ? "; " : ""}${c.taken_ended ? `${c.taken_ended} taken whose flow ended with no fill known (the window closed before the end)` : ""}</p>` : ""}
     <div class="plots"><div id="plot-q"></div><div id="plot-f"></div></div>
     <h2>Groups</h2>
     <table id="groups"><thead><tr><th class="text">grain</th><th>d mm</th><th>D mm</th><th>D/d</th><th>n</th>
-      <th>Q kg/s</th><th>± se</th><th>Q<sub>ff</sub></th><th>F</th><th>± se</th><th>⟨φ⟩<sub>A</sub></th></tr></thead><tbody>
+      <th>Q kg/s ± se</th><th>Q<sub>ff</sub> kg/s</th><th>F ± se</th><th>⟨φ⟩<sub>A</sub> ± se</th></tr></thead><tbody>
       ${c.groups.map((g) => `<tr><td class="text">${esc(g.grain)}</td><td>${fmt(g.d_mm)}</td><td>${fmt(g.D_mm)}</td><td>${fmt(g.ratio)}</td>
-        <td>${g.n}</td><td>${fmt(g.Q_mean_kg_s, 5)}</td><td>${fmt(g.Q_se_kg_s, 2)}</td><td>${fmt(g.Q_ff_kg_s, 4)}</td>
-        <td>${fmt(g.F)}</td><td>${fmt(g.F_se, 2)}</td><td>${fmt(g.phi_A)}</td></tr>`).join("")}
+        <td>${g.n}</td><td>${withError(g.Q_mean_kg_s, g.Q_se_kg_s)}</td><td>${fmt(g.Q_ff_kg_s, 4)}</td>
+        <td>${withError(g.F, g.F_se)}</td><td>${withError(g.phi_A, g.phi_A_se)}</td></tr>`).join("")}
     </tbody></table>
     <h2>Laws fitted to F(D/d)</h2>
     <table id="laws"><thead><tr><th class="text">law</th><th class="text">parameters</th><th>RMSE</th></tr></thead><tbody>
-      ${c.laws.map((l) => `<tr><td class="text">${esc(l.law)}</td><td class="text">${l.ok ? Object.entries(l.params).map(([k, p]) => `${esc(k)} = ${fmt(p.value, 4)} ± ${fmt(p.se, 2)}`).join(", ") : `not fitted: ${esc(l.message)}`}</td><td>${fmt(l.rmse_F)}</td></tr>`).join("")}
+      ${c.laws.map((l) => `<tr><td class="text">${esc(l.law)}</td><td class="text">${l.ok ? Object.entries(l.params).map(([k, p]) => `${esc(k)} = ${withError(p.value, p.se)}`).join(", ") : `not fitted: ${esc(l.message)}`}</td><td>${l.ok ? fmt(l.rmse_F) : "–"}</td></tr>`).join("")}
     </tbody></table>`;
+  wireForm();
   const grains = [...new Set(c.groups.map((g) => g.grain))];
   const points = { show: true, size: 7 };
   const noLine = () => null;
