@@ -50,9 +50,18 @@ class GrainDump {
   private:
     void write_frame(const sim::dem::Silo& silo, double t) {
         next_ = (static_cast<double>(frames_.size()) + 1) * every_;
-        silo.snapshot(x_, v_, r_);
+        silo.snapshot(x_, v_, r_, id_);
+        if (frames_.empty()) {
+            // The silo's walls, once: as high as the column at the first frame, and a grain more.
+            const auto& c = silo.config();
+            double top = 0;
+            for (std::size_t i = 0; i < x_.size(); ++i) top = std::max(top, x_[i].z + r_[i]);
+            write(dump_silo_name, [&](std::ostream& o) {
+                sim::vtk::write_silo(o, 0.5 * c.silo_d_m, 0.5 * c.D_m, top + c.d_m);
+            });
+        }
         sim::vtk::Frame f{t, fmt::format("grains_{:06d}.vtp", frames_.size())};
-        write(f.file, [&](std::ostream& o) { sim::vtk::write_polydata(o, x_, v_, r_); });
+        write(f.file, [&](std::ostream& o) { sim::vtk::write_polydata(o, x_, v_, r_, id_); });
         frames_.push_back(f);
         write(dump_collection_name,
               [&](std::ostream& o) { sim::vtk::write_collection(o, frames_); });
@@ -62,7 +71,7 @@ class GrainDump {
         const auto path = std::filesystem::path(dir_) / name;
         const auto tmp = std::filesystem::path(dir_) / (name + ".tmp");
         {
-            std::ofstream o(tmp);
+            std::ofstream o(tmp, std::ios::binary);
             body(o);
             o.close();
             if (!o) throw std::runtime_error(fmt::format("cannot write {}", tmp.string()));
@@ -74,6 +83,7 @@ class GrainDump {
     std::vector<sim::vtk::Frame> frames_;
     std::vector<sim::dem::Vec3> x_, v_;
     std::vector<double> r_;
+    std::vector<std::int64_t> id_;
 };
 
 std::string duration_text(double s) {
@@ -433,8 +443,10 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
                                                      {"reason", "interrupted"}}
                                     : nlohmann::json(nullptr);
     if (!a.dump_dir.empty())
-        j["dump"] = {
-            {"dir", a.dump_dir}, {"frames", dump.frames()}, {"collection", dump_collection_name}};
+        j["dump"] = {{"dir", a.dump_dir},
+                     {"frames", dump.frames()},
+                     {"collection", dump_collection_name},
+                     {"silo", dump_silo_name}};
     run.json = std::move(j);
     return run;
 }

@@ -74,6 +74,7 @@ DemSlice slice_through_axis(std::string name, double t_s, const std::vector<sim:
 using PictureMaker = std::function<std::vector<db::TrialPicture>(const DemRun&)>;
 
 inline constexpr const char* dump_collection_name = "grains.pvd";
+inline constexpr const char* dump_silo_name = "silo.vtp";  // the walls and the base, once
 
 // The steady interval of S.III: 0.5-2.5 kg discharged, else from 0.3 s after the opening.
 analysis::WindowConfig dem_window(double discharge_s, double rate_hz);

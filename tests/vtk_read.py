@@ -40,10 +40,12 @@ def frame(path, values):
     radius = array(pd.GetPointData(), "radius")
     velocity = array(pd.GetPointData(), "velocity") or array(pd.GetPointData(), "v")
     speed = array(pd.GetPointData(), "speed")
+    ids = array(pd.GetPointData(), "id")
     out = {
         "file": os.path.basename(path),
         "points": n,
         "verts": pd.GetNumberOfVerts(),
+        "polys": pd.GetNumberOfPolys(),
         "arrays": sorted(pd.GetPointData().GetArrayName(i)
                          for i in range(pd.GetPointData().GetNumberOfArrays())),
     }
@@ -57,7 +59,10 @@ def frame(path, values):
             out["max_speed_error"] = max(abs(s - sum(c * c for c in v) ** 0.5)
                                          for s, v in zip(speed, velocity))
     if values:
-        out.update({"x": pts, "radius": radius, "velocity": velocity, "speed": speed})
+        out.update({"x": pts, "radius": radius, "velocity": velocity, "speed": speed,
+                    "id": [int(i) for i in ids] if ids else None})
+    elif ids:
+        out["id"] = [int(i) for i in ids]
     return out
 
 

@@ -251,6 +251,7 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
                     &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &inv_m_, &inv_I_, &x0_, &y0_, &z0_})
         apply(*a);
     apply(active_);
+    apply(id_);
     if (touching_.size() == N) apply(touching_);  // (only the threads' work estimate)
     {
         auto old = wall_xi_;

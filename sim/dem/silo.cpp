@@ -49,6 +49,7 @@ int Silo::add_grain(Vec3 p, Vec3 v, Vec3 w, double r) {
     double m = cfg_.material.rho * 4.0 / 3.0 * M_PI * r * r * r;
     push(r_, r), push(m_, m), push(inv_m_, 1.0 / m), push(inv_I_, 1.0 / (0.4 * m * r * r));
     active_.push_back(1);
+    id_.push_back(static_cast<std::int64_t>(id_.size()) + 1);
     x0_.push_back(p.x), y0_.push_back(p.y), z0_.push_back(p.z);
     for (int k = 0; k < 3; ++k) wall_xi_.push_back({});
     rebuild_ = true;
@@ -230,14 +231,21 @@ void Silo::fill(const std::function<void(double, int)>& progress) {
     }
 }
 
-void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r) const {
-    x.clear(), v.clear(), r.clear();
+void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r,
+                    std::vector<std::int64_t>& id) const {
+    x.clear(), v.clear(), r.clear(), id.clear();
     for (std::size_t i = 0; i < x_.size(); ++i) {
         if (!active_[i]) continue;
         x.push_back(position(i));
         v.push_back(velocity(i));
         r.push_back(r_[i]);
+        id.push_back(id_[i]);
     }
+}
+
+void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r) const {
+    std::vector<std::int64_t> id;
+    snapshot(x, v, r, id);
 }
 
 std::vector<Silo::Sample> Silo::discharge(double seconds, double rate_hz,

@@ -54,8 +54,12 @@ class Silo {
         double seconds, double rate_hz,
         const std::function<void(double t_s, double mass_kg)>& progress = {},
         const std::function<void(double t_s)>& snapshot = {}, double snapshot_hz = 20);
-    // The active grains' positions, velocities and radii (for snapshots).
+    // The active grains' positions, velocities and radii (for snapshots), and with `id` their
+    // numbers: each grain's from its insertion (1, 2, ...), kept through the spatial sorts, so
+    // that a grain can be followed from frame to frame.
     void snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r) const;
+    void snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r,
+                  std::vector<std::int64_t>& id) const;
 
     // ---- state ----
     std::size_t size() const { return x_.size(); }
@@ -226,6 +230,7 @@ class Silo {
     std::vector<double> x_, y_, z_, vx_, vy_, vz_, wx_, wy_, wz_, fx_, fy_, fz_, tx_, ty_, tz_;
     std::vector<double> r_, m_, inv_m_, inv_I_;
     std::vector<std::uint8_t> active_;
+    std::vector<std::int64_t> id_;      // each grain's number from its insertion (snapshots only)
     std::vector<double> x0_, y0_, z0_;  // positions at the last neighbour build
 
     // Half neighbour list (CSR, j > i) with one shear displacement per pair (i's view).
