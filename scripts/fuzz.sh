@@ -13,7 +13,7 @@ case "$seconds" in ''|*[!0-9]*) echo "fuzz: SECONDS must be a whole number, not 
 case "$step" in build|run|all) ;; *) echo "fuzz: STEP is build, run or all, not '$step'" >&2; exit 2;; esac
 targets=(fuzz_line fuzz_capture fuzz_csv fuzz_scenario)
 if [ "$step" != run ]; then
-  [ "${SILOFLUX_SETUP_DONE:-}" = 1 ] || bash scripts/setup.sh  # (CI has run it already)
+  [ "${SILOFLUX_SETUP_DONE:-}" = 1 ] || bash scripts/setup.sh test  # (CI has run it already)
   generator=()
   command -v ninja >/dev/null 2>&1 && generator=(-G Ninja)
   # -O1 with line tables, as libFuzzer's documentation builds its targets: the scenario fuzzer

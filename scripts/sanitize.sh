@@ -10,7 +10,7 @@ step=${2:-all}  # build, test or all (CI builds first, then fuzzes' build beside
 case "$step" in build|test|all) ;; *) echo "sanitize: STEP is build, test or all, not '$step'" >&2; exit 2;; esac
 dir=build-$(echo "$kind" | tr ',' '-')
 if [ "$step" != test ]; then
-  [ "${SILOFLUX_SETUP_DONE:-}" = 1 ] || bash scripts/setup.sh  # (CI has run it already)
+  [ "${SILOFLUX_SETUP_DONE:-}" = 1 ] || bash scripts/setup.sh test  # (CI has run it already)
   generator=()
   command -v ninja >/dev/null 2>&1 && generator=(-G Ninja)
   # -O0 and line tables only: instrumented template code compiles in half the time of -O1 (measured

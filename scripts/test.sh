@@ -8,9 +8,11 @@
 #                         clang-tidy there, beside the tests)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-[ "${SILOFLUX_SETUP_DONE:-}" = 1 ] || bash scripts/setup.sh
+[ "${SILOFLUX_SETUP_DONE:-}" = 1 ] || bash scripts/setup.sh test
 cmake_args=("$@")
 [ $# -gt 0 ] || cmake_args=(-DSILOFLUX_WERROR=ON)
+# The tests are built whatever build/ had (scripts/demo.sh builds siloflux alone).
+cmake_args+=(-DSILOFLUX_BUILD_TESTS=ON)
 t0=$SECONDS
 bash scripts/build.sh "${cmake_args[@]}"
 echo "test: build took $((SECONDS - t0)) s"
