@@ -23,6 +23,84 @@ namespace {
 constexpr const char* manifest_format = "siloflux liggghts campaign";
 constexpr int manifest_version = 1;
 
+// case-lib.sh: how a case starts, resumes from a restart file, and ends; sourced by run-local.sh
+// and the Slurm job, in the case's folder.
+constexpr const char* case_lib_script =
+    R"sh(# How a case of campaign {name} starts, resumes and ends: sourced by run-local.sh and the
+# Slurm job in the case's folder. Written by `siloflux liggghts export --campaign`.
+# A case cut off before its end (a time limit, a kill, a power cut) resumes from its newest
+# restart file whose step its M(t) got past (the run went on from that file: it was written
+# whole); the rows of {mass} to that step are kept, and the resumed run's rows put after them.
+# A case cut off in its fill (no restart file yet) starts again.
+
+# The resumed run's M(t) ({mass_resume}) after the rows of {mass} to the restart's step.
+case_merge() {{
+  [ -f {mass_resume} ] && [ -f {resume_step} ] || return 0
+  local s
+  s=$(cat {resume_step})
+  {{ awk -v s="$s" '/^#/ || $1 + 0 <= s + 0' {mass}
+     awk -v s="$s" '!/^#/ && $1 + 0 > s + 0' {mass_resume}; }} > {mass}.tmp
+  mv {mass}.tmp {mass}
+  rm -f {mass_resume} {resume_step}
+}}
+
+# The restart files' steps, newest first.
+case_restart_steps() {{
+  ls {restart_dir} 2>/dev/null | sed -n 's/^silo\.\([0-9][0-9]*\)\.restart$/\1/p' | sort -n -r
+}}
+
+# Sets the array `deck` (LIGGGHTS' arguments) and `case_note` (what it does): the resume from
+# the newest whole restart file, or the run from the start.
+case_start() {{
+  case_merge
+  rm -f {failed}
+  local last=0 step found=""
+  [ -s {mass} ] && last=$(awk '!/^#/ && NF >= 2 {{ s = $1 }} END {{ print s + 0 }}' {mass})
+  for step in $(case_restart_steps); do
+    if [ "$step" -lt "$last" ]; then found=$step; break; fi
+  done
+  if [ -n "$found" ]; then
+    echo "$found" > {resume_step}
+    deck=(-in {resume_deck} -var restart_file {restart_dir}/silo.$found.restart)
+    case_note="resumes from {restart_dir}/silo.$found.restart (step $found of {mass}'s $last)"
+    echo "---- resumed from {restart_dir}/silo.$found.restart" >> {log}
+  else
+    rm -f {mass} {mass_resume} {resume_step} {log} {dumps}/dump.*.txt {restart_dir}/silo.*.restart
+    deck=(-in in.silo)
+    case_note="starts"
+  fi
+}}
+
+# Keeps the two newest restart files (LIGGGHTS writes one a hundredth of the discharge; the older
+# of the two is whole even while the newer is being written), every 30 s while process $1 runs.
+# (Its sleeps are of a second: it ends within one of the run, and holds nothing open after it.)
+case_prune() {{
+  local k
+  while kill -0 "$1" 2>/dev/null; do
+    for step in $(case_restart_steps | tail -n +3); do rm -f {restart_dir}/silo.$step.restart; done
+    for k in $(seq 30); do kill -0 "$1" 2>/dev/null || return 0; sleep 1; done
+  done
+}}
+
+# After LIGGGHTS ended with status $1: M(t) put together, then {done}, or {failed} with the
+# reason (also in `case_why`).
+case_end() {{
+  case_merge
+  if [ "$1" -eq 0 ] && [ -s {mass} ]; then
+    touch {done}
+    rm -f {restart_dir}/silo.*.restart  # (a finished case needs none)
+    return 0
+  fi
+  if [ "$1" -ne 0 ]; then
+    case_why="LIGGGHTS failed (exit status $1)"
+  else
+    case_why="LIGGGHTS ended (exit status 0) but wrote no M(t) into {mass}"
+  fi
+  echo "$case_why; see {log}" > {failed}
+  return 1
+}}
+)sh";
+
 // run-local.sh: the cases without a done marker, N at a time. Bash for `wait -n`.
 constexpr const char* run_local_script = R"sh(#!/usr/bin/env bash
 # Runs the cases of campaign {name} that have not finished yet, N at a time, on this machine.
@@ -31,7 +109,8 @@ constexpr const char* run_local_script = R"sh(#!/usr/bin/env bash
 #   ./run-local.sh -j 4       four cases at a time
 #   ./run-local.sh -n 2       each case on 2 MPI ranks (mpirun)
 # A case that ran to its end leaves cases/<case>/done; one that failed, cases/<case>/failed; its
-# output is cases/<case>/log.txt. Run again, it skips the finished cases. Then:
+# output is cases/<case>/log.txt. Run again, it skips the finished cases and resumes one that
+# was cut off from its newest restart file (case-lib.sh). Then:
 #   siloflux liggghts import <this folder> --db FILE
 # LIGGGHTS=/path/to/liggghts picks another build than the one on the PATH.
 set -euo pipefail
@@ -57,26 +136,31 @@ command -v "$liggghts" >/dev/null 2>&1 ||
 # Open MPI refuses root without these, and more ranks than cores without --oversubscribe.
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 
+root=$(pwd)
 run_case() {{
   local dir=$1 rc=0
-  rm -f "$dir/{failed}" "$dir/{mass}" "$dir"/{dumps}/dump.*.txt
-  if [ "$ranks" -gt 1 ]; then
-    (cd "$dir" && mpirun --oversubscribe -np "$ranks" "$liggghts" -in in.silo > {log} 2>&1) || rc=$?
-  else
-    (cd "$dir" && "$liggghts" -in in.silo > {log} 2>&1) || rc=$?
-  fi
-  if [ "$rc" -eq 0 ] && [ -s "$dir/{mass}" ]; then
-    touch "$dir/{done}"
-    echo "run-local: $dir done"
-  else
-    if [ "$rc" -ne 0 ]; then
-      why="LIGGGHTS failed (exit status $rc)"
+  (
+    cd "$dir"
+    # shellcheck source=/dev/null
+    . "$root/{case_lib}"
+    case_start
+    echo "run-local: $dir $case_note"
+    if [ "$ranks" -gt 1 ]; then
+      mpirun --oversubscribe -np "$ranks" "$liggghts" "${{deck[@]}}" >> {log} 2>&1 &
     else
-      why="LIGGGHTS ended (exit status 0) but wrote no M(t) into {mass}"
+      "$liggghts" "${{deck[@]}}" >> {log} 2>&1 &
     fi
-    echo "$why; see $dir/{log}" > "$dir/{failed}"
-    echo "run-local: $dir FAILED: $why; see $dir/{log}" >&2
-  fi
+    run=$!
+    case_prune "$run" > /dev/null 2>&1 &
+    prune=$!
+    wait "$run" || rc=$?
+    kill "$prune" 2>/dev/null || true
+    if case_end "$rc"; then
+      echo "run-local: $dir done"
+    else
+      echo "run-local: $dir FAILED: $case_why; see $dir/{log}" >&2
+    fi
+  )
 }}
 
 started=0
@@ -85,7 +169,6 @@ while read -r dir; do
   [ -n "$dir" ] || continue
   if [ -f "$dir/{done}" ]; then skipped=$((skipped + 1)); continue; fi
   while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do wait -n || true; done
-  echo "run-local: $dir starts"
   run_case "$dir" &
   started=$((started + 1))
 done < {cases}
@@ -107,7 +190,9 @@ constexpr const char* sbatch_script = R"sh(#!/bin/bash
 # Each task runs `mpirun -np <ranks> liggghts -in in.silo` in its case's folder (cases.txt, line
 # = task number) and leaves cases/<case>/done when the run ends well, cases/<case>/failed (with
 # the reason) when it does not, the time limit included; submitted again, the array skips the
-# finished cases. Then: siloflux liggghts import {dir} --db FILE
+# finished cases and resumes those cut off from their newest restart file (case-lib.sh): a case
+# longer than the time limit finishes over several submissions. Then:
+#   siloflux liggghts import {dir} --db FILE
 #SBATCH --job-name=siloflux-{job}
 #SBATCH --array=1-{count}
 #SBATCH --ntasks={ranks}
@@ -140,34 +225,34 @@ if [ -f "$dir/{done}" ]; then echo "$dir: finished before, skipped"; exit 0; fi
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 liggghts=${{LIGGGHTS:-liggghts}}
 ranks=${{SLURM_NTASKS:-{ranks}}}
-rm -f "$dir/{failed}" "$dir/{mass}" "$dir"/{dumps}/dump.*.txt
 cd "$dir"
-echo "task $task: $dir on $ranks rank(s) on $(hostname)"
+# shellcheck source=/dev/null
+. "$campaign/{case_lib}"
+case_start
+echo "task $task: $dir on $ranks rank(s) on $(hostname): $case_note"
 # mpirun in the background, so that the shell takes Slurm's warning while the run goes on.
 rc=0
-mpirun -np "$ranks" "$liggghts" -in in.silo > {log} 2>&1 &
+mpirun -np "$ranks" "$liggghts" "${{deck[@]}}" >> {log} 2>&1 &
 run=$!
+case_prune "$run" > /dev/null 2>&1 &
+prune=$!
 cut_off() {{
-  echo "stopped by Slurm's time limit ({time}) before the run ended; its M(t) to then is in {mass}: submit again with a longer --time" > {failed}
-  echo "task $task: $dir CUT OFF by the time limit ({time})" >&2
   kill -TERM "$run" 2>/dev/null || true
   wait "$run" 2>/dev/null || true
+  kill "$prune" 2>/dev/null || true
+  case_merge
+  echo "stopped by Slurm's time limit ({time}) before the run ended; its M(t) to then is in {mass}: submit again, and it resumes from its newest restart file (a case cut off in its fill starts again)" > {failed}
+  echo "task $task: $dir CUT OFF by the time limit ({time}): submit again to resume it" >&2
   exit 1
 }}
 trap cut_off USR1
 wait "$run" || rc=$?
 trap - USR1
-if [ "$rc" -eq 0 ] && [ -s {mass} ]; then
-  touch {done}
+kill "$prune" 2>/dev/null || true
+if case_end "$rc"; then
   echo "task $task: $dir done"
 else
-  if [ "$rc" -ne 0 ]; then
-    why="LIGGGHTS failed (exit status $rc)"
-  else
-    why="LIGGGHTS ended (exit status 0) but wrote no M(t) into {mass}"
-  fi
-  echo "$why; see $dir/{log}" > {failed}
-  echo "task $task: $dir FAILED: $why; see $dir/{log}" >&2
+  echo "task $task: $dir FAILED: $case_why; see $dir/{log}" >&2
   exit 1
 fi
 )sh";
@@ -323,7 +408,11 @@ std::string script_text(const char* pattern, const SimCampaign& c, const Campaig
         fmt::arg("sbatch", sbatch_name), fmt::arg("cases", campaign_cases_list),
         fmt::arg("done", case_done_marker), fmt::arg("failed", case_failed_marker),
         fmt::arg("log", case_log_name), fmt::arg("mass", sim::liggghts::mass_name),
-        fmt::arg("dumps", sim::liggghts::dump_dir));
+        fmt::arg("dumps", sim::liggghts::dump_dir), fmt::arg("case_lib", case_lib_name),
+        fmt::arg("mass_resume", sim::liggghts::mass_resume_name),
+        fmt::arg("resume_step", case_resume_step_name),
+        fmt::arg("resume_deck", sim::liggghts::resume_deck_name),
+        fmt::arg("restart_dir", sim::liggghts::restart_dir));
 }
 
 // The last `n` lines of a file, or "" when there is none.
@@ -421,6 +510,7 @@ std::vector<ExportedCase> export_liggghts_campaign(const SimCampaign& c,
         auto script = [&](const char* pattern) {
             return script_text(pattern, c, o, out.size(), most);
         };
+        write_file(tmp / case_lib_name, script(case_lib_script), false);
         write_file(tmp / run_local_name, script(run_local_script), true);
         write_file(tmp / sbatch_name, script(sbatch_script), true);
         write_file(tmp / import_sbatch_name, script(import_script), true);

@@ -25,6 +25,8 @@ inline constexpr const char* submit_name = "submit.sh";      // the array, then 
 inline constexpr const char* case_done_marker = "done";      // left by a case that ran to its end
 inline constexpr const char* case_failed_marker = "failed";  // left by a case whose run failed
 inline constexpr const char* case_log_name = "log.txt";      // LIGGGHTS' output
+inline constexpr const char* case_lib_name = "case-lib.sh";  // a case's start, resume and end
+inline constexpr const char* case_resume_step_name = "resume-step.txt";  // while resumed
 
 // The Slurm settings written at the top of the array job.
 struct SlurmSettings {

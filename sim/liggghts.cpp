@@ -115,7 +115,8 @@ Deck make_deck(const dem::SiloConfig& c, const DeckRun& run, nlohmann::json scen
     };
 
     std::string in;
-    auto line = [&](const std::string& s) { in += s + "\n"; };
+    std::string* to = &in;  // the deck being written: in.silo, then in.resume
+    auto line = [&](const std::string& s) { *to += s + "\n"; };
     line(
         fmt::format("# LIGGGHTS deck written by siloflux {}: a flat-bottomed silo (D_cyl = {:g} "
                     "mm) with a circular",
@@ -139,32 +140,40 @@ Deck make_deck(const dem::SiloConfig& c, const DeckRun& run, nlohmann::json scen
         "region          domain block {:.9g} {:.9g} {:.9g} {:.9g} {:.9g} {:.9g} units box",
         -R - 3 * d, R + 3 * d, -R - 3 * d, R + 3 * d, z_bottom, z_top));
     line("create_box      1 domain");
-    line(fmt::format("neighbor        {:.9g} bin", c.skin_d * d));
-    line("neigh_modify    delay 0");
-    line("");
-    line(fmt::format("fix m1 all property/global youngsModulus peratomtype {:.9g}", c.material.E));
-    line(fmt::format("fix m2 all property/global poissonsRatio peratomtype {:.9g}", c.material.nu));
-    line(fmt::format("fix m3 all property/global coefficientRestitution peratomtypepair 1 {:.9g}",
-                     c.material.e));
-    line(fmt::format("fix m4 all property/global coefficientFriction peratomtypepair 1 {:.9g}",
-                     c.material.mu_s));
-    line(fmt::format(
-        "fix m5 all property/global coefficientRollingFriction peratomtypepair 1 {:.9g}",
-        c.material.mu_r));
-    line("");
-    line("pair_style      gran model hertz tangential history rolling_friction cdt");
-    line("pair_coeff      * *");
-    line(fmt::format("timestep        {:.9g}", dt));
-    line(fmt::format("fix gravity all gravity {:.9g} vector 0.0 0.0 -1.0", c.g));
-    line("");
+    // The contact model, the step and gravity: the same in in.silo and in.resume.
+    auto physics = [&] {
+        line(fmt::format("neighbor        {:.9g} bin", c.skin_d * d));
+        line("neigh_modify    delay 0");
+        line("");
+        line(fmt::format("fix m1 all property/global youngsModulus peratomtype {:.9g}",
+                         c.material.E));
+        line(fmt::format("fix m2 all property/global poissonsRatio peratomtype {:.9g}",
+                         c.material.nu));
+        line(fmt::format(
+            "fix m3 all property/global coefficientRestitution peratomtypepair 1 {:.9g}",
+            c.material.e));
+        line(fmt::format("fix m4 all property/global coefficientFriction peratomtypepair 1 {:.9g}",
+                         c.material.mu_s));
+        line(fmt::format(
+            "fix m5 all property/global coefficientRollingFriction peratomtypepair 1 {:.9g}",
+            c.material.mu_r));
+        line("");
+        line("pair_style      gran model hertz tangential history rolling_friction cdt");
+        line("pair_coeff      * *");
+        line(fmt::format("timestep        {:.9g}", dt));
+        line(fmt::format("fix gravity all gravity {:.9g} vector 0.0 0.0 -1.0", c.g));
+        line("");
+    };
+    physics();
     line(
         "# Walls: the cylinder (a primitive), the base plate with its hole and the plug (STL "
         "meshes).");
-    line(
-        fmt::format("fix cylinder all wall/gran model hertz tangential history rolling_friction "
-                    "cdt primitive type 1 "
-                    "zcylinder {:.9g} 0.0 0.0",
-                    R));
+    const std::string cylinder = fmt::format(
+        "fix cylinder all wall/gran model hertz tangential history rolling_friction "
+        "cdt primitive type 1 "
+        "zcylinder {:.9g} 0.0 0.0",
+        R);
+    line(cylinder);
     line("fix plate all mesh/surface file plate.stl type 1");
     line("fix plug all mesh/surface file plug.stl type 1");
     line(
@@ -192,16 +201,19 @@ Deck make_deck(const dem::SiloConfig& c, const DeckRun& run, nlohmann::json scen
                     "overlapcheck yes all_in yes vel constant 0.0 0.0 0.0 region fill_region "
                     "particles_in_region {}",
                     next_seed(), c.grains));
-    line("fix integrate all nve/sphere");
-    line("fix ts all check/timestep/gran 1000 0.2 0.2");
-    line("");
-    line("compute rke all erotate/sphere");
-    line("thermo_style    custom step atoms ke c_rke f_ts[1] f_ts[2]");
-    line("thermo          2000");
-    line(
-        "thermo_modify   lost ignore norm no  # grains that left fall out of the box and are "
-        "dropped");
-    line("");
+    auto integration = [&] {
+        line("fix integrate all nve/sphere");
+        line("fix ts all check/timestep/gran 1000 0.2 0.2");
+        line("");
+        line("compute rke all erotate/sphere");
+        line("thermo_style    custom step atoms ke c_rke f_ts[1] f_ts[2]");
+        line("thermo          2000");
+        line(
+            "thermo_modify   lost ignore norm no  # grains that left fall out of the box and are "
+            "dropped");
+        line("");
+    };
+    integration();
     line("# Fill: insert, then let the grains rain down and settle on the plugged base.");
     line("run 1");
     line("unfix insert");
@@ -210,52 +222,100 @@ Deck make_deck(const dem::SiloConfig& c, const DeckRun& run, nlohmann::json scen
     line(fmt::format("# Open (step {}) and discharge for {:g} s.", open_step, run.discharge_s));
     line("unfix mesh_walls");
     line("unfix plug");
-    line(
+    const std::string plate_walls =
         "fix mesh_walls all wall/gran model hertz tangential history rolling_friction cdt mesh "
-        "n_meshes 1 meshes plate");
-    // A grain has left when its centre passes the mini-DEM's exit plane, two of the largest
-    // diameters below the plate (Silo), not the plate itself: the grains take about 10 ms from one
-    // to the other, and over a window where the flux falls as the column drains, a 10 ms lag
-    // changes the fitted slope by up to 1 % (at D/d 7 in a 30 mm silo of 4000 grains: 0.8 %).
-    line(fmt::format("region in_silo cylinder z 0.0 0.0 {:.9g} {:.9g} {:.9g} units box", R + d,
-                     z_exit, z_top));
-    line("variable s equal step");
-    line("variable m_silo equal mass(all,in_silo)");
-    line(
-        fmt::format("fix mass_out all print {} \"${{s}} ${{m_silo}}\" file {} screen no title \"# "
-                    "step mass_in_silo_kg\"",
-                    print_every, mass_name));
-    line(fmt::format("dump aperture all custom {} {}/dump.*.txt id x y z vx vy vz radius",
-                     dump_every, dump_dir));
-    line(fmt::format("dump_modify aperture thresh z > {:.9g} thresh z < {:.9g}", -puck, puck));
+        "n_meshes 1 meshes plate";
+    line(plate_walls);
+    // What the discharge writes: M(t) into `mass_file`, the aperture dumps, the grains' frames,
+    // and a restart file every `restart_every` steps.
     long grains_every = 0;
-    if (run.grains_dump_hz > 0) {
+    if (run.grains_dump_hz > 0)
+        grains_every = std::max(1L, std::lround(1.0 / (run.grains_dump_hz * dt)));
+    // About a hundredth of the discharge between restart files (at least 1000 steps): a run cut
+    // off loses at most that when it resumes.
+    const long restart_every = std::max(1000L, discharge_steps / 100);
+    auto outputs = [&](const char* mass_file) {
+        // A grain has left when its centre passes the mini-DEM's exit plane, two of the largest
+        // diameters below the plate (Silo), not the plate itself: the grains take about 10 ms
+        // from one to the other, and over a window where the flux falls as the column drains,
+        // a 10 ms lag changes the fitted slope by up to 1 % (at D/d 7 in a 30 mm silo of 4000
+        // grains: 0.8 %).
+        line(fmt::format("region in_silo cylinder z 0.0 0.0 {:.9g} {:.9g} {:.9g} units box", R + d,
+                         z_exit, z_top));
+        line("variable s equal step");
+        line("variable m_silo equal mass(all,in_silo)");
+        line(fmt::format(
+            "fix mass_out all print {} \"${{s}} ${{m_silo}}\" file {} screen no title \"# "
+            "step mass_in_silo_kg\"",
+            print_every, mass_file));
+        line(fmt::format("dump aperture all custom {} {}/dump.*.txt id x y z vx vy vz radius",
+                         dump_every, dump_dir));
+        line(fmt::format("dump_modify aperture thresh z > {:.9g} thresh z < {:.9g}", -puck, puck));
         // The same arrays as `dem run --dump` (LIGGGHTS names the radius "radius" and the
         // velocity "v"); ParaView takes grains_*.vtp as one time series by their numbers.
-        grains_every = std::max(1L, std::lround(1.0 / (run.grains_dump_hz * dt)));
-        line(fmt::format("dump grains all custom/vtk {} {}/grains_*.vtp id x y z vx vy vz radius",
-                         grains_every, grains_dump_dir));
-    }
+        if (grains_every > 0)
+            line(fmt::format(
+                "dump grains all custom/vtk {} {}/grains_*.vtp id x y z vx vy vz radius",
+                grains_every, grains_dump_dir));
+        line(fmt::format("restart {} {}/silo.*.restart", restart_every, restart_dir));
+    };
+    outputs(mass_name);
     // The slices for the pictures: every grain within a radius of the plane y = 0, at the
     // opening, after half the discharge's steps and at the end (the run in two halves: the
     // same steps, a neighbour-list rebuild between them).
-    auto slice = [&](const char* name) {
-        line(
-            fmt::format("write_dump all custom {}/slice_{}.txt id x y z vx vy vz radius modify "
-                        "thresh y > {:.9g} thresh y < {:.9g}",
-                        slices_dir, name, -rmax, rmax));
+    auto slice_command = [&](const char* name) {
+        return fmt::format(
+            "write_dump all custom {}/slice_{}.txt id x y z vx vy vz radius modify "
+            "thresh y > {:.9g} thresh y < {:.9g}",
+            slices_dir, name, -rmax, rmax);
     };
     const long first_half = discharge_steps / 2;
-    slice(slice_names[0]);
+    const long mid_step = open_step + first_half, end_step = open_step + discharge_steps;
+    line(slice_command(slice_names[0]));
     line(fmt::format("run {}", first_half));
-    slice(slice_names[1]);
+    line(slice_command(slice_names[1]));
     line(fmt::format("run {}", discharge_steps - first_half));
-    slice(slice_names[2]);
+    line(slice_command(slice_names[2]));
+
+    // in.resume: the discharge again from a restart file (-var restart_file FILE), to the same
+    // last step, its M(t) into mass_resume_name (the jobs put it after the rows of mass.txt up
+    // to the restart's step). The restart file holds the grains, their contacts and the fixes'
+    // state; the settings, the walls as they are after the opening and the outputs are given
+    // again. (A restart file is only written in the discharge: a run cut off in its fill starts
+    // again.)
+    std::string resume;
+    to = &resume;
+    line(
+        fmt::format("# LIGGGHTS deck written by siloflux {}: the discharge of in.silo resumed "
+                    "from a restart file,",
+                    version_string));
+    line("# to its last step (" + std::to_string(end_step) + ").");
+    line(fmt::format("# Run:  liggghts -in {} -var restart_file {}/silo.<step>.restart",
+                     resume_deck_name, restart_dir));
+    line("# (the Slurm job and run-local.sh do this themselves when they find a restart file)");
+    line("");
+    line("atom_modify     map array");
+    line("soft_particles  yes");
+    line("read_restart    ${restart_file}");
+    line("newton          off  # (not kept by the restart file)");
+    line("communicate     single vel yes");
+    physics();
+    line(cylinder);
+    line("fix plate all mesh/surface file plate.stl type 1");
+    line(plate_walls);
+    integration();
+    outputs(mass_resume_name);
+    line("variable now equal step");
+    line(fmt::format("if \"${{now}} <= {0}\" then \"run {0} upto\" \"{1}\"", mid_step,
+                     slice_command(slice_names[1])));
+    line(fmt::format("run {} upto", end_step));
+    line(slice_command(slice_names[2]));
 
     Deck deck;
-    deck.folders = {dump_dir, slices_dir};
+    deck.folders = {dump_dir, slices_dir, restart_dir};
     if (grains_every > 0) deck.folders.emplace_back(grains_dump_dir);
     deck.files.emplace_back("in.silo", in);
+    deck.files.emplace_back(resume_deck_name, resume);
     deck.files.emplace_back("plate.stl", plate_stl(c.D_m, R + 2 * d, 64));
     deck.files.emplace_back("plug.stl", plug_stl(c.D_m, 2 * d, 64));
     scenario["model"] = "liggghts";
@@ -276,6 +336,12 @@ Deck make_deck(const dem::SiloConfig& c, const DeckRun& run, nlohmann::json scen
         {"mass_file", mass_name},
         {"dump_dir", dump_dir},
         {"slices_dir", slices_dir},
+        {"restart",
+         {{"dir", restart_dir},
+          {"every", restart_every},
+          {"deck", resume_deck_name},
+          {"mass_file", mass_resume_name},
+          {"last_step", end_step}}},
         {"grains_dump", grains_every > 0
                             ? nlohmann::json{{"dir", grains_dump_dir}, {"every", grains_every}}
                             : nlohmann::json(nullptr)},

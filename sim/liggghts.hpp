@@ -27,6 +27,12 @@ class BadFile : public InputError {
 inline constexpr const char* manifest_name = "siloflux-export.json";
 inline constexpr const char* mass_name = "mass.txt";
 inline constexpr const char* dump_dir = "aperture";
+// Restart files of the discharge (restart_dir/silo.<step>.restart, LIGGGHTS' write of the full
+// state), the deck that resumes from one (-var restart_file FILE), and the file its M(t) goes
+// to until the job puts it after mass.txt's rows to the restart's step.
+inline constexpr const char* restart_dir = "restart";
+inline constexpr const char* resume_deck_name = "in.resume";
+inline constexpr const char* mass_resume_name = "mass.resume.txt";
 
 // What the deck runs beside the silo itself: seconds of fill (all grains inserted at once, as the
 // mini-DEM's --fill pack) and of discharge, how often M(t) is printed and the aperture dumped.

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <map>
 #include <regex>
 #include <sstream>
 #include <tuple>
@@ -699,6 +700,116 @@ TEST_CASE(
     const auto in_3a = symbols("fig3a_uz_vs_ratio"), in_S3 = symbols("figS3_uc_uz_vs_ratio");
     CHECK(in_3a >= 2);  // at least the two groups' points
     CHECK(in_S3 == 2 * in_3a);
+    fs::remove_all(dir);
+}
+
+namespace {
+// M(t) as LIGGGHTS printed it: step -> mass in the silo (kg), the comment line left out.
+std::map<long, double> mass_rows(const std::string& path) {
+    std::map<long, double> out;
+    std::ifstream f(path);
+    for (std::string l; std::getline(f, l);) {
+        if (l.empty() || l[0] == '#') continue;
+        std::istringstream in(l);
+        long step = 0;
+        double m = 0;
+        if (in >> step >> m) out[step] = m;
+    }
+    return out;
+}
+}  // namespace
+
+TEST_CASE(
+    "a LIGGGHTS case cut off by its time limit resumes from its restart file and ends whole") {
+    // One case of 300 grains, run twice with Debian's LIGGGHTS: through the Slurm job without a
+    // break (the reference), and cut off by Slurm's warning in its discharge, then submitted
+    // again. The second submission resumes from the newest restart file the run got past.
+    auto dir = test::temp_dir();
+    std::ofstream(dir + "/c.json") << R"({"name": "cut",
+  "base": {"silo-d": 20, "grains": 300, "discharge-s": 0.6, "no-recycle": true, "fill": "pack"},
+  "grains": [{"name": "glass2", "d": 2}], "apertures": [10], "repeats": 1, "seed": 5})";
+    for (const char* out : {"/whole", "/cut"}) {
+        auto r = run({bin(), "liggghts", "export", "--campaign", dir + "/c.json", dir + out,
+                      "--fill-s", "1.0", "--time", "0:30:00"});
+        INFO(r.err);
+        REQUIRE(r.exit_code == 0);
+    }
+    const std::string case_dir = "/cases/glass2-D10-r1";
+    nlohmann::json deck;
+    std::ifstream(dir + "/cut" + case_dir + "/siloflux-export.json") >> deck;
+    const long open_step = deck["open_step"], every = deck["restart"]["every"],
+               last_step = deck["restart"]["last_step"];
+    CHECK(every == 1000);  // a hundredth of the 22,418 steps of discharge, at least 1000
+    auto task = [&](const std::string& out, const std::string& then) {
+        const auto spool = dir + out + "-spool.sh";
+        fs::copy_file(dir + out + "/siloflux-campaign.sbatch", spool,
+                      fs::copy_options::overwrite_existing);
+        return run({"/bin/bash", "-c",
+                    fmt::format("cd {} && export SLURM_ARRAY_TASK_ID=1 && {}", dir,
+                                then.empty() ? "bash " + spool : then + " " + spool)},
+                   std::chrono::seconds(600));
+    };
+    auto whole = task("/whole", "");
+    INFO("liggghts is installed by scripts/setup.sh; " << whole.out << whole.err);
+    REQUIRE(whole.exit_code == 0);
+    // Cut off once M(t) is 6000 steps into the discharge: Slurm's USR1 to the batch shell.
+    const long cut_after = open_step + 6000;
+    auto cut = task("/cut",
+                    fmt::format("bash -c 'bash \"$0\" & p=$!; m={}/cut{}/mass.txt; until [ -f $m ] "
+                                "&& awk \"!/^#/ {{ s = \\$1 }} END {{ exit !(s > {}) }}\" $m; do "
+                                "sleep 0.05; done; kill -USR1 $p; wait $p'",
+                                dir, case_dir, cut_after));
+    INFO(cut.out << cut.err);
+    CHECK(cut.exit_code == 1);
+    const auto cdir = dir + "/cut" + case_dir;
+    CHECK_THAT(read_text(cdir + "/failed"), Catch::Contains("submit again, and it resumes"));
+    const auto before = mass_rows(cdir + "/mass.txt");
+    REQUIRE_FALSE(before.empty());
+    CHECK(before.rbegin()->first > cut_after);
+    CHECK(before.rbegin()->first < last_step);  // cut off before the end
+    // Submitted again: it resumes, and ends done.
+    auto again = task("/cut", "");
+    INFO(again.out << again.err);
+    REQUIRE(again.exit_code == 0);
+    CHECK_THAT(again.out, Catch::Contains("resumes from restart/silo."));
+    CHECK(fs::exists(cdir + "/done"));
+    CHECK_FALSE(fs::exists(cdir + "/failed"));
+    CHECK_FALSE(fs::exists(cdir + "/mass.resume.txt"));
+    const auto resumed_from =
+        std::stol(again.out.substr(again.out.find("resumes from restart/silo.") + 26));  // its step
+    CHECK(resumed_from % every == 0);
+    CHECK(resumed_from > open_step);
+    CHECK(resumed_from < before.rbegin()->first);
+    // M(t) whole: every step of the print interval once, from the opening to the end, as in the
+    // run without a break; the same rows, bit for bit, to the restart's step (one run to there);
+    // after it within 10 grains (2.6e-5 kg each) of the run without a break: a resumed run is
+    // not the same bits (LIGGGHTS builds its neighbour lists anew from the restart file, and the
+    // flow is chaotic), and the prototype run of this case differed by 4 grains at most.
+    const auto a = mass_rows(dir + "/whole" + case_dir + "/mass.txt"),
+               b = mass_rows(cdir + "/mass.txt");
+    REQUIRE(a.size() > 100);
+    CHECK(b.size() == a.size());
+    const double grain_kg = 2500 * M_PI / 6 * 8e-9;
+    int same_before = 0;
+    for (const auto& [step, m] : a) {
+        INFO("step " << step);
+        auto it = b.find(step);
+        REQUIRE(it != b.end());
+        if (step <= resumed_from) {
+            CHECK(it->second == m);
+            ++same_before;
+        } else {
+            CHECK(std::abs(it->second - m) <= 10 * grain_kg);
+        }
+    }
+    CHECK(same_before > 10);
+    // The finished case keeps no restart files; the import takes it as any other.
+    for (const auto& e : fs::directory_iterator(cdir + "/restart"))
+        FAIL("a restart file left: " << e.path());
+    auto im = run({bin(), "liggghts", "import", dir + "/cut", "--db", dir + "/l.db", "--json"});
+    INFO(im.err);
+    REQUIRE(im.exit_code == 0);
+    CHECK(nlohmann::json::parse(im.out)["cases"][0]["state"] == "imported");
     fs::remove_all(dir);
 }
 
