@@ -597,22 +597,42 @@ void draw_slice(const pipeline::DemSlice& sl, const sim::dem::SiloConfig& c, dou
     plend1();
 }
 
+std::string read_bytes(const std::string& file) {
+    std::ifstream f(file, std::ios::binary);
+    std::ostringstream b;
+    b << f.rdbuf();
+    if (!f) throw std::runtime_error(fmt::format("cannot read {}", file));
+    return b.str();
+}
+void write_bytes(const std::string& file, const std::string& bytes) {
+    std::ofstream f(file, std::ios::binary | std::ios::trunc);
+    f << bytes;
+    if (!f) throw std::runtime_error(fmt::format("cannot write {}", file));
+}
+
+// Whether a PNG has a chunk of this type before its image data (chunk by chunk: length, type,
+// data, CRC).
+bool png_has_chunk(const std::string& png, const char* type) {
+    for (std::size_t at = 8; at + 8 <= png.size();) {
+        std::uint32_t len = 0;
+        for (int k = 0; k < 4; ++k) len = (len << 8) | static_cast<unsigned char>(png[at + k]);
+        if (png.compare(at + 4, 4, type) == 0) return true;
+        if (png.compare(at + 4, 4, "IDAT") == 0) return false;
+        at += 12 + std::size_t{len};
+    }
+    return false;
+}
+
 // The PNG's resolution, 300 dpi, in a pHYs chunk after its IHDR (the PNG specification, 11.3.5.3):
 // cairo writes none, and without it LaTeX, Word and Inkscape take 72 or 96 dpi and place an
 // 85 mm figure 27 to 35 cm wide.
 void set_png_dpi(const std::string& file) {
-    std::string png;
-    {
-        std::ifstream f(file, std::ios::binary);
-        std::ostringstream b;
-        b << f.rdbuf();
-        png = b.str();
-    }
+    const std::string png = read_bytes(file);
     constexpr std::size_t ihdr_end =
         8 + 4 + 4 + 13 + 4;  // signature, IHDR's length, type, data, CRC
     if (png.size() < ihdr_end || png.compare(12, 4, "IHDR") != 0)
         throw std::runtime_error(fmt::format("PLplot wrote {} without a PNG header", file));
-    if (png.find("pHYs") != std::string::npos) return;
+    if (png_has_chunk(png, "pHYs")) return;
     const auto ppm = static_cast<std::uint32_t>(std::lround(300 / 0.0254));  // 11811 per metre
     std::string chunk = "pHYs";
     for (int k = 0; k < 2; ++k)
@@ -624,21 +644,13 @@ void set_png_dpi(const std::string& file) {
     std::string out = png.substr(0, ihdr_end) + std::string("\0\0\0\x09", 4) + chunk;
     for (int sh = 24; sh >= 0; sh -= 8) out += static_cast<char>((crc >> sh) & 0xffU);
     out += png.substr(ihdr_end);
-    std::ofstream f(file, std::ios::binary | std::ios::trunc);
-    f << out;
-    if (!f) throw std::runtime_error(fmt::format("cannot write {}", file));
+    write_bytes(file, out);
 }
 
 // The SVG's size in millimetres: PLplot's driver gives its pixels as points (1004pt, 354 mm).
 // The viewBox keeps the drawing's coordinates, so only the two attributes change.
 void set_svg_size(const std::string& file) {
-    std::string svg;
-    {
-        std::ifstream f(file, std::ios::binary);
-        std::ostringstream b;
-        b << f.rdbuf();
-        svg = b.str();
-    }
+    std::string svg = read_bytes(file);
     const auto root = svg.find("<svg");
     const auto root_end = svg.find('>', root);
     if (root == std::string::npos || root_end == std::string::npos)
@@ -651,9 +663,7 @@ void set_svg_size(const std::string& file) {
         const double px = std::strtod(svg.substr(v0, v1 - v0).c_str(), nullptr);
         svg.replace(v0, v1 - v0, fmt::format("{:.2f}mm", px / px_per_mm));
     }
-    std::ofstream f(file, std::ios::binary | std::ios::trunc);
-    f << svg;
-    if (!f) throw std::runtime_error(fmt::format("cannot write {}", file));
+    write_bytes(file, svg);
 }
 
 }  // namespace
@@ -693,9 +703,6 @@ std::vector<db::TrialPicture> slice_pictures(const pipeline::DemRun& run) {
     std::vector<db::TrialPicture> out;
     for (std::size_t k = 0; k < files.size(); ++k) {
         const auto& sl = run.slices[k];
-        std::ifstream f(files[k], std::ios::binary);
-        std::ostringstream bytes;
-        bytes << f.rdbuf();
         db::TrialPicture p;
         p.name = "slice_" + sl.name;
         const std::string when = sl.name == "opening" ? "At the opening"
@@ -706,7 +713,7 @@ std::vector<db::TrialPicture> slice_pictures(const pipeline::DemRun& run) {
             "{} (t = {:.2f} s): the grains in a slice through the axis, coloured by speed", when,
             sl.t_s);
         p.t_s = sl.t_s;
-        p.png = bytes.str();
+        p.png = read_bytes(files[k]);
         out.push_back(std::move(p));
     }
     return out;
