@@ -8,6 +8,7 @@
 
 #include "apps/cli.hpp"
 #include "pipeline/dem_runner.hpp"
+#include "pipeline/packing.hpp"
 #include "report/report.hpp"
 
 namespace siloflux::app {
@@ -183,6 +184,28 @@ int run_dem_command(const DemCommand& a) {
     return flux && !partial ? exit_ok : exit_failure;
 }
 
+struct FillCommand {
+    pipeline::DemArgs dem;
+    std::string save;
+    bool json = false, quiet = false;
+};
+
+int fill_command(const FillCommand& a) {
+    if (!a.dem.packing.empty())
+        throw UsageError("dem fill makes a packing: --packing is for dem run");
+    const auto h = pipeline::save_packing(a.dem, a.save, !a.quiet);
+    if (a.json) {
+        fmt::print("{}\n", h.dump(2));
+    } else {
+        fmt::print(
+            "saved {} grains ({:.3f} kg, settled after {:.2f} s) to {}: open it with `dem "
+            "run --packing {}` and the same grain and silo flags\n",
+            h["made_with"]["grains"].get<int>(), h["fill_kg"].get<double>(),
+            h["fill_s_simulated"].get<double>(), a.save, a.save);
+    }
+    return exit_ok;
+}
+
 }  // namespace
 
 void register_dem_command(CLI::App& app, Action& action) {
@@ -197,9 +220,23 @@ void register_dem_command(CLI::App& app, Action& action) {
                   "folder for mass_out.csv (t_s,mass_out_kg), run.json and PNG pictures of a "
                   "slice through the axis (slice_opening, slice_mid, slice_end); a run ended by "
                   "Ctrl-C during the discharge writes what it computed into FOLDER.interrupted");
+    r->add_option("--packing", a->dem.packing,
+                  "open the aperture in this packing (dem fill --save) instead of filling; its "
+                  "grains, silo, contact model, fill, seed and step must be this run's");
     r->add_flag("--json", a->json, "print JSON");
     r->add_flag("--quiet", a->quiet, "no progress bar");
     r->callback([a, &action] { action = [a] { return run_dem_command(*a); }; });
+
+    auto f = std::make_shared<FillCommand>();
+    auto* fc = dem->add_subcommand(
+        "fill",
+        "fill a silo and let it settle, aperture plugged, and save it as a packing that `dem "
+        "run --packing` opens with any aperture");
+    add_dem_options(fc, f->dem);
+    fc->add_option("--save", f->save, "the packing file to write")->required();
+    fc->add_flag("--json", f->json, "print the packing's header as JSON");
+    fc->add_flag("--quiet", f->quiet, "no progress bar");
+    fc->callback([f, &action] { action = [f] { return fill_command(*f); }; });
 }
 
 }  // namespace siloflux::app

@@ -13,6 +13,7 @@
 #include "core/range.hpp"
 #include "pipeline/dem_record.hpp"
 #include "pipeline/errors.hpp"
+#include "pipeline/packing.hpp"
 #include "sim/dem/silo.hpp"
 #include "sim/vtk.hpp"
 
@@ -172,7 +173,12 @@ void DemArgs::from_json(const nlohmann::json& j, const std::string& where) {
             dump_dir = v.get<std::string>();
         } else if (k == "dump-hz")
             dump_hz = num();
-        else if (k == "no-recycle") {
+        else if (k == "packing") {
+            if (!v.is_string() || v.get<std::string>().empty())
+                throw BadInput(fmt::format("{}: 'packing' must be a packing file's name, not {}",
+                                           where, v.dump()));
+            packing = v.get<std::string>();
+        } else if (k == "no-recycle") {
             if (!v.is_boolean())
                 throw BadInput(fmt::format("{}: 'no-recycle' must be true or false", where));
             no_recycle = v.get<bool>();
@@ -210,6 +216,7 @@ nlohmann::json DemArgs::to_json() const {
     if (fill_kg) j["fill-kg"] = *fill_kg;
     if (!dump_dir.empty()) j["dump"] = dump_dir;
     j["dump-hz"] = dump_hz;
+    if (!packing.empty()) j["packing"] = packing;
     return j;
 }
 
@@ -354,12 +361,17 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     const auto wall0 = clk::now();
     sim::dem::Silo silo(c);
     auto elapsed = [&] { return std::chrono::duration<double>(clk::now() - wall0).count(); };
-    silo.fill([&](double t, int inserted) {
-        if (stop.load()) throw std::runtime_error("interrupted while filling");
-        if (bar)
-            fmt::print(stderr, "\r\033[Kfill: t = {:.2f} s, {}/{} grains in, {:.0f} s", t, inserted,
-                       c.grains, elapsed());
-    });
+    nlohmann::json packing;  // the packing opened, or null: filled here
+    if (!a.packing.empty()) {
+        packing = load_packing(a, a.packing, silo);
+    } else {
+        silo.fill([&](double t, int inserted) {
+            if (stop.load()) throw std::runtime_error("interrupted while filling");
+            if (bar)
+                fmt::print(stderr, "\r\033[Kfill: t = {:.2f} s, {}/{} grains in, {:.0f} s", t,
+                           inserted, c.grains, elapsed());
+        });
+    }
     const double fill_wall = elapsed();
     for (std::size_t i = 0; i < silo.size(); ++i)
         if (silo.active(i)) run.fill_kg += silo.mass(i);
@@ -430,6 +442,9 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         {"threads", c.threads},
         {"seed", c.seed},
         {"params", params_json(a, c, silo.dt())},
+        {"packing", packing.is_null()
+                        ? nlohmann::json(nullptr)
+                        : nlohmann::json{{"file", a.packing}, {"made_with", packing["made_with"]}}},
     });
     run.config = c;
     run.samples = std::move(samples);

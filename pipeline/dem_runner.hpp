@@ -34,6 +34,9 @@ struct DemArgs {
     // second of the discharge from the opening on; none when empty.
     std::string dump_dir;
     double dump_hz = 20;
+    // A packing to open instead of filling (pipeline/packing.hpp, `dem fill --save`); none when
+    // empty.
+    std::string packing;
 
     // Reads a scenario's keys; throws BadInput naming an unknown key or a bad value.
     void from_json(const nlohmann::json& j, const std::string& where);

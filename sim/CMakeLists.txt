@@ -1,6 +1,6 @@
 siloflux_library(sim
   SOURCES analytic_discharge.cpp balance_model.cpp liggghts.cpp dem/silo.cpp dem/silo_config.cpp dem/neighbours.cpp
-          dem/forces.cpp dem/thread_plan.cpp dem/integrator.cpp dem/aperture_fields.cpp vtk.cpp
+          dem/forces.cpp dem/thread_plan.cpp dem/integrator.cpp dem/aperture_fields.cpp dem/state.cpp vtk.cpp
   DEPS fmt::fmt nlohmann_json::nlohmann_json ZLIB::ZLIB)  # zlib: the ParaView frames' compression
 # The DEM's threads are OpenMP's, and required: without it the thread tests would compare one
 # thread with itself (GCC's libgomp comes with the compiler; clang 14 needs libomp-14-dev).

@@ -20,6 +20,7 @@
 #include <array>
 #include <cstdint>
 #include <functional>
+#include <iosfwd>
 #include <limits>
 #include <random>
 #include <string>
@@ -60,6 +61,15 @@ class Silo {
     void snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r) const;
     void snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r,
                   std::vector<std::int64_t>& id) const;
+
+    // ---- saved state (state.cpp): what a packing file holds ----
+    // Everything the run's future depends on, as bytes (machine-endian doubles). A silo of the
+    // same configuration that loads them goes on exactly as this one would: the same M(t), bit
+    // for bit (the aperture may differ: it only matters once the silo is open). load_state
+    // throws std::runtime_error on a stream that is short, of another layout or time step, or
+    // whose arrays do not fit together; the silo is then not to be used.
+    void save_state(std::ostream& out);
+    void load_state(std::istream& in);
 
     // ---- state ----
     std::size_t size() const { return x_.size(); }

@@ -1,0 +1,164 @@
+// A silo's state as bytes (Silo::save_state, Silo::load_state): what a packing file holds.
+#include <cstring>
+#include <istream>
+#include <ostream>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <type_traits>
+#include <vector>
+
+#include "sim/dem/silo.hpp"
+
+namespace siloflux::sim::dem {
+
+namespace {
+
+// The layout's version: a change in what is saved makes older files refused, not misread.
+constexpr std::uint32_t state_layout = 1;
+
+class Out {
+  public:
+    explicit Out(std::ostream& o) : o_(o) {}
+    template <class T>
+    void value(const T& v) {
+        static_assert(std::is_trivially_copyable_v<T>);
+        o_.write(reinterpret_cast<const char*>(&v), sizeof v);
+    }
+    template <class T>
+    void array(const std::vector<T>& v) {
+        value(static_cast<std::uint64_t>(v.size()));
+        o_.write(reinterpret_cast<const char*>(v.data()),
+                 static_cast<std::streamsize>(v.size() * sizeof(T)));
+    }
+    void text(const std::string& s) {
+        value(static_cast<std::uint64_t>(s.size()));
+        o_.write(s.data(), static_cast<std::streamsize>(s.size()));
+    }
+
+  private:
+    std::ostream& o_;
+};
+
+class In {
+  public:
+    In(std::istream& i, std::size_t limit) : i_(i), limit_(limit) {}
+    template <class T>
+    void value(T& v) {
+        static_assert(std::is_trivially_copyable_v<T>);
+        read(&v, sizeof v);
+    }
+    template <class T>
+    void array(std::vector<T>& v) {
+        std::uint64_t n = 0;
+        value(n);
+        if (n > limit_) throw std::runtime_error("a saved array longer than the silo holds");
+        v.resize(n);
+        read(v.data(), n * sizeof(T));
+    }
+    void text(std::string& s) {
+        std::uint64_t n = 0;
+        value(n);
+        if (n > 1U << 20) throw std::runtime_error("a saved text longer than any the DEM writes");
+        s.resize(n);
+        read(s.data(), n);
+    }
+
+  private:
+    void read(void* p, std::size_t n) {
+        if (!i_.read(static_cast<char*>(p), static_cast<std::streamsize>(n)))
+            throw std::runtime_error("the saved state ends early");
+    }
+    std::istream& i_;
+    std::size_t limit_;
+};
+
+}  // namespace
+
+// Everything a later step reads: the grains (with their forces, as the next half kick uses
+// them), the positions at the last neighbour build, the neighbour list with its shear histories,
+// the wall histories, the cell grid, the counters that time the next build and sort, and the
+// random stream of the recycling. Not saved: the threads' plans, batches and timings, which the
+// next build makes again and which change no result (silo.hpp).
+void Silo::save_state(std::ostream& out) {
+    sync_cross_history();  // (the crossing pairs' histories back into the list)
+    Out o(out);
+    o.value(state_layout);
+    for (const auto* a : {&x_,  &y_,  &z_,  &vx_, &vy_, &vz_, &wx_,    &wy_,    &wz_, &fx_, &fy_,
+                          &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &inv_m_, &inv_I_, &x0_, &y0_, &z0_})
+        o.array(*a);
+    o.array(active_);
+    o.array(id_);
+    o.array(nb_start_);
+    o.array(nb_j_);
+    o.array(nb_xi_);
+    o.array(wall_xi_);
+    o.array(touching_);
+    o.array(cell_start_);
+    o.array(cell_items_);
+    for (double v : {dt_, t_, mass_out_, cell_, gx0_, gy0_, gz0_}) o.value(v);
+    for (long v : {steps_, particle_steps_, builds_, region_steps_, grains_out_, last_sort_})
+        o.value(v);
+    for (int v : {nx_, ny_, nz_}) o.value(v);
+    for (bool v : {open_, forces_valid_, rebuild_, sorted_by_x_})
+        o.value(static_cast<std::uint8_t>(v));
+    std::ostringstream rng;
+    rng << rng_;
+    o.text(rng.str());
+    if (!out) throw std::runtime_error("cannot write the silo's state");
+}
+
+void Silo::load_state(std::istream& in) {
+    In i(in, static_cast<std::size_t>(SiloConfig::max_grains) * 64);
+    std::uint32_t layout = 0;
+    i.value(layout);
+    if (layout != state_layout)
+        throw std::runtime_error("the saved state is of another layout (" + std::to_string(layout) +
+                                 ", this siloflux reads " + std::to_string(state_layout) + ")");
+    for (auto* a : {&x_,  &y_,  &z_,  &vx_, &vy_, &vz_, &wx_,    &wy_,    &wz_, &fx_, &fy_,
+                    &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &inv_m_, &inv_I_, &x0_, &y0_, &z0_})
+        i.array(*a);
+    i.array(active_);
+    i.array(id_);
+    i.array(nb_start_);
+    i.array(nb_j_);
+    i.array(nb_xi_);
+    i.array(wall_xi_);
+    i.array(touching_);
+    i.array(cell_start_);
+    i.array(cell_items_);
+    const std::size_t n = x_.size();
+    for (const auto* a : {&y_,  &z_,  &vx_, &vy_, &vz_, &wx_,    &wy_,    &wz_, &fx_, &fy_, &fz_,
+                          &tx_, &ty_, &tz_, &r_,  &m_,  &inv_m_, &inv_I_, &x0_, &y0_, &z0_})
+        if (a->size() != n) throw std::runtime_error("the saved grains' arrays differ in length");
+    if (active_.size() != n || id_.size() != n || wall_xi_.size() != 3 * n ||
+        (!nb_start_.empty() && nb_start_.size() != n + 1) || nb_j_.size() != nb_xi_.size() ||
+        (!nb_start_.empty() && nb_start_.back() != nb_j_.size()))
+        throw std::runtime_error("the saved neighbour list does not fit the saved grains");
+    for (int j : nb_j_)
+        if (j < 0 || static_cast<std::size_t>(j) >= n)
+            throw std::runtime_error("the saved neighbour list names a grain it does not have");
+    double dt = 0;
+    for (double* v : {&dt, &t_, &mass_out_, &cell_, &gx0_, &gy0_, &gz0_}) i.value(*v);
+    if (dt != dt_) throw std::runtime_error("the saved state was stepped with another time step");
+    for (long* v : {&steps_, &particle_steps_, &builds_, &region_steps_, &grains_out_, &last_sort_})
+        i.value(*v);
+    for (int* v : {&nx_, &ny_, &nz_}) i.value(*v);
+    for (bool* v : {&open_, &forces_valid_, &rebuild_, &sorted_by_x_}) {
+        std::uint8_t b = 0;
+        i.value(b);
+        *v = b != 0;
+    }
+    std::string rng;
+    i.text(rng);
+    std::istringstream r(rng);
+    r >> rng_;
+    if (!r) throw std::runtime_error("the saved random stream cannot be read");
+    // The threads plan their ranges again at the next build.
+    plan_build_ = -1;
+    cross_xi_live_ = false;
+    cross_.clear();
+    batches_.clear();
+}
+
+}  // namespace siloflux::sim::dem

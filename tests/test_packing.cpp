@@ -1,0 +1,168 @@
+// Packings (pipeline/packing.hpp): `dem fill --save` makes one, `dem run --packing` opens any
+// aperture in it. The same M(t), bit for bit, as filling and opening in one run; two apertures
+// from the same grains; every file or flag that does not fit refused by name.
+#include <fmt/format.h>
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "pipeline/dem_runner.hpp"
+#include "pipeline/errors.hpp"
+#include "process.hpp"
+
+using namespace siloflux;
+using siloflux::test::bin;
+using siloflux::test::run;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string read_bytes(const std::string& path) {
+    std::ifstream f(path, std::ios::binary);
+    std::stringstream s;
+    s << f.rdbuf();
+    return s.str();
+}
+
+// 1500 packed grains of 2 mm in a 24 mm silo, seed 3: a packing of a few seconds.
+const std::vector<std::string> grains = {"--grains", "1500", "--d",    "2", "--silo-d", "24",
+                                         "--fill",   "pack", "--seed", "3", "--quiet"};
+
+test::Result dem(const std::string& sub, std::vector<std::string> args) {
+    std::vector<std::string> argv = {bin(), "dem", sub};
+    argv.insert(argv.end(), grains.begin(), grains.end());
+    argv.insert(argv.end(), args.begin(), args.end());
+    return run(argv, std::chrono::seconds(300));
+}
+
+}  // namespace
+
+TEST_CASE("a packing opened with an aperture gives the M(t) of filling and opening in one run") {
+    auto dir = test::temp_dir();
+    auto saved = dem("fill", {"--save", dir + "/p.pack", "--json"});
+    INFO(saved.err);
+    REQUIRE(saved.exit_code == 0);
+    const auto header = nlohmann::json::parse(saved.out);
+    CHECK(header["made_with"]["grains"] == 1500);
+    CHECK(header["made_with"]["seed"] == 3);
+    CHECK(header["made_with"]["fill"] == "pack");
+    CHECK(header["state_bytes"].get<std::size_t>() > 1500 * 100);
+    CHECK_FALSE(fs::exists(dir + "/p.pack.partial"));
+    // One run that fills and opens; the same run opened from the packing, on one thread and on
+    // two (the DEM's sums do not depend on the threads); M(t) compared byte for byte.
+    const std::vector<std::string> open = {"--D", "10", "--discharge-s", "0.6"};
+    auto one = dem("run", {"--D", "10", "--discharge-s", "0.6", "--out", dir + "/one"});
+    INFO(one.err);
+    REQUIRE(one.exit_code == 0);
+    for (const char* threads : {"1", "2"}) {
+        INFO("threads " << threads);
+        const auto out = dir + "/packed-" + threads;
+        auto two = dem("run", {"--D", "10", "--discharge-s", "0.6", "--packing", dir + "/p.pack",
+                               "--threads", threads, "--out", out, "--json"});
+        INFO(two.err);
+        REQUIRE(two.exit_code == 0);
+        CHECK(read_bytes(out + "/mass_out.csv") == read_bytes(dir + "/one/mass_out.csv"));
+        const auto j = nlohmann::json::parse(two.out);
+        CHECK(j["packing"]["file"] == dir + "/p.pack");
+        CHECK(j["fill_s_simulated"] == header["fill_s_simulated"]);
+    }
+    fs::remove_all(dir);
+}
+
+TEST_CASE("two apertures opened in one packing start from the same grains") {
+    auto dir = test::temp_dir();
+    REQUIRE(dem("fill", {"--save", dir + "/p.pack"}).exit_code == 0);
+    for (const char* D : {"8", "12"}) {
+        auto r = dem("run", {"--D", D, "--discharge-s", "0.2", "--packing", dir + "/p.pack",
+                             "--dump", dir + "/D" + D, "--dump-hz", "10"});
+        INFO(r.err);
+        // (0.2 s is too short a discharge for a steady window: exit status 1 is the flux's; the
+        // frames are what this test reads.)
+        REQUIRE((r.exit_code == 0 || r.exit_code == 1));
+    }
+    // The frame at the opening: every grain's id, position, velocity and radius, byte for byte.
+    const auto a = read_bytes(dir + "/D8/grains_000000.vtp"),
+               b = read_bytes(dir + "/D12/grains_000000.vtp");
+    REQUIRE(a.size() > 1500 * 24);
+    CHECK(a == b);
+    // And the next frame differs: the apertures do.
+    CHECK(read_bytes(dir + "/D8/grains_000001.vtp") != read_bytes(dir + "/D12/grains_000001.vtp"));
+    fs::remove_all(dir);
+}
+
+TEST_CASE("a packing that does not fit the run, or is not whole, is refused by name") {
+    auto dir = test::temp_dir();
+    const auto pack = dir + "/p.pack";
+    REQUIRE(dem("fill", {"--save", pack}).exit_code == 0);
+    const auto bytes = read_bytes(pack);
+    std::ofstream(dir + "/short.pack", std::ios::binary) << bytes.substr(0, bytes.size() - 1000);
+    auto damaged = bytes;
+    damaged[damaged.size() - 5000] ^= 0x10;
+    std::ofstream(dir + "/damaged.pack", std::ios::binary) << damaged;
+    std::ofstream(dir + "/text.pack") << "t_s,mass_out_kg\n0,0\n";
+    auto other = [&](std::vector<std::string> flags) {
+        // The run's own grain flags, one of them changed: run as `dem run` is given them.
+        std::vector<std::string> argv = {bin(), "dem", "run",       "--quiet",
+                                         "--D", "10",  "--packing", pack};
+        argv.insert(argv.end(), flags.begin(), flags.end());
+        return run(argv, std::chrono::seconds(60));
+    };
+    const std::vector<std::string> base = {"--grains", "1500", "--silo-d", "24", "--fill", "pack"};
+    auto with = [&](std::vector<std::string> v) {
+        std::vector<std::string> out = base;
+        out.insert(out.end(), v.begin(), v.end());
+        return out;
+    };
+    const std::vector<std::pair<std::vector<std::string>, std::string>> cases = {
+        {with({"--d", "2.5", "--seed", "3"}), "was made with --d 2, and this run has --d 2.5"},
+        {with({"--d", "2", "--seed", "4"}), "was made with --seed 3, and this run has --seed 4"},
+        {with({"--d", "2", "--seed", "3", "--mu-s", "0.4"}),
+         "--mu-s 0.5, and this run has --mu-s 0.4"},
+        {{"--grains", "1600", "--d", "2", "--silo-d", "24", "--fill", "pack", "--seed", "3"},
+         "--grains 1500, and this run has --grains 1600"},
+        {{"--grains", "1500", "--d", "2", "--silo-d", "24", "--seed", "3"},
+         "--fill pack, and this run has --fill rain"},
+    };
+    for (const auto& [flags, expect] : cases) {
+        auto r = other(flags);
+        INFO(expect << " -> " << r.err);
+        CHECK(r.exit_code == 2);
+        CHECK_THAT(r.err, Catch::Contains(expect));
+    }
+    const auto same = with({"--d", "2", "--seed", "3"});
+    for (const auto& [file, expect] : std::vector<std::pair<std::string, std::string>>{
+             {dir + "/short.pack", "is truncated: "},
+             {dir + "/damaged.pack", "is damaged: its checksum does not match"},
+             {dir + "/text.pack", "is not a packing"},
+             {dir + "/none.pack", "cannot open it: No such file or directory"}}) {
+        std::vector<std::string> argv = {bin(), "dem", "run",       "--quiet",
+                                         "--D", "10",  "--packing", file};
+        argv.insert(argv.end(), same.begin(), same.end());
+        auto r = run(argv);
+        INFO(expect << " -> " << r.err);
+        CHECK(r.exit_code == 2);
+        CHECK_THAT(r.err, Catch::Contains(expect));
+    }
+    // --save where nothing can be written, or onto a folder: refused before the fill, nothing
+    // left behind.
+    for (const auto& [target, expect] : std::vector<std::pair<std::string, std::string>>{
+             {dir + "/no/such/folder/p.pack", "cannot write there"}, {dir, "is a folder"}}) {
+        auto r = dem("fill", {"--save", target});
+        INFO(r.err);
+        CHECK(r.exit_code == 2);
+        CHECK_THAT(r.err, Catch::Contains(expect));
+    }
+    CHECK_FALSE(fs::exists(dir + "/no"));
+    // The scenario key of the same name.
+    pipeline::DemArgs a;
+    a.from_json({{"packing", "p.pack"}}, "s.json");
+    CHECK(a.packing == "p.pack");
+    CHECK(a.to_json()["packing"] == "p.pack");
+    CHECK_THROWS_AS(a.from_json({{"packing", 3}}, "s.json"), pipeline::BadInput);
+    fs::remove_all(dir);
+}
