@@ -66,8 +66,10 @@ namespace fs = std::filesystem;
 
 struct DemCommand {
     pipeline::DemArgs dem;
+    pipeline::DemCheckpoints checkpoints;
     std::string out;
     bool json = false, quiet = false;
+    CLI::App* cmd = nullptr;  // for --resume: which of the run's flags were given
 };
 
 // The run's files, written into a folder beside `out` and put in its place only when whole: an
@@ -104,7 +106,25 @@ void write_out(const std::string& out, const pipeline::DemRun& run) {
     fs::remove_all(tmp, ec);
 }
 
-int run_dem_command(const DemCommand& a) {
+int run_dem_command(DemCommand& a) {
+    if (!a.checkpoints.resume.empty()) {
+        // The run is the checkpoint's: its flags may not be given again (a different grain or
+        // aperture would not be the run it is of). The outputs and the checkpoints are this run's.
+        for (const auto* o : a.cmd->get_options()) {
+            const auto name = o->get_name();
+            if (o->count() > 0 && name != "--resume" && name != "--out" && name != "--json" &&
+                name != "--quiet" && name != "--checkpoint" && name != "--checkpoint-every-s")
+                throw UsageError(fmt::format(
+                    "{} with --resume: the run's flags are the checkpoint's, as it was started",
+                    name));
+        }
+        a.dem = pipeline::checkpoint_args(a.checkpoints.resume);
+        // It goes on writing its checkpoint where it was: cut off again, it resumes again.
+        if (a.checkpoints.file.empty()) a.checkpoints.file = a.checkpoints.resume;
+    }
+    if (!a.checkpoints.file.empty() && !(a.checkpoints.every_s > 0))
+        throw UsageError(
+            fmt::format("--checkpoint-every-s must be above 0 s, not {}", a.checkpoints.every_s));
     a.dem.config();  // bad values before anything is written
     if (!a.out.empty()) {
         std::error_code ec;
@@ -123,7 +143,7 @@ int run_dem_command(const DemCommand& a) {
     }
     install_signal_handlers();
     // Ctrl-C during the discharge keeps what was computed: the run comes back partial.
-    auto run = pipeline::run_dem(a.dem, !a.quiet, interrupted, true);
+    auto run = pipeline::run_dem(a.dem, !a.quiet, interrupted, true, a.checkpoints);
     const auto& q = run.q;
     const auto& f = run.fields;
     const auto& c = run.config;
@@ -223,8 +243,18 @@ void register_dem_command(CLI::App& app, Action& action) {
     r->add_option("--packing", a->dem.packing,
                   "open the aperture in this packing (dem fill --save) instead of filling; its "
                   "grains, silo, contact model, fill, seed and step must be this run's");
+    r->add_option("--checkpoint", a->checkpoints.file,
+                  "write the run's whole state into this file during the discharge (whole: a "
+                  "temporary file, fsynced, renamed), removed when the run ends");
+    r->add_option("--checkpoint-every-s", a->checkpoints.every_s,
+                  "with --checkpoint: at least this often, in seconds of wall time")
+        ->capture_default_str();
+    r->add_option("--resume", a->checkpoints.resume,
+                  "go on from this checkpoint (the run's flags are the checkpoint's; the same "
+                  "M(t), bit for bit, as the run without a break)");
     r->add_flag("--json", a->json, "print JSON");
     r->add_flag("--quiet", a->quiet, "no progress bar");
+    a->cmd = r;
     r->callback([a, &action] { action = [a] { return run_dem_command(*a); }; });
 
     auto f = std::make_shared<FillCommand>();

@@ -6,8 +6,11 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <sstream>
 
 #include "config.hpp"
 #include "core/range.hpp"
@@ -47,6 +50,18 @@ class GrainDump {
         write_frame(silo, t);
     }
     int frames() const { return static_cast<int>(frames_.size()); }
+    // For a checkpoint: the frames written and the time of the next; and back.
+    nlohmann::json state() const {
+        nlohmann::json f = nlohmann::json::array();
+        for (const auto& fr : frames_) f.push_back({{"t", fr.t_s}, {"file", fr.file}});
+        return {{"frames", f}, {"next", next_}};
+    }
+    void restore(const nlohmann::json& j) {
+        frames_.clear();
+        for (const auto& fr : j.at("frames"))
+            frames_.push_back({fr.at("t").get<double>(), fr.at("file").get<std::string>()});
+        next_ = j.at("next").get<double>();
+    }
 
   private:
     void write_frame(const sim::dem::Silo& silo, double t) {
@@ -86,6 +101,121 @@ class GrainDump {
     std::vector<double> r_;
     std::vector<std::int64_t> id_;
 };
+
+// A checkpoint of a run in its discharge: the first line "siloflux dem checkpoint", then a JSON
+// header (the run's arguments, where the discharge is, what the run had computed that is small:
+// the fill's numbers, the frames written, the slices), then bytes: the silo's state, the aperture
+// fields' snapshots and M(t) so far. Written whole (write_whole) every --checkpoint-every-s.
+constexpr const char* checkpoint_magic = "siloflux dem checkpoint";
+constexpr int checkpoint_format = 1;
+
+struct RunSoFar {
+    sim::dem::Silo::DischargeAt at;
+    double t_open = 0, fill_kg = 0, fill_wall = 0;
+    long fill_ps = 0;
+    nlohmann::json dump;
+    std::vector<DemSlice> slices;
+    std::vector<sim::dem::OutflowSample> samples;
+};
+
+nlohmann::json slice_state(const DemSlice& s) {
+    return {{"name", s.name}, {"t", s.t_s}, {"x", s.x}, {"z", s.z}, {"r", s.r}, {"speed", s.speed}};
+}
+
+void write_checkpoint(const std::string& path, const DemArgs& a, sim::dem::Silo& silo,
+                      const sim::dem::ApertureFields& fields, const RunSoFar& r) {
+    std::ostringstream bytes;
+    silo.save_state(bytes);
+    fields.save(bytes);
+    const auto n = static_cast<std::uint64_t>(r.samples.size());
+    bytes.write(reinterpret_cast<const char*>(&n), sizeof n);
+    for (const auto& s : r.samples)
+        for (double v : {s.t_s, s.mass_out_kg})
+            bytes.write(reinterpret_cast<const char*>(&v), sizeof v);
+    const auto b = bytes.str();
+    nlohmann::json slices = nlohmann::json::array();
+    for (const auto& s : r.slices) slices.push_back(slice_state(s));
+    const nlohmann::json header = {
+        {"format", checkpoint_format},
+        {"siloflux_version", version_string},
+        {"args", a.to_json()},
+        {"at", {{"step", r.at.step}, {"t0", r.at.t0}, {"m0", r.at.m0}}},
+        {"t_discharge_s", silo.time() - r.at.t0},
+        {"fill",
+         {{"t_open", r.t_open}, {"kg", r.fill_kg}, {"wall_s", r.fill_wall}, {"ps", r.fill_ps}}},
+        {"dump", r.dump},
+        {"slices", slices},
+        {"bytes", b.size()},
+        {"crc32", crc32_of(b)}};
+    write_whole(path, std::string(checkpoint_magic) + "\n" + header.dump() + "\n" + b,
+                "the checkpoint");
+}
+
+// The checkpoint's header and bytes, checked whole; BadInput naming the file otherwise.
+std::pair<nlohmann::json, std::string> read_checkpoint_file(const std::string& path) {
+    std::ifstream f(path, std::ios::binary);
+    if (!f)
+        throw BadInput(fmt::format("--resume {}: cannot open it: {}", path, std::strerror(errno)));
+    std::string magic, line;
+    std::getline(f, magic);
+    if (magic != checkpoint_magic)
+        throw BadInput(fmt::format(
+            "--resume {} is not a checkpoint (`dem run --checkpoint` writes them)", path));
+    std::getline(f, line);
+    auto header = nlohmann::json::parse(line, nullptr, false);
+    if (!header.is_object() || !header.contains("bytes") || !header.contains("args") ||
+        !header.contains("at"))
+        throw BadInput(fmt::format("--resume {}: its header is damaged", path));
+    if (header.value("format", 0) != checkpoint_format)
+        throw BadInput(fmt::format("--resume {} is of format {}; this siloflux reads {}", path,
+                                   header.value("format", 0), checkpoint_format));
+    const auto size = header["bytes"].get<std::size_t>();
+    std::string b(size, '\0');
+    f.read(b.data(), static_cast<std::streamsize>(size));
+    if (static_cast<std::size_t>(f.gcount()) != size)
+        throw BadInput(fmt::format("--resume {} is truncated: {} of its {} bytes are there", path,
+                                   f.gcount(), size));
+    if (crc32_of(b) != header.value("crc32", std::uint32_t{0}))
+        throw BadInput(fmt::format("--resume {} is damaged: its checksum does not match", path));
+    return {std::move(header), std::move(b)};
+}
+
+RunSoFar load_checkpoint(const std::string& path, sim::dem::Silo& silo,
+                         sim::dem::ApertureFields& fields) {
+    auto [h, b] = read_checkpoint_file(path);
+    std::istringstream in(b);
+    RunSoFar r;
+    try {
+        silo.load_state(in);
+        fields.load(in);
+        std::uint64_t n = 0;
+        if (!in.read(reinterpret_cast<char*>(&n), sizeof n) || n > (1U << 28))
+            throw std::runtime_error("its M(t) is damaged");
+        for (std::uint64_t k = 0; k < n; ++k) {
+            double t = 0, m = 0;
+            if (!in.read(reinterpret_cast<char*>(&t), sizeof t) ||
+                !in.read(reinterpret_cast<char*>(&m), sizeof m))
+                throw std::runtime_error("its M(t) ends early");
+            r.samples.push_back({t, m});
+        }
+        r.at = {h["at"].at("step").get<long>(), h["at"].at("t0").get<double>(),
+                h["at"].at("m0").get<double>()};
+        const auto& fill = h.at("fill");
+        r.t_open = fill.at("t_open").get<double>();
+        r.fill_kg = fill.at("kg").get<double>();
+        r.fill_wall = fill.at("wall_s").get<double>();
+        r.fill_ps = fill.at("ps").get<long>();
+        r.dump = h.at("dump");
+        for (const auto& s : h.at("slices"))
+            r.slices.push_back(
+                {s.at("name").get<std::string>(), s.at("t").get<double>(),
+                 s.at("x").get<std::vector<double>>(), s.at("z").get<std::vector<double>>(),
+                 s.at("r").get<std::vector<double>>(), s.at("speed").get<std::vector<double>>()});
+    } catch (const std::exception& e) {
+        throw BadInput(fmt::format("--resume {}: {}", path, e.what()));
+    }
+    return r;
+}
 
 std::string duration_text(double s) {
     if (!std::isfinite(s) || s < 0) return "?";
@@ -350,18 +480,13 @@ void print_discharge_progress(double t, double discharge_s, double m, double rat
                std::string(static_cast<std::size_t>(30 - filled), '.'), t, discharge_s, m,
                rate / 1e6, duration_text(w / t * (discharge_s - t)));
 }
-}  // namespace
 
-DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& stop,
-               bool keep_partial) {
-    DemRun run;
-    sim::dem::SiloConfig c = a.config();
-    const double m_grain = a.rho * M_PI / 6.0 * std::pow(c.d_m, 3);
-    const bool bar = progress_bar && ::isatty(STDERR_FILENO);
-    const auto wall0 = clk::now();
-    sim::dem::Silo silo(c);
-    auto elapsed = [&] { return std::chrono::duration<double>(clk::now() - wall0).count(); };
-    nlohmann::json packing;  // the packing opened, or null: filled here
+// The silo at its opening: a packing opened, or filled here; or, resumed, the moment of the
+// checkpoint with what the run had computed by then.
+RunSoFar start_run(const DemArgs& a, const DemCheckpoints& cp, sim::dem::Silo& silo,
+                   sim::dem::ApertureFields& fields, nlohmann::json& packing, bool bar,
+                   const std::atomic<bool>& stop, const std::function<double()>& elapsed) {
+    if (!cp.resume.empty()) return load_checkpoint(cp.resume, silo, fields);
     if (!a.packing.empty()) {
         packing = load_packing(a, a.packing, silo);
     } else {
@@ -369,15 +494,46 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
             if (stop.load()) throw std::runtime_error("interrupted while filling");
             if (bar)
                 fmt::print(stderr, "\r\033[Kfill: t = {:.2f} s, {}/{} grains in, {:.0f} s", t,
-                           inserted, c.grains, elapsed());
+                           inserted, silo.config().grains, elapsed());
         });
     }
-    const double fill_wall = elapsed();
+    RunSoFar r;
+    r.fill_wall = elapsed();
     for (std::size_t i = 0; i < silo.size(); ++i)
-        if (silo.active(i)) run.fill_kg += silo.mass(i);
-    const long fill_ps = silo.particle_steps();
-    const double t_open = silo.time();
+        if (silo.active(i)) r.fill_kg += silo.mass(i);
+    r.fill_ps = silo.particle_steps();
+    r.t_open = silo.time();
+    r.samples = {{0.0, 0.0}};  // as discharge() starts
+    return r;
+}
+
+}  // namespace
+
+DemArgs checkpoint_args(const std::string& path) {
+    const auto [header, bytes] = read_checkpoint_file(path);
+    DemArgs a;
+    a.from_json(header["args"], path);
+    return a;
+}
+
+DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& stop,
+               bool keep_partial, const DemCheckpoints& cp) {
+    DemRun run;
+    sim::dem::SiloConfig c = a.config();
+    const double m_grain = a.rho * M_PI / 6.0 * std::pow(c.d_m, 3);
+    const bool bar = progress_bar && ::isatty(STDERR_FILENO);
+    const auto wall0 = clk::now();
+    sim::dem::Silo silo(c);
+    std::function<double()> elapsed = [&] {
+        return std::chrono::duration<double>(clk::now() - wall0).count();
+    };
+    nlohmann::json packing;  // the packing opened, or null: filled here
     sim::dem::ApertureFields fields(c.D_m, c.d_m);
+    RunSoFar so_far = start_run(a, cp, silo, fields, packing, bar, stop, elapsed);
+    const bool resumed = !cp.resume.empty();
+    run.fill_kg = so_far.fill_kg;
+    const double fill_wall = so_far.fill_wall, t_open = so_far.t_open;
+    const long fill_ps = so_far.fill_ps;
     std::vector<sim::dem::Vec3> sx, sv;
     std::vector<double> sr;
     auto snapshot = [&](double t) {
@@ -385,15 +541,20 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         fields.add_snapshot(t, sx, sv, sr);
     };
     GrainDump dump(a.dump_dir, a.dump_hz);
-    dump.frame(silo, 0.0);  // the opening
     auto slice = [&](const char* name, double t) {
         std::vector<sim::dem::Vec3> x, v;
         std::vector<double> r;
         silo.snapshot(x, v, r);
         run.slices.push_back(slice_through_axis(name, t, x, v, r));
     };
-    slice("opening", 0.0);
-    std::vector<sim::dem::Silo::Sample> samples, computed{{0.0, 0.0}};  // as discharge() starts
+    if (resumed) {
+        dump.restore(so_far.dump);
+        run.slices = so_far.slices;
+    } else {
+        dump.frame(silo, 0.0);  // the opening
+        slice("opening", 0.0);
+    }
+    auto& computed = so_far.samples;  // M(t) so far
     auto progress = [&](double t, double m) {
         computed.push_back({t, m});
         if (stop.load()) throw DischargeStopped{};
@@ -404,12 +565,32 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         double rate = static_cast<double>(silo.particle_steps() - fill_ps) / std::max(w, 1e-9);
         print_discharge_progress(t, a.discharge_s, m, rate, w);
     };
+    // A checkpoint every cp.every_s of wall time, once the interval's sample and snapshot are in.
+    auto last_checkpoint = clk::now();
+    auto after = [&](const sim::dem::Silo::DischargeAt& at) {
+        if (cp.file.empty() ||
+            std::chrono::duration<double>(clk::now() - last_checkpoint).count() < cp.every_s)
+            return;
+        so_far.at = at;
+        so_far.dump = dump.state();
+        so_far.slices = run.slices;
+        write_checkpoint(cp.file, a, silo, fields, so_far);
+        last_checkpoint = clk::now();
+    };
+    std::vector<sim::dem::Silo::Sample> samples;
     try {
-        samples = silo.discharge(a.discharge_s, a.rate_hz, progress, snapshot, a.snapshot_hz);
+        auto more = silo.discharge(a.discharge_s, a.rate_hz, progress, snapshot, a.snapshot_hz,
+                                   after, resumed ? &so_far.at : nullptr);
+        samples = resumed ? computed : std::move(more);
     } catch (const DischargeStopped&) {
         if (!keep_partial) throw std::runtime_error("interrupted during the discharge");
-        samples = std::move(computed);
+        samples = computed;
         run.stopped_at_s = samples.back().t_s;
+    }
+    // A run that ended has no more use for its checkpoint; one stopped keeps its last.
+    if (!cp.file.empty() && !run.stopped_at_s) {
+        std::error_code ec;
+        std::filesystem::remove(cp.file, ec);
     }
     if (bar) fmt::print(stderr, "\n");
     const double wall = elapsed();

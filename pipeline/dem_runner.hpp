@@ -85,7 +85,21 @@ analysis::WindowConfig dem_window(double discharge_s, double rate_hz);
 // `stop` (the CLI's SIGINT/SIGTERM flag) ends the run with an exception while filling, and
 // during the discharge too unless `keep_partial`: then the run returns what it computed, with
 // `stopped_at_s` set and its JSON's "partial" saying so.
+// Checkpoints of a run's discharge (`dem run --checkpoint FILE`): the run's full state written
+// whole into `file` at least every `every_s` seconds of wall time, and removed when the run ends
+// (one stopped keeps its last). `resume`: a checkpoint to go on from instead of filling; the run's
+// arguments are then the checkpoint's (checkpoint_args). The resumed run's M(t) and aperture
+// fields are those of the run without a break, bit for bit.
+struct DemCheckpoints {
+    std::string file;
+    double every_s = 300;
+    std::string resume;
+};
+// The arguments of the run a checkpoint is of; BadInput naming the file when it is not a whole
+// checkpoint (truncated, damaged, not one).
+DemArgs checkpoint_args(const std::string& path);
+
 DemRun run_dem(const DemArgs& args, bool progress_bar, const std::atomic<bool>& stop,
-               bool keep_partial = false);
+               bool keep_partial = false, const DemCheckpoints& checkpoints = {});
 
 }  // namespace siloflux::pipeline

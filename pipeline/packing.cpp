@@ -40,7 +40,9 @@ nlohmann::json made_with(const DemArgs& a, const sim::dem::SiloConfig& c, double
             {"fall-s", a.fall_s}};
 }
 
-std::uint32_t crc_of(const std::string& bytes) {
+}  // namespace
+
+std::uint32_t crc32_of(const std::string& bytes) {
     uLong crc = crc32(0L, Z_NULL, 0);
     // (zlib takes a length of at most 4 GiB a call)
     for (std::size_t at = 0; at < bytes.size(); at += 1U << 30) {
@@ -50,13 +52,12 @@ std::uint32_t crc_of(const std::string& bytes) {
     return static_cast<std::uint32_t>(crc);
 }
 
-// Writes `bytes` to `path` whole or not at all: a temporary file beside it, fsynced, renamed.
-void write_whole(const std::string& path, const std::string& bytes) {
+void write_whole(const std::string& path, const std::string& bytes, const std::string& what) {
     const std::string tmp = path + ".partial";
     const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
     if (fd < 0)
         throw BadInput(
-            fmt::format("--save {}: cannot write there: {}", path, std::strerror(errno)));
+            fmt::format("{} {}: cannot write there: {}", what, path, std::strerror(errno)));
     std::size_t done = 0;
     while (done < bytes.size()) {
         const auto n = ::write(fd, bytes.data() + done, bytes.size() - done);
@@ -66,19 +67,21 @@ void write_whole(const std::string& path, const std::string& bytes) {
             ::close(fd);
             ::unlink(tmp.c_str());
             throw std::runtime_error(
-                fmt::format("cannot write the packing {}: {}", tmp, std::strerror(e)));
+                fmt::format("cannot write {} {}: {}", what, tmp, std::strerror(e)));
         }
         done += static_cast<std::size_t>(n);
     }
     if (::fsync(fd) != 0 || ::close(fd) != 0) {
         ::unlink(tmp.c_str());
         throw std::runtime_error(
-            fmt::format("cannot write the packing {}: {}", tmp, std::strerror(errno)));
+            fmt::format("cannot write {} {}: {}", what, tmp, std::strerror(errno)));
     }
     std::error_code ec;
     fs::rename(tmp, path, ec);
     if (ec) throw std::runtime_error(fmt::format("cannot put {} in place: {}", path, ec.message()));
 }
+
+namespace {
 
 std::string text_of(const nlohmann::json& v) {
     if (v.is_string()) return v.get<std::string>();
@@ -121,8 +124,9 @@ nlohmann::json save_packing(const DemArgs& a, const std::string& path, bool prog
                              {"fill_s_simulated", silo.time()},
                              {"fill_kg", fill_kg},
                              {"state_bytes", bytes.size()},
-                             {"state_crc32", crc_of(bytes)}};
-    write_whole(path, std::string(packing_magic) + "\n" + header.dump() + "\n" + bytes);
+                             {"state_crc32", crc32_of(bytes)}};
+    write_whole(path, std::string(packing_magic) + "\n" + header.dump() + "\n" + bytes,
+                "the packing");
     return header;
 }
 
@@ -166,7 +170,7 @@ nlohmann::json load_packing(const DemArgs& a, const std::string& path, sim::dem:
                                    got, size));
     if (f.peek() != std::char_traits<char>::eof())
         throw BadInput(fmt::format("--packing {} has bytes after its state: damaged", path));
-    if (crc_of(bytes) != header["state_crc32"].get<std::uint32_t>())
+    if (crc32_of(bytes) != header["state_crc32"].get<std::uint32_t>())
         throw BadInput(fmt::format("--packing {} is damaged: its checksum does not match", path));
     std::istringstream in(bytes);
     try {

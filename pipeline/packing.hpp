@@ -3,6 +3,7 @@
 // as the paper makes one packing per grain size and reuses it for every aperture (S.III).
 #pragma once
 
+#include <cstdint>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -29,5 +30,11 @@ nlohmann::json save_packing(const DemArgs& a, const std::string& path, bool prog
 // differ from `a`'s, and a file that is truncated, damaged (its CRC) or not a packing. Returns
 // its header.
 nlohmann::json load_packing(const DemArgs& a, const std::string& path, sim::dem::Silo& silo);
+
+// What packings and checkpoints share: the CRC-32 of their bytes (zlib's), and their write:
+// into PATH.partial, fsynced, renamed into place (the old file, or the new one, whole). `what`
+// names the file in messages ("the packing").
+std::uint32_t crc32_of(const std::string& bytes);
+void write_whole(const std::string& path, const std::string& bytes, const std::string& what);
 
 }  // namespace siloflux::pipeline

@@ -1,12 +1,15 @@
-// Packings (pipeline/packing.hpp): `dem fill --save` makes one, `dem run --packing` opens any
-// aperture in it. The same M(t), bit for bit, as filling and opening in one run; two apertures
-// from the same grains; every file or flag that does not fit refused by name.
+// Saved DEM states. Packings (pipeline/packing.hpp): `dem fill --save` makes one, `dem run
+// --packing` opens any aperture in it: the same M(t), bit for bit, as filling and opening in one
+// run; two apertures from the same grains; every file or flag that does not fit refused by name.
+// Checkpoints (`dem run --checkpoint`, `--resume`): a run killed at a random moment and resumed
+// gives the M(t) and aperture fields of the run without a break, byte for byte.
 #include <fmt/format.h>
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
 #include <filesystem>
 #include <fstream>
+#include <random>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -164,5 +167,58 @@ TEST_CASE("a packing that does not fit the run, or is not whole, is refused by n
     CHECK(a.packing == "p.pack");
     CHECK(a.to_json()["packing"] == "p.pack");
     CHECK_THROWS_AS(a.from_json({{"packing", 3}}, "s.json"), pipeline::BadInput);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("a run killed at a random moment and resumed from its checkpoint ends as if unbroken") {
+    auto dir = test::temp_dir();
+    const auto pack = dir + "/p.pack";
+    REQUIRE(dem("fill", {"--save", pack}).exit_code == 0);
+    const std::vector<std::string> open = {"--D", "10", "--discharge-s", "2", "--packing", pack};
+    auto with = [&](std::vector<std::string> more) {
+        auto v = open;
+        v.insert(v.end(), more.begin(), more.end());
+        return v;
+    };
+    auto whole = dem("run", with({"--out", dir + "/whole", "--json"}));
+    INFO(whole.err);
+    REQUIRE(whole.exit_code == 0);
+    // Killed (SIGKILL: no handler runs) a random time after its first checkpoint; checkpoints
+    // every 0.2 s of wall time, so the kill falls anywhere in an interval, or in a write.
+    const auto ck = dir + "/run.checkpoint";
+    std::random_device rd;
+    const double delay = std::uniform_real_distribution<double>(0.0, 1.5)(rd);
+    std::string cmd = bin() + " dem run";
+    for (const auto& g : grains) cmd += " " + g;
+    for (const auto& o : open) cmd += " " + o;
+    cmd += fmt::format(
+        " --out {0}/cut --checkpoint {1} --checkpoint-every-s 0.2 > /dev/null 2>&1 & p=$!; "
+        "until [ -f {1} ]; do sleep 0.02; done; sleep {2:.3f}; kill -9 $p; wait $p; echo $?",
+        dir, ck, delay);
+    auto killed = run({"/bin/bash", "-c", cmd}, std::chrono::seconds(300));
+    INFO("killed " << delay << " s after the first checkpoint: " << killed.out << killed.err);
+    REQUIRE(killed.out == "137\n");  // (if the run ended before the kill, the delay was too long)
+    REQUIRE(fs::exists(ck));
+    CHECK_FALSE(fs::exists(dir + "/cut/mass_out.csv"));
+    // Flags of the run's own with --resume are refused: the run is the checkpoint's.
+    auto bad = run({bin(), "dem", "run", "--resume", ck, "--D", "12", "--quiet"});
+    CHECK(bad.exit_code == 2);
+    CHECK_THAT(bad.err, Catch::Contains("--D with --resume: the run's flags are the checkpoint's"));
+    auto resumed =
+        run({bin(), "dem", "run", "--resume", ck, "--out", dir + "/cut", "--json", "--quiet"},
+            std::chrono::seconds(300));
+    INFO(resumed.err);
+    REQUIRE(resumed.exit_code == 0);
+    CHECK(read_bytes(dir + "/cut/mass_out.csv") == read_bytes(dir + "/whole/mass_out.csv"));
+    const auto a = nlohmann::json::parse(whole.out), b = nlohmann::json::parse(resumed.out);
+    CHECK(a["aperture"] == b["aperture"]);  // every field and profile, to the last bit
+    CHECK(a["Q_kg_s"] == b["Q_kg_s"]);
+    CHECK(a["steps"] == b["steps"]);
+    CHECK_FALSE(fs::exists(ck));  // a run that ended keeps no checkpoint
+    // A damaged or truncated checkpoint is refused by name.
+    std::ofstream(dir + "/bad.checkpoint") << "siloflux dem checkpoint\n{\"format\": 1}\n";
+    auto damaged = run({bin(), "dem", "run", "--resume", dir + "/bad.checkpoint", "--quiet"});
+    CHECK(damaged.exit_code == 2);
+    CHECK_THAT(damaged.err, Catch::Contains("its header is damaged"));
     fs::remove_all(dir);
 }

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstddef>
+#include <iosfwd>
 #include <vector>
 
 #include "sim/dem/contact.hpp"
@@ -33,6 +34,11 @@ struct ApertureFields {
     };
     // Time averages over the snapshots with t0 <= t <= t1 (the steady interval).
     Result result(double t0_s, double t1_s) const;
+
+    // The snapshots taken so far, as bytes (a checkpoint's; state.cpp), and back into fields of
+    // the same D and d. load throws std::runtime_error on a short or malformed stream.
+    void save(std::ostream& out) const;
+    void load(std::istream& in);
 
   private:
     double D_, d_, dx_, h_;

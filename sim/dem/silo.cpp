@@ -251,19 +251,23 @@ void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<doub
 std::vector<Silo::Sample> Silo::discharge(double seconds, double rate_hz,
                                           const std::function<void(double, double)>& progress,
                                           const std::function<void(double)>& snapshot,
-                                          double snapshot_hz) {
+                                          double snapshot_hz,
+                                          const std::function<void(const DischargeAt&)>& after,
+                                          const DischargeAt* from) {
     if (!(seconds > 0)) throw std::invalid_argument("discharge time must be > 0 s");
     if (!(rate_hz >= 1 && rate_hz <= 1.0 / dt_))
         throw std::invalid_argument(
             fmt::format("output rate must be 1 Hz to 1/dt, not {}", rate_hz));
-    set_open(true);
-    const double t0 = t_;
-    const double m0 = mass_out_;
-    std::vector<Sample> out{{0.0, 0.0}};
+    // (Resumed: the state is the moment's, open and with its forces, as the run had it.)
+    if (!from) set_open(true);
+    const double t0 = from ? from->t0 : t_;
+    const double m0 = from ? from->m0 : mass_out_;
+    std::vector<Sample> out;
+    if (!from) out.push_back({0.0, 0.0});
     const long per = std::max(1L, static_cast<long>(std::llround(1.0 / (rate_hz * dt_))));
     const long total = static_cast<long>(std::llround(seconds / dt_));
     const long snap = std::max(1L, static_cast<long>(std::llround(1.0 / (snapshot_hz * dt_))));
-    for (long k = 0; k < total;) {
+    for (long k = from ? from->step : 0; k < total;) {
         // To the next step that is sampled or snapshot (or the last).
         long next = std::min(total, (k / per + 1) * per);
         if (snapshot) next = std::min(next, (k / snap + 1) * snap);
@@ -276,6 +280,7 @@ std::vector<Silo::Sample> Silo::discharge(double seconds, double rate_hz,
             if (progress) progress(t_ - t0, mass_out_ - m0);
         }
         if (snapshot && k % snap == 0) snapshot(t_ - t0);
+        if (after) after(DischargeAt{k, t0, m0});
     }
     return out;
 }

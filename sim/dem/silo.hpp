@@ -51,10 +51,20 @@ class Silo {
     // Opens the aperture (t = 0 from now) and discharges for `seconds`, sampling the mass
     // that has left at `rate_hz`, and at the end if that is not on a sample (so the last sample
     // is the mass that left in all). `progress(t, mass)` after every sample.
+    // Where a discharge is: the steps since the opening, the silo's time and the mass that had
+    // left at the opening. `after` is called with it once each interval's sample and snapshot
+    // are taken (a checkpoint's moment); a discharge given `from` goes on from there, with the
+    // silo's state loaded from that moment (load_state), and returns the samples after it.
+    struct DischargeAt {
+        long step = 0;
+        double t0 = 0, m0 = 0;
+    };
     std::vector<Sample> discharge(
         double seconds, double rate_hz,
         const std::function<void(double t_s, double mass_kg)>& progress = {},
-        const std::function<void(double t_s)>& snapshot = {}, double snapshot_hz = 20);
+        const std::function<void(double t_s)>& snapshot = {}, double snapshot_hz = 20,
+        const std::function<void(const DischargeAt&)>& after = {},
+        const DischargeAt* from = nullptr);
     // The active grains' positions, velocities and radii (for snapshots), and with `id` their
     // numbers: each grain's from its insertion (1, 2, ...), kept through the spatial sorts, so
     // that a grain can be followed from frame to frame.

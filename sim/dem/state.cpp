@@ -8,6 +8,7 @@
 #include <type_traits>
 #include <vector>
 
+#include "sim/dem/aperture_fields.hpp"
 #include "sim/dem/silo.hpp"
 
 namespace siloflux::sim::dem {
@@ -159,6 +160,41 @@ void Silo::load_state(std::istream& in) {
     cross_xi_live_ = false;
     cross_.clear();
     batches_.clear();
+}
+
+void ApertureFields::save(std::ostream& out) const {
+    Out o(out);
+    o.value(state_layout);
+    o.value(static_cast<std::uint64_t>(snaps_.size()));
+    for (const auto& s : snaps_) {
+        for (double v : {s.t, s.phi, s.uphi, s.u_phase}) o.value(v);
+        o.value(static_cast<std::uint8_t>(s.has_phase));
+        o.array(s.bin_phi);
+        o.array(s.bin_u);
+    }
+    if (!out) throw std::runtime_error("cannot write the aperture fields");
+}
+
+void ApertureFields::load(std::istream& in) {
+    In i(in, 1U << 24);
+    std::uint32_t layout = 0;
+    i.value(layout);
+    if (layout != state_layout) throw std::runtime_error("the saved fields are of another layout");
+    std::uint64_t n = 0;
+    i.value(n);
+    if (n > 1U << 24) throw std::runtime_error("more saved snapshots than a run takes");
+    snaps_.assign(n, {});
+    for (auto& s : snaps_) {
+        for (double* v : {&s.t, &s.phi, &s.uphi, &s.u_phase}) i.value(*v);
+        std::uint8_t b = 0;
+        i.value(b);
+        s.has_phase = b != 0;
+        i.array(s.bin_phi);
+        i.array(s.bin_u);
+        if (s.bin_phi.size() != static_cast<std::size_t>(nbins_) ||
+            s.bin_u.size() != static_cast<std::size_t>(nbins_))
+            throw std::runtime_error("the saved fields are of another aperture or grain size");
+    }
 }
 
 }  // namespace siloflux::sim::dem
