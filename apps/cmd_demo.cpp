@@ -43,7 +43,7 @@ int run_dem_campaign(const DemoArgs& a, db::Database& database) {
               {"grains", 1000},
               {"discharge-s", 3.0},
               {"balance", {{"drop-height-mm", 50.0}}}};
-    c.grains = {{"demo-dem-2.00", 2.0, 0.0, 2500.0}};
+    c.grains = {{"demo-dem-2.00", 2.0, 0.0, 2500.0, {}}};
     c.apertures_mm = {8.0, 10.0, 12.0};
     c.repeats = 2;
     c.seed = 1;

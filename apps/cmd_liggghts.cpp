@@ -49,10 +49,9 @@ int run_campaign_export(const ExportArgs& x) {
         all += e.grains;
     }
     fmt::print(
-        "wrote campaign {}: {} cases ({} grains x {} apertures x {} repeats), {} to {} grains "
-        "each, {} in all, to {}/\n",
-        c.name, cases.size(), c.grains.size(), c.apertures_mm.size(), c.repeats, least, most, all,
-        x.dir);
+        "wrote campaign {}: {} cases ({} grains, {} repeats), {} to {} grains each, {} in all, to "
+        "{}/\n",
+        c.name, cases.size(), c.grains.size(), c.repeats, least, most, all, x.dir);
     for (const auto& e : cases)
         fmt::print("  {:<28} {}  D/d = {:.2f}, {} grains, seed {}\n", e.c.key, e.folder,
                    e.c.D_mm / e.c.grain->d_mm, e.grains, e.c.seed);

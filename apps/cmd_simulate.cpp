@@ -138,11 +138,10 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
     o.interrupt = &interrupted;
     o.interrupt_reason = interrupt_reason;
     o.pictures = slice_picture_maker(s.no_pictures);
-    const std::size_t total =
-        c.grains.size() * c.apertures_mm.size() * static_cast<std::size_t>(c.repeats);
+    const std::size_t total = pipeline::campaign_cases(c).size();
     if (!s.args.quiet && !s.args.json) {
-        fmt::print("campaign {}: {} grains x {} apertures x {} repeats = {} cases into {}\n",
-                   c.name, c.grains.size(), c.apertures_mm.size(), c.repeats, total, o.db);
+        fmt::print("campaign {}: {} grains, {} repeats, {} cases into {}\n", c.name,
+                   c.grains.size(), c.repeats, total, o.db);
         fmt::print("{:<24} {:>6} {:>6} {:>12} {:>12} {:>9}\n", "case", "trial", "D/d", "fitted Q",
                    "DEM's own", "diff");
         std::fflush(stdout);
@@ -162,10 +161,20 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
             bool both = r["ok"].get<bool>() && r["dem_flux_same_interval_kg_s"].is_number();
             double q = both ? r["trial"]["Q_kg_s"].get<double>() : NAN;
             double own = both ? r["dem_flux_same_interval_kg_s"].get<double>() : NAN;
-            fmt::print("{:<24} {:>6} {:>6.2f} {:>7.5f} kg/s {:>7.5f} kg/s {:>+8.2f} %   [{}/{}]\n",
-                       oc.c.key, r["trial_id"].get<long>(), oc.c.D_mm / oc.c.grain->d_mm, q, own,
-                       100 * (q / own - 1), n, total);
+            fmt::print(
+                "{:<24} {:>6} {:>6.2f} {:>7.5f} kg/s {:>7.5f} kg/s {:>+8.2f} %   [{}/{}]{}\n",
+                oc.c.key, r["trial_id"].get<long>(), oc.c.D_mm / oc.c.grain->d_mm, q, own,
+                100 * (q / own - 1), n, total,
+                r.value("resumed", nlohmann::json()).is_object()
+                    ? fmt::format("  (resumed at {:.2f} s from its checkpoint)",
+                                  r["resumed"]["at_s"].get<double>())
+                    : "");
         }
+        std::fflush(stdout);
+    };
+    o.on_packing = [&](const std::string& file) {
+        if (s.args.quiet || s.args.json) return;
+        fmt::print("made the packing {}\n", file);
         std::fflush(stdout);
     };
     auto outcomes = pipeline::run_sim_campaign(c, o);

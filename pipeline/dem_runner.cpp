@@ -116,6 +116,7 @@ struct RunSoFar {
     nlohmann::json dump;
     std::vector<DemSlice> slices;
     std::vector<sim::dem::OutflowSample> samples;
+    double resumed_at_s = 0;  // (resumed: the discharge's time at the checkpoint)
 };
 
 nlohmann::json slice_state(const DemSlice& s) {
@@ -531,6 +532,7 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     sim::dem::ApertureFields fields(c.D_m, c.d_m);
     RunSoFar so_far = start_run(a, cp, silo, fields, packing, bar, stop, elapsed);
     const bool resumed = !cp.resume.empty();
+    if (resumed) so_far.resumed_at_s = silo.time() - so_far.at.t0;
     run.fill_kg = so_far.fill_kg;
     const double fill_wall = so_far.fill_wall, t_open = so_far.t_open;
     const long fill_ps = so_far.fill_ps;
@@ -626,6 +628,9 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         {"packing", packing.is_null()
                         ? nlohmann::json(nullptr)
                         : nlohmann::json{{"file", a.packing}, {"made_with", packing["made_with"]}}},
+        {"resumed", resumed
+                        ? nlohmann::json{{"checkpoint", cp.resume}, {"at_s", so_far.resumed_at_s}}
+                        : nlohmann::json(nullptr)},
     });
     run.config = c;
     run.samples = std::move(samples);

@@ -4,7 +4,9 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cctype>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <mutex>
 #include <thread>
@@ -12,6 +14,7 @@
 #include "db/catalog.hpp"
 #include "pipeline/errors.hpp"
 #include "pipeline/json_file.hpp"
+#include "pipeline/packing.hpp"
 
 namespace siloflux::pipeline {
 
@@ -46,15 +49,63 @@ SimulateArgs args_for(const SimCampaign& c, const CampaignCase& k, const std::st
     return a;
 }
 
+// A case's checkpoint: DB.checkpoints/<campaign>-<case>.checkpoint, written every
+// checkpoint-every-s; one there already (the case was cut off) is resumed, if it is of this run.
+DemCheckpoints case_checkpoints(const SimCampaign& c, const CampaignCase& k, const std::string& db,
+                                const DemArgs& args) {
+    namespace fs = std::filesystem;
+    const fs::path dir = db + ".checkpoints";
+    std::error_code ec;
+    fs::create_directories(dir, ec);
+    if (ec)
+        throw BadInput(fmt::format("cannot make {} for the cases' checkpoints: {}", dir.string(),
+                                   ec.message()));
+    std::string name = c.name + "-" + k.key;
+    for (auto& ch : name)
+        if (!(std::isalnum(static_cast<unsigned char>(ch)) || ch == '.' || ch == '-' || ch == '_'))
+            ch = '_';
+    DemCheckpoints cp;
+    cp.file = (dir / (name + ".checkpoint")).string();
+    cp.every_s = c.checkpoint_every_s;
+    if (fs::exists(cp.file, ec)) {
+        auto saved = checkpoint_args(cp.file).to_json(), now = args.to_json();
+        saved.erase("threads"), now.erase("threads");  // (the threads change no result)
+        if (saved != now)
+            throw BadInput(fmt::format(
+                "case {}: its checkpoint {} is of another run (the campaign was changed since "
+                "it was cut off): remove the file to run the case from its start",
+                k.key, cp.file));
+        cp.resume = cp.file;
+    }
+    return cp;
+}
+
 }  // namespace
+
+const std::vector<double>& apertures_of(const SimCampaign& c, const CampaignGrain& g) {
+    return g.apertures_mm.empty() ? c.apertures_mm : g.apertures_mm;
+}
 
 std::vector<CampaignCase> campaign_cases(const SimCampaign& c) {
     std::vector<CampaignCase> out;
-    std::uint64_t k = 0;
-    for (const auto& g : c.grains)
-        for (double D : c.apertures_mm)
-            for (int r = 1; r <= c.repeats; ++r)
-                out.push_back({fmt::format("{}-D{:g}-r{}", g.name, D, r), &g, D, r, c.seed + k++});
+    std::uint64_t k = 0, gi = 0;
+    for (const auto& g : c.grains) {
+        for (double D : apertures_of(c, g))
+            for (int r = 1; r <= c.repeats; ++r) {
+                CampaignCase cc{
+                    fmt::format("{}-D{:g}-r{}", g.name, D, r), &g, D, r, c.seed + k++, ""};
+                if (!c.packings.empty()) {
+                    // One fill per grain and repeat: its seed, the same for every aperture.
+                    cc.seed = c.seed + gi * static_cast<std::uint64_t>(c.repeats) +
+                              static_cast<std::uint64_t>(r - 1);
+                    cc.packing =
+                        (std::filesystem::path(c.packings) / fmt::format("{}-r{}.pack", g.name, r))
+                            .string();
+                }
+                out.push_back(std::move(cc));
+            }
+        ++gi;
+    }
     return out;
 }
 
@@ -66,6 +117,7 @@ DemArgs case_dem_args(const SimCampaign& c, const CampaignCase& k) {
     a.rho = k.grain->rho;
     a.D_mm = k.D_mm;
     a.seed = k.seed;
+    a.packing = k.packing;
     return a;
 }
 
@@ -87,8 +139,9 @@ void ensure_campaign_catalog(db::Database& d, const SimCampaign& c) {
                 "{}: grain {} is in the catalog with d = {} mm, the campaign says {} mm", c.name,
                 g.name, have.d_mm, g.d_mm));
     }
-    for (double D : c.apertures_mm)
-        db::ensure_aperture(d, {0, aperture_name(D), "DEM (simulated)", D, std::nullopt});
+    for (const auto& g : c.grains)
+        for (double D : apertures_of(c, g))
+            db::ensure_aperture(d, {0, aperture_name(D), "DEM (simulated)", D, std::nullopt});
     double sd = base_silo_d(c);
     db::ensure_silo(d, {0, silo_name(sd), "DEM (simulated)", sd});
 }
@@ -116,7 +169,7 @@ SimCampaign SimCampaign::parse(const nlohmann::json& j, const std::string& where
             if (!v.is_object())
                 throw BadInput(
                     fmt::format("{}: 'base' must be an object of `dem run` keys", where));
-            for (const char* own : {"d", "d-std", "rho", "D", "seed"})
+            for (const char* own : {"d", "d-std", "rho", "D", "seed", "packing"})
                 if (v.contains(own))
                     throw BadInput(fmt::format(
                         "{}: base.{} is set per case by the campaign; remove it", where, own));
@@ -135,10 +188,24 @@ SimCampaign SimCampaign::parse(const nlohmann::json& j, const std::string& where
                 cg.d_mm = g["d"].get<double>();
                 for (const auto& [gk, gv] : g.items()) {
                     if (gk == "name" || gk == "d") continue;
+                    if (gk == "apertures") {
+                        if (!gv.is_array() || gv.empty())
+                            throw BadInput(fmt::format(
+                                "{}: grain {}: 'apertures' must be a non-empty array of D in mm",
+                                where, cg.name));
+                        for (const auto& D : gv) {
+                            if (!D.is_number() || !(D.get<double>() > 0))
+                                throw BadInput(fmt::format(
+                                    "{}: grain {}: an aperture is a diameter in mm > 0, not {}",
+                                    where, cg.name, D.dump()));
+                            cg.apertures_mm.push_back(D.get<double>());
+                        }
+                        continue;
+                    }
                     if ((gk != "d-std" && gk != "rho") || !gv.is_number())
                         throw BadInput(
                             fmt::format("{}: grain {}: '{}' is not a grain key (name, d, d-std, "
-                                        "rho) or not a number",
+                                        "rho, apertures) or not a number",
                                         where, cg.name, gk));
                     (gk == "rho" ? cg.rho : cg.d_std_mm) = gv.get<double>();
                 }
@@ -173,6 +240,18 @@ SimCampaign SimCampaign::parse(const nlohmann::json& j, const std::string& where
                 throw BadInput(
                     fmt::format("{}: 'seed' must be a whole number >= 0, not {}", where, v.dump()));
             c.seed = v.get<std::uint64_t>();
+        } else if (k == "packings") {
+            if (!v.is_string() || v.get<std::string>().empty())
+                throw BadInput(fmt::format(
+                    "{}: 'packings' must be the name of a folder for the packings, not {}", where,
+                    v.dump()));
+            c.packings = v.get<std::string>();
+        } else if (k == "checkpoint-every-s") {
+            if (!v.is_number() || !(v.get<double>() > 0))
+                throw BadInput(fmt::format(
+                    "{}: 'checkpoint-every-s' must be a number of seconds above 0, not {}", where,
+                    v.dump()));
+            c.checkpoint_every_s = v.get<double>();
         } else if (k == "transport") {
             const auto t = v.is_string() ? parse_transport(v.get<std::string>()) : std::nullopt;
             if (!t)
@@ -181,14 +260,17 @@ SimCampaign SimCampaign::parse(const nlohmann::json& j, const std::string& where
             c.transport = *t;
         } else {
             throw BadInput(fmt::format(
-                "{}: unknown key '{}' (name, base, grains, apertures, repeats, seed, transport)",
+                "{}: unknown key '{}' (name, base, grains, apertures, repeats, seed, transport, "
+                "packings, checkpoint-every-s)",
                 where, k));
         }
     }
     if (c.name.empty()) throw BadInput(fmt::format("{}: the campaign needs a \"name\"", where));
     if (c.grains.empty()) throw BadInput(fmt::format("{}: the campaign needs \"grains\"", where));
-    if (c.apertures_mm.empty())
-        throw BadInput(fmt::format("{}: the campaign needs \"apertures\"", where));
+    for (const auto& g : c.grains)
+        if (c.apertures_mm.empty() && g.apertures_mm.empty())
+            throw BadInput(fmt::format("{}: the campaign needs \"apertures\" (or grain {} its own)",
+                                       where, g.name));
     // The base must read as `dem run` keys (a typo is named here, not after an hour of DEM).
     DemArgs probe;
     probe.from_json(c.base, where + ": base");
@@ -229,13 +311,16 @@ std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const Campai
             }
         }
     }
-    // 3. The rest, `jobs` at a time. The DEM runs in parallel; recordings take turns.
+    // 3. The rest, `jobs` at a time. The DEM runs in parallel; recordings take turns. A case
+    // that opens a packing not made yet makes it first (one at a time: the cases of a grain
+    // wait for its packing). Each case writes its checkpoint into DB.checkpoints/; a case cut
+    // off before resumes from its own.
     const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
     const int jobs =
         std::clamp(o.jobs > 0 ? o.jobs : cores, 1, std::max<int>(1, static_cast<int>(todo.size())));
     static const std::atomic<bool> never{false};
     const std::atomic<bool>& stop = o.interrupt ? *o.interrupt : never;
-    std::mutex record_mutex, out_mutex;
+    std::mutex record_mutex, out_mutex, packing_mutex;
     std::atomic<std::size_t> next{0};
     auto worker = [&] {
         for (;;) {
@@ -248,10 +333,24 @@ std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const Campai
                 args.command = o.command;
                 args.interrupt_reason = o.interrupt_reason;
                 if (!c.base.contains("threads")) args.dem.threads = std::max(1, cores / jobs);
+                if (!k.packing.empty()) {
+                    std::lock_guard lock(packing_mutex);
+                    std::error_code ec;
+                    if (!std::filesystem::exists(k.packing, ec)) {
+                        std::filesystem::create_directories(
+                            std::filesystem::path(k.packing).parent_path(), ec);
+                        auto pa = args.dem;
+                        pa.packing.clear();
+                        save_packing(pa, k.packing, false);
+                        if (o.on_packing) o.on_packing(k.packing);
+                    }
+                }
                 auto prepared = prepare_simulated_trial(args);
-                auto run = run_dem(args.dem, false, stop);
+                const auto cp = case_checkpoints(c, k, o.db, args.dem);
+                auto run = run_dem(args.dem, false, stop, false, cp);
                 std::lock_guard lock(record_mutex);
                 oc.result = record_simulated_trial(prepared, run, stop, o.pictures);
+                oc.result["resumed"] = run.json["resumed"];
                 if (oc.result["status"] != db::to_string(db::TrialStatus::complete)) {
                     oc.message =
                         fmt::format("trial {} ended {}: {}", oc.result["trial_id"].get<long>(),

@@ -19,7 +19,12 @@ namespace siloflux::pipeline {
 struct CampaignGrain {
     std::string name;
     double d_mm = 0, d_std_mm = 0, rho = 2500;
+    std::vector<double> apertures_mm;  // its own (the grain's "apertures"), else the campaign's
 };
+
+struct SimCampaign;
+// The apertures a grain is run through: its own, or the campaign's.
+const std::vector<double>& apertures_of(const SimCampaign& c, const CampaignGrain& g);
 
 struct SimCampaign {
     std::string name;
@@ -29,6 +34,14 @@ struct SimCampaign {
     int repeats = 3;
     std::uint64_t seed = 1;
     Transport transport = Transport::memory;
+    // "packings": a folder of packings (pipeline/packing.hpp), one per grain and repeat, made
+    // there before the first case that needs one and reused by every aperture (as the paper's
+    // one packing per grain size); the cases of a grain and repeat then share its seed. None
+    // when empty.
+    std::string packings;
+    // "checkpoint-every-s": how often a running case writes its checkpoint (into the database's
+    // folder DB.checkpoints/), from which the next run of the campaign resumes a case cut off.
+    double checkpoint_every_s = 300;
     nlohmann::json source;  // the file's JSON as read, kept with exports of the campaign
 
     // Throws BadInput naming the key or value at fault.
@@ -42,6 +55,7 @@ struct CampaignCase {
     double D_mm = 0;
     int repeat = 0;
     std::uint64_t seed = 0;
+    std::string packing;  // the packing file it opens (with "packings"), else empty
 };
 
 struct CampaignOutcome {
@@ -64,6 +78,8 @@ struct CampaignRunOptions {
     PictureMaker pictures;
     // Called (one at a time) as each case ends, in the order they end.
     std::function<void(const CampaignOutcome&)> on_case;
+    // Called when a packing ("packings") has been made, with its file.
+    std::function<void(const std::string&)> on_packing;
 };
 
 // The campaign's cases in their order (grain, aperture, repeat), each with its seed: the same

@@ -1,12 +1,14 @@
 // simulate --campaign through the CLI: a small sweep, its resume after SIGKILL, and bad files.
 #include <SQLiteCpp/Database.h>
 #include <SQLiteCpp/Statement.h>
+#include <fmt/format.h>
 #include <signal.h>
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <set>
 #include <sstream>
 #include <thread>
@@ -160,6 +162,95 @@ TEST_CASE("simulate --campaign: killed mid-way, the same command records only th
             counted += n.get<int>();  // not the killed, interrupted trial
     }
     CHECK(counted == 4);
+    fs::remove_all(dir);
+}
+
+TEST_CASE(
+    "simulate --campaign with packings: one fill a grain for every aperture, and a case cut off "
+    "resumes from its checkpoint") {
+    auto dir = test::temp_dir();
+    const auto campaign = [&](const std::string& name) {
+        return fmt::format(R"({{
+  "name": "{}",
+  "base": {{"silo-d": 20, "grains": 400, "fill": "pack", "discharge-s": 2.0}},
+  "grains": [{{"name": "sim-2.00", "d": 2.0}}], "apertures": [8, 10], "repeats": 1, "seed": 5,
+  "packings": "{}/packs", "checkpoint-every-s": 0.2, "transport": "memory"
+}})",
+                           name, dir);
+    };
+    // Unbroken, into one database; then the same campaign into another, killed once a
+    // checkpoint of its first case is written, and run again.
+    std::ofstream(dir + "/a.json") << campaign("packed");
+    std::ofstream(dir + "/b.json") << campaign("packed");
+    auto a = run(
+        {bin(), "simulate", "--campaign", dir + "/a.json", "--db", dir + "/a.db", "--jobs", "1"},
+        std::chrono::seconds(600));
+    INFO(a.out << a.err);
+    REQUIRE(a.exit_code == 0);
+    CHECK_THAT(a.out, Catch::Contains("made the packing " + dir + "/packs/sim-2.00-r1.pack"));
+    std::vector<std::string> packs;
+    for (const auto& e : fs::directory_iterator(dir + "/packs")) packs.push_back(e.path().string());
+    CHECK(packs == std::vector<std::string>{dir + "/packs/sim-2.00-r1.pack"});  // one for both
+    const auto ckdir = dir + "/b.db.checkpoints";
+    {
+        test::Background b({bin(), "simulate", "--campaign", dir + "/b.json", "--db", dir + "/b.db",
+                            "--jobs", "1"});
+        auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(600);
+        auto have_checkpoint = [&] {
+            std::error_code ec;
+            if (!fs::is_directory(ckdir, ec)) return false;
+            for (const auto& e : fs::directory_iterator(ckdir, ec))
+                if (e.path().extension() == ".checkpoint") return true;
+            return false;
+        };
+        while (!have_checkpoint() && std::chrono::steady_clock::now() < deadline)
+            std::this_thread::sleep_for(std::chrono::milliseconds(10));
+        ::kill(b.pid(), SIGKILL);
+        b.terminate();
+    }
+    REQUIRE(fs::exists(ckdir + "/packed-sim-2.00-D8-r1.checkpoint"));
+    auto again = run({bin(), "simulate", "--campaign", dir + "/b.json", "--db", dir + "/b.db",
+                      "--jobs", "1", "--json"},
+                     std::chrono::seconds(600));
+    INFO(again.out << again.err);
+    REQUIRE(again.exit_code == 0);
+    const auto aj = nlohmann::json::parse(again.out);
+    CHECK(aj["recorded"] == 2);
+    // The case cut off went on from its checkpoint, not from its start.
+    bool resumed = false;
+    for (const auto& c : aj["cases"])
+        if (c["case"] == "sim-2.00-D8-r1") {
+            REQUIRE(c["result"]["resumed"].is_object());
+            CHECK(c["result"]["resumed"]["at_s"].get<double>() > 0);
+            resumed = true;
+        }
+    CHECK(resumed);
+    CHECK_FALSE(fs::exists(ckdir + "/packed-sim-2.00-D8-r1.checkpoint"));  // done: removed
+    // The DEM's own record of each case, resumed or not, is the unbroken run's: the same packing
+    // (the cases share its seed, 5), the same M(t) and fields, to the last bit.
+    auto records = [&](const std::string& db_path) {
+        db::Database d(db_path, db::OpenMode::existing);
+        SQLite::Statement q(d.sql(),
+                            "SELECT json_extract(t.scenario_json, '$.case'), t.seed, "
+                            "a.results_json FROM trials t JOIN analyses a ON a.trial_id = t.id "
+                            "WHERE a.method = 'dem' ORDER BY t.id");
+        std::map<std::string, std::pair<std::int64_t, nlohmann::json>> out;
+        while (q.executeStep())
+            out[q.getColumn(0).getString()] = {q.getColumn(1).getInt64(),
+                                               nlohmann::json::parse(q.getColumn(2).getString())};
+        return out;
+    };
+    const auto ra = records(dir + "/a.db"), rb = records(dir + "/b.db");
+    REQUIRE(ra.size() == 2);
+    REQUIRE(rb.size() == 2);
+    for (const auto& [k, v] : ra) {
+        INFO(k);
+        CHECK(v.first == 5);
+        REQUIRE(rb.count(k) == 1);
+        CHECK(rb.at(k).first == 5);
+        CHECK(rb.at(k).second["Q_kg_s"] == v.second["Q_kg_s"]);
+        CHECK(rb.at(k).second["aperture"] == v.second["aperture"]);
+    }
     fs::remove_all(dir);
 }
 
