@@ -482,6 +482,22 @@ void print_discharge_progress(double t, double discharge_s, double m, double rat
                rate / 1e6, duration_text(w / t * (discharge_s - t)));
 }
 
+double seconds_since(clk::time_point t0) {
+    return std::chrono::duration<double>(clk::now() - t0).count();
+}
+nlohmann::json partial_json(const DemRun& run, const DemArgs& a) {
+    if (!run.stopped_at_s) return nullptr;
+    return {{"stopped_at_s", *run.stopped_at_s},
+            {"of_discharge_s", a.discharge_s},
+            {"reason", "interrupted"}};
+}
+nlohmann::json dump_json(const DemArgs& a, int frames) {
+    return {{"dir", a.dump_dir},
+            {"frames", frames},
+            {"collection", dump_collection_name},
+            {"silo", dump_silo_name}};
+}
+
 // The silo at its opening: a packing opened, or filled here; or, resumed, the moment of the
 // checkpoint with what the run had computed by then.
 RunSoFar start_run(const DemArgs& a, const DemCheckpoints& cp, sim::dem::Silo& silo,
@@ -570,9 +586,7 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     // A checkpoint every cp.every_s of wall time, once the interval's sample and snapshot are in.
     auto last_checkpoint = clk::now();
     auto after = [&](const sim::dem::Silo::DischargeAt& at) {
-        if (cp.file.empty() ||
-            std::chrono::duration<double>(clk::now() - last_checkpoint).count() < cp.every_s)
-            return;
+        if (cp.file.empty() || seconds_since(last_checkpoint) < cp.every_s) return;
         so_far.at = at;
         so_far.dump = dump.state();
         so_far.slices = run.slices;
@@ -625,13 +639,14 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         {"threads", c.threads},
         {"seed", c.seed},
         {"params", params_json(a, c, silo.dt())},
-        {"packing", packing.is_null()
-                        ? nlohmann::json(nullptr)
-                        : nlohmann::json{{"file", a.packing}, {"made_with", packing["made_with"]}}},
-        {"resumed", resumed
-                        ? nlohmann::json{{"checkpoint", cp.resume}, {"at_s", so_far.resumed_at_s}}
-                        : nlohmann::json(nullptr)},
     });
+    // Where it started from: a packing, a checkpoint, or neither (filled here).
+    j["packing"] = packing.is_null()
+                       ? nlohmann::json(nullptr)
+                       : nlohmann::json{{"file", a.packing}, {"made_with", packing["made_with"]}};
+    j["resumed"] = resumed
+                       ? nlohmann::json{{"checkpoint", cp.resume}, {"at_s", so_far.resumed_at_s}}
+                       : nlohmann::json(nullptr);
     run.config = c;
     run.samples = std::move(samples);
     run.fields = f;
@@ -639,15 +654,8 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     run.window = w;
     run.dump_frames = dump.frames();
     j["slices"] = slices_json(run.slices);
-    j["partial"] = run.stopped_at_s ? nlohmann::json{{"stopped_at_s", *run.stopped_at_s},
-                                                     {"of_discharge_s", a.discharge_s},
-                                                     {"reason", "interrupted"}}
-                                    : nlohmann::json(nullptr);
-    if (!a.dump_dir.empty())
-        j["dump"] = {{"dir", a.dump_dir},
-                     {"frames", dump.frames()},
-                     {"collection", dump_collection_name},
-                     {"silo", dump_silo_name}};
+    j["partial"] = partial_json(run, a);
+    if (!a.dump_dir.empty()) j["dump"] = dump_json(a, dump.frames());
     run.json = std::move(j);
     return run;
 }
