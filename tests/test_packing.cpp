@@ -32,9 +32,11 @@ std::string read_bytes(const std::string& path) {
     return s.str();
 }
 
-// 1500 packed grains of 2 mm in a 24 mm silo, seed 3: a packing of a few seconds.
-const std::vector<std::string> grains = {"--grains", "1500", "--d",    "2", "--silo-d", "24",
-                                         "--fill",   "pack", "--seed", "3", "--quiet"};
+// 600 packed grains of 2 mm in a 16 mm silo, seed 3, falling 0.5 s before they settle: a
+// packing of a second or two (the sanitizer build of CI runs these too).
+const std::vector<std::string> grains = {"--grains", "600",      "--d",    "2",      "--silo-d",
+                                         "16",       "--fall-s", "0.5",    "--fill", "pack",
+                                         "--seed",   "3",        "--quiet"};
 
 test::Result dem(const std::string& sub, std::vector<std::string> args) {
     std::vector<std::string> argv = {bin(), "dem", sub};
@@ -51,21 +53,21 @@ TEST_CASE("a packing opened with an aperture gives the M(t) of filling and openi
     INFO(saved.err);
     REQUIRE(saved.exit_code == 0);
     const auto header = nlohmann::json::parse(saved.out);
-    CHECK(header["made_with"]["grains"] == 1500);
+    CHECK(header["made_with"]["grains"] == 600);
     CHECK(header["made_with"]["seed"] == 3);
     CHECK(header["made_with"]["fill"] == "pack");
-    CHECK(header["state_bytes"].get<std::size_t>() > 1500 * 100);
+    CHECK(header["state_bytes"].get<std::size_t>() > 600 * 100);
     CHECK_FALSE(fs::exists(dir + "/p.pack.partial"));
     // One run that fills and opens; the same run opened from the packing, on one thread and on
     // two (the DEM's sums do not depend on the threads); M(t) compared byte for byte.
-    const std::vector<std::string> open = {"--D", "10", "--discharge-s", "0.6"};
-    auto one = dem("run", {"--D", "10", "--discharge-s", "0.6", "--out", dir + "/one"});
+    const std::vector<std::string> open = {"--D", "10", "--discharge-s", "0.4"};
+    auto one = dem("run", {"--D", "10", "--discharge-s", "0.4", "--out", dir + "/one"});
     INFO(one.err);
     REQUIRE(one.exit_code == 0);
     for (const char* threads : {"1", "2"}) {
         INFO("threads " << threads);
         const auto out = dir + "/packed-" + threads;
-        auto two = dem("run", {"--D", "10", "--discharge-s", "0.6", "--packing", dir + "/p.pack",
+        auto two = dem("run", {"--D", "10", "--discharge-s", "0.4", "--packing", dir + "/p.pack",
                                "--threads", threads, "--out", out, "--json"});
         INFO(two.err);
         REQUIRE(two.exit_code == 0);
@@ -91,7 +93,7 @@ TEST_CASE("two apertures opened in one packing start from the same grains") {
     // The frame at the opening: every grain's id, position, velocity and radius, byte for byte.
     const auto a = read_bytes(dir + "/D8/grains_000000.vtp"),
                b = read_bytes(dir + "/D12/grains_000000.vtp");
-    REQUIRE(a.size() > 1500 * 24);
+    REQUIRE(a.size() > 600 * 24);
     CHECK(a == b);
     // And the next frame differs: the apertures do.
     CHECK(read_bytes(dir + "/D8/grains_000001.vtp") != read_bytes(dir + "/D12/grains_000001.vtp"));
@@ -115,7 +117,8 @@ TEST_CASE("a packing that does not fit the run, or is not whole, is refused by n
         argv.insert(argv.end(), flags.begin(), flags.end());
         return run(argv, std::chrono::seconds(60));
     };
-    const std::vector<std::string> base = {"--grains", "1500", "--silo-d", "24", "--fill", "pack"};
+    const std::vector<std::string> base = {"--grains", "600",  "--silo-d", "16",
+                                           "--fill",   "pack", "--fall-s", "0.5"};
     auto with = [&](std::vector<std::string> v) {
         std::vector<std::string> out = base;
         out.insert(out.end(), v.begin(), v.end());
@@ -126,9 +129,10 @@ TEST_CASE("a packing that does not fit the run, or is not whole, is refused by n
         {with({"--d", "2", "--seed", "4"}), "was made with --seed 3, and this run has --seed 4"},
         {with({"--d", "2", "--seed", "3", "--mu-s", "0.4"}),
          "--mu-s 0.5, and this run has --mu-s 0.4"},
-        {{"--grains", "1600", "--d", "2", "--silo-d", "24", "--fill", "pack", "--seed", "3"},
-         "--grains 1500, and this run has --grains 1600"},
-        {{"--grains", "1500", "--d", "2", "--silo-d", "24", "--seed", "3"},
+        {{"--grains", "700", "--d", "2", "--silo-d", "16", "--fill", "pack", "--fall-s", "0.5",
+          "--seed", "3"},
+         "--grains 600, and this run has --grains 700"},
+        {{"--grains", "600", "--d", "2", "--silo-d", "16", "--fall-s", "0.5", "--seed", "3"},
          "--fill pack, and this run has --fill rain"},
     };
     for (const auto& [flags, expect] : cases) {
@@ -174,7 +178,7 @@ TEST_CASE("a run killed at a random moment and resumed from its checkpoint ends 
     auto dir = test::temp_dir();
     const auto pack = dir + "/p.pack";
     REQUIRE(dem("fill", {"--save", pack}).exit_code == 0);
-    const std::vector<std::string> open = {"--D", "10", "--discharge-s", "2", "--packing", pack};
+    const std::vector<std::string> open = {"--D", "10", "--discharge-s", "1.2", "--packing", pack};
     auto with = [&](std::vector<std::string> more) {
         auto v = open;
         v.insert(v.end(), more.begin(), more.end());
@@ -183,11 +187,11 @@ TEST_CASE("a run killed at a random moment and resumed from its checkpoint ends 
     auto whole = dem("run", with({"--out", dir + "/whole", "--json"}));
     INFO(whole.err);
     REQUIRE(whole.exit_code == 0);
-    // Killed (SIGKILL: no handler runs) a random time after its first checkpoint; checkpoints
+    // Killed (SIGKILL: no handler runs) 0 to 1 s after its first checkpoint; checkpoints
     // every 0.2 s of wall time, so the kill falls anywhere in an interval, or in a write.
     const auto ck = dir + "/run.checkpoint";
     std::random_device rd;
-    const double delay = std::uniform_real_distribution<double>(0.0, 1.5)(rd);
+    const double delay = std::uniform_real_distribution<double>(0.0, 1.0)(rd);
     std::string cmd = bin() + " dem run";
     for (const auto& g : grains) cmd += " " + g;
     for (const auto& o : open) cmd += " " + o;

@@ -172,7 +172,7 @@ TEST_CASE(
     const auto campaign = [&](const std::string& name) {
         return fmt::format(R"({{
   "name": "{}",
-  "base": {{"silo-d": 20, "grains": 400, "fill": "pack", "discharge-s": 2.0}},
+  "base": {{"silo-d": 18, "grains": 300, "fill": "pack", "fall-s": 0.5, "discharge-s": 1.0}},
   "grains": [{{"name": "sim-2.00", "d": 2.0}}], "apertures": [8, 10], "repeats": 1, "seed": 5,
   "packings": "{}/packs", "checkpoint-every-s": 0.2, "transport": "memory"
 }})",
