@@ -105,9 +105,9 @@ class GrainDump {
 // A checkpoint of a run in its discharge: the first line "siloflux dem checkpoint", then a JSON
 // header (the run's arguments, where the discharge is, what the run had computed that is small:
 // the fill's numbers, the frames written, the slices), then bytes: the silo's state, the aperture
-// fields' snapshots and M(t) so far. Written whole (write_whole) every --checkpoint-every-s.
-constexpr const char* checkpoint_magic = "siloflux dem checkpoint";
-constexpr int checkpoint_format = 1;
+// fields' snapshots and M(t) so far. Written whole (write_saved) every --checkpoint-every-s.
+constexpr SavedKind checkpoint_kind{"siloflux dem checkpoint", 1,       "--resume",
+                                    "dem run --checkpoint",    "bytes", "crc32"};
 
 struct RunSoFar {
     sim::dem::Silo::DischargeAt at;
@@ -137,7 +137,6 @@ void write_checkpoint(const std::string& path, const DemArgs& a, sim::dem::Silo&
     nlohmann::json slices = nlohmann::json::array();
     for (const auto& s : r.slices) slices.push_back(slice_state(s));
     const nlohmann::json header = {
-        {"format", checkpoint_format},
         {"siloflux_version", version_string},
         {"args", a.to_json()},
         {"at", {{"step", r.at.step}, {"t0", r.at.t0}, {"m0", r.at.m0}}},
@@ -145,40 +144,14 @@ void write_checkpoint(const std::string& path, const DemArgs& a, sim::dem::Silo&
         {"fill",
          {{"t_open", r.t_open}, {"kg", r.fill_kg}, {"wall_s", r.fill_wall}, {"ps", r.fill_ps}}},
         {"dump", r.dump},
-        {"slices", slices},
-        {"bytes", b.size()},
-        {"crc32", crc32_of(b)}};
-    write_whole(path, std::string(checkpoint_magic) + "\n" + header.dump() + "\n" + b,
-                "the checkpoint");
+        {"slices", slices}};
+    write_saved(checkpoint_kind, path, header, b, "the checkpoint");
 }
 
 // The checkpoint's header and bytes, checked whole; BadInput naming the file otherwise.
 std::pair<nlohmann::json, std::string> read_checkpoint_file(const std::string& path) {
-    std::ifstream f(path, std::ios::binary);
-    if (!f)
-        throw BadInput(fmt::format("--resume {}: cannot open it: {}", path, std::strerror(errno)));
-    std::string magic, line;
-    std::getline(f, magic);
-    if (magic != checkpoint_magic)
-        throw BadInput(fmt::format(
-            "--resume {} is not a checkpoint (`dem run --checkpoint` writes them)", path));
-    std::getline(f, line);
-    auto header = nlohmann::json::parse(line, nullptr, false);
-    if (!header.is_object() || !header.contains("bytes") || !header.contains("args") ||
-        !header.contains("at"))
-        throw BadInput(fmt::format("--resume {}: its header is damaged", path));
-    if (header.value("format", 0) != checkpoint_format)
-        throw BadInput(fmt::format("--resume {} is of format {}; this siloflux reads {}", path,
-                                   header.value("format", 0), checkpoint_format));
-    const auto size = header["bytes"].get<std::size_t>();
-    std::string b(size, '\0');
-    f.read(b.data(), static_cast<std::streamsize>(size));
-    if (static_cast<std::size_t>(f.gcount()) != size)
-        throw BadInput(fmt::format("--resume {} is truncated: {} of its {} bytes are there", path,
-                                   f.gcount(), size));
-    if (crc32_of(b) != header.value("crc32", std::uint32_t{0}))
-        throw BadInput(fmt::format("--resume {} is damaged: its checksum does not match", path));
-    return {std::move(header), std::move(b)};
+    auto saved = read_saved(checkpoint_kind, path, {"args", "at"});
+    return {std::move(saved.header), std::move(saved.bytes)};
 }
 
 RunSoFar load_checkpoint(const std::string& path, sim::dem::Silo& silo,
@@ -547,6 +520,8 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     nlohmann::json packing;  // the packing opened, or null: filled here
     sim::dem::ApertureFields fields(c.D_m, c.d_m);
     RunSoFar so_far = start_run(a, cp, silo, fields, packing, bar, stop, elapsed);
+    // The steps this process computed (a packing's or a checkpoint's were computed before).
+    const long ps0 = (!packing.is_null() || !cp.resume.empty()) ? silo.particle_steps() : 0;
     const bool resumed = !cp.resume.empty();
     if (resumed) so_far.resumed_at_s = silo.time() - so_far.at.t0;
     run.fill_kg = so_far.fill_kg;
@@ -620,7 +595,7 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     analysis::WindowConfig w = dem_window(a.discharge_s, a.rate_hz);
     auto q = analysis::analyse_flux(
         t, m, 0.0, w, c.recycle ? std::nullopt : std::optional<double>(c.grains * m_grain));
-    double ps = static_cast<double>(silo.particle_steps());
+    double ps = static_cast<double>(silo.particle_steps() - ps0);
     auto f = fields.result(q.t0_s, q.t1_s);
     nlohmann::json j =
         DemRecord::from_run(q, f, c.g, c.D_m, c.material.rho, a.D_mm / a.d_mm, silo.mass_out_kg())

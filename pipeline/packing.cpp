@@ -42,6 +42,8 @@ nlohmann::json made_with(const DemArgs& a, const sim::dem::SiloConfig& c, double
 
 }  // namespace
 
+namespace {
+
 std::uint32_t crc32_of(const std::string& bytes) {
     uLong crc = crc32(0L, Z_NULL, 0);
     // (zlib takes a length of at most 4 GiB a call)
@@ -81,6 +83,54 @@ void write_whole(const std::string& path, const std::string& bytes, const std::s
     if (ec) throw std::runtime_error(fmt::format("cannot put {} in place: {}", path, ec.message()));
 }
 
+}  // namespace
+
+nlohmann::json write_saved(const SavedKind& kind, const std::string& path, nlohmann::json header,
+                           const std::string& bytes, const std::string& what) {
+    header["format"] = kind.format;
+    header[kind.size_key] = bytes.size();
+    header[kind.crc_key] = crc32_of(bytes);
+    write_whole(path, std::string(kind.magic) + "\n" + header.dump() + "\n" + bytes, what);
+    return header;
+}
+
+SavedFile read_saved(const SavedKind& kind, const std::string& path,
+                     std::initializer_list<const char*> keys) {
+    std::ifstream f(path, std::ios::binary);
+    if (!f)
+        throw BadInput(
+            fmt::format("{} {}: cannot open it: {}", kind.flag, path, std::strerror(errno)));
+    std::string magic, line;
+    std::getline(f, magic);
+    if (magic != kind.magic)
+        throw BadInput(fmt::format("{} {} is not a {} (`{}` writes them)", kind.flag, path,
+                                   std::string(kind.magic).substr(9), kind.maker));
+    std::getline(f, line);
+    SavedFile out{nlohmann::json::parse(line, nullptr, false), {}};
+    const auto& h = out.header;
+    bool whole = h.is_object() && h.contains("format") && h.contains(kind.size_key) &&
+                 h.contains(kind.crc_key) && h[kind.size_key].is_number_unsigned() &&
+                 h[kind.crc_key].is_number_unsigned();
+    for (const char* k : keys) whole = whole && h.contains(k);
+    if (!whole) throw BadInput(fmt::format("{} {}: its header is damaged", kind.flag, path));
+    if (h["format"] != kind.format)
+        throw BadInput(fmt::format("{} {} is of format {}; this siloflux reads {}", kind.flag, path,
+                                   h["format"].dump(), kind.format));
+    const auto size = h[kind.size_key].get<std::size_t>();
+    out.bytes.assign(size, '\0');
+    f.read(out.bytes.data(), static_cast<std::streamsize>(size));
+    const auto got = static_cast<std::size_t>(f.gcount());
+    if (got != size)
+        throw BadInput(fmt::format("{} {} is truncated: {} of its {} bytes are there", kind.flag,
+                                   path, got, size));
+    if (f.peek() != std::char_traits<char>::eof())
+        throw BadInput(fmt::format("{} {} has bytes after its own: damaged", kind.flag, path));
+    if (crc32_of(out.bytes) != h[kind.crc_key].get<std::uint32_t>())
+        throw BadInput(
+            fmt::format("{} {} is damaged: its checksum does not match", kind.flag, path));
+    return out;
+}
+
 namespace {
 
 std::string text_of(const nlohmann::json& v) {
@@ -118,35 +168,16 @@ nlohmann::json save_packing(const DemArgs& a, const std::string& path, bool prog
     double fill_kg = 0;
     for (std::size_t i = 0; i < silo.size(); ++i)
         if (silo.active(i)) fill_kg += silo.mass(i);
-    nlohmann::json header = {{"format", packing_format},
-                             {"siloflux_version", version_string},
-                             {"made_with", made_with(a, c, silo.dt())},
-                             {"fill_s_simulated", silo.time()},
-                             {"fill_kg", fill_kg},
-                             {"state_bytes", bytes.size()},
-                             {"state_crc32", crc32_of(bytes)}};
-    write_whole(path, std::string(packing_magic) + "\n" + header.dump() + "\n" + bytes,
-                "the packing");
-    return header;
+    const nlohmann::json header = {{"siloflux_version", version_string},
+                                   {"made_with", made_with(a, c, silo.dt())},
+                                   {"fill_s_simulated", silo.time()},
+                                   {"fill_kg", fill_kg}};
+    return write_saved(packing_kind, path, header, bytes, "the packing");
 }
 
 nlohmann::json load_packing(const DemArgs& a, const std::string& path, sim::dem::Silo& silo) {
-    std::ifstream f(path, std::ios::binary);
-    if (!f)
-        throw BadInput(fmt::format("--packing {}: cannot open it: {}", path, std::strerror(errno)));
-    std::string magic, line;
-    std::getline(f, magic);
-    if (magic != packing_magic)
-        throw BadInput(
-            fmt::format("--packing {} is not a packing (`dem fill --save` writes them)", path));
-    std::getline(f, line);
-    const auto header = nlohmann::json::parse(line, nullptr, false);
-    if (!header.is_object() || !header.contains("format") || !header.contains("made_with") ||
-        !header.contains("state_bytes") || !header.contains("state_crc32"))
-        throw BadInput(fmt::format("--packing {}: its header is damaged", path));
-    if (header["format"] != packing_format)
-        throw BadInput(fmt::format("--packing {} is of format {}; this siloflux reads {}", path,
-                                   header["format"].dump(), packing_format));
+    const auto saved = read_saved(packing_kind, path, {"made_with"});
+    const auto& header = saved.header;
     // The run's grains, silo, model, fill and step against the packing's, field by field.
     const auto c = a.config();
     const auto want = made_with(a, c, c.dt > 0 ? c.dt : c.safe_dt());
@@ -161,18 +192,7 @@ nlohmann::json load_packing(const DemArgs& a, const std::string& path, sim::dem:
                 "for these grains (dem fill --save) or give the packing's value",
                 path, key, have.contains(key) ? text_of(have[key]) : "(none)", key, text_of(v)));
     }
-    const auto size = header["state_bytes"].get<std::size_t>();
-    std::string bytes(size, '\0');
-    f.read(bytes.data(), static_cast<std::streamsize>(size));
-    const auto got = static_cast<std::size_t>(f.gcount());
-    if (got != size)
-        throw BadInput(fmt::format("--packing {} is truncated: {} of its {} bytes are there", path,
-                                   got, size));
-    if (f.peek() != std::char_traits<char>::eof())
-        throw BadInput(fmt::format("--packing {} has bytes after its state: damaged", path));
-    if (crc32_of(bytes) != header["state_crc32"].get<std::uint32_t>())
-        throw BadInput(fmt::format("--packing {} is damaged: its checksum does not match", path));
-    std::istringstream in(bytes);
+    std::istringstream in(saved.bytes);
     try {
         silo.load_state(in);
     } catch (const std::runtime_error& e) {
