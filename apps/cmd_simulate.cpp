@@ -158,17 +158,29 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
             fmt::print("{:<24} failed: {}\n", oc.c.key, oc.message);
         } else {
             const auto& r = oc.result;
-            bool both = r["ok"].get<bool>() && r["dem_flux_same_interval_kg_s"].is_number();
-            double q = both ? r["trial"]["Q_kg_s"].get<double>() : NAN;
-            double own = both ? r["dem_flux_same_interval_kg_s"].get<double>() : NAN;
-            fmt::print(
-                "{:<24} {:>6} {:>6.2f} {:>7.5f} kg/s {:>7.5f} kg/s {:>+8.2f} %   [{}/{}]{}\n",
-                oc.c.key, r["trial_id"].get<long>(), oc.c.D_mm / oc.c.grain->d_mm, q, own,
-                100 * (q / own - 1), n, total,
+            const bool both = r["ok"].get<bool>() && r["dem_flux_same_interval_kg_s"].is_number();
+            const std::string resumed =
                 r.value("resumed", nlohmann::json()).is_object()
                     ? fmt::format("  (resumed at {:.2f} s from its checkpoint)",
                                   r["resumed"]["at_s"].get<double>())
-                    : "");
+                    : "";
+            if (!both) {
+                // A clogged or flowless case is a result: said in words, not as nan.
+                const auto& t = r.value("trial", nlohmann::json::object());
+                fmt::print("{:<24} {:>6} {:>6.2f}   no flux: {}   [{}/{}]{}\n", oc.c.key,
+                           r["trial_id"].get<long>(), oc.c.D_mm / oc.c.grain->d_mm,
+                           t.is_object() && t.contains("message") && t["message"].is_string()
+                               ? t["message"].get<std::string>()
+                               : oc.message,
+                           n, total, resumed);
+            } else {
+                const double q = r["trial"]["Q_kg_s"].get<double>(),
+                             own = r["dem_flux_same_interval_kg_s"].get<double>();
+                fmt::print(
+                    "{:<24} {:>6} {:>6.2f} {:>7.5f} kg/s {:>7.5f} kg/s {:>+8.2f} %   [{}/{}]{}\n",
+                    oc.c.key, r["trial_id"].get<long>(), oc.c.D_mm / oc.c.grain->d_mm, q, own,
+                    100 * (q / own - 1), n, total, resumed);
+            }
         }
         std::fflush(stdout);
     };

@@ -254,6 +254,22 @@ TEST_CASE(
     fs::remove_all(dir);
 }
 
+TEST_CASE("simulate --campaign: a case without a flux (an arch at D/d = 2) is said in words") {
+    auto dir = test::temp_dir();
+    std::ofstream(dir + "/c.json")
+        << R"({"name": "clog", "base": {"silo-d": 12, "grains": 100, "discharge-s": 0.3,
+  "balance": {"drop-height-mm": 50}}, "grains": [{"name": "sim-2.00", "d": 2.0}],
+  "apertures": [4], "repeats": 1, "seed": 5})";
+    auto r = run(
+        {bin(), "simulate", "--campaign", dir + "/c.json", "--db", dir + "/c.db", "--jobs", "1"},
+        std::chrono::seconds(120));
+    INFO(r.out << r.err);
+    CHECK_THAT(r.out, Catch::Contains("sim-2.00-D4-r1"));
+    CHECK_THAT(r.out, Catch::Contains("no flux: the mass never rose above the noise"));
+    CHECK(r.out.find("nan") == std::string::npos);  // (it printed "nan kg/s ... +nan %")
+    fs::remove_all(dir);
+}
+
 TEST_CASE("simulate --campaign: bad campaign files and flags are refused, named, nothing written") {
     auto dir = test::temp_dir();
     auto db_path = dir + "/c.db";
