@@ -60,7 +60,6 @@ TEST_CASE("a packing opened with an aperture gives the M(t) of filling and openi
     CHECK_FALSE(fs::exists(dir + "/p.pack.partial"));
     // One run that fills and opens; the same run opened from the packing, on one thread and on
     // two (the DEM's sums do not depend on the threads); M(t) compared byte for byte.
-    const std::vector<std::string> open = {"--D", "10", "--discharge-s", "0.4"};
     auto one = dem("run", {"--D", "10", "--discharge-s", "0.4", "--out", dir + "/one"});
     INFO(one.err);
     REQUIRE(one.exit_code == 0);

@@ -80,6 +80,8 @@ class Silo {
     // whose arrays do not fit together; the silo is then not to be used.
     void save_state(std::ostream& out);
     void load_state(std::istream& in);
+    // The per-grain arrays of doubles, in the order a saved state holds them.
+    std::array<std::vector<double>*, 22> grain_arrays();
 
     // ---- state ----
     std::size_t size() const { return x_.size(); }

@@ -81,13 +81,16 @@ class In {
 // the wall histories, the cell grid, the counters that time the next build and sort, and the
 // random stream of the recycling. Not saved: the threads' plans, batches and timings, which the
 // next build makes again and which change no result (silo.hpp).
+std::array<std::vector<double>*, 22> Silo::grain_arrays() {
+    return {&x_,  &y_,  &z_,  &vx_, &vy_, &vz_, &wx_,    &wy_,    &wz_, &fx_, &fy_,
+            &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &inv_m_, &inv_I_, &x0_, &y0_, &z0_};
+}
+
 void Silo::save_state(std::ostream& out) {
     sync_cross_history();  // (the crossing pairs' histories back into the list)
     Out o(out);
     o.value(state_layout);
-    for (const auto* a : {&x_,  &y_,  &z_,  &vx_, &vy_, &vz_, &wx_,    &wy_,    &wz_, &fx_, &fy_,
-                          &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &inv_m_, &inv_I_, &x0_, &y0_, &z0_})
-        o.array(*a);
+    for (const auto* a : grain_arrays()) o.array(*a);
     o.array(active_);
     o.array(id_);
     o.array(nb_start_);
@@ -116,9 +119,7 @@ void Silo::load_state(std::istream& in) {
     if (layout != state_layout)
         throw std::runtime_error("the saved state is of another layout (" + std::to_string(layout) +
                                  ", this siloflux reads " + std::to_string(state_layout) + ")");
-    for (auto* a : {&x_,  &y_,  &z_,  &vx_, &vy_, &vz_, &wx_,    &wy_,    &wz_, &fx_, &fy_,
-                    &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &inv_m_, &inv_I_, &x0_, &y0_, &z0_})
-        i.array(*a);
+    for (auto* a : grain_arrays()) i.array(*a);
     i.array(active_);
     i.array(id_);
     i.array(nb_start_);
@@ -129,8 +130,7 @@ void Silo::load_state(std::istream& in) {
     i.array(cell_start_);
     i.array(cell_items_);
     const std::size_t n = x_.size();
-    for (const auto* a : {&y_,  &z_,  &vx_, &vy_, &vz_, &wx_,    &wy_,    &wz_, &fx_, &fy_, &fz_,
-                          &tx_, &ty_, &tz_, &r_,  &m_,  &inv_m_, &inv_I_, &x0_, &y0_, &z0_})
+    for (const auto* a : grain_arrays())
         if (a->size() != n) throw std::runtime_error("the saved grains' arrays differ in length");
     if (active_.size() != n || id_.size() != n || wall_xi_.size() != 3 * n ||
         (!nb_start_.empty() && nb_start_.size() != n + 1) || nb_j_.size() != nb_xi_.size() ||

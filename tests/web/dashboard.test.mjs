@@ -119,8 +119,8 @@ async function main() {
   ok(await page.locator("#plot-resid canvas").count() > 0, "the residuals are plotted");
   // Q to the decimal place of its error, the error to two significant digits (the report's rule).
   const qm = q.match(/^Q = (-?\d+\.(\d+)) ± (\d+\.(\d+)) kg\/s/);
-  ok(qm && qm[2].length === qm[4].length && /^0*[1-9]\d$/.test(qm[4].replace(/^0+/, "").padStart(2, "0").slice(-2)) &&
-     String(Number(qm[3].replace(".", ""))).length === 2, `Q is written to its error's two digits (${q.slice(0, 40)})`);
+  // (the same decimals; the error's digits without its leading zeros are two)
+  ok(qm && qm[2].length === qm[4].length && String(Number(qm[3].replace(".", ""))).length === 2, `Q is written to its error's two digits (${q.slice(0, 40)})`);
   // The cursor's reading, and uPlot's zoom: drag across a third of the plot, then double-click.
   const over = page.locator("#plot-mass .u-over");
   const box = await over.boundingBox();
