@@ -215,10 +215,7 @@ void fit_laws(CampaignResult& out, const CampaignConfig& cfg) {
     for (const auto& info : all_laws()) {
         auto f = fit_law(info.law, pts, phi_ff);
         if (static_cast<int>(pts.size()) <= static_cast<int>(info.params.size()))
-            f.message =
-                fmt::format("{} for {} parameters is too few",
-                            pts.size() == 1 ? "1 group" : fmt::format("{} groups", pts.size()),
-                            info.params.size());
+            f.message = too_few_message(pts.size(), info.params.size(), "group");
         out.fits.push_back(f);
         if (info.published)
             out.published.push_back({info.law, info.name, *info.published,

@@ -34,14 +34,20 @@ struct Functor {
 
 }  // namespace
 
+std::string too_few_message(std::size_t n, std::size_t p, const std::string& noun) {
+    return fmt::format("{} {}{} for {} parameter{} is too few", n, noun, n == 1 ? "" : "s", p,
+                       p == 1 ? "" : "s");
+}
+
 LeastSquaresResult least_squares(const Residuals& residuals, int n, const Eigen::VectorXd& p0,
                                  const std::string& what, int max_evaluations) {
     LeastSquaresResult out;
     const int p = static_cast<int>(p0.size());
     out.n = n;
     if (n <= p) {
-        out.message = fmt::format("{}: {} for {} parameters is too few", what,
-                                  n == 1 ? "1 point" : fmt::format("{} points", n), p);
+        out.message = fmt::format(
+            "{}: {}", what,
+            too_few_message(static_cast<std::size_t>(n), static_cast<std::size_t>(p), "point"));
         return out;
     }
     Functor fun{&residuals, p, n};

@@ -18,6 +18,10 @@ struct LeastSquaresResult {
     int n = 0;
 };
 
+// "3 groups for 3 parameters is too few": n of a `noun` (point, group) for p parameters, the
+// nouns counted.
+std::string too_few_message(std::size_t n, std::size_t p, const std::string& noun);
+
 // `residuals(p, r)` fills r (size n) with the residuals at parameters p.
 using Residuals = std::function<void(const Eigen::VectorXd& p, Eigen::VectorXd& r)>;
 

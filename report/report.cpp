@@ -21,6 +21,7 @@
 #include <tuple>
 
 #include <nlohmann/json.hpp>
+#include "analysis/profiles.hpp"
 #include "db/analyses.hpp"
 #include "db/catalog.hpp"
 #include "pipeline/dem_record.hpp"
@@ -461,9 +462,12 @@ void draw(const PlotSpec& s, const char* device, const std::string& file) {
 // standard error over the trials of <u_z>_A / sqrt(gD), u_c / sqrt(gD) and <phi>_A.
 struct DemGroup {
     std::string grain;
-    double D_m = 0, ratio = 0;
+    double D_m = 0, d_m = 0, ratio = 0;
     double uz = 0, uz_se = 0, uc = 0, uc_se = 0, phi = 0, phi_se = 0;
+    double covariance_error = NAN;  // the trials' mean, when their records have it
     int n = 0;
+    // The radial profiles, bin by bin the mean over the trials (bins of d/2 at r = m d/2).
+    std::vector<double> r_m, phi_r, u_r_m_s;
 };
 
 std::pair<double, double> mean_se(const std::vector<double>& v) {
@@ -478,7 +482,9 @@ std::pair<double, double> mean_se(const std::vector<double>& v) {
 std::vector<DemGroup> dem_groups(db::Database& db, const analysis::CampaignResult& r) {
     std::vector<DemGroup> out;
     for (const auto& g : r.groups) {
-        std::vector<double> uz, uc, phi;
+        std::vector<double> uz, uc, phi, cov;
+        std::vector<double> r_m, phi_r, u_r;
+        int profiles = 0;
         for (auto id : g.trial_ids) {
             std::optional<pipeline::DemRecord> rec;
             for (const auto& a : db::trial_analysis_records(db, id)) {
@@ -498,12 +504,33 @@ std::vector<DemGroup> dem_groups(db::Database& db, const analysis::CampaignResul
             phi.push_back(ap.phi_A);
             if (ap.u_centre_over_sqrt_gD && std::isfinite(*ap.u_centre_over_sqrt_gD))
                 uc.push_back(*ap.u_centre_over_sqrt_gD);
+            if (ap.covariance_error && std::isfinite(*ap.covariance_error))
+                cov.push_back(*ap.covariance_error);
+            // The profiles of the group's trials share their bins (one D, one d).
+            if (!ap.r_m.empty() && ap.phi_r.size() == ap.r_m.size() &&
+                ap.u_r_m_s.size() == ap.r_m.size() && (profiles == 0 || ap.r_m == r_m)) {
+                if (profiles == 0) {
+                    r_m = ap.r_m;
+                    phi_r.assign(r_m.size(), 0.0);
+                    u_r.assign(r_m.size(), 0.0);
+                }
+                for (std::size_t b = 0; b < r_m.size(); ++b)
+                    phi_r[b] += ap.phi_r[b], u_r[b] += ap.u_r_m_s[b];
+                ++profiles;
+            }
         }
         if (uz.empty()) continue;
         DemGroup d;
         d.grain = g.grain;
         d.D_m = g.D_m;
+        d.d_m = g.d_m;
         d.ratio = g.ratio();
+        if (!cov.empty()) d.covariance_error = mean_se(cov).first;
+        for (std::size_t b = 0; b < r_m.size(); ++b) {
+            d.r_m.push_back(r_m[b]);
+            d.phi_r.push_back(phi_r[b] / profiles);
+            d.u_r_m_s.push_back(u_r[b] / profiles);
+        }
         d.n = static_cast<int>(uz.size());
         std::tie(d.uz, d.uz_se) = mean_se(uz);
         std::tie(d.phi, d.phi_se) = mean_se(phi);
@@ -757,8 +784,40 @@ class ReportWriter {
     void fig3a_uz_vs_ratio();
     void figS3_uc_uz_vs_ratio();
     void figS4_phi_vs_ratio();
+    void fig3b_phi_vs_x();
+    void figS2_uz_vs_r();
     void fig_F_vs_ratio(bool all_laws);
     void parameter_table();
+    void dem_table();
+    // The DEM groups of one grain batch with profiles, by D/d: at most `most`, evenly spread
+    // over them with the smallest and the largest D/d (a figure of profiles stays readable,
+    // a colour each).
+    std::vector<const DemGroup*> dem_of(const std::string& grain, std::size_t most = 10) const {
+        std::vector<const DemGroup*> all;
+        for (const auto& g : dem_)
+            if (g.grain == grain && !g.r_m.empty()) all.push_back(&g);
+        std::sort(all.begin(), all.end(),
+                  [](const DemGroup* a, const DemGroup* b) { return a->ratio < b->ratio; });
+        if (all.size() <= most) return all;
+        std::vector<const DemGroup*> out;
+        for (std::size_t i = 0; i < most; ++i)
+            out.push_back(all[i * (all.size() - 1) / (most - 1)]);
+        return out;
+    }
+    // "Packing profiles (DEM), glass-1.15"; "glass-1.15 (DEM): 10 of 29 D" when not all of the
+    // batch's apertures are drawn (the axes say what is drawn).
+    std::string profiles_title(const char* what, const std::string& grain) const {
+        const auto shown = dem_of(grain).size(), all = dem_of(grain, dem_.size()).size();
+        return shown == all ? fmt::format("{} (DEM), {}", what, grain)
+                            : fmt::format("{} (DEM): {} of {} D", grain, shown, all);
+    }
+    // A figure's name for one grain batch: NAME_GRAIN, the grain's name kept to [A-Za-z0-9.-].
+    static std::string per_grain_name(const std::string& name, const std::string& grain) {
+        std::string g = grain;
+        for (char& ch : g)
+            if (!std::isalnum(static_cast<unsigned char>(ch)) && ch != '.' && ch != '-') ch = '_';
+        return name + "_" + g;
+    }
 
     // Draws `p` as NAME.png and NAME.svg in the folder.
     void figure(const PlotSpec& p, const std::string& name) {
@@ -860,6 +919,9 @@ class ReportWriter {
     std::map<std::string, int> colour_;  // a batch's colour: its place in the catalog
     std::vector<DemGroup> dem_;
     double xmin_ = 1e9, xmax_ = 0;
+    // The fits to the DEM's fields (End Matter, S.IV, S.V), made once for figures and table.
+    analysis::ApertureFit wall_fit_, average_fit_, beta_fit_;
+    void fit_dem_fields();
 };
 
 void ReportWriter::trial_figures() {
@@ -942,13 +1004,110 @@ void ReportWriter::campaign_figures() {
     fig2_flux_vs_D();
     fig3c_phi_vs_ratio();
     if (!dem_.empty()) {
+        fit_dem_fields();
         fig3a_uz_vs_ratio();
+        fig3b_phi_vs_x();
+        figS2_uz_vs_r();
         figS3_uc_uz_vs_ratio();
         figS4_phi_vs_ratio();
     }
     fig_F_vs_ratio(false);
     fig_F_vs_ratio(true);
     parameter_table();
+    if (!dem_.empty()) dem_table();
+}
+
+void ReportWriter::fit_dem_fields() {
+    std::vector<analysis::PackingProfile> profiles;
+    std::vector<double> ratio, phi, uz;
+    for (const auto& g : dem_) {
+        if (!g.r_m.empty()) profiles.push_back({g.D_m, g.d_m, g.r_m, g.phi_r});
+        ratio.push_back(g.ratio);
+        phi.push_back(g.phi);
+        uz.push_back(g.uz);
+    }
+    wall_fit_ = analysis::fit_wall_normal_packing(profiles);
+    average_fit_ = analysis::fit_packing_average(ratio, phi);
+    beta_fit_ = analysis::fit_velocity_ratio(ratio, uz);
+}
+
+// Fig. 3b / S5(e): each aperture's packing profile in wall-normal coordinates x/d = (R - r)/d,
+// a figure per grain batch, with the joint fit phi_ff [1 - exp(-x/l)] over all DEM groups.
+void ReportWriter::fig3b_phi_vs_x() {
+    for (const auto& grain : grains_) {
+        const auto groups = dem_of(grain);
+        if (groups.empty()) continue;
+        auto p = plot_spec(profiles_title("Packing profiles", grain), "x/d = (D/2 \u2212 r)/d",
+                           "\u03c6", false, false);
+        double xmax = 0;
+        int k = 0;
+        for (const auto* g : groups) {
+            PlotSeries s;
+            s.label = fmt::format("D/d = {:.3g}", g->ratio);
+            s.color = 1 + k++ % 10;
+            s.style = PlotSeries::Style::points;
+            s.marker = PlotSeries::Marker::circle;
+            for (std::size_t b = 0; b < g->r_m.size(); ++b) {
+                const double x =
+                    (g->D_m / 2 - analysis::bin_centroid(g->r_m[b], g->d_m, g->D_m)) / g->d_m;
+                if (!(x > 0) || !std::isfinite(g->phi_r[b])) continue;
+                s.x.push_back(x);
+                s.y.push_back(g->phi_r[b]);
+                xmax = std::max(xmax, x);
+            }
+            if (!s.x.empty()) p.series.push_back(s);
+        }
+        if (wall_fit_.ok) {
+            PlotSeries fit;
+            fit.label = fmt::format("fit: \u03c6#dff#u = {:.3f}, \u2113 = {:.2f} d",
+                                    wall_fit_.params[0], wall_fit_.params[1]);
+            fit.color = 0;
+            for (int i = 0; i <= 120; ++i) {
+                const double x = xmax * 1.02 * i / 120.0;
+                fit.x.push_back(x);
+                fit.y.push_back(wall_fit_.params[0] * (1 - std::exp(-x / wall_fit_.params[1])));
+            }
+            p.series.push_back(fit);
+        }
+        figure(p, per_grain_name("fig3b_phi_vs_x", grain));
+    }
+}
+
+// Fig. S2: each aperture's velocity profile u_z(r)/sqrt(gD) against r/R, a figure per grain
+// batch, with the free-fall model (5/4) [1 - (r/R)^2]^(1/4).
+void ReportWriter::figS2_uz_vs_r() {
+    for (const auto& grain : grains_) {
+        const auto groups = dem_of(grain);
+        if (groups.empty()) continue;
+        auto p = plot_spec(profiles_title("Velocity profiles", grain), "r/R",
+                           "u#dz#u(r) / \u221a(gD)", false, false);
+        int k = 0;
+        for (const auto* g : groups) {
+            PlotSeries s;
+            s.label = fmt::format("D/d = {:.3g}", g->ratio);
+            s.color = 1 + k++ % 10;
+            s.style = PlotSeries::Style::points;
+            s.marker = PlotSeries::Marker::circle;
+            const double R = g->D_m / 2, v = std::sqrt(analysis::g_m_s2 * g->D_m);
+            for (std::size_t b = 0; b < g->r_m.size(); ++b) {
+                if (!std::isfinite(g->u_r_m_s[b])) continue;
+                s.x.push_back(analysis::bin_centroid(g->r_m[b], g->d_m, g->D_m) / R);
+                s.y.push_back(g->u_r_m_s[b] / v);
+            }
+            if (!s.x.empty()) p.series.push_back(s);
+        }
+        PlotSeries model;
+        model.label = "(5/4) [1 \u2212 (r/R)#u2#d]#u1/4#d (free fall)";
+        model.color = 0;
+        model.style = PlotSeries::Style::dashed;
+        for (int i = 0; i <= 200; ++i) {
+            const double u = i / 200.0;
+            model.x.push_back(u);
+            model.y.push_back(1.25 * std::pow(1 - u * u, 0.25));
+        }
+        p.series.push_back(model);
+        figure(p, per_grain_name("figS2_uz_vs_r", grain));
+    }
 }
 
 // Fig. 2: Q vs D for every grain, with Q_ff, and an inset of one trial's M(t).
@@ -1033,7 +1192,15 @@ void ReportWriter::fig3a_uz_vs_ratio() {
             return std::pair{g.uz, g.uz_se};
         },
         "");
-    p.series.push_back(line_of("1 \u2212 (D/d)#u\u22120.63#d (S.V)", 0, PlotSeries::Style::dashed,
+    if (beta_fit_.ok) {
+        const double beta = beta_fit_.params[0];
+        auto fit =
+            line_of(fmt::format("1 \u2212 (D/d)#u\u03b2#d, fitted: \u03b2 = {:.2f} \u00b1 {:.2f}",
+                                beta, beta_fit_.se[0]),
+                    0, PlotSeries::Style::line, [beta](double x) { return 1 - std::pow(x, beta); });
+        p.series.push_back(fit);
+    }
+    p.series.push_back(line_of("1 \u2212 (D/d)#u\u22120.63#d (S.V)", 7, PlotSeries::Style::dashed,
                                [](double x) { return 1 - std::pow(x, -0.63); }));
     figure(p, "fig3a_uz_vs_ratio");
 }
@@ -1075,6 +1242,14 @@ void ReportWriter::figS4_phi_vs_ratio() {
             return std::pair{g.phi_A, g.phi_A_se};
         },
         [&](const analysis::Group& g) { return !is_dem_group(dem_, g); }, " (mass conservation)");
+    if (average_fit_.ok) {
+        const double phi_ff = average_fit_.params[0], l = average_fit_.params[1];
+        auto fit =
+            line_of(fmt::format("DEM fit: \u03c6#dff#u = {:.3f}, \u2113 = {:.2f} d", phi_ff, l), 7,
+                    PlotSeries::Style::line,
+                    [=](double x) { return phi_ff * analysis::packing_average_ratio(x / l); });
+        p.series.push_back(fit);
+    }
     p.series.push_back(line_of(fmt::format("\u03c6#dff#u = {:.3f}", r_.phi_ff.value), 0,
                                PlotSeries::Style::dashed, [&](double) { return r_.phi_ff.value; }));
     figure(p, "figS4_phi_vs_ratio");
@@ -1160,6 +1335,63 @@ void ReportWriter::parameter_table() {
         r_.beverloo_saturation, r_.benyamine_saturation, r_.phi_b);
     table("parameters.md", md);
     table("parameters.csv", csv);
+}
+
+// The DEM's numbers beside the paper's (docs/paper-study.md's table): the fits to the fields,
+// the velocities at the largest D/d, the covariance error at the smallest and the largest.
+void ReportWriter::dem_table() {
+    // A value to its error's digits (report/numbers), or to the digits `form` gives when its
+    // error is 0 (a group of one trial, a fit through every point: below 1e-9 of the value) or
+    // unknown.
+    auto pm = [](double v, double se, const char* form) {
+        if (std::isfinite(se) && se > 1e-9 * std::abs(v)) return value_with_error(v, se);
+        return fmt::format(fmt::runtime(form), v) + (std::isfinite(se) ? " ± 0" : " ± ?");
+    };
+    auto fitted = [&](const analysis::ApertureFit& f, std::size_t i, const char* form) {
+        return f.ok ? pm(f.params[i], f.se[i], form) : fmt::format("- ({})", f.message);
+    };
+    std::string md = "| quantity | siloflux (DEM) | the paper |\n|---|---|---|\n";
+    md += fmt::format("| phi_ff of the plug, from the profiles phi(x) | {} | 0.56 |\n",
+                      fitted(wall_fit_, 0, "{:.3f}"));
+    md += fmt::format("| l/d from the profiles phi(x) | {} | 1.2 |\n",
+                      fitted(wall_fit_, 1, "{:.2f}"));
+    md += fmt::format("| phi_ff from <phi>_A | {} | 0.56 |\n", fitted(average_fit_, 0, "{:.3f}"));
+    md += fmt::format("| l/d from <phi>_A | {} | 1.2 (experiments: 1) |\n",
+                      fitted(average_fit_, 1, "{:.2f}"));
+    md += fmt::format("| beta of <u_z>_A/sqrt(gD) = 1 - (D/d)^beta | {} | -0.63 |\n",
+                      fitted(beta_fit_, 0, "{:.3f}"));
+    const auto lo = std::min_element(dem_.begin(), dem_.end(),
+                                     [](auto& a, auto& b) { return a.ratio < b.ratio; });
+    const auto hi = std::max_element(dem_.begin(), dem_.end(),
+                                     [](auto& a, auto& b) { return a.ratio < b.ratio; });
+    md += fmt::format("| <u_z>_A/sqrt(gD) at the largest D/d ({:.3g}) | {} | > 0.7, -> 1 |\n",
+                      hi->ratio, pm(hi->uz, hi->uz_se, "{:.3f}"));
+    md += fmt::format("| u_c/sqrt(gD) at the largest D/d ({:.3g}) | {} | -> 5/4 |\n", hi->ratio,
+                      std::isfinite(hi->uc) ? pm(hi->uc, hi->uc_se, "{:.3f}") : "-");
+    auto pct = [](double v) {
+        return std::isfinite(v) ? fmt::format("{:.3g} %", 100 * v) : std::string("-");
+    };
+    md += fmt::format("| covariance error at the smallest D/d ({:.3g}) | {} | about 1.5 % |\n",
+                      lo->ratio, pct(lo->covariance_error));
+    md += fmt::format(
+        "| covariance error at the largest D/d ({:.3g}) | {} | < 0.01 % for D >= 20 d |\n",
+        hi->ratio, pct(hi->covariance_error));
+    for (const auto& f : r_.fits) {
+        if (f.law == analysis::Law::exponential)
+            md += fmt::format("| n of F = 1 - exp(-D/nd) | {} | 10-15 (13) |\n",
+                              f.ok ? pm(f.params[0], f.se[0], "{:.1f}") : "- (" + f.message + ")");
+        if (f.law == analysis::Law::two_parameter && f.ok)
+            md +=
+                fmt::format("| beta, l/d of F's two-parameter law | {}, {} | -0.63, 1.2 |\n",
+                            pm(f.params[0], f.se[0], "{:.3f}"), pm(f.params[1], f.se[1], "{:.2f}"));
+    }
+    md += fmt::format(
+        "\n{} DEM group{} ({} with profiles); uncertainties are one standard "
+        "error: of the fit's parameters, or over a group's trials (0 for one "
+        "trial).\n",
+        dem_.size(), dem_.size() == 1 ? "" : "s",
+        std::count_if(dem_.begin(), dem_.end(), [](const DemGroup& g) { return !g.r_m.empty(); }));
+    table("dem_fields.md", md);
 }
 
 }  // namespace

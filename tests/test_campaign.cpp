@@ -103,6 +103,89 @@ TEST_CASE("packing profile: the closed-form aperture average equals the integral
     CHECK(kinetic_mean_free_path(0.001, 0.56) / 0.001 == Approx(0.21).margin(0.01));
 }
 
+namespace {
+
+// A bin's mean of phi(r) over its annulus (width d/2 about r_c, cut at 0 and R): what the DEM's
+// binned profile measures, by the midpoint rule on 2000 rings.
+double bin_mean(double rc, double d, double D, double phi_ff, double l) {
+    const double a = std::max(0.0, rc - d / 4), b = std::min(D / 2, rc + d / 4);
+    const int N = 2000;
+    double s = 0, w = 0;
+    for (int i = 0; i < N; ++i) {
+        const double r = a + (i + 0.5) * (b - a) / N;
+        s += packing_profile(r, D, phi_ff, l) * r;
+        w += r;
+    }
+    return s / w;
+}
+
+}  // namespace
+
+TEST_CASE("phi(x) = phi_ff [1 - exp(-x/l)]: phi_ff and l/d recovered from binned profiles") {
+    // Profiles binned as the DEM bins them (d/2 wide, centred on m d/2) at D/d = 3 .. 17.5, from
+    // phi_ff = 0.57 and l = 1.4 d (not the paper's 0.56 and 1.2: the fit must find them).
+    const double d = 0.004, phi_ff = 0.57, l = 1.4 * d;
+    std::vector<PackingProfile> profiles;
+    for (double ratio : {3.0, 5.0, 7.5, 10.0, 12.5, 17.5}) {
+        PackingProfile p{ratio * d, d, {}, {}};
+        for (int m = 0; m <= static_cast<int>(std::floor(ratio)); ++m) {
+            p.r_m.push_back(m * d / 2);
+            p.phi.push_back(bin_mean(m * d / 2, d, p.D_m, phi_ff, l));
+        }
+        profiles.push_back(p);
+    }
+    auto f = fit_wall_normal_packing(profiles);
+    INFO(f.message);
+    REQUIRE(f.ok);
+    // The fit compares a bin's mean with the profile at the bin's centroid: for a bin d/2 wide
+    // over a profile that bends on the scale l = 1.4 d, that costs under 1 % (checked: 0.3 %).
+    CHECK(f.params[0] == Approx(phi_ff).epsilon(0.01));
+    CHECK(f.params[1] == Approx(1.4).epsilon(0.02));
+    CHECK(f.rmse < 0.005);
+    // Too few points, and profiles whose lengths disagree, are refused in words.
+    auto few = fit_wall_normal_packing({PackingProfile{2 * d, d, {0.0, d / 2}, {0.3}}});
+    CHECK_FALSE(few.ok);
+    CHECK(few.message.find("2 radii and 1 values") != std::string::npos);
+}
+
+TEST_CASE("<phi>_A's area-average formula: phi_ff and l/d recovered, with errors that cover") {
+    // <phi>_A from phi_ff = 0.55, l = 0.9 d at D/d = 2.5 .. 17.5, with 0.005 of Gaussian noise:
+    // the fitted values within 3 standard errors of the truth (a 0.3 % chance to fail for an
+    // honest standard error; the seed is fixed, so the test is repeatable).
+    std::mt19937 rng(7);
+    std::normal_distribution<double> noise(0, 0.005);
+    std::vector<double> ratio, phi;
+    for (double x : {2.5, 3.75, 5.0, 7.5, 10.0, 12.5, 15.0, 17.5}) {
+        ratio.push_back(x);
+        phi.push_back(0.55 * packing_average_ratio(x / 0.9) + noise(rng));
+    }
+    auto f = fit_packing_average(ratio, phi);
+    INFO(f.message);
+    REQUIRE(f.ok);
+    CHECK(std::abs(f.params[0] - 0.55) < 3 * f.se[0]);
+    CHECK(std::abs(f.params[1] - 0.9) < 3 * f.se[1]);
+    CHECK(f.se[1] < 0.2);  // determined: eight points over D/d 2.5 - 17.5
+    CHECK_FALSE(fit_packing_average({5.0}, {0.5, 0.4}).ok);
+}
+
+TEST_CASE("<u_z>_A / sqrt(gD) = 1 - (D/d)^beta: beta recovered") {
+    std::mt19937 rng(11);
+    std::normal_distribution<double> noise(0, 0.01);
+    std::vector<double> ratio, u;
+    for (double x : {2.5, 3.75, 5.0, 7.5, 10.0, 12.5, 15.0, 17.5}) {
+        ratio.push_back(x);
+        u.push_back(1 - std::pow(x, -0.8) + noise(rng));
+    }
+    auto f = fit_velocity_ratio(ratio, u);
+    INFO(f.message);
+    REQUIRE(f.ok);
+    CHECK(std::abs(f.params[0] + 0.8) < 3 * f.se[0]);
+    CHECK(f.se[0] < 0.05);
+    auto one = fit_velocity_ratio({5.0}, {0.7});
+    CHECK_FALSE(one.ok);
+    CHECK(one.message.find("1 point for 1 parameter is too few") != std::string::npos);
+}
+
 TEST_CASE("campaign from F = 1 - exp(-D/13d), 3 % noise, D/d 4-160: n and phi_ff recovered") {
     auto trials =
         campaign([](double D, double d, const TrialQ&) { return 1 - std::exp(-D / (13 * d)); },

@@ -16,6 +16,7 @@
 #include <set>
 #include <sstream>
 
+#include "analysis/profiles.hpp"
 #include "db/analyses.hpp"
 #include "pipeline/dem_record.hpp"
 #include "process.hpp"
@@ -432,7 +433,7 @@ TEST_CASE("report: every figure's axes carry numbers, its text fits the page at 
         // The glass-1.15 trials as simulated ones: a DEM record each, with aperture fields
         // near the paper's (S.V: <u_z>_A / sqrt(gD) = 1 - (D/d)^-0.63; u_c 1.25 x that).
         SQLite::Statement q(d.sql(),
-                            "SELECT t.id, a.D_mm / g.d_mm FROM trials t JOIN grains g ON "
+                            "SELECT t.id, a.D_mm / g.d_mm, g.d_mm FROM trials t JOIN grains g ON "
                             "g.id = t.grain_id JOIN apertures a ON a.id = t.aperture_id WHERE "
                             "g.name = 'glass-1.15'");
         int simulated = 0;
@@ -444,6 +445,16 @@ TEST_CASE("report: every figure's axes carry numbers, its text fits the page at 
             res.aperture.u_phase_A_over_sqrt_gD = u;
             res.aperture.u_centre_over_sqrt_gD = 1.25 * u;
             res.aperture.phi_A = 0.56 * (1 - std::exp(-x / 13)) / u;
+            // And its radial profiles, bins of d/2: the paper's phi(x) with phi_ff = 0.56 and
+            // l = 1.2 d at each bin's centroid, and the corrected free-fall velocity.
+            const double dd = q.getColumn(2).getDouble() / 1000, D = x * dd;
+            for (int m = 0; m <= static_cast<int>(std::floor(x)); ++m) {
+                const double rc = m * dd / 2, r = analysis::bin_centroid(rc, dd, D);
+                res.aperture.r_m.push_back(rc);
+                res.aperture.phi_r.push_back(analysis::packing_profile(r, D, 0.56, 1.2 * dd));
+                res.aperture.u_r_m_s.push_back(analysis::corrected_velocity(r, D, dd, -0.63));
+            }
+            res.aperture.covariance_error = 0.015 / x;
             db::store_analysis_record(d, {0, db::AnalysisScope::trial, q.getColumn(0).getInt64(),
                                           "dem", "1", "{}", res.to_json().dump(), ""});
             ++simulated;
@@ -463,7 +474,8 @@ TEST_CASE("report: every figure's axes carry numbers, its text fits the page at 
     REQUIRE(rep.exit_code == 0);
     for (const char* f :
          {"fig2_flux_vs_D", "fig3a_uz_vs_ratio", "fig3c_phi_vs_ratio", "fig4_F_vs_ratio",
-          "figS3_uc_uz_vs_ratio", "figS4_phi_vs_ratio", "figS7_F_vs_ratio"}) {
+          "figS3_uc_uz_vs_ratio", "figS4_phi_vs_ratio", "figS7_F_vs_ratio",
+          "fig3b_phi_vs_x_glass-1.15", "figS2_uz_vs_r_glass-1.15"}) {
         INFO(f);
         CHECK(fs::exists(dir + "/all/" + f + ".svg"));
         CHECK(fs::exists(dir + "/all/" + f + ".png"));
@@ -509,9 +521,24 @@ TEST_CASE("report: every figure's axes carry numbers, its text fits the page at 
     }
     // Figures that drop into a paper, read from the files.
     constexpr double px_per_mm = 1004 / 85.0;  // the report draws 85 mm as 1004 pixels
-    // No DEM group, no DEM figure: glass-2.10's report has neither Fig. 3a, S3 nor S4.
-    for (const char* f : {"fig3a_uz_vs_ratio", "figS3_uc_uz_vs_ratio", "figS4_phi_vs_ratio"})
+    // No DEM group, no DEM figure: glass-2.10's report has neither Fig. 3a, 3b, S2, S3 nor S4.
+    for (const char* f : {"fig3a_uz_vs_ratio", "figS3_uc_uz_vs_ratio", "figS4_phi_vs_ratio",
+                          "fig3b_phi_vs_x_glass-2.10", "figS2_uz_vs_r_glass-2.10"})
         CHECK_FALSE(fs::exists(dir + "/one/" + std::string(f) + ".svg"));
+    CHECK_FALSE(fs::exists(dir + "/one/dem_fields.md"));
+    // The DEM's table: the profiles' fit gives back the phi_ff and l they were made with, and
+    // beta the -0.63 of <u_z>_A (the records hold exact values: only the fits' plumbing is
+    // tested here; test_campaign tests the fits on binned, noisy data).
+    {
+        const auto md = read_all(dir + "/all/dem_fields.md");
+        INFO(md);
+        CHECK(md.find("| phi_ff of the plug, from the profiles phi(x) | 0.560 ± 0 |") !=
+              std::string::npos);
+        CHECK(md.find("| l/d from the profiles phi(x) | 1.20 ± 0 |") != std::string::npos);
+        CHECK(md.find("| beta of <u_z>_A/sqrt(gD) = 1 - (D/d)^beta | -0.630 ± 0 |") !=
+              std::string::npos);
+        CHECK(md.find("covariance error at the smallest D/d") != std::string::npos);
+    }
     std::map<std::string, std::set<std::string>> grain_colours;  // grain -> its legend colours
     for (const auto& svg : figures) {
         INFO(svg);
