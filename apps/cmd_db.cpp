@@ -10,11 +10,13 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <memory>
 
 #include "apps/cli.hpp"
 #include "daq/ohaus_protocol.hpp"
 #include "db/catalog.hpp"
+#include "db/merge.hpp"
 #include "db/pictures.hpp"
 #include "db/trials.hpp"
 #include "pipeline/campaign_analysis.hpp"
@@ -574,7 +576,67 @@ int run_analyze(const AnalyzeArgs& a) {
 
 }  // namespace
 
+// ---- sync -----------------------------------------------------------------------------------
+
+struct SyncArgs {
+    std::vector<std::string> from;
+    std::string into;
+    bool json = false;
+};
+
+int run_sync(const SyncArgs& a) {
+    db::Database into(a.into, db::OpenMode::create, db::Durability::normal);
+    nlohmann::json out = nlohmann::json::array();
+    int refused = 0;
+    for (const auto& f : a.from) {
+        const auto merged = db::merge_trials(into, f);
+        std::map<db::MergedTrial::State, int> n;
+        for (const auto& m : merged) {
+            ++n[m.state];
+            refused += m.state == db::MergedTrial::State::refused;
+            if (a.json) {
+                out.push_back({{"from", f},
+                               {"uid", m.uid},
+                               {"from_id", m.from_id},
+                               {"into_id", m.into_id ? nlohmann::json(*m.into_id) : nullptr},
+                               {"state", db::to_string(m.state)},
+                               {"records_added", m.records_added},
+                               {"message", m.message}});
+                continue;
+            }
+            if (m.state == db::MergedTrial::State::refused ||
+                m.state == db::MergedTrial::State::skipped)
+                fmt::print("{}: trial {} ({}) {}: {}\n", f, m.from_id, m.uid,
+                           db::to_string(m.state), m.message);
+        }
+        if (!a.json) {
+            auto count = [](int k) { return fmt::format("{} trial{}", k, k == 1 ? "" : "s"); };
+            using S = db::MergedTrial::State;
+            fmt::print(
+                "{} -> {}: {} inserted, {} already there ({} of them with new records), {} "
+                "skipped, {} refused\n",
+                f, a.into, count(n[S::inserted]), n[S::identical] + n[S::updated], n[S::updated],
+                n[S::skipped], n[S::refused]);
+        }
+    }
+    if (a.json) fmt::print("{}\n", out.dump(2));
+    return refused ? exit_failure : exit_ok;
+}
+
 void register_database_commands(CLI::App& app, Action& action) {
+    auto ya = std::make_shared<SyncArgs>();
+    auto* sync = app.add_subcommand(
+        "sync",
+        "merge the trials of other siloflux databases (a rig's own, a Slurm array's tasks') into "
+        "one, by uid: each trial the same trial, its records added; run again, it adds nothing");
+    sync->add_option("from", ya->from, "the databases to merge from (read, never written)")
+        ->required()
+        ->check(CLI::ExistingFile);
+    sync->add_option("--into", ya->into, "the database to merge into (made if missing)")
+        ->required();
+    sync->add_flag("--json", ya->json, "print each trial's outcome as JSON");
+    sync->callback([ya, &action] { action = [ya] { return run_sync(*ya); }; });
+
     auto* trials = app.add_subcommand("trials", "list, show and manage recorded trials");
     trials->require_subcommand(1);
 

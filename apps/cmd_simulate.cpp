@@ -7,12 +7,14 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <memory>
 
 #include "apps/cli.hpp"
 #include "pipeline/campaign_analysis.hpp"
 #include "pipeline/json_file.hpp"
+#include "pipeline/liggghts_campaign.hpp"
 #include "pipeline/sim_campaign.hpp"
 #include "pipeline/simulation.hpp"
 
@@ -25,6 +27,8 @@ struct SimulateCommand {
     std::string campaign;
     int jobs = 0;
     bool no_pictures = false;
+    std::string only_case;
+    pipeline::DemSlurmExportOptions slurm;  // --export-slurm DIR and its settings
 };
 
 // Says why a trial has no pictures, if it says (record_simulated_trial's "pictures_error").
@@ -118,14 +122,35 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
         std::string name = opt->get_name();
         if (opt->count() == 0) continue;
         if (name == "--campaign" || name == "--db" || name == "--jobs" || name == "--transport" ||
-            name == "--json" || name == "--quiet" || name == "--no-pictures")
+            name == "--json" || name == "--quiet" || name == "--no-pictures" || name == "--case" ||
+            name == "--threads")
             continue;
+        if (name == "--export-slurm" || name == "--cpus-per-task" || name == "--time" ||
+            name == "--partition" || name == "--account" || name == "--force") {
+            if (s.slurm.dir.empty())
+                throw UsageError(fmt::format("{} goes with --export-slurm DIR", name));
+            continue;
+        }
         throw UsageError(
             fmt::format("{} does not go with --campaign: a campaign's settings are in its file "
                         "(\"base\"; see docs/simulation.md)",
                         name));
     }
     auto c = pipeline::SimCampaign::read(s.campaign);
+    if (!s.slurm.dir.empty()) {
+        if (cmd->count("--db")) s.slurm.db = s.args.db;
+        s.slurm.siloflux = std::filesystem::read_symlink("/proc/self/exe").string();
+        const auto cases = pipeline::export_dem_slurm_campaign(c, s.slurm);
+        const auto dir = std::filesystem::absolute(s.slurm.dir).lexically_normal().string();
+        fmt::print(
+            "campaign {}: {} case{} as a Slurm array in {}, {} core{} a task\n"
+            "  submit:   {}/{}   (the array, then the sync of its tasks into one database)\n"
+            "  or:       sbatch {}/{}\n",
+            c.name, cases.size(), cases.size() == 1 ? "" : "s", dir, s.slurm.cpus_per_task,
+            s.slurm.cpus_per_task == 1 ? "" : "s", dir, pipeline::submit_name, dir,
+            pipeline::dem_sbatch_name);
+        return exit_ok;
+    }
     if (s.jobs < 0)
         throw UsageError(
             fmt::format("--jobs must be >= 0 (0: the cores available), not {}", s.jobs));
@@ -138,7 +163,14 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
     o.interrupt = &interrupted;
     o.interrupt_reason = interrupt_reason;
     o.pictures = slice_picture_maker(s.no_pictures);
-    const std::size_t total = pipeline::campaign_cases(c).size();
+    o.only_case = s.only_case;
+    if (cmd->count("--threads")) {
+        if (s.args.dem.threads < 1)
+            throw UsageError(
+                fmt::format("--threads must be at least 1, not {}", s.args.dem.threads));
+        o.threads = s.args.dem.threads;
+    }
+    const std::size_t total = s.only_case.empty() ? pipeline::campaign_cases(c).size() : 1;
     if (!s.args.quiet && !s.args.json) {
         fmt::print("campaign {}: {} grains, {} repeats, {} cases into {}\n", c.name,
                    c.grains.size(), c.repeats, total, o.db);
@@ -221,7 +253,13 @@ int run_campaign(SimulateCommand& s, CLI::App* cmd) {
                        ? fmt::format(", {} not run (interrupted: run the same command to go on)",
                                      total - outcomes.size())
                        : std::string());
-        if (!cut_short && failed == 0) {
+        if (!s.only_case.empty()) {
+            // One case of many (a Slurm array's task): its database goes into the campaign's.
+            fmt::print(
+                "case {} is in {}: bring it together with the other cases' (siloflux "
+                "sync TASK.db ... --into CAMPAIGN.db), then analyse that\n",
+                s.only_case, o.db);
+        } else if (!cut_short && failed == 0) {
             auto d = open_for_reading(o.db);
             fmt::print("{}", pipeline::campaign_analysis_hint(d, o.db));
         }
@@ -275,6 +313,20 @@ void register_simulate_command(CLI::App& app, Action& action) {
     c->add_option("--noise-g", a->noise_g, "balance: reading noise, g")->capture_default_str();
     c->add_flag("--json", a->json, "print JSON");
     c->add_flag("--quiet", a->quiet, "no progress output");
+    c->add_option("--case", s->only_case,
+                  "campaign: run only the case of this key (grain-D<D>-r<repeat>: a Slurm "
+                  "array's task)");
+    c->add_option("--export-slurm", s->slurm.dir,
+                  "campaign: write it as a Slurm array into this folder (one task a case, a "
+                  "database a task, then `sync` into one) instead of running it");
+    c->add_option("--cpus-per-task", s->slurm.cpus_per_task,
+                  "--export-slurm: cores (OpenMP threads) per case")
+        ->capture_default_str();
+    c->add_option("--time", s->slurm.time, "--export-slurm: each task's time limit")
+        ->capture_default_str();
+    c->add_option("--partition", s->slurm.partition, "--export-slurm: the Slurm partition");
+    c->add_option("--account", s->slurm.account, "--export-slurm: the Slurm account");
+    c->add_flag("--force", s->slurm.force, "--export-slurm: write into a folder that is not empty");
     c->add_flag("--no-pictures", s->no_pictures,
                 "store no pictures with the trial (by default: three slices through the axis, "
                 "shown on the dashboard's trial page; about 0.3 MB a trial)");

@@ -523,6 +523,148 @@ std::vector<ExportedCase> export_liggghts_campaign(const SimCampaign& c,
     return out;
 }
 
+namespace {
+
+// The mini-DEM's array job: one task per line of cases.txt (a case key).
+constexpr const char* dem_sbatch_script = R"sh(#!/bin/bash
+# Slurm array job for the mini-DEM campaign {name}: one task per case ({count} cases), each on
+# {cpus} core(s) (OpenMP threads = --cpus-per-task). Edit the #SBATCH lines for your cluster (an
+# unused one starts with ##), then ./submit.sh (the array, then the sync after it), or
+#   sbatch {dir}/{sbatch}
+# Task i runs line i + 1 of cases.txt:
+#   siloflux simulate --campaign campaign.json --case KEY --db tasks/KEY.db
+# A task cut off (the time limit, a preemption) leaves its checkpoint in tasks/KEY.db.checkpoints/:
+# submitted again, the array skips the cases done and resumes the others from their checkpoints.
+# Then every task's trial goes into one database:
+#   siloflux sync {dir}/tasks/*.db --into {db}
+#SBATCH --job-name=siloflux-{job}
+#SBATCH --array=0-{last}
+#SBATCH --ntasks=1
+#SBATCH --cpus-per-task={cpus}
+#SBATCH --time={time}
+#SBATCH --chdir={dir}
+{partition}
+{account}
+#SBATCH --output=slurm-%A_%a.out
+
+set -euo pipefail
+# ---- your cluster's modules, if siloflux needs any
+# ----
+cd {dir} 2>/dev/null || {{
+  echo "{dir}: the campaign's folder is not there (moved after export? export it again where it is)" >&2
+  exit 1
+}}
+task=${{SLURM_ARRAY_TASK_ID:?submit this with sbatch: it is an array job}}
+key=$(sed -n "$((task + 1))p" {cases})
+[ -n "$key" ] || {{ echo "task $task: no line $((task + 1)) in {cases}" >&2; exit 1; }}
+threads=${{SLURM_CPUS_PER_TASK:-{cpus}}}
+export OMP_NUM_THREADS=$threads
+echo "task $task: case $key on $threads core(s) of $(hostname)"
+exec "${{SILOFLUX:-{siloflux}}}" simulate --campaign {campaign} --case "$key" --db "{tasks}/$key.db" --jobs 1 --threads "$threads"
+)sh";
+
+// The sync of the tasks' databases into one, as a job of its own after the array.
+constexpr const char* dem_sync_script = R"sh(#!/bin/bash
+# Merges the trials of campaign {name}'s tasks (tasks/*.db) into {db}; submit.sh runs it once
+# the array has ended (--dependency=afterany: the tasks that finished are merged even when one
+# did not; run it again after resubmitting those). Running it again adds nothing.
+#SBATCH --job-name=siloflux-{job}-sync
+#SBATCH --ntasks=1
+#SBATCH --time=1:00:00
+#SBATCH --chdir={dir}
+{partition}
+{account}
+#SBATCH --output=slurm-sync-%j.out
+
+set -euo pipefail
+cd {dir}
+shopt -s nullglob
+dbs=({tasks}/*.db)
+[ ${{#dbs[@]}} -gt 0 ] || {{ echo "no task database in {dir}/{tasks}: did the array run?" >&2; exit 1; }}
+"${{SILOFLUX:-{siloflux}}}" sync "${{dbs[@]}}" --into {db}
+)sh";
+
+constexpr const char* dem_submit_script = R"sh(#!/bin/bash
+# Submits campaign {name}'s array job to Slurm, then the sync job, which Slurm starts once every
+# task has ended (--dependency=afterany). ./submit.sh --no-sync submits the array only.
+set -euo pipefail
+cd {dir}
+case "${{1:-}}" in ''|--no-sync) ;; *) echo "usage: $0 [--no-sync]" >&2; exit 2 ;; esac
+array=$(sbatch --parsable {sbatch})
+array=${{array%%;*}}
+echo "submitted the array job $array ({count} tasks)"
+if [ "${{1:-}}" != --no-sync ]; then
+  sync=$(sbatch --parsable --dependency=afterany:"$array" {sync})
+  echo "submitted the sync job ${{sync%%;*}}: it merges the tasks into {db} once $array has ended"
+fi
+)sh";
+
+}  // namespace
+
+std::vector<CampaignCase> export_dem_slurm_campaign(const SimCampaign& c,
+                                                    const DemSlurmExportOptions& o) {
+    SlurmSettings slurm{1, o.time, o.partition, o.account};
+    check_slurm(slurm, o.dir);
+    if (o.cpus_per_task < 1 || o.cpus_per_task > 4096)
+        throw BadInput(fmt::format("--cpus-per-task must be 1 to 4096 cores per case, not {}",
+                                   o.cpus_per_task));
+    const auto dir = plain_absolute(o.dir);
+    const auto siloflux = plain_absolute(o.siloflux);
+    const auto db = plain_absolute(o.db.empty() ? dir + "/" + job_name(c.name) + ".db" : o.db);
+    const auto cases = campaign_cases(c);
+    // Each case checked before anything is written; a key is a file's name in tasks/.
+    for (const auto& k : cases) {
+        try {
+            case_dem_args(c, k).config();
+        } catch (const BadInput& e) {
+            throw BadInput(fmt::format("{}: case {}: {}", c.name, k.key, e.what()));
+        }
+        if (job_name(k.key) != k.key)
+            throw BadInput(fmt::format(
+                "{}: case {}: its key is not a plain file name (letters, digits, - _ .), which "
+                "its task's database takes: rename the grain",
+                c.name, k.key));
+    }
+    std::error_code ec;
+    const fs::path target(o.dir);
+    if (fs::exists(target, ec) && !fs::is_empty(target, ec) && !o.force)
+        throw BadInput(fmt::format("{} exists and is not empty (--force to write into it)", o.dir));
+    fs::path tmp = target;
+    tmp += fmt::format(".siloflux-tmp-{}", ::getpid());
+    fs::remove_all(tmp, ec);
+    fs::create_directories(tmp / dem_tasks_dir, ec);
+    if (ec)
+        throw std::runtime_error(fmt::format("cannot create {}: {}", tmp.string(), ec.message()));
+    try {
+        std::string list;
+        for (const auto& k : cases) list += k.key + "\n";
+        write_file(tmp / campaign_cases_list, list, false);
+        write_file(tmp / dem_campaign_name, c.source.dump(2) + "\n", false);
+        auto script = [&](const char* pattern) {
+            return fmt::format(
+                fmt::runtime(pattern), fmt::arg("name", c.name), fmt::arg("job", job_name(c.name)),
+                fmt::arg("dir", dir), fmt::arg("count", cases.size()),
+                fmt::arg("last", cases.size() - 1), fmt::arg("cpus", o.cpus_per_task),
+                fmt::arg("time", o.time), fmt::arg("siloflux", siloflux), fmt::arg("db", db),
+                fmt::arg("partition", o.partition.empty() ? "##SBATCH --partition=PARTITION"
+                                                          : "#SBATCH --partition=" + o.partition),
+                fmt::arg("account", o.account.empty() ? "##SBATCH --account=ACCOUNT"
+                                                      : "#SBATCH --account=" + o.account),
+                fmt::arg("sbatch", dem_sbatch_name), fmt::arg("sync", dem_sync_sbatch_name),
+                fmt::arg("cases", campaign_cases_list), fmt::arg("campaign", dem_campaign_name),
+                fmt::arg("tasks", dem_tasks_dir));
+        };
+        write_file(tmp / dem_sbatch_name, script(dem_sbatch_script), true);
+        write_file(tmp / dem_sync_sbatch_name, script(dem_sync_script), true);
+        write_file(tmp / submit_name, script(dem_submit_script), true);
+        move_into_place(tmp, target);
+    } catch (...) {
+        fs::remove_all(tmp, ec);
+        throw;
+    }
+    return cases;
+}
+
 CampaignImport import_liggghts_campaign(const CampaignImportOptions& o) {
     const fs::path dir(o.dir);
     const auto manifest_path = (dir / campaign_manifest_name).string();

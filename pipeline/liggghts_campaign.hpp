@@ -79,6 +79,32 @@ struct CampaignImport {
     std::vector<CaseImportOutcome> cases;
 };
 
+// The mini-DEM's campaign as a Slurm array (`simulate --campaign C --export-slurm DIR`): one
+// task per case, each `simulate --campaign campaign.json --case KEY` into a database of its own
+// (tasks/KEY.db, its checkpoints beside it, so that a task cut off by the time limit resumes
+// when submitted again), OpenMP threads from --cpus-per-task; then `siloflux sync` brings the
+// tasks' trials into one database (submit.sh chains it after the array). Packings are made by
+// the first task of a grain that needs one and reused by the others (a lock on the file).
+inline constexpr const char* dem_sbatch_name = "siloflux-dem.sbatch";
+inline constexpr const char* dem_sync_sbatch_name = "siloflux-sync.sbatch";
+inline constexpr const char* dem_campaign_name = "campaign.json";
+inline constexpr const char* dem_tasks_dir = "tasks";
+
+struct DemSlurmExportOptions {
+    std::string dir;
+    int cpus_per_task = 1;
+    std::string time = "24:00:00", partition, account;
+    std::string siloflux;  // the binary the tasks run (default: the one exporting)
+    std::string db;        // the database sync merges into (default: DIR/<campaign>.db)
+    bool force = false;
+};
+
+// Writes campaign.json (the campaign as read, its packings folder inside DIR), cases.txt, the
+// array job, the sync job and submit.sh into options.dir, through a sibling folder moved into
+// place. Every case is checked first; throws BadInput naming the case or the setting.
+std::vector<CampaignCase> export_dem_slurm_campaign(const SimCampaign& campaign,
+                                                    const DemSlurmExportOptions& options);
+
 // Imports every finished case of the campaign folder not yet in the database, with the
 // campaign's catalog entries and its campaign and case keys, as `simulate --campaign` stores
 // its trials; a second import adds nothing. Throws BadInput for a folder that is not a

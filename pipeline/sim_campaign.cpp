@@ -1,11 +1,16 @@
 #include "pipeline/sim_campaign.hpp"
 
+#include <fcntl.h>
 #include <fmt/format.h>
+#include <sys/file.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
 #include <cctype>
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <mutex>
@@ -283,9 +288,47 @@ SimCampaign SimCampaign::read(const std::string& path) {
     return parse(read_json_file(path, "campaign file"), path);
 }
 
+namespace {
+
+// An exclusive lock (flock) on a folder, held while it lives, waited for: no file of its own.
+class FolderLock {
+  public:
+    explicit FolderLock(const std::string& path)
+        : fd_(::open(path.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC)) {
+        if (fd_ < 0)
+            throw std::runtime_error(fmt::format("cannot open the folder {} to lock it: {}", path,
+                                                 std::strerror(errno)));
+        while (::flock(fd_, LOCK_EX) != 0)
+            if (errno != EINTR) {
+                const int e = errno;
+                ::close(fd_);
+                throw std::runtime_error(fmt::format("cannot lock {}: {}", path, std::strerror(e)));
+            }
+    }
+    ~FolderLock() { ::close(fd_); }  // (closing releases the lock)
+    FolderLock(const FolderLock&) = delete;
+    FolderLock& operator=(const FolderLock&) = delete;
+
+  private:
+    int fd_;
+};
+
+}  // namespace
+
 std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const CampaignRunOptions& o) {
     const Transport transport = o.transport.value_or(c.transport);
     auto cases = campaign_cases(c);
+    if (!o.only_case.empty()) {
+        auto it = std::find_if(cases.begin(), cases.end(),
+                               [&](const CampaignCase& k) { return k.key == o.only_case; });
+        if (it == cases.end())
+            throw BadInput(fmt::format("{}: no case {} (its {} cases run from {} to {})", c.name,
+                                       o.only_case, cases.size(),
+                                       cases.empty() ? "-" : cases.front().key,
+                                       cases.empty() ? "-" : cases.back().key));
+        cases = {*it};
+    }
+    if (o.threads < 0) throw BadInput(fmt::format("threads must be >= 1, not {}", o.threads));
     // 1. Every case checked before anything is written or run.
     for (const auto& k : cases) {
         try {
@@ -332,13 +375,21 @@ std::vector<CampaignOutcome> run_sim_campaign(const SimCampaign& c, const Campai
                 auto args = args_for(c, k, o.db, transport, true);
                 args.command = o.command;
                 args.interrupt_reason = o.interrupt_reason;
-                if (!c.base.contains("threads")) args.dem.threads = std::max(1, cores / jobs);
+                if (o.threads > 0)
+                    args.dem.threads = o.threads;
+                else if (!c.base.contains("threads"))
+                    args.dem.threads = std::max(1, cores / jobs);
                 if (!k.packing.empty()) {
+                    // One maker of a packing at a time, in this process and in others (the
+                    // tasks of a Slurm array share the folder, which is locked): the others
+                    // wait, then open it.
                     std::lock_guard lock(packing_mutex);
                     std::error_code ec;
+                    auto folder = std::filesystem::path(k.packing).parent_path();
+                    if (folder.empty()) folder = ".";
+                    std::filesystem::create_directories(folder, ec);
+                    FolderLock folder_lock(folder.string());
                     if (!std::filesystem::exists(k.packing, ec)) {
-                        std::filesystem::create_directories(
-                            std::filesystem::path(k.packing).parent_path(), ec);
                         auto pa = args.dem;
                         pa.packing.clear();
                         save_packing(pa, k.packing, false);

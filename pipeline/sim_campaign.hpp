@@ -80,6 +80,11 @@ struct CampaignRunOptions {
     std::function<void(const CampaignOutcome&)> on_case;
     // Called when a packing ("packings") has been made, with its file.
     std::function<void(const std::string&)> on_packing;
+    // Only the case of this key (a Slurm array's task); BadInput when the campaign has none.
+    std::string only_case;
+    // OpenMP threads for each case, over the file's "threads" (a task's --cpus-per-task); 0:
+    // the file's, else the cores shared among the jobs.
+    int threads = 0;
 };
 
 // The campaign's cases in their order (grain, aperture, repeat), each with its seed: the same

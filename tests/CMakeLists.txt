@@ -51,6 +51,7 @@ siloflux_test(test_simulated_balance SOURCES test_simulated_balance.cpp DEPS sil
 siloflux_test(test_driver SOURCES test_driver.cpp DEPS siloflux::daq siloflux::sim)
 siloflux_test(test_analysis SOURCES test_analysis.cpp DEPS siloflux::analysis)
 siloflux_test(test_db SOURCES test_db.cpp DEPS siloflux::db)
+siloflux_test(test_sync SOURCES test_sync.cpp DEPS siloflux::db)
 siloflux_test(test_campaign SOURCES test_campaign.cpp DEPS siloflux::analysis)
 siloflux_test(test_dem SOURCES test_dem.cpp DEPS siloflux::sim)
 # The identity test again under a thread limit of one: the runtime then gives the silo fewer threads

@@ -296,6 +296,7 @@ TEST_CASE("every command answers --help with exit code 0") {
                                                         {"catalog", "silo"},
                                                         {"analyze"},
                                                         {"trials", "export"},
+                                                        {"sync"},
                                                         {"trials", "delete"},
                                                         {"trials", "exclude"},
                                                         {"trials", "include"},
@@ -1207,4 +1208,35 @@ TEST_CASE(
         CHECK(j["Q_kg_s"].get<double>() == Approx(Q).epsilon(0.001));
         CHECK(std::abs(j["Q_kg_s"].get<double>() - Q) <= j["Q_ci95_kg_s"].get<double>());
     }
+}
+
+TEST_CASE("sync through the CLI: counts in words, again nothing, a refused trial exits 1") {
+    auto dir = test::temp_dir();
+    {
+        std::ofstream f(dir + "/a.csv");
+        f << "t_s,mass_g\n0,0\n1,10\n2,20\n3,30\n";
+    }
+    const auto rig = dir + "/rig.db", lab = dir + "/lab.db";
+    REQUIRE(run({bin(), "import", dir + "/a.csv", "--db", rig}).exit_code == 0);
+    auto r = run({bin(), "sync", rig, "--into", lab});
+    INFO(r.out << r.err);
+    CHECK(r.exit_code == 0);
+    CHECK_THAT(r.out, Catch::Contains("1 trial inserted, 0 already there"));
+    r = run({bin(), "sync", rig, "--into", lab, "--json"});
+    CHECK(r.exit_code == 0);
+    auto j = nlohmann::json::parse(r.out);
+    REQUIRE(j.size() == 1);
+    CHECK(j[0]["state"] == "identical");
+    // The same uid with other samples in the lab: refused, exit 1, the lab's trial untouched.
+    {
+        db::Database d(lab, db::OpenMode::existing);
+        d.sql().exec("UPDATE samples SET value = 11 WHERE seq = 1");
+    }
+    r = run({bin(), "sync", rig, "--into", lab});
+    CHECK(r.exit_code == 1);
+    CHECK_THAT(r.out,
+               Catch::Contains("refused: trial 1 here has the same uid and other documents"));
+    r = run({bin(), "sync", dir + "/none.db", "--into", lab});
+    CHECK(r.exit_code == 2);
+    CHECK_THAT(r.err, Catch::Contains("none.db"));
 }

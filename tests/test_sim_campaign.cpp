@@ -12,6 +12,7 @@
 #include <set>
 #include <sstream>
 #include <thread>
+#include <tuple>
 
 #include "db/database.hpp"
 #include "process.hpp"
@@ -315,4 +316,102 @@ TEST_CASE("simulate --campaign: bad campaign files and flags are refused, named,
     CHECK(t.err.find("'wire'") != std::string::npos);
     CHECK_FALSE(fs::exists(db_path));
     fs::remove_all(dir);
+}
+
+TEST_CASE(
+    "simulate --campaign --export-slurm: an array of one task a case, run here, synced "
+    "into one database") {
+    auto dir = siloflux::test::temp_dir();
+    const auto campaign = dir + "/c.json";
+    {
+        // Two cases of one grain sharing one packing (made by whichever task comes first).
+        std::ofstream f(campaign);
+        f << R"({"name": "arr", "base": {"silo-d": 20, "grains": 250, "discharge-s": 0.6,
+                 "fill": "pack", "fall-s": 0.5, "no-recycle": true},
+                 "grains": [{"name": "sim-2.00", "d": 2.0}], "apertures": [8, 10],
+                 "repeats": 1, "seed": 5, "packings": "arr.packings"})";
+    }
+    const auto out = dir + "/array";
+    auto r = run({bin(), "simulate", "--campaign", campaign, "--export-slurm", out,
+                  "--cpus-per-task", "2", "--time", "0:30:00", "--partition", "bench"});
+    INFO(r.out << r.err);
+    REQUIRE(r.exit_code == 0);
+    CHECK_THAT(r.out, Catch::Contains("2 cases as a Slurm array"));
+    std::ifstream cases(out + "/cases.txt");
+    std::stringstream cs;
+    cs << cases.rdbuf();
+    CHECK(cs.str() == "sim-2.00-D8-r1\nsim-2.00-D10-r1\n");
+    std::ifstream sb(out + "/siloflux-dem.sbatch");
+    std::stringstream ss;
+    ss << sb.rdbuf();
+    for (const char* line :
+         {"#SBATCH --array=0-1\n", "#SBATCH --cpus-per-task=2\n", "#SBATCH --time=0:30:00\n",
+          "#SBATCH --partition=bench\n", "##SBATCH --account=ACCOUNT\n"}) {
+        INFO(line);
+        CHECK(ss.str().find(line) != std::string::npos);
+    }
+    // Exported again into the same folder: refused, unless --force.
+    r = run({bin(), "simulate", "--campaign", campaign, "--export-slurm", out});
+    CHECK(r.exit_code == 2);
+    CHECK_THAT(r.err, Catch::Contains("exists and is not empty"));
+    // Bad settings, named.
+    for (const auto& [flag, value, says] :
+         std::vector<std::tuple<std::string, std::string, std::string>>{
+             {"--cpus-per-task", "0", "--cpus-per-task must be 1 to 4096"},
+             {"--time", "25:99", "--time must be a Slurm time limit"},
+             {"--partition", "a b", "--partition must be a Slurm partition's name"}}) {
+        r = run({bin(), "simulate", "--campaign", campaign, "--export-slurm", dir + "/bad", flag,
+                 value});
+        INFO(flag << " " << value << ": " << r.err);
+        CHECK(r.exit_code == 2);
+        CHECK_THAT(r.err, Catch::Contains(says));
+        CHECK_FALSE(fs::exists(dir + "/bad"));
+    }
+    r = run({bin(), "simulate", "--campaign", campaign, "--cpus-per-task", "2"});
+    CHECK(r.exit_code == 2);
+    CHECK_THAT(r.err, Catch::Contains("--cpus-per-task goes with --export-slurm"));
+    r = run({bin(), "simulate", "--campaign", campaign, "--case", "sim-2.00-D9-r1", "--db",
+             dir + "/x.db"});
+    CHECK(r.exit_code == 2);
+    CHECK_THAT(r.err, Catch::Contains("no case sim-2.00-D9-r1 (its 2 cases run from "
+                                      "sim-2.00-D8-r1 to sim-2.00-D10-r1)"));
+
+    // The two tasks at once, as Slurm would start them (the script is bash; #SBATCH lines are
+    // comments): one makes the packing, the other waits for it.
+    {
+        siloflux::test::Background t0(
+            {"/usr/bin/env", "SLURM_ARRAY_TASK_ID=0", "bash", out + "/siloflux-dem.sbatch"});
+        siloflux::test::Background t1(
+            {"/usr/bin/env", "SLURM_ARRAY_TASK_ID=1", "bash", out + "/siloflux-dem.sbatch"});
+        CHECK(t0.wait(std::chrono::seconds(300)) == 0);
+        CHECK(t1.wait(std::chrono::seconds(300)) == 0);
+    }
+    CHECK(complete_cases(out + "/tasks/sim-2.00-D8-r1.db") == 1);
+    CHECK(complete_cases(out + "/tasks/sim-2.00-D10-r1.db") == 1);
+    CHECK(fs::exists(out + "/arr.packings/sim-2.00-r1.pack"));
+    // A task run again does nothing: its case is done.
+    r = run({"/usr/bin/env", "SLURM_ARRAY_TASK_ID=1", "bash", out + "/siloflux-dem.sbatch"});
+    CHECK(r.exit_code == 0);
+    // The sync job: both trials in arr.db, the same uids; again, nothing added.
+    r = run({"/bin/bash", out + "/siloflux-sync.sbatch"});
+    INFO(r.out << r.err);
+    REQUIRE(r.exit_code == 0);
+    CHECK_THAT(r.out, Catch::Contains("1 trial inserted"));
+    CHECK(complete_cases(out + "/arr.db") == 2);
+    r = run({"/bin/bash", out + "/siloflux-sync.sbatch"});
+    CHECK(r.exit_code == 0);
+    CHECK_THAT(r.out, Catch::Contains("0 trials inserted, 1 already there"));
+    CHECK(complete_cases(out + "/arr.db") == 2);
+    {
+        db::Database lab(out + "/arr.db", db::OpenMode::existing);
+        db::Database task(out + "/tasks/sim-2.00-D8-r1.db", db::OpenMode::existing);
+        const std::string uid = task.sql().execAndGet("SELECT uid FROM trials").getString();
+        CHECK(lab.sql()
+                  .execAndGet(fmt::format("SELECT count(*) FROM trials WHERE uid = '{}'", uid))
+                  .getInt() == 1);
+    }
+    // The campaign, run on the merged database, finds every case done.
+    r = run({bin(), "simulate", "--campaign", out + "/campaign.json", "--db", out + "/arr.db"});
+    CHECK(r.exit_code == 0);
+    CHECK_THAT(r.out, Catch::Contains("0 recorded now, 2 done before, 0 failed"));
 }
