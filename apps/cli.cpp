@@ -56,6 +56,10 @@ void add_db_option(CLI::App* cmd, std::string& path) {
     cmd->add_option("--db", path, "the trial database (SQLite file)")
         ->capture_default_str()
         ->envname("SILOFLUX_DB");
+    cmd->add_flag_callback(
+        "--allow-network-fs", [] { db::allow_network_filesystem(true); },
+        "write a database that lies on a network filesystem (NFS, SMB, sshfs) anyway: SQLite's "
+        "locking is not reliable there (docs/database.md); a local database and `sync` are safe");
 }
 
 void add_choice_option(CLI::App* cmd, const std::string& name, ChoiceSetter set,

@@ -195,11 +195,14 @@ int run_dem_command(DemCommand& a) {
             else
                 fmt::print("no flux: {}\n", q.message);
         }
-        fmt::print("{} steps of {:.3g} s in {:.1f} s ({:.2f} M particle-steps/s, {} thread{})\n",
-                   run.json["steps"].get<long>(), run.json["dt_s"].get<double>(),
-                   run.json["wall_s"].get<double>(),
+        // The steps this run computed; a packing's or a checkpoint's came before it.
+        const long steps = run.json["steps"].get<long>(), own = run.json["steps_run"].get<long>();
+        fmt::print("{} steps of {:.3g} s in {:.1f} s ({:.2f} M particle-steps/s, {} thread{}){}\n",
+                   own, run.json["dt_s"].get<double>(), run.json["wall_s"].get<double>(),
                    run.json["throughput_particle_steps_per_s"].get<double>() / 1e6, c.threads,
-                   c.threads == 1 ? "" : "s");
+                   c.threads == 1 ? "" : "s",
+                   own == steps ? std::string()
+                                : fmt::format(", after the {} steps of its start", steps - own));
     }
     return flux && !partial ? exit_ok : exit_failure;
 }

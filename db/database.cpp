@@ -8,9 +8,11 @@
 #include <fcntl.h>
 #include <stdio.h>
 #include <sys/stat.h>
+#include <sys/vfs.h>
 #include <unistd.h>
 
 #include <array>
+#include <atomic>
 #include <cerrno>
 #include <chrono>
 #include <cstdlib>
@@ -78,6 +80,51 @@ Database::~Database() = default;
 Database::Database(Database&&) noexcept = default;
 Database& Database::operator=(Database&&) noexcept = default;
 
+namespace {
+std::atomic<bool> network_fs_allowed{false};
+}  // namespace
+
+std::optional<std::string> network_filesystem_name(long f_type) {
+    switch (static_cast<unsigned long>(f_type) & 0xffffffffUL) {
+        case 0x6969UL:
+            return "NFS";
+        case 0x517BUL:
+            return "SMB";
+        case 0xFF534D42UL:
+            return "CIFS/SMB";
+        case 0xFE534D42UL:
+            return "SMB2";
+        case 0x65735546UL:
+            return "FUSE (sshfs, a network drive or a cloud folder)";
+        case 0x5346414FUL:
+            return "AFS";
+        case 0x01021997UL:
+            return "9p";
+        case 0x00C36400UL:
+            return "Ceph";
+        case 0x0BD00BD0UL:
+            return "Lustre";
+        case 0x01161970UL:
+            return "GFS2";
+        case 0x7461636FUL:
+            return "OCFS2";
+        case 0x73757245UL:
+            return "Coda";
+        case 0x564CUL:
+            return "NCP";
+        default:
+            return std::nullopt;
+    }
+}
+
+std::optional<std::string> network_filesystem_of(const std::string& path) {
+    struct statfs st {};
+    if (::statfs(path.c_str(), &st) != 0) return std::nullopt;  // (its absence is said elsewhere)
+    return network_filesystem_name(static_cast<long>(st.f_type));
+}
+
+void allow_network_filesystem(bool allowed) { network_fs_allowed = allowed; }
+
 Database::Database(const std::string& path, OpenMode mode, Durability durability) : path_(path) {
     std::error_code ec;
     const bool in_memory = path == ":memory:";
@@ -95,6 +142,16 @@ Database::Database(const std::string& path, OpenMode mode, Durability durability
     auto folder = fs::path(path).parent_path();
     if (folder.empty()) folder = ".";
     const bool folder_writable = in_memory || ::access(folder.c_str(), W_OK) == 0;
+    // Writing over a network filesystem: refused unless allowed, with the way out.
+    if (!in_memory && !read_only && !network_fs_allowed)
+        if (auto net = network_filesystem_of(exists ? path : folder.string()))
+            throw BadInput(fmt::format(
+                "{} lies on a network filesystem ({}): SQLite's locking is not reliable there, "
+                "and two PCs writing one database can corrupt it (sqlite.org/useovernet.html). "
+                "Give each rig PC a database on its own disk and bring them together with "
+                "`siloflux sync RIG.db --into LAB.db`; or add --allow-network-fs to write "
+                "there anyway, at your own risk",
+                path, *net));
     const bool file_writable = in_memory || !exists || ::access(path.c_str(), W_OK) == 0;
     if (!in_memory && !read_only && exists && (!folder_writable || !file_writable))
         throw BadInput(fmt::format(

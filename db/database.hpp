@@ -4,6 +4,7 @@
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <string>
 
@@ -81,6 +82,17 @@ class Database {
     std::unique_ptr<SQLite::Database> db_;
     bool immutable_ = false;
 };
+
+// A network filesystem, by statfs's f_type (NFS, CIFS/SMB, SMB2, FUSE mounts such as sshfs, AFS,
+// 9p, Ceph, Lustre...): its name, or nothing for a local one. SQLite's locking is not reliable
+// over such a mount (sqlite.org/useovernet.html): a database opened for writing there is refused
+// unless allowed (--allow-network-fs).
+std::optional<std::string> network_filesystem_name(long f_type);
+// The filesystem the path (a file or folder that exists) lies on, if it is a network one.
+std::optional<std::string> network_filesystem_of(const std::string& path);
+// Whether a database on a network filesystem may be opened for writing (process-wide; false
+// until set).
+void allow_network_filesystem(bool allowed);
 
 // The default database when no --db is given: $SILOFLUX_DB, else
 // $XDG_DATA_HOME/siloflux/siloflux.db, else ~/.local/share/siloflux/siloflux.db.

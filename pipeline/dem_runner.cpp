@@ -522,6 +522,7 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     RunSoFar so_far = start_run(a, cp, silo, fields, packing, bar, stop, elapsed);
     // The steps this process computed (a packing's or a checkpoint's were computed before).
     const long ps0 = (!packing.is_null() || !cp.resume.empty()) ? silo.particle_steps() : 0;
+    const long steps0 = (!packing.is_null() || !cp.resume.empty()) ? silo.steps() : 0;
     const bool resumed = !cp.resume.empty();
     if (resumed) so_far.resumed_at_s = silo.time() - so_far.at.t0;
     run.fill_kg = so_far.fill_kg;
@@ -610,7 +611,10 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
         {"wall_fill_s", fill_wall},
         {"particle_steps", silo.particle_steps()},
         {"throughput_particle_steps_per_s", ps / std::max(wall, 1e-9)},
+        {"steps_run", silo.steps() - steps0},  // this process's: a packing's came before
         {"neighbour_builds", silo.neighbour_builds()},
+        {"neighbour_build_s", silo.neighbour_build_seconds()},
+        {"touching_pairs_at_end", silo.touching_pairs()},
         {"threads", c.threads},
         {"seed", c.seed},
         {"params", params_json(a, c, silo.dt())},

@@ -527,3 +527,24 @@ TEST_CASE("an empty catalog's refusal names the commands that fill it, which exi
         }
     }
 }
+
+TEST_CASE("a network filesystem is told by its statfs type; a local database opens as before") {
+    // The kernel's magic numbers (linux/magic.h, fs/smb/client): what `stat -f -c %t` prints.
+    CHECK(db::network_filesystem_name(0x6969) == "NFS");
+    CHECK(db::network_filesystem_name(0xFF534D42L) == "CIFS/SMB");
+    CHECK(db::network_filesystem_name(0xFE534D42L) == "SMB2");
+    CHECK(db::network_filesystem_name(0x65735546) ==
+          "FUSE (sshfs, a network drive or a cloud folder)");
+    CHECK(db::network_filesystem_name(0x01021997) == "9p");
+    for (long local : {0xEF53L, 0x01021994L /* tmpfs */, 0x58465342L /* xfs */,
+                       0x9123683EL /* btrfs */, 0x794C7630L /* overlayfs */})
+        CHECK_FALSE(db::network_filesystem_name(local));
+    // This machine's temporary folder is a local disk (or tmpfs): opened for writing as ever.
+    TempDir tmp;
+    INFO("statfs type of " << tmp.path);
+    REQUIRE_FALSE(db::network_filesystem_of(tmp.path.string()));
+    db::Database d(tmp.file("local.db"), db::OpenMode::create);
+    CHECK(d.schema_version() == db::Database::current_schema_version());
+    // (A real NFS or SMB mount is not available to the tests: the refusal's path is the check
+    // above, joined to Database's open by network_filesystem_of.)
+}

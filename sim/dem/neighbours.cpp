@@ -286,4 +286,19 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
     }
 }
 
+std::size_t Silo::touching_pairs() const {
+    std::size_t n = 0;
+    for (std::size_t i = 0; i + 1 < nb_start_.size(); ++i) {
+        if (!active_[i]) continue;
+        for (std::size_t k = nb_start_[i]; k < nb_start_[i + 1]; ++k) {
+            const auto j = static_cast<std::size_t>(nb_j_[k]);
+            if (!active_[j]) continue;
+            const double dx = x_[i] - x_[j], dy = y_[i] - y_[j], dz = z_[i] - z_[j],
+                         rr = r_[i] + r_[j];
+            n += dx * dx + dy * dy + dz * dz < rr * rr;
+        }
+    }
+    return n;
+}
+
 }  // namespace siloflux::sim::dem

@@ -100,6 +100,8 @@ class Silo {
     double mass_out_kg() const { return mass_out_; }
     long grains_out() const { return grains_out_; }
     long neighbour_builds() const { return builds_; }
+    // The pairs of grains that touch now (from the neighbour list: O(pairs)).
+    std::size_t touching_pairs() const;
     double neighbour_build_seconds() const { return build_s_; }  // wall time in the builds so far
     long steps_in_regions() const {
         return region_steps_;
