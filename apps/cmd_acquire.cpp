@@ -376,6 +376,8 @@ int run_acquire(const AcquireArgs& a) {
                             {"samples", r.samples},
                             {"bad_lines", r.bad_lines},
                             {"header_lines", r.header_lines},
+                            {"overload_lines", r.overload_lines},
+                            {"underload_lines", r.underload_lines},
                             {"recording_s", r.recording_s},
                             {"rate_hz", r.rate_hz},
                             {"expected_hz", r.expected_hz},
@@ -397,6 +399,11 @@ int run_acquire(const AcquireArgs& a) {
             "source {}\n",
             r.trial_id, r.uid, db::to_string(r.status), r.reason, r.samples, r.recording_s,
             r.rate_hz, r.bad_lines, db::to_string(r.source));
+        if (r.overload_lines || r.underload_lines)
+            fmt::print(
+                "{} overload and {} underload lines: the balance had no reading there (over its "
+                "capacity, or the pan lifted); they are events of the trial, not samples\n",
+                r.overload_lines, r.underload_lines);
         if (r.rate_low)
             fmt::print(
                 "rate_low: {:.2f} Hz is below 90 % of the balance's own {:.2f} Hz ({} stall{}): "

@@ -67,6 +67,10 @@ const char* to_string(LineKind kind) {
             return "error";
         case LineKind::header:
             return "header";
+        case LineKind::overload:
+            return "overload";
+        case LineKind::underload:
+            return "underload";
         case LineKind::unknown:
             return "unknown";
     }
@@ -184,6 +188,26 @@ ParsedLine parse_line(std::string_view line) {
     if (out.text == "ES") {
         out.kind = LineKind::error;
         return out;
+    }
+    // Overload and underload. OHAUS documents the display's marker, not its serial form: the
+    // forms other balances and drivers print are taken (OL, -OL-, O-L, Overload; the same with
+    // U), letters and dashes only, whatever the case; a line with a digit is never one.
+    if (!junk) {
+        std::string word;
+        bool other = false;
+        for (char ch : out.text) {
+            if (ch == '-' || ch == ' ' || ch == '*') continue;
+            if (!std::isalpha(static_cast<unsigned char>(ch))) other = true;
+            word += static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+        }
+        if (!other && (word == "OL" || word == "OVERLOAD")) {
+            out.kind = LineKind::overload;
+            return out;
+        }
+        if (!other && (word == "UL" || word == "UNDERLOAD")) {
+            out.kind = LineKind::underload;
+            return out;
+        }
     }
 
     auto tok = tokens(out.text);

@@ -68,12 +68,14 @@ class LineFramer {
 // ---- lines -----------------------------------------------------------------------------------
 
 enum class LineKind {
-    empty,    // nothing printable (e.g. the LF after a CR, or NUL padding)
-    weight,   // a weight reading
-    ok,       // "OK!": command acknowledged
-    error,    // "ES": invalid command, or a stable-print request that timed out (40 s)
-    header,   // a line of multi-line print content (labels, date, balance id): kept, not a weight
-    unknown,  // anything else (overload text, garbage): kept raw, counted as a bad line
+    empty,      // nothing printable (e.g. the LF after a CR, or NUL padding)
+    weight,     // a weight reading
+    ok,         // "OK!": command acknowledged
+    error,      // "ES": invalid command, or a stable-print request that timed out (40 s)
+    header,     // a line of multi-line print content (labels, date, balance id): kept, not a weight
+    overload,   // the pan is over the balance's capacity: no reading (OL, -OL-, Overload)
+    underload,  // the pan is lifted or under zero range: no reading (UL, -UL-, Underload)
+    unknown,    // anything else (garbage): kept raw, counted as a bad line
 };
 
 const char* to_string(LineKind kind);

@@ -35,7 +35,7 @@ struct LineFaults {
         false;  // every byte with its high bit set: bytes arrive, never a line (a wrong baud)
     bool mute = false;  // nothing answers, nothing is printed (a wrong port, a balance off)
     // [at, at + for): the pan is lifted off: the balance shows underload and prints "-UL-"
-    // (the form is not documented, like "-OL-": both are kept raw and counted as bad lines).
+    // (the form is not documented, like "-OL-": both are kept raw and recorded as events).
     std::vector<std::pair<double, double>> pan_off;
     // [at, at + for): the balance is busy (a menu open, a calibration): it answers and prints
     // "ES" instead of readings.

@@ -477,6 +477,11 @@ void Recording::show_live(double el) {
         "{:7.1f} s  {:10.2f} g  {:6} samples  {:5.1f} Hz  Q {}  bad {}", el, last_mass_g_,
         res_.samples, el >= 1.0 ? static_cast<double>(res_.samples) / el : 0.0,
         q ? fmt::format("{:.4f} kg/s", *q) : std::string("   -      "), res_.bad_lines);
+    // The balance's own word that it has no reading, while it lasts.
+    if (recorder_.load_state() == daq::ohaus::LineKind::overload)
+        text += "  OVERLOAD: over the balance's capacity, no readings";
+    else if (recorder_.load_state() == daq::ohaus::LineKind::underload)
+        text += "  UNDERLOAD: the pan lifted or below zero, no readings";
     if (typing_note_)
         text += fmt::format("  note: {}_", note_);
     else if (keys_ && keys_->active())
@@ -501,6 +506,8 @@ void Recording::step() {
     res_.samples = recorder_.samples;
     res_.bad_lines = recorder_.bad_lines;
     res_.header_lines = recorder_.header_lines;
+    res_.overload_lines = recorder_.overload_lines;
+    res_.underload_lines = recorder_.underload_lines;
     queue_.check();  // the committing thread's failure (a full disk) ends the trial
     tell_waits();
     auto now = link->now();
@@ -551,6 +558,8 @@ void Recording::finish() {
     res_.samples = writer_.disk_full() ? writer_.samples_committed() : recorder_.samples;
     res_.bad_lines = recorder_.bad_lines;
     res_.header_lines = recorder_.header_lines;
+    res_.overload_lines = recorder_.overload_lines;
+    res_.underload_lines = recorder_.underload_lines;
     res_.events += recorder_.events;
     if (link_.capture) link_.capture->flush();
     res_.recording_s = since_t0(link_.stream->now());

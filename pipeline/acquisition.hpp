@@ -57,6 +57,9 @@ struct AcquireResult {
     db::TrialStatus status = db::TrialStatus::recording;  // how it ended (recording: not yet)
     std::string reason;
     std::int64_t samples = 0, bad_lines = 0, header_lines = 0, events = 0;
+    // Lines where the balance said it had no reading: over its capacity, or under its zero
+    // range (each run of them an `overload` or `underload` event, with its end).
+    std::int64_t overload_lines = 0, underload_lines = 0;
     int gaps = 0;  // disconnects survived (each a 'disconnected' and, if it came back,
                    // 'reconnected' event)
     double recording_s = 0, rate_hz = 0;

@@ -15,6 +15,7 @@ std::optional<double> LineRecorder::record(double t_s, const std::string& bytes,
     std::string raw = daq::ohaus::escape_raw(bytes);
     switch (p.kind) {
         case LineKind::weight: {
+            end_load_state(t_s);
             const auto& w = *p.weight;
             writer_.add_sample({samples, t_s, wall0_ + t_s, w.value, w.unit, w.stable, raw});
             ++samples;
@@ -35,6 +36,29 @@ std::optional<double> LineRecorder::record(double t_s, const std::string& bytes,
             return std::nullopt;
         case LineKind::empty:
             return std::nullopt;
+        case LineKind::overload:
+        case LineKind::underload: {
+            // An event where the run starts (and one where a reading comes back), the lines
+            // kept raw: a gap in the readings, never a reading.
+            const bool over = p.kind == LineKind::overload;
+            writer_.add_raw_line(t_s, daq::ohaus::to_string(p.kind), raw);
+            ++(over ? overload_lines : underload_lines);
+            if (state_ != p.kind) {
+                end_load_state(t_s);
+                writer_.add_event(
+                    t_s, over ? "overload" : "underload",
+                    fmt::format("the balance printed '{}': {}; no readings until it comes back",
+                                p.text,
+                                over ? "the load is over its capacity"
+                                     : "the pan is lifted, or the load under its zero range"));
+                ++events;
+                state_ = p.kind;
+                state_since_s_ = t_s;
+                state_lines_ = 0;
+            }
+            ++state_lines_;
+            return std::nullopt;
+        }
         default:
             writer_.add_raw_line(t_s, "unknown", raw);
             ++bad_lines;
@@ -42,10 +66,21 @@ std::optional<double> LineRecorder::record(double t_s, const std::string& bytes,
     }
 }
 
+void LineRecorder::end_load_state(double t_s) {
+    using daq::ohaus::LineKind;
+    if (state_ != LineKind::overload && state_ != LineKind::underload) return;
+    writer_.add_event(t_s, state_ == LineKind::overload ? "overload_ended" : "underload_ended",
+                      fmt::format("readings again after {:.1f} s ({} line{})", t_s - state_since_s_,
+                                  state_lines_, state_lines_ == 1 ? "" : "s"));
+    ++events;
+    state_ = LineKind::weight;
+}
+
 int copy_trial_events(const std::vector<db::EventRecord>& events, db::TrialSink& sink,
                       double time_scale) {
     static const char* own[] = {"recording_started", "recording_ended", "database_waits",
-                                "recovered", "unit_change"};
+                                "recovered",         "unit_change",     "overload",
+                                "overload_ended",    "underload",       "underload_ended"};
     int n = 0;
     for (const auto& e : events) {
         if (std::find(std::begin(own), std::end(own), e.kind) != std::end(own)) continue;

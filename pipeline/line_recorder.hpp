@@ -24,18 +24,28 @@ class LineRecorder {
     void add_invalid(std::uint64_t n) { bad_lines += static_cast<std::int64_t>(n); }
 
     std::int64_t samples = 0, bad_lines = 0, header_lines = 0, events = 0;
+    // Overload and underload lines (the balance's own word that it has no reading: not bad
+    // lines, and never samples), and whether the last line that was not empty was one.
+    std::int64_t overload_lines = 0, underload_lines = 0;
+    daq::ohaus::LineKind load_state() const { return state_; }
 
   private:
     db::TrialSink& writer_;
     double wall0_;
     std::string last_unit_;
+    // An overload or underload run: its kind (weight: none), start and lines.
+    daq::ohaus::LineKind state_ = daq::ohaus::LineKind::weight;
+    double state_since_s_ = 0;
+    std::int64_t state_lines_ = 0;
+    void end_load_state(double t_s);
 };
 
 // A copy's events (a replay, a reparse, an import): the original's operator marks, clogs,
 // disconnects and the rest, on the copy's clock (t / time_scale), their notes as they were (the
 // copy's trial says what it copies). The recorder's own events (recording_started,
-// recording_ended, database_waits, recovered, and unit_change, which the copy's recorder makes
-// again from the lines) are left out. Returns how many were copied.
+// recording_ended, database_waits, recovered, and unit_change, overload and underload with
+// their ends, which the copy's recorder makes again from the lines) are left out. Returns how many
+// were copied.
 int copy_trial_events(const std::vector<db::EventRecord>& events, db::TrialSink& sink,
                       double time_scale);
 

@@ -4,6 +4,7 @@
 #include <fmt/format.h>
 
 #include <cmath>
+#include <tuple>
 
 #include "daq/ohaus_protocol.hpp"
 #include "db/analyses.hpp"
@@ -158,10 +159,13 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
     const auto m_kg = masses_kg(s, a.trial.id);
     std::optional<double> mark, supply_end;
     bool rate_low = false;
+    std::optional<double> overload, underload;  // the first of each
     for (const auto& e : db::load_events(db, a.trial.id)) {
         if (e.kind == "aperture_opened" && e.t_s) mark = *e.t_s;
         if (e.kind == "supply_ended" && e.t_s) supply_end = *e.t_s;
         rate_low = rate_low || e.kind == "rate_low";
+        if (e.kind == "overload" && !overload) overload = e.t_s.value_or(NAN);
+        if (e.kind == "underload" && !underload) underload = e.t_s.value_or(NAN);
     }
     if (times == TimeBasis::balance_clock && continuous_stream(db, a.trial.id)) {
         a.clock = analysis::balance_clock(s.t_s);
@@ -175,6 +179,18 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
     analysis::carry_clock_error(a.flux, a.clock);
     // A recording whose rate fell below its stream's own (acquire's rate_low event).
     if (rate_low) a.flux.flags.emplace_back("rate_low");
+    // The balance had no reading for a while (its overload or underload lines are no samples:
+    // a gap in the record, which the fit does not bridge with invented readings).
+    for (const auto& [flag, at, what] :
+         {std::tuple{"overload", overload, "over its capacity"},
+          std::tuple{"underload", underload, "under its zero range (the pan lifted?)"}}) {
+        if (!at) continue;
+        a.flux.flags.emplace_back(flag);
+        a.flux.message += fmt::format(
+            "{}the balance was {} from t = {:.1f} s: no readings while it lasted (the trial's "
+            "{} events)",
+            a.flux.message.empty() ? "" : "; ", what, *at, flag);
+    }
     return a;
 }
 

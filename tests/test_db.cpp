@@ -528,7 +528,7 @@ TEST_CASE("an empty catalog's refusal names the commands that fill it, which exi
     }
 }
 
-TEST_CASE("a network filesystem is told by its statfs type; a local database opens as before") {
+TEST_CASE("a network filesystem is told by its statfs type, and a local database opens as before") {
     // The kernel's magic numbers (linux/magic.h, fs/smb/client): what `stat -f -c %t` prints.
     CHECK(db::network_filesystem_name(0x6969) == "NFS");
     CHECK(db::network_filesystem_name(0xFF534D42L) == "CIFS/SMB");

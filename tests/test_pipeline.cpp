@@ -133,10 +133,12 @@ struct FaultRun {
 // One trial from a faulty simulated balance through the memory stream: deterministic, so every
 // good line the balance sent can be counted against the samples stored.
 FaultRun record_with(const std::string& db, daq::LineFaults faults, std::size_t max_read = 0,
-                     double duration = 12.0, std::vector<std::pair<double, double>> unplugs = {}) {
+                     double duration = 12.0, std::vector<std::pair<double, double>> unplugs = {},
+                     double capacity_g = 6200) {
     sim::AnalyticDischarge model{250.0, 1.0, 0.2, 5000.0, 0.0};
     daq::SimulatedBalanceConfig c;
     c.seed = 3;
+    c.capacity_g = capacity_g;
     c.faults = faults;
     daq::SimulatedBalance balance([model](double t) { return model.mass_g(t); }, c);
     daq::MemoryBalanceStream stream(balance);
@@ -222,16 +224,59 @@ TEST_CASE(
             q.executeStep();
             return static_cast<std::uint64_t>(q.getColumn(0).getInt64());
         };
-        // Each underload line is kept raw and counted as a bad line; each ES kept raw as an error.
-        CHECK(static_cast<std::uint64_t>(r.bad_lines) == f.underloads_sent);
-        CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND raw LIKE '-UL-%'") ==
-              15);
+        // Each underload line is kept raw as one, an event where they start and one where the
+        // readings come back; never a sample, never a bad line. Each ES kept raw as an error.
+        CHECK(r.bad_lines == 0);
+        CHECK(static_cast<std::uint64_t>(r.underload_lines) == f.underloads_sent);
+        CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND kind = 'underload' AND "
+                    "raw LIKE '-UL-%'") == 15);
+        CHECK(count("SELECT count(*) FROM events WHERE trial_id = ? AND kind = 'underload' AND "
+                    "abs(t_s - 3.05) < 0.06") == 1);
+        CHECK(count("SELECT count(*) FROM events WHERE trial_id = ? AND kind = 'underload_ended' "
+                    "AND abs(t_s - 4.55) < 0.06 AND note LIKE '%15 lines%'") == 1);
         CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND kind = 'error' AND raw "
                     "LIKE 'ES%'") >= 10);
         // The analysis fits across the holes: the model's 250 g/s within 0.5 %.
         auto an = pipeline::analyse_trial(d, std::to_string(r.trial_id), {});
         REQUIRE(an.flux.ok);
         CHECK(an.flux.Q_kg_s == Approx(0.250).epsilon(0.005));
+        CHECK(std::count(an.flux.flags.begin(), an.flux.flags.end(), "underload") == 1);
+        CHECK_THAT(an.flux.message, Catch::Contains("under its zero range (the pan lifted?) from "
+                                                    "t = 3.0 s"));
+    }
+    SECTION("a fill past the balance's capacity: overload lines, an event, no invented reading") {
+        // 250 g/s from 1 s onto a 1500 g balance: over its capacity from 7 s to the end, 12 s.
+        auto f = record_with(db, {}, 0, 12.0, {}, 1500.0);
+        const auto& r = f.r;
+        REQUIRE(r.status == db::TrialStatus::complete);
+        CHECK(r.bad_lines == 0);
+        // About 7 s to 12 s at 10 Hz (the model's fall and the balance's filter shift the
+        // start): every line of the 12 s is a reading or an overload line.
+        CHECK(r.overload_lines >= 45);
+        CHECK(r.overload_lines <= 50);
+        CHECK(static_cast<std::uint64_t>(r.overload_lines) + f.good_sent == 120);
+        CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
+        db::Database d(db, db::OpenMode::existing);
+        auto count = [&](const char* sql) {
+            SQLite::Statement q(d.sql(), sql);
+            q.bind(1, r.trial_id);
+            q.executeStep();
+            return q.getColumn(0).getInt64();
+        };
+        // No reading above the capacity, none stored after the overload began.
+        CHECK(count("SELECT count(*) FROM samples WHERE trial_id = ? AND value > 1500") == 0);
+        CHECK(count("SELECT count(*) FROM events WHERE trial_id = ? AND kind = 'overload'") == 1);
+        CHECK(count("SELECT count(*) FROM samples s JOIN events e ON e.trial_id = s.trial_id "
+                    "WHERE s.trial_id = ? AND e.kind = 'overload' AND s.t_s > e.t_s") == 0);
+        CHECK(count("SELECT count(*) FROM raw_lines WHERE trial_id = ? AND kind = 'overload'") ==
+              r.overload_lines);
+        // The analysis fits the readings there are (250 g/s within 0.5 %), and says why the
+        // record stops.
+        auto an = pipeline::analyse_trial(d, std::to_string(r.trial_id), {});
+        REQUIRE(an.flux.ok);
+        CHECK(an.flux.Q_kg_s == Approx(0.250).epsilon(0.005));
+        CHECK(std::count(an.flux.flags.begin(), an.flux.flags.end(), "overload") == 1);
+        CHECK_THAT(an.flux.message, Catch::Contains("over its capacity from t = 7."));
     }
     SECTION("the device unplugged twice: every line sent to a connected port is a sample") {
         // Pulled at 3 s for 2 s and at 7.05 s (mid-slot) for 0.5 s. The recorder notices (the

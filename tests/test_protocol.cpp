@@ -62,6 +62,26 @@ TEST_CASE("acknowledgements, errors and print-content headers are classified, ne
     CHECK(parse_line(std::string("\0\0\0", 3)).kind == LineKind::empty);
 }
 
+TEST_CASE("overload and underload lines are told as such, never weights, never junk") {
+    for (std::string s : {"-OL-", "OL", "o-l", "  Overload ", "*OL*", "- O L -"}) {
+        INFO(s);
+        CHECK(parse_line(s).kind == LineKind::overload);
+    }
+    for (std::string s : {"-UL-", "UL", "Underload", "u-l"}) {
+        INFO(s);
+        CHECK(parse_line(s).kind == LineKind::underload);
+    }
+    // Near misses: a digit, another word, or a byte of noise inside make it no overload (noise
+    // before or after a line is dropped, as for a weight).
+    for (std::string s :
+         {"OL 1", "-0L-", "OLD", "COOL", "-O\xffL-", "12.3 g OL", "OVER", "------"}) {
+        INFO(s);
+        CHECK(parse_line(s).kind != LineKind::overload);
+        CHECK(parse_line(s).kind != LineKind::underload);
+    }
+    CHECK(std::string(to_string(LineKind::overload)) == "overload");
+}
+
 TEST_CASE("hostile lines are unknown, not weights") {
     for (std::string s :
          {"12.34", "12.34 g extra", "1.2.3 g", "--12 g", "12.34 g ? ?", "-OL-", "Err 4", "#$%^&*",

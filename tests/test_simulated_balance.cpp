@@ -108,7 +108,7 @@ TEST_CASE("tare zeroes the reading, the overload line appears above capacity") {
     pan = 600.0;
     b.tick(0.35);
     auto over = parse_line(strip(b.handle("IP", 0.35)));
-    CHECK(over.kind == LineKind::unknown);
+    CHECK(over.kind == LineKind::overload);
     CHECK(b.handle("IP", 0.4) == "-OL-\r\n");
     // With the CR-only fault every line ends in CR alone, the overload line too.
     cfg.faults.cr_only = true;
