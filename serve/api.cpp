@@ -449,8 +449,17 @@ class Api : public http::Handler {
                 if (now - st->last_status >= std::chrono::seconds(1) ||
                     s.status != db::TrialStatus::recording) {
                     st->last_status = now;
-                    out +=
-                        fmt::format("event: status\ndata: {}\n\n", pipeline::trial_json(s).dump());
+                    auto j = pipeline::trial_json(s);
+                    // Whether the balance has a reading now: "overload" or "underload" from
+                    // such an event until its end, else null.
+                    json load = nullptr;
+                    for (const auto& e : db::load_events(d, st->id)) {
+                        if (e.kind == "overload" || e.kind == "underload") load = e.kind;
+                        if (e.kind == "overload_ended" || e.kind == "underload_ended")
+                            load = nullptr;
+                    }
+                    j["load_state"] = load;
+                    out += fmt::format("event: status\ndata: {}\n\n", j.dump());
                 }
                 if (s.status != db::TrialStatus::recording && !more) {
                     out +=

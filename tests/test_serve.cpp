@@ -476,6 +476,23 @@ TEST_CASE("serve: a committed sample reaches the live stream within 1 s") {
                     return latency.size() < 20;
                 });
     writer.join();
+    // The balance's load state in the status events: overload from its event to its end.
+    std::vector<json> states;
+    w.add_event(6.0, "overload", "the balance printed '-OL-'");
+    w.commit();
+    read_events(fd, std::chrono::seconds(10), [&](const std::string& name, const json& ev, double) {
+        if (name == "status") states.push_back(ev["load_state"]);
+        return states.empty() || states.back() != "overload";
+    });
+    w.add_event(7.0, "overload_ended", "readings again after 1.0 s (10 lines)");
+    w.commit();
+    read_events(fd, std::chrono::seconds(10), [&](const std::string& name, const json& ev, double) {
+        if (name == "status") states.push_back(ev["load_state"]);
+        return !states.back().is_null();
+    });
+    REQUIRE(states.size() >= 2);
+    CHECK(std::find(states.begin(), states.end(), json("overload")) != states.end());
+    CHECK(states.back().is_null());
     ::close(fd);
     w.finish({db::TrialStatus::complete, "", 20, 0});
     REQUIRE(latency.size() == 20);

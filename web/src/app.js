@@ -138,7 +138,8 @@ function overlay(window, marks, gaps, name) {
   };
 }
 
-const eventColors = { clog: "#c0392b", flow_resumed: "#27ae60", disconnect: "#8e44ad", reconnect: "#2980b9", aperture_opened: "#e67e22" };
+const eventColors = { clog: "#c0392b", flow_resumed: "#27ae60", disconnect: "#8e44ad", reconnect: "#2980b9", aperture_opened: "#e67e22",
+  overload: "#d35400", overload_ended: "#16a085", underload: "#d35400", underload_ended: "#16a085" };
 
 // The pictures stored with the trial (a simulated run's slices through the axis), in the order
 // they were stored, each linked to its full-size PNG.
@@ -210,6 +211,7 @@ function livePage(t, s) {
       <div>rate<b id="live-rate">–</b></div>
       <div>samples<b id="live-count">0</b></div>
       <div>bad lines<b id="live-bad">${t.bad_lines}</b></div>
+      <div>balance<b id="live-load">–</b></div>
       <div>elapsed<b id="live-elapsed">–</b></div>
     </div>
     <div id="plot-live"></div>${readoutLine("live")}`;
@@ -251,6 +253,11 @@ function livePage(t, s) {
     src.addEventListener("status", (ev) => {
       const d = JSON.parse(ev.data);
       document.getElementById("live-bad").textContent = String(d.bad_lines);
+      // The balance's own word that it has no reading (its overload or underload lines).
+      const load = document.getElementById("live-load");
+      load.textContent = d.load_state === "overload" ? "OVERLOAD: over its capacity, no readings"
+        : d.load_state === "underload" ? "UNDERLOAD: pan lifted or below zero, no readings" : "reading";
+      load.className = d.load_state ? "alarm" : "";
     });
     src.addEventListener("end", (ev) => {
       const d = JSON.parse(ev.data);
