@@ -36,6 +36,9 @@ class ByteStream {
     // with a simulated clock (daq/memory_stream.hpp) advances its own as the driver waits, so a
     // trial runs as fast as the machine allows and its times are exact.
     virtual Clock::time_point now() const { return Clock::now(); }
+    // Whether now() runs with the wall clock (a real port, a pty), or on a simulated clock of its
+    // own that runs as fast as the machine allows (the memory stream).
+    virtual bool real_time() const { return true; }
     // Lets `d` pass on that clock without reading.
     virtual void idle(std::chrono::milliseconds d) { std::this_thread::sleep_for(d); }
 };

@@ -51,6 +51,7 @@ class Handle final : public ByteStream {
     void discard_input() override { s_.discard_input(); }
     std::string describe() const override { return s_.describe(); }
     Clock::time_point now() const override { return s_.now(); }
+    bool real_time() const override { return false; }
     void idle(std::chrono::milliseconds d) override { s_.idle(d); }
 
   private:

@@ -29,6 +29,7 @@ class MemoryBalanceStream final : public ByteStream {
         return "an in-memory simulated balance (simulated clock)";
     }
     Clock::time_point now() const override { return now_; }
+    bool real_time() const override { return false; }
     void idle(std::chrono::milliseconds d) override { advance_to(now_ + d, false); }
 
     // Seconds on the balance's side of the line (since the stream was made).

@@ -51,6 +51,7 @@ class CapturingStream final : public daq::ByteStream {
     void discard_input() override { inner_->discard_input(); }
     std::string describe() const override { return inner_->describe(); }
     daq::Clock::time_point now() const override { return inner_->now(); }
+    bool real_time() const override { return inner_->real_time(); }
     void idle(std::chrono::milliseconds d) override { inner_->idle(d); }
     double elapsed() const { return std::chrono::duration<double>(inner_->now() - t0_).count(); }
     void rebind(daq::ByteStream& inner) { inner_ = &inner; }
@@ -205,6 +206,7 @@ class Recording {
     void show_live(double el);
     void watch_line(double t_s);
     void watch_stall(double now_s);
+    void watch_wall_clock(double now_s);
     void take(std::vector<daq::ReceivedLine> lines);
     void tell_waits();
     void reconnect(const std::string& why);
@@ -238,6 +240,9 @@ class Recording {
     // The stream's cadence, from its first lines, and its stalls (see AcquireResult).
     std::vector<double> first_gaps_;
     double interval_s_ = 0, last_line_s_ = -1, stalled_since_ = -1, last_cp_s_ = -1;
+    // The wall clock against the monotonic one (watch_wall_clock): when it was last looked at,
+    // and by how much it was ahead of start + t then.
+    double wall_checked_s_ = 0, wall_ahead_s_ = 0;
 };
 
 void Recording::watch_line(double t_s) {
@@ -513,11 +518,30 @@ void Recording::step() {
     auto now = link->now();
     double el = since_t0(now);
     watch_stall(el);
+    if (link->real_time()) watch_wall_clock(el);
     if (res_.status == db::TrialStatus::recording && now >= end_) {
         res_.status = db::TrialStatus::complete;
         res_.reason = fmt::format("the duration of {:g} s was reached", *opt_.duration_s);
     }
     show_live(el);
+}
+
+// The trial's times run on the monotonic clock from its start; its wall times are the start's
+// stamp plus them. Someone setting the computer's clock (by hand, NTP stepping it after a
+// resume) changes neither, but it is said: an event with the step, once a second at most.
+void Recording::watch_wall_clock(double el) {
+    if (el - wall_checked_s_ < 1.0) return;
+    wall_checked_s_ = el;
+    const double ahead = db::unix_now_s() - recorder_.wall0() - el;
+    if (std::abs(ahead - wall_ahead_s_) <= 1.0) return;
+    const double step = ahead - wall_ahead_s_;
+    wall_ahead_s_ = ahead;
+    queue_.add_event(el, "wall_clock_stepped",
+                     fmt::format("the computer's clock was set {} by {:.1f} s; the trial's times "
+                                 "run on the monotonic clock and its wall times are its start's "
+                                 "stamp plus them: neither moved",
+                                 step < 0 ? "back" : "forward", std::abs(step)));
+    ++res_.events;
 }
 
 void Recording::run() {

@@ -28,6 +28,7 @@ class LineRecorder {
     // lines, and never samples), and whether the last line that was not empty was one.
     std::int64_t overload_lines = 0, underload_lines = 0;
     daq::ohaus::LineKind load_state() const { return state_; }
+    double wall0() const { return wall0_; }  // the wall clock at t = 0 (unix s)
 
   private:
     db::TrialSink& writer_;

@@ -31,6 +31,7 @@ test_packages=(
   chromium                # the dashboard's browser tests (tests/web), headless
   python3-vtk9            # an independent reader of the DEM's ParaView files (tests)
   jq                      # bench/clock_coverage.sh reads the JSON of its runs
+  faketime                # the system clock stepped under a recording (tests: times run on the monotonic clock)
 )
 if [ "$extra" = test ] || [ "$extra" = slurm ]; then packages+=("${test_packages[@]}"); fi
 # A one-node Slurm for the cluster bench (bench/slurm_campaign.sh): not needed otherwise.

@@ -1240,3 +1240,55 @@ TEST_CASE("sync through the CLI: counts in words, again nothing, a refused trial
     CHECK(r.exit_code == 2);
     CHECK_THAT(r.err, Catch::Contains("none.db"));
 }
+
+TEST_CASE("the computer's clock stepped an hour back and forward mid-trial: t runs on, at 10 Hz") {
+    // libfaketime (Debian's faketime, installed by scripts/setup.sh test) sets the clock the
+    // recorder sees from a file read at every call; the monotonic clock is left alone, as a real
+    // clock step leaves it.
+    const std::string lib = "/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1";
+    if (!fs::exists(lib)) SILOFLUX_SKIP("libfaketime is not installed (apt install faketime)");
+    auto dir = test::temp_dir();
+    const auto offset = dir + "/offset", db_path = dir + "/t.db", link = dir + "/balance";
+    auto set_offset = [&](const char* o) {
+        std::ofstream f(offset + ".new");
+        f << o << "\n";
+        f.close();
+        fs::rename(offset + ".new", offset);  // (whole: the library reads it at any moment)
+    };
+    set_offset("+0");
+    test::Background scale({bin(), "sim-scale", "--symlink", link, "--flux-g-s", "30"});
+    scale.first_line();
+    test::Background acq({"/usr/bin/env", "LD_PRELOAD=" + lib, "FAKETIME_TIMESTAMP_FILE=" + offset,
+                          "FAKETIME_NO_CACHE=1", "FAKETIME_DONT_FAKE_MONOTONIC=1", bin(), "acquire",
+                          "--port", link, "--db", db_path, "--duration", "7", "--quiet"});
+    std::this_thread::sleep_for(std::chrono::milliseconds(2500));
+    set_offset("-1h");
+    std::this_thread::sleep_for(std::chrono::milliseconds(2500));
+    set_offset("+0");
+    REQUIRE(acq.wait(std::chrono::seconds(60)) == 0);
+    CHECK(scale.terminate() == 0);
+    db::Database d(db_path, db::OpenMode::existing);
+    SQLite::Statement q(d.sql(), "SELECT t_s, wall_unix_s FROM samples ORDER BY seq");
+    std::vector<double> t, wall;
+    while (q.executeStep()) {
+        t.push_back(q.getColumn(0).getDouble());
+        wall.push_back(q.getColumn(1).getDouble());
+    }
+    // 7 s at 10 Hz; strictly increasing, no gap and no duplicate: every interval within 40 ms
+    // of 0.1 s (the pty's jitter on a loaded machine), the wall times with them.
+    REQUIRE(t.size() >= 68);
+    for (std::size_t i = 1; i < t.size(); ++i) {
+        INFO("sample " << i << ": t " << t[i - 1] << " -> " << t[i]);
+        CHECK(t[i] - t[i - 1] == Approx(0.1).margin(0.04));
+        CHECK(wall[i] - wall[i - 1] == Approx(t[i] - t[i - 1]).margin(1e-6));
+    }
+    // The steps were noticed: one back and one forward, each of an hour.
+    SQLite::Statement e(d.sql(),
+                        "SELECT note FROM events WHERE kind = 'wall_clock_stepped' ORDER "
+                        "BY t_s");
+    std::vector<std::string> notes;
+    while (e.executeStep()) notes.push_back(e.getColumn(0).getString());
+    REQUIRE(notes.size() == 2);
+    CHECK_THAT(notes[0], Catch::Contains("set back by 3600"));
+    CHECK_THAT(notes[1], Catch::Contains("set forward by 3600"));
+}
