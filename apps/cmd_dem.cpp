@@ -211,11 +211,20 @@ struct FillCommand {
     pipeline::DemArgs dem;
     std::string save;
     bool json = false, quiet = false;
+    CLI::App* cmd = nullptr;
 };
 
 int fill_command(const FillCommand& a) {
     if (!a.dem.packing.empty())
         throw UsageError("dem fill makes a packing: --packing is for dem run");
+    // What only a discharge uses: refused, not ignored (a packing opens with any aperture).
+    for (const char* flag : {"--D", "--discharge-s", "--rate-hz", "--snapshot-hz", "--dump",
+                             "--dump-hz", "--no-recycle"})
+        if (a.cmd && a.cmd->count(flag))
+            throw UsageError(fmt::format(
+                "{} is for dem run: a packing is filled with its aperture plugged and has no "
+                "discharge (give it to `dem run --packing FILE`, which opens any aperture)",
+                flag));
     const auto h = pipeline::save_packing(a.dem, a.save, !a.quiet);
     if (a.json) {
         fmt::print("{}\n", h.dump(2));
@@ -269,6 +278,7 @@ void register_dem_command(CLI::App& app, Action& action) {
     fc->add_option("--save", f->save, "the packing file to write")->required();
     fc->add_flag("--json", f->json, "print the packing's header as JSON");
     fc->add_flag("--quiet", f->quiet, "no progress bar");
+    f->cmd = fc;
     fc->callback([f, &action] { action = [f] { return fill_command(*f); }; });
 }
 

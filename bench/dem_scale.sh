@@ -33,7 +33,7 @@ done
 work=${SILOFLUX_SCALE_DIR:-/tmp/siloflux-dem-scale}
 mkdir -p "$work"
 silo_of() { awk -v n="$1" 'BEGIN { printf "%.1f", 60 * sqrt(n / 10000) }'; }
-flags() { echo --d 2 --silo-d "$(silo_of "$1")" --grains "$1" --fill pack --fall-s "$fall" --D 14 --threads 1; }
+flags() { echo --d 2 --silo-d "$(silo_of "$1")" --grains "$1" --fill pack --fall-s "$fall" --threads 1; }
 for n in "${sizes[@]}"; do
   pack=$work/pack-$n-fall$fall.pack
   if [ ! -f "$pack" ]; then
@@ -46,9 +46,12 @@ done
 for r in $(seq "$repeats"); do
   for n in "${sizes[@]}"; do
     pack=$work/pack-$n-fall$fall.pack
+    # (0.3 s is too short for a window of Q: the run exits 1 for that, which is not what is
+    # measured here; a run that fails otherwise leaves no JSON, and the table stops on it.)
+    rm -f "$work/run-$n-$r.json"
     # shellcheck disable=SC2046
-    /usr/bin/time -f %M -o "$work/rss-$n-$r" "$siloflux" dem run $(flags "$n") --packing "$pack" \
-      --discharge-s "$discharge" --no-recycle --quiet --json > "$work/run-$n-$r.json"
+    /usr/bin/time -f %M -o "$work/rss-$n-$r" "$siloflux" dem run $(flags "$n") --D 14 --packing "$pack" \
+      --discharge-s "$discharge" --no-recycle --quiet --json > "$work/run-$n-$r.json" || true
   done
 done
 python=/usr/bin/python3

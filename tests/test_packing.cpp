@@ -164,6 +164,18 @@ TEST_CASE("a packing that does not fit the run, or is not whole, is refused by n
         CHECK_THAT(r.err, Catch::Contains(expect));
     }
     CHECK_FALSE(fs::exists(dir + "/no"));
+    // A discharge's flags given to fill: refused by name (a packing opens with any aperture),
+    // nothing written.
+    for (const auto& [flag, value] : std::vector<std::pair<std::string, std::string>>{
+             {"--D", "10"}, {"--discharge-s", "3"}, {"--snapshot-hz", "20"}}) {
+        auto r = dem("fill", {flag, value, "--save", dir + "/flagged.pack"});
+        INFO(r.err);
+        CHECK(r.exit_code == 2);
+        CHECK_THAT(r.err, Catch::Contains(flag + " is for dem run"));
+    }
+    auto r = dem("fill", {"--no-recycle", "--save", dir + "/flagged.pack"});
+    CHECK(r.exit_code == 2);
+    CHECK_FALSE(fs::exists(dir + "/flagged.pack"));
     // The scenario key of the same name.
     pipeline::DemArgs a;
     a.from_json({{"packing", "p.pack"}}, "s.json");
