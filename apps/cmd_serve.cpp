@@ -6,9 +6,11 @@
 #include <chrono>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <thread>
 
 #include "apps/cli.hpp"
+#include "serve/access.hpp"
 #include "serve/api.hpp"
 #include "serve/http_server.hpp"
 
@@ -20,7 +22,7 @@ namespace fs = std::filesystem;
 namespace http = serve::http;
 
 struct ServeArgs {
-    std::string db, listen = "127.0.0.1:8080", assets;
+    std::string db, listen = "127.0.0.1:8080", assets, token_file;
     int threads = 2;
     double poll_s = 0.2;
 };
@@ -48,6 +50,19 @@ int run_serve(const ServeArgs& a) {
     o.host = host;
     o.port = static_cast<unsigned short>(port);
     o.threads = a.threads;
+    // Anywhere but this machine's loopback the dashboard needs its token: the lab's network is
+    // not the building's only visitor.
+    const bool loopback = host == "127.0.0.1" || host == "::1" || host == "localhost";
+    std::optional<serve::AccessToken> token;
+    try {
+        if (!a.token_file.empty())
+            token = serve::read_token_file(a.token_file);
+        else if (!loopback)
+            token = serve::default_token(serve::default_token_path());
+    } catch (const std::invalid_argument& e) {
+        throw UsageError(e.what());
+    }
+    if (token) o.token = token->token;
     const auto poll = std::chrono::milliseconds(static_cast<int>(a.poll_s * 1000));
     std::unique_ptr<http::Server> server;
     try {
@@ -56,14 +71,21 @@ int run_serve(const ServeArgs& a) {
     } catch (const std::invalid_argument& e) {
         throw UsageError(fmt::format("--listen: {}", e.what()));
     }
-    bool loopback = host == "127.0.0.1" || host == "::1" || host == "localhost";
-    fmt::print("serving {} read-only on http://{}:{}/ ({} files from {}){}\n", a.db,
-               host.find(':') != std::string::npos ? "[" + host + "]" : host, server->port(),
-               assets.size(), assets.dir(),
-               loopback ? "" : "; NOTE: reachable from other machines");
-    std::fflush(stdout);
     // Ctrl-C or SIGTERM stops the server: a watcher thread polls the CLI's interrupted flag.
+    // (Installed before the address is printed: whoever reads it may stop the server at once.)
     install_signal_handlers();
+    const std::string where =
+        fmt::format("http://{}:{}/", host.find(':') != std::string::npos ? "[" + host + "]" : host,
+                    server->port());
+    fmt::print("serving {} read-only on {} ({} files from {}){}\n", a.db, where, assets.size(),
+               assets.dir(),
+               loopback ? ""
+                        : "; NOTE: reachable from other machines, with the token, without TLS "
+                          "(docs/dashboard.md)");
+    if (token)
+        fmt::print("access token {} in {}; open once, in each browser: {}?token={}\n",
+                   token->made ? "made" : "read", token->file, where, token->token);
+    std::fflush(stdout);
     std::thread watcher([&] {
         while (!interrupted.load()) std::this_thread::sleep_for(std::chrono::milliseconds(100));
         server->stop();
@@ -83,6 +105,10 @@ void register_serve_command(CLI::App& app, Action& action) {
     add_db_option(c, a->db);
     c->add_option("--listen", a->listen, "HOST:PORT to listen on (0 as the port: any free one)")
         ->capture_default_str();
+    c->add_option("--token-file", a->token_file,
+                  "the access token every request must carry (a file of the owner's only, its "
+                  "first line); without it, an address other than loopback gets a token made "
+                  "once into ~/.config/siloflux/serve-token");
     c->add_option("--assets", a->assets,
                   "the front end's folder (default: share/siloflux/web beside the binary)");
     c->add_option("--threads", a->threads, "threads serving connections")->capture_default_str();

@@ -12,7 +12,10 @@
 #include <boost/beast/http.hpp>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <atomic>
+#include <map>
+#include <mutex>
 #include <thread>
 #include <vector>
 
@@ -47,6 +50,18 @@ std::optional<std::string> percent_decode(const std::string& s, bool plus_is_spa
         out += c;
     }
     return out;
+}
+
+bool same_secret(const std::string& a, const std::string& b) {
+    // Every byte of the longer one looked at, whatever differs where.
+    const std::size_t n = std::max(a.size(), b.size());
+    unsigned diff = a.size() == b.size() ? 0U : 1U;
+    for (std::size_t i = 0; i < n; ++i) {
+        const auto x = static_cast<unsigned char>(i < a.size() ? a[i] : 0);
+        const auto y = static_cast<unsigned char>(i < b.size() ? b[i] : 0);
+        diff |= static_cast<unsigned>(x ^ y);
+    }
+    return diff == 0;
 }
 
 Response json_response(int status, const std::string& body) {
@@ -92,27 +107,54 @@ std::optional<Request> parse_target(const std::string& method, const std::string
 struct Server::Impl {
     ServerOptions options;
     std::function<std::unique_ptr<Handler>()> make_handler;
+    // Before the io_context: the sessions it still holds when it is destroyed count themselves
+    // out of these.
+    std::atomic<int> connections{0};
+    // Connections by client address (the sessions count themselves in and out).
+    std::mutex clients_mutex;
+    std::map<std::string, int> clients;
     asio::io_context ioc;
     tcp::acceptor acceptor{ioc};
-    std::atomic<int> connections{0};
 
     void accept();
 };
 
 namespace {
 
+// The token a request carries: its bearer token, else its siloflux_token cookie.
+std::string token_of(const bhttp::request<bhttp::string_body>& req) {
+    const std::string auth(req[bhttp::field::authorization]);
+    if (auth.rfind("Bearer ", 0) == 0) return auth.substr(7);
+    const std::string cookies(req[bhttp::field::cookie]);
+    std::size_t b = 0;
+    while (b < cookies.size()) {
+        auto e = cookies.find(';', b);
+        if (e == std::string::npos) e = cookies.size();
+        auto kv = cookies.substr(b, e - b);
+        kv.erase(0, kv.find_first_not_of(' '));
+        if (kv.rfind("siloflux_token=", 0) == 0) return kv.substr(15);
+        b = e + 1;
+    }
+    return "";
+}
+
 class Session : public std::enable_shared_from_this<Session> {
   public:
     Session(tcp::socket socket, Server::Impl& server, std::unique_ptr<Handler> handler,
-            bool overloaded)
+            bool overloaded, std::string client)
         : stream_(std::move(socket)),
           timer_(stream_.get_executor()),
           server_(server),
           handler_(std::move(handler)),
-          overloaded_(overloaded) {
+          overloaded_(overloaded),
+          client_(std::move(client)) {
         ++server_.connections;
     }
-    ~Session() { --server_.connections; }
+    ~Session() {
+        --server_.connections;
+        std::lock_guard lock(server_.clients_mutex);
+        if (--server_.clients[client_] <= 0) server_.clients.erase(client_);
+    }
 
     void read() {
         parser_.emplace();
@@ -130,8 +172,35 @@ class Session : public std::enable_shared_from_this<Session> {
         auto req = parser_->release();
         keep_alive_ = req.keep_alive() && !overloaded_;
         Reply reply = Response{};
+        const auto& o = server_.options;
+        const std::size_t line = req.method_string().size() + req.target().size() + 10;
         if (overloaded_) {
-            reply = error_response(503, "too many connections; try again");
+            reply = error_response(503,
+                                   "too many connections (from this client, or in all); "
+                                   "try again");
+        } else if (line > o.max_request_line) {
+            keep_alive_ = false;
+            reply =
+                error_response(414, fmt::format("the request line is {} bytes: at most {} are read",
+                                                line, o.max_request_line));
+        } else if (!o.token.empty() && !same_secret(token_of(req), o.token)) {
+            // Without the token nothing is served, the page included; /?token=T sets it.
+            auto r = parse_target("GET", std::string(req.target()));
+            if (r && r->path == "/" && r->query.count("token") &&
+                same_secret(r->query.at("token"), o.token)) {
+                Response go{303, "text/plain", "the token is set: go to /\n"};
+                go.location = "/";
+                go.set_cookie = "siloflux_token=" + o.token +
+                                "; Path=/; HttpOnly; SameSite=Strict; Max-Age=31536000";
+                reply = go;
+            } else {
+                Response no = error_response(
+                    401,
+                    "this dashboard needs its access token: open the address `siloflux serve` "
+                    "printed (http://HOST:PORT/?token=...), or send Authorization: Bearer TOKEN");
+                no.www_authenticate = "Bearer realm=\"siloflux\"";
+                reply = no;
+            }
         } else if (req.method() != bhttp::verb::get && req.method() != bhttp::verb::head) {
             reply = error_response(
                 405, fmt::format("{} is not served: the dashboard is read-only (GET and HEAD only)",
@@ -175,6 +244,10 @@ class Session : public std::enable_shared_from_this<Session> {
         res->set(bhttp::field::cache_control, r.cache_control);
         res->set("X-Content-Type-Options", "nosniff");
         if (r.status == 405) res->set(bhttp::field::allow, "GET, HEAD");
+        if (!r.location.empty()) res->set(bhttp::field::location, r.location);
+        if (!r.set_cookie.empty()) res->set(bhttp::field::set_cookie, r.set_cookie);
+        if (!r.www_authenticate.empty())
+            res->set(bhttp::field::www_authenticate, r.www_authenticate);
         res->keep_alive(keep_alive_);
         stream_.expires_after(server_.options.write_timeout);
         bhttp::async_write(stream_, *res,
@@ -249,6 +322,7 @@ class Session : public std::enable_shared_from_this<Session> {
     Server::Impl& server_;
     std::unique_ptr<Handler> handler_;
     bool overloaded_ = false, keep_alive_ = false, last_ = false, head_ = false;
+    std::string client_;
     EventStream events_;
     std::string header_, pending_;
     std::chrono::steady_clock::time_point last_write_ = std::chrono::steady_clock::now();
@@ -261,6 +335,16 @@ void Server::Impl::accept() {
         if (ec == asio::error::operation_aborted) return;
         if (!ec) {
             bool overloaded = connections.load() >= options.max_connections;
+            // One client (an address) holds at most its share: many idle or streaming
+            // connections of one do not lock the others out.
+            std::string client;
+            beast::error_code e2;
+            const auto remote = socket.remote_endpoint(e2);
+            if (!e2) client = remote.address().to_string();
+            {
+                std::lock_guard lock(clients_mutex);
+                if (++clients[client] > options.max_connections_per_client) overloaded = true;
+            }
             std::unique_ptr<Handler> h;
             if (!overloaded) {
                 try {
@@ -269,7 +353,34 @@ void Server::Impl::accept() {
                     overloaded = true;  // answered 503 rather than dropped
                 }
             }
-            std::make_shared<Session>(std::move(socket), *this, std::move(h), overloaded)->read();
+            if (overloaded) {
+                // Answered at once and closed: a connection over the limits holds no slot
+                // while it waits to send its request (an idle one would until its timeout).
+                {
+                    std::lock_guard lock(clients_mutex);
+                    if (--clients[client] <= 0) clients.erase(client);
+                }
+                static const std::string busy = [] {
+                    const std::string body = nlohmann::json{
+                        {"error",
+                         "too many connections (from this client, or in all); "
+                         "try again"}}.dump();
+                    return fmt::format(
+                        "HTTP/1.1 503 Service Unavailable\r\nServer: siloflux\r\nContent-Type: "
+                        "application/json\r\nContent-Length: {}\r\nRetry-After: 1\r\n"
+                        "Connection: close\r\n\r\n{}",
+                        body.size(), body);
+                }();
+                beast::error_code e3;
+                socket.non_blocking(true, e3);
+                asio::write(socket, asio::buffer(busy), e3);  // (a few bytes: the kernel's buffer)
+                socket.shutdown(tcp::socket::shutdown_both, e3);
+                socket.close(e3);
+            } else {
+                std::make_shared<Session>(std::move(socket), *this, std::move(h), false,
+                                          std::move(client))
+                    ->read();
+            }
         }
         accept();
     });

@@ -24,6 +24,7 @@ struct Response {
     std::string content_type = "application/json";
     std::string body;
     std::string cache_control = "no-store";
+    std::string location{}, set_cookie{}, www_authenticate{};  // sent when set
 };
 
 // A server-sent-events stream: `next` is called every `interval` and returns the text to send
@@ -46,9 +47,18 @@ struct ServerOptions {
     std::string host = "127.0.0.1";
     unsigned short port = 8080;  // 0: any free port
     int threads = 2;
-    int max_connections = 64;  // beyond: 503
+    int max_connections = 64;             // beyond: 503
+    int max_connections_per_client = 16;  // from one address; beyond: 503
+    std::size_t max_request_line = 8192;  // a longer method + target + version: 414
     std::chrono::seconds read_timeout{30}, write_timeout{10};
+    // When set, every request needs it (401 otherwise, the page included): as
+    // "Authorization: Bearer TOKEN", or the cookie siloflux_token, which GET /?token=TOKEN sets
+    // (and redirects to /). Compared in constant time.
+    std::string token;
 };
+
+// Whether a and b are equal, in a time that depends on their lengths only.
+bool same_secret(const std::string& a, const std::string& b);
 
 class Server {
   public:

@@ -108,6 +108,12 @@ std::string Background::first_line(std::chrono::seconds timeout) {
     return buf_.substr(0, buf_.find('\n'));
 }
 
+std::string Background::next_line(std::chrono::seconds timeout) {
+    auto line = first_line(timeout);
+    buf_.erase(0, line.size() + 1);
+    return line;
+}
+
 int Background::terminate() {
     if (pid_ < 0) return -1;
     kill(pid_, SIGTERM);

@@ -27,6 +27,9 @@ class Background {
     Background& operator=(const Background&) = delete;
     // The first line it prints (waits up to `timeout`); throws on timeout or exit.
     std::string first_line(std::chrono::seconds timeout = std::chrono::seconds(10));
+    // The next line it prints, taken (the first call gives the first line; first_line() does not
+    // take it); throws as first_line does.
+    std::string next_line(std::chrono::seconds timeout = std::chrono::seconds(10));
     pid_t pid() const { return pid_; }
     int terminate();  // SIGTERM and wait; returns the exit code
     // Waits for it to end by itself; its exit code (-1: it did not within `timeout`, and was

@@ -684,3 +684,154 @@ TEST_CASE("serve: a trial's pictures of the grains, listed with it and served as
     CHECK(s.proc->terminate() == 0);
     fs::remove_all(dir);
 }
+
+namespace {
+
+// A connection to addr:port, from the address `from` when given (another loopback address: the
+// server tells clients apart by address).
+int connect_from(const char* addr, int port, const char* from = nullptr) {
+    int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+    REQUIRE(fd >= 0);
+    if (from) {
+        sockaddr_in s{};
+        s.sin_family = AF_INET;
+        REQUIRE(::inet_pton(AF_INET, from, &s.sin_addr) == 1);
+        REQUIRE(::bind(fd, reinterpret_cast<sockaddr*>(&s), sizeof s) == 0);
+    }
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(static_cast<std::uint16_t>(port));
+    REQUIRE(::inet_pton(AF_INET, addr, &a.sin_addr) == 1);
+    REQUIRE(::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0);
+    return fd;
+}
+
+HttpResult request_with(const char* addr, int port, const std::string& target,
+                        const std::string& headers, const std::string& method = "GET") {
+    int fd = connect_from(addr, port);
+    send_all(fd, method + " " + target + " HTTP/1.1\r\nHost: lab\r\n" + headers +
+                     "Connection: close\r\n\r\n");
+    std::string all;
+    char buf[65536];
+    for (;;) {
+        pollfd p{fd, POLLIN, 0};
+        REQUIRE(::poll(&p, 1, 20000) == 1);
+        auto n = ::recv(fd, buf, sizeof buf, 0);
+        if (n <= 0) break;
+        all.append(buf, static_cast<std::size_t>(n));
+    }
+    ::close(fd);
+    HttpResult r;
+    auto end = all.find("\r\n\r\n");
+    REQUIRE(end != std::string::npos);
+    r.headers = all.substr(0, end);
+    r.body = all.substr(end + 4);
+    r.status = std::stoi(all.substr(9, 3));
+    return r;
+}
+
+}  // namespace
+
+TEST_CASE("serve on the lab network (127.0.0.2 stands in): nothing without the token") {
+    auto dir = test::temp_dir();
+    auto db_path = dir + "/t.db";
+    make_database(dir, db_path);
+    const std::string token = "0123456789abcdef0123456789abcdef";
+    const auto token_file = dir + "/token";
+    {
+        std::ofstream f(token_file);
+        f << token << "\n";
+    }
+    fs::permissions(token_file, fs::perms::owner_read | fs::perms::owner_write);
+    std::vector<std::string> argv{bin(),   "serve",  "--listen", "127.0.0.2:0",  "--db",
+                                  db_path, "--poll", "0.1",      "--token-file", token_file};
+    auto proc = std::make_unique<test::Background>(argv);
+    const auto line = proc->first_line();
+    std::smatch m;
+    REQUIRE(std::regex_search(line, m, std::regex(R"(127\.0\.0\.2:(\d+)/)")));
+    const int port = std::stoi(m[1]);
+    const char* lab = "127.0.0.2";
+    const std::string bearer = "Authorization: Bearer " + token + "\r\n";
+
+    // Without it (or with another): 401 on every route, the page itself included.
+    for (const char* target : {"/", "/app.js", "/api/trials", "/api/trials/1/live"}) {
+        INFO(target);
+        auto r = request_with(lab, port, target, "");
+        CHECK(r.status == 401);
+        CHECK_THAT(r.body, Catch::Contains("needs its access token"));
+        CHECK_THAT(r.headers, Catch::Contains("WWW-Authenticate: Bearer"));
+        CHECK(request_with(lab, port, target, "Authorization: Bearer " + token.substr(1) + "x\r\n")
+                  .status == 401);
+    }
+    // With it as a bearer token: served, and still read-only.
+    auto trials = request_with(lab, port, "/api/trials", bearer);
+    REQUIRE(trials.status == 200);
+    CHECK(json::parse(trials.body).size() == 3);
+    CHECK(request_with(lab, port, "/api/trials", bearer, "POST").status == 405);
+    CHECK(request_with(lab, port, "/../../etc/passwd", bearer).status == 404);
+    // The cookie flow: /?token= sets it and sends the browser to /, which the cookie opens.
+    auto set = request_with(lab, port, "/?token=" + token, "");
+    CHECK(set.status == 303);
+    CHECK_THAT(set.headers, Catch::Contains("Location: /") &&
+                                Catch::Contains("Set-Cookie: siloflux_token=" + token) &&
+                                Catch::Contains("HttpOnly"));
+    CHECK(request_with(lab, port, "/?token=nottheone", "").status == 401);
+    auto page =
+        request_with(lab, port, "/", "Cookie: theme=dark; siloflux_token=" + token + "\r\n");
+    CHECK(page.status == 200);
+    CHECK_THAT(page.headers, Catch::Contains("text/html"));
+    // A request line over 8 KB: refused, read no further.
+    CHECK(request_with(lab, port, "/api/trials?x=" + std::string(9000, 'a'), bearer).status == 414);
+
+    // 64 idle connections from one client (127.0.0.3) do not stop another's (127.0.0.4) live
+    // stream: it gets every sample, in order.
+    db::Database d(db_path, db::OpenMode::existing);
+    db::TrialWriter w(d, db::TrialStart{}, std::chrono::hours(1));
+    w.commit();
+    std::vector<int> idle;
+    for (int i = 0; i < 64; ++i) idle.push_back(connect_from(lab, port, "127.0.0.3"));
+    int fd = connect_from(lab, port, "127.0.0.4");
+    send_all(fd, "GET /api/trials/" + std::to_string(w.id()) + "/live HTTP/1.1\r\nHost: lab\r\n" +
+                     bearer + "\r\n");
+    std::thread writer([&] {
+        for (int i = 0; i < 20; ++i) {
+            std::this_thread::sleep_for(std::chrono::milliseconds(50));
+            w.add_sample({i, i * 0.1, now_unix(), 1.0 * i, "g", true, "x"});
+            w.commit();
+        }
+    });
+    std::vector<long> seqs;
+    read_events(fd, std::chrono::seconds(30), [&](const std::string& name, const json& ev, double) {
+        if (name == "samples")
+            for (const auto& q : ev["seq"]) seqs.push_back(q.get<long>());
+        return seqs.size() < 20;
+    });
+    writer.join();
+    ::close(fd);
+    for (int i : idle) ::close(i);
+    w.finish({db::TrialStatus::complete, "", 20, 0});
+    REQUIRE(seqs.size() == 20);
+    for (std::size_t i = 0; i < seqs.size(); ++i) CHECK(seqs[i] == static_cast<long>(i));
+    CHECK(proc->terminate() == 0);
+
+    // A token file others may read is refused; without a file, one is made (0600) and reused.
+    fs::permissions(token_file, fs::perms::group_read, fs::perm_options::add);
+    auto bad = run(
+        {bin(), "serve", "--listen", "127.0.0.2:0", "--db", db_path, "--token-file", token_file});
+    CHECK(bad.exit_code == 2);
+    CHECK_THAT(bad.err, Catch::Contains("chmod 600"));
+    const auto cfg = dir + "/config";
+    for (const char* said : {"made", "read"}) {
+        test::Background s({"/usr/bin/env", "XDG_CONFIG_HOME=" + cfg, bin(), "serve", "--listen",
+                            "127.0.0.2:0", "--db", db_path});
+        s.next_line();
+        auto second = s.next_line();
+        INFO(second);
+        CHECK_THAT(second, Catch::Contains(std::string("access token ") + said + " in " + cfg +
+                                           "/siloflux/serve-token"));
+        CHECK(s.terminate() == 0);
+    }
+    const auto st = fs::status(cfg + "/siloflux/serve-token");
+    CHECK((st.permissions() & (fs::perms::group_all | fs::perms::others_all)) == fs::perms::none);
+    fs::remove_all(dir);
+}
