@@ -157,7 +157,7 @@ std::pair<nlohmann::json, std::string> read_checkpoint_file(const std::string& p
 RunSoFar load_checkpoint(const std::string& path, sim::dem::Silo& silo,
                          sim::dem::ApertureFields& fields) {
     auto [h, b] = read_checkpoint_file(path);
-    std::istringstream in(b);
+    std::istringstream in(std::move(b));  // (moved: the state's bytes held once)
     RunSoFar r;
     try {
         silo.load_state(in);

@@ -176,7 +176,7 @@ nlohmann::json save_packing(const DemArgs& a, const std::string& path, bool prog
 }
 
 nlohmann::json load_packing(const DemArgs& a, const std::string& path, sim::dem::Silo& silo) {
-    const auto saved = read_saved(packing_kind, path, {"made_with"});
+    auto saved = read_saved(packing_kind, path, {"made_with"});
     const auto& header = saved.header;
     // The run's grains, silo, model, fill and step against the packing's, field by field.
     const auto c = a.config();
@@ -192,7 +192,7 @@ nlohmann::json load_packing(const DemArgs& a, const std::string& path, sim::dem:
                 "for these grains (dem fill --save) or give the packing's value",
                 path, key, have.contains(key) ? text_of(have[key]) : "(none)", key, text_of(v)));
     }
-    std::istringstream in(saved.bytes);
+    std::istringstream in(std::move(saved.bytes));  // (moved: a packing's bytes held once)
     try {
         silo.load_state(in);
     } catch (const std::runtime_error& e) {

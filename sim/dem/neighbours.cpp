@@ -52,9 +52,13 @@ SILOFLUX_HOT void Silo::build_neighbours() {
     const int most = bin_grains(cell_idx);
     // Pass 1: candidates per grain; pass 2: fill, sorted by j, carrying the shear history of
     // contacts that existed before.
-    // The rows are kept between builds: their capacity is reused, no allocation per build.
-    rows_.resize(N);
-    on_spans([&](std::size_t, std::size_t b, std::size_t e) { find_rows(b, e, cell_idx, most); });
+    // The rows' buffers are kept between builds: their capacity is reused, no allocation per
+    // build.
+    row_len_.assign(N, 0);
+    row_buf_.resize(static_cast<std::size_t>(std::max(1, team())));
+    for (auto& rb : row_buf_) rb.b = rb.e = 0;
+    on_spans(
+        [&](std::size_t t, std::size_t b, std::size_t e) { find_rows(t, b, e, cell_idx, most); });
     pack_rows();
 }
 
@@ -147,9 +151,12 @@ int Silo::bin_grains(std::vector<std::size_t>& cell_idx) {
 
 // The rows of grains [b, e): the grains within the skin of each, above it in index, sorted, with
 // the shear histories of the contacts that were in its old row.
-SILOFLUX_HOT void Silo::find_rows(std::size_t b, std::size_t e,
+SILOFLUX_HOT void Silo::find_rows(std::size_t t, std::size_t b, std::size_t e,
                                   const std::vector<std::size_t>& cell_idx, int most) {
-    auto& rows = rows_;
+    auto& buf = row_buf_[t];
+    buf.b = b, buf.e = e;
+    buf.j.clear();
+    buf.xi.clear();
     // The arrays through local pointers (a row's push_back in the loop made the compiler load
     // the members' data pointers again for every candidate), and the pairs found go to a buffer
     // of indices with room for every candidate, written without a branch, sorted, then put in
@@ -160,9 +167,7 @@ SILOFLUX_HOT void Silo::find_rows(std::size_t b, std::size_t e,
     const double skin = skin_;
     const int gnx = nx_, gny = ny_, gnz = nz_;
     for (std::size_t i = b; i < e; ++i) {
-        rows[i].clear();
         if (!active_[i]) continue;
-        auto& row = rows[i];
         std::size_t c = cell_idx[i];
         int cx = static_cast<int>(c % gnx), cy = static_cast<int>((c / gnx) % gny),
             cz = static_cast<int>(c / (static_cast<std::size_t>(gnx) * gny));
@@ -190,19 +195,22 @@ SILOFLUX_HOT void Silo::find_rows(std::size_t b, std::size_t e,
                     }
                 }
         std::sort(found.begin(), found.begin() + static_cast<std::ptrdiff_t>(n));
-        row.resize(n);
-        for (std::size_t m = 0; m < n; ++m) row[m].first = found[m];
+        const std::size_t at = buf.j.size();
+        buf.j.insert(buf.j.end(), found.begin(), found.begin() + static_cast<std::ptrdiff_t>(n));
+        buf.xi.resize(at + n, Vec3{});
+        row_len_[i] = static_cast<std::uint32_t>(n);
         // Merge with the old row (sorted by j as well), through local pointers: the stores into
         // the row made the compiler load its size and the old list's data again at every slot.
         if (i + 1 < nb_start_.size()) {
             const int* old_j = nb_j_.data();
             const Vec3* old_xi = nb_xi_.data();
-            auto* nw = row.data();
+            const int* nj = buf.j.data() + at;
+            Vec3* nxi = buf.xi.data() + at;
             std::size_t k = 0;
             for (std::size_t o = nb_start_[i], o1 = nb_start_[i + 1]; o < o1 && k < n; ++o) {
                 const int j = old_j[o];
-                while (k < n && nw[k].first < j) ++k;
-                if (k < n && nw[k].first == j) nw[k].second = old_xi[o];
+                while (k < n && nj[k] < j) ++k;
+                if (k < n && nj[k] == j) nxi[k] = old_xi[o];
             }
         }
     }
@@ -211,22 +219,20 @@ SILOFLUX_HOT void Silo::find_rows(std::size_t b, std::size_t e,
 // The rows into the CSR list, and the positions they were found at.
 void Silo::pack_rows() {
     const std::size_t N = x_.size();
-    auto& rows = rows_;
     nb_start_.assign(N + 1, 0);
-    for (std::size_t i = 0; i < N; ++i) nb_start_[i + 1] = nb_start_[i] + rows[i].size();
+    for (std::size_t i = 0; i < N; ++i) nb_start_[i + 1] = nb_start_[i] + row_len_[i];
     const std::size_t pairs = nb_start_[N];
     nb_j_.resize(pairs);
     nb_xi_.resize(pairs);
     x0_.resize(N), y0_.resize(N), z0_.resize(N);
-    on_spans([&](std::size_t, std::size_t b, std::size_t e) {
-        for (std::size_t i = b; i < e; ++i) {
-            std::size_t o = nb_start_[i];
-            for (const auto& [j, xi] : rows[i]) {
-                nb_j_[o] = j;
-                nb_xi_[o] = xi;
-                ++o;
-            }
-        }
+    on_spans([&](std::size_t t, std::size_t b, std::size_t e) {
+        // A thread's buffer holds the rows of the span it found, in order: they go to one
+        // stretch of the list (the spans are the same in both passes: nothing changes them).
+        const auto& buf = row_buf_[t];
+        std::copy(buf.j.begin(), buf.j.end(),
+                  nb_j_.begin() + static_cast<std::ptrdiff_t>(nb_start_[buf.b]));
+        std::copy(buf.xi.begin(), buf.xi.end(),
+                  nb_xi_.begin() + static_cast<std::ptrdiff_t>(nb_start_[buf.b]));
         for (std::size_t i = b; i < e; ++i) x0_[i] = x_[i], y0_[i] = y_[i], z0_[i] = z_[i];
     });
 }
@@ -261,29 +267,31 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
     // The pairs with a shear history, renumbered: kept under the lower new index; seen from the
     // other grain, the shear displacement is the opposite.
     if (nb_start_.size() != N + 1) return;
-    std::vector<std::vector<std::pair<int, Vec3>>> rows(N);
+    // (Flat, then sorted by the pair: a vector a grain cost more than the pairs themselves.)
+    struct Kept {
+        std::uint32_t a;
+        int b;
+        Vec3 xi;
+    };
+    std::vector<Kept> kept;
     for (std::size_t a = 0; a < N; ++a)
         for (std::size_t k = nb_start_[a]; k < nb_start_[a + 1]; ++k) {
             const Vec3 xi = nb_xi_[k];
             if (xi.x == 0 && xi.y == 0 && xi.z == 0) continue;
             std::size_t A = inv[a], B = inv[static_cast<std::size_t>(nb_j_[k])];
             if (A < B)
-                rows[A].push_back({static_cast<int>(B), xi});
+                kept.push_back({static_cast<std::uint32_t>(A), static_cast<int>(B), xi});
             else
-                rows[B].push_back({static_cast<int>(A), -xi});
+                kept.push_back({static_cast<std::uint32_t>(B), static_cast<int>(A), -xi});
         }
+    std::sort(kept.begin(), kept.end(),
+              [](const Kept& p, const Kept& q) { return p.a != q.a ? p.a < q.a : p.b < q.b; });
     nb_start_.assign(N + 1, 0);
-    for (std::size_t i = 0; i < N; ++i) {
-        std::sort(rows[i].begin(), rows[i].end(),
-                  [](const auto& p, const auto& q) { return p.first < q.first; });
-        nb_start_[i + 1] = nb_start_[i] + rows[i].size();
-    }
-    nb_j_.resize(nb_start_[N]);
-    nb_xi_.resize(nb_start_[N]);
-    for (std::size_t i = 0; i < N; ++i) {
-        std::size_t o = nb_start_[i];
-        for (const auto& [j, xi] : rows[i]) nb_j_[o] = j, nb_xi_[o++] = xi;
-    }
+    for (const auto& p : kept) ++nb_start_[p.a + 1];
+    for (std::size_t i = 0; i < N; ++i) nb_start_[i + 1] += nb_start_[i];
+    nb_j_.resize(kept.size());
+    nb_xi_.resize(kept.size());
+    for (std::size_t o = 0; o < kept.size(); ++o) nb_j_[o] = kept[o].b, nb_xi_[o] = kept[o].xi;
 }
 
 std::size_t Silo::touching_pairs() const {

@@ -211,8 +211,8 @@ class Silo {
     std::size_t cells() const;
     void sort_by_cells(double zmin, double zmax);
     int bin_grains(std::vector<std::size_t>& cell_idx);  // returns the most grains in a cell
-    void find_rows(std::size_t b, std::size_t e, const std::vector<std::size_t>& cell_idx,
-                   int most);
+    void find_rows(std::size_t t, std::size_t b, std::size_t e,
+                   const std::vector<std::size_t>& cell_idx, int most);
     void pack_rows();
     void sort_grains(const std::vector<std::size_t>& key);
     void handle_outflow();
@@ -297,7 +297,16 @@ class Silo {
     std::vector<long> ready_;
     long force_gen_ = 0;
     long plan_build_ = -1;  // the neighbour build the ranges were planned at
-    std::vector<std::vector<std::pair<int, Vec3>>> rows_;  // the build's scratch rows
+    // The build's scratch (find_rows, then pack_rows): each thread's rows, flat and in grain
+    // order over its span [b, e), and each grain's row length. Kept between builds, their
+    // capacity reused (a vector a grain cost about 0.3 KB a grain at 10^5 grains).
+    struct RowBuffer {
+        std::size_t b = 0, e = 0;
+        std::vector<int> j;
+        std::vector<Vec3> xi;
+    };
+    std::vector<RowBuffer> row_buf_;
+    std::vector<std::uint32_t> row_len_;
     // Wall contacts: base plane, rim edge, cylinder (one history each per grain).
     std::vector<Vec3> wall_xi_;
 
