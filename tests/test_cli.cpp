@@ -1274,14 +1274,17 @@ TEST_CASE("the computer's clock stepped an hour back and forward mid-trial: t ru
         t.push_back(q.getColumn(0).getDouble());
         wall.push_back(q.getColumn(1).getDouble());
     }
-    // 7 s at 10 Hz; strictly increasing, no gap and no duplicate: every interval within 40 ms
-    // of 0.1 s (the pty's jitter on a loaded machine), the wall times with them.
+    // 7 s at 10 Hz; strictly increasing, no gap and no duplicate: every interval above 0 and
+    // below 0.15 s (a missed line would make 0.2 s; a line read late on a loaded host shortens
+    // the next interval, never below 0), their mean 0.1 s within 1 %, the wall times with them.
     REQUIRE(t.size() >= 68);
     for (std::size_t i = 1; i < t.size(); ++i) {
         INFO("sample " << i << ": t " << t[i - 1] << " -> " << t[i]);
-        CHECK(t[i] - t[i - 1] == Approx(0.1).margin(0.04));
+        CHECK(t[i] > t[i - 1]);
+        CHECK(t[i] - t[i - 1] < 0.15);
         CHECK(wall[i] - wall[i - 1] == Approx(t[i] - t[i - 1]).margin(1e-6));
     }
+    CHECK((t.back() - t.front()) / static_cast<double>(t.size() - 1) == Approx(0.1).epsilon(0.01));
     // The steps were noticed: one back and one forward, each of an hour.
     SQLite::Statement e(d.sql(),
                         "SELECT note FROM events WHERE kind = 'wall_clock_stepped' ORDER "
