@@ -611,7 +611,7 @@ std::vector<CampaignCase> export_dem_slurm_campaign(const SimCampaign& c,
     const auto dir = plain_absolute(o.dir);
     const auto siloflux = plain_absolute(o.siloflux);
     const auto db = plain_absolute(o.db.empty() ? dir + "/" + job_name(c.name) + ".db" : o.db);
-    const auto cases = campaign_cases(c);
+    auto cases = campaign_cases(c);
     // Each case checked before anything is written; a key is a file's name in tasks/.
     for (const auto& k : cases) {
         try {
