@@ -438,6 +438,30 @@ void write_file(const fs::path& p, const std::string& text, bool executable) {
                         fs::perm_options::add);
 }
 
+// Writes a campaign's folder whole: `fill` writes into a sibling folder (made with the
+// subfolder `sub`), which is then moved into place, so there is never a half-written export.
+// Refuses a target that exists and is not empty unless `force`.
+template <class Fill>
+void write_folder_whole(const std::string& dir, bool force, const char* sub, Fill fill) {
+    std::error_code ec;
+    const fs::path target(dir);
+    if (fs::exists(target, ec) && !fs::is_empty(target, ec) && !force)
+        throw BadInput(fmt::format("{} exists and is not empty (--force to write into it)", dir));
+    fs::path tmp = target;
+    tmp += fmt::format(".siloflux-tmp-{}", ::getpid());
+    fs::remove_all(tmp, ec);
+    fs::create_directories(tmp / sub, ec);
+    if (ec)
+        throw std::runtime_error(fmt::format("cannot create {}: {}", tmp.string(), ec.message()));
+    try {
+        fill(tmp);
+        move_into_place(tmp, target);
+    } catch (...) {
+        fs::remove_all(tmp, ec);
+        throw;
+    }
+}
+
 }  // namespace
 
 bool is_campaign_folder(const std::string& dir) {
@@ -475,18 +499,7 @@ std::vector<ExportedCase> export_liggghts_campaign(const SimCampaign& c,
                 throw BadInput(fmt::format("{}: cases {} and {} would share the folder {}", c.name,
                                            out[j].c.key, out[i].c.key, out[i].folder));
 
-    std::error_code ec;
-    const fs::path target(o.dir);
-    if (fs::exists(target, ec) && !fs::is_empty(target, ec) && !o.force)
-        throw BadInput(fmt::format("{} exists and is not empty (--force to write into it)", o.dir));
-    // Written into a sibling folder, then moved into place: never a half-written campaign.
-    fs::path tmp = target;
-    tmp += fmt::format(".siloflux-tmp-{}", ::getpid());
-    fs::remove_all(tmp, ec);
-    fs::create_directories(tmp / "cases", ec);
-    if (ec)
-        throw std::runtime_error(fmt::format("cannot create {}: {}", tmp.string(), ec.message()));
-    try {
+    write_folder_whole(o.dir, o.force, "cases", [&](const fs::path& tmp) {
         std::string list;
         for (std::size_t i = 0; i < out.size(); ++i) {
             write_deck(decks[i], (tmp / out[i].folder).string(), false);
@@ -515,11 +528,7 @@ std::vector<ExportedCase> export_liggghts_campaign(const SimCampaign& c,
         write_file(tmp / sbatch_name, script(sbatch_script), true);
         write_file(tmp / import_sbatch_name, script(import_script), true);
         write_file(tmp / submit_name, script(submit_script), true);
-        move_into_place(tmp, target);
-    } catch (...) {
-        fs::remove_all(tmp, ec);
-        throw;
-    }
+    });
     return out;
 }
 
@@ -625,17 +634,7 @@ std::vector<CampaignCase> export_dem_slurm_campaign(const SimCampaign& c,
                 "its task's database takes: rename the grain",
                 c.name, k.key));
     }
-    std::error_code ec;
-    const fs::path target(o.dir);
-    if (fs::exists(target, ec) && !fs::is_empty(target, ec) && !o.force)
-        throw BadInput(fmt::format("{} exists and is not empty (--force to write into it)", o.dir));
-    fs::path tmp = target;
-    tmp += fmt::format(".siloflux-tmp-{}", ::getpid());
-    fs::remove_all(tmp, ec);
-    fs::create_directories(tmp / dem_tasks_dir, ec);
-    if (ec)
-        throw std::runtime_error(fmt::format("cannot create {}: {}", tmp.string(), ec.message()));
-    try {
+    write_folder_whole(o.dir, o.force, dem_tasks_dir, [&](const fs::path& tmp) {
         std::string list;
         for (const auto& k : cases) list += k.key + "\n";
         write_file(tmp / campaign_cases_list, list, false);
@@ -657,11 +656,7 @@ std::vector<CampaignCase> export_dem_slurm_campaign(const SimCampaign& c,
         write_file(tmp / dem_sbatch_name, script(dem_sbatch_script), true);
         write_file(tmp / dem_sync_sbatch_name, script(dem_sync_script), true);
         write_file(tmp / submit_name, script(dem_submit_script), true);
-        move_into_place(tmp, target);
-    } catch (...) {
-        fs::remove_all(tmp, ec);
-        throw;
-    }
+    });
     return cases;
 }
 

@@ -804,6 +804,25 @@ class ReportWriter {
             out.push_back(all[i * (all.size() - 1) / (most - 1)]);
         return out;
     }
+    // One series a DEM group of the batch (open circles, a colour each by D/d): the point of
+    // bin b, if any, from `point(group, b)` as (x, y).
+    template <class P>
+    void profile_series(PlotSpec& p, const std::vector<const DemGroup*>& groups, P point) const {
+        int k = 0;
+        for (const auto* g : groups) {
+            PlotSeries s;
+            s.label = fmt::format("D/d = {:.3g}", g->ratio);
+            s.color = 1 + k++ % 10;
+            s.style = PlotSeries::Style::points;
+            s.marker = PlotSeries::Marker::circle;
+            for (std::size_t b = 0; b < g->r_m.size(); ++b)
+                if (auto xy = point(*g, b)) {
+                    s.x.push_back(xy->first);
+                    s.y.push_back(xy->second);
+                }
+            if (!s.x.empty()) p.series.push_back(s);
+        }
+    }
     // "Packing profiles (DEM), glass-1.15"; "glass-1.15 (DEM): 10 of 29 D" when not all of the
     // batch's apertures are drawn (the axes say what is drawn).
     std::string profiles_title(const char* what, const std::string& grain) const {
@@ -1040,23 +1059,13 @@ void ReportWriter::fig3b_phi_vs_x() {
         auto p = plot_spec(profiles_title("Packing profiles", grain), "x/d = (D/2 \u2212 r)/d",
                            "\u03c6", false, false);
         double xmax = 0;
-        int k = 0;
-        for (const auto* g : groups) {
-            PlotSeries s;
-            s.label = fmt::format("D/d = {:.3g}", g->ratio);
-            s.color = 1 + k++ % 10;
-            s.style = PlotSeries::Style::points;
-            s.marker = PlotSeries::Marker::circle;
-            for (std::size_t b = 0; b < g->r_m.size(); ++b) {
-                const double x =
-                    (g->D_m / 2 - analysis::bin_centroid(g->r_m[b], g->d_m, g->D_m)) / g->d_m;
-                if (!(x > 0) || !std::isfinite(g->phi_r[b])) continue;
-                s.x.push_back(x);
-                s.y.push_back(g->phi_r[b]);
-                xmax = std::max(xmax, x);
-            }
-            if (!s.x.empty()) p.series.push_back(s);
-        }
+        profile_series(p, groups, [&](const DemGroup& g, std::size_t b) {
+            const double x = (g.D_m / 2 - analysis::bin_centroid(g.r_m[b], g.d_m, g.D_m)) / g.d_m;
+            if (!(x > 0) || !std::isfinite(g.phi_r[b]))
+                return std::optional<std::pair<double, double>>();
+            xmax = std::max(xmax, x);
+            return std::optional(std::pair{x, g.phi_r[b]});
+        });
         if (wall_fit_.ok) {
             PlotSeries fit;
             fit.label = fmt::format("fit: \u03c6#dff#u = {:.3f}, \u2113 = {:.2f} d",
@@ -1081,21 +1090,12 @@ void ReportWriter::figS2_uz_vs_r() {
         if (groups.empty()) continue;
         auto p = plot_spec(profiles_title("Velocity profiles", grain), "r/R",
                            "u#dz#u(r) / \u221a(gD)", false, false);
-        int k = 0;
-        for (const auto* g : groups) {
-            PlotSeries s;
-            s.label = fmt::format("D/d = {:.3g}", g->ratio);
-            s.color = 1 + k++ % 10;
-            s.style = PlotSeries::Style::points;
-            s.marker = PlotSeries::Marker::circle;
-            const double R = g->D_m / 2, v = std::sqrt(analysis::g_m_s2 * g->D_m);
-            for (std::size_t b = 0; b < g->r_m.size(); ++b) {
-                if (!std::isfinite(g->u_r_m_s[b])) continue;
-                s.x.push_back(analysis::bin_centroid(g->r_m[b], g->d_m, g->D_m) / R);
-                s.y.push_back(g->u_r_m_s[b] / v);
-            }
-            if (!s.x.empty()) p.series.push_back(s);
-        }
+        profile_series(p, groups, [](const DemGroup& g, std::size_t b) {
+            if (!std::isfinite(g.u_r_m_s[b])) return std::optional<std::pair<double, double>>();
+            const double R = g.D_m / 2, v = std::sqrt(analysis::g_m_s2 * g.D_m);
+            return std::optional(
+                std::pair{analysis::bin_centroid(g.r_m[b], g.d_m, g.D_m) / R, g.u_r_m_s[b] / v});
+        });
         PlotSeries model;
         model.label = "(5/4) [1 \u2212 (r/R)#u2#d]#u1/4#d (free fall)";
         model.color = 0;

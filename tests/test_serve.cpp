@@ -45,13 +45,21 @@ struct HttpResult {
     std::string headers, body;
 };
 
-int connect_to(int port) {
+// A connection to addr:port, from the address `from` when given (another loopback address: the
+// server tells clients apart by address).
+int connect_from(const char* addr, int port, const char* from = nullptr) {
     int fd = ::socket(AF_INET, SOCK_STREAM, 0);
     REQUIRE(fd >= 0);
+    if (from) {
+        sockaddr_in s{};
+        s.sin_family = AF_INET;
+        REQUIRE(::inet_pton(AF_INET, from, &s.sin_addr) == 1);
+        REQUIRE(::bind(fd, reinterpret_cast<sockaddr*>(&s), sizeof s) == 0);
+    }
     sockaddr_in a{};
     a.sin_family = AF_INET;
     a.sin_port = htons(static_cast<std::uint16_t>(port));
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    REQUIRE(::inet_pton(AF_INET, addr, &a.sin_addr) == 1);
     REQUIRE(::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0);
     return fd;
 }
@@ -65,11 +73,13 @@ void send_all(int fd, const std::string& s) {
     }
 }
 
-// One request on its own connection (Connection: close), read to the end.
-HttpResult request(int port, const std::string& target, const std::string& method = "GET") {
-    int fd = connect_to(port);
-    send_all(fd,
-             method + " " + target + " HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
+// One request to addr:port on its own connection (Connection: close) with extra header lines,
+// read to the end.
+HttpResult request_with(const char* addr, int port, const std::string& target,
+                        const std::string& headers, const std::string& method = "GET") {
+    int fd = connect_from(addr, port);
+    send_all(fd, method + " " + target + " HTTP/1.1\r\nHost: lab\r\n" + headers +
+                     "Connection: close\r\n\r\n");
     std::string all;
     char buf[65536];
     for (;;) {
@@ -87,6 +97,13 @@ HttpResult request(int port, const std::string& target, const std::string& metho
     r.body = all.substr(end + 4);
     r.status = std::stoi(all.substr(9, 3));
     return r;
+}
+
+int connect_to(int port) { return connect_from("127.0.0.1", port); }
+
+// One request on its own connection (Connection: close), read to the end.
+HttpResult request(int port, const std::string& target, const std::string& method = "GET") {
+    return request_with("127.0.0.1", port, target, "", method);
 }
 
 json get_json(int port, const std::string& target) {
@@ -684,53 +701,6 @@ TEST_CASE("serve: a trial's pictures of the grains, listed with it and served as
     CHECK(s.proc->terminate() == 0);
     fs::remove_all(dir);
 }
-
-namespace {
-
-// A connection to addr:port, from the address `from` when given (another loopback address: the
-// server tells clients apart by address).
-int connect_from(const char* addr, int port, const char* from = nullptr) {
-    int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-    REQUIRE(fd >= 0);
-    if (from) {
-        sockaddr_in s{};
-        s.sin_family = AF_INET;
-        REQUIRE(::inet_pton(AF_INET, from, &s.sin_addr) == 1);
-        REQUIRE(::bind(fd, reinterpret_cast<sockaddr*>(&s), sizeof s) == 0);
-    }
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_port = htons(static_cast<std::uint16_t>(port));
-    REQUIRE(::inet_pton(AF_INET, addr, &a.sin_addr) == 1);
-    REQUIRE(::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0);
-    return fd;
-}
-
-HttpResult request_with(const char* addr, int port, const std::string& target,
-                        const std::string& headers, const std::string& method = "GET") {
-    int fd = connect_from(addr, port);
-    send_all(fd, method + " " + target + " HTTP/1.1\r\nHost: lab\r\n" + headers +
-                     "Connection: close\r\n\r\n");
-    std::string all;
-    char buf[65536];
-    for (;;) {
-        pollfd p{fd, POLLIN, 0};
-        REQUIRE(::poll(&p, 1, 20000) == 1);
-        auto n = ::recv(fd, buf, sizeof buf, 0);
-        if (n <= 0) break;
-        all.append(buf, static_cast<std::size_t>(n));
-    }
-    ::close(fd);
-    HttpResult r;
-    auto end = all.find("\r\n\r\n");
-    REQUIRE(end != std::string::npos);
-    r.headers = all.substr(0, end);
-    r.body = all.substr(end + 4);
-    r.status = std::stoi(all.substr(9, 3));
-    return r;
-}
-
-}  // namespace
 
 TEST_CASE("serve on the lab network (127.0.0.2 stands in): nothing without the token") {
     auto dir = test::temp_dir();
