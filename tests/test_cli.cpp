@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <set>
 #include <sstream>
 #include <thread>
 
@@ -1294,4 +1295,70 @@ TEST_CASE("the computer's clock stepped an hour back and forward mid-trial: t ru
     REQUIRE(notes.size() == 2);
     CHECK_THAT(notes[0], Catch::Contains("set back by 3600"));
     CHECK_THAT(notes[1], Catch::Contains("set forward by 3600"));
+}
+
+TEST_CASE(
+    "two rigs synced into one lab database, twice: the union, no duplicates, the same "
+    "campaign as one database that recorded everything") {
+    auto dir = test::temp_dir();
+    const auto rig_a = dir + "/rig-a.db", rig_b = dir + "/rig-b.db", lab = dir + "/lab.db",
+               all = dir + "/all.db";
+    for (const auto& db : {rig_a, rig_b, all})
+        REQUIRE(run({bin(), "catalog", "load-paper", "--db", db}).exit_code == 0);
+    // Six linear discharges of glass-1.15 (Q = 10 g/s (D/8 mm)^2.5), three on each rig, each
+    // also recorded into the one database that saw everything.
+    int k = 0;
+    for (const char* D : {"8.0", "11.9", "16.0", "8.0", "11.9", "16.0"}) {
+        const double q_g_s = 10.0 * std::pow(std::stod(D) / 8.0, 2.5) * (1 + 0.01 * k);
+        const auto path = dir + "/t" + std::to_string(k) + ".csv";
+        {
+            std::ofstream f(path);
+            f << "t_s,mass_g\n";
+            for (int i = 0; i < 600; ++i) {
+                const double t = i / 10.0;
+                f << t << "," << (t < 2 ? 0.0 : q_g_s * (t - 2)) + 0.01 * ((i * 7) % 5 - 2) << "\n";
+            }
+        }
+        for (const auto& db : {k < 3 ? rig_a : rig_b, all})
+            REQUIRE(run({bin(), "import", path, "--db", db, "--grain", "glass-1.15", "--aperture",
+                         std::string("D") + D})
+                        .exit_code == 0);
+        ++k;
+    }
+    for (int pass = 0; pass < 2; ++pass)
+        for (const auto& rig : {rig_a, rig_b}) {
+            auto r = run({bin(), "sync", rig, "--into", lab});
+            INFO(r.out << r.err);
+            REQUIRE(r.exit_code == 0);
+            CHECK_THAT(r.out, Catch::Contains(pass == 0 ? "3 trials inserted, 0 already there"
+                                                        : "0 trials inserted, 3 already there"));
+        }
+    auto list = [&](const std::string& db) {
+        return nlohmann::json::parse(run({bin(), "trials", "list", "--db", db, "--json"}).out);
+    };
+    std::set<std::string> uids;
+    for (const auto& db : {rig_a, rig_b})
+        for (const auto& t : list(db)) uids.insert(t["uid"].get<std::string>());
+    const auto merged = list(lab);
+    CHECK(merged.size() == 6);
+    std::set<std::string> lab_uids;
+    for (const auto& t : merged) lab_uids.insert(t["uid"].get<std::string>());
+    CHECK(lab_uids == uids);  // the union, each trial once, as itself
+    // The campaign read from the lab database is the one read from the database that recorded
+    // every trial: the same groups, fluxes and fits, number for number.
+    auto campaign = [&](const std::string& db) {
+        auto r = run({bin(), "analyze", "--db", db, "--campaign", "--phi-ff", "0.56", "--json",
+                      "--no-store"});
+        INFO(r.err);
+        REQUIRE(r.exit_code == 0);
+        auto j = nlohmann::json::parse(r.out);
+        nlohmann::json keep = nlohmann::json::object();
+        for (auto& g : j["groups"]) g.erase("trial_ids");
+        keep["groups"] = j["groups"];
+        keep["fits"] = j["fits"];
+        return keep;
+    };
+    const auto from_lab = campaign(lab), from_all = campaign(all);
+    REQUIRE(from_lab["groups"].size() == 3);
+    CHECK(from_lab == from_all);
 }
