@@ -29,6 +29,11 @@ function(siloflux_test name)
   if(SILOFLUX_SANITIZE AND "process.cpp" IN_LIST ARG_SOURCES)
     target_compile_options(${name} PRIVATE -fno-sanitize=all)
   endif()
+  # The binary it drives is sanitized: a test that must preload a library into it (libfaketime)
+  # cannot (the sanitizer's runtime must come first) and says it is skipped.
+  if(SILOFLUX_SANITIZE)
+    target_compile_definitions(${name} PRIVATE SILOFLUX_SANITIZED_BINARY=1)
+  endif()
   # A hang still fails, after 20 minutes: the DEM tests can take minutes on a loaded machine.
   set(serial FALSE)
   if(ARG_SERIAL)

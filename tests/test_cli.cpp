@@ -1248,6 +1248,11 @@ TEST_CASE("the computer's clock stepped an hour back and forward mid-trial: t ru
     // clock step leaves it.
     const std::string lib = "/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1";
     if (!fs::exists(lib)) SILOFLUX_SKIP("libfaketime is not installed (apt install faketime)");
+#ifdef SILOFLUX_SANITIZED_BINARY
+    SILOFLUX_SKIP(
+        "the sanitized siloflux cannot take libfaketime by LD_PRELOAD (the sanitizer's "
+        "runtime must come first); the release build runs this test");
+#endif
     auto dir = test::temp_dir();
     const auto offset = dir + "/offset", db_path = dir + "/t.db", link = dir + "/balance";
     auto set_offset = [&](const char* o) {
