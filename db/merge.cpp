@@ -150,14 +150,30 @@ std::string documents(SQLite::Database& sql, const char* schema, std::int64_t id
                        q.getColumn(1).getString(), q.getColumn(2).getString());
 }
 
+// How many samples of the target's trial `here` and the source's `there` are not in the other,
+// row for row (seq, times, value, unit, flag, raw line): a summary's sums can agree by chance.
+std::int64_t samples_apart(SQLite::Database& sql, std::int64_t here, std::int64_t there) {
+    const char* cols = "seq, t_s, wall_unix_s, value, unit, stable, raw";
+    SQLite::Statement q(
+        sql, fmt::format("SELECT (SELECT count(*) FROM (SELECT {0} FROM main.samples WHERE "
+                         "trial_id = ?1 EXCEPT SELECT {0} FROM src.samples WHERE trial_id = ?2)) + "
+                         "(SELECT count(*) FROM (SELECT {0} FROM src.samples WHERE trial_id = ?2 "
+                         "EXCEPT SELECT {0} FROM main.samples WHERE trial_id = ?1))",
+                         cols));
+    q.bind(1, here);
+    q.bind(2, there);
+    q.executeStep();
+    return q.getColumn(0).getInt64();
+}
+
 // Copies the rows of `table` of the source's trial `from` to the target's trial `to`.
-void copy_rows(SQLite::Database& sql, const std::string& table, std::int64_t from, std::int64_t to,
-               const std::string& where = "") {
+void copy_rows(SQLite::Database& sql, const std::string& table, std::int64_t from,
+               std::int64_t to) {
     const auto cols = columns(sql, table, {"id", "trial_id"});
     SQLite::Statement ins(
         sql, fmt::format("INSERT INTO main.{0} (trial_id, {1}) SELECT ?, {1} FROM src.{0} s "
-                         "WHERE s.trial_id = ?{2}",
-                         table, join(cols), where));
+                         "WHERE s.trial_id = ?",
+                         table, join(cols)));
     ins.bind(1, to);
     ins.bind(2, from);
     ins.exec();
@@ -250,11 +266,18 @@ std::vector<MergedTrial> merge_trials(Database& into, const std::string& from) {
         } else if (m.into_id) {
             const auto here = documents(sql, "main", *m.into_id),
                        there = documents(sql, "src", m.from_id);
-            if (here != there) {
+            const auto apart = here == there ? samples_apart(sql, *m.into_id, m.from_id) : 0;
+            if (here != there || apart > 0) {
                 m.state = MergedTrial::State::refused;
-                m.message = fmt::format(
-                    "trial {} here has the same uid and other documents ({} here; {} there)",
-                    *m.into_id, here, there);
+                m.message = here != there
+                                ? fmt::format(
+                                      "trial {} here has the same uid and other documents ({} "
+                                      "here; {} there)",
+                                      *m.into_id, here, there)
+                                : fmt::format(
+                                      "trial {} here has the same uid and other documents ({} "
+                                      "sample rows differ between the two)",
+                                      *m.into_id, apart);
             } else {
                 m.records_added = add_records(sql, m.from_id, *m.into_id);
                 m.state =

@@ -141,12 +141,11 @@ std::string token_of(const bhttp::request<bhttp::string_body>& req) {
 class Session : public std::enable_shared_from_this<Session> {
   public:
     Session(tcp::socket socket, Server::Impl& server, std::unique_ptr<Handler> handler,
-            bool overloaded, std::string client)
+            std::string client)
         : stream_(std::move(socket)),
           timer_(stream_.get_executor()),
           server_(server),
           handler_(std::move(handler)),
-          overloaded_(overloaded),
           client_(std::move(client)) {
         ++server_.connections;
     }
@@ -170,15 +169,11 @@ class Session : public std::enable_shared_from_this<Session> {
     void on_read(beast::error_code ec) {
         if (ec) return close();  // end of stream, a timeout, a malformed request: nothing to answer
         auto req = parser_->release();
-        keep_alive_ = req.keep_alive() && !overloaded_;
+        keep_alive_ = req.keep_alive();
         Reply reply = Response{};
         const auto& o = server_.options;
         const std::size_t line = req.method_string().size() + req.target().size() + 10;
-        if (overloaded_) {
-            reply = error_response(503,
-                                   "too many connections (from this client, or in all); "
-                                   "try again");
-        } else if (line > o.max_request_line) {
+        if (line > o.max_request_line) {
             keep_alive_ = false;
             reply =
                 error_response(414, fmt::format("the request line is {} bytes: at most {} are read",
@@ -321,7 +316,7 @@ class Session : public std::enable_shared_from_this<Session> {
     std::optional<bhttp::request_parser<bhttp::string_body>> parser_;
     Server::Impl& server_;
     std::unique_ptr<Handler> handler_;
-    bool overloaded_ = false, keep_alive_ = false, last_ = false, head_ = false;
+    bool keep_alive_ = false, last_ = false, head_ = false;
     std::string client_;
     EventStream events_;
     std::string header_, pending_;
@@ -377,8 +372,7 @@ void Server::Impl::accept() {
                 socket.shutdown(tcp::socket::shutdown_both, e3);
                 socket.close(e3);
             } else {
-                std::make_shared<Session>(std::move(socket), *this, std::move(h), false,
-                                          std::move(client))
+                std::make_shared<Session>(std::move(socket), *this, std::move(h), std::move(client))
                     ->read();
             }
         }

@@ -207,3 +207,19 @@ TEST_CASE("sync refuses what it cannot keep whole, and says why, trial by trial"
     CHECK_THROWS_AS(db::merge_trials(lab, tmp.file("none.db")), db::BadInput);
     CHECK_FALSE(fs::exists(tmp.file("none.db")));
 }
+
+TEST_CASE("sync: two samples swapped under one uid is another trial, though every sum agrees") {
+    TempDir tmp;
+    db::Database rig(tmp.file("rig.db"), db::OpenMode::create);
+    add_trial(rig, "glass-2.10", 2.10, 30);
+    db::Database lab(tmp.file("lab.db"), db::OpenMode::create);
+    REQUIRE(db::merge_trials(lab, tmp.file("rig.db"))[0].state == State::inserted);
+    // The values of seq 3 and 4 traded: counts and totals unchanged, two rows different.
+    rig.sql().exec(
+        "UPDATE samples SET value = CASE seq WHEN 3 THEN 10.0 ELSE 7.5 END WHERE seq "
+        "IN (3, 4)");
+    auto m = db::merge_trials(lab, tmp.file("rig.db"));
+    REQUIRE(m.size() == 1);
+    CHECK(m[0].state == State::refused);
+    CHECK_THAT(m[0].message, Catch::Contains("4 sample rows differ"));
+}
