@@ -7,11 +7,13 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <memory>
 #include <thread>
 
 #include "apps/cli.hpp"
 #include "core/range.hpp"
+#include "daq/line_probe.hpp"
 #include "daq/ports.hpp"
 #include "daq/pty.hpp"
 #include "daq/simulated_balance.hpp"
@@ -25,7 +27,8 @@ namespace {
 
 struct SerialArgs {
     std::string port, parity = "none", flow = "none";
-    unsigned baud = 9600, data_bits = 8, stop_bits = 1;
+    std::string baud = "9600";  // a rate, or "auto": find the balance's setting
+    unsigned data_bits = 8, stop_bits = 1;
     double setup_timeout_s = 2.0;
 
     void add(CLI::App* c, bool with_port) {
@@ -33,7 +36,9 @@ struct SerialArgs {
             c->add_option("--port,-p", port,
                           "serial device, e.g. /dev/ttyUSB0 or /dev/serial/by-id/...")
                 ->required();
-        c->add_option("--baud", baud, "baud rate (the balance's RS-232 menu)")
+        c->add_option("--baud", baud,
+                      "baud rate (the balance's RS-232 menu), or auto: try the Explorer's rates "
+                      "(1200-38400) and formats (8N1, 7E1, 7O1, 8E1, 8O1, 7N2) until it answers")
             ->capture_default_str();
         c->add_option("--data-bits", data_bits, "data bits, 7 or 8")->capture_default_str();
         c->add_option("--parity", parity, "none, odd or even")->capture_default_str();
@@ -43,10 +48,23 @@ struct SerialArgs {
         c->add_option("--setup-timeout", setup_timeout_s, "seconds to wait for each set-up answer")
             ->capture_default_str();
     }
+    bool auto_baud() const { return baud == "auto"; }
     daq::SerialSettings settings(const std::string& p) const {
         daq::SerialSettings s;
         s.port = p;
-        s.baud = baud;
+        if (!auto_baud()) {
+            std::size_t used = 0;
+            unsigned long b = 0;
+            try {
+                b = std::stoul(baud, &used);
+            } catch (const std::logic_error&) {
+                used = 0;
+            }
+            if (used == 0 || used != baud.size() || b > 10000000)
+                throw UsageError(
+                    fmt::format("--baud must be a rate like 9600, or auto, not '{}'", baud));
+            s.baud = static_cast<unsigned>(b);
+        }
         s.data_bits = data_bits;
         s.parity = daq::parse_parity(parity);
         s.stop_bits = stop_bits;
@@ -74,6 +92,59 @@ struct PortsArgs {
     SerialArgs serial;
 };
 
+// Probes one port: what to print under it, and its JSON fields.
+std::pair<std::string, nlohmann::json> probe_port(const PortsArgs& a, const daq::PortInfo& p) {
+    nlohmann::json j = nlohmann::json::object();
+    std::string answer;
+    try {
+        const auto settings = a.serial.settings(p.device);
+        daq::ProbeOptions po;
+        po.setup_timeout = a.serial.timeout();
+        std::optional<daq::ProbeResult> found;
+        if (a.serial.auto_baud()) {
+            found = daq::probe_serial_port(settings, po);
+        } else {
+            po.candidates = {settings.format()};
+            found = daq::probe_serial_port(settings, po);
+            if (!found->found) {  // what the right setting is, not only "check baud"
+                const bool bytes = found->bytes_arrived();
+                const std::string failure =
+                    bytes ? fmt::format("bytes arrive on {} but no valid line at {}", p.device,
+                                        settings.format().to_string())
+                          : fmt::format("nothing answered on {} at {}", p.device,
+                                        settings.format().to_string());
+                auto all = daq::probe_serial_port(settings, {{}, po.listen, po.setup_timeout});
+                throw std::runtime_error(
+                    daq::wrong_setting_message(failure, p.device, settings.format(), bytes, all));
+            }
+        }
+        answer = found->summary();
+        if (found->found)
+            j["balance"] = {{"version", found->info.version},     {"serial", found->info.serial},
+                            {"simulated", found->info.simulated}, {"baud", found->found->baud},
+                            {"format", found->found->frame()},    {"use", found->found->flags()}};
+        else {
+            j["balance"] = nullptr;
+            j["error"] = answer;
+        }
+        j["probe"] = {{"settings_tried", found->tries.size()},
+                      {"seconds", found->seconds},
+                      {"bytes_arrived", found->bytes_arrived()}};
+    } catch (const daq::PortInUse& e) {  // not touched: another program's
+        answer = e.pid > 0 ? fmt::format("in use by pid {} ({}): not probed", e.pid,
+                                         e.command.empty() ? "?" : e.command)
+                           : "in use by another program: not probed";
+        j["balance"] = nullptr;
+        j["in_use"] = {{"pid", e.pid}, {"command", e.command}};
+        j["error"] = e.what();
+    } catch (const std::exception& e) {
+        answer = e.what();
+        j["balance"] = nullptr;
+        j["error"] = e.what();
+    }
+    return {answer, j};
+}
+
 int run_ports(const PortsArgs& a) {
     if (a.probe) {  // the line format and timeout are checked once, not reported per port
         try {
@@ -83,45 +154,40 @@ int run_ports(const PortsArgs& a) {
         }
         (void)a.serial.timeout();
     }
-    auto ports = daq::list_ports();
+    // Devices given: those alone (a probe of the balance's port need not wait for the others).
+    std::vector<daq::PortInfo> ports;
+    if (a.extra.empty()) ports = daq::list_ports();
     for (const auto& e : a.extra) {
         require_device(e);
-        ports.push_back({e, {}, "given"});
+        // One device given twice (by two names) is probed once: two probes at once on one line
+        // would garble each other.
+        std::error_code ec;
+        const auto real = std::filesystem::weakly_canonical(e, ec);
+        const bool listed = std::any_of(ports.begin(), ports.end(), [&](const daq::PortInfo& p) {
+            std::error_code ec2;
+            return std::filesystem::weakly_canonical(p.device, ec2) == real;
+        });
+        if (!listed) ports.push_back({e, {}, "given"});
     }
     nlohmann::json out = nlohmann::json::array();
     if (ports.empty() && !a.json)
         fmt::print(
             "no serial ports found (a USB adapter shows up as /dev/ttyUSB0; see "
             "docs/acquisition.md)\n");
-    for (const auto& p : ports) {
+    // Each port is probed on a thread of its own: a port with nothing behind it (an on-board
+    // UART) takes the whole search, about 5 s, and must not delay the others.
+    std::vector<std::future<std::pair<std::string, nlohmann::json>>> probes;
+    if (a.probe)
+        for (const auto& p : ports)
+            probes.push_back(std::async(std::launch::async, [&a, &p] { return probe_port(a, p); }));
+    for (std::size_t i = 0; i < ports.size(); ++i) {
+        const auto& p = ports[i];
         nlohmann::json j = {{"device", p.device}, {"by_id", p.by_id}, {"driver", p.driver}};
         std::string answer;
         if (a.probe) {
-            try {
-                daq::SerialPort port(a.serial.settings(p.device));
-                daq::BalanceSettings bs;
-                bs.setup_timeout = a.serial.timeout();
-                bs.select_grams = false;
-                bs.select_weighing = false;
-                daq::OhausBalance bal(port, bs);
-                auto info = bal.set_up();
-                answer = fmt::format("OHAUS balance: {} (serial {})", info.version,
-                                     info.serial.empty() ? "?" : info.serial);
-                j["balance"] = {{"version", info.version},
-                                {"serial", info.serial},
-                                {"simulated", info.simulated}};
-            } catch (const daq::PortInUse& e) {  // not touched: another program's
-                answer = e.pid > 0 ? fmt::format("in use by pid {} ({}): not probed", e.pid,
-                                                 e.command.empty() ? "?" : e.command)
-                                   : "in use by another program: not probed";
-                j["balance"] = nullptr;
-                j["in_use"] = {{"pid", e.pid}, {"command", e.command}};
-                j["error"] = e.what();
-            } catch (const std::exception& e) {
-                answer = e.what();
-                j["balance"] = nullptr;
-                j["error"] = e.what();
-            }
+            auto [text, fields] = probes[i].get();
+            answer = std::move(text);
+            j.update(fields);
         }
         out.push_back(j);
         if (!a.json) {
@@ -141,6 +207,7 @@ struct SimScaleArgs {
     std::string symlink, style = "manual";
     double flux_g_s = 200.0, open_at_s = 2.0, onset_s = 0.3, fill_g = 3000.0, container_g = 0.0;
     double rate_hz = 10.0, noise_g = 0.01, capacity_g = 6200.0;
+    unsigned baud = 9600;
     std::uint64_t seed = 1;
     bool no_ok = false;
     double duration_s = 0.0;
@@ -191,6 +258,7 @@ int run_sim_scale(const SimScaleArgs& a) {
     cfg.rate_hz = a.rate_hz;
     cfg.noise_g = a.noise_g;
     cfg.capacity_g = a.capacity_g;
+    cfg.line.baud = a.baud;
     cfg.seed = a.seed;
     cfg.ok_responses = !a.no_ok;
     cfg.faults.junk_probability = a.junk;
@@ -289,6 +357,15 @@ int run_acquire(const AcquireArgs& a) {
     o.interrupt_reason = interrupt_reason;
     o.serial = a.serial.settings(a.serial.port);
     require_device(o.serial.port);
+    if (a.serial.auto_baud()) {  // the balance's setting, found before anything else
+        daq::ProbeOptions po;
+        po.setup_timeout = a.serial.timeout();
+        const auto probe = daq::probe_serial_port(o.serial, po);
+        if (!probe.found)
+            throw daq::SetupError(fmt::format("{}: {}", o.serial.port, probe.summary()));
+        o.serial.set_format(*probe.found);
+        fmt::print(stderr, "{}: {}\n", o.serial.port, probe.summary());
+    }
     o.balance.mode = daq::parse_mode(a.mode);
     if (!(a.period_ms >= 20 && a.period_ms <= 60000))
         throw UsageError(fmt::format("--period-ms must be 20 to 60000, not {}", a.period_ms));
@@ -423,7 +500,9 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
     ports->add_flag("--probe", pa->probe, "send PV/PSN to each port and report what answers");
     ports->add_flag("--json", pa->json, "print JSON");
     ports->add_option("devices", pa->extra,
-                      "further devices to list/probe (e.g. a pseudo-terminal)");
+                      "list/probe these devices only (e.g. /dev/ttyUSB0, a pseudo-terminal), "
+                      "instead of every port found");
+    pa->serial.baud = "auto";
     pa->serial.add(ports, false);
     ports->callback([pa, &action] { action = [pa] { return run_ports(*pa); }; });
 
@@ -447,6 +526,10 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
     ss->add_option("--rate-hz", sa->rate_hz, "display updates (and CP lines) per second")
         ->capture_default_str();
     ss->add_option("--noise-g", sa->noise_g, "reading noise, standard deviation in g")
+        ->capture_default_str();
+    ss->add_option("--baud", sa->baud,
+                   "the balance's baud rate (1200-38400): a host at another rate gets what a "
+                   "mismatched UART delivers (a pty keeps 8N1, so only the rate is modelled)")
         ->capture_default_str();
     ss->add_option("--capacity-g", sa->capacity_g, "above it the balance prints an overload line")
         ->capture_default_str();

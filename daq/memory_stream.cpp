@@ -10,7 +10,11 @@
 namespace siloflux::daq {
 
 MemoryBalanceStream::MemoryBalanceStream(SimulatedBalance& balance, Clock::time_point start)
-    : balance_(balance), start_(start), now_(start) {}
+    : balance_(balance), host_(balance.line_format()), start_(start), now_(start) {}
+
+std::string MemoryBalanceStream::to_host(std::string_view bytes) const {
+    return uart_transfer(bytes, balance_.line_format(), host_);
+}
 
 double MemoryBalanceStream::balance_time_s() const {
     return std::chrono::duration<double>(now_ - start_).count();
@@ -59,6 +63,12 @@ class Handle final : public ByteStream {
 };
 }  // namespace
 
+std::unique_ptr<ByteStream> MemoryBalanceStream::open_at(const LineFormat& f) {
+    check_plugged();
+    host_ = f;
+    return std::make_unique<Handle>(*this);
+}
+
 std::unique_ptr<ByteStream> MemoryBalanceStream::replug() {
     if (gone_) {
         const auto& [at_s, for_s] = unplugs_[next_unplug_ - 1];
@@ -92,7 +102,7 @@ void MemoryBalanceStream::advance_to(Clock::time_point until, bool stop_on_outpu
             unheard_ += balance_.good_lines_sent() - good_before;
             continue;
         }
-        outbox_ += line;
+        outbox_ += to_host(line);
         if (stop_on_output && !outbox_.empty()) return;
     }
     now_ = std::max(now_, until);
@@ -113,7 +123,8 @@ std::size_t MemoryBalanceStream::read_some(char* buf, std::size_t n,
 
 void MemoryBalanceStream::write(std::string_view bytes) {
     check_plugged();
-    outbox_ += balance_.receive(bytes, balance_time_s());
+    const auto heard = uart_transfer(bytes, host_, balance_.line_format());
+    outbox_ += to_host(balance_.receive(heard, balance_time_s()));
 }
 
 }  // namespace siloflux::daq

@@ -37,6 +37,14 @@ class MemoryBalanceStream final : public ByteStream {
     // At most this many bytes per read: lines split across reads, as a slow UART delivers them.
     void set_max_read(std::size_t n) { max_read_ = n ? n : 1; }
 
+    // The host's side of the line at another setting than the balance's own (config.line): the
+    // bytes each way go through the UART model (daq/uart.hpp), as on a real line. By default the
+    // two match.
+    void set_host_format(const LineFormat& f) { host_ = f; }
+    const LineFormat& host_format() const { return host_; }
+    // The device opened again at `f` (a probe's next try): a handle on this stream.
+    std::unique_ptr<ByteStream> open_at(const LineFormat& f);
+
     // Simulated unplugs: from balance time `at` for `for` seconds the device is gone. The pull
     // falls between two lines: what the balance printed before it is still read, then every read
     // and write throws Disconnected and what the balance prints meanwhile goes nowhere. replug()
@@ -61,6 +69,9 @@ class MemoryBalanceStream final : public ByteStream {
     std::uint64_t unheard_ = 0;
 
     SimulatedBalance& balance_;
+    LineFormat host_;
+    // What the host receives of bytes the balance sends.
+    std::string to_host(std::string_view bytes) const;
     Clock::time_point start_, now_;
     std::string outbox_;
     std::size_t max_read_ = static_cast<std::size_t>(-1);

@@ -125,24 +125,33 @@ BalanceInfo OhausBalance::set_up() {
     });
     if (pv.empty()) {
         if (bytes_received_ > bytes_before || framer_.invalid_frames() > invalid_before)
-            throw SetupError(fmt::format(
-                "bytes arrive on {} but no valid answer to PV within {:g} s: check the baud "
-                "rate, data bits and parity against the balance's RS-232 menu",
-                stream_->describe(), timeout_s));
-        throw SetupError(fmt::format(
-            "no OHAUS balance answered on {} within {:g} s (is it on, RS-232 enabled in its "
-            "menu, and the cable a straight one?)",
-            stream_->describe(), timeout_s));
+            throw NoValidAnswer(
+                fmt::format(
+                    "bytes arrive on {} but no valid answer to PV within {:g} s: check the baud "
+                    "rate, data bits and parity against the balance's RS-232 menu",
+                    stream_->describe(), timeout_s),
+                true);
+        throw NoValidAnswer(
+            fmt::format("no OHAUS balance answered on {} within {:g} s (is it on, RS-232 enabled "
+                        "in its menu, and the cable a straight one?)",
+                        stream_->describe(), timeout_s),
+            false);
     }
-    // A real answer is text (a header-like line) or ES (a balance that does not know PV).
-    // Lines that are all noise mean the line format does not match.
+    // A real answer is text (a header-like line) or ES (a balance that does not know PV), in
+    // clean ASCII. Lines of noise, or text with bytes dropped or changed, mean the line's
+    // setting does not match the balance's.
     bool answered = std::any_of(pv.begin(), pv.end(), [](const ReceivedLine& l) {
-        return l.parsed.kind == ohaus::LineKind::header || l.parsed.kind == ohaus::LineKind::error;
+        return (l.parsed.kind == ohaus::LineKind::header ||
+                l.parsed.kind == ohaus::LineKind::error) &&
+               std::all_of(l.bytes.begin(), l.bytes.end(),
+                           [](char c) { return c >= 0x20 && c <= 0x7e; });
     });
     if (!answered)
-        throw SetupError(fmt::format(
-            "bytes arrive on {} but no valid line: check baud and parity (first line: '{}')",
-            stream_->describe(), ohaus::escape_raw(pv.front().bytes)));
+        throw NoValidAnswer(
+            fmt::format("bytes arrive on {} but no valid line: check baud and parity (first line: "
+                        "'{}')",
+                        stream_->describe(), ohaus::escape_raw(pv.front().bytes)),
+            true);
     info.version = join_text(pv);
     info.replay = contains_nocase(info.version, "replay");
     info.simulated = !info.replay && contains_nocase(info.version, "simulated");

@@ -37,6 +37,14 @@ class SetupError : public std::runtime_error {
     using std::runtime_error::runtime_error;
 };
 
+// The set-up error that may be the line's setting: nothing answered PV, or bytes arrived but no
+// valid line. A caller that can open the port at other settings probes them (daq/line_probe).
+class NoValidAnswer : public SetupError {
+  public:
+    NoValidAnswer(const std::string& what, bool bytes) : SetupError(what), bytes_arrived(bytes) {}
+    bool bytes_arrived;
+};
+
 struct BalanceInfo {
     std::string version;        // the PV answer (all its lines, joined by " | ")
     std::string serial;         // the PSN answer

@@ -23,8 +23,7 @@ namespace siloflux::daq {
 namespace asio = boost::asio;
 
 std::string SerialSettings::line_format() const {
-    char p = parity == Parity::none ? 'N' : parity == Parity::odd ? 'O' : 'E';
-    std::string s = fmt::format("{} {}{}{}", baud, data_bits, p, stop_bits);
+    std::string s = format().to_string();
     if (flow == FlowControl::hardware) s += " RTS/CTS";
     if (flow == FlowControl::software) s += " XON/XOFF";
     return s;

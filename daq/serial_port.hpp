@@ -6,10 +6,10 @@
 
 #include "core/errors.hpp"
 #include "daq/byte_stream.hpp"
+#include "daq/uart.hpp"
 
 namespace siloflux::daq {
 
-enum class Parity { none, odd, even };
 enum class FlowControl { none, software, hardware };
 
 struct SerialSettings {
@@ -22,6 +22,13 @@ struct SerialSettings {
 
     // "9600 8N1" (plus " RTS/CTS" or " XON/XOFF" when flow control is on).
     std::string line_format() const;
+    LineFormat format() const { return {baud, data_bits, parity, stop_bits}; }
+    void set_format(const LineFormat& f) {
+        baud = f.baud;
+        data_bits = f.data_bits;
+        parity = f.parity;
+        stop_bits = f.stop_bits;
+    }
     // Throws std::invalid_argument naming the bad field.
     void validate() const;
 };

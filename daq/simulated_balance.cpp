@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 #include <poll.h>
+#include <termios.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -34,6 +35,21 @@ bool within(const std::vector<std::pair<double, double>>& spans, double t) {
 }  // namespace
 
 void SimulatedBalanceConfig::validate() const {
+    const auto& bauds = explorer_bauds();
+    if (std::find(bauds.begin(), bauds.end(), line.baud) == bauds.end())
+        throw std::invalid_argument(fmt::format(
+            "the balance's baud rate must be one its menu offers (1200, 2400, 4800, 9600, 19200, "
+            "38400), not {}",
+            line.baud));
+    const auto& frames = explorer_frames();
+    if (std::none_of(frames.begin(), frames.end(), [&](const LineFormat& f) {
+            return f.data_bits == line.data_bits && f.parity == line.parity &&
+                   f.stop_bits == line.stop_bits;
+        }))
+        throw std::invalid_argument(fmt::format(
+            "the balance's data format must be one its menu offers (8N1, 7E1, 7O1, 8E1, 8O1, "
+            "7N2), not {}",
+            line.frame()));
     if (!(rate_hz >= 0.5 && rate_hz <= 50.0))
         throw std::invalid_argument(fmt::format("rate must be 0.5 to 50 Hz, not {}", rate_hz));
     Range::below(0, 1, "(a fraction of the period)")
@@ -323,13 +339,44 @@ std::string SimulatedBalance::tick(double now_s) {
     return faulty(out);
 }
 
+namespace {
+
+// The baud a host set on the pseudo-terminal (its termios are shared with the master side);
+// 0 for a rate that is none of the usual ones.
+unsigned pty_baud(int master_fd) {
+    termios t{};
+    if (::tcgetattr(master_fd, &t) != 0) return 0;
+    static const std::pair<speed_t, unsigned> rates[] = {
+        {B300, 300},       {B600, 600},       {B1200, 1200},     {B2400, 2400},   {B4800, 4800},
+        {B9600, 9600},     {B19200, 19200},   {B38400, 38400},   {B57600, 57600}, {B115200, 115200},
+        {B230400, 230400}, {B460800, 460800}, {B921600, 921600},
+    };
+    const speed_t s = ::cfgetospeed(&t);
+    for (const auto& [code, baud] : rates)
+        if (code == s) return baud;
+    return 0;
+}
+
+}  // namespace
+
 void serve_pty(int master_fd, SimulatedBalance& balance, const std::atomic<bool>& stop,
                std::chrono::steady_clock::time_point t0) {
     using clock = std::chrono::steady_clock;
     auto now_s = [&] { return std::chrono::duration<double>(clock::now() - t0).count(); };
+    // A pty shows the host's baud but keeps 8 data bits and no parity whatever the host sets,
+    // so only the baud is modelled here (the memory stream models the whole format).
+    const LineFormat own = balance.line_format();
+    auto host = [&] {
+        LineFormat h{pty_baud(master_fd), 8, Parity::none, 1};
+        return h;
+    };
     auto send = [&](const std::string& bytes) {
         if (bytes.empty()) return;
-        ssize_t n = ::write(master_fd, bytes.data(), bytes.size());
+        const auto h = host();
+        if (h.baud == 0) return;  // a rate no UART model here knows: nothing readable arrives
+        const std::string wire = uart_transfer(bytes, own, h);
+        if (wire.empty()) return;
+        ssize_t n = ::write(master_fd, wire.data(), wire.size());
         (void)n;  // EAGAIN: nobody reads; the line is lost, as on a real unread port
     };
     while (!stop.load()) {
@@ -339,8 +386,11 @@ void serve_pty(int master_fd, SimulatedBalance& balance, const std::atomic<bool>
         if (r > 0 && (p.revents & POLLIN)) {
             char buf[256];
             ssize_t n = ::read(master_fd, buf, sizeof buf);
-            if (n > 0)
-                send(balance.receive(std::string_view(buf, static_cast<std::size_t>(n)), now_s()));
+            const auto h = host();
+            if (n > 0 && h.baud != 0)
+                send(balance.receive(
+                    uart_transfer(std::string_view(buf, static_cast<std::size_t>(n)), h, own),
+                    now_s()));
         }
         send(balance.tick(now_s()));
     }

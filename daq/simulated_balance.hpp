@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "daq/ohaus_protocol.hpp"
+#include "daq/uart.hpp"
 
 namespace siloflux::daq {
 
@@ -68,6 +69,10 @@ struct SimulatedBalanceConfig {
     std::string serial = "SIM-0000001";
     bool ok_responses = true;  // answer set/action commands with OK! (the balance's xRL setting)
     std::uint64_t seed = 1;
+    // The balance's RS-232 setting (its menu): a host at another one receives what a UART at that
+    // setting makes of these bytes (daq/uart.hpp), and the balance what it makes of the host's.
+    // One of explorer_bauds() and explorer_frames().
+    LineFormat line;
     LineFaults faults;
     // Keep the text of every intact reading line sent (good_lines()), for tests that compare the
     // stored samples with what was sent.
@@ -109,6 +114,7 @@ class SimulatedBalance {
     std::optional<double> next_due_s() const;
 
     bool streaming() const { return streaming_; }
+    const LineFormat& line_format() const { return config_.line; }
     bool clock_started() const { return origin_set_; }
     std::uint64_t lines_printed() const { return lines_printed_; }
     // Reading lines sent intact (weights, not overload lines, not garbled): what a recorder must

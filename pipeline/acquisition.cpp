@@ -17,6 +17,7 @@
 #include <filesystem>
 #include <optional>
 #include "config.hpp"
+#include "daq/line_probe.hpp"
 #include "daq/memory_stream.hpp"
 #include "daq/ohaus_protocol.hpp"
 #include "daq/pty.hpp"
@@ -94,10 +95,28 @@ AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>
         throw;
     }
     daq::SerialPort& port = *opened;
-    // A pulled adapter or a balance switched off: the port is opened again by its path.
-    return record_from(port, opt, interrupt, [&opt]() -> std::unique_ptr<daq::ByteStream> {
-        return std::make_unique<daq::SerialPort>(opt.serial);
-    });
+    try {
+        // A pulled adapter or a balance switched off: the port is opened again by its path.
+        return record_from(port, opt, interrupt, [&opt]() -> std::unique_ptr<daq::ByteStream> {
+            return std::make_unique<daq::SerialPort>(opt.serial);
+        });
+    } catch (const daq::NoValidAnswer& e) {
+        // Nothing was recorded. The port is closed and the balance's settings searched, so that
+        // the message names the right one instead of "check the baud".
+        opened.reset();
+        daq::ProbeOptions po;
+        po.setup_timeout = opt.balance.setup_timeout;
+        daq::ProbeResult probe;
+        try {
+            probe = daq::probe_serial_port(opt.serial, po);
+        } catch (const std::exception&) {  // the port went away meanwhile: the first message
+            throw e;
+        }
+        throw daq::NoValidAnswer(
+            daq::wrong_setting_message(e.what(), opt.serial.port, opt.serial.format(),
+                                       e.bytes_arrived, probe),
+            e.bytes_arrived);
+    }
 }
 
 namespace {

@@ -1367,3 +1367,53 @@ TEST_CASE(
     REQUIRE(from_lab["groups"].size() == 3);
     CHECK(from_lab == from_all);
 }
+
+TEST_CASE(
+    "a balance at 19200 baud: acquire at 9600 names it, ports --probe and --baud auto find it") {
+    test::TempDir dir;
+    const auto db_path = dir.file("trials.db");
+    test::Background scale({bin(), "sim-scale", "--baud", "19200", "--serial", "8033123456"});
+    const auto port = scale.first_line().substr(0, scale.first_line().find(' '));
+    REQUIRE(port.rfind("/dev/pts/", 0) == 0);
+
+    // The default 9600 8N1: nothing recorded, and the message says what to type instead.
+    auto r = run({bin(), "acquire", "--port", port, "--db", db_path, "--duration", "1", "--quiet",
+                  "--setup-timeout", "0.5"});
+    CHECK(r.exit_code == 1);
+    CHECK(r.err.find("at 9600 8N1; the balance answers at 19200 8N1: use --baud 19200 (or --baud "
+                     "auto)") != std::string::npos);
+    CHECK_FALSE(fs::exists(db_path));
+
+    r = run({bin(), "ports", "--probe", "--json", port});
+    REQUIRE(r.exit_code == 0);
+    auto j = nlohmann::json::parse(r.out);
+    bool seen = false;
+    for (const auto& p : j)
+        if (p["device"] == port) {
+            seen = true;
+            REQUIRE(p["balance"].is_object());
+            CHECK(p["balance"]["baud"] == 19200);
+            CHECK(p["balance"]["format"] == "8N1");
+            CHECK(p["balance"]["serial"] == "8033123456");
+        }
+    CHECK(seen);
+
+    r = run({bin(), "acquire", "--port", port, "--db", db_path, "--duration", "2", "--quiet",
+             "--baud", "auto", "--json"});
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    CHECK(r.err.find("serial 8033123456, at 19200 8N1") != std::string::npos);
+    j = nlohmann::json::parse(r.out);
+    CHECK(j["samples"].get<int>() >= 15);  // 2 s at 10 Hz, less the first and last slot
+    db::Database d(db_path, db::OpenMode::existing);
+    SQLite::Statement q(d.sql(), "SELECT settings_json FROM trials");
+    REQUIRE(q.executeStep());
+    const auto settings = nlohmann::json::parse(q.getColumn(0).getString());
+    CHECK(settings["baud"] == 19200);
+    CHECK(settings["format"] == "19200 8N1");
+
+    // --baud that is neither a rate nor auto
+    r = run({bin(), "acquire", "--port", port, "--db", db_path, "--baud", "fast"});
+    CHECK(r.exit_code == 2);
+    CHECK(r.err.find("--baud must be a rate like 9600, or auto, not 'fast'") != std::string::npos);
+}
