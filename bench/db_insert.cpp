@@ -1,6 +1,8 @@
 // Sample append speed: siloflux's TrialWriter against a bare sqlite3 C-API insert loop on the
 // same row shape, the same schema and the same pragmas, in one invocation, runs interleaved.
-// Goal (database issue): at least 0.9x the bare loop.
+// Goal (database issue): at least 0.9x the bare loop. Both run at the recording's settings (WAL,
+// synchronous=FULL: every commit fsynced, what makes a power cut lose at most the last commit
+// interval, tests/test_power_cut.cpp) and at synchronous=NORMAL, for what FULL costs.
 //
 //   build/bin/bench_db_insert [rows=1000000] [repeats=3]
 #include <fmt/format.h>
@@ -30,12 +32,15 @@ std::string fresh(const std::string& dir, const std::string& name) {
 }
 
 // The bare loop: the siloflux schema (so the same table and index), then plain C API.
-double bare_loop(const std::string& path, long rows) {
-    { db::Database d(path, db::OpenMode::create, db::Durability::normal); }
+double bare_loop(const std::string& path, long rows, db::Durability durability) {
+    { db::Database d(path, db::OpenMode::create, durability); }
     sqlite3* h = nullptr;
     sqlite3_open(path.c_str(), &h);
-    sqlite3_exec(h, "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL;", nullptr, nullptr,
-                 nullptr);
+    sqlite3_exec(h,
+                 durability == db::Durability::full
+                     ? "PRAGMA journal_mode=WAL; PRAGMA synchronous=FULL;"
+                     : "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL;",
+                 nullptr, nullptr, nullptr);
     sqlite3_exec(h,
                  "INSERT INTO trials (uid, created_utc, source, siloflux_version) VALUES ('b', "
                  "'now', 'import', 'x')",
@@ -74,8 +79,8 @@ double bare_loop(const std::string& path, long rows) {
     return static_cast<double>(rows) / s;
 }
 
-double trial_writer(const std::string& path, long rows) {
-    db::Database d(path, db::OpenMode::create, db::Durability::normal);
+double trial_writer(const std::string& path, long rows, db::Durability durability) {
+    db::Database d(path, db::OpenMode::create, durability);
     db::TrialStart start;
     start.source = db::TrialSource::import;
     db::TrialWriter w(d, start);
@@ -106,22 +111,35 @@ int main(int argc, char** argv) {
     }
     char tmpl[] = "/tmp/siloflux-bench-XXXXXX";
     std::string dir = ::mkdtemp(tmpl);
-    std::vector<double> bare, ours;
-    for (int k = 0; k < repeats; ++k) {  // interleaved: drift hits both alike
-        bare.push_back(bare_loop(fresh(dir, "bare.db"), rows));
-        ours.push_back(trial_writer(fresh(dir, "ours.db"), rows));
-        fmt::print("run {}: bare sqlite3 {:.0f} rows/s, TrialWriter {:.0f} rows/s, ratio {:.3f}\n",
-                   k + 1, bare.back(), ours.back(), ours.back() / bare.back());
-    }
     auto median = [](std::vector<double> v) {
         std::sort(v.begin(), v.end());
         return v[v.size() / 2];
     };
-    double mb = median(bare), mo = median(ours);
+    std::vector<double> full_bare, full_ours, normal_bare, normal_ours;
+    for (int k = 0; k < repeats; ++k) {  // interleaved: drift hits all alike
+        for (auto durability : {db::Durability::full, db::Durability::normal}) {
+            const bool full = durability == db::Durability::full;
+            auto& bare = full ? full_bare : normal_bare;
+            auto& ours = full ? full_ours : normal_ours;
+            bare.push_back(bare_loop(fresh(dir, "bare.db"), rows, durability));
+            ours.push_back(trial_writer(fresh(dir, "ours.db"), rows, durability));
+            fmt::print(
+                "run {} synchronous={}: bare sqlite3 {:.0f} rows/s, TrialWriter {:.0f} rows/s, "
+                "ratio {:.3f}\n",
+                k + 1, full ? "FULL" : "NORMAL", bare.back(), ours.back(),
+                ours.back() / bare.back());
+        }
+    }
+    const double fb = median(full_bare), fo = median(full_ours), nb = median(normal_bare),
+                 no = median(normal_ours);
     fmt::print(
-        "median of {} runs of {} rows: bare {:.0f} rows/s, TrialWriter {:.0f} rows/s, ratio {:.3f} "
-        "(goal >= 0.9)\n",
-        repeats, rows, mb, mo, mo / mb);
+        "median of {} runs of {} rows, synchronous=FULL (the recording's): bare {:.0f} rows/s, "
+        "TrialWriter {:.0f} rows/s, ratio {:.3f} (goal >= 0.9)\n",
+        repeats, rows, fb, fo, fo / fb);
+    fmt::print(
+        "synchronous=NORMAL: bare {:.0f} rows/s, TrialWriter {:.0f} rows/s, ratio {:.3f}; FULL's "
+        "cost to TrialWriter: {:.3f}x NORMAL's rate\n",
+        nb, no, no / nb, fo / no);
     fs::remove_all(dir);
     return 0;
 }
