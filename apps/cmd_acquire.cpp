@@ -217,6 +217,7 @@ struct SimScaleArgs {
     std::vector<std::string> stalls, unit_switches;  // "AT,FOR" and "AT,UNIT"
     std::vector<std::string> pan_off, busy;          // "AT,FOR"
     std::vector<std::string> noise;                  // "AT,LEN,SPLIT"
+    std::vector<double> tares;                       // s
     std::string serial = "SIM-0000001";
     std::string sent_log;  // every intact reading line sent, written at the end
 };
@@ -269,6 +270,13 @@ int run_sim_scale(const SimScaleArgs& a) {
     for (const auto& st : a.pan_off) cfg.faults.pan_off.push_back(parse_pair(st, "--pan-off"));
     for (const auto& st : a.busy) cfg.faults.busy.push_back(parse_pair(st, "--busy"));
     for (const auto& nb : a.noise) cfg.faults.noise.push_back(parse_noise(nb));
+    for (std::size_t i = 0; i < a.tares.size(); ++i) {
+        if (!(a.tares[i] >= 0) || (i > 0 && !(a.tares[i] > a.tares[i - 1])))
+            throw UsageError(fmt::format(
+                "--tare-at takes times of at least 0 s, each after the one before, not {}",
+                a.tares[i]));
+        cfg.faults.tares.push_back(a.tares[i]);
+    }
     if (a.serial.empty() || a.serial.size() > 64 ||
         a.serial.find_first_of("\r\n") != std::string::npos)
         throw UsageError(fmt::format(
@@ -560,6 +568,9 @@ void register_acquisition_commands(CLI::App& app, Action& action) {
         "fault: AT,LEN,SPLIT: LEN bytes of line noise without a line end glued before the "
         "reading at AT s, the line sent in two parts split after SPLIT bytes (over 128 "
         "bytes the noise overflows the framer); repeatable, in increasing AT");
+    ss->add_option("--tare-at", sa->tares,
+                   "fault: the Tare key pressed on the front panel at these seconds: the reading "
+                   "falls by the load (a tare_step event, stitched by the analysis); repeatable");
     ss->add_option("--serial", sa->serial,
                    "the serial number the balance answers to PSN (two simulated rigs on one "
                    "database)")

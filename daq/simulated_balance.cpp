@@ -308,6 +308,14 @@ std::string SimulatedBalance::tick(double now_s) {
         ++next_switch_;
     }
     update_display(slot);
+    while (next_tare_ < f.tares.size() && f.tares[next_tare_] <= t) {
+        // The Tare key on the front panel: the display shows zero with the load on the pan,
+        // from this slot on (as the T command does).
+        tare_g_ += display_g_;
+        recent_.clear();
+        update_display(slot);
+        ++next_tare_;
+    }
     if (!streaming_) return faulty(std::move(early));
     if (within(f.stalls, t)) return faulty(std::move(early));  // it prints nothing for a while
     std::string out = std::move(early);

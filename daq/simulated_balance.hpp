@@ -51,6 +51,9 @@ struct LineFaults {
         std::size_t length = 0, split = 0;
     };
     std::vector<NoiseBurst> noise;  // in increasing at_s
+    // The Tare key pressed on the front panel at these times (increasing): the reading falls by
+    // the load; nothing is sent over the line for it.
+    std::vector<double> tares;
 };
 
 struct SimulatedBalanceConfig {
@@ -161,6 +164,7 @@ class SimulatedBalance {
     std::uint64_t noisy_lines_ = 0;
     std::vector<std::string> good_log_;
     std::size_t next_noise_ = 0;
+    std::size_t next_tare_ = 0;
     std::string held_;  // the tail of a split line, sent at held_due_s_
     double held_due_s_ = 0;
     std::string handle_clean(std::string_view command, double now_s);

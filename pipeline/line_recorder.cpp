@@ -1,5 +1,7 @@
 #include "pipeline/line_recorder.hpp"
 
+#include "analysis/tare.hpp"
+
 #include <fmt/format.h>
 
 #include <algorithm>
@@ -24,7 +26,9 @@ std::optional<double> LineRecorder::record(double t_s, const std::string& bytes,
                 ++events;
                 last_unit_ = w.unit;
             }
-            return daq::ohaus::to_grams(w.value, w.unit);
+            const auto grams = daq::ohaus::to_grams(w.value, w.unit);
+            if (grams) check_tare(t_s, *grams, w.legend);
+            return grams;
         }
         case LineKind::header:
             writer_.add_raw_line(t_s, "header", raw);
@@ -76,11 +80,35 @@ void LineRecorder::end_load_state(double t_s) {
     state_ = LineKind::weight;
 }
 
+void LineRecorder::check_tare(double t_s, double grams, const std::string& legend) {
+    // 0.01 g: the EX602's readability, the least noise a reading has. The noise is the last
+    // twenty readings' (analysis/tare.hpp: the same rule the analysis stitches by).
+    if (recent_g_.size() >= 5) {
+        const std::vector<double> window(recent_g_.begin(), recent_g_.end());
+        const double sigma = analysis::reading_noise(window, 0.01);
+        const double before = recent_g_.back();
+        if (analysis::is_tare_step(before, grams, sigma)) {
+            writer_.add_event(
+                t_s, "tare_step",
+                fmt::format(
+                    "the reading fell from {:.2f} g to {:.2f} g at once ({:.0f} times its "
+                    "noise), which no flow does: a tare or zero on the balance{}, or the "
+                    "container lifted; the analysis stitches M(t) across it",
+                    before, grams, (before - grams) / sigma,
+                    legend.empty() ? "" : fmt::format(" (its lines now say '{}')", legend)));
+            ++events;
+            recent_g_.clear();  // the noise again from the new level
+        }
+    }
+    recent_g_.push_back(grams);
+    if (recent_g_.size() > 20) recent_g_.pop_front();
+}
+
 int copy_trial_events(const std::vector<db::EventRecord>& events, db::TrialSink& sink,
                       double time_scale) {
-    static const char* own[] = {"recording_started", "recording_ended", "database_waits",
-                                "recovered",         "unit_change",     "overload",
-                                "overload_ended",    "underload",       "underload_ended"};
+    static const char* own[] = {
+        "recording_started", "recording_ended", "database_waits", "recovered",       "unit_change",
+        "overload",          "overload_ended",  "underload",      "underload_ended", "tare_step"};
     int n = 0;
     for (const auto& e : events) {
         if (std::find(std::begin(own), std::end(own), e.kind) != std::end(own)) continue;

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <deque>
 #include <optional>
 #include <string>
 
@@ -39,14 +40,17 @@ class LineRecorder {
     double state_since_s_ = 0;
     std::int64_t state_lines_ = 0;
     void end_load_state(double t_s);
+    // The last readings in grams, for the noise a tare's fall is measured against.
+    std::deque<double> recent_g_;
+    void check_tare(double t_s, double grams, const std::string& legend);
 };
 
 // A copy's events (a replay, a reparse, an import): the original's operator marks, clogs,
 // disconnects and the rest, on the copy's clock (t / time_scale), their notes as they were (the
 // copy's trial says what it copies). The recorder's own events (recording_started,
 // recording_ended, database_waits, recovered, and unit_change, overload and underload with
-// their ends, which the copy's recorder makes again from the lines) are left out. Returns how many
-// were copied.
+// their ends, and tare_step, which the copy's recorder makes again from the lines) are left out.
+// Returns how many were copied.
 int copy_trial_events(const std::vector<db::EventRecord>& events, db::TrialSink& sink,
                       double time_scale);
 

@@ -64,6 +64,16 @@ nlohmann::json TrialAnalysis::json() const {
         {"curvature", num(f.curvature)},
         {"outliers_removed", f.outliers_removed},
         {"clogs", clogs},
+        {"tare_steps",
+         [&] {
+             nlohmann::json out = nlohmann::json::array();
+             for (const auto& st : tares)
+                 out.push_back({{"t_s", st.t_s},
+                                {"before_kg", st.before},
+                                {"after_kg", st.after},
+                                {"stitched_by_kg", st.offset}});
+             return out;
+         }()},
         {"times",
          {{"basis", clock.used ? "balance clock" : "host stamps"},
           {"note", clock.note},
@@ -156,7 +166,7 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
     a.config = cfg;
     a.trial = trial;
     auto s = db::load_samples(db, a.trial.id);
-    const auto m_kg = masses_kg(s, a.trial.id);
+    auto m_kg = masses_kg(s, a.trial.id);
     std::optional<double> mark, supply_end;
     bool rate_low = false;
     std::optional<double> overload, underload;  // the first of each
@@ -174,11 +184,26 @@ TrialAnalysis analyse_trial(db::Database& db, const db::TrialSummary& trial,
         a.clock.note = times == TimeBasis::host ? "host time stamps, as asked (--host-times)"
                                                 : "host time stamps: not a continuous stream";
     }
+    // A tare or zero pressed mid-trial steps the reading down by the load: stitched, so that the
+    // window and the fit see one discharge (the stored samples stay as they came). 0.01 g: the
+    // EX602's readability, the least noise a reading has.
+    a.tares = analysis::find_tare_steps(a.clock.t_s, m_kg, 1e-5);
+    if (!a.tares.empty()) m_kg = analysis::stitch_tares(std::move(m_kg), a.tares);
     // Marks and events stay on the host's clock: the balance's is within its jitter of it.
     a.flux = analysis::analyse_flux(a.clock.t_s, m_kg, mark, cfg, a.trial.fill_kg, supply_end);
     analysis::carry_clock_error(a.flux, a.clock);
     // A recording whose rate fell below its stream's own (acquire's rate_low event).
     if (rate_low) a.flux.flags.emplace_back("rate_low");
+    if (!a.tares.empty()) {
+        a.flux.flags.emplace_back("tare_stitched");
+        for (const auto& st : a.tares)
+            a.flux.message += fmt::format(
+                "{}the reading fell from {:.2f} g to {:.2f} g at t = {:.1f} s, which no flow does "
+                "(a tare or zero pressed on the balance, or the container lifted; the trial's "
+                "tare_step event): M(t) after it is stitched on, raised by {:.2f} g",
+                a.flux.message.empty() ? "" : "; ", st.before * 1000, st.after * 1000, st.t_s,
+                st.offset * 1000);
+    }
     // The balance had no reading for a while (its overload or underload lines are no samples:
     // a gap in the record, which the fit does not bridge with invented readings).
     for (const auto& [flag, at, what] :

@@ -9,6 +9,7 @@
 
 #include "analysis/flux_fit.hpp"
 #include "analysis/sample_clock.hpp"
+#include "analysis/tare.hpp"
 #include "db/trials.hpp"
 
 namespace siloflux::pipeline {
@@ -24,6 +25,9 @@ struct TrialAnalysis {
     // The times the flux was fitted against: a continuous stream's on the balance's clock, else
     // (poll mode, imports, simulations without a balance, --host-times) the recorded ones.
     analysis::SampleClock clock;
+    // Tares or zeros pressed during the trial (falls no flow makes): M(t) was stitched across
+    // them before the window and the fit (analysis/tare.hpp), in kg.
+    std::vector<analysis::TareStep> tares;
     nlohmann::json json() const;  // the result as `analyze --json` prints it
 };
 

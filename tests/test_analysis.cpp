@@ -10,6 +10,7 @@
 #include "analysis/flux_fit.hpp"
 #include "analysis/live.hpp"
 #include "analysis/sample_clock.hpp"
+#include "analysis/tare.hpp"
 
 using namespace siloflux::analysis;
 
@@ -680,4 +681,50 @@ TEST_CASE("fast flows at 10 Hz: the steady stretch of a short flow, flagged shor
             CHECK(std::find(r.flags.begin(), r.flags.end(), "curved_window") != r.flags.end());
         no_nan(r);
     }
+}
+
+TEST_CASE("a tare mid-flow: found against the reading's noise, stitched back to the flow") {
+    // 10 Hz, 0.25 kg/s from 2 s, noise 0.05 g (5e-5 kg); the Tare key at 12 s takes the load
+    // off the display.
+    std::mt19937_64 rng(11);
+    std::normal_distribution<double> noise(0.0, 5e-5);
+    std::vector<double> t, clean, tared;
+    double tare = 0;
+    for (int i = 0; i < 300; ++i) {
+        const double ti = 0.1 * i;
+        const double m = 0.25 * std::max(0.0, ti - 2.0);
+        if (i == 120) tare = m;  // pressed at 12 s
+        const double e = noise(rng);
+        t.push_back(ti);
+        clean.push_back(m + e);
+        tared.push_back(m + e - tare);
+    }
+    // The noise from second differences: within 25 % of 5e-5. At 300 samples the estimate
+    // spreads by 8 % (measured over 1000 seeds of pure noise, its mean 1.003 of the truth):
+    // three of that. The slope and the one opening kink do not enter.
+    CHECK(siloflux::analysis::reading_noise(clean, 1e-5) == Approx(5e-5).epsilon(0.25));
+    CHECK(siloflux::analysis::reading_noise(std::vector<double>(50, 1.0), 1e-5) ==
+          1e-5);  // the floor
+
+    CHECK(siloflux::analysis::find_tare_steps(t, clean, 1e-5)
+              .empty());  // flow, onset and all: no tare
+    const auto steps = siloflux::analysis::find_tare_steps(t, tared, 1e-5);
+    REQUIRE(steps.size() == 1);
+    CHECK(steps[0].index == 120);
+    CHECK(steps[0].t_s == Approx(12.0));
+    // The offset: the load at 12 s (2.5 kg) to within the noise of the readings it is made
+    // from (a few times 5e-5 kg) and the local slope's error over one interval.
+    CHECK(steps[0].offset == Approx(2.5).margin(3e-4));
+    const auto stitched = siloflux::analysis::stitch_tares(tared, steps);
+    double worst = 0;
+    for (std::size_t i = 0; i < t.size(); ++i)
+        worst = std::max(worst, std::abs(stitched[i] - clean[i]));
+    CHECK(worst < 3e-4);  // the offset's error, the same for every later sample
+
+    // Rules: a fall of more than 10 sigma from a load of more than 10 sigma, to under a fifth.
+    CHECK(siloflux::analysis::is_tare_step(1.0, 0.0, 0.01));
+    CHECK_FALSE(siloflux::analysis::is_tare_step(1.0, 0.5, 0.01));    // half the load: not a tare
+    CHECK_FALSE(siloflux::analysis::is_tare_step(0.05, 0.0, 0.01));   // no load to take off
+    CHECK_FALSE(siloflux::analysis::is_tare_step(0.5, 0.45, 0.001));  // a small fall
+    CHECK(siloflux::analysis::is_tare_step(2.0, -0.3, 0.01));         // the container lifted, too
 }

@@ -1300,6 +1300,57 @@ TEST_CASE("the computer's clock stepped an hour back and forward mid-trial: t ru
     REQUIRE(notes.size() == 2);
     CHECK_THAT(notes[0], Catch::Contains("set back by 3600"));
     CHECK_THAT(notes[1], Catch::Contains("set forward by 3600"));
+
+    // Replay: the trial played back on a pty and recorded again, both programs under the same
+    // stepped clock. The replayed lines keep their 10 Hz and their order.
+    std::vector<double> values;
+    {
+        SQLite::Statement v(d.sql(), "SELECT value FROM samples WHERE trial_id = 1 ORDER BY seq");
+        while (v.executeStep()) values.push_back(v.getColumn(0).getDouble());
+    }
+    set_offset("+0");
+    const auto link2 = dir + "/replayed", db2 = dir + "/replayed.db";
+    const std::vector<std::string> faked = {"/usr/bin/env", "LD_PRELOAD=" + lib,
+                                            "FAKETIME_TIMESTAMP_FILE=" + offset,
+                                            "FAKETIME_NO_CACHE=1", "FAKETIME_DONT_FAKE_MONOTONIC=1"};
+    auto with_fake = [&](std::vector<std::string> args) {
+        auto all = faked;
+        all.insert(all.end(), args.begin(), args.end());
+        return all;
+    };
+    test::Background player(with_fake(
+        {bin(), "replay", "--db", db_path, "--trial", "1", "--to-pty", "--symlink", link2}));
+    player.first_line();
+    test::Background again(with_fake({bin(), "acquire", "--port", link2, "--db", db2,
+                                      "--duration", "5", "--quiet"}));
+    std::this_thread::sleep_for(std::chrono::milliseconds(2000));
+    set_offset("-1h");
+    std::this_thread::sleep_for(std::chrono::milliseconds(2000));
+    set_offset("+0");
+    REQUIRE(again.wait(std::chrono::seconds(60)) == 0);
+    db::Database d2(db2, db::OpenMode::existing);
+    SQLite::Statement q2(d2.sql(), "SELECT t_s, value FROM samples ORDER BY seq");
+    std::vector<double> t2, v2;
+    while (q2.executeStep()) {
+        t2.push_back(q2.getColumn(0).getDouble());
+        v2.push_back(q2.getColumn(1).getDouble());
+    }
+    REQUIRE(t2.size() >= 45);  // 5 s at 10 Hz, less the set-up's first slot
+    for (std::size_t i = 1; i < t2.size(); ++i) {
+        INFO("replayed sample " << i << ": t " << t2[i - 1] << " -> " << t2[i]);
+        CHECK(t2[i] > t2[i - 1]);
+        CHECK(t2[i] - t2[i - 1] < 0.15);
+    }
+    CHECK((t2.back() - t2.front()) / static_cast<double>(t2.size() - 1) ==
+          Approx(0.1).epsilon(0.01));
+    // The values are the original's, a run of them in order: none lost, none repeated (the
+    // readings before the opening repeat, so the run is looked for at every start).
+    REQUIRE(v2.size() <= values.size());
+    bool run_found = false;
+    for (std::size_t at = 0; at + v2.size() <= values.size() && !run_found; ++at)
+        run_found =
+            std::equal(v2.begin(), v2.end(), values.begin() + static_cast<std::ptrdiff_t>(at));
+    CHECK(run_found);
 }
 
 TEST_CASE(

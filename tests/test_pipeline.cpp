@@ -278,6 +278,56 @@ TEST_CASE(
         CHECK(std::count(an.flux.flags.begin(), an.flux.flags.end(), "overload") == 1);
         CHECK_THAT(an.flux.message, Catch::Contains("over its capacity from t = 7."));
     }
+    SECTION(
+        "the Tare key pressed mid-flow: an event, the stored readings as they came, Q stitched") {
+        // 250 g/s from 1 s; the Tare key at 6 s, in the middle of the 0.5-2 kg window (3 to 9 s).
+        daq::LineFaults faults;
+        faults.tares = {6.0};
+        auto f = record_with(db, faults, 0, 12.0);
+        const auto& r = f.r;
+        REQUIRE(r.status == db::TrialStatus::complete);
+        CHECK(static_cast<std::uint64_t>(f.stored) == f.good_sent);
+        db::Database d(db, db::OpenMode::existing);
+        auto count = [&](const char* sql) {
+            SQLite::Statement q(d.sql(), sql);
+            q.bind(1, r.trial_id);
+            q.executeStep();
+            return q.getColumn(0).getInt64();
+        };
+        // One event, at the slot of the key (6.05 s: the display's slot after it), its fall named.
+        CHECK(count("SELECT count(*) FROM events WHERE trial_id = ? AND kind = 'tare_step'") == 1);
+        CHECK(count("SELECT count(*) FROM events WHERE trial_id = ? AND kind = 'tare_step' AND "
+                    "abs(t_s - 6.05) < 0.06 AND note LIKE '%fell from 12__.__ g to%'") == 1);
+        // The samples are what the balance printed: after the key, the net reading from zero.
+        CHECK(count("SELECT count(*) FROM samples WHERE trial_id = ? AND t_s > 6.1 AND t_s < 6.3 "
+                    "AND value < 100") >= 1);
+        auto an = pipeline::analyse_trial(d, std::to_string(r.trial_id), {});
+        REQUIRE(an.flux.ok);
+        REQUIRE(an.tares.size() == 1);
+        CHECK(an.tares[0].t_s == Approx(6.05).margin(0.06));
+        // The load the key took off, about 250 g/s for 5 s (the balance's filter lags it).
+        CHECK(an.tares[0].offset * 1000 == Approx(1250).margin(60));
+        // Stitched, the fit sees one discharge: the model's 250 g/s within 0.5 % (as without a
+        // tare in the sections above).
+        CHECK(an.flux.Q_kg_s == Approx(0.250).epsilon(0.005));
+        CHECK(std::count(an.flux.flags.begin(), an.flux.flags.end(), "tare_stitched") == 1);
+        CHECK_THAT(an.flux.message, Catch::Contains("t = 6.0 s, which no flow does") ||
+                                        Catch::Contains("t = 6.1 s, which no flow does"));
+        CHECK(an.json()["tare_steps"].size() == 1);
+    }
+    SECTION("no tare: no tare_step event and nothing stitched, across the opening") {
+        auto f = record_with(db, {}, 0, 12.0);
+        REQUIRE(f.r.status == db::TrialStatus::complete);
+        db::Database d(db, db::OpenMode::existing);
+        SQLite::Statement q(
+            d.sql(), "SELECT count(*) FROM events WHERE trial_id = ? AND kind = 'tare_step'");
+        q.bind(1, f.r.trial_id);
+        q.executeStep();
+        CHECK(q.getColumn(0).getInt64() == 0);
+        auto an = pipeline::analyse_trial(d, std::to_string(f.r.trial_id), {});
+        CHECK(an.tares.empty());
+        CHECK(std::count(an.flux.flags.begin(), an.flux.flags.end(), "tare_stitched") == 0);
+    }
     SECTION("the device unplugged twice: every line sent to a connected port is a sample") {
         // Pulled at 3 s for 2 s and at 7.05 s (mid-slot) for 0.5 s. The recorder notices (the
         // read fails), opens the device again with backoff (0.25, 0.5, 1 s ...), sets the
