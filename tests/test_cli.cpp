@@ -1310,9 +1310,9 @@ TEST_CASE("the computer's clock stepped an hour back and forward mid-trial: t ru
     }
     set_offset("+0");
     const auto link2 = dir + "/replayed", db2 = dir + "/replayed.db";
-    const std::vector<std::string> faked = {"/usr/bin/env", "LD_PRELOAD=" + lib,
-                                            "FAKETIME_TIMESTAMP_FILE=" + offset,
-                                            "FAKETIME_NO_CACHE=1", "FAKETIME_DONT_FAKE_MONOTONIC=1"};
+    const std::vector<std::string> faked = {
+        "/usr/bin/env", "LD_PRELOAD=" + lib, "FAKETIME_TIMESTAMP_FILE=" + offset,
+        "FAKETIME_NO_CACHE=1", "FAKETIME_DONT_FAKE_MONOTONIC=1"};
     auto with_fake = [&](std::vector<std::string> args) {
         auto all = faked;
         all.insert(all.end(), args.begin(), args.end());
@@ -1321,8 +1321,8 @@ TEST_CASE("the computer's clock stepped an hour back and forward mid-trial: t ru
     test::Background player(with_fake(
         {bin(), "replay", "--db", db_path, "--trial", "1", "--to-pty", "--symlink", link2}));
     player.first_line();
-    test::Background again(with_fake({bin(), "acquire", "--port", link2, "--db", db2,
-                                      "--duration", "5", "--quiet"}));
+    test::Background again(
+        with_fake({bin(), "acquire", "--port", link2, "--db", db2, "--duration", "5", "--quiet"}));
     std::this_thread::sleep_for(std::chrono::milliseconds(2000));
     set_offset("-1h");
     std::this_thread::sleep_for(std::chrono::milliseconds(2000));

@@ -175,8 +175,13 @@ bool read_events(int fd, std::chrono::seconds limit, F on_event) {
 struct Server {
     std::unique_ptr<test::Background> proc;
     int port = 0;
-    explicit Server(const std::vector<std::string>& extra) {
-        std::vector<std::string> argv{bin(), "serve", "--listen", "127.0.0.1:0"};
+    // `prefix`: a command the server runs under (env with LD_PRELOAD, say).
+    explicit Server(const std::vector<std::string>& extra,
+                    const std::vector<std::string>& prefix = {}) {
+        std::vector<std::string> argv = prefix;
+        for (const auto& a :
+             {bin(), std::string("serve"), std::string("--listen"), std::string("127.0.0.1:0")})
+            argv.push_back(a);
         argv.insert(argv.end(), extra.begin(), extra.end());
         proc = std::make_unique<test::Background>(argv);
         auto line = proc->first_line();
@@ -452,6 +457,89 @@ TEST_CASE(
     // A sample waits for the recorder's commit (every 1 s), then for the server's look (0.1 s).
     INFO("worst time from the balance's reading to the client: " << worst << " s");
     CHECK(worst < 2.0);
+    CHECK(scale.terminate() == 0);
+    CHECK(s.proc->terminate() == 0);
+    fs::remove_all(dir);
+}
+
+TEST_CASE("serve under a wall clock stepped back and forward: the live stream keeps every sample") {
+    // The recorder and the server both under libfaketime, the clock stepped an hour back and
+    // then forward while the trial streams: the stream must neither stall for the hour nor
+    // repeat or drop a sample.
+    const std::string lib = "/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1";
+    if (!fs::exists(lib)) SILOFLUX_SKIP("libfaketime is not installed (apt install faketime)");
+#ifdef SILOFLUX_SANITIZED_BINARY
+    SILOFLUX_SKIP(
+        "the sanitized siloflux cannot take libfaketime by LD_PRELOAD (the sanitizer's "
+        "runtime must come first); the release build runs this test");
+#endif
+    auto dir = test::temp_dir();
+    const auto db = dir + "/t.db", offset = dir + "/offset", link = dir + "/balance";
+    auto set_offset = [&](const char* o) {
+        std::ofstream f(offset + ".new");
+        f << o << "\n";
+        f.close();
+        fs::rename(offset + ".new", offset);  // (whole: the library reads it at any moment)
+    };
+    set_offset("+0");
+    const std::vector<std::string> faked = {
+        "/usr/bin/env", "LD_PRELOAD=" + lib, "FAKETIME_TIMESTAMP_FILE=" + offset,
+        "FAKETIME_NO_CACHE=1", "FAKETIME_DONT_FAKE_MONOTONIC=1"};
+    REQUIRE(run({bin(), "catalog", "load-paper", "--db", db}).exit_code == 0);
+    test::Background scale({bin(), "sim-scale", "--symlink", link, "--flux-g-s", "40"});
+    scale.first_line();
+    auto acq_args = faked;
+    for (const auto& a :
+         {bin(), std::string("acquire"), std::string("--port"), link, std::string("--db"), db,
+          std::string("--duration"), std::string("8"), std::string("--quiet")})
+        acq_args.push_back(a);
+    test::Background acq(acq_args);
+    Server s({"--db", db, "--poll", "0.1"}, faked);
+    json live;
+    for (int i = 0; i < 100 && live.empty(); ++i) {
+        live = get_json(s.port, "/api/trials?status=recording");
+        if (live.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    REQUIRE(live.size() == 1);
+    const int id = live[0]["id"];
+    int fd = connect_to(s.port);
+    send_all(fd, "GET /api/trials/" + std::to_string(id) + "/live HTTP/1.1\r\nHost: x\r\n\r\n");
+    std::vector<long> seqs;
+    std::vector<double> ts;
+    bool ended = false;
+    std::thread stepper([&] {
+        std::this_thread::sleep_for(std::chrono::milliseconds(2000));
+        set_offset("-1h");
+        std::this_thread::sleep_for(std::chrono::milliseconds(2500));
+        set_offset("+0");
+    });
+    const bool in_time = read_events(fd, std::chrono::seconds(60),
+                                     [&](const std::string& name, const json& d, double) {
+                                         if (name == "samples")
+                                             for (std::size_t i = 0; i < d["seq"].size(); ++i) {
+                                                 seqs.push_back(d["seq"][i]);
+                                                 ts.push_back(d["t_s"][i]);
+                                             }
+                                         ended = ended || name == "end";
+                                         return !ended;
+                                     });
+    stepper.join();
+    ::close(fd);
+    CHECK(in_time);
+    REQUIRE(ended);
+    REQUIRE(acq.wait(std::chrono::seconds(30)) == 0);
+    auto t =
+        json::parse(run({bin(), "trials", "show", std::to_string(id), "--db", db, "--json"}).out);
+    CHECK(t["status"] == "complete");
+    // Every sample of the trial once, in order, its t strictly increasing at 10 Hz.
+    REQUIRE(seqs.size() == t["samples"].get<std::size_t>());
+    REQUIRE(seqs.size() >= 75);  // 8 s at 10 Hz, less the edges
+    for (std::size_t i = 1; i < seqs.size(); ++i) {
+        INFO("sample " << i);
+        CHECK(seqs[i] == seqs[i - 1] + 1);
+        CHECK(ts[i] > ts[i - 1]);
+        CHECK(ts[i] - ts[i - 1] < 0.15);
+    }
     CHECK(scale.terminate() == 0);
     CHECK(s.proc->terminate() == 0);
     fs::remove_all(dir);
