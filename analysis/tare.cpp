@@ -1,20 +1,11 @@
 #include "analysis/tare.hpp"
 
+#include "analysis/flux_fit.hpp"  // median
+
 #include <algorithm>
 #include <cmath>
 
 namespace siloflux::analysis {
-
-namespace {
-
-double median(std::vector<double> v) {
-    if (v.empty()) return 0;
-    const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
-    std::nth_element(v.begin(), mid, v.end());
-    return *mid;
-}
-
-}  // namespace
 
 double reading_noise(const std::vector<double>& m, double floor) {
     std::vector<double> d2;
