@@ -16,6 +16,7 @@
 
 #include "daq/pty.hpp"
 #include "db/database.hpp"
+#include "fake_clock.hpp"
 #include "process.hpp"
 #include "skip.hpp"
 
@@ -1243,34 +1244,19 @@ TEST_CASE("sync through the CLI: counts in words, again nothing, a refused trial
 }
 
 TEST_CASE("the computer's clock stepped an hour back and forward mid-trial: t runs on, at 10 Hz") {
-    // libfaketime (Debian's faketime, installed by scripts/setup.sh test) sets the clock the
-    // recorder sees from a file read at every call; the monotonic clock is left alone, as a real
-    // clock step leaves it.
-    const std::string lib = "/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1";
-    if (!fs::exists(lib)) SILOFLUX_SKIP("libfaketime is not installed (apt install faketime)");
-#ifdef SILOFLUX_SANITIZED_BINARY
-    SILOFLUX_SKIP(
-        "the sanitized siloflux cannot take libfaketime by LD_PRELOAD (the sanitizer's "
-        "runtime must come first); the release build runs this test");
-#endif
+    // The recorder under a wall clock the test steps (tests/fake_clock.hpp: libfaketime).
+    if (auto why = test::FakeClock::unavailable()) SILOFLUX_SKIP(*why);
     auto dir = test::temp_dir();
-    const auto offset = dir + "/offset", db_path = dir + "/t.db", link = dir + "/balance";
-    auto set_offset = [&](const char* o) {
-        std::ofstream f(offset + ".new");
-        f << o << "\n";
-        f.close();
-        fs::rename(offset + ".new", offset);  // (whole: the library reads it at any moment)
-    };
-    set_offset("+0");
+    const auto db_path = dir + "/t.db", link = dir + "/balance";
+    const test::FakeClock clock(dir);
     test::Background scale({bin(), "sim-scale", "--symlink", link, "--flux-g-s", "30"});
     scale.first_line();
-    test::Background acq({"/usr/bin/env", "LD_PRELOAD=" + lib, "FAKETIME_TIMESTAMP_FILE=" + offset,
-                          "FAKETIME_NO_CACHE=1", "FAKETIME_DONT_FAKE_MONOTONIC=1", bin(), "acquire",
-                          "--port", link, "--db", db_path, "--duration", "7", "--quiet"});
+    test::Background acq(clock.run(
+        {bin(), "acquire", "--port", link, "--db", db_path, "--duration", "7", "--quiet"}));
     std::this_thread::sleep_for(std::chrono::milliseconds(2500));
-    set_offset("-1h");
+    clock.set("-1h");
     std::this_thread::sleep_for(std::chrono::milliseconds(2500));
-    set_offset("+0");
+    clock.set("+0");
     REQUIRE(acq.wait(std::chrono::seconds(60)) == 0);
     CHECK(scale.terminate() == 0);
     db::Database d(db_path, db::OpenMode::existing);
@@ -1308,25 +1294,17 @@ TEST_CASE("the computer's clock stepped an hour back and forward mid-trial: t ru
         SQLite::Statement v(d.sql(), "SELECT value FROM samples WHERE trial_id = 1 ORDER BY seq");
         while (v.executeStep()) values.push_back(v.getColumn(0).getDouble());
     }
-    set_offset("+0");
+    clock.set("+0");
     const auto link2 = dir + "/replayed", db2 = dir + "/replayed.db";
-    const std::vector<std::string> faked = {
-        "/usr/bin/env", "LD_PRELOAD=" + lib, "FAKETIME_TIMESTAMP_FILE=" + offset,
-        "FAKETIME_NO_CACHE=1", "FAKETIME_DONT_FAKE_MONOTONIC=1"};
-    auto with_fake = [&](std::vector<std::string> args) {
-        auto all = faked;
-        all.insert(all.end(), args.begin(), args.end());
-        return all;
-    };
-    test::Background player(with_fake(
+    test::Background player(clock.run(
         {bin(), "replay", "--db", db_path, "--trial", "1", "--to-pty", "--symlink", link2}));
     player.first_line();
     test::Background again(
-        with_fake({bin(), "acquire", "--port", link2, "--db", db2, "--duration", "5", "--quiet"}));
+        clock.run({bin(), "acquire", "--port", link2, "--db", db2, "--duration", "5", "--quiet"}));
     std::this_thread::sleep_for(std::chrono::milliseconds(2000));
-    set_offset("-1h");
+    clock.set("-1h");
     std::this_thread::sleep_for(std::chrono::milliseconds(2000));
-    set_offset("+0");
+    clock.set("+0");
     REQUIRE(again.wait(std::chrono::seconds(60)) == 0);
     db::Database d2(db2, db::OpenMode::existing);
     SQLite::Statement q2(d2.sql(), "SELECT t_s, value FROM samples ORDER BY seq");

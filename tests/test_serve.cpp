@@ -27,6 +27,7 @@
 #include "db/database.hpp"
 #include "db/pictures.hpp"
 #include "db/trials.hpp"
+#include "fake_clock.hpp"
 #include "pipeline/dem_runner.hpp"
 #include "process.hpp"
 #include "report/report.hpp"
@@ -466,35 +467,16 @@ TEST_CASE("serve under a wall clock stepped back and forward: the live stream ke
     // The recorder and the server both under libfaketime, the clock stepped an hour back and
     // then forward while the trial streams: the stream must neither stall for the hour nor
     // repeat or drop a sample.
-    const std::string lib = "/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1";
-    if (!fs::exists(lib)) SILOFLUX_SKIP("libfaketime is not installed (apt install faketime)");
-#ifdef SILOFLUX_SANITIZED_BINARY
-    SILOFLUX_SKIP(
-        "the sanitized siloflux cannot take libfaketime by LD_PRELOAD (the sanitizer's "
-        "runtime must come first); the release build runs this test");
-#endif
+    if (auto why = test::FakeClock::unavailable()) SILOFLUX_SKIP(*why);
     auto dir = test::temp_dir();
-    const auto db = dir + "/t.db", offset = dir + "/offset", link = dir + "/balance";
-    auto set_offset = [&](const char* o) {
-        std::ofstream f(offset + ".new");
-        f << o << "\n";
-        f.close();
-        fs::rename(offset + ".new", offset);  // (whole: the library reads it at any moment)
-    };
-    set_offset("+0");
-    const std::vector<std::string> faked = {
-        "/usr/bin/env", "LD_PRELOAD=" + lib, "FAKETIME_TIMESTAMP_FILE=" + offset,
-        "FAKETIME_NO_CACHE=1", "FAKETIME_DONT_FAKE_MONOTONIC=1"};
+    const auto db = dir + "/t.db", link = dir + "/balance";
+    const test::FakeClock clock(dir);
     REQUIRE(run({bin(), "catalog", "load-paper", "--db", db}).exit_code == 0);
     test::Background scale({bin(), "sim-scale", "--symlink", link, "--flux-g-s", "40"});
     scale.first_line();
-    auto acq_args = faked;
-    for (const auto& a :
-         {bin(), std::string("acquire"), std::string("--port"), link, std::string("--db"), db,
-          std::string("--duration"), std::string("8"), std::string("--quiet")})
-        acq_args.push_back(a);
-    test::Background acq(acq_args);
-    Server s({"--db", db, "--poll", "0.1"}, faked);
+    test::Background acq(
+        clock.run({bin(), "acquire", "--port", link, "--db", db, "--duration", "8", "--quiet"}));
+    Server s({"--db", db, "--poll", "0.1"}, clock.run({}));
     json live;
     for (int i = 0; i < 100 && live.empty(); ++i) {
         live = get_json(s.port, "/api/trials?status=recording");
@@ -509,9 +491,9 @@ TEST_CASE("serve under a wall clock stepped back and forward: the live stream ke
     bool ended = false;
     std::thread stepper([&] {
         std::this_thread::sleep_for(std::chrono::milliseconds(2000));
-        set_offset("-1h");
+        clock.set("-1h");
         std::this_thread::sleep_for(std::chrono::milliseconds(2500));
-        set_offset("+0");
+        clock.set("+0");
     });
     const bool in_time = read_events(fd, std::chrono::seconds(60),
                                      [&](const std::string& name, const json& d, double) {
