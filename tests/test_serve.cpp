@@ -192,6 +192,17 @@ struct Server {
     }
 };
 
+// The one trial being recorded, once the server lists it (10 s at most).
+int recording_trial(int port) {
+    json live;
+    for (int i = 0; i < 100 && live.empty(); ++i) {
+        live = get_json(port, "/api/trials?status=recording");
+        if (live.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    REQUIRE(live.size() == 1);
+    return live[0]["id"];
+}
+
 }  // namespace
 
 TEST_CASE("serve: the API reports trials exactly as trials list, samples decimated, never writes") {
@@ -411,14 +422,7 @@ TEST_CASE(
     test::Background acq(
         {bin(), "acquire", "--port", link, "--db", db, "--duration", "10", "--quiet"});
     Server s({"--db", db, "--poll", "0.1"});
-    // Wait for the trial to show as recording.
-    json live;
-    for (int i = 0; i < 100 && live.empty(); ++i) {
-        live = get_json(s.port, "/api/trials?status=recording");
-        if (live.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    }
-    REQUIRE(live.size() == 1);
-    const int id = live[0]["id"];
+    const int id = recording_trial(s.port);
     const std::string target = "/api/trials/" + std::to_string(id) + "/live";
 
     // A client that asks for the stream and then never reads, with a tiny receive buffer.
@@ -477,13 +481,7 @@ TEST_CASE("serve under a wall clock stepped back and forward: the live stream ke
     test::Background acq(
         clock.run({bin(), "acquire", "--port", link, "--db", db, "--duration", "8", "--quiet"}));
     Server s({"--db", db, "--poll", "0.1"}, clock.run({}));
-    json live;
-    for (int i = 0; i < 100 && live.empty(); ++i) {
-        live = get_json(s.port, "/api/trials?status=recording");
-        if (live.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    }
-    REQUIRE(live.size() == 1);
-    const int id = live[0]["id"];
+    const int id = recording_trial(s.port);
     int fd = connect_to(s.port);
     send_all(fd, "GET /api/trials/" + std::to_string(id) + "/live HTTP/1.1\r\nHost: x\r\n\r\n");
     std::vector<long> seqs;
