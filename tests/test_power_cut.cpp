@@ -118,45 +118,53 @@ TEST_CASE(
 
     const std::string report = (dir / "report").string();
     double worst_loss_ms = 0, worst_loss_samples = 0;
-    int cuts = 0, interrupted = 0, complete = 0;
+    int cuts = 0, interrupted = 0, complete = 0, reruns = 0;
     const int points = 200;
     for (int k = 0; k < points; ++k) {
-        // Over the first 85 % of the uncut run's writes: a run's count varies with how its rows
-        // fall into commits (1099 to 1089 in two runs here), and a cut must come in every run.
-        const auto span = (total_writes - first_write) * 85 / 100;
-        const auto at =
-            first_write + span * static_cast<std::uint64_t>(k) / static_cast<std::uint64_t>(points);
+        // Spread over the uncut run's writes. A run's count varies with how its rows fall into
+        // commits (1089 to 1099 here, more under the sanitizers): a run that ends before its cut
+        // (exit 3) is run again with the cut a quarter nearer the first reading.
+        auto at = first_write + (total_writes - first_write) * static_cast<std::uint64_t>(k) /
+                                    static_cast<std::uint64_t>(points);
         const auto mode = static_cast<test::power_cut::Mode>(k % 3);
-        INFO("cut " << k << " at write " << at << " (" << test::power_cut::to_string(mode) << ")");
-        const pid_t child = ::fork();
-        REQUIRE(child >= 0);
-        if (child == 0) {
-            std::mutex m;
-            std::vector<std::int64_t> child_seen;
-            test::power_cut::Plan plan;
-            plan.cut_at_write = at;
-            plan.mode = mode;
-            plan.seed = static_cast<std::uint64_t>(k) + 1;
-            plan.on_cut = [&] {
-                const auto now = steady::now().time_since_epoch().count();
-                std::ofstream out(report, std::ios::trunc);
-                out << now << '\n';
-                std::lock_guard lock(m);
-                for (auto t : child_seen) out << t << '\n';
-                out.flush();
-                ::_exit(0);  // the power is gone: nothing else runs
-            };
-            test::power_cut::install(plan);
-            try {
-                (void)record(db, m, child_seen);
-            } catch (...) {
-                ::_exit(4);
-            }
-            ::_exit(3);  // the cut never came
-        }
         int status = 0;
-        REQUIRE(::waitpid(child, &status, 0) == child);
-        REQUIRE(WIFEXITED(status));
+        for (int attempt = 0; attempt < 6; ++attempt) {
+            if (attempt > 0) {
+                remove_db(db);
+                at = first_write + (at - first_write) * 3 / 4;
+            }
+            const pid_t child = ::fork();
+            REQUIRE(child >= 0);
+            if (child == 0) {
+                std::mutex m;
+                std::vector<std::int64_t> child_seen;
+                test::power_cut::Plan plan;
+                plan.cut_at_write = at;
+                plan.mode = mode;
+                plan.seed = static_cast<std::uint64_t>(k) + 1;
+                plan.on_cut = [&] {
+                    const auto now = steady::now().time_since_epoch().count();
+                    std::ofstream out(report, std::ios::trunc);
+                    out << now << '\n';
+                    std::lock_guard lock(m);
+                    for (auto t : child_seen) out << t << '\n';
+                    out.flush();
+                    ::_exit(0);  // the power is gone: nothing else runs
+                };
+                test::power_cut::install(plan);
+                try {
+                    (void)record(db, m, child_seen);
+                } catch (...) {
+                    ::_exit(4);
+                }
+                ::_exit(3);  // the cut never came
+            }
+            REQUIRE(::waitpid(child, &status, 0) == child);
+            REQUIRE(WIFEXITED(status));
+            if (WEXITSTATUS(status) != 3) break;
+            ++reruns;
+        }
+        INFO("cut " << k << " at write " << at << " (" << test::power_cut::to_string(mode) << ")");
         REQUIRE(WEXITSTATUS(status) == 0);
         ++cuts;
 
@@ -214,7 +222,8 @@ TEST_CASE(
         }
         remove_db(db);
     }
-    WARN(cuts << " cuts (" << interrupted << " trials interrupted, " << complete
+    WARN(cuts << " cuts, " << reruns << " run again with an earlier cut (" << interrupted
+              << " trials interrupted, " << complete
               << " complete: cut after their stop was on disk); the most lost: "
               << worst_loss_samples << " samples, the first of them made " << worst_loss_ms
               << " ms before the cut (commit interval " << commit_interval.count() << " ms)");
