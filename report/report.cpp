@@ -1228,8 +1228,13 @@ void ReportWriter::figS3_uc_uz_vs_ratio() {
 // Fig. S4: <phi>_A from the DEM's fields (open markers) beside the experiments' by mass
 // conservation (filled), a grain in its colour. Only for a campaign with DEM groups.
 void ReportWriter::figS4_phi_vs_ratio() {
-    auto p = plot_spec("\u27e8\u03c6\u27e9#dA#u: DEM and experiments", "D/d",
-                       "\u27e8\u03c6\u27e9#dA#u", true, false);
+    // The title says what the figure holds: a DEM-only campaign has no experiments.
+    const bool experiments =
+        std::any_of(r_.groups.begin(), r_.groups.end(),
+                    [&](const analysis::Group& g) { return !is_dem_group(dem_, g); });
+    auto p = plot_spec(experiments ? "\u27e8\u03c6\u27e9#dA#u: DEM and experiments"
+                                   : "\u27e8\u03c6\u27e9#dA#u: DEM",
+                       "D/d", "\u27e8\u03c6\u27e9#dA#u", true, false);
     dem_series(
         p,
         [](const DemGroup& g) {
