@@ -1,8 +1,9 @@
 // Figures (PLplot, PNG and SVG) and parameter tables for a campaign, each figure named after the
 // paper's figure it reproduces: fig2 (Q vs D with Q_ff, an M(t) inset), fig3a (<u_z>_A/sqrt(gD)
 // from the DEM), fig3c (<phi>_A by mass conservation), fig4 (F with the exponential and
-// Beverloo), figS3 (u_c and <u_z>_A from the DEM), figS4 (<phi>_A, DEM and, where the campaign has them, experiments), figS7
-// (F of experiments and simulations with every law), and M(t) per trial (the Fig. 2 inset).
+// Beverloo), figS3 (u_c and <u_z>_A from the DEM), figS4 (<phi>_A, DEM and, where the campaign has
+// them, experiments), figS7 (F of experiments and simulations with every law), and M(t) per trial
+// (the Fig. 2 inset).
 #pragma once
 
 #include <string>
