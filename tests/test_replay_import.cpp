@@ -133,11 +133,18 @@ TEST_CASE("capture, reparse and replay reproduce the recorded trial") {
         }
         auto got = rows(db_path, j["trial_id"]);
         REQUIRE(got.size() == orig.size());
+        // A replayed line comes within 20 ms of its recorded time. The sanitized build (-O0, two
+        // tests at once on two cores) is allowed 50 ms: a CI run saw one line 33 ms late there.
+#ifdef SILOFLUX_SANITIZED_BINARY
+        const double late = 0.05;
+#else
+        const double late = 0.02;
+#endif
         for (std::size_t i = 0; i < got.size(); ++i) {
             CHECK(got[i].value == orig[i].value);
             CHECK(got[i].stable == orig[i].stable);
             CHECK(got[i].raw == orig[i].raw);
-            CHECK(got[i].t == Approx(orig[i].t).margin(0.02));
+            CHECK(got[i].t == Approx(orig[i].t).margin(late));
         }
     }
     // Played twice as fast and recorded again: the copy says its clock is compressed.
