@@ -40,7 +40,7 @@ struct Pending {
 struct State {
     std::mutex mutex;
     Plan plan;
-    std::uint64_t writes = 0, lost = 0;
+    std::uint64_t writes = 0;
     std::map<std::string, std::vector<Pending>> pending;  // by path
     bool cut = false;
 };
@@ -96,16 +96,12 @@ void cut_power(State& s) {
                 keep = true;
                 if (p.order == last_order) bytes.resize(bytes.size() / 2);  // half the page
             }
-            if (!keep) {
-                ++s.lost;
-                continue;
-            }
+            if (!keep) continue;
             if (p.truncate) {
                 if (::ftruncate(fd, static_cast<off_t>(p.offset)) != 0)
                     throw std::runtime_error("power_cut: ftruncate failed");
             } else {
                 pwrite_all(fd, bytes, p.offset);
-                if (bytes.size() < p.new_bytes.size()) ++s.lost;
             }
         }
         ::fsync(fd);
@@ -283,7 +279,6 @@ void install(const Plan& plan) {
         std::unique_lock lock(s.mutex);
         s.plan = plan;
         s.writes = 0;
-        s.lost = 0;
         s.pending.clear();
         s.cut = false;
     }
@@ -329,12 +324,6 @@ std::uint64_t writes() {
     auto& s = state();
     std::unique_lock lock(s.mutex);
     return s.writes;
-}
-
-std::uint64_t writes_lost() {
-    auto& s = state();
-    std::unique_lock lock(s.mutex);
-    return s.lost;
 }
 
 }  // namespace siloflux::test::power_cut

@@ -37,7 +37,5 @@ struct Plan {
 void install(const Plan& plan);
 // xWrite calls so far (with the plan's counting).
 std::uint64_t writes();
-// Unsynced writes the cut discarded or tore (set just before on_cut).
-std::uint64_t writes_lost();
 
 }  // namespace siloflux::test::power_cut
