@@ -4,7 +4,10 @@
 // from both with their standard errors.
 //
 //   bench_liggghts [--grains 2000] [--D 10,14] [--d 2] [--silo-d 40] [--discharge-s 1.5]
-//                  [--seeds 1,2] [--repeats 1] [--threads 1] [--keep DIR]
+//                  [--seeds 1,2] [--repeats 1] [--threads 1] [--fill rain|pack] [--keep DIR]
+//
+// --fill pack gives the mini-DEM LIGGGHTS' fill (every grain at once, falling for --fill-s before
+// its settling test), so both engines fill alike; rain (the default) rains its grains in.
 //
 // Needs `liggghts` on the PATH (Debian package liggghts, installed by scripts/setup.sh) and the
 // siloflux binary next to this one.
@@ -152,8 +155,15 @@ Run run_mini(const std::string& siloflux, const pipeline::DemArgs& a) {
                                      std::to_string(a.threads),
                                      "--no-recycle",
                                      "--json"};
+    if (a.fill == sim::dem::SiloConfig::FillMode::pack)
+        argv.insert(argv.end(), {"--fill", "pack", "--fall-s", fmt::format("{}", a.fall_s)});
     auto c = spawn(argv, "");
-    if (c.status != 0) {
+    // Exit status 1 with its JSON is a run whose discharge gave no window for Q (one too short
+    // for it, as a throughput-only run): its throughput counts, its Q is not there.
+    const bool no_window = WIFEXITED(c.status) && WEXITSTATUS(c.status) == 1 &&
+                           nlohmann::json::accept(c.out) &&
+                           nlohmann::json::parse(c.out)["Q_kg_s"].is_null();
+    if (c.status != 0 && !no_window) {
         std::string cmd;
         for (const auto& w : argv) cmd += (cmd.empty() ? "" : " ") + w;
         throw std::runtime_error(
@@ -175,8 +185,10 @@ Run run_mini(const std::string& siloflux, const pipeline::DemArgs& a) {
 Run run_liggghts(const std::string& siloflux, const pipeline::DemArgs& a, double fill_s,
                  const fs::path& dir) {
     fs::remove_all(dir);
-    fs::create_directories(dir / "aperture");
     auto deck = pipeline::make_liggghts_deck(a, fill_s);
+    // The folders the deck writes into (its dumps, slices and restart files): LIGGGHTS stops at
+    // the first it cannot open.
+    for (const auto& f : deck.folders) fs::create_directories(dir / f);
     for (const auto& [name, text] : deck.files) std::ofstream(dir / name) << text;
     std::ofstream(dir / "siloflux-export.json")
         << deck.manifest.dump(2) << "\n";  // what the import reads
@@ -197,8 +209,11 @@ Run run_liggghts(const std::string& siloflux, const pipeline::DemArgs& a, double
     while (std::getline(log, line))
         if (std::regex_search(line, m, loop))
             loops.push_back({std::stod(m[1]), std::stod(m[2]), std::stod(m[3])});
-    if (loops.size() != 3)
-        throw std::runtime_error(fmt::format("{}: expected 3 runs in log.lammps", dir.string()));
+    // (the insertion's one step and the fill, at constant N; then the discharge, in one run or
+    // more: the deck writes a slice between them)
+    if (loops.size() < 3)
+        throw std::runtime_error(fmt::format("{}: expected at least 3 runs in log.lammps, found {}",
+                                             dir.string(), loops.size()));
     const double m_grain = a.rho * M_PI / 6 * std::pow(a.d_mm / 1000, 3);
     const double dt = deck.manifest["dt_s"], every = deck.manifest["print_every"];
     const long open_step = deck.manifest["open_step"];
@@ -216,7 +231,8 @@ Run run_liggghts(const std::string& siloflux, const pipeline::DemArgs& a, double
         ps_dis += mass / m_grain * every;
     }
     r.ps = loops[0][1] * loops[0][2] + loops[1][1] * loops[1][2] + ps_dis;
-    r.wall = loops[0][0] + loops[1][0] + loops[2][0];
+    r.wall = 0;
+    for (const auto& l : loops) r.wall += l[0];
     auto q = analysis::analyse_flux(t, mo, 0.0, pipeline::dem_window(a.discharge_s, a.rate_hz), m0);
     if (q.ok) r.Q = q.Q_kg_s, r.Q_se = q.Q_se_kg_s;
     r.cls = analysis::to_string(q.classification);
@@ -235,16 +251,17 @@ Run run_liggghts(const std::string& siloflux, const pipeline::DemArgs& a, double
 
 int main(int argc, char** argv) try {
     std::map<std::string, std::string> opt = {
-        {"--grains", "2000"},     {"--D", "10"},    {"--d", "2"},       {"--silo-d", "40"},
-        {"--discharge-s", "1.5"}, {"--seeds", "1"}, {"--repeats", "1"}, {"--threads", "1"},
-        {"--fill-s", "1.5"},      {"--keep", ""}};
+        {"--grains", "2000"},     {"--D", "10"},      {"--d", "2"},       {"--silo-d", "40"},
+        {"--discharge-s", "1.5"}, {"--seeds", "1"},   {"--repeats", "1"}, {"--threads", "1"},
+        {"--fill-s", "1.5"},      {"--fill", "rain"}, {"--keep", ""}};
     for (int i = 1; i < argc; ++i) {
         std::string k = argv[i];
         if (k == "--help" || k == "-h") {
             fmt::print(
                 "usage: bench_liggghts [--grains N] [--D a,b] [--d mm] [--silo-d mm] "
                 "[--discharge-s s] "
-                "[--fill-s s] [--seeds 1,2] [--repeats N] [--threads N] [--keep DIR]\n");
+                "[--fill-s s] [--seeds 1,2] [--repeats N] [--threads N] [--fill rain|pack] "
+                "[--keep DIR]\n");
             return 0;
         }
         if (!opt.count(k) || i + 1 >= argc) {
@@ -268,6 +285,8 @@ int main(int argc, char** argv) try {
         grains = static_cast<int>(number("--grains", opt["--grains"], true, 1, 20000000));
         repeats = static_cast<int>(number("--repeats", opt["--repeats"], true, 1, 1000));
         threads = static_cast<int>(number("--threads", opt["--threads"], true, 1, 1024));
+        if (opt["--fill"] != "rain" && opt["--fill"] != "pack")
+            throw BadOption(fmt::format("--fill takes rain or pack, not '{}'", opt["--fill"]));
     } catch (const BadOption& e) {
         fmt::print(stderr, "bench_liggghts: {}\n", e.what());
         return 2;
@@ -279,9 +298,9 @@ int main(int argc, char** argv) try {
     fmt::print(
         "mini-DEM vs LIGGGHTS: d = {} mm, D = {} mm, silo {} mm, {} grains, {} s of discharge, no "
         "recycling, "
-        "{} thread(s); runs interleaved\n",
+        "{} thread(s), the mini-DEM's fill {}; runs interleaved\n",
         opt["--d"], opt["--D"], opt["--silo-d"], opt["--grains"], opt["--discharge-s"],
-        opt["--threads"]);
+        opt["--threads"], opt["--fill"] == "pack" ? "packed as LIGGGHTS'" : "rained in");
     fmt::print("{:>5} {:>5} {:>3}  {:>14} {:>14} {:>6}  {:>8} {:>8}  {:>20} {:>20}\n", "D/d",
                "seed", "rep", "mini Mps/s", "LIGGGHTS Mps/s", "ratio", "mini MB", "LIG MB",
                "mini Q kg/s", "LIGGGHTS Q kg/s");
@@ -300,6 +319,8 @@ int main(int argc, char** argv) try {
                 a.seed = static_cast<std::uint64_t>(seed);
                 a.threads = threads;
                 a.no_recycle = true;
+                if (opt["--fill"] == "pack")
+                    a.fill = sim::dem::SiloConfig::FillMode::pack, a.fall_s = fill_s;
                 // Alternate which engine goes first, so that drift does not favour one.
                 Run mini, lig;
                 auto dir = work / fmt::format("D{}-s{}-r{}", D, seed, rep);
@@ -375,6 +396,17 @@ int main(int argc, char** argv) try {
         }
         if (mini_ok.empty() || lig_ok.empty()) {
             fmt::print("  D/d = {:4.1f}: no Q to compare (an engine has no steady run)\n", ratio);
+            continue;
+        }
+        auto has_q = [](const std::vector<const Run*>& v) {
+            return std::all_of(v.begin(), v.end(),
+                               [](const Run* r) { return std::isfinite(r->Q); });
+        };
+        if (!has_q(mini_ok) || !has_q(lig_ok)) {
+            fmt::print(
+                "  D/d = {:4.1f}: no Q to compare (a discharge too short for a window of Q: a run "
+                "for the throughput alone)\n",
+                ratio);
             continue;
         }
         auto stats = [&](bool first) {

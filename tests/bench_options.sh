@@ -27,6 +27,7 @@ check "--repeats takes a whole number from 1" "$L" --repeats 0
 check "--discharge-s takes a number" "$L" --discharge-s inf
 check "--threads takes a whole number" "$L" --threads ""
 check "missing value: --d" "$L" --d
+check "--fill takes rain or pack, not 'drip'" "$L" --fill drip
 check "unknown option" "$L" --bogus 1
 T="$bin/bench_dem_threads"
 check "--order takes auto, z or x, not 'y'" "$T" --order y
