@@ -275,24 +275,37 @@ void Silo::crossing_pairs(int tid, PairBatch& batch) {
     tz_[j] = (tz_[j] - rj * c.z) - roll.z;
 }
 
-// Grains [b, e): gravity, and the crossing pairs from earlier ranges (i < b, j), in increasing i.
-[[gnu::always_inline]] inline void Silo::begin_range(std::size_t b, std::size_t e) {
+// Grains [from, to) of the range that begins at b: gravity, and the crossing pairs from earlier
+// ranges (i < b, j), in increasing i: the start of each grain's sum. The force pass starts a grain
+// just before the first block that adds to it (start_front), not all of them in a pass of their
+// own: in a silo whose state is larger than the cache, that pass wrote every grain's force lines
+// out to memory and the blocks read them back (docs/dem.md, "Scale").
+[[gnu::always_inline]] inline void Silo::begin_range(std::size_t from, std::size_t to,
+                                                     std::size_t b) {
     const double g = cfg_.g;
-    for (std::size_t i = b; i < e; ++i) {
-        fx_[i] = 0, fy_[i] = 0, fz_[i] = -m_[i] * g;
-        tx_[i] = ty_[i] = tz_[i] = 0;
-    }
-    // From earlier ranges: the crossing pairs (i < b, j), in increasing i.
-    if (b > 0) {
-        for (std::size_t j = b; j < e; ++j) {
-            if (!active_[j]) continue;
-            const double rj = r_[j];
-            for (std::size_t q = cross_in_start_[j]; q < cross_in_start_[j + 1]; ++q) {
-                const CrossResult& res = cross_res_[cross_at_[cross_in_[q]]];
-                take_reaction(j, rj, res.f, res.c, res.roll);
-            }
+    for (std::size_t j = from; j < to; ++j) {
+        fx_[j] = 0, fy_[j] = 0, fz_[j] = -m_[j] * g;
+        tx_[j] = ty_[j] = tz_[j] = 0;
+        if (b == 0 || !active_[j]) continue;
+        const double rj = r_[j];
+        for (std::size_t q = cross_in_start_[j]; q < cross_in_start_[j + 1]; ++q) {
+            const CrossResult& res = cross_res_[cross_at_[cross_in_[q]]];
+            take_reaction(j, rj, res.f, res.c, res.roll);
         }
     }
+}
+
+// The grains the block [i0, i1) of a range ending at e writes to (its own, and the upper grains
+// of its pairs, which are in increasing j in each row), started if they are not yet: `front` is
+// the first grain not started.
+[[gnu::always_inline]] inline void Silo::start_front(std::size_t i0, std::size_t i1, std::size_t e,
+                                                     std::size_t b, std::size_t& front) {
+    std::size_t need = i1;
+    for (std::size_t i = i0; i < i1; ++i)
+        if (nb_start_[i + 1] > nb_start_[i])
+            need = std::max(need, static_cast<std::size_t>(nb_j_[nb_start_[i + 1] - 1]) + 1);
+    need = std::min(need, e);
+    if (need > front) begin_range(front, need, b), front = need;
 }
 
 // The block of grains from i0 (about block_slots listed pairs, ending by e): its touching pairs
@@ -401,7 +414,7 @@ void Silo::crossing_pairs(int tid, PairBatch& batch) {
 SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot,
                                       double kick_h, PairBatch& batch, int tid, long gen) {
     const std::size_t N = x_.size();
-    begin_range(b, e);
+    std::size_t front = b;  // grains [b, front) have the start of their sums (begin_range)
     bool slots_ready = e == N;
     double waited = 0;
     // Once the later threads' flags are up, the lines this range will read from their caches (the
@@ -425,6 +438,7 @@ SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t 
         }
         ahead.issue(40);
         const std::size_t i1 = compute_block(i0, e, batch);
+        start_front(i0, i1, e, b, front);
         waited += sum_block(i0, i1, cross_slot, kick_h, batch, slots_ready, tid, gen);
         i0 = i1;
     }

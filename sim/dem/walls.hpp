@@ -4,7 +4,9 @@
 // the contact is the pair model of contact.hpp with the wall as j. docs/dem.md, "Walls".
 #pragma once
 
+#include <bit>
 #include <cmath>
+#include <cstdint>
 
 #include "sim/dem/contact.hpp"
 
@@ -38,6 +40,14 @@ struct WallGeometry {
     T = T + cdt_rolling_torque(g.w, n, mu_r, nc.Fn_elastic, g.r);
 }
 
+// A history cleared, written only if it holds a bit (most grains touch no wall: an unconditional
+// store made every grain's history lines dirty, to be written back to memory, at every step).
+[[gnu::always_inline]] inline void clear_history(Vec3& h) {
+    if ((std::bit_cast<std::uint64_t>(h.x) | std::bit_cast<std::uint64_t>(h.y) |
+         std::bit_cast<std::uint64_t>(h.z)) != 0)
+        h = {};
+}
+
 // Every wall's contact with grain g, added to F and T. hist[0] is the base plane's history,
 // hist[1] the rim's, hist[2] the cylinder's; a wall not touched has its history cleared.
 [[gnu::always_inline]] inline void wall_contacts(const WallGrain& g, const WallGeometry& walls,
@@ -68,13 +78,13 @@ struct WallGeometry {
             rim = true;
         }
     }
-    if (!plane) hist[0] = {};
-    if (!rim) hist[1] = {};
+    if (!plane) clear_history(hist[0]);
+    if (!rim) clear_history(hist[1]);
     const double dc = rho + ri - walls.R_cyl;
     if (dc > 0 && rho > 0) {
         wall({-xi.x / rho, -xi.y / rho, 0}, dc, hist[2]);
     } else {
-        hist[2] = {};
+        clear_history(hist[2]);
     }
 }
 
