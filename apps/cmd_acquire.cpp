@@ -365,15 +365,8 @@ int run_acquire(const AcquireArgs& a) {
     o.interrupt_reason = interrupt_reason;
     o.serial = a.serial.settings(a.serial.port);
     require_device(o.serial.port);
-    if (a.serial.auto_baud()) {  // the balance's setting, found before anything else
-        daq::ProbeOptions po;
-        po.setup_timeout = a.serial.timeout();
-        const auto probe = daq::probe_serial_port(o.serial, po);
-        if (!probe.found)
-            throw daq::SetupError(fmt::format("{}: {}", o.serial.port, probe.summary()));
-        o.serial.set_format(*probe.found);
-        fmt::print(stderr, "{}: {}\n", o.serial.port, probe.summary());
-    }
+    o.find_line_format = a.serial.auto_baud();
+    o.notice = [](const std::string& text) { fmt::print(stderr, "{}\n", text); };
     o.balance.mode = daq::parse_mode(a.mode);
     if (!(a.period_ms >= 20 && a.period_ms <= 60000))
         throw UsageError(fmt::format("--period-ms must be 20 to 60000, not {}", a.period_ms));

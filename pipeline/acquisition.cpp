@@ -74,25 +74,44 @@ std::string model_from_version(const std::string& pv) {
 
 }  // namespace
 
-AcquireResult run_acquisition(const AcquireOptions& opt, const std::atomic<bool>& interrupt) {
+namespace {
+
+// A port held by another program: if that program is a siloflux recording into this database,
+// the message names its trial too.
+[[noreturn]] void port_in_use(const AcquireOptions& opt, const daq::PortInUse& e) {
+    std::error_code ec;
+    if (e.pid > 0 && std::filesystem::is_regular_file(opt.db_path, ec)) {
+        std::optional<std::int64_t> trial;
+        try {
+            db::Database d(opt.db_path, db::OpenMode::read_only);
+            trial = db::trial_recorded_by(d, e.pid);
+        } catch (const std::exception&) {  // (an older schema: the message as it is)
+        }
+        if (trial)
+            throw daq::PortInUse(opt.serial.port, e.pid,
+                                 fmt::format("{}, recording trial {}", e.command, *trial));
+    }
+    throw e;
+}
+
+}  // namespace
+
+AcquireResult run_acquisition(const AcquireOptions& options, const std::atomic<bool>& interrupt) {
+    AcquireOptions opt = options;
     std::optional<daq::SerialPort> opened;
     try {
+        if (opt.find_line_format) {  // the balance's setting, found before anything else
+            daq::ProbeOptions po;
+            po.setup_timeout = opt.balance.setup_timeout;
+            const auto probe = daq::probe_serial_port(opt.serial, po);
+            if (!probe.found)
+                throw daq::SetupError(fmt::format("{}: {}", opt.serial.port, probe.summary()));
+            opt.serial.set_format(*probe.found);
+            if (opt.notice) opt.notice(fmt::format("{}: {}", opt.serial.port, probe.summary()));
+        }
         opened.emplace(opt.serial);
     } catch (const daq::PortInUse& e) {
-        // Another siloflux recording into this database: its trial, too.
-        std::error_code ec;
-        if (e.pid > 0 && std::filesystem::is_regular_file(opt.db_path, ec)) {
-            std::optional<std::int64_t> trial;
-            try {
-                db::Database d(opt.db_path, db::OpenMode::read_only);
-                trial = db::trial_recorded_by(d, e.pid);
-            } catch (const std::exception&) {  // (an older schema: the message as it is)
-            }
-            if (trial)
-                throw daq::PortInUse(opt.serial.port, e.pid,
-                                     fmt::format("{}, recording trial {}", e.command, *trial));
-        }
-        throw;
+        port_in_use(opt, e);
     }
     daq::SerialPort& port = *opened;
     try {

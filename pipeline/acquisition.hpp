@@ -49,6 +49,11 @@ struct AcquireOptions {
     std::vector<db::EventRecord> source_events;
     // Why `interrupt` was set, for the trial's stop record (the CLI's: which signal came).
     InterruptReason interrupt_reason = unexplained_interrupt;
+    // run_acquisition only: find the balance's line settings (baud, data bits, parity, stop bits)
+    // by probing the port before the trial starts, instead of taking serial's; what was found is
+    // told to `notice` (the CLI prints it on stderr) and recorded as the trial's settings.
+    bool find_line_format = false;
+    std::function<void(const std::string&)> notice;
 };
 
 struct AcquireResult {

@@ -152,8 +152,8 @@ TEST_CASE("two rigs on one database, the same serial number, a third process loc
 }
 
 TEST_CASE(
-    "a port has one owner: a probe and a second acquire are told who holds it and leave "
-    "the recording whole") {
+    "a port has one owner: a probe and a second acquire (given the settings or finding them) are "
+    "told who holds it and leave the recording whole") {
     test::TempDir dir;
     const std::string db = dir.file("lab.db");
     test::Background scale({bin(), "sim-scale", "--flux-g-s", "50", "--open-at", "0.5"});
@@ -180,6 +180,13 @@ TEST_CASE(
     CHECK(second.exit_code == 1);
     CHECK_THAT(second.err, Catch::Contains("port in use by pid " + holder) &&
                                Catch::Contains("recording trial 1"));
+    // The same when the second looks for the balance's settings first: its probe is refused
+    // with the same words, and sends nothing.
+    auto third = test::run({bin(), "acquire", "--port", port, "--db", db, "--baud", "auto",
+                            "--duration", "2", "--quiet"});
+    CHECK(third.exit_code == 1);
+    CHECK_THAT(third.err, Catch::Contains("port in use by pid " + holder) &&
+                              Catch::Contains("recording trial 1"));
     CHECK(first.wait() == 0);
     // The first trial is whole: the balance's 10 Hz for 6 s (at least 90 %: its first line
     // comes a set-up after the start), none lost to the probe or the second acquire.
