@@ -1,5 +1,6 @@
 // siloflux: data acquisition and analysis for silo discharge experiments.
 #include <fmt/format.h>
+#include <malloc.h>
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
 
@@ -12,6 +13,11 @@
 
 int main(int argc, char** argv) {
     using namespace siloflux::app;
+    // Arrays of 256 KiB and more get mappings of their own, given back to the system when freed.
+    // By default glibc raises that threshold after each such free (up to 32 MiB), and the DEM's
+    // build and sort scratch then stayed in the heap after use: a 10^5-grain run peaked 12 %
+    // higher (83 MB against 74; docs/dem.md, "Against LIGGGHTS at 10^5 grains"), no faster.
+    mallopt(M_MMAP_THRESHOLD, 256 * 1024);
     spdlog::set_pattern("%^%l%$: %v");
     CLI::App app{fmt::format("siloflux {}: record, simulate and analyse silo discharges weighed "
                              "on an OHAUS Explorer balance",

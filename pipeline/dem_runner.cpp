@@ -390,7 +390,7 @@ DemSlice slice_through_axis(std::string name, double t_s, const std::vector<sim:
                             const std::vector<sim::dem::Vec3>& v, const std::vector<double>& r) {
     DemSlice sl{std::move(name), t_s, {}, {}, {}, {}};
     for (std::size_t i = 0; i < x.size(); ++i)
-        if (std::abs(x[i].y) < r[i]) {
+        if (in_slice(x[i], r[i])) {
             sl.x.push_back(x[i].x);
             sl.z.push_back(x[i].z);
             sl.r.push_back(std::sqrt(r[i] * r[i] - x[i].y * x[i].y));
@@ -531,14 +531,14 @@ DemRun run_dem(const DemArgs& a, bool progress_bar, const std::atomic<bool>& sto
     std::vector<sim::dem::Vec3> sx, sv;
     std::vector<double> sr;
     auto snapshot = [&](double t) {
-        silo.snapshot(sx, sv, sr);
+        silo.snapshot(sx, sv, sr, [&](sim::dem::Vec3 x, double r) { return fields.reaches(x, r); });
         fields.add_snapshot(t, sx, sv, sr);
     };
     GrainDump dump(a.dump_dir, a.dump_hz);
     auto slice = [&](const char* name, double t) {
         std::vector<sim::dem::Vec3> x, v;
         std::vector<double> r;
-        silo.snapshot(x, v, r);
+        silo.snapshot(x, v, r, in_slice);
         run.slices.push_back(slice_through_axis(name, t, x, v, r));
     };
     if (resumed) {

@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include <atomic>
+#include <cmath>
 #include <functional>
 #include <optional>
 #include <string>
@@ -67,8 +68,11 @@ struct DemRun {
     std::optional<double> stopped_at_s;
 };
 
+// Whether a grain at x of radius r crosses the plane y = 0 (the slice through the axis).
+inline bool in_slice(sim::dem::Vec3 x, double r) { return std::abs(x.y) < r; }
+
 // The slice through the axis of grains at x with velocities v and radii r: those that cross the
-// plane y = 0, each as its section there, with its speed.
+// plane y = 0 (in_slice), each as its section there, with its speed.
 DemSlice slice_through_axis(std::string name, double t_s, const std::vector<sim::dem::Vec3>& x,
                             const std::vector<sim::dem::Vec3>& v, const std::vector<double>& r);
 

@@ -906,3 +906,34 @@ TEST_CASE("aperture fields: the level-set solid fraction recovers a sphere's sla
     f.add_snapshot(5.0, {{0, 0, 0}}, {{0, 0, -1}}, {rr});
     CHECK(f.result(0, 1).snapshots == 0);
 }
+
+TEST_CASE(
+    "aperture fields: the snapshot of the grains that reach the layer gives the fields of "
+    "the whole silo's") {
+    // A filled silo, opened and run a little: its snapshot restricted to the grains that reach
+    // the aperture's layer (what a run takes at 20 Hz) gives the same fields, bit for bit, as the
+    // snapshot of every grain, and leaves most grains out.
+    SiloConfig c;
+    c.silo_d_m = 30e-3, c.D_m = 12e-3, c.grains = 1500, c.seed = 4, c.threads = 1;
+    Silo s(c);
+    s.fill();
+    s.set_open(true);
+    s.run(0.05);
+    ApertureFields all(c.D_m, c.d_m), near(c.D_m, c.d_m);
+    std::vector<Vec3> x, v;
+    std::vector<double> r;
+    s.snapshot(x, v, r);
+    const std::size_t every = x.size();
+    all.add_snapshot(0.0, x, v, r);
+    s.snapshot(x, v, r, [&](Vec3 p, double rad) { return near.reaches(p, rad); });
+    REQUIRE(x.size() > 0);
+    CHECK(x.size() < every / 5);
+    near.add_snapshot(0.0, x, v, r);
+    const auto a = all.result(-1, 1), b = near.result(-1, 1);
+    CHECK(a.phi_A > 0);
+    CHECK(a.phi_A == b.phi_A);
+    CHECK(a.uphi_A == b.uphi_A);
+    CHECK(a.u_phase_A == b.u_phase_A);
+    CHECK(a.phi_r == b.phi_r);
+    CHECK(a.u_r == b.u_r);
+}

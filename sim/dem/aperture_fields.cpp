@@ -34,7 +34,7 @@ void ApertureFields::add_snapshot(double t_s, const std::vector<Vec3>& x,
     std::vector<double> phi(nc, 0.0), phiu(nc, 0.0);
     for (std::size_t p = 0; p < x.size(); ++p) {
         const double rp = r[p];
-        if (std::abs(x[p].z) > rp + h_) continue;  // does not reach the puck
+        if (!reaches(x[p], rp)) continue;  // does not reach the puck
         // Cells whose square can meet the sphere.
         int i0 = std::max(0, static_cast<int>(std::floor((x[p].x - rp + R) / dx_)));
         int i1 = std::min(n_ - 1, static_cast<int>(std::floor((x[p].x + rp + R) / dx_)));

@@ -5,6 +5,7 @@
 // snapshots taken during the steady discharge.
 #pragma once
 
+#include <cmath>
 #include <cstddef>
 #include <iosfwd>
 #include <vector>
@@ -16,9 +17,11 @@ namespace siloflux::sim::dem {
 struct ApertureFields {
     ApertureFields(double D_m, double d_m);
 
-    // One snapshot at time t: grain centres, velocities and radii.
+    // One snapshot at time t: grain centres, velocities and radii. Only the grains that reach
+    // the thin layer at the aperture's plane count (`reaches`); the others may be left out of it.
     void add_snapshot(double t_s, const std::vector<Vec3>& x, const std::vector<Vec3>& v,
                       const std::vector<double>& r);
+    bool reaches(Vec3 x, double r) const { return !(std::abs(x.z) > r + h_); }
 
     struct Result {
         int snapshots = 0;

@@ -6,8 +6,10 @@
 #include <algorithm>
 #include <array>
 #include <atomic>
+#include <bit>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <numeric>
 #include <stdexcept>
@@ -26,6 +28,21 @@ using detail::LinePrefetcher;
 using detail::prefetch_write;
 
 // ---- neighbours ----------------------------------------------------------------------------
+
+namespace {
+// Whether a shear history is not zero. (A pair that stopped touching has its history multiplied
+// by 0, which leaves -0.0 where it was negative: that is zero here, as in the sort's renumbering.
+// Its next contact adds a displacement to it, the same sum from -0.0 as from 0.0.)
+bool nonzero(const Vec3& h) { return h.x != 0 || h.y != 0 || h.z != 0; }
+
+// Room for `need` elements in v, grown by a quarter when it runs out (a vector doubles, and the
+// list and the build's rows, the largest arrays of a wide silo, then held up to twice what they
+// used: docs/dem.md, "Scale"). The elements are not touched.
+template <class V>
+void room_for(V& v, std::size_t need) {
+    if (v.capacity() < need) v.reserve(std::max(need, v.capacity() + v.capacity() / 4));
+}
+}  // namespace
 
 SILOFLUX_HOT void Silo::build_neighbours() {
     // Its wall time is summed (two clock reads a build, one build in about 20 steps): the share of
@@ -156,7 +173,12 @@ SILOFLUX_HOT void Silo::find_rows(std::size_t t, std::size_t b, std::size_t e,
     auto& buf = row_buf_[t];
     buf.b = b, buf.e = e;
     buf.j.clear();
-    buf.xi.clear();
+    buf.kept.clear();
+    if (buf.j.capacity() == 0 && N_listed_ > 0) {  // (released by the sort: room for about the
+        // rows of the last build, this span's share and a sixteenth, made once)
+        const std::size_t share = N_listed_ * (e - b) / std::max<std::size_t>(1, x_.size());
+        buf.j.reserve(share + share / 16);
+    }
     // The arrays through local pointers (a row's push_back in the loop made the compiler load
     // the members' data pointers again for every candidate), and the pairs found go to a buffer
     // of indices with room for every candidate, written without a branch, sorted, then put in
@@ -196,21 +218,24 @@ SILOFLUX_HOT void Silo::find_rows(std::size_t t, std::size_t b, std::size_t e,
                 }
         std::sort(found.begin(), found.begin() + static_cast<std::ptrdiff_t>(n));
         const std::size_t at = buf.j.size();
+        room_for(buf.j, at + n);
         buf.j.insert(buf.j.end(), found.begin(), found.begin() + static_cast<std::ptrdiff_t>(n));
-        buf.xi.resize(at + n, Vec3{});
         row_len_[i] = static_cast<std::uint32_t>(n);
         // Merge with the old row (sorted by j as well), through local pointers: the stores into
         // the row made the compiler load its size and the old list's data again at every slot.
+        // Only the histories that are not zero are kept, with their slot in the buffer (most listed
+        // pairs do not touch: a full array of histories beside the old list was the largest
+        // thing a wide silo's build held).
         if (i + 1 < nb_start_.size()) {
             const int* old_j = nb_j_.data();
             const Vec3* old_xi = nb_xi_.data();
             const int* nj = buf.j.data() + at;
-            Vec3* nxi = buf.xi.data() + at;
             std::size_t k = 0;
             for (std::size_t o = nb_start_[i], o1 = nb_start_[i + 1]; o < o1 && k < n; ++o) {
                 const int j = old_j[o];
                 while (k < n && nj[k] < j) ++k;
-                if (k < n && nj[k] == j) nxi[k] = old_xi[o];
+                if (k < n && nj[k] == j && nonzero(old_xi[o]))
+                    buf.kept.push_back({static_cast<std::uint32_t>(at + k), old_xi[o]});
             }
         }
     }
@@ -222,6 +247,9 @@ void Silo::pack_rows() {
     nb_start_.assign(N + 1, 0);
     for (std::size_t i = 0; i < N; ++i) nb_start_[i + 1] = nb_start_[i] + row_len_[i];
     const std::size_t pairs = nb_start_[N];
+    N_listed_ = pairs;
+    room_for(nb_j_, pairs);
+    room_for(nb_xi_, pairs);
     nb_j_.resize(pairs);
     nb_xi_.resize(pairs);
     x0_.resize(N), y0_.resize(N), z0_.resize(N);
@@ -229,10 +257,11 @@ void Silo::pack_rows() {
         // A thread's buffer holds the rows of the span it found, in order: they go to one
         // stretch of the list (the spans are the same in both passes: nothing changes them).
         const auto& buf = row_buf_[t];
-        std::copy(buf.j.begin(), buf.j.end(),
-                  nb_j_.begin() + static_cast<std::ptrdiff_t>(nb_start_[buf.b]));
-        std::copy(buf.xi.begin(), buf.xi.end(),
-                  nb_xi_.begin() + static_cast<std::ptrdiff_t>(nb_start_[buf.b]));
+        const std::size_t at = nb_start_[buf.b];
+        std::copy(buf.j.begin(), buf.j.end(), nb_j_.begin() + static_cast<std::ptrdiff_t>(at));
+        std::fill(nb_xi_.begin() + static_cast<std::ptrdiff_t>(at),
+                  nb_xi_.begin() + static_cast<std::ptrdiff_t>(at + buf.j.size()), Vec3{});
+        for (const auto& h : buf.kept) nb_xi_[at + h.at] = h.xi;
         for (std::size_t i = b; i < e; ++i) x0_[i] = x_[i], y0_[i] = y_[i], z0_[i] = z_[i];
     });
 }
@@ -243,6 +272,9 @@ void Silo::pack_rows() {
 // threads ran slower than one. Contact histories follow their pairs into the new numbering.
 void Silo::sort_grains(const std::vector<std::size_t>& key) {
     const std::size_t N = x_.size();
+    // The build's rows are not needed until after the sort: their room is given back while it
+    // holds its copies, the moment of a run's largest memory (docs/dem.md, "Scale").
+    for (auto& rb : row_buf_) std::vector<int>().swap(rb.j), decltype(rb.kept)().swap(rb.kept);
     std::vector<std::size_t> perm(N);  // new -> old
     for (std::size_t i = 0; i < N; ++i) perm[i] = i;
     std::stable_sort(perm.begin(), perm.end(),
@@ -259,10 +291,10 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
     apply(active_);
     apply(id_);
     if (touching_.size() == N) apply(touching_);  // (only the threads' work estimate)
-    {
-        auto old = wall_xi_;
-        for (std::size_t i = 0; i < N; ++i)
-            for (int w = 0; w < 3; ++w) wall_xi_[3 * i + w] = old[3 * perm[i] + w];
+    for (std::size_t w = 0; w < 3; ++w) {         // (one wall at a time: a copy of a third of them)
+        std::vector<Vec3> old(N);
+        for (std::size_t i = 0; i < N; ++i) old[i] = wall_xi_[3 * i + w];
+        for (std::size_t i = 0; i < N; ++i) wall_xi_[3 * i + w] = old[perm[i]];
     }
     // The pairs with a shear history, renumbered: kept under the lower new index; seen from the
     // other grain, the shear displacement is the opposite.
@@ -274,6 +306,11 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
         Vec3 xi;
     };
     std::vector<Kept> kept;
+    {
+        std::size_t with_history = 0;  // (counted first: the vector is made once, to size)
+        for (const Vec3& xi : nb_xi_) with_history += xi.x != 0 || xi.y != 0 || xi.z != 0;
+        kept.reserve(with_history);
+    }
     for (std::size_t a = 0; a < N; ++a)
         for (std::size_t k = nb_start_[a]; k < nb_start_[a + 1]; ++k) {
             const Vec3 xi = nb_xi_[k];

@@ -57,6 +57,15 @@ int Silo::add_grain(Vec3 p, Vec3 v, Vec3 w, double r) {
     return static_cast<int>(x_.size()) - 1;
 }
 
+// Room for n grains in every per-grain array, allocated once: grown a grain at a time, each array
+// doubled its capacity, and a silo of 10^5 grains held 131,072 of each (docs/dem.md, "Scale").
+void Silo::reserve_grains(std::size_t n) {
+    for (auto* a : grain_arrays()) a->reserve(n);
+    active_.reserve(n);
+    id_.reserve(n);
+    wall_xi_.reserve(3 * n);
+}
+
 void Silo::set_open(bool open) {
     open_ = open;
     forces_valid_ = false;
@@ -192,6 +201,7 @@ void Silo::fill(const std::function<void(double, int)>& progress) {
                    (cfg_.material.rho * 0.6 * M_PI * R_cyl_ * R_cyl_);
     const double z_ins = 1.2 * H_bed + 6.0 * d;
     const bool pack = cfg_.fill_mode == SiloConfig::FillMode::pack;
+    reserve_grains(x_.size() + static_cast<std::size_t>(cfg_.grains));
     int inserted = 0;
     double last_report = -1;
     double t_last_insert = 0;
@@ -246,6 +256,17 @@ void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<doub
 void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r) const {
     std::vector<std::int64_t> id;
     snapshot(x, v, r, id);
+}
+
+void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r,
+                    const std::function<bool(Vec3, double)>& keep) const {
+    x.clear(), v.clear(), r.clear();
+    for (std::size_t i = 0; i < x_.size(); ++i) {
+        if (!active_[i] || !keep(position(i), r_[i])) continue;
+        x.push_back(position(i));
+        v.push_back(velocity(i));
+        r.push_back(r_[i]);
+    }
 }
 
 std::vector<Silo::Sample> Silo::discharge(double seconds, double rate_hz,

@@ -71,6 +71,10 @@ class Silo {
     void snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r) const;
     void snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r,
                   std::vector<std::int64_t>& id) const;
+    // Only the active grains for which keep(position, radius) holds: the aperture's layer or a
+    // slice (a copy of every grain at every snapshot was a sixth of a 10^5-grain run's memory).
+    void snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r,
+                  const std::function<bool(Vec3, double)>& keep) const;
 
     // ---- saved state (state.cpp): what a packing file holds ----
     // Everything the run's future depends on, as bytes (machine-endian doubles). A silo of the
@@ -222,6 +226,7 @@ class Silo {
     int insert_layer(int count, double z0, std::mt19937_64& rng);
     void insert_pack(std::mt19937_64& rng);  // all grains at once, in pack_region()
     double draw_radius(std::mt19937_64& rng) const;
+    void reserve_grains(std::size_t n);
 
     SiloConfig cfg_;
     PairProps props_;
@@ -300,14 +305,21 @@ class Silo {
     long force_gen_ = 0;
     long plan_build_ = -1;  // the neighbour build the ranges were planned at
     // The build's scratch (find_rows, then pack_rows): each thread's rows, flat and in grain
-    // order over its span [b, e), and each grain's row length. Kept between builds, their
-    // capacity reused (a vector a grain cost about 0.3 KB a grain at 10^5 grains).
+    // order over its span [b, e) (their upper grains, and the shear histories that are not zero,
+    // kept from the old list), and each grain's row length. Kept between builds, their capacity
+    // reused (a vector a grain cost about 0.3 KB a grain at 10^5 grains), and given back while
+    // the spatial sort runs.
     struct RowBuffer {
         std::size_t b = 0, e = 0;
         std::vector<int> j;
-        std::vector<Vec3> xi;
+        struct Kept {
+            std::uint32_t at;  // the pair's place in j
+            Vec3 xi;           // its shear history from the old list
+        };
+        std::vector<Kept> kept;
     };
     std::vector<RowBuffer> row_buf_;
+    std::size_t N_listed_ = 0;  // the pairs in the list at the last build
     std::vector<std::uint32_t> row_len_;
     // Wall contacts: base plane, rim edge, cylinder (one history each per grain).
     std::vector<Vec3> wall_xi_;
