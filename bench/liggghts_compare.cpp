@@ -160,9 +160,9 @@ Run run_mini(const std::string& siloflux, const pipeline::DemArgs& a) {
     auto c = spawn(argv, "");
     // Exit status 1 with its JSON is a run whose discharge gave no window for Q (one too short
     // for it, as a throughput-only run): its throughput counts, its Q is not there.
-    const bool no_window = WIFEXITED(c.status) && WEXITSTATUS(c.status) == 1 &&
-                           nlohmann::json::accept(c.out) &&
-                           nlohmann::json::parse(c.out)["Q_kg_s"].is_null();
+    auto j = nlohmann::json::parse(c.out, nullptr, false);
+    const bool no_window =
+        WIFEXITED(c.status) && WEXITSTATUS(c.status) == 1 && j.is_object() && j["Q_kg_s"].is_null();
     if (c.status != 0 && !no_window) {
         std::string cmd;
         for (const auto& w : argv) cmd += (cmd.empty() ? "" : " ") + w;
@@ -170,7 +170,7 @@ Run run_mini(const std::string& siloflux, const pipeline::DemArgs& a) {
             fmt::format("the mini-DEM run failed (exit status {}); run it by hand to see why: {}",
                         WIFEXITED(c.status) ? WEXITSTATUS(c.status) : -1, cmd));
     }
-    auto j = nlohmann::json::parse(c.out);
+    if (j.is_discarded()) throw std::runtime_error("the mini-DEM run printed no JSON");
     Run r;
     r.ps = j["particle_steps"].get<double>();
     r.wall = j["wall_s"].get<double>();
@@ -186,12 +186,8 @@ Run run_liggghts(const std::string& siloflux, const pipeline::DemArgs& a, double
                  const fs::path& dir) {
     fs::remove_all(dir);
     auto deck = pipeline::make_liggghts_deck(a, fill_s);
-    // The folders the deck writes into (its dumps, slices and restart files): LIGGGHTS stops at
-    // the first it cannot open.
-    for (const auto& f : deck.folders) fs::create_directories(dir / f);
-    for (const auto& [name, text] : deck.files) std::ofstream(dir / name) << text;
-    std::ofstream(dir / "siloflux-export.json")
-        << deck.manifest.dump(2) << "\n";  // what the import reads
+    // As `liggghts export` writes it: its files, manifest and the folders it writes into.
+    pipeline::write_deck(deck, dir.string(), true);
     auto c = spawn({"liggghts", "-in", "in.silo", "-log", "log.lammps", "-screen", "screen.txt"},
                    dir.string());
     if (c.status != 0)

@@ -6,7 +6,6 @@
 #include <algorithm>
 #include <array>
 #include <atomic>
-#include <bit>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -174,9 +173,10 @@ SILOFLUX_HOT void Silo::find_rows(std::size_t t, std::size_t b, std::size_t e,
     buf.b = b, buf.e = e;
     buf.j.clear();
     buf.kept.clear();
-    if (buf.j.capacity() == 0 && N_listed_ > 0) {  // (released by the sort: room for about the
+    if (buf.j.capacity() == 0 &&
+        pairs_at_build_ > 0) {  // (released by the sort: room for about the
         // rows of the last build, this span's share and a sixteenth, made once)
-        const std::size_t share = N_listed_ * (e - b) / std::max<std::size_t>(1, x_.size());
+        const std::size_t share = pairs_at_build_ * (e - b) / std::max<std::size_t>(1, x_.size());
         buf.j.reserve(share + share / 16);
     }
     // The arrays through local pointers (a row's push_back in the loop made the compiler load
@@ -247,7 +247,7 @@ void Silo::pack_rows() {
     nb_start_.assign(N + 1, 0);
     for (std::size_t i = 0; i < N; ++i) nb_start_[i + 1] = nb_start_[i] + row_len_[i];
     const std::size_t pairs = nb_start_[N];
-    N_listed_ = pairs;
+    pairs_at_build_ = pairs;
     room_for(nb_j_, pairs);
     room_for(nb_xi_, pairs);
     nb_j_.resize(pairs);
@@ -308,13 +308,13 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
     std::vector<Kept> kept;
     {
         std::size_t with_history = 0;  // (counted first: the vector is made once, to size)
-        for (const Vec3& xi : nb_xi_) with_history += xi.x != 0 || xi.y != 0 || xi.z != 0;
+        for (const Vec3& xi : nb_xi_) with_history += nonzero(xi);
         kept.reserve(with_history);
     }
     for (std::size_t a = 0; a < N; ++a)
         for (std::size_t k = nb_start_[a]; k < nb_start_[a + 1]; ++k) {
             const Vec3 xi = nb_xi_[k];
-            if (xi.x == 0 && xi.y == 0 && xi.z == 0) continue;
+            if (!nonzero(xi)) continue;
             std::size_t A = inv[a], B = inv[static_cast<std::size_t>(nb_j_[k])];
             if (A < B)
                 kept.push_back({static_cast<std::uint32_t>(A), static_cast<int>(B), xi});

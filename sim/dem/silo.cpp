@@ -241,32 +241,32 @@ void Silo::fill(const std::function<void(double, int)>& progress) {
     }
 }
 
-void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r,
-                    std::vector<std::int64_t>& id) const {
-    x.clear(), v.clear(), r.clear(), id.clear();
+void Silo::snapshot_of(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r,
+                       std::vector<std::int64_t>* id,
+                       const std::function<bool(Vec3, double)>& keep) const {
+    x.clear(), v.clear(), r.clear();
+    if (id) id->clear();
     for (std::size_t i = 0; i < x_.size(); ++i) {
-        if (!active_[i]) continue;
+        if (!active_[i] || (keep && !keep(position(i), r_[i]))) continue;
         x.push_back(position(i));
         v.push_back(velocity(i));
         r.push_back(r_[i]);
-        id.push_back(id_[i]);
+        if (id) id->push_back(id_[i]);
     }
 }
 
+void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r,
+                    std::vector<std::int64_t>& id) const {
+    snapshot_of(x, v, r, &id, {});
+}
+
 void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r) const {
-    std::vector<std::int64_t> id;
-    snapshot(x, v, r, id);
+    snapshot_of(x, v, r, nullptr, {});
 }
 
 void Silo::snapshot(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r,
                     const std::function<bool(Vec3, double)>& keep) const {
-    x.clear(), v.clear(), r.clear();
-    for (std::size_t i = 0; i < x_.size(); ++i) {
-        if (!active_[i] || !keep(position(i), r_[i])) continue;
-        x.push_back(position(i));
-        v.push_back(velocity(i));
-        r.push_back(r_[i]);
-    }
+    snapshot_of(x, v, r, nullptr, keep);
 }
 
 std::vector<Silo::Sample> Silo::discharge(double seconds, double rate_hz,

@@ -227,6 +227,10 @@ class Silo {
     void insert_pack(std::mt19937_64& rng);  // all grains at once, in pack_region()
     double draw_radius(std::mt19937_64& rng) const;
     void reserve_grains(std::size_t n);
+    // The snapshots' one loop: the active grains that `keep`, their ids too if `id`.
+    void snapshot_of(std::vector<Vec3>& x, std::vector<Vec3>& v, std::vector<double>& r,
+                     std::vector<std::int64_t>* id,
+                     const std::function<bool(Vec3, double)>& keep) const;
 
     SiloConfig cfg_;
     PairProps props_;
@@ -319,7 +323,7 @@ class Silo {
         std::vector<Kept> kept;
     };
     std::vector<RowBuffer> row_buf_;
-    std::size_t N_listed_ = 0;  // the pairs in the list at the last build
+    std::size_t pairs_at_build_ = 0;  // the pairs in the list at the last build
     std::vector<std::uint32_t> row_len_;
     // Wall contacts: base plane, rim edge, cylinder (one history each per grain).
     std::vector<Vec3> wall_xi_;
