@@ -92,6 +92,7 @@ siloflux_test(test_packing SOURCES test_packing.cpp process.cpp DEPS siloflux::p
   nlohmann_json::nlohmann_json)
 add_dependencies(test_packing siloflux)
 target_compile_definitions(test_vtk PRIVATE SILOFLUX_TESTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+target_compile_definitions(test_packing PRIVATE SILOFLUX_TESTS_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 add_dependencies(test_vtk siloflux)
 add_dependencies(test_liggghts siloflux)
 siloflux_test(test_serve SOURCES test_serve.cpp process.cpp DEPS siloflux::db siloflux::report

@@ -7,6 +7,7 @@
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -17,6 +18,7 @@
 #include "pipeline/dem_runner.hpp"
 #include "pipeline/errors.hpp"
 #include "process.hpp"
+#include "skip.hpp"
 
 using namespace siloflux;
 using siloflux::test::bin;
@@ -75,6 +77,48 @@ TEST_CASE("a packing opened with an aperture gives the M(t) of filling and openi
         CHECK(j["packing"]["file"] == dir + "/p.pack");
         CHECK(j["fill_s_simulated"] == header["fill_s_simulated"]);
     }
+    fs::remove_all(dir);
+}
+
+TEST_CASE("a packing saved in the first layout (with each grain's 1/m and 1/I) still opens") {
+    // tests/fixtures/packing/layout1-80-grains.pack: made by siloflux before the state's layout 2
+    // (which no longer saves 1/m and 1/I, as they follow from m and r), with these flags.
+    const std::string fixture =
+        std::string(SILOFLUX_TESTS_DIR) + "/fixtures/packing/layout1-80-grains.pack";
+    const std::vector<std::string> flags = {
+        "--grains", "80",     "--d", "2",       "--silo-d", "12", "--fall-s",      "0.4", "--fill",
+        "pack",     "--seed", "5",   "--quiet", "--D",      "8",  "--discharge-s", "0.4"};
+    auto dem_run = [&](std::vector<std::string> args) {
+        std::vector<std::string> argv = {bin(), "dem", "run"};
+        argv.insert(argv.end(), flags.begin(), flags.end());
+        argv.insert(argv.end(), args.begin(), args.end());
+        return run(argv, std::chrono::seconds(120));
+    };
+    auto dir = test::temp_dir();
+    auto old = dem_run({"--packing", fixture, "--out", dir + "/old"});
+    INFO(old.err);
+    REQUIRE(old.exit_code == 0);
+    const auto opened = read_bytes(dir + "/old/mass_out.csv");
+    REQUIRE(std::count(opened.begin(), opened.end(), '\n') > 50);  // (0.4 s at 200 Hz)
+    // Bit for bit the M(t) of filling and opening in one run, as with a packing of today's
+    // layout (the first test case): the skipped arrays were read in their place. The fixture's
+    // grains were stepped by the hot loops' x86-64-v3 copy (hot.hpp), so only a GCC build on such
+    // a processor can give its bits again.
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+    const bool same_arithmetic = __builtin_cpu_supports("x86-64-v3") != 0;
+#else
+    const bool same_arithmetic = false;
+#endif
+    if (!same_arithmetic) {
+        fs::remove_all(dir);
+        SILOFLUX_SKIP(
+            "the bit-for-bit half needs the x86-64-v3 arithmetic the fixture was made "
+            "with (GCC, AVX2 and FMA); the packing opened");
+    }
+    auto fresh = dem_run({"--out", dir + "/fresh"});
+    INFO(fresh.err);
+    REQUIRE(fresh.exit_code == 0);
+    CHECK(opened == read_bytes(dir + "/fresh/mass_out.csv"));
     fs::remove_all(dir);
 }
 

@@ -285,8 +285,8 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
         auto old = a;
         for (std::size_t i = 0; i < N; ++i) a[i] = old[perm[i]];
     };
-    for (auto* a : {&x_,  &y_,  &z_,  &vx_, &vy_, &vz_, &wx_,    &wy_,    &wz_, &fx_, &fy_,
-                    &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &inv_m_, &inv_I_, &x0_, &y0_, &z0_})
+    for (auto* a : {&x_,  &y_,  &z_,  &vx_, &vy_, &vz_, &wx_, &wy_, &wz_, &fx_,
+                    &fy_, &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &x0_, &y0_, &z0_})
         apply(*a);
     apply(active_);
     apply(id_);

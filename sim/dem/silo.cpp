@@ -47,7 +47,7 @@ int Silo::add_grain(Vec3 p, Vec3 v, Vec3 w, double r) {
     push(wx_, w.x), push(wy_, w.y), push(wz_, w.z);
     for (auto* a : {&fx_, &fy_, &fz_, &tx_, &ty_, &tz_}) a->push_back(0.0);
     double m = cfg_.material.rho * 4.0 / 3.0 * M_PI * r * r * r;
-    push(r_, r), push(m_, m), push(inv_m_, 1.0 / m), push(inv_I_, 1.0 / (0.4 * m * r * r));
+    push(r_, r), push(m_, m);
     active_.push_back(1);
     id_.push_back(static_cast<std::int64_t>(id_.size()) + 1);
     x0_.push_back(p.x), y0_.push_back(p.y), z0_.push_back(p.z);
@@ -119,7 +119,7 @@ double Silo::kinetic_energy() const {
     for (std::size_t i = 0; i < x_.size(); ++i) {
         if (!active_[i]) continue;
         e += 0.5 * m_[i] * (vx_[i] * vx_[i] + vy_[i] * vy_[i] + vz_[i] * vz_[i]);
-        e += 0.5 / inv_I_[i] * (wx_[i] * wx_[i] + wy_[i] * wy_[i] + wz_[i] * wz_[i]);
+        e += 0.5 / inv_inertia(i) * (wx_[i] * wx_[i] + wy_[i] * wy_[i] + wz_[i] * wz_[i]);
     }
     return e;
 }

@@ -85,7 +85,7 @@ class Silo {
     void save_state(std::ostream& out);
     void load_state(std::istream& in);
     // The per-grain arrays of doubles, in the order a saved state holds them.
-    std::array<std::vector<double>*, 22> grain_arrays();
+    std::array<std::vector<double>*, 20> grain_arrays();
 
     // ---- state ----
     std::size_t size() const { return x_.size(); }
@@ -192,8 +192,17 @@ class Silo {
     // Velocity Verlet's half kick of grain i by force F and torque T: v += h F/m, w += h T/I
     // (the first half in the drift, the second in the force pass).
     [[gnu::always_inline]] void kick(std::size_t i, double h, Vec3 F, Vec3 T) {
-        vx_[i] += h * F.x * inv_m_[i], vy_[i] += h * F.y * inv_m_[i], vz_[i] += h * F.z * inv_m_[i];
-        wx_[i] += h * T.x * inv_I_[i], wy_[i] += h * T.y * inv_I_[i], wz_[i] += h * T.z * inv_I_[i];
+        const double im = inv_mass(i), iI = inv_inertia(i);
+        vx_[i] += h * F.x * im, vy_[i] += h * F.y * im, vz_[i] += h * F.z * im;
+        wx_[i] += h * T.x * iI, wy_[i] += h * T.y * iI, wz_[i] += h * T.z * iI;
+    }
+    // 1/m and 1/I of grain i (a solid sphere: I = 2/5 m r^2), worked out where they are needed
+    // from m and r, which the pairs have read already: kept in arrays of their own, they were two
+    // more streams read from memory at every kick in a silo larger than the cache, which cost
+    // more than the divisions (docs/dem.md, "Scale").
+    [[gnu::always_inline]] double inv_mass(std::size_t i) const { return 1.0 / m_[i]; }
+    [[gnu::always_inline]] double inv_inertia(std::size_t i) const {
+        return 1.0 / (0.4 * m_[i] * r_[i] * r_[i]);
     }
     struct alignas(64) DriftCounts {  // (a line each: each thread writes its own)
         long active = 0, below = 0, far = 0;
@@ -263,7 +272,7 @@ class Silo {
     std::mt19937_64 rng_;
 
     std::vector<double> x_, y_, z_, vx_, vy_, vz_, wx_, wy_, wz_, fx_, fy_, fz_, tx_, ty_, tz_;
-    std::vector<double> r_, m_, inv_m_, inv_I_;
+    std::vector<double> r_, m_;
     std::vector<std::uint8_t> active_;
     std::vector<std::int64_t> id_;      // each grain's number from its insertion (snapshots only)
     std::vector<double> x0_, y0_, z0_;  // positions at the last neighbour build

@@ -15,8 +15,12 @@ namespace siloflux::sim::dem {
 
 namespace {
 
-// The layout's version: a change in what is saved makes older files refused, not misread.
-constexpr std::uint32_t state_layout = 1;
+// The layout's version: a change in what is saved makes older files refused, not misread. Layout
+// 1 also held each grain's 1/m and 1/I, which follow from m and r: it is still read (packings and
+// checkpoints made before), its two arrays skipped.
+constexpr std::uint32_t state_layout = 2, state_layout_inverses = 1;
+// The aperture fields' own layout.
+constexpr std::uint32_t fields_layout = 1;
 
 class Out {
   public:
@@ -81,9 +85,9 @@ class In {
 // the wall histories, the cell grid, the counters that time the next build and sort, and the
 // random stream of the recycling. Not saved: the threads' plans, batches and timings, which the
 // next build makes again and which change no result (silo.hpp).
-std::array<std::vector<double>*, 22> Silo::grain_arrays() {
-    return {&x_,  &y_,  &z_,  &vx_, &vy_, &vz_, &wx_,    &wy_,    &wz_, &fx_, &fy_,
-            &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &inv_m_, &inv_I_, &x0_, &y0_, &z0_};
+std::array<std::vector<double>*, 20> Silo::grain_arrays() {
+    return {&x_,  &y_,  &z_,  &vx_, &vy_, &vz_, &wx_, &wy_, &wz_, &fx_,
+            &fy_, &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &x0_, &y0_, &z0_};
 }
 
 void Silo::save_state(std::ostream& out) {
@@ -116,10 +120,17 @@ void Silo::load_state(std::istream& in) {
     In i(in, static_cast<std::size_t>(SiloConfig::max_grains) * 64);
     std::uint32_t layout = 0;
     i.value(layout);
-    if (layout != state_layout)
+    if (layout != state_layout && layout != state_layout_inverses)
         throw std::runtime_error("the saved state is of another layout (" + std::to_string(layout) +
                                  ", this siloflux reads " + std::to_string(state_layout) + ")");
-    for (auto* a : grain_arrays()) i.array(*a);
+    for (auto* a : grain_arrays()) {
+        i.array(*a);
+        if (layout == state_layout_inverses && a == &m_) {  // (1/m and 1/I: skipped)
+            std::vector<double> skipped;
+            i.array(skipped);
+            i.array(skipped);
+        }
+    }
     i.array(active_);
     i.array(id_);
     i.array(nb_start_);
@@ -164,7 +175,7 @@ void Silo::load_state(std::istream& in) {
 
 void ApertureFields::save(std::ostream& out) const {
     Out o(out);
-    o.value(state_layout);
+    o.value(fields_layout);
     o.value(static_cast<std::uint64_t>(snaps_.size()));
     for (const auto& s : snaps_) {
         for (double v : {s.t, s.phi, s.uphi, s.u_phase}) o.value(v);
@@ -179,7 +190,7 @@ void ApertureFields::load(std::istream& in) {
     In i(in, 1U << 24);
     std::uint32_t layout = 0;
     i.value(layout);
-    if (layout != state_layout) throw std::runtime_error("the saved fields are of another layout");
+    if (layout != fields_layout) throw std::runtime_error("the saved fields are of another layout");
     std::uint64_t n = 0;
     i.value(n);
     if (n > 1U << 24) throw std::runtime_error("more saved snapshots than a run takes");
