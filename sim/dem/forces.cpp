@@ -156,8 +156,7 @@ SILOFLUX_HOT void Silo::scan_block(std::size_t K0, std::size_t K1, const int* up
 // (while the grain is in cache).
 [[gnu::always_inline]] inline void Silo::finish_grain(std::size_t i, Vec3 F, Vec3 T,
                                                       double kick_h) {
-    fx_[i] = F.x, fy_[i] = F.y, fz_[i] = F.z;
-    tx_[i] = T.x, ty_[i] = T.y, tz_[i] = T.z;
+    load_[i] = {F.x, F.y, F.z, T.x, T.y, T.z};
     if (kick_h > 0) kick(i, kick_h, F, T);
 }
 
@@ -269,10 +268,11 @@ void Silo::crossing_pairs(int tid, PairBatch& batch) {
 // other side) and the opposite rolling torque.
 [[gnu::always_inline]] inline void Silo::take_reaction(std::size_t j, double rj, Vec3 f, Vec3 c,
                                                        Vec3 roll) {
-    fx_[j] = fx_[j] - f.x, fy_[j] = fy_[j] - f.y, fz_[j] = fz_[j] - f.z;
-    tx_[j] = (tx_[j] - rj * c.x) - roll.x;
-    ty_[j] = (ty_[j] - rj * c.y) - roll.y;
-    tz_[j] = (tz_[j] - rj * c.z) - roll.z;
+    Load& l = load_[j];
+    l.fx = l.fx - f.x, l.fy = l.fy - f.y, l.fz = l.fz - f.z;
+    l.tx = (l.tx - rj * c.x) - roll.x;
+    l.ty = (l.ty - rj * c.y) - roll.y;
+    l.tz = (l.tz - rj * c.z) - roll.z;
 }
 
 // Grains [from, to) of the range that begins at b: gravity, and the crossing pairs from earlier
@@ -284,8 +284,7 @@ void Silo::crossing_pairs(int tid, PairBatch& batch) {
                                                      std::size_t b) {
     const double g = cfg_.g;
     for (std::size_t j = from; j < to; ++j) {
-        fx_[j] = 0, fy_[j] = 0, fz_[j] = -m_[j] * g;
-        tx_[j] = ty_[j] = tz_[j] = 0;
+        load_[j] = {0, 0, -m_[j] * g, 0, 0, 0};
         if (b == 0 || !active_[j]) continue;
         const double rj = r_[j];
         for (std::size_t q = cross_in_start_[j]; q < cross_in_start_[j + 1]; ++q) {
@@ -385,7 +384,8 @@ void Silo::crossing_pairs(int tid, PairBatch& batch) {
         cross_slot += k1 - ks;
         if (!active_[i]) continue;
         const GrainState gi = grain(i);
-        Vec3 F{fx_[i], fy_[i], fz_[i]}, T{tx_[i], ty_[i], tz_[i]};
+        const Load& l = load_[i];
+        Vec3 F{l.fx, l.fy, l.fz}, T{l.tx, l.ty, l.tz};
         for (const std::size_t pe = batch.grain_end[i - i0]; p < pe; ++p) {
             const Vec3 f{batch.fx[p], batch.fy[p], batch.fz[p]},
                 c{batch.cx[p], batch.cy[p], batch.cz[p]};

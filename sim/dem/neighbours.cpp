@@ -285,9 +285,8 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
         auto old = a;
         for (std::size_t i = 0; i < N; ++i) a[i] = old[perm[i]];
     };
-    for (auto* a : {&x_,  &y_,  &z_,  &vx_, &vy_, &vz_, &wx_, &wy_, &wz_, &fx_,
-                    &fy_, &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &x0_, &y0_, &z0_})
-        apply(*a);
+    for (auto* a : grain_arrays()) apply(*a);
+    apply(load_);
     apply(active_);
     apply(id_);
     if (touching_.size() == N) apply(touching_);  // (only the threads' work estimate)

@@ -45,7 +45,7 @@ int Silo::add_grain(Vec3 p, Vec3 v, Vec3 w, double r) {
     push(x_, p.x), push(y_, p.y), push(z_, p.z);
     push(vx_, v.x), push(vy_, v.y), push(vz_, v.z);
     push(wx_, w.x), push(wy_, w.y), push(wz_, w.z);
-    for (auto* a : {&fx_, &fy_, &fz_, &tx_, &ty_, &tz_}) a->push_back(0.0);
+    load_.push_back({});
     double m = cfg_.material.rho * 4.0 / 3.0 * M_PI * r * r * r;
     push(r_, r), push(m_, m);
     active_.push_back(1);
@@ -61,6 +61,7 @@ int Silo::add_grain(Vec3 p, Vec3 v, Vec3 w, double r) {
 // doubled its capacity, and a silo of 10^5 grains held 131,072 of each (docs/dem.md, "Scale").
 void Silo::reserve_grains(std::size_t n) {
     for (auto* a : grain_arrays()) a->reserve(n);
+    load_.reserve(n);
     active_.reserve(n);
     id_.reserve(n);
     wall_xi_.reserve(3 * n);
@@ -108,7 +109,7 @@ bool Silo::place_on_top(std::size_t i) {
         x_[i] = p.x, y_[i] = p.y, z_[i] = p.z;
         vx_[i] = vy_[i] = 0, vz_[i] = -0.5;
         wx_[i] = wy_[i] = wz_[i] = 0;
-        fx_[i] = fy_[i] = fz_[i] = tx_[i] = ty_[i] = tz_[i] = 0;
+        load_[i] = {};
         return true;
     }
     return false;

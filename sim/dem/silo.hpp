@@ -85,7 +85,7 @@ class Silo {
     void save_state(std::ostream& out);
     void load_state(std::istream& in);
     // The per-grain arrays of doubles, in the order a saved state holds them.
-    std::array<std::vector<double>*, 20> grain_arrays();
+    std::array<std::vector<double>*, 14> grain_arrays();
 
     // ---- state ----
     std::size_t size() const { return x_.size(); }
@@ -93,7 +93,7 @@ class Silo {
     Vec3 position(std::size_t i) const { return {x_[i], y_[i], z_[i]}; }
     Vec3 velocity(std::size_t i) const { return {vx_[i], vy_[i], vz_[i]}; }
     Vec3 omega(std::size_t i) const { return {wx_[i], wy_[i], wz_[i]}; }
-    Vec3 force(std::size_t i) const { return {fx_[i], fy_[i], fz_[i]}; }
+    Vec3 force(std::size_t i) const { return {load_[i].fx, load_[i].fy, load_[i].fz}; }
     double radius(std::size_t i) const { return r_[i]; }
     double mass(std::size_t i) const { return m_[i]; }
     double time() const { return t_; }
@@ -271,7 +271,14 @@ class Silo {
     double R_cyl_, R_hole_, skin_, z_out_;
     std::mt19937_64 rng_;
 
-    std::vector<double> x_, y_, z_, vx_, vy_, vz_, wx_, wy_, wz_, fx_, fy_, fz_, tx_, ty_, tz_;
+    std::vector<double> x_, y_, z_, vx_, vy_, vz_, wx_, wy_, wz_;
+    // A grain's force and torque side by side: the passes that go through the grains in order
+    // read or write all six together, one stream from memory where six arrays were six
+    // (docs/dem.md, "Scale").
+    struct Load {
+        double fx = 0, fy = 0, fz = 0, tx = 0, ty = 0, tz = 0;
+    };
+    std::vector<Load> load_;
     std::vector<double> r_, m_;
     std::vector<std::uint8_t> active_;
     std::vector<std::int64_t> id_;      // each grain's number from its insertion (snapshots only)

@@ -85,16 +85,31 @@ class In {
 // the wall histories, the cell grid, the counters that time the next build and sort, and the
 // random stream of the recycling. Not saved: the threads' plans, batches and timings, which the
 // next build makes again and which change no result (silo.hpp).
-std::array<std::vector<double>*, 20> Silo::grain_arrays() {
-    return {&x_,  &y_,  &z_,  &vx_, &vy_, &vz_, &wx_, &wy_, &wz_, &fx_,
-            &fy_, &fz_, &tx_, &ty_, &tz_, &r_,  &m_,  &x0_, &y0_, &z0_};
+std::array<std::vector<double>*, 14> Silo::grain_arrays() {
+    return {&x_, &y_, &z_, &vx_, &vy_, &vz_, &wx_, &wy_, &wz_, &r_, &m_, &x0_, &y0_, &z0_};
 }
+
+namespace {
+// The forces and torques (Silo::load_) are saved as six arrays of their own, between the angular
+// velocities and the radii (grain_arrays()[9]): the layout they had as arrays.
+constexpr std::size_t load_saved_at = 9;
+}  // namespace
 
 void Silo::save_state(std::ostream& out) {
     sync_cross_history();  // (the crossing pairs' histories back into the list)
     Out o(out);
     o.value(state_layout);
-    for (const auto* a : grain_arrays()) o.array(*a);
+    const auto arrays = grain_arrays();
+    for (std::size_t k = 0; k < arrays.size(); ++k) {
+        if (k == load_saved_at)
+            for (double Load::*c :
+                 {&Load::fx, &Load::fy, &Load::fz, &Load::tx, &Load::ty, &Load::tz}) {
+                std::vector<double> a(load_.size());
+                for (std::size_t g = 0; g < a.size(); ++g) a[g] = load_[g].*c;
+                o.array(a);
+            }
+        o.array(*arrays[k]);
+    }
     o.array(active_);
     o.array(id_);
     o.array(nb_start_);
@@ -123,9 +138,20 @@ void Silo::load_state(std::istream& in) {
     if (layout != state_layout && layout != state_layout_inverses)
         throw std::runtime_error("the saved state is of another layout (" + std::to_string(layout) +
                                  ", this siloflux reads " + std::to_string(state_layout) + ")");
-    for (auto* a : grain_arrays()) {
-        i.array(*a);
-        if (layout == state_layout_inverses && a == &m_) {  // (1/m and 1/I: skipped)
+    const auto arrays = grain_arrays();
+    for (std::size_t k = 0; k < arrays.size(); ++k) {
+        if (k == load_saved_at)
+            for (double Load::*c :
+                 {&Load::fx, &Load::fy, &Load::fz, &Load::tx, &Load::ty, &Load::tz}) {
+                std::vector<double> a;
+                i.array(a);
+                if (c == &Load::fx) load_.assign(a.size(), {});
+                if (a.size() != load_.size())
+                    throw std::runtime_error("the saved grains' arrays differ in length");
+                for (std::size_t g = 0; g < a.size(); ++g) load_[g].*c = a[g];
+            }
+        i.array(*arrays[k]);
+        if (layout == state_layout_inverses && arrays[k] == &m_) {  // (1/m and 1/I: skipped)
             std::vector<double> skipped;
             i.array(skipped);
             i.array(skipped);
@@ -143,6 +169,7 @@ void Silo::load_state(std::istream& in) {
     const std::size_t n = x_.size();
     for (const auto* a : grain_arrays())
         if (a->size() != n) throw std::runtime_error("the saved grains' arrays differ in length");
+    if (load_.size() != n) throw std::runtime_error("the saved grains' arrays differ in length");
     if (active_.size() != n || id_.size() != n || wall_xi_.size() != 3 * n ||
         (!nb_start_.empty() && nb_start_.size() != n + 1) || nb_j_.size() != nb_xi_.size() ||
         (!nb_start_.empty() && nb_start_.back() != nb_j_.size()))
