@@ -57,12 +57,7 @@ SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b, const int* J_, Vec3* XI_) {
     const double* __restrict X = x_.data();
     const double* __restrict Y = y_.data();
     const double* __restrict Z = z_.data();
-    const double* __restrict VX = vx_.data();
-    const double* __restrict VY = vy_.data();
-    const double* __restrict VZ = vz_.data();
-    const double* __restrict WX = wx_.data();
-    const double* __restrict WY = wy_.data();
-    const double* __restrict WZ = wz_.data();
+    const Motion* __restrict V = motion_.data();
     const double* __restrict R = r_.data();
     const double* __restrict M = m_.data();
     const int* __restrict J = J_;
@@ -92,10 +87,10 @@ SILOFLUX_HOT void Silo::pair_kernel(PairBatch& b, const int* J_, Vec3* XI_) {
             const double dist = std::sqrt(dot(d, d));
             const Vec3 n = (1.0 / dist) * d;
             const double dn = rsum - dist;
-            const Vec3 wi{WX[i], WY[i], WZ[i]}, wj{WX[j], WY[j], WZ[j]};
+            const Vec3 wi{V[i].wx, V[i].wy, V[i].wz}, wj{V[j].wx, V[j].wy, V[j].wz};
             const Vec3 wsum = ri * wi + rj * wj;
-            const Vec3 vrel =
-                (Vec3{VX[i], VY[i], VZ[i]} - Vec3{VX[j], VY[j], VZ[j]}) - cross(wsum, n);
+            const Vec3 vrel = (Vec3{V[i].vx, V[i].vy, V[i].vz} - Vec3{V[j].vx, V[j].vy, V[j].vz}) -
+                              cross(wsum, n);
             const double vn = dot(vrel, n);
             const Vec3 vt = vrel - vn * n;
             const double mi = M[i], mj = M[j];
@@ -433,7 +428,8 @@ SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t 
                     static_cast<std::size_t>(ready_[u * ready_stride + 1]) * sizeof(CrossResult),
                     false);
             const std::size_t f = cross_[cross_begin_[tt]].first;
-            for (const std::vector<double>* a : {&vx_, &vy_, &vz_, &wx_, &wy_, &wz_, &x_, &y_, &z_})
+            ahead.add(motion_.data() + f, (e - f) * sizeof(Motion), true);
+            for (const std::vector<double>* a : {&x_, &y_, &z_})
                 ahead.add(a->data() + f, (e - f) * sizeof(double), true);
         }
         ahead.issue(40);

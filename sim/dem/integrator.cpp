@@ -43,7 +43,8 @@ SILOFLUX_HOT Silo::DriftCounts Silo::drift(std::size_t b, std::size_t e, double 
         const double ha = a ? h : 0.0, dta = a ? dt : 0.0;
         const Load& l = load_[i];
         kick(i, ha, {l.fx, l.fy, l.fz}, {l.tx, l.ty, l.tz});
-        x_[i] += dta * vx_[i], y_[i] += dta * vy_[i], z_[i] += dta * vz_[i];
+        const Motion& u = motion_[i];
+        x_[i] += dta * u.vx, y_[i] += dta * u.vy, z_[i] += dta * u.vz;
         const double dx = x_[i] - x0_[i], dy = y_[i] - y0_[i], dz = z_[i] - z0_[i];
         const int in = z_[i] >= z_out;
         active += a;

@@ -286,6 +286,7 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
         for (std::size_t i = 0; i < N; ++i) a[i] = old[perm[i]];
     };
     for (auto* a : grain_arrays()) apply(*a);
+    apply(motion_);
     apply(load_);
     apply(active_);
     apply(id_);

@@ -43,8 +43,7 @@ Silo::Silo(SiloConfig config) : cfg_(config), rng_(config.seed) {
 int Silo::add_grain(Vec3 p, Vec3 v, Vec3 w, double r) {
     auto push = [](std::vector<double>& a, double value) { a.push_back(value); };
     push(x_, p.x), push(y_, p.y), push(z_, p.z);
-    push(vx_, v.x), push(vy_, v.y), push(vz_, v.z);
-    push(wx_, w.x), push(wy_, w.y), push(wz_, w.z);
+    motion_.push_back({v.x, v.y, v.z, w.x, w.y, w.z});
     load_.push_back({});
     double m = cfg_.material.rho * 4.0 / 3.0 * M_PI * r * r * r;
     push(r_, r), push(m_, m);
@@ -61,6 +60,7 @@ int Silo::add_grain(Vec3 p, Vec3 v, Vec3 w, double r) {
 // doubled its capacity, and a silo of 10^5 grains held 131,072 of each (docs/dem.md, "Scale").
 void Silo::reserve_grains(std::size_t n) {
     for (auto* a : grain_arrays()) a->reserve(n);
+    motion_.reserve(n);
     load_.reserve(n);
     active_.reserve(n);
     id_.reserve(n);
@@ -107,8 +107,7 @@ bool Silo::place_on_top(std::size_t i) {
         }
         if (!free) continue;
         x_[i] = p.x, y_[i] = p.y, z_[i] = p.z;
-        vx_[i] = vy_[i] = 0, vz_[i] = -0.5;
-        wx_[i] = wy_[i] = wz_[i] = 0;
+        motion_[i] = {0, 0, -0.5, 0, 0, 0};
         load_[i] = {};
         return true;
     }
@@ -119,8 +118,9 @@ double Silo::kinetic_energy() const {
     double e = 0;
     for (std::size_t i = 0; i < x_.size(); ++i) {
         if (!active_[i]) continue;
-        e += 0.5 * m_[i] * (vx_[i] * vx_[i] + vy_[i] * vy_[i] + vz_[i] * vz_[i]);
-        e += 0.5 / inv_inertia(i) * (wx_[i] * wx_[i] + wy_[i] * wy_[i] + wz_[i] * wz_[i]);
+        const Motion& u = motion_[i];
+        e += 0.5 * m_[i] * (u.vx * u.vx + u.vy * u.vy + u.vz * u.vz);
+        e += 0.5 / inv_inertia(i) * (u.wx * u.wx + u.wy * u.wy + u.wz * u.wz);
     }
     return e;
 }

@@ -85,14 +85,14 @@ class Silo {
     void save_state(std::ostream& out);
     void load_state(std::istream& in);
     // The per-grain arrays of doubles, in the order a saved state holds them.
-    std::array<std::vector<double>*, 14> grain_arrays();
+    std::array<std::vector<double>*, 8> grain_arrays();
 
     // ---- state ----
     std::size_t size() const { return x_.size(); }
     bool active(std::size_t i) const { return active_[i] != 0; }
     Vec3 position(std::size_t i) const { return {x_[i], y_[i], z_[i]}; }
-    Vec3 velocity(std::size_t i) const { return {vx_[i], vy_[i], vz_[i]}; }
-    Vec3 omega(std::size_t i) const { return {wx_[i], wy_[i], wz_[i]}; }
+    Vec3 velocity(std::size_t i) const { return {motion_[i].vx, motion_[i].vy, motion_[i].vz}; }
+    Vec3 omega(std::size_t i) const { return {motion_[i].wx, motion_[i].wy, motion_[i].wz}; }
     Vec3 force(std::size_t i) const { return {load_[i].fx, load_[i].fy, load_[i].fz}; }
     double radius(std::size_t i) const { return r_[i]; }
     double mass(std::size_t i) const { return m_[i]; }
@@ -178,8 +178,8 @@ class Silo {
     };
     GrainState grain(std::size_t i) const {
         return {{x_[i], y_[i], z_[i]},
-                {vx_[i], vy_[i], vz_[i]},
-                {wx_[i], wy_[i], wz_[i]},
+                {motion_[i].vx, motion_[i].vy, motion_[i].vz},
+                {motion_[i].wx, motion_[i].wy, motion_[i].wz},
                 r_[i],
                 m_[i]};
     }
@@ -193,8 +193,9 @@ class Silo {
     // (the first half in the drift, the second in the force pass).
     [[gnu::always_inline]] void kick(std::size_t i, double h, Vec3 F, Vec3 T) {
         const double im = inv_mass(i), iI = inv_inertia(i);
-        vx_[i] += h * F.x * im, vy_[i] += h * F.y * im, vz_[i] += h * F.z * im;
-        wx_[i] += h * T.x * iI, wy_[i] += h * T.y * iI, wz_[i] += h * T.z * iI;
+        Motion& u = motion_[i];
+        u.vx += h * F.x * im, u.vy += h * F.y * im, u.vz += h * F.z * im;
+        u.wx += h * T.x * iI, u.wy += h * T.y * iI, u.wz += h * T.z * iI;
     }
     // 1/m and 1/I of grain i (a solid sphere: I = 2/5 m r^2), worked out where they are needed
     // from m and r, which the pairs have read already: kept in arrays of their own, they were two
@@ -271,10 +272,15 @@ class Silo {
     double R_cyl_, R_hole_, skin_, z_out_;
     std::mt19937_64 rng_;
 
-    std::vector<double> x_, y_, z_, vx_, vy_, vz_, wx_, wy_, wz_;
-    // A grain's force and torque side by side: the passes that go through the grains in order
-    // read or write all six together, one stream from memory where six arrays were six
+    std::vector<double> x_, y_, z_;
+    // A grain's velocity and angular velocity side by side, and its force and torque: the passes
+    // that go through the grains in order read or write all six together, one stream from memory
+    // where six arrays were six, more than the processor's prefetchers follow at once
     // (docs/dem.md, "Scale").
+    struct Motion {
+        double vx = 0, vy = 0, vz = 0, wx = 0, wy = 0, wz = 0;
+    };
+    std::vector<Motion> motion_;
     struct Load {
         double fx = 0, fy = 0, fz = 0, tx = 0, ty = 0, tz = 0;
     };

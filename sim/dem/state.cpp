@@ -85,14 +85,38 @@ class In {
 // the wall histories, the cell grid, the counters that time the next build and sort, and the
 // random stream of the recycling. Not saved: the threads' plans, batches and timings, which the
 // next build makes again and which change no result (silo.hpp).
-std::array<std::vector<double>*, 14> Silo::grain_arrays() {
-    return {&x_, &y_, &z_, &vx_, &vy_, &vz_, &wx_, &wy_, &wz_, &r_, &m_, &x0_, &y0_, &z0_};
+std::array<std::vector<double>*, 8> Silo::grain_arrays() {
+    return {&x_, &y_, &z_, &r_, &m_, &x0_, &y0_, &z0_};
 }
 
 namespace {
-// The forces and torques (Silo::load_) are saved as six arrays of their own, between the angular
-// velocities and the radii (grain_arrays()[9]): the layout they had as arrays.
-constexpr std::size_t load_saved_at = 9;
+
+// The velocities and forces (Silo::motion_, Silo::load_: six doubles a grain side by side) are
+// saved as six arrays each, after the positions (grain_arrays()[0, 3)): the layout they had as
+// arrays of their own.
+constexpr std::size_t fields_saved_at = 3;
+
+template <class S, std::size_t K>
+void save_fields(Out& o, const std::vector<S>& v, const std::array<double S::*, K>& fields) {
+    std::vector<double> a(v.size());
+    for (double S::*c : fields) {
+        for (std::size_t g = 0; g < a.size(); ++g) a[g] = v[g].*c;
+        o.array(a);
+    }
+}
+
+template <class S, std::size_t K>
+void load_fields(In& i, std::vector<S>& v, const std::array<double S::*, K>& fields) {
+    std::vector<double> a;
+    for (double S::*c : fields) {
+        i.array(a);
+        if (c == fields[0]) v.assign(a.size(), {});
+        if (a.size() != v.size())
+            throw std::runtime_error("the saved grains' arrays differ in length");
+        for (std::size_t g = 0; g < a.size(); ++g) v[g].*c = a[g];
+    }
+}
+
 }  // namespace
 
 void Silo::save_state(std::ostream& out) {
@@ -101,13 +125,14 @@ void Silo::save_state(std::ostream& out) {
     o.value(state_layout);
     const auto arrays = grain_arrays();
     for (std::size_t k = 0; k < arrays.size(); ++k) {
-        if (k == load_saved_at)
-            for (double Load::*c :
-                 {&Load::fx, &Load::fy, &Load::fz, &Load::tx, &Load::ty, &Load::tz}) {
-                std::vector<double> a(load_.size());
-                for (std::size_t g = 0; g < a.size(); ++g) a[g] = load_[g].*c;
-                o.array(a);
-            }
+        if (k == fields_saved_at) {
+            save_fields(o, motion_,
+                        std::array{&Motion::vx, &Motion::vy, &Motion::vz, &Motion::wx, &Motion::wy,
+                                   &Motion::wz});
+            save_fields(
+                o, load_,
+                std::array{&Load::fx, &Load::fy, &Load::fz, &Load::tx, &Load::ty, &Load::tz});
+        }
         o.array(*arrays[k]);
     }
     o.array(active_);
@@ -140,16 +165,14 @@ void Silo::load_state(std::istream& in) {
                                  ", this siloflux reads " + std::to_string(state_layout) + ")");
     const auto arrays = grain_arrays();
     for (std::size_t k = 0; k < arrays.size(); ++k) {
-        if (k == load_saved_at)
-            for (double Load::*c :
-                 {&Load::fx, &Load::fy, &Load::fz, &Load::tx, &Load::ty, &Load::tz}) {
-                std::vector<double> a;
-                i.array(a);
-                if (c == &Load::fx) load_.assign(a.size(), {});
-                if (a.size() != load_.size())
-                    throw std::runtime_error("the saved grains' arrays differ in length");
-                for (std::size_t g = 0; g < a.size(); ++g) load_[g].*c = a[g];
-            }
+        if (k == fields_saved_at) {
+            load_fields(i, motion_,
+                        std::array{&Motion::vx, &Motion::vy, &Motion::vz, &Motion::wx, &Motion::wy,
+                                   &Motion::wz});
+            load_fields(
+                i, load_,
+                std::array{&Load::fx, &Load::fy, &Load::fz, &Load::tx, &Load::ty, &Load::tz});
+        }
         i.array(*arrays[k]);
         if (layout == state_layout_inverses && arrays[k] == &m_) {  // (1/m and 1/I: skipped)
             std::vector<double> skipped;
@@ -169,7 +192,8 @@ void Silo::load_state(std::istream& in) {
     const std::size_t n = x_.size();
     for (const auto* a : grain_arrays())
         if (a->size() != n) throw std::runtime_error("the saved grains' arrays differ in length");
-    if (load_.size() != n) throw std::runtime_error("the saved grains' arrays differ in length");
+    if (motion_.size() != n || load_.size() != n)
+        throw std::runtime_error("the saved grains' arrays differ in length");
     if (active_.size() != n || id_.size() != n || wall_xi_.size() != 3 * n ||
         (!nb_start_.empty() && nb_start_.size() != n + 1) || nb_j_.size() != nb_xi_.size() ||
         (!nb_start_.empty() && nb_start_.back() != nb_j_.size()))
