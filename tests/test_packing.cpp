@@ -102,9 +102,12 @@ TEST_CASE("a packing saved in the first layout (with each grain's 1/m and 1/I) s
     REQUIRE(std::count(opened.begin(), opened.end(), '\n') > 50);  // (0.4 s at 200 Hz)
     // Bit for bit the M(t) of filling and opening in one run, as with a packing of today's
     // layout (the first test case): the skipped arrays were read in their place. The fixture's
-    // grains were stepped by the hot loops' x86-64-v3 copy (hot.hpp), so only a GCC build on such
-    // a processor can give its bits again.
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+    // grains were stepped by the release build's hot loops, their x86-64-v3 copy (hot.hpp), so
+    // only an optimized GCC build without sanitizers, on such a processor, gives its bits again:
+    // the sanitized build's instrumented loops and an unoptimized build round differently (the
+    // sanitized one was seen to).
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__OPTIMIZE__) && \
+    !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
     const bool same_arithmetic = __builtin_cpu_supports("x86-64-v3") != 0;
 #else
     const bool same_arithmetic = false;
@@ -112,8 +115,8 @@ TEST_CASE("a packing saved in the first layout (with each grain's 1/m and 1/I) s
     if (!same_arithmetic) {
         fs::remove_all(dir);
         SILOFLUX_SKIP(
-            "the bit-for-bit half needs the x86-64-v3 arithmetic the fixture was made "
-            "with (GCC, AVX2 and FMA); the packing opened");
+            "the bit-for-bit half needs the arithmetic the fixture was made with (an "
+            "optimized GCC build without sanitizers, AVX2 and FMA); the packing opened");
     }
     auto fresh = dem_run({"--out", dir + "/fresh"});
     INFO(fresh.err);
