@@ -285,6 +285,11 @@ class Silo {
         double fx = 0, fy = 0, fz = 0, tx = 0, ty = 0, tz = 0;
     };
     std::vector<Load> load_;
+    // Their six in the order a saved state holds them, as six arrays (state.cpp).
+    static constexpr std::array<double Motion::*, 6> motion_saved{
+        &Motion::vx, &Motion::vy, &Motion::vz, &Motion::wx, &Motion::wy, &Motion::wz};
+    static constexpr std::array<double Load::*, 6> load_saved{&Load::fx, &Load::fy, &Load::fz,
+                                                              &Load::tx, &Load::ty, &Load::tz};
     std::vector<double> r_, m_;
     std::vector<std::uint8_t> active_;
     std::vector<std::int64_t> id_;      // each grain's number from its insertion (snapshots only)

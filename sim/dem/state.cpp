@@ -126,12 +126,8 @@ void Silo::save_state(std::ostream& out) {
     const auto arrays = grain_arrays();
     for (std::size_t k = 0; k < arrays.size(); ++k) {
         if (k == fields_saved_at) {
-            save_fields(o, motion_,
-                        std::array{&Motion::vx, &Motion::vy, &Motion::vz, &Motion::wx, &Motion::wy,
-                                   &Motion::wz});
-            save_fields(
-                o, load_,
-                std::array{&Load::fx, &Load::fy, &Load::fz, &Load::tx, &Load::ty, &Load::tz});
+            save_fields(o, motion_, motion_saved);
+            save_fields(o, load_, load_saved);
         }
         o.array(*arrays[k]);
     }
@@ -166,12 +162,8 @@ void Silo::load_state(std::istream& in) {
     const auto arrays = grain_arrays();
     for (std::size_t k = 0; k < arrays.size(); ++k) {
         if (k == fields_saved_at) {
-            load_fields(i, motion_,
-                        std::array{&Motion::vx, &Motion::vy, &Motion::vz, &Motion::wx, &Motion::wy,
-                                   &Motion::wz});
-            load_fields(
-                i, load_,
-                std::array{&Load::fx, &Load::fy, &Load::fz, &Load::tx, &Load::ty, &Load::tz});
+            load_fields(i, motion_, motion_saved);
+            load_fields(i, load_, load_saved);
         }
         i.array(*arrays[k]);
         if (layout == state_layout_inverses && arrays[k] == &m_) {  // (1/m and 1/I: skipped)
