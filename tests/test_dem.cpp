@@ -2,8 +2,13 @@
 // Coulomb sliding and CDT rolling friction; the packing of a rained-in column; determinism.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
+#include <numeric>
+#include <random>
+#include <vector>
 
 #include <omp.h>
 
@@ -378,6 +383,86 @@ TEST_CASE("shear histories survive neighbour rebuilds and the spatial sort") {
         check_close(run->A2, alone.A2, r, "A2");
         check_close(run->B, alone.B, r, "B");
     }
+}
+
+namespace {
+// 600 grains of three sizes on a lattice in a plugged 30 mm silo, each with its own velocity and
+// spin, added in the order `order` (order[p]: the grain added p-th), then stepped. Read back by
+// grain (its number from insertion names it): position, velocity, spin, radius, mass.
+struct Cloud {
+    std::vector<Vec3> x, v, w;
+    std::vector<double> r, m;
+    long builds = 0;
+    std::size_t touching = 0;
+};
+Cloud cloud_after(const std::vector<std::size_t>& order, long steps) {
+    SiloConfig c = plate_config();
+    c.silo_d_m = 0.03;
+    c.d_std_m = 2e-4;  // (radii up to 1.3 mm: a cell is 3.2 mm)
+    Silo s(c);
+    const std::size_t n = order.size();
+    std::vector<Vec3> x0, v0, w0;
+    std::vector<double> r0;
+    std::mt19937_64 rng(7);
+    std::uniform_real_distribution<double> u(-1, 1);
+    // A lattice 3.3 mm apart, wider than a cell, so that no two grains share one: the sort has
+    // no ties to break by index, and any order of insertion sorts into the same order.
+    const double a = 3.3e-3;
+    for (int k = 0; x0.size() < n; ++k) {
+        const int ix = k % 9 - 4, iy = k / 9 % 9 - 4, iz = k / 81;
+        if (std::hypot(ix * a, iy * a) > 0.0125) continue;
+        x0.push_back({ix * a, iy * a, 1.5e-3 + iz * a});
+        v0.push_back({0.5 * u(rng), 0.5 * u(rng), 0.5 * u(rng)});
+        w0.push_back({300 * u(rng), 300 * u(rng), 300 * u(rng)});
+        r0.push_back(std::array{0.85e-3, 1.0e-3, 1.15e-3}[static_cast<std::size_t>(k % 3)]);
+    }
+    for (std::size_t g : order) s.add_grain(x0[g], v0[g], w0[g], r0[g]);
+    Cloud out;
+    for (long k = 0; k < steps; ++k) {
+        s.step();
+        out.touching = std::max(out.touching, s.touching_pairs());
+    }
+    out.builds = s.neighbour_builds();
+    std::vector<Vec3> x, v;
+    std::vector<double> rr;
+    std::vector<std::int64_t> id;
+    s.snapshot(x, v, rr, id);
+    REQUIRE(x.size() == n);  // (plugged: every grain still in, so entry e is grain index e)
+    out.x.resize(n), out.v.resize(n), out.w.resize(n), out.r.resize(n), out.m.resize(n);
+    for (std::size_t e = 0; e < n; ++e) {
+        const std::size_t g = order[static_cast<std::size_t>(id[e] - 1)];
+        out.x[g] = x[e], out.v[g] = v[e], out.w[g] = s.omega(e), out.r[g] = rr[e];
+        out.m[g] = s.mass(e);
+    }
+    return out;
+}
+}  // namespace
+
+TEST_CASE("the spatial sort carries every grain's data with it, whatever the order of insertion") {
+    // The same 600 grains added in order and in a shuffled order: the first neighbour build sorts
+    // both into one order (one grain a cell: no ties), and from there the two silos are the same
+    // silo, so every grain ends the same to the last bit. A per-grain array that the sort leaves
+    // behind gives its values to other grains in the shuffled silo (its positions, say: the
+    // grains then jump) and the two part.
+    constexpr std::size_t n = 600;
+    std::vector<std::size_t> in_order(n), shuffled(n);
+    std::iota(in_order.begin(), in_order.end(), 0);
+    shuffled = in_order;
+    std::shuffle(shuffled.begin(), shuffled.end(), std::mt19937_64(11));
+    const long steps = 600;
+    const Cloud a = cloud_after(in_order, steps), b = cloud_after(shuffled, steps);
+    INFO("builds " << a.builds << ", most touching pairs " << a.touching);
+    CHECK(a.builds >= 2);
+    CHECK(a.touching >= 20);  // (the grains met each other and the walls: forces, histories)
+    std::size_t differ = 0;
+    for (std::size_t g = 0; g < n; ++g) {
+        const bool same = a.x[g].x == b.x[g].x && a.x[g].y == b.x[g].y && a.x[g].z == b.x[g].z &&
+                          a.v[g].x == b.v[g].x && a.v[g].y == b.v[g].y && a.v[g].z == b.v[g].z &&
+                          a.w[g].x == b.w[g].x && a.w[g].y == b.w[g].y && a.w[g].z == b.w[g].z &&
+                          a.r[g] == b.r[g] && a.m[g] == b.m[g];
+        differ += same ? 0 : 1;
+    }
+    CHECK(differ == 0);
 }
 
 TEST_CASE("a grain dropped on the plate rebounds with the restitution e") {

@@ -13,6 +13,7 @@
 #include <numeric>
 #include <stdexcept>
 #include <thread>
+#include <type_traits>
 
 #ifdef _OPENMP
 #include <omp.h>
@@ -281,21 +282,18 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
                      [&](std::size_t a, std::size_t b) { return key[a] < key[b]; });
     std::vector<std::size_t> inv(N);  // old -> new
     for (std::size_t i = 0; i < N; ++i) inv[perm[i]] = i;
-    auto apply = [&](auto& a) {
-        auto old = a;
-        for (std::size_t i = 0; i < N; ++i) a[i] = old[perm[i]];
-    };
-    for (auto* a : grain_arrays()) apply(*a);
-    apply(motion_);
-    apply(load_);
-    apply(active_);
-    apply(id_);
-    if (touching_.size() == N) apply(touching_);  // (only the threads' work estimate)
-    for (std::size_t w = 0; w < 3; ++w) {         // (one wall at a time: a copy of a third of them)
-        std::vector<Vec3> old(N);
-        for (std::size_t i = 0; i < N; ++i) old[i] = wall_xi_[3 * i + w];
-        for (std::size_t i = 0; i < N; ++i) wall_xi_[3 * i + w] = old[perm[i]];
-    }
+    // Every per-grain array, an element of each grain at a time (the wall histories one wall at
+    // a time: a copy of a third of them).
+    each_state_array([&](auto& a, PerGrain per) {
+        if (per == PerGrain::no || (per == PerGrain::one_if_sized && a.size() != N)) return;
+        const std::size_t k = per == PerGrain::three ? 3 : 1;
+        if (a.size() != k * N) throw std::logic_error("a grain's array of another length");
+        std::vector<typename std::decay_t<decltype(a)>::value_type> old(N);
+        for (std::size_t w = 0; w < k; ++w) {
+            for (std::size_t i = 0; i < N; ++i) old[i] = a[k * i + w];
+            for (std::size_t i = 0; i < N; ++i) a[k * i + w] = old[perm[i]];
+        }
+    });
     // The pairs with a shear history, renumbered: kept under the lower new index; seen from the
     // other grain, the shear displacement is the opposite.
     if (nb_start_.size() != N + 1) return;

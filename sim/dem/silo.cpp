@@ -59,12 +59,10 @@ int Silo::add_grain(Vec3 p, Vec3 v, Vec3 w, double r) {
 // Room for n grains in every per-grain array, allocated once: grown a grain at a time, each array
 // doubled its capacity, and a silo of 10^5 grains held 131,072 of each (docs/dem.md, "Scale").
 void Silo::reserve_grains(std::size_t n) {
-    for (auto* a : grain_arrays()) a->reserve(n);
-    motion_.reserve(n);
-    load_.reserve(n);
-    active_.reserve(n);
-    id_.reserve(n);
-    wall_xi_.reserve(3 * n);
+    each_state_array([n](auto& a, PerGrain per) {
+        if (per == PerGrain::one) a.reserve(n);
+        if (per == PerGrain::three) a.reserve(3 * n);
+    });
 }
 
 void Silo::set_open(bool open) {

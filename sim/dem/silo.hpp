@@ -84,8 +84,6 @@ class Silo {
     // whose arrays do not fit together; the silo is then not to be used.
     void save_state(std::ostream& out);
     void load_state(std::istream& in);
-    // The per-grain arrays of doubles, in the order a saved state holds them.
-    std::array<std::vector<double>*, 8> grain_arrays();
 
     // ---- state ----
     std::size_t size() const { return x_.size(); }
@@ -294,6 +292,39 @@ class Silo {
     std::vector<std::uint8_t> active_;
     std::vector<std::int64_t> id_;      // each grain's number from its insertion (snapshots only)
     std::vector<double> x0_, y0_, z0_;  // positions at the last neighbour build
+
+    // How an array of the saved state goes with the grains: not at all, one element a grain,
+    // three a grain (the wall histories), or one a grain while it has a grain's length (the
+    // threads' work estimate, made again by their next plan when it has not).
+    enum class PerGrain : std::uint8_t { no, one, three, one_if_sized };
+    // Every array of the saved state, in the order the file holds them, each with how it goes
+    // with the grains: the one list that the state's save and load, reserve_grains, the spatial
+    // sort and the loaded state's length checks go through, so that an array added to the silo
+    // cannot be left out of one of them (a grain's array the sort forgot puts one grain's data on
+    // another).
+    template <class F>
+    void each_state_array(F&& f) {
+        using P = PerGrain;
+        f(x_, P::one);
+        f(y_, P::one);
+        f(z_, P::one);
+        f(motion_, P::one);
+        f(load_, P::one);
+        f(r_, P::one);
+        f(m_, P::one);
+        f(x0_, P::one);
+        f(y0_, P::one);
+        f(z0_, P::one);
+        f(active_, P::one);
+        f(id_, P::one);
+        f(nb_start_, P::no);
+        f(nb_j_, P::no);
+        f(nb_xi_, P::no);
+        f(wall_xi_, P::three);
+        f(touching_, P::one_if_sized);
+        f(cell_start_, P::no);
+        f(cell_items_, P::no);
+    }
 
     // Half neighbour list (CSR, j > i) with one shear displacement per pair (i's view).
     std::vector<std::size_t> nb_start_;

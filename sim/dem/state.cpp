@@ -80,22 +80,16 @@ class In {
 
 }  // namespace
 
-// Everything a later step reads: the grains (with their forces, as the next half kick uses
-// them), the positions at the last neighbour build, the neighbour list with its shear histories,
-// the wall histories, the cell grid, the counters that time the next build and sort, and the
-// random stream of the recycling. Not saved: the threads' plans, batches and timings, which the
-// next build makes again and which change no result (silo.hpp).
-std::array<std::vector<double>*, 8> Silo::grain_arrays() {
-    return {&x_, &y_, &z_, &r_, &m_, &x0_, &y0_, &z0_};
-}
-
+// Everything a later step reads (each_state_array, in the file's order): the grains (with their
+// forces, as the next half kick uses them), the positions at the last neighbour build, the
+// neighbour list with its shear histories, the wall histories, the cell grid; then the counters
+// that time the next build and sort, and the random stream of the recycling. Not saved: the
+// threads' plans, batches and timings, which the next build makes again and which change no
+// result (silo.hpp).
 namespace {
 
 // The velocities and forces (Silo::motion_, Silo::load_: six doubles a grain side by side) are
-// saved as six arrays each, after the positions (grain_arrays()[0, 3)): the layout they had as
-// arrays of their own.
-constexpr std::size_t fields_saved_at = 3;
-
+// saved as six arrays each: the layout they had as arrays of their own.
 template <class S, std::size_t K>
 void save_fields(Out& o, const std::vector<S>& v, const std::array<double S::*, K>& fields) {
     std::vector<double> a(v.size());
@@ -123,23 +117,15 @@ void Silo::save_state(std::ostream& out) {
     sync_cross_history();  // (the crossing pairs' histories back into the list)
     Out o(out);
     o.value(state_layout);
-    const auto arrays = grain_arrays();
-    for (std::size_t k = 0; k < arrays.size(); ++k) {
-        if (k == fields_saved_at) {
-            save_fields(o, motion_, motion_saved);
-            save_fields(o, load_, load_saved);
-        }
-        o.array(*arrays[k]);
-    }
-    o.array(active_);
-    o.array(id_);
-    o.array(nb_start_);
-    o.array(nb_j_);
-    o.array(nb_xi_);
-    o.array(wall_xi_);
-    o.array(touching_);
-    o.array(cell_start_);
-    o.array(cell_items_);
+    each_state_array([&](auto& a, PerGrain) {
+        using A = std::decay_t<decltype(a)>;
+        if constexpr (std::is_same_v<A, std::vector<Motion>>)
+            save_fields(o, a, motion_saved);
+        else if constexpr (std::is_same_v<A, std::vector<Load>>)
+            save_fields(o, a, load_saved);
+        else
+            o.array(a);
+    });
     for (double v : {dt_, t_, mass_out_, cell_, gx0_, gy0_, gz0_}) o.value(v);
     for (long v : {steps_, particle_steps_, builds_, region_steps_, grains_out_, last_sort_})
         o.value(v);
@@ -159,35 +145,29 @@ void Silo::load_state(std::istream& in) {
     if (layout != state_layout && layout != state_layout_inverses)
         throw std::runtime_error("the saved state is of another layout (" + std::to_string(layout) +
                                  ", this siloflux reads " + std::to_string(state_layout) + ")");
-    const auto arrays = grain_arrays();
-    for (std::size_t k = 0; k < arrays.size(); ++k) {
-        if (k == fields_saved_at) {
-            load_fields(i, motion_, motion_saved);
-            load_fields(i, load_, load_saved);
+    each_state_array([&](auto& a, PerGrain) {
+        using A = std::decay_t<decltype(a)>;
+        if constexpr (std::is_same_v<A, std::vector<Motion>>) {
+            load_fields(i, a, motion_saved);
+        } else if constexpr (std::is_same_v<A, std::vector<Load>>) {
+            load_fields(i, a, load_saved);
+        } else {
+            i.array(a);
+            if constexpr (std::is_same_v<A, std::vector<double>>)
+                if (layout == state_layout_inverses && &a == &m_) {  // (1/m and 1/I: skipped)
+                    std::vector<double> skipped;
+                    i.array(skipped);
+                    i.array(skipped);
+                }
         }
-        i.array(*arrays[k]);
-        if (layout == state_layout_inverses && arrays[k] == &m_) {  // (1/m and 1/I: skipped)
-            std::vector<double> skipped;
-            i.array(skipped);
-            i.array(skipped);
-        }
-    }
-    i.array(active_);
-    i.array(id_);
-    i.array(nb_start_);
-    i.array(nb_j_);
-    i.array(nb_xi_);
-    i.array(wall_xi_);
-    i.array(touching_);
-    i.array(cell_start_);
-    i.array(cell_items_);
+    });
     const std::size_t n = x_.size();
-    for (const auto* a : grain_arrays())
-        if (a->size() != n) throw std::runtime_error("the saved grains' arrays differ in length");
-    if (motion_.size() != n || load_.size() != n)
-        throw std::runtime_error("the saved grains' arrays differ in length");
-    if (active_.size() != n || id_.size() != n || wall_xi_.size() != 3 * n ||
-        (!nb_start_.empty() && nb_start_.size() != n + 1) || nb_j_.size() != nb_xi_.size() ||
+    each_state_array([n](const auto& a, PerGrain per) {
+        if ((per == PerGrain::one && a.size() != n) ||
+            (per == PerGrain::three && a.size() != 3 * n))
+            throw std::runtime_error("the saved grains' arrays differ in length");
+    });
+    if ((!nb_start_.empty() && nb_start_.size() != n + 1) || nb_j_.size() != nb_xi_.size() ||
         (!nb_start_.empty() && nb_start_.back() != nb_j_.size()))
         throw std::runtime_error("the saved neighbour list does not fit the saved grains");
     for (int j : nb_j_)
