@@ -47,11 +47,13 @@ for r in $(seq "$repeats"); do
   for n in "${sizes[@]}"; do
     pack=$work/pack-$n-fall$fall.pack
     # (0.3 s is too short for a window of Q: the run exits 1 for that, which is not what is
-    # measured here; a run that fails otherwise leaves no JSON, and the table stops on it.)
+    # measured here, and its JSON says so; a run that fails otherwise leaves no JSON, and the
+    # table names it and its error file.)
     rm -f "$work/run-$n-$r.json"
     # shellcheck disable=SC2046
     /usr/bin/time -f %M -o "$work/rss-$n-$r" "$siloflux" dem run $(flags "$n") --D 14 --packing "$pack" \
-      --discharge-s "$discharge" --no-recycle --quiet --json > "$work/run-$n-$r.json" || true
+      --discharge-s "$discharge" --no-recycle --quiet --json > "$work/run-$n-$r.json" \
+      2> "$work/run-$n-$r.err" || true
   done
 done
 python=/usr/bin/python3
@@ -60,7 +62,13 @@ import json, statistics, sys
 work, repeats, sizes = sys.argv[1], int(sys.argv[2]), [int(s) for s in sys.argv[3:]]
 rows = []
 for n in sizes:
-    runs = [json.load(open(f"{work}/run-{n}-{r}.json")) for r in range(1, repeats + 1)]
+    runs = []
+    for r in range(1, repeats + 1):
+        try:
+            runs.append(json.load(open(f"{work}/run-{n}-{r}.json")))
+        except (OSError, ValueError):
+            sys.exit(f"dem_scale: the run of {n} grains (repeat {r}) gave no result: "
+                     f"see {work}/run-{n}-{r}.err")
     rss = [int(open(f"{work}/rss-{n}-{r}").read().split()[-1]) for r in range(1, repeats + 1)]
     tp = statistics.median(j["throughput_particle_steps_per_s"] for j in runs)
     rows.append((n, runs[0]["params"].get("silo_d_mm"), tp, statistics.median(rss), runs, rss))
@@ -78,4 +86,8 @@ for n, silo, tp, rss, runs, all_rss in rows:
 print(f"ratio: the throughput against the first size's ({sizes[0]} grains), median of "
       f"{repeats} run{'s' if repeats > 1 else ''}; goal >= 0.85. KB/grain: peak RSS of the run "
       f"over the grains; goal <= 1.0.")
+no_q = sum(j.get("Q_kg_s") is None for row in rows for j in row[4])
+if no_q:
+    print(f"({no_q} of the runs exited 1, as a discharge this short has no steady window for Q: "
+          "not what is measured here, their throughput counts the same)")
 EOF
