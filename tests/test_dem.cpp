@@ -445,9 +445,9 @@ TEST_CASE("the spatial sort carries every grain's data with it, whatever the ord
     // behind gives its values to other grains in the shuffled silo (its positions, say: the
     // grains then jump) and the two part.
     constexpr std::size_t n = 600;
-    std::vector<std::size_t> in_order(n), shuffled(n);
+    std::vector<std::size_t> in_order(n);
     std::iota(in_order.begin(), in_order.end(), 0);
-    shuffled = in_order;
+    std::vector<std::size_t> shuffled = in_order;
     std::shuffle(shuffled.begin(), shuffled.end(), std::mt19937_64(11));
     const long steps = 600;
     const Cloud a = cloud_after(in_order, steps), b = cloud_after(shuffled, steps);

@@ -285,8 +285,8 @@ void Silo::sort_grains(const std::vector<std::size_t>& key) {
     // Every per-grain array, an element of each grain at a time (the wall histories one wall at
     // a time: a copy of a third of them).
     each_state_array([&](auto& a, PerGrain per) {
-        if (per == PerGrain::no || (per == PerGrain::one_if_sized && a.size() != N)) return;
-        const std::size_t k = per == PerGrain::three ? 3 : 1;
+        const std::size_t k = elements(per);
+        if (k == 0 || (per == PerGrain::one_if_sized && a.size() != N)) return;
         if (a.size() != k * N) throw std::logic_error("a grain's array of another length");
         std::vector<typename std::decay_t<decltype(a)>::value_type> old(N);
         for (std::size_t w = 0; w < k; ++w) {

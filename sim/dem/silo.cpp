@@ -60,8 +60,7 @@ int Silo::add_grain(Vec3 p, Vec3 v, Vec3 w, double r) {
 // doubled its capacity, and a silo of 10^5 grains held 131,072 of each (docs/dem.md, "Scale").
 void Silo::reserve_grains(std::size_t n) {
     each_state_array([n](auto& a, PerGrain per) {
-        if (per == PerGrain::one) a.reserve(n);
-        if (per == PerGrain::three) a.reserve(3 * n);
+        if (per != PerGrain::one_if_sized) a.reserve(elements(per) * n);
     });
 }
 

@@ -297,6 +297,10 @@ class Silo {
     // three a grain (the wall histories), or one a grain while it has a grain's length (the
     // threads' work estimate, made again by their next plan when it has not).
     enum class PerGrain : std::uint8_t { no, one, three, one_if_sized };
+    // The elements a grain has in such an array (0 for one not per grain).
+    static constexpr std::size_t elements(PerGrain p) {
+        return p == PerGrain::no ? 0 : p == PerGrain::three ? 3 : 1;
+    }
     // Every array of the saved state, in the order the file holds them, each with how it goes
     // with the grains: the one list that the state's save and load, reserve_grains, the spatial
     // sort and the loaded state's length checks go through, so that an array added to the silo

@@ -163,8 +163,7 @@ void Silo::load_state(std::istream& in) {
     });
     const std::size_t n = x_.size();
     each_state_array([n](const auto& a, PerGrain per) {
-        if ((per == PerGrain::one && a.size() != n) ||
-            (per == PerGrain::three && a.size() != 3 * n))
+        if (elements(per) > 0 && per != PerGrain::one_if_sized && a.size() != elements(per) * n)
             throw std::runtime_error("the saved grains' arrays differ in length");
     });
     if ((!nb_start_.empty() && nb_start_.size() != n + 1) || nb_j_.size() != nb_xi_.size() ||
