@@ -9,6 +9,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <numeric>
 #include <stdexcept>
@@ -406,6 +407,30 @@ void Silo::crossing_pairs(int tid, PairBatch& batch) {
     return waited;
 }
 
+// The lines of grains [lo, hi) that the next blocks' pairs gather as their upper grains (the
+// positions, radii, masses and velocities) and whose sums they start (the loads), asked for ahead.
+// In the sort's order a grain's upper neighbours reach a slab of the silo ahead of the grain (its
+// neighbours at the next x or z), so each block first reads the lines of the next stretch of that
+// front, grains the sweep has not touched this step: in a state larger than the cache, from memory,
+// in an order the hardware's prefetch, which follows the sweep's own streams, does not foresee.
+// Only a hint: nothing depends on it but the time (docs/dem.md, "Scale").
+[[gnu::always_inline]] inline void Silo::ask_front(std::size_t lo, std::size_t hi) {
+    if (hi <= lo) return;
+    // (A line's address is taken as a number: its start may lie before the array's.)
+    auto lines = [lo, hi](const auto* a, bool write) {
+        constexpr std::uintptr_t line = 64;
+        const auto end = reinterpret_cast<std::uintptr_t>(a + hi);
+        for (auto u = reinterpret_cast<std::uintptr_t>(a + lo) / line * line; u < end; u += line)
+            if (write)
+                prefetch_write(reinterpret_cast<const char*>(u));
+            else
+                __builtin_prefetch(reinterpret_cast<const char*>(u), 0, 3);
+    };
+    for (const std::vector<double>* a : {&x_, &y_, &z_, &r_, &m_}) lines(a->data(), false);
+    lines(motion_.data(), false);
+    lines(load_.data(), true);
+}
+
 SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t cross_slot,
                                       double kick_h, PairBatch& batch, int tid, long gen) {
     const std::size_t N = x_.size();
@@ -419,6 +444,7 @@ SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t 
     const auto tt = static_cast<std::size_t>(tid);
     bool flags_seen = e == N || cross_begin_[tt] == cross_begin_[tt + 1];  // (nothing to ask for)
     LinePrefetcher ahead;
+    std::size_t asked = b;  // the grains below it asked for by ask_front
     for (std::size_t i0 = b; i0 < e;) {
         if (!flags_seen && (flags_seen = crossing_ready(tid, gen))) {
             const std::size_t nts = ready_.size() / ready_stride;
@@ -435,6 +461,10 @@ SILOFLUX_HOT double Silo::force_range(std::size_t b, std::size_t e, std::size_t 
         ahead.issue(40);
         const std::size_t i1 = compute_block(i0, e, batch);
         start_front(i0, i1, e, b, front);
+        // (about two blocks' worth of the front: each line asked for once, a block or two ahead)
+        const std::size_t to = std::min(e, front + 2 * (i1 - i0));
+        ask_front(std::max(asked, front), to);
+        asked = std::max(asked, to);
         waited += sum_block(i0, i1, cross_slot, kick_h, batch, slots_ready, tid, gen);
         i0 = i1;
     }

@@ -151,6 +151,7 @@ class Silo {
     double force_range(std::size_t b, std::size_t e, std::size_t cross_slot, double kick_h,
                        PairBatch& batch, int tid, long gen);
     void begin_range(std::size_t from, std::size_t to, std::size_t b);
+    void ask_front(std::size_t lo, std::size_t hi);
     void start_front(std::size_t i0, std::size_t i1, std::size_t e, std::size_t b,
                      std::size_t& front);
     void take_reaction(std::size_t j, double rj, Vec3 f, Vec3 c, Vec3 roll);
