@@ -26,7 +26,7 @@
 namespace siloflux::sim::dem {
 
 using detail::LinePrefetcher;
-using detail::prefetch_write;
+using detail::prefetch_line;
 
 // ---- forces --------------------------------------------------------------------------------
 
@@ -421,10 +421,7 @@ void Silo::crossing_pairs(int tid, PairBatch& batch) {
         constexpr std::uintptr_t line = 64;
         const auto end = reinterpret_cast<std::uintptr_t>(a + hi);
         for (auto u = reinterpret_cast<std::uintptr_t>(a + lo) / line * line; u < end; u += line)
-            if (write)
-                prefetch_write(reinterpret_cast<const char*>(u));
-            else
-                __builtin_prefetch(reinterpret_cast<const char*>(u), 0, 3);
+            prefetch_line(reinterpret_cast<const char*>(u), write);
     };
     for (const std::vector<double>* a : {&x_, &y_, &z_, &r_, &m_}) lines(a->data(), false);
     lines(motion_.data(), false);

@@ -53,6 +53,14 @@ inline void prefetch_write(const char* p) {
     __builtin_prefetch(p, 1, 3);
 }
 
+// Asks for the cache line holding p, to be read or to be written.
+inline void prefetch_line(const char* p, bool write) {
+    if (write)
+        prefetch_write(p);
+    else
+        __builtin_prefetch(p, 0, 3);
+}
+
 // Asks for the cache lines of a few memory regions ahead of their use, a given number of lines
 // at a time (so that the requests overlap the work between two calls, rather than filling the
 // core's queue of misses at once). Only a hint: nothing depends on it but the time.
@@ -65,10 +73,7 @@ class LinePrefetcher {
     void issue(int lines) {
         for (; lines > 0 && at_ < n_; --lines) {
             const Region& r = regions_[at_];
-            if (r.write)
-                prefetch_write(r.p + off_);
-            else
-                __builtin_prefetch(r.p + off_, 0, 3);
+            prefetch_line(r.p + off_, r.write);
             off_ += 64;
             if (off_ >= r.bytes) ++at_, off_ = 0;
         }
